@@ -1,0 +1,35 @@
+# The two set-up commands of the README: `make demo` (the main job on the built-in scene) and
+# `make test` (every test). Both build everything from the project's own files into .venv.
+PY ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+PIP_FLAGS ?=
+
+.PHONY: venv install demo test test-rust test-python bench clean
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install --upgrade pip
+
+venv: $(BIN)/python
+
+# `pip install .` builds the release wheel with maturin (PEP 517 builds default to --release).
+install: venv
+	$(BIN)/python -m pip install $(PIP_FLAGS) ".[test]"
+
+demo: install
+	$(BIN)/irpred demo --out out/demo.png
+
+test-rust:
+	cargo test -p riskcore --release
+
+test-python: install
+	$(BIN)/python -m pytest -q
+
+test: test-rust test-python
+
+bench: install
+	$(BIN)/python benches/bench_scoring.py
+
+clean:
+	rm -rf $(VENV) target out

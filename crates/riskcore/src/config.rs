@@ -1,0 +1,219 @@
+//! Every tunable of the risk model, with the defaults of the spec. This is the one source of truth:
+//! the Python `irpred.RiskConfig` reads its defaults from [`RiskConfig::default`] through the binding.
+
+use crate::error::RiskError;
+use crate::harm::HarmModel;
+
+/// How the collision probability is computed (spec section 2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ProbabilityMode {
+    /// The seed paper's scheme, geometrically corrected: three agent points, the oriented ego rectangle,
+    /// exact BVN rectangle integral in the ego frame, exact gating.
+    Paper,
+    /// Compatibility with the public reference implementation (three world-axis-aligned ego boxes,
+    /// 5 m gate, inflated obstacle size).
+    Etp,
+}
+
+/// How the three agent-point probabilities are combined in `Paper` mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Combine {
+    /// Mean of the three (default; always in [0, 1]).
+    Mean,
+    /// Sum of the three, capped at 1 (the paper's wording).
+    Sum,
+}
+
+/// How the modes of a multi-modal prediction enter the risk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModeAggregation {
+    /// R = sum_m p_m R^m (default).
+    Expected,
+    /// Only the most probable mode (the paper's choice).
+    Top,
+}
+
+/// The care (equality) cost variant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CareMode {
+    /// (1/n) sum over ordered pairs of participants |r_i - r_k| (the paper, default).
+    AllPairs,
+    /// (1/n) sum_j |R_ego,j - R_obs,j| (the reference implementation).
+    EgoPairs,
+}
+
+macro_rules! named_enum {
+    ($ty:ident { $($variant:ident => $name:literal),+ $(,)? }) => {
+        impl $ty {
+            /// The accepted names, in declaration order.
+            pub const NAMES: &'static [&'static str] = &[$($name),+];
+            /// The variant's name.
+            pub fn name(self) -> &'static str {
+                match self { $($ty::$variant => $name),+ }
+            }
+            /// Parse a name.
+            pub fn from_name(name: &str, field: &'static str) -> Result<Self, RiskError> {
+                match name {
+                    $($name => Ok($ty::$variant),)+
+                    _ => Err(RiskError::UnknownName {
+                        arg: field,
+                        index: vec![],
+                        got: name.to_string(),
+                        allowed: Self::NAMES.to_vec(),
+                    }),
+                }
+            }
+        }
+    };
+}
+
+named_enum!(ProbabilityMode { Paper => "paper", Etp => "etp" });
+named_enum!(Combine { Mean => "mean", Sum => "sum" });
+named_enum!(ModeAggregation { Expected => "expected", Top => "top" });
+named_enum!(CareMode { AllPairs => "paper", EgoPairs => "ego_pairs" });
+
+/// The configuration of one scoring call. Build it with `RiskConfig::default()` and struct update
+/// syntax, then [`RiskConfig::validate`] (the scoring entry points validate too).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RiskConfig {
+    // --- collision probability (section 2)
+    /// `paper` (default) or `etp`.
+    pub probability_mode: ProbabilityMode,
+    /// `mean` (default) or `sum` (capped at 1).
+    pub combine: Combine,
+    /// Variance (m^2) of the isotropic covariance that replaces an exactly-zero covariance (0.1).
+    pub zero_cov_fallback: f64,
+    /// A (c, j, m, t) whose probability is provably below this is skipped (1e-12).
+    pub gate_probability: f64,
+    /// `etp` mode: centre gate in metres (5.0).
+    pub etp_gate_m: f64,
+    /// `etp` mode: obstacle length margin in metres (+1.0).
+    pub etp_length_margin_m: f64,
+    /// `etp` mode: obstacle width margin in metres (+0.5).
+    pub etp_width_margin_m: f64,
+    /// `etp` mode: reproduce the reference's inverted maximin indicator (false).
+    pub etp_maximin_as_coded: bool,
+    /// Derived agent yaw: an agent whose |dx| and |dy| stay below this (m per step) is stationary (1e-4).
+    pub stationary_threshold_m: f64,
+    // --- modes, harm, risk (sections 2-4)
+    /// `expected` (default) or `top`.
+    pub modes: ModeAggregation,
+    /// The protected-road-user harm model (default `lr4s`).
+    pub harm_model: HarmModel,
+    // --- costs (section 5)
+    /// `paper` (all ordered pairs, default) or `ego_pairs`.
+    pub care: CareMode,
+    /// Exponent k of the responsiveness (maximin) cost (10).
+    pub responsiveness_exponent: f64,
+    /// A participant counts for responsiveness when its risk is >= this (1e-9).
+    pub responsiveness_eps: f64,
+    /// Weight of the safety (Bayes) cost (33.3).
+    pub w_safety: f64,
+    /// Weight of the care (equality) cost (33.3).
+    pub w_care: f64,
+    /// Weight of the responsiveness (maximin) cost (33.3).
+    pub w_responsiveness: f64,
+    // --- validity and selection (section 6)
+    /// Validity level 3 when sum_j R_ego,j or max_j R_obs,j exceeds this (1.0).
+    pub max_acceptable_risk: f64,
+    /// Kinematic limit: speed in m/s (50.8, the reference's BMW 320i).
+    pub max_speed: f64,
+    /// Kinematic limit: |acceleration| in m/s^2 (11.5).
+    pub max_acceleration: f64,
+    /// Kinematic limit: |curvature| in 1/m (0.2, a 5 m turning radius).
+    pub max_curvature: f64,
+    /// Weight of L_risk in the total cost J (1.0).
+    pub w_risk: f64,
+    /// Planner term: weight of |desired_speed - mean speed| (0.0).
+    pub w_speed: f64,
+    /// Planner term: the desired speed in m/s; `None` disables the speed term.
+    pub desired_speed: Option<f64>,
+    /// Planner term: weight of the mean lateral offset to the reference path (0.0).
+    pub w_lateral: f64,
+    /// Planner term: weight of the mean squared jerk (0.0).
+    pub w_jerk: f64,
+}
+
+impl Default for RiskConfig {
+    fn default() -> Self {
+        RiskConfig {
+            probability_mode: ProbabilityMode::Paper,
+            combine: Combine::Mean,
+            zero_cov_fallback: 0.1,
+            gate_probability: 1e-12,
+            etp_gate_m: 5.0,
+            etp_length_margin_m: 1.0,
+            etp_width_margin_m: 0.5,
+            etp_maximin_as_coded: false,
+            stationary_threshold_m: 1e-4,
+            modes: ModeAggregation::Expected,
+            harm_model: HarmModel::Lr4s,
+            care: CareMode::AllPairs,
+            responsiveness_exponent: 10.0,
+            responsiveness_eps: 1e-9,
+            w_safety: 33.3,
+            w_care: 33.3,
+            w_responsiveness: 33.3,
+            max_acceptable_risk: 1.0,
+            max_speed: 50.8,
+            max_acceleration: 11.5,
+            max_curvature: 0.2,
+            w_risk: 1.0,
+            w_speed: 0.0,
+            desired_speed: None,
+            w_lateral: 0.0,
+            w_jerk: 0.0,
+        }
+    }
+}
+
+impl RiskConfig {
+    /// Check every field's rule; the first broken one is returned.
+    pub fn validate(&self) -> Result<(), RiskError> {
+        let positive = [
+            ("zero_cov_fallback", self.zero_cov_fallback),
+            ("gate_probability", self.gate_probability),
+            ("etp_gate_m", self.etp_gate_m),
+            ("stationary_threshold_m", self.stationary_threshold_m),
+            ("responsiveness_exponent", self.responsiveness_exponent),
+            ("responsiveness_eps", self.responsiveness_eps),
+            ("max_speed", self.max_speed),
+            ("max_acceleration", self.max_acceleration),
+            ("max_curvature", self.max_curvature),
+        ];
+        for (field, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(RiskError::Config { field, rule: format!("must be finite and > 0 (got {v})") });
+            }
+        }
+        let non_negative = [
+            ("etp_length_margin_m", self.etp_length_margin_m),
+            ("etp_width_margin_m", self.etp_width_margin_m),
+            ("w_safety", self.w_safety),
+            ("w_care", self.w_care),
+            ("w_responsiveness", self.w_responsiveness),
+            ("max_acceptable_risk", self.max_acceptable_risk),
+            ("w_risk", self.w_risk),
+            ("w_speed", self.w_speed),
+            ("w_lateral", self.w_lateral),
+            ("w_jerk", self.w_jerk),
+        ];
+        for (field, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(RiskError::Config { field, rule: format!("must be finite and >= 0 (got {v})") });
+            }
+        }
+        if self.gate_probability >= 1e-3 {
+            return Err(RiskError::Config {
+                field: "gate_probability",
+                rule: format!("must be < 1e-3 so that gating stays negligible (got {})", self.gate_probability),
+            });
+        }
+        if let Some(v) = self.desired_speed {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(RiskError::Config { field: "desired_speed", rule: format!("must be finite and >= 0 (got {v})") });
+            }
+        }
+        Ok(())
+    }
+}

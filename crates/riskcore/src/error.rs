@@ -1,0 +1,126 @@
+//! The core's one error type. The binding maps each variant once to a Python exception
+//! (`ShapeError`/`DTypeError`-style `ValueError`/`TypeError` subclasses); no panic crosses into Python.
+
+use std::fmt;
+
+/// Everything that can go wrong in a scoring call. Every variant names the argument, and where it
+/// applies the offending index and the rule that was broken.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RiskError {
+    /// An array has the wrong number of dimensions or the wrong extent along one of them.
+    Shape {
+        /// The argument's name, as the Python API spells it (e.g. `agent_covs`).
+        arg: &'static str,
+        /// The expected shape in words, e.g. `(N, M, T, 2, 2) with N = 3, M = 1, T = 50`.
+        expected: String,
+        /// The shape that was given.
+        got: Vec<usize>,
+    },
+    /// A NaN or infinite value.
+    NonFinite {
+        /// The argument's name.
+        arg: &'static str,
+        /// The multi-index of the first offending element.
+        index: Vec<usize>,
+    },
+    /// A covariance matrix that is not symmetric positive semi-definite (and not exactly zero).
+    NotPsd {
+        /// The argument's name.
+        arg: &'static str,
+        /// The (agent, mode, step) index of the matrix.
+        index: Vec<usize>,
+        /// What was wrong (asymmetry, negative eigenvalue, ...).
+        detail: String,
+    },
+    /// A value outside its allowed range (negative size, probability outside [0, 1], dt <= 0, ...).
+    OutOfRange {
+        /// The argument's name.
+        arg: &'static str,
+        /// The multi-index of the first offending element (empty for scalars).
+        index: Vec<usize>,
+        /// The rule that was broken, in words.
+        rule: String,
+    },
+    /// A string that names no known agent type, harm model or mode.
+    UnknownName {
+        /// The argument's name.
+        arg: &'static str,
+        /// The index of the offending element (empty for scalars).
+        index: Vec<usize>,
+        /// The name that was given.
+        got: String,
+        /// The accepted names.
+        allowed: Vec<&'static str>,
+    },
+    /// An empty input where at least one element is needed (C = 0, T = 0, M = 0).
+    Empty {
+        /// The argument's name.
+        arg: &'static str,
+        /// Which extent was zero.
+        what: String,
+    },
+    /// An invalid configuration value.
+    Config {
+        /// The field of `RiskConfig`.
+        field: &'static str,
+        /// The rule that was broken.
+        rule: String,
+    },
+    /// The thread pool could not be built.
+    ThreadPool(String),
+}
+
+impl RiskError {
+    /// The argument (or config field) the error is about.
+    pub fn arg(&self) -> &str {
+        match self {
+            RiskError::Shape { arg, .. }
+            | RiskError::NonFinite { arg, .. }
+            | RiskError::NotPsd { arg, .. }
+            | RiskError::OutOfRange { arg, .. }
+            | RiskError::UnknownName { arg, .. }
+            | RiskError::Empty { arg, .. } => arg,
+            RiskError::Config { field, .. } => field,
+            RiskError::ThreadPool(_) => "num_threads",
+        }
+    }
+}
+
+fn fmt_index(index: &[usize]) -> String {
+    let parts: Vec<String> = index.iter().map(|i| i.to_string()).collect();
+    format!("[{}]", parts.join(", "))
+}
+
+impl fmt::Display for RiskError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            RiskError::Shape { arg, expected, got } => {
+                write!(f, "{arg}: expected shape {expected}, got {got:?}")
+            }
+            RiskError::NonFinite { arg, index } => {
+                write!(f, "{arg}{}: value is NaN or infinite (all values must be finite)", fmt_index(index))
+            }
+            RiskError::NotPsd { arg, index, detail } => write!(
+                f,
+                "{arg}{}: covariance must be symmetric positive semi-definite ({detail})",
+                fmt_index(index)
+            ),
+            RiskError::OutOfRange { arg, index, rule } => {
+                if index.is_empty() {
+                    write!(f, "{arg}: {rule}")
+                } else {
+                    write!(f, "{arg}{}: {rule}", fmt_index(index))
+                }
+            }
+            RiskError::UnknownName { arg, index, got, allowed } => {
+                let idx = if index.is_empty() { String::new() } else { fmt_index(index) };
+                write!(f, "{arg}{idx}: unknown name {got:?} (allowed: {})", allowed.join(", "))
+            }
+            RiskError::Empty { arg, what } => write!(f, "{arg}: must not be empty ({what} is 0)"),
+            RiskError::Config { field, rule } => write!(f, "config.{field}: {rule}"),
+            RiskError::ThreadPool(msg) => write!(f, "num_threads: could not build the thread pool: {msg}"),
+        }
+    }
+}
+
+impl std::error::Error for RiskError {}

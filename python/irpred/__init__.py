@@ -1,0 +1,58 @@
+"""irpred: intention-based, risk-aware trajectory prediction with a Rust ethical-risk core.
+
+Entry points:
+
+- :func:`irpred.score_candidates` — score candidate ego trajectories by ethical risk (Rust core).
+- :func:`irpred.collision_probability` — the (C, N, M, T) collision probabilities alone.
+- :class:`irpred.RiskConfig` — every tunable of the risk model, validated on construction.
+- :mod:`irpred.torch_risk` — the differentiable torch twin of the risk model (training loss).
+- :mod:`irpred.scene` / :mod:`irpred.data` — the scene format and the data sources.
+
+Submodules are imported lazily, so ``import irpred`` stays cheap (torch is only loaded when a torch
+part is used).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+__version__ = "0.1.0"
+
+# public name -> submodule that defines it
+_EXPORTS: dict[str, str] = {
+    # risk core (issue 2)
+    "AGENT_TYPES": "irpred.risk",
+    "HARM_MODELS": "irpred.risk",
+    "RiskConfig": "irpred.risk",
+    "RiskScores": "irpred.risk",
+    "RiskInputError": "irpred.risk",
+    "collision_probability": "irpred.risk",
+    "score_candidates": "irpred.risk",
+}
+
+__all__ = sorted([*_EXPORTS, "__version__"])
+
+if TYPE_CHECKING:  # pragma: no cover
+    from irpred.risk import (
+        AGENT_TYPES,
+        HARM_MODELS,
+        RiskConfig,
+        RiskInputError,
+        RiskScores,
+        collision_probability,
+        score_candidates,
+    )
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'irpred' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return __all__

@@ -1,0 +1,5 @@
+import sys
+
+from irpred.cli import main
+
+sys.exit(main())
