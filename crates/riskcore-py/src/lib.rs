@@ -1,0 +1,244 @@
+//! `irpred._riskcore`: the thin pyo3 binding of `riskcore`.
+//!
+//! The binding only converts: NumPy arrays become stride-aware `ndarray` views (no copy), the config
+//! dict becomes a `riskcore::RiskConfig`, the result becomes NumPy arrays. All maths and all input
+//! validation live in the core; its `RiskError` is mapped once to the Python exceptions declared
+//! here ([`errors`]). Heavy work runs detached from the interpreter (`py.detach`), and a panic in the
+//! core is caught and reported as `InternalError` instead of crossing into Python.
+//!
+//! The public, documented API is the Python layer `irpred.risk` (shape normalisation, dtype policy,
+//! names): call this module only through it.
+
+mod convert;
+mod errors;
+
+use std::panic::{AssertUnwindSafe, catch_unwind};
+
+use ndarray::{Array1, Array2};
+use numpy::{IntoPyArray, PyReadonlyArrayDyn};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use riskcore::{AgentType, HarmModel, RiskConfig, RiskError};
+
+use crate::convert::{SceneArgs, config_from_dict, config_to_dict};
+use crate::errors::{InternalError, to_py_err};
+
+/// Run `f` detached from the interpreter, turning a panic into `InternalError`.
+fn run_detached<T: Send>(
+    py: Python<'_>,
+    f: impl FnOnce() -> Result<T, RiskError> + Send,
+) -> PyResult<T> {
+    let outcome = py.detach(move || catch_unwind(AssertUnwindSafe(f)));
+    match outcome {
+        Ok(Ok(value)) => Ok(value),
+        Ok(Err(err)) => Err(to_py_err(py, &err)),
+        Err(panic) => {
+            let msg = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".to_string());
+            Err(InternalError::new_err(format!(
+                "internal error in riskcore (please report it): {msg}"
+            )))
+        }
+    }
+}
+
+/// Score candidate ego trajectories. Arguments as in `irpred.risk.score_candidates`, already
+/// normalised to float64 arrays of the full rank by the Python layer.
+#[pyfunction]
+#[pyo3(signature = (
+    ego_states, agent_means, agent_covs, agent_sizes, agent_types, *,
+    agent_yaws=None, agent_speeds=None, mode_probs=None, agent_masses=None,
+    ego_length=4.5, ego_width=1.8, ego_type="car", ego_mass=None, dt=0.1,
+    road_boundary=None, reference_path=None, config=None, num_threads=None
+))]
+#[allow(clippy::too_many_arguments)]
+fn score<'py>(
+    py: Python<'py>,
+    ego_states: PyReadonlyArrayDyn<'py, f64>,
+    agent_means: PyReadonlyArrayDyn<'py, f64>,
+    agent_covs: PyReadonlyArrayDyn<'py, f64>,
+    agent_sizes: PyReadonlyArrayDyn<'py, f64>,
+    agent_types: Vec<i64>,
+    agent_yaws: Option<PyReadonlyArrayDyn<'py, f64>>,
+    agent_speeds: Option<PyReadonlyArrayDyn<'py, f64>>,
+    mode_probs: Option<PyReadonlyArrayDyn<'py, f64>>,
+    agent_masses: Option<PyReadonlyArrayDyn<'py, f64>>,
+    ego_length: f64,
+    ego_width: f64,
+    ego_type: &str,
+    ego_mass: Option<f64>,
+    dt: f64,
+    road_boundary: Option<Vec<PyReadonlyArrayDyn<'py, f64>>>,
+    reference_path: Option<PyReadonlyArrayDyn<'py, f64>>,
+    config: Option<&Bound<'py, PyDict>>,
+    num_threads: Option<usize>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let args = SceneArgs {
+        ego_states: &ego_states,
+        agent_means: &agent_means,
+        agent_covs: &agent_covs,
+        agent_sizes: &agent_sizes,
+        agent_types: &agent_types,
+        agent_yaws: agent_yaws.as_ref(),
+        agent_speeds: agent_speeds.as_ref(),
+        mode_probs: mode_probs.as_ref(),
+        agent_masses: agent_masses.as_ref(),
+        ego_length,
+        ego_width,
+        ego_type,
+        ego_mass,
+        dt,
+        road_boundary: road_boundary.as_deref().unwrap_or(&[]),
+        reference_path: reference_path.as_ref(),
+    };
+    let scene = args.to_scene().map_err(|e| to_py_err(py, &e))?;
+    let cfg = match config {
+        Some(d) => config_from_dict(d)?,
+        None => RiskConfig::default(),
+    };
+    let scores = run_detached(py, || riskcore::score(&scene, &cfg, num_threads))?;
+
+    let (c, n) = (scores.n_candidates, scores.n_agents);
+    let out = PyDict::new(py);
+    let per_candidate = |v: Vec<f64>| Array1::from_vec(v).into_pyarray(py);
+    let per_pair = |v: Vec<f64>| -> PyResult<_> {
+        Ok(Array2::from_shape_vec((c, n), v)
+            .map_err(|e| InternalError::new_err(format!("result shape: {e}")))?
+            .into_pyarray(py))
+    };
+    out.set_item("cost", per_candidate(scores.cost))?;
+    out.set_item("risk_loss", per_candidate(scores.risk_loss))?;
+    out.set_item("safety", per_candidate(scores.safety))?;
+    out.set_item("care", per_candidate(scores.care))?;
+    out.set_item("responsiveness", per_candidate(scores.responsiveness))?;
+    out.set_item("boundary_harm", per_candidate(scores.boundary_harm))?;
+    out.set_item("boundary_step", Array1::from_vec(scores.boundary_step).into_pyarray(py))?;
+    out.set_item("validity", Array1::from_vec(scores.validity).into_pyarray(py))?;
+    out.set_item("ego_risk", per_pair(scores.ego_risk)?)?;
+    out.set_item("agent_risk", per_pair(scores.agent_risk)?)?;
+    out.set_item("max_prob", per_pair(scores.max_prob)?)?;
+    out.set_item("max_harm", per_pair(scores.max_harm)?)?;
+    out.set_item(
+        "max_risk_step",
+        Array2::from_shape_vec((c, n), scores.max_risk_step)
+            .map_err(|e| InternalError::new_err(format!("result shape: {e}")))?
+            .into_pyarray(py),
+    )?;
+    out.set_item("best", scores.best)?;
+    Ok(out)
+}
+
+/// The (C, N, M, T) collision probabilities of the configured probability mode.
+#[pyfunction]
+#[pyo3(signature = (
+    ego_states, agent_means, agent_covs, agent_sizes, agent_types, *,
+    agent_yaws=None, agent_speeds=None, mode_probs=None, agent_masses=None,
+    ego_length=4.5, ego_width=1.8, ego_type="car", ego_mass=None, dt=0.1,
+    config=None, num_threads=None
+))]
+#[allow(clippy::too_many_arguments)]
+fn collision_probability<'py>(
+    py: Python<'py>,
+    ego_states: PyReadonlyArrayDyn<'py, f64>,
+    agent_means: PyReadonlyArrayDyn<'py, f64>,
+    agent_covs: PyReadonlyArrayDyn<'py, f64>,
+    agent_sizes: PyReadonlyArrayDyn<'py, f64>,
+    agent_types: Vec<i64>,
+    agent_yaws: Option<PyReadonlyArrayDyn<'py, f64>>,
+    agent_speeds: Option<PyReadonlyArrayDyn<'py, f64>>,
+    mode_probs: Option<PyReadonlyArrayDyn<'py, f64>>,
+    agent_masses: Option<PyReadonlyArrayDyn<'py, f64>>,
+    ego_length: f64,
+    ego_width: f64,
+    ego_type: &str,
+    ego_mass: Option<f64>,
+    dt: f64,
+    config: Option<&Bound<'py, PyDict>>,
+    num_threads: Option<usize>,
+) -> PyResult<Bound<'py, numpy::PyArray4<f64>>> {
+    let args = SceneArgs {
+        ego_states: &ego_states,
+        agent_means: &agent_means,
+        agent_covs: &agent_covs,
+        agent_sizes: &agent_sizes,
+        agent_types: &agent_types,
+        agent_yaws: agent_yaws.as_ref(),
+        agent_speeds: agent_speeds.as_ref(),
+        mode_probs: mode_probs.as_ref(),
+        agent_masses: agent_masses.as_ref(),
+        ego_length,
+        ego_width,
+        ego_type,
+        ego_mass,
+        dt,
+        road_boundary: &[],
+        reference_path: None,
+    };
+    let scene = args.to_scene().map_err(|e| to_py_err(py, &e))?;
+    let cfg = match config {
+        Some(d) => config_from_dict(d)?,
+        None => RiskConfig::default(),
+    };
+    let p = run_detached(py, || riskcore::collision_probability(&scene, &cfg, num_threads))?;
+    Ok(p.into_pyarray(py))
+}
+
+/// The standardised-free bivariate normal rectangle integral (for tests and small uses).
+#[pyfunction]
+fn bvn_rectangle(lower: [f64; 2], upper: [f64; 2], mean: [f64; 2], cov: [[f64; 2]; 2]) -> f64 {
+    riskcore::bvn::bvn_rectangle(lower, upper, mean, cov)
+}
+
+/// Every default of `RiskConfig`, as a dict (the Python dataclass reads its defaults from here).
+#[pyfunction]
+fn default_config(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    config_to_dict(py, &RiskConfig::default())
+}
+
+/// Check a config dict against the core's rules; raises `ConfigError` on the first broken rule.
+#[pyfunction]
+fn validate_config(py: Python<'_>, config: &Bound<'_, PyDict>) -> PyResult<()> {
+    let cfg = config_from_dict(config)?;
+    cfg.validate().map_err(|e| to_py_err(py, &e))
+}
+
+/// The harm-model coefficient tables, `{name: {...}}` (the torch twin reads them from here).
+#[pyfunction]
+fn harm_models(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    convert::harm_models_to_dict(py)
+}
+
+/// The mass in kg of a road user of this type and size (the core's type rule).
+#[pyfunction]
+fn agent_mass(py: Python<'_>, agent_type: &str, length: f64, width: f64) -> PyResult<f64> {
+    let t = AgentType::from_name(agent_type, "agent_type", vec![]).map_err(|e| to_py_err(py, &e))?;
+    Ok(t.mass(length, width))
+}
+
+/// The number of threads a call with `num_threads=None` uses in this process.
+#[pyfunction]
+fn default_num_threads() -> usize {
+    riskcore::pool::resolve_num_threads(None)
+}
+
+#[pymodule]
+fn _riskcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    let py = m.py();
+    m.add_function(wrap_pyfunction!(score, m)?)?;
+    m.add_function(wrap_pyfunction!(collision_probability, m)?)?;
+    m.add_function(wrap_pyfunction!(bvn_rectangle, m)?)?;
+    m.add_function(wrap_pyfunction!(default_config, m)?)?;
+    m.add_function(wrap_pyfunction!(validate_config, m)?)?;
+    m.add_function(wrap_pyfunction!(harm_models, m)?)?;
+    m.add_function(wrap_pyfunction!(agent_mass, m)?)?;
+    m.add_function(wrap_pyfunction!(default_num_threads, m)?)?;
+    m.add("AGENT_TYPES", AgentType::NAMES.to_vec())?;
+    m.add("HARM_MODELS", HarmModel::NAMES.to_vec())?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    errors::register(py, m)?;
+    Ok(())
+}

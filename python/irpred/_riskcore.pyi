@@ -1,0 +1,79 @@
+"""Type stubs of the compiled extension ``irpred._riskcore`` (use it through :mod:`irpred.risk`)."""
+
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+AGENT_TYPES: list[str]
+HARM_MODELS: list[str]
+__version__: str
+
+class RiskInputError(ValueError):
+    arg: str
+    index: tuple[int, ...] | None
+    rule: str
+
+class ShapeError(RiskInputError): ...
+class NonFiniteError(RiskInputError): ...
+class CovarianceError(RiskInputError): ...
+class RangeError(RiskInputError): ...
+class UnknownNameError(RiskInputError): ...
+class EmptyInputError(RiskInputError): ...
+class ConfigError(RiskInputError): ...
+class RiskTypeError(TypeError): ...
+class InternalError(RuntimeError): ...
+
+_F64 = npt.NDArray[np.float64]
+
+def score(
+    ego_states: _F64,
+    agent_means: _F64,
+    agent_covs: _F64,
+    agent_sizes: _F64,
+    agent_types: list[int],
+    *,
+    agent_yaws: _F64 | None = None,
+    agent_speeds: _F64 | None = None,
+    mode_probs: _F64 | None = None,
+    agent_masses: _F64 | None = None,
+    ego_length: float = 4.5,
+    ego_width: float = 1.8,
+    ego_type: str = "car",
+    ego_mass: float | None = None,
+    dt: float = 0.1,
+    road_boundary: list[_F64] | None = None,
+    reference_path: _F64 | None = None,
+    config: dict[str, Any] | None = None,
+    num_threads: int | None = None,
+) -> dict[str, Any]: ...
+def collision_probability(
+    ego_states: _F64,
+    agent_means: _F64,
+    agent_covs: _F64,
+    agent_sizes: _F64,
+    agent_types: list[int],
+    *,
+    agent_yaws: _F64 | None = None,
+    agent_speeds: _F64 | None = None,
+    mode_probs: _F64 | None = None,
+    agent_masses: _F64 | None = None,
+    ego_length: float = 4.5,
+    ego_width: float = 1.8,
+    ego_type: str = "car",
+    ego_mass: float | None = None,
+    dt: float = 0.1,
+    config: dict[str, Any] | None = None,
+    num_threads: int | None = None,
+) -> _F64: ...
+def bvn_rectangle(
+    lower: tuple[float, float],
+    upper: tuple[float, float],
+    mean: tuple[float, float],
+    cov: tuple[tuple[float, float], tuple[float, float]],
+) -> float: ...
+def default_config() -> dict[str, Any]: ...
+def validate_config(config: dict[str, Any]) -> None: ...
+def harm_models() -> dict[str, dict[str, Any]]: ...
+def agent_mass(agent_type: str, length: float, width: float) -> float: ...
+def default_num_threads() -> int: ...

@@ -1,0 +1,162 @@
+"""``irpred demo``: score the built-in junction scene, print the ranked candidates, draw the scene.
+
+This is the README's first command: it exercises the whole scoring path (Rust core through the
+binding) on a scene that is generated, not downloaded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+VALIDITY_NAMES = {0: "kinematics", 1: "mean-overlap", 2: "boundary", 3: "risk>max", 10: "valid"}
+
+
+def load_risk_config(path: Path | None) -> Any:
+    """A :class:`irpred.RiskConfig` from a YAML or TOML file (keys = its fields), or the defaults."""
+    from irpred.risk import RiskConfig
+
+    if path is None:
+        return RiskConfig()
+    text = path.read_text()
+    if path.suffix.lower() == ".toml":
+        import tomllib
+
+        values = tomllib.loads(text)
+    else:
+        import yaml
+
+        values = yaml.safe_load(text) or {}
+    if not isinstance(values, dict):
+        raise ValueError(f"{path}: expected a mapping of RiskConfig fields, got {type(values).__name__}")
+    values = values.get("risk", values)  # allow a `risk:` section
+    return RiskConfig.from_dict(values)
+
+
+def format_ranking(scene: Any, scores: Any, top: int) -> str:
+    rows = [
+        f"{'rank':>4} {'cand':>4} {'v_end':>6} {'d_end':>6} {'validity':>12} {'cost':>10} "
+        f"{'safety':>9} {'care':>9} {'resp':>9} {'R_b':>6}  critical agent"
+    ]
+    order = scores.ranking()
+    for rank, c in enumerate(order[:top], start=1):
+        info = scores.explain(int(c))
+        v_end, d_end = scene.candidate_params[c]
+        critical = ""
+        if "critical_agent" in info and info["critical_prob"] > 0:
+            j = info["critical_agent"]
+            critical = (
+                f"{scene.agent_names[j]} (P={info['critical_prob']:.3g} at t={(info['critical_step'] + 1) * scene.dt:.1f}s)"
+            )
+        rows.append(
+            f"{rank:>4} {int(c):>4} {v_end:>6.2f} {d_end:>6.2f} {VALIDITY_NAMES.get(info['validity'], '?'):>12} "
+            f"{info['cost']:>10.4g} {info['safety']:>9.3g} {info['care']:>9.3g} {info['responsiveness']:>9.3g} "
+            f"{info['boundary_harm']:>6.3f}  {critical}"
+        )
+    return "\n".join(rows)
+
+
+def plot_scene(scene: Any, scores: Any, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Ellipse, Rectangle
+
+    fig, ax = plt.subplots(figsize=(12, 6.5), dpi=110)
+    for line in scene.road_boundary:
+        ax.plot(line[:, 0], line[:, 1], color="black", lw=2)
+    ax.plot(scene.reference_path[:, 0], scene.reference_path[:, 1], ls="--", color="0.6", lw=1, label="reference path")
+
+    cost = scores.cost
+    valid = scores.validity == scores.validity.max()
+    finite = cost[valid]
+    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    cmap = plt.get_cmap("viridis_r")
+    for c in np.argsort(-cost):
+        xy = scene.ego_states[c, :, :2]
+        if valid[c]:
+            ax.plot(xy[:, 0], xy[:, 1], color=cmap((cost[c] - lo) / (hi - lo + 1e-12)), lw=0.6, alpha=0.7)
+        else:
+            ax.plot(xy[:, 0], xy[:, 1], color="tab:red", lw=0.4, alpha=0.25)
+    best = scene.ego_states[scores.best]
+    ax.plot(best[:, 0], best[:, 1], color="tab:orange", lw=3, label=f"chosen (candidate {scores.best})")
+    ax.add_patch(
+        Rectangle((-scene.ego_size[0] / 2, best[0, 1] - scene.ego_size[1] / 2), *scene.ego_size, color="tab:orange", alpha=0.8)
+    )
+
+    colors = {"car": "tab:blue", "van": "tab:cyan", "bus": "tab:purple", "truck": "tab:brown",
+              "pedestrian": "tab:green", "cyclist": "tab:olive", "motorcycle": "tab:pink", "unknown": "0.4"}
+    steps = scene.agent_means.shape[2]
+    for j, name in enumerate(scene.agent_names):
+        mu = scene.agent_means[j, 0]
+        col = colors.get(scene.agent_types[j], "0.4")
+        ax.plot(mu[:, 0], mu[:, 1], color=col, lw=1.5)
+        length, width = scene.agent_sizes[j]
+        ax.add_patch(Rectangle((mu[0, 0] - length / 2, mu[0, 1] - width / 2), length, width, color=col, alpha=0.6))
+        ax.annotate(name, mu[0], textcoords="offset points", xytext=(4, 6), fontsize=8, color=col)
+        for t in range(9, steps, 10):  # 2-sigma ellipses every second
+            vals, vecs = np.linalg.eigh(scene.agent_covs[j, 0, t])
+            angle = np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1]))
+            ax.add_patch(Ellipse(mu[t], 4 * np.sqrt(vals[1]), 4 * np.sqrt(vals[0]), angle=angle,
+                                 fill=False, color=col, lw=0.8, alpha=0.8))
+
+    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(lo, hi))
+    fig.colorbar(sm, ax=ax, label="total cost J (highest validity level)")
+    ax.set_aspect("equal")
+    ax.set_xlim(-35, 75)
+    ax.set_ylim(-26, 14)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(
+        f"irpred demo: {scores.n_candidates} candidates x {scores.n_agents} agents x {steps} steps; "
+        "red = lower validity level; ellipses = 2 sigma each second"
+    )
+    ax.legend(loc="lower left", fontsize=8)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace) -> int:
+    from irpred.risk import score_candidates
+    from irpred.scenarios import junction_scene
+
+    config = load_risk_config(args.config)
+    scene = junction_scene()
+    kwargs = scene.score_kwargs()
+    score_candidates(**kwargs, config=config, num_threads=args.threads)  # warm-up: pool start
+    t0 = time.perf_counter()
+    scores = score_candidates(**kwargs, config=config, num_threads=args.threads)
+    elapsed_ms = (time.perf_counter() - t0) * 1e3
+    levels, counts = np.unique(scores.validity, return_counts=True)
+    print(
+        f"scene '{scene.name}': {scores.n_candidates} candidates, {scores.n_agents} agents, "
+        f"{scene.ego_states.shape[1]} steps of {scene.dt} s; scored in {elapsed_ms:.2f} ms"
+    )
+    print("validity levels: " + ", ".join(f"{VALIDITY_NAMES.get(int(v), v)}={n}" for v, n in zip(levels, counts)))
+    print(format_ranking(scene, scores, args.top))
+    v_end, d_end = scene.candidate_params[scores.best]
+    print(f"chosen: candidate {scores.best} (end speed {v_end:.2f} m/s, lateral offset {d_end:+.2f} m)")
+    if args.out is not None:
+        plot_scene(scene, scores, args.out)
+        print(f"wrote {args.out}")
+    return 0
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "demo",
+        help="score the built-in junction scene and draw it",
+        description="Score the built-in junction scene (225 candidates x 8 agents), print the ranking, draw it.",
+    )
+    p.add_argument("--out", type=Path, default=Path("out/demo.png"), help="picture to write (default: %(default)s)")
+    p.add_argument("--top", type=int, default=10, help="how many ranked candidates to print (default: %(default)s)")
+    p.add_argument("--config", type=Path, default=None, help="YAML or TOML file of RiskConfig fields")
+    p.add_argument("--threads", type=int, default=None, help="core thread-pool size (default: IRPRED_NUM_THREADS or CPUs)")
+    p.set_defaults(func=run)

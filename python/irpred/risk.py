@@ -1,0 +1,414 @@
+"""Ethical-risk scoring of candidate ego trajectories: the Python face of the Rust core.
+
+:func:`score_candidates` is what planners call in their hot loop; :func:`collision_probability`
+returns the per-(candidate, agent, mode, step) probabilities alone; :class:`RiskConfig` holds every
+tunable. The maths is ``shared/spec/risk-model.md``; this module only normalises inputs (shapes,
+dtypes, names) and wraps the results. Validation of values (finite, PSD covariances, probabilities,
+sizes) happens once, in the core, before any work starts; every error is a subclass of
+:class:`RiskInputError` (a ``ValueError``) or :class:`RiskTypeError` (a ``TypeError``) whose message
+names the argument, the index and the rule.
+
+The GIL is released while the core runs, so Python threads can score in parallel; the core's own
+thread pool has ``num_threads`` threads (argument, else ``IRPRED_NUM_THREADS``, else the CPU count)
+and is rebuilt in a child process after ``fork()``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from irpred import _riskcore
+
+#: The road-user types, in the core's integer coding order.
+AGENT_TYPES: tuple[str, ...] = tuple(_riskcore.AGENT_TYPES)
+#: The harm models selectable in :attr:`RiskConfig.harm_model`.
+HARM_MODELS: tuple[str, ...] = tuple(_riskcore.HARM_MODELS)
+
+RiskInputError = _riskcore.RiskInputError
+ShapeError = _riskcore.ShapeError
+NonFiniteError = _riskcore.NonFiniteError
+CovarianceError = _riskcore.CovarianceError
+RangeError = _riskcore.RangeError
+UnknownNameError = _riskcore.UnknownNameError
+EmptyInputError = _riskcore.EmptyInputError
+ConfigError = _riskcore.ConfigError
+RiskTypeError = _riskcore.RiskTypeError
+InternalError = _riskcore.InternalError
+
+_TYPE_CODES: dict[str, int] = {name: i for i, name in enumerate(AGENT_TYPES)}
+
+# The defaults live in the Rust core (one source of truth); the dataclass below reads them.
+_DEFAULTS: dict[str, Any] = dict(_riskcore.default_config())
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RiskConfig:
+    """Every tunable of the risk model (spec ``risk-model.md``), validated on construction.
+
+    The defaults are the core's (``irpred._riskcore.default_config()``). Use
+    :func:`dataclasses.replace` to derive a variant: ``dataclasses.replace(cfg, harm_model="gidas")``.
+    """
+
+    # collision probability
+    probability_mode: Literal["paper", "etp"] = _DEFAULTS["probability_mode"]
+    combine: Literal["mean", "sum"] = _DEFAULTS["combine"]
+    zero_cov_fallback: float = _DEFAULTS["zero_cov_fallback"]
+    gate_probability: float = _DEFAULTS["gate_probability"]
+    etp_gate_m: float = _DEFAULTS["etp_gate_m"]
+    etp_length_margin_m: float = _DEFAULTS["etp_length_margin_m"]
+    etp_width_margin_m: float = _DEFAULTS["etp_width_margin_m"]
+    etp_maximin_as_coded: bool = _DEFAULTS["etp_maximin_as_coded"]
+    stationary_threshold_m: float = _DEFAULTS["stationary_threshold_m"]
+    # modes, harm
+    modes: Literal["expected", "top"] = _DEFAULTS["modes"]
+    harm_model: str = _DEFAULTS["harm_model"]
+    # costs
+    care: Literal["paper", "ego_pairs"] = _DEFAULTS["care"]
+    responsiveness_exponent: float = _DEFAULTS["responsiveness_exponent"]
+    responsiveness_eps: float = _DEFAULTS["responsiveness_eps"]
+    w_safety: float = _DEFAULTS["w_safety"]
+    w_care: float = _DEFAULTS["w_care"]
+    w_responsiveness: float = _DEFAULTS["w_responsiveness"]
+    # validity and selection
+    max_acceptable_risk: float = _DEFAULTS["max_acceptable_risk"]
+    max_speed: float = _DEFAULTS["max_speed"]
+    max_acceleration: float = _DEFAULTS["max_acceleration"]
+    max_curvature: float = _DEFAULTS["max_curvature"]
+    w_risk: float = _DEFAULTS["w_risk"]
+    w_speed: float = _DEFAULTS["w_speed"]
+    desired_speed: float | None = _DEFAULTS["desired_speed"]
+    w_lateral: float = _DEFAULTS["w_lateral"]
+    w_jerk: float = _DEFAULTS["w_jerk"]
+
+    def __post_init__(self) -> None:
+        _riskcore.validate_config(self.to_dict())
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as a plain dict (what the core receives)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> RiskConfig:
+        """Build from a dict (e.g. a YAML section); unknown keys raise :class:`ConfigError`."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ConfigError(f"config: unknown field(s) {unknown}; known fields: {sorted(known)}")
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class RiskScores:
+    """The result of :func:`score_candidates`: NumPy arrays, one row per candidate.
+
+    Per candidate (C,): ``cost`` (total J), ``risk_loss`` (L_risk), ``safety``, ``care``,
+    ``responsiveness``, ``boundary_harm``, ``boundary_step`` (-1: no boundary hit), ``validity``
+    (0 kinematically invalid, 1 overlaps a mean agent box, 2 hits the road boundary, 3 risk above
+    ``max_acceptable_risk``, 10 valid). Per (candidate, agent) (C, N): ``ego_risk`` (R_ego,j),
+    ``agent_risk`` (R_obs,j), ``max_risk_step`` (step of max H*P, -1 if P is 0 throughout),
+    ``max_prob``, ``max_harm``. ``best`` is the minimum-cost candidate among the highest validity
+    level present.
+    """
+
+    cost: FloatArray
+    risk_loss: FloatArray
+    safety: FloatArray
+    care: FloatArray
+    responsiveness: FloatArray
+    boundary_harm: FloatArray
+    boundary_step: npt.NDArray[np.int64]
+    validity: npt.NDArray[np.int32]
+    ego_risk: FloatArray
+    agent_risk: FloatArray
+    max_risk_step: npt.NDArray[np.int64]
+    max_prob: FloatArray
+    max_harm: FloatArray
+    best: int = field(default=0)
+
+    @property
+    def n_candidates(self) -> int:
+        return int(self.cost.shape[0])
+
+    @property
+    def n_agents(self) -> int:
+        return int(self.ego_risk.shape[1])
+
+    def ranking(self) -> npt.NDArray[np.int64]:
+        """Candidate indices from best to worst: highest validity first, then lowest cost."""
+        return np.lexsort((np.arange(self.n_candidates), self.cost, -self.validity.astype(np.int64)))
+
+    def explain(self, candidate: int) -> dict[str, Any]:
+        """A readable summary of one candidate: its costs and the agent that drives its risk."""
+        c = int(candidate)
+        if not 0 <= c < self.n_candidates:
+            raise RangeError(f"candidate: must be in 0..{self.n_candidates} (got {candidate})")
+        out: dict[str, Any] = {
+            "candidate": c,
+            "cost": float(self.cost[c]),
+            "risk_loss": float(self.risk_loss[c]),
+            "safety": float(self.safety[c]),
+            "care": float(self.care[c]),
+            "responsiveness": float(self.responsiveness[c]),
+            "boundary_harm": float(self.boundary_harm[c]),
+            "validity": int(self.validity[c]),
+        }
+        if self.n_agents:
+            j = int(np.argmax(self.ego_risk[c] + self.agent_risk[c]))
+            out.update(
+                critical_agent=j,
+                critical_step=int(self.max_risk_step[c, j]),
+                critical_prob=float(self.max_prob[c, j]),
+                critical_harm=float(self.max_harm[c, j]),
+            )
+        return out
+
+
+# --------------------------------------------------------------------------------------- inputs
+
+
+def _float_array(value: Any, name: str) -> FloatArray:
+    """float32/float64 arrays (any strides) or nested sequences of numbers -> native float64."""
+    if isinstance(value, np.ndarray):
+        arr = value
+    elif hasattr(value, "__array__") or isinstance(value, (list, tuple)):
+        try:
+            arr = np.asarray(value)
+        except (ValueError, TypeError) as exc:
+            raise RiskTypeError(f"{name}: cannot be converted to a float array ({exc})") from None
+    else:
+        raise RiskTypeError(f"{name}: expected a float32/float64 array, got {type(value).__name__}")
+    if arr.dtype.kind == "f" and arr.dtype.itemsize in (4, 8):
+        pass
+    elif arr.dtype.kind in "iu" and not isinstance(value, np.ndarray):
+        pass  # a Python list of ints is a fine way to write coordinates
+    else:
+        raise RiskTypeError(f"{name}: dtype must be float32 or float64, got {arr.dtype}")
+    if arr.dtype != np.float64 or not arr.flags.aligned:
+        arr = arr.astype(np.float64)  # computed in float64, as the spec says
+    return arr
+
+
+def _type_codes(agent_types: Any, n: int) -> list[int]:
+    if isinstance(agent_types, str):
+        raise RiskTypeError("agent_types: expected a sequence of N type names or codes, got a str")
+    try:
+        items = list(agent_types)
+    except TypeError:
+        raise RiskTypeError(
+            f"agent_types: expected a sequence of N type names or codes, got {type(agent_types).__name__}"
+        ) from None
+    if len(items) != n:
+        raise ShapeError(f"agent_types: expected {n} entries (one per agent), got {len(items)}")
+    codes: list[int] = []
+    for i, item in enumerate(items):
+        if isinstance(item, (str, np.str_)):
+            code = _TYPE_CODES.get(str(item))
+            if code is None:
+                raise UnknownNameError(
+                    f"agent_types[{i}]: unknown name {str(item)!r} (allowed: {', '.join(AGENT_TYPES)})"
+                )
+            codes.append(code)
+        elif isinstance(item, (int, np.integer)) and not isinstance(item, (bool, np.bool_)):
+            codes.append(int(item))
+        else:
+            raise RiskTypeError(f"agent_types[{i}]: expected a type name or int code, got {item!r}")
+    return codes
+
+
+def _scene_kwargs(
+    ego_states: Any,
+    agent_means: Any,
+    agent_covs: Any,
+    agent_sizes: Any,
+    agent_types: Any,
+    agent_yaws: Any,
+    agent_speeds: Any,
+    mode_probs: Any,
+    agent_masses: Any,
+    ego_size: tuple[float, float],
+    ego_type: str,
+    ego_mass: float | None,
+    dt: float,
+) -> dict[str, Any]:
+    ego = _float_array(ego_states, "ego_states")
+    means = _float_array(agent_means, "agent_means")
+    covs = _float_array(agent_covs, "agent_covs")
+    single_mode = means.ndim == 3  # (N, T, 2): one mode
+    if single_mode:
+        means = means[:, None]
+        if covs.ndim == 4:
+            covs = covs[:, None]
+    yaws = None if agent_yaws is None else _float_array(agent_yaws, "agent_yaws")
+    speeds = None if agent_speeds is None else _float_array(agent_speeds, "agent_speeds")
+    if single_mode:
+        if yaws is not None and yaws.ndim == 2:
+            yaws = yaws[:, None]
+        if speeds is not None and speeds.ndim == 2:
+            speeds = speeds[:, None]
+    sizes = _float_array(agent_sizes, "agent_sizes")
+    n = int(means.shape[0]) if means.ndim >= 1 else 0
+    probs = None if mode_probs is None else _float_array(mode_probs, "mode_probs")
+    masses = None if agent_masses is None else _float_array(agent_masses, "agent_masses")
+    try:
+        length, width = (float(v) for v in ego_size)
+    except (TypeError, ValueError):
+        raise RiskTypeError(f"ego_size: expected (length, width) numbers, got {ego_size!r}") from None
+    if not isinstance(ego_type, str):
+        raise RiskTypeError(f"ego_type: expected a type name, got {type(ego_type).__name__}")
+    return dict(
+        ego_states=ego,
+        agent_means=means,
+        agent_covs=covs,
+        agent_sizes=sizes,
+        agent_types=_type_codes(agent_types, n),
+        agent_yaws=yaws,
+        agent_speeds=speeds,
+        mode_probs=probs,
+        agent_masses=masses,
+        ego_length=length,
+        ego_width=width,
+        ego_type=ego_type,
+        ego_mass=None if ego_mass is None else float(ego_mass),
+        dt=float(dt),
+    )
+
+
+def _config_dict(config: RiskConfig | dict[str, Any] | None) -> dict[str, Any] | None:
+    if config is None:
+        return None
+    if isinstance(config, RiskConfig):
+        return config.to_dict()
+    if isinstance(config, dict):
+        return RiskConfig.from_dict(config).to_dict()
+    raise RiskTypeError(f"config: expected a RiskConfig or a dict, got {type(config).__name__}")
+
+
+def _num_threads(num_threads: int | None) -> int | None:
+    if num_threads is None:
+        return None
+    if isinstance(num_threads, bool) or not isinstance(num_threads, (int, np.integer)):
+        raise RiskTypeError(f"num_threads: expected an int, got {type(num_threads).__name__}")
+    if num_threads < 1:
+        raise RangeError(f"num_threads: must be >= 1 (got {num_threads})")
+    return int(num_threads)
+
+
+# ------------------------------------------------------------------------------------ functions
+
+
+def score_candidates(
+    ego_states: npt.ArrayLike,
+    agent_means: npt.ArrayLike,
+    agent_covs: npt.ArrayLike,
+    agent_sizes: npt.ArrayLike,
+    agent_types: Sequence[str | int] | npt.ArrayLike,
+    *,
+    agent_yaws: npt.ArrayLike | None = None,
+    agent_speeds: npt.ArrayLike | None = None,
+    mode_probs: npt.ArrayLike | None = None,
+    agent_masses: npt.ArrayLike | None = None,
+    ego_size: tuple[float, float] = (4.5, 1.8),
+    ego_type: str = "car",
+    ego_mass: float | None = None,
+    dt: float = 0.1,
+    road_boundary: Sequence[npt.ArrayLike] | None = None,
+    reference_path: npt.ArrayLike | None = None,
+    config: RiskConfig | dict[str, Any] | None = None,
+    num_threads: int | None = None,
+) -> RiskScores:
+    """Score C candidate ego trajectories against N predicted agents (M modes, T steps).
+
+    Args:
+        ego_states: (C, T, 4) x, y, yaw, speed; or (C, T, 3) x, y, yaw (speed from positions and dt).
+        agent_means: (N, M, T, 2) predicted centres, world frame; (N, T, 2) for one mode.
+        agent_covs: (N, M, T, 2, 2) position covariances (symmetric PSD); (N, T, 2, 2) for one mode.
+        agent_sizes: (N, 2) length, width in metres.
+        agent_types: N names from :data:`AGENT_TYPES` or their integer codes.
+        agent_yaws, agent_speeds: (N, M, T) (or (N, T)); derived from the means when omitted.
+        mode_probs: (N, M), rows summing to 1; uniform when omitted.
+        agent_masses: (N,) mass overrides in kg; the type rule when omitted.
+        ego_size: ego (length, width) in metres.
+        ego_type: the ego's type name.
+        ego_mass: ego mass override in kg.
+        dt: step length in seconds; ego state t and agent state t are the same instant.
+        road_boundary: polylines, each (K_i, 2); the ego box touching one is a boundary hit.
+        reference_path: (K, 2) path for the lateral-offset planner term (``w_lateral``).
+        config: a :class:`RiskConfig` (or a dict of its fields); defaults when omitted.
+        num_threads: size of the core's thread pool; ``IRPRED_NUM_THREADS`` or the CPU count when omitted.
+
+    Returns:
+        :class:`RiskScores`.
+    """
+    kwargs = _scene_kwargs(
+        ego_states, agent_means, agent_covs, agent_sizes, agent_types, agent_yaws, agent_speeds,
+        mode_probs, agent_masses, ego_size, ego_type, ego_mass, dt,
+    )
+    boundary = None
+    if road_boundary is not None:
+        if isinstance(road_boundary, np.ndarray) and road_boundary.ndim == 2:
+            road_boundary = [road_boundary]  # one polyline given bare
+        boundary = [_float_array(p, f"road_boundary[{i}]") for i, p in enumerate(road_boundary)]
+    ref = None if reference_path is None else _float_array(reference_path, "reference_path")
+    raw = _riskcore.score(
+        **kwargs,
+        road_boundary=boundary,
+        reference_path=ref,
+        config=_config_dict(config),
+        num_threads=_num_threads(num_threads),
+    )
+    best = int(raw.pop("best"))
+    return RiskScores(**raw, best=best)
+
+
+def collision_probability(
+    ego_states: npt.ArrayLike,
+    agent_means: npt.ArrayLike,
+    agent_covs: npt.ArrayLike,
+    agent_sizes: npt.ArrayLike,
+    agent_types: Sequence[str | int] | npt.ArrayLike,
+    *,
+    agent_yaws: npt.ArrayLike | None = None,
+    agent_speeds: npt.ArrayLike | None = None,
+    mode_probs: npt.ArrayLike | None = None,
+    ego_size: tuple[float, float] = (4.5, 1.8),
+    ego_type: str = "car",
+    dt: float = 0.1,
+    config: RiskConfig | dict[str, Any] | None = None,
+    num_threads: int | None = None,
+) -> FloatArray:
+    """The (C, N, M, T) collision probabilities of ``config.probability_mode``.
+
+    Arguments as in :func:`score_candidates`.
+    """
+    kwargs = _scene_kwargs(
+        ego_states, agent_means, agent_covs, agent_sizes, agent_types, agent_yaws, agent_speeds,
+        mode_probs, None, ego_size, ego_type, None, dt,
+    )
+    return _riskcore.collision_probability(
+        **kwargs, config=_config_dict(config), num_threads=_num_threads(num_threads)
+    )
+
+
+def bvn_rectangle(
+    lower: Sequence[float], upper: Sequence[float], mean: Sequence[float], cov: npt.ArrayLike
+) -> float:
+    """The probability that a 2-D normal N(mean, cov) falls in the rectangle [lower, upper]."""
+    c = np.asarray(cov, dtype=np.float64)
+    if c.shape != (2, 2):
+        raise ShapeError(f"cov: expected shape (2, 2), got {c.shape}")
+    return float(
+        _riskcore.bvn_rectangle(
+            (float(lower[0]), float(lower[1])),
+            (float(upper[0]), float(upper[1])),
+            (float(mean[0]), float(mean[1])),
+            ((c[0, 0], c[0, 1]), (c[1, 0], c[1, 1])),
+        )
+    )

@@ -1,0 +1,169 @@
+"""Built-in scoring scenes: a deterministic urban junction used by the demo and the quick-start.
+
+The scene is generated, never downloaded: the ego drives east in the right lane of a two-lane road
+towards a four-way junction 30 m ahead; around it a lead car, a follower, an oncoming car, a car
+crossing from the south, a car waiting at the north stop line, a pedestrian on the zebra crossing
+and a cyclist at the kerb. Predictions are single-mode, constant velocity, with covariances that grow
+with the horizon (along-track faster than cross-track), as a real predictor's would.
+
+Candidates come from :func:`frenet_candidates`: end speed x lateral offset, with a smooth quintic
+lateral blend and a constant-jerk-free speed ramp, like a Frenet sampler on a straight reference.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+LANE_WIDTH_M = 3.5
+JUNCTION_X_M = 30.0
+
+
+@dataclass(frozen=True)
+class ScoringScene:
+    """Inputs of one :func:`irpred.score_candidates` call, plus what a picture needs."""
+
+    name: str
+    ego_states: FloatArray  # (C, T, 4)
+    candidate_params: FloatArray  # (C, 2) end speed [m/s], lateral offset [m]
+    agent_means: FloatArray  # (N, 1, T, 2)
+    agent_covs: FloatArray  # (N, 1, T, 2, 2)
+    agent_sizes: FloatArray  # (N, 2)
+    agent_types: tuple[str, ...]
+    agent_names: tuple[str, ...]
+    road_boundary: tuple[FloatArray, ...]
+    reference_path: FloatArray  # (K, 2)
+    dt: float
+    ego_size: tuple[float, float] = (4.5, 1.8)
+
+    def score_kwargs(self) -> dict[str, object]:
+        """Keyword arguments for :func:`irpred.score_candidates`."""
+        return dict(
+            ego_states=self.ego_states,
+            agent_means=self.agent_means,
+            agent_covs=self.agent_covs,
+            agent_sizes=self.agent_sizes,
+            agent_types=list(self.agent_types),
+            ego_size=self.ego_size,
+            dt=self.dt,
+            road_boundary=list(self.road_boundary),
+            reference_path=self.reference_path,
+        )
+
+
+def frenet_candidates(
+    start_xy: tuple[float, float],
+    start_speed: float,
+    end_speeds: npt.ArrayLike,
+    lateral_offsets: npt.ArrayLike,
+    *,
+    steps: int,
+    dt: float,
+    ramp_s: float = 2.0,
+) -> tuple[FloatArray, FloatArray]:
+    """Candidate trajectories along the +x axis: (C, T, 4) states and (C, 2) parameters.
+
+    The speed ramps linearly from ``start_speed`` to each end speed over ``ramp_s`` seconds (then
+    holds); the lateral offset blends in with a quintic smoothstep over the whole horizon. Step t is
+    the state at time (t + 1) dt.
+    """
+    v_end = np.asarray(end_speeds, dtype=np.float64)
+    d_end = np.asarray(lateral_offsets, dtype=np.float64)
+    t = (np.arange(steps) + 1.0) * dt
+    horizon = steps * dt
+    vv, dd = np.meshgrid(v_end, d_end, indexing="ij")
+    vv, dd = vv.ravel(), dd.ravel()
+    frac = np.clip(t / ramp_s, 0.0, 1.0)
+    speed = start_speed + (vv[:, None] - start_speed) * frac[None, :]
+    # distance: integral of the ramp (exact for the piecewise-linear speed)
+    t_ramp = np.minimum(t, ramp_s)
+    s = start_speed * t_ramp + 0.5 * (vv[:, None] - start_speed) * t_ramp**2 / ramp_s
+    s = s + vv[:, None] * np.maximum(t - ramp_s, 0.0)
+    u = t / horizon
+    blend = 10 * u**3 - 15 * u**4 + 6 * u**5
+    dblend = (30 * u**2 - 60 * u**3 + 30 * u**4) / horizon
+    y = start_xy[1] + dd[:, None] * blend[None, :]
+    vy = dd[:, None] * dblend[None, :]
+    x = start_xy[0] + s
+    yaw = np.arctan2(vy, np.maximum(speed, 1e-3))
+    total_speed = np.hypot(speed, vy)
+    states = np.stack([x, y, yaw, total_speed], axis=-1)
+    return states, np.stack([vv, dd], axis=-1)
+
+
+def _constant_velocity(
+    start: tuple[float, float], velocity: tuple[float, float], steps: int, dt: float
+) -> FloatArray:
+    t = (np.arange(steps) + 1.0) * dt
+    return np.stack([start[0] + velocity[0] * t, start[1] + velocity[1] * t], axis=-1)
+
+
+def _growing_covariance(heading: float, steps: int, dt: float, base: float = 0.15) -> FloatArray:
+    """Covariances rotated into the agent heading: sigma_along = base + 0.35 t, sigma_across = base + 0.08 t."""
+    t = (np.arange(steps) + 1.0) * dt
+    s_along = (base + 0.35 * t) ** 2
+    s_across = (base + 0.08 * t) ** 2
+    c, s = np.cos(heading), np.sin(heading)
+    rot = np.array([[c, -s], [s, c]])
+    diag = np.zeros((steps, 2, 2))
+    diag[:, 0, 0] = s_along
+    diag[:, 1, 1] = s_across
+    return rot @ diag @ rot.T
+
+
+def junction_scene(*, steps: int = 40, dt: float = 0.1) -> ScoringScene:
+    """The default demo scene (225 candidates, 8 agents, ``steps`` steps of ``dt``)."""
+    ego_y = -LANE_WIDTH_M / 2
+    ego_states, params = frenet_candidates(
+        (0.0, ego_y),
+        8.0,
+        np.linspace(0.0, 14.0, 15),
+        np.linspace(-2.8, 2.8, 15),
+        steps=steps,
+        dt=dt,
+    )
+    # name, type, (length, width), start, velocity
+    agents = [
+        ("lead car", "car", (4.5, 1.8), (14.0, ego_y), (6.0, 0.0)),
+        ("follower", "car", (4.6, 1.9), (-11.0, ego_y), (9.0, 0.0)),
+        ("oncoming car", "car", (4.4, 1.8), (55.0, LANE_WIDTH_M / 2), (-9.0, 0.0)),
+        ("crossing car", "van", (5.2, 2.0), (JUNCTION_X_M + 1.75, -24.0), (0.0, 7.0)),
+        ("waiting car", "car", (4.5, 1.8), (JUNCTION_X_M - 1.75, 9.0), (0.0, 0.0)),
+        ("pedestrian", "pedestrian", (0.6, 0.6), (22.0, -5.5), (0.0, 1.4)),
+        ("cyclist", "cyclist", (1.8, 0.6), (4.0, -3.0), (4.5, 0.0)),
+        ("bus", "bus", (12.0, 2.5), (-30.0, LANE_WIDTH_M / 2), (0.0, 0.0)),
+    ]
+    means, covs, sizes, types, names = [], [], [], [], []
+    for name, kind, size, start, vel in agents:
+        heading = float(np.arctan2(vel[1], vel[0])) if np.hypot(*vel) > 0 else (np.pi / 2 if kind == "car" else 0.0)
+        means.append(_constant_velocity(start, vel, steps, dt)[None])
+        covs.append(_growing_covariance(heading, steps, dt)[None])
+        sizes.append(size)
+        types.append(kind)
+        names.append(name)
+    half = LANE_WIDTH_M
+    gap = (JUNCTION_X_M - 6.0, JUNCTION_X_M + 6.0)
+    boundary = (
+        np.array([[-40.0, -half], [gap[0], -half]]),
+        np.array([[gap[1], -half], [90.0, -half]]),
+        np.array([[-40.0, half], [gap[0], half]]),
+        np.array([[gap[1], half], [90.0, half]]),
+    )
+    reference = np.array([[-40.0, ego_y], [90.0, ego_y]])
+    return ScoringScene(
+        name="junction",
+        ego_states=ego_states,
+        candidate_params=params,
+        agent_means=np.stack(means),
+        agent_covs=np.stack(covs),
+        agent_sizes=np.array(sizes, dtype=np.float64),
+        agent_types=tuple(types),
+        agent_names=tuple(names),
+        road_boundary=boundary,
+        reference_path=reference,
+        dt=dt,
+    )

@@ -1,0 +1,168 @@
+"""Spec section 8: every bad input gets its own exception type and a message naming argument, index, rule."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from irpred import score_candidates
+from irpred.risk import (
+    ConfigError,
+    CovarianceError,
+    EmptyInputError,
+    NonFiniteError,
+    RangeError,
+    RiskInputError,
+    RiskTypeError,
+    ShapeError,
+    UnknownNameError,
+    collision_probability,
+)
+
+C, N, M, T = 3, 2, 2, 10
+
+
+def good() -> dict[str, Any]:
+    ts = (np.arange(T) + 1) * 0.1
+    ego = np.zeros((C, T, 4))
+    ego[..., 0] = 8.0 * ts
+    ego[..., 3] = 8.0
+    means = np.zeros((N, M, T, 2))
+    means[0, ..., 0] = 20.0 - 5.0 * ts
+    means[1, ..., 1] = 4.0
+    covs = np.zeros((N, M, T, 2, 2))
+    covs[..., 0, 0] = 0.5
+    covs[..., 1, 1] = 0.3
+    covs[..., 0, 1] = covs[..., 1, 0] = 0.1
+    return dict(
+        ego_states=ego,
+        agent_means=means,
+        agent_covs=covs,
+        agent_sizes=np.array([[4.5, 1.8], [0.6, 0.6]]),
+        agent_types=["car", "pedestrian"],
+        mode_probs=np.array([[0.7, 0.3], [0.5, 0.5]]),
+    )
+
+
+def call(**changes: Any) -> None:
+    kw = good()
+    kw.update(changes)
+    score_candidates(**kw)
+
+
+def test_good_input_passes() -> None:
+    call()
+
+
+def with_value(name: str, index: tuple[int, ...], value: float) -> dict[str, Any]:
+    kw = good()
+    arr = kw[name].copy()
+    arr[index] = value
+    return {name: arr}
+
+
+@pytest.mark.parametrize(
+    ("changes", "exc", "pattern"),
+    [
+        # shapes
+        ({"ego_states": np.zeros((C, T, 5))}, ShapeError, r"ego_states"),
+        ({"ego_states": np.zeros((C, T))}, ShapeError, r"ego_states"),
+        ({"agent_means": np.zeros((N, M, T + 1, 2))}, ShapeError, r"agent_means"),
+        ({"agent_covs": np.zeros((N, M, T, 2, 3))}, ShapeError, r"agent_covs"),
+        ({"agent_covs": np.zeros((N, M, T, 2))}, ShapeError, r"agent_covs"),
+        ({"agent_sizes": np.ones((N, 3))}, ShapeError, r"agent_sizes"),
+        ({"agent_sizes": np.ones((N + 1, 2))}, ShapeError, r"agent_sizes"),
+        ({"agent_types": ["car"]}, ShapeError, r"agent_types"),
+        ({"mode_probs": np.full((N, M + 1), 1 / 3)}, ShapeError, r"mode_probs"),
+        ({"agent_yaws": np.zeros((N, M, T - 1))}, ShapeError, r"agent_yaws"),
+        ({"agent_speeds": np.zeros((N, 1, T))}, ShapeError, r"agent_speeds"),
+        ({"road_boundary": [np.zeros((4, 3))]}, ShapeError, r"road_boundary"),
+        # non-finite values, with the index of the first one
+        (with_value("ego_states", (1, 4, 0), np.nan), NonFiniteError, r"ego_states\[1, 4, 0\]"),
+        (with_value("agent_means", (1, 0, 2, 1), np.inf), NonFiniteError, r"agent_means\[1, 0, 2, 1\]"),
+        (with_value("agent_covs", (0, 1, 3, 0, 0), -np.inf), NonFiniteError, r"agent_covs\[0, 1, 3, 0, 0\]"),
+        (with_value("agent_sizes", (1, 0), np.nan), NonFiniteError, r"agent_sizes\[1, 0\]"),
+        # covariances
+        (with_value("agent_covs", (1, 0, 5, 0, 1), 0.4), CovarianceError, r"agent_covs\[1, 0, 5\].*symmetric"),
+        (with_value("agent_covs", (0, 0, 2, 0, 0), -0.5), CovarianceError, r"agent_covs\[0, 0, 2\]"),
+        # ranges
+        (with_value("agent_sizes", (0, 1), -1.0), RangeError, r"agent_sizes\[0, 1\]"),
+        (with_value("agent_sizes", (1, 0), 0.0), RangeError, r"agent_sizes\[1, 0\]"),
+        ({"mode_probs": np.array([[0.7, 0.4], [0.5, 0.5]])}, RangeError, r"mode_probs\[0\].*sum"),
+        ({"mode_probs": np.array([[1.2, -0.2], [0.5, 0.5]])}, RangeError, r"mode_probs\[0, 0\]"),
+        ({"dt": 0.0}, RangeError, r"dt"),
+        ({"dt": float("nan")}, (RangeError, NonFiniteError), r"dt"),
+        ({"ego_size": (-4.5, 1.8)}, RangeError, r"ego"),
+        ({"agent_types": ["car", 99]}, RangeError, r"agent_types\[1\]"),
+        ({"agent_masses": np.array([1500.0, -75.0])}, RangeError, r"agent_masses\[1\]"),
+        ({"road_boundary": [np.zeros((1, 2))]}, RangeError, r"road_boundary\[0\]"),
+        # names
+        ({"agent_types": ["car", "tractor"]}, UnknownNameError, r"agent_types\[1\].*tractor"),
+        ({"ego_type": "spaceship"}, UnknownNameError, r"ego_type.*spaceship"),
+        # empty inputs
+        ({"ego_states": np.zeros((0, T, 4))}, EmptyInputError, r"ego_states"),
+        ({"ego_states": np.zeros((C, 0, 4)), "agent_means": np.zeros((N, M, 0, 2)),
+          "agent_covs": np.zeros((N, M, 0, 2, 2))}, EmptyInputError, r"ego_states"),
+        ({"agent_means": np.zeros((N, 0, T, 2)), "agent_covs": np.zeros((N, 0, T, 2, 2)),
+          "mode_probs": np.zeros((N, 0))}, EmptyInputError, r"agent_means"),
+        # config
+        ({"config": {"w_care": -2.0}}, ConfigError, r"w_care"),
+        ({"config": {"bogus": 1}}, ConfigError, r"bogus"),
+        ({"num_threads": 0}, RangeError, r"num_threads"),
+    ],
+)
+def test_bad_values_raise_named_errors(changes: dict[str, Any], exc: Any, pattern: str) -> None:
+    with pytest.raises(exc, match=pattern) as info:
+        call(**changes)
+    assert isinstance(info.value, (RiskInputError,))
+    assert isinstance(info.value, ValueError)
+
+
+@pytest.mark.parametrize(
+    ("changes", "pattern"),
+    [
+        ({"ego_states": np.zeros((C, T, 4), dtype=np.int64)}, r"ego_states.*float32 or float64"),
+        ({"agent_covs": np.zeros((N, M, T, 2, 2), dtype=np.complex128)}, r"agent_covs.*dtype"),
+        ({"agent_means": "not an array"}, r"agent_means"),
+        ({"agent_types": "car"}, r"agent_types"),
+        ({"agent_types": ["car", 1.5]}, r"agent_types\[1\]"),
+        ({"config": 42}, r"config"),
+        ({"num_threads": 1.5}, r"num_threads"),
+        ({"ego_size": 4.5}, r"ego_size"),
+    ],
+)
+def test_bad_types_raise_type_errors(changes: dict[str, Any], pattern: str) -> None:
+    with pytest.raises(RiskTypeError, match=pattern) as info:
+        call(**changes)
+    assert isinstance(info.value, TypeError)
+
+
+def test_error_attributes_name_argument_and_index() -> None:
+    kw = good()
+    kw["agent_means"] = kw["agent_means"].copy()
+    kw["agent_means"][1, 1, 7, 0] = np.nan
+    with pytest.raises(NonFiniteError) as info:
+        score_candidates(**kw)
+    assert info.value.arg == "agent_means"
+    assert tuple(info.value.index) == (1, 1, 7, 0)
+
+
+def test_collision_probability_validates_too() -> None:
+    kw = good()
+    kw["agent_covs"] = kw["agent_covs"].copy()
+    kw["agent_covs"][0, 0, 0, 1, 1] = -1.0
+    with pytest.raises(CovarianceError):
+        collision_probability(**kw)
+
+
+def test_a_failed_call_leaves_inputs_untouched() -> None:
+    kw = good()
+    kw["agent_sizes"] = kw["agent_sizes"].copy()
+    kw["agent_sizes"][1, 1] = -1.0
+    snapshot = {k: np.copy(v) for k, v in kw.items() if isinstance(v, np.ndarray)}
+    with pytest.raises(RangeError):
+        score_candidates(**kw)
+    for k, v in snapshot.items():
+        np.testing.assert_array_equal(kw[k], v)
