@@ -29,6 +29,9 @@ _EXPORTS: dict[str, str] = {
     "RiskInputError": "irpred.risk",
     "collision_probability": "irpred.risk",
     "score_candidates": "irpred.risk",
+    # differentiable torch twin of the risk model (issue 3)
+    "risk_loss": "irpred.torch_risk",
+    "RiskTerms": "irpred.torch_risk",
 }
 
 __all__ = sorted([*_EXPORTS, "__version__"])
