@@ -1,0 +1,70 @@
+"""Frame helpers in torch: angle wrapping, local frames, the relative descriptor r_ij.
+
+Every feature the network sees is expressed relative to a pose (an agent's current pose or a
+polyline's anchor pose), so a rigid motion of the whole scene leaves the features unchanged and the
+outputs, decoded in each agent's frame, move with the scene.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+__all__ = ["local_to_frame", "polyline_anchors", "relative_descriptor", "rotate", "to_local", "wrap_angle"]
+
+
+def wrap_angle(angle: Tensor) -> Tensor:
+    """Wrap angles to [-pi, pi) (the scene format's convention)."""
+    return torch.remainder(angle + math.pi, 2.0 * math.pi) - math.pi
+
+
+def rotate(xy: Tensor, cos: Tensor, sin: Tensor) -> Tensor:
+    """Rotate vectors (..., 2) counter-clockwise by the angle whose cos/sin broadcast against (...)."""
+    x, y = xy[..., 0], xy[..., 1]
+    return torch.stack((cos * x - sin * y, sin * x + cos * y), dim=-1)
+
+
+def to_local(xy: Tensor, pose: Tensor) -> Tensor:
+    """Points (..., 2) in the frame of ``pose`` (..., 3) = (x, y, yaw), broadcast over the middle axes."""
+    c, s = torch.cos(pose[..., 2]), torch.sin(pose[..., 2])
+    return rotate(xy - pose[..., :2], c, -s)
+
+
+def local_to_frame(xy: Tensor, pose: Tensor) -> Tensor:
+    """The inverse of :func:`to_local`: points given in ``pose``'s frame, back in the shared frame."""
+    c, s = torch.cos(pose[..., 2]), torch.sin(pose[..., 2])
+    return rotate(xy, c, s) + pose[..., :2]
+
+
+def polyline_anchors(points: Tensor, mask: Tensor) -> Tensor:
+    """Anchor pose (..., 3) of each polyline (..., S, 3): the centroid of its valid points and the
+    circular mean of their yaws. Both follow a rigid motion of the scene exactly. Empty polylines get
+    the zero pose (they are masked everywhere)."""
+    w = mask.to(points.dtype)
+    count = w.sum(-1).clamp_min(1.0)
+    centre = (points[..., :2] * w[..., None]).sum(-2) / count[..., None]
+    yaw = torch.atan2((torch.sin(points[..., 2]) * w).sum(-1), (torch.cos(points[..., 2]) * w).sum(-1))
+    return torch.cat((centre, yaw[..., None]), dim=-1)
+
+
+def relative_descriptor(query_pose: Tensor, key_pose: Tensor, distance_scale: float) -> Tensor:
+    """r_ij = [sin a, cos a, sin b, cos b, |d| / distance_scale] for every (query i, key j) pair.
+
+    ``query_pose`` (B, Q, 3), ``key_pose`` (B, K, 3) -> (B, Q, K, 5). ``a`` is the heading difference
+    theta_j - theta_i, ``b`` the bearing of key j seen from query i's heading, ``d`` their distance.
+    """
+    delta = key_pose[:, None, :, :2] - query_pose[:, :, None, :2]  # (B, Q, K, 2)
+    qc = torch.cos(query_pose[..., 2])[:, :, None]
+    qs = torch.sin(query_pose[..., 2])[:, :, None]
+    along = qc * delta[..., 0] + qs * delta[..., 1]
+    across = qc * delta[..., 1] - qs * delta[..., 0]
+    dist2 = along * along + across * across
+    # coincident points (self-pairs): bearing 0, whatever the signs of the zeros (atan2(0, -0) = pi)
+    same = dist2 < 1e-12
+    b = torch.atan2(torch.where(same, torch.zeros_like(across), across),
+                    torch.where(same, torch.ones_like(along), along))
+    a = key_pose[:, None, :, 2] - query_pose[:, :, None, 2]
+    dist = torch.sqrt(dist2 + 1e-12) / distance_scale
+    return torch.stack((torch.sin(a), torch.cos(a), torch.sin(b), torch.cos(b), dist), dim=-1)
