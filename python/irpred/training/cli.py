@@ -1,0 +1,80 @@
+"""``irpred train`` and ``irpred evaluate``.
+
+    irpred train --config reference --out runs/ref            # packaged config by name, or a YAML path
+    irpred train --config my.yaml --out runs/x --resume       # continue an interrupted run exactly
+    torchrun --nproc_per_node 2 -m irpred train --config ...  # DistributedDataParallel (gloo on CPU)
+    irpred evaluate --checkpoint runs/ref --split test        # IR-Pred vs constant velocity
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+__all__ = ["register"]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = subparsers.add_parser("train", help="train IR-Pred (staged; checkpoints, metrics.csv, --resume)",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", required=True,
+                   help="YAML config file, or a packaged config name (default, reference, smoke)")
+    p.add_argument("--out", default="runs/irpred", help="output folder (default: runs/irpred)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last.safetensors")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=_train)
+
+    e = subparsers.add_parser("evaluate", help="metrics of a checkpoint and of constant velocity on a split")
+    e.add_argument("--checkpoint", required=True, help="a .safetensors checkpoint or a run folder")
+    e.add_argument("--split", default="test", choices=("train", "val", "test"))
+    e.add_argument("--config", default=None,
+                   help="take the data section from this config instead of the checkpoint's")
+    e.add_argument("--json", default=None, help="also write the metrics to this JSON file")
+    e.add_argument("--no-progress", action="store_true")
+    e.set_defaults(func=_evaluate)
+
+
+def _train(args: argparse.Namespace) -> int:
+    from irpred.cli import UsageError
+    from irpred.model.config import ConfigError, load_config
+    from irpred.training.checkpoint import CheckpointError
+    from irpred.training.trainer import summary_json, train
+
+    try:
+        config = load_config(args.config)
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        result = train(config, Path(args.out), resume=args.resume, progress=not args.no_progress)
+    except (CheckpointError, FileExistsError) as exc:
+        raise UsageError(str(exc)) from None
+    import os
+
+    if os.environ.get("RANK", "0") == "0":
+        print(summary_json(result))
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from irpred.cli import UsageError
+    from irpred.model.config import ExperimentConfig, load_config
+    from irpred.training.checkpoint import CheckpointError, load_checkpoint
+    from irpred.training.trainer import evaluate_checkpoint
+
+    try:
+        config = None
+        if args.config:
+            data = load_config(args.config).data
+            base = load_checkpoint(args.checkpoint).config
+            config = ExperimentConfig(model=base.model, loss=base.loss, train=base.train, data=data)
+        result = evaluate_checkpoint(args.checkpoint, split=args.split, config=config,
+                                     progress=not args.no_progress)
+    except CheckpointError as exc:
+        raise UsageError(str(exc)) from None
+    text = json.dumps(result, indent=2, sort_keys=True)
+    if args.json:
+        Path(args.json).write_text(text + "\n", encoding="utf-8")
+    sys.stdout.write(text + "\n")
+    return 0

@@ -1,0 +1,190 @@
+"""Losses of the two training stages (spec section 3).
+
+- Joint winner-takes-all: k* = argmin_k of the mean displacement over all valid (agent, step) pairs of
+  the scene, so one joint mode wins for the whole scene.
+- L_reg: smooth-L1 on the winner's (x, y) and wrapped yaw error over the valid steps, plus the same
+  position term on each agent's last valid step (the final-step term), in each agent's own frame.
+- L_nll: bivariate Gaussian NLL of the winner (calibrates the covariances).
+- L_cls: cross-entropy of the joint-mode logits against k*.
+- L_man: cross-entropy of the lateral and longitudinal intentions (labels -1 are ignored).
+- L_risk (stage 2): the torch risk twin on each joint mode's predicted AV trajectory against the other
+  agents' mode-k Gaussians, as the expectation over the joint-mode probabilities (detached, so the risk
+  term moves trajectories and covariances, never the mode probabilities).
+
+Stage 1: L = L_pre + tau L_man. Stage 2: L = L_pre + tau L_man + (1 - tau) L_risk.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from irpred.model.config import LossConfig
+from irpred.model.geometry import to_local, wrap_angle
+from irpred.model.net import Prediction
+
+__all__ = ["LossTerms", "bivariate_nll", "compute_loss", "joint_winner", "risk_term"]
+
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+@dataclass
+class LossTerms:
+    total: Tensor
+    reg: Tensor
+    final: Tensor
+    yaw: Tensor
+    nll: Tensor
+    cls: Tensor
+    man: Tensor
+    risk: Tensor
+    winner: Tensor  # (B,) int64
+
+    def scalars(self) -> dict[str, float]:
+        return {k: float(getattr(self, k).detach()) for k in
+                ("total", "reg", "final", "yaw", "nll", "cls", "man", "risk")}
+
+
+def _masked_mean(values: Tensor, mask: Tensor) -> Tensor:
+    """Mean of ``values`` over ``mask`` (same shape); 0 (with a graph) when the mask is empty."""
+    m = mask.to(values.dtype)
+    return (values * m).sum() / m.sum().clamp_min(1.0)
+
+
+def joint_winner(means_local: Tensor, target_local: Tensor, mask: Tensor) -> Tensor:
+    """k* per scene: ``means_local`` (B, N, K, T, 2), ``target_local`` (B, N, T, 2), ``mask`` (B, N, T)
+    -> (B,) the mode with the smallest mean displacement over the scene's valid (agent, step) pairs."""
+    dist = torch.linalg.vector_norm(means_local - target_local[:, :, None], dim=-1)  # (B, N, K, T)
+    m = mask[:, :, None].to(dist.dtype)
+    per_mode = (dist * m).sum(dim=(1, 3)) / m.sum(dim=(1, 3)).clamp_min(1.0)  # (B, K)
+    return per_mode.argmin(dim=-1)
+
+
+def bivariate_nll(diff: Tensor, scale: Tensor, rho: Tensor) -> Tensor:
+    """Negative log-density of a bivariate normal; ``diff`` (..., 2) = target - mean, ``scale``
+    (..., 2) = (sigma_x, sigma_y), ``rho`` (...) the correlation."""
+    zx = diff[..., 0] / scale[..., 0]
+    zy = diff[..., 1] / scale[..., 1]
+    one_m = (1.0 - rho * rho).clamp_min(1e-6)
+    quad = (zx * zx + zy * zy - 2.0 * rho * zx * zy) / one_m
+    return 0.5 * quad + torch.log(scale[..., 0]) + torch.log(scale[..., 1]) + 0.5 * torch.log(one_m) + _LOG_2PI
+
+
+def _gather_mode(x: Tensor, winner: Tensor) -> Tensor:
+    """Select mode ``winner[b]`` on axis 2 of (B, N, K, ...)."""
+    idx = winner.view(-1, 1, 1, *([1] * (x.dim() - 3))).expand(x.shape[0], x.shape[1], 1, *x.shape[3:])
+    return x.gather(2, idx).squeeze(2)
+
+
+def intention_loss(pred: Prediction, intention: Tensor) -> Tensor:
+    """Mean of the lateral and longitudinal cross-entropies over labelled predicted agents."""
+    if pred.lateral_logits is None or pred.longitudinal_logits is None:
+        return pred.loc.new_zeros(())
+    valid = pred.valid
+    total = pred.loc.new_zeros(())
+    for logits, labels in ((pred.lateral_logits, intention[..., 0]), (pred.longitudinal_logits, intention[..., 1])):
+        labels = torch.where(valid, labels, torch.full_like(labels, -1))
+        if bool((labels >= 0).any()):
+            total = total + F.cross_entropy(logits.reshape(-1, logits.shape[-1]), labels.reshape(-1),
+                                            ignore_index=-1)
+        else:
+            total = total + 0.0 * logits.sum()
+    return total / 2.0
+
+
+def risk_term(pred: Prediction, batch: dict[str, Tensor], dt: float) -> Tensor:
+    """Expected risk loss over joint modes of the AV's predicted trajectory (agent 0) against the other
+    agents' predicted Gaussians of the same mode. Scenes without another predicted agent contribute 0."""
+    from irpred.torch_risk import risk_loss
+
+    means = pred.means()  # (B, N, K, T, 2)
+    covs = pred.covariances()
+    yaws = pred.yaws()
+    b, n, k, t, _ = means.shape
+    if n < 2:
+        return means.new_zeros(())
+    ego_xy = means[:, 0]  # (B, K, T, 2)
+    start = pred.anchor[:, 0, None, None, :2].expand(b, k, 1, 2)
+    steps = torch.diff(torch.cat((start, ego_xy), dim=2), dim=2)
+    speed = torch.sqrt((steps * steps).sum(-1) + 1e-9) / dt
+    ego = torch.cat((ego_xy, yaws[:, 0, ..., None], speed[..., None]), dim=-1).reshape(b * k, t, 4)
+    others = slice(1, n)
+
+    def per_mode(x: Tensor) -> Tensor:  # (B, N-1, K, ...) -> (B*K, N-1, 1, ...)
+        return x[:, others].transpose(1, 2).reshape(b * k, n - 1, 1, *x.shape[3:])
+
+    sizes = batch["history"][:, others, -1, 5:7]
+    sizes = torch.where(pred.valid[:, others, None], sizes, torch.ones_like(sizes))
+
+    def rep(x: Tensor) -> Tensor:
+        return x[:, None].expand(b, k, *x.shape[1:]).reshape(b * k, *x.shape[1:])
+
+    mask = pred.valid[:, others]
+    types = batch["agent_type"][:, others]
+    ego_size = batch["history"][:, 0, -1, 5:7]  # (B, 2) the AV's length and width
+    per_flat = means.new_zeros(b * k)
+    # the twin takes one ego size per call: group the scenes by their AV size (one call in practice)
+    sizes_av, group = torch.unique(ego_size.detach().cpu(), dim=0, return_inverse=True)
+    for g in range(sizes_av.shape[0]):
+        sel = torch.nonzero(group.to(means.device).repeat_interleave(k) == g, as_tuple=False).squeeze(1)
+        length, width = (float(v) for v in sizes_av[g])
+        if not (length > 0 and width > 0):
+            raise ValueError(f"risk loss: the AV's length and width must be > 0, got {length}, {width}")
+        terms = risk_loss(ego[sel], per_mode(means)[sel], per_mode(covs)[sel], rep(sizes)[sel],
+                          rep(types)[sel], agent_mask=rep(mask)[sel], ego_size=(length, width), dt=dt)
+        per_flat = per_flat.index_copy(0, sel, terms.risk_loss.to(per_flat.dtype))
+    per_scene = per_flat.view(b, k)
+    weights = pred.mode_probs().detach()
+    active = (pred.valid[:, 0] & mask.any(-1)).to(per_scene.dtype)
+    return ((weights * per_scene).sum(-1) * active).sum() / active.sum().clamp_min(1.0)
+
+
+def compute_loss(pred: Prediction, batch: dict[str, Tensor], config: LossConfig, *, stage: int,
+                 dt: float) -> LossTerms:
+    """All loss terms for one batch; ``stage`` 1 or 2 (2 adds the risk loss)."""
+    if stage not in (1, 2):
+        raise ValueError(f"stage must be 1 or 2, got {stage}")
+    future = batch["future"]
+    mask = batch["future_mask"] & pred.valid[..., None]  # (B, N, T)
+    anchor = pred.anchor[:, :, None, :]
+    target = to_local(future[..., :2], anchor)
+    target = torch.where(mask[..., None], target, torch.zeros_like(target))
+    target_yaw = wrap_angle(future[..., 2] - anchor[..., 2])
+
+    winner = joint_winner(pred.loc.detach(), target, mask)
+    loc = _gather_mode(pred.loc, winner)  # (B, N, T, 2)
+    scale = _gather_mode(pred.scale, winner)
+    rho = _gather_mode(pred.rho, winner)
+    yaw = _gather_mode(pred.yaw, winner)
+
+    beta = config.smooth_l1_beta
+    pos_err = F.smooth_l1_loss(loc, target, reduction="none", beta=beta).sum(-1)
+    reg = _masked_mean(pos_err, mask)
+    yaw_err = F.smooth_l1_loss(wrap_angle(yaw - target_yaw), torch.zeros_like(yaw), reduction="none", beta=beta)
+    yaw_term = _masked_mean(yaw_err, mask)
+    # the final-step term: each agent's last valid future step
+    has_future = mask.any(-1)
+    steps = torch.arange(mask.shape[-1], device=mask.device)
+    last = torch.where(mask, steps, torch.full_like(steps, -1)).max(-1).values.clamp_min(0)  # (B, N)
+    idx = last[..., None, None].expand(*last.shape, 1, 2)
+    final_err = F.smooth_l1_loss(loc.gather(2, idx).squeeze(2), target.gather(2, idx).squeeze(2),
+                                 reduction="none", beta=beta).sum(-1)
+    final = _masked_mean(final_err, has_future)
+    nll = _masked_mean(bivariate_nll(target - loc, scale, rho), mask)
+    scene_has_target = mask.any(dim=(1, 2))
+    ce = F.cross_entropy(pred.mode_logits, winner, reduction="none")
+    cls = _masked_mean(ce, scene_has_target)
+    man = intention_loss(pred, batch["intention"])
+
+    pre = (config.reg_weight * (reg + config.final_weight * final + config.yaw_weight * yaw_term)
+           + config.nll_weight * nll + config.score_weight * cls)
+    total = pre + config.tau * man
+    risk = pred.loc.new_zeros(())
+    if stage == 2 and config.use_risk:
+        risk = risk_term(pred, batch, config.risk_dt or dt)
+        total = total + (1.0 - config.tau) * risk
+    return LossTerms(total, reg, final, yaw_term, nll, cls, man, risk, winner)

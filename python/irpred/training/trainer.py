@@ -1,0 +1,359 @@
+"""Staged training of IR-Pred: one process or several under ``torchrun`` (DistributedDataParallel).
+
+Per epoch (1-based): seeded shuffle, a tqdm bar on rank 0, Adam steps with gradient-norm clipping,
+validation, one row of ``metrics.csv`` (and TensorBoard scalars when ``tensorboard`` is installed),
+``last.safetensors`` always and ``best.safetensors`` when ``train.select_metric`` improved. Stage 1
+(epochs before ``loss.risk_start_epoch``) trains L_pre + tau L_man; stage 2 adds (1 - tau) L_risk.
+
+Resume is exact at epoch granularity: every random stream is re-seeded at the start of each epoch from
+(seed, epoch, rank), and the checkpoint holds the weights, the Adam moments, the scheduler state and the
+metrics history, so an interrupted run continued with ``resume=True`` ends bit-identical to an
+uninterrupted one (on the same machine and thread count).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import random
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch import nn
+from torch.utils.data import DataLoader, Dataset, DistributedSampler
+from tqdm import tqdm
+
+from irpred.model.config import ExperimentConfig
+from irpred.model.net import IRPred, Prediction
+from irpred.scene import collate_scenes
+from irpred.training.checkpoint import (
+    CheckpointError,
+    atomic_write,
+    load_checkpoint,
+    load_model_weights,
+    optimizer_state_from_tensors,
+    optimizer_state_to_tensors,
+    save_checkpoint,
+)
+from irpred.training.losses import compute_loss
+from irpred.training.metrics import TrajectoryMetrics
+
+__all__ = ["TrainResult", "build_datasets", "seed_everything", "stage_of", "train"]
+
+
+@dataclass
+class TrainResult:
+    out_dir: Path
+    epochs_run: int
+    best_metric: float
+    best_epoch: int
+    history: list[dict[str, Any]]
+    seconds: float
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % (2**32))
+    torch.manual_seed(seed)
+
+
+def stage_of(epoch: int, config: ExperimentConfig) -> int:
+    """Training stage of a 1-based epoch: 2 once ``risk_start_epoch`` is reached and risk is on."""
+    return 2 if config.loss.use_risk and epoch >= config.loss.risk_start_epoch else 1
+
+
+def build_datasets(config: ExperimentConfig, *, splits: tuple[str, ...] | None = None
+                   ) -> dict[str, Dataset[Any]]:
+    """The datasets named in ``config.data`` (Scene items), keyed by split name."""
+    d = config.data
+    wanted = splits or ("train", "val")
+    out: dict[str, Dataset[Any]] = {}
+    if d.source == "synthetic":
+        from irpred.data.config import SceneConfig
+        from irpred.training.synthetic import SyntheticScenes
+
+        scene_config = SceneConfig(future_steps=config.model.future_steps, dt=config.model.dt,
+                                   min_future_steps=min(10, config.model.future_steps),
+                                   min_label_steps=min(10, config.model.future_steps))
+        sizes = {"train": (d.num_train, d.seed), "val": (d.num_val, d.seed + 1),
+                 "test": (d.num_val, d.seed + 2)}
+        for split in wanted:
+            size, seed = sizes[split]
+            out[split] = SyntheticScenes(size, seed=seed, num_agents=d.num_agents,
+                                         num_polylines=d.num_polylines, polyline_points=d.polyline_points,
+                                         scene_config=scene_config)
+        return out
+    from irpred.data.dataset import Dataset as SceneDataset
+
+    names = {"train": d.train_split, "val": d.val_split, "test": d.test_split}
+    for split in wanted:
+        ds: Dataset[Any] = SceneDataset(Path(d.path), split=names[split])
+        if d.max_samples and len(ds) > d.max_samples:  # type: ignore[arg-type]
+            ds = torch.utils.data.Subset(ds, list(range(d.max_samples)))
+        out[split] = ds
+    return out
+
+
+def _device(config: ExperimentConfig, local_rank: int) -> torch.device:
+    want = config.train.device
+    if want == "cuda" or (want == "auto" and torch.cuda.is_available()):
+        if not torch.cuda.is_available():
+            raise ValueError("train.device is 'cuda' but no CUDA device is available")
+        return torch.device("cuda", local_rank)
+    return torch.device("cpu")
+
+
+def _to(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
+    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    if not rows:
+        return
+    fields: list[str] = []
+    for row in rows:
+        fields += [k for k in row if k not in fields]
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=fields)
+    writer.writeheader()
+    writer.writerows(rows)
+    text = buf.getvalue()
+    atomic_write(path, lambda fh: fh.write(text.encode()))
+
+
+def _check_data(sample: Any, config: ExperimentConfig, split: str) -> None:
+    t = sample.future.shape[1]
+    if t != config.model.future_steps:
+        raise ValueError(f"data split {split!r} has T={t} future steps but model.future_steps is "
+                         f"{config.model.future_steps}")
+
+
+def evaluate(model: nn.Module, loader: DataLoader[Any], config: ExperimentConfig, device: torch.device,
+             *, stage: int = 1, progress: bool = False) -> dict[str, float]:
+    """Validation metrics and mean loss terms over ``loader`` (all-reduced under DDP)."""
+    model.eval()
+    metrics = TrajectoryMetrics(dt=config.model.dt)
+    sums = torch.zeros(3, dtype=torch.float64)
+    with torch.no_grad():
+        for batch in tqdm(loader, desc="val", leave=False, disable=not progress):
+            batch = _to(batch, device)
+            pred: Prediction = model(batch)
+            terms = compute_loss(pred, batch, config.loss, stage=stage, dt=config.model.dt)
+            nb = batch["history"].shape[0]
+            sums += torch.tensor([float(terms.total) * nb, float(terms.man) * nb, nb], dtype=torch.float64)
+            metrics.update(pred.means(), pred.mode_probs(), batch["future"], batch["future_mask"],
+                           pred.valid, covariances=pred.covariances(), lateral_logits=pred.lateral_logits,
+                           longitudinal_logits=pred.longitudinal_logits, intention=batch["intention"])
+    if dist.is_initialized():
+        dist.all_reduce(sums)
+    out = metrics.compute()
+    out["loss"] = float(sums[0] / max(sums[2], 1))
+    return out
+
+
+def train(config: ExperimentConfig, out_dir: str | Path, *, resume: bool = False, progress: bool = True,
+          datasets: dict[str, Dataset[Any]] | None = None) -> TrainResult:
+    """Train per ``config`` into ``out_dir``; under ``torchrun`` (WORLD_SIZE > 1) with DDP."""
+    out = Path(out_dir)
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+    tc = config.train
+    if tc.num_threads:
+        torch.set_num_threads(tc.num_threads)
+    device = _device(config, local_rank)
+    own_group = False
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
+        own_group = True
+    if device.type == "cuda":
+        torch.cuda.set_device(device)
+    if tc.deterministic:
+        torch.use_deterministic_algorithms(True, warn_only=True)
+        torch.backends.cudnn.benchmark = False
+    try:
+        return _train(config, out, resume=resume, progress=progress and rank == 0, datasets=datasets,
+                      world=world, rank=rank, device=device)
+    finally:
+        if own_group:
+            dist.destroy_process_group()
+
+
+def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
+           datasets: dict[str, Dataset[Any]] | None, world: int, rank: int,
+           device: torch.device) -> TrainResult:
+    tc = config.train
+    if stage_of(tc.epochs, config) == 2:
+        try:
+            import irpred.torch_risk  # noqa: F401
+        except ImportError as exc:
+            raise RuntimeError("stage 2 needs the torch risk twin irpred.torch_risk, which is not "
+                               "importable; set loss.use_risk: false or train fewer epochs") from exc
+    data = datasets or build_datasets(config)
+    train_set, val_set = data["train"], data["val"]
+    _check_data(train_set[0], config, "train")
+
+    seed_everything(tc.seed)
+    model = IRPred(config.model).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=max(tc.lr_step_epochs, 1),
+                                                gamma=tc.lr_gamma if tc.lr_step_epochs else 1.0)
+    start_epoch, best, best_epoch, history = 1, math.inf, 0, []
+    last_path = out / "last.safetensors"
+    if resume:
+        if not last_path.is_file():
+            raise CheckpointError(f"--resume: no checkpoint to resume from at {last_path}")
+        ckpt = load_checkpoint(last_path)
+        if ckpt.config.to_dict() != config.to_dict():
+            raise CheckpointError(f"--resume: {last_path} was trained with a different config; use the "
+                                  "same config (or a new --out folder)")
+        load_model_weights(model, ckpt)
+        optimizer.load_state_dict(optimizer_state_from_tensors(ckpt.optim_tensors, ckpt.state["param_groups"]))
+        scheduler.load_state_dict(ckpt.state["scheduler"])
+        start_epoch = int(ckpt.state["epoch"]) + 1
+        best, best_epoch = float(ckpt.state["best"]), int(ckpt.state["best_epoch"])
+        history = list(ckpt.state["history"])
+    elif rank == 0 and last_path.exists():
+        raise FileExistsError(f"{out} already holds a run (last.safetensors); pass --resume to continue "
+                              "it or choose another --out")
+
+    net: nn.Module = model
+    if world > 1:
+        net = nn.parallel.DistributedDataParallel(
+            model, device_ids=[device.index] if device.type == "cuda" else None,
+            find_unused_parameters=True)
+    train_sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True,
+                                       seed=tc.seed, drop_last=False) if world > 1 else None
+    val_sampler = DistributedSampler(val_set, num_replicas=world, rank=rank, shuffle=False) \
+        if world > 1 else None
+    loader_gen = torch.Generator()
+    train_loader = DataLoader(train_set, batch_size=tc.batch_size, shuffle=train_sampler is None,
+                              sampler=train_sampler, collate_fn=collate_scenes, num_workers=tc.num_workers,
+                              generator=loader_gen, drop_last=False)
+    val_loader = DataLoader(val_set, batch_size=tc.batch_size, shuffle=False, sampler=val_sampler,
+                            collate_fn=collate_scenes, num_workers=tc.num_workers)
+    writer = _tensorboard(out) if rank == 0 else None
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+        cfg_text = config.to_json()
+        atomic_write(out / "config.json", lambda fh: fh.write(cfg_text.encode()))
+    t_start = time.perf_counter()
+    epochs_run = 0
+    for epoch in range(start_epoch, tc.epochs + 1):
+        stage = stage_of(epoch, config)
+        seed_everything(tc.seed + 1000 * epoch + rank)
+        loader_gen.manual_seed(tc.seed + epoch)
+        if train_sampler is not None:
+            train_sampler.set_epoch(epoch)
+        net.train()
+        t0 = time.perf_counter()
+        keys = ("total", "reg", "final", "yaw", "nll", "cls", "man", "risk")
+        sums = torch.zeros(len(keys) + 1, dtype=torch.float64)
+        bar = tqdm(train_loader, desc=f"epoch {epoch}/{tc.epochs} (stage {stage})", disable=not progress,
+                   leave=False)
+        for batch in bar:
+            batch = _to(batch, device)
+            pred: Prediction = net(batch)
+            terms = compute_loss(pred, batch, config.loss, stage=stage, dt=config.model.dt)
+            if not torch.isfinite(terms.total):
+                raise FloatingPointError(f"epoch {epoch}: non-finite loss {terms.scalars()}")
+            optimizer.zero_grad(set_to_none=True)
+            terms.total.backward()
+            if tc.grad_clip_norm > 0:
+                nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip_norm)
+            optimizer.step()
+            nb = batch["history"].shape[0]
+            vals = terms.scalars()
+            sums += torch.tensor([vals[k] * nb for k in keys] + [nb], dtype=torch.float64)
+            bar.set_postfix(loss=f"{vals['total']:.3f}")
+        lr = optimizer.param_groups[0]["lr"]
+        scheduler.step()
+        if world > 1:
+            dist.all_reduce(sums)
+        train_seconds = time.perf_counter() - t0
+        val = evaluate(net, val_loader, config, device, stage=1, progress=progress)
+        if tc.select_metric not in val:
+            raise ValueError(f"train.select_metric {tc.select_metric!r} is not a validation metric; "
+                             f"known: {sorted(val)}")
+        row: dict[str, Any] = {"epoch": epoch, "stage": stage, "lr": lr}
+        row.update({f"train_{k}": float(sums[i] / max(sums[-1], 1)) for i, k in enumerate(keys)})
+        row.update({f"val_{k}": v for k, v in val.items()})
+        row["train_samples_per_s"] = float(sums[-1]) / max(train_seconds, 1e-9)
+        row["epoch_seconds"] = time.perf_counter() - t0
+        history.append(row)
+        score = val[tc.select_metric]
+        improved = score < best
+        if improved:
+            best, best_epoch = score, epoch
+        if rank == 0:
+            opt_tensors, groups = optimizer_state_to_tensors(optimizer.state_dict())
+            state = {"epoch": epoch, "best": best, "best_epoch": best_epoch, "history": history,
+                     "scheduler": scheduler.state_dict(), "param_groups": groups, "world_size": world}
+            if improved:
+                save_checkpoint(out / "best.safetensors", model.state_dict(), config,
+                                state={"epoch": epoch, "metrics": val, "select_metric": tc.select_metric})
+            save_checkpoint(last_path, model.state_dict(), config, state=state, optim_tensors=opt_tensors)
+            _write_csv(out / "metrics.csv", history)
+            if writer is not None:
+                for k, v in row.items():
+                    if isinstance(v, (int, float)) and k != "epoch":
+                        writer.add_scalar(k, v, epoch)
+                writer.flush()
+            if progress:
+                tqdm.write(f"epoch {epoch}: train loss {row['train_total']:.4f}, val {tc.select_metric} "
+                           f"{score:.4f}{' (best)' if improved else ''}, {row['epoch_seconds']:.1f} s")
+        if world > 1:
+            dist.barrier()
+        epochs_run += 1
+    if writer is not None:
+        writer.close()
+    return TrainResult(out, epochs_run, best, best_epoch, history, time.perf_counter() - t_start)
+
+
+def evaluate_checkpoint(path: str | Path, *, split: str = "test", config: ExperimentConfig | None = None,
+                        progress: bool = True) -> dict[str, dict[str, float]]:
+    """Metrics of a checkpoint and of the constant-velocity baseline on one split of the data named
+    in ``config`` (default: the checkpoint's own config)."""
+    from irpred.training.metrics import constant_velocity
+
+    ckpt = load_checkpoint(path)
+    cfg = config or ckpt.config
+    model = IRPred(ckpt.config.model)
+    load_model_weights(model, ckpt)
+    model.eval()
+    ds = build_datasets(cfg, splits=(split,))[split]
+    loader = DataLoader(ds, batch_size=cfg.train.batch_size, shuffle=False, collate_fn=collate_scenes)
+    dt = ckpt.config.model.dt
+    ours, cv = TrajectoryMetrics(dt=dt), TrajectoryMetrics(dt=dt)
+    with torch.no_grad():
+        for batch in tqdm(loader, desc=f"evaluate {split}", disable=not progress):
+            pred: Prediction = model(batch)
+            ours.update(pred.means(), pred.mode_probs(), batch["future"], batch["future_mask"], pred.valid,
+                        covariances=pred.covariances(), lateral_logits=pred.lateral_logits,
+                        longitudinal_logits=pred.longitudinal_logits, intention=batch["intention"])
+            base = constant_velocity(batch["history"], batch["history_mask"], ckpt.config.model.future_steps, dt)
+            cv.update(base, torch.ones(base.shape[0], 1), batch["future"], batch["future_mask"], pred.valid)
+    return {"irpred": ours.compute(), "constant_velocity": cv.compute(),
+            "samples": {"count": float(len(ds))}}  # type: ignore[arg-type]
+
+
+def _tensorboard(out: Path) -> Any:
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except (ImportError, ModuleNotFoundError):
+        return None
+    return SummaryWriter(log_dir=str(out / "tensorboard"))
+
+
+def summary_json(result: TrainResult) -> str:
+    return json.dumps({"out_dir": str(result.out_dir), "epochs_run": result.epochs_run,
+                       "best_metric": result.best_metric, "best_epoch": result.best_epoch,
+                       "seconds": round(result.seconds, 2)}, indent=2)
