@@ -38,8 +38,16 @@ impl AgentType {
         AgentType::Unknown,
     ];
     /// The names, in coding order; the one source of truth for the Python side too.
-    pub const NAMES: [&'static str; 8] =
-        ["car", "van", "truck", "bus", "motorcycle", "cyclist", "pedestrian", "unknown"];
+    pub const NAMES: [&'static str; 8] = [
+        "car",
+        "van",
+        "truck",
+        "bus",
+        "motorcycle",
+        "cyclist",
+        "pedestrian",
+        "unknown",
+    ];
 
     /// The type's name.
     pub fn name(self) -> &'static str {
@@ -68,7 +76,10 @@ impl AgentType {
             Err(RiskError::OutOfRange {
                 arg,
                 index,
-                rule: format!("agent type code must be in 0..{} (got {code})", Self::ALL.len()),
+                rule: format!(
+                    "agent type code must be in 0..{} (got {code})",
+                    Self::ALL.len()
+                ),
             })
         }
     }
@@ -76,7 +87,10 @@ impl AgentType {
     /// Protected road users (car, van, truck, bus, unknown vehicle) get the vehicle harm models;
     /// unprotected ones (motorcycle, cyclist, pedestrian) the vulnerable-road-user model.
     pub fn is_protected(self) -> bool {
-        !matches!(self, AgentType::Motorcycle | AgentType::Cyclist | AgentType::Pedestrian)
+        !matches!(
+            self,
+            AgentType::Motorcycle | AgentType::Cyclist | AgentType::Pedestrian
+        )
     }
 
     /// Mass in kg from the type rule of the spec; car, van and unknown from the **true** size:

@@ -183,7 +183,10 @@ impl RiskConfig {
         ];
         for (field, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(RiskError::Config { field, rule: format!("must be finite and > 0 (got {v})") });
+                return Err(RiskError::Config {
+                    field,
+                    rule: format!("must be finite and > 0 (got {v})"),
+                });
             }
         }
         let non_negative = [
@@ -200,18 +203,27 @@ impl RiskConfig {
         ];
         for (field, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(RiskError::Config { field, rule: format!("must be finite and >= 0 (got {v})") });
+                return Err(RiskError::Config {
+                    field,
+                    rule: format!("must be finite and >= 0 (got {v})"),
+                });
             }
         }
         if self.gate_probability >= 1e-3 {
             return Err(RiskError::Config {
                 field: "gate_probability",
-                rule: format!("must be < 1e-3 so that gating stays negligible (got {})", self.gate_probability),
+                rule: format!(
+                    "must be < 1e-3 so that gating stays negligible (got {})",
+                    self.gate_probability
+                ),
             });
         }
         if let Some(v) = self.desired_speed {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(RiskError::Config { field: "desired_speed", rule: format!("must be finite and >= 0 (got {v})") });
+                return Err(RiskError::Config {
+                    field: "desired_speed",
+                    rule: format!("must be finite and >= 0 (got {v})"),
+                });
             }
         }
         Ok(())

@@ -98,7 +98,11 @@ impl fmt::Display for RiskError {
                 write!(f, "{arg}: expected shape {expected}, got {got:?}")
             }
             RiskError::NonFinite { arg, index } => {
-                write!(f, "{arg}{}: value is NaN or infinite (all values must be finite)", fmt_index(index))
+                write!(
+                    f,
+                    "{arg}{}: value is NaN or infinite (all values must be finite)",
+                    fmt_index(index)
+                )
             }
             RiskError::NotPsd { arg, index, detail } => write!(
                 f,
@@ -112,13 +116,28 @@ impl fmt::Display for RiskError {
                     write!(f, "{arg}{}: {rule}", fmt_index(index))
                 }
             }
-            RiskError::UnknownName { arg, index, got, allowed } => {
-                let idx = if index.is_empty() { String::new() } else { fmt_index(index) };
-                write!(f, "{arg}{idx}: unknown name {got:?} (allowed: {})", allowed.join(", "))
+            RiskError::UnknownName {
+                arg,
+                index,
+                got,
+                allowed,
+            } => {
+                let idx = if index.is_empty() {
+                    String::new()
+                } else {
+                    fmt_index(index)
+                };
+                write!(
+                    f,
+                    "{arg}{idx}: unknown name {got:?} (allowed: {})",
+                    allowed.join(", ")
+                )
             }
             RiskError::Empty { arg, what } => write!(f, "{arg}: must not be empty ({what} is 0)"),
             RiskError::Config { field, rule } => write!(f, "config.{field}: {rule}"),
-            RiskError::ThreadPool(msg) => write!(f, "num_threads: could not build the thread pool: {msg}"),
+            RiskError::ThreadPool(msg) => {
+                write!(f, "num_threads: could not build the thread pool: {msg}")
+            }
         }
     }
 }

@@ -4,7 +4,10 @@
 
 use ndarray::{ArrayView1, ArrayView2, ArrayView3, ArrayView4, ArrayView5};
 
+use ndarray::IntoDimension;
+
 use crate::agent::AgentType;
+use crate::error::RiskError;
 
 /// The ego vehicle's own parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -21,7 +24,12 @@ pub struct EgoParams {
 
 impl Default for EgoParams {
     fn default() -> Self {
-        EgoParams { length: 4.5, width: 1.8, agent_type: AgentType::Car, mass: None }
+        EgoParams {
+            length: 4.5,
+            width: 1.8,
+            agent_type: AgentType::Car,
+            mass: None,
+        }
     }
 }
 
@@ -54,4 +62,307 @@ pub struct Scene<'a> {
     pub road_boundary: Vec<ArrayView2<'a, f64>>,
     /// Optional (K, 2) reference path for the lateral-offset planner term.
     pub reference_path: Option<ArrayView2<'a, f64>>,
+}
+
+/// The extents of a validated scene.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Dims {
+    /// C, the number of candidates (>= 1).
+    pub n_candidates: usize,
+    /// T, the number of steps (>= 1).
+    pub n_steps: usize,
+    /// N, the number of agents (0 allowed).
+    pub n_agents: usize,
+    /// M, the number of modes (>= 1 when N >= 1).
+    pub n_modes: usize,
+    /// Whether `ego_states` carries a speed column (4 columns) or the speed is derived (3).
+    pub ego_has_speed: bool,
+}
+
+/// Relative tolerance of the covariance symmetry test: |a01 - a10| <= tol max(|a00|, |a11|).
+pub const COV_SYMMETRY_RTOL: f64 = 1e-9;
+/// Relative tolerance of the PSD test: a00, a11 >= -tol s and det >= -tol s² with s = max(|a00|, |a11|).
+pub const COV_PSD_RTOL: f64 = 1e-9;
+/// Tolerance on the sum of each row of mode probabilities.
+pub const MODE_PROB_SUM_TOL: f64 = 1e-6;
+
+fn shape_err(arg: &'static str, expected: String, got: &[usize]) -> RiskError {
+    RiskError::Shape {
+        arg,
+        expected,
+        got: got.to_vec(),
+    }
+}
+
+fn first_non_finite<D: ndarray::Dimension>(
+    arg: &'static str,
+    a: &ndarray::ArrayView<'_, f64, D>,
+) -> Result<(), RiskError> {
+    for (idx, v) in a.indexed_iter() {
+        if !v.is_finite() {
+            return Err(RiskError::NonFinite {
+                arg,
+                index: idx.into_dimension().slice().to_vec(),
+            });
+        }
+    }
+    Ok(())
+}
+
+fn check_polyline(
+    arg: &'static str,
+    index: Option<usize>,
+    p: &ArrayView2<'_, f64>,
+) -> Result<(), RiskError> {
+    let prefix: Vec<usize> = index.into_iter().collect();
+    if p.ncols() != 2 {
+        let name = match index {
+            Some(i) => format!("(K, 2) for polyline {i}"),
+            None => "(K, 2)".to_string(),
+        };
+        return Err(shape_err(arg, name, p.shape()));
+    }
+    if p.nrows() < 2 {
+        return Err(RiskError::OutOfRange {
+            arg,
+            index: prefix,
+            rule: format!("a polyline needs at least 2 points (got {})", p.nrows()),
+        });
+    }
+    for ((r, c), v) in p.indexed_iter() {
+        if !v.is_finite() {
+            let mut index = prefix.clone();
+            index.extend([r, c]);
+            return Err(RiskError::NonFinite { arg, index });
+        }
+    }
+    Ok(())
+}
+
+fn positive_scalar(arg: &'static str, v: f64) -> Result<(), RiskError> {
+    if !v.is_finite() {
+        return Err(RiskError::NonFinite { arg, index: vec![] });
+    }
+    if v <= 0.0 {
+        return Err(RiskError::OutOfRange {
+            arg,
+            index: vec![],
+            rule: format!("must be > 0 (got {v})"),
+        });
+    }
+    Ok(())
+}
+
+/// Check one covariance (spec section 8): symmetric to a relative tolerance, diagonal and
+/// determinant >= -tolerance; the exactly-zero matrix is allowed (it gets the fallback).
+pub fn check_covariance(c: [[f64; 2]; 2]) -> Result<(), String> {
+    let [[a, b], [b2, d]] = c;
+    if a == 0.0 && b == 0.0 && b2 == 0.0 && d == 0.0 {
+        return Ok(());
+    }
+    let s = a.abs().max(d.abs());
+    if (b - b2).abs() > COV_SYMMETRY_RTOL * s.max(b.abs()).max(b2.abs()) || (s == 0.0 && b != b2) {
+        return Err(format!("not symmetric: [0][1] = {b} but [1][0] = {b2}"));
+    }
+    let tol = COV_PSD_RTOL * s;
+    if a < -tol || d < -tol {
+        return Err(format!("negative variance on the diagonal ({a}, {d})"));
+    }
+    let off = 0.5 * (b + b2);
+    let det = a * d - off * off;
+    if det < -COV_PSD_RTOL * s * s || (s == 0.0 && off != 0.0) {
+        return Err(format!(
+            "negative determinant {det} (a negative eigenvalue)"
+        ));
+    }
+    Ok(())
+}
+
+impl Scene<'_> {
+    /// Check the scene against spec section 8 and return its extents. Rules are checked in this
+    /// order: shapes and empty extents, NaN/inf (first offending multi-index, row-major), ranges
+    /// (sizes, masses, dt, mode probabilities), covariances. Inputs are never modified.
+    pub fn validate(&self) -> Result<Dims, RiskError> {
+        // --- shapes
+        let es = self.ego_states.shape();
+        if es[2] != 3 && es[2] != 4 {
+            return Err(shape_err("ego_states", "(C, T, 4) or (C, T, 3)".into(), es));
+        }
+        let (c, t) = (es[0], es[1]);
+        if c == 0 {
+            return Err(RiskError::Empty {
+                arg: "ego_states",
+                what: "C (number of candidates)".into(),
+            });
+        }
+        if t == 0 {
+            return Err(RiskError::Empty {
+                arg: "ego_states",
+                what: "T (number of steps)".into(),
+            });
+        }
+        let ms = self.agent_means.shape();
+        let (n, m) = (ms[0], ms[1]);
+        if ms[2] != t || ms[3] != 2 {
+            return Err(shape_err(
+                "agent_means",
+                format!("(N, M, T, 2) with T = {t}"),
+                ms,
+            ));
+        }
+        if n > 0 && m == 0 {
+            return Err(RiskError::Empty {
+                arg: "agent_means",
+                what: "M (number of modes)".into(),
+            });
+        }
+        let cs = self.agent_covs.shape();
+        if cs != [n, m, t, 2, 2] {
+            return Err(shape_err(
+                "agent_covs",
+                format!("(N, M, T, 2, 2) with N = {n}, M = {m}, T = {t}"),
+                cs,
+            ));
+        }
+        let ss = self.agent_sizes.shape();
+        if ss != [n, 2] {
+            return Err(shape_err("agent_sizes", format!("(N, 2) with N = {n}"), ss));
+        }
+        if self.agent_types.len() != n {
+            return Err(shape_err(
+                "agent_types",
+                format!("(N,) with N = {n}"),
+                &[self.agent_types.len()],
+            ));
+        }
+        for (arg, a) in [
+            ("agent_yaws", &self.agent_yaws),
+            ("agent_speeds", &self.agent_speeds),
+        ] {
+            if let Some(a) = a {
+                if a.shape() != [n, m, t] {
+                    return Err(shape_err(
+                        arg,
+                        format!("(N, M, T) with N = {n}, M = {m}, T = {t}"),
+                        a.shape(),
+                    ));
+                }
+            }
+        }
+        if let Some(p) = &self.mode_probs {
+            if p.shape() != [n, m] {
+                return Err(shape_err(
+                    "mode_probs",
+                    format!("(N, M) with N = {n}, M = {m}"),
+                    p.shape(),
+                ));
+            }
+        }
+        if let Some(ma) = &self.agent_masses {
+            if ma.shape() != [n] {
+                return Err(shape_err(
+                    "agent_masses",
+                    format!("(N,) with N = {n}"),
+                    ma.shape(),
+                ));
+            }
+        }
+        // --- NaN / inf
+        first_non_finite("ego_states", &self.ego_states)?;
+        first_non_finite("agent_means", &self.agent_means)?;
+        first_non_finite("agent_covs", &self.agent_covs)?;
+        first_non_finite("agent_sizes", &self.agent_sizes)?;
+        if let Some(a) = &self.agent_yaws {
+            first_non_finite("agent_yaws", a)?;
+        }
+        if let Some(a) = &self.agent_speeds {
+            first_non_finite("agent_speeds", a)?;
+        }
+        if let Some(a) = &self.mode_probs {
+            first_non_finite("mode_probs", a)?;
+        }
+        if let Some(a) = &self.agent_masses {
+            first_non_finite("agent_masses", a)?;
+        }
+        for (i, p) in self.road_boundary.iter().enumerate() {
+            check_polyline("road_boundary", Some(i), p)?;
+        }
+        if let Some(p) = &self.reference_path {
+            check_polyline("reference_path", None, p)?;
+        }
+        // --- ranges
+        positive_scalar("dt", self.dt)?;
+        positive_scalar("ego_length", self.ego.length)?;
+        positive_scalar("ego_width", self.ego.width)?;
+        if let Some(mass) = self.ego.mass {
+            positive_scalar("ego_mass", mass)?;
+        }
+        for ((j, k), v) in self.agent_sizes.indexed_iter() {
+            if *v <= 0.0 {
+                let what = if k == 0 { "length" } else { "width" };
+                return Err(RiskError::OutOfRange {
+                    arg: "agent_sizes",
+                    index: vec![j, k],
+                    rule: format!("agent {what} must be > 0 (got {v})"),
+                });
+            }
+        }
+        if let Some(ma) = &self.agent_masses {
+            for (j, v) in ma.indexed_iter() {
+                if *v <= 0.0 {
+                    return Err(RiskError::OutOfRange {
+                        arg: "agent_masses",
+                        index: vec![j],
+                        rule: format!("mass must be > 0 (got {v})"),
+                    });
+                }
+            }
+        }
+        if let Some(p) = &self.mode_probs {
+            for ((j, k), v) in p.indexed_iter() {
+                if !(0.0..=1.0).contains(v) {
+                    return Err(RiskError::OutOfRange {
+                        arg: "mode_probs",
+                        index: vec![j, k],
+                        rule: format!("probability must be in [0, 1] (got {v})"),
+                    });
+                }
+            }
+            for (j, row) in p.rows().into_iter().enumerate() {
+                let s: f64 = row.sum();
+                if (s - 1.0).abs() > MODE_PROB_SUM_TOL {
+                    return Err(RiskError::OutOfRange {
+                        arg: "mode_probs",
+                        index: vec![j],
+                        rule: format!(
+                            "each row must sum to 1 within {MODE_PROB_SUM_TOL} (got {s})"
+                        ),
+                    });
+                }
+            }
+        }
+        // --- covariances
+        for j in 0..n {
+            for k in 0..m {
+                for s in 0..t {
+                    let cv = self.agent_covs.slice(ndarray::s![j, k, s, .., ..]);
+                    let mat = [[cv[[0, 0]], cv[[0, 1]]], [cv[[1, 0]], cv[[1, 1]]]];
+                    if let Err(detail) = check_covariance(mat) {
+                        return Err(RiskError::NotPsd {
+                            arg: "agent_covs",
+                            index: vec![j, k, s],
+                            detail,
+                        });
+                    }
+                }
+            }
+        }
+        Ok(Dims {
+            n_candidates: c,
+            n_steps: t,
+            n_agents: n,
+            n_modes: m,
+            ego_has_speed: es[2] == 4,
+        })
+    }
 }

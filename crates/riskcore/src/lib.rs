@@ -26,6 +26,7 @@ pub mod error;
 pub mod geometry;
 pub mod harm;
 pub mod input;
+pub mod kinematics;
 pub mod pool;
 pub mod probability;
 pub mod risk;

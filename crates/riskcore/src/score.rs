@@ -1,10 +1,22 @@
 //! The scoring entry points: [`score`] (everything) and [`collision_probability`] (P alone).
+//!
+//! Both validate the config and the scene first (no work starts on bad input), build the
+//! candidate-independent [`AgentTable`] once, then run the candidates in parallel on the fork-safe
+//! pool of [`crate::pool`]. Each candidate is computed entirely by one thread with no reduction
+//! across candidates, so the results are bit-identical for any thread count.
 
 use ndarray::Array4;
+use rayon::prelude::*;
 
 use crate::config::RiskConfig;
+use crate::costs::{ethical_costs, planner_terms};
 use crate::error::RiskError;
+use crate::geometry::{Obb, ReferencePath, RoadBoundary};
+use crate::harm::boundary_harm;
 use crate::input::Scene;
+use crate::pool::thread_pool;
+use crate::risk::{AgentRisk, AgentTable, candidate_probabilities, candidate_risk, ego_steps};
+use crate::validity::{best_candidate, kinematic_valid, overlaps_mean_agent, validity_level};
 
 /// The result of [`score`]. Per-candidate vectors have length C; per-(candidate, agent) vectors are
 /// row-major (C, N): element `c * n_agents + j`.
@@ -43,4 +55,196 @@ pub struct RiskScores {
     pub max_harm: Vec<f64>,
     /// Index of the best candidate: minimum J among the highest validity level present.
     pub best: usize,
+}
+
+/// One candidate's results before they are laid out into [`RiskScores`].
+struct CandidateResult {
+    cost: f64,
+    risk_loss: f64,
+    safety: f64,
+    care: f64,
+    responsiveness: f64,
+    boundary_harm: f64,
+    boundary_step: i64,
+    validity: i32,
+    risks: Vec<AgentRisk>,
+}
+
+/// Score every candidate of a scene (spec sections 2–7).
+///
+/// `num_threads`: the pool size (`None`: `IRPRED_NUM_THREADS`, else the available parallelism).
+///
+/// # Errors
+/// Any [`RiskError`] of [`RiskConfig::validate`] or [`Scene::validate`]; `Config { field: "w_lateral" }`
+/// when `w_lateral > 0` without a reference path; `ThreadPool` if the pool cannot be built.
+///
+/// # Example
+/// ```
+/// use ndarray::{Array2, Array3, Array4, Array5};
+/// use riskcore::{score, AgentType, EgoParams, RiskConfig, Scene};
+///
+/// // One candidate driving along x at 10 m/s, one car 3 m ahead driving the same way at 5 m/s.
+/// let t = 10;
+/// let ego = Array3::from_shape_fn((1, t, 4), |(_, s, k)| [s as f64, 0.0, 0.0, 10.0][k]);
+/// let means = Array4::from_shape_fn((1, 1, t, 2), |(_, _, s, k)| [6.0 + 0.5 * s as f64, 0.0][k]);
+/// let covs = Array5::from_shape_fn((1, 1, t, 2, 2), |(_, _, _, a, b)| if a == b { 0.5 } else { 0.0 });
+/// let sizes = Array2::from_shape_vec((1, 2), vec![4.5, 1.8]).unwrap();
+/// let scene = Scene {
+///     ego_states: ego.view(),
+///     ego: EgoParams::default(),
+///     agent_means: means.view(),
+///     agent_covs: covs.view(),
+///     agent_sizes: sizes.view(),
+///     agent_types: vec![AgentType::Car],
+///     agent_yaws: None,
+///     agent_speeds: None,
+///     mode_probs: None,
+///     agent_masses: None,
+///     dt: 0.1,
+///     road_boundary: vec![],
+///     reference_path: None,
+/// };
+/// let out = score(&scene, &RiskConfig::default(), Some(1)).unwrap();
+/// assert!(out.max_prob[0] > 0.1 && out.ego_risk[0] > 0.0);
+/// assert_eq!(out.validity[0], 1); // the mean boxes overlap at the end
+/// ```
+pub fn score(
+    scene: &Scene<'_>,
+    config: &RiskConfig,
+    num_threads: Option<usize>,
+) -> Result<RiskScores, RiskError> {
+    config.validate()?;
+    let dims = scene.validate()?;
+    let table = AgentTable::new(scene, &dims, config);
+    let boundary = RoadBoundary::new(&scene.road_boundary);
+    let reference = scene.reference_path.as_ref().map(ReferencePath::new);
+    // Fail before any work when the lateral term cannot be computed.
+    if config.w_lateral > 0.0 && reference.is_none() {
+        planner_terms(&[], scene.dt, config, None)?;
+    }
+    let pool = thread_pool(num_threads)?;
+    let (length, width) = (scene.ego.length, scene.ego.width);
+    let per_candidate = |c: usize| -> Result<CandidateResult, RiskError> {
+        let ego = ego_steps(scene, &dims, c);
+        let mut risks = Vec::with_capacity(dims.n_agents);
+        candidate_risk(&ego, &table, config, &mut risks);
+        let boxes = ego.iter().map(|e| Obb {
+            centre: [e.x, e.y],
+            cos: e.cos,
+            sin: e.sin,
+            half_extents: [0.5 * length, 0.5 * width],
+        });
+        let hit = boundary.first_hit(boxes);
+        let (r_b, k_b) = match hit {
+            Some(k) => (boundary_harm(ego[k].speed), k as i64),
+            None => (0.0, -1),
+        };
+        let costs = ethical_costs(
+            &risks,
+            r_b,
+            config,
+            &mut Vec::with_capacity(dims.n_agents + 1),
+        );
+        let lateral = reference.as_ref().map(|r| move |p: [f64; 2]| r.distance(p));
+        let lateral_dyn: Option<&dyn Fn([f64; 2]) -> f64> =
+            lateral.as_ref().map(|f| f as &dyn Fn([f64; 2]) -> f64);
+        let planner = planner_terms(&ego, scene.dt, config, lateral_dyn)?;
+        let validity = validity_level(
+            kinematic_valid(&ego, scene.dt, config),
+            overlaps_mean_agent(&ego, length, width, &table),
+            hit.is_some(),
+            &risks,
+            config,
+        );
+        Ok(CandidateResult {
+            cost: config.w_risk * costs.risk_loss + planner,
+            risk_loss: costs.risk_loss,
+            safety: costs.safety,
+            care: costs.care,
+            responsiveness: costs.responsiveness,
+            boundary_harm: r_b,
+            boundary_step: k_b,
+            validity,
+            risks,
+        })
+    };
+    let results: Vec<CandidateResult> = pool.install(|| {
+        (0..dims.n_candidates)
+            .into_par_iter()
+            .map(per_candidate)
+            .collect::<Result<Vec<_>, _>>()
+    })?;
+    let (c, n) = (dims.n_candidates, dims.n_agents);
+    let mut out = RiskScores {
+        n_candidates: c,
+        n_agents: n,
+        cost: Vec::with_capacity(c),
+        risk_loss: Vec::with_capacity(c),
+        safety: Vec::with_capacity(c),
+        care: Vec::with_capacity(c),
+        responsiveness: Vec::with_capacity(c),
+        boundary_harm: Vec::with_capacity(c),
+        boundary_step: Vec::with_capacity(c),
+        validity: Vec::with_capacity(c),
+        ego_risk: Vec::with_capacity(c * n),
+        agent_risk: Vec::with_capacity(c * n),
+        max_risk_step: Vec::with_capacity(c * n),
+        max_prob: Vec::with_capacity(c * n),
+        max_harm: Vec::with_capacity(c * n),
+        best: 0,
+    };
+    for r in &results {
+        out.cost.push(r.cost);
+        out.risk_loss.push(r.risk_loss);
+        out.safety.push(r.safety);
+        out.care.push(r.care);
+        out.responsiveness.push(r.responsiveness);
+        out.boundary_harm.push(r.boundary_harm);
+        out.boundary_step.push(r.boundary_step);
+        out.validity.push(r.validity);
+        for a in &r.risks {
+            out.ego_risk.push(a.ego_risk);
+            out.agent_risk.push(a.agent_risk);
+            out.max_risk_step.push(a.max_risk_step);
+            out.max_prob.push(a.max_prob);
+            out.max_harm.push(a.max_harm);
+        }
+    }
+    out.best = best_candidate(&out.validity, &out.cost).unwrap_or(0);
+    Ok(out)
+}
+
+/// The collision probabilities P(c, j, m, t) alone, shape (C, N, M, T), with the same gating as
+/// [`score`] (a gated entry is exactly 0 and the true value is below `gate_probability`).
+///
+/// # Errors
+/// As [`score`].
+pub fn collision_probability(
+    scene: &Scene<'_>,
+    config: &RiskConfig,
+    num_threads: Option<usize>,
+) -> Result<Array4<f64>, RiskError> {
+    config.validate()?;
+    let dims = scene.validate()?;
+    let table = AgentTable::new(scene, &dims, config);
+    let pool = thread_pool(num_threads)?;
+    let block = dims.n_agents * dims.n_modes * dims.n_steps;
+    let mut flat = vec![0.0; dims.n_candidates * block];
+    if block > 0 {
+        pool.install(|| {
+            flat.par_chunks_mut(block).enumerate().for_each(|(c, row)| {
+                let ego = ego_steps(scene, &dims, c);
+                candidate_probabilities(&ego, &table, config, row);
+            });
+        });
+    }
+    Array4::from_shape_vec(
+        (dims.n_candidates, dims.n_agents, dims.n_modes, dims.n_steps),
+        flat,
+    )
+    .map_err(|e| RiskError::Shape {
+        arg: "collision_probability",
+        expected: e.to_string(),
+        got: vec![dims.n_candidates, block],
+    })
 }

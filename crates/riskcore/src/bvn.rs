@@ -1,0 +1,508 @@
+//! The bivariate normal distribution: CDF, upper-orthant and rectangle probabilities.
+//!
+//! Entry points:
+//! - [`bvn_rectangle`]: P(lower < X < upper) for X ~ N(mean, cov) in 2-D, the integral the collision
+//!   probability needs.
+//! - [`bvn_cdf`]: the standardised CDF P(X < h, Y < k) with correlation `rho`.
+//! - [`StdBvn`]: the same algorithm with everything that depends only on `rho` precomputed, so that the
+//!   many corner evaluations of one covariance (3 agent points x 4 corners) share it; the hot path of
+//!   [`crate::probability`] uses it through [`StdBvn::rectangle`].
+//! - [`norm_cdf`] and [`norm_upper_quantile`]: the univariate helpers.
+//!
+//! The algorithm is Drezner & Wesolowsky (1990) as refined by Genz (2004, "Numerical computation of
+//! rectangular bivariate and trivariate normal probabilities", the BVNU routine): Gauss–Legendre
+//! quadrature of Plackett's integral over asin(rho) for |rho| < 0.925 with 6, 12 or 20 nodes depending
+//! on |rho|, and for |rho| >= 0.925 the asymptotic expansion around rho = ±1 plus a quadrature of the
+//! remainder. Its absolute error is about 1e-15; the contract is 1e-7 against SciPy.
+
+use std::f64::consts::{FRAC_1_SQRT_2, PI};
+
+/// Standard normal CDF Φ(x) = erfc(-x/√2)/2 (accurate in both tails).
+///
+/// # Example
+/// ```
+/// assert!((riskcore::bvn::norm_cdf(0.0) - 0.5).abs() < 1e-16);
+/// ```
+#[inline]
+pub fn norm_cdf(x: f64) -> f64 {
+    0.5 * libm::erfc(-x * FRAC_1_SQRT_2)
+}
+
+/// The z >= 0 with Φ(-z) = p, for 0 < p <= 0.5 (bisection; used once per scoring call for the gate).
+pub fn norm_upper_quantile(p: f64) -> f64 {
+    if p >= 0.5 {
+        return 0.0;
+    }
+    let (mut lo, mut hi) = (0.0_f64, 40.0_f64);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if norm_cdf(-mid) > p {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+        if hi - lo < 1e-15 {
+            break;
+        }
+    }
+    hi
+}
+
+// Gauss–Legendre half-rules (negative nodes and their weights) with 6, 12 and 20 points, computed
+// with `numpy.polynomial.legendre.leggauss(n)`.
+const GL6_X: [f64; 3] = [
+    -0.9324695142031519,
+    -0.6612093864662645,
+    -0.2386191860831969,
+];
+const GL6_W: [f64; 3] = [0.17132449237917027, 0.3607615730481387, 0.46791393457269104];
+const GL12_X: [f64; 6] = [
+    -0.9815606342467192,
+    -0.9041172563704748,
+    -0.7699026741943047,
+    -0.5873179542866175,
+    -0.3678314989981802,
+    -0.1252334085114689,
+];
+const GL12_W: [f64; 6] = [
+    0.04717533638651141,
+    0.10693932599531907,
+    0.16007832854334642,
+    0.20316742672306573,
+    0.2334925365383546,
+    0.2491470458134027,
+];
+const GL20_X: [f64; 10] = [
+    -0.993128599185095,
+    -0.9639719272779138,
+    -0.912234428251326,
+    -0.8391169718222188,
+    -0.7463319064601508,
+    -0.636053680726515,
+    -0.5108670019508271,
+    -0.37370608871541955,
+    -0.22778585114164507,
+    -0.07652652113349734,
+];
+const GL20_W: [f64; 10] = [
+    0.017614007139150893,
+    0.040601429800386446,
+    0.06267204833410879,
+    0.08327674157670471,
+    0.1019301198172407,
+    0.1181945319615186,
+    0.1316886384491769,
+    0.1420961093183824,
+    0.14917298647260424,
+    0.15275338713072628,
+];
+
+/// Largest number of quadrature nodes of either branch (20-point rule, both halves).
+const MAX_NODES: usize = 20;
+
+/// Below this |rho| the correlation term is dropped: its size is at most |rho|/(2π) < 2e-14.
+pub const RHO_ZERO: f64 = 1e-13;
+
+/// The |rho| at which Genz switches from Plackett's integral to the expansion around |rho| = 1.
+const RHO_NEAR_ONE: f64 = 0.925;
+
+/// Precomputed pieces of the Drezner–Wesolowsky–Genz algorithm for one correlation `rho`.
+#[derive(Debug, Clone, Copy)]
+enum Kernel {
+    /// |rho| < [`RHO_ZERO`]: the two coordinates are independent.
+    Independent,
+    /// |rho| < 0.925: bvnu = Φ(-h)Φ(-k) + scale Σ_i w_i exp(v_i hk - u_i (h²+k²)/2).
+    Plackett {
+        n: usize,
+        scale: f64,
+        w: [f64; MAX_NODES],
+        u: [f64; MAX_NODES],
+        v: [f64; MAX_NODES],
+    },
+    /// 0.925 <= |rho| < 1: Genz's expansion around |rho| = 1.
+    NearOne {
+        n: usize,
+        /// sign of rho (+1 or -1)
+        sign: f64,
+        /// 1 - rho²
+        as_: f64,
+        /// sqrt(1 - rho²)
+        a: f64,
+        /// node weights times a/2
+        wa: [f64; MAX_NODES],
+        /// 1/xs_i
+        inv_xs: [f64; MAX_NODES],
+        /// xs_i
+        xs: [f64; MAX_NODES],
+        /// 1/rs_i
+        inv_rs: [f64; MAX_NODES],
+        /// xs_i / (2 (1 + rs_i)²)
+        q: [f64; MAX_NODES],
+    },
+    /// |rho| = 1 (within rounding): X = ±Y.
+    Perfect { sign: f64 },
+}
+
+/// The standardised bivariate normal with correlation `rho`, with its quadrature prepared.
+///
+/// # Example
+/// ```
+/// use riskcore::bvn::StdBvn;
+/// let b = StdBvn::new(0.5);
+/// // P(X > 0, Y > 0) = 1/4 + asin(rho)/(2π)
+/// let exact = 0.25 + (0.5f64).asin() / (2.0 * std::f64::consts::PI);
+/// assert!((b.upper(0.0, 0.0) - exact).abs() < 1e-15);
+/// ```
+#[derive(Debug, Clone, Copy)]
+pub struct StdBvn {
+    rho: f64,
+    kernel: Kernel,
+}
+
+impl StdBvn {
+    /// Prepare the quadrature for correlation `rho` (clamped into [-1, 1]; NaN is treated as 0).
+    pub fn new(rho: f64) -> Self {
+        let rho = if rho.is_nan() {
+            0.0
+        } else {
+            rho.clamp(-1.0, 1.0)
+        };
+        let ar = rho.abs();
+        let (xs_half, ws_half): (&[f64], &[f64]) = if ar < 0.3 {
+            (&GL6_X, &GL6_W)
+        } else if ar < 0.75 {
+            (&GL12_X, &GL12_W)
+        } else {
+            (&GL20_X, &GL20_W)
+        };
+        let kernel = if ar < RHO_ZERO {
+            Kernel::Independent
+        } else if ar < RHO_NEAR_ONE {
+            let asr = rho.asin();
+            let mut w = [0.0; MAX_NODES];
+            let mut u = [0.0; MAX_NODES];
+            let mut v = [0.0; MAX_NODES];
+            let mut n = 0;
+            for (&x, &wt) in xs_half.iter().zip(ws_half) {
+                for s in [1.0 + x, 1.0 - x] {
+                    let sn = (asr * s * 0.5).sin();
+                    let inv = 1.0 / (1.0 - sn * sn);
+                    w[n] = wt;
+                    u[n] = inv;
+                    v[n] = sn * inv;
+                    n += 1;
+                }
+            }
+            Kernel::Plackett {
+                n,
+                scale: asr / (4.0 * PI),
+                w,
+                u,
+                v,
+            }
+        } else if ar < 1.0 {
+            let as_ = (1.0 - rho) * (1.0 + rho);
+            let a = as_.sqrt();
+            let half_a = 0.5 * a;
+            let mut wa = [0.0; MAX_NODES];
+            let mut inv_xs = [0.0; MAX_NODES];
+            let mut xsv = [0.0; MAX_NODES];
+            let mut inv_rs = [0.0; MAX_NODES];
+            let mut q = [0.0; MAX_NODES];
+            let mut n = 0;
+            for (&x, &wt) in xs_half.iter().zip(ws_half) {
+                for is in [-1.0, 1.0] {
+                    let t = half_a * (is * x + 1.0);
+                    let xs = t * t;
+                    let rs = (1.0 - xs).sqrt();
+                    wa[n] = half_a * wt;
+                    inv_xs[n] = 1.0 / xs;
+                    xsv[n] = xs;
+                    inv_rs[n] = 1.0 / rs;
+                    q[n] = xs / (2.0 * (1.0 + rs) * (1.0 + rs));
+                    n += 1;
+                }
+            }
+            Kernel::NearOne {
+                n,
+                sign: rho.signum(),
+                as_,
+                a,
+                wa,
+                inv_xs,
+                xs: xsv,
+                inv_rs,
+                q,
+            }
+        } else {
+            Kernel::Perfect { sign: rho.signum() }
+        };
+        StdBvn { rho, kernel }
+    }
+
+    /// The correlation this kernel was built for (after clamping).
+    pub fn rho(&self) -> f64 {
+        self.rho
+    }
+
+    /// Upper orthant P(X > h, Y > k) (Genz's BVNU). Infinite limits are allowed, NaN is not.
+    pub fn upper(&self, h: f64, k: f64) -> f64 {
+        if h == f64::INFINITY || k == f64::INFINITY {
+            return 0.0;
+        }
+        if h == f64::NEG_INFINITY {
+            return if k == f64::NEG_INFINITY {
+                1.0
+            } else {
+                norm_cdf(-k)
+            };
+        }
+        if k == f64::NEG_INFINITY {
+            return norm_cdf(-h);
+        }
+        self.upper_finite(h, k)
+    }
+
+    /// [`StdBvn::upper`] for finite h, k.
+    #[inline]
+    fn upper_finite(&self, h: f64, k: f64) -> f64 {
+        match &self.kernel {
+            Kernel::Independent => norm_cdf(-h) * norm_cdf(-k),
+            Kernel::Plackett { n, scale, w, u, v } => {
+                let hk = h * k;
+                let hs = 0.5 * (h * h + k * k);
+                let mut sum = 0.0;
+                for i in 0..*n {
+                    sum += w[i] * (v[i] * hk - u[i] * hs).exp();
+                }
+                (sum * scale + norm_cdf(-h) * norm_cdf(-k)).clamp(0.0, 1.0)
+            }
+            Kernel::NearOne {
+                n,
+                sign,
+                as_,
+                a,
+                wa,
+                inv_xs,
+                xs,
+                inv_rs,
+                q,
+            } => {
+                let (as_, a, sign) = (*as_, *a, *sign);
+                let k2 = k * sign;
+                let hk = h * k2;
+                let bs = (h - k2) * (h - k2);
+                let c = (4.0 - hk) / 8.0;
+                let d = (12.0 - hk) / 16.0;
+                let mut bvn = a
+                    * (-(bs / as_ + hk) / 2.0).exp()
+                    * (1.0 - c * (bs - as_) * (1.0 - d * bs / 5.0) / 3.0 + c * d * as_ * as_ / 5.0);
+                if hk > -160.0 {
+                    let b = bs.sqrt();
+                    bvn -= (-hk / 2.0).exp()
+                        * (2.0 * PI).sqrt()
+                        * norm_cdf(-b / a)
+                        * b
+                        * (1.0 - c * bs * (1.0 - d * bs / 5.0) / 3.0);
+                }
+                for i in 0..*n {
+                    let asr = -(bs * inv_xs[i] + hk) / 2.0;
+                    if asr > -100.0 {
+                        bvn += wa[i]
+                            * asr.exp()
+                            * ((-hk * q[i]).exp() * inv_rs[i]
+                                - (1.0 + c * xs[i] * (1.0 + d * xs[i])));
+                    }
+                }
+                bvn = -bvn / (2.0 * PI);
+                let p = if sign > 0.0 {
+                    bvn + norm_cdf(-h.max(k2))
+                } else {
+                    let mut p = -bvn;
+                    if k2 > h {
+                        p += if h < 0.0 {
+                            norm_cdf(k2) - norm_cdf(h)
+                        } else {
+                            norm_cdf(-h) - norm_cdf(-k2)
+                        };
+                    }
+                    p
+                };
+                p.clamp(0.0, 1.0)
+            }
+            Kernel::Perfect { sign } => {
+                if *sign > 0.0 {
+                    norm_cdf(-h.max(k))
+                } else {
+                    // X = -Y: X > h and -X > k, i.e. h < X < -k.
+                    (norm_cdf(-k) - norm_cdf(h)).max(0.0)
+                }
+            }
+        }
+    }
+
+    /// P(a1 < X < b1, a2 < Y < b2) for the standardised pair (finite or infinite limits, a <= b).
+    pub fn rectangle(&self, a1: f64, b1: f64, a2: f64, b2: f64) -> f64 {
+        if !(a1 < b1 && a2 < b2) {
+            return 0.0;
+        }
+        if a1.is_finite() && b1.is_finite() && a2.is_finite() && b2.is_finite() {
+            return self.rectangle_finite(a1, b1, a2, b2);
+        }
+        let p = self.upper(a1, a2) - self.upper(b1, a2) - self.upper(a1, b2) + self.upper(b1, b2);
+        p.clamp(0.0, 1.0)
+    }
+
+    /// [`StdBvn::rectangle`] for finite limits (the hot path). In Plackett's branch the four corner
+    /// integrals share one quadrature loop and the product term is formed from 1-D differences.
+    #[inline]
+    pub fn rectangle_finite(&self, a1: f64, b1: f64, a2: f64, b2: f64) -> f64 {
+        match &self.kernel {
+            Kernel::Independent => interval(a1, b1) * interval(a2, b2),
+            Kernel::Plackett { n, scale, w, u, v } => {
+                let corners = [(a1, a2, 1.0), (b1, a2, -1.0), (a1, b2, -1.0), (b1, b2, 1.0)];
+                let mut sum = 0.0;
+                for &(h, k, s) in &corners {
+                    let hk = h * k;
+                    let hs = 0.5 * (h * h + k * k);
+                    let mut part = 0.0;
+                    for i in 0..*n {
+                        part += w[i] * (v[i] * hk - u[i] * hs).exp();
+                    }
+                    sum += s * part;
+                }
+                (interval(a1, b1) * interval(a2, b2) + scale * sum).clamp(0.0, 1.0)
+            }
+            _ => {
+                let p = self.upper_finite(a1, a2)
+                    - self.upper_finite(b1, a2)
+                    - self.upper_finite(a1, b2)
+                    + self.upper_finite(b1, b2);
+                p.clamp(0.0, 1.0)
+            }
+        }
+    }
+}
+
+/// Φ(b) - Φ(a) for a < b, computed on the side of the tail where it does not cancel.
+#[inline]
+fn interval(a: f64, b: f64) -> f64 {
+    if a > 0.0 {
+        norm_cdf(-a) - norm_cdf(-b)
+    } else {
+        norm_cdf(b) - norm_cdf(a)
+    }
+}
+
+/// Standardised bivariate normal CDF P(X < h, Y < k) with correlation `rho` (clamped into [-1, 1]).
+///
+/// # Example
+/// ```
+/// use riskcore::bvn::bvn_cdf;
+/// assert!((bvn_cdf(0.0, 0.0, 0.0) - 0.25).abs() < 1e-15);
+/// assert!((bvn_cdf(1.0, f64::INFINITY, 0.3) - riskcore::bvn::norm_cdf(1.0)).abs() < 1e-15);
+/// ```
+pub fn bvn_cdf(h: f64, k: f64, rho: f64) -> f64 {
+    StdBvn::new(rho).upper(-h, -k)
+}
+
+/// P(lower < X < upper) for X ~ N(mean, cov) in 2-D (a rectangle aligned with the coordinate axes).
+///
+/// `cov` must be symmetric positive semi-definite (the off-diagonal used is the mean of the two
+/// entries). A zero variance makes that coordinate deterministic: the result is the other coordinate's
+/// interval probability when the mean lies inside the closed interval, else 0. Empty rectangles give 0.
+///
+/// # Example
+/// ```
+/// use riskcore::bvn::bvn_rectangle;
+/// // The unit-variance mass of the box [-1, 1]², independent coordinates: (Φ(1) - Φ(-1))².
+/// let p = bvn_rectangle([-1.0, -1.0], [1.0, 1.0], [0.0, 0.0], [[1.0, 0.0], [0.0, 1.0]]);
+/// assert!((p - 0.682689492137086_f64.powi(2)).abs() < 1e-12);
+/// ```
+pub fn bvn_rectangle(lower: [f64; 2], upper: [f64; 2], mean: [f64; 2], cov: [[f64; 2]; 2]) -> f64 {
+    if !(lower[0] < upper[0] && lower[1] < upper[1]) {
+        return 0.0;
+    }
+    let vx = cov[0][0].max(0.0);
+    let vy = cov[1][1].max(0.0);
+    let sx = vx.sqrt();
+    let sy = vy.sqrt();
+    let inside = |i: usize| lower[i] <= mean[i] && mean[i] <= upper[i];
+    let std_interval = |i: usize, s: f64| {
+        let a = (lower[i] - mean[i]) / s;
+        let b = (upper[i] - mean[i]) / s;
+        interval(a, b)
+    };
+    match (sx > 0.0, sy > 0.0) {
+        (false, false) => f64::from(u8::from(inside(0) && inside(1))),
+        (false, true) => {
+            if inside(0) {
+                std_interval(1, sy)
+            } else {
+                0.0
+            }
+        }
+        (true, false) => {
+            if inside(1) {
+                std_interval(0, sx)
+            } else {
+                0.0
+            }
+        }
+        (true, true) => {
+            let rho = 0.5 * (cov[0][1] + cov[1][0]) / (sx * sy);
+            let kernel = StdBvn::new(rho);
+            kernel.rectangle(
+                (lower[0] - mean[0]) / sx,
+                (upper[0] - mean[0]) / sx,
+                (lower[1] - mean[1]) / sy,
+                (upper[1] - mean[1]) / sy,
+            )
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn orthant_at_zero_matches_sheppard() {
+        for &r in &[
+            -0.999, -0.95, -0.9, -0.5, -0.2, 0.0, 0.1, 0.4, 0.8, 0.93, 0.99, 1.0, -1.0,
+        ] {
+            let exact = 0.25 + (r as f64).asin() / (2.0 * PI);
+            assert!((bvn_cdf(0.0, 0.0, r) - exact).abs() < 1e-14, "rho {r}");
+        }
+    }
+
+    #[test]
+    fn quantile_inverts_cdf() {
+        for &p in &[1e-12, 1e-6, 0.01, 0.3] {
+            let z = norm_upper_quantile(p);
+            assert!((norm_cdf(-z) / p - 1.0).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn degenerate_variance_uses_one_dimension() {
+        let p = bvn_rectangle(
+            [-1.0, -1.0],
+            [1.0, 1.0],
+            [0.5, 0.0],
+            [[0.0, 0.0], [0.0, 1.0]],
+        );
+        assert!((p - (norm_cdf(1.0) - norm_cdf(-1.0))).abs() < 1e-15);
+        let p = bvn_rectangle(
+            [-1.0, -1.0],
+            [1.0, 1.0],
+            [1.5, 0.0],
+            [[0.0, 0.0], [0.0, 1.0]],
+        );
+        assert_eq!(p, 0.0);
+        assert_eq!(
+            bvn_rectangle([-1.0, -1.0], [1.0, 1.0], [0.0, 0.0], [[0.0; 2]; 2]),
+            1.0
+        );
+    }
+}

@@ -1,0 +1,113 @@
+//! Derived kinematics: the ego speed when `ego_states` has no speed column, and the agent yaw and
+//! speed when the prediction carries none. The Python twin must use exactly these formulas.
+//!
+//! Entry points: [`gradient`], [`derive_speed`], [`derive_yaw_speed`].
+//!
+//! Formulas (positions p_t, t = 0..T-1, step `dt`):
+//! - the difference g_t is `np.gradient` along t: (p_{t+1} - p_{t-1}) / 2 inside,
+//!   p_1 - p_0 at t = 0 and p_{T-1} - p_{T-2} at t = T-1, 0 when T = 1 (metres per step);
+//! - speed v_t = |g_t| / dt (never negative);
+//! - yaw ψ_t = atan2(g_t,y, g_t,x).
+//!
+//! Stationary agents (the reference tests `dx < 1e-4` with the sign, so an agent moving towards -x
+//! and -y counted as stationary; we test |g_x| and |g_y|): a step is *still* when
+//! |g_t,x| < threshold and |g_t,y| < threshold. A still step takes the yaw of the nearest earlier
+//! moving step, or, before the first moving step, the yaw of the first moving step; a track that is
+//! still throughout has yaw 0 (the world x axis: without a heading input there is no better choice,
+//! so pass `agent_yaws` for parked cars) and speed 0.
+
+/// `np.gradient` of `x` (unit spacing) into `out` (same length).
+pub fn gradient(x: &[f64], out: &mut [f64]) {
+    let n = x.len();
+    match n {
+        0 => {}
+        1 => out[0] = 0.0,
+        _ => {
+            out[0] = x[1] - x[0];
+            out[n - 1] = x[n - 1] - x[n - 2];
+            for t in 1..n - 1 {
+                out[t] = 0.5 * (x[t + 1] - x[t - 1]);
+            }
+        }
+    }
+}
+
+/// Speeds |g_t| / dt from positions `xs`, `ys` (see the module docs).
+///
+/// # Example
+/// ```
+/// let v = riskcore::kinematics::derive_speed(&[0.0, 1.0, 2.0], &[0.0, 0.0, 0.0], 0.1);
+/// assert!(v.iter().all(|s| (s - 10.0).abs() < 1e-12));
+/// ```
+pub fn derive_speed(xs: &[f64], ys: &[f64], dt: f64) -> Vec<f64> {
+    let mut gx = vec![0.0; xs.len()];
+    let mut gy = vec![0.0; ys.len()];
+    gradient(xs, &mut gx);
+    gradient(ys, &mut gy);
+    gx.iter().zip(&gy).map(|(a, b)| a.hypot(*b) / dt).collect()
+}
+
+/// Yaw and speed of one agent track (see the module docs for the stationary rule).
+///
+/// # Example
+/// ```
+/// // Moving towards -x and -y: not stationary (the reference's signed test said it was).
+/// let (yaw, _) = riskcore::kinematics::derive_yaw_speed(&[0.0, -1.0, -2.0], &[0.0, -1.0, -2.0], 0.1, 1e-4);
+/// assert!((yaw[1] + 3.0 * std::f64::consts::FRAC_PI_4).abs() < 1e-12);
+/// ```
+pub fn derive_yaw_speed(xs: &[f64], ys: &[f64], dt: f64, threshold: f64) -> (Vec<f64>, Vec<f64>) {
+    let n = xs.len();
+    let mut gx = vec![0.0; n];
+    let mut gy = vec![0.0; n];
+    gradient(xs, &mut gx);
+    gradient(ys, &mut gy);
+    let still = |t: usize| gx[t].abs() < threshold && gy[t].abs() < threshold;
+    let Some(first_moving) = (0..n).find(|&t| !still(t)) else {
+        return (vec![0.0; n], vec![0.0; n]);
+    };
+    let mut yaw = vec![0.0; n];
+    let mut last = gy[first_moving].atan2(gx[first_moving]);
+    for t in 0..n {
+        if !still(t) {
+            last = gy[t].atan2(gx[t]);
+        }
+        yaw[t] = last;
+    }
+    let speed = gx.iter().zip(&gy).map(|(a, b)| a.hypot(*b) / dt).collect();
+    (yaw, speed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gradient_matches_numpy() {
+        // np.gradient([1, 2, 4, 7, 11]) = [1, 1.5, 2.5, 3.5, 4]
+        let mut out = [0.0; 5];
+        gradient(&[1.0, 2.0, 4.0, 7.0, 11.0], &mut out);
+        assert_eq!(out, [1.0, 1.5, 2.5, 3.5, 4.0]);
+    }
+
+    #[test]
+    fn still_steps_keep_the_previous_heading() {
+        let xs = [0.0, 0.0, 0.0, 1.0, 2.0, 2.0, 2.0, 2.0];
+        let ys = [0.0; 8];
+        let (yaw, speed) = derive_yaw_speed(&xs, &ys, 0.1, 1e-4);
+        assert!(yaw.iter().all(|y| *y == 0.0));
+        assert_eq!(speed[0], 0.0);
+        let ys2: Vec<f64> = xs.to_vec();
+        let (yaw, _) = derive_yaw_speed(&[0.0; 8], &ys2, 0.1, 1e-4);
+        assert!(
+            yaw.iter()
+                .all(|y| (*y - std::f64::consts::FRAC_PI_2).abs() < 1e-15)
+        );
+    }
+
+    #[test]
+    fn fully_stationary_track_has_zero_yaw_and_speed() {
+        let (yaw, speed) = derive_yaw_speed(&[3.0; 5], &[4.0; 5], 0.1, 1e-4);
+        assert_eq!(yaw, vec![0.0; 5]);
+        assert_eq!(speed, vec![0.0; 5]);
+    }
+}

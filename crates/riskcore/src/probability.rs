@@ -1,0 +1,343 @@
+//! Collision probability P(c, j, m, t) of the ego footprint and one agent (spec section 2).
+//!
+//! Entry points:
+//! - [`AgentStep::new`]: everything about one agent at one (mode, step) that does not depend on the
+//!   candidate (the three agent points, the covariance after the zero fallback, its largest
+//!   eigenvalue, the coarse gate radius). Built once per scoring call.
+//! - [`EgoStep`] and [`Footprint`]: the ego at one step.
+//! - [`Gate`]: the exact-gating thresholds of one call.
+//! - [`probability`]: P for one (ego step, agent step) in the configured mode.
+//! - [`point_bound`]: the gating bound, public so that it can be property-tested.
+//!
+//! # Exact gating
+//! For an agent point p with covariance Σ and the ego rectangle centred at e, let w = e - p,
+//! D = |w| and u = w / D. Every point x of the rectangle satisfies u·(x - p) >= D - h(u), where
+//! h(u) = (l/2)|u·a| + (w/2)|u·b| is the rectangle's support in direction u (a, b its axes). So the
+//! rectangle lies in a half-plane whose Gaussian mass is Φ(-(D - h(u)) / σ_u) with σ_u² = uᵀΣu:
+//!
+//! P_point <= Φ(-(D - h(u)) / σ_u)   when D > h(u).
+//!
+//! A point is skipped when this bound is below the per-point threshold (squared and multiplied by D²,
+//! the test needs no square root: (D² - D h(u))² > z² wᵀΣw with D² - D h(u) > 0). The combined error of
+//! the skipped points is below `gate_probability` (see [`Gate`]). A coarse test on the agent centre,
+//! |mu - e| > r + L/2 + z sqrt(λ_max) with r the footprint's circumradius, skips all three points at
+//! once (it implies the fine test for each point because h(u) <= r and σ_u² <= λ_max).
+
+use crate::bvn::{StdBvn, bvn_rectangle, norm_upper_quantile};
+use crate::config::{Combine, ProbabilityMode, RiskConfig};
+
+/// The ego at one step of one candidate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EgoStep {
+    /// Centre x (m).
+    pub x: f64,
+    /// Centre y (m).
+    pub y: f64,
+    /// Heading (rad).
+    pub yaw: f64,
+    /// cos(yaw).
+    pub cos: f64,
+    /// sin(yaw).
+    pub sin: f64,
+    /// Speed along the heading (m/s).
+    pub speed: f64,
+}
+
+impl EgoStep {
+    /// An ego state.
+    pub fn new(x: f64, y: f64, yaw: f64, speed: f64) -> Self {
+        let (sin, cos) = yaw.sin_cos();
+        EgoStep {
+            x,
+            y,
+            yaw,
+            cos,
+            sin,
+            speed,
+        }
+    }
+
+    /// The velocity vector.
+    pub fn velocity(&self) -> [f64; 2] {
+        [self.speed * self.cos, self.speed * self.sin]
+    }
+}
+
+/// The ego rectangle's half extents and circumradius.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Footprint {
+    /// Half length (m).
+    pub half_length: f64,
+    /// Half width (m).
+    pub half_width: f64,
+    /// Radius of the smallest disc around the centre containing the footprint (m).
+    pub radius: f64,
+}
+
+impl Footprint {
+    /// The footprint of a `length` x `width` ego in the given probability mode: the full rectangle in
+    /// `Paper` mode; in `Etp` mode the radius covers the union of the three (l/3) x w boxes at 0 and
+    /// ±l/3 along the heading, whatever their world-axis orientation.
+    pub fn new(length: f64, width: f64, mode: ProbabilityMode) -> Self {
+        let (hl, hw) = (0.5 * length, 0.5 * width);
+        let radius = match mode {
+            ProbabilityMode::Paper => hl.hypot(hw),
+            ProbabilityMode::Etp => length / 3.0 + (length / 6.0).hypot(hw),
+        };
+        Footprint {
+            half_length: hl,
+            half_width: hw,
+            radius,
+        }
+    }
+}
+
+/// The exact-gating thresholds of one scoring call.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gate {
+    /// z with Φ(-z) = the per-point threshold.
+    pub z: f64,
+    /// z².
+    pub z2: f64,
+    /// The total probability that gating may drop for one (c, j, m, t).
+    pub gate_probability: f64,
+}
+
+impl Gate {
+    /// The per-point threshold that keeps the total error of one P below `gate_probability`:
+    /// `gate_probability` for `Paper`+`Mean` (P is the mean of three points), a third of it for
+    /// `Paper`+`Sum`, and a third for `Etp` (each point's term is the sum of three boxes, each bounded
+    /// by the bound of the boxes' union, averaged over three points).
+    pub fn new(config: &RiskConfig) -> Self {
+        let g = config.gate_probability;
+        let per_point = match (config.probability_mode, config.combine) {
+            (ProbabilityMode::Paper, Combine::Mean) => g,
+            (ProbabilityMode::Paper, Combine::Sum) => g / 3.0,
+            (ProbabilityMode::Etp, _) => g / 3.0,
+        };
+        let z = norm_upper_quantile(per_point);
+        Gate {
+            z,
+            z2: z * z,
+            gate_probability: g,
+        }
+    }
+}
+
+/// One agent at one (mode, step): everything the candidate loop needs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AgentStep {
+    /// Predicted centre (m).
+    pub mean: [f64; 2],
+    /// Centre, front and rear points: mu, mu ± (L/2)(cos ψ, sin ψ).
+    pub points: [[f64; 2]; 3],
+    /// Covariance [xx, xy, yy] after the zero fallback (xy symmetrised).
+    pub cov: [f64; 3],
+    /// Heading ψ (rad).
+    pub yaw: f64,
+    /// Velocity vector (m/s).
+    pub velocity: [f64; 2],
+    /// Squared coarse gate radius: beyond it every point is gated.
+    pub gate_radius2: f64,
+}
+
+impl AgentStep {
+    /// Build the step. `cov` is the validated (symmetric PSD) covariance; an exactly zero one is
+    /// replaced by `fallback` I. `length` is the length that places the front/rear points (the true
+    /// length in `Paper` mode, the margin-inflated one in `Etp` mode).
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        mean: [f64; 2],
+        yaw: f64,
+        speed: f64,
+        cov: [[f64; 2]; 2],
+        length: f64,
+        fallback: f64,
+        footprint: &Footprint,
+        gate: &Gate,
+        etp_gate_m: Option<f64>,
+    ) -> Self {
+        let is_zero = cov[0][0] == 0.0 && cov[1][1] == 0.0 && cov[0][1] == 0.0 && cov[1][0] == 0.0;
+        let c = if is_zero {
+            [fallback, 0.0, fallback]
+        } else {
+            [
+                cov[0][0].max(0.0),
+                0.5 * (cov[0][1] + cov[1][0]),
+                cov[1][1].max(0.0),
+            ]
+        };
+        let (s, co) = yaw.sin_cos();
+        let half = 0.5 * length;
+        let points = [
+            mean,
+            [mean[0] + half * co, mean[1] + half * s],
+            [mean[0] - half * co, mean[1] - half * s],
+        ];
+        let lambda_max = largest_eigenvalue(c);
+        let mut radius = footprint.radius + half + gate.z * lambda_max.sqrt();
+        if let Some(g) = etp_gate_m {
+            // The 5 m centre gate: all points farther than g from the ego centre.
+            radius = radius.min(g + half);
+        }
+        AgentStep {
+            mean,
+            points,
+            cov: c,
+            yaw,
+            velocity: [speed * co, speed * s],
+            gate_radius2: radius * radius,
+        }
+    }
+
+    /// Whether the coarse test already proves P below the gate for an ego centred at (x, y).
+    #[inline]
+    pub fn coarse_gated(&self, x: f64, y: f64) -> bool {
+        let dx = self.mean[0] - x;
+        let dy = self.mean[1] - y;
+        dx * dx + dy * dy > self.gate_radius2
+    }
+}
+
+/// Largest eigenvalue of the symmetric 2x2 [xx, xy, yy].
+#[inline]
+pub fn largest_eigenvalue(c: [f64; 3]) -> f64 {
+    let half_tr = 0.5 * (c[0] + c[2]);
+    let half_diff = 0.5 * (c[0] - c[2]);
+    half_tr + half_diff.hypot(c[1])
+}
+
+/// The half-plane bound Φ(-(D - h)/σ_u) on one point's probability (1 when D <= h), for the ego
+/// rectangle of `footprint` at `ego` and an agent point `p` with covariance `cov` ([xx, xy, yy]).
+/// Exposed for tests; the hot path uses the square-root-free threshold form of [`probability`].
+pub fn point_bound(ego: &EgoStep, footprint: &Footprint, p: [f64; 2], cov: [f64; 3]) -> f64 {
+    let w = [ego.x - p[0], ego.y - p[1]];
+    let d2 = w[0] * w[0] + w[1] * w[1];
+    let along = (w[0] * ego.cos + w[1] * ego.sin).abs();
+    let across = (-w[0] * ego.sin + w[1] * ego.cos).abs();
+    let hd = footprint.half_length * along + footprint.half_width * across; // h(u) D
+    let margin = d2 - hd; // D (D - h)
+    if margin <= 0.0 {
+        return 1.0;
+    }
+    let q = cov[0] * w[0] * w[0] + 2.0 * cov[1] * w[0] * w[1] + cov[2] * w[1] * w[1]; // σ_u² D²
+    if q <= 0.0 {
+        return 0.0;
+    }
+    crate::bvn::norm_cdf(-margin / q.sqrt())
+}
+
+/// P for one (ego step, agent step) in the configured mode; 0 when gated.
+#[inline]
+pub fn probability(
+    ego: &EgoStep,
+    footprint: &Footprint,
+    agent: &AgentStep,
+    gate: &Gate,
+    config: &RiskConfig,
+) -> f64 {
+    if agent.coarse_gated(ego.x, ego.y) {
+        return 0.0;
+    }
+    match config.probability_mode {
+        ProbabilityMode::Paper => paper(ego, footprint, agent, gate, config.combine),
+        ProbabilityMode::Etp => etp(ego, footprint, agent, gate, config.etp_gate_m),
+    }
+}
+
+/// Paper mode: the three points against the oriented ego rectangle, exact BVN in the ego frame.
+#[inline]
+fn paper(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate, combine: Combine) -> f64 {
+    let (c, s) = (ego.cos, ego.sin);
+    let [xx, xy, yy] = a.cov;
+    // Σ in the ego frame: Rᵀ Σ R with R the ego rotation.
+    let ex = c * c * xx + 2.0 * c * s * xy + s * s * yy;
+    let ey = s * s * xx - 2.0 * c * s * xy + c * c * yy;
+    let exy = c * s * (yy - xx) + (c * c - s * s) * xy;
+    let mut kernel: Option<(StdBvn, f64, f64)> = None;
+    let mut total = 0.0;
+    for p in &a.points {
+        // Point in the ego frame.
+        let wx = p[0] - ego.x;
+        let wy = p[1] - ego.y;
+        let dx = c * wx + s * wy;
+        let dy = -s * wx + c * wy;
+        // Fine gate (half-plane bound), see the module docs.
+        let margin = dx * dx + dy * dy - fp.half_length * dx.abs() - fp.half_width * dy.abs();
+        if margin > 0.0
+            && margin * margin > gate.z2 * (ex * dx * dx + 2.0 * exy * dx * dy + ey * dy * dy)
+        {
+            continue;
+        }
+        let (lo, hi) = (
+            [-fp.half_length - dx, -fp.half_width - dy],
+            [fp.half_length - dx, fp.half_width - dy],
+        );
+        if ex > 0.0 && ey > 0.0 {
+            let (k, sx, sy) = kernel.get_or_insert_with(|| {
+                let (sx, sy) = (ex.sqrt(), ey.sqrt());
+                (StdBvn::new(exy / (sx * sy)), sx, sy)
+            });
+            total += k.rectangle_finite(lo[0] / *sx, hi[0] / *sx, lo[1] / *sy, hi[1] / *sy);
+        } else {
+            total += bvn_rectangle(lo, hi, [0.0, 0.0], [[ex.max(0.0), exy], [exy, ey.max(0.0)]]);
+        }
+    }
+    match combine {
+        Combine::Mean => total / 3.0,
+        Combine::Sum => total.min(1.0),
+    }
+}
+
+/// Etp mode: three world-axis-aligned (l/3) x w boxes at the ego centre and ±l/3 along the heading,
+/// summed over boxes, averaged over the three points, 0 when every point is farther than the
+/// centre gate. Differences from the reference are listed in `docs` of [`crate::config::ProbabilityMode`]
+/// and in the crate README section of the report: same time index for ego and agent, no cap is
+/// applied (as in the reference), the exact gate additionally drops terms provably below the gate.
+#[inline]
+fn etp(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate, etp_gate_m: f64) -> f64 {
+    let gate2 = etp_gate_m * etp_gate_m;
+    let within = a.points.iter().any(|p| {
+        let (dx, dy) = (p[0] - ego.x, p[1] - ego.y);
+        dx * dx + dy * dy <= gate2
+    });
+    if !within {
+        return 0.0;
+    }
+    let length = 2.0 * fp.half_length;
+    let (bx, by) = (length / 6.0, fp.half_width); // world-aligned half extents of each box
+    let off = [length / 3.0 * ego.cos, length / 3.0 * ego.sin];
+    let centres = [
+        [ego.x, ego.y],
+        [ego.x + off[0], ego.y + off[1]],
+        [ego.x - off[0], ego.y - off[1]],
+    ];
+    let [xx, xy, yy] = a.cov;
+    let mut kernel: Option<(StdBvn, f64, f64)> = None;
+    let mut total = 0.0;
+    for p in &a.points {
+        let (wx, wy) = (ego.x - p[0], ego.y - p[1]);
+        let d2 = wx * wx + wy * wy;
+        let d = d2.sqrt();
+        if d > fp.radius {
+            let margin = d2 - fp.radius * d; // D (D - r)
+            if margin * margin > gate.z2 * (xx * wx * wx + 2.0 * xy * wx * wy + yy * wy * wy) {
+                continue;
+            }
+        }
+        for e in &centres {
+            let lo = [e[0] - bx - p[0], e[1] - by - p[1]];
+            let hi = [e[0] + bx - p[0], e[1] + by - p[1]];
+            if xx > 0.0 && yy > 0.0 {
+                let (k, sx, sy) = kernel.get_or_insert_with(|| {
+                    let (sx, sy) = (xx.sqrt(), yy.sqrt());
+                    (StdBvn::new(xy / (sx * sy)), sx, sy)
+                });
+                total += k.rectangle_finite(lo[0] / *sx, hi[0] / *sx, lo[1] / *sy, hi[1] / *sy);
+            } else {
+                total += bvn_rectangle(lo, hi, [0.0, 0.0], [[xx, xy], [xy, yy]]);
+            }
+        }
+    }
+    total / 3.0
+}

@@ -1,0 +1,394 @@
+//! Risk per (candidate, agent) (spec section 4): R_ego,j = max_t H_ego P and R_obs,j = max_t H_obs P
+//! per mode, then the mode expectation (`expected`) or the most probable mode (`top`).
+//!
+//! Entry points:
+//! - [`AgentTable::new`]: everything about the agents that does not depend on the candidate, built once
+//!   per call (per (j, m, t) [`AgentStep`]s, masses, protection, mode weights, culling boxes).
+//! - [`ego_steps`]: one candidate's [`EgoStep`]s (speed derived by [`crate::kinematics`] when absent).
+//! - [`candidate_risk`]: the per-agent [`AgentRisk`] of one candidate.
+//!
+//! Conventions (the Python twin follows them):
+//! - A step whose P is below `gate_probability` contributes nothing (its harm is not evaluated), so
+//!   the results do not depend on which steps the gate skipped.
+//! - `max_harm` (and the ego's `max_ego_harm`) is the maximum harm over the counted modes and the
+//!   steps with P >= `gate_probability`; 0 when there are none.
+//! - Counted modes: those with p_m > 0 (`expected`) or only the most probable one (`top`, lowest
+//!   index on ties). `max_prob` is over the counted modes too.
+//! - `max_risk_step` is, in the most probable mode, the step maximising max(H_ego P, H_obs P)
+//!   (first on ties), -1 when no step has P >= `gate_probability`.
+
+use crate::agent::AgentType;
+use crate::config::{ModeAggregation, ProbabilityMode, RiskConfig};
+use crate::harm::{HarmModel, Party, crash_harm};
+use crate::input::{Dims, Scene};
+use crate::kinematics::{derive_speed, derive_yaw_speed};
+use crate::probability::{AgentStep, EgoStep, Footprint, Gate, probability};
+
+/// Per-agent constants.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AgentInfo {
+    /// Mass in kg (override or type rule on the true size).
+    pub mass: f64,
+    /// Protected road user.
+    pub protected: bool,
+    /// Length and width used for the validity-level-1 boxes (margin-inflated in `etp` mode).
+    pub box_size: [f64; 2],
+    /// Mode weights p_m (uniform when not given).
+    pub mode_weights: Vec<f64>,
+    /// The most probable mode (lowest index on ties).
+    pub top_mode: usize,
+    /// World AABB [min x, min y, max x, max y] of every agent centre over all modes and steps,
+    /// inflated by the largest coarse gate radius: an ego centre outside it is gated at every step.
+    pub reach: [f64; 4],
+}
+
+/// Everything about the agents that does not depend on the candidate.
+#[derive(Debug, Clone)]
+pub struct AgentTable {
+    /// N.
+    pub n_agents: usize,
+    /// M.
+    pub n_modes: usize,
+    /// T.
+    pub n_steps: usize,
+    /// (N, M, T) row-major.
+    pub steps: Vec<AgentStep>,
+    /// (N,).
+    pub agents: Vec<AgentInfo>,
+    /// The ego footprint.
+    pub footprint: Footprint,
+    /// The gate of this call.
+    pub gate: Gate,
+    /// Ego mass (kg).
+    pub ego_mass: f64,
+    /// Whether the ego is a protected road user.
+    pub ego_protected: bool,
+    /// The harm model.
+    pub harm_model: HarmModel,
+}
+
+impl AgentTable {
+    /// Build the table of a validated scene.
+    pub fn new(scene: &Scene<'_>, dims: &Dims, config: &RiskConfig) -> Self {
+        let (n, m, t) = (dims.n_agents, dims.n_modes, dims.n_steps);
+        let footprint = Footprint::new(scene.ego.length, scene.ego.width, config.probability_mode);
+        let gate = Gate::new(config);
+        let etp = config.probability_mode == ProbabilityMode::Etp;
+        let (len_margin, wid_margin) = if etp {
+            (config.etp_length_margin_m, config.etp_width_margin_m)
+        } else {
+            (0.0, 0.0)
+        };
+        let etp_gate = etp.then_some(config.etp_gate_m);
+        let mut steps = Vec::with_capacity(n * m * t);
+        let mut agents = Vec::with_capacity(n);
+        let mut xs = vec![0.0; t];
+        let mut ys = vec![0.0; t];
+        for j in 0..n {
+            let (length, width) = (scene.agent_sizes[[j, 0]], scene.agent_sizes[[j, 1]]);
+            let ty: AgentType = scene.agent_types[j];
+            let mass = scene
+                .agent_masses
+                .as_ref()
+                .map_or_else(|| ty.mass(length, width), |ms| ms[j]);
+            let mode_weights: Vec<f64> = match &scene.mode_probs {
+                Some(p) => (0..m).map(|k| p[[j, k]]).collect(),
+                None => vec![1.0 / m as f64; m],
+            };
+            let top_mode = (0..m).fold(0, |best, k| {
+                if mode_weights[k] > mode_weights[best] {
+                    k
+                } else {
+                    best
+                }
+            });
+            let mut reach = [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ];
+            for k in 0..m {
+                for s in 0..t {
+                    xs[s] = scene.agent_means[[j, k, s, 0]];
+                    ys[s] = scene.agent_means[[j, k, s, 1]];
+                }
+                let derived = match (&scene.agent_yaws, &scene.agent_speeds) {
+                    (Some(_), Some(_)) => None,
+                    _ => Some(derive_yaw_speed(
+                        &xs,
+                        &ys,
+                        scene.dt,
+                        config.stationary_threshold_m,
+                    )),
+                };
+                for s in 0..t {
+                    let yaw = scene.agent_yaws.as_ref().map_or_else(
+                        || derived.as_ref().map_or(0.0, |d| d.0[s]),
+                        |a| a[[j, k, s]],
+                    );
+                    let speed = scene.agent_speeds.as_ref().map_or_else(
+                        || derived.as_ref().map_or(0.0, |d| d.1[s]),
+                        |a| a[[j, k, s]],
+                    );
+                    let cv = [
+                        [
+                            scene.agent_covs[[j, k, s, 0, 0]],
+                            scene.agent_covs[[j, k, s, 0, 1]],
+                        ],
+                        [
+                            scene.agent_covs[[j, k, s, 1, 0]],
+                            scene.agent_covs[[j, k, s, 1, 1]],
+                        ],
+                    ];
+                    let step = AgentStep::new(
+                        [xs[s], ys[s]],
+                        yaw,
+                        speed,
+                        cv,
+                        length + len_margin,
+                        config.zero_cov_fallback,
+                        &footprint,
+                        &gate,
+                        etp_gate,
+                    );
+                    let r = step.gate_radius2.sqrt();
+                    reach[0] = reach[0].min(xs[s] - r);
+                    reach[1] = reach[1].min(ys[s] - r);
+                    reach[2] = reach[2].max(xs[s] + r);
+                    reach[3] = reach[3].max(ys[s] + r);
+                    steps.push(step);
+                }
+            }
+            agents.push(AgentInfo {
+                mass,
+                protected: ty.is_protected(),
+                box_size: [length + len_margin, width + wid_margin],
+                mode_weights,
+                top_mode,
+                reach,
+            });
+        }
+        let ego_mass = scene
+            .ego
+            .mass
+            .unwrap_or_else(|| scene.ego.agent_type.mass(scene.ego.length, scene.ego.width));
+        AgentTable {
+            n_agents: n,
+            n_modes: m,
+            n_steps: t,
+            steps,
+            agents,
+            footprint,
+            gate,
+            ego_mass,
+            ego_protected: scene.ego.agent_type.is_protected(),
+            harm_model: config.harm_model,
+        }
+    }
+
+    /// The step (j, m, t).
+    #[inline]
+    pub fn step(&self, j: usize, m: usize, t: usize) -> &AgentStep {
+        &self.steps[(j * self.n_modes + m) * self.n_steps + t]
+    }
+
+    /// The (j, m) track.
+    #[inline]
+    pub fn track(&self, j: usize, m: usize) -> &[AgentStep] {
+        let start = (j * self.n_modes + m) * self.n_steps;
+        &self.steps[start..start + self.n_steps]
+    }
+
+    /// Whether a candidate whose ego centres lie in `bbox` = [min x, min y, max x, max y] is gated
+    /// against agent j at every step.
+    #[inline]
+    pub fn out_of_reach(&self, j: usize, bbox: &[f64; 4]) -> bool {
+        let r = &self.agents[j].reach;
+        bbox[2] < r[0] || bbox[0] > r[2] || bbox[3] < r[1] || bbox[1] > r[3]
+    }
+
+    /// Whether mode m of agent j counts under `modes`.
+    #[inline]
+    pub fn counts(&self, j: usize, m: usize, modes: ModeAggregation) -> bool {
+        match modes {
+            ModeAggregation::Expected => self.agents[j].mode_weights[m] > 0.0,
+            ModeAggregation::Top => self.agents[j].top_mode == m,
+        }
+    }
+}
+
+/// One candidate's ego states as [`EgoStep`]s.
+pub fn ego_steps(scene: &Scene<'_>, dims: &Dims, c: usize) -> Vec<EgoStep> {
+    let t = dims.n_steps;
+    let e = &scene.ego_states;
+    if dims.ego_has_speed {
+        (0..t)
+            .map(|s| EgoStep::new(e[[c, s, 0]], e[[c, s, 1]], e[[c, s, 2]], e[[c, s, 3]]))
+            .collect()
+    } else {
+        let xs: Vec<f64> = (0..t).map(|s| e[[c, s, 0]]).collect();
+        let ys: Vec<f64> = (0..t).map(|s| e[[c, s, 1]]).collect();
+        let v = derive_speed(&xs, &ys, scene.dt);
+        (0..t)
+            .map(|s| EgoStep::new(xs[s], ys[s], e[[c, s, 2]], v[s]))
+            .collect()
+    }
+}
+
+/// The bounding box [min x, min y, max x, max y] of the ego centres.
+pub fn ego_bbox(ego: &[EgoStep]) -> [f64; 4] {
+    ego.iter().fold(
+        [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ],
+        |b, e| [b[0].min(e.x), b[1].min(e.y), b[2].max(e.x), b[3].max(e.y)],
+    )
+}
+
+/// The risk of one (candidate, agent).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AgentRisk {
+    /// R_ego,j.
+    pub ego_risk: f64,
+    /// R_obs,j.
+    pub agent_risk: f64,
+    /// Step of the maximum risk in the most probable mode, -1 when none.
+    pub max_risk_step: i64,
+    /// Max P over the counted modes and steps.
+    pub max_prob: f64,
+    /// Max H_obs over the counted modes and the steps with P >= gate_probability.
+    pub max_harm: f64,
+    /// Max H_ego likewise.
+    pub max_ego_harm: f64,
+}
+
+/// Per-mode maxima over t of one (candidate, agent, mode).
+struct ModeRisk {
+    ego: f64,
+    obs: f64,
+    step: i64,
+    max_prob: f64,
+    max_harm: f64,
+    max_ego_harm: f64,
+}
+
+fn mode_risk(
+    ego: &[EgoStep],
+    table: &AgentTable,
+    info: &AgentInfo,
+    track: &[AgentStep],
+    config: &RiskConfig,
+) -> ModeRisk {
+    let mut out = ModeRisk {
+        ego: 0.0,
+        obs: 0.0,
+        step: -1,
+        max_prob: 0.0,
+        max_harm: 0.0,
+        max_ego_harm: 0.0,
+    };
+    let mut best = -1.0;
+    let g = table.gate.gate_probability;
+    for (t, (e, a)) in ego.iter().zip(track).enumerate() {
+        let p = probability(e, &table.footprint, a, &table.gate, config);
+        if p > out.max_prob {
+            out.max_prob = p;
+        }
+        if p < g {
+            continue;
+        }
+        let ego_party = Party {
+            position: [e.x, e.y],
+            yaw: e.yaw,
+            velocity: e.velocity(),
+            mass: table.ego_mass,
+            protected: table.ego_protected,
+        };
+        let other = Party {
+            position: a.mean,
+            yaw: a.yaw,
+            velocity: a.velocity,
+            mass: info.mass,
+            protected: info.protected,
+        };
+        let (h_ego, h_obs) = crash_harm(table.harm_model, &ego_party, &other);
+        let (r_ego, r_obs) = (h_ego * p, h_obs * p);
+        out.ego = out.ego.max(r_ego);
+        out.obs = out.obs.max(r_obs);
+        out.max_harm = out.max_harm.max(h_obs);
+        out.max_ego_harm = out.max_ego_harm.max(h_ego);
+        let r = r_ego.max(r_obs);
+        if r > best {
+            best = r;
+            out.step = t as i64;
+        }
+    }
+    out
+}
+
+/// The per-agent risks of one candidate, written into `out` (cleared first).
+pub fn candidate_risk(
+    ego: &[EgoStep],
+    table: &AgentTable,
+    config: &RiskConfig,
+    out: &mut Vec<AgentRisk>,
+) {
+    out.clear();
+    let bbox = ego_bbox(ego);
+    for j in 0..table.n_agents {
+        let mut r = AgentRisk {
+            max_risk_step: -1,
+            ..AgentRisk::default()
+        };
+        if !table.out_of_reach(j, &bbox) {
+            let info = &table.agents[j];
+            for m in 0..table.n_modes {
+                if !table.counts(j, m, config.modes) {
+                    continue;
+                }
+                let mr = mode_risk(ego, table, info, table.track(j, m), config);
+                let w = match config.modes {
+                    ModeAggregation::Expected => info.mode_weights[m],
+                    ModeAggregation::Top => 1.0,
+                };
+                r.ego_risk += w * mr.ego;
+                r.agent_risk += w * mr.obs;
+                r.max_prob = r.max_prob.max(mr.max_prob);
+                r.max_harm = r.max_harm.max(mr.max_harm);
+                r.max_ego_harm = r.max_ego_harm.max(mr.max_ego_harm);
+                if m == info.top_mode {
+                    r.max_risk_step = mr.step;
+                }
+            }
+        }
+        out.push(r);
+    }
+}
+
+/// P(c, j, m, t) of one candidate for every (j, m, t), row-major into `out` (length N M T).
+pub fn candidate_probabilities(
+    ego: &[EgoStep],
+    table: &AgentTable,
+    config: &RiskConfig,
+    out: &mut [f64],
+) {
+    let bbox = ego_bbox(ego);
+    for j in 0..table.n_agents {
+        let skip = table.out_of_reach(j, &bbox);
+        for m in 0..table.n_modes {
+            let base = (j * table.n_modes + m) * table.n_steps;
+            let track = table.track(j, m);
+            for (t, (e, a)) in ego.iter().zip(track).enumerate() {
+                out[base + t] = if skip {
+                    0.0
+                } else {
+                    probability(e, &table.footprint, a, &table.gate, config)
+                };
+            }
+        }
+    }
+}
