@@ -1,1 +1,46 @@
-fn main() {}
+//! Criterion benches of the whole scoring call on the deterministic workloads of
+//! `riskcore::workloads` (release profile): `cargo bench -p riskcore --bench scoring`.
+//!
+//! - `score/intersection`: 4096 candidates x 16 agents x 1 mode x 50 steps (junction scene).
+//! - `score/multi_modal`: the same with 6 modes.
+//! - `score/dense`: 1024 x 16 x 1 x 50, every agent within 3 m; throughput in (c, j, m, t) evaluations.
+//! - `probability/dense`: `collision_probability` alone on the dense workload.
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use riskcore::{RiskConfig, collision_probability, score, workloads};
+
+fn threads() -> Option<usize> {
+    std::env::var("IRPRED_NUM_THREADS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+}
+
+fn bench_scoring(c: &mut Criterion) {
+    let config = RiskConfig::default();
+    let mut group = c.benchmark_group("score");
+    group.sample_size(20);
+    for (name, wl) in [
+        ("intersection", workloads::intersection()),
+        ("multi_modal", workloads::multi_modal()),
+        ("dense", workloads::dense()),
+    ] {
+        let scene = wl.scene();
+        group.throughput(Throughput::Elements(wl.evaluations() as u64));
+        group.bench_function(name, |b| {
+            b.iter(|| score(&scene, &config, threads()).expect("valid workload"))
+        });
+    }
+    group.finish();
+    let mut group = c.benchmark_group("probability");
+    group.sample_size(20);
+    let wl = workloads::dense();
+    let scene = wl.scene();
+    group.throughput(Throughput::Elements(wl.evaluations() as u64));
+    group.bench_function("dense", |b| {
+        b.iter(|| collision_probability(&scene, &config, threads()).expect("valid workload"))
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench_scoring);
+criterion_main!(benches);

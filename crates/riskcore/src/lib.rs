@@ -32,6 +32,8 @@ pub mod probability;
 pub mod risk;
 pub mod score;
 pub mod validity;
+#[doc(hidden)]
+pub mod workloads;
 
 pub use agent::AgentType;
 pub use config::{CareMode, Combine, ModeAggregation, ProbabilityMode, RiskConfig};

@@ -1,0 +1,344 @@
+//! Deterministic benchmark workloads (not part of the API; used by the criterion benches and tests).
+//!
+//! Entry points: [`intersection`], [`multi_modal`], [`dense`]; each returns an owned [`Workload`] whose
+//! [`Workload::scene`] borrows it as a [`Scene`]. The Python twin `benches/workloads.py` builds the
+//! same scenes; the description here is the contract between the two:
+//!
+//! **intersection** (after `shared/reference/frenetix-anchor`, workload (b)): a reference path along
+//! +x that is straight and bends gently left (curvature (1/300) (1 + tanh((s - 90)/20)) / 2, heading
+//! and position integrated with the trapezoidal rule on a 0.5 m grid, linear interpolation in s).
+//! The ego starts at s = 30 m, d = 0, 10 m/s, length 4.5, width 1.8, dt = 0.1, T = 50 steps at
+//! t = 0.1 .. 5.0 s. Candidates: t1 in linspace(1.5, 5, 8) x v1 in linspace(0, 22, 32) x d1 in
+//! linspace(-5, 5, 16) (C = 4096, that order, row-major); s(t) is the quartic from (s0, 10, 0) to
+//! (v1, 0) at t1, d(t) the quintic from (0, 0, 0) to (d1, 0, 0) at t1, both held (constant speed v1,
+//! constant d1) after t1; x, y = p(s) + d n(s); yaw = path heading(s) + atan2(d', s'); speed =
+//! hypot(s', d'). Agents: the 16 cars (4.5 x 1.8) of the Frenetix junction 22 m ahead (lead, alongside,
+//! behind, follower, three oncoming, crossing and waiting cars, parked, passed, far ahead, slow in the
+//! right lane; [`JUNCTION_AGENTS`]) with constant-velocity means at t = (k+1) dt, yaw given, speed given,
+//! covariance R diag(0.5 + 0.5 t, 0.5 + 0.1 t) Rᵀ along the agent heading. Road boundary: two polylines
+//! (1 m spacing, s in [0, 200]) at d = +5.5 and d = -7.5.
+//!
+//! **multi_modal**: intersection with M = 6 modes per agent: speed factors [1.0, 0.7, 0.4, 1.2, 0.0,
+//! 0.85] and lateral drifts [0, 0, 0, 0, 0, +1.5 m reached linearly over the horizon (lane change to
+//! the agent's left)], probabilities [0.4, 0.2, 0.15, 0.1, 0.1, 0.05].
+//!
+//! **dense**: every agent within 3 m of every candidate at every step. Candidates drive along +x from
+//! the origin: speed in linspace(9.9, 10.1, 32) x offset y in linspace(-0.5, 0.5, 32) (C = 1024), yaw 0,
+//! T = 50. Agent j (N = 16) sits at the nominal ego position (10 t, 0) plus 2.0 m at the angle
+//! 2π j / 16, moves at 10 m/s along +x with yaw j π / 8 (so the covariance correlation in the ego frame
+//! varies), covariance R(yaw) diag(0.5 + 0.5 t, 0.5 + 0.1 t) R(yaw)ᵀ.
+
+use std::f64::consts::PI;
+
+use ndarray::{Array2, Array3, Array4, Array5};
+
+use crate::agent::AgentType;
+use crate::input::{EgoParams, Scene};
+
+/// Step length (s).
+pub const DT: f64 = 0.1;
+/// Steps of the intersection workloads (5 s).
+pub const N_STEPS: usize = 50;
+/// Ego start arc length (m) and speed (m/s).
+pub const EGO_S: f64 = 30.0;
+/// Ego start speed.
+pub const EGO_V: f64 = 10.0;
+/// Junction distance ahead of the ego (m).
+pub const S_JUNCTION: f64 = 22.0;
+
+/// An owned scene.
+#[derive(Debug, Clone)]
+pub struct Workload {
+    /// (C, T, 4).
+    pub ego_states: Array3<f64>,
+    /// (N, M, T, 2).
+    pub agent_means: Array4<f64>,
+    /// (N, M, T, 2, 2).
+    pub agent_covs: Array5<f64>,
+    /// (N, 2).
+    pub agent_sizes: Array2<f64>,
+    /// (N,).
+    pub agent_types: Vec<AgentType>,
+    /// (N, M, T).
+    pub agent_yaws: Array3<f64>,
+    /// (N, M, T).
+    pub agent_speeds: Array3<f64>,
+    /// (N, M).
+    pub mode_probs: Array2<f64>,
+    /// Road-boundary polylines.
+    pub road_boundary: Vec<Array2<f64>>,
+}
+
+impl Workload {
+    /// Borrow as a scene.
+    pub fn scene(&self) -> Scene<'_> {
+        Scene {
+            ego_states: self.ego_states.view(),
+            ego: EgoParams::default(),
+            agent_means: self.agent_means.view(),
+            agent_covs: self.agent_covs.view(),
+            agent_sizes: self.agent_sizes.view(),
+            agent_types: self.agent_types.clone(),
+            agent_yaws: Some(self.agent_yaws.view()),
+            agent_speeds: Some(self.agent_speeds.view()),
+            mode_probs: Some(self.mode_probs.view()),
+            agent_masses: None,
+            dt: DT,
+            road_boundary: self.road_boundary.iter().map(|b| b.view()).collect(),
+            reference_path: None,
+        }
+    }
+
+    /// C N M T.
+    pub fn evaluations(&self) -> usize {
+        let s = self.agent_means.shape();
+        self.ego_states.shape()[0] * s[0] * s[1] * s[2]
+    }
+}
+
+/// The gently bending reference path (see the module docs).
+#[derive(Debug, Clone)]
+pub struct RefPath {
+    s: Vec<f64>,
+    theta: Vec<f64>,
+    x: Vec<f64>,
+    y: Vec<f64>,
+}
+
+impl RefPath {
+    /// 320 m at 0.5 m spacing.
+    pub fn new() -> Self {
+        let n = 641;
+        let s: Vec<f64> = (0..n).map(|i| 0.5 * i as f64).collect();
+        let kappa: Vec<f64> = s
+            .iter()
+            .map(|&si| (1.0 / 300.0) * 0.5 * (1.0 + ((si - 90.0) / 20.0).tanh()))
+            .collect();
+        let (mut theta, mut x, mut y) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        for i in 1..n {
+            theta[i] = theta[i - 1] + 0.5 * (kappa[i] + kappa[i - 1]) * 0.5;
+            x[i] = x[i - 1] + 0.5 * (theta[i].cos() + theta[i - 1].cos()) * 0.5;
+            y[i] = y[i - 1] + 0.5 * (theta[i].sin() + theta[i - 1].sin()) * 0.5;
+        }
+        RefPath { s, theta, x, y }
+    }
+
+    fn interp(&self, v: &[f64], s: f64) -> f64 {
+        let last = self.s.len() - 1;
+        let f = (s / 0.5).clamp(0.0, last as f64);
+        let i = (f.floor() as usize).min(last - 1);
+        let w = f - i as f64;
+        v[i] * (1.0 - w) + v[i + 1] * w
+    }
+
+    /// Position and heading at arc length s, lateral offset d.
+    pub fn to_xy(&self, s: f64, d: f64) -> ([f64; 2], f64) {
+        let th = self.interp(&self.theta, s);
+        let (x, y) = (self.interp(&self.x, s), self.interp(&self.y, s));
+        ([x - d * th.sin(), y + d * th.cos()], th)
+    }
+}
+
+impl Default for RefPath {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// One junction agent: kind `Lane { s, d, dir }` moves along the path at offset d, `Cross { off, d }`
+/// moves across it at the junction (along the normal), both at speed v.
+#[derive(Debug, Clone, Copy)]
+pub enum JunctionAgent {
+    /// Along the path: start arc length relative to the ego, offset, speed, direction (+1/-1).
+    Lane(f64, f64, f64, f64),
+    /// Across the path at the junction: along-path offset, start normal offset, speed, direction.
+    Cross(f64, f64, f64, f64),
+}
+
+/// The 16 agents of the Frenetix junction.
+pub const JUNCTION_AGENTS: [JunctionAgent; 16] = [
+    JunctionAgent::Lane(15.0, 0.0, 8.0, 1.0),
+    JunctionAgent::Lane(5.0, -3.5, 10.0, 1.0),
+    JunctionAgent::Lane(-8.0, -3.5, 12.0, 1.0),
+    JunctionAgent::Lane(-12.0, 0.0, 10.0, 1.0),
+    JunctionAgent::Lane(35.0, 3.5, 10.0, -1.0),
+    JunctionAgent::Lane(60.0, 3.5, 10.0, -1.0),
+    JunctionAgent::Lane(28.0, 3.5, 0.0, -1.0),
+    JunctionAgent::Cross(-1.75, -12.0, 6.0, 1.0),
+    JunctionAgent::Cross(1.75, 15.0, 7.0, -1.0),
+    JunctionAgent::Cross(-1.75, -9.0, 0.0, 1.0),
+    JunctionAgent::Cross(1.75, 9.0, 0.0, -1.0),
+    JunctionAgent::Cross(-1.75, -25.0, 8.0, 1.0),
+    JunctionAgent::Lane(22.0, -6.0, 0.0, 1.0),
+    JunctionAgent::Lane(-15.0, 3.5, 10.0, -1.0),
+    JunctionAgent::Lane(45.0, 0.0, 10.0, 1.0),
+    JunctionAgent::Lane(28.0, -3.5, 6.0, 1.0),
+];
+
+fn cov_along(yaw: f64, t: f64) -> [[f64; 2]; 2] {
+    let (lon, lat) = (0.5 + 0.5 * t, 0.5 + 0.1 * t);
+    let (s, c) = yaw.sin_cos();
+    let xy = c * s * (lon - lat);
+    [
+        [c * c * lon + s * s * lat, xy],
+        [xy, s * s * lon + c * c * lat],
+    ]
+}
+
+/// The Frenet candidate grid of the intersection workload (C = 4096, T = 50).
+pub fn frenet_candidates(path: &RefPath) -> Array3<f64> {
+    let lin =
+        |a: f64, b: f64, n: usize| (0..n).map(move |i| a + (b - a) * i as f64 / (n - 1) as f64);
+    let mut rows = Vec::with_capacity(4096 * N_STEPS * 4);
+    for t1 in lin(1.5, 5.0, 8) {
+        for v1 in lin(0.0, 22.0, 32) {
+            for d1 in lin(-5.0, 5.0, 16) {
+                let (v0, a0) = (EGO_V, 0.0);
+                let a_ = v1 - v0 - a0 * t1;
+                let b_ = -a0;
+                let a4 = (b_ - 2.0 * a_ / t1) / (4.0 * t1 * t1);
+                let a3 = (a_ - 4.0 * a4 * t1 * t1 * t1) / (3.0 * t1 * t1);
+                let s_at =
+                    |t: f64| EGO_S + v0 * t + 0.5 * a0 * t * t + a3 * t.powi(3) + a4 * t.powi(4);
+                let ds_at = |t: f64| v0 + a0 * t + 3.0 * a3 * t * t + 4.0 * a4 * t.powi(3);
+                for k in 0..N_STEPS {
+                    let t = DT * (k + 1) as f64;
+                    let (s, ds) = if t <= t1 {
+                        (s_at(t), ds_at(t))
+                    } else {
+                        (s_at(t1) + v1 * (t - t1), v1)
+                    };
+                    let tau = (t / t1).min(1.0);
+                    let d = d1 * (10.0 * tau.powi(3) - 15.0 * tau.powi(4) + 6.0 * tau.powi(5));
+                    let dd = if t <= t1 {
+                        d1 * (30.0 * tau.powi(2) - 60.0 * tau.powi(3) + 30.0 * tau.powi(4)) / t1
+                    } else {
+                        0.0
+                    };
+                    let (p, th) = path.to_xy(s, d);
+                    rows.extend([p[0], p[1], th + dd.atan2(ds.max(1e-9)), ds.hypot(dd)]);
+                }
+            }
+        }
+    }
+    Array3::from_shape_vec((4096, N_STEPS, 4), rows)
+        .unwrap_or_else(|_| Array3::zeros((4096, N_STEPS, 4)))
+}
+
+fn junction(modes: &[(f64, f64, f64)]) -> Workload {
+    let path = RefPath::new();
+    let ego_states = frenet_candidates(&path);
+    let (n, m, t) = (JUNCTION_AGENTS.len(), modes.len(), N_STEPS);
+    let mut means = Array4::zeros((n, m, t, 2));
+    let mut covs = Array5::zeros((n, m, t, 2, 2));
+    let mut yaws = Array3::zeros((n, m, t));
+    let mut speeds = Array3::zeros((n, m, t));
+    let mut probs = Array2::zeros((n, m));
+    for (j, ag) in JUNCTION_AGENTS.iter().enumerate() {
+        for (k, &(factor, drift, p)) in modes.iter().enumerate() {
+            probs[[j, k]] = p;
+            for s in 0..t {
+                let time = DT * (s + 1) as f64;
+                let lateral = drift * time / (DT * t as f64);
+                let (pos, yaw, v) = match *ag {
+                    JunctionAgent::Lane(s0, d, v, dir) => {
+                        let v = v * factor;
+                        let (pos, th) = path.to_xy(EGO_S + s0 + dir * v * time, d + dir * lateral);
+                        (pos, th + if dir > 0.0 { 0.0 } else { PI }, v)
+                    }
+                    JunctionAgent::Cross(off, d0, v, dir) => {
+                        let v = v * factor;
+                        let (p0, th) = path.to_xy(
+                            EGO_S + S_JUNCTION + off - dir * lateral,
+                            d0 + dir * v * time,
+                        );
+                        (p0, th + dir * PI / 2.0, v)
+                    }
+                };
+                means[[j, k, s, 0]] = pos[0];
+                means[[j, k, s, 1]] = pos[1];
+                yaws[[j, k, s]] = yaw;
+                speeds[[j, k, s]] = v;
+                let c = cov_along(yaw, time);
+                for a in 0..2 {
+                    for b in 0..2 {
+                        covs[[j, k, s, a, b]] = c[a][b];
+                    }
+                }
+            }
+        }
+    }
+    let boundary = |d: f64| {
+        let pts: Vec<f64> = (0..=200).flat_map(|i| path.to_xy(i as f64, d).0).collect();
+        Array2::from_shape_vec((201, 2), pts).unwrap_or_else(|_| Array2::zeros((201, 2)))
+    };
+    Workload {
+        ego_states,
+        agent_means: means,
+        agent_covs: covs,
+        agent_sizes: Array2::from_shape_fn((n, 2), |(_, k)| [4.5, 1.8][k]),
+        agent_types: vec![AgentType::Car; n],
+        agent_yaws: yaws,
+        agent_speeds: speeds,
+        mode_probs: probs,
+        road_boundary: vec![boundary(5.5), boundary(-7.5)],
+    }
+}
+
+/// The intersection workload: 4096 candidates x 16 agents x 1 mode x 50 steps.
+pub fn intersection() -> Workload {
+    junction(&[(1.0, 0.0, 1.0)])
+}
+
+/// The intersection workload with 6 modes per agent.
+pub fn multi_modal() -> Workload {
+    junction(&[
+        (1.0, 0.0, 0.4),
+        (0.7, 0.0, 0.2),
+        (0.4, 0.0, 0.15),
+        (1.2, 0.0, 0.1),
+        (0.0, 0.0, 0.1),
+        (0.85, 1.5, 0.05),
+    ])
+}
+
+/// The dense workload: 1024 candidates x 16 agents x 1 mode x 50 steps, all within 3 m.
+pub fn dense() -> Workload {
+    let (c, n, t) = (1024, 16, N_STEPS);
+    let ego_states = Array3::from_shape_fn((c, t, 4), |(ci, s, k)| {
+        let v = 9.9 + 0.2 * (ci / 32) as f64 / 31.0;
+        let y = -0.5 + (ci % 32) as f64 / 31.0;
+        let time = DT * (s + 1) as f64;
+        [v * time, y, 0.0, v][k]
+    });
+    let mut means = Array4::zeros((n, 1, t, 2));
+    let mut covs = Array5::zeros((n, 1, t, 2, 2));
+    let mut yaws = Array3::zeros((n, 1, t));
+    for j in 0..n {
+        let ang = 2.0 * PI * j as f64 / n as f64;
+        let yaw = j as f64 * PI / 8.0;
+        for s in 0..t {
+            let time = DT * (s + 1) as f64;
+            means[[j, 0, s, 0]] = 10.0 * time + 2.0 * ang.cos();
+            means[[j, 0, s, 1]] = 2.0 * ang.sin();
+            yaws[[j, 0, s]] = yaw;
+            let cv = cov_along(yaw, time);
+            for a in 0..2 {
+                for b in 0..2 {
+                    covs[[j, 0, s, a, b]] = cv[a][b];
+                }
+            }
+        }
+    }
+    Workload {
+        ego_states,
+        agent_means: means,
+        agent_covs: covs,
+        agent_sizes: Array2::from_shape_fn((n, 2), |(_, k)| [4.5, 1.8][k]),
+        agent_types: vec![AgentType::Car; n],
+        agent_yaws: yaws,
+        agent_speeds: Array3::from_elem((n, 1, t), 10.0),
+        mode_probs: Array2::ones((n, 1)),
+        road_boundary: vec![],
+    }
+}
