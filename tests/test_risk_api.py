@@ -76,9 +76,13 @@ def test_head_on_overlap_is_likely_and_distant_agent_is_not() -> None:
     far_m, far_c = one_agent((200.0, 0.0), var=0.01)
     means = np.concatenate([near_m, far_m])
     covs = np.concatenate([near_c, far_c])
-    p = collision_probability(ego, means, covs, [[4.5, 1.8], [4.5, 1.8]], ["car", "car"])
+    p = collision_probability(ego, means, covs, [[2.0, 1.0], [4.5, 1.8]], ["car", "car"])
     assert p.shape == (1, 2, 1, 20)
     assert np.all(p[0, 0] > 0.9)
+    # a 4.5 m car on the same spot: its front and rear points sit on the ego's front and rear edges
+    # (P = 1/2 each), so the mean of the three points is (1 + 1/2 + 1/2) / 3
+    p_same = collision_probability(ego, near_m, near_c, [[4.5, 1.8]], ["car"])
+    np.testing.assert_allclose(p_same, 2.0 / 3.0, atol=1e-9)
     np.testing.assert_array_equal(p[0, 1], 0.0)
 
 

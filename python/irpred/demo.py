@@ -67,7 +67,7 @@ def plot_scene(scene: Any, scores: Any, out: Path) -> None:
     import matplotlib.pyplot as plt
     from matplotlib.patches import Ellipse, Rectangle
 
-    fig, ax = plt.subplots(figsize=(12, 6.5), dpi=110)
+    fig, ax = plt.subplots(figsize=(13, 4.6), dpi=110)
     for line in scene.road_boundary:
         ax.plot(line[:, 0], line[:, 1], color="black", lw=2)
     ax.plot(scene.reference_path[:, 0], scene.reference_path[:, 1], ls="--", color="0.6", lw=1, label="reference path")
@@ -106,10 +106,10 @@ def plot_scene(scene: Any, scores: Any, out: Path) -> None:
                                  fill=False, color=col, lw=0.8, alpha=0.8))
 
     sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(lo, hi))
-    fig.colorbar(sm, ax=ax, label="total cost J (highest validity level)")
+    fig.colorbar(sm, ax=ax, label="total cost J (highest validity level)", shrink=0.8)
     ax.set_aspect("equal")
     ax.set_xlim(-35, 75)
-    ax.set_ylim(-26, 14)
+    ax.set_ylim(-12, 12)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(

@@ -122,18 +122,18 @@ def junction_scene(*, steps: int = 40, dt: float = 0.1) -> ScoringScene:
         (0.0, ego_y),
         8.0,
         np.linspace(0.0, 14.0, 15),
-        np.linspace(-2.8, 2.8, 15),
+        np.linspace(-2.1, 2.1, 15),
         steps=steps,
         dt=dt,
     )
     # name, type, (length, width), start, velocity
     agents = [
-        ("lead car", "car", (4.5, 1.8), (14.0, ego_y), (6.0, 0.0)),
-        ("follower", "car", (4.6, 1.9), (-11.0, ego_y), (9.0, 0.0)),
+        ("lead car", "car", (4.5, 1.8), (18.0, ego_y), (9.0, 0.0)),
+        ("follower", "car", (4.6, 1.9), (-14.0, ego_y), (7.5, 0.0)),
         ("oncoming car", "car", (4.4, 1.8), (55.0, LANE_WIDTH_M / 2), (-9.0, 0.0)),
-        ("crossing car", "van", (5.2, 2.0), (JUNCTION_X_M + 1.75, -24.0), (0.0, 7.0)),
+        ("crossing car", "van", (5.2, 2.0), (JUNCTION_X_M + 1.75, -30.0), (0.0, 7.0)),
         ("waiting car", "car", (4.5, 1.8), (JUNCTION_X_M - 1.75, 9.0), (0.0, 0.0)),
-        ("pedestrian", "pedestrian", (0.6, 0.6), (22.0, -5.5), (0.0, 1.4)),
+        ("pedestrian", "pedestrian", (0.6, 0.6), (22.0, -8.0), (0.0, 1.4)),
         ("cyclist", "cyclist", (1.8, 0.6), (4.0, -3.0), (4.5, 0.0)),
         ("bus", "bus", (12.0, 2.5), (-30.0, LANE_WIDTH_M / 2), (0.0, 0.0)),
     ]

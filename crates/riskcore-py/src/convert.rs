@@ -186,11 +186,15 @@ pub fn config_to_dict<'py>(py: Python<'py>, c: &RiskConfig) -> PyResult<Bound<'p
     Ok(d)
 }
 
-/// The harm tables as `{model name: {...}}`.
+/// The harm tables as `{table name: {coefficient name: value}}` (`riskcore::harm::coefficient_table`).
 pub fn harm_models_to_dict(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     let d = PyDict::new(py);
-    for name in HarmModel::NAMES {
-        d.set_item(*name, PyDict::new(py))?;
+    for (name, coeffs) in riskcore::harm::coefficient_table() {
+        let inner = PyDict::new(py);
+        for (key, value) in coeffs {
+            inner.set_item(*key, *value)?;
+        }
+        d.set_item(name, inner)?;
     }
     Ok(d)
 }

@@ -221,8 +221,8 @@ fn agent_mass(py: Python<'_>, agent_type: &str, length: f64, width: f64) -> PyRe
 
 /// The number of threads a call with `num_threads=None` uses in this process.
 #[pyfunction]
-fn default_num_threads() -> usize {
-    riskcore::pool::resolve_num_threads(None)
+fn default_num_threads(py: Python<'_>) -> PyResult<usize> {
+    riskcore::pool::resolve_threads(None).map_err(|e| to_py_err(py, &e))
 }
 
 #[pymodule]
