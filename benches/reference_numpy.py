@@ -36,7 +36,7 @@ DEFAULT_CHUNK = 32
 @dataclass(frozen=True)
 class ReferenceScores:
     """Per candidate (C,): risk_loss, safety, care, responsiveness; per (C, N): ego_risk, agent_risk,
-    max_harm (max over modes and steps of H_obs); and the (C, N, M, T) probabilities."""
+    max_harm (max of H_obs over counted modes and steps with P >= gate); the (C, N, M, T) probabilities."""
 
     risk_loss: FloatArray
     safety: FloatArray
@@ -67,8 +67,8 @@ class Scene:
 
 def derive_heading_speed(positions: FloatArray, dt: float, threshold: float) -> tuple[FloatArray, FloatArray]:
     """Heading and speed along axis -2 of (..., T, 2) positions: np.gradient displacements; a step with
-    |dx| and |dy| below ``threshold`` is stationary (speed 0, heading of the nearest earlier moving step,
-    the first moving step's before it, 0 if never moving)."""
+    |dx| and |dy| below ``threshold`` is stationary (heading of the nearest earlier moving step, the
+    first moving step's before it, 0 if never moving); speed |d| / dt (crates/riskcore/src/kinematics.rs)."""
     d = np.gradient(positions, axis=-2)
     dx, dy = d[..., 0], d[..., 1]
     moving = (np.abs(dx) >= threshold) | (np.abs(dy) >= threshold)
@@ -79,7 +79,7 @@ def derive_heading_speed(positions: FloatArray, dt: float, threshold: float) -> 
     first = np.where(moving, steps, t).min(axis=-1, keepdims=True)
     src = np.minimum(np.where(last >= 0, last, first), t - 1)
     yaw = np.where(moving.any(axis=-1, keepdims=True), np.take_along_axis(raw, src, axis=-1), 0.0)
-    speed = np.where(moving, np.hypot(dx, dy) / dt, 0.0)
+    speed = np.hypot(dx, dy) / dt
     return yaw, speed
 
 
@@ -182,8 +182,9 @@ def _interval(a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 def _wrap(a: FloatArray) -> FloatArray:
-    """Into (-pi, pi]."""
-    return math.pi - np.mod(math.pi - a, 2.0 * math.pi)
+    """Into (-pi, pi], as the core's ``harm::wrap_angle`` (fmod, then one shift)."""
+    w = np.fmod(a, 2.0 * math.pi)
+    return np.where(w > math.pi, w - 2.0 * math.pi, np.where(w <= -math.pi, w + 2.0 * math.pi, w))
 
 
 def area_class(alpha: FloatArray, scheme: str) -> NDArray[np.int64]:
@@ -225,9 +226,11 @@ def _harm_chunk(scene: Scene, ego: FloatArray, table: risk_tables.HarmTable) -> 
     rel = np.hypot(ev * np.cos(eyaw) - scene.speeds * np.cos(scene.yaws), ev * np.sin(eyaw) - scene.speeds * np.sin(scene.yaws))
     dv_ego = m_obs / (m_ego + m_obs) * rel
     dv_obs = m_ego / (m_ego + m_obs) * rel
-    dx, dy = scene.means[..., 0] - ex, scene.means[..., 1] - ey
-    alpha_ego = _wrap(np.arctan2(dy, dx) - eyaw)
-    alpha_obs = _wrap(np.arctan2(-dy, -dx) - scene.yaws)
+    # directions by subtraction (not negation): coincident centres give atan2(+0, +0) = 0 for both
+    # parties, as in the core
+    mx, my = scene.means[..., 0], scene.means[..., 1]
+    alpha_ego = _wrap(np.arctan2(my - ey, mx - ex) - eyaw)
+    alpha_obs = _wrap(np.arctan2(ey - my, ex - mx) - scene.yaws)
     ego_prot = scene.ego_type not in risk_tables.UNPROTECTED_TYPES
     obs_prot = np.array([k not in risk_tables.UNPROTECTED_TYPES for k in scene.types])[:, None, None]
 
@@ -255,9 +258,11 @@ def costs(
         care = np.abs(parts[:, :, None] - parts[:, None, :]).sum(axis=(-1, -2)) / n
     else:
         care = np.abs(r_ego - r_obs).sum(-1) / n
+    # the ego counts when its total risk is >= eps, with its largest harm against any agent
     eps = float(cfg["responsiveness_eps"])
-    at_risk = np.concatenate([np.where(r_ego >= eps, max_h_ego, 0.0), np.where(r_obs >= eps, max_h_obs, 0.0)], axis=-1)
-    resp = at_risk.max(axis=-1) ** float(cfg["responsiveness_exponent"])
+    ego_worst = np.where(r_ego.sum(-1) >= eps, max_h_ego.max(axis=-1), 0.0)
+    worst = np.maximum(ego_worst, np.where(r_obs >= eps, max_h_obs, 0.0).max(axis=-1))
+    resp = worst ** float(cfg["responsiveness_exponent"])
     loss = cfg["w_safety"] * safety + cfg["w_care"] * care + cfg["w_responsiveness"] * resp
     return loss, safety, care, resp
 
@@ -307,10 +312,12 @@ def score(
         p = _probability_chunk(scene, ego, cfg)
         h_ego, h_obs = _harm_chunk(scene, ego, table)
         p_all[sl] = p
-        r_ego[sl] = ((h_ego * p).max(axis=-1) * probs).sum(axis=-1)
-        r_obs[sl] = ((h_obs * p).max(axis=-1) * probs).sum(axis=-1)
-        mh_ego[sl] = h_ego.max(axis=(-1, -2))
-        mh_obs[sl] = h_obs.max(axis=(-1, -2))
+        # only steps with P >= gate of counted modes contribute (the core's risk.rs convention)
+        live = (p >= float(cfg["gate_probability"])) & (probs > 0.0)[None, :, :, None]
+        r_ego[sl] = (np.where(live, h_ego * p, 0.0).max(axis=-1) * probs).sum(axis=-1)
+        r_obs[sl] = (np.where(live, h_obs * p, 0.0).max(axis=-1) * probs).sum(axis=-1)
+        mh_ego[sl] = np.where(live, h_ego, 0.0).max(axis=(-1, -2))
+        mh_obs[sl] = np.where(live, h_obs, 0.0).max(axis=(-1, -2))
     loss, safety, care, resp = costs(r_ego, r_obs, mh_ego, mh_obs, cfg)
     return ReferenceScores(loss, safety, care, resp, r_ego, r_obs, mh_obs, p_all)
 

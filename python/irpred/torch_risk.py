@@ -12,7 +12,8 @@ the same quantities as the Rust core's ``score`` in ``probability_mode="paper"``
 
 Differences from the core, on purpose: no road-boundary term (R_b = 0), no validity levels, no
 planner terms, and no probability gating (the core skips P < 1e-12, here every term is computed so
-gradients reach far agents too; values differ by < 1e-12 absolute). The maxima over t, the |.| of the
+gradients reach far agents too; values differ by < 1e-12 absolute). As in the core, only steps with
+P >= ``gate_probability`` enter the risks and the max harms (a piecewise-constant step selection). The maxima over t, the |.| of the
 care cost and the area classification are kept exact (torch returns subgradients at ties and kinks),
 so values agree with the core to 1e-6 relative. The impact-area class is piecewise constant in the
 positions, so no gradient flows through it.
@@ -107,8 +108,9 @@ def derive_heading_speed(positions: Tensor, dt: float, stationary_threshold_m: f
     """Heading and speed along the step axis (-2) of positions (..., T, 2), np.gradient-style.
 
     Per-step displacements are central differences inside and one-sided at the ends. A step whose
-    |dx| and |dy| are both below ``stationary_threshold_m`` is stationary: speed 0 and the heading of the
+    |dx| and |dy| are both below ``stationary_threshold_m`` is stationary: it keeps the heading of the
     nearest earlier moving step (the first moving step's heading before it, 0 if it never moves).
+    Speed is |displacement| / dt on every step. This is ``crates/riskcore/src/kinematics.rs``.
     """
     if positions.shape[-2] < 2:
         raise ValueError(f"positions: need at least 2 steps to derive heading and speed, got {positions.shape[-2]}")
@@ -125,7 +127,7 @@ def derive_heading_speed(positions: Tensor, dt: float, stationary_threshold_m: f
     first_moving = torch.where(moving, steps, torch.full_like(steps, t)).min(dim=-1, keepdim=True).values
     src = torch.where(last_moving >= 0, last_moving, first_moving.expand_as(last_moving)).clamp(max=t - 1)
     yaw = torch.where(moving.any(dim=-1, keepdim=True), torch.gather(raw_yaw, -1, src), torch.zeros_like(raw_yaw))
-    speed = torch.where(moving, _safe_norm(dx, dy) / dt, torch.zeros_like(dx))
+    speed = _safe_norm(dx, dy) / dt
     return yaw, speed
 
 
@@ -208,8 +210,9 @@ def collision_probability(
 
 
 def _wrap(angle: Tensor) -> Tensor:
-    """Into (-pi, pi]."""
-    return math.pi - torch.remainder(math.pi - angle, 2.0 * math.pi)
+    """Into (-pi, pi], as the core's ``harm::wrap_angle`` (fmod, then one shift)."""
+    w = torch.fmod(angle, 2.0 * math.pi)
+    return torch.where(w > math.pi, w - 2.0 * math.pi, torch.where(w <= -math.pi, w + 2.0 * math.pi, w))
 
 
 def _area_class(alpha: Tensor, scheme: str) -> Tensor:
@@ -392,21 +395,26 @@ def risk_loss(
     dv_ego = m_agent / (ego_mass + m_agent) * rel
     dv_obs = ego_mass / (ego_mass + m_agent) * rel
     with torch.no_grad():
-        to_agent_x = means[..., 0] - ego_xy[:, None, None, :, 0]
-        to_agent_y = means[..., 1] - ego_xy[:, None, None, :, 1]
-        alpha_ego = _wrap(torch.atan2(to_agent_y, to_agent_x) - ego_yaw[:, None, None, :])
-        alpha_obs = _wrap(torch.atan2(-to_agent_y, -to_agent_x) - yaws)
+        # directions by subtraction (not negation): coincident centres give atan2(+0, +0) = 0 for both
+        # parties, as in the core
+        ex, ey = ego_xy[:, None, None, :, 0], ego_xy[:, None, None, :, 1]
+        mx, my = means[..., 0], means[..., 1]
+        alpha_ego = _wrap(torch.atan2(my - ey, mx - ex) - ego_yaw[:, None, None, :])
+        alpha_obs = _wrap(torch.atan2(ey - my, ex - mx) - yaws)
     ego_protected = torch.tensor(ego_type not in risk_tables.UNPROTECTED_TYPES, device=ego.device)
     agent_protected = _protected_mask(types)[:, :, None, None]
     h_ego = harm(table, dv_ego, alpha_ego, ego_protected, agent_protected)
     h_obs = harm(table, dv_obs, alpha_obs, agent_protected, ego_protected)
 
-    # risk (spec section 4): max over t per mode, then the mode expectation; padded agents count 0
-    fmask = mask.to(ego.dtype)
-    r_ego = ((h_ego * p).amax(dim=-1) * probs).sum(dim=-1) * fmask  # (B, N)
-    r_obs = ((h_obs * p).amax(dim=-1) * probs).sum(dim=-1) * fmask
-    max_h_ego = h_ego.amax(dim=(-1, -2))  # over steps and modes
-    max_h_obs = h_obs.amax(dim=(-1, -2))
+    # risk (spec section 4): max over t per mode, then the mode expectation; padded agents count 0.
+    # As in the core (risk.rs): only steps with P >= gate_probability of counted modes (p_m > 0, or
+    # the top mode) contribute, to the risks and to the max harms.
+    live = (p >= float(cfg["gate_probability"])) & (probs > 0.0)[..., None] & mask[:, :, None, None]
+    zero = torch.zeros_like(p)
+    r_ego = (torch.where(live, h_ego * p, zero).amax(dim=-1) * probs).sum(dim=-1)  # (B, N)
+    r_obs = (torch.where(live, h_obs * p, zero).amax(dim=-1) * probs).sum(dim=-1)
+    max_h_ego = torch.where(live, h_ego, zero).amax(dim=(-1, -2))  # over steps and modes
+    max_h_obs = torch.where(live, h_obs, zero).amax(dim=(-1, -2))
 
     safety, care, resp = _costs(r_ego, r_obs, max_h_ego, max_h_obs, mask, cfg)
     loss = cfg["w_safety"] * safety + cfg["w_care"] * care + cfg["w_responsiveness"] * resp
@@ -430,12 +438,13 @@ def _costs(
     else:
         care = ((r_ego - r_obs).abs() * mask.to(r_ego.dtype)).sum(-1) / n_safe
     care = torch.where(has_agents, care, torch.zeros_like(care))
-    # responsiveness: the largest harm any participant at risk (R >= eps) could suffer, to the power k
+    # responsiveness (costs.rs): the largest harm a participant at risk (R >= eps) could suffer; the
+    # ego's is its largest harm against any agent, counted when its total risk is >= eps
     eps = float(cfg["responsiveness_eps"])
     zero = torch.zeros_like(max_h_ego)
-    at_risk = torch.cat(
-        [torch.where(mask & (r_ego >= eps), max_h_ego, zero), torch.where(mask & (r_obs >= eps), max_h_obs, zero)], dim=-1
-    )
-    worst = at_risk.amax(dim=-1) if at_risk.shape[-1] else torch.zeros_like(n)
+    ego_worst = torch.where(mask, max_h_ego, zero).amax(dim=-1) if max_h_ego.shape[-1] else torch.zeros_like(n)
+    ego_worst = torch.where(r_ego.sum(-1) >= eps, ego_worst, torch.zeros_like(ego_worst))
+    agents_at_risk = torch.where(mask & (r_obs >= eps), max_h_obs, zero)
+    worst = torch.maximum(ego_worst, agents_at_risk.amax(dim=-1)) if agents_at_risk.shape[-1] else ego_worst
     resp = worst ** float(cfg["responsiveness_exponent"])
     return safety, care, resp

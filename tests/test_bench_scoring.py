@@ -1,0 +1,32 @@
+"""benches/bench_scoring.py runs end to end on tiny workloads (``--quick``); the Rust rows are measured
+when the extension is built, "n/a" otherwise."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from _risk_scenes import BENCHES
+
+import workloads  # noqa: E402  (benches/, via _risk_scenes)
+
+REPO = BENCHES.parent
+
+
+def test_bench_script_runs_end_to_end(tmp_path: Path) -> None:
+    out = tmp_path / "bench.md"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO / "python"), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.run(
+        [sys.executable, str(BENCHES / "bench_scoring.py"), "--quick", "--markdown", str(out)],
+        capture_output=True, text=True, timeout=300, env=env, cwd=REPO,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    text = out.read_text()
+    for name in workloads.WORKLOADS:
+        assert f"| {name} |" in text
+    assert "x NumPy reference" in text and "EXTRAPOLATED" in proc.stdout
+    has_core = importlib.util.find_spec("irpred._riskcore") is not None
+    assert ("irpred._riskcore not built" in proc.stdout) != has_core

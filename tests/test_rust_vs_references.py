@@ -1,0 +1,113 @@
+"""The Rust core (irpred.score_candidates / collision_probability) against the NumPy reference and the
+torch twin, and the Python copies of the core's constants against the core. Skipped until the
+extension irpred._riskcore is built (``.venv/bin/pip install -e . --no-deps``).
+
+The references are imported from the repository's benches/ directory (see tests/_risk_scenes.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from _risk_scenes import assert_close, random_scene, twin_inputs
+
+_riskcore = pytest.importorskip("irpred._riskcore")
+
+import irpred  # noqa: E402
+import reference_numpy  # noqa: E402  (benches/, via _risk_scenes)
+import workloads  # noqa: E402
+from bvn_numpy import bvn_rectangle  # noqa: E402
+from irpred import risk_tables  # noqa: E402
+
+_RESULT_KEYS = ("risk_loss", "safety", "care", "responsiveness", "ego_risk", "agent_risk", "max_harm")
+
+
+def _compare_with_numpy(scene: dict, label: str, config: dict | None = None) -> None:
+    rust = irpred.score_candidates(**scene, config=config)
+    ref = reference_numpy.score(**scene, config=config)
+    for key in _RESULT_KEYS:
+        assert_close(getattr(rust, key), getattr(ref, key), f"{label}: {key}")
+    assert np.all(rust.boundary_harm == 0.0)
+    assert_close(rust.cost, ref.risk_loss, f"{label}: cost (no boundary, no planner terms)")
+
+
+# --------------------------------------------------------------------------- constants
+
+
+def test_harm_coefficients_equal_the_core_table() -> None:
+    core = {k: dict(v) for k, v in dict(_riskcore.harm_models()).items()}
+    assert core == risk_tables.fallback_coefficients()
+
+
+def test_defaults_and_types_equal_the_core() -> None:
+    core = dict(_riskcore.default_config())
+    for key, value in risk_tables.fallback_defaults().items():
+        assert core[key] == value, key
+    assert tuple(_riskcore.AGENT_TYPES) == risk_tables.AGENT_TYPES
+    assert set(risk_tables.harm_tables()) == set(_riskcore.HARM_MODELS)
+
+
+@pytest.mark.parametrize("size", [(4.5, 1.8), (1.0, 1.0), (12.0, 2.5), (0.4, 0.4)])
+def test_masses_equal_the_core(size: tuple[float, float]) -> None:
+    for name in risk_tables.AGENT_TYPES:
+        assert risk_tables.agent_mass(name, *size) == pytest.approx(_riskcore.agent_mass(name, *size), rel=1e-14)
+
+
+def test_bvn_rectangle_equals_the_core() -> None:
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        r = rng.uniform(-0.999, 0.999)
+        s = rng.uniform(0.1, 3.0, 2)
+        cov = np.array([[s[0] ** 2, r * s[0] * s[1]], [r * s[0] * s[1], s[1] ** 2]])
+        lo = rng.uniform(-6.0, 4.0, 2)
+        hi = lo + rng.uniform(0.1, 6.0, 2)
+        core = _riskcore.bvn_rectangle(tuple(lo), tuple(hi), (0.0, 0.0), (tuple(cov[0]), tuple(cov[1])))
+        assert abs(core - float(bvn_rectangle(lo, hi, cov))) <= 1e-14
+
+
+# ------------------------------------------------------------------------ random scenes
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_score_candidates_matches_numpy_reference(seed: int) -> None:
+    _compare_with_numpy(random_scene(seed), f"seed {seed}")
+
+
+def test_derived_kinematics_match() -> None:
+    _compare_with_numpy(random_scene(21, kinematics=False, ego_speed=False), "derived yaw/speed")
+
+
+@pytest.mark.parametrize(
+    "config",
+    [{"harm_model": name} for name in ("lr4a", "lr1s", "lr12s", "lr12a", "ref_speed_ignore_angle",
+                                        "ref_speed_reduced_sym", "gidas")]
+    + [{"combine": "sum"}, {"modes": "top"}, {"care": "ego_pairs"}],
+)
+def test_config_variants_match(config: dict) -> None:
+    _compare_with_numpy(random_scene(9, c=4, n=4, m=2, t=10), str(config), config)
+
+
+def test_collision_probability_matches_numpy_reference() -> None:
+    scene = random_scene(13)
+    rust = irpred.collision_probability(**{k: v for k, v in scene.items() if k != "mode_probs"})
+    ref = reference_numpy.collision_probability(**scene)
+    # both skip terms provably below gate_probability (1e-12), in different places
+    assert_close(rust, ref, "P", atol=2e-12)
+    assert rust.max() > 0.05
+
+
+def test_score_candidates_matches_the_torch_twin() -> None:
+    torch_risk = pytest.importorskip("irpred.torch_risk")
+    scene = random_scene(17)
+    rust = irpred.score_candidates(**scene)
+    args, kwargs = twin_inputs(scene)
+    twin = torch_risk.risk_loss(*args, **kwargs)
+    for key in ("risk_loss", "safety", "care", "responsiveness", "ego_risk", "agent_risk"):
+        assert_close(getattr(twin, key).numpy(), getattr(rust, key), f"twin {key}")
+
+
+@pytest.mark.parametrize("name", list(workloads.WORKLOADS))
+def test_quick_workloads_match(name: str) -> None:
+    w = workloads.WORKLOADS[name](quick=True)
+    _compare_with_numpy(w.score_kwargs(), name)
