@@ -32,6 +32,11 @@ _EXPORTS: dict[str, str] = {
     # differentiable torch twin of the risk model (issue 3)
     "risk_loss": "irpred.torch_risk",
     "RiskTerms": "irpred.torch_risk",
+    # scenes and data (issue 3)
+    "Scene": "irpred.scene",
+    "collate_scenes": "irpred.scene",
+    "SceneConfig": "irpred.data.config",
+    "SceneDataset": "irpred.data.dataset",
 }
 
 __all__ = sorted([*_EXPORTS, "__version__"])
@@ -46,6 +51,9 @@ if TYPE_CHECKING:  # pragma: no cover
         collision_probability,
         score_candidates,
     )
+    from irpred.data.config import SceneConfig
+    from irpred.data.dataset import SceneDataset
+    from irpred.scene import Scene, collate_scenes
 
 
 def __getattr__(name: str) -> Any:

@@ -1,0 +1,143 @@
+"""``irpred data ...``: generate the highway benchmark, convert DeepAccident, print stats, draw a scene.
+
+Heavy imports (highway-env, torch, matplotlib) happen inside the command functions, so ``irpred --help``
+stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from irpred.data.config import SceneConfig
+
+
+def _scene_config(args: argparse.Namespace) -> SceneConfig:
+    return SceneConfig.load(args.config) if args.config else SceneConfig()
+
+
+def _workers(value: str) -> int:
+    count = int(value)
+    if count < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {count}")
+    return count
+
+
+def _cmd_generate_highway(args: argparse.Namespace) -> int:
+    from irpred.data.generate import generate_highway
+    from irpred.data.highway import HighwayConfig, parse_policy_mix
+
+    kwargs: dict[str, object] = {"env_id": args.env, "seed": args.seed}
+    if args.policy_mix:
+        kwargs["policy_mix"] = parse_policy_mix(args.policy_mix)
+    if args.spawn_probability is not None:
+        kwargs["spawn_probability"] = args.spawn_probability
+    index = generate_highway(args.out, args.episodes, HighwayConfig(**kwargs), _scene_config(args),  # type: ignore[arg-type]
+                             workers=args.workers, episodes_per_shard=args.episodes_per_shard,
+                             progress=not args.quiet)
+    print(f"{args.out}: {index['num_samples']} samples in {len(index['shards'])} shards "
+          f"({index['last_run_wall_seconds']:.0f} s this run, {args.workers} worker(s))")
+    return 0
+
+
+def _cmd_convert_deepaccident(args: argparse.Namespace) -> int:
+    from irpred.data.convert import convert_deepaccident
+
+    index = convert_deepaccident(args.root, args.out, _scene_config(args), workers=args.workers,
+                                 scenarios_per_shard=args.scenarios_per_shard, velocity=args.velocity,
+                                 split_source=args.split_source, skip_bad=args.skip_bad, seed=args.seed,
+                                 progress=not args.quiet)
+    print(f"{args.out}: {index['num_samples']} samples in {len(index['shards'])} shards")
+    if index["skipped"]:
+        print(f"skipped {len(index['skipped'])} scenario(s):", file=sys.stderr)
+        for item in index["skipped"]:
+            print(f"  {item['scenario']}: {item['error']}", file=sys.stderr)
+    return 0
+
+
+def _cmd_stats(args: argparse.Namespace) -> int:
+    from irpred.data.stats import balance_targets_met, compute_stats, format_stats
+
+    stats = compute_stats(args.dir)
+    print(json.dumps(stats, indent=1, sort_keys=True) if args.json else format_stats(stats))
+    if args.check_targets and not balance_targets_met(stats):
+        print("class-balance targets NOT met (accident >= 15 %, each lateral class >= 15 %)", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    from irpred.cli import UsageError
+    from irpred.data.dataset import SceneDataset
+    from irpred.data.plot import plot_scene
+
+    dataset = SceneDataset(args.dir, split=args.split)
+    if not 0 <= args.index < len(dataset):
+        raise UsageError(f"--index {args.index} is out of range: {args.dir} has {len(dataset)} scenes"
+                         f"{' in split ' + args.split if args.split else ''}")
+    path = plot_scene(dataset[args.index], args.out)
+    print(path)
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    data = subparsers.add_parser("data", help="scene datasets: generate, convert, stats, show",
+                                 description="Build and inspect scene caches (the format of irpred.scene).")
+    sub = data.add_subparsers(dest="data_command", metavar="ACTION")
+    sub.required = True
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--config", type=Path, help="scene config (.yaml/.toml; keys of irpred.data.config."
+                        "SceneConfig, optionally under a 'scene' table)")
+    common.add_argument("--workers", type=_workers, default=max(1, min(4, os.cpu_count() or 1)),
+                        help="worker processes (default: min(4, CPUs))")
+    common.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    gen = sub.add_parser("generate", help="simulate a benchmark into a cache")
+    gen_sub = gen.add_subparsers(dest="generator", metavar="SOURCE")
+    gen_sub.required = True
+    hw = gen_sub.add_parser("highway", parents=[common], help="highway-env episodes (intersection-v0 by default)",
+                            description="Simulate highway-env episodes at 10 Hz into a resumable scene cache. "
+                            "Running the same command again finishes an interrupted run.")
+    hw.add_argument("--episodes", type=int, required=True, help="number of episodes")
+    hw.add_argument("--out", type=Path, required=True, help="output cache folder")
+    hw.add_argument("--env", default="intersection-v0", choices=("intersection-v0", "roundabout-v0", "merge-v0"))
+    hw.add_argument("--seed", type=int, default=0, help="base seed (episode e uses seed (seed, e))")
+    hw.add_argument("--policy-mix", help="AV policy weights, e.g. 'yield=0.25,aggressive=0.35,idle=0.15,random=0.25'")
+    hw.add_argument("--spawn-probability", type=float, help="traffic density of intersection-v0 (default 0.8)")
+    hw.add_argument("--episodes-per-shard", type=int, default=10)
+    hw.set_defaults(func=_cmd_generate_highway)
+
+    conv = sub.add_parser("convert", help="convert a dataset into a cache")
+    conv_sub = conv.add_subparsers(dest="converter", metavar="SOURCE")
+    conv_sub.required = True
+    da = conv_sub.add_parser("deepaccident", parents=[common], help="DeepAccident (labels, calib, meta, splits)",
+                             description="Convert a DeepAccident root (<root>/<scenario_type>/...) into a cache.")
+    da.add_argument("root", type=Path, help="DeepAccident data root")
+    da.add_argument("--out", type=Path, required=True, help="output cache folder")
+    da.add_argument("--skip-bad", action="store_true", help="skip malformed scenarios and list them")
+    da.add_argument("--velocity", choices=("undo_quirk", "finite_difference"), default="undo_quirk",
+                    help="undo the label velocity rotation, or recompute velocities from positions")
+    da.add_argument("--split-source", choices=("auto", "files", "hash"), default="auto",
+                    help="official split files, or the project's 0.7/0.15/0.15 by scenario (twins together)")
+    da.add_argument("--seed", type=int, default=0, help="seed of the hash split")
+    da.add_argument("--scenarios-per-shard", type=int, default=4)
+    da.set_defaults(func=_cmd_convert_deepaccident)
+
+    st = sub.add_parser("stats", help="class balance per split", description="Counts of normal/accident samples, "
+                        "intentions and agent types, per split.")
+    st.add_argument("dir", type=Path, help="cache folder")
+    st.add_argument("--json", action="store_true", help="machine-readable output")
+    st.add_argument("--check-targets", action="store_true",
+                    help="exit 1 unless accident samples and each lateral class are >= 15 %%")
+    st.set_defaults(func=_cmd_stats)
+
+    show = sub.add_parser("show", help="draw one scene", description="Draw a scene: map, histories, futures, "
+                          "agent types and intention labels.")
+    show.add_argument("dir", type=Path, help="cache folder")
+    show.add_argument("--index", type=int, required=True, help="scene index (within --split if given)")
+    show.add_argument("--split", choices=("train", "val", "test"))
+    show.add_argument("--out", type=Path, required=True, help="image file (.png, .pdf, .svg)")
+    show.set_defaults(func=_cmd_show)

@@ -1,0 +1,352 @@
+"""An exact reader of DeepAccident's on-disk format (data-reference section 1) into recordings.
+
+Layout: ``<root>/<scenario_type>/meta/<scenario>.txt`` and
+``<root>/<scenario_type>/<agent>/{label,calib}/<scenario>/<scenario>_NNN.{txt,pkl}``, split files
+``<root>/{train,val,test}.txt``. Geometry (all checked on a real scenario, see the reference):
+
+- world position = ``ego_to_world @ lidar_to_ego @ [x, y, z, 1]``; world yaw = label yaw + yaw of that
+  transform; CARLA's axes are left-handed, so y, yaw and vy are negated once, after moving to world;
+- label velocities are stored as ``R(yaw_label) v_world``; undone as ``v_world = R(-yaw_label) (vx, vy)``
+  (``velocity="undo_quirk"``), or recomputed from world positions (``velocity="finite_difference"``);
+- one actor seen by several agents becomes one track: the actor's own row (id -100) wins, else the
+  observation from the nearest sensor.
+
+Every malformed input raises :class:`DeepAccidentFormatError` naming the file (and line).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from irpred.data import restricted_pickle
+from irpred.data.config import SceneConfig
+from irpred.data.intention import LEFT, RIGHT, STRAIGHT
+from irpred.data.recording import Recording, finite_difference_velocity
+from irpred.scene import AGENT_TYPES, SPLITS, rotation, wrap_angle
+
+AGENTS = ("ego_vehicle", "ego_vehicle_behind", "other_vehicle", "other_vehicle_behind", "infrastructure")
+META_AGENT_ORDER = ("ego_vehicle", "ego_vehicle_behind", "other_vehicle", "other_vehicle_behind")  # meta line 2
+SCENARIO_TYPE = re.compile(r"^type\d+_subtype\d+_(accident|normal)$")
+SELF_ID = -100  # the recording agent's own row
+UNTRACKED_ID = -1
+LABEL_FIELDS = 13
+DIRECTIONS = {"left": LEFT, "straight": STRAIGHT, "right": RIGHT}
+VELOCITY_MODES = ("undo_quirk", "finite_difference")
+_TYPE_CODE = {name: AGENT_TYPES.index(name) for name in AGENT_TYPES}
+SOURCE = "deepaccident"
+
+
+class DeepAccidentFormatError(ValueError):
+    """A DeepAccident file breaks the format; ``path`` and ``line`` (1-based, or None) say where."""
+
+    def __init__(self, path: Path | str, line: int | None, message: str) -> None:
+        self.path, self.line = Path(path), line
+        where = f"{path}:{line}" if line is not None else str(path)
+        super().__init__(f"{where}: {message}")
+
+
+@dataclass(frozen=True)
+class ScenarioRef:
+    scenario_type: str  # e.g. type1_subtype1_accident
+    name: str  # e.g. Town03_type001_subtype0001_scenario00024
+
+    @property
+    def scenario_id(self) -> str:
+        return f"{self.scenario_type}/{self.name}"
+
+    @property
+    def accident_folder(self) -> bool:
+        return self.scenario_type.endswith("_accident")
+
+
+@dataclass
+class ScenarioMeta:
+    weather: str
+    collision_ids: tuple[int, int] | None  # None: no recorded collision (tokens 1-7 all -1)
+    collision_classes: tuple[str, str] | None
+    intensity: float | None
+    n_sim: int
+    agent_ids: dict[str, int] = field(default_factory=dict)
+    road_type: str | None = None
+    spawn_side: str | None = None
+    ego_direction: str | None = None
+    other_direction: str | None = None
+
+
+@dataclass
+class LabelRow:
+    cls: str
+    center: np.ndarray  # (3,) in the sensor's lidar frame (CARLA axes)
+    size: np.ndarray  # (3,) l, w, h
+    yaw: float
+    velocity: np.ndarray  # (2,) as stored (quirk not undone)
+    actor_id: int
+    lidar_points: int
+    camera_visible: bool
+
+
+def _float(token: str, path: Path, line: int, what: str) -> float:
+    try:
+        value = float(token)
+    except ValueError:
+        raise DeepAccidentFormatError(path, line, f"{what} {token!r} is not a number") from None
+    if not math.isfinite(value):
+        raise DeepAccidentFormatError(path, line, f"{what} {token!r} is not finite")
+    return value
+
+
+def _int(token: str, path: Path, line: int, what: str) -> int:
+    value = _float(token, path, line, what)
+    if value != int(value):
+        raise DeepAccidentFormatError(path, line, f"{what} {token!r} is not an integer")
+    return int(value)
+
+
+def read_label(path: Path) -> tuple[np.ndarray, list[LabelRow]]:
+    """Line 1: the agent's own (vx, vy); lines 2..: 13 fields per box (reference section 1.3)."""
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DeepAccidentFormatError(path, None, f"cannot read label file: {exc}") from None
+    if not lines or not lines[0].strip():
+        raise DeepAccidentFormatError(path, 1, "empty label file (line 1 must hold the agent's 'vx vy')")
+    head = lines[0].split()
+    if len(head) != 2:
+        raise DeepAccidentFormatError(path, 1, f"line 1 must hold 2 fields 'vx vy', got {len(head)}")
+    own_velocity = np.array([_float(t, path, 1, "velocity") for t in head])
+    rows = []
+    for number, text in enumerate(lines[1:], start=2):
+        tokens = text.split()
+        if not tokens:
+            continue
+        if len(tokens) != LABEL_FIELDS:
+            raise DeepAccidentFormatError(path, number, f"expected {LABEL_FIELDS} fields "
+                                          f"(class x y z l w h yaw vx vy id points visible), got {len(tokens)}")
+        num = [_float(t, path, number, f"field {i}") for i, t in enumerate(tokens[1:10], start=1)]
+        if tokens[12] not in ("True", "False"):
+            raise DeepAccidentFormatError(path, number, f"field 12 (camera_visible) must be True or False, "
+                                          f"got {tokens[12]!r}")
+        rows.append(LabelRow(cls=tokens[0], center=np.array(num[0:3]), size=np.array(num[3:6]), yaw=num[6],
+                             velocity=np.array(num[7:9]), actor_id=_int(tokens[10], path, number, "field 10 (id)"),
+                             lidar_points=_int(tokens[11], path, number, "field 11 (num_lidar_pts)"),
+                             camera_visible=tokens[12] == "True"))
+    return own_velocity, rows
+
+
+def read_calib(path: Path) -> np.ndarray:
+    """``ego_to_world @ lidar_to_ego`` (4x4) from a calib pickle, loaded with the restricted unpickler."""
+    if not path.exists():
+        raise DeepAccidentFormatError(path, None, "missing calib file for this label frame")
+    try:
+        calib = restricted_pickle.load(path)
+    except restricted_pickle.RestrictedPickleError as exc:
+        raise DeepAccidentFormatError(path, None, str(exc).removeprefix(f"{path}: ")) from None
+    if not isinstance(calib, dict):
+        raise DeepAccidentFormatError(path, None, f"calib must be a dict, got {type(calib).__name__}")
+    matrices = []
+    for key in ("ego_to_world", "lidar_to_ego"):
+        if key not in calib:
+            raise DeepAccidentFormatError(path, None, f"calib lacks key {key!r} (has {sorted(map(str, calib))})")
+        matrix = np.asarray(calib[key], dtype=np.float64)
+        if matrix.shape != (4, 4) or not np.all(np.isfinite(matrix)):
+            raise DeepAccidentFormatError(path, None, f"calib[{key!r}] must be a finite 4x4 matrix, "
+                                          f"got shape {matrix.shape}")
+        matrices.append(matrix)
+    return matrices[0] @ matrices[1]
+
+
+def read_meta(path: Path) -> ScenarioMeta:
+    """The scenario meta file (reference section 1.5)."""
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DeepAccidentFormatError(path, None, f"cannot read meta file: {exc}") from None
+    if not lines:
+        raise DeepAccidentFormatError(path, 1, "empty meta file")
+    head = lines[0].split()
+    if len(head) != 9:
+        raise DeepAccidentFormatError(path, 1, "line 1 must hold 9 fields 'weather id1 cls1 id2 cls2 intensity "
+                                      f"spawn_relation collision_position n_sim', got {len(head)}")
+    collided = any(t != "-1" for t in head[1:8])  # the official collision_status test
+    meta = ScenarioMeta(
+        weather=head[0],
+        collision_ids=(_int(head[1], path, 1, "id1"), _int(head[3], path, 1, "id2")) if collided else None,
+        collision_classes=(head[2], head[4]) if collided else None,
+        intensity=_float(head[5], path, 1, "intensity") if collided else None,
+        n_sim=_int(head[8], path, 1, "n_sim"),
+    )
+    for number, text in enumerate(lines[1:], start=2):
+        if not text.strip():
+            continue
+        key, sep, value = text.strip().partition(":")
+        if not sep:
+            raise DeepAccidentFormatError(path, number, f"expected 'key: value', got {text.strip()!r}")
+        key, values = key.strip(), value.split()
+        if key == "agents id":
+            if len(values) != len(META_AGENT_ORDER):
+                raise DeepAccidentFormatError(path, number, f"'agents id' needs {len(META_AGENT_ORDER)} ids "
+                                              f"({' '.join(META_AGENT_ORDER)}), got {len(values)}")
+            meta.agent_ids = {a: _int(v, path, number, f"{a} id") for a, v in zip(META_AGENT_ORDER, values)}
+        elif key in ("ego_vehicle_direction", "other_vehicle_direction"):
+            if len(values) != 1 or values[0] not in DIRECTIONS:
+                raise DeepAccidentFormatError(path, number, f"{key} must be one of {sorted(DIRECTIONS)}, "
+                                              f"got {value.strip()!r}")
+            setattr(meta, "ego_direction" if key.startswith("ego") else "other_direction", values[0])
+        elif key == "road_type":
+            meta.road_type = value.strip()
+        elif key == "another_vehicle_spawn_side":
+            meta.spawn_side = value.strip()
+        # "colliding agents" is unreliable (reference 1.5) and not used
+    return meta
+
+
+def read_split_files(root: Path) -> dict[ScenarioRef, str]:
+    """``train.txt``/``val.txt``/``test.txt`` at the root: lines ``<scenario_type> <scenario_name>``."""
+    splits: dict[ScenarioRef, str] = {}
+    for split in SPLITS:
+        path = root / f"{split}.txt"
+        if not path.exists():
+            continue
+        for number, text in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+            tokens = text.split()
+            if not tokens:
+                continue
+            if len(tokens) != 2 or not SCENARIO_TYPE.match(tokens[0]):
+                raise DeepAccidentFormatError(path, number, f"expected '<scenario_type> <scenario_name>', "
+                                              f"got {text.strip()!r}")
+            ref = ScenarioRef(tokens[0], tokens[1])
+            if ref in splits and splits[ref] != split:
+                raise DeepAccidentFormatError(path, number, f"{ref.scenario_id} is also listed in {splits[ref]}.txt")
+            splits[ref] = split
+    return splits
+
+
+def find_scenarios(root: Path) -> list[ScenarioRef]:
+    """Every scenario with a meta file under ``<root>/<scenario_type>/meta/``, sorted."""
+    root = Path(root)
+    if not root.is_dir():
+        raise FileNotFoundError(f"DeepAccident root {root} is not a directory")
+    refs = []
+    for type_dir in sorted(p for p in root.iterdir() if p.is_dir() and SCENARIO_TYPE.match(p.name)):
+        meta_dir = type_dir / "meta"
+        if meta_dir.is_dir():
+            refs.extend(ScenarioRef(type_dir.name, m.stem) for m in sorted(meta_dir.glob("*.txt")))
+    if not refs:
+        raise FileNotFoundError(f"{root}: no DeepAccident scenarios (expected <root>/typeK_subtypeL_"
+                                "accident|normal/meta/<scenario>.txt)")
+    return refs
+
+
+def _frame_number(path: Path, scenario: str) -> int:
+    stem = path.stem
+    prefix, _, digits = stem.rpartition("_")
+    if prefix != scenario or not digits.isdigit():
+        raise DeepAccidentFormatError(path, None, f"frame file name must read {scenario}_NNN{path.suffix}")
+    return int(digits)
+
+
+@dataclass
+class _Observation:
+    priority: int  # 0: the actor's own row, 1: seen by another agent
+    distance: float  # from the sensor
+    state: np.ndarray  # world x, y, yaw, vx, vy, l, w (right-handed)
+    cls: str
+
+
+def load_scenario(root: Path, ref: ScenarioRef, config: SceneConfig, velocity: str = "undo_quirk",
+                  split: str = "train") -> tuple[Recording, dict[str, Any]]:
+    """Read one scenario of every agent into a world-frame recording; also returns merge statistics."""
+    if velocity not in VELOCITY_MODES:
+        raise ValueError(f"velocity must be one of {VELOCITY_MODES}, got {velocity!r}")
+    root = Path(root)
+    type_dir = root / ref.scenario_type
+    meta = read_meta(type_dir / "meta" / f"{ref.name}.txt")
+    observations: dict[int, dict[int, list[_Observation]]] = {}  # actor -> frame -> seen as
+    agents_found = []
+    for agent in AGENTS:
+        label_dir = type_dir / agent / "label" / ref.name
+        if not label_dir.is_dir():
+            continue
+        agents_found.append(agent)
+        own_id = meta.agent_ids.get(agent, UNTRACKED_ID)
+        if own_id == UNTRACKED_ID and agent in META_AGENT_ORDER:
+            own_id = -(1000 + AGENTS.index(agent))  # stable stand-in when the meta line lacks it
+        for label_path in sorted(label_dir.glob("*.txt")):
+            frame = _frame_number(label_path, ref.name)
+            _, rows = read_label(label_path)
+            calib_path = type_dir / agent / "calib" / ref.name / f"{label_path.stem}.pkl"
+            to_world = read_calib(calib_path)
+            sensor_yaw = math.atan2(to_world[1, 0], to_world[0, 0])
+            for row in rows:
+                if row.actor_id == UNTRACKED_ID:
+                    continue  # untracked boxes cannot join a track
+                actor = own_id if row.actor_id == SELF_ID else row.actor_id
+                pos = to_world @ np.array([*row.center, 1.0])
+                yaw = row.yaw + sensor_yaw
+                v_world = rotation(-row.yaw) @ row.velocity  # undo the stored R(yaw_label) v_world
+                state = np.array([pos[0], -pos[1], -yaw, v_world[0], -v_world[1], row.size[0], row.size[1]])
+                state[2] = float(wrap_angle(state[2]))
+                obs = _Observation(0 if row.actor_id == SELF_ID else 1, float(np.hypot(*row.center[:2])), state,
+                                   row.cls)
+                observations.setdefault(actor, {}).setdefault(frame, []).append(obs)
+    if "ego_vehicle" not in agents_found:
+        raise DeepAccidentFormatError(type_dir / "ego_vehicle" / "label" / ref.name, None,
+                                      "scenario has no ego_vehicle labels (the AV)")
+    av_actor = meta.agent_ids.get("ego_vehicle", UNTRACKED_ID)
+    if av_actor == UNTRACKED_ID:
+        av_actor = -(1000 + AGENTS.index("ego_vehicle"))
+    if av_actor not in observations:
+        raise DeepAccidentFormatError(type_dir / "ego_vehicle" / "label" / ref.name, None,
+                                      f"no row for the ego vehicle (id {SELF_ID} or {av_actor})")
+
+    all_frames = sorted({f for per_frame in observations.values() for f in per_frame})
+    first, last = all_frames[0], all_frames[-1]
+    frames = np.arange(first, last + 1, dtype=np.int64)
+    actors = [av_actor] + sorted(a for a in observations if a != av_actor)
+    n, f = len(actors), len(frames)
+    states = np.zeros((n, f, 7))
+    valid = np.zeros((n, f), dtype=np.bool_)
+    agent_type = np.full(n, _TYPE_CODE["unknown"], dtype=np.int64)
+    spreads = []
+    for i, actor in enumerate(actors):
+        classes: dict[str, int] = {}
+        for frame, seen in observations[actor].items():
+            best = min(seen, key=lambda o: (o.priority, o.distance))
+            states[i, frame - first] = best.state
+            valid[i, frame - first] = True
+            classes[best.cls] = classes.get(best.cls, 0) + 1
+            if len(seen) > 1:
+                spreads.append(max(float(np.hypot(*(o.state[:2] - best.state[:2]))) for o in seen))
+        majority = max(classes, key=lambda c: classes[c])
+        agent_type[i] = _TYPE_CODE.get(majority, _TYPE_CODE["unknown"])
+        if velocity == "finite_difference":
+            v = finite_difference_velocity(states[i, :, :2], valid[i], config.dt)
+            states[i, :, 3:5] = np.where(valid[i, :, None], v, 0.0)
+
+    lateral = np.full((n, f), -1, dtype=np.int64)
+    for agent_key, direction in (("ego_vehicle", meta.ego_direction), ("other_vehicle", meta.other_direction)):
+        actor = av_actor if agent_key == "ego_vehicle" else meta.agent_ids.get(agent_key)
+        if direction is not None and actor in actors:
+            lateral[actors.index(actor)] = DIRECTIONS[direction]
+    crash_frame = np.full(n, -1, dtype=np.int64)
+    if meta.collision_ids is not None:
+        # recordings stop at the impact, so the last frame stands for the collision (reference 1.6)
+        for actor in meta.collision_ids:
+            if actor in actors:
+                i = actors.index(actor)
+                crash_frame[i] = int(np.flatnonzero(valid[i])[-1])
+    recording = Recording(
+        source=SOURCE, scenario_id=ref.scenario_id, group=ref.name, dt=config.dt, frames=frames, states=states,
+        valid=valid, agent_type=agent_type, agent_id=np.asarray(actors, dtype=np.int64), av_index=0,
+        lateral_source=lateral, crash_frame=crash_frame, accident_folder=ref.accident_folder, split=split,
+    )
+    info = {"scenario": ref.scenario_id, "agents": agents_found, "tracks": n, "frames": f,
+            "collision": meta.collision_ids is not None,
+            "merged_observations": len(spreads), "merge_max_spread_m": round(max(spreads, default=0.0), 4)}
+    return recording, info

@@ -1,0 +1,56 @@
+"""``irpred data generate highway``: highway-env episodes into a scene cache, in parallel."""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from irpred.data.cache import CachePlan, build_cache
+from irpred.data.config import SceneConfig
+from irpred.data.highway import HighwayConfig, check_versions, generate_episode, make_env
+from irpred.data.sampling import recording_to_scenes
+from irpred.data.splits import assign_splits
+from irpred.scene import Scene
+
+# cached per worker process: building the env once per shard, not per episode
+_ENV_CACHE: dict[str, Any] = {}
+
+
+def build_highway_shard(items: Sequence[Any], shard_index: int, hcfg: dict[str, Any], scfg: dict[str, Any]
+                        ) -> tuple[list[Scene], dict[str, Any]]:
+    """Simulate the shard's episodes ([episode, split] pairs) and sample them."""
+    highway, scene = HighwayConfig(**hcfg), SceneConfig.from_dict(scfg)
+    key = repr((hcfg, scfg))
+    if key not in _ENV_CACHE:
+        _ENV_CACHE.clear()
+        _ENV_CACHE[key] = make_env(highway, scene)
+    env = _ENV_CACHE[key]
+    scenes: list[Scene] = []
+    episodes = []
+    for episode, split in items:
+        recording, summary = generate_episode(env, int(episode), highway, scene)
+        recording.split = split
+        samples = recording_to_scenes(recording, scene)
+        scenes.extend(samples)
+        episodes.append({**asdict(summary), "split": split, "samples": len(samples),
+                         "accident_samples": sum(s.meta.accident for s in samples)})
+    return scenes, {"episodes": episodes}
+
+
+def generate_highway(out: str | Path, episodes: int, highway: HighwayConfig, scene: SceneConfig,
+                     workers: int = 1, episodes_per_shard: int = 10, progress: bool = True) -> dict[str, Any]:
+    """Generate ``episodes`` episodes into the cache at ``out`` (resumes a killed run of the same command)."""
+    if episodes < 1 or episodes_per_shard < 1:
+        raise ValueError(f"--episodes ({episodes}) and --episodes-per-shard ({episodes_per_shard}) must be >= 1")
+    versions = check_versions()
+    groups = [f"highway:{highway.env_id}:seed{highway.seed}:ep{e:06d}" for e in range(episodes)]
+    split_of = assign_splits(groups, seed=highway.seed)
+    items = [[e, split_of[g]] for e, g in enumerate(groups)]
+    shards = [items[i:i + episodes_per_shard] for i in range(0, episodes, episodes_per_shard)]
+    plan = CachePlan(source=f"highway:{highway.env_id}", scene_config=scene.to_dict(),
+                     source_config=highway.to_dict(), shards=shards, versions=versions)
+    build = functools.partial(build_highway_shard, hcfg=highway.to_dict(), scfg=scene.to_dict())
+    return build_cache(out, plan, build, workers=workers, progress=progress)

@@ -1,0 +1,72 @@
+"""A picture of one scene: map, histories, futures, agent boxes by type, intention labels."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from irpred.scene import AGENT_TYPES, LATERAL, LONGITUDINAL, MAP_TYPES, UNLABELLED, Scene
+
+_MAP_STYLE = {"lane_centerline": dict(color="0.75", lw=0.8, ls="--"), "road_edge": dict(color="0.2", lw=1.4),
+              "lane_divider": dict(color="0.55", lw=0.8, ls=":"), "unknown": dict(color="0.85", lw=0.6)}
+_TYPE_COLOR = dict(zip(AGENT_TYPES, ("tab:blue", "tab:cyan", "tab:brown", "tab:olive", "tab:purple", "tab:green",
+                                     "tab:pink", "tab:gray"), strict=True))
+_AV_COLOR = "tab:red"
+
+
+def _label(code: np.ndarray) -> str:
+    lat = "?" if code[0] == UNLABELLED else LATERAL[code[0]]
+    lon = "?" if code[1] == UNLABELLED else LONGITUDINAL[code[1]]
+    return f"{lat}/{lon}"
+
+
+def plot_scene(scene: Scene, out: str | Path, title: str | None = None) -> Path:
+    """Draw ``scene`` in the AV frame and save it to ``out`` (format from the suffix)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Polygon
+
+    fig, ax = plt.subplots(figsize=(8, 8))
+    for line, kind, mask in zip(scene.map_polylines, scene.map_type, scene.map_mask, strict=True):
+        if mask.any():
+            ax.plot(line[mask, 0], line[mask, 1], **_MAP_STYLE[MAP_TYPES[kind]])
+    seen_types = set()
+    for i in np.flatnonzero(scene.agent_mask):
+        kind = AGENT_TYPES[scene.agent_type[i]]
+        color = _AV_COLOR if i == 0 else _TYPE_COLOR[kind]
+        hist, hmask = scene.history[i], scene.history_mask[i]
+        fut, fmask = scene.future[i], scene.future_mask[i]
+        ax.plot(hist[hmask, 0], hist[hmask, 1], color=color, lw=2.0, alpha=0.9)
+        ax.plot(fut[fmask, 0], fut[fmask, 1], color=color, lw=1.2, ls="--", alpha=0.8)
+        if hmask[-1]:
+            x, y, yaw, _, _, length, width = hist[-1]
+            c, s = np.cos(yaw), np.sin(yaw)
+            corners = np.array([[length / 2, width / 2], [length / 2, -width / 2], [-length / 2, -width / 2],
+                                [-length / 2, width / 2]]) @ np.array([[c, s], [-s, c]]) + [x, y]
+            label = "AV" if i == 0 else (kind if kind not in seen_types else None)
+            seen_types.add(kind)
+            ax.add_patch(Polygon(corners, closed=True, fc=color, ec="k", lw=0.6, alpha=0.8, label=label))
+            ax.annotate(_label(scene.intention[i]), (x, y), xytext=(4, 4), textcoords="offset points", fontsize=7)
+    meta = scene.meta
+    crash = f", crash in {meta.collision_time:.1f} s" if meta.collision_time is not None else ""
+    ax.set_title(title or f"{meta.scenario_id} frame {meta.frame} [{meta.split}] "
+                 f"{'ACCIDENT' if meta.accident else 'normal'}{crash}", fontsize=9)
+    ax.plot([], [], color="k", lw=2.0, label="history (2 s)")
+    ax.plot([], [], color="k", lw=1.2, ls="--", label="future (5 s)")
+    ax.set_xlabel("x [m] (AV frame, forward)")
+    ax.set_ylabel("y [m] (left)")
+    ax.set_aspect("equal")
+    valid_xy = np.concatenate([scene.history[scene.history_mask][:, :2], scene.future[scene.future_mask][:, :2]])
+    lo, hi = valid_xy.min(axis=0) - 10.0, valid_xy.max(axis=0) + 10.0
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.legend(loc="upper right", fontsize=7)
+    ax.grid(alpha=0.2)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return out

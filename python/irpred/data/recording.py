@@ -1,0 +1,116 @@
+"""A recording: every track of one scenario in world coordinates, the common input of the sampler.
+
+Each source (highway-env, DeepAccident) turns one episode/scenario into a :class:`Recording`; the
+sampler (:mod:`irpred.data.sampling`) then cuts it into :class:`irpred.scene.Scene` samples. World
+coordinates are right-handed and metric; sources that are not convert once, before building this.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from irpred.scene import AGENT_TYPES, HISTORY_FEATURES, MAP_TYPES, wrap_angle
+
+STATE_FEATURES = HISTORY_FEATURES  # x, y, yaw, vx, vy, length, width per frame
+
+
+@dataclass
+class Recording:
+    """All tracks of one scenario. A = tracks, F = frames (uniform steps of ``dt``)."""
+
+    source: str
+    scenario_id: str
+    group: str  # scenarios of one group share a split (DeepAccident twins); the scenario id otherwise
+    dt: float
+    frames: np.ndarray  # (F,) int64 frame numbers
+    states: np.ndarray  # (A, F, 7) float64 world STATE_FEATURES
+    valid: np.ndarray  # (A, F) bool
+    agent_type: np.ndarray  # (A,) int64 codes into AGENT_TYPES
+    agent_id: np.ndarray  # (A,) int64 source actor ids
+    av_index: int  # the AV's track
+    lateral_source: np.ndarray  # (A, F) int64 lateral label stated by the source per frame, -1 if none
+    crash_frame: np.ndarray  # (A,) int64 index into frames of the track's first crash, -1 if none
+    map_chunks: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 3)))  # (C, S, 3) world x, y, yaw
+    map_chunk_mask: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.bool_))  # (C, S)
+    map_chunk_type: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # (C,)
+    accident_folder: bool | None = None
+    split: str = "train"
+
+    def check(self) -> None:
+        """Internal consistency; a failure here is a bug in a source adapter, so it names the field."""
+        a, f = self.valid.shape
+        checks = {
+            "frames": self.frames.shape == (f,), "states": self.states.shape == (a, f, len(STATE_FEATURES)),
+            "agent_type": self.agent_type.shape == (a,), "agent_id": self.agent_id.shape == (a,),
+            "lateral_source": self.lateral_source.shape == (a, f), "crash_frame": self.crash_frame.shape == (a,),
+            "av_index": 0 <= self.av_index < a,
+            "agent_type codes": bool(np.all((self.agent_type >= 0) & (self.agent_type < len(AGENT_TYPES)))),
+            "map_chunk_type codes": bool(np.all((self.map_chunk_type >= 0) & (self.map_chunk_type < len(MAP_TYPES)))),
+            "map_chunks": self.map_chunks.shape[:2] == self.map_chunk_mask.shape
+            and self.map_chunk_type.shape == (self.map_chunks.shape[0],),
+            "finite states": bool(np.all(np.isfinite(self.states[self.valid]))),
+        }
+        bad = [name for name, ok in checks.items() if not ok]
+        if bad:
+            raise ValueError(f"recording {self.scenario_id}: inconsistent {', '.join(bad)}")
+
+
+def finite_difference_velocity(xy: np.ndarray, valid: np.ndarray, dt: float) -> np.ndarray:
+    """Velocities (F, 2) from positions (F, 2): central differences inside each run of valid frames,
+    one-sided at a run's ends, zero where a frame is isolated or invalid."""
+    v = np.zeros_like(xy)
+    f = len(valid)
+    for i in np.flatnonzero(valid):
+        lo = i - 1 if i > 0 and valid[i - 1] else i
+        hi = i + 1 if i + 1 < f and valid[i + 1] else i
+        if hi > lo:
+            v[i] = (xy[hi] - xy[lo]) / ((hi - lo) * dt)
+    return v
+
+
+def resample_polyline(points: np.ndarray, spacing: float) -> np.ndarray:
+    """Resample a (K, 2) polyline at ``spacing`` metres along its length; returns (M, 3) x, y, yaw."""
+    points = np.asarray(points, dtype=np.float64)
+    seg = np.diff(points, axis=0)
+    seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    keep = np.concatenate([[True], seg_len > 1e-9])  # drop repeated points
+    points = points[keep]
+    if len(points) < 2:
+        return np.zeros((0, 3))
+    seg = np.diff(points, axis=0)
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))])
+    count = max(2, int(np.ceil(arc[-1] / spacing)) + 1)
+    s = np.linspace(0.0, arc[-1], count)
+    x = np.interp(s, arc, points[:, 0])
+    y = np.interp(s, arc, points[:, 1])
+    yaw = np.arctan2(np.gradient(y), np.gradient(x))
+    return np.stack([x, y, wrap_angle(yaw)], axis=1)
+
+
+def chunk_polylines(polylines: list[np.ndarray], types: list[int], points_per_chunk: int
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cut (M, 3) polylines into chunks of ``points_per_chunk`` points that share their end points.
+
+    Returns chunks (C, S, 3), mask (C, S) and type (C,); the last chunk of a polyline is padded.
+    """
+    s = points_per_chunk
+    chunks: list[np.ndarray] = []
+    masks: list[np.ndarray] = []
+    chunk_types: list[int] = []
+    for line, kind in zip(polylines, types, strict=True):
+        start = 0
+        while start < len(line) - 1:
+            piece = line[start:start + s]
+            chunk = np.zeros((s, 3))
+            chunk[:len(piece)] = piece
+            mask = np.zeros(s, dtype=np.bool_)
+            mask[:len(piece)] = True
+            chunks.append(chunk)
+            masks.append(mask)
+            chunk_types.append(kind)
+            start += s - 1
+    if not chunks:
+        return np.zeros((0, s, 3)), np.zeros((0, s), np.bool_), np.zeros(0, np.int64)
+    return np.stack(chunks), np.stack(masks), np.asarray(chunk_types, dtype=np.int64)

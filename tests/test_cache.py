@@ -1,0 +1,108 @@
+"""The sharded cache: pickle-free shards, splits by scenario, the Dataset, resume after a kill."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from data_fixtures import small_highway_cache  # noqa: F401  (session fixture)
+from irpred.data.cache import CacheError, read_index, shard_path
+from irpred.data.config import SceneConfig
+from irpred.data.dataset import SceneDataset
+from irpred.data.generate import generate_highway
+from irpred.data.highway import HighwayConfig
+from irpred.data.shards import decode_scenes, load_shard, read_record
+from irpred.data.splits import assign_splits
+from irpred.scene import collate_scenes
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_assign_splits_proportions_and_determinism() -> None:
+    groups = [f"g{i}" for i in range(200)]
+    splits = assign_splits(groups, seed=3)
+    counts = {s: list(splits.values()).count(s) for s in ("train", "val", "test")}
+    assert counts == {"train": 140, "val": 30, "test": 30}
+    assert assign_splits(reversed(groups), seed=3) == splits
+    assert assign_splits(groups, seed=4) != splits
+    with pytest.raises(ValueError, match="summing to 1"):
+        assign_splits(groups, fractions={"train": 0.5, "val": 0.1, "test": 0.1})
+
+
+def test_dataset_splits_and_collate(small_highway_cache: Path) -> None:  # noqa: F811
+    total = len(SceneDataset(small_highway_cache))
+    parts = {s: SceneDataset(small_highway_cache, s) for s in ("train", "val", "test")}
+    assert sum(len(d) for d in parts.values()) == total and all(len(d) for d in parts.values())
+    seen: dict[str, str] = {}
+    for split, dataset in parts.items():
+        for scene in dataset:
+            scene.validate()
+            assert seen.setdefault(scene.meta.scenario_id, split) == split  # an episode never straddles splits
+    loader = torch.utils.data.DataLoader(parts["train"], batch_size=8, shuffle=True, collate_fn=collate_scenes)
+    batch = next(iter(loader))
+    assert batch["history"].shape[0] == 8 and batch["history"].dtype == torch.float32
+    assert batch["agent_mask"][:, 0].all()
+
+
+def test_shards_load_without_pickle(small_highway_cache: Path) -> None:  # noqa: F811
+    path = shard_path(small_highway_cache, 0)
+    with np.load(path, allow_pickle=False) as data:
+        assert all(data[k].dtype != object for k in data.files)
+    scenes = decode_scenes(load_shard(path))
+    assert len(scenes) == read_record(path)["num_samples"]
+
+
+def _shard_hashes(root: Path) -> dict[str, str]:
+    return {p.name: json.loads(p.with_suffix(".json").read_text())["sha256"] for p in sorted(root.glob("*.npz"))}
+
+
+def test_resume_after_kill(tmp_path: Path) -> None:
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "irpred", "data", "generate", "highway", "--episodes", "4", "--episodes-per-shard",
+           "1", "--workers", "1", "--quiet", "--out", str(out)]
+    env = {**os.environ, "PYTHONPATH": str(REPO / "python")}
+    proc = subprocess.Popen(cmd, env=env, cwd=REPO)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list(out.glob("shard_*.json"))) < 2:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done_before = {p.name: p.stat().st_mtime_ns for p in out.glob("shard_*.json")}
+    assert 2 <= len(done_before) < 4, "the kill came too late to test resuming"
+    assert not read_index(out)["complete"]
+    with pytest.raises(CacheError, match="incomplete"):
+        SceneDataset(out)
+
+    rerun = subprocess.run(cmd, env=env, cwd=REPO, capture_output=True, text=True, timeout=180)
+    assert rerun.returncode == 0, rerun.stderr
+    index = read_index(out)
+    assert index["complete"] and index["runs"] == 2
+    for name, mtime in done_before.items():  # done shards were not redone
+        assert (out / name).stat().st_mtime_ns == mtime
+    assert not list(out.glob("*.tmp*"))
+    fresh = tmp_path / "fresh"
+    generate_highway(fresh, 4, HighwayConfig(), SceneConfig(), workers=1, episodes_per_shard=1, progress=False)
+    assert _shard_hashes(fresh) == _shard_hashes(out)  # the resumed cache equals an uninterrupted one
+
+
+def test_corrupt_shard_is_rebuilt_and_other_plans_refused(tmp_path: Path) -> None:
+    out = tmp_path / "c"
+    generate_highway(out, 2, HighwayConfig(), SceneConfig(), workers=1, episodes_per_shard=1, progress=False)
+    victim = shard_path(out, 1)
+    good = victim.read_bytes()
+    victim.write_bytes(good[: len(good) // 2])
+    assert read_record(victim) is None
+    untouched = shard_path(out, 0).stat().st_mtime_ns
+    generate_highway(out, 2, HighwayConfig(), SceneConfig(), workers=1, episodes_per_shard=1, progress=False)
+    assert victim.read_bytes() == good and shard_path(out, 0).stat().st_mtime_ns == untouched
+    with pytest.raises(CacheError, match="other settings"):
+        generate_highway(out, 3, HighwayConfig(), SceneConfig(), workers=1, episodes_per_shard=1, progress=False)

@@ -1,0 +1,54 @@
+"""``irpred data ...`` end to end: help, stats, show, exit codes on bad input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from data_fixtures import small_highway_cache  # noqa: F401  (session fixture)
+from irpred.cli import main
+
+
+def test_help(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main(["data", "--help"])
+    assert exit_info.value.code == 0
+    out = capsys.readouterr().out
+    assert all(word in out for word in ("generate", "convert", "stats", "show"))
+
+
+def test_stats_prints_balance_per_split(small_highway_cache: Path, capsys: pytest.CaptureFixture[str]  # noqa: F811
+                                        ) -> None:
+    assert main(["data", "stats", str(small_highway_cache)]) == 0
+    out = capsys.readouterr().out
+    for text in ("[all] samples", "[train]", "[val]", "[test]", "accident", "lateral (all agents): left",
+                 "agent types: car", "agrees with the heading rule"):
+        assert text in out
+    assert main(["data", "stats", str(small_highway_cache), "--json"]) == 0
+    assert '"splits"' in capsys.readouterr().out
+
+
+def test_show_writes_a_picture(small_highway_cache: Path, tmp_path: Path) -> None:  # noqa: F811
+    out = tmp_path / "scene.png"
+    assert main(["data", "show", str(small_highway_cache), "--index", "3", "--out", str(out)]) == 0
+    assert out.stat().st_size > 10_000 and out.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_bad_input_exits_2(small_highway_cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]  # noqa: F811
+                           ) -> None:
+    assert main(["data", "show", str(small_highway_cache), "--index", "100000", "--out", str(tmp_path / "x.png")]) == 2
+    assert "out of range" in capsys.readouterr().err
+    assert main(["data", "stats", str(tmp_path)]) == 2
+    assert "not a scene cache" in capsys.readouterr().err
+    assert main(["data", "generate", "highway", "--episodes", "1", "--out", str(tmp_path / "g"),
+                 "--policy-mix", "yield"]) == 2
+    assert "NAME=WEIGHT" in capsys.readouterr().err
+    bad_cfg = tmp_path / "cfg.yaml"
+    bad_cfg.write_text("max_agents: -1\n")
+    assert main(["data", "generate", "highway", "--episodes", "1", "--out", str(tmp_path / "h"),
+                 "--config", str(bad_cfg)]) == 2
+    assert "cfg.yaml" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:
+        main(["data", "generate", "highway", "--out", str(tmp_path / "i")])  # --episodes missing
+    assert exit_info.value.code == 2
