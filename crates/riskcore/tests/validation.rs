@@ -1,0 +1,272 @@
+//! Every validation rule of spec section 8 returns the right error variant, naming the argument.
+
+mod common;
+
+use common::Owned;
+use riskcore::{RiskConfig, RiskError, score};
+
+fn err(o: &Owned) -> RiskError {
+    score(&o.scene(), &RiskConfig::default(), Some(1)).expect_err("must be rejected")
+}
+
+#[test]
+fn a_valid_scene_is_accepted() {
+    let o = Owned::simple(2, 5, 2, 1);
+    let dims = o.scene().validate().unwrap();
+    assert_eq!(
+        (dims.n_candidates, dims.n_steps, dims.n_agents, dims.n_modes),
+        (2, 5, 2, 1)
+    );
+}
+
+#[test]
+fn shapes() {
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.ego = ndarray::Array3::zeros((2, 5, 5));
+    assert!(matches!(
+        err(&o),
+        RiskError::Shape {
+            arg: "ego_states",
+            ..
+        }
+    ));
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.means = ndarray::Array4::zeros((2, 1, 4, 2));
+    assert!(matches!(
+        err(&o),
+        RiskError::Shape {
+            arg: "agent_means",
+            ..
+        }
+    ));
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.covs = ndarray::Array5::zeros((2, 1, 5, 2, 3));
+    assert!(matches!(
+        err(&o),
+        RiskError::Shape {
+            arg: "agent_covs",
+            ..
+        }
+    ));
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.sizes = ndarray::Array2::ones((3, 2));
+    assert!(matches!(
+        err(&o),
+        RiskError::Shape {
+            arg: "agent_sizes",
+            ..
+        }
+    ));
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.types.pop();
+    assert!(matches!(
+        err(&o),
+        RiskError::Shape {
+            arg: "agent_types",
+            ..
+        }
+    ));
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.probs = Some(ndarray::Array2::ones((2, 2)));
+    assert!(matches!(
+        err(&o),
+        RiskError::Shape {
+            arg: "mode_probs",
+            ..
+        }
+    ));
+}
+
+#[test]
+fn empty_inputs() {
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.ego = ndarray::Array3::zeros((0, 5, 4));
+    assert!(matches!(
+        err(&o),
+        RiskError::Empty {
+            arg: "ego_states",
+            ..
+        }
+    ));
+    let o = Owned::simple(2, 0, 2, 1);
+    assert!(matches!(
+        err(&o),
+        RiskError::Empty {
+            arg: "ego_states",
+            ..
+        }
+    ));
+    let o = Owned::simple(2, 5, 2, 0);
+    assert!(matches!(
+        err(&o),
+        RiskError::Empty {
+            arg: "agent_means",
+            ..
+        }
+    ));
+    // N = 0 is allowed.
+    let o = Owned::simple(2, 5, 0, 1);
+    let out = score(&o.scene(), &RiskConfig::default(), Some(1)).unwrap();
+    assert_eq!(out.n_agents, 0);
+}
+
+#[test]
+fn non_finite_reports_the_first_index() {
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.means[[1, 0, 3, 1]] = f64::NAN;
+    o.means[[1, 0, 4, 0]] = f64::INFINITY;
+    assert_eq!(
+        err(&o),
+        RiskError::NonFinite {
+            arg: "agent_means",
+            index: vec![1, 0, 3, 1]
+        }
+    );
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.ego[[1, 2, 3]] = f64::NEG_INFINITY;
+    assert_eq!(
+        err(&o),
+        RiskError::NonFinite {
+            arg: "ego_states",
+            index: vec![1, 2, 3]
+        }
+    );
+}
+
+#[test]
+fn non_psd_covariance() {
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.covs[[1, 0, 2, 0, 1]] = 5.0; // asymmetric
+    assert!(
+        matches!(err(&o), RiskError::NotPsd { arg: "agent_covs", ref index, .. } if *index == vec![1, 0, 2])
+    );
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.covs[[0, 0, 1, 0, 1]] = 2.0;
+    o.covs[[0, 0, 1, 1, 0]] = 2.0; // det = 0.25 - 4 < 0
+    assert!(matches!(err(&o), RiskError::NotPsd { ref index, .. } if *index == vec![0, 0, 1]));
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.covs[[0, 0, 0, 0, 0]] = -0.5;
+    assert!(matches!(err(&o), RiskError::NotPsd { .. }));
+    // Exactly zero is allowed (fallback), and a singular PSD matrix too.
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.covs.slice_mut(ndarray::s![0, 0, 0, .., ..]).fill(0.0);
+    o.covs[[1, 0, 0, 1, 1]] = 0.0;
+    assert!(score(&o.scene(), &RiskConfig::default(), Some(1)).is_ok());
+}
+
+#[test]
+fn ranges() {
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.sizes[[1, 1]] = -1.0;
+    assert!(
+        matches!(err(&o), RiskError::OutOfRange { arg: "agent_sizes", ref index, .. } if *index == vec![1, 1])
+    );
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.sizes[[0, 0]] = 0.0;
+    assert!(matches!(
+        err(&o),
+        RiskError::OutOfRange {
+            arg: "agent_sizes",
+            ..
+        }
+    ));
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.dt = 0.0;
+    assert!(matches!(err(&o), RiskError::OutOfRange { arg: "dt", .. }));
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.dt = f64::NAN;
+    assert!(matches!(err(&o), RiskError::NonFinite { arg: "dt", .. }));
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.ego_params.length = -4.0;
+    assert!(matches!(
+        err(&o),
+        RiskError::OutOfRange {
+            arg: "ego_length",
+            ..
+        }
+    ));
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.masses = Some(ndarray::arr1(&[1000.0, 0.0]));
+    assert!(
+        matches!(err(&o), RiskError::OutOfRange { arg: "agent_masses", ref index, .. } if *index == vec![1])
+    );
+}
+
+#[test]
+fn mode_probabilities() {
+    let mut o = Owned::simple(2, 5, 2, 2);
+    o.probs = Some(ndarray::arr2(&[[0.5, 0.5], [0.7, 0.2]]));
+    assert!(
+        matches!(err(&o), RiskError::OutOfRange { arg: "mode_probs", ref index, .. } if *index == vec![1])
+    );
+    o.probs = Some(ndarray::arr2(&[[1.2, -0.2], [0.5, 0.5]]));
+    assert!(
+        matches!(err(&o), RiskError::OutOfRange { arg: "mode_probs", ref index, .. } if *index == vec![0, 0])
+    );
+    o.probs = Some(ndarray::arr2(&[[0.5, 0.5 + 5e-7], [0.5, 0.5]]));
+    assert!(score(&o.scene(), &RiskConfig::default(), Some(1)).is_ok());
+}
+
+#[test]
+fn polylines() {
+    let mut o = Owned::simple(2, 5, 2, 1);
+    o.boundary = vec![
+        ndarray::arr2(&[[0.0, 5.0], [10.0, 5.0]]),
+        ndarray::arr2(&[[0.0, 5.0]]),
+    ];
+    assert!(
+        matches!(err(&o), RiskError::OutOfRange { arg: "road_boundary", ref index, .. } if *index == vec![1])
+    );
+    o.boundary = vec![ndarray::arr2(&[[0.0, 5.0], [f64::NAN, 5.0]])];
+    assert_eq!(
+        err(&o),
+        RiskError::NonFinite {
+            arg: "road_boundary",
+            index: vec![0, 1, 0]
+        }
+    );
+}
+
+#[test]
+fn config_rules() {
+    let o = Owned::simple(2, 5, 2, 1);
+    let bad = RiskConfig {
+        gate_probability: 0.0,
+        ..RiskConfig::default()
+    };
+    assert!(matches!(
+        score(&o.scene(), &bad, Some(1)),
+        Err(RiskError::Config {
+            field: "gate_probability",
+            ..
+        })
+    ));
+    let bad = RiskConfig {
+        w_lateral: 1.0,
+        ..RiskConfig::default()
+    };
+    assert!(matches!(
+        score(&o.scene(), &bad, Some(1)),
+        Err(RiskError::Config {
+            field: "w_lateral",
+            ..
+        })
+    ));
+    assert!(matches!(
+        score(&o.scene(), &RiskConfig::default(), Some(0)),
+        Err(RiskError::OutOfRange {
+            arg: "num_threads",
+            ..
+        })
+    ));
+}
+
+#[test]
+fn inputs_are_not_modified() {
+    let o = Owned::simple(3, 6, 2, 2);
+    let before = o.clone();
+    score(&o.scene(), &RiskConfig::default(), Some(2)).unwrap();
+    assert_eq!(o.means, before.means);
+    assert_eq!(o.covs, before.covs);
+    assert_eq!(o.ego, before.ego);
+}
