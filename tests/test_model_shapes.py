@@ -79,8 +79,9 @@ def _pad(batch: dict[str, torch.Tensor], extra_agents: int, extra_polys: int) ->
     return out
 
 
-def test_padding_changes_nothing(batch: dict[str, torch.Tensor]) -> None:
-    model = tiny_model()
+@pytest.mark.parametrize("neighbors", [0, 2])
+def test_padding_changes_nothing(batch: dict[str, torch.Tensor], neighbors: int) -> None:
+    model = tiny_model(map_neighbors=neighbors)
     ref = model(batch)
     n = batch["agent_mask"].shape[1]
     padded = _pad(batch, extra_agents=3, extra_polys=2)
@@ -105,8 +106,9 @@ def test_padding_check_can_fail(batch: dict[str, torch.Tensor]) -> None:
     assert not torch.allclose(out.means()[ref.valid], ref.means()[ref.valid], atol=1e-4)
 
 
-def test_permuting_agents_permutes_outputs(batch: dict[str, torch.Tensor]) -> None:
-    model = tiny_model()
+@pytest.mark.parametrize("neighbors", [0, 2])
+def test_permuting_agents_permutes_outputs(batch: dict[str, torch.Tensor], neighbors: int) -> None:
+    model = tiny_model(map_neighbors=neighbors)
     ref = model(batch)
     n = batch["agent_mask"].shape[1]
     perm = torch.tensor([0, *reversed(range(1, n))])
@@ -141,10 +143,11 @@ def _rigid(batch: dict[str, torch.Tensor], angle: float, shift: tuple[float, flo
     return out, rot, t  # type: ignore[return-value]
 
 
+@pytest.mark.parametrize("neighbors", [0, 2])
 @pytest.mark.parametrize("angle,shift", [(0.7, (12.0, -5.0)), (-2.5, (-30.0, 40.0))])
 def test_rigid_motion_moves_predictions(batch: dict[str, torch.Tensor], angle: float,
-                                        shift: tuple[float, float]) -> None:
-    model = tiny_model()
+                                        shift: tuple[float, float], neighbors: int) -> None:
+    model = tiny_model(map_neighbors=neighbors)
     ref = model(batch)
     moved, rot, t = _rigid(batch, angle, shift)  # type: ignore[misc]
     out = model(moved)
@@ -192,6 +195,33 @@ def test_mode_scores_are_not_detached(batch: dict[str, torch.Tensor]) -> None:
     torch.nn.functional.cross_entropy(out.mode_logits, torch.zeros(out.mode_logits.shape[0], dtype=torch.long)).backward()
     grads = [p.grad for p in model.history_encoder.parameters() if p.grad is not None]
     assert grads and any(float(g.abs().sum()) > 0 for g in grads)
+
+
+def test_nearest_polylines_limit_the_map_context() -> None:
+    """With 1 neighbour, moving a polyline nobody has as nearest farther away changes nothing;
+    moving an agent's nearest polyline does."""
+    from irpred.model.geometry import nearest_polylines
+
+    batch = synthetic_batch(2, seed=5, num_agents=4, num_polylines=12, polyline_points=8)
+    model = tiny_model(map_neighbors=1)
+    ref = model(batch)
+    v0 = ref.valid[0]
+    idx, _ = nearest_polylines(ref.anchor[..., :2], batch["map_polylines"], batch["map_mask"], 1)
+    nearest = set(idx[0, v0, 0].tolist())
+    far = [p for p in range(batch["map_polylines"].shape[1]) if p not in nearest]
+    assert far, "the fixture needs a polyline that is no agent's nearest"
+    pts = batch["map_polylines"].clone()
+    pts[0, far[0], :, :2] += 1000.0
+    out = model(dict(batch, map_polylines=pts))
+    torch.testing.assert_close(out.means()[0][v0], ref.means()[0][v0])
+    pts2 = batch["map_polylines"].clone()
+    pts2[0, next(iter(nearest)), :, :2] += 0.5
+    out2 = model(dict(batch, map_polylines=pts2))
+    assert not torch.allclose(out2.means()[0][v0], ref.means()[0][v0], atol=1e-4)
+    # with all polylines attended (map_neighbors 0), the far one does matter
+    full = tiny_model(map_neighbors=0)
+    assert not torch.allclose(full(dict(batch, map_polylines=pts)).means()[0][v0], full(batch).means()[0][v0],
+                              atol=1e-4)
 
 
 def test_bad_batches_raise_named_errors(batch: dict[str, torch.Tensor]) -> None:

@@ -209,3 +209,34 @@ def test_cli_train_bad_config_exit_code(tmp_path: Path, capsys: pytest.CaptureFi
                      "--json", str(tmp_path / "e.json")]) == 0
     result = json.loads((tmp_path / "e.json").read_text())
     assert set(result) >= {"irpred", "constant_velocity"} and "ade_5s" in result["constant_velocity"]
+
+
+def _synthetic_shard(items: list[int], shard: int) -> tuple[list, dict]:
+    from irpred.training.synthetic import SyntheticScenes
+
+    data = SyntheticScenes(6, seed=100 + shard, num_agents=5, num_polylines=3, polyline_points=6)
+    scenes = [data[i] for i in range(6)]
+    for i, s in enumerate(scenes):
+        s.meta.split = "val" if shard == 1 else "train"
+        s.meta.scenario_id = f"s{shard}-{i}"
+    return scenes, {}
+
+
+def test_trains_from_a_scene_cache(tmp_path: Path) -> None:
+    """The cache path of data.source (the data engineer's SceneDataset), with a capped split."""
+    from irpred.data.cache import CachePlan, build_cache
+    from irpred.data.config import SceneConfig
+
+    plan = CachePlan(source="synthetic", scene_config=SceneConfig().to_dict(), source_config={},
+                     shards=[[0], [1], [2]])
+    build_cache(tmp_path / "cache", plan, _synthetic_shard, workers=1, progress=False)
+    raw = yaml.safe_load(write_config(tmp_path / "c.yaml", epochs=1, num_train=8).read_text())
+    raw["data"] = {"source": "cache", "path": str(tmp_path / "cache"), "max_samples": 10}
+    cfg = ExperimentConfig.from_dict(raw)
+    result = train(cfg, tmp_path / "run", progress=False)
+    assert result.epochs_run == 1
+    assert result.history[0]["val_num_agents"] > 0
+    from irpred.training.trainer import build_datasets
+
+    sets = build_datasets(cfg)
+    assert len(sets["train"]) == 10 and len(sets["val"]) == 6  # type: ignore[arg-type]

@@ -37,6 +37,11 @@ _EXPORTS: dict[str, str] = {
     "collate_scenes": "irpred.scene",
     "SceneConfig": "irpred.data.config",
     "SceneDataset": "irpred.data.dataset",
+    # predictor (issue 4)
+    "Predictor": "irpred.predictor",
+    "ScenePrediction": "irpred.predictor",
+    "IRPred": "irpred.model",
+    "load_config": "irpred.model",
 }
 
 __all__ = sorted([*_EXPORTS, "__version__"])

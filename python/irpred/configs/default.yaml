@@ -19,6 +19,7 @@ model:
   relative_distance_scale: 50.0
   num_agent_layers: 2
   num_map_layers: 1
+  map_neighbors: 16      # nearest polylines per agent in the agent-map attention (0 = all)
   intention_dim: 64
   decoder_dim: 256
   velocity_prior: true

@@ -11,6 +11,7 @@ model:
   category_dim: 8
   num_agent_layers: 2
   num_map_layers: 1
+  map_neighbors: 16      # nearest polylines per agent in the agent-map attention (0 = all)
   intention_dim: 32
   decoder_dim: 128
 loss:

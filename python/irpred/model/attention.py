@@ -43,16 +43,18 @@ class RelativeAttentionLayer(nn.Module):
 
     def forward(self, x: Tensor, context: Tensor, edges: Tensor | None, pair_mask: Tensor,
                 query_mask: Tensor) -> Tensor:
-        """``x`` (B, Q, D) queries, ``context`` (B, K, D) keys/values, ``edges`` (B, Q, K, D) or None,
+        """``x`` (B, Q, D) queries, ``context`` (B, K, D) keys/values shared by all queries or
+        (B, Q, K, D) one key set per query, ``edges`` (B, Q, K, D) or None,
         ``pair_mask`` (B, Q, K) bool (True = attend), ``query_mask`` (B, Q) -> (B, Q, D)."""
         b, q, d = x.shape
-        k = context.shape[1]
+        k = context.shape[-2]
+        per_query = context.dim() == 4
         h, hd = self.num_heads, self.head_dim
         xq = self.norm_q(x)
         ctx = self.norm_kv(context)
         query = self.to_q(xq).view(b, q, 1, h, hd)
-        key = self.to_k(ctx).view(b, 1, k, h, hd)
-        value = self.to_v(ctx).view(b, 1, k, h, hd)
+        key = self.to_k(ctx).view(b, q if per_query else 1, k, h, hd)
+        value = self.to_v(ctx).view(b, q if per_query else 1, k, h, hd)
         if self.use_edges:
             if edges is None:
                 raise ValueError("this attention layer was built with edge features; edges is None")

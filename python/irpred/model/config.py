@@ -78,7 +78,8 @@ class ModelConfig:
     (ablation A), ``use_intention=False`` the intention heads and the fused feature Z (ablation B),
     ``use_relative_encoding=False`` replaces the relative edge features r_ij by absolute AV-frame
     poses (the DIPP-style baseline; the model is then no longer frame-invariant).
-    ``velocity_prior=True`` makes the decoded means offsets from the constant-velocity extrapolation
+    ``map_neighbors`` is the number of nearest polylines (by point distance) each agent attends to
+    (0 = all; DIPP gives each agent 10 map elements). ``velocity_prior=True`` makes the decoded means offsets from the constant-velocity extrapolation
     of each agent's current velocity (in its own frame).
     """
 
@@ -103,6 +104,7 @@ class ModelConfig:
     relative_distance_scale: float = 50.0
     num_agent_layers: int = 2
     num_map_layers: int = 1
+    map_neighbors: int = 16
     intention_dim: int = 64
     decoder_dim: int = 256
     velocity_prior: bool = True
@@ -119,6 +121,7 @@ class ModelConfig:
                     "intention_dim", "decoder_dim"):
             _positive_int(p + key, getattr(self, key))
         _non_negative_int(p + "num_map_layers", self.num_map_layers)
+        _non_negative_int(p + "map_neighbors", self.map_neighbors)
         _finite(p + "dt", self.dt, low=0.0, low_open=True)
         _finite(p + "dropout", self.dropout, low=0.0, high=0.9)
         _finite(p + "relative_distance_scale", self.relative_distance_scale, low=0.0, low_open=True)

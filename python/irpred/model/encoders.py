@@ -122,8 +122,11 @@ class RelativeEncoder(nn.Module):
         self.distance_scale = distance_scale
 
     def forward(self, query_pose: Tensor, key_pose: Tensor, key_category: Tensor) -> Tensor:
+        """``key_pose`` / ``key_category`` (B, K, ...) shared by all queries or (B, Q, K, ...) per query."""
         r = relative_descriptor(query_pose, key_pose, self.distance_scale)
-        cat = self.category(key_category)[:, None].expand(-1, r.shape[1], -1, -1)
+        cat = self.category(key_category)
+        if cat.dim() == 3:
+            cat = cat[:, None].expand(-1, r.shape[1], -1, -1)
         return self.norm(self.mlp(torch.cat((r, cat), dim=-1)))
 
 

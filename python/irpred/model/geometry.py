@@ -12,7 +12,7 @@ import math
 import torch
 from torch import Tensor
 
-__all__ = ["local_to_frame", "polyline_anchors", "relative_descriptor", "rotate", "to_local", "wrap_angle"]
+__all__ = ["nearest_polylines", "local_to_frame", "polyline_anchors", "relative_descriptor", "rotate", "to_local", "wrap_angle"]
 
 
 def wrap_angle(angle: Tensor) -> Tensor:
@@ -52,10 +52,13 @@ def polyline_anchors(points: Tensor, mask: Tensor) -> Tensor:
 def relative_descriptor(query_pose: Tensor, key_pose: Tensor, distance_scale: float) -> Tensor:
     """r_ij = [sin a, cos a, sin b, cos b, |d| / distance_scale] for every (query i, key j) pair.
 
-    ``query_pose`` (B, Q, 3), ``key_pose`` (B, K, 3) -> (B, Q, K, 5). ``a`` is the heading difference
-    theta_j - theta_i, ``b`` the bearing of key j seen from query i's heading, ``d`` their distance.
+    ``query_pose`` (B, Q, 3), ``key_pose`` (B, K, 3) shared by all queries or (B, Q, K, 3) per query
+    -> (B, Q, K, 5). ``a`` is the heading difference theta_j - theta_i, ``b`` the bearing of key j seen
+    from query i's heading, ``d`` their distance.
     """
-    delta = key_pose[:, None, :, :2] - query_pose[:, :, None, :2]  # (B, Q, K, 2)
+    if key_pose.dim() == 3:
+        key_pose = key_pose[:, None]
+    delta = key_pose[..., :2] - query_pose[:, :, None, :2]  # (B, Q, K, 2)
     qc = torch.cos(query_pose[..., 2])[:, :, None]
     qs = torch.sin(query_pose[..., 2])[:, :, None]
     along = qc * delta[..., 0] + qs * delta[..., 1]
@@ -65,6 +68,20 @@ def relative_descriptor(query_pose: Tensor, key_pose: Tensor, distance_scale: fl
     same = dist2 < 1e-12
     b = torch.atan2(torch.where(same, torch.zeros_like(across), across),
                     torch.where(same, torch.ones_like(along), along))
-    a = key_pose[:, None, :, 2] - query_pose[:, :, None, 2]
+    a = key_pose[..., 2] - query_pose[:, :, None, 2]
     dist = torch.sqrt(dist2 + 1e-12) / distance_scale
     return torch.stack((torch.sin(a), torch.cos(a), torch.sin(b), torch.cos(b), dist), dim=-1)
+
+
+def nearest_polylines(agent_xy: Tensor, points: Tensor, point_mask: Tensor, count: int) -> tuple[Tensor, Tensor]:
+    """The ``count`` polylines closest to each agent (by the distance to their nearest valid point).
+
+    ``agent_xy`` (B, N, 2), ``points`` (B, P, S, >=2), ``point_mask`` (B, P, S) -> indices (B, N, C)
+    into P and a validity mask (B, N, C) (False where fewer than C polylines exist). Distances are
+    frame-invariant, so the selection follows a rigid motion of the scene.
+    """
+    diff = points[:, None, :, :, :2] - agent_xy[:, :, None, None, :]  # (B, N, P, S, 2)
+    d2 = (diff * diff).sum(-1).masked_fill(~point_mask[:, None], float("inf")).amin(-1)  # (B, N, P)
+    c = min(count, d2.shape[-1])
+    dist, idx = torch.topk(d2, c, dim=-1, largest=False, sorted=True)
+    return idx, torch.isfinite(dist)

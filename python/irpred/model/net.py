@@ -31,7 +31,7 @@ from irpred.model.encoders import (
     RelativeEncoder,
     history_features,
 )
-from irpred.model.geometry import local_to_frame, polyline_anchors, rotate, wrap_angle
+from irpred.model.geometry import local_to_frame, nearest_polylines, polyline_anchors, rotate, wrap_angle
 from irpred.model.intention import IntentionModule
 
 __all__ = ["BatchError", "IRPred", "Prediction", "validate_batch"]
@@ -163,17 +163,27 @@ class IRPred(nn.Module):
 
         x = self.history_encoder(history_features(hist, hist_mask, anchor), agent_type, valid)
         m = self.polyline_encoder(points, map_mask, map_anchor, map_type)
-        if self.config.use_relative_encoding:
-            a2m = self.map_edges(anchor, map_anchor, map_type) if len(self.map_layers) else None
-            a2a = self.agent_edges(anchor, anchor, agent_type) if len(self.agent_layers) else None
-        else:
+        if not self.config.use_relative_encoding:
             x = torch.where(valid[..., None], x + self.agent_pose(anchor), torch.zeros_like(x))
             m = torch.where(map_valid[..., None], m + self.map_pose(map_anchor), torch.zeros_like(m))
-            a2m = a2a = None
+        # each agent attends to its map_neighbors nearest polylines (all when 0)
+        if self.config.map_neighbors and len(self.map_layers):
+            idx, near = nearest_polylines(anchor[..., :2], points, map_mask, self.config.map_neighbors)
+            b_idx = torch.arange(idx.shape[0], device=idx.device)[:, None, None]
+            m_ctx, m_anchor, m_type = m[b_idx, idx], map_anchor[b_idx, idx], map_type[b_idx, idx]
+            map_pairs = valid[..., None] & near & map_valid[b_idx, idx]
+        else:
+            m_ctx, m_anchor, m_type = m, map_anchor, map_type
+            map_pairs = valid[:, :, None] & map_valid[:, None, :]
+        a2m = a2a = None
+        if self.config.use_relative_encoding:
+            if len(self.map_layers):
+                a2m = self.map_edges(anchor, m_anchor, m_type)
+            if len(self.agent_layers):
+                a2a = self.agent_edges(anchor, anchor, agent_type)
 
-        map_pairs = valid[:, :, None] & map_valid[:, None, :]
         for layer in self.map_layers:
-            x = layer(x, m, a2m, map_pairs, valid)
+            x = layer(x, m_ctx, a2m, map_pairs, valid)
         agent_pairs = valid[:, :, None] & valid[:, None, :]
         for layer in self.agent_layers:
             x = layer(x, x, a2a, agent_pairs, valid)

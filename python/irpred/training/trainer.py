@@ -70,8 +70,8 @@ def stage_of(epoch: int, config: ExperimentConfig) -> int:
     return 2 if config.loss.use_risk and epoch >= config.loss.risk_start_epoch else 1
 
 
-def build_datasets(config: ExperimentConfig, *, splits: tuple[str, ...] | None = None
-                   ) -> dict[str, Dataset[Any]]:
+def build_datasets(config: ExperimentConfig, *, splits: tuple[str, ...] | None = None,
+                   progress: bool = False) -> dict[str, Dataset[Any]]:
     """The datasets named in ``config.data`` (Scene items), keyed by split name."""
     d = config.data
     wanted = splits or ("train", "val")
@@ -91,15 +91,31 @@ def build_datasets(config: ExperimentConfig, *, splits: tuple[str, ...] | None =
                                          num_polylines=d.num_polylines, polyline_points=d.polyline_points,
                                          scene_config=scene_config)
         return out
-    from irpred.data.dataset import Dataset as SceneDataset
+    from irpred.data.dataset import SceneDataset
 
     names = {"train": d.train_split, "val": d.val_split, "test": d.test_split}
     for split in wanted:
-        ds: Dataset[Any] = SceneDataset(Path(d.path), split=names[split])
-        if d.max_samples and len(ds) > d.max_samples:  # type: ignore[arg-type]
-            ds = torch.utils.data.Subset(ds, list(range(d.max_samples)))
-        out[split] = ds
+        ds = SceneDataset(Path(d.path), split=names[split])
+        if len(ds) == 0:
+            raise ValueError(f"data.path {d.path}: split {names[split]!r} holds no scenes")
+        count = len(ds) if not d.max_samples else min(d.max_samples, len(ds))
+        # evenly spaced over the split (so a capped split still covers every episode), read in shard
+        # order so each shard file is decoded once, then held in memory for shuffled epochs
+        picks = np.unique(np.linspace(0, len(ds) - 1, count).round().astype(np.int64))
+        scenes = [ds[int(i)] for i in tqdm(picks, desc=f"load {split}", leave=False, disable=not progress)]
+        out[split] = _SceneList(scenes)
     return out
+
+
+class _SceneList(Dataset[Any]):
+    def __init__(self, scenes: list[Any]) -> None:
+        self.scenes = scenes
+
+    def __len__(self) -> int:
+        return len(self.scenes)
+
+    def __getitem__(self, index: int) -> Any:
+        return self.scenes[index]
 
 
 def _device(config: ExperimentConfig, local_rank: int) -> torch.device:
@@ -197,7 +213,7 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
         except ImportError as exc:
             raise RuntimeError("stage 2 needs the torch risk twin irpred.torch_risk, which is not "
                                "importable; set loss.use_risk: false or train fewer epochs") from exc
-    data = datasets or build_datasets(config)
+    data = datasets or build_datasets(config, progress=progress)
     train_set, val_set = data["train"], data["val"]
     _check_data(train_set[0], config, "train")
 
@@ -329,7 +345,7 @@ def evaluate_checkpoint(path: str | Path, *, split: str = "test", config: Experi
     model = IRPred(ckpt.config.model)
     load_model_weights(model, ckpt)
     model.eval()
-    ds = build_datasets(cfg, splits=(split,))[split]
+    ds = build_datasets(cfg, splits=(split,), progress=progress)[split]
     loader = DataLoader(ds, batch_size=cfg.train.batch_size, shuffle=False, collate_fn=collate_scenes)
     dt = ckpt.config.model.dt
     ours, cv = TrajectoryMetrics(dt=dt), TrajectoryMetrics(dt=dt)

@@ -1,0 +1,126 @@
+"""Predictor.from_checkpoint / .predict: world coordinates, safe loading, clear errors."""
+
+from __future__ import annotations
+
+import math
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import irpred
+from irpred.model import ExperimentConfig, IRPred, ModelConfig
+from irpred.predictor import Predictor, ScenePrediction, reference_checkpoint_path
+from irpred.scene import collate_scenes
+from irpred.training.checkpoint import CheckpointError, save_checkpoint
+from irpred.training.synthetic import SyntheticScenes
+
+torch.set_num_threads(1)
+
+SMALL = ModelConfig(num_modes=3, hidden_dim=16, num_heads=2, ff_dim=32, dropout=0.0, lstm_layers=1,
+                    map_point_dims=(16,), category_dim=4, num_agent_layers=1, intention_dim=8, decoder_dim=16)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    torch.manual_seed(3)
+    cfg = ExperimentConfig(model=SMALL)
+    return save_checkpoint(tmp_path_factory.mktemp("ck") / "model.safetensors", IRPred(SMALL).state_dict(), cfg)
+
+
+def test_exported_from_package() -> None:
+    assert irpred.Predictor is Predictor
+
+
+def test_predict_returns_world_frame_modes(checkpoint: Path) -> None:
+    pred = Predictor.from_checkpoint(checkpoint)
+    data = SyntheticScenes(3, seed=2, num_agents=6, num_polylines=4, polyline_points=6)
+    scenes = [data[i] for i in range(3)]
+    out = pred.predict(scenes)
+    assert len(out) == 3 and all(isinstance(o, ScenePrediction) for o in out)
+    raw = pred.predict_batch(collate_scenes(scenes))
+    means_av = raw.means().double()
+    yaw_av = raw.yaws().double()
+    for b, (scene, res) in enumerate(zip(scenes, out, strict=True)):
+        n = scene.num_agents
+        assert res.means.shape == (n, 3, 50, 2) and res.covariances.shape == (n, 3, 50, 2, 2)
+        assert res.yaw.shape == (n, 3, 50) and res.mode_probs.shape == (3,)
+        assert res.mode_probs.sum() == pytest.approx(1.0)
+        assert res.lateral_probs is not None and np.allclose(res.lateral_probs[res.valid].sum(-1), 1.0)
+        # the scene's own frame transform agrees with the predictor's
+        expect_xy, expect_yaw = scene.to_world(means_av[b, :n].numpy(), yaw_av[b, :n].numpy())
+        v = res.valid
+        np.testing.assert_allclose(res.means[v], expect_xy[v], atol=1e-4)
+        dyaw = (res.yaw[v] - expect_yaw[v] + math.pi) % (2 * math.pi) - math.pi
+        assert np.abs(dyaw).max() < 1e-5
+        # covariances rotate with the frame: their eigenvalues do not change
+        ev_world = np.linalg.eigvalsh(res.covariances[v])
+        ev_av = np.linalg.eigvalsh(raw.covariances()[b, :n].double().numpy()[v])
+        np.testing.assert_allclose(ev_world, ev_av, rtol=1e-4, atol=1e-6)
+        assert np.isnan(res.means[~v]).all()
+
+
+def test_predict_is_independent_of_the_world_pose(checkpoint: Path) -> None:
+    """Moving a scene's origin in the world moves the world predictions rigidly."""
+    pred = Predictor.from_checkpoint(checkpoint)
+    scene = SyntheticScenes(1, seed=4)[0]
+    a = pred.predict(scene)[0]
+    moved = SyntheticScenes(1, seed=4)[0]
+    moved.origin = np.array([100.0, -50.0, 1.0])
+    b = pred.predict(moved)[0]
+    xy, _ = moved.to_world(scene.from_world(a.means[a.valid])[0])
+    np.testing.assert_allclose(b.means[b.valid], xy, atol=1e-4)
+    np.testing.assert_allclose(b.mode_probs, a.mode_probs, rtol=1e-6)
+
+
+def test_bad_checkpoints_raise_clear_errors(tmp_path: Path, checkpoint: Path) -> None:
+    data = checkpoint.read_bytes()
+    trunc = tmp_path / "trunc.safetensors"
+    trunc.write_bytes(data[: len(data) - 100])
+    with pytest.raises(CheckpointError, match="truncated|corrupt"):
+        Predictor.from_checkpoint(trunc)
+    with pytest.raises(CheckpointError, match="not found"):
+        Predictor.from_checkpoint(tmp_path / "nothing.safetensors")
+    with pytest.raises(CheckpointError, match="holds no"):
+        Predictor.from_checkpoint(tmp_path)
+
+
+def test_loading_never_unpickles(tmp_path: Path) -> None:
+    marker = tmp_path / "pwned"
+
+    class Evil:
+        def __reduce__(self) -> tuple[object, tuple[str]]:
+            return (Path.touch, (str(marker),))  # type: ignore[return-value]
+
+    bad = tmp_path / "evil.safetensors"
+    bad.write_bytes(pickle.dumps(Evil()))
+    with pytest.raises(CheckpointError):
+        Predictor.from_checkpoint(bad)
+    assert not marker.exists()
+
+
+def test_weights_that_do_not_fit_the_config(tmp_path: Path) -> None:
+    other = ModelConfig(**{**SMALL.__dict__, "hidden_dim": 32})
+    wrong = save_checkpoint(tmp_path / "w.safetensors", IRPred(other).state_dict(), ExperimentConfig(model=SMALL))
+    with pytest.raises(CheckpointError, match="shape|match"):
+        Predictor.from_checkpoint(wrong)
+
+
+def test_predict_rejects_bad_input(checkpoint: Path) -> None:
+    pred = Predictor.from_checkpoint(checkpoint)
+    with pytest.raises(TypeError, match="Scene"):
+        pred.predict([object()])  # type: ignore[list-item]
+    assert pred.predict([]) == []
+
+
+@pytest.mark.skipif(not (reference_checkpoint_path() / "model.safetensors").is_file(),
+                    reason="no reference checkpoint shipped in this build")
+def test_reference_checkpoint_loads_and_is_small() -> None:
+    path = reference_checkpoint_path() / "model.safetensors"
+    assert path.stat().st_size <= 20 * 1024 * 1024
+    pred = Predictor.from_checkpoint("reference")
+    scene = SyntheticScenes(1, seed=0)[0]
+    res = pred.predict(scene)[0]
+    assert np.isfinite(res.means[res.valid]).all()
