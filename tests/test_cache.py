@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+import irpred
 import torch
 
 from data_fixtures import small_highway_cache  # noqa: F401  (session fixture)
@@ -69,7 +71,7 @@ def test_resume_after_kill(tmp_path: Path) -> None:
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "irpred", "data", "generate", "highway", "--episodes", "4", "--episodes-per-shard",
            "1", "--workers", "1", "--quiet", "--out", str(out)]
-    env = {**os.environ, "PYTHONPATH": str(REPO / "python")}
+    env = {**os.environ, "PYTHONPATH": str(Path(irpred.__file__).resolve().parents[1])}  # this very package
     proc = subprocess.Popen(cmd, env=env, cwd=REPO)
     deadline = time.time() + 120
     while time.time() < deadline and len(list(out.glob("shard_*.json"))) < 2:

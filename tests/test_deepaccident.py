@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import irpred
+
 from irpred.data import restricted_pickle
 from irpred.data.config import SceneConfig
 from irpred.data.deepaccident import (DeepAccidentFormatError, ScenarioRef, find_scenarios, load_scenario,
@@ -233,7 +235,7 @@ def test_meta_errors(tmp_path: Path) -> None:
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
-    env = {"PYTHONPATH": str(REPO / "python"), "PATH": "/usr/bin:/bin"}
+    env = {"PYTHONPATH": str(Path(irpred.__file__).resolve().parents[1]), "PATH": "/usr/bin:/bin"}  # this package
     return subprocess.run([sys.executable, "-m", "irpred", "data", *args], capture_output=True, text=True,
                           env=env, cwd=REPO, timeout=120)
 
