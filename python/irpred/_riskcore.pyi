@@ -5,6 +5,30 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+__all__ = [
+    "score",
+    "collision_probability",
+    "bvn_rectangle",
+    "default_config",
+    "validate_config",
+    "harm_models",
+    "agent_mass",
+    "default_num_threads",
+    "AGENT_TYPES",
+    "HARM_MODELS",
+    "__version__",
+    "RiskInputError",
+    "ShapeError",
+    "NonFiniteError",
+    "CovarianceError",
+    "RangeError",
+    "UnknownNameError",
+    "EmptyInputError",
+    "ConfigError",
+    "RiskTypeError",
+    "InternalError",
+]
+
 AGENT_TYPES: list[str]
 HARM_MODELS: list[str]
 __version__: str
