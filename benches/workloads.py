@@ -163,6 +163,11 @@ class Workload:
 # ------------------------------------------------------------------------------- candidates
 
 
+def step_times(n_steps: int, dt: float) -> FloatArray:
+    """The instants t * dt, t = 1..T, of the candidate and prediction steps."""
+    return np.arange(1, n_steps + 1, dtype=np.float64) * dt
+
+
 def frenet_profiles(rows: FloatArray, times: FloatArray, s0: float, v0: float) -> tuple[FloatArray, ...]:
     """Longitudinal (s, s') and lateral (d, d') profiles (C, T) of the (t1, v1, d1) rows, starting
     from s0, speed v0, zero acceleration, on the centre line (d = d' = d'' = 0)."""
@@ -182,7 +187,7 @@ def frenet_profiles(rows: FloatArray, times: FloatArray, s0: float, v0: float) -
 def frenet_candidates(path: RefPath, grid: FrenetGrid, n_steps: int, dt: float, s0: float = EGO_S0,
                       v0: float = EGO_V0) -> FloatArray:
     """(C, T, 4) Cartesian x, y, yaw, speed of the grid's Frenet candidates at t = dt, ..., T dt."""
-    times = dt * np.arange(1, n_steps + 1)
+    times = step_times(n_steps, dt)
     s, ds, d, dd = frenet_profiles(grid.rows(), times, s0, v0)
     p, _, nor, th, kappa = path.frame(s)
     xy = p + d[..., None] * nor
@@ -261,7 +266,7 @@ def intersection(quick: bool = False, n_steps: int = 50, dt: float = DT) -> Work
     """The junction scene: 4,096 (quick: 32) candidates x 16 agents x 1 mode x ``n_steps`` steps."""
     path = RefPath()
     grid = _grid(quick, _JUNCTION_GRID, _JUNCTION_GRID_QUICK)
-    times = dt * np.arange(1, n_steps + 1)
+    times = step_times(n_steps, dt)
     xy, yaw, speed = junction_tracks(path, times)
     n = len(_AGENTS)
     return Workload(
@@ -273,7 +278,7 @@ def intersection(quick: bool = False, n_steps: int = 50, dt: float = DT) -> Work
 def multimodal(quick: bool = False, n_steps: int = 50, dt: float = DT) -> Workload:
     """The junction scene with 6 modes per agent: 4,096 (quick: 32) x 16 x 6 x ``n_steps``."""
     base = intersection(quick, n_steps, dt)
-    times = dt * np.arange(1, n_steps + 1)
+    times = step_times(n_steps, dt)
     means, yaws, speeds = _mode_variants(base.agent_means[:, 0], base.agent_yaws[:, 0], base.agent_speeds[:, 0], times)
     n, m = means.shape[:2]
     return Workload(
@@ -293,7 +298,7 @@ def dense(quick: bool = False, n_steps: int = 50, dt: float = DT) -> Workload:
     along it within 1.5 m of it, so that every (c, j, t) is within 3 m (nothing can be gated)."""
     path = RefPath()
     grid = _grid(quick, _DENSE_GRID, _DENSE_GRID_QUICK)
-    times = dt * np.arange(1, n_steps + 1)
+    times = step_times(n_steps, dt)
     ego = frenet_candidates(path, grid, n_steps, dt)
     s_nominal = EGO_S0 + EGO_V0 * times
     p, tan, nor, th, _ = path.frame(s_nominal)
