@@ -232,7 +232,7 @@ def find_scenarios(root: Path) -> list[ScenarioRef]:
     root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(f"DeepAccident root {root} is not a directory")
-    refs = []
+    refs: list[ScenarioRef] = []
     for type_dir in sorted(p for p in root.iterdir() if p.is_dir() and SCENARIO_TYPE.match(p.name)):
         meta_dir = type_dir / "meta"
         if meta_dir.is_dir():
@@ -331,7 +331,7 @@ def load_scenario(root: Path, ref: ScenarioRef, config: SceneConfig, velocity: s
 
     lateral = np.full((n, f), -1, dtype=np.int64)
     for agent_key, direction in (("ego_vehicle", meta.ego_direction), ("other_vehicle", meta.other_direction)):
-        actor = av_actor if agent_key == "ego_vehicle" else meta.agent_ids.get(agent_key)
+        actor = av_actor if agent_key == "ego_vehicle" else meta.agent_ids.get(agent_key, UNTRACKED_ID)
         if direction is not None and actor in actors:
             lateral[actors.index(actor)] = DIRECTIONS[direction]
     crash_frame = np.full(n, -1, dtype=np.int64)

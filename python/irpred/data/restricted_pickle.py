@@ -40,7 +40,7 @@ def _latin1_bytes(text: Any, encoding: str = "utf-8") -> bytes:
 
 def _frombuffer(buffer: Any, dtype: Any, shape: Any, order: str) -> np.ndarray:
     # pickle protocol 5 rebuilds arrays from a raw buffer
-    return _numeric._frombuffer(buffer, _checked_dtype(dtype), shape, order)
+    return getattr(_numeric, "_frombuffer")(buffer, _checked_dtype(dtype), shape, order)
 
 
 class _Unpickler(pickle.Unpickler):

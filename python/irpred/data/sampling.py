@@ -118,6 +118,7 @@ def _select_map(rec: Recording, origin: np.ndarray, config: SceneConfig
     near = near[np.argsort(d[near], kind="stable")][:config.max_polylines]
     chunks = rec.map_chunks[near]
     xy, yaw = world_to_frame(origin, chunks[..., :2], chunks[..., 2])
+    assert yaw is not None
     local = np.concatenate([xy, yaw[..., None]], axis=-1)
     mask = rec.map_chunk_mask[near]
     local[~mask] = 0.0

@@ -98,7 +98,7 @@ def sha256_file(path: Path) -> str:
 def write_shard(npz_path: Path, scenes: Sequence[Scene], config: SceneConfig, info: dict[str, Any]) -> dict[str, Any]:
     """Write the shard and then its JSON record (the record's presence marks the shard as done)."""
     arrays = encode_scenes(scenes, config)
-    _atomic_write(npz_path, lambda handle: np.savez_compressed(handle, **arrays))
+    _atomic_write(npz_path, lambda handle: np.savez_compressed(handle, **arrays))  # type: ignore[arg-type]
     record = {
         **info,
         "file": npz_path.name,
