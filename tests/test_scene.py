@@ -97,6 +97,9 @@ def test_accident_window() -> None:
     assert frames and all(0 < 60 - f <= 20 for f in frames)
     assert all(s.meta.collision_ids == (7,) for s in accident)
     assert accident[0].meta.collision_time == pytest.approx((60 - frames[0]) * 0.1)
+    assert max(s.meta.frame - 1 for s in scenes) < 60  # no sample after the AV's own crash
+    later = recording_to_scenes(_straight_recording(crash_at=60), SceneConfig(samples_after_av_crash=True))
+    assert max(s.meta.frame - 1 for s in later) > 60
 
 
 def _future_from(yaw_rate: float, accel: float, speed: float = 8.0, steps: int = 50) -> tuple[np.ndarray, np.ndarray]:

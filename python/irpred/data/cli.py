@@ -105,7 +105,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     hw.add_argument("--out", type=Path, required=True, help="output cache folder")
     hw.add_argument("--env", default="intersection-v0", choices=("intersection-v0", "roundabout-v0", "merge-v0"))
     hw.add_argument("--seed", type=int, default=0, help="base seed (episode e uses seed (seed, e))")
-    hw.add_argument("--policy-mix", help="AV policy weights, e.g. 'yield=0.25,aggressive=0.35,idle=0.15,random=0.25'")
+    hw.add_argument("--policy-mix", help="AV policy weights, default 'yield=0.35,aggressive=0.15,idle=0.15,random=0.35'")
     hw.add_argument("--spawn-probability", type=float, help="traffic density of intersection-v0 (default 0.8)")
     hw.add_argument("--episodes-per-shard", type=int, default=10)
     hw.set_defaults(func=_cmd_generate_highway)

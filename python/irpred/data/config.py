@@ -43,6 +43,9 @@ class SceneConfig:
     min_label_steps: int = 10  # fewer valid future steps than this: intention -1 (too short)
     # accident samples: the window ends within this many seconds before a crash
     accident_window_s: float = 2.0
+    # DeepAccident recordings stop at the impact; highway-env keeps simulating after it (so that accident
+    # samples have futures), but a current step at or after the AV's own crash is not a sample
+    samples_after_av_crash: bool = False
 
     def __post_init__(self) -> None:
         positive_float = ("dt", "sample_stride_s", "map_point_spacing", "map_radius",

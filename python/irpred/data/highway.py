@@ -52,8 +52,8 @@ class HighwayConfig:
     spawn_probability: float = 0.8  # highway-env's default is 0.6; denser traffic gives more crashes
     # policy name -> weight; drawn once per episode for the AV
     # (tuned so that >= 15 % of the intersection samples are accident samples, see the README)
-    policy_mix: dict[str, float] = field(default_factory=lambda: {"yield": 0.25, "aggressive": 0.35, "idle": 0.15,
-                                                                   "random": 0.25})
+    policy_mix: dict[str, float] = field(default_factory=lambda: {"yield": 0.35, "aggressive": 0.15, "idle": 0.15,
+                                                                   "random": 0.35})
     # [m] the yield policy brakes when a predicted centre gap falls below this; under the 4 m of two cars
     # passing in adjacent lanes, else oncoming traffic would stop the AV for good
     yield_distance: float = 3.5

@@ -2,7 +2,8 @@
 
 Anchors (current steps) fall every ``sample_stride_s``, aligned to the AV's last frame as
 DeepAccident's keyframes are (``(last - t) % stride == 0``). A sample needs the AV valid over its
-whole history and at least ``min_future_steps`` of future. Agents valid at the current step are kept,
+whole history and at least ``min_future_steps`` of future, and (unless ``samples_after_av_crash``) a
+current step before the AV's own crash. Agents valid at the current step are kept,
 nearest to the AV first, up to ``max_agents``; map chunks within ``map_radius``, nearest first, up to
 ``max_polylines``. An accident sample is one whose window ends within ``accident_window_s`` before a
 crash of the AV or of any agent in the scene (spec section 2).
@@ -24,6 +25,8 @@ def anchor_indices(recording: Recording, config: SceneConfig) -> list[int]:
     if not av_valid.any():
         return []
     last = int(np.flatnonzero(av_valid)[-1])
+    av_crash = int(recording.crash_frame[recording.av_index])
+    latest = last if av_crash < 0 or config.samples_after_av_crash else av_crash - 1
     h = config.history_steps
     stride = config.stride_steps
     first = last - -(-config.min_future_steps // stride) * stride  # keeps (last - t) % stride == 0
@@ -31,7 +34,7 @@ def anchor_indices(recording: Recording, config: SceneConfig) -> list[int]:
     for t in range(first, h - 2, -stride):
         history_ok = av_valid[t - h + 1:t + 1].all()
         future_ok = av_valid[t + 1:t + 1 + config.future_steps].sum() >= config.min_future_steps
-        if history_ok and future_ok:
+        if history_ok and future_ok and t <= latest:
             anchors.append(t)
     return sorted(anchors)
 
