@@ -262,6 +262,7 @@ def test_convert_skip_bad_and_split_files(tmp_path: Path) -> None:
     stats = _cli("stats", str(tmp_path / "c2"))
     assert stats.returncode == 0 and "folder family" in stats.stdout and "pedestrian" in stats.stdout
     assert "[train] samples 0" not in stats.stdout and "skipped 1 scenario" in stats.stdout
+    assert "with any crash 1 (50.0 %), AV crash 1 (50.0 %)" in stats.stdout  # the twins: one collided
 
 
 def test_hash_split_keeps_twins_together(tmp_path: Path) -> None:

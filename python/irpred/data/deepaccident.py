@@ -348,5 +348,6 @@ def load_scenario(root: Path, ref: ScenarioRef, config: SceneConfig, velocity: s
     )
     info = {"scenario": ref.scenario_id, "agents": agents_found, "tracks": n, "frames": f,
             "collision": meta.collision_ids is not None,
+            "av_crashed": meta.collision_ids is not None and av_actor in meta.collision_ids,
             "merged_observations": len(spreads), "merge_max_spread_m": round(max(spreads, default=0.0), 4)}
     return recording, info
