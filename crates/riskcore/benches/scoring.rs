@@ -18,7 +18,9 @@ fn threads() -> Option<usize> {
 fn bench_scoring(c: &mut Criterion) {
     let config = RiskConfig::default();
     let mut group = c.benchmark_group("score");
-    group.sample_size(20);
+    group.sample_size(10);
+    group.warm_up_time(std::time::Duration::from_secs(1));
+    group.measurement_time(std::time::Duration::from_secs(5));
     for (name, wl) in [
         ("intersection", workloads::intersection()),
         ("multi_modal", workloads::multi_modal()),
@@ -32,7 +34,9 @@ fn bench_scoring(c: &mut Criterion) {
     }
     group.finish();
     let mut group = c.benchmark_group("probability");
-    group.sample_size(20);
+    group.sample_size(10);
+    group.warm_up_time(std::time::Duration::from_secs(1));
+    group.measurement_time(std::time::Duration::from_secs(5));
     let wl = workloads::dense();
     let scene = wl.scene();
     group.throughput(Throughput::Elements(wl.evaluations() as u64));

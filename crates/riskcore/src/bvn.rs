@@ -17,6 +17,8 @@
 
 use std::f64::consts::{FRAC_1_SQRT_2, PI};
 
+use crate::fastmath::{exp, exp4, sin_small};
+
 /// Standard normal CDF Φ(x) = erfc(-x/√2)/2 (accurate in both tails).
 ///
 /// # Example
@@ -107,6 +109,8 @@ pub const RHO_ZERO: f64 = 1e-13;
 const RHO_NEAR_ONE: f64 = 0.925;
 
 /// Precomputed pieces of the Drezner–Wesolowsky–Genz algorithm for one correlation `rho`.
+// The variants are plain arrays kept inline on purpose: a box would cost an allocation per (c, j, m, t).
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy)]
 enum Kernel {
     /// |rho| < [`RHO_ZERO`]: the two coordinates are independent.
@@ -185,7 +189,7 @@ impl StdBvn {
             let mut n = 0;
             for (&x, &wt) in xs_half.iter().zip(ws_half) {
                 for s in [1.0 + x, 1.0 - x] {
-                    let sn = (asr * s * 0.5).sin();
+                    let sn = sin_small(asr * s * 0.5); // |arg| <= asin(0.925) < 1.2
                     let inv = 1.0 / (1.0 - sn * sn);
                     w[n] = wt;
                     u[n] = inv;
@@ -273,7 +277,7 @@ impl StdBvn {
                 let hs = 0.5 * (h * h + k * k);
                 let mut sum = 0.0;
                 for i in 0..*n {
-                    sum += w[i] * (v[i] * hk - u[i] * hs).exp();
+                    sum += w[i] * exp(v[i] * hk - u[i] * hs);
                 }
                 (sum * scale + norm_cdf(-h) * norm_cdf(-k)).clamp(0.0, 1.0)
             }
@@ -295,11 +299,11 @@ impl StdBvn {
                 let c = (4.0 - hk) / 8.0;
                 let d = (12.0 - hk) / 16.0;
                 let mut bvn = a
-                    * (-(bs / as_ + hk) / 2.0).exp()
+                    * exp(-(bs / as_ + hk) / 2.0)
                     * (1.0 - c * (bs - as_) * (1.0 - d * bs / 5.0) / 3.0 + c * d * as_ * as_ / 5.0);
                 if hk > -160.0 {
                     let b = bs.sqrt();
-                    bvn -= (-hk / 2.0).exp()
+                    bvn -= exp(-hk / 2.0)
                         * (2.0 * PI).sqrt()
                         * norm_cdf(-b / a)
                         * b
@@ -309,9 +313,8 @@ impl StdBvn {
                     let asr = -(bs * inv_xs[i] + hk) / 2.0;
                     if asr > -100.0 {
                         bvn += wa[i]
-                            * asr.exp()
-                            * ((-hk * q[i]).exp() * inv_rs[i]
-                                - (1.0 + c * xs[i] * (1.0 + d * xs[i])));
+                            * exp(asr)
+                            * (exp(-hk * q[i]) * inv_rs[i] - (1.0 + c * xs[i] * (1.0 + d * xs[i])));
                     }
                 }
                 bvn = -bvn / (2.0 * PI);
@@ -360,17 +363,16 @@ impl StdBvn {
         match &self.kernel {
             Kernel::Independent => interval(a1, b1) * interval(a2, b2),
             Kernel::Plackett { n, scale, w, u, v } => {
-                let corners = [(a1, a2, 1.0), (b1, a2, -1.0), (a1, b2, -1.0), (b1, b2, 1.0)];
-                let mut sum = 0.0;
-                for &(h, k, s) in &corners {
-                    let hk = h * k;
-                    let hs = 0.5 * (h * h + k * k);
-                    let mut part = 0.0;
-                    for i in 0..*n {
-                        part += w[i] * (v[i] * hk - u[i] * hs).exp();
-                    }
-                    sum += s * part;
-                }
+                // The four corners side by side, so each node's four exponentials vectorise.
+                let hk = [a1 * a2, b1 * a2, a1 * b2, b1 * b2];
+                let hs = [
+                    0.5 * (a1 * a1 + a2 * a2),
+                    0.5 * (b1 * b1 + a2 * a2),
+                    0.5 * (a1 * a1 + b2 * b2),
+                    0.5 * (b1 * b1 + b2 * b2),
+                ];
+                let acc = plackett_corners(&w[..*n], &u[..*n], &v[..*n], hk, hs);
+                let sum = (acc[0] - acc[1]) - (acc[2] - acc[3]);
                 (interval(a1, b1) * interval(a2, b2) + scale * sum).clamp(0.0, 1.0)
             }
             _ => {
@@ -382,6 +384,51 @@ impl StdBvn {
             }
         }
     }
+}
+
+/// Σ_i w_i exp(v_i hk_c - u_i hs_c) for the four corners c (the quadrature of Plackett's integral).
+#[inline(always)]
+fn plackett_corners_generic(
+    w: &[f64],
+    u: &[f64],
+    v: &[f64],
+    hk: [f64; 4],
+    hs: [f64; 4],
+) -> [f64; 4] {
+    let mut acc = [0.0; 4];
+    for ((&wi, &ui), &vi) in w.iter().zip(u).zip(v) {
+        let e = exp4([
+            vi * hk[0] - ui * hs[0],
+            vi * hk[1] - ui * hs[1],
+            vi * hk[2] - ui * hs[2],
+            vi * hk[3] - ui * hs[3],
+        ]);
+        for c in 0..4 {
+            acc[c] += wi * e[c];
+        }
+    }
+    acc
+}
+
+/// [`plackett_corners_generic`] compiled for AVX2 (4 lanes). No FMA is enabled and Rust never
+/// contracts `a * b + c`, so the result is bit-identical to the generic build.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn plackett_corners_avx2(w: &[f64], u: &[f64], v: &[f64], hk: [f64; 4], hs: [f64; 4]) -> [f64; 4] {
+    plackett_corners_generic(w, u, v, hk, hs)
+}
+
+/// Runtime dispatch to the widest vector unit available.
+#[inline]
+fn plackett_corners(w: &[f64], u: &[f64], v: &[f64], hk: [f64; 4], hs: [f64; 4]) -> [f64; 4] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { plackett_corners_avx2(w, u, v, hk, hs) };
+        }
+    }
+    plackett_corners_generic(w, u, v, hk, hs)
 }
 
 /// Φ(b) - Φ(a) for a < b, computed on the side of the tail where it does not cancel.
@@ -471,7 +518,7 @@ mod tests {
         for &r in &[
             -0.999, -0.95, -0.9, -0.5, -0.2, 0.0, 0.1, 0.4, 0.8, 0.93, 0.99, 1.0, -1.0,
         ] {
-            let exact = 0.25 + (r as f64).asin() / (2.0 * PI);
+            let exact = 0.25 + f64::asin(r) / (2.0 * PI);
             assert!((bvn_cdf(0.0, 0.0, r) - exact).abs() < 1e-14, "rho {r}");
         }
     }

@@ -218,13 +218,13 @@ impl RiskConfig {
                 ),
             });
         }
-        if let Some(v) = self.desired_speed {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(RiskError::Config {
-                    field: "desired_speed",
-                    rule: format!("must be finite and >= 0 (got {v})"),
-                });
-            }
+        if let Some(v) = self.desired_speed
+            && !(v.is_finite() && v >= 0.0)
+        {
+            return Err(RiskError::Config {
+                field: "desired_speed",
+                rule: format!("must be finite and >= 0 (got {v})"),
+            });
         }
         Ok(())
     }

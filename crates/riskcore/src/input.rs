@@ -239,33 +239,33 @@ impl Scene<'_> {
             ("agent_yaws", &self.agent_yaws),
             ("agent_speeds", &self.agent_speeds),
         ] {
-            if let Some(a) = a {
-                if a.shape() != [n, m, t] {
-                    return Err(shape_err(
-                        arg,
-                        format!("(N, M, T) with N = {n}, M = {m}, T = {t}"),
-                        a.shape(),
-                    ));
-                }
-            }
-        }
-        if let Some(p) = &self.mode_probs {
-            if p.shape() != [n, m] {
+            if let Some(a) = a
+                && a.shape() != [n, m, t]
+            {
                 return Err(shape_err(
-                    "mode_probs",
-                    format!("(N, M) with N = {n}, M = {m}"),
-                    p.shape(),
+                    arg,
+                    format!("(N, M, T) with N = {n}, M = {m}, T = {t}"),
+                    a.shape(),
                 ));
             }
         }
-        if let Some(ma) = &self.agent_masses {
-            if ma.shape() != [n] {
-                return Err(shape_err(
-                    "agent_masses",
-                    format!("(N,) with N = {n}"),
-                    ma.shape(),
-                ));
-            }
+        if let Some(p) = &self.mode_probs
+            && p.shape() != [n, m]
+        {
+            return Err(shape_err(
+                "mode_probs",
+                format!("(N, M) with N = {n}, M = {m}"),
+                p.shape(),
+            ));
+        }
+        if let Some(ma) = &self.agent_masses
+            && ma.shape() != [n]
+        {
+            return Err(shape_err(
+                "agent_masses",
+                format!("(N,) with N = {n}"),
+                ma.shape(),
+            ));
         }
         // --- NaN / inf
         first_non_finite("ego_states", &self.ego_states)?;

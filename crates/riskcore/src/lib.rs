@@ -23,6 +23,7 @@ pub mod bvn;
 pub mod config;
 pub mod costs;
 pub mod error;
+pub mod fastmath;
 pub mod geometry;
 pub mod harm;
 pub mod input;

@@ -64,11 +64,11 @@ pub fn thread_pool(requested: Option<usize>) -> Result<Arc<ThreadPool>, RiskErro
     let pid = std::process::id();
     // A poisoned lock only means another thread panicked while holding it; the cache stays usable.
     let mut guard = CACHE.lock().unwrap_or_else(|e| e.into_inner());
-    if guard.as_ref().is_some_and(|c| c.pid != pid) {
-        if let Some(stale) = guard.take() {
-            // The parent's pools have no threads in this process: never drop them here.
-            std::mem::forget(stale);
-        }
+    if guard.as_ref().is_some_and(|c| c.pid != pid)
+        && let Some(stale) = guard.take()
+    {
+        // The parent's pools have no threads in this process: never drop them here.
+        std::mem::forget(stale);
     }
     let cache = guard.get_or_insert_with(|| Cache {
         pid,

@@ -7,8 +7,11 @@ use riskcore::bvn::{bvn_cdf, bvn_rectangle};
 // (scipy.integrate.quad, epsabs 1e-15) of φ(x)[Φ((b2-ρx)/s) - Φ((a2-ρx)/s)], checked against
 //   scipy.stats.multivariate_normal(mean=mu, cov=cov).cdf(upper, lower_limit=lower)
 // (the two agree to <= 3.3e-16 on every case).
+/// (lower, upper, mean, covariance, probability).
+type RectangleCase = ([f64; 2], [f64; 2], [f64; 2], [[f64; 2]; 2], f64);
+
 #[rustfmt::skip]
-const RECTANGLES: &[([f64; 2], [f64; 2], [f64; 2], [[f64; 2]; 2], f64)] = &[
+const RECTANGLES: &[RectangleCase] = &[
     ([-2.25, -0.9], [2.25, 0.9], [0.0, 0.0], [[1.0, 0.0], [0.0, 1.0]], 0.6164309558731338),
     ([-2.25, -0.9], [2.25, 0.9], [1.0, 0.5], [[0.8, 0.3], [0.3, 0.6]], 0.6312676631197852),
     ([-2.25, -0.9], [2.25, 0.9], [3.0, -1.0], [[2.0, -1.2], [-1.2, 1.0]], 0.24297228459308493),
