@@ -12,6 +12,21 @@ pub enum ProbabilityMode {
     Paper,
     /// Compatibility with the public reference implementation (three world-axis-aligned ego boxes,
     /// 5 m gate, inflated obstacle size).
+    ///
+    /// What still differs from the reference code (TUMFTM/EthicalTrajectoryPlanning v1.1.0):
+    /// - time: ego step t is paired with prediction step t for P *and* harm (the reference pairs ego
+    ///   step k with mean k-1 but heading k, and its harm is one ego step away from its P);
+    /// - impact angles are wrapped into (-π, π] before the area classification;
+    /// - masses come from the true size; the length/width margins only place the agent points and
+    ///   size the validity-level-1 boxes;
+    /// - the stationary test uses |dx|, |dy|; a stationary track gets yaw 0, not the scenario's
+    ///   initial orientation (which the core does not receive);
+    /// - the maximin indicator is the corrected one unless `etp_maximin_as_coded`; even then the max
+    ///   harms only cover steps with P >= `gate_probability` (the reference uses every step);
+    /// - the exact gate additionally drops terms provably below `gate_probability`;
+    /// - the rectangle integrals use Drezner–Wesolowsky–Genz BVN instead of Genz's `mvnun` (same
+    ///   integral, differences around 1e-15);
+    /// - with no agents the safety cost is R_b, not 0; P is still not capped at 1 (as the reference).
     Etp,
 }
 

@@ -7,15 +7,17 @@
 //! `shared/spec/risk-model.md`.
 //!
 //! Entry points:
-//! - [`score`]: the whole pipeline, returns [`RiskScores`].
+//! - [`score()`]: the whole pipeline, returns [`RiskScores`].
 //! - [`collision_probability`]: the (C, N, M, T) probabilities alone.
 //! - [`bvn::bvn_rectangle`]: the bivariate-normal rectangle integral.
 //! - [`harm::HarmModel`]: the injury models, selectable by name.
 //!
 //! Modules, one concern each: [`error`] (the error enum), [`config`] (every default), [`input`]
 //! (the scene and its validation), [`agent`] (types, masses, protection), [`bvn`], [`probability`],
-//! [`harm`], [`geometry`] (the only module that touches parry), [`risk`], [`costs`], [`validity`],
-//! [`pool`] (the fork-safe thread pool), [`score`].
+//! [`harm`], [`geometry`] (the only module that touches parry), [`kinematics`] (derived speeds and
+//! yaws), [`fastmath`] (vectorisable exp/sin), [`risk`], [`costs`], [`validity`], [`pool`] (the
+//! fork-safe thread pool), [`mod@score`]. `workloads` (hidden) holds the deterministic benchmark scenes.
+//! - [`harm::coefficient_table`]: every harm coefficient as plain data (one source of truth).
 #![deny(missing_docs)]
 
 pub mod agent;

@@ -291,9 +291,8 @@ fn paper(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate, combine: Com
 
 /// Etp mode: three world-axis-aligned (l/3) x w boxes at the ego centre and ±l/3 along the heading,
 /// summed over boxes, averaged over the three points, 0 when every point is farther than the
-/// centre gate. Differences from the reference are listed in `docs` of [`crate::config::ProbabilityMode`]
-/// and in the crate README section of the report: same time index for ego and agent, no cap is
-/// applied (as in the reference), the exact gate additionally drops terms provably below the gate.
+/// centre gate. No cap at 1 (as in the reference). The remaining differences from the reference are
+/// listed on [`crate::config::ProbabilityMode::Etp`].
 #[inline]
 fn etp(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate, etp_gate_m: f64) -> f64 {
     let gate2 = etp_gate_m * etp_gate_m;
