@@ -11,7 +11,7 @@
 //!   (`ego_pairs`); 0 for n = 0.
 //! - c_r = (max of {max harm of each participant with R >= eps} ∪ {H_b})^k; the ego's max harm is the
 //!   max over agents of its harm. `etp_maximin_as_coded` reproduces the reference's inverted indicator
-//!   on its per-agent sets {H_ego,j 1[R_ego,j < eps]} ∪ {H_obs,j 1[R_obs,j < eps]} ∪ {H_b}.
+//!   on its per-agent sets {H_ego,j 1(R_ego,j < eps)} ∪ {H_obs,j 1(R_obs,j < eps)} ∪ {H_b}.
 
 use crate::config::{CareMode, RiskConfig};
 use crate::error::RiskError;
