@@ -11,12 +11,16 @@ the same quantities as the Rust core's ``score`` in ``probability_mode="paper"``
 - the costs safety, care, responsiveness and L_risk = w_s c_s + w_c c_c + w_r c_r (B,).
 
 Differences from the core, on purpose: no road-boundary term (R_b = 0), no validity levels, no
-planner terms, and no probability gating (the core skips P < 1e-12, here every term is computed so
-gradients reach far agents too; values differ by < 1e-12 absolute). As in the core, only steps with
-P >= ``gate_probability`` enter the risks and the max harms (a piecewise-constant step selection). The maxima over t, the |.| of the
-care cost and the area classification are kept exact (torch returns subgradients at ties and kinks),
-so values agree with the core to 1e-6 relative. The impact-area class is piecewise constant in the
-positions, so no gradient flows through it.
+planner terms, and P itself is never gated (the core skips points provably below
+``gate_probability``; here every BVN is evaluated, values differ by < 1e-12 absolute). As in the core
+(``risk.rs``), only steps with P >= ``gate_probability`` of counted modes enter the risks and the
+max harms: a piecewise-constant step selection, so agents that far away get no gradient. The maxima
+over t, the |.| of the care cost and the area classification are kept exact (torch returns
+subgradients at ties and kinks), so values agree with the core to 1e-6 relative. The impact-area
+class is piecewise constant in the positions, so no gradient flows through it.
+
+Kinematics derived from positions (agent yaw/speed, ego speed for (B, T, 3) input) follow
+``crates/riskcore/src/kinematics.rs`` exactly.
 
 Constants (harm tables, defaults) come from the core through :mod:`irpred.risk_tables`.
 """
