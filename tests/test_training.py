@@ -43,8 +43,10 @@ def write_config(path: Path, *, epochs: int, num_train: int, batch_size: int = 8
 
 
 def subprocess_env() -> dict[str, str]:
+    import irpred
+
     env = dict(os.environ)
-    src = str(Path(__file__).resolve().parents[1] / "python")
+    src = str(Path(irpred.__file__).resolve().parents[1])  # the irpred this test process imports
     env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     env["OMP_NUM_THREADS"] = "1"
     return env
@@ -231,7 +233,7 @@ def test_trains_from_a_scene_cache(tmp_path: Path) -> None:
                      shards=[[0], [1], [2]])
     build_cache(tmp_path / "cache", plan, _synthetic_shard, workers=1, progress=False)
     raw = yaml.safe_load(write_config(tmp_path / "c.yaml", epochs=1, num_train=8).read_text())
-    raw["data"] = {"source": "cache", "path": str(tmp_path / "cache"), "max_samples": 10}
+    raw["data"] = {"source": "cache", "path": str(tmp_path / "cache"), "max_samples": 10, "max_eval_samples": 4}
     cfg = ExperimentConfig.from_dict(raw)
     result = train(cfg, tmp_path / "run", progress=False)
     assert result.epochs_run == 1
@@ -239,4 +241,4 @@ def test_trains_from_a_scene_cache(tmp_path: Path) -> None:
     from irpred.training.trainer import build_datasets
 
     sets = build_datasets(cfg)
-    assert len(sets["train"]) == 10 and len(sets["val"]) == 6  # type: ignore[arg-type]
+    assert len(sets["train"]) == 10 and len(sets["val"]) == 4  # type: ignore[arg-type]

@@ -208,3 +208,23 @@ def test_constant_velocity_is_exact_on_constant_velocity_motion() -> None:
     assert cv.shape == (1, 1, 1, 50, 2)
     torch.testing.assert_close(cv[0, 0, 0, -1], torch.tensor([3.0 + 10.0, -1.0 + 2.5]))
     torch.testing.assert_close(cv[0, 0, 0, 9], torch.tensor([3.0 + 2.0, -1.0 + 0.5]))
+
+
+def test_risk_term_nearest_agents_only() -> None:
+    """Keeping the 1 nearest agent drops a far one (same risk) but not a near one (risk changes)."""
+    t = 20
+    times = torch.arange(1, t + 1, dtype=torch.float32) * 0.1
+    loc = torch.zeros(1, 3, 1, t, 2)
+    loc[0, 0, 0, :, 0] = 10 * times
+    anchor = torch.zeros(1, 3, 3)
+    anchor[0, 1, :2] = torch.tensor([20.0, 0.0])  # agent 1 drives at the AV
+    loc[0, 1, 0, :, 0] = -10 * times
+    anchor[0, 2, :2] = torch.tensor([200.0, 0.0])  # agent 2 is far away
+    batch = make_batch(torch.zeros(1, 3, t, 2))
+    pred = make_pred(loc, scale=0.5, anchor=anchor)
+    full = float(risk_term(pred, batch, 0.1))
+    near = float(risk_term(pred, batch, 0.1, max_agents=1))
+    assert full > 0
+    # n (the number of agents) enters the cost normalisation, so compare against a 2-agent scene
+    two = make_pred(loc[:, :2], scale=0.5, anchor=anchor[:, :2])
+    assert near == pytest.approx(float(risk_term(two, {k: v[:, :2] for k, v in batch.items()}, 0.1)), rel=1e-6)

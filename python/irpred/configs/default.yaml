@@ -23,6 +23,8 @@ model:
   intention_dim: 64
   decoder_dim: 256
   velocity_prior: true
+  position_scale: 10.0   # [m] input positions / sizes are divided by it, position outputs multiplied
+  velocity_scale: 10.0   # [m/s] input velocities are divided by it
   min_sigma: 0.05
   max_rho: 0.95
   use_interaction: true
@@ -38,6 +40,7 @@ loss:
   tau: 0.5
   risk_start_epoch: 6     # stage 1 = epochs 1-5, stage 2 (risk loss) from epoch 6
   use_risk: true
+  risk_max_agents: 8      # risk term against the 8 agents nearest to the AV (0 = all)
 train:
   epochs: 20
   batch_size: 32

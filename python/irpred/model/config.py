@@ -80,7 +80,8 @@ class ModelConfig:
     poses (the DIPP-style baseline; the model is then no longer frame-invariant).
     ``map_neighbors`` is the number of nearest polylines (by point distance) each agent attends to
     (0 = all; DIPP gives each agent 10 map elements). ``velocity_prior=True`` makes the decoded means offsets from the constant-velocity extrapolation
-    of each agent's current velocity (in its own frame).
+    of each agent's current velocity (in its own frame). ``position_scale`` [m] and ``velocity_scale``
+    [m/s] divide the network's position / size and velocity inputs, and multiply its position outputs.
     """
 
     # T and dt default to the scene format's (irpred.data.config.SceneConfig); the trainer checks the
@@ -108,6 +109,8 @@ class ModelConfig:
     intention_dim: int = 64
     decoder_dim: int = 256
     velocity_prior: bool = True
+    position_scale: float = 10.0
+    velocity_scale: float = 10.0
     min_sigma: float = 0.05
     max_rho: float = 0.95
     use_interaction: bool = True
@@ -126,6 +129,8 @@ class ModelConfig:
         _finite(p + "dropout", self.dropout, low=0.0, high=0.9)
         _finite(p + "relative_distance_scale", self.relative_distance_scale, low=0.0, low_open=True)
         _finite(p + "min_sigma", self.min_sigma, low=0.0, low_open=True)
+        _finite(p + "position_scale", self.position_scale, low=0.0, low_open=True)
+        _finite(p + "velocity_scale", self.velocity_scale, low=0.0, low_open=True)
         _finite(p + "max_rho", self.max_rho, low=0.0, high=0.999)
         for key in ("use_interaction", "use_intention", "use_relative_encoding", "velocity_prior"):
             _bool(p + key, getattr(self, key))
@@ -166,7 +171,9 @@ class ModelConfig:
 class LossConfig:
     """Loss weights. L_pre = reg_weight (smooth-L1 + final_weight * final step + yaw_weight * yaw)
     + nll_weight * NLL + score_weight * CE(modes); stage 1: L = L_pre + tau L_man; from epoch
-    ``risk_start_epoch`` (1-based) on, stage 2: L = L_pre + tau L_man + (1 - tau) L_risk."""
+    ``risk_start_epoch`` (1-based) on, stage 2: L = L_pre + tau L_man + (1 - tau) L_risk.
+    ``risk_max_agents`` (0 = all) limits the risk term to the agents nearest to the AV; ``risk_dt``
+    overrides the step length passed to the risk twin (default: ``model.dt``)."""
 
     reg_weight: float = 0.5
     final_weight: float = 1.0
@@ -178,9 +185,11 @@ class LossConfig:
     risk_start_epoch: int = 6
     use_risk: bool = True
     risk_dt: float | None = None
+    risk_max_agents: int = 8
 
     def __post_init__(self) -> None:
         p = "loss."
+        _non_negative_int(p + "risk_max_agents", self.risk_max_agents)
         for key in ("reg_weight", "final_weight", "yaw_weight", "nll_weight", "score_weight"):
             _finite(p + key, getattr(self, key), low=0.0)
         _finite(p + "smooth_l1_beta", self.smooth_l1_beta, low=0.0, low_open=True)
@@ -235,7 +244,8 @@ class DataConfig:
     ``source: cache`` reads the preprocessed scene cache at ``path`` (relative paths are taken from the
     current directory) with splits ``train_split`` / ``val_split``; ``source: synthetic`` generates
     ``num_train`` / ``num_val`` small kinematic scenes deterministically from ``seed`` (tests,
-    benchmarks). ``max_samples`` caps each split (0 = all).
+    benchmarks). ``max_samples`` caps the train split and ``max_eval_samples`` the val and test splits
+    (0 = all), keeping evenly spaced samples.
     """
 
     source: str = "cache"
@@ -244,6 +254,7 @@ class DataConfig:
     val_split: str = "val"
     test_split: str = "test"
     max_samples: int = 0
+    max_eval_samples: int = 0
     num_train: int = 64
     num_val: int = 16
     num_agents: int = 8
@@ -261,6 +272,7 @@ class DataConfig:
         for key in ("num_train", "num_val", "num_agents", "num_polylines", "polyline_points"):
             _positive_int(p + key, getattr(self, key))
         _non_negative_int(p + "max_samples", self.max_samples)
+        _non_negative_int(p + "max_eval_samples", self.max_eval_samples)
         _non_negative_int(p + "seed", self.seed)
 
 
@@ -317,7 +329,7 @@ def _build(kind: type[_T], raw: Any, where: str) -> _T:
         if not isinstance(dims, (list, tuple)):
             raise ConfigError(f"{where}.map_point_dims must be a list of integers")
         values["map_point_dims"] = tuple(dims)
-    for key in ("dt", "dropout", "relative_distance_scale", "min_sigma", "max_rho", "lr",
+    for key in ("dt", "dropout", "relative_distance_scale", "position_scale", "velocity_scale", "min_sigma", "max_rho", "lr",
                 "weight_decay", "lr_gamma", "grad_clip_norm", "tau", "reg_weight", "final_weight",
                 "yaw_weight", "nll_weight", "score_weight", "smooth_l1_beta", "risk_dt"):
         if isinstance(values.get(key), int) and not isinstance(values.get(key), bool):

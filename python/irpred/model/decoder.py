@@ -20,8 +20,10 @@ __all__ = ["JointDecoder", "ModeScorer"]
 
 class JointDecoder(nn.Module):
     def __init__(self, hidden_dim: int, decoder_dim: int, num_modes: int, future_steps: int,
-                 min_sigma: float, max_rho: float, dt: float, velocity_prior: bool) -> None:
+                 min_sigma: float, max_rho: float, dt: float, velocity_prior: bool,
+                 position_scale: float = 1.0) -> None:
         super().__init__()
+        self.position_scale = position_scale
         self.velocity_prior = velocity_prior
         self.register_buffer("times", torch.arange(1, future_steps + 1, dtype=torch.float32) * dt,
                              persistent=False)
@@ -46,7 +48,7 @@ class JointDecoder(nn.Module):
         pair = torch.cat((h[:, :, None].expand(b, n, k, d),
                           self.mode_embedding[None, None].expand(b, n, k, d)), dim=-1)
         feat = self.trunk(pair)
-        loc = self.loc(feat).view(b, n, k, t, 2)
+        loc = self.loc(feat).view(b, n, k, t, 2) * self.position_scale  # the head works in scaled units
         if self.velocity_prior:  # the network learns the residual to constant velocity
             loc = loc + velocity[:, :, None, None, :] * self.times[:, None]
         scale = F.softplus(self.scale(feat)).view(b, n, k, t, 2) + self.min_sigma

@@ -31,8 +31,10 @@ def mlp(dims: list[int], *, final_activation: bool = False, norm: bool = True) -
     return nn.Sequential(*layers)
 
 
-def history_features(history: Tensor, history_mask: Tensor, anchor: Tensor) -> Tensor:
-    """(B, N, H, 7) [x, y, yaw, vx, vy, length, width] -> (B, N, H, 9) in each agent's current frame.
+def history_features(history: Tensor, history_mask: Tensor, anchor: Tensor, position_scale: float = 1.0,
+                     velocity_scale: float = 1.0) -> Tensor:
+    """(B, N, H, 7) [x, y, yaw, vx, vy, length, width] -> (B, N, H, 9) in each agent's current frame,
+    positions and sizes divided by ``position_scale``, velocities by ``velocity_scale``.
 
     Invalid steps are all zeros (validity flag 0), whatever the padding held.
     """
@@ -42,8 +44,8 @@ def history_features(history: Tensor, history_mask: Tensor, anchor: Tensor) -> T
     c, s = torch.cos(pose[..., 2]), torch.sin(pose[..., 2])
     vel = rotate(history[..., 3:5], c, -s)
     feats = torch.cat(
-        (xy, torch.cos(yaw)[..., None], torch.sin(yaw)[..., None], vel, history[..., 5:7],
-         torch.ones_like(yaw)[..., None]), dim=-1)
+        (xy / position_scale, torch.cos(yaw)[..., None], torch.sin(yaw)[..., None], vel / velocity_scale,
+         history[..., 5:7] / position_scale, torch.ones_like(yaw)[..., None]), dim=-1)
     return torch.where(history_mask[..., None], feats, torch.zeros_like(feats))
 
 
@@ -85,8 +87,10 @@ class PolylineEncoder(nn.Module):
     """A point-wise MLP on each polyline's points in its anchor frame, max-pooled over valid points,
     plus a map-type embedding (VectorNet / DIPP lane encoder without the per-agent selection)."""
 
-    def __init__(self, point_dims: tuple[int, ...], hidden_dim: int, num_map_types: int) -> None:
+    def __init__(self, point_dims: tuple[int, ...], hidden_dim: int, num_map_types: int,
+                 position_scale: float = 1.0) -> None:
         super().__init__()
+        self.position_scale = position_scale
         self.point_mlp = mlp([4, *point_dims], final_activation=True)
         self.out = nn.Linear(point_dims[-1], hidden_dim)
         self.type_embedding = nn.Embedding(num_map_types, hidden_dim)
@@ -98,7 +102,7 @@ class PolylineEncoder(nn.Module):
         pose = anchor[:, :, None, :]
         xy = to_local(points[..., :2], pose)
         yaw = wrap_angle(points[..., 2] - pose[..., 2])
-        feats = torch.cat((xy, torch.cos(yaw)[..., None], torch.sin(yaw)[..., None]), dim=-1)
+        feats = torch.cat((xy / self.position_scale, torch.cos(yaw)[..., None], torch.sin(yaw)[..., None]), dim=-1)
         feats = torch.where(mask[..., None], feats, torch.zeros_like(feats))
         per_point = self.point_mlp(feats)
         per_point = per_point.masked_fill(~mask[..., None], float("-inf"))

@@ -124,7 +124,8 @@ class IRPred(nn.Module):
         self.config = config
         d = config.hidden_dim
         self.history_encoder = HistoryEncoder(d, config.lstm_layers, config.type_to_group)
-        self.polyline_encoder = PolylineEncoder(config.map_point_dims, d, config.num_map_types)
+        self.polyline_encoder = PolylineEncoder(config.map_point_dims, d, config.num_map_types,
+                                                config.position_scale)
         rel = config.use_relative_encoding
         if rel:
             self.agent_edges = RelativeEncoder(len(AGENT_TYPES), config.category_dim, d,
@@ -142,7 +143,8 @@ class IRPred(nn.Module):
             for _ in range(config.num_agent_layers if config.use_interaction else 0))
         self.intention = IntentionModule(d, config.intention_dim) if config.use_intention else None
         self.decoder = JointDecoder(d, config.decoder_dim, config.num_modes, config.future_steps,
-                                    config.min_sigma, config.max_rho, config.dt, config.velocity_prior)
+                                    config.min_sigma, config.max_rho, config.dt, config.velocity_prior,
+                                    config.position_scale)
         self.scorer = ModeScorer(config.decoder_dim)
 
     def forward(self, batch: dict[str, Tensor]) -> Prediction:
@@ -161,7 +163,8 @@ class IRPred(nn.Module):
         anchor = hist[:, :, -1, :3]  # current pose of every agent (zeros for the unpredicted)
         map_anchor = polyline_anchors(points, map_mask)
 
-        x = self.history_encoder(history_features(hist, hist_mask, anchor), agent_type, valid)
+        feats = history_features(hist, hist_mask, anchor, self.config.position_scale, self.config.velocity_scale)
+        x = self.history_encoder(feats, agent_type, valid)
         m = self.polyline_encoder(points, map_mask, map_anchor, map_type)
         if not self.config.use_relative_encoding:
             x = torch.where(valid[..., None], x + self.agent_pose(anchor), torch.zeros_like(x))

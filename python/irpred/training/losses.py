@@ -96,10 +96,20 @@ def intention_loss(pred: Prediction, intention: Tensor) -> Tensor:
     return total / 2.0
 
 
-def risk_term(pred: Prediction, batch: dict[str, Tensor], dt: float) -> Tensor:
+def risk_term(pred: Prediction, batch: dict[str, Tensor], dt: float, max_agents: int = 0) -> Tensor:
     """Expected risk loss over joint modes of the AV's predicted trajectory (agent 0) against the other
-    agents' predicted Gaussians of the same mode. Scenes without another predicted agent contribute 0."""
+    agents' predicted Gaussians of the same mode. Scenes without another predicted agent contribute 0.
+
+    ``max_agents`` > 0 keeps only that many other agents, the nearest to the AV at the current step
+    (far agents add collision probabilities of ~0 but cost as much as near ones)."""
     from irpred.torch_risk import risk_loss
+
+    if max_agents and pred.valid.shape[1] - 1 > max_agents:
+        d2 = ((pred.anchor[:, 1:, :2] - pred.anchor[:, :1, :2]) ** 2).sum(-1)
+        d2 = d2.masked_fill(~pred.valid[:, 1:], float("inf"))
+        keep = torch.topk(d2, max_agents, dim=1, largest=False).indices + 1  # (B, max_agents)
+        idx = torch.cat((torch.zeros_like(keep[:, :1]), keep), dim=1)  # the AV first
+        pred, batch = _select_agents(pred, batch, idx)
 
     means = pred.means()  # (B, N, K, T, 2)
     covs = pred.covariances()
@@ -141,6 +151,15 @@ def risk_term(pred: Prediction, batch: dict[str, Tensor], dt: float) -> Tensor:
     weights = pred.mode_probs().detach()
     active = (pred.valid[:, 0] & mask.any(-1)).to(per_scene.dtype)
     return ((weights * per_scene).sum(-1) * active).sum() / active.sum().clamp_min(1.0)
+
+
+def _select_agents(pred: Prediction, batch: dict[str, Tensor], idx: Tensor
+                   ) -> tuple[Prediction, dict[str, Tensor]]:
+    """Agents ``idx`` (B, M) of a prediction and of the batch fields the risk term reads."""
+    b = torch.arange(idx.shape[0], device=idx.device)[:, None]
+    sub = Prediction(pred.loc[b, idx], pred.scale[b, idx], pred.rho[b, idx], pred.yaw[b, idx], pred.mode_logits,
+                     None, None, pred.anchor[b, idx], pred.valid[b, idx])
+    return sub, {"history": batch["history"][b, idx], "agent_type": batch["agent_type"][b, idx]}
 
 
 def compute_loss(pred: Prediction, batch: dict[str, Tensor], config: LossConfig, *, stage: int,
@@ -185,6 +204,6 @@ def compute_loss(pred: Prediction, batch: dict[str, Tensor], config: LossConfig,
     total = pre + config.tau * man
     risk = pred.loc.new_zeros(())
     if stage == 2 and config.use_risk:
-        risk = risk_term(pred, batch, config.risk_dt or dt)
+        risk = risk_term(pred, batch, config.risk_dt or dt, config.risk_max_agents)
         total = total + (1.0 - config.tau) * risk
     return LossTerms(total, reg, final, yaw_term, nll, cls, man, risk, winner)

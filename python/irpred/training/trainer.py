@@ -98,7 +98,8 @@ def build_datasets(config: ExperimentConfig, *, splits: tuple[str, ...] | None =
         ds = SceneDataset(Path(d.path), split=names[split])
         if len(ds) == 0:
             raise ValueError(f"data.path {d.path}: split {names[split]!r} holds no scenes")
-        count = len(ds) if not d.max_samples else min(d.max_samples, len(ds))
+        cap = d.max_samples if split == "train" else d.max_eval_samples
+        count = len(ds) if not cap else min(cap, len(ds))
         # evenly spaced over the split (so a capped split still covers every episode), read in shard
         # order so each shard file is decoded once, then held in memory for shuffled epochs
         picks = np.unique(np.linspace(0, len(ds) - 1, count).round().astype(np.int64))
