@@ -227,6 +227,71 @@ pub fn point_bound(ego: &EgoStep, footprint: &Footprint, p: [f64; 2], cov: [f64;
     crate::bvn::norm_cdf(-margin / q.sqrt())
 }
 
+/// 1/√(2π).
+const INV_SQRT_2PI: f64 = 0.398_942_280_401_432_7;
+
+/// A cheap upper bound on Φ(-x) for x > 0 (no erfc): φ(x) times Sampford's (1953) bound on Mills'
+/// ratio, R(x) < 4 / (3x + √(x² + 8)), inflated by 1e-9 relative to absorb the rounding of this
+/// formula and of the quadrature it bounds (both below 1e-14 relative); never below
+/// `f64::MIN_POSITIVE`.
+#[inline(always)]
+pub fn tail_bound(x: f64) -> f64 {
+    let e = crate::fastmath::exp(-0.5 * x * x);
+    // exp underflows to 0 beyond x = 37.6, where Φ(-x) < 4e-310 < f64::MIN_POSITIVE.
+    (e * INV_SQRT_2PI * 4.0 / (3.0 * x + (x * x + 8.0).sqrt()) * (1.0 + 1e-9)).max(f64::MIN_POSITIVE)
+}
+
+/// An upper bound on the value [`probability`] computes in `Paper` mode, from the fine gate alone
+/// (no quadrature): the points the gate keeps each contribute min(1, the half-plane bound of the
+/// module docs, via [`tail_bound`]), combined like the points' probabilities (floating-point sums
+/// and the division are monotone, so the bound survives the rounding). Exactly 0 if and only if
+/// [`probability`] returns exactly 0 because every point is gated. Not for `Etp` mode.
+#[inline]
+pub fn paper_bound(
+    ego: &EgoStep,
+    fp: &Footprint,
+    a: &AgentStep,
+    gate: &Gate,
+    combine: Combine,
+) -> f64 {
+    if a.coarse_gated(ego.x, ego.y) {
+        return 0.0;
+    }
+    // The same arithmetic as `paper`, so the same points pass the fine gate.
+    let (c, s) = (ego.cos, ego.sin);
+    let [xx, xy, yy] = a.cov;
+    let ex = c * c * xx + 2.0 * c * s * xy + s * s * yy;
+    let ey = s * s * xx - 2.0 * c * s * xy + c * c * yy;
+    let exy = c * s * (yy - xx) + (c * c - s * s) * xy;
+    let mut total = 0.0;
+    let mut any = false;
+    for p in &a.points {
+        let wx = p[0] - ego.x;
+        let wy = p[1] - ego.y;
+        let dx = c * wx + s * wy;
+        let dy = -s * wx + c * wy;
+        let margin = dx * dx + dy * dy - fp.half_length * dx.abs() - fp.half_width * dy.abs();
+        let q = ex * dx * dx + 2.0 * exy * dx * dy + ey * dy * dy;
+        if margin > 0.0 && margin * margin > gate.z2 * q {
+            continue;
+        }
+        any = true;
+        // A kept point with margin > 0 has q > 0 (else the gate would have dropped it).
+        total += if margin <= 0.0 || q <= 0.0 {
+            1.0
+        } else {
+            tail_bound(margin / q.sqrt()).min(1.0)
+        };
+    }
+    if !any {
+        return 0.0;
+    }
+    match combine {
+        Combine::Mean => total / 3.0,
+        Combine::Sum => total.min(1.0),
+    }
+}
+
 /// P for one (ego step, agent step) in the configured mode; 0 when gated.
 #[inline]
 pub fn probability(

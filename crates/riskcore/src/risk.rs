@@ -22,7 +22,7 @@ use crate::config::{ModeAggregation, ProbabilityMode, RiskConfig};
 use crate::harm::{HarmModel, Party, crash_harm};
 use crate::input::{Dims, Scene};
 use crate::kinematics::{derive_speed, derive_yaw_speed};
-use crate::probability::{AgentStep, EgoStep, Footprint, Gate, probability};
+use crate::probability::{AgentStep, EgoStep, Footprint, Gate, paper_bound, probability};
 
 /// Per-agent constants.
 #[derive(Debug, Clone, PartialEq)]
@@ -276,7 +276,28 @@ struct ModeRisk {
     max_ego_harm: f64,
 }
 
-fn mode_risk(
+/// The harms (H_ego, H_obs) of a hypothetical crash of the ego at `e` with the agent at `a`.
+#[inline]
+fn step_harm(e: &EgoStep, a: &AgentStep, table: &AgentTable, info: &AgentInfo) -> (f64, f64) {
+    let ego_party = Party {
+        position: [e.x, e.y],
+        yaw: e.yaw,
+        velocity: e.velocity(),
+        mass: table.ego_mass,
+        protected: table.ego_protected,
+    };
+    let other = Party {
+        position: a.mean,
+        yaw: a.yaw,
+        velocity: a.velocity,
+        mass: info.mass,
+        protected: info.protected,
+    };
+    crash_harm(table.harm_model, &ego_party, &other)
+}
+
+/// The exhaustive reference of [`mode_risk`]: P at every step.
+fn mode_risk_exhaustive(
     ego: &[EgoStep],
     table: &AgentTable,
     info: &AgentInfo,
@@ -301,21 +322,7 @@ fn mode_risk(
         if p < g {
             continue;
         }
-        let ego_party = Party {
-            position: [e.x, e.y],
-            yaw: e.yaw,
-            velocity: e.velocity(),
-            mass: table.ego_mass,
-            protected: table.ego_protected,
-        };
-        let other = Party {
-            position: a.mean,
-            yaw: a.yaw,
-            velocity: a.velocity,
-            mass: info.mass,
-            protected: info.protected,
-        };
-        let (h_ego, h_obs) = crash_harm(table.harm_model, &ego_party, &other);
+        let (h_ego, h_obs) = step_harm(e, a, table, info);
         let (r_ego, r_obs) = (h_ego * p, h_obs * p);
         out.ego = out.ego.max(r_ego);
         out.obs = out.obs.max(r_obs);
@@ -330,6 +337,113 @@ fn mode_risk(
     out
 }
 
+/// One step of a track that the gate does not prove to have P = 0.
+#[derive(Debug, Clone, Copy)]
+struct LiveStep {
+    /// Upper bound on the computed P ([`paper_bound`]).
+    ub: f64,
+    /// max(H_ego, H_obs) ub when ub >= gate_probability, else ub - 2 < 0 (the step can only raise
+    /// `max_prob`; visited last, by descending ub).
+    key: f64,
+    h_ego: f64,
+    h_obs: f64,
+    t: u32,
+}
+
+/// Reusable buffers of one candidate.
+#[derive(Debug, Default)]
+pub struct Scratch {
+    live: Vec<LiveStep>,
+}
+
+/// [`mode_risk_exhaustive`] by branch and bound over t (`Paper` mode), bit for bit the same result.
+///
+/// Every step gets the cheap bound UB_t >= P_t of [`paper_bound`] (and, when UB_t >= gate, its
+/// harms); the exact P is then computed, in descending order of max(H_ego, H_obs) UB_t (then t),
+/// only at the steps that can still change one of the maxima given what is already known:
+/// UB_t > max P; or UB_t >= gate and one of H_ego UB_t > R_ego, H_obs UB_t > R_obs, H_obs > the
+/// confirmed max harm, H_ego > the confirmed max ego harm, or (top mode) a step that can beat the
+/// current argmax under the exhaustive first-on-ties rule. Every result is a maximum (or the
+/// first-index argmax) of values computed exactly as the exhaustive loop computes them, and
+/// rounding is monotone (h p <= h UB for p <= UB), so the skipped steps cannot change any bit.
+fn mode_risk(
+    ego: &[EgoStep],
+    table: &AgentTable,
+    info: &AgentInfo,
+    track: &[AgentStep],
+    config: &RiskConfig,
+    need_step: bool,
+    scratch: &mut Scratch,
+) -> ModeRisk {
+    let g = table.gate.gate_probability;
+    let live = &mut scratch.live;
+    live.clear();
+    for (t, (e, a)) in ego.iter().zip(track).enumerate() {
+        let ub = paper_bound(e, &table.footprint, a, &table.gate, config.combine);
+        if ub == 0.0 {
+            continue;
+        }
+        let (h_ego, h_obs, key) = if ub >= g {
+            let (h_ego, h_obs) = step_harm(e, a, table, info);
+            (h_ego, h_obs, (h_ego * ub).max(h_obs * ub))
+        } else {
+            (0.0, 0.0, ub - 2.0)
+        };
+        live.push(LiveStep {
+            ub,
+            key,
+            h_ego,
+            h_obs,
+            t: t as u32,
+        });
+    }
+    let mut out = ModeRisk {
+        ego: 0.0,
+        obs: 0.0,
+        step: -1,
+        max_prob: 0.0,
+        max_harm: 0.0,
+        max_ego_harm: 0.0,
+    };
+    if live.is_empty() {
+        return out;
+    }
+    live.sort_unstable_by(|a, b| b.key.total_cmp(&a.key).then(a.t.cmp(&b.t)));
+    let mut best = -1.0;
+    for s in live.iter() {
+        let can_change = s.ub > out.max_prob
+            || (s.ub >= g
+                && (s.h_ego * s.ub > out.ego
+                    || s.h_obs * s.ub > out.obs
+                    || s.h_obs > out.max_harm
+                    || s.h_ego > out.max_ego_harm
+                    || (need_step
+                        && (s.key > best || (s.key == best && (s.t as i64) < out.step)))));
+        if !can_change {
+            continue;
+        }
+        let t = s.t as usize;
+        let p = probability(&ego[t], &table.footprint, &track[t], &table.gate, config);
+        if p > out.max_prob {
+            out.max_prob = p;
+        }
+        if p < g {
+            continue;
+        }
+        let (r_ego, r_obs) = (s.h_ego * p, s.h_obs * p);
+        out.ego = out.ego.max(r_ego);
+        out.obs = out.obs.max(r_obs);
+        out.max_harm = out.max_harm.max(s.h_obs);
+        out.max_ego_harm = out.max_ego_harm.max(s.h_ego);
+        let r = r_ego.max(r_obs);
+        if r > best || (r == best && (s.t as i64) < out.step) {
+            best = r;
+            out.step = s.t as i64;
+        }
+    }
+    out
+}
+
 /// The per-agent risks of one candidate, written into `out` (cleared first).
 pub fn candidate_risk(
     ego: &[EgoStep],
@@ -337,6 +451,21 @@ pub fn candidate_risk(
     config: &RiskConfig,
     out: &mut Vec<AgentRisk>,
 ) {
+    candidate_risk_with(ego, table, config, false, &mut Scratch::default(), out);
+}
+
+/// [`candidate_risk`] with a choice of the exhaustive reference (`exhaustive`, P at every step) or
+/// the branch and bound over t (the default; `Paper` mode only, `Etp` is always exhaustive), and
+/// reusable buffers. Both give the same bits.
+pub fn candidate_risk_with(
+    ego: &[EgoStep],
+    table: &AgentTable,
+    config: &RiskConfig,
+    exhaustive: bool,
+    scratch: &mut Scratch,
+    out: &mut Vec<AgentRisk>,
+) {
+    let exhaustive = exhaustive || config.probability_mode != ProbabilityMode::Paper;
     out.clear();
     let bbox = ego_bbox(ego);
     for j in 0..table.n_agents {
@@ -350,7 +479,12 @@ pub fn candidate_risk(
                 if !table.counts(j, m, config.modes) {
                     continue;
                 }
-                let mr = mode_risk(ego, table, info, table.track(j, m), config);
+                let track = table.track(j, m);
+                let mr = if exhaustive {
+                    mode_risk_exhaustive(ego, table, info, track, config)
+                } else {
+                    mode_risk(ego, table, info, track, config, m == info.top_mode, scratch)
+                };
                 let w = match config.modes {
                     ModeAggregation::Expected => info.mode_weights[m],
                     ModeAggregation::Top => 1.0,

@@ -15,7 +15,9 @@ use crate::geometry::{Obb, ReferencePath, RoadBoundary};
 use crate::harm::boundary_harm;
 use crate::input::Scene;
 use crate::pool::thread_pool;
-use crate::risk::{AgentRisk, AgentTable, candidate_probabilities, candidate_risk, ego_steps};
+use crate::risk::{
+    AgentRisk, AgentTable, Scratch, candidate_probabilities, candidate_risk_with, ego_steps,
+};
 use crate::validity::{best_candidate, kinematic_valid, overlaps_mean_agent, validity_level};
 
 /// The result of [`score`]. Per-candidate vectors have length C; per-(candidate, agent) vectors are
@@ -113,6 +115,26 @@ pub fn score(
     config: &RiskConfig,
     num_threads: Option<usize>,
 ) -> Result<RiskScores, RiskError> {
+    score_impl(scene, config, num_threads, false)
+}
+
+/// [`score`] with P evaluated at every (c, j, m, t) instead of the branch and bound over t: the
+/// reference that the tests compare [`score`] with, bit for bit. Not part of the API.
+#[doc(hidden)]
+pub fn score_exhaustive(
+    scene: &Scene<'_>,
+    config: &RiskConfig,
+    num_threads: Option<usize>,
+) -> Result<RiskScores, RiskError> {
+    score_impl(scene, config, num_threads, true)
+}
+
+fn score_impl(
+    scene: &Scene<'_>,
+    config: &RiskConfig,
+    num_threads: Option<usize>,
+    exhaustive: bool,
+) -> Result<RiskScores, RiskError> {
     config.validate()?;
     let dims = scene.validate()?;
     let table = AgentTable::new(scene, &dims, config);
@@ -127,7 +149,8 @@ pub fn score(
     let per_candidate = |c: usize| -> Result<CandidateResult, RiskError> {
         let ego = ego_steps(scene, &dims, c);
         let mut risks = Vec::with_capacity(dims.n_agents);
-        candidate_risk(&ego, &table, config, &mut risks);
+        let mut scratch = Scratch::default();
+        candidate_risk_with(&ego, &table, config, exhaustive, &mut scratch, &mut risks);
         let boxes = ego.iter().map(|e| Obb {
             centre: [e.x, e.y],
             cos: e.cos,

@@ -1,0 +1,226 @@
+//! The branch and bound over t of `score` against the exhaustive reference, bit for bit, and the
+//! bound it relies on against the computed probability.
+
+mod common;
+
+use common::Owned;
+use ndarray::{Array2, Array3, Array4, Array5, Axis};
+use proptest::prelude::*;
+use riskcore::bvn::norm_cdf;
+use riskcore::probability::{
+    AgentStep, EgoStep, Footprint, Gate, paper_bound, probability, tail_bound,
+};
+use riskcore::score::score_exhaustive;
+use riskcore::workloads::{self, Workload};
+use riskcore::{
+    AgentType, CareMode, Combine, HarmModel, ModeAggregation, ProbabilityMode, RiskConfig,
+    RiskScores, score,
+};
+
+fn bits(v: &[f64]) -> Vec<u64> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+fn assert_bit_identical(a: &RiskScores, b: &RiskScores, what: &str) {
+    let pairs: [(&str, &Vec<f64>, &Vec<f64>); 10] = [
+        ("cost", &a.cost, &b.cost),
+        ("risk_loss", &a.risk_loss, &b.risk_loss),
+        ("safety", &a.safety, &b.safety),
+        ("care", &a.care, &b.care),
+        ("responsiveness", &a.responsiveness, &b.responsiveness),
+        ("boundary_harm", &a.boundary_harm, &b.boundary_harm),
+        ("ego_risk", &a.ego_risk, &b.ego_risk),
+        ("agent_risk", &a.agent_risk, &b.agent_risk),
+        ("max_prob", &a.max_prob, &b.max_prob),
+        ("max_harm", &a.max_harm, &b.max_harm),
+    ];
+    for (name, x, y) in pairs {
+        assert_eq!(bits(x), bits(y), "{what}: {name}");
+    }
+    assert_eq!(a.max_risk_step, b.max_risk_step, "{what}: max_risk_step");
+    assert_eq!(a.validity, b.validity, "{what}: validity");
+    assert_eq!(a.boundary_step, b.boundary_step, "{what}: boundary_step");
+    assert_eq!(a.best, b.best, "{what}: best");
+}
+
+/// Every `stride`-th candidate of a workload (the exhaustive reference is slow in debug builds).
+fn subsample(wl: &Workload, stride: usize) -> Workload {
+    let keep: Vec<usize> = (0..wl.ego_states.shape()[0]).step_by(stride).collect();
+    let mut out = wl.clone();
+    out.ego_states = wl.ego_states.select(Axis(0), &keep);
+    out
+}
+
+fn check_workload(wl: &Workload, stride: usize, what: &str) {
+    let wl = subsample(wl, stride);
+    let scene = wl.scene();
+    for cfg in [
+        RiskConfig::default(),
+        RiskConfig {
+            modes: ModeAggregation::Top,
+            combine: Combine::Sum,
+            ..RiskConfig::default()
+        },
+    ] {
+        let fast = score(&scene, &cfg, Some(2)).unwrap();
+        let reference = score_exhaustive(&scene, &cfg, Some(1)).unwrap();
+        assert_bit_identical(&fast, &reference, what);
+    }
+}
+
+#[test]
+fn bnb_is_bit_identical_on_intersection() {
+    check_workload(&workloads::intersection(), 7, "intersection");
+}
+
+#[test]
+fn bnb_is_bit_identical_on_multi_modal() {
+    check_workload(&workloads::multi_modal(), 29, "multi_modal");
+}
+
+#[test]
+fn bnb_is_bit_identical_on_dense() {
+    check_workload(&workloads::dense(), 13, "dense");
+}
+
+#[test]
+fn tail_bound_dominates_the_normal_tail() {
+    for i in 1..400_000 {
+        let x = i as f64 * 1e-4;
+        let exact = norm_cdf(-x);
+        let b = tail_bound(x);
+        assert!(b >= exact, "x {x}: {b} < {exact}");
+        assert!(b <= 1.13 * exact || x > 37.0, "x {x}: {b} loose vs {exact}");
+    }
+}
+
+/// A random scene: C candidates near N agents, M modes, T steps, correlated covariances, random
+/// sizes, yaws, speeds, types and mode probabilities (some zero).
+fn random_scene(seed: u64, c: usize, n: usize, m: usize, t: usize) -> Owned {
+    let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut o = Owned::simple(c, t, n, m);
+    let ego_v: Vec<f64> = (0..c).map(|_| 20.0 * next()).collect();
+    let ego_y: Vec<f64> = (0..c).map(|_| 6.0 * next() - 3.0).collect();
+    let ego_yaw: Vec<f64> = (0..c).map(|_| 0.6 * next() - 0.3).collect();
+    o.ego = Array3::from_shape_fn((c, t, 4), |(ci, s, k)| {
+        let time = o.dt * (s + 1) as f64;
+        let (sn, cs) = ego_yaw[ci].sin_cos();
+        let d = ego_v[ci] * time;
+        [d * cs, ego_y[ci] + d * sn, ego_yaw[ci], ego_v[ci]][k]
+    });
+    let start: Vec<[f64; 2]> = (0..n * m)
+        .map(|_| [30.0 * next() - 5.0, 10.0 * next() - 5.0])
+        .collect();
+    let vel: Vec<[f64; 2]> = (0..n * m)
+        .map(|_| [24.0 * next() - 12.0, 8.0 * next() - 4.0])
+        .collect();
+    o.means = Array4::from_shape_fn((n, m, t, 2), |(j, mi, s, k)| {
+        let time = o.dt * (s + 1) as f64;
+        start[j * m + mi][k] + vel[j * m + mi][k] * time
+    });
+    let covp: Vec<[f64; 3]> = (0..n * m * t)
+        .map(|_| {
+            let a = 0.01 + 2.0 * next();
+            let b = 0.01 + 2.0 * next();
+            let r = 1.98 * next() - 0.99;
+            [a, r * (a * b).sqrt(), b]
+        })
+        .collect();
+    o.covs = Array5::from_shape_fn((n, m, t, 2, 2), |(j, mi, s, a, b)| {
+        let v = covp[(j * m + mi) * t + s];
+        match (a, b) {
+            (0, 0) => v[0],
+            (1, 1) => v[2],
+            _ => v[1],
+        }
+    });
+    o.sizes = Array2::from_shape_fn((n, 2), |(_, k)| [3.0 + 2.0 * next(), 1.5 + 0.5 * next()][k]);
+    o.types = (0..n)
+        .map(|_| match (next() * 4.0) as u32 {
+            0 => AgentType::Pedestrian,
+            1 => AgentType::Truck,
+            _ => AgentType::Car,
+        })
+        .collect();
+    let yaws: Vec<f64> = (0..n * m).map(|_| 6.4 * next() - 3.2).collect();
+    o.yaws = Some(Array3::from_shape_fn((n, m, t), |(j, mi, _)| yaws[j * m + mi]));
+    o.speeds = Some(Array3::from_shape_fn((n, m, t), |(j, mi, _)| {
+        let v = vel[j * m + mi];
+        v[0].hypot(v[1])
+    }));
+    let mut probs = Array2::from_shape_fn((n, m), |_| {
+        if next() < 0.2 { 0.0 } else { next() + 0.01 }
+    });
+    for mut row in probs.rows_mut() {
+        let s: f64 = row.sum();
+        if s == 0.0 {
+            row.fill(1.0 / m as f64);
+        } else {
+            row.mapv_inplace(|v| v / s);
+        }
+    }
+    o.probs = Some(probs);
+    o
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    #[test]
+    fn bnb_is_bit_identical_on_random_scenes(seed in any::<u64>(), n in 1usize..5, m in 1usize..4,
+            t in 1usize..30, sum in any::<bool>(), top in any::<bool>(), model in 0usize..8,
+            gate_exp in 4i32..13, care in any::<bool>()) {
+        let o = random_scene(seed, 6, n, m, t);
+        let cfg = RiskConfig {
+            combine: if sum { Combine::Sum } else { Combine::Mean },
+            modes: if top { ModeAggregation::Top } else { ModeAggregation::Expected },
+            harm_model: HarmModel::ALL[model],
+            gate_probability: 10f64.powi(-gate_exp),
+            care: if care { CareMode::AllPairs } else { CareMode::EgoPairs },
+            ..RiskConfig::default()
+        };
+        let fast = score(&o.scene(), &cfg, Some(1)).unwrap();
+        let reference = score_exhaustive(&o.scene(), &cfg, Some(1)).unwrap();
+        assert_bit_identical(&fast, &reference, "random");
+        let etp = RiskConfig { probability_mode: ProbabilityMode::Etp, ..cfg };
+        let fast = score(&o.scene(), &etp, Some(1)).unwrap();
+        let reference = score_exhaustive(&o.scene(), &etp, Some(1)).unwrap();
+        assert_bit_identical(&fast, &reference, "random etp");
+    }
+
+    #[test]
+    fn paper_bound_dominates_the_computed_probability(ex in -10.0f64..10.0, ey in -10.0f64..10.0,
+            yaw in -3.2f64..3.2, ayaw in -3.2f64..3.2, sx in 0.001f64..3.0, sy in 0.001f64..3.0,
+            r in -1.0f64..1.0, length in 0.5f64..6.0, sum in any::<bool>(), zero in 0u8..4,
+            gate_exp in 3i32..14) {
+        let cfg = RiskConfig {
+            combine: if sum { Combine::Sum } else { Combine::Mean },
+            gate_probability: 10f64.powi(-gate_exp),
+            ..RiskConfig::default()
+        };
+        let gate = Gate::new(&cfg);
+        let fp = Footprint::new(4.5, 1.8, ProbabilityMode::Paper);
+        let e = EgoStep::new(ex, ey, yaw, 10.0);
+        // Degenerate covariances too: a zero variance, or a perfectly correlated pair.
+        let (vx, vy, cxy) = match zero {
+            0 => (0.0, sy * sy, 0.0),
+            1 => (sx * sx, sy * sy, sx * sy),
+            _ => (sx * sx, sy * sy, r * sx * sy),
+        };
+        let a = AgentStep::new([0.0, 0.0], ayaw, 5.0, [[vx, cxy], [cxy, vy]], length, 0.1, &fp,
+            &gate, None);
+        let p = probability(&e, &fp, &a, &gate, &cfg);
+        let ub = paper_bound(&e, &fp, &a, &gate, cfg.combine);
+        prop_assert!(ub >= p, "bound {} < P {}", ub, p);
+        prop_assert_eq!(ub == 0.0, p == 0.0 && ub == 0.0);
+        if ub == 0.0 {
+            prop_assert_eq!(p, 0.0);
+        }
+    }
+}
