@@ -16,7 +16,6 @@ import pytest
 import irpred
 import torch
 
-from data_fixtures import small_highway_cache  # noqa: F401  (session fixture)
 from irpred.data.cache import CacheError, read_index, shard_path
 from irpred.data.config import SceneConfig
 from irpred.data.dataset import SceneDataset
@@ -40,7 +39,7 @@ def test_assign_splits_proportions_and_determinism() -> None:
         assign_splits(groups, fractions={"train": 0.5, "val": 0.1, "test": 0.1})
 
 
-def test_dataset_splits_and_collate(small_highway_cache: Path) -> None:  # noqa: F811
+def test_dataset_splits_and_collate(small_highway_cache: Path) -> None:
     total = len(SceneDataset(small_highway_cache))
     parts = {s: SceneDataset(small_highway_cache, s) for s in ("train", "val", "test")}
     assert sum(len(d) for d in parts.values()) == total and all(len(d) for d in parts.values())
@@ -55,7 +54,7 @@ def test_dataset_splits_and_collate(small_highway_cache: Path) -> None:  # noqa:
     assert batch["agent_mask"][:, 0].all()
 
 
-def test_shards_load_without_pickle(small_highway_cache: Path) -> None:  # noqa: F811
+def test_shards_load_without_pickle(small_highway_cache: Path) -> None:
     path = shard_path(small_highway_cache, 0)
     with np.load(path, allow_pickle=False) as data:
         assert all(data[k].dtype != object for k in data.files)

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import pytest
 
-from data_fixtures import small_highway_cache  # noqa: F401  (session fixture)
 from irpred.cli import main
 
 
@@ -18,7 +17,7 @@ def test_help(capsys: pytest.CaptureFixture[str]) -> None:
     assert all(word in out for word in ("generate", "convert", "stats", "show"))
 
 
-def test_stats_prints_balance_per_split(small_highway_cache: Path, capsys: pytest.CaptureFixture[str]  # noqa: F811
+def test_stats_prints_balance_per_split(small_highway_cache: Path, capsys: pytest.CaptureFixture[str]
                                         ) -> None:
     assert main(["data", "stats", str(small_highway_cache)]) == 0
     out = capsys.readouterr().out
@@ -29,13 +28,13 @@ def test_stats_prints_balance_per_split(small_highway_cache: Path, capsys: pytes
     assert '"splits"' in capsys.readouterr().out
 
 
-def test_show_writes_a_picture(small_highway_cache: Path, tmp_path: Path) -> None:  # noqa: F811
+def test_show_writes_a_picture(small_highway_cache: Path, tmp_path: Path) -> None:
     out = tmp_path / "scene.png"
     assert main(["data", "show", str(small_highway_cache), "--index", "3", "--out", str(out)]) == 0
     assert out.stat().st_size > 10_000 and out.read_bytes()[:4] == b"\x89PNG"
 
 
-def test_bad_input_exits_2(small_highway_cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]  # noqa: F811
+def test_bad_input_exits_2(small_highway_cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
                            ) -> None:
     assert main(["data", "show", str(small_highway_cache), "--index", "100000", "--out", str(tmp_path / "x.png")]) == 2
     assert "out of range" in capsys.readouterr().err

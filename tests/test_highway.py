@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from data_fixtures import small_highway_cache  # noqa: F401  (session fixture)
 from irpred.data.config import ConfigError, SceneConfig
 from irpred.data.highway import HighwayConfig, generate_episode, make_env, parse_policy_mix
 from irpred.data.intention import LEFT, RIGHT
@@ -83,7 +82,7 @@ def test_policy_mix_validation() -> None:
         HighwayConfig(env_id="parking-v0")
 
 
-def test_small_benchmark_has_both_classes(small_highway_cache: Path) -> None:  # noqa: F811
+def test_small_benchmark_has_both_classes(small_highway_cache: Path) -> None:
     stats = compute_stats(small_highway_cache)["splits"]["all"]
     assert 150 <= stats["samples"] <= 600
     assert 0 < stats["accident"] < stats["samples"]
