@@ -23,6 +23,8 @@
 //! |mu - e| > r + L/2 + z sqrt(λ_max) with r the footprint's circumradius, skips all three points at
 //! once (it implies the fine test for each point because h(u) <= r and σ_u² <= λ_max).
 
+use std::f64::consts::PI;
+
 use crate::bvn::{StdBvn, bvn_rectangle, norm_upper_quantile};
 use crate::config::{Combine, ProbabilityMode, RiskConfig};
 
@@ -230,15 +232,50 @@ pub fn point_bound(ego: &EgoStep, footprint: &Footprint, p: [f64; 2], cov: [f64;
 /// 1/√(2π).
 const INV_SQRT_2PI: f64 = 0.398_942_280_401_432_7;
 
-/// A cheap upper bound on Φ(-x) for x > 0 (no erfc): φ(x) times Sampford's (1953) bound on Mills'
-/// ratio, R(x) < 4 / (3x + √(x² + 8)), inflated by 1e-9 relative to absorb the rounding of this
-/// formula and of the quadrature it bounds (both below 1e-14 relative); never below
-/// `f64::MIN_POSITIVE`.
+/// A cheap upper bound on Φ(-x) for x >= 0 (no erfc): φ(x) times Boyd's (1959) upper bound on
+/// Mills' ratio, R(x) < π / (√((π-2)² x² + 2π) + 2x) (at most 0.92 % above R, exact at 0),
+/// inflated by 1e-9 relative to absorb the rounding of this formula and of the quadrature it
+/// bounds (both below 1e-14 relative); never below `f64::MIN_POSITIVE`.
 #[inline(always)]
 pub fn tail_bound(x: f64) -> f64 {
     let e = crate::fastmath::exp(-0.5 * x * x);
+    let r = PI / (((PI - 2.0) * (PI - 2.0) * x * x + 2.0 * PI).sqrt() + 2.0 * x);
     // exp underflows to 0 beyond x = 37.6, where Φ(-x) < 4e-310 < f64::MIN_POSITIVE.
-    (e * INV_SQRT_2PI * 4.0 / (3.0 * x + (x * x + 8.0).sqrt()) * (1.0 + 1e-9)).max(f64::MIN_POSITIVE)
+    (e * INV_SQRT_2PI * r * (1.0 + 1e-9)).max(f64::MIN_POSITIVE)
+}
+
+/// A cheap lower bound on Φ(-x) for x >= 0: φ(x) times Boyd's lower bound on Mills' ratio,
+/// R(x) > π / (√(x² + 2π) + (π-1) x) (at most 1.2 % below R, exact at 0), deflated by 1e-9.
+#[inline(always)]
+pub fn tail_lower_bound(x: f64) -> f64 {
+    let e = crate::fastmath::exp(-0.5 * x * x);
+    let r = PI / ((x * x + 2.0 * PI).sqrt() + (PI - 1.0) * x);
+    e * INV_SQRT_2PI * r * (1.0 - 1e-9)
+}
+
+/// An upper bound on Φ(b) - Φ(a) for a <= b from [`tail_bound`] and [`tail_lower_bound`].
+#[inline(always)]
+fn interval_upper(a: f64, b: f64) -> f64 {
+    let u = if a >= 0.0 {
+        tail_bound(a) - tail_lower_bound(b)
+    } else if b <= 0.0 {
+        tail_bound(-b) - tail_lower_bound(-a)
+    } else {
+        1.0 - tail_lower_bound(-a) - tail_lower_bound(b)
+    };
+    u.min(1.0)
+}
+
+/// A lower bound on Φ(b) - Φ(a) for a <= b (possibly negative, i.e. no information).
+#[inline(always)]
+fn interval_lower(a: f64, b: f64) -> f64 {
+    if a >= 0.0 {
+        tail_lower_bound(a) - tail_bound(b)
+    } else if b <= 0.0 {
+        tail_lower_bound(-b) - tail_bound(-a)
+    } else {
+        1.0 - tail_bound(-a) - tail_bound(b)
+    }
 }
 
 /// An upper bound on the value [`probability`] computes in `Paper` mode, from the fine gate alone
@@ -290,6 +327,159 @@ pub fn paper_bound(
         Combine::Mean => total / 3.0,
         Combine::Sum => total.min(1.0),
     }
+}
+
+/// An upper bound on the standardised rectangle probability P(a1 < X < b1, a2 < Y < b2) with
+/// correlation `rho` (|rho| < 1): P = ∫_{a1}^{b1} φ(x) c(x) dx <= (Φ(b1) - Φ(a1)) max c, where
+/// c(x) = P(a2 < Y < b2 | X = x) is the mass of a fixed interval under N(rho x, 1 - rho²), largest
+/// where rho x is nearest the interval's midpoint.
+#[inline]
+fn conditional_bound(a1: f64, b1: f64, a2: f64, b2: f64, rho: f64, s: f64) -> f64 {
+    let mid = 0.5 * (a2 + b2);
+    let x = if rho == 0.0 {
+        a1
+    } else {
+        (mid / rho).clamp(a1, b1)
+    };
+    let m = rho * x;
+    interval_upper(a1, b1) * interval_upper((a2 - m) / s, (b2 - m) / s)
+}
+
+/// A tighter (and dearer: 16 exp per kept point) upper bound on the value [`probability`]
+/// computes in `Paper` mode: per kept point the least of the half-plane bound of [`paper_bound`]
+/// and the two conditional bounds of `conditional_bound` (X then Y, Y then X), inflated by 1e-6
+/// relative plus 1e-14 absolute (far more than the rounding and quadrature error of either side),
+/// combined like [`paper_bound`].
+/// Always <= [`paper_bound`] and >= the computed P.
+pub fn paper_bound_tight(
+    ego: &EgoStep,
+    fp: &Footprint,
+    a: &AgentStep,
+    gate: &Gate,
+    combine: Combine,
+) -> f64 {
+    if a.coarse_gated(ego.x, ego.y) {
+        return 0.0;
+    }
+    let (c, s) = (ego.cos, ego.sin);
+    let [xx, xy, yy] = a.cov;
+    let ex = c * c * xx + 2.0 * c * s * xy + s * s * yy;
+    let ey = s * s * xx - 2.0 * c * s * xy + c * c * yy;
+    let exy = c * s * (yy - xx) + (c * c - s * s) * xy;
+    let conditional = ex > 0.0 && ey > 0.0;
+    let (sx, sy) = (ex.max(0.0).sqrt(), ey.max(0.0).sqrt());
+    let rho = if conditional {
+        (exy / (sx * sy)).clamp(-1.0, 1.0)
+    } else {
+        0.0
+    };
+    let sr = ((1.0 - rho) * (1.0 + rho)).sqrt();
+    let mut total = 0.0;
+    let mut any = false;
+    for p in &a.points {
+        let wx = p[0] - ego.x;
+        let wy = p[1] - ego.y;
+        let dx = c * wx + s * wy;
+        let dy = -s * wx + c * wy;
+        let margin = dx * dx + dy * dy - fp.half_length * dx.abs() - fp.half_width * dy.abs();
+        let q = ex * dx * dx + 2.0 * exy * dx * dy + ey * dy * dy;
+        if margin > 0.0 && margin * margin > gate.z2 * q {
+            continue;
+        }
+        any = true;
+        let mut b = if margin <= 0.0 || q <= 0.0 {
+            1.0
+        } else {
+            tail_bound(margin / q.sqrt())
+        };
+        if conditional && sr > 1e-6 {
+            let (a1, b1) = ((-fp.half_length - dx) / sx, (fp.half_length - dx) / sx);
+            let (a2, b2) = ((-fp.half_width - dy) / sy, (fp.half_width - dy) / sy);
+            let c1 = conditional_bound(a1, b1, a2, b2, rho, sr);
+            let c2 = conditional_bound(a2, b2, a1, b1, rho, sr);
+            // 1e-14: ten times the quadrature's absolute error (its corner sums cancel in the
+            // far tail, where the computed P can exceed the true one by more than 1e-6 relative).
+            b = b.min(c1.min(c2) * (1.0 + 1e-6) + 1e-14);
+        }
+        total += b.min(1.0);
+    }
+    if !any {
+        return 0.0;
+    }
+    match combine {
+        Combine::Mean => total / 3.0,
+        Combine::Sum => total.min(1.0),
+    }
+}
+
+/// Whether a cheap lower bound proves that [`probability`] computes P >= `gate.gate_probability`
+/// in `Paper` mode (false: unknown). For one kept point, with x* the argmax of c(x) of
+/// `conditional_bound` and J = [x* - 1/2, x* + 1/2] within [a1, b1]: P_point >= (Φ(J) mass)
+/// min(c at J's ends) (c is unimodal in x, so its minimum over J is at an end). The computed P is
+/// at least the computed term of any one kept point (sums of non-negative terms round
+/// monotonically), so a point whose bound clears twice the threshold (a factor far beyond the
+/// rounding of either side) proves it.
+pub fn paper_proves_gate(
+    ego: &EgoStep,
+    fp: &Footprint,
+    a: &AgentStep,
+    gate: &Gate,
+    combine: Combine,
+) -> bool {
+    if a.coarse_gated(ego.x, ego.y) {
+        return false;
+    }
+    let (c, s) = (ego.cos, ego.sin);
+    let [xx, xy, yy] = a.cov;
+    let ex = c * c * xx + 2.0 * c * s * xy + s * s * yy;
+    let ey = s * s * xx - 2.0 * c * s * xy + c * c * yy;
+    let exy = c * s * (yy - xx) + (c * c - s * s) * xy;
+    if !(ex > 0.0 && ey > 0.0) {
+        return false;
+    }
+    let (sx, sy) = (ex.sqrt(), ey.sqrt());
+    let rho = (exy / (sx * sy)).clamp(-1.0, 1.0);
+    let sr = ((1.0 - rho) * (1.0 + rho)).sqrt();
+    if sr.partial_cmp(&1e-3) != Some(std::cmp::Ordering::Greater) {
+        return false;
+    }
+    // Twice the threshold, plus 1e-13 for the quadrature's absolute error (about 1e-15).
+    let need = match combine {
+        Combine::Mean => 6.0 * gate.gate_probability + 1e-13,
+        Combine::Sum => 2.0 * gate.gate_probability + 1e-13,
+    };
+    for p in &a.points {
+        let wx = p[0] - ego.x;
+        let wy = p[1] - ego.y;
+        let dx = c * wx + s * wy;
+        let dy = -s * wx + c * wy;
+        let margin = dx * dx + dy * dy - fp.half_length * dx.abs() - fp.half_width * dy.abs();
+        let q = ex * dx * dx + 2.0 * exy * dx * dy + ey * dy * dy;
+        if margin > 0.0 && margin * margin > gate.z2 * q {
+            continue;
+        }
+        let (a1, b1) = ((-fp.half_length - dx) / sx, (fp.half_length - dx) / sx);
+        let (a2, b2) = ((-fp.half_width - dy) / sy, (fp.half_width - dy) / sy);
+        let mid = 0.5 * (a2 + b2);
+        let x = if rho == 0.0 {
+            0.5 * (a1 + b1)
+        } else {
+            (mid / rho).clamp(a1, b1)
+        };
+        let (lo, hi) = ((x - 0.5).max(a1), (x + 0.5).min(b1));
+        if lo >= hi {
+            continue;
+        }
+        let cond = |x: f64| {
+            let m = rho * x;
+            interval_lower((a2 - m) / sr, (b2 - m) / sr)
+        };
+        let lb = interval_lower(lo, hi).max(0.0) * cond(lo).min(cond(hi)).max(0.0);
+        if lb >= need {
+            return true;
+        }
+    }
+    false
 }
 
 /// P for one (ego step, agent step) in the configured mode; 0 when gated.

@@ -22,7 +22,10 @@ use crate::config::{ModeAggregation, ProbabilityMode, RiskConfig};
 use crate::harm::{HarmModel, Party, crash_harm};
 use crate::input::{Dims, Scene};
 use crate::kinematics::{derive_speed, derive_yaw_speed};
-use crate::probability::{AgentStep, EgoStep, Footprint, Gate, paper_bound, probability};
+use crate::probability::{
+    AgentStep, EgoStep, Footprint, Gate, paper_bound, paper_bound_tight, paper_proves_gate,
+    probability,
+};
 
 /// Per-agent constants.
 #[derive(Debug, Clone, PartialEq)]
@@ -410,19 +413,57 @@ fn mode_risk(
     }
     live.sort_unstable_by(|a, b| b.key.total_cmp(&a.key).then(a.t.cmp(&b.t)));
     let mut best = -1.0;
-    for s in live.iter() {
-        let can_change = s.ub > out.max_prob
-            || (s.ub >= g
-                && (s.h_ego * s.ub > out.ego
-                    || s.h_obs * s.ub > out.obs
-                    || s.h_obs > out.max_harm
-                    || s.h_ego > out.max_ego_harm
-                    || (need_step
-                        && (s.key > best || (s.key == best && (s.t as i64) < out.step)))));
-        if !can_change {
+    for s in live.iter_mut() {
+        let can_change = |s: &LiveStep, out: &ModeRisk, best: f64| {
+            let rb = (s.h_ego * s.ub).max(s.h_obs * s.ub);
+            s.ub > out.max_prob
+                || (s.ub >= g
+                    && (s.h_ego * s.ub > out.ego
+                        || s.h_obs * s.ub > out.obs
+                        || s.h_obs > out.max_harm
+                        || s.h_ego > out.max_ego_harm
+                        || (need_step && (rb > best || (rb == best && (s.t as i64) < out.step)))))
+        };
+        if !can_change(s, &out, best) {
             continue;
         }
         let t = s.t as usize;
+        // The dearer bound, only where the cheap one could not settle the step.
+        let tight = paper_bound_tight(
+            &ego[t],
+            &table.footprint,
+            &track[t],
+            &table.gate,
+            config.combine,
+        );
+        if tight < s.ub {
+            s.ub = tight;
+            if !can_change(s, &out, best) {
+                continue;
+            }
+        }
+        // Only the harm maxima can change: proving P >= gate settles it without P.
+        let value_can_change = s.ub > out.max_prob
+            || (s.ub >= g
+                && (s.h_ego * s.ub > out.ego
+                    || s.h_obs * s.ub > out.obs
+                    || (need_step && {
+                        let rb = (s.h_ego * s.ub).max(s.h_obs * s.ub);
+                        rb > best || (rb == best && (s.t as i64) < out.step)
+                    })));
+        if !value_can_change
+            && paper_proves_gate(
+                &ego[t],
+                &table.footprint,
+                &track[t],
+                &table.gate,
+                config.combine,
+            )
+        {
+            out.max_harm = out.max_harm.max(s.h_obs);
+            out.max_ego_harm = out.max_ego_harm.max(s.h_ego);
+            continue;
+        }
         let p = probability(&ego[t], &table.footprint, &track[t], &table.gate, config);
         if p > out.max_prob {
             out.max_prob = p;

@@ -8,7 +8,8 @@ use ndarray::{Array2, Array3, Array4, Array5, Axis};
 use proptest::prelude::*;
 use riskcore::bvn::norm_cdf;
 use riskcore::probability::{
-    AgentStep, EgoStep, Footprint, Gate, paper_bound, probability, tail_bound,
+    AgentStep, EgoStep, Footprint, Gate, paper_bound, paper_bound_tight, paper_proves_gate,
+    probability, tail_bound, tail_lower_bound,
 };
 use riskcore::score::score_exhaustive;
 use riskcore::workloads::{self, Workload};
@@ -90,14 +91,22 @@ fn tail_bound_dominates_the_normal_tail() {
         let exact = norm_cdf(-x);
         let b = tail_bound(x);
         assert!(b >= exact, "x {x}: {b} < {exact}");
-        assert!(b <= 1.13 * exact || x > 37.0, "x {x}: {b} loose vs {exact}");
+        assert!(b <= 1.01 * exact || x > 37.0, "x {x}: {b} loose vs {exact}");
+        let l = tail_lower_bound(x);
+        assert!(l <= exact, "x {x}: lower {l} > {exact}");
+        assert!(
+            l >= 0.98 * exact || x > 37.0,
+            "x {x}: lower {l} loose vs {exact}"
+        );
     }
 }
 
 /// A random scene: C candidates near N agents, M modes, T steps, correlated covariances, random
 /// sizes, yaws, speeds, types and mode probabilities (some zero).
 fn random_scene(seed: u64, c: usize, n: usize, m: usize, t: usize) -> Owned {
-    let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    let mut state = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
     let mut next = move || {
         state ^= state << 13;
         state ^= state >> 7;
@@ -149,14 +158,15 @@ fn random_scene(seed: u64, c: usize, n: usize, m: usize, t: usize) -> Owned {
         })
         .collect();
     let yaws: Vec<f64> = (0..n * m).map(|_| 6.4 * next() - 3.2).collect();
-    o.yaws = Some(Array3::from_shape_fn((n, m, t), |(j, mi, _)| yaws[j * m + mi]));
+    o.yaws = Some(Array3::from_shape_fn((n, m, t), |(j, mi, _)| {
+        yaws[j * m + mi]
+    }));
     o.speeds = Some(Array3::from_shape_fn((n, m, t), |(j, mi, _)| {
         let v = vel[j * m + mi];
         v[0].hypot(v[1])
     }));
-    let mut probs = Array2::from_shape_fn((n, m), |_| {
-        if next() < 0.2 { 0.0 } else { next() + 0.01 }
-    });
+    let mut probs =
+        Array2::from_shape_fn((n, m), |_| if next() < 0.2 { 0.0 } else { next() + 0.01 });
     for mut row in probs.rows_mut() {
         let s: f64 = row.sum();
         if s == 0.0 {
@@ -218,6 +228,12 @@ proptest! {
         let p = probability(&e, &fp, &a, &gate, &cfg);
         let ub = paper_bound(&e, &fp, &a, &gate, cfg.combine);
         prop_assert!(ub >= p, "bound {} < P {}", ub, p);
+        let tight = paper_bound_tight(&e, &fp, &a, &gate, cfg.combine);
+        prop_assert!(tight >= p, "tight bound {} < P {}", tight, p);
+        prop_assert!(tight <= ub);
+        if paper_proves_gate(&e, &fp, &a, &gate, cfg.combine) {
+            prop_assert!(p >= cfg.gate_probability, "proved P >= gate but P = {}", p);
+        }
         prop_assert_eq!(ub == 0.0, p == 0.0 && ub == 0.0);
         if ub == 0.0 {
             prop_assert_eq!(p, 0.0);
