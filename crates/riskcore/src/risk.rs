@@ -413,6 +413,25 @@ fn mode_risk(
     }
     live.sort_unstable_by(|a, b| b.key.total_cmp(&a.key).then(a.t.cmp(&b.t)));
     let mut best = -1.0;
+    let mut misses = 0u32;
+    let update = |out: &mut ModeRisk, best: &mut f64, s: &LiveStep, p: f64| {
+        if p > out.max_prob {
+            out.max_prob = p;
+        }
+        if p < g {
+            return;
+        }
+        let (r_ego, r_obs) = (s.h_ego * p, s.h_obs * p);
+        out.ego = out.ego.max(r_ego);
+        out.obs = out.obs.max(r_obs);
+        out.max_harm = out.max_harm.max(s.h_obs);
+        out.max_ego_harm = out.max_ego_harm.max(s.h_ego);
+        let r = r_ego.max(r_obs);
+        if r > *best || (r == *best && (s.t as i64) < out.step) {
+            *best = r;
+            out.step = s.t as i64;
+        }
+    };
     for s in live.iter_mut() {
         let can_change = |s: &LiveStep, out: &ModeRisk, best: f64| {
             let rb = (s.h_ego * s.ub).max(s.h_obs * s.ub);
@@ -428,7 +447,13 @@ fn mode_risk(
             continue;
         }
         let t = s.t as usize;
-        // The dearer bound, only where the cheap one could not settle the step.
+        // The dearer bound, only where the cheap one could not settle the step, and given up for
+        // the rest of the track after 4 tries in a row that settle nothing (dense scenes).
+        if misses >= 4 {
+            let p = probability(&ego[t], &table.footprint, &track[t], &table.gate, config);
+            update(&mut out, &mut best, s, p);
+            continue;
+        }
         let tight = paper_bound_tight(
             &ego[t],
             &table.footprint,
@@ -439,6 +464,7 @@ fn mode_risk(
         if tight < s.ub {
             s.ub = tight;
             if !can_change(s, &out, best) {
+                misses = 0;
                 continue;
             }
         }
@@ -462,25 +488,12 @@ fn mode_risk(
         {
             out.max_harm = out.max_harm.max(s.h_obs);
             out.max_ego_harm = out.max_ego_harm.max(s.h_ego);
+            misses = 0;
             continue;
         }
+        misses += 1;
         let p = probability(&ego[t], &table.footprint, &track[t], &table.gate, config);
-        if p > out.max_prob {
-            out.max_prob = p;
-        }
-        if p < g {
-            continue;
-        }
-        let (r_ego, r_obs) = (s.h_ego * p, s.h_obs * p);
-        out.ego = out.ego.max(r_ego);
-        out.obs = out.obs.max(r_obs);
-        out.max_harm = out.max_harm.max(s.h_obs);
-        out.max_ego_harm = out.max_ego_harm.max(s.h_ego);
-        let r = r_ego.max(r_obs);
-        if r > best || (r == best && (s.t as i64) < out.step) {
-            best = r;
-            out.step = s.t as i64;
-        }
+        update(&mut out, &mut best, s, p);
     }
     out
 }
