@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import irpred
 from _risk_scenes import BENCHES
 
 import workloads  # noqa: E402  (benches/, via _risk_scenes)
@@ -18,7 +19,9 @@ REPO = BENCHES.parent
 
 def test_bench_script_runs_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "bench.md"
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO / "python"), os.environ.get("PYTHONPATH", "")]))
+    # the subprocess must import the very irpred package this test process imports (installed or in-tree)
+    package_root = str(Path(irpred.__file__).resolve().parents[1])
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([package_root, os.environ.get("PYTHONPATH", "")]))
     proc = subprocess.run(
         [sys.executable, str(BENCHES / "bench_scoring.py"), "--quick", "--markdown", str(out)],
         capture_output=True, text=True, timeout=300, env=env, cwd=REPO,
