@@ -17,7 +17,7 @@
 
 use std::f64::consts::{FRAC_1_SQRT_2, PI};
 
-use crate::fastmath::{exp, exp4, sin_small};
+use crate::fastmath::{erfc, exp, exp4, sin_small};
 
 /// Standard normal CDF Φ(x) = erfc(-x/√2)/2 (accurate in both tails).
 ///
@@ -27,7 +27,7 @@ use crate::fastmath::{exp, exp4, sin_small};
 /// ```
 #[inline]
 pub fn norm_cdf(x: f64) -> f64 {
-    0.5 * libm::erfc(-x * FRAC_1_SQRT_2)
+    0.5 * erfc(-x * FRAC_1_SQRT_2)
 }
 
 /// The z >= 0 with Φ(-z) = p, for 0 < p <= 0.5 (bisection; used once per scoring call for the gate).

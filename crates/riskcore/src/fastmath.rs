@@ -100,6 +100,193 @@ pub fn sin_small(x: f64) -> f64 {
     x - x * x2 * p
 }
 
+/// Below this e^x is 0 in double precision (e^-745.2 < 2^-1075, half the smallest subnormal).
+const EXP_DD_MIN_ARG: f64 = -745.2;
+
+/// e^(hi + lo) for a head `hi` and a small tail `lo` (|lo| < 0.01), more accurate than `exp(hi + lo)`
+/// when hi + lo is not representable (the tail enters the reduced argument directly), for
+/// hi + lo <= 709, with gradual underflow to subnormals (one rounding) down to -745.2 and exact 0
+/// below. Used by [`erfc`] for e^(-x²) with x² split exactly.
+#[inline(always)]
+pub fn exp_dd(hi: f64, lo: f64) -> f64 {
+    let x = hi + lo;
+    let t = x.max(EXP_DD_MIN_ARG) * LOG2_E + ROUND_MAGIC;
+    let k = t - ROUND_MAGIC;
+    // |r| <= ln2 / 2 + 1 ulp of x (hi - k ln2_hi is exact).
+    let r = ((hi - k * LN2_HI) - k * LN2_LO) + lo;
+    let mut p = 1.0 / 6227020800.0;
+    p = p * r + 1.0 / 479001600.0;
+    p = p * r + 1.0 / 39916800.0;
+    p = p * r + 1.0 / 3628800.0;
+    p = p * r + 1.0 / 362880.0;
+    p = p * r + 1.0 / 40320.0;
+    p = p * r + 1.0 / 5040.0;
+    p = p * r + 1.0 / 720.0;
+    p = p * r + 1.0 / 120.0;
+    p = p * r + 1.0 / 24.0;
+    p = p * r + 1.0 / 6.0;
+    p = p * r + 0.5;
+    p = p * r + 1.0;
+    p = p * r + 1.0;
+    // 2^k as 2^k1 2^k2 with k1 = k/2 rounded, both factors normal (k >= -1075): p 2^k1 is exact,
+    // so the product is rounded once, also when it is subnormal. Float-domain integer tricks only
+    // (no 64-bit arithmetic shift), so that a 4-lane version would vectorise the same steps.
+    let t1 = k * 0.5 + ROUND_MAGIC;
+    let k1 = t1 - ROUND_MAGIC;
+    let t2 = (k - k1) + ROUND_MAGIC;
+    let s1 = f64::from_bits(
+        t1.to_bits()
+            .wrapping_sub(ROUND_MAGIC.to_bits())
+            .wrapping_add(1023)
+            << 52,
+    );
+    let s2 = f64::from_bits(
+        t2.to_bits()
+            .wrapping_sub(ROUND_MAGIC.to_bits())
+            .wrapping_add(1023)
+            << 52,
+    );
+    if x < EXP_DD_MIN_ARG { 0.0 } else { p * s1 * s2 }
+}
+
+// fdlibm's (FreeBSD s_erf.c, Sun Microsystems 1993) rational approximations of erfc on
+// [0, 0.84375), [0.84375, 1.25), [1.25, 1/0.35) and [1/0.35, 28), padded with leading zeros to a
+// common degree (7 over 8) so that one Horner evaluation with coefficients picked by interval serves
+// all four (leading zeros leave Horner's result bit for bit unchanged).
+#[allow(clippy::excessive_precision)] // fdlibm's digits, kept verbatim
+const ERFC_NUM: [[f64; 8]; 4] = [
+    [
+        1.28379167095512558561e-01,
+        -3.25042107247001499370e-01,
+        -2.84817495755985104766e-02,
+        -5.77027029648944159157e-03,
+        -2.37630166566501626084e-05,
+        0.0,
+        0.0,
+        0.0,
+    ],
+    [
+        -2.36211856075265944077e-03,
+        4.14856118683748331666e-01,
+        -3.72207876035701323847e-01,
+        3.18346619901161753674e-01,
+        -1.10894694282396677476e-01,
+        3.54783043256182359371e-02,
+        -2.16637559486879084300e-03,
+        0.0,
+    ],
+    [
+        -9.86494403484714822705e-03,
+        -6.93858572707181764372e-01,
+        -1.05586262253232909814e+01,
+        -6.23753324503260060396e+01,
+        -1.62396669462573470355e+02,
+        -1.84605092906711035994e+02,
+        -8.12874355063065934246e+01,
+        -9.81432934416914548592e+00,
+    ],
+    [
+        -9.86494292470009928597e-03,
+        -7.99283237680523006574e-01,
+        -1.77579549177547519889e+01,
+        -1.60636384855821916062e+02,
+        -6.37566443368389627722e+02,
+        -1.02509513161107724954e+03,
+        -4.83519191608651397019e+02,
+        0.0,
+    ],
+];
+#[allow(clippy::excessive_precision)]
+const ERFC_DEN: [[f64; 8]; 4] = [
+    [
+        3.97917223959155352819e-01,
+        6.50222499887672944485e-02,
+        5.08130628187576562776e-03,
+        1.32494738004321644526e-04,
+        -3.96022827877536812320e-06,
+        0.0,
+        0.0,
+        0.0,
+    ],
+    [
+        1.06420880400844228286e-01,
+        5.40397917702171048937e-01,
+        7.18286544141962662868e-02,
+        1.26171219808761642112e-01,
+        1.36370839120290507362e-02,
+        1.19844998467991074170e-02,
+        0.0,
+        0.0,
+    ],
+    [
+        1.96512716674392571292e+01,
+        1.37657754143519042600e+02,
+        4.34565877475229228821e+02,
+        6.45387271733267880336e+02,
+        4.29008140027567833386e+02,
+        1.08635005541779435134e+02,
+        6.57024977031928170135e+00,
+        -6.04244152148580987438e-02,
+    ],
+    [
+        3.03380607434824582924e+01,
+        3.25792512996573918826e+02,
+        1.53672958608443695994e+03,
+        3.19985821950859553908e+03,
+        2.55305040643316442583e+03,
+        4.74528541206955367215e+02,
+        -2.24409524465858183362e+01,
+        0.0,
+    ],
+];
+/// erf(1) rounded to single precision (fdlibm's erx).
+#[allow(clippy::excessive_precision)]
+const ERX: f64 = 8.45062911510467529297e-01;
+
+/// The complementary error function erfc(x) = 1 - erf(x), to within a few ulp of libm's in both
+/// tails (subnormal down to x = 27.3, 0 beyond), with one [`exp_dd`] and no libm call: fdlibm's
+/// four rational approximations (coefficients chosen by interval, one Horner evaluation) and, for
+/// |x| >= 1.25, erfc(|x|) = e^(-z² - 0.5625) e^((z - |x|)(z + |x|) + R/S) / |x| with z = |x| cut
+/// to 21 significant bits (so z² is exact), both exponentials merged into one `exp_dd`.
+/// erfc(±∞) = 0 / 2, erfc(NaN) = NaN.
+#[inline(always)]
+pub fn erfc(x: f64) -> f64 {
+    let ax = x.abs().min(28.0);
+    // 1/0.35 as fdlibm compares it (high word 0x4006db6d).
+    let cut3 = f64::from_bits(0x4006_db6d_0000_0000);
+    let idx = usize::from(ax >= 0.84375) + usize::from(ax >= 1.25) + usize::from(ax >= cut3);
+    let s = match idx {
+        0 => x * x,
+        1 => ax - 1.0,
+        _ => 1.0 / (ax * ax),
+    };
+    let (num, den) = (&ERFC_NUM[idx], &ERFC_DEN[idx]);
+    let mut p = num[7];
+    let mut q = den[7];
+    for i in (0..7).rev() {
+        p = p * s + num[i];
+        q = q * s + den[i];
+    }
+    let q = q * s + 1.0;
+    let ratio = p / q;
+    let v = if idx == 0 {
+        if x < 0.25 {
+            1.0 - (x + x * ratio)
+        } else {
+            0.5 - (x - 0.5 + x * ratio)
+        }
+    } else {
+        let pos = if idx == 1 {
+            1.0 - ERX - ratio
+        } else {
+            let z = f64::from_bits(ax.to_bits() & 0xffff_ffff_0000_0000);
+            exp_dd(-z * z - 0.5625, (z - ax) * (z + ax) + ratio) / ax
+        };
+        if x < 0.0 { 2.0 - pos } else { pos }
+    };
+    if x.is_nan() { x } else { v }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -130,5 +317,38 @@ mod tests {
             let x = -1.2 + 2.4 * i as f64 / 100_000.0;
             assert!((sin_small(x) - x.sin()).abs() < 2e-16, "{x}");
         }
+    }
+    #[test]
+    fn erfc_matches_libm() {
+        let mut worst = 0.0f64;
+        let mut at = 0.0;
+        let n = 2_000_000;
+        for i in 0..=n {
+            let x = -6.0 + 32.5 * i as f64 / n as f64;
+            let (a, b) = (erfc(x), libm::erfc(x));
+            let rel = if b > 1e-300 { (a / b - 1.0).abs() } else { (a - b).abs() / 1e-300 };
+            if rel > worst {
+                worst = rel;
+                at = x;
+            }
+        }
+        assert!(worst < 1.2e-15, "worst relative error {worst} at {x}", x = at);
+        // Every interval boundary and the special values.
+        for x in [0.0, -0.0, 0.25, 0.84375, 1.25, 2.857142857142857, 6.0, 26.0, 27.0, 28.0, 40.0] {
+            for v in [x, -x] {
+                let (a, b) = (erfc(v), libm::erfc(v));
+                assert!((a - b).abs() <= 1.2e-15 * b || (b < 1e-300 && a < 1e-300), "{v}: {a} {b}");
+            }
+        }
+        // Gradual underflow like libm's.
+        for i in 0..=10_000 {
+            let x = 26.4 + 1.0 * i as f64 / 10_000.0;
+            let (a, b) = (erfc(x), libm::erfc(x));
+            assert!((a - b).abs() <= 1e-15 * b + 1e-323, "{x}: {a:e} {b:e}");
+        }
+        assert_eq!(erfc(f64::INFINITY), 0.0);
+        assert_eq!(erfc(f64::NEG_INFINITY), 2.0);
+        assert!(erfc(f64::NAN).is_nan());
+        assert_eq!(erfc(0.0), 1.0);
     }
 }
