@@ -22,6 +22,10 @@ def load_risk_config(path: Path | None) -> Any:
 
     if path is None:
         return RiskConfig()
+    if not path.is_file():
+        from irpred.cli import UsageError
+
+        raise UsageError(f"config file not found: {path}")
     text = path.read_text()
     if path.suffix.lower() == ".toml":
         import tomllib

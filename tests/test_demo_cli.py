@@ -1,0 +1,40 @@
+"""``irpred demo``: the README's first command, and its exit codes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from irpred.cli import main
+
+
+def test_demo_prints_the_ranking_and_writes_the_picture(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "demo.png"
+    assert main(["demo", "--out", str(out), "--top", "5"]) == 0
+    text = capsys.readouterr().out
+    assert "225 candidates, 8 agents" in text
+    assert text.count("\n") >= 8 and "chosen: candidate" in text
+    assert out.stat().st_size > 10_000 and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_demo_reads_a_yaml_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cfg = tmp_path / "risk.yaml"
+    cfg.write_text("risk:\n  harm_model: gidas\n")
+    assert main(["demo", "--config", str(cfg), "--out", str(tmp_path / "d.png")]) == 0
+
+
+@pytest.mark.parametrize("content", [None, "w_sefety: 1\n", "harm_model: nonsense\n", "- a list\n"])
+def test_demo_bad_config_exits_2(tmp_path: Path, content: str | None, capsys: pytest.CaptureFixture[str]) -> None:
+    cfg = tmp_path / "risk.yaml"
+    if content is not None:
+        cfg.write_text(content)
+    assert main(["demo", "--config", str(cfg), "--out", str(tmp_path / "d.png")]) == 2
+    assert "irpred demo: error:" in capsys.readouterr().err
+
+
+def test_help_and_version_exit_0(capsys: pytest.CaptureFixture[str]) -> None:
+    for argv in (["--help"], ["--version"], ["demo", "--help"]):
+        with pytest.raises(SystemExit) as info:
+            main(argv)
+        assert info.value.code == 0
