@@ -353,11 +353,27 @@ struct LiveStep {
     t: u32,
 }
 
-/// Reusable buffers of one candidate.
+/// Reusable buffers, kept by one thread across the candidates it scores.
+///
+/// Besides the buffers it remembers, per (agent, mode) track, whether the branch and bound paid off
+/// on the last candidates that ran it: after k fruitless runs in a row (the exact P was needed at
+/// every step anyway, as in dense scenes) the next 2^k - 1 candidates (at most
+/// [`EXHAUSTIVE_RUN`]) evaluate that track exhaustively (no bounds, no sort, no harms at steps
+/// with P below the gate), then the branch and bound is tried again. Both paths give the same bits,
+/// so this only changes the time, never a result, whatever the thread count or the order.
 #[derive(Debug, Default)]
 pub struct Scratch {
     live: Vec<LiveStep>,
+    /// Whether the last [`mode_risk`] call was fruitless.
+    fruitless: bool,
+    /// Per track j * M + m: how many more candidates evaluate it exhaustively.
+    exhaustive_left: Vec<u8>,
+    /// Per track: fruitless branch-and-bound runs in a row (at most 4).
+    fruitless_streak: Vec<u8>,
 }
+
+/// Candidates that evaluate a track exhaustively after a fruitless branch and bound on it.
+const EXHAUSTIVE_RUN: u8 = 15;
 
 /// [`mode_risk_exhaustive`] by branch and bound over t (`Paper` mode), bit for bit the same result.
 ///
@@ -379,6 +395,7 @@ fn mode_risk(
     scratch: &mut Scratch,
 ) -> ModeRisk {
     let g = table.gate.gate_probability;
+    scratch.fruitless = false;
     let live = &mut scratch.live;
     live.clear();
     for (t, (e, a)) in ego.iter().zip(track).enumerate() {
@@ -414,6 +431,7 @@ fn mode_risk(
     live.sort_unstable_by(|a, b| b.key.total_cmp(&a.key).then(a.t.cmp(&b.t)));
     let mut best = -1.0;
     let mut misses = 0u32;
+    let mut exact = 0u32;
     let update = |out: &mut ModeRisk, best: &mut f64, s: &LiveStep, p: f64| {
         if p > out.max_prob {
             out.max_prob = p;
@@ -450,6 +468,7 @@ fn mode_risk(
         // The dearer bound, only where the cheap one could not settle the step, and given up for
         // the rest of the track after 4 tries in a row that settle nothing (dense scenes).
         if misses >= 4 {
+            exact += 1;
             let p = probability(&ego[t], &table.footprint, &track[t], &table.gate, config);
             update(&mut out, &mut best, s, p);
             continue;
@@ -492,9 +511,12 @@ fn mode_risk(
             continue;
         }
         misses += 1;
+        exact += 1;
         let p = probability(&ego[t], &table.footprint, &track[t], &table.gate, config);
         update(&mut out, &mut best, s, p);
     }
+    // A track is fruitless when it needed the exact P at every step.
+    scratch.fruitless = exact as usize >= ego.len();
     out
 }
 
@@ -522,6 +544,13 @@ pub fn candidate_risk_with(
     let exhaustive = exhaustive || config.probability_mode != ProbabilityMode::Paper;
     out.clear();
     let bbox = ego_bbox(ego);
+    let tracks = table.n_agents * table.n_modes;
+    if scratch.exhaustive_left.len() != tracks {
+        scratch.exhaustive_left.clear();
+        scratch.exhaustive_left.resize(tracks, 0);
+        scratch.fruitless_streak.clear();
+        scratch.fruitless_streak.resize(tracks, 0);
+    }
     for j in 0..table.n_agents {
         let mut r = AgentRisk {
             max_risk_step: -1,
@@ -534,10 +563,23 @@ pub fn candidate_risk_with(
                     continue;
                 }
                 let track = table.track(j, m);
+                let k = j * table.n_modes + m;
                 let mr = if exhaustive {
                     mode_risk_exhaustive(ego, table, info, track, config)
+                } else if scratch.exhaustive_left[k] > 0 {
+                    scratch.exhaustive_left[k] -= 1;
+                    mode_risk_exhaustive(ego, table, info, track, config)
                 } else {
-                    mode_risk(ego, table, info, track, config, m == info.top_mode, scratch)
+                    let mr =
+                        mode_risk(ego, table, info, track, config, m == info.top_mode, scratch);
+                    if scratch.fruitless {
+                        let s = (scratch.fruitless_streak[k] + 1).min(4);
+                        scratch.fruitless_streak[k] = s;
+                        scratch.exhaustive_left[k] = ((1u8 << s) - 1).min(EXHAUSTIVE_RUN);
+                    } else {
+                        scratch.fruitless_streak[k] = 0;
+                    }
+                    mr
                 };
                 let w = match config.modes {
                     ModeAggregation::Expected => info.mode_weights[m],

@@ -146,11 +146,10 @@ fn score_impl(
     }
     let pool = thread_pool(num_threads)?;
     let (length, width) = (scene.ego.length, scene.ego.width);
-    let per_candidate = |c: usize| -> Result<CandidateResult, RiskError> {
+    let per_candidate = |scratch: &mut Scratch, c: usize| -> Result<CandidateResult, RiskError> {
         let ego = ego_steps(scene, &dims, c);
         let mut risks = Vec::with_capacity(dims.n_agents);
-        let mut scratch = Scratch::default();
-        candidate_risk_with(&ego, &table, config, exhaustive, &mut scratch, &mut risks);
+        candidate_risk_with(&ego, &table, config, exhaustive, scratch, &mut risks);
         let boxes = ego.iter().map(|e| Obb {
             centre: [e.x, e.y],
             cos: e.cos,
@@ -194,7 +193,7 @@ fn score_impl(
     let results: Vec<CandidateResult> = pool.install(|| {
         (0..dims.n_candidates)
             .into_par_iter()
-            .map(per_candidate)
+            .map_init(Scratch::default, per_candidate)
             .collect::<Result<Vec<_>, _>>()
     })?;
     let (c, n) = (dims.n_candidates, dims.n_agents);
