@@ -509,8 +509,10 @@ fn paper(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate, combine: Com
     let ex = c * c * xx + 2.0 * c * s * xy + s * s * yy;
     let ey = s * s * xx - 2.0 * c * s * xy + c * c * yy;
     let exy = c * s * (yy - xx) + (c * c - s * s) * xy;
-    let mut kernel: Option<(StdBvn, f64, f64)> = None;
-    let mut total = 0.0;
+    // The rectangles of the points the gate keeps, then one kernel for all of them (built in
+    // place: no large Option to move it through).
+    let mut rects = [[0.0f64; 4]; 3];
+    let mut kept = 0;
     for p in &a.points {
         // Point in the ego frame.
         let wx = p[0] - ego.x;
@@ -524,18 +526,31 @@ fn paper(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate, combine: Com
         {
             continue;
         }
-        let (lo, hi) = (
-            [-fp.half_length - dx, -fp.half_width - dy],
-            [fp.half_length - dx, fp.half_width - dy],
-        );
+        rects[kept] = [
+            -fp.half_length - dx,
+            fp.half_length - dx,
+            -fp.half_width - dy,
+            fp.half_width - dy,
+        ];
+        kept += 1;
+    }
+    let mut total = 0.0;
+    if kept > 0 {
         if ex > 0.0 && ey > 0.0 {
-            let (k, sx, sy) = kernel.get_or_insert_with(|| {
-                let (sx, sy) = (ex.sqrt(), ey.sqrt());
-                (StdBvn::new(exy / (sx * sy)), sx, sy)
-            });
-            total += k.rectangle_finite(lo[0] / *sx, hi[0] / *sx, lo[1] / *sy, hi[1] / *sy);
+            let (sx, sy) = (ex.sqrt(), ey.sqrt());
+            let k = StdBvn::new(exy / (sx * sy));
+            for r in &rects[..kept] {
+                total += k.rectangle_finite(r[0] / sx, r[1] / sx, r[2] / sy, r[3] / sy);
+            }
         } else {
-            total += bvn_rectangle(lo, hi, [0.0, 0.0], [[ex.max(0.0), exy], [exy, ey.max(0.0)]]);
+            for r in &rects[..kept] {
+                total += bvn_rectangle(
+                    [r[0], r[2]],
+                    [r[1], r[3]],
+                    [0.0, 0.0],
+                    [[ex.max(0.0), exy], [exy, ey.max(0.0)]],
+                );
+            }
         }
     }
     match combine {
