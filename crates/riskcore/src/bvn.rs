@@ -179,69 +179,87 @@ impl StdBvn {
         } else {
             (&GL20_X, &GL20_W)
         };
-        let kernel = if ar < RHO_ZERO {
-            Kernel::Independent
-        } else if ar < RHO_NEAR_ONE {
-            let asr = rho.asin();
-            let mut w = [0.0; MAX_NODES];
-            let mut u = [0.0; MAX_NODES];
-            let mut v = [0.0; MAX_NODES];
-            let mut n = 0;
-            for (&x, &wt) in xs_half.iter().zip(ws_half) {
-                for s in [1.0 + x, 1.0 - x] {
-                    let sn = sin_small(asr * s * 0.5); // |arg| <= asin(0.925) < 1.2
-                    let inv = 1.0 / (1.0 - sn * sn);
-                    w[n] = wt;
-                    u[n] = inv;
-                    v[n] = sn * inv;
-                    n += 1;
+        // The kernel is built in place in the one returned value (no moves of its ~850 bytes).
+        let mut out = StdBvn {
+            rho,
+            kernel: if ar < RHO_ZERO {
+                Kernel::Independent
+            } else if ar < RHO_NEAR_ONE {
+                Kernel::Plackett {
+                    n: 0,
+                    scale: 0.0,
+                    w: [0.0; MAX_NODES],
+                    u: [0.0; MAX_NODES],
+                    v: [0.0; MAX_NODES],
                 }
-            }
-            Kernel::Plackett {
-                n,
-                scale: asr / (4.0 * PI),
-                w,
-                u,
-                v,
-            }
-        } else if ar < 1.0 {
-            let as_ = (1.0 - rho) * (1.0 + rho);
-            let a = as_.sqrt();
-            let half_a = 0.5 * a;
-            let mut wa = [0.0; MAX_NODES];
-            let mut inv_xs = [0.0; MAX_NODES];
-            let mut xsv = [0.0; MAX_NODES];
-            let mut inv_rs = [0.0; MAX_NODES];
-            let mut q = [0.0; MAX_NODES];
-            let mut n = 0;
-            for (&x, &wt) in xs_half.iter().zip(ws_half) {
-                for is in [-1.0, 1.0] {
-                    let t = half_a * (is * x + 1.0);
-                    let xs = t * t;
-                    let rs = (1.0 - xs).sqrt();
-                    wa[n] = half_a * wt;
-                    inv_xs[n] = 1.0 / xs;
-                    xsv[n] = xs;
-                    inv_rs[n] = 1.0 / rs;
-                    q[n] = xs / (2.0 * (1.0 + rs) * (1.0 + rs));
-                    n += 1;
+            } else if ar < 1.0 {
+                Kernel::NearOne {
+                    n: 0,
+                    sign: rho.signum(),
+                    as_: 0.0,
+                    a: 0.0,
+                    wa: [0.0; MAX_NODES],
+                    inv_xs: [0.0; MAX_NODES],
+                    xs: [0.0; MAX_NODES],
+                    inv_rs: [0.0; MAX_NODES],
+                    q: [0.0; MAX_NODES],
                 }
+            } else {
+                Kernel::Perfect { sign: rho.signum() }
+            },
+        };
+        match &mut out.kernel {
+            Kernel::Plackett { n, scale, w, u, v } => {
+                let asr = rho.asin();
+                let mut k = 0;
+                for (&x, &wt) in xs_half.iter().zip(ws_half) {
+                    for s in [1.0 + x, 1.0 - x] {
+                        let sn = sin_small(asr * s * 0.5); // |arg| <= asin(0.925) < 1.2
+                        let inv = 1.0 / (1.0 - sn * sn);
+                        w[k] = wt;
+                        u[k] = inv;
+                        v[k] = sn * inv;
+                        k += 1;
+                    }
+                }
+                *n = k;
+                *scale = asr / (4.0 * PI);
             }
             Kernel::NearOne {
                 n,
-                sign: rho.signum(),
-                as_,
-                a,
+                as_: as_out,
+                a: a_out,
                 wa,
                 inv_xs,
                 xs: xsv,
                 inv_rs,
                 q,
+                ..
+            } => {
+                let as_ = (1.0 - rho) * (1.0 + rho);
+                let a = as_.sqrt();
+                let half_a = 0.5 * a;
+                let mut k = 0;
+                for (&x, &wt) in xs_half.iter().zip(ws_half) {
+                    for is in [-1.0, 1.0] {
+                        let t = half_a * (is * x + 1.0);
+                        let xs = t * t;
+                        let rs = (1.0 - xs).sqrt();
+                        wa[k] = half_a * wt;
+                        inv_xs[k] = 1.0 / xs;
+                        xsv[k] = xs;
+                        inv_rs[k] = 1.0 / rs;
+                        q[k] = xs / (2.0 * (1.0 + rs) * (1.0 + rs));
+                        k += 1;
+                    }
+                }
+                *n = k;
+                *as_out = as_;
+                *a_out = a;
             }
-        } else {
-            Kernel::Perfect { sign: rho.signum() }
-        };
-        StdBvn { rho, kernel }
+            Kernel::Independent | Kernel::Perfect { .. } => {}
+        }
+        out
     }
 
     /// The correlation this kernel was built for (after clamping).
