@@ -257,7 +257,8 @@ pub fn boundary_harm(speed: f64) -> f64 {
 /// Wrap an angle into (-π, π].
 #[inline]
 pub fn wrap_angle(a: f64) -> f64 {
-    let mut w = a % (2.0 * PI); // in (-2π, 2π)
+    // fmod returns its argument unchanged when |a| < 2π: skip the call then (same bits).
+    let mut w = if a.abs() < 2.0 * PI { a } else { a % (2.0 * PI) }; // in (-2π, 2π)
     if w > PI {
         w -= 2.0 * PI;
     } else if w <= -PI {
@@ -473,6 +474,17 @@ mod tests {
         assert!((wrap_angle(-PI) - PI).abs() < 1e-15);
         assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-15);
         assert!((wrap_angle(-7.0) - (-7.0 + 2.0 * PI)).abs() < 1e-15);
+        // The fast path is fmod's own result.
+        for i in 0..100_000 {
+            let a = -20.0 + 40.0 * i as f64 / 100_000.0;
+            let mut w = a % (2.0 * PI);
+            if w > PI {
+                w -= 2.0 * PI;
+            } else if w <= -PI {
+                w += 2.0 * PI;
+            }
+            assert_eq!(wrap_angle(a).to_bits(), w.to_bits(), "{a}");
+        }
     }
 
     #[test]
