@@ -1,9 +1,9 @@
 """The shipped reference checkpoint against constant velocity (issue 4, checks 5).
 
 Measured (README): on the full test split of the built-in benchmark the reference's top-1 ADE@5s is
-28.8 % below constant velocity's (min-over-6 ADE@5s 36.8 %). The issue's target is 40 %; the shipped
-checkpoint (15 CPU-minutes of training) does not reach it, so that check is a strict xfail: it turns
-into a failure the day a better checkpoint is shipped without updating it.
+35.1 % below constant velocity's (min-over-6 ADE@5s 57.7 %). The issue's target is 40 % (top-1); the
+shipped checkpoint (36 CPU-minutes of training) does not reach it, so that check is a strict xfail: it
+turns into a failure the day a better checkpoint is shipped without updating it.
 
 - On the built-in benchmark's test split (``data_cache/highway_intersection``, when it has been
   generated; 400 evenly spaced samples): at least 20 % below (the looser regression bound), and the
@@ -70,7 +70,7 @@ def test_reference_beats_constant_velocity_on_benchmark_test_split(
 @needs_reference
 @needs_benchmark
 @pytest.mark.xfail(strict=True, reason="issue 4 target (40 % below constant velocity) not reached by the "
-                   "shipped checkpoint (28.8 % on the full test split)")
+                   "shipped checkpoint (35.1 % on the full test split)")
 def test_reference_meets_the_40_percent_target(benchmark_result: dict[str, dict[str, float]]) -> None:
     ours, cv = benchmark_result["irpred"]["ade_5s"], benchmark_result["constant_velocity"]["ade_5s"]
     assert ours <= 0.6 * cv, f"reference ADE@5s {ours:.3f} m vs constant velocity {cv:.3f} m"

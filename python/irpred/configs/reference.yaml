@@ -1,9 +1,8 @@
 # The shipped reference model (irpred/checkpoints/reference): small enough for <= 20 MB and <= 15 ms per
-# scene (32 agents x 6 modes x 50 steps) on CPU; trained on the built-in highway-env benchmark on a
-# 2-core CPU in about half an hour. Differences from the paper's settings (default.yaml), all for the CPU
-# budget: width 64, lr 1e-3 instead of 2e-4, and a 3000-sample evenly spaced training subset, so that
-# stage 2 (the risk loss) starts at epoch 11 instead of 6 (5 epochs of 3000 samples are too few steps for
-# stage 1).
+# scene (32 agents x 6 modes x 50 steps) on CPU; trained on the built-in highway-env benchmark (the whole
+# train split, 11,761 samples) on a shared 2-core CPU in about 36 minutes. It keeps the paper's stage
+# schedule (the risk loss from epoch 6); the differences from the paper's settings (default.yaml) are for
+# the CPU budget: width 64 and lr 1e-3 instead of 2e-4, 8 epochs.
 model:
   num_modes: 6
   hidden_dim: 64
@@ -20,11 +19,11 @@ model:
   decoder_dim: 128
 loss:
   tau: 0.5
-  risk_start_epoch: 11
+  risk_start_epoch: 6
   use_risk: true
   risk_max_agents: 8
 train:
-  epochs: 14
+  epochs: 8
   batch_size: 32
   lr: 1.0e-3
   weight_decay: 3.0e-4
@@ -35,5 +34,5 @@ train:
 data:
   source: cache
   path: data_cache/highway_intersection
-  max_samples: 3000
+  max_samples: 0
   max_eval_samples: 600
