@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -31,6 +32,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     e.add_argument("--split", default="test", choices=("train", "val", "test"))
     e.add_argument("--config", default=None,
                    help="take the data section from this config instead of the checkpoint's")
+    e.add_argument("--max-samples", type=int, default=None, metavar="N",
+                   help="evaluate at most N evenly spaced samples of the split (0 = the whole split; "
+                   "default: the checkpoint's data.max_eval_samples)")
     e.add_argument("--json", default=None, help="also write the metrics to this JSON file")
     e.add_argument("--no-progress", action="store_true")
     e.set_defaults(func=_evaluate)
@@ -69,6 +73,13 @@ def _evaluate(args: argparse.Namespace) -> int:
             data = load_config(args.config).data
             base = load_checkpoint(args.checkpoint).config
             config = ExperimentConfig(model=base.model, loss=base.loss, train=base.train, data=data)
+        if args.max_samples is not None:
+            if args.max_samples < 0:
+                raise UsageError(f"--max-samples: must be >= 0 (got {args.max_samples})")
+            base_config = config if config is not None else load_checkpoint(args.checkpoint).config
+            config = dataclasses.replace(
+                base_config, data=dataclasses.replace(base_config.data, max_eval_samples=args.max_samples)
+            )
         result = evaluate_checkpoint(args.checkpoint, split=args.split, config=config,
                                      progress=not args.no_progress)
     except CheckpointError as exc:
