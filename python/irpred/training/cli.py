@@ -28,7 +28,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.set_defaults(func=_train)
 
     e = subparsers.add_parser("evaluate", help="metrics of a checkpoint and of constant velocity on a split")
-    e.add_argument("--checkpoint", required=True, help="a .safetensors checkpoint or a run folder")
+    e.add_argument("--checkpoint", required=True, help="a .safetensors checkpoint, a run folder, or 'reference' (the shipped one)")
     e.add_argument("--split", default="test", choices=("train", "val", "test"))
     e.add_argument("--config", default=None,
                    help="take the data section from this config instead of the checkpoint's")
@@ -67,6 +67,10 @@ def _evaluate(args: argparse.Namespace) -> int:
     from irpred.training.checkpoint import CheckpointError, load_checkpoint
     from irpred.training.trainer import evaluate_checkpoint
 
+    if args.checkpoint == "reference":  # the checkpoint shipped in the package
+        from irpred.predictor import reference_checkpoint_path
+
+        args.checkpoint = str(reference_checkpoint_path() / "model.safetensors")
     try:
         config = None
         if args.config:
