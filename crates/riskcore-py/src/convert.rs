@@ -36,11 +36,13 @@ fn view<'a, D: Dimension>(
     arg: &'static str,
     expected: &str,
 ) -> Result<ndarray::ArrayView<'a, f64, D>, RiskError> {
-    arr.as_array().into_dimensionality::<D>().map_err(|_| RiskError::Shape {
-        arg,
-        expected: expected.to_string(),
-        got: arr.shape().to_vec(),
-    })
+    arr.as_array()
+        .into_dimensionality::<D>()
+        .map_err(|_| RiskError::Shape {
+            arg,
+            expected: expected.to_string(),
+            got: arr.shape().to_vec(),
+        })
 }
 
 impl<'a, 'py> SceneArgs<'a, 'py> {
@@ -69,12 +71,18 @@ impl<'a, 'py> SceneArgs<'a, 'py> {
             agent_covs: view::<Ix5>(self.agent_covs, "agent_covs", "(N, M, T, 2, 2)")?,
             agent_sizes: view::<Ix2>(self.agent_sizes, "agent_sizes", "(N, 2)")?,
             agent_types,
-            agent_yaws: self.agent_yaws.map(|a| view::<Ix3>(a, "agent_yaws", "(N, M, T)")).transpose()?,
+            agent_yaws: self
+                .agent_yaws
+                .map(|a| view::<Ix3>(a, "agent_yaws", "(N, M, T)"))
+                .transpose()?,
             agent_speeds: self
                 .agent_speeds
                 .map(|a| view::<Ix3>(a, "agent_speeds", "(N, M, T)"))
                 .transpose()?,
-            mode_probs: self.mode_probs.map(|a| view::<Ix2>(a, "mode_probs", "(N, M)")).transpose()?,
+            mode_probs: self
+                .mode_probs
+                .map(|a| view::<Ix2>(a, "mode_probs", "(N, M)"))
+                .transpose()?,
             agent_masses: self
                 .agent_masses
                 .map(|a| view::<Ix1>(a, "agent_masses", "(N,)"))
@@ -97,14 +105,22 @@ fn get_f64(value: &Bound<'_, PyAny>, field: &str) -> PyResult<f64> {
     if value.is_instance_of::<pyo3::types::PyBool>() {
         return Err(config_err(field, "must be a number, not a bool".into()));
     }
-    value.extract::<f64>().map_err(|_| config_err(field, format!("must be a number (got {value})")))
+    value
+        .extract::<f64>()
+        .map_err(|_| config_err(field, format!("must be a number (got {value})")))
 }
 
 fn get_name(value: &Bound<'_, PyAny>, field: &str) -> PyResult<String> {
-    value.extract::<String>().map_err(|_| config_err(field, format!("must be a string (got {value})")))
+    value
+        .extract::<String>()
+        .map_err(|_| config_err(field, format!("must be a string (got {value})")))
 }
 
-fn named<T>(value: &Bound<'_, PyAny>, field: &'static str, parse: fn(&str, &'static str) -> Result<T, RiskError>) -> PyResult<T> {
+fn named<T>(
+    value: &Bound<'_, PyAny>,
+    field: &'static str,
+    parse: fn(&str, &'static str) -> Result<T, RiskError>,
+) -> PyResult<T> {
     let name = get_name(value, field)?;
     parse(&name, field).map_err(|e| config_err(field, e.to_string()))
 }
@@ -114,20 +130,29 @@ fn named<T>(value: &Bound<'_, PyAny>, field: &'static str, parse: fn(&str, &'sta
 pub fn config_from_dict(d: &Bound<'_, PyDict>) -> PyResult<RiskConfig> {
     let mut c = RiskConfig::default();
     for (key, value) in d.iter() {
-        let key: String = key.extract().map_err(|_| ConfigError::new_err("config keys must be strings"))?;
+        let key: String = key
+            .extract()
+            .map_err(|_| ConfigError::new_err("config keys must be strings"))?;
         let v = &value;
         match key.as_str() {
-            "probability_mode" => c.probability_mode = named(v, "probability_mode", ProbabilityMode::from_name)?,
+            "probability_mode" => {
+                c.probability_mode = named(v, "probability_mode", ProbabilityMode::from_name)?
+            }
             "combine" => c.combine = named(v, "combine", Combine::from_name)?,
             "modes" => c.modes = named(v, "modes", ModeAggregation::from_name)?,
             "care" => c.care = named(v, "care", CareMode::from_name)?,
             "harm_model" => c.harm_model = named(v, "harm_model", HarmModel::from_name)?,
             "etp_maximin_as_coded" => {
-                c.etp_maximin_as_coded =
-                    v.extract::<bool>().map_err(|_| config_err(&key, "must be a bool".into()))?
+                c.etp_maximin_as_coded = v
+                    .extract::<bool>()
+                    .map_err(|_| config_err(&key, "must be a bool".into()))?
             }
             "desired_speed" => {
-                c.desired_speed = if v.is_none() { None } else { Some(get_f64(v, &key)?) }
+                c.desired_speed = if v.is_none() {
+                    None
+                } else {
+                    Some(get_f64(v, &key)?)
+                }
             }
             "zero_cov_fallback" => c.zero_cov_fallback = get_f64(v, &key)?,
             "gate_probability" => c.gate_probability = get_f64(v, &key)?,
@@ -148,7 +173,11 @@ pub fn config_from_dict(d: &Bound<'_, PyDict>) -> PyResult<RiskConfig> {
             "w_speed" => c.w_speed = get_f64(v, &key)?,
             "w_lateral" => c.w_lateral = get_f64(v, &key)?,
             "w_jerk" => c.w_jerk = get_f64(v, &key)?,
-            other => return Err(ConfigError::new_err(format!("config: unknown field {other:?}"))),
+            other => {
+                return Err(ConfigError::new_err(format!(
+                    "config: unknown field {other:?}"
+                )));
+            }
         }
     }
     Ok(c)

@@ -22,40 +22,95 @@ use pyo3::types::PyTuple;
 
 use riskcore::RiskError;
 
-pyo3::create_exception!(irpred._riskcore, RiskInputError, PyValueError, "Bad input to the risk core.");
-pyo3::create_exception!(irpred._riskcore, ShapeError, RiskInputError, "An array has the wrong shape.");
-pyo3::create_exception!(irpred._riskcore, NonFiniteError, RiskInputError, "A NaN or infinite value.");
+pyo3::create_exception!(
+    irpred._riskcore,
+    RiskInputError,
+    PyValueError,
+    "Bad input to the risk core."
+);
+pyo3::create_exception!(
+    irpred._riskcore,
+    ShapeError,
+    RiskInputError,
+    "An array has the wrong shape."
+);
+pyo3::create_exception!(
+    irpred._riskcore,
+    NonFiniteError,
+    RiskInputError,
+    "A NaN or infinite value."
+);
 pyo3::create_exception!(
     irpred._riskcore,
     CovarianceError,
     RiskInputError,
     "A covariance that is not symmetric positive semi-definite."
 );
-pyo3::create_exception!(irpred._riskcore, RangeError, RiskInputError, "A value outside its allowed range.");
-pyo3::create_exception!(irpred._riskcore, UnknownNameError, RiskInputError, "An unknown name.");
-pyo3::create_exception!(irpred._riskcore, EmptyInputError, RiskInputError, "An empty input.");
-pyo3::create_exception!(irpred._riskcore, ConfigError, RiskInputError, "An invalid RiskConfig field.");
-pyo3::create_exception!(irpred._riskcore, RiskTypeError, PyTypeError, "A wrong dtype or Python type.");
-pyo3::create_exception!(irpred._riskcore, InternalError, PyRuntimeError, "A bug in riskcore.");
+pyo3::create_exception!(
+    irpred._riskcore,
+    RangeError,
+    RiskInputError,
+    "A value outside its allowed range."
+);
+pyo3::create_exception!(
+    irpred._riskcore,
+    UnknownNameError,
+    RiskInputError,
+    "An unknown name."
+);
+pyo3::create_exception!(
+    irpred._riskcore,
+    EmptyInputError,
+    RiskInputError,
+    "An empty input."
+);
+pyo3::create_exception!(
+    irpred._riskcore,
+    ConfigError,
+    RiskInputError,
+    "An invalid RiskConfig field."
+);
+pyo3::create_exception!(
+    irpred._riskcore,
+    RiskTypeError,
+    PyTypeError,
+    "A wrong dtype or Python type."
+);
+pyo3::create_exception!(
+    irpred._riskcore,
+    InternalError,
+    PyRuntimeError,
+    "A bug in riskcore."
+);
 
 /// Map a core error to its exception, with `arg`, `index` and `rule` attributes set.
 pub fn to_py_err(py: Python<'_>, err: &RiskError) -> PyErr {
     let msg = err.to_string();
     let (pyerr, index, rule): (PyErr, Vec<usize>, String) = match err {
-        RiskError::Shape { expected, .. } => (ShapeError::new_err(msg), vec![], format!("shape {expected}")),
-        RiskError::NonFinite { index, .. } => {
-            (NonFiniteError::new_err(msg), index.clone(), "finite".to_string())
-        }
+        RiskError::Shape { expected, .. } => (
+            ShapeError::new_err(msg),
+            vec![],
+            format!("shape {expected}"),
+        ),
+        RiskError::NonFinite { index, .. } => (
+            NonFiniteError::new_err(msg),
+            index.clone(),
+            "finite".to_string(),
+        ),
         RiskError::NotPsd { index, detail, .. } => {
             (CovarianceError::new_err(msg), index.clone(), detail.clone())
         }
-        RiskError::OutOfRange { index, rule, .. } => (RangeError::new_err(msg), index.clone(), rule.clone()),
+        RiskError::OutOfRange { index, rule, .. } => {
+            (RangeError::new_err(msg), index.clone(), rule.clone())
+        }
         RiskError::UnknownName { index, allowed, .. } => (
             UnknownNameError::new_err(msg),
             index.clone(),
             format!("one of {}", allowed.join(", ")),
         ),
-        RiskError::Empty { what, .. } => (EmptyInputError::new_err(msg), vec![], format!("{what} > 0")),
+        RiskError::Empty { what, .. } => {
+            (EmptyInputError::new_err(msg), vec![], format!("{what} > 0"))
+        }
         RiskError::Config { rule, .. } => (ConfigError::new_err(msg), vec![], rule.clone()),
         RiskError::ThreadPool(m) => (PyRuntimeError::new_err(msg), vec![], m.clone()),
     };

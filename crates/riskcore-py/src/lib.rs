@@ -116,8 +116,14 @@ fn score<'py>(
     out.set_item("care", per_candidate(scores.care))?;
     out.set_item("responsiveness", per_candidate(scores.responsiveness))?;
     out.set_item("boundary_harm", per_candidate(scores.boundary_harm))?;
-    out.set_item("boundary_step", Array1::from_vec(scores.boundary_step).into_pyarray(py))?;
-    out.set_item("validity", Array1::from_vec(scores.validity).into_pyarray(py))?;
+    out.set_item(
+        "boundary_step",
+        Array1::from_vec(scores.boundary_step).into_pyarray(py),
+    )?;
+    out.set_item(
+        "validity",
+        Array1::from_vec(scores.validity).into_pyarray(py),
+    )?;
     out.set_item("ego_risk", per_pair(scores.ego_risk)?)?;
     out.set_item("agent_risk", per_pair(scores.agent_risk)?)?;
     out.set_item("max_prob", per_pair(scores.max_prob)?)?;
@@ -183,7 +189,9 @@ fn collision_probability<'py>(
         Some(d) => config_from_dict(d)?,
         None => RiskConfig::default(),
     };
-    let p = run_detached(py, || riskcore::collision_probability(&scene, &cfg, num_threads))?;
+    let p = run_detached(py, || {
+        riskcore::collision_probability(&scene, &cfg, num_threads)
+    })?;
     Ok(p.into_pyarray(py))
 }
 
@@ -215,7 +223,8 @@ fn harm_models(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
 /// The mass in kg of a road user of this type and size (the core's type rule).
 #[pyfunction]
 fn agent_mass(py: Python<'_>, agent_type: &str, length: f64, width: f64) -> PyResult<f64> {
-    let t = AgentType::from_name(agent_type, "agent_type", vec![]).map_err(|e| to_py_err(py, &e))?;
+    let t =
+        AgentType::from_name(agent_type, "agent_type", vec![]).map_err(|e| to_py_err(py, &e))?;
     Ok(t.mass(length, width))
 }
 

@@ -326,18 +326,41 @@ mod tests {
         for i in 0..=n {
             let x = -6.0 + 32.5 * i as f64 / n as f64;
             let (a, b) = (erfc(x), libm::erfc(x));
-            let rel = if b > 1e-300 { (a / b - 1.0).abs() } else { (a - b).abs() / 1e-300 };
+            let rel = if b > 1e-300 {
+                (a / b - 1.0).abs()
+            } else {
+                (a - b).abs() / 1e-300
+            };
             if rel > worst {
                 worst = rel;
                 at = x;
             }
         }
-        assert!(worst < 1.2e-15, "worst relative error {worst} at {x}", x = at);
+        assert!(
+            worst < 1.2e-15,
+            "worst relative error {worst} at {x}",
+            x = at
+        );
         // Every interval boundary and the special values.
-        for x in [0.0, -0.0, 0.25, 0.84375, 1.25, 2.857142857142857, 6.0, 26.0, 27.0, 28.0, 40.0] {
+        for x in [
+            0.0,
+            -0.0,
+            0.25,
+            0.84375,
+            1.25,
+            2.857142857142857,
+            6.0,
+            26.0,
+            27.0,
+            28.0,
+            40.0,
+        ] {
             for v in [x, -x] {
                 let (a, b) = (erfc(v), libm::erfc(v));
-                assert!((a - b).abs() <= 1.2e-15 * b || (b < 1e-300 && a < 1e-300), "{v}: {a} {b}");
+                assert!(
+                    (a - b).abs() <= 1.2e-15 * b || (b < 1e-300 && a < 1e-300),
+                    "{v}: {a} {b}"
+                );
             }
         }
         // Gradual underflow like libm's.

@@ -258,7 +258,11 @@ pub fn boundary_harm(speed: f64) -> f64 {
 #[inline]
 pub fn wrap_angle(a: f64) -> f64 {
     // fmod returns its argument unchanged when |a| < 2π: skip the call then (same bits).
-    let mut w = if a.abs() < 2.0 * PI { a } else { a % (2.0 * PI) }; // in (-2π, 2π)
+    let mut w = if a.abs() < 2.0 * PI {
+        a
+    } else {
+        a % (2.0 * PI)
+    }; // in (-2π, 2π)
     if w > PI {
         w -= 2.0 * PI;
     } else if w <= -PI {
