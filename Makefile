@@ -21,6 +21,7 @@ demo: install
 	$(BIN)/irpred demo --out out/demo.png
 
 test-rust:
+	cargo fmt --all -- --check
 	cargo test -p riskcore --release
 
 test-python: install
