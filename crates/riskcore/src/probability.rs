@@ -278,6 +278,19 @@ fn interval_lower(a: f64, b: f64) -> f64 {
     }
 }
 
+/// The agent covariance [xx, xy, yy] rotated into the ego frame (R^T Sigma R with R the ego heading):
+/// (var along the ego heading, var across it, their covariance). One place, so every bound and the
+/// exact integral see bit-identical numbers.
+#[inline(always)]
+fn cov_in_ego_frame(ego: &EgoStep, cov: [f64; 3]) -> (f64, f64, f64) {
+    let (c, s) = (ego.cos, ego.sin);
+    let [xx, xy, yy] = cov;
+    let ex = c * c * xx + 2.0 * c * s * xy + s * s * yy;
+    let ey = s * s * xx - 2.0 * c * s * xy + c * c * yy;
+    let exy = c * s * (yy - xx) + (c * c - s * s) * xy;
+    (ex, ey, exy)
+}
+
 /// An upper bound on the value [`probability`] computes in `Paper` mode, from the fine gate alone
 /// (no quadrature): the points the gate keeps each contribute min(1, the half-plane bound of the
 /// module docs, via [`tail_bound`]), combined like the points' probabilities (floating-point sums
@@ -296,10 +309,7 @@ pub fn paper_bound(
     }
     // The same arithmetic as `paper`, so the same points pass the fine gate.
     let (c, s) = (ego.cos, ego.sin);
-    let [xx, xy, yy] = a.cov;
-    let ex = c * c * xx + 2.0 * c * s * xy + s * s * yy;
-    let ey = s * s * xx - 2.0 * c * s * xy + c * c * yy;
-    let exy = c * s * (yy - xx) + (c * c - s * s) * xy;
+    let (ex, ey, exy) = cov_in_ego_frame(ego, a.cov);
     let mut total = 0.0;
     let mut any = false;
     for p in &a.points {
@@ -362,10 +372,7 @@ pub fn paper_bound_tight(
         return 0.0;
     }
     let (c, s) = (ego.cos, ego.sin);
-    let [xx, xy, yy] = a.cov;
-    let ex = c * c * xx + 2.0 * c * s * xy + s * s * yy;
-    let ey = s * s * xx - 2.0 * c * s * xy + c * c * yy;
-    let exy = c * s * (yy - xx) + (c * c - s * s) * xy;
+    let (ex, ey, exy) = cov_in_ego_frame(ego, a.cov);
     let conditional = ex > 0.0 && ey > 0.0;
     let (sx, sy) = (ex.max(0.0).sqrt(), ey.max(0.0).sqrt());
     let rho = if conditional {
@@ -430,10 +437,7 @@ pub fn paper_proves_gate(
         return false;
     }
     let (c, s) = (ego.cos, ego.sin);
-    let [xx, xy, yy] = a.cov;
-    let ex = c * c * xx + 2.0 * c * s * xy + s * s * yy;
-    let ey = s * s * xx - 2.0 * c * s * xy + c * c * yy;
-    let exy = c * s * (yy - xx) + (c * c - s * s) * xy;
+    let (ex, ey, exy) = cov_in_ego_frame(ego, a.cov);
     if !(ex > 0.0 && ey > 0.0) {
         return false;
     }
@@ -504,11 +508,8 @@ pub fn probability(
 #[inline]
 fn paper(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate, combine: Combine) -> f64 {
     let (c, s) = (ego.cos, ego.sin);
-    let [xx, xy, yy] = a.cov;
     // Σ in the ego frame: Rᵀ Σ R with R the ego rotation.
-    let ex = c * c * xx + 2.0 * c * s * xy + s * s * yy;
-    let ey = s * s * xx - 2.0 * c * s * xy + c * c * yy;
-    let exy = c * s * (yy - xx) + (c * c - s * s) * xy;
+    let (ex, ey, exy) = cov_in_ego_frame(ego, a.cov);
     // The rectangles of the points the gate keeps, then one kernel for all of them (built in
     // place: no large Option to move it through).
     let mut rects = [[0.0f64; 4]; 3];
