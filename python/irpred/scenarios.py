@@ -32,6 +32,7 @@ class ScoringScene:
     candidate_params: FloatArray  # (C, 2) end speed [m/s], lateral offset [m]
     agent_means: FloatArray  # (N, 1, T, 2)
     agent_covs: FloatArray  # (N, 1, T, 2, 2)
+    agent_yaws: FloatArray  # (N, 1, T): given, so a standing car keeps its real heading
     agent_sizes: FloatArray  # (N, 2)
     agent_types: tuple[str, ...]
     agent_names: tuple[str, ...]
@@ -46,6 +47,7 @@ class ScoringScene:
             ego_states=self.ego_states,
             agent_means=self.agent_means,
             agent_covs=self.agent_covs,
+            agent_yaws=self.agent_yaws,
             agent_sizes=self.agent_sizes,
             agent_types=list(self.agent_types),
             ego_size=self.ego_size,
@@ -137,11 +139,12 @@ def junction_scene(*, steps: int = 40, dt: float = 0.1) -> ScoringScene:
         ("cyclist", "cyclist", (1.8, 0.6), (4.0, -3.0), (4.5, 0.0)),
         ("bus", "bus", (12.0, 2.5), (-30.0, LANE_WIDTH_M / 2), (0.0, 0.0)),
     ]
-    means, covs, sizes, types, names = [], [], [], [], []
+    means, covs, yaws, sizes, types, names = [], [], [], [], [], []
     for name, kind, size, start, vel in agents:
         heading = float(np.arctan2(vel[1], vel[0])) if np.hypot(*vel) > 0 else (np.pi / 2 if kind == "car" else 0.0)
         means.append(_constant_velocity(start, vel, steps, dt)[None])
         covs.append(_growing_covariance(heading, steps, dt)[None])
+        yaws.append(np.full((1, steps), heading))
         sizes.append(size)
         types.append(kind)
         names.append(name)
@@ -160,6 +163,7 @@ def junction_scene(*, steps: int = 40, dt: float = 0.1) -> ScoringScene:
         candidate_params=params,
         agent_means=np.stack(means),
         agent_covs=np.stack(covs),
+        agent_yaws=np.stack(yaws),
         agent_sizes=np.array(sizes, dtype=np.float64),
         agent_types=tuple(types),
         agent_names=tuple(names),
