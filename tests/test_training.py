@@ -242,3 +242,23 @@ def test_trains_from_a_scene_cache(tmp_path: Path) -> None:
 
     sets = build_datasets(cfg)
     assert len(sets["train"]) == 10 and len(sets["val"]) == 4  # type: ignore[arg-type]
+
+
+def test_resume_with_more_epochs_extends_a_finished_run_exactly(tmp_path: Path) -> None:
+    """Training 2 epochs, then resuming with train.epochs = 3, equals training 3 epochs in one go; any
+    other config change, or fewer epochs than already run, is refused."""
+    three = load_config(write_config(tmp_path / "c3.yaml", epochs=3, num_train=32, batch_size=8))
+    two = load_config(write_config(tmp_path / "c2.yaml", epochs=2, num_train=32, batch_size=8))
+    one = load_config(write_config(tmp_path / "c1.yaml", epochs=1, num_train=32, batch_size=8))
+    train(three, tmp_path / "once", progress=False)
+    train(two, tmp_path / "ext", progress=False)
+    with pytest.raises(CheckpointError, match="train.epochs"):
+        train(one, tmp_path / "ext", resume=True, progress=False)
+    other = load_config(write_config(tmp_path / "cx.yaml", epochs=3, num_train=32, batch_size=4))
+    with pytest.raises(CheckpointError, match="different config"):
+        train(other, tmp_path / "ext", resume=True, progress=False)
+    train(three, tmp_path / "ext", resume=True, progress=False)
+    a, b = _tensors(tmp_path / "once" / "last.safetensors"), _tensors(tmp_path / "ext" / "last.safetensors")
+    assert a.keys() == b.keys()
+    for key in a:
+        assert torch.equal(a[key], b[key]), f"{key} differs after extending the run"

@@ -229,9 +229,18 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
         if not last_path.is_file():
             raise CheckpointError(f"--resume: no checkpoint to resume from at {last_path}")
         ckpt = load_checkpoint(last_path)
-        if ckpt.config.to_dict() != config.to_dict():
+        # The one field that may change on resume is train.epochs, upwards: the seeds are reset every
+        # epoch and the schedule does not depend on the total, so training E epochs, then resuming with
+        # E' > E, ends bit-identical to training E' epochs in one go (extending a finished run).
+        saved, wanted = ckpt.config.to_dict(), config.to_dict()
+        saved_epochs = saved["train"].pop("epochs")
+        wanted["train"].pop("epochs")
+        if saved != wanted:
             raise CheckpointError(f"--resume: {last_path} was trained with a different config; use the "
-                                  "same config (or a new --out folder)")
+                                  "same config, only train.epochs may grow (or a new --out folder)")
+        if config.train.epochs < int(ckpt.state["epoch"]):
+            raise CheckpointError(f"--resume: {last_path} already ran {ckpt.state['epoch']} epochs, more than "
+                                  f"train.epochs = {config.train.epochs} (it was {saved_epochs})")
         load_model_weights(model, ckpt)
         optimizer.load_state_dict(optimizer_state_from_tensors(ckpt.optim_tensors, ckpt.state["param_groups"]))
         scheduler.load_state_dict(ckpt.state["scheduler"])
