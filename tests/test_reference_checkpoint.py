@@ -8,7 +8,8 @@ turns into a failure the day a better checkpoint is shipped without updating it.
 - On the built-in benchmark's test split (``data_cache/highway_intersection``, when it has been
   generated; 400 evenly spaced samples): at least 20 % below (the looser regression bound), and the
   40 % target (strict xfail).
-- On a small fresh highway-env set generated here with unseen seeds (slow): at least 15 % below.
+- On a small fresh highway-env set generated here with unseen seeds (about 15 s, so it runs in CI, where
+  the built-in benchmark is not generated): at least 15 % below.
 """
 
 from __future__ import annotations
@@ -77,7 +78,6 @@ def test_reference_meets_the_40_percent_target(benchmark_result: dict[str, dict[
 
 
 @needs_reference
-@pytest.mark.slow
 def test_reference_beats_constant_velocity_on_fresh_episodes(tmp_path: Path) -> None:
     out = tmp_path / "fresh"
     cmd = [sys.executable, "-m", "irpred", "data", "generate", "highway", "--episodes", "6", "--seed", "987654",
