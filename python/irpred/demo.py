@@ -101,7 +101,9 @@ def plot_scene(scene: Any, scores: Any, out: Path) -> None:
         col = colors.get(scene.agent_types[j], "0.4")
         ax.plot(mu[:, 0], mu[:, 1], color=col, lw=1.5)
         length, width = scene.agent_sizes[j]
-        ax.add_patch(Rectangle((mu[0, 0] - length / 2, mu[0, 1] - width / 2), length, width, color=col, alpha=0.6))
+        yaw_deg = float(np.degrees(scene.agent_yaws[j, 0, 0]))
+        ax.add_patch(Rectangle((mu[0, 0] - length / 2, mu[0, 1] - width / 2), length, width, angle=yaw_deg,
+                               rotation_point="center", color=col, alpha=0.6))
         ax.annotate(name, mu[0], textcoords="offset points", xytext=(4, 6), fontsize=8, color=col)
         for t in range(9, steps, 10):  # 2-sigma ellipses every second
             vals, vecs = np.linalg.eigh(scene.agent_covs[j, 0, t])
