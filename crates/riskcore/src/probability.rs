@@ -291,6 +291,38 @@ fn cov_in_ego_frame(ego: &EgoStep, cov: [f64; 3]) -> (f64, f64, f64) {
     (ex, ey, exy)
 }
 
+/// An agent point that survives the fine gate: its offset from the ego centre in the ego frame,
+/// the gate's margin and the quadratic form q = d^T Sigma_ego d.
+struct KeptPoint {
+    dx: f64,
+    dy: f64,
+    margin: f64,
+    q: f64,
+}
+
+/// The fine gate (half-plane bound of the module docs), in one place so that the exact integral and
+/// every bound keep exactly the same points: `None` when the point is provably below the gate.
+#[inline(always)]
+fn fine_gate(
+    ego: &EgoStep,
+    fp: &Footprint,
+    gate: &Gate,
+    (ex, ey, exy): (f64, f64, f64),
+    p: &[f64; 2],
+) -> Option<KeptPoint> {
+    let (c, s) = (ego.cos, ego.sin);
+    let wx = p[0] - ego.x;
+    let wy = p[1] - ego.y;
+    let dx = c * wx + s * wy;
+    let dy = -s * wx + c * wy;
+    let margin = dx * dx + dy * dy - fp.half_length * dx.abs() - fp.half_width * dy.abs();
+    let q = ex * dx * dx + 2.0 * exy * dx * dy + ey * dy * dy;
+    if margin > 0.0 && margin * margin > gate.z2 * q {
+        return None;
+    }
+    Some(KeptPoint { dx, dy, margin, q })
+}
+
 /// An upper bound on the value [`probability`] computes in `Paper` mode, from the fine gate alone
 /// (no quadrature): the points the gate keeps each contribute min(1, the half-plane bound of the
 /// module docs, via [`tail_bound`]), combined like the points' probabilities (floating-point sums
@@ -308,20 +340,13 @@ pub fn paper_bound(
         return 0.0;
     }
     // The same arithmetic as `paper`, so the same points pass the fine gate.
-    let (c, s) = (ego.cos, ego.sin);
     let (ex, ey, exy) = cov_in_ego_frame(ego, a.cov);
     let mut total = 0.0;
     let mut any = false;
     for p in &a.points {
-        let wx = p[0] - ego.x;
-        let wy = p[1] - ego.y;
-        let dx = c * wx + s * wy;
-        let dy = -s * wx + c * wy;
-        let margin = dx * dx + dy * dy - fp.half_length * dx.abs() - fp.half_width * dy.abs();
-        let q = ex * dx * dx + 2.0 * exy * dx * dy + ey * dy * dy;
-        if margin > 0.0 && margin * margin > gate.z2 * q {
+        let Some(KeptPoint { margin, q, .. }) = fine_gate(ego, fp, gate, (ex, ey, exy), p) else {
             continue;
-        }
+        };
         any = true;
         // A kept point with margin > 0 has q > 0 (else the gate would have dropped it).
         total += if margin <= 0.0 || q <= 0.0 {
@@ -371,7 +396,6 @@ pub fn paper_bound_tight(
     if a.coarse_gated(ego.x, ego.y) {
         return 0.0;
     }
-    let (c, s) = (ego.cos, ego.sin);
     let (ex, ey, exy) = cov_in_ego_frame(ego, a.cov);
     let conditional = ex > 0.0 && ey > 0.0;
     let (sx, sy) = (ex.max(0.0).sqrt(), ey.max(0.0).sqrt());
@@ -384,15 +408,10 @@ pub fn paper_bound_tight(
     let mut total = 0.0;
     let mut any = false;
     for p in &a.points {
-        let wx = p[0] - ego.x;
-        let wy = p[1] - ego.y;
-        let dx = c * wx + s * wy;
-        let dy = -s * wx + c * wy;
-        let margin = dx * dx + dy * dy - fp.half_length * dx.abs() - fp.half_width * dy.abs();
-        let q = ex * dx * dx + 2.0 * exy * dx * dy + ey * dy * dy;
-        if margin > 0.0 && margin * margin > gate.z2 * q {
+        let Some(KeptPoint { dx, dy, margin, q }) = fine_gate(ego, fp, gate, (ex, ey, exy), p)
+        else {
             continue;
-        }
+        };
         any = true;
         let mut b = if margin <= 0.0 || q <= 0.0 {
             1.0
@@ -436,7 +455,6 @@ pub fn paper_proves_gate(
     if a.coarse_gated(ego.x, ego.y) {
         return false;
     }
-    let (c, s) = (ego.cos, ego.sin);
     let (ex, ey, exy) = cov_in_ego_frame(ego, a.cov);
     if !(ex > 0.0 && ey > 0.0) {
         return false;
@@ -453,15 +471,9 @@ pub fn paper_proves_gate(
         Combine::Sum => 2.0 * gate.gate_probability + 1e-13,
     };
     for p in &a.points {
-        let wx = p[0] - ego.x;
-        let wy = p[1] - ego.y;
-        let dx = c * wx + s * wy;
-        let dy = -s * wx + c * wy;
-        let margin = dx * dx + dy * dy - fp.half_length * dx.abs() - fp.half_width * dy.abs();
-        let q = ex * dx * dx + 2.0 * exy * dx * dy + ey * dy * dy;
-        if margin > 0.0 && margin * margin > gate.z2 * q {
+        let Some(KeptPoint { dx, dy, .. }) = fine_gate(ego, fp, gate, (ex, ey, exy), p) else {
             continue;
-        }
+        };
         let (a1, b1) = ((-fp.half_length - dx) / sx, (fp.half_length - dx) / sx);
         let (a2, b2) = ((-fp.half_width - dy) / sy, (fp.half_width - dy) / sy);
         let mid = 0.5 * (a2 + b2);
@@ -507,7 +519,6 @@ pub fn probability(
 /// Paper mode: the three points against the oriented ego rectangle, exact BVN in the ego frame.
 #[inline]
 fn paper(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate, combine: Combine) -> f64 {
-    let (c, s) = (ego.cos, ego.sin);
     // Σ in the ego frame: Rᵀ Σ R with R the ego rotation.
     let (ex, ey, exy) = cov_in_ego_frame(ego, a.cov);
     // The rectangles of the points the gate keeps, then one kernel for all of them (built in
@@ -516,17 +527,10 @@ fn paper(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate, combine: Com
     let mut kept = 0;
     for p in &a.points {
         // Point in the ego frame.
-        let wx = p[0] - ego.x;
-        let wy = p[1] - ego.y;
-        let dx = c * wx + s * wy;
-        let dy = -s * wx + c * wy;
         // Fine gate (half-plane bound), see the module docs.
-        let margin = dx * dx + dy * dy - fp.half_length * dx.abs() - fp.half_width * dy.abs();
-        if margin > 0.0
-            && margin * margin > gate.z2 * (ex * dx * dx + 2.0 * exy * dx * dy + ey * dy * dy)
-        {
+        let Some(KeptPoint { dx, dy, .. }) = fine_gate(ego, fp, gate, (ex, ey, exy), p) else {
             continue;
-        }
+        };
         rects[kept] = [
             -fp.half_length - dx,
             fp.half_length - dx,
