@@ -32,9 +32,9 @@ TINY_MODEL = {"num_modes": 3, "hidden_dim": 16, "num_heads": 2, "ff_dim": 32, "d
 
 
 def write_config(path: Path, *, epochs: int, num_train: int, batch_size: int = 8, use_risk: bool = False,
-                 risk_start_epoch: int = 6) -> Path:
+                 risk_start_epoch: int = 6, **loss: float) -> Path:
     raw = {"model": TINY_MODEL,
-           "loss": {"use_risk": use_risk, "risk_start_epoch": risk_start_epoch},
+           "loss": {"use_risk": use_risk, "risk_start_epoch": risk_start_epoch, **loss},
            "train": {"epochs": epochs, "batch_size": batch_size, "lr": 2e-3, "num_threads": 1, "seed": 7},
            "data": {"source": "synthetic", "num_train": num_train, "num_val": 8, "num_agents": 6,
                     "num_polylines": 4, "polyline_points": 6}}
@@ -86,12 +86,13 @@ def test_overfits_a_tiny_set() -> None:
 
 def test_train_writes_checkpoints_logs_and_runs_stage_two(tmp_path: Path) -> None:
     cfg = load_config(write_config(tmp_path / "c.yaml", epochs=2, num_train=8, batch_size=4, use_risk=True,
-                                   risk_start_epoch=2))
+                                   risk_start_epoch=2, top1_weight=1.0, top1_start_epoch=2))
     result = train(cfg, tmp_path / "run", progress=False)
     assert result.epochs_run == 2
     rows = list(csv.DictReader((tmp_path / "run" / "metrics.csv").open()))
     assert [r["stage"] for r in rows] == ["1", "2"]
     assert float(rows[0]["train_risk"]) == 0.0 and float(rows[1]["train_risk"]) > 0.0
+    assert float(rows[0]["train_top1"]) == 0.0 and float(rows[1]["train_top1"]) > 0.0
     for key in ("val_ade_1s", "val_ade_5s", "val_min_ade_5s", "val_fde_5s", "val_min_fde_5s", "val_mr_2m",
                 "val_lat_acc", "val_lon_acc", "train_samples_per_s"):
         assert key in rows[0]

@@ -158,6 +158,38 @@ def test_stage_two_adds_the_risk_loss() -> None:
         compute_loss(make_pred(loc), batch, cfg, stage=3, dt=0.1)
 
 
+def test_top1_term_trains_the_most_probable_mode_not_the_winner() -> None:
+    t = 4
+    target = torch.zeros(1, 1, t, 2)
+    loc = torch.zeros(1, 1, 2, t, 2)
+    loc[0, 0, 0, :, 1] = 0.5  # mode 0 wins (0.5 m off)
+    loc[0, 0, 1, :, 1] = 3.0  # mode 1 is 3 m off but the scorer ranks it first
+    logits = torch.tensor([[0.0, 2.0]])
+    batch = make_batch(target)
+    base = dict(reg_weight=0.5, final_weight=0.0, yaw_weight=0.0, nll_weight=0.0, score_weight=0.0, tau=0.0)
+    off = compute_loss(make_pred(loc, logits=logits), batch, LossConfig(**base), stage=1, dt=0.1)
+    assert float(off.top1) == 0.0
+    pred = make_pred(loc, logits=logits)
+    on = compute_loss(pred, batch, LossConfig(**base, top1_weight=2.0), stage=1, dt=0.1)
+    assert int(on.winner) == 0
+    assert float(on.top1) == pytest.approx(2.5)  # smooth-L1 (beta 1) of a 3 m error: 3 - 0.5
+    assert float(on.total) == pytest.approx(float(off.total) + 0.5 * 2.0 * 2.5, rel=1e-6)
+    on.total.backward()
+    assert pred.loc.grad is not None and float(pred.loc.grad[0, 0, 1].abs().sum()) > 0  # the top mode moves
+    # when the winner is the top mode the term is the winner's position term
+    same = compute_loss(make_pred(loc, logits=logits.flip(-1)), batch, LossConfig(**base, top1_weight=1.0),
+                        stage=1, dt=0.1)
+    assert float(same.top1) == pytest.approx(float(same.reg))
+    # top1_start_epoch gates it by epoch; epoch None (validation, tests) counts as on
+    late = LossConfig(**base, top1_weight=1.0, top1_start_epoch=3)
+    assert float(compute_loss(make_pred(loc, logits=logits), batch, late, stage=1, dt=0.1, epoch=2).top1) == 0.0
+    assert float(compute_loss(make_pred(loc, logits=logits), batch, late, stage=1, dt=0.1, epoch=3).top1) > 0.0
+    with pytest.raises(ValueError, match="top1_weight"):
+        LossConfig(top1_weight=-1.0)
+    with pytest.raises(ValueError, match="top1_start_epoch"):
+        LossConfig(top1_start_epoch=0)
+
+
 def test_metrics_on_hand_made_numbers() -> None:
     t = 50
     future = torch.zeros(1, 2, t, 5)

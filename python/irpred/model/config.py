@@ -173,7 +173,13 @@ class LossConfig:
     + nll_weight * NLL + score_weight * CE(modes); stage 1: L = L_pre + tau L_man; from epoch
     ``risk_start_epoch`` (1-based) on, stage 2: L = L_pre + tau L_man + (1 - tau) L_risk.
     ``risk_max_agents`` (0 = all) limits the risk term to the agents nearest to the AV; ``risk_dt``
-    overrides the step length passed to the risk twin (default: ``model.dt``)."""
+    overrides the step length passed to the risk twin (default: ``model.dt``).
+
+    ``top1_weight`` > 0 adds, from epoch ``top1_start_epoch`` on, reg_weight * top1_weight times the
+    smooth-L1 position term of the *most probable* joint mode (the detached argmax of the scores) for
+    every agent: winner-takes-all trains only the mode closest to the truth, so when the scorer cannot
+    tell the modes apart the mode it ranks first is a poor single prediction; this term makes the top-1
+    mode a good one too (the top-1 ADE of the evaluation). 0 (the paper's losses) turns it off."""
 
     reg_weight: float = 0.5
     final_weight: float = 1.0
@@ -186,11 +192,14 @@ class LossConfig:
     use_risk: bool = True
     risk_dt: float | None = None
     risk_max_agents: int = 8
+    top1_weight: float = 0.0
+    top1_start_epoch: int = 1
 
     def __post_init__(self) -> None:
         p = "loss."
         _non_negative_int(p + "risk_max_agents", self.risk_max_agents)
-        for key in ("reg_weight", "final_weight", "yaw_weight", "nll_weight", "score_weight"):
+        _positive_int(p + "top1_start_epoch", self.top1_start_epoch)
+        for key in ("reg_weight", "final_weight", "yaw_weight", "nll_weight", "score_weight", "top1_weight"):
             _finite(p + key, getattr(self, key), low=0.0)
         _finite(p + "smooth_l1_beta", self.smooth_l1_beta, low=0.0, low_open=True)
         _finite(p + "tau", self.tau, low=0.0, high=1.0)
@@ -331,7 +340,7 @@ def _build(kind: type[_T], raw: Any, where: str) -> _T:
         values["map_point_dims"] = tuple(dims)
     for key in ("dt", "dropout", "relative_distance_scale", "position_scale", "velocity_scale", "min_sigma", "max_rho", "lr",
                 "weight_decay", "lr_gamma", "grad_clip_norm", "tau", "reg_weight", "final_weight",
-                "yaw_weight", "nll_weight", "score_weight", "smooth_l1_beta", "risk_dt"):
+                "yaw_weight", "nll_weight", "score_weight", "top1_weight", "smooth_l1_beta", "risk_dt"):
         if isinstance(values.get(key), int) and not isinstance(values.get(key), bool):
             values[key] = float(values[key])
     return kind(**values)

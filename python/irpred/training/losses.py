@@ -7,6 +7,8 @@
 - L_nll: bivariate Gaussian NLL of the winner (calibrates the covariances).
 - L_cls: cross-entropy of the joint-mode logits against k*.
 - L_man: cross-entropy of the lateral and longitudinal intentions (labels -1 are ignored).
+- L_top1 (optional, ``loss.top1_weight``): the smooth-L1 position term on the most probable joint mode
+  (detached argmax of the scores) instead of the winner, so the top-1 mode is a good single prediction.
 - L_risk (stage 2): the torch risk twin on each joint mode's predicted AV trajectory against the other
   agents' mode-k Gaussians, as the expectation over the joint-mode probabilities (detached, so the risk
   term moves trajectories and covariances, never the mode probabilities).
@@ -27,7 +29,7 @@ from irpred.model.config import LossConfig
 from irpred.model.geometry import to_local, wrap_angle
 from irpred.model.net import Prediction
 
-__all__ = ["LossTerms", "bivariate_nll", "compute_loss", "joint_winner", "risk_term"]
+__all__ = ["LOSS_KEYS", "LossTerms", "bivariate_nll", "compute_loss", "joint_winner", "risk_term"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -43,10 +45,14 @@ class LossTerms:
     man: Tensor
     risk: Tensor
     winner: Tensor  # (B,) int64
+    top1: Tensor
 
     def scalars(self) -> dict[str, float]:
-        return {k: float(getattr(self, k).detach()) for k in
-                ("total", "reg", "final", "yaw", "nll", "cls", "man", "risk")}
+        return {k: float(getattr(self, k).detach()) for k in LOSS_KEYS}
+
+
+LOSS_KEYS = ("total", "reg", "final", "yaw", "nll", "cls", "man", "risk", "top1")
+"""The scalar loss terms, in the order the metrics log writes them."""
 
 
 def _masked_mean(values: Tensor, mask: Tensor) -> Tensor:
@@ -163,8 +169,9 @@ def _select_agents(pred: Prediction, batch: dict[str, Tensor], idx: Tensor
 
 
 def compute_loss(pred: Prediction, batch: dict[str, Tensor], config: LossConfig, *, stage: int,
-                 dt: float) -> LossTerms:
-    """All loss terms for one batch; ``stage`` 1 or 2 (2 adds the risk loss)."""
+                 dt: float, epoch: int | None = None) -> LossTerms:
+    """All loss terms for one batch; ``stage`` 1 or 2 (2 adds the risk loss). ``epoch`` (1-based)
+    decides whether the top-1 term is on (``loss.top1_start_epoch``); None counts as on."""
     if stage not in (1, 2):
         raise ValueError(f"stage must be 1 or 2, got {stage}")
     future = batch["future"]
@@ -202,8 +209,14 @@ def compute_loss(pred: Prediction, batch: dict[str, Tensor], config: LossConfig,
     pre = (config.reg_weight * (reg + config.final_weight * final + config.yaw_weight * yaw_term)
            + config.nll_weight * nll + config.score_weight * cls)
     total = pre + config.tau * man
+    top1 = pred.loc.new_zeros(())
+    if config.top1_weight > 0 and (epoch is None or epoch >= config.top1_start_epoch):
+        top = pred.mode_logits.detach().argmax(-1)
+        top_err = F.smooth_l1_loss(_gather_mode(pred.loc, top), target, reduction="none", beta=beta).sum(-1)
+        top1 = _masked_mean(top_err, mask)
+        total = total + config.reg_weight * config.top1_weight * top1
     risk = pred.loc.new_zeros(())
     if stage == 2 and config.use_risk:
         risk = risk_term(pred, batch, config.risk_dt or dt, config.risk_max_agents)
         total = total + (1.0 - config.tau) * risk
-    return LossTerms(total, reg, final, yaw_term, nll, cls, man, risk, winner)
+    return LossTerms(total, reg, final, yaw_term, nll, cls, man, risk, winner, top1)

@@ -43,7 +43,7 @@ from irpred.training.checkpoint import (
     optimizer_state_to_tensors,
     save_checkpoint,
 )
-from irpred.training.losses import compute_loss
+from irpred.training.losses import LOSS_KEYS, compute_loss
 from irpred.training.metrics import TrajectoryMetrics
 
 __all__ = ["TrainResult", "build_datasets", "seed_everything", "stage_of", "train"]
@@ -155,7 +155,8 @@ def _check_data(sample: Any, config: ExperimentConfig, split: str) -> None:
 
 def evaluate(model: nn.Module, loader: DataLoader[Any], config: ExperimentConfig, device: torch.device,
              *, stage: int = 1, progress: bool = False) -> dict[str, float]:
-    """Validation metrics and mean loss terms over ``loader`` (all-reduced under DDP)."""
+    """Validation metrics and mean loss terms over ``loader`` (all-reduced under DDP). The loss is the
+    configured objective of ``stage`` with every optional term on (the top-1 term whatever the epoch)."""
     model.eval()
     metrics = TrajectoryMetrics(dt=config.model.dt)
     sums = torch.zeros(3, dtype=torch.float64)
@@ -281,14 +282,14 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
             train_sampler.set_epoch(epoch)
         net.train()
         t0 = time.perf_counter()
-        keys = ("total", "reg", "final", "yaw", "nll", "cls", "man", "risk")
+        keys = LOSS_KEYS
         sums = torch.zeros(len(keys) + 1, dtype=torch.float64)
         bar = tqdm(train_loader, desc=f"epoch {epoch}/{tc.epochs} (stage {stage})", disable=not progress,
                    leave=False)
         for batch in bar:
             batch = _to(batch, device)
             pred: Prediction = net(batch)
-            terms = compute_loss(pred, batch, config.loss, stage=stage, dt=config.model.dt)
+            terms = compute_loss(pred, batch, config.loss, stage=stage, dt=config.model.dt, epoch=epoch)
             if not torch.isfinite(terms.total):
                 raise FloatingPointError(f"epoch {epoch}: non-finite loss {terms.scalars()}")
             optimizer.zero_grad(set_to_none=True)
