@@ -1,13 +1,12 @@
 """The shipped reference checkpoint against constant velocity (issue 4, checks 5).
 
 Measured (README): on the full test split of the built-in benchmark the reference's top-1 ADE@5s is
-35.1 % below constant velocity's (min-over-6 ADE@5s 57.7 %). The issue's target is 40 % (top-1); the
-shipped checkpoint (36 CPU-minutes of training) does not reach it, so that check is a strict xfail: it
-turns into a failure the day a better checkpoint is shipped without updating it.
+40.1 % below constant velocity's (min-over-6 ADE@5s 57.8 %); the issue's target is 40 % (top-1).
 
 - On the built-in benchmark's test split (``data_cache/highway_intersection``, when it has been
-  generated; 400 evenly spaced samples): at least 20 % below (the looser regression bound), and the
-  40 % target (strict xfail).
+  generated): at least 20 % below on 400 evenly spaced samples (the looser regression bound), and the
+  40 % target on the whole split (2,544 scenes, about 15 s; the margin is thin, a 400-scene subset gives
+  39.7 %).
 - On a small fresh highway-env set generated here with unseen seeds (about 15 s, so it runs in CI, where
   the built-in benchmark is not generated): at least 15 % below.
 """
@@ -70,10 +69,9 @@ def test_reference_beats_constant_velocity_on_benchmark_test_split(
 
 @needs_reference
 @needs_benchmark
-@pytest.mark.xfail(strict=True, reason="issue 4 target (40 % below constant velocity) not reached by the "
-                   "shipped checkpoint (35.1 % on the full test split)")
-def test_reference_meets_the_40_percent_target(benchmark_result: dict[str, dict[str, float]]) -> None:
-    ours, cv = benchmark_result["irpred"]["ade_5s"], benchmark_result["constant_velocity"]["ade_5s"]
+def test_reference_meets_the_40_percent_target() -> None:
+    result = _evaluate(BENCHMARK, max_samples=0)  # the whole test split
+    ours, cv = result["irpred"]["ade_5s"], result["constant_velocity"]["ade_5s"]
     assert ours <= 0.6 * cv, f"reference ADE@5s {ours:.3f} m vs constant velocity {cv:.3f} m"
 
 
