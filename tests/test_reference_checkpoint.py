@@ -1,12 +1,12 @@
 """The shipped reference checkpoint against constant velocity (issue 4, checks 5).
 
 Measured (README): on the full test split of the built-in benchmark the reference's top-1 ADE@5s is
-40.1 % below constant velocity's (min-over-6 ADE@5s 57.8 %); the issue's target is 40 % (top-1).
+40.8 % below constant velocity's (min-over-6 ADE@5s 55.0 %); the issue's target is 40 % (top-1).
 
 - On the built-in benchmark's test split (``data_cache/highway_intersection``, when it has been
   generated): at least 20 % below on 400 evenly spaced samples (the looser regression bound), and the
-  40 % target on the whole split (2,544 scenes, about 15 s; the margin is thin, a 400-scene subset gives
-  39.7 %).
+  40 % target on the whole split (2,544 scenes, about 15 s; the margin is thin: 40.7 % on a 400-scene
+  subset, 39.7 % there for an earlier candidate).
 - On a small fresh highway-env set generated here with unseen seeds (about 15 s, so it runs in CI, where
   the built-in benchmark is not generated): at least 15 % below.
 """

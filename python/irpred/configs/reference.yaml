@@ -1,11 +1,11 @@
 # The shipped reference model (irpred/checkpoints/reference): small enough for <= 20 MB and <= 15 ms per
 # scene (32 agents x 6 modes x 50 steps) on CPU; trained on the built-in highway-env benchmark (the whole
-# train split, 11,761 samples) on a shared 2-core CPU in about 37 minutes. It keeps the paper's stage
+# train split, 11,761 samples) on a shared 2-core CPU in about 38 minutes. It keeps the paper's stage
 # schedule (the risk loss from epoch 6); the differences from the paper's settings (default.yaml) are for
 # the CPU budget: width 64, 8 epochs, lr 1e-3 for the first 5 and 2e-4 (the paper's) from epoch 6; and from
 # epoch 6 the top-1 term (loss.top1_weight), which also trains the most probable joint mode so that the
-# top-1 prediction is a good one, not only the best of the 6 (weight 3 chosen on the validation split:
-# top-1 ADE@5s 0.947 m against 0.970 m with weight 1 and 1.034 m without the term).
+# top-1 prediction is a good one, not only the best of the 6 (weight 6 chosen on the validation split:
+# top-1 ADE@5s 0.934 m against 0.947 / 0.970 / 1.034 m with weight 3 / 1 / without the term).
 model:
   num_modes: 6
   hidden_dim: 64
@@ -25,7 +25,7 @@ loss:
   risk_start_epoch: 6
   use_risk: true
   risk_max_agents: 8
-  top1_weight: 3.0
+  top1_weight: 6.0
   top1_start_epoch: 6
 train:
   epochs: 8
