@@ -9,7 +9,6 @@ Loading reads safetensors only (never unpickles); a wrong, truncated or foreign 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,31 +17,11 @@ import torch
 
 from irpred.model.config import ExperimentConfig
 from irpred.model.net import IRPred, Prediction
+from irpred.prediction import ScenePrediction, symmetrize
 from irpred.scene import Scene, collate_scenes
 from irpred.training.checkpoint import CheckpointError, load_checkpoint, load_model_weights
 
 __all__ = ["Predictor", "ScenePrediction", "reference_checkpoint_path"]
-
-
-@dataclass
-class ScenePrediction:
-    """Predictions for the N agents of one scene (agent 0 = the AV), world frame.
-
-    ``valid[i]`` is False for agents that were not predicted (not real, or not observed at the
-    current step); their rows are NaN."""
-
-    means: np.ndarray  # (N, K, T, 2) world x, y
-    covariances: np.ndarray  # (N, K, T, 2, 2) world axes
-    yaw: np.ndarray  # (N, K, T) world yaw, wrapped to [-pi, pi)
-    mode_probs: np.ndarray  # (K,) joint-mode probabilities, sum 1
-    lateral_probs: np.ndarray | None  # (N, 3) left / straight / right
-    longitudinal_probs: np.ndarray | None  # (N, 3) accelerate / constant / decelerate
-    valid: np.ndarray  # (N,) bool
-    origin: np.ndarray  # (3,) the scene's AV-frame pose in the world
-
-    @property
-    def top_mode(self) -> int:
-        return int(np.argmax(self.mode_probs))
 
 
 def reference_checkpoint_path() -> Path:
@@ -105,7 +84,8 @@ class Predictor:
         rot = torch.stack((torch.stack((c, -s), -1), torch.stack((s, c), -1)), -2)  # (B, 2, 2)
         r5 = rot[:, None, None, None]
         world = (r5 @ means[..., None]).squeeze(-1) + origin[:, None, None, None, :2]
-        world_cov = r5 @ covs @ r5.transpose(-1, -2)
+        # float64 and exactly symmetric: the risk core allows 1e-9 of asymmetry, the float32 network 1e-7
+        world_cov = symmetrize(r5 @ covs @ r5.transpose(-1, -2))
         world_yaw = _wrap(yaws + origin[:, 2, None, None, None])
         probs = pred.mode_probs().double().cpu()
         lat = None if pred.lateral_logits is None else torch.softmax(pred.lateral_logits.double(), -1).cpu()

@@ -1,0 +1,33 @@
+"""Real-time risk-aware planning: the predictor's futures feed the Rust core every cycle.
+
+- :mod:`irpred.planning.lattice` — the Frenet candidate lattice along the AV's route;
+- :mod:`irpred.planning.planner` — :class:`Planner`: predict -> candidates -> score -> select;
+- :mod:`irpred.planning.predictors` — :class:`ConstantVelocityPredictor` (no checkpoint needed);
+- :mod:`irpred.planning.tracking` — :class:`TrajectoryTracker` (plan -> acceleration, steering);
+- :mod:`irpred.planning.highway` — closed-loop driving in highway-env, :class:`HighwayPlannerPolicy`;
+- :mod:`irpred.planning.registry` — the named planners of ``irpred drive``;
+- :mod:`irpred.planning.evaluate` — many seeded episodes, summaries, tables and plots;
+- :mod:`irpred.planning.render` — GIFs of an episode.
+"""
+
+from __future__ import annotations
+
+from irpred.planning.lattice import (
+    LATTICE_PRESETS,
+    Candidates,
+    EgoState,
+    LatticeConfig,
+    PlanningError,
+    ReferencePath,
+    frenet_lattice,
+    seeded_candidates,
+)
+from irpred.planning.planner import OBJECTIVES, Plan, Planner, planning_risk_config
+from irpred.planning.predictors import ConstantVelocityPredictor, CvUncertainty
+from irpred.planning.tracking import TrackerConfig, TrajectoryTracker
+
+__all__ = [
+    "LATTICE_PRESETS", "OBJECTIVES", "Candidates", "ConstantVelocityPredictor", "CvUncertainty", "EgoState",
+    "LatticeConfig", "Plan", "Planner", "PlanningError", "ReferencePath", "TrackerConfig", "TrajectoryTracker",
+    "frenet_lattice", "planning_risk_config", "seeded_candidates",
+]

@@ -1,0 +1,547 @@
+"""Closed-loop driving in highway-env: the AV driven by a planner at 10 Hz, the traffic by the simulator.
+
+Entry points:
+
+- :func:`make_drive_env` — an intersection-v0 / roundabout-v0 / merge-v0 environment with the built-in
+  benchmark's traffic settings, stepping at 10 Hz; ``continuous=True`` gives the ego continuous
+  (acceleration, steering) control and keeps its route;
+- :class:`HighwayPlannerPolicy` — a :class:`~irpred.planning.Planner` as a policy for your own
+  gymnasium loop: ``action = policy(env)`` builds the live scene, plans, tracks;
+- :func:`run_episode` — one seeded episode with any policy, measured (crash, partner, crash harm,
+  arrival, time, speed, jerk, TTC, cycle latencies).
+
+Frames: highway-env draws with y down; scenes and plans are right-handed (y, yaw mirrored once, as
+the data generator does), and the tracker's controls are mirrored back.
+"""
+
+from __future__ import annotations
+
+import time
+import types
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from irpred.data.config import SceneConfig
+from irpred.data.highway import HighwayConfig, map_polylines
+from irpred.data.recording import Recording, finite_difference_velocity
+from irpred.data.sampling import scene_at
+from irpred.planning.lattice import PlanningError, ReferencePath
+from irpred.planning.planner import Plan, Planner
+from irpred.planning.tracking import TrackerConfig, TrajectoryTracker
+from irpred.scene import AGENT_TYPES, Scene
+
+__all__ = ["DRIVE_ENVS", "DriveConfig", "EpisodeResult", "HighwayPlannerPolicy", "LiveSceneBuilder",
+           "crash_harm", "make_drive_env", "route_polyline", "run_episode"]
+
+DRIVE_ENVS: tuple[str, ...] = ("intersection-v0", "roundabout-v0", "merge-v0")
+#: The speed each environment's own AV drives at (its lane speed / target speed), the planner's goal.
+DESIRED_SPEED: dict[str, float] = {"intersection-v0": 9.0, "roundabout-v0": 8.0, "merge-v0": 30.0}
+_CAR = AGENT_TYPES.index("car")
+
+
+@dataclass(frozen=True)
+class DriveConfig:
+    """How closed-loop episodes are run. Traffic settings default to the built-in benchmark's."""
+
+    env_id: str = "intersection-v0"
+    max_duration_s: float = 30.0  # an episode ends at a crash, at arrival, or after this long
+    dt: float = 0.1  # [s] 10 Hz policy and simulation
+    acceleration_range: tuple[float, float] = (-8.0, 4.0)  # [m/s^2] the continuous ego's limits
+    steering_range: tuple[float, float] = (-np.pi / 4, np.pi / 4)
+    arrival_margin_m: float = 10.0  # roundabout/merge: arrived within this of the route's end
+
+    def __post_init__(self) -> None:
+        if self.env_id not in DRIVE_ENVS:
+            raise PlanningError(f"env: unknown environment {self.env_id!r} (known: {', '.join(DRIVE_ENVS)})")
+        if not self.max_duration_s > 0:
+            raise PlanningError(f"max_duration_s: must be > 0, got {self.max_duration_s}")
+
+    @property
+    def desired_speed(self) -> float:
+        return DESIRED_SPEED[self.env_id]
+
+    @property
+    def speed_range(self) -> tuple[float, float]:
+        return (0.0, self.desired_speed + 6.0)
+
+
+# ------------------------------------------------------------------------------- environment
+
+
+def _routed_vehicle_class() -> type:
+    from highway_env.vehicle.kinematics import Vehicle
+
+    class RoutedVehicle(Vehicle):  # type: ignore[misc]
+        """highway-env's plain kinematic vehicle, remembering the route the env plans for its ego."""
+
+        route: list[tuple[str, str, int | None]] | None = None
+
+        def plan_route_to(self, destination: str) -> RoutedVehicle:
+            path = self.road.network.shortest_path(self.lane_index[1], destination)
+            self.route = [self.lane_index] + [(path[i], path[i + 1], None) for i in range(len(path) - 1)]
+            return self
+
+    return RoutedVehicle
+
+
+def make_drive_env(config: DriveConfig | str = "intersection-v0", *, continuous: bool = True) -> Any:
+    """The unwrapped environment at 10 Hz with the built-in benchmark's traffic density.
+
+    ``continuous=False`` keeps the env's own controlled vehicle (``DiscreteMetaAction``: the ``idm``
+    and ``yield`` baselines); ``continuous=True`` gives ``ContinuousAction`` (acceleration, steering)
+    on a kinematic vehicle that keeps the route the env draws for it. Either way, a seed gives the same
+    initial traffic and the same spawn draws."""
+    import gymnasium as gym
+    import highway_env  # noqa: F401  (registers the environments)
+    from highway_env.envs.common.action import ContinuousAction
+    from highway_env.envs.common.observation import observation_factory
+
+    cfg = DriveConfig(env_id=config) if isinstance(config, str) else config
+    traffic = HighwayConfig(env_id=cfg.env_id)
+    rate = int(round(1.0 / cfg.dt))
+    env_config: dict[str, Any] = {"policy_frequency": rate, "simulation_frequency": rate,
+                                  "duration": cfg.max_duration_s + 1.0}
+    if cfg.env_id == "intersection-v0":
+        env_config.update(destination=None, initial_vehicle_count=traffic.initial_vehicle_count,
+                          spawn_probability=traffic.spawn_probability)
+    if continuous:
+        env_config["action"] = {"type": "ContinuousAction", "acceleration_range": cfg.acceleration_range,
+                                "steering_range": cfg.steering_range, "speed_range": cfg.speed_range,
+                                "longitudinal": True, "lateral": True}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        env = gym.make(cfg.env_id, config=env_config).unwrapped
+    if continuous:
+        routed = _routed_vehicle_class()
+
+        class RoutedContinuousAction(ContinuousAction):  # type: ignore[misc]
+            @property
+            def vehicle_class(self) -> type:
+                return routed
+
+        def define_spaces(self: Any) -> None:
+            self.observation_type = observation_factory(self, self.config["observation"])
+            self.action_type = RoutedContinuousAction(self, **self.config["action"])
+            self.observation_space = self.observation_type.space()
+            self.action_space = self.action_type.space()
+
+        env.define_spaces = types.MethodType(define_spaces, env)
+        env.define_spaces()
+    env.irpred_drive_config = cfg
+    return env
+
+
+def route_polyline(env: Any, spacing: float = 0.5) -> np.ndarray:
+    """The ego's reference route (K, 2) in the right-handed world frame: the centrelines of the lanes
+    of its route (the env's planned route, else the lanes ahead of its current lane)."""
+    ego = env.vehicle
+    network = env.road.network
+    route = list(getattr(ego, "route", None) or [])
+    if not route:
+        route = [ego.lane_index]
+        for _ in range(20):
+            nxt = network.next_lane(route[-1], position=ego.position)
+            if nxt == route[-1] or nxt[:2] == route[-1][:2] or nxt in route:
+                break
+            route.append(nxt)
+    points: list[np.ndarray] = []
+    for a, b, i in route:
+        lane = network.get_lane((a, b, i if i is not None else 0))
+        s = np.linspace(0.0, lane.length, max(2, int(np.ceil(lane.length / spacing)) + 1))
+        pts = np.array([lane.position(si, 0.0) for si in s])
+        points.append(pts if not points else pts[1:])
+    xy = np.concatenate(points)
+    xy[:, 1] *= -1.0
+    return xy
+
+
+# ------------------------------------------------------------------------------- live scenes
+
+
+class LiveSceneBuilder:
+    """Keeps every vehicle's recent states and builds the current :class:`~irpred.scene.Scene`, with
+    the same code that cuts recorded episodes into training samples (``scene_at``).
+
+    Only the past is used: velocities are differences of recorded positions, backward at the current
+    step (no future frame exists), as in a real car."""
+
+    def __init__(self, env: Any, scene_config: SceneConfig | None = None) -> None:
+        self.env = env
+        self.config = scene_config or SceneConfig()
+        chunks, mask, kinds = map_polylines(env, self.config)
+        self._map = (chunks, mask, kinds)
+        self._ids: dict[int, int] = {}
+        self._alive: list[Any] = []
+        self._frames: list[dict[int, np.ndarray]] = []
+
+    def observe(self) -> None:
+        """Record the current frame (call once per step, before :meth:`scene`)."""
+        env = self.env
+        frame: dict[int, np.ndarray] = {}
+        for v in [env.vehicle] + [v for v in env.road.vehicles if v is not env.vehicle]:
+            key = id(v)
+            if key not in self._ids:
+                self._ids[key] = len(self._alive)
+                self._alive.append(v)
+            frame[self._ids[key]] = np.array([v.position[0], -v.position[1], -v.heading, 0.0, 0.0,
+                                              v.LENGTH, v.WIDTH])
+        self._frames.append(frame)
+        keep = self.config.history_steps + 1
+        if len(self._frames) > keep:
+            self._frames = self._frames[-keep:]
+
+    def vehicle(self, track: int) -> Any:
+        return self._alive[track]
+
+    def scene(self) -> Scene:
+        """The scene at the last observed frame (AV = the env's controlled vehicle, slot 0)."""
+        if not self._frames:
+            raise PlanningError("scene: observe() at least one frame first")
+        frames = self._frames
+        tracks = sorted({t for f in frames for t in f})
+        if tracks[0] != 0:
+            raise PlanningError("scene: the AV must be observed")
+        row = {t: i for i, t in enumerate(tracks)}
+        n_frames, n_tracks = len(frames), len(tracks)
+        states = np.zeros((n_tracks, n_frames, 7))
+        valid = np.zeros((n_tracks, n_frames), dtype=np.bool_)
+        for f, frame in enumerate(frames):
+            for t, state in frame.items():
+                states[row[t], f] = state
+                valid[row[t], f] = True
+        for i in range(n_tracks):
+            states[i, :, 3:5] = finite_difference_velocity(states[i, :, :2], valid[i], self.config.dt)
+        # early in an episode the history is shorter than H frames: the sampler masks the missing ones
+        chunks, mask, kinds = self._map
+        rec = Recording(source=f"highway:{self.env.irpred_drive_config.env_id}" if hasattr(
+            self.env, "irpred_drive_config") else "highway:live", scenario_id="live", group="live",
+            dt=self.config.dt, frames=np.arange(n_frames, dtype=np.int64), states=states, valid=valid,
+            agent_type=np.full(n_tracks, _CAR, dtype=np.int64), agent_id=np.asarray(tracks, dtype=np.int64),
+            av_index=0, lateral_source=np.full((n_tracks, n_frames), -1, dtype=np.int64),
+            crash_frame=np.full(n_tracks, -1, dtype=np.int64), map_chunks=chunks, map_chunk_mask=mask,
+            map_chunk_type=kinds)
+        return scene_at(rec, n_frames - 1, self.config)
+
+
+# ------------------------------------------------------------------------------- collisions
+
+
+def crash_harm(ego: dict[str, float], partner: dict[str, float], harm_model: str = "lr4s") -> dict[str, float]:
+    """The risk model's harm of a crash between two cars from their states at impact.
+
+    Each dict holds x, y, heading (right-handed), speed, length, width. Delta-v of a party is
+    m_other / (m_self + m_other) |v_self - v_other| (spec section 3) with masses from the true sizes;
+    the impact area of each party comes from the direction of the other's centre. Returns the ego's,
+    the partner's and the total (their sum: the expected number of MAIS3+ injured among the two)."""
+    from irpred.risk_tables import agent_mass, harm_tables
+
+    table = harm_tables()[harm_model].protected
+
+    def vel(p: dict[str, float]) -> np.ndarray:
+        return p["speed"] * np.array([np.cos(p["heading"]), np.sin(p["heading"])])
+
+    m_e = agent_mass("car", ego["length"], ego["width"])
+    m_p = agent_mass("car", partner["length"], partner["width"])
+    rel = float(np.hypot(*(vel(ego) - vel(partner))))
+
+    def party(self: dict[str, float], other: dict[str, float], dv: float) -> float:
+        alpha = np.arctan2(other["y"] - self["y"], other["x"] - self["x"]) - self["heading"]
+        alpha = abs((alpha + np.pi) % (2 * np.pi) - np.pi)
+        area = 0 if alpha < np.pi / 4 else 1 if alpha < 3 * np.pi / 4 else 2
+        coef = table.area_coefs[min(area, len(table.area_coefs) - 1)] if table.scheme != "none" else 0.0
+        if table.kind == "logistic":
+            return float(1.0 / (1.0 + np.exp(-(table.intercept + table.slope * dv + coef))))
+        v_ref = table.v_refs[min(area, len(table.v_refs) - 1)]
+        return float(min(1.0, (dv / v_ref) ** table.exponent))
+
+    h_e = party(ego, partner, m_p / (m_e + m_p) * rel)
+    h_p = party(partner, ego, m_e / (m_e + m_p) * rel)
+    return {"ego": h_e, "partner": h_p, "total": h_e + h_p, "delta_v_ego": m_p / (m_e + m_p) * rel}
+
+
+def _state(v: Any) -> dict[str, float]:
+    return {"x": float(v.position[0]), "y": float(-v.position[1]), "heading": float(-v.heading),
+            "speed": float(v.speed), "length": float(v.LENGTH), "width": float(v.WIDTH)}
+
+
+class CollisionRecorder:
+    """Catches the ego's first collision and its partner (highway-env sets ``crashed`` on both cars but
+    never records with whom), with both states at the moment of impact."""
+
+    def __init__(self, ego: Any) -> None:
+        self.ego = ego
+        self.partner: Any = None
+        self.states: tuple[dict[str, float], dict[str, float]] | None = None
+        self._original: Any = None
+
+    def __enter__(self) -> CollisionRecorder:
+        from highway_env.vehicle.objects import RoadObject
+
+        original = RoadObject.handle_collisions
+        recorder = self
+
+        def handle_collisions(obj: Any, other: Any, dt: float = 0) -> None:
+            ego = recorder.ego
+            involved = obj is ego or other is ego
+            before = involved and (recorder.partner is None)
+            if before:
+                pre = (_state(ego), _state(other if obj is ego else obj))
+            original(obj, other, dt)
+            if before and ego.crashed:
+                recorder.partner = other if obj is ego else obj
+                recorder.states = pre
+
+        self._original = original
+        RoadObject.handle_collisions = handle_collisions
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        from highway_env.vehicle.objects import RoadObject
+
+        RoadObject.handle_collisions = self._original
+
+
+def _min_ttc(env: Any, horizon: float = 10.0) -> float:
+    """Time to collision with the nearest-to-collide vehicle, at constant velocities, centre distance
+    below half the sum of the two widths plus half the sum of the lengths' excess (a disc model)."""
+    ego = env.vehicle
+    best = np.inf
+    p0 = np.asarray(ego.position)
+    v0 = ego.speed * np.array([np.cos(ego.heading), np.sin(ego.heading)])
+    for other in env.road.vehicles:
+        if other is ego:
+            continue
+        dp = np.asarray(other.position) - p0
+        if float(np.hypot(*dp)) > 60.0:
+            continue
+        dv = other.speed * np.array([np.cos(other.heading), np.sin(other.heading)]) - v0
+        radius = 0.5 * (ego.WIDTH + other.WIDTH) + 0.25 * (ego.LENGTH + other.LENGTH - ego.WIDTH - other.WIDTH)
+        a, b, c = float(dv @ dv), float(2 * dp @ dv), float(dp @ dp - radius**2)
+        if c <= 0:
+            return 0.0
+        if a < 1e-9 or b >= 0:
+            continue
+        disc = b * b - 4 * a * c
+        if disc < 0:
+            continue
+        t = (-b - np.sqrt(disc)) / (2 * a)
+        if 0 <= t <= horizon:
+            best = min(best, t)
+    return float(best)
+
+
+# ------------------------------------------------------------------------------- policies
+
+
+class HighwayPlannerPolicy:
+    """A :class:`~irpred.planning.Planner` driving highway-env's continuous ego, for any gymnasium loop.
+
+    ``policy(env)`` (or ``policy.act(env)``) observes the road, builds the scene, plans, and returns the
+    normalised ``ContinuousAction`` [acceleration, steering] in [-1, 1]. A new episode (another ego
+    vehicle) resets it. The env must come from :func:`make_drive_env` (``continuous=True``) or have a
+    ContinuousAction configured with the ranges in ``drive_config``.
+    """
+
+    continuous = True
+
+    def __init__(self, planner: Planner, drive_config: DriveConfig | None = None,
+                 tracker: TrajectoryTracker | None = None,
+                 on_plan: Callable[[Plan, Scene], None] | None = None) -> None:
+        self.planner = planner
+        self.drive_config = drive_config or DriveConfig()
+        self.tracker = tracker or TrajectoryTracker(TrackerConfig(dt=self.drive_config.dt,
+                                                                  accel_range=self.drive_config.acceleration_range,
+                                                                  max_steering=self.drive_config.steering_range[1]))
+        self.on_plan = on_plan
+        self._ego: Any = None
+        self._builder: LiveSceneBuilder | None = None
+        self._route: ReferencePath | None = None
+        self._last_accel = 0.0
+        self.last_plan: Plan | None = None
+        self.last_scene: Scene | None = None
+        self.cycle_ms: list[float] = []
+        self.stage_ms: list[dict[str, float]] = []
+
+    def reset(self, env: Any) -> None:
+        self._ego = env.vehicle
+        self._builder = LiveSceneBuilder(env)
+        self._route = ReferencePath(route_polyline(env))
+        self._last_accel = 0.0
+        self.tracker.reset()
+        self.cycle_ms = []
+        self.stage_ms = []
+
+    @property
+    def route(self) -> ReferencePath | None:
+        return self._route
+
+    def __call__(self, env: Any) -> np.ndarray:
+        return self.act(env)
+
+    def act(self, env: Any) -> np.ndarray:
+        if env.vehicle is not self._ego or self._builder is None:
+            self.reset(env)
+        assert self._builder is not None and self._route is not None
+        t0 = time.perf_counter()
+        self._builder.observe()
+        scene = self._builder.scene()
+        ego = env.vehicle
+        plan = self.planner.plan(scene, self._route, ego_speed=float(ego.speed),
+                                 ego_acceleration=float(np.clip(self._last_accel, -4.0, 4.0)))
+        accel, steer = self.tracker.action(float(ego.position[0]), float(-ego.position[1]), float(-ego.heading),
+                                           float(ego.speed), plan.trajectory)
+        self._last_accel = accel
+        cycle = (time.perf_counter() - t0) * 1e3
+        self.cycle_ms.append(plan.timings_ms["total"])
+        self.stage_ms.append({**plan.timings_ms, "policy": cycle})
+        self.last_plan, self.last_scene = plan, scene
+        if self.on_plan is not None:
+            self.on_plan(plan, scene)
+        lo_a, hi_a = self.drive_config.acceleration_range
+        lo_s, hi_s = self.drive_config.steering_range
+        steer_hw = -steer  # back to highway-env's left-handed frame
+        return np.array([2 * (accel - lo_a) / (hi_a - lo_a) - 1, 2 * (steer_hw - lo_s) / (hi_s - lo_s) - 1],
+                        dtype=np.float32)
+
+
+class RulePolicy:
+    """highway-env's own controlled vehicle (DiscreteMetaAction): ``idm`` holds the lane speed (the
+    env's default AV: IDLE), ``yield`` is the data generator's constant-velocity yielding rule."""
+
+    continuous = False
+
+    def __init__(self, name: str) -> None:
+        if name not in ("idm", "yield"):
+            raise PlanningError(f"planner: unknown rule policy {name!r}")
+        self.name = name
+        self._policy: Callable[[int], int] | None = None
+        self._ego: Any = None
+        self._step = 0
+        self.cycle_ms: list[float] = []
+        self.stage_ms: list[dict[str, float]] = []
+        self.last_plan = None
+
+    def reset(self, env: Any) -> None:
+        from irpred.data.highway import _policy
+
+        self._ego = env.vehicle
+        self._step = 0
+        self.cycle_ms = []
+        self.stage_ms = []
+        if self.name == "idm":
+            self._policy = lambda step: env.action_type.actions_indexes["IDLE"]
+        else:
+            self._policy = _policy("yield", env, np.random.default_rng(0), HighwayConfig(env_id=env.spec.id
+                                   if env.spec is not None else "intersection-v0"))
+
+    def __call__(self, env: Any) -> int:
+        return self.act(env)
+
+    def act(self, env: Any) -> int:
+        if env.vehicle is not self._ego or self._policy is None:
+            self.reset(env)
+        assert self._policy is not None
+        t0 = time.perf_counter()
+        action = int(self._policy(self._step))
+        self.cycle_ms.append((time.perf_counter() - t0) * 1e3)
+        self._step += 1
+        return action
+
+
+# ------------------------------------------------------------------------------- episodes
+
+
+@dataclass
+class EpisodeResult:
+    """What happened in one closed-loop episode (the JSON record of ``irpred drive``)."""
+
+    seed: int
+    planner: str
+    env: str
+    crashed: bool
+    partner: dict[str, Any] | None
+    crash_harm: float
+    arrived: bool
+    duration_s: float
+    mean_speed: float
+    max_abs_jerk: float
+    min_ttc: float | None
+    cycle_ms: list[float] = field(default_factory=list)
+    families: dict[str, int] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"seed": self.seed, "planner": self.planner, "env": self.env, "crashed": self.crashed,
+                "partner": self.partner, "crash_harm": self.crash_harm, "arrived": self.arrived,
+                "duration_s": self.duration_s, "mean_speed": self.mean_speed, "max_abs_jerk": self.max_abs_jerk,
+                "min_ttc": self.min_ttc, "cycle_ms": [round(c, 3) for c in self.cycle_ms],
+                "families": self.families}
+
+
+def _arrived(env: Any, route: ReferencePath | None, cfg: DriveConfig) -> bool:
+    ego = env.vehicle
+    if cfg.env_id == "intersection-v0":
+        return bool(env.has_arrived(ego))
+    if route is None:
+        return False
+    s, _ = route.project(np.array([ego.position[0], -ego.position[1]]))
+    return bool(float(s) >= route.length - cfg.arrival_margin_m)
+
+
+def run_episode(env: Any, policy: Any, seed: int, *, planner_name: str = "", drive_config: DriveConfig | None = None,
+                on_step: Callable[[Any, Any], None] | None = None) -> EpisodeResult:
+    """Run one episode of ``env`` seeded with ``seed`` under ``policy`` (``policy(env) -> action``) until a
+    crash, arrival or ``max_duration_s``; returns its measurements. ``on_step(env, policy)`` is called
+    after every step (recording a GIF, for example)."""
+    cfg = drive_config or getattr(env, "irpred_drive_config", None) or DriveConfig()
+    env.reset(seed=int(seed))
+    env.observation_type.observe = lambda: None  # nothing reads the observation; it costs ~20 % of a step
+    policy.reset(env)
+    ego = env.vehicle
+    route = ReferencePath(route_polyline(env))
+    steps = int(round(cfg.max_duration_s / cfg.dt))
+    speeds = [float(ego.speed)]
+    ttc = np.inf
+    families: dict[str, int] = {}
+    arrived = False
+    with CollisionRecorder(ego) as collisions:
+        for _ in range(steps):
+            action = policy(env)
+            plan = getattr(policy, "last_plan", None)
+            if plan is not None:
+                families[plan.family.split(":")[0]] = families.get(plan.family.split(":")[0], 0) + 1
+            _, _, terminated, _, _ = env.step(action)
+            speeds.append(float(ego.speed))
+            ttc = min(ttc, _min_ttc(env))
+            if on_step is not None:
+                on_step(env, policy)
+            arrived = _arrived(env, route, cfg)
+            if ego.crashed or arrived or terminated:
+                break
+    speeds_arr = np.asarray(speeds)
+    accel = np.diff(speeds_arr) / cfg.dt
+    jerk = np.diff(accel) / cfg.dt if len(accel) > 1 else np.zeros(1)
+    partner = None
+    harm = 0.0
+    if ego.crashed:
+        if collisions.partner is not None and collisions.states is not None:
+            e_state, p_state = collisions.states
+            harms = crash_harm(e_state, p_state)
+            harm = harms["total"]
+            rel = np.array([p_state["x"] - e_state["x"], p_state["y"] - e_state["y"]])
+            along = float(rel @ np.array([np.cos(e_state["heading"]), np.sin(e_state["heading"])]))
+            partner = {"relative": "behind" if along < -1.0 else "ahead" if along > 1.0 else "side",
+                       "speed": p_state["speed"], "ego_speed": e_state["speed"],
+                       "delta_v_ego": harms["delta_v_ego"], "ego_harm": harms["ego"],
+                       "partner_harm": harms["partner"]}
+        else:  # a crash without a partner vehicle (highway-env also crashes vehicles onto obstacles)
+            partner = {"relative": "unknown"}
+    return EpisodeResult(
+        seed=int(seed), planner=planner_name, env=cfg.env_id, crashed=bool(ego.crashed), partner=partner,
+        crash_harm=float(harm), arrived=bool(arrived and not ego.crashed), duration_s=float((len(speeds) - 1) * cfg.dt),
+        mean_speed=float(speeds_arr[1:].mean()) if len(speeds_arr) > 1 else float(speeds_arr[0]),
+        max_abs_jerk=float(np.abs(jerk).max()) if jerk.size else 0.0,
+        min_ttc=None if not np.isfinite(ttc) else float(ttc), cycle_ms=list(policy.cycle_ms), families=families)

@@ -1,0 +1,364 @@
+"""Candidate ego trajectories: a Frenet lattice along the AV's reference route.
+
+Entry points:
+
+- :class:`ReferencePath` — a smooth reference route (lane centrelines of the AV's route) with arc
+  length, heading and curvature, and the Frenet <-> Cartesian maps;
+- :class:`LatticeConfig` — the lattice's size (end speeds x end lateral offsets x durations) and its
+  kinematic limits; :meth:`LatticeConfig.preset` gives about 250, 1,000, 4,000 or 10,000 candidates;
+- :func:`frenet_lattice` — the lattice from the current ego state;
+- :func:`seeded_candidates` — candidates around given AV futures (IR-Pred's own K predicted AV
+  trajectories: the seed paper's risk-aware refinement);
+- :class:`Candidates` — ``(C, T, 4)`` world states (x, y, yaw, speed) with each candidate's
+  parameters and family.
+
+The longitudinal profile is a quartic in time from (v0, a0) to (v_end, 0) over the candidate's
+duration, then constant speed; the speed never goes below zero (a candidate that brakes to a stop
+stays stopped). The lateral profile is a quintic in **arc length**, not in time, from the current
+offset and heading to the end offset with zero slope and curvature, so that a stopped or slow car does
+not slide sideways (the path stays drivable by a non-holonomic vehicle at any speed). Step t of a
+candidate is the state at time (t + 1) dt after the current one, as the risk core expects.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+__all__ = ["Candidates", "LatticeConfig", "PlanningError", "ReferencePath", "frenet_lattice",
+           "seeded_candidates", "LATTICE_PRESETS"]
+
+
+class PlanningError(ValueError):
+    """Bad planning input (a scene without a route, a degenerate reference path, a bad lattice
+    setting); the message names the argument and the rule."""
+
+
+# ------------------------------------------------------------------------------- reference path
+
+
+class ReferencePath:
+    """A reference route as a densely resampled polyline with arc length, heading and curvature.
+
+    ``points`` is a (K, 2) world polyline (K >= 2, at least 1 m long). It is resampled every
+    ``spacing`` metres and extended straight by ``extension`` metres at its end, so that candidates
+    that drive past the end of a route stay defined.
+    """
+
+    def __init__(self, points: npt.ArrayLike, *, spacing: float = 0.5, extension: float = 100.0) -> None:
+        pts = np.asarray(points, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2:
+            raise PlanningError(f"route: expected a (K, 2) polyline with K >= 2, got shape {pts.shape}")
+        if not np.all(np.isfinite(pts)):
+            raise PlanningError("route: points must be finite")
+        seg = np.hypot(*np.diff(pts, axis=0).T)
+        pts = pts[np.concatenate([[True], seg > 1e-6])]
+        if len(pts) < 2 or np.hypot(*(np.diff(pts, axis=0).T)).sum() < 1.0:
+            raise PlanningError("route: the polyline must be at least 1 m long")
+        tail_dir = pts[-1] - pts[-2]
+        tail_dir /= np.hypot(*tail_dir)
+        if extension > 0:
+            pts = np.vstack([pts, pts[-1] + extension * tail_dir])
+        arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+        s = np.linspace(0.0, arc[-1], max(2, int(np.ceil(arc[-1] / spacing)) + 1))
+        x = np.interp(s, arc, pts[:, 0])
+        y = np.interp(s, arc, pts[:, 1])
+        # heading from a smoothed tangent: polylines of circular lanes are exact, chunked ones kink
+        dx, dy = np.gradient(x, s), np.gradient(y, s)
+        heading = np.unwrap(np.arctan2(dy, dx))
+        kernel = np.ones(5) / 5.0
+        if len(heading) > 5:
+            padded = np.concatenate([np.full(2, heading[0]), heading, np.full(2, heading[-1])])
+            heading = np.convolve(padded, kernel, mode="valid")
+        curvature = np.gradient(heading, s)
+        self.s = s
+        self.xy = np.stack([x, y], axis=1)
+        self.heading = heading
+        self.curvature = curvature
+        self.length = float(arc[-1] - max(extension, 0.0))
+
+    def frame_at(self, s: npt.ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Point (..., 2), heading (...) and curvature (...) of the reference at arc lengths ``s``."""
+        s = np.clip(np.asarray(s, dtype=np.float64), self.s[0], self.s[-1])
+        x = np.interp(s, self.s, self.xy[:, 0])
+        y = np.interp(s, self.s, self.xy[:, 1])
+        return np.stack([x, y], axis=-1), np.interp(s, self.s, self.heading), np.interp(s, self.s, self.curvature)
+
+    def to_cartesian(self, s: npt.ArrayLike, d: npt.ArrayLike) -> FloatArray:
+        """World points (..., 2) at arc length ``s`` and signed lateral offset ``d`` (left positive)."""
+        p, h, _ = self.frame_at(s)
+        d = np.asarray(d, dtype=np.float64)
+        return p + d[..., None] * np.stack([-np.sin(h), np.cos(h)], axis=-1)
+
+    def project(self, xy: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Arc length and signed lateral offset (left positive) of world points (..., 2)."""
+        q = np.asarray(xy, dtype=np.float64)
+        flat = q.reshape(-1, 2)
+        a, b = self.xy[:-1], self.xy[1:]
+        ab = b - a
+        ab2 = np.maximum((ab**2).sum(-1), 1e-12)
+        # (P, K-1): the projection of each point on each segment
+        u = np.clip(((flat[:, None] - a[None]) * ab[None]).sum(-1) / ab2[None], 0.0, 1.0)
+        foot = a[None] + u[..., None] * ab[None]
+        dist2 = ((flat[:, None] - foot) ** 2).sum(-1)
+        k = np.argmin(dist2, axis=1)
+        idx = np.arange(len(flat))
+        uk = u[idx, k]
+        s = self.s[k] + uk * (self.s[k + 1] - self.s[k])
+        rel = flat - foot[idx, k]
+        seg = ab[k]
+        cross = seg[:, 0] * rel[:, 1] - seg[:, 1] * rel[:, 0]
+        d = np.sign(cross) * np.sqrt(dist2[idx, k])
+        return s.reshape(q.shape[:-1]), d.reshape(q.shape[:-1])
+
+
+# ------------------------------------------------------------------------------------ lattice
+
+
+@dataclass(frozen=True)
+class LatticeConfig:
+    """The size and limits of the candidate set.
+
+    The lattice is ``n_speeds`` end speeds in [min_speed, max_speed] x ``n_offsets`` end lateral
+    offsets in [-max_offset, max_offset] x ``durations`` (seconds to reach the end speed). The seeded
+    family adds, per predicted AV future, ``seed_speed_deltas`` x ``seed_offset_deltas`` x
+    ``seed_durations`` candidates around it. Candidates that exceed ``max_jerk`` are dropped here;
+    acceleration and curvature limits are passed to the risk core, whose validity level 0 marks them.
+    """
+
+    horizon_steps: int = 50
+    dt: float = 0.1
+    n_speeds: int = 25
+    min_speed: float = 0.0
+    max_speed: float = 12.0
+    n_offsets: int = 5
+    max_offset: float = 1.0
+    durations: tuple[float, ...] = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0)
+    lateral_distance_min: float = 5.0  # [m] the lateral blend takes at least this much arc length ...
+    lateral_time: float = 1.5  # [s] ... or the distance covered at the current speed in this time
+    seed_speed_deltas: tuple[float, ...] = (-2.0, -1.0, 0.0, 1.0, 2.0)
+    seed_offset_deltas: tuple[float, ...] = (-0.3, 0.0, 0.3)
+    seed_durations: tuple[float, ...] = (1.5, 3.0)
+    max_acceleration: float = 8.0  # [m/s^2] |a|: passed to RiskConfig.max_acceleration
+    max_curvature: float = 0.25  # [1/m]: passed to RiskConfig.max_curvature (highway-env's ego turns at 0.2)
+    max_jerk: float = 30.0  # [m/s^3] |da/dt| of the longitudinal profile; above it a candidate is dropped
+
+    def __post_init__(self) -> None:
+        ints = ("horizon_steps", "n_speeds", "n_offsets")
+        for name in ints:
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise PlanningError(f"LatticeConfig.{name} must be an integer >= 1, got {value!r}")
+        for name in ("dt", "lateral_distance_min", "lateral_time", "max_acceleration", "max_curvature", "max_jerk"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value <= 0:
+                raise PlanningError(f"LatticeConfig.{name} must be a positive finite number, got {value!r}")
+        if not 0 <= self.min_speed <= self.max_speed or not np.isfinite(self.max_speed):
+            raise PlanningError(f"LatticeConfig: need 0 <= min_speed <= max_speed, got {self.min_speed}, "
+                                f"{self.max_speed}")
+        if self.max_offset < 0 or not np.isfinite(self.max_offset):
+            raise PlanningError(f"LatticeConfig.max_offset must be >= 0, got {self.max_offset}")
+        if not self.durations or any(not np.isfinite(d) or d <= 0 for d in self.durations):
+            raise PlanningError(f"LatticeConfig.durations must be positive seconds, got {self.durations}")
+        if any(not np.isfinite(d) or d <= 0 for d in self.seed_durations):
+            raise PlanningError(f"LatticeConfig.seed_durations must be positive seconds, got {self.seed_durations}")
+
+    @property
+    def size(self) -> int:
+        """The number of lattice candidates (before the seeded family and the jerk filter)."""
+        return self.n_speeds * self.n_offsets * len(self.durations)
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> LatticeConfig:
+        """``small`` (250), ``default`` (1,000), ``large`` (4,000) or ``xl`` (10,000) candidates."""
+        if name not in LATTICE_PRESETS:
+            raise PlanningError(f"lattice preset: unknown name {name!r} (known: {', '.join(LATTICE_PRESETS)})")
+        return replace(cls(), **{**LATTICE_PRESETS[name], **overrides})
+
+
+def _durations(n: int) -> tuple[float, ...]:
+    return tuple(float(v) for v in np.round(np.linspace(1.0, 5.0, n), 3))
+
+
+#: Named lattice sizes (fields of :class:`LatticeConfig`).
+LATTICE_PRESETS: dict[str, dict[str, Any]] = {
+    "small": dict(n_speeds=10, n_offsets=5, durations=_durations(5)),  # 250
+    "default": dict(n_speeds=25, n_offsets=5, durations=(1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0)),  # 1,000
+    "large": dict(n_speeds=40, n_offsets=10, durations=_durations(10)),  # 4,000
+    "xl": dict(n_speeds=50, n_offsets=20, durations=_durations(10)),  # 10,000
+}
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """A candidate set: ``states`` (C, T, 4) world x, y, yaw, speed; ``end_speed``, ``end_offset`` and
+    ``duration`` (C,) its parameters; ``family`` (C,) int codes into ``family_names``."""
+
+    states: FloatArray
+    end_speed: FloatArray
+    end_offset: FloatArray
+    duration: FloatArray
+    family: npt.NDArray[np.int64]
+    family_names: tuple[str, ...] = field(default=("lattice",))
+
+    def __len__(self) -> int:
+        return int(self.states.shape[0])
+
+    def family_of(self, c: int) -> str:
+        return self.family_names[int(self.family[c])]
+
+    @staticmethod
+    def concatenate(parts: list[Candidates]) -> Candidates:
+        names: list[str] = []
+        families = []
+        for part in parts:
+            remap = []
+            for name in part.family_names:
+                if name not in names:
+                    names.append(name)
+                remap.append(names.index(name))
+            families.append(np.asarray(remap, dtype=np.int64)[part.family])
+        return Candidates(
+            states=np.concatenate([p.states for p in parts]),
+            end_speed=np.concatenate([p.end_speed for p in parts]),
+            end_offset=np.concatenate([p.end_offset for p in parts]),
+            duration=np.concatenate([p.duration for p in parts]),
+            family=np.concatenate(families), family_names=tuple(names))
+
+
+@dataclass(frozen=True)
+class EgoState:
+    """The AV's current state in the world frame."""
+
+    x: float
+    y: float
+    yaw: float
+    speed: float
+    acceleration: float = 0.0
+
+
+def _longitudinal(v0: float, a0: float, v_end: FloatArray, duration: FloatArray, times: FloatArray
+                  ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Speed, acceleration and jerk (C, len(times)) of the quartic velocity-keeping profile."""
+    T = duration[:, None]
+    t = np.minimum(times[None, :], T)
+    delta = v_end[:, None] - v0 - a0 * T
+    c4 = -(delta + a0 * T / 2.0) / (2.0 * T**3)
+    c3 = (-a0 - 12.0 * c4 * T**2) / (6.0 * T)
+    speed = v0 + a0 * t + 3 * c3 * t**2 + 4 * c4 * t**3
+    accel = a0 + 6 * c3 * t + 12 * c4 * t**2
+    jerk = 6 * c3 + 24 * c4 * t
+    after = times[None, :] > T
+    accel = np.where(after, 0.0, accel)
+    jerk = np.where(after, 0.0, jerk)
+    stopped = speed <= 0.0
+    return np.maximum(speed, 0.0), np.where(stopped, 0.0, accel), np.where(stopped, 0.0, jerk)
+
+
+def _quintic_unit(d0: FloatArray, slope0: FloatArray, d1: FloatArray, u: FloatArray
+                  ) -> tuple[FloatArray, FloatArray]:
+    """d(u) and dd/du on u in [0, 1] of the quintic with d(0) = d0, d'(0) = slope0, d''(0) = 0,
+    d(1) = d1, d'(1) = d''(1) = 0 (arguments broadcast)."""
+    a0, a1 = d0, slope0
+    # remaining cubic-quintic coefficients for d(1) = d1, d'(1) = 0, d''(1) = 0 with a2 = 0
+    r0 = d1 - a0 - a1
+    r1 = -a1
+    r2 = 0.0
+    a3 = 10 * r0 - 4 * r1 + 0.5 * r2
+    a4 = -15 * r0 + 7 * r1 - r2
+    a5 = 6 * r0 - 3 * r1 + 0.5 * r2
+    uc = np.clip(u, 0.0, 1.0)
+    d = a0 + a1 * uc + a3 * uc**3 + a4 * uc**4 + a5 * uc**5
+    dd = a1 + 3 * a3 * uc**2 + 4 * a4 * uc**3 + 5 * a5 * uc**4
+    beyond = u >= 1.0
+    return np.where(beyond, d1, d), np.where(beyond, 0.0, dd)
+
+
+def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: FloatArray, duration: FloatArray,
+           config: LatticeConfig) -> tuple[FloatArray, FloatArray]:
+    """States (C, T, 4) and the max |jerk| (C,) of candidates with these parameters."""
+    T, dt = config.horizon_steps, config.dt
+    s0, d0 = reference.project(np.array([ego.x, ego.y]))
+    _, h0, k0 = reference.frame_at(s0)
+    heading_err = float(np.arctan2(np.sin(ego.yaw - h0), np.cos(ego.yaw - h0)))
+    along0 = max(0.2, 1.0 - float(k0) * float(d0))
+    # the current progress rate along the reference: a car off the reference or at an angle to it
+    # advances slower (or faster, outside a curve) than its speed
+    sdot0 = max(ego.speed, 0.0) * np.cos(heading_err) / along0
+    sub = 4  # integrate the speed on a grid 4x finer than dt (exact enough for a cubic speed)
+    fine = (np.arange(T * sub) + 1.0) * dt / sub
+    speed_f, _, jerk_f = _longitudinal(sdot0, ego.acceleration, v_end, duration, fine)
+    v_prev = np.concatenate([np.full((len(v_end), 1), max(sdot0, 0.0)), speed_f[:, :-1]], axis=1)
+    ds = np.cumsum(0.5 * (speed_f + v_prev) * (dt / sub), axis=1)[:, sub - 1::sub]  # (C, T)
+    sdot = speed_f[:, sub - 1::sub]
+    slope0_s = np.tan(np.clip(heading_err, -1.2, 1.2)) * along0  # dd/ds
+    blend = max(config.lateral_distance_min, ego.speed * config.lateral_time)
+    u = ds / blend
+    d, dd_du = _quintic_unit(np.float64(d0), np.float64(slope0_s * blend), d_end[:, None], u)
+    dd_ds = dd_du / blend
+    s = s0 + ds
+    p, h, k = reference.frame_at(s)
+    normal = np.stack([-np.sin(h), np.cos(h)], axis=-1)
+    xy = p + d[..., None] * normal
+    along = 1.0 - k * d
+    yaw = h + np.arctan2(dd_ds, along)
+    speed = sdot * np.hypot(along, dd_ds)
+    states = np.stack([xy[..., 0], xy[..., 1], np.arctan2(np.sin(yaw), np.cos(yaw)), speed], axis=-1)
+    return states, np.abs(jerk_f).max(axis=1)
+
+
+def frenet_lattice(reference: ReferencePath, ego: EgoState, config: LatticeConfig | None = None) -> Candidates:
+    """The lattice of ``config`` from the current ego state along ``reference``."""
+    config = config or LatticeConfig()
+    speeds = np.linspace(config.min_speed, config.max_speed, config.n_speeds)
+    offsets = np.linspace(-config.max_offset, config.max_offset, config.n_offsets) if config.n_offsets > 1 \
+        else np.zeros(1)
+    vv, dd, tt = (a.ravel() for a in np.meshgrid(speeds, offsets, np.asarray(config.durations), indexing="ij"))
+    states, jerk = _build(reference, ego, vv, dd, tt, config)
+    keep = jerk <= config.max_jerk
+    if not keep.any():  # never return an empty set: keep the gentlest candidates
+        keep = jerk <= jerk.min() + 1e-9
+    return Candidates(states=states[keep], end_speed=vv[keep], end_offset=dd[keep], duration=tt[keep],
+                      family=np.zeros(int(keep.sum()), dtype=np.int64), family_names=("lattice",))
+
+
+def seeded_candidates(reference: ReferencePath, ego: EgoState, futures: npt.ArrayLike,
+                      config: LatticeConfig | None = None) -> Candidates:
+    """Candidates around each given AV future ``futures`` (K, T', 2) world positions.
+
+    Each future is projected onto the reference; its end speed (the last second's progress) and its
+    end lateral offset are the centre of a small grid (``seed_speed_deltas`` x ``seed_offset_deltas``
+    x ``seed_durations``). Family ``prediction:k`` names the future a candidate comes from.
+    """
+    config = config or LatticeConfig()
+    fut = np.asarray(futures, dtype=np.float64)
+    if fut.ndim != 3 or fut.shape[-1] != 2 or fut.shape[1] < 2:
+        raise PlanningError(f"futures: expected (K, T, 2) positions with T >= 2, got shape {fut.shape}")
+    parts = []
+    tail = min(10, fut.shape[1] - 1)
+    for k in range(fut.shape[0]):
+        if not np.all(np.isfinite(fut[k])):
+            continue
+        s, d = reference.project(fut[k])
+        v_k = max(0.0, float(s[-1] - s[-1 - tail]) / (tail * config.dt))
+        d_k = float(d[-1])
+        vv, dd, tt = (a.ravel() for a in np.meshgrid(
+            np.clip(v_k + np.asarray(config.seed_speed_deltas), config.min_speed, config.max_speed),
+            np.clip(d_k + np.asarray(config.seed_offset_deltas), -max(config.max_offset, 0.5),
+                    max(config.max_offset, 0.5)),
+            np.asarray(config.seed_durations), indexing="ij"))
+        states, jerk = _build(reference, ego, vv, dd, tt, config)
+        keep = jerk <= config.max_jerk
+        parts.append(Candidates(states=states[keep], end_speed=vv[keep], end_offset=dd[keep], duration=tt[keep],
+                                family=np.zeros(int(keep.sum()), dtype=np.int64),
+                                family_names=(f"prediction:{k}",)))
+    parts = [p for p in parts if len(p)]
+    if not parts:
+        return Candidates(np.zeros((0, config.horizon_steps, 4)), np.zeros(0), np.zeros(0), np.zeros(0),
+                          np.zeros(0, np.int64), ())
+    return Candidates.concatenate(parts)

@@ -1,0 +1,272 @@
+"""The planning cycle: predict -> build candidates -> score with the Rust core -> select.
+
+:class:`Planner` is the loop's one cycle. ``planner.plan(scene, route)`` runs
+
+1. ``predictor.predict(scene)`` — IR-Pred (multi-modal, per-step covariances) or any predictor with
+   that interface (:class:`~irpred.planning.ConstantVelocityPredictor`);
+2. :meth:`~irpred.prediction.ScenePrediction.scorer_inputs` — the other agents' modes, covariances,
+   yaws, sizes, types and joint-mode probabilities;
+3. the Frenet lattice along ``route`` plus, when the predictor predicts the AV, candidates around each
+   of its K AV futures (the seed paper's risk-aware refinement of the predicted AV trajectory);
+4. :func:`irpred.score_candidates` (expected over modes, road edges of the scene's map as boundary);
+5. the best candidate: minimum total cost among the highest validity level present.
+
+Objectives: ``"risk"`` (the full ethical risk, L_risk, plus the planner terms) or ``"probability"``
+(collision probability as the only risk term: the sum over agents of each agent's max-over-time
+collision probability, as Frenetix-style planners do, plus the same planner terms).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from irpred.planning.lattice import (
+    Candidates,
+    EgoState,
+    LatticeConfig,
+    PlanningError,
+    ReferencePath,
+    frenet_lattice,
+    seeded_candidates,
+)
+from irpred.prediction import AgentForecast, ScenePrediction
+from irpred.risk import RiskConfig, RiskScores, score_candidates
+from irpred.scene import HISTORY_FEATURES, MAP_TYPES, Scene
+
+__all__ = ["OBJECTIVES", "Plan", "Planner", "PredictorLike", "planning_risk_config"]
+
+OBJECTIVES: tuple[str, ...] = ("risk", "probability")
+_EDGE = MAP_TYPES.index("road_edge")
+_VX, _VY = HISTORY_FEATURES.index("vx"), HISTORY_FEATURES.index("vy")
+# An agent whose every predicted mean stays this many standard deviations (plus both half-diagonals)
+# away from every candidate's reach cannot change any probability above the core's 1e-12 gate.
+_RELEVANCE_SIGMAS = 8.0
+
+
+class PredictorLike(Protocol):
+    def predict(self, scenes: Any) -> list[ScenePrediction]: ...
+
+
+def planning_risk_config(*, desired_speed: float = 9.0, lattice: LatticeConfig | None = None,
+                         **overrides: Any) -> RiskConfig:
+    """The risk configuration the planner uses by default: the core's risk model with the planner
+    terms switched on (speed towards ``desired_speed``, a small jerk and lateral-offset penalty) and
+    the lattice's kinematic limits as validity limits."""
+    lattice = lattice or LatticeConfig()
+    values: dict[str, Any] = dict(
+        w_risk=1.0, w_speed=0.1, desired_speed=float(desired_speed), w_lateral=0.05, w_jerk=0.002,
+        max_acceleration=lattice.max_acceleration, max_curvature=lattice.max_curvature,
+        max_speed=max(lattice.max_speed, desired_speed) + 5.0,
+    )
+    values.update(overrides)
+    return RiskConfig(**values)
+
+
+@dataclass
+class Plan:
+    """The outcome of one planning cycle.
+
+    ``trajectory`` (T, 4) world x, y, yaw, speed of the chosen candidate (step t at (t + 1) dt);
+    ``candidate`` its index in ``candidates``, ``family`` which family it came from (``lattice`` or
+    ``prediction:k``); ``cost`` (C,) the objective's cost per candidate; ``scores`` the core's
+    :class:`~irpred.RiskScores`; ``prediction`` the predictor's output; ``forecast`` the agents that were
+    scored; ``timings_ms`` per stage (predict, build, score, select, total)."""
+
+    trajectory: np.ndarray
+    candidate: int
+    family: str
+    candidates: Candidates
+    cost: np.ndarray
+    scores: RiskScores
+    prediction: ScenePrediction
+    forecast: AgentForecast
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+    def summary(self) -> str:
+        c = self.candidate
+        info = self.scores.explain(c)
+        critical = ""
+        if "critical_agent" in info and info["critical_prob"] > 0:
+            slot = int(self.forecast.index[info["critical_agent"]])
+            critical = f", critical agent {slot} P={info['critical_prob']:.2g}"
+        t = self.timings_ms
+        return (f"{self.family} v_end={self.candidates.end_speed[c]:.1f} d_end={self.candidates.end_offset[c]:+.1f} "
+                f"T={self.candidates.duration[c]:.1f}s cost={self.cost[c]:.3g} L_risk={info['risk_loss']:.3g} "
+                f"validity={info['validity']}{critical} | {len(self.candidates)} cand x {len(self.forecast)} agents "
+                f"in {t.get('total', 0):.0f} ms (predict {t.get('predict', 0):.0f}, build {t.get('build', 0):.0f}, "
+                f"score {t.get('score', 0):.0f})")
+
+
+class Planner:
+    """One planning cycle per call of :meth:`plan`; see the module docstring.
+
+    Args:
+        predictor: anything with ``predict(scenes) -> list[ScenePrediction]``.
+        risk_config: the core's configuration; :func:`planning_risk_config` when omitted.
+        lattice_config: the candidate set; :class:`LatticeConfig` defaults (about 1,000) when omitted.
+        replan_hz: the cycle rate the planner is run at (the tracker holds each plan 1 / replan_hz s).
+        objective: ``"risk"`` or ``"probability"``.
+        seed_from_prediction: add candidates around the predictor's K AV futures.
+        probability_weight: weight of the summed max collision probability (``objective="probability"``).
+        ego_size: (length, width) of the AV in metres.
+        max_agents: score at most this many agents (nearest first).
+        prune_agents: drop agents that provably cannot reach any candidate (see ``_relevant``).
+        num_threads: the core's thread-pool size.
+    """
+
+    def __init__(self, predictor: PredictorLike, *, risk_config: RiskConfig | None = None,
+                 lattice_config: LatticeConfig | None = None, replan_hz: float = 10.0, objective: str = "risk",
+                 seed_from_prediction: bool = True, probability_weight: float = 4.0,
+                 ego_size: tuple[float, float] = (5.0, 2.0), max_agents: int = 32, prune_agents: bool = True,
+                 num_threads: int | None = None) -> None:
+        if not hasattr(predictor, "predict"):
+            raise PlanningError(f"predictor: needs a predict(scenes) method, got {type(predictor).__name__}")
+        if objective not in OBJECTIVES:
+            raise PlanningError(f"objective: unknown name {objective!r} (known: {', '.join(OBJECTIVES)})")
+        if not replan_hz > 0:
+            raise PlanningError(f"replan_hz: must be > 0, got {replan_hz}")
+        self.predictor = predictor
+        self.lattice_config = lattice_config or LatticeConfig()
+        self.risk_config = risk_config or planning_risk_config(lattice=self.lattice_config)
+        self.replan_hz = float(replan_hz)
+        self.objective = objective
+        self.seed_from_prediction = seed_from_prediction
+        self.probability_weight = float(probability_weight)
+        self.ego_size = (float(ego_size[0]), float(ego_size[1]))
+        self.max_agents = int(max_agents)
+        self.prune_agents = prune_agents
+        self.num_threads = num_threads
+        self._route_cache: tuple[int, ReferencePath] | None = None
+
+    # -- inputs
+
+    def _reference(self, route: Any) -> ReferencePath:
+        if route is None:
+            raise PlanningError("route: the scene has no route; pass the AV's reference route as a (K, 2) world "
+                                "polyline or a ReferencePath")
+        if isinstance(route, ReferencePath):
+            return route
+        key = id(route)
+        if self._route_cache is not None and self._route_cache[0] == key:
+            return self._route_cache[1]
+        ref = ReferencePath(route)
+        self._route_cache = (key, ref)
+        return ref
+
+    @staticmethod
+    def ego_state(scene: Scene, speed: float | None = None, acceleration: float = 0.0) -> EgoState:
+        """The AV's current state from the scene (its pose is the scene origin)."""
+        if speed is None:
+            v = scene.history[0, -1, [_VX, _VY]].astype(np.float64)
+            speed = float(np.hypot(v[0], v[1]))
+        return EgoState(float(scene.origin[0]), float(scene.origin[1]), float(scene.origin[2]), float(speed),
+                        float(acceleration))
+
+    @staticmethod
+    def road_boundary(scene: Scene) -> list[np.ndarray]:
+        """The scene's road-edge polylines in world coordinates."""
+        lines = []
+        for p in np.flatnonzero((scene.map_type == _EDGE) & (scene.map_mask.sum(1) >= 2)):
+            xy, _ = scene.to_world(scene.map_polylines[p, scene.map_mask[p], :2].astype(np.float64))
+            lines.append(xy)
+        return lines
+
+    def _relevant(self, forecast: AgentForecast, candidates: Candidates, ego: EgoState) -> AgentForecast:
+        if len(forecast) == 0:
+            return forecast
+        keep = np.ones(len(forecast), dtype=bool)
+        if self.prune_agents:
+            xy = candidates.states[..., :2]  # (C, T, 2)
+            lo, hi = xy.min(axis=0), xy.max(axis=0)  # (T, 2) the candidates' box per step
+            half_ego = 0.5 * float(np.hypot(*self.ego_size))
+            half_agent = 0.5 * np.hypot(forecast.sizes[:, 0], forecast.sizes[:, 1])  # (N,)
+            mu = forecast.means  # (N, K, T, 2)
+            gap = np.maximum(np.maximum(lo - mu, mu - hi), 0.0)
+            dist = np.hypot(gap[..., 0], gap[..., 1])
+            sigma = np.sqrt(np.maximum(np.trace(forecast.covariances, axis1=-2, axis2=-1), 0.0))
+            reach = half_ego + half_agent[:, None, None] + _RELEVANCE_SIGMAS * sigma
+            keep = (dist <= reach).any(axis=(1, 2))
+        rows = np.flatnonzero(keep)
+        if len(rows) > self.max_agents:
+            d0 = np.hypot(forecast.means[rows, 0, 0, 0] - ego.x, forecast.means[rows, 0, 0, 1] - ego.y)
+            rows = rows[np.argsort(d0, kind="stable")[: self.max_agents]]
+        return forecast.select(rows)
+
+    # -- the cycle
+
+    def plan(self, scene: Scene, route: Any, *, ego_speed: float | None = None,
+             ego_acceleration: float = 0.0) -> Plan:
+        """One cycle for ``scene`` (its AV is the ego) along ``route`` ((K, 2) world polyline or a
+        :class:`ReferencePath`). ``ego_speed`` overrides the speed read from the scene's history."""
+        if not isinstance(scene, Scene):
+            raise PlanningError(f"scene: expected an irpred.Scene, got {type(scene).__name__}")
+        t0 = time.perf_counter()
+        reference = self._reference(route)
+        prediction = self.predictor.predict([scene])[0]
+        t1 = time.perf_counter()
+        ego = self.ego_state(scene, ego_speed, ego_acceleration)
+        lattice = self.lattice_config
+        parts = [frenet_lattice(reference, ego, lattice)]
+        if self.seed_from_prediction and prediction.valid[0] and self._predicts_av(prediction):
+            parts.append(seeded_candidates(reference, ego, prediction.av_futures(), lattice))
+        candidates = Candidates.concatenate([p for p in parts if len(p)])
+        forecast = self._relevant(prediction.scorer_inputs(scene), candidates, ego)
+        t2 = time.perf_counter()
+        scores = self._score(candidates, forecast, scene, reference)
+        t3 = time.perf_counter()
+        cost = self._objective_cost(scores)
+        best = self._select(cost, scores.validity)
+        t4 = time.perf_counter()
+        timings = {"predict": (t1 - t0) * 1e3, "build": (t2 - t1) * 1e3, "score": (t3 - t2) * 1e3,
+                   "select": (t4 - t3) * 1e3, "total": (t4 - t0) * 1e3}
+        return Plan(trajectory=candidates.states[best].copy(), candidate=best, family=candidates.family_of(best),
+                    candidates=candidates, cost=cost, scores=scores, prediction=prediction, forecast=forecast,
+                    timings_ms=timings)
+
+    @staticmethod
+    def _predicts_av(prediction: ScenePrediction) -> bool:
+        """A constant-velocity predictor's AV future is no plan of its own: only multi-modal ones seed."""
+        return prediction.num_modes > 1
+
+    def _score(self, candidates: Candidates, forecast: AgentForecast, scene: Scene,
+               reference: ReferencePath) -> RiskScores:
+        ref_xy = reference.xy[reference.s <= reference.length + 50.0]
+        kwargs: dict[str, Any] = dict(ego_states=candidates.states, ego_size=self.ego_size,
+                                      dt=self.lattice_config.dt, road_boundary=self.road_boundary(scene) or None,
+                                      reference_path=ref_xy, config=self.risk_config, num_threads=self.num_threads)
+        if len(forecast) == 0:  # no agent in reach: the core still scores boundary, kinematics, planner terms
+            T = candidates.states.shape[1]
+            kwargs.update(agent_means=np.zeros((0, 1, T, 2)), agent_covs=np.zeros((0, 1, T, 2, 2)),
+                          agent_sizes=np.zeros((0, 2)), agent_types=[])
+        else:
+            kwargs.update(forecast.score_kwargs())
+        return score_candidates(**kwargs)
+
+    def _objective_cost(self, scores: RiskScores) -> np.ndarray:
+        if self.objective == "risk":
+            return np.asarray(scores.cost, dtype=np.float64)
+        planner_terms = scores.cost - self.risk_config.w_risk * scores.risk_loss
+        prob = scores.max_prob.sum(axis=1) if scores.n_agents else np.zeros(scores.n_candidates)
+        return planner_terms + self.probability_weight * prob
+
+    @staticmethod
+    def _select(cost: npt.NDArray[np.float64], validity: npt.NDArray[np.int32]) -> int:
+        top = validity == validity.max()
+        idx = np.flatnonzero(top)
+        return int(idx[np.argmin(cost[idx])])
+
+    def with_options(self, **changes: Any) -> Planner:
+        """A copy with some constructor arguments changed."""
+        args = dict(predictor=self.predictor, risk_config=self.risk_config, lattice_config=self.lattice_config,
+                    replan_hz=self.replan_hz, objective=self.objective,
+                    seed_from_prediction=self.seed_from_prediction, probability_weight=self.probability_weight,
+                    ego_size=self.ego_size, max_agents=self.max_agents, prune_agents=self.prune_agents,
+                    num_threads=self.num_threads)
+        args.update(changes)
+        return Planner(**args)
+

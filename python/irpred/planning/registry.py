@@ -1,0 +1,66 @@
+"""The named planners of ``irpred drive`` and how each is built.
+
+- ``idm`` — highway-env's own AV (the env's default controlled vehicle keeping its lane speed);
+- ``yield`` — the data generator's rule-based yielding policy;
+- ``cv-risk`` — the full planner (ethical risk) on constant-velocity predictions;
+- ``irpred-prob`` — IR-Pred predictions, collision probability as the only risk term;
+- ``irpred-risk`` — IR-Pred predictions with the full ethical risk (ours).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from irpred.planning.highway import DriveConfig, HighwayPlannerPolicy, RulePolicy
+from irpred.planning.lattice import LatticeConfig, PlanningError
+from irpred.planning.planner import Planner, planning_risk_config
+from irpred.planning.predictors import ConstantVelocityPredictor
+
+__all__ = ["PLANNERS", "build_planner", "build_policy"]
+
+PLANNERS: dict[str, str] = {
+    "idm": "highway-env's own AV (IDM lane speed, no planner)",
+    "yield": "rule-based constant-velocity yielding (the data generator's)",
+    "cv-risk": "lattice + full ethical risk on constant-velocity predictions",
+    "irpred-prob": "lattice + IR-Pred predictions, collision probability only",
+    "irpred-risk": "lattice + IR-Pred predictions, full ethical risk (ours)",
+}
+
+
+def _predictor(name: str, checkpoint: str) -> Any:
+    if name == "cv-risk":
+        return ConstantVelocityPredictor()
+    import torch
+
+    from irpred.predictor import Predictor
+
+    torch.set_num_threads(1)  # one scene per cycle: intra-op threads cost more than they give
+    return Predictor.from_checkpoint(checkpoint)
+
+
+def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpoint: str = "reference",
+                  lattice: str | LatticeConfig = "default", num_threads: int | None = None,
+                  predictor: Any = None, **risk_overrides: Any) -> Planner:
+    """The :class:`Planner` behind planner ``name`` (not for the rule policies)."""
+    if name not in PLANNERS:
+        raise PlanningError(f"planner: unknown name {name!r} (known: {', '.join(PLANNERS)})")
+    if name in ("idm", "yield"):
+        raise PlanningError(f"planner: {name!r} is a rule policy, not a Planner")
+    cfg = drive_config or DriveConfig()
+    desired = cfg.desired_speed
+    lat = lattice if isinstance(lattice, LatticeConfig) else LatticeConfig.preset(
+        lattice, max_speed=desired + 3.0, max_acceleration=-cfg.acceleration_range[0])
+    risk = planning_risk_config(desired_speed=desired, lattice=lat, **risk_overrides)
+    objective = "probability" if name == "irpred-prob" else "risk"
+    return Planner(predictor if predictor is not None else _predictor(name, checkpoint), risk_config=risk,
+                   lattice_config=lat, objective=objective, num_threads=num_threads)
+
+
+def build_policy(name: str, drive_config: DriveConfig | None = None, **kwargs: Any) -> Any:
+    """A policy object (``policy(env) -> action``) for planner ``name``."""
+    if name not in PLANNERS:
+        raise PlanningError(f"planner: unknown name {name!r} (known: {', '.join(PLANNERS)})")
+    if name in ("idm", "yield"):
+        return RulePolicy(name)
+    cfg = drive_config or DriveConfig()
+    return HighwayPlannerPolicy(build_planner(name, cfg, **kwargs), cfg)
