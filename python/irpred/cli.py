@@ -19,6 +19,7 @@ _COMMAND_MODULES: tuple[str, ...] = (
     "irpred.demo",
     "irpred.data.cli",
     "irpred.training.cli",
+    "irpred.planning.cli",
 )
 
 

@@ -337,6 +337,14 @@ def _min_ttc(env: Any, horizon: float = 10.0) -> float:
 # ------------------------------------------------------------------------------- policies
 
 
+def motion_direction(vehicle: Any) -> float:
+    """The right-handed direction in which highway-env's kinematic vehicle moves: heading + slip
+    beta = atan(tan(steering) / 2) of its last action, mirrored."""
+    action = getattr(vehicle, "action", None) or {}
+    beta = float(np.arctan(0.5 * np.tan(float(action.get("steering", 0.0)))))
+    return float(-(vehicle.heading + beta))
+
+
 class HighwayPlannerPolicy:
     """A :class:`~irpred.planning.Planner` driving highway-env's continuous ego, for any gymnasium loop.
 
@@ -391,7 +399,8 @@ class HighwayPlannerPolicy:
         scene = self._builder.scene()
         ego = env.vehicle
         plan = self.planner.plan(scene, self._route, ego_speed=float(ego.speed),
-                                 ego_acceleration=float(np.clip(self._last_accel, -4.0, 4.0)))
+                                 ego_acceleration=float(np.clip(self._last_accel, -4.0, 4.0)),
+                                 ego_yaw=motion_direction(ego))
         accel, steer = self.tracker.action(float(ego.position[0]), float(-ego.position[1]), float(-ego.heading),
                                            float(ego.speed), plan.trajectory)
         self._last_accel = accel

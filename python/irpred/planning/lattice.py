@@ -99,21 +99,24 @@ class ReferencePath:
         """Arc length and signed lateral offset (left positive) of world points (..., 2)."""
         q = np.asarray(xy, dtype=np.float64)
         flat = q.reshape(-1, 2)
-        a, b = self.xy[:-1], self.xy[1:]
+        # the nearest vertex first (cheap), then the exact foot point on its two adjacent segments
+        near = np.argmin(((flat[:, None, :] - self.xy[None]) ** 2).sum(-1), axis=1)
+        segs = np.stack([np.clip(near - 1, 0, len(self.xy) - 2), np.clip(near, 0, len(self.xy) - 2)], axis=1)
+        a, b = self.xy[segs], self.xy[segs + 1]  # (P, 2, 2)
         ab = b - a
         ab2 = np.maximum((ab**2).sum(-1), 1e-12)
-        # (P, K-1): the projection of each point on each segment
-        u = np.clip(((flat[:, None] - a[None]) * ab[None]).sum(-1) / ab2[None], 0.0, 1.0)
-        foot = a[None] + u[..., None] * ab[None]
+        u = np.clip(((flat[:, None] - a) * ab).sum(-1) / ab2, 0.0, 1.0)
+        foot = a + u[..., None] * ab
         dist2 = ((flat[:, None] - foot) ** 2).sum(-1)
-        k = np.argmin(dist2, axis=1)
+        pick = np.argmin(dist2, axis=1)
         idx = np.arange(len(flat))
-        uk = u[idx, k]
+        k = segs[idx, pick]
+        uk = u[idx, pick]
         s = self.s[k] + uk * (self.s[k + 1] - self.s[k])
-        rel = flat - foot[idx, k]
-        seg = ab[k]
+        rel = flat - foot[idx, pick]
+        seg = ab[idx, pick]
         cross = seg[:, 0] * rel[:, 1] - seg[:, 1] * rel[:, 0]
-        d = np.sign(cross) * np.sqrt(dist2[idx, k])
+        d = np.sign(cross) * np.sqrt(dist2[idx, pick])
         return s.reshape(q.shape[:-1]), d.reshape(q.shape[:-1])
 
 
@@ -292,10 +295,14 @@ def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: Fl
     sdot0 = max(ego.speed, 0.0) * np.cos(heading_err) / along0
     sub = 4  # integrate the speed on a grid 4x finer than dt (exact enough for a cubic speed)
     fine = (np.arange(T * sub) + 1.0) * dt / sub
-    speed_f, _, jerk_f = _longitudinal(sdot0, ego.acceleration, v_end, duration, fine)
-    v_prev = np.concatenate([np.full((len(v_end), 1), max(sdot0, 0.0)), speed_f[:, :-1]], axis=1)
-    ds = np.cumsum(0.5 * (speed_f + v_prev) * (dt / sub), axis=1)[:, sub - 1::sub]  # (C, T)
-    sdot = speed_f[:, sub - 1::sub]
+    # the longitudinal profile depends on (end speed, duration) only: compute it once per pair
+    pairs, inverse = np.unique(np.stack([v_end, duration], axis=1), axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    speed_f, _, jerk_f = _longitudinal(sdot0, ego.acceleration, pairs[:, 0], pairs[:, 1], fine)
+    v_prev = np.concatenate([np.full((len(pairs), 1), max(sdot0, 0.0)), speed_f[:, :-1]], axis=1)
+    ds = np.cumsum(0.5 * (speed_f + v_prev) * (dt / sub), axis=1)[:, sub - 1::sub][inverse]  # (C, T)
+    sdot = speed_f[:, sub - 1::sub][inverse]
+    max_jerk = np.abs(jerk_f).max(axis=1)[inverse]
     slope0_s = np.tan(np.clip(heading_err, -1.2, 1.2)) * along0  # dd/ds
     blend = max(config.lateral_distance_min, ego.speed * config.lateral_time)
     u = ds / blend
@@ -309,7 +316,7 @@ def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: Fl
     yaw = h + np.arctan2(dd_ds, along)
     speed = sdot * np.hypot(along, dd_ds)
     states = np.stack([xy[..., 0], xy[..., 1], np.arctan2(np.sin(yaw), np.cos(yaw)), speed], axis=-1)
-    return states, np.abs(jerk_f).max(axis=1)
+    return states, max_jerk
 
 
 def frenet_lattice(reference: ReferencePath, ego: EgoState, config: LatticeConfig | None = None) -> Candidates:
@@ -339,8 +346,8 @@ def seeded_candidates(reference: ReferencePath, ego: EgoState, futures: npt.Arra
     fut = np.asarray(futures, dtype=np.float64)
     if fut.ndim != 3 or fut.shape[-1] != 2 or fut.shape[1] < 2:
         raise PlanningError(f"futures: expected (K, T, 2) positions with T >= 2, got shape {fut.shape}")
-    parts = []
     tail = min(10, fut.shape[1] - 1)
+    params = []
     for k in range(fut.shape[0]):
         if not np.all(np.isfinite(fut[k])):
             continue
@@ -352,13 +359,12 @@ def seeded_candidates(reference: ReferencePath, ego: EgoState, futures: npt.Arra
             np.clip(d_k + np.asarray(config.seed_offset_deltas), -max(config.max_offset, 0.5),
                     max(config.max_offset, 0.5)),
             np.asarray(config.seed_durations), indexing="ij"))
-        states, jerk = _build(reference, ego, vv, dd, tt, config)
-        keep = jerk <= config.max_jerk
-        parts.append(Candidates(states=states[keep], end_speed=vv[keep], end_offset=dd[keep], duration=tt[keep],
-                                family=np.zeros(int(keep.sum()), dtype=np.int64),
-                                family_names=(f"prediction:{k}",)))
-    parts = [p for p in parts if len(p)]
-    if not parts:
+        params.append((vv, dd, tt, np.full(len(vv), len(params), dtype=np.int64), k))
+    if not params:
         return Candidates(np.zeros((0, config.horizon_steps, 4)), np.zeros(0), np.zeros(0), np.zeros(0),
                           np.zeros(0, np.int64), ())
-    return Candidates.concatenate(parts)
+    vv, dd, tt, fam = (np.concatenate([p[i] for p in params]) for i in range(4))
+    states, jerk = _build(reference, ego, vv, dd, tt, config)
+    keep = jerk <= config.max_jerk
+    return Candidates(states=states[keep], end_speed=vv[keep], end_offset=dd[keep], duration=tt[keep],
+                      family=fam[keep], family_names=tuple(f"prediction:{p[4]}" for p in params))

@@ -115,6 +115,10 @@ class Planner:
         probability_weight: weight of the summed max collision probability (``objective="probability"``).
         ego_size: (length, width) of the AV in metres.
         max_agents: score at most this many agents (nearest first).
+        score_stride: score every ``score_stride``-th step of the horizon (the risk is a max over time;
+            2 halves the core's work and can only miss a peak between two scored steps).
+        min_mode_prob: drop joint modes less probable than this before scoring (their share of the
+            expected risk is below it) and renormalise; 0 keeps every mode.
         prune_agents: drop agents that provably cannot reach any candidate (see ``_relevant``).
         num_threads: the core's thread-pool size.
     """
@@ -123,7 +127,7 @@ class Planner:
                  lattice_config: LatticeConfig | None = None, replan_hz: float = 10.0, objective: str = "risk",
                  seed_from_prediction: bool = True, probability_weight: float = 4.0,
                  ego_size: tuple[float, float] = (5.0, 2.0), max_agents: int = 32, prune_agents: bool = True,
-                 num_threads: int | None = None) -> None:
+                 score_stride: int = 2, min_mode_prob: float = 0.05, num_threads: int | None = None) -> None:
         if not hasattr(predictor, "predict"):
             raise PlanningError(f"predictor: needs a predict(scenes) method, got {type(predictor).__name__}")
         if objective not in OBJECTIVES:
@@ -140,6 +144,12 @@ class Planner:
         self.ego_size = (float(ego_size[0]), float(ego_size[1]))
         self.max_agents = int(max_agents)
         self.prune_agents = prune_agents
+        if not isinstance(score_stride, int) or score_stride < 1 or score_stride > self.lattice_config.horizon_steps:
+            raise PlanningError(f"score_stride: must be an integer in 1..horizon_steps, got {score_stride!r}")
+        if not 0.0 <= min_mode_prob < 1.0:
+            raise PlanningError(f"min_mode_prob: must lie in [0, 1), got {min_mode_prob}")
+        self.score_stride = score_stride
+        self.min_mode_prob = float(min_mode_prob)
         self.num_threads = num_threads
         self._route_cache: tuple[int, ReferencePath] | None = None
 
@@ -159,13 +169,15 @@ class Planner:
         return ref
 
     @staticmethod
-    def ego_state(scene: Scene, speed: float | None = None, acceleration: float = 0.0) -> EgoState:
-        """The AV's current state from the scene (its pose is the scene origin)."""
+    def ego_state(scene: Scene, speed: float | None = None, acceleration: float = 0.0,
+                  yaw: float | None = None) -> EgoState:
+        """The AV's current state from the scene (its pose is the scene origin). ``yaw`` overrides the
+        direction of motion (a car with slip moves at an angle to its heading)."""
         if speed is None:
             v = scene.history[0, -1, [_VX, _VY]].astype(np.float64)
             speed = float(np.hypot(v[0], v[1]))
-        return EgoState(float(scene.origin[0]), float(scene.origin[1]), float(scene.origin[2]), float(speed),
-                        float(acceleration))
+        heading = float(scene.origin[2]) if yaw is None else float(yaw)
+        return EgoState(float(scene.origin[0]), float(scene.origin[1]), heading, float(speed), float(acceleration))
 
     @staticmethod
     def road_boundary(scene: Scene) -> list[np.ndarray]:
@@ -200,16 +212,17 @@ class Planner:
     # -- the cycle
 
     def plan(self, scene: Scene, route: Any, *, ego_speed: float | None = None,
-             ego_acceleration: float = 0.0) -> Plan:
+             ego_acceleration: float = 0.0, ego_yaw: float | None = None) -> Plan:
         """One cycle for ``scene`` (its AV is the ego) along ``route`` ((K, 2) world polyline or a
-        :class:`ReferencePath`). ``ego_speed`` overrides the speed read from the scene's history."""
+        :class:`ReferencePath`). ``ego_speed`` overrides the speed read from the scene's history,
+        ``ego_yaw`` the direction of motion (the scene's AV heading by default)."""
         if not isinstance(scene, Scene):
             raise PlanningError(f"scene: expected an irpred.Scene, got {type(scene).__name__}")
         t0 = time.perf_counter()
         reference = self._reference(route)
         prediction = self.predictor.predict([scene])[0]
         t1 = time.perf_counter()
-        ego = self.ego_state(scene, ego_speed, ego_acceleration)
+        ego = self.ego_state(scene, ego_speed, ego_acceleration, ego_yaw)
         lattice = self.lattice_config
         parts = [frenet_lattice(reference, ego, lattice)]
         if self.seed_from_prediction and prediction.valid[0] and self._predicts_av(prediction):
@@ -236,15 +249,25 @@ class Planner:
     def _score(self, candidates: Candidates, forecast: AgentForecast, scene: Scene,
                reference: ReferencePath) -> RiskScores:
         ref_xy = reference.xy[reference.s <= reference.length + 50.0]
-        kwargs: dict[str, Any] = dict(ego_states=candidates.states, ego_size=self.ego_size,
-                                      dt=self.lattice_config.dt, road_boundary=self.road_boundary(scene) or None,
+        k = self.score_stride
+        steps = slice(k - 1, None, k)
+        kwargs: dict[str, Any] = dict(ego_states=candidates.states[:, steps], ego_size=self.ego_size,
+                                      dt=self.lattice_config.dt * k, road_boundary=self.road_boundary(scene) or None,
                                       reference_path=ref_xy, config=self.risk_config, num_threads=self.num_threads)
         if len(forecast) == 0:  # no agent in reach: the core still scores boundary, kinematics, planner terms
-            T = candidates.states.shape[1]
+            T = kwargs["ego_states"].shape[1]
             kwargs.update(agent_means=np.zeros((0, 1, T, 2)), agent_covs=np.zeros((0, 1, T, 2, 2)),
                           agent_sizes=np.zeros((0, 2)), agent_types=[])
         else:
-            kwargs.update(forecast.score_kwargs())
+            modes = np.flatnonzero(forecast.mode_probs[0] >= self.min_mode_prob)
+            if len(modes) == 0:
+                modes = np.array([int(np.argmax(forecast.mode_probs[0]))])
+            probs = forecast.mode_probs[:, modes]
+            kwargs.update(agent_means=forecast.means[:, modes][:, :, steps],
+                          agent_covs=forecast.covariances[:, modes][:, :, steps],
+                          agent_yaws=forecast.yaws[:, modes][:, :, steps],
+                          mode_probs=probs / probs.sum(axis=1, keepdims=True),
+                          agent_sizes=forecast.sizes, agent_types=list(forecast.types))
         return score_candidates(**kwargs)
 
     def _objective_cost(self, scores: RiskScores) -> np.ndarray:
@@ -266,7 +289,7 @@ class Planner:
                     replan_hz=self.replan_hz, objective=self.objective,
                     seed_from_prediction=self.seed_from_prediction, probability_weight=self.probability_weight,
                     ego_size=self.ego_size, max_agents=self.max_agents, prune_agents=self.prune_agents,
-                    num_threads=self.num_threads)
+                    score_stride=self.score_stride, min_mode_prob=self.min_mode_prob, num_threads=self.num_threads)
         args.update(changes)
         return Planner(**args)
 

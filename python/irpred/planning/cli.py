@@ -1,0 +1,110 @@
+"""``irpred drive``: closed-loop episodes in highway-env with a named planner, comparisons, merging."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from irpred.planning.lattice import LATTICE_PRESETS
+
+PLANNER_NAMES = ("idm", "yield", "cv-risk", "irpred-prob", "irpred-risk")  # irpred.planning.registry.PLANNERS
+ENV_NAMES = ("intersection-v0", "roundabout-v0", "merge-v0")  # irpred.planning.highway.DRIVE_ENVS
+
+
+def _shard(text: str) -> tuple[int, int]:
+    i, sep, n = text.partition("/")
+    try:
+        shard = (int(i), int(n))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--shard must read I/N, got {text!r}") from None
+    if not sep or not 0 <= shard[0] < shard[1]:
+        raise argparse.ArgumentTypeError(f"--shard I/N needs 0 <= I < N, got {text!r}")
+    return shard
+
+
+def _planners(text: str) -> list[str]:
+    names = list(PLANNER_NAMES) if text == "all" else [p.strip() for p in text.split(",") if p.strip()]
+    bad = [n for n in names if n not in PLANNER_NAMES]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"unknown planner(s) {bad or [text]}; known: {', '.join(PLANNER_NAMES)}")
+    return names
+
+
+def _report(summary: dict[str, Any], json_path: Path | None, out_dir: Path | None) -> None:
+    from irpred.planning.evaluate import bar_plot, markdown_table
+
+    table = markdown_table(summary)
+    print(table, end="")
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "table.md").write_text(table)
+        bar_plot(summary, out_dir / "comparison.png")
+        print(f"wrote {out_dir / 'table.md'} and {out_dir / 'comparison.png'}")
+
+
+def run(args: argparse.Namespace) -> int:
+    from irpred.cli import UsageError
+    from irpred.planning.evaluate import merge_results, run_episodes, shard_seeds, summarize, write_results
+
+    if args.merge:
+        if args.json is None:
+            raise UsageError("--merge needs --json OUT for the joined file")
+        missing = [p for p in args.merge if not p.is_file()]
+        if missing:
+            raise UsageError(f"--merge: no such file(s): {', '.join(map(str, missing))}")
+        config, episodes = merge_results(args.merge)
+        write_results(args.json, config, episodes)
+        print(f"merged {len(episodes)} episodes into {args.json}")
+        _report(summarize(episodes), args.json, args.out_dir)
+        return 0
+    planners = args.compare if args.compare else [args.planner]
+    if args.episodes < 1:
+        raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
+    seeds = shard_seeds(list(range(args.seed, args.seed + args.episodes)), args.shard)
+    if args.gif is not None and (len(planners) > 1 or len(seeds) > 1):
+        raise UsageError("--gif records one episode: use it with one planner and --episodes 1")
+    config = {"planners": planners, "env": args.env, "first_seed": args.seed, "episodes": args.episodes,
+              "shard": None if args.shard is None else f"{args.shard[0]}/{args.shard[1]}",
+              "lattice": args.lattice, "checkpoint": args.checkpoint, "max_duration_s": args.max_duration,
+              "traffic": "built-in benchmark (HighwayConfig defaults)"}
+    build = {"lattice": args.lattice, "checkpoint": args.checkpoint, "num_threads": args.threads}
+    records = run_episodes(planners, args.env, seeds, out=args.json, config=config, progress=not args.quiet,
+                           build=build, max_duration_s=args.max_duration, gif=args.gif)
+    if args.json is not None:
+        print(f"wrote {args.json}")
+    if args.gif is not None:
+        print(f"wrote {args.gif}")
+    summary = summarize([r for r in records if r["planner"] in planners and r["seed"] in set(seeds)])
+    _report(summary, args.json, args.out_dir)
+    if args.print_summary:
+        print(json.dumps(summary, indent=1))
+    return 0
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "drive", help="drive highway-env in closed loop with a planner",
+        description="Run seeded closed-loop highway-env episodes with the AV driven by a planner at 10 Hz "
+                    "and the traffic by the simulator; write per-episode results as JSON.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--planner", choices=PLANNER_NAMES, default="irpred-risk", help="the AV's planner")
+    p.add_argument("--compare", type=_planners, default=None, metavar="LIST",
+                   help="comma-separated planners (or 'all') run on the same seeds; writes a table and a plot")
+    p.add_argument("--env", choices=ENV_NAMES, default="intersection-v0")
+    p.add_argument("--episodes", type=int, default=10, help="number of seeds, from --seed on")
+    p.add_argument("--seed", type=int, default=1000, help="first seed (seeds are the episode identities)")
+    p.add_argument("--shard", type=_shard, default=None, metavar="I/N", help="run every N-th seed from the I-th")
+    p.add_argument("--json", type=Path, default=None, help="results file (resumed when it exists)")
+    p.add_argument("--merge", type=Path, nargs="+", default=None, metavar="FILE",
+                   help="join result files (shards) into --json instead of driving")
+    p.add_argument("--out-dir", type=Path, default=None, help="write table.md and comparison.png here")
+    p.add_argument("--gif", type=Path, default=None, help="record the episode as a GIF (one planner, one episode)")
+    p.add_argument("--lattice", choices=tuple(LATTICE_PRESETS), default="default", help="candidate-set size")
+    p.add_argument("--checkpoint", default="reference", help="IR-Pred checkpoint for the irpred-* planners")
+    p.add_argument("--max-duration", type=float, default=30.0, help="episode time limit [s]")
+    p.add_argument("--threads", type=int, default=None, help="risk-core threads (default: IRPRED_NUM_THREADS or CPUs)")
+    p.add_argument("--print-summary", action="store_true", help="also print the summary as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)

@@ -1,0 +1,220 @@
+"""Many seeded closed-loop episodes: running, resuming, sharding, merging, summarising, tables, plots.
+
+The JSON file of ``irpred drive`` is ``{"config": {...}, "summary": {...}, "episodes": [...]}``; each
+episode record is :meth:`irpred.planning.highway.EpisodeResult.to_json` (seed, planner, env, crashed,
+partner, crash_harm, arrived, duration_s, mean_speed, max_abs_jerk, min_ttc, cycle_ms, families). The
+summary holds, per (planner, env): episodes, crash rate with its 95 % Wilson interval, mean crash harm
+per episode with a 95 % bootstrap interval, arrival rate, mean speed, mean duration, median max |jerk|,
+median min TTC, and cycle latency median / p99.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["merge_results", "run_episodes", "shard_seeds", "summarize", "markdown_table", "bar_plot",
+           "wilson_interval", "write_results"]
+
+
+def shard_seeds(seeds: Sequence[int], shard: tuple[int, int] | None) -> list[int]:
+    """Every N-th seed starting at I (``shard = (I, N)``, 0 <= I < N)."""
+    if shard is None:
+        return list(seeds)
+    i, n = shard
+    return [s for k, s in enumerate(seeds) if k % n == i]
+
+
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    if n == 0:
+        return (0.0, 1.0)
+    p = k / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def _bootstrap_mean(values: np.ndarray, seed: int = 0, reps: int = 2000) -> tuple[float, float]:
+    if len(values) == 0:
+        return (0.0, 0.0)
+    rng = np.random.default_rng(seed)
+    means = values[rng.integers(0, len(values), size=(reps, len(values)))].mean(axis=1)
+    return (float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5)))
+
+
+def summarize(episodes: Iterable[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per ``planner/env`` key: the figures of the module docstring."""
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for ep in episodes:
+        groups.setdefault(f"{ep['planner']}/{ep['env']}", []).append(ep)
+    out: dict[str, dict[str, Any]] = {}
+    for key, eps in sorted(groups.items()):
+        n = len(eps)
+        crashes = sum(bool(e["crashed"]) for e in eps)
+        harm = np.array([float(e["crash_harm"]) for e in eps])
+        cycles = np.array([c for e in eps for c in e.get("cycle_ms", [])], dtype=np.float64)
+        ttc = np.array([e["min_ttc"] for e in eps if e.get("min_ttc") is not None], dtype=np.float64)
+        lo, hi = wilson_interval(crashes, n)
+        hlo, hhi = _bootstrap_mean(harm)
+        out[key] = {
+            "planner": eps[0]["planner"], "env": eps[0]["env"], "episodes": n,
+            "crash_rate": crashes / n, "crash_rate_ci95": [lo, hi],
+            "crash_harm": float(harm.mean()), "crash_harm_ci95": [hlo, hhi],
+            "harm_per_crash": float(harm[harm > 0].mean()) if (harm > 0).any() else 0.0,
+            "arrival_rate": sum(bool(e["arrived"]) for e in eps) / n,
+            "mean_speed": float(np.mean([e["mean_speed"] for e in eps])),
+            "mean_duration_s": float(np.mean([e["duration_s"] for e in eps])),
+            "max_abs_jerk_median": float(np.median([e["max_abs_jerk"] for e in eps])),
+            "min_ttc_median": float(np.median(ttc)) if len(ttc) else None,
+            "rear_end_share": (sum(1 for e in eps if e["crashed"] and (e.get("partner") or {}).get("relative")
+                                   == "behind") / crashes) if crashes else 0.0,
+            "cycle_ms_median": float(np.median(cycles)) if len(cycles) else None,
+            "cycle_ms_p99": float(np.percentile(cycles, 99)) if len(cycles) else None,
+        }
+    return out
+
+
+def write_results(path: Path, config: dict[str, Any], episodes: list[dict[str, Any]]) -> None:
+    """Write the JSON atomically (a killed run never leaves a half-written file)."""
+    episodes = sorted(episodes, key=lambda e: (e["planner"], e["env"], e["seed"]))
+    data = {"config": config, "summary": summarize(episodes), "episodes": episodes}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
+
+
+def _load(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not an irpred drive result file ({exc})") from None
+    if not isinstance(data, dict) or not isinstance(data.get("episodes"), list):
+        raise ValueError(f"{path}: not an irpred drive result file (no 'episodes' list)")
+    return data
+
+
+def merge_results(paths: Sequence[Path]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Join result files (shards); an episode (planner, env, seed) present twice is kept once."""
+    seen: dict[tuple[str, str, int], dict[str, Any]] = {}
+    config: dict[str, Any] = {}
+    for p in paths:
+        data = _load(Path(p))
+        config = config or data.get("config", {})
+        for ep in data["episodes"]:
+            seen[(ep["planner"], ep["env"], int(ep["seed"]))] = ep
+    config = {**config, "merged_from": [str(p) for p in paths]}
+    config.pop("shard", None)
+    return config, list(seen.values())
+
+
+def run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *, out: Path | None = None,
+                 config: dict[str, Any] | None = None, progress: bool = True, build: dict[str, Any] | None = None,
+                 max_duration_s: float = 30.0, gif: Path | None = None) -> list[dict[str, Any]]:
+    """Run every planner on every seed (resuming from ``out`` if it exists) and return the records.
+    The file is rewritten after every episode, so an interrupted run continues where it stopped."""
+    from tqdm import tqdm
+
+    from irpred.planning.highway import DriveConfig, make_drive_env, run_episode
+    from irpred.planning.registry import build_policy
+
+    cfg = DriveConfig(env_id=env_id, max_duration_s=max_duration_s)
+    done: dict[tuple[str, str, int], dict[str, Any]] = {}
+    if out is not None and out.exists():
+        for ep in _load(out)["episodes"]:
+            done[(ep["planner"], ep["env"], int(ep["seed"]))] = ep
+    records = list(done.values())
+    todo = [(p, s) for p in planners for s in seeds if (p, env_id, int(s)) not in done]
+    bar = tqdm(total=len(todo), desc=f"drive {env_id}", unit="episode", disable=not progress, dynamic_ncols=True)
+    envs: dict[bool, Any] = {}
+    policies: dict[str, Any] = {}
+    for planner, seed in todo:
+        policy = policies.get(planner)
+        if policy is None:
+            policy = policies[planner] = build_policy(planner, cfg, **(build or {}))
+        env = envs.get(policy.continuous)
+        if env is None:
+            env = envs[policy.continuous] = make_drive_env(cfg, continuous=policy.continuous)
+        recorder = None
+        if gif is not None:
+            from irpred.planning.render import EpisodeRecorder
+
+            recorder = EpisodeRecorder()
+        result = run_episode(env, policy, int(seed), planner_name=planner, drive_config=cfg,
+                             on_step=None if recorder is None else recorder.on_step)
+        if recorder is not None and gif is not None:
+            recorder.write_gif(gif, title=f"{planner} on {env_id}, seed {seed}")
+        records.append(result.to_json())
+        if out is not None:
+            write_results(out, config or {}, records)
+        n = sum(1 for r in records if r["planner"] == planner)
+        crashes = sum(1 for r in records if r["planner"] == planner and r["crashed"])
+        bar.set_postfix_str(f"{planner}: {crashes}/{n} crashed")
+        bar.update(1)
+    bar.close()
+    return records
+
+
+_ROWS = (("crash rate (95 % CI)", "crash"), ("crash harm / episode (95 % CI)", "harm"), ("arrived", "arrival_rate"),
+         ("mean speed [m/s]", "mean_speed"), ("mean time [s]", "mean_duration_s"),
+         ("max jerk, median [m/s^3]", "max_abs_jerk_median"), ("min TTC, median [s]", "min_ttc_median"),
+         ("cycle median / p99 [ms]", "latency"))
+
+
+def markdown_table(summary: dict[str, dict[str, Any]]) -> str:
+    """One row per (planner, env)."""
+    head = "| planner | env | episodes | crash rate (95 % CI) | crash harm / episode (95 % CI) | arrived | " \
+           "mean speed [m/s] | mean time [s] | max jerk, median [m/s^3] | min TTC, median [s] | " \
+           "cycle median / p99 [ms] |"
+    lines = [head, "|" + "---|" * 11]
+    for s in summary.values():
+        lo, hi = s["crash_rate_ci95"]
+        hlo, hhi = s["crash_harm_ci95"]
+        lat = "—" if s["cycle_ms_median"] is None or s["planner"] in ("idm", "yield") else \
+            f"{s['cycle_ms_median']:.0f} / {s['cycle_ms_p99']:.0f}"
+        ttc = "—" if s["min_ttc_median"] is None else f"{s['min_ttc_median']:.2f}"
+        lines.append(
+            f"| {s['planner']} | {s['env']} | {s['episodes']} | {s['crash_rate']:.3f} ({lo:.2f}-{hi:.2f}) | "
+            f"{s['crash_harm']:.4f} ({hlo:.4f}-{hhi:.4f}) | {s['arrival_rate']:.2f} | {s['mean_speed']:.2f} | "
+            f"{s['mean_duration_s']:.1f} | {s['max_abs_jerk_median']:.1f} | {ttc} | {lat} |")
+    return "\n".join(lines) + "\n"
+
+
+def bar_plot(summary: dict[str, dict[str, Any]], out: Path) -> None:
+    """Crash rate, crash harm, arrival and mean speed per planner (one group per env), with 95 % CIs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = list(summary.values())
+    labels = [f"{r['planner']}\n{r['env'].replace('-v0', '')}" for r in rows]
+    x = np.arange(len(rows))
+    fig, axes = plt.subplots(1, 4, figsize=(4.2 * 4, 4.2), dpi=100)
+    panels = (("crash rate", "crash_rate", "crash_rate_ci95"), ("crash harm per episode", "crash_harm",
+              "crash_harm_ci95"), ("arrival rate", "arrival_rate", None), ("mean speed [m/s]", "mean_speed", None))
+    colors = plt.get_cmap("tab10")(np.arange(len(rows)) % 10)
+    for ax, (title, key, ci) in zip(axes, panels, strict=True):
+        vals = np.array([r[key] for r in rows])
+        err = None
+        if ci is not None:
+            lo = np.array([r[ci][0] for r in rows])
+            hi = np.array([r[ci][1] for r in rows])
+            err = np.vstack([vals - lo, hi - vals])
+        ax.bar(x, vals, yerr=err, color=colors, capsize=4)
+        ax.set_xticks(x, labels, rotation=45, ha="right", fontsize=8)
+        ax.set_title(title)
+        ax.grid(axis="y", alpha=0.3)
+    n = ", ".join(sorted({str(r["episodes"]) for r in rows}))
+    fig.suptitle(f"closed loop in highway-env ({n} seeded episodes per bar; error bars: 95 % intervals)")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
