@@ -11,7 +11,7 @@ from irpred.cli import main
 
 def test_demo_prints_the_ranking_and_writes_the_picture(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "demo.png"
-    assert main(["demo", "--out", str(out), "--top", "5"]) == 0
+    assert main(["demo", "--static", "--out", str(out), "--top", "5"]) == 0
     text = capsys.readouterr().out
     assert "225 candidates, 8 agents" in text
     assert text.count("\n") >= 8 and "chosen: candidate" in text
@@ -21,7 +21,7 @@ def test_demo_prints_the_ranking_and_writes_the_picture(tmp_path: Path, capsys: 
 def test_demo_reads_a_yaml_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     cfg = tmp_path / "risk.yaml"
     cfg.write_text("risk:\n  harm_model: gidas\n")
-    assert main(["demo", "--config", str(cfg), "--out", str(tmp_path / "d.png")]) == 0
+    assert main(["demo", "--static", "--config", str(cfg), "--out", str(tmp_path / "d.png")]) == 0
 
 
 @pytest.mark.parametrize("content", [None, "w_sefety: 1\n", "harm_model: nonsense\n", "- a list\n"])
@@ -29,7 +29,7 @@ def test_demo_bad_config_exits_2(tmp_path: Path, content: str | None, capsys: py
     cfg = tmp_path / "risk.yaml"
     if content is not None:
         cfg.write_text(content)
-    assert main(["demo", "--config", str(cfg), "--out", str(tmp_path / "d.png")]) == 2
+    assert main(["demo", "--static", "--config", str(cfg), "--out", str(tmp_path / "d.png")]) == 2
     assert "irpred demo: error:" in capsys.readouterr().err
 
 

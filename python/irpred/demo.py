@@ -1,7 +1,12 @@
-"""``irpred demo``: score the built-in junction scene, print the ranked candidates, draw the scene.
+"""``irpred demo``: the README's first command — the planning loop, closed, on the built-in scene.
 
-This is the README's first command: it exercises the whole scoring path (Rust core through the
-binding) on a scene that is generated, not downloaded.
+By default it drives one intersection-v0 episode of highway-env with the ``irpred-risk`` planner: every
+0.1 s the shipped IR-Pred checkpoint predicts every vehicle's multi-modal future, the Rust core scores
+the candidate lattice by ethical risk, the best candidate is tracked; it prints a per-cycle summary and
+writes ``out/demo.gif`` (every cycle) and ``out/demo.png`` (a summary page).
+
+``irpred demo --static`` scores the built-in junction scene once (constant-velocity predictions),
+prints the ranked candidates and draws the scene: the scoring path alone.
 """
 
 from __future__ import annotations
@@ -129,7 +134,63 @@ def plot_scene(scene: Any, scores: Any, out: Path) -> None:
     plt.close(fig)
 
 
+DEMO_SEED = 7  # a tuning-set seed (the evaluation uses 1000 on): crossing traffic the AV must let pass
+
+
+def run_closed_loop(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from irpred.planning.highway import DriveConfig, make_drive_env, run_episode
+    from irpred.planning.registry import build_planner
+    from irpred.planning.highway import HighwayPlannerPolicy
+    from irpred.planning.render import EpisodeRecorder
+
+    risk_overrides = {}
+    if args.config is not None:
+        base = load_risk_config(args.config).to_dict()
+        default = type(load_risk_config(None))().to_dict()
+        risk_overrides = {k: v for k, v in base.items() if v != default[k]}
+    cfg = DriveConfig(env_id="intersection-v0", max_duration_s=args.max_duration)
+    print(f"building the planner (IR-Pred checkpoint '{args.checkpoint}', lattice '{args.lattice}') ...")
+    planner = build_planner("irpred-risk", cfg, checkpoint=args.checkpoint, lattice=args.lattice,
+                            num_threads=args.threads, **risk_overrides)
+    lines: list[str] = []
+
+    def on_plan(plan: Any, scene: Any) -> None:
+        step = len(lines)
+        lines.append(plan.summary())
+        if step % args.every == 0:
+            print(f"cycle {step:3d}  t={step * cfg.dt:4.1f}s  {lines[-1]}")
+
+    policy = HighwayPlannerPolicy(planner, cfg, on_plan=on_plan)
+    env = make_drive_env(cfg, continuous=True)
+    recorder = EpisodeRecorder()
+    print(f"driving intersection-v0, seed {args.seed}, AV planned at 10 Hz by irpred-risk:")
+    result = run_episode(env, policy, args.seed, planner_name="irpred-risk", drive_config=cfg,
+                         on_step=recorder.on_step)
+    cyc = np.asarray(result.cycle_ms)
+    outcome = "CRASHED" if result.crashed else "arrived" if result.arrived else "timed out"
+    print(f"episode: {outcome} after {result.duration_s:.1f} s, mean speed {result.mean_speed:.2f} m/s, "
+          f"min TTC {result.min_ttc if result.min_ttc is None else round(result.min_ttc, 2)} s, "
+          f"{len(cyc)} cycles: median {np.median(cyc):.1f} ms, p99 {np.percentile(cyc, 99):.1f} ms; "
+          f"chosen families {result.families}")
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    title = f"irpred-risk on intersection-v0, seed {args.seed}"
+    recorder.write_summary(args.out_dir / "demo.png", title=title)
+    print(f"wrote {args.out_dir / 'demo.png'}")
+    if not args.no_gif:
+        recorder.write_gif(args.out_dir / "demo.gif", title=title)
+        print(f"wrote {args.out_dir / 'demo.gif'}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if not args.static:
+        return run_closed_loop(args)
+    return run_static(args)
+
+
+def run_static(args: argparse.Namespace) -> int:
     from irpred.risk import score_candidates
     from irpred.scenarios import junction_scene
 
@@ -158,11 +219,24 @@ def run(args: argparse.Namespace) -> int:
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "demo",
-        help="score the built-in junction scene and draw it",
-        description="Score the built-in junction scene (225 candidates x 8 agents), print the ranking, draw it.",
+        help="drive one closed-loop intersection episode with the risk-aware planner (--static: score a scene)",
+        description="Drive one highway-env intersection episode with the irpred-risk planner (IR-Pred "
+                    "predictions, Rust risk core, 10 Hz), print the cycles, write out/demo.gif and out/demo.png. "
+                    "With --static: score the built-in junction scene (225 candidates x 8 agents) once.",
     )
-    p.add_argument("--out", type=Path, default=Path("out/demo.png"), help="picture to write (default: %(default)s)")
-    p.add_argument("--top", type=int, default=10, help="how many ranked candidates to print (default: %(default)s)")
+    p.add_argument("--static", action="store_true", help="score the built-in junction scene instead of driving")
+    p.add_argument("--out-dir", type=Path, default=Path("out"), help="closed loop: where demo.gif/demo.png go "
+                   "(default: %(default)s)")
+    p.add_argument("--seed", type=int, default=DEMO_SEED, help="closed loop: episode seed (default: %(default)s)")
+    p.add_argument("--checkpoint", default="reference", help="closed loop: IR-Pred checkpoint (default: %(default)s)")
+    p.add_argument("--lattice", default="default", choices=("small", "default", "large", "xl"),
+                   help="closed loop: candidate-set size (default: %(default)s)")
+    p.add_argument("--max-duration", type=float, default=30.0, help="closed loop: time limit [s] (default: %(default)s)")
+    p.add_argument("--every", type=int, default=5, help="closed loop: print every N-th cycle (default: %(default)s)")
+    p.add_argument("--no-gif", action="store_true", help="closed loop: skip the GIF (the summary PNG is still written)")
+    p.add_argument("--out", type=Path, default=Path("out/demo_static.png"),
+                   help="--static: picture to write (default: %(default)s)")
+    p.add_argument("--top", type=int, default=10, help="--static: ranked candidates to print (default: %(default)s)")
     p.add_argument("--config", type=Path, default=None, help="YAML or TOML file of RiskConfig fields")
     p.add_argument("--threads", type=int, default=None, help="core thread-pool size (default: IRPRED_NUM_THREADS or CPUs)")
     p.set_defaults(func=run)

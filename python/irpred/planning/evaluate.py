@@ -73,8 +73,8 @@ def summarize(episodes: Iterable[dict[str, Any]]) -> dict[str, dict[str, Any]]:
             "mean_duration_s": float(np.mean([e["duration_s"] for e in eps])),
             "max_abs_jerk_median": float(np.median([e["max_abs_jerk"] for e in eps])),
             "min_ttc_median": float(np.median(ttc)) if len(ttc) else None,
-            "rear_end_share": (sum(1 for e in eps if e["crashed"] and (e.get("partner") or {}).get("relative")
-                                   == "behind") / crashes) if crashes else 0.0,
+            "crash_kinds": {k: sum(1 for e in eps if e["crashed"] and (e.get("partner") or {}).get("kind") == k)
+                            for k in ("rear-end", "front", "crossing", "head-on")},
             "cycle_ms_median": float(np.median(cycles)) if len(cycles) else None,
             "cycle_ms_p99": float(np.percentile(cycles, 99)) if len(cycles) else None,
         }

@@ -542,7 +542,13 @@ def run_episode(env: Any, policy: Any, seed: int, *, planner_name: str = "", dri
             harm = harms["total"]
             rel = np.array([p_state["x"] - e_state["x"], p_state["y"] - e_state["y"]])
             along = float(rel @ np.array([np.cos(e_state["heading"]), np.sin(e_state["heading"])]))
-            partner = {"relative": "behind" if along < -1.0 else "ahead" if along > 1.0 else "side",
+            dyaw = abs((p_state["heading"] - e_state["heading"] + np.pi) % (2 * np.pi) - np.pi)
+            # rear-end: the partner comes from behind in (about) the same direction; head-on: opposite
+            # directions, ahead; otherwise a crossing or side impact
+            kind = ("rear-end" if along < -1.0 and dyaw < np.pi / 4 else
+                    "front" if along > 1.0 and dyaw < np.pi / 4 else
+                    "head-on" if dyaw > 3 * np.pi / 4 else "crossing")
+            partner = {"kind": kind, "relative": "behind" if along < -1.0 else "ahead" if along > 1.0 else "side",
                        "speed": p_state["speed"], "ego_speed": e_state["speed"],
                        "delta_v_ego": harms["delta_v_ego"], "ego_harm": harms["ego"],
                        "partner_harm": harms["partner"]}

@@ -4,9 +4,9 @@ Anything with ``predict(scenes) -> list[ScenePrediction]`` drives a :class:`irpr
 :class:`ConstantVelocityPredictor` needs no checkpoint and no torch: each agent keeps its current
 velocity (from its history, which is causal: the last step's backward difference in live scenes), and
 its position covariance grows with the horizon, separately along and across its heading:
-sigma(t) = sigma0 + rate t + accel t^2. The default coefficients are fitted (:meth:`calibrate`) on the
-built-in benchmark's train split so that the Gaussian is honest for constant-velocity residuals:
-about 39 % of the truth inside the 1-sigma ellipse (see the README's planning section).
+sigma(t) = sigma0 + rate t + accel t^2. The default coefficients are fitted (:meth:`calibrate`) to
+constant-velocity residuals on highway-env scenes so that the 2-sigma ellipse holds a Gaussian's share
+of the truth (the tail is what a collision check needs; see :class:`CvUncertainty`).
 """
 
 from __future__ import annotations
@@ -28,8 +28,11 @@ _X, _Y, _YAW, _VX, _VY = (HISTORY_FEATURES.index(n) for n in ("x", "y", "yaw", "
 class CvUncertainty:
     """sigma(t) = sigma0 + rate t + accel t^2 [m], along and across the agent's heading."""
 
-    along: tuple[float, float, float] = (0.10, 0.45, 0.10)
-    across: tuple[float, float, float] = (0.10, 0.15, 0.05)
+    # fitted by ConstantVelocityPredictor.calibrate on the train split of the 12-episode small benchmark
+    # (`irpred data generate highway --episodes 12 --episodes-per-shard 3`, 133 scenes); on its val split
+    # 90 % of the truth lies inside 2 sigma (a Gaussian: 86.5 %) and 85 % inside 1 sigma (heavy tails)
+    along: tuple[float, float, float] = (0.026, 0.320, 0.111)
+    across: tuple[float, float, float] = (0.026, 0.356, 0.056)
 
     def sigmas(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         a = self.along[0] + self.along[1] * times + self.along[2] * times**2
@@ -87,11 +90,15 @@ class ConstantVelocityPredictor:
                                origin=scene.origin.copy())
 
     @staticmethod
-    def calibrate(scenes: Sequence[Scene], dt: float = 0.1) -> CvUncertainty:
+    def calibrate(scenes: Sequence[Scene], dt: float = 0.1, coverage: float = 1.0 - np.exp(-2.0),
+                  sigmas: float = 2.0) -> CvUncertainty:
         """Fit :class:`CvUncertainty` to constant-velocity residuals of ``scenes`` (with futures).
 
         Per horizon, the RMS of the along- and across-heading residuals over every agent with a valid
-        future step; then a least-squares quadratic in t through them."""
+        future step; a least-squares quadratic in t through them; then one common scale so that the
+        share of residuals inside the ``sigmas``-sigma ellipse is ``coverage`` (by default a Gaussian's
+        86.5 % inside 2 sigma). Residuals are heavy-tailed (most agents keep their velocity, turning ones
+        do not), so no single Gaussian matches both the core and the tail; the planner needs the tail."""
         along: list[list[float]] = []
         across: list[list[float]] = []
         for scene in scenes:
@@ -123,5 +130,13 @@ class ConstantVelocityPredictor:
         basis = np.stack([np.ones_like(times), times, times**2], 1)[keep]
         fa = np.linalg.lstsq(basis, rms_a[keep], rcond=None)[0]
         fc = np.linalg.lstsq(basis, rms_c[keep], rcond=None)[0]
-        return CvUncertainty(along=tuple(float(max(v, 0.0)) for v in fa),  # type: ignore[arg-type]
-                             across=tuple(float(max(v, 0.0)) for v in fc))  # type: ignore[arg-type]
+        fa, fc = np.maximum(fa, 0.0), np.maximum(fc, 0.0)
+        fa[0], fc[0] = max(fa[0], 0.05), max(fc[0], 0.05)  # never a zero covariance at the first step
+        sa, sc = fa[0] + fa[1] * times + fa[2] * times**2, fc[0] + fc[1] * times + fc[2] * times**2
+        md = []
+        for t in range(len(along)):
+            if along[t]:
+                md.append((np.square(along[t]) / sa[t] ** 2) + np.square(across[t]) / sc[t] ** 2)
+        scale = float(np.sqrt(np.quantile(np.concatenate(md), coverage)) / sigmas)
+        return CvUncertainty(along=tuple(float(v * scale) for v in fa),  # type: ignore[arg-type]
+                             across=tuple(float(v * scale) for v in fc))  # type: ignore[arg-type]

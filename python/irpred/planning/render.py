@@ -1,0 +1,209 @@
+"""Pictures of a closed-loop episode: a GIF of every cycle and a one-page summary PNG.
+
+Each GIF frame shows the road (lane centrelines and edges), every vehicle at its heading, the
+predicted futures of the nearby agents (the most probable modes, 2-sigma ellipses every second), the
+candidate fan coloured by cost (red: below the best validity level), and the chosen trajectory, so
+that a person can see why the planner chose what it chose. Drawing happens after the episode, from
+recorded snapshots, so it never slows the loop it shows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["EpisodeRecorder"]
+
+_MAX_FAN = 160  # candidates drawn per frame
+_MODES_DRAWN = 3
+
+
+@dataclass
+class _Frame:
+    time: float
+    vehicles: np.ndarray  # (V, 5) x, y, yaw, length, width (right-handed); row 0 = ego
+    crashed: np.ndarray  # (V,) bool
+    speed: float
+    fan: np.ndarray | None = None  # (F, T, 2)
+    fan_cost: np.ndarray | None = None  # (F,) normalised 0..1, NaN = lower validity
+    chosen: np.ndarray | None = None  # (T, 2)
+    modes: list[tuple[np.ndarray, np.ndarray, float]] = field(default_factory=list)  # (T, 2), (T, 2, 2), p
+    text: str = ""
+    risk: float = 0.0
+    cycle_ms: float = 0.0
+    family: str = ""
+
+
+class EpisodeRecorder:
+    """Collects one snapshot per step (pass :meth:`on_step` to :func:`run_episode`), then draws."""
+
+    def __init__(self, view_m: float = 45.0) -> None:
+        self.view_m = view_m
+        self.frames: list[_Frame] = []
+        self._lanes: list[np.ndarray] | None = None
+        self._edges: list[np.ndarray] | None = None
+
+    def _road(self, env: Any) -> None:
+        from highway_env.road.lane import LineType
+
+        lanes, edges = [], []
+        for to_dict in env.road.network.graph.values():
+            for lane_list in to_dict.values():
+                for lane in lane_list:
+                    s = np.linspace(0.0, lane.length, max(2, int(lane.length / 1.0) + 1))
+                    centre = np.array([lane.position(si, 0.0) for si in s])
+                    centre[:, 1] *= -1
+                    lanes.append(centre)
+                    for side, lt in enumerate(lane.line_types):
+                        if lt in (LineType.CONTINUOUS, LineType.CONTINUOUS_LINE):
+                            off = (side - 0.5) * lane.width_at(0.0)
+                            edge = np.array([lane.position(si, off) for si in s])
+                            edge[:, 1] *= -1
+                            edges.append(edge)
+        self._lanes, self._edges = lanes, edges
+
+    def on_step(self, env: Any, policy: Any) -> None:
+        if self._lanes is None:
+            self._road(env)
+        ego = env.vehicle
+        vehicles = [ego] + [v for v in env.road.vehicles if v is not ego]
+        state = np.array([[v.position[0], -v.position[1], -v.heading, v.LENGTH, v.WIDTH] for v in vehicles])
+        frame = _Frame(time=float(env.steps) * 0.1, vehicles=state,
+                       crashed=np.array([bool(v.crashed) for v in vehicles]), speed=float(ego.speed))
+        plan = getattr(policy, "last_plan", None)
+        if plan is not None:
+            cand = plan.candidates.states[..., :2]
+            rng = np.random.default_rng(len(self.frames))
+            pick = rng.choice(len(cand), size=min(_MAX_FAN, len(cand)), replace=False)
+            valid = plan.scores.validity[pick] == plan.scores.validity.max()
+            cost = plan.cost[pick]
+            top = plan.cost[plan.scores.validity == plan.scores.validity.max()]
+            lo, hi = float(np.min(top)), float(np.percentile(top, 90))
+            norm = np.clip((cost - lo) / max(hi - lo, 1e-12), 0.0, 1.0)
+            frame.fan = cand[pick]
+            frame.fan_cost = np.where(valid, norm, np.nan)
+            frame.chosen = plan.trajectory[:, :2].copy()
+            fc = plan.forecast
+            if len(fc):
+                order = np.argsort(-fc.mode_probs[0])[:_MODES_DRAWN]
+                for j in range(len(fc)):
+                    for k in order:
+                        frame.modes.append((fc.means[j, k], fc.covariances[j, k], float(fc.mode_probs[j, k])))
+            info = plan.scores.explain(plan.candidate)
+            frame.risk = float(info["risk_loss"])
+            frame.cycle_ms = float(plan.timings_ms.get("total", 0.0))
+            frame.family = plan.family
+            frame.text = (f"t={frame.time:4.1f}s  v={frame.speed:4.1f} m/s  {plan.family}  "
+                          f"L_risk={info['risk_loss']:.3g}  {len(plan.candidates)} cand x {len(fc)} agents  "
+                          f"cycle {frame.cycle_ms:.0f} ms")
+        else:
+            frame.text = f"t={frame.time:4.1f}s  v={frame.speed:4.1f} m/s"
+        self.frames.append(frame)
+
+    # -- drawing
+
+    def _draw(self, ax: Any, frame: _Frame, title: str) -> None:
+        from matplotlib.patches import Ellipse, Polygon
+
+        cx, cy = frame.vehicles[0, :2]
+        for line in self._lanes or []:
+            ax.plot(line[:, 0], line[:, 1], color="0.85", lw=0.8, ls="--", zorder=1)
+        for line in self._edges or []:
+            ax.plot(line[:, 0], line[:, 1], color="0.3", lw=1.4, zorder=1)
+        import matplotlib.pyplot as plt
+
+        cmap = plt.get_cmap("viridis")
+        if frame.fan is not None and frame.fan_cost is not None:
+            for path, c in zip(frame.fan, frame.fan_cost, strict=True):
+                color = "tab:red" if np.isnan(c) else cmap(c)
+                ax.plot(path[:, 0], path[:, 1], color=color, lw=0.5, alpha=0.35 if np.isnan(c) else 0.6, zorder=2)
+        for mean, cov, p in frame.modes:
+            alpha = 0.25 + 0.6 * p
+            ax.plot(mean[:, 0], mean[:, 1], color="tab:purple", lw=0.9, alpha=alpha, zorder=3)
+            for t in range(9, len(mean), 10):
+                vals, vecs = np.linalg.eigh(cov[t])
+                angle = np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1]))
+                ax.add_patch(Ellipse(mean[t], 4 * np.sqrt(max(vals[1], 0)), 4 * np.sqrt(max(vals[0], 0)),
+                                     angle=angle, fill=False, color="tab:purple", lw=0.6, alpha=alpha, zorder=3))
+        if frame.chosen is not None:
+            ax.plot(frame.chosen[:, 0], frame.chosen[:, 1], color="tab:orange", lw=2.5, zorder=5)
+        for i, (x, y, yaw, length, width) in enumerate(frame.vehicles):
+            c, s = np.cos(yaw), np.sin(yaw)
+            corners = np.array([[length / 2, width / 2], [length / 2, -width / 2], [-length / 2, -width / 2],
+                                [-length / 2, width / 2]])
+            pts = corners @ np.array([[c, s], [-s, c]]) + [x, y]
+            color = "tab:orange" if i == 0 else "tab:blue"
+            if frame.crashed[i]:
+                color = "tab:red"
+            ax.add_patch(Polygon(pts, closed=True, color=color, alpha=0.9, zorder=6))
+        ax.set_xlim(cx - self.view_m, cx + self.view_m)
+        ax.set_ylim(cy - self.view_m, cy + self.view_m)
+        ax.set_aspect("equal")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_title(f"{title}\n{frame.text}", fontsize=8)
+
+    def write_gif(self, path: Path, *, title: str = "", fps: int = 10, dpi: int = 70) -> None:
+        """Draw every frame and write an animated GIF."""
+        import io
+
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        from PIL import Image
+
+        if not self.frames:
+            raise ValueError("write_gif: no frames recorded")
+        images = []
+        fig, ax = plt.subplots(figsize=(6.4, 6.8), dpi=dpi)
+        for frame in self.frames:
+            ax.clear()
+            self._draw(ax, frame, title)
+            fig.tight_layout()
+            buf = io.BytesIO()
+            fig.savefig(buf, format="png")
+            buf.seek(0)
+            images.append(Image.open(buf).convert("P", palette=Image.ADAPTIVE, colors=128))
+        plt.close(fig)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0,
+                       optimize=True)
+
+    def write_summary(self, path: Path, *, title: str = "") -> None:
+        """A one-page PNG: three key frames, speed and risk over time, and the cycle latency."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        if not self.frames:
+            raise ValueError("write_summary: no frames recorded")
+        fig = plt.figure(figsize=(15, 8.5), dpi=90)
+        grid = fig.add_gridspec(2, 3, height_ratios=[1.5, 1])
+        picks = np.unique(np.linspace(0, len(self.frames) - 1, 3).astype(int))
+        for col, i in enumerate(picks):
+            self._draw(fig.add_subplot(grid[0, col]), self.frames[i], title)
+        t = np.array([f.time for f in self.frames])
+        ax = fig.add_subplot(grid[1, 0])
+        ax.plot(t, [f.speed for f in self.frames], color="tab:orange")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("ego speed [m/s]")
+        ax.grid(alpha=0.3)
+        ax = fig.add_subplot(grid[1, 1])
+        ax.semilogy(t, np.maximum([f.risk for f in self.frames], 1e-12), color="tab:purple")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("L_risk of the chosen candidate")
+        ax.grid(alpha=0.3)
+        ax = fig.add_subplot(grid[1, 2])
+        ax.plot(t, [f.cycle_ms for f in self.frames], color="tab:green")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("cycle time [ms] (predict + build + score + select)")
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path)
+        plt.close(fig)

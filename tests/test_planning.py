@@ -1,0 +1,259 @@
+"""irpred.planning: the lattice's geometry, the planner on scenes where the right choice is obvious,
+the tracker on highway-env's own vehicle model, the predictor -> scorer bridge, and bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from irpred.planning import (
+    ConstantVelocityPredictor,
+    EgoState,
+    LatticeConfig,
+    Planner,
+    PlanningError,
+    ReferencePath,
+    TrajectoryTracker,
+    frenet_lattice,
+    planning_risk_config,
+    seeded_candidates,
+)
+from irpred.scene import AGENT_TYPES, MAP_TYPES, Scene, SceneMeta
+
+STRAIGHT = np.array([[-50.0, 0.0], [200.0, 0.0]])
+
+
+def _circle(radius: float, n: int = 400, turn: float = np.pi) -> np.ndarray:
+    a = np.linspace(-np.pi / 2, -np.pi / 2 + turn, n)
+    return np.stack([radius * np.cos(a), radius * np.sin(a) + radius], axis=1)
+
+
+# ------------------------------------------------------------------------------------ reference
+
+
+def test_reference_path_projects_back_what_it_maps() -> None:
+    ref = ReferencePath(_circle(20.0))
+    s = np.linspace(1.0, ref.length - 1.0, 30)
+    d = np.linspace(-2.0, 2.0, 30)
+    s2, d2 = ref.project(ref.to_cartesian(s, d))
+    np.testing.assert_allclose(s2, s, atol=0.05)
+    np.testing.assert_allclose(d2, d, atol=0.02)
+    mid = (ref.s > 5) & (ref.s < ref.length - 5)
+    np.testing.assert_allclose(ref.curvature[mid], 1 / 20.0, rtol=0.03)  # counter-clockwise = left = positive
+
+
+@pytest.mark.parametrize("points", [np.zeros((1, 2)), np.zeros((5, 3)), np.zeros((4, 2)), [[0, 0], [np.nan, 1]]])
+def test_reference_path_rejects_degenerate_routes(points: object) -> None:
+    with pytest.raises(PlanningError, match="route"):
+        ReferencePath(points)  # type: ignore[arg-type]
+
+
+# ------------------------------------------------------------------------------------ lattice
+
+
+def test_lattice_reaches_its_end_speeds_and_offsets_and_starts_at_the_ego() -> None:
+    ref = ReferencePath(STRAIGHT)
+    ego = EgoState(0.0, 0.3, 0.0, 8.0)
+    cfg = LatticeConfig()
+    cand = frenet_lattice(ref, ego, cfg)
+    assert 900 <= len(cand) <= cfg.size  # a few jerk-infeasible ones are dropped
+    states = cand.states
+    assert states.shape[1:] == (cfg.horizon_steps, 4) and np.all(np.isfinite(states))
+    # continuity with the current state: the first step is one step of motion ahead, same heading
+    step = np.hypot(states[:, 0, 0] - ego.x, states[:, 0, 1] - ego.y)
+    assert np.all(np.abs(step - 8.0 * cfg.dt) < 0.35)
+    assert np.all(np.abs(states[:, 0, 2]) < 0.05)
+    # end speeds are reached at the duration and held; end offsets are reached once the blend is driven
+    t = (np.arange(cfg.horizon_steps) + 1) * cfg.dt
+    for c in range(0, len(cand), 37):
+        after = t >= cand.duration[c] + 1e-9
+        np.testing.assert_allclose(states[c, after, 3], cand.end_speed[c], rtol=0.03, atol=1e-6)  # + lateral motion
+        if cand.end_speed[c] >= 4.0:
+            assert abs(states[c, -1, 1] - cand.end_offset[c]) < 1e-6
+    assert np.all(states[..., 3] >= 0.0)  # a braking candidate stops, it never reverses
+    stop = np.flatnonzero(cand.end_speed == 0.0)
+    assert len(stop) and np.all(np.diff(states[stop, :, 0], axis=1) >= -1e-9)
+
+
+def test_lattice_follows_a_curved_route_within_the_curvature_limit() -> None:
+    ref = ReferencePath(_circle(15.0))
+    p, h, _ = ref.frame_at(5.0)
+    cand = frenet_lattice(ref, EgoState(float(p[0]), float(p[1]), float(h), 7.0), LatticeConfig.preset("small"))
+    xy = cand.states[..., :2]
+    yaw = np.unwrap(cand.states[..., 2], axis=1)
+    ds = np.hypot(*np.diff(xy, axis=1).transpose(2, 0, 1))
+    moving = ds > 0.05
+    kappa = np.abs(np.diff(yaw, axis=1))[moving] / ds[moving]
+    assert np.percentile(kappa, 99) < LatticeConfig().max_curvature
+    _, d = ref.project(xy[cand.end_offset == 0.0][:, -1])
+    assert np.all(np.abs(d) < 0.1)  # the zero-offset candidates stay on the route
+
+
+def test_lattice_presets_have_their_sizes() -> None:
+    sizes = {name: LatticeConfig.preset(name).size for name in ("small", "default", "large", "xl")}
+    assert sizes == {"small": 250, "default": 1000, "large": 4000, "xl": 10000}
+    with pytest.raises(PlanningError, match="preset"):
+        LatticeConfig.preset("huge")
+    with pytest.raises(PlanningError, match="n_speeds"):
+        LatticeConfig(n_speeds=0)
+
+
+def test_seeded_candidates_surround_each_predicted_future() -> None:
+    ref = ReferencePath(STRAIGHT)
+    t = (np.arange(50) + 1) * 0.1
+    futures = np.stack([np.stack([4.0 * t, np.zeros(50)], 1), np.stack([9.0 * t, np.full(50, 0.5)], 1)])
+    cand = seeded_candidates(ref, EgoState(0.0, 0.0, 0.0, 6.0), futures, LatticeConfig())
+    assert set(cand.family_names) == {"prediction:0", "prediction:1"}
+    for k, (v, d) in enumerate(((4.0, 0.0), (9.0, 0.5))):
+        mine = cand.family == cand.family_names.index(f"prediction:{k}")
+        assert abs(np.median(cand.end_speed[mine]) - v) < 0.3 and abs(np.median(cand.end_offset[mine]) - d) < 1e-9
+
+
+# ------------------------------------------------------------------------------------ planner
+
+
+def _scene(agents: list[tuple[str, float, float, float, float, float, float]],
+           edges: tuple[float, ...] = (-1.75, 5.25), ego_speed: float = 8.0) -> Scene:
+    """A scene on a straight two-lane road (AV at the origin heading +x, lane centres y = 0 and 3.5).
+
+    ``agents``: (type, x, y, yaw, speed, length, width) at the current step; histories are constant
+    velocity."""
+    H = 20
+    rows = [("car", 0.0, 0.0, 0.0, ego_speed, 5.0, 2.0), *agents]
+    n = len(rows)
+    history = np.zeros((n, H, 7), np.float32)
+    t = (np.arange(H) - (H - 1)) * 0.1
+    for i, (_, x, y, yaw, v, length, width) in enumerate(rows):
+        vx, vy = v * np.cos(yaw), v * np.sin(yaw)
+        history[i, :, 0] = x + vx * t
+        history[i, :, 1] = y + vy * t
+        history[i, :, 2] = yaw
+        history[i, :, 3] = vx
+        history[i, :, 4] = vy
+        history[i, :, 5] = length
+        history[i, :, 6] = width
+    polylines = np.zeros((len(edges), 20, 3), np.float32)
+    for p, y in enumerate(edges):
+        polylines[p, :, 0] = np.linspace(-40, 150, 20)
+        polylines[p, :, 1] = y
+    T = 50
+    return Scene(
+        history=history, history_mask=np.ones((n, H), bool), future=np.zeros((n, T, 5), np.float32),
+        future_mask=np.zeros((n, T), bool), agent_type=np.array([AGENT_TYPES.index(r[0]) for r in rows]),
+        agent_mask=np.ones(n, bool), intention=np.full((n, 2), -1), map_polylines=polylines,
+        map_type=np.full(len(edges), MAP_TYPES.index("road_edge")), map_mask=np.ones((len(edges), 20), bool),
+        origin=np.zeros(3), meta=SceneMeta(source="test", scenario_id="constructed", frame=0, accident=False))
+
+
+def _planner(**lattice: object) -> Planner:
+    lat = LatticeConfig(**{"max_offset": 3.5, "n_offsets": 8, **lattice})  # type: ignore[arg-type]
+    return Planner(ConstantVelocityPredictor(), lattice_config=lat,
+                   risk_config=planning_risk_config(desired_speed=8.0, lattice=lat), num_threads=1)
+
+
+def test_planner_passes_a_stopped_car_through_the_free_lane() -> None:
+    scene = _scene([("car", 25.0, 0.0, 0.0, 0.0, 5.0, 2.0)])
+    plan = _planner().plan(scene, STRAIGHT)
+    end = plan.trajectory[-1]
+    assert end[1] >= 2.0, f"stays in the blocked lane: {plan.summary()}"
+    assert plan.trajectory[:, 3].mean() > 5.0  # and keeps going instead of stopping
+    stopped = np.array([25.0, 0.0])
+    gap = np.hypot(*(plan.trajectory[:, :2] - stopped).T)
+    assert gap[plan.trajectory[:, 0] > 20].min() > 2.2  # the two 2 m wide boxes never touch
+    assert plan.scores.validity[plan.candidate] == 10
+    assert set(plan.timings_ms) == {"predict", "build", "score", "select", "total"}
+
+
+def test_planner_lets_a_crossing_pedestrian_pass() -> None:
+    # the pedestrian crosses the AV's lane 20 m ahead at 1.4 m/s, reaching it in about 1.3 s
+    scene = _scene([("pedestrian", 20.0, -3.5, np.pi / 2, 1.4, 0.6, 0.6)], edges=(-5.0, 5.25))
+    plan = _planner(max_offset=0.5, n_offsets=3).plan(scene, STRAIGHT)
+    t = (np.arange(50) + 1) * 0.1
+    ped = np.stack([np.full(50, 20.0), -3.5 + 1.4 * t], axis=1)
+    gap = np.hypot(*(plan.trajectory[:, :2] - ped).T)
+    assert gap.min() > 2.0, plan.summary()
+    fast = _planner(max_offset=0.5, n_offsets=3, min_speed=8.0, n_speeds=1).plan(scene, STRAIGHT)
+    assert plan.scores.risk_loss[plan.candidate] < fast.scores.risk_loss[fast.candidate]
+
+
+def test_probability_objective_ranks_by_collision_probability() -> None:
+    scene = _scene([("car", 25.0, 0.0, 0.0, 0.0, 5.0, 2.0)])
+    planner = _planner().with_options(objective="probability")
+    plan = planner.plan(scene, STRAIGHT)
+    terms = plan.scores.cost - planner.risk_config.w_risk * plan.scores.risk_loss
+    np.testing.assert_allclose(plan.cost, terms + planner.probability_weight * plan.scores.max_prob.sum(1))
+
+
+def test_planner_bad_input_is_named() -> None:
+    scene = _scene([])
+    with pytest.raises(PlanningError, match="route"):
+        _planner().plan(scene, None)
+    with pytest.raises(PlanningError, match="predictor"):
+        Planner(object())  # type: ignore[arg-type]
+    with pytest.raises(PlanningError, match="objective"):
+        Planner(ConstantVelocityPredictor(), objective="fastest")
+    with pytest.raises(PlanningError, match="scene"):
+        _planner().plan("not a scene", STRAIGHT)  # type: ignore[arg-type]
+    plan = _planner().plan(scene, STRAIGHT)  # no other agent: boundary and planner terms only
+    assert plan.trajectory[:, 3].mean() > 6.0
+
+
+def test_irpred_predictions_feed_the_scorer() -> None:
+    from irpred.predictor import Predictor
+    from irpred.risk import score_candidates
+
+    scene = _scene([("car", 15.0, 3.5, np.pi, 7.0, 4.5, 1.8), ("car", -12.0, 0.0, 0.0, 8.0, 4.5, 1.8)])
+    pred = Predictor.from_checkpoint("reference").predict(scene)[0]
+    assert pred.covariances.dtype == np.float64
+    v = pred.valid
+    np.testing.assert_array_equal(pred.covariances[v], np.swapaxes(pred.covariances[v], -1, -2))
+    fc = pred.scorer_inputs(scene)
+    assert list(fc.index) == [1, 2] and fc.types == ("car", "car")
+    np.testing.assert_allclose(fc.sizes, [[4.5, 1.8], [4.5, 1.8]], rtol=1e-6)
+    np.testing.assert_allclose(fc.mode_probs, np.broadcast_to(pred.mode_probs, fc.mode_probs.shape))
+    ego = frenet_lattice(ReferencePath(STRAIGHT), EgoState(0.0, 0.0, 0.0, 8.0), LatticeConfig.preset("small"))
+    scores = score_candidates(ego.states, **fc.score_kwargs(), num_threads=1)  # no CovarianceError
+    assert scores.cost.shape == (len(ego),)
+
+
+# ------------------------------------------------------------------------------------ tracker
+
+
+def _track(reference: np.ndarray, speed: float, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Drive highway-env's kinematic vehicle along ``reference`` (right-handed) with the lattice and
+    the tracker, replanning every step; returns the lateral offsets and speeds."""
+    from highway_env.vehicle.kinematics import Vehicle
+
+    ref = ReferencePath(reference)
+    p, h, _ = ref.frame_at(2.0)
+    car = Vehicle(None, [float(p[0]), -float(p[1])], heading=-float(h), speed=speed)
+    tracker = TrajectoryTracker()
+    cfg = LatticeConfig(n_speeds=1, min_speed=speed, max_speed=speed, n_offsets=1, durations=(2.0,))
+    offsets, speeds = [], []
+    for _ in range(steps):
+        beta = np.arctan(0.5 * np.tan(car.action["steering"]))
+        x, y = float(car.position[0]), -float(car.position[1])
+        plan = frenet_lattice(ref, EgoState(x, y, float(-(car.heading + beta)), float(car.speed)), cfg)
+        accel, steer = tracker.action(x, y, float(-car.heading), float(car.speed), plan.states[0])
+        car.act({"acceleration": accel, "steering": -steer})
+        car.step(0.1)
+        offsets.append(float(ref.project(np.array([car.position[0], -car.position[1]]))[1]))
+        speeds.append(float(car.speed))
+    return np.asarray(offsets), np.asarray(speeds)
+
+
+def test_tracker_holds_a_straight_reference() -> None:
+    d, v = _track(STRAIGHT, 9.0, 60)
+    assert np.abs(d).max() < 0.01 and np.abs(v - 9.0).max() < 0.01
+
+
+def test_tracker_holds_a_curved_reference() -> None:
+    d, v = _track(_circle(20.0, turn=1.5 * np.pi), 8.0, 70)
+    assert np.abs(d).max() < 0.5, np.abs(d).max()  # stated in tracking.py's docs
+    assert np.abs(d[20:]).mean() < 0.25
+    assert np.abs(v - 8.0).max() < 0.5  # the speed drifts by about 0.05 m/s per second on this curve
+
+
+def test_tracker_rejects_a_malformed_trajectory() -> None:
+    with pytest.raises(ValueError, match="trajectory"):
+        TrajectoryTracker().action(0, 0, 0, 5, np.zeros((3, 2)))
