@@ -32,10 +32,13 @@ def _predictor(name: str, checkpoint: str) -> Any:
         return ConstantVelocityPredictor()
     import torch
 
-    from irpred.predictor import Predictor
+    from irpred.predictor import CheckpointError, Predictor
 
     torch.set_num_threads(1)  # one scene per cycle: intra-op threads cost more than they give
-    return Predictor.from_checkpoint(checkpoint)
+    try:
+        return Predictor.from_checkpoint(checkpoint)
+    except (CheckpointError, FileNotFoundError, OSError) as exc:
+        raise PlanningError(f"checkpoint: cannot load {checkpoint!r} for planner {name!r}: {exc}") from None
 
 
 def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpoint: str = "reference",

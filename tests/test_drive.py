@@ -1,0 +1,127 @@
+"""Closed loop in highway-env: every planner drives, seeds are episode identities, results are
+documented JSON, shards merge, bad input gets a clear error. Episodes are capped short to keep CI fast."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from irpred.cli import main
+from irpred.planning.evaluate import merge_results, shard_seeds, summarize, wilson_interval
+from irpred.planning.highway import DriveConfig, crash_harm, make_drive_env, route_polyline, run_episode
+from irpred.planning.lattice import PlanningError
+from irpred.planning.registry import PLANNERS, build_policy
+
+EPISODE_KEYS = {"seed", "planner", "env", "crashed", "partner", "crash_harm", "arrived", "duration_s", "mean_speed",
+                "max_abs_jerk", "min_ttc", "cycle_ms", "families"}
+
+
+def test_every_planner_drives_two_episodes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "drive.json"
+    argv = ["drive", "--compare", "all", "--episodes", "2", "--seed", "3", "--max-duration", "3", "--lattice",
+            "small", "--json", str(out), "--out-dir", str(tmp_path), "--quiet", "--threads", "1"]
+    assert main(argv) == 0
+    data = json.loads(out.read_text())
+    assert set(data) == {"config", "summary", "episodes"}
+    assert len(data["episodes"]) == 2 * len(PLANNERS)
+    for ep in data["episodes"]:
+        assert set(ep) == EPISODE_KEYS and ep["seed"] in (3, 4) and ep["env"] == "intersection-v0"
+        assert 0 < ep["duration_s"] <= 3.0 + 1e-9 and ep["mean_speed"] >= 0
+        if ep["planner"] not in ("idm", "yield"):
+            assert len(ep["cycle_ms"]) == round(ep["duration_s"] / 0.1) and min(ep["cycle_ms"]) > 0
+            assert sum(ep["families"].values()) == len(ep["cycle_ms"])
+    assert set(data["summary"]) == {f"{p}/intersection-v0" for p in PLANNERS}
+    table = (tmp_path / "table.md").read_text()
+    assert all(p in table for p in PLANNERS)
+    assert (tmp_path / "comparison.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # rerunning resumes: nothing left to do, same file
+    assert main(argv) == 0
+    assert json.loads(out.read_text())["episodes"] == data["episodes"]
+
+
+def test_the_same_seed_gives_the_same_episode() -> None:
+    cfg = DriveConfig(max_duration_s=4.0)
+    env = make_drive_env(cfg)
+    policy = build_policy("cv-risk", cfg, lattice="small", num_threads=1)
+    first = run_episode(env, policy, 11, planner_name="cv-risk").to_json()
+    second = run_episode(env, policy, 11, planner_name="cv-risk").to_json()
+    first.pop("cycle_ms"), second.pop("cycle_ms")
+    assert first == second
+
+
+def test_a_seed_gives_every_planner_the_same_initial_traffic() -> None:
+    starts = []
+    for continuous in (False, True):
+        env = make_drive_env("intersection-v0", continuous=continuous)
+        env.reset(seed=21)
+        starts.append(sorted((round(v.position[0], 6), round(v.position[1], 6)) for v in env.road.vehicles))
+    assert starts[0] == starts[1]
+    route = route_polyline(env)
+    assert route.shape[1] == 2 and np.hypot(*np.diff(route, axis=0).T).sum() > 100
+
+
+def test_shards_split_the_seeds_and_merge_back(tmp_path: Path) -> None:
+    seeds = list(range(10, 20))
+    parts = [shard_seeds(seeds, (i, 3)) for i in range(3)]
+    assert sorted(sum(parts, [])) == seeds and all(parts)
+    files = []
+    for i in range(2):
+        f = tmp_path / f"s{i}.json"
+        assert main(["drive", "--planner", "idm", "--episodes", "4", "--seed", "5", "--shard", f"{i}/2",
+                     "--max-duration", "2", "--json", str(f), "--quiet"]) == 0
+        files.append(f)
+    merged = tmp_path / "all.json"
+    assert main(["drive", "--merge", *map(str, files), "--json", str(merged)]) == 0
+    config, episodes = merge_results([merged])
+    assert sorted(e["seed"] for e in episodes) == [5, 6, 7, 8]
+    assert json.loads(merged.read_text())["summary"]["idm/intersection-v0"]["episodes"] == 4
+
+
+def test_summary_intervals_and_crash_harm() -> None:
+    lo, hi = wilson_interval(32, 100)
+    assert 0.23 < lo < 0.25 and 0.41 < hi < 0.43  # the reference's idm interval (0.24-0.42)
+    ep = {"planner": "x", "env": "e", "crashed": True, "crash_harm": 0.1, "arrived": False, "mean_speed": 5.0,
+          "duration_s": 3.0, "max_abs_jerk": 1.0, "min_ttc": 0.0, "partner": {"kind": "crossing"}, "cycle_ms": [5.0]}
+    s = summarize([ep, {**ep, "crashed": False, "crash_harm": 0.0, "partner": None}])["x/e"]
+    assert s["crash_rate"] == 0.5 and s["crash_harm"] == pytest.approx(0.05) and s["crash_kinds"]["crossing"] == 1
+    car = {"x": 0.0, "y": 0.0, "heading": 0.0, "speed": 10.0, "length": 5.0, "width": 2.0}
+    side = crash_harm(car, {**car, "x": 0.0, "y": 3.0, "heading": -np.pi / 2, "speed": 10.0})
+    slow = crash_harm(car, {**car, "x": 0.0, "y": 3.0, "heading": -np.pi / 2, "speed": 2.0})
+    assert 0 < slow["total"] < side["total"] < 2  # harm grows with the impact's delta-v
+    assert side["delta_v_ego"] == pytest.approx(np.hypot(10, 10) / 2)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["drive", "--planner", "warp"], "invalid choice"),
+    (["drive", "--env", "moon-v0"], "invalid choice"),
+    (["drive", "--compare", "idm,warp"], "unknown planner"),
+    (["drive", "--shard", "3/2"], "--shard"),
+])
+def test_drive_usage_errors_exit_2(argv: list[str], message: str, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_drive_bad_input_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["drive", "--merge", str(tmp_path / "missing.json"), "--json", str(tmp_path / "o.json")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert main(["drive", "--episodes", "0"]) == 2
+    with pytest.raises(PlanningError, match="env"):
+        DriveConfig(env_id="moon-v0")
+    with pytest.raises(PlanningError, match="planner"):
+        build_policy("warp")
+    with pytest.raises(PlanningError, match="checkpoint|No such file|not found"):
+        build_policy("irpred-risk", checkpoint=str(tmp_path / "none.safetensors"))
+
+
+def test_demo_drives_one_episode_and_writes_the_gif(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["demo", "--out-dir", str(tmp_path), "--max-duration", "2", "--lattice", "small", "--every", "5",
+                 "--threads", "1"]) == 0
+    text = capsys.readouterr().out
+    assert "cycle   0" in text and "episode:" in text and "median" in text
+    assert (tmp_path / "demo.gif").read_bytes()[:6] == b"GIF89a"
+    assert (tmp_path / "demo.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
