@@ -6,8 +6,8 @@ crossing from the south, a car waiting at the north stop line, a pedestrian on t
 and a cyclist at the kerb. Predictions are single-mode, constant velocity, with covariances that grow
 with the horizon (along-track faster than cross-track), as a real predictor's would.
 
-Candidates come from :func:`frenet_candidates`: end speed x lateral offset, with a smooth quintic
-lateral blend and a constant-jerk-free speed ramp, like a Frenet sampler on a straight reference.
+Candidates come from :func:`frenet_candidates`: end speed x lateral offset from the planner's Frenet
+lattice (:mod:`irpred.planning.lattice`) on a straight reference, the one generator of the package.
 """
 
 from __future__ import annotations
@@ -69,32 +69,19 @@ def frenet_candidates(
 ) -> tuple[FloatArray, FloatArray]:
     """Candidate trajectories along the +x axis: (C, T, 4) states and (C, 2) parameters.
 
-    The speed ramps linearly from ``start_speed`` to each end speed over ``ramp_s`` seconds (then
-    holds); the lateral offset blends in with a quintic smoothstep over the whole horizon. Step t is
-    the state at time (t + 1) dt.
+    The planner's lattice (:func:`irpred.planning.grid_candidates`) on a straight reference through
+    ``start_xy``: the speed goes from ``start_speed`` to each end speed within ``ramp_s`` seconds (a
+    quartic, then held), the lateral offset blends in along the path (a quintic in arc length). Step t
+    is the state at time (t + 1) dt.
     """
-    v_end = np.asarray(end_speeds, dtype=np.float64)
-    d_end = np.asarray(lateral_offsets, dtype=np.float64)
-    t = (np.arange(steps) + 1.0) * dt
-    horizon = steps * dt
-    vv, dd = np.meshgrid(v_end, d_end, indexing="ij")
-    vv, dd = vv.ravel(), dd.ravel()
-    frac = np.clip(t / ramp_s, 0.0, 1.0)
-    speed = start_speed + (vv[:, None] - start_speed) * frac[None, :]
-    # distance: integral of the ramp (exact for the piecewise-linear speed)
-    t_ramp = np.minimum(t, ramp_s)
-    s = start_speed * t_ramp + 0.5 * (vv[:, None] - start_speed) * t_ramp**2 / ramp_s
-    s = s + vv[:, None] * np.maximum(t - ramp_s, 0.0)
-    u = t / horizon
-    blend = 10 * u**3 - 15 * u**4 + 6 * u**5
-    dblend = (30 * u**2 - 60 * u**3 + 30 * u**4) / horizon
-    y = start_xy[1] + dd[:, None] * blend[None, :]
-    vy = dd[:, None] * dblend[None, :]
-    x = start_xy[0] + s
-    yaw = np.arctan2(vy, np.maximum(speed, 1e-3))
-    total_speed = np.hypot(speed, vy)
-    states = np.stack([x, y, yaw, total_speed], axis=-1)
-    return states, np.stack([vv, dd], axis=-1)
+    from irpred.planning.lattice import EgoState, LatticeConfig, ReferencePath, grid_candidates
+
+    x0, y0 = float(start_xy[0]), float(start_xy[1])
+    reference = ReferencePath(np.array([[x0 - 50.0, y0], [x0 + 400.0, y0]]))
+    config = LatticeConfig(horizon_steps=steps, dt=dt)
+    cand = grid_candidates(reference, EgoState(x0, y0, 0.0, float(start_speed)), end_speeds,
+                           np.asarray(lateral_offsets, dtype=np.float64), (float(ramp_s),), config, drop_jerky=False)
+    return cand.states, np.stack([cand.end_speed, cand.end_offset], axis=-1)
 
 
 def _constant_velocity(

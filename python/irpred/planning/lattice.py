@@ -30,7 +30,7 @@ import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 
-__all__ = ["Candidates", "LatticeConfig", "PlanningError", "ReferencePath", "frenet_lattice",
+__all__ = ["Candidates", "EgoState", "LatticeConfig", "PlanningError", "ReferencePath", "frenet_lattice", "grid_candidates",
            "seeded_candidates", "LATTICE_PRESETS"]
 
 
@@ -319,19 +319,33 @@ def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: Fl
     return states, max_jerk
 
 
+def grid_candidates(reference: ReferencePath, ego: EgoState, end_speeds: npt.ArrayLike, end_offsets: npt.ArrayLike,
+                    durations: npt.ArrayLike, config: LatticeConfig | None = None, *,
+                    drop_jerky: bool = True) -> Candidates:
+    """The candidates of an explicit grid end speeds x end offsets x durations (in that nesting order)."""
+    config = config or LatticeConfig()
+    vv, dd, tt = (a.ravel() for a in np.meshgrid(np.asarray(end_speeds, dtype=np.float64),
+                                                 np.asarray(end_offsets, dtype=np.float64),
+                                                 np.asarray(durations, dtype=np.float64), indexing="ij"))
+    if vv.size == 0:
+        raise PlanningError("grid_candidates: the grid is empty")
+    if np.any(vv < 0) or np.any(tt <= 0) or not np.all(np.isfinite(np.concatenate([vv, dd, tt]))):
+        raise PlanningError("grid_candidates: end speeds must be >= 0, durations > 0, all finite")
+    states, jerk = _build(reference, ego, vv, dd, tt, config)
+    keep = jerk <= config.max_jerk if drop_jerky else np.ones(len(vv), dtype=bool)
+    if not keep.any():  # never return an empty set: keep the gentlest candidates
+        keep = jerk <= jerk.min() + 1e-9
+    return Candidates(states=states[keep], end_speed=vv[keep], end_offset=dd[keep], duration=tt[keep],
+                      family=np.zeros(int(keep.sum()), dtype=np.int64), family_names=("lattice",))
+
+
 def frenet_lattice(reference: ReferencePath, ego: EgoState, config: LatticeConfig | None = None) -> Candidates:
     """The lattice of ``config`` from the current ego state along ``reference``."""
     config = config or LatticeConfig()
     speeds = np.linspace(config.min_speed, config.max_speed, config.n_speeds)
     offsets = np.linspace(-config.max_offset, config.max_offset, config.n_offsets) if config.n_offsets > 1 \
         else np.zeros(1)
-    vv, dd, tt = (a.ravel() for a in np.meshgrid(speeds, offsets, np.asarray(config.durations), indexing="ij"))
-    states, jerk = _build(reference, ego, vv, dd, tt, config)
-    keep = jerk <= config.max_jerk
-    if not keep.any():  # never return an empty set: keep the gentlest candidates
-        keep = jerk <= jerk.min() + 1e-9
-    return Candidates(states=states[keep], end_speed=vv[keep], end_offset=dd[keep], duration=tt[keep],
-                      family=np.zeros(int(keep.sum()), dtype=np.int64), family_names=("lattice",))
+    return grid_candidates(reference, ego, speeds, offsets, config.durations, config)
 
 
 def seeded_candidates(reference: ReferencePath, ego: EgoState, futures: npt.ArrayLike,
