@@ -5,7 +5,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 PIP_FLAGS ?=
 
-.PHONY: venv install demo test test-rust test-python bench clean
+.PHONY: venv install demo test test-rust test-python bench bench-planning clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -17,8 +17,9 @@ venv: $(BIN)/python
 install: venv
 	$(BIN)/python -m pip install $(PIP_FLAGS) ".[test]"
 
+# the closed loop: one intersection episode driven by irpred-risk; writes out/demo.gif and out/demo.png
 demo: install
-	$(BIN)/irpred demo --out out/demo.png
+	$(BIN)/irpred demo --out-dir out
 
 test-rust:
 	cargo fmt --all -- --check
@@ -31,6 +32,9 @@ test: test-rust test-python
 
 bench: install
 	$(BIN)/python benches/bench_scoring.py
+
+bench-planning: install
+	$(BIN)/python benches/bench_planning.py
 
 clean:
 	rm -rf $(VENV) target out

@@ -7,6 +7,9 @@ Entry points:
 - :class:`irpred.RiskConfig` — every tunable of the risk model, validated on construction.
 - :mod:`irpred.torch_risk` — the differentiable torch twin of the risk model (training loss).
 - :mod:`irpred.scene` / :mod:`irpred.data` — the scene format and the data sources.
+- :class:`irpred.Planner` / :mod:`irpred.planning` — the real-time planning loop: predictor -> candidate
+  lattice -> risk core -> the trajectory the car drives; :class:`irpred.HighwayPlannerPolicy` drives
+  highway-env in closed loop.
 
 Submodules are imported lazily, so ``import irpred`` stays cheap (torch is only loaded when a torch
 part is used).
@@ -42,6 +45,14 @@ _EXPORTS: dict[str, str] = {
     "ScenePrediction": "irpred.predictor",
     "IRPred": "irpred.model",
     "load_config": "irpred.model",
+    # planning: the closed loop (issue 8)
+    "Planner": "irpred.planning",
+    "Plan": "irpred.planning",
+    "LatticeConfig": "irpred.planning",
+    "ConstantVelocityPredictor": "irpred.planning",
+    "PlanningError": "irpred.planning",
+    "HighwayPlannerPolicy": "irpred.planning.highway",
+    "make_drive_env": "irpred.planning.highway",
 }
 
 __all__ = sorted([*_EXPORTS, "__version__"])

@@ -1,0 +1,102 @@
+"""Planning-cycle latency: predict + build candidates + score + select, on recorded highway-env cycles.
+
+    python benches/bench_planning.py                       # IR-Pred (reference), 250 / 1,000 / 4,000 candidates
+    python benches/bench_planning.py --planner cv-risk --episodes 3 --threads 2
+
+First drives ``--episodes`` intersection-v0 episodes (seeds from ``--seed``) with ``irpred-risk`` and
+records every cycle's live scene, route and ego state (so the workload is what the planner really sees:
+10-20 vehicles, IR-Pred's 6 joint modes, candidates along a real route). Then, for each lattice size,
+replays every recorded cycle ``--repeats`` times through ``Planner.plan`` (interleaving the sizes, so
+machine noise hits all alike) and prints the median and p99 of each stage in milliseconds, with the
+number of agents actually scored. The issue-8 target is the 1,000-candidate row: median <= 50 ms,
+p99 <= 100 ms on the 2-core machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def record_cycles(planner_name: str, episodes: int, seed: int, threads: int) -> list[tuple]:
+    from irpred.planning.highway import DriveConfig, HighwayPlannerPolicy, make_drive_env, motion_direction, run_episode
+    from irpred.planning.registry import build_planner
+
+    cfg = DriveConfig()
+    env = make_drive_env(cfg)
+    cycles: list[tuple] = []
+    planner = build_planner(planner_name, cfg, lattice="small", num_threads=threads)
+
+    def on_plan(plan, scene) -> None:  # noqa: ANN001
+        ego = env.vehicle
+        cycles.append((scene, policy.route, float(ego.speed), motion_direction(ego)))
+
+    policy = HighwayPlannerPolicy(planner, cfg, on_plan=on_plan)
+    for k in range(episodes):
+        run_episode(env, policy, seed + k, planner_name=planner_name)
+    return cycles
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--planner", default="irpred-risk", choices=("irpred-risk", "irpred-prob", "cv-risk"))
+    parser.add_argument("--episodes", type=int, default=4)
+    parser.add_argument("--seed", type=int, default=500, help="first recording seed (not an evaluation seed)")
+    parser.add_argument("--sizes", default="small,default,large", help="lattice presets to time")
+    parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--threads", type=int, default=int(os.environ.get("IRPRED_NUM_THREADS", os.cpu_count() or 2)))
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    args = parser.parse_args()
+
+    from irpred.planning.highway import DriveConfig
+    from irpred.planning.registry import build_planner
+
+    print(f"recording {args.episodes} episodes with {args.planner} ...", file=sys.stderr)
+    cycles = record_cycles(args.planner, args.episodes, args.seed, args.threads)
+    sizes = args.sizes.split(",")
+    planners = {s: build_planner(args.planner, DriveConfig(), lattice=s, num_threads=args.threads) for s in sizes}
+    stages = ("predict", "build", "score", "select", "total")
+    timings: dict[str, dict[str, list[float]]] = {s: {k: [] for k in stages} for s in sizes}
+    counts: dict[str, list[tuple[int, int]]] = {s: [] for s in sizes}
+    for s in sizes:  # warm-up: thread pool, torch
+        planners[s].plan(cycles[0][0], cycles[0][1], ego_speed=cycles[0][2], ego_yaw=cycles[0][3])
+    t0 = time.perf_counter()
+    for _ in range(args.repeats):
+        for scene, route, speed, yaw in cycles:
+            for s in sizes:
+                plan = planners[s].plan(scene, route, ego_speed=speed, ego_yaw=yaw)
+                for k in stages:
+                    timings[s][k].append(plan.timings_ms[k])
+                counts[s].append((len(plan.candidates), len(plan.forecast)))
+    wall = time.perf_counter() - t0
+    print(f"\n{len(cycles)} recorded cycles x {args.repeats} repeat(s), {args.threads} core thread(s), "
+          f"predictor {args.planner}; {wall:.1f} s")
+    print(f"{'lattice':>8} {'cand':>6} {'agents scored (median / max)':>30} " +
+          " ".join(f"{k + ' med/p99':>18}" for k in stages))
+    report = {}
+    for s in sizes:
+        c = np.array(counts[s])
+        row = {k: (float(np.median(v)), float(np.percentile(v, 99))) for k, v in timings[s].items()}
+        report[s] = {"candidates_median": float(np.median(c[:, 0])), "agents_median": float(np.median(c[:, 1])),
+                     "agents_max": int(c[:, 1].max()), **{f"{k}_ms": list(v) for k, v in row.items()}}
+        print(f"{s:>8} {int(np.median(c[:, 0])):>6} {f'{np.median(c[:, 1]):.0f} / {c[:, 1].max()}':>30} " +
+              " ".join(f"{f'{m:.1f} / {p:.1f}':>18}" for m, p in row.values()))
+    target = report.get("default")
+    if target is not None:
+        med, p99 = target["total_ms"]
+        print(f"\ntarget (1,000 candidates): median <= 50 ms -> {med:.1f} ms ({'met' if med <= 50 else 'missed'}), "
+              f"p99 <= 100 ms -> {p99:.1f} ms ({'met' if p99 <= 100 else 'missed'})")
+    if args.json is not None:
+        args.json.write_text(json.dumps({"cycles": len(cycles), "threads": args.threads, "planner": args.planner,
+                                         "sizes": report}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

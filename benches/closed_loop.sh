@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# The closed-loop comparison of the README (issue 8): every planner on the same seeded highway-env
+# episodes, split in two shards (one per core) and merged into one JSON, a Markdown table and a bar plot.
+#
+#   bash benches/closed_loop.sh                         # intersection-v0, seeds 1000-1299
+#   ENV=roundabout-v0 EPISODES=50 bash benches/closed_loop.sh
+#
+# Seeds 0-99 were used to choose the planner weights (planning_risk_config); the evaluation seeds start
+# at 1000. The risk core runs one thread per shard (IRPRED_NUM_THREADS=1), so two shards use two cores.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+IRPRED=${IRPRED:-.venv/bin/irpred}
+ENV=${ENV:-intersection-v0}
+EPISODES=${EPISODES:-300}
+SEED=${SEED:-1000}
+LATTICE=${LATTICE:-small}
+PLANNERS=${PLANNERS:-idm,yield,cv-risk,irpred-prob,irpred-risk}
+OUT=${OUT:-runs/drive}
+SHARDS=${SHARDS:-2}
+mkdir -p "$OUT"
+export IRPRED_NUM_THREADS=1
+files=()
+for ((i = 0; i < SHARDS; i++)); do
+    f="$OUT/$ENV.shard$i.json"
+    files+=("$f")
+    nice -n 5 "$IRPRED" drive --compare "$PLANNERS" --env "$ENV" --episodes "$EPISODES" --seed "$SEED" \
+        --lattice "$LATTICE" --shard "$i/$SHARDS" --json "$f" --quiet > "$OUT/$ENV.shard$i.log" 2>&1 &
+done
+wait
+"$IRPRED" drive --merge "${files[@]}" --json "$OUT/$ENV.json" --out-dir "$OUT/$ENV"
