@@ -108,14 +108,13 @@ def make_drive_env(config: DriveConfig | str = "intersection-v0", *, continuous:
     if cfg.env_id == "intersection-v0":
         env_config.update(destination=None, initial_vehicle_count=traffic.initial_vehicle_count,
                           spawn_probability=traffic.spawn_probability)
-    if continuous:
-        env_config["action"] = {"type": "ContinuousAction", "acceleration_range": cfg.acceleration_range,
-                                "steering_range": cfg.steering_range, "speed_range": cfg.speed_range,
-                                "longitudinal": True, "lateral": True}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
         env = gym.make(cfg.env_id, config=env_config).unwrapped
-    if continuous:
+    if continuous:  # switched after construction: gym.make resets once, with the env's own action type
+        env.config["action"] = {"type": "ContinuousAction", "acceleration_range": cfg.acceleration_range,
+                                "steering_range": cfg.steering_range, "speed_range": cfg.speed_range,
+                                "longitudinal": True, "lateral": True}
         routed = _routed_vehicle_class()
 
         class RoutedContinuousAction(ContinuousAction):  # type: ignore[misc]
@@ -131,6 +130,11 @@ def make_drive_env(config: DriveConfig | str = "intersection-v0", *, continuous:
 
         env.define_spaces = types.MethodType(define_spaces, env)
         env.define_spaces()
+        if cfg.env_id != "intersection-v0":
+            # roundabout-v0 and merge-v0 compute their rewards from discrete action indices; the
+            # closed loop never reads rewards, so they are switched off rather than fed a wrong index
+            env._reward = lambda action: 0.0
+            env._rewards = lambda action: {}
     env.irpred_drive_config = cfg
     return env
 

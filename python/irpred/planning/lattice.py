@@ -253,8 +253,8 @@ def _longitudinal(v0: float, a0: float, v_end: FloatArray, duration: FloatArray,
     delta = v_end[:, None] - v0 - a0 * T
     c4 = -(delta + a0 * T / 2.0) / (2.0 * T**3)
     c3 = (-a0 - 12.0 * c4 * T**2) / (6.0 * T)
-    speed = v0 + a0 * t + 3 * c3 * t**2 + 4 * c4 * t**3
-    accel = a0 + 6 * c3 * t + 12 * c4 * t**2
+    speed = v0 + t * (a0 + t * (3 * c3 + t * (4 * c4)))
+    accel = a0 + t * (6 * c3 + t * (12 * c4))
     jerk = 6 * c3 + 24 * c4 * t
     after = times[None, :] > T
     accel = np.where(after, 0.0, accel)
@@ -276,8 +276,9 @@ def _quintic_unit(d0: FloatArray, slope0: FloatArray, d1: FloatArray, u: FloatAr
     a4 = -15 * r0 + 7 * r1 - r2
     a5 = 6 * r0 - 3 * r1 + 0.5 * r2
     uc = np.clip(u, 0.0, 1.0)
-    d = a0 + a1 * uc + a3 * uc**3 + a4 * uc**4 + a5 * uc**5
-    dd = a1 + 3 * a3 * uc**2 + 4 * a4 * uc**3 + 5 * a5 * uc**4
+    u2 = uc * uc
+    d = a0 + uc * (a1 + u2 * (a3 + uc * (a4 + uc * a5)))  # Horner: powers are slow on (C, T) arrays
+    dd = a1 + u2 * (3 * a3 + uc * (4 * a4 + uc * (5 * a5)))
     beyond = u >= 1.0
     return np.where(beyond, d1, d), np.where(beyond, 0.0, dd)
 

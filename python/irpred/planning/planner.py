@@ -114,7 +114,8 @@ class Planner:
         replan_hz: the cycle rate the planner is run at (the tracker holds each plan 1 / replan_hz s).
         objective: ``"risk"`` or ``"probability"``.
         seed_from_prediction: add candidates around the predictor's K AV futures.
-        probability_weight: weight of the summed max collision probability (``objective="probability"``).
+        probability_weight: weight of the summed max collision probability (``objective="probability"``;
+            12 was chosen on tuning seeds 0-39: 7.5 % crashes, 90 % arrivals, against 10 % / 88 % with 4).
         ego_size: (length, width) of the AV in metres.
         max_agents: score at most this many agents (nearest first).
         score_stride: score every ``score_stride``-th step of the horizon (the risk is a max over time;
@@ -127,7 +128,7 @@ class Planner:
 
     def __init__(self, predictor: PredictorLike, *, risk_config: RiskConfig | None = None,
                  lattice_config: LatticeConfig | None = None, replan_hz: float = 10.0, objective: str = "risk",
-                 seed_from_prediction: bool = True, probability_weight: float = 4.0,
+                 seed_from_prediction: bool = True, probability_weight: float = 12.0,
                  ego_size: tuple[float, float] = (5.0, 2.0), max_agents: int = 32, prune_agents: bool = True,
                  score_stride: int = 2, min_mode_prob: float = 0.05, num_threads: int | None = None) -> None:
         if not hasattr(predictor, "predict"):

@@ -1,7 +1,8 @@
 """Pictures of a closed-loop episode: a GIF of every cycle and a one-page summary PNG.
 
 Each GIF frame shows the road (lane centrelines and edges), every vehicle at its heading, the
-predicted futures of the nearby agents (the most probable modes, 2-sigma ellipses every second), the
+predicted futures of the scored agents (the 3 most probable joint modes; 2-sigma ellipses every second
+for the most probable one), the
 candidate fan coloured by cost (red: below the best validity level), and the chosen trajectory, so
 that a person can see why the planner chose what it chose. Drawing happens after the episode, from
 recorded snapshots, so it never slows the loop it shows.
@@ -30,7 +31,7 @@ class _Frame:
     fan: np.ndarray | None = None  # (F, T, 2)
     fan_cost: np.ndarray | None = None  # (F,) normalised 0..1, NaN = lower validity
     chosen: np.ndarray | None = None  # (T, 2)
-    modes: list[tuple[np.ndarray, np.ndarray, float]] = field(default_factory=list)  # (T, 2), (T, 2, 2), p
+    modes: list[tuple[np.ndarray, np.ndarray, float, bool]] = field(default_factory=list)  # mean, cov, p, top
     text: str = ""
     risk: float = 0.0
     cycle_ms: float = 0.0
@@ -91,7 +92,8 @@ class EpisodeRecorder:
                 order = np.argsort(-fc.mode_probs[0])[:_MODES_DRAWN]
                 for j in range(len(fc)):
                     for k in order:
-                        frame.modes.append((fc.means[j, k], fc.covariances[j, k], float(fc.mode_probs[j, k])))
+                        frame.modes.append((fc.means[j, k], fc.covariances[j, k], float(fc.mode_probs[j, k]),
+                                            bool(k == order[0])))
             info = plan.scores.explain(plan.candidate)
             frame.risk = float(info["risk_loss"])
             frame.cycle_ms = float(plan.timings_ms.get("total", 0.0))
@@ -120,9 +122,11 @@ class EpisodeRecorder:
             for path, c in zip(frame.fan, frame.fan_cost, strict=True):
                 color = "tab:red" if np.isnan(c) else cmap(c)
                 ax.plot(path[:, 0], path[:, 1], color=color, lw=0.5, alpha=0.35 if np.isnan(c) else 0.6, zorder=2)
-        for mean, cov, p in frame.modes:
+        for mean, cov, p, top in frame.modes:
             alpha = 0.25 + 0.6 * p
             ax.plot(mean[:, 0], mean[:, 1], color="tab:purple", lw=0.9, alpha=alpha, zorder=3)
+            if not top:  # the ellipses of the most probable mode only, or the picture drowns
+                continue
             for t in range(9, len(mean), 10):
                 vals, vecs = np.linalg.eigh(cov[t])
                 angle = np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1]))
