@@ -183,13 +183,22 @@ class Planner:
         return EgoState(float(scene.origin[0]), float(scene.origin[1]), heading, float(speed), float(acceleration))
 
     @staticmethod
-    def road_boundary(scene: Scene) -> list[np.ndarray]:
-        """The scene's road-edge polylines in world coordinates."""
+    def road_boundary(scene: Scene, reference: ReferencePath | None = None) -> list[np.ndarray]:
+        """The scene's road-edge polylines in world coordinates.
+
+        With a ``reference``, edges that come within 1 m of the route itself are dropped: a line the
+        route crosses is no boundary for it (where lanes merge, as at a roundabout's entries, the
+        map's continuous side lines of one lane cross the next)."""
         lines = []
         for p in np.flatnonzero((scene.map_type == _EDGE) & (scene.map_mask.sum(1) >= 2)):
             xy, _ = scene.to_world(scene.map_polylines[p, scene.map_mask[p], :2].astype(np.float64))
             lines.append(xy)
-        return lines
+        if reference is None or not lines:
+            return lines
+        sizes = [len(line) for line in lines]
+        _, d = reference.project(np.concatenate(lines))
+        crossed = np.split(np.abs(d) < 1.0, np.cumsum(sizes)[:-1])
+        return [line for line, near in zip(lines, crossed, strict=True) if not near.any()]
 
     def _relevant(self, forecast: AgentForecast, candidates: Candidates, ego: EgoState) -> AgentForecast:
         if len(forecast) == 0:
@@ -255,7 +264,8 @@ class Planner:
         k = self.score_stride
         steps = slice(k - 1, None, k)
         kwargs: dict[str, Any] = dict(ego_states=candidates.states[:, steps], ego_size=self.ego_size,
-                                      dt=self.lattice_config.dt * k, road_boundary=self.road_boundary(scene) or None,
+                                      dt=self.lattice_config.dt * k,
+                                      road_boundary=self.road_boundary(scene, reference) or None,
                                       reference_path=ref_xy, config=self.risk_config, num_threads=self.num_threads)
         if len(forecast) == 0:  # no agent in reach: the core still scores boundary, kinematics, planner terms
             T = kwargs["ego_states"].shape[1]
