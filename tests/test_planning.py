@@ -257,3 +257,13 @@ def test_tracker_holds_a_curved_reference() -> None:
 def test_tracker_rejects_a_malformed_trajectory() -> None:
     with pytest.raises(ValueError, match="trajectory"):
         TrajectoryTracker().action(0, 0, 0, 5, np.zeros((3, 2)))
+
+
+def test_road_edges_the_route_crosses_are_no_boundary() -> None:
+    # two kerbs along the road and one line across it (a merging lane's side line at an entry)
+    scene = _scene([], edges=(-1.75, 5.25, 0.0))
+    scene.map_polylines[2, :, 0] = 30.0
+    scene.map_polylines[2, :, 1] = np.linspace(-10, 10, 20)
+    kept = Planner.road_boundary(scene, ReferencePath(STRAIGHT))
+    assert len(Planner.road_boundary(scene)) == 3 and len(kept) == 2
+    assert all(np.allclose(line[:, 1], line[0, 1]) for line in kept)  # the two kerbs
