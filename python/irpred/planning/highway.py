@@ -52,7 +52,8 @@ class DriveConfig:
     dt: float = 0.1  # [s] 10 Hz policy and simulation
     acceleration_range: tuple[float, float] = (-8.0, 4.0)  # [m/s^2] the continuous ego's limits
     steering_range: tuple[float, float] = (-np.pi / 4, np.pi / 4)
-    arrival_margin_m: float = 10.0  # roundabout/merge: arrived within this of the route's end
+    arrival_margin_m: float = 10.0  # roundabout/merge: arrived within this of the route's end (or when
+    # the env itself ends the episode without a crash: merge-v0 does past x = 370 m)
 
     def __post_init__(self) -> None:
         if self.env_id not in DRIVE_ENVS:
@@ -531,7 +532,8 @@ def run_episode(env: Any, policy: Any, seed: int, *, planner_name: str = "", dri
             ttc = min(ttc, _min_ttc(env))
             if on_step is not None:
                 on_step(env, policy)
-            arrived = _arrived(env, route, cfg)
+            # the env ending an episode without a crash is an arrival too (merge-v0 ends past the merge)
+            arrived = _arrived(env, route, cfg) or bool(terminated and not ego.crashed)
             if ego.crashed or arrived or terminated:
                 break
     speeds_arr = np.asarray(speeds)
