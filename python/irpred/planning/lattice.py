@@ -81,6 +81,18 @@ class ReferencePath:
         self.heading = heading
         self.curvature = curvature
         self.length = float(arc[-1] - max(extension, 0.0))
+        self._xy_norm2 = (self.xy**2).sum(axis=1)
+
+    def _lerp(self, s: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """x, y, heading and curvature at arc lengths ``s`` with one index search for all four."""
+        s = np.clip(s, self.s[0], self.s[-1])
+        i = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.s) - 2)
+        w = (s - self.s[i]) / (self.s[i + 1] - self.s[i])
+        out = []
+        for table in (self.xy[:, 0], self.xy[:, 1], self.heading, self.curvature):
+            lo = table[i]
+            out.append(lo + w * (table[i + 1] - lo))
+        return out[0], out[1], out[2], out[3]
 
     def frame_at(self, s: npt.ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Point (..., 2), heading (...) and curvature (...) of the reference at arc lengths ``s``."""
@@ -100,7 +112,9 @@ class ReferencePath:
         q = np.asarray(xy, dtype=np.float64)
         flat = q.reshape(-1, 2)
         # the nearest vertex first (cheap), then the exact foot point on its two adjacent segments
-        near = np.argmin(((flat[:, None, :] - self.xy[None]) ** 2).sum(-1), axis=1)
+        # |p - v|^2 = |p|^2 - 2 p.v + |v|^2 through one matrix product (no (P, K, 2) temporary); only the
+        # argmin is taken from it, the distance itself is recomputed exactly on the two segments below
+        near = np.argmin(self._xy_norm2[None, :] - 2.0 * (flat @ self.xy.T), axis=1)
         segs = np.stack([np.clip(near - 1, 0, len(self.xy) - 2), np.clip(near, 0, len(self.xy) - 2)], axis=1)
         a, b = self.xy[segs], self.xy[segs + 1]  # (P, 2, 2)
         ab = b - a
@@ -310,13 +324,14 @@ def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: Fl
     d, dd_du = _quintic_unit(np.float64(d0), np.float64(slope0_s * blend), d_end[:, None], u)
     dd_ds = dd_du / blend
     s = s0 + ds
-    p, h, k = reference.frame_at(s)
-    normal = np.stack([-np.sin(h), np.cos(h)], axis=-1)
-    xy = p + d[..., None] * normal
+    px, py, h, k = reference._lerp(s)
     along = 1.0 - k * d
     yaw = h + np.arctan2(dd_ds, along)
-    speed = sdot * np.hypot(along, dd_ds)
-    states = np.stack([xy[..., 0], xy[..., 1], np.arctan2(np.sin(yaw), np.cos(yaw)), speed], axis=-1)
+    states = np.empty((*s.shape, 4))
+    states[..., 0] = px - d * np.sin(h)  # the point d to the left of the reference
+    states[..., 1] = py + d * np.cos(h)
+    states[..., 2] = np.arctan2(np.sin(yaw), np.cos(yaw))
+    states[..., 3] = sdot * np.hypot(along, dd_ds)
     return states, max_jerk
 
 
@@ -363,10 +378,15 @@ def seeded_candidates(reference: ReferencePath, ego: EgoState, futures: npt.Arra
         raise PlanningError(f"futures: expected (K, T, 2) positions with T >= 2, got shape {fut.shape}")
     tail = min(10, fut.shape[1] - 1)
     params = []
+    finite = np.all(np.isfinite(fut), axis=(1, 2))
+    s_all = np.full(fut.shape[:2], np.nan)
+    d_all = np.full(fut.shape[:2], np.nan)
+    if finite.any():  # one projection for every future
+        s_all[finite], d_all[finite] = reference.project(fut[finite])
     for k in range(fut.shape[0]):
-        if not np.all(np.isfinite(fut[k])):
+        if not finite[k]:
             continue
-        s, d = reference.project(fut[k])
+        s, d = s_all[k], d_all[k]
         v_k = max(0.0, float(s[-1] - s[-1 - tail]) / (tail * config.dt))
         d_k = float(d[-1])
         vv, dd, tt = (a.ravel() for a in np.meshgrid(
