@@ -140,16 +140,15 @@ DEMO_SEED = 7  # a tuning-set seed (the evaluation uses 1000 on): crossing traff
 def run_closed_loop(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from irpred.planning.highway import DriveConfig, make_drive_env, run_episode
+    from irpred.planning.highway import DriveConfig, HighwayPlannerPolicy, make_drive_env, run_episode
     from irpred.planning.registry import build_planner
-    from irpred.planning.highway import HighwayPlannerPolicy
     from irpred.planning.render import EpisodeRecorder
+    from irpred.risk import RiskConfig
 
     risk_overrides = {}
-    if args.config is not None:
-        base = load_risk_config(args.config).to_dict()
-        default = type(load_risk_config(None))().to_dict()
-        risk_overrides = {k: v for k, v in base.items() if v != default[k]}
+    if args.config is not None:  # the fields the file sets away from the core's defaults
+        default = RiskConfig().to_dict()
+        risk_overrides = {k: v for k, v in load_risk_config(args.config).to_dict().items() if v != default[k]}
     cfg = DriveConfig(env_id="intersection-v0", max_duration_s=args.max_duration)
     print(f"building the planner (IR-Pred checkpoint '{args.checkpoint}', lattice '{args.lattice}') ...")
     planner = build_planner("irpred-risk", cfg, checkpoint=args.checkpoint, lattice=args.lattice,

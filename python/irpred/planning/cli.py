@@ -7,10 +7,11 @@ import json
 from pathlib import Path
 from typing import Any
 
+from irpred.planning.highway import DRIVE_ENVS as ENV_NAMES
 from irpred.planning.lattice import LATTICE_PRESETS
+from irpred.planning.registry import PLANNERS
 
-PLANNER_NAMES = ("idm", "yield", "cv-risk", "irpred-prob", "irpred-risk")  # irpred.planning.registry.PLANNERS
-ENV_NAMES = ("intersection-v0", "roundabout-v0", "merge-v0")  # irpred.planning.highway.DRIVE_ENVS
+PLANNER_NAMES = tuple(PLANNERS)
 
 
 def _shard(text: str) -> tuple[int, int]:

@@ -199,9 +199,6 @@ class LiveSceneBuilder:
         if len(self._frames) > keep:
             self._frames = self._frames[-keep:]
 
-    def vehicle(self, track: int) -> Any:
-        return self._alive[track]
-
     def scene(self) -> Scene:
         """The scene at the last observed frame (AV = the env's controlled vehicle, slot 0)."""
         if not self._frames:

@@ -154,7 +154,7 @@ class Planner:
         self.score_stride = score_stride
         self.min_mode_prob = float(min_mode_prob)
         self.num_threads = num_threads
-        self._route_cache: tuple[int, ReferencePath] | None = None
+        self._route_cache: tuple[Any, ReferencePath] | None = None
 
     # -- inputs
 
@@ -164,11 +164,12 @@ class Planner:
                                 "polyline or a ReferencePath")
         if isinstance(route, ReferencePath):
             return route
-        key = id(route)
-        if self._route_cache is not None and self._route_cache[0] == key:
+        # the same route object as last cycle: reuse its resampled path (the cache holds the object
+        # itself, so an identity match can never be a different, later array at a reused address)
+        if self._route_cache is not None and self._route_cache[0] is route:
             return self._route_cache[1]
         ref = ReferencePath(route)
-        self._route_cache = (key, ref)
+        self._route_cache = (route, ref)
         return ref
 
     @staticmethod
