@@ -23,7 +23,7 @@ demo: install
 
 test-rust:
 	cargo fmt --all -- --check
-	cargo test -p riskcore --release
+	cargo test -p riskcore -p riskcore-bench --release
 
 test-python: install
 	$(BIN)/python -m pytest -q

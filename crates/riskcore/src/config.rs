@@ -182,7 +182,129 @@ impl Default for RiskConfig {
     }
 }
 
+/// The value of one config field set by name ([`RiskConfig::set_field`]): what a config file or a
+/// Python dict holds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FieldValue<'a> {
+    /// A number.
+    Number(f64),
+    /// A name (the enum-valued fields).
+    Name(&'a str),
+    /// A flag.
+    Bool(bool),
+    /// No value (`desired_speed` only).
+    Null,
+}
+
 impl RiskConfig {
+    /// Set one field by its name (the names of the struct's fields). The value's kind must match the
+    /// field's; the value's range is checked by [`RiskConfig::validate`], not here.
+    ///
+    /// # Errors
+    /// `Config` for an unknown field or a value of the wrong kind; `UnknownName` for an unknown
+    /// enum name.
+    ///
+    /// # Example
+    /// ```
+    /// use riskcore::{RiskConfig, config::FieldValue};
+    /// let mut c = RiskConfig::default();
+    /// c.set_field("w_risk", FieldValue::Number(3.0)).unwrap();
+    /// c.set_field("modes", FieldValue::Name("top")).unwrap();
+    /// assert!(c.set_field("w_rsk", FieldValue::Number(1.0)).is_err());
+    /// ```
+    pub fn set_field(&mut self, field: &str, value: FieldValue<'_>) -> Result<(), RiskError> {
+        let key = Self::FIELDS
+            .iter()
+            .copied()
+            .find(|f| *f == field)
+            .ok_or_else(|| RiskError::Config {
+                field: "config",
+                rule: format!("unknown field {field:?}"),
+            })?;
+        let wrong = |kind: &str| RiskError::Config {
+            field: key,
+            rule: format!("must be {kind} (got {value:?})"),
+        };
+        let number = || match value {
+            FieldValue::Number(x) => Ok(x),
+            _ => Err(wrong("a number")),
+        };
+        let name = || match value {
+            FieldValue::Name(n) => Ok(n),
+            _ => Err(wrong("a string")),
+        };
+        match key {
+            "probability_mode" => self.probability_mode = ProbabilityMode::from_name(name()?, key)?,
+            "combine" => self.combine = Combine::from_name(name()?, key)?,
+            "modes" => self.modes = ModeAggregation::from_name(name()?, key)?,
+            "care" => self.care = CareMode::from_name(name()?, key)?,
+            "harm_model" => self.harm_model = HarmModel::from_name(name()?, key)?,
+            "etp_maximin_as_coded" => {
+                self.etp_maximin_as_coded = match value {
+                    FieldValue::Bool(b) => b,
+                    _ => return Err(wrong("a bool")),
+                }
+            }
+            "desired_speed" => {
+                self.desired_speed = match value {
+                    FieldValue::Null => None,
+                    _ => Some(number()?),
+                }
+            }
+            "zero_cov_fallback" => self.zero_cov_fallback = number()?,
+            "gate_probability" => self.gate_probability = number()?,
+            "etp_gate_m" => self.etp_gate_m = number()?,
+            "etp_length_margin_m" => self.etp_length_margin_m = number()?,
+            "etp_width_margin_m" => self.etp_width_margin_m = number()?,
+            "stationary_threshold_m" => self.stationary_threshold_m = number()?,
+            "responsiveness_exponent" => self.responsiveness_exponent = number()?,
+            "responsiveness_eps" => self.responsiveness_eps = number()?,
+            "w_safety" => self.w_safety = number()?,
+            "w_care" => self.w_care = number()?,
+            "w_responsiveness" => self.w_responsiveness = number()?,
+            "max_acceptable_risk" => self.max_acceptable_risk = number()?,
+            "max_speed" => self.max_speed = number()?,
+            "max_acceleration" => self.max_acceleration = number()?,
+            "max_curvature" => self.max_curvature = number()?,
+            "w_risk" => self.w_risk = number()?,
+            "w_speed" => self.w_speed = number()?,
+            "w_lateral" => self.w_lateral = number()?,
+            "w_jerk" => self.w_jerk = number()?,
+            _ => unreachable!("every name of FIELDS has an arm"),
+        }
+        Ok(())
+    }
+
+    /// The field names, in declaration order.
+    pub const FIELDS: &'static [&'static str] = &[
+        "probability_mode",
+        "combine",
+        "zero_cov_fallback",
+        "gate_probability",
+        "etp_gate_m",
+        "etp_length_margin_m",
+        "etp_width_margin_m",
+        "etp_maximin_as_coded",
+        "stationary_threshold_m",
+        "modes",
+        "harm_model",
+        "care",
+        "responsiveness_exponent",
+        "responsiveness_eps",
+        "w_safety",
+        "w_care",
+        "w_responsiveness",
+        "max_acceptable_risk",
+        "max_speed",
+        "max_acceleration",
+        "max_curvature",
+        "w_risk",
+        "w_speed",
+        "desired_speed",
+        "w_lateral",
+        "w_jerk",
+    ];
+
     /// Check every field's rule; the first broken one is returned.
     pub fn validate(&self) -> Result<(), RiskError> {
         let positive = [

@@ -16,7 +16,8 @@
 //! (the scene and its validation), [`agent`] (types, masses, protection), [`bvn`], [`probability`],
 //! [`harm`], [`geometry`] (the only module that touches parry), [`kinematics`] (derived speeds and
 //! yaws), [`fastmath`] (vectorisable exp/sin), [`risk`], [`costs`], [`validity`], [`pool`] (the
-//! fork-safe thread pool), [`mod@score`]. `workloads` (hidden) holds the deterministic benchmark scenes.
+//! fork-safe thread pool), [`mod@score`]. The benchmark workloads live in the dev-only crate
+//! `riskcore-bench`.
 //! - [`harm::coefficient_table`]: every harm coefficient as plain data (one source of truth).
 #![deny(missing_docs)]
 
@@ -35,8 +36,6 @@ pub mod probability;
 pub mod risk;
 pub mod score;
 pub mod validity;
-#[doc(hidden)]
-pub mod workloads;
 
 pub use agent::AgentType;
 pub use config::{CareMode, Combine, ModeAggregation, ProbabilityMode, RiskConfig};

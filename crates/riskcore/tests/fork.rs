@@ -1,6 +1,8 @@
 //! The pool cache is fork-safe: a child process builds its own pool instead of reusing the parent's
 //! (whose worker threads do not exist in the child, so using it would hang forever).
 
+mod common;
+
 use rayon::prelude::*;
 
 #[test]
@@ -17,10 +19,8 @@ fn child_after_fork_scores_with_its_own_pool() {
         let ok = std::panic::catch_unwind(|| {
             let child_pool = riskcore::pool::thread_pool(Some(2)).unwrap();
             let s: u64 = child_pool.install(|| (0..1000u64).into_par_iter().sum());
-            let wl = riskcore::workloads::dense();
-            let ego = wl.ego_states.slice(ndarray::s![..8, .., ..]).to_owned();
-            let mut scene = wl.scene();
-            scene.ego_states = ego.view();
+            let owned = common::Owned::simple(8, 20, 4, 2);
+            let scene = owned.scene();
             let out = riskcore::score(&scene, &riskcore::RiskConfig::default(), Some(2)).unwrap();
             s == 499_500 && out.n_candidates == 8
         })

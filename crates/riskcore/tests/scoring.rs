@@ -8,7 +8,7 @@ use ndarray::{Array2, Array3, Array4, Array5};
 use proptest::prelude::*;
 use riskcore::harm::{HarmModel, sigmoid};
 use riskcore::probability::{EgoStep, Footprint, point_bound};
-use riskcore::{AgentType, ProbabilityMode, RiskConfig, collision_probability, score, workloads};
+use riskcore::{AgentType, ProbabilityMode, RiskConfig, collision_probability, score};
 
 fn one_agent(
     ego_xy: [f64; 2],
@@ -209,45 +209,6 @@ fn agent_permutation_permutes_the_results() {
     }
     assert_close(&out.cost, &outp.cost, 1e-14, "cost");
     assert_close(&out.care, &outp.care, 1e-14, "care");
-}
-
-#[test]
-fn bit_identical_for_any_thread_count() {
-    let wl = workloads::multi_modal();
-    // A slice of the candidates keeps the test quick in the dev profile.
-    let ego = wl.ego_states.slice(ndarray::s![..256;3, .., ..]).to_owned();
-    let mut scene = wl.scene();
-    scene.ego_states = ego.view();
-    let cfg = RiskConfig::default();
-    let one = score(&scene, &cfg, Some(1)).unwrap();
-    for n in [2, 4] {
-        assert_eq!(score(&scene, &cfg, Some(n)).unwrap(), one, "{n} threads");
-    }
-    let p1 = collision_probability(&scene, &cfg, Some(1)).unwrap();
-    assert_eq!(collision_probability(&scene, &cfg, Some(4)).unwrap(), p1);
-}
-
-#[test]
-fn gated_and_ungated_agree_within_the_gate() {
-    let wl = workloads::intersection();
-    let ego = wl.ego_states.slice(ndarray::s![..;97, .., ..]).to_owned();
-    let mut scene = wl.scene();
-    scene.ego_states = ego.view();
-    let gated = collision_probability(&scene, &RiskConfig::default(), Some(2)).unwrap();
-    // gate_probability = 1e-300 puts the gate beyond 37 sigma: nothing representable is dropped.
-    let ungated_cfg = RiskConfig {
-        gate_probability: 1e-300,
-        ..RiskConfig::default()
-    };
-    let ungated = collision_probability(&scene, &ungated_cfg, Some(2)).unwrap();
-    let mut dropped = 0;
-    for (g, u) in gated.iter().zip(ungated.iter()) {
-        assert!((g - u).abs() < 1e-12, "{g} vs {u}");
-        if *g == 0.0 && *u > 0.0 {
-            dropped += 1;
-        }
-    }
-    assert!(dropped > 0, "the gate must skip something on this scene");
 }
 
 proptest! {

@@ -1,6 +1,6 @@
 //! Scores the dense workload a few times on one thread (for `perf record`).
 fn main() {
-    let wl = riskcore::workloads::dense();
+    let wl = riskcore_bench::workloads::dense();
     let scene = wl.scene();
     let config = riskcore::RiskConfig::default();
     let t0 = std::time::Instant::now();

@@ -1,5 +1,5 @@
 //! Criterion benches of the whole scoring call on the deterministic workloads of
-//! `riskcore::workloads` (release profile): `cargo bench -p riskcore --bench scoring`.
+//! `riskcore_bench::workloads` (release profile): `cargo bench -p riskcore-bench --bench scoring`.
 //!
 //! - `score/intersection`: 4096 candidates x 16 agents x 1 mode x 50 steps (junction scene).
 //! - `score/multi_modal`: the same with 6 modes.
@@ -7,7 +7,8 @@
 //! - `probability/dense`: `collision_probability` alone on the dense workload.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use riskcore::{RiskConfig, collision_probability, score, workloads};
+use riskcore::{RiskConfig, collision_probability, score};
+use riskcore_bench::workloads;
 
 fn threads() -> Option<usize> {
     std::env::var("IRPRED_NUM_THREADS")

@@ -3,9 +3,9 @@
 fn main() {
     let name = std::env::args().nth(1).unwrap_or_else(|| "dense".into());
     let wl = match name.as_str() {
-        "intersection" => riskcore::workloads::intersection(),
-        "multi_modal" => riskcore::workloads::multi_modal(),
-        _ => riskcore::workloads::dense(),
+        "intersection" => riskcore_bench::workloads::intersection(),
+        "multi_modal" => riskcore_bench::workloads::multi_modal(),
+        _ => riskcore_bench::workloads::dense(),
     };
     let scene = wl.scene();
     let config = riskcore::RiskConfig::default();

@@ -1,6 +1,7 @@
 //! The branch and bound over t of `score` against the exhaustive reference, bit for bit, and the
 //! bound it relies on against the computed probability.
 
+#[path = "../../riskcore/tests/common/mod.rs"]
 mod common;
 
 use common::Owned;
@@ -12,11 +13,11 @@ use riskcore::probability::{
     probability, tail_bound, tail_lower_bound,
 };
 use riskcore::score::score_exhaustive;
-use riskcore::workloads::{self, Workload};
 use riskcore::{
     AgentType, CareMode, Combine, HarmModel, ModeAggregation, ProbabilityMode, RiskConfig,
     RiskScores, score,
 };
+use riskcore_bench::workloads::{self, Workload};
 
 fn bits(v: &[f64]) -> Vec<u64> {
     v.iter().map(|x| x.to_bits()).collect()

@@ -1,7 +1,8 @@
-//! Quick timing of the workloads without criterion: `cargo run --release -p riskcore --example profile_workloads`.
+//! Quick timing of the workloads without criterion: `cargo run --release -p riskcore-bench --example profile_workloads`.
 use std::time::Instant;
 
-use riskcore::{RiskConfig, score, workloads};
+use riskcore::{RiskConfig, score};
+use riskcore_bench::workloads;
 
 fn main() {
     let config = RiskConfig::default();

@@ -1,6 +1,7 @@
 //! Counts the (c, j, m, t) that survive the gate on each workload:
-//! `cargo run --release -p riskcore --example count_live`.
-use riskcore::{RiskConfig, collision_probability, workloads};
+//! `cargo run --release -p riskcore-bench --example count_live`.
+use riskcore::{RiskConfig, collision_probability};
+use riskcore_bench::workloads;
 
 fn main() {
     let config = RiskConfig::default();

@@ -32,8 +32,8 @@ use std::f64::consts::PI;
 
 use ndarray::{Array2, Array3, Array4, Array5};
 
-use crate::agent::AgentType;
-use crate::input::{EgoParams, Scene};
+use riskcore::AgentType;
+use riskcore::{EgoParams, Scene};
 
 /// Step length (s).
 pub const DT: f64 = 0.1;
