@@ -7,13 +7,17 @@
 //! - [`StdBvn`]: the same algorithm with everything that depends only on `rho` precomputed, so that the
 //!   many corner evaluations of one covariance (3 agent points x 4 corners) share it; the hot path of
 //!   [`crate::probability`] uses it through [`StdBvn::rectangle`].
+//! - [`tetrachoric_rectangle`]: the rectangle by the tetrachoric (Hermite) series with a proven
+//!   remainder bound, the hot path for |rho| < [`RHO_SERIES`].
 //! - [`norm_cdf`] and [`norm_upper_quantile`]: the univariate helpers.
 //!
 //! The algorithm is Drezner & Wesolowsky (1990) as refined by Genz (2004, "Numerical computation of
 //! rectangular bivariate and trivariate normal probabilities", the BVNU routine): Gauss–Legendre
 //! quadrature of Plackett's integral over asin(rho) for |rho| < 0.925 with 6, 12 or 20 nodes depending
 //! on |rho|, and for |rho| >= 0.925 the asymptotic expansion around rho = ±1 plus a quadrature of the
-//! remainder. Its absolute error is about 1e-15; the contract is 1e-7 against SciPy.
+//! remainder. Its absolute error is about 1e-15. Rectangles with |rho| < [`RHO_SERIES`] use the
+//! tetrachoric series instead, truncated where Cramér's inequality proves the rest below
+//! [`SERIES_TOLERANCE`] (1e-13). The contract is 1e-9 against SciPy.
 
 use std::f64::consts::{FRAC_1_SQRT_2, PI};
 
@@ -105,6 +109,19 @@ const MAX_NODES: usize = 20;
 /// Below this |rho| the correlation term is dropped: its size is at most |rho|/(2π) < 2e-14.
 pub const RHO_ZERO: f64 = 1e-13;
 
+/// Below this |rho| the rectangle is integrated by the tetrachoric series ([`tetrachoric_rectangle`]),
+/// from it up to [`RHO_NEAR_ONE`] by Plackett's integral (Gauss–Legendre). At 0.3 the series needs
+/// at most 22 terms (at most 12 at 0.1), each a few multiplications: cheaper than the 12 or 24
+/// exponentials of the quadrature.
+pub const RHO_SERIES: f64 = 0.3;
+
+/// Cramér's inequality: |He_n(x)| e^(-x²/4) <= K √(n!) for every x and n (K = 1.086435, Abramowitz
+/// & Stegun 22.14.17 in the probabilists' normalisation), rounded up.
+const CRAMER_K: f64 = 1.0865;
+
+/// The truncation error the tetrachoric series is allowed per rectangle.
+pub const SERIES_TOLERANCE: f64 = 1e-13;
+
 /// The |rho| at which Genz switches from Plackett's integral to the expansion around |rho| = 1.
 const RHO_NEAR_ONE: f64 = 0.925;
 
@@ -113,8 +130,9 @@ const RHO_NEAR_ONE: f64 = 0.925;
 #[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy)]
 enum Kernel {
-    /// |rho| < [`RHO_ZERO`]: the two coordinates are independent.
-    Independent,
+    /// |rho| < [`RHO_SERIES`]: rectangles by the tetrachoric series; orthants (infinite limits,
+    /// rare) by a Plackett kernel built on demand.
+    Series,
     /// |rho| < 0.925: bvnu = Φ(-h)Φ(-k) + scale Σ_i w_i exp(v_i hk - u_i (h²+k²)/2).
     Plackett {
         n: usize,
@@ -166,6 +184,10 @@ pub struct StdBvn {
 impl StdBvn {
     /// Prepare the quadrature for correlation `rho` (clamped into [-1, 1]; NaN is treated as 0).
     pub fn new(rho: f64) -> Self {
+        Self::build(rho, false)
+    }
+
+    fn build(rho: f64, force_plackett: bool) -> Self {
         let rho = if rho.is_nan() {
             0.0
         } else {
@@ -182,8 +204,8 @@ impl StdBvn {
         // The kernel is built in place in the one returned value (no moves of its ~850 bytes).
         let mut out = StdBvn {
             rho,
-            kernel: if ar < RHO_ZERO {
-                Kernel::Independent
+            kernel: if ar < RHO_SERIES && !force_plackett {
+                Kernel::Series
             } else if ar < RHO_NEAR_ONE {
                 Kernel::Plackett {
                     n: 0,
@@ -257,9 +279,15 @@ impl StdBvn {
                 *as_out = as_;
                 *a_out = a;
             }
-            Kernel::Independent | Kernel::Perfect { .. } => {}
+            Kernel::Series | Kernel::Perfect { .. } => {}
         }
         out
+    }
+
+    /// A kernel on Plackett's integral whatever |rho| < [`RHO_NEAR_ONE`] (the orthants of the series
+    /// range).
+    fn plackett(rho: f64) -> Self {
+        Self::build(rho, true)
     }
 
     /// The correlation this kernel was built for (after clamping).
@@ -289,7 +317,13 @@ impl StdBvn {
     #[inline]
     fn upper_finite(&self, h: f64, k: f64) -> f64 {
         match &self.kernel {
-            Kernel::Independent => norm_cdf(-h) * norm_cdf(-k),
+            Kernel::Series => {
+                if self.rho.abs() < RHO_ZERO {
+                    norm_cdf(-h) * norm_cdf(-k)
+                } else {
+                    StdBvn::plackett(self.rho).upper_finite(h, k)
+                }
+            }
             Kernel::Plackett { n, scale, w, u, v } => {
                 let hk = h * k;
                 let hs = 0.5 * (h * h + k * k);
@@ -379,7 +413,7 @@ impl StdBvn {
     #[inline]
     pub fn rectangle_finite(&self, a1: f64, b1: f64, a2: f64, b2: f64) -> f64 {
         match &self.kernel {
-            Kernel::Independent => interval(a1, b1) * interval(a2, b2),
+            Kernel::Series => tetrachoric_rectangle(a1, b1, a2, b2, self.rho),
             Kernel::Plackett { n, scale, w, u, v } => {
                 // The four corners side by side, so each node's four exponentials vectorise.
                 let hk = [a1 * a2, b1 * a2, a1 * b2, b1 * b2];
@@ -402,6 +436,71 @@ impl StdBvn {
             }
         }
     }
+}
+
+/// P(a1 < X < b1, a2 < Y < b2) for the standardised pair with correlation `rho` (|rho| < 1, finite
+/// limits) by the tetrachoric series
+///
+/// P = I1 I2 + Σ_{n>=1} rho^n / n! D_n(a1, b1) D_n(a2, b2),  D_n(a, b) = φ(a) He_{n-1}(a) - φ(b) He_{n-1}(b),
+///
+/// (the expansion of the bivariate density in Hermite polynomials, integrated term by term), with
+/// I = Φ(b) - Φ(a) and He the probabilists' Hermite polynomials, run as φ He by their recurrence.
+/// The terms stop when the rest is proven below [`SERIES_TOLERANCE`]: by Cramér's inequality
+/// |φ(x) He_{n-1}(x)| <= K √((n-1)!) e^(-x²/4) / √(2π), so term n is at most
+/// K² E1 E2 |rho|^n / (2π n) with E = e^(-a²/4) + e^(-b²/4), and the terms after the N-th sum to at
+/// most K² E1 E2 |rho|^(N+1) / (2π (N+1) (1 - |rho|)). Meant for small |rho| (below [`RHO_SERIES`] it
+/// needs at most 22 terms); correct for any |rho| < 1 but slow near 1.
+///
+/// # Example
+/// ```
+/// use riskcore::bvn::{StdBvn, tetrachoric_rectangle};
+/// let (a1, b1, a2, b2, rho) = (-1.2, 0.7, -0.3, 2.1, 0.25);
+/// // Against Plackett's quadrature, by inclusion-exclusion of four orthants.
+/// let k = StdBvn::new(rho);
+/// let q = k.upper(a1, a2) - k.upper(b1, a2) - k.upper(a1, b2) + k.upper(b1, b2);
+/// assert!((tetrachoric_rectangle(a1, b1, a2, b2, rho) - q).abs() < 1e-13);
+/// ```
+#[inline]
+pub fn tetrachoric_rectangle(a1: f64, b1: f64, a2: f64, b2: f64, rho: f64) -> f64 {
+    let base = interval(a1, b1) * interval(a2, b2);
+    let ar = rho.abs();
+    if ar < RHO_ZERO {
+        return base.clamp(0.0, 1.0);
+    }
+    let x = [a1, b1, a2, b2];
+    // √(2π) φ at the four limits; the 1/(2π) of the two φ factors is applied once at the end.
+    let mut g = exp4([
+        -0.5 * a1 * a1,
+        -0.5 * b1 * b1,
+        -0.5 * a2 * a2,
+        -0.5 * b2 * b2,
+    ]);
+    // e^(-x²/4) = √(e^(-x²/2)).
+    let e1 = g[0].sqrt() + g[1].sqrt();
+    let e2 = g[2].sqrt() + g[3].sqrt();
+    let scale = CRAMER_K * CRAMER_K * e1 * e2 / (2.0 * PI * (1.0 - ar));
+    let mut g_prev = [0.0; 4];
+    let mut coef = 1.0; // rho^n / n!
+    let mut arn1 = ar; // |rho|^(n+1) after term n
+    let mut sum = 0.0;
+    let mut n = 0usize;
+    // The bound on everything after term n: scale |rho|^(n+1) / (n+1).
+    while scale * arn1 / (n + 1) as f64 > SERIES_TOLERANCE {
+        if n > 0 {
+            // φ He_n = x φ He_{n-1} - (n-1) φ He_{n-2}.
+            let k = (n - 1) as f64;
+            for l in 0..4 {
+                let next = x[l] * g[l] - k * g_prev[l];
+                g_prev[l] = g[l];
+                g[l] = next;
+            }
+        }
+        n += 1;
+        coef *= rho / n as f64;
+        sum += coef * (g[0] - g[1]) * (g[2] - g[3]);
+        arn1 *= ar;
+    }
+    (base + sum / (2.0 * PI)).clamp(0.0, 1.0)
 }
 
 /// Σ_i w_i exp(v_i hk_c - u_i hs_c) for the four corners c (the quadrature of Plackett's integral).
@@ -539,6 +638,35 @@ mod tests {
             let exact = 0.25 + f64::asin(r) / (2.0 * PI);
             assert!((bvn_cdf(0.0, 0.0, r) - exact).abs() < 1e-14, "rho {r}");
         }
+    }
+
+    #[test]
+    fn tetrachoric_series_matches_the_quadrature() {
+        // Rectangles near and far, wide and narrow, every |rho| of the series range and beyond it.
+        let mut worst = 0.0f64;
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut uniform = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..20_000 {
+            let c1 = 16.0 * uniform() - 8.0;
+            let c2 = 16.0 * uniform() - 8.0;
+            let w1 = 0.01 + 6.0 * uniform();
+            let w2 = 0.01 + 6.0 * uniform();
+            let rho = 1.2 * uniform() - 0.6;
+            let (a1, b1, a2, b2) = (c1 - w1, c1 + w1, c2 - w2, c2 + w2);
+            let k = StdBvn::plackett(rho);
+            let quad = (k.upper_finite(a1, a2) - k.upper_finite(b1, a2) - k.upper_finite(a1, b2)
+                + k.upper_finite(b1, b2))
+            .clamp(0.0, 1.0);
+            let series = tetrachoric_rectangle(a1, b1, a2, b2, rho);
+            worst = worst.max((series - quad).abs());
+        }
+        // The truncation bound is 1e-13; the quadrature's own error is about 1e-15.
+        assert!(worst < 1e-13, "worst difference {worst:e}");
     }
 
     #[test]

@@ -14,7 +14,7 @@
 use ndarray::ArrayView2;
 use parry2d_f64::bounding_volume::Aabb;
 use parry2d_f64::math::{Pose, Vector};
-use parry2d_f64::query::{self, PointQuery};
+use parry2d_f64::query;
 use parry2d_f64::shape::{Cuboid, Polyline};
 
 /// An oriented box.
@@ -174,16 +174,32 @@ impl RoadBoundary {
     }
 }
 
-/// The reference path of the lateral-offset planner term.
+/// Segments per culling chunk of a [`ReferencePath`].
+const PATH_CHUNK: usize = 8;
+/// Chunk boxes tested together (one vector pass).
+const BOX_GROUP: usize = 8;
+
+/// The reference path of the lateral-offset planner term: its segments, and per chunk of
+/// [`PATH_CHUNK`] consecutive segments their bounding box, so that a distance query visits only the
+/// chunks whose box is nearer than the best segment found so far (exact: the box distance is a lower
+/// bound of every segment distance inside it). Our own code rather than parry's polyline projection,
+/// which cost about 5,000 instructions per query in planning cycles (13 % of a cycle).
 #[derive(Clone)]
 pub struct ReferencePath {
-    line: Polyline,
+    /// Per segment: start x, start y, direction x, direction y, 1 / |direction|² (0 if degenerate).
+    segments: Vec<[f64; 5]>,
+    /// The chunk boxes in groups of [`BOX_GROUP`], structure of arrays: min x, min y, max x, max y
+    /// (padding boxes are empty: min +inf, max -inf, at infinite distance).
+    boxes: Vec<[[f64; BOX_GROUP]; 4]>,
+    /// Per group of boxes, the box around them [min x, min y, max x, max y]: a group farther than the
+    /// best distance so far is skipped whole (a two-level hierarchy).
+    groups: Vec<[f64; 4]>,
 }
 
 impl std::fmt::Debug for ReferencePath {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("ReferencePath")
-            .field("points", &self.line.vertices().len())
+            .field("points", &(self.segments.len() + 1))
             .finish()
     }
 }
@@ -191,21 +207,115 @@ impl std::fmt::Debug for ReferencePath {
 impl ReferencePath {
     /// Build the path from a validated (K, 2) array, K >= 2.
     pub fn new(points: &ArrayView2<'_, f64>) -> Self {
-        let vertices: Vec<Vector> = points
-            .rows()
-            .into_iter()
-            .map(|r| Vector::new(r[0], r[1]))
+        let k = points.nrows();
+        let segments: Vec<[f64; 5]> = (1..k)
+            .map(|i| {
+                let (ax, ay) = (points[[i - 1, 0]], points[[i - 1, 1]]);
+                let (dx, dy) = (points[[i, 0]] - ax, points[[i, 1]] - ay);
+                let len2 = dx * dx + dy * dy;
+                [ax, ay, dx, dy, if len2 > 0.0 { 1.0 / len2 } else { 0.0 }]
+            })
+            .collect();
+        let n_chunks = segments.len().div_ceil(PATH_CHUNK);
+        let empty = [
+            [f64::INFINITY; BOX_GROUP],
+            [f64::INFINITY; BOX_GROUP],
+            [f64::NEG_INFINITY; BOX_GROUP],
+            [f64::NEG_INFINITY; BOX_GROUP],
+        ];
+        let mut boxes = vec![empty; n_chunks.div_ceil(BOX_GROUP)];
+        for (c, chunk) in segments.chunks(PATH_CHUNK).enumerate() {
+            let b = &mut boxes[c / BOX_GROUP];
+            let l = c % BOX_GROUP;
+            for s in chunk {
+                b[0][l] = b[0][l].min(s[0].min(s[0] + s[2]));
+                b[1][l] = b[1][l].min(s[1].min(s[1] + s[3]));
+                b[2][l] = b[2][l].max(s[0].max(s[0] + s[2]));
+                b[3][l] = b[3][l].max(s[1].max(s[1] + s[3]));
+            }
+        }
+        let groups = boxes
+            .iter()
+            .map(|b| {
+                let lo = |v: &[f64; BOX_GROUP]| v.iter().copied().fold(f64::INFINITY, f64::min);
+                let hi = |v: &[f64; BOX_GROUP]| v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                [lo(&b[0]), lo(&b[1]), hi(&b[2]), hi(&b[3])]
+            })
             .collect();
         ReferencePath {
-            line: Polyline::new(vertices, None),
+            segments,
+            boxes,
+            groups,
         }
     }
 
     /// Unsigned distance of `p` to the path (m).
     pub fn distance(&self, p: [f64; 2]) -> f64 {
-        self.line
-            .distance_to_local_point(Vector::new(p[0], p[1]), false)
+        self.distance_with_hint(p, &std::cell::Cell::new(0))
     }
+
+    /// [`ReferencePath::distance`], starting from the chunk in `hint` (the chunk of the nearest
+    /// segment of the previous query, which it updates): for the steps of one trajectory the first
+    /// chunk visited then usually holds the answer, and every other chunk is rejected by its box.
+    /// The result does not depend on the hint.
+    pub fn distance_with_hint(&self, p: [f64; 2], hint: &std::cell::Cell<usize>) -> f64 {
+        let n_chunks = self.segments.len().div_ceil(PATH_CHUNK);
+        let chunk_d2 = |c: usize| {
+            let start = c * PATH_CHUNK;
+            let end = (start + PATH_CHUNK).min(self.segments.len());
+            self.segments[start..end]
+                .iter()
+                .map(|s| segment_distance2(s, p))
+                .fold(f64::INFINITY, |a, b| if b < a { b } else { a })
+        };
+        let first = hint.get().min(n_chunks - 1);
+        let mut best = chunk_d2(first);
+        let mut best_chunk = first;
+        // Plain comparisons, not f64::max (whose NaN rules cost several instructions each): the
+        // coordinates are validated finite, and a padding box's infinities compare as they should.
+        let gap = |lo: f64, hi: f64, x: f64| {
+            let d = if lo - x > x - hi { lo - x } else { x - hi };
+            if d > 0.0 { d } else { 0.0 }
+        };
+        for (g, (b, outer)) in self.boxes.iter().zip(&self.groups).enumerate() {
+            let (dx, dy) = (gap(outer[0], outer[2], p[0]), gap(outer[1], outer[3], p[1]));
+            if dx * dx + dy * dy >= best {
+                continue;
+            }
+            let mut lower = [0.0; BOX_GROUP];
+            for l in 0..BOX_GROUP {
+                let (dx, dy) = (gap(b[0][l], b[2][l], p[0]), gap(b[1][l], b[3][l], p[1]));
+                lower[l] = dx * dx + dy * dy;
+            }
+            for (l, &lb) in lower.iter().enumerate() {
+                let c = g * BOX_GROUP + l;
+                if lb < best && c != first {
+                    let d = chunk_d2(c);
+                    if d < best {
+                        (best, best_chunk) = (d, c);
+                    }
+                }
+            }
+        }
+        hint.set(best_chunk);
+        best.sqrt()
+    }
+}
+
+/// Squared distance of `p` to one segment [ax, ay, dx, dy, 1/|d|²] of a [`ReferencePath`].
+#[inline]
+fn segment_distance2(s: &[f64; 5], p: [f64; 2]) -> f64 {
+    let (wx, wy) = (p[0] - s[0], p[1] - s[1]);
+    let t = (wx * s[2] + wy * s[3]) * s[4];
+    let t = if t < 0.0 {
+        0.0
+    } else if t > 1.0 {
+        1.0
+    } else {
+        t
+    };
+    let (ex, ey) = (wx - t * s[2], wy - t * s[3]);
+    ex * ex + ey * ey
 }
 
 #[cfg(test)]
@@ -245,6 +355,50 @@ mod tests {
         let rp = ReferencePath::new(&path.view());
         assert!((rp.distance([5.0, 2.0]) - 2.0).abs() < 1e-12);
         assert!((rp.distance([12.0, 5.0]) - 2.0).abs() < 1e-12);
+        assert!((rp.distance([-3.0, 4.0]) - 5.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn reference_path_distance_matches_brute_force_over_many_chunks() {
+        // A winding path of 200 segments (13 chunks), points near and far.
+        let k = 201;
+        let path = ndarray::Array2::from_shape_fn((k, 2), |(i, c)| {
+            let s = i as f64 * 0.5;
+            if c == 0 {
+                10.0 * (s / 15.0).cos() + s * 0.3
+            } else {
+                10.0 * (s / 15.0).sin()
+            }
+        });
+        let rp = ReferencePath::new(&path.view());
+        let brute = |p: [f64; 2]| {
+            (1..k)
+                .map(|i| {
+                    let a = [path[[i - 1, 0]], path[[i - 1, 1]]];
+                    let d = [path[[i, 0]] - a[0], path[[i, 1]] - a[1]];
+                    let l2 = d[0] * d[0] + d[1] * d[1];
+                    segment_distance2(&[a[0], a[1], d[0], d[1], 1.0 / l2], p)
+                })
+                .fold(f64::INFINITY, f64::min)
+                .sqrt()
+        };
+        let hint = std::cell::Cell::new(7);
+        for i in 0..400 {
+            let p = [
+                -20.0 + 0.17 * i as f64,
+                -15.0 + 0.077 * ((i * 37) % 400) as f64,
+            ];
+            assert_eq!(rp.distance(p), brute(p), "{p:?}");
+            // A hint carried from query to query (any chunk) changes nothing.
+            assert_eq!(
+                rp.distance_with_hint(p, &hint),
+                brute(p),
+                "{p:?} with a hint"
+            );
+        }
+        // A repeated vertex (a degenerate segment) is a point.
+        let path = array![[0.0, 0.0], [0.0, 0.0], [4.0, 0.0]];
+        let rp = ReferencePath::new(&path.view());
         assert!((rp.distance([-3.0, 4.0]) - 5.0).abs() < 1e-12);
     }
 }

@@ -102,22 +102,27 @@ impl HarmModel {
 
     /// Harm of a protected party with velocity change `dv` (m/s) hit at `angle` (wrapped, rad).
     pub fn protected_harm(self, dv: f64, angle: f64) -> f64 {
+        self.protected_harm_at(dv, Bearing::Angle(angle))
+    }
+
+    /// [`HarmModel::protected_harm`] with the impact direction given as a [`Bearing`].
+    pub fn protected_harm_at(self, dv: f64, bearing: Bearing) -> f64 {
         let c = self.coefficients();
         match self {
             HarmModel::Lr1s | HarmModel::Gidas => sigmoid(c[0].1 + c[1].1 * dv),
             HarmModel::Lr4s => {
-                sigmoid(c[0].1 + c[1].1 * dv + c[2 + Area4::of(angle).symmetric() as usize].1)
+                sigmoid(c[0].1 + c[1].1 * dv + c[2 + Area4::at(bearing).symmetric() as usize].1)
             }
-            HarmModel::Lr4a => sigmoid(c[0].1 + c[1].1 * dv + c[2 + Area4::of(angle) as usize].1),
+            HarmModel::Lr4a => sigmoid(c[0].1 + c[1].1 * dv + c[2 + Area4::at(bearing) as usize].1),
             HarmModel::Lr12s => {
-                sigmoid(c[0].1 + c[1].1 * dv + c[2 + Area12::of(angle).symmetric()].1)
+                sigmoid(c[0].1 + c[1].1 * dv + c[2 + Area12::at(bearing).symmetric()].1)
             }
             HarmModel::Lr12a => {
-                sigmoid(c[0].1 + c[1].1 * dv + c[2 + Area12::of(angle).clock() % 12].1)
+                sigmoid(c[0].1 + c[1].1 * dv + c[2 + Area12::at(bearing).clock() % 12].1)
             }
             HarmModel::RefSpeedIgnoreAngle => ref_speed(dv, c[0].1, c[1].1),
             HarmModel::RefSpeedReducedSym => {
-                ref_speed(dv, c[Area4::of(angle).symmetric() as usize].1, c[3].1)
+                ref_speed(dv, c[Area4::at(bearing).symmetric() as usize].1, c[3].1)
             }
         }
     }
@@ -278,6 +283,35 @@ pub fn impact_angle(own: [f64; 2], own_yaw: f64, other: [f64; 2]) -> f64 {
     wrap_angle((other[1] - own[1]).atan2(other[0] - own[0]) - own_yaw)
 }
 
+/// Where the other party of a crash lies, seen from the own party.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Bearing {
+    /// The impact angle (wrapped into (-π, π], 0 = dead ahead, positive = left), as
+    /// [`impact_angle`] gives it.
+    Angle(f64),
+    /// The other party's offset in the own frame (x along the own heading, y to its left), not
+    /// necessarily of unit length: the impact areas follow from comparisons, with no `atan2`.
+    Local([f64; 2]),
+}
+
+impl Bearing {
+    /// The bearing of `other` from `own` whose heading is (cos, sin) = `heading`: the same area as
+    /// [`impact_angle`] gives (up to rounding at the area boundaries), coincident centres included.
+    #[inline]
+    pub fn between(own: [f64; 2], heading: [f64; 2], other: [f64; 2]) -> Bearing {
+        let (mut dx, mut dy) = (other[0] - own[0], other[1] - own[1]);
+        if dx == 0.0 && dy == 0.0 {
+            // Coincident centres: the world +x direction, as [`impact_angle`]'s atan2(0, 0) = 0 has
+            // it (so the area depends on the own heading, as in the reference).
+            dx = 1.0;
+        }
+        Bearing::Local([
+            heading[0] * dx + heading[1] * dy,
+            -heading[1] * dx + heading[0] * dy,
+        ])
+    }
+}
+
 /// The 4 impact areas, with the inequalities exactly as the reference codes them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]
@@ -305,6 +339,29 @@ impl Area4 {
             Area4::RightSide
         } else {
             Area4::Rear
+        }
+    }
+
+    /// Classify a [`Bearing`]. For a local offset (x, y) the reference's angle inequalities become
+    /// comparisons (45° is where |x| = |y|): front x > |y|; left y >= x and y > -x; right
+    /// x <= -y and x > y; rear otherwise. They agree with [`Area4::of`] of the offset's angle except
+    /// within rounding of the 45° lines; the zero offset (coincident centres) is the front, as
+    /// atan2(0, 0) = 0 is.
+    #[inline]
+    pub fn at(bearing: Bearing) -> Area4 {
+        match bearing {
+            Bearing::Angle(a) => Area4::of(a),
+            Bearing::Local([x, y]) => {
+                if x > y.abs() || (x == 0.0 && y == 0.0) {
+                    Area4::Front
+                } else if y >= x && y > -x {
+                    Area4::LeftSide
+                } else if x <= -y && x > y {
+                    Area4::RightSide
+                } else {
+                    Area4::Rear
+                }
+            }
         }
     }
 
@@ -348,6 +405,15 @@ impl Area12 {
         Area12(6)
     }
 
+    /// Classify a [`Bearing`] (a local offset through one `atan2`, no wrapping needed).
+    #[inline]
+    pub fn at(bearing: Bearing) -> Area12 {
+        match bearing {
+            Bearing::Angle(a) => Area12::of(a),
+            Bearing::Local([x, y]) => Area12::of(y.atan2(x)),
+        }
+    }
+
     /// The clock position 1..=12.
     pub fn clock(self) -> usize {
         self.0 as usize
@@ -375,7 +441,9 @@ impl Area12 {
 /// ```
 #[inline]
 pub fn delta_v(vel_a: [f64; 2], mass_a: f64, vel_b: [f64; 2], mass_b: f64) -> (f64, f64) {
-    let rel = (vel_a[0] - vel_b[0]).hypot(vel_a[1] - vel_b[1]);
+    // sqrt rather than hypot (a libm call): speeds cannot overflow the squares.
+    let (rx, ry) = (vel_a[0] - vel_b[0], vel_a[1] - vel_b[1]);
+    let rel = (rx * rx + ry * ry).sqrt();
     let total = mass_a + mass_b;
     (mass_b / total * rel, mass_a / total * rel)
 }
@@ -406,17 +474,37 @@ pub struct Party {
 /// assert!(h_ped > 0.35 && h_ego < 0.02);
 /// ```
 pub fn crash_harm(model: HarmModel, ego: &Party, other: &Party) -> (f64, f64) {
+    let heading = |p: &Party| {
+        let (s, c) = p.yaw.sin_cos();
+        [c, s]
+    };
+    crash_harm_with_headings(model, ego, heading(ego), other, heading(other))
+}
+
+/// [`crash_harm`] with each party's heading (cos, sin) of its yaw already at hand (the scoring loop
+/// has them): the impact areas come from [`Bearing::between`], with no trigonometry.
+#[inline]
+pub fn crash_harm_with_headings(
+    model: HarmModel,
+    ego: &Party,
+    ego_heading: [f64; 2],
+    other: &Party,
+    other_heading: [f64; 2],
+) -> (f64, f64) {
     let (dv_ego, dv_other) = delta_v(ego.velocity, ego.mass, other.velocity, other.mass);
-    let h = |me: &Party, them: &Party, dv: f64| {
+    let h = |me: &Party, heading: [f64; 2], them: &Party, dv: f64| {
         if !me.protected {
             model.unprotected_harm(dv)
         } else if !them.protected {
             model.protected_vs_unprotected_harm(dv)
         } else {
-            model.protected_harm(dv, impact_angle(me.position, me.yaw, them.position))
+            model.protected_harm_at(dv, Bearing::between(me.position, heading, them.position))
         }
     };
-    (h(ego, other, dv_ego), h(other, ego, dv_other))
+    (
+        h(ego, ego_heading, other, dv_ego),
+        h(other, other_heading, ego, dv_other),
+    )
 }
 
 #[cfg(test)]
@@ -470,6 +558,76 @@ mod tests {
         assert_eq!(Area12::of(r(180.0)).clock(), 6);
         assert_eq!(Area12::of(r(100.0)).symmetric(), 3);
         assert_eq!(Area12::of(r(-100.0)).symmetric(), 3);
+    }
+
+    #[test]
+    fn areas_from_local_offsets_match_the_angle_rule() {
+        // Every degree (the 45° lines exactly on their documented side), and offsets at all scales.
+        for deg in -179i32..=180 {
+            let a = (deg as f64).to_radians();
+            for r in [1e-3, 1.0, 250.0] {
+                let local = Bearing::Local([r * a.cos(), r * a.sin()]);
+                if deg.abs() % 45 != 0 || deg.abs() == 90 || deg.abs() == 180 || deg == 0 {
+                    assert_eq!(Area4::at(local), Area4::of(a), "{deg} deg");
+                }
+                assert_eq!(
+                    Area12::at(local).clock(),
+                    Area12::of(a).clock(),
+                    "{deg} deg"
+                );
+            }
+        }
+        // The 45° boundaries as the reference codes them: 45 left, -45 right, ±135 rear.
+        assert_eq!(Area4::at(Bearing::Local([1.0, 1.0])), Area4::LeftSide);
+        assert_eq!(Area4::at(Bearing::Local([1.0, -1.0])), Area4::RightSide);
+        assert_eq!(Area4::at(Bearing::Local([-1.0, 1.0])), Area4::Rear);
+        assert_eq!(Area4::at(Bearing::Local([-1.0, -1.0])), Area4::Rear);
+        assert_eq!(Area4::at(Bearing::Local([0.0, 0.0])), Area4::Front);
+    }
+
+    #[test]
+    fn coincident_centres_take_the_angle_of_atan2_0_0() {
+        // Regression: the offset (0, 0) was classified as the front whatever the own heading, while
+        // the reference (and `impact_angle`) take atan2(0, 0) = 0, i.e. the angle -yaw.
+        for k in 0..64 {
+            let yaw = -3.1 + 0.1 * k as f64;
+            let (s, c) = yaw.sin_cos();
+            let local = Bearing::between([3.0, 4.0], [c, s], [3.0, 4.0]);
+            let angle = impact_angle([3.0, 4.0], yaw, [3.0, 4.0]);
+            if (angle.abs().to_degrees() - 45.0).abs() > 1e-9
+                && (angle.abs().to_degrees() - 135.0).abs() > 1e-9
+            {
+                assert_eq!(Area4::at(local), Area4::of(angle), "yaw {yaw}");
+            }
+        }
+    }
+
+    #[test]
+    fn crash_harm_with_headings_equals_crash_harm() {
+        for k in 0..200 {
+            let f = k as f64;
+            let ego = Party {
+                position: [0.3 * f, -0.2 * f],
+                yaw: 0.37 * f,
+                velocity: [8.0 * (0.1 * f).cos(), 3.0],
+                mass: 1500.0,
+                protected: true,
+            };
+            let other = Party {
+                position: [5.0 * (0.7 * f).sin(), 4.0 * (0.3 * f).cos()],
+                yaw: -0.21 * f,
+                velocity: [-4.0, 6.0 * (0.05 * f).sin()],
+                mass: 1200.0 + f,
+                protected: k % 5 != 0,
+            };
+            for model in &HarmModel::ALL {
+                let (s1, c1) = ego.yaw.sin_cos();
+                let (s2, c2) = other.yaw.sin_cos();
+                let a = crash_harm(*model, &ego, &other);
+                let b = crash_harm_with_headings(*model, &ego, [c1, s1], &other, [c2, s2]);
+                assert_eq!(a, b, "{model:?} case {k}");
+            }
+        }
     }
 
     #[test]

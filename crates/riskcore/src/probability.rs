@@ -137,6 +137,8 @@ pub struct AgentStep {
     pub cov: [f64; 3],
     /// Heading ψ (rad).
     pub yaw: f64,
+    /// (cos ψ, sin ψ).
+    pub heading: [f64; 2],
     /// Velocity vector (m/s).
     pub velocity: [f64; 2],
     /// Squared coarse gate radius: beyond it every point is gated.
@@ -187,6 +189,7 @@ impl AgentStep {
             points,
             cov: c,
             yaw,
+            heading: [co, s],
             velocity: [speed * co, speed * s],
             gate_radius2: radius * radius,
         }

@@ -19,13 +19,10 @@
 
 use crate::agent::AgentType;
 use crate::config::{ModeAggregation, ProbabilityMode, RiskConfig};
-use crate::harm::{HarmModel, Party, crash_harm};
+use crate::harm::{HarmModel, Party, crash_harm_with_headings};
 use crate::input::{Dims, Scene};
 use crate::kinematics::{derive_speed, derive_yaw_speed};
-use crate::probability::{
-    AgentStep, EgoStep, Footprint, Gate, paper_bound, paper_bound_tight, paper_proves_gate,
-    probability,
-};
+use crate::probability::{AgentStep, EgoStep, Footprint, Gate, paper_bound, probability};
 
 /// Per-agent constants.
 #[derive(Debug, Clone, PartialEq)]
@@ -296,7 +293,13 @@ fn step_harm(e: &EgoStep, a: &AgentStep, table: &AgentTable, info: &AgentInfo) -
         mass: info.mass,
         protected: info.protected,
     };
-    crash_harm(table.harm_model, &ego_party, &other)
+    crash_harm_with_headings(
+        table.harm_model,
+        &ego_party,
+        [e.cos, e.sin],
+        &other,
+        a.heading,
+    )
 }
 
 /// The exhaustive reference of [`mode_risk`]: P at every step.
@@ -354,26 +357,26 @@ struct LiveStep {
 }
 
 /// Reusable buffers, kept by one thread across the candidates it scores.
-///
-/// Besides the buffers it remembers, per (agent, mode) track, whether the branch and bound paid off
-/// on the last candidates that ran it: after k fruitless runs in a row (the exact P was needed at
-/// every step anyway, as in dense scenes) the next 2^k - 1 candidates (at most
-/// [`EXHAUSTIVE_RUN`]) evaluate that track exhaustively (no bounds, no sort, no harms at steps
-/// with P below the gate), then the branch and bound is tried again. Both paths give the same bits,
-/// so this only changes the time, never a result, whatever the thread count or the order.
 #[derive(Debug, Default)]
 pub struct Scratch {
     live: Vec<LiveStep>,
-    /// Whether the last [`mode_risk`] call was fruitless.
-    fruitless: bool,
-    /// Per track j * M + m: how many more candidates evaluate it exhaustively.
-    exhaustive_left: Vec<u8>,
-    /// Per track: fruitless branch-and-bound runs in a row (at most 4).
-    fruitless_streak: Vec<u8>,
 }
 
-/// Candidates that evaluate a track exhaustively after a fruitless branch and bound on it.
-const EXHAUSTIVE_RUN: u8 = 15;
+/// Whether the exact P of a live step can still change one of the maxima of its track, given what
+/// is already known (`out`, and `best` the largest max(H_ego P, H_obs P) so far): the one rule of the
+/// branch and bound. With `ub` >= the computed P and monotone rounding (h p <= h ub for p <= ub), a
+/// step for which this is false cannot change any result.
+#[inline]
+fn step_can_change(s: &LiveStep, out: &ModeRisk, best: f64, g: f64, need_step: bool) -> bool {
+    let rb = (s.h_ego * s.ub).max(s.h_obs * s.ub);
+    s.ub > out.max_prob
+        || (s.ub >= g
+            && (s.h_ego * s.ub > out.ego
+                || s.h_obs * s.ub > out.obs
+                || s.h_obs > out.max_harm
+                || s.h_ego > out.max_ego_harm
+                || (need_step && (rb > best || (rb == best && (s.t as i64) < out.step)))))
+}
 
 /// [`mode_risk_exhaustive`] by branch and bound over t (`Paper` mode), bit for bit the same result.
 ///
@@ -395,7 +398,6 @@ fn mode_risk(
     scratch: &mut Scratch,
 ) -> ModeRisk {
     let g = table.gate.gate_probability;
-    scratch.fruitless = false;
     let live = &mut scratch.live;
     live.clear();
     for (t, (e, a)) in ego.iter().zip(track).enumerate() {
@@ -430,8 +432,6 @@ fn mode_risk(
     }
     live.sort_unstable_by(|a, b| b.key.total_cmp(&a.key).then(a.t.cmp(&b.t)));
     let mut best = -1.0;
-    let mut misses = 0u32;
-    let mut exact = 0u32;
     let update = |out: &mut ModeRisk, best: &mut f64, s: &LiveStep, p: f64| {
         if p > out.max_prob {
             out.max_prob = p;
@@ -450,73 +450,14 @@ fn mode_risk(
             out.step = s.t as i64;
         }
     };
-    for s in live.iter_mut() {
-        let can_change = |s: &LiveStep, out: &ModeRisk, best: f64| {
-            let rb = (s.h_ego * s.ub).max(s.h_obs * s.ub);
-            s.ub > out.max_prob
-                || (s.ub >= g
-                    && (s.h_ego * s.ub > out.ego
-                        || s.h_obs * s.ub > out.obs
-                        || s.h_obs > out.max_harm
-                        || s.h_ego > out.max_ego_harm
-                        || (need_step && (rb > best || (rb == best && (s.t as i64) < out.step)))))
-        };
-        if !can_change(s, &out, best) {
+    for s in live.iter() {
+        if !step_can_change(s, &out, best, g, need_step) {
             continue;
         }
         let t = s.t as usize;
-        // The dearer bound, only where the cheap one could not settle the step, and given up for
-        // the rest of the track after 4 tries in a row that settle nothing (dense scenes).
-        if misses >= 4 {
-            exact += 1;
-            let p = probability(&ego[t], &table.footprint, &track[t], &table.gate, config);
-            update(&mut out, &mut best, s, p);
-            continue;
-        }
-        let tight = paper_bound_tight(
-            &ego[t],
-            &table.footprint,
-            &track[t],
-            &table.gate,
-            config.combine,
-        );
-        if tight < s.ub {
-            s.ub = tight;
-            if !can_change(s, &out, best) {
-                misses = 0;
-                continue;
-            }
-        }
-        // Only the harm maxima can change: proving P >= gate settles it without P.
-        let value_can_change = s.ub > out.max_prob
-            || (s.ub >= g
-                && (s.h_ego * s.ub > out.ego
-                    || s.h_obs * s.ub > out.obs
-                    || (need_step && {
-                        let rb = (s.h_ego * s.ub).max(s.h_obs * s.ub);
-                        rb > best || (rb == best && (s.t as i64) < out.step)
-                    })));
-        if !value_can_change
-            && paper_proves_gate(
-                &ego[t],
-                &table.footprint,
-                &track[t],
-                &table.gate,
-                config.combine,
-            )
-        {
-            out.max_harm = out.max_harm.max(s.h_obs);
-            out.max_ego_harm = out.max_ego_harm.max(s.h_ego);
-            misses = 0;
-            continue;
-        }
-        misses += 1;
-        exact += 1;
         let p = probability(&ego[t], &table.footprint, &track[t], &table.gate, config);
         update(&mut out, &mut best, s, p);
     }
-    // A track is fruitless when it needed the exact P at every step.
-    scratch.fruitless = exact as usize >= ego.len();
     out
 }
 
@@ -544,13 +485,6 @@ pub fn candidate_risk_with(
     let exhaustive = exhaustive || config.probability_mode != ProbabilityMode::Paper;
     out.clear();
     let bbox = ego_bbox(ego);
-    let tracks = table.n_agents * table.n_modes;
-    if scratch.exhaustive_left.len() != tracks {
-        scratch.exhaustive_left.clear();
-        scratch.exhaustive_left.resize(tracks, 0);
-        scratch.fruitless_streak.clear();
-        scratch.fruitless_streak.resize(tracks, 0);
-    }
     for j in 0..table.n_agents {
         let mut r = AgentRisk {
             max_risk_step: -1,
@@ -563,23 +497,10 @@ pub fn candidate_risk_with(
                     continue;
                 }
                 let track = table.track(j, m);
-                let k = j * table.n_modes + m;
                 let mr = if exhaustive {
                     mode_risk_exhaustive(ego, table, info, track, config)
-                } else if scratch.exhaustive_left[k] > 0 {
-                    scratch.exhaustive_left[k] -= 1;
-                    mode_risk_exhaustive(ego, table, info, track, config)
                 } else {
-                    let mr =
-                        mode_risk(ego, table, info, track, config, m == info.top_mode, scratch);
-                    if scratch.fruitless {
-                        let s = (scratch.fruitless_streak[k] + 1).min(4);
-                        scratch.fruitless_streak[k] = s;
-                        scratch.exhaustive_left[k] = ((1u8 << s) - 1).min(EXHAUSTIVE_RUN);
-                    } else {
-                        scratch.fruitless_streak[k] = 0;
-                    }
-                    mr
+                    mode_risk(ego, table, info, track, config, m == info.top_mode, scratch)
                 };
                 let w = match config.modes {
                     ModeAggregation::Expected => info.mode_weights[m],

@@ -167,7 +167,11 @@ fn score_impl(
             config,
             &mut Vec::with_capacity(dims.n_agents + 1),
         );
-        let lateral = reference.as_ref().map(|r| move |p: [f64; 2]| r.distance(p));
+        // One hint per candidate: its steps' nearest segments follow each other along the path.
+        let hint = std::cell::Cell::new(0);
+        let lateral = reference
+            .as_ref()
+            .map(|r| move |p: [f64; 2]| r.distance_with_hint(p, &hint));
         let lateral_dyn: Option<&dyn Fn([f64; 2]) -> f64> =
             lateral.as_ref().map(|f| f as &dyn Fn([f64; 2]) -> f64);
         let planner = planner_terms(&ego, scene.dt, config, lateral_dyn)?;
