@@ -1,15 +1,23 @@
 """Preprocessing into a sharded cache: parallel, resumable, never leaving a corrupt shard.
 
 A :class:`CachePlan` fixes what every shard holds (its work items) before any work starts, and is
-written to ``index.json``. A shard counts as done when its ``.npz`` and its JSON record both exist and
+written to ``index.json``. Worker processes end themselves when the parent dies (no orphans), and
+:func:`verify_cache` checks every shard against its SHA-256 digest (``irpred data verify``). A shard counts as done when its ``.npz`` and its JSON record both exist and
 the checksum matches (see :mod:`irpred.data.shards`), so running the same command again after a kill
 redoes only the missing shards. Running it into a folder that holds another plan is refused.
 """
 
 from __future__ import annotations
 
+import inspect
 import json
+import multiprocessing
 import os
+import pickle
+import queue
+import signal
+import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -18,14 +26,19 @@ from pathlib import Path
 from typing import Any
 
 from irpred.data.config import SceneConfig
-from irpred.data.shards import read_record, write_shard
+from irpred.data.shards import read_record, record_path, sha256_file, write_shard
 from irpred.scene import Scene
 
 INDEX_FILE = "index.json"
 
 # build(items, shard_index) -> (scenes, extra record fields); must be picklable (a module-level
-# function, or functools.partial of one) so that worker processes can run it
-ShardBuilder = Callable[[Sequence[Any], int], tuple[list[Scene], dict[str, Any]]]
+# function, or functools.partial of one) so that worker processes can run it. A builder that takes
+# a keyword argument ``on_item`` gets a callable to call once per finished item (the progress bar
+# then ticks per episode or scenario instead of per shard).
+ShardBuilder = Callable[..., tuple[list[Scene], dict[str, Any]]]
+
+# [s] how often a worker checks that the process that started it is still alive
+PARENT_POLL_S = 0.5
 
 
 class CacheError(RuntimeError):
@@ -69,12 +82,80 @@ def _write_index(root: Path, index: dict[str, Any]) -> None:
     os.replace(tmp, root / INDEX_FILE)
 
 
-def _run_shard(build: ShardBuilder, root: str, index: int, items: Sequence[Any], config: dict[str, Any]
-               ) -> dict[str, Any]:
+class ShardBuildError(RuntimeError):
+    """A worker failed with an exception that cannot travel back to the parent process (it does not
+    pickle); this one carries its type and message instead."""
+
+
+# set in each worker process by _init_worker: where per-item progress goes
+_PROGRESS: Any = None
+
+
+def _exit_with_parent(parent: int) -> None:
+    """End this worker when the process that started it dies (kill -9 of ``irpred data ...``)."""
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            pr_set_pdeathsig = 1
+            ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGTERM), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # the watchdog below still notices
+    if os.getppid() != parent:  # it died before prctl took effect
+        os._exit(1)
+
+    def watchdog() -> None:  # portable fallback: a dead parent makes us a child of another process
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watchdog, name="irpred-parent-watchdog", daemon=True).start()
+
+
+def _init_worker(parent: int, progress: Any) -> None:
+    global _PROGRESS
+    _PROGRESS = progress
+    _exit_with_parent(parent)
+
+
+def _takes_on_item(build: ShardBuilder) -> bool:
+    try:
+        return "on_item" in inspect.signature(build).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def _run_shard(build: ShardBuilder, root: str, index: int, items: Sequence[Any], config: dict[str, Any],
+               on_item: Callable[[], None] | None = None) -> dict[str, Any]:
     start = time.perf_counter()
-    scenes, extra = build(items, index)
+    if on_item is None and _PROGRESS is not None:
+        progress = _PROGRESS
+        on_item = lambda: progress.put(1)  # noqa: E731
+    takes = _takes_on_item(build)
+    try:
+        scenes, extra = build(items, index, on_item=on_item) if takes else build(items, index)
+    except Exception as exc:
+        if _PROGRESS is None:
+            raise
+        try:  # will it survive the trip to the parent?
+            pickle.loads(pickle.dumps(exc))
+        except Exception:
+            raise ShardBuildError(f"shard {index}: {type(exc).__name__}: {exc}") from None
+        raise
+    if not takes and on_item is not None:
+        for _ in items:
+            on_item()
     info = {"shard": index, "items": list(items), "seconds": round(time.perf_counter() - start, 3), **extra}
     return write_shard(shard_path(Path(root), index), scenes, SceneConfig.from_dict(config), info)
+
+
+def _same_plan(old: dict[str, Any] | None, new: dict[str, Any]) -> bool:
+    """Whether a folder's plan is this one. ``skip_bad`` (written into plans before it left them) does
+    not count: it only decides whether a bad item fails the run, never what a finished shard holds."""
+    if old is None:
+        return False
+    old = {**old, "source_config": {k: v for k, v in old.get("source_config", {}).items() if k != "skip_bad"}}
+    return old == new
 
 
 def build_cache(root: str | Path, plan: CachePlan, build: ShardBuilder, workers: int = 1,
@@ -86,7 +167,7 @@ def build_cache(root: str | Path, plan: CachePlan, build: ShardBuilder, workers:
     root.mkdir(parents=True, exist_ok=True)
     if (root / INDEX_FILE).exists():
         old = read_index(root)
-        if old.get("plan") != plan.identity():
+        if not _same_plan(old.get("plan"), plan.identity()):
             raise CacheError(f"{root} holds a cache built with other settings; use a new --out folder "
                              "(or delete this one) — resuming only continues the same command")
         runs = int(old.get("runs", 0))
@@ -103,26 +184,31 @@ def build_cache(root: str | Path, plan: CachePlan, build: ShardBuilder, workers:
             records[i] = record
     pending = [i for i in range(len(plan.shards)) if i not in records]
     start = time.perf_counter()
-    bar = tqdm(total=len(plan.shards), initial=len(records), unit="shard", desc=f"{plan.source} -> {root.name}",
-               disable=not progress)
+    # one tick per item (episode, scenario), not per shard: a shard can take half a minute
+    bar = tqdm(total=sum(len(items) for items in plan.shards), initial=sum(len(plan.shards[i]) for i in records),
+               unit="item", desc=f"{plan.source} -> {root.name}", disable=not progress)
     try:
         if workers <= 1 or len(pending) <= 1:
             for i in pending:
-                records[i] = _run_shard(build, str(root), i, plan.shards[i], plan.scene_config)
-                bar.update(1)
+                records[i] = _run_shard(build, str(root), i, plan.shards[i], plan.scene_config,
+                                        on_item=lambda: bar.update(1))
         else:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
+            ticks: Any = multiprocessing.get_context().Queue()
+            with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
+                                     initargs=(os.getpid(), ticks)) as pool:
                 running: dict[Future[dict[str, Any]], int] = {}
-                queue = list(pending)
-                while queue or running:
-                    while queue and len(running) < 2 * workers:  # bounded: a kill loses little work
-                        i = queue.pop(0)
+                todo = list(pending)
+                while todo or running:
+                    while todo and len(running) < 2 * workers:  # bounded: a kill loses little work
+                        i = todo.pop(0)
                         running[pool.submit(_run_shard, build, str(root), i, plan.shards[i], plan.scene_config)] = i
-                    done, _ = wait(running, return_when=FIRST_COMPLETED)
+                    done, _ = wait(running, timeout=0.2, return_when=FIRST_COMPLETED)
+                    _drain(ticks, bar)
                     for fut in done:
                         i = running.pop(fut)
                         records[i] = fut.result()  # a failing shard stops the run; done shards stay
-                        bar.update(1)
+                _drain(ticks, bar)
+            ticks.close()
     finally:
         bar.close()
     wall = time.perf_counter() - start
@@ -141,6 +227,42 @@ def build_cache(root: str | Path, plan: CachePlan, build: ShardBuilder, workers:
     return index
 
 
+def _drain(ticks: Any, bar: Any) -> None:
+    while True:
+        try:
+            bar.update(ticks.get_nowait())
+        except queue.Empty:
+            return
+
+
+def verify_cache(root: str | Path) -> list[str]:
+    """Check every shard of the cache at ``root`` against the SHA-256 digest in its record; the
+    problems found (one line each, naming the file), empty when every shard is intact."""
+    root = Path(root)
+    index = read_index(root)
+    problems = [] if index.get("complete") else [f"{root / INDEX_FILE}: the cache is incomplete"]
+    for i in range(len(index["plan"]["shards"])):
+        npz = shard_path(root, i)
+        rec = record_path(npz)
+        if not npz.exists() or not rec.exists():
+            if index.get("complete"):
+                problems.append(f"{npz if not npz.exists() else rec}: missing")
+            continue
+        try:
+            record = json.loads(rec.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            problems.append(f"{rec}: unreadable record ({exc})")
+            continue
+        if not isinstance(record, dict) or "sha256" not in record:
+            problems.append(f"{rec}: record holds no sha256 digest")
+        elif record.get("bytes") != npz.stat().st_size:
+            problems.append(f"{npz}: {npz.stat().st_size} bytes, its record says {record.get('bytes')}")
+        elif sha256_file(npz) != record["sha256"]:
+            problems.append(f"{npz}: SHA-256 digest does not match its record (the file changed after it "
+                            "was written)")
+    return problems
+
+
 def load_records(root: str | Path, verify: bool = False) -> list[dict[str, Any]]:
     """The records of every shard of a complete cache, in order."""
     root = Path(root)
@@ -151,7 +273,8 @@ def load_records(root: str | Path, verify: bool = False) -> list[dict[str, Any]]
     for i in range(len(index["plan"]["shards"])):
         record = read_record(shard_path(root, i), verify=verify)
         if record is None:
-            raise CacheError(f"{shard_path(root, i)}: shard missing or corrupt; rerun the command that built {root}")
+            what = "missing, corrupt or not matching its SHA-256 digest" if verify else "missing or corrupt"
+            raise CacheError(f"{shard_path(root, i)}: shard {what}; rerun the command that built {root}")
         records.append(record)
     return records
 

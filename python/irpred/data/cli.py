@@ -1,4 +1,4 @@
-"""``irpred data ...``: generate the highway benchmark, convert DeepAccident, print stats, draw a scene.
+"""``irpred data ...``: generate the highway benchmark, convert DeepAccident, print stats, verify, draw a scene.
 
 Heavy imports (highway-env, torch, matplotlib) happen inside the command functions, so ``irpred --help``
 stays fast.
@@ -61,11 +61,26 @@ def _cmd_convert_deepaccident(args: argparse.Namespace) -> int:
 def _cmd_stats(args: argparse.Namespace) -> int:
     from irpred.data.stats import balance_targets_met, compute_stats, format_stats
 
-    stats = compute_stats(args.dir)
+    stats = compute_stats(args.dir, verify=args.verify)
     print(json.dumps(stats, indent=1, sort_keys=True) if args.json else format_stats(stats))
     if args.check_targets and not balance_targets_met(stats):
         print("class-balance targets NOT met (accident >= 15 %, each lateral class >= 15 %)", file=sys.stderr)
         return 1
+    return 0
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from irpred.data.cache import read_index, verify_cache
+
+    problems = verify_cache(args.dir)
+    shards = len(read_index(args.dir)["plan"]["shards"])
+    if problems:
+        for line in problems:
+            print(line, file=sys.stderr)
+        print(f"{args.dir}: {len(problems)} problem(s) in {shards} shards; rerun the command that built it "
+              "(it rebuilds exactly the damaged shards)", file=sys.stderr)
+        return 1
+    print(f"{args.dir}: all {shards} shards match their SHA-256 digests")
     return 0
 
 
@@ -84,7 +99,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    data = subparsers.add_parser("data", help="scene datasets: generate, convert, stats, show",
+    data = subparsers.add_parser("data", help="scene datasets: generate, convert, stats, verify, show",
                                  description="Build and inspect scene caches (the format of irpred.scene).")
     sub = data.add_subparsers(dest="data_command", metavar="ACTION")
     sub.required = True
@@ -132,7 +147,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     st.add_argument("--json", action="store_true", help="machine-readable output")
     st.add_argument("--check-targets", action="store_true",
                     help="exit 1 unless accident samples and each lateral class are >= 15 %%")
+    st.add_argument("--verify", action="store_true", help="first check every shard's SHA-256 digest")
     st.set_defaults(func=_cmd_stats)
+
+    ver = sub.add_parser("verify", help="check every shard against its SHA-256 digest",
+                         description="Check every shard of a cache against the SHA-256 digest written with it; "
+                         "exit 1 and name each damaged file if any.")
+    ver.add_argument("dir", type=Path, help="cache folder")
+    ver.set_defaults(func=_cmd_verify)
 
     show = sub.add_parser("show", help="draw one scene", description="Draw a scene: map, histories, futures, "
                           "agent types and intention labels.")

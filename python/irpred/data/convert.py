@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import functools
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -13,14 +13,18 @@ from irpred.data.deepaccident import (SOURCE, VELOCITY_MODES, DeepAccidentFormat
                                       load_scenario, read_split_files)
 from irpred.data.sampling import recording_to_scenes
 from irpred.data.splits import assign_splits
-from irpred.scene import Scene
+from irpred.scene import Scene, SceneError
 
 SPLIT_SOURCES = ("auto", "files", "hash")
 
 
 def build_deepaccident_shard(items: Sequence[Any], shard_index: int, root: str, scfg: dict[str, Any],
-                             velocity: str, skip_bad: bool) -> tuple[list[Scene], dict[str, Any]]:
-    """Convert the shard's scenarios ([scenario_type, name, split] triples)."""
+                             velocity: str, skip_bad: bool, on_item: Callable[[], None] | None = None
+                             ) -> tuple[list[Scene], dict[str, Any]]:
+    """Convert the shard's scenarios ([scenario_type, name, split] triples); ``on_item`` is called
+    after each scenario (progress). With ``skip_bad`` every per-scenario failure (a format error, a
+    scene rule, a refused pickle) is recorded and skipped; without it, it stops the run naming the
+    scenario."""
     config = SceneConfig.from_dict(scfg)
     scenes: list[Scene] = []
     scenarios, skipped = [], []
@@ -33,10 +37,16 @@ def build_deepaccident_shard(items: Sequence[Any], shard_index: int, root: str, 
             if not skip_bad:
                 raise
             skipped.append({"scenario": ref.scenario_id, "error": str(exc)})
-            continue
-        scenes.extend(samples)
-        scenarios.append({**info, "split": split, "samples": len(samples),
-                          "accident_samples": sum(s.meta.accident for s in samples)})
+        except (SceneError, ValueError) as exc:  # a rule of the scene format, past the file checks
+            if not skip_bad:
+                raise SceneError(f"{ref.scenario_id}: {exc}") from None
+            skipped.append({"scenario": ref.scenario_id, "error": f"{type(exc).__name__}: {exc}"})
+        else:
+            scenes.extend(samples)
+            scenarios.append({**info, "split": split, "samples": len(samples),
+                              "accident_samples": sum(s.meta.accident for s in samples)})
+        if on_item is not None:
+            on_item()
     return scenes, {"scenarios": scenarios, "skipped": skipped}
 
 
@@ -69,8 +79,9 @@ def convert_deepaccident(root: str | Path, out: str | Path, scene: SceneConfig, 
         used = "hash"
     items = [[r.scenario_type, r.name, split_of[r]] for r in refs]
     shards = [items[i:i + scenarios_per_shard] for i in range(0, len(items), scenarios_per_shard)]
-    source_config = {"root": str(root.resolve()), "velocity": velocity, "split_source": used,
-                     "skip_bad": skip_bad, "seed": seed}
+    # skip_bad is not part of the plan: it decides whether a bad scenario fails the run, not what a
+    # finished shard holds, so a failed run can be finished with --skip-bad into the same --out
+    source_config = {"root": str(root.resolve()), "velocity": velocity, "split_source": used, "seed": seed}
     plan = CachePlan(source=SOURCE, scene_config=scene.to_dict(), source_config=source_config, shards=shards)
     build = functools.partial(build_deepaccident_shard, root=str(root), scfg=scene.to_dict(), velocity=velocity,
                               skip_bad=skip_bad)

@@ -46,9 +46,14 @@ class DeepAccidentFormatError(ValueError):
     """A DeepAccident file breaks the format; ``path`` and ``line`` (1-based, or None) say where."""
 
     def __init__(self, path: Path | str, line: int | None, message: str) -> None:
-        self.path, self.line = Path(path), line
+        self.path, self.line, self.message = Path(path), line, message
         where = f"{path}:{line}" if line is not None else str(path)
         super().__init__(f"{where}: {message}")
+
+    def __reduce__(self) -> tuple[type[DeepAccidentFormatError], tuple[Path, int | None, str]]:
+        # rebuilt from the constructor's own arguments: a worker process sends its errors pickled, and
+        # the default (self.args = the formatted message alone) does not fit this __init__
+        return type(self), (self.path, self.line, self.message)
 
 
 @dataclass(frozen=True)
@@ -91,6 +96,11 @@ class LabelRow:
     camera_visible: bool
 
 
+# No label quantity (m, m/s, rad, counts) of a road scene comes near this; a larger value is a corrupt
+# file, and would overflow the float32 arrays of the cache further down the pipeline.
+LABEL_MAX_ABS = 1e9
+
+
 def _float(token: str, path: Path, line: int, what: str) -> float:
     try:
         value = float(token)
@@ -98,6 +108,8 @@ def _float(token: str, path: Path, line: int, what: str) -> float:
         raise DeepAccidentFormatError(path, line, f"{what} {token!r} is not a number") from None
     if not math.isfinite(value):
         raise DeepAccidentFormatError(path, line, f"{what} {token!r} is not finite")
+    if abs(value) > LABEL_MAX_ABS:
+        raise DeepAccidentFormatError(path, line, f"{what} {token!r} is out of range (|value| <= {LABEL_MAX_ABS:g})")
     return value
 
 

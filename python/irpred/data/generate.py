@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import functools
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -19,9 +19,10 @@ from irpred.scene import Scene
 _ENV_CACHE: dict[str, Any] = {}
 
 
-def build_highway_shard(items: Sequence[Any], shard_index: int, hcfg: dict[str, Any], scfg: dict[str, Any]
-                        ) -> tuple[list[Scene], dict[str, Any]]:
-    """Simulate the shard's episodes ([episode, split] pairs) and sample them."""
+def build_highway_shard(items: Sequence[Any], shard_index: int, hcfg: dict[str, Any], scfg: dict[str, Any],
+                        on_item: Callable[[], None] | None = None) -> tuple[list[Scene], dict[str, Any]]:
+    """Simulate the shard's episodes ([episode, split] pairs) and sample them; ``on_item`` is called
+    after each episode (progress)."""
     highway, scene = HighwayConfig(**hcfg), SceneConfig.from_dict(scfg)
     key = repr((hcfg, scfg))
     if key not in _ENV_CACHE:
@@ -37,6 +38,8 @@ def build_highway_shard(items: Sequence[Any], shard_index: int, hcfg: dict[str, 
         scenes.extend(samples)
         episodes.append({**asdict(summary), "split": split, "samples": len(samples),
                          "accident_samples": sum(s.meta.accident for s in samples)})
+        if on_item is not None:
+            on_item()
     return scenes, {"episodes": episodes}
 
 

@@ -67,22 +67,33 @@ class _Unpickler(pickle.Unpickler):
         raise RestrictedPickleError("refuses persistent ids")
 
 
+# Calib files nest two or three levels; anything far deeper is an attack on the checker (a list
+# nested 200k deep once blew Python's recursion limit here).
+MAX_DEPTH = 32
+
+
 def _check_value(value: Any, where: str) -> None:
-    if isinstance(value, dict):
-        for key, item in value.items():
-            if not isinstance(key, (str, int)):
-                raise RestrictedPickleError(f"{where}: dict key {key!r} is not a string or integer")
-            _check_value(item, f"{where}[{key!r}]")
-    elif isinstance(value, (list, tuple)):
-        for i, item in enumerate(value):
-            _check_value(item, f"{where}[{i}]")
-    elif isinstance(value, np.ndarray):
-        if value.dtype.kind != "f":
-            raise RestrictedPickleError(f"{where}: array of dtype {value.dtype} (only float arrays are allowed)")
-    elif isinstance(value, (bool, int, float, np.number, np.bool_)) or value is None:
-        return
-    else:
-        raise RestrictedPickleError(f"{where}: value of type {type(value).__name__} is not allowed")
+    """Walk the unpickled value (iteratively: depth is data, not call stack) and refuse what is not
+    plain data."""
+    stack: list[tuple[Any, str, int]] = [(value, where, 0)]
+    while stack:
+        item, path, depth = stack.pop()
+        if isinstance(item, (dict, list, tuple)) and depth >= MAX_DEPTH:
+            raise RestrictedPickleError(f"{where}: containers nested deeper than {MAX_DEPTH} levels")
+        if isinstance(item, dict):
+            for key, child in item.items():
+                if not isinstance(key, (str, int)):
+                    raise RestrictedPickleError(f"{path}: dict key {key!r} is not a string or integer")
+                stack.append((child, f"{path}[{key!r}]", depth + 1))
+        elif isinstance(item, (list, tuple)):
+            stack.extend((child, f"{path}[{i}]", depth + 1) for i, child in enumerate(item))
+        elif isinstance(item, np.ndarray):
+            if item.dtype.kind != "f":
+                raise RestrictedPickleError(f"{path}: array of dtype {item.dtype} (only float arrays are allowed)")
+        elif isinstance(item, (bool, int, float, np.number, np.bool_)) or item is None:
+            continue
+        else:
+            raise RestrictedPickleError(f"{path}: value of type {type(item).__name__} is not allowed")
 
 
 def loads(data: bytes, source: str = "<bytes>") -> Any:
@@ -91,7 +102,8 @@ def loads(data: bytes, source: str = "<bytes>") -> Any:
         value = _Unpickler(io.BytesIO(data)).load()
     except RestrictedPickleError as exc:
         raise RestrictedPickleError(f"{source}: {exc}") from None
-    except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError, IndexError, MemoryError) as exc:
+    except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError, IndexError, MemoryError,
+            RecursionError) as exc:
         raise RestrictedPickleError(f"{source}: truncated or corrupt pickle ({type(exc).__name__}: {exc})") from None
     _check_value(value, source)
     return value

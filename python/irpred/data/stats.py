@@ -21,12 +21,13 @@ def _empty() -> dict[str, Any]:
             "source_agree": 0, "episodes": 0, "episodes_any_crash": 0, "episodes_av_crash": 0}
 
 
-def compute_stats(root: str | Path) -> dict[str, Any]:
-    """Counts per split and over all splits ("all")."""
+def compute_stats(root: str | Path, verify: bool = False) -> dict[str, Any]:
+    """Counts per split and over all splits ("all"); ``verify`` first checks every shard's SHA-256
+    digest (a mismatch raises :class:`~irpred.data.cache.CacheError` naming the shard)."""
     root = Path(root)
     index = read_index(root)
     per: dict[str, dict[str, Any]] = {s: _empty() for s in (*SPLITS, "all")}
-    for shard, record in enumerate(load_records(root)):
+    for shard, record in enumerate(load_records(root, verify=verify)):
         for unit in record.get("episodes", []) + record.get("scenarios", []):
             for key in (unit["split"], "all"):
                 per[key]["episodes"] += 1
