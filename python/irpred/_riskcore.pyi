@@ -14,6 +14,7 @@ __all__ = [
     "harm_models",
     "agent_mass",
     "default_num_threads",
+    "MAX_NUM_THREADS",
     "AGENT_TYPES",
     "HARM_MODELS",
     "__version__",
@@ -30,6 +31,7 @@ __all__ = [
 ]
 
 AGENT_TYPES: list[str]
+MAX_NUM_THREADS: int
 HARM_MODELS: list[str]
 __version__: str
 

@@ -9,14 +9,19 @@ sizes) happens once, in the core, before any work starts; every error is a subcl
 names the argument, the index and the rule.
 
 The GIL is released while the core runs, so Python threads can score in parallel; the core's own
-thread pool has ``num_threads`` threads (argument, else ``IRPRED_NUM_THREADS``, else the CPU count)
-and is rebuilt in a child process after ``fork()``.
+thread pool has ``num_threads`` threads (argument, else ``IRPRED_NUM_THREADS``, else the CPU count; at
+most :data:`MAX_NUM_THREADS`) and is rebuilt in a child process after ``fork()``. A large call from the
+main thread runs on a helper thread so that Ctrl-C raises ``KeyboardInterrupt`` at once (the core's
+work itself cannot be cancelled mid-call; it finishes in the background). float32 positions too far
+from the origin to hold 1 cm raise a :class:`PrecisionWarning`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+import threading
+import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -41,7 +46,25 @@ ConfigError = _riskcore.ConfigError
 RiskTypeError = _riskcore.RiskTypeError
 InternalError = _riskcore.InternalError
 
+#: The largest ``num_threads`` (argument or ``IRPRED_NUM_THREADS``) a call accepts; the binding
+#: refuses more with :class:`RangeError`.
+MAX_NUM_THREADS: int = int(_riskcore.MAX_NUM_THREADS)
+
 _TYPE_CODES: dict[str, int] = {name: i for i, name in enumerate(AGENT_TYPES)}
+
+
+class PrecisionWarning(UserWarning):
+    """float32 positions so far from the origin that float32 cannot hold them to 1 cm.
+
+    The core computes in float64, but the digits float32 dropped are gone before it sees them: at
+    UTM-scale coordinates (5.7e6 m) float32 positions are 0.5 m apart, enough to change the best
+    candidate. Pass float64 arrays or positions in a local frame. Strict mode is the warnings filter:
+    ``warnings.simplefilter("error", irpred.PrecisionWarning)`` makes it an error.
+    """
+
+
+#: [m] the coarsest float32 position spacing accepted without a :class:`PrecisionWarning`
+FLOAT32_POSITION_RESOLUTION_M = 0.01
 
 # The defaults live in the Rust core (one source of truth); the dataclass below reads them.
 _DEFAULTS: dict[str, Any] = dict(_riskcore.default_config())
@@ -115,7 +138,9 @@ class RiskScores:
     ``max_acceptable_risk``, 10 valid). Per (candidate, agent) (C, N): ``ego_risk`` (R_ego,j),
     ``agent_risk`` (R_obs,j), ``max_risk_step`` (step of max H*P, -1 if P is 0 throughout),
     ``max_prob``, ``max_harm``. ``best`` is the minimum-cost candidate among the highest validity
-    level present.
+    level present. ``dt`` is the step length of the scored scene (step k, 0-based, is at time
+    (k + 1) dt) and ``agent_names`` the names passed to :func:`score_candidates`, if any; both let
+    :meth:`explain` speak in agents and seconds.
     """
 
     cost: FloatArray
@@ -132,6 +157,8 @@ class RiskScores:
     max_prob: FloatArray
     max_harm: FloatArray
     best: int = field(default=0)
+    dt: float = 0.1
+    agent_names: tuple[str, ...] | None = None
 
     @property
     def n_candidates(self) -> int:
@@ -145,8 +172,14 @@ class RiskScores:
         """Candidate indices from best to worst: highest validity first, then lowest cost."""
         return np.lexsort((np.arange(self.n_candidates), self.cost, -self.validity.astype(np.int64)))
 
+    def step_time(self, step: int) -> float | None:
+        """The time in seconds of a 0-based step index (None for -1, "never")."""
+        return None if step < 0 else (int(step) + 1) * self.dt
+
     def explain(self, candidate: int) -> dict[str, Any]:
-        """A readable summary of one candidate: its costs and the agent that drives its risk."""
+        """A readable summary of one candidate: its costs and the agent that drives its risk, by name
+        (``critical_agent_name``: the given name, else ``"agent <index>"``) and by time
+        (``critical_time_s``, None when the probability is 0 throughout)."""
         c = int(candidate)
         if not 0 <= c < self.n_candidates:
             raise RangeError(f"candidate: must be in 0..{self.n_candidates} (got {candidate})")
@@ -162,9 +195,12 @@ class RiskScores:
         }
         if self.n_agents:
             j = int(np.argmax(self.ego_risk[c] + self.agent_risk[c]))
+            step = int(self.max_risk_step[c, j])
             out.update(
                 critical_agent=j,
-                critical_step=int(self.max_risk_step[c, j]),
+                critical_agent_name=self.agent_names[j] if self.agent_names is not None else f"agent {j}",
+                critical_step=step,
+                critical_time_s=self.step_time(step),
                 critical_prob=float(self.max_prob[c, j]),
                 critical_harm=float(self.max_harm[c, j]),
             )
@@ -174,8 +210,39 @@ class RiskScores:
 # --------------------------------------------------------------------------------------- inputs
 
 
-def _float_array(value: Any, name: str) -> FloatArray:
-    """float32/float64 arrays (any strides) or nested sequences of numbers -> native float64."""
+def _coarse_float32(arr: np.ndarray, xy_columns: bool) -> tuple[float, float] | None:
+    """(largest |position|, its float32 spacing) when float32 cannot resolve these positions to
+    FLOAT32_POSITION_RESOLUTION_M, else None."""
+    xy = arr[..., :2] if xy_columns and arr.ndim >= 1 else arr
+    if xy.size == 0:
+        return None
+    largest = float(np.nanmax(np.abs(xy), initial=0.0))
+    if not np.isfinite(largest):
+        return None  # the core names the non-finite entry
+    spacing = float(np.spacing(np.float32(largest)))
+    return (largest, spacing) if spacing > FLOAT32_POSITION_RESOLUTION_M else None
+
+
+def _warn_coarse(coarse: dict[str, tuple[float, float]]) -> None:
+    """One :class:`PrecisionWarning` per call, naming every coarse argument."""
+    if not coarse:
+        return
+    largest, spacing = max(coarse.values())
+    warnings.warn(
+        f"{', '.join(coarse)}: float32 positions up to {largest:.4g} m are only {spacing:.3g} m apart, coarser "
+        f"than {FLOAT32_POSITION_RESOLUTION_M} m; pass float64 arrays or positions in a local frame (the "
+        "results can change with the lost digits)",
+        PrecisionWarning,
+        stacklevel=3,
+    )
+
+
+def _float_array(value: Any, name: str, positions: Literal["all", "xy"] | None = None,
+                 coarse: dict[str, tuple[float, float]] | None = None) -> FloatArray:
+    """float32/float64 arrays (any strides) or nested sequences of numbers -> native float64.
+
+    ``positions``: the array holds positions ("all" its values, "xy" its first two columns); float32
+    ones too coarse for 1 cm are recorded in ``coarse`` (name -> (largest, spacing)) for one warning."""
     if isinstance(value, np.ndarray):
         arr = value
     elif hasattr(value, "__array__") or isinstance(value, (list, tuple)):
@@ -191,6 +258,10 @@ def _float_array(value: Any, name: str) -> FloatArray:
         pass  # a Python list of ints is a fine way to write coordinates
     else:
         raise RiskTypeError(f"{name}: dtype must be float32 or float64, got {arr.dtype}")
+    if positions is not None and coarse is not None and arr.dtype == np.float32:
+        found = _coarse_float32(arr, xy_columns=positions == "xy")
+        if found is not None:
+            coarse[name] = found
     if arr.dtype != np.float64 or not arr.flags.aligned:
         arr = arr.astype(np.float64)  # computed in float64, as the spec says
     return arr
@@ -223,6 +294,23 @@ def _type_codes(agent_types: Any, n: int) -> list[int]:
     return codes
 
 
+def _agent_names(agent_names: Any, n: int) -> tuple[str, ...] | None:
+    if agent_names is None:
+        return None
+    if isinstance(agent_names, str):
+        raise RiskTypeError("agent_names: expected a sequence of N names, got a str")
+    try:
+        names = tuple(agent_names)
+    except TypeError:
+        raise RiskTypeError(f"agent_names: expected a sequence of N names, got {type(agent_names).__name__}") from None
+    if len(names) != n:
+        raise ShapeError(f"agent_names: expected {n} entries (one per agent), got {len(names)}")
+    for i, name in enumerate(names):
+        if not isinstance(name, (str, np.str_)):
+            raise RiskTypeError(f"agent_names[{i}]: expected a str, got {type(name).__name__}")
+    return tuple(str(name) for name in names)
+
+
 def _scene_kwargs(
     ego_states: Any,
     agent_means: Any,
@@ -237,9 +325,10 @@ def _scene_kwargs(
     ego_type: str,
     ego_mass: float | None,
     dt: float,
+    coarse: dict[str, tuple[float, float]],
 ) -> dict[str, Any]:
-    ego = _float_array(ego_states, "ego_states")
-    means = _float_array(agent_means, "agent_means")
+    ego = _float_array(ego_states, "ego_states", positions="xy", coarse=coarse)
+    means = _float_array(agent_means, "agent_means", positions="all", coarse=coarse)
     covs = _float_array(agent_covs, "agent_covs")
     single_mode = means.ndim == 3  # (N, T, 2): one mode
     if single_mode:
@@ -301,6 +390,43 @@ def _num_threads(num_threads: int | None) -> int | None:
     return int(num_threads)
 
 
+# Calls with at least this many (candidate, agent, mode, step) evaluations run on a helper thread while
+# the main thread waits in an interruptible join, so Ctrl-C raises KeyboardInterrupt at once instead
+# of when the call ends (smaller calls end before a person can press a key; the thread would cost more).
+_INTERRUPTIBLE_WORK = 200_000
+
+
+def _call_core(fn: Callable[..., Any], work: int, **kwargs: Any) -> Any:
+    """``fn(**kwargs)``, interruptible by Ctrl-C when large and called from the main thread.
+
+    The core has no cancellation point inside its scoring loop, so an interrupted call still runs to
+    its end on its (non-daemon) thread and its result is dropped; the process exits after it.
+    """
+    if work < _INTERRUPTIBLE_WORK or threading.current_thread() is not threading.main_thread():
+        return fn(**kwargs)
+    outcome: dict[str, Any] = {}
+
+    def target() -> None:
+        try:
+            outcome["value"] = fn(**kwargs)
+        except BaseException as exc:  # handed to the caller's thread below
+            outcome["error"] = exc
+
+    worker = threading.Thread(target=target, name="irpred-riskcore-call")
+    worker.start()
+    worker.join()  # the GIL is released by the core; a signal interrupts this wait
+    if "error" in outcome:
+        raise outcome["error"]
+    return outcome["value"]
+
+
+def _work(kwargs: dict[str, Any]) -> int:
+    means, ego = kwargs["agent_means"], kwargs["ego_states"]
+    if means.ndim != 4 or ego.ndim != 3:
+        return 0  # a shape error: the core reports it at once
+    return int(ego.shape[0]) * int(np.prod(means.shape[:3]))
+
+
 # ------------------------------------------------------------------------------------ functions
 
 
@@ -323,6 +449,7 @@ def score_candidates(
     reference_path: npt.ArrayLike | None = None,
     config: RiskConfig | dict[str, Any] | None = None,
     num_threads: int | None = None,
+    agent_names: Sequence[str] | None = None,
 ) -> RiskScores:
     """Score C candidate ego trajectories against N predicted agents (M modes, T steps).
 
@@ -343,21 +470,29 @@ def score_candidates(
         reference_path: (K, 2) path for the lateral-offset planner term (``w_lateral``).
         config: a :class:`RiskConfig` (or a dict of its fields); defaults when omitted.
         num_threads: size of the core's thread pool; ``IRPRED_NUM_THREADS`` or the CPU count when omitted.
+        agent_names: N names for :meth:`RiskScores.explain` (not used by the maths).
 
     Returns:
         :class:`RiskScores`.
     """
+    coarse: dict[str, tuple[float, float]] = {}  # float32 positions too coarse for 1 cm
     kwargs = _scene_kwargs(
         ego_states, agent_means, agent_covs, agent_sizes, agent_types, agent_yaws, agent_speeds,
-        mode_probs, agent_masses, ego_size, ego_type, ego_mass, dt,
+        mode_probs, agent_masses, ego_size, ego_type, ego_mass, dt, coarse,
     )
+    names = _agent_names(agent_names, len(kwargs["agent_types"]))
     boundary = None
     if road_boundary is not None:
         if isinstance(road_boundary, np.ndarray) and road_boundary.ndim == 2:
             road_boundary = [road_boundary]  # one polyline given bare
-        boundary = [_float_array(p, f"road_boundary[{i}]") for i, p in enumerate(road_boundary)]
-    ref = None if reference_path is None else _float_array(reference_path, "reference_path")
-    raw = _riskcore.score(
+        boundary = [_float_array(p, f"road_boundary[{i}]", positions="all", coarse=coarse)
+                    for i, p in enumerate(road_boundary)]
+    ref = None if reference_path is None else _float_array(reference_path, "reference_path", positions="all",
+                                                           coarse=coarse)
+    _warn_coarse(coarse)
+    raw = _call_core(
+        _riskcore.score,
+        _work(kwargs),
         **kwargs,
         road_boundary=boundary,
         reference_path=ref,
@@ -365,7 +500,7 @@ def score_candidates(
         num_threads=_num_threads(num_threads),
     )
     best = int(raw.pop("best"))
-    return RiskScores(**raw, best=best)
+    return RiskScores(**raw, best=best, dt=kwargs["dt"], agent_names=names)
 
 
 def collision_probability(
@@ -388,11 +523,14 @@ def collision_probability(
 
     Arguments as in :func:`score_candidates`.
     """
+    coarse: dict[str, tuple[float, float]] = {}  # float32 positions too coarse for 1 cm
     kwargs = _scene_kwargs(
         ego_states, agent_means, agent_covs, agent_sizes, agent_types, agent_yaws, agent_speeds,
-        mode_probs, None, ego_size, ego_type, None, dt,
+        mode_probs, None, ego_size, ego_type, None, dt, coarse,
     )
-    return _riskcore.collision_probability(
+    _warn_coarse(coarse)
+    return _call_core(  # type: ignore[no-any-return]
+        _riskcore.collision_probability, _work(kwargs),
         **kwargs, config=_config_dict(config), num_threads=_num_threads(num_threads)
     )
 

@@ -46,6 +46,32 @@ fn run_detached<T: Send>(
     }
 }
 
+/// The largest thread-pool size a call accepts (argument or `IRPRED_NUM_THREADS`): far above any
+/// machine this runs on, low enough that a typo (`num_threads=1000`) is refused instead of spawning
+/// a thousand OS threads.
+const MAX_NUM_THREADS: usize = 256;
+
+/// The thread count of a call (the argument, else `IRPRED_NUM_THREADS`, else the CPU count), refused
+/// above [`MAX_NUM_THREADS`].
+fn checked_threads(py: Python<'_>, requested: Option<usize>) -> PyResult<Option<usize>> {
+    let n = riskcore::pool::resolve_threads(requested).map_err(|e| to_py_err(py, &e))?;
+    if n > MAX_NUM_THREADS {
+        let rule = if requested.is_some() {
+            format!("must be <= {MAX_NUM_THREADS} (got {n})")
+        } else {
+            let env = riskcore::pool::NUM_THREADS_ENV;
+            format!("{env} must be <= {MAX_NUM_THREADS} (got {n})")
+        };
+        let err = RiskError::OutOfRange {
+            arg: "num_threads",
+            index: vec![],
+            rule,
+        };
+        return Err(to_py_err(py, &err));
+    }
+    Ok(Some(n))
+}
+
 /// Score candidate ego trajectories. Arguments as in `irpred.risk.score_candidates`, already
 /// normalised to float64 arrays of the full rank by the Python layer.
 #[pyfunction]
@@ -100,6 +126,7 @@ fn score<'py>(
         Some(d) => config_from_dict(d)?,
         None => RiskConfig::default(),
     };
+    let num_threads = checked_threads(py, num_threads)?;
     let scores = run_detached(py, || riskcore::score(&scene, &cfg, num_threads))?;
 
     let (c, n) = (scores.n_candidates, scores.n_agents);
@@ -189,6 +216,7 @@ fn collision_probability<'py>(
         Some(d) => config_from_dict(d)?,
         None => RiskConfig::default(),
     };
+    let num_threads = checked_threads(py, num_threads)?;
     let p = run_detached(py, || {
         riskcore::collision_probability(&scene, &cfg, num_threads)
     })?;
@@ -245,6 +273,7 @@ fn _riskcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(harm_models, m)?)?;
     m.add_function(wrap_pyfunction!(agent_mass, m)?)?;
     m.add_function(wrap_pyfunction!(default_num_threads, m)?)?;
+    m.add("MAX_NUM_THREADS", MAX_NUM_THREADS)?;
     m.add("AGENT_TYPES", AgentType::NAMES.to_vec())?;
     m.add("HARM_MODELS", HarmModel::NAMES.to_vec())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

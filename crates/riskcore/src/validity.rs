@@ -3,8 +3,9 @@
 //! Entry points: [`kinematic_valid`] (level 0), [`overlaps_mean_agent`] (level 1), [`validity_level`]
 //! (all levels), [`best_candidate`].
 //!
-//! Levels, the first failing check wins: 0 kinematically invalid (|speed| > `max_speed`,
-//! |acceleration| = |v_{t+1} - v_t| / dt > `max_acceleration`, or |curvature| =
+//! Levels, the first failing check wins: 0 kinematically invalid (speed < 0 or > `max_speed`, the
+//! speed the positions imply |p_{t+1} - p_t| / dt > `max_speed` (the speed column alone cannot vouch
+//! for positions that jump), |acceleration| = |v_{t+1} - v_t| / dt > `max_acceleration`, or |curvature| =
 //! |wrap(yaw_{t+1} - yaw_t)| / |p_{t+1} - p_t| > `max_curvature`, curvature skipped where the ego moves
 //! less than 1e-9 m); 1 the ego box overlaps the box of an agent's most probable mode (mean position,
 //! yaw; true size, margin-inflated in `etp` mode) at the same step; 2 the ego box hits the road
@@ -30,9 +31,14 @@ pub const LEVEL_VALID: i32 = 10;
 /// Below this step length (m) the curvature is not evaluated (a standing ego has no curvature).
 const MIN_STEP_FOR_CURVATURE_M: f64 = 1e-9;
 
-/// Whether the candidate respects the speed, acceleration and curvature limits.
+/// Whether the candidate respects the speed, acceleration and curvature limits, checked on both the
+/// speed column and the positions.
 pub fn kinematic_valid(ego: &[EgoStep], dt: f64, config: &RiskConfig) -> bool {
-    if ego.iter().any(|e| e.speed.abs() > config.max_speed) {
+    // The ego is never modelled reversing: a negative speed is a broken candidate, not a slow one.
+    if ego
+        .iter()
+        .any(|e| !(0.0..=config.max_speed).contains(&e.speed))
+    {
         return false;
     }
     for w in ego.windows(2) {
@@ -40,6 +46,9 @@ pub fn kinematic_valid(ego: &[EgoStep], dt: f64, config: &RiskConfig) -> bool {
             return false;
         }
         let ds = (w[1].x - w[0].x).hypot(w[1].y - w[0].y);
+        if ds / dt > config.max_speed {
+            return false;
+        }
         if ds > MIN_STEP_FOR_CURVATURE_M
             && wrap_angle(w[1].yaw - w[0].yaw).abs() / ds > config.max_curvature
         {
@@ -143,6 +152,28 @@ mod tests {
             EgoStep::new(1.0, 0.0, 0.5, 10.0),
         ];
         assert!(!kinematic_valid(&sharp, 0.1, &cfg));
+    }
+
+    #[test]
+    fn candidate_that_jumps_500_m_in_one_step_is_kinematically_invalid() {
+        // Regression (issue 11, row 10): the speed column said 10 m/s while the positions jumped.
+        let cfg = RiskConfig::default();
+        let mut jump: Vec<EgoStep> = (0..5)
+            .map(|k| EgoStep::new(k as f64, 0.0, 0.0, 10.0))
+            .collect();
+        jump[3] = EgoStep::new(503.0, 0.0, 0.0, 10.0);
+        assert!(!kinematic_valid(&jump, 0.1, &cfg));
+    }
+
+    #[test]
+    fn negative_speed_column_is_kinematically_invalid() {
+        let cfg = RiskConfig::default();
+        let reversing: Vec<EgoStep> = (0..5)
+            .map(|k| EgoStep::new(-0.5 * k as f64, 0.0, 0.0, -5.0))
+            .collect();
+        assert!(!kinematic_valid(&reversing, 0.1, &cfg));
+        let standing: Vec<EgoStep> = (0..5).map(|_| EgoStep::new(0.0, 0.0, 0.0, 0.0)).collect();
+        assert!(kinematic_valid(&standing, 0.1, &cfg));
     }
 
     #[test]
