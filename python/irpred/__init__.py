@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
 
-# public name -> submodule that defines it
+# public name -> submodule that defines it ("module:attribute" where the public name differs)
 _EXPORTS: dict[str, str] = {
     # risk core (issue 2)
     "AGENT_TYPES": "irpred.risk",
@@ -53,6 +53,29 @@ _EXPORTS: dict[str, str] = {
     "PlanningError": "irpred.planning",
     "HighwayPlannerPolicy": "irpred.planning.highway",
     "make_drive_env": "irpred.planning.highway",
+    # every error class the package raises, so `except irpred.ShapeError` works without knowing the
+    # submodule; the risk core's (all RiskInputError or RiskTypeError, see irpred.risk) first
+    "ShapeError": "irpred.risk",
+    "NonFiniteError": "irpred.risk",
+    "CovarianceError": "irpred.risk",
+    "RangeError": "irpred.risk",
+    "UnknownNameError": "irpred.risk",
+    "EmptyInputError": "irpred.risk",
+    "ConfigError": "irpred.risk",  # a RiskConfig field (the README's list of risk errors)
+    "RiskTypeError": "irpred.risk",
+    "InternalError": "irpred.risk",
+    "PrecisionWarning": "irpred.risk",  # float32 positions too coarse for 1 cm (a UserWarning)
+    # the two other config errors share the class name ConfigError in their modules
+    "ExperimentConfigError": "irpred.model.config:ConfigError",
+    "SceneConfigError": "irpred.data.config:ConfigError",
+    "CheckpointError": "irpred.training.checkpoint",
+    "BatchError": "irpred.model.net",
+    "SceneError": "irpred.scene",
+    "ShardError": "irpred.data.shards",
+    "CacheError": "irpred.data.cache",
+    "ShardBuildError": "irpred.data.cache",
+    "DeepAccidentFormatError": "irpred.data.deepaccident",
+    "RestrictedPickleError": "irpred.data.restricted_pickle",
 }
 
 __all__ = sorted([*_EXPORTS, "__version__"])
@@ -73,10 +96,11 @@ if TYPE_CHECKING:  # pragma: no cover
 
 
 def __getattr__(name: str) -> Any:
-    module = _EXPORTS.get(name)
-    if module is None:
+    target = _EXPORTS.get(name)
+    if target is None:
         raise AttributeError(f"module 'irpred' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
+    module, _, attribute = target.partition(":")
+    value = getattr(importlib.import_module(module), attribute or name)
     globals()[name] = value
     return value
 

@@ -23,27 +23,49 @@ VALIDITY_NAMES = {0: "kinematics", 1: "mean-overlap", 2: "boundary", 3: "risk>ma
 
 def load_risk_config(path: Path | None) -> Any:
     """A :class:`irpred.RiskConfig` from a YAML or TOML file (keys = its fields), or the defaults."""
-    from irpred.risk import RiskConfig
+    from irpred.cli import UsageError
+    from irpred.risk import RiskConfig, RiskInputError
 
     if path is None:
         return RiskConfig()
     if not path.is_file():
-        from irpred.cli import UsageError
-
         raise UsageError(f"config file not found: {path}")
-    text = path.read_text()
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{path}: cannot read the config file: {exc}") from None
     if path.suffix.lower() == ".toml":
         import tomllib
 
-        values = tomllib.loads(text)
+        try:
+            values = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise UsageError(f"{path}: not valid TOML: {exc}") from None
     else:
         import yaml
 
-        values = yaml.safe_load(text) or {}
+        try:
+            values = yaml.safe_load(text) or {}
+        except yaml.YAMLError as exc:
+            raise UsageError(f"{path}: not valid YAML: {_yaml_problem(exc)}") from None
     if not isinstance(values, dict):
-        raise ValueError(f"{path}: expected a mapping of RiskConfig fields, got {type(values).__name__}")
+        raise UsageError(f"{path}: expected a mapping of RiskConfig fields, got {type(values).__name__}")
     values = values.get("risk", values)  # allow a `risk:` section
-    return RiskConfig.from_dict(values)
+    if not isinstance(values, dict):
+        raise UsageError(f"{path}: the 'risk' section must be a mapping of RiskConfig fields, "
+                         f"got {type(values).__name__}")
+    try:
+        return RiskConfig.from_dict(values)
+    except (RiskInputError, TypeError) as exc:
+        raise UsageError(f"{path}: {exc}") from None
+
+
+def _yaml_problem(exc: Exception) -> str:
+    """A YAML error on one line: what is wrong and where (PyYAML's own text spans several lines)."""
+    problem = getattr(exc, "problem", None) or getattr(exc, "context", None) or str(exc).splitlines()[0]
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+    return f"{problem}{where}"
 
 
 def format_ranking(scene: Any, scores: Any, top: int) -> str:
@@ -57,9 +79,8 @@ def format_ranking(scene: Any, scores: Any, top: int) -> str:
         v_end, d_end = scene.candidate_params[c]
         critical = ""
         if "critical_agent" in info and info["critical_prob"] > 0:
-            j = info["critical_agent"]
             critical = (
-                f"{scene.agent_names[j]} (P={info['critical_prob']:.3g} at t={(info['critical_step'] + 1) * scene.dt:.1f}s)"
+                f"{info['critical_agent_name']} (P={info['critical_prob']:.3g} at t={info['critical_time_s']:.1f}s)"
             )
         rows.append(
             f"{rank:>4} {int(c):>4} {v_end:>6.2f} {d_end:>6.2f} {VALIDITY_NAMES.get(info['validity'], '?'):>12} "
@@ -69,6 +90,18 @@ def format_ranking(scene: Any, scores: Any, top: int) -> str:
     return "\n".join(rows)
 
 
+# [m] around the drawn tracks, beyond half the longest box: room for the ellipses and the labels
+PLOT_MARGIN_M = 4.0
+
+
+def scene_limits(scene: Any) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The (x, y) axis limits of the scene picture: every candidate and every agent's mean track."""
+    points = np.concatenate([scene.ego_states[..., :2].reshape(-1, 2), scene.agent_means.reshape(-1, 2)])
+    margin = PLOT_MARGIN_M + 0.5 * float(max(np.max(scene.agent_sizes[:, 0], initial=0.0), scene.ego_size[0]))
+    lo, hi = points.min(axis=0) - margin, points.max(axis=0) + margin
+    return (float(lo[0]), float(hi[0])), (float(lo[1]), float(hi[1]))
+
+
 def plot_scene(scene: Any, scores: Any, out: Path) -> None:
     import matplotlib
 
@@ -76,7 +109,10 @@ def plot_scene(scene: Any, scores: Any, out: Path) -> None:
     import matplotlib.pyplot as plt
     from matplotlib.patches import Ellipse, Rectangle
 
-    fig, ax = plt.subplots(figsize=(13, 4.6), dpi=110)
+    (x0, x1), (y0, y1) = scene_limits(scene)
+    width_in = 13.0
+    height_in = min(max(width_in * (y1 - y0) / (x1 - x0) + 1.2, 4.0), 9.0)  # equal aspect, plus the title
+    fig, ax = plt.subplots(figsize=(width_in, height_in), dpi=110)
     for line in scene.road_boundary:
         ax.plot(line[:, 0], line[:, 1], color="black", lw=2)
     ax.plot(scene.reference_path[:, 0], scene.reference_path[:, 1], ls="--", color="0.6", lw=1, label="reference path")
@@ -109,7 +145,12 @@ def plot_scene(scene: Any, scores: Any, out: Path) -> None:
         yaw_deg = float(np.degrees(scene.agent_yaws[j, 0, 0]))
         ax.add_patch(Rectangle((mu[0, 0] - length / 2, mu[0, 1] - width / 2), length, width, angle=yaw_deg,
                                rotation_point="center", color=col, alpha=0.6))
-        ax.annotate(name, mu[0], textcoords="offset points", xytext=(4, 6), fontsize=8, color=col)
+        # the label goes on the far side of the agent from the ego's lane (y = 0), where the candidate
+        # fan is, on a white box so crossing lines do not hide it
+        above = mu[0, 1] >= 0.0
+        ax.annotate(name, mu[0], textcoords="offset points", xytext=(0, 9 if above else -9), fontsize=8,
+                    color=col, ha="center", va="bottom" if above else "top", zorder=5,
+                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8})
         for t in range(9, steps, 10):  # 2-sigma ellipses every second
             vals, vecs = np.linalg.eigh(scene.agent_covs[j, 0, t])
             angle = np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1]))
@@ -119,8 +160,8 @@ def plot_scene(scene: Any, scores: Any, out: Path) -> None:
     sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(lo, hi))
     fig.colorbar(sm, ax=ax, label="total cost J (highest validity level)", shrink=0.8)
     ax.set_aspect("equal")
-    ax.set_xlim(-35, 75)
-    ax.set_ylim(-12, 12)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(
@@ -198,7 +239,7 @@ def run_static(args: argparse.Namespace) -> int:
     kwargs = scene.score_kwargs()
     score_candidates(**kwargs, config=config, num_threads=args.threads)  # warm-up: pool start
     t0 = time.perf_counter()
-    scores = score_candidates(**kwargs, config=config, num_threads=args.threads)
+    scores = score_candidates(**kwargs, config=config, num_threads=args.threads, agent_names=scene.agent_names)
     elapsed_ms = (time.perf_counter() - t0) * 1e3
     levels, counts = np.unique(scores.validity, return_counts=True)
     print(
