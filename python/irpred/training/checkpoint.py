@@ -2,7 +2,9 @@
 
 One ``.safetensors`` file holds the model weights (``model.*``), optionally the optimiser state
 (``optim.*``), and in its string metadata the format tag, the full experiment config and the training
-state (epoch, best metric, scheduler, metrics history) as JSON. A sidecar ``<name>.json`` repeats the
+state (epoch, best metric, scheduler, metrics history) as JSON, and ``weights_sha256``, the SHA-256
+of the tensor data, which loading checks (files written before the digest existed load unchecked). A
+sidecar ``<name>.json`` repeats the
 config and the state for people and tools. Every file is written to a temporary name in the same
 folder, flushed, fsynced and renamed, so a crash never leaves a half-written checkpoint under the real
 name.
@@ -10,6 +12,7 @@ name.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import tempfile
@@ -29,6 +32,12 @@ __all__ = ["FORMAT", "Checkpoint", "CheckpointError", "atomic_write", "load_chec
            "optimizer_state_from_tensors", "optimizer_state_to_tensors", "save_checkpoint"]
 
 FORMAT = "irpred-checkpoint/1"
+DIGEST_KEY = "weights_sha256"  # metadata key: SHA-256 of every byte after the safetensors header
+
+
+def _tensor_data(blob: bytes) -> bytes:
+    """The tensor bytes of a safetensors blob (everything after the 8-byte length and the header)."""
+    return blob[8 + int.from_bytes(blob[:8], "little"):]
 
 
 class CheckpointError(ValueError):
@@ -90,6 +99,9 @@ def save_checkpoint(path: str | Path, model_state: dict[str, torch.Tensor], conf
     tensors.update(optim_tensors or {})
     state = dict(state or {})
     meta = {"format": FORMAT, "config": config.to_json(), "state": json.dumps(state, sort_keys=True)}
+    # the tensor bytes do not depend on the metadata, so the digest of a first serialisation holds
+    # for the final one
+    meta[DIGEST_KEY] = hashlib.sha256(_tensor_data(st_save(tensors, metadata=meta))).hexdigest()
     blob = st_save(tensors, metadata=meta)
     atomic_write(path, lambda fh: fh.write(blob))
     sidecar = {"format": FORMAT, "config": config.to_dict(), "state": state}
@@ -135,6 +147,10 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         tensors = st_load(data)
     except (SafetensorError, RuntimeError, ValueError) as exc:
         raise CheckpointError(f"{p}: truncated or corrupt tensor data: {exc}") from None
+    digest = meta.get(DIGEST_KEY)
+    if digest is not None and hashlib.sha256(_tensor_data(data)).hexdigest() != digest:
+        raise CheckpointError(f"{p}: the weights do not match the SHA-256 digest saved with them (the file "
+                              "changed after it was written); use another copy or retrain")
     try:
         config = ExperimentConfig.from_dict(json.loads(meta["config"]), source=f"{p} (config)")
         state = json.loads(meta.get("state", "{}"))

@@ -1,9 +1,12 @@
 """``irpred train`` and ``irpred evaluate``.
 
     irpred train --config reference --out runs/ref            # packaged config by name, or a YAML path
+    irpred train --config default --data my_cache --epochs 3  # your own cache, fewer epochs
     irpred train --config my.yaml --out runs/x --resume       # continue an interrupted run exactly
+    irpred train --config default --checkpoint-every 200      # also checkpoint every 200 steps
     torchrun --nproc_per_node 2 -m irpred train --config ...  # DistributedDataParallel (gloo on CPU)
-    irpred evaluate --checkpoint runs/ref --split test        # IR-Pred vs constant velocity
+    irpred evaluate --checkpoint runs/ref --split test        # a table: IR-Pred vs constant velocity
+    irpred evaluate --checkpoint reference --json m.json      # the table, and the metrics as JSON
 """
 
 from __future__ import annotations
@@ -11,10 +14,19 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 from pathlib import Path
+from typing import Any
 
-__all__ = ["register"]
+__all__ = ["format_metrics_table", "register"]
+
+
+def _positive(value: str) -> int:
+    count = int(value)
+    if count < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {count}")
+    return count
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -23,21 +35,44 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--config", required=True,
                    help="YAML config file, or a packaged config name (default, reference, smoke)")
     p.add_argument("--out", default="runs/irpred", help="output folder (default: runs/irpred)")
+    p.add_argument("--data", type=Path, default=None, metavar="DIR",
+                   help="train on this scene cache (irpred data generate/convert) instead of the config's data.path")
+    p.add_argument("--epochs", type=_positive, default=None, metavar="N", help="train N epochs (overrides train.epochs)")
+    p.add_argument("--checkpoint-every", type=_positive, default=None, metavar="STEPS",
+                   help="also write last.safetensors every STEPS optimiser steps inside an epoch (resumable "
+                   "exactly with --resume; one process only)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.safetensors")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_train)
 
-    e = subparsers.add_parser("evaluate", help="metrics of a checkpoint and of constant velocity on a split")
+    e = subparsers.add_parser("evaluate", help="metrics of a checkpoint and of constant velocity on a split (a table)")
     e.add_argument("--checkpoint", required=True, help="a .safetensors checkpoint, a run folder, or 'reference' (the shipped one)")
     e.add_argument("--split", default="test", choices=("train", "val", "test"))
     e.add_argument("--config", default=None,
                    help="take the data section from this config instead of the checkpoint's")
+    e.add_argument("--data", type=Path, default=None, metavar="DIR",
+                   help="evaluate on this scene cache instead of the data.path of the checkpoint (or --config)")
     e.add_argument("--max-samples", type=int, default=None, metavar="N",
                    help="evaluate at most N evenly spaced samples of the split (0 = the whole split; "
                    "default: the checkpoint's data.max_eval_samples)")
-    e.add_argument("--json", default=None, help="also write the metrics to this JSON file")
+    e.add_argument("--json", default=None, metavar="FILE",
+                   help="also write the metrics to this JSON file ('-': print JSON instead of the table)")
     e.add_argument("--no-progress", action="store_true")
     e.set_defaults(func=_evaluate)
+
+
+def _with_data_dir(config: Any, data: Path | None) -> Any:
+    """``config`` reading the scene cache at ``data`` (when given); a missing cache is a usage error."""
+    from irpred.cli import UsageError
+
+    if data is not None:
+        config = dataclasses.replace(config, data=dataclasses.replace(config.data, source="cache", path=str(data)))
+    if config.data.source == "cache" and not (Path(config.data.path) / "index.json").is_file():
+        where = "--data" if data is not None else "data.path"
+        raise UsageError(f"{where} {config.data.path}: no scene cache there (no index.json; relative paths are "
+                         f"taken from the current folder {Path.cwd()}); build one with `irpred data generate` "
+                         "and pass it with --data DIR")
+    return config
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -50,8 +85,15 @@ def _train(args: argparse.Namespace) -> int:
         config = load_config(args.config)
     except ConfigError as exc:
         raise UsageError(str(exc)) from None
+    if args.epochs is not None:
+        try:
+            config = dataclasses.replace(config, train=dataclasses.replace(config.train, epochs=args.epochs))
+        except ConfigError as exc:
+            raise UsageError(f"--epochs: {exc}") from None
+    config = _with_data_dir(config, args.data)
     try:
-        result = train(config, Path(args.out), resume=args.resume, progress=not args.no_progress)
+        result = train(config, Path(args.out), resume=args.resume, progress=not args.no_progress,
+                       checkpoint_every=args.checkpoint_every or 0)
     except (CheckpointError, FileExistsError) as exc:
         raise UsageError(str(exc)) from None
     import os
@@ -59,6 +101,27 @@ def _train(args: argparse.Namespace) -> int:
     if os.environ.get("RANK", "0") == "0":
         print(summary_json(result))
     return 0
+
+
+def _number(value: float) -> str:
+    return "-" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.4f}"
+
+
+def format_metrics_table(result: dict[str, dict[str, float]], split: str) -> str:
+    """The metrics of ``evaluate_checkpoint`` as an aligned text table: one row per metric."""
+    ours, base = result["irpred"], result["constant_velocity"]
+    names = list(ours) + [k for k in base if k not in ours]
+    width = max(len(n) for n in names)
+    count = int(result.get("samples", {}).get("count", 0))
+    lines = [f"{split} split, {count} samples (lower is better, except cal_* (ideal 0.393 / 0.865) and *_acc)",
+             f"{'metric':<{width}}  {'IR-Pred':>10}  {'const. vel.':>11}", "-" * (width + 25)]
+    for name in names:
+        if name == "num_agents":
+            lines.append(f"{name:<{width}}  {int(ours.get(name, 0)):>10d}  {int(base.get(name, 0)):>11d}")
+        else:
+            lines.append(f"{name:<{width}}  {_number(ours.get(name, float('nan'))):>10}  "
+                         f"{_number(base.get(name, float('nan'))):>11}")
+    return "\n".join(lines)
 
 
 def _evaluate(args: argparse.Namespace) -> int:
@@ -71,25 +134,29 @@ def _evaluate(args: argparse.Namespace) -> int:
         from irpred.predictor import reference_checkpoint_path
 
         args.checkpoint = str(reference_checkpoint_path() / "model.safetensors")
+    if args.max_samples is not None and args.max_samples < 0:
+        raise UsageError(f"--max-samples: must be >= 0 (got {args.max_samples})")
     try:
-        config = None
+        base = load_checkpoint(args.checkpoint).config
+        config = base
         if args.config:
             data = load_config(args.config).data
-            base = load_checkpoint(args.checkpoint).config
             config = ExperimentConfig(model=base.model, loss=base.loss, train=base.train, data=data)
         if args.max_samples is not None:
-            if args.max_samples < 0:
-                raise UsageError(f"--max-samples: must be >= 0 (got {args.max_samples})")
-            base_config = config if config is not None else load_checkpoint(args.checkpoint).config
-            config = dataclasses.replace(
-                base_config, data=dataclasses.replace(base_config.data, max_eval_samples=args.max_samples)
-            )
+            config = dataclasses.replace(config, data=dataclasses.replace(config.data,
+                                                                          max_eval_samples=args.max_samples))
+        config = _with_data_dir(config, args.data)
         result = evaluate_checkpoint(args.checkpoint, split=args.split, config=config,
                                      progress=not args.no_progress)
     except CheckpointError as exc:
         raise UsageError(str(exc)) from None
     text = json.dumps(result, indent=2, sort_keys=True)
+    if args.json == "-":
+        sys.stdout.write(text + "\n")
+        return 0
     if args.json:
         Path(args.json).write_text(text + "\n", encoding="utf-8")
-    sys.stdout.write(text + "\n")
+    sys.stdout.write(format_metrics_table(result, args.split) + "\n")
+    if args.json:
+        print(f"wrote {args.json}")
     return 0

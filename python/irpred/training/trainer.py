@@ -8,7 +8,9 @@ validation, one row of ``metrics.csv`` (and TensorBoard scalars when ``tensorboa
 Resume is exact at epoch granularity: every random stream is re-seeded at the start of each epoch from
 (seed, epoch, rank), and the checkpoint holds the weights, the Adam moments, the scheduler state and the
 metrics history, so an interrupted run continued with ``resume=True`` ends bit-identical to an
-uninterrupted one (on the same machine and thread count).
+uninterrupted one (on the same machine and thread count). With ``checkpoint_every=N`` (one process),
+``last.safetensors`` is also written every N optimiser steps inside an epoch, with the step, the
+running loss sums and the random states, and resuming from it is exact too.
 """
 
 from __future__ import annotations
@@ -178,10 +180,16 @@ def evaluate(model: nn.Module, loader: DataLoader[Any], config: ExperimentConfig
 
 
 def train(config: ExperimentConfig, out_dir: str | Path, *, resume: bool = False, progress: bool = True,
-          datasets: dict[str, Dataset[Any]] | None = None) -> TrainResult:
-    """Train per ``config`` into ``out_dir``; under ``torchrun`` (WORLD_SIZE > 1) with DDP."""
+          datasets: dict[str, Dataset[Any]] | None = None, checkpoint_every: int = 0) -> TrainResult:
+    """Train per ``config`` into ``out_dir``; under ``torchrun`` (WORLD_SIZE > 1) with DDP.
+    ``checkpoint_every`` > 0: also checkpoint every that many optimiser steps (one process only)."""
     out = Path(out_dir)
     world = int(os.environ.get("WORLD_SIZE", "1"))
+    if checkpoint_every < 0:
+        raise ValueError(f"checkpoint_every must be >= 0, got {checkpoint_every}")
+    if checkpoint_every and world > 1:
+        raise ValueError("checkpoint_every (mid-epoch checkpoints) needs a single process; under torchrun "
+                         "checkpoints are written per epoch")
     rank = int(os.environ.get("RANK", "0"))
     local_rank = int(os.environ.get("LOCAL_RANK", "0"))
     tc = config.train
@@ -199,15 +207,38 @@ def train(config: ExperimentConfig, out_dir: str | Path, *, resume: bool = False
         torch.backends.cudnn.benchmark = False
     try:
         return _train(config, out, resume=resume, progress=progress and rank == 0, datasets=datasets,
-                      world=world, rank=rank, device=device)
+                      world=world, rank=rank, device=device, checkpoint_every=checkpoint_every)
     finally:
         if own_group:
             dist.destroy_process_group()
 
 
+def _random_states() -> dict[str, Any]:
+    """Every random stream a training step draws from (JSON-safe), for mid-epoch checkpoints."""
+    np_state = np.random.get_state()
+    states: dict[str, Any] = {
+        "torch": torch.get_rng_state().tolist(),
+        "numpy": [np_state[0], np_state[1].tolist(), *np_state[2:]],
+        "python": [random.getstate()[0], list(random.getstate()[1]), random.getstate()[2]],
+    }
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        states["cuda"] = [s.tolist() for s in torch.cuda.get_rng_state_all()]
+    return states
+
+
+def _restore_random_states(states: dict[str, Any]) -> None:
+    torch.set_rng_state(torch.tensor(states["torch"], dtype=torch.uint8))
+    name, keys, *rest = states["numpy"]
+    np.random.set_state((name, np.asarray(keys, dtype=np.uint32), *rest))
+    version, internal, gauss = states["python"]
+    random.setstate((version, tuple(internal), gauss))
+    if "cuda" in states:
+        torch.cuda.set_rng_state_all([torch.tensor(s, dtype=torch.uint8) for s in states["cuda"]])
+
+
 def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
            datasets: dict[str, Dataset[Any]] | None, world: int, rank: int,
-           device: torch.device) -> TrainResult:
+           device: torch.device, checkpoint_every: int = 0) -> TrainResult:
     tc = config.train
     if stage_of(tc.epochs, config) == 2:
         try:
@@ -225,6 +256,7 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=max(tc.lr_step_epochs, 1),
                                                 gamma=tc.lr_gamma if tc.lr_step_epochs else 1.0)
     start_epoch, best, best_epoch, history = 1, math.inf, 0, []
+    partial: dict[str, Any] | None = None  # a mid-epoch checkpoint's position: step, sums, random states
     last_path = out / "last.safetensors"
     if resume:
         if not last_path.is_file():
@@ -248,6 +280,7 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
         start_epoch = int(ckpt.state["epoch"]) + 1
         best, best_epoch = float(ckpt.state["best"]), int(ckpt.state["best_epoch"])
         history = list(ckpt.state["history"])
+        partial = ckpt.state.get("partial_epoch")
     elif rank == 0 and last_path.exists():
         raise FileExistsError(f"{out} already holds a run (last.safetensors); pass --resume to continue "
                               "it or choose another --out")
@@ -284,9 +317,19 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
         t0 = time.perf_counter()
         keys = LOSS_KEYS
         sums = torch.zeros(len(keys) + 1, dtype=torch.float64)
+        skip = 0
+        if partial is not None and int(partial["epoch"]) == epoch:  # resume inside this epoch
+            skip = int(partial["step"])
+            sums = torch.tensor(partial["sums"], dtype=torch.float64)
+            t0 -= float(partial["seconds"])
         bar = tqdm(train_loader, desc=f"epoch {epoch}/{tc.epochs} (stage {stage})", disable=not progress,
                    leave=False)
-        for batch in bar:
+        for step, batch in enumerate(bar):
+            if step < skip:  # drawn in the same order as before the interruption, not trained on again
+                continue
+            if step == skip and partial is not None:
+                _restore_random_states(partial["random"])
+                partial = None
             batch = _to(batch, device)
             pred: Prediction = net(batch)
             terms = compute_loss(pred, batch, config.loss, stage=stage, dt=config.model.dt, epoch=epoch)
@@ -301,6 +344,13 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
             vals = terms.scalars()
             sums += torch.tensor([vals[k] * nb for k in keys] + [nb], dtype=torch.float64)
             bar.set_postfix(loss=f"{vals['total']:.3f}")
+            if checkpoint_every and (step + 1) % checkpoint_every == 0 and step + 1 < len(train_loader):
+                opt_tensors, groups = optimizer_state_to_tensors(optimizer.state_dict())
+                state = {"epoch": epoch - 1, "best": best, "best_epoch": best_epoch, "history": history,
+                         "scheduler": scheduler.state_dict(), "param_groups": groups, "world_size": world,
+                         "partial_epoch": {"epoch": epoch, "step": step + 1, "sums": sums.tolist(),
+                                           "seconds": time.perf_counter() - t0, "random": _random_states()}}
+                save_checkpoint(last_path, model.state_dict(), config, state=state, optim_tensors=opt_tensors)
         lr = optimizer.param_groups[0]["lr"]
         scheduler.step()
         if world > 1:

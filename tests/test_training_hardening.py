@@ -1,0 +1,162 @@
+"""Regression tests of issue 11 on training and checkpoints: each test is named after the failure."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors.torch import load_file
+from safetensors.torch import save as st_save
+
+from irpred.cli import main as cli_main
+from irpred.model import load_config
+from irpred.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from test_training import _synthetic_shard, subprocess_env, write_config
+
+# ----------------------------------------------------------------------- row 9: weight digest
+
+
+def _tiny_checkpoint(tmp_path: Path) -> Path:
+    config = load_config(write_config(tmp_path / "c.yaml", epochs=1, num_train=8))
+    weights = {"a": torch.arange(1000, dtype=torch.float32), "b": torch.ones(3, 4)}
+    return save_checkpoint(tmp_path / "m.safetensors", weights, config)
+
+
+def test_flipped_bytes_in_a_checkpoint_weight_are_refused(tmp_path: Path) -> None:
+    path = _tiny_checkpoint(tmp_path)
+    assert torch.equal(load_checkpoint(path).model_state["a"], torch.arange(1000, dtype=torch.float32))
+    data = bytearray(path.read_bytes())
+    data[-2000] ^= 0x01  # inside the float data of "a": still a valid safetensors file
+    data[-1999] ^= 0x40
+    path.write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match="do not match the SHA-256 digest saved with them"):
+        load_checkpoint(path)
+
+
+def test_shipped_reference_checkpoint_carries_a_weight_digest() -> None:
+    from irpred.predictor import reference_checkpoint_path
+
+    data = (reference_checkpoint_path() / "model.safetensors").read_bytes()
+    header = json.loads(data[8:8 + int.from_bytes(data[:8], "little")])
+    assert len(header["__metadata__"]["weights_sha256"]) == 64
+    assert load_checkpoint(reference_checkpoint_path() / "model.safetensors").model_state
+
+
+def test_checkpoint_written_before_digests_still_loads(tmp_path: Path) -> None:
+    path = _tiny_checkpoint(tmp_path)
+    data = path.read_bytes()
+    meta = json.loads(data[8:8 + int.from_bytes(data[:8], "little")])["__metadata__"]
+    del meta["weights_sha256"]
+    legacy = tmp_path / "legacy.safetensors"
+    legacy.write_bytes(st_save(load_file(str(path)), metadata=meta))
+    assert torch.equal(load_checkpoint(legacy).model_state["b"], torch.ones(3, 4))
+
+
+# ----------------------------------------------------------------------- row 15: evaluate
+
+
+def test_evaluate_prints_a_table_not_json_by_default(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cfg = write_config(tmp_path / "c.yaml", epochs=1, num_train=8)
+    assert cli_main(["train", "--config", str(cfg), "--out", str(tmp_path / "run"), "--no-progress"]) == 0
+    capsys.readouterr()
+    assert cli_main(["evaluate", "--checkpoint", str(tmp_path / "run"), "--split", "val", "--no-progress"]) == 0
+    table = capsys.readouterr().out
+    assert not table.lstrip().startswith("{")
+    header = next(line for line in table.splitlines() if line.startswith("metric"))
+    assert "IR-Pred" in header and "const. vel." in header
+    assert any(line.split()[0] == "ade_5s" and len(line.split()) == 3 for line in table.splitlines())
+
+    out = tmp_path / "m.json"
+    assert cli_main(["evaluate", "--checkpoint", str(tmp_path / "run"), "--split", "val", "--no-progress",
+                     "--json", str(out)]) == 0
+    assert "ade_5s" in json.loads(out.read_text())["irpred"] and "IR-Pred" in capsys.readouterr().out
+    assert cli_main(["evaluate", "--checkpoint", str(tmp_path / "run"), "--split", "val", "--no-progress",
+                     "--json", "-"]) == 0
+    assert "constant_velocity" in json.loads(capsys.readouterr().out)
+
+
+def test_evaluate_with_a_missing_data_path_says_pass_data(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)  # a folder that holds no cache
+    cfg = write_config(tmp_path / "c.yaml", epochs=1, num_train=8)
+    assert cli_main(["train", "--config", str(cfg), "--out", str(tmp_path / "run"), "--no-progress"]) == 0
+    capsys.readouterr()
+    # the packaged default config's data.path, relative to the current folder
+    assert cli_main(["evaluate", "--checkpoint", str(tmp_path / "run"), "--config", "default",
+                     "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "data.path data_cache/highway_intersection: no scene cache there" in err and "--data DIR" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+# ----------------------------------------------------------------------- row 16: train on one's own cache
+
+
+def test_train_takes_data_dir_and_epochs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from irpred.data.cache import CachePlan, build_cache
+    from irpred.data.config import SceneConfig
+
+    plan = CachePlan(source="synthetic", scene_config=SceneConfig().to_dict(), source_config={},
+                     shards=[[0], [1], [2]])
+    build_cache(tmp_path / "cache", plan, _synthetic_shard, workers=1, progress=False)
+    cfg = write_config(tmp_path / "c.yaml", epochs=3, num_train=8)  # synthetic data, 3 epochs
+    run = tmp_path / "run"
+    assert cli_main(["train", "--config", str(cfg), "--out", str(run), "--no-progress", "--data",
+                     str(tmp_path / "cache"), "--epochs", "1"]) == 0
+    used = json.loads((run / "config.json").read_text())
+    assert used["data"]["source"] == "cache" and used["data"]["path"] == str(tmp_path / "cache")
+    assert used["train"]["epochs"] == 1 and len(list(csv.DictReader((run / "metrics.csv").open()))) == 1
+    assert cli_main(["train", "--config", str(cfg), "--out", str(tmp_path / "r2"), "--data",
+                     str(tmp_path / "nothing")]) == 2
+    assert "--data" in capsys.readouterr().err
+
+
+def test_mid_epoch_checkpoint_resumes_exactly(tmp_path: Path) -> None:
+    epochs = 3
+    cfg_path = write_config(tmp_path / "c.yaml", epochs=epochs, num_train=160, batch_size=8)  # 20 steps/epoch
+    cmd = [sys.executable, "-m", "irpred", "train", "--config", str(cfg_path), "--no-progress"]
+    env = subprocess_env()
+    ref = subprocess.run([*cmd, "--out", str(tmp_path / "ref")], env=env, capture_output=True, text=True, timeout=300)
+    assert ref.returncode == 0, ref.stderr
+
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([*cmd, "--out", str(out), "--checkpoint-every", "3"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 240
+    try:
+        while time.time() < deadline and proc.poll() is None:
+            try:
+                state = json.loads((out / "last.json").read_text())["state"]
+                if state.get("partial_epoch", {}).get("epoch", 0) >= 2:  # inside the second epoch
+                    break
+            except (OSError, json.JSONDecodeError, KeyError):
+                pass
+            time.sleep(0.01)
+        finished_early = proc.poll() is not None
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=30)
+    assert not finished_early, "training ended before it could be killed"
+    partial = load_checkpoint(out / "last.safetensors").state["partial_epoch"]
+    assert partial["epoch"] == 2 and 0 < partial["step"] < 20, partial
+
+    res = subprocess.run([*cmd, "--out", str(out), "--resume"], env=env, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    a, b = load_file(str(tmp_path / "ref" / "last.safetensors")), load_file(str(out / "last.safetensors"))
+    assert a.keys() == b.keys()
+    for key in a:
+        assert torch.equal(a[key], b[key]), f"{key} differs after resuming mid-epoch"
+    timing = {"train_samples_per_s", "epoch_seconds"}
+    rows_a = list(csv.DictReader((tmp_path / "ref" / "metrics.csv").open()))
+    rows_b = list(csv.DictReader((out / "metrics.csv").open()))
+    assert len(rows_a) == len(rows_b) == epochs
+    for ra, rb in zip(rows_a, rows_b, strict=True):
+        assert {k: v for k, v in ra.items() if k not in timing} == {k: v for k, v in rb.items() if k not in timing}
