@@ -28,6 +28,10 @@ pub const LEVEL_RISK: i32 = 3;
 /// Valid.
 pub const LEVEL_VALID: i32 = 10;
 
+/// Relative slack of the speed the positions imply against `max_speed`: float rounding only, so a
+/// candidate driven at exactly `max_speed` stays valid.
+const POSITION_SPEED_ROUNDING: f64 = 1e-9;
+
 /// Below this step length (m) the curvature is not evaluated (a standing ego has no curvature).
 const MIN_STEP_FOR_CURVATURE_M: f64 = 1e-9;
 
@@ -46,7 +50,7 @@ pub fn kinematic_valid(ego: &[EgoStep], dt: f64, config: &RiskConfig) -> bool {
             return false;
         }
         let ds = (w[1].x - w[0].x).hypot(w[1].y - w[0].y);
-        if ds / dt > config.max_speed {
+        if ds > config.max_speed * dt * (1.0 + POSITION_SPEED_ROUNDING) {
             return false;
         }
         if ds > MIN_STEP_FOR_CURVATURE_M
@@ -163,6 +167,12 @@ mod tests {
             .collect();
         jump[3] = EgoStep::new(503.0, 0.0, 0.0, 10.0);
         assert!(!kinematic_valid(&jump, 0.1, &cfg));
+        // at exactly max_speed, positions and speed column agree up to rounding: valid
+        let v = cfg.max_speed;
+        let at_limit: Vec<EgoStep> = (0..50)
+            .map(|k| EgoStep::new(1.0e4 + v * 0.1 * k as f64, 0.0, 0.0, v))
+            .collect();
+        assert!(kinematic_valid(&at_limit, 0.1, &cfg));
     }
 
     #[test]
