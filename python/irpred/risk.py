@@ -57,8 +57,8 @@ class PrecisionWarning(UserWarning):
     """float32 positions so far from the origin that float32 cannot hold them to 1 cm.
 
     The core computes in float64, but the digits float32 dropped are gone before it sees them: at
-    UTM-scale coordinates (5.7e6 m) float32 positions are 0.5 m apart, enough to change the best
-    candidate. Pass float64 arrays or positions in a local frame. Strict mode is the warnings filter:
+    UTM-scale coordinates (5.7e6 m) float32 positions are 0.5 m apart, enough to change costs by tens
+    of percent and candidates' validity levels. Pass float64 arrays or positions in a local frame. Strict mode is the warnings filter:
     ``warnings.simplefilter("error", irpred.PrecisionWarning)`` makes it an error.
     """
 
