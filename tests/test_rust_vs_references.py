@@ -92,8 +92,10 @@ def test_collision_probability_matches_numpy_reference() -> None:
     scene = random_scene(13)
     rust = irpred.collision_probability(**{k: v for k, v in scene.items() if k != "mode_probs"})
     ref = reference_numpy.collision_probability(**scene)
-    # both skip terms provably below gate_probability (1e-12), in different places
-    assert_close(rust, ref, "P", atol=2e-12)
+    # both skip terms provably below gate_probability (1e-10, the spec's certified-gating bound), in
+    # different places
+    gate = irpred.RiskConfig().gate_probability
+    assert_close(rust, ref, "P", atol=2 * gate)
     assert rust.max() > 0.05
 
 

@@ -133,7 +133,7 @@ _FALLBACK_DEFAULTS: dict[str, Any] = {
     "probability_mode": "paper",
     "combine": "mean",
     "zero_cov_fallback": 0.1,
-    "gate_probability": 1e-12,
+    "gate_probability": 1e-10,
     "stationary_threshold_m": 1e-4,
     "modes": "expected",
     "harm_model": "lr4s",

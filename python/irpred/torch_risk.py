@@ -12,7 +12,7 @@ the same quantities as the Rust core's ``score`` in ``probability_mode="paper"``
 
 Differences from the core, on purpose: no road-boundary term (R_b = 0), no validity levels, no
 planner terms, and P itself is never gated (the core skips points provably below
-``gate_probability``; here every BVN is evaluated, values differ by < 1e-12 absolute). As in the core
+``gate_probability``, 1e-10 by default; here every BVN is evaluated, so values differ by less than that). As in the core
 (``risk.rs``), only steps with P >= ``gate_probability`` of counted modes enter the risks and the
 max harms: a piecewise-constant step selection, so agents that far away get no gradient. The maxima
 over t, the |.| of the care cost and the area classification are kept exact (torch returns

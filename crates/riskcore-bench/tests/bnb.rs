@@ -9,8 +9,7 @@ use ndarray::{Array2, Array3, Array4, Array5, Axis};
 use proptest::prelude::*;
 use riskcore::bvn::norm_cdf;
 use riskcore::probability::{
-    AgentStep, EgoStep, Footprint, Gate, paper_bound, paper_bound_tight, paper_proves_gate,
-    probability, tail_bound, tail_lower_bound,
+    AgentStep, EgoStep, Footprint, Gate, paper_bound, probability, tail_bound,
 };
 use riskcore::score::score_exhaustive;
 use riskcore::{
@@ -93,12 +92,6 @@ fn tail_bound_dominates_the_normal_tail() {
         let b = tail_bound(x);
         assert!(b >= exact, "x {x}: {b} < {exact}");
         assert!(b <= 1.01 * exact || x > 37.0, "x {x}: {b} loose vs {exact}");
-        let l = tail_lower_bound(x);
-        assert!(l <= exact, "x {x}: lower {l} > {exact}");
-        assert!(
-            l >= 0.98 * exact || x > 37.0,
-            "x {x}: lower {l} loose vs {exact}"
-        );
     }
 }
 
@@ -229,12 +222,6 @@ proptest! {
         let p = probability(&e, &fp, &a, &gate, &cfg);
         let ub = paper_bound(&e, &fp, &a, &gate, cfg.combine);
         prop_assert!(ub >= p, "bound {} < P {}", ub, p);
-        let tight = paper_bound_tight(&e, &fp, &a, &gate, cfg.combine);
-        prop_assert!(tight >= p, "tight bound {} < P {}", tight, p);
-        prop_assert!(tight <= ub);
-        if paper_proves_gate(&e, &fp, &a, &gate, cfg.combine) {
-            prop_assert!(p >= cfg.gate_probability, "proved P >= gate but P = {}", p);
-        }
         prop_assert_eq!(ub == 0.0, p == 0.0 && ub == 0.0);
         if ub == 0.0 {
             prop_assert_eq!(p, 0.0);

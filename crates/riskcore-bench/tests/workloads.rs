@@ -34,7 +34,8 @@ fn gated_and_ungated_agree_within_the_gate() {
     let ungated = collision_probability(&scene, &ungated_cfg, Some(2)).unwrap();
     let mut dropped = 0;
     for (g, u) in gated.iter().zip(ungated.iter()) {
-        assert!((g - u).abs() < 1e-12, "{g} vs {u}");
+        // A gated P is below the gate (1e-10), and computed P agree to rounding.
+        assert!((g - u).abs() < 1e-10, "{g} vs {u}");
         if *g == 0.0 && *u > 0.0 {
             dropped += 1;
         }

@@ -21,7 +21,7 @@
 
 use std::f64::consts::{FRAC_1_SQRT_2, PI};
 
-use crate::fastmath::{erfc, exp, exp4, sin_small};
+use crate::fastmath::{erfc, exp, exp4, normal_tail4, normal_tailn, sin_small};
 
 /// Standard normal CDF Φ(x) = erfc(-x/√2)/2 (accurate in both tails).
 ///
@@ -425,7 +425,10 @@ impl StdBvn {
                 ];
                 let acc = plackett_corners(&w[..*n], &u[..*n], &v[..*n], hk, hs);
                 let sum = (acc[0] - acc[1]) - (acc[2] - acc[3]);
-                (interval(a1, b1) * interval(a2, b2) + scale * sum).clamp(0.0, 1.0)
+                let (q, _) = normal_tail4([a1, b1, a2, b2]);
+                let base = interval_from_tails(a1, b1, q[0], q[1])
+                    * interval_from_tails(a2, b2, q[2], q[3]);
+                (base + scale * sum).clamp(0.0, 1.0)
             }
             _ => {
                 let p = self.upper_finite(a1, a2)
@@ -462,19 +465,15 @@ impl StdBvn {
 /// ```
 #[inline]
 pub fn tetrachoric_rectangle(a1: f64, b1: f64, a2: f64, b2: f64, rho: f64) -> f64 {
-    let base = interval(a1, b1) * interval(a2, b2);
+    let x = [a1, b1, a2, b2];
+    // The tails give the two intervals; √(2π) φ at the four limits comes with them (one exp each).
+    // The 1/(2π) of the two φ factors is applied once at the end.
+    let (q, mut g) = normal_tail4(x);
+    let base = interval_from_tails(a1, b1, q[0], q[1]) * interval_from_tails(a2, b2, q[2], q[3]);
     let ar = rho.abs();
     if ar < RHO_ZERO {
         return base.clamp(0.0, 1.0);
     }
-    let x = [a1, b1, a2, b2];
-    // √(2π) φ at the four limits; the 1/(2π) of the two φ factors is applied once at the end.
-    let mut g = exp4([
-        -0.5 * a1 * a1,
-        -0.5 * b1 * b1,
-        -0.5 * a2 * a2,
-        -0.5 * b2 * b2,
-    ]);
     // e^(-x²/4) = √(e^(-x²/2)).
     let e1 = g[0].sqrt() + g[1].sqrt();
     let e2 = g[2].sqrt() + g[3].sqrt();
@@ -501,6 +500,63 @@ pub fn tetrachoric_rectangle(a1: f64, b1: f64, a2: f64, b2: f64, rho: f64) -> f6
         arn1 *= ar;
     }
     (base + sum / (2.0 * PI)).clamp(0.0, 1.0)
+}
+
+/// Up to three standardised rectangles with the same correlation (|rho| < 1, finite limits) at
+/// once by the tetrachoric series of [`tetrachoric_rectangle`]: the twelve limits run side by side in
+/// every step (one vector pass for the tails, densities and Hermite recurrences), and the terms stop
+/// when every rectangle's rest is proven below [`SERIES_TOLERANCE`]. `rects[r]` = [a1, b1, a2, b2];
+/// only the first `n` (1..=3) are integrated, the others return 0. The paper mode's three agent
+/// points share one covariance, so their three rectangles share rho.
+#[inline(always)]
+pub fn tetrachoric_rectangles(rects: &[[f64; 4]; 3], n: usize, rho: f64) -> [f64; 3] {
+    // Unused slots get a rectangle 40 standard deviations out: its density terms are below 1e-300
+    // and do not lengthen the series.
+    let mut x = [40.0; 12];
+    for r in 0..n.min(3) {
+        x[4 * r..4 * r + 4].copy_from_slice(&rects[r]);
+    }
+    let (q, mut g) = normal_tailn(x);
+    let ar = rho.abs();
+    let mut base = [0.0; 3];
+    let mut scale = 0.0f64;
+    for r in 0..3 {
+        let l = 4 * r;
+        base[r] = interval_from_tails(x[l], x[l + 1], q[l], q[l + 1])
+            * interval_from_tails(x[l + 2], x[l + 3], q[l + 2], q[l + 3]);
+        let e1 = g[l].sqrt() + g[l + 1].sqrt();
+        let e2 = g[l + 2].sqrt() + g[l + 3].sqrt();
+        scale = scale.max(CRAMER_K * CRAMER_K * e1 * e2 / (2.0 * PI * (1.0 - ar)));
+    }
+    let mut sum = [0.0; 3];
+    if ar >= RHO_ZERO {
+        let mut g_prev = [0.0; 12];
+        let mut coef = 1.0;
+        let mut arn1 = ar;
+        let mut k = 0usize;
+        while scale * arn1 / (k + 1) as f64 > SERIES_TOLERANCE {
+            if k > 0 {
+                let km1 = (k - 1) as f64;
+                for l in 0..12 {
+                    let next = x[l] * g[l] - km1 * g_prev[l];
+                    g_prev[l] = g[l];
+                    g[l] = next;
+                }
+            }
+            k += 1;
+            coef *= rho / k as f64;
+            for r in 0..3 {
+                let l = 4 * r;
+                sum[r] += coef * (g[l] - g[l + 1]) * (g[l + 2] - g[l + 3]);
+            }
+            arn1 *= ar;
+        }
+    }
+    let mut out = [0.0; 3];
+    for r in 0..n.min(3) {
+        out[r] = (base[r] + sum[r] / (2.0 * PI)).clamp(0.0, 1.0);
+    }
+    out
 }
 
 /// Σ_i w_i exp(v_i hk_c - u_i hs_c) for the four corners c (the quadrature of Plackett's integral).
@@ -546,6 +602,20 @@ fn plackett_corners(w: &[f64], u: &[f64], v: &[f64], hk: [f64; 4], hs: [f64; 4])
         }
     }
     plackett_corners_generic(w, u, v, hk, hs)
+}
+
+/// Φ(b) - Φ(a) for a < b from the tails qa = Φ(-|a|), qb = Φ(-|b|) ([`normal_tail4`]): a difference
+/// of tails on one side (no cancellation), or one minus both tails across 0.
+#[inline(always)]
+fn interval_from_tails(a: f64, b: f64, qa: f64, qb: f64) -> f64 {
+    let d = if a >= 0.0 {
+        qa - qb
+    } else if b <= 0.0 {
+        qb - qa
+    } else {
+        1.0 - qa - qb
+    };
+    d.max(0.0)
 }
 
 /// Φ(b) - Φ(a) for a < b, computed on the side of the tail where it does not cancel.
@@ -664,6 +734,14 @@ mod tests {
             .clamp(0.0, 1.0);
             let series = tetrachoric_rectangle(a1, b1, a2, b2, rho);
             worst = worst.max((series - quad).abs());
+            // The three-at-once version, in every slot and beside other rectangles.
+            let other = [c2 - w2, c2 + w2, c1 - 0.3 * w1, c1 + w1];
+            let three = tetrachoric_rectangles(&[other, [a1, b1, a2, b2], other], 3, rho);
+            worst = worst.max((three[1] - quad).abs());
+            assert_eq!(
+                tetrachoric_rectangles(&[[a1, b1, a2, b2], other, other], 1, rho)[1..],
+                [0.0, 0.0]
+            );
         }
         // The truncation bound is 1e-13; the quadrature's own error is about 1e-15.
         assert!(worst < 1e-13, "worst difference {worst:e}");

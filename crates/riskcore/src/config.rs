@@ -155,7 +155,7 @@ impl Default for RiskConfig {
             probability_mode: ProbabilityMode::Paper,
             combine: Combine::Mean,
             zero_cov_fallback: 0.1,
-            gate_probability: 1e-12,
+            gate_probability: 1e-10,
             etp_gate_m: 5.0,
             etp_length_margin_m: 1.0,
             etp_width_margin_m: 0.5,

@@ -1,7 +1,8 @@
 //! Branch-free `exp` and `sin` written so that the compiler vectorises them over small fixed arrays
 //! (the 4 corners of a rectangle, the quadrature nodes). std's versions are opaque libm calls.
 //!
-//! Entry points: [`exp`], [`exp4`], [`sin_small`]. Accuracy (checked in the tests against std):
+//! Entry points: [`exp`], [`exp4`], [`sin_small`], [`erfc`], [`normal_tail4`] (four normal tails
+//! and densities at once, branch-free). Accuracy (checked in the tests against std):
 //! `exp` within 4e-16 relative on [-708, 0] (and 0 below -708, where std gives < 3.4e-308);
 //! `sin_small` within 2e-16 absolute on [-1.2, 1.2].
 
@@ -47,15 +48,21 @@ pub fn exp(x: f64) -> f64 {
 /// below -708 are clamped there (e^-708 < 3.4e-308, harmless in any sum of probabilities).
 #[inline(always)]
 pub fn exp4(x: [f64; 4]) -> [f64; 4] {
-    let mut t = [0.0; 4];
-    let mut r = [0.0; 4];
-    for l in 0..4 {
+    expn(x)
+}
+
+/// [`exp4`] for any number of lanes.
+#[inline(always)]
+pub fn expn<const N: usize>(x: [f64; N]) -> [f64; N] {
+    let mut t = [0.0; N];
+    let mut r = [0.0; N];
+    for l in 0..N {
         let xc = x[l].max(EXP_MIN_ARG);
         t[l] = xc * LOG2_E + ROUND_MAGIC;
         let k = t[l] - ROUND_MAGIC;
         r[l] = (xc - k * LN2_HI) - k * LN2_LO;
     }
-    let mut p = [1.0 / 6227020800.0; 4];
+    let mut p = [1.0 / 6227020800.0; N];
     for c in [
         1.0 / 479001600.0,
         1.0 / 39916800.0,
@@ -71,16 +78,83 @@ pub fn exp4(x: [f64; 4]) -> [f64; 4] {
         1.0,
         1.0,
     ] {
-        for l in 0..4 {
+        for l in 0..N {
             p[l] = p[l] * r[l] + c;
         }
     }
-    let mut out = [0.0; 4];
-    for l in 0..4 {
+    let mut out = [0.0; N];
+    for l in 0..N {
         let ki = t[l].to_bits().wrapping_sub(ROUND_MAGIC.to_bits());
         out[l] = p[l] * f64::from_bits(ki.wrapping_add(1023) << 52);
     }
     out
+}
+
+/// erfcx(u) = e^(u²) erfc(u) on u >= 0 as a polynomial of degree 22 in t = (u - 3) / (u + 3), which
+/// maps [0, ∞) onto [-1, 1) (after Schonfelder, 1978): the Chebyshev interpolant at 23 points,
+/// computed with mpmath at 40 digits and converted to monomials for Horner's rule. Relative error
+/// below 2.5e-15 on [0, 27] (checked against mpmath there, and against libm's erfc in the tests);
+/// beyond 27 erfc underflows and the error no longer matters. Coefficients from t^0 up.
+const ERFCX_POLY: [f64; 23] = [
+    0.17900115118138996,
+    -0.3262335600430364,
+    0.2456038017123303,
+    -0.1501159365008511,
+    0.07166583719803157,
+    -0.024392499316729776,
+    0.0042691363314405,
+    0.0007077464151822949,
+    -0.0005970619315389003,
+    4.5255461134799744e-05,
+    6.405644028865662e-05,
+    -1.2861184539677584e-05,
+    -7.977655029951705e-06,
+    2.1218911240388415e-06,
+    1.2512325557646266e-06,
+    -2.973225010850484e-07,
+    -2.3246335201231704e-07,
+    3.2418860184110574e-08,
+    4.442600546121827e-08,
+    -1.7379245019542433e-09,
+    -7.1367216364428376e-09,
+    -8.07188332772664e-11,
+    6.646003368689025e-10,
+];
+/// The centre of the map t = (u - ERFCX_K) / (u + ERFCX_K).
+const ERFCX_K: f64 = 3.0;
+
+/// For four values x, lane by lane with no branch (so that it vectorises): the upper tail
+/// Q(|x|) = Φ(-|x|) = erfc(|x|/√2) / 2 and the unnormalised density e^(-x²/2) = √(2π) φ(x), which
+/// share one exponential. Q is within (1 + x²/2) 1e-14 relative of the exact tail (the rounding of
+/// x²/2 in the exponent dominates far out; 3e-15 relative near 0) for |x| <= 38, where it
+/// underflows (e^(-x²/2) is clamped at e^-708 like [`exp4`]).
+#[inline(always)]
+pub fn normal_tail4(x: [f64; 4]) -> ([f64; 4], [f64; 4]) {
+    normal_tailn(x)
+}
+
+/// [`normal_tail4`] for any number of lanes.
+#[inline(always)]
+pub fn normal_tailn<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
+    let mut arg = [0.0; N];
+    let mut t = [0.0; N];
+    for l in 0..N {
+        let u = x[l].abs() * std::f64::consts::FRAC_1_SQRT_2;
+        arg[l] = -0.5 * x[l] * x[l];
+        t[l] = (u - ERFCX_K) / (u + ERFCX_K);
+    }
+    let e = expn(arg);
+    let mut p = [ERFCX_POLY[22]; N];
+    for &c in ERFCX_POLY[..22].iter().rev() {
+        for l in 0..N {
+            p[l] = p[l] * t[l] + c;
+        }
+    }
+    let mut q = [0.0; N];
+    for l in 0..N {
+        q[l] = 0.5 * e[l] * p[l];
+    }
+    (q, e)
 }
 
 /// sin(x) for |x| <= 1.2 (odd Taylor polynomial to degree 21).
@@ -290,6 +364,38 @@ pub fn erfc(x: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn normal_tail4_matches_libm_erfc() {
+        let mut worst = 0.0f64;
+        let mut worst_density = 0.0f64;
+        for i in 0..100_000 {
+            let x = -38.0 + 76.0 * i as f64 / 99_999.0;
+            let (q, e) = normal_tail4([x, -x, 0.5 * x, 0.0]);
+            let exact = 0.5 * libm::erfc(x.abs() * std::f64::consts::FRAC_1_SQRT_2);
+            // Relative to the tail, scaled by the exponent: the rounding of x²/2 (up to 722 here)
+            // alone is worth 1.1e-16 x²/2 relative.
+            if exact > 1e-300 {
+                let scale = 1.0 + 0.5 * x * x;
+                worst = worst.max((q[0] / exact - 1.0).abs() / scale);
+                worst = worst.max((q[1] / exact - 1.0).abs() / scale);
+            }
+            let d = (-0.5 * x * x).exp();
+            if d > 1e-300 {
+                worst_density = worst_density.max((e[0] / d - 1.0).abs());
+            }
+            assert_eq!(q[3], 0.5);
+        }
+        // Far below the 1e-9 of the probability contract (the rounding of x² alone is 1e-14 at 38).
+        assert!(
+            worst < 1e-14,
+            "tail: worst relative error / (1 + x²/2) {worst:e}"
+        );
+        assert!(
+            worst_density < 1e-13,
+            "density: worst relative error {worst_density:e}"
+        );
+    }
 
     #[test]
     fn exp_matches_std() {

@@ -299,7 +299,7 @@ impl Bearing {
     /// [`impact_angle`] gives (up to rounding at the area boundaries), coincident centres included.
     #[inline]
     pub fn between(own: [f64; 2], heading: [f64; 2], other: [f64; 2]) -> Bearing {
-        let (mut dx, mut dy) = (other[0] - own[0], other[1] - own[1]);
+        let (mut dx, dy) = (other[0] - own[0], other[1] - own[1]);
         if dx == 0.0 && dy == 0.0 {
             // Coincident centres: the world +x direction, as [`impact_angle`]'s atan2(0, 0) = 0 has
             // it (so the area depends on the own heading, as in the reference).

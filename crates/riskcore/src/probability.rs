@@ -7,7 +7,8 @@
 //! - [`EgoStep`] and [`Footprint`]: the ego at one step.
 //! - [`Gate`]: the exact-gating thresholds of one call.
 //! - [`probability`]: P for one (ego step, agent step) in the configured mode.
-//! - [`point_bound`]: the gating bound, public so that it can be property-tested.
+//! - [`point_bound`]: the centre-line gating bound, public so that it can be property-tested.
+//! - [`paper_bound`]: the branch and bound's upper bound on P (half-plane and density bounds).
 //!
 //! # Exact gating
 //! For an agent point p with covariance Σ and the ego rectangle centred at e, let w = e - p,
@@ -17,15 +18,16 @@
 //!
 //! P_point <= Φ(-(D - h(u)) / σ_u)   when D > h(u).
 //!
-//! A point is skipped when this bound is below the per-point threshold (squared and multiplied by D²,
-//! the test needs no square root: (D² - D h(u))² > z² wᵀΣw with D² - D h(u) > 0). The combined error of
-//! the skipped points is below `gate_probability` (see [`Gate`]). A coarse test on the agent centre,
+//! The same holds for any unit direction u with |u·w| in place of D; the gate takes the best of five
+//! (the centre line, the ego's two axes, the covariance's two principal axes; `fine_gate`). A point
+//! is skipped when the bound is below the per-point threshold (compared as squared separations, no
+//! square root). The combined error of the skipped points is below `gate_probability` (see [`Gate`]). A coarse test on the agent centre,
 //! |mu - e| > r + L/2 + z sqrt(λ_max) with r the footprint's circumradius, skips all three points at
 //! once (it implies the fine test for each point because h(u) <= r and σ_u² <= λ_max).
 
 use std::f64::consts::PI;
 
-use crate::bvn::{StdBvn, bvn_rectangle, norm_upper_quantile};
+use crate::bvn::{RHO_SERIES, StdBvn, bvn_rectangle, norm_upper_quantile, tetrachoric_rectangles};
 use crate::config::{Combine, ProbabilityMode, RiskConfig};
 
 /// The ego at one step of one candidate.
@@ -143,6 +145,18 @@ pub struct AgentStep {
     pub velocity: [f64; 2],
     /// Squared coarse gate radius: beyond it every point is gated.
     pub gate_radius2: f64,
+    /// The footprint's area over 2π √det Σ (+inf for a singular Σ): times
+    /// e^(-d²/(2 λ_max)) it bounds a point's probability (see [`paper_bound`]).
+    pub density_scale: f64,
+    /// 1 / (2 λ_max) (+inf when λ_max = 0).
+    pub inv_two_lambda_max: f64,
+    /// The covariance's principal axes (unit vectors, world frame) ...
+    pub axes: [[f64; 2]; 2],
+    /// ... and the variances along them.
+    pub axis_var: [f64; 2],
+    /// Coarse slabs along the principal axes, [v x, v y, half width]: an ego centre e with
+    /// |v·(e - mu)| > half width has every point gated (`Paper` mode; +inf in `Etp` mode).
+    pub slabs: [[f64; 3]; 2],
 }
 
 impl AgentStep {
@@ -184,6 +198,36 @@ impl AgentStep {
             // The 5 m centre gate: all points farther than g from the ego centre.
             radius = radius.min(g + half);
         }
+        // Principal axes: θ = atan2(2 xy, xx - yy) / 2 (any pair for an isotropic Σ).
+        let (st, ct) = (0.5 * (2.0 * c[1]).atan2(c[0] - c[2])).sin_cos();
+        let axes = [[ct, st], [-st, ct]];
+        let along = |v: [f64; 2]| {
+            (c[0] * v[0] * v[0] + 2.0 * c[1] * v[0] * v[1] + c[2] * v[1] * v[1]).max(0.0)
+        };
+        let axis_var = [along(axes[0]), along(axes[1])];
+        // Each point p = mu ± (L/2) heading lies within (L/2)|v·heading| of mu along v, and the
+        // ego footprint within its circumradius of e: a gap beyond z σ_v gates all three.
+        let slabs = [0, 1].map(|k| {
+            let v = axes[k];
+            let width = if etp_gate_m.is_some() {
+                f64::INFINITY
+            } else {
+                footprint.radius + half * (v[0] * co + v[1] * s).abs() + gate.z * axis_var[k].sqrt()
+            };
+            [v[0], v[1], width]
+        });
+        let det = c[0] * c[2] - c[1] * c[1];
+        let area = 4.0 * footprint.half_length * footprint.half_width;
+        let density_scale = if det > 0.0 {
+            area / (2.0 * PI * det.sqrt())
+        } else {
+            f64::INFINITY
+        };
+        let inv_two_lambda_max = if lambda_max > 0.0 {
+            0.5 / lambda_max
+        } else {
+            f64::INFINITY
+        };
         AgentStep {
             mean,
             points,
@@ -192,15 +236,22 @@ impl AgentStep {
             heading: [co, s],
             velocity: [speed * co, speed * s],
             gate_radius2: radius * radius,
+            density_scale,
+            inv_two_lambda_max,
+            axes,
+            axis_var,
+            slabs,
         }
     }
 
-    /// Whether the coarse test already proves P below the gate for an ego centred at (x, y).
+    /// Whether the coarse tests already prove P below the gate for an ego centred at (x, y): the disc
+    /// of the module docs, and the two slabs along the covariance's principal axes.
     #[inline]
     pub fn coarse_gated(&self, x: f64, y: f64) -> bool {
         let dx = self.mean[0] - x;
         let dy = self.mean[1] - y;
-        dx * dx + dy * dy > self.gate_radius2
+        let beyond = |sl: &[f64; 3]| (sl[0] * dx + sl[1] * dy).abs() > sl[2];
+        dx * dx + dy * dy > self.gate_radius2 || beyond(&self.slabs[0]) || beyond(&self.slabs[1])
     }
 }
 
@@ -247,40 +298,6 @@ pub fn tail_bound(x: f64) -> f64 {
     (e * INV_SQRT_2PI * r * (1.0 + 1e-9)).max(f64::MIN_POSITIVE)
 }
 
-/// A cheap lower bound on Φ(-x) for x >= 0: φ(x) times Boyd's lower bound on Mills' ratio,
-/// R(x) > π / (√(x² + 2π) + (π-1) x) (at most 1.2 % below R, exact at 0), deflated by 1e-9.
-#[inline(always)]
-pub fn tail_lower_bound(x: f64) -> f64 {
-    let e = crate::fastmath::exp(-0.5 * x * x);
-    let r = PI / ((x * x + 2.0 * PI).sqrt() + (PI - 1.0) * x);
-    e * INV_SQRT_2PI * r * (1.0 - 1e-9)
-}
-
-/// An upper bound on Φ(b) - Φ(a) for a <= b from [`tail_bound`] and [`tail_lower_bound`].
-#[inline(always)]
-fn interval_upper(a: f64, b: f64) -> f64 {
-    let u = if a >= 0.0 {
-        tail_bound(a) - tail_lower_bound(b)
-    } else if b <= 0.0 {
-        tail_bound(-b) - tail_lower_bound(-a)
-    } else {
-        1.0 - tail_lower_bound(-a) - tail_lower_bound(b)
-    };
-    u.min(1.0)
-}
-
-/// A lower bound on Φ(b) - Φ(a) for a <= b (possibly negative, i.e. no information).
-#[inline(always)]
-fn interval_lower(a: f64, b: f64) -> f64 {
-    if a >= 0.0 {
-        tail_lower_bound(a) - tail_bound(b)
-    } else if b <= 0.0 {
-        tail_lower_bound(-b) - tail_bound(-a)
-    } else {
-        1.0 - tail_bound(-a) - tail_bound(b)
-    }
-}
-
 /// The agent covariance [xx, xy, yy] rotated into the ego frame (R^T Sigma R with R the ego heading):
 /// (var along the ego heading, var across it, their covariance). One place, so every bound and the
 /// exact integral see bit-identical numbers.
@@ -294,23 +311,42 @@ fn cov_in_ego_frame(ego: &EgoStep, cov: [f64; 3]) -> (f64, f64, f64) {
     (ex, ey, exy)
 }
 
-/// An agent point that survives the fine gate: its offset from the ego centre in the ego frame,
-/// the gate's margin and the quadratic form q = d^T Sigma_ego d.
+/// An agent point that survives the fine gate: its offset from the ego centre in the ego frame and
+/// the largest standardised separation z² of the half-plane bounds (0 when no half-plane separates
+/// the point from the rectangle).
 struct KeptPoint {
     dx: f64,
     dy: f64,
-    margin: f64,
-    q: f64,
+    z2: f64,
 }
 
-/// The fine gate (half-plane bound of the module docs), in one place so that the exact integral and
-/// every bound keep exactly the same points: `None` when the point is provably below the gate.
+/// z² = m² / σ² of one half-plane bound (m the gap between the rectangle and the point along the
+/// direction, σ² the point's variance along it), 0 when the half-plane does not separate them.
+#[inline(always)]
+fn separation2(m: f64, var: f64) -> f64 {
+    if m <= 0.0 {
+        0.0
+    } else if var > 0.0 {
+        m * m / var
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// The fine gate, in one place so that the exact integral and every bound keep exactly the same
+/// points: `None` when the point is provably below the gate. For any unit direction u the
+/// rectangle lies in the half-plane u·x >= u·w - h(u) (w the point's offset, h the support), whose
+/// mass is Φ(-(|u·w| - h(u)) / σ_u): the module docs' bound for u along w, here also for u along
+/// the ego's two axes (the marginal intervals) and the covariance's two principal axes, keeping the
+/// largest separation (the least bound). An anisotropic Σ beside the ego is separated along its
+/// minor axis by many more standard deviations than along the centre line.
 #[inline(always)]
 fn fine_gate(
     ego: &EgoStep,
     fp: &Footprint,
     gate: &Gate,
     (ex, ey, exy): (f64, f64, f64),
+    a: &AgentStep,
     p: &[f64; 2],
 ) -> Option<KeptPoint> {
     let (c, s) = (ego.cos, ego.sin);
@@ -318,17 +354,48 @@ fn fine_gate(
     let wy = p[1] - ego.y;
     let dx = c * wx + s * wy;
     let dy = -s * wx + c * wy;
-    let margin = dx * dx + dy * dy - fp.half_length * dx.abs() - fp.half_width * dy.abs();
+    let (hl, hw) = (fp.half_length, fp.half_width);
+    // Centre line: margin = D (D - h(u)), q = D² σ_u².
+    let margin = dx * dx + dy * dy - hl * dx.abs() - hw * dy.abs();
     let q = ex * dx * dx + 2.0 * exy * dx * dy + ey * dy * dy;
-    if margin > 0.0 && margin * margin > gate.z2 * q {
+    let mut z2 = separation2(margin, q);
+    // The ego's axes.
+    z2 = z2.max(separation2(dx.abs() - hl, ex));
+    z2 = z2.max(separation2(dy.abs() - hw, ey));
+    // The covariance's principal axes (world frame).
+    for (v, &var) in a.axes.iter().zip(&a.axis_var) {
+        let along_w = (v[0] * wx + v[1] * wy).abs();
+        let support = hl * (v[0] * c + v[1] * s).abs() + hw * (-v[0] * s + v[1] * c).abs();
+        z2 = z2.max(separation2(along_w - support, var));
+    }
+    if z2 > gate.z2 {
         return None;
     }
-    Some(KeptPoint { dx, dy, margin, q })
+    Some(KeptPoint { dx, dy, z2 })
+}
+
+/// The density bound of one agent point at (dx, dy) in the ego frame: the rectangle's area times the
+/// largest density over it, P_point <= area e^(-d²/(2 λ_max)) / (2π √det Σ), with d the distance
+/// from the point to the rectangle (zᵀ Σ⁻¹ z >= |z|² / λ_max). Far tighter than the half-plane
+/// bound when Σ is wide against the footprint (predicted agents seconds ahead). Inflated by 1e-9
+/// relative and 2e-13 absolute (twice the series' truncation allowance) so that it bounds the
+/// computed P, not only the exact one.
+#[inline(always)]
+fn density_bound(fp: &Footprint, a: &AgentStep, dx: f64, dy: f64) -> f64 {
+    let gx = (dx.abs() - fp.half_length).max(0.0);
+    let gy = (dy.abs() - fp.half_width).max(0.0);
+    let arg = -(gx * gx + gy * gy) * a.inv_two_lambda_max;
+    // inf * 0 (a zero λ_max inside the box) is NaN: no information then.
+    if arg.is_nan() || a.density_scale == f64::INFINITY {
+        return 1.0;
+    }
+    a.density_scale * crate::fastmath::exp(arg) * (1.0 + 1e-9) + 2e-13
 }
 
 /// An upper bound on the value [`probability`] computes in `Paper` mode, from the fine gate alone
 /// (no quadrature): the points the gate keeps each contribute min(1, the half-plane bound of the
-/// module docs, via [`tail_bound`]), combined like the points' probabilities (floating-point sums
+/// module docs via [`tail_bound`], the density bound of `density_bound`), combined like the points'
+/// probabilities (floating-point sums
 /// and the division are monotone, so the bound survives the rounding). Exactly 0 if and only if
 /// [`probability`] returns exactly 0 because every point is gated. Not for `Etp` mode.
 #[inline]
@@ -347,16 +414,12 @@ pub fn paper_bound(
     let mut total = 0.0;
     let mut any = false;
     for p in &a.points {
-        let Some(KeptPoint { margin, q, .. }) = fine_gate(ego, fp, gate, (ex, ey, exy), p) else {
+        let Some(KeptPoint { dx, dy, z2 }) = fine_gate(ego, fp, gate, (ex, ey, exy), a, p) else {
             continue;
         };
         any = true;
-        // A kept point with margin > 0 has q > 0 (else the gate would have dropped it).
-        total += if margin <= 0.0 || q <= 0.0 {
-            1.0
-        } else {
-            tail_bound(margin / q.sqrt()).min(1.0)
-        };
+        let half_plane = if z2 > 0.0 { tail_bound(z2.sqrt()) } else { 1.0 };
+        total += half_plane.min(density_bound(fp, a, dx, dy)).min(1.0);
     }
     if !any {
         return 0.0;
@@ -365,140 +428,6 @@ pub fn paper_bound(
         Combine::Mean => total / 3.0,
         Combine::Sum => total.min(1.0),
     }
-}
-
-/// An upper bound on the standardised rectangle probability P(a1 < X < b1, a2 < Y < b2) with
-/// correlation `rho` (|rho| < 1): P = ∫_{a1}^{b1} φ(x) c(x) dx <= (Φ(b1) - Φ(a1)) max c, where
-/// c(x) = P(a2 < Y < b2 | X = x) is the mass of a fixed interval under N(rho x, 1 - rho²), largest
-/// where rho x is nearest the interval's midpoint.
-#[inline]
-fn conditional_bound(a1: f64, b1: f64, a2: f64, b2: f64, rho: f64, s: f64) -> f64 {
-    let mid = 0.5 * (a2 + b2);
-    let x = if rho == 0.0 {
-        a1
-    } else {
-        (mid / rho).clamp(a1, b1)
-    };
-    let m = rho * x;
-    interval_upper(a1, b1) * interval_upper((a2 - m) / s, (b2 - m) / s)
-}
-
-/// A tighter (and dearer: 16 exp per kept point) upper bound on the value [`probability`]
-/// computes in `Paper` mode: per kept point the least of the half-plane bound of [`paper_bound`]
-/// and the two conditional bounds of `conditional_bound` (X then Y, Y then X), inflated by 1e-6
-/// relative plus 1e-14 absolute (far more than the rounding and quadrature error of either side),
-/// combined like [`paper_bound`].
-/// Always <= [`paper_bound`] and >= the computed P.
-pub fn paper_bound_tight(
-    ego: &EgoStep,
-    fp: &Footprint,
-    a: &AgentStep,
-    gate: &Gate,
-    combine: Combine,
-) -> f64 {
-    if a.coarse_gated(ego.x, ego.y) {
-        return 0.0;
-    }
-    let (ex, ey, exy) = cov_in_ego_frame(ego, a.cov);
-    let conditional = ex > 0.0 && ey > 0.0;
-    let (sx, sy) = (ex.max(0.0).sqrt(), ey.max(0.0).sqrt());
-    let rho = if conditional {
-        (exy / (sx * sy)).clamp(-1.0, 1.0)
-    } else {
-        0.0
-    };
-    let sr = ((1.0 - rho) * (1.0 + rho)).sqrt();
-    let mut total = 0.0;
-    let mut any = false;
-    for p in &a.points {
-        let Some(KeptPoint { dx, dy, margin, q }) = fine_gate(ego, fp, gate, (ex, ey, exy), p)
-        else {
-            continue;
-        };
-        any = true;
-        let mut b = if margin <= 0.0 || q <= 0.0 {
-            1.0
-        } else {
-            tail_bound(margin / q.sqrt())
-        };
-        if conditional && sr > 1e-6 {
-            let (a1, b1) = ((-fp.half_length - dx) / sx, (fp.half_length - dx) / sx);
-            let (a2, b2) = ((-fp.half_width - dy) / sy, (fp.half_width - dy) / sy);
-            let c1 = conditional_bound(a1, b1, a2, b2, rho, sr);
-            let c2 = conditional_bound(a2, b2, a1, b1, rho, sr);
-            // 1e-14: ten times the quadrature's absolute error (its corner sums cancel in the
-            // far tail, where the computed P can exceed the true one by more than 1e-6 relative).
-            b = b.min(c1.min(c2) * (1.0 + 1e-6) + 1e-14);
-        }
-        total += b.min(1.0);
-    }
-    if !any {
-        return 0.0;
-    }
-    match combine {
-        Combine::Mean => total / 3.0,
-        Combine::Sum => total.min(1.0),
-    }
-}
-
-/// Whether a cheap lower bound proves that [`probability`] computes P >= `gate.gate_probability`
-/// in `Paper` mode (false: unknown). For one kept point, with x* the argmax of c(x) of
-/// `conditional_bound` and J = [x* - 1/2, x* + 1/2] within [a1, b1]: P_point >= (Φ(J) mass)
-/// min(c at J's ends) (c is unimodal in x, so its minimum over J is at an end). The computed P is
-/// at least the computed term of any one kept point (sums of non-negative terms round
-/// monotonically), so a point whose bound clears twice the threshold (a factor far beyond the
-/// rounding of either side) proves it.
-pub fn paper_proves_gate(
-    ego: &EgoStep,
-    fp: &Footprint,
-    a: &AgentStep,
-    gate: &Gate,
-    combine: Combine,
-) -> bool {
-    if a.coarse_gated(ego.x, ego.y) {
-        return false;
-    }
-    let (ex, ey, exy) = cov_in_ego_frame(ego, a.cov);
-    if !(ex > 0.0 && ey > 0.0) {
-        return false;
-    }
-    let (sx, sy) = (ex.sqrt(), ey.sqrt());
-    let rho = (exy / (sx * sy)).clamp(-1.0, 1.0);
-    let sr = ((1.0 - rho) * (1.0 + rho)).sqrt();
-    if sr.partial_cmp(&1e-3) != Some(std::cmp::Ordering::Greater) {
-        return false;
-    }
-    // Twice the threshold, plus 1e-13 for the quadrature's absolute error (about 1e-15).
-    let need = match combine {
-        Combine::Mean => 6.0 * gate.gate_probability + 1e-13,
-        Combine::Sum => 2.0 * gate.gate_probability + 1e-13,
-    };
-    for p in &a.points {
-        let Some(KeptPoint { dx, dy, .. }) = fine_gate(ego, fp, gate, (ex, ey, exy), p) else {
-            continue;
-        };
-        let (a1, b1) = ((-fp.half_length - dx) / sx, (fp.half_length - dx) / sx);
-        let (a2, b2) = ((-fp.half_width - dy) / sy, (fp.half_width - dy) / sy);
-        let mid = 0.5 * (a2 + b2);
-        let x = if rho == 0.0 {
-            0.5 * (a1 + b1)
-        } else {
-            (mid / rho).clamp(a1, b1)
-        };
-        let (lo, hi) = ((x - 0.5).max(a1), (x + 0.5).min(b1));
-        if lo >= hi {
-            continue;
-        }
-        let cond = |x: f64| {
-            let m = rho * x;
-            interval_lower((a2 - m) / sr, (b2 - m) / sr)
-        };
-        let lb = interval_lower(lo, hi).max(0.0) * cond(lo).min(cond(hi)).max(0.0);
-        if lb >= need {
-            return true;
-        }
-    }
-    false
 }
 
 /// P for one (ego step, agent step) in the configured mode; 0 when gated.
@@ -531,7 +460,7 @@ fn paper(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate, combine: Com
     for p in &a.points {
         // Point in the ego frame.
         // Fine gate (half-plane bound), see the module docs.
-        let Some(KeptPoint { dx, dy, .. }) = fine_gate(ego, fp, gate, (ex, ey, exy), p) else {
+        let Some(KeptPoint { dx, dy, .. }) = fine_gate(ego, fp, gate, (ex, ey, exy), a, p) else {
             continue;
         };
         rects[kept] = [
@@ -546,9 +475,22 @@ fn paper(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate, combine: Com
     if kept > 0 {
         if ex > 0.0 && ey > 0.0 {
             let (sx, sy) = (ex.sqrt(), ey.sqrt());
-            let k = StdBvn::new(exy / (sx * sy));
-            for r in &rects[..kept] {
-                total += k.rectangle_finite(r[0] / sx, r[1] / sx, r[2] / sy, r[3] / sy);
+            let rho = (exy / (sx * sy)).clamp(-1.0, 1.0);
+            if rho.abs() < RHO_SERIES {
+                // The kept points' rectangles at once (they share the covariance, hence rho).
+                let (ix, iy) = (1.0 / sx, 1.0 / sy);
+                let mut std_rects = [[0.0; 4]; 3];
+                for (s, r) in std_rects.iter_mut().zip(&rects[..kept]) {
+                    *s = [r[0] * ix, r[1] * ix, r[2] * iy, r[3] * iy];
+                }
+                for p in &tetrachoric_rectangles(&std_rects, kept, rho)[..kept] {
+                    total += p;
+                }
+            } else {
+                let k = StdBvn::new(rho);
+                for r in &rects[..kept] {
+                    total += k.rectangle_finite(r[0] / sx, r[1] / sx, r[2] / sy, r[3] / sy);
+                }
             }
         } else {
             for r in &rects[..kept] {

@@ -356,10 +356,21 @@ struct LiveStep {
     t: u32,
 }
 
-/// Reusable buffers, kept by one thread across the candidates it scores.
+/// Reusable buffers, kept by one thread across the candidates it scores, and its work counts.
 #[derive(Debug, Default)]
 pub struct Scratch {
     live: Vec<LiveStep>,
+    /// How much work the branch and bound did (for benchmarks and profiles).
+    pub counts: WorkCounts,
+}
+
+/// Work counts of the branch and bound.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct WorkCounts {
+    /// (c, j, m, t) whose bound is not 0 (not gated).
+    pub live: u64,
+    /// Exact probabilities computed.
+    pub exact: u64,
 }
 
 /// Whether the exact P of a live step can still change one of the maxima of its track, given what
@@ -432,6 +443,7 @@ fn mode_risk(
     }
     live.sort_unstable_by(|a, b| b.key.total_cmp(&a.key).then(a.t.cmp(&b.t)));
     let mut best = -1.0;
+    let mut scratch_exact = 0u64;
     let update = |out: &mut ModeRisk, best: &mut f64, s: &LiveStep, p: f64| {
         if p > out.max_prob {
             out.max_prob = p;
@@ -455,9 +467,12 @@ fn mode_risk(
             continue;
         }
         let t = s.t as usize;
+        scratch_exact += 1;
         let p = probability(&ego[t], &table.footprint, &track[t], &table.gate, config);
         update(&mut out, &mut best, s, p);
     }
+    scratch.counts.live += live.len() as u64;
+    scratch.counts.exact += scratch_exact;
     out
 }
 
@@ -485,6 +500,7 @@ pub fn candidate_risk_with(
     let exhaustive = exhaustive || config.probability_mode != ProbabilityMode::Paper;
     out.clear();
     let bbox = ego_bbox(ego);
+
     for j in 0..table.n_agents {
         let mut r = AgentRisk {
             max_risk_step: -1,

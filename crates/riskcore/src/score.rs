@@ -16,7 +16,8 @@ use crate::harm::boundary_harm;
 use crate::input::Scene;
 use crate::pool::thread_pool;
 use crate::risk::{
-    AgentRisk, AgentTable, Scratch, candidate_probabilities, candidate_risk_with, ego_steps,
+    AgentRisk, AgentTable, Scratch, WorkCounts, candidate_probabilities, candidate_risk_with,
+    ego_steps,
 };
 use crate::validity::{best_candidate, kinematic_valid, overlaps_mean_agent, validity_level};
 
@@ -70,6 +71,7 @@ struct CandidateResult {
     boundary_step: i64,
     validity: i32,
     risks: Vec<AgentRisk>,
+    work: WorkCounts,
 }
 
 /// Score every candidate of a scene (spec sections 2–7).
@@ -115,6 +117,17 @@ pub fn score(
     config: &RiskConfig,
     num_threads: Option<usize>,
 ) -> Result<RiskScores, RiskError> {
+    score_impl(scene, config, num_threads, false).map(|(s, _)| s)
+}
+
+/// [`score`] and the work its branch and bound did (live elements, exact probabilities), for the
+/// benchmarks and profiles. Not part of the API.
+#[doc(hidden)]
+pub fn score_with_counts(
+    scene: &Scene<'_>,
+    config: &RiskConfig,
+    num_threads: Option<usize>,
+) -> Result<(RiskScores, WorkCounts), RiskError> {
     score_impl(scene, config, num_threads, false)
 }
 
@@ -126,7 +139,7 @@ pub fn score_exhaustive(
     config: &RiskConfig,
     num_threads: Option<usize>,
 ) -> Result<RiskScores, RiskError> {
-    score_impl(scene, config, num_threads, true)
+    score_impl(scene, config, num_threads, true).map(|(s, _)| s)
 }
 
 fn score_impl(
@@ -134,7 +147,7 @@ fn score_impl(
     config: &RiskConfig,
     num_threads: Option<usize>,
     exhaustive: bool,
-) -> Result<RiskScores, RiskError> {
+) -> Result<(RiskScores, WorkCounts), RiskError> {
     config.validate()?;
     let dims = scene.validate()?;
     let table = AgentTable::new(scene, &dims, config);
@@ -192,6 +205,7 @@ fn score_impl(
             boundary_step: k_b,
             validity,
             risks,
+            work: std::mem::take(&mut scratch.counts),
         })
     };
     let results: Vec<CandidateResult> = pool.install(|| {
@@ -219,7 +233,10 @@ fn score_impl(
         max_harm: Vec::with_capacity(c * n),
         best: 0,
     };
+    let mut work = WorkCounts::default();
     for r in &results {
+        work.live += r.work.live;
+        work.exact += r.work.exact;
         out.cost.push(r.cost);
         out.risk_loss.push(r.risk_loss);
         out.safety.push(r.safety);
@@ -237,7 +254,7 @@ fn score_impl(
         }
     }
     out.best = best_candidate(&out.validity, &out.cost).unwrap_or(0);
-    Ok(out)
+    Ok((out, work))
 }
 
 /// The collision probabilities P(c, j, m, t) alone, shape (C, N, M, T), with the same gating as
