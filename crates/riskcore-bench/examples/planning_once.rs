@@ -23,13 +23,14 @@ fn main() {
         times.sort_by(f64::total_cmp);
         let s = fx.agent_means.shape();
         println!(
-            "{}: {} x {} x {} x {}: median {:.2} ms, best {best}",
+            "{}: {} x {} x {} x {}: median {:.2} ms, min {:.2} ms, best {best}",
             fx.name,
             fx.ego_states.shape()[0],
             s[0],
             s[1],
             s[2],
-            times[times.len() / 2]
+            times[times.len() / 2],
+            times[0]
         );
     }
 }

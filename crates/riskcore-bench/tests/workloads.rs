@@ -42,3 +42,44 @@ fn gated_and_ungated_agree_within_the_gate() {
     }
     assert!(dropped > 0, "the gate must skip something on this scene");
 }
+
+#[test]
+fn every_instruction_set_gives_the_same_bits() {
+    use riskcore::isa::Isa;
+    use riskcore::score::score_on;
+    let cfg = RiskConfig::default();
+    for (name, wl, stride) in [
+        ("stress", workloads::intersection(), 41),
+        ("multi_modal", workloads::multi_modal(), 97),
+        ("dense", workloads::dense(), 17),
+    ] {
+        let ego = wl
+            .ego_states
+            .slice(ndarray::s![..;stride, .., ..])
+            .to_owned();
+        let mut scene = wl.scene();
+        scene.ego_states = ego.view();
+        let base = score_on(&scene, &cfg, Some(2), Isa::Baseline).unwrap();
+        for isa in Isa::available() {
+            assert_eq!(
+                score_on(&scene, &cfg, Some(2), isa).unwrap(),
+                base,
+                "{name} on {isa:?}"
+            );
+        }
+    }
+    for fx in riskcore_bench::fixtures::planning_fixtures().unwrap() {
+        let ego = fx.ego_states.slice(ndarray::s![..;13, .., ..]).to_owned();
+        let mut scene = fx.scene();
+        scene.ego_states = ego.view();
+        let base = score_on(&scene, &fx.config, Some(2), Isa::Baseline).unwrap();
+        for isa in Isa::available() {
+            assert_eq!(
+                score_on(&scene, &fx.config, Some(2), isa).unwrap(),
+                base,
+                "{} on {isa:?}",
+                fx.name
+            );
+        }
+    }
+}

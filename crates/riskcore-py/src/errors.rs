@@ -113,6 +113,11 @@ pub fn to_py_err(py: Python<'_>, err: &RiskError) -> PyErr {
         }
         RiskError::Config { rule, .. } => (ConfigError::new_err(msg), vec![], rule.clone()),
         RiskError::ThreadPool(m) => (PyRuntimeError::new_err(msg), vec![], m.clone()),
+        RiskError::Memory { bytes, .. } => (
+            pyo3::exceptions::PyMemoryError::new_err(msg),
+            vec![],
+            format!("{bytes} bytes must be allocatable"),
+        ),
     };
     let value = pyerr.value(py);
     // Attributes are a convenience for programs; the message already says everything.

@@ -410,7 +410,7 @@ impl StdBvn {
 
     /// [`StdBvn::rectangle`] for finite limits (the hot path). In Plackett's branch the four corner
     /// integrals share one quadrature loop and the product term is formed from 1-D differences.
-    #[inline]
+    #[inline(always)]
     pub fn rectangle_finite(&self, a1: f64, b1: f64, a2: f64, b2: f64) -> f64 {
         match &self.kernel {
             Kernel::Series => tetrachoric_rectangle(a1, b1, a2, b2, self.rho),
@@ -463,7 +463,7 @@ impl StdBvn {
 /// let q = k.upper(a1, a2) - k.upper(b1, a2) - k.upper(a1, b2) + k.upper(b1, b2);
 /// assert!((tetrachoric_rectangle(a1, b1, a2, b2, rho) - q).abs() < 1e-13);
 /// ```
-#[inline]
+#[inline(always)]
 pub fn tetrachoric_rectangle(a1: f64, b1: f64, a2: f64, b2: f64, rho: f64) -> f64 {
     let x = [a1, b1, a2, b2];
     // The tails give the two intervals; √(2π) φ at the four limits comes with them (one exp each).
@@ -619,7 +619,7 @@ fn interval_from_tails(a: f64, b: f64, qa: f64, qb: f64) -> f64 {
 }
 
 /// Φ(b) - Φ(a) for a < b, computed on the side of the tail where it does not cancel.
-#[inline]
+#[inline(always)]
 fn interval(a: f64, b: f64) -> f64 {
     if a > 0.0 {
         norm_cdf(-a) - norm_cdf(-b)

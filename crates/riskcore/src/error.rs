@@ -68,6 +68,13 @@ pub enum RiskError {
     },
     /// The thread pool could not be built.
     ThreadPool(String),
+    /// A result too large to allocate (or whose size overflows), refused before any work starts.
+    Memory {
+        /// The result that could not be allocated (e.g. `collision_probability`).
+        arg: &'static str,
+        /// Its size in bytes (`usize::MAX` when the size itself overflows).
+        bytes: usize,
+    },
 }
 
 impl RiskError {
@@ -79,7 +86,8 @@ impl RiskError {
             | RiskError::NotPsd { arg, .. }
             | RiskError::OutOfRange { arg, .. }
             | RiskError::UnknownName { arg, .. }
-            | RiskError::Empty { arg, .. } => arg,
+            | RiskError::Empty { arg, .. }
+            | RiskError::Memory { arg, .. } => arg,
             RiskError::Config { field, .. } => field,
             RiskError::ThreadPool(_) => "num_threads",
         }
@@ -137,6 +145,17 @@ impl fmt::Display for RiskError {
             RiskError::Config { field, rule } => write!(f, "config.{field}: {rule}"),
             RiskError::ThreadPool(msg) => {
                 write!(f, "num_threads: could not build the thread pool: {msg}")
+            }
+            RiskError::Memory { arg, bytes } => {
+                if *bytes == usize::MAX {
+                    write!(f, "{arg}: the result's size overflows the address space")
+                } else {
+                    write!(
+                        f,
+                        "{arg}: could not allocate {:.2} GB for the result (score fewer candidates, agents, modes or steps per call)",
+                        *bytes as f64 / 1e9
+                    )
+                }
             }
         }
     }

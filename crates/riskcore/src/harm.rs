@@ -16,9 +16,10 @@ use std::f64::consts::PI;
 use crate::error::RiskError;
 
 /// sigmoid(z) = 1 / (1 + exp(-z)).
-#[inline]
+#[inline(always)]
 pub fn sigmoid(z: f64) -> f64 {
-    1.0 / (1.0 + (-z).exp())
+    // fastmath's exp (within 4e-16 of std's) inlines into the vector builds; std's is a libm call.
+    1.0 / (1.0 + crate::fastmath::exp(-z))
 }
 
 /// The injury model for protected road users (car, van, truck, bus, unknown vehicle).
@@ -106,6 +107,7 @@ impl HarmModel {
     }
 
     /// [`HarmModel::protected_harm`] with the impact direction given as a [`Bearing`].
+    #[inline(always)]
     pub fn protected_harm_at(self, dv: f64, bearing: Bearing) -> f64 {
         let c = self.coefficients();
         match self {
@@ -129,6 +131,7 @@ impl HarmModel {
 
     /// Harm of an unprotected party (pedestrian, cyclist, motorcyclist) with velocity change `dv`.
     /// Every model but GIDAS uses the logistic MAIS3+ fit; GIDAS its own MAIS2+ pedestrian fit.
+    #[inline(always)]
     pub fn unprotected_harm(self, dv: f64) -> f64 {
         let c = match self {
             HarmModel::Gidas => GIDAS_UNPROTECTED_COEFFS,
@@ -140,6 +143,7 @@ impl HarmModel {
     /// Harm of a protected party in a crash with an unprotected one (its velocity change is tiny):
     /// the angle-free model of the family (LR1S for the logistic models, the angle-free
     /// reference-speed model, GIDAS itself).
+    #[inline(always)]
     pub fn protected_vs_unprotected_harm(self, dv: f64) -> f64 {
         match self {
             HarmModel::RefSpeedIgnoreAngle | HarmModel::RefSpeedReducedSym => {
@@ -153,7 +157,7 @@ impl HarmModel {
 }
 
 /// (dv / v_ref)^e below the reference speed, 1 above.
-#[inline]
+#[inline(always)]
 fn ref_speed(dv: f64, v_ref: f64, exponent: f64) -> f64 {
     if dv < v_ref {
         (dv.max(0.0) / v_ref).powf(exponent)
@@ -297,7 +301,7 @@ pub enum Bearing {
 impl Bearing {
     /// The bearing of `other` from `own` whose heading is (cos, sin) = `heading`: the same area as
     /// [`impact_angle`] gives (up to rounding at the area boundaries), coincident centres included.
-    #[inline]
+    #[inline(always)]
     pub fn between(own: [f64; 2], heading: [f64; 2], other: [f64; 2]) -> Bearing {
         let (mut dx, dy) = (other[0] - own[0], other[1] - own[1]);
         if dx == 0.0 && dy == 0.0 {
@@ -347,7 +351,7 @@ impl Area4 {
     /// x <= -y and x > y; rear otherwise. They agree with [`Area4::of`] of the offset's angle except
     /// within rounding of the 45° lines; the zero offset (coincident centres) is the front, as
     /// atan2(0, 0) = 0 is.
-    #[inline]
+    #[inline(always)]
     pub fn at(bearing: Bearing) -> Area4 {
         match bearing {
             Bearing::Angle(a) => Area4::of(a),
@@ -439,7 +443,7 @@ impl Area12 {
 /// let (a, b) = riskcore::harm::delta_v([10.0, 0.0], 1500.0, [-10.0, 0.0], 1500.0);
 /// assert!((a - 10.0).abs() < 1e-12 && (b - 10.0).abs() < 1e-12);
 /// ```
-#[inline]
+#[inline(always)]
 pub fn delta_v(vel_a: [f64; 2], mass_a: f64, vel_b: [f64; 2], mass_b: f64) -> (f64, f64) {
     // sqrt rather than hypot (a libm call): speeds cannot overflow the squares.
     let (rx, ry) = (vel_a[0] - vel_b[0], vel_a[1] - vel_b[1]);
@@ -483,7 +487,7 @@ pub fn crash_harm(model: HarmModel, ego: &Party, other: &Party) -> (f64, f64) {
 
 /// [`crash_harm`] with each party's heading (cos, sin) of its yaw already at hand (the scoring loop
 /// has them): the impact areas come from [`Bearing::between`], with no trigonometry.
-#[inline]
+#[inline(always)]
 pub fn crash_harm_with_headings(
     model: HarmModel,
     ego: &Party,

@@ -15,7 +15,7 @@
 //! Modules, one concern each: [`error`] (the error enum), [`config`] (every default), [`input`]
 //! (the scene and its validation), [`agent`] (types, masses, protection), [`bvn`], [`probability`],
 //! [`harm`], [`geometry`] (the only module that touches parry), [`kinematics`] (derived speeds and
-//! yaws), [`fastmath`] (vectorisable exp/sin), [`risk`], [`costs`], [`validity`], [`pool`] (the
+//! yaws), [`fastmath`] (vectorisable exp/sin), [`isa`] (the run-time choice of AVX-512 / AVX2 / baseline), [`risk`], [`costs`], [`validity`], [`pool`] (the
 //! fork-safe thread pool), [`mod@score`]. The benchmark workloads live in the dev-only crate
 //! `riskcore-bench`.
 //! - [`harm::coefficient_table`]: every harm coefficient as plain data (one source of truth).
@@ -30,6 +30,7 @@ pub mod fastmath;
 pub mod geometry;
 pub mod harm;
 pub mod input;
+pub mod isa;
 pub mod kinematics;
 pub mod pool;
 pub mod probability;

@@ -246,7 +246,7 @@ impl AgentStep {
 
     /// Whether the coarse tests already prove P below the gate for an ego centred at (x, y): the disc
     /// of the module docs, and the two slabs along the covariance's principal axes.
-    #[inline]
+    #[inline(always)]
     pub fn coarse_gated(&self, x: f64, y: f64) -> bool {
         let dx = self.mean[0] - x;
         let dy = self.mean[1] - y;
@@ -398,7 +398,7 @@ fn density_bound(fp: &Footprint, a: &AgentStep, dx: f64, dy: f64) -> f64 {
 /// probabilities (floating-point sums
 /// and the division are monotone, so the bound survives the rounding). Exactly 0 if and only if
 /// [`probability`] returns exactly 0 because every point is gated. Not for `Etp` mode.
-#[inline]
+#[inline(always)]
 pub fn paper_bound(
     ego: &EgoStep,
     fp: &Footprint,
@@ -431,7 +431,7 @@ pub fn paper_bound(
 }
 
 /// P for one (ego step, agent step) in the configured mode; 0 when gated.
-#[inline]
+#[inline(always)]
 pub fn probability(
     ego: &EgoStep,
     footprint: &Footprint,
@@ -449,7 +449,7 @@ pub fn probability(
 }
 
 /// Paper mode: the three points against the oriented ego rectangle, exact BVN in the ego frame.
-#[inline]
+#[inline(always)]
 fn paper(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate, combine: Combine) -> f64 {
     // Σ in the ego frame: Rᵀ Σ R with R the ego rotation.
     let (ex, ey, exy) = cov_in_ego_frame(ego, a.cov);

@@ -21,6 +21,7 @@ use crate::agent::AgentType;
 use crate::config::{ModeAggregation, ProbabilityMode, RiskConfig};
 use crate::harm::{HarmModel, Party, crash_harm_with_headings};
 use crate::input::{Dims, Scene};
+use crate::isa::Isa;
 use crate::kinematics::{derive_speed, derive_yaw_speed};
 use crate::probability::{AgentStep, EgoStep, Footprint, Gate, paper_bound, probability};
 
@@ -277,7 +278,7 @@ struct ModeRisk {
 }
 
 /// The harms (H_ego, H_obs) of a hypothetical crash of the ego at `e` with the agent at `a`.
-#[inline]
+#[inline(always)]
 fn step_harm(e: &EgoStep, a: &AgentStep, table: &AgentTable, info: &AgentInfo) -> (f64, f64) {
     let ego_party = Party {
         position: [e.x, e.y],
@@ -303,6 +304,7 @@ fn step_harm(e: &EgoStep, a: &AgentStep, table: &AgentTable, info: &AgentInfo) -
 }
 
 /// The exhaustive reference of [`mode_risk`]: P at every step.
+#[inline(always)]
 fn mode_risk_exhaustive(
     ego: &[EgoStep],
     table: &AgentTable,
@@ -377,7 +379,7 @@ pub struct WorkCounts {
 /// is already known (`out`, and `best` the largest max(H_ego P, H_obs P) so far): the one rule of the
 /// branch and bound. With `ub` >= the computed P and monotone rounding (h p <= h ub for p <= ub), a
 /// step for which this is false cannot change any result.
-#[inline]
+#[inline(always)]
 fn step_can_change(s: &LiveStep, out: &ModeRisk, best: f64, g: f64, need_step: bool) -> bool {
     let rb = (s.h_ego * s.ub).max(s.h_obs * s.ub);
     s.ub > out.max_prob
@@ -399,6 +401,7 @@ fn step_can_change(s: &LiveStep, out: &ModeRisk, best: f64, g: f64, need_step: b
 /// current argmax under the exhaustive first-on-ties rule. Every result is a maximum (or the
 /// first-index argmax) of values computed exactly as the exhaustive loop computes them, and
 /// rounding is monotone (h p <= h UB for p <= UB), so the skipped steps cannot change any bit.
+#[inline(always)]
 fn mode_risk(
     ego: &[EgoStep],
     table: &AgentTable,
@@ -490,6 +493,81 @@ pub fn candidate_risk(
 /// the branch and bound over t (the default; `Paper` mode only, `Etp` is always exhaustive), and
 /// reusable buffers. Both give the same bits.
 pub fn candidate_risk_with(
+    ego: &[EgoStep],
+    table: &AgentTable,
+    config: &RiskConfig,
+    exhaustive: bool,
+    scratch: &mut Scratch,
+    out: &mut Vec<AgentRisk>,
+) {
+    candidate_risk_on(
+        Isa::detected(),
+        ego,
+        table,
+        config,
+        exhaustive,
+        scratch,
+        out,
+    );
+}
+
+/// [`candidate_risk_with`] on a chosen instruction set (one of [`Isa::available`]; a level the CPU
+/// lacks falls back to the best one it has). Every level gives the same bits.
+pub fn candidate_risk_on(
+    isa: Isa,
+    ego: &[EgoStep],
+    table: &AgentTable,
+    config: &RiskConfig,
+    exhaustive: bool,
+    scratch: &mut Scratch,
+    out: &mut Vec<AgentRisk>,
+) {
+    let isa = isa.min(Isa::best());
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Isa::available` confirmed the CPU features these builds use.
+        Isa::Avx512 => unsafe {
+            candidate_risk_avx512(ego, table, config, exhaustive, scratch, out)
+        },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        Isa::Avx2 => unsafe { candidate_risk_avx2(ego, table, config, exhaustive, scratch, out) },
+        _ => candidate_risk_body(ego, table, config, exhaustive, scratch, out),
+    }
+}
+
+/// The AVX-512 build of [`candidate_risk_body`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+fn candidate_risk_avx512(
+    ego: &[EgoStep],
+    table: &AgentTable,
+    config: &RiskConfig,
+    exhaustive: bool,
+    scratch: &mut Scratch,
+    out: &mut Vec<AgentRisk>,
+) {
+    candidate_risk_body(ego, table, config, exhaustive, scratch, out)
+}
+
+/// The AVX2 + FMA build of [`candidate_risk_body`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn candidate_risk_avx2(
+    ego: &[EgoStep],
+    table: &AgentTable,
+    config: &RiskConfig,
+    exhaustive: bool,
+    scratch: &mut Scratch,
+    out: &mut Vec<AgentRisk>,
+) {
+    candidate_risk_body(ego, table, config, exhaustive, scratch, out)
+}
+
+/// The body of [`candidate_risk_with`]; everything it calls in the hot path is
+/// `#[inline(always)]`, so each instruction-set build compiles all of it.
+#[inline(always)]
+fn candidate_risk_body(
     ego: &[EgoStep],
     table: &AgentTable,
     config: &RiskConfig,

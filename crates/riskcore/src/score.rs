@@ -14,9 +14,10 @@ use crate::error::RiskError;
 use crate::geometry::{Obb, ReferencePath, RoadBoundary};
 use crate::harm::boundary_harm;
 use crate::input::Scene;
+use crate::isa::Isa;
 use crate::pool::thread_pool;
 use crate::risk::{
-    AgentRisk, AgentTable, Scratch, WorkCounts, candidate_probabilities, candidate_risk_with,
+    AgentRisk, AgentTable, Scratch, WorkCounts, candidate_probabilities, candidate_risk_on,
     ego_steps,
 };
 use crate::validity::{best_candidate, kinematic_valid, overlaps_mean_agent, validity_level};
@@ -117,7 +118,19 @@ pub fn score(
     config: &RiskConfig,
     num_threads: Option<usize>,
 ) -> Result<RiskScores, RiskError> {
-    score_impl(scene, config, num_threads, false).map(|(s, _)| s)
+    score_impl(scene, config, num_threads, false, Isa::detected()).map(|(s, _)| s)
+}
+
+/// [`score`] on a chosen instruction set ([`Isa`]; capped at what the CPU has). The results are
+/// bit-identical for every level; the tests check that. Not part of the API.
+#[doc(hidden)]
+pub fn score_on(
+    scene: &Scene<'_>,
+    config: &RiskConfig,
+    num_threads: Option<usize>,
+    isa: Isa,
+) -> Result<RiskScores, RiskError> {
+    score_impl(scene, config, num_threads, false, isa).map(|(s, _)| s)
 }
 
 /// [`score`] and the work its branch and bound did (live elements, exact probabilities), for the
@@ -128,7 +141,7 @@ pub fn score_with_counts(
     config: &RiskConfig,
     num_threads: Option<usize>,
 ) -> Result<(RiskScores, WorkCounts), RiskError> {
-    score_impl(scene, config, num_threads, false)
+    score_impl(scene, config, num_threads, false, Isa::detected())
 }
 
 /// [`score`] with P evaluated at every (c, j, m, t) instead of the branch and bound over t: the
@@ -139,7 +152,7 @@ pub fn score_exhaustive(
     config: &RiskConfig,
     num_threads: Option<usize>,
 ) -> Result<RiskScores, RiskError> {
-    score_impl(scene, config, num_threads, true).map(|(s, _)| s)
+    score_impl(scene, config, num_threads, true, Isa::detected()).map(|(s, _)| s)
 }
 
 fn score_impl(
@@ -147,6 +160,7 @@ fn score_impl(
     config: &RiskConfig,
     num_threads: Option<usize>,
     exhaustive: bool,
+    isa: Isa,
 ) -> Result<(RiskScores, WorkCounts), RiskError> {
     config.validate()?;
     let dims = scene.validate()?;
@@ -157,12 +171,13 @@ fn score_impl(
     if config.w_lateral > 0.0 && reference.is_none() {
         planner_terms(&[], scene.dt, config, None)?;
     }
+    reserve_outputs(dims.n_candidates, dims.n_agents)?;
     let pool = thread_pool(num_threads)?;
     let (length, width) = (scene.ego.length, scene.ego.width);
     let per_candidate = |scratch: &mut Scratch, c: usize| -> Result<CandidateResult, RiskError> {
         let ego = ego_steps(scene, &dims, c);
         let mut risks = Vec::with_capacity(dims.n_agents);
-        candidate_risk_with(&ego, &table, config, exhaustive, scratch, &mut risks);
+        candidate_risk_on(isa, &ego, &table, config, exhaustive, scratch, &mut risks);
         let boxes = ego.iter().map(|e| Obb {
             centre: [e.x, e.y],
             cos: e.cos,
@@ -257,6 +272,45 @@ fn score_impl(
     Ok((out, work))
 }
 
+/// A zeroed vector of the product of `dims` elements, allocated fallibly: [`RiskError::Memory`]
+/// (never an abort) when the size overflows or the allocator refuses it.
+fn alloc_zeroed<T: Clone + Default>(
+    arg: &'static str,
+    dims: [usize; 4],
+) -> Result<Vec<T>, RiskError> {
+    let len = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
+    let bytes = len.and_then(|n| n.checked_mul(std::mem::size_of::<T>()));
+    let (Some(len), Some(bytes)) = (len, bytes) else {
+        return Err(RiskError::Memory {
+            arg,
+            bytes: usize::MAX,
+        });
+    };
+    let mut v = Vec::new();
+    v.try_reserve_exact(len)
+        .map_err(|_| RiskError::Memory { arg, bytes })?;
+    v.resize(len, T::default());
+    Ok(v)
+}
+
+/// Fallibly reserve the per-(candidate, agent) outputs of [`score`] before any work starts.
+fn reserve_outputs(c: usize, n: usize) -> Result<(), RiskError> {
+    // The outputs (6 arrays of C N values, 10 of C) and the per-candidate results, as one probe:
+    // if this much cannot be had, the call fails here instead of aborting half way.
+    let per_candidate = 6 * 8 * n + 10 * 8 + std::mem::size_of::<CandidateResult>() + 64 * n;
+    let bytes = c.checked_mul(per_candidate).ok_or(RiskError::Memory {
+        arg: "score",
+        bytes: usize::MAX,
+    })?;
+    // Reserved, not touched: no page is faulted in, the address space is only asked for.
+    Vec::<u8>::new()
+        .try_reserve_exact(bytes)
+        .map_err(|_| RiskError::Memory {
+            arg: "score",
+            bytes,
+        })
+}
+
 /// The collision probabilities P(c, j, m, t) alone, shape (C, N, M, T), with the same gating as
 /// [`score`] (a gated entry is exactly 0 and the true value is below `gate_probability`).
 ///
@@ -272,7 +326,10 @@ pub fn collision_probability(
     let table = AgentTable::new(scene, &dims, config);
     let pool = thread_pool(num_threads)?;
     let block = dims.n_agents * dims.n_modes * dims.n_steps;
-    let mut flat = vec![0.0; dims.n_candidates * block];
+    let mut flat = alloc_zeroed::<f64>(
+        "collision_probability",
+        [dims.n_candidates, dims.n_agents, dims.n_modes, dims.n_steps],
+    )?;
     if block > 0 {
         pool.install(|| {
             flat.par_chunks_mut(block).enumerate().for_each(|(c, row)| {

@@ -1,0 +1,40 @@
+"""A result too large to allocate raises MemoryError before any work starts; the process survives.
+
+Regression (issue 10, point 8): ``collision_probability`` for 100k x 16 x 6 x 50 (3.8 GB) under a
+memory limit killed the process with SIGABRT (an infallible allocation failed inside the core).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+CHILD = textwrap.dedent(
+    """
+    import resource, sys
+    import numpy as np
+    from irpred import collision_probability, score_candidates
+    # 1.5 GB of address space: the inputs fit, the 3.8 GB result does not.
+    resource.setrlimit(resource.RLIMIT_AS, (1_500_000_000, 1_500_000_000))
+    C, N, M, T = 100_000, 16, 6, 50
+    ego = np.zeros((C, T, 4)); ego[..., 3] = 10.0
+    means = np.zeros((N, M, T, 2)); means[..., 0] = 100.0
+    covs = np.broadcast_to(np.eye(2), (N, M, T, 2, 2)).copy()
+    sizes = np.full((N, 2), 2.0)
+    kinds = ["car"] * N
+    try:
+        collision_probability(ego, means, covs, sizes, kinds, num_threads=1)
+    except MemoryError as e:
+        print("MemoryError:", e)
+    else:
+        print("no error")
+    sys.exit(0)
+    """
+)
+
+
+def test_huge_collision_probability_raises_memory_error_instead_of_aborting() -> None:
+    proc = subprocess.run([sys.executable, "-c", CHILD], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, f"child died with {proc.returncode}: {proc.stderr[-2000:]}"
+    assert "MemoryError: collision_probability: could not allocate 3.84 GB" in proc.stdout, proc.stdout
