@@ -26,7 +26,6 @@ import math
 import os
 import platform
 import statistics
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -35,10 +34,9 @@ from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import reference_numpy  # noqa: E402
-import reference_scipy  # noqa: E402
-import workloads  # noqa: E402
+import workloads  # (benches/, the script's own folder)
+
+from irpred.testing import reference_numpy, reference_scipy
 
 TARGET_INTERSECTION_MS = 10.0
 TARGET_DENSE_EVALS_PER_S = 4e6

@@ -1,21 +1,15 @@
 """Random risk scenes shared by test_torch_twin.py and test_rust_vs_references.py.
 
-Also makes the repository's ``benches/`` importable (``reference_numpy``, ``bvn_numpy``,
-``workloads``, ...) by putting it on ``sys.path``: the references live there because the benchmark
-uses them too.
+The references the scenes are checked with are :mod:`irpred.testing`'s (no ``sys.path`` edits); the
+benchmark's workloads (``benches/workloads.py``) are importable because pyproject.toml puts
+``benches`` on pytest's ``pythonpath``.
 """
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-BENCHES = Path(__file__).resolve().parents[1] / "benches"
-if str(BENCHES) not in sys.path:
-    sys.path.insert(0, str(BENCHES))
 
 TYPE_CODES_MIXED = [0, 5, 2, 6, 4, 1, 3, 7]
 
@@ -50,7 +44,7 @@ def random_scene(seed: int, c: int = 5, n: int = 5, m: int = 3, t: int = 12, *, 
 
 
 def twin_inputs(scene: dict[str, Any], dtype: Any = None) -> tuple[tuple[Any, ...], dict[str, Any]]:
-    """The scene as batched torch inputs of ``irpred.torch_risk.risk_loss`` (B = C, agents broadcast)."""
+    """The scene as batched torch inputs of ``irpred.risk.torch_twin.risk_loss`` (B = C, agents broadcast)."""
     import torch
 
     dtype = dtype or torch.float64

@@ -10,11 +10,10 @@ import sys
 from pathlib import Path
 
 import irpred
-from _risk_scenes import BENCHES
+import workloads  # (benches/, on pytest's pythonpath)
 
-import workloads  # noqa: E402  (benches/, via _risk_scenes)
-
-REPO = BENCHES.parent
+REPO = Path(__file__).resolve().parents[1]
+BENCHES = REPO / "benches"
 
 
 def test_bench_script_runs_end_to_end(tmp_path: Path) -> None:

@@ -120,8 +120,8 @@ def test_debug_shows_the_traceback_that_is_hidden_otherwise(tmp_path: Path) -> N
 
 
 def test_demo_picture_axes_hold_every_agent_including_the_crossing_car() -> None:
-    from irpred.demo import scene_limits
-    from irpred.scenarios import junction_scene
+    from irpred.demo.cli import scene_limits
+    from irpred.demo.scenes import junction_scene
 
     scene = junction_scene()
     (x0, x1), (y0, y1) = scene_limits(scene)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from irpred import score_candidates
-from irpred.scenarios import junction_scene
+from irpred.demo.scenes import junction_scene
 
 
 def _score_cost_sum(seed: int) -> float:

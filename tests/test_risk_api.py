@@ -161,7 +161,7 @@ def test_unprotected_agent_harm_uses_the_vulnerable_model() -> None:
 
 
 def test_thread_count_does_not_change_a_single_bit() -> None:
-    from irpred.scenarios import junction_scene
+    from irpred.demo.scenes import junction_scene
 
     kw = junction_scene().score_kwargs()
     results = [score_candidates(**kw, num_threads=n) for n in (1, 2, 4)]
@@ -184,7 +184,7 @@ def test_env_var_sets_the_default_pool_size(monkeypatch: pytest.MonkeyPatch) -> 
 
 def test_gil_is_released_while_the_core_runs() -> None:
     """A Python thread keeps running while the core scores a large batch."""
-    from irpred.scenarios import frenet_candidates, junction_scene
+    from irpred.demo.scenes import frenet_candidates, junction_scene
 
     scene = junction_scene(steps=50)
     ego, _ = frenet_candidates((0.0, -1.75), 8.0, np.linspace(0, 14, 64), np.linspace(-2.8, 2.8, 64), steps=50, dt=0.1)
@@ -258,7 +258,7 @@ def test_every_harm_model_runs_and_changes_harm() -> None:
 
 
 def test_ranking_puts_best_first() -> None:
-    from irpred.scenarios import junction_scene
+    from irpred.demo.scenes import junction_scene
 
     s = score_candidates(**junction_scene().score_kwargs())
     order = s.ranking()

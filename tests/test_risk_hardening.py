@@ -15,7 +15,7 @@ import pytest
 import irpred
 from irpred import risk
 from irpred.risk import RangeError, collision_probability, score_candidates
-from irpred.scenarios import junction_scene
+from irpred.demo.scenes import junction_scene
 
 VALID = 10
 KINEMATICS = 0

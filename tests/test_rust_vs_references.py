@@ -2,7 +2,7 @@
 torch twin, and the Python copies of the core's constants against the core. Skipped until the
 extension irpred._riskcore is built (``.venv/bin/pip install -e . --no-deps``).
 
-The references are imported from the repository's benches/ directory (see tests/_risk_scenes.py).
+The references are irpred.testing's; the workloads are the benchmark's (benches/, on pytest's pythonpath).
 """
 
 from __future__ import annotations
@@ -15,10 +15,10 @@ from _risk_scenes import assert_close, random_scene, twin_inputs
 _riskcore = pytest.importorskip("irpred._riskcore")
 
 import irpred  # noqa: E402
-import reference_numpy  # noqa: E402  (benches/, via _risk_scenes)
-import workloads  # noqa: E402
-from bvn_numpy import bvn_rectangle  # noqa: E402
-from irpred import risk_tables  # noqa: E402
+import workloads  # noqa: E402  (benches/, on pytest's pythonpath)
+from irpred.risk import tables as risk_tables  # noqa: E402
+from irpred.testing import reference_numpy  # noqa: E402
+from irpred.testing.bvn_numpy import bvn_rectangle  # noqa: E402
 
 _RESULT_KEYS = ("risk_loss", "safety", "care", "responsiveness", "ego_risk", "agent_risk", "max_harm")
 
@@ -98,7 +98,7 @@ def test_collision_probability_matches_numpy_reference() -> None:
 
 
 def test_score_candidates_matches_the_torch_twin() -> None:
-    torch_risk = pytest.importorskip("irpred.torch_risk")
+    torch_risk = pytest.importorskip("irpred.risk.torch_twin")
     scene = random_scene(17)
     rust = irpred.score_candidates(**scene)
     args, kwargs = twin_inputs(scene)

@@ -1,7 +1,5 @@
-"""The torch twin (irpred.torch_risk) and the NumPy/SciPy references (benches/): BVN accuracy against
+"""The torch twin (irpred.risk.torch_twin) and the NumPy/SciPy references (irpred.testing): BVN accuracy against
 SciPy, gradients, agreement of the twin with the NumPy reference, hand-computed harms.
-
-The references are imported from the repository's benches/ directory (see tests/_risk_scenes.py).
 """
 
 from __future__ import annotations
@@ -15,11 +13,10 @@ from scipy.stats import multivariate_normal
 
 from _risk_scenes import assert_close, random_scene, twin_inputs
 
-import bvn_numpy  # noqa: E402  (benches/, via _risk_scenes)
-import reference_numpy  # noqa: E402
-import reference_scipy  # noqa: E402
-from irpred import risk_tables, torch_bvn
-from irpred.torch_risk import derive_heading_speed, risk_loss
+from irpred.risk import tables as risk_tables
+from irpred.risk import torch_bvn
+from irpred.risk.torch_twin import derive_heading_speed, risk_loss
+from irpred.testing import bvn_numpy, reference_numpy, reference_scipy
 
 
 def _random_rectangles(seed: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -243,7 +240,7 @@ def test_hand_computed_pedestrian_and_car_crash_harms() -> None:
 
 
 def test_twin_masses_follow_the_type_rule() -> None:
-    from irpred.torch_risk import agent_masses
+    from irpred.risk.torch_twin import agent_masses
 
     sizes = torch.tensor([[4.5, 1.8], [1.0, 1.0], [5.2, 2.0], [2.0, 0.8], [9, 2.5], [12, 2.5], [0.5, 0.5], [4, 2]],
                          dtype=torch.float64)

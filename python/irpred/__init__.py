@@ -5,7 +5,7 @@ Entry points:
 - :func:`irpred.score_candidates` — score candidate ego trajectories by ethical risk (Rust core).
 - :func:`irpred.collision_probability` — the (C, N, M, T) collision probabilities alone.
 - :class:`irpred.RiskConfig` — every tunable of the risk model, validated on construction.
-- :mod:`irpred.torch_risk` — the differentiable torch twin of the risk model (training loss).
+- :mod:`irpred.risk.torch_twin` — the differentiable torch twin of the risk model (training loss).
 - :mod:`irpred.scene` / :mod:`irpred.data` — the scene format and the data sources.
 - :class:`irpred.Planner` / :mod:`irpred.planning` — the real-time planning loop: predictor -> candidate
   lattice -> risk core -> the trajectory the car drives; :class:`irpred.HighwayPlannerPolicy` drives
@@ -33,8 +33,8 @@ _EXPORTS: dict[str, str] = {
     "collision_probability": "irpred.risk",
     "score_candidates": "irpred.risk",
     # differentiable torch twin of the risk model (issue 3)
-    "risk_loss": "irpred.torch_risk",
-    "RiskTerms": "irpred.torch_risk",
+    "risk_loss": "irpred.risk.torch_twin",
+    "RiskTerms": "irpred.risk.torch_twin",
     # scenes and data (issue 3)
     "Scene": "irpred.scene",
     "collate_scenes": "irpred.scene",

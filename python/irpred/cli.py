@@ -18,7 +18,7 @@ from collections.abc import Sequence
 # One module per sub-command family, imported only to register its parser (cheap: heavy imports live
 # inside the command functions).
 _COMMAND_MODULES: tuple[str, ...] = (
-    "irpred.demo",
+    "irpred.demo.cli",
     "irpred.data.cli",
     "irpred.training.cli",
     "irpred.planning.cli",

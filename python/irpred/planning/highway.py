@@ -239,7 +239,7 @@ def crash_harm(ego: dict[str, float], partner: dict[str, float], harm_model: str
     m_other / (m_self + m_other) |v_self - v_other| (spec section 3) with masses from the true sizes;
     the impact area of each party comes from the direction of the other's centre. Returns the ego's,
     the partner's and the total (their sum: the expected number of MAIS3+ injured among the two)."""
-    from irpred.risk_tables import agent_mass, harm_tables
+    from irpred.risk.tables import agent_mass, harm_tables
 
     table = harm_tables()[harm_model].protected
 

@@ -1,6 +1,6 @@
 """Vectorised bivariate-normal rectangle probabilities in NumPy (Genz's BVNU algorithm).
 
-This is the numerical kernel of the "vectorised NumPy" reference (`reference_numpy.py`). The method is
+This is the numerical kernel of the "vectorised NumPy" reference (:mod:`irpred.testing.reference_numpy`). The method is
 Drezner & Wesolowsky (1989) as modified by Genz for double precision ("Numerical computation of
 rectangular bivariate and trivariate normal and t probabilities", Statistics and Computing 14, 2004):
 

@@ -11,7 +11,7 @@ marginal bound below the gate costs one cheap Python test and no SciPy call. The
 counts live (integrated) and gated elements separately, with the exact counts of the workload.
 
 :func:`score` runs the whole pipeline this way on small scenes (tests compare it with the NumPy
-reference). Import with ``sys.path.insert(0, "benches")``.
+reference). Import it as ``from irpred.testing import reference_scipy``.
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import multivariate_normal
 
-import reference_numpy as ref_np
-from irpred import risk_tables
+from irpred.testing import reference_numpy as ref_np
+from irpred.risk import tables as risk_tables
 
 FloatArray = NDArray[np.float64]
 _SQRT_HALF = math.sqrt(0.5)

@@ -11,7 +11,7 @@ precision modifications (Statistics and Computing 14, 2004):
 
 It is piecewise smooth in (h, k, r): the branch switches and the max() of the |r| >= 0.925 branch
 are kinks where torch returns a subgradient. Accuracy is about 1e-15 absolute in float64.
-The NumPy twin of this code is `benches/bvn_numpy.py` (both are tested against SciPy).
+The NumPy twin of this code is :mod:`irpred.testing.bvn_numpy` (both are tested against SciPy).
 """
 
 from __future__ import annotations

@@ -7,11 +7,11 @@ candidates, to bound memory (a (C, N, M, T, 3 points, 4 corners, 20 nodes) tempo
 
 Like the core, it gates: a (c, j, m, t) whose three agent points each have a 1-D marginal bound
 P(lo_i < Z_i < hi_i) below ``gate_probability`` is not integrated (its P is below the gate, it is set
-to 0); everything else gets the exact BVN of :mod:`bvn_numpy`. No road boundary, no validity
+to 0); everything else gets the exact BVN of :mod:`irpred.testing.bvn_numpy`. No road boundary, no validity
 levels, no planner terms (the references cover sections 2-5).
 
-Constants come from :mod:`irpred.risk_tables` (the core's tables when the extension is built).
-Import it from the repository root with ``sys.path.insert(0, "benches")``.
+Constants come from :mod:`irpred.risk.tables` (the core's tables when the extension is built).
+Import it as ``from irpred.testing import reference_numpy``.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import ndtr
 
-from bvn_numpy import bvn_rectangle_std
-from irpred import risk_tables
+from irpred.testing.bvn_numpy import bvn_rectangle_std
+from irpred.risk import tables as risk_tables
 
 FloatArray = NDArray[np.float64]
 
@@ -188,7 +188,7 @@ def _wrap(a: FloatArray) -> FloatArray:
 
 
 def area_class(alpha: FloatArray, scheme: str) -> NDArray[np.int64]:
-    """Impact-area class of wrapped angles (the classes of :mod:`irpred.risk_tables`)."""
+    """Impact-area class of wrapped angles (the classes of :mod:`irpred.risk.tables`)."""
     deg = np.degrees(alpha)
     a = np.abs(deg)
     if scheme == "none":

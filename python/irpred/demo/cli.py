@@ -232,7 +232,7 @@ def run(args: argparse.Namespace) -> int:
 
 def run_static(args: argparse.Namespace) -> int:
     from irpred.risk import score_candidates
-    from irpred.scenarios import junction_scene
+    from irpred.demo.scenes import junction_scene
 
     config = load_risk_config(args.config)
     scene = junction_scene()

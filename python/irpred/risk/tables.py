@@ -1,0 +1,218 @@
+"""Constants of the risk model for the Python implementations (torch twin, NumPy references).
+
+The Rust core (``crates/riskcore``) is the one source of truth. When the extension ``irpred._riskcore``
+is importable, :func:`harm_tables` and :func:`risk_defaults` read from it; the copies below are only
+used while it is missing (a fresh checkout before ``maturin develop``), and
+``tests/test_rust_vs_references.py`` checks that they equal the core's values.
+
+Harm (spec section 3): each selectable model (:class:`HarmTable`) says which party model
+(:class:`PartyHarm`) applies to a protected party hit by a protected one, to a protected party hit by
+an unprotected one, and to an unprotected party, following the core's ``harm.rs``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+#: Road-user types in the core's integer coding order (``AgentType::NAMES``).
+AGENT_TYPES: tuple[str, ...] = ("car", "van", "truck", "bus", "motorcycle", "cyclist", "pedestrian", "unknown")
+#: Types that get the vulnerable-road-user harm model (everything else is protected).
+UNPROTECTED_TYPES: frozenset[str] = frozenset({"motorcycle", "cyclist", "pedestrian"})
+#: Fixed masses in kg; car, van and unknown use :func:`vehicle_mass` from their true size.
+FIXED_MASS_KG: dict[str, float] = {"truck": 25_000.0, "bus": 13_000.0, "motorcycle": 250.0, "cyclist": 90.0, "pedestrian": 75.0}
+#: Mass regression m = a + b (l w)^e of the reference (Geisslinger et al.), clamped below.
+VEHICLE_MASS_REGRESSION: tuple[float, float, float] = (-1333.5, 526.9, 0.8)
+#: The regression goes negative for tiny footprints; a vehicle never weighs less (``MIN_VEHICLE_MASS_KG``).
+MIN_VEHICLE_MASS_KG = 100.0
+
+#: Impact-area classification schemes of the harm tables.
+AREA_SCHEMES: tuple[str, ...] = ("none", "4sym", "4asym", "12sym", "12asym")
+
+# Classes per scheme (alpha = impact angle in (-pi, pi], counter-clockwise = left), as the core codes them:
+#   4sym:   0 front -45 < a < 45 deg, 1 side (45 <= a < 135 or -135 < a <= -45), 2 rear
+#   4asym:  0 front, 1 left side 45 <= a < 135, 2 right side -135 < a <= -45, 3 rear
+#   12asym: clock sectors of 30 deg, class = clock position with 12 (front) -> 0
+#   12sym:  clock k and 12 - k share class min(k, 12 - k), 6 (rear) is class 6
+# The coefficient names of each area class, per model of the core's table.
+_AREA_KEYS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "lr4s": ("4sym", ("front", "side", "rear")),
+    "lr4a": ("4asym", ("front", "left_side", "right_side", "rear")),
+    "lr1s": ("none", ()),
+    "lr12s": ("12sym", ("imp_12", "imp_1_11", "imp_2_10", "imp_3_9", "imp_4_8", "imp_5_7", "imp_6")),
+    "lr12a": ("12asym", ("imp_12",) + tuple(f"imp_{k}" for k in range(1, 12))),
+    "gidas": ("none", ()),
+}
+_REF_SPEED_KEYS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "ref_speed_ignore_angle": ("none", ("v_ref",)),
+    "ref_speed_reduced_sym": ("4sym", ("v_ref_front", "v_ref_side", "v_ref_rear")),
+}
+
+
+@dataclass(frozen=True)
+class PartyHarm:
+    """The harm of one party as a function of its delta-v (m/s) and impact-area class.
+
+    ``logistic``: H = sigmoid(intercept + slope dv + area_coefs[class]);
+    ``ref_speed``: H = (dv / v_refs[class])^exponent below the reference speed, 1 above.
+    """
+
+    kind: str
+    scheme: str = "none"
+    intercept: float = 0.0
+    slope: float = 0.0
+    area_coefs: tuple[float, ...] = (0.0,)
+    v_refs: tuple[float, ...] = ()
+    exponent: float = 1.0
+
+
+@dataclass(frozen=True)
+class HarmTable:
+    """One selectable harm model (``RiskConfig.harm_model``): which party model applies to whom."""
+
+    name: str
+    protected: PartyHarm  # protected party, crash with a protected party
+    protected_vs_unprotected: PartyHarm  # protected party, crash with an unprotected party
+    vulnerable: PartyHarm  # unprotected party
+
+
+# A copy of the core's `harm::coefficient_table()` (model -> coefficient name -> value), used only while
+# the extension is missing; tests/test_rust_vs_references.py checks it equals the core's.
+_FALLBACK_RAW: dict[str, dict[str, float]] = {
+    "lr4s": {"intercept": -4.457, "slope": 0.177, "front": 0.0, "side": 0.244, "rear": -0.431},
+    "lr4a": {"intercept": -4.476, "slope": 0.179, "front": 0.0, "left_side": 0.250, "right_side": 0.259, "rear": -0.445},
+    "lr1s": {"intercept": -4.591, "slope": 0.185},
+    "lr12s": {
+        "intercept": -4.620, "slope": 0.189, "imp_12": 0.0, "imp_1_11": 0.209, "imp_2_10": 0.086,
+        "imp_3_9": 0.470, "imp_4_8": -0.259, "imp_5_7": -1.590, "imp_6": -0.118,
+    },
+    "lr12a": {
+        "intercept": -4.626, "slope": 0.189, "imp_12": 0.0, "imp_1": -0.039, "imp_2": 0.018, "imp_3": 0.459,
+        "imp_4": -0.125, "imp_5": -1.413, "imp_6": -0.116, "imp_7": -1.782, "imp_8": -0.434, "imp_9": 0.482,
+        "imp_10": 0.142, "imp_11": 0.400,
+    },
+    "ref_speed_ignore_angle": {"v_ref": 51.144, "exponent": 1.570},
+    "ref_speed_reduced_sym": {"v_ref_front": 51.287, "v_ref_side": 46.774, "v_ref_rear": 66.956, "exponent": 1.531},
+    "gidas": {"intercept": -5.820, "slope": 0.292},
+    "unprotected": {"intercept": -3.164, "slope": 0.288},
+    "gidas_unprotected": {"intercept": -1.786, "slope": 0.259},
+    "boundary": {"intercept": -4.591, "slope": 0.185},
+}
+
+
+def _party(raw: dict[str, dict[str, float]], name: str) -> PartyHarm:
+    entry = raw[name]
+    if name in _REF_SPEED_KEYS:
+        scheme, keys = _REF_SPEED_KEYS[name]
+        return PartyHarm("ref_speed", scheme, v_refs=tuple(float(entry[k]) for k in keys), exponent=float(entry["exponent"]))
+    scheme, keys = _AREA_KEYS.get(name, ("none", ()))
+    coefs = tuple(float(entry[k]) for k in keys) or (0.0,)
+    return PartyHarm("logistic", scheme, float(entry["intercept"]), float(entry["slope"]), coefs)
+
+
+def build_harm_tables(raw: dict[str, dict[str, float]]) -> dict[str, HarmTable]:
+    """The selectable models from a raw coefficient table, with the core's family rules
+    (``HarmModel::{protected_harm, protected_vs_unprotected_harm, unprotected_harm}``): the
+    angle-free model of the family for a protected party hit by an unprotected one (LR1S, the
+    angle-free reference speed, GIDAS itself), GIDAS's own pedestrian fit for unprotected parties
+    under GIDAS, the logistic MAIS3+ fit otherwise."""
+    vulnerable = _party(raw, "unprotected")
+    tables: dict[str, HarmTable] = {}
+    for name in (*_AREA_KEYS, *_REF_SPEED_KEYS):
+        if name == "gidas":
+            tables[name] = HarmTable(name, _party(raw, name), _party(raw, name), _party(raw, "gidas_unprotected"))
+        elif name in _REF_SPEED_KEYS:
+            tables[name] = HarmTable(name, _party(raw, name), _party(raw, "ref_speed_ignore_angle"), vulnerable)
+        else:
+            tables[name] = HarmTable(name, _party(raw, name), _party(raw, "lr1s"), vulnerable)
+    return tables
+
+
+# The defaults of RiskConfig that the Python implementations use (config.rs `RiskConfig::default`).
+_FALLBACK_DEFAULTS: dict[str, Any] = {
+    "probability_mode": "paper",
+    "combine": "mean",
+    "zero_cov_fallback": 0.1,
+    "gate_probability": 1e-12,
+    "stationary_threshold_m": 1e-4,
+    "modes": "expected",
+    "harm_model": "lr4s",
+    "care": "paper",
+    "responsiveness_exponent": 10.0,
+    "responsiveness_eps": 1e-9,
+    "w_safety": 33.3,
+    "w_care": 33.3,
+    "w_responsiveness": 33.3,
+}
+
+
+def _core() -> Any | None:
+    try:
+        from irpred import _riskcore  # type: ignore[attr-defined]
+    except ImportError:
+        return None
+    return _riskcore
+
+
+def fallback_coefficients() -> dict[str, dict[str, float]]:
+    """The local copy of the core's coefficient table (what is used without the extension)."""
+    return {k: dict(v) for k, v in _FALLBACK_RAW.items()}
+
+
+def fallback_defaults() -> dict[str, Any]:
+    """The local copy of the config defaults (what is used without the extension)."""
+    return dict(_FALLBACK_DEFAULTS)
+
+
+def harm_coefficients() -> dict[str, dict[str, float]]:
+    """The raw coefficient table: the core's when importable (and populated), else the fallback."""
+    core = _core()
+    if core is not None:
+        raw = {str(k): {str(c): float(v) for c, v in dict(d).items()} for k, d in dict(core.harm_models()).items()}
+        if raw and all(raw.values()):
+            return raw
+    return fallback_coefficients()
+
+
+def harm_tables() -> dict[str, HarmTable]:
+    """The selectable harm models, built from :func:`harm_coefficients`."""
+    return build_harm_tables(harm_coefficients())
+
+
+def risk_defaults() -> dict[str, Any]:
+    """The config defaults: the core's when importable, else the fallback copy."""
+    core = _core()
+    if core is None:
+        return fallback_defaults()
+    d = dict(core.default_config())
+    return {k: d.get(k, v) for k, v in _FALLBACK_DEFAULTS.items()}
+
+
+def resolve_config(config: Any) -> dict[str, Any]:
+    """Merge a ``RiskConfig``, a dict of its fields or None over the defaults."""
+    out = risk_defaults()
+    if config is None:
+        return out
+    if isinstance(config, dict):
+        values = dict(config)
+    elif hasattr(config, "to_dict"):
+        values = dict(config.to_dict())
+    else:
+        raise TypeError(f"config: expected a RiskConfig, a dict or None, got {type(config).__name__}")
+    out.update({k: v for k, v in values.items() if k in out})
+    return out
+
+
+def vehicle_mass(length: float, width: float) -> float:
+    """Mass in kg of a car, van or unknown vehicle of this true size (reference regression, clamped)."""
+    a, b, e = VEHICLE_MASS_REGRESSION
+    return max(MIN_VEHICLE_MASS_KG, a + b * (length * width) ** e)
+
+
+def agent_mass(agent_type: str, length: float, width: float) -> float:
+    """Mass in kg of a road user of this type and size (the core's type rule)."""
+    if agent_type in FIXED_MASS_KG:
+        return FIXED_MASS_KG[agent_type]
+    if agent_type not in AGENT_TYPES:
+        raise ValueError(f"agent_type: unknown name {agent_type!r} (allowed: {', '.join(AGENT_TYPES)})")
+    return vehicle_mass(length, width)
