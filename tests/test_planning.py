@@ -214,6 +214,10 @@ def test_irpred_predictions_feed_the_scorer() -> None:
     ego = frenet_lattice(ReferencePath(STRAIGHT), EgoState(0.0, 0.0, 0.0, 8.0), LatticeConfig.preset("small"))
     scores = score_candidates(ego.states, **fc.score_kwargs(), num_threads=1)  # no CovarianceError
     assert scores.cost.shape == (len(ego),)
+    agents = pred.agent_predictions(scene)  # the same agents as one AgentPredictions
+    assert agents.types == fc.types
+    np.testing.assert_array_equal(agents.means, fc.means)
+    np.testing.assert_array_equal(score_candidates(ego.states, agents, num_threads=1).cost, scores.cost)
 
 
 # ------------------------------------------------------------------------------------ tracker

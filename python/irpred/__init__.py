@@ -29,6 +29,7 @@ _EXPORTS: dict[str, str] = {
     "HARM_MODELS": "irpred.risk",
     "RiskConfig": "irpred.risk",
     "RiskScores": "irpred.risk",
+    "AgentPredictions": "irpred.risk",
     "RiskInputError": "irpred.risk",
     "collision_probability": "irpred.risk",
     "score_candidates": "irpred.risk",
@@ -84,6 +85,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from irpred.risk import (
         AGENT_TYPES,
         HARM_MODELS,
+        AgentPredictions,
         RiskConfig,
         RiskInputError,
         RiskScores,

@@ -5,7 +5,8 @@
 or any object with ``predict(scenes) -> list[ScenePrediction]``). It is torch-free, so a NumPy-only
 predictor does not import torch.
 
-:meth:`ScenePrediction.scorer_inputs` is the documented bridge to :func:`irpred.score_candidates`:
+:meth:`ScenePrediction.scorer_inputs` is the documented bridge to :func:`irpred.score_candidates`
+(:meth:`ScenePrediction.agent_predictions` gives the same agents as one :class:`irpred.AgentPredictions`):
 it drops the AV (the scorer's candidates replace it) and every agent that was not predicted, takes
 the sizes and types from the scene, and gives each agent the **joint** mode probabilities. IR-Pred's
 modes are joint: mode k of every agent is scene future k, so the probability of agent j's mode k is
@@ -20,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from irpred.risk.agents import AgentPredictions
 from irpred.scene import AGENT_TYPES, HISTORY_FEATURES, Scene
 
 __all__ = ["AgentForecast", "ScenePrediction", "symmetrize"]
@@ -63,6 +65,11 @@ class AgentForecast:
         return dict(agent_means=self.means, agent_covs=self.covariances, agent_yaws=self.yaws,
                     mode_probs=self.mode_probs, agent_sizes=self.sizes, agent_types=list(self.types))
 
+    def predictions(self) -> AgentPredictions:
+        """These agents as one :class:`irpred.AgentPredictions` (what every scorer accepts)."""
+        return AgentPredictions(means=self.means, covs=self.covariances, sizes=self.sizes, types=self.types,
+                                yaws=self.yaws, mode_probs=self.mode_probs)
+
 
 @dataclass
 class ScenePrediction:
@@ -91,6 +98,10 @@ class ScenePrediction:
     def av_futures(self) -> np.ndarray:
         """(K, T, 2) the AV's predicted futures (NaN if the AV was not predicted)."""
         return self.means[0]
+
+    def agent_predictions(self, scene: Scene) -> AgentPredictions:
+        """The other agents of :meth:`scorer_inputs` as one :class:`irpred.AgentPredictions`."""
+        return self.scorer_inputs(scene).predictions()
 
     def scorer_inputs(self, scene: Scene) -> AgentForecast:
         """The other agents' predictions for :func:`irpred.score_candidates` (see the module doc):

@@ -2,6 +2,7 @@
 
 - :mod:`irpred.risk.scoring` — :func:`score_candidates`, :func:`collision_probability`,
   :class:`RiskConfig`, :class:`RiskScores` and the exception hierarchy (the Rust core, NumPy in and out).
+- :mod:`irpred.risk.agents` — :class:`AgentPredictions`, the agent side of every scorer as one value.
 - :mod:`irpred.risk.tables` — the core's constants (harm tables, masses, defaults) as Python data, for
   the Python implementations of the model.
 - :mod:`irpred.risk.torch_twin` / :mod:`irpred.risk.torch_bvn` — the differentiable torch twin (the
@@ -19,6 +20,7 @@ from irpred.risk.scoring import (
     FLOAT32_POSITION_RESOLUTION_M,
     HARM_MODELS,
     MAX_NUM_THREADS,
+    AgentPredictions,
     ConfigError,
     CovarianceError,
     EmptyInputError,
@@ -42,6 +44,7 @@ __all__ = [
     "FLOAT32_POSITION_RESOLUTION_M",
     "HARM_MODELS",
     "MAX_NUM_THREADS",
+    "AgentPredictions",
     "ConfigError",
     "CovarianceError",
     "EmptyInputError",

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import dataclasses
 import threading
-import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -29,9 +28,23 @@ import numpy as np
 import numpy.typing as npt
 
 from irpred import _riskcore
+from irpred.risk.agents import (
+    AGENT_TYPES,
+    FLOAT32_POSITION_RESOLUTION_M,
+    AgentPredictions,
+    CoarseFloat32,
+    PrecisionWarning,
+    resolve_agents,
+    warn_coarse,
+)
+from irpred.risk.agents import float_array as _float_array
 
-#: The road-user types, in the core's integer coding order.
-AGENT_TYPES: tuple[str, ...] = tuple(_riskcore.AGENT_TYPES)
+__all__ = [
+    "AGENT_TYPES", "FLOAT32_POSITION_RESOLUTION_M", "HARM_MODELS", "MAX_NUM_THREADS",
+    "AgentPredictions", "ConfigError", "CovarianceError", "EmptyInputError", "InternalError", "NonFiniteError",
+    "PrecisionWarning", "RangeError", "RiskConfig", "RiskInputError", "RiskScores", "RiskTypeError",
+    "ShapeError", "UnknownNameError", "bvn_rectangle", "collision_probability", "score_candidates",
+]
 #: The harm models selectable in :attr:`RiskConfig.harm_model`.
 HARM_MODELS: tuple[str, ...] = tuple(_riskcore.HARM_MODELS)
 
@@ -49,22 +62,6 @@ InternalError = _riskcore.InternalError
 #: The largest ``num_threads`` (argument or ``IRPRED_NUM_THREADS``) a call accepts; the binding
 #: refuses more with :class:`RangeError`.
 MAX_NUM_THREADS: int = int(_riskcore.MAX_NUM_THREADS)
-
-_TYPE_CODES: dict[str, int] = {name: i for i, name in enumerate(AGENT_TYPES)}
-
-
-class PrecisionWarning(UserWarning):
-    """float32 positions so far from the origin that float32 cannot hold them to 1 cm.
-
-    The core computes in float64, but the digits float32 dropped are gone before it sees them: at
-    UTM-scale coordinates (5.7e6 m) float32 positions are 0.5 m apart, enough to change costs by tens
-    of percent and candidates' validity levels. Pass float64 arrays or positions in a local frame. Strict mode is the warnings filter:
-    ``warnings.simplefilter("error", irpred.PrecisionWarning)`` makes it an error.
-    """
-
-
-#: [m] the coarsest float32 position spacing accepted without a :class:`PrecisionWarning`
-FLOAT32_POSITION_RESOLUTION_M = 0.01
 
 # The defaults live in the Rust core (one source of truth); the dataclass below reads them.
 _DEFAULTS: dict[str, Any] = dict(_riskcore.default_config())
@@ -210,90 +207,6 @@ class RiskScores:
 # --------------------------------------------------------------------------------------- inputs
 
 
-def _coarse_float32(arr: np.ndarray, xy_columns: bool) -> tuple[float, float] | None:
-    """(largest |position|, its float32 spacing) when float32 cannot resolve these positions to
-    FLOAT32_POSITION_RESOLUTION_M, else None."""
-    xy = arr[..., :2] if xy_columns and arr.ndim >= 1 else arr
-    if xy.size == 0:
-        return None
-    largest = float(np.nanmax(np.abs(xy), initial=0.0))
-    if not np.isfinite(largest):
-        return None  # the core names the non-finite entry
-    spacing = float(np.spacing(np.float32(largest)))
-    return (largest, spacing) if spacing > FLOAT32_POSITION_RESOLUTION_M else None
-
-
-def _warn_coarse(coarse: dict[str, tuple[float, float]]) -> None:
-    """One :class:`PrecisionWarning` per call, naming every coarse argument."""
-    if not coarse:
-        return
-    largest, spacing = max(coarse.values())
-    warnings.warn(
-        f"{', '.join(coarse)}: float32 positions up to {largest:.4g} m are only {spacing:.3g} m apart, coarser "
-        f"than {FLOAT32_POSITION_RESOLUTION_M} m; pass float64 arrays or positions in a local frame (the "
-        "results can change with the lost digits)",
-        PrecisionWarning,
-        stacklevel=3,
-    )
-
-
-def _float_array(value: Any, name: str, positions: Literal["all", "xy"] | None = None,
-                 coarse: dict[str, tuple[float, float]] | None = None) -> FloatArray:
-    """float32/float64 arrays (any strides) or nested sequences of numbers -> native float64.
-
-    ``positions``: the array holds positions ("all" its values, "xy" its first two columns); float32
-    ones too coarse for 1 cm are recorded in ``coarse`` (name -> (largest, spacing)) for one warning."""
-    if isinstance(value, np.ndarray):
-        arr = value
-    elif hasattr(value, "__array__") or isinstance(value, (list, tuple)):
-        try:
-            arr = np.asarray(value)
-        except (ValueError, TypeError) as exc:
-            raise RiskTypeError(f"{name}: cannot be converted to a float array ({exc})") from None
-    else:
-        raise RiskTypeError(f"{name}: expected a float32/float64 array, got {type(value).__name__}")
-    if arr.dtype.kind == "f" and arr.dtype.itemsize in (4, 8):
-        pass
-    elif arr.dtype.kind in "iu" and not isinstance(value, np.ndarray):
-        pass  # a Python list of ints is a fine way to write coordinates
-    else:
-        raise RiskTypeError(f"{name}: dtype must be float32 or float64, got {arr.dtype}")
-    if positions is not None and coarse is not None and arr.dtype == np.float32:
-        found = _coarse_float32(arr, xy_columns=positions == "xy")
-        if found is not None:
-            coarse[name] = found
-    if arr.dtype != np.float64 or not arr.flags.aligned:
-        arr = arr.astype(np.float64)  # computed in float64, as the spec says
-    return arr
-
-
-def _type_codes(agent_types: Any, n: int) -> list[int]:
-    if isinstance(agent_types, str):
-        raise RiskTypeError("agent_types: expected a sequence of N type names or codes, got a str")
-    try:
-        items = list(agent_types)
-    except TypeError:
-        raise RiskTypeError(
-            f"agent_types: expected a sequence of N type names or codes, got {type(agent_types).__name__}"
-        ) from None
-    if len(items) != n:
-        raise ShapeError(f"agent_types: expected {n} entries (one per agent), got {len(items)}")
-    codes: list[int] = []
-    for i, item in enumerate(items):
-        if isinstance(item, (str, np.str_)):
-            code = _TYPE_CODES.get(str(item))
-            if code is None:
-                raise UnknownNameError(
-                    f"agent_types[{i}]: unknown name {str(item)!r} (allowed: {', '.join(AGENT_TYPES)})"
-                )
-            codes.append(code)
-        elif isinstance(item, (int, np.integer)) and not isinstance(item, (bool, np.bool_)):
-            codes.append(int(item))
-        else:
-            raise RiskTypeError(f"agent_types[{i}]: expected a type name or int code, got {item!r}")
-    return codes
-
-
 def _agent_names(agent_names: Any, n: int) -> tuple[str, ...] | None:
     if agent_names is None:
         return None
@@ -311,63 +224,26 @@ def _agent_names(agent_names: Any, n: int) -> tuple[str, ...] | None:
     return tuple(str(name) for name in names)
 
 
-def _scene_kwargs(
-    ego_states: Any,
-    agent_means: Any,
-    agent_covs: Any,
-    agent_sizes: Any,
-    agent_types: Any,
-    agent_yaws: Any,
-    agent_speeds: Any,
-    mode_probs: Any,
-    agent_masses: Any,
-    ego_size: tuple[float, float],
-    ego_type: str,
-    ego_mass: float | None,
-    dt: float,
-    coarse: dict[str, tuple[float, float]],
-) -> dict[str, Any]:
+def _ego_kwargs(ego_states: Any, ego_size: Any, ego_type: Any, ego_mass: float | None, dt: float,
+                coarse: CoarseFloat32) -> dict[str, Any]:
+    """The ego-side keyword arguments of the extension (ego states float64; size, type, mass, dt)."""
     ego = _float_array(ego_states, "ego_states", positions="xy", coarse=coarse)
-    means = _float_array(agent_means, "agent_means", positions="all", coarse=coarse)
-    covs = _float_array(agent_covs, "agent_covs")
-    single_mode = means.ndim == 3  # (N, T, 2): one mode
-    if single_mode:
-        means = means[:, None]
-        if covs.ndim == 4:
-            covs = covs[:, None]
-    yaws = None if agent_yaws is None else _float_array(agent_yaws, "agent_yaws")
-    speeds = None if agent_speeds is None else _float_array(agent_speeds, "agent_speeds")
-    if single_mode:
-        if yaws is not None and yaws.ndim == 2:
-            yaws = yaws[:, None]
-        if speeds is not None and speeds.ndim == 2:
-            speeds = speeds[:, None]
-    sizes = _float_array(agent_sizes, "agent_sizes")
-    n = int(means.shape[0]) if means.ndim >= 1 else 0
-    probs = None if mode_probs is None else _float_array(mode_probs, "mode_probs")
-    masses = None if agent_masses is None else _float_array(agent_masses, "agent_masses")
     try:
         length, width = (float(v) for v in ego_size)
     except (TypeError, ValueError):
         raise RiskTypeError(f"ego_size: expected (length, width) numbers, got {ego_size!r}") from None
     if not isinstance(ego_type, str):
         raise RiskTypeError(f"ego_type: expected a type name, got {type(ego_type).__name__}")
-    return dict(
-        ego_states=ego,
-        agent_means=means,
-        agent_covs=covs,
-        agent_sizes=sizes,
-        agent_types=_type_codes(agent_types, n),
-        agent_yaws=yaws,
-        agent_speeds=speeds,
-        mode_probs=probs,
-        agent_masses=masses,
-        ego_length=length,
-        ego_width=width,
-        ego_type=ego_type,
-        ego_mass=None if ego_mass is None else float(ego_mass),
-        dt=float(dt),
-    )
+    return dict(ego_states=ego, ego_length=length, ego_width=width, ego_type=ego_type,
+                ego_mass=None if ego_mass is None else float(ego_mass), dt=float(dt))
+
+
+def _scene_kwargs(ego_states: Any, agents: Any, agent_keywords: dict[str, Any], ego_size: Any, ego_type: Any,
+                  ego_mass: float | None, dt: float, coarse: CoarseFloat32) -> tuple[dict[str, Any], AgentPredictions]:
+    """The extension's scene keyword arguments of one call, and its :class:`AgentPredictions`."""
+    ego = _ego_kwargs(ego_states, ego_size, ego_type, ego_mass, dt, coarse)  # first: the warning's order
+    preds = resolve_agents(agents, agent_keywords, coarse)
+    return {**ego, **preds.core_kwargs()}, preds
 
 
 def _config_dict(config: RiskConfig | dict[str, Any] | None) -> dict[str, Any] | None:
@@ -432,10 +308,10 @@ def _work(kwargs: dict[str, Any]) -> int:
 
 def score_candidates(
     ego_states: npt.ArrayLike,
-    agent_means: npt.ArrayLike,
-    agent_covs: npt.ArrayLike,
-    agent_sizes: npt.ArrayLike,
-    agent_types: Sequence[str | int] | npt.ArrayLike,
+    agent_means: AgentPredictions | npt.ArrayLike,
+    agent_covs: npt.ArrayLike | None = None,
+    agent_sizes: npt.ArrayLike | None = None,
+    agent_types: Sequence[str | int] | npt.ArrayLike | None = None,
     *,
     agent_yaws: npt.ArrayLike | None = None,
     agent_speeds: npt.ArrayLike | None = None,
@@ -453,9 +329,14 @@ def score_candidates(
 ) -> RiskScores:
     """Score C candidate ego trajectories against N predicted agents (M modes, T steps).
 
+    The agents are one :class:`AgentPredictions` (``score_candidates(ego, agents)``) or its fields as
+    keyword arrays (the form below; ``agent_covs``, ``agent_sizes`` and ``agent_types`` are then
+    required). Giving both is a :class:`RiskTypeError`.
+
     Args:
         ego_states: (C, T, 4) x, y, yaw, speed; or (C, T, 3) x, y, yaw (speed from positions and dt).
-        agent_means: (N, M, T, 2) predicted centres, world frame; (N, T, 2) for one mode.
+        agent_means: an :class:`AgentPredictions`, or (N, M, T, 2) predicted centres, world frame
+            ((N, T, 2) for one mode).
         agent_covs: (N, M, T, 2, 2) position covariances (symmetric PSD); (N, T, 2, 2) for one mode.
         agent_sizes: (N, 2) length, width in metres.
         agent_types: N names from :data:`AGENT_TYPES` or their integer codes.
@@ -475,12 +356,12 @@ def score_candidates(
     Returns:
         :class:`RiskScores`.
     """
-    coarse: dict[str, tuple[float, float]] = {}  # float32 positions too coarse for 1 cm
-    kwargs = _scene_kwargs(
-        ego_states, agent_means, agent_covs, agent_sizes, agent_types, agent_yaws, agent_speeds,
-        mode_probs, agent_masses, ego_size, ego_type, ego_mass, dt, coarse,
-    )
-    names = _agent_names(agent_names, len(kwargs["agent_types"]))
+    coarse: CoarseFloat32 = {}  # float32 positions too coarse for 1 cm
+    agent_keywords = dict(agent_covs=agent_covs, agent_sizes=agent_sizes, agent_types=agent_types,
+                          agent_yaws=agent_yaws, agent_speeds=agent_speeds, mode_probs=mode_probs,
+                          agent_masses=agent_masses)
+    kwargs, agents = _scene_kwargs(ego_states, agent_means, agent_keywords, ego_size, ego_type, ego_mass, dt, coarse)
+    names = _agent_names(agent_names, len(agents))
     boundary = None
     if road_boundary is not None:
         if isinstance(road_boundary, np.ndarray) and road_boundary.ndim == 2:
@@ -489,7 +370,7 @@ def score_candidates(
                     for i, p in enumerate(road_boundary)]
     ref = None if reference_path is None else _float_array(reference_path, "reference_path", positions="all",
                                                            coarse=coarse)
-    _warn_coarse(coarse)
+    warn_coarse(coarse)
     raw = _call_core(
         _riskcore.score,
         _work(kwargs),
@@ -505,10 +386,10 @@ def score_candidates(
 
 def collision_probability(
     ego_states: npt.ArrayLike,
-    agent_means: npt.ArrayLike,
-    agent_covs: npt.ArrayLike,
-    agent_sizes: npt.ArrayLike,
-    agent_types: Sequence[str | int] | npt.ArrayLike,
+    agent_means: AgentPredictions | npt.ArrayLike,
+    agent_covs: npt.ArrayLike | None = None,
+    agent_sizes: npt.ArrayLike | None = None,
+    agent_types: Sequence[str | int] | npt.ArrayLike | None = None,
     *,
     agent_yaws: npt.ArrayLike | None = None,
     agent_speeds: npt.ArrayLike | None = None,
@@ -521,14 +402,15 @@ def collision_probability(
 ) -> FloatArray:
     """The (C, N, M, T) collision probabilities of ``config.probability_mode``.
 
-    Arguments as in :func:`score_candidates`.
+    Arguments as in :func:`score_candidates` (masses do not enter the probabilities: an
+    :class:`AgentPredictions`' ``masses`` are not used).
     """
-    coarse: dict[str, tuple[float, float]] = {}  # float32 positions too coarse for 1 cm
-    kwargs = _scene_kwargs(
-        ego_states, agent_means, agent_covs, agent_sizes, agent_types, agent_yaws, agent_speeds,
-        mode_probs, None, ego_size, ego_type, None, dt, coarse,
-    )
-    _warn_coarse(coarse)
+    coarse: CoarseFloat32 = {}  # float32 positions too coarse for 1 cm
+    agent_keywords = dict(agent_covs=agent_covs, agent_sizes=agent_sizes, agent_types=agent_types,
+                          agent_yaws=agent_yaws, agent_speeds=agent_speeds, mode_probs=mode_probs)
+    kwargs, _ = _scene_kwargs(ego_states, agent_means, agent_keywords, ego_size, ego_type, None, dt, coarse)
+    kwargs["agent_masses"] = None
+    warn_coarse(coarse)
     return _call_core(  # type: ignore[no-any-return]
         _riskcore.collision_probability, _work(kwargs),
         **kwargs, config=_config_dict(config), num_threads=_num_threads(num_threads)

@@ -32,10 +32,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import torch
 from torch import Tensor
 
 from irpred.risk import tables as risk_tables
+from irpred.risk.agents import AgentPredictions
 from irpred.risk.tables import PartyHarm
 from irpred.risk.torch_bvn import bvn_rectangle
 
@@ -147,6 +149,9 @@ def agent_masses(types: Tensor, sizes: Tensor) -> Tensor:
         else:
             uses_regression[i] = True
     return torch.where(uses_regression[types], regression, fixed[types])
+
+
+_masses_by_type = agent_masses  # risk_loss's keyword `agent_masses` shadows the function's name there
 
 
 def _protected_mask(types: Tensor) -> Tensor:
@@ -272,16 +277,36 @@ def harm(
 # -------------------------------------------------------------------------------------------- loss
 
 
+def _broadcast_agents(agents: AgentPredictions, ego: Tensor, keywords: dict[str, Any]) -> dict[str, Any]:
+    """An :class:`AgentPredictions` (one scene's agents) as the twin's (B, N, ...) agent tensors, the
+    same agents for each of the B ego trajectories; no agent keyword may be given as well."""
+    extra = sorted(k for k, v in keywords.items() if v is not None)
+    if extra:
+        raise TypeError(f"{', '.join(extra)}: given together with an AgentPredictions, which already holds the agents")
+    b = int(ego.shape[0]) if ego.ndim >= 1 else 0
+
+    def rep(x: Any, dtype: torch.dtype = ego.dtype) -> Tensor | None:
+        if x is None:
+            return None
+        t = torch.as_tensor(np.array(x), dtype=dtype, device=ego.device)  # a writable copy of read-only arrays
+        return t.expand(b, *t.shape)
+
+    return dict(agent_means=rep(agents.means), agent_covs=rep(agents.covs), agent_sizes=rep(agents.sizes),
+                agent_types=rep(agents.type_codes, torch.long), agent_yaws=rep(agents.yaws),
+                agent_speeds=rep(agents.speeds), mode_probs=rep(agents.mode_probs), agent_masses=rep(agents.masses))
+
+
 def risk_loss(
     ego_traj: Tensor,
-    agent_means: Tensor,
-    agent_covs: Tensor,
-    agent_sizes: Tensor,
-    agent_types: Tensor,
+    agent_means: Tensor | AgentPredictions,
+    agent_covs: Tensor | None = None,
+    agent_sizes: Tensor | None = None,
+    agent_types: Tensor | None = None,
     *,
     agent_yaws: Tensor | None = None,
     agent_speeds: Tensor | None = None,
     mode_probs: Tensor | None = None,
+    agent_masses: Tensor | None = None,
     agent_mask: Tensor | None = None,
     ego_size: tuple[float, float] = (4.5, 1.8),
     ego_type: str = "car",
@@ -290,15 +315,20 @@ def risk_loss(
 ) -> RiskTerms:
     """The risk loss of B ego trajectories against their predicted agents (paper mode).
 
+    The agents are (B, N, ...) tensors (below), or one :class:`irpred.AgentPredictions` that every
+    ego trajectory is scored against (its arrays become constant tensors of the ego's dtype and device).
+
     Args:
         ego_traj: (B, T, 4) x, y, yaw, speed; or (B, T, 3) x, y, yaw (speed from the positions and dt).
-        agent_means: (B, N, M, T, 2) predicted centres; step t is the same instant as ego step t.
+        agent_means: (B, N, M, T, 2) predicted centres; step t is the same instant as ego step t; or an
+            :class:`irpred.AgentPredictions`.
         agent_covs: (B, N, M, T, 2, 2) position covariances (symmetric PSD with positive variances;
             exactly zero is replaced by ``zero_cov_fallback`` * I).
         agent_sizes: (B, N, 2) true length and width.
         agent_types: (B, N) integer codes in the order of :data:`irpred.AGENT_TYPES`.
         agent_yaws, agent_speeds: (B, N, M, T); derived from the means when omitted.
         mode_probs: (B, N, M), rows summing to 1; uniform when omitted.
+        agent_masses: (B, N) mass overrides in kg; the type rule of the core when omitted.
         agent_mask: (B, N) bool, False for padded agents (they get zero risk and do not count in n).
         ego_size: ego (length, width).
         ego_type: the ego's type name.
@@ -330,6 +360,16 @@ def risk_loss(
     ego = _float_tensor(ego_traj, "ego_traj", None)
     if ego.ndim != 3 or ego.shape[-1] not in (3, 4):
         raise ValueError(f"ego_traj: expected shape (B, T, 4) or (B, T, 3), got {tuple(ego.shape)}")
+    if isinstance(agent_means, AgentPredictions):
+        given = dict(agent_covs=agent_covs, agent_sizes=agent_sizes, agent_types=agent_types, agent_yaws=agent_yaws,
+                     agent_speeds=agent_speeds, mode_probs=mode_probs, agent_masses=agent_masses)
+        tensors = _broadcast_agents(agent_means, ego, given)
+        agent_means, agent_covs, agent_sizes, agent_types = (tensors[k] for k in (
+            "agent_means", "agent_covs", "agent_sizes", "agent_types"))
+        agent_yaws, agent_speeds, mode_probs, agent_masses = (tensors[k] for k in (
+            "agent_yaws", "agent_speeds", "mode_probs", "agent_masses"))
+    if agent_covs is None or agent_sizes is None or agent_types is None:
+        raise TypeError("agent_covs, agent_sizes, agent_types: required with agent_means given as a tensor")
     b, t = int(ego.shape[0]), int(ego.shape[1])
     means = _float_tensor(agent_means, "agent_means", ego)
     if means.ndim != 5:
@@ -388,9 +428,16 @@ def risk_loss(
 
     # harm (spec section 3): dv of a party = m_other / (m_self + m_other) * |v_self - v_other|
     ego_type_t = torch.full((1,), _TYPE_INDEX[ego_type], dtype=torch.long, device=ego.device)
-    ego_mass = agent_masses(ego_type_t, torch.tensor([[ego_len, ego_wid]], dtype=ego.dtype, device=ego.device))
+    ego_mass = _masses_by_type(ego_type_t, torch.tensor([[ego_len, ego_wid]], dtype=ego.dtype, device=ego.device))
     ego_mass = ego_mass.reshape(())
-    m_agent = agent_masses(types, sizes)[:, :, None, None]  # (B, N, 1, 1)
+    if agent_masses is None:
+        m_agent = _masses_by_type(types, sizes)[:, :, None, None]  # (B, N, 1, 1)
+    else:
+        masses = _float_tensor(agent_masses, "agent_masses", ego)
+        _check_shape(masses, "agent_masses", (b, n))
+        if not bool((masses > 0).all()):
+            raise ValueError("agent_masses: must be > 0")
+        m_agent = masses[:, :, None, None]
     ev_x = (ego_speed * torch.cos(ego_yaw))[:, None, None, :]
     ev_y = (ego_speed * torch.sin(ego_yaw))[:, None, None, :]
     av_x = speeds * torch.cos(yaws)

@@ -26,6 +26,7 @@ from scipy.special import ndtr
 
 from irpred.testing.bvn_numpy import bvn_rectangle_std
 from irpred.risk import tables as risk_tables
+from irpred.risk.agents import AgentPredictions
 
 FloatArray = NDArray[np.float64]
 
@@ -63,6 +64,7 @@ class Scene:
     ego_size: tuple[float, float]
     ego_type: str
     dt: float
+    masses: FloatArray | None = None  # (N,) overrides; None: the type rule
 
 
 def derive_heading_speed(positions: FloatArray, dt: float, threshold: float) -> tuple[FloatArray, FloatArray]:
@@ -86,19 +88,29 @@ def derive_heading_speed(positions: FloatArray, dt: float, threshold: float) -> 
 def normalise(
     ego_states: Any,
     agent_means: Any,
-    agent_covs: Any,
-    agent_sizes: Any,
-    agent_types: Any,
+    agent_covs: Any = None,
+    agent_sizes: Any = None,
+    agent_types: Any = None,
     *,
     agent_yaws: Any = None,
     agent_speeds: Any = None,
     mode_probs: Any = None,
+    agent_masses: Any = None,
     ego_size: tuple[float, float] = (4.5, 1.8),
     ego_type: str = "car",
     dt: float = 0.1,
     stationary_threshold_m: float = 1e-4,
 ) -> Scene:
-    """Inputs in the shapes of ``irpred.score_candidates`` -> :class:`Scene` (float64, M axis present)."""
+    """Inputs in the shapes of ``irpred.score_candidates`` -> :class:`Scene` (float64, M axis present).
+
+    ``agent_means`` may be an :class:`irpred.AgentPredictions` (then no other agent argument is given)."""
+    if isinstance(agent_means, AgentPredictions):
+        given = [agent_covs, agent_sizes, agent_types, agent_yaws, agent_speeds, mode_probs, agent_masses]
+        if any(v is not None for v in given):
+            raise TypeError("agent arguments given together with an AgentPredictions")
+        a = agent_means
+        agent_means, agent_covs, agent_sizes, agent_types = a.means, a.covs, a.sizes, a.types
+        agent_yaws, agent_speeds, mode_probs, agent_masses = a.yaws, a.speeds, a.mode_probs, a.masses
     ego = np.asarray(ego_states, float)
     if ego.ndim != 3 or ego.shape[-1] not in (3, 4):
         raise ValueError(f"ego_states: expected shape (C, T, 4) or (C, T, 3), got {ego.shape}")
@@ -118,8 +130,9 @@ def normalise(
     speeds = speed_d if agent_speeds is None else np.asarray(agent_speeds, float).reshape(n, m, t)
     names = tuple(risk_tables.AGENT_TYPES[int(v)] if not isinstance(v, str) else v for v in agent_types)
     probs = np.full((n, m), 1.0 / m) if mode_probs is None else np.asarray(mode_probs, float).reshape(n, m)
+    masses = None if agent_masses is None else np.asarray(agent_masses, float).reshape(n)
     return Scene(ego, means, covs, yaws, speeds, np.asarray(agent_sizes, float), names, probs,
-                 (float(ego_size[0]), float(ego_size[1])), ego_type, float(dt))
+                 (float(ego_size[0]), float(ego_size[1])), ego_type, float(dt), masses)
 
 
 # ------------------------------------------------------------------------------ probability
@@ -218,10 +231,17 @@ def party_harm(model: risk_tables.PartyHarm, dv: FloatArray, alpha: FloatArray) 
     return np.where(dv < v_ref, (np.maximum(dv, 0.0) / v_ref) ** model.exponent, 1.0)
 
 
+def _agent_masses(scene: Scene) -> FloatArray:
+    """(N,) masses in kg: the overrides, else the core's type rule."""
+    if scene.masses is not None:
+        return scene.masses
+    return np.array([risk_tables.agent_mass(k, length, width) for k, (length, width) in zip(scene.types, scene.sizes)])
+
+
 def _harm_chunk(scene: Scene, ego: FloatArray, table: risk_tables.HarmTable) -> tuple[FloatArray, FloatArray]:
     """(H_ego, H_obs), each (c, N, M, T)."""
     m_ego = risk_tables.agent_mass(scene.ego_type, *scene.ego_size)
-    m_obs = np.array([risk_tables.agent_mass(k, l, w) for k, (l, w) in zip(scene.types, scene.sizes)])[:, None, None]
+    m_obs = _agent_masses(scene)[:, None, None]
     ex, ey, eyaw, ev = (ego[:, None, None, :, i] for i in range(4))
     rel = np.hypot(ev * np.cos(eyaw) - scene.speeds * np.cos(scene.yaws), ev * np.sin(eyaw) - scene.speeds * np.sin(scene.yaws))
     dv_ego = m_obs / (m_ego + m_obs) * rel
@@ -273,26 +293,29 @@ def costs(
 def score(
     ego_states: Any,
     agent_means: Any,
-    agent_covs: Any,
-    agent_sizes: Any,
-    agent_types: Any,
+    agent_covs: Any = None,
+    agent_sizes: Any = None,
+    agent_types: Any = None,
     *,
     agent_yaws: Any = None,
     agent_speeds: Any = None,
     mode_probs: Any = None,
+    agent_masses: Any = None,
     ego_size: tuple[float, float] = (4.5, 1.8),
     ego_type: str = "car",
     dt: float = 0.1,
     config: Any = None,
     chunk: int = DEFAULT_CHUNK,
 ) -> ReferenceScores:
-    """Score C candidates (arguments as ``irpred.score_candidates``); paper mode only."""
+    """Score C candidates (arguments as ``irpred.score_candidates``, an :class:`irpred.AgentPredictions`
+    included); paper mode only."""
     cfg = risk_tables.resolve_config(config)
     if cfg["probability_mode"] != "paper":
         raise ValueError(f"config.probability_mode: the NumPy reference implements 'paper' only (got {cfg['probability_mode']!r})")
     scene = normalise(
         ego_states, agent_means, agent_covs, agent_sizes, agent_types, agent_yaws=agent_yaws,
-        agent_speeds=agent_speeds, mode_probs=mode_probs, ego_size=ego_size, ego_type=ego_type, dt=dt,
+        agent_speeds=agent_speeds, mode_probs=mode_probs, agent_masses=agent_masses, ego_size=ego_size,
+        ego_type=ego_type, dt=dt,
         stationary_threshold_m=float(cfg["stationary_threshold_m"]),
     )
     table = risk_tables.harm_tables()[cfg["harm_model"]]
