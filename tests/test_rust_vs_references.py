@@ -35,17 +35,26 @@ def _compare_with_numpy(scene: dict, label: str, config: dict | None = None) -> 
 # --------------------------------------------------------------------------- constants
 
 
-def test_harm_coefficients_equal_the_core_table() -> None:
-    core = {k: dict(v) for k, v in dict(_riskcore.harm_models()).items()}
-    assert core == risk_tables.fallback_coefficients()
-
-
-def test_defaults_and_types_equal_the_core() -> None:
-    core = dict(_riskcore.default_config())
-    for key, value in risk_tables.fallback_defaults().items():
-        assert core[key] == value, key
-    assert tuple(_riskcore.AGENT_TYPES) == risk_tables.AGENT_TYPES
+def test_python_constants_are_the_cores() -> None:
+    """One source of truth: the Python implementations read the core's data, with no copy to drift."""
+    assert risk_tables.harm_coefficients() == {k: dict(v) for k, v in dict(_riskcore.harm_models()).items()}
+    assert risk_tables.risk_defaults() == dict(_riskcore.default_config())
+    assert risk_tables.AGENT_TYPES is irpred.AGENT_TYPES and irpred.AGENT_TYPES == tuple(_riskcore.AGENT_TYPES)
     assert set(risk_tables.harm_tables()) == set(_riskcore.HARM_MODELS)
+    assert not hasattr(risk_tables, "fallback_coefficients") and not hasattr(risk_tables, "fallback_defaults")
+
+
+def test_default_ego_size_and_validity_codes_are_the_cores() -> None:
+    import inspect
+
+    core = inspect.signature(_riskcore.score).parameters
+    assert irpred.DEFAULT_EGO_SIZE == (core["ego_length"].default, core["ego_width"].default)
+    assert [int(v) for v in irpred.Validity] == [0, 1, 2, 3, 10]
+    # every level the core returns is a member (the demo's junction scene has several levels)
+    from irpred.demo.scenes import junction_scene
+
+    levels = set(np.unique(irpred.score_candidates(**junction_scene().score_kwargs()).validity).tolist())
+    assert len(levels) > 1 and levels <= {int(v) for v in irpred.Validity}
 
 
 @pytest.mark.parametrize("size", [(4.5, 1.8), (1.0, 1.0), (12.0, 2.5), (0.4, 0.4)])

@@ -18,9 +18,11 @@ from irpred.scene import (AGENT_TYPES, LATERAL, LONGITUDINAL, UNLABELLED, Scene,
                           collate_scenes, frame_to_world, world_to_frame, wrap_angle)
 
 
-def test_agent_types_match_rust_core() -> None:
-    riskcore = pytest.importorskip("irpred._riskcore")
-    assert tuple(riskcore.AGENT_TYPES) == AGENT_TYPES
+def test_agent_types_are_the_rust_cores() -> None:
+    import irpred
+
+    assert AGENT_TYPES is irpred.AGENT_TYPES  # one definition, the core's
+    assert tuple(irpred.risk._riskcore.AGENT_TYPES) == AGENT_TYPES
 
 
 def test_class_names() -> None:

@@ -30,6 +30,8 @@ _EXPORTS: dict[str, str] = {
     "RiskConfig": "irpred.risk",
     "RiskScores": "irpred.risk",
     "AgentPredictions": "irpred.risk",
+    "Validity": "irpred.risk",
+    "DEFAULT_EGO_SIZE": "irpred.risk",
     "RiskInputError": "irpred.risk",
     "collision_probability": "irpred.risk",
     "score_candidates": "irpred.risk",

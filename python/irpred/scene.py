@@ -17,11 +17,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from irpred.risk.agents import AGENT_TYPES  # the core's list and coding order (one definition)
+
 if TYPE_CHECKING:  # torch is imported lazily: collate is the only torch part here
     import torch
 
-# The Rust core's order (irpred._riskcore.AGENT_TYPES); a test checks they agree.
-AGENT_TYPES: tuple[str, ...] = ("car", "van", "truck", "bus", "motorcycle", "cyclist", "pedestrian", "unknown")
 LATERAL: tuple[str, ...] = ("left", "straight", "right")
 LONGITUDINAL: tuple[str, ...] = ("accelerate", "constant", "decelerate")
 MAP_TYPES: tuple[str, ...] = ("lane_centerline", "road_edge", "lane_divider", "unknown")

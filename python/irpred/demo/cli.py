@@ -18,7 +18,9 @@ from typing import Any
 
 import numpy as np
 
-VALIDITY_NAMES = {0: "kinematics", 1: "mean-overlap", 2: "boundary", 3: "risk>max", 10: "valid"}
+# The ranking table's short label of each validity level (irpred.Validity, by member name: the codes live there)
+VALIDITY_LABELS = {"KINEMATICALLY_INVALID": "kinematics", "OVERLAPS_AGENT": "mean-overlap", "HITS_BOUNDARY": "boundary",
+                   "RISK_TOO_HIGH": "risk>max", "VALID": "valid"}
 
 
 def load_risk_config(path: Path | None) -> Any:
@@ -68,6 +70,15 @@ def _yaml_problem(exc: Exception) -> str:
     return f"{problem}{where}"
 
 
+def _validity_label(code: int) -> str:
+    from irpred.risk import Validity
+
+    try:
+        return VALIDITY_LABELS[Validity(code).name]
+    except ValueError:
+        return "?"
+
+
 def format_ranking(scene: Any, scores: Any, top: int) -> str:
     rows = [
         f"{'rank':>4} {'cand':>4} {'v_end':>6} {'d_end':>6} {'validity':>12} {'cost':>10} "
@@ -83,7 +94,7 @@ def format_ranking(scene: Any, scores: Any, top: int) -> str:
                 f"{info['critical_agent_name']} (P={info['critical_prob']:.3g} at t={info['critical_time_s']:.1f}s)"
             )
         rows.append(
-            f"{rank:>4} {int(c):>4} {v_end:>6.2f} {d_end:>6.2f} {VALIDITY_NAMES.get(info['validity'], '?'):>12} "
+            f"{rank:>4} {int(c):>4} {v_end:>6.2f} {d_end:>6.2f} {_validity_label(info['validity']):>12} "
             f"{info['cost']:>10.4g} {info['safety']:>9.3g} {info['care']:>9.3g} {info['responsiveness']:>9.3g} "
             f"{info['boundary_harm']:>6.3f}  {critical}"
         )
@@ -246,7 +257,7 @@ def run_static(args: argparse.Namespace) -> int:
         f"scene '{scene.name}': {scores.n_candidates} candidates, {scores.n_agents} agents, "
         f"{scene.ego_states.shape[1]} steps of {scene.dt} s; scored in {elapsed_ms:.2f} ms"
     )
-    print("validity levels: " + ", ".join(f"{VALIDITY_NAMES.get(int(v), v)}={n}" for v, n in zip(levels, counts)))
+    print("validity levels: " + ", ".join(f"{_validity_label(int(v))}={n}" for v, n in zip(levels, counts)))
     print(format_ranking(scene, scores, args.top))
     v_end, d_end = scene.candidate_params[scores.best]
     print(f"chosen: candidate {scores.best} (end speed {v_end:.2f} m/s, lateral offset {d_end:+.2f} m)")

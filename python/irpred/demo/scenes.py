@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from irpred.risk.scoring import DEFAULT_EGO_SIZE
+
 FloatArray = npt.NDArray[np.float64]
 
 LANE_WIDTH_M = 3.5
@@ -39,7 +41,7 @@ class ScoringScene:
     road_boundary: tuple[FloatArray, ...]
     reference_path: FloatArray  # (K, 2)
     dt: float
-    ego_size: tuple[float, float] = (4.5, 1.8)
+    ego_size: tuple[float, float] = DEFAULT_EGO_SIZE
 
     def score_kwargs(self) -> dict[str, object]:
         """Keyword arguments for :func:`irpred.score_candidates`."""

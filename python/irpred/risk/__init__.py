@@ -17,6 +17,7 @@ from __future__ import annotations
 from irpred import _riskcore
 from irpred.risk.scoring import (
     AGENT_TYPES,
+    DEFAULT_EGO_SIZE,
     FLOAT32_POSITION_RESOLUTION_M,
     HARM_MODELS,
     MAX_NUM_THREADS,
@@ -34,6 +35,7 @@ from irpred.risk.scoring import (
     RiskTypeError,
     ShapeError,
     UnknownNameError,
+    Validity,
     bvn_rectangle,
     collision_probability,
     score_candidates,
@@ -41,6 +43,7 @@ from irpred.risk.scoring import (
 
 __all__ = [
     "AGENT_TYPES",
+    "DEFAULT_EGO_SIZE",
     "FLOAT32_POSITION_RESOLUTION_M",
     "HARM_MODELS",
     "MAX_NUM_THREADS",
@@ -58,6 +61,7 @@ __all__ = [
     "RiskTypeError",
     "ShapeError",
     "UnknownNameError",
+    "Validity",
     "_riskcore",
     "bvn_rectangle",
     "collision_probability",

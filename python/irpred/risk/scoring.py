@@ -19,6 +19,8 @@ from the origin to hold 1 cm raise a :class:`PrecisionWarning`.
 from __future__ import annotations
 
 import dataclasses
+import enum
+import inspect
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -40,10 +42,10 @@ from irpred.risk.agents import (
 from irpred.risk.agents import float_array as _float_array
 
 __all__ = [
-    "AGENT_TYPES", "FLOAT32_POSITION_RESOLUTION_M", "HARM_MODELS", "MAX_NUM_THREADS",
+    "AGENT_TYPES", "DEFAULT_EGO_SIZE", "FLOAT32_POSITION_RESOLUTION_M", "HARM_MODELS", "MAX_NUM_THREADS",
     "AgentPredictions", "ConfigError", "CovarianceError", "EmptyInputError", "InternalError", "NonFiniteError",
     "PrecisionWarning", "RangeError", "RiskConfig", "RiskInputError", "RiskScores", "RiskTypeError",
-    "ShapeError", "UnknownNameError", "bvn_rectangle", "collision_probability", "score_candidates",
+    "ShapeError", "UnknownNameError", "Validity", "bvn_rectangle", "collision_probability", "score_candidates",
 ]
 #: The harm models selectable in :attr:`RiskConfig.harm_model`.
 HARM_MODELS: tuple[str, ...] = tuple(_riskcore.HARM_MODELS)
@@ -58,6 +60,24 @@ EmptyInputError = _riskcore.EmptyInputError
 ConfigError = _riskcore.ConfigError
 RiskTypeError = _riskcore.RiskTypeError
 InternalError = _riskcore.InternalError
+
+class Validity(enum.IntEnum):
+    """The validity level of a candidate (:attr:`RiskScores.validity`), the core's codes; higher is
+    better and :attr:`RiskScores.best` is chosen among the highest level present."""
+
+    KINEMATICALLY_INVALID = 0  # speed column negative or above max_speed, or positions implying it
+    OVERLAPS_AGENT = 1  # the ego box overlaps a mean agent box
+    HITS_BOUNDARY = 2  # the ego box touches a road-boundary polyline
+    RISK_TOO_HIGH = 3  # a risk above max_acceptable_risk
+    VALID = 10
+
+
+# [m] The ego's (length, width) when ``ego_size`` is omitted: the binding's defaults, read from its
+# signature so that the core's value is the one definition.
+_CORE_SIGNATURE = inspect.signature(_riskcore.score).parameters
+DEFAULT_EGO_SIZE: tuple[float, float] = (
+    float(_CORE_SIGNATURE["ego_length"].default), float(_CORE_SIGNATURE["ego_width"].default)
+)
 
 #: The largest ``num_threads`` (argument or ``IRPRED_NUM_THREADS``) a call accepts; the binding
 #: refuses more with :class:`RangeError`.
@@ -131,8 +151,8 @@ class RiskScores:
 
     Per candidate (C,): ``cost`` (total J), ``risk_loss`` (L_risk), ``safety``, ``care``,
     ``responsiveness``, ``boundary_harm``, ``boundary_step`` (-1: no boundary hit), ``validity``
-    (0 kinematically invalid, 1 overlaps a mean agent box, 2 hits the road boundary, 3 risk above
-    ``max_acceptable_risk``, 10 valid). Per (candidate, agent) (C, N): ``ego_risk`` (R_ego,j),
+    (the :class:`Validity` codes: 0 kinematically invalid, 1 overlaps a mean agent box, 2 hits the road
+    boundary, 3 risk above ``max_acceptable_risk``, 10 valid). Per (candidate, agent) (C, N): ``ego_risk`` (R_ego,j),
     ``agent_risk`` (R_obs,j), ``max_risk_step`` (step of max H*P, -1 if P is 0 throughout),
     ``max_prob``, ``max_harm``. ``best`` is the minimum-cost candidate among the highest validity
     level present. ``dt`` is the step length of the scored scene (step k, 0-based, is at time
@@ -317,7 +337,7 @@ def score_candidates(
     agent_speeds: npt.ArrayLike | None = None,
     mode_probs: npt.ArrayLike | None = None,
     agent_masses: npt.ArrayLike | None = None,
-    ego_size: tuple[float, float] = (4.5, 1.8),
+    ego_size: tuple[float, float] = DEFAULT_EGO_SIZE,
     ego_type: str = "car",
     ego_mass: float | None = None,
     dt: float = 0.1,
@@ -394,7 +414,7 @@ def collision_probability(
     agent_yaws: npt.ArrayLike | None = None,
     agent_speeds: npt.ArrayLike | None = None,
     mode_probs: npt.ArrayLike | None = None,
-    ego_size: tuple[float, float] = (4.5, 1.8),
+    ego_size: tuple[float, float] = DEFAULT_EGO_SIZE,
     ego_type: str = "car",
     dt: float = 0.1,
     config: RiskConfig | dict[str, Any] | None = None,

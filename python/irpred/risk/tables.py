@@ -1,9 +1,12 @@
 """Constants of the risk model for the Python implementations (torch twin, NumPy references).
 
-The Rust core (``crates/riskcore``) is the one source of truth. When the extension ``irpred._riskcore``
-is importable, :func:`harm_tables` and :func:`risk_defaults` read from it; the copies below are only
-used while it is missing (a fresh checkout before ``maturin develop``), and
-``tests/test_rust_vs_references.py`` checks that they equal the core's values.
+The Rust core (``crates/riskcore``) is the one source of truth and the extension is always imported:
+:func:`harm_tables` and :func:`risk_defaults` read its data functions (``_riskcore.harm_models()``,
+``_riskcore.default_config()``) and :data:`AGENT_TYPES` is the core's list. The mass rule is the one
+exception: the extension exports it only as a function (``_riskcore.agent_mass``), not as data, so
+its constants are written out below (:data:`FIXED_MASS_KG`, :data:`VEHICLE_MASS_REGRESSION`,
+:data:`MIN_VEHICLE_MASS_KG`) and ``tests/test_rust_vs_references.py`` checks :func:`agent_mass`
+against the core's function for every type.
 
 Harm (spec section 3): each selectable model (:class:`HarmTable`) says which party model
 (:class:`PartyHarm`) applies to a protected party hit by a protected one, to a protected party hit by
@@ -15,8 +18,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-#: Road-user types in the core's integer coding order (``AgentType::NAMES``).
-AGENT_TYPES: tuple[str, ...] = ("car", "van", "truck", "bus", "motorcycle", "cyclist", "pedestrian", "unknown")
+from irpred import _riskcore
+from irpred.risk.agents import AGENT_TYPES
+
+__all__ = [
+    "AGENT_TYPES", "AREA_SCHEMES", "FIXED_MASS_KG", "MIN_VEHICLE_MASS_KG", "UNPROTECTED_TYPES",
+    "VEHICLE_MASS_REGRESSION", "HarmTable", "PartyHarm", "agent_mass", "build_harm_tables", "harm_coefficients",
+    "harm_tables", "resolve_config", "risk_defaults", "vehicle_mass",
+]
+
 #: Types that get the vulnerable-road-user harm model (everything else is protected).
 UNPROTECTED_TYPES: frozenset[str] = frozenset({"motorcycle", "cyclist", "pedestrian"})
 #: Fixed masses in kg; car, van and unknown use :func:`vehicle_mass` from their true size.
@@ -76,30 +86,6 @@ class HarmTable:
     vulnerable: PartyHarm  # unprotected party
 
 
-# A copy of the core's `harm::coefficient_table()` (model -> coefficient name -> value), used only while
-# the extension is missing; tests/test_rust_vs_references.py checks it equals the core's.
-_FALLBACK_RAW: dict[str, dict[str, float]] = {
-    "lr4s": {"intercept": -4.457, "slope": 0.177, "front": 0.0, "side": 0.244, "rear": -0.431},
-    "lr4a": {"intercept": -4.476, "slope": 0.179, "front": 0.0, "left_side": 0.250, "right_side": 0.259, "rear": -0.445},
-    "lr1s": {"intercept": -4.591, "slope": 0.185},
-    "lr12s": {
-        "intercept": -4.620, "slope": 0.189, "imp_12": 0.0, "imp_1_11": 0.209, "imp_2_10": 0.086,
-        "imp_3_9": 0.470, "imp_4_8": -0.259, "imp_5_7": -1.590, "imp_6": -0.118,
-    },
-    "lr12a": {
-        "intercept": -4.626, "slope": 0.189, "imp_12": 0.0, "imp_1": -0.039, "imp_2": 0.018, "imp_3": 0.459,
-        "imp_4": -0.125, "imp_5": -1.413, "imp_6": -0.116, "imp_7": -1.782, "imp_8": -0.434, "imp_9": 0.482,
-        "imp_10": 0.142, "imp_11": 0.400,
-    },
-    "ref_speed_ignore_angle": {"v_ref": 51.144, "exponent": 1.570},
-    "ref_speed_reduced_sym": {"v_ref_front": 51.287, "v_ref_side": 46.774, "v_ref_rear": 66.956, "exponent": 1.531},
-    "gidas": {"intercept": -5.820, "slope": 0.292},
-    "unprotected": {"intercept": -3.164, "slope": 0.288},
-    "gidas_unprotected": {"intercept": -1.786, "slope": 0.259},
-    "boundary": {"intercept": -4.591, "slope": 0.185},
-}
-
-
 def _party(raw: dict[str, dict[str, float]], name: str) -> PartyHarm:
     entry = raw[name]
     if name in _REF_SPEED_KEYS:
@@ -128,50 +114,9 @@ def build_harm_tables(raw: dict[str, dict[str, float]]) -> dict[str, HarmTable]:
     return tables
 
 
-# The defaults of RiskConfig that the Python implementations use (config.rs `RiskConfig::default`).
-_FALLBACK_DEFAULTS: dict[str, Any] = {
-    "probability_mode": "paper",
-    "combine": "mean",
-    "zero_cov_fallback": 0.1,
-    "gate_probability": 1e-12,
-    "stationary_threshold_m": 1e-4,
-    "modes": "expected",
-    "harm_model": "lr4s",
-    "care": "paper",
-    "responsiveness_exponent": 10.0,
-    "responsiveness_eps": 1e-9,
-    "w_safety": 33.3,
-    "w_care": 33.3,
-    "w_responsiveness": 33.3,
-}
-
-
-def _core() -> Any | None:
-    try:
-        from irpred import _riskcore  # type: ignore[attr-defined]
-    except ImportError:
-        return None
-    return _riskcore
-
-
-def fallback_coefficients() -> dict[str, dict[str, float]]:
-    """The local copy of the core's coefficient table (what is used without the extension)."""
-    return {k: dict(v) for k, v in _FALLBACK_RAW.items()}
-
-
-def fallback_defaults() -> dict[str, Any]:
-    """The local copy of the config defaults (what is used without the extension)."""
-    return dict(_FALLBACK_DEFAULTS)
-
-
 def harm_coefficients() -> dict[str, dict[str, float]]:
-    """The raw coefficient table: the core's when importable (and populated), else the fallback."""
-    core = _core()
-    if core is not None:
-        raw = {str(k): {str(c): float(v) for c, v in dict(d).items()} for k, d in dict(core.harm_models()).items()}
-        if raw and all(raw.values()):
-            return raw
-    return fallback_coefficients()
+    """The core's raw coefficient table (model -> coefficient name -> value)."""
+    return {str(k): {str(c): float(v) for c, v in dict(d).items()} for k, d in dict(_riskcore.harm_models()).items()}
 
 
 def harm_tables() -> dict[str, HarmTable]:
@@ -180,12 +125,8 @@ def harm_tables() -> dict[str, HarmTable]:
 
 
 def risk_defaults() -> dict[str, Any]:
-    """The config defaults: the core's when importable, else the fallback copy."""
-    core = _core()
-    if core is None:
-        return fallback_defaults()
-    d = dict(core.default_config())
-    return {k: d.get(k, v) for k, v in _FALLBACK_DEFAULTS.items()}
+    """The core's config defaults (every :class:`irpred.RiskConfig` field)."""
+    return dict(_riskcore.default_config())
 
 
 def resolve_config(config: Any) -> dict[str, Any]:

@@ -38,6 +38,7 @@ from torch import Tensor
 
 from irpred.risk import tables as risk_tables
 from irpred.risk.agents import AgentPredictions
+from irpred.risk.scoring import DEFAULT_EGO_SIZE
 from irpred.risk.tables import PartyHarm
 from irpred.risk.torch_bvn import bvn_rectangle
 
@@ -308,7 +309,7 @@ def risk_loss(
     mode_probs: Tensor | None = None,
     agent_masses: Tensor | None = None,
     agent_mask: Tensor | None = None,
-    ego_size: tuple[float, float] = (4.5, 1.8),
+    ego_size: tuple[float, float] = DEFAULT_EGO_SIZE,
     ego_type: str = "car",
     dt: float = 0.1,
     config: Any = None,

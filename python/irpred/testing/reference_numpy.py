@@ -27,6 +27,7 @@ from scipy.special import ndtr
 from irpred.testing.bvn_numpy import bvn_rectangle_std
 from irpred.risk import tables as risk_tables
 from irpred.risk.agents import AgentPredictions
+from irpred.risk.scoring import DEFAULT_EGO_SIZE
 
 FloatArray = NDArray[np.float64]
 
@@ -96,7 +97,7 @@ def normalise(
     agent_speeds: Any = None,
     mode_probs: Any = None,
     agent_masses: Any = None,
-    ego_size: tuple[float, float] = (4.5, 1.8),
+    ego_size: tuple[float, float] = DEFAULT_EGO_SIZE,
     ego_type: str = "car",
     dt: float = 0.1,
     stationary_threshold_m: float = 1e-4,
@@ -301,7 +302,7 @@ def score(
     agent_speeds: Any = None,
     mode_probs: Any = None,
     agent_masses: Any = None,
-    ego_size: tuple[float, float] = (4.5, 1.8),
+    ego_size: tuple[float, float] = DEFAULT_EGO_SIZE,
     ego_type: str = "car",
     dt: float = 0.1,
     config: Any = None,
