@@ -271,15 +271,19 @@ class _Observation:
     cls: str
 
 
-def load_scenario(root: Path, ref: ScenarioRef, config: SceneConfig, velocity: str = "undo_quirk",
-                  split: str = "train") -> tuple[Recording, dict[str, Any]]:
-    """Read one scenario of every agent into a world-frame recording; also returns merge statistics."""
-    if velocity not in VELOCITY_MODES:
-        raise ValueError(f"velocity must be one of {VELOCITY_MODES}, got {velocity!r}")
-    root = Path(root)
-    type_dir = root / ref.scenario_type
-    meta = read_meta(type_dir / "meta" / f"{ref.name}.txt")
-    observations: dict[int, dict[int, list[_Observation]]] = {}  # actor -> frame -> seen as
+# actor -> frame -> every observation of that actor in that frame (its own row and other agents' views)
+_Observations = dict[int, dict[int, list[_Observation]]]
+
+
+def _stand_in_id(agent: str) -> int:
+    """A stable actor id for a recording agent whose meta line lacks its id."""
+    return -(1000 + AGENTS.index(agent))
+
+
+def _read_observations(type_dir: Path, ref: ScenarioRef, meta: ScenarioMeta) -> tuple[_Observations, list[str]]:
+    """Every labelled box of every recording agent of the scenario, in the world frame (right-handed),
+    grouped by actor and frame; and the recording agents that have labels."""
+    observations: _Observations = {}
     agents_found = []
     for agent in AGENTS:
         label_dir = type_dir / agent / "label" / ref.name
@@ -288,7 +292,7 @@ def load_scenario(root: Path, ref: ScenarioRef, config: SceneConfig, velocity: s
         agents_found.append(agent)
         own_id = meta.agent_ids.get(agent, UNTRACKED_ID)
         if own_id == UNTRACKED_ID and agent in META_AGENT_ORDER:
-            own_id = -(1000 + AGENTS.index(agent))  # stable stand-in when the meta line lacks it
+            own_id = _stand_in_id(agent)
         for label_path in sorted(label_dir.glob("*.txt")):
             frame = _frame_number(label_path, ref.name)
             _, rows = read_label(label_path)
@@ -307,23 +311,32 @@ def load_scenario(root: Path, ref: ScenarioRef, config: SceneConfig, velocity: s
                 obs = _Observation(0 if row.actor_id == SELF_ID else 1, float(np.hypot(*row.center[:2])), state,
                                    row.cls)
                 observations.setdefault(actor, {}).setdefault(frame, []).append(obs)
+    return observations, agents_found
+
+
+def _av_actor(type_dir: Path, ref: ScenarioRef, meta: ScenarioMeta, observations: _Observations,
+              agents_found: list[str]) -> int:
+    """The actor id of the AV (the ego_vehicle agent); a format error when it has no labels or rows."""
     if "ego_vehicle" not in agents_found:
         raise DeepAccidentFormatError(type_dir / "ego_vehicle" / "label" / ref.name, None,
                                       "scenario has no ego_vehicle labels (the AV)")
     av_actor = meta.agent_ids.get("ego_vehicle", UNTRACKED_ID)
     if av_actor == UNTRACKED_ID:
-        av_actor = -(1000 + AGENTS.index("ego_vehicle"))
+        av_actor = _stand_in_id("ego_vehicle")
     if av_actor not in observations:
         raise DeepAccidentFormatError(type_dir / "ego_vehicle" / "label" / ref.name, None,
                                       f"no row for the ego vehicle (id {SELF_ID} or {av_actor})")
+    return int(av_actor)
 
-    all_frames = sorted({f for per_frame in observations.values() for f in per_frame})
-    first, last = all_frames[0], all_frames[-1]
-    frames = np.arange(first, last + 1, dtype=np.int64)
-    actors = [av_actor] + sorted(a for a in observations if a != av_actor)
-    n, f = len(actors), len(frames)
-    states = np.zeros((n, f, 7))
-    valid = np.zeros((n, f), dtype=np.bool_)
+
+def _merge_tracks(observations: _Observations, actors: list[int], first: int, num_frames: int, velocity: str,
+                  dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[float]]:
+    """One track per actor: per frame the best observation (the actor's own row, else the nearest
+    sensor's), the majority class as its type, finite-difference velocities if asked. Returns states
+    (N, F, 7), valid (N, F), type codes (N,) and the position spread of each merged observation."""
+    n = len(actors)
+    states = np.zeros((n, num_frames, 7))
+    valid = np.zeros((n, num_frames), dtype=np.bool_)
     agent_type = np.full(n, _TYPE_CODE["unknown"], dtype=np.int64)
     spreads = []
     for i, actor in enumerate(actors):
@@ -338,9 +351,15 @@ def load_scenario(root: Path, ref: ScenarioRef, config: SceneConfig, velocity: s
         majority = max(classes, key=lambda c: classes[c])
         agent_type[i] = _TYPE_CODE.get(majority, _TYPE_CODE["unknown"])
         if velocity == "finite_difference":
-            v = finite_difference_velocity(states[i, :, :2], valid[i], config.dt)
+            v = finite_difference_velocity(states[i, :, :2], valid[i], dt)
             states[i, :, 3:5] = np.where(valid[i, :, None], v, 0.0)
+    return states, valid, agent_type, spreads
 
+
+def _scenario_labels(meta: ScenarioMeta, actors: list[int], av_actor: int, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The meta file's labels per track: the lateral direction of the AV and the other vehicle (-1:
+    unknown) and the crash frame of each colliding actor (-1: none)."""
+    n, f = valid.shape
     lateral = np.full((n, f), -1, dtype=np.int64)
     for agent_key, direction in (("ego_vehicle", meta.ego_direction), ("other_vehicle", meta.other_direction)):
         actor = av_actor if agent_key == "ego_vehicle" else meta.agent_ids.get(agent_key, UNTRACKED_ID)
@@ -353,6 +372,27 @@ def load_scenario(root: Path, ref: ScenarioRef, config: SceneConfig, velocity: s
             if actor in actors:
                 i = actors.index(actor)
                 crash_frame[i] = int(np.flatnonzero(valid[i])[-1])
+    return lateral, crash_frame
+
+
+def load_scenario(root: Path, ref: ScenarioRef, config: SceneConfig, velocity: str = "undo_quirk",
+                  split: str = "train") -> tuple[Recording, dict[str, Any]]:
+    """Read one scenario of every agent into a world-frame recording; also returns merge statistics."""
+    if velocity not in VELOCITY_MODES:
+        raise ValueError(f"velocity must be one of {VELOCITY_MODES}, got {velocity!r}")
+    root = Path(root)
+    type_dir = root / ref.scenario_type
+    meta = read_meta(type_dir / "meta" / f"{ref.name}.txt")
+    observations, agents_found = _read_observations(type_dir, ref, meta)
+    av_actor = _av_actor(type_dir, ref, meta, observations, agents_found)
+
+    all_frames = sorted({f for per_frame in observations.values() for f in per_frame})
+    first, last = all_frames[0], all_frames[-1]
+    frames = np.arange(first, last + 1, dtype=np.int64)
+    actors = [av_actor] + sorted(a for a in observations if a != av_actor)
+    n, f = len(actors), len(frames)
+    states, valid, agent_type, spreads = _merge_tracks(observations, actors, first, f, velocity, config.dt)
+    lateral, crash_frame = _scenario_labels(meta, actors, av_actor, valid)
     recording = Recording(
         source=SOURCE, scenario_id=ref.scenario_id, group=ref.name, dt=config.dt, frames=frames, states=states,
         valid=valid, agent_type=agent_type, agent_id=np.asarray(actors, dtype=np.int64), av_index=0,

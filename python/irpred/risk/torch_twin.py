@@ -339,17 +339,51 @@ def risk_loss(
     Returns:
         :class:`RiskTerms`.
     """
+    cfg, table = _twin_config(config)
+    ego_len, ego_wid = _ego_parameters(dt, ego_type, ego_size)
+    ego = _float_tensor(ego_traj, "ego_traj", None)
+    if ego.ndim != 3 or ego.shape[-1] not in (3, 4):
+        raise ValueError(f"ego_traj: expected shape (B, T, 4) or (B, T, 3), got {tuple(ego.shape)}")
+    keywords = dict(agent_covs=agent_covs, agent_sizes=agent_sizes, agent_types=agent_types, agent_yaws=agent_yaws,
+                    agent_speeds=agent_speeds, mode_probs=mode_probs, agent_masses=agent_masses)
+    if isinstance(agent_means, AgentPredictions):
+        keywords = _broadcast_agents(agent_means, ego, keywords)
+    else:
+        keywords["agent_means"] = agent_means
+    agents = _agent_tensors(ego, keywords, agent_mask, cfg, dt)
+    ego_xy, ego_yaw, ego_speed = _ego_kinematics(ego, dt)
+
+    p = collision_probability(
+        ego_xy, ego_yaw, agents.means, agents.covs, agents.yaws, agents.sizes[..., 0], (ego_len, ego_wid),
+        zero_cov_fallback=float(cfg["zero_cov_fallback"]), combine=str(cfg["combine"]),
+    )
+    h_ego, h_obs = _harms(table, ego_xy, ego_yaw, ego_speed, ego_type, (ego_len, ego_wid), agents)
+    r_ego, r_obs, max_h_ego, max_h_obs = _risks(p, h_ego, h_obs, agents, float(cfg["gate_probability"]))
+    safety, care, resp = _costs(r_ego, r_obs, max_h_ego, max_h_obs, agents.mask, cfg)
+    loss = cfg["w_safety"] * safety + cfg["w_care"] * care + cfg["w_responsiveness"] * resp
+    return RiskTerms(loss, safety, care, resp, r_ego, r_obs, p, h_ego, h_obs)
+
+
+# ------------------------------------------------------------------------------- the loss's steps
+
+
+def _twin_config(config: Any) -> tuple[dict[str, Any], risk_tables.HarmTable]:
+    """The merged config and its harm table; refuses what the twin does not implement."""
     cfg = risk_tables.resolve_config(config)
     if cfg["probability_mode"] != "paper":
         raise ValueError(f"config.probability_mode: the torch twin implements 'paper' only (got {cfg['probability_mode']!r})")
     tables = risk_tables.harm_tables()
     if cfg["harm_model"] not in tables:
         raise ValueError(f"config.harm_model: unknown {cfg['harm_model']!r} (allowed: {', '.join(tables)})")
-    table = tables[cfg["harm_model"]]
     if cfg["modes"] not in ("expected", "top"):
         raise ValueError(f"config.modes: must be 'expected' or 'top' (got {cfg['modes']!r})")
     if cfg["care"] not in ("paper", "ego_pairs"):
         raise ValueError(f"config.care: must be 'paper' or 'ego_pairs' (got {cfg['care']!r})")
+    return cfg, tables[cfg["harm_model"]]
+
+
+def _ego_parameters(dt: float, ego_type: str, ego_size: tuple[float, float]) -> tuple[float, float]:
+    """Checks dt and the ego's type; returns the ego's (length, width)."""
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt: must be finite and > 0 (got {dt!r})")
     if ego_type not in _TYPE_INDEX:
@@ -357,54 +391,55 @@ def risk_loss(
     ego_len, ego_wid = (float(v) for v in ego_size)
     if not (ego_len > 0 and ego_wid > 0):
         raise ValueError(f"ego_size: length and width must be > 0 (got {ego_size!r})")
+    return ego_len, ego_wid
 
-    ego = _float_tensor(ego_traj, "ego_traj", None)
-    if ego.ndim != 3 or ego.shape[-1] not in (3, 4):
-        raise ValueError(f"ego_traj: expected shape (B, T, 4) or (B, T, 3), got {tuple(ego.shape)}")
-    if isinstance(agent_means, AgentPredictions):
-        given = dict(agent_covs=agent_covs, agent_sizes=agent_sizes, agent_types=agent_types, agent_yaws=agent_yaws,
-                     agent_speeds=agent_speeds, mode_probs=mode_probs, agent_masses=agent_masses)
-        tensors = _broadcast_agents(agent_means, ego, given)
-        agent_means, agent_covs, agent_sizes, agent_types = (tensors[k] for k in (
-            "agent_means", "agent_covs", "agent_sizes", "agent_types"))
-        agent_yaws, agent_speeds, mode_probs, agent_masses = (tensors[k] for k in (
-            "agent_yaws", "agent_speeds", "mode_probs", "agent_masses"))
-    if agent_covs is None or agent_sizes is None or agent_types is None:
+
+@dataclass(frozen=True)
+class _AgentTensors:
+    """The checked agent inputs of one :func:`risk_loss` call, (B, N, ...) on the ego's dtype and device."""
+
+    means: Tensor  # (B, N, M, T, 2)
+    covs: Tensor  # (B, N, M, T, 2, 2)
+    sizes: Tensor  # (B, N, 2)
+    types: Tensor  # (B, N) long
+    yaws: Tensor  # (B, N, M, T)
+    speeds: Tensor  # (B, N, M, T)
+    probs: Tensor  # (B, N, M), one-hot under modes="top"
+    mask: Tensor  # (B, N) bool
+    masses: Tensor | None  # (B, N) overrides in kg, None: the type rule
+
+
+def _agent_tensors(ego: Tensor, given: dict[str, Any], agent_mask: Any, cfg: dict[str, Any], dt: float) -> _AgentTensors:
+    """The agent keyword inputs checked (shapes against the ego, PSD covariances, probabilities) and
+    completed (derived yaw and speed, uniform mode probabilities, an all-true mask)."""
+    if given["agent_covs"] is None or given["agent_sizes"] is None or given["agent_types"] is None:
         raise TypeError("agent_covs, agent_sizes, agent_types: required with agent_means given as a tensor")
     b, t = int(ego.shape[0]), int(ego.shape[1])
-    means = _float_tensor(agent_means, "agent_means", ego)
+    means = _float_tensor(given["agent_means"], "agent_means", ego)
     if means.ndim != 5:
         raise ValueError(f"agent_means: expected shape (B, N, M, T, 2), got {tuple(means.shape)}")
     n, m = int(means.shape[1]), int(means.shape[2])
     _check_shape(means, "agent_means", (b, n, m, t, 2))
-    covs = _float_tensor(agent_covs, "agent_covs", ego)
+    covs = _float_tensor(given["agent_covs"], "agent_covs", ego)
     _check_shape(covs, "agent_covs", (b, n, m, t, 2, 2))
-    sizes = _float_tensor(agent_sizes, "agent_sizes", ego)
+    sizes = _float_tensor(given["agent_sizes"], "agent_sizes", ego)
     _check_shape(sizes, "agent_sizes", (b, n, 2))
     if not bool((sizes > 0).all()):
         raise ValueError("agent_sizes: length and width must be > 0")
-    types = _type_codes(agent_types, (b, n), ego.device)
+    types = _type_codes(given["agent_types"], (b, n), ego.device)
     var_ok = (covs[..., 0, 0] >= 0) & (covs[..., 1, 1] >= 0)
     det_ok = covs[..., 0, 0] * covs[..., 1, 1] - covs[..., 0, 1] * covs[..., 1, 0] >= -1e-12 * (1 + covs.abs().amax((-1, -2)) ** 2)
     if not bool((var_ok & det_ok).all()):
         raise ValueError("agent_covs: every covariance must be positive semi-definite")
 
+    agent_yaws, agent_speeds = given["agent_yaws"], given["agent_speeds"]
     if agent_yaws is None or agent_speeds is None:
         derived_yaw, derived_speed = derive_heading_speed(means, dt, cfg["stationary_threshold_m"])
     yaws = derived_yaw if agent_yaws is None else _float_tensor(agent_yaws, "agent_yaws", ego)
     speeds = derived_speed if agent_speeds is None else _float_tensor(agent_speeds, "agent_speeds", ego)
     _check_shape(yaws, "agent_yaws", (b, n, m, t))
     _check_shape(speeds, "agent_speeds", (b, n, m, t))
-    if mode_probs is None:
-        probs = torch.full((b, n, m), 1.0 / m, dtype=ego.dtype, device=ego.device)
-    else:
-        probs = _float_tensor(mode_probs, "mode_probs", ego)
-        _check_shape(probs, "mode_probs", (b, n, m))
-        tol = 1e-6 if probs.dtype == torch.float64 else 1e-4
-        if bool((probs < 0).any()) or bool(((probs.sum(-1) - 1.0).abs() > tol).any()):
-            raise ValueError(f"mode_probs: must be >= 0 with rows summing to 1 (tolerance {tol})")
-    if cfg["modes"] == "top":
-        probs = torch.nn.functional.one_hot(probs.argmax(-1), m).to(ego.dtype)
+    probs = _mode_probs(given["mode_probs"], ego, (b, n, m), top=cfg["modes"] == "top")
     if agent_mask is None:
         mask = torch.ones((b, n), dtype=torch.bool, device=ego.device)
     else:
@@ -412,37 +447,55 @@ def risk_loss(
         if mask.dtype != torch.bool:
             raise TypeError(f"agent_mask: expected a bool tensor, got {mask.dtype}")
         _check_shape(mask, "agent_mask", (b, n))
-
-    ego_xy, ego_yaw = ego[..., :2], ego[..., 2]
-    if ego.shape[-1] == 4:
-        ego_speed = ego[..., 3]
-    else:
-        if t < 2:
-            raise ValueError("ego_traj: speed can only be derived from at least 2 steps")
-        d = torch.gradient(ego_xy, dim=-2)[0]
-        ego_speed = _safe_norm(d[..., 0], d[..., 1]) / dt
-
-    p = collision_probability(
-        ego_xy, ego_yaw, means, covs, yaws, sizes[..., 0], (ego_len, ego_wid),
-        zero_cov_fallback=float(cfg["zero_cov_fallback"]), combine=str(cfg["combine"]),
-    )
-
-    # harm (spec section 3): dv of a party = m_other / (m_self + m_other) * |v_self - v_other|
-    ego_type_t = torch.full((1,), _TYPE_INDEX[ego_type], dtype=torch.long, device=ego.device)
-    ego_mass = _masses_by_type(ego_type_t, torch.tensor([[ego_len, ego_wid]], dtype=ego.dtype, device=ego.device))
-    ego_mass = ego_mass.reshape(())
-    if agent_masses is None:
-        m_agent = _masses_by_type(types, sizes)[:, :, None, None]  # (B, N, 1, 1)
-    else:
-        masses = _float_tensor(agent_masses, "agent_masses", ego)
+    masses = None
+    if given["agent_masses"] is not None:
+        masses = _float_tensor(given["agent_masses"], "agent_masses", ego)
         _check_shape(masses, "agent_masses", (b, n))
         if not bool((masses > 0).all()):
             raise ValueError("agent_masses: must be > 0")
-        m_agent = masses[:, :, None, None]
+    return _AgentTensors(means, covs, sizes, types, yaws, speeds, probs, mask, masses)
+
+
+def _mode_probs(mode_probs: Any, ego: Tensor, shape: tuple[int, int, int], top: bool) -> Tensor:
+    """(B, N, M) mode probabilities: given (checked), else uniform; the one-hot top mode with ``top``."""
+    if mode_probs is None:
+        probs = torch.full(shape, 1.0 / shape[2], dtype=ego.dtype, device=ego.device)
+    else:
+        probs = _float_tensor(mode_probs, "mode_probs", ego)
+        _check_shape(probs, "mode_probs", shape)
+        tol = 1e-6 if probs.dtype == torch.float64 else 1e-4
+        if bool((probs < 0).any()) or bool(((probs.sum(-1) - 1.0).abs() > tol).any()):
+            raise ValueError(f"mode_probs: must be >= 0 with rows summing to 1 (tolerance {tol})")
+    if top:
+        probs = torch.nn.functional.one_hot(probs.argmax(-1), shape[2]).to(ego.dtype)
+    return probs
+
+
+def _ego_kinematics(ego: Tensor, dt: float) -> tuple[Tensor, Tensor, Tensor]:
+    """The ego's positions (B, T, 2), yaw and speed (B, T); speed from the positions for (B, T, 3)."""
+    ego_xy, ego_yaw = ego[..., :2], ego[..., 2]
+    if ego.shape[-1] == 4:
+        return ego_xy, ego_yaw, ego[..., 3]
+    if ego.shape[1] < 2:
+        raise ValueError("ego_traj: speed can only be derived from at least 2 steps")
+    d = torch.gradient(ego_xy, dim=-2)[0]
+    return ego_xy, ego_yaw, _safe_norm(d[..., 0], d[..., 1]) / dt
+
+
+def _harms(table: risk_tables.HarmTable, ego_xy: Tensor, ego_yaw: Tensor, ego_speed: Tensor, ego_type: str,
+           ego_size: tuple[float, float], agents: _AgentTensors) -> tuple[Tensor, Tensor]:
+    """H_ego, H_obs (B, N, M, T), spec section 3: dv of a party = m_other / (m_self + m_other) |v_self - v_other|."""
+    dtype, device = ego_xy.dtype, ego_xy.device
+    ego_type_t = torch.full((1,), _TYPE_INDEX[ego_type], dtype=torch.long, device=device)
+    ego_mass = _masses_by_type(ego_type_t, torch.tensor([list(ego_size)], dtype=dtype, device=device)).reshape(())
+    if agents.masses is None:
+        m_agent = _masses_by_type(agents.types, agents.sizes)[:, :, None, None]  # (B, N, 1, 1)
+    else:
+        m_agent = agents.masses[:, :, None, None]
     ev_x = (ego_speed * torch.cos(ego_yaw))[:, None, None, :]
     ev_y = (ego_speed * torch.sin(ego_yaw))[:, None, None, :]
-    av_x = speeds * torch.cos(yaws)
-    av_y = speeds * torch.sin(yaws)
+    av_x = agents.speeds * torch.cos(agents.yaws)
+    av_y = agents.speeds * torch.sin(agents.yaws)
     rel = _safe_norm(ev_x - av_x, ev_y - av_y)
     dv_ego = m_agent / (ego_mass + m_agent) * rel
     dv_obs = ego_mass / (ego_mass + m_agent) * rel
@@ -450,27 +503,31 @@ def risk_loss(
         # directions by subtraction (not negation): coincident centres give atan2(+0, +0) = 0 for both
         # parties, as in the core
         ex, ey = ego_xy[:, None, None, :, 0], ego_xy[:, None, None, :, 1]
-        mx, my = means[..., 0], means[..., 1]
+        mx, my = agents.means[..., 0], agents.means[..., 1]
         alpha_ego = _wrap(torch.atan2(my - ey, mx - ex) - ego_yaw[:, None, None, :])
-        alpha_obs = _wrap(torch.atan2(ey - my, ex - mx) - yaws)
-    ego_protected = torch.tensor(ego_type not in risk_tables.UNPROTECTED_TYPES, device=ego.device)
-    agent_protected = _protected_mask(types)[:, :, None, None]
+        alpha_obs = _wrap(torch.atan2(ey - my, ex - mx) - agents.yaws)
+    ego_protected = torch.tensor(ego_type not in risk_tables.UNPROTECTED_TYPES, device=device)
+    agent_protected = _protected_mask(agents.types)[:, :, None, None]
     h_ego = harm(table, dv_ego, alpha_ego, ego_protected, agent_protected)
     h_obs = harm(table, dv_obs, alpha_obs, agent_protected, ego_protected)
+    return h_ego, h_obs
 
-    # risk (spec section 4): max over t per mode, then the mode expectation; padded agents count 0.
-    # As in the core (risk.rs): only steps with P >= gate_probability of counted modes (p_m > 0, or
-    # the top mode) contribute, to the risks and to the max harms.
-    live = (p >= float(cfg["gate_probability"])) & (probs > 0.0)[..., None] & mask[:, :, None, None]
+
+def _risks(p: Tensor, h_ego: Tensor, h_obs: Tensor, agents: _AgentTensors,
+           gate_probability: float) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """R_ego, R_obs and the max harms H_ego, H_obs over modes and steps, each (B, N) (spec section 4).
+
+    Max over t per mode, then the mode expectation; padded agents count 0. As in the core (risk.rs):
+    only steps with P >= gate_probability of counted modes (p_m > 0, or the top mode) contribute, to
+    the risks and to the max harms."""
+    probs = agents.probs
+    live = (p >= gate_probability) & (probs > 0.0)[..., None] & agents.mask[:, :, None, None]
     zero = torch.zeros_like(p)
     r_ego = (torch.where(live, h_ego * p, zero).amax(dim=-1) * probs).sum(dim=-1)  # (B, N)
     r_obs = (torch.where(live, h_obs * p, zero).amax(dim=-1) * probs).sum(dim=-1)
     max_h_ego = torch.where(live, h_ego, zero).amax(dim=(-1, -2))  # over steps and modes
     max_h_obs = torch.where(live, h_obs, zero).amax(dim=(-1, -2))
-
-    safety, care, resp = _costs(r_ego, r_obs, max_h_ego, max_h_obs, mask, cfg)
-    loss = cfg["w_safety"] * safety + cfg["w_care"] * care + cfg["w_responsiveness"] * resp
-    return RiskTerms(loss, safety, care, resp, r_ego, r_obs, p, h_ego, h_obs)
+    return r_ego, r_obs, max_h_ego, max_h_obs
 
 
 def _costs(
