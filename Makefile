@@ -5,7 +5,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 PIP_FLAGS ?=
 
-.PHONY: venv install demo test test-rust test-python bench bench-planning clean
+.PHONY: venv install demo lint test test-rust test-python bench bench-planning clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -28,7 +28,12 @@ test-rust:
 test-python: install
 	$(BIN)/python -m pytest -q
 
-test: test-rust test-python
+# the Python lint gate: ruff (rules and line length in pyproject.toml) and mypy (its [tool.mypy] section)
+lint: install
+	$(BIN)/ruff check python/irpred
+	$(BIN)/python -m mypy
+
+test: lint test-rust test-python
 
 bench: install
 	$(BIN)/python benches/bench_scoring.py

@@ -84,6 +84,8 @@ _EXPORTS: dict[str, str] = {
 __all__ = sorted([*_EXPORTS, "__version__"])
 
 if TYPE_CHECKING:  # pragma: no cover
+    from irpred.data.config import SceneConfig
+    from irpred.data.dataset import SceneDataset
     from irpred.risk import (
         AGENT_TYPES,
         HARM_MODELS,
@@ -94,8 +96,6 @@ if TYPE_CHECKING:  # pragma: no cover
         collision_probability,
         score_candidates,
     )
-    from irpred.data.config import SceneConfig
-    from irpred.data.dataset import SceneDataset
     from irpred.scene import Scene, collate_scenes
 
 

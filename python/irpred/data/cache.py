@@ -2,7 +2,8 @@
 
 A :class:`CachePlan` fixes what every shard holds (its work items) before any work starts, and is
 written to ``index.json``. Worker processes end themselves when the parent dies (no orphans), and
-:func:`verify_cache` checks every shard against its SHA-256 digest (``irpred data verify``). A shard counts as done when its ``.npz`` and its JSON record both exist and
+:func:`verify_cache` checks every shard against its SHA-256 digest (``irpred data verify``). A shard
+counts as done when its ``.npz`` and its JSON record both exist and
 the checksum matches (see :mod:`irpred.data.shards`), so running the same command again after a kill
 redoes only the missing shards. Running it into a folder that holds another plan is refused.
 """

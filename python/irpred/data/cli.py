@@ -98,7 +98,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction) -> None:
     data = subparsers.add_parser("data", help="scene datasets: generate, convert, stats, verify, show",
                                  description="Build and inspect scene caches (the format of irpred.scene).")
     sub = data.add_subparsers(dest="data_command", metavar="ACTION")
@@ -120,7 +120,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     hw.add_argument("--out", type=Path, required=True, help="output cache folder")
     hw.add_argument("--env", default="intersection-v0", choices=("intersection-v0", "roundabout-v0", "merge-v0"))
     hw.add_argument("--seed", type=int, default=0, help="base seed (episode e uses seed (seed, e))")
-    hw.add_argument("--policy-mix", help="AV policy weights, default 'yield=0.35,aggressive=0.15,idle=0.15,random=0.35'")
+    hw.add_argument("--policy-mix",
+                    help="AV policy weights, default 'yield=0.35,aggressive=0.15,idle=0.15,random=0.35'")
     hw.add_argument("--spawn-probability", type=float, help="traffic density of intersection-v0 (default 0.8)")
     hw.add_argument("--episodes-per-shard", type=int, default=10)
     hw.set_defaults(func=_cmd_generate_highway)

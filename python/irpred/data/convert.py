@@ -9,8 +9,15 @@ from typing import Any
 
 from irpred.data.cache import CachePlan, build_cache
 from irpred.data.config import SceneConfig
-from irpred.data.deepaccident import (SOURCE, VELOCITY_MODES, DeepAccidentFormatError, ScenarioRef, find_scenarios,
-                                      load_scenario, read_split_files)
+from irpred.data.deepaccident import (
+    SOURCE,
+    VELOCITY_MODES,
+    DeepAccidentFormatError,
+    ScenarioRef,
+    find_scenarios,
+    load_scenario,
+    read_split_files,
+)
 from irpred.data.sampling import recording_to_scenes
 from irpred.data.splits import assign_splits
 from irpred.scene import Scene, SceneError

@@ -356,7 +356,8 @@ def _merge_tracks(observations: _Observations, actors: list[int], first: int, nu
     return states, valid, agent_type, spreads
 
 
-def _scenario_labels(meta: ScenarioMeta, actors: list[int], av_actor: int, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _scenario_labels(meta: ScenarioMeta, actors: list[int], av_actor: int,
+                     valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The meta file's labels per track: the lateral direction of the AV and the other vehicle (-1:
     unknown) and the crash frame of each colliding actor (-1: none)."""
     n, f = valid.shape

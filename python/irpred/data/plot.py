@@ -9,8 +9,9 @@ import numpy as np
 
 from irpred.scene import AGENT_TYPES, LATERAL, LONGITUDINAL, MAP_TYPES, UNLABELLED, Scene
 
-_MAP_STYLE: dict[str, dict[str, Any]] = {"lane_centerline": dict(color="0.75", lw=0.8, ls="--"), "road_edge": dict(color="0.2", lw=1.4),
-              "lane_divider": dict(color="0.55", lw=0.8, ls=":"), "unknown": dict(color="0.85", lw=0.6)}
+_MAP_STYLE: dict[str, dict[str, Any]] = {
+    "lane_centerline": dict(color="0.75", lw=0.8, ls="--"), "road_edge": dict(color="0.2", lw=1.4),
+    "lane_divider": dict(color="0.55", lw=0.8, ls=":"), "unknown": dict(color="0.85", lw=0.6)}
 _TYPE_COLOR = dict(zip(AGENT_TYPES, ("tab:blue", "tab:cyan", "tab:brown", "tab:olive", "tab:purple", "tab:green",
                                      "tab:pink", "tab:gray"), strict=True))
 _AV_COLOR = "tab:red"

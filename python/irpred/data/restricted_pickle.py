@@ -40,7 +40,8 @@ def _latin1_bytes(text: Any, encoding: str = "utf-8") -> bytes:
 
 def _frombuffer(buffer: Any, dtype: Any, shape: Any, order: str) -> np.ndarray:
     # pickle protocol 5 rebuilds arrays from a raw buffer
-    return getattr(_numeric, "_frombuffer")(buffer, _checked_dtype(dtype), shape, order)
+    # a private NumPy function, not in its type stubs (hence getattr)
+    return getattr(_numeric, "_frombuffer")(buffer, _checked_dtype(dtype), shape, order)  # noqa: B009
 
 
 class _Unpickler(pickle.Unpickler):

@@ -18,8 +18,7 @@ from typing import Any
 import numpy as np
 
 from irpred.data.config import SceneConfig
-from irpred.scene import (AGENT_FIELDS, ARRAY_FIELDS, FUTURE_FEATURES, HISTORY_FEATURES, MAP_FIELDS, Scene,
-                          SceneMeta)
+from irpred.scene import AGENT_FIELDS, ARRAY_FIELDS, FUTURE_FEATURES, HISTORY_FEATURES, MAP_FIELDS, Scene, SceneMeta
 
 FORMAT_VERSION = 1
 

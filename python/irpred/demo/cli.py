@@ -142,7 +142,8 @@ def plot_scene(scene: Any, scores: Any, out: Path) -> None:
     best = scene.ego_states[scores.best]
     ax.plot(best[:, 0], best[:, 1], color="tab:orange", lw=3, label=f"chosen (candidate {scores.best})")
     ax.add_patch(
-        Rectangle((-scene.ego_size[0] / 2, best[0, 1] - scene.ego_size[1] / 2), *scene.ego_size, color="tab:orange", alpha=0.8)
+        Rectangle((-scene.ego_size[0] / 2, best[0, 1] - scene.ego_size[1] / 2), *scene.ego_size, color="tab:orange",
+                  alpha=0.8)
     )
 
     colors = {"car": "tab:blue", "van": "tab:cyan", "bus": "tab:purple", "truck": "tab:brown",
@@ -242,8 +243,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_static(args: argparse.Namespace) -> int:
-    from irpred.risk import score_candidates
     from irpred.demo.scenes import junction_scene
+    from irpred.risk import score_candidates
 
     config = load_risk_config(args.config)
     scene = junction_scene()
@@ -282,12 +283,14 @@ def register(subparsers: Any) -> None:
     p.add_argument("--checkpoint", default="reference", help="closed loop: IR-Pred checkpoint (default: %(default)s)")
     p.add_argument("--lattice", default="default", choices=("small", "default", "large", "xl"),
                    help="closed loop: candidate-set size (default: %(default)s)")
-    p.add_argument("--max-duration", type=float, default=30.0, help="closed loop: time limit [s] (default: %(default)s)")
+    p.add_argument("--max-duration", type=float, default=30.0,
+                   help="closed loop: time limit [s] (default: %(default)s)")
     p.add_argument("--every", type=int, default=5, help="closed loop: print every N-th cycle (default: %(default)s)")
     p.add_argument("--no-gif", action="store_true", help="closed loop: skip the GIF (the summary PNG is still written)")
     p.add_argument("--out", type=Path, default=Path("out/demo_static.png"),
                    help="--static: picture to write (default: %(default)s)")
     p.add_argument("--top", type=int, default=10, help="--static: ranked candidates to print (default: %(default)s)")
     p.add_argument("--config", type=Path, default=None, help="YAML or TOML file of RiskConfig fields")
-    p.add_argument("--threads", type=int, default=None, help="core thread-pool size (default: IRPRED_NUM_THREADS or CPUs)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="core thread-pool size (default: IRPRED_NUM_THREADS or CPUs)")
     p.set_defaults(func=run)

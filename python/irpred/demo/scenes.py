@@ -13,6 +13,7 @@ lattice (:mod:`irpred.planning.lattice`) on a straight reference, the one genera
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -43,7 +44,7 @@ class ScoringScene:
     dt: float
     ego_size: tuple[float, float] = DEFAULT_EGO_SIZE
 
-    def score_kwargs(self) -> dict[str, object]:
+    def score_kwargs(self) -> dict[str, Any]:
         """Keyword arguments for :func:`irpred.score_candidates`."""
         return dict(
             ego_states=self.ego_states,

@@ -76,7 +76,7 @@ class DriveConfig:
 def _routed_vehicle_class() -> type:
     from highway_env.vehicle.kinematics import Vehicle
 
-    class RoutedVehicle(Vehicle):  # type: ignore[misc]
+    class RoutedVehicle(Vehicle):
         """highway-env's plain kinematic vehicle, remembering the route the env plans for its ego."""
 
         route: list[tuple[str, str, int | None]] | None = None
@@ -111,14 +111,15 @@ def make_drive_env(config: DriveConfig | str = "intersection-v0", *, continuous:
                           spawn_probability=traffic.spawn_probability)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
-        env = gym.make(cfg.env_id, config=env_config).unwrapped
+        # highway-env's AbstractEnv (config, define_spaces, rewards): more than gymnasium's Env type says
+        env: Any = gym.make(cfg.env_id, config=env_config).unwrapped
     if continuous:  # switched after construction: gym.make resets once, with the env's own action type
         env.config["action"] = {"type": "ContinuousAction", "acceleration_range": cfg.acceleration_range,
                                 "steering_range": cfg.steering_range, "speed_range": cfg.speed_range,
                                 "longitudinal": True, "lateral": True}
         routed = _routed_vehicle_class()
 
-        class RoutedContinuousAction(ContinuousAction):  # type: ignore[misc]
+        class RoutedContinuousAction(ContinuousAction):
             @property
             def vehicle_class(self) -> type:
                 return routed

@@ -30,8 +30,8 @@ import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 
-__all__ = ["Candidates", "EgoState", "LatticeConfig", "PlanningError", "ReferencePath", "frenet_lattice", "grid_candidates",
-           "seeded_candidates", "LATTICE_PRESETS"]
+__all__ = ["Candidates", "EgoState", "LatticeConfig", "PlanningError", "ReferencePath", "frenet_lattice",
+           "grid_candidates", "seeded_candidates", "LATTICE_PRESETS"]
 
 
 class PlanningError(ValueError):
@@ -277,7 +277,7 @@ def _longitudinal(v0: float, a0: float, v_end: FloatArray, duration: FloatArray,
     return np.maximum(speed, 0.0), np.where(stopped, 0.0, accel), np.where(stopped, 0.0, jerk)
 
 
-def _quintic_unit(d0: FloatArray, slope0: FloatArray, d1: FloatArray, u: FloatArray
+def _quintic_unit(d0: FloatArray | np.float64, slope0: FloatArray | np.float64, d1: FloatArray, u: FloatArray
                   ) -> tuple[FloatArray, FloatArray]:
     """d(u) and dd/du on u in [0, 1] of the quintic with d(0) = d0, d'(0) = slope0, d''(0) = 0,
     d(1) = d1, d'(1) = d''(1) = 0 (arguments broadcast)."""
@@ -377,7 +377,7 @@ def seeded_candidates(reference: ReferencePath, ego: EgoState, futures: npt.Arra
     if fut.ndim != 3 or fut.shape[-1] != 2 or fut.shape[1] < 2:
         raise PlanningError(f"futures: expected (K, T, 2) positions with T >= 2, got shape {fut.shape}")
     tail = min(10, fut.shape[1] - 1)
-    params = []
+    params: list[tuple[Any, ...]] = []
     finite = np.all(np.isfinite(fut), axis=(1, 2))
     s_all = np.full(fut.shape[:2], np.nan)
     d_all = np.full(fut.shape[:2], np.nan)

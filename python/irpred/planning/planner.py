@@ -299,11 +299,12 @@ class Planner:
 
     def with_options(self, **changes: Any) -> Planner:
         """A copy with some constructor arguments changed."""
-        args = dict(predictor=self.predictor, risk_config=self.risk_config, lattice_config=self.lattice_config,
-                    replan_hz=self.replan_hz, objective=self.objective,
-                    seed_from_prediction=self.seed_from_prediction, probability_weight=self.probability_weight,
-                    ego_size=self.ego_size, max_agents=self.max_agents, prune_agents=self.prune_agents,
-                    score_stride=self.score_stride, min_mode_prob=self.min_mode_prob, num_threads=self.num_threads)
+        args: dict[str, Any] = dict(
+            predictor=self.predictor, risk_config=self.risk_config, lattice_config=self.lattice_config,
+            replan_hz=self.replan_hz, objective=self.objective,
+            seed_from_prediction=self.seed_from_prediction, probability_weight=self.probability_weight,
+            ego_size=self.ego_size, max_agents=self.max_agents, prune_agents=self.prune_agents,
+            score_stride=self.score_stride, min_mode_prob=self.min_mode_prob, num_threads=self.num_threads)
         args.update(changes)
         return Planner(**args)
 

@@ -171,7 +171,7 @@ class EpisodeRecorder:
             buf = io.BytesIO()
             fig.savefig(buf, format="png")
             buf.seek(0)
-            images.append(Image.open(buf).convert("P", palette=Image.ADAPTIVE, colors=128))
+            images.append(Image.open(buf).convert("P", palette=Image.Palette.ADAPTIVE, colors=128))
         plt.close(fig)
         path.parent.mkdir(parents=True, exist_ok=True)
         images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0,

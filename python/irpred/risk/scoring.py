@@ -431,7 +431,7 @@ def collision_probability(
     kwargs, _ = _scene_kwargs(ego_states, agent_means, agent_keywords, ego_size, ego_type, None, dt, coarse)
     kwargs["agent_masses"] = None
     warn_coarse(coarse)
-    return _call_core(  # type: ignore[no-any-return]
+    return _call_core(
         _riskcore.collision_probability, _work(kwargs),
         **kwargs, config=_config_dict(config), num_threads=_num_threads(num_threads)
     )

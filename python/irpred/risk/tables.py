@@ -30,7 +30,9 @@ __all__ = [
 #: Types that get the vulnerable-road-user harm model (everything else is protected).
 UNPROTECTED_TYPES: frozenset[str] = frozenset({"motorcycle", "cyclist", "pedestrian"})
 #: Fixed masses in kg; car, van and unknown use :func:`vehicle_mass` from their true size.
-FIXED_MASS_KG: dict[str, float] = {"truck": 25_000.0, "bus": 13_000.0, "motorcycle": 250.0, "cyclist": 90.0, "pedestrian": 75.0}
+FIXED_MASS_KG: dict[str, float] = {
+    "truck": 25_000.0, "bus": 13_000.0, "motorcycle": 250.0, "cyclist": 90.0, "pedestrian": 75.0,
+}
 #: Mass regression m = a + b (l w)^e of the reference (Geisslinger et al.), clamped below.
 VEHICLE_MASS_REGRESSION: tuple[float, float, float] = (-1333.5, 526.9, 0.8)
 #: The regression goes negative for tiny footprints; a vehicle never weighs less (``MIN_VEHICLE_MASS_KG``).
@@ -90,7 +92,8 @@ def _party(raw: dict[str, dict[str, float]], name: str) -> PartyHarm:
     entry = raw[name]
     if name in _REF_SPEED_KEYS:
         scheme, keys = _REF_SPEED_KEYS[name]
-        return PartyHarm("ref_speed", scheme, v_refs=tuple(float(entry[k]) for k in keys), exponent=float(entry["exponent"]))
+        return PartyHarm("ref_speed", scheme, v_refs=tuple(float(entry[k]) for k in keys),
+                         exponent=float(entry["exponent"]))
     scheme, keys = _AREA_KEYS.get(name, ("none", ()))
     coefs = tuple(float(entry[k]) for k in keys) or (0.0,)
     return PartyHarm("logistic", scheme, float(entry["intercept"]), float(entry["slope"]), coefs)

@@ -17,7 +17,7 @@ The NumPy twin of this code is :mod:`irpred.testing.bvn_numpy` (both are tested 
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import torch
@@ -34,7 +34,7 @@ _SQRT_TWO_PI = math.sqrt(_TWO_PI)
 _SQRT_HALF = math.sqrt(0.5)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _gauss_legendre_np(order: int) -> tuple[np.ndarray, np.ndarray]:
     return np.polynomial.legendre.leggauss(order)
 

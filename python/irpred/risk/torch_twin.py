@@ -97,7 +97,8 @@ def _type_codes(types: Any, shape: tuple[int, int], device: torch.device) -> Ten
         raise TypeError(f"agent_types: expected integer type codes, got {t.dtype}")
     _check_shape(t, "agent_types", shape)
     if t.numel() and (int(t.min()) < 0 or int(t.max()) >= len(risk_tables.AGENT_TYPES)):
-        raise ValueError(f"agent_types: codes must be in 0..{len(risk_tables.AGENT_TYPES) - 1} ({', '.join(risk_tables.AGENT_TYPES)})")
+        names = ", ".join(risk_tables.AGENT_TYPES)
+        raise ValueError(f"agent_types: codes must be in 0..{len(risk_tables.AGENT_TYPES) - 1} ({names})")
     return t.long()
 
 
@@ -371,7 +372,8 @@ def _twin_config(config: Any) -> tuple[dict[str, Any], risk_tables.HarmTable]:
     """The merged config and its harm table; refuses what the twin does not implement."""
     cfg = risk_tables.resolve_config(config)
     if cfg["probability_mode"] != "paper":
-        raise ValueError(f"config.probability_mode: the torch twin implements 'paper' only (got {cfg['probability_mode']!r})")
+        raise ValueError("config.probability_mode: the torch twin implements 'paper' only "
+                         f"(got {cfg['probability_mode']!r})")
     tables = risk_tables.harm_tables()
     if cfg["harm_model"] not in tables:
         raise ValueError(f"config.harm_model: unknown {cfg['harm_model']!r} (allowed: {', '.join(tables)})")
@@ -409,7 +411,8 @@ class _AgentTensors:
     masses: Tensor | None  # (B, N) overrides in kg, None: the type rule
 
 
-def _agent_tensors(ego: Tensor, given: dict[str, Any], agent_mask: Any, cfg: dict[str, Any], dt: float) -> _AgentTensors:
+def _agent_tensors(ego: Tensor, given: dict[str, Any], agent_mask: Any, cfg: dict[str, Any],
+                   dt: float) -> _AgentTensors:
     """The agent keyword inputs checked (shapes against the ego, PSD covariances, probabilities) and
     completed (derived yaw and speed, uniform mode probabilities, an all-true mask)."""
     if given["agent_covs"] is None or given["agent_sizes"] is None or given["agent_types"] is None:
@@ -428,7 +431,8 @@ def _agent_tensors(ego: Tensor, given: dict[str, Any], agent_mask: Any, cfg: dic
         raise ValueError("agent_sizes: length and width must be > 0")
     types = _type_codes(given["agent_types"], (b, n), ego.device)
     var_ok = (covs[..., 0, 0] >= 0) & (covs[..., 1, 1] >= 0)
-    det_ok = covs[..., 0, 0] * covs[..., 1, 1] - covs[..., 0, 1] * covs[..., 1, 0] >= -1e-12 * (1 + covs.abs().amax((-1, -2)) ** 2)
+    det = covs[..., 0, 0] * covs[..., 1, 1] - covs[..., 0, 1] * covs[..., 1, 0]
+    det_ok = det >= -1e-12 * (1 + covs.abs().amax((-1, -2)) ** 2)
     if not bool((var_ok & det_ok).all()):
         raise ValueError("agent_covs: every covariance must be positive semi-definite")
 

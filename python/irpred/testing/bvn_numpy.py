@@ -67,7 +67,8 @@ def _upper_large_r(h: FloatArray, k: FloatArray, r: FloatArray) -> FloatArray:
         asr = -0.5 * (bs / as_ + hkl)
         part = np.where(
             asr > _EXP_FLOOR,
-            a * np.exp(np.maximum(asr, _EXP_FLOOR)) * (1.0 - c * (bs - as_) * (1.0 - d * bs / 5.0) / 3.0 + c * d * as_ * as_ / 5.0),
+            a * np.exp(np.maximum(asr, _EXP_FLOOR))
+            * (1.0 - c * (bs - as_) * (1.0 - d * bs / 5.0) / 3.0 + c * d * as_ * as_ / 5.0),
             0.0,
         )
         b = np.sqrt(bs)

@@ -24,10 +24,10 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import ndtr
 
-from irpred.testing.bvn_numpy import bvn_rectangle_std
 from irpred.risk import tables as risk_tables
 from irpred.risk.agents import AgentPredictions
 from irpred.risk.scoring import DEFAULT_EGO_SIZE
+from irpred.testing.bvn_numpy import bvn_rectangle_std
 
 FloatArray = NDArray[np.float64]
 
@@ -244,7 +244,8 @@ def _harm_chunk(scene: Scene, ego: FloatArray, table: risk_tables.HarmTable) -> 
     m_ego = risk_tables.agent_mass(scene.ego_type, *scene.ego_size)
     m_obs = _agent_masses(scene)[:, None, None]
     ex, ey, eyaw, ev = (ego[:, None, None, :, i] for i in range(4))
-    rel = np.hypot(ev * np.cos(eyaw) - scene.speeds * np.cos(scene.yaws), ev * np.sin(eyaw) - scene.speeds * np.sin(scene.yaws))
+    rel = np.hypot(ev * np.cos(eyaw) - scene.speeds * np.cos(scene.yaws),
+                   ev * np.sin(eyaw) - scene.speeds * np.sin(scene.yaws))
     dv_ego = m_obs / (m_ego + m_obs) * rel
     dv_obs = m_ego / (m_ego + m_obs) * rel
     # directions by subtraction (not negation): coincident centres give atan2(+0, +0) = 0 for both
@@ -256,7 +257,8 @@ def _harm_chunk(scene: Scene, ego: FloatArray, table: risk_tables.HarmTable) -> 
     obs_prot = np.array([k not in risk_tables.UNPROTECTED_TYPES for k in scene.types])[:, None, None]
 
     def harm_of(self_prot: Any, other_prot: Any, dv: FloatArray, alpha: FloatArray) -> FloatArray:
-        prot = np.where(other_prot, party_harm(table.protected, dv, alpha), party_harm(table.protected_vs_unprotected, dv, alpha))
+        prot = np.where(other_prot, party_harm(table.protected, dv, alpha),
+                        party_harm(table.protected_vs_unprotected, dv, alpha))
         return np.where(self_prot, prot, party_harm(table.vulnerable, dv, alpha))
 
     return harm_of(ego_prot, obs_prot, dv_ego, alpha_ego), harm_of(obs_prot, ego_prot, dv_obs, alpha_obs)
@@ -312,7 +314,8 @@ def score(
     included); paper mode only."""
     cfg = risk_tables.resolve_config(config)
     if cfg["probability_mode"] != "paper":
-        raise ValueError(f"config.probability_mode: the NumPy reference implements 'paper' only (got {cfg['probability_mode']!r})")
+        raise ValueError("config.probability_mode: the NumPy reference implements 'paper' only "
+                         f"(got {cfg['probability_mode']!r})")
     scene = normalise(
         ego_states, agent_means, agent_covs, agent_sizes, agent_types, agent_yaws=agent_yaws,
         agent_speeds=agent_speeds, mode_probs=mode_probs, agent_masses=agent_masses, ego_size=ego_size,

@@ -25,8 +25,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import multivariate_normal
 
-from irpred.testing import reference_numpy as ref_np
 from irpred.risk import tables as risk_tables
+from irpred.testing import reference_numpy as ref_np
 
 FloatArray = NDArray[np.float64]
 _SQRT_HALF = math.sqrt(0.5)
@@ -100,7 +100,10 @@ def harms(e: _Element, scene: ref_np.Scene, j: int, table: risk_tables.HarmTable
     """(H_ego, H_obs) of one element, per element in Python."""
     x, y, th, v = (float(val) for val in e.ego)
     m_ego = risk_tables.agent_mass(scene.ego_type, *scene.ego_size)
-    m_obs = float(scene.masses[j]) if scene.masses is not None else risk_tables.agent_mass(scene.types[j], *scene.sizes[j])
+    if scene.masses is not None:
+        m_obs = float(scene.masses[j])
+    else:
+        m_obs = risk_tables.agent_mass(scene.types[j], *scene.sizes[j])
     rel = math.hypot(v * math.cos(th) - e.speed * math.cos(e.yaw), v * math.sin(th) - e.speed * math.sin(e.yaw))
     dv_ego, dv_obs = m_obs / (m_ego + m_obs) * rel, m_ego / (m_ego + m_obs) * rel
     mx, my = float(e.mean[0]), float(e.mean[1])

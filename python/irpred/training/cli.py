@@ -29,7 +29,7 @@ def _positive(value: str) -> int:
     return count
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("train", help="train IR-Pred (staged; checkpoints, metrics.csv, --resume)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--config", required=True,
@@ -37,7 +37,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--out", default="runs/irpred", help="output folder (default: runs/irpred)")
     p.add_argument("--data", type=Path, default=None, metavar="DIR",
                    help="train on this scene cache (irpred data generate/convert) instead of the config's data.path")
-    p.add_argument("--epochs", type=_positive, default=None, metavar="N", help="train N epochs (overrides train.epochs)")
+    p.add_argument("--epochs", type=_positive, default=None, metavar="N",
+                   help="train N epochs (overrides train.epochs)")
     p.add_argument("--checkpoint-every", type=_positive, default=None, metavar="STEPS",
                    help="also write last.safetensors every STEPS optimiser steps inside an epoch (resumable "
                    "exactly with --resume; one process only)")
@@ -46,7 +47,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.set_defaults(func=_train)
 
     e = subparsers.add_parser("evaluate", help="metrics of a checkpoint and of constant velocity on a split (a table)")
-    e.add_argument("--checkpoint", required=True, help="a .safetensors checkpoint, a run folder, or 'reference' (the shipped one)")
+    e.add_argument("--checkpoint", required=True,
+                   help="a .safetensors checkpoint, a run folder, or 'reference' (the shipped one)")
     e.add_argument("--split", default="test", choices=("train", "val", "test"))
     e.add_argument("--config", default=None,
                    help="take the data section from this config instead of the checkpoint's")

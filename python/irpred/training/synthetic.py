@@ -9,6 +9,7 @@ spec's heading / acceleration rule. Same seed, same scenes.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import torch
@@ -47,6 +48,7 @@ def make_scene(rng: np.random.Generator, *, num_agents: int, num_polylines: int,
         pos[:, k] = pos[:, k - 1] + speed[:, k, None] * dt * np.stack((np.cos(yaw[:, k]), np.sin(yaw[:, k])), -1)
     origin = np.array([pos[0, h - 1, 0], pos[0, h - 1, 1], yaw[0, h - 1]])
     local, local_yaw = world_to_frame(origin, pos, yaw)
+    assert local_yaw is not None  # yaws given, yaws returned
     vel = np.stack((np.cos(local_yaw), np.sin(local_yaw)), -1) * speed[..., None]
     size = np.array([_SIZES[str(kind)] for kind in kinds])
     states = np.concatenate((local, local_yaw[..., None], vel), -1).astype(np.float32)
@@ -141,7 +143,7 @@ class SyntheticScenes(Dataset[Scene]):
         return self._cache[index]
 
 
-def synthetic_batch(batch_size: int, *, seed: int = 0, **kwargs: int) -> dict[str, torch.Tensor]:
+def synthetic_batch(batch_size: int, *, seed: int = 0, **kwargs: Any) -> dict[str, torch.Tensor]:
     """A collated batch of synthetic scenes (a test helper)."""
     from irpred.scene import collate_scenes
 
