@@ -46,14 +46,16 @@ def good() -> dict[str, Any]:
     )
 
 
-def call(**changes: Any) -> None:
+def call(**changes: Any) -> Any:
     kw = good()
     kw.update(changes)
-    score_candidates(**kw)
+    return score_candidates(**kw)
 
 
 def test_good_input_passes() -> None:
-    call()
+    scores = call()  # the baseline every bad case below changes one thing of
+    assert scores.cost.shape == (C,) and scores.ego_risk.shape == (C, N)
+    assert np.all(np.isfinite(scores.cost)) and np.all(scores.ego_risk >= 0.0)
 
 
 def with_value(name: str, index: tuple[int, ...], value: float) -> dict[str, Any]:

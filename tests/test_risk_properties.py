@@ -1,36 +1,51 @@
-"""Property tests (hypothesis) of the scoring API: bounds, monotonicity and invariances."""
+"""Property tests (hypothesis) of the scoring API: bounds, monotonicity and invariances.
+
+The scenes are drawn array by array with ``hypothesis.extra.numpy`` (no seeded generator inside a
+strategy), so a failing scene shrinks towards the simplest one: fewest candidates and agents, zero
+offsets and speeds, the smallest covariances.
+"""
 
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 from irpred import collision_probability, score_candidates
 
 T = 8
 finite = st.floats(-30, 30, allow_nan=False)
+_TYPES = ("car", "truck", "pedestrian", "cyclist", "bus")
+
+
+def _uniform(shape: tuple[int, ...], low: float, high: float) -> st.SearchStrategy[np.ndarray]:
+    """float64 arrays of ``shape`` with elements in [low, high] (shrinking towards 0, or low when 0 is outside)."""
+    return hnp.arrays(np.float64, shape, elements=st.floats(low, high, allow_nan=False, allow_infinity=False))
 
 
 @st.composite
 def scenes(draw: st.DrawFn) -> dict:
+    """C straight constant-speed candidates and N constant-velocity agents, single mode, covariances
+    growing over the horizon, random sizes and types."""
     c = draw(st.integers(1, 4))
     n = draw(st.integers(1, 4))
-    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     ts = (np.arange(T) + 1) * 0.1
+    start = draw(_uniform((c, 2), -5.0, 5.0))
+    speed = draw(_uniform((c, 1), 0.0, 15.0))
+    yaw0 = draw(_uniform((c, 1), -np.pi, np.pi))
     ego = np.zeros((c, T, 4))
-    speed = rng.uniform(0, 15, size=(c, 1))
-    yaw0 = rng.uniform(-np.pi, np.pi, size=(c, 1))
-    ego[..., 0] = rng.uniform(-5, 5, size=(c, 1)) + speed * ts * np.cos(yaw0)
-    ego[..., 1] = rng.uniform(-5, 5, size=(c, 1)) + speed * ts * np.sin(yaw0)
+    ego[..., 0] = start[:, :1] + speed * ts * np.cos(yaw0)
+    ego[..., 1] = start[:, 1:] + speed * ts * np.sin(yaw0)
     ego[..., 2] = yaw0
     ego[..., 3] = speed
-    v = rng.uniform(-10, 10, size=(n, 1, 1, 2))
-    means = rng.uniform(-12, 12, size=(n, 1, 1, 2)) + v * ts[None, None, :, None]
-    a = rng.normal(size=(n, 1, T, 2, 2)) * rng.uniform(0.1, 1.5)
-    covs = a @ np.swapaxes(a, -1, -2) + 0.01 * np.eye(2)
-    sizes = np.stack([rng.uniform(0.5, 12, n), rng.uniform(0.5, 2.6, n)], axis=-1)
-    types = [str(x) for x in rng.choice(["car", "truck", "pedestrian", "cyclist", "bus"], size=n)]
+    origin = draw(_uniform((n, 1, 1, 2), -12.0, 12.0))
+    velocity = draw(_uniform((n, 1, 1, 2), -10.0, 10.0))
+    means = origin + velocity * ts[None, None, :, None]
+    factor = draw(_uniform((n, 1, 1, 2, 2), -1.5, 1.5)) * np.sqrt(1.0 + ts)[None, None, :, None, None]
+    covs = factor @ np.swapaxes(factor, -1, -2) + 0.01 * np.eye(2)
+    sizes = np.concatenate([draw(_uniform((n, 1), 0.5, 12.0)), draw(_uniform((n, 1), 0.5, 2.6))], axis=-1)
+    types = draw(st.lists(st.sampled_from(_TYPES), min_size=n, max_size=n))
     return dict(ego_states=ego, agent_means=means, agent_covs=covs, agent_sizes=sizes, agent_types=types)
 
 
@@ -48,6 +63,23 @@ def test_probabilities_are_probabilities(scene: dict) -> None:
 @settings(max_examples=40, deadline=None)
 @given(scenes(), st.floats(-np.pi, np.pi), finite, finite)
 def test_rigid_motion_of_the_whole_scene_changes_nothing(scene: dict, angle: float, dx: float, dy: float) -> None:
+    # Three things are frame-dependent by design, so the property is stated without them (hypothesis
+    # found each once the arrays shrank to round numbers): a never-moving agent's derived heading is 0
+    # in the world frame (the agents' headings are given here and turn with the scene); exactly
+    # coincident ego and agent centres take the impact direction atan2(0, 0) = 0; and the impact-area
+    # class is a step function of the bearing, so a bearing on a class boundary (45 or 135 degrees for
+    # the default lr4s, e.g. an agent at (3, 3) from the ego) lands on either side after the rotation's
+    # rounding. Such scenes are excluded.
+    means = scene["agent_means"][:, 0]  # (N, T, 2), one mode
+    rel = means[None] - scene["ego_states"][:, None, :, :2]  # (C, N, T, 2) ego -> agent
+    assume(np.linalg.norm(rel, axis=-1).min() > 1e-6)
+    step = means[:, 1] - means[:, 0]  # constant velocity: one step gives the heading
+    heading = np.arctan2(step[:, 1], step[:, 0])
+    scene = dict(scene, agent_yaws=np.broadcast_to(heading[:, None, None], (len(means), 1, T)))
+    bearing = np.arctan2(rel[..., 1], rel[..., 0])
+    for alpha in (bearing - scene["ego_states"][:, None, :, 2], bearing + np.pi - heading[None, :, None]):
+        wrapped = np.abs(np.angle(np.exp(1j * alpha)))  # |alpha| in [0, pi]
+        assume(np.abs(wrapped[..., None] - [np.pi / 4, 3 * np.pi / 4]).min() > 1e-6)
     base = score_candidates(**scene)
     c, s = np.cos(angle), np.sin(angle)
     rot = np.array([[c, -s], [s, c]])
@@ -58,6 +90,7 @@ def test_rigid_motion_of_the_whole_scene_changes_nothing(scene: dict, angle: flo
     moved["ego_states"] = ego
     moved["agent_means"] = scene["agent_means"] @ rot.T + [dx, dy]
     moved["agent_covs"] = rot @ scene["agent_covs"] @ rot.T
+    moved["agent_yaws"] = scene["agent_yaws"] + angle
     out = score_candidates(**moved)
     np.testing.assert_allclose(out.ego_risk, base.ego_risk, rtol=1e-6, atol=1e-10)
     np.testing.assert_allclose(out.agent_risk, base.agent_risk, rtol=1e-6, atol=1e-10)

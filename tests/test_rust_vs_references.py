@@ -23,7 +23,7 @@ from irpred.testing.bvn_numpy import bvn_rectangle  # noqa: E402
 _RESULT_KEYS = ("risk_loss", "safety", "care", "responsiveness", "ego_risk", "agent_risk", "max_harm")
 
 
-def _compare_with_numpy(scene: dict, label: str, config: dict | None = None) -> None:
+def _assert_matches_numpy(scene: dict, label: str, config: dict | None = None) -> None:
     rust = irpred.score_candidates(**scene, config=config)
     ref = reference_numpy.score(**scene, config=config)
     for key in _RESULT_KEYS:
@@ -80,11 +80,11 @@ def test_bvn_rectangle_equals_the_core() -> None:
 
 @pytest.mark.parametrize("seed", range(4))
 def test_score_candidates_matches_numpy_reference(seed: int) -> None:
-    _compare_with_numpy(random_scene(seed), f"seed {seed}")
+    _assert_matches_numpy(random_scene(seed), f"seed {seed}")
 
 
 def test_derived_kinematics_match() -> None:
-    _compare_with_numpy(random_scene(21, kinematics=False, ego_speed=False), "derived yaw/speed")
+    _assert_matches_numpy(random_scene(21, kinematics=False, ego_speed=False), "derived yaw/speed")
 
 
 @pytest.mark.parametrize(
@@ -94,7 +94,7 @@ def test_derived_kinematics_match() -> None:
     + [{"combine": "sum"}, {"modes": "top"}, {"care": "ego_pairs"}],
 )
 def test_config_variants_match(config: dict) -> None:
-    _compare_with_numpy(random_scene(9, c=4, n=4, m=2, t=10), str(config), config)
+    _assert_matches_numpy(random_scene(9, c=4, n=4, m=2, t=10), str(config), config)
 
 
 def test_collision_probability_matches_numpy_reference() -> None:
@@ -119,4 +119,4 @@ def test_score_candidates_matches_the_torch_twin() -> None:
 @pytest.mark.parametrize("name", list(workloads.WORKLOADS))
 def test_quick_workloads_match(name: str) -> None:
     w = workloads.WORKLOADS[name](quick=True)
-    _compare_with_numpy(w.score_kwargs(), name)
+    _assert_matches_numpy(w.score_kwargs(), name)
