@@ -275,29 +275,35 @@ def test_derived_heading_and_speed_follow_the_core_rule() -> None:
 # ------------------------------------------------------------------------------- bad input
 
 
-def test_bad_inputs_name_the_argument() -> None:
+def test_bad_inputs_name_the_argument_with_the_cores_error_classes() -> None:
+    """The twin raises what score_candidates raises for the same fault (one `except` covers both)."""
+    from irpred import (ConfigError, CovarianceError, NonFiniteError, RangeError, RiskInputError, RiskTypeError,
+                        ShapeError)
+
     scene = random_scene(1, c=2, n=2, m=1, t=5)
     args, kwargs = twin_inputs(scene)
     ego, means, covs, sizes, types = args
-    with pytest.raises(ValueError, match="agent_means"):
+    with pytest.raises(ShapeError, match="agent_means"):
         risk_loss(ego, means[:, :, :, :4], covs, sizes, types, **kwargs)
-    with pytest.raises(ValueError, match="agent_covs"):
+    with pytest.raises(CovarianceError, match="agent_covs"):
         risk_loss(ego, means, -covs, sizes, types, **kwargs)
-    with pytest.raises(ValueError, match="agent_types"):
+    with pytest.raises(RangeError, match="agent_types"):
         risk_loss(ego, means, covs, sizes, types + 10, **kwargs)
-    with pytest.raises(TypeError, match="agent_types"):
+    with pytest.raises(RiskTypeError, match="agent_types"):
         risk_loss(ego, means, covs, sizes, types.double(), **kwargs)
-    with pytest.raises(ValueError, match="mode_probs"):
+    with pytest.raises(RangeError, match="mode_probs"):
         risk_loss(ego, means, covs, sizes, types, **dict(kwargs, mode_probs=kwargs["mode_probs"] * 2))
-    with pytest.raises(ValueError, match="ego_traj"):
+    with pytest.raises(ShapeError, match="ego_traj"):
         risk_loss(ego[..., :2], means, covs, sizes, types, **kwargs)
-    with pytest.raises(ValueError, match="agent_sizes"):
+    with pytest.raises(RangeError, match="agent_sizes"):
         risk_loss(ego, means, covs, -sizes, types, **kwargs)
-    with pytest.raises(ValueError, match="probability_mode"):
+    with pytest.raises(ConfigError, match="probability_mode"):
         risk_loss(ego, means, covs, sizes, types, **kwargs, config={"probability_mode": "etp"})
-    with pytest.raises(ValueError, match="harm_model"):
+    with pytest.raises(ConfigError, match="harm_model"):
         risk_loss(ego, means, covs, sizes, types, **kwargs, config={"harm_model": "lr5"})
-    with pytest.raises(ValueError, match="finite"):
+    with pytest.raises(NonFiniteError, match="finite") as info:
         risk_loss(ego * float("nan"), means, covs, sizes, types, **kwargs)
-    with pytest.raises(TypeError, match="agent_mask"):
+    assert isinstance(info.value, RiskInputError) and isinstance(info.value, ValueError)
+    with pytest.raises(RiskTypeError, match="agent_mask") as type_info:
         risk_loss(ego, means, covs, sizes, types, **kwargs, agent_mask=torch.ones(2, 2))
+    assert isinstance(type_info.value, TypeError)

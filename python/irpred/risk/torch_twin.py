@@ -23,6 +23,9 @@ Kinematics derived from positions (agent yaw/speed, ego speed for (B, T, 3) inpu
 ``crates/riskcore/src/kinematics.rs`` exactly.
 
 Constants (harm tables, defaults) come from the core through :mod:`irpred.risk.tables`.
+Bad input raises the classes of the core (:class:`irpred.ShapeError`, :class:`irpred.RangeError`, ...:
+every one an :class:`irpred.RiskInputError`, a ``ValueError``, or an :class:`irpred.RiskTypeError`, a
+``TypeError``), so ``except irpred.RiskInputError`` covers both implementations.
 """
 
 from __future__ import annotations
@@ -38,7 +41,17 @@ from torch import Tensor
 
 from irpred.risk import tables as risk_tables
 from irpred.risk.agents import AgentPredictions
-from irpred.risk.scoring import DEFAULT_EGO_SIZE
+from irpred.risk.scoring import (
+    DEFAULT_EGO_SIZE,
+    ConfigError,
+    CovarianceError,
+    InternalError,
+    NonFiniteError,
+    RangeError,
+    RiskTypeError,
+    ShapeError,
+    UnknownNameError,
+)
 from irpred.risk.tables import PartyHarm
 from irpred.risk.torch_bvn import bvn_rectangle
 
@@ -73,32 +86,32 @@ class RiskTerms:
 def _check_shape(t: Tensor, name: str, shape: Sequence[int | None]) -> None:
     if t.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, t.shape)):
         want = "(" + ", ".join("?" if s is None else str(s) for s in shape) + ")"
-        raise ValueError(f"{name}: expected shape {want}, got {tuple(t.shape)}")
+        raise ShapeError(f"{name}: expected shape {want}, got {tuple(t.shape)}")
 
 
 def _float_tensor(x: Any, name: str, like: Tensor | None) -> Tensor:
     t = torch.as_tensor(x) if like is None else torch.as_tensor(x, device=like.device)
     if not t.is_floating_point():
         if like is None:
-            raise TypeError(f"{name}: expected a float32/float64 tensor, got {t.dtype}")
+            raise RiskTypeError(f"{name}: expected a float32/float64 tensor, got {t.dtype}")
         t = t.to(like.dtype)
     if t.dtype not in (torch.float32, torch.float64):
-        raise TypeError(f"{name}: dtype must be float32 or float64, got {t.dtype}")
+        raise RiskTypeError(f"{name}: dtype must be float32 or float64, got {t.dtype}")
     if like is not None and t.dtype != like.dtype:
         t = t.to(like.dtype)
     if not bool(torch.isfinite(t).all()):
-        raise ValueError(f"{name}: must be finite (found NaN or inf)")
+        raise NonFiniteError(f"{name}: must be finite (found NaN or inf)")
     return t
 
 
 def _type_codes(types: Any, shape: tuple[int, int], device: torch.device) -> Tensor:
     t = torch.as_tensor(types, device=device)
     if t.dtype.is_floating_point or t.dtype == torch.bool:
-        raise TypeError(f"agent_types: expected integer type codes, got {t.dtype}")
+        raise RiskTypeError(f"agent_types: expected integer type codes, got {t.dtype}")
     _check_shape(t, "agent_types", shape)
     if t.numel() and (int(t.min()) < 0 or int(t.max()) >= len(risk_tables.AGENT_TYPES)):
         names = ", ".join(risk_tables.AGENT_TYPES)
-        raise ValueError(f"agent_types: codes must be in 0..{len(risk_tables.AGENT_TYPES) - 1} ({names})")
+        raise RangeError(f"agent_types: codes must be in 0..{len(risk_tables.AGENT_TYPES) - 1} ({names})")
     return t.long()
 
 
@@ -121,7 +134,7 @@ def derive_heading_speed(positions: Tensor, dt: float, stationary_threshold_m: f
     Speed is |displacement| / dt on every step. This is ``crates/riskcore/src/kinematics.rs``.
     """
     if positions.shape[-2] < 2:
-        raise ValueError(f"positions: need at least 2 steps to derive heading and speed, got {positions.shape[-2]}")
+        raise ShapeError(f"positions: need at least 2 steps to derive heading and speed, got {positions.shape[-2]}")
     d = torch.gradient(positions, dim=-2)[0]  # metres per step
     dx, dy = d[..., 0], d[..., 1]
     moving = (dx.abs() >= stationary_threshold_m) | (dy.abs() >= stationary_threshold_m)
@@ -214,7 +227,7 @@ def collision_probability(
         return p_points.mean(dim=-1)
     if combine == "sum":
         return torch.clamp(p_points.sum(dim=-1), max=1.0)
-    raise ValueError(f"config.combine: must be 'mean' or 'sum' (got {combine!r})")
+    raise ConfigError(f"config.combine: must be 'mean' or 'sum' (got {combine!r})")
 
 
 # -------------------------------------------------------------------------------------------- harm
@@ -243,7 +256,7 @@ def _area_class(alpha: Tensor, scheme: str) -> Tensor:
         clock = torch.where(sector >= 5, 6, clock)
         clock = torch.where(deg.abs() < 15.0, 0, clock)
         return torch.minimum(clock, 12 - clock) if scheme == "12sym" else clock
-    raise ValueError(f"harm table: unknown area scheme {scheme!r} (allowed: {', '.join(risk_tables.AREA_SCHEMES)})")
+    raise InternalError(f"harm table: unknown area scheme {scheme!r} (allowed: {', '.join(risk_tables.AREA_SCHEMES)})")
 
 
 def _party_harm(model: PartyHarm, dv: Tensor, alpha: Tensor) -> Tensor:
@@ -257,7 +270,7 @@ def _party_harm(model: PartyHarm, dv: Tensor, alpha: Tensor) -> Tensor:
         below = dv < v_ref
         ratio = torch.where(below, torch.clamp(dv, min=0.0) / v_ref, torch.ones_like(dv))
         return torch.where(below, ratio**model.exponent, torch.ones_like(dv))
-    raise ValueError(f"harm table: unknown party-model kind {model.kind!r}")
+    raise InternalError(f"harm table: unknown party-model kind {model.kind!r}")
 
 
 def harm(
@@ -284,7 +297,9 @@ def _broadcast_agents(agents: AgentPredictions, ego: Tensor, keywords: dict[str,
     same agents for each of the B ego trajectories; no agent keyword may be given as well."""
     extra = sorted(k for k, v in keywords.items() if v is not None)
     if extra:
-        raise TypeError(f"{', '.join(extra)}: given together with an AgentPredictions, which already holds the agents")
+        raise RiskTypeError(
+            f"{', '.join(extra)}: given together with an AgentPredictions, which already holds the agents"
+        )
     b = int(ego.shape[0]) if ego.ndim >= 1 else 0
 
     def rep(x: Any, dtype: torch.dtype = ego.dtype) -> Tensor | None:
@@ -344,7 +359,7 @@ def risk_loss(
     ego_len, ego_wid = _ego_parameters(dt, ego_type, ego_size)
     ego = _float_tensor(ego_traj, "ego_traj", None)
     if ego.ndim != 3 or ego.shape[-1] not in (3, 4):
-        raise ValueError(f"ego_traj: expected shape (B, T, 4) or (B, T, 3), got {tuple(ego.shape)}")
+        raise ShapeError(f"ego_traj: expected shape (B, T, 4) or (B, T, 3), got {tuple(ego.shape)}")
     keywords = dict(agent_covs=agent_covs, agent_sizes=agent_sizes, agent_types=agent_types, agent_yaws=agent_yaws,
                     agent_speeds=agent_speeds, mode_probs=mode_probs, agent_masses=agent_masses)
     if isinstance(agent_means, AgentPredictions):
@@ -372,27 +387,27 @@ def _twin_config(config: Any) -> tuple[dict[str, Any], risk_tables.HarmTable]:
     """The merged config and its harm table; refuses what the twin does not implement."""
     cfg = risk_tables.resolve_config(config)
     if cfg["probability_mode"] != "paper":
-        raise ValueError("config.probability_mode: the torch twin implements 'paper' only "
+        raise ConfigError("config.probability_mode: the torch twin implements 'paper' only "
                          f"(got {cfg['probability_mode']!r})")
     tables = risk_tables.harm_tables()
     if cfg["harm_model"] not in tables:
-        raise ValueError(f"config.harm_model: unknown {cfg['harm_model']!r} (allowed: {', '.join(tables)})")
+        raise ConfigError(f"config.harm_model: unknown {cfg['harm_model']!r} (allowed: {', '.join(tables)})")
     if cfg["modes"] not in ("expected", "top"):
-        raise ValueError(f"config.modes: must be 'expected' or 'top' (got {cfg['modes']!r})")
+        raise ConfigError(f"config.modes: must be 'expected' or 'top' (got {cfg['modes']!r})")
     if cfg["care"] not in ("paper", "ego_pairs"):
-        raise ValueError(f"config.care: must be 'paper' or 'ego_pairs' (got {cfg['care']!r})")
+        raise ConfigError(f"config.care: must be 'paper' or 'ego_pairs' (got {cfg['care']!r})")
     return cfg, tables[cfg["harm_model"]]
 
 
 def _ego_parameters(dt: float, ego_type: str, ego_size: tuple[float, float]) -> tuple[float, float]:
     """Checks dt and the ego's type; returns the ego's (length, width)."""
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt: must be finite and > 0 (got {dt!r})")
+        raise RangeError(f"dt: must be finite and > 0 (got {dt!r})")
     if ego_type not in _TYPE_INDEX:
-        raise ValueError(f"ego_type: unknown name {ego_type!r} (allowed: {', '.join(risk_tables.AGENT_TYPES)})")
+        raise UnknownNameError(f"ego_type: unknown name {ego_type!r} (allowed: {', '.join(risk_tables.AGENT_TYPES)})")
     ego_len, ego_wid = (float(v) for v in ego_size)
     if not (ego_len > 0 and ego_wid > 0):
-        raise ValueError(f"ego_size: length and width must be > 0 (got {ego_size!r})")
+        raise RangeError(f"ego_size: length and width must be > 0 (got {ego_size!r})")
     return ego_len, ego_wid
 
 
@@ -416,11 +431,11 @@ def _agent_tensors(ego: Tensor, given: dict[str, Any], agent_mask: Any, cfg: dic
     """The agent keyword inputs checked (shapes against the ego, PSD covariances, probabilities) and
     completed (derived yaw and speed, uniform mode probabilities, an all-true mask)."""
     if given["agent_covs"] is None or given["agent_sizes"] is None or given["agent_types"] is None:
-        raise TypeError("agent_covs, agent_sizes, agent_types: required with agent_means given as a tensor")
+        raise RiskTypeError("agent_covs, agent_sizes, agent_types: required with agent_means given as a tensor")
     b, t = int(ego.shape[0]), int(ego.shape[1])
     means = _float_tensor(given["agent_means"], "agent_means", ego)
     if means.ndim != 5:
-        raise ValueError(f"agent_means: expected shape (B, N, M, T, 2), got {tuple(means.shape)}")
+        raise ShapeError(f"agent_means: expected shape (B, N, M, T, 2), got {tuple(means.shape)}")
     n, m = int(means.shape[1]), int(means.shape[2])
     _check_shape(means, "agent_means", (b, n, m, t, 2))
     covs = _float_tensor(given["agent_covs"], "agent_covs", ego)
@@ -428,13 +443,13 @@ def _agent_tensors(ego: Tensor, given: dict[str, Any], agent_mask: Any, cfg: dic
     sizes = _float_tensor(given["agent_sizes"], "agent_sizes", ego)
     _check_shape(sizes, "agent_sizes", (b, n, 2))
     if not bool((sizes > 0).all()):
-        raise ValueError("agent_sizes: length and width must be > 0")
+        raise RangeError("agent_sizes: length and width must be > 0")
     types = _type_codes(given["agent_types"], (b, n), ego.device)
     var_ok = (covs[..., 0, 0] >= 0) & (covs[..., 1, 1] >= 0)
     det = covs[..., 0, 0] * covs[..., 1, 1] - covs[..., 0, 1] * covs[..., 1, 0]
     det_ok = det >= -1e-12 * (1 + covs.abs().amax((-1, -2)) ** 2)
     if not bool((var_ok & det_ok).all()):
-        raise ValueError("agent_covs: every covariance must be positive semi-definite")
+        raise CovarianceError("agent_covs: every covariance must be positive semi-definite")
 
     agent_yaws, agent_speeds = given["agent_yaws"], given["agent_speeds"]
     if agent_yaws is None or agent_speeds is None:
@@ -449,14 +464,14 @@ def _agent_tensors(ego: Tensor, given: dict[str, Any], agent_mask: Any, cfg: dic
     else:
         mask = torch.as_tensor(agent_mask, device=ego.device)
         if mask.dtype != torch.bool:
-            raise TypeError(f"agent_mask: expected a bool tensor, got {mask.dtype}")
+            raise RiskTypeError(f"agent_mask: expected a bool tensor, got {mask.dtype}")
         _check_shape(mask, "agent_mask", (b, n))
     masses = None
     if given["agent_masses"] is not None:
         masses = _float_tensor(given["agent_masses"], "agent_masses", ego)
         _check_shape(masses, "agent_masses", (b, n))
         if not bool((masses > 0).all()):
-            raise ValueError("agent_masses: must be > 0")
+            raise RangeError("agent_masses: must be > 0")
     return _AgentTensors(means, covs, sizes, types, yaws, speeds, probs, mask, masses)
 
 
@@ -469,7 +484,7 @@ def _mode_probs(mode_probs: Any, ego: Tensor, shape: tuple[int, int, int], top: 
         _check_shape(probs, "mode_probs", shape)
         tol = 1e-6 if probs.dtype == torch.float64 else 1e-4
         if bool((probs < 0).any()) or bool(((probs.sum(-1) - 1.0).abs() > tol).any()):
-            raise ValueError(f"mode_probs: must be >= 0 with rows summing to 1 (tolerance {tol})")
+            raise RangeError(f"mode_probs: must be >= 0 with rows summing to 1 (tolerance {tol})")
     if top:
         probs = torch.nn.functional.one_hot(probs.argmax(-1), shape[2]).to(ego.dtype)
     return probs
@@ -481,7 +496,7 @@ def _ego_kinematics(ego: Tensor, dt: float) -> tuple[Tensor, Tensor, Tensor]:
     if ego.shape[-1] == 4:
         return ego_xy, ego_yaw, ego[..., 3]
     if ego.shape[1] < 2:
-        raise ValueError("ego_traj: speed can only be derived from at least 2 steps")
+        raise ShapeError("ego_traj: speed can only be derived from at least 2 steps")
     d = torch.gradient(ego_xy, dim=-2)[0]
     return ego_xy, ego_yaw, _safe_norm(d[..., 0], d[..., 1]) / dt
 
