@@ -2,7 +2,7 @@
 torch twin, and the Python copies of the core's constants against the core. Skipped until the
 extension irpred._riskcore is built (``.venv/bin/pip install -e . --no-deps``).
 
-The references are imported from the repository's benches/ directory (see tests/_risk_scenes.py).
+The references are irpred.testing's; the workloads are the benchmark's (benches/, on pytest's pythonpath).
 """
 
 from __future__ import annotations
@@ -15,15 +15,15 @@ from _risk_scenes import assert_close, random_scene, twin_inputs
 _riskcore = pytest.importorskip("irpred._riskcore")
 
 import irpred  # noqa: E402
-import reference_numpy  # noqa: E402  (benches/, via _risk_scenes)
-import workloads  # noqa: E402
-from bvn_numpy import bvn_rectangle  # noqa: E402
-from irpred import risk_tables  # noqa: E402
+import workloads  # noqa: E402  (benches/, on pytest's pythonpath)
+from irpred.risk import tables as risk_tables  # noqa: E402
+from irpred.testing import reference_numpy  # noqa: E402
+from irpred.testing.bvn_numpy import bvn_rectangle  # noqa: E402
 
 _RESULT_KEYS = ("risk_loss", "safety", "care", "responsiveness", "ego_risk", "agent_risk", "max_harm")
 
 
-def _compare_with_numpy(scene: dict, label: str, config: dict | None = None) -> None:
+def _assert_matches_numpy(scene: dict, label: str, config: dict | None = None) -> None:
     rust = irpred.score_candidates(**scene, config=config)
     ref = reference_numpy.score(**scene, config=config)
     for key in _RESULT_KEYS:
@@ -35,17 +35,26 @@ def _compare_with_numpy(scene: dict, label: str, config: dict | None = None) -> 
 # --------------------------------------------------------------------------- constants
 
 
-def test_harm_coefficients_equal_the_core_table() -> None:
-    core = {k: dict(v) for k, v in dict(_riskcore.harm_models()).items()}
-    assert core == risk_tables.fallback_coefficients()
-
-
-def test_defaults_and_types_equal_the_core() -> None:
-    core = dict(_riskcore.default_config())
-    for key, value in risk_tables.fallback_defaults().items():
-        assert core[key] == value, key
-    assert tuple(_riskcore.AGENT_TYPES) == risk_tables.AGENT_TYPES
+def test_python_constants_are_the_cores() -> None:
+    """One source of truth: the Python implementations read the core's data, with no copy to drift."""
+    assert risk_tables.harm_coefficients() == {k: dict(v) for k, v in dict(_riskcore.harm_models()).items()}
+    assert risk_tables.risk_defaults() == dict(_riskcore.default_config())
+    assert risk_tables.AGENT_TYPES is irpred.AGENT_TYPES and irpred.AGENT_TYPES == tuple(_riskcore.AGENT_TYPES)
     assert set(risk_tables.harm_tables()) == set(_riskcore.HARM_MODELS)
+    assert not hasattr(risk_tables, "fallback_coefficients") and not hasattr(risk_tables, "fallback_defaults")
+
+
+def test_default_ego_size_and_validity_codes_are_the_cores() -> None:
+    import inspect
+
+    core = inspect.signature(_riskcore.score).parameters
+    assert irpred.DEFAULT_EGO_SIZE == (core["ego_length"].default, core["ego_width"].default)
+    assert [int(v) for v in irpred.Validity] == [0, 1, 2, 3, 10]
+    # every level the core returns is a member (the demo's junction scene has several levels)
+    from irpred.demo.scenes import junction_scene
+
+    levels = set(np.unique(irpred.score_candidates(**junction_scene().score_kwargs()).validity).tolist())
+    assert len(levels) > 1 and levels <= {int(v) for v in irpred.Validity}
 
 
 @pytest.mark.parametrize("size", [(4.5, 1.8), (1.0, 1.0), (12.0, 2.5), (0.4, 0.4)])
@@ -71,11 +80,11 @@ def test_bvn_rectangle_equals_the_core() -> None:
 
 @pytest.mark.parametrize("seed", range(4))
 def test_score_candidates_matches_numpy_reference(seed: int) -> None:
-    _compare_with_numpy(random_scene(seed), f"seed {seed}")
+    _assert_matches_numpy(random_scene(seed), f"seed {seed}")
 
 
 def test_derived_kinematics_match() -> None:
-    _compare_with_numpy(random_scene(21, kinematics=False, ego_speed=False), "derived yaw/speed")
+    _assert_matches_numpy(random_scene(21, kinematics=False, ego_speed=False), "derived yaw/speed")
 
 
 @pytest.mark.parametrize(
@@ -85,7 +94,7 @@ def test_derived_kinematics_match() -> None:
     + [{"combine": "sum"}, {"modes": "top"}, {"care": "ego_pairs"}],
 )
 def test_config_variants_match(config: dict) -> None:
-    _compare_with_numpy(random_scene(9, c=4, n=4, m=2, t=10), str(config), config)
+    _assert_matches_numpy(random_scene(9, c=4, n=4, m=2, t=10), str(config), config)
 
 
 def test_collision_probability_matches_numpy_reference() -> None:
@@ -100,7 +109,7 @@ def test_collision_probability_matches_numpy_reference() -> None:
 
 
 def test_score_candidates_matches_the_torch_twin() -> None:
-    torch_risk = pytest.importorskip("irpred.torch_risk")
+    torch_risk = pytest.importorskip("irpred.risk.torch_twin")
     scene = random_scene(17)
     rust = irpred.score_candidates(**scene)
     args, kwargs = twin_inputs(scene)
@@ -112,4 +121,4 @@ def test_score_candidates_matches_the_torch_twin() -> None:
 @pytest.mark.parametrize("name", list(workloads.WORKLOADS))
 def test_quick_workloads_match(name: str) -> None:
     w = workloads.WORKLOADS[name](quick=True)
-    _compare_with_numpy(w.score_kwargs(), name)
+    _assert_matches_numpy(w.score_kwargs(), name)

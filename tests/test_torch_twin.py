@@ -1,7 +1,5 @@
-"""The torch twin (irpred.torch_risk) and the NumPy/SciPy references (benches/): BVN accuracy against
+"""The torch twin (irpred.risk.torch_twin) and the NumPy/SciPy references (irpred.testing): BVN accuracy against
 SciPy, gradients, agreement of the twin with the NumPy reference, hand-computed harms.
-
-The references are imported from the repository's benches/ directory (see tests/_risk_scenes.py).
 """
 
 from __future__ import annotations
@@ -17,11 +15,10 @@ from scipy.stats import multivariate_normal
 
 from _risk_scenes import assert_close, random_scene, twin_inputs
 
-import bvn_numpy  # noqa: E402  (benches/, via _risk_scenes)
-import reference_numpy  # noqa: E402
-import reference_scipy  # noqa: E402
-from irpred import risk_tables, torch_bvn
-from irpred.torch_risk import derive_heading_speed, risk_loss
+from irpred.risk import tables as risk_tables
+from irpred.risk import torch_bvn
+from irpred.risk.torch_twin import derive_heading_speed, risk_loss
+from irpred.testing import bvn_numpy, reference_numpy, reference_scipy
 
 
 def _random_rectangles(seed: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -246,7 +243,7 @@ def test_hand_computed_pedestrian_and_car_crash_harms() -> None:
 
 
 def test_twin_masses_follow_the_type_rule() -> None:
-    from irpred.torch_risk import agent_masses
+    from irpred.risk.torch_twin import agent_masses
 
     sizes = torch.tensor([[4.5, 1.8], [1.0, 1.0], [5.2, 2.0], [2.0, 0.8], [9, 2.5], [12, 2.5], [0.5, 0.5], [4, 2]],
                          dtype=torch.float64)
@@ -281,29 +278,35 @@ def test_derived_heading_and_speed_follow_the_core_rule() -> None:
 # ------------------------------------------------------------------------------- bad input
 
 
-def test_bad_inputs_name_the_argument() -> None:
+def test_bad_inputs_name_the_argument_with_the_cores_error_classes() -> None:
+    """The twin raises what score_candidates raises for the same fault (one `except` covers both)."""
+    from irpred import (ConfigError, CovarianceError, NonFiniteError, RangeError, RiskInputError, RiskTypeError,
+                        ShapeError)
+
     scene = random_scene(1, c=2, n=2, m=1, t=5)
     args, kwargs = twin_inputs(scene)
     ego, means, covs, sizes, types = args
-    with pytest.raises(ValueError, match="agent_means"):
+    with pytest.raises(ShapeError, match="agent_means"):
         risk_loss(ego, means[:, :, :, :4], covs, sizes, types, **kwargs)
-    with pytest.raises(ValueError, match="agent_covs"):
+    with pytest.raises(CovarianceError, match="agent_covs"):
         risk_loss(ego, means, -covs, sizes, types, **kwargs)
-    with pytest.raises(ValueError, match="agent_types"):
+    with pytest.raises(RangeError, match="agent_types"):
         risk_loss(ego, means, covs, sizes, types + 10, **kwargs)
-    with pytest.raises(TypeError, match="agent_types"):
+    with pytest.raises(RiskTypeError, match="agent_types"):
         risk_loss(ego, means, covs, sizes, types.double(), **kwargs)
-    with pytest.raises(ValueError, match="mode_probs"):
+    with pytest.raises(RangeError, match="mode_probs"):
         risk_loss(ego, means, covs, sizes, types, **dict(kwargs, mode_probs=kwargs["mode_probs"] * 2))
-    with pytest.raises(ValueError, match="ego_traj"):
+    with pytest.raises(ShapeError, match="ego_traj"):
         risk_loss(ego[..., :2], means, covs, sizes, types, **kwargs)
-    with pytest.raises(ValueError, match="agent_sizes"):
+    with pytest.raises(RangeError, match="agent_sizes"):
         risk_loss(ego, means, covs, -sizes, types, **kwargs)
-    with pytest.raises(ValueError, match="probability_mode"):
+    with pytest.raises(ConfigError, match="probability_mode"):
         risk_loss(ego, means, covs, sizes, types, **kwargs, config={"probability_mode": "etp"})
-    with pytest.raises(ValueError, match="harm_model"):
+    with pytest.raises(ConfigError, match="harm_model"):
         risk_loss(ego, means, covs, sizes, types, **kwargs, config={"harm_model": "lr5"})
-    with pytest.raises(ValueError, match="finite"):
+    with pytest.raises(NonFiniteError, match="finite") as info:
         risk_loss(ego * float("nan"), means, covs, sizes, types, **kwargs)
-    with pytest.raises(TypeError, match="agent_mask"):
+    assert isinstance(info.value, RiskInputError) and isinstance(info.value, ValueError)
+    with pytest.raises(RiskTypeError, match="agent_mask") as type_info:
         risk_loss(ego, means, covs, sizes, types, **kwargs, agent_mask=torch.ones(2, 2))
+    assert isinstance(type_info.value, TypeError)

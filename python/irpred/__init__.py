@@ -5,7 +5,7 @@ Entry points:
 - :func:`irpred.score_candidates` — score candidate ego trajectories by ethical risk (Rust core).
 - :func:`irpred.collision_probability` — the (C, N, M, T) collision probabilities alone.
 - :class:`irpred.RiskConfig` — every tunable of the risk model, validated on construction.
-- :mod:`irpred.torch_risk` — the differentiable torch twin of the risk model (training loss).
+- :mod:`irpred.risk.torch_twin` — the differentiable torch twin of the risk model (training loss).
 - :mod:`irpred.scene` / :mod:`irpred.data` — the scene format and the data sources.
 - :class:`irpred.Planner` / :mod:`irpred.planning` — the real-time planning loop: predictor -> candidate
   lattice -> risk core -> the trajectory the car drives; :class:`irpred.HighwayPlannerPolicy` drives
@@ -29,12 +29,15 @@ _EXPORTS: dict[str, str] = {
     "HARM_MODELS": "irpred.risk",
     "RiskConfig": "irpred.risk",
     "RiskScores": "irpred.risk",
+    "AgentPredictions": "irpred.risk",
+    "Validity": "irpred.risk",
+    "DEFAULT_EGO_SIZE": "irpred.risk",
     "RiskInputError": "irpred.risk",
     "collision_probability": "irpred.risk",
     "score_candidates": "irpred.risk",
     # differentiable torch twin of the risk model (issue 3)
-    "risk_loss": "irpred.torch_risk",
-    "RiskTerms": "irpred.torch_risk",
+    "risk_loss": "irpred.risk.torch_twin",
+    "RiskTerms": "irpred.risk.torch_twin",
     # scenes and data (issue 3)
     "Scene": "irpred.scene",
     "collate_scenes": "irpred.scene",
@@ -81,17 +84,18 @@ _EXPORTS: dict[str, str] = {
 __all__ = sorted([*_EXPORTS, "__version__"])
 
 if TYPE_CHECKING:  # pragma: no cover
+    from irpred.data.config import SceneConfig
+    from irpred.data.dataset import SceneDataset
     from irpred.risk import (
         AGENT_TYPES,
         HARM_MODELS,
+        AgentPredictions,
         RiskConfig,
         RiskInputError,
         RiskScores,
         collision_probability,
         score_candidates,
     )
-    from irpred.data.config import SceneConfig
-    from irpred.data.dataset import SceneDataset
     from irpred.scene import Scene, collate_scenes
 
 

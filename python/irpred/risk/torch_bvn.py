@@ -11,17 +11,19 @@ precision modifications (Statistics and Computing 14, 2004):
 
 It is piecewise smooth in (h, k, r): the branch switches and the max() of the |r| >= 0.925 branch
 are kinks where torch returns a subgradient. Accuracy is about 1e-15 absolute in float64.
-The NumPy twin of this code is `benches/bvn_numpy.py` (both are tested against SciPy).
+The NumPy twin of this code is :mod:`irpred.testing.bvn_numpy` (both are tested against SciPy).
 """
 
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import torch
 from torch import Tensor
+
+from irpred import _riskcore
 
 # Genz's correlation thresholds and the Gauss-Legendre order used below each of them.
 _ORDER_BY_ABS_R: tuple[tuple[float, int], ...] = ((0.3, 6), (0.75, 12), (0.925, 20))
@@ -34,7 +36,7 @@ _SQRT_TWO_PI = math.sqrt(_TWO_PI)
 _SQRT_HALF = math.sqrt(0.5)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _gauss_legendre_np(order: int) -> tuple[np.ndarray, np.ndarray]:
     return np.polynomial.legendre.leggauss(order)
 
@@ -173,6 +175,6 @@ def bvn_rectangle(lower: Tensor, upper: Tensor, cov: Tensor) -> Tensor:
     s1 = torch.sqrt(cov[..., 0, 0])
     s2 = torch.sqrt(cov[..., 1, 1])
     if not (bool(torch.all(s1 > 0.0)) and bool(torch.all(s2 > 0.0))):
-        raise ValueError("cov: both variances must be > 0 (got a zero or negative variance)")
+        raise _riskcore.CovarianceError("cov: both variances must be > 0 (got a zero or negative variance)")
     r = torch.clamp(cov[..., 0, 1] / (s1 * s2), -1.0, 1.0)
     return bvn_rectangle_std(lower[..., 0] / s1, upper[..., 0] / s1, lower[..., 1] / s2, upper[..., 1] / s2, r)

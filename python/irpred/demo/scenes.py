@@ -13,9 +13,12 @@ lattice (:mod:`irpred.planning.lattice`) on a straight reference, the one genera
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+
+from irpred.risk.scoring import DEFAULT_EGO_SIZE
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -39,9 +42,9 @@ class ScoringScene:
     road_boundary: tuple[FloatArray, ...]
     reference_path: FloatArray  # (K, 2)
     dt: float
-    ego_size: tuple[float, float] = (4.5, 1.8)
+    ego_size: tuple[float, float] = DEFAULT_EGO_SIZE
 
-    def score_kwargs(self) -> dict[str, object]:
+    def score_kwargs(self) -> dict[str, Any]:
         """Keyword arguments for :func:`irpred.score_candidates`."""
         return dict(
             ego_states=self.ego_states,

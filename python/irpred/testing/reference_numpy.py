@@ -7,11 +7,11 @@ candidates, to bound memory (a (C, N, M, T, 3 points, 4 corners, 20 nodes) tempo
 
 Like the core, it gates: a (c, j, m, t) whose three agent points each have a 1-D marginal bound
 P(lo_i < Z_i < hi_i) below ``gate_probability`` is not integrated (its P is below the gate, it is set
-to 0); everything else gets the exact BVN of :mod:`bvn_numpy`. No road boundary, no validity
+to 0); everything else gets the exact BVN of :mod:`irpred.testing.bvn_numpy`. No road boundary, no validity
 levels, no planner terms (the references cover sections 2-5).
 
-Constants come from :mod:`irpred.risk_tables` (the core's tables when the extension is built).
-Import it from the repository root with ``sys.path.insert(0, "benches")``.
+Constants come from :mod:`irpred.risk.tables` (the core's tables when the extension is built).
+Import it as ``from irpred.testing import reference_numpy``.
 """
 
 from __future__ import annotations
@@ -24,8 +24,10 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import ndtr
 
-from bvn_numpy import bvn_rectangle_std
-from irpred import risk_tables
+from irpred.risk import tables as risk_tables
+from irpred.risk.agents import AgentPredictions
+from irpred.risk.scoring import DEFAULT_EGO_SIZE
+from irpred.testing.bvn_numpy import bvn_rectangle_std
 
 FloatArray = NDArray[np.float64]
 
@@ -63,6 +65,7 @@ class Scene:
     ego_size: tuple[float, float]
     ego_type: str
     dt: float
+    masses: FloatArray | None = None  # (N,) overrides; None: the type rule
 
 
 def derive_heading_speed(positions: FloatArray, dt: float, threshold: float) -> tuple[FloatArray, FloatArray]:
@@ -86,19 +89,29 @@ def derive_heading_speed(positions: FloatArray, dt: float, threshold: float) -> 
 def normalise(
     ego_states: Any,
     agent_means: Any,
-    agent_covs: Any,
-    agent_sizes: Any,
-    agent_types: Any,
+    agent_covs: Any = None,
+    agent_sizes: Any = None,
+    agent_types: Any = None,
     *,
     agent_yaws: Any = None,
     agent_speeds: Any = None,
     mode_probs: Any = None,
-    ego_size: tuple[float, float] = (4.5, 1.8),
+    agent_masses: Any = None,
+    ego_size: tuple[float, float] = DEFAULT_EGO_SIZE,
     ego_type: str = "car",
     dt: float = 0.1,
     stationary_threshold_m: float = 1e-4,
 ) -> Scene:
-    """Inputs in the shapes of ``irpred.score_candidates`` -> :class:`Scene` (float64, M axis present)."""
+    """Inputs in the shapes of ``irpred.score_candidates`` -> :class:`Scene` (float64, M axis present).
+
+    ``agent_means`` may be an :class:`irpred.AgentPredictions` (then no other agent argument is given)."""
+    if isinstance(agent_means, AgentPredictions):
+        given = [agent_covs, agent_sizes, agent_types, agent_yaws, agent_speeds, mode_probs, agent_masses]
+        if any(v is not None for v in given):
+            raise TypeError("agent arguments given together with an AgentPredictions")
+        a = agent_means
+        agent_means, agent_covs, agent_sizes, agent_types = a.means, a.covs, a.sizes, a.types
+        agent_yaws, agent_speeds, mode_probs, agent_masses = a.yaws, a.speeds, a.mode_probs, a.masses
     ego = np.asarray(ego_states, float)
     if ego.ndim != 3 or ego.shape[-1] not in (3, 4):
         raise ValueError(f"ego_states: expected shape (C, T, 4) or (C, T, 3), got {ego.shape}")
@@ -118,8 +131,9 @@ def normalise(
     speeds = speed_d if agent_speeds is None else np.asarray(agent_speeds, float).reshape(n, m, t)
     names = tuple(risk_tables.AGENT_TYPES[int(v)] if not isinstance(v, str) else v for v in agent_types)
     probs = np.full((n, m), 1.0 / m) if mode_probs is None else np.asarray(mode_probs, float).reshape(n, m)
+    masses = None if agent_masses is None else np.asarray(agent_masses, float).reshape(n)
     return Scene(ego, means, covs, yaws, speeds, np.asarray(agent_sizes, float), names, probs,
-                 (float(ego_size[0]), float(ego_size[1])), ego_type, float(dt))
+                 (float(ego_size[0]), float(ego_size[1])), ego_type, float(dt), masses)
 
 
 # ------------------------------------------------------------------------------ probability
@@ -188,7 +202,7 @@ def _wrap(a: FloatArray) -> FloatArray:
 
 
 def area_class(alpha: FloatArray, scheme: str) -> NDArray[np.int64]:
-    """Impact-area class of wrapped angles (the classes of :mod:`irpred.risk_tables`)."""
+    """Impact-area class of wrapped angles (the classes of :mod:`irpred.risk.tables`)."""
     deg = np.degrees(alpha)
     a = np.abs(deg)
     if scheme == "none":
@@ -218,12 +232,20 @@ def party_harm(model: risk_tables.PartyHarm, dv: FloatArray, alpha: FloatArray) 
     return np.where(dv < v_ref, (np.maximum(dv, 0.0) / v_ref) ** model.exponent, 1.0)
 
 
+def _agent_masses(scene: Scene) -> FloatArray:
+    """(N,) masses in kg: the overrides, else the core's type rule."""
+    if scene.masses is not None:
+        return scene.masses
+    return np.array([risk_tables.agent_mass(k, length, width) for k, (length, width) in zip(scene.types, scene.sizes)])
+
+
 def _harm_chunk(scene: Scene, ego: FloatArray, table: risk_tables.HarmTable) -> tuple[FloatArray, FloatArray]:
     """(H_ego, H_obs), each (c, N, M, T)."""
     m_ego = risk_tables.agent_mass(scene.ego_type, *scene.ego_size)
-    m_obs = np.array([risk_tables.agent_mass(k, l, w) for k, (l, w) in zip(scene.types, scene.sizes)])[:, None, None]
+    m_obs = _agent_masses(scene)[:, None, None]
     ex, ey, eyaw, ev = (ego[:, None, None, :, i] for i in range(4))
-    rel = np.hypot(ev * np.cos(eyaw) - scene.speeds * np.cos(scene.yaws), ev * np.sin(eyaw) - scene.speeds * np.sin(scene.yaws))
+    rel = np.hypot(ev * np.cos(eyaw) - scene.speeds * np.cos(scene.yaws),
+                   ev * np.sin(eyaw) - scene.speeds * np.sin(scene.yaws))
     dv_ego = m_obs / (m_ego + m_obs) * rel
     dv_obs = m_ego / (m_ego + m_obs) * rel
     # directions by subtraction (not negation): coincident centres give atan2(+0, +0) = 0 for both
@@ -235,7 +257,8 @@ def _harm_chunk(scene: Scene, ego: FloatArray, table: risk_tables.HarmTable) -> 
     obs_prot = np.array([k not in risk_tables.UNPROTECTED_TYPES for k in scene.types])[:, None, None]
 
     def harm_of(self_prot: Any, other_prot: Any, dv: FloatArray, alpha: FloatArray) -> FloatArray:
-        prot = np.where(other_prot, party_harm(table.protected, dv, alpha), party_harm(table.protected_vs_unprotected, dv, alpha))
+        prot = np.where(other_prot, party_harm(table.protected, dv, alpha),
+                        party_harm(table.protected_vs_unprotected, dv, alpha))
         return np.where(self_prot, prot, party_harm(table.vulnerable, dv, alpha))
 
     return harm_of(ego_prot, obs_prot, dv_ego, alpha_ego), harm_of(obs_prot, ego_prot, dv_obs, alpha_obs)
@@ -273,26 +296,30 @@ def costs(
 def score(
     ego_states: Any,
     agent_means: Any,
-    agent_covs: Any,
-    agent_sizes: Any,
-    agent_types: Any,
+    agent_covs: Any = None,
+    agent_sizes: Any = None,
+    agent_types: Any = None,
     *,
     agent_yaws: Any = None,
     agent_speeds: Any = None,
     mode_probs: Any = None,
-    ego_size: tuple[float, float] = (4.5, 1.8),
+    agent_masses: Any = None,
+    ego_size: tuple[float, float] = DEFAULT_EGO_SIZE,
     ego_type: str = "car",
     dt: float = 0.1,
     config: Any = None,
     chunk: int = DEFAULT_CHUNK,
 ) -> ReferenceScores:
-    """Score C candidates (arguments as ``irpred.score_candidates``); paper mode only."""
+    """Score C candidates (arguments as ``irpred.score_candidates``, an :class:`irpred.AgentPredictions`
+    included); paper mode only."""
     cfg = risk_tables.resolve_config(config)
     if cfg["probability_mode"] != "paper":
-        raise ValueError(f"config.probability_mode: the NumPy reference implements 'paper' only (got {cfg['probability_mode']!r})")
+        raise ValueError("config.probability_mode: the NumPy reference implements 'paper' only "
+                         f"(got {cfg['probability_mode']!r})")
     scene = normalise(
         ego_states, agent_means, agent_covs, agent_sizes, agent_types, agent_yaws=agent_yaws,
-        agent_speeds=agent_speeds, mode_probs=mode_probs, ego_size=ego_size, ego_type=ego_type, dt=dt,
+        agent_speeds=agent_speeds, mode_probs=mode_probs, agent_masses=agent_masses, ego_size=ego_size,
+        ego_type=ego_type, dt=dt,
         stationary_threshold_m=float(cfg["stationary_threshold_m"]),
     )
     table = risk_tables.harm_tables()[cfg["harm_model"]]

@@ -1,6 +1,6 @@
 """Vectorised bivariate-normal rectangle probabilities in NumPy (Genz's BVNU algorithm).
 
-This is the numerical kernel of the "vectorised NumPy" reference (`reference_numpy.py`). The method is
+This is the numerical kernel of the "vectorised NumPy" reference (:mod:`irpred.testing.reference_numpy`). The method is
 Drezner & Wesolowsky (1989) as modified by Genz for double precision ("Numerical computation of
 rectangular bivariate and trivariate normal and t probabilities", Statistics and Computing 14, 2004):
 
@@ -67,7 +67,8 @@ def _upper_large_r(h: FloatArray, k: FloatArray, r: FloatArray) -> FloatArray:
         asr = -0.5 * (bs / as_ + hkl)
         part = np.where(
             asr > _EXP_FLOOR,
-            a * np.exp(np.maximum(asr, _EXP_FLOOR)) * (1.0 - c * (bs - as_) * (1.0 - d * bs / 5.0) / 3.0 + c * d * as_ * as_ / 5.0),
+            a * np.exp(np.maximum(asr, _EXP_FLOOR))
+            * (1.0 - c * (bs - as_) * (1.0 - d * bs / 5.0) / 3.0 + c * d * as_ * as_ / 5.0),
             0.0,
         )
         b = np.sqrt(bs)
