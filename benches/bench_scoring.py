@@ -36,10 +36,14 @@ import numpy as np
 
 import workloads  # (benches/, the script's own folder)
 
+import irpred
 from irpred.testing import reference_numpy, reference_scipy
 
+# The targets of issue 10 (2-core machine, best thread count).
 TARGET_INTERSECTION_MS = 10.0
-TARGET_DENSE_EVALS_PER_S = 4e6
+TARGET_PLANNING_MS = 20.0
+TARGET_DENSE_EVALS_PER_S = 15e6
+TARGET_VS_FRENETIX = 50.0
 TARGET_VS_NUMPY = 30.0
 TARGET_VS_SCIPY = 1000.0
 
@@ -221,7 +225,36 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
         for mode, tm in row["frenetix"].items():
             print(f"frenetix collision cost alone ({mode}) median/min ms: {_fmt_ms(tm)}", flush=True)
         results.append(row)
+    if args.planning:
+        results.extend(run_planning(args))
     return results
+
+
+def run_planning(args: argparse.Namespace) -> list[dict[str, Any]]:
+    """The recorded planning cycles (``benches/fixtures/planning``, see record_planning.py): the exact
+    call the planner makes (road boundary, reference path, its RiskConfig). The NumPy reference scores
+    the same agents and candidates (risk only: it has no boundary or planner terms), so its ratio is
+    against a Rust call that does more. No Frenetix or SciPy here (no Frenet grid behind the candidates)."""
+    import record_planning
+
+    rows = []
+    for path in sorted(record_planning.FIXTURES.glob("*.npz")):
+        kw = record_planning.load(path)
+        if args.quick:
+            kw["ego_states"] = kw["ego_states"][::100]
+        c, t = kw["ego_states"].shape[:2]
+        n, m = kw["agent_means"].shape[:2]
+        name = f"planning/{path.stem}"
+        print(f"\n=== {name}: {c} candidates x {n} agents x {m} modes x {t} steps ===", flush=True)
+        row: dict[str, Any] = dict(name=name, shape=(c, n, m, t), evaluations=c * n * m * t, scipy=None, frenetix=None)
+        for label, threads in (("rust1", 1), ("rust2", 2)):
+            row[label] = time_calls(lambda: irpred.score_candidates(**kw, num_threads=threads), args.repeats)
+            print(f"{label} median/min ms: {_fmt_ms(row[label])}", flush=True)
+        risk_only = {k: v for k, v in kw.items() if k not in ("road_boundary", "reference_path", "config")}
+        row["numpy"] = time_calls(lambda: reference_numpy.score(**risk_only), args.numpy_repeats, warmup=0)
+        print(f"numpy reference median/min ms: {_fmt_ms(row['numpy'])}", flush=True)
+        rows.append(row)
+    return rows
 
 
 def table(results: list[dict[str, Any]], quick: bool) -> list[str]:
@@ -233,29 +266,36 @@ def table(results: list[dict[str, Any]], quick: bool) -> list[str]:
     ]
     for r in results:
         c, n, m, t = r["shape"]
-        fr = r["frenetix"]
+        fr = r.get("frenetix")
+        sc = f"{1e3 * r['scipy'].extrapolated_seconds:.0f}" if r.get("scipy") is not None else "n/a"
         lines.append(
             f"| {r['name']} | {c} x {n} x {m} x {t} | {_cell(r['rust1'])} | {_cell(r['rust2'])} | "
-            f"{_cell(r['numpy'])} | {1e3 * r['scipy'].extrapolated_seconds:.0f} | {_cell(fr['sequential'])} | "
-            f"{_cell(fr['concurrent'])} |"
+            f"{_cell(r['numpy'])} | {sc} | {_cell(fr['sequential']) if fr else 'n/a'} | "
+            f"{_cell(fr['concurrent']) if fr else 'n/a'} |"
         )
     lines += ["", "Times in ms, median / min. Ratios against the targets (Rust median, best thread count):", "",
               "| workload | check | value | target | met |", "|---|---|---|---|---|"]
     for r in results:
         rust = min(r["rust1"].median, r["rust2"].median) if r["rust1"].ms else math.nan
         checks: list[tuple[str, float, str, bool]] = []
-        if r["name"] == "intersection":
+        if r["name"] == "stress":
             checks.append(("median ms", rust, f"<= {TARGET_INTERSECTION_MS:g}", rust <= TARGET_INTERSECTION_MS))
+        if r["name"].startswith("planning"):
+            checks.append(("median ms", rust, f"<= {TARGET_PLANNING_MS:g}", rust <= TARGET_PLANNING_MS))
         if r["name"] == "dense":
             rate = r["evaluations"] / (rust / 1e3) if rust > 0 else math.nan
-            checks.append(("evaluations / s", rate, f">= {TARGET_DENSE_EVALS_PER_S:.0e}", rate >= TARGET_DENSE_EVALS_PER_S))
+            checks.append(("evaluations / s", rate, f">= {TARGET_DENSE_EVALS_PER_S:,.0f}", rate >= TARGET_DENSE_EVALS_PER_S))
         vs_np = _ratio(r["numpy"].median, rust)
         checks.append(("x NumPy reference", vs_np, f">= {TARGET_VS_NUMPY:g}", vs_np >= TARGET_VS_NUMPY))
-        vs_sc = _ratio(1e3 * r["scipy"].extrapolated_seconds, rust)
-        checks.append(("x per-call SciPy (extrapolated)", vs_sc, f">= {TARGET_VS_SCIPY:g}", vs_sc >= TARGET_VS_SCIPY))
+        if r.get("scipy") is not None:
+            vs_sc = _ratio(1e3 * r["scipy"].extrapolated_seconds, rust)
+            checks.append(("x per-call SciPy (extrapolated)", vs_sc, f">= {TARGET_VS_SCIPY:g}", vs_sc >= TARGET_VS_SCIPY))
         for mode, thr in (("sequential", "rust1"), ("concurrent", "rust2")):
+            if r.get("frenetix") is None:
+                continue
             ratio = _ratio(r["frenetix"][mode].median, r[thr].median)
-            checks.append((f"x Frenetix collision cost ({thr[-1]} thr)", ratio, "> 1", ratio > 1.0))
+            checks.append((f"x Frenetix collision cost ({thr[-1]} thr)", ratio, f">= {TARGET_VS_FRENETIX:g}",
+                           ratio >= TARGET_VS_FRENETIX))
         for label, value, target, met in checks:
             shown = "n/a" if math.isnan(value) else (f"{value:,.0f}" if value >= 100 else f"{value:.2f}")
             lines.append(f"| {r['name']} | {label} | {shown} | {target} | {'yes' if met else ('n/a' if math.isnan(value) else 'NO')} |")
@@ -279,6 +319,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scipy-samples", type=int, default=None, help="timed elements per class (default 200)")
     ap.add_argument("--frenetix-repeats", type=int, default=None, help="timed Frenetix evaluations (default 7)")
     ap.add_argument("--skip-frenetix", action="store_true")
+    ap.add_argument("--no-planning", dest="planning", action="store_false",
+                    help="skip the recorded planning cycles (benches/fixtures/planning)")
     args = ap.parse_args(argv)
     defaults = dict(repeats=(3, 15), numpy_repeats=(1, 3), scipy_samples=(10, 200), frenetix_repeats=(2, 7))
     for key, (quick, full) in defaults.items():

@@ -27,9 +27,8 @@ from typing import Any
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-
-from bench_planning import record_cycles  # noqa: E402
+#: Where the fixtures live.
+FIXTURES = HERE / "fixtures" / "planning"
 
 
 def capture(planner: Any, cycle: tuple) -> dict[str, Any]:
@@ -99,11 +98,14 @@ def main() -> int:
     p.add_argument("--cycles", type=int, default=3)
     p.add_argument("--lattice", default="large")
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--out", type=Path, default=HERE / "fixtures" / "planning")
+    p.add_argument("--out", type=Path, default=FIXTURES)
     args = p.parse_args()
 
     from irpred.planning.highway import DriveConfig
     from irpred.planning.registry import build_planner
+
+    sys.path.insert(0, str(HERE))
+    from bench_planning import record_cycles
 
     cycles = record_cycles("irpred-risk", args.episodes, args.seed, args.threads)
     planner = build_planner("irpred-risk", DriveConfig(), lattice=args.lattice, num_threads=args.threads)

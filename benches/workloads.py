@@ -27,6 +27,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from pathlib import Path
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -270,7 +272,7 @@ def intersection(quick: bool = False, n_steps: int = 50, dt: float = DT) -> Work
     xy, yaw, speed = junction_tracks(path, times)
     n = len(_AGENTS)
     return Workload(
-        "intersection", frenet_candidates(path, grid, n_steps, dt), xy[:, None], _covariances(yaw, times)[:, None],
+        "stress", frenet_candidates(path, grid, n_steps, dt), xy[:, None], _covariances(yaw, times)[:, None],
         yaw[:, None], speed[:, None], np.tile(AGENT_SIZE, (n, 1)), ("car",) * n, np.ones((n, 1)), grid, path, dt,
     )
 
@@ -295,7 +297,9 @@ DENSE_MAX_DISTANCE_M = 3.0
 
 def dense(quick: bool = False, n_steps: int = 50, dt: float = DT) -> Workload:
     """1,024 (quick: 32) candidates close to the nominal ego path and 16 agents of every type riding
-    along it within 1.5 m of it, so that every (c, j, t) is within 3 m (nothing can be gated)."""
+    along it within 1.5 m of it, so that every (c, j, t) is within 3 m (nothing can be gated); agent j
+    heads j pi / 8 off the path. ``crates/riskcore-bench/src/workloads.rs`` builds the same scene, and
+    both are checked against ``benches/fixtures/dense_quick.npz``."""
     path = RefPath()
     grid = _grid(quick, _DENSE_GRID, _DENSE_GRID_QUICK)
     times = step_times(n_steps, dt)
@@ -307,7 +311,10 @@ def dense(quick: bool = False, n_steps: int = 50, dt: float = DT) -> Workload:
     radius = 0.5 + 1.0 * (np.arange(n) % 4) / 3.0  # 0.5 .. 1.5 m from the nominal path
     off_lon, off_lat = radius * np.cos(angle), radius * np.sin(angle)
     xy = p[None] + off_lon[:, None, None] * tan[None] + off_lat[:, None, None] * nor[None]
-    yaw = np.broadcast_to(th, (n, n_steps)).copy()
+    # Headings turn by pi/8 from agent to agent (the agents still ride along the path), so the
+    # covariances' correlation in the ego frame spans |rho| up to about 0.5 (the exact kernel's
+    # every branch), as in the Rust definition (one definition: crates/riskcore-bench).
+    yaw = th[None, :] + (np.pi / 8.0) * np.arange(n)[:, None]
     speed = np.full((n, n_steps), EGO_V0)
     dist = np.hypot(ego[:, None, :, 0] - xy[None, :, :, 0], ego[:, None, :, 1] - xy[None, :, :, 1])
     assert dist.max() <= DENSE_MAX_DISTANCE_M, f"dense workload: an agent is {dist.max():.2f} m from a candidate"
@@ -318,4 +325,21 @@ def dense(quick: bool = False, n_steps: int = 50, dt: float = DT) -> Workload:
     )
 
 
-WORKLOADS = {"intersection": intersection, "multimodal": multimodal, "dense": dense}
+#: ``stress`` is the junction crash scene (no candidate is valid; most elements are near an agent):
+#: a stress test of the branch and bound, not a planning cycle (``planning`` in bench_scoring.py is).
+WORKLOADS = {"stress": intersection, "multimodal": multimodal, "dense": dense}
+
+#: The pinned quick dense scene that both definitions (this file and crates/riskcore-bench) must build.
+DENSE_QUICK_FIXTURE = Path(__file__).resolve().parent / "fixtures" / "dense_quick.npz"
+
+
+def export_dense_quick(path: Path = DENSE_QUICK_FIXTURE) -> None:
+    """Write the quick dense scene (the contract between the two definitions) to ``path``."""
+    from irpred.risk import AGENT_TYPES
+
+    w = dense(quick=True)
+    np.savez_compressed(
+        path, ego_states=w.ego_states, agent_means=w.agent_means, agent_covs=w.agent_covs,
+        agent_yaws=w.agent_yaws, agent_speeds=w.agent_speeds, agent_sizes=w.agent_sizes,
+        mode_probs=w.mode_probs, agent_types=np.array([AGENT_TYPES.index(t) for t in w.agent_types], np.int64),
+    )

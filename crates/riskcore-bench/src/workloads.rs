@@ -100,6 +100,7 @@ impl Workload {
 #[derive(Debug, Clone)]
 pub struct RefPath {
     s: Vec<f64>,
+    kappa: Vec<f64>,
     theta: Vec<f64>,
     x: Vec<f64>,
     y: Vec<f64>,
@@ -120,7 +121,13 @@ impl RefPath {
             x[i] = x[i - 1] + 0.5 * (theta[i].cos() + theta[i - 1].cos()) * 0.5;
             y[i] = y[i - 1] + 0.5 * (theta[i].sin() + theta[i - 1].sin()) * 0.5;
         }
-        RefPath { s, theta, x, y }
+        RefPath {
+            s,
+            kappa,
+            theta,
+            x,
+            y,
+        }
     }
 
     fn interp(&self, v: &[f64], s: f64) -> f64 {
@@ -129,6 +136,11 @@ impl RefPath {
         let i = (f.floor() as usize).min(last - 1);
         let w = f - i as f64;
         v[i] * (1.0 - w) + v[i + 1] * w
+    }
+
+    /// Curvature at arc length s (linear interpolation, as `benches/workloads.py`).
+    pub fn curvature(&self, s: f64) -> f64 {
+        self.interp(&self.kappa, s)
     }
 
     /// Position and heading at arc length s, lateral offset d.
@@ -302,25 +314,97 @@ pub fn multi_modal() -> Workload {
     ])
 }
 
-/// The dense workload: 1024 candidates x 16 agents x 1 mode x 50 steps, all within 3 m.
+/// The dense workload's road-user types (all of them, twice) and their sizes.
+const DENSE_TYPES: [(AgentType, [f64; 2]); 8] = [
+    (AgentType::Car, [4.5, 1.8]),
+    (AgentType::Van, [5.2, 2.0]),
+    (AgentType::Truck, [9.0, 2.5]),
+    (AgentType::Bus, [12.0, 2.55]),
+    (AgentType::Motorcycle, [2.2, 0.8]),
+    (AgentType::Cyclist, [1.8, 0.6]),
+    (AgentType::Pedestrian, [0.5, 0.5]),
+    (AgentType::Unknown, [4.0, 1.8]),
+];
+
+/// The candidates of a Frenet grid (t1, v1, d1 in that nesting order) along `path`, exactly as
+/// `benches/workloads.py::frenet_candidates` (curvature-corrected yaw and speed).
+pub fn frenet_grid_candidates(
+    path: &RefPath,
+    t1s: &[f64],
+    v1s: &[f64],
+    d1s: &[f64],
+) -> Array3<f64> {
+    let c = t1s.len() * v1s.len() * d1s.len();
+    let mut rows = Vec::with_capacity(c * N_STEPS * 4);
+    for &t1 in t1s {
+        for &v1 in v1s {
+            for &d1 in d1s {
+                let dv = v1 - EGO_V;
+                for k in 0..N_STEPS {
+                    let t = DT * (k + 1) as f64;
+                    let tau = (t / t1).min(1.0);
+                    let s_ramp =
+                        EGO_S + EGO_V * t1 * tau + dv * t1 * (tau.powi(3) - 0.5 * tau.powi(4));
+                    let s = s_ramp + v1 * (t - t1).max(0.0);
+                    let ds = EGO_V + dv * (3.0 * tau * tau - 2.0 * tau.powi(3));
+                    let d = d1 * (10.0 * tau.powi(3) - 15.0 * tau.powi(4) + 6.0 * tau.powi(5));
+                    let dd = d1 * (30.0 * tau * tau - 60.0 * tau.powi(3) + 30.0 * tau.powi(4)) / t1;
+                    let (p, th) = path.to_xy(s, d);
+                    let along = ds * (1.0 - path.curvature(s) * d);
+                    rows.extend([p[0], p[1], th + dd.atan2(along), along.hypot(dd)]);
+                }
+            }
+        }
+    }
+    Array3::from_shape_vec((c, N_STEPS, 4), rows).unwrap_or_else(|_| Array3::zeros((c, N_STEPS, 4)))
+}
+
+/// `n` values from a to b inclusive (NumPy's linspace).
+fn linspace(a: f64, b: f64, n: usize) -> Vec<f64> {
+    (0..n)
+        .map(|i| a + (b - a) * i as f64 / (n - 1) as f64)
+        .collect()
+}
+
+/// The dense workload: 1024 candidates x 16 agents x 1 mode x 50 steps, every agent within 3 m of
+/// every candidate at every step (see the module docs).
 pub fn dense() -> Workload {
-    let (c, n, t) = (1024, 16, N_STEPS);
-    let ego_states = Array3::from_shape_fn((c, t, 4), |(ci, s, k)| {
-        let v = 9.9 + 0.2 * (ci / 32) as f64 / 31.0;
-        let y = -0.5 + (ci % 32) as f64 / 31.0;
-        let time = DT * (s + 1) as f64;
-        [v * time, y, 0.0, v][k]
-    });
+    dense_with(false)
+}
+
+/// [`dense`], or its quick variant (32 candidates) that `benches/fixtures/dense_quick.npz` pins.
+pub fn dense_with(quick: bool) -> Workload {
+    let path = RefPath::new();
+    let ego_states = if quick {
+        frenet_grid_candidates(
+            &path,
+            &[2.0, 5.0],
+            &linspace(9.8, 10.2, 4),
+            &linspace(-0.5, 0.5, 4),
+        )
+    } else {
+        frenet_grid_candidates(
+            &path,
+            &[2.0, 3.0, 4.0, 5.0],
+            &linspace(9.8, 10.2, 16),
+            &linspace(-0.5, 0.5, 16),
+        )
+    };
+    let (n, t) = (2 * DENSE_TYPES.len(), N_STEPS);
     let mut means = Array4::zeros((n, 1, t, 2));
     let mut covs = Array5::zeros((n, 1, t, 2, 2));
     let mut yaws = Array3::zeros((n, 1, t));
     for j in 0..n {
-        let ang = 2.0 * PI * j as f64 / n as f64;
-        let yaw = j as f64 * PI / 8.0;
+        let angle = 2.0 * PI * j as f64 / n as f64;
+        let radius = 0.5 + 1.0 * (j % 4) as f64 / 3.0;
+        let (off_lon, off_lat) = (radius * angle.cos(), radius * angle.sin());
         for s in 0..t {
             let time = DT * (s + 1) as f64;
-            means[[j, 0, s, 0]] = 10.0 * time + 2.0 * ang.cos();
-            means[[j, 0, s, 1]] = 2.0 * ang.sin();
+            let (p, th) = path.to_xy(EGO_S + EGO_V * time, 0.0);
+            let (tan, nor) = ([th.cos(), th.sin()], [-th.sin(), th.cos()]);
+            means[[j, 0, s, 0]] = p[0] + off_lon * tan[0] + off_lat * nor[0];
+            means[[j, 0, s, 1]] = p[1] + off_lon * tan[1] + off_lat * nor[1];
+            let yaw = th + (PI / 8.0) * j as f64;
             yaws[[j, 0, s]] = yaw;
             let cv = cov_along(yaw, time);
             for a in 0..2 {
@@ -334,10 +418,10 @@ pub fn dense() -> Workload {
         ego_states,
         agent_means: means,
         agent_covs: covs,
-        agent_sizes: Array2::from_shape_fn((n, 2), |(_, k)| [4.5, 1.8][k]),
-        agent_types: vec![AgentType::Car; n],
+        agent_sizes: Array2::from_shape_fn((n, 2), |(j, k)| DENSE_TYPES[j % 8].1[k]),
+        agent_types: (0..n).map(|j| DENSE_TYPES[j % 8].0).collect(),
         agent_yaws: yaws,
-        agent_speeds: Array3::from_elem((n, 1, t), 10.0),
+        agent_speeds: Array3::from_elem((n, 1, t), EGO_V),
         mode_probs: Array2::ones((n, 1)),
         road_boundary: vec![],
     }

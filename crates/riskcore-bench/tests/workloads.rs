@@ -83,3 +83,37 @@ fn every_instruction_set_gives_the_same_bits() {
         }
     }
 }
+
+#[test]
+fn rust_dense_quick_equals_the_pinned_scene() {
+    // One definition of the dense workload: benches/workloads.py wrote this file; the Rust builder
+    // must give the same scene (rounding aside).
+    use ndarray::{Array1, Array2, Array3, Array4, Array5};
+    use ndarray_npy::NpzReader;
+    let path = riskcore_bench::fixtures::planning_dir().join("../dense_quick.npz");
+    let mut z = NpzReader::new(std::fs::File::open(&path).unwrap()).unwrap();
+    let wl = workloads::dense_with(true);
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * (1.0 + b.abs());
+    let ego: Array3<f64> = z.by_name("ego_states.npy").unwrap();
+    assert_eq!(ego.shape(), wl.ego_states.shape());
+    for (a, b) in wl.ego_states.iter().zip(ego.iter()) {
+        assert!(close(*a, *b), "ego_states {a} vs {b}");
+    }
+    let means: Array4<f64> = z.by_name("agent_means.npy").unwrap();
+    for (a, b) in wl.agent_means.iter().zip(means.iter()) {
+        assert!(close(*a, *b), "agent_means {a} vs {b}");
+    }
+    let covs: Array5<f64> = z.by_name("agent_covs.npy").unwrap();
+    for (a, b) in wl.agent_covs.iter().zip(covs.iter()) {
+        assert!(close(*a, *b), "agent_covs {a} vs {b}");
+    }
+    let yaws: Array3<f64> = z.by_name("agent_yaws.npy").unwrap();
+    for (a, b) in wl.agent_yaws.iter().zip(yaws.iter()) {
+        assert!(close(*a, *b), "agent_yaws {a} vs {b}");
+    }
+    let sizes: Array2<f64> = z.by_name("agent_sizes.npy").unwrap();
+    assert_eq!(wl.agent_sizes, sizes);
+    let types: Array1<i64> = z.by_name("agent_types.npy").unwrap();
+    let codes: Vec<i64> = wl.agent_types.iter().map(|t| *t as i64).collect();
+    assert_eq!(codes, types.to_vec());
+}

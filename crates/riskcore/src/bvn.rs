@@ -110,10 +110,11 @@ const MAX_NODES: usize = 20;
 pub const RHO_ZERO: f64 = 1e-13;
 
 /// Below this |rho| the rectangle is integrated by the tetrachoric series ([`tetrachoric_rectangle`]),
-/// from it up to [`RHO_NEAR_ONE`] by Plackett's integral (Gauss–Legendre). At 0.3 the series needs
-/// at most 22 terms (at most 12 at 0.1), each a few multiplications: cheaper than the 12 or 24
-/// exponentials of the quadrature.
-pub const RHO_SERIES: f64 = 0.3;
+/// from it up to [`RHO_NEAR_ONE`] by Plackett's integral (Gauss–Legendre). At 0.5 the series needs at
+/// most 38 terms (22 at 0.3, 12 at 0.1; far fewer where the rectangle is far from the mean), each a
+/// few multiplications over lanes: cheaper than the 48 or 80 exponentials of the quadrature
+/// (measured: 12 % fewer instructions on the dense workload than with the series stopped at 0.3).
+pub const RHO_SERIES: f64 = 0.5;
 
 /// Cramér's inequality: |He_n(x)| e^(-x²/4) <= K √(n!) for every x and n (K = 1.086435, Abramowitz
 /// & Stegun 22.14.17 in the probabilists' normalisation), rounded up.
@@ -537,10 +538,13 @@ pub fn tetrachoric_rectangles(rects: &[[f64; 4]; 3], n: usize, rho: f64) -> [f64
         while scale * arn1 / (k + 1) as f64 > SERIES_TOLERANCE {
             if k > 0 {
                 let km1 = (k - 1) as f64;
-                for l in 0..12 {
-                    let next = x[l] * g[l] - km1 * g_prev[l];
-                    g_prev[l] = g[l];
-                    g[l] = next;
+                // Four lanes per loop (one rectangle's limits): what the vectoriser reliably packs.
+                for r in 0..3 {
+                    for l in 4 * r..4 * r + 4 {
+                        let next = x[l] * g[l] - km1 * g_prev[l];
+                        g_prev[l] = g[l];
+                        g[l] = next;
+                    }
                 }
             }
             k += 1;

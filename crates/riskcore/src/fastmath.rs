@@ -130,29 +130,42 @@ const ERFCX_K: f64 = 3.0;
 /// underflows (e^(-x²/2) is clamped at e^-708 like [`exp4`]).
 #[inline(always)]
 pub fn normal_tail4(x: [f64; 4]) -> ([f64; 4], [f64; 4]) {
-    normal_tailn(x)
-}
-
-/// [`normal_tail4`] for any number of lanes.
-#[inline(always)]
-pub fn normal_tailn<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
-    let mut arg = [0.0; N];
-    let mut t = [0.0; N];
-    for l in 0..N {
+    let mut arg = [0.0; 4];
+    let mut t = [0.0; 4];
+    for l in 0..4 {
         let u = x[l].abs() * std::f64::consts::FRAC_1_SQRT_2;
         arg[l] = -0.5 * x[l] * x[l];
         t[l] = (u - ERFCX_K) / (u + ERFCX_K);
     }
-    let e = expn(arg);
-    let mut p = [ERFCX_POLY[22]; N];
+    let e = exp4(arg);
+    let mut p = [ERFCX_POLY[22]; 4];
     for &c in ERFCX_POLY[..22].iter().rev() {
-        for l in 0..N {
+        for l in 0..4 {
             p[l] = p[l] * t[l] + c;
         }
     }
-    let mut q = [0.0; N];
-    for l in 0..N {
+    let mut q = [0.0; 4];
+    for l in 0..4 {
         q[l] = 0.5 * e[l] * p[l];
+    }
+    (q, e)
+}
+
+/// [`normal_tail4`] for any number of lanes, run four at a time (four-lane loops are what the
+/// vectoriser reliably turns into one vector instruction each; N-lane ones it left scalar).
+#[inline(always)]
+pub fn normal_tailn<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
+    let mut q = [0.0; N];
+    let mut e = [0.0; N];
+    let mut start = 0;
+    while start < N {
+        let mut chunk = [0.0; 4];
+        let end = (start + 4).min(N);
+        chunk[..end - start].copy_from_slice(&x[start..end]);
+        let (qc, ec) = normal_tail4(chunk);
+        q[start..end].copy_from_slice(&qc[..end - start]);
+        e[start..end].copy_from_slice(&ec[..end - start]);
+        start = end;
     }
     (q, e)
 }

@@ -27,7 +27,10 @@
 
 use std::f64::consts::PI;
 
-use crate::bvn::{RHO_SERIES, StdBvn, bvn_rectangle, norm_upper_quantile, tetrachoric_rectangles};
+use crate::bvn::{
+    RHO_SERIES, SERIES_TOLERANCE, StdBvn, bvn_rectangle, norm_upper_quantile,
+    tetrachoric_rectangles,
+};
 use crate::config::{Combine, ProbabilityMode, RiskConfig};
 
 /// The ego at one step of one candidate.
@@ -378,8 +381,7 @@ fn fine_gate(
 /// largest density over it, P_point <= area e^(-d²/(2 λ_max)) / (2π √det Σ), with d the distance
 /// from the point to the rectangle (zᵀ Σ⁻¹ z >= |z|² / λ_max). Far tighter than the half-plane
 /// bound when Σ is wide against the footprint (predicted agents seconds ahead). Inflated by 1e-9
-/// relative and 2e-13 absolute (twice the series' truncation allowance) so that it bounds the
-/// computed P, not only the exact one.
+/// relative (its own rounding); [`paper_bound`] adds the series' absolute allowance.
 #[inline(always)]
 fn density_bound(fp: &Footprint, a: &AgentStep, dx: f64, dy: f64) -> f64 {
     let gx = (dx.abs() - fp.half_length).max(0.0);
@@ -389,7 +391,7 @@ fn density_bound(fp: &Footprint, a: &AgentStep, dx: f64, dy: f64) -> f64 {
     if arg.is_nan() || a.density_scale == f64::INFINITY {
         return 1.0;
     }
-    a.density_scale * crate::fastmath::exp(arg) * (1.0 + 1e-9) + 2e-13
+    a.density_scale * crate::fastmath::exp(arg) * (1.0 + 1e-9)
 }
 
 /// An upper bound on the value [`probability`] computes in `Paper` mode, from the fine gate alone
@@ -419,7 +421,9 @@ pub fn paper_bound(
         };
         any = true;
         let half_plane = if z2 > 0.0 { tail_bound(z2.sqrt()) } else { 1.0 };
-        total += half_plane.min(density_bound(fp, a, dx, dy)).min(1.0);
+        // Plus twice the series' truncation allowance: the bound must dominate the computed P,
+        // which may exceed the exact one by that much far out in the tails.
+        total += (half_plane.min(density_bound(fp, a, dx, dy)) + 2.0 * SERIES_TOLERANCE).min(1.0);
     }
     if !any {
         return 0.0;

@@ -230,7 +230,8 @@ proptest! {
         let sxy = c * s * (b - a) + (c * c - s * s) * off;
         let exact = riskcore::bvn::bvn_rectangle([-l / 2.0 - d[0], -w / 2.0 - d[1]], [l / 2.0 - d[0], w / 2.0 - d[1]], [0.0, 0.0], [[sx, sxy], [sxy, sy]]);
         let bound = point_bound(&ego, &fp, [0.0, 0.0], cov);
-        prop_assert!(exact <= bound + 1e-15, "exact {} > bound {}", exact, bound);
+        // The computed "exact" value may exceed the true integral by the series' truncation allowance.
+        prop_assert!(exact <= bound + riskcore::bvn::SERIES_TOLERANCE, "exact {} > bound {}", exact, bound);
     }
 }
 
