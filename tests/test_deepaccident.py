@@ -128,10 +128,10 @@ def test_actor_seen_by_two_agents_lands_on_one_world_point(root: Path) -> None:
     assert AGENT_TYPES[rec.agent_type[ids.index(PED_ID)]] == "pedestrian"
 
 
-def test_velocity_quirk_undone_matches_finite_differences(root: Path) -> None:
+def test_velocity_quirk_undone_matches_backward_differences(root: Path) -> None:
     ref = ScenarioRef("type1_subtype1_accident", SCENARIO)
     quirk, _ = load_scenario(root, ref, SceneConfig(), velocity="undo_quirk")
-    diff, _ = load_scenario(root, ref, SceneConfig(), velocity="finite_difference")
+    diff, _ = load_scenario(root, ref, SceneConfig(), velocity="backward_difference")
     np.testing.assert_allclose(quirk.states[..., 3:5], diff.states[..., 3:5], atol=1e-3)
     # and the stored values themselves are NOT world velocities (the quirk is real in the fixture)
     _, rows = read_label(root / "type1_subtype1_accident/infrastructure/label" / SCENARIO / f"{SCENARIO}_001.txt")

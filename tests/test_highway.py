@@ -40,10 +40,12 @@ def test_recording_content(env_and_config: tuple[object, HighwayConfig, SceneCon
     assert summary.steps == rec.valid.shape[1] and rec.valid[0].all()  # the AV is recorded every step
     types = {MAP_TYPES[t] for t in rec.map_chunk_type}
     assert {"lane_centerline", "road_edge"} <= types
-    # 10 Hz: velocities are the central differences of the recorded positions, speeds are plausible
+    # 10 Hz: velocities are the backward differences of the recorded positions (causal), the first
+    # frame the simulator's own velocity; speeds are plausible
     av = rec.states[0]
-    central = (av[2:, :2] - av[:-2, :2]) / (2 * scfg.dt)
-    np.testing.assert_allclose(av[1:-1, 3:5], central, atol=1e-9)
+    backward = (av[1:, :2] - av[:-1, :2]) / scfg.dt
+    np.testing.assert_allclose(av[1:, 3:5], backward, atol=1e-9)
+    assert 0.0 < np.hypot(*av[0, 3:5]) < 15.0
     assert np.hypot(av[:, 3], av[:, 4]).max() < 15.0  # the intersection's speed limit is 10 m/s
 
 

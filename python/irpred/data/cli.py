@@ -83,6 +83,19 @@ def _cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_generate_benchmark(args: argparse.Namespace) -> int:
+    from irpred.data.generate import generate_benchmark
+
+    if not args.scale > 0:
+        raise ValueError(f"--scale must be > 0, got {args.scale}")
+    indexes = generate_benchmark(args.out, _scene_config(args), seed=args.seed, scale=args.scale,
+                                 workers=args.workers, progress=not args.quiet)
+    for env, index in indexes.items():
+        print(f"{args.out}/{env}: {index['num_samples']} samples in {len(index['shards'])} shards "
+              f"({index['last_run_wall_seconds']:.0f} s this run, {index['build_seconds_total']:.0f} s of worker time)")
+    return 0
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     data = subparsers.add_parser("data", help="scene datasets: generate, convert, stats, show",
                                  description="Build and inspect scene caches (the format of irpred.scene).")
@@ -109,6 +122,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     hw.add_argument("--spawn-probability", type=float, help="traffic density of intersection-v0 (default 0.8)")
     hw.add_argument("--episodes-per-shard", type=int, default=10)
     hw.set_defaults(func=_cmd_generate_highway)
+    bm = gen_sub.add_parser("benchmark", parents=[common],
+                            help="the built-in benchmark: intersection-v0, roundabout-v0 and merge-v0",
+                            description="One resumable cache per environment under --out (episode counts in "
+                            "irpred.data.generate.BENCHMARK_EPISODES, times --scale).")
+    bm.add_argument("--out", type=Path, required=True, help="output folder (one cache per environment)")
+    bm.add_argument("--seed", type=int, default=0, help="base seed (another seed gives held-out episodes)")
+    bm.add_argument("--scale", type=float, default=1.0, help="multiplies every episode count (default 1)")
+    bm.set_defaults(func=_cmd_generate_benchmark)
 
     conv = sub.add_parser("convert", help="convert a dataset into a cache")
     conv_sub = conv.add_subparsers(dest="converter", metavar="SOURCE")
@@ -118,7 +139,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     da.add_argument("root", type=Path, help="DeepAccident data root")
     da.add_argument("--out", type=Path, required=True, help="output cache folder")
     da.add_argument("--skip-bad", action="store_true", help="skip malformed scenarios and list them")
-    da.add_argument("--velocity", choices=("undo_quirk", "finite_difference"), default="undo_quirk",
+    da.add_argument("--velocity", choices=("undo_quirk", "backward_difference"), default="undo_quirk",
                     help="undo the label velocity rotation, or recompute velocities from positions")
     da.add_argument("--split-source", choices=("auto", "files", "hash"), default="auto",
                     help="official split files, or the project's 0.7/0.15/0.15 by scenario (twins together)")

@@ -7,7 +7,8 @@ Layout: ``<root>/<scenario_type>/meta/<scenario>.txt`` and
 - world position = ``ego_to_world @ lidar_to_ego @ [x, y, z, 1]``; world yaw = label yaw + yaw of that
   transform; CARLA's axes are left-handed, so y, yaw and vy are negated once, after moving to world;
 - label velocities are stored as ``R(yaw_label) v_world``; undone as ``v_world = R(-yaw_label) (vx, vy)``
-  (``velocity="undo_quirk"``), or recomputed from world positions (``velocity="finite_difference"``);
+  (``velocity="undo_quirk"``, the labels' own per-frame velocities), or recomputed from world positions by
+  backward differences (``velocity="backward_difference"``; causal: no frame uses a later one);
 - one actor seen by several agents becomes one track: the actor's own row (id -100) wins, else the
   observation from the nearest sensor.
 
@@ -27,7 +28,7 @@ import numpy as np
 from irpred.data import restricted_pickle
 from irpred.data.config import SceneConfig
 from irpred.data.intention import LEFT, RIGHT, STRAIGHT
-from irpred.data.recording import Recording, finite_difference_velocity
+from irpred.data.recording import Recording, backward_difference_velocity
 from irpred.scene import AGENT_TYPES, SPLITS, rotation, wrap_angle
 
 AGENTS = ("ego_vehicle", "ego_vehicle_behind", "other_vehicle", "other_vehicle_behind", "infrastructure")
@@ -37,7 +38,7 @@ SELF_ID = -100  # the recording agent's own row
 UNTRACKED_ID = -1
 LABEL_FIELDS = 13
 DIRECTIONS = {"left": LEFT, "straight": STRAIGHT, "right": RIGHT}
-VELOCITY_MODES = ("undo_quirk", "finite_difference")
+VELOCITY_MODES = ("undo_quirk", "backward_difference")
 _TYPE_CODE = {name: AGENT_TYPES.index(name) for name in AGENT_TYPES}
 SOURCE = "deepaccident"
 
@@ -325,8 +326,9 @@ def load_scenario(root: Path, ref: ScenarioRef, config: SceneConfig, velocity: s
                 spreads.append(max(float(np.hypot(*(o.state[:2] - best.state[:2]))) for o in seen))
         majority = max(classes, key=lambda c: classes[c])
         agent_type[i] = _TYPE_CODE.get(majority, _TYPE_CODE["unknown"])
-        if velocity == "finite_difference":
-            v = finite_difference_velocity(states[i, :, :2], valid[i], config.dt)
+        if velocity == "backward_difference":
+            # a run's first frame has no earlier position: the label's own velocity stands in
+            v = backward_difference_velocity(states[i, :, :2], valid[i], config.dt, fallback=states[i, :, 3:5])
             states[i, :, 3:5] = np.where(valid[i, :, None], v, 0.0)
 
     lateral = np.full((n, f), -1, dtype=np.int64)

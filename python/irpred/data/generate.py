@@ -54,3 +54,30 @@ def generate_highway(out: str | Path, episodes: int, highway: HighwayConfig, sce
                      source_config=highway.to_dict(), shards=shards, versions=versions)
     build = functools.partial(build_highway_shard, hcfg=highway.to_dict(), scfg=scene.to_dict())
     return build_cache(out, plan, build, workers=workers, progress=progress)
+
+
+# The built-in benchmark: one cache per environment under one folder, episodes chosen so that each
+# environment gives a comparable share of the about 25k samples (intersection-v0 episodes are short
+# and crowded, roundabout-v0 episodes run the full 30 s with 5 vehicles, merge-v0 episodes end at the
+# merge after about 12 s); each environment keeps highway-env's own speeds (intersection about 7 m/s,
+# roundabout about 16 m/s, merge about 20-30 m/s).
+BENCHMARK_EPISODES = {"intersection-v0": 400, "roundabout-v0": 150, "merge-v0": 700}
+
+
+def benchmark_paths(out: str | Path) -> dict[str, Path]:
+    """The cache folder of each benchmark environment under ``out``."""
+    return {env: Path(out) / env for env in BENCHMARK_EPISODES}
+
+
+def generate_benchmark(out: str | Path, scene: SceneConfig, seed: int = 0, scale: float = 1.0,
+                       workers: int = 1, progress: bool = True) -> dict[str, dict[str, Any]]:
+    """Generate (or resume) the multi-environment benchmark; ``scale`` multiplies every episode count
+    (a held-out check uses another ``seed`` and a small ``scale``). Returns each cache's index."""
+    if not scale > 0:
+        raise ValueError(f"scale must be > 0, got {scale}")
+    indexes = {}
+    for env, path in benchmark_paths(out).items():
+        episodes = max(1, int(round(BENCHMARK_EPISODES[env] * scale)))
+        indexes[env] = generate_highway(path, episodes, HighwayConfig(env_id=env, seed=seed), scene,
+                                        workers=workers, episodes_per_shard=10, progress=progress)
+    return indexes

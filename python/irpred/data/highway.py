@@ -25,7 +25,7 @@ import numpy as np
 
 from irpred.data.config import ConfigError, SceneConfig
 from irpred.data.intention import LEFT, RIGHT, STRAIGHT
-from irpred.data.recording import Recording, chunk_polylines, finite_difference_velocity, resample_polyline
+from irpred.data.recording import Recording, backward_difference_velocity, chunk_polylines, resample_polyline
 from irpred.scene import AGENT_TYPES, MAP_TYPES
 
 PINNED_VERSIONS = {"highway-env": "1.12.1", "gymnasium": "1.4.0"}
@@ -214,6 +214,24 @@ def _policy(name: str, env: Any, rng: np.random.Generator, hcfg: HighwayConfig
     return yield_policy
 
 
+def simulator_state(vehicle: Any) -> np.ndarray:
+    """A vehicle's world state (x, y, yaw, vx, vy, length, width), mirrored to right-handed axes; vx, vy
+    hold highway-env's own velocity (see :func:`causal_velocity`)."""
+    return np.array([vehicle.position[0], -vehicle.position[1], -vehicle.heading, vehicle.velocity[0],
+                     -vehicle.velocity[1], vehicle.LENGTH, vehicle.WIDTH])
+
+
+def causal_velocity(states: np.ndarray, valid: np.ndarray, dt: float) -> np.ndarray:
+    """Velocities (F, 2) of one track of :func:`simulator_state` rows, from the past only.
+
+    highway-env's own ``velocity`` ignores the slip angle (its source says so), so it disagrees with
+    the recorded motion by up to ~4 m/s in turns: velocities are backward differences of the positions,
+    and the simulator's velocity stands in only at a track's first frame (no earlier position). Both the
+    recorder and the live scene builder of the planning loop use this, so training and driving see the
+    same features."""
+    return backward_difference_velocity(states[:, :2], valid, dt, fallback=states[:, 3:5])
+
+
 def _no_observation() -> None:
     return None
 
@@ -248,7 +266,7 @@ def generate_episode(env: Any, episode: int, hcfg: HighwayConfig, scfg: SceneCon
                 alive.append(v)
                 turn_of.append(_route_turn(v, v.lane_index[0]) if is_intersection else -1)
             track = index_of[key]
-            state = np.array([v.position[0], -v.position[1], -v.heading, 0.0, 0.0, v.LENGTH, v.WIDTH])
+            state = simulator_state(v)
             lateral = turn_of[track]
             if lateral >= 0 and str(v.lane_index[0]).startswith("il"):
                 lateral = STRAIGHT  # past the junction: the remaining manoeuvre is straight on
@@ -279,10 +297,8 @@ def generate_episode(env: Any, episode: int, hcfg: HighwayConfig, scfg: SceneCon
             lateral[track, f] = lat
             if crashed and crash_frame[track] < 0:
                 crash_frame[track] = f
-    # highway-env's own `velocity` ignores the slip angle (its source says so), so it disagrees with the
-    # recorded motion by up to ~4 m/s in turns; velocities are taken from the positions instead
     for track in range(n_tracks):
-        states[track, :, 3:5] = finite_difference_velocity(states[track, :, :2], valid[track], scfg.dt)
+        states[track, :, 3:5] = causal_velocity(states[track], valid[track], scfg.dt)
     chunks, chunk_mask, chunk_type = map_polylines(env, scfg)
     scenario_id = f"highway:{hcfg.env_id}:seed{hcfg.seed}:ep{episode:06d}"
     recording = Recording(

@@ -57,16 +57,21 @@ class Recording:
             raise ValueError(f"recording {self.scenario_id}: inconsistent {', '.join(bad)}")
 
 
-def finite_difference_velocity(xy: np.ndarray, valid: np.ndarray, dt: float) -> np.ndarray:
-    """Velocities (F, 2) from positions (F, 2): central differences inside each run of valid frames,
-    one-sided at a run's ends, zero where a frame is isolated or invalid."""
+def backward_difference_velocity(xy: np.ndarray, valid: np.ndarray, dt: float,
+                                 fallback: np.ndarray | None = None) -> np.ndarray:
+    """Causal velocities (F, 2) from positions (F, 2): v[i] = (xy[i] - xy[i-1]) / dt where frames i-1
+    and i are both valid, so no velocity depends on a later frame (a central difference would put the
+    first future position into the current step's features). At the first frame of each run of valid
+    frames there is no earlier position: ``fallback[i]`` (a velocity the source measured at that frame)
+    is used if given, else zero. Invalid frames are zero."""
     v = np.zeros_like(xy)
-    f = len(valid)
-    for i in np.flatnonzero(valid):
-        lo = i - 1 if i > 0 and valid[i - 1] else i
-        hi = i + 1 if i + 1 < f and valid[i + 1] else i
-        if hi > lo:
-            v[i] = (xy[hi] - xy[lo]) / ((hi - lo) * dt)
+    run_start = valid.copy()
+    run_start[1:] &= ~valid[:-1]
+    inside = valid & ~run_start
+    idx = np.flatnonzero(inside)
+    v[idx] = (xy[idx] - xy[idx - 1]) / dt
+    if fallback is not None:
+        v[run_start] = fallback[run_start]
     return v
 
 

@@ -26,8 +26,8 @@ from typing import Any
 import numpy as np
 
 from irpred.data.config import SceneConfig
-from irpred.data.highway import HighwayConfig, map_polylines
-from irpred.data.recording import Recording, finite_difference_velocity
+from irpred.data.highway import HighwayConfig, causal_velocity, map_polylines, simulator_state
+from irpred.data.recording import Recording
 from irpred.data.sampling import scene_at
 from irpred.planning.lattice import PlanningError, ReferencePath
 from irpred.planning.planner import Plan, Planner
@@ -171,8 +171,8 @@ class LiveSceneBuilder:
     """Keeps every vehicle's recent states and builds the current :class:`~irpred.scene.Scene`, with
     the same code that cuts recorded episodes into training samples (``scene_at``).
 
-    Only the past is used: velocities are differences of recorded positions, backward at the current
-    step (no future frame exists), as in a real car."""
+    Only the past is used: velocities are backward differences of recorded positions
+    (:func:`~irpred.data.highway.causal_velocity`, the recorder's own), as in a real car."""
 
     def __init__(self, env: Any, scene_config: SceneConfig | None = None) -> None:
         self.env = env
@@ -192,8 +192,7 @@ class LiveSceneBuilder:
             if key not in self._ids:
                 self._ids[key] = len(self._alive)
                 self._alive.append(v)
-            frame[self._ids[key]] = np.array([v.position[0], -v.position[1], -v.heading, 0.0, 0.0,
-                                              v.LENGTH, v.WIDTH])
+            frame[self._ids[key]] = simulator_state(v)
         self._frames.append(frame)
         keep = self.config.history_steps + 1
         if len(self._frames) > keep:
@@ -216,7 +215,7 @@ class LiveSceneBuilder:
                 states[row[t], f] = state
                 valid[row[t], f] = True
         for i in range(n_tracks):
-            states[i, :, 3:5] = finite_difference_velocity(states[i, :, :2], valid[i], self.config.dt)
+            states[i, :, 3:5] = causal_velocity(states[i], valid[i], self.config.dt)
         # early in an episode the history is shorter than H frames: the sampler masks the missing ones
         chunks, mask, kinds = self._map
         rec = Recording(source=f"highway:{self.env.irpred_drive_config.env_id}" if hasattr(
