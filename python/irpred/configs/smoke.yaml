@@ -11,6 +11,7 @@ model:
   num_agent_layers: 1
   intention_dim: 8
   decoder_dim: 16
+  kinematic: true
 loss:
   risk_start_epoch: 6
   use_risk: false

@@ -40,6 +40,9 @@ __all__ = [
 ]
 
 
+INTENTION_TARGETS = ("intention", "intention_rule")  # batch keys the intention loss can train on
+
+
 class ConfigError(ValueError):
     """A configuration value is missing, unknown, of the wrong type or out of range."""
 
@@ -116,9 +119,36 @@ class ModelConfig:
     use_interaction: bool = True
     use_intention: bool = True
     use_relative_encoding: bool = True
+    # the kinematic decoder (irpred.model.decoder): controls at control_knots knots integrated through a
+    # unicycle; off keeps the offset decoder of earlier checkpoints (their configs lack these keys)
+    kinematic: bool = False
+    control_knots: int = 11
+    max_accel: float = 8.0  # [m/s^2] bound of the decoded acceleration (highway-env brakes at up to ~6)
+    max_turn_rate: float = 1.5  # [rad/s] bound of the decoded turn rate (a 7 m/s turn of 10 m radius: 0.7)
+    # a per-(history-encoder group, speed band, step) factor on sigma, fitted after training on the
+    # validation split (irpred calibrate) and stored in the checkpoint as the buffer sigma_calibration;
+    # speed bands are split at calibration_speed_edges [m/s] (the agent's current speed)
+    sigma_calibration: bool = False
+    # a learnt embedding added to agent 0's history feature: the AV (agent 0 by the scene format) follows
+    # other policies than the traffic around it, and a frame-invariant model cannot tell it apart otherwise
+    av_embedding: bool = False
+    calibration_speed_edges: tuple[float, ...] = (2.0, 8.0, 14.0, 22.0)
 
     def __post_init__(self) -> None:
         p = "model."
+        _bool(p + "kinematic", self.kinematic)
+        _bool(p + "sigma_calibration", self.sigma_calibration)
+        _bool(p + "av_embedding", self.av_embedding)
+        edges = self.calibration_speed_edges
+        for i, e in enumerate(edges):
+            _finite(f"{p}calibration_speed_edges[{i}]", e, low=0.0, low_open=True)
+        if any(b <= a for a, b in zip(edges, edges[1:])):
+            raise ConfigError(f"model.calibration_speed_edges must increase strictly, got {edges!r}")
+        _positive_int(p + "control_knots", self.control_knots)
+        if self.control_knots < 2:
+            raise ConfigError(f"model.control_knots must be >= 2, got {self.control_knots}")
+        _finite(p + "max_accel", self.max_accel, low=0.0, low_open=True)
+        _finite(p + "max_turn_rate", self.max_turn_rate, low=0.0, low_open=True)
         for key in ("future_steps", "num_modes", "hidden_dim", "num_heads", "ff_dim",
                     "lstm_layers", "num_map_types", "category_dim", "num_agent_layers",
                     "intention_dim", "decoder_dim"):
@@ -194,12 +224,32 @@ class LossConfig:
     risk_max_agents: int = 8
     top1_weight: float = 0.0
     top1_start_epoch: int = 1
+    top1_nll_weight: float = 0.0  # with the top-1 term: the NLL of the top-1 mode too (the mode scored)
+    # see irpred.training.losses: the NLL shapes only sigma/rho; the intention labels trained on and
+    # their class weights (None: unweighted); the defaults are the paper's losses
+    nll_detach_mean: bool = False
+    intention_target: str = "intention"
+    lateral_class_weights: tuple[float, ...] | None = None
+    longitudinal_class_weights: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         p = "loss."
+        _bool(p + "nll_detach_mean", self.nll_detach_mean)
+        if self.intention_target not in INTENTION_TARGETS:
+            raise ConfigError(f"loss.intention_target must be one of {INTENTION_TARGETS}, got "
+                              f"{self.intention_target!r}")
+        for key in ("lateral_class_weights", "longitudinal_class_weights"):
+            weights = getattr(self, key)
+            if weights is None:
+                continue
+            if len(weights) != 3:
+                raise ConfigError(f"loss.{key} must list 3 weights (one per class), got {weights!r}")
+            for i, w in enumerate(weights):
+                _finite(f"{p}{key}[{i}]", w, low=0.0, low_open=True)
         _non_negative_int(p + "risk_max_agents", self.risk_max_agents)
         _positive_int(p + "top1_start_epoch", self.top1_start_epoch)
-        for key in ("reg_weight", "final_weight", "yaw_weight", "nll_weight", "score_weight", "top1_weight"):
+        for key in ("reg_weight", "final_weight", "yaw_weight", "nll_weight", "score_weight", "top1_weight",
+                    "top1_nll_weight"):
             _finite(p + key, getattr(self, key), low=0.0)
         _finite(p + "smooth_l1_beta", self.smooth_l1_beta, low=0.0, low_open=True)
         _finite(p + "tau", self.tau, low=0.0, high=1.0)
@@ -338,9 +388,16 @@ def _build(kind: type[_T], raw: Any, where: str) -> _T:
         if not isinstance(dims, (list, tuple)):
             raise ConfigError(f"{where}.map_point_dims must be a list of integers")
         values["map_point_dims"] = tuple(dims)
-    for key in ("dt", "dropout", "relative_distance_scale", "position_scale", "velocity_scale", "min_sigma", "max_rho", "lr",
+    for key in ("lateral_class_weights", "longitudinal_class_weights", "calibration_speed_edges"):
+        if values.get(key) is not None:
+            if not isinstance(values[key], (list, tuple)):
+                raise ConfigError(f"{where}.{key} must be a list of 3 numbers")
+            values[key] = tuple(float(w) if isinstance(w, int) and not isinstance(w, bool) else w
+                                for w in values[key])
+    for key in ("max_accel", "max_turn_rate", "dt", "dropout", "relative_distance_scale", "position_scale", "velocity_scale", "min_sigma", "max_rho", "lr",
                 "weight_decay", "lr_gamma", "grad_clip_norm", "tau", "reg_weight", "final_weight",
-                "yaw_weight", "nll_weight", "score_weight", "top1_weight", "smooth_l1_beta", "risk_dt"):
+                "yaw_weight", "nll_weight", "score_weight", "top1_weight", "smooth_l1_beta", "risk_dt",
+                "top1_nll_weight"):
         if isinstance(values.get(key), int) and not isinstance(values.get(key), bool):
             values[key] = float(values[key])
     return kind(**values)

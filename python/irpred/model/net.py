@@ -57,6 +57,7 @@ class Prediction(NamedTuple):
     longitudinal_logits: Tensor | None  # (B, N, 3)
     anchor: Tensor  # (B, N, 3) current pose of each agent in the batch frame
     valid: Tensor  # (B, N) bool: predicted agents
+    controls: Tensor | None = None  # (B, N, K, T, 2) acceleration, turn rate of the kinematic decoder
 
     def means(self) -> Tensor:
         """(B, N, K, T, 2) mean positions in the batch frame."""
@@ -144,8 +145,24 @@ class IRPred(nn.Module):
         self.intention = IntentionModule(d, config.intention_dim) if config.use_intention else None
         self.decoder = JointDecoder(d, config.decoder_dim, config.num_modes, config.future_steps,
                                     config.min_sigma, config.max_rho, config.dt, config.velocity_prior,
-                                    config.position_scale)
+                                    config.position_scale, kinematic=config.kinematic,
+                                    control_knots=config.control_knots, max_accel=config.max_accel,
+                                    max_turn_rate=config.max_turn_rate)
         self.scorer = ModeScorer(config.decoder_dim)
+        if config.av_embedding:
+            self.av_embedding = nn.Parameter(torch.zeros(d))
+        if config.sigma_calibration:
+            groups = len(config.history_encoder_groups)
+            bands = len(config.calibration_speed_edges) + 1
+            self.register_buffer("sigma_calibration", torch.ones(groups, bands, config.future_steps))
+            self.register_buffer("type_group", torch.tensor(config.type_to_group, dtype=torch.long),
+                                 persistent=False)
+            self.register_buffer("speed_edges", torch.tensor(config.calibration_speed_edges), persistent=False)
+
+    def calibration_cells(self, agent_type: Tensor, velocity: Tensor) -> tuple[Tensor, Tensor]:
+        """(group, speed band) indices (B, N) of each agent for the sigma calibration table."""
+        speed = torch.linalg.vector_norm(velocity, dim=-1)
+        return self.type_group[agent_type], torch.bucketize(speed, self.speed_edges.to(speed.dtype))
 
     def forward(self, batch: dict[str, Tensor]) -> Prediction:
         validate_batch(batch, self.config.num_map_types)
@@ -165,6 +182,10 @@ class IRPred(nn.Module):
 
         feats = history_features(hist, hist_mask, anchor, self.config.position_scale, self.config.velocity_scale)
         x = self.history_encoder(feats, agent_type, valid)
+        if self.config.av_embedding:  # agent 0 is the AV (scene format)
+            is_av = torch.zeros_like(valid)
+            is_av[:, 0] = valid[:, 0]
+            x = x + is_av[..., None].to(x.dtype) * self.av_embedding
         m = self.polyline_encoder(points, map_mask, map_anchor, map_type)
         if not self.config.use_relative_encoding:
             x = torch.where(valid[..., None], x + self.agent_pose(anchor), torch.zeros_like(x))
@@ -198,14 +219,19 @@ class IRPred(nn.Module):
 
         c, s = torch.cos(anchor[..., 2]), torch.sin(anchor[..., 2])
         velocity = rotate(hist[:, :, -1, 3:5], c, -s)
-        feat, loc, scale, rho, yaw = self.decoder(x, velocity)
+        feat, loc, scale, rho, yaw, controls = self.decoder(x, velocity)
         v5 = valid[:, :, None, None, None]
         loc = torch.where(v5, loc, torch.zeros_like(loc))
+        if self.config.sigma_calibration:
+            group, band = self.calibration_cells(agent_type, velocity)
+            scale = scale * self.sigma_calibration[group, band][..., None, :, None]
         scale = torch.where(v5, scale, torch.ones_like(scale))
         rho = torch.where(v5[..., 0], rho, torch.zeros_like(rho))
         yaw = torch.where(v5[..., 0], yaw, torch.zeros_like(yaw))
+        if controls is not None:
+            controls = torch.where(v5, controls, torch.zeros_like(controls))
         logits = self.scorer(feat, valid)
-        return Prediction(loc, scale, rho, yaw, logits, lat, lon, anchor, valid)
+        return Prediction(loc, scale, rho, yaw, logits, lat, lon, anchor, valid, controls)
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())

@@ -4,6 +4,7 @@
     irpred train --config my.yaml --out runs/x --resume       # continue an interrupted run exactly
     torchrun --nproc_per_node 2 -m irpred train --config ...  # DistributedDataParallel (gloo on CPU)
     irpred evaluate --checkpoint runs/ref --split test        # IR-Pred vs constant velocity
+    irpred calibrate --checkpoint runs/ref/best.safetensors --out runs/ref/calibrated.safetensors
 """
 
 from __future__ import annotations
@@ -38,6 +39,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     e.add_argument("--json", default=None, help="also write the metrics to this JSON file")
     e.add_argument("--no-progress", action="store_true")
     e.set_defaults(func=_evaluate)
+
+    c = subparsers.add_parser("calibrate", help="fit the per-type, per-speed, per-step sigma scale on the "
+                              "validation split and write a calibrated checkpoint")
+    c.add_argument("--checkpoint", required=True, help="a .safetensors checkpoint or a run folder")
+    c.add_argument("--out", required=True, help="the calibrated checkpoint (.safetensors)")
+    c.add_argument("--split", default="val", choices=("train", "val"), help="split to fit on (default val)")
+    c.add_argument("--min-points", type=int, default=300, help="points a cell needs for its own fit")
+    c.add_argument("--no-progress", action="store_true")
+    c.set_defaults(func=_calibrate)
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -92,4 +102,22 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.json:
         Path(args.json).write_text(text + "\n", encoding="utf-8")
     sys.stdout.write(text + "\n")
+    return 0
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from irpred.cli import UsageError
+    from irpred.training.calibrate import calibrate_checkpoint
+    from irpred.training.checkpoint import CheckpointError
+
+    if not str(args.out).endswith(".safetensors"):
+        raise UsageError(f"--out must end in .safetensors, got {args.out}")
+    if args.min_points < 1:
+        raise UsageError(f"--min-points must be >= 1, got {args.min_points}")
+    try:
+        summary = calibrate_checkpoint(args.checkpoint, args.out, split=args.split, min_points=args.min_points,
+                                       progress=not args.no_progress)
+    except CheckpointError as exc:
+        raise UsageError(str(exc)) from None
+    sys.stdout.write(json.dumps(summary, indent=2, sort_keys=True) + "\n")
     return 0

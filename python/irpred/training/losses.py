@@ -4,11 +4,18 @@
   the scene, so one joint mode wins for the whole scene.
 - L_reg: smooth-L1 on the winner's (x, y) and wrapped yaw error over the valid steps, plus the same
   position term on each agent's last valid step (the final-step term), in each agent's own frame.
-- L_nll: bivariate Gaussian NLL of the winner (calibrates the covariances).
+- L_nll: bivariate Gaussian NLL of the winner (calibrates the covariances); with
+  ``loss.nll_detach_mean`` the means are detached in it, so the NLL shapes only sigma and rho (it then
+  cannot trade position accuracy for a smaller density penalty, and its weight can be raised until the
+  covariances are fitted without moving the means).
 - L_cls: cross-entropy of the joint-mode logits against k*.
-- L_man: cross-entropy of the lateral and longitudinal intentions (labels -1 are ignored).
+- L_man: cross-entropy of the lateral and longitudinal intentions (labels -1 are ignored), against the
+  batch's ``loss.intention_target`` labels (``intention``: the source's where it states one;
+  ``intention_rule``: the heading/acceleration rule on the 5 s future), optionally class-weighted
+  (``loss.lateral_class_weights`` / ``loss.longitudinal_class_weights``).
 - L_top1 (optional, ``loss.top1_weight``): the smooth-L1 position term on the most probable joint mode
-  (detached argmax of the scores) instead of the winner, so the top-1 mode is a good single prediction.
+  (detached argmax of the scores) instead of the winner, so the top-1 mode is a good single prediction;
+  with ``loss.top1_nll_weight`` also the NLL of that mode (its covariance is the one scored).
 - L_risk (stage 2): the torch risk twin on each joint mode's predicted AV trajectory against the other
   agents' mode-k Gaussians, as the expectation over the joint-mode probabilities (detached, so the risk
   term moves trajectories and covariances, never the mode probabilities).
@@ -86,17 +93,23 @@ def _gather_mode(x: Tensor, winner: Tensor) -> Tensor:
     return x.gather(2, idx).squeeze(2)
 
 
-def intention_loss(pred: Prediction, intention: Tensor) -> Tensor:
-    """Mean of the lateral and longitudinal cross-entropies over labelled predicted agents."""
+def intention_loss(pred: Prediction, intention: Tensor,
+                   class_weights: tuple[tuple[float, ...] | None, tuple[float, ...] | None] = (None, None)
+                   ) -> Tensor:
+    """Mean of the lateral and longitudinal cross-entropies over labelled predicted agents; each head's
+    classes weighted by ``class_weights`` (None: equal; the mean is then over the weights, as torch's)."""
     if pred.lateral_logits is None or pred.longitudinal_logits is None:
         return pred.loc.new_zeros(())
     valid = pred.valid
     total = pred.loc.new_zeros(())
-    for logits, labels in ((pred.lateral_logits, intention[..., 0]), (pred.longitudinal_logits, intention[..., 1])):
+    heads = ((pred.lateral_logits, intention[..., 0], class_weights[0]),
+             (pred.longitudinal_logits, intention[..., 1], class_weights[1]))
+    for logits, labels, weights in heads:
         labels = torch.where(valid, labels, torch.full_like(labels, -1))
         if bool((labels >= 0).any()):
+            w = None if weights is None else logits.new_tensor(weights)
             total = total + F.cross_entropy(logits.reshape(-1, logits.shape[-1]), labels.reshape(-1),
-                                            ignore_index=-1)
+                                            weight=w, ignore_index=-1)
         else:
             total = total + 0.0 * logits.sum()
     return total / 2.0
@@ -200,11 +213,13 @@ def compute_loss(pred: Prediction, batch: dict[str, Tensor], config: LossConfig,
     final_err = F.smooth_l1_loss(loc.gather(2, idx).squeeze(2), target.gather(2, idx).squeeze(2),
                                  reduction="none", beta=beta).sum(-1)
     final = _masked_mean(final_err, has_future)
-    nll = _masked_mean(bivariate_nll(target - loc, scale, rho), mask)
+    nll_loc = loc.detach() if config.nll_detach_mean else loc
+    nll = _masked_mean(bivariate_nll(target - nll_loc, scale, rho), mask)
     scene_has_target = mask.any(dim=(1, 2))
     ce = F.cross_entropy(pred.mode_logits, winner, reduction="none")
     cls = _masked_mean(ce, scene_has_target)
-    man = intention_loss(pred, batch["intention"])
+    man = intention_loss(pred, batch[config.intention_target],
+                         (config.lateral_class_weights, config.longitudinal_class_weights))
 
     pre = (config.reg_weight * (reg + config.final_weight * final + config.yaw_weight * yaw_term)
            + config.nll_weight * nll + config.score_weight * cls)
@@ -215,6 +230,11 @@ def compute_loss(pred: Prediction, batch: dict[str, Tensor], config: LossConfig,
         top_err = F.smooth_l1_loss(_gather_mode(pred.loc, top), target, reduction="none", beta=beta).sum(-1)
         top1 = _masked_mean(top_err, mask)
         total = total + config.reg_weight * config.top1_weight * top1
+        if config.top1_nll_weight > 0:  # the top-1 mode's sigma should cover the top-1 mode's errors
+            top_loc = _gather_mode(pred.loc, top)
+            top_loc = top_loc.detach() if config.nll_detach_mean else top_loc
+            top_nll = bivariate_nll(target - top_loc, _gather_mode(pred.scale, top), _gather_mode(pred.rho, top))
+            total = total + config.top1_nll_weight * _masked_mean(top_nll, mask)
     risk = pred.loc.new_zeros(())
     if stage == 2 and config.use_risk:
         risk = risk_term(pred, batch, config.risk_dt or dt, config.risk_max_agents)

@@ -11,8 +11,17 @@ Conventions (spec section 4), stated once:
 - ``mr_2m`` / ``min_mr_2m``: share of agents whose (min-over-K) FDE exceeds 2 m.
 - ``brier_min_fde_5s``: min FDE + (1 - p)^2, p the scene probability of that agent's min-FDE mode.
 - ``cal_1sigma`` / ``cal_2sigma``: share of top-1 ground-truth points inside the 1 / 2 sigma ellipse
-  (ideal 0.393 / 0.865).
-- ``lat_acc`` / ``lon_acc``: intention accuracy over labelled predicted agents.
+  (ideal 0.393 / 0.865), over all valid steps; ``cal_1sigma_{h}s`` / ``cal_2sigma_{h}s`` at the step of
+  horizon h only; ``nll``: mean negative log-density [nats] of the top-1 Gaussian at the valid steps.
+- ``lat_acc`` / ``lon_acc``: intention accuracy over labelled predicted agents; ``lat_recall_{class}``,
+  ``lon_recall_{class}`` and the confusion matrices ``lat_cm_{true}_{pred}`` (counts).
+- ``av_ade_5s`` / ``other_ade_5s``: top-1 ADE@5s of the AV (agent 0) and of the other agents.
+- ``joint_best_share``: share of scenes whose top-1 joint mode is the scene's best joint mode (smallest
+  mean displacement over all valid agents and steps up to the last horizon, as the winner-takes-all
+  loss picks it); ``joint_min_ade_5s``: ADE@5s under that best joint mode (the oracle of the scorer).
+- ``accel_median_pred`` / ``accel_median_true``: median |acceleration| [m/s^2] implied by the top-1
+  mean positions and by the ground truth, second differences over steps whose neighbours are valid
+  (the current position counts as step 0; needs ``current``), from a 0.01 m/s^2 histogram.
 
 Sums are kept in float64 and all-reduced across processes in :meth:`compute` when
 ``torch.distributed`` is initialised, so every rank returns the same figures.
@@ -20,11 +29,17 @@ Sums are kept in float64 and all-reduced across processes in :meth:`compute` whe
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.distributed as dist
 from torch import Tensor
 
 __all__ = ["TrajectoryMetrics", "constant_velocity"]
+
+_ACCEL_BIN = 0.01  # [m/s^2] histogram bin of the implied-acceleration medians
+_ACCEL_BINS = 4000  # up to 40 m/s^2; the last bin takes everything above
+_CLASSES = {"lat": ("left", "straight", "right"), "lon": ("accelerate", "constant", "decelerate")}
 
 
 def constant_velocity(history: Tensor, history_mask: Tensor, future_steps: int, dt: float) -> Tensor:
@@ -56,23 +71,41 @@ class TrajectoryMetrics:
         keys = []
         for h in self.horizons_s:
             keys += [f"ade_{h:g}s", f"min_ade_{h:g}s", f"n_ade_{h:g}s"]
-        keys += ["fde", "min_fde", "miss", "min_miss", "brier", "n_fde", "cal1", "cal2", "n_cal",
-                 "lat_ok", "lat_n", "lon_ok", "lon_n"]
+        keys += ["fde", "min_fde", "miss", "min_miss", "brier", "n_fde", "cal1", "cal2", "n_cal", "nll",
+                 "lat_ok", "lat_n", "lon_ok", "lon_n", "av_ade", "n_av", "other_ade", "n_other",
+                 "joint_best", "n_scenes", "joint_min_ade", "n_joint"]
+        for h in self.horizons_s:
+            keys += [f"cal1_{h:g}s", f"cal2_{h:g}s", f"n_cal_{h:g}s"]
+        for head in _CLASSES:
+            keys += [f"{head}_cm_{i}_{j}" for i in range(3) for j in range(3)]
         return keys
 
     def reset(self) -> None:
-        self._sums = torch.zeros(len(self._keys()), dtype=torch.float64)
+        self._names = self._keys()
+        self._slot = {k: i for i, k in enumerate(self._names)}
+        self._sums = torch.zeros(len(self._names), dtype=torch.float64)
+        self._accel = torch.zeros(2, _ACCEL_BINS, dtype=torch.float64)  # predicted, true
 
     def _add(self, key: str, value: Tensor | float) -> None:
-        self._sums[self._keys().index(key)] += float(value)
+        self._sums[self._slot[key]] += float(value)
+
+    def _add_accel(self, row: int, positions: Tensor, mask: Tensor) -> None:
+        """Histogram of |second difference| / dt^2 of (B, N, T+1, 2) positions with (B, N, T+1) mask."""
+        acc = positions[..., 2:, :] - 2 * positions[..., 1:-1, :] + positions[..., :-2, :]
+        ok = mask[..., 2:] & mask[..., 1:-1] & mask[..., :-2]
+        mag = torch.linalg.vector_norm(acc, dim=-1)[ok] / self.dt ** 2
+        bins = (mag / _ACCEL_BIN).floor().clamp(max=_ACCEL_BINS - 1).long()
+        self._accel[row] += torch.bincount(bins, minlength=_ACCEL_BINS).double()
 
     @torch.no_grad()
     def update(self, means: Tensor, mode_probs: Tensor, future: Tensor, future_mask: Tensor,
                valid: Tensor, *, covariances: Tensor | None = None, lateral_logits: Tensor | None = None,
-               longitudinal_logits: Tensor | None = None, intention: Tensor | None = None) -> None:
+               longitudinal_logits: Tensor | None = None, intention: Tensor | None = None,
+               current: Tensor | None = None) -> None:
         """``means`` (B, N, K, T, 2) batch frame, ``mode_probs`` (B, K), ``future`` (B, N, T, >=2),
         ``future_mask`` (B, N, T), ``valid`` (B, N) predicted agents; optional ``covariances``
-        (B, N, K, T, 2, 2), intention logits (B, N, 3) and labels (B, N, 2)."""
+        (B, N, K, T, 2, 2), intention logits (B, N, 3) and labels (B, N, 2), and the current positions
+        ``current`` (B, N, 2) for the implied accelerations."""
         b, n, k, t, _ = means.shape
         if mode_probs.shape != (b, k) or future_mask.shape != (b, n, t) or valid.shape != (b, n):
             raise ValueError(f"TrajectoryMetrics.update: shapes disagree: means {tuple(means.shape)}, "
@@ -108,6 +141,31 @@ class TrajectoryMetrics:
         self._add("min_miss", (min_fde[at_end] > self.miss_threshold).sum())
         self._add("brier", (min_fde + (1.0 - p_arg) ** 2)[at_end].sum())
         self._add("n_fde", at_end.sum())
+        # AV against the other agents, top-1 ADE at the last horizon
+        mlast = m[..., :last + 1]
+        cnt = mlast.sum(-1)
+        ade_last = (dist_top[..., :last + 1] * mlast).sum(-1) / cnt.clamp_min(1)
+        has = cnt > 0
+        self._add("av_ade", ade_last[:, 0][has[:, 0]].sum())
+        self._add("n_av", has[:, 0].sum())
+        self._add("other_ade", ade_last[:, 1:][has[:, 1:]].sum())
+        self._add("n_other", has[:, 1:].sum())
+        # joint modes: the scene's best (as the winner-takes-all loss defines it) against the top-1
+        per_mode = (dist_all[..., :last + 1] * mlast[:, :, None]).sum(dim=(1, 3))  # (B, K)
+        scene_has = mlast.sum(dim=(1, 2)) > 0
+        best = per_mode.argmin(-1)
+        self._add("joint_best", (best == top)[scene_has].sum())
+        self._add("n_scenes", scene_has.sum())
+        dist_best = dist_all.gather(2, best.view(b, 1, 1, 1).expand(b, n, 1, t)).squeeze(2)
+        ade_best = (dist_best[..., :last + 1] * mlast).sum(-1) / cnt.clamp_min(1)
+        self._add("joint_min_ade", ade_best[has].sum())
+        self._add("n_joint", has.sum())
+        if current is not None:
+            cur = current.double().cpu()[:, :, None]
+            mean_top = means.gather(2, top.view(b, 1, 1, 1, 1).expand(b, n, 1, t, 2)).squeeze(2)
+            cur_ok = valid.cpu()[..., None]
+            self._add_accel(0, torch.cat((cur, mean_top), 2), torch.cat((cur_ok, mask), 2))
+            self._add_accel(1, torch.cat((cur, gt), 2), torch.cat((cur_ok, mask), 2))
         if covariances is not None:
             cov = covariances.double().cpu()
             cov_top = cov.gather(2, top.view(b, 1, 1, 1, 1, 1).expand(b, n, 1, t, 2, 2)).squeeze(2)
@@ -117,6 +175,15 @@ class TrajectoryMetrics:
             self._add("cal1", (maha[mask] <= 1.0).sum())
             self._add("cal2", (maha[mask] <= 4.0).sum())
             self._add("n_cal", mask.sum())
+            logdet = torch.logdet(cov_top)
+            nll = 0.5 * maha + 0.5 * logdet + math.log(2 * math.pi)
+            self._add("nll", nll[mask].sum())
+            for h in self.horizons_s:
+                step = min(t, int(round(h / self.dt))) - 1
+                at = mask[..., step]
+                self._add(f"cal1_{h:g}s", (maha[..., step][at] <= 1.0).sum())
+                self._add(f"cal2_{h:g}s", (maha[..., step][at] <= 4.0).sum())
+                self._add(f"n_cal_{h:g}s", at.sum())
         if intention is not None:
             labels = intention.cpu()
             for logits, col, name in ((lateral_logits, 0, "lat"), (longitudinal_logits, 1, "lon")):
@@ -124,14 +191,20 @@ class TrajectoryMetrics:
                     continue
                 lab = labels[..., col]
                 ok = valid.cpu() & (lab >= 0)
-                self._add(f"{name}_ok", (logits.cpu().argmax(-1) == lab)[ok].sum())
+                guess = logits.cpu().argmax(-1)
+                self._add(f"{name}_ok", (guess == lab)[ok].sum())
                 self._add(f"{name}_n", ok.sum())
+                cm = torch.bincount((lab[ok] * 3 + guess[ok]).long(), minlength=9)
+                for idx in range(9):
+                    self._add(f"{name}_cm_{idx // 3}_{idx % 3}", cm[idx])
 
     def compute(self) -> dict[str, float]:
         sums = self._sums.clone()
+        accel = self._accel.clone()
         if dist.is_available() and dist.is_initialized():
             dist.all_reduce(sums)
-        s = dict(zip(self._keys(), sums.tolist(), strict=True))
+            dist.all_reduce(accel)
+        s = dict(zip(self._names, sums.tolist(), strict=True))
 
         def ratio(a: str, b: str) -> float:
             return s[a] / s[b] if s[b] > 0 else float("nan")
@@ -149,9 +222,28 @@ class TrajectoryMetrics:
         if s["n_cal"] > 0:
             out["cal_1sigma"] = ratio("cal1", "n_cal")
             out["cal_2sigma"] = ratio("cal2", "n_cal")
-        if s["lat_n"] > 0:
-            out["lat_acc"] = ratio("lat_ok", "lat_n")
-        if s["lon_n"] > 0:
-            out["lon_acc"] = ratio("lon_ok", "lon_n")
+            out["nll"] = ratio("nll", "n_cal")
+            for h in self.horizons_s:
+                out[f"cal_1sigma_{h:g}s"] = ratio(f"cal1_{h:g}s", f"n_cal_{h:g}s")
+                out[f"cal_2sigma_{h:g}s"] = ratio(f"cal2_{h:g}s", f"n_cal_{h:g}s")
+        for head, classes in _CLASSES.items():
+            if s[f"{head}_n"] <= 0:
+                continue
+            out[f"{head}_acc"] = ratio(f"{head}_ok", f"{head}_n")
+            for i, name in enumerate(classes):
+                row = sum(s[f"{head}_cm_{i}_{j}"] for j in range(3))
+                out[f"{head}_recall_{name}"] = s[f"{head}_cm_{i}_{i}"] / row if row > 0 else float("nan")
+                for j in range(3):
+                    out[f"{head}_cm_{i}_{j}"] = s[f"{head}_cm_{i}_{j}"]
+        out[f"av_ade_{hl}"] = ratio("av_ade", "n_av")
+        out[f"other_ade_{hl}"] = ratio("other_ade", "n_other")
+        out["joint_best_share"] = ratio("joint_best", "n_scenes")
+        out[f"joint_min_ade_{hl}"] = ratio("joint_min_ade", "n_joint")
+        for row, name in ((0, "pred"), (1, "true")):
+            counts = accel[row]
+            total = float(counts.sum())
+            if total > 0:
+                median_bin = int(torch.searchsorted(torch.cumsum(counts, 0), torch.tensor(total / 2, dtype=torch.float64)))
+                out[f"accel_median_{name}"] = (median_bin + 0.5) * _ACCEL_BIN
         out["num_agents"] = s["n_ade_" + f"{self.horizons_s[0]:g}s"]
         return out

@@ -95,17 +95,26 @@ def build_datasets(config: ExperimentConfig, *, splits: tuple[str, ...] | None =
 
     names = {"train": d.train_split, "val": d.val_split, "test": d.test_split}
     for split in wanted:
-        ds = SceneDataset(Path(d.path), split=names[split])
-        if len(ds) == 0:
+        scenes = []
+        for path in data_paths(d.path):  # a mixture: the caches' scenes together, each capped alike
+            ds = SceneDataset(path, split=names[split])
+            if len(ds) == 0:
+                continue  # a small cache of a mixture may lack a split; all of them empty is an error
+            cap = d.max_samples if split == "train" else d.max_eval_samples
+            count = len(ds) if not cap else min(cap, len(ds))
+            # evenly spaced over the split (so a capped split still covers every episode), read in shard
+            # order so each shard file is decoded once, then held in memory for shuffled epochs
+            picks = np.unique(np.linspace(0, len(ds) - 1, count).round().astype(np.int64))
+            scenes += [ds[int(i)] for i in tqdm(picks, desc=f"load {split}", leave=False, disable=not progress)]
+        if not scenes:
             raise ValueError(f"data.path {d.path}: split {names[split]!r} holds no scenes")
-        cap = d.max_samples if split == "train" else d.max_eval_samples
-        count = len(ds) if not cap else min(cap, len(ds))
-        # evenly spaced over the split (so a capped split still covers every episode), read in shard
-        # order so each shard file is decoded once, then held in memory for shuffled epochs
-        picks = np.unique(np.linspace(0, len(ds) - 1, count).round().astype(np.int64))
-        scenes = [ds[int(i)] for i in tqdm(picks, desc=f"load {split}", leave=False, disable=not progress)]
         out[split] = _SceneList(scenes)
     return out
+
+
+def data_paths(path: str) -> list[Path]:
+    """The caches of ``data.path``: one folder, or several separated by commas (a mixture)."""
+    return [Path(p.strip()) for p in path.split(",") if p.strip()]
 
 
 class _SceneList(Dataset[Any]):
@@ -169,7 +178,8 @@ def evaluate(model: nn.Module, loader: DataLoader[Any], config: ExperimentConfig
             sums += torch.tensor([float(terms.total) * nb, float(terms.man) * nb, nb], dtype=torch.float64)
             metrics.update(pred.means(), pred.mode_probs(), batch["future"], batch["future_mask"],
                            pred.valid, covariances=pred.covariances(), lateral_logits=pred.lateral_logits,
-                           longitudinal_logits=pred.longitudinal_logits, intention=batch["intention"])
+                           longitudinal_logits=pred.longitudinal_logits,
+                           intention=batch[config.loss.intention_target], current=batch["history"][:, :, -1, :2])
     if dist.is_initialized():
         dist.all_reduce(sums)
     out = metrics.compute()
@@ -365,9 +375,11 @@ def evaluate_checkpoint(path: str | Path, *, split: str = "test", config: Experi
             pred: Prediction = model(batch)
             ours.update(pred.means(), pred.mode_probs(), batch["future"], batch["future_mask"], pred.valid,
                         covariances=pred.covariances(), lateral_logits=pred.lateral_logits,
-                        longitudinal_logits=pred.longitudinal_logits, intention=batch["intention"])
+                        longitudinal_logits=pred.longitudinal_logits,
+                        intention=batch[ckpt.config.loss.intention_target], current=batch["history"][:, :, -1, :2])
             base = constant_velocity(batch["history"], batch["history_mask"], ckpt.config.model.future_steps, dt)
-            cv.update(base, torch.ones(base.shape[0], 1), batch["future"], batch["future_mask"], pred.valid)
+            cv.update(base, torch.ones(base.shape[0], 1), batch["future"], batch["future_mask"], pred.valid,
+                      current=batch["history"][:, :, -1, :2])
     return {"irpred": ours.compute(), "constant_velocity": cv.compute(),
             "samples": {"count": float(len(ds))}}  # type: ignore[arg-type]
 
