@@ -149,3 +149,12 @@ def test_calibrate_checkpoint_fits_the_validation_split(tmp_path: Path) -> None:
     err = lambda r: abs(r["cal_1sigma"] - COVERAGE_TARGETS[0]) + abs(r["cal_2sigma"] - COVERAGE_TARGETS[1])  # noqa: E731
     assert err(after) < err(before)
     assert err(after) < 0.15
+
+
+def test_kinematic_settings_are_validated() -> None:
+    from irpred.model import ConfigError
+
+    for bad in ({"control_gain": 0.0}, {"control_knots": 1}, {"max_accel": -1.0},
+                {"calibration_speed_edges": (8.0, 2.0)}):
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            ModelConfig(**{**TINY, **bad})  # type: ignore[arg-type]

@@ -55,7 +55,7 @@ train:
   select_metric: ade_5s
 data:
   source: cache
-  path: data_cache/highway_intersection
+  path: data_cache/highway/intersection-v0,data_cache/highway/roundabout-v0,data_cache/highway/merge-v0
   train_split: train
   val_split: val
   test_split: test

@@ -125,6 +125,10 @@ class ModelConfig:
     control_knots: int = 11
     max_accel: float = 8.0  # [m/s^2] bound of the decoded acceleration (highway-env brakes at up to ~6)
     max_turn_rate: float = 1.5  # [rad/s] bound of the decoded turn rate (a 7 m/s turn of 10 m radius: 0.7)
+    # multiplies the control head's output before the tanh: a position 5 s ahead moves by ~100 m per unit
+    # of the raw acceleration output, 10x the offset decoder's position_scale, so Adam's steps in function
+    # space are 10x larger there unless this gain scales them down
+    control_gain: float = 1.0
     # a per-(history-encoder group, speed band, step) factor on sigma, fitted after training on the
     # validation split (irpred calibrate) and stored in the checkpoint as the buffer sigma_calibration;
     # speed bands are split at calibration_speed_edges [m/s] (the agent's current speed)
@@ -149,6 +153,7 @@ class ModelConfig:
             raise ConfigError(f"model.control_knots must be >= 2, got {self.control_knots}")
         _finite(p + "max_accel", self.max_accel, low=0.0, low_open=True)
         _finite(p + "max_turn_rate", self.max_turn_rate, low=0.0, low_open=True)
+        _finite(p + "control_gain", self.control_gain, low=0.0, low_open=True)
         for key in ("future_steps", "num_modes", "hidden_dim", "num_heads", "ff_dim",
                     "lstm_layers", "num_map_types", "category_dim", "num_agent_layers",
                     "intention_dim", "decoder_dim"):
@@ -304,11 +309,12 @@ class DataConfig:
     current directory) with splits ``train_split`` / ``val_split``; ``source: synthetic`` generates
     ``num_train`` / ``num_val`` small kinematic scenes deterministically from ``seed`` (tests,
     benchmarks). ``max_samples`` caps the train split and ``max_eval_samples`` the val and test splits
-    (0 = all), keeping evenly spaced samples.
+    (0 = all), keeping evenly spaced samples. ``path`` may name several caches separated by commas (a
+    mixture, each cache capped alike); the default is the built-in benchmark's three environments.
     """
 
     source: str = "cache"
-    path: str = "data_cache/highway_intersection"
+    path: str = "data_cache/highway/intersection-v0,data_cache/highway/roundabout-v0,data_cache/highway/merge-v0"
     train_split: str = "train"
     val_split: str = "val"
     test_split: str = "test"
@@ -394,7 +400,7 @@ def _build(kind: type[_T], raw: Any, where: str) -> _T:
                 raise ConfigError(f"{where}.{key} must be a list of 3 numbers")
             values[key] = tuple(float(w) if isinstance(w, int) and not isinstance(w, bool) else w
                                 for w in values[key])
-    for key in ("max_accel", "max_turn_rate", "dt", "dropout", "relative_distance_scale", "position_scale", "velocity_scale", "min_sigma", "max_rho", "lr",
+    for key in ("max_accel", "max_turn_rate", "control_gain", "dt", "dropout", "relative_distance_scale", "position_scale", "velocity_scale", "min_sigma", "max_rho", "lr",
                 "weight_decay", "lr_gamma", "grad_clip_norm", "tau", "reg_weight", "final_weight",
                 "yaw_weight", "nll_weight", "score_weight", "top1_weight", "smooth_l1_beta", "risk_dt",
                 "top1_nll_weight"):

@@ -65,9 +65,10 @@ class JointDecoder(nn.Module):
     def __init__(self, hidden_dim: int, decoder_dim: int, num_modes: int, future_steps: int,
                  min_sigma: float, max_rho: float, dt: float, velocity_prior: bool,
                  position_scale: float = 1.0, kinematic: bool = False, control_knots: int = 11,
-                 max_accel: float = 8.0, max_turn_rate: float = 1.5) -> None:
+                 max_accel: float = 8.0, max_turn_rate: float = 1.5, control_gain: float = 1.0) -> None:
         super().__init__()
         self.kinematic = kinematic
+        self.control_gain = control_gain
         self.dt = dt
         self.max_accel = max_accel
         self.max_turn_rate = max_turn_rate
@@ -107,7 +108,7 @@ class JointDecoder(nn.Module):
         feat = self.trunk(pair)
         controls = None
         if self.kinematic:
-            raw = torch.tanh(self.controls(feat).view(b, n, k, self.control_knots, 2))
+            raw = torch.tanh(self.control_gain * self.controls(feat).view(b, n, k, self.control_knots, 2))
             bounds = raw.new_tensor([self.max_accel, self.max_turn_rate])
             controls = torch.einsum("tj,bnkjc->bnktc", self.interp, raw * bounds)
             v = velocity[:, :, None, :].expand(b, n, k, 2)

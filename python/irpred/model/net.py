@@ -147,7 +147,7 @@ class IRPred(nn.Module):
                                     config.min_sigma, config.max_rho, config.dt, config.velocity_prior,
                                     config.position_scale, kinematic=config.kinematic,
                                     control_knots=config.control_knots, max_accel=config.max_accel,
-                                    max_turn_rate=config.max_turn_rate)
+                                    max_turn_rate=config.max_turn_rate, control_gain=config.control_gain)
         self.scorer = ModeScorer(config.decoder_dim)
         if config.av_embedding:
             self.av_embedding = nn.Parameter(torch.zeros(d))
