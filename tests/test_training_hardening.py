@@ -93,7 +93,7 @@ def test_evaluate_with_a_missing_data_path_says_pass_data(tmp_path: Path, capsys
     assert cli_main(["evaluate", "--checkpoint", str(tmp_path / "run"), "--config", "default",
                      "--no-progress"]) == 2
     err = capsys.readouterr().err
-    assert "data.path data_cache/highway_intersection: no scene cache there" in err and "--data DIR" in err
+    assert "data.path data_cache/highway/intersection-v0: no scene cache there" in err and "--data DIR" in err
     assert len(err.strip().splitlines()) == 1
 
 

@@ -79,9 +79,11 @@ def _with_data_dir(config: Any, data: Path | None) -> Any:
 
     if data is not None:
         config = dataclasses.replace(config, data=dataclasses.replace(config.data, source="cache", path=str(data)))
-    if config.data.source == "cache" and not (Path(config.data.path) / "index.json").is_file():
+    # data.path may list several caches separated by commas (the three-environment benchmark)
+    missing = [p for p in str(config.data.path).split(",") if not (Path(p) / "index.json").is_file()]
+    if config.data.source == "cache" and missing:
         where = "--data" if data is not None else "data.path"
-        raise UsageError(f"{where} {config.data.path}: no scene cache there (no index.json; relative paths are "
+        raise UsageError(f"{where} {missing[0]}: no scene cache there (no index.json; relative paths are "
                          f"taken from the current folder {Path.cwd()}); build one with `irpred data generate` "
                          "and pass it with --data DIR")
     return config
