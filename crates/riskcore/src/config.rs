@@ -98,7 +98,8 @@ pub struct RiskConfig {
     pub combine: Combine,
     /// Variance (m^2) of the isotropic covariance that replaces an exactly-zero covariance (0.1).
     pub zero_cov_fallback: f64,
-    /// A (c, j, m, t) whose probability is provably below this is skipped (1e-12).
+    /// A (c, j, m, t) whose probability is provably below this is skipped (1e-10, the spec's
+    /// certified-gating bound).
     pub gate_probability: f64,
     /// `etp` mode: centre gate in metres (5.0).
     pub etp_gate_m: f64,

@@ -120,6 +120,11 @@ def validate_batch(batch: dict[str, Tensor], num_map_types: int) -> None:
 class IRPred(nn.Module):
     """The joint predictor; ``forward(batch) -> Prediction``. Sizes and switches: :class:`ModelConfig`."""
 
+    # buffers of the sigma calibration (registered when config.sigma_calibration is on)
+    sigma_calibration: Tensor
+    type_group: Tensor
+    speed_edges: Tensor
+
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
         self.config = config

@@ -243,7 +243,8 @@ class TrajectoryMetrics:
             counts = accel[row]
             total = float(counts.sum())
             if total > 0:
-                median_bin = int(torch.searchsorted(torch.cumsum(counts, 0), torch.tensor(total / 2, dtype=torch.float64)))
+                half = torch.tensor(total / 2, dtype=torch.float64)
+                median_bin = int(torch.searchsorted(torch.cumsum(counts, 0), half))
                 out[f"accel_median_{name}"] = (median_bin + 0.5) * _ACCEL_BIN
         out["num_agents"] = s["n_ade_" + f"{self.horizons_s[0]:g}s"]
         return out
