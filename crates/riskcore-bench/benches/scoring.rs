@@ -1,9 +1,10 @@
 //! Criterion benches of the whole scoring call on the deterministic workloads of
 //! `riskcore_bench::workloads` (release profile): `cargo bench -p riskcore-bench --bench scoring`.
 //!
-//! - `score/intersection`: 4096 candidates x 16 agents x 1 mode x 50 steps (junction scene).
+//! - `score/stress`: 4096 candidates x 16 agents x 1 mode x 50 steps (the junction crash scene).
 //! - `score/multi_modal`: the same with 6 modes.
 //! - `score/dense`: 1024 x 16 x 1 x 50, every agent within 3 m; throughput in (c, j, m, t) evaluations.
+//! - `planning/cycle_*`: the recorded planning cycles of `benches/fixtures/planning`.
 //! - `probability/dense`: `collision_probability` alone on the dense workload.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
@@ -23,7 +24,7 @@ fn bench_scoring(c: &mut Criterion) {
     group.warm_up_time(std::time::Duration::from_secs(1));
     group.measurement_time(std::time::Duration::from_secs(5));
     for (name, wl) in [
-        ("intersection", workloads::intersection()),
+        ("stress", workloads::intersection()),
         ("multi_modal", workloads::multi_modal()),
         ("dense", workloads::dense()),
     ] {
@@ -31,6 +32,19 @@ fn bench_scoring(c: &mut Criterion) {
         group.throughput(Throughput::Elements(wl.evaluations() as u64));
         group.bench_function(name, |b| {
             b.iter(|| score(&scene, &config, threads()).expect("valid workload"))
+        });
+    }
+    group.finish();
+    // The recorded planning cycles (benches/fixtures/planning, the same files bench_scoring.py reads).
+    let mut group = c.benchmark_group("planning");
+    group.sample_size(10);
+    group.warm_up_time(std::time::Duration::from_secs(1));
+    group.measurement_time(std::time::Duration::from_secs(5));
+    for fx in riskcore_bench::fixtures::planning_fixtures().expect("planning fixtures") {
+        let scene = fx.scene();
+        group.throughput(Throughput::Elements(fx.evaluations() as u64));
+        group.bench_function(fx.name.as_str(), |b| {
+            b.iter(|| score(&scene, &fx.config, threads()).expect("valid fixture"))
         });
     }
     group.finish();
