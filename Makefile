@@ -32,6 +32,7 @@ test-python: install
 lint: install
 	$(BIN)/ruff check python/irpred
 	$(BIN)/python -m mypy
+	cargo clippy --workspace --all-targets -- -D warnings
 
 test: lint test-rust test-python
 

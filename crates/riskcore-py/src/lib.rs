@@ -256,6 +256,28 @@ fn agent_mass(py: Python<'_>, agent_type: &str, length: f64, width: f64) -> PyRe
     Ok(t.mass(length, width))
 }
 
+/// The core's agent rules as data: fixed masses (kg) by type name, the vehicle mass regression
+/// (a, b, e) and its floor, and the unprotected types (one source for the Python side).
+#[pyfunction]
+fn agent_tables(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    use riskcore::agent::{FIXED_MASS_KG, MIN_VEHICLE_MASS_KG, VEHICLE_MASS_REGRESSION};
+    let d = PyDict::new(py);
+    let fixed = PyDict::new(py);
+    for (t, m) in FIXED_MASS_KG {
+        fixed.set_item(t.name(), m)?;
+    }
+    d.set_item("fixed_mass_kg", fixed)?;
+    d.set_item("vehicle_mass_regression", VEHICLE_MASS_REGRESSION.to_vec())?;
+    d.set_item("min_vehicle_mass_kg", MIN_VEHICLE_MASS_KG)?;
+    let unprotected: Vec<&str> = riskcore::AgentType::ALL
+        .iter()
+        .filter(|t| !t.is_protected())
+        .map(|t| t.name())
+        .collect();
+    d.set_item("unprotected_types", unprotected)?;
+    Ok(d)
+}
+
 /// The number of threads a call with `num_threads=None` uses in this process.
 #[pyfunction]
 fn default_num_threads(py: Python<'_>) -> PyResult<usize> {
@@ -272,6 +294,7 @@ fn _riskcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(validate_config, m)?)?;
     m.add_function(wrap_pyfunction!(harm_models, m)?)?;
     m.add_function(wrap_pyfunction!(agent_mass, m)?)?;
+    m.add_function(wrap_pyfunction!(agent_tables, m)?)?;
     m.add_function(wrap_pyfunction!(default_num_threads, m)?)?;
     m.add("MAX_NUM_THREADS", MAX_NUM_THREADS)?;
     m.add("AGENT_TYPES", AgentType::NAMES.to_vec())?;

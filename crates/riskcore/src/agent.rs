@@ -96,19 +96,36 @@ impl AgentType {
     /// Mass in kg from the type rule of the spec; car, van and unknown from the **true** size:
     /// m = -1333.5 + 526.9 (l w)^0.8.
     pub fn mass(self, length: f64, width: f64) -> f64 {
-        match self {
-            AgentType::Car | AgentType::Van | AgentType::Unknown => {
+        match self.fixed_mass() {
+            Some(m) => m,
+            None => {
                 // Regression of the reference (Geisslinger et al.); clamp so tiny boxes keep a positive mass.
-                (-1333.5 + 526.9 * (length * width).powf(0.8)).max(MIN_VEHICLE_MASS_KG)
+                let [a, b, e] = VEHICLE_MASS_REGRESSION;
+                (a + b * (length * width).powf(e)).max(MIN_VEHICLE_MASS_KG)
             }
-            AgentType::Truck => 25_000.0,
-            AgentType::Bus => 13_000.0,
-            AgentType::Motorcycle => 250.0,
-            AgentType::Cyclist => 90.0,
-            AgentType::Pedestrian => 75.0,
         }
     }
+
+    /// The type's fixed mass in kg, `None` for the types whose mass comes from their size.
+    pub fn fixed_mass(self) -> Option<f64> {
+        FIXED_MASS_KG
+            .iter()
+            .find(|(t, _)| *t == self)
+            .map(|(_, m)| *m)
+    }
 }
+
+/// The fixed masses (kg) of the spec's type rule, as data (the binding exports it; one source).
+pub const FIXED_MASS_KG: [(AgentType, f64); 5] = [
+    (AgentType::Truck, 25_000.0),
+    (AgentType::Bus, 13_000.0),
+    (AgentType::Motorcycle, 250.0),
+    (AgentType::Cyclist, 90.0),
+    (AgentType::Pedestrian, 75.0),
+];
+
+/// The vehicle mass regression m = a + b (l w)^e (car, van, unknown), [a, b, e].
+pub const VEHICLE_MASS_REGRESSION: [f64; 3] = [-1333.5, 526.9, 0.8];
 
 /// The regression goes negative below about 2.3 m^2 of footprint; a vehicle never weighs less than this.
 pub const MIN_VEHICLE_MASS_KG: f64 = 100.0;

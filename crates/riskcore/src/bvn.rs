@@ -510,6 +510,7 @@ pub fn tetrachoric_rectangle(a1: f64, b1: f64, a2: f64, b2: f64, rho: f64) -> f6
 /// only the first `n` (1..=3) are integrated, the others return 0. The paper mode's three agent
 /// points share one covariance, so their three rectangles share rho.
 #[inline(always)]
+#[allow(clippy::needless_range_loop)] // lane-indexed loops are what the vectoriser packs
 pub fn tetrachoric_rectangles(rects: &[[f64; 4]; 3], n: usize, rho: f64) -> [f64; 3] {
     // Unused slots get a rectangle 40 standard deviations out: its density terms are below 1e-300
     // and do not lengthen the series.

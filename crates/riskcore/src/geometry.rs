@@ -304,6 +304,7 @@ impl ReferencePath {
 
 /// Squared distance of `p` to one segment [ax, ay, dx, dy, 1/|d|²] of a [`ReferencePath`].
 #[inline]
+#[allow(clippy::manual_clamp)] // plain comparisons: no NaN handling needed (validated input)
 fn segment_distance2(s: &[f64; 5], p: [f64; 2]) -> f64 {
     let (wx, wy) = (p[0] - s[0], p[1] - s[1]);
     let t = (wx * s[2] + wy * s[3]) * s[4];

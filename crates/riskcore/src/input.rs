@@ -183,6 +183,15 @@ impl Scene<'_> {
     /// order: shapes and empty extents, NaN/inf (first offending multi-index, row-major), ranges
     /// (sizes, masses, dt, mode probabilities), covariances. Inputs are never modified.
     pub fn validate(&self) -> Result<Dims, RiskError> {
+        let dims = self.check_shapes()?;
+        self.check_finite()?;
+        self.check_ranges()?;
+        self.check_covariances(&dims)?;
+        Ok(dims)
+    }
+
+    /// Every array's shape against C, T (from `ego_states`), N and M (from `agent_means`).
+    fn check_shapes(&self) -> Result<Dims, RiskError> {
         // --- shapes
         let es = self.ego_states.shape();
         if es[2] != 3 && es[2] != 4 {
@@ -267,6 +276,17 @@ impl Scene<'_> {
                 ma.shape(),
             ));
         }
+        Ok(Dims {
+            n_candidates: c,
+            n_steps: t,
+            n_agents: n,
+            n_modes: m,
+            ego_has_speed: es[2] == 4,
+        })
+    }
+
+    /// No NaN or infinity anywhere (arrays and polylines).
+    fn check_finite(&self) -> Result<(), RiskError> {
         // --- NaN / inf
         first_non_finite("ego_states", &self.ego_states)?;
         first_non_finite("agent_means", &self.agent_means)?;
@@ -290,6 +310,11 @@ impl Scene<'_> {
         if let Some(p) = &self.reference_path {
             check_polyline("reference_path", None, p)?;
         }
+        Ok(())
+    }
+
+    /// Positive step length, sizes and masses; mode probabilities in [0, 1] summing to 1.
+    fn check_ranges(&self) -> Result<(), RiskError> {
         // --- ranges
         positive_scalar("dt", self.dt)?;
         positive_scalar("ego_length", self.ego.length)?;
@@ -341,6 +366,12 @@ impl Scene<'_> {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// Every covariance symmetric positive semi-definite (or exactly zero).
+    fn check_covariances(&self, dims: &Dims) -> Result<(), RiskError> {
+        let (n, m, t) = (dims.n_agents, dims.n_modes, dims.n_steps);
         // --- covariances
         for j in 0..n {
             for k in 0..m {
@@ -357,12 +388,6 @@ impl Scene<'_> {
                 }
             }
         }
-        Ok(Dims {
-            n_candidates: c,
-            n_steps: t,
-            n_agents: n,
-            n_modes: m,
-            ego_has_speed: es[2] == 4,
-        })
+        Ok(())
     }
 }

@@ -173,56 +173,17 @@ fn score_impl(
     }
     reserve_outputs(dims.n_candidates, dims.n_agents)?;
     let pool = thread_pool(num_threads)?;
-    let (length, width) = (scene.ego.length, scene.ego.width);
-    let per_candidate = |scratch: &mut Scratch, c: usize| -> Result<CandidateResult, RiskError> {
-        let ego = ego_steps(scene, &dims, c);
-        let mut risks = Vec::with_capacity(dims.n_agents);
-        candidate_risk_on(isa, &ego, &table, config, exhaustive, scratch, &mut risks);
-        let boxes = ego.iter().map(|e| Obb {
-            centre: [e.x, e.y],
-            cos: e.cos,
-            sin: e.sin,
-            half_extents: [0.5 * length, 0.5 * width],
-        });
-        let hit = boundary.first_hit(boxes);
-        let (r_b, k_b) = match hit {
-            Some(k) => (boundary_harm(ego[k].speed), k as i64),
-            None => (0.0, -1),
-        };
-        let costs = ethical_costs(
-            &risks,
-            r_b,
-            config,
-            &mut Vec::with_capacity(dims.n_agents + 1),
-        );
-        // One hint per candidate: its steps' nearest segments follow each other along the path.
-        let hint = std::cell::Cell::new(0);
-        let lateral = reference
-            .as_ref()
-            .map(|r| move |p: [f64; 2]| r.distance_with_hint(p, &hint));
-        let lateral_dyn: Option<&dyn Fn([f64; 2]) -> f64> =
-            lateral.as_ref().map(|f| f as &dyn Fn([f64; 2]) -> f64);
-        let planner = planner_terms(&ego, scene.dt, config, lateral_dyn)?;
-        let validity = validity_level(
-            kinematic_valid(&ego, scene.dt, config),
-            overlaps_mean_agent(&ego, length, width, &table),
-            hit.is_some(),
-            &risks,
-            config,
-        );
-        Ok(CandidateResult {
-            cost: config.w_risk * costs.risk_loss + planner,
-            risk_loss: costs.risk_loss,
-            safety: costs.safety,
-            care: costs.care,
-            responsiveness: costs.responsiveness,
-            boundary_harm: r_b,
-            boundary_step: k_b,
-            validity,
-            risks,
-            work: std::mem::take(&mut scratch.counts),
-        })
+    let call = Call {
+        scene,
+        dims: &dims,
+        table: &table,
+        boundary: &boundary,
+        reference: reference.as_ref(),
+        config,
+        exhaustive,
+        isa,
     };
+    let per_candidate = |scratch: &mut Scratch, c: usize| score_candidate(&call, scratch, c);
     let results: Vec<CandidateResult> = pool.install(|| {
         (0..dims.n_candidates)
             .into_par_iter()
@@ -270,6 +231,85 @@ fn score_impl(
     }
     out.best = best_candidate(&out.validity, &out.cost).unwrap_or(0);
     Ok((out, work))
+}
+
+/// Everything one scoring call shares between its candidates.
+struct Call<'a, 's> {
+    scene: &'a Scene<'s>,
+    dims: &'a crate::input::Dims,
+    table: &'a AgentTable,
+    boundary: &'a RoadBoundary,
+    reference: Option<&'a ReferencePath>,
+    config: &'a RiskConfig,
+    exhaustive: bool,
+    isa: Isa,
+}
+
+/// One candidate of a call: its risks per agent, boundary hit, ethical costs, planner terms and
+/// validity. Computed entirely by one thread, so results do not depend on the thread count.
+fn score_candidate(
+    call: &Call<'_, '_>,
+    scratch: &mut Scratch,
+    c: usize,
+) -> Result<CandidateResult, RiskError> {
+    let Call {
+        scene,
+        dims,
+        table,
+        boundary,
+        reference,
+        config,
+        exhaustive,
+        isa,
+    } = *call;
+    let (length, width) = (scene.ego.length, scene.ego.width);
+    let ego = ego_steps(scene, dims, c);
+    let mut risks = Vec::with_capacity(dims.n_agents);
+    candidate_risk_on(isa, &ego, table, config, exhaustive, scratch, &mut risks);
+    let boxes = ego.iter().map(|e| Obb {
+        centre: [e.x, e.y],
+        cos: e.cos,
+        sin: e.sin,
+        half_extents: [0.5 * length, 0.5 * width],
+    });
+    let hit = boundary.first_hit(boxes);
+    let (r_b, k_b) = match hit {
+        Some(k) => (boundary_harm(ego[k].speed), k as i64),
+        None => (0.0, -1),
+    };
+    let costs = ethical_costs(
+        &risks,
+        r_b,
+        config,
+        &mut Vec::with_capacity(dims.n_agents + 1),
+    );
+    // One hint per candidate: its steps' nearest segments follow each other along the path.
+    let hint = std::cell::Cell::new(0);
+    let lateral = reference
+        .as_ref()
+        .map(|r| move |p: [f64; 2]| r.distance_with_hint(p, &hint));
+    let lateral_dyn: Option<&dyn Fn([f64; 2]) -> f64> =
+        lateral.as_ref().map(|f| f as &dyn Fn([f64; 2]) -> f64);
+    let planner = planner_terms(&ego, scene.dt, config, lateral_dyn)?;
+    let validity = validity_level(
+        kinematic_valid(&ego, scene.dt, config),
+        overlaps_mean_agent(&ego, length, width, table),
+        hit.is_some(),
+        &risks,
+        config,
+    );
+    Ok(CandidateResult {
+        cost: config.w_risk * costs.risk_loss + planner,
+        risk_loss: costs.risk_loss,
+        safety: costs.safety,
+        care: costs.care,
+        responsiveness: costs.responsiveness,
+        boundary_harm: r_b,
+        boundary_step: k_b,
+        validity,
+        risks,
+        work: std::mem::take(&mut scratch.counts),
+    })
 }
 
 /// A zeroed vector of the product of `dims` elements, allocated fallibly: [`RiskError::Memory`]

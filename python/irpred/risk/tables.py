@@ -2,11 +2,9 @@
 
 The Rust core (``crates/riskcore``) is the one source of truth and the extension is always imported:
 :func:`harm_tables` and :func:`risk_defaults` read its data functions (``_riskcore.harm_models()``,
-``_riskcore.default_config()``) and :data:`AGENT_TYPES` is the core's list. The mass rule is the one
-exception: the extension exports it only as a function (``_riskcore.agent_mass``), not as data, so
-its constants are written out below (:data:`FIXED_MASS_KG`, :data:`VEHICLE_MASS_REGRESSION`,
-:data:`MIN_VEHICLE_MASS_KG`) and ``tests/test_rust_vs_references.py`` checks :func:`agent_mass`
-against the core's function for every type.
+``_riskcore.default_config()``, ``_riskcore.agent_tables()``: the masses, the mass regression and the
+unprotected types) and :data:`AGENT_TYPES` is the core's list; ``tests/test_rust_vs_references.py``
+also checks :func:`agent_mass` against the core's function for every type.
 
 Harm (spec section 3): each selectable model (:class:`HarmTable`) says which party model
 (:class:`PartyHarm`) applies to a protected party hit by a protected one, to a protected party hit by
@@ -27,16 +25,15 @@ __all__ = [
     "harm_tables", "resolve_config", "risk_defaults", "vehicle_mass",
 ]
 
-#: Types that get the vulnerable-road-user harm model (everything else is protected).
-UNPROTECTED_TYPES: frozenset[str] = frozenset({"motorcycle", "cyclist", "pedestrian"})
-#: Fixed masses in kg; car, van and unknown use :func:`vehicle_mass` from their true size.
-FIXED_MASS_KG: dict[str, float] = {
-    "truck": 25_000.0, "bus": 13_000.0, "motorcycle": 250.0, "cyclist": 90.0, "pedestrian": 75.0,
-}
-#: Mass regression m = a + b (l w)^e of the reference (Geisslinger et al.), clamped below.
-VEHICLE_MASS_REGRESSION: tuple[float, float, float] = (-1333.5, 526.9, 0.8)
-#: The regression goes negative for tiny footprints; a vehicle never weighs less (``MIN_VEHICLE_MASS_KG``).
-MIN_VEHICLE_MASS_KG = 100.0
+_AGENT_TABLES = _riskcore.agent_tables()
+#: Types that get the vulnerable-road-user harm model (everything else is protected); from the core.
+UNPROTECTED_TYPES: frozenset[str] = frozenset(_AGENT_TABLES["unprotected_types"])
+#: Fixed masses in kg; car, van and unknown use :func:`vehicle_mass` from their true size (the core's).
+FIXED_MASS_KG: dict[str, float] = dict(_AGENT_TABLES["fixed_mass_kg"])
+#: Mass regression m = a + b (l w)^e of the reference (Geisslinger et al.), clamped below (the core's).
+VEHICLE_MASS_REGRESSION: tuple[float, float, float] = tuple(_AGENT_TABLES["vehicle_mass_regression"])
+#: The regression goes negative for tiny footprints; a vehicle never weighs less (the core's).
+MIN_VEHICLE_MASS_KG: float = float(_AGENT_TABLES["min_vehicle_mass_kg"])
 
 #: Impact-area classification schemes of the harm tables.
 AREA_SCHEMES: tuple[str, ...] = ("none", "4sym", "4asym", "12sym", "12asym")
