@@ -69,8 +69,8 @@ _EXPORTS: dict[str, str] = {
     "InternalError": "irpred.risk",
     "PrecisionWarning": "irpred.risk",  # float32 positions too coarse for 1 cm (a UserWarning)
     # the two other config errors share the class name ConfigError in their modules
-    "ExperimentConfigError": "irpred.model.config:ConfigError",
-    "SceneConfigError": "irpred.data.config:ConfigError",
+    "ExperimentConfigError": "irpred.model.config:ExperimentConfigError",
+    "SceneConfigError": "irpred.data.config:SceneConfigError",
     "CheckpointError": "irpred.training.checkpoint",
     "BatchError": "irpred.model.net",
     "SceneError": "irpred.scene",

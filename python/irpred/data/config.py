@@ -17,8 +17,13 @@ from typing import Any
 import yaml
 
 
-class ConfigError(ValueError):
-    """A configuration value or file breaks a rule; the message names the file, key and rule."""
+class SceneConfigError(ValueError):
+    """A scene-data configuration value or file breaks a rule; the message names the file, key and
+    rule."""
+
+
+#: The former name, kept for importers (``irpred.SceneConfigError`` is the exported one).
+ConfigError = SceneConfigError
 
 
 @dataclass(frozen=True)

@@ -68,7 +68,8 @@ class HighwayConfig:
             raise ConfigError(f"HighwayConfig.policy_mix: unknown policies {unknown}; known: {POLICIES}")
         weights = list(self.policy_mix.values())
         if not weights or any(not np.isfinite(w) or w < 0 for w in weights) or sum(weights) <= 0:
-            raise ConfigError(f"HighwayConfig.policy_mix weights must be >= 0 with a positive sum, got {self.policy_mix}")
+            raise ConfigError("HighwayConfig.policy_mix weights must be >= 0 with a positive sum, "
+                              f"got {self.policy_mix}")
         for name in ("max_duration_s", "post_terminal_s", "yield_distance", "yield_horizon_s"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"HighwayConfig.{name} must be > 0, got {getattr(self, name)!r}")

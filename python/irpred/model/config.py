@@ -43,8 +43,13 @@ __all__ = [
 INTENTION_TARGETS = ("intention", "intention_rule")  # batch keys the intention loss can train on
 
 
-class ConfigError(ValueError):
-    """A configuration value is missing, unknown, of the wrong type or out of range."""
+class ExperimentConfigError(ValueError):
+    """An experiment (model / training) configuration value is missing, unknown, of the wrong type or
+    out of range."""
+
+
+#: The former name, kept for importers (``irpred.ExperimentConfigError`` is the exported one).
+ConfigError = ExperimentConfigError
 
 
 def _positive_int(name: str, value: Any) -> None:
@@ -82,7 +87,8 @@ class ModelConfig:
     ``use_relative_encoding=False`` replaces the relative edge features r_ij by absolute AV-frame
     poses (the DIPP-style baseline; the model is then no longer frame-invariant).
     ``map_neighbors`` is the number of nearest polylines (by point distance) each agent attends to
-    (0 = all; DIPP gives each agent 10 map elements). ``velocity_prior=True`` makes the decoded means offsets from the constant-velocity extrapolation
+    (0 = all; DIPP gives each agent 10 map elements).
+    ``velocity_prior=True`` makes the decoded means offsets from the constant-velocity extrapolation
     of each agent's current velocity (in its own frame). ``position_scale`` [m] and ``velocity_scale``
     [m/s] divide the network's position / size and velocity inputs, and multiply its position outputs.
     """
@@ -400,7 +406,8 @@ def _build(kind: type[_T], raw: Any, where: str) -> _T:
                 raise ConfigError(f"{where}.{key} must be a list of 3 numbers")
             values[key] = tuple(float(w) if isinstance(w, int) and not isinstance(w, bool) else w
                                 for w in values[key])
-    for key in ("max_accel", "max_turn_rate", "control_gain", "dt", "dropout", "relative_distance_scale", "position_scale", "velocity_scale", "min_sigma", "max_rho", "lr",
+    for key in ("max_accel", "max_turn_rate", "control_gain", "dt", "dropout", "relative_distance_scale",
+                "position_scale", "velocity_scale", "min_sigma", "max_rho", "lr",
                 "weight_decay", "lr_gamma", "grad_clip_norm", "tau", "reg_weight", "final_weight",
                 "yaw_weight", "nll_weight", "score_weight", "top1_weight", "smooth_l1_beta", "risk_dt",
                 "top1_nll_weight"):

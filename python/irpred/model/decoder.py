@@ -62,6 +62,8 @@ def unicycle_rollout(velocity: Tensor, accel: Tensor, turn_rate: Tensor, dt: flo
 
 
 class JointDecoder(nn.Module):
+    times: Tensor  # buffer: the future step instants (s)
+
     def __init__(self, hidden_dim: int, decoder_dim: int, num_modes: int, future_steps: int,
                  min_sigma: float, max_rho: float, dt: float, velocity_prior: bool,
                  position_scale: float = 1.0, kinematic: bool = False, control_knots: int = 11,

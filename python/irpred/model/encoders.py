@@ -53,6 +53,8 @@ class HistoryEncoder(nn.Module):
     """One LSTM per group of agent types (DIPP: vehicle / two-wheeler / pedestrian) over the history
     in the agent's own frame; the state at the current step, plus an agent-type embedding."""
 
+    type_to_group: Tensor  # buffer: agent type code -> encoder group
+
     def __init__(self, hidden_dim: int, num_layers: int, type_to_group: tuple[int, ...]) -> None:
         super().__init__()
         num_groups = max(type_to_group) + 1

@@ -12,7 +12,10 @@ import math
 import torch
 from torch import Tensor
 
-__all__ = ["nearest_polylines", "local_to_frame", "polyline_anchors", "relative_descriptor", "rotate", "to_local", "wrap_angle"]
+__all__ = [
+    "nearest_polylines", "local_to_frame", "polyline_anchors", "relative_descriptor", "rotate", "to_local",
+    "wrap_angle",
+]
 
 
 def wrap_angle(angle: Tensor) -> Tensor:

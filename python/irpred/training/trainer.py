@@ -185,7 +185,7 @@ def evaluate(model: nn.Module, loader: DataLoader[Any], config: ExperimentConfig
     if dist.is_initialized():
         dist.all_reduce(sums)
     out = metrics.compute()
-    out["loss"] = float(sums[0] / max(sums[2], 1))
+    out["loss"] = float(sums[0] / sums[2].clamp(min=1))
     return out
 
 
@@ -225,7 +225,7 @@ def train(config: ExperimentConfig, out_dir: str | Path, *, resume: bool = False
 
 def _random_states() -> dict[str, Any]:
     """Every random stream a training step draws from (JSON-safe), for mid-epoch checkpoints."""
-    np_state = np.random.get_state()
+    np_state: Any = np.random.get_state()
     states: dict[str, Any] = {
         "torch": torch.get_rng_state().tolist(),
         "numpy": [np_state[0], np_state[1].tolist(), *np_state[2:]],
@@ -300,10 +300,12 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
         net = nn.parallel.DistributedDataParallel(
             model, device_ids=[device.index] if device.type == "cuda" else None,
             find_unused_parameters=True)
-    train_sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True,
-                                       seed=tc.seed, drop_last=False) if world > 1 else None
-    val_sampler = DistributedSampler(val_set, num_replicas=world, rank=rank, shuffle=False) \
-        if world > 1 else None
+    train_sampler: DistributedSampler[Any] | None = None
+    val_sampler: DistributedSampler[Any] | None = None
+    if world > 1:
+        train_sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=tc.seed,
+                                           drop_last=False)
+        val_sampler = DistributedSampler(val_set, num_replicas=world, rank=rank, shuffle=False)
     loader_gen = torch.Generator()
     train_loader = DataLoader(train_set, batch_size=tc.batch_size, shuffle=train_sampler is None,
                               sampler=train_sampler, collate_fn=collate_scenes, num_workers=tc.num_workers,
@@ -371,7 +373,7 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
             raise ValueError(f"train.select_metric {tc.select_metric!r} is not a validation metric; "
                              f"known: {sorted(val)}")
         row: dict[str, Any] = {"epoch": epoch, "stage": stage, "lr": lr}
-        row.update({f"train_{k}": float(sums[i] / max(sums[-1], 1)) for i, k in enumerate(keys)})
+        row.update({f"train_{k}": float(sums[i] / sums[-1].clamp(min=1)) for i, k in enumerate(keys)})
         row.update({f"val_{k}": v for k, v in val.items()})
         row["train_samples_per_s"] = float(sums[-1]) / max(train_seconds, 1e-9)
         row["epoch_seconds"] = time.perf_counter() - t0
