@@ -246,28 +246,13 @@ def _restore_random_states(states: dict[str, Any]) -> None:
         torch.cuda.set_rng_state_all([torch.tensor(s, dtype=torch.uint8) for s in states["cuda"]])
 
 
-def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
-           datasets: dict[str, Dataset[Any]] | None, world: int, rank: int,
-           device: torch.device, checkpoint_every: int = 0) -> TrainResult:
-    tc = config.train
-    if stage_of(tc.epochs, config) == 2:
-        try:
-            import irpred.torch_risk  # noqa: F401
-        except ImportError as exc:
-            raise RuntimeError("stage 2 needs the torch risk twin irpred.torch_risk, which is not "
-                               "importable; set loss.use_risk: false or train fewer epochs") from exc
-    data = datasets or build_datasets(config, progress=progress)
-    train_set, val_set = data["train"], data["val"]
-    _check_data(train_set[0], config, "train")
-
-    seed_everything(tc.seed)
-    model = IRPred(config.model).to(device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
-    scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=max(tc.lr_step_epochs, 1),
-                                                gamma=tc.lr_gamma if tc.lr_step_epochs else 1.0)
+def _resume_position(config: ExperimentConfig, last_path: Path, model: nn.Module, optimizer: torch.optim.Optimizer,
+                     scheduler: Any, *, resume: bool, rank: int
+                     ) -> tuple[int, float, int, list[dict[str, Any]], dict[str, Any] | None]:
+    """Where training starts: (first epoch, best metric, its epoch, history, mid-epoch position), with
+    the model, optimizer and scheduler restored from ``last_path`` when resuming."""
     start_epoch, best, best_epoch, history = 1, math.inf, 0, []
     partial: dict[str, Any] | None = None  # a mid-epoch checkpoint's position: step, sums, random states
-    last_path = out / "last.safetensors"
     if resume:
         if not last_path.is_file():
             raise CheckpointError(f"--resume: no checkpoint to resume from at {last_path}")
@@ -292,14 +277,16 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
         history = list(ckpt.state["history"])
         partial = ckpt.state.get("partial_epoch")
     elif rank == 0 and last_path.exists():
-        raise FileExistsError(f"{out} already holds a run (last.safetensors); pass --resume to continue "
+        raise FileExistsError(f"{last_path.parent} already holds a run (last.safetensors); pass --resume to continue "
                               "it or choose another --out")
 
-    net: nn.Module = model
-    if world > 1:
-        net = nn.parallel.DistributedDataParallel(
-            model, device_ids=[device.index] if device.type == "cuda" else None,
-            find_unused_parameters=True)
+    return start_epoch, best, best_epoch, history, partial
+
+
+def _loaders(train_set: Dataset[Any], val_set: Dataset[Any], tc: Any, *, world: int, rank: int
+             ) -> tuple[DataLoader[Any], DataLoader[Any], DistributedSampler[Any] | None, torch.Generator]:
+    """The train and validation loaders (distributed samplers when world > 1), the train sampler and the
+    generator that reseeds the train order every epoch."""
     train_sampler: DistributedSampler[Any] | None = None
     val_sampler: DistributedSampler[Any] | None = None
     if world > 1:
@@ -312,6 +299,38 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
                               generator=loader_gen, drop_last=False)
     val_loader = DataLoader(val_set, batch_size=tc.batch_size, shuffle=False, sampler=val_sampler,
                             collate_fn=collate_scenes, num_workers=tc.num_workers)
+    return train_loader, val_loader, train_sampler, loader_gen
+
+
+def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
+           datasets: dict[str, Dataset[Any]] | None, world: int, rank: int,
+           device: torch.device, checkpoint_every: int = 0) -> TrainResult:
+    tc = config.train
+    if stage_of(tc.epochs, config) == 2:
+        try:
+            import irpred.torch_risk  # noqa: F401
+        except ImportError as exc:
+            raise RuntimeError("stage 2 needs the torch risk twin irpred.torch_risk, which is not "
+                               "importable; set loss.use_risk: false or train fewer epochs") from exc
+    data = datasets or build_datasets(config, progress=progress)
+    train_set, val_set = data["train"], data["val"]
+    _check_data(train_set[0], config, "train")
+
+    seed_everything(tc.seed)
+    model = IRPred(config.model).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=max(tc.lr_step_epochs, 1),
+                                                gamma=tc.lr_gamma if tc.lr_step_epochs else 1.0)
+    last_path = out / "last.safetensors"
+    start_epoch, best, best_epoch, history, partial = _resume_position(
+        config, last_path, model, optimizer, scheduler, resume=resume, rank=rank)
+
+    net: nn.Module = model
+    if world > 1:
+        net = nn.parallel.DistributedDataParallel(
+            model, device_ids=[device.index] if device.type == "cuda" else None,
+            find_unused_parameters=True)
+    train_loader, val_loader, train_sampler, loader_gen = _loaders(train_set, val_set, tc, world=world, rank=rank)
     writer = _tensorboard(out) if rank == 0 else None
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
