@@ -105,6 +105,8 @@ proptest! {
         // log-concave along every line through the centre: non-increasing as |mu| grows.
         let (lo, hi) = ([-1.0, -0.5], [1.0, 0.5]);
         let at = |r: f64| bvn_rectangle(lo, hi, [r * dir.cos(), r * dir.sin()], cov);
-        prop_assert!(at(start + step) <= at(start) + 1e-15, "{} > {}", at(start + step), at(start));
+        // Up to the tetrachoric series' truncation allowance (1e-13 per rectangle), far in the tails.
+        let slack = 2.0 * riskcore::bvn::SERIES_TOLERANCE;
+        prop_assert!(at(start + step) <= at(start) + slack, "{} > {}", at(start + step), at(start));
     }
 }
