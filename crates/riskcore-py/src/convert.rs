@@ -6,8 +6,8 @@ use numpy::{PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use riskcore::config::{CareMode, Combine, ModeAggregation, ProbabilityMode};
-use riskcore::{AgentType, EgoParams, HarmModel, RiskConfig, RiskError, Scene};
+use riskcore::config::FieldValue;
+use riskcore::{AgentType, EgoParams, RiskConfig, RiskError, Scene};
 
 use crate::errors::ConfigError;
 
@@ -101,84 +101,40 @@ fn config_err(field: &str, rule: String) -> PyErr {
     ConfigError::new_err(format!("config.{field}: {rule}"))
 }
 
-fn get_f64(value: &Bound<'_, PyAny>, field: &str) -> PyResult<f64> {
-    if value.is_instance_of::<pyo3::types::PyBool>() {
-        return Err(config_err(field, "must be a number, not a bool".into()));
-    }
-    value
-        .extract::<f64>()
-        .map_err(|_| config_err(field, format!("must be a number (got {value})")))
-}
-
-fn get_name(value: &Bound<'_, PyAny>, field: &str) -> PyResult<String> {
-    value
-        .extract::<String>()
-        .map_err(|_| config_err(field, format!("must be a string (got {value})")))
-}
-
-fn named<T>(
-    value: &Bound<'_, PyAny>,
-    field: &'static str,
-    parse: fn(&str, &'static str) -> Result<T, RiskError>,
-) -> PyResult<T> {
-    let name = get_name(value, field)?;
-    parse(&name, field).map_err(|e| config_err(field, e.to_string()))
-}
-
 /// Build a `RiskConfig` from a dict of field -> value. Missing keys keep their defaults; unknown
-/// keys are an error (a typo must not be ignored silently).
+/// keys are an error (a typo must not be ignored silently). The field names and kinds are the
+/// core's ([`RiskConfig::set_field`]); this only turns Python values into [`FieldValue`]s.
 pub fn config_from_dict(d: &Bound<'_, PyDict>) -> PyResult<RiskConfig> {
     let mut c = RiskConfig::default();
     for (key, value) in d.iter() {
         let key: String = key
             .extract()
             .map_err(|_| ConfigError::new_err("config keys must be strings"))?;
-        let v = &value;
-        match key.as_str() {
-            "probability_mode" => {
-                c.probability_mode = named(v, "probability_mode", ProbabilityMode::from_name)?
-            }
-            "combine" => c.combine = named(v, "combine", Combine::from_name)?,
-            "modes" => c.modes = named(v, "modes", ModeAggregation::from_name)?,
-            "care" => c.care = named(v, "care", CareMode::from_name)?,
-            "harm_model" => c.harm_model = named(v, "harm_model", HarmModel::from_name)?,
-            "etp_maximin_as_coded" => {
-                c.etp_maximin_as_coded = v
-                    .extract::<bool>()
-                    .map_err(|_| config_err(&key, "must be a bool".into()))?
-            }
-            "desired_speed" => {
-                c.desired_speed = if v.is_none() {
-                    None
-                } else {
-                    Some(get_f64(v, &key)?)
-                }
-            }
-            "zero_cov_fallback" => c.zero_cov_fallback = get_f64(v, &key)?,
-            "gate_probability" => c.gate_probability = get_f64(v, &key)?,
-            "etp_gate_m" => c.etp_gate_m = get_f64(v, &key)?,
-            "etp_length_margin_m" => c.etp_length_margin_m = get_f64(v, &key)?,
-            "etp_width_margin_m" => c.etp_width_margin_m = get_f64(v, &key)?,
-            "stationary_threshold_m" => c.stationary_threshold_m = get_f64(v, &key)?,
-            "responsiveness_exponent" => c.responsiveness_exponent = get_f64(v, &key)?,
-            "responsiveness_eps" => c.responsiveness_eps = get_f64(v, &key)?,
-            "w_safety" => c.w_safety = get_f64(v, &key)?,
-            "w_care" => c.w_care = get_f64(v, &key)?,
-            "w_responsiveness" => c.w_responsiveness = get_f64(v, &key)?,
-            "max_acceptable_risk" => c.max_acceptable_risk = get_f64(v, &key)?,
-            "max_speed" => c.max_speed = get_f64(v, &key)?,
-            "max_acceleration" => c.max_acceleration = get_f64(v, &key)?,
-            "max_curvature" => c.max_curvature = get_f64(v, &key)?,
-            "w_risk" => c.w_risk = get_f64(v, &key)?,
-            "w_speed" => c.w_speed = get_f64(v, &key)?,
-            "w_lateral" => c.w_lateral = get_f64(v, &key)?,
-            "w_jerk" => c.w_jerk = get_f64(v, &key)?,
-            other => {
-                return Err(ConfigError::new_err(format!(
-                    "config: unknown field {other:?}"
-                )));
-            }
+        if !RiskConfig::FIELDS.contains(&key.as_str()) {
+            return Err(ConfigError::new_err(format!(
+                "config: unknown field {key:?}"
+            )));
         }
+        let name: String;
+        let field_value = if value.is_none() {
+            FieldValue::Null
+        } else if value.is_instance_of::<pyo3::types::PyBool>() {
+            FieldValue::Bool(value.extract::<bool>()?)
+        } else if let Ok(n) = value.extract::<String>() {
+            name = n;
+            FieldValue::Name(&name)
+        } else if let Ok(x) = value.extract::<f64>() {
+            FieldValue::Number(x)
+        } else {
+            return Err(config_err(
+                &key,
+                format!("must be a number, a name, a bool or None (got {value})"),
+            ));
+        };
+        c.set_field(&key, field_value).map_err(|e| match e {
+            RiskError::Config { field, rule } => config_err(field, rule),
+            other => config_err(other.arg(), other.to_string()),
+        })?;
     }
     Ok(c)
 }

@@ -466,41 +466,9 @@ impl StdBvn {
 /// ```
 #[inline(always)]
 pub fn tetrachoric_rectangle(a1: f64, b1: f64, a2: f64, b2: f64, rho: f64) -> f64 {
-    let x = [a1, b1, a2, b2];
-    // The tails give the two intervals; √(2π) φ at the four limits comes with them (one exp each).
-    // The 1/(2π) of the two φ factors is applied once at the end.
-    let (q, mut g) = normal_tail4(x);
-    let base = interval_from_tails(a1, b1, q[0], q[1]) * interval_from_tails(a2, b2, q[2], q[3]);
-    let ar = rho.abs();
-    if ar < RHO_ZERO {
-        return base.clamp(0.0, 1.0);
-    }
-    // e^(-x²/4) = √(e^(-x²/2)).
-    let e1 = g[0].sqrt() + g[1].sqrt();
-    let e2 = g[2].sqrt() + g[3].sqrt();
-    let scale = CRAMER_K * CRAMER_K * e1 * e2 / (2.0 * PI * (1.0 - ar));
-    let mut g_prev = [0.0; 4];
-    let mut coef = 1.0; // rho^n / n!
-    let mut arn1 = ar; // |rho|^(n+1) after term n
-    let mut sum = 0.0;
-    let mut n = 0usize;
-    // The bound on everything after term n: scale |rho|^(n+1) / (n+1).
-    while scale * arn1 / (n + 1) as f64 > SERIES_TOLERANCE {
-        if n > 0 {
-            // φ He_n = x φ He_{n-1} - (n-1) φ He_{n-2}.
-            let k = (n - 1) as f64;
-            for l in 0..4 {
-                let next = x[l] * g[l] - k * g_prev[l];
-                g_prev[l] = g[l];
-                g[l] = next;
-            }
-        }
-        n += 1;
-        coef *= rho / n as f64;
-        sum += coef * (g[0] - g[1]) * (g[2] - g[3]);
-        arn1 *= ar;
-    }
-    (base + sum / (2.0 * PI)).clamp(0.0, 1.0)
+    // One series for one and for three rectangles (the unused slots cost lanes, not terms): the
+    // single form is the `etp` mode's and the public API's, not the paper mode's hot path.
+    tetrachoric_rectangles(&[[a1, b1, a2, b2], [0.0; 4], [0.0; 4]], 1, rho)[0]
 }
 
 /// Up to three standardised rectangles with the same correlation (|rho| < 1, finite limits) at

@@ -197,6 +197,17 @@ pub enum FieldValue<'a> {
     Null,
 }
 
+impl std::fmt::Display for FieldValue<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            FieldValue::Number(x) => write!(f, "{x}"),
+            FieldValue::Name(n) => write!(f, "{n:?}"),
+            FieldValue::Bool(b) => write!(f, "{b}"),
+            FieldValue::Null => f.write_str("None"),
+        }
+    }
+}
+
 impl RiskConfig {
     /// Set one field by its name (the names of the struct's fields). The value's kind must match the
     /// field's; the value's range is checked by [`RiskConfig::validate`], not here.
@@ -224,7 +235,7 @@ impl RiskConfig {
             })?;
         let wrong = |kind: &str| RiskError::Config {
             field: key,
-            rule: format!("must be {kind} (got {value:?})"),
+            rule: format!("must be {kind} (got {value})"),
         };
         let number = || match value {
             FieldValue::Number(x) => Ok(x),
