@@ -14,9 +14,11 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import nn
 
 from irpred.model.config import ExperimentConfig
-from irpred.model.net import IRPred, Prediction
+from irpred.baselines import build_model
+from irpred.model.net import Prediction
 from irpred.prediction import ScenePrediction, symmetrize
 from irpred.scene import Scene, collate_scenes
 from irpred.training.checkpoint import CheckpointError, load_checkpoint, load_model_weights
@@ -36,7 +38,7 @@ def _wrap(a: torch.Tensor) -> torch.Tensor:
 class Predictor:
     """A trained IR-Pred model in eval mode on one device."""
 
-    def __init__(self, model: IRPred, config: ExperimentConfig, *, device: str | torch.device = "cpu") -> None:
+    def __init__(self, model: nn.Module, config: ExperimentConfig, *, device: str | torch.device = "cpu") -> None:
         self.device = torch.device(device)
         self.model = model.to(self.device).eval()
         self.config = config
@@ -47,7 +49,7 @@ class Predictor:
         ``"reference"`` loads the shipped reference model."""
         p = reference_checkpoint_path() if str(path) == "reference" else Path(path)
         ckpt = load_checkpoint(p)
-        model = IRPred(ckpt.config.model)
+        model = build_model(ckpt.config.model)
         load_model_weights(model, ckpt)
         return cls(model, ckpt.config, device=device)
 

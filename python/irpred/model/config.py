@@ -27,6 +27,10 @@ import yaml
 from irpred.data.config import SceneConfig
 from irpred.scene import AGENT_TYPES, MAP_TYPES
 
+# the networks model.arch can name (irpred.baselines.ARCHITECTURES builds them; a test checks the two agree):
+# IR-Pred, the physics models and the seed paper's learned baselines
+ARCHITECTURE_NAMES: tuple[str, ...] = ("irpred", "cv", "ca", "ctrv", "s-lstm", "sgan", "sgan-p", "pishgu", "dipp")
+
 __all__ = [
     "AGENT_TYPES",
     "ConfigError",
@@ -97,6 +101,10 @@ class ModelConfig:
     # data agrees. The LSTM takes any history length.
     future_steps: int = SceneConfig.future_steps
     dt: float = SceneConfig.dt
+    # which network: "irpred" (this model) or one of the baselines of irpred.baselines (ARCHITECTURES:
+    # physics models and the paper's learned baselines); baselines read the shared sizes below
+    # (num_modes, hidden_dim, dropout, min_sigma, max_rho, position/velocity scales) and ignore the rest
+    arch: str = "irpred"
     num_modes: int = 6
     hidden_dim: int = 256
     num_heads: int = 8
@@ -146,6 +154,8 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         p = "model."
+        if self.arch not in ARCHITECTURE_NAMES:
+            raise ConfigError(f"model.arch must be one of {', '.join(ARCHITECTURE_NAMES)}, got {self.arch!r}")
         _bool(p + "kinematic", self.kinematic)
         _bool(p + "sigma_calibration", self.sigma_calibration)
         _bool(p + "av_embedding", self.av_embedding)

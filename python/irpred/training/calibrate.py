@@ -81,6 +81,8 @@ def calibrate_checkpoint(path: str | Path, out: str | Path, *, split: str = "val
     if min_points < 1:
         raise ValueError(f"min_points must be >= 1, got {min_points}")
     ckpt = load_checkpoint(path)
+    if ckpt.config.model.arch != "irpred":
+        raise ValueError(f"{path}: the sigma table is IR-Pred's; model.arch is {ckpt.config.model.arch!r}")
     model_cfg = dataclasses.replace(ckpt.config.model, sigma_calibration=True)
     config = dataclasses.replace(ckpt.config, model=model_cfg)
     model = IRPred(model_cfg)

@@ -34,7 +34,8 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler
 from tqdm import tqdm
 
 from irpred.model.config import ExperimentConfig
-from irpred.model.net import IRPred, Prediction
+from irpred.baselines import build_model, is_trainable
+from irpred.model.net import Prediction
 from irpred.scene import collate_scenes
 from irpred.training.checkpoint import (
     CheckpointError,
@@ -317,7 +318,11 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
     _check_data(train_set[0], config, "train")
 
     seed_everything(tc.seed)
-    model = IRPred(config.model).to(device)
+    model = build_model(config.model).to(device)
+    if not is_trainable(model):
+        raise ValueError(f"model.arch {config.model.arch!r} has nothing to train (a physics baseline); "
+                         "evaluate it directly (irpred report / irpred.evaluation)")
+    auxiliary_loss = getattr(model, "auxiliary_loss", None)  # e.g. the GAN's adversarial terms
     optimizer = torch.optim.Adam(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=max(tc.lr_step_epochs, 1),
                                                 gamma=tc.lr_gamma if tc.lr_step_epochs else 1.0)
@@ -364,6 +369,8 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
             batch = _to(batch, device)
             pred: Prediction = net(batch)
             terms = compute_loss(pred, batch, config.loss, stage=stage, dt=config.model.dt, epoch=epoch)
+            if auxiliary_loss is not None:
+                terms.total = terms.total + auxiliary_loss(pred, batch)
             if not torch.isfinite(terms.total):
                 raise FloatingPointError(f"epoch {epoch}: non-finite loss {terms.scalars()}")
             optimizer.zero_grad(set_to_none=True)
@@ -434,7 +441,7 @@ def evaluate_checkpoint(path: str | Path, *, split: str = "test", config: Experi
 
     ckpt = load_checkpoint(path)
     cfg = config or ckpt.config
-    model = IRPred(ckpt.config.model)
+    model = build_model(ckpt.config.model)
     load_model_weights(model, ckpt)
     model.eval()
     ds = build_datasets(cfg, splits=(split,), progress=progress)[split]
