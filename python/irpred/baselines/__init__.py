@@ -11,7 +11,8 @@ experiment config names the network (:data:`ARCHITECTURES`):
 - learned, written compactly after their papers: ``s-lstm`` (Social LSTM, social pooling grid),
   ``sgan`` / ``sgan-p`` (Social GAN without / with its pooling module), ``pishgu`` (attentive graph
   network + CNN decoder), ``dipp`` (DIPP's prediction network: LSTM encoders, agent-agent and
-  agent-map transformer, K modes).
+  agent-map transformer over absolute poses, K modes, no intention and no risk stage — IR-Pred's
+  network with those parts off, as the seed paper describes its own model as DIPP plus them).
 
 A model may define ``auxiliary_loss(pred, batch) -> Tensor`` (added to the training objective; the
 GAN's adversarial terms) and sets ``trainable = False`` when it has nothing to learn.
@@ -34,9 +35,9 @@ ARCHITECTURES: dict[str, str] = {
     "cv": "irpred.baselines.physics:ConstantVelocity",
     "ca": "irpred.baselines.physics:ConstantAcceleration",
     "ctrv": "irpred.baselines.physics:ConstantTurnRateVelocity",
-    "s-lstm": "irpred.baselines.social:SocialLSTM",
-    "sgan": "irpred.baselines.social:SocialGAN",
-    "sgan-p": "irpred.baselines.social:SocialGANPooling",
+    "s-lstm": "irpred.baselines.social_lstm:SocialLSTM",
+    "sgan": "irpred.baselines.sgan:SocialGAN",
+    "sgan-p": "irpred.baselines.sgan:SocialGANPooling",
     "pishgu": "irpred.baselines.pishgu:Pishgu",
     "dipp": "irpred.baselines.dipp:DIPPPredictor",
 }
