@@ -16,8 +16,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from irpred.model.config import ExperimentConfig
 from irpred.baselines import build_model
+from irpred.model.config import ExperimentConfig
 from irpred.model.net import Prediction
 from irpred.prediction import ScenePrediction, symmetrize
 from irpred.scene import Scene, collate_scenes

@@ -93,7 +93,14 @@ def _cmd_show(args: argparse.Namespace) -> int:
     if not 0 <= args.index < len(dataset):
         raise UsageError(f"--index {args.index} is out of range: {args.dir} has {len(dataset)} scenes"
                          f"{' in split ' + args.split if args.split else ''}")
-    path = plot_scene(dataset[args.index], args.out)
+    scene = dataset[args.index]
+    prediction = None
+    if args.checkpoint is not None:
+        from irpred.predictor import Predictor
+
+        prediction = Predictor.from_checkpoint(args.checkpoint).predict(scene)[0]
+    path = plot_scene(scene, args.out, prediction=prediction,
+                      prediction_label="" if args.checkpoint is None else str(args.checkpoint))
     print(path)
     return 0
 
@@ -184,4 +191,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     show.add_argument("--index", type=int, required=True, help="scene index (within --split if given)")
     show.add_argument("--split", choices=("train", "val", "test"))
     show.add_argument("--out", type=Path, required=True, help="image file (.png, .pdf, .svg)")
+    show.add_argument("--checkpoint", help="also draw this model's prediction (a checkpoint, a run folder or "
+                                           "'reference'): each mode and the top mode's 2-sigma ellipses")
     show.set_defaults(func=_cmd_show)

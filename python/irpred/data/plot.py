@@ -1,13 +1,18 @@
-"""A picture of one scene: map, histories, futures, agent boxes by type, intention labels."""
+"""A picture of one scene: map, histories, futures, agent boxes by type, intention labels; optionally a
+model's prediction over it (every mode's mean path, shaded by its probability, and the top mode's
+2-sigma ellipses at each whole second)."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from irpred.scene import AGENT_TYPES, LATERAL, LONGITUDINAL, MAP_TYPES, UNLABELLED, Scene
+
+if TYPE_CHECKING:
+    from irpred.prediction import ScenePrediction
 
 _MAP_STYLE: dict[str, dict[str, Any]] = {
     "lane_centerline": dict(color="0.75", lw=0.8, ls="--"), "road_edge": dict(color="0.2", lw=1.4),
@@ -23,8 +28,43 @@ def _label(code: np.ndarray) -> str:
     return f"{lat}/{lon}"
 
 
-def plot_scene(scene: Scene, out: str | Path, title: str | None = None) -> Path:
-    """Draw ``scene`` in the AV frame and save it to ``out`` (format from the suffix)."""
+def draw_prediction(ax: Any, scene: Scene, prediction: ScenePrediction, *, color: str | None = None,
+                    sigmas: float = 2.0, label: str | None = None) -> None:
+    """Overlay ``prediction`` (world frame, as :meth:`irpred.Predictor.predict` returns it) on an axis
+    that shows ``scene`` in its AV frame: each mode's mean path with an alpha of its probability, and
+    the most probable mode's ``sigmas``-sigma ellipses every whole second. ``color`` None: each agent
+    in its scene colour."""
+    from matplotlib.patches import Ellipse
+
+    probs = np.asarray(prediction.mode_probs, dtype=np.float64)
+    top = int(np.argmax(probs))
+    steps_per_s = max(int(round(1.0 / 0.1)), 1)
+    rot = np.array([[np.cos(scene.origin[2]), -np.sin(scene.origin[2])],
+                    [np.sin(scene.origin[2]), np.cos(scene.origin[2])]])
+    first = True
+    for i in np.flatnonzero(prediction.valid):
+        c = color or (_AV_COLOR if i == 0 else _TYPE_COLOR[AGENT_TYPES[scene.agent_type[i]]])
+        for k in range(prediction.means.shape[1]):
+            xy, _ = scene.from_world(prediction.means[i, k])
+            alpha = 0.25 + 0.75 * float(probs[k] / probs.max())
+            labelled = first and k == top
+            ax.plot(xy[:, 0], xy[:, 1], color=c, lw=1.6 if k == top else 0.8, alpha=alpha,
+                    label=label if labelled else None)
+            first = first and not labelled
+        xy, _ = scene.from_world(prediction.means[i, top])
+        cov = rot.T @ prediction.covariances[i, top] @ rot  # world -> AV frame
+        for t in range(steps_per_s - 1, xy.shape[0], steps_per_s):
+            vals, vecs = np.linalg.eigh(cov[t])
+            w, h = 2.0 * sigmas * np.sqrt(np.maximum(vals, 0.0))
+            angle = float(np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1])))
+            ax.add_patch(Ellipse(tuple(xy[t]), float(h), float(w), angle=angle, fill=False, ec=c, lw=0.6,
+                                 alpha=0.6))
+
+
+def plot_scene(scene: Scene, out: str | Path, title: str | None = None,
+               prediction: ScenePrediction | None = None, prediction_label: str = "prediction") -> Path:
+    """Draw ``scene`` in the AV frame and save it to ``out`` (format from the suffix); with
+    ``prediction``, its modes and top-mode 2-sigma ellipses over it (:func:`draw_prediction`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -52,6 +92,8 @@ def plot_scene(scene: Scene, out: str | Path, title: str | None = None) -> Path:
             seen_types.add(kind)
             ax.add_patch(Polygon(corners, closed=True, fc=color, ec="k", lw=0.6, alpha=0.8, label=label))
             ax.annotate(_label(scene.intention[i]), (x, y), xytext=(4, 4), textcoords="offset points", fontsize=7)
+    if prediction is not None:
+        draw_prediction(ax, scene, prediction, label=f"{prediction_label}: modes, top mode 2-sigma")
     meta = scene.meta
     crash = f", crash in {meta.collision_time:.1f} s" if meta.collision_time is not None else ""
     ax.set_title(title or f"{meta.scenario_id} frame {meta.frame} [{meta.split}] "

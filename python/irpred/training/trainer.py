@@ -33,8 +33,8 @@ from torch import nn
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 from tqdm import tqdm
 
-from irpred.model.config import ExperimentConfig
 from irpred.baselines import build_model, is_trainable
+from irpred.model.config import ExperimentConfig
 from irpred.model.net import Prediction
 from irpred.scene import collate_scenes
 from irpred.training.checkpoint import (
