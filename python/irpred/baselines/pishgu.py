@@ -9,13 +9,14 @@ Structure (as the paper; sizes in terms of the observed length T = :data:`OBS_ST
 - node features: the flattened [positions, displacements] history (4T values), Pishgu's [absolute,
   relative] trajectory; Linear(4T -> 8T) + LeakyReLU;
 - graph: fully connected over the scene's predicted agents; a modified GIN layer
-  out_i = MLP_1((1 + eps) x_i) + MLP_2(sum_{j != i} x_j), trainable eps, each MLP 8T -> 4T -> 2T with a
-  LeakyReLU after each layer, Xavier-initialised with the leaky-ReLU gain;
-- decoder: the GIN output reshaped to (1, T, 2), stacked channel-wise with the agent's displacement
-  history -> (2, T, 2), then Conv2d(2 -> c, (2, 2), stride 2) -> CBAM -> Conv2d(c -> 2c, (2, 1), 2) ->
-  CBAM -> Conv2d(2c -> 4c, (2, 1), 2) -> CBAM -> 1 x 1 convolution to the future displacements, summed
-  cumulatively into positions. c = ``hidden_dim`` (the paper's 64 at hidden_dim 64). CBAM: a channel
-  gate (shared MLP with reduction 16 over average- and max-pooling) then a 7 x 7 spatial gate.
+  out_i = LeakyReLU(MLP_1((1 + eps) x_i) + MLP_2(sum_{j != i} x_j)), trainable eps, each MLP
+  8T -> 4T -> 2T with a LeakyReLU after each layer, Xavier-initialised with the leaky-ReLU gain;
+- decoder: the agent's displacement history and the GIN output reshaped to (1, T, 2), stacked
+  channel-wise -> (2, T, 2), then Conv2d(2 -> c, (2, 2), stride 2) -> CBAM -> Conv2d(c -> 2c, (2, 1), 2)
+  -> CBAM -> Conv2d(2c -> 4c, (2, 1), 2) -> CBAM (a LeakyReLU after each convolution) -> 1 x 1
+  convolution to the future displacements, summed cumulatively into positions. c = ``hidden_dim``
+  (the paper's 64 at hidden_dim 64). CBAM: a channel gate (shared MLP with reduction 16 over average-
+  and max-pooling) then a 7 x 7 spatial gate.
 
 Differences from the paper, and why:
 
@@ -28,8 +29,9 @@ Differences from the paper, and why:
   (min_sigma + softplus) and rho (max_rho * tanh) per future step, trained by the shared trainer's NLL
   term; the means are trained by its smooth-L1 (with K = 1 the joint winner is the only mode), not the
   paper's L2;
-- a LeakyReLU follows each convolution of the decoder (the CBAM gates alone are multiplicative); no
-  batch normalisation, so that agents (and padding) never influence each other through the batch;
+- no batch normalisation (the paper's CBAM spatial gate has one), so that agents, scenes and padding
+  never influence each other through the batch statistics; no LeakyReLU on the last 1 x 1 convolution
+  (the paper's code has one on its displacement output; ours also carries the sigma/rho logits);
 - single mode (K = 1); the future steps are the model's (``future_steps`` at ``dt``).
 """
 
@@ -132,10 +134,11 @@ class Pishgu(nn.Module):
         own = emb[:, eye].view(b, n, -1)  # x_i: i's own history in its frame
         valid = inputs.valid
         neigh = (valid[:, None, :] & ~eye[None]).to(emb.dtype)[..., None]  # (B, N_i, N_j, 1)
-        gin = self.gin_self((1 + self.eps) * own) + self.gin_neigh((emb * neigh).sum(2))  # (B, N, 2T)
+        gin = self.gin_self((1 + self.eps) * own) + self.gin_neigh((emb * neigh).sum(2))
+        gin = F.leaky_relu(gin, LEAK)  # (B, N, 2T)
 
         own_disp = disp[:, eye].view(b, n, t, 2) / (cfg.velocity_scale * cfg.dt * OBS_STRIDE)
-        image = torch.stack((gin.view(b, n, t, 2), own_disp), 2).view(b * n, 2, t, 2)
+        image = torch.stack((own_disp, gin.view(b, n, t, 2)), 2).view(b * n, 2, t, 2)
         x = self.cbam1(F.leaky_relu(self.conv1(image), LEAK))
         x = self.cbam2(F.leaky_relu(self.conv2(x), LEAK))
         x = self.cbam3(F.leaky_relu(self.conv3(x), LEAK))
