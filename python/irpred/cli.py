@@ -22,6 +22,7 @@ _COMMAND_MODULES: tuple[str, ...] = (
     "irpred.data.cli",
     "irpred.training.cli",
     "irpred.planning.cli",
+    "irpred.report.cli",
 )
 
 
