@@ -1,0 +1,39 @@
+"""The paper's evaluation: per-agent records with bootstrap intervals, the report's tables and plots.
+
+- :mod:`irpred.evaluation.records`: :class:`EvaluationRecords` (one row per predicted agent, subsets,
+  ratio-of-sums metrics with scene-bootstrap intervals), :class:`Metric`, :func:`compare` (paired);
+  target lines;
+
+Names are imported lazily (records needs torch at update time, plots matplotlib).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+# public name -> submodule that defines it
+_EXPORTS: dict[str, str] = {
+    "EvaluationRecords": "irpred.evaluation.records",
+    "Metric": "irpred.evaluation.records",
+    "compare": "irpred.evaluation.records",
+    "nominal_radius2": "irpred.evaluation.records",
+}
+
+__all__ = sorted(_EXPORTS)
+
+if TYPE_CHECKING:  # pragma: no cover
+    from irpred.evaluation.records import EvaluationRecords, Metric, compare, nominal_radius2
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'irpred.evaluation' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return __all__

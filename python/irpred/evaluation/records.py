@@ -1,0 +1,529 @@
+"""Per-agent evaluation records: the rows every table, plot and confidence interval of the report reads.
+
+:class:`EvaluationRecords` keeps one row per predicted agent (NumPy), so that any subset (normal / accident
+scenes, lateral intention, agent type, AV / others, environment) can be scored after the fact and the
+scores given bootstrap confidence intervals over scenes. The conventions are those of
+:class:`irpred.training.metrics.TrajectoryMetrics` (spec section 4) and the "all" subset reproduces its
+figures:
+
+- agents scored: ``pred.valid``; steps: ``future_mask`` at those agents;
+- top-1 = the scene's most probable *joint* mode; ``ade_{h}s`` the mean displacement of the top-1 mode
+  over the agent's valid steps up to h, agents with at least one such step; ``min_ade_{h}s`` the minimum
+  over the K modes per agent and horizon;
+- ``fde_5s`` / ``min_fde_5s`` / ``mr_2m`` / ``min_mr_2m`` at the last horizon's step, agents valid there;
+- ``nll``, ``cal_1sigma``, ``cal_2sigma`` over all valid steps (step-weighted, as TrajectoryMetrics sums
+  them), ``cal_{k}sigma_{h}s`` at the step of horizon h;
+- ``lat_acc`` / ``lon_acc`` over labelled agents (label from ``batch[intention_key]``), when the model has
+  intention heads.
+
+Every metric is a ratio of sums, sum(numerator) / sum(denominator) over the subset's agents (for per-agent
+metrics the denominator is 1 per scored agent), which is the point estimate; the interval is a percentile
+bootstrap that resamples *scenes* (all agents of a scene together, since they are not independent).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from irpred.scene import AGENT_TYPES, LATERAL
+
+__all__ = ["EvaluationRecords", "Metric", "compare", "nominal_radius2"]
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Subsets every ``compute`` reports (agent types and environments are added where present).
+FIXED_SUBSETS: tuple[str, ...] = ("all", "normal", "accident", *LATERAL, "av", "others")
+_FORMAT = 1  # version of the .npz layout written by save()
+# resampled scene counts are drawn in chunks of about this many entries (memory of a chunk: 8 bytes each)
+_CHUNK_ENTRIES = 2_000_000
+
+
+@dataclass(frozen=True)
+class Metric:
+    """A point estimate with its confidence interval; ``n`` agents (or resampling units) behind it."""
+
+    value: float
+    low: float
+    high: float
+    n: int
+
+    def to_dict(self) -> dict[str, float | int | None]:
+        """Plain JSON types; NaN becomes None."""
+        def clean(x: float) -> float | None:
+            return None if not math.isfinite(x) else float(x)
+        return {"value": clean(self.value), "low": clean(self.low), "high": clean(self.high), "n": int(self.n)}
+
+
+def nominal_radius2(level: float | FloatArray) -> FloatArray:
+    """Squared Mahalanobis radius of the 2-D Gaussian's central region of probability ``level``
+    (chi-square, 2 degrees of freedom: r^2 = -2 ln(1 - p)); 1 and 4 give the 1- and 2-sigma ellipses."""
+    p = np.asarray(level, dtype=np.float64)
+    if np.any((p <= 0) | (p >= 1)):
+        raise ValueError("nominal_radius2: level must lie in (0, 1)")
+    return -2.0 * np.log1p(-p)
+
+
+def _hname(h: float) -> str:
+    return f"{h:g}s"
+
+
+# columns of a record set: name -> dtype; per-horizon columns are (A, len(horizons)), maha is (A, T)
+_COLUMNS: dict[str, Any] = {
+    "scene": np.int64, "env": np.int64, "accident": np.bool_, "agent_type": np.int64, "is_av": np.bool_,
+    "lat": np.int64, "lon": np.int64, "lat_pred": np.int64, "lon_pred": np.int64,
+    "ade": np.float64, "min_ade": np.float64, "fde": np.float64, "min_fde": np.float64,
+    "miss": np.float64, "min_miss": np.float64,
+    "n_steps": np.int64, "nll_sum": np.float64, "in1": np.int64, "in2": np.int64,
+    "in1_h": np.float64, "in2_h": np.float64, "maha": np.float32,
+}
+
+
+class EvaluationRecords:
+    """One row per predicted agent over all :meth:`update` calls; see the module docstring."""
+
+    def __init__(self, *, dt: float = 0.1, horizons_s: Sequence[float] = (1, 2, 3, 4, 5),
+                 miss_threshold: float = 2.0, intention_key: str = "intention_rule") -> None:
+        if not dt > 0:
+            raise ValueError(f"EvaluationRecords: dt must be positive, got {dt}")
+        if not horizons_s or any(not h > 0 for h in horizons_s) or list(horizons_s) != sorted(horizons_s):
+            raise ValueError(f"EvaluationRecords: horizons_s must be positive and increasing, got {horizons_s}")
+        if not miss_threshold > 0:
+            raise ValueError(f"EvaluationRecords: miss_threshold must be positive, got {miss_threshold}")
+        self.dt = float(dt)
+        self.horizons_s = tuple(float(h) for h in horizons_s)
+        self.miss_threshold = float(miss_threshold)
+        self.intention_key = intention_key
+        self.num_scenes = 0  # scenes seen, with or without predicted agents (the scene index runs over them)
+        self.envs: list[str] = []
+        self.has_lat_head = False
+        self.has_lon_head = False
+        self._parts: list[dict[str, np.ndarray]] = []
+        self._cache: dict[str, np.ndarray] | None = None
+
+    # -- accumulation
+
+    def update(self, pred: Any, batch: dict[str, Any], *, env: str = "") -> None:
+        """Add the rows of one batch: ``pred`` a :class:`irpred.model.Prediction` (or anything with
+        ``means()``, ``covariances()``, ``mode_probs()``, ``valid``, ``lateral_logits``,
+        ``longitudinal_logits``), ``batch`` the collated scenes it was made from."""
+        import torch
+
+        for key in ("future", "future_mask", "agent_type", "accident", self.intention_key):
+            if key not in batch:
+                raise KeyError(f"EvaluationRecords.update: batch is missing {key!r}")
+        with torch.no_grad():
+            means = pred.means().double().cpu()
+            b, n, k, t, _ = means.shape
+            probs = pred.mode_probs().double().cpu()
+            valid = pred.valid.cpu().bool()
+            fmask = batch["future_mask"].cpu().bool()
+            if probs.shape != (b, k) or valid.shape != (b, n) or fmask.shape != (b, n, t):
+                raise ValueError(f"EvaluationRecords.update: shapes disagree: means {tuple(means.shape)}, "
+                                 f"mode_probs {tuple(probs.shape)}, valid {tuple(valid.shape)}, "
+                                 f"future_mask {tuple(fmask.shape)}")
+            last = min(t, int(round(self.horizons_s[-1] / self.dt))) - 1
+            if last < 0:
+                raise ValueError(f"EvaluationRecords.update: the last horizon {self.horizons_s[-1]} s has no step "
+                                 f"at dt={self.dt}")
+            gt = batch["future"][..., :2].double().cpu()
+            mask = fmask & valid[..., None]
+            m = mask.double()
+            dist_all = torch.linalg.vector_norm(means - gt[:, :, None], dim=-1)  # (B, N, K, T)
+            top = probs.argmax(-1)
+            dist_top = dist_all.gather(2, top.view(b, 1, 1, 1).expand(b, n, 1, t)).squeeze(2)
+            nan = float("nan")
+            ade, min_ade = [], []
+            for h in self.horizons_s:
+                steps = min(t, int(round(h / self.dt)))
+                mh = m[..., :steps]
+                cnt = mh.sum(-1)
+                has = cnt > 0
+                a_top = (dist_top[..., :steps] * mh).sum(-1) / cnt.clamp_min(1)
+                a_k = (dist_all[..., :steps] * mh[:, :, None]).sum(-1) / cnt.clamp_min(1)[..., None]
+                ade.append(torch.where(has, a_top, nan))
+                min_ade.append(torch.where(has, a_k.min(-1).values, nan))
+            at_end = mask[..., last]
+            fde_top = torch.where(at_end, dist_top[..., last], nan)
+            fde_min = torch.where(at_end, dist_all[..., last].min(-1).values, nan)
+            miss = torch.where(at_end, (fde_top > self.miss_threshold).double(), nan)
+            min_miss = torch.where(at_end, (fde_min > self.miss_threshold).double(), nan)
+            cov = pred.covariances().double().cpu()
+            cov_top = cov.gather(2, top.view(b, 1, 1, 1, 1, 1).expand(b, n, 1, t, 2, 2)).squeeze(2)
+            mean_top = means.gather(2, top.view(b, 1, 1, 1, 1).expand(b, n, 1, t, 2)).squeeze(2)
+            # invalid steps may carry degenerate covariances: give them the identity before solving
+            eye = torch.eye(2, dtype=torch.float64)
+            cov_top = torch.where(mask[..., None, None], cov_top, eye)
+            diff = (gt - mean_top)[..., None]
+            maha = (diff.transpose(-1, -2) @ torch.linalg.solve(cov_top, diff)).squeeze(-1).squeeze(-1)
+            nll = 0.5 * maha + 0.5 * torch.logdet(cov_top) + math.log(2 * math.pi)
+            in1_h, in2_h = [], []
+            for h in self.horizons_s:
+                step = min(t, int(round(h / self.dt))) - 1
+                at = mask[..., step]
+                in1_h.append(torch.where(at, (maha[..., step] <= 1.0).double(), nan))
+                in2_h.append(torch.where(at, (maha[..., step] <= 4.0).double(), nan))
+            labels = batch[self.intention_key].cpu().long()
+            if labels.shape != (b, n, 2):
+                raise ValueError(f"EvaluationRecords.update: batch[{self.intention_key!r}] must be (B, N, 2), "
+                                 f"got {tuple(labels.shape)}")
+            guesses = []
+            for logits, attr in ((pred.lateral_logits, "has_lat_head"), (pred.longitudinal_logits, "has_lon_head")):
+                if logits is None:
+                    guesses.append(torch.full((b, n), -1, dtype=torch.long))
+                else:
+                    setattr(self, attr, True)
+                    guesses.append(logits.cpu().argmax(-1).long())
+            sel = valid.numpy()
+            scene_idx = np.broadcast_to(np.arange(b)[:, None] + self.num_scenes, (b, n))
+            if env not in self.envs:
+                self.envs.append(env)
+            agent_idx = np.broadcast_to(np.arange(n)[None], (b, n))
+
+            def rows(x: Any) -> np.ndarray:
+                arr = x.numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
+                return np.ascontiguousarray(arr[sel])
+
+            part = {
+                "scene": rows(scene_idx), "env": np.full(int(sel.sum()), self.envs.index(env)),
+                "accident": rows(np.broadcast_to(batch["accident"].cpu().numpy()[:, None], (b, n))),
+                "agent_type": rows(batch["agent_type"].cpu().long()), "is_av": rows(agent_idx == 0),
+                "lat": rows(labels[..., 0]), "lon": rows(labels[..., 1]),
+                "lat_pred": rows(guesses[0]), "lon_pred": rows(guesses[1]),
+                "ade": rows(torch.stack(ade, -1)), "min_ade": rows(torch.stack(min_ade, -1)),
+                "fde": rows(fde_top), "min_fde": rows(fde_min), "miss": rows(miss), "min_miss": rows(min_miss),
+                "n_steps": rows(mask.sum(-1)), "nll_sum": rows((nll * m).sum(-1)),
+                "in1": rows(((maha <= 1.0) & mask).sum(-1)), "in2": rows(((maha <= 4.0) & mask).sum(-1)),
+                "in1_h": rows(torch.stack(in1_h, -1)), "in2_h": rows(torch.stack(in2_h, -1)),
+                "maha": rows(torch.where(mask, maha, nan)),
+            }
+        self._append({name: part[name].astype(dtype, copy=False) for name, dtype in _COLUMNS.items()})
+        self.num_scenes += b
+
+    def _append(self, part: dict[str, np.ndarray]) -> None:
+        if self._parts and part["maha"].shape[1:] != self._parts[0]["maha"].shape[1:]:
+            raise ValueError(f"EvaluationRecords: future length {part['maha'].shape[1]} differs from the "
+                             f"earlier batches' {self._parts[0]['maha'].shape[1]}")
+        self._parts.append(part)
+        self._cache = None
+
+    @property
+    def columns(self) -> dict[str, np.ndarray]:
+        """All rows, one array per column (concatenated on first use after an update)."""
+        if self._cache is None:
+            if not self._parts:
+                width = len(self.horizons_s)
+                shapes = {"ade": (0, width), "min_ade": (0, width), "in1_h": (0, width), "in2_h": (0, width),
+                          "maha": (0, 0)}
+                self._cache = {name: np.zeros(shapes.get(name, (0,)), dtype) for name, dtype in _COLUMNS.items()}
+            else:
+                self._cache = {name: np.concatenate([p[name] for p in self._parts]) for name in _COLUMNS}
+                self._parts = [self._cache]
+        return self._cache
+
+    def __len__(self) -> int:
+        return sum(len(p["scene"]) for p in self._parts)
+
+    def _same_settings(self, other: EvaluationRecords, what: str) -> None:
+        mine = (self.dt, self.horizons_s, self.miss_threshold, self.intention_key)
+        theirs = (other.dt, other.horizons_s, other.miss_threshold, other.intention_key)
+        if mine != theirs:
+            raise ValueError(f"{what}: settings differ (dt, horizons_s, miss_threshold, intention_key): "
+                             f"{mine} vs {theirs}")
+
+    def merge(self, other: EvaluationRecords) -> EvaluationRecords:
+        """Append ``other``'s rows (its scenes after this one's); returns ``self``."""
+        self._same_settings(other, "EvaluationRecords.merge")
+        cols = {name: arr.copy() for name, arr in other.columns.items()}
+        if len(cols["scene"]):
+            cols["scene"] += self.num_scenes
+            for env in other.envs:
+                if env not in self.envs:
+                    self.envs.append(env)
+            remap = np.array([self.envs.index(e) for e in other.envs], dtype=np.int64)
+            cols["env"] = remap[cols["env"]]
+            self._append(cols)
+        else:
+            self.envs += [e for e in other.envs if e not in self.envs]
+        self.num_scenes += other.num_scenes
+        self.has_lat_head |= other.has_lat_head
+        self.has_lon_head |= other.has_lon_head
+        return self
+
+    # -- persistence
+
+    def save(self, path: str | Path) -> Path:
+        """Write the rows and settings to ``path`` (.npz)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = {"format": _FORMAT, "dt": self.dt, "horizons_s": list(self.horizons_s),
+                "miss_threshold": self.miss_threshold, "intention_key": self.intention_key,
+                "num_scenes": self.num_scenes, "envs": self.envs, "has_lat_head": self.has_lat_head,
+                "has_lon_head": self.has_lon_head}
+        tmp = path.with_name(path.name + ".tmp.npz")
+        arrays: dict[str, Any] = {"__meta__": np.array(json.dumps(meta)), **self.columns}
+        np.savez_compressed(tmp, **arrays)
+        tmp.replace(path)  # a half-written file never takes the real name
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> EvaluationRecords:
+        with np.load(Path(path), allow_pickle=False) as data:
+            if "__meta__" not in data:
+                raise ValueError(f"EvaluationRecords.load: {path} is not a saved EvaluationRecords file")
+            meta = json.loads(str(data["__meta__"]))
+            if meta.get("format") != _FORMAT:
+                raise ValueError(f"EvaluationRecords.load: {path} has format {meta.get('format')}, "
+                                 f"this version reads {_FORMAT}")
+            missing = [name for name in _COLUMNS if name not in data]
+            if missing:
+                raise ValueError(f"EvaluationRecords.load: {path} lacks columns {missing}")
+            cols = {name: data[name].astype(dtype, copy=False) for name, dtype in _COLUMNS.items()}
+        out = cls(dt=meta["dt"], horizons_s=meta["horizons_s"], miss_threshold=meta["miss_threshold"],
+                  intention_key=meta["intention_key"])
+        out.num_scenes = int(meta["num_scenes"])
+        out.envs = list(meta["envs"])
+        out.has_lat_head = bool(meta["has_lat_head"])
+        out.has_lon_head = bool(meta["has_lon_head"])
+        if len(cols["scene"]):
+            out._append(cols)
+        return out
+
+    # -- subsets and metrics
+
+    def available_subsets(self) -> list[str]:
+        """The default subsets: the fixed ones, each agent type present, and ``env:NAME`` when several
+        environments were given."""
+        cols = self.columns
+        subsets = list(FIXED_SUBSETS)
+        subsets += [AGENT_TYPES[code] for code in np.unique(cols["agent_type"])]
+        used = [self.envs[code] for code in np.unique(cols["env"])]
+        if len(used) > 1:
+            subsets += [f"env:{name}" for name in used]
+        return subsets
+
+    def subset_mask(self, subset: str) -> npt.NDArray[np.bool_]:
+        """(A,) bool: the rows of ``subset`` (see :meth:`available_subsets`)."""
+        cols = self.columns
+        if subset == "all":
+            return np.ones(len(cols["scene"]), bool)
+        if subset in ("normal", "accident"):
+            return cols["accident"] == (subset == "accident")
+        if subset in LATERAL:
+            return cols["lat"] == LATERAL.index(subset)
+        if subset == "av":
+            return cols["is_av"].copy()
+        if subset == "others":
+            return ~cols["is_av"]
+        if subset in AGENT_TYPES:
+            return cols["agent_type"] == AGENT_TYPES.index(subset)
+        if subset.startswith("env:"):
+            name = subset[4:]
+            if name not in self.envs:
+                return np.zeros(len(cols["scene"]), bool)
+            return cols["env"] == self.envs.index(name)
+        raise ValueError(f"subset {subset!r} is unknown (use {', '.join(FIXED_SUBSETS)}, an agent type "
+                         f"{AGENT_TYPES} or env:NAME)")
+
+    def metric_names(self) -> list[str]:
+        names = [f"ade_{_hname(h)}" for h in self.horizons_s] + [f"min_ade_{_hname(h)}" for h in self.horizons_s]
+        hl, mr = _hname(self.horizons_s[-1]), f"{self.miss_threshold:g}m"
+        names += [f"fde_{hl}", f"min_fde_{hl}", f"mr_{mr}", f"min_mr_{mr}", "nll", "cal_1sigma", "cal_2sigma"]
+        names += [f"cal_{k}sigma_{_hname(h)}" for k in (1, 2) for h in self.horizons_s]
+        if self.has_lat_head:
+            names.append("lat_acc")
+        if self.has_lon_head:
+            names.append("lon_acc")
+        return names
+
+    def _fractions(self) -> dict[str, tuple[FloatArray, FloatArray]]:
+        """metric name -> per-row (numerator, denominator): each metric is sum(num) / sum(den)."""
+        cols = self.columns
+
+        def per_agent(x: np.ndarray) -> tuple[FloatArray, FloatArray]:
+            ok = np.isfinite(x)
+            return np.where(ok, x, 0.0), ok.astype(np.float64)
+
+        out: dict[str, tuple[FloatArray, FloatArray]] = {}
+        for i, h in enumerate(self.horizons_s):
+            out[f"ade_{_hname(h)}"] = per_agent(cols["ade"][:, i])
+        for i, h in enumerate(self.horizons_s):
+            out[f"min_ade_{_hname(h)}"] = per_agent(cols["min_ade"][:, i])
+        hl, mr = _hname(self.horizons_s[-1]), f"{self.miss_threshold:g}m"
+        out[f"fde_{hl}"] = per_agent(cols["fde"])
+        out[f"min_fde_{hl}"] = per_agent(cols["min_fde"])
+        out[f"mr_{mr}"] = per_agent(cols["miss"])
+        out[f"min_mr_{mr}"] = per_agent(cols["min_miss"])
+        steps = cols["n_steps"].astype(np.float64)
+        out["nll"] = (cols["nll_sum"], steps)
+        out["cal_1sigma"] = (cols["in1"].astype(np.float64), steps)
+        out["cal_2sigma"] = (cols["in2"].astype(np.float64), steps)
+        for k, col in ((1, "in1_h"), (2, "in2_h")):
+            for i, h in enumerate(self.horizons_s):
+                out[f"cal_{k}sigma_{_hname(h)}"] = per_agent(cols[col][:, i])
+        for head, flag in (("lat", self.has_lat_head), ("lon", self.has_lon_head)):
+            if flag:
+                lab, guess = cols[head], cols[f"{head}_pred"]
+                ok = (lab >= 0) & (guess >= 0)
+                out[f"{head}_acc"] = ((ok & (lab == guess)).astype(np.float64), ok.astype(np.float64))
+        return out
+
+    def scene_sums(self, subset: str = "all") -> tuple[list[str], FloatArray, FloatArray]:
+        """(names, num, den): per-scene sums (num_scenes, M) of every metric's numerator and denominator
+        over the rows of ``subset``."""
+        mask = self.subset_mask(subset)
+        scene = self.columns["scene"][mask]
+        fr = self._fractions()
+        names = list(fr)
+        size = self.num_scenes
+        num = np.stack([np.bincount(scene, weights=fr[k][0][mask], minlength=size) for k in names], 1)
+        den = np.stack([np.bincount(scene, weights=fr[k][1][mask], minlength=size) for k in names], 1)
+        return names, num.reshape(size, len(names)).astype(np.float64), den.reshape(size, len(names)).astype(np.float64)
+
+    def compute(self, *, subsets: Sequence[str] | None = None, bootstrap: int = 1000, seed: int = 0,
+                confidence: float = 0.95) -> dict[str, dict[str, Metric]]:
+        """subset -> metric name -> :class:`Metric`; see the module docstring. ``bootstrap`` resamples
+        (0: no interval, low = high = NaN); ``seed`` makes the intervals reproducible."""
+        _check_bootstrap(bootstrap, confidence)
+        subsets = self.available_subsets() if subsets is None else list(subsets)
+        cols = self.columns
+        out: dict[str, dict[str, Metric]] = {}
+        for subset in subsets:
+            names, num, den = self.scene_sums(subset)
+            units = np.flatnonzero(den.sum(1) > 0)  # scenes with something to score in this subset
+            point = _ratio(num[units].sum(0), den[units].sum(0))
+            low, high = _bootstrap_interval(num[units], den[units], bootstrap=bootstrap, seed=seed,
+                                            confidence=confidence)
+            counts = np.count_nonzero(self._agent_counts(subset, names), axis=0)
+            res = {name: Metric(float(point[j]), float(low[j]), float(high[j]), int(counts[j]))
+                   for j, name in enumerate(names)}
+            mask = self.subset_mask(subset)
+            scored = np.isfinite(cols["ade"][mask, 0])
+            res["num_agents"] = _count(int(scored.sum()))
+            res["num_scenes"] = _count(int(np.unique(cols["scene"][mask][scored]).size))
+            out[subset] = res
+        return out
+
+    def _agent_counts(self, subset: str, names: list[str]) -> FloatArray:
+        fr = self._fractions()
+        mask = self.subset_mask(subset)
+        return np.stack([fr[k][1][mask] for k in names], 1).reshape(int(mask.sum()), len(names))
+
+    def confusion(self, head: str = "lat", *, subset: str = "all") -> npt.NDArray[np.int64]:
+        """(3, 3) counts, true class x predicted class, over the labelled agents of ``subset``; all zeros
+        when the model has no such head."""
+        if head not in ("lat", "lon"):
+            raise ValueError(f"confusion: head must be 'lat' or 'lon', got {head!r}")
+        cols = self.columns
+        mask = self.subset_mask(subset)
+        lab, guess = cols[head][mask], cols[f"{head}_pred"][mask]
+        ok = (lab >= 0) & (guess >= 0)
+        return np.bincount(lab[ok] * 3 + guess[ok], minlength=9).reshape(3, 3).astype(np.int64)
+
+    def coverage(self, levels: Sequence[float] | FloatArray, *, subset: str = "all") -> FloatArray:
+        """Share of the top-1 ground-truth points (all valid steps of ``subset``) inside the central
+        region of each nominal probability in ``levels`` (the calibration curve; ideal = the level)."""
+        maha = self.columns["maha"][self.subset_mask(subset)]
+        values = maha[np.isfinite(maha)].astype(np.float64)
+        r2 = nominal_radius2(np.asarray(levels, dtype=np.float64))
+        if values.size == 0:
+            return np.full(r2.shape, np.nan)
+        values.sort()
+        return np.searchsorted(values, r2, side="right") / values.size
+
+
+def _count(value: int) -> Metric:
+    return Metric(float(value), float(value), float(value), value)
+
+
+def _ratio(num: FloatArray, den: FloatArray) -> FloatArray:
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan)
+
+
+def _check_bootstrap(bootstrap: int, confidence: float) -> None:
+    if not isinstance(bootstrap, int | np.integer) or bootstrap < 0:
+        raise ValueError(f"bootstrap must be an integer >= 0, got {bootstrap!r}")
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must lie in (0, 1), got {confidence!r}")
+
+
+def resample_counts(rng: np.random.Generator, replicates: int, units: int) -> Any:
+    """Yield (c, units) float arrays of how often each unit is drawn in c bootstrap replicates (each draws
+    ``units`` units with replacement), ``replicates`` rows in all, in chunks that keep memory bounded."""
+    chunk = max(1, _CHUNK_ENTRIES // max(units, 1))
+    done = 0
+    while done < replicates:
+        c = min(chunk, replicates - done)
+        idx = rng.integers(0, units, size=(c, units)) + (np.arange(c) * units)[:, None]
+        yield np.bincount(idx.ravel(), minlength=c * units).reshape(c, units).astype(np.float64)
+        done += c
+
+
+def _percentiles(samples: FloatArray, confidence: float) -> tuple[FloatArray, FloatArray]:
+    """Percentile interval per column of (R, M) ``samples``, NaN replicates ignored."""
+    alpha = (1.0 - confidence) / 2.0
+    m = samples.shape[1]
+    low, high = np.full(m, np.nan), np.full(m, np.nan)
+    ok = np.isfinite(samples).any(0)
+    if ok.any():
+        q = np.nanpercentile(samples[:, ok], [100 * alpha, 100 * (1 - alpha)], axis=0)
+        low[ok], high[ok] = q[0], q[1]
+    return low, high
+
+
+def _bootstrap_interval(num: FloatArray, den: FloatArray, *, bootstrap: int, seed: int,
+                        confidence: float) -> tuple[FloatArray, FloatArray]:
+    """Percentile bootstrap of sum(num) / sum(den) over the rows (resampling units) of (S, M) arrays."""
+    s, m = num.shape
+    if bootstrap == 0 or s == 0:
+        return np.full(m, np.nan), np.full(m, np.nan)
+    rng = np.random.default_rng(seed)
+    stats = np.concatenate([_ratio(w @ num, w @ den) for w in resample_counts(rng, bootstrap, s)])
+    return _percentiles(stats, confidence)
+
+
+def compare(a: EvaluationRecords, b: EvaluationRecords, metric: str, subset: str = "all", bootstrap: int = 1000,
+            seed: int = 0, *, confidence: float = 0.95) -> Metric:
+    """Paired bootstrap of the relative difference (b - a) / a of ``metric`` on ``subset``, for two models
+    evaluated on the same scenes in the same order (the same scene resamples score both). For an error
+    metric, ``high < 0`` means b is better than a beyond the interval, ``low > 0`` worse; ``n`` is the
+    number of scenes resampled."""
+    _check_bootstrap(bootstrap, confidence)
+    if a.num_scenes != b.num_scenes:
+        raise ValueError(f"compare: the two records hold {a.num_scenes} and {b.num_scenes} scenes; a paired "
+                         "comparison needs the same scenes in the same order")
+    sa, sb = (np.bincount(r.columns["scene"], minlength=r.num_scenes) for r in (a, b))
+    if a.num_scenes and not np.array_equal(sa > 0, sb > 0):
+        raise ValueError("compare: the records predict agents in different scenes; are they from the same split "
+                         "in the same order?")
+    cols = []
+    for rec in (a, b):
+        names, num, den = rec.scene_sums(subset)
+        if metric not in names:
+            raise ValueError(f"compare: metric {metric!r} is not available (choose from {', '.join(names)})")
+        j = names.index(metric)
+        cols.append((num[:, j], den[:, j]))
+    num = np.stack([cols[0][0], cols[1][0]], 1)
+    den = np.stack([cols[0][1], cols[1][1]], 1)
+    units = np.flatnonzero(den.sum(1) > 0)
+    num, den = num[units], den[units]
+
+    def rel(r: FloatArray) -> FloatArray:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(r[..., 0] != 0, (r[..., 1] - r[..., 0]) / r[..., 0], np.nan)
+
+    point = float(rel(_ratio(num.sum(0), den.sum(0))))
+    if bootstrap == 0 or len(units) == 0:
+        return Metric(point, math.nan, math.nan, len(units))
+    rng = np.random.default_rng(seed)
+    stats = np.concatenate([rel(_ratio(w @ num, w @ den)) for w in resample_counts(rng, bootstrap, len(units))])
+    low, high = _percentiles(stats[:, None], confidence)
+    return Metric(point, float(low[0]), float(high[0]), len(units))

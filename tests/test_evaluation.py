@@ -1,0 +1,264 @@
+"""irpred.evaluation (issue 12, section 3): per-agent records, subsets, bootstrap intervals, tables, plots."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from irpred.evaluation.records import EvaluationRecords, Metric, compare, nominal_radius2
+from irpred.model.net import Prediction
+from irpred.scene import AGENT_TYPES
+from irpred.training.metrics import TrajectoryMetrics
+from irpred.training.synthetic import synthetic_batch
+
+torch.set_num_threads(1)
+
+T = 50  # 5 s at dt = 0.1
+
+
+def hand_batch(offsets: np.ndarray, *, accident: list[bool] | None = None, lat: np.ndarray | None = None,
+               types: np.ndarray | None = None, future_mask: np.ndarray | None = None,
+               second_mode: float = 0.5, sigma: float = 1.0) -> tuple[Prediction, dict[str, torch.Tensor]]:
+    """B scenes x N agents moving along x at 10 m/s; mode 0 (the likely one) is the truth shifted by
+    ``offsets[b, n]`` metres along x, mode 1 by ``second_mode`` times that; isotropic ``sigma``."""
+    b, n = offsets.shape
+    steps = torch.arange(1, T + 1, dtype=torch.float64) * 0.1
+    truth = torch.zeros(b, n, T, 5, dtype=torch.float64)
+    truth[..., 0] = steps * 10.0 + torch.arange(n, dtype=torch.float64)[None, :, None]
+    truth[..., 1] = torch.arange(n, dtype=torch.float64)[None, :, None] * 5.0
+    off = torch.as_tensor(offsets, dtype=torch.float64)
+    loc = truth[:, :, None, :, :2].repeat(1, 1, 2, 1, 1)
+    loc[:, :, 0, :, 0] += off[..., None]
+    loc[:, :, 1, :, 0] += second_mode * off[..., None]
+    pred = Prediction(
+        loc=loc, scale=torch.full((b, n, 2, T, 2), sigma, dtype=torch.float64),
+        rho=torch.zeros(b, n, 2, T, dtype=torch.float64), yaw=torch.zeros(b, n, 2, T, dtype=torch.float64),
+        mode_logits=torch.tensor([[2.0, 0.0]] * b, dtype=torch.float64),
+        lateral_logits=None, longitudinal_logits=None,
+        anchor=torch.zeros(b, n, 3, dtype=torch.float64), valid=torch.ones(b, n, dtype=torch.bool))
+    labels = torch.full((b, n, 2), -1, dtype=torch.long)
+    if lat is not None:
+        labels[..., 0] = torch.as_tensor(lat)
+    batch = {
+        "future": truth.float(),
+        "future_mask": torch.ones(b, n, T, dtype=torch.bool) if future_mask is None else torch.as_tensor(future_mask),
+        "agent_type": torch.zeros(b, n, dtype=torch.long) if types is None else torch.as_tensor(types),
+        "accident": torch.tensor(accident if accident is not None else [False] * b),
+        "intention_rule": labels,
+    }
+    return pred, batch
+
+
+def test_known_offsets_give_known_errors_and_coverage() -> None:
+    # agent 0: 0.5 m (inside 1 sigma), agent 1: 1.5 m (inside 2 sigma only), agent 2: 3 m (outside, a miss)
+    pred, batch = hand_batch(np.array([[0.5, 1.5, 3.0]]))
+    rec = EvaluationRecords()
+    rec.update(pred, batch)
+    res = rec.compute(bootstrap=0)["all"]
+    for h in (1, 2, 3, 4, 5):
+        assert res[f"ade_{h}s"].value == pytest.approx(5.0 / 3.0, abs=1e-5)
+        assert res[f"min_ade_{h}s"].value == pytest.approx(2.5 / 3.0, abs=1e-5)
+    assert res["fde_5s"].value == pytest.approx(5.0 / 3.0, abs=1e-5)
+    assert res["min_fde_5s"].value == pytest.approx(2.5 / 3.0, abs=1e-5)
+    assert res["mr_2m"].value == pytest.approx(1.0 / 3.0)
+    assert res["min_mr_2m"].value == 0.0  # the 3 m agent's second mode is 1.5 m off
+    assert res["cal_1sigma"].value == pytest.approx(1.0 / 3.0)
+    assert res["cal_2sigma"].value == pytest.approx(2.0 / 3.0)
+    assert res["cal_2sigma_5s"].value == pytest.approx(2.0 / 3.0)
+    expected_nll = np.mean([0.5 * d * d + math.log(2 * math.pi) for d in (0.5, 1.5, 3.0)])
+    assert res["nll"].value == pytest.approx(expected_nll, abs=1e-4)
+    assert res["num_agents"].value == 3 and res["num_scenes"].value == 1
+    assert math.isnan(res["ade_5s"].low)  # bootstrap=0: no interval
+    assert "lat_acc" not in res  # no intention heads
+    assert len(rec) == 3
+
+
+def test_masked_steps_and_agents_follow_the_conventions() -> None:
+    mask = np.ones((1, 3, T), bool)
+    mask[0, 1, 20:] = False  # agent 1 leaves after 2 s: no FDE, ADE up to 2 s only
+    pred, batch = hand_batch(np.array([[0.8, 2.2, 4.0]]), future_mask=mask)
+    pred = pred._replace(valid=torch.tensor([[True, True, False]]))  # agent 2 is not predicted
+    rec = EvaluationRecords()
+    rec.update(pred, batch)
+    res = rec.compute(bootstrap=0)["all"]
+    assert res["ade_5s"].value == pytest.approx(1.5, abs=1e-5) and res["ade_5s"].n == 2
+    assert res["fde_5s"].value == pytest.approx(0.8, abs=1e-5) and res["fde_5s"].n == 1
+    assert res["cal_1sigma"].value == pytest.approx(50 / 70)  # agent 0's 50 steps in, agent 1's 20 out
+    assert len(rec) == 2
+
+
+def test_subsets_select_the_right_agents() -> None:
+    offsets = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
+    car, ped = AGENT_TYPES.index("car"), AGENT_TYPES.index("pedestrian")
+    pred, batch = hand_batch(offsets, accident=[False, True], lat=np.array([[0, 1, 2], [1, -1, 1]]),
+                             types=np.array([[car, car, ped], [car, ped, ped]]))
+    rec = EvaluationRecords()
+    rec.update(pred, batch, env="a")
+    res = rec.compute(bootstrap=0)
+    expect = {"all": [1, 2, 3, 4, 5, 6], "normal": [1, 2, 3], "accident": [4, 5, 6], "left": [1],
+              "straight": [2, 4, 6], "right": [3], "car": [1, 2, 4], "pedestrian": [3, 5, 6], "av": [1, 4],
+              "others": [2, 3, 5, 6]}
+    assert set(expect) <= set(res)
+    assert not any(s.startswith("env:") for s in res)  # one environment only
+    for subset, values in expect.items():
+        assert res[subset]["ade_5s"].value == pytest.approx(np.mean(values), abs=1e-4), subset
+        assert res[subset]["num_agents"].value == len(values)
+    other = EvaluationRecords()
+    other.update(*hand_batch(np.array([[10.0]])), env="b")
+    rec.merge(other)
+    res = rec.compute(bootstrap=0, subsets=["env:a", "env:b"])
+    assert res["env:a"]["ade_5s"].value == pytest.approx(3.5, abs=1e-4)
+    assert res["env:b"]["ade_5s"].value == pytest.approx(10.0, abs=1e-4)
+    assert "env:b" in rec.available_subsets()
+    with pytest.raises(ValueError, match="subset 'bogus'"):
+        rec.compute(subsets=["bogus"])
+
+
+def _noisy_records(scenes: int, seed: int, scale: float = 1.0) -> EvaluationRecords:
+    rng = np.random.default_rng(seed)
+    rec = EvaluationRecords()
+    for _ in range(0, scenes, 25):
+        rec.update(*hand_batch(scale * rng.uniform(0.0, 2.0, (25, 3))))
+    return rec
+
+
+def test_bootstrap_interval_contains_the_estimate_shrinks_and_is_seeded() -> None:
+    small, large = _noisy_records(25, 0), _noisy_records(400, 0)
+    widths = []
+    for rec in (small, large):
+        res = rec.compute(bootstrap=500, seed=3, subsets=["all"])["all"]
+        for name in ("ade_5s", "fde_5s", "mr_2m", "cal_2sigma", "nll"):
+            m = res[name]
+            assert m.low <= m.value <= m.high, name
+        widths.append(res["ade_5s"].high - res["ade_5s"].low)
+    assert widths[1] < 0.5 * widths[0]  # 16x the scenes: about a quarter of the width
+    a = small.compute(bootstrap=200, seed=1, subsets=["all"])["all"]["ade_3s"]
+    b = small.compute(bootstrap=200, seed=1, subsets=["all"])["all"]["ade_3s"]
+    c = small.compute(bootstrap=200, seed=2, subsets=["all"])["all"]["ade_3s"]
+    assert a == b and (a.low, a.high) != (c.low, c.high)
+
+
+def test_bootstrap_resamples_whole_scenes() -> None:
+    # every scene's agents share one offset: resampling agents would narrow the interval sqrt(3) times
+    rng = np.random.default_rng(0)
+    per_scene = rng.uniform(0.0, 2.0, (200, 1))
+    rec = EvaluationRecords()
+    rec.update(*hand_batch(np.repeat(per_scene, 3, axis=1)))
+    scene_rec = EvaluationRecords()
+    scene_rec.update(*hand_batch(per_scene))
+    wide = rec.compute(bootstrap=2000, seed=0, subsets=["all"])["all"]["ade_5s"]
+    single = scene_rec.compute(bootstrap=2000, seed=0, subsets=["all"])["all"]["ade_5s"]
+    assert wide.value == pytest.approx(single.value)
+    assert (wide.low, wide.high) == pytest.approx((single.low, single.high), abs=1e-6)
+
+
+def test_compare_is_paired_and_relative() -> None:
+    base = _noisy_records(100, 5)
+    better = _noisy_records(100, 5, scale=0.5)  # same scenes, every error halved
+    m = compare(base, better, "ade_5s", "all", bootstrap=300, seed=0)
+    assert m.value == pytest.approx(-0.5, abs=1e-5)
+    assert m.high < 0 and m.high - m.low < 1e-4  # paired: the scene noise cancels
+    other = _noisy_records(100, 6)
+    m = compare(base, other, "ade_5s", "all", bootstrap=300, seed=0)
+    assert m.low < m.value < m.high and m.low < 0 < m.high  # two draws of the same model: not beyond the CI
+    with pytest.raises(ValueError, match="same scenes"):
+        compare(base, _noisy_records(50, 5), "ade_5s")
+    with pytest.raises(ValueError, match="metric 'nope'"):
+        compare(base, better, "nope")
+
+
+def _plain(res: dict[str, dict[str, Metric]]) -> dict[str, dict[str, dict[str, float | int | None]]]:
+    return {s: {k: m.to_dict() for k, m in metrics.items()} for s, metrics in res.items()}  # NaN -> None
+
+
+def test_save_load_and_merge_round_trip(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    whole = EvaluationRecords()
+    first, second = EvaluationRecords(), EvaluationRecords()
+    rng = np.random.default_rng(2)
+    for i in range(4):
+        args = hand_batch(rng.uniform(0, 3, (5, 4)), accident=list(rng.random(5) < 0.5))
+        whole.update(*args, env=f"e{i % 2}")
+        (first if i < 2 else second).update(*args, env=f"e{i % 2}")
+    first.merge(EvaluationRecords.load(second.save(tmp_path / "second.npz")))
+    loaded = EvaluationRecords.load(whole.save(tmp_path / "sub" / "whole.npz"))
+    for rec in (first, loaded):
+        assert len(rec) == len(whole) and rec.num_scenes == whole.num_scenes == 20
+        for name, col in whole.columns.items():
+            np.testing.assert_array_equal(rec.columns[name], col, err_msg=name)
+        assert _plain(rec.compute(bootstrap=100)) == _plain(whole.compute(bootstrap=100))
+    (tmp_path / "bad.npz").write_bytes(b"not a zip")
+    with pytest.raises(Exception):  # noqa: B017 - numpy's own error for a broken file
+        EvaluationRecords.load(tmp_path / "bad.npz")
+    np.savez(tmp_path / "other.npz", x=np.zeros(3))
+    with pytest.raises(ValueError, match="not a saved EvaluationRecords"):
+        EvaluationRecords.load(tmp_path / "other.npz")
+    with pytest.raises(ValueError, match="settings differ"):
+        whole.merge(EvaluationRecords(miss_threshold=1.0))
+
+
+def test_coverage_of_samples_from_the_predicted_gaussian_matches_the_level() -> None:
+    rng = np.random.default_rng(0)
+    b, n = 40, 5
+    pred, batch = hand_batch(np.zeros((b, n)), sigma=2.0)
+    noise = rng.normal(0.0, 2.0, (b, n, T, 2))
+    batch["future"][..., :2] += torch.as_tensor(noise, dtype=torch.float32)
+    rec = EvaluationRecords()
+    rec.update(pred, batch)
+    levels = np.array([0.1, 0.39346934, 0.5, 0.86466472, 0.99])
+    np.testing.assert_allclose(rec.coverage(levels), levels, atol=0.015)
+    res = rec.compute(bootstrap=0, subsets=["all"])["all"]
+    assert res["cal_1sigma"].value == pytest.approx(rec.coverage([1 - math.exp(-0.5)])[0], abs=1e-3)
+    assert nominal_radius2(np.array([1 - math.exp(-0.5), 1 - math.exp(-2)])) == pytest.approx([1.0, 4.0])
+    with pytest.raises(ValueError, match="level"):
+        nominal_radius2(1.0)
+
+
+def _tiny_model():  # type: ignore[no-untyped-def]
+    from test_model_shapes import tiny_model
+
+    return tiny_model()
+
+
+def test_all_subset_equals_trajectory_metrics_on_a_tiny_irpred() -> None:
+    model = _tiny_model()
+    tm = TrajectoryMetrics()
+    rec = EvaluationRecords(intention_key="intention_rule")
+    for seed in range(3):
+        batch = synthetic_batch(4, seed=seed, num_agents=6, num_polylines=5, polyline_points=8)
+        with torch.no_grad():
+            pred = model(batch)
+        tm.update(pred.means(), pred.mode_probs(), batch["future"], batch["future_mask"], pred.valid,
+                  covariances=pred.covariances(), lateral_logits=pred.lateral_logits,
+                  longitudinal_logits=pred.longitudinal_logits, intention=batch["intention_rule"])
+        rec.update(pred, batch)
+    expected = tm.compute()
+    got = rec.compute(bootstrap=50, subsets=["all"])["all"]
+    names = [k for k in got if k != "num_scenes"]
+    assert {"lat_acc", "lon_acc", "nll", "cal_2sigma_5s", "min_mr_2m"} <= set(names)
+    for name in names:
+        assert got[name].value == pytest.approx(expected[name], rel=1e-9, abs=1e-12), name
+    cm = rec.confusion("lat")
+    for i in range(3):
+        for j in range(3):
+            assert cm[i, j] == expected[f"lat_cm_{i}_{j}"]
+    assert got["num_scenes"].value == 12
+    with pytest.raises(ValueError, match="head"):
+        rec.confusion("yaw")
+
+
+def test_update_rejects_bad_input() -> None:
+    pred, batch = hand_batch(np.ones((2, 3)))
+    rec = EvaluationRecords()
+    with pytest.raises(KeyError, match="intention_rule"):
+        rec.update(pred, {k: v for k, v in batch.items() if k != "intention_rule"})
+    with pytest.raises(ValueError, match="shapes disagree"):
+        rec.update(pred._replace(valid=torch.ones(2, 4, dtype=torch.bool)), batch)
+    with pytest.raises(ValueError, match="horizons_s"):
+        EvaluationRecords(horizons_s=(2, 1))
+    with pytest.raises(ValueError, match="bootstrap"):
+        rec.compute(bootstrap=-1)
+    assert len(rec) == 0 and rec.num_scenes == 0
+    assert Metric(1.0, math.nan, 2.0, 3).to_dict() == {"value": 1.0, "low": None, "high": 2.0, "n": 3}
