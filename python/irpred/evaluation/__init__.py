@@ -2,7 +2,9 @@
 
 - :mod:`irpred.evaluation.records`: :class:`EvaluationRecords` (one row per predicted agent, subsets,
   ratio-of-sums metrics with scene-bootstrap intervals), :class:`Metric`, :func:`compare` (paired);
+- :mod:`irpred.evaluation.tables`: Tables I-III and the extra table as Markdown, ``results.json``, the
   target lines;
+- :mod:`irpred.evaluation.plots`: ADE vs horizon, calibration, confusion matrices, example scenes.
 
 Names are imported lazily (records needs torch at update time, plots matplotlib).
 """
@@ -18,12 +20,22 @@ _EXPORTS: dict[str, str] = {
     "Metric": "irpred.evaluation.records",
     "compare": "irpred.evaluation.records",
     "nominal_radius2": "irpred.evaluation.records",
+    "margin_lines": "irpred.evaluation.tables",
+    "report_comparisons": "irpred.evaluation.tables",
+    "results_json": "irpred.evaluation.tables",
+    "tables_markdown": "irpred.evaluation.tables",
+    "plot_ade_vs_horizon": "irpred.evaluation.plots",
+    "plot_calibration": "irpred.evaluation.plots",
+    "plot_confusion": "irpred.evaluation.plots",
+    "plot_examples": "irpred.evaluation.plots",
 }
 
 __all__ = sorted(_EXPORTS)
 
 if TYPE_CHECKING:  # pragma: no cover
+    from irpred.evaluation.plots import plot_ade_vs_horizon, plot_calibration, plot_confusion, plot_examples
     from irpred.evaluation.records import EvaluationRecords, Metric, compare, nominal_radius2
+    from irpred.evaluation.tables import margin_lines, report_comparisons, results_json, tables_markdown
 
 
 def __getattr__(name: str) -> Any:

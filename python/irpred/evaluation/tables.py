@@ -1,0 +1,259 @@
+"""The report's tables (the seed paper's Tables I-III plus our extra columns), results.json and the lines
+that state the issue's targets (issue 12, sections 4 and 6).
+
+Inputs are ``results[model][subset][metric] -> Metric`` (what :meth:`EvaluationRecords.compute` returns
+per model) and, for the target lines, paired comparisons from :func:`report_comparisons`. A cell reads
+``1.23 ±0.05``: the point estimate and the half-width of its bootstrap interval over scenes; the best
+value of each column is bold.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from irpred.evaluation.records import EvaluationRecords, Metric, compare
+
+__all__ = ["PAPER_TARGETS", "margin_lines", "report_comparisons", "results_json", "tables_markdown"]
+
+Results = Mapping[str, Mapping[str, Mapping[str, Metric]]]
+Comparisons = Mapping[tuple[str, str, str, str], Metric]  # (a, b, metric, subset) -> compare(a, b, ...)
+
+#: The paper's own ADE@5s margins of IR-Pred over the best baseline (issue 12, section 6).
+PAPER_TARGETS: dict[str, float] = {"normal": 0.289, "accident": 0.265}
+#: Table III's cells (subset, metric); the ablation ordering is checked on each.
+ABLATION_CELLS: tuple[tuple[str, str], ...] = (("normal", "ade_5s"), ("normal", "fde_5s"),
+                                               ("accident", "ade_5s"), ("accident", "fde_5s"))
+FULL_MODEL = "D"  # the ablation key of the full model
+_NOMINAL = {"cal_1sigma": 1 - math.exp(-0.5), "cal_2sigma": 1 - math.exp(-2.0)}  # ideal coverages
+_MISSING = "–"
+
+
+def _finite(x: float) -> bool:
+    return x is not None and math.isfinite(x)
+
+
+def _cell(m: Metric | None, *, digits: int, bold: bool = False) -> str:
+    if m is None or not _finite(m.value):
+        return _MISSING
+    text = f"{m.value:.{digits}f}"
+    if bold:
+        text = f"**{text}**"
+    if _finite(m.low) and _finite(m.high):
+        text += f" ±{(m.high - m.low) / 2:.{digits}f}"
+    return text
+
+
+def _get(results: Results, model: str, subset: str, metric: str) -> Metric | None:
+    return results.get(model, {}).get(subset, {}).get(metric)
+
+
+def _best(values: list[Metric | None], rule: str) -> set[int]:
+    """Indices of the best finite values: rule "min", "max" or a nominal level ("near:<x>")."""
+    scored = [(i, m.value) for i, m in enumerate(values) if m is not None and _finite(m.value)]
+    if not scored:
+        return set()
+    if rule == "min":
+        key = [v for _, v in scored]
+    elif rule == "max":
+        key = [-v for _, v in scored]
+    else:
+        target = float(rule.split(":", 1)[1])
+        key = [abs(v - target) for _, v in scored]
+    best = min(key)
+    return {i for (i, _), k in zip(scored, key) if k <= best + 1e-12}
+
+
+def _table(rows: Sequence[tuple[str, str]], columns: Sequence[tuple[str, str, str, str]], results: Results,
+           *, digits: int = 2) -> list[str]:
+    """Markdown rows: ``rows`` (label, model), ``columns`` (header, subset, metric, best rule)."""
+    lines = ["| Model | " + " | ".join(c[0] for c in columns) + " |",
+             "|---|" + "|".join("---:" for _ in columns) + "|"]
+    grid = [[_get(results, model, subset, metric) for _, subset, metric, _ in columns] for _, model in rows]
+    bold = [_best([grid[r][c] for r in range(len(rows))], columns[c][3]) for c in range(len(columns))]
+    for r, (label, _) in enumerate(rows):
+        cells = [_cell(grid[r][c], digits=digits, bold=r in bold[c]) for c in range(len(columns))]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _horizons(results: Results, model: str) -> list[str]:
+    """The horizon suffixes ("1s", ...) of the ``ade_*`` metrics, in increasing order."""
+    names = {name for metrics in results[model].values() for name in metrics}
+    hs = [n[len("ade_"):] for n in names if n.startswith("ade_") and n.endswith("s")]
+    return sorted(hs, key=lambda h: float(h[:-1]))
+
+
+def _check_models(results: Results, models: Sequence[str]) -> None:
+    missing = [m for m in models if m not in results]
+    if missing:
+        raise ValueError(f"tables: results lack the models {missing} (have {sorted(results)})")
+
+
+def tables_markdown(results: Results, *, labels: Mapping[str, str], baselines: Sequence[str], ours: str,
+                    ablations: Mapping[str, str], budget: str, digits: int = 2) -> str:
+    """Tables I (ADE@1..5 s, normal / accident / all), II (left / straight / right), III (ablations A-D:
+    normal and accident ADE and FDE at the last horizon) and an extra table (minADE, minFDE, miss rates,
+    NLL, 1-/2-sigma coverage, intention accuracy), as Markdown. ``ablations`` maps A, B, C, D to model
+    names; ``budget`` states the training budget shared by the rows."""
+    models = [*baselines, ours]
+    _check_models(results, [*models, *ablations.values()])
+
+    def label(model: str) -> str:
+        return labels.get(model, model)
+
+    hs = _horizons(results, ours)
+    last = hs[-1]
+    rows = [(label(m), m) for m in models]
+    out = ["Cells: point estimate ±half-width of its 95 % bootstrap interval over scenes (ratio of sums over "
+           "the subset's agents); bold: the best value of the column. Errors in metres.", "",
+           f"Training budget (every row): {budget}", ""]
+
+    def ade_blocks(subsets: Sequence[tuple[str, str]]) -> list[tuple[str, str, str, str]]:
+        return [(f"{name} {h}", subset, f"ade_{h}", "min") for name, subset in subsets for h in hs]
+
+    out += ["### Table I: ADE [m] by horizon, normal / accident / all scenes", ""]
+    out += _table(rows, ade_blocks((("Normal", "normal"), ("Accident", "accident"), ("All", "all"))), results,
+                  digits=digits)
+    out += ["", "### Table II: ADE [m] by horizon and lateral intention (left / straight / right)", ""]
+    out += _table(rows, ade_blocks((("Left", "left"), ("Straight", "straight"), ("Right", "right"))), results,
+                  digits=digits)
+    if ablations:
+        abl_rows = [(f"{key}: {label(model)}", model) for key, model in sorted(ablations.items())]
+        cols = [(f"{name} {kind.upper()}@{last}", subset, f"{kind}_{last}", "min")
+                for name, subset in (("Normal", "normal"), ("Accident", "accident")) for kind in ("ade", "fde")]
+        out += ["", f"### Table III: ablations (A no interaction, B no intention, C no risk, {FULL_MODEL} full)",
+                ""]
+        out += _table(abl_rows, cols, results, digits=digits)
+    extra_models = models + [m for m in ablations.values() if m not in models]
+    names = results[ours]["all"]
+    mr = next((n[len("mr_"):] for n in names if n.startswith("mr_")), "2m")
+    cols = [(f"minADE@{last}", "all", f"min_ade_{last}", "min"), (f"minFDE@{last}", "all", f"min_fde_{last}", "min"),
+            (f"MR@{mr}", "all", f"mr_{mr}", "min"), (f"minMR@{mr}", "all", f"min_mr_{mr}", "min"),
+            ("NLL [nats]", "all", "nll", "min"),
+            (f"1σ cov. (ideal {_NOMINAL['cal_1sigma']:.3f})", "all", "cal_1sigma", f"near:{_NOMINAL['cal_1sigma']}"),
+            (f"2σ cov. (ideal {_NOMINAL['cal_2sigma']:.3f})", "all", "cal_2sigma", f"near:{_NOMINAL['cal_2sigma']}"),
+            ("Lateral acc.", "all", "lat_acc", "max"), ("Longitudinal acc.", "all", "lon_acc", "max")]
+    out += ["", "### Extra: multimodal errors, miss rates, likelihood, calibration and intention (all scenes)", ""]
+    out += _table([(label(m), m) for m in extra_models], cols, results, digits=digits)
+    counts = []
+    for subset in ("all", "normal", "accident", "left", "straight", "right"):
+        m = _get(results, ours, subset, "num_agents")
+        s = _get(results, ours, subset, "num_scenes")
+        if m is not None:
+            counts.append(f"{subset} {int(m.value)} agents" + (f" / {int(s.value)} scenes" if s is not None else ""))
+    if counts:
+        out += ["", "Scored agents: " + ", ".join(counts) + "."]
+    return "\n".join(out) + "\n"
+
+
+def results_json(results: Results) -> dict[str, Any]:
+    """``results`` as plain JSON types: model -> subset -> metric -> {value, low, high, n} (NaN -> null)."""
+    return {model: {subset: {name: m.to_dict() for name, m in metrics.items()} for subset, metrics in subs.items()}
+            for model, subs in results.items()}
+
+
+def best_baseline(results: Results, baselines: Sequence[str], subset: str, metric: str = "ade_5s") -> str | None:
+    """The baseline with the lowest point estimate of ``metric`` on ``subset`` (None if none has one)."""
+    scored = [(m.value, b) for b in baselines if (m := _get(results, b, subset, metric)) is not None
+              and _finite(m.value)]
+    return min(scored)[1] if scored else None
+
+
+def report_comparisons(records: Mapping[str, EvaluationRecords], results: Results, *, baselines: Sequence[str],
+                       ours: str, ablations: Mapping[str, str], bootstrap: int = 1000,
+                       seed: int = 0) -> dict[tuple[str, str, str, str], Metric]:
+    """The paired comparisons :func:`margin_lines` reads: the best baseline against ``ours`` on ADE@5s
+    (normal, accident) and the full ablation against each other one on Table III's cells."""
+    out: dict[tuple[str, str, str, str], Metric] = {}
+    for subset in PAPER_TARGETS:
+        base = best_baseline(results, baselines, subset)
+        if base is not None and base in records and ours in records:
+            out[(base, ours, "ade_5s", subset)] = compare(records[base], records[ours], "ade_5s", subset,
+                                                          bootstrap, seed)
+    full = ablations.get(FULL_MODEL)
+    if full is not None and full in records:
+        for key, model in sorted(ablations.items()):
+            if key == FULL_MODEL or model not in records:
+                continue
+            for subset, metric in ABLATION_CELLS:
+                out[(full, model, metric, subset)] = compare(records[full], records[model], metric, subset,
+                                                             bootstrap, seed)
+    return out
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:+.1f} %" if _finite(x) else "n/a"
+
+
+def margin_lines(results: Results, comparisons: Comparisons, *, labels: Mapping[str, str],
+                 baselines: Sequence[str], ours: str, ablations: Mapping[str, str],
+                 targets: Mapping[str, float] = PAPER_TARGETS) -> list[str]:
+    """Markdown bullet lines: IR-Pred's ADE@5s margin over the best baseline per target subset against the
+    paper's margin, and whether the ablation ordering holds (the full model best; each other ablation
+    worse beyond the paired interval, or said to be not beyond it)."""
+    def label(model: str) -> str:
+        return labels.get(model, model)
+
+    lines = []
+    for subset, target in targets.items():
+        base = best_baseline(results, baselines, subset)
+        mine = _get(results, ours, subset, "ade_5s")
+        if base is None or mine is None or not _finite(mine.value):
+            lines.append(f"- {subset.capitalize()} scenes, ADE@5s: no scores (no scenes of this kind or no baseline).")
+            continue
+        theirs = _get(results, base, subset, "ade_5s")
+        assert theirs is not None  # best_baseline found it
+        margin = (theirs.value - mine.value) / theirs.value
+        text = (f"- {subset.capitalize()} scenes, ADE@5s: {label(ours)} {mine.value:.2f} m, best baseline "
+                f"{label(base)} {theirs.value:.2f} m; margin {100 * margin:.1f} %")
+        cmp = comparisons.get((base, ours, "ade_5s", subset))
+        if cmp is not None and _finite(cmp.low):
+            lo, hi = -cmp.high, -cmp.low  # the margin is minus the relative difference (ours - base) / base
+            text += f" (95 % CI {100 * lo:.1f} to {100 * hi:.1f} %)"
+        text += f"; target >= {100 * target:.1f} %: "
+        if margin >= target:
+            text += "**met**"
+        else:
+            text += f"**missed** by {100 * (target - margin):.1f} points"
+        if cmp is not None and _finite(cmp.low):
+            if -cmp.low < target:
+                text += " (the whole interval lies below the target)" if margin < target else \
+                    " (but the interval reaches below the target)"
+            elif margin < target:
+                text += " (the interval reaches the target)"
+        lines.append(text + ".")
+    full = ablations.get(FULL_MODEL)
+    if full is None or len(ablations) < 2:
+        return lines
+    holds_point, holds_ci, notes = True, True, []
+    for key, model in sorted(ablations.items()):
+        if key == FULL_MODEL:
+            continue
+        parts = []
+        for subset, metric in ABLATION_CELLS:
+            cmp = comparisons.get((full, model, metric, subset))
+            a, b = _get(results, full, subset, metric), _get(results, model, subset, metric)
+            if cmp is None and a is not None and b is not None and _finite(a.value) and a.value != 0:
+                cmp = Metric((b.value - a.value) / a.value, math.nan, math.nan, 0)
+            if cmp is None or not _finite(cmp.value):
+                parts.append(f"{subset} {metric}: n/a")
+                continue
+            worse = cmp.value > 0
+            beyond = _finite(cmp.low) and cmp.low > 0
+            holds_point &= worse
+            holds_ci &= beyond
+            ci = f" (CI {_pct(cmp.low)} to {_pct(cmp.high)})" if _finite(cmp.low) else " (no CI)"
+            verdict = "worse beyond its CI" if beyond else ("worse, not beyond its CI" if worse else "not worse")
+            kind, horizon = metric.split("_", 1)
+            parts.append(f"{subset} {kind.upper()}@{horizon} {_pct(cmp.value)}{ci}: {verdict}")
+        notes.append(f"  - {key} ({label(model)}) against {FULL_MODEL}: " + "; ".join(parts) + ".")
+    if holds_ci:
+        head = f"- Ablation ordering ({FULL_MODEL} best; each other ablation worse beyond its paired CI): **holds**."
+    elif holds_point:
+        head = (f"- Ablation ordering: {FULL_MODEL} is best on every cell, but not every difference is beyond "
+                "its paired CI.")
+    else:
+        head = f"- Ablation ordering: **does not hold** ({FULL_MODEL} is not best on every cell)."
+    return lines + [head, *notes]
