@@ -262,3 +262,111 @@ def test_update_rejects_bad_input() -> None:
         rec.compute(bootstrap=-1)
     assert len(rec) == 0 and rec.num_scenes == 0
     assert Metric(1.0, math.nan, 2.0, 3).to_dict() == {"value": 1.0, "low": None, "high": 2.0, "n": 3}
+
+
+# -- tables and plots
+
+
+def _model_records(scale: float, seed: int = 0) -> EvaluationRecords:
+    """The same 60 scenes (half accidents, lateral labels cycling) with errors ``scale`` times a draw."""
+    rng = np.random.default_rng(seed)
+    rec = EvaluationRecords()
+    for _ in range(3):
+        base = rng.uniform(0.5, 1.5, (20, 3))
+        lat = rng.integers(0, 3, (20, 3))
+        rec.update(*hand_batch(scale * base, accident=[bool(i % 2) for i in range(20)], lat=lat))
+    return rec
+
+
+@pytest.fixture(scope="module")
+def report() -> tuple[dict[str, EvaluationRecords], dict[str, dict[str, dict[str, Metric]]]]:
+    scales = {"s-lstm": 3.0, "sgan": 2.0, "irpred": 1.0, "abl-a": 1.5, "abl-b": 1.2, "abl-c": 1.01}
+    records = {name: _model_records(s) for name, s in scales.items()}
+    return records, {name: rec.compute(bootstrap=200, seed=0) for name, rec in records.items()}
+
+
+ABLATIONS = {"A": "abl-a", "B": "abl-b", "C": "abl-c", "D": "irpred"}
+LABELS = {"s-lstm": "S-LSTM", "sgan": "SGAN", "irpred": "IR-Pred"}
+
+
+def test_tables_markdown_shows_the_numbers_and_bolds_the_best(report) -> None:  # type: ignore[no-untyped-def]
+    from irpred.evaluation.tables import results_json, tables_markdown
+
+    _, results = report
+    text = tables_markdown(results, labels=LABELS, baselines=["s-lstm", "sgan"], ours="irpred",
+                           ablations=ABLATIONS, budget="6 epochs on half the train split")
+    assert "6 epochs on half the train split" in text
+    for title in ("Table I", "Table II", "Table III", "Extra"):
+        assert title in text
+    table1 = text.split("### Table II")[0]
+    rows = {line.split("|")[1].strip(): line for line in table1.splitlines() if line.startswith("| ")}
+    ours = results["irpred"]
+    m = ours["normal"]["ade_1s"]
+    cell = f"**{m.value:.2f}** ±{(m.high - m.low) / 2:.2f}"
+    assert cell in rows["IR-Pred"]
+    sgan = results["sgan"]["accident"]["ade_5s"]
+    assert f" {sgan.value:.2f} ±{(sgan.high - sgan.low) / 2:.2f} " in rows["SGAN"]
+    assert table1.count("**") == 2 * 15  # one bold cell per column: 3 blocks x 5 horizons, all IR-Pred
+    assert "**" not in [r for r in table1.splitlines() if r.startswith("| S-LSTM")][0]
+    assert "| D: IR-Pred |" in text and "| A: abl-a |" in text
+    fde = ours["accident"]["fde_5s"]
+    assert f"**{fde.value:.2f}**" in text.split("### Table III")[1].split("### Extra")[0]
+    assert "Scored agents: all 180 agents / 60 scenes" in text
+    with pytest.raises(ValueError, match="lack the models"):
+        tables_markdown(results, labels=LABELS, baselines=["dipp"], ours="irpred", ablations={}, budget="x")
+    import json
+
+    plain = json.loads(json.dumps(results_json(results), allow_nan=False))
+    assert plain["irpred"]["normal"]["ade_1s"]["value"] == pytest.approx(m.value)
+    assert plain["irpred"]["all"]["num_agents"]["n"] == 180
+
+
+def test_margin_lines_state_the_targets_and_the_ablation_ordering(report) -> None:  # type: ignore[no-untyped-def]
+    from irpred.evaluation.tables import margin_lines, report_comparisons
+
+    records, results = report
+    cmp = report_comparisons(records, results, baselines=["s-lstm", "sgan"], ours="irpred", ablations=ABLATIONS,
+                             bootstrap=200)
+    assert ("sgan", "irpred", "ade_5s", "normal") in cmp and ("irpred", "abl-c", "fde_5s", "accident") in cmp
+    lines = margin_lines(results, cmp, labels=LABELS, baselines=["s-lstm", "sgan"], ours="irpred",
+                         ablations=ABLATIONS)
+    text = "\n".join(lines)
+    assert "best baseline SGAN" in lines[0] and "margin 50.0 %" in lines[0] and "**met**" in lines[0]
+    assert "target >= 26.5 %" in lines[1]
+    assert "Ablation ordering" in text and "**holds**" in text  # A, B, C are 50 %, 20 %, 1 % worse, paired
+    assert text.count("worse beyond its CI") == 12
+    # a model only 20 % better than the best baseline misses the 28.9 % target
+    close = dict(results, irpred=_model_records(1.6).compute(bootstrap=0))
+    lines = margin_lines(close, {}, labels=LABELS, baselines=["s-lstm", "sgan"], ours="irpred",
+                         ablations={"A": "abl-a", "D": "irpred"})
+    assert "margin 20.0 %" in lines[0] and "**missed** by 8.9 points" in lines[0]
+    assert "**does not hold**" in "\n".join(lines)  # the "full" model is now worse than A
+
+
+def _is_png(path) -> bool:  # type: ignore[no-untyped-def]
+    return path.stat().st_size > 2000 and path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plots_write_pngs(report, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from irpred.evaluation.plots import plot_ade_vs_horizon, plot_calibration, plot_confusion, plot_examples
+    from irpred.scene import collate_scenes
+    from irpred.training.synthetic import SyntheticScenes
+
+    records, results = report
+    assert _is_png(plot_ade_vs_horizon(results, tmp_path / "ade.png", labels=LABELS))
+    assert _is_png(plot_calibration(records, tmp_path / "cal.png", labels=LABELS))
+    with pytest.raises(ValueError, match="no model has a lateral"):
+        plot_confusion(records, tmp_path / "cm.png")
+    model = _tiny_model()
+    scenes = [SyntheticScenes(4, seed=9, num_agents=5, num_polylines=4, polyline_points=8)[i] for i in range(4)]
+    rec = EvaluationRecords()
+    preds = []
+    with torch.no_grad():
+        for scene in scenes:
+            batch = collate_scenes([scene])
+            preds.append(model(batch))
+            rec.update(preds[-1], batch)
+    assert _is_png(plot_confusion({"tiny": rec, "no heads": records["sgan"]}, tmp_path / "sub" / "cm.png"))
+    assert _is_png(plot_examples(scenes[:2], {"tiny": preds[:2], "again": preds[:2]}, tmp_path / "ex.png"))
+    with pytest.raises(ValueError, match="entries for 2 scenes"):
+        plot_examples(scenes[:2], {"tiny": preds[:1]}, tmp_path / "ex2.png")
