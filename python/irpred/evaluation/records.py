@@ -28,12 +28,17 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
 from irpred.scene import AGENT_TYPES, LATERAL
+
+if TYPE_CHECKING:  # pragma: no cover
+    from torch import Tensor
+
+    from irpred.model.net import Prediction
 
 __all__ = ["EvaluationRecords", "Metric", "compare", "nominal_radius2"]
 
@@ -107,10 +112,11 @@ class EvaluationRecords:
         self.has_lon_head = False
         self._parts: list[dict[str, np.ndarray]] = []
         self._cache: dict[str, np.ndarray] | None = None
+        self._frac: dict[str, tuple[FloatArray, FloatArray]] | None = None
 
     # -- accumulation
 
-    def update(self, pred: Any, batch: dict[str, Any], *, env: str = "") -> None:
+    def update(self, pred: Prediction, batch: dict[str, Tensor], *, env: str = "") -> None:
         """Add the rows of one batch: ``pred`` a :class:`irpred.model.Prediction` (or anything with
         ``means()``, ``covariances()``, ``mode_probs()``, ``valid``, ``lateral_logits``,
         ``longitudinal_logits``), ``batch`` the collated scenes it was made from."""
@@ -213,6 +219,7 @@ class EvaluationRecords:
                              f"earlier batches' {self._parts[0]['maha'].shape[1]}")
         self._parts.append(part)
         self._cache = None
+        self._frac = None
 
     @property
     def columns(self) -> dict[str, np.ndarray]:
@@ -255,6 +262,7 @@ class EvaluationRecords:
         self.num_scenes += other.num_scenes
         self.has_lat_head |= other.has_lat_head
         self.has_lon_head |= other.has_lon_head
+        self._frac = None  # the head flags decide which metrics exist
         return self
 
     # -- persistence
@@ -345,6 +353,11 @@ class EvaluationRecords:
 
     def _fractions(self) -> dict[str, tuple[FloatArray, FloatArray]]:
         """metric name -> per-row (numerator, denominator): each metric is sum(num) / sum(den)."""
+        if self._frac is None:
+            self._frac = self._make_fractions()
+        return self._frac
+
+    def _make_fractions(self) -> dict[str, tuple[FloatArray, FloatArray]]:
         cols = self.columns
 
         def per_agent(x: np.ndarray) -> tuple[FloatArray, FloatArray]:
