@@ -14,8 +14,16 @@ $(BIN)/python:
 venv: $(BIN)/python
 
 # `pip install .` builds the release wheel with maturin (PEP 517 builds default to --release).
+# av2 only for the metric cross-check test (tests/test_evaluation_av2.py): its own dependency list pulls in
+# heavy packages the checked module never imports, so it is installed without them, beside the two small
+# packages that module does import
+AV2_CHECK := av2==0.3.6
+AV2_CHECK_DEPS := universal-pathlib==0.3.11 pathlib-abc==0.5.2
+
 install: venv
 	$(BIN)/python -m pip install $(PIP_FLAGS) ".[test]"
+	$(BIN)/python -m pip install $(PIP_FLAGS) $(AV2_CHECK_DEPS)
+	$(BIN)/python -m pip install $(PIP_FLAGS) --no-deps $(AV2_CHECK)
 
 # the closed loop: one intersection episode driven by irpred-risk; writes out/demo.gif and out/demo.png
 demo: install

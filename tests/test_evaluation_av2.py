@@ -7,6 +7,8 @@ the check runs over the agents whose whole future is valid, per agent, on the sa
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 import torch
@@ -14,7 +16,12 @@ import torch
 from irpred.evaluation.records import EvaluationRecords
 from irpred.training.synthetic import synthetic_batch
 
-av2_metrics = pytest.importorskip("av2.datasets.motion_forecasting.eval.metrics")
+# `make install` installs av2 (Makefile: AV2_CHECK); outside it, IRPRED_SKIP_AV2=1 skips the check instead of
+# failing, so CI can never pass it by skipping
+if os.environ.get("IRPRED_SKIP_AV2") == "1":
+    av2_metrics = pytest.importorskip("av2.datasets.motion_forecasting.eval.metrics")
+else:
+    import av2.datasets.motion_forecasting.eval.metrics as av2_metrics
 
 torch.set_num_threads(1)
 

@@ -92,12 +92,14 @@ def _check_models(results: Results, models: Sequence[str]) -> None:
 
 
 def tables_markdown(results: Results, *, labels: Mapping[str, str], baselines: Sequence[str], ours: str,
-                    ablations: Mapping[str, str], budget: str, digits: int = 2) -> str:
+                    ablations: Mapping[str, str], budget: str, others: Sequence[str] = (),
+                    digits: int = 2) -> str:
     """Tables I (ADE@1..5 s, normal / accident / all), II (left / straight / right), III (ablations A-D:
     normal and accident ADE and FDE at the last horizon) and an extra table (minADE, minFDE, miss rates,
     NLL, 1-/2-sigma coverage, intention accuracy), as Markdown. ``ablations`` maps A, B, C, D to model
-    names; ``budget`` states the training budget shared by the rows."""
-    models = [*baselines, ours]
+    names; ``budget`` states the training budget shared by the rows; ``others`` are further rows of
+    Tables I, II and the extra table after ``ours`` (the shipped reference, other variants)."""
+    models = [*baselines, ours, *[m for m in others if m != ours and m not in baselines]]
     _check_models(results, [*models, *ablations.values()])
 
     def label(model: str) -> str:

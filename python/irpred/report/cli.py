@@ -1,0 +1,90 @@
+"""``irpred report``: the seed paper's Tables I-III (and more) for every model, from one command.
+
+Trains the rows that are missing under one budget (resumable: run it again after an interruption),
+evaluates every model on each environment's test split (and on held-out episodes with --heldout),
+and writes OUT/tables.md, OUT/results.json and OUT/plots/*.png.
+
+Models (--models, comma-separated; default all): reference (the shipped checkpoint), irpred (ablation
+D: the full model), ablation-A (no interaction), ablation-B (no intention), ablation-C (no risk
+stage), ablation-rel (absolute instead of relative encoding), dipp, s-lstm, sgan, sgan-p, pishgu, cv,
+ca, ctrv.
+
+The budget (the same for every trained row) comes from --budget FILE (YAML keys epochs,
+train_samples, val_samples, test_samples, risk_epochs, seed) and the flags below, flags last.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+__all__ = ["register"]
+
+
+def _positive(value: str) -> int:
+    n = int(value)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return n
+
+
+def _non_negative(value: str) -> int:
+    n = int(value)
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return n
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("report", help="train and evaluate every model: the paper's Tables I-III, plots",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", type=Path, required=True, metavar="DIR",
+                   help="a benchmark folder (one scene cache per environment) or one scene cache")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="report folder (reports/NAME)")
+    p.add_argument("--models", default=None, help="comma-separated rows (default: all)")
+    p.add_argument("--heldout", type=Path, default=None, metavar="DIR",
+                   help="also evaluate on these caches (episodes generated with another seed)")
+    p.add_argument("--config", default=None,
+                   help="base experiment config of every trained row (default: the packaged 'reference')")
+    p.add_argument("--budget", type=Path, default=None, metavar="FILE", help="YAML file of budget keys")
+    p.add_argument("--epochs", type=_positive, default=None)
+    p.add_argument("--train-samples", type=_positive, default=None, metavar="N", help="per environment")
+    p.add_argument("--val-samples", type=_positive, default=None, metavar="N", help="per environment")
+    p.add_argument("--test-samples", type=_non_negative, default=None, metavar="N",
+                   help="per environment, 0 = whole test split")
+    p.add_argument("--risk-epochs", type=_non_negative, default=None, metavar="N")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--jobs", type=_positive, default=1, help="rows trained side by side (one thread each)")
+    p.add_argument("--bootstrap", type=_positive, default=1000, help="bootstrap resamples of the CIs")
+    p.add_argument("--examples", type=_non_negative, default=4, help="example scenes drawn (0: none)")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_report)
+
+
+def _report(args: argparse.Namespace) -> int:
+    import yaml
+
+    from irpred.cli import UsageError
+    from irpred.model.config import load_config
+    from irpred.report.run import budget_from, run_report
+
+    values: dict[str, Any] = {}
+    if args.budget is not None:
+        if not args.budget.is_file():
+            raise UsageError(f"--budget {args.budget}: no such file")
+        loaded = yaml.safe_load(args.budget.read_text()) or {}
+        if not isinstance(loaded, dict):
+            raise UsageError(f"--budget {args.budget}: must be a mapping of budget keys")
+        values.update(loaded)
+    for key in ("epochs", "train_samples", "val_samples", "test_samples", "risk_epochs", "seed"):
+        if getattr(args, key) is not None:
+            values[key] = getattr(args, key)
+    budget = budget_from(values)
+    models = None if args.models is None else [m.strip() for m in args.models.split(",") if m.strip()]
+    base = load_config(args.config) if args.config else None
+    result = run_report(args.data, args.out, models=models, budget=budget, base_config=base, heldout=args.heldout,
+                        jobs=args.jobs, bootstrap=args.bootstrap, examples=args.examples,
+                        progress=not args.no_progress)
+    print(result.tables)
+    return 0

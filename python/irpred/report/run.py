@@ -1,0 +1,233 @@
+"""``irpred report``: train what is missing, evaluate every model on the same scenes, write the tables.
+
+Layout of the output folder (every step resumable: a finished model or evaluation is kept):
+
+- ``models/NAME/``: each trained row's run folder (``best.safetensors`` is the one evaluated: the
+  epoch with the best val ADE@5s; ``last.safetensors`` resumes an interrupted run);
+- ``records/NAME/SET__ENV.npz``: per-agent evaluation records of each model on each environment's
+  test split (``SET`` = ``benchmark`` or ``heldout``), reused while they are newer than the model;
+- ``tables.md``, ``results.json``: Tables I-III and the extra metrics with bootstrap CIs;
+- ``plots/``: ADE vs horizon per subset, calibration curves, intention confusion matrices, example scenes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from irpred.model.config import ExperimentConfig, load_config
+from irpred.report.rows import ABLATIONS, BASELINES, ROWS, Budget, Row, row_config
+from irpred.report.training import RowRun, train_rows
+
+__all__ = ["EXAMPLE_MODELS", "ReportResult", "discover_environments", "run_report"]
+
+# the models drawn on the example page (all 14 on one scene would hide each other)
+EXAMPLE_MODELS: tuple[str, ...] = ("reference", "irpred", "dipp", "s-lstm", "cv")
+
+
+@dataclasses.dataclass
+class ReportResult:
+    out_dir: Path
+    tables: Path
+    results: Path
+    plots: list[Path]
+    train_seconds: dict[str, float]
+
+
+def discover_environments(path: Path) -> list[Path]:
+    """The scene caches under ``path``: ``path`` itself when it is one (has ``index.json``), else its
+    sub-folders that are (a benchmark folder: one cache per environment), sorted by name."""
+    path = Path(path)
+    if (path / "index.json").is_file():
+        return [path]
+    if not path.is_dir():
+        raise FileNotFoundError(f"--data {path}: no such folder")
+    caches = sorted(p for p in path.iterdir() if (p / "index.json").is_file())
+    if not caches:
+        raise ValueError(f"--data {path}: neither a scene cache (index.json) nor a folder of caches")
+    return caches
+
+
+def _load_model(row: Row, model_dir: Path, config: ExperimentConfig) -> nn.Module:
+    from irpred.baselines import build_model
+    from irpred.predictor import reference_checkpoint_path
+    from irpred.training.checkpoint import load_checkpoint, load_model_weights
+
+    if row.kind == "physics":
+        return build_model(config.model).eval()
+    path = reference_checkpoint_path() if row.kind == "reference" else model_dir / "best.safetensors"
+    ckpt = load_checkpoint(path)
+    model = build_model(ckpt.config.model)
+    load_model_weights(model, ckpt)
+    return model.eval()
+
+
+def _model_stamp(row: Row, model_dir: Path) -> float:
+    """Modification time of what a row's records were computed from (0 for physics rows)."""
+    from irpred.predictor import reference_checkpoint_path
+
+    if row.kind == "physics":
+        return 0.0
+    path = reference_checkpoint_path() if row.kind == "reference" else model_dir / "best.safetensors"
+    return path.stat().st_mtime
+
+
+def _test_scenes(cache: Path, split: str | None, cap: int) -> list[Any]:
+    """Up to ``cap`` (0: all) evenly spaced scenes of ``split`` of ``cache`` (None: every split)."""
+    from irpred.data.dataset import SceneDataset
+
+    ds = SceneDataset(cache, split=split)
+    count = len(ds) if not cap else min(cap, len(ds))
+    if not count:
+        return []
+    picks = np.unique(np.linspace(0, len(ds) - 1, count).round().astype(np.int64))
+    return [ds[int(i)] for i in picks]
+
+
+def _evaluate(model: nn.Module, scenes: list[Any], env: str, *, batch_size: int, intention_key: str,
+              dt: float) -> Any:
+    from irpred.evaluation import EvaluationRecords
+    from irpred.scene import collate_scenes
+
+    records = EvaluationRecords(dt=dt, intention_key=intention_key)
+    loader: DataLoader[Any] = DataLoader(scenes, batch_size=batch_size, shuffle=False,  # type: ignore[arg-type]
+                                         collate_fn=collate_scenes)
+    with torch.inference_mode():
+        for batch in loader:
+            records.update(model(batch), batch, env=env)
+    return records
+
+
+def run_report(data: Path, out: Path, *, models: Sequence[str] | None = None, budget: Budget | None = None,
+               base_config: ExperimentConfig | None = None, heldout: Path | None = None, jobs: int = 1,
+               bootstrap: int = 1000, examples: int = 4, progress: bool = True) -> ReportResult:
+    """Train the missing rows of ``models`` on the benchmark at ``data``, evaluate every row on each
+    environment's test split (and on every scene of ``heldout``: episodes of another seed, none
+    trained on), write the report."""
+    from irpred.evaluation import EvaluationRecords, plots, tables
+
+    budget = budget or Budget()
+    names = list(models or ROWS)
+    unknown = [n for n in names if n not in ROWS]
+    if unknown:
+        raise ValueError(f"--models: unknown {', '.join(unknown)}; known: {', '.join(ROWS)}")
+    envs = discover_environments(data)
+    data_path = ",".join(str(p) for p in envs)
+    base = base_config or load_config("reference")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    configs = {n: row_config(ROWS[n], base, data_path, budget) for n in names}
+    runs = [RowRun(n, configs[n], out / "models" / n) for n in names if ROWS[n].kind == "trained"]
+    train_seconds = train_rows(runs, jobs=jobs, progress=progress)
+
+    sets: dict[str, list[Path]] = {"benchmark": envs}
+    if heldout is not None:
+        sets["heldout"] = discover_environments(heldout)
+    records: dict[str, dict[str, Any]] = {s: {} for s in sets}
+    intention_key = base.loss.intention_target
+    dt = base.model.dt
+    for set_name, caches in sets.items():
+        for cache in caches:
+            env = cache.name
+            scenes: list[Any] | None = None
+            for name in tqdm(names, desc=f"evaluate {set_name}/{env}", disable=not progress, leave=False):
+                row = ROWS[name]
+                path = out / "records" / name / f"{set_name}__{env}.npz"
+                if path.is_file() and path.stat().st_mtime >= _model_stamp(row, out / "models" / name):
+                    rec = EvaluationRecords.load(path)
+                else:
+                    if scenes is None:  # held-out episodes were never trained on: all their splits count
+                        split = base.data.test_split if set_name == "benchmark" else None
+                        scenes = _test_scenes(cache, split, budget.test_samples)
+                    model = _load_model(row, out / "models" / name, configs[name])
+                    rec = _evaluate(model, scenes, env, batch_size=base.train.batch_size,
+                                    intention_key=intention_key, dt=dt)
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                    rec.save(path)
+                if name in records[set_name]:
+                    records[set_name][name].merge(rec)
+                else:
+                    records[set_name][name] = rec
+    results = {s: {n: r.compute(bootstrap=bootstrap, seed=budget.seed) for n, r in recs.items()}
+               for s, recs in records.items()}
+    labels = {n: ROWS[n].label for n in names}
+    baselines = [n for n in BASELINES if n in names]
+    ours = "irpred" if "irpred" in names else names[0]
+    ablations = {k: v for k, v in ABLATIONS.items() if v in names}
+    text = [f"# irpred report: {data}\n",
+            "Every trained row has the same budget (below); the shipped reference (`reference`) was trained "
+            "on its own, larger budget (configs/reference.yaml). Subsets left / straight / right follow "
+            f"each agent's `{intention_key}` label. Generated by `irpred report` on "
+            f"{time.strftime('%Y-%m-%d')}; CIs are {bootstrap}-resample bootstrap 95 % intervals over scenes.\n"]
+    for set_name in sets:
+        comparisons = tables.report_comparisons(records[set_name], results[set_name], baselines=baselines,
+                                                ours=ours, ablations=ablations, bootstrap=bootstrap,
+                                                seed=budget.seed)
+        which = "test split" if set_name == "benchmark" else "every split: episodes of another seed"
+        text.append(f"\n## {set_name}: {', '.join(p.name for p in sets[set_name])} ({which})\n")
+        others = [n for n in names if n not in baselines and n != ours and n not in ablations.values()]
+        text.append(tables.tables_markdown(results[set_name], labels=labels, baselines=baselines, ours=ours,
+                                           ablations=ablations, budget=budget.describe(), others=others))
+        text.append("\nAgainst the paper's targets:\n")
+        text.extend(tables.margin_lines(results[set_name], comparisons, labels=labels, baselines=baselines,
+                                        ours=ours, ablations=ablations))
+    tables_path = out / "tables.md"
+    tables_path.write_text("\n".join(text))
+    payload = {"data": str(data), "heldout": None if heldout is None else str(heldout),
+               "budget": dataclasses.asdict(budget), "models": {n: dataclasses.asdict(ROWS[n]) for n in names},
+               "train_seconds": train_seconds,
+               "results": {s: tables.results_json(r) for s, r in results.items()}}
+    results_path = out / "results.json"
+    results_path.write_text(json.dumps(payload, indent=1))
+    plot_dir = out / "plots"
+    written = [plots.plot_ade_vs_horizon(results["benchmark"], plot_dir / "ade_vs_horizon.png", labels=labels),
+               plots.plot_calibration(records["benchmark"], plot_dir / "calibration.png", labels=labels)]
+    with_heads = {n: r for n, r in records["benchmark"].items() if r.has_lat_head}
+    if with_heads:
+        written.append(plots.plot_confusion(with_heads, plot_dir / "confusion.png", labels=labels))
+    if examples:
+        written.append(_examples_page(envs, names, configs, out, base, examples, labels, plot_dir / "examples.png"))
+    return ReportResult(out, tables_path, results_path, written, train_seconds)
+
+
+def _examples_page(envs: list[Path], names: list[str], configs: dict[str, ExperimentConfig], out: Path,
+                   base: ExperimentConfig, count: int, labels: dict[str, str], path: Path) -> Path:
+    """A page of example test scenes (spread over the environments, accidents first) with each model's
+    prediction."""
+    from irpred.evaluation import plots
+    from irpred.scene import collate_scenes
+
+    scenes: list[Any] = []
+    per_env = max(1, -(-count // len(envs)))
+    for cache in envs:
+        pool = _test_scenes(cache, base.data.test_split, 200)
+        pool.sort(key=lambda s: not s.meta.accident)
+        scenes += pool[:per_env]
+    scenes = scenes[:count]
+    predictions: dict[str, list[Any]] = {}
+    for name in [n for n in EXAMPLE_MODELS if n in names] or names[:4]:
+        model = _load_model(ROWS[name], out / "models" / name, configs[name])
+        with torch.inference_mode():
+            predictions[name] = [model(collate_scenes([scene])) for scene in scenes]
+    return plots.plot_examples(scenes, predictions, path, labels=labels)
+
+
+def budget_from(values: dict[str, Any], base: Budget | None = None) -> Budget:
+    """A :class:`Budget` from ``base`` with ``values`` (a budget file's keys) applied."""
+    known = {f.name for f in dataclasses.fields(Budget)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ValueError(f"budget: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    return dataclasses.replace(base or Budget(), **values)
+
+

@@ -1,0 +1,81 @@
+"""Training the report's rows: what is missing is trained, what was interrupted is resumed, what is
+done is kept (the run folder's ``last.safetensors`` says how many epochs it holds)."""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing as mp
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from irpred.model.config import ExperimentConfig
+
+__all__ = ["RowRun", "epochs_done", "train_rows"]
+
+
+@dataclass(frozen=True)
+class RowRun:
+    name: str
+    config: ExperimentConfig
+    out_dir: Path
+
+
+def epochs_done(out_dir: Path) -> int:
+    """Epochs the run at ``out_dir`` has finished (0 when it holds none)."""
+    from irpred.training.checkpoint import load_checkpoint
+
+    last = out_dir / "last.safetensors"
+    if not last.is_file():
+        return 0
+    return int(load_checkpoint(last).state.get("epoch", 0))
+
+
+def _train_one(name: str, config_json: str, out_dir: str) -> tuple[str, float]:
+    # a worker process: one thread for torch (the rows run side by side on the cores)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import json
+
+    import torch
+
+    from irpred.training.trainer import train
+
+    torch.set_num_threads(1)
+    config = ExperimentConfig.from_dict(json.loads(config_json), source=f"report row {name}")
+    out = Path(out_dir)
+    resume = (out / "last.safetensors").is_file()
+    result = train(config, out, resume=resume, progress=False)
+    return name, result.seconds
+
+
+def train_rows(runs: list[RowRun], *, jobs: int = 1, progress: bool = True) -> dict[str, float]:
+    """Train every run not yet at its ``train.epochs``, ``jobs`` at a time in worker processes;
+    returns the seconds each trained run took (runs already complete are left out). A failed row
+    raises after the others have finished (their folders stay resumable)."""
+    todo = [r for r in runs if epochs_done(r.out_dir) < r.config.train.epochs]
+    seconds: dict[str, float] = {}
+    if not todo:
+        return seconds
+    errors: list[tuple[str, BaseException]] = []
+    bar = tqdm(total=len(todo), desc="train rows", unit="model", disable=not progress)
+    ctx = mp.get_context("spawn")  # torch and fork do not mix; a clean interpreter per row
+    with cf.ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx) as pool:
+        futures: dict[cf.Future[Any], str] = {
+            pool.submit(_train_one, r.name, r.config.to_json(), str(r.out_dir)): r.name for r in todo}
+        for fut in cf.as_completed(futures):
+            name = futures[fut]
+            try:
+                _, secs = fut.result()
+                seconds[name] = secs
+                bar.set_postfix_str(f"{name} {secs:.0f} s")
+            except BaseException as exc:  # noqa: BLE001 - reported after the other rows finish
+                errors.append((name, exc))
+            bar.update()
+    bar.close()
+    if errors:
+        names = ", ".join(n for n, _ in errors)
+        raise RuntimeError(f"training failed for {names}: {errors[0][1]!r}") from errors[0][1]
+    return seconds
