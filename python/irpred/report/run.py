@@ -133,7 +133,8 @@ def run_report(data: Path, out: Path, *, models: Sequence[str] | None = None, bu
     sets: dict[str, list[Path]] = {"benchmark": envs}
     if heldout is not None:
         sets["heldout"] = discover_environments(heldout)
-    records: dict[str, dict[str, Any]] = {s: {} for s in sets}
+    records: dict[str, dict[str, Any]] = {s: {} for s in sets}  # set -> model -> all envs pooled
+    per_env: dict[str, dict[str, dict[str, Any]]] = {s: {} for s in sets}  # set -> env -> model
     intention_key = base.loss.intention_target
     dt = base.model.dt
     for set_name, caches in sets.items():
@@ -154,10 +155,9 @@ def run_report(data: Path, out: Path, *, models: Sequence[str] | None = None, bu
                                     intention_key=intention_key, dt=dt)
                     path.parent.mkdir(parents=True, exist_ok=True)
                     rec.save(path)
-                if name in records[set_name]:
-                    records[set_name][name].merge(rec)
-                else:
-                    records[set_name][name] = rec
+                per_env[set_name].setdefault(env, {})[name] = rec
+                pooled = records[set_name].setdefault(name, EvaluationRecords(dt=dt, intention_key=intention_key))
+                pooled.merge(rec)
     results = {s: {n: r.compute(bootstrap=bootstrap, seed=budget.seed) for n, r in recs.items()}
                for s, recs in records.items()}
     labels = {n: ROWS[n].label for n in names}
@@ -181,6 +181,7 @@ def run_report(data: Path, out: Path, *, models: Sequence[str] | None = None, bu
         text.append("\nAgainst the paper's targets:\n")
         text.extend(tables.margin_lines(results[set_name], comparisons, labels=labels, baselines=baselines,
                                         ours=ours, ablations=ablations))
+    text.append(_per_environment(per_env, names, labels, baselines, ours, ablations, bootstrap, budget.seed))
     tables_path = out / "tables.md"
     tables_path.write_text("\n".join(text))
     payload = {"data": str(data), "heldout": None if heldout is None else str(heldout),
@@ -198,6 +199,35 @@ def run_report(data: Path, out: Path, *, models: Sequence[str] | None = None, bu
     if examples:
         written.append(_examples_page(envs, names, configs, out, base, examples, labels, plot_dir / "examples.png"))
     return ReportResult(out, tables_path, results_path, written, train_seconds)
+
+
+def _per_environment(per_env: dict[str, dict[str, dict[str, Any]]], names: list[str], labels: dict[str, str],
+                     baselines: list[str], ours: str, ablations: dict[str, str], bootstrap: int, seed: int) -> str:
+    """ADE@5s (normal / accident) of every model in each environment of each set, and the paper's
+    targets checked there (the issue asks for them per environment and on another seed's episodes)."""
+    from irpred.evaluation import tables
+
+    cells = [(set_name, env) for set_name, envs in per_env.items() for env in envs]
+    lines = ["\n## Per environment: ADE@5s [m], normal / accident scenes\n",
+             "| Model | " + " | ".join(f"{env} ({set_name})" for set_name, env in cells) + " |",
+             "|---|" + "---:|" * len(cells)]
+    results = {(s, e): {n: r.compute(subsets=["normal", "accident"], bootstrap=bootstrap, seed=seed)
+                        for n, r in per_env[s][e].items()} for s, e in cells}
+
+    def value(res: dict[str, Any], name: str, subset: str) -> str:
+        m = res[name].get(subset, {}).get("ade_5s")
+        return "n/a" if m is None or not np.isfinite(m.value) else f"{m.value:.2f}"
+
+    for name in names:
+        row = [f"{value(results[c], name, 'normal')} / {value(results[c], name, 'accident')}" for c in cells]
+        lines.append(f"| {labels[name]} | " + " | ".join(row) + " |")
+    for s, e in cells:
+        comparisons = tables.report_comparisons(per_env[s][e], results[(s, e)], baselines=baselines, ours=ours,
+                                                ablations=ablations, bootstrap=bootstrap, seed=seed)
+        lines.append(f"\n{e} ({s}):\n")
+        lines.extend(tables.margin_lines(results[(s, e)], comparisons, labels=labels, baselines=baselines, ours=ours,
+                                         ablations=ablations))
+    return "\n".join(lines) + "\n"
 
 
 def _examples_page(envs: list[Path], names: list[str], configs: dict[str, ExperimentConfig], out: Path,
