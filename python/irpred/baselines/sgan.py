@@ -6,7 +6,8 @@ the history's step displacements (and a valid flag) through Linear -> LSTM encod
 the pooling module (every other predicted agent of the scene: its position and heading relative to
 this agent, embedded, concatenated with its encoder state, through an MLP and max-pooled); a context
 MLP to ``h_dec - noise_dim`` values, concatenated with a Gaussian noise vector; an LSTMCell decoder that
-is fed its own last displacement and emits the next one (SGAN's autoregressive relative decoding).
+is fed its own last displacement and emits the next ones (SGAN's autoregressive relative decoding; one
+LSTM step per 0.5 s emits that half second's :data:`DECODER_STRIDE` displacements, see below).
 
 The K modes are K noise samples: **one noise vector per scene and mode** (SGAN's ``noise_mix_type:
 global``), shared by the scene's agents, so that mode k is one joint sample of the scene and the
@@ -23,8 +24,8 @@ loss never sees it). It is therefore the network's estimate of the spread of the
 sample, not something the paper's model provides; the calibration metrics report how good it is.
 
 Discriminator (SGAN's "local" one): an LSTM over the agent's whole observed + future trajectory (step
-displacements and valid flags, in the agent's frame; the fake's future steps are masked like the real
-one's), then an MLP to one logit. It uses LeakyReLU, and its output is a plain linear logit: SGAN's
+displacements and valid flags, in the agent's frame, at every :data:`DISCRIMINATOR_STRIDE`-th step; the
+fake's future steps are masked like the real one's), then an MLP to one logit. It uses LeakyReLU, and its output is a plain linear logit: SGAN's
 ReLU after every layer including the last is the cause of the known failure where the adversarial losses
 stick at 1.386 / 0.693 (dead units give zero scores). It lives in the model so that checkpoints hold
 it, but :meth:`SocialGAN.forward` never runs it: inference needs only the generator.
@@ -40,7 +41,9 @@ project has one trainer with one optimiser; the adversarial terms are weighted b
 :data:`ADVERSARIAL_WEIGHT` against the trainer's smooth-L1 variety term (SGAN: L2 with weight 1); the
 pooling module also sees the other agent's relative heading, because our encoder states are in each
 agent's own frame (SGAN's are all in one world frame, so its relative position alone placed them);
-a sigma/rho head is added (above); the generator reads displacements and positions only, no map.
+a sigma/rho head is added (above); the generator reads displacements only, no map (as SGAN); the
+decoder and the discriminator step at 2 Hz on our 10 Hz data (sequences of 10 and 14 steps, SGAN's
+are 12 and 20 at 2.5 Hz), which keeps a training step cheaper than IR-Pred's on the 2-core CPU.
 Sizes follow the SGAN author's recommended settings (``scripts/run_traj.sh``) at ``hidden_dim = 64``:
 embedding 16, encoder and decoder 32, bottleneck 32, MLP 64, discriminator 64, noise 8.
 """
@@ -57,7 +60,7 @@ from irpred.model.config import ModelConfig
 from irpred.model.geometry import to_local, wrap_angle
 from irpred.model.net import Prediction
 
-__all__ = ["ADVERSARIAL_WEIGHT", "EVAL_NOISE_SEED", "NOISE_DIM", "SocialGAN", "SocialGANPooling"]
+__all__ = ["ADVERSARIAL_WEIGHT", "DECODER_STRIDE", "DISCRIMINATOR_STRIDE", "EVAL_NOISE_SEED", "NOISE_DIM", "SocialGAN", "SocialGANPooling"]
 
 NOISE_DIM = 8  # SGAN's recommended noise_dim
 EVAL_NOISE_SEED = 20180618  # fixed eval-mode noise (any constant; the date of the SGAN paper at CVPR)
@@ -66,6 +69,12 @@ EVAL_NOISE_SEED = 20180618  # fixed eval-mode noise (any constant; the date of t
 ADVERSARIAL_WEIGHT = 0.1
 REAL_LABEL_RANGE = (0.7, 1.2)  # SGAN's label smoothing for real samples and for the generator's target
 LEAKY_SLOPE = 0.2
+# the recurrences run at 2 Hz on our 10 Hz steps, about SGAN's 2.5 Hz (ETH/UCY at 0.4 s): each decoder
+# LSTM step emits the next DECODER_STRIDE displacements, and the discriminator reads every
+# DISCRIMINATOR_STRIDE-th position (the current one and the last future one always), so their sequences
+# are 10 and 14 steps long as in SGAN (8 + 12) rather than 50 and 70, at a fifth of the cost
+DECODER_STRIDE = 5
+DISCRIMINATOR_STRIDE = 5
 
 
 def _mlp(sizes: list[int], activation: nn.Module, dropout: float, *, last_activation: bool) -> nn.Sequential:
@@ -136,8 +145,10 @@ class SocialGAN(nn.Module):
         self.context = _mlp([context_in, self.mlp_dim, dec - NOISE_DIM], nn.ReLU(), drop, last_activation=True)
         self.decoder_embedding = nn.Linear(2, emb)
         self.decoder = nn.LSTMCell(emb, dec)
-        self.output = nn.Linear(dec, 2)
-        self.uncertainty = nn.Linear(dec, 3)  # sigma_x, sigma_y (softplus), rho (tanh); not SGAN's
+        self.chunk = min(DECODER_STRIDE, config.future_steps)
+        self.output = nn.Linear(dec, 2 * self.chunk)
+        # per step sigma_x, sigma_y (softplus), rho (tanh); not SGAN's (see the module docstring)
+        self.uncertainty = nn.Linear(dec, 3 * self.chunk)
         self.discriminator = TrajectoryDiscriminator(emb, h, self.mlp_dim)
 
     # --- generator -------------------------------------------------------------------------------
@@ -192,15 +203,16 @@ class SocialGAN(nn.Module):
             cx = torch.zeros_like(hx)
             last = feats[:, -1, :2]  # the last observed displacement (in step units)
             step = last[:, None].expand(-1, k, -1).reshape(m * k, 2)
-            hidden, steps = [], []
-            for _ in range(t_out):
+            hidden, chunks = [], []
+            for _ in range(-(-t_out // self.chunk)):  # each LSTM step emits the next `chunk` displacements
                 hx, cx = self.decoder(self.decoder_embedding(step), (hx, cx))
-                step = self.output(hx)
+                chunk = self.output(hx).view(m * k, self.chunk, 2)
+                step = chunk[:, -1]  # fed back: the latest displacement, as SGAN feeds its last output
                 hidden.append(hx)
-                steps.append(step)
-            disp = torch.stack(steps, dim=1) * self.step_scale  # (M*K, T, 2) metres
+                chunks.append(chunk)
+            disp = torch.cat(chunks, dim=1)[:, :t_out] * self.step_scale  # (M*K, T, 2) metres
             positions = disp.cumsum(dim=1).view(m, k, t_out, 2)
-            raw = self.uncertainty(torch.stack(hidden, dim=1)).view(m, k, t_out, 3)
+            raw = self.uncertainty(torch.stack(hidden, dim=1)).view(m * k, -1, 3)[:, :t_out].reshape(m, k, t_out, 3)
             sig = F.softplus(raw[..., :2]) + cfg.min_sigma
             r = cfg.max_rho * torch.tanh(raw[..., 2])
             loc = loc.index_copy(0, rows, positions)
@@ -233,11 +245,15 @@ class SocialGAN(nn.Module):
         fm = future_mask[..., None]
         real_future = torch.where(fm, real_future, torch.zeros_like(real_future))
         fake_future = torch.where(fm, fake_future, torch.zeros_like(fake_future))
-        mask = torch.cat((inputs.history_mask, future_mask), dim=-1)
+        h, t = inputs.history_mask.shape[-1], future_mask.shape[-1]
+        hist_idx = torch.arange(h - 1, -1, -DISCRIMINATOR_STRIDE, device=mode.device).flip(0)
+        fut_idx = torch.arange(t - 1, -1, -DISCRIMINATOR_STRIDE, device=mode.device).flip(0)
+        mask = torch.cat((inputs.history_mask[..., hist_idx], future_mask[..., fut_idx]), dim=-1)
+        unit = self.step_scale * DISCRIMINATOR_STRIDE
 
         def features(future: Tensor) -> Tensor:
-            xy = torch.cat((inputs.local_xy, future), dim=-2)
-            f = _step_features(xy, mask, self.step_scale)
+            xy = torch.cat((inputs.local_xy[..., hist_idx, :], future[..., fut_idx, :]), dim=-2)
+            f = _step_features(xy, mask, unit)
             return f.reshape(b * n, *f.shape[2:])[scored]
 
         return features(real_future), features(fake_future)
