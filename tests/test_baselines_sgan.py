@@ -264,3 +264,36 @@ def test_trains_with_the_trainer_and_reloads(tmp_path: Path, batch: dict[str, to
     untrained = tiny(arch, **{k: raw["model"][k] for k in ("hidden_dim", "num_modes")})
     with torch.no_grad():
         assert not torch.allclose(untrained(batch).loc, got.loc, atol=1e-3)
+
+
+@pytest.mark.parametrize("arch", ARCHS)
+@pytest.mark.parametrize("history,future", [(3, 12), (1, 4), (20, 50)])
+def test_any_history_and_horizon(batch: dict[str, torch.Tensor], arch: str, history: int, future: int) -> None:
+    """Histories shorter than the strides and horizons that are not a multiple of them work, with the
+    adversarial terms too; a scene without any predicted agent gives neutral outputs."""
+    cut = dict(batch)
+    for key in ("history", "history_mask"):
+        cut[key] = batch[key][:, :, -history:]
+    for key in ("future", "future_mask"):
+        cut[key] = batch[key][:, :, :future]
+    mask = cut["agent_mask"].clone()
+    mask[2] = False
+    cut["agent_mask"] = mask
+    model = tiny(arch, future_steps=future).train()
+    out = model(cut)
+    assert out.loc.shape[-2] == future and bool(torch.isfinite(out.loc).all())
+    assert not bool(out.valid[2].any()) and bool((out.loc[2] == 0).all())
+    aux = model.auxiliary_loss(out, cut)
+    assert bool(torch.isfinite(aux))
+    aux.backward()
+    assert all(p.grad is None or bool(torch.isfinite(p.grad).all()) for p in model.parameters())
+
+
+@pytest.mark.parametrize("arch", ARCHS)
+def test_no_predicted_agent(batch: dict[str, torch.Tensor], arch: str) -> None:
+    empty = dict(batch)
+    empty["agent_mask"] = torch.zeros_like(batch["agent_mask"])
+    model = tiny(arch).train()
+    out = model(empty)
+    assert not bool(out.valid.any()) and bool((out.loc == 0).all()) and bool((out.scale == 1).all())
+    assert float(model.auxiliary_loss(out, empty)) == 0.0

@@ -25,10 +25,10 @@ sample, not something the paper's model provides; the calibration metrics report
 
 Discriminator (SGAN's "local" one): an LSTM over the agent's whole observed + future trajectory (step
 displacements and valid flags, in the agent's frame, at every :data:`DISCRIMINATOR_STRIDE`-th step; the
-fake's future steps are masked like the real one's), then an MLP to one logit. It uses LeakyReLU, and its output is a plain linear logit: SGAN's
-ReLU after every layer including the last is the cause of the known failure where the adversarial losses
-stick at 1.386 / 0.693 (dead units give zero scores). It lives in the model so that checkpoints hold
-it, but :meth:`SocialGAN.forward` never runs it: inference needs only the generator.
+fake's future steps are masked like the real one's), then an MLP to one logit. It uses LeakyReLU, and
+its output is a plain linear logit: SGAN's ReLU after every layer, the last included, is the known
+failure where the adversarial losses stick at 1.386 / 0.693 (dead units give zero scores). It lives in
+the model so that checkpoints hold it, but :meth:`SocialGAN.forward` never runs it: inference needs only the generator.
 
 :meth:`SocialGAN.auxiliary_loss` returns ``ADVERSARIAL_WEIGHT * (L_D + L_G)`` for the trainer's one Adam
 over all parameters: L_D is the discriminator's BCE on real futures (label ~ U(0.7, 1.2), SGAN's
@@ -60,7 +60,8 @@ from irpred.model.config import ModelConfig
 from irpred.model.geometry import to_local, wrap_angle
 from irpred.model.net import Prediction
 
-__all__ = ["ADVERSARIAL_WEIGHT", "DECODER_STRIDE", "DISCRIMINATOR_STRIDE", "EVAL_NOISE_SEED", "NOISE_DIM", "SocialGAN", "SocialGANPooling"]
+__all__ = ["ADVERSARIAL_WEIGHT", "DECODER_STRIDE", "DISCRIMINATOR_STRIDE", "EVAL_NOISE_SEED", "NOISE_DIM",
+           "SocialGAN", "SocialGANPooling"]
 
 NOISE_DIM = 8  # SGAN's recommended noise_dim
 EVAL_NOISE_SEED = 20180618  # fixed eval-mode noise (any constant; the date of the SGAN paper at CVPR)
