@@ -41,7 +41,10 @@ project has one trainer with one optimiser; the adversarial terms are weighted b
 :data:`ADVERSARIAL_WEIGHT` against the trainer's smooth-L1 variety term (SGAN: L2 with weight 1); the
 pooling module also sees the other agent's relative heading, because our encoder states are in each
 agent's own frame (SGAN's are all in one world frame, so its relative position alone placed them);
-a sigma/rho head is added (above); the generator reads displacements only, no map (as SGAN); the
+a sigma/rho head is added (above); with ``model.velocity_prior`` (true by default, as for IR-Pred) the
+decoder's outputs are offsets from the displacement it is fed (the current velocity at the first step),
+so that a zero output continues at constant velocity (SGAN decodes plain displacements: ``false``);
+the generator reads displacements only, no map (as SGAN); the
 decoder and the discriminator step at 2 Hz on our 10 Hz data (sequences of 10 and 14 steps, SGAN's
 are 12 and 20 at 2.5 Hz), which keeps a training step cheaper than IR-Pred's on the 2-core CPU.
 Sizes follow the SGAN author's recommended settings (``scripts/run_traj.sh``) at ``hidden_dim = 64``:
@@ -151,6 +154,9 @@ class SocialGAN(nn.Module):
         # per step sigma_x, sigma_y (softplus), rho (tanh); not SGAN's (see the module docstring)
         self.uncertainty = nn.Linear(dec, 3 * self.chunk)
         self.discriminator = TrajectoryDiscriminator(emb, h, self.mlp_dim)
+        with torch.no_grad():  # start near the prior (constant velocity, or standing still without it)
+            self.output.weight.mul_(0.1)
+            self.output.bias.zero_()
 
     # --- generator -------------------------------------------------------------------------------
     def _noise(self, batch_size: int, like: Tensor) -> Tensor:
@@ -202,12 +208,17 @@ class SocialGAN(nn.Module):
             z = self._noise(b, like)[rows // n]  # (M, K, noise): one vector per scene and mode
             hx = torch.cat((ctx[:, None].expand(-1, k, -1), z), dim=-1).reshape(m * k, -1)
             cx = torch.zeros_like(hx)
-            last = feats[:, -1, :2]  # the last observed displacement (in step units)
+            # the current velocity as one step's displacement, in step units (the recorded velocity, not
+            # a position difference, which is missing where the previous step is)
+            velocity = inputs.local_velocity[:, :, -1].reshape(b * n, 2)[rows] / cfg.velocity_scale
+            last = velocity
             step = last[:, None].expand(-1, k, -1).reshape(m * k, 2)
             hidden, chunks = [], []
             for _ in range(-(-t_out // self.chunk)):  # each LSTM step emits the next `chunk` displacements
                 hx, cx = self.decoder(self.decoder_embedding(step), (hx, cx))
                 chunk = self.output(hx).view(m * k, self.chunk, 2)
+                if cfg.velocity_prior:  # offsets from the latest displacement: zero output = constant velocity
+                    chunk = chunk + step[:, None]
                 step = chunk[:, -1]  # fed back: the latest displacement, as SGAN feeds its last output
                 hidden.append(hx)
                 chunks.append(chunk)
