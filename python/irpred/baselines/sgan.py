@@ -44,9 +44,10 @@ agent's own frame (SGAN's are all in one world frame, so its relative position a
 a sigma/rho head is added (above); with ``model.velocity_prior`` (true by default, as for IR-Pred) the
 decoder's outputs are offsets from the displacement it is fed (the current velocity at the first step),
 so that a zero output continues at constant velocity (SGAN decodes plain displacements: ``false``);
-the generator reads displacements only, no map (as SGAN); the
-decoder and the discriminator step at 2 Hz on our 10 Hz data (sequences of 10 and 14 steps, SGAN's
-are 12 and 20 at 2.5 Hz), which keeps a training step cheaper than IR-Pred's on the 2-core CPU.
+the generator reads the history's displacements and the current velocity, no map (SGAN has none);
+the decoder and the discriminator step at 2 Hz on our 10 Hz data (sequences of 10 and 14 steps, SGAN's
+are 12 and 20 at 2.5 Hz), which keeps a training step about as cheap as IR-Pred's on the 2-core CPU
+(50 and 70 steps cost 5x more).
 Sizes follow the SGAN author's recommended settings (``scripts/run_traj.sh``) at ``hidden_dim = 64``:
 embedding 16, encoder and decoder 32, bottleneck 32, MLP 64, discriminator 64, noise 8.
 """
