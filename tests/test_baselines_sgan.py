@@ -297,3 +297,23 @@ def test_no_predicted_agent(batch: dict[str, torch.Tensor], arch: str) -> None:
     out = model(empty)
     assert not bool(out.valid.any()) and bool((out.loc == 0).all()) and bool((out.scale == 1).all())
     assert float(model.auxiliary_loss(out, empty)) == 0.0
+
+
+@torch.no_grad()
+@pytest.mark.parametrize("prior", [True, False])
+def test_velocity_prior_units(batch: dict[str, torch.Tensor], prior: bool) -> None:
+    """With a zero output layer the decoder continues at the current velocity (prior on) or stands
+    still (prior off): the displacement units and the prior are right."""
+    model = tiny("sgan", velocity_prior=prior)
+    model.output.weight.zero_()
+    model.output.bias.zero_()
+    out = model(batch)
+    v = out.valid
+    yaw = out.anchor[..., 2]
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    vel = batch["history"][:, :, -1, 3:5]
+    local_v = torch.stack((c * vel[..., 0] + s * vel[..., 1], -s * vel[..., 0] + c * vel[..., 1]), -1)
+    steps = torch.arange(1, 51, dtype=torch.float32) * 0.1
+    expect = local_v[:, :, None, None, :] * steps[:, None] if prior else torch.zeros_like(out.loc)
+    expect = expect.expand_as(out.loc)
+    torch.testing.assert_close(out.loc[v], expect[v], atol=1e-4, rtol=1e-4)
