@@ -223,14 +223,14 @@ def test_adversarial_gradients_go_each_sides_way(batch: dict[str, torch.Tensor],
     # discriminator's loss (discriminator parameters) and raises the fakes' scores (generator parameters)
     with torch.no_grad():
         for p, g in zip(disc, g_aux_d):
-            p -= 1e-2 * g / ADVERSARIAL_WEIGHT
+            p.sub_(1e-2 * g / ADVERSARIAL_WEIGHT)
         d_after = _bce(model.discriminator(real), real_label) + _bce(model.discriminator(fake), 0.0)
     assert float(d_after) < float(d_manual.detach())
     score_before = float(model.discriminator(fake).mean().detach())
     with torch.no_grad():
         for p, g in zip(gen, g_aux_g):
             if g is not None:
-                p -= 1e-2 * g / ADVERSARIAL_WEIGHT
+                p.sub_(1e-2 * g / ADVERSARIAL_WEIGHT)
     torch.manual_seed(11)
     _, fake_after = model.discriminator_features(model(batch), batch, mode)
     assert float(model.discriminator(fake_after).mean().detach()) > score_before
