@@ -212,8 +212,7 @@ class SocialGAN(nn.Module):
             # the current velocity as one step's displacement, in step units (the recorded velocity, not
             # a position difference, which is missing where the previous step is)
             velocity = inputs.local_velocity[:, :, -1].reshape(b * n, 2)[rows] / cfg.velocity_scale
-            last = velocity
-            step = last[:, None].expand(-1, k, -1).reshape(m * k, 2)
+            step = velocity[:, None].expand(-1, k, -1).reshape(m * k, 2)
             hidden, chunks = [], []
             for _ in range(-(-t_out // self.chunk)):  # each LSTM step emits the next `chunk` displacements
                 hx, cx = self.decoder(self.decoder_embedding(step), (hx, cx))
