@@ -176,6 +176,21 @@ def test_ddp_two_gloo_processes(tmp_path: Path) -> None:
     assert any(moved)
 
 
+def test_ddp_trains_a_model_with_an_auxiliary_loss(tmp_path: Path) -> None:
+    """Regression: the GAN's discriminator runs outside forward, which DDP's unused-parameter search failed
+    on ("Expected to mark a variable ready only once"); such models train with a static graph."""
+    cfg_path = write_config(tmp_path / "c.yaml", epochs=1, num_train=16, batch_size=4)
+    raw = yaml.safe_load(cfg_path.read_text())
+    raw["model"]["arch"] = "sgan-p"
+    cfg_path.write_text(yaml.safe_dump(raw))
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+           "-m", "irpred", "train", "--config", str(cfg_path), "--out", str(tmp_path / "ddp"), "--no-progress"]
+    res = subprocess.run(cmd, env=subprocess_env(), capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    ckpt = load_checkpoint(tmp_path / "ddp" / "last.safetensors")
+    assert ckpt.state["world_size"] == 2 and ckpt.config.model.arch == "sgan-p"
+
+
 def test_checkpoint_errors_are_clear(tmp_path: Path) -> None:
     cfg = ExperimentConfig(model=ModelConfig(**{**TINY_MODEL, "map_point_dims": (16,)}))  # type: ignore[arg-type]
     model = IRPred(cfg.model)
