@@ -1,0 +1,86 @@
+"""`irpred report` end to end on the small benchmark with a tiny budget: every row trained (the full
+model through its risk stage), every model evaluated, the tables, JSON and plots written; a second run
+trains and evaluates nothing again (resumable)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from irpred.report.rows import ROWS, Budget, row_config
+
+TINY_BUDGET = ["--epochs", "2", "--train-samples", "6", "--val-samples", "4", "--test-samples", "10",
+               "--risk-epochs", "1", "--bootstrap", "50", "--examples", "2"]
+
+
+def _report(args: list[str]) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "irpred", "report", "--no-progress", *args],
+                          capture_output=True, text=True, timeout=900)
+
+
+@pytest.fixture(scope="module")
+def report(small_highway_cache: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    out = tmp_path_factory.mktemp("report") / "small"
+    run = _report(["--data", str(small_highway_cache), "--out", str(out), "--config", "smoke", "--jobs", "2",
+                   *TINY_BUDGET])
+    assert run.returncode == 0, run.stderr[-3000:]
+    return small_highway_cache, out
+
+
+def test_report_writes_every_table_row_and_plot(report: tuple[Path, Path]) -> None:
+    _, out = report
+    text = (out / "tables.md").read_text()
+    for title in ("Table I", "Table II", "Table III"):
+        assert title in text
+    for row in ROWS.values():
+        assert row.label in text, row.label
+    payload = json.loads((out / "results.json").read_text())
+    bench = payload["results"]["benchmark"]
+    assert set(bench) == set(ROWS)
+    for name in ROWS:
+        ade = bench[name]["all"]["ade_5s"]
+        assert ade["low"] <= ade["value"] <= ade["high"] and ade["n"] > 0
+    for png in ("ade_vs_horizon.png", "calibration.png", "confusion.png", "examples.png"):
+        assert (out / "plots" / png).stat().st_size > 10_000, png
+    # the full model went through its risk stage in its last epoch, the others never did
+    metrics = (out / "models" / "irpred" / "metrics.csv").read_text().splitlines()
+    assert [line.split(",")[1] for line in metrics[1:]] == ["1", "2"]
+    c_rows = (out / "models" / "ablation-C" / "metrics.csv").read_text().splitlines()
+    assert [line.split(",")[1] for line in c_rows[1:]] == ["1", "1"]
+
+
+def test_second_run_trains_and_evaluates_nothing(report: tuple[Path, Path]) -> None:
+    cache, out = report
+    stamps = {p: p.stat().st_mtime for p in (out / "records").rglob("*.npz")}
+    run = _report(["--data", str(cache), "--out", str(out), "--config", "smoke", *TINY_BUDGET])
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert json.loads((out / "results.json").read_text())["train_seconds"] == {}
+    assert {p: p.stat().st_mtime for p in (out / "records").rglob("*.npz")} == stamps
+
+
+def test_bad_arguments_exit_2_with_one_line(tmp_path: Path, small_highway_cache: Path) -> None:
+    run = _report(["--data", str(small_highway_cache), "--out", str(tmp_path), "--models", "irpred,gpt"])
+    assert run.returncode == 2 and "--models: unknown gpt" in run.stderr and "Traceback" not in run.stderr
+    run = _report(["--data", str(tmp_path / "missing"), "--out", str(tmp_path)])
+    assert run.returncode == 2 and "no such folder" in run.stderr
+    budget = tmp_path / "b.yaml"
+    budget.write_text("epoch: 3\n")
+    run = _report(["--data", str(small_highway_cache), "--out", str(tmp_path), "--budget", str(budget)])
+    assert run.returncode == 2 and "unknown key(s) epoch" in run.stderr
+
+
+def test_rows_share_one_budget_and_differ_only_in_their_switch() -> None:
+    budget = Budget(epochs=4, risk_epochs=2)
+    configs = {n: row_config(r, None, "data", budget) for n, r in ROWS.items()}
+    assert configs["irpred"].loss.use_risk and configs["irpred"].loss.risk_start_epoch == 3
+    assert not any(c.loss.use_risk for n, c in configs.items() if n != "irpred")
+    assert not configs["ablation-A"].model.use_interaction and not configs["ablation-B"].model.use_intention
+    assert not configs["ablation-rel"].model.use_relative_encoding
+    assert {c.train.epochs for c in configs.values()} == {4}
+    assert {c.data.max_samples for c in configs.values()} == {budget.train_samples}
+    with pytest.raises(ValueError, match="budget.risk_epochs"):
+        Budget(epochs=2, risk_epochs=3)
