@@ -189,12 +189,14 @@ def _ellipse(ax: Any, mean: np.ndarray, cov: np.ndarray, color: Any, alpha: floa
 
 def plot_examples(scenes: Sequence[Scene], predictions: Mapping[str, Sequence[Any]], path: str | Path, *,
                   labels: Mapping[str, str] | None = None, ellipse_every_s: float = 1.0, dt: float = 0.1,
-                  cols: int = 2) -> Path:
-    """A page of example scenes: map, each agent's history (solid black) and ground truth (dashed green),
+                  cols: int = 2, radius: float | None = 45.0) -> Path:
+    """A page of example scenes: map, each agent's history (solid black) and ground truth (dashed black),
     each model's modes (opacity by probability) and 2-sigma ellipses of its top mode every
     ``ellipse_every_s`` (``dt``: the prediction's step). ``predictions[model][i]`` is scene i's prediction
     as a batch of one (a :class:`irpred.model.Prediction` of ``model(collate_scenes([scene]))`` or
-    anything with ``means()``, ``covariances()``, ``mode_probs()`` and ``valid``), in the scene's AV frame."""
+    anything with ``means()``, ``covariances()``, ``mode_probs()`` and ``valid``), in the scene's AV frame.
+    ``radius`` [m]: draw the window of that half-width around the AV and the agents whose current position
+    lies in it (a whole intersection at once hides every prediction); None: every agent, the whole scene."""
     labels = labels or {}
     if not scenes:
         raise ValueError("plot_examples: no scenes")
@@ -203,7 +205,11 @@ def plot_examples(scenes: Sequence[Scene], predictions: Mapping[str, Sequence[An
             raise ValueError(f"plot_examples: predictions[{model!r}] has {len(preds)} entries for {len(scenes)} "
                              "scenes")
     plt = _pyplot()
-    colors = plt.get_cmap("tab10")
+    cmap = plt.get_cmap("tab10")
+
+    def colors(c: int) -> Any:  # tab10 without red (the AV's marker) and green-grey clashes
+        return cmap((0, 1, 2, 4, 5, 6, 8, 9)[c % 8])
+
     fig, axes = _grid(len(scenes), cols, (6.0, 5.2))
     for i, (ax, scene) in enumerate(zip(axes, scenes)):
         for line, kind, mask in zip(scene.map_polylines, scene.map_type, scene.map_mask):
@@ -212,11 +218,16 @@ def plot_examples(scenes: Sequence[Scene], predictions: Mapping[str, Sequence[An
                         zorder=1)
         n = scene.num_agents
         points = []
-        for a in np.flatnonzero(scene.agent_mask):
+        near = scene.agent_mask.copy()
+        if radius is not None:
+            cur = scene.history[:, -1, :2]
+            near &= scene.history_mask[:, -1] & (np.abs(cur) <= radius).all(-1)
+            near[0] = scene.agent_mask[0]
+        for a in np.flatnonzero(near):
             hist, hm = scene.history[a], scene.history_mask[a]
             fut, fm = scene.future[a], scene.future_mask[a]
             ax.plot(hist[hm, 0], hist[hm, 1], color="k", lw=1.6, zorder=4, label="history" if a == 0 else None)
-            ax.plot(fut[fm, 0], fut[fm, 1], color="tab:green", lw=1.4, ls="--", zorder=4,
+            ax.plot(fut[fm, 0], fut[fm, 1], color="k", lw=1.2, ls="--", zorder=4,
                     label="ground truth" if a == 0 else None)
             if hm[-1]:
                 ax.plot(*hist[-1, :2], marker="s" if a == 0 else "o", ms=5 if a == 0 else 3,
@@ -229,9 +240,9 @@ def plot_examples(scenes: Sequence[Scene], predictions: Mapping[str, Sequence[An
             probs = _numpy(pred.mode_probs())[0]
             valid = _numpy(pred.valid)[0].astype(bool)
             top = int(np.argmax(probs))
-            color = colors(c % 10)
+            color = colors(c)
             every = max(1, int(round(ellipse_every_s / dt)))
-            for a in np.flatnonzero(valid[:n]):
+            for a in np.flatnonzero(valid[:n] & near):
                 for k in range(means.shape[1]):
                     alpha = 0.25 + 0.7 * float(probs[k]) / float(probs.max())
                     ax.plot(means[a, k, :, 0], means[a, k, :, 1], color=color, lw=1.3 if k == top else 0.8,
@@ -242,6 +253,8 @@ def plot_examples(scenes: Sequence[Scene], predictions: Mapping[str, Sequence[An
                 points.append(means[a, top])
         xy = np.concatenate([p for p in points if len(p)]) if points else np.zeros((1, 2))
         lo, hi = xy.min(0) - 8.0, xy.max(0) + 8.0
+        if radius is not None:
+            lo, hi = np.maximum(lo, -radius - 10.0), np.minimum(hi, radius + 10.0)
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
         ax.set_aspect("equal")

@@ -57,7 +57,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--jobs", type=_positive, default=1, help="rows trained side by side (one thread each)")
     p.add_argument("--bootstrap", type=_positive, default=1000, help="bootstrap resamples of the CIs")
-    p.add_argument("--examples", type=_non_negative, default=4, help="example scenes drawn (0: none)")
+    p.add_argument("--examples", type=_non_negative, default=6, help="example scenes drawn (0: none)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_report)
 

@@ -110,7 +110,7 @@ def _evaluate(model: nn.Module, scenes: list[Any], env: str, *, batch_size: int,
 
 def run_report(data: Path, out: Path, *, models: Sequence[str] | None = None, budget: Budget | None = None,
                base_config: ExperimentConfig | None = None, heldout: Path | None = None, jobs: int = 1,
-               bootstrap: int = 1000, examples: int = 4, progress: bool = True) -> ReportResult:
+               bootstrap: int = 1000, examples: int = 6, progress: bool = True) -> ReportResult:
     """Train the missing rows of ``models`` on the benchmark at ``data``, evaluate every row on each
     environment's test split (and on every scene of ``heldout``: episodes of another seed, none
     trained on), write the report."""
@@ -239,10 +239,19 @@ def _examples_page(envs: list[Path], names: list[str], configs: dict[str, Experi
 
     scenes: list[Any] = []
     per_env = max(1, -(-count // len(envs)))
-    for cache in envs:
+    for cache in envs:  # per environment: accident and normal scenes in turn, each from another episode
         pool = _test_scenes(cache, base.data.test_split, 200)
-        pool.sort(key=lambda s: not s.meta.accident)
-        scenes += pool[:per_env]
+        kinds = ([s for s in pool if s.meta.accident], [s for s in pool if not s.meta.accident])
+        seen: set[str] = set()
+        picked: list[Any] = []
+        for turn in range(4 * per_env):
+            group = kinds[turn % 2]
+            fresh = [s for s in group if s.meta.scenario_id not in seen]
+            if fresh and len(picked) < per_env:
+                pick = fresh[len(fresh) // 2]
+                picked.append(pick)
+                seen.add(pick.meta.scenario_id)
+        scenes += picked
     scenes = scenes[:count]
     predictions: dict[str, list[Any]] = {}
     for name in [n for n in EXAMPLE_MODELS if n in names] or names[:4]:
