@@ -334,9 +334,10 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
     if world > 1:
         # a model with an auxiliary loss (the GAN's discriminator) uses parameters outside forward, which
         # DDP's unused-parameter search cannot follow; a static graph (the same every step) can
-        ddp_graph = {"static_graph": True} if auxiliary_loss is not None else {"find_unused_parameters": True}
+        static = auxiliary_loss is not None
         net = nn.parallel.DistributedDataParallel(
-            model, device_ids=[device.index] if device.type == "cuda" else None, **ddp_graph)
+            model, device_ids=[device.index] if device.type == "cuda" else None,
+            find_unused_parameters=not static, static_graph=static)
     train_loader, val_loader, train_sampler, loader_gen = _loaders(train_set, val_set, tc, world=world, rank=rank)
     writer = _tensorboard(out) if rank == 0 else None
     if rank == 0:
