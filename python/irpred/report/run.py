@@ -181,15 +181,22 @@ def run_report(data: Path, out: Path, *, models: Sequence[str] | None = None, bu
         text.append("\nAgainst the paper's targets:\n")
         text.extend(tables.margin_lines(results[set_name], comparisons, labels=labels, baselines=baselines,
                                         ours=ours, ablations=ablations))
+        if "reference" in names and ours != "reference":  # the shipped model, on its own (larger) budget
+            ref = tables.report_comparisons(records[set_name], results[set_name], baselines=baselines,
+                                            ours="reference", ablations={}, bootstrap=bootstrap, seed=budget.seed)
+            text.extend(tables.margin_lines(results[set_name], ref, labels=labels, baselines=baselines,
+                                            ours="reference", ablations={}))
+    training = _training_rows(names, out, configs)
+    text.append(_training_table(training, labels))
     text.append(_per_environment(per_env, names, labels, baselines, ours, ablations, bootstrap, budget.seed))
     tables_path = out / "tables.md"
     tables_path.write_text("\n".join(text))
     payload = {"data": str(data), "heldout": None if heldout is None else str(heldout),
                "budget": dataclasses.asdict(budget), "models": {n: dataclasses.asdict(ROWS[n]) for n in names},
-               "train_seconds": train_seconds,
+               "train_seconds": train_seconds, "training": training,
                "results": {s: tables.results_json(r) for s, r in results.items()}}
     results_path = out / "results.json"
-    results_path.write_text(json.dumps(payload, indent=1))
+    results_path.write_text(json.dumps(_rounded(payload), separators=(",", ":")) + "\n")
     plot_dir = out / "plots"
     written = [plots.plot_ade_vs_horizon(results["benchmark"], plot_dir / "ade_vs_horizon.png", labels=labels),
                plots.plot_calibration(records["benchmark"], plot_dir / "calibration.png", labels=labels)]
@@ -199,6 +206,56 @@ def run_report(data: Path, out: Path, *, models: Sequence[str] | None = None, bu
     if examples:
         written.append(_examples_page(envs, names, configs, out, base, examples, labels, plot_dir / "examples.png"))
     return ReportResult(out, tables_path, results_path, written, train_seconds)
+
+
+def _rounded(value: Any, digits: int = 6) -> Any:
+    """``value`` with every float rounded to ``digits`` significant digits (results.json stays small)."""
+    if isinstance(value, float):
+        return float(f"{value:.{digits}g}") if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _rounded(v, digits) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_rounded(v, digits) for v in value]
+    return value
+
+
+def _training_rows(names: list[str], out: Path, configs: dict[str, ExperimentConfig]) -> dict[str, dict[str, Any]]:
+    """Per row: parameters, and for trained rows the epochs run, their summed seconds (from the run's
+    metrics.csv, whichever process trained it) and the epoch selected on validation."""
+    import csv
+
+    rows: dict[str, dict[str, Any]] = {}
+    for name in names:
+        row = ROWS[name]
+        model = _load_model(row, out / "models" / name, configs[name])
+        info: dict[str, Any] = {"kind": row.kind, "arch": row.arch,
+                                "parameters": sum(p.numel() for p in model.parameters())}
+        log = out / "models" / name / "metrics.csv"
+        if row.kind == "trained" and log.is_file():
+            epochs = list(csv.DictReader(log.open()))
+            info["epochs"] = len(epochs)
+            info["train_seconds"] = round(sum(float(e["epoch_seconds"]) for e in epochs), 1)
+            best = min(epochs, key=lambda e: float(e["val_ade_5s"]))
+            info["best_epoch"] = int(best["epoch"])
+            info["val_ade_5s"] = round(float(best["val_ade_5s"]), 4)
+        rows[name] = info
+    return rows
+
+
+def _training_table(training: dict[str, dict[str, Any]], labels: dict[str, str]) -> str:
+    lines = ["\n## Training of each row\n",
+             "Epoch seconds on the shared 2-core CPU, one thread per row, two rows side by side (the machine "
+             "also ran other work, so times are an order, not a benchmark).\n",
+             "| Model | arch | parameters | epochs | training [s] | selected epoch (val ADE@5s [m]) |",
+             "|---|---|---:|---:|---:|---|"]
+    for name, info in training.items():
+        if info["kind"] == "trained":
+            cells = [str(info.get("epochs", "–")), f"{info.get('train_seconds', float('nan')):,.0f}",
+                     f"{info.get('best_epoch', '–')} ({info.get('val_ade_5s', float('nan')):.3f})"]
+        else:
+            cells = ["–", "–", "shipped checkpoint" if info["kind"] == "reference" else "nothing to train"]
+        lines.append(f"| {labels[name]} | {info['arch']} | {info['parameters']:,} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def _per_environment(per_env: dict[str, dict[str, dict[str, Any]]], names: list[str], labels: dict[str, str],
