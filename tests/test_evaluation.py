@@ -86,6 +86,10 @@ def test_masked_steps_and_agents_follow_the_conventions() -> None:
     res = rec.compute(bootstrap=0)["all"]
     assert res["ade_5s"].value == pytest.approx(1.5, abs=1e-5) and res["ade_5s"].n == 2
     assert res["fde_5s"].value == pytest.approx(0.8, abs=1e-5) and res["fde_5s"].n == 1
+    # FDE at each horizon: at 2 s both agents are still valid, at 3 s only agent 0
+    assert res["fde_2s"].value == pytest.approx(1.5, abs=1e-5) and res["fde_2s"].n == 2
+    assert res["fde_3s"].value == pytest.approx(0.8, abs=1e-5) and res["fde_3s"].n == 1
+    assert res["min_fde_2s"].n == 2
     assert res["cal_1sigma"].value == pytest.approx(50 / 70)  # agent 0's 50 steps in, agent 1's 20 out
     assert len(rec) == 2
 
@@ -238,8 +242,11 @@ def test_all_subset_equals_trajectory_metrics_on_a_tiny_irpred() -> None:
     got = rec.compute(bootstrap=50, subsets=["all"])["all"]
     names = [k for k in got if k != "num_scenes"]
     assert {"lat_acc", "lon_acc", "nll", "cal_2sigma_5s", "min_mr_2m"} <= set(names)
+    intermediate_fde = {f"{kind}_{h}s" for kind in ("fde", "min_fde") for h in (1, 2, 3, 4)}  # not in TrajectoryMetrics
     for name in names:
-        assert got[name].value == pytest.approx(expected[name], rel=1e-9, abs=1e-12), name
+        if name not in intermediate_fde:
+            assert got[name].value == pytest.approx(expected[name], rel=1e-9, abs=1e-12), name
+    assert got["fde_4s"].value < got["fde_5s"].value  # untrained: the error grows with the horizon
     cm = rec.confusion("lat")
     for i in range(3):
         for j in range(3):
@@ -298,7 +305,10 @@ def test_tables_markdown_shows_the_numbers_and_bolds_the_best(report) -> None:  
     assert "6 epochs on half the train split" in text
     for title in ("Table I", "Table II", "Table III", "Extra"):
         assert title in text
-    table1 = text.split("### Table II")[0]
+    table1 = text.split("### Table I (FDE)")[0]
+    fde_table = text.split("### Table I (FDE)")[1].split("### Table II")[0]
+    fde = results["irpred"]["all"]["fde_3s"]
+    assert f"{fde.value:.2f}" in fde_table
     rows = {line.split("|")[1].strip(): line for line in table1.splitlines() if line.startswith("| ")}
     ours = results["irpred"]
     m = ours["normal"]["ade_1s"]

@@ -10,7 +10,8 @@ figures:
 - top-1 = the scene's most probable *joint* mode; ``ade_{h}s`` the mean displacement of the top-1 mode
   over the agent's valid steps up to h, agents with at least one such step; ``min_ade_{h}s`` the minimum
   over the K modes per agent and horizon;
-- ``fde_5s`` / ``min_fde_5s`` / ``mr_2m`` / ``min_mr_2m`` at the last horizon's step, agents valid there;
+- ``fde_{h}s`` / ``min_fde_{h}s`` the displacement at the step of horizon h (top-1 / min over K), agents
+  valid at that step; ``mr_2m`` / ``min_mr_2m`` at the last horizon's step;
 - ``nll``, ``cal_1sigma``, ``cal_2sigma`` over all valid steps (step-weighted, as TrajectoryMetrics sums
   them), ``cal_{k}sigma_{h}s`` at the step of horizon h;
 - ``lat_acc`` / ``lon_acc`` over labelled agents (label from ``batch[intention_key]``), when the model has
@@ -46,7 +47,7 @@ FloatArray = npt.NDArray[np.float64]
 
 #: Subsets every ``compute`` reports (agent types and environments are added where present).
 FIXED_SUBSETS: tuple[str, ...] = ("all", "normal", "accident", *LATERAL, "av", "others")
-_FORMAT = 1  # version of the .npz layout written by save()
+_FORMAT = 2  # version of the .npz layout written by save() (2: per-horizon FDE columns)
 # resampled scene counts are drawn in chunks of about this many entries (memory of a chunk: 8 bytes each)
 _CHUNK_ENTRIES = 2_000_000
 
@@ -85,6 +86,7 @@ _COLUMNS: dict[str, Any] = {
     "scene": np.int64, "env": np.int64, "accident": np.bool_, "agent_type": np.int64, "is_av": np.bool_,
     "lat": np.int64, "lon": np.int64, "lat_pred": np.int64, "lon_pred": np.int64,
     "ade": np.float64, "min_ade": np.float64, "fde": np.float64, "min_fde": np.float64,
+    "fde_h": np.float64, "min_fde_h": np.float64,
     "miss": np.float64, "min_miss": np.float64,
     "n_steps": np.int64, "nll_sum": np.float64, "in1": np.int64, "in2": np.int64,
     "in1_h": np.float64, "in2_h": np.float64, "maha": np.float32,
@@ -170,10 +172,12 @@ class EvaluationRecords:
             diff = (gt - mean_top)[..., None]
             maha = (diff.transpose(-1, -2) @ torch.linalg.solve(cov_top, diff)).squeeze(-1).squeeze(-1)
             nll = 0.5 * maha + 0.5 * torch.logdet(cov_top) + math.log(2 * math.pi)
-            in1_h, in2_h = [], []
+            in1_h, in2_h, fde_h, min_fde_h = [], [], [], []
             for h in self.horizons_s:
                 step = min(t, int(round(h / self.dt))) - 1
                 at = mask[..., step]
+                fde_h.append(torch.where(at, dist_top[..., step], nan))
+                min_fde_h.append(torch.where(at, dist_all[..., step].min(-1).values, nan))
                 in1_h.append(torch.where(at, (maha[..., step] <= 1.0).double(), nan))
                 in2_h.append(torch.where(at, (maha[..., step] <= 4.0).double(), nan))
             labels = batch[self.intention_key].cpu().long()
@@ -205,6 +209,7 @@ class EvaluationRecords:
                 "lat_pred": rows(guesses[0]), "lon_pred": rows(guesses[1]),
                 "ade": rows(torch.stack(ade, -1)), "min_ade": rows(torch.stack(min_ade, -1)),
                 "fde": rows(fde_top), "min_fde": rows(fde_min), "miss": rows(miss), "min_miss": rows(min_miss),
+                "fde_h": rows(torch.stack(fde_h, -1)), "min_fde_h": rows(torch.stack(min_fde_h, -1)),
                 "n_steps": rows(mask.sum(-1)), "nll_sum": rows((nll * m).sum(-1)),
                 "in1": rows(((maha <= 1.0) & mask).sum(-1)), "in2": rows(((maha <= 4.0) & mask).sum(-1)),
                 "in1_h": rows(torch.stack(in1_h, -1)), "in2_h": rows(torch.stack(in2_h, -1)),
@@ -228,6 +233,7 @@ class EvaluationRecords:
             if not self._parts:
                 width = len(self.horizons_s)
                 shapes = {"ade": (0, width), "min_ade": (0, width), "in1_h": (0, width), "in2_h": (0, width),
+                          "fde_h": (0, width), "min_fde_h": (0, width),
                           "maha": (0, 0)}
                 self._cache = {name: np.zeros(shapes.get(name, (0,)), dtype) for name, dtype in _COLUMNS.items()}
             else:
@@ -342,8 +348,9 @@ class EvaluationRecords:
 
     def metric_names(self) -> list[str]:
         names = [f"ade_{_hname(h)}" for h in self.horizons_s] + [f"min_ade_{_hname(h)}" for h in self.horizons_s]
-        hl, mr = _hname(self.horizons_s[-1]), f"{self.miss_threshold:g}m"
-        names += [f"fde_{hl}", f"min_fde_{hl}", f"mr_{mr}", f"min_mr_{mr}", "nll", "cal_1sigma", "cal_2sigma"]
+        mr = f"{self.miss_threshold:g}m"
+        names += [f"fde_{_hname(h)}" for h in self.horizons_s] + [f"min_fde_{_hname(h)}" for h in self.horizons_s]
+        names += [f"mr_{mr}", f"min_mr_{mr}", "nll", "cal_1sigma", "cal_2sigma"]
         names += [f"cal_{k}sigma_{_hname(h)}" for k in (1, 2) for h in self.horizons_s]
         if self.has_lat_head:
             names.append("lat_acc")
@@ -369,9 +376,10 @@ class EvaluationRecords:
             out[f"ade_{_hname(h)}"] = per_agent(cols["ade"][:, i])
         for i, h in enumerate(self.horizons_s):
             out[f"min_ade_{_hname(h)}"] = per_agent(cols["min_ade"][:, i])
-        hl, mr = _hname(self.horizons_s[-1]), f"{self.miss_threshold:g}m"
-        out[f"fde_{hl}"] = per_agent(cols["fde"])
-        out[f"min_fde_{hl}"] = per_agent(cols["min_fde"])
+        mr = f"{self.miss_threshold:g}m"
+        for i, h in enumerate(self.horizons_s):  # the last horizon's equals the fde / min_fde columns
+            out[f"fde_{_hname(h)}"] = per_agent(cols["fde_h"][:, i])
+            out[f"min_fde_{_hname(h)}"] = per_agent(cols["min_fde_h"][:, i])
         out[f"mr_{mr}"] = per_agent(cols["miss"])
         out[f"min_mr_{mr}"] = per_agent(cols["min_miss"])
         steps = cols["n_steps"].astype(np.float64)

@@ -118,6 +118,13 @@ def tables_markdown(results: Results, *, labels: Mapping[str, str], baselines: S
     out += ["### Table I: ADE [m] by horizon, normal / accident / all scenes", ""]
     out += _table(rows, ade_blocks((("Normal", "normal"), ("Accident", "accident"), ("All", "all"))), results,
                   digits=digits)
+    fde_names = set(results[ours]["all"])
+    if all(f"fde_{h}" in fde_names for h in hs):
+        out += ["", "### Table I (FDE): FDE [m] by horizon, normal / accident / all scenes", ""]
+        out += _table(rows, [(name, subset, metric.replace("ade_", "fde_"), rule)
+                             for name, subset, metric, rule in ade_blocks((("Normal", "normal"),
+                                                                          ("Accident", "accident"),
+                                                                          ("All", "all")))], results, digits=digits)
     out += ["", "### Table II: ADE [m] by horizon and lateral intention (left / straight / right)", ""]
     out += _table(rows, ade_blocks((("Left", "left"), ("Straight", "straight"), ("Right", "right"))), results,
                   digits=digits)

@@ -144,9 +144,13 @@ def run_report(data: Path, out: Path, *, models: Sequence[str] | None = None, bu
             for name in tqdm(names, desc=f"evaluate {set_name}/{env}", disable=not progress, leave=False):
                 row = ROWS[name]
                 path = out / "records" / name / f"{set_name}__{env}.npz"
+                rec = None
                 if path.is_file() and path.stat().st_mtime >= _model_stamp(row, out / "models" / name):
-                    rec = EvaluationRecords.load(path)
-                else:
+                    try:
+                        rec = EvaluationRecords.load(path)
+                    except ValueError:  # written by another version of the records: evaluated again
+                        rec = None
+                if rec is None:
                     if scenes is None:  # held-out episodes were never trained on: all their splits count
                         split = base.data.test_split if set_name == "benchmark" else None
                         scenes = _test_scenes(cache, split, budget.test_samples)
