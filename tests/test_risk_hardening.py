@@ -126,6 +126,44 @@ def test_irpred_num_threads_1000_in_the_environment_is_refused() -> None:
         out.stdout + out.stderr
 
 
+def test_ctrl_c_delivered_to_the_worker_thread_still_interrupts() -> None:
+    """Regression (a CI flake under load): Ctrl-C is process-directed and the kernel may hand it to the
+    core's worker thread; the main thread, blocked in one join, then never ran the handler."""
+    code = textwrap.dedent("""
+        import signal, threading, time
+        import irpred
+        from SCENE import long_scene
+        kwargs = long_scene()
+
+        def to_worker():
+            for _ in range(200):
+                worker = [t for t in threading.enumerate() if t.name == "irpred-riskcore-call"]
+                if worker:
+                    signal.pthread_kill(worker[0].ident, signal.SIGINT)
+                    return
+                time.sleep(0.01)
+
+        start = time.perf_counter()
+        irpred.score_candidates(**kwargs, num_threads=1)
+        print("full", time.perf_counter() - start)
+        start = time.perf_counter()
+        threading.Timer(0.3, to_worker).start()
+        try:
+            irpred.score_candidates(**kwargs, num_threads=1)
+            print("not interrupted", time.perf_counter() - start)
+        except KeyboardInterrupt:
+            print("interrupted after", time.perf_counter() - start, flush=True)
+    """)
+    helper = Path(__file__).with_name("_hardening_scene.py")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(irpred.__file__).parents[1]), str(helper.parent)])}
+    out = subprocess.run([sys.executable, "-c", code.replace("SCENE", helper.stem)], capture_output=True, text=True,
+                         env=env, timeout=300)
+    assert "interrupted after" in out.stdout, out.stdout + out.stderr
+    full = float(out.stdout.split("full")[1].split()[0])
+    after = float(out.stdout.split("interrupted after")[1].split()[0])
+    assert after < 0.6 * full, out.stdout  # at once, not when the call ends (before the fix: after ~ full)
+
+
 def test_ctrl_c_during_a_long_call_interrupts_at_once() -> None:
     code = textwrap.dedent("""
         import os, signal, threading, time

@@ -290,6 +290,7 @@ def _num_threads(num_threads: int | None) -> int | None:
 # the main thread waits in an interruptible join, so Ctrl-C raises KeyboardInterrupt at once instead
 # of when the call ends (smaller calls end before a person can press a key; the thread would cost more).
 _INTERRUPTIBLE_WORK = 200_000
+_INTERRUPT_POLL_S = 0.05  # [s] how often the waiting main thread wakes to run a pending signal handler
 
 
 def _call_core(fn: Callable[..., Any], work: int, **kwargs: Any) -> Any:
@@ -310,7 +311,11 @@ def _call_core(fn: Callable[..., Any], work: int, **kwargs: Any) -> Any:
 
     worker = threading.Thread(target=target, name="irpred-riskcore-call")
     worker.start()
-    worker.join()  # the GIL is released by the core; a signal interrupts this wait
+    # The GIL is released by the core. Wait in short slices, not one join: Ctrl-C is a process-directed
+    # signal that the kernel may deliver to any thread (the worker or a core thread, under load), and
+    # then only the flag is set - a blocked join would not wake up to run the handler (a CI flake).
+    while worker.is_alive():
+        worker.join(_INTERRUPT_POLL_S)
     if "error" in outcome:
         raise outcome["error"]
     return outcome["value"]
