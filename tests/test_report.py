@@ -62,6 +62,16 @@ def test_second_run_trains_and_evaluates_nothing(report: tuple[Path, Path]) -> N
     assert {p: p.stat().st_mtime for p in (out / "records").rglob("*.npz")} == stamps
 
 
+def test_a_report_folder_of_another_budget_is_refused(report: tuple[Path, Path]) -> None:
+    cache, out = report
+    args = [a if a != "2" else "1" for a in TINY_BUDGET]  # --epochs 1 (and 1 risk epoch) against 2 done
+    run = _report(["--data", str(cache), "--out", str(out), "--config", "smoke", *args])
+    assert run.returncode == 2 and "trained with another config or budget" in run.stderr, run.stderr[-2000:]
+    more = [a if a != "6" else "7" for a in TINY_BUDGET]  # --train-samples 7: another data config
+    run = _report(["--data", str(cache), "--out", str(out), "--config", "smoke", *more])
+    assert run.returncode == 2 and "trained with another config or budget" in run.stderr, run.stderr[-2000:]
+
+
 def test_bad_arguments_exit_2_with_one_line(tmp_path: Path, small_highway_cache: Path) -> None:
     run = _report(["--data", str(small_highway_cache), "--out", str(tmp_path), "--models", "irpred,gpt"])
     assert run.returncode == 2 and "--models: unknown gpt" in run.stderr and "Traceback" not in run.stderr

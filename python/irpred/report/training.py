@@ -14,7 +14,7 @@ from tqdm import tqdm
 
 from irpred.model.config import ExperimentConfig
 
-__all__ = ["RowRun", "epochs_done", "train_rows"]
+__all__ = ["RowRun", "check_existing", "epochs_done", "train_rows"]
 
 
 @dataclass(frozen=True)
@@ -32,6 +32,24 @@ def epochs_done(out_dir: Path) -> int:
     if not last.is_file():
         return 0
     return int(load_checkpoint(last).state.get("epoch", 0))
+
+
+def check_existing(run: RowRun) -> None:
+    """Raise ValueError when ``run.out_dir`` holds a run of another config than ``run.config`` (other than
+    fewer epochs, which resuming extends): the report would otherwise describe rows it did not train."""
+    from irpred.training.checkpoint import load_checkpoint
+
+    last = run.out_dir / "last.safetensors"
+    if not last.is_file():
+        return
+    saved = load_checkpoint(last)
+    have, want = saved.config.to_dict(), run.config.to_dict()
+    saved_epochs = int(saved.state.get("epoch", 0))
+    have["train"].pop("epochs")
+    want["train"].pop("epochs")
+    if have != want or saved_epochs > run.config.train.epochs:
+        raise ValueError(f"{run.out_dir} holds row {run.name!r} trained with another config or budget "
+                         f"({saved_epochs} epochs done); use another --out, or the budget it was trained with")
 
 
 def _train_one(name: str, config_json: str, out_dir: str) -> tuple[str, float]:
@@ -55,6 +73,8 @@ def train_rows(runs: list[RowRun], *, jobs: int = 1, progress: bool = True) -> d
     """Train every run not yet at its ``train.epochs``, ``jobs`` at a time in worker processes;
     returns the seconds each trained run took (runs already complete are left out). A failed row
     raises after the others have finished (their folders stay resumable)."""
+    for run in runs:
+        check_existing(run)
     todo = [r for r in runs if epochs_done(r.out_dir) < r.config.train.epochs]
     seconds: dict[str, float] = {}
     if not todo:
