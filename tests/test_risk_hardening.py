@@ -133,6 +133,9 @@ def test_ctrl_c_delivered_to_the_worker_thread_still_interrupts() -> None:
         import signal, threading, time
         import irpred
         from SCENE import long_scene
+        # a shell starts background jobs with SIGINT ignored, and Python keeps an inherited SIG_IGN: the
+        # test is about our handling of Ctrl-C, so it starts from the default handler a terminal gives
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         kwargs = long_scene()
 
         def to_worker():
@@ -169,6 +172,9 @@ def test_ctrl_c_during_a_long_call_interrupts_at_once() -> None:
         import os, signal, threading, time
         import irpred
         from SCENE import long_scene
+        # a shell starts background jobs with SIGINT ignored, and Python keeps an inherited SIG_IGN: the
+        # test is about our handling of Ctrl-C, so it starts from the default handler a terminal gives
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         kwargs, tenth = long_scene(), long_scene(fraction=0.1)
         start = time.perf_counter()
         irpred.score_candidates(**tenth, num_threads=1)
