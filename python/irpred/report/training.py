@@ -52,7 +52,7 @@ def check_existing(run: RowRun) -> None:
                          f"({saved_epochs} epochs done); use another --out, or the budget it was trained with")
 
 
-def _train_one(name: str, config_json: str, out_dir: str) -> tuple[str, float]:
+def _train_one(name: str, config_json: str, out_dir: str, progress: bool = False) -> tuple[str, float]:
     # a worker process: one thread for torch (the rows run side by side on the cores)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import json
@@ -65,7 +65,7 @@ def _train_one(name: str, config_json: str, out_dir: str) -> tuple[str, float]:
     config = ExperimentConfig.from_dict(json.loads(config_json), source=f"report row {name}")
     out = Path(out_dir)
     resume = (out / "last.safetensors").is_file()
-    result = train(config, out, resume=resume, progress=False)
+    result = train(config, out, resume=resume, progress=progress)
     return name, result.seconds
 
 
@@ -84,7 +84,9 @@ def train_rows(runs: list[RowRun], *, jobs: int = 1, progress: bool = True) -> d
     ctx = mp.get_context("spawn")  # torch and fork do not mix; a clean interpreter per row
     with cf.ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx) as pool:
         futures: dict[cf.Future[Any], str] = {
-            pool.submit(_train_one, r.name, r.config.to_json(), str(r.out_dir)): r.name for r in todo}
+            # one row at a time: its epoch bars too (side by side, their bars would overwrite each other)
+            pool.submit(_train_one, r.name, r.config.to_json(), str(r.out_dir), progress and jobs == 1): r.name
+            for r in todo}
         for fut in cf.as_completed(futures):
             name = futures[fut]
             try:
