@@ -126,6 +126,14 @@ def test_irpred_num_threads_1000_in_the_environment_is_refused() -> None:
         out.stdout + out.stderr
 
 
+def _run_scene_script(code: str) -> subprocess.CompletedProcess[str]:
+    """Run ``code`` in a fresh interpreter with ``SCENE`` naming the hardening scene module."""
+    helper = Path(__file__).with_name("_hardening_scene.py")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(irpred.__file__).parents[1]), str(helper.parent)])}
+    return subprocess.run([sys.executable, "-c", code.replace("SCENE", helper.stem)], capture_output=True, text=True,
+                          env=env, timeout=300)
+
+
 def test_ctrl_c_delivered_to_the_worker_thread_still_interrupts() -> None:
     """Regression (a CI flake under load): Ctrl-C is process-directed and the kernel may hand it to the
     core's worker thread; the main thread, blocked in one join, then never ran the handler."""
@@ -157,10 +165,7 @@ def test_ctrl_c_delivered_to_the_worker_thread_still_interrupts() -> None:
         except KeyboardInterrupt:
             print("interrupted after", time.perf_counter() - start, flush=True)
     """)
-    helper = Path(__file__).with_name("_hardening_scene.py")
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(irpred.__file__).parents[1]), str(helper.parent)])}
-    out = subprocess.run([sys.executable, "-c", code.replace("SCENE", helper.stem)], capture_output=True, text=True,
-                         env=env, timeout=300)
+    out = _run_scene_script(code)
     assert "interrupted after" in out.stdout, out.stdout + out.stderr
     full = float(out.stdout.split("full")[1].split()[0])
     after = float(out.stdout.split("interrupted after")[1].split()[0])
@@ -187,10 +192,7 @@ def test_ctrl_c_during_a_long_call_interrupts_at_once() -> None:
         except KeyboardInterrupt:
             print("interrupted after", time.perf_counter() - start, flush=True)
     """)
-    helper = Path(__file__).with_name("_hardening_scene.py")
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(irpred.__file__).parents[1]), str(helper.parent)])}
-    out = subprocess.run([sys.executable, "-c", code.replace("SCENE", helper.stem)], capture_output=True, text=True,
-                         env=env, timeout=300)
+    out = _run_scene_script(code)
     assert "interrupted after" in out.stdout, out.stdout + out.stderr
     estimate = float(out.stdout.split("estimate")[1].split()[0])
     waited = float(out.stdout.split("interrupted after")[1].split()[0])

@@ -19,14 +19,9 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from irpred.training.cli import _positive  # one definition of the CLIs' positive-integer argument
+
 __all__ = ["register"]
-
-
-def _positive(value: str) -> int:
-    n = int(value)
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return n
 
 
 def _non_negative(value: str) -> int:

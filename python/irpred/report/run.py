@@ -58,15 +58,20 @@ def discover_environments(path: Path) -> list[Path]:
     return caches
 
 
+def _checkpoint_path(row: Row, model_dir: Path) -> Path:
+    """The checkpoint a trained or reference row is evaluated from (its best epoch; the shipped file)."""
+    from irpred.predictor import reference_checkpoint_path
+
+    return reference_checkpoint_path() if row.kind == "reference" else model_dir / "best.safetensors"
+
+
 def _load_model(row: Row, model_dir: Path, config: ExperimentConfig) -> nn.Module:
     from irpred.baselines import build_model
-    from irpred.predictor import reference_checkpoint_path
     from irpred.training.checkpoint import load_checkpoint, load_model_weights
 
     if row.kind == "physics":
         return build_model(config.model).eval()
-    path = reference_checkpoint_path() if row.kind == "reference" else model_dir / "best.safetensors"
-    ckpt = load_checkpoint(path)
+    ckpt = load_checkpoint(_checkpoint_path(row, model_dir))
     model = build_model(ckpt.config.model)
     load_model_weights(model, ckpt)
     return model.eval()
@@ -74,12 +79,9 @@ def _load_model(row: Row, model_dir: Path, config: ExperimentConfig) -> nn.Modul
 
 def _model_stamp(row: Row, model_dir: Path) -> float:
     """Modification time of what a row's records were computed from (0 for physics rows)."""
-    from irpred.predictor import reference_checkpoint_path
-
     if row.kind == "physics":
         return 0.0
-    path = reference_checkpoint_path() if row.kind == "reference" else model_dir / "best.safetensors"
-    return path.stat().st_mtime
+    return _checkpoint_path(row, model_dir).stat().st_mtime
 
 
 def _test_scenes(cache: Path, split: str | None, cap: int) -> list[Any]:
