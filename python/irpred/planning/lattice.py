@@ -315,7 +315,12 @@ def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: Fl
     inverse = inverse.reshape(-1)
     speed_f, _, jerk_f = _longitudinal(sdot0, ego.acceleration, pairs[:, 0], pairs[:, 1], fine)
     v_prev = np.concatenate([np.full((len(pairs), 1), max(sdot0, 0.0)), speed_f[:, :-1]], axis=1)
-    ds = np.cumsum(0.5 * (speed_f + v_prev) * (dt / sub), axis=1)[:, sub - 1::sub][inverse]  # (C, T)
+    # everything along the reference depends on the (end speed, duration) pair only: computed on the
+    # (pairs, T) arrays and gathered per candidate (the same values, bit for bit, at a fraction of the
+    # cost: the default lattice has 200 pairs for 1,000 candidates)
+    ds_pair = np.cumsum(0.5 * (speed_f + v_prev) * (dt / sub), axis=1)[:, sub - 1::sub]  # (P, T)
+    px_p, py_p, h_p, k_p = reference._lerp(s0 + ds_pair)
+    px, py, h, k, sin_h, cos_h, ds = (a[inverse] for a in (px_p, py_p, h_p, k_p, np.sin(h_p), np.cos(h_p), ds_pair))
     sdot = speed_f[:, sub - 1::sub][inverse]
     max_jerk = np.abs(jerk_f).max(axis=1)[inverse]
     slope0_s = np.tan(np.clip(heading_err, -1.2, 1.2)) * along0  # dd/ds
@@ -323,13 +328,11 @@ def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: Fl
     u = ds / blend
     d, dd_du = _quintic_unit(np.float64(d0), np.float64(slope0_s * blend), d_end[:, None], u)
     dd_ds = dd_du / blend
-    s = s0 + ds
-    px, py, h, k = reference._lerp(s)
     along = 1.0 - k * d
     yaw = h + np.arctan2(dd_ds, along)
-    states = np.empty((*s.shape, 4))
-    states[..., 0] = px - d * np.sin(h)  # the point d to the left of the reference
-    states[..., 1] = py + d * np.cos(h)
+    states = np.empty((*ds.shape, 4))
+    states[..., 0] = px - d * sin_h  # the point d to the left of the reference
+    states[..., 1] = py + d * cos_h
     states[..., 2] = np.arctan2(np.sin(yaw), np.cos(yaw))
     states[..., 3] = sdot * np.hypot(along, dd_ds)
     return states, max_jerk
