@@ -72,6 +72,27 @@ def test_a_report_folder_of_another_budget_is_refused(report: tuple[Path, Path])
     assert run.returncode == 2 and "trained with another config or budget" in run.stderr, run.stderr[-2000:]
 
 
+def test_a_finished_row_matches_its_environments_in_any_order(report: tuple[Path, Path], tmp_path: Path) -> None:
+    """Regression: rows trained from a config listing intersection, roundabout, merge were refused by
+    `irpred report`, whose own list is alphabetical; a row still to resume must match exactly."""
+    import dataclasses
+
+    from irpred.report.training import RowRun, check_existing
+    from irpred.training.checkpoint import load_checkpoint, save_checkpoint
+
+    _, out = report
+    saved = load_checkpoint(out / "models" / "ablation-C" / "last.safetensors")
+    listed = dataclasses.replace(saved.config, data=dataclasses.replace(saved.config.data, path="env-b,env-a"))
+    save_checkpoint(tmp_path / "last.safetensors", saved.model_state, listed, state=saved.state,
+                    optim_tensors=saved.optim_tensors)
+    alphabetical = dataclasses.replace(listed, data=dataclasses.replace(listed.data, path="env-a,env-b"))
+    check_existing(RowRun("ablation-C", alphabetical, tmp_path))  # finished: accepted
+    more = dataclasses.replace(alphabetical, train=dataclasses.replace(alphabetical.train, epochs=3))
+    with pytest.raises(ValueError, match="another config or budget"):
+        check_existing(RowRun("ablation-C", more, tmp_path))  # to resume: refused in another order
+    check_existing(RowRun("ablation-C", dataclasses.replace(more, data=listed.data), tmp_path))
+
+
 def test_bad_arguments_exit_2_with_one_line(tmp_path: Path, small_highway_cache: Path) -> None:
     run = _report(["--data", str(small_highway_cache), "--out", str(tmp_path), "--models", "irpred,gpt"])
     assert run.returncode == 2 and "--models: unknown gpt" in run.stderr and "Traceback" not in run.stderr

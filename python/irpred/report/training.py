@@ -36,7 +36,12 @@ def epochs_done(out_dir: Path) -> int:
 
 def check_existing(run: RowRun) -> None:
     """Raise ValueError when ``run.out_dir`` holds a run of another config than ``run.config`` (other than
-    fewer epochs, which resuming extends): the report would otherwise describe rows it did not train."""
+    fewer epochs, which resuming extends): the report would otherwise describe rows it did not train.
+
+    A finished run (nothing left to train) matches whatever order its environments are listed in
+    (``data.path``): the report's own order is alphabetical, a run trained from a config may list them
+    in the config's order, and evaluation does not depend on it. A run to resume must match exactly, so
+    that the resumed epochs see the same mixture in the same order."""
     from irpred.training.checkpoint import load_checkpoint
 
     last = run.out_dir / "last.safetensors"
@@ -47,6 +52,9 @@ def check_existing(run: RowRun) -> None:
     saved_epochs = int(saved.state.get("epoch", 0))
     have["train"].pop("epochs")
     want["train"].pop("epochs")
+    if saved_epochs >= run.config.train.epochs:
+        for cfg in (have, want):
+            cfg["data"]["path"] = sorted(str(cfg["data"]["path"]).split(","))
     if have != want or saved_epochs > run.config.train.epochs:
         raise ValueError(f"{run.out_dir} holds row {run.name!r} trained with another config or budget "
                          f"({saved_epochs} epochs done); use another --out, or the budget it was trained with")
