@@ -10,11 +10,12 @@ fn report(name: &str, scene: &Scene<'_>, config: &RiskConfig) {
     let dims = scene.validate().expect("valid scene");
     let total = dims.n_candidates * dims.n_agents * dims.n_modes * dims.n_steps;
     println!(
-        "{name}: {total} elements, live {} ({:.1} %), exact {} ({:.1} % of live)",
+        "{name}: {total} elements, live {} ({:.1} %), exact {} ({:.1} % of live), proven >= gate {}",
         w.live,
         100.0 * w.live as f64 / total as f64,
         w.exact,
-        100.0 * w.exact as f64 / w.live.max(1) as f64
+        100.0 * w.exact as f64 / w.live.max(1) as f64,
+        w.proven
     );
 }
 

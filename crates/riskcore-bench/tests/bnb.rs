@@ -9,13 +9,14 @@ use ndarray::{Array2, Array3, Array4, Array5, Axis};
 use proptest::prelude::*;
 use riskcore::bvn::norm_cdf;
 use riskcore::probability::{
-    AgentStep, EgoStep, Footprint, Gate, paper_bound, probability, tail_bound,
+    AgentStep, EgoStep, Footprint, Gate, paper_bound, paper_proves_gate, probability, tail_bound,
 };
 use riskcore::score::score_exhaustive;
 use riskcore::{
     AgentType, CareMode, Combine, HarmModel, ModeAggregation, ProbabilityMode, RiskConfig,
     RiskScores, score,
 };
+use riskcore_bench::fixtures::planning_fixtures;
 use riskcore_bench::workloads::{self, Workload};
 
 fn bits(v: &[f64]) -> Vec<u64> {
@@ -82,6 +83,70 @@ fn bnb_is_bit_identical_on_multi_modal() {
 #[test]
 fn bnb_is_bit_identical_on_dense() {
     check_workload(&workloads::dense(), 13, "dense");
+}
+
+/// The recorded planning cycles (IR-Pred's wide early covariances: most exact integrals there were
+/// only for "P >= gate" at a higher-harm step, which `paper_proves_gate` now settles).
+#[test]
+fn bnb_is_bit_identical_on_planning_cycles() {
+    for fx in planning_fixtures().unwrap() {
+        let keep: Vec<usize> = (0..fx.ego_states.shape()[0]).step_by(11).collect();
+        let mut fx = fx;
+        fx.ego_states = fx.ego_states.select(Axis(0), &keep);
+        let scene = fx.scene();
+        let fast = score(&scene, &fx.config, Some(2)).unwrap();
+        let reference = score_exhaustive(&scene, &fx.config, Some(1)).unwrap();
+        assert_bit_identical(&fast, &reference, &fx.name);
+    }
+}
+
+/// A sweep of ego positions past an agent: every proof holds, and the proof settles most steps whose
+/// P is far above the gate (its purpose), so a proof that never fires fails here too.
+#[test]
+fn gate_proofs_are_sound_and_settle_most_clear_cases() {
+    let cfg = RiskConfig::default();
+    let gate = Gate::new(&cfg);
+    let fp = Footprint::new(5.0, 2.0, ProbabilityMode::Paper);
+    let (mut clear, mut proven_clear, mut proven) = (0, 0, 0);
+    for (sx, sy, r) in [
+        (0.3, 0.2, 0.0),
+        (1.0, 0.4, 0.6),
+        (0.15, 0.6, -0.9),
+        (2.0, 2.0, 0.3),
+    ] {
+        let c = r * sx * sy;
+        let a = AgentStep::new(
+            [0.0, 0.0],
+            0.4,
+            5.0,
+            [[sx * sx, c], [c, sy * sy]],
+            4.5,
+            0.1,
+            &fp,
+            &gate,
+            None,
+        );
+        for i in -60..=60 {
+            for j in -30..=30 {
+                let e = EgoStep::new(0.2 * i as f64, 0.2 * j as f64, 0.1 * (i + j) as f64, 8.0);
+                let p = probability(&e, &fp, &a, &gate, &cfg);
+                let ok = paper_proves_gate(&e, &fp, &a, &gate);
+                if ok {
+                    assert!(p >= cfg.gate_probability, "proof at ({i}, {j}) but P = {p}");
+                    proven += 1;
+                }
+                if p >= 1e4 * cfg.gate_probability {
+                    clear += 1;
+                    proven_clear += ok as usize;
+                }
+            }
+        }
+    }
+    assert!(proven > 0);
+    assert!(
+        proven_clear as f64 >= 0.75 * clear as f64,
+        "{proven_clear} of {clear} proven"
+    );
 }
 
 #[test]
@@ -225,6 +290,34 @@ proptest! {
         prop_assert_eq!(ub == 0.0, p == 0.0 && ub == 0.0);
         if ub == 0.0 {
             prop_assert_eq!(p, 0.0);
+        }
+        if paper_proves_gate(&e, &fp, &a, &gate) {
+            prop_assert!(p >= cfg.gate_probability, "proof of P >= {} but P = {}",
+                cfg.gate_probability, p);
+        }
+    }
+
+    /// The proof near its threshold: agents a few metres off with small variances, where P spans the
+    /// gate (1e-3 .. 1e-14) and the grid cells' least densities sit close to the need.
+    #[test]
+    fn gate_proofs_hold_near_the_gate(ex in -8.0f64..8.0, ey in -4.0f64..4.0, yaw in -3.2f64..3.2,
+            ayaw in -3.2f64..3.2, sx in 0.05f64..1.0, sy in 0.05f64..1.0, r in -0.99f64..0.99,
+            sum in any::<bool>(), gate_exp in 6i32..13) {
+        let cfg = RiskConfig {
+            combine: if sum { Combine::Sum } else { Combine::Mean },
+            gate_probability: 10f64.powi(-gate_exp),
+            ..RiskConfig::default()
+        };
+        let gate = Gate::new(&cfg);
+        let fp = Footprint::new(5.0, 2.0, ProbabilityMode::Paper);
+        let e = EgoStep::new(ex, ey, yaw, 8.0);
+        let c = r * sx * sy;
+        let a = AgentStep::new([0.0, 0.0], ayaw, 5.0, [[sx * sx, c], [c, sy * sy]], 4.5, 0.1, &fp,
+            &gate, None);
+        let p = probability(&e, &fp, &a, &gate, &cfg);
+        if paper_proves_gate(&e, &fp, &a, &gate) {
+            prop_assert!(p >= cfg.gate_probability, "proof of P >= {} but P = {}",
+                cfg.gate_probability, p);
         }
     }
 }

@@ -9,6 +9,8 @@
 //! - [`probability`]: P for one (ego step, agent step) in the configured mode.
 //! - [`point_bound`]: the centre-line gating bound, public so that it can be property-tested.
 //! - [`paper_bound`]: the branch and bound's upper bound on P (half-plane and density bounds).
+//! - [`paper_proves_gate`]: the branch and bound's proof that P >= `gate_probability` (a lower
+//!   bound from one grid cell's least density, no integral).
 //!
 //! # Exact gating
 //! For an agent point p with covariance Σ and the ego rectangle centred at e, let w = e - p,
@@ -108,6 +110,11 @@ pub struct Gate {
     pub z2: f64,
     /// The total probability that gating may drop for one (c, j, m, t).
     pub gate_probability: f64,
+    /// ln of what one kept point's rectangle must hold to prove P >= `gate_probability` on its own
+    /// ([`paper_proves_gate`]): 3 g for `Mean` (P is the mean of three points), g for `Sum`, then
+    /// raised by an absolute 1e-12 and a relative 1e-6 so that the proof survives the kernels'
+    /// truncation and every rounding.
+    pub log_proof_need: f64,
 }
 
 impl Gate {
@@ -123,10 +130,15 @@ impl Gate {
             (ProbabilityMode::Etp, _) => g / 3.0,
         };
         let z = norm_upper_quantile(per_point);
+        let need = match config.combine {
+            Combine::Mean => 3.0 * g,
+            Combine::Sum => g,
+        };
         Gate {
             z,
             z2: z * z,
             gate_probability: g,
+            log_proof_need: ((need + 1e-12) / (1.0 - 1e-6)).ln(),
         }
     }
 }
@@ -151,6 +163,8 @@ pub struct AgentStep {
     /// The footprint's area over 2π √det Σ (+inf for a singular Σ): times
     /// e^(-d²/(2 λ_max)) it bounds a point's probability (see [`paper_bound`]).
     pub density_scale: f64,
+    /// ln `density_scale` (NaN for a singular Σ: no lower bound is proven then).
+    pub log_density_scale: f64,
     /// 1 / (2 λ_max) (+inf when λ_max = 0).
     pub inv_two_lambda_max: f64,
     /// The covariance's principal axes (unit vectors, world frame) ...
@@ -226,6 +240,11 @@ impl AgentStep {
         } else {
             f64::INFINITY
         };
+        let log_density_scale = if density_scale.is_finite() {
+            density_scale.ln()
+        } else {
+            f64::NAN
+        };
         let inv_two_lambda_max = if lambda_max > 0.0 {
             0.5 / lambda_max
         } else {
@@ -240,6 +259,7 @@ impl AgentStep {
             velocity: [speed * co, speed * s],
             gate_radius2: radius * radius,
             density_scale,
+            log_density_scale,
             inv_two_lambda_max,
             axes,
             axis_var,
@@ -377,21 +397,157 @@ fn fine_gate(
     Some(KeptPoint { dx, dy, z2 })
 }
 
-/// The density bound of one agent point at (dx, dy) in the ego frame: the rectangle's area times the
-/// largest density over it, P_point <= area e^(-d²/(2 λ_max)) / (2π √det Σ), with d the distance
-/// from the point to the rectangle (zᵀ Σ⁻¹ z >= |z|² / λ_max). Far tighter than the half-plane
-/// bound when Σ is wide against the footprint (predicted agents seconds ahead). Inflated by 1e-9
-/// relative (its own rounding); [`paper_bound`] adds the series' absolute allowance.
+/// The agent covariance's quadratic form in the ego frame, x ↦ xᵀ Σ⁻¹ x = qa x² + qb x y + qc y²,
+/// when Σ is well enough conditioned there (det >= 1e-6 ex ey, i.e. |rho| < 0.9999995) for the
+/// rounding of the form to stay below 1e-9 relative; `None` otherwise (the bounds then fall back to
+/// λ_max, the proofs to the exact integral).
+#[derive(Debug, Clone, Copy)]
+struct QuadForm {
+    qa: f64,
+    qb: f64,
+    qc: f64,
+}
+
+impl QuadForm {
+    #[inline(always)]
+    fn new((ex, ey, exy): (f64, f64, f64)) -> Option<Self> {
+        let det = ex * ey - exy * exy;
+        if !(ex > 0.0 && ey > 0.0 && det >= 1e-6 * ex * ey) {
+            return None;
+        }
+        let inv = 1.0 / det;
+        Some(QuadForm {
+            qa: ey * inv,
+            qb: -2.0 * exy * inv,
+            qc: ex * inv,
+        })
+    }
+
+    #[inline(always)]
+    fn at(&self, x: f64, y: f64) -> f64 {
+        self.qa * x * x + self.qb * x * y + self.qc * y * y
+    }
+
+    /// The least value of the form on the rectangle [x0, x1] x [y0, y1]: 0 when it holds the
+    /// origin, else the least of the four edges' minima (each a clamped 1-D quadratic).
+    #[inline(always)]
+    fn min_on(&self, [x0, x1, y0, y1]: [f64; 4]) -> f64 {
+        if x0 <= 0.0 && 0.0 <= x1 && y0 <= 0.0 && 0.0 <= y1 {
+            return 0.0;
+        }
+        let on_x = |x: f64| self.at(x, (-self.qb * x / (2.0 * self.qc)).clamp(y0, y1));
+        let on_y = |y: f64| self.at((-self.qb * y / (2.0 * self.qa)).clamp(x0, x1), y);
+        on_x(x0).min(on_x(x1)).min(on_y(y0)).min(on_y(y1)).max(0.0)
+    }
+}
+
+/// Rounding allowance on a computed value q of the quadratic form: the exact value lies in
+/// [q (1 - 1e-8) - 1e-9, q (1 + 1e-8) + 1e-9] (see [`QuadForm`]'s conditioning rule).
+const QUAD_REL: f64 = 1e-8;
+const QUAD_ABS: f64 = 1e-9;
+
+/// The rectangle of the ego footprint relative to an agent point at (dx, dy) in the ego frame:
+/// [x0, x1, y0, y1].
 #[inline(always)]
-fn density_bound(fp: &Footprint, a: &AgentStep, dx: f64, dy: f64) -> f64 {
-    let gx = (dx.abs() - fp.half_length).max(0.0);
-    let gy = (dy.abs() - fp.half_width).max(0.0);
-    let arg = -(gx * gx + gy * gy) * a.inv_two_lambda_max;
+fn point_rect(fp: &Footprint, dx: f64, dy: f64) -> [f64; 4] {
+    [
+        -fp.half_length - dx,
+        fp.half_length - dx,
+        -fp.half_width - dy,
+        fp.half_width - dy,
+    ]
+}
+
+/// The density bound of one agent point at (dx, dy) in the ego frame: the rectangle's area times the
+/// largest density over it, P_point <= area e^(-q_min / 2) / (2π √det Σ) with q_min the least
+/// value of xᵀ Σ⁻¹ x on the rectangle ([`QuadForm::min_on`]); for an ill-conditioned Σ the weaker
+/// q_min >= d² / λ_max (d the distance from the point to the rectangle). Far tighter than the
+/// half-plane bound when Σ is wide against the footprint (predicted agents seconds ahead). Inflated
+/// by 1e-9 relative (its own rounding); [`paper_bound`] adds the series' absolute allowance.
+#[inline(always)]
+fn density_bound(fp: &Footprint, a: &AgentStep, form: Option<&QuadForm>, dx: f64, dy: f64) -> f64 {
+    if a.density_scale == f64::INFINITY {
+        return 1.0;
+    }
+    let arg = match form {
+        Some(q) => -0.5 * (q.min_on(point_rect(fp, dx, dy)) * (1.0 - QUAD_REL) - QUAD_ABS).max(0.0),
+        None => {
+            let gx = (dx.abs() - fp.half_length).max(0.0);
+            let gy = (dy.abs() - fp.half_width).max(0.0);
+            -(gx * gx + gy * gy) * a.inv_two_lambda_max
+        }
+    };
     // inf * 0 (a zero λ_max inside the box) is NaN: no information then.
-    if arg.is_nan() || a.density_scale == f64::INFINITY {
+    if arg.is_nan() {
         return 1.0;
     }
     a.density_scale * crate::fastmath::exp(arg) * (1.0 + 1e-9)
+}
+
+/// ln k² for the grids of [`paper_proves_gate`].
+const PROOF_GRIDS: [(usize, f64); 3] = [
+    (1, 0.0),
+    (2, 1.386_294_361_119_890_6),
+    (4, 2.772_588_722_239_781),
+];
+
+/// Whether the value [`probability`] computes in `Paper` mode is provably >= `gate_probability`,
+/// without the integral (no exponential either): for some kept point and some k in {1, 2, 4}, one
+/// cell of the k x k grid over the point's rectangle holds enough mass on its own. A cell's mass is
+/// at least its area times the least density on it, and the density is log-concave, so its least
+/// value on a cell is at a corner: the test is max over the corners of xᵀ Σ⁻¹ x <= 2 (ln(area / k²)
+/// - ln(2π √det Σ) - ln need), with `need` from [`Gate::log_proof_need`]. False proves nothing.
+///
+/// The branch and bound uses it where the only result an exact P could change is whether a step
+/// counts for the harm maxima (P >= gate): most such steps hold far more than the gate.
+#[inline(always)]
+pub fn paper_proves_gate(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate) -> bool {
+    if a.coarse_gated(ego.x, ego.y) || !a.log_density_scale.is_finite() {
+        return false;
+    }
+    let cov = cov_in_ego_frame(ego, a.cov);
+    let Some(form) = QuadForm::new(cov) else {
+        return false;
+    };
+    let base = 2.0 * (a.log_density_scale - gate.log_proof_need);
+    let mut q = [0.0f64; 25];
+    for p in &a.points {
+        let Some(KeptPoint { dx, dy, .. }) = fine_gate(ego, fp, gate, cov, a, p) else {
+            continue;
+        };
+        let rect = point_rect(fp, dx, dy);
+        // No cell holds more than area / k² times the largest density.
+        let q_min = form.min_on(rect) * (1.0 - QUAD_REL) - QUAD_ABS;
+        for (k, log_k2) in PROOF_GRIDS {
+            let threshold = base - 2.0 * log_k2;
+            if q_min > threshold {
+                break; // the thresholds fall with k
+            }
+            let (hx, hy) = (
+                (rect[1] - rect[0]) / k as f64,
+                (rect[3] - rect[2]) / k as f64,
+            );
+            let n = k + 1;
+            for i in 0..n {
+                let x = rect[0] + hx * i as f64;
+                for j in 0..n {
+                    q[i * n + j] = form.at(x, rect[2] + hy * j as f64);
+                }
+            }
+            for i in 0..k {
+                for j in 0..k {
+                    let corner_max = q[i * n + j]
+                        .max(q[i * n + j + 1])
+                        .max(q[(i + 1) * n + j])
+                        .max(q[(i + 1) * n + j + 1]);
+                    if corner_max * (1.0 + QUAD_REL) + QUAD_ABS <= threshold {
+                        return true;
+                    }
+                }
+            }
+        }
+    }
+    false
 }
 
 /// An upper bound on the value [`probability`] computes in `Paper` mode, from the fine gate alone
@@ -413,6 +569,7 @@ pub fn paper_bound(
     }
     // The same arithmetic as `paper`, so the same points pass the fine gate.
     let (ex, ey, exy) = cov_in_ego_frame(ego, a.cov);
+    let form = QuadForm::new((ex, ey, exy));
     let mut total = 0.0;
     let mut any = false;
     for p in &a.points {
@@ -421,9 +578,10 @@ pub fn paper_bound(
         };
         any = true;
         let half_plane = if z2 > 0.0 { tail_bound(z2.sqrt()) } else { 1.0 };
+        let density = density_bound(fp, a, form.as_ref(), dx, dy);
         // Plus twice the series' truncation allowance: the bound must dominate the computed P,
         // which may exceed the exact one by that much far out in the tails.
-        total += (half_plane.min(density_bound(fp, a, dx, dy)) + 2.0 * SERIES_TOLERANCE).min(1.0);
+        total += (half_plane.min(density) + 2.0 * SERIES_TOLERANCE).min(1.0);
     }
     if !any {
         return 0.0;
@@ -467,12 +625,7 @@ fn paper(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate, combine: Com
         let Some(KeptPoint { dx, dy, .. }) = fine_gate(ego, fp, gate, (ex, ey, exy), a, p) else {
             continue;
         };
-        rects[kept] = [
-            -fp.half_length - dx,
-            fp.half_length - dx,
-            -fp.half_width - dy,
-            fp.half_width - dy,
-        ];
+        rects[kept] = point_rect(fp, dx, dy);
         kept += 1;
     }
     let mut total = 0.0;

@@ -23,7 +23,9 @@ use crate::harm::{HarmModel, Party, crash_harm_with_headings};
 use crate::input::{Dims, Scene};
 use crate::isa::Isa;
 use crate::kinematics::{derive_speed, derive_yaw_speed};
-use crate::probability::{AgentStep, EgoStep, Footprint, Gate, paper_bound, probability};
+use crate::probability::{
+    AgentStep, EgoStep, Footprint, Gate, paper_bound, paper_proves_gate, probability,
+};
 
 /// Per-agent constants.
 #[derive(Debug, Clone, PartialEq)]
@@ -373,22 +375,43 @@ pub struct WorkCounts {
     pub live: u64,
     /// Exact probabilities computed.
     pub exact: u64,
+    /// Steps settled by [`paper_proves_gate`] instead of an exact probability.
+    pub proven: u64,
 }
 
 /// Whether the exact P of a live step can still change one of the maxima of its track, given what
 /// is already known (`out`, and `best` the largest max(H_ego P, H_obs P) so far): the one rule of the
 /// branch and bound. With `ub` >= the computed P and monotone rounding (h p <= h ub for p <= ub), a
-/// step for which this is false cannot change any result.
+/// step for which this is `No` cannot change any result; for `GateOnly` only whether P >= gate
+/// matters (it may raise one of the harm maxima, nothing else).
 #[inline(always)]
-fn step_can_change(s: &LiveStep, out: &ModeRisk, best: f64, g: f64, need_step: bool) -> bool {
+fn step_can_change(s: &LiveStep, out: &ModeRisk, best: f64, g: f64, need_step: bool) -> Change {
+    if s.ub > out.max_prob {
+        return Change::Yes;
+    }
+    if s.ub < g {
+        return Change::No;
+    }
     let rb = (s.h_ego * s.ub).max(s.h_obs * s.ub);
-    s.ub > out.max_prob
-        || (s.ub >= g
-            && (s.h_ego * s.ub > out.ego
-                || s.h_obs * s.ub > out.obs
-                || s.h_obs > out.max_harm
-                || s.h_ego > out.max_ego_harm
-                || (need_step && (rb > best || (rb == best && (s.t as i64) < out.step)))))
+    if s.h_ego * s.ub > out.ego
+        || s.h_obs * s.ub > out.obs
+        || (need_step && (rb > best || (rb == best && (s.t as i64) < out.step)))
+    {
+        Change::Yes
+    } else if s.h_obs > out.max_harm || s.h_ego > out.max_ego_harm {
+        Change::GateOnly
+    } else {
+        Change::No
+    }
+}
+
+/// What the exact P of a live step could still change ([`step_can_change`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Change {
+    No,
+    /// Only the harm maxima, through whether P >= gate.
+    GateOnly,
+    Yes,
 }
 
 /// [`mode_risk_exhaustive`] by branch and bound over t (`Paper` mode), bit for bit the same result.
@@ -447,6 +470,7 @@ fn mode_risk(
     live.sort_unstable_by(|a, b| b.key.total_cmp(&a.key).then(a.t.cmp(&b.t)));
     let mut best = -1.0;
     let mut scratch_exact = 0u64;
+    let mut scratch_proven = 0u64;
     let update = |out: &mut ModeRisk, best: &mut f64, s: &LiveStep, p: f64| {
         if p > out.max_prob {
             out.max_prob = p;
@@ -466,16 +490,28 @@ fn mode_risk(
         }
     };
     for s in live.iter() {
-        if !step_can_change(s, &out, best, g, need_step) {
-            continue;
-        }
         let t = s.t as usize;
+        match step_can_change(s, &out, best, g, need_step) {
+            Change::No => continue,
+            Change::GateOnly
+                if paper_proves_gate(&ego[t], &table.footprint, &track[t], &table.gate) =>
+            {
+                // P >= gate is proven and nothing else can change (P <= ub <= max P, the risk
+                // products and the argmax stay): exactly what `update` would do with the exact P.
+                out.max_harm = out.max_harm.max(s.h_obs);
+                out.max_ego_harm = out.max_ego_harm.max(s.h_ego);
+                scratch_proven += 1;
+                continue;
+            }
+            _ => {}
+        }
         scratch_exact += 1;
         let p = probability(&ego[t], &table.footprint, &track[t], &table.gate, config);
         update(&mut out, &mut best, s, p);
     }
     scratch.counts.live += live.len() as u64;
     scratch.counts.exact += scratch_exact;
+    scratch.counts.proven += scratch_proven;
     out
 }
 

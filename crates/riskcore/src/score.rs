@@ -213,6 +213,7 @@ fn score_impl(
     for r in &results {
         work.live += r.work.live;
         work.exact += r.work.exact;
+        work.proven += r.work.proven;
         out.cost.push(r.cost);
         out.risk_loss.push(r.risk_loss);
         out.safety.push(r.safety);
