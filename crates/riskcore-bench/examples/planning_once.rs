@@ -1,5 +1,6 @@
 //! Score every recorded planning cycle once (for callgrind / perf):
-//! `cargo run --release -p riskcore-bench --example planning_once [repeats] [threads]`.
+//! `cargo run --release -p riskcore-bench --example planning_once [repeats] [threads] [name]`
+//! (`name`: only the fixtures whose name contains it).
 use std::time::Instant;
 
 use riskcore::score;
@@ -9,7 +10,11 @@ fn main() {
     let mut args = std::env::args().skip(1);
     let repeats: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(1);
     let threads: Option<usize> = args.next().and_then(|a| a.parse().ok());
+    let only = args.next().unwrap_or_default();
     for fx in planning_fixtures().expect("fixtures") {
+        if !fx.name.contains(&only) {
+            continue;
+        }
         let scene = fx.scene();
         let mut times = Vec::new();
         let mut best = 0;

@@ -11,6 +11,8 @@
 //! - [`paper_bound`]: the branch and bound's upper bound on P (half-plane and density bounds).
 //! - [`paper_proves_gate`]: the branch and bound's proof that P >= `gate_probability` (a lower
 //!   bound from one grid cell's least density, no integral).
+//! - [`Prepared`]: one (ego step, agent step) after the gates, from which the bound, the proof
+//!   and the exact P are computed (the branch and bound prepares each live step once).
 //!
 //! # Exact gating
 //! For an agent point p with covariance Σ and the ego rectangle centred at e, let w = e - p,
@@ -169,8 +171,10 @@ pub struct AgentStep {
     pub inv_two_lambda_max: f64,
     /// The covariance's principal axes (unit vectors, world frame) ...
     pub axes: [[f64; 2]; 2],
-    /// ... and the variances along them.
+    /// ... and the variances along them ...
     pub axis_var: [f64; 2],
+    /// ... and their reciprocals (+inf for a zero variance).
+    pub inv_axis_var: [f64; 2],
     /// Coarse slabs along the principal axes, [v x, v y, half width]: an ego centre e with
     /// |v·(e - mu)| > half width has every point gated (`Paper` mode; +inf in `Etp` mode).
     pub slabs: [[f64; 3]; 2],
@@ -263,6 +267,7 @@ impl AgentStep {
             inv_two_lambda_max,
             axes,
             axis_var,
+            inv_axis_var: axis_var.map(reciprocal),
             slabs,
         }
     }
@@ -334,30 +339,25 @@ fn cov_in_ego_frame(ego: &EgoStep, cov: [f64; 3]) -> (f64, f64, f64) {
     (ex, ey, exy)
 }
 
-/// An agent point that survives the fine gate: its offset from the ego centre in the ego frame and
-/// the largest standardised separation z² of the half-plane bounds (0 when no half-plane separates
-/// the point from the rectangle).
-struct KeptPoint {
-    dx: f64,
-    dy: f64,
-    z2: f64,
+/// z² = m² / σ² of one half-plane bound (m the gap between the rectangle and the point along the
+/// direction, σ² the point's variance along it, given as `inv_var` = 1 / σ², +inf for σ² = 0), 0 when
+/// the half-plane does not separate them. Reciprocals, not divisions: the variances along the ego's
+/// and the covariance's axes are shared by the three points and by every candidate.
+#[inline(always)]
+fn separation2(m: f64, inv_var: f64) -> f64 {
+    if m <= 0.0 { 0.0 } else { m * m * inv_var }
 }
 
-/// z² = m² / σ² of one half-plane bound (m the gap between the rectangle and the point along the
-/// direction, σ² the point's variance along it), 0 when the half-plane does not separate them.
+/// 1 / v, +inf for v <= 0 (a zero variance separates any positive gap by infinitely many σ).
 #[inline(always)]
-fn separation2(m: f64, var: f64) -> f64 {
-    if m <= 0.0 {
-        0.0
-    } else if var > 0.0 {
-        m * m / var
-    } else {
-        f64::INFINITY
-    }
+fn reciprocal(v: f64) -> f64 {
+    if v > 0.0 { 1.0 / v } else { f64::INFINITY }
 }
 
 /// The fine gate, in one place so that the exact integral and every bound keep exactly the same
-/// points: `None` when the point is provably below the gate. For any unit direction u the
+/// points: `None` when the point is provably below the gate, else its offset (dx, dy) from the ego
+/// centre in the ego frame and the largest standardised separation z² of the half-plane bounds (0
+/// when no half-plane separates the point from the rectangle). For any unit direction u the
 /// rectangle lies in the half-plane u·x >= u·w - h(u) (w the point's offset, h the support), whose
 /// mass is Φ(-(|u·w| - h(u)) / σ_u): the module docs' bound for u along w, here also for u along
 /// the ego's two axes (the marginal intervals) and the covariance's two principal axes, keeping the
@@ -368,11 +368,12 @@ fn fine_gate(
     ego: &EgoStep,
     fp: &Footprint,
     gate: &Gate,
-    (ex, ey, exy): (f64, f64, f64),
+    frame: &EgoFrame,
     a: &AgentStep,
     p: &[f64; 2],
-) -> Option<KeptPoint> {
+) -> Option<(f64, f64, f64)> {
     let (c, s) = (ego.cos, ego.sin);
+    let (ex, ey, exy) = frame.cov;
     let wx = p[0] - ego.x;
     let wy = p[1] - ego.y;
     let dx = c * wx + s * wy;
@@ -380,37 +381,67 @@ fn fine_gate(
     let (hl, hw) = (fp.half_length, fp.half_width);
     // Centre line: margin = D (D - h(u)), q = D² σ_u².
     let margin = dx * dx + dy * dy - hl * dx.abs() - hw * dy.abs();
-    let q = ex * dx * dx + 2.0 * exy * dx * dy + ey * dy * dy;
-    let mut z2 = separation2(margin, q);
+    let mut z2 = if margin > 0.0 {
+        let q = ex * dx * dx + 2.0 * exy * dx * dy + ey * dy * dy;
+        separation2(margin, reciprocal(q))
+    } else {
+        0.0
+    };
     // The ego's axes.
-    z2 = z2.max(separation2(dx.abs() - hl, ex));
-    z2 = z2.max(separation2(dy.abs() - hw, ey));
+    z2 = z2.max(separation2(dx.abs() - hl, frame.inv_ex));
+    z2 = z2.max(separation2(dy.abs() - hw, frame.inv_ey));
     // The covariance's principal axes (world frame).
-    for (v, &var) in a.axes.iter().zip(&a.axis_var) {
+    for (v, &inv_var) in a.axes.iter().zip(&a.inv_axis_var) {
         let along_w = (v[0] * wx + v[1] * wy).abs();
         let support = hl * (v[0] * c + v[1] * s).abs() + hw * (-v[0] * s + v[1] * c).abs();
-        z2 = z2.max(separation2(along_w - support, var));
+        z2 = z2.max(separation2(along_w - support, inv_var));
     }
     if z2 > gate.z2 {
         return None;
     }
-    Some(KeptPoint { dx, dy, z2 })
+    Some((dx, dy, z2))
+}
+
+/// The agent covariance in the ego frame and what the gates derive from it, once per
+/// (ego step, agent step).
+#[derive(Debug, Clone, Copy, Default)]
+struct EgoFrame {
+    /// (var along the ego heading, var across it, their covariance).
+    cov: (f64, f64, f64),
+    inv_ex: f64,
+    inv_ey: f64,
+}
+
+impl EgoFrame {
+    #[inline(always)]
+    fn new(ego: &EgoStep, a: &AgentStep) -> Self {
+        let cov = cov_in_ego_frame(ego, a.cov);
+        EgoFrame {
+            cov,
+            inv_ex: reciprocal(cov.0),
+            inv_ey: reciprocal(cov.1),
+        }
+    }
 }
 
 /// The agent covariance's quadratic form in the ego frame, x ↦ xᵀ Σ⁻¹ x = qa x² + qb x y + qc y²,
 /// when Σ is well enough conditioned there (det >= 1e-6 ex ey, i.e. |rho| < 0.9999995) for the
 /// rounding of the form to stay below 1e-9 relative; `None` otherwise (the bounds then fall back to
 /// λ_max, the proofs to the exact integral).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, Default)]
 struct QuadForm {
     qa: f64,
     qb: f64,
     qc: f64,
+    /// The form's minimiser in y at a given x is x exy / ex (in x at a given y: y exy / ey).
+    slope_y: f64,
+    slope_x: f64,
 }
 
 impl QuadForm {
     #[inline(always)]
-    fn new((ex, ey, exy): (f64, f64, f64)) -> Option<Self> {
+    fn new(frame: &EgoFrame) -> Option<Self> {
+        let (ex, ey, exy) = frame.cov;
         let det = ex * ey - exy * exy;
         if !(ex > 0.0 && ey > 0.0 && det >= 1e-6 * ex * ey) {
             return None;
@@ -420,6 +451,8 @@ impl QuadForm {
             qa: ey * inv,
             qb: -2.0 * exy * inv,
             qc: ex * inv,
+            slope_y: exy * frame.inv_ex,
+            slope_x: exy * frame.inv_ey,
         })
     }
 
@@ -435,8 +468,10 @@ impl QuadForm {
         if x0 <= 0.0 && 0.0 <= x1 && y0 <= 0.0 && 0.0 <= y1 {
             return 0.0;
         }
-        let on_x = |x: f64| self.at(x, (-self.qb * x / (2.0 * self.qc)).clamp(y0, y1));
-        let on_y = |y: f64| self.at((-self.qb * y / (2.0 * self.qa)).clamp(x0, x1), y);
+        // Each edge's least value is at the clamped minimiser of its 1-D convex quadratic (a rounded
+        // minimiser is still a point of the edge, its value above the true minimum by O(ulp²)).
+        let on_x = |x: f64| self.at(x, (self.slope_y * x).clamp(y0, y1));
+        let on_y = |y: f64| self.at((self.slope_x * y).clamp(x0, x1), y);
         on_x(x0).min(on_x(x1)).min(on_y(y0)).min(on_y(y1)).max(0.0)
     }
 }
@@ -458,104 +493,215 @@ fn point_rect(fp: &Footprint, dx: f64, dy: f64) -> [f64; 4] {
     ]
 }
 
-/// The density bound of one agent point at (dx, dy) in the ego frame: the rectangle's area times the
-/// largest density over it, P_point <= area e^(-q_min / 2) / (2π √det Σ) with q_min the least
-/// value of xᵀ Σ⁻¹ x on the rectangle ([`QuadForm::min_on`]); for an ill-conditioned Σ the weaker
-/// q_min >= d² / λ_max (d the distance from the point to the rectangle). Far tighter than the
-/// half-plane bound when Σ is wide against the footprint (predicted agents seconds ahead). Inflated
-/// by 1e-9 relative (its own rounding); [`paper_bound`] adds the series' absolute allowance.
+/// The exponent of the density bound of one kept point's rectangle: its area times the largest
+/// density over it, P_point <= area e^(-q_min / 2) / (2π √det Σ) = `density_scale` e^(returned),
+/// with q_min the least value of xᵀ Σ⁻¹ x on the rectangle ([`QuadForm::min_on`]); for an
+/// ill-conditioned Σ the weaker q_min >= d² / λ_max (d the distance from the point to the
+/// rectangle). Far tighter than the half-plane bound when Σ is wide against the footprint
+/// (predicted agents seconds ahead). NaN when there is no information (a zero λ_max inside the
+/// box); the caller inflates the bound by 1e-9 relative for its own rounding.
 #[inline(always)]
-fn density_bound(fp: &Footprint, a: &AgentStep, form: Option<&QuadForm>, dx: f64, dy: f64) -> f64 {
-    if a.density_scale == f64::INFINITY {
-        return 1.0;
-    }
-    let arg = match form {
-        Some(q) => -0.5 * (q.min_on(point_rect(fp, dx, dy)) * (1.0 - QUAD_REL) - QUAD_ABS).max(0.0),
+fn density_exponent(a: &AgentStep, form: Option<&QuadForm>, rect: &[f64; 4]) -> f64 {
+    match form {
+        Some(q) => -0.5 * (q.min_on(*rect) * (1.0 - QUAD_REL) - QUAD_ABS).max(0.0),
         None => {
-            let gx = (dx.abs() - fp.half_length).max(0.0);
-            let gy = (dy.abs() - fp.half_width).max(0.0);
+            // The gaps between the point and the rectangle along the ego's axes (rect is relative
+            // to the point: x0 = -hl - dx, x1 = hl - dx); inf * 0 is NaN.
+            let gx = (rect[0].max(-rect[1])).max(0.0);
+            let gy = (rect[2].max(-rect[3])).max(0.0);
             -(gx * gx + gy * gy) * a.inv_two_lambda_max
         }
-    };
-    // inf * 0 (a zero λ_max inside the box) is NaN: no information then.
-    if arg.is_nan() {
-        return 1.0;
     }
-    a.density_scale * crate::fastmath::exp(arg) * (1.0 + 1e-9)
 }
 
-/// ln k² for the grids of [`paper_proves_gate`].
+/// ln k² for the grids of [`Prepared::proves_gate`].
 const PROOF_GRIDS: [(usize, f64); 3] = [
     (1, 0.0),
     (2, 1.386_294_361_119_890_6),
     (4, 2.772_588_722_239_781),
 ];
 
-/// Whether the value [`probability`] computes in `Paper` mode is provably >= `gate_probability`,
-/// without the integral (no exponential either): for some kept point and some k in {1, 2, 4}, one
-/// cell of the k x k grid over the point's rectangle holds enough mass on its own. A cell's mass is
-/// at least its area times the least density on it, and the density is log-concave, so its least
-/// value on a cell is at a corner: the test is max over the corners of xᵀ Σ⁻¹ x <= 2 (ln(area / k²)
-/// - ln(2π √det Σ) - ln need), with `need` from [`Gate::log_proof_need`]. False proves nothing.
-///
-/// The branch and bound uses it where the only result an exact P could change is whether a step
-/// counts for the harm maxima (P >= gate): most such steps hold far more than the gate.
-#[inline(always)]
-pub fn paper_proves_gate(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate) -> bool {
-    if a.coarse_gated(ego.x, ego.y) || !a.log_density_scale.is_finite() {
-        return false;
-    }
-    let cov = cov_in_ego_frame(ego, a.cov);
-    let Some(form) = QuadForm::new(cov) else {
-        return false;
-    };
-    let base = 2.0 * (a.log_density_scale - gate.log_proof_need);
-    let mut q = [0.0f64; 25];
-    for p in &a.points {
-        let Some(KeptPoint { dx, dy, .. }) = fine_gate(ego, fp, gate, cov, a, p) else {
-            continue;
+/// One (ego step, agent step) in `Paper` mode after the gates: the covariance in the ego frame and
+/// the rectangles of the agent points the fine gate keeps. The bound ([`Prepared::bound`]), the
+/// proof ([`Prepared::proves_gate`]) and the exact integral ([`Prepared::probability`]) all start
+/// from it, so they see the same points and the same arithmetic, and the branch and bound computes
+/// it once per live step.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Prepared {
+    frame: EgoFrame,
+    /// The kept points' ego rectangles relative to the point, [x0, x1, y0, y1] ...
+    rects: [[f64; 4]; 3],
+    /// ... and their half-plane separations z².
+    z2: [f64; 3],
+    kept: usize,
+}
+
+impl Prepared {
+    /// `None` when the coarse or the fine gate proves P = 0 (every point gated).
+    #[inline(always)]
+    pub fn new(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate) -> Option<Self> {
+        if a.coarse_gated(ego.x, ego.y) {
+            return None;
+        }
+        let frame = EgoFrame::new(ego, a);
+        let mut out = Prepared {
+            frame,
+            ..Prepared::default()
         };
-        let rect = point_rect(fp, dx, dy);
-        // No cell holds more than area / k² times the largest density.
-        let q_min = form.min_on(rect) * (1.0 - QUAD_REL) - QUAD_ABS;
-        for (k, log_k2) in PROOF_GRIDS {
-            let threshold = base - 2.0 * log_k2;
-            if q_min > threshold {
-                break; // the thresholds fall with k
+        for p in &a.points {
+            if let Some((dx, dy, z2)) = fine_gate(ego, fp, gate, &frame, a, p) {
+                out.rects[out.kept] = point_rect(fp, dx, dy);
+                out.z2[out.kept] = z2;
+                out.kept += 1;
             }
-            let (hx, hy) = (
-                (rect[1] - rect[0]) / k as f64,
-                (rect[3] - rect[2]) / k as f64,
-            );
-            let n = k + 1;
-            for i in 0..n {
-                let x = rect[0] + hx * i as f64;
-                for j in 0..n {
-                    q[i * n + j] = form.at(x, rect[2] + hy * j as f64);
+        }
+        if out.kept == 0 {
+            return None;
+        }
+        Some(out)
+    }
+
+    /// An upper bound on [`Prepared::probability`]: the kept points each contribute min(1, the
+    /// half-plane bound of the module docs via [`tail_bound`] or the density bound of
+    /// `density_exponent`, whichever has the smaller exponent), combined like the points'
+    /// probabilities (floating-point sums and the division are monotone, so the bound survives the
+    /// rounding). Positive.
+    #[inline(always)]
+    pub fn bound(&self, a: &AgentStep, combine: Combine) -> f64 {
+        let form = QuadForm::new(&self.frame);
+        let mut total = 0.0;
+        for (rect, &z2) in self.rects.iter().zip(&self.z2).take(self.kept) {
+            // Either bound alone is valid: evaluate (one exponential) the one whose exponent is
+            // smaller, the half-plane's -z²/2 against the density's ln(scale) - q_min/2.
+            let density_arg = density_exponent(a, form.as_ref(), rect);
+            let bound = if density_arg.is_nan() || a.density_scale == f64::INFINITY {
+                if z2 > 0.0 { tail_bound(z2.sqrt()) } else { 1.0 }
+            } else if z2 > 0.0 && -0.5 * z2 < a.log_density_scale + density_arg {
+                tail_bound(z2.sqrt())
+            } else {
+                a.density_scale * crate::fastmath::exp(density_arg) * (1.0 + 1e-9)
+            };
+            // Plus twice the series' truncation allowance: the bound must dominate the computed P,
+            // which may exceed the exact one by that much far out in the tails.
+            total += (bound + 2.0 * SERIES_TOLERANCE).min(1.0);
+        }
+        combine_points(total, combine)
+    }
+
+    /// Whether [`Prepared::probability`] is provably >= `gate_probability`, without the integral
+    /// (no exponential either): for some kept point and some k in {1, 2, 4}, one cell of the k x k
+    /// grid over the point's rectangle holds enough mass on its own. A cell's mass is at least its
+    /// area times the least density on it, and the density is log-concave, so its least value on a
+    /// cell is at a corner: the test is max over the corners of xᵀ Σ⁻¹ x <= 2 (ln(area / k²) -
+    /// ln(2π √det Σ) - ln need), with `need` from [`Gate::log_proof_need`]. False proves nothing.
+    ///
+    /// The branch and bound uses it where the only result an exact P could change is whether a step
+    /// counts for the harm maxima (P >= gate): most such steps hold far more than the gate.
+    #[inline(always)]
+    pub fn proves_gate(&self, a: &AgentStep, gate: &Gate) -> bool {
+        let Some(form) = QuadForm::new(&self.frame) else {
+            return false;
+        };
+        if !a.log_density_scale.is_finite() {
+            return false;
+        }
+        let base = 2.0 * (a.log_density_scale - gate.log_proof_need);
+        let mut q = [0.0f64; 25];
+        for rect in &self.rects[..self.kept] {
+            // No cell holds more than area / k² times the largest density.
+            let q_min = form.min_on(*rect) * (1.0 - QUAD_REL) - QUAD_ABS;
+            for (k, log_k2) in PROOF_GRIDS {
+                let threshold = base - 2.0 * log_k2;
+                if q_min > threshold {
+                    break; // the thresholds fall with k
                 }
-            }
-            for i in 0..k {
-                for j in 0..k {
-                    let corner_max = q[i * n + j]
-                        .max(q[i * n + j + 1])
-                        .max(q[(i + 1) * n + j])
-                        .max(q[(i + 1) * n + j + 1]);
-                    if corner_max * (1.0 + QUAD_REL) + QUAD_ABS <= threshold {
-                        return true;
+                let (hx, hy) = (
+                    (rect[1] - rect[0]) / k as f64,
+                    (rect[3] - rect[2]) / k as f64,
+                );
+                let n = k + 1;
+                for i in 0..n {
+                    let x = rect[0] + hx * i as f64;
+                    for j in 0..n {
+                        q[i * n + j] = form.at(x, rect[2] + hy * j as f64);
+                    }
+                }
+                for i in 0..k {
+                    for j in 0..k {
+                        let corner_max = q[i * n + j]
+                            .max(q[i * n + j + 1])
+                            .max(q[(i + 1) * n + j])
+                            .max(q[(i + 1) * n + j + 1]);
+                        if corner_max * (1.0 + QUAD_REL) + QUAD_ABS <= threshold {
+                            return true;
+                        }
                     }
                 }
             }
         }
+        false
     }
-    false
+
+    /// The exact P (`Paper` mode): the kept points' BVN rectangles in the ego frame, one kernel
+    /// for all of them (the tetrachoric series for |rho| < [`RHO_SERIES`], Genz/Drezner-Wesolowsky
+    /// above, the degenerate integral for a zero variance), combined over the three points.
+    #[inline(always)]
+    pub fn probability(&self, combine: Combine) -> f64 {
+        let (ex, ey, exy) = self.frame.cov;
+        let rects = &self.rects[..self.kept];
+        let mut total = 0.0;
+        if ex > 0.0 && ey > 0.0 {
+            let (sx, sy) = (ex.sqrt(), ey.sqrt());
+            let rho = (exy / (sx * sy)).clamp(-1.0, 1.0);
+            if rho.abs() < RHO_SERIES {
+                // The kept points' rectangles at once (they share the covariance, hence rho).
+                let (ix, iy) = (1.0 / sx, 1.0 / sy);
+                let mut std_rects = [[0.0; 4]; 3];
+                for (s, r) in std_rects.iter_mut().zip(rects) {
+                    *s = [r[0] * ix, r[1] * ix, r[2] * iy, r[3] * iy];
+                }
+                for p in &tetrachoric_rectangles(&std_rects, self.kept, rho)[..self.kept] {
+                    total += p;
+                }
+            } else {
+                let k = StdBvn::new(rho);
+                for r in rects {
+                    total += k.rectangle_finite(r[0] / sx, r[1] / sx, r[2] / sy, r[3] / sy);
+                }
+            }
+        } else {
+            for r in rects {
+                total += bvn_rectangle(
+                    [r[0], r[2]],
+                    [r[1], r[3]],
+                    [0.0, 0.0],
+                    [[ex.max(0.0), exy], [exy, ey.max(0.0)]],
+                );
+            }
+        }
+        combine_points(total, combine)
+    }
 }
 
-/// An upper bound on the value [`probability`] computes in `Paper` mode, from the fine gate alone
-/// (no quadrature): the points the gate keeps each contribute min(1, the half-plane bound of the
-/// module docs via [`tail_bound`], the density bound of `density_bound`), combined like the points'
-/// probabilities (floating-point sums
-/// and the division are monotone, so the bound survives the rounding). Exactly 0 if and only if
-/// [`probability`] returns exactly 0 because every point is gated. Not for `Etp` mode.
+/// The three points' sum into P: their mean (`Mean`) or the sum capped at 1 (`Sum`).
+#[inline(always)]
+fn combine_points(total: f64, combine: Combine) -> f64 {
+    match combine {
+        Combine::Mean => total / 3.0,
+        Combine::Sum => total.min(1.0),
+    }
+}
+
+/// Whether the value [`probability`] computes in `Paper` mode is provably >= `gate_probability`
+/// ([`Prepared::proves_gate`]; false when every point is gated).
+#[inline(always)]
+pub fn paper_proves_gate(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate) -> bool {
+    Prepared::new(ego, fp, a, gate).is_some_and(|p| p.proves_gate(a, gate))
+}
+
+/// An upper bound on the value [`probability`] computes in `Paper` mode, from the gates alone (no
+/// quadrature; [`Prepared::bound`]). Exactly 0 if and only if [`probability`] returns exactly 0
+/// because every point is gated. Not for `Etp` mode.
 #[inline(always)]
 pub fn paper_bound(
     ego: &EgoStep,
@@ -564,32 +710,7 @@ pub fn paper_bound(
     gate: &Gate,
     combine: Combine,
 ) -> f64 {
-    if a.coarse_gated(ego.x, ego.y) {
-        return 0.0;
-    }
-    // The same arithmetic as `paper`, so the same points pass the fine gate.
-    let (ex, ey, exy) = cov_in_ego_frame(ego, a.cov);
-    let form = QuadForm::new((ex, ey, exy));
-    let mut total = 0.0;
-    let mut any = false;
-    for p in &a.points {
-        let Some(KeptPoint { dx, dy, z2 }) = fine_gate(ego, fp, gate, (ex, ey, exy), a, p) else {
-            continue;
-        };
-        any = true;
-        let half_plane = if z2 > 0.0 { tail_bound(z2.sqrt()) } else { 1.0 };
-        let density = density_bound(fp, a, form.as_ref(), dx, dy);
-        // Plus twice the series' truncation allowance: the bound must dominate the computed P,
-        // which may exceed the exact one by that much far out in the tails.
-        total += (half_plane.min(density) + 2.0 * SERIES_TOLERANCE).min(1.0);
-    }
-    if !any {
-        return 0.0;
-    }
-    match combine {
-        Combine::Mean => total / 3.0,
-        Combine::Sum => total.min(1.0),
-    }
+    Prepared::new(ego, fp, a, gate).map_or(0.0, |p| p.bound(a, combine))
 }
 
 /// P for one (ego step, agent step) in the configured mode; 0 when gated.
@@ -601,68 +722,15 @@ pub fn probability(
     gate: &Gate,
     config: &RiskConfig,
 ) -> f64 {
-    if agent.coarse_gated(ego.x, ego.y) {
-        return 0.0;
-    }
     match config.probability_mode {
-        ProbabilityMode::Paper => paper(ego, footprint, agent, gate, config.combine),
-        ProbabilityMode::Etp => etp(ego, footprint, agent, gate, config.etp_gate_m),
-    }
-}
-
-/// Paper mode: the three points against the oriented ego rectangle, exact BVN in the ego frame.
-#[inline(always)]
-fn paper(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate, combine: Combine) -> f64 {
-    // Σ in the ego frame: Rᵀ Σ R with R the ego rotation.
-    let (ex, ey, exy) = cov_in_ego_frame(ego, a.cov);
-    // The rectangles of the points the gate keeps, then one kernel for all of them (built in
-    // place: no large Option to move it through).
-    let mut rects = [[0.0f64; 4]; 3];
-    let mut kept = 0;
-    for p in &a.points {
-        // Point in the ego frame.
-        // Fine gate (half-plane bound), see the module docs.
-        let Some(KeptPoint { dx, dy, .. }) = fine_gate(ego, fp, gate, (ex, ey, exy), a, p) else {
-            continue;
-        };
-        rects[kept] = point_rect(fp, dx, dy);
-        kept += 1;
-    }
-    let mut total = 0.0;
-    if kept > 0 {
-        if ex > 0.0 && ey > 0.0 {
-            let (sx, sy) = (ex.sqrt(), ey.sqrt());
-            let rho = (exy / (sx * sy)).clamp(-1.0, 1.0);
-            if rho.abs() < RHO_SERIES {
-                // The kept points' rectangles at once (they share the covariance, hence rho).
-                let (ix, iy) = (1.0 / sx, 1.0 / sy);
-                let mut std_rects = [[0.0; 4]; 3];
-                for (s, r) in std_rects.iter_mut().zip(&rects[..kept]) {
-                    *s = [r[0] * ix, r[1] * ix, r[2] * iy, r[3] * iy];
-                }
-                for p in &tetrachoric_rectangles(&std_rects, kept, rho)[..kept] {
-                    total += p;
-                }
-            } else {
-                let k = StdBvn::new(rho);
-                for r in &rects[..kept] {
-                    total += k.rectangle_finite(r[0] / sx, r[1] / sx, r[2] / sy, r[3] / sy);
-                }
+        ProbabilityMode::Paper => Prepared::new(ego, footprint, agent, gate)
+            .map_or(0.0, |p| p.probability(config.combine)),
+        ProbabilityMode::Etp => {
+            if agent.coarse_gated(ego.x, ego.y) {
+                return 0.0;
             }
-        } else {
-            for r in &rects[..kept] {
-                total += bvn_rectangle(
-                    [r[0], r[2]],
-                    [r[1], r[3]],
-                    [0.0, 0.0],
-                    [[ex.max(0.0), exy], [exy, ey.max(0.0)]],
-                );
-            }
+            etp(ego, footprint, agent, gate, config.etp_gate_m)
         }
-    }
-    match combine {
-        Combine::Mean => total / 3.0,
-        Combine::Sum => total.min(1.0),
     }
 }
 

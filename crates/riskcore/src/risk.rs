@@ -23,9 +23,12 @@ use crate::harm::{HarmModel, Party, crash_harm_with_headings};
 use crate::input::{Dims, Scene};
 use crate::isa::Isa;
 use crate::kinematics::{derive_speed, derive_yaw_speed};
-use crate::probability::{
-    AgentStep, EgoStep, Footprint, Gate, paper_bound, paper_proves_gate, probability,
-};
+use crate::probability::{AgentStep, EgoStep, Footprint, Gate, Prepared, probability};
+
+/// Steps per block of the branch and bound's block cull: an ego candidate whose centres over a block
+/// lie outside the agent's inflated box there is coarse-gated at each of those steps, so the block
+/// is skipped with one box test instead of one gate test per step.
+pub const BLOCK_STEPS: usize = 5;
 
 /// Per-agent constants.
 #[derive(Debug, Clone, PartialEq)]
@@ -58,6 +61,12 @@ pub struct AgentTable {
     pub steps: Vec<AgentStep>,
     /// (N,).
     pub agents: Vec<AgentInfo>,
+    /// (N, M, blocks) row-major: per block of [`BLOCK_STEPS`] steps of each (j, m) track, the world
+    /// box [min x, min y, max x, max y] of the agent centres inflated by the block's largest coarse
+    /// gate radius (see [`AgentTable::block_reach`]).
+    pub block_reach: Vec<[f64; 4]>,
+    /// Blocks per track: ceil(T / [`BLOCK_STEPS`]).
+    pub n_blocks: usize,
     /// The ego footprint.
     pub footprint: Footprint,
     /// The gate of this call.
@@ -85,6 +94,8 @@ impl AgentTable {
         let etp_gate = etp.then_some(config.etp_gate_m);
         let mut steps = Vec::with_capacity(n * m * t);
         let mut agents = Vec::with_capacity(n);
+        let n_blocks = t.div_ceil(BLOCK_STEPS);
+        let mut block_reach = Vec::with_capacity(n * m * n_blocks);
         let mut xs = vec![0.0; t];
         let mut ys = vec![0.0; t];
         for j in 0..n {
@@ -162,6 +173,8 @@ impl AgentTable {
                     reach[3] = reach[3].max(ys[s] + r);
                     steps.push(step);
                 }
+                let track = &steps[steps.len() - t..];
+                block_reach.extend(track.chunks(BLOCK_STEPS).map(Self::block_box));
             }
             agents.push(AgentInfo {
                 mass,
@@ -182,12 +195,45 @@ impl AgentTable {
             n_steps: t,
             steps,
             agents,
+            block_reach,
+            n_blocks,
             footprint,
             gate,
             ego_mass,
             ego_protected: scene.ego.agent_type.is_protected(),
             harm_model: config.harm_model,
         }
+    }
+
+    /// The box of one block of a track: the centres' bounding box grown by the largest coarse gate
+    /// radius, itself raised by 1e-12 relative and absolute so that "the ego box is disjoint from it"
+    /// implies the gate's own `d² > r²` test at every step of the block despite rounding.
+    fn block_box(block: &[AgentStep]) -> [f64; 4] {
+        let mut b = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        let mut r2: f64 = 0.0;
+        for a in block {
+            b = [
+                b[0].min(a.mean[0]),
+                b[1].min(a.mean[1]),
+                b[2].max(a.mean[0]),
+                b[3].max(a.mean[1]),
+            ];
+            r2 = r2.max(a.gate_radius2);
+        }
+        let r = r2.sqrt() * (1.0 + 1e-12) + 1e-12;
+        [b[0] - r, b[1] - r, b[2] + r, b[3] + r]
+    }
+
+    /// The block boxes of the (j, m) track.
+    #[inline]
+    pub fn block_reach(&self, j: usize, m: usize) -> &[[f64; 4]] {
+        let start = (j * self.n_modes + m) * self.n_blocks;
+        &self.block_reach[start..start + self.n_blocks]
     }
 
     /// The step (j, m, t).
@@ -250,6 +296,19 @@ pub fn ego_bbox(ego: &[EgoStep]) -> [f64; 4] {
         ],
         |b, e| [b[0].min(e.x), b[1].min(e.y), b[2].max(e.x), b[3].max(e.y)],
     )
+}
+
+/// The boxes [min x, min y, max x, max y] of the ego centres per block of [`BLOCK_STEPS`] steps,
+/// into `out` (cleared first).
+pub fn ego_block_boxes(ego: &[EgoStep], out: &mut Vec<[f64; 4]>) {
+    out.clear();
+    out.extend(ego.chunks(BLOCK_STEPS).map(ego_bbox));
+}
+
+/// Whether two boxes [min x, min y, max x, max y] are disjoint.
+#[inline(always)]
+fn disjoint(a: &[f64; 4], b: &[f64; 4]) -> bool {
+    a[2] < b[0] || b[2] < a[0] || a[3] < b[1] || b[3] < a[1]
 }
 
 /// The risk of one (candidate, agent).
@@ -358,12 +417,18 @@ struct LiveStep {
     h_ego: f64,
     h_obs: f64,
     t: u32,
+    /// Its [`Prepared`] in `Scratch::prepared`.
+    slot: u32,
 }
 
 /// Reusable buffers, kept by one thread across the candidates it scores, and its work counts.
 #[derive(Debug, Default)]
 pub struct Scratch {
     live: Vec<LiveStep>,
+    /// The candidate's ego boxes per block ([`ego_block_boxes`]).
+    ego_blocks: Vec<[f64; 4]>,
+    /// The live steps' gate results, computed once for the bound, the proof and the exact P.
+    prepared: Vec<Prepared>,
     /// How much work the branch and bound did (for benchmarks and profiles).
     pub counts: WorkCounts,
 }
@@ -375,7 +440,7 @@ pub struct WorkCounts {
     pub live: u64,
     /// Exact probabilities computed.
     pub exact: u64,
-    /// Steps settled by [`paper_proves_gate`] instead of an exact probability.
+    /// Steps settled by [`Prepared::proves_gate`] instead of an exact probability.
     pub proven: u64,
 }
 
@@ -416,45 +481,62 @@ enum Change {
 
 /// [`mode_risk_exhaustive`] by branch and bound over t (`Paper` mode), bit for bit the same result.
 ///
-/// Every step gets the cheap bound UB_t >= P_t of [`paper_bound`] (and, when UB_t >= gate, its
-/// harms); the exact P is then computed, in descending order of max(H_ego, H_obs) UB_t (then t),
+/// Blocks of [`BLOCK_STEPS`] steps whose ego box misses the agent's inflated box are skipped whole
+/// (every step there is coarse-gated). Every other step is prepared once ([`Prepared`]) and gets the
+/// cheap bound UB_t >= P_t of [`Prepared::bound`] (and, when UB_t >= gate, its harms); the exact P is
+/// then computed, in descending order of max(H_ego, H_obs) UB_t (then t),
 /// only at the steps that can still change one of the maxima given what is already known:
 /// UB_t > max P; or UB_t >= gate and one of H_ego UB_t > R_ego, H_obs UB_t > R_obs, H_obs > the
 /// confirmed max harm, H_ego > the confirmed max ego harm, or (top mode) a step that can beat the
 /// current argmax under the exhaustive first-on-ties rule. Every result is a maximum (or the
 /// first-index argmax) of values computed exactly as the exhaustive loop computes them, and
-/// rounding is monotone (h p <= h UB for p <= UB), so the skipped steps cannot change any bit.
+/// rounding is monotone (h p <= h UB for p <= UB), so the skipped steps cannot change any bit. A
+/// step that can only change the harm maxima (through P >= gate) is settled without the integral
+/// when [`Prepared::proves_gate`] proves P >= gate.
 #[inline(always)]
 fn mode_risk(
     ego: &[EgoStep],
     table: &AgentTable,
-    info: &AgentInfo,
-    track: &[AgentStep],
+    (j, m): (usize, usize),
     config: &RiskConfig,
     need_step: bool,
     scratch: &mut Scratch,
 ) -> ModeRisk {
+    let info = &table.agents[j];
+    let track = table.track(j, m);
+    let reach = table.block_reach(j, m);
     let g = table.gate.gate_probability;
     let live = &mut scratch.live;
     live.clear();
-    for (t, (e, a)) in ego.iter().zip(track).enumerate() {
-        let ub = paper_bound(e, &table.footprint, a, &table.gate, config.combine);
-        if ub == 0.0 {
-            continue;
+    let prepared_steps = &mut scratch.prepared;
+    prepared_steps.clear();
+    for (b, (eb, rb)) in scratch.ego_blocks.iter().zip(reach).enumerate() {
+        if disjoint(eb, rb) {
+            continue; // every step of the block is coarse-gated (ub = 0)
         }
-        let (h_ego, h_obs, key) = if ub >= g {
-            let (h_ego, h_obs) = step_harm(e, a, table, info);
-            (h_ego, h_obs, (h_ego * ub).max(h_obs * ub))
-        } else {
-            (0.0, 0.0, ub - 2.0)
-        };
-        live.push(LiveStep {
-            ub,
-            key,
-            h_ego,
-            h_obs,
-            t: t as u32,
-        });
+        let steps = b * BLOCK_STEPS..((b + 1) * BLOCK_STEPS).min(ego.len());
+        for t in steps {
+            let (e, a) = (&ego[t], &track[t]);
+            let Some(prepared) = Prepared::new(e, &table.footprint, a, &table.gate) else {
+                continue;
+            };
+            let ub = prepared.bound(a, config.combine);
+            let (h_ego, h_obs, key) = if ub >= g {
+                let (h_ego, h_obs) = step_harm(e, a, table, info);
+                (h_ego, h_obs, (h_ego * ub).max(h_obs * ub))
+            } else {
+                (0.0, 0.0, ub - 2.0)
+            };
+            live.push(LiveStep {
+                ub,
+                key,
+                h_ego,
+                h_obs,
+                t: t as u32,
+                slot: prepared_steps.len() as u32,
+            });
+            prepared_steps.push(prepared);
+        }
     }
     let mut out = ModeRisk {
         ego: 0.0,
@@ -491,11 +573,10 @@ fn mode_risk(
     };
     for s in live.iter() {
         let t = s.t as usize;
+        let prepared = &prepared_steps[s.slot as usize];
         match step_can_change(s, &out, best, g, need_step) {
             Change::No => continue,
-            Change::GateOnly
-                if paper_proves_gate(&ego[t], &table.footprint, &track[t], &table.gate) =>
-            {
+            Change::GateOnly if prepared.proves_gate(&track[t], &table.gate) => {
                 // P >= gate is proven and nothing else can change (P <= ub <= max P, the risk
                 // products and the argmax stay): exactly what `update` would do with the exact P.
                 out.max_harm = out.max_harm.max(s.h_obs);
@@ -506,7 +587,7 @@ fn mode_risk(
             _ => {}
         }
         scratch_exact += 1;
-        let p = probability(&ego[t], &table.footprint, &track[t], &table.gate, config);
+        let p = prepared.probability(config.combine);
         update(&mut out, &mut best, s, p);
     }
     scratch.counts.live += live.len() as u64;
@@ -614,6 +695,9 @@ fn candidate_risk_body(
     let exhaustive = exhaustive || config.probability_mode != ProbabilityMode::Paper;
     out.clear();
     let bbox = ego_bbox(ego);
+    if !exhaustive {
+        ego_block_boxes(ego, &mut scratch.ego_blocks);
+    }
 
     for j in 0..table.n_agents {
         let mut r = AgentRisk {
@@ -626,11 +710,10 @@ fn candidate_risk_body(
                 if !table.counts(j, m, config.modes) {
                     continue;
                 }
-                let track = table.track(j, m);
                 let mr = if exhaustive {
-                    mode_risk_exhaustive(ego, table, info, track, config)
+                    mode_risk_exhaustive(ego, table, info, table.track(j, m), config)
                 } else {
-                    mode_risk(ego, table, info, track, config, m == info.top_mode, scratch)
+                    mode_risk(ego, table, (j, m), config, m == info.top_mode, scratch)
                 };
                 let w = match config.modes {
                     ModeAggregation::Expected => info.mode_weights[m],
