@@ -571,15 +571,27 @@ impl Prepared {
         let form = QuadForm::new(&self.frame);
         let mut total = 0.0;
         for (rect, &z2) in self.rects.iter().zip(&self.z2).take(self.kept) {
-            // Either bound alone is valid: evaluate (one exponential) the one whose exponent is
-            // smaller, the half-plane's -z²/2 against the density's ln(scale) - q_min/2.
+            // Either bound alone is valid. Their exponents, the half-plane's about -z²/2 - ln 2
+            // (Φ(-z) <= e^(-z²/2) / 2) and the density's ln(scale) - q_min/2, usually differ by
+            // far more than the neglected factors: evaluate only the smaller one then (one
+            // exponential), both when they are within 3 of each other.
             let density_arg = density_exponent(a, form.as_ref(), rect);
+            let half_plane = || if z2 > 0.0 { tail_bound(z2.sqrt()) } else { 1.0 };
+            let density = || a.density_scale * crate::fastmath::exp(density_arg) * (1.0 + 1e-9);
             let bound = if density_arg.is_nan() || a.density_scale == f64::INFINITY {
-                if z2 > 0.0 { tail_bound(z2.sqrt()) } else { 1.0 }
-            } else if z2 > 0.0 && -0.5 * z2 < a.log_density_scale + density_arg {
-                tail_bound(z2.sqrt())
+                half_plane()
+            } else if z2 <= 0.0 {
+                density()
             } else {
-                a.density_scale * crate::fastmath::exp(density_arg) * (1.0 + 1e-9)
+                let gap =
+                    (-0.5 * z2 - std::f64::consts::LN_2) - (a.log_density_scale + density_arg);
+                if gap < -3.0 {
+                    half_plane()
+                } else if gap > 3.0 {
+                    density()
+                } else {
+                    half_plane().min(density())
+                }
             };
             // Plus twice the series' truncation allowance: the bound must dominate the computed P,
             // which may exceed the exact one by that much far out in the tails.
