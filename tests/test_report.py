@@ -93,6 +93,18 @@ def test_a_finished_row_matches_its_environments_in_any_order(report: tuple[Path
     check_existing(RowRun("ablation-C", dataclasses.replace(more, data=listed.data), tmp_path))
 
 
+def test_the_reference_row_is_stamped_by_its_weights_file(tmp_path: Path) -> None:
+    """Regression: the shipped reference's records were stamped with its folder's time, so a new
+    model.safetensors copied into the folder did not make the report evaluate it again."""
+    from irpred.predictor import reference_checkpoint_path
+    from irpred.report.run import _model_stamp
+
+    weights = reference_checkpoint_path() / "model.safetensors"
+    if not weights.is_file():
+        pytest.skip("no shipped reference checkpoint in this install")
+    assert _model_stamp(ROWS["reference"], tmp_path) == weights.stat().st_mtime
+
+
 def test_bad_arguments_exit_2_with_one_line(tmp_path: Path, small_highway_cache: Path) -> None:
     run = _report(["--data", str(small_highway_cache), "--out", str(tmp_path), "--models", "irpred,gpt"])
     assert run.returncode == 2 and "--models: unknown gpt" in run.stderr and "Traceback" not in run.stderr

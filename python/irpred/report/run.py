@@ -78,10 +78,13 @@ def _load_model(row: Row, model_dir: Path, config: ExperimentConfig) -> nn.Modul
 
 
 def _model_stamp(row: Row, model_dir: Path) -> float:
-    """Modification time of what a row's records were computed from (0 for physics rows)."""
+    """Modification time of what a row's records were computed from (0 for physics rows): the weights
+    file itself, not the reference's folder (replacing the files in it leaves the folder's time)."""
+    from irpred.training.checkpoint import resolve_checkpoint
+
     if row.kind == "physics":
         return 0.0
-    return _checkpoint_path(row, model_dir).stat().st_mtime
+    return resolve_checkpoint(_checkpoint_path(row, model_dir)).stat().st_mtime
 
 
 def _test_scenes(cache: Path, split: str | None, cap: int) -> list[Any]:
