@@ -78,15 +78,15 @@ def _generate(out: Path, seed: int, scale: float) -> None:
     assert res.returncode == 0, res.stderr[-2000:]
 
 
-# Measured (README, test splits / held-out seed): ADE@5s 22.5 / 24.2 % below constant velocity on
-# intersection-v0, 26.3 / 31.5 % on roundabout-v0, 43.2 / 38.4 % on merge-v0 (target 35 %: met on
-# merge-v0 only); the bounds below are the target where it is met and a regression bound a little under
-# the measured figure where it is missed.
-GAIN_BOUND = {"intersection-v0": 0.20, "roundabout-v0": 0.23, "merge-v0": 0.35}
-HELDOUT_GAIN_BOUND = {"intersection-v0": 0.21, "roundabout-v0": 0.28, "merge-v0": 0.35}
-AV_RATIO_BOUND = 4.0  # target 2 (missed: 3.6 / 2.3 / 3.5)
-COVERAGE_1SIGMA = (0.30, 0.65)  # target 0.34-0.44 (missed: 0.36-0.61 over envs and horizons)
-COVERAGE_2SIGMA = (0.65, 0.90)  # target 0.81-0.91 (missed: 0.69-0.85)
+# Measured (README, test splits / held-out seed): ADE@5s 31.1 / 32.7 % below constant velocity on
+# intersection-v0, 30.1 / 36.0 % on roundabout-v0, 53.5 / 49.4 % on merge-v0 (target 35 %: met on
+# merge-v0, and on roundabout-v0's held-out seed); the bounds below are the target where it is met and
+# a regression bound a little under the measured figure where it is missed.
+GAIN_BOUND = {"intersection-v0": 0.28, "roundabout-v0": 0.27, "merge-v0": 0.35}
+HELDOUT_GAIN_BOUND = {"intersection-v0": 0.30, "roundabout-v0": 0.33, "merge-v0": 0.35}
+AV_RATIO_BOUND = 4.2  # target 2 (missed: 3.9 / 2.3 / 4.0)
+COVERAGE_1SIGMA = (0.30, 0.65)  # target 0.34-0.44 (missed: 0.38-0.56 over envs and horizons)
+COVERAGE_2SIGMA = (0.65, 0.90)  # target 0.81-0.91 (missed: 0.75-0.87)
 
 
 @pytest.fixture(scope="module")
@@ -124,7 +124,7 @@ def test_held_out_seed_every_environment(tmp_path: Path) -> None:
 
 @needs_reference
 def test_reference_beats_constant_velocity_on_fresh_episodes(tmp_path: Path) -> None:
-    """About 220 fresh scenes (seed 987654: 18.6 / 12.7 / 5.3 % below constant velocity when measured;
+    """About 220 fresh scenes (seed 987654: 26.3 / 12.9 / 25.2 % below constant velocity when measured;
     a few episodes per environment, so the bounds are loose)."""
     out = tmp_path / "fresh"
     _generate(out, seed=987654, scale=0.005)

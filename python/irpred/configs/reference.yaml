@@ -2,9 +2,9 @@
 # scene (32 agents x 6 modes x 50 steps) on CPU; trained on the built-in multi-environment highway-env
 # benchmark (irpred data generate benchmark: intersection-v0, roundabout-v0, merge-v0) on a shared 2-core
 # CPU. Differences from the paper's settings (default.yaml), and why:
-# - width 64, 3 epochs at lr 1e-3 and no risk stage (loss.use_risk: false; one risk epoch costs about
-#   3x a stage-1 epoch): the CPU budget. A 4th epoch at 2e-4 was cut for time; `--resume` with
-#   train.epochs: 4 adds it exactly (the schedule does not depend on the total);
+# - width 64, 6 epochs (3 at lr 1e-3, 3 at 2e-4) and no risk stage (loss.use_risk: false; one risk
+#   epoch costs about 3x a stage-1 epoch): the CPU budget (the shipped run trained epochs 1-3, then
+#   `--resume --epochs 6` added 4-6 exactly: the schedule does not depend on the total);
 # - the kinematic decoder (model.kinematic): controls integrated through a unicycle, so the futures are
 #   physically consistent (issue 9); control_gain 0.1 keeps its steps in position space near the offset
 #   decoder's (gain 1 trained 2x worse in a 1-epoch comparison, README);
@@ -46,10 +46,10 @@ loss:
   top1_start_epoch: 2
   top1_nll_weight: 1.0
 train:
-  epochs: 3              # the shipped run (a 4th epoch, at 2e-4, was cut for the CPU budget)
+  epochs: 6              # the shipped run
   batch_size: 32
   lr: 1.0e-3
-  lr_step_epochs: 3      # x lr_gamma after every 3 epochs: 1e-3 for epochs 1-3, 2e-4 for epoch 4
+  lr_step_epochs: 3      # x lr_gamma after every 3 epochs: 1e-3 for epochs 1-3, 2e-4 for epochs 4-6
   lr_gamma: 0.2
   weight_decay: 3.0e-4
   grad_clip_norm: 5.0
