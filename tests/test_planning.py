@@ -14,7 +14,9 @@ from irpred.planning import (
     PlanningError,
     ReferencePath,
     TrajectoryTracker,
+    Candidates,
     frenet_lattice,
+    planning_candidates,
     planning_risk_config,
     seeded_candidates,
 )
@@ -107,6 +109,24 @@ def test_seeded_candidates_surround_each_predicted_future() -> None:
     for k, (v, d) in enumerate(((4.0, 0.0), (9.0, 0.5))):
         mine = cand.family == cand.family_names.index(f"prediction:{k}")
         assert abs(np.median(cand.end_speed[mine]) - v) < 0.3 and abs(np.median(cand.end_offset[mine]) - d) < 1e-9
+
+
+def test_planning_candidates_are_the_two_families_bit_for_bit() -> None:
+    # one pass over both families must give exactly what building them apart and concatenating gives
+    ref = ReferencePath(_circle(30.0, turn=np.pi / 2))
+    p, h = ref.frame_at(12.0)[:2]
+    ego = EgoState(float(p[0]) + 0.3, float(p[1]), float(h) + 0.05, 6.5, 0.4)
+    t = (np.arange(50) + 1) * 0.1
+    futures = np.stack([ref.to_cartesian(12.0 + v * t, np.full(50, d)) for v, d in ((3.0, 0.0), (7.0, 0.4))])
+    futures[1, 10] = np.nan  # a non-finite future is skipped by both
+    cfg = LatticeConfig.preset("small")
+    both = planning_candidates(ref, ego, cfg, futures)
+    apart = Candidates.concatenate([frenet_lattice(ref, ego, cfg), seeded_candidates(ref, ego, futures, cfg)])
+    for name in ("states", "end_speed", "end_offset", "duration", "family"):
+        assert getattr(both, name).tobytes() == getattr(apart, name).tobytes(), name
+    assert both.family_names == apart.family_names == ("lattice", "prediction:0")
+    alone = planning_candidates(ref, ego, cfg)
+    assert alone.states.tobytes() == frenet_lattice(ref, ego, cfg).states.tobytes()
 
 
 # ------------------------------------------------------------------------------------ planner

@@ -21,6 +21,7 @@ from irpred.planning.lattice import (
     ReferencePath,
     frenet_lattice,
     grid_candidates,
+    planning_candidates,
     seeded_candidates,
 )
 from irpred.planning.planner import OBJECTIVES, Plan, Planner, planning_risk_config
@@ -30,5 +31,5 @@ from irpred.planning.tracking import TrackerConfig, TrajectoryTracker
 __all__ = [
     "LATTICE_PRESETS", "OBJECTIVES", "Candidates", "ConstantVelocityPredictor", "CvUncertainty", "EgoState",
     "LatticeConfig", "Plan", "Planner", "PlanningError", "ReferencePath", "TrackerConfig", "TrajectoryTracker",
-    "frenet_lattice", "grid_candidates", "planning_risk_config", "seeded_candidates",
+    "frenet_lattice", "grid_candidates", "planning_candidates", "planning_risk_config", "seeded_candidates",
 ]

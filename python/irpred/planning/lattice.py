@@ -9,6 +9,7 @@ Entry points:
 - :func:`frenet_lattice` — the lattice from the current ego state;
 - :func:`seeded_candidates` — candidates around given AV futures (IR-Pred's own K predicted AV
   trajectories: the seed paper's risk-aware refinement);
+- :func:`planning_candidates` — both families in one pass (what :class:`~irpred.planning.Planner` uses);
 - :class:`Candidates` — ``(C, T, 4)`` world states (x, y, yaw, speed) with each candidate's
   parameters and family.
 
@@ -31,7 +32,7 @@ import numpy.typing as npt
 FloatArray = npt.NDArray[np.float64]
 
 __all__ = ["Candidates", "EgoState", "LatticeConfig", "PlanningError", "ReferencePath", "frenet_lattice",
-           "grid_candidates", "seeded_candidates", "LATTICE_PRESETS"]
+           "grid_candidates", "planning_candidates", "seeded_candidates", "LATTICE_PRESETS"]
 
 
 class PlanningError(ValueError):
@@ -338,11 +339,9 @@ def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: Fl
     return states, max_jerk
 
 
-def grid_candidates(reference: ReferencePath, ego: EgoState, end_speeds: npt.ArrayLike, end_offsets: npt.ArrayLike,
-                    durations: npt.ArrayLike, config: LatticeConfig | None = None, *,
-                    drop_jerky: bool = True) -> Candidates:
-    """The candidates of an explicit grid end speeds x end offsets x durations (in that nesting order)."""
-    config = config or LatticeConfig()
+def _grid_parameters(end_speeds: npt.ArrayLike, end_offsets: npt.ArrayLike, durations: npt.ArrayLike
+                     ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The (end speed, end offset, duration) triples of a grid, in that nesting order, checked."""
     vv, dd, tt = (a.ravel() for a in np.meshgrid(np.asarray(end_speeds, dtype=np.float64),
                                                  np.asarray(end_offsets, dtype=np.float64),
                                                  np.asarray(durations, dtype=np.float64), indexing="ij"))
@@ -350,32 +349,46 @@ def grid_candidates(reference: ReferencePath, ego: EgoState, end_speeds: npt.Arr
         raise PlanningError("grid_candidates: the grid is empty")
     if np.any(vv < 0) or np.any(tt <= 0) or not np.all(np.isfinite(np.concatenate([vv, dd, tt]))):
         raise PlanningError("grid_candidates: end speeds must be >= 0, durations > 0, all finite")
-    states, jerk = _build(reference, ego, vv, dd, tt, config)
-    keep = jerk <= config.max_jerk if drop_jerky else np.ones(len(vv), dtype=bool)
+    return vv, dd, tt
+
+
+def _grid_keep(jerk: FloatArray, config: LatticeConfig, drop_jerky: bool) -> npt.NDArray[np.bool_]:
+    keep = jerk <= config.max_jerk if drop_jerky else np.ones(len(jerk), dtype=bool)
     if not keep.any():  # never return an empty set: keep the gentlest candidates
         keep = jerk <= jerk.min() + 1e-9
+    return keep
+
+
+def grid_candidates(reference: ReferencePath, ego: EgoState, end_speeds: npt.ArrayLike, end_offsets: npt.ArrayLike,
+                    durations: npt.ArrayLike, config: LatticeConfig | None = None, *,
+                    drop_jerky: bool = True) -> Candidates:
+    """The candidates of an explicit grid end speeds x end offsets x durations (in that nesting order)."""
+    config = config or LatticeConfig()
+    vv, dd, tt = _grid_parameters(end_speeds, end_offsets, durations)
+    states, jerk = _build(reference, ego, vv, dd, tt, config)
+    keep = _grid_keep(jerk, config, drop_jerky)
     return Candidates(states=states[keep], end_speed=vv[keep], end_offset=dd[keep], duration=tt[keep],
                       family=np.zeros(int(keep.sum()), dtype=np.int64), family_names=("lattice",))
+
+
+def _lattice_axes(config: LatticeConfig) -> tuple[FloatArray, FloatArray]:
+    speeds = np.linspace(config.min_speed, config.max_speed, config.n_speeds)
+    offsets = np.linspace(-config.max_offset, config.max_offset, config.n_offsets) if config.n_offsets > 1 \
+        else np.zeros(1)
+    return speeds, offsets
 
 
 def frenet_lattice(reference: ReferencePath, ego: EgoState, config: LatticeConfig | None = None) -> Candidates:
     """The lattice of ``config`` from the current ego state along ``reference``."""
     config = config or LatticeConfig()
-    speeds = np.linspace(config.min_speed, config.max_speed, config.n_speeds)
-    offsets = np.linspace(-config.max_offset, config.max_offset, config.n_offsets) if config.n_offsets > 1 \
-        else np.zeros(1)
+    speeds, offsets = _lattice_axes(config)
     return grid_candidates(reference, ego, speeds, offsets, config.durations, config)
 
 
-def seeded_candidates(reference: ReferencePath, ego: EgoState, futures: npt.ArrayLike,
-                      config: LatticeConfig | None = None) -> Candidates:
-    """Candidates around each given AV future ``futures`` (K, T', 2) world positions.
-
-    Each future is projected onto the reference; its end speed (the last second's progress) and its
-    end lateral offset are the centre of a small grid (``seed_speed_deltas`` x ``seed_offset_deltas``
-    x ``seed_durations``). Family ``prediction:k`` names the future a candidate comes from.
-    """
-    config = config or LatticeConfig()
+def _seed_parameters(reference: ReferencePath, futures: npt.ArrayLike, config: LatticeConfig
+                     ) -> tuple[FloatArray, FloatArray, FloatArray, npt.NDArray[np.int64], tuple[str, ...]]:
+    """The (end speed, end offset, duration) triples around each finite future, their family codes and
+    the family names (``prediction:k`` for future k)."""
     fut = np.asarray(futures, dtype=np.float64)
     if fut.ndim != 3 or fut.shape[-1] != 2 or fut.shape[1] < 2:
         raise PlanningError(f"futures: expected (K, T, 2) positions with T >= 2, got shape {fut.shape}")
@@ -399,10 +412,52 @@ def seeded_candidates(reference: ReferencePath, ego: EgoState, futures: npt.Arra
             np.asarray(config.seed_durations), indexing="ij"))
         params.append((vv, dd, tt, np.full(len(vv), len(params), dtype=np.int64), k))
     if not params:
+        empty = np.zeros(0)
+        return empty, empty, empty, np.zeros(0, np.int64), ()
+    vv, dd, tt, fam = (np.concatenate([p[i] for p in params]) for i in range(4))
+    return vv, dd, tt, fam, tuple(f"prediction:{p[4]}" for p in params)
+
+
+def seeded_candidates(reference: ReferencePath, ego: EgoState, futures: npt.ArrayLike,
+                      config: LatticeConfig | None = None) -> Candidates:
+    """Candidates around each given AV future ``futures`` (K, T', 2) world positions.
+
+    Each future is projected onto the reference; its end speed (the last second's progress) and its
+    end lateral offset are the centre of a small grid (``seed_speed_deltas`` x ``seed_offset_deltas``
+    x ``seed_durations``). Family ``prediction:k`` names the future a candidate comes from.
+    """
+    config = config or LatticeConfig()
+    vv, dd, tt, fam, names = _seed_parameters(reference, futures, config)
+    if not names:
         return Candidates(np.zeros((0, config.horizon_steps, 4)), np.zeros(0), np.zeros(0), np.zeros(0),
                           np.zeros(0, np.int64), ())
-    vv, dd, tt, fam = (np.concatenate([p[i] for p in params]) for i in range(4))
     states, jerk = _build(reference, ego, vv, dd, tt, config)
     keep = jerk <= config.max_jerk
     return Candidates(states=states[keep], end_speed=vv[keep], end_offset=dd[keep], duration=tt[keep],
-                      family=fam[keep], family_names=tuple(f"prediction:{p[4]}" for p in params))
+                      family=fam[keep], family_names=names)
+
+
+def planning_candidates(reference: ReferencePath, ego: EgoState, config: LatticeConfig | None = None,
+                        futures: npt.ArrayLike | None = None) -> Candidates:
+    """The planner's candidate set: :func:`frenet_lattice` plus, with ``futures``,
+    :func:`seeded_candidates` around them, built in one pass (the same candidates, bit for bit, as
+    concatenating the two; one reference projection and one longitudinal table instead of two)."""
+    config = config or LatticeConfig()
+    speeds, offsets = _lattice_axes(config)
+    lv, ld, lt = _grid_parameters(speeds, offsets, config.durations)
+    if futures is None:
+        sv = sd = st = np.zeros(0)
+        fam, names = np.zeros(0, np.int64), ()
+    else:
+        sv, sd, st, fam, names = _seed_parameters(reference, futures, config)
+    states, jerk = _build(reference, ego, np.concatenate([lv, sv]), np.concatenate([ld, sd]),
+                          np.concatenate([lt, st]), config)
+    n = len(lv)
+    keep = _grid_keep(jerk[:n], config, True)
+    parts = [Candidates(states=states[:n][keep], end_speed=lv[keep], end_offset=ld[keep], duration=lt[keep],
+                        family=np.zeros(int(keep.sum()), dtype=np.int64), family_names=("lattice",))]
+    seed_keep = jerk[n:] <= config.max_jerk
+    if seed_keep.any():
+        parts.append(Candidates(states=states[n:][seed_keep], end_speed=sv[seed_keep], end_offset=sd[seed_keep],
+                                duration=st[seed_keep], family=fam[seed_keep], family_names=names))
+    return Candidates.concatenate(parts)

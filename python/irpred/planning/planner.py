@@ -31,8 +31,7 @@ from irpred.planning.lattice import (
     LatticeConfig,
     PlanningError,
     ReferencePath,
-    frenet_lattice,
-    seeded_candidates,
+    planning_candidates,
 )
 from irpred.prediction import AgentForecast, ScenePrediction
 from irpred.risk import RiskConfig, RiskScores, score_candidates
@@ -237,10 +236,8 @@ class Planner:
         t1 = time.perf_counter()
         ego = self.ego_state(scene, ego_speed, ego_acceleration, ego_yaw)
         lattice = self.lattice_config
-        parts = [frenet_lattice(reference, ego, lattice)]
-        if self.seed_from_prediction and prediction.valid[0] and self._predicts_av(prediction):
-            parts.append(seeded_candidates(reference, ego, prediction.av_futures(), lattice))
-        candidates = Candidates.concatenate([p for p in parts if len(p)])
+        seeds = self.seed_from_prediction and prediction.valid[0] and self._predicts_av(prediction)
+        candidates = planning_candidates(reference, ego, lattice, prediction.av_futures() if seeds else None)
         forecast = self._relevant(prediction.scorer_inputs(scene), candidates, ego)
         t2 = time.perf_counter()
         scores = self._score(candidates, forecast, scene, reference)
