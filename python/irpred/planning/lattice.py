@@ -445,9 +445,10 @@ def planning_candidates(reference: ReferencePath, ego: EgoState, config: Lattice
     config = config or LatticeConfig()
     speeds, offsets = _lattice_axes(config)
     lv, ld, lt = _grid_parameters(speeds, offsets, config.durations)
+    names: tuple[str, ...] = ()
     if futures is None:
         sv = sd = st = np.zeros(0)
-        fam, names = np.zeros(0, np.int64), ()
+        fam = np.zeros(0, np.int64)
     else:
         sv, sd, st, fam, names = _seed_parameters(reference, futures, config)
     states, jerk = _build(reference, ego, np.concatenate([lv, sv]), np.concatenate([ld, sd]),
