@@ -529,8 +529,9 @@ const PROOF_GRIDS: [(usize, f64); 3] = [
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Prepared {
     frame: EgoFrame,
-    /// The kept points' ego rectangles relative to the point, [x0, x1, y0, y1] ...
-    rects: [[f64; 4]; 3],
+    /// The kept points' offsets (dx, dy) from the ego centre in the ego frame (their rectangles are
+    /// [`point_rect`]; offsets, not rectangles, keep the struct small: one per live step is stored) ...
+    offsets: [[f64; 2]; 3],
     /// ... and their half-plane separations z².
     z2: [f64; 3],
     kept: usize,
@@ -550,7 +551,7 @@ impl Prepared {
         };
         for p in &a.points {
             if let Some((dx, dy, z2)) = fine_gate(ego, fp, gate, &frame, a, p) {
-                out.rects[out.kept] = point_rect(fp, dx, dy);
+                out.offsets[out.kept] = [dx, dy];
                 out.z2[out.kept] = z2;
                 out.kept += 1;
             }
@@ -567,10 +568,11 @@ impl Prepared {
     /// probabilities (floating-point sums and the division are monotone, so the bound survives the
     /// rounding). Positive.
     #[inline(always)]
-    pub fn bound(&self, a: &AgentStep, combine: Combine) -> f64 {
+    pub fn bound(&self, fp: &Footprint, a: &AgentStep, combine: Combine) -> f64 {
         let form = QuadForm::new(&self.frame);
         let mut total = 0.0;
-        for (rect, &z2) in self.rects.iter().zip(&self.z2).take(self.kept) {
+        for (d, &z2) in self.offsets.iter().zip(&self.z2).take(self.kept) {
+            let rect = &point_rect(fp, d[0], d[1]);
             // Either bound alone is valid. Their exponents, the half-plane's about -z²/2 - ln 2
             // (Φ(-z) <= e^(-z²/2) / 2) and the density's ln(scale) - q_min/2, usually differ by
             // far more than the neglected factors: evaluate only the smaller one then (one
@@ -610,7 +612,7 @@ impl Prepared {
     /// The branch and bound uses it where the only result an exact P could change is whether a step
     /// counts for the harm maxima (P >= gate): most such steps hold far more than the gate.
     #[inline(always)]
-    pub fn proves_gate(&self, a: &AgentStep, gate: &Gate) -> bool {
+    pub fn proves_gate(&self, fp: &Footprint, a: &AgentStep, gate: &Gate) -> bool {
         let Some(form) = QuadForm::new(&self.frame) else {
             return false;
         };
@@ -619,7 +621,8 @@ impl Prepared {
         }
         let base = 2.0 * (a.log_density_scale - gate.log_proof_need);
         let mut q = [0.0f64; 25];
-        for rect in &self.rects[..self.kept] {
+        for d in &self.offsets[..self.kept] {
+            let rect = &point_rect(fp, d[0], d[1]);
             // No cell holds more than area / k² times the largest density.
             let q_min = form.min_on(*rect) * (1.0 - QUAD_REL) - QUAD_ABS;
             for (k, log_k2) in PROOF_GRIDS {
@@ -658,9 +661,13 @@ impl Prepared {
     /// for all of them (the tetrachoric series for |rho| < [`RHO_SERIES`], Genz/Drezner-Wesolowsky
     /// above, the degenerate integral for a zero variance), combined over the three points.
     #[inline(always)]
-    pub fn probability(&self, combine: Combine) -> f64 {
+    pub fn probability(&self, fp: &Footprint, combine: Combine) -> f64 {
         let (ex, ey, exy) = self.frame.cov;
-        let rects = &self.rects[..self.kept];
+        let mut all = [[0.0f64; 4]; 3];
+        for (r, d) in all.iter_mut().zip(&self.offsets[..self.kept]) {
+            *r = point_rect(fp, d[0], d[1]);
+        }
+        let rects = &all[..self.kept];
         let mut total = 0.0;
         if ex > 0.0 && ey > 0.0 {
             let (sx, sy) = (ex.sqrt(), ey.sqrt());
@@ -708,7 +715,7 @@ fn combine_points(total: f64, combine: Combine) -> f64 {
 /// ([`Prepared::proves_gate`]; false when every point is gated).
 #[inline(always)]
 pub fn paper_proves_gate(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate) -> bool {
-    Prepared::new(ego, fp, a, gate).is_some_and(|p| p.proves_gate(a, gate))
+    Prepared::new(ego, fp, a, gate).is_some_and(|p| p.proves_gate(fp, a, gate))
 }
 
 /// An upper bound on the value [`probability`] computes in `Paper` mode, from the gates alone (no
@@ -722,7 +729,7 @@ pub fn paper_bound(
     gate: &Gate,
     combine: Combine,
 ) -> f64 {
-    Prepared::new(ego, fp, a, gate).map_or(0.0, |p| p.bound(a, combine))
+    Prepared::new(ego, fp, a, gate).map_or(0.0, |p| p.bound(fp, a, combine))
 }
 
 /// P for one (ego step, agent step) in the configured mode; 0 when gated.
@@ -736,7 +743,7 @@ pub fn probability(
 ) -> f64 {
     match config.probability_mode {
         ProbabilityMode::Paper => Prepared::new(ego, footprint, agent, gate)
-            .map_or(0.0, |p| p.probability(config.combine)),
+            .map_or(0.0, |p| p.probability(footprint, config.combine)),
         ProbabilityMode::Etp => {
             if agent.coarse_gated(ego.x, ego.y) {
                 return 0.0;

@@ -520,7 +520,7 @@ fn mode_risk(
             let Some(prepared) = Prepared::new(e, &table.footprint, a, &table.gate) else {
                 continue;
             };
-            let ub = prepared.bound(a, config.combine);
+            let ub = prepared.bound(&table.footprint, a, config.combine);
             let (h_ego, h_obs, key) = if ub >= g {
                 let (h_ego, h_obs) = step_harm(e, a, table, info);
                 (h_ego, h_obs, (h_ego * ub).max(h_obs * ub))
@@ -576,7 +576,7 @@ fn mode_risk(
         let prepared = &prepared_steps[s.slot as usize];
         match step_can_change(s, &out, best, g, need_step) {
             Change::No => continue,
-            Change::GateOnly if prepared.proves_gate(&track[t], &table.gate) => {
+            Change::GateOnly if prepared.proves_gate(&table.footprint, &track[t], &table.gate) => {
                 // P >= gate is proven and nothing else can change (P <= ub <= max P, the risk
                 // products and the argmax stay): exactly what `update` would do with the exact P.
                 out.max_harm = out.max_harm.max(s.h_obs);
@@ -587,7 +587,7 @@ fn mode_risk(
             _ => {}
         }
         scratch_exact += 1;
-        let p = prepared.probability(config.combine);
+        let p = prepared.probability(&table.footprint, config.combine);
         update(&mut out, &mut best, s, p);
     }
     scratch.counts.live += live.len() as u64;
