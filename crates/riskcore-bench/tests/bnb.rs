@@ -238,6 +238,18 @@ fn random_scene(seed: u64, c: usize, n: usize, m: usize, t: usize) -> Owned {
     o
 }
 
+/// The default config with the points combined by `Sum` or `Mean` and a gate of 10^-`gate_exp`, and
+/// its gate.
+fn gated_config(sum: bool, gate_exp: i32) -> (RiskConfig, Gate) {
+    let cfg = RiskConfig {
+        combine: if sum { Combine::Sum } else { Combine::Mean },
+        gate_probability: 10f64.powi(-gate_exp),
+        ..RiskConfig::default()
+    };
+    let gate = Gate::new(&cfg);
+    (cfg, gate)
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(48))]
 
@@ -268,12 +280,7 @@ proptest! {
             yaw in -3.2f64..3.2, ayaw in -3.2f64..3.2, sx in 0.001f64..3.0, sy in 0.001f64..3.0,
             r in -1.0f64..1.0, length in 0.5f64..6.0, sum in any::<bool>(), zero in 0u8..4,
             gate_exp in 3i32..14) {
-        let cfg = RiskConfig {
-            combine: if sum { Combine::Sum } else { Combine::Mean },
-            gate_probability: 10f64.powi(-gate_exp),
-            ..RiskConfig::default()
-        };
-        let gate = Gate::new(&cfg);
+        let (cfg, gate) = gated_config(sum, gate_exp);
         let fp = Footprint::new(4.5, 1.8, ProbabilityMode::Paper);
         let e = EgoStep::new(ex, ey, yaw, 10.0);
         // Degenerate covariances too: a zero variance, or a perfectly correlated pair.
@@ -303,12 +310,7 @@ proptest! {
     fn gate_proofs_hold_near_the_gate(ex in -8.0f64..8.0, ey in -4.0f64..4.0, yaw in -3.2f64..3.2,
             ayaw in -3.2f64..3.2, sx in 0.05f64..1.0, sy in 0.05f64..1.0, r in -0.99f64..0.99,
             sum in any::<bool>(), gate_exp in 6i32..13) {
-        let cfg = RiskConfig {
-            combine: if sum { Combine::Sum } else { Combine::Mean },
-            gate_probability: 10f64.powi(-gate_exp),
-            ..RiskConfig::default()
-        };
-        let gate = Gate::new(&cfg);
+        let (cfg, gate) = gated_config(sum, gate_exp);
         let fp = Footprint::new(5.0, 2.0, ProbabilityMode::Paper);
         let e = EgoStep::new(ex, ey, yaw, 8.0);
         let c = r * sx * sy;

@@ -359,6 +359,13 @@ def _grid_keep(jerk: FloatArray, config: LatticeConfig, drop_jerky: bool) -> npt
     return keep
 
 
+def _selected(states: FloatArray, vv: FloatArray, dd: FloatArray, tt: FloatArray, family: npt.NDArray[np.int64],
+              names: tuple[str, ...], keep: npt.NDArray[np.bool_]) -> Candidates:
+    """The kept rows of built candidates (states and parameters row for row) as a :class:`Candidates`."""
+    return Candidates(states=states[keep], end_speed=vv[keep], end_offset=dd[keep], duration=tt[keep],
+                      family=family[keep], family_names=names)
+
+
 def grid_candidates(reference: ReferencePath, ego: EgoState, end_speeds: npt.ArrayLike, end_offsets: npt.ArrayLike,
                     durations: npt.ArrayLike, config: LatticeConfig | None = None, *,
                     drop_jerky: bool = True) -> Candidates:
@@ -366,9 +373,8 @@ def grid_candidates(reference: ReferencePath, ego: EgoState, end_speeds: npt.Arr
     config = config or LatticeConfig()
     vv, dd, tt = _grid_parameters(end_speeds, end_offsets, durations)
     states, jerk = _build(reference, ego, vv, dd, tt, config)
-    keep = _grid_keep(jerk, config, drop_jerky)
-    return Candidates(states=states[keep], end_speed=vv[keep], end_offset=dd[keep], duration=tt[keep],
-                      family=np.zeros(int(keep.sum()), dtype=np.int64), family_names=("lattice",))
+    return _selected(states, vv, dd, tt, np.zeros(len(vv), dtype=np.int64), ("lattice",),
+                     _grid_keep(jerk, config, drop_jerky))
 
 
 def _lattice_axes(config: LatticeConfig) -> tuple[FloatArray, FloatArray]:
@@ -432,9 +438,7 @@ def seeded_candidates(reference: ReferencePath, ego: EgoState, futures: npt.Arra
         return Candidates(np.zeros((0, config.horizon_steps, 4)), np.zeros(0), np.zeros(0), np.zeros(0),
                           np.zeros(0, np.int64), ())
     states, jerk = _build(reference, ego, vv, dd, tt, config)
-    keep = jerk <= config.max_jerk
-    return Candidates(states=states[keep], end_speed=vv[keep], end_offset=dd[keep], duration=tt[keep],
-                      family=fam[keep], family_names=names)
+    return _selected(states, vv, dd, tt, fam, names, jerk <= config.max_jerk)
 
 
 def planning_candidates(reference: ReferencePath, ego: EgoState, config: LatticeConfig | None = None,
@@ -454,11 +458,9 @@ def planning_candidates(reference: ReferencePath, ego: EgoState, config: Lattice
     states, jerk = _build(reference, ego, np.concatenate([lv, sv]), np.concatenate([ld, sd]),
                           np.concatenate([lt, st]), config)
     n = len(lv)
-    keep = _grid_keep(jerk[:n], config, True)
-    parts = [Candidates(states=states[:n][keep], end_speed=lv[keep], end_offset=ld[keep], duration=lt[keep],
-                        family=np.zeros(int(keep.sum()), dtype=np.int64), family_names=("lattice",))]
+    parts = [_selected(states[:n], lv, ld, lt, np.zeros(n, dtype=np.int64), ("lattice",),
+                       _grid_keep(jerk[:n], config, True))]
     seed_keep = jerk[n:] <= config.max_jerk
     if seed_keep.any():
-        parts.append(Candidates(states=states[n:][seed_keep], end_speed=sv[seed_keep], end_offset=sd[seed_keep],
-                                duration=st[seed_keep], family=fam[seed_keep], family_names=names))
+        parts.append(_selected(states[n:], sv, sd, st, fam, names, seed_keep))
     return Candidates.concatenate(parts)
