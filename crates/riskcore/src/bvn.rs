@@ -198,7 +198,7 @@ impl StdBvn {
         // inside the core's 1e-9 contract, for 40 % fewer exponentials.
         let (xs_half, ws_half): (&[f64], &[f64]) = if ar < 0.3 {
             (&GL6_X, &GL6_W)
-        } else if ar < 0.75 || ar >= RHO_NEAR_ONE {
+        } else if !(0.75..RHO_NEAR_ONE).contains(&ar) {
             (&GL12_X, &GL12_W)
         } else {
             (&GL20_X, &GL20_W)
