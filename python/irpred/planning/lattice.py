@@ -282,20 +282,25 @@ def _quintic_unit(d0: FloatArray | np.float64, slope0: FloatArray | np.float64, 
                   ) -> tuple[FloatArray, FloatArray]:
     """d(u) and dd/du on u in [0, 1] of the quintic with d(0) = d0, d'(0) = slope0, d''(0) = 0,
     d(1) = d1, d'(1) = d''(1) = 0 (arguments broadcast)."""
-    a0, a1 = d0, slope0
-    # remaining cubic-quintic coefficients for d(1) = d1, d'(1) = 0, d''(1) = 0 with a2 = 0
-    r0 = d1 - a0 - a1
-    r1 = -a1
-    r2 = 0.0
-    a3 = 10 * r0 - 4 * r1 + 0.5 * r2
-    a4 = -15 * r0 + 7 * r1 - r2
-    a5 = 6 * r0 - 3 * r1 + 0.5 * r2
+    base, dbase, shape, dshape = _quintic_basis(d0, slope0, u)
+    r0 = d1 - d0 - slope0
+    beyond = u >= 1.0
+    return np.where(beyond, d1, base + r0 * shape), np.where(beyond, 0.0, dbase + r0 * dshape)
+
+
+def _quintic_basis(d0: FloatArray | np.float64, slope0: FloatArray | np.float64, u: FloatArray
+                   ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The quintic of :func:`_quintic_unit` split as d(u) = base(u) + (d1 - d0 - slope0) shape(u) (and
+    the same for dd/du), so that the part that depends on the end offset d1 is one multiply-add:
+    base = d0 + slope0 (u + u³ (4 - 7u + 3u²)), shape = u³ (10 - 15u + 6u²) (clipped to u <= 1)."""
     uc = np.clip(u, 0.0, 1.0)
     u2 = uc * uc
-    d = a0 + uc * (a1 + u2 * (a3 + uc * (a4 + uc * a5)))  # Horner: powers are slow on (C, T) arrays
-    dd = a1 + u2 * (3 * a3 + uc * (4 * a4 + uc * (5 * a5)))
-    beyond = u >= 1.0
-    return np.where(beyond, d1, d), np.where(beyond, 0.0, dd)
+    u3 = u2 * uc
+    shape = u3 * (10.0 + uc * (-15.0 + uc * 6.0))
+    dshape = u2 * (30.0 + uc * (-60.0 + uc * 30.0))
+    base = d0 + slope0 * (uc + u3 * (4.0 + uc * (-7.0 + uc * 3.0)))
+    dbase = slope0 * (1.0 + u2 * (12.0 + uc * (-28.0 + uc * 15.0)))
+    return base, dbase, shape, dshape
 
 
 def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: FloatArray, duration: FloatArray,
@@ -321,21 +326,27 @@ def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: Fl
     # cost: the default lattice has 200 pairs for 1,000 candidates)
     ds_pair = np.cumsum(0.5 * (speed_f + v_prev) * (dt / sub), axis=1)[:, sub - 1::sub]  # (P, T)
     px_p, py_p, h_p, k_p = reference._lerp(s0 + ds_pair)
-    px, py, h, k, sin_h, cos_h, ds = (a[inverse] for a in (px_p, py_p, h_p, k_p, np.sin(h_p), np.cos(h_p), ds_pair))
-    sdot = speed_f[:, sub - 1::sub][inverse]
+    sdot_p = speed_f[:, sub - 1::sub]
     max_jerk = np.abs(jerk_f).max(axis=1)[inverse]
     slope0_s = np.tan(np.clip(heading_err, -1.2, 1.2)) * along0  # dd/ds
     blend = max(config.lateral_distance_min, ego.speed * config.lateral_time)
-    u = ds / blend
-    d, dd_du = _quintic_unit(np.float64(d0), np.float64(slope0_s * blend), d_end[:, None], u)
-    dd_ds = dd_du / blend
+    # the lateral quintic's progress u depends on the pair only, so does its basis: the end offset
+    # enters as d = base + r0 shape per candidate (r0 = d_end - d0 - slope0)
+    a1 = np.float64(slope0_s * blend)
+    base, dbase, shape, dshape = _quintic_basis(np.float64(d0), a1, ds_pair / blend)
+    beyond = (ds_pair / blend >= 1.0)[inverse]
+    r0 = (d_end - d0 - a1)[:, None]
+    d = np.where(beyond, d_end[:, None], base[inverse] + r0 * shape[inverse])
+    dd_ds = np.where(beyond, 0.0, dbase[inverse] + r0 * dshape[inverse]) * (1.0 / blend)
+    k = k_p[inverse]
     along = 1.0 - k * d
-    yaw = h + np.arctan2(dd_ds, along)
-    states = np.empty((*ds.shape, 4))
-    states[..., 0] = px - d * sin_h  # the point d to the left of the reference
-    states[..., 1] = py + d * cos_h
-    states[..., 2] = np.arctan2(np.sin(yaw), np.cos(yaw))
-    states[..., 3] = sdot * np.hypot(along, dd_ds)
+    yaw = h_p[inverse] + np.arctan2(dd_ds, along)
+    states = np.empty((len(v_end), T, 4))
+    states[..., 0] = px_p[inverse] - d * np.sin(h_p)[inverse]  # the point d to the left of the reference
+    states[..., 1] = py_p[inverse] + d * np.cos(h_p)[inverse]
+    # wrapped into [-pi, pi) by arithmetic (sin, cos and arctan2 of the (C, T) array cost ~3x more)
+    states[..., 2] = yaw - (2.0 * np.pi) * np.floor((yaw + np.pi) * (0.5 / np.pi))
+    states[..., 3] = sdot_p[inverse] * np.hypot(along, dd_ds)
     return states, max_jerk
 
 
