@@ -10,7 +10,15 @@ import numpy as np
 import pytest
 
 from irpred.cli import main
-from irpred.planning.evaluate import merge_results, shard_seeds, summarize, wilson_interval
+from irpred.planning.evaluate import (
+    mcnemar_p,
+    merge_results,
+    paired_comparisons,
+    paired_table,
+    shard_seeds,
+    summarize,
+    wilson_interval,
+)
 from irpred.planning.highway import DriveConfig, crash_harm, make_drive_env, route_polyline, run_episode
 from irpred.planning.lattice import PlanningError
 from irpred.planning.registry import PLANNERS, build_policy
@@ -92,6 +100,31 @@ def test_summary_intervals_and_crash_harm() -> None:
     slow = crash_harm(car, {**car, "x": 0.0, "y": 3.0, "heading": -np.pi / 2, "speed": 2.0})
     assert 0 < slow["total"] < side["total"] < 2  # harm grows with the impact's delta-v
     assert side["delta_v_ego"] == pytest.approx(np.hypot(10, 10) / 2)
+
+
+def test_paired_comparison_counts_discordant_seeds_and_tests_them_exactly() -> None:
+    # 6 seeds crash only with "other", none only with the reference: p = 2 / 2^6 exactly
+    assert mcnemar_p(0, 6) == pytest.approx(2 / 64) and mcnemar_p(6, 0) == mcnemar_p(0, 6)
+    assert mcnemar_p(0, 0) == 1.0 and mcnemar_p(5, 5) == 1.0
+    base = {"env": "e", "arrived": True, "mean_speed": 5.0, "duration_s": 3.0, "max_abs_jerk": 1.0, "min_ttc": 1.0,
+            "partner": None, "cycle_ms": []}
+    eps = []
+    for seed in range(10):
+        eps.append({**base, "planner": "irpred-risk", "seed": seed, "crashed": seed == 0,
+                    "crash_harm": 0.2 if seed == 0 else 0.0})
+        eps.append({**base, "planner": "other", "seed": seed, "crashed": seed < 7,
+                    "crash_harm": 0.1 if seed < 7 else 0.0})
+    eps.append({**base, "planner": "other", "seed": 99, "crashed": True, "crash_harm": 1.0})  # no partner seed
+    (row,) = paired_comparisons(eps)
+    assert (row["planner"], row["reference"], row["episodes"]) == ("other", "irpred-risk", 10)
+    assert (row["planner_crashes"], row["reference_crashes"]) == (7, 1)
+    assert (row["only_planner_crashed"], row["only_reference_crashed"]) == (6, 0)
+    assert row["crash_p_mcnemar"] == pytest.approx(2 / 64)
+    assert row["harm_difference"] == pytest.approx((0.7 - 0.2) / 10)
+    lo, hi = row["harm_difference_ci95"]
+    assert lo <= row["harm_difference"] <= hi
+    assert "other vs irpred-risk" in paired_table([row])
+    assert paired_comparisons([e for e in eps if e["planner"] == "other"]) == []
 
 
 @pytest.mark.parametrize("argv, message", [

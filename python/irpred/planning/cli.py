@@ -33,10 +33,14 @@ def _planners(text: str) -> list[str]:
     return names
 
 
-def _report(summary: dict[str, Any], json_path: Path | None, out_dir: Path | None) -> None:
-    from irpred.planning.evaluate import bar_plot, markdown_table
+def _report(summary: dict[str, Any], json_path: Path | None, out_dir: Path | None,
+            paired: list[dict[str, Any]] | None = None) -> None:
+    from irpred.planning.evaluate import bar_plot, markdown_table, paired_table
 
     table = markdown_table(summary)
+    if paired:
+        table += "\nPaired on the same seeds (crashes: exact McNemar test; harm: other minus reference):\n\n"
+        table += paired_table(paired)
     print(table, end="")
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -47,7 +51,14 @@ def _report(summary: dict[str, Any], json_path: Path | None, out_dir: Path | Non
 
 def run(args: argparse.Namespace) -> int:
     from irpred.cli import UsageError
-    from irpred.planning.evaluate import merge_results, run_episodes, shard_seeds, summarize, write_results
+    from irpred.planning.evaluate import (
+        merge_results,
+        paired_comparisons,
+        run_episodes,
+        shard_seeds,
+        summarize,
+        write_results,
+    )
 
     if args.merge:
         if args.json is None:
@@ -58,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         config, episodes = merge_results(args.merge)
         write_results(args.json, config, episodes)
         print(f"merged {len(episodes)} episodes into {args.json}")
-        _report(summarize(episodes), args.json, args.out_dir)
+        _report(summarize(episodes), args.json, args.out_dir, paired_comparisons(episodes))
         return 0
     planners = args.compare if args.compare else [args.planner]
     if args.episodes < 1:
@@ -77,8 +88,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {args.json}")
     if args.gif is not None:
         print(f"wrote {args.gif}")
-    summary = summarize([r for r in records if r["planner"] in planners and r["seed"] in set(seeds)])
-    _report(summary, args.json, args.out_dir)
+    ran = [r for r in records if r["planner"] in planners and r["seed"] in set(seeds)]
+    summary = summarize(ran)
+    _report(summary, args.json, args.out_dir, paired_comparisons(ran))
     if args.print_summary:
         print(json.dumps(summary, indent=1))
     return 0

@@ -5,7 +5,9 @@ episode record is :meth:`irpred.planning.highway.EpisodeResult.to_json` (seed, p
 partner, crash_harm, arrived, duration_s, mean_speed, max_abs_jerk, min_ttc, cycle_ms, families). The
 summary holds, per (planner, env): episodes, crash rate with its 95 % Wilson interval, mean crash harm
 per episode with a 95 % bootstrap interval, arrival rate, mean speed, mean duration, median max |jerk|,
-median min TTC, and cycle latency median / p99.
+median min TTC, and cycle latency median / p99. ``"paired"`` (:func:`paired_comparisons`) compares
+every planner with ``irpred-risk`` on the seeds both ran: crashes by an exact McNemar test on the
+discordant seeds, crash harm by a paired bootstrap interval of the per-seed difference.
 """
 
 from __future__ import annotations
@@ -20,7 +22,10 @@ from typing import Any
 import numpy as np
 
 __all__ = ["merge_results", "run_episodes", "shard_seeds", "summarize", "markdown_table", "bar_plot",
-           "wilson_interval", "write_results"]
+           "wilson_interval", "write_results", "paired_comparisons", "paired_table", "mcnemar_p"]
+
+# The planner every other one is compared with, seed by seed.
+PAIRED_REFERENCE = "irpred-risk"
 
 
 def shard_seeds(seeds: Sequence[int], shard: tuple[int, int] | None) -> list[int]:
@@ -81,10 +86,67 @@ def summarize(episodes: Iterable[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return out
 
 
+def mcnemar_p(only_a: int, only_b: int) -> float:
+    """Exact two-sided McNemar p-value: the discordant pairs under H0 are Binomial(n, 1/2)."""
+    n = only_a + only_b
+    if n == 0:
+        return 1.0
+    k = min(only_a, only_b)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
+    return min(1.0, 2.0 * tail)
+
+
+def paired_comparisons(episodes: Iterable[dict[str, Any]], reference: str = PAIRED_REFERENCE,
+                       seed: int = 0, reps: int = 2000) -> list[dict[str, Any]]:
+    """Every other planner against ``reference``, per env, on the seeds both ran. Per pair: the common
+    episodes, crashes of each, the seeds only one of them crashed on, the exact McNemar p of that
+    split, and the per-seed crash-harm difference (other minus reference) with a 95 % paired bootstrap
+    interval. ``[]`` when ``reference`` did not run."""
+    by: dict[tuple[str, str], dict[int, dict[str, Any]]] = {}
+    for ep in episodes:
+        by.setdefault((ep["planner"], ep["env"]), {})[int(ep["seed"])] = ep
+    out: list[dict[str, Any]] = []
+    for (planner, env), eps in sorted(by.items()):
+        ref = by.get((reference, env))
+        if planner == reference or ref is None:
+            continue
+        seeds = sorted(set(eps) & set(ref))
+        if not seeds:
+            continue
+        a = np.array([bool(ref[s]["crashed"]) for s in seeds])
+        b = np.array([bool(eps[s]["crashed"]) for s in seeds])
+        only_ref, only_other = int((a & ~b).sum()), int((b & ~a).sum())
+        diff = np.array([float(eps[s]["crash_harm"]) - float(ref[s]["crash_harm"]) for s in seeds])
+        lo, hi = _bootstrap_mean(diff, seed=seed, reps=reps)
+        out.append({"env": env, "reference": reference, "planner": planner, "episodes": len(seeds),
+                    "reference_crashes": int(a.sum()), "planner_crashes": int(b.sum()),
+                    "only_reference_crashed": only_ref, "only_planner_crashed": only_other,
+                    "crash_p_mcnemar": mcnemar_p(only_ref, only_other),
+                    "harm_difference": float(diff.mean()), "harm_difference_ci95": [lo, hi]})
+    return out
+
+
+def paired_table(paired: Sequence[dict[str, Any]]) -> str:
+    """The paired comparisons as Markdown (empty when there are none)."""
+    if not paired:
+        return ""
+    lines = ["| env | planner vs reference | common seeds | crashes (planner / reference) | seeds only one crashed "
+             "on (planner / reference) | McNemar p | crash harm difference per episode (95 % paired CI) |",
+             "|" + "---|" * 7]
+    for r in paired:
+        lo, hi = r["harm_difference_ci95"]
+        lines.append(f"| {r['env']} | {r['planner']} vs {r['reference']} | {r['episodes']} | "
+                     f"{r['planner_crashes']} / {r['reference_crashes']} | {r['only_planner_crashed']} / "
+                     f"{r['only_reference_crashed']} | {r['crash_p_mcnemar']:.3g} | "
+                     f"{r['harm_difference']:+.4f} ({lo:+.4f} to {hi:+.4f}) |")
+    return "\n".join(lines) + "\n"
+
+
 def write_results(path: Path, config: dict[str, Any], episodes: list[dict[str, Any]]) -> None:
     """Write the JSON atomically (a killed run never leaves a half-written file)."""
     episodes = sorted(episodes, key=lambda e: (e["planner"], e["env"], e["seed"]))
-    data = {"config": config, "summary": summarize(episodes), "episodes": episodes}
+    data = {"config": config, "summary": summarize(episodes), "paired": paired_comparisons(episodes),
+            "episodes": episodes}
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(data, indent=1))
