@@ -58,9 +58,10 @@ def planning_risk_config(*, desired_speed: float = 9.0, lattice: LatticeConfig |
     the lattice's kinematic limits as validity limits."""
     lattice = lattice or LatticeConfig()
     values: dict[str, Any] = dict(
-        # w_risk chosen on tuning seeds 0-99 (never the evaluation seeds 1000-1299): irpred-risk crashed in
-        # 17.5 % / 5 % / 12.5 % of seeds 0-39 with w_risk 1 / 3 / 10 at the same arrival and speed
-        w_risk=3.0, w_speed=0.1, desired_speed=float(desired_speed), w_lateral=0.05, w_jerk=0.002,
+        # w_risk chosen on tuning seeds 0-99 (never the evaluation seeds 1000-1299) with the shipped
+        # reference: irpred-risk crashed in 12 % / 6 % of seeds 0-99 with w_risk 3 / 6 (arrived 85 / 88 %,
+        # 7.85 / 7.29 m/s); 12 crashed on 5 of seeds 0-33 against 2 with 6, and drove slower (6.6 m/s)
+        w_risk=6.0, w_speed=0.1, desired_speed=float(desired_speed), w_lateral=0.05, w_jerk=0.002,
         max_acceleration=lattice.max_acceleration, max_curvature=lattice.max_curvature,
         max_speed=max(lattice.max_speed, desired_speed) + 5.0,
     )
