@@ -115,7 +115,8 @@ class Planner:
         objective: ``"risk"`` or ``"probability"``.
         seed_from_prediction: add candidates around the predictor's K AV futures.
         probability_weight: weight of the summed max collision probability (``objective="probability"``;
-            12 was chosen on tuning seeds 0-39: 7.5 % crashes, 90 % arrivals, against 10 % / 88 % with 4).
+            12 was chosen on tuning seeds 0-39: 7.5 % crashes, 90 % arrivals, against 10 % / 88 % with 4;
+            with the current reference, 24 crashed on 6 of seeds 0-32 against 4 with 12).
         ego_size: (length, width) of the AV in metres.
         max_agents: score at most this many agents (nearest first).
         score_stride: score every ``score_stride``-th step of the horizon (the risk is a max over time;
