@@ -33,7 +33,10 @@ def test_every_planner_drives_two_episodes(tmp_path: Path, capsys: pytest.Captur
             "small", "--json", str(out), "--out-dir", str(tmp_path), "--quiet", "--threads", "1"]
     assert main(argv) == 0
     data = json.loads(out.read_text())
-    assert set(data) == {"config", "summary", "episodes"}
+    assert set(data) == {"config", "summary", "paired", "episodes"}
+    # every other planner against irpred-risk on the two common seeds
+    assert {r["planner"] for r in data["paired"]} == set(PLANNERS) - {"irpred-risk"}
+    assert all(r["episodes"] == 2 and 0.0 <= r["crash_p_mcnemar"] <= 1.0 for r in data["paired"])
     assert len(data["episodes"]) == 2 * len(PLANNERS)
     for ep in data["episodes"]:
         assert set(ep) == EPISODE_KEYS and ep["seed"] in (3, 4) and ep["env"] == "intersection-v0"
@@ -43,7 +46,7 @@ def test_every_planner_drives_two_episodes(tmp_path: Path, capsys: pytest.Captur
             assert sum(ep["families"].values()) == len(ep["cycle_ms"])
     assert set(data["summary"]) == {f"{p}/intersection-v0" for p in PLANNERS}
     table = (tmp_path / "table.md").read_text()
-    assert all(p in table for p in PLANNERS)
+    assert all(p in table for p in PLANNERS) and "McNemar" in table
     assert (tmp_path / "comparison.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # rerunning resumes: nothing left to do, same file
     assert main(argv) == 0
