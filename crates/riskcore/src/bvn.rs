@@ -820,28 +820,50 @@ mod tests {
         }
     }
 
+    /// The random rectangles and correlations of the sweeps below (xorshift64, reproducible).
+    struct Xorshift(u64);
+
+    impl Xorshift {
+        fn uniform(&mut self) -> f64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            (self.0 >> 11) as f64 / (1u64 << 53) as f64
+        }
+
+        /// Centres in [-span/2, span/2) and half-widths in [0.01, 0.01 + width): (c1, c2, w1, w2).
+        fn random_box(&mut self, span: f64, width: f64) -> (f64, f64, f64, f64) {
+            let c1 = span * self.uniform() - 0.5 * span;
+            let c2 = span * self.uniform() - 0.5 * span;
+            let w1 = 0.01 + width * self.uniform();
+            let w2 = 0.01 + width * self.uniform();
+            (c1, c2, w1, w2)
+        }
+
+        /// A correlation of the near-one kernel: 1 - |rho| log-uniform in [0.075^12, 0.075).
+        fn near_one_rho(&mut self, positive: bool) -> f64 {
+            let ar = 1.0 - (0.075f64).powf(1.0 + 11.0 * self.uniform());
+            if positive { ar } else { -ar }
+        }
+    }
+
+    /// The rectangle from its four corner orthants, one [`StdBvn::upper_finite`] each.
+    fn corner_orthants(k: &StdBvn, a1: f64, b1: f64, a2: f64, b2: f64) -> f64 {
+        (k.upper_finite(a1, a2) - k.upper_finite(b1, a2) - k.upper_finite(a1, b2)
+            + k.upper_finite(b1, b2))
+        .clamp(0.0, 1.0)
+    }
+
     #[test]
     fn tetrachoric_series_matches_the_quadrature() {
         // Rectangles near and far, wide and narrow, every |rho| of the series range and beyond it.
         let mut worst = 0.0f64;
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut uniform = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = Xorshift(0x9e37_79b9_7f4a_7c15);
         for _ in 0..20_000 {
-            let c1 = 16.0 * uniform() - 8.0;
-            let c2 = 16.0 * uniform() - 8.0;
-            let w1 = 0.01 + 6.0 * uniform();
-            let w2 = 0.01 + 6.0 * uniform();
-            let rho = 1.2 * uniform() - 0.6;
+            let (c1, c2, w1, w2) = rng.random_box(16.0, 6.0);
+            let rho = 1.2 * rng.uniform() - 0.6;
             let (a1, b1, a2, b2) = (c1 - w1, c1 + w1, c2 - w2, c2 + w2);
-            let k = StdBvn::plackett(rho);
-            let quad = (k.upper_finite(a1, a2) - k.upper_finite(b1, a2) - k.upper_finite(a1, b2)
-                + k.upper_finite(b1, b2))
-            .clamp(0.0, 1.0);
+            let quad = corner_orthants(&StdBvn::plackett(rho), a1, b1, a2, b2);
             let series = tetrachoric_rectangle(a1, b1, a2, b2, rho);
             worst = worst.max((series - quad).abs());
             // The three-at-once version, in every slot and beside other rectangles.
@@ -862,27 +884,14 @@ mod tests {
         // The four corners side by side against the corner-by-corner orthants, both signs, rho up to
         // 1 - 1e-12, limits near and far (some with hk below the -160 cut-off).
         let mut worst = 0.0f64;
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut uniform = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = Xorshift(0x2545_f491_4f6c_dd1d);
         for i in 0..20_000 {
-            let c1 = 30.0 * uniform() - 15.0;
-            let c2 = 30.0 * uniform() - 15.0;
-            let w1 = 0.01 + 8.0 * uniform();
-            let w2 = 0.01 + 8.0 * uniform();
-            let ar = 1.0 - (0.075f64).powf(1.0 + 11.0 * uniform());
-            let rho = if i % 2 == 0 { ar } else { -ar };
+            let (c1, c2, w1, w2) = rng.random_box(30.0, 8.0);
+            let rho = rng.near_one_rho(i % 2 == 0);
             let k = StdBvn::new(rho);
             assert!(matches!(k.kernel, Kernel::NearOne { .. }), "rho {rho}");
             let (a1, b1, a2, b2) = (c1 - w1, c1 + w1, c2 - w2, c2 + w2);
-            let corners =
-                (k.upper_finite(a1, a2) - k.upper_finite(b1, a2) - k.upper_finite(a1, b2)
-                    + k.upper_finite(b1, b2))
-                .clamp(0.0, 1.0);
+            let corners = corner_orthants(&k, a1, b1, a2, b2);
             let p = k.rectangle_finite(a1, b1, a2, b2);
             assert!((0.0..=1.0).contains(&p));
             worst = worst.max((p - corners).abs());
@@ -894,20 +903,10 @@ mod tests {
     fn near_one_twelve_nodes_match_genz_twenty() {
         // Regression guard for the node count of the near-one kernel: 12 nodes against Genz's 20.
         let mut worst = 0.0f64;
-        let mut state = 0x8c1b_3f27_d4a6_0e55u64;
-        let mut uniform = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = Xorshift(0x8c1b_3f27_d4a6_0e55);
         for i in 0..50_000 {
-            let c1 = 16.0 * uniform() - 8.0;
-            let c2 = 16.0 * uniform() - 8.0;
-            let w1 = 0.01 + 6.0 * uniform();
-            let w2 = 0.01 + 6.0 * uniform();
-            let ar = 1.0 - (0.075f64).powf(1.0 + 11.0 * uniform());
-            let rho = if i % 2 == 0 { ar } else { -ar };
+            let (c1, c2, w1, w2) = rng.random_box(16.0, 6.0);
+            let rho = rng.near_one_rho(i % 2 == 0);
             let (a1, b1, a2, b2) = (c1 - w1, c1 + w1, c2 - w2, c2 + w2);
             let genz = StdBvn::build_with_nodes(rho, false, &GL20_X, &GL20_W);
             let p20 = genz.rectangle_finite(a1, b1, a2, b2);

@@ -522,10 +522,10 @@ const PROOF_GRIDS: [(usize, f64); 3] = [
 ];
 
 /// One (ego step, agent step) in `Paper` mode after the gates: the covariance in the ego frame and
-/// the offsets of the agent points the fine gate keeps (their rectangles follow from the footprint). The bound ([`Prepared::bound`]), the
-/// proof ([`Prepared::proves_gate`]) and the exact integral ([`Prepared::probability`]) all start
-/// from it, so they see the same points and the same arithmetic, and the branch and bound computes
-/// it once per live step.
+/// the offsets of the agent points the fine gate keeps (their rectangles follow from the footprint).
+/// The bound ([`Prepared::bound`]), the proof ([`Prepared::proves_gate`]) and the exact integral
+/// ([`Prepared::probability`]) all start from it, so they see the same points and the same
+/// arithmetic, and the branch and bound computes it once per live step.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Prepared {
     frame: EgoFrame,

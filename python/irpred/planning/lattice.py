@@ -278,21 +278,13 @@ def _longitudinal(v0: float, a0: float, v_end: FloatArray, duration: FloatArray,
     return np.maximum(speed, 0.0), np.where(stopped, 0.0, accel), np.where(stopped, 0.0, jerk)
 
 
-def _quintic_unit(d0: FloatArray | np.float64, slope0: FloatArray | np.float64, d1: FloatArray, u: FloatArray
-                  ) -> tuple[FloatArray, FloatArray]:
-    """d(u) and dd/du on u in [0, 1] of the quintic with d(0) = d0, d'(0) = slope0, d''(0) = 0,
-    d(1) = d1, d'(1) = d''(1) = 0 (arguments broadcast)."""
-    base, dbase, shape, dshape = _quintic_basis(d0, slope0, u)
-    r0 = d1 - d0 - slope0
-    beyond = u >= 1.0
-    return np.where(beyond, d1, base + r0 * shape), np.where(beyond, 0.0, dbase + r0 * dshape)
-
-
 def _quintic_basis(d0: FloatArray | np.float64, slope0: FloatArray | np.float64, u: FloatArray
                    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """The quintic of :func:`_quintic_unit` split as d(u) = base(u) + (d1 - d0 - slope0) shape(u) (and
-    the same for dd/du), so that the part that depends on the end offset d1 is one multiply-add:
-    base = d0 + slope0 (u + u³ (4 - 7u + 3u²)), shape = u³ (10 - 15u + 6u²) (clipped to u <= 1)."""
+    """The lateral quintic on u in [0, 1] with d(0) = d0, d'(0) = slope0, d''(0) = 0, d(1) = d1,
+    d'(1) = d''(1) = 0, split as d(u) = base(u) + (d1 - d0 - slope0) shape(u) (and the same for dd/du),
+    so that the part that depends on the end offset d1 is one multiply-add:
+    base = d0 + slope0 (u + u³ (4 - 7u + 3u²)), shape = u³ (10 - 15u + 6u²) (u clipped to [0, 1]; past
+    u = 1 the caller holds d = d1, dd/du = 0)."""
     uc = np.clip(u, 0.0, 1.0)
     u2 = uc * uc
     u3 = u2 * uc
@@ -333,8 +325,9 @@ def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: Fl
     # the lateral quintic's progress u depends on the pair only, so does its basis: the end offset
     # enters as d = base + r0 shape per candidate (r0 = d_end - d0 - slope0)
     a1 = np.float64(slope0_s * blend)
-    base, dbase, shape, dshape = _quintic_basis(np.float64(d0), a1, ds_pair / blend)
-    beyond = (ds_pair / blend >= 1.0)[inverse]
+    u_pair = ds_pair / blend
+    base, dbase, shape, dshape = _quintic_basis(np.float64(d0), a1, u_pair)
+    beyond = (u_pair >= 1.0)[inverse]
     r0 = (d_end - d0 - a1)[:, None]
     d = np.where(beyond, d_end[:, None], base[inverse] + r0 * shape[inverse])
     dd_ds = np.where(beyond, 0.0, dbase[inverse] + r0 * dshape[inverse]) * (1.0 / blend)
