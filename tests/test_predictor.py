@@ -12,8 +12,8 @@ import torch
 
 import irpred
 from irpred.model import ExperimentConfig, IRPred, ModelConfig
-from irpred.predictor import Predictor, ScenePrediction, reference_checkpoint_path
-from irpred.scene import collate_scenes
+from irpred.predictor import MAX_CURVATURE, Predictor, ScenePrediction, feasible_yaw, reference_checkpoint_path
+from irpred.scene import AGENT_TYPES, Scene, SceneMeta, collate_scenes
 from irpred.training.checkpoint import CheckpointError, save_checkpoint
 from irpred.training.synthetic import SyntheticScenes
 
@@ -40,9 +40,12 @@ def test_predict_returns_world_frame_modes(checkpoint: Path) -> None:
     scenes = [data[i] for i in range(3)]
     out = pred.predict(scenes)
     assert len(out) == 3 and all(isinstance(o, ScenePrediction) for o in out)
-    raw = pred.predict_batch(collate_scenes(scenes))
+    batch = collate_scenes(scenes)
+    raw = pred.predict_batch(batch)
     means_av = raw.means().double()
-    yaw_av = raw.yaws().double()
+    kappa = torch.tensor([MAX_CURVATURE[name] for name in AGENT_TYPES], dtype=torch.float64)[batch["agent_type"]]
+    rel_yaw = feasible_yaw(raw.loc.double(), raw.yaw.double(), kappa[:, :, None])
+    yaw_av = rel_yaw + raw.anchor[..., 2].double()[:, :, None, None]
     for b, (scene, res) in enumerate(zip(scenes, out, strict=True)):
         n = scene.num_agents
         assert res.means.shape == (n, 3, 50, 2) and res.covariances.shape == (n, 3, 50, 2, 2)
@@ -124,3 +127,49 @@ def test_reference_checkpoint_loads_and_is_small() -> None:
     scene = SyntheticScenes(1, seed=0)[0]
     res = pred.predict(scene)[0]
     assert np.isfinite(res.means[res.valid]).all()
+
+
+def test_feasible_yaw_turns_only_as_the_agent_moves() -> None:
+    T = 20
+    loc = torch.zeros(3, 1, T, 2)
+    loc[1, 0, :, 0] = 0.5 * torch.arange(1, T + 1.0)  # 0.5 m per step along x
+    loc[2] = loc[1]
+    wanted = (0.25 * torch.arange(1, T + 1.0)).expand(3, 1, T).clone()  # 0.5 rad/m, or on the spot
+    kappa = torch.tensor([0.3, 0.3, math.inf])[:, None]
+    out = feasible_yaw(loc, wanted, kappa)
+    assert torch.isfinite(out).all()
+    assert torch.equal(out[0], torch.zeros(1, T))  # a stopped car keeps its heading
+    step = torch.diff(out[1, 0], prepend=torch.zeros(1))
+    assert (step.abs() <= 0.3 * 0.5 + 1e-6).all()
+    assert torch.allclose(out[1, 0], 0.15 * torch.arange(1, T + 1.0))  # held to the bound all along
+    assert torch.allclose(out[2], wanted[2])  # an unbounded type (pedestrian) turns as predicted
+    gentle = torch.full((1, T), 0.01).cumsum(-1)  # 0.02 rad/m: well inside the bound, unchanged
+    assert torch.allclose(feasible_yaw(loc[1:2], gentle[None], kappa[1:2]), gentle[None])
+
+
+def _fixture_scene(name: str) -> Scene:
+    """A live scene recorded in a closed-loop episode (``Scene.arrays()`` and the meta as JSON)."""
+    with np.load(Path(__file__).parent / "fixtures" / name) as data:
+        arrays = {k: data[k] for k in data.files if k != "meta"}
+        return Scene(**arrays, meta=SceneMeta.from_json(str(data["meta"])))
+
+
+def test_stopped_car_heading_does_not_turn_in_place() -> None:
+    """Regression: the kinematic decoder integrates a turn rate even at zero speed, so a car stopped
+    mid-turn in the junction (heading 114 deg) was predicted to rotate to 94 deg within 2 s; the risk
+    core then drew its footprint clear of the AV's lane while its real corner stood in it, and the AV
+    drove into it (intersection-v0, tuning seed 88, the scene of cycle 74)."""
+    scene = _fixture_scene("stopped_mid_turn_scene.npz")
+    stopped = int(np.flatnonzero(scene.agent_id == 6)[0])
+    assert np.abs(scene.history[stopped, -3:, 3:5]).max() < 0.1  # stopped
+    pred = Predictor.from_checkpoint("reference")
+    raw = pred.predict_batch(collate_scenes([scene]))
+    assert float(raw.yaw[0, stopped, :, 19].abs().max()) > 0.2  # the network alone turns it on the spot
+    res = pred.predict(scene)[0]
+    start, heading = scene.to_world(scene.history[stopped, -1:, :2].astype(np.float64),
+                                    scene.history[stopped, -1:, 2].astype(np.float64))
+    path = np.concatenate([np.broadcast_to(start, (res.means.shape[1], 1, 2)), res.means[stopped]], axis=1)
+    travelled = np.cumsum(np.linalg.norm(np.diff(path, axis=1), axis=-1), axis=-1)  # (K, T) metres
+    turned = np.abs((res.yaw[stopped] - heading[0] + math.pi) % (2 * math.pi) - math.pi)
+    assert (turned <= MAX_CURVATURE["car"] * travelled + 1e-6).all()
+    assert turned[:, :20].max() < 0.05  # within 2 s it keeps the heading it stopped with

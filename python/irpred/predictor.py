@@ -4,6 +4,12 @@ Per scene, the K joint modes of every real agent (means, covariances, yaw) with 
 probabilities and the intention probabilities, in **world** coordinates (each scene's ``origin``).
 Loading reads safetensors only (never unpickles); a wrong, truncated or foreign file raises
 :class:`irpred.training.checkpoint.CheckpointError` with the reason.
+
+Predicted headings are made kinematically feasible (:func:`feasible_yaw`): a road vehicle turns only as
+it moves, by at most ``MAX_CURVATURE[type]`` radians per metre travelled. The kinematic decoder integrates
+a turn rate, which would otherwise rotate a stopped car in place; the risk core reads the heading for
+the footprint, so a stopped car's heading turning away from the truth hid the corner it had in the AV's
+lane (a closed-loop crash, tuning seed 88 of intersection-v0).
 """
 
 from __future__ import annotations
@@ -20,10 +26,17 @@ from irpred.baselines import build_model
 from irpred.model.config import ExperimentConfig
 from irpred.model.net import Prediction
 from irpred.prediction import ScenePrediction, symmetrize
-from irpred.scene import Scene, collate_scenes
+from irpred.scene import AGENT_TYPES, Scene, collate_scenes
 from irpred.training.checkpoint import CheckpointError, load_checkpoint, load_model_weights
 
-__all__ = ["Predictor", "ScenePrediction", "reference_checkpoint_path"]
+__all__ = ["MAX_CURVATURE", "Predictor", "ScenePrediction", "feasible_yaw", "reference_checkpoint_path"]
+
+#: Largest heading change per metre travelled [1/m] per agent type. Road vehicles: highway-env's
+#: kinematic bicycle at full lock (slip beta = atan(tan(pi/3) / 2), kappa = sin(beta) / (L / 2) = 0.26
+#: 1/m for its 5 m cars) rounded up; real cars reach about 0.2 (5 m turning radius). Cyclists turn
+#: tighter; pedestrians (and unknown agents) may turn on the spot: no bound.
+MAX_CURVATURE: dict[str, float] = {"car": 0.3, "van": 0.3, "truck": 0.3, "bus": 0.3, "motorcycle": 0.5,
+                                   "cyclist": 1.0, "pedestrian": float("inf"), "unknown": float("inf")}
 
 
 def reference_checkpoint_path() -> Path:
@@ -33,6 +46,26 @@ def reference_checkpoint_path() -> Path:
 
 def _wrap(a: torch.Tensor) -> torch.Tensor:
     return torch.remainder(a + np.pi, 2.0 * np.pi) - np.pi
+
+
+def feasible_yaw(loc: torch.Tensor, yaw: torch.Tensor, max_curvature: torch.Tensor) -> torch.Tensor:
+    """Headings that change only as the agent moves.
+
+    ``loc`` (..., T, 2) and ``yaw`` (..., T) in the agent's frame at the current step (the agent at the
+    origin with yaw 0); ``max_curvature`` broadcastable to ``yaw[..., 0]`` [1/m]. Step by step the
+    heading follows the predicted one, but its change from the previous step is clipped to
+    ``max_curvature`` times the distance travelled in that step."""
+    step = torch.diff(loc, dim=-2, prepend=torch.zeros_like(loc[..., :1, :]))
+    kappa = max_curvature[..., None].expand_as(yaw)
+    # an unbounded type is unbounded even where it does not move (inf * 0 would be nan)
+    bound = torch.where(torch.isinf(kappa), kappa, kappa * torch.linalg.vector_norm(step, dim=-1))
+    out = torch.empty_like(yaw)
+    prev = torch.zeros_like(yaw[..., 0])
+    for t in range(yaw.shape[-1]):
+        turn = _wrap(yaw[..., t] - prev)
+        prev = prev + torch.maximum(torch.minimum(turn, bound[..., t]), -bound[..., t])
+        out[..., t] = prev
+    return out
 
 
 class Predictor:
@@ -81,7 +114,10 @@ class Predictor:
         pred = self.predict_batch(batch)
         means = pred.means().double().cpu()
         covs = pred.covariances().double().cpu()
-        yaws = pred.yaws().double().cpu()
+        kappa = torch.tensor([MAX_CURVATURE[name] for name in AGENT_TYPES], dtype=torch.float64)
+        agent_kappa = kappa[batch["agent_type"].long().cpu().clamp(0, len(AGENT_TYPES) - 1)]  # (B, N)
+        rel_yaw = feasible_yaw(pred.loc.double().cpu(), pred.yaw.double().cpu(), agent_kappa[:, :, None])
+        yaws = _wrap(rel_yaw + pred.anchor[..., 2].double().cpu()[:, :, None, None])
         c, s = torch.cos(origin[:, 2]), torch.sin(origin[:, 2])
         rot = torch.stack((torch.stack((c, -s), -1), torch.stack((s, c), -1)), -2)  # (B, 2, 2)
         r5 = rot[:, None, None, None]
