@@ -24,7 +24,7 @@ from irpred.planning.lattice import PlanningError
 from irpred.planning.registry import PLANNERS, build_policy
 
 EPISODE_KEYS = {"seed", "planner", "env", "crashed", "partner", "crash_harm", "arrived", "duration_s", "mean_speed",
-                "max_abs_jerk", "min_ttc", "cycle_ms", "families"}
+                "max_abs_jerk", "min_ttc", "cycle_ms", "families", "traffic_crashes"}
 
 
 def test_every_planner_drives_two_episodes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -44,6 +44,7 @@ def test_every_planner_drives_two_episodes(tmp_path: Path, capsys: pytest.Captur
         if ep["planner"] not in ("idm", "yield"):
             assert len(ep["cycle_ms"]) == round(ep["duration_s"] / 0.1) and min(ep["cycle_ms"]) > 0
             assert sum(ep["families"].values()) == len(ep["cycle_ms"])
+        assert isinstance(ep["traffic_crashes"], int) and ep["traffic_crashes"] >= 0
     assert set(data["summary"]) == {f"{p}/intersection-v0" for p in PLANNERS}
     table = (tmp_path / "table.md").read_text()
     assert all(p in table for p in PLANNERS) and "McNemar" in table
@@ -98,6 +99,12 @@ def test_summary_intervals_and_crash_harm() -> None:
           "duration_s": 3.0, "max_abs_jerk": 1.0, "min_ttc": 0.0, "partner": {"kind": "crossing"}, "cycle_ms": [5.0]}
     s = summarize([ep, {**ep, "crashed": False, "crash_harm": 0.0, "partner": None}])["x/e"]
     assert s["crash_rate"] == 0.5 and s["crash_harm"] == pytest.approx(0.05) and s["crash_kinds"]["crossing"] == 1
+    # time-outs, and how many of them followed a crash among the other vehicles (unknown in old records)
+    stuck = {**ep, "crashed": False, "crash_harm": 0.0, "partner": None}
+    s = summarize([ep, {**stuck, "traffic_crashes": 2}, {**stuck, "traffic_crashes": 0},
+                   {**stuck, "arrived": True, "traffic_crashes": 1}])["x/e"]
+    assert s["timeouts"] == 2 and s["timeouts_after_traffic_crash"] == 1
+    assert summarize([ep, stuck])["x/e"]["timeouts_after_traffic_crash"] is None
     car = {"x": 0.0, "y": 0.0, "heading": 0.0, "speed": 10.0, "length": 5.0, "width": 2.0}
     side = crash_harm(car, {**car, "x": 0.0, "y": 3.0, "heading": -np.pi / 2, "speed": 10.0})
     slow = crash_harm(car, {**car, "x": 0.0, "y": 3.0, "heading": -np.pi / 2, "speed": 2.0})

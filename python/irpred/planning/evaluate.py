@@ -2,9 +2,11 @@
 
 The JSON file of ``irpred drive`` is ``{"config": {...}, "summary": {...}, "episodes": [...]}``; each
 episode record is :meth:`irpred.planning.highway.EpisodeResult.to_json` (seed, planner, env, crashed,
-partner, crash_harm, arrived, duration_s, mean_speed, max_abs_jerk, min_ttc, cycle_ms, families). The
-summary holds, per (planner, env): episodes, crash rate with its 95 % Wilson interval, mean crash harm
-per episode with a 95 % bootstrap interval, arrival rate, mean speed, mean duration, median max |jerk|,
+partner, crash_harm, arrived, duration_s, mean_speed, max_abs_jerk, min_ttc, cycle_ms, families,
+traffic_crashes). The summary holds, per (planner, env): episodes, crash rate with its 95 % Wilson
+interval, mean crash harm per episode with a 95 % bootstrap interval, arrival rate, time-outs (neither
+crashed nor arrived) and how many of them had a crash among the other vehicles (records written
+before ``traffic_crashes`` existed count as unknown), mean speed, mean duration, median max |jerk|,
 median min TTC, and cycle latency median / p99. ``"paired"`` (:func:`paired_comparisons`) compares
 every planner with ``irpred-risk`` on the seeds both ran: crashes by an exact McNemar test on the
 discordant seeds, crash harm by a paired bootstrap interval of the per-seed difference.
@@ -68,12 +70,16 @@ def summarize(episodes: Iterable[dict[str, Any]]) -> dict[str, dict[str, Any]]:
         ttc = np.array([e["min_ttc"] for e in eps if e.get("min_ttc") is not None], dtype=np.float64)
         lo, hi = wilson_interval(crashes, n)
         hlo, hhi = _bootstrap_mean(harm)
+        timeouts = [e for e in eps if not e["crashed"] and not e["arrived"]]
         out[key] = {
             "planner": eps[0]["planner"], "env": eps[0]["env"], "episodes": n,
             "crash_rate": crashes / n, "crash_rate_ci95": [lo, hi],
             "crash_harm": float(harm.mean()), "crash_harm_ci95": [hlo, hhi],
             "harm_per_crash": float(harm[harm > 0].mean()) if (harm > 0).any() else 0.0,
             "arrival_rate": sum(bool(e["arrived"]) for e in eps) / n,
+            "timeouts": len(timeouts),
+            "timeouts_after_traffic_crash": (sum(1 for e in timeouts if e["traffic_crashes"] > 0)
+                                             if all("traffic_crashes" in e for e in timeouts) else None),
             "mean_speed": float(np.mean([e["mean_speed"] for e in eps])),
             "mean_duration_s": float(np.mean([e["duration_s"] for e in eps])),
             "max_abs_jerk_median": float(np.median([e["max_abs_jerk"] for e in eps])),

@@ -483,13 +483,17 @@ class EpisodeResult:
     min_ttc: float | None
     cycle_ms: list[float] = field(default_factory=list)
     families: dict[str, int] = field(default_factory=dict)
+    # other vehicles that crashed among themselves (not with the AV) by the episode's end: highway-env
+    # leaves crashed cars where they stopped, so one crash in the junction blocks it for good and an AV
+    # behind it can only time out
+    traffic_crashes: int = 0
 
     def to_json(self) -> dict[str, Any]:
         return {"seed": self.seed, "planner": self.planner, "env": self.env, "crashed": self.crashed,
                 "partner": self.partner, "crash_harm": self.crash_harm, "arrived": self.arrived,
                 "duration_s": self.duration_s, "mean_speed": self.mean_speed, "max_abs_jerk": self.max_abs_jerk,
                 "min_ttc": self.min_ttc, "cycle_ms": [round(c, 3) for c in self.cycle_ms],
-                "families": self.families}
+                "families": self.families, "traffic_crashes": self.traffic_crashes}
 
 
 def _arrived(env: Any, route: ReferencePath | None, cfg: DriveConfig) -> bool:
@@ -557,9 +561,12 @@ def run_episode(env: Any, policy: Any, seed: int, *, planner_name: str = "", dri
                        "partner_harm": harms["partner"]}
         else:  # a crash without a partner vehicle (highway-env also crashes vehicles onto obstacles)
             partner = {"relative": "unknown"}
+    traffic = sum(1 for v in env.road.vehicles
+                  if v is not ego and v is not collisions.partner and getattr(v, "crashed", False))
     return EpisodeResult(
         seed=int(seed), planner=planner_name, env=cfg.env_id, crashed=bool(ego.crashed), partner=partner,
         crash_harm=float(harm), arrived=bool(arrived and not ego.crashed), duration_s=float((len(speeds) - 1) * cfg.dt),
         mean_speed=float(speeds_arr[1:].mean()) if len(speeds_arr) > 1 else float(speeds_arr[0]),
         max_abs_jerk=float(np.abs(jerk).max()) if jerk.size else 0.0,
-        min_ttc=None if not np.isfinite(ttc) else float(ttc), cycle_ms=list(policy.cycle_ms), families=families)
+        min_ttc=None if not np.isfinite(ttc) else float(ttc), cycle_ms=list(policy.cycle_ms), families=families,
+        traffic_crashes=int(traffic))
