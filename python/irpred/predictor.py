@@ -56,16 +56,19 @@ def feasible_yaw(loc: torch.Tensor, yaw: torch.Tensor, max_curvature: torch.Tens
     heading follows the predicted one, but its change from the previous step is clipped to
     ``max_curvature`` times the distance travelled in that step."""
     step = torch.diff(loc, dim=-2, prepend=torch.zeros_like(loc[..., :1, :]))
-    kappa = max_curvature[..., None].expand_as(yaw)
-    # an unbounded type is unbounded even where it does not move (inf * 0 would be nan)
-    bound = torch.where(torch.isinf(kappa), kappa, kappa * torch.linalg.vector_norm(step, dim=-1))
-    out = torch.empty_like(yaw)
-    prev = torch.zeros_like(yaw[..., 0])
-    for t in range(yaw.shape[-1]):
-        turn = _wrap(yaw[..., t] - prev)
-        prev = prev + torch.maximum(torch.minimum(turn, bound[..., t]), -bound[..., t])
+    dist = torch.linalg.vector_norm(step, dim=-1).double().numpy()
+    wanted = yaw.double().numpy()
+    kappa = np.broadcast_to(max_curvature.double().numpy()[..., None], wanted.shape)
+    with np.errstate(invalid="ignore"):  # an unbounded type is unbounded even at rest (inf * 0 is nan)
+        bound = np.where(np.isinf(kappa), kappa, kappa * dist)
+    # the recursion in NumPy: 50 steps of small arrays cost a third of what torch's per-op overhead does
+    out = np.empty_like(wanted)
+    prev = np.zeros_like(wanted[..., 0])
+    for t in range(wanted.shape[-1]):
+        turn = np.remainder(wanted[..., t] - prev + np.pi, 2.0 * np.pi) - np.pi
+        prev = prev + np.maximum(np.minimum(turn, bound[..., t]), -bound[..., t])
         out[..., t] = prev
-    return out
+    return torch.from_numpy(out).to(yaw.dtype)
 
 
 class Predictor:
