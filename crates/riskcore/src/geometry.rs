@@ -8,14 +8,14 @@
 //!   had an argument-order bug (dimforge/parry#431), so validity level 1 does not depend on them.
 //! - [`RoadBoundary`]: the boundary polylines of one scene, built once ([`RoadBoundary::new`]);
 //!   [`RoadBoundary::first_hit`] gives the first step at which the ego box touches any of them.
-//!   A polyline has no interior: only touching or crossing a line counts.
+//!   A polyline has no interior: only touching or crossing a line counts. Our own separating-axis
+//!   test over chunk boxes decides, parry's cuboid-segment test only at tangencies (within 1e-9 m).
 //! - [`ReferencePath`]: the planner's reference path; [`ReferencePath::distance`] of a point to it.
 
 use ndarray::ArrayView2;
-use parry2d_f64::bounding_volume::Aabb;
 use parry2d_f64::math::{Pose, Vector};
 use parry2d_f64::query;
-use parry2d_f64::shape::{Cuboid, Polyline};
+use parry2d_f64::shape::{Cuboid, Polyline, Segment};
 
 /// An oriented box.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -95,89 +95,287 @@ pub fn obb_overlap(a: &Obb, b: &Obb) -> bool {
     true
 }
 
-/// The road boundary of one scene: parry polylines with their bounding boxes.
+/// Segments per culling chunk of a [`RoadBoundary`] or a [`ReferencePath`].
+const PATH_CHUNK: usize = 8;
+/// Chunk boxes tested together (one vector pass).
+const BOX_GROUP: usize = 8;
+
+/// The chunk boxes of `n` segments (chunks of [`PATH_CHUNK`] consecutive segments, `seg_box(i)` the
+/// box [min x, min y, max x, max y] of segment i) in groups of [`BOX_GROUP`], structure of arrays,
+/// and the box around each group: the two-level hierarchy of [`RoadBoundary`] and
+/// [`ReferencePath`]. Padding boxes are empty (min +inf, max -inf): they overlap nothing and lie at
+/// infinite distance.
+fn chunk_boxes(n: usize, seg_box: impl Fn(usize) -> [f64; 4]) -> (ChunkBoxes, Vec<[f64; 4]>) {
+    let n_chunks = n.div_ceil(PATH_CHUNK);
+    let empty = [
+        [f64::INFINITY; BOX_GROUP],
+        [f64::INFINITY; BOX_GROUP],
+        [f64::NEG_INFINITY; BOX_GROUP],
+        [f64::NEG_INFINITY; BOX_GROUP],
+    ];
+    let mut boxes = vec![empty; n_chunks.div_ceil(BOX_GROUP)];
+    for i in 0..n {
+        let c = i / PATH_CHUNK;
+        let b = &mut boxes[c / BOX_GROUP];
+        let l = c % BOX_GROUP;
+        let s = seg_box(i);
+        b[0][l] = b[0][l].min(s[0]);
+        b[1][l] = b[1][l].min(s[1]);
+        b[2][l] = b[2][l].max(s[2]);
+        b[3][l] = b[3][l].max(s[3]);
+    }
+    let groups = boxes
+        .iter()
+        .map(|b| {
+            let lo = |v: &[f64; BOX_GROUP]| v.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = |v: &[f64; BOX_GROUP]| v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            [lo(&b[0]), lo(&b[1]), hi(&b[2]), hi(&b[3])]
+        })
+        .collect();
+    (boxes, groups)
+}
+
+/// Chunk boxes in groups of [`BOX_GROUP`]: min x, min y, max x, max y, one lane per chunk.
+type ChunkBoxes = Vec<[[f64; BOX_GROUP]; 4]>;
+
+/// Half-width (m) of the band around zero separation in which [`RoadBoundary::hits`] leaves the
+/// decision to parry's exact cuboid-segment test: outside it the separating-axis margin (computed
+/// with rounding errors of about 1e-13 m on map coordinates of hundreds of metres) decides alone.
+const TOUCH_BAND: f64 = 1e-9;
+
+/// The road boundary of one scene: every polyline's segments (polylines have no interior: only
+/// touching or crossing a line counts), with chunk boxes in a two-level hierarchy like
+/// [`ReferencePath`]'s, so that a box query visits only the chunks whose box overlaps its own.
+///
+/// A box and a segment are tested by the separating-axis theorem on the box's two axes and the
+/// segment's normal (complete in 2-D for a segment against a rectangle). Where the largest
+/// separation lies within [`TOUCH_BAND`] of zero (a tangency, up to rounding), parry2d-f64's exact
+/// cuboid-segment intersection test decides, so every answer is parry's: the previous code asked
+/// parry for every polyline, which cost 14 % of a planning cycle (its BVH traversal and GJK per
+/// query).
 #[derive(Clone)]
 pub struct RoadBoundary {
-    lines: Vec<(Polyline, Aabb)>,
+    /// Per segment: a x, a y, b x, b y, and the unit normal (x, y) (0, 0 for a degenerate one).
+    segments: Vec<[f64; 6]>,
+    /// Per segment, its box [min x, min y, max x, max y].
+    segment_boxes: Vec<[f64; 4]>,
+    boxes: ChunkBoxes,
+    groups: Vec<[f64; 4]>,
 }
 
 impl std::fmt::Debug for RoadBoundary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("RoadBoundary")
-            .field("polylines", &self.lines.len())
+            .field("segments", &self.segments.len())
             .finish()
     }
 }
 
+/// What the separating-axis test says of a box and a segment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Sat {
+    Apart,
+    Touch,
+    /// Within [`TOUCH_BAND`] of a tangency: parry decides.
+    Unsure,
+}
+
 impl RoadBoundary {
-    /// Build the polylines (each (K, 2) with K >= 2, validated by [`crate::input::Scene::validate`]).
+    /// Build the segments of the polylines (each (K, 2) with K >= 2, validated by
+    /// [`crate::input::Scene::validate`]).
     pub fn new(polylines: &[ArrayView2<'_, f64>]) -> Self {
-        let lines = polylines
+        let mut segments = Vec::new();
+        for p in polylines.iter().filter(|p| p.nrows() >= 2) {
+            for i in 1..p.nrows() {
+                let (ax, ay, bx, by) = (p[[i - 1, 0]], p[[i - 1, 1]], p[[i, 0]], p[[i, 1]]);
+                let len = (bx - ax).hypot(by - ay);
+                let (nx, ny) = if len > 0.0 {
+                    (-(by - ay) / len, (bx - ax) / len)
+                } else {
+                    (0.0, 0.0)
+                };
+                segments.push([ax, ay, bx, by, nx, ny]);
+            }
+        }
+        let segment_boxes: Vec<[f64; 4]> = segments
             .iter()
-            .filter(|p| p.nrows() >= 2)
-            .map(|p| {
-                let vertices: Vec<Vector> = p
-                    .rows()
-                    .into_iter()
-                    .map(|r| Vector::new(r[0], r[1]))
-                    .collect();
-                let line = Polyline::new(vertices, None);
-                let aabb = line.aabb(&Pose::IDENTITY);
-                (line, aabb)
+            .map(|s| {
+                [
+                    s[0].min(s[2]),
+                    s[1].min(s[3]),
+                    s[0].max(s[2]),
+                    s[1].max(s[3]),
+                ]
             })
             .collect();
-        RoadBoundary { lines }
+        let (boxes, groups) = chunk_boxes(segments.len(), |i| segment_boxes[i]);
+        RoadBoundary {
+            segments,
+            segment_boxes,
+            boxes,
+            groups,
+        }
     }
 
     /// No polylines at all.
     pub fn is_empty(&self) -> bool {
-        self.lines.is_empty()
+        self.segments.is_empty()
     }
 
     /// Whether the box touches any boundary polyline.
     pub fn hits(&self, b: &Obb) -> bool {
-        let he = b.aabb_half_extents();
-        let (lo, hi) = (
-            [b.centre[0] - he[0], b.centre[1] - he[1]],
-            [b.centre[0] + he[0], b.centre[1] + he[1]],
-        );
-        let cuboid = Cuboid::new(Vector::new(b.half_extents[0], b.half_extents[1]));
-        let pose = Pose::new(Vector::new(b.centre[0], b.centre[1]), b.sin.atan2(b.cos));
-        self.lines.iter().any(|(line, aabb)| {
-            // Cheap cull before parry.
-            if hi[0] < aabb.mins.x
-                || lo[0] > aabb.maxs.x
-                || hi[1] < aabb.mins.y
-                || lo[1] > aabb.maxs.y
-            {
-                return false;
-            }
-            match query::intersection_test(&pose, &cuboid, &Pose::IDENTITY, line) {
-                Ok(hit) => hit.intersecting,
-                // Not expected for cuboid-polyline; fall back to the per-segment SAT.
-                Err(_) => {
-                    let pos12 = pose.inverse();
-                    line.segments().any(|s| {
-                        query::details::intersection_test_cuboid_segment(&pos12, &cuboid, &s)
-                    })
-                }
-            }
-        })
+        self.any_near(&grown_aabb(b), |i| segment_hits(b, &self.segments[i]))
     }
 
-    /// The first index into `boxes` whose box touches the boundary.
+    /// Whether `test(i)` holds for some segment i whose box overlaps `area` [min x, min y, max x,
+    /// max y] (touching counts), visiting the hierarchy's groups, chunks and segments in order.
+    fn any_near(&self, area: &[f64; 4], mut test: impl FnMut(usize) -> bool) -> bool {
+        for (g, (bx, outer)) in self.boxes.iter().zip(&self.groups).enumerate() {
+            if apart(area, outer) {
+                continue;
+            }
+            let mut near = [false; BOX_GROUP];
+            for l in 0..BOX_GROUP {
+                near[l] = !apart(area, &[bx[0][l], bx[1][l], bx[2][l], bx[3][l]]);
+            }
+            for (l, _) in near.iter().enumerate().filter(|(_, n)| **n) {
+                let start = (g * BOX_GROUP + l) * PATH_CHUNK;
+                let end = (start + PATH_CHUNK).min(self.segments.len());
+                for i in start..end {
+                    if !apart(area, &self.segment_boxes[i]) && test(i) {
+                        return true;
+                    }
+                }
+            }
+        }
+        false
+    }
+
+    /// The first index into `boxes` whose box touches the boundary. The hierarchy is searched
+    /// once per block of [`BOUNDARY_BLOCK`] consecutive boxes (the segments near the block's
+    /// bounding box), and each box of the block is tested against those segments only: the same
+    /// answers as [`RoadBoundary::hits`] box by box.
     pub fn first_hit(&self, boxes: impl IntoIterator<Item = Obb>) -> Option<usize> {
         if self.is_empty() {
             return None;
         }
-        boxes.into_iter().position(|b| self.hits(&b))
+        let boxes: Vec<Obb> = boxes.into_iter().collect();
+        let mut near: Vec<usize> = Vec::new();
+        for (k, block) in boxes.chunks(BOUNDARY_BLOCK).enumerate() {
+            let mut areas = [[0.0; 4]; BOUNDARY_BLOCK];
+            let mut all = [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ];
+            for (a, b) in areas.iter_mut().zip(block) {
+                *a = grown_aabb(b);
+                all = [
+                    all[0].min(a[0]),
+                    all[1].min(a[1]),
+                    all[2].max(a[2]),
+                    all[3].max(a[3]),
+                ];
+            }
+            near.clear();
+            self.any_near(&all, |i| {
+                near.push(i);
+                false
+            });
+            for (o, (b, area)) in block.iter().zip(&areas).enumerate() {
+                let hit = near.iter().any(|&i| {
+                    !apart(area, &self.segment_boxes[i]) && segment_hits(b, &self.segments[i])
+                });
+                if hit {
+                    return Some(k * BOUNDARY_BLOCK + o);
+                }
+            }
+        }
+        None
     }
 }
 
-/// Segments per culling chunk of a [`ReferencePath`].
-const PATH_CHUNK: usize = 8;
-/// Chunk boxes tested together (one vector pass).
-const BOX_GROUP: usize = 8;
+/// Boxes per block of [`RoadBoundary::first_hit`].
+const BOUNDARY_BLOCK: usize = 5;
+
+/// The world bounding box [min x, min y, max x, max y] of an oriented box grown by
+/// [`TOUCH_BAND`]: a segment that parry may still call touching (its own tolerances, rounding) is
+/// never culled.
+#[inline]
+fn grown_aabb(b: &Obb) -> [f64; 4] {
+    let he = b.aabb_half_extents();
+    let (ex, ey) = (he[0] + TOUCH_BAND, he[1] + TOUCH_BAND);
+    [
+        b.centre[0] - ex,
+        b.centre[1] - ey,
+        b.centre[0] + ex,
+        b.centre[1] + ey,
+    ]
+}
+
+/// Whether two boxes [min x, min y, max x, max y] are apart (a strict gap: touching boxes overlap).
+#[inline]
+fn apart(a: &[f64; 4], b: &[f64; 4]) -> bool {
+    a[2] < b[0] || a[0] > b[2] || a[3] < b[1] || a[1] > b[3]
+}
+
+/// Whether the box touches one segment: the separating-axis test, parry's within the band.
+#[inline]
+fn segment_hits(b: &Obb, s: &[f64; 6]) -> bool {
+    match box_segment_sat(b, s) {
+        Sat::Apart => false,
+        Sat::Touch => true,
+        Sat::Unsure => parry_box_segment(b, s),
+    }
+}
+
+/// The separating-axis test of an oriented box and one [`RoadBoundary`] segment: the largest
+/// signed gap (m) over the box's two axes and the segment's unit normal; a positive gap separates
+/// them, none on a complete axis set means they touch.
+#[inline]
+fn box_segment_sat(b: &Obb, s: &[f64; 6]) -> Sat {
+    let [hl, hw] = b.half_extents;
+    let (ax, ay) = (s[0] - b.centre[0], s[1] - b.centre[1]);
+    let (bx, by) = (s[2] - b.centre[0], s[3] - b.centre[1]);
+    // the interval [min, max] of the two ends along a unit axis against [-h, h]
+    let gap = |ux: f64, uy: f64, h: f64| {
+        let (pa, pb) = (ax * ux + ay * uy, bx * ux + by * uy);
+        let (mn, mx) = if pa < pb { (pa, pb) } else { (pb, pa) };
+        (mn - h).max(-h - mx)
+    };
+    let mut sep = gap(b.cos, b.sin, hl).max(gap(-b.sin, b.cos, hw));
+    let (nx, ny) = (s[4], s[5]);
+    if nx != 0.0 || ny != 0.0 {
+        let r = hl * (b.cos * nx + b.sin * ny).abs() + hw * (-b.sin * nx + b.cos * ny).abs();
+        sep = sep.max((ax * nx + ay * ny).abs() - r);
+    }
+    if sep > TOUCH_BAND {
+        Sat::Apart
+    } else if sep < -TOUCH_BAND {
+        Sat::Touch
+    } else {
+        Sat::Unsure
+    }
+}
+
+/// parry2d-f64's exact test of the box against the segment as a one-segment polyline (touching
+/// counts): the query the boundary used to make per polyline, whose answer at a tangency can differ
+/// from parry's direct cuboid-segment test (GJK's tolerances depend on the shapes' order), so this
+/// one keeps every answer as it was.
+fn parry_box_segment(b: &Obb, s: &[f64; 6]) -> bool {
+    let cuboid = Cuboid::new(Vector::new(b.half_extents[0], b.half_extents[1]));
+    let pose = Pose::new(Vector::new(b.centre[0], b.centre[1]), b.sin.atan2(b.cos));
+    let line = Polyline::new(vec![Vector::new(s[0], s[1]), Vector::new(s[2], s[3])], None);
+    match query::intersection_test(&pose, &cuboid, &Pose::IDENTITY, &line) {
+        Ok(hit) => hit.intersecting,
+        // Not expected for cuboid-polyline; the per-segment separating-axis test of parry.
+        Err(_) => {
+            let seg = Segment::new(Vector::new(s[0], s[1]), Vector::new(s[2], s[3]));
+            query::details::intersection_test_cuboid_segment(&pose.inverse(), &cuboid, &seg)
+        }
+    }
+}
 
 /// The reference path of the lateral-offset planner term: its segments, and per chunk of
 /// [`PATH_CHUNK`] consecutive segments their bounding box, so that a distance query visits only the
@@ -190,7 +388,7 @@ pub struct ReferencePath {
     segments: Vec<[f64; 5]>,
     /// The chunk boxes in groups of [`BOX_GROUP`], structure of arrays: min x, min y, max x, max y
     /// (padding boxes are empty: min +inf, max -inf, at infinite distance).
-    boxes: Vec<[[f64; BOX_GROUP]; 4]>,
+    boxes: ChunkBoxes,
     /// Per group of boxes, the box around them [min x, min y, max x, max y]: a group farther than the
     /// best distance so far is skipped whole (a two-level hierarchy).
     groups: Vec<[f64; 4]>,
@@ -216,32 +414,15 @@ impl ReferencePath {
                 [ax, ay, dx, dy, if len2 > 0.0 { 1.0 / len2 } else { 0.0 }]
             })
             .collect();
-        let n_chunks = segments.len().div_ceil(PATH_CHUNK);
-        let empty = [
-            [f64::INFINITY; BOX_GROUP],
-            [f64::INFINITY; BOX_GROUP],
-            [f64::NEG_INFINITY; BOX_GROUP],
-            [f64::NEG_INFINITY; BOX_GROUP],
-        ];
-        let mut boxes = vec![empty; n_chunks.div_ceil(BOX_GROUP)];
-        for (c, chunk) in segments.chunks(PATH_CHUNK).enumerate() {
-            let b = &mut boxes[c / BOX_GROUP];
-            let l = c % BOX_GROUP;
-            for s in chunk {
-                b[0][l] = b[0][l].min(s[0].min(s[0] + s[2]));
-                b[1][l] = b[1][l].min(s[1].min(s[1] + s[3]));
-                b[2][l] = b[2][l].max(s[0].max(s[0] + s[2]));
-                b[3][l] = b[3][l].max(s[1].max(s[1] + s[3]));
-            }
-        }
-        let groups = boxes
-            .iter()
-            .map(|b| {
-                let lo = |v: &[f64; BOX_GROUP]| v.iter().copied().fold(f64::INFINITY, f64::min);
-                let hi = |v: &[f64; BOX_GROUP]| v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-                [lo(&b[0]), lo(&b[1]), hi(&b[2]), hi(&b[3])]
-            })
-            .collect();
+        let (boxes, groups) = chunk_boxes(segments.len(), |i| {
+            let s = &segments[i];
+            [
+                s[0].min(s[0] + s[2]),
+                s[1].min(s[1] + s[3]),
+                s[0].max(s[0] + s[2]),
+                s[1].max(s[1] + s[3]),
+            ]
+        });
         ReferencePath {
             segments,
             boxes,
@@ -335,6 +516,86 @@ mod tests {
         let boxes = (0..10).map(|k| Obb::new([0.0, -1.0 + 0.3 * k as f64], 0.0, 4.5, 1.8));
         // Upper edge y + 0.9 >= 2 first at k = 7 (y = 1.1).
         assert_eq!(rb.first_hit(boxes), Some(7));
+    }
+
+    /// The previous implementation: parry's cuboid-polyline query per polyline.
+    fn parry_polyline_hits(lines: &[ndarray::Array2<f64>], b: &Obb) -> bool {
+        let cuboid = Cuboid::new(Vector::new(b.half_extents[0], b.half_extents[1]));
+        let pose = Pose::new(Vector::new(b.centre[0], b.centre[1]), b.sin.atan2(b.cos));
+        lines.iter().any(|p| {
+            let v = p
+                .rows()
+                .into_iter()
+                .map(|r| Vector::new(r[0], r[1]))
+                .collect();
+            let line = Polyline::new(v, None);
+            query::intersection_test(&pose, &cuboid, &Pose::IDENTITY, &line)
+                .expect("cuboid-polyline is supported")
+                .intersecting
+        })
+    }
+
+    proptest::proptest! {
+        /// Our boundary test gives parry's answer on random polylines (several, with repeated
+        /// vertices, 40 segments or more so that several chunks are culled) and boxes near them,
+        /// including boxes placed to touch a segment exactly at a corner or along a side.
+        #[test]
+        fn road_boundary_hits_agree_with_parry(
+            seed in 0u64..u64::MAX,
+            cx in -30.0f64..30.0, cy in -30.0f64..30.0, yaw in -4.0f64..4.0,
+            length in 0.5f64..6.0, width in 0.3f64..3.0,
+            touch in 0usize..3,
+        ) {
+            let mut state = seed | 1;
+            let mut next = move || {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                (state >> 11) as f64 / (1u64 << 53) as f64
+            };
+            let mut lines = Vec::new();
+            for _ in 0..3 {
+                let k = 2 + (next() * 30.0) as usize;
+                let (mut x, mut y) = (next() * 60.0 - 30.0, next() * 60.0 - 30.0);
+                let mut pts = Vec::new();
+                for _ in 0..k {
+                    pts.extend([x, y]);
+                    if next() > 0.1 {
+                        x += next() * 8.0 - 4.0;
+                        y += next() * 8.0 - 4.0;
+                    }
+                }
+                lines.push(ndarray::Array2::from_shape_vec((k, 2), pts).expect("shape"));
+            }
+            let mut b = Obb::new([cx, cy], yaw, length, width);
+            if touch > 0 {
+                // move the box so that a corner (1) or the middle of its front side (2) lies exactly
+                // on a point of a segment
+                let line = &lines[0];
+                let i = 1 + (next() * (line.nrows() - 1) as f64) as usize % (line.nrows() - 1);
+                let u = next();
+                let p = [
+                    line[[i - 1, 0]] + u * (line[[i, 0]] - line[[i - 1, 0]]),
+                    line[[i - 1, 1]] + u * (line[[i, 1]] - line[[i - 1, 1]]),
+                ];
+                let [hl, hw] = b.half_extents;
+                let (ox, oy) = if touch == 1 { (hl, hw) } else { (hl, 0.0) };
+                b.centre = [p[0] - (b.cos * ox - b.sin * oy), p[1] - (b.sin * ox + b.cos * oy)];
+            }
+            let rb = RoadBoundary::new(&lines.iter().map(|l| l.view()).collect::<Vec<_>>());
+            proptest::prop_assert_eq!(rb.hits(&b), parry_polyline_hits(&lines, &b));
+            // A trajectory of 23 boxes through the box (4 full blocks and a short one): the first
+            // hit by blocks is the first box parry says touches.
+            let (vx, vy) = (next() * 4.0 - 2.0, next() * 4.0 - 2.0);
+            let path: Vec<Obb> = (0..23)
+                .map(|k| {
+                    let t = k as f64 - 11.0;
+                    Obb { centre: [b.centre[0] + vx * t, b.centre[1] + vy * t], ..b }
+                })
+                .collect();
+            let expected = path.iter().position(|o| parry_polyline_hits(&lines, o));
+            proptest::prop_assert_eq!(rb.first_hit(path.iter().copied()), expected);
+        }
     }
 
     #[test]
