@@ -1,7 +1,7 @@
 //! Branch-free `exp` and `sin` written so that the compiler vectorises them over small fixed arrays
 //! (the 4 corners of a rectangle, the quadrature nodes). std's versions are opaque libm calls.
 //!
-//! Entry points: [`exp`], [`exp4`], [`sin_small`], [`erfc`], [`normal_tail4`] (four normal tails
+//! Entry points: [`exp`], [`exp4`], [`exp4_exact`] (four lanes, bit-identical to [`exp`]), [`sin_small`], [`erfc`], [`normal_tail4`] (four normal tails
 //! and densities at once, branch-free). Accuracy (checked in the tests against std):
 //! `exp` within 4e-16 relative on [-708, 0] (and 0 below -708, where std gives < 3.4e-308);
 //! `sin_small` within 2e-16 absolute on [-1.2, 1.2].
@@ -86,6 +86,18 @@ pub fn expn<const N: usize>(x: [f64; N]) -> [f64; N] {
     for l in 0..N {
         let ki = t[l].to_bits().wrapping_sub(ROUND_MAGIC.to_bits());
         out[l] = p[l] * f64::from_bits(ki.wrapping_add(1023) << 52);
+    }
+    out
+}
+
+/// [`exp`] of four values, lane by lane with no branch: the same operations as [`exp`] (exact 0 for
+/// arguments below -708), so the same bits, four at a time.
+#[inline(always)]
+pub fn exp4_exact(x: [f64; 4]) -> [f64; 4] {
+    let e = expn(x);
+    let mut out = [0.0; 4];
+    for l in 0..4 {
+        out[l] = if x[l] < EXP_MIN_ARG { 0.0 } else { e[l] };
     }
     out
 }
@@ -377,6 +389,23 @@ pub fn erfc(x: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn exp4_exact_is_exp_bit_for_bit() {
+        let mut x: f64 = -760.0;
+        while x < 710.0 {
+            let v = [x, x * 0.37 - 1e-3, -x.abs() * 1e-9, x + 0.5];
+            let got = exp4_exact(v);
+            for l in 0..4 {
+                assert_eq!(got[l].to_bits(), exp(v[l]).to_bits(), "{}", v[l]);
+            }
+            x += 0.0137;
+        }
+        let got = exp4_exact([f64::NAN, -708.0, -708.0000001, f64::NEG_INFINITY]);
+        assert_eq!(got[0].to_bits(), exp(f64::NAN).to_bits());
+        assert_eq!(got[1].to_bits(), exp(-708.0).to_bits());
+        assert_eq!((got[2], got[3]), (0.0, 0.0));
+    }
 
     #[test]
     fn normal_tail4_matches_libm_erfc() {

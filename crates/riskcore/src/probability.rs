@@ -326,6 +326,22 @@ pub fn tail_bound(x: f64) -> f64 {
     (e * INV_SQRT_2PI * r * (1.0 + 1e-9)).max(f64::MIN_POSITIVE)
 }
 
+/// [`tail_bound`] of four values, lane by lane: the same operations, so the same bits.
+#[inline(always)]
+fn tail_bound4(x: [f64; 4]) -> [f64; 4] {
+    let mut arg = [0.0; 4];
+    for l in 0..4 {
+        arg[l] = -0.5 * x[l] * x[l];
+    }
+    let e = crate::fastmath::exp4_exact(arg);
+    let mut out = [0.0; 4];
+    for l in 0..4 {
+        let r = PI / (((PI - 2.0) * (PI - 2.0) * x[l] * x[l] + 2.0 * PI).sqrt() + 2.0 * x[l]);
+        out[l] = (e[l] * INV_SQRT_2PI * r * (1.0 + 1e-9)).max(f64::MIN_POSITIVE);
+    }
+    out
+}
+
 /// The agent covariance [xx, xy, yy] rotated into the ego frame (R^T Sigma R with R the ego heading):
 /// (var along the ego heading, var across it, their covariance). One place, so every bound and the
 /// exact integral see bit-identical numbers.
@@ -476,6 +492,33 @@ impl QuadForm {
     }
 }
 
+impl QuadForm {
+    /// [`QuadForm::min_on`] of four rectangles, lane by lane with selects instead of branches (the
+    /// same operations, so the same bits: a clamp as two comparisons, the origin test as a select).
+    #[inline(always)]
+    fn min_on4(&self, rects: &[[f64; 4]; 4]) -> [f64; 4] {
+        let clamp = |v: f64, lo: f64, hi: f64| {
+            if v < lo {
+                lo
+            } else if v > hi {
+                hi
+            } else {
+                v
+            }
+        };
+        let mut out = [0.0; 4];
+        for l in 0..4 {
+            let [x0, x1, y0, y1] = rects[l];
+            let on_x = |x: f64| self.at(x, clamp(self.slope_y * x, y0, y1));
+            let on_y = |y: f64| self.at(clamp(self.slope_x * y, x0, x1), y);
+            let m = on_x(x0).min(on_x(x1)).min(on_y(y0)).min(on_y(y1)).max(0.0);
+            let inside = x0 <= 0.0 && 0.0 <= x1 && y0 <= 0.0 && 0.0 <= y1;
+            out[l] = if inside { 0.0 } else { m };
+        }
+        out
+    }
+}
+
 /// Rounding allowance on a computed value q of the quadratic form: the exact value lies in
 /// [q (1 - 1e-8) - 1e-9, q (1 + 1e-8) + 1e-9] (see [`QuadForm`]'s conditioning rule).
 const QUAD_REL: f64 = 1e-8;
@@ -569,30 +612,47 @@ impl Prepared {
     /// rounding). Positive.
     #[inline(always)]
     pub fn bound(&self, fp: &Footprint, a: &AgentStep, combine: Combine) -> f64 {
-        let form = QuadForm::new(&self.frame);
+        // The three points in the lanes of four-lane loops (the fourth repeats the first; lanes
+        // past `kept` are computed and ignored): the same operations per point as one point at a
+        // time, so the same bits.
+        let mut rects = [[0.0f64; 4]; 4];
+        let mut z2 = [0.0f64; 4];
+        for l in 0..4 {
+            let k = if l < 3 { l } else { 0 };
+            let d = self.offsets[k];
+            rects[l] = point_rect(fp, d[0], d[1]);
+            z2[l] = self.z2[k];
+        }
+        let density_arg = match QuadForm::new(&self.frame) {
+            Some(q) => {
+                let m = q.min_on4(&rects);
+                m.map(|m| -0.5 * (m * (1.0 - QUAD_REL) - QUAD_ABS).max(0.0))
+            }
+            None => rects.map(|r| density_exponent(a, None, &r)),
+        };
+        let half_plane = tail_bound4(z2.map(f64::sqrt));
+        let density = crate::fastmath::exp4_exact(density_arg);
         let mut total = 0.0;
-        for (d, &z2) in self.offsets.iter().zip(&self.z2).take(self.kept) {
-            let rect = &point_rect(fp, d[0], d[1]);
+        for l in 0..self.kept {
             // Either bound alone is valid. Their exponents, the half-plane's about -z²/2 - ln 2
             // (Φ(-z) <= e^(-z²/2) / 2) and the density's ln(scale) - q_min/2, usually differ by
-            // far more than the neglected factors: evaluate only the smaller one then (one
-            // exponential), both when they are within 3 of each other.
-            let density_arg = density_exponent(a, form.as_ref(), rect);
-            let half_plane = || if z2 > 0.0 { tail_bound(z2.sqrt()) } else { 1.0 };
-            let density = || a.density_scale * crate::fastmath::exp(density_arg) * (1.0 + 1e-9);
-            let bound = if density_arg.is_nan() || a.density_scale == f64::INFINITY {
-                half_plane()
-            } else if z2 <= 0.0 {
-                density()
+            // far more than the neglected factors: the smaller one is taken then, the least of
+            // both when they are within 3 of each other (the rule of the one-point code).
+            let half_plane = if z2[l] > 0.0 { half_plane[l] } else { 1.0 };
+            let density = a.density_scale * density[l] * (1.0 + 1e-9);
+            let arg = density_arg[l];
+            let bound = if arg.is_nan() || a.density_scale == f64::INFINITY {
+                half_plane
+            } else if z2[l] <= 0.0 {
+                density
             } else {
-                let gap =
-                    (-0.5 * z2 - std::f64::consts::LN_2) - (a.log_density_scale + density_arg);
+                let gap = (-0.5 * z2[l] - std::f64::consts::LN_2) - (a.log_density_scale + arg);
                 if gap < -3.0 {
-                    half_plane()
+                    half_plane
                 } else if gap > 3.0 {
-                    density()
+                    density
                 } else {
-                    half_plane().min(density())
+                    half_plane.min(density)
                 }
             };
             // Plus twice the series' truncation allowance: the bound must dominate the computed P,
@@ -803,4 +863,60 @@ fn etp(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate, etp_gate_m: f6
         }
     }
     total / 3.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A deterministic spread of numbers in [-1, 1).
+    fn sampler(seed: u64) -> impl FnMut() -> f64 {
+        let mut state = seed | 1;
+        move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+        }
+    }
+
+    #[test]
+    fn lane_bounds_are_the_one_point_bounds_bit_for_bit() {
+        let mut next = sampler(42);
+        for _ in 0..20_000 {
+            // tail bounds from 0 to far past the underflow of the exponential
+            let x = [0.0, 3.0, 20.0, 40.0].map(|s: f64| (s + 4.0 * next()).abs());
+            let got = tail_bound4(x);
+            for l in 0..4 {
+                assert_eq!(got[l].to_bits(), tail_bound(x[l]).to_bits(), "{}", x[l]);
+            }
+            // the form's minimum on rectangles around, beside and far from the origin, for
+            // correlations up to the conditioning limit
+            let (ex, ey) = (0.01 + 4.0 * next().abs(), 0.01 + 4.0 * next().abs());
+            let exy = 0.99999 * next() * (ex * ey).sqrt();
+            let frame = EgoFrame {
+                cov: (ex, ey, exy),
+                inv_ex: 1.0 / ex,
+                inv_ey: 1.0 / ey,
+            };
+            let Some(form) = QuadForm::new(&frame) else {
+                continue;
+            };
+            let mut rects = [[0.0; 4]; 4];
+            for r in rects.iter_mut() {
+                let (cx, cy) = (10.0 * next(), 10.0 * next());
+                let (hl, hw) = (0.1 + 3.0 * next().abs(), 0.1 + 1.0 * next().abs());
+                *r = [cx - hl, cx + hl, cy - hw, cy + hw];
+            }
+            let got = form.min_on4(&rects);
+            for l in 0..4 {
+                assert_eq!(
+                    got[l].to_bits(),
+                    form.min_on(rects[l]).to_bits(),
+                    "{:?}",
+                    rects[l]
+                );
+            }
+        }
+    }
 }
