@@ -392,6 +392,10 @@ pub struct ReferencePath {
     /// Per group of boxes, the box around them [min x, min y, max x, max y]: a group farther than the
     /// best distance so far is skipped whole (a two-level hierarchy).
     groups: Vec<[f64; 4]>,
+    /// Per chunk, the least distance from its box to the box of any chunk that is not a neighbour
+    /// (|k - c| > 1; +inf when there is none): the certificate of
+    /// [`ReferencePath::distance_with_hint`]'s short path.
+    clearance: Vec<f64>,
 }
 
 impl std::fmt::Debug for ReferencePath {
@@ -423,11 +427,53 @@ impl ReferencePath {
                 s[1].max(s[1] + s[3]),
             ]
         });
+        let n_chunks = segments.len().div_ceil(PATH_CHUNK);
+        let chunk_box = |c: usize| {
+            let b = &boxes[c / BOX_GROUP];
+            let l = c % BOX_GROUP;
+            [b[0][l], b[1][l], b[2][l], b[3][l]]
+        };
+        let clearance = (0..n_chunks)
+            .map(|c| {
+                let a = chunk_box(c);
+                (0..n_chunks)
+                    .filter(|k| k.abs_diff(c) > 1)
+                    .map(|k| {
+                        let b = chunk_box(k);
+                        let gx = (a[0] - b[2]).max(b[0] - a[2]).max(0.0);
+                        let gy = (a[1] - b[3]).max(b[1] - a[3]).max(0.0);
+                        gx.hypot(gy)
+                    })
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .collect();
         ReferencePath {
             segments,
             boxes,
             groups,
+            clearance,
         }
+    }
+
+    /// The squared distance of `p` to the box of chunk `c` (a lower bound of its segments').
+    #[inline]
+    fn chunk_box_d2(&self, c: usize, p: [f64; 2]) -> f64 {
+        let b = &self.boxes[c / BOX_GROUP];
+        let l = c % BOX_GROUP;
+        let dx = (b[0][l] - p[0]).max(p[0] - b[2][l]).max(0.0);
+        let dy = (b[1][l] - p[1]).max(p[1] - b[3][l]).max(0.0);
+        dx * dx + dy * dy
+    }
+
+    /// The least squared distance of `p` to the segments of chunk `c`.
+    #[inline]
+    fn chunk_d2(&self, c: usize, p: [f64; 2]) -> f64 {
+        let start = c * PATH_CHUNK;
+        let end = (start + PATH_CHUNK).min(self.segments.len());
+        self.segments[start..end]
+            .iter()
+            .map(|s| segment_distance2(s, p))
+            .fold(f64::INFINITY, |a, b| if b < a { b } else { a })
     }
 
     /// Unsigned distance of `p` to the path (m).
@@ -441,17 +487,29 @@ impl ReferencePath {
     /// The result does not depend on the hint.
     pub fn distance_with_hint(&self, p: [f64; 2], hint: &std::cell::Cell<usize>) -> f64 {
         let n_chunks = self.segments.len().div_ceil(PATH_CHUNK);
-        let chunk_d2 = |c: usize| {
-            let start = c * PATH_CHUNK;
-            let end = (start + PATH_CHUNK).min(self.segments.len());
-            self.segments[start..end]
-                .iter()
-                .map(|s| segment_distance2(s, p))
-                .fold(f64::INFINITY, |a, b| if b < a { b } else { a })
-        };
         let first = hint.get().min(n_chunks - 1);
-        let mut best = chunk_d2(first);
+        // The short path: the hint's chunk and its two neighbours (each only when its box is
+        // nearer than the best so far). Every other chunk k lies at least clearance - delta from
+        // p (delta: p's distance to the hint's box; the triangle inequality through the point of
+        // that box nearest p), so if d + delta <= clearance none of them is nearer than d (with a
+        // margin far above the rounding of these sums). Else the full search below.
+        let mut best = self.chunk_d2(first, p);
         let mut best_chunk = first;
+        for k in [first.wrapping_sub(1), first + 1] {
+            if k < n_chunks && self.chunk_box_d2(k, p) < best {
+                let d = self.chunk_d2(k, p);
+                if d < best {
+                    (best, best_chunk) = (d, k);
+                }
+            }
+        }
+        let (d, delta) = (best.sqrt(), self.chunk_box_d2(first, p).sqrt());
+        if d + delta <= self.clearance[first] * (1.0 - 1e-12) - 1e-12 {
+            hint.set(best_chunk);
+            return d;
+        }
+        // The full search, from the best found so far (chunks already visited give no smaller d).
+        let chunk_d2 = |c: usize| self.chunk_d2(c, p);
         // Plain comparisons, not f64::max (whose NaN rules cost several instructions each): the
         // coordinates are validated finite, and a padding box's infinities compare as they should.
         let gap = |lo: f64, hi: f64, x: f64| {
@@ -657,6 +715,46 @@ mod tests {
                 brute(p),
                 "{p:?} with a hint"
             );
+        }
+        // Queries that follow the path (the hint right, the short path taken), on the winding path
+        // and on a hairpin whose two legs run 3 m apart (small clearances: the certificate must
+        // fail there and the full search decide).
+        let hairpin = ndarray::Array2::from_shape_fn((161, 2), |(i, c)| {
+            let s = i as f64 * 0.5;
+            let (x, y) = if s <= 40.0 {
+                (s, 0.0)
+            } else {
+                let a = (s - 40.0) / 1.5; // half a turn of radius 1.5 m over 4.7 m
+                if a <= std::f64::consts::PI {
+                    (40.0 + 1.5 * a.sin(), 1.5 - 1.5 * a.cos())
+                } else {
+                    (40.0 - (s - 40.0 - 1.5 * std::f64::consts::PI), 3.0)
+                }
+            };
+            if c == 0 { x } else { y }
+        });
+        for path in [&path, &hairpin] {
+            let rp = ReferencePath::new(&path.view());
+            let k = path.nrows();
+            let brute = |p: [f64; 2]| {
+                (1..k)
+                    .map(|i| {
+                        let a = [path[[i - 1, 0]], path[[i - 1, 1]]];
+                        let d = [path[[i, 0]] - a[0], path[[i, 1]] - a[1]];
+                        let l2 = d[0] * d[0] + d[1] * d[1];
+                        let inv = if l2 > 0.0 { 1.0 / l2 } else { 0.0 };
+                        segment_distance2(&[a[0], a[1], d[0], d[1], inv], p)
+                    })
+                    .fold(f64::INFINITY, f64::min)
+                    .sqrt()
+            };
+            let hint = std::cell::Cell::new(0);
+            for i in 0..k {
+                for off in [-2.0, -0.7, 0.0, 0.4, 1.6] {
+                    let p = [path[[i, 0]] + 0.3 * off, path[[i, 1]] + off];
+                    assert_eq!(rp.distance_with_hint(p, &hint), brute(p), "{p:?}");
+                }
+            }
         }
         // A repeated vertex (a degenerate segment) is a point.
         let path = array![[0.0, 0.0], [0.0, 0.0], [4.0, 0.0]];
