@@ -9,7 +9,8 @@
 //! - [`RoadBoundary`]: the boundary polylines of one scene, built once ([`RoadBoundary::new`]);
 //!   [`RoadBoundary::first_hit`] gives the first step at which the ego box touches any of them.
 //!   A polyline has no interior: only touching or crossing a line counts. Our own separating-axis
-//!   test over chunk boxes decides, parry's cuboid-segment test only at tangencies (within 1e-9 m).
+//!   test over chunk boxes decides, parry's only near tangencies (within 1e-6 m, ten times its
+//!   own tolerance).
 //! - [`ReferencePath`]: the planner's reference path; [`ReferencePath::distance`] of a point to it.
 
 use ndarray::ArrayView2;
@@ -139,9 +140,11 @@ fn chunk_boxes(n: usize, seg_box: impl Fn(usize) -> [f64; 4]) -> (ChunkBoxes, Ve
 type ChunkBoxes = Vec<[[f64; BOX_GROUP]; 4]>;
 
 /// Half-width (m) of the band around zero separation in which [`RoadBoundary::hits`] leaves the
-/// decision to parry's exact cuboid-segment test: outside it the separating-axis margin (computed
-/// with rounding errors of about 1e-13 m on map coordinates of hundreds of metres) decides alone.
-const TOUCH_BAND: f64 = 1e-9;
+/// decision to parry's cuboid-polyline test: outside it the separating-axis gap (computed with
+/// rounding errors of about 1e-13 m on map coordinates of hundreds of metres) decides alone. parry
+/// counts a box up to about 1e-7 m away as touching (its tolerance; measured in the tests), so the
+/// band is ten times that: every answer stays parry's.
+const TOUCH_BAND: f64 = 1e-6;
 
 /// The road boundary of one scene: every polyline's segments (polylines have no interior: only
 /// touching or crossing a line counts), with chunk boxes in a two-level hierarchy like
@@ -149,8 +152,8 @@ const TOUCH_BAND: f64 = 1e-9;
 ///
 /// A box and a segment are tested by the separating-axis theorem on the box's two axes and the
 /// segment's normal (complete in 2-D for a segment against a rectangle). Where the largest
-/// separation lies within [`TOUCH_BAND`] of zero (a tangency, up to rounding), parry2d-f64's exact
-/// cuboid-segment intersection test decides, so every answer is parry's: the previous code asked
+/// separation lies within [`TOUCH_BAND`] of zero (a tangency, up to parry's tolerance), parry2d-f64's
+/// cuboid-polyline intersection test decides, so every answer is parry's: the previous code asked
 /// parry for every polyline, which cost 14 % of a planning cycle (its BVH traversal and GJK per
 /// query).
 #[derive(Clone)]
@@ -335,6 +338,19 @@ fn segment_hits(b: &Obb, s: &[f64; 6]) -> bool {
 /// them, none on a complete axis set means they touch.
 #[inline]
 fn box_segment_sat(b: &Obb, s: &[f64; 6]) -> Sat {
+    let sep = sat_separation(b, s);
+    if sep > TOUCH_BAND {
+        Sat::Apart
+    } else if sep < -TOUCH_BAND {
+        Sat::Touch
+    } else {
+        Sat::Unsure
+    }
+}
+
+/// The largest signed gap of [`box_segment_sat`] (m; positive: apart).
+#[inline]
+fn sat_separation(b: &Obb, s: &[f64; 6]) -> f64 {
     let [hl, hw] = b.half_extents;
     let (ax, ay) = (s[0] - b.centre[0], s[1] - b.centre[1]);
     let (bx, by) = (s[2] - b.centre[0], s[3] - b.centre[1]);
@@ -350,13 +366,7 @@ fn box_segment_sat(b: &Obb, s: &[f64; 6]) -> Sat {
         let r = hl * (b.cos * nx + b.sin * ny).abs() + hw * (-b.sin * nx + b.cos * ny).abs();
         sep = sep.max((ax * nx + ay * ny).abs() - r);
     }
-    if sep > TOUCH_BAND {
-        Sat::Apart
-    } else if sep < -TOUCH_BAND {
-        Sat::Touch
-    } else {
-        Sat::Unsure
-    }
+    sep
 }
 
 /// parry2d-f64's exact test of the box against the segment as a one-segment polyline (touching
@@ -654,6 +664,57 @@ mod tests {
             let expected = path.iter().position(|o| parry_polyline_hits(&lines, o));
             proptest::prop_assert_eq!(rb.first_hit(path.iter().copied()), expected);
         }
+    }
+
+    /// parry calls a box touching up to about 1e-7 m away from a segment (its tolerance): the
+    /// boundary must keep parry's answer there, so [`TOUCH_BAND`] (1e-6 m) hands every such case to
+    /// parry. Boxes at gaps from -1e-6 to 2e-6 m beside segments of every direction, side-on or at a
+    /// corner.
+    #[test]
+    fn road_boundary_keeps_parrys_answer_within_its_tolerance() {
+        let mut next = {
+            let mut state = 12345u64;
+            move || {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                (state >> 11) as f64 / (1u64 << 53) as f64
+            }
+        };
+        let mut parry_touch_apart = 0;
+        for gap in [
+            -1e-6, -1e-9, 0.0, 1e-10, 1e-9, 1e-8, 5e-8, 1e-7, 1.2e-7, 5e-7, 1e-6, 2e-6,
+        ] {
+            for _ in 0..3000 {
+                let (ax, ay) = (next() * 200.0 - 100.0, next() * 200.0 - 100.0);
+                let ang = next() * 6.3;
+                let (ux, uy) = (ang.cos(), ang.sin());
+                let len = 1.0 + next() * 10.0;
+                let line = ndarray::array![[ax, ay], [ax + len * ux, ay + len * uy]];
+                let yaw = if next() < 0.5 {
+                    ang
+                } else {
+                    ang + next() * 6.3
+                };
+                let b0 = Obb::new([0.0, 0.0], yaw, 4.5, 1.8);
+                // the box's support along the segment's normal, placed `gap` beyond the segment
+                let (nx, ny) = (-uy, ux);
+                let r = b0.projected_radius([nx, ny]);
+                let mid = [ax + 0.5 * len * ux, ay + 0.5 * len * uy];
+                let b = Obb {
+                    centre: [mid[0] + nx * (r + gap), mid[1] + ny * (r + gap)],
+                    ..b0
+                };
+                let parry = parry_polyline_hits(std::slice::from_ref(&line), &b);
+                let rb = RoadBoundary::new(&[line.view()]);
+                assert_eq!(rb.hits(&b), parry, "gap {gap:e}, {b:?}, {line:?}");
+                if parry && sat_separation(&b, &rb.segments[0]) > 0.0 {
+                    parry_touch_apart += 1;
+                }
+            }
+        }
+        // the case this guards: parry says touching where the exact separation is positive
+        assert!(parry_touch_apart > 1000, "{parry_touch_apart}");
     }
 
     #[test]
