@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Benchmark of candidate scoring: the Rust core against the references and the Frenetix peer.
 
-Per workload of ``workloads.py`` (intersection, multimodal, dense) it times
+Per workload of ``workloads.py`` (stress, multimodal, dense) and recorded planning cycle it times
 - ``irpred.score_candidates`` (the Rust core) with 1 and 2 threads,
 - the vectorised NumPy reference (``reference_numpy.score``),
 - the per-call SciPy reference (``reference_scipy``): a random sample of elements is timed and the
@@ -9,9 +9,14 @@ Per workload of ``workloads.py`` (intersection, multimodal, dense) it times
 - Frenetix 0.4.0's ``CalculateCollisionProbabilityFast`` on the same sampling grid, path and
   predictions: the collision cost alone = evaluation with the cost minus evaluation without it
   (FillCoordinates only), concurrent (its 2-worker pool) and sequential,
-and prints median/min wall times and the ratios against the targets:
-intersection <= 10 ms median; dense >= 4 million (c, j, m, t) evaluations/s; >= 30x the NumPy
-reference; >= 1000x the per-call SciPy reference; faster than Frenetix's collision cost alone.
+timed **interleaved**: every repeat round calls each contender once, in an order rotated from round to
+round, so that the machine's drifts and noise hit all of them alike (a contender with fewer repeats,
+NumPy and Frenetix, takes part in the first rounds only); each call's wall time and the process's CPU
+time (all threads, ``time.process_time``) are recorded. It prints median/min wall times, median CPU
+times and the ratios against the targets (on wall times):
+stress <= 10 ms median; each recorded planning cycle <= 20 ms; dense >= 15 million (c, j, m, t)
+evaluations/s; >= 30x the NumPy reference; >= 1000x the per-call SciPy reference; >= 50x Frenetix's
+collision cost alone (the ``TARGET_*`` constants below).
 
 Usage (from the repository root):
     .venv/bin/python benches/bench_scoring.py [--quick] [--markdown benches/README-table.md]
@@ -57,9 +62,10 @@ FRENETIX_OFF_CENTER = 0.5
 
 @dataclass
 class Timing:
-    """Wall times in ms of repeated calls."""
+    """Wall and CPU times in ms of repeated calls (CPU: the whole process, every thread)."""
 
     ms: list[float] = field(default_factory=list)
+    cpu_ms: list[float] = field(default_factory=list)
     note: str = ""
 
     @property
@@ -70,19 +76,44 @@ class Timing:
     def min(self) -> float:
         return min(self.ms) if self.ms else math.nan
 
+    @property
+    def cpu_median(self) -> float:
+        return statistics.median(self.cpu_ms) if self.cpu_ms else math.nan
 
-def time_calls(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> Timing:
-    """Wall time of ``fn()`` over ``repeats`` calls after ``warmup`` untimed ones (GC paused)."""
-    for _ in range(warmup):
-        fn()
-    out = Timing()
+
+@dataclass
+class Contender:
+    """One timed call of an interleaved comparison: ``run()`` is timed, ``setup()`` (untimed) runs
+    before each call; ``repeats`` timed calls after ``warmup`` untimed ones."""
+
+    name: str
+    run: Callable[[], Any]
+    repeats: int
+    warmup: int = 1
+    setup: Callable[[], Any] | None = None
+
+
+def time_interleaved(contenders: list[Contender]) -> dict[str, Timing]:
+    """Round r calls every contender that still has calls left once, the order rotated by r (so no
+    contender always runs first or after the same one); GC paused while timing."""
+    out = {c.name: Timing() for c in contenders}
+    rounds = max(c.warmup + c.repeats for c in contenders)
     gc.collect()
     gc.disable()
     try:
-        for _ in range(repeats):
-            start = time.perf_counter()
-            fn()
-            out.ms.append(1e3 * (time.perf_counter() - start))
+        for r in range(rounds):
+            k = r % len(contenders)
+            for c in contenders[k:] + contenders[:k]:
+                if r >= c.warmup + c.repeats:
+                    continue
+                if c.setup is not None:
+                    c.setup()
+                wall, cpu = time.perf_counter(), time.process_time()
+                c.run()
+                wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+                if r >= c.warmup:
+                    out[c.name].ms.append(1e3 * wall)
+                    out[c.name].cpu_ms.append(1e3 * cpu)
     finally:
         gc.enable()
     return out
@@ -91,14 +122,14 @@ def time_calls(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> Timing:
 # ------------------------------------------------------------------------------------- rust
 
 
-def rust_timing(w: workloads.Workload, threads: int, repeats: int) -> Timing:
+def rust_contenders(kwargs: dict[str, Any], repeats: int) -> tuple[list[Contender], str]:
+    """The Rust core on 1 and 2 threads, or none and the reason when the extension is not built."""
     try:
-        import irpred
         from irpred import _riskcore  # noqa: F401
     except ImportError as exc:
-        return Timing(note=f"n/a (irpred._riskcore not built: {exc})")
-    kwargs = w.score_kwargs()
-    return time_calls(lambda: irpred.score_candidates(**kwargs, num_threads=threads), repeats)
+        return [], f"n/a (irpred._riskcore not built: {exc})"
+    return [Contender(f"rust{threads}", lambda threads=threads: irpred.score_candidates(**kwargs, num_threads=threads),
+                      repeats) for threads in (1, 2)], ""
 
 
 # ---------------------------------------------------------------------------------- frenetix
@@ -125,15 +156,18 @@ def _frenetix_predictions(frenetix: Any, w: workloads.Workload, factory: Callabl
     return preds
 
 
-def frenetix_timing(w: workloads.Workload, factory: Callable[..., workloads.Workload], repeats: int) -> dict[str, Timing]:
-    """Collision cost alone (fill+prob minus fill), concurrent and sequential, on w's grid."""
+def frenetix_contenders(w: workloads.Workload, factory: Callable[..., workloads.Workload], repeats: int
+                        ) -> tuple[list[Contender], str]:
+    """Frenetix's evaluation with and without its collision cost, concurrent (its 2-worker pool) and
+    sequential, on w's grid: four contenders (``fx-{mode}-fill``, ``fx-{mode}-prob``) whose per-round
+    difference is the collision cost alone (see :func:`frenetix_cost`); none and the reason when
+    frenetix is not installed."""
     try:
         import frenetix
         from frenetix.trajectory_functions import FillCoordinates
         from frenetix.trajectory_functions import cost_functions as cf
     except ImportError as exc:
-        na = Timing(note=f"n/a (frenetix not installed: {exc}; pip install '.[bench]')")
-        return {"concurrent": na, "sequential": na}
+        return [], f"n/a (frenetix not installed: {exc}; pip install '.[bench]')"
     path = w.path
     ccs = frenetix.CoordinateSystemWrapper(np.ascontiguousarray(path.xy))
     p, _, _, th, _ = path.frame(np.array(workloads.EGO_S0))
@@ -160,21 +194,29 @@ def frenetix_timing(w: workloads.Workload, factory: Callable[..., workloads.Work
                 FRENETIX_OFF_CENTER))
         return h
 
-    out: dict[str, Timing] = {}
+    out = []
     for mode in ("concurrent", "sequential"):
-        evals: dict[bool, list[float]] = {False: [], True: []}
         for with_prob in (False, True):
             h = handler(with_prob)
             run = h.evaluate_all_current_functions_concurrent if mode == "concurrent" else h.evaluate_all_current_functions
-            for r in range(repeats + 1):
-                h.generate_trajectories(matrix, False)
-                start = time.perf_counter()
-                run(True)
-                if r:  # the first call is a warm-up
-                    evals[with_prob].append(1e3 * (time.perf_counter() - start))
-            del h
-        base = statistics.median(evals[False])
-        out[mode] = Timing([v - base for v in evals[True]], note=f"fill alone {base:.1f} ms subtracted")
+            # a fresh set of trajectories before each (untimed) evaluation, as Frenetix's planner does
+            out.append(Contender(f"fx-{mode}-{'prob' if with_prob else 'fill'}", lambda run=run: run(True), repeats,
+                                 setup=lambda h=h: h.generate_trajectories(matrix, False)))
+    return out, ""
+
+
+def frenetix_cost(times: dict[str, Timing], note: str) -> dict[str, Timing]:
+    """Frenetix's collision cost alone per mode: each round's evaluation with the cost minus that
+    round's evaluation without it (wall and CPU), from :func:`frenetix_contenders`' timings."""
+    out = {}
+    for mode in ("concurrent", "sequential"):
+        fill, prob = times.get(f"fx-{mode}-fill"), times.get(f"fx-{mode}-prob")
+        if fill is None or prob is None:
+            out[mode] = Timing(note=note or "skipped")
+            continue
+        out[mode] = Timing([b - a for a, b in zip(fill.ms, prob.ms, strict=True)],
+                           [b - a for a, b in zip(fill.cpu_ms, prob.cpu_ms, strict=True)],
+                           note=f"fill alone {fill.median:.1f} ms subtracted round by round")
     return out
 
 
@@ -205,25 +247,29 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
         print(f"\n=== {name}: {c} candidates x {n} agents x {m} modes x {t} steps = {w.evaluations:,} evaluations ===",
               flush=True)
         row: dict[str, Any] = dict(name=name, shape=w.shape, evaluations=w.evaluations)
-        row["rust1"] = rust_timing(w, 1, args.repeats)
-        row["rust2"] = rust_timing(w, 2, args.repeats)
+        kwargs = w.score_kwargs()
+        contenders, rust_note = rust_contenders(kwargs, args.repeats)
+        contenders.append(Contender("numpy", lambda kwargs=kwargs: reference_numpy.score(**kwargs), args.numpy_repeats,
+                                    warmup=0))
+        if args.skip_frenetix:
+            fx, fx_note = [], "skipped"
+        else:
+            fx, fx_note = frenetix_contenders(w, factory, args.frenetix_repeats)
+        times = time_interleaved(contenders + fx)
+        for label in ("rust1", "rust2"):
+            row[label] = times.get(label, Timing(note=rust_note))
+        row["numpy"] = times["numpy"]
+        row["frenetix"] = frenetix_cost(times, fx_note)
         print(f"rust 1 thread  median/min ms: {_fmt_ms(row['rust1'])}", flush=True)
         print(f"rust 2 threads median/min ms: {_fmt_ms(row['rust2'])}", flush=True)
-        kwargs = w.score_kwargs()
-        row["numpy"] = time_calls(lambda: reference_numpy.score(**kwargs), args.numpy_repeats, warmup=0)
         print(f"numpy reference median/min ms: {_fmt_ms(row['numpy'])}", flush=True)
+        for mode, tm in row["frenetix"].items():
+            print(f"frenetix collision cost alone ({mode}) median/min ms: {_fmt_ms(tm)}", flush=True)
         sc = reference_scipy.time_per_call(w, n_samples=args.scipy_samples)
         row["scipy"] = sc
         print(f"per-call scipy: {1e6 * sc.seconds_per_live:.0f} us per integrated element ({sc.n_live:,}), "
               f"{1e6 * sc.seconds_per_gated:.1f} us per gated element ({sc.n_gated:,}); EXTRAPOLATED from "
               f"{sc.n_timed} timed elements: {sc.extrapolated_seconds:.1f} s", flush=True)
-        if args.skip_frenetix:
-            na = Timing(note="skipped")
-            row["frenetix"] = {"concurrent": na, "sequential": na}
-        else:
-            row["frenetix"] = frenetix_timing(w, factory, args.frenetix_repeats)
-        for mode, tm in row["frenetix"].items():
-            print(f"frenetix collision cost alone ({mode}) median/min ms: {_fmt_ms(tm)}", flush=True)
         results.append(row)
     if args.planning:
         results.extend(run_planning(args))
@@ -247,11 +293,15 @@ def run_planning(args: argparse.Namespace) -> list[dict[str, Any]]:
         name = f"planning/{path.stem}"
         print(f"\n=== {name}: {c} candidates x {n} agents x {m} modes x {t} steps ===", flush=True)
         row: dict[str, Any] = dict(name=name, shape=(c, n, m, t), evaluations=c * n * m * t, scipy=None, frenetix=None)
-        for label, threads in (("rust1", 1), ("rust2", 2)):
-            row[label] = time_calls(lambda: irpred.score_candidates(**kw, num_threads=threads), args.repeats)
-            print(f"{label} median/min ms: {_fmt_ms(row[label])}", flush=True)
         risk_only = {k: v for k, v in kw.items() if k not in ("road_boundary", "reference_path", "config")}
-        row["numpy"] = time_calls(lambda: reference_numpy.score(**risk_only), args.numpy_repeats, warmup=0)
+        contenders, rust_note = rust_contenders(kw, args.repeats)
+        contenders.append(Contender("numpy", lambda risk_only=risk_only: reference_numpy.score(**risk_only),
+                                    args.numpy_repeats, warmup=0))
+        times = time_interleaved(contenders)
+        for label in ("rust1", "rust2"):
+            row[label] = times.get(label, Timing(note=rust_note))
+            print(f"{label} median/min ms: {_fmt_ms(row[label])}", flush=True)
+        row["numpy"] = times["numpy"]
         print(f"numpy reference median/min ms: {_fmt_ms(row['numpy'])}", flush=True)
         rows.append(row)
     return rows
@@ -273,7 +323,16 @@ def table(results: list[dict[str, Any]], quick: bool) -> list[str]:
             f"{_cell(r['numpy'])} | {sc} | {_cell(fr['sequential']) if fr else 'n/a'} | "
             f"{_cell(fr['concurrent']) if fr else 'n/a'} |"
         )
-    lines += ["", "Times in ms, median / min. Ratios against the targets (Rust median, best thread count):", "",
+    lines += ["", "Wall times in ms, median / min, of calls interleaved round by round. CPU time of the whole "
+              "process (every thread) per call, median ms:", "",
+              "| workload | Rust 1 thr | Rust 2 thr | NumPy ref | Frenetix cost, 1 thr | Frenetix cost, 2 thr |",
+              "|---|---|---|---|---|---|"]
+    for r in results:
+        fr = r.get("frenetix")
+        cells = [r["rust1"], r["rust2"], r["numpy"]] + ([fr["sequential"], fr["concurrent"]] if fr else [None, None])
+        lines.append(f"| {r['name']} | " + " | ".join(
+            f"{t.cpu_median:.1f}" if t is not None and t.cpu_ms else "n/a" for t in cells) + " |")
+    lines += ["", "Ratios against the targets (wall time, Rust median, best thread count):", "",
               "| workload | check | value | target | met |", "|---|---|---|---|---|"]
     for r in results:
         rust = min(r["rust1"].median, r["rust2"].median) if r["rust1"].ms else math.nan

@@ -30,5 +30,6 @@ def test_bench_script_runs_end_to_end(tmp_path: Path) -> None:
     for name in workloads.WORKLOADS:
         assert f"| {name} |" in text
     assert "x NumPy reference" in text and "EXTRAPOLATED" in proc.stdout
+    assert "CPU time of the whole process" in text  # the interleaved runs' CPU-time table
     has_core = importlib.util.find_spec("irpred._riskcore") is not None
     assert ("irpred._riskcore not built" in proc.stdout) != has_core
