@@ -38,11 +38,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 import workloads  # (benches/, the script's own folder)
 
 import irpred
 from irpred.testing import reference_numpy, reference_scipy
+
+FloatArray = NDArray[np.float64]
 
 # The targets of issue 10 (2-core machine, best thread count).
 TARGET_INTERSECTION_MS = 10.0
@@ -157,21 +160,27 @@ def _frenetix_predictions(frenetix: Any, w: workloads.Workload, factory: Callabl
 
 
 def frenetix_contenders(w: workloads.Workload, factory: Callable[..., workloads.Workload], repeats: int
-                        ) -> tuple[list[Contender], str]:
+                        ) -> tuple[list[Contender], str, FloatArray | None]:
     """Frenetix's evaluation with and without its collision cost, concurrent (its 2-worker pool) and
     sequential, on w's grid: four contenders (``fx-{mode}-fill``, ``fx-{mode}-prob``) whose per-round
-    difference is the collision cost alone (see :func:`frenetix_cost`); none and the reason when
-    frenetix is not installed."""
+    difference is the collision cost alone (see :func:`frenetix_cost`), and Frenetix's own
+    trajectories as irpred ego states (:func:`frenetix_ego_states`); none and the reason when
+    frenetix is not installed.
+
+    Frenetix plans the rear axle, FRENETIX_WB_REAR behind the centre (its collision cost shifts the
+    box forward by that much): its start state is the workload's ego centre moved back by it, so
+    that both start with the same car in the same place."""
     try:
         import frenetix
         from frenetix.trajectory_functions import FillCoordinates
         from frenetix.trajectory_functions import cost_functions as cf
     except ImportError as exc:
-        return [], f"n/a (frenetix not installed: {exc}; pip install '.[bench]')"
+        return [], f"n/a (frenetix not installed: {exc}; pip install '.[bench]')", None
     path = w.path
     ccs = frenetix.CoordinateSystemWrapper(np.ascontiguousarray(path.xy))
     p, _, _, th, _ = path.frame(np.array(workloads.EGO_S0))
-    x0 = frenetix.CartesianPlannerState(np.asarray(p, float), float(th), workloads.EGO_V0, 0.0, 0.0)
+    rear = np.asarray(p, float) - FRENETIX_WB_REAR * np.array([math.cos(float(th)), math.sin(float(th))])
+    x0 = frenetix.CartesianPlannerState(rear, float(th), workloads.EGO_V0, 0.0, 0.0)
     init = frenetix.compute_initial_state(coordinate_system=ccs, x_0=x0, wheelbase=FRENETIX_WHEELBASE,
                                           low_velocity_mode=False)
     rows = w.grid.rows()
@@ -202,7 +211,24 @@ def frenetix_contenders(w: workloads.Workload, factory: Callable[..., workloads.
             # a fresh set of trajectories before each (untimed) evaluation, as Frenetix's planner does
             out.append(Contender(f"fx-{mode}-{'prob' if with_prob else 'fill'}", lambda run=run: run(True), repeats,
                                  setup=lambda h=h: h.generate_trajectories(matrix, False)))
-    return out, ""
+    return out, "", frenetix_ego_states(handler(False), matrix, w.shape[3])
+
+
+def frenetix_ego_states(handler: Any, matrix: FloatArray, n_steps: int) -> FloatArray:
+    """Frenetix's trajectories of the sampling ``matrix`` (one per row, in row order) as (C, T, 4)
+    centre states x, y, yaw, speed for irpred: its poses 1..T (pose 0 is the start), the rear axle
+    moved forward by FRENETIX_WB_REAR along the heading."""
+    handler.generate_trajectories(matrix, False)
+    handler.evaluate_all_current_functions(True)
+    out = np.full((len(matrix), n_steps, 4), np.nan)
+    for traj in handler.get_sorted_trajectories():
+        c = traj.cartesian
+        x, y, yaw, v = (np.asarray(a, dtype=np.float64)[1:n_steps + 1] for a in (c.x, c.y, c.theta, c.v))
+        out[traj.uniqueId] = np.stack([x + FRENETIX_WB_REAR * np.cos(yaw), y + FRENETIX_WB_REAR * np.sin(yaw),
+                                       yaw, v], axis=-1)
+    if not np.all(np.isfinite(out)):
+        raise RuntimeError("frenetix: a trajectory is missing or shorter than the horizon")
+    return out
 
 
 def frenetix_cost(times: dict[str, Timing], note: str) -> dict[str, Timing]:
@@ -252,16 +278,21 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
         contenders.append(Contender("numpy", lambda kwargs=kwargs: reference_numpy.score(**kwargs), args.numpy_repeats,
                                     warmup=0))
         if args.skip_frenetix:
-            fx, fx_note = [], "skipped"
+            fx, fx_note, fx_states = [], "skipped", None
         else:
-            fx, fx_note = frenetix_contenders(w, factory, args.frenetix_repeats)
+            fx, fx_note, fx_states = frenetix_contenders(w, factory, args.frenetix_repeats)
+        if fx_states is not None:  # the core on Frenetix's own trajectories: identical inputs
+            same, _ = rust_contenders({**kwargs, "ego_states": fx_states}, args.repeats)
+            fx += [Contender(c.name + "-fx", c.run, c.repeats) for c in same]
         times = time_interleaved(contenders + fx)
-        for label in ("rust1", "rust2"):
-            row[label] = times.get(label, Timing(note=rust_note))
+        for label in ("rust1", "rust2", "rust1-fx", "rust2-fx"):
+            row[label] = times.get(label, Timing(note=rust_note or fx_note))
         row["numpy"] = times["numpy"]
         row["frenetix"] = frenetix_cost(times, fx_note)
         print(f"rust 1 thread  median/min ms: {_fmt_ms(row['rust1'])}", flush=True)
         print(f"rust 2 threads median/min ms: {_fmt_ms(row['rust2'])}", flush=True)
+        print(f"rust on Frenetix's trajectories, 1 / 2 threads median/min ms: {_fmt_ms(row['rust1-fx'])}; "
+              f"{_fmt_ms(row['rust2-fx'])}", flush=True)
         print(f"numpy reference median/min ms: {_fmt_ms(row['numpy'])}", flush=True)
         for mode, tm in row["frenetix"].items():
             print(f"frenetix collision cost alone ({mode}) median/min ms: {_fmt_ms(tm)}", flush=True)
@@ -311,8 +342,8 @@ def table(results: list[dict[str, Any]], quick: bool) -> list[str]:
     """The summary as Markdown lines."""
     lines = [
         "| workload | C x N x M x T | Rust 1 thr | Rust 2 thr | NumPy ref | per-call SciPy (extrapolated) | "
-        "Frenetix cost, 1 thr | Frenetix cost, 2 thr |",
-        "|---|---|---|---|---|---|---|---|",
+        "Frenetix cost, 1 thr | Frenetix cost, 2 thr | Rust on Frenetix's trajectories, 1 / 2 thr |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         c, n, m, t = r["shape"]
@@ -321,7 +352,8 @@ def table(results: list[dict[str, Any]], quick: bool) -> list[str]:
         lines.append(
             f"| {r['name']} | {c} x {n} x {m} x {t} | {_cell(r['rust1'])} | {_cell(r['rust2'])} | "
             f"{_cell(r['numpy'])} | {sc} | {_cell(fr['sequential']) if fr else 'n/a'} | "
-            f"{_cell(fr['concurrent']) if fr else 'n/a'} |"
+            f"{_cell(fr['concurrent']) if fr else 'n/a'} | "
+            f"{_cell(r['rust1-fx']) + ' ; ' + _cell(r['rust2-fx']) if fr and r['rust1-fx'].ms else 'n/a'} |"
         )
     lines += ["", "Wall times in ms, median / min, of calls interleaved round by round. CPU time of the whole "
               "process (every thread) per call, median ms:", "",
@@ -352,9 +384,10 @@ def table(results: list[dict[str, Any]], quick: bool) -> list[str]:
         for mode, thr in (("sequential", "rust1"), ("concurrent", "rust2")):
             if r.get("frenetix") is None:
                 continue
-            ratio = _ratio(r["frenetix"][mode].median, r[thr].median)
-            checks.append((f"x Frenetix collision cost ({thr[-1]} thr)", ratio, f">= {TARGET_VS_FRENETIX:g}",
-                           ratio >= TARGET_VS_FRENETIX))
+            # on identical inputs: the core scoring Frenetix's own trajectories
+            ratio = _ratio(r["frenetix"][mode].median, r[thr + "-fx"].median)
+            checks.append((f"x Frenetix collision cost ({thr[-1]} thr, same trajectories)", ratio,
+                           f">= {TARGET_VS_FRENETIX:g}", ratio >= TARGET_VS_FRENETIX))
         for label, value, target, met in checks:
             shown = "n/a" if math.isnan(value) else (f"{value:,.0f}" if value >= 100 else f"{value:.2f}")
             lines.append(f"| {r['name']} | {label} | {shown} | {target} | {'yes' if met else ('n/a' if math.isnan(value) else 'NO')} |")
@@ -362,9 +395,11 @@ def table(results: list[dict[str, Any]], quick: bool) -> list[str]:
               f"{platform.python_version()}, NumPy {np.__version__}." + (" QUICK run (tiny workloads): not a measurement." if quick else ""),
               "Per-call SciPy: a random sample of integrated and of gated elements was timed and multiplied by the "
               "exact counts of each (it is never run in full).",
-              "Frenetix: same Frenet grid, path, start state and predictions (one PredictedObject per agent and mode); "
-              "its trajectories are its own polynomials from its rear-axle reference; the collision cost alone is "
-              "the evaluation with CalculateCollisionProbabilityFast minus FillCoordinates alone."]
+              "Frenetix: same Frenet grid, path, start (its rear axle 1.4 m behind the ego centre) and predictions "
+              "(one PredictedObject per agent and mode); the collision cost alone is the evaluation with "
+              "CalculateCollisionProbabilityFast minus FillCoordinates alone, round by round. Its trajectories are "
+              "its own polynomials of the rear axle; the Frenetix ratios compare it with the core scoring those very "
+              "trajectories (moved to the centre), the last column."]
     return lines
 
 

@@ -16,6 +16,10 @@ REPO = Path(__file__).resolve().parents[1]
 BENCHES = REPO / "benches"
 
 
+def has_core_module() -> bool:
+    return importlib.util.find_spec("irpred._riskcore") is not None
+
+
 def test_bench_script_runs_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "bench.md"
     # the subprocess must import the very irpred package this test process imports (installed or in-tree)
@@ -31,5 +35,8 @@ def test_bench_script_runs_end_to_end(tmp_path: Path) -> None:
         assert f"| {name} |" in text
     assert "x NumPy reference" in text and "EXTRAPOLATED" in proc.stdout
     assert "CPU time of the whole process" in text  # the interleaved runs' CPU-time table
-    has_core = importlib.util.find_spec("irpred._riskcore") is not None
+    if importlib.util.find_spec("frenetix") is not None and has_core_module():
+        # the Frenetix ratio is on identical inputs: the core scoring Frenetix's own trajectories
+        assert "same trajectories" in text and "rust on Frenetix's trajectories" in proc.stdout
+    has_core = has_core_module()
     assert ("irpred._riskcore not built" in proc.stdout) != has_core
