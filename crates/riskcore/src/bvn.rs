@@ -809,6 +809,7 @@ pub fn bvn_rectangle(lower: [f64; 2], upper: [f64; 2], mean: [f64; 2], cov: [[f6
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_support::Xorshift;
 
     #[test]
     fn orthant_at_zero_matches_sheppard() {
@@ -820,17 +821,8 @@ mod tests {
         }
     }
 
-    /// The random rectangles and correlations of the sweeps below (xorshift64, reproducible).
-    struct Xorshift(u64);
-
+    /// The random rectangles and correlations of the sweeps below.
     impl Xorshift {
-        fn uniform(&mut self) -> f64 {
-            self.0 ^= self.0 << 13;
-            self.0 ^= self.0 >> 7;
-            self.0 ^= self.0 << 17;
-            (self.0 >> 11) as f64 / (1u64 << 53) as f64
-        }
-
         /// Centres in [-span/2, span/2) and half-widths in [0.01, 0.01 + width): (c1, c2, w1, w2).
         fn random_box(&mut self, span: f64, width: f64) -> (f64, f64, f64, f64) {
             let c1 = span * self.uniform() - 0.5 * span;

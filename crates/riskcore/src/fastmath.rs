@@ -1,8 +1,8 @@
 //! Branch-free `exp` and `sin` written so that the compiler vectorises them over small fixed arrays
 //! (the 4 corners of a rectangle, the quadrature nodes). std's versions are opaque libm calls.
 //!
-//! Entry points: [`exp`], [`exp4`], [`exp4_exact`] (four lanes, bit-identical to [`exp`]), [`sin_small`], [`erfc`], [`normal_tail4`] (four normal tails
-//! and densities at once, branch-free). Accuracy (checked in the tests against std):
+//! Entry points: [`exp`], [`exp4`], [`exp4_exact`] (four lanes, bit-identical to [`exp`]),
+//! [`sin_small`], [`erfc`], [`normal_tail4`] (four normal tails and densities at once, branch-free). Accuracy (checked in the tests against std):
 //! `exp` within 4e-16 relative on [-708, 0] (and 0 below -708, where std gives < 3.4e-308);
 //! `sin_small` within 2e-16 absolute on [-1.2, 1.2].
 

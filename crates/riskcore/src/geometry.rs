@@ -152,10 +152,10 @@ const TOUCH_BAND: f64 = 1e-6;
 ///
 /// A box and a segment are tested by the separating-axis theorem on the box's two axes and the
 /// segment's normal (complete in 2-D for a segment against a rectangle). Where the largest
-/// separation lies within [`TOUCH_BAND`] of zero (a tangency, up to parry's tolerance), parry2d-f64's
-/// cuboid-polyline intersection test decides, so every answer is parry's: the previous code asked
-/// parry for every polyline, which cost 14 % of a planning cycle (its BVH traversal and GJK per
-/// query).
+/// separation lies within `TOUCH_BAND` (1e-6 m) of zero (a tangency, up to parry's tolerance),
+/// parry2d-f64's cuboid-polyline intersection test decides, so every answer is parry's: the previous
+/// code asked parry for every polyline, which cost 14 % of a planning cycle (its BVH traversal and
+/// GJK per query).
 #[derive(Clone)]
 pub struct RoadBoundary {
     /// Per segment: a x, a y, b x, b y, and the unit normal (x, y) (0, 0 for a degenerate one).
@@ -255,7 +255,7 @@ impl RoadBoundary {
     }
 
     /// The first index into `boxes` whose box touches the boundary. The hierarchy is searched
-    /// once per block of [`BOUNDARY_BLOCK`] consecutive boxes (the segments near the block's
+    /// once per block of `BOUNDARY_BLOCK` (5) consecutive boxes (the segments near the block's
     /// bounding box), and each box of the block is tested against those segments only: the same
     /// answers as [`RoadBoundary::hits`] box by box.
     pub fn first_hit(&self, boxes: impl IntoIterator<Item = Obb>) -> Option<usize> {
@@ -571,6 +571,7 @@ fn segment_distance2(s: &[f64; 5], p: [f64; 2]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_support::Xorshift;
     use ndarray::array;
 
     #[test]
@@ -614,13 +615,8 @@ mod tests {
             length in 0.5f64..6.0, width in 0.3f64..3.0,
             touch in 0usize..3,
         ) {
-            let mut state = seed | 1;
-            let mut next = move || {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                (state >> 11) as f64 / (1u64 << 53) as f64
-            };
+            let mut rng = Xorshift(seed | 1);
+            let mut next = || rng.uniform();
             let mut lines = Vec::new();
             for _ in 0..3 {
                 let k = 2 + (next() * 30.0) as usize;
@@ -672,15 +668,8 @@ mod tests {
     /// corner.
     #[test]
     fn road_boundary_keeps_parrys_answer_within_its_tolerance() {
-        let mut next = {
-            let mut state = 12345u64;
-            move || {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                (state >> 11) as f64 / (1u64 << 53) as f64
-            }
-        };
+        let mut rng = Xorshift(12345);
+        let mut next = || rng.uniform();
         let mut parry_touch_apart = 0;
         for gap in [
             -1e-6, -1e-9, 0.0, 1e-10, 1e-9, 1e-8, 5e-8, 1e-7, 1.2e-7, 5e-7, 1e-6, 2e-6,
@@ -739,6 +728,20 @@ mod tests {
         assert!((rp.distance([-3.0, 4.0]) - 5.0).abs() < 1e-12);
     }
 
+    /// The distance of `p` to a polyline, segment by segment (the oracle of the path tests).
+    fn brute_distance(path: &ndarray::Array2<f64>, p: [f64; 2]) -> f64 {
+        (1..path.nrows())
+            .map(|i| {
+                let a = [path[[i - 1, 0]], path[[i - 1, 1]]];
+                let d = [path[[i, 0]] - a[0], path[[i, 1]] - a[1]];
+                let l2 = d[0] * d[0] + d[1] * d[1];
+                let inv = if l2 > 0.0 { 1.0 / l2 } else { 0.0 };
+                segment_distance2(&[a[0], a[1], d[0], d[1], inv], p)
+            })
+            .fold(f64::INFINITY, f64::min)
+            .sqrt()
+    }
+
     #[test]
     fn reference_path_distance_matches_brute_force_over_many_chunks() {
         // A winding path of 200 segments (13 chunks), points near and far.
@@ -752,17 +755,7 @@ mod tests {
             }
         });
         let rp = ReferencePath::new(&path.view());
-        let brute = |p: [f64; 2]| {
-            (1..k)
-                .map(|i| {
-                    let a = [path[[i - 1, 0]], path[[i - 1, 1]]];
-                    let d = [path[[i, 0]] - a[0], path[[i, 1]] - a[1]];
-                    let l2 = d[0] * d[0] + d[1] * d[1];
-                    segment_distance2(&[a[0], a[1], d[0], d[1], 1.0 / l2], p)
-                })
-                .fold(f64::INFINITY, f64::min)
-                .sqrt()
-        };
+        let brute = |p: [f64; 2]| brute_distance(&path, p);
         let hint = std::cell::Cell::new(7);
         for i in 0..400 {
             let p = [
@@ -797,18 +790,7 @@ mod tests {
         for path in [&path, &hairpin] {
             let rp = ReferencePath::new(&path.view());
             let k = path.nrows();
-            let brute = |p: [f64; 2]| {
-                (1..k)
-                    .map(|i| {
-                        let a = [path[[i - 1, 0]], path[[i - 1, 1]]];
-                        let d = [path[[i, 0]] - a[0], path[[i, 1]] - a[1]];
-                        let l2 = d[0] * d[0] + d[1] * d[1];
-                        let inv = if l2 > 0.0 { 1.0 / l2 } else { 0.0 };
-                        segment_distance2(&[a[0], a[1], d[0], d[1], inv], p)
-                    })
-                    .fold(f64::INFINITY, f64::min)
-                    .sqrt()
-            };
+            let brute = |p: [f64; 2]| brute_distance(path, p);
             let hint = std::cell::Cell::new(0);
             for i in 0..k {
                 for off in [-2.0, -0.7, 0.0, 0.4, 1.6] {

@@ -36,6 +36,8 @@ pub mod pool;
 pub mod probability;
 pub mod risk;
 pub mod score;
+#[cfg(test)]
+mod test_support;
 pub mod validity;
 
 pub use agent::AgentType;

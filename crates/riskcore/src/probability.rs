@@ -320,24 +320,25 @@ const INV_SQRT_2PI: f64 = 0.398_942_280_401_432_7;
 /// bounds (both below 1e-14 relative); never below `f64::MIN_POSITIVE`.
 #[inline(always)]
 pub fn tail_bound(x: f64) -> f64 {
-    let e = crate::fastmath::exp(-0.5 * x * x);
+    tail_bound_from(x, crate::fastmath::exp(-0.5 * x * x))
+}
+
+/// [`tail_bound`] given its exponential e = e^(-x²/2).
+#[inline(always)]
+fn tail_bound_from(x: f64, e: f64) -> f64 {
     let r = PI / (((PI - 2.0) * (PI - 2.0) * x * x + 2.0 * PI).sqrt() + 2.0 * x);
     // exp underflows to 0 beyond x = 37.6, where Φ(-x) < 4e-310 < f64::MIN_POSITIVE.
     (e * INV_SQRT_2PI * r * (1.0 + 1e-9)).max(f64::MIN_POSITIVE)
 }
 
-/// [`tail_bound`] of four values, lane by lane: the same operations, so the same bits.
+/// [`tail_bound`] of four values, lane by lane (the exponentials by [`crate::fastmath::exp4_exact`],
+/// [`crate::fastmath::exp`]'s bits): the same operations, so the same bits.
 #[inline(always)]
 fn tail_bound4(x: [f64; 4]) -> [f64; 4] {
-    let mut arg = [0.0; 4];
-    for l in 0..4 {
-        arg[l] = -0.5 * x[l] * x[l];
-    }
-    let e = crate::fastmath::exp4_exact(arg);
+    let e = crate::fastmath::exp4_exact(x.map(|x| -0.5 * x * x));
     let mut out = [0.0; 4];
     for l in 0..4 {
-        let r = PI / (((PI - 2.0) * (PI - 2.0) * x[l] * x[l] + 2.0 * PI).sqrt() + 2.0 * x[l]);
-        out[l] = (e[l] * INV_SQRT_2PI * r * (1.0 + 1e-9)).max(f64::MIN_POSITIVE);
+        out[l] = tail_bound_from(x[l], e[l]);
     }
     out
 }
@@ -478,25 +479,11 @@ impl QuadForm {
     }
 
     /// The least value of the form on the rectangle [x0, x1] x [y0, y1]: 0 when it holds the
-    /// origin, else the least of the four edges' minima (each a clamped 1-D quadratic).
+    /// origin, else the least of the four edges' minima (each a clamped 1-D quadratic). Written
+    /// with selects, not branches, so that [`QuadForm::min_on4`] runs it in vector lanes.
     #[inline(always)]
     fn min_on(&self, [x0, x1, y0, y1]: [f64; 4]) -> f64 {
-        if x0 <= 0.0 && 0.0 <= x1 && y0 <= 0.0 && 0.0 <= y1 {
-            return 0.0;
-        }
-        // Each edge's least value is at the clamped minimiser of its 1-D convex quadratic (a rounded
-        // minimiser is still a point of the edge, its value above the true minimum by O(ulp²)).
-        let on_x = |x: f64| self.at(x, (self.slope_y * x).clamp(y0, y1));
-        let on_y = |y: f64| self.at((self.slope_x * y).clamp(x0, x1), y);
-        on_x(x0).min(on_x(x1)).min(on_y(y0)).min(on_y(y1)).max(0.0)
-    }
-}
-
-impl QuadForm {
-    /// [`QuadForm::min_on`] of four rectangles, lane by lane with selects instead of branches (the
-    /// same operations, so the same bits: a clamp as two comparisons, the origin test as a select).
-    #[inline(always)]
-    fn min_on4(&self, rects: &[[f64; 4]; 4]) -> [f64; 4] {
+        // f64::clamp's operations without its assertion (a branch): NaN passes through like it
         let clamp = |v: f64, lo: f64, hi: f64| {
             if v < lo {
                 lo
@@ -506,16 +493,19 @@ impl QuadForm {
                 v
             }
         };
-        let mut out = [0.0; 4];
-        for l in 0..4 {
-            let [x0, x1, y0, y1] = rects[l];
-            let on_x = |x: f64| self.at(x, clamp(self.slope_y * x, y0, y1));
-            let on_y = |y: f64| self.at(clamp(self.slope_x * y, x0, x1), y);
-            let m = on_x(x0).min(on_x(x1)).min(on_y(y0)).min(on_y(y1)).max(0.0);
-            let inside = x0 <= 0.0 && 0.0 <= x1 && y0 <= 0.0 && 0.0 <= y1;
-            out[l] = if inside { 0.0 } else { m };
-        }
-        out
+        // Each edge's least value is at the clamped minimiser of its 1-D convex quadratic (a rounded
+        // minimiser is still a point of the edge, its value above the true minimum by O(ulp²)).
+        let on_x = |x: f64| self.at(x, clamp(self.slope_y * x, y0, y1));
+        let on_y = |y: f64| self.at(clamp(self.slope_x * y, x0, x1), y);
+        let m = on_x(x0).min(on_x(x1)).min(on_y(y0)).min(on_y(y1)).max(0.0);
+        let inside = x0 <= 0.0 && 0.0 <= x1 && y0 <= 0.0 && 0.0 <= y1;
+        if inside { 0.0 } else { m }
+    }
+
+    /// [`QuadForm::min_on`] of four rectangles (the bound's points in vector lanes).
+    #[inline(always)]
+    fn min_on4(&self, rects: &[[f64; 4]; 4]) -> [f64; 4] {
+        rects.map(|r| self.min_on(r))
     }
 }
 
@@ -868,21 +858,13 @@ fn etp(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate, etp_gate_m: f6
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// A deterministic spread of numbers in [-1, 1).
-    fn sampler(seed: u64) -> impl FnMut() -> f64 {
-        let mut state = seed | 1;
-        move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-        }
-    }
+    use crate::test_support::Xorshift;
 
     #[test]
     fn lane_bounds_are_the_one_point_bounds_bit_for_bit() {
-        let mut next = sampler(42);
+        // numbers in [-1, 1)
+        let mut rng = Xorshift(43);
+        let mut next = || 2.0 * rng.uniform() - 1.0;
         for _ in 0..20_000 {
             // tail bounds from 0 to far past the underflow of the exponential
             let x = [0.0, 3.0, 20.0, 40.0].map(|s: f64| (s + 4.0 * next()).abs());
@@ -916,6 +898,17 @@ mod tests {
                     "{:?}",
                     rects[l]
                 );
+                // the branch-free form against the branching one it replaced (f64::clamp, an
+                // early return at the origin)
+                let [x0, x1, y0, y1] = rects[l];
+                let branching = if x0 <= 0.0 && 0.0 <= x1 && y0 <= 0.0 && 0.0 <= y1 {
+                    0.0
+                } else {
+                    let on_x = |x: f64| form.at(x, (form.slope_y * x).clamp(y0, y1));
+                    let on_y = |y: f64| form.at((form.slope_x * y).clamp(x0, x1), y);
+                    on_x(x0).min(on_x(x1)).min(on_y(y0)).min(on_y(y1)).max(0.0)
+                };
+                assert_eq!(got[l].to_bits(), branching.to_bits(), "{:?}", rects[l]);
             }
         }
     }
