@@ -11,7 +11,8 @@ use riskcore::bvn::norm_cdf;
 use riskcore::probability::{
     AgentStep, EgoStep, Footprint, Gate, paper_bound, paper_proves_gate, probability, tail_bound,
 };
-use riskcore::score::score_exhaustive;
+use riskcore::isa::Isa;
+use riskcore::score::{score_exhaustive, score_on};
 use riskcore::{
     AgentType, CareMode, Combine, HarmModel, ModeAggregation, ProbabilityMode, RiskConfig,
     RiskScores, score,
@@ -257,7 +258,8 @@ proptest! {
     fn bnb_is_bit_identical_on_random_scenes(seed in any::<u64>(), n in 1usize..5, m in 1usize..4,
             t in 1usize..30, sum in any::<bool>(), top in any::<bool>(), model in 0usize..8,
             gate_exp in 4i32..13, care in any::<bool>()) {
-        let o = random_scene(seed, 6, n, m, t);
+        // 11 candidates: one full group of the side-by-side walk (`Isa::Avx512`) and a partial one.
+        let o = random_scene(seed, 11, n, m, t);
         let cfg = RiskConfig {
             combine: if sum { Combine::Sum } else { Combine::Mean },
             modes: if top { ModeAggregation::Top } else { ModeAggregation::Expected },
@@ -269,6 +271,8 @@ proptest! {
         let fast = score(&o.scene(), &cfg, Some(1)).unwrap();
         let reference = score_exhaustive(&o.scene(), &cfg, Some(1)).unwrap();
         assert_bit_identical(&fast, &reference, "random");
+        let best = score_on(&o.scene(), &cfg, Some(1), Isa::best()).unwrap();
+        assert_bit_identical(&best, &reference, "random, best instruction set");
         let etp = RiskConfig { probability_mode: ProbabilityMode::Etp, ..cfg };
         let fast = score(&o.scene(), &etp, Some(1)).unwrap();
         let reference = score_exhaustive(&o.scene(), &etp, Some(1)).unwrap();

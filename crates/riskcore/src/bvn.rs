@@ -563,6 +563,136 @@ pub fn tetrachoric_rectangles(rects: &[[f64; 4]; 3], n: usize, rho: f64) -> [f64
     out
 }
 
+/// Elements per batch of [`tetrachoric_batch`]: eight f64 lanes fill one AVX-512 register (two AVX2
+/// ones).
+pub const SERIES_LANES: usize = 8;
+
+/// One element of a [`tetrachoric_batch`]: up to three standardised rectangles [a1, b1, a2, b2] that
+/// share the correlation `rho`, as for [`tetrachoric_rectangles`] (only the first `n` count).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SeriesElement {
+    /// The rectangles (slots past `n` are ignored).
+    pub rects: [[f64; 4]; 3],
+    /// How many rectangles count (1..=3; 0 for an empty lane).
+    pub n: usize,
+    /// The correlation (|rho| < 1).
+    pub rho: f64,
+}
+
+/// [`tetrachoric_rectangles`] of [`SERIES_LANES`] independent elements at once, structure of
+/// arrays: lane l holds element l, so every step of the series (the tails, the Hermite recurrences,
+/// the term sums) is one pass over full vector registers instead of three quarter-filled ones per
+/// element, and the loop control is paid once per batch. Each lane runs exactly the operations of
+/// the one-element code in the same order, and a lane whose proven rest is below
+/// [`SERIES_TOLERANCE`] stops adding terms (a blend, not a branch) while others go on: every lane's
+/// result is bit for bit [`tetrachoric_rectangles`] of its element (tested). Empty lanes (`n` = 0)
+/// return zeros.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // lane-indexed loops are what the vectoriser packs
+pub fn tetrachoric_batch(elements: &[SeriesElement; SERIES_LANES]) -> [[f64; 3]; SERIES_LANES] {
+    const L: usize = SERIES_LANES;
+    // x[i][l]: limit i (rectangle i / 4, limit i % 4) of element l; unused slots 40 sigma out, as in
+    // the one-element code.
+    let mut x = [[40.0; L]; 12];
+    let mut rho = [0.0; L];
+    for (l, e) in elements.iter().enumerate() {
+        for r in 0..e.n.min(3) {
+            for i in 0..4 {
+                x[4 * r + i][l] = e.rects[r][i];
+            }
+        }
+        rho[l] = e.rho;
+    }
+    let mut q = [[0.0; L]; 12];
+    let mut g = [[0.0; L]; 12];
+    for i in 0..12 {
+        (q[i], g[i]) = crate::fastmath::normal_tail_lanes(x[i]);
+    }
+    let mut ar = [0.0; L];
+    for l in 0..L {
+        ar[l] = rho[l].abs();
+    }
+    let mut base = [[0.0; L]; 3];
+    let mut scale = [0.0f64; L];
+    for r in 0..3 {
+        let i = 4 * r;
+        for l in 0..L {
+            base[r][l] = interval_from_tails(x[i][l], x[i + 1][l], q[i][l], q[i + 1][l])
+                * interval_from_tails(x[i + 2][l], x[i + 3][l], q[i + 2][l], q[i + 3][l]);
+            let e1 = g[i][l].sqrt() + g[i + 1][l].sqrt();
+            let e2 = g[i + 2][l].sqrt() + g[i + 3][l].sqrt();
+            scale[l] = scale[l].max(CRAMER_K * CRAMER_K * e1 * e2 / (2.0 * PI * (1.0 - ar[l])));
+        }
+    }
+    let mut sum = [[0.0; L]; 3];
+    let mut active = [false; L];
+    for l in 0..L {
+        active[l] = ar[l] >= RHO_ZERO && elements[l].n > 0;
+    }
+    let mut g_prev = [[0.0; L]; 12];
+    let mut coef = [1.0; L];
+    let mut arn1 = ar;
+    let mut k = 0usize;
+    loop {
+        let kp1 = (k + 1) as f64;
+        let mut any = false;
+        for l in 0..L {
+            active[l] = active[l] && scale[l] * arn1[l] / kp1 > SERIES_TOLERANCE;
+            any |= active[l];
+        }
+        if !any {
+            break;
+        }
+        if k > 0 {
+            let km1 = (k - 1) as f64;
+            for i in 0..12 {
+                for l in 0..L {
+                    let next = x[i][l] * g[i][l] - km1 * g_prev[i][l];
+                    g_prev[i][l] = g[i][l];
+                    g[i][l] = next;
+                }
+            }
+        }
+        k += 1;
+        let kf = k as f64;
+        for l in 0..L {
+            coef[l] *= rho[l] / kf;
+        }
+        for r in 0..3 {
+            let i = 4 * r;
+            for l in 0..L {
+                let term = coef[l] * (g[i][l] - g[i + 1][l]) * (g[i + 2][l] - g[i + 3][l]);
+                let next = sum[r][l] + term;
+                sum[r][l] = if active[l] { next } else { sum[r][l] };
+            }
+        }
+        for l in 0..L {
+            arn1[l] *= ar[l];
+        }
+    }
+    let mut out = [[0.0; 3]; L];
+    for (l, e) in elements.iter().enumerate() {
+        for r in 0..e.n.min(3) {
+            out[l][r] = (base[r][l] + sum[r][l] / (2.0 * PI)).clamp(0.0, 1.0);
+        }
+    }
+    out
+}
+
+/// [`tetrachoric_batch`] compiled for AVX-512 (eight lanes per register), for callers compiled for a
+/// lower level: the branch and bound runs faster as an AVX2 build on the Xeons we measured (512-bit
+/// code for its scalar-heavy loops was 8-10 % slower), while this kernel gains from the full width.
+///
+/// # Safety
+/// The CPU must have AVX-512 F/VL/DQ, AVX2 and FMA ([`crate::isa::Isa::Avx512`] available).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+pub unsafe fn tetrachoric_batch_avx512(
+    elements: &[SeriesElement; SERIES_LANES],
+) -> [[f64; 3]; SERIES_LANES] {
+    tetrachoric_batch(elements)
+}
+
 /// Σ_i w_i exp(v_i hk_c - u_i hs_c) for the four corners c (the quadrature of Plackett's integral).
 #[inline(always)]
 fn plackett_corners_generic(
@@ -869,6 +999,39 @@ mod tests {
         }
         // The truncation bound is 1e-13; the quadrature's own error is about 1e-15.
         assert!(worst < 1e-13, "worst difference {worst:e}");
+    }
+
+    #[test]
+    fn series_batch_is_the_one_element_series_bit_for_bit() {
+        // Lanes with different rho (some below RHO_ZERO, so no terms), 1 to 3 rectangles, empty
+        // lanes, and rectangles near and far, so that lanes stop after different numbers of terms.
+        let mut rng = Xorshift(0x51ed_2701_f00d_beef);
+        for round in 0..4_000 {
+            let mut batch = [SeriesElement::default(); SERIES_LANES];
+            for (l, e) in batch.iter_mut().enumerate() {
+                let n = (round + l) % 4; // 0 = an empty lane
+                let rho = match (round + 3 * l) % 5 {
+                    0 => 1e-14 * rng.uniform(),
+                    1 => 0.999 * (2.0 * rng.uniform() - 1.0),
+                    _ => RHO_SERIES * (2.0 * rng.uniform() - 1.0),
+                };
+                let mut rects = [[0.0; 4]; 3];
+                for r in rects.iter_mut().take(n) {
+                    let (c1, c2, w1, w2) = rng.random_box(16.0, 6.0);
+                    *r = [c1 - w1, c1 + w1, c2 - w2, c2 + w2];
+                }
+                *e = SeriesElement { rects, n, rho };
+            }
+            let out = tetrachoric_batch(&batch);
+            for (e, got) in batch.iter().zip(out) {
+                let want = if e.n == 0 {
+                    [0.0; 3]
+                } else {
+                    tetrachoric_rectangles(&e.rects, e.n, e.rho)
+                };
+                assert_eq!(got.map(f64::to_bits), want.map(f64::to_bits), "{e:?}");
+            }
+        }
     }
 
     #[test]

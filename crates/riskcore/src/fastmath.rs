@@ -142,22 +142,29 @@ const ERFCX_K: f64 = 3.0;
 /// underflows (e^(-x²/2) is clamped at e^-708 like [`exp4`]).
 #[inline(always)]
 pub fn normal_tail4(x: [f64; 4]) -> ([f64; 4], [f64; 4]) {
-    let mut arg = [0.0; 4];
-    let mut t = [0.0; 4];
-    for l in 0..4 {
+    normal_tail_lanes(x)
+}
+
+/// [`normal_tail4`] in one pass over `N` lanes (the same operations per lane, so the same bits):
+/// for 8 lanes, one AVX-512 register per step.
+#[inline(always)]
+pub fn normal_tail_lanes<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
+    let mut arg = [0.0; N];
+    let mut t = [0.0; N];
+    for l in 0..N {
         let u = x[l].abs() * std::f64::consts::FRAC_1_SQRT_2;
         arg[l] = -0.5 * x[l] * x[l];
         t[l] = (u - ERFCX_K) / (u + ERFCX_K);
     }
-    let e = exp4(arg);
-    let mut p = [ERFCX_POLY[22]; 4];
+    let e = expn(arg);
+    let mut p = [ERFCX_POLY[22]; N];
     for &c in ERFCX_POLY[..22].iter().rev() {
-        for l in 0..4 {
+        for l in 0..N {
             p[l] = p[l] * t[l] + c;
         }
     }
-    let mut q = [0.0; 4];
-    for l in 0..4 {
+    let mut q = [0.0; N];
+    for l in 0..N {
         q[l] = 0.5 * e[l] * p[l];
     }
     (q, e)

@@ -1,11 +1,19 @@
 //! The instruction set the hot loops run on, chosen at run time.
 //!
-//! Entry points: [`Isa`] and [`Isa::detected`]. The scoring loop of one candidate is compiled three
-//! times (AVX-512, AVX2 + FMA, and the x86-64 baseline or the target's default elsewhere) from one
-//! body whose callees are all `#[inline(always)]`, so that the small fixed-size lane arrays of
-//! [`crate::fastmath`] and [`crate::bvn`] become full-width vector code. No `mul_add` is used and
-//! Rust never contracts `a * b + c`, so the three builds give bit-identical results (tested).
-//! `IRPRED_ISA=baseline|avx2|avx512` caps the choice (for benchmarks and debugging).
+//! Entry points: [`Isa`] and [`Isa::detected`]. The branch and bound of one candidate is compiled
+//! twice (AVX2 + FMA, and the x86-64 baseline or the target's default elsewhere) from one body
+//! whose callees are all `#[inline(always)]`, so that the small fixed-size lane arrays of
+//! [`crate::fastmath`] and [`crate::bvn`] become full-width vector code. [`Isa::Avx512`] runs that
+//! AVX2 body for eight candidates side by side with their tetrachoric-series integrals in the
+//! eight lanes of one AVX-512 kernel ([`crate::risk::group_risk_on`]). No `mul_add` is used and
+//! Rust never contracts `a * b + c`, so every level gives bit-identical results (tested).
+//!
+//! Which level is fastest is the CPU's business. On the 2-vCPU Xeon of our benchmarks a 512-bit
+//! build of the whole loop was 8-16 % slower than the AVX2 one, and the AVX-512 series batch is
+//! 13 % faster on the dense workload but 1-5 % slower on the recorded planning cycles (their
+//! integrals need few terms, so the batch saves little and the side-by-side walk costs), so the
+//! default stops at AVX2: `IRPRED_ISA=avx512` selects the batch, `baseline|avx2` cap the choice (for
+//! benchmarks and debugging).
 
 use std::sync::OnceLock;
 
@@ -16,7 +24,8 @@ pub enum Isa {
     Baseline,
     /// AVX2 with FMA (x86-64-v3).
     Avx2,
-    /// AVX-512 F/VL/DQ (x86-64-v4).
+    /// AVX-512 F/VL/DQ (x86-64-v4): the AVX2 loop with the series integrals of eight candidates
+    /// batched in 512-bit lanes.
     Avx512,
 }
 
@@ -47,19 +56,23 @@ impl Isa {
         *BEST.get_or_init(|| *Isa::available().last().unwrap_or(&Isa::Baseline))
     }
 
-    /// The level the scoring calls use: [`Isa::best`], capped by `IRPRED_ISA` when set (read once
-    /// per process).
+    /// The level the scoring calls use: [`Isa::best`] up to [`Isa::Avx2`] (see the module docs),
+    /// or up to the level `IRPRED_ISA` names when it is set (read once per process).
     pub fn detected() -> Isa {
         static CHOICE: OnceLock<Isa> = OnceLock::new();
         *CHOICE.get_or_init(|| {
-            let best = Isa::best();
-            let cap = match std::env::var("IRPRED_ISA").ok().as_deref() {
-                Some("baseline") => Isa::Baseline,
-                Some("avx2") => Isa::Avx2,
-                _ => Isa::Avx512,
-            };
-            best.min(cap)
+            Isa::best().min(Isa::cap_from(std::env::var("IRPRED_ISA").ok().as_deref()))
         })
+    }
+
+    /// The cap an `IRPRED_ISA` value sets: `baseline`, `avx2` or `avx512`; [`Isa::Avx2`] when unset
+    /// or unknown.
+    pub fn cap_from(value: Option<&str>) -> Isa {
+        match value {
+            Some("baseline") => Isa::Baseline,
+            Some("avx512") => Isa::Avx512,
+            _ => Isa::Avx2,
+        }
     }
 
     /// The level's name (`baseline`, `avx2`, `avx512`).
@@ -69,5 +82,19 @@ impl Isa {
             Isa::Avx2 => "avx2",
             Isa::Avx512 => "avx512",
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_stops_at_avx2_and_the_variable_names_each_level() {
+        assert_eq!(Isa::cap_from(None), Isa::Avx2);
+        assert_eq!(Isa::cap_from(Some("nonsense")), Isa::Avx2);
+        assert_eq!(Isa::cap_from(Some("baseline")), Isa::Baseline);
+        assert_eq!(Isa::cap_from(Some("avx512")), Isa::Avx512);
+        assert!(Isa::detected() <= Isa::best());
     }
 }

@@ -32,7 +32,7 @@
 use std::f64::consts::PI;
 
 use crate::bvn::{
-    RHO_SERIES, SERIES_TOLERANCE, StdBvn, bvn_rectangle, norm_upper_quantile,
+    RHO_SERIES, SERIES_TOLERANCE, SeriesElement, StdBvn, bvn_rectangle, norm_upper_quantile,
     tetrachoric_rectangles,
 };
 use crate::config::{Combine, ProbabilityMode, RiskConfig};
@@ -723,20 +723,19 @@ impl Prepared {
             let (sx, sy) = (ex.sqrt(), ey.sqrt());
             let rho = (exy / (sx * sy)).clamp(-1.0, 1.0);
             if rho.abs() < RHO_SERIES {
-                // The kept points' rectangles at once (they share the covariance, hence rho).
+                // The kept points' rectangles at once (they share the covariance, hence rho);
+                // the same rectangles as `series_element`.
                 let (ix, iy) = (1.0 / sx, 1.0 / sy);
                 let mut std_rects = [[0.0; 4]; 3];
                 for (s, r) in std_rects.iter_mut().zip(rects) {
                     *s = [r[0] * ix, r[1] * ix, r[2] * iy, r[3] * iy];
                 }
-                for p in &tetrachoric_rectangles(&std_rects, self.kept, rho)[..self.kept] {
-                    total += p;
-                }
-            } else {
-                let k = StdBvn::new(rho);
-                for r in rects {
-                    total += k.rectangle_finite(r[0] / sx, r[1] / sx, r[2] / sy, r[3] / sy);
-                }
+                let values = tetrachoric_rectangles(&std_rects, self.kept, rho);
+                return self.from_series(&values, combine);
+            }
+            let k = StdBvn::new(rho);
+            for r in rects {
+                total += k.rectangle_finite(r[0] / sx, r[1] / sx, r[2] / sy, r[3] / sy);
             }
         } else {
             for r in rects {
@@ -747,6 +746,46 @@ impl Prepared {
                     [[ex.max(0.0), exy], [exy, ey.max(0.0)]],
                 );
             }
+        }
+        combine_points(total, combine)
+    }
+
+    /// The standardised rectangles and rho of [`Prepared::probability`] when it integrates them by
+    /// the tetrachoric series (both variances positive, |rho| < [`RHO_SERIES`]), else `None`. The
+    /// branch and bound of several candidates batches these ([`crate::bvn::tetrachoric_batch`]).
+    #[inline(always)]
+    pub fn series_element(&self, fp: &Footprint) -> Option<SeriesElement> {
+        let (ex, ey, exy) = self.frame.cov;
+        if !(ex > 0.0 && ey > 0.0) {
+            return None;
+        }
+        let (sx, sy) = (ex.sqrt(), ey.sqrt());
+        let rho = (exy / (sx * sy)).clamp(-1.0, 1.0);
+        // Written as `probability` tests it (a NaN would go to the quadrature there too).
+        let series = rho.abs() < RHO_SERIES;
+        if !series {
+            return None;
+        }
+        let (ix, iy) = (1.0 / sx, 1.0 / sy);
+        let mut rects = [[0.0; 4]; 3];
+        for (s, d) in rects.iter_mut().zip(&self.offsets[..self.kept]) {
+            let r = point_rect(fp, d[0], d[1]);
+            *s = [r[0] * ix, r[1] * ix, r[2] * iy, r[3] * iy];
+        }
+        Some(SeriesElement {
+            rects,
+            n: self.kept,
+            rho,
+        })
+    }
+
+    /// P from the series' per-rectangle values of [`Prepared::series_element`] (the same sum and
+    /// combination as [`Prepared::probability`]).
+    #[inline(always)]
+    pub fn from_series(&self, values: &[f64; 3], combine: Combine) -> f64 {
+        let mut total = 0.0;
+        for p in &values[..self.kept] {
+            total += p;
         }
         combine_points(total, combine)
     }

@@ -18,6 +18,9 @@
 //!   (first on ties), -1 when no step has P >= `gate_probability`.
 
 use crate::agent::AgentType;
+#[cfg(target_arch = "x86_64")]
+use crate::bvn::tetrachoric_batch_avx512;
+use crate::bvn::{SERIES_LANES, SeriesElement, tetrachoric_rectangles};
 use crate::config::{ModeAggregation, ProbabilityMode, RiskConfig};
 use crate::harm::{HarmModel, Party, crash_harm_with_headings};
 use crate::input::{Dims, Scene};
@@ -329,6 +332,7 @@ pub struct AgentRisk {
 }
 
 /// Per-mode maxima over t of one (candidate, agent, mode).
+#[derive(Debug, Clone, Copy)]
 struct ModeRisk {
     ego: f64,
     obs: f64,
@@ -336,6 +340,19 @@ struct ModeRisk {
     max_prob: f64,
     max_harm: f64,
     max_ego_harm: f64,
+}
+
+impl Default for ModeRisk {
+    fn default() -> Self {
+        ModeRisk {
+            ego: 0.0,
+            obs: 0.0,
+            step: -1,
+            max_prob: 0.0,
+            max_harm: 0.0,
+            max_ego_harm: 0.0,
+        }
+    }
 }
 
 /// The harms (H_ego, H_obs) of a hypothetical crash of the ego at `e` with the agent at `a`.
@@ -373,14 +390,7 @@ fn mode_risk_exhaustive(
     track: &[AgentStep],
     config: &RiskConfig,
 ) -> ModeRisk {
-    let mut out = ModeRisk {
-        ego: 0.0,
-        obs: 0.0,
-        step: -1,
-        max_prob: 0.0,
-        max_harm: 0.0,
-        max_ego_harm: 0.0,
-    };
+    let mut out = ModeRisk::default();
     let mut best = -1.0;
     let g = table.gate.gate_probability;
     for (t, (e, a)) in ego.iter().zip(track).enumerate() {
@@ -421,14 +431,20 @@ struct LiveStep {
     slot: u32,
 }
 
+/// One track's live steps and their [`Prepared`] gate results (computed once for the bound, the
+/// proof and the exact P), reused from track to track.
+#[derive(Debug, Default)]
+struct TrackBuffers {
+    live: Vec<LiveStep>,
+    prepared: Vec<Prepared>,
+}
+
 /// Reusable buffers, kept by one thread across the candidates it scores, and its work counts.
 #[derive(Debug, Default)]
 pub struct Scratch {
-    live: Vec<LiveStep>,
+    track: TrackBuffers,
     /// The candidate's ego boxes per block ([`ego_block_boxes`]).
     ego_blocks: Vec<[f64; 4]>,
-    /// The live steps' gate results, computed once for the bound, the proof and the exact P.
-    prepared: Vec<Prepared>,
     /// How much work the branch and bound did (for benchmarks and profiles).
     pub counts: WorkCounts,
 }
@@ -493,6 +509,9 @@ enum Change {
 /// rounding is monotone (h p <= h UB for p <= UB), so the skipped steps cannot change any bit. A
 /// step that can only change the harm maxima (through P >= gate) is settled without the integral
 /// when [`Prepared::proves_gate`] proves P >= gate.
+///
+/// The two halves are [`prepare_track`] and [`Walk`]; [`group_risk_on`] runs the same walks for
+/// several candidates side by side so that their exact integrals share vector lanes.
 #[inline(always)]
 fn mode_risk(
     ego: &[EgoStep],
@@ -502,15 +521,40 @@ fn mode_risk(
     need_step: bool,
     scratch: &mut Scratch,
 ) -> ModeRisk {
+    let buf = &mut scratch.track;
+    prepare_track(ego, &scratch.ego_blocks, table, (j, m), config, buf);
+    let mut walk = Walk::new(need_step);
+    let track = table.track(j, m);
+    while let Some(i) = walk.next_exact(buf, table, track, &mut scratch.counts) {
+        let s = &buf.live[i];
+        let p = buf.prepared[s.slot as usize].probability(&table.footprint, config.combine);
+        scratch.counts.exact += 1;
+        walk.apply(s, p, table.gate.gate_probability);
+    }
+    scratch.counts.live += buf.live.len() as u64;
+    walk.out
+}
+
+/// The first half of [`mode_risk`]: the live steps of the (j, m) track against one candidate (its
+/// `ego` steps and their block boxes `ego_blocks`), prepared, bounded and sorted into `buf`.
+#[inline(always)]
+fn prepare_track(
+    ego: &[EgoStep],
+    ego_blocks: &[[f64; 4]],
+    table: &AgentTable,
+    (j, m): (usize, usize),
+    config: &RiskConfig,
+    buf: &mut TrackBuffers,
+) {
     let info = &table.agents[j];
     let track = table.track(j, m);
     let reach = table.block_reach(j, m);
     let g = table.gate.gate_probability;
-    let live = &mut scratch.live;
+    let live = &mut buf.live;
     live.clear();
-    let prepared_steps = &mut scratch.prepared;
+    let prepared_steps = &mut buf.prepared;
     prepared_steps.clear();
-    for (b, (eb, rb)) in scratch.ego_blocks.iter().zip(reach).enumerate() {
+    for (b, (eb, rb)) in ego_blocks.iter().zip(reach).enumerate() {
         if disjoint(eb, rb) {
             continue; // every step of the block is coarse-gated (ub = 0)
         }
@@ -538,22 +582,77 @@ fn mode_risk(
             prepared_steps.push(prepared);
         }
     }
-    let mut out = ModeRisk {
-        ego: 0.0,
-        obs: 0.0,
-        step: -1,
-        max_prob: 0.0,
-        max_harm: 0.0,
-        max_ego_harm: 0.0,
-    };
-    if live.is_empty() {
-        return out;
-    }
     live.sort_unstable_by(|a, b| b.key.total_cmp(&a.key).then(a.t.cmp(&b.t)));
-    let mut best = -1.0;
-    let mut scratch_exact = 0u64;
-    let mut scratch_proven = 0u64;
-    let update = |out: &mut ModeRisk, best: &mut f64, s: &LiveStep, p: f64| {
+}
+
+/// The second half of [`mode_risk`]: the walk down one track's sorted live steps, as a state that
+/// stops at every step whose exact P is needed ([`Walk::next_exact`]) and takes that P in
+/// ([`Walk::apply`]), so that the caller decides how the integral is computed.
+#[derive(Debug, Clone, Copy)]
+struct Walk {
+    out: ModeRisk,
+    /// The largest max(H_ego P, H_obs P) so far (-1 before any).
+    best: f64,
+    /// The next live step to look at.
+    next: usize,
+    /// Whether the argmax step is a result (the top mode).
+    need_step: bool,
+}
+
+impl Walk {
+    fn new(need_step: bool) -> Self {
+        Walk {
+            out: ModeRisk::default(),
+            best: -1.0,
+            next: 0,
+            need_step,
+        }
+    }
+
+    /// The index in `buf.live` of the next step whose exact P can change a result, settling the
+    /// steps before it that cannot (or whose only possible change, P >= gate, is proven); `None`
+    /// when the track is done.
+    #[inline(always)]
+    fn next_exact(
+        &mut self,
+        buf: &TrackBuffers,
+        table: &AgentTable,
+        track: &[AgentStep],
+        counts: &mut WorkCounts,
+    ) -> Option<usize> {
+        let g = table.gate.gate_probability;
+        while self.next < buf.live.len() {
+            let i = self.next;
+            let s = &buf.live[i];
+            match step_can_change(s, &self.out, self.best, g, self.need_step) {
+                Change::No => {}
+                Change::GateOnly
+                    if buf.prepared[s.slot as usize].proves_gate(
+                        &table.footprint,
+                        &track[s.t as usize],
+                        &table.gate,
+                    ) =>
+                {
+                    // P >= gate is proven and nothing else can change (P <= ub <= max P, the
+                    // risk products and the argmax stay): exactly what `apply` would do with the
+                    // exact P.
+                    self.out.max_harm = self.out.max_harm.max(s.h_obs);
+                    self.out.max_ego_harm = self.out.max_ego_harm.max(s.h_ego);
+                    counts.proven += 1;
+                }
+                _ => return Some(i),
+            }
+            self.next += 1;
+        }
+        None
+    }
+
+    /// Take the exact P of the step [`Walk::next_exact`] returned (`s`) into the maxima, and move
+    /// past it.
+    #[inline(always)]
+    fn apply(&mut self, s: &LiveStep, p: f64, g: f64) {
+        self.next += 1;
+        let out = &mut self.out;
         if p > out.max_prob {
             out.max_prob = p;
         }
@@ -566,34 +665,29 @@ fn mode_risk(
         out.max_harm = out.max_harm.max(s.h_obs);
         out.max_ego_harm = out.max_ego_harm.max(s.h_ego);
         let r = r_ego.max(r_obs);
-        if r > *best || (r == *best && (s.t as i64) < out.step) {
-            *best = r;
+        if r > self.best || (r == self.best && (s.t as i64) < out.step) {
+            self.best = r;
             out.step = s.t as i64;
         }
-    };
-    for s in live.iter() {
-        let t = s.t as usize;
-        let prepared = &prepared_steps[s.slot as usize];
-        match step_can_change(s, &out, best, g, need_step) {
-            Change::No => continue,
-            Change::GateOnly if prepared.proves_gate(&table.footprint, &track[t], &table.gate) => {
-                // P >= gate is proven and nothing else can change (P <= ub <= max P, the risk
-                // products and the argmax stay): exactly what `update` would do with the exact P.
-                out.max_harm = out.max_harm.max(s.h_obs);
-                out.max_ego_harm = out.max_ego_harm.max(s.h_ego);
-                scratch_proven += 1;
-                continue;
-            }
-            _ => {}
-        }
-        scratch_exact += 1;
-        let p = prepared.probability(&table.footprint, config.combine);
-        update(&mut out, &mut best, s, p);
     }
-    scratch.counts.live += live.len() as u64;
-    scratch.counts.exact += scratch_exact;
-    scratch.counts.proven += scratch_proven;
-    out
+}
+
+/// Mode m's maxima into agent j's risk `r` (weighted by p_m for `expected`), in the order
+/// [`candidate_risk_body`] and [`group_risk_body`] both use.
+#[inline(always)]
+fn fold_mode(r: &mut AgentRisk, mr: &ModeRisk, info: &AgentInfo, m: usize, config: &RiskConfig) {
+    let w = match config.modes {
+        ModeAggregation::Expected => info.mode_weights[m],
+        ModeAggregation::Top => 1.0,
+    };
+    r.ego_risk += w * mr.ego;
+    r.agent_risk += w * mr.obs;
+    r.max_prob = r.max_prob.max(mr.max_prob);
+    r.max_harm = r.max_harm.max(mr.max_harm);
+    r.max_ego_harm = r.max_ego_harm.max(mr.max_ego_harm);
+    if m == info.top_mode {
+        r.max_risk_step = mr.step;
+    }
 }
 
 /// The per-agent risks of one candidate, written into `out` (cleared first).
@@ -641,30 +735,14 @@ pub fn candidate_risk_on(
 ) {
     let isa = isa.min(Isa::best());
     match isa {
+        // One candidate has no lanes to share: AVX-512 runs the AVX2 build (see `crate::isa`).
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `Isa::available` confirmed the CPU features these builds use.
-        Isa::Avx512 => unsafe {
-            candidate_risk_avx512(ego, table, config, exhaustive, scratch, out)
+        Isa::Avx2 | Isa::Avx512 => unsafe {
+            candidate_risk_avx2(ego, table, config, exhaustive, scratch, out)
         },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: as above.
-        Isa::Avx2 => unsafe { candidate_risk_avx2(ego, table, config, exhaustive, scratch, out) },
         _ => candidate_risk_body(ego, table, config, exhaustive, scratch, out),
     }
-}
-
-/// The AVX-512 build of [`candidate_risk_body`].
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
-fn candidate_risk_avx512(
-    ego: &[EgoStep],
-    table: &AgentTable,
-    config: &RiskConfig,
-    exhaustive: bool,
-    scratch: &mut Scratch,
-    out: &mut Vec<AgentRisk>,
-) {
-    candidate_risk_body(ego, table, config, exhaustive, scratch, out)
 }
 
 /// The AVX2 + FMA build of [`candidate_risk_body`].
@@ -715,21 +793,281 @@ fn candidate_risk_body(
                 } else {
                     mode_risk(ego, table, (j, m), config, m == info.top_mode, scratch)
                 };
-                let w = match config.modes {
-                    ModeAggregation::Expected => info.mode_weights[m],
-                    ModeAggregation::Top => 1.0,
-                };
-                r.ego_risk += w * mr.ego;
-                r.agent_risk += w * mr.obs;
-                r.max_prob = r.max_prob.max(mr.max_prob);
-                r.max_harm = r.max_harm.max(mr.max_harm);
-                r.max_ego_harm = r.max_ego_harm.max(mr.max_ego_harm);
-                if m == info.top_mode {
-                    r.max_risk_step = mr.step;
-                }
+                fold_mode(&mut r, &mr, info, m, config);
             }
         }
         out.push(r);
+    }
+}
+
+/// Candidates scored side by side by [`group_risk_on`]: one per lane of the batched series kernel.
+pub const GROUP: usize = SERIES_LANES;
+
+/// Fewer series integrals than this in one round of [`group_risk_body`] are computed one at a
+/// time: a batch of eight on AVX-512 costs about as much as five single elements of the AVX2 build
+/// (`series_batch` example: 110 against 180-230 ns per element on recorded planning integrals),
+/// so below that it loses. Either way gives the same bits.
+const MIN_BATCH: usize = 5;
+
+/// Reusable buffers of [`group_risk_on`], kept by one thread across the groups it scores: one
+/// [`Scratch`] per lane.
+#[derive(Debug, Default)]
+pub struct GroupScratch {
+    lanes: Vec<Scratch>,
+}
+
+impl GroupScratch {
+    /// Lane l's work counts, reset to zero.
+    pub fn take_counts(&mut self, l: usize) -> WorkCounts {
+        self.lanes
+            .get_mut(l)
+            .map(|s| std::mem::take(&mut s.counts))
+            .unwrap_or_default()
+    }
+}
+
+/// Where one candidate of a group stands in its walk over the (agent, mode) tracks, in the order
+/// of [`candidate_risk_body`] (j, then m).
+struct LaneState {
+    bbox: [f64; 4],
+    j: usize,
+    m: usize,
+    /// Agent j's risk so far (its modes before m folded in).
+    risk: AgentRisk,
+    /// Whether agent j has been opened (`risk` reset, `in_reach` set).
+    open: bool,
+    in_reach: bool,
+    /// The walk of track (j, m), when one is under way.
+    walk: Option<Walk>,
+    done: bool,
+}
+
+impl LaneState {
+    fn new(ego: &[EgoStep]) -> Self {
+        LaneState {
+            bbox: ego_bbox(ego),
+            j: 0,
+            m: 0,
+            risk: AgentRisk::default(),
+            open: false,
+            in_reach: false,
+            walk: None,
+            done: false,
+        }
+    }
+
+    /// Run the lane's walks up to the next step that needs an exact P and return its index in
+    /// `buf.track.live` (the track is `(self.j, self.m)`), finishing tracks and agents on the way
+    /// (their risks pushed into `out`); `None` when every agent is done.
+    #[inline(always)]
+    fn next_exact(
+        &mut self,
+        ego: &[EgoStep],
+        table: &AgentTable,
+        config: &RiskConfig,
+        buf: &mut Scratch,
+        out: &mut Vec<AgentRisk>,
+    ) -> Option<usize> {
+        loop {
+            if let Some(walk) = &mut self.walk {
+                let track = table.track(self.j, self.m);
+                if let Some(i) = walk.next_exact(&buf.track, table, track, &mut buf.counts) {
+                    return Some(i);
+                }
+                buf.counts.live += buf.track.live.len() as u64;
+                let mr = walk.out;
+                self.walk = None;
+                fold_mode(&mut self.risk, &mr, &table.agents[self.j], self.m, config);
+                self.m += 1;
+            }
+            if self.j == table.n_agents {
+                return None;
+            }
+            if !self.open {
+                self.open = true;
+                self.risk = AgentRisk {
+                    max_risk_step: -1,
+                    ..AgentRisk::default()
+                };
+                self.in_reach = !table.out_of_reach(self.j, &self.bbox);
+            }
+            if self.in_reach {
+                while self.m < table.n_modes && !table.counts(self.j, self.m, config.modes) {
+                    self.m += 1;
+                }
+            } else {
+                self.m = table.n_modes;
+            }
+            if self.m < table.n_modes {
+                let (j, m) = (self.j, self.m);
+                prepare_track(ego, &buf.ego_blocks, table, (j, m), config, &mut buf.track);
+                self.walk = Some(Walk::new(m == table.agents[j].top_mode));
+            } else {
+                out.push(self.risk);
+                self.j += 1;
+                self.m = 0;
+                self.open = false;
+            }
+        }
+    }
+}
+
+/// [`candidate_risk_with`] for up to [`GROUP`] candidates at once (`egos[l]` into `outs[l]`), bit
+/// for bit the same per candidate (and the same for every instruction set).
+///
+/// On [`Isa::Avx512`] each candidate runs its own branch and bound, step for step as alone, but
+/// they advance in rounds, each to its next step that needs an exact P, and the round's
+/// tetrachoric-series integrals run in the eight lanes of one AVX-512
+/// [`crate::bvn::tetrachoric_batch_avx512`] (near-one and degenerate ones, and rounds with fewer
+/// than [`MIN_BATCH`], one at a time); the branch and bound itself is the AVX2 build (a 512-bit
+/// build of it was 8-10 % slower on the Xeon we measured). Below AVX-512 (where a batch over two
+/// 256-bit halves did not beat one element at a time: the one-element kernel already fills 256-bit
+/// lanes with its twelve limits), and for the exhaustive reference and the `etp` mode, the
+/// candidates run one after the other.
+pub fn group_risk_on(
+    isa: Isa,
+    egos: &[Vec<EgoStep>],
+    table: &AgentTable,
+    config: &RiskConfig,
+    exhaustive: bool,
+    scratch: &mut GroupScratch,
+    outs: &mut [Vec<AgentRisk>],
+) {
+    assert!(egos.len() <= GROUP && outs.len() == egos.len());
+    let isa = isa.min(Isa::best());
+    let args = (egos, table, config, exhaustive);
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Isa::available` confirmed the CPU features these builds use.
+        Isa::Avx512 => unsafe { group_risk_avx2(args, true, scratch, outs) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        Isa::Avx2 => unsafe { group_risk_avx2(args, false, scratch, outs) },
+        _ => group_risk_body(args, false, scratch, outs),
+    }
+}
+
+/// The arguments [`group_risk_on`] passes down: the candidates' ego steps, the agent table, the
+/// configuration and whether to run the exhaustive reference.
+type GroupArgs<'a> = (&'a [Vec<EgoStep>], &'a AgentTable, &'a RiskConfig, bool);
+
+/// The AVX2 + FMA build of [`group_risk_body`] (`wide`: batch the series on AVX-512).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn group_risk_avx2(
+    args: GroupArgs<'_>,
+    wide: bool,
+    scratch: &mut GroupScratch,
+    outs: &mut [Vec<AgentRisk>],
+) {
+    group_risk_body(args, wide, scratch, outs)
+}
+
+/// The body of [`group_risk_on`] (everything in its hot path `#[inline(always)]`, like
+/// [`candidate_risk_body`]); `wide`: the candidates side by side with the series batched on
+/// AVX-512 (the caller has checked the CPU), else one after the other.
+#[inline(always)]
+fn group_risk_body(
+    (egos, table, config, exhaustive): GroupArgs<'_>,
+    wide: bool,
+    scratch: &mut GroupScratch,
+    outs: &mut [Vec<AgentRisk>],
+) {
+    let n = egos.len();
+    if scratch.lanes.len() < n {
+        scratch.lanes.resize_with(n, Scratch::default);
+    }
+    let lanes = &mut scratch.lanes[..n];
+    if !wide || exhaustive || config.probability_mode != ProbabilityMode::Paper {
+        for ((ego, out), buf) in egos.iter().zip(outs.iter_mut()).zip(lanes.iter_mut()) {
+            candidate_risk_body(ego, table, config, exhaustive, buf, out);
+        }
+        return;
+    }
+    let mut states: Vec<LaneState> = egos.iter().map(|e| LaneState::new(e)).collect();
+    for ((ego, out), buf) in egos.iter().zip(outs.iter_mut()).zip(lanes.iter_mut()) {
+        out.clear();
+        ego_block_boxes(ego, &mut buf.ego_blocks);
+    }
+    let (fp, combine, g) = (
+        &table.footprint,
+        config.combine,
+        table.gate.gate_probability,
+    );
+    loop {
+        // Every lane to its next exact P.
+        let mut request = [usize::MAX; GROUP];
+        let mut any = false;
+        for l in 0..n {
+            if states[l].done {
+                continue;
+            }
+            match states[l].next_exact(&egos[l], table, config, &mut lanes[l], &mut outs[l]) {
+                Some(i) => {
+                    request[l] = i;
+                    any = true;
+                }
+                None => states[l].done = true,
+            }
+        }
+        if !any {
+            break;
+        }
+        // The round's integrals: the series ones batched when there are enough of them.
+        let mut p = [0.0; GROUP];
+        let mut elements = [SeriesElement::default(); GROUP];
+        let mut in_batch = [false; GROUP];
+        let mut n_series = 0;
+        for l in 0..n {
+            if request[l] == usize::MAX {
+                continue;
+            }
+            let track = &lanes[l].track;
+            let prepared = &track.prepared[track.live[request[l]].slot as usize];
+            match prepared.series_element(fp) {
+                Some(e) => {
+                    elements[l] = e;
+                    in_batch[l] = true;
+                    n_series += 1;
+                }
+                None => p[l] = prepared.probability(fp, combine),
+            }
+        }
+        if n_series >= MIN_BATCH {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `wide` is only set on CPUs with AVX-512 (`group_risk_on`).
+            let values = unsafe { tetrachoric_batch_avx512(&elements) };
+            #[cfg(not(target_arch = "x86_64"))]
+            let values = crate::bvn::tetrachoric_batch(&elements);
+            for l in 0..n {
+                if in_batch[l] {
+                    let track = &lanes[l].track;
+                    let prepared = &track.prepared[track.live[request[l]].slot as usize];
+                    p[l] = prepared.from_series(&values[l], combine);
+                }
+            }
+        } else {
+            for l in 0..n {
+                if in_batch[l] {
+                    let e = &elements[l];
+                    let track = &lanes[l].track;
+                    let prepared = &track.prepared[track.live[request[l]].slot as usize];
+                    let values = tetrachoric_rectangles(&e.rects, e.n, e.rho);
+                    p[l] = prepared.from_series(&values, combine);
+                }
+            }
+        }
+        for l in 0..n {
+            if request[l] == usize::MAX {
+                continue;
+            }
+            let buf = &mut lanes[l];
+            buf.counts.exact += 1;
+            let s = buf.track.live[request[l]];
+            if let Some(walk) = &mut states[l].walk {
+                walk.apply(&s, p[l], g);
+            }
+        }
     }
 }
 

@@ -16,9 +16,10 @@ use crate::harm::boundary_harm;
 use crate::input::Scene;
 use crate::isa::Isa;
 use crate::pool::thread_pool;
+use crate::probability::EgoStep;
 use crate::risk::{
-    AgentRisk, AgentTable, Scratch, WorkCounts, candidate_probabilities, candidate_risk_on,
-    ego_steps,
+    AgentRisk, AgentTable, GROUP, GroupScratch, WorkCounts, candidate_probabilities, ego_steps,
+    group_risk_on,
 };
 use crate::validity::{best_candidate, kinematic_valid, overlaps_mean_agent, validity_level};
 
@@ -183,13 +184,16 @@ fn score_impl(
         exhaustive,
         isa,
     };
-    let per_candidate = |scratch: &mut Scratch, c: usize| score_candidate(&call, scratch, c);
-    let results: Vec<CandidateResult> = pool.install(|| {
-        (0..dims.n_candidates)
+    // Groups of GROUP consecutive candidates (fixed by index, so the results do not depend on the
+    // thread count) share the series kernel's vector lanes.
+    let per_group = |scratch: &mut GroupScratch, g: usize| score_group(&call, scratch, g);
+    let groups: Vec<Vec<CandidateResult>> = pool.install(|| {
+        (0..dims.n_candidates.div_ceil(GROUP))
             .into_par_iter()
-            .map_init(Scratch::default, per_candidate)
+            .map_init(GroupScratch::default, per_group)
             .collect::<Result<Vec<_>, _>>()
     })?;
+    let results: Vec<CandidateResult> = groups.into_iter().flatten().collect();
     let (c, n) = (dims.n_candidates, dims.n_agents);
     let mut out = RiskScores {
         n_candidates: c,
@@ -246,12 +250,45 @@ struct Call<'a, 's> {
     isa: Isa,
 }
 
-/// One candidate of a call: its risks per agent, boundary hit, ethical costs, planner terms and
-/// validity. Computed entirely by one thread, so results do not depend on the thread count.
-fn score_candidate(
+/// Candidates g GROUP .. (g + 1) GROUP of a call (fewer in the last group): their risks per agent
+/// side by side ([`group_risk_on`]), then each one's boundary hit, costs and validity
+/// ([`finish_candidate`]). Computed entirely by one thread, so results do not depend on the thread
+/// count.
+fn score_group(
     call: &Call<'_, '_>,
-    scratch: &mut Scratch,
-    c: usize,
+    scratch: &mut GroupScratch,
+    g: usize,
+) -> Result<Vec<CandidateResult>, RiskError> {
+    let (c0, c1) = (g * GROUP, ((g + 1) * GROUP).min(call.dims.n_candidates));
+    let egos: Vec<Vec<EgoStep>> = (c0..c1)
+        .map(|c| ego_steps(call.scene, call.dims, c))
+        .collect();
+    let mut risks: Vec<Vec<AgentRisk>> = (c0..c1)
+        .map(|_| Vec::with_capacity(call.dims.n_agents))
+        .collect();
+    group_risk_on(
+        call.isa,
+        &egos,
+        call.table,
+        call.config,
+        call.exhaustive,
+        scratch,
+        &mut risks,
+    );
+    egos.iter()
+        .zip(risks)
+        .enumerate()
+        .map(|(l, (ego, r))| finish_candidate(call, ego, r, scratch.take_counts(l)))
+        .collect()
+}
+
+/// One candidate of a call, its risks per agent known: boundary hit, ethical costs, planner terms
+/// and validity.
+fn finish_candidate(
+    call: &Call<'_, '_>,
+    ego: &[EgoStep],
+    risks: Vec<AgentRisk>,
+    work: WorkCounts,
 ) -> Result<CandidateResult, RiskError> {
     let Call {
         scene,
@@ -260,13 +297,9 @@ fn score_candidate(
         boundary,
         reference,
         config,
-        exhaustive,
-        isa,
+        ..
     } = *call;
     let (length, width) = (scene.ego.length, scene.ego.width);
-    let ego = ego_steps(scene, dims, c);
-    let mut risks = Vec::with_capacity(dims.n_agents);
-    candidate_risk_on(isa, &ego, table, config, exhaustive, scratch, &mut risks);
     let boxes = ego.iter().map(|e| Obb {
         centre: [e.x, e.y],
         cos: e.cos,
@@ -291,10 +324,10 @@ fn score_candidate(
         .map(|r| move |p: [f64; 2]| r.distance_with_hint(p, &hint));
     let lateral_dyn: Option<&dyn Fn([f64; 2]) -> f64> =
         lateral.as_ref().map(|f| f as &dyn Fn([f64; 2]) -> f64);
-    let planner = planner_terms(&ego, scene.dt, config, lateral_dyn)?;
+    let planner = planner_terms(ego, scene.dt, config, lateral_dyn)?;
     let validity = validity_level(
-        kinematic_valid(&ego, scene.dt, config),
-        overlaps_mean_agent(&ego, length, width, table),
+        kinematic_valid(ego, scene.dt, config),
+        overlaps_mean_agent(ego, length, width, table),
         hit.is_some(),
         &risks,
         config,
@@ -309,7 +342,7 @@ fn score_candidate(
         boundary_step: k_b,
         validity,
         risks,
-        work: std::mem::take(&mut scratch.counts),
+        work,
     })
 }
 
