@@ -8,10 +8,10 @@ use common::Owned;
 use ndarray::{Array2, Array3, Array4, Array5, Axis};
 use proptest::prelude::*;
 use riskcore::bvn::norm_cdf;
+use riskcore::isa::Isa;
 use riskcore::probability::{
     AgentStep, EgoStep, Footprint, Gate, paper_bound, paper_proves_gate, probability, tail_bound,
 };
-use riskcore::isa::Isa;
 use riskcore::score::{score_exhaustive, score_on};
 use riskcore::{
     AgentType, CareMode, Combine, HarmModel, ModeAggregation, ProbabilityMode, RiskConfig,

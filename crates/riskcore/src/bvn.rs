@@ -112,7 +112,7 @@ const MAX_NODES: usize = 20;
 pub const RHO_ZERO: f64 = 1e-13;
 
 /// Below this |rho| the rectangle is integrated by the tetrachoric series ([`tetrachoric_rectangle`]),
-/// from it up to [`RHO_NEAR_ONE`] by Plackett's integral (Gauss–Legendre). At 0.5 the series needs at
+/// from it up to 0.925 (`RHO_NEAR_ONE`) by Plackett's integral (Gauss–Legendre). At 0.5 the series needs at
 /// most 38 terms (22 at 0.3, 12 at 0.1; far fewer where the rectangle is far from the mean), each a
 /// few multiplications over lanes: cheaper than the 48 or 80 exponentials of the quadrature
 /// (measured: 12 % fewer instructions on the dense workload than with the series stopped at 0.3).
@@ -680,8 +680,8 @@ pub fn tetrachoric_batch(elements: &[SeriesElement; SERIES_LANES]) -> [[f64; 3];
 }
 
 /// [`tetrachoric_batch`] compiled for AVX-512 (eight lanes per register), for callers compiled for a
-/// lower level: the branch and bound runs faster as an AVX2 build on the Xeons we measured (512-bit
-/// code for its scalar-heavy loops was 8-10 % slower), while this kernel gains from the full width.
+/// lower level: the branch and bound runs faster as an AVX2 build on the Xeon we measured (a 512-bit
+/// build of it was 7-19 % slower), while this kernel gains from the full width.
 ///
 /// # Safety
 /// The CPU must have AVX-512 F/VL/DQ, AVX2 and FMA ([`crate::isa::Isa::Avx512`] available).

@@ -388,7 +388,7 @@ fn parry_box_segment(b: &Obb, s: &[f64; 6]) -> bool {
 }
 
 /// The reference path of the lateral-offset planner term: its segments, and per chunk of
-/// [`PATH_CHUNK`] consecutive segments their bounding box, so that a distance query visits only the
+/// `PATH_CHUNK` consecutive segments their bounding box, so that a distance query visits only the
 /// chunks whose box is nearer than the best segment found so far (exact: the box distance is a lower
 /// bound of every segment distance inside it). Our own code rather than parry's polyline projection,
 /// which cost about 5,000 instructions per query in planning cycles (13 % of a cycle).

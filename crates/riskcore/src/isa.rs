@@ -9,8 +9,8 @@
 //! Rust never contracts `a * b + c`, so every level gives bit-identical results (tested).
 //!
 //! Which level is fastest is the CPU's business. On the 2-vCPU Xeon of our benchmarks a 512-bit
-//! build of the whole loop was 8-16 % slower than the AVX2 one, and the AVX-512 series batch is
-//! 13 % faster on the dense workload but 1-5 % slower on the recorded planning cycles (their
+//! build of the whole loop was 7-19 % slower than the AVX2 one, and the AVX-512 series batch is
+//! 12-13 % faster on the dense workload but 1-5 % slower on the recorded planning cycles (their
 //! integrals need few terms, so the batch saves little and the side-by-side walk costs), so the
 //! default stops at AVX2: `IRPRED_ISA=avx512` selects the batch, `baseline|avx2` cap the choice (for
 //! benchmarks and debugging).

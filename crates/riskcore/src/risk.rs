@@ -919,7 +919,7 @@ impl LaneState {
 /// they advance in rounds, each to its next step that needs an exact P, and the round's
 /// tetrachoric-series integrals run in the eight lanes of one AVX-512
 /// [`crate::bvn::tetrachoric_batch_avx512`] (near-one and degenerate ones, and rounds with fewer
-/// than [`MIN_BATCH`], one at a time); the branch and bound itself is the AVX2 build (a 512-bit
+/// than `MIN_BATCH` (five), one at a time); the branch and bound itself is the AVX2 build (a 512-bit
 /// build of it was 8-10 % slower on the Xeon we measured). Below AVX-512 (where a batch over two
 /// 256-bit halves did not beat one element at a time: the one-element kernel already fills 256-bit
 /// lanes with its twelve limits), and for the exhaustive reference and the `etp` mode, the
