@@ -924,6 +924,10 @@ impl LaneState {
 /// 256-bit halves did not beat one element at a time: the one-element kernel already fills 256-bit
 /// lanes with its twelve limits), and for the exhaustive reference and the `etp` mode, the
 /// candidates run one after the other.
+///
+/// # Panics
+/// When `egos` holds more than [`GROUP`] candidates or `outs` is not as long as `egos` (the
+/// scoring call, its one caller, passes groups of at most [`GROUP`]).
 pub fn group_risk_on(
     isa: Isa,
     egos: &[Vec<EgoStep>],
@@ -994,6 +998,8 @@ fn group_risk_body(
         config.combine,
         table.gate.gate_probability,
     );
+    // Reused from round to round (a lane out of the batch gets n = 0: no terms, zeros).
+    let mut elements = [SeriesElement::default(); GROUP];
     loop {
         // Every lane to its next exact P.
         let mut request = [usize::MAX; GROUP];
@@ -1015,11 +1021,11 @@ fn group_risk_body(
         }
         // The round's integrals: the series ones batched when there are enough of them.
         let mut p = [0.0; GROUP];
-        let mut elements = [SeriesElement::default(); GROUP];
         let mut in_batch = [false; GROUP];
         let mut n_series = 0;
-        for l in 0..n {
-            if request[l] == usize::MAX {
+        for l in 0..GROUP {
+            elements[l].n = 0;
+            if l >= n || request[l] == usize::MAX {
                 continue;
             }
             let track = &lanes[l].track;
