@@ -266,3 +266,37 @@ def test_ranking_puts_best_first() -> None:
     assert s.validity[order[0]] == s.validity.max()
     info = s.explain(s.best)
     assert info["candidate"] == s.best
+
+
+def test_instruction_sets_name_the_build_and_every_level_gives_the_same_scores() -> None:
+    """``instruction_sets`` reports the level in use; ``IRPRED_ISA`` caps it (read once per process, so
+    each level runs in its own interpreter) and every level returns the same bits."""
+    import os
+    import subprocess
+    import sys
+
+    info = irpred.risk.instruction_sets()
+    assert info["available"][0] == "baseline" and set(info["available"]) <= {"baseline", "avx2", "avx512"}
+    default = "avx2" if "avx2" in info["available"] else "baseline"
+    if "IRPRED_ISA" not in os.environ:
+        assert info["used"] == default
+    script = (
+        "import numpy as np, irpred\n"
+        "rng = np.random.default_rng(3)\n"
+        "c, n, m, t = 19, 3, 2, 20\n"
+        "ego = np.zeros((c, t, 4)); ego[..., 0] = np.linspace(0, 20, t); ego[..., 1] = np.linspace(-2, 2, c)[:, None]\n"
+        "ego[..., 3] = 10.0\n"
+        "means = rng.uniform(-5, 25, (n, m, t, 2)); covs = np.zeros((n, m, t, 2, 2))\n"
+        "covs[..., 0, 0] = 1.5; covs[..., 1, 1] = 0.8; covs[..., 0, 1] = covs[..., 1, 0] = 0.3\n"
+        "s = irpred.score_candidates(ego, means, covs, np.tile([4.5, 1.9], (n, 1)), ['car'] * n, dt=0.1)\n"
+        "print(irpred.risk.instruction_sets()['used'], np.asarray(s.cost).tobytes().hex(),"
+        " np.asarray(s.max_prob).tobytes().hex())\n"
+    )
+    outputs = {}
+    for level in info["available"]:
+        env = {**os.environ, "IRPRED_ISA": level}
+        done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True)
+        used, *bits = done.stdout.split()
+        assert used == level
+        outputs[level] = bits
+    assert len({tuple(b) for b in outputs.values()}) == 1, "the levels disagree"

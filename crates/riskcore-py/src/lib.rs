@@ -284,6 +284,21 @@ fn default_num_threads(py: Python<'_>) -> PyResult<usize> {
     riskcore::pool::resolve_threads(None).map_err(|e| to_py_err(py, &e))
 }
 
+/// The instruction-set level the scoring calls of this process use (`used`: `baseline`, `avx2` or
+/// `avx512`, chosen once per process, `IRPRED_ISA` caps it) and every level this CPU can run
+/// (`available`). Every level gives the same bits.
+#[pyfunction]
+fn instruction_sets(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    let out = PyDict::new(py);
+    out.set_item("used", riskcore::isa::Isa::detected().name())?;
+    let available: Vec<&str> = riskcore::isa::Isa::available()
+        .into_iter()
+        .map(|i| i.name())
+        .collect();
+    out.set_item("available", available)?;
+    Ok(out)
+}
+
 #[pymodule]
 fn _riskcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
@@ -296,6 +311,7 @@ fn _riskcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(agent_mass, m)?)?;
     m.add_function(wrap_pyfunction!(agent_tables, m)?)?;
     m.add_function(wrap_pyfunction!(default_num_threads, m)?)?;
+    m.add_function(wrap_pyfunction!(instruction_sets, m)?)?;
     m.add("MAX_NUM_THREADS", MAX_NUM_THREADS)?;
     m.add("AGENT_TYPES", AgentType::NAMES.to_vec())?;
     m.add("HARM_MODELS", HarmModel::NAMES.to_vec())?;

@@ -38,6 +38,7 @@ from irpred.risk.scoring import (
     Validity,
     bvn_rectangle,
     collision_probability,
+    instruction_sets,
     score_candidates,
 )
 
@@ -65,5 +66,6 @@ __all__ = [
     "_riskcore",
     "bvn_rectangle",
     "collision_probability",
+    "instruction_sets",
     "score_candidates",
 ]

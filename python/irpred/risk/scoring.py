@@ -45,7 +45,8 @@ __all__ = [
     "AGENT_TYPES", "DEFAULT_EGO_SIZE", "FLOAT32_POSITION_RESOLUTION_M", "HARM_MODELS", "MAX_NUM_THREADS",
     "AgentPredictions", "ConfigError", "CovarianceError", "EmptyInputError", "InternalError", "NonFiniteError",
     "PrecisionWarning", "RangeError", "RiskConfig", "RiskInputError", "RiskScores", "RiskTypeError",
-    "ShapeError", "UnknownNameError", "Validity", "bvn_rectangle", "collision_probability", "score_candidates",
+    "ShapeError", "UnknownNameError", "Validity", "bvn_rectangle", "collision_probability", "instruction_sets",
+    "score_candidates",
 ]
 #: The harm models selectable in :attr:`RiskConfig.harm_model`.
 HARM_MODELS: tuple[str, ...] = tuple(_riskcore.HARM_MODELS)
@@ -440,6 +441,16 @@ def collision_probability(
         _riskcore.collision_probability, _work(kwargs),
         **kwargs, config=_config_dict(config), num_threads=_num_threads(num_threads)
     )
+
+
+def instruction_sets() -> dict[str, Any]:
+    """Which build of the core's risk loop this process runs: ``{"used": name, "available": [names]}``
+    with names ``baseline``, ``avx2`` and ``avx512`` (AVX-512 batches eight candidates' series
+    integrals; see ``crates/riskcore/src/isa.rs`` for why the default stops at AVX2). Chosen once per
+    process; the environment variable ``IRPRED_ISA`` (set before the first call) caps it. Every level
+    gives bit-identical results."""
+    info = _riskcore.instruction_sets()
+    return {"used": str(info["used"]), "available": [str(n) for n in info["available"]]}
 
 
 def bvn_rectangle(
