@@ -168,3 +168,21 @@ def test_demo_drives_one_episode_and_writes_the_gif(tmp_path: Path, capsys: pyte
     assert "cycle   0" in text and "episode:" in text and "median" in text
     assert (tmp_path / "demo.gif").read_bytes()[:6] == b"GIF89a"
     assert (tmp_path / "demo.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_driving_entry_points_default_to_the_evaluated_lattice() -> None:
+    """``irpred drive``, ``irpred demo`` and ``build_planner`` drive with the lattice the closed-loop
+    figures were measured with (``DRIVE_LATTICE``), not the larger ``default`` preset."""
+    import inspect
+
+    from irpred.cli import build_parser
+    from irpred.planning import DRIVE_LATTICE, LATTICE_PRESETS
+    from irpred.planning.registry import build_planner
+
+    assert DRIVE_LATTICE == "small" and DRIVE_LATTICE in LATTICE_PRESETS
+    parser = build_parser()
+    assert parser.parse_args(["drive"]).lattice == DRIVE_LATTICE
+    assert parser.parse_args(["demo"]).lattice == DRIVE_LATTICE
+    assert inspect.signature(build_planner).parameters["lattice"].default == DRIVE_LATTICE
+    planner = build_planner("cv-risk")
+    assert planner.lattice_config.n_speeds == LATTICE_PRESETS[DRIVE_LATTICE]["n_speeds"]

@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from irpred.planning.lattice import DRIVE_LATTICE, LATTICE_PRESETS
+
 # The ranking table's short label of each validity level (irpred.Validity, by member name: the codes live there)
 VALIDITY_LABELS = {"KINEMATICALLY_INVALID": "kinematics", "OVERLAPS_AGENT": "mean-overlap", "HITS_BOUNDARY": "boundary",
                    "RISK_TOO_HIGH": "risk>max", "VALID": "valid"}
@@ -281,7 +283,7 @@ def register(subparsers: Any) -> None:
                    "(default: %(default)s)")
     p.add_argument("--seed", type=int, default=DEMO_SEED, help="closed loop: episode seed (default: %(default)s)")
     p.add_argument("--checkpoint", default="reference", help="closed loop: IR-Pred checkpoint (default: %(default)s)")
-    p.add_argument("--lattice", default="default", choices=("small", "default", "large", "xl"),
+    p.add_argument("--lattice", default=DRIVE_LATTICE, choices=tuple(LATTICE_PRESETS),
                    help="closed loop: candidate-set size (default: %(default)s)")
     p.add_argument("--max-duration", type=float, default=30.0,
                    help="closed loop: time limit [s] (default: %(default)s)")

@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 from irpred.planning.lattice import (
+    DRIVE_LATTICE,
     LATTICE_PRESETS,
     Candidates,
     EgoState,
@@ -29,7 +30,8 @@ from irpred.planning.predictors import ConstantVelocityPredictor, CvUncertainty
 from irpred.planning.tracking import TrackerConfig, TrajectoryTracker
 
 __all__ = [
-    "LATTICE_PRESETS", "OBJECTIVES", "Candidates", "ConstantVelocityPredictor", "CvUncertainty", "EgoState",
-    "LatticeConfig", "Plan", "Planner", "PlanningError", "ReferencePath", "TrackerConfig", "TrajectoryTracker",
-    "frenet_lattice", "grid_candidates", "planning_candidates", "planning_risk_config", "seeded_candidates",
+    "DRIVE_LATTICE", "LATTICE_PRESETS", "OBJECTIVES", "Candidates", "ConstantVelocityPredictor", "CvUncertainty",
+    "EgoState", "LatticeConfig", "Plan", "Planner", "PlanningError", "ReferencePath", "TrackerConfig",
+    "TrajectoryTracker", "frenet_lattice", "grid_candidates", "planning_candidates", "planning_risk_config",
+    "seeded_candidates",
 ]

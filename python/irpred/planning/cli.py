@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from irpred.planning.highway import DRIVE_ENVS as ENV_NAMES
-from irpred.planning.lattice import LATTICE_PRESETS
+from irpred.planning.lattice import DRIVE_LATTICE, LATTICE_PRESETS
 from irpred.planning.registry import PLANNERS
 
 PLANNER_NAMES = tuple(PLANNERS)
@@ -114,7 +114,8 @@ def register(subparsers: Any) -> None:
                    help="join result files (shards) into --json instead of driving")
     p.add_argument("--out-dir", type=Path, default=None, help="write table.md and comparison.png here")
     p.add_argument("--gif", type=Path, default=None, help="record the episode as a GIF (one planner, one episode)")
-    p.add_argument("--lattice", choices=tuple(LATTICE_PRESETS), default="default", help="candidate-set size")
+    p.add_argument("--lattice", choices=tuple(LATTICE_PRESETS), default=DRIVE_LATTICE,
+                   help="candidate-set size (default: %(default)s, the evaluated setting)")
     p.add_argument("--checkpoint", default="reference", help="IR-Pred checkpoint for the irpred-* planners")
     p.add_argument("--max-duration", type=float, default=30.0, help="episode time limit [s]")
     p.add_argument("--threads", type=int, default=None, help="risk-core threads (default: IRPRED_NUM_THREADS or CPUs)")

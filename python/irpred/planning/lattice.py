@@ -32,7 +32,7 @@ import numpy.typing as npt
 FloatArray = npt.NDArray[np.float64]
 
 __all__ = ["Candidates", "EgoState", "LatticeConfig", "PlanningError", "ReferencePath", "frenet_lattice",
-           "grid_candidates", "planning_candidates", "seeded_candidates", "LATTICE_PRESETS"]
+           "grid_candidates", "planning_candidates", "seeded_candidates", "DRIVE_LATTICE", "LATTICE_PRESETS"]
 
 
 class PlanningError(ValueError):
@@ -210,6 +210,14 @@ LATTICE_PRESETS: dict[str, dict[str, Any]] = {
     "large": dict(n_speeds=40, n_offsets=10, durations=_durations(10)),  # 4,000
     "xl": dict(n_speeds=50, n_offsets=20, durations=_durations(10)),  # 10,000
 }
+
+#: The lattice preset the driving entry points (``irpred drive``, ``irpred demo``,
+#: :func:`irpred.planning.registry.build_planner`) use unless told otherwise: the one the closed-loop
+#: figures were measured with and the planner weights were chosen for. Chosen against the 1,000-candidate
+#: ``default`` preset on the tuning seeds 0-299 of intersection-v0 (``irpred-risk``): 19 crashes against
+#: 25 (4 against 10 seeds only one of them crashed on, McNemar p = 0.18), 261 arrivals against 257 -- no
+#: shown difference, so the evaluated one. ``default`` stays the preset the latency target is stated for.
+DRIVE_LATTICE = "small"
 
 
 @dataclass(frozen=True)

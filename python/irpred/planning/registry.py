@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 from irpred.planning.highway import DriveConfig, HighwayPlannerPolicy, RulePolicy
-from irpred.planning.lattice import LatticeConfig, PlanningError
+from irpred.planning.lattice import DRIVE_LATTICE, LatticeConfig, PlanningError
 from irpred.planning.planner import Planner, planning_risk_config
 from irpred.planning.predictors import ConstantVelocityPredictor
 
@@ -42,7 +42,7 @@ def _predictor(name: str, checkpoint: str) -> Any:
 
 
 def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpoint: str = "reference",
-                  lattice: str | LatticeConfig = "default", num_threads: int | None = None,
+                  lattice: str | LatticeConfig = DRIVE_LATTICE, num_threads: int | None = None,
                   predictor: Any = None, **risk_overrides: Any) -> Planner:
     """The :class:`Planner` behind planner ``name`` (not for the rule policies)."""
     if name not in PLANNERS:
