@@ -146,7 +146,9 @@ pub fn normal_tail4(x: [f64; 4]) -> ([f64; 4], [f64; 4]) {
 }
 
 /// [`normal_tail4`] in one pass over `N` lanes (the same operations per lane, so the same bits):
-/// for 8 lanes, one AVX-512 register per step.
+/// for 8 lanes, one AVX-512 register per step (the series batch's tails: with four-lane chunks
+/// there the batch made the dense workload 6 % faster, with this 13 %). For 12 lanes
+/// [`normal_tailn`]'s four-lane chunks are what vectorised.
 #[inline(always)]
 pub fn normal_tail_lanes<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
     let mut arg = [0.0; N];

@@ -724,7 +724,9 @@ impl Prepared {
             let rho = (exy / (sx * sy)).clamp(-1.0, 1.0);
             if rho.abs() < RHO_SERIES {
                 // The kept points' rectangles at once (they share the covariance, hence rho);
-                // the same rectangles as `series_element`.
+                // the same rectangles as `series_element`, written out again on purpose: calling
+                // it here (the Option and the 112-byte element through the hot path) made dense
+                // 15 % and the planning cycles 3-4 % slower (dense_once, planning_once, A/B).
                 let (ix, iy) = (1.0 / sx, 1.0 / sy);
                 let mut std_rects = [[0.0; 4]; 3];
                 for (s, r) in std_rects.iter_mut().zip(rects) {

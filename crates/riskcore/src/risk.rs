@@ -20,7 +20,7 @@
 use crate::agent::AgentType;
 #[cfg(target_arch = "x86_64")]
 use crate::bvn::tetrachoric_batch_avx512;
-use crate::bvn::{SERIES_LANES, SeriesElement, tetrachoric_rectangles};
+use crate::bvn::{SERIES_LANES, SeriesElement};
 use crate::config::{ModeAggregation, ProbabilityMode, RiskConfig};
 use crate::harm::{HarmModel, Party, crash_harm_with_headings};
 use crate::input::{Dims, Scene};
@@ -439,6 +439,14 @@ struct TrackBuffers {
     prepared: Vec<Prepared>,
 }
 
+impl TrackBuffers {
+    /// The [`Prepared`] gate results of a live step.
+    #[inline(always)]
+    fn prepared(&self, s: &LiveStep) -> &Prepared {
+        &self.prepared[s.slot as usize]
+    }
+}
+
 /// Reusable buffers, kept by one thread across the candidates it scores, and its work counts.
 #[derive(Debug, Default)]
 pub struct Scratch {
@@ -527,7 +535,9 @@ fn mode_risk(
     let track = table.track(j, m);
     while let Some(i) = walk.next_exact(buf, table, track, &mut scratch.counts) {
         let s = &buf.live[i];
-        let p = buf.prepared[s.slot as usize].probability(&table.footprint, config.combine);
+        let p = buf
+            .prepared(s)
+            .probability(&table.footprint, config.combine);
         scratch.counts.exact += 1;
         walk.apply(s, p, table.gate.gate_probability);
     }
@@ -627,7 +637,7 @@ impl Walk {
             match step_can_change(s, &self.out, self.best, g, self.need_step) {
                 Change::No => {}
                 Change::GateOnly
-                    if buf.prepared[s.slot as usize].proves_gate(
+                    if buf.prepared(s).proves_gate(
                         &table.footprint,
                         &track[s.t as usize],
                         &table.gate,
@@ -839,7 +849,6 @@ struct LaneState {
     in_reach: bool,
     /// The walk of track (j, m), when one is under way.
     walk: Option<Walk>,
-    done: bool,
 }
 
 impl LaneState {
@@ -852,13 +861,12 @@ impl LaneState {
             open: false,
             in_reach: false,
             walk: None,
-            done: false,
         }
     }
 
     /// Run the lane's walks up to the next step that needs an exact P and return its index in
     /// `buf.track.live` (the track is `(self.j, self.m)`), finishing tracks and agents on the way
-    /// (their risks pushed into `out`); `None` when every agent is done.
+    /// (their risks pushed into `out`); `None` when every agent is done (and on every later call).
     #[inline(always)]
     fn next_exact(
         &mut self,
@@ -920,7 +928,7 @@ impl LaneState {
 /// tetrachoric-series integrals run in the eight lanes of one AVX-512
 /// [`crate::bvn::tetrachoric_batch_avx512`] (near-one and degenerate ones, and rounds with fewer
 /// than `MIN_BATCH` (five), one at a time); the branch and bound itself is the AVX2 build (a 512-bit
-/// build of it was 8-10 % slower on the Xeon we measured). Below AVX-512 (where a batch over two
+/// build of it was 7-19 % slower on the Xeon we measured). Below AVX-512 (where a batch over two
 /// 256-bit halves did not beat one element at a time: the one-element kernel already fills 256-bit
 /// lanes with its twelve limits), and for the exhaustive reference and the `etp` mode, the
 /// candidates run one after the other.
@@ -1005,15 +1013,11 @@ fn group_risk_body(
         let mut request = [usize::MAX; GROUP];
         let mut any = false;
         for l in 0..n {
-            if states[l].done {
-                continue;
-            }
-            match states[l].next_exact(&egos[l], table, config, &mut lanes[l], &mut outs[l]) {
-                Some(i) => {
-                    request[l] = i;
-                    any = true;
-                }
-                None => states[l].done = true,
+            if let Some(i) =
+                states[l].next_exact(&egos[l], table, config, &mut lanes[l], &mut outs[l])
+            {
+                request[l] = i;
+                any = true;
             }
         }
         if !any {
@@ -1029,7 +1033,7 @@ fn group_risk_body(
                 continue;
             }
             let track = &lanes[l].track;
-            let prepared = &track.prepared[track.live[request[l]].slot as usize];
+            let prepared = track.prepared(&track.live[request[l]]);
             match prepared.series_element(fp) {
                 Some(e) => {
                     elements[l] = e;
@@ -1039,28 +1043,22 @@ fn group_risk_body(
                 None => p[l] = prepared.probability(fp, combine),
             }
         }
-        if n_series >= MIN_BATCH {
+        let batch = (n_series >= MIN_BATCH).then(|| {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `wide` is only set on CPUs with AVX-512 (`group_risk_on`).
             let values = unsafe { tetrachoric_batch_avx512(&elements) };
             #[cfg(not(target_arch = "x86_64"))]
             let values = crate::bvn::tetrachoric_batch(&elements);
-            for l in 0..n {
-                if in_batch[l] {
-                    let track = &lanes[l].track;
-                    let prepared = &track.prepared[track.live[request[l]].slot as usize];
-                    p[l] = prepared.from_series(&values[l], combine);
-                }
-            }
-        } else {
-            for l in 0..n {
-                if in_batch[l] {
-                    let e = &elements[l];
-                    let track = &lanes[l].track;
-                    let prepared = &track.prepared[track.live[request[l]].slot as usize];
-                    let values = tetrachoric_rectangles(&e.rects, e.n, e.rho);
-                    p[l] = prepared.from_series(&values, combine);
-                }
+            values
+        });
+        for l in 0..n {
+            if in_batch[l] {
+                let track = &lanes[l].track;
+                let prepared = track.prepared(&track.live[request[l]]);
+                p[l] = match &batch {
+                    Some(values) => prepared.from_series(&values[l], combine),
+                    None => prepared.probability(fp, combine),
+                };
             }
         }
         for l in 0..n {
