@@ -496,19 +496,24 @@ pub fn crash_harm_with_headings(
     other_heading: [f64; 2],
 ) -> (f64, f64) {
     let (dv_ego, dv_other) = delta_v(ego.velocity, ego.mass, other.velocity, other.mass);
-    let h = |me: &Party, heading: [f64; 2], them: &Party, dv: f64| {
-        if !me.protected {
-            model.unprotected_harm(dv)
-        } else if !them.protected {
-            model.protected_vs_unprotected_harm(dv)
-        } else {
-            model.protected_harm_at(dv, Bearing::between(me.position, heading, them.position))
-        }
-    };
     (
-        h(ego, ego_heading, other, dv_ego),
-        h(other, other_heading, ego, dv_other),
+        party_harm(model, ego, ego_heading, other, dv_ego),
+        party_harm(model, other, other_heading, ego, dv_other),
     )
+}
+
+/// The harm of party `me` (heading (cos, sin) `heading`) with velocity change `dv` in a crash with
+/// `them`. A function with `inline(always)`, not a closure: the closure was compiled out of line,
+/// outside the AVX2 build of the scoring loop that calls it.
+#[inline(always)]
+fn party_harm(model: HarmModel, me: &Party, heading: [f64; 2], them: &Party, dv: f64) -> f64 {
+    if !me.protected {
+        model.unprotected_harm(dv)
+    } else if !them.protected {
+        model.protected_vs_unprotected_harm(dv)
+    } else {
+        model.protected_harm_at(dv, Bearing::between(me.position, heading, them.position))
+    }
 }
 
 #[cfg(test)]

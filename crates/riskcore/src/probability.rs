@@ -335,7 +335,11 @@ fn tail_bound_from(x: f64, e: f64) -> f64 {
 /// [`crate::fastmath::exp`]'s bits): the same operations, so the same bits.
 #[inline(always)]
 fn tail_bound4(x: [f64; 4]) -> [f64; 4] {
-    let e = crate::fastmath::exp4_exact(x.map(|x| -0.5 * x * x));
+    let mut arg = [0.0; 4];
+    for l in 0..4 {
+        arg[l] = -0.5 * x[l] * x[l];
+    }
+    let e = crate::fastmath::exp4_exact(arg);
     let mut out = [0.0; 4];
     for l in 0..4 {
         out[l] = tail_bound_from(x[l], e[l]);
@@ -505,7 +509,11 @@ impl QuadForm {
     /// [`QuadForm::min_on`] of four rectangles (the bound's points in vector lanes).
     #[inline(always)]
     fn min_on4(&self, rects: &[[f64; 4]; 4]) -> [f64; 4] {
-        rects.map(|r| self.min_on(r))
+        let mut out = [0.0; 4];
+        for l in 0..4 {
+            out[l] = self.min_on(rects[l]);
+        }
+        out
     }
 }
 
@@ -613,14 +621,27 @@ impl Prepared {
             rects[l] = point_rect(fp, d[0], d[1]);
             z2[l] = self.z2[k];
         }
-        let density_arg = match QuadForm::new(&self.frame) {
+        // Plain lane loops, not `array::map`: a closure's `try_map` was left out of line (outside the
+        // AVX2 build of the loop that calls it) and cost 5-6 % of a planning cycle.
+        let mut density_arg = [0.0; 4];
+        match QuadForm::new(&self.frame) {
             Some(q) => {
                 let m = q.min_on4(&rects);
-                m.map(|m| -0.5 * (m * (1.0 - QUAD_REL) - QUAD_ABS).max(0.0))
+                for l in 0..4 {
+                    density_arg[l] = -0.5 * (m[l] * (1.0 - QUAD_REL) - QUAD_ABS).max(0.0);
+                }
             }
-            None => rects.map(|r| density_exponent(a, None, &r)),
-        };
-        let half_plane = tail_bound4(z2.map(f64::sqrt));
+            None => {
+                for l in 0..4 {
+                    density_arg[l] = density_exponent(a, None, &rects[l]);
+                }
+            }
+        }
+        let mut z = [0.0; 4];
+        for l in 0..4 {
+            z[l] = z2[l].sqrt();
+        }
+        let half_plane = tail_bound4(z);
         let density = crate::fastmath::exp4_exact(density_arg);
         let mut total = 0.0;
         for l in 0..self.kept {
