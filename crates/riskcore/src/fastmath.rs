@@ -5,6 +5,10 @@
 //! [`sin_small`], [`erfc`], [`normal_tail4`] (four normal tails and densities at once, branch-free). Accuracy (checked in the tests against std):
 //! `exp` within 4e-16 relative on [-708, 0] (and 0 below -708, where std gives < 3.4e-308);
 //! `sin_small` within 2e-16 absolute on [-1.2, 1.2].
+//!
+//! The Horner steps are `mul_add` (fused, correctly rounded on every instruction set: an FMA
+//! instruction in the vector builds of [`crate::isa`], libm's `fma` in the baseline one), which halves
+//! the polynomials' dependency chains where FMA exists.
 
 use std::f64::consts::LOG2_E;
 
@@ -24,20 +28,20 @@ pub fn exp(x: f64) -> f64 {
     let k = t - ROUND_MAGIC;
     let r = (xc - k * LN2_HI) - k * LN2_LO; // |r| <= ln2 / 2
     // Taylor polynomial of degree 13 in Horner form (remainder < 5e-18 on |r| <= 0.347).
-    let mut p = 1.0 / 6227020800.0;
-    p = p * r + 1.0 / 479001600.0;
-    p = p * r + 1.0 / 39916800.0;
-    p = p * r + 1.0 / 3628800.0;
-    p = p * r + 1.0 / 362880.0;
-    p = p * r + 1.0 / 40320.0;
-    p = p * r + 1.0 / 5040.0;
-    p = p * r + 1.0 / 720.0;
-    p = p * r + 1.0 / 120.0;
-    p = p * r + 1.0 / 24.0;
-    p = p * r + 1.0 / 6.0;
-    p = p * r + 0.5;
-    p = p * r + 1.0;
-    p = p * r + 1.0;
+    let mut p: f64 = 1.0 / 6227020800.0;
+    p = p.mul_add(r, 1.0 / 479001600.0);
+    p = p.mul_add(r, 1.0 / 39916800.0);
+    p = p.mul_add(r, 1.0 / 3628800.0);
+    p = p.mul_add(r, 1.0 / 362880.0);
+    p = p.mul_add(r, 1.0 / 40320.0);
+    p = p.mul_add(r, 1.0 / 5040.0);
+    p = p.mul_add(r, 1.0 / 720.0);
+    p = p.mul_add(r, 1.0 / 120.0);
+    p = p.mul_add(r, 1.0 / 24.0);
+    p = p.mul_add(r, 1.0 / 6.0);
+    p = p.mul_add(r, 0.5);
+    p = p.mul_add(r, 1.0);
+    p = p.mul_add(r, 1.0);
     // 2^k from the integer in t's low bits.
     let ki = t.to_bits().wrapping_sub(ROUND_MAGIC.to_bits()) as i64;
     let scale = f64::from_bits(((ki + 1023) as u64) << 52);
@@ -62,7 +66,7 @@ pub fn expn<const N: usize>(x: [f64; N]) -> [f64; N] {
         let k = t[l] - ROUND_MAGIC;
         r[l] = (xc - k * LN2_HI) - k * LN2_LO;
     }
-    let mut p = [1.0 / 6227020800.0; N];
+    let mut p = [1.0f64 / 6227020800.0; N];
     for c in [
         1.0 / 479001600.0,
         1.0 / 39916800.0,
@@ -79,7 +83,7 @@ pub fn expn<const N: usize>(x: [f64; N]) -> [f64; N] {
         1.0,
     ] {
         for l in 0..N {
-            p[l] = p[l] * r[l] + c;
+            p[l] = p[l].mul_add(r[l], c);
         }
     }
     let mut out = [0.0; N];
@@ -162,7 +166,7 @@ pub fn normal_tail_lanes<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
     let mut p = [ERFCX_POLY[22]; N];
     for &c in ERFCX_POLY[..22].iter().rev() {
         for l in 0..N {
-            p[l] = p[l] * t[l] + c;
+            p[l] = p[l].mul_add(t[l], c);
         }
     }
     let mut q = [0.0; N];
@@ -222,20 +226,20 @@ pub fn exp_dd(hi: f64, lo: f64) -> f64 {
     let k = t - ROUND_MAGIC;
     // |r| <= ln2 / 2 + 1 ulp of x (hi - k ln2_hi is exact).
     let r = ((hi - k * LN2_HI) - k * LN2_LO) + lo;
-    let mut p = 1.0 / 6227020800.0;
-    p = p * r + 1.0 / 479001600.0;
-    p = p * r + 1.0 / 39916800.0;
-    p = p * r + 1.0 / 3628800.0;
-    p = p * r + 1.0 / 362880.0;
-    p = p * r + 1.0 / 40320.0;
-    p = p * r + 1.0 / 5040.0;
-    p = p * r + 1.0 / 720.0;
-    p = p * r + 1.0 / 120.0;
-    p = p * r + 1.0 / 24.0;
-    p = p * r + 1.0 / 6.0;
-    p = p * r + 0.5;
-    p = p * r + 1.0;
-    p = p * r + 1.0;
+    let mut p: f64 = 1.0 / 6227020800.0;
+    p = p.mul_add(r, 1.0 / 479001600.0);
+    p = p.mul_add(r, 1.0 / 39916800.0);
+    p = p.mul_add(r, 1.0 / 3628800.0);
+    p = p.mul_add(r, 1.0 / 362880.0);
+    p = p.mul_add(r, 1.0 / 40320.0);
+    p = p.mul_add(r, 1.0 / 5040.0);
+    p = p.mul_add(r, 1.0 / 720.0);
+    p = p.mul_add(r, 1.0 / 120.0);
+    p = p.mul_add(r, 1.0 / 24.0);
+    p = p.mul_add(r, 1.0 / 6.0);
+    p = p.mul_add(r, 0.5);
+    p = p.mul_add(r, 1.0);
+    p = p.mul_add(r, 1.0);
     // 2^k as 2^k1 2^k2 with k1 = k/2 rounded, both factors normal (k >= -1075): p 2^k1 is exact,
     // so the product is rounded once, also when it is subnormal. Float-domain integer tricks only
     // (no 64-bit arithmetic shift), so that a 4-lane version would vectorise the same steps.

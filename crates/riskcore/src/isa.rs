@@ -5,8 +5,14 @@
 //! whose callees are all `#[inline(always)]`, so that the small fixed-size lane arrays of
 //! [`crate::fastmath`] and [`crate::bvn`] become full-width vector code. [`Isa::Avx512`] runs that
 //! AVX2 body for eight candidates side by side with their tetrachoric-series integrals in the
-//! eight lanes of one AVX-512 kernel ([`crate::risk::group_risk_on`]). No `mul_add` is used and
-//! Rust never contracts `a * b + c`, so every level gives bit-identical results (tested).
+//! eight lanes of one AVX-512 kernel ([`crate::risk::group_risk_on`]). The polynomials of
+//! [`crate::fastmath`] (exp, the normal tails) use `mul_add`: one FMA instruction in the AVX2 and
+//! AVX-512 builds, libm's `fma` in the baseline build, and both are the correctly rounded a * b + c,
+//! while Rust never contracts a plain `a * b + c`; so every level gives bit-identical results
+//! (tested). The price is the baseline's speed: a libm call per polynomial step made it 1.5-2.4x
+//! slower on the recorded planning cycles, and it only runs on CPUs without AVX2 and FMA (x86-64
+//! before 2013-2015) or under `IRPRED_ISA=baseline`; the AVX2 build gained 5-7 % on those cycles and
+//! 10-11 % on the stress and multi-modal workloads (session 11, benches/README.md).
 //!
 //! Which level is fastest is the CPU's business. On the 2-vCPU Xeon of our benchmarks a 512-bit
 //! build of the whole loop was 7-19 % slower than the AVX2 one, and the AVX-512 series batch is

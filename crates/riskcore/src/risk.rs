@@ -1082,6 +1082,34 @@ pub fn candidate_probabilities(
     config: &RiskConfig,
     out: &mut [f64],
 ) {
+    match Isa::detected() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Isa::detected` only returns levels the CPU has.
+        Isa::Avx2 | Isa::Avx512 => unsafe { candidate_probabilities_avx2(ego, table, config, out) },
+        _ => candidate_probabilities_body(ego, table, config, out),
+    }
+}
+
+/// The AVX2 + FMA build of [`candidate_probabilities_body`] (the kernels' polynomials use `mul_add`,
+/// one instruction here and a libm call in the baseline build).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn candidate_probabilities_avx2(
+    ego: &[EgoStep],
+    table: &AgentTable,
+    config: &RiskConfig,
+    out: &mut [f64],
+) {
+    candidate_probabilities_body(ego, table, config, out)
+}
+
+#[inline(always)]
+fn candidate_probabilities_body(
+    ego: &[EgoStep],
+    table: &AgentTable,
+    config: &RiskConfig,
+    out: &mut [f64],
+) {
     let bbox = ego_bbox(ego);
     for j in 0..table.n_agents {
         let skip = table.out_of_reach(j, &bbox);
