@@ -38,9 +38,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
-
 import workloads  # (benches/, the script's own folder)
+from numpy.typing import NDArray
 
 import irpred
 from irpred.testing import reference_numpy, reference_scipy
@@ -138,7 +137,8 @@ def rust_contenders(kwargs: dict[str, Any], repeats: int) -> tuple[list[Contende
 # ---------------------------------------------------------------------------------- frenetix
 
 
-def _frenetix_predictions(frenetix: Any, w: workloads.Workload, factory: Callable[..., workloads.Workload]) -> dict[int, Any]:
+def _frenetix_predictions(frenetix: Any, w: workloads.Workload,
+                          factory: Callable[..., workloads.Workload]) -> dict[int, Any]:
     """One PredictedObject per (agent, mode), T + 1 poses: Frenetix pairs trajectory step i >= 1 with
     pose i - 1 and stops at i >= len(poses), so T + 1 poses check all T future steps."""
     longer = factory(quick=True, n_steps=w.shape[3] + 1, dt=w.dt)  # the agents do not depend on quick
@@ -207,7 +207,8 @@ def frenetix_contenders(w: workloads.Workload, factory: Callable[..., workloads.
     for mode in ("concurrent", "sequential"):
         for with_prob in (False, True):
             h = handler(with_prob)
-            run = h.evaluate_all_current_functions_concurrent if mode == "concurrent" else h.evaluate_all_current_functions
+            run = (h.evaluate_all_current_functions_concurrent if mode == "concurrent"
+                   else h.evaluate_all_current_functions)
             # a fresh set of trajectories before each (untimed) evaluation, as Frenetix's planner does
             out.append(Contender(f"fx-{mode}-{'prob' if with_prob else 'fill'}", lambda run=run: run(True), repeats,
                                  setup=lambda h=h: h.generate_trajectories(matrix, False)))
@@ -375,12 +376,14 @@ def table(results: list[dict[str, Any]], quick: bool) -> list[str]:
             checks.append(("median ms", rust, f"<= {TARGET_PLANNING_MS:g}", rust <= TARGET_PLANNING_MS))
         if r["name"] == "dense":
             rate = r["evaluations"] / (rust / 1e3) if rust > 0 else math.nan
-            checks.append(("evaluations / s", rate, f">= {TARGET_DENSE_EVALS_PER_S:,.0f}", rate >= TARGET_DENSE_EVALS_PER_S))
+            checks.append(("evaluations / s", rate, f">= {TARGET_DENSE_EVALS_PER_S:,.0f}",
+                           rate >= TARGET_DENSE_EVALS_PER_S))
         vs_np = _ratio(r["numpy"].median, rust)
         checks.append(("x NumPy reference", vs_np, f">= {TARGET_VS_NUMPY:g}", vs_np >= TARGET_VS_NUMPY))
         if r.get("scipy") is not None:
             vs_sc = _ratio(1e3 * r["scipy"].extrapolated_seconds, rust)
-            checks.append(("x per-call SciPy (extrapolated)", vs_sc, f">= {TARGET_VS_SCIPY:g}", vs_sc >= TARGET_VS_SCIPY))
+            checks.append(("x per-call SciPy (extrapolated)", vs_sc, f">= {TARGET_VS_SCIPY:g}",
+                           vs_sc >= TARGET_VS_SCIPY))
         for mode, thr in (("sequential", "rust1"), ("concurrent", "rust2")):
             if r.get("frenetix") is None:
                 continue
@@ -390,9 +393,11 @@ def table(results: list[dict[str, Any]], quick: bool) -> list[str]:
                            f">= {TARGET_VS_FRENETIX:g}", ratio >= TARGET_VS_FRENETIX))
         for label, value, target, met in checks:
             shown = "n/a" if math.isnan(value) else (f"{value:,.0f}" if value >= 100 else f"{value:.2f}")
-            lines.append(f"| {r['name']} | {label} | {shown} | {target} | {'yes' if met else ('n/a' if math.isnan(value) else 'NO')} |")
+            verdict = 'yes' if met else ('n/a' if math.isnan(value) else 'NO')
+            lines.append(f"| {r['name']} | {label} | {shown} | {target} | {verdict} |")
     lines += ["", f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python "
-              f"{platform.python_version()}, NumPy {np.__version__}." + (" QUICK run (tiny workloads): not a measurement." if quick else ""),
+              f"{platform.python_version()}, NumPy {np.__version__}."
+              + (" QUICK run (tiny workloads): not a measurement." if quick else ""),
               "Per-call SciPy: a random sample of integrated and of gated elements was timed and multiplied by the "
               "exact counts of each (it is never run in full).",
               "Frenetix: same Frenet grid, path, start (its rear axle 1.4 m behind the ego centre) and predictions "

@@ -115,7 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--markdown", type=Path, default=None)
     args = ap.parse_args(argv)
-    ckpt = reference_checkpoint_path() / "model.safetensors" if args.checkpoint == "reference" else Path(args.checkpoint)
+    ckpt = (reference_checkpoint_path() / "model.safetensors" if args.checkpoint == "reference"
+            else Path(args.checkpoint))
     start = time.perf_counter()
     results: dict[str, dict[str, Any]] = {}
     lines = [HEADER]

@@ -25,9 +25,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
-
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -260,7 +259,8 @@ def _grid(quick: bool, full: FrenetGrid, small: FrenetGrid) -> FrenetGrid:
     return small if quick else full
 
 
-_JUNCTION_GRID = FrenetGrid(tuple(np.linspace(1.5, 5.0, 8)), tuple(np.linspace(0.0, 22.0, 32)), tuple(np.linspace(-5.0, 5.0, 16)))
+_JUNCTION_GRID = FrenetGrid(tuple(np.linspace(1.5, 5.0, 8)), tuple(np.linspace(0.0, 22.0, 32)),
+                            tuple(np.linspace(-5.0, 5.0, 16)))
 _JUNCTION_GRID_QUICK = FrenetGrid((2.0, 4.0), tuple(np.linspace(0.0, 20.0, 4)), tuple(np.linspace(-3.5, 3.5, 4)))
 
 
