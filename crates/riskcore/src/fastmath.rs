@@ -20,6 +20,36 @@ const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
 /// Below this exp underflows to (sub)normals that no probability here can use.
 const EXP_MIN_ARG: f64 = -708.0;
 
+/// The Taylor polynomial of e^r of degree 13, highest coefficient first (remainder < 5e-18 on
+/// |r| <= 0.347, the reduced range of [`exp`] and [`exp_dd`]); one table for the scalar and the lane
+/// versions, so that they take the same Horner steps.
+const EXP_TAYLOR: [f64; 14] = [
+    1.0 / 6227020800.0,
+    1.0 / 479001600.0,
+    1.0 / 39916800.0,
+    1.0 / 3628800.0,
+    1.0 / 362880.0,
+    1.0 / 40320.0,
+    1.0 / 5040.0,
+    1.0 / 720.0,
+    1.0 / 120.0,
+    1.0 / 24.0,
+    1.0 / 6.0,
+    0.5,
+    1.0,
+    1.0,
+];
+
+/// [`EXP_TAYLOR`] at `r` by Horner's rule with fused steps.
+#[inline(always)]
+fn exp_taylor(r: f64) -> f64 {
+    let mut p = EXP_TAYLOR[0];
+    for &c in &EXP_TAYLOR[1..] {
+        p = p.mul_add(r, c);
+    }
+    p
+}
+
 /// e^x for x <= 709 (exact 0 for x < -708).
 #[inline(always)]
 pub fn exp(x: f64) -> f64 {
@@ -27,21 +57,7 @@ pub fn exp(x: f64) -> f64 {
     let t = xc * LOG2_E + ROUND_MAGIC;
     let k = t - ROUND_MAGIC;
     let r = (xc - k * LN2_HI) - k * LN2_LO; // |r| <= ln2 / 2
-    // Taylor polynomial of degree 13 in Horner form (remainder < 5e-18 on |r| <= 0.347).
-    let mut p: f64 = 1.0 / 6227020800.0;
-    p = p.mul_add(r, 1.0 / 479001600.0);
-    p = p.mul_add(r, 1.0 / 39916800.0);
-    p = p.mul_add(r, 1.0 / 3628800.0);
-    p = p.mul_add(r, 1.0 / 362880.0);
-    p = p.mul_add(r, 1.0 / 40320.0);
-    p = p.mul_add(r, 1.0 / 5040.0);
-    p = p.mul_add(r, 1.0 / 720.0);
-    p = p.mul_add(r, 1.0 / 120.0);
-    p = p.mul_add(r, 1.0 / 24.0);
-    p = p.mul_add(r, 1.0 / 6.0);
-    p = p.mul_add(r, 0.5);
-    p = p.mul_add(r, 1.0);
-    p = p.mul_add(r, 1.0);
+    let p = exp_taylor(r);
     // 2^k from the integer in t's low bits.
     let ki = t.to_bits().wrapping_sub(ROUND_MAGIC.to_bits()) as i64;
     let scale = f64::from_bits(((ki + 1023) as u64) << 52);
@@ -66,22 +82,8 @@ pub fn expn<const N: usize>(x: [f64; N]) -> [f64; N] {
         let k = t[l] - ROUND_MAGIC;
         r[l] = (xc - k * LN2_HI) - k * LN2_LO;
     }
-    let mut p = [1.0f64 / 6227020800.0; N];
-    for c in [
-        1.0 / 479001600.0,
-        1.0 / 39916800.0,
-        1.0 / 3628800.0,
-        1.0 / 362880.0,
-        1.0 / 40320.0,
-        1.0 / 5040.0,
-        1.0 / 720.0,
-        1.0 / 120.0,
-        1.0 / 24.0,
-        1.0 / 6.0,
-        0.5,
-        1.0,
-        1.0,
-    ] {
+    let mut p = [EXP_TAYLOR[0]; N];
+    for &c in &EXP_TAYLOR[1..] {
         for l in 0..N {
             p[l] = p[l].mul_add(r[l], c);
         }
@@ -226,20 +228,7 @@ pub fn exp_dd(hi: f64, lo: f64) -> f64 {
     let k = t - ROUND_MAGIC;
     // |r| <= ln2 / 2 + 1 ulp of x (hi - k ln2_hi is exact).
     let r = ((hi - k * LN2_HI) - k * LN2_LO) + lo;
-    let mut p: f64 = 1.0 / 6227020800.0;
-    p = p.mul_add(r, 1.0 / 479001600.0);
-    p = p.mul_add(r, 1.0 / 39916800.0);
-    p = p.mul_add(r, 1.0 / 3628800.0);
-    p = p.mul_add(r, 1.0 / 362880.0);
-    p = p.mul_add(r, 1.0 / 40320.0);
-    p = p.mul_add(r, 1.0 / 5040.0);
-    p = p.mul_add(r, 1.0 / 720.0);
-    p = p.mul_add(r, 1.0 / 120.0);
-    p = p.mul_add(r, 1.0 / 24.0);
-    p = p.mul_add(r, 1.0 / 6.0);
-    p = p.mul_add(r, 0.5);
-    p = p.mul_add(r, 1.0);
-    p = p.mul_add(r, 1.0);
+    let p = exp_taylor(r);
     // 2^k as 2^k1 2^k2 with k1 = k/2 rounded, both factors normal (k >= -1075): p 2^k1 is exact,
     // so the product is rounded once, also when it is subnormal. Float-domain integer tricks only
     // (no 64-bit arithmetic shift), so that a 4-lane version would vectorise the same steps.
