@@ -325,7 +325,7 @@ pub fn tail_bound(x: f64) -> f64 {
 
 /// [`tail_bound`] given its exponential e = e^(-x²/2).
 #[inline(always)]
-fn tail_bound_from(x: f64, e: f64) -> f64 {
+pub(crate) fn tail_bound_from(x: f64, e: f64) -> f64 {
     let r = PI / (((PI - 2.0) * (PI - 2.0) * x * x + 2.0 * PI).sqrt() + 2.0 * x);
     // exp underflows to 0 beyond x = 37.6, where Φ(-x) < 4e-310 < f64::MIN_POSITIVE.
     (e * INV_SQRT_2PI * r * (1.0 + 1e-9)).max(f64::MIN_POSITIVE)
@@ -562,6 +562,98 @@ const PROOF_GRIDS: [(usize, f64); 3] = [
     (4, 2.772_588_722_239_781),
 ];
 
+/// [`Prepared::bound_inputs`]: per kept point (four lanes, see there) ...
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct BoundInputs {
+    /// ... the half-plane separation z² (0: no half-plane separates the point) ...
+    pub z2: [f64; 4],
+    /// ... and the density bound's exponent ln(P / `density_scale`) (NaN: no information).
+    pub density_arg: [f64; 4],
+}
+
+/// Which of its two bounds one kept point takes, and what they need: the half-plane bound
+/// Φ(-z) <= [`tail_bound`] (z = √z², one exp of -z²/2) and the density bound
+/// `density_scale` e^(`density_arg`) (one exp). Their exponents, the half-plane's about -z²/2 - ln 2
+/// (Φ(-z) <= e^(-z²/2) / 2) and the density's ln(scale) + arg, usually differ by far more than the
+/// neglected factors: the smaller one is taken then, the least of both when they are within 3 of
+/// each other. [`PointBound::value`] finishes it from the exponentials it asks for, so a caller may
+/// compute only those ([`PointBound::needs_half_plane`], [`PointBound::needs_density`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointBound {
+    /// z².
+    pub z2: f64,
+    /// The density bound's exponent.
+    pub density_arg: f64,
+    /// The agent step's `density_scale`.
+    pub density_scale: f64,
+    choice: BoundChoice,
+}
+
+/// The bound a point takes: the half-plane one (1 when z² is not > 0), the density one, or the least
+/// of both.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum BoundChoice {
+    HalfPlane,
+    Density,
+    Both,
+}
+
+impl PointBound {
+    /// The choice for a point with separation `z2` and density exponent `density_arg` against agent
+    /// step `a`.
+    #[inline(always)]
+    pub fn new(z2: f64, density_arg: f64, a: &AgentStep) -> Self {
+        let choice = if density_arg.is_nan() || a.density_scale == f64::INFINITY {
+            BoundChoice::HalfPlane
+        } else if z2 <= 0.0 {
+            BoundChoice::Density
+        } else {
+            let gap = (-0.5 * z2 - std::f64::consts::LN_2) - (a.log_density_scale + density_arg);
+            if gap < -3.0 {
+                BoundChoice::HalfPlane
+            } else if gap > 3.0 {
+                BoundChoice::Density
+            } else {
+                BoundChoice::Both
+            }
+        };
+        PointBound {
+            z2,
+            density_arg,
+            density_scale: a.density_scale,
+            choice,
+        }
+    }
+
+    /// Whether [`PointBound::value`] reads its `half_plane` argument.
+    #[inline(always)]
+    pub fn needs_half_plane(&self) -> bool {
+        self.z2 > 0.0 && matches!(self.choice, BoundChoice::HalfPlane | BoundChoice::Both)
+    }
+
+    /// Whether [`PointBound::value`] reads its `density_exp` argument.
+    #[inline(always)]
+    pub fn needs_density(&self) -> bool {
+        matches!(self.choice, BoundChoice::Density | BoundChoice::Both)
+    }
+
+    /// The point's term of the bound, min(1, bound + twice the series' truncation allowance), from
+    /// `half_plane` = [`tail_bound`](√z²) and `density_exp` = e^(`density_arg`) (each read only when
+    /// needed). The allowance: the bound must dominate the computed P, which may exceed the exact
+    /// one by that much far out in the tails.
+    #[inline(always)]
+    pub fn value(&self, half_plane: f64, density_exp: f64) -> f64 {
+        let half_plane = if self.z2 > 0.0 { half_plane } else { 1.0 };
+        let density = || self.density_scale * density_exp * (1.0 + 1e-9);
+        let bound = match self.choice {
+            BoundChoice::HalfPlane => half_plane,
+            BoundChoice::Density => density(),
+            BoundChoice::Both => half_plane.min(density()),
+        };
+        (bound + 2.0 * SERIES_TOLERANCE).min(1.0)
+    }
+}
+
 /// One (ego step, agent step) in `Paper` mode after the gates: the covariance in the ego frame and
 /// the offsets of the agent points the fine gate keeps (their rectangles follow from the footprint).
 /// The bound ([`Prepared::bound`]), the proof ([`Prepared::proves_gate`]) and the exact integral
@@ -603,16 +695,19 @@ impl Prepared {
         Some(out)
     }
 
-    /// An upper bound on [`Prepared::probability`]: the kept points each contribute min(1, the
-    /// half-plane bound of the module docs via [`tail_bound`] or the density bound of
-    /// `density_exponent`, whichever has the smaller exponent), combined like the points'
-    /// probabilities (floating-point sums and the division are monotone, so the bound survives the
-    /// rounding). Positive.
+    /// How many of the three agent points the fine gate kept (1-3).
     #[inline(always)]
-    pub fn bound(&self, fp: &Footprint, a: &AgentStep, combine: Combine) -> f64 {
-        // The three points in the lanes of four-lane loops (the fourth repeats the first; lanes
-        // past `kept` are computed and ignored): the same operations per point as one point at a
-        // time, so the same bits.
+    pub fn kept(&self) -> usize {
+        self.kept
+    }
+
+    /// The inputs of [`Prepared::bound`] per kept point, in the lanes of four-lane loops (the fourth
+    /// repeats the first; lanes past `kept` are computed and ignored): the half-plane separation z²
+    /// and the density bound's exponent (`density_exponent`). The branch and bound gathers them
+    /// over a whole track and finishes the bounds in full lanes ([`PointBound`]); [`Prepared::bound`]
+    /// finishes them one step at a time. Both run the same operations per point, so the same bits.
+    #[inline(always)]
+    pub fn bound_inputs(&self, fp: &Footprint, a: &AgentStep) -> BoundInputs {
         let mut rects = [[0.0f64; 4]; 4];
         let mut z2 = [0.0f64; 4];
         for l in 0..4 {
@@ -637,6 +732,17 @@ impl Prepared {
                 }
             }
         }
+        BoundInputs { z2, density_arg }
+    }
+
+    /// An upper bound on [`Prepared::probability`]: the kept points each contribute min(1, the
+    /// half-plane bound of the module docs via [`tail_bound`] or the density bound of
+    /// `density_exponent`, whichever has the smaller exponent; [`PointBound`]), combined like the
+    /// points' probabilities (floating-point sums and the division are monotone, so the bound
+    /// survives the rounding). Positive.
+    #[inline(always)]
+    pub fn bound(&self, fp: &Footprint, a: &AgentStep, combine: Combine) -> f64 {
+        let BoundInputs { z2, density_arg } = self.bound_inputs(fp, a);
         let mut z = [0.0; 4];
         for l in 0..4 {
             z[l] = z2[l].sqrt();
@@ -645,30 +751,8 @@ impl Prepared {
         let density = crate::fastmath::exp4_exact(density_arg);
         let mut total = 0.0;
         for l in 0..self.kept {
-            // Either bound alone is valid. Their exponents, the half-plane's about -z²/2 - ln 2
-            // (Φ(-z) <= e^(-z²/2) / 2) and the density's ln(scale) - q_min/2, usually differ by
-            // far more than the neglected factors: the smaller one is taken then, the least of
-            // both when they are within 3 of each other (the rule of the one-point code).
-            let half_plane = if z2[l] > 0.0 { half_plane[l] } else { 1.0 };
-            let density = a.density_scale * density[l] * (1.0 + 1e-9);
-            let arg = density_arg[l];
-            let bound = if arg.is_nan() || a.density_scale == f64::INFINITY {
-                half_plane
-            } else if z2[l] <= 0.0 {
-                density
-            } else {
-                let gap = (-0.5 * z2[l] - std::f64::consts::LN_2) - (a.log_density_scale + arg);
-                if gap < -3.0 {
-                    half_plane
-                } else if gap > 3.0 {
-                    density
-                } else {
-                    half_plane.min(density)
-                }
-            };
-            // Plus twice the series' truncation allowance: the bound must dominate the computed P,
-            // which may exceed the exact one by that much far out in the tails.
-            total += (bound + 2.0 * SERIES_TOLERANCE).min(1.0);
+            let point = PointBound::new(z2[l], density_arg[l], a);
+            total += point.value(half_plane[l], density[l]);
         }
         combine_points(total, combine)
     }
@@ -816,7 +900,7 @@ impl Prepared {
 
 /// The three points' sum into P: their mean (`Mean`) or the sum capped at 1 (`Sum`).
 #[inline(always)]
-fn combine_points(total: f64, combine: Combine) -> f64 {
+pub(crate) fn combine_points(total: f64, combine: Combine) -> f64 {
     match combine {
         Combine::Mean => total / 3.0,
         Combine::Sum => total.min(1.0),

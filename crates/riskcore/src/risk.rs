@@ -22,11 +22,15 @@ use crate::agent::AgentType;
 use crate::bvn::tetrachoric_batch_avx512;
 use crate::bvn::{SERIES_LANES, SeriesElement};
 use crate::config::{ModeAggregation, ProbabilityMode, RiskConfig};
+use crate::fastmath::exp4_exact;
 use crate::harm::{HarmModel, Party, crash_harm_with_headings};
 use crate::input::{Dims, Scene};
 use crate::isa::Isa;
 use crate::kinematics::{derive_speed, derive_yaw_speed};
-use crate::probability::{AgentStep, EgoStep, Footprint, Gate, Prepared, probability};
+use crate::probability::{
+    AgentStep, EgoStep, Footprint, Gate, PointBound, Prepared, combine_points, probability,
+    tail_bound_from,
+};
 
 /// Steps per block of the branch and bound's block cull: an ego candidate whose centres over a block
 /// lie outside the agent's inflated box there is coarse-gated at each of those steps, so the block
@@ -437,6 +441,12 @@ struct LiveStep {
 struct TrackBuffers {
     live: Vec<LiveStep>,
     prepared: Vec<Prepared>,
+    /// The step of each `prepared` entry.
+    steps: Vec<u32>,
+    /// The kept points of every `prepared` entry, in order, with what their bounds need ...
+    points: Vec<PointBound>,
+    /// ... and their terms of the bound ([`PointBound::value`]).
+    point_values: Vec<f64>,
 }
 
 impl TrackBuffers {
@@ -547,6 +557,12 @@ fn mode_risk(
 
 /// The first half of [`mode_risk`]: the live steps of the (j, m) track against one candidate (its
 /// `ego` steps and their block boxes `ego_blocks`), prepared, bounded and sorted into `buf`.
+///
+/// The cheap bound runs over the whole track's kept points at once ([`point_bounds`]): one step has
+/// 1-3 of them (2.4-2.8 on average on the benchmark workloads), so four-lane loops over one step's
+/// points leave a third of their lanes idle and computed both exponentials of every point where
+/// one is read; the track's points fill the lanes and each gets only the exponentials its bound
+/// reads. Same operations per point as [`Prepared::bound`], so the same bits.
 #[inline(always)]
 fn prepare_track(
     ego: &[EgoStep],
@@ -560,10 +576,11 @@ fn prepare_track(
     let track = table.track(j, m);
     let reach = table.block_reach(j, m);
     let g = table.gate.gate_probability;
-    let live = &mut buf.live;
-    live.clear();
-    let prepared_steps = &mut buf.prepared;
-    prepared_steps.clear();
+    let fp = &table.footprint;
+    buf.live.clear();
+    buf.prepared.clear();
+    buf.steps.clear();
+    buf.points.clear();
     for (b, (eb, rb)) in ego_blocks.iter().zip(reach).enumerate() {
         if disjoint(eb, rb) {
             continue; // every step of the block is coarse-gated (ub = 0)
@@ -571,28 +588,87 @@ fn prepare_track(
         let steps = b * BLOCK_STEPS..((b + 1) * BLOCK_STEPS).min(ego.len());
         for t in steps {
             let (e, a) = (&ego[t], &track[t]);
-            let Some(prepared) = Prepared::new(e, &table.footprint, a, &table.gate) else {
+            let Some(prepared) = Prepared::new(e, fp, a, &table.gate) else {
                 continue;
             };
-            let ub = prepared.bound(&table.footprint, a, config.combine);
-            let (h_ego, h_obs, key) = if ub >= g {
-                let (h_ego, h_obs) = step_harm(e, a, table, info);
-                (h_ego, h_obs, (h_ego * ub).max(h_obs * ub))
-            } else {
-                (0.0, 0.0, ub - 2.0)
-            };
-            live.push(LiveStep {
-                ub,
-                key,
-                h_ego,
-                h_obs,
-                t: t as u32,
-                slot: prepared_steps.len() as u32,
-            });
-            prepared_steps.push(prepared);
+            let inputs = prepared.bound_inputs(fp, a);
+            for l in 0..prepared.kept() {
+                buf.points
+                    .push(PointBound::new(inputs.z2[l], inputs.density_arg[l], a));
+            }
+            buf.prepared.push(prepared);
+            buf.steps.push(t as u32);
         }
     }
-    live.sort_unstable_by(|a, b| b.key.total_cmp(&a.key).then(a.t.cmp(&b.t)));
+    point_bounds(&buf.points, &mut buf.point_values);
+    let mut first = 0;
+    for (slot, (prepared, &t)) in buf.prepared.iter().zip(&buf.steps).enumerate() {
+        let kept = prepared.kept();
+        // The points' terms summed in order, as in `Prepared::bound`.
+        let mut total = 0.0;
+        for v in &buf.point_values[first..first + kept] {
+            total += v;
+        }
+        first += kept;
+        let ub = combine_points(total, config.combine);
+        let (h_ego, h_obs, key) = if ub >= g {
+            let (h_ego, h_obs) = step_harm(&ego[t as usize], &track[t as usize], table, info);
+            (h_ego, h_obs, (h_ego * ub).max(h_obs * ub))
+        } else {
+            (0.0, 0.0, ub - 2.0)
+        };
+        buf.live.push(LiveStep {
+            ub,
+            key,
+            h_ego,
+            h_obs,
+            t,
+            slot: slot as u32,
+        });
+    }
+    buf.live
+        .sort_unstable_by(|a, b| b.key.total_cmp(&a.key).then(a.t.cmp(&b.t)));
+}
+
+/// The terms [`PointBound::value`] of `points` into `out` (cleared first), four points per lane
+/// loop: each point's one exponential in the first [`exp4_exact`] (the half-plane bound's when
+/// that is read, else the density bound's), a second one only for the lanes of a group of four
+/// that read both (their density exponentials).
+#[inline(always)]
+fn point_bounds(points: &[PointBound], out: &mut Vec<f64>) {
+    out.clear();
+    for chunk in points.chunks(4) {
+        let mut z = [0.0; 4];
+        let mut first_arg = [0.0; 4];
+        let mut density_arg = [0.0; 4];
+        let mut half_plane = [false; 4];
+        let mut both = false;
+        for (l, p) in chunk.iter().enumerate() {
+            z[l] = p.z2.sqrt();
+            half_plane[l] = p.needs_half_plane();
+            density_arg[l] = p.density_arg;
+            first_arg[l] = if half_plane[l] {
+                -0.5 * z[l] * z[l]
+            } else {
+                p.density_arg
+            };
+            both |= half_plane[l] && p.needs_density();
+        }
+        let first = exp4_exact(first_arg);
+        let second = if both {
+            exp4_exact(density_arg)
+        } else {
+            [0.0; 4]
+        };
+        for (l, p) in chunk.iter().enumerate() {
+            let value = if half_plane[l] {
+                p.value(tail_bound_from(z[l], first[l]), second[l])
+            } else {
+                p.value(1.0, first[l])
+            };
+            out.push(value);
+        }
+    }
 }
 
 /// The second half of [`mode_risk`]: the walk down one track's sorted live steps, as a state that
@@ -1123,6 +1199,88 @@ fn candidate_probabilities_body(
                     probability(e, &table.footprint, a, &table.gate, config)
                 };
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Combine;
+    use crate::test_support::Xorshift;
+
+    #[test]
+    fn track_point_bounds_are_the_step_bounds_bit_for_bit() {
+        // Random agent steps near, beside and far from the ego, with wide, thin, tilted, singular and
+        // zero covariances: the track-wide four-lane bounds (`point_bounds`, both exponentials only
+        // where read) against `Prepared::bound` one step at a time.
+        let mut rng = Xorshift(7);
+        let mut next = || 2.0 * rng.uniform() - 1.0;
+        for combine in [Combine::Mean, Combine::Sum] {
+            let config = RiskConfig {
+                combine,
+                ..RiskConfig::default()
+            };
+            let gate = Gate::new(&config);
+            let fp = Footprint::new(4.5, 1.8, config.probability_mode);
+            let mut steps = Vec::new();
+            let mut prepared = Vec::new();
+            for i in 0..20_000 {
+                let ego = EgoStep::new(
+                    5.0 * next(),
+                    5.0 * next(),
+                    3.2 * next(),
+                    10.0 * next().abs(),
+                );
+                let (sx, sy) = (3.0 * next().abs(), 3.0 * next().abs());
+                let rho = match i % 4 {
+                    0 => 0.0,
+                    1 => 0.999_999_9 * next().signum(),
+                    _ => next(),
+                };
+                let cov = if i % 50 == 0 {
+                    [[0.0, 0.0], [0.0, 0.0]]
+                } else {
+                    [[sx * sx, rho * sx * sy], [rho * sx * sy, sy * sy]]
+                };
+                let spread = [2.0, 8.0, 30.0][i % 3];
+                let a = AgentStep::new(
+                    [spread * next(), spread * next()],
+                    3.2 * next(),
+                    10.0 * next().abs(),
+                    cov,
+                    4.0 + next().abs(),
+                    0.01,
+                    &fp,
+                    &gate,
+                    None,
+                );
+                if let Some(p) = Prepared::new(&ego, &fp, &a, &gate) {
+                    steps.push(a);
+                    prepared.push(p);
+                }
+            }
+            assert!(prepared.len() > 5_000, "{} live steps", prepared.len());
+            let mut points = Vec::new();
+            for (p, a) in prepared.iter().zip(&steps) {
+                let inputs = p.bound_inputs(&fp, a);
+                for l in 0..p.kept() {
+                    points.push(PointBound::new(inputs.z2[l], inputs.density_arg[l], a));
+                }
+            }
+            let mut values = Vec::new();
+            point_bounds(&points, &mut values);
+            let mut first = 0;
+            for (p, a) in prepared.iter().zip(&steps) {
+                let mut total = 0.0;
+                for v in &values[first..first + p.kept()] {
+                    total += v;
+                }
+                first += p.kept();
+                let want = p.bound(&fp, a, combine);
+                assert_eq!(combine_points(total, combine).to_bits(), want.to_bits());
+            }
+            assert_eq!(first, values.len());
         }
     }
 }
