@@ -23,7 +23,7 @@
 
 use std::f64::consts::{FRAC_1_SQRT_2, PI};
 
-use crate::fastmath::{erfc, exp, exp4, normal_tail4, normal_tailn, sin_small};
+use crate::fastmath::{erfc, exp, exp4, normal_tail4, sin_small};
 
 /// Standard normal CDF Φ(x) = erfc(-x/√2)/2 (accurate in both tails).
 ///
@@ -503,35 +503,39 @@ pub fn tetrachoric_rectangle(a1: f64, b1: f64, a2: f64, b2: f64, rho: f64) -> f6
 }
 
 /// Up to three standardised rectangles with the same correlation (|rho| < 1, finite limits) at
-/// once by the tetrachoric series of [`tetrachoric_rectangle`]: the twelve limits run side by side in
-/// every step (one vector pass for the tails, densities and Hermite recurrences), and the terms stop
+/// once by the tetrachoric series of [`tetrachoric_rectangle`]: each rectangle's four limits run side
+/// by side in every step (one four-lane pass per rectangle for the tails, densities and Hermite
+/// recurrences), and the terms stop
 /// when every rectangle's rest is proven below [`SERIES_TOLERANCE`]. `rects[r]` = [a1, b1, a2, b2];
 /// only the first `n` (1..=3) are integrated, the others return 0. The paper mode's three agent
 /// points share one covariance, so their three rectangles share rho.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // lane-indexed loops are what the vectoriser packs
 pub fn tetrachoric_rectangles(rects: &[[f64; 4]; 3], n: usize, rho: f64) -> [f64; 3] {
-    // Unused slots get a rectangle 40 standard deviations out: its density terms are below 1e-300
-    // and do not lengthen the series.
-    let mut x = [40.0; 12];
-    for r in 0..n.min(3) {
-        x[4 * r..4 * r + 4].copy_from_slice(&rects[r]);
+    // Only the first n rectangles, each one four-lane pass (one kept point in five on the stress
+    // workload, so a fixed three would be a fifth of the lanes wasted). An unused slot of the
+    // twelve-lane version (limits 40: tails clamped at e^-708) could not raise `scale`, whose
+    // every rectangle has e1, e2 >= that clamp's, so the results are the same bits.
+    let n = n.min(3);
+    let mut q = [[0.0; 4]; 3];
+    let mut g = [[0.0; 4]; 3];
+    for r in 0..n {
+        (q[r], g[r]) = normal_tail4(rects[r]);
     }
-    let (q, mut g) = normal_tailn(x);
     let ar = rho.abs();
     let mut base = [0.0; 3];
     let mut scale = 0.0f64;
-    for r in 0..3 {
-        let l = 4 * r;
-        base[r] = interval_from_tails(x[l], x[l + 1], q[l], q[l + 1])
-            * interval_from_tails(x[l + 2], x[l + 3], q[l + 2], q[l + 3]);
-        let e1 = g[l].sqrt() + g[l + 1].sqrt();
-        let e2 = g[l + 2].sqrt() + g[l + 3].sqrt();
+    for r in 0..n {
+        let (x, q) = (&rects[r], &q[r]);
+        base[r] = interval_from_tails(x[0], x[1], q[0], q[1])
+            * interval_from_tails(x[2], x[3], q[2], q[3]);
+        let e1 = g[r][0].sqrt() + g[r][1].sqrt();
+        let e2 = g[r][2].sqrt() + g[r][3].sqrt();
         scale = scale.max(CRAMER_K * CRAMER_K * e1 * e2 / (2.0 * PI * (1.0 - ar)));
     }
     let mut sum = [0.0; 3];
     if ar >= RHO_ZERO {
-        let mut g_prev = [0.0; 12];
+        let mut g_prev = [[0.0; 4]; 3];
         let mut coef = 1.0;
         let mut arn1 = ar;
         let mut k = 0usize;
@@ -539,25 +543,25 @@ pub fn tetrachoric_rectangles(rects: &[[f64; 4]; 3], n: usize, rho: f64) -> [f64
             if k > 0 {
                 let km1 = (k - 1) as f64;
                 // Four lanes per loop (one rectangle's limits): what the vectoriser reliably packs.
-                for r in 0..3 {
-                    for l in 4 * r..4 * r + 4 {
-                        let next = x[l] * g[l] - km1 * g_prev[l];
-                        g_prev[l] = g[l];
-                        g[l] = next;
+                for r in 0..n {
+                    for l in 0..4 {
+                        let next = rects[r][l] * g[r][l] - km1 * g_prev[r][l];
+                        g_prev[r][l] = g[r][l];
+                        g[r][l] = next;
                     }
                 }
             }
             k += 1;
             coef *= rho / k as f64;
-            for r in 0..3 {
-                let l = 4 * r;
-                sum[r] += coef * (g[l] - g[l + 1]) * (g[l + 2] - g[l + 3]);
+            for r in 0..n {
+                let g = &g[r];
+                sum[r] += coef * (g[0] - g[1]) * (g[2] - g[3]);
             }
             arn1 *= ar;
         }
     }
     let mut out = [0.0; 3];
-    for r in 0..n.min(3) {
+    for r in 0..n {
         out[r] = (base[r] + sum[r] / (2.0 * PI)).clamp(0.0, 1.0);
     }
     out

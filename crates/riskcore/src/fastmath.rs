@@ -153,8 +153,8 @@ pub fn normal_tail4(x: [f64; 4]) -> ([f64; 4], [f64; 4]) {
 
 /// [`normal_tail4`] in one pass over `N` lanes (the same operations per lane, so the same bits):
 /// for 8 lanes, one AVX-512 register per step (the series batch's tails: with four-lane chunks
-/// there the batch made the dense workload 6 % faster, with this 13 %). For 12 lanes
-/// [`normal_tailn`]'s four-lane chunks are what vectorised.
+/// there the batch made the dense workload 6 % faster, with this 13 %). For the one-element series
+/// one four-lane pass per rectangle is what vectorised (a twelve-lane one stayed scalar).
 #[inline(always)]
 pub fn normal_tail_lanes<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
     let mut arg = [0.0; N];
@@ -174,25 +174,6 @@ pub fn normal_tail_lanes<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
     let mut q = [0.0; N];
     for l in 0..N {
         q[l] = 0.5 * e[l] * p[l];
-    }
-    (q, e)
-}
-
-/// [`normal_tail4`] for any number of lanes, run four at a time (four-lane loops are what the
-/// vectoriser reliably turns into one vector instruction each; N-lane ones it left scalar).
-#[inline(always)]
-pub fn normal_tailn<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
-    let mut q = [0.0; N];
-    let mut e = [0.0; N];
-    let mut start = 0;
-    while start < N {
-        let mut chunk = [0.0; 4];
-        let end = (start + 4).min(N);
-        chunk[..end - start].copy_from_slice(&x[start..end]);
-        let (qc, ec) = normal_tail4(chunk);
-        q[start..end].copy_from_slice(&qc[..end - start]);
-        e[start..end].copy_from_slice(&ec[..end - start]);
-        start = end;
     }
     (q, e)
 }
