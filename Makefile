@@ -38,7 +38,7 @@ test-python: install
 
 # the Python lint gate: ruff (rules and line length in pyproject.toml) and mypy (its [tool.mypy] section)
 lint: install
-	$(BIN)/ruff check python/irpred benches
+	$(BIN)/ruff check python/irpred benches tests
 	$(BIN)/python -m mypy
 	cargo clippy --workspace --all-targets -- -D warnings
 

@@ -11,11 +11,12 @@ import warnings
 import numpy as np
 import pytest
 
-from _risk_scenes import assert_close, random_scene, twin_inputs
 from irpred import AgentPredictions, PrecisionWarning, collision_probability, score_candidates
 from irpred.risk import RiskTypeError, UnknownNameError
 from irpred.risk.scoring import RangeError
 from irpred.testing import reference_numpy
+
+from _risk_scenes import assert_close, random_scene, twin_inputs
 
 _AGENT_KEYS = ("agent_means", "agent_covs", "agent_sizes", "agent_types", "agent_yaws", "agent_speeds",
                "mode_probs", "agent_masses")

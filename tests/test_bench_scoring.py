@@ -9,8 +9,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-import irpred
 import workloads  # (benches/, on pytest's pythonpath)
+
+import irpred
 
 REPO = Path(__file__).resolve().parents[1]
 BENCHES = REPO / "benches"

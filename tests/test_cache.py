@@ -12,10 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-import irpred
 import torch
 
+import irpred
 from irpred.data.cache import CacheError, read_index, shard_path
 from irpred.data.config import SceneConfig
 from irpred.data.dataset import SceneDataset

@@ -13,12 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import test_deepaccident as da
 from irpred.data.config import SceneConfig
 from irpred.data.deepaccident import ScenarioRef, load_scenario
 from irpred.data.highway import HighwayConfig, causal_velocity, generate_episode, make_env
 from irpred.data.recording import Recording
 from irpred.data.sampling import anchor_indices, recording_to_scenes, scene_at
+
+import test_deepaccident as da
 
 HISTORY_FIELDS = ("history", "history_mask", "agent_type", "agent_mask", "agent_id", "map_polylines",
                   "map_mask", "map_type")

@@ -29,7 +29,8 @@ def _run(*argv: str, **kwargs: object) -> subprocess.CompletedProcess[str]:
 
 def test_help_does_not_import_torch() -> None:
     code = ("import sys\nfrom irpred.cli import build_parser\nbuild_parser().format_help()\n"
-            "print(sorted(m for m in ('torch', 'gymnasium', 'highway_env', 'matplotlib', 'scipy') if m in sys.modules))")
+            "print(sorted(m for m in ('torch', 'gymnasium', 'highway_env', 'matplotlib', 'scipy') "
+            "if m in sys.modules))")
     out = _run("-c", code)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]", out.stdout

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import os
 import pickle
 import shutil
@@ -20,6 +19,7 @@ import irpred
 from irpred.data import restricted_pickle
 from irpred.data.config import SceneConfig
 from irpred.data.deepaccident import DeepAccidentFormatError, ScenarioRef, load_scenario
+
 from test_deepaccident import SCENARIO, _cli, write_scenario
 
 PACKAGE_ROOT = str(Path(irpred.__file__).resolve().parents[1])

@@ -17,11 +17,17 @@ import numpy as np
 import pytest
 
 import irpred
-
 from irpred.data import restricted_pickle
 from irpred.data.config import SceneConfig
-from irpred.data.deepaccident import (DeepAccidentFormatError, ScenarioRef, find_scenarios, load_scenario,
-                                      read_calib, read_label, read_meta)
+from irpred.data.deepaccident import (
+    DeepAccidentFormatError,
+    ScenarioRef,
+    find_scenarios,
+    load_scenario,
+    read_calib,
+    read_label,
+    read_meta,
+)
 from irpred.data.intention import LEFT, STRAIGHT
 from irpred.data.sampling import recording_to_scenes
 from irpred.scene import AGENT_TYPES

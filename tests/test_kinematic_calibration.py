@@ -11,14 +11,13 @@ import pytest
 import torch
 import yaml
 
-from irpred.model import IRPred, ModelConfig
+from irpred.model import IRPred, ModelConfig, load_config
 from irpred.model.decoder import knot_interpolation, unicycle_rollout
 from irpred.training.calibrate import COVERAGE_TARGETS, calibrate_checkpoint, fit_scale
 from irpred.training.checkpoint import load_checkpoint
 from irpred.training.metrics import TrajectoryMetrics
 from irpred.training.synthetic import synthetic_batch
 from irpred.training.trainer import evaluate_checkpoint, train
-from irpred.model import load_config
 
 torch.set_num_threads(1)
 

@@ -192,7 +192,8 @@ def test_mode_scores_are_not_detached(batch: dict[str, torch.Tensor]) -> None:
     model = tiny_model()
     model.train()
     out = model(batch)
-    torch.nn.functional.cross_entropy(out.mode_logits, torch.zeros(out.mode_logits.shape[0], dtype=torch.long)).backward()
+    target = torch.zeros(out.mode_logits.shape[0], dtype=torch.long)
+    torch.nn.functional.cross_entropy(out.mode_logits, target).backward()
     grads = [p.grad for p in model.history_encoder.parameters() if p.grad is not None]
     assert grads and any(float(g.abs().sum()) > 0 for g in grads)
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from irpred.planning import (
+    Candidates,
     ConstantVelocityPredictor,
     EgoState,
     LatticeConfig,
@@ -14,7 +15,6 @@ from irpred.planning import (
     PlanningError,
     ReferencePath,
     TrajectoryTracker,
-    Candidates,
     frenet_lattice,
     planning_candidates,
     planning_risk_config,

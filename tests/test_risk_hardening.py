@@ -14,8 +14,8 @@ import pytest
 
 import irpred
 from irpred import risk
-from irpred.risk import RangeError, collision_probability, score_candidates
 from irpred.demo.scenes import junction_scene
+from irpred.risk import RangeError, collision_probability, score_candidates
 
 VALID = 10
 KINEMATICS = 0
@@ -79,8 +79,8 @@ def test_utm_scale_float32_scene_warns_instead_of_changing_the_costs_silently() 
         warnings.simplefilter("error", PrecisionWarning)
         local32 = score_candidates(**_shifted(scene, np.zeros(2), np.float32))  # local frame: no warning
         far64 = score_candidates(**_shifted(scene, utm, np.float64))  # float64: no warning
-    with pytest.warns(PrecisionWarning, match=r"ego_states, agent_means, .*: float32 positions .* pass float64 arrays or positions "
-                      r"in a local frame"):
+    with pytest.warns(PrecisionWarning, match=r"ego_states, agent_means, .*: float32 positions .* "
+                      r"pass float64 arrays or positions in a local frame"):
         far32 = score_candidates(**_shifted(scene, utm, np.float32))
     # the warning is about something real: the float32 copy of the far scene scores differently
     base = score_candidates(**scene)

@@ -14,8 +14,9 @@ from _risk_scenes import assert_close, random_scene, twin_inputs
 
 _riskcore = pytest.importorskip("irpred._riskcore")
 
-import irpred  # noqa: E402
 import workloads  # noqa: E402  (benches/, on pytest's pythonpath)
+
+import irpred  # noqa: E402
 from irpred.risk import tables as risk_tables  # noqa: E402
 from irpred.testing import reference_numpy  # noqa: E402
 from irpred.testing.bvn_numpy import bvn_rectangle  # noqa: E402

@@ -14,8 +14,19 @@ from irpred.data.config import ConfigError, SceneConfig
 from irpred.data.intention import ACCELERATE, CONSTANT, DECELERATE, LEFT, RIGHT, STRAIGHT, label_intentions
 from irpred.data.recording import Recording
 from irpred.data.sampling import anchor_indices, recording_to_scenes
-from irpred.scene import (AGENT_TYPES, LATERAL, LONGITUDINAL, UNLABELLED, Scene, SceneError, SceneMeta,
-                          collate_scenes, frame_to_world, world_to_frame, wrap_angle)
+from irpred.scene import (
+    AGENT_TYPES,
+    LATERAL,
+    LONGITUDINAL,
+    UNLABELLED,
+    Scene,
+    SceneError,
+    SceneMeta,
+    collate_scenes,
+    frame_to_world,
+    world_to_frame,
+    wrap_angle,
+)
 
 
 def test_agent_types_are_the_rust_cores() -> None:

@@ -8,23 +8,22 @@ import math
 
 import numpy as np
 import pytest
-
-import irpred
 import torch
 from scipy.stats import multivariate_normal
 
-from _risk_scenes import assert_close, random_scene, twin_inputs
-
+import irpred
 from irpred.risk import tables as risk_tables
 from irpred.risk import torch_bvn
 from irpred.risk.torch_twin import derive_heading_speed, risk_loss
 from irpred.testing import bvn_numpy, reference_numpy, reference_scipy
 
+from _risk_scenes import assert_close, random_scene, twin_inputs
+
 
 def _random_rectangles(seed: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
-    r = np.concatenate([rng.uniform(-0.9999, 0.9999, n // 2), rng.uniform(0.9, 0.9999, n // 4) * rng.choice([-1, 1], n // 4),
-                        rng.uniform(-0.3, 0.3, n - n // 2 - n // 4)])
+    near_one = rng.uniform(0.9, 0.9999, n // 4) * rng.choice([-1, 1], n // 4)
+    r = np.concatenate([rng.uniform(-0.9999, 0.9999, n // 2), near_one, rng.uniform(-0.3, 0.3, n - n // 2 - n // 4)])
     s = rng.uniform(0.1, 3.0, (n, 2))
     cov = np.empty((n, 2, 2))
     cov[:, 0, 0], cov[:, 1, 1] = s[:, 0] ** 2, s[:, 1] ** 2
@@ -50,7 +49,8 @@ def test_bvn_orthants_known_values() -> None:
     expected = 0.25 + np.arcsin(r) / (2 * math.pi)
     zeros = np.zeros_like(r)
     assert np.abs(bvn_numpy.bvn_upper(zeros, zeros, r) - expected).max() < 1e-15
-    got = torch_bvn.bvn_upper(torch.zeros(len(r), dtype=torch.float64), torch.zeros(len(r), dtype=torch.float64), torch.tensor(r))
+    zeros = torch.zeros(len(r), dtype=torch.float64)
+    got = torch_bvn.bvn_upper(zeros, zeros, torch.tensor(r))
     assert np.abs(got.numpy() - expected).max() < 1e-15
 
 
@@ -280,8 +280,15 @@ def test_derived_heading_and_speed_follow_the_core_rule() -> None:
 
 def test_bad_inputs_name_the_argument_with_the_cores_error_classes() -> None:
     """The twin raises what score_candidates raises for the same fault (one `except` covers both)."""
-    from irpred import (ConfigError, CovarianceError, NonFiniteError, RangeError, RiskInputError, RiskTypeError,
-                        ShapeError)
+    from irpred import (
+        ConfigError,
+        CovarianceError,
+        NonFiniteError,
+        RangeError,
+        RiskInputError,
+        RiskTypeError,
+        ShapeError,
+    )
 
     scene = random_scene(1, c=2, n=2, m=1, t=5)
     args, kwargs = twin_inputs(scene)

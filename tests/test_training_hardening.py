@@ -19,6 +19,7 @@ from safetensors.torch import save as st_save
 from irpred.cli import main as cli_main
 from irpred.model import load_config
 from irpred.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+
 from test_training import _synthetic_shard, subprocess_env, write_config
 
 # ----------------------------------------------------------------------- row 9: weight digest
