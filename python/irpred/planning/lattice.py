@@ -303,6 +303,20 @@ def _quintic_basis(d0: FloatArray | np.float64, slope0: FloatArray | np.float64,
     return base, dbase, shape, dshape
 
 
+def _unique_pairs(a: FloatArray, b: FloatArray) -> tuple[FloatArray, npt.NDArray[np.intp]]:
+    """``np.unique(np.stack([a, b], axis=1), axis=0, return_inverse=True)`` (the same pairs, sorted by a
+    then b, and the same inverse) through one lexsort: 0.14 against 1.3 ms for 1,130 candidates
+    (``unique`` with ``axis`` sorts a structured view)."""
+    order = np.lexsort((b, a))
+    sa, sb = a[order], b[order]
+    new = np.empty(len(sa), dtype=bool)
+    new[:1] = True
+    new[1:] = (sa[1:] != sa[:-1]) | (sb[1:] != sb[:-1])
+    inverse = np.empty(len(sa), dtype=np.intp)
+    inverse[order] = np.cumsum(new) - 1
+    return np.stack([sa[new], sb[new]], axis=1), inverse
+
+
 def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: FloatArray, duration: FloatArray,
            config: LatticeConfig) -> tuple[FloatArray, FloatArray]:
     """States (C, T, 4) and the max |jerk| (C,) of candidates with these parameters."""
@@ -317,8 +331,7 @@ def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: Fl
     sub = 4  # integrate the speed on a grid 4x finer than dt (exact enough for a cubic speed)
     fine = (np.arange(T * sub) + 1.0) * dt / sub
     # the longitudinal profile depends on (end speed, duration) only: compute it once per pair
-    pairs, inverse = np.unique(np.stack([v_end, duration], axis=1), axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
+    pairs, inverse = _unique_pairs(v_end, duration)
     speed_f, _, jerk_f = _longitudinal(sdot0, ego.acceleration, pairs[:, 0], pairs[:, 1], fine)
     v_prev = np.concatenate([np.full((len(pairs), 1), max(sdot0, 0.0)), speed_f[:, :-1]], axis=1)
     # everything along the reference depends on the (end speed, duration) pair only: computed on the
