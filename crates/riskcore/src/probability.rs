@@ -13,6 +13,9 @@
 //!   bound from one grid cell's least density, no integral).
 //! - [`Prepared`]: one (ego step, agent step) after the gates, from which the bound, the proof
 //!   and the exact P are computed (the branch and bound prepares each live step once).
+//! - [`BoundInputs`] and [`PointBound`]: the bound per kept point before its exponentials, so that
+//!   the branch and bound can finish a whole track's points in full vector lanes
+//!   ([`Prepared::bound`] finishes one step's with the same rule and the same bits).
 //!
 //! # Exact gating
 //! For an agent point p with covariance Σ and the ego rectangle centred at e, let w = e - p,
