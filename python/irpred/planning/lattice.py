@@ -269,21 +269,19 @@ class EgoState:
 
 
 def _longitudinal(v0: float, a0: float, v_end: FloatArray, duration: FloatArray, times: FloatArray
-                  ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Speed, acceleration and jerk (C, len(times)) of the quartic velocity-keeping profile."""
+                  ) -> tuple[FloatArray, FloatArray]:
+    """Speed and jerk (C, len(times)) of the quartic velocity-keeping profile (the jerk 0 past the
+    duration and where the speed has reached 0)."""
     T = duration[:, None]
     t = np.minimum(times[None, :], T)
     delta = v_end[:, None] - v0 - a0 * T
     c4 = -(delta + a0 * T / 2.0) / (2.0 * T**3)
     c3 = (-a0 - 12.0 * c4 * T**2) / (6.0 * T)
     speed = v0 + t * (a0 + t * (3 * c3 + t * (4 * c4)))
-    accel = a0 + t * (6 * c3 + t * (12 * c4))
     jerk = 6 * c3 + 24 * c4 * t
-    after = times[None, :] > T
-    accel = np.where(after, 0.0, accel)
-    jerk = np.where(after, 0.0, jerk)
-    stopped = speed <= 0.0
-    return np.maximum(speed, 0.0), np.where(stopped, 0.0, accel), np.where(stopped, 0.0, jerk)
+    # one mask for both zeroing rules (past the duration; stopped), as two where() passes gave
+    jerk[(times[None, :] > T) | (speed <= 0.0)] = 0.0
+    return np.maximum(speed, 0.0, out=speed), jerk
 
 
 def _quintic_basis(d0: FloatArray | np.float64, slope0: FloatArray | np.float64, u: FloatArray
@@ -332,7 +330,7 @@ def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: Fl
     fine = (np.arange(T * sub) + 1.0) * dt / sub
     # the longitudinal profile depends on (end speed, duration) only: compute it once per pair
     pairs, inverse = _unique_pairs(v_end, duration)
-    speed_f, _, jerk_f = _longitudinal(sdot0, ego.acceleration, pairs[:, 0], pairs[:, 1], fine)
+    speed_f, jerk_f = _longitudinal(sdot0, ego.acceleration, pairs[:, 0], pairs[:, 1], fine)
     v_prev = np.concatenate([np.full((len(pairs), 1), max(sdot0, 0.0)), speed_f[:, :-1]], axis=1)
     # everything along the reference depends on the (end speed, duration) pair only: computed on the
     # (pairs, T) arrays and gathered per candidate (the same values, bit for bit, at a fraction of the
@@ -350,8 +348,16 @@ def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: Fl
     base, dbase, shape, dshape = _quintic_basis(np.float64(d0), a1, u_pair)
     beyond = (u_pair >= 1.0)[inverse]
     r0 = (d_end - d0 - a1)[:, None]
-    d = np.where(beyond, d_end[:, None], base[inverse] + r0 * shape[inverse])
-    dd_ds = np.where(beyond, 0.0, dbase[inverse] + r0 * dshape[inverse]) * (1.0 / blend)
+    # d = base + r0 shape and dd/ds = (dbase + r0 dshape) / blend, in place (the same operations)
+    d = shape[inverse]
+    d *= r0
+    d += base[inverse]
+    np.copyto(d, d_end[:, None], where=beyond)
+    dd_ds = dshape[inverse]
+    dd_ds *= r0
+    dd_ds += dbase[inverse]
+    dd_ds[beyond] = 0.0
+    dd_ds *= 1.0 / blend
     k = k_p[inverse]
     along = 1.0 - k * d
     yaw = h_p[inverse] + np.arctan2(dd_ds, along)
