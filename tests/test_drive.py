@@ -153,6 +153,8 @@ def test_drive_bad_input_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert main(["drive", "--merge", str(tmp_path / "missing.json"), "--json", str(tmp_path / "o.json")]) == 2
     assert "no such file" in capsys.readouterr().err
     assert main(["drive", "--episodes", "0"]) == 2
+    assert main(["drive", "--consistency", "-0.1"]) == 2
+    assert "--consistency" in capsys.readouterr().err
     with pytest.raises(PlanningError, match="env"):
         DriveConfig(env_id="moon-v0")
     with pytest.raises(PlanningError, match="planner"):
@@ -184,5 +186,10 @@ def test_driving_entry_points_default_to_the_evaluated_lattice() -> None:
     assert parser.parse_args(["drive"]).lattice == DRIVE_LATTICE
     assert parser.parse_args(["demo"]).lattice == DRIVE_LATTICE
     assert inspect.signature(build_planner).parameters["lattice"].default == DRIVE_LATTICE
+    # and with the plan-consistency weight they were measured with
+    from irpred.planning.registry import DRIVE_CONSISTENCY
+
+    assert parser.parse_args(["drive"]).consistency == DRIVE_CONSISTENCY
+    assert build_planner("cv-risk").consistency_weight == DRIVE_CONSISTENCY
     planner = build_planner("cv-risk")
     assert planner.lattice_config.n_speeds == LATTICE_PRESETS[DRIVE_LATTICE]["n_speeds"]

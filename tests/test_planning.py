@@ -232,6 +232,29 @@ def test_planner_bad_input_is_named() -> None:
     assert plan.trajectory[:, 3].mean() > 6.0
 
 
+def test_consistency_term_is_the_mean_distance_to_the_previous_plan_one_cycle_on() -> None:
+    scene = _scene([])
+    planner = _planner().with_options(consistency_weight=0.5)
+    free = planner.with_options(consistency_weight=0.0).plan(scene, STRAIGHT)
+    # a previous plan that stopped 10 m ahead: every candidate's cost grows by 0.5 x its mean distance
+    # to it one step on, and the chosen plan moves towards it
+    t = (np.arange(50) + 1) * 0.1
+    stop = np.stack([np.minimum(8.0 * t - 4.0 * t**2, 4.0), np.zeros(50), np.zeros(50), np.zeros(50)], axis=1)
+    kept = planner.plan(scene, STRAIGHT, previous=stop)
+    xy = kept.candidates.states[:, :49, :2]
+    expected = np.hypot(*(xy - stop[None, 1:, :2]).transpose(2, 0, 1)).mean(axis=1)
+    np.testing.assert_allclose(planner.deviation(kept.candidates.states, stop), expected, rtol=1e-12)
+    np.testing.assert_allclose(kept.cost, free.cost + 0.5 * expected, rtol=1e-12)
+    assert kept.trajectory[:, 3].mean() < free.trajectory[:, 3].mean()
+    # weight 0 (the default of a Planner) ignores the previous plan, bit for bit
+    off = planner.with_options(consistency_weight=0.0).plan(scene, STRAIGHT, previous=stop)
+    assert np.array_equal(off.cost, free.cost)
+    with pytest.raises(PlanningError, match="previous"):
+        planner.plan(scene, STRAIGHT, previous=np.full((50, 4), np.nan))
+    with pytest.raises(PlanningError, match="consistency_weight"):
+        _planner().with_options(consistency_weight=-1.0)
+
+
 def test_irpred_predictions_feed_the_scorer() -> None:
     from irpred.predictor import Predictor
     from irpred.risk import score_candidates

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 from typing import Any
 
 from irpred.planning.highway import DRIVE_ENVS as ENV_NAMES
 from irpred.planning.lattice import DRIVE_LATTICE, LATTICE_PRESETS
-from irpred.planning.registry import PLANNERS
+from irpred.planning.registry import DRIVE_CONSISTENCY, PLANNERS
 
 PLANNER_NAMES = tuple(PLANNERS)
 
@@ -80,8 +81,12 @@ def run(args: argparse.Namespace) -> int:
     config = {"planners": planners, "env": args.env, "first_seed": args.seed, "episodes": args.episodes,
               "shard": None if args.shard is None else f"{args.shard[0]}/{args.shard[1]}",
               "lattice": args.lattice, "checkpoint": args.checkpoint, "max_duration_s": args.max_duration,
+              "consistency_weight": args.consistency,
               "traffic": "built-in benchmark (HighwayConfig defaults)"}
-    build = {"lattice": args.lattice, "checkpoint": args.checkpoint, "num_threads": args.threads}
+    if not (args.consistency >= 0.0 and math.isfinite(args.consistency)):
+        raise UsageError(f"--consistency must be finite and >= 0, got {args.consistency}")
+    build = {"lattice": args.lattice, "checkpoint": args.checkpoint, "num_threads": args.threads,
+             "consistency_weight": args.consistency}
     records = run_episodes(planners, args.env, seeds, out=args.json, config=config, progress=not args.quiet,
                            build=build, max_duration_s=args.max_duration, gif=args.gif)
     if args.json is not None:
@@ -117,6 +122,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--lattice", choices=tuple(LATTICE_PRESETS), default=DRIVE_LATTICE,
                    help="candidate-set size (default: %(default)s, the evaluated setting)")
     p.add_argument("--checkpoint", default="reference", help="IR-Pred checkpoint for the irpred-* planners")
+    p.add_argument("--consistency", type=float, default=DRIVE_CONSISTENCY, metavar="W",
+                   help="weight per metre of the plan-consistency term (mean distance to the previous plan); "
+                        f"0 turns it off (default {DRIVE_CONSISTENCY})")
     p.add_argument("--max-duration", type=float, default=30.0, help="episode time limit [s]")
     p.add_argument("--threads", type=int, default=None, help="risk-core threads (default: IRPRED_NUM_THREADS or CPUs)")
     p.add_argument("--print-summary", action="store_true", help="also print the summary as JSON")

@@ -381,6 +381,7 @@ class HighwayPlannerPolicy:
         self._builder = LiveSceneBuilder(env)
         self._route = ReferencePath(route_polyline(env))
         self._last_accel = 0.0
+        self.last_plan, self.last_scene = None, None  # the previous episode's plan is no plan to keep to
         self.tracker.reset()
         self.cycle_ms = []
         self.stage_ms = []
@@ -400,9 +401,10 @@ class HighwayPlannerPolicy:
         self._builder.observe()
         scene = self._builder.scene()
         ego = env.vehicle
+        previous = self.last_plan.trajectory if self.last_plan is not None else None
         plan = self.planner.plan(scene, self._route, ego_speed=float(ego.speed),
                                  ego_acceleration=float(np.clip(self._last_accel, -4.0, 4.0)),
-                                 ego_yaw=motion_direction(ego))
+                                 ego_yaw=motion_direction(ego), previous=previous)
         accel, steer = self.tracker.action(float(ego.position[0]), float(-ego.position[1]), float(-ego.heading),
                                            float(ego.speed), plan.trajectory)
         self._last_accel = accel

@@ -125,13 +125,19 @@ class Planner:
             expected risk is below it) and renormalise; 0 keeps every mode.
         prune_agents: drop agents that provably cannot reach any candidate (see ``_relevant``).
         num_threads: the core's thread-pool size.
+        consistency_weight: weight of the plan-consistency term: the mean distance [m] between a
+            candidate's positions and the previous cycle's plan (passed to :meth:`plan` as ``previous``)
+            at the same times, added to every candidate's cost. It damps go / stop flips from one cycle
+            to the next (a car that starts into a junction and then stops in a crossing lane); 0 turns
+            it off.
     """
 
     def __init__(self, predictor: PredictorLike, *, risk_config: RiskConfig | None = None,
                  lattice_config: LatticeConfig | None = None, replan_hz: float = 10.0, objective: str = "risk",
                  seed_from_prediction: bool = True, probability_weight: float = 12.0,
                  ego_size: tuple[float, float] = (5.0, 2.0), max_agents: int = 32, prune_agents: bool = True,
-                 score_stride: int = 2, min_mode_prob: float = 0.05, num_threads: int | None = None) -> None:
+                 score_stride: int = 2, min_mode_prob: float = 0.05, num_threads: int | None = None,
+                 consistency_weight: float = 0.0) -> None:
         if not hasattr(predictor, "predict"):
             raise PlanningError(f"predictor: needs a predict(scenes) method, got {type(predictor).__name__}")
         if objective not in OBJECTIVES:
@@ -155,6 +161,9 @@ class Planner:
         self.score_stride = score_stride
         self.min_mode_prob = float(min_mode_prob)
         self.num_threads = num_threads
+        if not (np.isfinite(consistency_weight) and consistency_weight >= 0.0):
+            raise PlanningError(f"consistency_weight: must be finite and >= 0, got {consistency_weight}")
+        self.consistency_weight = float(consistency_weight)
         self._route_cache: tuple[Any, ReferencePath] | None = None
 
     # -- inputs
@@ -228,10 +237,13 @@ class Planner:
     # -- the cycle
 
     def plan(self, scene: Scene, route: Any, *, ego_speed: float | None = None,
-             ego_acceleration: float = 0.0, ego_yaw: float | None = None) -> Plan:
+             ego_acceleration: float = 0.0, ego_yaw: float | None = None,
+             previous: npt.ArrayLike | None = None) -> Plan:
         """One cycle for ``scene`` (its AV is the ego) along ``route`` ((K, 2) world polyline or a
         :class:`ReferencePath`). ``ego_speed`` overrides the speed read from the scene's history,
-        ``ego_yaw`` the direction of motion (the scene's AV heading by default)."""
+        ``ego_yaw`` the direction of motion (the scene's AV heading by default). ``previous``: the
+        trajectory chosen one cycle (1 / ``replan_hz``) ago, (T', >= 2) world states, for the
+        consistency term (ignored when ``consistency_weight`` is 0)."""
         if not isinstance(scene, Scene):
             raise PlanningError(f"scene: expected an irpred.Scene, got {type(scene).__name__}")
         t0 = time.perf_counter()
@@ -247,6 +259,8 @@ class Planner:
         scores = self._score(candidates, forecast, scene, reference)
         t3 = time.perf_counter()
         cost = self._objective_cost(scores)
+        if previous is not None and self.consistency_weight > 0.0:
+            cost = cost + self.consistency_weight * self.deviation(candidates.states, previous)
         best = self._select(cost, scores.validity)
         t4 = time.perf_counter()
         timings = {"predict": (t1 - t0) * 1e3, "build": (t2 - t1) * 1e3, "score": (t3 - t2) * 1e3,
@@ -254,6 +268,22 @@ class Planner:
         return Plan(trajectory=candidates.states[best].copy(), candidate=best, family=candidates.family_of(best),
                     candidates=candidates, cost=cost, scores=scores, prediction=prediction, forecast=forecast,
                     timings_ms=timings)
+
+    def deviation(self, states: npt.ArrayLike, previous: npt.ArrayLike) -> np.ndarray:
+        """Mean distance (C,) [m] between each candidate's positions ``states`` (C, T, >= 2) and the
+        previous plan ``previous`` (T', >= 2) at the same times: the previous plan's step t + k
+        against the candidate's step t, k = the lattice steps per cycle (1 at 10 Hz and dt 0.1 s),
+        over the steps both cover."""
+        prev = np.asarray(previous, dtype=np.float64)
+        if prev.ndim != 2 or prev.shape[1] < 2 or not np.all(np.isfinite(prev[:, :2])):
+            raise PlanningError(f"previous: expected finite (T, >= 2) world states, got shape {prev.shape}")
+        xy = np.asarray(states, dtype=np.float64)[..., :2]
+        shift = max(1, int(round(1.0 / (self.replan_hz * self.lattice_config.dt))))
+        overlap = min(xy.shape[1], len(prev) - shift)
+        if overlap <= 0:
+            return np.zeros(xy.shape[0])
+        gap = xy[:, :overlap] - prev[None, shift:shift + overlap, :2]
+        return np.hypot(gap[..., 0], gap[..., 1]).mean(axis=1)
 
     @staticmethod
     def _predicts_av(prediction: ScenePrediction) -> bool:
@@ -305,7 +335,8 @@ class Planner:
             replan_hz=self.replan_hz, objective=self.objective,
             seed_from_prediction=self.seed_from_prediction, probability_weight=self.probability_weight,
             ego_size=self.ego_size, max_agents=self.max_agents, prune_agents=self.prune_agents,
-            score_stride=self.score_stride, min_mode_prob=self.min_mode_prob, num_threads=self.num_threads)
+            score_stride=self.score_stride, min_mode_prob=self.min_mode_prob, num_threads=self.num_threads,
+            consistency_weight=self.consistency_weight)
         args.update(changes)
         return Planner(**args)
 

@@ -16,7 +16,11 @@ from irpred.planning.lattice import DRIVE_LATTICE, LatticeConfig, PlanningError
 from irpred.planning.planner import Planner, planning_risk_config
 from irpred.planning.predictors import ConstantVelocityPredictor
 
-__all__ = ["PLANNERS", "build_planner", "build_policy"]
+__all__ = ["DRIVE_CONSISTENCY", "PLANNERS", "build_planner", "build_policy"]
+
+# The plan-consistency weight the named lattice planners use (Planner.consistency_weight, per metre of
+# mean distance to the previous cycle's plan).
+DRIVE_CONSISTENCY = 0.0
 
 PLANNERS: dict[str, str] = {
     "idm": "highway-env's own AV (IDM lane speed, no planner)",
@@ -43,7 +47,8 @@ def _predictor(name: str, checkpoint: str) -> Any:
 
 def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpoint: str = "reference",
                   lattice: str | LatticeConfig = DRIVE_LATTICE, num_threads: int | None = None,
-                  predictor: Any = None, **risk_overrides: Any) -> Planner:
+                  predictor: Any = None, consistency_weight: float = DRIVE_CONSISTENCY,
+                  **risk_overrides: Any) -> Planner:
     """The :class:`Planner` behind planner ``name`` (not for the rule policies)."""
     if name not in PLANNERS:
         raise PlanningError(f"planner: unknown name {name!r} (known: {', '.join(PLANNERS)})")
@@ -56,7 +61,8 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
     risk = planning_risk_config(desired_speed=desired, lattice=lat, **risk_overrides)
     objective = "probability" if name == "irpred-prob" else "risk"
     return Planner(predictor if predictor is not None else _predictor(name, checkpoint), risk_config=risk,
-                   lattice_config=lat, objective=objective, num_threads=num_threads)
+                   lattice_config=lat, objective=objective, num_threads=num_threads,
+                   consistency_weight=consistency_weight)
 
 
 def build_policy(name: str, drive_config: DriveConfig | None = None, **kwargs: Any) -> Any:
