@@ -505,8 +505,8 @@ pub fn tetrachoric_rectangle(a1: f64, b1: f64, a2: f64, b2: f64, rho: f64) -> f6
 /// Up to three standardised rectangles with the same correlation (|rho| < 1, finite limits) at
 /// once by the tetrachoric series of [`tetrachoric_rectangle`]: each rectangle's four limits run side
 /// by side in every step (one four-lane pass per rectangle for the tails, densities and Hermite
-/// recurrences), and the terms stop
-/// when every rectangle's rest is proven below [`SERIES_TOLERANCE`]. `rects[r]` = [a1, b1, a2, b2];
+/// recurrences), and the terms stop when every rectangle's rest is proven below
+/// [`SERIES_TOLERANCE`]. `rects[r]` = [a1, b1, a2, b2];
 /// only the first `n` (1..=3) are integrated, the others return 0. The paper mode's three agent
 /// points share one covariance, so their three rectangles share rho.
 #[inline(always)]

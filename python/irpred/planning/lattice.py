@@ -279,7 +279,7 @@ def _longitudinal(v0: float, a0: float, v_end: FloatArray, duration: FloatArray,
     c3 = (-a0 - 12.0 * c4 * T**2) / (6.0 * T)
     speed = v0 + t * (a0 + t * (3 * c3 + t * (4 * c4)))
     jerk = 6 * c3 + 24 * c4 * t
-    # one mask for both zeroing rules (past the duration; stopped), as two where() passes gave
+    # zero past the duration and once the profile has stopped (one mask, before the speed is clipped)
     jerk[(times[None, :] > T) | (speed <= 0.0)] = 0.0
     return np.maximum(speed, 0.0, out=speed), jerk
 
@@ -356,7 +356,7 @@ def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: Fl
     dd_ds = dshape[inverse]
     dd_ds *= r0
     dd_ds += dbase[inverse]
-    dd_ds[beyond] = 0.0
+    np.copyto(dd_ds, 0.0, where=beyond)
     dd_ds *= 1.0 / blend
     k = k_p[inverse]
     along = 1.0 - k * d

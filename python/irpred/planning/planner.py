@@ -129,7 +129,8 @@ class Planner:
             candidate's positions and the previous cycle's plan (passed to :meth:`plan` as ``previous``)
             at the same times, added to every candidate's cost. It damps go / stop flips from one cycle
             to the next (a car that starts into a junction and then stops in a crossing lane); 0 turns
-            it off.
+            it off. The named planners keep it off: at 0.05 it crashed more often on the tuning seeds
+            (README, "The planner weights").
     """
 
     def __init__(self, predictor: PredictorLike, *, risk_config: RiskConfig | None = None,
