@@ -31,7 +31,7 @@ demo: install
 
 test-rust:
 	cargo fmt --all -- --check
-	cargo test -p riskcore -p riskcore-bench --release
+	cargo test -p riskcore -p frenet -p riskcore-bench --release
 
 test-python: install
 	$(BIN)/python -m pytest -q

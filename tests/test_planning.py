@@ -91,20 +91,6 @@ def test_lattice_follows_a_curved_route_within_the_curvature_limit() -> None:
     assert np.all(np.abs(d) < 0.1)  # the zero-offset candidates stay on the route
 
 
-def test_unique_pairs_is_numpys_unique_over_rows() -> None:
-    from irpred.planning.lattice import _unique_pairs
-
-    rng = np.random.default_rng(5)
-    for n in (1, 2, 7, 250, 1130):
-        v = rng.choice(np.linspace(0.0, 12.0, 25), n) + (rng.random(n) < 0.1) * rng.random(n)
-        t = rng.choice(np.array([1.0, 1.5, 2.0, 5.0]), n)
-        want_pairs, want_inverse = np.unique(np.stack([v, t], axis=1), axis=0, return_inverse=True)
-        pairs, inverse = _unique_pairs(v, t)
-        assert pairs.tobytes() == want_pairs.tobytes()
-        assert np.array_equal(inverse, want_inverse.reshape(-1))
-        assert np.array_equal(pairs[inverse], np.stack([v, t], axis=1))
-
-
 def test_lattice_presets_have_their_sizes() -> None:
     sizes = {name: LatticeConfig.preset(name).size for name in ("small", "default", "large", "xl")}
     assert sizes == {"small": 250, "default": 1000, "large": 4000, "xl": 10000}

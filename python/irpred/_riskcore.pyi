@@ -9,6 +9,7 @@ __all__ = [
     "score",
     "collision_probability",
     "bvn_rectangle",
+    "frenet_build",
     "default_config",
     "validate_config",
     "harm_models",
@@ -100,6 +101,27 @@ def bvn_rectangle(
     mean: tuple[float, float],
     cov: tuple[tuple[float, float], tuple[float, float]],
 ) -> float: ...
+def frenet_build(
+    s: _F64,
+    x: _F64,
+    y: _F64,
+    heading: _F64,
+    curvature: _F64,
+    end_speed: _F64,
+    end_offset: _F64,
+    duration: _F64,
+    *,
+    s0: float,
+    d0: float,
+    speed: float,
+    acceleration: float,
+    slope: float,
+    blend: float,
+    steps: int,
+    dt: float,
+    substeps: int = 4,
+    num_threads: int | None = None,
+) -> tuple[_F64, _F64]: ...
 def default_config() -> dict[str, Any]: ...
 def validate_config(config: dict[str, Any]) -> None: ...
 def harm_models() -> dict[str, dict[str, Any]]: ...

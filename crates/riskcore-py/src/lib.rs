@@ -1,4 +1,5 @@
-//! `irpred._riskcore`: the thin pyo3 binding of `riskcore`.
+//! `irpred._riskcore`: the thin pyo3 binding of `riskcore` (and of `frenet`, the planner's
+//! candidate builder: `frenet_build`).
 //!
 //! The binding only converts: NumPy arrays become stride-aware `ndarray` views (no copy), the config
 //! dict becomes a `riskcore::RiskConfig`, the result becomes NumPy arrays. All maths and all input
@@ -14,8 +15,8 @@ mod errors;
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
-use ndarray::{Array1, Array2};
-use numpy::{IntoPyArray, PyReadonlyArrayDyn};
+use ndarray::{Array1, Array2, Array3};
+use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -223,6 +224,101 @@ fn collision_probability<'py>(
     Ok(p.into_pyarray(py))
 }
 
+/// A contiguous 1-D float64 array as a slice, or a `ValueError` naming the argument.
+fn contiguous<'a>(arg: &str, a: &'a PyReadonlyArray1<'_, f64>) -> PyResult<&'a [f64]> {
+    a.as_slice().map_err(|_| {
+        pyo3::exceptions::PyValueError::new_err(format!(
+            "{arg}: must be a C-contiguous float64 array"
+        ))
+    })
+}
+
+/// `frenet_build`'s (states (C, T, 4), max |jerk| (C,)).
+type FrenetArrays<'py> = (
+    Bound<'py, numpy::PyArray3<f64>>,
+    Bound<'py, numpy::PyArray1<f64>>,
+);
+
+/// The Frenet lattice's states (C, T, 4) and max |jerk| (C,): `frenet::build` (the hot loop of
+/// `irpred.planning.lattice`, which prepares every argument). Bad input raises `ValueError` naming
+/// the argument; the work runs detached from the interpreter, on `num_threads` threads (the
+/// argument, else `IRPRED_NUM_THREADS`, else the CPU count, as for scoring).
+#[pyfunction]
+#[pyo3(signature = (
+    s, x, y, heading, curvature, end_speed, end_offset, duration, *,
+    s0, d0, speed, acceleration, slope, blend, steps, dt, substeps=4, num_threads=None
+))]
+#[allow(clippy::too_many_arguments)]
+fn frenet_build<'py>(
+    py: Python<'py>,
+    s: PyReadonlyArray1<'py, f64>,
+    x: PyReadonlyArray1<'py, f64>,
+    y: PyReadonlyArray1<'py, f64>,
+    heading: PyReadonlyArray1<'py, f64>,
+    curvature: PyReadonlyArray1<'py, f64>,
+    end_speed: PyReadonlyArray1<'py, f64>,
+    end_offset: PyReadonlyArray1<'py, f64>,
+    duration: PyReadonlyArray1<'py, f64>,
+    s0: f64,
+    d0: f64,
+    speed: f64,
+    acceleration: f64,
+    slope: f64,
+    blend: f64,
+    steps: usize,
+    dt: f64,
+    substeps: usize,
+    num_threads: Option<usize>,
+) -> PyResult<FrenetArrays<'py>> {
+    let threads = checked_threads(py, num_threads)?.unwrap_or(1);
+    let reference = frenet::Reference {
+        s: contiguous("s", &s)?,
+        x: contiguous("x", &x)?,
+        y: contiguous("y", &y)?,
+        heading: contiguous("heading", &heading)?,
+        curvature: contiguous("curvature", &curvature)?,
+    };
+    let (v, d, t) = (
+        contiguous("end_speed", &end_speed)?,
+        contiguous("end_offset", &end_offset)?,
+        contiguous("duration", &duration)?,
+    );
+    let start = frenet::Start {
+        s0,
+        d0,
+        speed,
+        acceleration,
+        slope,
+        blend,
+    };
+    let grid = frenet::Grid {
+        steps,
+        dt,
+        substeps,
+    };
+    let outcome = py.detach(|| {
+        catch_unwind(AssertUnwindSafe(|| {
+            frenet::build(&reference, &start, v, d, t, &grid, threads)
+        }))
+    });
+    let built = match outcome {
+        Ok(Ok(built)) => built,
+        Ok(Err(err)) => return Err(pyo3::exceptions::PyValueError::new_err(err.to_string())),
+        Err(_) => {
+            return Err(InternalError::new_err(
+                "internal error in frenet (please report it): panic in the lattice build",
+            ));
+        }
+    };
+    let n = v.len();
+    let states = Array3::from_shape_vec((n, steps, 4), built.states)
+        .map_err(|e| InternalError::new_err(format!("internal error in frenet: {e}")))?;
+    Ok((
+        states.into_pyarray(py),
+        Array1::from(built.max_jerk).into_pyarray(py),
+    ))
+}
+
 /// The standardised-free bivariate normal rectangle integral (for tests and small uses).
 #[pyfunction]
 fn bvn_rectangle(lower: [f64; 2], upper: [f64; 2], mean: [f64; 2], cov: [[f64; 2]; 2]) -> f64 {
@@ -305,6 +401,7 @@ fn _riskcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(score, m)?)?;
     m.add_function(wrap_pyfunction!(collision_probability, m)?)?;
     m.add_function(wrap_pyfunction!(bvn_rectangle, m)?)?;
+    m.add_function(wrap_pyfunction!(frenet_build, m)?)?;
     m.add_function(wrap_pyfunction!(default_config, m)?)?;
     m.add_function(wrap_pyfunction!(validate_config, m)?)?;
     m.add_function(wrap_pyfunction!(harm_models, m)?)?;

@@ -19,6 +19,11 @@ stays stopped). The lateral profile is a quintic in **arc length**, not in time,
 offset and heading to the end offset with zero slope and curvature, so that a stopped or slow car does
 not slide sideways (the path stays drivable by a non-holonomic vehicle at any speed). Step t of a
 candidate is the state at time (t + 1) dt after the current one, as the risk core expects.
+
+The profiles along the reference are computed by the Rust crate ``frenet`` (through
+``irpred._riskcore.frenet_build``, detached from the interpreter and on the planner's threads); this
+module owns the reference path, the ego's projection onto it, the parameter grids, the jerk filter and
+the families.
 """
 
 from __future__ import annotations
@@ -28,6 +33,8 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+
+from irpred import _riskcore
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -83,17 +90,6 @@ class ReferencePath:
         self.curvature = curvature
         self.length = float(arc[-1] - max(extension, 0.0))
         self._xy_norm2 = (self.xy**2).sum(axis=1)
-
-    def _lerp(self, s: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """x, y, heading and curvature at arc lengths ``s`` with one index search for all four."""
-        s = np.clip(s, self.s[0], self.s[-1])
-        i = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.s) - 2)
-        w = (s - self.s[i]) / (self.s[i + 1] - self.s[i])
-        out = []
-        for table in (self.xy[:, 0], self.xy[:, 1], self.heading, self.curvature):
-            lo = table[i]
-            out.append(lo + w * (table[i + 1] - lo))
-        return out[0], out[1], out[2], out[3]
 
     def frame_at(self, s: npt.ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Point (..., 2), heading (...) and curvature (...) of the reference at arc lengths ``s``."""
@@ -268,57 +264,15 @@ class EgoState:
     acceleration: float = 0.0
 
 
-def _longitudinal(v0: float, a0: float, v_end: FloatArray, duration: FloatArray, times: FloatArray
-                  ) -> tuple[FloatArray, FloatArray]:
-    """Speed and jerk (C, len(times)) of the quartic velocity-keeping profile (the jerk 0 past the
-    duration and where the speed has reached 0)."""
-    T = duration[:, None]
-    t = np.minimum(times[None, :], T)
-    delta = v_end[:, None] - v0 - a0 * T
-    c4 = -(delta + a0 * T / 2.0) / (2.0 * T**3)
-    c3 = (-a0 - 12.0 * c4 * T**2) / (6.0 * T)
-    speed = v0 + t * (a0 + t * (3 * c3 + t * (4 * c4)))
-    jerk = 6 * c3 + 24 * c4 * t
-    # zero past the duration and once the profile has stopped (one mask, before the speed is clipped)
-    jerk[(times[None, :] > T) | (speed <= 0.0)] = 0.0
-    return np.maximum(speed, 0.0, out=speed), jerk
-
-
-def _quintic_basis(d0: FloatArray | np.float64, slope0: FloatArray | np.float64, u: FloatArray
-                   ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """The lateral quintic on u in [0, 1] with d(0) = d0, d'(0) = slope0, d''(0) = 0, d(1) = d1,
-    d'(1) = d''(1) = 0, split as d(u) = base(u) + (d1 - d0 - slope0) shape(u) (and the same for dd/du),
-    so that the part that depends on the end offset d1 is one multiply-add:
-    base = d0 + slope0 (u + u³ (4 - 7u + 3u²)), shape = u³ (10 - 15u + 6u²) (u clipped to [0, 1]; past
-    u = 1 the caller holds d = d1, dd/du = 0)."""
-    uc = np.clip(u, 0.0, 1.0)
-    u2 = uc * uc
-    u3 = u2 * uc
-    shape = u3 * (10.0 + uc * (-15.0 + uc * 6.0))
-    dshape = u2 * (30.0 + uc * (-60.0 + uc * 30.0))
-    base = d0 + slope0 * (uc + u3 * (4.0 + uc * (-7.0 + uc * 3.0)))
-    dbase = slope0 * (1.0 + u2 * (12.0 + uc * (-28.0 + uc * 15.0)))
-    return base, dbase, shape, dshape
-
-
-def _unique_pairs(a: FloatArray, b: FloatArray) -> tuple[FloatArray, npt.NDArray[np.intp]]:
-    """``np.unique(np.stack([a, b], axis=1), axis=0, return_inverse=True)`` (the same pairs, sorted by a
-    then b, and the same inverse) through one lexsort: 0.14 against 1.3 ms for 1,130 candidates
-    (``unique`` with ``axis`` sorts a structured view)."""
-    order = np.lexsort((b, a))
-    sa, sb = a[order], b[order]
-    new = np.empty(len(sa), dtype=bool)
-    new[:1] = True
-    new[1:] = (sa[1:] != sa[:-1]) | (sb[1:] != sb[:-1])
-    inverse = np.empty(len(sa), dtype=np.intp)
-    inverse[order] = np.cumsum(new) - 1
-    return np.stack([sa[new], sb[new]], axis=1), inverse
-
-
 def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: FloatArray, duration: FloatArray,
-           config: LatticeConfig) -> tuple[FloatArray, FloatArray]:
-    """States (C, T, 4) and the max |jerk| (C,) of candidates with these parameters."""
-    T, dt = config.horizon_steps, config.dt
+           config: LatticeConfig, num_threads: int | None = None) -> tuple[FloatArray, FloatArray]:
+    """States (C, T, 4) and the max |jerk| (C,) of candidates with these parameters.
+
+    The ego's Frenet start (its projection, heading error, progress rate and the lateral blend) is
+    computed here; the profiles along the reference run in the Rust crate ``frenet``
+    (``_riskcore.frenet_build``, detached from the interpreter): 1.0 against 9.9 ms for the 1,130
+    candidates of the ``default`` planner cycle in NumPy, which it replaced with the same operations
+    in the same order (``tests/test_lattice_build.py`` keeps that NumPy code as its oracle)."""
     s0, d0 = reference.project(np.array([ego.x, ego.y]))
     _, h0, k0 = reference.frame_at(s0)
     heading_err = float(np.arctan2(np.sin(ego.yaw - h0), np.cos(ego.yaw - h0)))
@@ -326,48 +280,21 @@ def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: Fl
     # the current progress rate along the reference: a car off the reference or at an angle to it
     # advances slower (or faster, outside a curve) than its speed
     sdot0 = max(ego.speed, 0.0) * np.cos(heading_err) / along0
-    sub = 4  # integrate the speed on a grid 4x finer than dt (exact enough for a cubic speed)
-    fine = (np.arange(T * sub) + 1.0) * dt / sub
-    # the longitudinal profile depends on (end speed, duration) only: compute it once per pair
-    pairs, inverse = _unique_pairs(v_end, duration)
-    speed_f, jerk_f = _longitudinal(sdot0, ego.acceleration, pairs[:, 0], pairs[:, 1], fine)
-    v_prev = np.concatenate([np.full((len(pairs), 1), max(sdot0, 0.0)), speed_f[:, :-1]], axis=1)
-    # everything along the reference depends on the (end speed, duration) pair only: computed on the
-    # (pairs, T) arrays and gathered per candidate (the same values, bit for bit, at a fraction of the
-    # cost: the default lattice has 200 pairs for 1,000 candidates)
-    ds_pair = np.cumsum(0.5 * (speed_f + v_prev) * (dt / sub), axis=1)[:, sub - 1::sub]  # (P, T)
-    px_p, py_p, h_p, k_p = reference._lerp(s0 + ds_pair)
-    sdot_p = speed_f[:, sub - 1::sub]
-    max_jerk = np.abs(jerk_f).max(axis=1)[inverse]
     slope0_s = np.tan(np.clip(heading_err, -1.2, 1.2)) * along0  # dd/ds
     blend = max(config.lateral_distance_min, ego.speed * config.lateral_time)
-    # the lateral quintic's progress u depends on the pair only, so does its basis: the end offset
-    # enters as d = base + r0 shape per candidate (r0 = d_end - d0 - slope0)
-    a1 = np.float64(slope0_s * blend)
-    u_pair = ds_pair / blend
-    base, dbase, shape, dshape = _quintic_basis(np.float64(d0), a1, u_pair)
-    beyond = (u_pair >= 1.0)[inverse]
-    r0 = (d_end - d0 - a1)[:, None]
-    # d = base + r0 shape and dd/ds = (dbase + r0 dshape) / blend, in place (the same operations)
-    d = shape[inverse]
-    d *= r0
-    d += base[inverse]
-    np.copyto(d, d_end[:, None], where=beyond)
-    dd_ds = dshape[inverse]
-    dd_ds *= r0
-    dd_ds += dbase[inverse]
-    np.copyto(dd_ds, 0.0, where=beyond)
-    dd_ds *= 1.0 / blend
-    k = k_p[inverse]
-    along = 1.0 - k * d
-    yaw = h_p[inverse] + np.arctan2(dd_ds, along)
-    states = np.empty((len(v_end), T, 4))
-    states[..., 0] = px_p[inverse] - d * np.sin(h_p)[inverse]  # the point d to the left of the reference
-    states[..., 1] = py_p[inverse] + d * np.cos(h_p)[inverse]
-    # wrapped into [-pi, pi) by arithmetic (sin, cos and arctan2 of the (C, T) array cost ~3x more)
-    states[..., 2] = yaw - (2.0 * np.pi) * np.floor((yaw + np.pi) * (0.5 / np.pi))
-    states[..., 3] = sdot_p[inverse] * np.hypot(along, dd_ds)
+    states, max_jerk = _riskcore.frenet_build(
+        reference.s, reference.xy[:, 0].copy(), reference.xy[:, 1].copy(), reference.heading, reference.curvature,
+        np.ascontiguousarray(v_end, dtype=np.float64), np.ascontiguousarray(d_end, dtype=np.float64),
+        np.ascontiguousarray(duration, dtype=np.float64),
+        s0=float(s0), d0=float(d0), speed=float(sdot0), acceleration=float(ego.acceleration),
+        slope=float(slope0_s * blend), blend=float(blend), steps=config.horizon_steps, dt=config.dt,
+        substeps=_SUBSTEPS, num_threads=num_threads)
     return states, max_jerk
+
+
+#: Integration substeps per step of the longitudinal arc length (trapezoidal: exact enough for the
+#: cubic speed profile).
+_SUBSTEPS = 4
 
 
 def _grid_parameters(end_speeds: npt.ArrayLike, end_offsets: npt.ArrayLike, durations: npt.ArrayLike
@@ -473,10 +400,12 @@ def seeded_candidates(reference: ReferencePath, ego: EgoState, futures: npt.Arra
 
 
 def planning_candidates(reference: ReferencePath, ego: EgoState, config: LatticeConfig | None = None,
-                        futures: npt.ArrayLike | None = None) -> Candidates:
+                        futures: npt.ArrayLike | None = None, *, num_threads: int | None = None) -> Candidates:
     """The planner's candidate set: :func:`frenet_lattice` plus, with ``futures``,
     :func:`seeded_candidates` around them, built in one pass (the same candidates, bit for bit, as
-    concatenating the two; one reference projection and one longitudinal table instead of two)."""
+    concatenating the two; one reference projection, one longitudinal table and one copy of the
+    kept states instead of two). ``num_threads``: threads of the build (as for scoring: the
+    argument, else ``IRPRED_NUM_THREADS``, else the CPU count)."""
     config = config or LatticeConfig()
     speeds, offsets = _lattice_axes(config)
     lv, ld, lt = _grid_parameters(speeds, offsets, config.durations)
@@ -486,12 +415,12 @@ def planning_candidates(reference: ReferencePath, ego: EgoState, config: Lattice
         fam = np.zeros(0, np.int64)
     else:
         sv, sd, st, fam, names = _seed_parameters(reference, futures, config)
-    states, jerk = _build(reference, ego, np.concatenate([lv, sv]), np.concatenate([ld, sd]),
-                          np.concatenate([lt, st]), config)
+    vv, dd, tt = np.concatenate([lv, sv]), np.concatenate([ld, sd]), np.concatenate([lt, st])
+    states, jerk = _build(reference, ego, vv, dd, tt, config, num_threads)
     n = len(lv)
-    parts = [_selected(states[:n], lv, ld, lt, np.zeros(n, dtype=np.int64), ("lattice",),
-                       _grid_keep(jerk[:n], config, True))]
-    seed_keep = jerk[n:] <= config.max_jerk
-    if seed_keep.any():
-        parts.append(_selected(states[n:], sv, sd, st, fam, names, seed_keep))
-    return Candidates.concatenate(parts)
+    keep = np.concatenate([_grid_keep(jerk[:n], config, True), jerk[n:] <= config.max_jerk])
+    # the seeded families follow "lattice" (code 0) in the order of their names, as
+    # Candidates.concatenate of the two families would number them
+    seeded = bool(keep[n:].any())
+    family = np.concatenate([np.zeros(n, dtype=np.int64), fam + 1])
+    return _selected(states, vv, dd, tt, family, ("lattice",) + (names if seeded else ()), keep)

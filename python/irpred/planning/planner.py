@@ -254,7 +254,8 @@ class Planner:
         ego = self.ego_state(scene, ego_speed, ego_acceleration, ego_yaw)
         lattice = self.lattice_config
         seeds = self.seed_from_prediction and prediction.valid[0] and self._predicts_av(prediction)
-        candidates = planning_candidates(reference, ego, lattice, prediction.av_futures() if seeds else None)
+        candidates = planning_candidates(reference, ego, lattice, prediction.av_futures() if seeds else None,
+                                         num_threads=self.num_threads)
         forecast = self._relevant(prediction.scorer_inputs(scene), candidates, ego)
         t2 = time.perf_counter()
         scores = self._score(candidates, forecast, scene, reference)

@@ -1,0 +1,739 @@
+//! # frenet — candidate ego trajectories on a Frenet lattice along a reference route
+//!
+//! Pure Rust, no dependencies. The planner's candidate builder: given the AV's reference route (a
+//! densely resampled polyline with arc length, heading and curvature), its current Frenet state and
+//! C candidate parameter triples (end speed, end lateral offset, duration), it emits the (C, T, 4)
+//! world states (x, y, yaw, speed) and each candidate's largest |jerk|. The Python layer
+//! (`irpred.planning.lattice`) owns the reference path, the projection of the ego onto it, the
+//! parameter grids and the families; this crate is its hot loop.
+//!
+//! Entry points:
+//! - [`build`]: the states and max |jerk| of C candidates;
+//! - [`Reference`], [`Start`], [`Grid`]: its plain-data inputs; [`FrenetError`]: bad input, naming the
+//!   argument and the rule.
+//!
+//! The profiles (the same as `irpred.planning.lattice`'s module docs):
+//! - longitudinal: a quartic in time from (v0, a0) to (v_end, 0) over the candidate's duration, then
+//!   constant speed, never below zero; the arc length is its integral on a grid `substeps` times finer
+//!   than `dt` (trapezoidal, exact enough for a cubic speed);
+//! - lateral: a quintic in **arc length** from the current offset and slope (zero curvature) to the
+//!   end offset with zero slope and curvature over the blend distance, then held.
+//!
+//! Everything along the reference depends on the (end speed, duration) pair only: it is computed
+//! once per distinct pair (the `default` lattice has 200 pairs for 1,000 candidates) and each
+//! candidate adds its end offset. The operations and their order are those of the NumPy code this
+//! replaced, so the results agree with it to the last bits of `atan2`/`pow` (tested from Python).
+//!
+//! ```
+//! use frenet::{Grid, Reference, Start, build};
+//! // a straight reference along x, sampled every metre
+//! let s: Vec<f64> = (0..200).map(|i| i as f64).collect();
+//! let zeros = vec![0.0; s.len()];
+//! let reference = Reference { s: &s, x: &s, y: &zeros, heading: &zeros, curvature: &zeros };
+//! let start = Start { s0: 0.0, d0: 0.0, speed: 5.0, acceleration: 0.0, slope: 0.0, blend: 7.5 };
+//! let grid = Grid { steps: 30, dt: 0.1, substeps: 4 };
+//! // one candidate: keep 5 m/s, move 1 m to the left within 2 s
+//! let out = build(&reference, &start, &[5.0], &[1.0], &[2.0], &grid, 1).unwrap();
+//! let last = &out.states[(30 - 1) * 4..30 * 4];
+//! assert!((last[0] - 15.0).abs() < 1e-9 && (last[1] - 1.0).abs() < 1e-12);
+//! assert!((last[3] - 5.0).abs() < 1e-12);
+//! ```
+#![deny(missing_docs)]
+
+use std::cmp::Ordering;
+use std::f64::consts::PI;
+use std::fmt;
+
+/// Bad input: the argument and the rule it broke.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrenetError {
+    /// The argument's name.
+    pub arg: &'static str,
+    /// The rule, in words.
+    pub rule: String,
+}
+
+impl fmt::Display for FrenetError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.arg, self.rule)
+    }
+}
+
+impl std::error::Error for FrenetError {}
+
+fn fail<T>(arg: &'static str, rule: impl Into<String>) -> Result<T, FrenetError> {
+    Err(FrenetError {
+        arg,
+        rule: rule.into(),
+    })
+}
+
+/// The reference route as tables over its K samples (K >= 2): arc length `s` (strictly increasing),
+/// world point (`x`, `y`), `heading` (unwrapped) and `curvature`, linearly interpolated between samples.
+#[derive(Debug, Clone, Copy)]
+pub struct Reference<'a> {
+    /// Arc length [m] of each sample.
+    pub s: &'a [f64],
+    /// World x [m].
+    pub x: &'a [f64],
+    /// World y [m].
+    pub y: &'a [f64],
+    /// Heading [rad].
+    pub heading: &'a [f64],
+    /// Curvature [1/m].
+    pub curvature: &'a [f64],
+}
+
+/// The AV's current Frenet state and the lateral blend.
+#[derive(Debug, Clone, Copy)]
+pub struct Start {
+    /// Arc length of the AV's projection onto the reference [m].
+    pub s0: f64,
+    /// Signed lateral offset, left positive [m].
+    pub d0: f64,
+    /// Progress rate along the reference ds/dt [m/s] (the speed times cos(heading error) over the
+    /// path's along-track scale): the longitudinal profile's start speed.
+    pub speed: f64,
+    /// Longitudinal acceleration [m/s^2]: the profile's start acceleration.
+    pub acceleration: f64,
+    /// The lateral quintic's start slope in its own parameter, dd/du = dd/ds x `blend` [m].
+    pub slope: f64,
+    /// Arc length [m] over which the lateral quintic reaches its end offset (> 0).
+    pub blend: f64,
+}
+
+/// The time grid: step t of a candidate is the state at (t + 1) `dt`.
+#[derive(Debug, Clone, Copy)]
+pub struct Grid {
+    /// T (>= 1).
+    pub steps: usize,
+    /// Step [s] (> 0).
+    pub dt: f64,
+    /// Integration substeps per step (>= 1).
+    pub substeps: usize,
+}
+
+/// What [`build`] returns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Built {
+    /// (C, T, 4) row-major world x, y, yaw (wrapped into [-pi, pi)), speed.
+    pub states: Vec<f64>,
+    /// (C,) the largest |jerk| [m/s^3] of each candidate's longitudinal profile.
+    pub max_jerk: Vec<f64>,
+}
+
+/// One step of one (end speed, duration) pair: everything that does not depend on the end offset.
+#[derive(Debug, Clone, Copy, Default)]
+struct PairStep {
+    /// The reference point, sin/cos of its heading, heading and curvature at the pair's arc length.
+    px: f64,
+    py: f64,
+    sin_h: f64,
+    cos_h: f64,
+    h: f64,
+    k: f64,
+    /// The progress rate ds/dt.
+    sdot: f64,
+    /// The lateral quintic's basis at the pair's progress (see [`quintic_basis`]).
+    base: f64,
+    dbase: f64,
+    shape: f64,
+    dshape: f64,
+    /// Past the blend: the offset is held.
+    beyond: bool,
+}
+
+fn check_finite(arg: &'static str, values: &[f64]) -> Result<(), FrenetError> {
+    match values.iter().position(|v| !v.is_finite()) {
+        Some(i) => fail(
+            arg,
+            format!("must be finite (element {i} is {})", values[i]),
+        ),
+        None => Ok(()),
+    }
+}
+
+fn validate(
+    reference: &Reference<'_>,
+    start: &Start,
+    end_speed: &[f64],
+    end_offset: &[f64],
+    duration: &[f64],
+    grid: &Grid,
+) -> Result<(), FrenetError> {
+    let k = reference.s.len();
+    if k < 2 {
+        return fail("reference.s", format!("needs at least 2 samples, got {k}"));
+    }
+    for (arg, table) in [
+        ("reference.x", reference.x),
+        ("reference.y", reference.y),
+        ("reference.heading", reference.heading),
+        ("reference.curvature", reference.curvature),
+    ] {
+        if table.len() != k {
+            return fail(
+                arg,
+                format!(
+                    "must have the length of reference.s ({k}), got {}",
+                    table.len()
+                ),
+            );
+        }
+        check_finite(arg, table)?;
+    }
+    check_finite("reference.s", reference.s)?;
+    if let Some(i) = reference.s.windows(2).position(|w| w[1] <= w[0]) {
+        return fail(
+            "reference.s",
+            format!("must be strictly increasing (samples {i} and {})", i + 1),
+        );
+    }
+    let c = end_speed.len();
+    for (arg, values) in [("end_offset", end_offset), ("duration", duration)] {
+        if values.len() != c {
+            return fail(
+                arg,
+                format!(
+                    "must have the length of end_speed ({c}), got {}",
+                    values.len()
+                ),
+            );
+        }
+    }
+    check_finite("end_speed", end_speed)?;
+    check_finite("end_offset", end_offset)?;
+    check_finite("duration", duration)?;
+    if let Some(i) = end_speed.iter().position(|&v| v < 0.0) {
+        return fail(
+            "end_speed",
+            format!("must be >= 0 (element {i} is {})", end_speed[i]),
+        );
+    }
+    if let Some(i) = duration.iter().position(|&v| v <= 0.0) {
+        return fail(
+            "duration",
+            format!("must be > 0 (element {i} is {})", duration[i]),
+        );
+    }
+    for (arg, v) in [
+        ("s0", start.s0),
+        ("d0", start.d0),
+        ("speed", start.speed),
+        ("acceleration", start.acceleration),
+        ("slope", start.slope),
+    ] {
+        if !v.is_finite() {
+            return fail(arg, format!("must be finite, got {v}"));
+        }
+    }
+    if !(start.blend.is_finite() && start.blend > 0.0) {
+        return fail(
+            "blend",
+            format!("must be a positive finite distance, got {}", start.blend),
+        );
+    }
+    if grid.steps == 0 {
+        return fail("steps", "must be >= 1");
+    }
+    if grid.substeps == 0 {
+        return fail("substeps", "must be >= 1");
+    }
+    if !(grid.dt.is_finite() && grid.dt > 0.0) {
+        return fail(
+            "dt",
+            format!("must be a positive finite step, got {}", grid.dt),
+        );
+    }
+    Ok(())
+}
+
+/// A zeroed vector of `n` values, or an error naming `arg` where the allocation fails (a huge
+/// candidate count must not abort the process).
+fn try_zeroed<T: Clone + Default>(arg: &'static str, n: usize) -> Result<Vec<T>, FrenetError> {
+    let mut v = Vec::new();
+    if v.try_reserve_exact(n).is_err() {
+        return fail(arg, format!("cannot allocate {n} values"));
+    }
+    v.resize(n, T::default());
+    Ok(v)
+}
+
+/// The distinct (end speed, duration) pairs sorted by end speed then duration, and each
+/// candidate's pair index.
+fn unique_pairs(end_speed: &[f64], duration: &[f64]) -> (Vec<(f64, f64)>, Vec<usize>) {
+    let key = |i: usize| (end_speed[i], duration[i]);
+    let mut order: Vec<usize> = (0..end_speed.len()).collect();
+    // finite values (validated): partial_cmp never fails; equal keys keep their order
+    order.sort_by(|&a, &b| {
+        let (ka, kb) = (key(a), key(b));
+        ka.0.partial_cmp(&kb.0)
+            .unwrap_or(Ordering::Equal)
+            .then(ka.1.partial_cmp(&kb.1).unwrap_or(Ordering::Equal))
+    });
+    let mut pairs: Vec<(f64, f64)> = Vec::new();
+    let mut inverse = vec![0; end_speed.len()];
+    for &i in &order {
+        if pairs.last() != Some(&key(i)) {
+            pairs.push(key(i));
+        }
+        inverse[i] = pairs.len() - 1;
+    }
+    (pairs, inverse)
+}
+
+/// The lateral quintic on u in [0, 1] with d(0) = d0, d'(0) = slope, d''(0) = 0, d(1) = d1,
+/// d'(1) = d''(1) = 0, split as d(u) = base(u) + (d1 - d0 - slope) shape(u) (and the same for
+/// dd/du): base = d0 + slope (u + u³ (4 - 7u + 3u²)), shape = u³ (10 - 15u + 6u²), u clipped to
+/// [0, 1]. Returns (base, dbase, shape, dshape).
+#[inline]
+fn quintic_basis(d0: f64, slope: f64, u: f64) -> (f64, f64, f64, f64) {
+    let uc = u.clamp(0.0, 1.0);
+    let u2 = uc * uc;
+    let u3 = u2 * uc;
+    let shape = u3 * (10.0 + uc * (-15.0 + uc * 6.0));
+    let dshape = u2 * (30.0 + uc * (-60.0 + uc * 30.0));
+    let base = d0 + slope * (uc + u3 * (4.0 + uc * (-7.0 + uc * 3.0)));
+    let dbase = slope * (1.0 + u2 * (12.0 + uc * (-28.0 + uc * 15.0)));
+    (base, dbase, shape, dshape)
+}
+
+/// The reference's x, y, heading and curvature at arc length `s` (clipped to the table): linear
+/// between the samples i and i + 1 around it, as `lo + w (hi - lo)`.
+#[inline]
+fn lerp(reference: &Reference<'_>, s: f64) -> [f64; 4] {
+    let table = reference.s;
+    let k = table.len();
+    let s = s.clamp(table[0], table[k - 1]);
+    // the last sample at or before s (searchsorted right, minus one), kept off the last sample
+    let i = table
+        .partition_point(|&v| v <= s)
+        .saturating_sub(1)
+        .min(k - 2);
+    let w = (s - table[i]) / (table[i + 1] - table[i]);
+    let at = |v: &[f64]| v[i] + w * (v[i + 1] - v[i]);
+    [
+        at(reference.x),
+        at(reference.y),
+        at(reference.heading),
+        at(reference.curvature),
+    ]
+}
+
+/// The (T,) steps of one pair into `out`; returns the pair's largest |jerk|.
+fn fill_pair(
+    reference: &Reference<'_>,
+    start: &Start,
+    (v_end, tm): (f64, f64),
+    grid: &Grid,
+    out: &mut [PairStep],
+) -> f64 {
+    let sub = grid.substeps;
+    let (v0, a0) = (start.speed, start.acceleration);
+    let h_sub = grid.dt / sub as f64;
+    // the quartic velocity-keeping profile from (v0, a0) to (v_end, 0) over tm
+    let delta = v_end - v0 - a0 * tm;
+    let c4 = -(delta + a0 * tm / 2.0) / (2.0 * tm.powf(3.0));
+    let c3 = (-a0 - 12.0 * c4 * (tm * tm)) / (6.0 * tm);
+    let mut v_prev = v0.max(0.0);
+    let mut ds = 0.0;
+    let mut max_jerk: f64 = 0.0;
+    for (step, row) in out.iter_mut().enumerate() {
+        let mut v = 0.0;
+        for q in 0..sub {
+            let time = ((step * sub + q) as f64 + 1.0) * grid.dt / sub as f64;
+            let t = time.min(tm);
+            let speed = v0 + t * (a0 + t * (3.0 * c3 + t * (4.0 * c4)));
+            // the jerk is 0 past the duration and once the profile has stopped
+            let jerk = if time > tm || speed <= 0.0 {
+                0.0
+            } else {
+                6.0 * c3 + 24.0 * c4 * t
+            };
+            max_jerk = max_jerk.max(jerk.abs());
+            v = speed.max(0.0);
+            ds += 0.5 * (v + v_prev) * h_sub;
+            v_prev = v;
+        }
+        let [x, y, h, k] = lerp(reference, start.s0 + ds);
+        let u = ds / start.blend;
+        let (base, dbase, shape, dshape) = quintic_basis(start.d0, start.slope, u);
+        let (sin_h, cos_h) = h.sin_cos();
+        *row = PairStep {
+            px: x,
+            py: y,
+            sin_h,
+            cos_h,
+            h,
+            k,
+            sdot: v,
+            base,
+            dbase,
+            shape,
+            dshape,
+            beyond: u >= 1.0,
+        };
+    }
+    max_jerk
+}
+
+/// `work(first, chunk)` over `items` split into at most `threads` contiguous runs of whole
+/// `stride`-sized records (`first`: the run's first record), on scoped OS threads joined before the
+/// return (one run on the calling thread when `threads` is 1); the runs' results in order. Each
+/// record depends on its index only, so the split changes no bit.
+fn split_runs<T: Send, R: Send>(
+    items: &mut [T],
+    stride: usize,
+    threads: usize,
+    work: impl Fn(usize, &mut [T]) -> R + Sync,
+) -> Vec<R> {
+    let n = items.len() / stride.max(1);
+    let per = n.div_ceil(threads.max(1)).max(1);
+    if threads <= 1 || n <= per {
+        return vec![work(0, items)];
+    }
+    std::thread::scope(|scope| {
+        let work = &work;
+        let handles: Vec<_> = items
+            .chunks_mut(per * stride)
+            .enumerate()
+            .map(|(run, chunk)| scope.spawn(move || work(run * per, chunk)))
+            .collect();
+        // a panic in a run is re-raised here (and caught by the binding)
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .collect()
+    })
+}
+
+/// The fewest candidates per thread of [`build`].
+pub const MIN_PER_THREAD: usize = 128;
+
+/// One candidate's (T, 4) states from its pair's steps and its end offset.
+#[inline]
+fn candidate_states(steps: &[PairStep], start: &Start, d_end: f64, out: &mut [f64]) {
+    let r0 = d_end - start.d0 - start.slope;
+    let inv_blend = 1.0 / start.blend;
+    for (row, state) in steps.iter().zip(out.chunks_exact_mut(4)) {
+        let (d, dd_ds) = if row.beyond {
+            (d_end, 0.0)
+        } else {
+            (
+                row.shape * r0 + row.base,
+                (row.dshape * r0 + row.dbase) * inv_blend,
+            )
+        };
+        let along = 1.0 - row.k * d;
+        let yaw = row.h + dd_ds.atan2(along);
+        state[0] = row.px - d * row.sin_h;
+        state[1] = row.py + d * row.cos_h;
+        // wrapped into [-pi, pi) by arithmetic (one floor instead of sin, cos and atan2)
+        state[2] = yaw - (2.0 * PI) * ((yaw + PI) * (0.5 / PI)).floor();
+        state[3] = row.sdot * along.hypot(dd_ds);
+    }
+}
+
+/// The states (C, T, 4) and max |jerk| (C,) of the candidates with these parameters
+/// (`end_speed`, `end_offset`, `duration`: C each) from `start` along `reference`.
+///
+/// Step t is the state at (t + 1) `grid.dt`. The point lies `d` to the left of the reference at the
+/// profile's arc length, the yaw is the reference heading plus atan2(dd/ds, 1 - kappa d), the speed
+/// the progress rate times hypot(1 - kappa d, dd/ds). `threads` (>= 1) OS threads share the
+/// candidates (scoped, joined before the return); the result does not depend on it.
+pub fn build(
+    reference: &Reference<'_>,
+    start: &Start,
+    end_speed: &[f64],
+    end_offset: &[f64],
+    duration: &[f64],
+    grid: &Grid,
+    threads: usize,
+) -> Result<Built, FrenetError> {
+    validate(reference, start, end_speed, end_offset, duration, grid)?;
+    let n_steps = grid.steps;
+    let n_values = end_speed
+        .len()
+        .checked_mul(n_steps * 4)
+        .ok_or_else(|| FrenetError {
+            arg: "end_speed",
+            rule: "too many candidates".into(),
+        })?;
+    let (pairs, inverse) = unique_pairs(end_speed, duration);
+    // below MIN_PER_THREAD candidates a thread costs more than it saves
+    let threads = threads.clamp(1, end_speed.len().div_ceil(MIN_PER_THREAD).max(1));
+    let mut table = try_zeroed::<PairStep>("end_speed", pairs.len() * n_steps)?;
+    let pair_jerk: Vec<f64> = split_runs(&mut table, n_steps, threads, |first, rows| {
+        let runs = rows.chunks_exact_mut(n_steps).enumerate();
+        runs.map(|(k, row)| fill_pair(reference, start, pairs[first + k], grid, row))
+            .collect::<Vec<f64>>()
+    })
+    .concat();
+    let mut states = try_zeroed::<f64>("end_speed", n_values)?;
+    split_runs(&mut states, n_steps * 4, threads, |first, out| {
+        for (k, cand) in out.chunks_exact_mut(n_steps * 4).enumerate() {
+            let c = first + k;
+            let p = inverse[c];
+            candidate_states(
+                &table[p * n_steps..(p + 1) * n_steps],
+                start,
+                end_offset[c],
+                cand,
+            );
+        }
+    });
+    let max_jerk = inverse.iter().map(|&p| pair_jerk[p]).collect();
+    Ok(Built { states, max_jerk })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn straight(n: usize) -> (Vec<f64>, Vec<f64>) {
+        ((0..n).map(|i| i as f64 * 0.5).collect(), vec![0.0; n])
+    }
+
+    fn start(speed: f64) -> Start {
+        Start {
+            s0: 0.0,
+            d0: 0.0,
+            speed,
+            acceleration: 0.0,
+            slope: 0.0,
+            blend: 5.0,
+        }
+    }
+
+    const GRID: Grid = Grid {
+        steps: 50,
+        dt: 0.1,
+        substeps: 4,
+    };
+
+    #[test]
+    fn end_speed_and_offset_are_reached_and_held() {
+        let (s, z) = straight(400);
+        let r = Reference {
+            s: &s,
+            x: &s,
+            y: &z,
+            heading: &z,
+            curvature: &z,
+        };
+        let out = build(
+            &r,
+            &start(6.0),
+            &[2.0, 10.0],
+            &[-1.0, 0.5],
+            &[2.0, 3.0],
+            &GRID,
+            1,
+        )
+        .unwrap();
+        for (c, (v, d)) in [(2.0, -1.0), (10.0, 0.5)].into_iter().enumerate() {
+            let last = &out.states[(c * 50 + 49) * 4..(c * 50 + 50) * 4];
+            assert!((last[3] - v).abs() < 1e-9, "speed {} vs {v}", last[3]);
+            assert!((last[1] - d).abs() < 1e-12, "offset {} vs {d}", last[1]);
+            assert!(last[2].abs() < 1e-12);
+        }
+        // the longitudinal position integrates the speed: x increases monotonically
+        for c in 0..2 {
+            for t in 1..50 {
+                assert!(out.states[(c * 50 + t) * 4] >= out.states[(c * 50 + t - 1) * 4]);
+            }
+        }
+    }
+
+    #[test]
+    fn a_braking_candidate_stops_and_stays_stopped_with_zero_jerk_after() {
+        let (s, z) = straight(400);
+        let r = Reference {
+            s: &s,
+            x: &s,
+            y: &z,
+            heading: &z,
+            curvature: &z,
+        };
+        let out = build(&r, &start(8.0), &[0.0], &[0.0], &[1.0], &GRID, 1).unwrap();
+        let speeds: Vec<f64> = out.states.chunks_exact(4).map(|st| st[3]).collect();
+        assert!(speeds.iter().all(|&v| v >= 0.0));
+        assert!(speeds[20..].iter().all(|&v| v == 0.0));
+        // quartic from (8, 0) to (0, 0) in 1 s: jerk = -48 + 96 t, largest in magnitude at the
+        // first sample of the fine grid (t = 0.025 s)
+        assert!((out.max_jerk[0] - 45.6).abs() < 1e-9, "{}", out.max_jerk[0]);
+    }
+
+    #[test]
+    fn candidates_sharing_a_pair_differ_only_laterally() {
+        let (s, z) = straight(400);
+        let r = Reference {
+            s: &s,
+            x: &s,
+            y: &z,
+            heading: &z,
+            curvature: &z,
+        };
+        let out = build(
+            &r,
+            &start(5.0),
+            &[5.0, 5.0],
+            &[1.0, -1.0],
+            &[2.0, 2.0],
+            &GRID,
+            1,
+        )
+        .unwrap();
+        assert_eq!(out.max_jerk[0], out.max_jerk[1]);
+        for t in 0..50 {
+            let (a, b) = (
+                &out.states[t * 4..t * 4 + 4],
+                &out.states[(50 + t) * 4..(50 + t) * 4 + 4],
+            );
+            assert_eq!(a[0], b[0]);
+            assert_eq!(a[1], -b[1]);
+            assert_eq!(a[2], -b[2]);
+        }
+    }
+
+    #[test]
+    fn a_circle_is_followed_at_its_radius() {
+        // a left circle of radius 20 m, the candidate 1 m inside it: every point 19 m from the centre
+        let n = 600;
+        let s: Vec<f64> = (0..n).map(|i| i as f64 * 0.2).collect();
+        let x: Vec<f64> = s.iter().map(|&v| 20.0 * (v / 20.0).sin()).collect();
+        let y: Vec<f64> = s.iter().map(|&v| 20.0 - 20.0 * (v / 20.0).cos()).collect();
+        let h: Vec<f64> = s.iter().map(|&v| v / 20.0).collect();
+        let k = vec![0.05; n];
+        let r = Reference {
+            s: &s,
+            x: &x,
+            y: &y,
+            heading: &h,
+            curvature: &k,
+        };
+        let st = Start {
+            s0: 0.0,
+            d0: 1.0,
+            speed: 5.0,
+            acceleration: 0.0,
+            slope: 0.0,
+            blend: 5.0,
+        };
+        let out = build(&r, &st, &[5.0], &[1.0], &[1.0], &GRID, 1).unwrap();
+        for p in out.states.chunks_exact(4) {
+            assert!((p[0].hypot(p[1] - 20.0) - 19.0).abs() < 1e-3);
+            // inside the curve the speed is the progress rate times (1 - kappa d) = 0.95
+            assert!((p[3] - 5.0 * 0.95).abs() < 1e-3, "{}", p[3]);
+        }
+    }
+
+    #[test]
+    fn bad_input_names_the_argument() {
+        let (s, z) = straight(10);
+        let r = Reference {
+            s: &s,
+            x: &s,
+            y: &z,
+            heading: &z,
+            curvature: &z,
+        };
+        let err = |e: Result<Built, FrenetError>| e.unwrap_err().arg;
+        assert_eq!(
+            err(build(
+                &r,
+                &start(1.0),
+                &[1.0],
+                &[0.0, 1.0],
+                &[1.0],
+                &GRID,
+                1
+            )),
+            "end_offset"
+        );
+        assert_eq!(
+            err(build(&r, &start(1.0), &[-1.0], &[0.0], &[1.0], &GRID, 1)),
+            "end_speed"
+        );
+        assert_eq!(
+            err(build(&r, &start(1.0), &[1.0], &[0.0], &[0.0], &GRID, 1)),
+            "duration"
+        );
+        assert_eq!(
+            err(build(
+                &r,
+                &start(f64::NAN),
+                &[1.0],
+                &[0.0],
+                &[1.0],
+                &GRID,
+                1
+            )),
+            "speed"
+        );
+        let st = Start {
+            blend: 0.0,
+            ..start(1.0)
+        };
+        assert_eq!(
+            err(build(&r, &st, &[1.0], &[0.0], &[1.0], &GRID, 1)),
+            "blend"
+        );
+        let back: Vec<f64> = s.iter().rev().copied().collect();
+        let rb = Reference { s: &back, ..r };
+        assert_eq!(
+            err(build(&rb, &start(1.0), &[1.0], &[0.0], &[1.0], &GRID, 1)),
+            "reference.s"
+        );
+        let short = Reference { x: &s[..5], ..r };
+        assert_eq!(
+            err(build(&short, &start(1.0), &[1.0], &[0.0], &[1.0], &GRID, 1)),
+            "reference.x"
+        );
+        let g = Grid { steps: 0, ..GRID };
+        assert_eq!(
+            err(build(&r, &start(1.0), &[1.0], &[0.0], &[1.0], &g, 1)),
+            "steps"
+        );
+    }
+
+    #[test]
+    fn the_thread_count_never_changes_a_bit() {
+        let (s, z) = straight(400);
+        let k: Vec<f64> = s.iter().map(|v| 0.01 * (v / 30.0).sin()).collect();
+        let r = Reference {
+            s: &s,
+            x: &s,
+            y: &z,
+            heading: &z,
+            curvature: &k,
+        };
+        let n = 1_000;
+        let v: Vec<f64> = (0..n).map(|i| (i % 25) as f64 * 0.5).collect();
+        let d: Vec<f64> = (0..n).map(|i| (i % 7) as f64 * 0.3 - 0.9).collect();
+        let t: Vec<f64> = (0..n).map(|i| 1.0 + (i % 8) as f64 * 0.5).collect();
+        let st = Start {
+            d0: 0.4,
+            slope: 0.3,
+            ..start(7.0)
+        };
+        let one = build(&r, &st, &v, &d, &t, &GRID, 1).unwrap();
+        for threads in [2, 3, 8, 64] {
+            assert_eq!(build(&r, &st, &v, &d, &t, &GRID, threads).unwrap(), one);
+        }
+    }
+
+    #[test]
+    fn no_candidates_give_empty_outputs() {
+        let (s, z) = straight(10);
+        let r = Reference {
+            s: &s,
+            x: &s,
+            y: &z,
+            heading: &z,
+            curvature: &z,
+        };
+        let out = build(&r, &start(1.0), &[], &[], &[], &GRID, 1).unwrap();
+        assert!(out.states.is_empty() && out.max_jerk.is_empty());
+    }
+}

@@ -1,0 +1,152 @@
+"""The Rust lattice build (``_riskcore.frenet_build`` behind ``irpred.planning.lattice``) against the
+NumPy code it replaced, kept here as the oracle: the same operations in the same order, so the two
+agree to the last bits of ``atan2``, ``hypot`` and ``pow`` (whose vectorised NumPy versions may round
+differently from libm), and bad input raises a ``ValueError`` naming the argument."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from irpred import _riskcore
+from irpred.planning import EgoState, LatticeConfig, ReferencePath, planning_candidates
+from irpred.planning.lattice import _build
+
+FloatArray = np.ndarray
+
+
+# ------------------------------------------------------------------ the NumPy oracle (session-13 code)
+
+
+def _lerp(ref: ReferencePath, s: FloatArray) -> list[FloatArray]:
+    s = np.clip(s, ref.s[0], ref.s[-1])
+    i = np.clip(np.searchsorted(ref.s, s, side="right") - 1, 0, len(ref.s) - 2)
+    w = (s - ref.s[i]) / (ref.s[i + 1] - ref.s[i])
+    out = []
+    for table in (ref.xy[:, 0], ref.xy[:, 1], ref.heading, ref.curvature):
+        lo = table[i]
+        out.append(lo + w * (table[i + 1] - lo))
+    return out
+
+
+def _longitudinal(v0: float, a0: float, v_end: FloatArray, duration: FloatArray, times: FloatArray
+                  ) -> tuple[FloatArray, FloatArray]:
+    T = duration[:, None]
+    t = np.minimum(times[None, :], T)
+    delta = v_end[:, None] - v0 - a0 * T
+    c4 = -(delta + a0 * T / 2.0) / (2.0 * T**3)
+    c3 = (-a0 - 12.0 * c4 * T**2) / (6.0 * T)
+    speed = v0 + t * (a0 + t * (3 * c3 + t * (4 * c4)))
+    jerk = 6 * c3 + 24 * c4 * t
+    jerk[(times[None, :] > T) | (speed <= 0.0)] = 0.0
+    return np.maximum(speed, 0.0, out=speed), jerk
+
+
+def _numpy_build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: FloatArray,
+                 duration: FloatArray, config: LatticeConfig) -> tuple[FloatArray, FloatArray]:
+    T, dt = config.horizon_steps, config.dt
+    s0, d0 = reference.project(np.array([ego.x, ego.y]))
+    _, h0, k0 = reference.frame_at(s0)
+    heading_err = float(np.arctan2(np.sin(ego.yaw - h0), np.cos(ego.yaw - h0)))
+    along0 = max(0.2, 1.0 - float(k0) * float(d0))
+    sdot0 = max(ego.speed, 0.0) * np.cos(heading_err) / along0
+    sub = 4
+    fine = (np.arange(T * sub) + 1.0) * dt / sub
+    speed_f, jerk_f = _longitudinal(sdot0, ego.acceleration, v_end, duration, fine)
+    v_prev = np.concatenate([np.full((len(v_end), 1), max(sdot0, 0.0)), speed_f[:, :-1]], axis=1)
+    ds = np.cumsum(0.5 * (speed_f + v_prev) * (dt / sub), axis=1)[:, sub - 1::sub]
+    px, py, h, k = _lerp(reference, s0 + ds)
+    sdot = speed_f[:, sub - 1::sub]
+    max_jerk = np.abs(jerk_f).max(axis=1)
+    slope0_s = np.tan(np.clip(heading_err, -1.2, 1.2)) * along0
+    blend = max(config.lateral_distance_min, ego.speed * config.lateral_time)
+    a1 = np.float64(slope0_s * blend)
+    u = ds / blend
+    uc = np.clip(u, 0.0, 1.0)
+    u2 = uc * uc
+    u3 = u2 * uc
+    shape = u3 * (10.0 + uc * (-15.0 + uc * 6.0))
+    dshape = u2 * (30.0 + uc * (-60.0 + uc * 30.0))
+    base = d0 + a1 * (uc + u3 * (4.0 + uc * (-7.0 + uc * 3.0)))
+    dbase = a1 * (1.0 + u2 * (12.0 + uc * (-28.0 + uc * 15.0)))
+    r0 = (d_end - d0 - a1)[:, None]
+    d = np.where(u >= 1.0, d_end[:, None], shape * r0 + base)
+    dd_ds = np.where(u >= 1.0, 0.0, dshape * r0 + dbase) * (1.0 / blend)
+    along = 1.0 - k * d
+    yaw = h + np.arctan2(dd_ds, along)
+    states = np.empty((len(v_end), T, 4))
+    states[..., 0] = px - d * np.sin(h)
+    states[..., 1] = py + d * np.cos(h)
+    states[..., 2] = yaw - (2.0 * np.pi) * np.floor((yaw + np.pi) * (0.5 / np.pi))
+    states[..., 3] = sdot * np.hypot(along, dd_ds)
+    return states, max_jerk
+
+
+# ------------------------------------------------------------------------------------------- tests
+
+
+def _routes() -> list[np.ndarray]:
+    line = np.stack([np.linspace(0.0, 120.0, 50), np.zeros(50)], axis=1)
+    a = np.linspace(0.0, np.pi / 2, 60)  # a left quarter turn of radius 15 m after 20 m straight
+    turn = np.concatenate([np.stack([np.linspace(-20.0, 0.0, 20), np.full(20, -15.0)], axis=1),
+                           np.stack([15.0 * np.sin(a), -15.0 * np.cos(a)], axis=1)])
+    s = np.linspace(0.0, 80.0, 200)
+    wave = np.stack([s, 3.0 * np.sin(s / 10.0)], axis=1)
+    return [line, turn, wave]
+
+
+@pytest.mark.parametrize("route", range(3))
+def test_rust_build_is_the_numpy_build(route: int) -> None:
+    ref = ReferencePath(_routes()[route])
+    rng = np.random.default_rng(route)
+    worst = {"xy": 0.0, "yaw": 0.0, "speed": 0.0}
+    for preset in ("small", "default", "large"):
+        cfg = LatticeConfig.preset(preset)
+        for _ in range(4):
+            s = rng.uniform(0.0, 0.5 * ref.length)
+            (p,), h, _ = ref.frame_at(np.array([s]))
+            d = rng.uniform(-1.5, 1.5)
+            ego = EgoState(float(p[0] - d * np.sin(h[0])), float(p[1] + d * np.cos(h[0])),
+                           float(h[0] + rng.uniform(-0.6, 0.6)), float(rng.uniform(0.0, 12.0)),
+                           float(rng.uniform(-4.0, 3.0)))
+            n = cfg.size
+            v = rng.choice(np.linspace(cfg.min_speed, cfg.max_speed, cfg.n_speeds), n)
+            dd = rng.uniform(-cfg.max_offset, cfg.max_offset, n)
+            tt = rng.choice(np.asarray(cfg.durations), n)
+            got, got_jerk = _build(ref, ego, v, dd, tt, cfg)
+            want, want_jerk = _numpy_build(ref, ego, v, dd, tt, cfg)
+            assert got.shape == want.shape == (n, cfg.horizon_steps, 4)
+            np.testing.assert_allclose(got_jerk, want_jerk, rtol=1e-13, atol=1e-12)
+            worst["xy"] = max(worst["xy"], float(np.abs(got[..., :2] - want[..., :2]).max()))
+            dyaw = np.abs(np.angle(np.exp(1j * (got[..., 2] - want[..., 2]))))
+            worst["yaw"] = max(worst["yaw"], float(dyaw.max()))
+            worst["speed"] = max(worst["speed"], float(np.abs(got[..., 3] - want[..., 3]).max()))
+            assert np.all(got[..., 2] >= -np.pi) and np.all(got[..., 2] < np.pi)
+    # a few ulps of metres and radians: the rounding of atan2 / hypot / pow, nothing else
+    assert worst["xy"] < 1e-12 and worst["yaw"] < 1e-13 and worst["speed"] < 1e-12, worst
+
+
+def test_planning_candidates_keep_their_contract_through_rust() -> None:
+    ref = ReferencePath(_routes()[1])
+    ego = EgoState(-18.0, -15.0, 0.0, 8.0)
+    cand = planning_candidates(ref, ego, LatticeConfig.preset("small"))
+    assert cand.states.dtype == np.float64 and cand.states.flags.c_contiguous
+    assert len(cand) == len(cand.end_speed) == len(cand.family) > 0
+    assert np.all(np.isfinite(cand.states))
+
+
+def test_frenet_build_rejects_bad_input_naming_the_argument() -> None:
+    s = np.arange(10.0)
+    z = np.zeros(10)
+    ok = dict(s0=0.0, d0=0.0, speed=1.0, acceleration=0.0, slope=0.0, blend=5.0, steps=10, dt=0.1)
+    one = np.ones(1)
+    with pytest.raises(ValueError, match="end_offset: must have the length of end_speed"):
+        _riskcore.frenet_build(s, s, z, z, z, one, np.zeros(2), one, **ok)
+    with pytest.raises(ValueError, match="reference.s: must be strictly increasing"):
+        _riskcore.frenet_build(s[::-1].copy(), s, z, z, z, one, one, one, **ok)
+    with pytest.raises(ValueError, match="duration: must be > 0"):
+        _riskcore.frenet_build(s, s, z, z, z, one, one, np.zeros(1), **ok)
+    with pytest.raises(ValueError, match="blend: must be a positive"):
+        _riskcore.frenet_build(s, s, z, z, z, one, one, one, **{**ok, "blend": 0.0})
+    with pytest.raises(ValueError, match="x: must be a C-contiguous"):
+        _riskcore.frenet_build(s, np.arange(20.0)[::2], z, z, z, one, one, one, **ok)
