@@ -52,11 +52,17 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--threads", type=int, default=int(os.environ.get("IRPRED_NUM_THREADS", os.cpu_count() or 2)))
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    parser.add_argument("--system-malloc", action="store_true",
+                        help="keep glibc's malloc defaults (irpred drive and demo keep freed memory: "
+                             "irpred.planning.allocator)")
     args = parser.parse_args()
 
+    from irpred.planning.allocator import keep_freed_memory
     from irpred.planning.highway import DriveConfig
     from irpred.planning.registry import build_planner
 
+    malloc = "glibc defaults" if args.system_malloc or not keep_freed_memory() else "freed memory kept"
+    # (keep_freed_memory: as irpred drive and irpred demo do)
     print(f"recording {args.episodes} episodes with {args.planner} ...", file=sys.stderr)
     cycles = record_cycles(args.planner, args.episodes, args.seed, args.threads)
     sizes = args.sizes.split(",")
@@ -76,7 +82,7 @@ def main() -> int:
                 counts[s].append((len(plan.candidates), len(plan.forecast)))
     wall = time.perf_counter() - t0
     print(f"\n{len(cycles)} recorded cycles x {args.repeats} repeat(s), {args.threads} core thread(s), "
-          f"predictor {args.planner}; {wall:.1f} s")
+          f"predictor {args.planner}, malloc: {malloc}; {wall:.1f} s")
     print(f"{'lattice':>8} {'cand':>6} {'agents scored (median / max)':>30} " +
           " ".join(f"{k + ' med/p99':>18}" for k in stages))
     report = {}
@@ -94,7 +100,7 @@ def main() -> int:
               f"p99 <= 100 ms -> {p99:.1f} ms ({'met' if p99 <= 100 else 'missed'})")
     if args.json is not None:
         args.json.write_text(json.dumps({"cycles": len(cycles), "threads": args.threads, "planner": args.planner,
-                                         "sizes": report}, indent=1))
+                                         "malloc": malloc, "sizes": report}, indent=1))
     return 0
 
 

@@ -314,3 +314,26 @@ def test_road_edges_the_route_crosses_are_no_boundary() -> None:
     kept = Planner.road_boundary(scene, ReferencePath(STRAIGHT))
     assert len(Planner.road_boundary(scene)) == 3 and len(kept) == 2
     assert all(np.allclose(line[:, 1], line[0, 1]) for line in kept)  # the two kerbs
+
+
+def test_keep_freed_memory_sets_glibc_malloc_or_reports_it_cannot() -> None:
+    import sys
+
+    from irpred.planning.allocator import MAX_MMAP_THRESHOLD, keep_freed_memory
+
+    applied = keep_freed_memory()
+    assert applied is (sys.platform.startswith("linux") and _glibc())
+    for bad in (0, -1, MAX_MMAP_THRESHOLD + 1, 1.5, True):
+        with pytest.raises(ValueError, match="mmap_threshold"):
+            keep_freed_memory(mmap_threshold=bad)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="trim_threshold"):
+        keep_freed_memory(trim_threshold=2**31)
+
+
+def _glibc() -> bool:
+    import ctypes
+
+    try:
+        return hasattr(ctypes.CDLL("libc.so.6"), "gnu_get_libc_version")
+    except OSError:
+        return False

@@ -195,10 +195,13 @@ DEMO_SEED = 7  # a tuning-set seed (the evaluation uses 1000 on): crossing traff
 def run_closed_loop(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from irpred.planning.allocator import keep_freed_memory
     from irpred.planning.highway import DriveConfig, HighwayPlannerPolicy, make_drive_env, run_episode
     from irpred.planning.registry import build_planner
     from irpred.planning.render import EpisodeRecorder
     from irpred.risk import RiskConfig
+
+    keep_freed_memory()  # the loop reuses its megabytes instead of page-faulting them in every cycle
 
     risk_overrides = {}
     if args.config is not None:  # the fields the file sets away from the core's defaults

@@ -7,7 +7,8 @@
 - :mod:`irpred.planning.highway` — closed-loop driving in highway-env, :class:`HighwayPlannerPolicy`;
 - :mod:`irpred.planning.registry` — the named planners of ``irpred drive``;
 - :mod:`irpred.planning.evaluate` — many seeded episodes, summaries, tables and plots;
-- :mod:`irpred.planning.render` — GIFs of an episode.
+- :mod:`irpred.planning.render` — GIFs of an episode;
+- :mod:`irpred.planning.allocator` — :func:`keep_freed_memory`: the loop reuses its memory (glibc).
 """
 
 from __future__ import annotations

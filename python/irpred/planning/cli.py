@@ -61,6 +61,10 @@ def run(args: argparse.Namespace) -> int:
         write_results,
     )
 
+    if not args.merge:  # the loop reuses its megabytes instead of page-faulting them in every cycle
+        from irpred.planning.allocator import keep_freed_memory
+
+        keep_freed_memory()
     if args.merge:
         if args.json is None:
             raise UsageError("--merge needs --json OUT for the joined file")
