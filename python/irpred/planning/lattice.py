@@ -326,11 +326,11 @@ def _selected(states: FloatArray, vv: FloatArray, dd: FloatArray, tt: FloatArray
 
 def grid_candidates(reference: ReferencePath, ego: EgoState, end_speeds: npt.ArrayLike, end_offsets: npt.ArrayLike,
                     durations: npt.ArrayLike, config: LatticeConfig | None = None, *,
-                    drop_jerky: bool = True) -> Candidates:
+                    drop_jerky: bool = True, num_threads: int | None = None) -> Candidates:
     """The candidates of an explicit grid end speeds x end offsets x durations (in that nesting order)."""
     config = config or LatticeConfig()
     vv, dd, tt = _grid_parameters(end_speeds, end_offsets, durations)
-    states, jerk = _build(reference, ego, vv, dd, tt, config)
+    states, jerk = _build(reference, ego, vv, dd, tt, config, num_threads)
     return _selected(states, vv, dd, tt, np.zeros(len(vv), dtype=np.int64), ("lattice",),
                      _grid_keep(jerk, config, drop_jerky))
 
@@ -342,11 +342,12 @@ def _lattice_axes(config: LatticeConfig) -> tuple[FloatArray, FloatArray]:
     return speeds, offsets
 
 
-def frenet_lattice(reference: ReferencePath, ego: EgoState, config: LatticeConfig | None = None) -> Candidates:
+def frenet_lattice(reference: ReferencePath, ego: EgoState, config: LatticeConfig | None = None, *,
+                   num_threads: int | None = None) -> Candidates:
     """The lattice of ``config`` from the current ego state along ``reference``."""
     config = config or LatticeConfig()
     speeds, offsets = _lattice_axes(config)
-    return grid_candidates(reference, ego, speeds, offsets, config.durations, config)
+    return grid_candidates(reference, ego, speeds, offsets, config.durations, config, num_threads=num_threads)
 
 
 def _seed_parameters(reference: ReferencePath, futures: npt.ArrayLike, config: LatticeConfig
@@ -383,7 +384,7 @@ def _seed_parameters(reference: ReferencePath, futures: npt.ArrayLike, config: L
 
 
 def seeded_candidates(reference: ReferencePath, ego: EgoState, futures: npt.ArrayLike,
-                      config: LatticeConfig | None = None) -> Candidates:
+                      config: LatticeConfig | None = None, *, num_threads: int | None = None) -> Candidates:
     """Candidates around each given AV future ``futures`` (K, T', 2) world positions.
 
     Each future is projected onto the reference; its end speed (the last second's progress) and its
@@ -395,7 +396,7 @@ def seeded_candidates(reference: ReferencePath, ego: EgoState, futures: npt.Arra
     if not names:
         return Candidates(np.zeros((0, config.horizon_steps, 4)), np.zeros(0), np.zeros(0), np.zeros(0),
                           np.zeros(0, np.int64), ())
-    states, jerk = _build(reference, ego, vv, dd, tt, config)
+    states, jerk = _build(reference, ego, vv, dd, tt, config, num_threads)
     return _selected(states, vv, dd, tt, fam, names, jerk <= config.max_jerk)
 
 
