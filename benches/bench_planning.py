@@ -61,8 +61,8 @@ def main() -> int:
     from irpred.planning.highway import DriveConfig
     from irpred.planning.registry import build_planner
 
+    # freed memory kept, as irpred drive and irpred demo do, unless --system-malloc
     malloc = "glibc defaults" if args.system_malloc or not keep_freed_memory() else "freed memory kept"
-    # (keep_freed_memory: as irpred drive and irpred demo do)
     print(f"recording {args.episodes} episodes with {args.planner} ...", file=sys.stderr)
     cycles = record_cycles(args.planner, args.episodes, args.seed, args.threads)
     sizes = args.sizes.split(",")

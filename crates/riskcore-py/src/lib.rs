@@ -25,15 +25,27 @@ use riskcore::{AgentType, HarmModel, RiskConfig, RiskError};
 use crate::convert::{SceneArgs, config_from_dict, config_to_dict};
 use crate::errors::{InternalError, to_py_err};
 
-/// Run `f` detached from the interpreter, turning a panic into `InternalError`.
+/// Run the core's `f` detached from the interpreter, its `RiskError` mapped to the Python
+/// exceptions, a panic turned into `InternalError`.
 fn run_detached<T: Send>(
     py: Python<'_>,
     f: impl FnOnce() -> Result<T, RiskError> + Send,
 ) -> PyResult<T> {
+    run_detached_with(py, "riskcore", f, |py, err| to_py_err(py, &err))
+}
+
+/// [`run_detached`] for any crate's error type `E`, mapped by `to_err`; `crate_name` names the crate
+/// in the `InternalError` of a panic.
+fn run_detached_with<T: Send, E: Send>(
+    py: Python<'_>,
+    crate_name: &str,
+    f: impl FnOnce() -> Result<T, E> + Send,
+    to_err: impl FnOnce(Python<'_>, E) -> PyErr,
+) -> PyResult<T> {
     let outcome = py.detach(move || catch_unwind(AssertUnwindSafe(f)));
     match outcome {
         Ok(Ok(value)) => Ok(value),
-        Ok(Err(err)) => Err(to_py_err(py, &err)),
+        Ok(Err(err)) => Err(to_err(py, err)),
         Err(panic) => {
             let msg = panic
                 .downcast_ref::<&str>()
@@ -41,7 +53,7 @@ fn run_detached<T: Send>(
                 .or_else(|| panic.downcast_ref::<String>().cloned())
                 .unwrap_or_else(|| "unknown panic".to_string());
             Err(InternalError::new_err(format!(
-                "internal error in riskcore (please report it): {msg}"
+                "internal error in {crate_name} (please report it): {msg}"
             )))
         }
     }
@@ -296,20 +308,12 @@ fn frenet_build<'py>(
         dt,
         substeps,
     };
-    let outcome = py.detach(|| {
-        catch_unwind(AssertUnwindSafe(|| {
-            frenet::build(&reference, &start, v, d, t, &grid, threads)
-        }))
-    });
-    let built = match outcome {
-        Ok(Ok(built)) => built,
-        Ok(Err(err)) => return Err(pyo3::exceptions::PyValueError::new_err(err.to_string())),
-        Err(_) => {
-            return Err(InternalError::new_err(
-                "internal error in frenet (please report it): panic in the lattice build",
-            ));
-        }
-    };
+    let built = run_detached_with(
+        py,
+        "frenet",
+        || frenet::build(&reference, &start, v, d, t, &grid, threads),
+        |_, err| pyo3::exceptions::PyValueError::new_err(err.to_string()),
+    )?;
     let n = v.len();
     let states = Array3::from_shape_vec((n, steps, 4), built.states)
         .map_err(|e| InternalError::new_err(format!("internal error in frenet: {e}")))?;

@@ -61,10 +61,6 @@ def run(args: argparse.Namespace) -> int:
         write_results,
     )
 
-    if not args.merge:  # the loop reuses its megabytes instead of page-faulting them in every cycle
-        from irpred.planning.allocator import keep_freed_memory
-
-        keep_freed_memory()
     if args.merge:
         if args.json is None:
             raise UsageError("--merge needs --json OUT for the joined file")
@@ -76,6 +72,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"merged {len(episodes)} episodes into {args.json}")
         _report(summarize(episodes), args.json, args.out_dir, paired_comparisons(episodes))
         return 0
+    from irpred.planning.allocator import keep_freed_memory
+
+    keep_freed_memory()  # the loop reuses its megabytes instead of page-faulting them in every cycle
     planners = args.compare if args.compare else [args.planner]
     if args.episodes < 1:
         raise UsageError(f"--episodes must be >= 1, got {args.episodes}")

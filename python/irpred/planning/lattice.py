@@ -86,6 +86,7 @@ class ReferencePath:
         curvature = np.gradient(heading, s)
         self.s = s
         self.xy = np.stack([x, y], axis=1)
+        self._x, self._y = x, y  # the columns of xy, contiguous (what the Rust lattice build reads)
         self.heading = heading
         self.curvature = curvature
         self.length = float(arc[-1] - max(extension, 0.0))
@@ -264,15 +265,20 @@ class EgoState:
     acceleration: float = 0.0
 
 
+#: Integration substeps per step of the longitudinal arc length (trapezoidal: exact enough for the
+#: cubic speed profile).
+_SUBSTEPS = 4
+
+
 def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: FloatArray, duration: FloatArray,
            config: LatticeConfig, num_threads: int | None = None) -> tuple[FloatArray, FloatArray]:
     """States (C, T, 4) and the max |jerk| (C,) of candidates with these parameters.
 
     The ego's Frenet start (its projection, heading error, progress rate and the lateral blend) is
     computed here; the profiles along the reference run in the Rust crate ``frenet``
-    (``_riskcore.frenet_build``, detached from the interpreter): 1.0 against 9.9 ms for the 1,130
-    candidates of the ``default`` planner cycle in NumPy, which it replaced with the same operations
-    in the same order (``tests/test_lattice_build.py`` keeps that NumPy code as its oracle)."""
+    (``_riskcore.frenet_build``, detached from the interpreter): 3.4 against 8.3-9.4 ms for the
+    ``default`` lattice's 1,000 candidates in the NumPy code it replaced with the same operations in
+    the same order (``tests/test_lattice_build.py`` keeps that code as its oracle)."""
     s0, d0 = reference.project(np.array([ego.x, ego.y]))
     _, h0, k0 = reference.frame_at(s0)
     heading_err = float(np.arctan2(np.sin(ego.yaw - h0), np.cos(ego.yaw - h0)))
@@ -283,18 +289,13 @@ def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: Fl
     slope0_s = np.tan(np.clip(heading_err, -1.2, 1.2)) * along0  # dd/ds
     blend = max(config.lateral_distance_min, ego.speed * config.lateral_time)
     states, max_jerk = _riskcore.frenet_build(
-        reference.s, reference.xy[:, 0].copy(), reference.xy[:, 1].copy(), reference.heading, reference.curvature,
+        reference.s, reference._x, reference._y, reference.heading, reference.curvature,
         np.ascontiguousarray(v_end, dtype=np.float64), np.ascontiguousarray(d_end, dtype=np.float64),
         np.ascontiguousarray(duration, dtype=np.float64),
         s0=float(s0), d0=float(d0), speed=float(sdot0), acceleration=float(ego.acceleration),
         slope=float(slope0_s * blend), blend=float(blend), steps=config.horizon_steps, dt=config.dt,
         substeps=_SUBSTEPS, num_threads=num_threads)
     return states, max_jerk
-
-
-#: Integration substeps per step of the longitudinal arc length (trapezoidal: exact enough for the
-#: cubic speed profile).
-_SUBSTEPS = 4
 
 
 def _grid_parameters(end_speeds: npt.ArrayLike, end_offsets: npt.ArrayLike, durations: npt.ArrayLike
