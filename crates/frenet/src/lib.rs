@@ -407,10 +407,11 @@ fn split_runs<T: Send, R: Send>(
     })
 }
 
-/// The fewest candidates per thread of [`build`]: 1,000 candidates take about 2 ms on one core,
-/// and a second thread gained at most 0.7 ms of that on an idle 2-core machine but cost up to 5 ms
-/// when the other core was busy (the spawned thread waits for a time slice), so the planner's
-/// 1,000-candidate lattice stays on the calling thread and only the 4,000-candidate one splits.
+/// The fewest candidates per thread of [`build`]: 1,130 candidates take 2.2-2.3 ms on one core
+/// (`examples/build_once.rs`), a second thread gained at most 0.7 ms of that on an idle 2-core
+/// machine and made the build slower while both cores were busy (the spawned thread waits for a
+/// time slice), so the planner's 1,000-candidate lattice stays on the calling thread and only the
+/// 4,000-candidate one splits.
 pub const MIN_PER_THREAD: usize = 2_048;
 
 /// One candidate's (T, 4) states from its pair's steps and its end offset.

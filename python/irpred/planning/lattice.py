@@ -276,9 +276,10 @@ def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: Fl
 
     The ego's Frenet start (its projection, heading error, progress rate and the lateral blend) is
     computed here; the profiles along the reference run in the Rust crate ``frenet``
-    (``_riskcore.frenet_build``, detached from the interpreter): 3.4 against 8.3-9.4 ms for the
-    ``default`` lattice's 1,000 candidates in the NumPy code it replaced with the same operations in
-    the same order (``tests/test_lattice_build.py`` keeps that code as its oracle)."""
+    (``_riskcore.frenet_build``, detached from the interpreter), with the operations and their order
+    of the NumPy code it replaced (``tests/test_lattice_build.py`` keeps that code as its oracle;
+    ``benches/lattice_bits.py`` counts the differing bits): the build stage at 1,130 candidates took
+    5.0-7.1 against 9.2-11.9 ms (README, "Cycle latency", session 14)."""
     s0, d0 = reference.project(np.array([ego.x, ego.y]))
     _, h0, k0 = reference.frame_at(s0)
     heading_err = float(np.arctan2(np.sin(ego.yaw - h0), np.cos(ego.yaw - h0)))
