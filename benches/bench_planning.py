@@ -10,6 +10,11 @@ replays every recorded cycle ``--repeats`` times through ``Planner.plan`` (inter
 machine noise hits all alike) and prints the median and p99 of each stage in milliseconds, with the
 number of agents actually scored. The issue-8 target is the 1,000-candidate row: median <= 50 ms,
 p99 <= 100 ms on the 2-core machine.
+
+By default the cycles score only the candidates that can be chosen (what ``irpred drive`` does:
+``Planner(score_all=False)``); ``--modes best,all`` also replays every cycle with every candidate
+scored (``--score-all``), interleaved, as rows ``SIZE/all``, and the column ``scored`` gives the
+median number of candidates whose risks were computed.
 """
 
 from __future__ import annotations
@@ -50,6 +55,7 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=500, help="first recording seed (not an evaluation seed)")
     parser.add_argument("--sizes", default="small,default,large", help="lattice presets to time")
     parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--modes", default="best", help="best (only the candidates that can be chosen) and/or all")
     parser.add_argument("--threads", type=int, default=int(os.environ.get("IRPRED_NUM_THREADS", os.cpu_count() or 2)))
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
     parser.add_argument("--system-malloc", action="store_true",
@@ -65,11 +71,16 @@ def main() -> int:
     malloc = "glibc defaults" if args.system_malloc or not keep_freed_memory() else "freed memory kept"
     print(f"recording {args.episodes} episodes with {args.planner} ...", file=sys.stderr)
     cycles = record_cycles(args.planner, args.episodes, args.seed, args.threads)
-    sizes = args.sizes.split(",")
-    planners = {s: build_planner(args.planner, DriveConfig(), lattice=s, num_threads=args.threads) for s in sizes}
+    modes = args.modes.split(",")
+    if not modes or any(m not in ("best", "all") for m in modes):
+        parser.error(f"--modes: a comma-separated list of best, all (got {args.modes!r})")
+    lattices = args.sizes.split(",")
+    sizes = [s if m == "best" else f"{s}/all" for s in lattices for m in modes]
+    planners = {s: build_planner(args.planner, DriveConfig(), lattice=s.split("/")[0], num_threads=args.threads,
+                                 score_all=s.endswith("/all")) for s in sizes}
     stages = ("predict", "build", "score", "select", "total")
     timings: dict[str, dict[str, list[float]]] = {s: {k: [] for k in stages} for s in sizes}
-    counts: dict[str, list[tuple[int, int]]] = {s: [] for s in sizes}
+    counts: dict[str, list[tuple[int, int, int]]] = {s: [] for s in sizes}
     for s in sizes:  # warm-up: thread pool, torch
         planners[s].plan(cycles[0][0], cycles[0][1], ego_speed=cycles[0][2], ego_yaw=cycles[0][3])
     t0 = time.perf_counter()
@@ -79,19 +90,21 @@ def main() -> int:
                 plan = planners[s].plan(scene, route, ego_speed=speed, ego_yaw=yaw)
                 for k in stages:
                     timings[s][k].append(plan.timings_ms[k])
-                counts[s].append((len(plan.candidates), len(plan.forecast)))
+                counts[s].append((len(plan.candidates), len(plan.forecast), plan.scores.n_scored))
     wall = time.perf_counter() - t0
     print(f"\n{len(cycles)} recorded cycles x {args.repeats} repeat(s), {args.threads} core thread(s), "
           f"predictor {args.planner}, malloc: {malloc}; {wall:.1f} s")
-    print(f"{'lattice':>8} {'cand':>6} {'agents scored (median / max)':>30} " +
+    print(f"{'lattice':>12} {'cand':>6} {'scored':>6} {'agents scored (median / max)':>30} " +
           " ".join(f"{k + ' med/p99':>18}" for k in stages))
     report = {}
     for s in sizes:
         c = np.array(counts[s])
         row = {k: (float(np.median(v)), float(np.percentile(v, 99))) for k, v in timings[s].items()}
-        report[s] = {"candidates_median": float(np.median(c[:, 0])), "agents_median": float(np.median(c[:, 1])),
+        report[s] = {"candidates_median": float(np.median(c[:, 0])), "scored_median": float(np.median(c[:, 2])),
+                     "agents_median": float(np.median(c[:, 1])),
                      "agents_max": int(c[:, 1].max()), **{f"{k}_ms": list(v) for k, v in row.items()}}
-        print(f"{s:>8} {int(np.median(c[:, 0])):>6} {f'{np.median(c[:, 1]):.0f} / {c[:, 1].max()}':>30} " +
+        print(f"{s:>12} {int(np.median(c[:, 0])):>6} {int(np.median(c[:, 2])):>6} "
+              f"{f'{np.median(c[:, 1]):.0f} / {c[:, 1].max()}':>30} " +
               " ".join(f"{f'{m:.1f} / {p:.1f}':>18}" for m, p in row.values()))
     target = report.get("default")
     if target is not None:

@@ -267,7 +267,7 @@ def _ratio(a: float, b: float) -> float:
 
 def run(args: argparse.Namespace) -> list[dict[str, Any]]:
     results = []
-    for name in args.workloads.split(","):
+    for name in [w for w in args.workloads.split(",") if w]:
         factory = workloads.WORKLOADS[name]
         w = factory(quick=args.quick)
         c, n, m, t = w.shape
@@ -327,10 +327,14 @@ def run_planning(args: argparse.Namespace) -> list[dict[str, Any]]:
         row: dict[str, Any] = dict(name=name, shape=(c, n, m, t), evaluations=c * n * m * t, scipy=None, frenetix=None)
         risk_only = {k: v for k, v in kw.items() if k not in ("road_boundary", "reference_path", "config")}
         contenders, rust_note = rust_contenders(kw, args.repeats)
+        if contenders:  # the planner's own call: only the candidates that can be chosen are scored
+            row["scored"] = irpred.score_candidates(**kw, only_best=True).n_scored
+            contenders += [Contender(f"best{threads}", lambda threads=threads, kw=kw: irpred.score_candidates(
+                **kw, num_threads=threads, only_best=True), args.repeats) for threads in (1, 2)]
         contenders.append(Contender("numpy", lambda risk_only=risk_only: reference_numpy.score(**risk_only),
                                     args.numpy_repeats, warmup=0))
         times = time_interleaved(contenders)
-        for label in ("rust1", "rust2"):
+        for label in ("rust1", "rust2", "best1", "best2"):
             row[label] = times.get(label, Timing(note=rust_note))
             print(f"{label} median/min ms: {_fmt_ms(row[label])}", flush=True)
         row["numpy"] = times["numpy"]
@@ -365,6 +369,15 @@ def table(results: list[dict[str, Any]], quick: bool) -> list[str]:
         cells = [r["rust1"], r["rust2"], r["numpy"]] + ([fr["sequential"], fr["concurrent"]] if fr else [None, None])
         lines.append(f"| {r['name']} | " + " | ".join(
             f"{t.cpu_median:.1f}" if t is not None and t.cpu_ms else "n/a" for t in cells) + " |")
+    planning = [r for r in results if r["name"].startswith("planning") and r.get("best1") is not None]
+    if planning:
+        lines += ["", "The planner's call on the planning cycles, `score_candidates(only_best=True)`: the same best "
+                  "candidate, only the candidates that can be chosen scored (wall ms, median / min):", "",
+                  "| workload | candidates scored | full, 1 / 2 thr | only_best, 1 thr | only_best, 2 thr |",
+                  "|---|---|---|---|---|"]
+        for r in planning:
+            lines.append(f"| {r['name']} | {r.get('scored', 'n/a')} of {r['shape'][0]} | "
+                         f"{_cell(r['rust1'])} ; {_cell(r['rust2'])} | {_cell(r['best1'])} | {_cell(r['best2'])} |")
     lines += ["", "Ratios against the targets (wall time, Rust median, best thread count):", "",
               "| workload | check | value | target | met |", "|---|---|---|---|---|"]
     for r in results:
@@ -374,6 +387,10 @@ def table(results: list[dict[str, Any]], quick: bool) -> list[str]:
             checks.append(("median ms", rust, f"<= {TARGET_INTERSECTION_MS:g}", rust <= TARGET_INTERSECTION_MS))
         if r["name"].startswith("planning"):
             checks.append(("median ms", rust, f"<= {TARGET_PLANNING_MS:g}", rust <= TARGET_PLANNING_MS))
+            if r.get("best1") is not None and r["best1"].ms:
+                best = min(r["best1"].median, r["best2"].median)
+                checks.append(("median ms, only_best (the planner's call)", best, f"<= {TARGET_PLANNING_MS:g}",
+                               best <= TARGET_PLANNING_MS))
         if r["name"] == "dense":
             rate = r["evaluations"] / (rust / 1e3) if rust > 0 else math.nan
             checks.append(("evaluations / s", rate, f">= {TARGET_DENSE_EVALS_PER_S:,.0f}",
@@ -412,7 +429,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="tiny workloads, few repeats (smoke test)")
     ap.add_argument("--markdown", type=Path, help="write the summary table as Markdown to this path")
-    ap.add_argument("--workloads", default=",".join(workloads.WORKLOADS))
+    ap.add_argument("--workloads", default=",".join(workloads.WORKLOADS),
+                    help="comma-separated synthetic workloads ('' for none: the planning cycles only)")
     ap.add_argument("--repeats", type=int, default=None, help="timed Rust calls per configuration (default 15)")
     ap.add_argument("--numpy-repeats", type=int, default=None, help="timed NumPy calls (default 3)")
     ap.add_argument("--scipy-samples", type=int, default=None, help="timed elements per class (default 200)")
@@ -425,7 +443,7 @@ def main(argv: list[str] | None = None) -> int:
     for key, (quick, full) in defaults.items():
         if getattr(args, key) is None:
             setattr(args, key, quick if args.quick else full)
-    unknown = sorted(set(args.workloads.split(",")) - set(workloads.WORKLOADS))
+    unknown = sorted({w for w in args.workloads.split(",") if w} - set(workloads.WORKLOADS))
     if unknown:
         ap.error(f"--workloads: unknown {unknown} (allowed: {', '.join(workloads.WORKLOADS)})")
     results = run(args)

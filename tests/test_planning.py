@@ -221,7 +221,7 @@ def test_planner_bad_input_is_named() -> None:
 def test_consistency_term_is_the_mean_distance_to_the_previous_plan_one_cycle_on() -> None:
     scene = _scene([])
     planner = _planner().with_options(consistency_weight=0.5)
-    free = planner.with_options(consistency_weight=0.0).plan(scene, STRAIGHT)
+    free = planner.with_options(consistency_weight=0.0, score_all=True).plan(scene, STRAIGHT)
     # a previous plan that stopped 10 m ahead: every candidate's cost grows by 0.5 x its mean distance
     # to it one step on, and the chosen plan moves towards it
     t = (np.arange(50) + 1) * 0.1
@@ -233,7 +233,7 @@ def test_consistency_term_is_the_mean_distance_to_the_previous_plan_one_cycle_on
     np.testing.assert_allclose(kept.cost, free.cost + 0.5 * expected, rtol=1e-12)
     assert kept.trajectory[:, 3].mean() < free.trajectory[:, 3].mean()
     # weight 0 (the default of a Planner) ignores the previous plan, bit for bit
-    off = planner.with_options(consistency_weight=0.0).plan(scene, STRAIGHT, previous=stop)
+    off = planner.with_options(consistency_weight=0.0, score_all=True).plan(scene, STRAIGHT, previous=stop)
     assert np.array_equal(off.cost, free.cost)
     with pytest.raises(PlanningError, match="previous"):
         planner.plan(scene, STRAIGHT, previous=np.full((50, 4), np.nan))
@@ -337,3 +337,29 @@ def _glibc() -> bool:
         return hasattr(ctypes.CDLL("libc.so.6"), "gnu_get_libc_version")
     except OSError:
         return False
+
+
+def test_scoring_only_the_candidates_that_can_win_chooses_the_same_plan() -> None:
+    # the stopped car in the own lane and the crossing pedestrian: the default cycle scores only the
+    # candidates whose planner terms stay below the best cost; --score-all scores every one
+    for scene in (_scene([("car", 25.0, 0.0, 0.0, 0.0, 5.0, 2.0)]),
+                  _scene([("pedestrian", 20.0, -3.5, np.pi / 2, 1.4, 0.6, 0.6)], edges=(-5.0, 5.25))):
+        planner = _planner()
+        assert planner.scores_only_best
+        fast, full = planner.plan(scene, STRAIGHT), planner.with_options(score_all=True).plan(scene, STRAIGHT)
+        assert fast.candidate == full.candidate
+        np.testing.assert_array_equal(fast.trajectory, full.trajectory)
+        assert full.scores.scored is None and fast.scores.scored is not None
+        scored = fast.scores.scored
+        assert 0 < scored.sum() < len(scored), "the bound pruned nothing (or everything)"
+        np.testing.assert_array_equal(fast.cost[scored], full.cost[scored])
+        assert (fast.scores.validity[~scored] == -1).all()
+        # what was skipped could not have won: its planner terms alone exceed the best cost
+        terms = full.scores.cost - planner.risk_config.w_risk * full.scores.risk_loss
+        top = full.scores.validity == full.scores.validity.max()
+        skipped = ~scored & top
+        assert (terms[skipped] >= full.cost[full.candidate]).all()
+        assert fast.summary()  # explains the chosen (scored) candidate
+    # the probability objective and the consistency term need every candidate's scores
+    assert not _planner().with_options(objective="probability").scores_only_best
+    assert not _planner().with_options(consistency_weight=0.05).scores_only_best

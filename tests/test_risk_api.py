@@ -300,3 +300,32 @@ def test_instruction_sets_name_the_build_and_every_level_gives_the_same_scores()
         assert used == level
         outputs[level] = bits
     assert len({tuple(b) for b in outputs.values()}) == 1, "the levels disagree"
+
+
+def test_only_best_scores_the_candidates_that_can_win_and_chooses_the_same_one() -> None:
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benches"))
+    import record_planning
+
+    for path in sorted(record_planning.FIXTURES.glob("*.npz")):
+        kw = record_planning.load(path)
+        full = irpred.score_candidates(**kw, num_threads=2)
+        fast = irpred.score_candidates(**kw, num_threads=1, only_best=True)
+        assert fast.best == full.best and full.scored is None and full.n_scored == full.n_candidates
+        s = fast.scored
+        assert s is not None and s[fast.best] and fast.n_scored < full.n_candidates // 10
+        for name in ("cost", "risk_loss", "safety", "care", "responsiveness", "boundary_harm"):
+            np.testing.assert_array_equal(getattr(fast, name)[s], getattr(full, name)[s], err_msg=name)
+        for name in ("ego_risk", "agent_risk", "max_prob", "max_harm", "max_risk_step"):
+            np.testing.assert_array_equal(getattr(fast, name)[s], getattr(full, name)[s], err_msg=name)
+        assert np.isnan(fast.cost[~s]).all() and np.isnan(fast.max_prob[~s]).all()
+        assert (fast.validity[~s] == irpred.Validity.NOT_SCORED).all()
+        np.testing.assert_array_equal(fast.boundary_step, full.boundary_step)
+        assert fast.ranking()[0] == fast.best
+        assert fast.explain(fast.best)["cost"] == full.cost[full.best]
+        with pytest.raises(irpred.RangeError, match="not scored"):
+            fast.explain(int(np.flatnonzero(~s)[0]))
+    with pytest.raises(irpred.RiskTypeError, match="only_best"):
+        irpred.score_candidates(**kw, only_best="yes")  # type: ignore[arg-type]

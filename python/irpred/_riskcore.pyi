@@ -75,6 +75,7 @@ def score(
     reference_path: _F64 | None = None,
     config: dict[str, Any] | None = None,
     num_threads: int | None = None,
+    only_best: bool = False,
 ) -> dict[str, Any]: ...
 def collision_probability(
     ego_states: _F64,

@@ -86,13 +86,15 @@ fn checked_threads(py: Python<'_>, requested: Option<usize>) -> PyResult<Option<
 }
 
 /// Score candidate ego trajectories. Arguments as in `irpred.risk.score_candidates`, already
-/// normalised to float64 arrays of the full rank by the Python layer.
+/// normalised to float64 arrays of the full rank by the Python layer. `only_best`: the core's
+/// `select` (the same best candidate, only the candidates that could have been it scored; the dict
+/// then also holds `scored`, a (C,) bool array) instead of `score`.
 #[pyfunction]
 #[pyo3(signature = (
     ego_states, agent_means, agent_covs, agent_sizes, agent_types, *,
     agent_yaws=None, agent_speeds=None, mode_probs=None, agent_masses=None,
     ego_length=4.5, ego_width=1.8, ego_type="car", ego_mass=None, dt=0.1,
-    road_boundary=None, reference_path=None, config=None, num_threads=None
+    road_boundary=None, reference_path=None, config=None, num_threads=None, only_best=false
 ))]
 #[allow(clippy::too_many_arguments)]
 fn score<'py>(
@@ -115,6 +117,7 @@ fn score<'py>(
     reference_path: Option<PyReadonlyArrayDyn<'py, f64>>,
     config: Option<&Bound<'py, PyDict>>,
     num_threads: Option<usize>,
+    only_best: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let args = SceneArgs {
         ego_states: &ego_states,
@@ -140,7 +143,15 @@ fn score<'py>(
         None => RiskConfig::default(),
     };
     let num_threads = checked_threads(py, num_threads)?;
-    let scores = run_detached(py, || riskcore::score(&scene, &cfg, num_threads))?;
+    let (scores, scored) = if only_best {
+        let s = run_detached(py, || riskcore::select(&scene, &cfg, num_threads))?;
+        (s.scores, Some(s.scored))
+    } else {
+        (
+            run_detached(py, || riskcore::score(&scene, &cfg, num_threads))?,
+            None,
+        )
+    };
 
     let (c, n) = (scores.n_candidates, scores.n_agents);
     let out = PyDict::new(py);
@@ -175,6 +186,9 @@ fn score<'py>(
             .into_pyarray(py),
     )?;
     out.set_item("best", scores.best)?;
+    if let Some(scored) = scored {
+        out.set_item("scored", Array1::from_vec(scored).into_pyarray(py))?;
+    }
     Ok(out)
 }
 

@@ -8,6 +8,8 @@
 //!
 //! Entry points:
 //! - [`score()`]: the whole pipeline, returns [`RiskScores`].
+//! - [`select()`]: the best candidate (the same one [`score()`] picks) and the scores of the
+//!   candidates that could have been it, without the risks of the others (what a planner's cycle needs).
 //! - [`collision_probability`]: the (C, N, M, T) probabilities alone.
 //! - [`bvn::bvn_rectangle`]: the bivariate-normal rectangle integral.
 //! - [`harm::HarmModel`]: the injury models, selectable by name.
@@ -16,7 +18,7 @@
 //! (the scene and its validation), [`agent`] (types, masses, protection), [`bvn`], [`probability`],
 //! [`harm`], [`geometry`] (the only module that touches parry), [`kinematics`] (derived speeds and
 //! yaws), [`fastmath`] (vectorisable exp/sin), [`isa`] (the run-time choice of AVX-512 / AVX2 / baseline), [`risk`], [`costs`], [`validity`], [`pool`] (the
-//! fork-safe thread pool), [`mod@score`]. The benchmark workloads live in the dev-only crate
+//! fork-safe thread pool), [`mod@score`], [`mod@select`]. The benchmark workloads live in the dev-only crate
 //! `riskcore-bench`.
 //! - [`harm::coefficient_table`]: every harm coefficient as plain data (one source of truth).
 #![deny(missing_docs)]
@@ -36,6 +38,7 @@ pub mod pool;
 pub mod probability;
 pub mod risk;
 pub mod score;
+pub mod select;
 #[cfg(test)]
 mod test_support;
 pub mod validity;
@@ -46,3 +49,4 @@ pub use error::RiskError;
 pub use harm::HarmModel;
 pub use input::{EgoParams, Scene};
 pub use score::{RiskScores, collision_probability, score};
+pub use select::{Selection, select};

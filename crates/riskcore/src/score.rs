@@ -21,7 +21,10 @@ use crate::risk::{
     AgentRisk, AgentTable, GROUP, GroupScratch, WorkCounts, candidate_probabilities, ego_steps,
     group_risk_on,
 };
-use crate::validity::{best_candidate, kinematic_valid, overlaps_mean_agent, validity_level};
+use crate::validity::{
+    LEVEL_NOT_SCORED, best_candidate, kinematic_valid, overlaps_mean_agent, risk_free_level,
+    risk_level,
+};
 
 /// The result of [`score`]. Per-candidate vectors have length C; per-(candidate, agent) vectors are
 /// row-major (C, N): element `c * n_agents + j`.
@@ -63,15 +66,15 @@ pub struct RiskScores {
 }
 
 /// One candidate's results before they are laid out into [`RiskScores`].
-struct CandidateResult {
-    cost: f64,
+pub(crate) struct CandidateResult {
+    pub(crate) cost: f64,
     risk_loss: f64,
     safety: f64,
     care: f64,
     responsiveness: f64,
     boundary_harm: f64,
     boundary_step: i64,
-    validity: i32,
+    pub(crate) validity: i32,
     risks: Vec<AgentRisk>,
     work: WorkCounts,
 }
@@ -163,6 +166,36 @@ fn score_impl(
     exhaustive: bool,
     isa: Isa,
 ) -> Result<(RiskScores, WorkCounts), RiskError> {
+    with_call(scene, config, num_threads, exhaustive, isa, |call, pool| {
+        let n_candidates = call.dims.n_candidates;
+        // Groups of GROUP consecutive candidates (fixed by index, so the results do not depend on
+        // the thread count) share the series kernel's vector lanes.
+        let per_group = |scratch: &mut GroupScratch, g: usize| {
+            let indices: Vec<usize> = (g * GROUP..((g + 1) * GROUP).min(n_candidates)).collect();
+            score_group(call, scratch, &indices, None)
+        };
+        let groups: Vec<Vec<CandidateResult>> = pool.install(|| {
+            (0..n_candidates.div_ceil(GROUP))
+                .into_par_iter()
+                .map_init(GroupScratch::default, per_group)
+                .collect::<Result<Vec<_>, _>>()
+        })?;
+        let results: Vec<CandidateResult> = groups.into_iter().flatten().collect();
+        Ok(lay_out(call.dims.n_agents, results.iter().map(Some), &[]))
+    })
+}
+
+/// Validate `config` and `scene`, build what the call's candidates share ([`Call`]: the agent
+/// table, the road boundary, the reference path) and its thread pool, and run `f` with them. Every
+/// check that can refuse the call runs here, before any candidate is scored.
+pub(crate) fn with_call<R>(
+    scene: &Scene<'_>,
+    config: &RiskConfig,
+    num_threads: Option<usize>,
+    exhaustive: bool,
+    isa: Isa,
+    f: impl FnOnce(&Call<'_, '_>, &rayon::ThreadPool) -> Result<R, RiskError>,
+) -> Result<R, RiskError> {
     config.validate()?;
     let dims = scene.validate()?;
     let table = AgentTable::new(scene, &dims, config);
@@ -184,17 +217,18 @@ fn score_impl(
         exhaustive,
         isa,
     };
-    // Groups of GROUP consecutive candidates (fixed by index, so the results do not depend on the
-    // thread count) share the series kernel's vector lanes.
-    let per_group = |scratch: &mut GroupScratch, g: usize| score_group(&call, scratch, g);
-    let groups: Vec<Vec<CandidateResult>> = pool.install(|| {
-        (0..dims.n_candidates.div_ceil(GROUP))
-            .into_par_iter()
-            .map_init(GroupScratch::default, per_group)
-            .collect::<Result<Vec<_>, _>>()
-    })?;
-    let results: Vec<CandidateResult> = groups.into_iter().flatten().collect();
-    let (c, n) = (dims.n_candidates, dims.n_agents);
+    f(&call, &pool)
+}
+
+/// The [`RiskScores`] of a call's candidates, in order, from their results (`None`: a candidate
+/// [`crate::select::select`] did not score, laid out as documented there with its `terms`), and
+/// the work they did.
+pub(crate) fn lay_out<'r>(
+    n: usize,
+    results: impl ExactSizeIterator<Item = Option<&'r CandidateResult>>,
+    terms: &[CandidateTerms],
+) -> (RiskScores, WorkCounts) {
+    let c = results.len();
     let mut out = RiskScores {
         n_candidates: c,
         n_agents: n,
@@ -214,7 +248,32 @@ fn score_impl(
         best: 0,
     };
     let mut work = WorkCounts::default();
-    for r in &results {
+    for (i, r) in results.enumerate() {
+        let Some(r) = r else {
+            let t = &terms[i];
+            for v in [
+                &mut out.cost,
+                &mut out.risk_loss,
+                &mut out.safety,
+                &mut out.care,
+                &mut out.responsiveness,
+            ] {
+                v.push(f64::NAN);
+            }
+            out.boundary_harm.push(t.r_b);
+            out.boundary_step.push(t.k_b);
+            out.validity.push(LEVEL_NOT_SCORED);
+            for v in [
+                &mut out.ego_risk,
+                &mut out.agent_risk,
+                &mut out.max_prob,
+                &mut out.max_harm,
+            ] {
+                v.extend(std::iter::repeat_n(f64::NAN, n));
+            }
+            out.max_risk_step.extend(std::iter::repeat_n(-1, n));
+            continue;
+        };
         work.live += r.work.live;
         work.exact += r.work.exact;
         work.proven += r.work.proven;
@@ -235,35 +294,37 @@ fn score_impl(
         }
     }
     out.best = best_candidate(&out.validity, &out.cost).unwrap_or(0);
-    Ok((out, work))
+    (out, work)
 }
 
 /// Everything one scoring call shares between its candidates.
-struct Call<'a, 's> {
-    scene: &'a Scene<'s>,
-    dims: &'a crate::input::Dims,
-    table: &'a AgentTable,
-    boundary: &'a RoadBoundary,
-    reference: Option<&'a ReferencePath>,
-    config: &'a RiskConfig,
-    exhaustive: bool,
-    isa: Isa,
+pub(crate) struct Call<'a, 's> {
+    pub(crate) scene: &'a Scene<'s>,
+    pub(crate) dims: &'a crate::input::Dims,
+    pub(crate) table: &'a AgentTable,
+    pub(crate) boundary: &'a RoadBoundary,
+    pub(crate) reference: Option<&'a ReferencePath>,
+    pub(crate) config: &'a RiskConfig,
+    pub(crate) exhaustive: bool,
+    pub(crate) isa: Isa,
 }
 
-/// Candidates g GROUP .. (g + 1) GROUP of a call (fewer in the last group): their risks per agent
-/// side by side ([`group_risk_on`]), then each one's boundary hit, costs and validity
-/// ([`finish_candidate`]). Computed entirely by one thread, so results do not depend on the thread
-/// count.
-fn score_group(
+/// The candidates `indices` of a call (at most [`GROUP`]): their risks per agent side by side
+/// ([`group_risk_on`]), then each one's costs and validity ([`finish_candidate`]) from its
+/// [`CandidateTerms`] (`terms`, indexed by candidate, when already computed; else computed here).
+/// Computed entirely by one thread, so results do not depend on the thread count.
+pub(crate) fn score_group(
     call: &Call<'_, '_>,
     scratch: &mut GroupScratch,
-    g: usize,
+    indices: &[usize],
+    terms: Option<&[CandidateTerms]>,
 ) -> Result<Vec<CandidateResult>, RiskError> {
-    let (c0, c1) = (g * GROUP, ((g + 1) * GROUP).min(call.dims.n_candidates));
-    let egos: Vec<Vec<EgoStep>> = (c0..c1)
-        .map(|c| ego_steps(call.scene, call.dims, c))
+    let egos: Vec<Vec<EgoStep>> = indices
+        .iter()
+        .map(|&c| ego_steps(call.scene, call.dims, c))
         .collect();
-    let mut risks: Vec<Vec<AgentRisk>> = (c0..c1)
+    let mut risks: Vec<Vec<AgentRisk>> = indices
+        .iter()
         .map(|_| Vec::with_capacity(call.dims.n_agents))
         .collect();
     group_risk_on(
@@ -276,23 +337,41 @@ fn score_group(
         &mut risks,
     );
     egos.iter()
+        .zip(indices)
         .zip(risks)
         .enumerate()
-        .map(|(l, (ego, r))| finish_candidate(call, ego, r, scratch.take_counts(l)))
+        .map(|(l, ((ego, &c), r))| {
+            let t = match terms {
+                Some(all) => all[c],
+                None => candidate_terms(call, ego)?,
+            };
+            Ok(finish_candidate(call, &t, r, scratch.take_counts(l)))
+        })
         .collect()
 }
 
-/// One candidate of a call, its risks per agent known: boundary hit, ethical costs, planner terms
-/// and validity.
-fn finish_candidate(
+/// What a candidate's cost and validity need besides its risks: the planner terms of J, the road
+/// boundary's first hit and harm, and the validity level the checks without risk decide.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct CandidateTerms {
+    /// The planner terms of J ([`planner_terms`]): a lower bound of the cost, the rest being
+    /// w_risk L_risk >= 0.
+    pub(crate) planner: f64,
+    /// Boundary harm R_b (0 without a hit).
+    pub(crate) r_b: f64,
+    /// First step of a boundary hit, -1 when none.
+    pub(crate) k_b: i64,
+    /// [`risk_free_level`]: 0, 1 or 2, `None` when the level (3 or 10) depends on the risks.
+    pub(crate) level: Option<i32>,
+}
+
+/// The [`CandidateTerms`] of one candidate (its ego steps `ego`).
+pub(crate) fn candidate_terms(
     call: &Call<'_, '_>,
     ego: &[EgoStep],
-    risks: Vec<AgentRisk>,
-    work: WorkCounts,
-) -> Result<CandidateResult, RiskError> {
+) -> Result<CandidateTerms, RiskError> {
     let Call {
         scene,
-        dims,
         table,
         boundary,
         reference,
@@ -311,12 +390,6 @@ fn finish_candidate(
         Some(k) => (boundary_harm(ego[k].speed), k as i64),
         None => (0.0, -1),
     };
-    let costs = ethical_costs(
-        &risks,
-        r_b,
-        config,
-        &mut Vec::with_capacity(dims.n_agents + 1),
-    );
     // One hint per candidate: its steps' nearest segments follow each other along the path.
     let hint = std::cell::Cell::new(0);
     let lateral = reference
@@ -325,25 +398,47 @@ fn finish_candidate(
     let lateral_dyn: Option<&dyn Fn([f64; 2]) -> f64> =
         lateral.as_ref().map(|f| f as &dyn Fn([f64; 2]) -> f64);
     let planner = planner_terms(ego, scene.dt, config, lateral_dyn)?;
-    let validity = validity_level(
+    let level = risk_free_level(
         kinematic_valid(ego, scene.dt, config),
         overlaps_mean_agent(ego, length, width, table),
         hit.is_some(),
-        &risks,
-        config,
     );
-    Ok(CandidateResult {
-        cost: config.w_risk * costs.risk_loss + planner,
+    Ok(CandidateTerms {
+        planner,
+        r_b,
+        k_b,
+        level,
+    })
+}
+
+/// One candidate of a call, its [`CandidateTerms`] and its risks per agent known: ethical costs,
+/// total cost and validity.
+pub(crate) fn finish_candidate(
+    call: &Call<'_, '_>,
+    terms: &CandidateTerms,
+    risks: Vec<AgentRisk>,
+    work: WorkCounts,
+) -> CandidateResult {
+    let config = call.config;
+    let costs = ethical_costs(
+        &risks,
+        terms.r_b,
+        config,
+        &mut Vec::with_capacity(call.dims.n_agents + 1),
+    );
+    let validity = terms.level.unwrap_or_else(|| risk_level(&risks, config));
+    CandidateResult {
+        cost: config.w_risk * costs.risk_loss + terms.planner,
         risk_loss: costs.risk_loss,
         safety: costs.safety,
         care: costs.care,
         responsiveness: costs.responsiveness,
-        boundary_harm: r_b,
-        boundary_step: k_b,
+        boundary_harm: terms.r_b,
+        boundary_step: terms.k_b,
         validity,
         risks,
         work,
-    })
+    }
 }
 
 /// A zeroed vector of the product of `dims` elements, allocated fallibly: [`RiskError::Memory`]

@@ -1,7 +1,7 @@
 //! Validity levels and the selection of the best candidate (spec section 6).
 //!
 //! Entry points: [`kinematic_valid`] (level 0), [`overlaps_mean_agent`] (level 1), [`validity_level`]
-//! (all levels), [`best_candidate`].
+//! (all levels; [`risk_free_level`] and [`risk_level`] its two halves), [`best_candidate`].
 //!
 //! Levels, the first failing check wins: 0 kinematically invalid (speed < 0 or > `max_speed`, the
 //! speed the positions imply |p_{t+1} - p_t| / dt > `max_speed` (the speed column alone cannot vouch
@@ -27,6 +27,9 @@ pub const LEVEL_BOUNDARY: i32 = 2;
 pub const LEVEL_RISK: i32 = 3;
 /// Valid.
 pub const LEVEL_VALID: i32 = 10;
+/// Not scored: [`crate::select::select`] proved, without computing its risks, that the candidate
+/// cannot be the best (below every other level, so never chosen).
+pub const LEVEL_NOT_SCORED: i32 = -1;
 
 /// Relative slack of the speed the positions imply against `max_speed`: float rounding only, so a
 /// candidate driven at exactly `max_speed` stays valid.
@@ -94,21 +97,34 @@ pub fn validity_level(
     risks: &[AgentRisk],
     config: &RiskConfig,
 ) -> i32 {
+    risk_free_level(kinematic_ok, overlaps, boundary_hit)
+        .unwrap_or_else(|| risk_level(risks, config))
+}
+
+/// The level the checks that need no risk decide (0, 1 or 2), `None` when the candidate passes them
+/// and its level ([`LEVEL_RISK`] or [`LEVEL_VALID`]) depends on its risks ([`risk_level`]).
+pub fn risk_free_level(kinematic_ok: bool, overlaps: bool, boundary_hit: bool) -> Option<i32> {
     if !kinematic_ok {
-        return LEVEL_KINEMATICS;
+        Some(LEVEL_KINEMATICS)
+    } else if overlaps {
+        Some(LEVEL_COLLISION)
+    } else if boundary_hit {
+        Some(LEVEL_BOUNDARY)
+    } else {
+        None
     }
-    if overlaps {
-        return LEVEL_COLLISION;
-    }
-    if boundary_hit {
-        return LEVEL_BOUNDARY;
-    }
+}
+
+/// The level of a candidate that passed the risk-free checks: [`LEVEL_RISK`] when Σ_j R_ego,j or
+/// max_j R_obs,j exceeds `max_acceptable_risk`, else [`LEVEL_VALID`].
+pub fn risk_level(risks: &[AgentRisk], config: &RiskConfig) -> i32 {
     let sum_ego: f64 = risks.iter().map(|r| r.ego_risk).sum();
     let max_obs = risks.iter().map(|r| r.agent_risk).fold(0.0, f64::max);
     if sum_ego > config.max_acceptable_risk || max_obs > config.max_acceptable_risk {
-        return LEVEL_RISK;
+        LEVEL_RISK
+    } else {
+        LEVEL_VALID
     }
-    LEVEL_VALID
 }
 
 /// The minimum cost among the candidates of the highest level present (lowest index on ties).

@@ -84,12 +84,12 @@ def run(args: argparse.Namespace) -> int:
     config = {"planners": planners, "env": args.env, "first_seed": args.seed, "episodes": args.episodes,
               "shard": None if args.shard is None else f"{args.shard[0]}/{args.shard[1]}",
               "lattice": args.lattice, "checkpoint": args.checkpoint, "max_duration_s": args.max_duration,
-              "consistency_weight": args.consistency,
+              "consistency_weight": args.consistency, "score_all": args.score_all,
               "traffic": "built-in benchmark (HighwayConfig defaults)"}
     if not (args.consistency >= 0.0 and math.isfinite(args.consistency)):
         raise UsageError(f"--consistency must be finite and >= 0, got {args.consistency}")
     build = {"lattice": args.lattice, "checkpoint": args.checkpoint, "num_threads": args.threads,
-             "consistency_weight": args.consistency}
+             "consistency_weight": args.consistency, "score_all": args.score_all}
     records = run_episodes(planners, args.env, seeds, out=args.json, config=config, progress=not args.quiet,
                            build=build, max_duration_s=args.max_duration, gif=args.gif)
     if args.json is not None:
@@ -128,6 +128,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--consistency", type=float, default=DRIVE_CONSISTENCY, metavar="W",
                    help="weight per metre of the plan-consistency term (mean distance to the previous plan); "
                         f"0 turns it off (default {DRIVE_CONSISTENCY})")
+    p.add_argument("--score-all", action="store_true",
+                   help="score every candidate each cycle (by default the risk-planners score only those "
+                        "that can be chosen: the same choice, faster; --gif then draws the rest faint)")
     p.add_argument("--max-duration", type=float, default=30.0, help="episode time limit [s]")
     p.add_argument("--threads", type=int, default=None, help="risk-core threads (default: IRPRED_NUM_THREADS or CPUs)")
     p.add_argument("--print-summary", action="store_true", help="also print the summary as JSON")

@@ -131,6 +131,11 @@ class Planner:
             to the next (a car that starts into a junction and then stops in a crossing lane); 0 turns
             it off. The named planners keep it off: at 0.05 it crashed more often on the tuning seeds
             (README, "The planner weights").
+        score_all: score every candidate. By default, when the cost the planner minimises is the
+            core's own (``objective="risk"``, no consistency term), the core scores only the
+            candidates that can be chosen (``score_candidates(only_best=True)``: the same choice, bit
+            for bit; the others are marked in ``plan.scores.scored``); the ``"probability"``
+            objective and the consistency term always score every candidate.
     """
 
     def __init__(self, predictor: PredictorLike, *, risk_config: RiskConfig | None = None,
@@ -138,7 +143,7 @@ class Planner:
                  seed_from_prediction: bool = True, probability_weight: float = 12.0,
                  ego_size: tuple[float, float] = (5.0, 2.0), max_agents: int = 32, prune_agents: bool = True,
                  score_stride: int = 2, min_mode_prob: float = 0.05, num_threads: int | None = None,
-                 consistency_weight: float = 0.0) -> None:
+                 consistency_weight: float = 0.0, score_all: bool = False) -> None:
         if not hasattr(predictor, "predict"):
             raise PlanningError(f"predictor: needs a predict(scenes) method, got {type(predictor).__name__}")
         if objective not in OBJECTIVES:
@@ -165,6 +170,7 @@ class Planner:
         if not (np.isfinite(consistency_weight) and consistency_weight >= 0.0):
             raise PlanningError(f"consistency_weight: must be finite and >= 0, got {consistency_weight}")
         self.consistency_weight = float(consistency_weight)
+        self.score_all = bool(score_all)
         self._route_cache: tuple[Any, ReferencePath] | None = None
 
     # -- inputs
@@ -300,7 +306,8 @@ class Planner:
         kwargs: dict[str, Any] = dict(ego_states=candidates.states[:, steps], ego_size=self.ego_size,
                                       dt=self.lattice_config.dt * k,
                                       road_boundary=self.road_boundary(scene, reference) or None,
-                                      reference_path=ref_xy, config=self.risk_config, num_threads=self.num_threads)
+                                      reference_path=ref_xy, config=self.risk_config, num_threads=self.num_threads,
+                                      only_best=self.scores_only_best)
         if len(forecast) == 0:  # no agent in reach: the core still scores boundary, kinematics, planner terms
             T = kwargs["ego_states"].shape[1]
             kwargs.update(agent_means=np.zeros((0, 1, T, 2)), agent_covs=np.zeros((0, 1, T, 2, 2)),
@@ -316,6 +323,11 @@ class Planner:
                           mode_probs=probs / probs.sum(axis=1, keepdims=True),
                           agent_sizes=forecast.sizes, agent_types=list(forecast.types))
         return score_candidates(**kwargs)
+
+    @property
+    def scores_only_best(self) -> bool:
+        """Whether a cycle scores only the candidates that can be chosen (``score_all`` above)."""
+        return not self.score_all and self.objective == "risk" and self.consistency_weight == 0.0
 
     def _objective_cost(self, scores: RiskScores) -> np.ndarray:
         if self.objective == "risk":
@@ -338,7 +350,7 @@ class Planner:
             seed_from_prediction=self.seed_from_prediction, probability_weight=self.probability_weight,
             ego_size=self.ego_size, max_agents=self.max_agents, prune_agents=self.prune_agents,
             score_stride=self.score_stride, min_mode_prob=self.min_mode_prob, num_threads=self.num_threads,
-            consistency_weight=self.consistency_weight)
+            consistency_weight=self.consistency_weight, score_all=self.score_all)
         args.update(changes)
         return Planner(**args)
 

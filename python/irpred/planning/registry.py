@@ -48,7 +48,7 @@ def _predictor(name: str, checkpoint: str) -> Any:
 def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpoint: str = "reference",
                   lattice: str | LatticeConfig = DRIVE_LATTICE, num_threads: int | None = None,
                   predictor: Any = None, consistency_weight: float = DRIVE_CONSISTENCY,
-                  **risk_overrides: Any) -> Planner:
+                  score_all: bool = False, **risk_overrides: Any) -> Planner:
     """The :class:`Planner` behind planner ``name`` (not for the rule policies)."""
     if name not in PLANNERS:
         raise PlanningError(f"planner: unknown name {name!r} (known: {', '.join(PLANNERS)})")
@@ -62,7 +62,7 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
     objective = "probability" if name == "irpred-prob" else "risk"
     return Planner(predictor if predictor is not None else _predictor(name, checkpoint), risk_config=risk,
                    lattice_config=lat, objective=objective, num_threads=num_threads,
-                   consistency_weight=consistency_weight)
+                   consistency_weight=consistency_weight, score_all=score_all)
 
 
 def build_policy(name: str, drive_config: DriveConfig | None = None, **kwargs: Any) -> Any:

@@ -3,7 +3,8 @@
 Each GIF frame shows the road (lane centrelines and edges), every vehicle at its heading, the
 predicted futures of the scored agents (the 3 most probable joint modes; 2-sigma ellipses every second
 for the most probable one), the
-candidate fan coloured by cost (red: below the best validity level), and the chosen trajectory, so
+candidate fan coloured by cost (red: below the best validity level; light grey: not scored, because
+its planner terms alone proved it could not be chosen), and the chosen trajectory, so
 that a person can see why the planner chose what it chose. Drawing happens after the episode, from
 recorded snapshots, so it never slows the loop it shows.
 """
@@ -29,7 +30,7 @@ class _Frame:
     crashed: np.ndarray  # (V,) bool
     speed: float
     fan: np.ndarray | None = None  # (F, T, 2)
-    fan_cost: np.ndarray | None = None  # (F,) normalised 0..1, NaN = lower validity
+    fan_cost: np.ndarray | None = None  # (F,) normalised 0..1, NaN = lower validity, -1 = not scored
     chosen: np.ndarray | None = None  # (T, 2)
     modes: list[tuple[np.ndarray, np.ndarray, float, bool]] = field(default_factory=list)  # mean, cov, p, top
     text: str = ""
@@ -86,6 +87,8 @@ class EpisodeRecorder:
             norm = np.clip((cost - lo) / max(hi - lo, 1e-12), 0.0, 1.0)
             frame.fan = cand[pick]
             frame.fan_cost = np.where(valid, norm, np.nan)
+            if plan.scores.scored is not None:
+                frame.fan_cost[~plan.scores.scored[pick]] = -1.0
             frame.chosen = plan.trajectory[:, :2].copy()
             fc = plan.forecast
             if len(fc):
@@ -120,6 +123,9 @@ class EpisodeRecorder:
         cmap = plt.get_cmap("viridis")
         if frame.fan is not None and frame.fan_cost is not None:
             for path, c in zip(frame.fan, frame.fan_cost, strict=True):
+                if c == -1.0:  # not scored: drawn faint, under the scored ones
+                    ax.plot(path[:, 0], path[:, 1], color="0.75", lw=0.4, alpha=0.4, zorder=1.5)
+                    continue
                 color = "tab:red" if np.isnan(c) else cmap(c)
                 ax.plot(path[:, 0], path[:, 1], color=color, lw=0.5, alpha=0.35 if np.isnan(c) else 0.6, zorder=2)
         for mean, cov, p, top in frame.modes:

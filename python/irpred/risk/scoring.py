@@ -71,6 +71,9 @@ class Validity(enum.IntEnum):
     HITS_BOUNDARY = 2  # the ego box touches a road-boundary polyline
     RISK_TOO_HIGH = 3  # a risk above max_acceptable_risk
     VALID = 10
+    # score_candidates(only_best=True) proved, without its risks, that it cannot be the best: its
+    # planner terms alone (a lower bound of its cost) exceed the best cost, or a higher level exists
+    NOT_SCORED = -1
 
 
 # [m] The ego's (length, width) when ``ego_size`` is omitted: the binding's defaults, read from its
@@ -159,6 +162,12 @@ class RiskScores:
     level present. ``dt`` is the step length of the scored scene (step k, 0-based, is at time
     (k + 1) dt) and ``agent_names`` the names passed to :func:`score_candidates`, if any; both let
     :meth:`explain` speak in agents and seconds.
+
+    ``scored`` (C,) bool is None when every candidate was scored. With
+    ``score_candidates(only_best=True)`` it marks the candidates the core scored: the others have
+    validity :attr:`Validity.NOT_SCORED` (-1), NaN costs, risks, probabilities and harms and
+    ``max_risk_step`` -1 (``boundary_harm`` and ``boundary_step`` are computed); ``best`` is the
+    candidate full scoring chooses, and every scored row is bit for bit the full one.
     """
 
     cost: FloatArray
@@ -177,6 +186,12 @@ class RiskScores:
     best: int = field(default=0)
     dt: float = 0.1
     agent_names: tuple[str, ...] | None = None
+    scored: npt.NDArray[np.bool_] | None = None
+
+    @property
+    def n_scored(self) -> int:
+        """How many candidates were scored (all of them unless ``only_best=True``)."""
+        return self.n_candidates if self.scored is None else int(np.count_nonzero(self.scored))
 
     @property
     def n_candidates(self) -> int:
@@ -201,6 +216,9 @@ class RiskScores:
         c = int(candidate)
         if not 0 <= c < self.n_candidates:
             raise RangeError(f"candidate: must be in 0..{self.n_candidates} (got {candidate})")
+        if self.scored is not None and not self.scored[c]:
+            raise RangeError(f"candidate: {c} was not scored (only_best=True scores only the candidates "
+                             f"that could be the best; the best is {self.best})")
         out: dict[str, Any] = {
             "candidate": c,
             "cost": float(self.cost[c]),
@@ -352,6 +370,7 @@ def score_candidates(
     config: RiskConfig | dict[str, Any] | None = None,
     num_threads: int | None = None,
     agent_names: Sequence[str] | None = None,
+    only_best: bool = False,
 ) -> RiskScores:
     """Score C candidate ego trajectories against N predicted agents (M modes, T steps).
 
@@ -378,6 +397,13 @@ def score_candidates(
         config: a :class:`RiskConfig` (or a dict of its fields); defaults when omitted.
         num_threads: size of the core's thread pool; ``IRPRED_NUM_THREADS`` or the CPU count when omitted.
         agent_names: N names for :meth:`RiskScores.explain` (not used by the maths).
+        only_best: score only the candidates that can be the best, what a planner's cycle needs: the
+            planner terms of the cost (speed, lateral offset, jerk: no agent involved) are a lower
+            bound of it, so the core computes them for every candidate, then the risks in ascending
+            order of that bound until the bound exceeds the best cost found (``riskcore::select``).
+            ``best`` and every scored row are exactly those of full scoring; the others are marked in
+            :attr:`RiskScores.scored`. On the recorded 4,000-candidate planning cycles 32 candidates
+            were scored (``benches/README.md``).
 
     Returns:
         :class:`RiskScores`.
@@ -405,9 +431,16 @@ def score_candidates(
         reference_path=ref,
         config=_config_dict(config),
         num_threads=_num_threads(num_threads),
+        only_best=_flag(only_best, "only_best"),
     )
     best = int(raw.pop("best"))
     return RiskScores(**raw, best=best, dt=kwargs["dt"], agent_names=names)
+
+
+def _flag(value: Any, name: str) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise RiskTypeError(f"{name}: expected a bool, got {type(value).__name__}")
+    return bool(value)
 
 
 def collision_probability(
