@@ -322,7 +322,8 @@ def test_only_best_scores_the_candidates_that_can_win_and_chooses_the_same_one()
             np.testing.assert_array_equal(getattr(fast, name)[s], getattr(full, name)[s], err_msg=name)
         assert np.isnan(fast.cost[~s]).all() and np.isnan(fast.max_prob[~s]).all()
         assert (fast.validity[~s] == irpred.Validity.NOT_SCORED).all()
-        np.testing.assert_array_equal(fast.boundary_step, full.boundary_step)
+        np.testing.assert_array_equal(fast.boundary_step[s], full.boundary_step[s])
+        assert (fast.boundary_step[~s] == -1).all() and np.isnan(fast.boundary_harm[~s]).all()
         assert fast.ranking()[0] == fast.best
         assert fast.explain(fast.best)["cost"] == full.cost[full.best]
         with pytest.raises(irpred.RangeError, match="not scored"):

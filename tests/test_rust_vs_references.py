@@ -50,12 +50,18 @@ def test_default_ego_size_and_validity_codes_are_the_cores() -> None:
 
     core = inspect.signature(_riskcore.score).parameters
     assert irpred.DEFAULT_EGO_SIZE == (core["ego_length"].default, core["ego_width"].default)
-    assert [int(v) for v in irpred.Validity] == [0, 1, 2, 3, 10]
+    assert [int(v) for v in irpred.Validity] == [0, 1, 2, 3, 10, -1]
     # every level the core returns is a member (the demo's junction scene has several levels)
     from irpred.demo.scenes import junction_scene
 
     levels = set(np.unique(irpred.score_candidates(**junction_scene().score_kwargs()).validity).tolist())
     assert len(levels) > 1 and levels <= {int(v) for v in irpred.Validity}
+    # the core's mark of a candidate that only_best did not score is Validity.NOT_SCORED
+    kw = junction_scene().score_kwargs()
+    kw["config"] = irpred.RiskConfig(desired_speed=8.0, w_speed=1.0)
+    partial = irpred.score_candidates(**kw, only_best=True)
+    assert partial.scored is not None and not partial.scored.all()
+    assert set(partial.validity[~partial.scored].tolist()) == {int(irpred.Validity.NOT_SCORED)}
 
 
 @pytest.mark.parametrize("size", [(4.5, 1.8), (1.0, 1.0), (12.0, 2.5), (0.4, 0.4)])

@@ -65,14 +65,9 @@ fn assert_agrees(sel: &Selection, full: &RiskScores, what: &str) -> usize {
             s.cost[c].is_nan() && s.risk_loss[c].is_nan(),
             "{what}: {c} NaN cost"
         );
-        assert_eq!(
-            s.boundary_step[c], full.boundary_step[c],
+        assert!(
+            s.boundary_harm[c].is_nan() && s.boundary_step[c] == -1,
             "{what}: {c} boundary"
-        );
-        assert_eq!(
-            s.boundary_harm[c].to_bits(),
-            full.boundary_harm[c].to_bits(),
-            "{what}: {c} boundary harm"
         );
         let n = s.n_agents;
         assert!(s.ego_risk[c * n..(c + 1) * n].iter().all(|x| x.is_nan()));

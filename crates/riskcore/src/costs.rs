@@ -3,7 +3,8 @@
 //! Entry points:
 //! - [`ethical_costs`]: safety c_s, care c_c, responsiveness c_r and L_risk from the per-agent risks
 //!   and the boundary harm.
-//! - [`planner_terms`]: the speed offset, mean lateral offset and mean squared jerk terms of J.
+//! - [`planner_terms`]: the speed offset, mean lateral offset and mean squared jerk terms of J;
+//!   [`speed_terms`] its speed and jerk terms alone (a lower bound of it that needs no geometry).
 //!
 //! With n agents and participant risks r = [R_ego = Σ_j R_ego,j, R_obs,1, ..., R_obs,n]:
 //! - c_s = (Σ_j R_ego,j + Σ_j R_obs,j + R_b) / (2n); for n = 0, c_s = R_b.
@@ -137,11 +138,9 @@ pub fn planner_terms(
     lateral: Option<&dyn Fn([f64; 2]) -> f64>,
 ) -> Result<f64, RiskError> {
     let t = ego.len() as f64;
+    let speed = |s: usize| ego[s].speed;
     let mut j = 0.0;
-    if let Some(v_des) = config.desired_speed {
-        let mean_v = ego.iter().map(|e| e.speed).sum::<f64>() / t;
-        j += config.w_speed * (v_des - mean_v).abs();
-    }
+    j += speed_term(ego.len(), speed, config);
     if config.w_lateral > 0.0 {
         let Some(dist) = lateral else {
             return Err(RiskError::Config {
@@ -151,19 +150,52 @@ pub fn planner_terms(
         };
         j += config.w_lateral * ego.iter().map(|e| dist([e.x, e.y])).sum::<f64>() / t;
     }
-    if config.w_jerk > 0.0 && ego.len() >= 3 {
-        let k = ego.len() - 2;
-        let msj = ego
-            .windows(3)
-            .map(|w| {
-                let jerk = (w[2].speed - 2.0 * w[1].speed + w[0].speed) / (dt * dt);
-                jerk * jerk
-            })
-            .sum::<f64>()
-            / k as f64;
-        j += config.w_jerk * msj;
-    }
+    j += jerk_term(ego.len(), speed, dt, config);
     Ok(j)
+}
+
+/// The part of [`planner_terms`] that needs only the speeds (`speed(s)` of steps s < `n`): its speed
+/// and jerk terms, added as it adds them but without the lateral term between them. A lower bound
+/// of [`planner_terms`] for the same speeds, in floating point too: the lateral term is >= 0 and
+/// rounding is monotone, so fl(fl(a + l) + b) >= fl(a + b) for l >= 0.
+pub fn speed_terms(
+    n: usize,
+    speed: impl Fn(usize) -> f64 + Copy,
+    dt: f64,
+    config: &RiskConfig,
+) -> f64 {
+    let mut j = 0.0;
+    j += speed_term(n, speed, config);
+    j += jerk_term(n, speed, dt, config);
+    j
+}
+
+/// w_speed |v_des - mean v| (0 without `desired_speed`).
+#[inline]
+fn speed_term(n: usize, speed: impl Fn(usize) -> f64, config: &RiskConfig) -> f64 {
+    match config.desired_speed {
+        Some(v_des) => {
+            let mean_v = (0..n).map(speed).sum::<f64>() / n as f64;
+            config.w_speed * (v_des - mean_v).abs()
+        }
+        None => 0.0,
+    }
+}
+
+/// w_jerk * mean over the T - 2 interior steps of (Δ²v / dt²)² (0 when w_jerk is 0 or T < 3).
+#[inline]
+fn jerk_term(n: usize, speed: impl Fn(usize) -> f64, dt: f64, config: &RiskConfig) -> f64 {
+    if !(config.w_jerk > 0.0 && n >= 3) {
+        return 0.0;
+    }
+    let msj = (0..n - 2)
+        .map(|s| {
+            let jerk = (speed(s + 2) - 2.0 * speed(s + 1) + speed(s)) / (dt * dt);
+            jerk * jerk
+        })
+        .sum::<f64>()
+        / (n - 2) as f64;
+    config.w_jerk * msj
 }
 
 #[cfg(test)]

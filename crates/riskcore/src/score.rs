@@ -181,7 +181,7 @@ fn score_impl(
                 .collect::<Result<Vec<_>, _>>()
         })?;
         let results: Vec<CandidateResult> = groups.into_iter().flatten().collect();
-        Ok(lay_out(call.dims.n_agents, results.iter().map(Some), &[]))
+        Ok(lay_out(call.dims.n_agents, results.iter().map(Some)))
     })
 }
 
@@ -221,12 +221,10 @@ pub(crate) fn with_call<R>(
 }
 
 /// The [`RiskScores`] of a call's candidates, in order, from their results (`None`: a candidate
-/// [`crate::select::select`] did not score, laid out as documented there with its `terms`), and
-/// the work they did.
+/// [`crate::select::select`] did not score, laid out as documented there), and the work they did.
 pub(crate) fn lay_out<'r>(
     n: usize,
     results: impl ExactSizeIterator<Item = Option<&'r CandidateResult>>,
-    terms: &[CandidateTerms],
 ) -> (RiskScores, WorkCounts) {
     let c = results.len();
     let mut out = RiskScores {
@@ -248,20 +246,19 @@ pub(crate) fn lay_out<'r>(
         best: 0,
     };
     let mut work = WorkCounts::default();
-    for (i, r) in results.enumerate() {
+    for r in results {
         let Some(r) = r else {
-            let t = &terms[i];
             for v in [
                 &mut out.cost,
                 &mut out.risk_loss,
                 &mut out.safety,
                 &mut out.care,
                 &mut out.responsiveness,
+                &mut out.boundary_harm,
             ] {
                 v.push(f64::NAN);
             }
-            out.boundary_harm.push(t.r_b);
-            out.boundary_step.push(t.k_b);
+            out.boundary_step.push(-1);
             out.validity.push(LEVEL_NOT_SCORED);
             for v in [
                 &mut out.ego_risk,
@@ -363,6 +360,16 @@ pub(crate) struct CandidateTerms {
     pub(crate) k_b: i64,
     /// [`risk_free_level`]: 0, 1 or 2, `None` when the level (3 or 10) depends on the risks.
     pub(crate) level: Option<i32>,
+}
+
+impl CandidateTerms {
+    /// A placeholder for terms not computed yet.
+    pub(crate) const UNKNOWN: CandidateTerms = CandidateTerms {
+        planner: f64::NAN,
+        r_b: f64::NAN,
+        k_b: -1,
+        level: Some(LEVEL_NOT_SCORED),
+    };
 }
 
 /// The [`CandidateTerms`] of one candidate (its ego steps `ego`).

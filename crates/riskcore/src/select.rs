@@ -3,39 +3,44 @@
 //! A planner needs the best candidate of a cycle, not the risks of every candidate it rejects. The
 //! total cost is J = w_risk L_risk + planner terms, with w_risk >= 0 and L_risk >= 0 (every ethical
 //! cost is a non-negative combination of risks and harms; the config refuses negative weights), so
-//! the planner terms alone are a lower bound of J, and they are cheap (no agent is involved). With
-//! rounding to nearest, fl(a + b) >= b for a >= 0, so the bound holds for the computed costs too.
+//! the planner terms are a lower bound of J; their speed and jerk terms alone
+//! ([`crate::costs::speed_terms`]: a few reads of the speed column per candidate, no geometry) are a
+//! lower bound of the planner terms. With rounding to nearest, fl(a + b) >= b for a >= 0 and
+//! rounding is monotone, so both bounds hold for the computed values too.
 //!
-//! [`select`] therefore computes every candidate's risk-free parts first (kinematics, the mean-agent
-//! overlap, the road boundary, the planner terms: [`crate::score`]'s own functions), then the risks
-//! of the candidates that can still be the best, in ascending order of their bound, and stops as
-//! soon as the next bound exceeds the best cost found among candidates of the level that wins:
+//! Phase 1 computes the speed bound of every candidate and goes through the candidates in ascending
+//! order of it (then index), in batches: each batch gets its risk-free parts (kinematics, the
+//! mean-agent overlap, the road boundary, the planner terms: [`crate::score`]'s own functions), and
+//! the candidates of the batch that pass the risk-free checks and whose planner terms can still beat
+//! the best level-10 cost found get their risks. It stops when the next speed bound exceeds that cost:
+//! any later candidate costs more, or has a lower level. Without a level-10 candidate it runs to the
+//! end, so every candidate past the risk-free checks is scored (the winner is then among them, at
+//! level 3). Phase 2 runs only when no candidate passes the risk-free checks: the winner is then
+//! among the highest risk-free level present, and the same search goes through those candidates by
+//! planner terms.
 //!
-//! - when some candidates pass the risk-free checks, the winner is among them (level 10 or 3, above
-//!   0-2): a level-10 candidate found so far stops the search at the first bound above its cost (any
-//!   later one costs more, or is level 3); without one every such candidate is scored;
-//! - otherwise the winner is among the highest risk-free level present, and the same rule applies
-//!   to its candidates.
-//!
-//! Ties follow [`crate::validity::best_candidate`] (lowest index): the order is (bound, index) and
-//! the search stops only when (bound, index) > (best cost, best index). So `select` chooses exactly
-//! the candidate [`crate::score`] chooses, and every candidate it scores has bit for bit the results
+//! Ties follow [`crate::validity::best_candidate`] (lowest index): the orders are (bound, index) and a
+//! search stops only when (bound, index) > (best cost, best index). So `select` chooses exactly the
+//! candidate [`crate::score`] chooses, and every candidate it scores has bit for bit the results
 //! `score` gives it (the same functions on the same inputs; tests on random scenes, the workloads and
-//! the recorded planning cycles). The candidates are scored in batches of a fixed schedule (the
-//! first of [`FIRST_BATCH`], then half of what was scored so far, in whole groups of
-//! [`crate::risk::GROUP`]), so which candidates are scored does not depend on the thread count either.
+//! the recorded planning cycles). The batches follow a fixed schedule (the first of [`FIRST_BATCH`],
+//! then half of what was gone through so far, in whole groups of [`crate::risk::GROUP`]), so which
+//! candidates are scored does not depend on the thread count either.
 //!
 //! Entry points: [`select`] and [`select_on`] (a chosen instruction set; not part of the API).
 
 use rayon::prelude::*;
 
 use crate::config::RiskConfig;
+use crate::costs::speed_terms;
 use crate::error::RiskError;
 use crate::input::Scene;
 use crate::isa::Isa;
+use crate::kinematics::derive_speed;
 use crate::risk::{GROUP, GroupScratch, WorkCounts, ego_steps};
 use crate::score::{
-    CandidateResult, CandidateTerms, RiskScores, candidate_terms, lay_out, score_group, with_call,
+    Call, CandidateResult, CandidateTerms, RiskScores, candidate_terms, lay_out, score_group,
+    with_call,
 };
 use crate::validity::LEVEL_VALID;
 
@@ -43,16 +48,19 @@ use crate::validity::LEVEL_VALID;
 /// for two threads to share.
 pub const FIRST_BATCH: usize = 4 * GROUP;
 
-/// Candidates per task of the risk-free pass (one rayon task is worth tens of microseconds).
-const TERMS_PER_TASK: usize = 64;
+/// Candidates per task of the speed bounds (a few reads each: one rayon task is worth hundreds).
+const BOUNDS_PER_TASK: usize = 512;
+
+/// Candidates per task of the risk-free terms (a few microseconds each).
+const TERMS_PER_TASK: usize = 8;
 
 /// The result of [`select`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Selection {
     /// The scores in [`crate::score`]'s layout. A candidate that was not scored has validity
-    /// [`crate::validity::LEVEL_NOT_SCORED`] (-1), NaN costs, risks, probabilities and harms, and
-    /// `max_risk_step` -1; its `boundary_harm` and `boundary_step` are computed (they need no risk).
-    /// `best` is [`crate::score`]'s best candidate.
+    /// [`crate::validity::LEVEL_NOT_SCORED`] (-1), NaN costs, boundary harm, risks, probabilities
+    /// and harms, and `boundary_step` and `max_risk_step` -1. `best` is [`crate::score`]'s best
+    /// candidate.
     pub scores: RiskScores,
     /// (C,) whether each candidate was scored.
     pub scored: Vec<bool>,
@@ -115,55 +123,160 @@ pub fn select_on(
     isa: Isa,
 ) -> Result<Selection, RiskError> {
     with_call(scene, config, num_threads, false, isa, |call, pool| {
-        let c = call.dims.n_candidates;
-        let terms: Vec<CandidateTerms> = pool.install(|| {
-            (0..c)
+        let mut search = Search::new(call);
+        // Phase 1: the speed bound of every candidate, and the search in its order.
+        let bounds: Vec<f64> = pool.install(|| {
+            (0..search.c)
                 .into_par_iter()
-                .with_min_len(TERMS_PER_TASK)
-                .map(|i| candidate_terms(call, &ego_steps(call.scene, call.dims, i)))
-                .collect::<Result<Vec<_>, _>>()
-        })?;
-        let (order, stop_level) = search_order(&terms);
-        let mut results: Vec<Option<CandidateResult>> = (0..c).map(|_| None).collect();
-        // The best (cost, index) scored so far among the candidates of `stop_level` (any level
-        // when `None`).
-        let mut best: Option<(f64, usize)> = None;
+                .with_min_len(BOUNDS_PER_TASK)
+                .map(|i| speed_bound(call, i))
+                .collect()
+        });
+        let order = ascending(&bounds, (0..search.c).collect());
+        search.run(pool, &order, &bounds, true)?;
+        // Phase 2, only when no candidate passed the risk-free checks (every candidate's terms are
+        // known then: phase 1 ran to its end): the search among the highest risk-free level, by
+        // planner terms.
+        if search.best.is_none() && !search.any_open {
+            let top = search.terms.iter().filter_map(|t| t.level).max();
+            let closed = (0..search.c)
+                .filter(|&i| search.terms[i].level == top)
+                .collect();
+            let planner: Vec<f64> = search.terms.iter().map(|t| t.planner).collect();
+            let order = ascending(&planner, closed);
+            search.run(pool, &order, &planner, false)?;
+        }
+        let (scores, work) = lay_out(
+            call.dims.n_agents,
+            search.results.iter().map(Option::as_ref),
+        );
+        Ok(Selection {
+            scores,
+            scored: search.results.iter().map(Option::is_some).collect(),
+            work,
+        })
+    })
+}
+
+/// The state of [`select`]'s search.
+struct Search<'c, 'a, 's> {
+    call: &'c Call<'a, 's>,
+    /// C.
+    c: usize,
+    /// Each candidate's [`CandidateTerms`], valid where `known`.
+    terms: Vec<CandidateTerms>,
+    known: Vec<bool>,
+    /// The scored candidates' results.
+    results: Vec<Option<CandidateResult>>,
+    /// The best (cost, index) scored so far among the candidates that count (level 10 in phase
+    /// 1, the closed level in phase 2).
+    best: Option<(f64, usize)>,
+    /// Whether a candidate passed the risk-free checks.
+    any_open: bool,
+}
+
+impl<'c, 'a, 's> Search<'c, 'a, 's> {
+    fn new(call: &'c Call<'a, 's>) -> Self {
+        let c = call.dims.n_candidates;
+        Search {
+            call,
+            c,
+            terms: vec![CandidateTerms::UNKNOWN; c],
+            known: vec![false; c],
+            results: (0..c).map(|_| None).collect(),
+            best: None,
+            any_open: false,
+        }
+    }
+
+    /// Go through `order` (ascending `bounds`, then index) in batches of the fixed schedule until
+    /// the next (bound, index) cannot beat the best: the terms of each batch's candidates (where not
+    /// known), then the risks of those that can still win: the candidates past the risk-free checks
+    /// in phase 1 (`open`: the best counts level-10 candidates only), every candidate in phase 2 (all
+    /// of `order` share one level).
+    fn run(
+        &mut self,
+        pool: &rayon::ThreadPool,
+        order: &[usize],
+        bounds: &[f64],
+        open: bool,
+    ) -> Result<(), RiskError> {
+        let call = self.call;
         let mut done = 0;
         while done < order.len() {
             let next = order[done];
-            if best.is_some_and(|b| !may_beat((terms[next].planner, next), b)) {
+            if self
+                .best
+                .is_some_and(|b| !may_beat((bounds[next], next), b))
+            {
                 break;
             }
             let size = FIRST_BATCH.max((done / 2).div_ceil(GROUP) * GROUP);
             let batch = &order[done..(done + size).min(order.len())];
+            done += batch.len();
+            let new: Vec<usize> = batch.iter().copied().filter(|&k| !self.known[k]).collect();
+            let new_terms: Vec<CandidateTerms> = pool.install(|| {
+                new.par_iter()
+                    .with_min_len(TERMS_PER_TASK)
+                    .map(|&i| candidate_terms(call, &ego_steps(call.scene, call.dims, i)))
+                    .collect::<Result<Vec<_>, _>>()
+            })?;
+            for (&k, t) in new.iter().zip(new_terms) {
+                self.terms[k] = t;
+                self.known[k] = true;
+            }
+            let best = self.best;
+            let terms = &self.terms;
+            let to_score: Vec<usize> = batch
+                .iter()
+                .copied()
+                .filter(|&k| {
+                    (!open || terms[k].level.is_none())
+                        && best.is_none_or(|b| may_beat((terms[k].planner, k), b))
+                })
+                .collect();
+            self.any_open |= batch.iter().any(|&k| terms[k].level.is_none());
             let groups: Vec<Vec<CandidateResult>> = pool.install(|| {
-                batch
+                to_score
                     .par_chunks(GROUP)
                     .map_init(GroupScratch::default, |scratch, indices| {
-                        score_group(call, scratch, indices, Some(&terms))
+                        score_group(call, scratch, indices, Some(terms))
                     })
                     .collect::<Result<Vec<_>, _>>()
             })?;
-            for (&k, r) in batch.iter().zip(groups.into_iter().flatten()) {
-                let counts = stop_level.is_none_or(|level| r.validity == level);
-                if counts && best.is_none_or(|b| may_beat((r.cost, k), b)) {
-                    best = Some((r.cost, k));
+            for (&k, r) in to_score.iter().zip(groups.into_iter().flatten()) {
+                let counts = !open || r.validity == LEVEL_VALID;
+                if counts && self.best.is_none_or(|b| may_beat((r.cost, k), b)) {
+                    self.best = Some((r.cost, k));
                 }
-                results[k] = Some(r);
+                self.results[k] = Some(r);
             }
-            done += batch.len();
         }
-        let (scores, work) = lay_out(
-            call.dims.n_agents,
-            results.iter().map(Option::as_ref),
-            &terms,
-        );
-        Ok(Selection {
-            scores,
-            scored: results.iter().map(Option::is_some).collect(),
-            work,
-        })
-    })
+        Ok(())
+    }
+}
+
+/// Phase 1's bound of candidate `i`: the speed and jerk terms of its cost
+/// ([`crate::costs::speed_terms`]), from its speed column (or the speeds its positions imply, as
+/// [`ego_steps`] derives them), without the ego steps' trigonometry or any geometry.
+fn speed_bound(call: &Call<'_, '_>, i: usize) -> f64 {
+    let (scene, dims) = (call.scene, call.dims);
+    let t = dims.n_steps;
+    let e = &scene.ego_states;
+    if dims.ego_has_speed {
+        speed_terms(t, |s| e[[i, s, 3]], scene.dt, call.config)
+    } else {
+        let xs: Vec<f64> = (0..t).map(|s| e[[i, s, 0]]).collect();
+        let ys: Vec<f64> = (0..t).map(|s| e[[i, s, 1]]).collect();
+        let v = derive_speed(&xs, &ys, scene.dt);
+        speed_terms(t, |s| v[s], scene.dt, call.config)
+    }
+}
+
+/// `indices` sorted by ascending `keys` (then index).
+fn ascending(keys: &[f64], mut indices: Vec<usize>) -> Vec<usize> {
+    indices.sort_by(|&a, &b| keys[a].total_cmp(&keys[b]).then(a.cmp(&b)));
+    indices
 }
 
 /// Whether a candidate of cost (or cost bound) `cost` and index `index` can beat, or is, one of
@@ -171,32 +284,6 @@ pub fn select_on(
 /// of [`crate::validity::best_candidate`]).
 fn may_beat((cost, index): (f64, usize), best: (f64, usize)) -> bool {
     cost.total_cmp(&best.0).then(index.cmp(&best.1)).is_lt()
-}
-
-/// The candidates that can be the best, in the order [`select`] scores them (ascending planner
-/// terms, then index), and the level whose best cost stops the search: [`LEVEL_VALID`] when some
-/// candidates pass the risk-free checks (the search is among them), `None` when none does (the
-/// search is among the highest risk-free level present, whose candidates all share that level).
-fn search_order(terms: &[CandidateTerms]) -> (Vec<usize>, Option<i32>) {
-    let open: Vec<usize> = (0..terms.len())
-        .filter(|&i| terms[i].level.is_none())
-        .collect();
-    let (mut order, stop_level) = if open.is_empty() {
-        let top = terms.iter().filter_map(|t| t.level).max();
-        let order = (0..terms.len())
-            .filter(|&i| terms[i].level == top)
-            .collect();
-        (order, None)
-    } else {
-        (open, Some(LEVEL_VALID))
-    };
-    order.sort_by(|&a, &b| {
-        terms[a]
-            .planner
-            .total_cmp(&terms[b].planner)
-            .then(a.cmp(&b))
-    });
-    (order, stop_level)
 }
 
 #[cfg(test)]
@@ -214,32 +301,11 @@ mod tests {
         assert!(!may_beat((1.6, 0), (1.5, 5)));
     }
 
-    fn terms(planner: f64, level: Option<i32>) -> CandidateTerms {
-        CandidateTerms {
-            planner,
-            r_b: 0.0,
-            k_b: -1,
-            level,
-        }
-    }
-
-    /// The search is among the candidates passing the risk-free checks when there are any (stopped
-    /// by a level-10 cost), else among the highest risk-free level; by bound, then index.
+    /// Regression guard for the order of both phases: by key, ties by index.
     #[test]
-    fn search_order_picks_the_winning_levels() {
-        let t = [
-            terms(3.0, None),
-            terms(0.5, Some(2)),
-            terms(1.0, None),
-            terms(1.0, None),
-            terms(0.1, Some(0)),
-        ];
-        assert_eq!(search_order(&t), (vec![2, 3, 0], Some(LEVEL_VALID)));
-        let closed = [
-            terms(3.0, Some(1)),
-            terms(0.5, Some(0)),
-            terms(2.0, Some(1)),
-        ];
-        assert_eq!(search_order(&closed), (vec![2, 0], None));
+    fn ascending_breaks_ties_by_index() {
+        let keys = [3.0, 0.5, 1.0, 1.0, 0.1];
+        assert_eq!(ascending(&keys, vec![0, 2, 3, 1]), vec![1, 2, 3, 0]);
+        assert_eq!(ascending(&keys, (0..5).collect()), vec![4, 1, 2, 3, 0]);
     }
 }

@@ -165,9 +165,9 @@ class RiskScores:
 
     ``scored`` (C,) bool is None when every candidate was scored. With
     ``score_candidates(only_best=True)`` it marks the candidates the core scored: the others have
-    validity :attr:`Validity.NOT_SCORED` (-1), NaN costs, risks, probabilities and harms and
-    ``max_risk_step`` -1 (``boundary_harm`` and ``boundary_step`` are computed); ``best`` is the
-    candidate full scoring chooses, and every scored row is bit for bit the full one.
+    validity :attr:`Validity.NOT_SCORED` (-1), NaN costs, boundary harm, risks, probabilities and
+    harms, and ``boundary_step`` and ``max_risk_step`` -1; ``best`` is the candidate full scoring
+    chooses, and every scored row is bit for bit the full one.
     """
 
     cost: FloatArray
@@ -399,11 +399,13 @@ def score_candidates(
         agent_names: N names for :meth:`RiskScores.explain` (not used by the maths).
         only_best: score only the candidates that can be the best, what a planner's cycle needs: the
             planner terms of the cost (speed, lateral offset, jerk: no agent involved) are a lower
-            bound of it, so the core computes them for every candidate, then the risks in ascending
-            order of that bound until the bound exceeds the best cost found (``riskcore::select``).
+            bound of it, and their speed and jerk terms alone a lower bound of them, so the core goes
+            through the candidates in ascending order of the speed bound, computing the planner terms
+            and validity checks and then, where they can still beat the best cost found, the risks,
+            and stops when the bound exceeds that cost (``riskcore::select``).
             ``best`` and every scored row are exactly those of full scoring; the others are marked in
             :attr:`RiskScores.scored`. On the recorded 4,000-candidate planning cycles 32 candidates
-            were scored (``benches/README.md``).
+            were scored (``benches/README.md``, "Session 15").
 
     Returns:
         :class:`RiskScores`.
