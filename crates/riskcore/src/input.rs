@@ -98,6 +98,16 @@ fn first_non_finite<D: ndarray::Dimension>(
     arg: &'static str,
     a: &ndarray::ArrayView<'_, f64, D>,
 ) -> Result<(), RiskError> {
+    // The common case first, in one pass the compiler vectorises (no index bookkeeping: on a
+    // 4,000-candidate planning cycle `indexed_iter` over the ego states was a third of a
+    // `select` call); the index is looked for only when there is something to report.
+    let all_finite = match a.as_slice_memory_order() {
+        Some(s) => s.iter().fold(true, |ok, v| ok & v.is_finite()),
+        None => a.iter().all(|v| v.is_finite()),
+    };
+    if all_finite {
+        return Ok(());
+    }
     for (idx, v) in a.indexed_iter() {
         if !v.is_finite() {
             return Err(RiskError::NonFinite {
