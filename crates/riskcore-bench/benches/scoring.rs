@@ -5,10 +5,12 @@
 //! - `score/multi_modal`: the same with 6 modes.
 //! - `score/dense`: 1024 x 16 x 1 x 50, every agent within 3 m; throughput in (c, j, m, t) evaluations.
 //! - `planning/cycle_*`: the recorded planning cycles of `benches/fixtures/planning`.
+//! - `select/cycle_*`: the planner's call on the same cycles, `select` (only the candidates that can
+//!   be chosen are scored).
 //! - `probability/dense`: `collision_probability` alone on the dense workload.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use riskcore::{RiskConfig, collision_probability, score};
+use riskcore::{RiskConfig, collision_probability, score, select};
 use riskcore_bench::workloads;
 
 fn threads() -> Option<usize> {
@@ -40,11 +42,23 @@ fn bench_scoring(c: &mut Criterion) {
     group.sample_size(10);
     group.warm_up_time(std::time::Duration::from_secs(1));
     group.measurement_time(std::time::Duration::from_secs(5));
-    for fx in riskcore_bench::fixtures::planning_fixtures().expect("planning fixtures") {
+    let fixtures = riskcore_bench::fixtures::planning_fixtures().expect("planning fixtures");
+    for fx in &fixtures {
         let scene = fx.scene();
         group.throughput(Throughput::Elements(fx.evaluations() as u64));
         group.bench_function(fx.name.as_str(), |b| {
             b.iter(|| score(&scene, &fx.config, threads()).expect("valid fixture"))
+        });
+    }
+    group.finish();
+    let mut group = c.benchmark_group("select");
+    group.sample_size(20);
+    group.warm_up_time(std::time::Duration::from_secs(1));
+    group.measurement_time(std::time::Duration::from_secs(3));
+    for fx in &fixtures {
+        let scene = fx.scene();
+        group.bench_function(fx.name.as_str(), |b| {
+            b.iter(|| select(&scene, &fx.config, threads()).expect("valid fixture"))
         });
     }
     group.finish();

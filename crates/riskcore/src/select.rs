@@ -76,10 +76,11 @@ pub struct Selection {
 /// use ndarray::{Array2, Array3, Array4, Array5};
 /// use riskcore::{score, select, AgentType, EgoParams, RiskConfig, Scene};
 ///
-/// // 20 candidates at 0..19 m/s, one car far to the side; the planner wants 10 m/s.
+/// // 100 candidates at 0, 0.2, ..., 19.8 m/s, one car far to the side; the planner wants 10 m/s.
 /// let t = 10;
-/// let ego = Array3::from_shape_fn((20, t, 4), |(c, s, k)| {
-///     [c as f64 * 0.1 * (s + 1) as f64, 0.0, 0.0, c as f64][k]
+/// let ego = Array3::from_shape_fn((100, t, 4), |(c, s, k)| {
+///     let v = 0.2 * c as f64;
+///     [v * 0.1 * (s + 1) as f64, 0.0, 0.0, v][k]
 /// });
 /// let means = Array4::from_shape_fn((1, 1, t, 2), |(_, _, _, k)| [0.0, 30.0][k]);
 /// let covs = Array5::from_shape_fn((1, 1, t, 2, 2), |(_, _, _, a, b)| if a == b { 1.0 } else { 0.0 });
@@ -99,11 +100,13 @@ pub struct Selection {
 ///     road_boundary: vec![],
 ///     reference_path: None,
 /// };
-/// let config = RiskConfig { desired_speed: Some(10.0), ..RiskConfig::default() };
+/// let config = RiskConfig { desired_speed: Some(10.0), w_speed: 1.0, ..RiskConfig::default() };
 /// let chosen = select(&scene, &config, Some(1)).unwrap();
 /// let all = score(&scene, &config, Some(1)).unwrap();
 /// assert_eq!(chosen.scores.best, all.best);
 /// assert_eq!(chosen.scores.cost[all.best], all.cost[all.best]);
+/// // The first batch (the 32 candidates nearest 10 m/s) settles it: nothing else can cost less.
+/// assert_eq!(chosen.scored.iter().filter(|&&s| s).count(), 32);
 /// ```
 pub fn select(
     scene: &Scene<'_>,

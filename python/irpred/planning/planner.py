@@ -75,9 +75,11 @@ class Plan:
 
     ``trajectory`` (T, 4) world x, y, yaw, speed of the chosen candidate (step t at (t + 1) dt);
     ``candidate`` its index in ``candidates``, ``family`` which family it came from (``lattice`` or
-    ``prediction:k``); ``cost`` (C,) the objective's cost per candidate; ``scores`` the core's
-    :class:`~irpred.RiskScores`; ``prediction`` the predictor's output; ``forecast`` the agents that were
-    scored; ``timings_ms`` per stage (predict, build, score, select, total)."""
+    ``prediction:k``); ``cost`` (C,) the objective's cost per candidate (NaN where the candidate was not
+    scored); ``scores`` the core's :class:`~irpred.RiskScores` (``scores.scored`` marks the candidates
+    whose risks were computed, None when all were: ``Planner(score_all=...)``); ``prediction`` the
+    predictor's output; ``forecast`` the agents that were scored; ``timings_ms`` per stage (predict,
+    build, score, select, total)."""
 
     trajectory: np.ndarray
     candidate: int
