@@ -41,3 +41,5 @@ def test_bench_script_runs_end_to_end(tmp_path: Path) -> None:
         assert "same trajectories" in text and "rust on Frenetix's trajectories" in proc.stdout
     has_core = has_core_module()
     assert ("irpred._riskcore not built" in proc.stdout) != has_core
+    if has_core:  # the planner's own call on the recorded cycles, beside full scoring
+        assert "| planning/cycle_00 | " in text and "only_best (the planner's call)" in text

@@ -122,6 +122,9 @@ class EpisodeRecorder:
 
         cmap = plt.get_cmap("viridis")
         if frame.fan is not None and frame.fan_cost is not None:
+            if np.any(frame.fan_cost == -1.0):
+                ax.text(0.01, 0.01, "fan: viridis by cost, red lower validity, grey not scored (cannot be chosen)",
+                        transform=ax.transAxes, fontsize=6, color="0.35", va="bottom", ha="left", zorder=7)
             for path, c in zip(frame.fan, frame.fan_cost, strict=True):
                 if c == -1.0:  # not scored: drawn faint, under the scored ones
                     ax.plot(path[:, 0], path[:, 1], color="0.75", lw=0.4, alpha=0.4, zorder=1.5)
