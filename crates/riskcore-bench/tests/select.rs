@@ -11,7 +11,9 @@ use proptest::prelude::*;
 use riskcore::isa::Isa;
 use riskcore::select::{FIRST_BATCH, select_on};
 use riskcore::validity::{LEVEL_NOT_SCORED, LEVEL_RISK, LEVEL_VALID};
-use riskcore::{RiskConfig, RiskScores, Scene, Selection, score, select};
+use riskcore::{
+    ModeAggregation, ProbabilityMode, RiskConfig, RiskScores, Scene, Selection, score, select,
+};
 use riskcore_bench::fixtures::planning_fixtures;
 use riskcore_bench::workloads;
 use support::random_scene;
@@ -256,6 +258,54 @@ fn select_searches_past_the_first_batches_when_risk_dominates() {
     assert!(scored < c, "{scored} of {c} scored");
 }
 
+/// Regression guard for the jerk term in the speed bound: the best candidate is a jerky one far from
+/// a standing car (no risk; its cost is its jerk term), found only in the second batch, after 32
+/// smooth candidates that pass the car (their cost is their risk, above the jerky one's). A speed
+/// bound that overstated the jerk term (three times it) would stop before the jerky candidate.
+#[test]
+fn select_bounds_the_jerk_term_exactly() {
+    let (t, dt, n_smooth) = (20, 0.1, FIRST_BATCH);
+    let mut o = common::Owned::simple(1, t, 1, 1);
+    o.ego = ndarray::Array3::from_shape_fn((n_smooth + 1, t, 4), |(ci, s, k)| {
+        if ci < n_smooth {
+            [10.0 * dt * (s + 1) as f64, 0.05 * ci as f64, 0.0, 10.0][k]
+        } else {
+            // 10 m/s +- 0.5 alternating: |acceleration| 10 m/s², jerk 200 m/s³
+            let v = |q: usize| 10.0 + if q % 2 == 0 { 0.5 } else { -0.5 };
+            let x: f64 = (0..=s).map(|q| v(q) * dt).sum();
+            [x, 40.0, 0.0, v(s)][k]
+        }
+    });
+    standing_car(&mut o, [10.0, 2.5], t);
+    let base = RiskConfig {
+        desired_speed: Some(10.0),
+        w_speed: 1.0,
+        max_acceptable_risk: 100.0,
+        ..RiskConfig::default()
+    };
+    let smooth = score(&o.scene(), &base, Some(1)).unwrap();
+    let least_risky = smooth.cost[..n_smooth]
+        .iter()
+        .fold(f64::INFINITY, |a, &b| a.min(b));
+    assert!(least_risky > 0.0, "the smooth candidates carry risk");
+    // The jerky candidate's mean squared jerk, then a weight that puts its cost at 0.6 of the
+    // least risky smooth one's.
+    let jerk_only = RiskConfig {
+        w_jerk: 1.0,
+        w_risk: 0.0,
+        w_speed: 0.0,
+        ..base
+    };
+    let msj = score(&o.scene(), &jerk_only, Some(1)).unwrap().cost[n_smooth];
+    let cfg = RiskConfig {
+        w_jerk: 0.6 * least_risky / msj,
+        ..base
+    };
+    let full = score(&o.scene(), &cfg, Some(1)).unwrap();
+    assert_eq!(full.best, n_smooth, "the jerky candidate wins");
+    check(&o.scene(), &cfg, "jerk");
+}
+
 /// A road boundary across some candidates' paths (level 2) and a lateral term along a reference.
 fn with_boundary_and_reference(o: &mut common::Owned, y: f64) {
     o.boundary = vec![Array2::from_shape_vec((2, 2), vec![-50.0, y, 80.0, y]).unwrap()];
@@ -269,8 +319,25 @@ proptest! {
     fn select_agrees_with_score_on_random_scenes(seed in any::<u64>(), c in 1usize..120,
             n in 0usize..4, m in 1usize..3, t in 3usize..25, v_des in 0.0f64..20.0,
             w_lat in 0.0f64..2.0, w_speed in 0.0f64..2.0, w_jerk in 0.0f64..0.01, w_risk in 0.0f64..50.0,
-            accept_exp in -3i32..3, boundary in proptest::option::of(-3.0f64..3.0)) {
+            accept_exp in -3i32..3, boundary in proptest::option::of(-3.0f64..3.0),
+            accel in -3.0f64..3.0, no_speed in any::<bool>(), etp in any::<bool>(),
+            top in any::<bool>()) {
         let mut o = random_scene(seed, c, n.max(1), m, t);
+        // Speeds that change along the candidate (the jerk term; every `accel` apart from 0 makes some
+        // candidates brake or speed up differently), given or derived from the positions.
+        let dt = o.dt;
+        let ego = o.ego.clone();
+        o.ego = ndarray::Array3::from_shape_fn((c, t, 4), |(ci, s, k)| {
+            let time = dt * (s + 1) as f64;
+            let a = accel * ((ci % 7) as f64 - 3.0) / 3.0;
+            let (v0, yaw) = (ego[[ci, 0, 3]], ego[[ci, 0, 2]]);
+            let d = v0 * time + 0.5 * a * time * time * time;
+            let (sn, cs) = yaw.sin_cos();
+            [d * cs, ego[[ci, 0, 1]] - v0 * dt * sn + d * sn, yaw, v0 + 1.5 * a * time * time][k]
+        });
+        if no_speed {
+            o.ego = o.ego.slice_move(ndarray::s![.., .., 0..3]);
+        }
         if n == 0 {
             // No agents: only the planner terms and the boundary count.
             o.means = o.means.slice_move(ndarray::s![0..0, .., .., ..]);
@@ -291,6 +358,8 @@ proptest! {
             w_jerk,
             w_risk,
             max_acceptable_risk: 10f64.powi(accept_exp),
+            probability_mode: if etp { ProbabilityMode::Etp } else { ProbabilityMode::Paper },
+            modes: if top { ModeAggregation::Top } else { ModeAggregation::Expected },
             ..RiskConfig::default()
         };
         check(&o.scene(), &cfg, "random");
