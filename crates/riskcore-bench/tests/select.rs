@@ -271,7 +271,7 @@ fn select_bounds_the_jerk_term_exactly() {
             [10.0 * dt * (s + 1) as f64, 0.05 * ci as f64, 0.0, 10.0][k]
         } else {
             // 10 m/s +- 0.5 alternating: |acceleration| 10 m/s², jerk 200 m/s³
-            let v = |q: usize| 10.0 + if q % 2 == 0 { 0.5 } else { -0.5 };
+            let v = |q: usize| 10.0 + if q.is_multiple_of(2) { 0.5 } else { -0.5 };
             let x: f64 = (0..=s).map(|q| v(q) * dt).sum();
             [x, 40.0, 0.0, v(s)][k]
         }
