@@ -283,13 +283,20 @@ pub fn ego_steps(scene: &Scene<'_>, dims: &Dims, c: usize) -> Vec<EgoStep> {
             .map(|s| EgoStep::new(e[[c, s, 0]], e[[c, s, 1]], e[[c, s, 2]], e[[c, s, 3]]))
             .collect()
     } else {
-        let xs: Vec<f64> = (0..t).map(|s| e[[c, s, 0]]).collect();
-        let ys: Vec<f64> = (0..t).map(|s| e[[c, s, 1]]).collect();
-        let v = derive_speed(&xs, &ys, scene.dt);
+        let v = derived_ego_speeds(scene, dims, c);
         (0..t)
-            .map(|s| EgoStep::new(xs[s], ys[s], e[[c, s, 2]], v[s]))
+            .map(|s| EgoStep::new(e[[c, s, 0]], e[[c, s, 1]], e[[c, s, 2]], v[s]))
             .collect()
     }
+}
+
+/// Candidate c's speeds implied by its positions (a scene without a speed column): the speeds its
+/// [`ego_steps`] carry then.
+pub fn derived_ego_speeds(scene: &Scene<'_>, dims: &Dims, c: usize) -> Vec<f64> {
+    let e = &scene.ego_states;
+    let xs: Vec<f64> = (0..dims.n_steps).map(|s| e[[c, s, 0]]).collect();
+    let ys: Vec<f64> = (0..dims.n_steps).map(|s| e[[c, s, 1]]).collect();
+    derive_speed(&xs, &ys, scene.dt)
 }
 
 /// The bounding box [min x, min y, max x, max y] of the ego centres.

@@ -36,8 +36,7 @@ use crate::costs::speed_terms;
 use crate::error::RiskError;
 use crate::input::Scene;
 use crate::isa::Isa;
-use crate::kinematics::derive_speed;
-use crate::risk::{GROUP, GroupScratch, WorkCounts, ego_steps};
+use crate::risk::{GROUP, GroupScratch, WorkCounts, derived_ego_speeds, ego_steps};
 use crate::score::{
     Call, CandidateResult, CandidateTerms, RiskScores, candidate_terms, lay_out, score_group,
     with_call,
@@ -137,10 +136,10 @@ pub fn select_on(
         });
         let order = ascending(&bounds, (0..search.c).collect());
         search.run(pool, &order, &bounds, true)?;
-        // Phase 2, only when no candidate passed the risk-free checks (every candidate's terms are
-        // known then: phase 1 ran to its end): the search among the highest risk-free level, by
-        // planner terms.
-        if search.best.is_none() && !search.any_open {
+        // Phase 2, only when no candidate passed the risk-free checks (without a best, phase 1 ran
+        // to its end, so every candidate's terms are known): the search among the highest
+        // risk-free level, by planner terms.
+        if search.best.is_none() && search.terms.iter().all(|t| t.level.is_some()) {
             let top = search.terms.iter().filter_map(|t| t.level).max();
             let closed = (0..search.c)
                 .filter(|&i| search.terms[i].level == top)
@@ -174,8 +173,6 @@ struct Search<'c, 'a, 's> {
     /// The best (cost, index) scored so far among the candidates that count (level 10 in phase
     /// 1, the closed level in phase 2).
     best: Option<(f64, usize)>,
-    /// Whether a candidate passed the risk-free checks.
-    any_open: bool,
 }
 
 impl<'c, 'a, 's> Search<'c, 'a, 's> {
@@ -188,7 +185,6 @@ impl<'c, 'a, 's> Search<'c, 'a, 's> {
             known: vec![false; c],
             results: (0..c).map(|_| None).collect(),
             best: None,
-            any_open: false,
         }
     }
 
@@ -238,7 +234,6 @@ impl<'c, 'a, 's> Search<'c, 'a, 's> {
                         && best.is_none_or(|b| may_beat((terms[k].planner, k), b))
                 })
                 .collect();
-            self.any_open |= batch.iter().any(|&k| terms[k].level.is_none());
             let groups: Vec<Vec<CandidateResult>> = pool.install(|| {
                 to_score
                     .par_chunks(GROUP)
@@ -260,8 +255,8 @@ impl<'c, 'a, 's> Search<'c, 'a, 's> {
 }
 
 /// Phase 1's bound of candidate `i`: the speed and jerk terms of its cost
-/// ([`crate::costs::speed_terms`]), from its speed column (or the speeds its positions imply, as
-/// [`ego_steps`] derives them), without the ego steps' trigonometry or any geometry.
+/// ([`crate::costs::speed_terms`]), from the speeds its [`ego_steps`] carry (its speed column, or
+/// [`derived_ego_speeds`]), without the ego steps' trigonometry or any geometry.
 fn speed_bound(call: &Call<'_, '_>, i: usize) -> f64 {
     let (scene, dims) = (call.scene, call.dims);
     let t = dims.n_steps;
@@ -269,9 +264,7 @@ fn speed_bound(call: &Call<'_, '_>, i: usize) -> f64 {
     if dims.ego_has_speed {
         speed_terms(t, |s| e[[i, s, 3]], scene.dt, call.config)
     } else {
-        let xs: Vec<f64> = (0..t).map(|s| e[[i, s, 0]]).collect();
-        let ys: Vec<f64> = (0..t).map(|s| e[[i, s, 1]]).collect();
-        let v = derive_speed(&xs, &ys, scene.dt);
+        let v = derived_ego_speeds(scene, dims, i);
         speed_terms(t, |s| v[s], scene.dt, call.config)
     }
 }

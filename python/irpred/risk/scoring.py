@@ -71,8 +71,8 @@ class Validity(enum.IntEnum):
     HITS_BOUNDARY = 2  # the ego box touches a road-boundary polyline
     RISK_TOO_HIGH = 3  # a risk above max_acceptable_risk
     VALID = 10
-    # score_candidates(only_best=True) proved, without its risks, that it cannot be the best: its
-    # planner terms alone (a lower bound of its cost) exceed the best cost, or a higher level exists
+    # score_candidates(only_best=True) proved, without its risks, that it cannot be the best: a lower
+    # bound of its cost (its speed and jerk terms, or all its planner terms) exceeds the best cost
     NOT_SCORED = -1
 
 
