@@ -54,6 +54,16 @@ def test_every_planner_drives_two_episodes(tmp_path: Path, capsys: pytest.Captur
     assert json.loads(out.read_text())["episodes"] == data["episodes"]
 
 
+def test_followers_option_reaches_the_planner_and_the_results(tmp_path: Path) -> None:
+    out = tmp_path / "f.json"
+    assert main(["drive", "--planner", "cv-risk", "--followers", "ignore", "--episodes", "1", "--seed", "3",
+                 "--max-duration", "1", "--lattice", "small", "--json", str(out), "--quiet", "--threads", "1"]) == 0
+    assert json.loads(out.read_text())["config"]["followers"] == "ignore"
+    cfg = DriveConfig(max_duration_s=1.0)
+    assert build_policy("cv-risk", cfg, lattice="small", ignore_followers=True).planner.ignore_followers
+    assert not build_policy("cv-risk", cfg, lattice="small").planner.ignore_followers
+
+
 def test_the_same_seed_gives_the_same_episode() -> None:
     cfg = DriveConfig(max_duration_s=4.0)
     env = make_drive_env(cfg)
@@ -142,6 +152,7 @@ def test_paired_comparison_counts_discordant_seeds_and_tests_them_exactly() -> N
     (["drive", "--env", "moon-v0"], "invalid choice"),
     (["drive", "--compare", "idm,warp"], "unknown planner"),
     (["drive", "--shard", "3/2"], "--shard"),
+    (["drive", "--followers", "maybe"], "invalid choice"),
 ])
 def test_drive_usage_errors_exit_2(argv: list[str], message: str, capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as info:

@@ -165,10 +165,11 @@ def _scene(agents: list[tuple[str, float, float, float, float, float, float]],
         origin=np.zeros(3), meta=SceneMeta(source="test", scenario_id="constructed", frame=0, accident=False))
 
 
-def _planner(**lattice: object) -> Planner:
+def _planner(ignore_followers: bool = False, **lattice: object) -> Planner:
     lat = LatticeConfig(**{"max_offset": 3.5, "n_offsets": 8, **lattice})  # type: ignore[arg-type]
     return Planner(ConstantVelocityPredictor(), lattice_config=lat,
-                   risk_config=planning_risk_config(desired_speed=8.0, lattice=lat), num_threads=1)
+                   risk_config=planning_risk_config(desired_speed=8.0, lattice=lat), num_threads=1,
+                   ignore_followers=ignore_followers)
 
 
 def test_planner_passes_a_stopped_car_through_the_free_lane() -> None:
@@ -194,6 +195,36 @@ def test_planner_lets_a_crossing_pedestrian_pass() -> None:
     assert gap.min() > 2.0, plan.summary()
     fast = _planner(max_offset=0.5, n_offsets=3, min_speed=8.0, n_speeds=1).plan(scene, STRAIGHT)
     assert plan.scores.risk_loss[plan.candidate] < fast.scores.risk_loss[fast.candidate]
+
+
+def test_followers_are_the_cars_behind_the_av_in_its_lane() -> None:
+    scene = _scene([("car", -15.0, 0.3, 0.1, 8.0, 5.0, 2.0),    # behind, in the lane: a follower
+                    ("car", -15.0, 3.5, 0.0, 8.0, 5.0, 2.0),    # behind, in the next lane
+                    ("car", -4.0, 0.0, 0.0, 8.0, 5.0, 2.0),     # overlapping the AV's length: not behind
+                    ("car", 15.0, 0.0, 0.0, 8.0, 5.0, 2.0),     # ahead
+                    ("car", -15.0, 0.0, np.pi, 8.0, 5.0, 2.0),  # behind, driving away
+                    ("car", -15.0, 0.0, 0.7, 8.0, 5.0, 2.0)])   # behind, 40 degrees off the heading
+    planner = _planner()
+    forecast = ConstantVelocityPredictor().predict([scene])[0].scorer_inputs(scene)
+    assert planner.followers(scene, forecast).tolist() == [True, False, False, False, False, False]
+    scene.history_mask[1, -1] = False  # not observed now: not known to follow
+    assert not planner.followers(scene, forecast)[0]
+
+
+def test_ignoring_followers_lets_the_planner_brake_for_a_blocked_lane() -> None:
+    # one lane, a car standing 30 m ahead, a car following 12 m behind at the AV's speed: the
+    # constant-velocity forecast drives the follower into every braking candidate
+    agents = [("car", 30.0, 0.0, 0.0, 0.0, 5.0, 2.0), ("car", -12.0, 0.0, 0.0, 8.0, 5.0, 2.0)]
+    scene = _scene(agents, edges=(-1.75, 1.75))
+    lattice = {"max_offset": 0.5, "n_offsets": 3}
+    plain = _planner(**lattice).plan(scene, STRAIGHT)
+    assert plain.scores.validity.max() < 10  # every candidate meets the follower's or the stopped car's box
+    plan = _planner(ignore_followers=True, **lattice).plan(scene, STRAIGHT)
+    assert 2 not in plan.forecast.index.tolist() and 1 in plan.forecast.index.tolist()
+    assert plan.scores.validity[plan.candidate] == 10, plan.summary()
+    assert plan.trajectory[:, 0].max() < 30.0 - 5.0  # stops short of the standing car
+    assert plan.trajectory[-1, 3] < 1.0
+    assert _planner(ignore_followers=True).with_options(score_all=True).ignore_followers
 
 
 def test_probability_objective_ranks_by_collision_probability() -> None:

@@ -10,7 +10,7 @@ from typing import Any
 
 from irpred.planning.highway import DRIVE_ENVS as ENV_NAMES
 from irpred.planning.lattice import DRIVE_LATTICE, LATTICE_PRESETS
-from irpred.planning.registry import DRIVE_CONSISTENCY, PLANNERS
+from irpred.planning.registry import DRIVE_CONSISTENCY, DRIVE_IGNORE_FOLLOWERS, PLANNERS
 
 PLANNER_NAMES = tuple(PLANNERS)
 
@@ -85,11 +85,12 @@ def run(args: argparse.Namespace) -> int:
               "shard": None if args.shard is None else f"{args.shard[0]}/{args.shard[1]}",
               "lattice": args.lattice, "checkpoint": args.checkpoint, "max_duration_s": args.max_duration,
               "consistency_weight": args.consistency, "score_all": args.score_all,
-              "traffic": "built-in benchmark (HighwayConfig defaults)"}
+              "followers": args.followers, "traffic": "built-in benchmark (HighwayConfig defaults)"}
     if not (args.consistency >= 0.0 and math.isfinite(args.consistency)):
         raise UsageError(f"--consistency must be finite and >= 0, got {args.consistency}")
     build = {"lattice": args.lattice, "checkpoint": args.checkpoint, "num_threads": args.threads,
-             "consistency_weight": args.consistency, "score_all": args.score_all}
+             "consistency_weight": args.consistency, "score_all": args.score_all,
+             "ignore_followers": args.followers == "ignore"}
     records = run_episodes(planners, args.env, seeds, out=args.json, config=config, progress=not args.quiet,
                            build=build, max_duration_s=args.max_duration, gif=args.gif)
     if args.json is not None:
@@ -128,6 +129,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--consistency", type=float, default=DRIVE_CONSISTENCY, metavar="W",
                    help="weight per metre of the plan-consistency term (mean distance to the previous plan); "
                         f"0 turns it off (default {DRIVE_CONSISTENCY})")
+    p.add_argument("--followers", choices=("score", "ignore"),
+                   default="ignore" if DRIVE_IGNORE_FOLLOWERS else "score",
+                   help="'ignore' leaves the cars that follow the AV in its lane out of the scoring "
+                        "(Planner(ignore_followers=True))")
     p.add_argument("--score-all", action="store_true",
                    help="score every candidate each cycle (by default the risk-planners score only those "
                         "that can be chosen: the same choice, faster; --gif then draws the rest faint)")

@@ -5,7 +5,8 @@
 1. ``predictor.predict(scene)`` — IR-Pred (multi-modal, per-step covariances) or any predictor with
    that interface (:class:`~irpred.planning.ConstantVelocityPredictor`);
 2. :meth:`~irpred.prediction.ScenePrediction.scorer_inputs` — the other agents' modes, covariances,
-   yaws, sizes, types and joint-mode probabilities;
+   yaws, sizes, types and joint-mode probabilities (without the agents that cannot reach any
+   candidate, and, with ``ignore_followers``, without the cars following the AV in its lane);
 3. the Frenet lattice along ``route`` plus, when the predictor predicts the AV, candidates around each
    of its K AV futures (the seed paper's risk-aware refinement of the predicted AV trajectory);
 4. :func:`irpred.score_candidates` (expected over modes, road edges of the scene's map as boundary);
@@ -35,13 +36,17 @@ from irpred.planning.lattice import (
 )
 from irpred.prediction import AgentForecast, ScenePrediction
 from irpred.risk import RiskConfig, RiskScores, score_candidates
-from irpred.scene import HISTORY_FEATURES, MAP_TYPES, Scene
+from irpred.scene import HISTORY_FEATURES, MAP_TYPES, Scene, wrap_angle
 
 __all__ = ["OBJECTIVES", "Plan", "Planner", "PredictorLike", "planning_risk_config"]
 
 OBJECTIVES: tuple[str, ...] = ("risk", "probability")
 _EDGE = MAP_TYPES.index("road_edge")
 _VX, _VY = HISTORY_FEATURES.index("vx"), HISTORY_FEATURES.index("vy")
+_X, _Y, _YAW = (HISTORY_FEATURES.index(f) for f in ("x", "y", "yaw"))
+_LENGTH, _WIDTH = HISTORY_FEATURES.index("length"), HISTORY_FEATURES.index("width")
+# A follower drives within this of the AV's heading (see Planner.followers).
+_FOLLOWER_HEADING = np.pi / 6
 # An agent whose every predicted mean stays this many standard deviations (plus both half-diagonals)
 # away from every candidate's reach cannot change any probability above the core's 1e-12 gate.
 _RELEVANCE_SIGMAS = 8.0
@@ -133,6 +138,15 @@ class Planner:
             to the next (a car that starts into a junction and then stops in a crossing lane); 0 turns
             it off. The named planners keep it off: at 0.05 it crashed more often on the tuning seeds
             (README, "The planner weights").
+        ignore_followers: leave out of the scoring the agents that follow the AV in its lane
+            (:meth:`followers`). The predictor forecasts each agent without the AV's plan, so a car
+            behind is predicted to drive on at its speed: every braking candidate then overlaps its
+            mean box (validity level 1) and carries the rear-end risk, and the planner cannot brake
+            for what lies ahead. A follower's own driver keeps its distance from the car in front
+            (and highway-env's IDM traffic brakes for it); planners with non-reactive predictions
+            commonly ignore the obstacles behind them in their lane for the same reason. The named
+            planners keep it off: on tuning seeds 0-299 it crashed less (13 against 17 episodes) but
+            waited longer and arrived less (256 against 261; README, "The planner weights").
         score_all: score every candidate. By default, when the cost the planner minimises is the
             core's own (``objective="risk"``, no consistency term), the core scores only the
             candidates that can be chosen (``score_candidates(only_best=True)``: the same choice, bit
@@ -145,7 +159,7 @@ class Planner:
                  seed_from_prediction: bool = True, probability_weight: float = 12.0,
                  ego_size: tuple[float, float] = (5.0, 2.0), max_agents: int = 32, prune_agents: bool = True,
                  score_stride: int = 2, min_mode_prob: float = 0.05, num_threads: int | None = None,
-                 consistency_weight: float = 0.0, score_all: bool = False) -> None:
+                 consistency_weight: float = 0.0, score_all: bool = False, ignore_followers: bool = False) -> None:
         if not hasattr(predictor, "predict"):
             raise PlanningError(f"predictor: needs a predict(scenes) method, got {type(predictor).__name__}")
         if objective not in OBJECTIVES:
@@ -173,6 +187,7 @@ class Planner:
             raise PlanningError(f"consistency_weight: must be finite and >= 0, got {consistency_weight}")
         self.consistency_weight = float(consistency_weight)
         self.score_all = bool(score_all)
+        self.ignore_followers = bool(ignore_followers)
         self._route_cache: tuple[Any, ReferencePath] | None = None
 
     # -- inputs
@@ -220,10 +235,26 @@ class Planner:
         crossed = np.split(np.abs(d) < 1.0, np.cumsum(sizes)[:-1])
         return [line for line, near in zip(lines, crossed, strict=True) if not near.any()]
 
-    def _relevant(self, forecast: AgentForecast, candidates: Candidates, ego: EgoState) -> AgentForecast:
+    def followers(self, scene: Scene, forecast: AgentForecast) -> np.ndarray:
+        """(N',) bool: the rows of ``forecast`` that follow the AV in its lane at the scene's current
+        step: entirely behind it (the centres at least half of both lengths apart along the AV's
+        heading), laterally within half of both widths (a car that would hit its rear if both drove
+        straight on) and heading within 30 degrees of it. Read from the scene's last observed states
+        (the AV frame), not from the predictions."""
+        rows = forecast.index
+        now = scene.history[rows, -1].astype(np.float64)
+        seen = scene.history_mask[rows, -1].astype(bool)
+        length, width = self.ego_size
+        behind = now[:, _X] <= -0.5 * (length + now[:, _LENGTH])
+        in_lane = np.abs(now[:, _Y]) <= 0.5 * (width + now[:, _WIDTH])
+        aligned = np.abs(wrap_angle(now[:, _YAW])) <= _FOLLOWER_HEADING
+        return seen & behind & in_lane & aligned
+
+    def _relevant(self, forecast: AgentForecast, candidates: Candidates, ego: EgoState,
+                  scene: Scene) -> AgentForecast:
         if len(forecast) == 0:
             return forecast
-        keep = np.ones(len(forecast), dtype=bool)
+        keep = ~self.followers(scene, forecast) if self.ignore_followers else np.ones(len(forecast), dtype=bool)
         if self.prune_agents:
             # (T, 2) the candidates' box per step (reduced over the contiguous (C, T, 4) array and then
             # sliced: the same values, 10x faster than reducing the strided (C, T, 2) view)
@@ -236,7 +267,7 @@ class Planner:
             dist = np.hypot(gap[..., 0], gap[..., 1])
             sigma = np.sqrt(np.maximum(np.trace(forecast.covariances, axis1=-2, axis2=-1), 0.0))
             reach = half_ego + half_agent[:, None, None] + _RELEVANCE_SIGMAS * sigma
-            keep = (dist <= reach).any(axis=(1, 2))
+            keep &= (dist <= reach).any(axis=(1, 2))
         rows = np.flatnonzero(keep)
         if len(rows) > self.max_agents:
             d0 = np.hypot(forecast.means[rows, 0, 0, 0] - ego.x, forecast.means[rows, 0, 0, 1] - ego.y)
@@ -264,7 +295,7 @@ class Planner:
         seeds = self.seed_from_prediction and prediction.valid[0] and self._predicts_av(prediction)
         candidates = planning_candidates(reference, ego, lattice, prediction.av_futures() if seeds else None,
                                          num_threads=self.num_threads)
-        forecast = self._relevant(prediction.scorer_inputs(scene), candidates, ego)
+        forecast = self._relevant(prediction.scorer_inputs(scene), candidates, ego, scene)
         t2 = time.perf_counter()
         scores = self._score(candidates, forecast, scene, reference)
         t3 = time.perf_counter()
@@ -352,7 +383,8 @@ class Planner:
             seed_from_prediction=self.seed_from_prediction, probability_weight=self.probability_weight,
             ego_size=self.ego_size, max_agents=self.max_agents, prune_agents=self.prune_agents,
             score_stride=self.score_stride, min_mode_prob=self.min_mode_prob, num_threads=self.num_threads,
-            consistency_weight=self.consistency_weight, score_all=self.score_all)
+            consistency_weight=self.consistency_weight, score_all=self.score_all,
+            ignore_followers=self.ignore_followers)
         args.update(changes)
         return Planner(**args)
 

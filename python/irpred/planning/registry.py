@@ -16,11 +16,15 @@ from irpred.planning.lattice import DRIVE_LATTICE, LatticeConfig, PlanningError
 from irpred.planning.planner import Planner, planning_risk_config
 from irpred.planning.predictors import ConstantVelocityPredictor
 
-__all__ = ["DRIVE_CONSISTENCY", "PLANNERS", "build_planner", "build_policy"]
+__all__ = ["DRIVE_CONSISTENCY", "DRIVE_IGNORE_FOLLOWERS", "PLANNERS", "build_planner", "build_policy"]
 
 # The plan-consistency weight the named lattice planners use (Planner.consistency_weight, per metre of
 # mean distance to the previous cycle's plan).
 DRIVE_CONSISTENCY = 0.0
+# Whether the named lattice planners leave the cars that follow the AV in its lane out of the scoring
+# (Planner.ignore_followers). Off: on tuning seeds 0-299 it gave 13 crashes and 256 arrivals against 17 and
+# 261 without it (the rule written down before the run asked for more arrivals; README, "The planner weights").
+DRIVE_IGNORE_FOLLOWERS = False
 
 PLANNERS: dict[str, str] = {
     "idm": "highway-env's own AV (IDM lane speed, no planner)",
@@ -48,7 +52,8 @@ def _predictor(name: str, checkpoint: str) -> Any:
 def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpoint: str = "reference",
                   lattice: str | LatticeConfig = DRIVE_LATTICE, num_threads: int | None = None,
                   predictor: Any = None, consistency_weight: float = DRIVE_CONSISTENCY,
-                  score_all: bool = False, **risk_overrides: Any) -> Planner:
+                  score_all: bool = False, ignore_followers: bool = DRIVE_IGNORE_FOLLOWERS,
+                  **risk_overrides: Any) -> Planner:
     """The :class:`Planner` behind planner ``name`` (not for the rule policies)."""
     if name not in PLANNERS:
         raise PlanningError(f"planner: unknown name {name!r} (known: {', '.join(PLANNERS)})")
@@ -62,7 +67,8 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
     objective = "probability" if name == "irpred-prob" else "risk"
     return Planner(predictor if predictor is not None else _predictor(name, checkpoint), risk_config=risk,
                    lattice_config=lat, objective=objective, num_threads=num_threads,
-                   consistency_weight=consistency_weight, score_all=score_all)
+                   consistency_weight=consistency_weight, score_all=score_all,
+                   ignore_followers=ignore_followers)
 
 
 def build_policy(name: str, drive_config: DriveConfig | None = None, **kwargs: Any) -> Any:
