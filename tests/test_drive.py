@@ -64,6 +64,35 @@ def test_followers_option_reaches_the_planner_and_the_results(tmp_path: Path) ->
     assert not build_policy("cv-risk", cfg, lattice="small").planner.ignore_followers
 
 
+def test_trace_records_every_planning_cycle(tmp_path: Path) -> None:
+    trace = tmp_path / "trace.jsonl"
+    argv = ["drive", "--compare", "idm,cv-risk", "--episodes", "1", "--seed", "3", "--max-duration", "1",
+            "--lattice", "small", "--trace", str(trace), "--quiet", "--threads", "1", "--score-all"]
+    assert main(argv) == 0
+    rows = [json.loads(line) for line in trace.read_text().splitlines()]
+    assert len(rows) == 10 and {r["planner"] for r in rows} == {"cv-risk"}  # idm has no plans
+    assert [r["t"] for r in rows] == pytest.approx([0.1 * k for k in range(10)])
+    for r in rows:
+        assert set(r) == {"seed", "planner", "t", "speed", "chosen", "stop", "levels", "agents", "timings_ms"}
+        assert r["seed"] == 3 and r["speed"] >= 0
+        chosen, stop = r["chosen"], r["stop"]
+        assert chosen["validity"] == max(int(k) for k in r["levels"]) and chosen["cost"] is not None
+        # every candidate scored: the best of the lowest end speed exists and costs no less than the choice
+        assert stop is not None and stop["end_speed"] == 0.0
+        assert stop["validity"] < chosen["validity"] or stop["cost"] >= chosen["cost"]
+        assert "-1" not in r["levels"] and all(a["slot"] > 0 for a in r["agents"])
+    # episodes resumed from a results file are not traced twice
+    out = tmp_path / "r.json"
+    again = ["drive", "--planner", "cv-risk", "--episodes", "1", "--seed", "3", "--max-duration", "1",
+             "--lattice", "small", "--json", str(out), "--trace", str(tmp_path / "t2.jsonl"), "--quiet",
+             "--threads", "1"]
+    assert main(again) == 0 and main(again) == 0
+    rows = [json.loads(line) for line in (tmp_path / "t2.jsonl").read_text().splitlines()]
+    assert len(rows) == 10
+    # scoring only the candidates that can be chosen: a stop entry is a scored candidate or none
+    assert all(r["stop"] is None or r["stop"]["cost"] is not None for r in rows)
+
+
 def test_the_same_seed_gives_the_same_episode() -> None:
     cfg = DriveConfig(max_duration_s=4.0)
     env = make_drive_env(cfg)

@@ -92,11 +92,13 @@ def run(args: argparse.Namespace) -> int:
              "consistency_weight": args.consistency, "score_all": args.score_all,
              "ignore_followers": args.followers == "ignore"}
     records = run_episodes(planners, args.env, seeds, out=args.json, config=config, progress=not args.quiet,
-                           build=build, max_duration_s=args.max_duration, gif=args.gif)
+                           build=build, max_duration_s=args.max_duration, gif=args.gif, trace=args.trace)
     if args.json is not None:
         print(f"wrote {args.json}")
     if args.gif is not None:
         print(f"wrote {args.gif}")
+    if args.trace is not None:
+        print(f"appended the cycles to {args.trace}")
     ran = [r for r in records if r["planner"] in planners and r["seed"] in set(seeds)]
     summary = summarize(ran)
     _report(summary, args.json, args.out_dir, paired_comparisons(ran))
@@ -123,6 +125,10 @@ def register(subparsers: Any) -> None:
                    help="join result files (shards) into --json instead of driving")
     p.add_argument("--out-dir", type=Path, default=None, help="write table.md and comparison.png here")
     p.add_argument("--gif", type=Path, default=None, help="record the episode as a GIF (one planner, one episode)")
+    p.add_argument("--trace", type=Path, default=None, metavar="FILE",
+                   help="append one JSON line per planning cycle: the chosen candidate, the best of the "
+                        "lowest end speed (what stopping cost), candidates per validity level, the scored "
+                        "agents (with --score-all every candidate has a cost)")
     p.add_argument("--lattice", choices=tuple(LATTICE_PRESETS), default=DRIVE_LATTICE,
                    help="candidate-set size (default: %(default)s, the evaluated setting)")
     p.add_argument("--checkpoint", default="reference", help="IR-Pred checkpoint for the irpred-* planners")

@@ -185,9 +185,12 @@ def merge_results(paths: Sequence[Path]) -> tuple[dict[str, Any], list[dict[str,
 
 def run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *, out: Path | None = None,
                  config: dict[str, Any] | None = None, progress: bool = True, build: dict[str, Any] | None = None,
-                 max_duration_s: float = 30.0, gif: Path | None = None) -> list[dict[str, Any]]:
+                 max_duration_s: float = 30.0, gif: Path | None = None,
+                 trace: Path | None = None) -> list[dict[str, Any]]:
     """Run every planner on every seed (resuming from ``out`` if it exists) and return the records.
-    The file is rewritten after every episode, so an interrupted run continues where it stopped."""
+    The file is rewritten after every episode, so an interrupted run continues where it stopped.
+    ``trace``: append every episode's per-cycle decision records to this JSON Lines file when the
+    episode ends (:mod:`irpred.planning.trace`; episodes resumed from ``out`` are not traced again)."""
     from tqdm import tqdm
 
     from irpred.planning.highway import DriveConfig, make_drive_env, run_episode
@@ -215,10 +218,23 @@ def run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *, 
             from irpred.planning.render import EpisodeRecorder
 
             recorder = EpisodeRecorder()
+        tracer = None
+        if trace is not None:
+            from irpred.planning.trace import EpisodeTracer
+
+            tracer = EpisodeTracer(seed=int(seed), planner=planner, dt=cfg.dt)
+        hooks = [h.on_step for h in (recorder, tracer) if h is not None]
+
+        def on_step(env: Any, policy: Any, hooks: list[Any] = hooks) -> None:
+            for hook in hooks:
+                hook(env, policy)
+
         result = run_episode(env, policy, int(seed), planner_name=planner, drive_config=cfg,
-                             on_step=None if recorder is None else recorder.on_step)
+                             on_step=on_step if hooks else None)
         if recorder is not None and gif is not None:
             recorder.write_gif(gif, title=f"{planner} on {env_id}, seed {seed}")
+        if tracer is not None and trace is not None:
+            tracer.write(trace)
         records.append(result.to_json())
         if out is not None:
             write_results(out, config or {}, records)
