@@ -16,17 +16,20 @@ SEED=${SEED:-1000}
 LATTICE=${LATTICE:-small}
 CONSISTENCY=${CONSISTENCY:-}   # --consistency W when set (the registry default otherwise)
 FOLLOWERS=${FOLLOWERS:-}       # --followers score|ignore when set (the registry default otherwise)
+RISK=${RISK:-}                 # space-separated KEY=VALUE RiskConfig overrides, each passed as --risk KEY=VALUE
 PLANNERS=${PLANNERS:-idm,yield,cv-risk,irpred-prob,irpred-risk}
 OUT=${OUT:-runs/drive}
 SHARDS=${SHARDS:-2}
 mkdir -p "$OUT"
 export IRPRED_NUM_THREADS=1
+risk_args=()
+for kv in $RISK; do risk_args+=(--risk "$kv"); done
 files=()
 for ((i = 0; i < SHARDS; i++)); do
     f="$OUT/$ENV.shard$i.json"
     files+=("$f")
     nice -n 5 "$IRPRED" drive --compare "$PLANNERS" --env "$ENV" --episodes "$EPISODES" --seed "$SEED" \
-        --lattice "$LATTICE" ${CONSISTENCY:+--consistency "$CONSISTENCY"} ${FOLLOWERS:+--followers "$FOLLOWERS"} --shard "$i/$SHARDS" --json "$f" --quiet > "$OUT/$ENV.shard$i.log" 2>&1 &
+        --lattice "$LATTICE" ${CONSISTENCY:+--consistency "$CONSISTENCY"} ${FOLLOWERS:+--followers "$FOLLOWERS"} ${risk_args[@]+"${risk_args[@]}"} --shard "$i/$SHARDS" --json "$f" --quiet > "$OUT/$ENV.shard$i.log" 2>&1 &
 done
 wait
 "$IRPRED" drive --merge "${files[@]}" --json "$OUT/$ENV.json" --out-dir "$OUT/$ENV"

@@ -64,6 +64,18 @@ def test_followers_option_reaches_the_planner_and_the_results(tmp_path: Path) ->
     assert not build_policy("cv-risk", cfg, lattice="small").planner.ignore_followers
 
 
+def test_risk_overrides_reach_the_planners_and_the_results(tmp_path: Path) -> None:
+    out = tmp_path / "r.json"
+    assert main(["drive", "--compare", "idm,cv-risk", "--risk", "w_jerk=0.0005", "--risk", "combine=sum",
+                 "--episodes", "1", "--seed", "3", "--max-duration", "1", "--lattice", "small", "--json", str(out),
+                 "--quiet", "--threads", "1"]) == 0
+    assert json.loads(out.read_text())["config"]["risk_overrides"] == {"w_jerk": 0.0005, "combine": "sum"}
+    cfg = DriveConfig(max_duration_s=1.0)
+    planner = build_policy("cv-risk", cfg, lattice="small", w_jerk=0.0005).planner
+    assert planner.risk_config.w_jerk == 0.0005
+    assert build_policy("cv-risk", cfg, lattice="small").planner.risk_config.w_jerk == 0.002
+
+
 def test_trace_records_every_planning_cycle(tmp_path: Path) -> None:
     trace = tmp_path / "trace.jsonl"
     argv = ["drive", "--compare", "idm,cv-risk", "--episodes", "1", "--seed", "3", "--max-duration", "1",
@@ -195,6 +207,12 @@ def test_drive_bad_input_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert main(["drive", "--episodes", "0"]) == 2
     assert main(["drive", "--consistency", "-0.1"]) == 2
     assert "--consistency" in capsys.readouterr().err
+    for bad, says in ((["--risk", "w_jerk"], "KEY=VALUE"), (["--risk", "w_warp=1"], "unknown RiskConfig field"),
+                      (["--risk", "w_jerk=fast"], "expected a number"), (["--risk", "w_jerk=-1"], "w_jerk"),
+                      (["--risk", "etp_maximin_as_coded=maybe"], "true or false"),
+                      (["--risk", "desired_speed=3"], "drive configuration")):
+        assert main(["drive", *bad, "--episodes", "1"]) == 2
+        assert says in capsys.readouterr().err
     with pytest.raises(PlanningError, match="env"):
         DriveConfig(env_id="moon-v0")
     with pytest.raises(PlanningError, match="planner"):

@@ -34,6 +34,40 @@ def _planners(text: str) -> list[str]:
     return names
 
 
+def _risk_overrides(items: list[str]) -> dict[str, Any]:
+    """``--risk KEY=VALUE`` items -> RiskConfig overrides, each value parsed as its field's type (a bool
+    as true/false, a number as float, the rest as text); the planners' RiskConfig validates them."""
+    import dataclasses
+
+    from irpred.cli import UsageError
+    from irpred.risk.scoring import RiskConfig
+
+    defaults = {f.name: getattr(RiskConfig(), f.name) for f in dataclasses.fields(RiskConfig)}
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key, text = key.strip(), text.strip()
+        if not sep or not key or not text:
+            raise UsageError(f"--risk must read KEY=VALUE, got {item!r}")
+        if key not in defaults:
+            raise UsageError(f"--risk: unknown RiskConfig field {key!r}; known: {', '.join(sorted(defaults))}")
+        if key == "desired_speed":
+            raise UsageError("--risk desired_speed: the drive configuration sets it (the env's lane speed)")
+        default = defaults[key]
+        value: Any = text
+        if isinstance(default, bool):
+            if text.lower() not in ("true", "false"):
+                raise UsageError(f"--risk {key}: expected true or false, got {text!r}")
+            value = text.lower() == "true"
+        elif isinstance(default, (int, float)):
+            try:
+                value = float(text)
+            except ValueError:
+                raise UsageError(f"--risk {key}: expected a number, got {text!r}") from None
+        out[key] = value
+    return out
+
+
 def _report(summary: dict[str, Any], json_path: Path | None, out_dir: Path | None,
             paired: list[dict[str, Any]] | None = None) -> None:
     from irpred.planning.evaluate import bar_plot, markdown_table, paired_table
@@ -88,9 +122,18 @@ def run(args: argparse.Namespace) -> int:
               "followers": args.followers, "traffic": "built-in benchmark (HighwayConfig defaults)"}
     if not (args.consistency >= 0.0 and math.isfinite(args.consistency)):
         raise UsageError(f"--consistency must be finite and >= 0, got {args.consistency}")
+    risk = _risk_overrides(args.risk)
+    if risk:
+        from irpred.planning.planner import planning_risk_config
+
+        try:  # validated before any episode runs (the planners build the same RiskConfig)
+            planning_risk_config(**risk)
+        except (ValueError, TypeError) as err:
+            raise UsageError(f"--risk: {err}") from None
+        config["risk_overrides"] = risk
     build = {"lattice": args.lattice, "checkpoint": args.checkpoint, "num_threads": args.threads,
              "consistency_weight": args.consistency, "score_all": args.score_all,
-             "ignore_followers": args.followers == "ignore"}
+             "ignore_followers": args.followers == "ignore", **risk}
     records = run_episodes(planners, args.env, seeds, out=args.json, config=config, progress=not args.quiet,
                            build=build, max_duration_s=args.max_duration, gif=args.gif, trace=args.trace)
     if args.json is not None:
@@ -139,6 +182,9 @@ def register(subparsers: Any) -> None:
                    default="ignore" if DRIVE_IGNORE_FOLLOWERS else "score",
                    help="'ignore' leaves the cars that follow the AV in its lane out of the scoring "
                         "(Planner(ignore_followers=True))")
+    p.add_argument("--risk", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a field of the lattice planners' RiskConfig (planning_risk_config), e.g. "
+                        "--risk w_jerk=0.0005; repeatable; recorded in the JSON config as risk_overrides")
     p.add_argument("--score-all", action="store_true",
                    help="score every candidate each cycle (by default the risk-planners score only those "
                         "that can be chosen: the same choice, faster; --gif then draws the rest faint)")
