@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -37,8 +38,6 @@ def _planners(text: str) -> list[str]:
 def _risk_overrides(items: list[str]) -> dict[str, Any]:
     """``--risk KEY=VALUE`` items -> RiskConfig overrides, each value parsed as its field's type (a bool
     as true/false, a number as float, the rest as text); the planners' RiskConfig validates them."""
-    import dataclasses
-
     from irpred.cli import UsageError
     from irpred.risk.scoring import RiskConfig
 
@@ -122,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
               "followers": args.followers, "traffic": "built-in benchmark (HighwayConfig defaults)"}
     if not (args.consistency >= 0.0 and math.isfinite(args.consistency)):
         raise UsageError(f"--consistency must be finite and >= 0, got {args.consistency}")
-    risk = _risk_overrides(args.risk)
+    risk = _risk_overrides(args.risk or [])
     if risk:
         from irpred.planning.planner import planning_risk_config
 
@@ -182,7 +181,7 @@ def register(subparsers: Any) -> None:
                    default="ignore" if DRIVE_IGNORE_FOLLOWERS else "score",
                    help="'ignore' leaves the cars that follow the AV in its lane out of the scoring "
                         "(Planner(ignore_followers=True))")
-    p.add_argument("--risk", action="append", default=[], metavar="KEY=VALUE",
+    p.add_argument("--risk", action="append", default=None, metavar="KEY=VALUE",
                    help="override a field of the lattice planners' RiskConfig (planning_risk_config), e.g. "
                         "--risk w_jerk=0.0005; repeatable; recorded in the JSON config as risk_overrides")
     p.add_argument("--score-all", action="store_true",
