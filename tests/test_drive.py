@@ -19,7 +19,15 @@ from irpred.planning.evaluate import (
     summarize,
     wilson_interval,
 )
-from irpred.planning.highway import DriveConfig, crash_harm, make_drive_env, route_polyline, run_episode
+from irpred.planning.highway import (
+    DriveConfig,
+    _crossings,
+    conflict_zones,
+    crash_harm,
+    make_drive_env,
+    route_polyline,
+    run_episode,
+)
 from irpred.planning.lattice import PlanningError
 from irpred.planning.registry import PLANNERS, build_policy
 
@@ -62,6 +70,51 @@ def test_followers_option_reaches_the_planner_and_the_results(tmp_path: Path) ->
     cfg = DriveConfig(max_duration_s=1.0)
     assert build_policy("cv-risk", cfg, lattice="small", ignore_followers=True).planner.ignore_followers
     assert not build_policy("cv-risk", cfg, lattice="small").planner.ignore_followers
+
+
+def test_keep_clear_option_reaches_the_planner_and_the_results(tmp_path: Path) -> None:
+    out = tmp_path / "k.json"
+    assert main(["drive", "--planner", "cv-risk", "--keep-clear", "on", "--episodes", "1", "--seed", "3",
+                 "--max-duration", "1", "--lattice", "small", "--json", str(out), "--quiet", "--threads", "1"]) == 0
+    assert json.loads(out.read_text())["config"]["keep_clear"] is True
+    cfg = DriveConfig(max_duration_s=1.0)
+    policy = build_policy("cv-risk", cfg, lattice="small", keep_clear=True)
+    env = make_drive_env(cfg)
+    run_episode(env, policy, 26, drive_config=cfg)  # seed 26: the AV's route goes straight through
+    assert policy.planner.keep_clear and len(policy._zones) == 1
+    assert not build_policy("cv-risk", cfg, lattice="small").planner.keep_clear
+
+
+def test_crossings_leave_out_lines_that_meet_at_their_ends() -> None:
+    horizontal = np.array([[0.0, 0.0], [10.0, 0.0]])
+    assert _crossings(horizontal, np.array([[4.0, -5.0], [4.0, 5.0]]), 1.0).tolist() == [[4.0, 0.0]]
+    assert len(_crossings(horizontal, np.array([[10.0, 0.0], [10.0, 5.0]]), 1.0)) == 0  # meets at an end
+    assert len(_crossings(horizontal, np.array([[0.5, -5.0], [0.5, 5.0]]), 1.0)) == 0  # within 1 m of an end
+    assert len(_crossings(horizontal, np.array([[0.0, 1.0], [10.0, 1.0]]), 1.0)) == 0  # parallel
+
+
+def test_conflict_zones_are_the_junction_where_other_lanes_cross_the_route() -> None:
+    env = make_drive_env(DriveConfig())
+    lanes = {}
+    for seed in (26, 15, 0):  # the ego's route goes straight on, turns left, turns right
+        env.reset(seed=seed)
+        route = env.vehicle.route
+        lanes[seed] = route[1][1]
+        net = env.road.network
+        entry = net.get_lane((route[0][0], route[0][1], 0)).length  # the junction starts where the approach ends
+        exit_ = entry + net.get_lane((route[1][0], route[1][1], 0)).length
+        zones = conflict_zones(env)
+        if seed == 0:
+            assert zones == []  # the right turn crosses no lane: it only merges into the exit
+            continue
+        assert len(zones) == 1
+        s0, s1 = zones[0]
+        assert entry - 1.0 < s0 < s1 < exit_ + 1.0 and s1 - s0 > 8.0, (seed, zones, entry, exit_)
+    assert lanes == {26: "il2", 15: "il1", 0: "il3"}
+    for name in ("roundabout-v0", "merge-v0"):  # lanes there merge and split; none crosses the route
+        other = make_drive_env(DriveConfig(env_id=name))
+        other.reset(seed=1000)
+        assert conflict_zones(other) == []
 
 
 def test_risk_overrides_reach_the_planners_and_the_results(tmp_path: Path) -> None:

@@ -227,6 +227,53 @@ def test_ignoring_followers_lets_the_planner_brake_for_a_blocked_lane() -> None:
     assert _planner(ignore_followers=True).with_options(score_all=True).ignore_followers
 
 
+def _ending_at(*x_end: float) -> Candidates:
+    """Straight candidates along y = 0 that end at ``x_end``."""
+    states = np.zeros((len(x_end), 50, 4))
+    for c, x in enumerate(x_end):
+        states[c, :, 0] = np.linspace(0.0, x, 50)
+    n = len(x_end)
+    return Candidates(states, np.zeros(n), np.zeros(n), np.ones(n), np.zeros(n, np.int64))
+
+
+def test_keep_clear_drops_the_candidates_that_end_in_a_zone_not_yet_left() -> None:
+    reference = ReferencePath(STRAIGHT)  # arc length s = x + 50
+    zone = [(70.0, 80.0)]  # x in [20, 30]
+    planner = _planner()
+    ends = _ending_at(15.0, 25.0, 40.0, 31.0)  # clear before, inside, clear after, the rear 1.5 m inside
+    before = EgoState(0.0, 0.0, 0.0, 8.0)
+    assert planner.clear_of(ends, reference, before, zone).tolist() == [0, 2]
+    inside = EgoState(24.0, 0.0, 0.0, 2.0)  # the AV is in the zone: only leaving it keeps it clear
+    assert planner.clear_of(ends, reference, inside, zone).tolist() == [0, 2]
+    past = EgoState(33.0, 0.0, 0.0, 8.0)  # its rear has left the zone: nothing to keep clear
+    assert planner.clear_of(ends, reference, past, zone).tolist() == [0, 1, 2, 3]
+    for bad in ([(80.0, 70.0)], [(np.nan, 80.0)], [(1.0, 2.0, 3.0)]):
+        with pytest.raises(PlanningError, match="keep_clear"):
+            planner.clear_of(ends, reference, before, bad)
+
+
+def test_keep_clear_planner_does_not_stop_in_the_box_unless_leaving_it_is_unsafe() -> None:
+    box = [(75.0, 95.0)]  # x in [25, 45]: where the unconstrained plan at 8 m/s ends (about 40 m on)
+    scene = _scene([], edges=(-1.75, 1.75))
+    lattice = {"max_offset": 0.0, "n_offsets": 1}
+    free = _planner(**lattice).plan(scene, STRAIGHT, keep_clear=box)  # keep_clear off: zones ignored
+    assert 25.0 - 2.5 < free.trajectory[-1, 0] < 45.0 + 2.5
+    kept = _planner(**lattice).with_options(keep_clear=True).plan(scene, STRAIGHT, keep_clear=box)
+    x_end = kept.trajectory[-1, 0]
+    assert x_end + 2.5 <= 25.0 or x_end - 2.5 >= 45.0, kept.summary()
+    assert kept.scores.validity[kept.candidate] == 10
+    # the AV stands in the box with a car stopped right after it: every candidate that leaves the box
+    # meets that car's box, so the planner stays (a valid plan) rather than drive into it
+    blocked = _scene([("car", 24.0, 0.0, 0.0, 0.0, 5.0, 2.0)], edges=(-1.75, 1.75), ego_speed=1.0)
+    inside = [(40.0, 70.0)]  # x in [-10, 20]: the AV at x = 0 is in it
+    stay = _planner(**lattice).with_options(keep_clear=True).plan(blocked, STRAIGHT, keep_clear=inside)
+    assert stay.scores.validity[stay.candidate] == 10, stay.summary()
+    assert stay.trajectory[:, 0].max() < 24.0 - 5.0
+    go = _planner(**lattice).with_options(keep_clear=True).plan(_scene([], edges=(-1.75, 1.75), ego_speed=1.0),
+                                                               STRAIGHT, keep_clear=inside)
+    assert go.trajectory[-1, 0] - 2.5 >= 20.0, go.summary()  # nothing in the way: it leaves the box
+
+
 def test_probability_objective_ranks_by_collision_probability() -> None:
     scene = _scene([("car", 25.0, 0.0, 0.0, 0.0, 5.0, 2.0)])
     planner = _planner().with_options(objective="probability")

@@ -11,7 +11,7 @@ from typing import Any
 
 from irpred.planning.highway import DRIVE_ENVS as ENV_NAMES
 from irpred.planning.lattice import DRIVE_LATTICE, LATTICE_PRESETS
-from irpred.planning.registry import DRIVE_CONSISTENCY, DRIVE_IGNORE_FOLLOWERS, PLANNERS
+from irpred.planning.registry import DRIVE_CONSISTENCY, DRIVE_IGNORE_FOLLOWERS, DRIVE_KEEP_CLEAR, PLANNERS
 
 PLANNER_NAMES = tuple(PLANNERS)
 
@@ -118,7 +118,8 @@ def run(args: argparse.Namespace) -> int:
               "shard": None if args.shard is None else f"{args.shard[0]}/{args.shard[1]}",
               "lattice": args.lattice, "checkpoint": args.checkpoint, "max_duration_s": args.max_duration,
               "consistency_weight": args.consistency, "score_all": args.score_all,
-              "followers": args.followers, "traffic": "built-in benchmark (HighwayConfig defaults)"}
+              "followers": args.followers, "keep_clear": args.keep_clear == "on",
+              "traffic": "built-in benchmark (HighwayConfig defaults)"}
     if not (args.consistency >= 0.0 and math.isfinite(args.consistency)):
         raise UsageError(f"--consistency must be finite and >= 0, got {args.consistency}")
     risk = _risk_overrides(args.risk or [])
@@ -132,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
         config["risk_overrides"] = risk
     build = {"lattice": args.lattice, "checkpoint": args.checkpoint, "num_threads": args.threads,
              "consistency_weight": args.consistency, "score_all": args.score_all,
-             "ignore_followers": args.followers == "ignore", **risk}
+             "ignore_followers": args.followers == "ignore", "keep_clear": args.keep_clear == "on", **risk}
     records = run_episodes(planners, args.env, seeds, out=args.json, config=config, progress=not args.quiet,
                            build=build, max_duration_s=args.max_duration, gif=args.gif, trace=args.trace)
     if args.json is not None:
@@ -149,12 +150,22 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+class _DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows an option's default in its help, except where there is none to show (None: the option
+    is off or its help says what happens without it)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        if action.default is None:
+            return action.help or ""
+        return super()._get_help_string(action) or ""
+
+
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "drive", help="drive highway-env in closed loop with a planner",
         description="Run seeded closed-loop highway-env episodes with the AV driven by a planner at 10 Hz "
                     "and the traffic by the simulator; write per-episode results as JSON.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        formatter_class=_DefaultsFormatter)
     p.add_argument("--planner", choices=PLANNER_NAMES, default="irpred-risk", help="the AV's planner")
     p.add_argument("--compare", type=_planners, default=None, metavar="LIST",
                    help="comma-separated planners (or 'all') run on the same seeds; writes a table and a plot")
@@ -176,11 +187,14 @@ def register(subparsers: Any) -> None:
     p.add_argument("--checkpoint", default="reference", help="IR-Pred checkpoint for the irpred-* planners")
     p.add_argument("--consistency", type=float, default=DRIVE_CONSISTENCY, metavar="W",
                    help="weight per metre of the plan-consistency term (mean distance to the previous plan); "
-                        f"0 turns it off (default {DRIVE_CONSISTENCY})")
+                        "0 turns it off")
     p.add_argument("--followers", choices=("score", "ignore"),
                    default="ignore" if DRIVE_IGNORE_FOLLOWERS else "score",
                    help="'ignore' leaves the cars that follow the AV in its lane out of the scoring "
                         "(Planner(ignore_followers=True))")
+    p.add_argument("--keep-clear", choices=("on", "off"), default="on" if DRIVE_KEEP_CLEAR else "off",
+                   help="'on' keeps the junction's conflict area clear: a plan that ends inside it is chosen "
+                        "only when no other is as valid (Planner(keep_clear=True); default: %(default)s)")
     p.add_argument("--risk", action="append", default=None, metavar="KEY=VALUE",
                    help="override a field of the lattice planners' RiskConfig (planning_risk_config), e.g. "
                         "--risk w_jerk=0.0005; repeatable; recorded in the JSON config as risk_overrides")

@@ -34,7 +34,7 @@ from irpred.planning.planner import Plan, Planner
 from irpred.planning.tracking import TrackerConfig, TrajectoryTracker
 from irpred.scene import AGENT_TYPES, Scene
 
-__all__ = ["DRIVE_ENVS", "DriveConfig", "EpisodeResult", "HighwayPlannerPolicy", "LiveSceneBuilder",
+__all__ = ["DRIVE_ENVS", "DriveConfig", "EpisodeResult", "HighwayPlannerPolicy", "LiveSceneBuilder", "conflict_zones",
            "crash_harm", "make_drive_env", "route_polyline", "run_episode"]
 
 DRIVE_ENVS: tuple[str, ...] = ("intersection-v0", "roundabout-v0", "merge-v0")
@@ -141,9 +141,9 @@ def make_drive_env(config: DriveConfig | str = "intersection-v0", *, continuous:
     return env
 
 
-def route_polyline(env: Any, spacing: float = 0.5) -> np.ndarray:
-    """The ego's reference route (K, 2) in the right-handed world frame: the centrelines of the lanes
-    of its route (the env's planned route, else the lanes ahead of its current lane)."""
+def _route_lanes(env: Any) -> list[tuple[str, str, int]]:
+    """The lane indices of the ego's route (the env's planned route, else the lanes ahead of its
+    current lane), each with a concrete lane number."""
     ego = env.vehicle
     network = env.road.network
     route = list(getattr(ego, "route", None) or [])
@@ -154,15 +154,85 @@ def route_polyline(env: Any, spacing: float = 0.5) -> np.ndarray:
             if nxt == route[-1] or nxt[:2] == route[-1][:2] or nxt in route:
                 break
             route.append(nxt)
+    return [(a, b, i if i is not None else 0) for a, b, i in route]
+
+
+def _centreline(lane: Any, spacing: float) -> np.ndarray:
+    """A lane's centreline (K, 2) in the right-handed world frame, a point every ``spacing`` metres."""
+    s = np.linspace(0.0, lane.length, max(2, int(np.ceil(lane.length / spacing)) + 1))
+    pts = np.array([lane.position(si, 0.0) for si in s], dtype=np.float64)
+    pts[:, 1] *= -1.0
+    return pts
+
+
+def route_polyline(env: Any, spacing: float = 0.5) -> np.ndarray:
+    """The ego's reference route (K, 2) in the right-handed world frame: the centrelines of the lanes
+    of its route (the env's planned route, else the lanes ahead of its current lane)."""
+    network = env.road.network
     points: list[np.ndarray] = []
-    for a, b, i in route:
-        lane = network.get_lane((a, b, i if i is not None else 0))
-        s = np.linspace(0.0, lane.length, max(2, int(np.ceil(lane.length / spacing)) + 1))
-        pts = np.array([lane.position(si, 0.0) for si in s])
+    for index in _route_lanes(env):
+        pts = _centreline(network.get_lane(index), spacing)
         points.append(pts if not points else pts[1:])
-    xy = np.concatenate(points)
-    xy[:, 1] *= -1.0
-    return xy
+    return np.concatenate(points)
+
+
+def _crossings(p: np.ndarray, q: np.ndarray, end_margin: float) -> np.ndarray:
+    """Points (M, 2) where polyline ``p`` crosses polyline ``q``, leaving out those within
+    ``end_margin`` metres (along either line) of either line's ends: lanes that merge or split meet
+    at their ends, and that is no crossing."""
+    a, b = p[:-1, None], p[1:, None]  # (P, 1, 2)
+    c, d = q[None, :-1], q[None, 1:]  # (1, Q, 2)
+    r, s = b - a, d - c
+
+    def cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+    denom = cross(r, s)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = cross(c - a, s) / denom
+        u = cross(c - a, r) / denom
+    hit = (np.abs(denom) > 1e-12) & (t >= 0) & (t <= 1) & (u >= 0) & (u <= 1)
+    if not hit.any():
+        return np.zeros((0, 2))
+    i, j = np.nonzero(hit)
+    arc_p = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(p, axis=0).T))])
+    arc_q = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(q, axis=0).T))])
+    sp = arc_p[i] + t[i, j] * (arc_p[i + 1] - arc_p[i])
+    sq = arc_q[j] + u[i, j] * (arc_q[j + 1] - arc_q[j])
+    inner = (sp > end_margin) & (sp < arc_p[-1] - end_margin) & (sq > end_margin) & (sq < arc_q[-1] - end_margin)
+    points = a[i, 0] + t[i, j, None] * r[i, 0]
+    return np.asarray(points[inner])
+
+
+def conflict_zones(env: Any, route: ReferencePath | None = None, *, spacing: float = 1.0,
+                   end_margin: float = 1.0) -> list[tuple[float, float]]:
+    """Arc-length intervals ``(s_start, s_end)`` of the ego's route (along ``route``, the ego's
+    :func:`route_polyline` by default) where another lane of the road network crosses it: the
+    junction's conflict area, which a car should not stop in (``Planner(keep_clear=True)``).
+
+    A route lane's zone runs from its first to its last crossing point, widened on each side by the
+    lane's width (half of it is the crossing lane's own width; the other half covers a crossing car
+    off its centreline and the corners of a turning ego); lanes that only merge into or split from
+    the route (meeting it at their ends, as at a roundabout's entries) give none. On intersection-v0
+    the straight and left-turn connectors through the junction have a zone, the right turn, the
+    approach and the exit lanes none."""
+    network = env.road.network
+    lanes = _route_lanes(env)
+    on_route = {(a, b) for a, b, _ in lanes}
+    others = [_centreline(lane, spacing) for a in network.graph for b in network.graph[a] if (a, b) not in on_route
+              for lane in network.graph[a][b]]
+    reference = route if route is not None else ReferencePath(route_polyline(env))
+    zones: list[tuple[float, float]] = []
+    for index in lanes:
+        lane = network.get_lane(index)
+        line = _centreline(lane, spacing)
+        found = [pts for q in others if len(pts := _crossings(line, q, end_margin))]
+        if not found:
+            continue
+        s, _ = reference.project(np.concatenate(found))
+        width = float(lane.width_at(0.0))
+        zones.append((float(s.min()) - width, float(s.max()) + width))
+    return zones
 
 
 # ------------------------------------------------------------------------------- live scenes
@@ -370,6 +440,7 @@ class HighwayPlannerPolicy:
         self._ego: Any = None
         self._builder: LiveSceneBuilder | None = None
         self._route: ReferencePath | None = None
+        self._zones: list[tuple[float, float]] = []
         self._last_accel = 0.0
         self.last_plan: Plan | None = None
         self.last_scene: Scene | None = None
@@ -380,6 +451,8 @@ class HighwayPlannerPolicy:
         self._ego = env.vehicle
         self._builder = LiveSceneBuilder(env)
         self._route = ReferencePath(route_polyline(env))
+        # the junction's conflict zones along the route, for a planner that keeps them clear
+        self._zones = conflict_zones(env, self._route) if self.planner.keep_clear else []
         self._last_accel = 0.0
         self.last_plan, self.last_scene = None, None  # the previous episode's plan is no plan to keep to
         self.tracker.reset()
@@ -404,7 +477,7 @@ class HighwayPlannerPolicy:
         previous = self.last_plan.trajectory if self.last_plan is not None else None
         plan = self.planner.plan(scene, self._route, ego_speed=float(ego.speed),
                                  ego_acceleration=float(np.clip(self._last_accel, -4.0, 4.0)),
-                                 ego_yaw=motion_direction(ego), previous=previous)
+                                 ego_yaw=motion_direction(ego), previous=previous, keep_clear=self._zones)
         accel, steer = self.tracker.action(float(ego.position[0]), float(-ego.position[1]), float(-ego.heading),
                                            float(ego.speed), plan.trajectory)
         self._last_accel = accel

@@ -235,6 +235,13 @@ class Candidates:
     def family_of(self, c: int) -> str:
         return self.family_names[int(self.family[c])]
 
+    def take(self, rows: npt.ArrayLike) -> Candidates:
+        """The candidates at ``rows`` (indices or a (C,) bool mask), in that order, with the same
+        family names."""
+        rows = np.asarray(rows)
+        return Candidates(states=self.states[rows], end_speed=self.end_speed[rows], end_offset=self.end_offset[rows],
+                          duration=self.duration[rows], family=self.family[rows], family_names=self.family_names)
+
     @staticmethod
     def concatenate(parts: list[Candidates]) -> Candidates:
         names: list[str] = []

@@ -10,7 +10,9 @@
 3. the Frenet lattice along ``route`` plus, when the predictor predicts the AV, candidates around each
    of its K AV futures (the seed paper's risk-aware refinement of the predicted AV trajectory);
 4. :func:`irpred.score_candidates` (expected over modes, road edges of the scene's map as boundary);
-5. the best candidate: minimum total cost among the highest validity level present.
+5. the best candidate: minimum total cost among the highest validity level present (with
+   ``keep_clear``, among the candidates that keep the junction's conflict area clear unless the others
+   reach a higher level).
 
 Objectives: ``"risk"`` (the full ethical risk, L_risk, plus the planner terms) or ``"probability"``
 (collision probability as the only risk term: the sum over agents of each agent's max-over-time
@@ -20,6 +22,7 @@ collision probability, as Frenetix-style planners do, plus the same planner term
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -35,7 +38,7 @@ from irpred.planning.lattice import (
     planning_candidates,
 )
 from irpred.prediction import AgentForecast, ScenePrediction
-from irpred.risk import RiskConfig, RiskScores, score_candidates
+from irpred.risk import RiskConfig, RiskScores, Validity, score_candidates
 from irpred.scene import HISTORY_FEATURES, MAP_TYPES, Scene, wrap_angle
 
 __all__ = ["OBJECTIVES", "Plan", "Planner", "PredictorLike", "planning_risk_config"]
@@ -147,6 +150,15 @@ class Planner:
             commonly ignore the obstacles behind them in their lane for the same reason. The named
             planners keep it off: on tuning seeds 0-299 it crashed less (13 against 17 episodes) but
             waited longer and arrived less (256 against 261; README, "The planner weights").
+        keep_clear: never plan to end inside the junction's conflict area: of the candidates, those
+            whose last state leaves the AV's footprint (its length along the route) overlapping a
+            conflict zone it has not left yet (passed to :meth:`plan` as ``keep_clear=``, arc length
+            intervals along the route, as :func:`irpred.planning.highway.conflict_zones` gives them)
+            are chosen only when no other candidate reaches as high a validity level (the others are
+            scored first; all of them only when the best of those is not valid). Before the zone this
+            is "do not enter the box unless you can leave it", inside it "leave it": a car that creeps
+            into a crossing lane or stops there blocks the crossing traffic and is hit standing. Off
+            by default.
         score_all: score every candidate. By default, when the cost the planner minimises is the
             core's own (``objective="risk"``, no consistency term), the core scores only the
             candidates that can be chosen (``score_candidates(only_best=True)``: the same choice, bit
@@ -159,7 +171,8 @@ class Planner:
                  seed_from_prediction: bool = True, probability_weight: float = 12.0,
                  ego_size: tuple[float, float] = (5.0, 2.0), max_agents: int = 32, prune_agents: bool = True,
                  score_stride: int = 2, min_mode_prob: float = 0.05, num_threads: int | None = None,
-                 consistency_weight: float = 0.0, score_all: bool = False, ignore_followers: bool = False) -> None:
+                 consistency_weight: float = 0.0, score_all: bool = False, ignore_followers: bool = False,
+                 keep_clear: bool = False) -> None:
         if not hasattr(predictor, "predict"):
             raise PlanningError(f"predictor: needs a predict(scenes) method, got {type(predictor).__name__}")
         if objective not in OBJECTIVES:
@@ -188,6 +201,7 @@ class Planner:
         self.consistency_weight = float(consistency_weight)
         self.score_all = bool(score_all)
         self.ignore_followers = bool(ignore_followers)
+        self.keep_clear = bool(keep_clear)
         self._route_cache: tuple[Any, ReferencePath] | None = None
 
     # -- inputs
@@ -278,12 +292,15 @@ class Planner:
 
     def plan(self, scene: Scene, route: Any, *, ego_speed: float | None = None,
              ego_acceleration: float = 0.0, ego_yaw: float | None = None,
-             previous: npt.ArrayLike | None = None) -> Plan:
+             previous: npt.ArrayLike | None = None,
+             keep_clear: Sequence[tuple[float, float]] | None = None) -> Plan:
         """One cycle for ``scene`` (its AV is the ego) along ``route`` ((K, 2) world polyline or a
         :class:`ReferencePath`). ``ego_speed`` overrides the speed read from the scene's history,
         ``ego_yaw`` the direction of motion (the scene's AV heading by default). ``previous``: the
         trajectory chosen one cycle (1 / ``replan_hz``) ago, (T', >= 2) world states, for the
-        consistency term (ignored when ``consistency_weight`` is 0)."""
+        consistency term (ignored when ``consistency_weight`` is 0). ``keep_clear``: the route's
+        conflict zones as (s_start, s_end) arc lengths along ``route`` (used when the planner's
+        ``keep_clear`` is on; see the class)."""
         if not isinstance(scene, Scene):
             raise PlanningError(f"scene: expected an irpred.Scene, got {type(scene).__name__}")
         t0 = time.perf_counter()
@@ -297,7 +314,23 @@ class Planner:
                                          num_threads=self.num_threads)
         forecast = self._relevant(prediction.scorer_inputs(scene), candidates, ego, scene)
         t2 = time.perf_counter()
-        scores = self._score(candidates, forecast, scene, reference)
+        if self.keep_clear and keep_clear:
+            clear = self.clear_of(candidates, reference, ego, keep_clear)
+            if 0 < len(clear) < len(candidates):
+                subset = candidates.take(clear)
+                scores = self._score(subset, forecast, scene, reference)
+                if int(scores.validity.max()) >= Validity.VALID:
+                    candidates = subset
+                else:  # the box-clearing candidates are all unsafe: fall back on every candidate if it does better
+                    everything = self._score(candidates, forecast, scene, reference)
+                    if int(everything.validity.max()) > int(scores.validity.max()):
+                        scores = everything
+                    else:
+                        candidates = subset
+            else:
+                scores = self._score(candidates, forecast, scene, reference)
+        else:
+            scores = self._score(candidates, forecast, scene, reference)
         t3 = time.perf_counter()
         cost = self._objective_cost(scores)
         if previous is not None and self.consistency_weight > 0.0:
@@ -309,6 +342,30 @@ class Planner:
         return Plan(trajectory=candidates.states[best].copy(), candidate=best, family=candidates.family_of(best),
                     candidates=candidates, cost=cost, scores=scores, prediction=prediction, forecast=forecast,
                     timings_ms=timings)
+
+    def clear_of(self, candidates: Candidates, reference: ReferencePath, ego: EgoState,
+                 zones: Sequence[tuple[float, float]]) -> npt.NDArray[np.int64]:
+        """The rows of ``candidates`` that keep the box clear (``keep_clear`` in the class): those
+        whose last state does not leave the AV's footprint (its length along the route) overlapping
+        a zone the AV has not left yet. ``zones``: (s_start, s_end) arc lengths along ``reference``."""
+        try:
+            z = np.asarray(zones, dtype=np.float64)
+        except (TypeError, ValueError):
+            z = np.full((1, 3), np.nan)  # ragged or not numbers: rejected below
+        if z.size == 0:
+            z = z.reshape(0, 2)
+        if z.ndim != 2 or z.shape[1] != 2 or not np.all(np.isfinite(z)) or np.any(z[:, 1] < z[:, 0]):
+            raise PlanningError(f"keep_clear: expected finite (s_start, s_end) intervals with s_start <= s_end, "
+                                f"got {zones!r}")
+        half = 0.5 * self.ego_size[0]
+        s_now, _ = reference.project(np.array([ego.x, ego.y]))
+        ahead = z[z[:, 1] > float(s_now) - half]  # the zones whose end the AV's rear has not passed
+        rows = np.arange(len(candidates))
+        if len(ahead) == 0 or len(candidates) == 0:
+            return rows
+        s_end, _ = reference.project(candidates.states[:, -1, :2])
+        inside = ((s_end[:, None] + half > ahead[None, :, 0]) & (s_end[:, None] - half < ahead[None, :, 1])).any(1)
+        return rows[~inside]
 
     def deviation(self, states: npt.ArrayLike, previous: npt.ArrayLike) -> np.ndarray:
         """Mean distance (C,) [m] between each candidate's positions ``states`` (C, T, >= 2) and the
@@ -384,7 +441,7 @@ class Planner:
             ego_size=self.ego_size, max_agents=self.max_agents, prune_agents=self.prune_agents,
             score_stride=self.score_stride, min_mode_prob=self.min_mode_prob, num_threads=self.num_threads,
             consistency_weight=self.consistency_weight, score_all=self.score_all,
-            ignore_followers=self.ignore_followers)
+            ignore_followers=self.ignore_followers, keep_clear=self.keep_clear)
         args.update(changes)
         return Planner(**args)
 

@@ -16,7 +16,8 @@ from irpred.planning.lattice import DRIVE_LATTICE, LatticeConfig, PlanningError
 from irpred.planning.planner import Planner, planning_risk_config
 from irpred.planning.predictors import ConstantVelocityPredictor
 
-__all__ = ["DRIVE_CONSISTENCY", "DRIVE_IGNORE_FOLLOWERS", "PLANNERS", "build_planner", "build_policy"]
+__all__ = ["DRIVE_CONSISTENCY", "DRIVE_IGNORE_FOLLOWERS", "DRIVE_KEEP_CLEAR", "PLANNERS", "build_planner",
+           "build_policy"]
 
 # The plan-consistency weight the named lattice planners use (Planner.consistency_weight, per metre of
 # mean distance to the previous cycle's plan).
@@ -25,6 +26,11 @@ DRIVE_CONSISTENCY = 0.0
 # (Planner.ignore_followers). Off: on tuning seeds 0-299 it gave 13 crashes and 256 arrivals against 17 and
 # 261 without it (the rule written down before the run asked for more arrivals; README, "The planner weights").
 DRIVE_IGNORE_FOLLOWERS = False
+# Whether the named lattice planners keep the junction's conflict area clear (Planner.keep_clear: a plan
+# that ends inside it only when no other is as valid). Off: on tuning seeds 0-299 it gave 19 crashes and 262
+# arrivals against 18 and 261 without it (the rule written down before the run asked for no more crashes;
+# README, "The planner weights").
+DRIVE_KEEP_CLEAR = False
 
 PLANNERS: dict[str, str] = {
     "idm": "highway-env's own AV (IDM lane speed, no planner)",
@@ -53,7 +59,7 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
                   lattice: str | LatticeConfig = DRIVE_LATTICE, num_threads: int | None = None,
                   predictor: Any = None, consistency_weight: float = DRIVE_CONSISTENCY,
                   score_all: bool = False, ignore_followers: bool = DRIVE_IGNORE_FOLLOWERS,
-                  **risk_overrides: Any) -> Planner:
+                  keep_clear: bool = DRIVE_KEEP_CLEAR, **risk_overrides: Any) -> Planner:
     """The :class:`Planner` behind planner ``name`` (not for the rule policies)."""
     if name not in PLANNERS:
         raise PlanningError(f"planner: unknown name {name!r} (known: {', '.join(PLANNERS)})")
@@ -68,7 +74,7 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
     return Planner(predictor if predictor is not None else _predictor(name, checkpoint), risk_config=risk,
                    lattice_config=lat, objective=objective, num_threads=num_threads,
                    consistency_weight=consistency_weight, score_all=score_all,
-                   ignore_followers=ignore_followers)
+                   ignore_followers=ignore_followers, keep_clear=keep_clear)
 
 
 def build_policy(name: str, drive_config: DriveConfig | None = None, **kwargs: Any) -> Any:
