@@ -82,6 +82,10 @@ def test_keep_clear_option_reaches_the_planner_and_the_results(tmp_path: Path) -
     env = make_drive_env(cfg)
     run_episode(env, policy, 26, drive_config=cfg)  # seed 26: the AV's route goes straight through
     assert policy.planner.keep_clear and len(policy._zones) == 1
+    builder = policy.scene_builder  # a scene's agent ids map back to the simulator's vehicles
+    assert builder is not None and builder.vehicles[0] is env.vehicle
+    scene = policy.last_scene
+    assert scene is not None and all(builder.vehicles[int(i)] in env.road.vehicles for i in scene.agent_id[:3])
     assert not build_policy("cv-risk", cfg, lattice="small").planner.keep_clear
 
 

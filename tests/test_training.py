@@ -78,7 +78,7 @@ def test_overfits_a_tiny_set() -> None:
     base = constant_velocity(batch["history"], batch["history_mask"], 50, 0.1)
     cv.update(base, torch.ones(4, 1), batch["future"], batch["future_mask"], pred.valid)
     ours, theirs = m.compute(), cv.compute()
-    assert float(terms.total) < 0.2 * first
+    assert float(terms.total.detach()) < 0.2 * first
     assert ours["min_ade_5s"] < 0.5, ours
     assert ours["min_ade_5s"] < 0.25 * theirs["ade_5s"], (ours, theirs)
     assert ours["lat_acc"] == 1.0 and ours["lon_acc"] == 1.0

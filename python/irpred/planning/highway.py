@@ -254,6 +254,12 @@ class LiveSceneBuilder:
         self._alive: list[Any] = []
         self._frames: list[dict[int, np.ndarray]] = []
 
+    @property
+    def vehicles(self) -> tuple[Any, ...]:
+        """The simulator's vehicles by track id (a scene's ``agent_id``), in the order first observed;
+        the AV is track 0."""
+        return tuple(self._alive)
+
     def observe(self) -> None:
         """Record the current frame (call once per step, before :meth:`scene`)."""
         env = self.env
@@ -462,6 +468,12 @@ class HighwayPlannerPolicy:
     @property
     def route(self) -> ReferencePath | None:
         return self._route
+
+    @property
+    def scene_builder(self) -> LiveSceneBuilder | None:
+        """The builder of this episode's scenes (its ``vehicles`` map a scene's ``agent_id`` back to
+        the simulator's vehicles); None before the first action."""
+        return self._builder
 
     def __call__(self, env: Any) -> np.ndarray:
         return self.act(env)
