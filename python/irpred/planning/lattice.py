@@ -329,8 +329,8 @@ def _grid_keep(jerk: FloatArray, config: LatticeConfig, drop_jerky: bool) -> npt
 def _selected(states: FloatArray, vv: FloatArray, dd: FloatArray, tt: FloatArray, family: npt.NDArray[np.int64],
               names: tuple[str, ...], keep: npt.NDArray[np.bool_]) -> Candidates:
     """The kept rows of built candidates (states and parameters row for row) as a :class:`Candidates`."""
-    return Candidates(states=states[keep], end_speed=vv[keep], end_offset=dd[keep], duration=tt[keep],
-                      family=family[keep], family_names=names)
+    return Candidates(states=states, end_speed=vv, end_offset=dd, duration=tt, family=family,
+                      family_names=names).take(keep)
 
 
 def grid_candidates(reference: ReferencePath, ego: EgoState, end_speeds: npt.ArrayLike, end_offsets: npt.ArrayLike,

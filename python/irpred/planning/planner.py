@@ -314,23 +314,7 @@ class Planner:
                                          num_threads=self.num_threads)
         forecast = self._relevant(prediction.scorer_inputs(scene), candidates, ego, scene)
         t2 = time.perf_counter()
-        if self.keep_clear and keep_clear:
-            clear = self.clear_of(candidates, reference, ego, keep_clear)
-            if 0 < len(clear) < len(candidates):
-                subset = candidates.take(clear)
-                scores = self._score(subset, forecast, scene, reference)
-                if int(scores.validity.max()) >= Validity.VALID:
-                    candidates = subset
-                else:  # the box-clearing candidates are all unsafe: fall back on every candidate if it does better
-                    everything = self._score(candidates, forecast, scene, reference)
-                    if int(everything.validity.max()) > int(scores.validity.max()):
-                        scores = everything
-                    else:
-                        candidates = subset
-            else:
-                scores = self._score(candidates, forecast, scene, reference)
-        else:
-            scores = self._score(candidates, forecast, scene, reference)
+        candidates, scores = self._score_keeping_clear(candidates, forecast, scene, reference, ego, keep_clear)
         t3 = time.perf_counter()
         cost = self._objective_cost(scores)
         if previous is not None and self.consistency_weight > 0.0:
@@ -342,6 +326,26 @@ class Planner:
         return Plan(trajectory=candidates.states[best].copy(), candidate=best, family=candidates.family_of(best),
                     candidates=candidates, cost=cost, scores=scores, prediction=prediction, forecast=forecast,
                     timings_ms=timings)
+
+    def _score_keeping_clear(self, candidates: Candidates, forecast: AgentForecast, scene: Scene,
+                             reference: ReferencePath, ego: EgoState,
+                             zones: Sequence[tuple[float, float]] | None) -> tuple[Candidates, RiskScores]:
+        """The candidates the choice is made among and their scores: all of them, or with
+        ``keep_clear`` and zones the box-clearing ones (:meth:`clear_of`) unless every candidate
+        together reaches a higher validity level than their best, which is checked only when that
+        best is not valid."""
+        if self.keep_clear and zones:
+            clear = self.clear_of(candidates, reference, ego, zones)
+            if 0 < len(clear) < len(candidates):
+                subset = candidates.take(clear)
+                scores = self._score(subset, forecast, scene, reference)
+                if int(scores.validity.max()) >= Validity.VALID:
+                    return subset, scores
+                everything = self._score(candidates, forecast, scene, reference)
+                if int(everything.validity.max()) > int(scores.validity.max()):
+                    return candidates, everything
+                return subset, scores
+        return candidates, self._score(candidates, forecast, scene, reference)
 
     def clear_of(self, candidates: Candidates, reference: ReferencePath, ego: EgoState,
                  zones: Sequence[tuple[float, float]]) -> npt.NDArray[np.int64]:
