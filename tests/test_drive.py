@@ -89,6 +89,20 @@ def test_keep_clear_option_reaches_the_planner_and_the_results(tmp_path: Path) -
     assert not build_policy("cv-risk", cfg, lattice="small").planner.keep_clear
 
 
+def test_start_accelerations_option_reaches_the_planner_and_the_results(tmp_path: Path) -> None:
+    out = tmp_path / "a.json"
+    assert main(["drive", "--planner", "cv-risk", "--start-accelerations=-3,0", "--episodes", "1", "--seed", "3",
+                 "--max-duration", "1", "--lattice", "small", "--json", str(out), "--quiet", "--threads", "1"]) == 0
+    assert json.loads(out.read_text())["config"]["start_accelerations"] == [-3.0, 0.0]
+    cfg = DriveConfig(max_duration_s=1.0)
+    policy = build_policy("cv-risk", cfg, lattice="small", start_accelerations=(-3.0, 0.0))
+    assert policy.planner.lattice_config.start_accelerations == (-3.0, 0.0)
+    run_episode(make_drive_env(cfg), policy, 3, drive_config=cfg)
+    plan = policy.last_plan
+    assert plan is not None and any(n.startswith("lattice:a0=") for n in plan.candidates.family_names)
+    assert build_policy("cv-risk", cfg, lattice="small").planner.lattice_config.start_accelerations == ()
+
+
 def test_crossings_leave_out_lines_that_meet_at_their_ends() -> None:
     horizontal = np.array([[0.0, 0.0], [10.0, 0.0]])
     assert _crossings(horizontal, np.array([[4.0, -5.0], [4.0, 5.0]]), 1.0).tolist() == [[4.0, 0.0]]
@@ -251,6 +265,8 @@ def test_paired_comparison_counts_discordant_seeds_and_tests_them_exactly() -> N
     (["drive", "--compare", "idm,warp"], "unknown planner"),
     (["drive", "--shard", "3/2"], "--shard"),
     (["drive", "--followers", "maybe"], "invalid choice"),
+    (["drive", "--start-accelerations", "fast"], "--start-accelerations"),
+    (["drive", "--start-accelerations=1,nan"], "finite"),
 ])
 def test_drive_usage_errors_exit_2(argv: list[str], message: str, capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as info:
@@ -267,7 +283,8 @@ def test_drive_bad_input_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[
     for bad, says in ((["--risk", "w_jerk"], "KEY=VALUE"), (["--risk", "w_warp=1"], "unknown RiskConfig field"),
                       (["--risk", "w_jerk=fast"], "expected a number"), (["--risk", "w_jerk=-1"], "w_jerk"),
                       (["--risk", "etp_maximin_as_coded=maybe"], "true or false"),
-                      (["--risk", "desired_speed=3"], "drive configuration")):
+                      (["--risk", "desired_speed=3"], "drive configuration"),
+                      (["--start-accelerations=-9"], "max_acceleration")):
         assert main(["drive", *bad, "--episodes", "1"]) == 2
         assert says in capsys.readouterr().err
     with pytest.raises(PlanningError, match="env"):

@@ -3,6 +3,8 @@ the tracker on highway-env's own vehicle model, the predictor -> scorer bridge, 
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -127,6 +129,35 @@ def test_planning_candidates_are_the_two_families_bit_for_bit() -> None:
     assert both.family_names == apart.family_names == ("lattice", "prediction:0")
     alone = planning_candidates(ref, ego, cfg)
     assert alone.states.tobytes() == frenet_lattice(ref, ego, cfg).states.tobytes()
+
+
+def test_start_accelerations_add_lattice_families_that_start_at_those_accelerations() -> None:
+    # Regression (session 18, tuning seed 2): a lattice that only inherits the current acceleration
+    # keeps accelerating at first even in a plan that brakes to a stop (a0 = +4 m/s^2: the first step
+    # still at +3.5); the further families start where they say.
+    ref = ReferencePath(STRAIGHT)
+    ego = EgoState(0.0, 0.0, 0.0, 10.0, 4.0)
+    plain = LatticeConfig.preset("small")
+    cfg = replace(plain, start_accelerations=(-3.0, 0.0, 4.02, 2.0, -3.0))  # 4.02: the current one; -3 again
+    assert cfg.size == 6 * plain.size
+    cand = frenet_lattice(ref, ego, cfg)
+    assert cand.family_names == ("lattice", "lattice:a0=-3", "lattice:a0=0", "lattice:a0=2")
+    first = (cand.states[:, 0, 3] - ego.speed) / cfg.dt
+    for code, a0 in enumerate((4.0, -3.0, 0.0, 2.0)):
+        mine = cand.family == code
+        assert mine.sum() > 100 and np.all(np.abs(first[mine] - a0) < 1.5), cand.family_names[code]
+        built = frenet_lattice(ref, replace(ego, acceleration=a0), plain)  # each family: the lattice from a0
+        assert cand.states[mine].tobytes() == built.states.tobytes()
+    # with the seeds: the inherited lattice and the seeded families first, as without further starts
+    futures = ref.to_cartesian(6.0 * (np.arange(50) + 1) * 0.1, np.zeros(50))[None]
+    both = planning_candidates(ref, ego, cfg, futures)
+    alone = planning_candidates(ref, ego, plain, futures)
+    assert both.family_names == ("lattice", "prediction:0", "lattice:a0=-3", "lattice:a0=0", "lattice:a0=2")
+    assert both.states[: len(alone)].tobytes() == alone.states.tobytes()
+    assert both.states[len(alone):].tobytes() == cand.states[cand.family > 0].tobytes()
+    for bad in ((9.0,), (np.nan,), ("fast",)):
+        with pytest.raises(PlanningError, match="start_accelerations"):
+            LatticeConfig(start_accelerations=bad)  # type: ignore[arg-type]
 
 
 # ------------------------------------------------------------------------------------ planner

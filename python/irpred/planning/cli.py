@@ -10,8 +10,15 @@ from pathlib import Path
 from typing import Any
 
 from irpred.planning.highway import DRIVE_ENVS as ENV_NAMES
-from irpred.planning.lattice import DRIVE_LATTICE, LATTICE_PRESETS
-from irpred.planning.registry import DRIVE_CONSISTENCY, DRIVE_IGNORE_FOLLOWERS, DRIVE_KEEP_CLEAR, PLANNERS
+from irpred.planning.highway import DriveConfig
+from irpred.planning.lattice import DRIVE_LATTICE, LATTICE_PRESETS, LatticeConfig, PlanningError
+from irpred.planning.registry import (
+    DRIVE_CONSISTENCY,
+    DRIVE_IGNORE_FOLLOWERS,
+    DRIVE_KEEP_CLEAR,
+    DRIVE_START_ACCELERATIONS,
+    PLANNERS,
+)
 
 PLANNER_NAMES = tuple(PLANNERS)
 
@@ -33,6 +40,24 @@ def _planners(text: str) -> list[str]:
     if bad or not names:
         raise argparse.ArgumentTypeError(f"unknown planner(s) {bad or [text]}; known: {', '.join(PLANNER_NAMES)}")
     return names
+
+
+def _accelerations(text: str) -> tuple[float, ...]:
+    """``--start-accelerations``: comma-separated finite numbers [m/s^2], or ``none``."""
+    if text.strip().lower() == "none":
+        return ()
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--start-accelerations must be comma-separated numbers or 'none', "
+                                         f"got {text!r}") from None
+    if not values or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"--start-accelerations must be finite numbers or 'none', got {text!r}")
+    return values
+
+
+def _format_accelerations(values: tuple[float, ...]) -> str:
+    return ",".join(f"{v:g}" for v in values) if values else "none"
 
 
 def _risk_overrides(items: list[str]) -> dict[str, Any]:
@@ -119,9 +144,15 @@ def run(args: argparse.Namespace) -> int:
               "lattice": args.lattice, "checkpoint": args.checkpoint, "max_duration_s": args.max_duration,
               "consistency_weight": args.consistency, "score_all": args.score_all,
               "followers": args.followers, "keep_clear": args.keep_clear == "on",
+              "start_accelerations": list(args.start_accelerations),
               "traffic": "built-in benchmark (HighwayConfig defaults)"}
     if not (args.consistency >= 0.0 and math.isfinite(args.consistency)):
         raise UsageError(f"--consistency must be finite and >= 0, got {args.consistency}")
+    try:  # the lattice's limits, as the planners build it (|a| within the env's braking range)
+        LatticeConfig.preset(args.lattice, max_acceleration=-DriveConfig().acceleration_range[0],
+                             start_accelerations=args.start_accelerations)
+    except PlanningError as err:
+        raise UsageError(f"--start-accelerations: {err}") from None
     risk = _risk_overrides(args.risk or [])
     if risk:
         from irpred.planning.planner import planning_risk_config
@@ -133,7 +164,8 @@ def run(args: argparse.Namespace) -> int:
         config["risk_overrides"] = risk
     build = {"lattice": args.lattice, "checkpoint": args.checkpoint, "num_threads": args.threads,
              "consistency_weight": args.consistency, "score_all": args.score_all,
-             "ignore_followers": args.followers == "ignore", "keep_clear": args.keep_clear == "on", **risk}
+             "ignore_followers": args.followers == "ignore", "keep_clear": args.keep_clear == "on",
+             "start_accelerations": args.start_accelerations, **risk}
     records = run_episodes(planners, args.env, seeds, out=args.json, config=config, progress=not args.quiet,
                            build=build, max_duration_s=args.max_duration, gif=args.gif, trace=args.trace)
     if args.json is not None:
@@ -195,6 +227,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--keep-clear", choices=("on", "off"), default="on" if DRIVE_KEEP_CLEAR else "off",
                    help="'on' keeps the junction's conflict area clear: a plan that ends inside it is chosen "
                         "only when no other is as valid (Planner(keep_clear=True); default: %(default)s)")
+    p.add_argument("--start-accelerations", type=_accelerations, metavar="LIST",
+                   default=_format_accelerations(DRIVE_START_ACCELERATIONS),
+                   help="comma-separated further start accelerations [m/s^2] of the lattice (built again "
+                        "from each, besides the AV's current one; LatticeConfig.start_accelerations), or "
+                        "'none' (a list that starts with a minus needs the = form: --start-accelerations=-3,0,2)")
     p.add_argument("--risk", action="append", default=None, metavar="KEY=VALUE",
                    help="override a field of the lattice planners' RiskConfig (planning_risk_config), e.g. "
                         "--risk w_jerk=0.0005; repeatable; recorded in the JSON config as risk_overrides")

@@ -14,7 +14,10 @@ Entry points:
   parameters and family.
 
 The longitudinal profile is a quartic in time from (v0, a0) to (v_end, 0) over the candidate's
-duration, then constant speed; the speed never goes below zero (a candidate that brakes to a stop
+duration, then constant speed. a0 is the AV's current acceleration and, with
+``LatticeConfig.start_accelerations``, also each of those values (a further copy of the lattice per
+value: a car that may change its acceleration at once, as highway-env's does, need not brake late
+because it was accelerating a moment ago); the speed never goes below zero (a candidate that brakes to a stop
 stays stopped). The lateral profile is a quintic in **arc length**, not in time, from the current
 offset and heading to the end offset with zero slope and curvature, so that a stopped or slow car does
 not slide sideways (the path stays drivable by a non-holonomic vehicle at any speed). Step t of a
@@ -140,8 +143,10 @@ class LatticeConfig:
     """The size and limits of the candidate set.
 
     The lattice is ``n_speeds`` end speeds in [min_speed, max_speed] x ``n_offsets`` end lateral
-    offsets in [-max_offset, max_offset] x ``durations`` (seconds to reach the end speed). The seeded
-    family adds, per predicted AV future, ``seed_speed_deltas`` x ``seed_offset_deltas`` x
+    offsets in [-max_offset, max_offset] x ``durations`` (seconds to reach the end speed), built from
+    the AV's current acceleration and once more from each of ``start_accelerations`` [m/s^2] (families
+    ``lattice:a0=<value>``; a value within 0.05 m/s^2 of the current acceleration adds nothing). The
+    seeded family adds, per predicted AV future, ``seed_speed_deltas`` x ``seed_offset_deltas`` x
     ``seed_durations`` candidates around it. Candidates that exceed ``max_jerk`` are dropped here;
     acceleration and curvature limits are passed to the risk core, whose validity level 0 marks them.
     """
@@ -162,6 +167,7 @@ class LatticeConfig:
     max_acceleration: float = 8.0  # [m/s^2] |a|: passed to RiskConfig.max_acceleration
     max_curvature: float = 0.25  # [1/m]: passed to RiskConfig.max_curvature (highway-env's ego turns at 0.2)
     max_jerk: float = 30.0  # [m/s^3] |da/dt| of the longitudinal profile; above it a candidate is dropped
+    start_accelerations: tuple[float, ...] = ()  # [m/s^2] further start accelerations of the lattice
 
     def __post_init__(self) -> None:
         ints = ("horizon_steps", "n_speeds", "n_offsets")
@@ -182,11 +188,21 @@ class LatticeConfig:
             raise PlanningError(f"LatticeConfig.durations must be positive seconds, got {self.durations}")
         if any(not np.isfinite(d) or d <= 0 for d in self.seed_durations):
             raise PlanningError(f"LatticeConfig.seed_durations must be positive seconds, got {self.seed_durations}")
+        try:
+            starts = tuple(float(a) for a in self.start_accelerations)
+        except (TypeError, ValueError):
+            raise PlanningError(f"LatticeConfig.start_accelerations must be numbers [m/s^2], got "
+                                f"{self.start_accelerations!r}") from None
+        if any(not np.isfinite(a) or abs(a) > self.max_acceleration for a in starts):
+            raise PlanningError(f"LatticeConfig.start_accelerations must be finite with |a| <= max_acceleration "
+                                f"({self.max_acceleration}), got {self.start_accelerations!r}")
+        object.__setattr__(self, "start_accelerations", starts)
 
     @property
     def size(self) -> int:
-        """The number of lattice candidates (before the seeded family and the jerk filter)."""
-        return self.n_speeds * self.n_offsets * len(self.durations)
+        """The number of lattice candidates (at most: before the seeded family, the jerk filter and
+        dropping start accelerations equal to the current one)."""
+        return self.n_speeds * self.n_offsets * len(self.durations) * (1 + len(self.start_accelerations))
 
     @classmethod
     def preset(cls, name: str, **overrides: Any) -> LatticeConfig:
@@ -276,6 +292,10 @@ class EgoState:
 #: cubic speed profile).
 _SUBSTEPS = 4
 
+#: [m/s^2] A start acceleration this close to the AV's current one adds no family of its own (its
+#: candidates would nearly repeat the inherited lattice's).
+_SAME_START = 0.05
+
 
 def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: FloatArray, duration: FloatArray,
            config: LatticeConfig, num_threads: int | None = None) -> tuple[FloatArray, FloatArray]:
@@ -351,12 +371,36 @@ def _lattice_axes(config: LatticeConfig) -> tuple[FloatArray, FloatArray]:
     return speeds, offsets
 
 
+def _start_families(reference: ReferencePath, ego: EgoState, config: LatticeConfig, grid: tuple[FloatArray, ...],
+                    num_threads: int | None) -> list[Candidates]:
+    """The lattice ``grid`` (end speeds, offsets, durations) built again from each of the config's
+    ``start_accelerations`` that differs from the AV's current one, family ``lattice:a0=<value>``
+    each; candidates over ``max_jerk`` are dropped, a family left empty is left out."""
+    parts: list[Candidates] = []
+    done = [float(ego.acceleration)]
+    vv, dd, tt = grid
+    for a0 in config.start_accelerations:
+        if min(abs(a0 - a) for a in done) <= _SAME_START:
+            continue
+        done.append(a0)
+        states, jerk = _build(reference, replace(ego, acceleration=a0), vv, dd, tt, config, num_threads)
+        keep = jerk <= config.max_jerk
+        if keep.any():
+            parts.append(_selected(states, vv, dd, tt, np.zeros(len(vv), dtype=np.int64), (f"lattice:a0={a0:g}",),
+                                   keep))
+    return parts
+
+
 def frenet_lattice(reference: ReferencePath, ego: EgoState, config: LatticeConfig | None = None, *,
                    num_threads: int | None = None) -> Candidates:
-    """The lattice of ``config`` from the current ego state along ``reference``."""
+    """The lattice of ``config`` from the current ego state along ``reference`` (with the further
+    start accelerations of ``config``, if any)."""
     config = config or LatticeConfig()
     speeds, offsets = _lattice_axes(config)
-    return grid_candidates(reference, ego, speeds, offsets, config.durations, config, num_threads=num_threads)
+    base = grid_candidates(reference, ego, speeds, offsets, config.durations, config, num_threads=num_threads)
+    extra = _start_families(reference, ego, config, _grid_parameters(speeds, offsets, config.durations),
+                            num_threads) if config.start_accelerations else []
+    return Candidates.concatenate([base, *extra]) if extra else base
 
 
 def _seed_parameters(reference: ReferencePath, futures: npt.ArrayLike, config: LatticeConfig
@@ -412,9 +456,10 @@ def seeded_candidates(reference: ReferencePath, ego: EgoState, futures: npt.Arra
 def planning_candidates(reference: ReferencePath, ego: EgoState, config: LatticeConfig | None = None,
                         futures: npt.ArrayLike | None = None, *, num_threads: int | None = None) -> Candidates:
     """The planner's candidate set: :func:`frenet_lattice` plus, with ``futures``,
-    :func:`seeded_candidates` around them, built in one pass (the same candidates, bit for bit, as
-    concatenating the two; one reference projection, one longitudinal table and one copy of the
-    kept states instead of two). ``num_threads``: threads of the build (as for scoring: the
+    :func:`seeded_candidates` around them (the same candidates, bit for bit, as concatenating the
+    two, except that the lattice's further start-acceleration families come last), the inherited
+    lattice and the seeds built in one pass (one reference projection, one longitudinal table and one
+    copy of the kept states instead of two). ``num_threads``: threads of the build (as for scoring: the
     argument, else ``IRPRED_NUM_THREADS``, else the CPU count)."""
     config = config or LatticeConfig()
     speeds, offsets = _lattice_axes(config)
@@ -433,4 +478,6 @@ def planning_candidates(reference: ReferencePath, ego: EgoState, config: Lattice
     # Candidates.concatenate of the two families would number them
     seeded = bool(keep[n:].any())
     family = np.concatenate([np.zeros(n, dtype=np.int64), fam + 1])
-    return _selected(states, vv, dd, tt, family, ("lattice",) + (names if seeded else ()), keep)
+    both = _selected(states, vv, dd, tt, family, ("lattice",) + (names if seeded else ()), keep)
+    extra = _start_families(reference, ego, config, (lv, ld, lt), num_threads) if config.start_accelerations else []
+    return Candidates.concatenate([both, *extra]) if extra else both

@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 from irpred.planning.highway import DriveConfig, HighwayPlannerPolicy, RulePolicy
@@ -16,8 +17,8 @@ from irpred.planning.lattice import DRIVE_LATTICE, LatticeConfig, PlanningError
 from irpred.planning.planner import Planner, planning_risk_config
 from irpred.planning.predictors import ConstantVelocityPredictor
 
-__all__ = ["DRIVE_CONSISTENCY", "DRIVE_IGNORE_FOLLOWERS", "DRIVE_KEEP_CLEAR", "PLANNERS", "build_planner",
-           "build_policy"]
+__all__ = ["DRIVE_CONSISTENCY", "DRIVE_IGNORE_FOLLOWERS", "DRIVE_KEEP_CLEAR", "DRIVE_START_ACCELERATIONS", "PLANNERS",
+           "build_planner", "build_policy"]
 
 # The plan-consistency weight the named lattice planners use (Planner.consistency_weight, per metre of
 # mean distance to the previous cycle's plan).
@@ -31,6 +32,10 @@ DRIVE_IGNORE_FOLLOWERS = False
 # arrivals against 18 and 261 without it (the rule written down before the run asked for no more crashes;
 # README, "The planner weights").
 DRIVE_KEEP_CLEAR = False
+# The further start accelerations [m/s^2] of the named lattice planners' lattice presets
+# (LatticeConfig.start_accelerations: the lattice built again from each, besides the AV's current
+# acceleration).
+DRIVE_START_ACCELERATIONS: tuple[float, ...] = ()
 
 PLANNERS: dict[str, str] = {
     "idm": "highway-env's own AV (IDM lane speed, no planner)",
@@ -59,16 +64,23 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
                   lattice: str | LatticeConfig = DRIVE_LATTICE, num_threads: int | None = None,
                   predictor: Any = None, consistency_weight: float = DRIVE_CONSISTENCY,
                   score_all: bool = False, ignore_followers: bool = DRIVE_IGNORE_FOLLOWERS,
-                  keep_clear: bool = DRIVE_KEEP_CLEAR, **risk_overrides: Any) -> Planner:
-    """The :class:`Planner` behind planner ``name`` (not for the rule policies)."""
+                  keep_clear: bool = DRIVE_KEEP_CLEAR, start_accelerations: tuple[float, ...] | None = None,
+                  **risk_overrides: Any) -> Planner:
+    """The :class:`Planner` behind planner ``name`` (not for the rule policies). ``start_accelerations``:
+    the lattice's further start accelerations (None: :data:`DRIVE_START_ACCELERATIONS` for a preset
+    name, a given :class:`LatticeConfig`'s own)."""
     if name not in PLANNERS:
         raise PlanningError(f"planner: unknown name {name!r} (known: {', '.join(PLANNERS)})")
     if name in ("idm", "yield"):
         raise PlanningError(f"planner: {name!r} is a rule policy, not a Planner")
     cfg = drive_config or DriveConfig()
     desired = cfg.desired_speed
-    lat = lattice if isinstance(lattice, LatticeConfig) else LatticeConfig.preset(
-        lattice, max_speed=desired + 3.0, max_acceleration=-cfg.acceleration_range[0])
+    if isinstance(lattice, LatticeConfig):
+        lat = lattice if start_accelerations is None else replace(lattice, start_accelerations=start_accelerations)
+    else:
+        lat = LatticeConfig.preset(lattice, max_speed=desired + 3.0, max_acceleration=-cfg.acceleration_range[0],
+                                   start_accelerations=DRIVE_START_ACCELERATIONS if start_accelerations is None
+                                   else start_accelerations)
     risk = planning_risk_config(desired_speed=desired, lattice=lat, **risk_overrides)
     objective = "probability" if name == "irpred-prob" else "risk"
     return Planner(predictor if predictor is not None else _predictor(name, checkpoint), risk_config=risk,
