@@ -34,7 +34,8 @@ DRIVE_IGNORE_FOLLOWERS = False
 DRIVE_KEEP_CLEAR = False
 # The further start accelerations [m/s^2] of the named lattice planners' lattice presets
 # (LatticeConfig.start_accelerations: the lattice built again from each, besides the AV's current
-# acceleration).
+# acceleration). None: with -3, 0 and +2 the first 119 tuning seeds gave 13 crashes against 5 without
+# (the rule written down before the run asked for no more crashes; README, "The planner weights").
 DRIVE_START_ACCELERATIONS: tuple[float, ...] = ()
 
 PLANNERS: dict[str, str] = {
