@@ -103,6 +103,15 @@ def test_start_accelerations_option_reaches_the_planner_and_the_results(tmp_path
     assert build_policy("cv-risk", cfg, lattice="small").planner.lattice_config.start_accelerations == ()
 
 
+def test_cv_hedge_option_reaches_the_planner_and_the_results(tmp_path: Path) -> None:
+    out = tmp_path / "h.json"
+    assert main(["drive", "--planner", "cv-risk", "--cv-hedge", "0.2", "--episodes", "1", "--seed", "3",
+                 "--max-duration", "0.3", "--lattice", "small", "--json", str(out), "--quiet", "--threads", "1"]) == 0
+    assert json.loads(out.read_text())["config"]["cv_hedge"] == 0.2
+    assert build_policy("irpred-risk", DriveConfig(), lattice="small", cv_hedge=0.2).planner.cv_hedge == 0.2
+    assert build_policy("irpred-risk", DriveConfig(), lattice="small").planner.cv_hedge == 0.0
+
+
 def test_crossings_leave_out_lines_that_meet_at_their_ends() -> None:
     horizontal = np.array([[0.0, 0.0], [10.0, 0.0]])
     assert _crossings(horizontal, np.array([[4.0, -5.0], [4.0, 5.0]]), 1.0).tolist() == [[4.0, 0.0]]
@@ -280,6 +289,8 @@ def test_drive_bad_input_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert main(["drive", "--episodes", "0"]) == 2
     assert main(["drive", "--consistency", "-0.1"]) == 2
     assert "--consistency" in capsys.readouterr().err
+    assert main(["drive", "--cv-hedge", "1.5"]) == 2
+    assert "--cv-hedge" in capsys.readouterr().err
     for bad, says in ((["--risk", "w_jerk"], "KEY=VALUE"), (["--risk", "w_warp=1"], "unknown RiskConfig field"),
                       (["--risk", "w_jerk=fast"], "expected a number"), (["--risk", "w_jerk=-1"], "w_jerk"),
                       (["--risk", "etp_maximin_as_coded=maybe"], "true or false"),

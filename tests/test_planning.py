@@ -372,6 +372,33 @@ def test_irpred_predictions_feed_the_scorer() -> None:
     np.testing.assert_array_equal(score_candidates(ego.states, agents, num_threads=1).cost, scores.cost)
 
 
+def test_cv_hedge_adds_each_agents_constant_velocity_future_as_one_more_mode() -> None:
+    from irpred.predictor import Predictor
+
+    scene = _scene([("car", 15.0, 3.5, np.pi, 7.0, 4.5, 1.8), ("car", -12.0, 0.0, 0.0, 8.0, 4.5, 1.8)])
+    irpred = Predictor.from_checkpoint("reference")
+    fc = irpred.predict(scene)[0].scorer_inputs(scene)
+    cv = ConstantVelocityPredictor().predict(scene)[0].scorer_inputs(scene)
+    hedged = Planner(irpred, num_threads=1, cv_hedge=0.25)._hedged(fc, scene)
+    K = fc.means.shape[1]
+    assert hedged.means.shape[1] == K + 1 and list(hedged.index) == list(fc.index)
+    np.testing.assert_array_equal(hedged.means[:, :K], fc.means)  # IR-Pred's modes untouched ...
+    np.testing.assert_allclose(hedged.mode_probs[:, :K], 0.75 * fc.mode_probs)  # ... with 1 - w of the mass
+    np.testing.assert_allclose(hedged.mode_probs.sum(axis=1), 1.0)
+    np.testing.assert_array_equal(hedged.means[:, K], cv.means[:, 0])  # the last: constant velocity
+    np.testing.assert_array_equal(hedged.covariances[:, K], cv.covariances[:, 0])
+    np.testing.assert_allclose(hedged.means[0, K, 9], [15.0 - 7.0, 3.5], atol=1e-4)  # 7 m/s for 1 s, heading -x
+    assert Planner(irpred, num_threads=1)._hedged(fc, scene) is fc  # off by default
+    one_mode = ConstantVelocityPredictor()
+    assert Planner(one_mode, num_threads=1, cv_hedge=0.25)._hedged(cv, scene) is cv  # a CV forecast: nothing to add
+    plan = Planner(irpred, lattice_config=LatticeConfig.preset("small"), num_threads=1, cv_hedge=0.25).plan(
+        scene, STRAIGHT)
+    assert plan.forecast.means.shape[1] == K + 1
+    for bad in (-0.1, 1.0, float("nan")):
+        with pytest.raises(PlanningError, match="cv_hedge"):
+            Planner(irpred, cv_hedge=bad)
+
+
 # ------------------------------------------------------------------------------------ tracker
 
 

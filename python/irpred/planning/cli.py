@@ -14,6 +14,7 @@ from irpred.planning.highway import DriveConfig
 from irpred.planning.lattice import DRIVE_LATTICE, LATTICE_PRESETS, LatticeConfig, PlanningError
 from irpred.planning.registry import (
     DRIVE_CONSISTENCY,
+    DRIVE_CV_HEDGE,
     DRIVE_IGNORE_FOLLOWERS,
     DRIVE_KEEP_CLEAR,
     DRIVE_START_ACCELERATIONS,
@@ -144,10 +145,12 @@ def run(args: argparse.Namespace) -> int:
               "lattice": args.lattice, "checkpoint": args.checkpoint, "max_duration_s": args.max_duration,
               "consistency_weight": args.consistency, "score_all": args.score_all,
               "followers": args.followers, "keep_clear": args.keep_clear == "on",
-              "start_accelerations": list(args.start_accelerations),
+              "start_accelerations": list(args.start_accelerations), "cv_hedge": args.cv_hedge,
               "traffic": "built-in benchmark (HighwayConfig defaults)"}
     if not (args.consistency >= 0.0 and math.isfinite(args.consistency)):
         raise UsageError(f"--consistency must be finite and >= 0, got {args.consistency}")
+    if not 0.0 <= args.cv_hedge < 1.0:
+        raise UsageError(f"--cv-hedge must lie in [0, 1), got {args.cv_hedge}")
     try:  # the lattice's limits, as the planners build it (|a| within the env's braking range)
         LatticeConfig.preset(args.lattice, max_acceleration=-DriveConfig().acceleration_range[0],
                              start_accelerations=args.start_accelerations)
@@ -165,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
     build = {"lattice": args.lattice, "checkpoint": args.checkpoint, "num_threads": args.threads,
              "consistency_weight": args.consistency, "score_all": args.score_all,
              "ignore_followers": args.followers == "ignore", "keep_clear": args.keep_clear == "on",
-             "start_accelerations": args.start_accelerations, **risk}
+             "start_accelerations": args.start_accelerations, "cv_hedge": args.cv_hedge, **risk}
     records = run_episodes(planners, args.env, seeds, out=args.json, config=config, progress=not args.quiet,
                            build=build, max_duration_s=args.max_duration, gif=args.gif, trace=args.trace)
     if args.json is not None:
@@ -232,6 +235,9 @@ def register(subparsers: Any) -> None:
                    help="comma-separated further start accelerations [m/s^2] of the lattice (built again "
                         "from each, besides the AV's current one; LatticeConfig.start_accelerations), or "
                         "'none' (a list that starts with a minus needs the = form: --start-accelerations=-3,0,2)")
+    p.add_argument("--cv-hedge", type=float, default=DRIVE_CV_HEDGE, metavar="W",
+                   help="probability share of a constant-velocity mode added to every agent's IR-Pred forecast "
+                        "(Planner(cv_hedge=W)); 0 turns it off")
     p.add_argument("--risk", action="append", default=None, metavar="KEY=VALUE",
                    help="override a field of the lattice planners' RiskConfig (planning_risk_config), e.g. "
                         "--risk w_jerk=0.0005; repeatable; recorded in the JSON config as risk_overrides")

@@ -159,6 +159,13 @@ class Planner:
             is "do not enter the box unless you can leave it", inside it "leave it": a car that creeps
             into a crossing lane or stops there blocks the crossing traffic and is hit standing. Off
             by default.
+        cv_hedge: the share of probability given to a constant-velocity mode added to every agent's
+            forecast (the other modes keep 1 - ``cv_hedge`` of theirs): each agent's current velocity
+            held, with :class:`~irpred.planning.ConstantVelocityPredictor`'s calibrated covariances.
+            IR-Pred can under-react to a car whose motion just changed (in tuning seed 77 a car that
+            had stood yielding restarted to 2.8 m/s while all six of its modes moved it 1.0-1.2 m in
+            the next second); the hedge keeps the plain kinematic future among the hypotheses scored.
+            0 (the default) turns it off; it does nothing with a one-mode predictor.
         score_all: score every candidate. By default, when the cost the planner minimises is the
             core's own (``objective="risk"``, no consistency term), the core scores only the
             candidates that can be chosen (``score_candidates(only_best=True)``: the same choice, bit
@@ -172,7 +179,7 @@ class Planner:
                  ego_size: tuple[float, float] = (5.0, 2.0), max_agents: int = 32, prune_agents: bool = True,
                  score_stride: int = 2, min_mode_prob: float = 0.05, num_threads: int | None = None,
                  consistency_weight: float = 0.0, score_all: bool = False, ignore_followers: bool = False,
-                 keep_clear: bool = False) -> None:
+                 keep_clear: bool = False, cv_hedge: float = 0.0) -> None:
         if not hasattr(predictor, "predict"):
             raise PlanningError(f"predictor: needs a predict(scenes) method, got {type(predictor).__name__}")
         if objective not in OBJECTIVES:
@@ -202,6 +209,9 @@ class Planner:
         self.score_all = bool(score_all)
         self.ignore_followers = bool(ignore_followers)
         self.keep_clear = bool(keep_clear)
+        if not 0.0 <= cv_hedge < 1.0:
+            raise PlanningError(f"cv_hedge: must lie in [0, 1), got {cv_hedge}")
+        self.cv_hedge = float(cv_hedge)
         self._route_cache: tuple[Any, ReferencePath] | None = None
 
     # -- inputs
@@ -312,7 +322,7 @@ class Planner:
         seeds = self.seed_from_prediction and prediction.valid[0] and self._predicts_av(prediction)
         candidates = planning_candidates(reference, ego, lattice, prediction.av_futures() if seeds else None,
                                          num_threads=self.num_threads)
-        forecast = self._relevant(prediction.scorer_inputs(scene), candidates, ego, scene)
+        forecast = self._relevant(self._hedged(prediction.scorer_inputs(scene), scene), candidates, ego, scene)
         t2 = time.perf_counter()
         candidates, scores = self._score_keeping_clear(candidates, forecast, scene, reference, ego, keep_clear)
         t3 = time.perf_counter()
@@ -326,6 +336,30 @@ class Planner:
         return Plan(trajectory=candidates.states[best].copy(), candidate=best, family=candidates.family_of(best),
                     candidates=candidates, cost=cost, scores=scores, prediction=prediction, forecast=forecast,
                     timings_ms=timings)
+
+    def _hedged(self, forecast: AgentForecast, scene: Scene) -> AgentForecast:
+        """``forecast`` with the ``cv_hedge`` constant-velocity mode appended to every agent (the
+        input unchanged when the hedge is off or the forecast has one mode)."""
+        if self.cv_hedge <= 0.0 or len(forecast) == 0 or forecast.means.shape[1] < 2:
+            return forecast
+        from irpred.planning.predictors import ConstantVelocityPredictor
+
+        steps = forecast.means.shape[2]
+        cv = ConstantVelocityPredictor(steps=steps, dt=self.lattice_config.dt).predict([scene])[0].scorer_inputs(scene)
+        rows = {int(slot): r for r, slot in enumerate(cv.index)}
+        top = np.argmax(forecast.mode_probs, axis=1)
+        # an agent the constant-velocity predictor left out keeps its most probable mode as the extra one
+        pick = [(cv, rows[int(slot)], 0) if int(slot) in rows else (forecast, i, int(top[i]))
+                for i, slot in enumerate(forecast.index)]
+        extra_means = np.stack([src.means[r, k] for src, r, k in pick])[:, None]
+        extra_covs = np.stack([src.covariances[r, k] for src, r, k in pick])[:, None]
+        extra_yaws = np.stack([src.yaws[r, k] for src, r, k in pick])[:, None]
+        w = self.cv_hedge
+        probs = np.concatenate([(1.0 - w) * forecast.mode_probs, np.full((len(forecast), 1), w)], axis=1)
+        return AgentForecast(means=np.concatenate([forecast.means, extra_means], axis=1),
+                             covariances=np.concatenate([forecast.covariances, extra_covs], axis=1),
+                             yaws=np.concatenate([forecast.yaws, extra_yaws], axis=1), mode_probs=probs,
+                             sizes=forecast.sizes, types=forecast.types, index=forecast.index)
 
     def _score_keeping_clear(self, candidates: Candidates, forecast: AgentForecast, scene: Scene,
                              reference: ReferencePath, ego: EgoState,
@@ -445,7 +479,7 @@ class Planner:
             ego_size=self.ego_size, max_agents=self.max_agents, prune_agents=self.prune_agents,
             score_stride=self.score_stride, min_mode_prob=self.min_mode_prob, num_threads=self.num_threads,
             consistency_weight=self.consistency_weight, score_all=self.score_all,
-            ignore_followers=self.ignore_followers, keep_clear=self.keep_clear)
+            ignore_followers=self.ignore_followers, keep_clear=self.keep_clear, cv_hedge=self.cv_hedge)
         args.update(changes)
         return Planner(**args)
 

@@ -17,8 +17,8 @@ from irpred.planning.lattice import DRIVE_LATTICE, LatticeConfig, PlanningError
 from irpred.planning.planner import Planner, planning_risk_config
 from irpred.planning.predictors import ConstantVelocityPredictor
 
-__all__ = ["DRIVE_CONSISTENCY", "DRIVE_IGNORE_FOLLOWERS", "DRIVE_KEEP_CLEAR", "DRIVE_START_ACCELERATIONS", "PLANNERS",
-           "build_planner", "build_policy"]
+__all__ = ["DRIVE_CONSISTENCY", "DRIVE_CV_HEDGE", "DRIVE_IGNORE_FOLLOWERS", "DRIVE_KEEP_CLEAR",
+           "DRIVE_START_ACCELERATIONS", "PLANNERS", "build_planner", "build_policy"]
 
 # The plan-consistency weight the named lattice planners use (Planner.consistency_weight, per metre of
 # mean distance to the previous cycle's plan).
@@ -37,6 +37,9 @@ DRIVE_KEEP_CLEAR = False
 # acceleration). None: with -3, 0 and +2 the first 119 tuning seeds gave 13 crashes against 5 without
 # (the rule written down before the run asked for no more crashes; README, "The planner weights").
 DRIVE_START_ACCELERATIONS: tuple[float, ...] = ()
+# The probability share of the constant-velocity mode the named IR-Pred planners add to every agent's
+# forecast (Planner.cv_hedge); 0: off.
+DRIVE_CV_HEDGE = 0.0
 
 PLANNERS: dict[str, str] = {
     "idm": "highway-env's own AV (IDM lane speed, no planner)",
@@ -66,7 +69,7 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
                   predictor: Any = None, consistency_weight: float = DRIVE_CONSISTENCY,
                   score_all: bool = False, ignore_followers: bool = DRIVE_IGNORE_FOLLOWERS,
                   keep_clear: bool = DRIVE_KEEP_CLEAR, start_accelerations: tuple[float, ...] | None = None,
-                  **risk_overrides: Any) -> Planner:
+                  cv_hedge: float = DRIVE_CV_HEDGE, **risk_overrides: Any) -> Planner:
     """The :class:`Planner` behind planner ``name`` (not for the rule policies). ``start_accelerations``:
     the lattice's further start accelerations (None: :data:`DRIVE_START_ACCELERATIONS` for a preset
     name, a given :class:`LatticeConfig`'s own)."""
@@ -87,7 +90,7 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
     return Planner(predictor if predictor is not None else _predictor(name, checkpoint), risk_config=risk,
                    lattice_config=lat, objective=objective, num_threads=num_threads,
                    consistency_weight=consistency_weight, score_all=score_all,
-                   ignore_followers=ignore_followers, keep_clear=keep_clear)
+                   ignore_followers=ignore_followers, keep_clear=keep_clear, cv_hedge=cv_hedge)
 
 
 def build_policy(name: str, drive_config: DriveConfig | None = None, **kwargs: Any) -> Any:
