@@ -5,11 +5,14 @@ cycle, keeps the forecast of every agent the planner scored; when the episode is
 each forecast at +1 s and +2 s with where that vehicle really was. The along-track error is the
 actual position minus the forecast one, along the forecast's direction of travel (positive: the car
 went further than forecast, as a car that did not yield does). Rows split the agents by their current
-speed and, for the moving ones, by their distance to the AV: near the AV is where the planner's
-decisions are made.
+speed and, for the moving ones, by their distance to the AV (near the AV is where the planner's
+decisions are made), and by their acceleration over the last 0.5 s of the history (a car restarting
+after it yielded, or braking); the last column is the error of the best of the modes (the smallest
+over all modes: large where no mode foresaw what the car did).
 
     python benches/closed_loop_forecast.py --seeds 0-29                 # tuning seeds of intersection-v0
     python benches/closed_loop_forecast.py --seeds 0-9 --planner cv-risk
+    python benches/closed_loop_forecast.py --seeds 0-29 --cv-hedge 0.2     # the modes with the CV hedge
 
 Seeds 0-299 are the tuning seeds; the evaluation seeds (1000-1299) are for the closed-loop table only.
 """
@@ -27,11 +30,18 @@ from irpred.planning.registry import PLANNERS, build_policy
 from irpred.scene import HISTORY_FEATURES
 
 _VX, _VY = HISTORY_FEATURES.index("vx"), HISTORY_FEATURES.index("vy")
+_ACCEL_STEPS = 5  # the acceleration is the speed change over the history's last 5 steps (0.5 s)
 HORIZONS = {"+1 s": 9, "+2 s": 19}  # forecast step index (step t is (t + 1) dt after the scene)
-# (label, min speed, max speed, max distance to the AV) [m/s, m/s, m]
-GROUPS = (("standing (< 1 m/s)", 0.0, 1.0, np.inf), ("slow (1-6 m/s)", 1.0, 6.0, np.inf),
-          ("moving (>= 6 m/s)", 6.0, np.inf, np.inf), ("moving, within 30 m of the AV", 6.0, np.inf, 30.0),
-          ("moving, within 15 m of the AV", 6.0, np.inf, 15.0))
+# (label, min speed, max speed, max distance to the AV, min acceleration, max acceleration)
+# [m/s, m/s, m, m/s^2, m/s^2]
+GROUPS = (("standing (< 1 m/s)", 0.0, 1.0, np.inf, -np.inf, np.inf),
+          ("slow (1-6 m/s)", 1.0, 6.0, np.inf, -np.inf, np.inf),
+          ("moving (>= 6 m/s)", 6.0, np.inf, np.inf, -np.inf, np.inf),
+          ("moving, within 30 m of the AV", 6.0, np.inf, 30.0, -np.inf, np.inf),
+          ("moving, within 15 m of the AV", 6.0, np.inf, 15.0, -np.inf, np.inf),
+          ("accelerating (> +1.5 m/s^2 over 0.5 s)", 0.0, np.inf, np.inf, 1.5, np.inf),
+          ("accelerating, within 30 m of the AV", 0.0, np.inf, 30.0, 1.5, np.inf),
+          ("braking (< -1.5 m/s^2 over 0.5 s)", 0.0, np.inf, np.inf, -np.inf, -1.5))
 
 
 def _seeds(text: str) -> list[int]:
@@ -50,7 +60,8 @@ def _seeds(text: str) -> list[int]:
 
 def episode_errors(env: Any, policy: HighwayPlannerPolicy, seed: int, cfg: DriveConfig) -> tuple[list[tuple], Any]:
     """(horizon step, speed, distance to the AV, along-track error of the top mode, of the
-    probability-weighted mean, |error| of the top mode) per scored agent, cycle and horizon."""
+    probability-weighted mean, |error| of the top mode, acceleration, smallest |error| over the
+    modes) per scored agent, cycle and horizon."""
     positions: dict[tuple[int, int], np.ndarray] = {}
     forecasts: list[tuple] = []
     step = [0]
@@ -71,15 +82,19 @@ def episode_errors(env: Any, policy: HighwayPlannerPolicy, seed: int, cfg: Drive
             now = positions.get((step[0] - 1, track))
             if now is None:
                 continue
-            speed = float(np.hypot(scene.history[slot, -1, _VX], scene.history[slot, -1, _VY]))
+            speeds = np.hypot(scene.history[slot, :, _VX], scene.history[slot, :, _VY])
+            speed = float(speeds[-1])
+            accel = float(speeds[-1] - speeds[-1 - _ACCEL_STEPS]) / (_ACCEL_STEPS * cfg.dt) \
+                if bool(scene.history_mask[slot, -1 - _ACCEL_STEPS]) else 0.0
             w = fc.mode_probs[j] / fc.mode_probs[j].sum()
             top = fc.means[j, int(np.argmax(w))]
             mean = np.tensordot(w, fc.means[j], axes=1)
-            forecasts.append((step[0], track, speed, float(np.linalg.norm(now - av)), now, top, mean))
+            forecasts.append((step[0], track, speed, float(np.linalg.norm(now - av)), now, top, mean, accel,
+                              fc.means[j]))
 
     result = run_episode(env, policy, seed, planner_name="", drive_config=cfg, on_step=on_step)
     rows = []
-    for k, track, speed, dist, now, top, mean in forecasts:
+    for k, track, speed, dist, now, top, mean, accel, modes in forecasts:
         for t in HORIZONS.values():
             actual = positions.get((k + t, track))
             if actual is None:  # the episode ended or the vehicle left
@@ -90,7 +105,8 @@ def episode_errors(env: Any, policy: HighwayPlannerPolicy, seed: int, cfg: Drive
             norm = float(np.linalg.norm(travel))
             direction = travel / norm if norm > 0.5 else np.zeros(2)
             rows.append((t, speed, dist, float((actual - top[t]) @ direction),
-                         float((actual - mean[t]) @ direction), float(np.linalg.norm(actual - top[t]))))
+                         float((actual - mean[t]) @ direction), float(np.linalg.norm(actual - top[t])), accel,
+                         float(np.min(np.linalg.norm(actual - modes[:, t], axis=-1)))))
     return rows, result
 
 
@@ -99,12 +115,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=_seeds, default=_seeds("0-29"), help="A-B or A,B,... (default 0-29)")
     p.add_argument("--planner", choices=[n for n in PLANNERS if n not in ("idm", "yield")], default="irpred-risk")
     p.add_argument("--env", choices=DRIVE_ENVS, default="intersection-v0")
+    p.add_argument("--cv-hedge", type=float, default=None, metavar="W",
+                   help="the planner's cv_hedge (a constant-velocity mode with probability W among the modes)")
     args = p.parse_args(argv)
     cfg = DriveConfig(env_id=args.env)
     env = make_drive_env(cfg)
     rows: list[tuple] = []
     for seed in args.seeds:
-        policy = build_policy(args.planner, cfg)
+        policy = build_policy(args.planner, cfg, **({} if args.cv_hedge is None else {"cv_hedge": args.cv_hedge}))
         got, result = episode_errors(env, policy, seed, cfg)
         rows.extend(got)
         outcome = "crashed" if result.crashed else "arrived" if result.arrived else "timed out"
@@ -115,16 +133,18 @@ def main(argv: list[str] | None = None) -> int:
     r = np.array(rows)
     print(f"{args.planner} on {args.env}, seeds {args.seeds[0]}-{args.seeds[-1]} ({len(args.seeds)} episodes)\n")
     print("| horizon | agents | n | along-track error, top mode: mean / median [m] | > +2 m | < -2 m "
-          "| probability-weighted mean: mean [m] | abs. error, top mode: median [m] |")
-    print("|---|---|---|---|---|---|---|---|")
+          "| probability-weighted mean: mean [m] | abs. error, top mode: median [m] | best mode: median [m] |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for name, t in HORIZONS.items():
-        for label, lo, hi, dmax in GROUPS:
+        for label, lo, hi, dmax, amin, amax in GROUPS:
             m = (r[:, 0] == t) & (r[:, 1] >= lo) & (r[:, 1] < hi) & (r[:, 2] < dmax)
+            m &= (r[:, 6] > amin) & (r[:, 6] < amax)
             if not m.any():
                 continue
             e = r[m, 3]
             print(f"| {name} | {label} | {int(m.sum())} | {e.mean():+.2f} / {np.median(e):+.2f} | {np.mean(e > 2):.2f} "
-                  f"| {np.mean(e < -2):.2f} | {r[m, 4].mean():+.2f} | {np.median(r[m, 5]):.2f} |")
+                  f"| {np.mean(e < -2):.2f} | {r[m, 4].mean():+.2f} | {np.median(r[m, 5]):.2f} "
+                  f"| {np.median(r[m, 7]):.2f} |")
     return 0
 
 
