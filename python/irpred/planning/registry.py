@@ -38,7 +38,8 @@ DRIVE_KEEP_CLEAR = False
 # (the rule written down before the run asked for no more crashes; README, "The planner weights").
 DRIVE_START_ACCELERATIONS: tuple[float, ...] = ()
 # The probability share of the constant-velocity mode the named IR-Pred planners add to every agent's
-# forecast (Planner.cv_hedge); 0: off.
+# forecast (Planner.cv_hedge). Off: at 0.2 tuning seeds 0-299 gave 14 crashes and 260 arrivals against 18 and
+# 261 without (the rule written down before the run asked for more arrivals; README, "The planner weights").
 DRIVE_CV_HEDGE = 0.0
 
 PLANNERS: dict[str, str] = {
