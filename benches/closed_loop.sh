@@ -19,6 +19,7 @@ FOLLOWERS=${FOLLOWERS:-}       # --followers score|ignore when set (the registry
 KEEP_CLEAR=${KEEP_CLEAR:-}     # --keep-clear on|off when set (the registry default otherwise)
 START_ACCELS=${START_ACCELS:-} # --start-accelerations LIST when set (e.g. -3,0,2; the registry default otherwise)
 CV_HEDGE=${CV_HEDGE:-}         # --cv-hedge W when set (the registry default otherwise)
+RESTART_HEDGE=${RESTART_HEDGE:-}  # --restart-hedge W when set (the registry default otherwise)
 RISK=${RISK:-}                 # space-separated KEY=VALUE RiskConfig overrides, each passed as --risk KEY=VALUE
 PLANNERS=${PLANNERS:-idm,yield,cv-risk,irpred-prob,irpred-risk}
 OUT=${OUT:-runs/drive}
@@ -32,7 +33,7 @@ for ((i = 0; i < SHARDS; i++)); do
     f="$OUT/$ENV.shard$i.json"
     files+=("$f")
     nice -n 5 "$IRPRED" drive --compare "$PLANNERS" --env "$ENV" --episodes "$EPISODES" --seed "$SEED" \
-        --lattice "$LATTICE" ${CONSISTENCY:+--consistency "$CONSISTENCY"} ${FOLLOWERS:+--followers "$FOLLOWERS"} ${KEEP_CLEAR:+--keep-clear "$KEEP_CLEAR"} ${START_ACCELS:+--start-accelerations="$START_ACCELS"} ${CV_HEDGE:+--cv-hedge "$CV_HEDGE"} ${risk_args[@]+"${risk_args[@]}"} --shard "$i/$SHARDS" --json "$f" --quiet > "$OUT/$ENV.shard$i.log" 2>&1 &
+        --lattice "$LATTICE" ${CONSISTENCY:+--consistency "$CONSISTENCY"} ${FOLLOWERS:+--followers "$FOLLOWERS"} ${KEEP_CLEAR:+--keep-clear "$KEEP_CLEAR"} ${START_ACCELS:+--start-accelerations="$START_ACCELS"} ${CV_HEDGE:+--cv-hedge "$CV_HEDGE"} ${RESTART_HEDGE:+--restart-hedge "$RESTART_HEDGE"} ${risk_args[@]+"${risk_args[@]}"} --shard "$i/$SHARDS" --json "$f" --quiet > "$OUT/$ENV.shard$i.log" 2>&1 &
 done
 wait
 "$IRPRED" drive --merge "${files[@]}" --json "$OUT/$ENV.json" --out-dir "$OUT/$ENV"

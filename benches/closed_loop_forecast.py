@@ -13,6 +13,7 @@ over all modes: large where no mode foresaw what the car did).
     python benches/closed_loop_forecast.py --seeds 0-29                 # tuning seeds of intersection-v0
     python benches/closed_loop_forecast.py --seeds 0-9 --planner cv-risk
     python benches/closed_loop_forecast.py --seeds 0-29 --cv-hedge 0.2     # the modes with the CV hedge
+    python benches/closed_loop_forecast.py --seeds 0-29 --restart-hedge 0.2  # with the restart mode
 
 Seeds 0-299 are the tuning seeds; the evaluation seeds (1000-1299) are for the closed-loop table only.
 """
@@ -117,12 +118,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--env", choices=DRIVE_ENVS, default="intersection-v0")
     p.add_argument("--cv-hedge", type=float, default=None, metavar="W",
                    help="the planner's cv_hedge (a constant-velocity mode with probability W among the modes)")
+    p.add_argument("--restart-hedge", type=float, default=None, metavar="W",
+                   help="the planner's restart_hedge (a joint mode, probability W, in which cars speeding up "
+                        "keep their acceleration)")
     args = p.parse_args(argv)
+    options = {name: value for name, value in (("cv_hedge", args.cv_hedge), ("restart_hedge", args.restart_hedge))
+               if value is not None}
     cfg = DriveConfig(env_id=args.env)
     env = make_drive_env(cfg)
     rows: list[tuple] = []
     for seed in args.seeds:
-        policy = build_policy(args.planner, cfg, **({} if args.cv_hedge is None else {"cv_hedge": args.cv_hedge}))
+        policy = build_policy(args.planner, cfg, **options)
         got, result = episode_errors(env, policy, seed, cfg)
         rows.extend(got)
         outcome = "crashed" if result.crashed else "arrived" if result.arrived else "timed out"

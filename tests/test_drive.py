@@ -103,13 +103,14 @@ def test_start_accelerations_option_reaches_the_planner_and_the_results(tmp_path
     assert build_policy("cv-risk", cfg, lattice="small").planner.lattice_config.start_accelerations == ()
 
 
-def test_cv_hedge_option_reaches_the_planner_and_the_results(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("flag", "field"), [("--cv-hedge", "cv_hedge"), ("--restart-hedge", "restart_hedge")])
+def test_hedge_options_reach_the_planner_and_the_results(tmp_path: Path, flag: str, field: str) -> None:
     out = tmp_path / "h.json"
-    assert main(["drive", "--planner", "cv-risk", "--cv-hedge", "0.2", "--episodes", "1", "--seed", "3",
+    assert main(["drive", "--planner", "cv-risk", flag, "0.2", "--episodes", "1", "--seed", "3",
                  "--max-duration", "0.3", "--lattice", "small", "--json", str(out), "--quiet", "--threads", "1"]) == 0
-    assert json.loads(out.read_text())["config"]["cv_hedge"] == 0.2
-    assert build_policy("irpred-risk", DriveConfig(), lattice="small", cv_hedge=0.2).planner.cv_hedge == 0.2
-    assert build_policy("irpred-risk", DriveConfig(), lattice="small").planner.cv_hedge == 0.0
+    assert json.loads(out.read_text())["config"][field] == 0.2
+    assert getattr(build_policy("irpred-risk", DriveConfig(), lattice="small", **{field: 0.2}).planner, field) == 0.2
+    assert getattr(build_policy("irpred-risk", DriveConfig(), lattice="small").planner, field) == 0.0
 
 
 def test_crossings_leave_out_lines_that_meet_at_their_ends() -> None:
@@ -291,6 +292,8 @@ def test_drive_bad_input_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert "--consistency" in capsys.readouterr().err
     assert main(["drive", "--cv-hedge", "1.5"]) == 2
     assert "--cv-hedge" in capsys.readouterr().err
+    assert main(["drive", "--restart-hedge", "-0.5"]) == 2
+    assert "--restart-hedge" in capsys.readouterr().err
     for bad, says in ((["--risk", "w_jerk"], "KEY=VALUE"), (["--risk", "w_warp=1"], "unknown RiskConfig field"),
                       (["--risk", "w_jerk=fast"], "expected a number"), (["--risk", "w_jerk=-1"], "w_jerk"),
                       (["--risk", "etp_maximin_as_coded=maybe"], "true or false"),

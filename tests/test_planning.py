@@ -399,6 +399,87 @@ def test_cv_hedge_adds_each_agents_constant_velocity_future_as_one_more_mode() -
             Planner(irpred, cv_hedge=bad)
 
 
+def _restarting_scene() -> Scene:
+    """Agent 1 ahead in the other lane, heading -x, speeding up from 1 to 3 m/s over the last 0.5 s
+    (4 m/s^2); agent 2 behind at a steady 8 m/s."""
+    scene = _scene([("car", 15.0, 3.5, np.pi, 3.0, 4.5, 1.8), ("car", -12.0, 0.0, 0.0, 8.0, 4.5, 1.8)])
+    speeds = np.concatenate([np.full(14, 1.0), np.linspace(1.0, 3.0, 6)])  # the history's 20 steps
+    x = 15.0 + np.cumsum((speeds * 0.1)[::-1])[::-1] - speeds[-1] * 0.1  # the last position is x = 15
+    scene.history[1, :, 0] = x
+    scene.history[1, :, 3] = -speeds
+    return scene
+
+
+def test_restart_accelerations_name_the_cars_speeding_up() -> None:
+    from irpred.planning.predictors import RestartModel, restart_accelerations
+
+    scene = _restarting_scene()
+    accel = restart_accelerations(scene)
+    assert np.isnan(accel[0]) and np.isnan(accel[2])  # the AV, and a car at a steady speed
+    np.testing.assert_allclose(accel[1], 4.0, rtol=1e-5)
+    assert np.isnan(restart_accelerations(scene, RestartModel(min_acceleration=4.5, max_acceleration=5.0))[1])
+    scene.history_mask[1, -6] = False  # the window's start unobserved: no acceleration to speak of
+    assert np.isnan(restart_accelerations(scene)[1])
+    with pytest.raises(ValueError, match="RestartModel"):
+        RestartModel(min_acceleration=2.0, max_acceleration=1.0)
+
+
+def test_predict_accelerating_keeps_the_acceleration_until_the_speed_cap() -> None:
+    from irpred.planning.predictors import RestartModel
+
+    scene = _restarting_scene()
+    cv = ConstantVelocityPredictor()
+    plain = cv.predict(scene)[0]
+    same = cv.predict_accelerating(scene, np.full(scene.num_agents, np.nan))
+    np.testing.assert_array_equal(same.means, plain.means)  # no acceleration: constant velocity, bit for bit
+    got = cv.predict_accelerating(scene, np.array([np.nan, 4.0, np.nan]), RestartModel(max_speed=10.0))
+    t = (np.arange(50) + 1.0) * 0.1
+    t_cap = (10.0 - 3.0) / 4.0
+    tt = np.minimum(t, t_cap)
+    dist = 3.0 * tt + 2.0 * tt**2 + 10.0 * (t - tt)
+    np.testing.assert_allclose(got.means[1, 0, :, 0], 15.0 - dist, atol=1e-4)  # heading -x
+    np.testing.assert_allclose(got.means[1, 0, :, 1], 3.5, atol=1e-5)
+    np.testing.assert_array_equal(got.means[2], plain.means[2])  # the others: constant velocity
+    np.testing.assert_array_equal(got.covariances, plain.covariances)
+    capped = cv.predict_accelerating(scene, np.array([np.nan, 9.0, np.nan]), RestartModel(max_acceleration=4.0))
+    np.testing.assert_array_equal(capped.means[1], got.means[1])  # 9 m/s^2 is held at 4
+    with pytest.raises(ValueError, match="accelerations"):
+        cv.predict_accelerating(scene, np.zeros(2))
+
+
+def test_restart_hedge_adds_a_joint_mode_in_which_the_cars_speeding_up_keep_accelerating() -> None:
+    from irpred.planning.predictors import restart_accelerations
+    from irpred.predictor import Predictor
+
+    scene = _restarting_scene()
+    irpred = Predictor.from_checkpoint("reference")
+    fc = irpred.predict(scene)[0].scorer_inputs(scene)
+    ca = ConstantVelocityPredictor().predict_accelerating(scene, restart_accelerations(scene))
+    hedged = Planner(irpred, num_threads=1, restart_hedge=0.25)._restart_hedged(fc, scene)
+    K = fc.means.shape[1]
+    assert list(fc.index) == [1, 2]
+    assert hedged.means.shape[1] == K + 1 and list(hedged.index) == list(fc.index)
+    np.testing.assert_array_equal(hedged.means[:, :K], fc.means)  # IR-Pred's modes untouched ...
+    np.testing.assert_allclose(hedged.mode_probs[:, :K], 0.75 * fc.mode_probs)  # ... with 1 - w of the mass
+    np.testing.assert_allclose(hedged.mode_probs[:, K], 0.25)  # one joint mode: the same w for every agent
+    np.testing.assert_array_equal(hedged.means[0, K], ca.means[1, 0])  # the restarting car keeps accelerating
+    np.testing.assert_array_equal(hedged.covariances[0, K], ca.covariances[1, 0])
+    top = int(np.argmax(fc.mode_probs[1]))
+    np.testing.assert_array_equal(hedged.means[1, K], fc.means[1, top])  # the other follows its top mode
+    np.testing.assert_array_equal(hedged.yaws[1, K], fc.yaws[1, top])
+    assert Planner(irpred, num_threads=1)._restart_hedged(fc, scene) is fc  # off by default
+    steady = _scene([("car", 15.0, 3.5, np.pi, 3.0, 4.5, 1.8)])
+    steady_fc = irpred.predict(steady)[0].scorer_inputs(steady)
+    assert Planner(irpred, num_threads=1, restart_hedge=0.25)._restart_hedged(steady_fc, steady) is steady_fc
+    plan = Planner(irpred, lattice_config=LatticeConfig.preset("small"), num_threads=1, restart_hedge=0.25).plan(
+        scene, STRAIGHT)
+    assert plan.forecast.means.shape[1] == K + 1
+    assert Planner(irpred, num_threads=1, restart_hedge=0.25).with_options().restart_hedge == 0.25
+    for bad in (-0.1, 1.0, float("nan")):
+        with pytest.raises(PlanningError, match="restart_hedge"):
+            Planner(irpred, restart_hedge=bad)
+
+
 # ------------------------------------------------------------------------------------ tracker
 
 

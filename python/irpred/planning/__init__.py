@@ -2,7 +2,8 @@
 
 - :mod:`irpred.planning.lattice` — the Frenet candidate lattice along the AV's route;
 - :mod:`irpred.planning.planner` — :class:`Planner`: predict -> candidates -> score -> select;
-- :mod:`irpred.planning.predictors` — :class:`ConstantVelocityPredictor` (no checkpoint needed);
+- :mod:`irpred.planning.predictors` — :class:`ConstantVelocityPredictor` (no checkpoint needed), the
+  restart hedge's :class:`RestartModel`;
 - :mod:`irpred.planning.tracking` — :class:`TrajectoryTracker` (plan -> acceleration, steering);
 - :mod:`irpred.planning.highway` — closed-loop driving in highway-env, :class:`HighwayPlannerPolicy`;
 - :mod:`irpred.planning.registry` — the named planners of ``irpred drive``;
@@ -28,12 +29,12 @@ from irpred.planning.lattice import (
     seeded_candidates,
 )
 from irpred.planning.planner import OBJECTIVES, Plan, Planner, planning_risk_config
-from irpred.planning.predictors import ConstantVelocityPredictor, CvUncertainty
+from irpred.planning.predictors import ConstantVelocityPredictor, CvUncertainty, RestartModel, restart_accelerations
 from irpred.planning.tracking import TrackerConfig, TrajectoryTracker
 
 __all__ = [
     "DRIVE_LATTICE", "LATTICE_PRESETS", "OBJECTIVES", "Candidates", "ConstantVelocityPredictor", "CvUncertainty",
-    "EgoState", "LatticeConfig", "Plan", "Planner", "PlanningError", "ReferencePath", "TrackerConfig",
-    "TrajectoryTracker", "frenet_lattice", "grid_candidates", "planning_candidates", "planning_risk_config",
-    "seeded_candidates",
+    "EgoState", "LatticeConfig", "Plan", "Planner", "PlanningError", "ReferencePath", "RestartModel",
+    "TrackerConfig", "TrajectoryTracker", "frenet_lattice", "grid_candidates", "planning_candidates",
+    "planning_risk_config", "restart_accelerations", "seeded_candidates",
 ]

@@ -17,6 +17,7 @@ from irpred.planning.registry import (
     DRIVE_CV_HEDGE,
     DRIVE_IGNORE_FOLLOWERS,
     DRIVE_KEEP_CLEAR,
+    DRIVE_RESTART_HEDGE,
     DRIVE_START_ACCELERATIONS,
     PLANNERS,
 )
@@ -146,11 +147,13 @@ def run(args: argparse.Namespace) -> int:
               "consistency_weight": args.consistency, "score_all": args.score_all,
               "followers": args.followers, "keep_clear": args.keep_clear == "on",
               "start_accelerations": list(args.start_accelerations), "cv_hedge": args.cv_hedge,
-              "traffic": "built-in benchmark (HighwayConfig defaults)"}
+              "restart_hedge": args.restart_hedge, "traffic": "built-in benchmark (HighwayConfig defaults)"}
     if not (args.consistency >= 0.0 and math.isfinite(args.consistency)):
         raise UsageError(f"--consistency must be finite and >= 0, got {args.consistency}")
     if not 0.0 <= args.cv_hedge < 1.0:
         raise UsageError(f"--cv-hedge must lie in [0, 1), got {args.cv_hedge}")
+    if not 0.0 <= args.restart_hedge < 1.0:
+        raise UsageError(f"--restart-hedge must lie in [0, 1), got {args.restart_hedge}")
     try:  # the lattice's limits, as the planners build it (|a| within the env's braking range)
         LatticeConfig.preset(args.lattice, max_acceleration=-DriveConfig().acceleration_range[0],
                              start_accelerations=args.start_accelerations)
@@ -168,7 +171,8 @@ def run(args: argparse.Namespace) -> int:
     build = {"lattice": args.lattice, "checkpoint": args.checkpoint, "num_threads": args.threads,
              "consistency_weight": args.consistency, "score_all": args.score_all,
              "ignore_followers": args.followers == "ignore", "keep_clear": args.keep_clear == "on",
-             "start_accelerations": args.start_accelerations, "cv_hedge": args.cv_hedge, **risk}
+             "start_accelerations": args.start_accelerations, "cv_hedge": args.cv_hedge,
+             "restart_hedge": args.restart_hedge, **risk}
     records = run_episodes(planners, args.env, seeds, out=args.json, config=config, progress=not args.quiet,
                            build=build, max_duration_s=args.max_duration, gif=args.gif, trace=args.trace)
     if args.json is not None:
@@ -238,6 +242,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--cv-hedge", type=float, default=DRIVE_CV_HEDGE, metavar="W",
                    help="probability share of a constant-velocity mode added to every agent's IR-Pred forecast "
                         "(Planner(cv_hedge=W)); 0 turns it off")
+    p.add_argument("--restart-hedge", type=float, default=DRIVE_RESTART_HEDGE, metavar="W",
+                   help="probability of a joint mode in which the cars speeding up keep their acceleration "
+                        "(Planner(restart_hedge=W)); 0 turns it off")
     p.add_argument("--risk", action="append", default=None, metavar="KEY=VALUE",
                    help="override a field of the lattice planners' RiskConfig (planning_risk_config), e.g. "
                         "--risk w_jerk=0.0005; repeatable; recorded in the JSON config as risk_overrides")

@@ -166,6 +166,15 @@ class Planner:
             had stood yielding restarted to 2.8 m/s while all six of its modes moved it 1.0-1.2 m in
             the next second); the hedge keeps the plain kinematic future among the hypotheses scored.
             0 (the default) turns it off; it does nothing with a one-mode predictor.
+        restart_hedge: the probability of one more joint mode, added in the cycles where a scored car
+            is speeding up (:func:`~irpred.planning.predictors.restart_accelerations`: more than
+            :class:`~irpred.planning.predictors.RestartModel`'s ``min_acceleration`` over the last
+            0.5 s; the other modes keep 1 - ``restart_hedge`` of theirs). In it every such car keeps
+            its acceleration along its direction of motion (at most ``max_acceleration``, until
+            ``max_speed``; the constant-velocity covariances), and every other agent follows its most
+            probable mode. IR-Pred's modes keep a restarting car near its speed (benches/README, "How
+            good are the forecasts the planner acts on"). 0 (the default) turns it off; it does
+            nothing with a one-mode predictor.
         score_all: score every candidate. By default, when the cost the planner minimises is the
             core's own (``objective="risk"``, no consistency term), the core scores only the
             candidates that can be chosen (``score_candidates(only_best=True)``: the same choice, bit
@@ -179,7 +188,7 @@ class Planner:
                  ego_size: tuple[float, float] = (5.0, 2.0), max_agents: int = 32, prune_agents: bool = True,
                  score_stride: int = 2, min_mode_prob: float = 0.05, num_threads: int | None = None,
                  consistency_weight: float = 0.0, score_all: bool = False, ignore_followers: bool = False,
-                 keep_clear: bool = False, cv_hedge: float = 0.0) -> None:
+                 keep_clear: bool = False, cv_hedge: float = 0.0, restart_hedge: float = 0.0) -> None:
         if not hasattr(predictor, "predict"):
             raise PlanningError(f"predictor: needs a predict(scenes) method, got {type(predictor).__name__}")
         if objective not in OBJECTIVES:
@@ -212,6 +221,9 @@ class Planner:
         if not 0.0 <= cv_hedge < 1.0:
             raise PlanningError(f"cv_hedge: must lie in [0, 1), got {cv_hedge}")
         self.cv_hedge = float(cv_hedge)
+        if not 0.0 <= restart_hedge < 1.0:
+            raise PlanningError(f"restart_hedge: must lie in [0, 1), got {restart_hedge}")
+        self.restart_hedge = float(restart_hedge)
         self._route_cache: tuple[Any, ReferencePath] | None = None
 
     # -- inputs
@@ -322,7 +334,8 @@ class Planner:
         seeds = self.seed_from_prediction and prediction.valid[0] and self._predicts_av(prediction)
         candidates = planning_candidates(reference, ego, lattice, prediction.av_futures() if seeds else None,
                                          num_threads=self.num_threads)
-        forecast = self._relevant(self._hedged(prediction.scorer_inputs(scene), scene), candidates, ego, scene)
+        forecast = self._relevant(self._restart_hedged(self._hedged(prediction.scorer_inputs(scene), scene), scene),
+                                  candidates, ego, scene)
         t2 = time.perf_counter()
         candidates, scores = self._score_keeping_clear(candidates, forecast, scene, reference, ego, keep_clear)
         t3 = time.perf_counter()
@@ -359,6 +372,35 @@ class Planner:
         return AgentForecast(means=np.concatenate([forecast.means, extra_means], axis=1),
                              covariances=np.concatenate([forecast.covariances, extra_covs], axis=1),
                              yaws=np.concatenate([forecast.yaws, extra_yaws], axis=1), mode_probs=probs,
+                             sizes=forecast.sizes, types=forecast.types, index=forecast.index)
+
+    def _restart_hedged(self, forecast: AgentForecast, scene: Scene) -> AgentForecast:
+        """``forecast`` with the ``restart_hedge`` joint mode appended when one of its agents is
+        speeding up (the input unchanged otherwise, when the hedge is off, or with one mode)."""
+        if self.restart_hedge <= 0.0 or len(forecast) == 0 or forecast.means.shape[1] < 2:
+            return forecast
+        from irpred.planning.predictors import ConstantVelocityPredictor, restart_accelerations
+
+        dt = self.lattice_config.dt
+        accel = restart_accelerations(scene, dt=dt)
+        rows = forecast.index.astype(np.int64)
+        speeding = np.isfinite(accel[rows])
+        if not speeding.any():
+            return forecast
+        steps = forecast.means.shape[2]
+        ca = ConstantVelocityPredictor(steps=steps, dt=dt).predict_accelerating(scene, accel)
+        top = np.argmax(forecast.mode_probs, axis=1)
+        extra_means = forecast.means[np.arange(len(forecast)), top].copy()
+        extra_covs = forecast.covariances[np.arange(len(forecast)), top].copy()
+        extra_yaws = forecast.yaws[np.arange(len(forecast)), top].copy()
+        extra_means[speeding] = ca.means[rows[speeding], 0]
+        extra_covs[speeding] = ca.covariances[rows[speeding], 0]
+        extra_yaws[speeding] = ca.yaw[rows[speeding], 0]
+        w = self.restart_hedge
+        probs = np.concatenate([(1.0 - w) * forecast.mode_probs, np.full((len(forecast), 1), w)], axis=1)
+        return AgentForecast(means=np.concatenate([forecast.means, extra_means[:, None]], axis=1),
+                             covariances=np.concatenate([forecast.covariances, extra_covs[:, None]], axis=1),
+                             yaws=np.concatenate([forecast.yaws, extra_yaws[:, None]], axis=1), mode_probs=probs,
                              sizes=forecast.sizes, types=forecast.types, index=forecast.index)
 
     def _score_keeping_clear(self, candidates: Candidates, forecast: AgentForecast, scene: Scene,
@@ -479,7 +521,8 @@ class Planner:
             ego_size=self.ego_size, max_agents=self.max_agents, prune_agents=self.prune_agents,
             score_stride=self.score_stride, min_mode_prob=self.min_mode_prob, num_threads=self.num_threads,
             consistency_weight=self.consistency_weight, score_all=self.score_all,
-            ignore_followers=self.ignore_followers, keep_clear=self.keep_clear, cv_hedge=self.cv_hedge)
+            ignore_followers=self.ignore_followers, keep_clear=self.keep_clear, cv_hedge=self.cv_hedge,
+            restart_hedge=self.restart_hedge)
         args.update(changes)
         return Planner(**args)
 

@@ -19,7 +19,7 @@ import numpy as np
 from irpred.prediction import ScenePrediction
 from irpred.scene import HISTORY_FEATURES, Scene, rotation
 
-__all__ = ["ConstantVelocityPredictor", "CvUncertainty"]
+__all__ = ["ConstantVelocityPredictor", "CvUncertainty", "RestartModel", "restart_accelerations"]
 
 _X, _Y, _YAW, _VX, _VY = (HISTORY_FEATURES.index(n) for n in ("x", "y", "yaw", "vx", "vy"))
 
@@ -40,6 +40,51 @@ class CvUncertainty:
         return a, c
 
 
+@dataclass(frozen=True)
+class RestartModel:
+    """Who counts as speeding up, and how a speeding-up car's constant-acceleration future goes.
+
+    IR-Pred's modes keep a car that is restarting (after it yielded, or behind a leader that moved
+    off) near its current speed: on the closed loop's tuning seeds the best of its six modes misses
+    such cars by 1.7 m at +2 s in the median, against 0.2 m for cars at a steady speed (benches/README,
+    "How good are the forecasts the planner acts on"). ``Planner(restart_hedge=W)`` gives them one
+    more mode that keeps their acceleration."""
+
+    # m/s^2 over the history's last `window_steps` steps: the forecast table's "accelerating" rows
+    min_acceleration: float = 1.5
+    window_steps: int = 5
+    # the acceleration kept is the measured one, at most this [m/s^2] (highway-env's IDM cars
+    # accelerate at up to 3 from standstill; its yielding cars restart faster)
+    max_acceleration: float = 4.0
+    # [m/s] the speed the acceleration stops at (intersection-v0's lane speed limit is 10 m/s)
+    max_speed: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not (self.min_acceleration > 0 and self.max_acceleration >= self.min_acceleration
+                and self.max_speed > 0 and self.window_steps >= 1):
+            raise ValueError("RestartModel: need min_acceleration > 0, max_acceleration >= min_acceleration, "
+                             f"max_speed > 0 and window_steps >= 1, got {self}")
+
+
+def restart_accelerations(scene: Scene, model: RestartModel | None = None, dt: float = 0.1) -> np.ndarray:
+    """(N,) each agent's speed gain over the history's last ``model.window_steps`` steps (``dt`` s
+    apart), per second, where it is at least ``model.min_acceleration`` and both ends are observed;
+    NaN elsewhere and for the AV (slot 0)."""
+    model = model or RestartModel()
+    n, h = scene.num_agents, scene.history.shape[1]
+    out = np.full(n, np.nan)
+    w = model.window_steps
+    if h <= w:
+        return out
+    speed = np.hypot(scene.history[:, :, _VX].astype(np.float64), scene.history[:, :, _VY].astype(np.float64))
+    seen = scene.agent_mask & scene.history_mask[:, -1] & scene.history_mask[:, -1 - w]
+    accel = (speed[:, -1] - speed[:, -1 - w]) / (w * dt)
+    keep = seen & (accel >= model.min_acceleration)
+    keep[0] = False
+    out[keep] = accel[keep]
+    return out
+
+
 class ConstantVelocityPredictor:
     """Constant-velocity futures (one mode) with growing, heading-aligned Gaussian uncertainty."""
 
@@ -55,7 +100,19 @@ class ConstantVelocityPredictor:
             scenes = [scenes]
         return [self._one(scene) for scene in scenes]
 
-    def _one(self, scene: Scene) -> ScenePrediction:
+    def predict_accelerating(self, scene: Scene, accelerations: np.ndarray,
+                             model: RestartModel | None = None) -> ScenePrediction:
+        """Like :meth:`predict` for one scene, but agent i keeps ``accelerations[i]`` (m/s^2, at
+        most ``model.max_acceleration``) along its direction of motion until ``model.max_speed``;
+        NaN or <= 0 there: constant velocity. Same covariances."""
+        model = model or RestartModel()
+        a = np.asarray(accelerations, dtype=np.float64)
+        if a.shape != (scene.num_agents,):
+            raise ValueError(f"accelerations: expected shape ({scene.num_agents},), got {a.shape}")
+        return self._one(scene, np.minimum(np.where(np.isfinite(a) & (a > 0), a, 0.0), model.max_acceleration),
+                         model.max_speed)
+
+    def _one(self, scene: Scene, accel: np.ndarray | None = None, max_speed: float = np.inf) -> ScenePrediction:
         n, T = scene.num_agents, self.steps
         times = (np.arange(T) + 1.0) * self.dt
         valid = scene.agent_mask & scene.history_mask[:, -1]
@@ -66,6 +123,16 @@ class ConstantVelocityPredictor:
         # the heading of the covariance: the velocity's direction when moving, else the box's yaw
         heading = np.where(speed > 0.5, np.arctan2(vel[:, 1], vel[:, 0]), cur[:, _YAW])
         means_local = pos[:, None] + vel[:, None] * times[None, :, None]  # (N, T, 2) scene frame
+        if accel is not None and np.any(accel > 0):
+            # distance along the direction of motion: v t + a t^2 / 2 until the speed reaches max_speed,
+            # then max_speed (a car already faster keeps its speed)
+            t_cap = np.where(accel > 0, np.maximum(max_speed - speed, 0.0) / np.where(accel > 0, accel, 1.0), 0.0)
+            tt = np.minimum(times[None, :], t_cap[:, None])  # (N, T)
+            dist = speed[:, None] * tt + 0.5 * accel[:, None] * tt**2 + \
+                np.maximum(speed, np.minimum(speed + accel * t_cap, max_speed))[:, None] * (times[None, :] - tt)
+            direction = np.stack([np.cos(heading), np.sin(heading)], -1)
+            speeding = accel > 0
+            means_local[speeding] = pos[speeding, None] + direction[speeding, None] * dist[speeding, :, None]
         s_along, s_across = self.uncertainty.sigmas(times)
         c, s = np.cos(heading), np.sin(heading)
         rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (N, 2, 2)

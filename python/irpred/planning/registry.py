@@ -17,7 +17,7 @@ from irpred.planning.lattice import DRIVE_LATTICE, LatticeConfig, PlanningError
 from irpred.planning.planner import Planner, planning_risk_config
 from irpred.planning.predictors import ConstantVelocityPredictor
 
-__all__ = ["DRIVE_CONSISTENCY", "DRIVE_CV_HEDGE", "DRIVE_IGNORE_FOLLOWERS", "DRIVE_KEEP_CLEAR",
+__all__ = ["DRIVE_CONSISTENCY", "DRIVE_CV_HEDGE", "DRIVE_RESTART_HEDGE", "DRIVE_IGNORE_FOLLOWERS", "DRIVE_KEEP_CLEAR",
            "DRIVE_START_ACCELERATIONS", "PLANNERS", "build_planner", "build_policy"]
 
 # The plan-consistency weight the named lattice planners use (Planner.consistency_weight, per metre of
@@ -41,6 +41,8 @@ DRIVE_START_ACCELERATIONS: tuple[float, ...] = ()
 # forecast (Planner.cv_hedge). Off: at 0.2 tuning seeds 0-299 gave 14 crashes and 260 arrivals against 18 and
 # 261 without (the rule written down before the run asked for more arrivals; README, "The planner weights").
 DRIVE_CV_HEDGE = 0.0
+# The probability of the joint mode in which cars speeding up keep speeding up (Planner.restart_hedge).
+DRIVE_RESTART_HEDGE = 0.0
 
 PLANNERS: dict[str, str] = {
     "idm": "highway-env's own AV (IDM lane speed, no planner)",
@@ -70,7 +72,8 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
                   predictor: Any = None, consistency_weight: float = DRIVE_CONSISTENCY,
                   score_all: bool = False, ignore_followers: bool = DRIVE_IGNORE_FOLLOWERS,
                   keep_clear: bool = DRIVE_KEEP_CLEAR, start_accelerations: tuple[float, ...] | None = None,
-                  cv_hedge: float = DRIVE_CV_HEDGE, **risk_overrides: Any) -> Planner:
+                  cv_hedge: float = DRIVE_CV_HEDGE, restart_hedge: float = DRIVE_RESTART_HEDGE,
+                  **risk_overrides: Any) -> Planner:
     """The :class:`Planner` behind planner ``name`` (not for the rule policies). ``start_accelerations``:
     the lattice's further start accelerations (None: :data:`DRIVE_START_ACCELERATIONS` for a preset
     name, a given :class:`LatticeConfig`'s own)."""
@@ -91,7 +94,8 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
     return Planner(predictor if predictor is not None else _predictor(name, checkpoint), risk_config=risk,
                    lattice_config=lat, objective=objective, num_threads=num_threads,
                    consistency_weight=consistency_weight, score_all=score_all,
-                   ignore_followers=ignore_followers, keep_clear=keep_clear, cv_hedge=cv_hedge)
+                   ignore_followers=ignore_followers, keep_clear=keep_clear, cv_hedge=cv_hedge,
+                   restart_hedge=restart_hedge)
 
 
 def build_policy(name: str, drive_config: DriveConfig | None = None, **kwargs: Any) -> Any:
