@@ -447,7 +447,7 @@ def test_predict_accelerating_keeps_the_acceleration_until_the_speed_cap() -> No
         cv.predict_accelerating(scene, np.zeros(2))
 
 
-def test_restart_hedge_adds_a_joint_mode_in_which_the_cars_speeding_up_keep_accelerating() -> None:
+def test_restart_hedge_adds_a_mode_in_which_the_cars_speeding_up_keep_accelerating() -> None:
     from irpred.planning.predictors import restart_accelerations
     from irpred.predictor import Predictor
 
@@ -460,20 +460,29 @@ def test_restart_hedge_adds_a_joint_mode_in_which_the_cars_speeding_up_keep_acce
     assert list(fc.index) == [1, 2]
     assert hedged.means.shape[1] == K + 1 and list(hedged.index) == list(fc.index)
     np.testing.assert_array_equal(hedged.means[:, :K], fc.means)  # IR-Pred's modes untouched ...
-    np.testing.assert_allclose(hedged.mode_probs[:, :K], 0.75 * fc.mode_probs)  # ... with 1 - w of the mass
-    np.testing.assert_allclose(hedged.mode_probs[:, K], 0.25)  # one joint mode: the same w for every agent
+    np.testing.assert_allclose(hedged.mode_probs[0, :K], 0.75 * fc.mode_probs[0])  # ... 1 - w of the mass
+    np.testing.assert_array_equal(hedged.mode_probs[1, :K], fc.mode_probs[1])  # ... all of it for the other
+    np.testing.assert_array_equal(hedged.mode_probs[:, K], [0.25, 0.0])
+    np.testing.assert_allclose(hedged.mode_probs.sum(axis=1), 1.0)
     np.testing.assert_array_equal(hedged.means[0, K], ca.means[1, 0])  # the restarting car keeps accelerating
     np.testing.assert_array_equal(hedged.covariances[0, K], ca.covariances[1, 0])
-    top = int(np.argmax(fc.mode_probs[1]))
-    np.testing.assert_array_equal(hedged.means[1, K], fc.means[1, top])  # the other follows its top mode
-    np.testing.assert_array_equal(hedged.yaws[1, K], fc.yaws[1, top])
+    assert np.isfinite(hedged.means[1, K]).all()  # the other's (uncounted) extra mode is finite
     assert Planner(irpred, num_threads=1)._restart_hedged(fc, scene) is fc  # off by default
     steady = _scene([("car", 15.0, 3.5, np.pi, 3.0, 4.5, 1.8)])
     steady_fc = irpred.predict(steady)[0].scorer_inputs(steady)
     assert Planner(irpred, num_threads=1, restart_hedge=0.25)._restart_hedged(steady_fc, steady) is steady_fc
-    plan = Planner(irpred, lattice_config=LatticeConfig.preset("small"), num_threads=1, restart_hedge=0.25).plan(
-        scene, STRAIGHT)
+    planner = Planner(irpred, lattice_config=LatticeConfig.preset("small"), num_threads=1, restart_hedge=0.25)
+    plan = planner.plan(scene, STRAIGHT)
     assert plan.forecast.means.shape[1] == K + 1
+    # scored together, the steady car's risks are what they are without the hedge (its mode of
+    # probability 0 is not counted) and the restarting car's are not
+    everything = planner.with_options(score_all=True, prune_agents=False)
+    reference = everything._reference(STRAIGHT)
+    with_hedge = everything._score(plan.candidates, hedged, scene, reference)
+    without = everything._score(plan.candidates, fc, scene, reference)
+    np.testing.assert_array_equal(with_hedge.ego_risk[:, 1], without.ego_risk[:, 1])
+    np.testing.assert_array_equal(with_hedge.agent_risk[:, 1], without.agent_risk[:, 1])
+    assert not np.array_equal(with_hedge.ego_risk[:, 0], without.ego_risk[:, 0])
     assert Planner(irpred, num_threads=1, restart_hedge=0.25).with_options().restart_hedge == 0.25
     for bad in (-0.1, 1.0, float("nan")):
         with pytest.raises(PlanningError, match="restart_hedge"):

@@ -131,8 +131,9 @@ class Planner:
         max_agents: score at most this many agents (nearest first).
         score_stride: score every ``score_stride``-th step of the horizon (the risk is a max over time;
             2 halves the core's work and can only miss a peak between two scored steps).
-        min_mode_prob: drop joint modes less probable than this before scoring (their share of the
-            expected risk is below it) and renormalise; 0 keeps every mode.
+        min_mode_prob: drop the modes less probable than this for every agent before scoring (their
+            share of the expected risk is below it; each agent's most probable mode is always kept)
+            and renormalise each agent's probabilities; 0 keeps every mode.
         prune_agents: drop agents that provably cannot reach any candidate (see ``_relevant``).
         num_threads: the core's thread-pool size.
         consistency_weight: weight of the plan-consistency term: the mean distance [m] between a
@@ -166,15 +167,16 @@ class Planner:
             had stood yielding restarted to 2.8 m/s while all six of its modes moved it 1.0-1.2 m in
             the next second); the hedge keeps the plain kinematic future among the hypotheses scored.
             0 (the default) turns it off; it does nothing with a one-mode predictor.
-        restart_hedge: the probability of one more joint mode, added in the cycles where a scored car
-            is speeding up (:func:`~irpred.planning.predictors.restart_accelerations`: more than
+        restart_hedge: the probability, for each scored car that is speeding up
+            (:func:`~irpred.planning.predictors.restart_accelerations`: more than
             :class:`~irpred.planning.predictors.RestartModel`'s ``min_acceleration`` over the last
-            0.5 s; the other modes keep 1 - ``restart_hedge`` of theirs). In it every such car keeps
-            its acceleration along its direction of motion (at most ``max_acceleration``, until
-            ``max_speed``; the constant-velocity covariances), and every other agent follows its most
-            probable mode. IR-Pred's modes keep a restarting car near its speed (benches/README, "How
-            good are the forecasts the planner acts on"). 0 (the default) turns it off; it does
-            nothing with a one-mode predictor.
+            0.5 s), of one more mode in which it keeps its acceleration along its direction of motion
+            (at most ``max_acceleration``, until ``max_speed``; the constant-velocity covariances);
+            its other modes keep 1 - ``restart_hedge`` of theirs. Every other agent gets the mode with
+            probability 0 (its own probabilities unchanged: the core's risk is an expectation per
+            agent, so the mode needs no joint meaning). IR-Pred's modes keep a restarting car near its
+            speed (benches/README, "How good are the forecasts the planner acts on"). 0 (the default)
+            turns it off; it does nothing with a one-mode predictor or when no car is speeding up.
         score_all: score every candidate. By default, when the cost the planner minimises is the
             core's own (``objective="risk"``, no consistency term), the core scores only the
             candidates that can be chosen (``score_candidates(only_best=True)``: the same choice, bit
@@ -375,8 +377,9 @@ class Planner:
                              sizes=forecast.sizes, types=forecast.types, index=forecast.index)
 
     def _restart_hedged(self, forecast: AgentForecast, scene: Scene) -> AgentForecast:
-        """``forecast`` with the ``restart_hedge`` joint mode appended when one of its agents is
-        speeding up (the input unchanged otherwise, when the hedge is off, or with one mode)."""
+        """``forecast`` with the ``restart_hedge`` mode appended when one of its agents is speeding up
+        (probability ``restart_hedge`` for those agents, 0 for the others; the input unchanged when
+        none is, when the hedge is off, or with one mode)."""
         if self.restart_hedge <= 0.0 or len(forecast) == 0 or forecast.means.shape[1] < 2:
             return forecast
         from irpred.planning.predictors import ConstantVelocityPredictor, restart_accelerations
@@ -396,8 +399,10 @@ class Planner:
         extra_means[speeding] = ca.means[rows[speeding], 0]
         extra_covs[speeding] = ca.covariances[rows[speeding], 0]
         extra_yaws[speeding] = ca.yaw[rows[speeding], 0]
-        w = self.restart_hedge
-        probs = np.concatenate([(1.0 - w) * forecast.mode_probs, np.full((len(forecast), 1), w)], axis=1)
+        # the others' copy of their top mode only keeps the arrays finite: with probability 0 it is
+        # never counted
+        w = np.where(speeding, self.restart_hedge, 0.0)[:, None]
+        probs = np.concatenate([(1.0 - w) * forecast.mode_probs, w], axis=1)
         return AgentForecast(means=np.concatenate([forecast.means, extra_means[:, None]], axis=1),
                              covariances=np.concatenate([forecast.covariances, extra_covs[:, None]], axis=1),
                              yaws=np.concatenate([forecast.yaws, extra_yaws[:, None]], axis=1), mode_probs=probs,
@@ -483,9 +488,9 @@ class Planner:
             kwargs.update(agent_means=np.zeros((0, 1, T, 2)), agent_covs=np.zeros((0, 1, T, 2, 2)),
                           agent_sizes=np.zeros((0, 2)), agent_types=[])
         else:
-            modes = np.flatnonzero(forecast.mode_probs[0] >= self.min_mode_prob)
-            if len(modes) == 0:
-                modes = np.array([int(np.argmax(forecast.mode_probs[0]))])
+            keep = (forecast.mode_probs >= self.min_mode_prob).any(axis=0)
+            keep[np.argmax(forecast.mode_probs, axis=1)] = True  # no agent is left without a mode
+            modes = np.flatnonzero(keep)
             probs = forecast.mode_probs[:, modes]
             kwargs.update(agent_means=forecast.means[:, modes][:, :, steps],
                           agent_covs=forecast.covariances[:, modes][:, :, steps],
