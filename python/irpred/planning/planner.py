@@ -488,7 +488,7 @@ class Planner:
             kwargs.update(agent_means=np.zeros((0, 1, T, 2)), agent_covs=np.zeros((0, 1, T, 2, 2)),
                           agent_sizes=np.zeros((0, 2)), agent_types=[])
         else:
-            keep = (forecast.mode_probs >= self.min_mode_prob).any(axis=0)
+            keep = np.asarray((forecast.mode_probs >= self.min_mode_prob).any(axis=0), dtype=np.bool_)
             keep[np.argmax(forecast.mode_probs, axis=1)] = True  # no agent is left without a mode
             modes = np.flatnonzero(keep)
             probs = forecast.mode_probs[:, modes]
