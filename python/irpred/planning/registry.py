@@ -41,7 +41,9 @@ DRIVE_START_ACCELERATIONS: tuple[float, ...] = ()
 # forecast (Planner.cv_hedge). Off: at 0.2 tuning seeds 0-299 gave 14 crashes and 260 arrivals against 18 and
 # 261 without (the rule written down before the run asked for more arrivals; README, "The planner weights").
 DRIVE_CV_HEDGE = 0.0
-# The probability of the joint mode in which cars speeding up keep speeding up (Planner.restart_hedge).
+# The probability of the mode in which each car speeding up keeps its acceleration (Planner.restart_hedge).
+# Off: at 0.2 tuning seeds 0-299 were stopped after 241 with 21 crashes against the baseline's 16 on them (18
+# on all 300; the rule written down before the run asked for no more crashes; README, "The planner weights").
 DRIVE_RESTART_HEDGE = 0.0
 
 PLANNERS: dict[str, str] = {
