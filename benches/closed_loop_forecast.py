@@ -119,8 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cv-hedge", type=float, default=None, metavar="W",
                    help="the planner's cv_hedge (a constant-velocity mode with probability W among the modes)")
     p.add_argument("--restart-hedge", type=float, default=None, metavar="W",
-                   help="the planner's restart_hedge (a joint mode, probability W, in which cars speeding up "
-                        "keep their acceleration)")
+                   help="the planner's restart_hedge (one more mode, probability W for each car speeding up, "
+                        "in which it keeps its acceleration)")
     args = p.parse_args(argv)
     options = {name: value for name, value in (("cv_hedge", args.cv_hedge), ("restart_hedge", args.restart_hedge))
                if value is not None}

@@ -7,8 +7,9 @@
 # HEAD and from HEAD with the patch applied (in temporary git worktrees; the checkout is not touched),
 # prints both builds' work counts, then runs the two timing examples `rounds` times (default 3), base
 # and variant alternating, so that the machine's drifts hit both alike. Compare the medians of a
-# round with each other, not across machines. Patches that only change what is computed (not the
-# results) are the experiments of benches/README.md "Which targets are missed, and why".
+# round with each other, not across machines. The patches here are the experiments of
+# benches/README.md "Which targets are missed, and why" (s21_without_max_prob.patch changes the
+# results on purpose: it counts work, it is no candidate for main).
 set -euo pipefail
 patch=$(realpath "$1")
 rounds=${2:-3}

@@ -243,8 +243,8 @@ def register(subparsers: Any) -> None:
                    help="probability share of a constant-velocity mode added to every agent's IR-Pred forecast "
                         "(Planner(cv_hedge=W)); 0 turns it off")
     p.add_argument("--restart-hedge", type=float, default=DRIVE_RESTART_HEDGE, metavar="W",
-                   help="probability of a joint mode in which the cars speeding up keep their acceleration "
-                        "(Planner(restart_hedge=W)); 0 turns it off")
+                   help="probability, for each car speeding up, of one more mode in which it keeps its "
+                        "acceleration (Planner(restart_hedge=W)); 0 turns it off")
     p.add_argument("--risk", action="append", default=None, metavar="KEY=VALUE",
                    help="override a field of the lattice planners' RiskConfig (planning_risk_config), e.g. "
                         "--risk w_jerk=0.0005; repeatable; recorded in the JSON config as risk_overrides")

@@ -114,6 +114,19 @@ class Plan:
                 f"score {t.get('score', 0):.0f})")
 
 
+def _with_extra_mode(forecast: AgentForecast, means: np.ndarray, covariances: np.ndarray, yaws: np.ndarray,
+                     weight: np.ndarray) -> AgentForecast:
+    """``forecast`` with one more mode per agent (``means`` (n, T, 2), ``covariances`` (n, T, 2, 2),
+    ``yaws`` (n, T)) of probability ``weight[i]`` for agent i, whose other modes keep 1 - ``weight[i]``
+    of theirs: the hedges' one way of adding a hypothesis."""
+    w = weight[:, None]
+    return AgentForecast(means=np.concatenate([forecast.means, means[:, None]], axis=1),
+                         covariances=np.concatenate([forecast.covariances, covariances[:, None]], axis=1),
+                         yaws=np.concatenate([forecast.yaws, yaws[:, None]], axis=1),
+                         mode_probs=np.concatenate([(1.0 - w) * forecast.mode_probs, w], axis=1),
+                         sizes=forecast.sizes, types=forecast.types, index=forecast.index)
+
+
 class Planner:
     """One planning cycle per call of :meth:`plan`; see the module docstring.
 
@@ -366,15 +379,10 @@ class Planner:
         # an agent the constant-velocity predictor left out keeps its most probable mode as the extra one
         pick = [(cv, rows[int(slot)], 0) if int(slot) in rows else (forecast, i, int(top[i]))
                 for i, slot in enumerate(forecast.index)]
-        extra_means = np.stack([src.means[r, k] for src, r, k in pick])[:, None]
-        extra_covs = np.stack([src.covariances[r, k] for src, r, k in pick])[:, None]
-        extra_yaws = np.stack([src.yaws[r, k] for src, r, k in pick])[:, None]
-        w = self.cv_hedge
-        probs = np.concatenate([(1.0 - w) * forecast.mode_probs, np.full((len(forecast), 1), w)], axis=1)
-        return AgentForecast(means=np.concatenate([forecast.means, extra_means], axis=1),
-                             covariances=np.concatenate([forecast.covariances, extra_covs], axis=1),
-                             yaws=np.concatenate([forecast.yaws, extra_yaws], axis=1), mode_probs=probs,
-                             sizes=forecast.sizes, types=forecast.types, index=forecast.index)
+        return _with_extra_mode(forecast, np.stack([src.means[r, k] for src, r, k in pick]),
+                                np.stack([src.covariances[r, k] for src, r, k in pick]),
+                                np.stack([src.yaws[r, k] for src, r, k in pick]),
+                                np.full(len(forecast), self.cv_hedge))
 
     def _restart_hedged(self, forecast: AgentForecast, scene: Scene) -> AgentForecast:
         """``forecast`` with the ``restart_hedge`` mode appended when one of its agents is speeding up
@@ -393,20 +401,18 @@ class Planner:
         steps = forecast.means.shape[2]
         ca = ConstantVelocityPredictor(steps=steps, dt=dt).predict_accelerating(scene, accel)
         top = np.argmax(forecast.mode_probs, axis=1)
-        extra_means = forecast.means[np.arange(len(forecast)), top].copy()
-        extra_covs = forecast.covariances[np.arange(len(forecast)), top].copy()
-        extra_yaws = forecast.yaws[np.arange(len(forecast)), top].copy()
+        agents = np.arange(len(forecast))
+        # fancy indexing copies: the top modes are not modified in place
+        extra_means = forecast.means[agents, top]
+        extra_covs = forecast.covariances[agents, top]
+        extra_yaws = forecast.yaws[agents, top]
         extra_means[speeding] = ca.means[rows[speeding], 0]
         extra_covs[speeding] = ca.covariances[rows[speeding], 0]
         extra_yaws[speeding] = ca.yaw[rows[speeding], 0]
         # the others' copy of their top mode only keeps the arrays finite: with probability 0 it is
         # never counted
-        w = np.where(speeding, self.restart_hedge, 0.0)[:, None]
-        probs = np.concatenate([(1.0 - w) * forecast.mode_probs, w], axis=1)
-        return AgentForecast(means=np.concatenate([forecast.means, extra_means[:, None]], axis=1),
-                             covariances=np.concatenate([forecast.covariances, extra_covs[:, None]], axis=1),
-                             yaws=np.concatenate([forecast.yaws, extra_yaws[:, None]], axis=1), mode_probs=probs,
-                             sizes=forecast.sizes, types=forecast.types, index=forecast.index)
+        return _with_extra_mode(forecast, extra_means, extra_covs, extra_yaws,
+                                np.where(speeding, self.restart_hedge, 0.0))
 
     def _score_keeping_clear(self, candidates: Candidates, forecast: AgentForecast, scene: Scene,
                              reference: ReferencePath, ego: EgoState,

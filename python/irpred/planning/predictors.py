@@ -126,12 +126,12 @@ class ConstantVelocityPredictor:
         if accel is not None and np.any(accel > 0):
             # distance along the direction of motion: v t + a t^2 / 2 until the speed reaches max_speed,
             # then max_speed (a car already faster keeps its speed)
-            t_cap = np.where(accel > 0, np.maximum(max_speed - speed, 0.0) / np.where(accel > 0, accel, 1.0), 0.0)
+            speeding = accel > 0
+            t_cap = np.where(speeding, np.maximum(max_speed - speed, 0.0) / np.where(speeding, accel, 1.0), 0.0)
             tt = np.minimum(times[None, :], t_cap[:, None])  # (N, T)
             dist = speed[:, None] * tt + 0.5 * accel[:, None] * tt**2 + \
                 np.maximum(speed, np.minimum(speed + accel * t_cap, max_speed))[:, None] * (times[None, :] - tt)
             direction = np.stack([np.cos(heading), np.sin(heading)], -1)
-            speeding = accel > 0
             means_local[speeding] = pos[speeding, None] + direction[speeding, None] * dist[speeding, :, None]
         s_along, s_across = self.uncertainty.sigmas(times)
         c, s = np.cos(heading), np.sin(heading)

@@ -17,7 +17,7 @@ from irpred.planning.lattice import DRIVE_LATTICE, LatticeConfig, PlanningError
 from irpred.planning.planner import Planner, planning_risk_config
 from irpred.planning.predictors import ConstantVelocityPredictor
 
-__all__ = ["DRIVE_CONSISTENCY", "DRIVE_CV_HEDGE", "DRIVE_RESTART_HEDGE", "DRIVE_IGNORE_FOLLOWERS", "DRIVE_KEEP_CLEAR",
+__all__ = ["DRIVE_CONSISTENCY", "DRIVE_CV_HEDGE", "DRIVE_IGNORE_FOLLOWERS", "DRIVE_KEEP_CLEAR", "DRIVE_RESTART_HEDGE",
            "DRIVE_START_ACCELERATIONS", "PLANNERS", "build_planner", "build_policy"]
 
 # The plan-consistency weight the named lattice planners use (Planner.consistency_weight, per metre of
