@@ -3,6 +3,7 @@ the tracker on highway-env's own vehicle model, the predictor -> scorer bridge, 
 
 from __future__ import annotations
 
+import pickle
 from dataclasses import replace
 
 import numpy as np
@@ -44,6 +45,27 @@ def test_reference_path_projects_back_what_it_maps() -> None:
     np.testing.assert_allclose(d2, d, atol=0.02)
     mid = (ref.s > 5) & (ref.s < ref.length - 5)
     np.testing.assert_allclose(ref.curvature[mid], 1 / 20.0, rtol=0.03)  # counter-clockwise = left = positive
+
+
+def test_reference_path_pickled_without_its_derived_arrays_still_builds_and_projects() -> None:
+    # regression: a path pickled before the contiguous x/y columns and the vertex norms were stored
+    # unpickled without them, and the lattice build and `project` then failed with AttributeError
+    ref = ReferencePath(_circle(20.0))
+    state = dict(ref.__dict__)
+    for name in ("_x", "_y", "_xy_norm2"):
+        del state[name]
+    old = ReferencePath.__new__(ReferencePath)
+    old.__setstate__(state)
+    again = pickle.loads(pickle.dumps(ref))
+    pts = ref.to_cartesian(np.linspace(1.0, 30.0, 7), np.linspace(-1.0, 1.0, 7))
+    for path in (old, again):
+        np.testing.assert_array_equal(path.project(pts)[0], ref.project(pts)[0])
+        np.testing.assert_array_equal(path.project(pts)[1], ref.project(pts)[1])
+        assert path._x.flags.c_contiguous and path._y.flags.c_contiguous
+        np.testing.assert_array_equal(path._x, ref._x)
+    ego = EgoState(0.0, 0.0, 0.0, 5.0)
+    np.testing.assert_array_equal(frenet_lattice(old, ego, LatticeConfig()).states,
+                                  frenet_lattice(ref, ego, LatticeConfig()).states)
 
 
 @pytest.mark.parametrize("points", [np.zeros((1, 2)), np.zeros((5, 3)), np.zeros((4, 2)), [[0, 0], [np.nan, 1]]])

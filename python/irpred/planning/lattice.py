@@ -95,6 +95,17 @@ class ReferencePath:
         self.length = float(arc[-1] - max(extension, 0.0))
         self._xy_norm2 = (self.xy**2).sum(axis=1)
 
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Unpickling: the derived arrays (the contiguous columns the Rust build reads, the vertices'
+        squared norms of :meth:`project`) are rebuilt from ``xy``, so a path pickled by a release that
+        did not store them still plans."""
+        self.__dict__.update(state)
+        xy = np.asarray(self.xy, dtype=np.float64)
+        if "_x" not in state or "_y" not in state:
+            self._x, self._y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+        if "_xy_norm2" not in state:
+            self._xy_norm2 = (xy**2).sum(axis=1)
+
     def frame_at(self, s: npt.ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Point (..., 2), heading (...) and curvature (...) of the reference at arc lengths ``s``."""
         s = np.clip(np.asarray(s, dtype=np.float64), self.s[0], self.s[-1])
