@@ -1,7 +1,9 @@
-"""The Rust lattice build (``_riskcore.frenet_build`` behind ``irpred.planning.lattice``) against the
-NumPy code it replaced, kept here as the oracle: the same operations in the same order, so the two
-agree to the last bits of ``atan2``, ``hypot`` and ``pow`` (whose vectorised NumPy versions may round
-differently from libm), and bad input raises a ``ValueError`` naming the argument."""
+"""The Rust lattice build (``_riskcore.frenet_build`` behind ``irpred.planning.lattice``) and the Rust
+projection onto the route (``_riskcore.frenet_project`` behind ``ReferencePath.project``) against the
+NumPy code they replaced, kept here as the oracles: the same operations in the same order, so the
+builds agree to the last bits of ``atan2``, ``hypot`` and ``pow`` (whose vectorised NumPy versions may
+round differently from libm) and the projections bit for bit, and bad input raises a ``ValueError``
+naming the argument."""
 
 from __future__ import annotations
 
@@ -9,7 +11,7 @@ import numpy as np
 import pytest
 
 from irpred import _riskcore
-from irpred.planning import EgoState, LatticeConfig, ReferencePath, planning_candidates
+from irpred.planning import EgoState, LatticeConfig, PlanningError, ReferencePath, planning_candidates
 from irpred.planning.lattice import _build
 
 FloatArray = np.ndarray
@@ -27,6 +29,27 @@ def _lerp(ref: ReferencePath, s: FloatArray) -> list[FloatArray]:
         lo = table[i]
         out.append(lo + w * (table[i + 1] - lo))
     return out
+
+
+def _numpy_project(ref: ReferencePath, xy: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """ReferencePath.project before session 22: the nearest vertex through one points x vertices
+    table (|p|^2 - 2 p.v + |v|^2), then the foot point on its two adjacent segments."""
+    flat = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    near = np.argmin((ref.xy**2).sum(axis=1)[None, :] - 2.0 * (flat @ ref.xy.T), axis=1)
+    segs = np.stack([np.clip(near - 1, 0, len(ref.xy) - 2), np.clip(near, 0, len(ref.xy) - 2)], axis=1)
+    a, b = ref.xy[segs], ref.xy[segs + 1]
+    ab = b - a
+    ab2 = np.maximum((ab**2).sum(-1), 1e-12)
+    u = np.clip(((flat[:, None] - a) * ab).sum(-1) / ab2, 0.0, 1.0)
+    foot = a + u[..., None] * ab
+    dist2 = ((flat[:, None] - foot) ** 2).sum(-1)
+    pick = np.argmin(dist2, axis=1)
+    idx = np.arange(len(flat))
+    k, uk = segs[idx, pick], u[idx, pick]
+    s = ref.s[k] + uk * (ref.s[k + 1] - ref.s[k])
+    rel, seg = flat - foot[idx, pick], ab[idx, pick]
+    cross = seg[:, 0] * rel[:, 1] - seg[:, 1] * rel[:, 0]
+    return s, np.sign(cross) * np.sqrt(dist2[idx, pick])
 
 
 def _longitudinal(v0: float, a0: float, v_end: FloatArray, duration: FloatArray, times: FloatArray
@@ -124,6 +147,47 @@ def test_rust_build_is_the_numpy_build(route: int) -> None:
             assert np.all(got[..., 2] >= -np.pi) and np.all(got[..., 2] < np.pi)
     # a few ulps of metres and radians: the rounding of atan2 / hypot / pow, nothing else
     assert worst["xy"] < 1e-12 and worst["yaw"] < 1e-13 and worst["speed"] < 1e-12, worst
+
+
+@pytest.mark.parametrize("route", range(3))
+def test_rust_projection_is_the_numpy_projection(route: int) -> None:
+    ref = ReferencePath(_routes()[route])
+    rng = np.random.default_rng(10 + route)
+    # scattered points (the candidates' ends, other cars) and lines walked along (road edges)
+    scattered = ref.xy[rng.integers(0, len(ref.xy), 2000)] + rng.normal(0.0, 5.0, (2000, 2))
+    s_line = np.linspace(-5.0, ref.length + 20.0, 600)
+    line = ref.to_cartesian(s_line, np.full_like(s_line, 3.5))
+    for pts in (scattered, line, ref.xy[::7]):
+        got_s, got_d = ref.project(pts)
+        want_s, want_d = _numpy_project(ref, pts)
+        np.testing.assert_array_equal(got_s, want_s)
+        np.testing.assert_array_equal(got_d, want_d)
+    # shapes: one point, a (..., 2) stack, none
+    s1, d1 = ref.project(scattered[0])
+    assert s1.shape == d1.shape == ()
+    assert (float(s1), float(d1)) == tuple(float(v[0]) for v in _numpy_project(ref, scattered[:1]))
+    s3, d3 = ref.project(scattered[:12].reshape(3, 4, 2))
+    assert s3.shape == d3.shape == (3, 4)
+    np.testing.assert_array_equal(s3.reshape(-1), ref.project(scattered[:12])[0])
+    s0, d0 = ref.project(np.zeros((0, 2)))
+    assert s0.shape == d0.shape == (0,)
+
+
+def test_projection_rejects_bad_points_naming_the_argument() -> None:
+    ref = ReferencePath(_routes()[0])
+    with pytest.raises(PlanningError, match="xy: points must be finite"):
+        ref.project(np.array([[1.0, np.nan]]))
+    with pytest.raises(PlanningError, match=r"xy: expected points of shape \(\.\.\., 2\)"):
+        ref.project(np.zeros((4, 3)))
+    s = np.arange(10.0)
+    with pytest.raises(ValueError, match=r"points: expected shape \(P, 2\), got \(2, 3\)"):
+        _riskcore.frenet_project(s, s, s, np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="reference.s: must be strictly increasing"):
+        _riskcore.frenet_project(s[::-1].copy(), s, s, np.zeros((1, 2)))
+    with pytest.raises(ValueError, match="reference.y: must have the length of reference.s"):
+        _riskcore.frenet_project(s, s, s[:5].copy(), np.zeros((1, 2)))
+    with pytest.raises(ValueError, match="points: must be a C-contiguous"):
+        _riskcore.frenet_project(s, s, s, np.zeros((4, 4))[:, ::2])
 
 
 def test_planning_candidates_keep_their_contract_through_rust() -> None:

@@ -48,12 +48,13 @@ def test_reference_path_projects_back_what_it_maps() -> None:
 
 
 def test_reference_path_pickled_without_its_derived_arrays_still_builds_and_projects() -> None:
-    # regression: a path pickled before the contiguous x/y columns and the vertex norms were stored
-    # unpickled without them, and the lattice build and `project` then failed with AttributeError
+    # regression: a path pickled before the contiguous x/y columns were stored unpickled without
+    # them, and the lattice build and `project` then failed with AttributeError
     ref = ReferencePath(_circle(20.0))
     state = dict(ref.__dict__)
-    for name in ("_x", "_y", "_xy_norm2"):
+    for name in ("_x", "_y"):
         del state[name]
+    state["_xy_norm2"] = (ref.xy**2).sum(axis=1)  # what releases before the Rust projection stored
     old = ReferencePath.__new__(ReferencePath)
     old.__setstate__(state)
     again = pickle.loads(pickle.dumps(ref))

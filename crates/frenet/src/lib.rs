@@ -9,6 +9,8 @@
 //!
 //! Entry points:
 //! - [`build`]: the states and max |jerk| of C candidates;
+//! - [`project`]: arc length and signed lateral offset of world points on the reference (module
+//!   [`mod@project`]);
 //! - [`Reference`], [`Start`], [`Grid`]: its plain-data inputs; [`FrenetError`]: bad input, naming the
 //!   argument and the rule.
 //!
@@ -39,6 +41,9 @@
 //! assert!((last[3] - 5.0).abs() < 1e-12);
 //! ```
 #![deny(missing_docs)]
+
+pub mod project;
+pub use project::{Projection, project};
 
 use std::cmp::Ordering;
 use std::f64::consts::PI;
@@ -153,24 +158,14 @@ fn check_finite(arg: &'static str, values: &[f64]) -> Result<(), FrenetError> {
     }
 }
 
-fn validate(
-    reference: &Reference<'_>,
-    start: &Start,
-    end_speed: &[f64],
-    end_offset: &[f64],
-    duration: &[f64],
-    grid: &Grid,
-) -> Result<(), FrenetError> {
-    let k = reference.s.len();
+/// The reference's tables: at least 2 samples, every table as long as `s` and finite, `s` strictly
+/// increasing (what [`build`] and [`project`] both need).
+fn check_reference(s: &[f64], tables: &[(&'static str, &[f64])]) -> Result<(), FrenetError> {
+    let k = s.len();
     if k < 2 {
         return fail("reference.s", format!("needs at least 2 samples, got {k}"));
     }
-    for (arg, table) in [
-        ("reference.x", reference.x),
-        ("reference.y", reference.y),
-        ("reference.heading", reference.heading),
-        ("reference.curvature", reference.curvature),
-    ] {
+    for &(arg, table) in tables {
         if table.len() != k {
             return fail(
                 arg,
@@ -182,13 +177,33 @@ fn validate(
         }
         check_finite(arg, table)?;
     }
-    check_finite("reference.s", reference.s)?;
-    if let Some(i) = reference.s.windows(2).position(|w| w[1] <= w[0]) {
+    check_finite("reference.s", s)?;
+    if let Some(i) = s.windows(2).position(|w| w[1] <= w[0]) {
         return fail(
             "reference.s",
             format!("must be strictly increasing (samples {i} and {})", i + 1),
         );
     }
+    Ok(())
+}
+
+fn validate(
+    reference: &Reference<'_>,
+    start: &Start,
+    end_speed: &[f64],
+    end_offset: &[f64],
+    duration: &[f64],
+    grid: &Grid,
+) -> Result<(), FrenetError> {
+    check_reference(
+        reference.s,
+        &[
+            ("reference.x", reference.x),
+            ("reference.y", reference.y),
+            ("reference.heading", reference.heading),
+            ("reference.curvature", reference.curvature),
+        ],
+    )?;
     let c = end_speed.len();
     for (arg, values) in [("end_offset", end_offset), ("duration", duration)] {
         if values.len() != c {

@@ -1,5 +1,5 @@
 //! `irpred._riskcore`: the thin pyo3 binding of `riskcore` (and of `frenet`, the planner's
-//! candidate builder: `frenet_build`).
+//! candidate builder: `frenet_build`, and its projection onto the route: `frenet_project`).
 //!
 //! The binding only converts: NumPy arrays become stride-aware `ndarray` views (no copy), the config
 //! dict becomes a `riskcore::RiskConfig`, the result becomes NumPy arrays. All maths and all input
@@ -16,7 +16,7 @@ mod errors;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
 use ndarray::{Array1, Array2, Array3};
-use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArrayDyn};
+use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -337,6 +337,50 @@ fn frenet_build<'py>(
     ))
 }
 
+/// `frenet_project`'s (arc length (P,), signed offset (P,)).
+type ProjectedArrays<'py> = (
+    Bound<'py, numpy::PyArray1<f64>>,
+    Bound<'py, numpy::PyArray1<f64>>,
+);
+
+/// Arc length and signed lateral offset (left positive) of the P points `points` ((P, 2)
+/// C-contiguous float64) on the reference polyline (`s`, `x`, `y`): `frenet::project` (what
+/// `irpred.planning.ReferencePath.project` calls). Bad input raises `ValueError` naming the
+/// argument; the work runs detached from the interpreter.
+#[pyfunction]
+fn frenet_project<'py>(
+    py: Python<'py>,
+    s: PyReadonlyArray1<'py, f64>,
+    x: PyReadonlyArray1<'py, f64>,
+    y: PyReadonlyArray1<'py, f64>,
+    points: PyReadonlyArray2<'py, f64>,
+) -> PyResult<ProjectedArrays<'py>> {
+    let (rows, cols) = points.as_array().dim();
+    if cols != 2 {
+        return Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "points: expected shape (P, 2), got ({rows}, {cols})"
+        )));
+    }
+    let (s, x, y) = (
+        contiguous("s", &s)?,
+        contiguous("x", &x)?,
+        contiguous("y", &y)?,
+    );
+    let flat = points.as_slice().map_err(|_| {
+        pyo3::exceptions::PyValueError::new_err("points: must be a C-contiguous float64 array")
+    })?;
+    let out = run_detached_with(
+        py,
+        "frenet",
+        || frenet::project(s, x, y, flat),
+        |_, err| pyo3::exceptions::PyValueError::new_err(err.to_string()),
+    )?;
+    Ok((
+        Array1::from(out.s).into_pyarray(py),
+        Array1::from(out.d).into_pyarray(py),
+    ))
+}
+
 /// The standardised-free bivariate normal rectangle integral (for tests and small uses).
 #[pyfunction]
 fn bvn_rectangle(lower: [f64; 2], upper: [f64; 2], mean: [f64; 2], cov: [[f64; 2]; 2]) -> f64 {
@@ -420,6 +464,7 @@ fn _riskcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(collision_probability, m)?)?;
     m.add_function(wrap_pyfunction!(bvn_rectangle, m)?)?;
     m.add_function(wrap_pyfunction!(frenet_build, m)?)?;
+    m.add_function(wrap_pyfunction!(frenet_project, m)?)?;
     m.add_function(wrap_pyfunction!(default_config, m)?)?;
     m.add_function(wrap_pyfunction!(validate_config, m)?)?;
     m.add_function(wrap_pyfunction!(harm_models, m)?)?;

@@ -24,9 +24,9 @@ not slide sideways (the path stays drivable by a non-holonomic vehicle at any sp
 candidate is the state at time (t + 1) dt after the current one, as the risk core expects.
 
 The profiles along the reference are computed by the Rust crate ``frenet`` (through
-``irpred._riskcore.frenet_build``, detached from the interpreter and on the planner's threads); this
-module owns the reference path, the ego's projection onto it, the parameter grids, the jerk filter and
-the families.
+``irpred._riskcore.frenet_build``, detached from the interpreter and on the planner's threads), and so
+are projections onto it (``irpred._riskcore.frenet_project`` behind :meth:`ReferencePath.project`);
+this module owns the reference path, the parameter grids, the jerk filter and the families.
 """
 
 from __future__ import annotations
@@ -93,18 +93,15 @@ class ReferencePath:
         self.heading = heading
         self.curvature = curvature
         self.length = float(arc[-1] - max(extension, 0.0))
-        self._xy_norm2 = (self.xy**2).sum(axis=1)
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        """Unpickling: the derived arrays (the contiguous columns the Rust build reads, the vertices'
-        squared norms of :meth:`project`) are rebuilt from ``xy``, so a path pickled by a release that
-        did not store them still plans."""
+        """Unpickling: the contiguous columns the Rust calls read are rebuilt from ``xy`` when the
+        state lacks them, so a path pickled by a release that did not store them still plans."""
+        state = {k: v for k, v in state.items() if k != "_xy_norm2"}  # what releases before this one kept
         self.__dict__.update(state)
-        xy = np.asarray(self.xy, dtype=np.float64)
         if "_x" not in state or "_y" not in state:
+            xy = np.asarray(self.xy, dtype=np.float64)
             self._x, self._y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
-        if "_xy_norm2" not in state:
-            self._xy_norm2 = (xy**2).sum(axis=1)
 
     def frame_at(self, s: npt.ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Point (..., 2), heading (...) and curvature (...) of the reference at arc lengths ``s``."""
@@ -120,29 +117,19 @@ class ReferencePath:
         return p + d[..., None] * np.stack([-np.sin(h), np.cos(h)], axis=-1)
 
     def project(self, xy: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
-        """Arc length and signed lateral offset (left positive) of world points (..., 2)."""
+        """Arc length and signed lateral offset (left positive) of world points (..., 2).
+
+        The nearest vertex of the resampled route first (lowest index on ties), then the exact foot
+        point on its two adjacent segments; computed by the Rust crate ``frenet``
+        (``irpred._riskcore.frenet_project``: a chunked vertex search instead of a points x vertices
+        distance table)."""
         q = np.asarray(xy, dtype=np.float64)
-        flat = q.reshape(-1, 2)
-        # the nearest vertex first (cheap), then the exact foot point on its two adjacent segments
-        # |p - v|^2 = |p|^2 - 2 p.v + |v|^2 through one matrix product (no (P, K, 2) temporary); only the
-        # argmin is taken from it, the distance itself is recomputed exactly on the two segments below
-        near = np.argmin(self._xy_norm2[None, :] - 2.0 * (flat @ self.xy.T), axis=1)
-        segs = np.stack([np.clip(near - 1, 0, len(self.xy) - 2), np.clip(near, 0, len(self.xy) - 2)], axis=1)
-        a, b = self.xy[segs], self.xy[segs + 1]  # (P, 2, 2)
-        ab = b - a
-        ab2 = np.maximum((ab**2).sum(-1), 1e-12)
-        u = np.clip(((flat[:, None] - a) * ab).sum(-1) / ab2, 0.0, 1.0)
-        foot = a + u[..., None] * ab
-        dist2 = ((flat[:, None] - foot) ** 2).sum(-1)
-        pick = np.argmin(dist2, axis=1)
-        idx = np.arange(len(flat))
-        k = segs[idx, pick]
-        uk = u[idx, pick]
-        s = self.s[k] + uk * (self.s[k + 1] - self.s[k])
-        rel = flat - foot[idx, pick]
-        seg = ab[idx, pick]
-        cross = seg[:, 0] * rel[:, 1] - seg[:, 1] * rel[:, 0]
-        d = np.sign(cross) * np.sqrt(dist2[idx, pick])
+        if q.ndim < 1 or q.shape[-1] != 2:
+            raise PlanningError(f"xy: expected points of shape (..., 2), got shape {q.shape}")
+        flat = np.ascontiguousarray(q.reshape(-1, 2))
+        if not np.all(np.isfinite(flat)):
+            raise PlanningError("xy: points must be finite")
+        s, d = _riskcore.frenet_project(self.s, self._x, self._y, flat)
         return s.reshape(q.shape[:-1]), d.reshape(q.shape[:-1])
 
 
