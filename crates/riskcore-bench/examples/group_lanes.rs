@@ -17,7 +17,7 @@ fn report(name: &str, scene: &Scene<'_>, config: &RiskConfig) {
     let egos: Vec<_> = (0..dims.n_candidates)
         .map(|c| ego_steps(scene, &dims, c))
         .collect();
-    // live[c][(j m + m) T + t]
+    // live[c][(j M + m) T + t]
     let n_tracks = dims.n_agents * dims.n_modes * dims.n_steps;
     let live: Vec<Vec<bool>> = egos
         .iter()
