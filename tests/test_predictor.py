@@ -11,6 +11,7 @@ import pytest
 import torch
 
 import irpred
+from irpred.data.config import SceneConfig
 from irpred.model import ExperimentConfig, IRPred, ModelConfig
 from irpred.predictor import MAX_CURVATURE, Predictor, ScenePrediction, feasible_yaw, reference_checkpoint_path
 from irpred.scene import AGENT_TYPES, Scene, SceneMeta, collate_scenes
@@ -173,3 +174,71 @@ def test_stopped_car_heading_does_not_turn_in_place() -> None:
     turned = np.abs((res.yaw[stopped] - heading[0] + math.pi) % (2 * math.pi) - math.pi)
     assert (turned <= MAX_CURVATURE["car"] * travelled + 1e-6).all()
     assert turned[:, :20].max() < 0.05  # within 2 s it keeps the heading it stopped with
+
+
+# ------------------------------------------------------------------------------ padding and compiling
+
+
+def test_collate_pads_to_minimum_sizes_without_changing_predictions(checkpoint: Path) -> None:
+    pred = Predictor.from_checkpoint(checkpoint)
+    scene = SyntheticScenes(1, seed=5, num_agents=3, num_polylines=2, polyline_points=6)[0]
+    batch = collate_scenes([scene], min_agents=7, min_polylines=5)
+    assert batch["agent_mask"].shape[1] == 7 and batch["map_mask"].shape[1] == 5
+    assert not batch["agent_mask"][0, scene.num_agents:].any() and not batch["map_mask"][0, scene.num_polylines:].any()
+    plain = pred.predict([scene])[0]
+    padded = pred.predict(batch)[0]
+    n = scene.num_agents
+    # masked rows change the real ones only by float32 rounding (the matrix products sum in another order)
+    np.testing.assert_allclose(padded.means[:n], plain.means, rtol=0, atol=1e-4)
+    np.testing.assert_allclose(padded.covariances[:n], plain.covariances, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(padded.mode_probs, plain.mode_probs, rtol=0, atol=1e-6)
+    assert not padded.valid[n:].any()
+
+
+@pytest.mark.parametrize("bad", [0, -1, True, 2.0])
+def test_collate_rejects_bad_minimum_sizes(bad: object) -> None:
+    scene = SyntheticScenes(1, seed=5, num_agents=3, num_polylines=2, polyline_points=6)[0]
+    with pytest.raises(ValueError, match="min_agents must be an integer >= 1"):
+        collate_scenes([scene], min_agents=bad)  # type: ignore[arg-type]
+
+
+@pytest.mark.slow
+def test_compiled_predictor_agrees_with_eager(checkpoint: Path) -> None:
+    eager = Predictor.from_checkpoint(checkpoint)
+    compiled = Predictor.from_checkpoint(checkpoint, compile=True)
+    assert compiled.compiled and not eager.compiled
+    points = SceneConfig().points_per_polyline  # the warm-up's (another count compiles once more)
+    data = SyntheticScenes(6, seed=11, num_agents=9, num_polylines=5, polyline_points=points)
+    # a scene with the AV alone: padded to COMPILED_MIN_SIZE, so no second compilation
+    scenes = [data[i] for i in range(6)] + [SyntheticScenes(1, seed=1, num_agents=1, num_polylines=1,
+                                                            polyline_points=points)[0]]
+    import torch._dynamo.utils as dynamo_utils
+
+    graphs = dynamo_utils.counters["stats"]["unique_graphs"]
+    for scene in scenes:
+        a, b = eager.predict([scene])[0], compiled.predict([scene])[0]
+        assert b.means.shape == a.means.shape and np.array_equal(a.valid, b.valid)
+        np.testing.assert_allclose(b.means, a.means, rtol=0, atol=1e-3)
+        np.testing.assert_allclose(b.covariances, a.covariances, rtol=1e-3, atol=1e-4)
+        np.testing.assert_allclose(b.mode_probs, a.mode_probs, rtol=0, atol=1e-4)
+        cov = b.covariances[b.valid]
+        assert np.array_equal(cov, np.swapaxes(cov, -1, -2))  # still exactly symmetric for the core
+    assert dynamo_utils.counters["stats"]["unique_graphs"] == graphs  # sizes 1-9: compiled once, in warm-up
+
+
+@pytest.mark.slow
+def test_compile_failure_names_compile_and_keeps_the_eager_forward(checkpoint: Path, tmp_path: Path,
+                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    import torch._dynamo
+    import torch._inductor.config as inductor_config
+
+    # nothing cached, in memory or on disk, from the test above: the compiler is really called
+    torch._dynamo.reset()
+    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(tmp_path))
+    pred = Predictor.from_checkpoint(checkpoint)
+    with inductor_config.patch({"cpp.cxx": ("/nonexistent/c++",)}), \
+            pytest.raises(RuntimeError, match="^compile: torch.compile could not build.*No working C\\+\\+ compiler"):
+        pred.compile()
+    assert not pred.compiled
+    scene = SyntheticScenes(1, seed=5, num_agents=3, num_polylines=2, polyline_points=6)[0]
+    assert pred.predict([scene])[0].means.shape[0] == 3

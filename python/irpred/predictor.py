@@ -29,7 +29,8 @@ from irpred.prediction import ScenePrediction, symmetrize
 from irpred.scene import AGENT_TYPES, Scene, collate_scenes
 from irpred.training.checkpoint import CheckpointError, load_checkpoint, load_model_weights
 
-__all__ = ["MAX_CURVATURE", "Predictor", "ScenePrediction", "feasible_yaw", "reference_checkpoint_path"]
+__all__ = ["COMPILED_MIN_SIZE", "MAX_CURVATURE", "Predictor", "ScenePrediction", "feasible_yaw",
+           "reference_checkpoint_path"]
 
 #: Largest heading change per metre travelled [1/m] per agent type. Road vehicles: highway-env's
 #: kinematic bicycle at full lock (slip beta = atan(tan(pi/3) / 2), kappa = sin(beta) / (L / 2) = 0.26
@@ -37,6 +38,13 @@ __all__ = ["MAX_CURVATURE", "Predictor", "ScenePrediction", "feasible_yaw", "ref
 #: tighter; pedestrians (and unknown agents) may turn on the spot: no bound.
 MAX_CURVATURE: dict[str, float] = {"car": 0.3, "van": 0.3, "truck": 0.3, "bus": 0.3, "motorcycle": 0.5,
                                    "cyclist": 1.0, "pedestrian": float("inf"), "unknown": float("inf")}
+
+
+#: A compiled predictor pads the agents and polylines of the batches it collates to at least this many:
+#: torch.compile specialises sizes 0 and 1, so a scene with only the AV would compile the forward again
+#: (tens of seconds inside a planning cycle). Padded rows are masked: they change the real agents'
+#: outputs only by float32 rounding (the matrix products sum in another order).
+COMPILED_MIN_SIZE = 2
 
 
 def reference_checkpoint_path() -> Path:
@@ -78,21 +86,65 @@ class Predictor:
         self.device = torch.device(device)
         self.model = model.to(self.device).eval()
         self.config = config
+        self._forward: Any = self.model  # the compiled forward after compile()
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path = "reference", *, device: str | torch.device = "cpu") -> Predictor:
+    def from_checkpoint(cls, path: str | Path = "reference", *, device: str | torch.device = "cpu",
+                        compile: bool = False) -> Predictor:
         """Load a ``.safetensors`` checkpoint (or a run folder holding ``best``/``model``/``last``);
-        ``"reference"`` loads the shipped reference model."""
+        ``"reference"`` loads the shipped reference model. ``compile=True`` runs :meth:`compile`."""
         p = reference_checkpoint_path() if str(path) == "reference" else Path(path)
         ckpt = load_checkpoint(p)
         model = build_model(ckpt.config.model)
         load_model_weights(model, ckpt)
-        return cls(model, ckpt.config, device=device)
+        predictor = cls(model, ckpt.config, device=device)
+        return predictor.compile() if compile else predictor
+
+    @property
+    def compiled(self) -> bool:
+        """Whether :meth:`compile` has replaced the eager forward."""
+        return self._forward is not self.model
+
+    def compile(self, *, warmup: bool = True) -> Predictor:
+        """Run the network's forward through ``torch.compile`` (TorchInductor, shapes dynamic) and
+        return this predictor.
+
+        On the 2-core CPU host the forward of a 16-31 agent scene took 5.3-7.5 ms against 8.3-11.8 ms
+        eager (one thread; ``benches/bench_predictor.py latency --compile`` measures it). The compiled
+        kernels sum in another order: means and covariances differ from the eager ones by up to about
+        1e-3 (metres, square metres), so closed-loop episodes are not the eager ones bit for bit.
+        Compiling takes 20-70 s (less with a warm inductor cache); ``warmup`` pays it here, on two
+        synthetic scenes, instead of in the first planning cycle. Batches that :meth:`predict` collates
+        are padded to at least :data:`COMPILED_MIN_SIZE` agents and polylines: a size of 1 would be
+        compiled again (torch specialises it); other sizes are not (scenes of 1 to 31 agents and 1 to
+        64 polylines ran on one compilation), but another number of history steps or polyline points than the
+        :class:`~irpred.data.config.SceneConfig` defaults the warm-up uses compiles once more at its first
+        scene. Needs a C++ compiler on CPU; a failure raises ``RuntimeError`` naming ``compile`` and
+        leaves the eager forward in place."""
+        if self.compiled:
+            return self
+        self._forward = torch.compile(self.model, dynamic=True)
+        if warmup:
+            from irpred.data.config import SceneConfig
+            from irpred.training.synthetic import SyntheticScenes
+
+            scene_config = SceneConfig()
+            try:
+                for agents, polylines in ((12, 8), (5, 3)):
+                    data = SyntheticScenes(1, seed=agents, num_agents=agents, num_polylines=polylines,
+                                           polyline_points=scene_config.points_per_polyline)
+                    self.predict([data[0]])
+            except Exception as exc:  # inductor's errors have no common base class
+                self._forward = self.model
+                raise RuntimeError(f"compile: torch.compile could not build the predictor's forward "
+                                   f"({type(exc).__name__}: {str(exc).strip()[:400]})") from exc
+        return self
 
     @torch.inference_mode()
     def predict_batch(self, batch: dict[str, torch.Tensor]) -> Prediction:
         """Raw outputs for a collated batch (AV frame of each scene)."""
-        return self.model({k: v.to(self.device) for k, v in batch.items()})
+        out: Prediction = self._forward({k: v.to(self.device) for k, v in batch.items()})
+        return out
 
     @torch.inference_mode()
     def predict(self, scenes: Sequence[Scene] | Scene | dict[str, torch.Tensor]) -> list[ScenePrediction]:
@@ -107,7 +159,8 @@ class Predictor:
                 return []
             if not all(isinstance(s, Scene) for s in scenes):
                 raise TypeError("predict: scenes must be irpred.scene.Scene objects or a collated batch dict")
-            batch = collate_scenes(list(scenes))
+            size = COMPILED_MIN_SIZE if self.compiled else 1
+            batch = collate_scenes(list(scenes), min_agents=size, min_polylines=size)
             counts = [s.num_agents for s in scenes]
         if "origin" not in batch:
             raise ValueError("predict: the batch needs 'origin' (B, 3) to return world coordinates")

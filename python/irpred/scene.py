@@ -215,8 +215,10 @@ def _pad(array: np.ndarray, size: int, fill: int | float | bool) -> np.ndarray:
     return np.concatenate([array, pad], axis=0)
 
 
-def collate_scenes(scenes: Sequence[Scene]) -> dict[str, torch.Tensor]:
-    """Stack scenes into a batch, padding N and P to the batch maximum (at least 1) with False masks.
+def collate_scenes(scenes: Sequence[Scene], *, min_agents: int = 1, min_polylines: int = 1
+                   ) -> dict[str, torch.Tensor]:
+    """Stack scenes into a batch, padding N and P to the batch maximum (at least ``min_agents`` and
+    ``min_polylines``) with False masks.
 
     Keys: every array field of :class:`Scene` (``origin`` included), plus ``accident`` (B,) bool and
     ``accident_folder`` (B,) int64 (1, 0, or -1 where the source has no folder family). Padded agent
@@ -226,8 +228,11 @@ def collate_scenes(scenes: Sequence[Scene]) -> dict[str, torch.Tensor]:
 
     if not scenes:
         raise ValueError("collate_scenes: needs at least one scene")
-    n_max = max(1, max(s.num_agents for s in scenes))
-    p_max = max(1, max(s.num_polylines for s in scenes))
+    for arg, minimum in (("min_agents", min_agents), ("min_polylines", min_polylines)):
+        if not isinstance(minimum, int) or isinstance(minimum, bool) or minimum < 1:
+            raise ValueError(f"collate_scenes: {arg} must be an integer >= 1, got {minimum!r}")
+    n_max = max(min_agents, max(s.num_agents for s in scenes))
+    p_max = max(min_polylines, max(s.num_polylines for s in scenes))
     fills: dict[str, int | float | bool] = {"agent_type": AGENT_TYPES.index("unknown"), "agent_id": -1,
                                            "intention": UNLABELLED, "intention_rule": UNLABELLED,
                                            "map_type": MAP_TYPES.index("unknown")}

@@ -81,6 +81,7 @@ class Prediction(NamedTuple):
         return torch.softmax(self.mode_logits, dim=-1)
 
 
+@torch.compiler.disable  # data-dependent checks: compiled, they split the graph and recompile per size
 def validate_batch(batch: dict[str, Tensor], num_map_types: int) -> None:
     """Check the keys, shapes, dtypes and codes the model reads; raise :class:`BatchError`."""
     for key in _INPUT_KEYS:
