@@ -14,7 +14,9 @@ p99 <= 100 ms on the 2-core machine.
 By default the cycles score only the candidates that can be chosen (what ``irpred drive`` does:
 ``Planner(score_all=False)``); ``--modes best,all`` also replays every cycle with every candidate
 scored (``--score-all``), interleaved, as rows ``SIZE/all``, and the column ``scored`` gives the
-median number of candidates whose risks were computed.
+median number of candidates whose risks were computed. ``--compile-predictor`` adds rows
+``SIZE+compiled``: the same cycles with IR-Pred's forward through ``torch.compile``
+(``Predictor.compile``), interleaved with the eager rows.
 """
 
 from __future__ import annotations
@@ -61,7 +63,12 @@ def main() -> int:
     parser.add_argument("--system-malloc", action="store_true",
                         help="keep glibc's malloc defaults (irpred drive and demo keep freed memory: "
                              "irpred.planning.allocator)")
+    parser.add_argument("--compile-predictor", action="store_true",
+                        help="also replay every size with IR-Pred's forward through torch.compile (rows "
+                             "SIZE+compiled, interleaved with the eager ones; Predictor.compile)")
     args = parser.parse_args()
+    if args.compile_predictor and args.planner == "cv-risk":
+        parser.error("--compile-predictor: the cv-risk planner has no network to compile")
 
     from irpred.planning.allocator import keep_freed_memory
     from irpred.planning.highway import DriveConfig
@@ -78,6 +85,16 @@ def main() -> int:
     sizes = [s if m == "best" else f"{s}/all" for s in lattices for m in modes]
     planners = {s: build_planner(args.planner, DriveConfig(), lattice=s.split("/")[0], num_threads=args.threads,
                                  score_all=s.endswith("/all")) for s in sizes}
+    if args.compile_predictor:  # one compiled network shared by the compiled rows
+        from irpred.predictor import Predictor
+
+        print("compiling IR-Pred's forward (torch.compile) ...", file=sys.stderr)
+        compiled = Predictor.from_checkpoint("reference", compile=True)
+        for s in list(sizes):
+            planners[f"{s}+compiled"] = build_planner(args.planner, DriveConfig(), lattice=s.split("/")[0],
+                                                      num_threads=args.threads, score_all=s.endswith("/all"),
+                                                      predictor=compiled)
+        sizes = [v for s in sizes for v in (s, f"{s}+compiled")]
     stages = ("predict", "build", "score", "select", "total")
     timings: dict[str, dict[str, list[float]]] = {s: {k: [] for k in stages} for s in sizes}
     counts: dict[str, list[tuple[int, int, int]]] = {s: [] for s in sizes}
@@ -94,7 +111,7 @@ def main() -> int:
     wall = time.perf_counter() - t0
     print(f"\n{len(cycles)} recorded cycles x {args.repeats} repeat(s), {args.threads} core thread(s), "
           f"predictor {args.planner}, malloc: {malloc}; {wall:.1f} s")
-    print(f"{'lattice':>12} {'cand':>6} {'scored':>6} {'agents scored (median / max)':>30} " +
+    print(f"{'lattice':>16} {'cand':>6} {'scored':>6} {'agents scored (median / max)':>30} " +
           " ".join(f"{k + ' med/p99':>18}" for k in stages))
     report = {}
     for s in sizes:
@@ -103,7 +120,7 @@ def main() -> int:
         report[s] = {"candidates_median": float(np.median(c[:, 0])), "scored_median": float(np.median(c[:, 2])),
                      "agents_median": float(np.median(c[:, 1])),
                      "agents_max": int(c[:, 1].max()), **{f"{k}_ms": list(v) for k, v in row.items()}}
-        print(f"{s:>12} {int(np.median(c[:, 0])):>6} {int(np.median(c[:, 2])):>6} "
+        print(f"{s:>16} {int(np.median(c[:, 0])):>6} {int(np.median(c[:, 2])):>6} "
               f"{f'{np.median(c[:, 1]):.0f} / {c[:, 1].max()}':>30} " +
               " ".join(f"{f'{m:.1f} / {p:.1f}':>18}" for m, p in row.values()))
     target = report.get("default")

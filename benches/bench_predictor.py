@@ -1,12 +1,14 @@
 """IR-Pred benchmarks: inference latency of one scene and training throughput.
 
-    python benches/bench_predictor.py latency  [--config reference] [--checkpoint PATH] [--threads 2]
+    python benches/bench_predictor.py latency  [--config reference] [--checkpoint PATH] [--threads 2] [--compile]
     python benches/bench_predictor.py train    [--config default] [--batch 32] [--steps 5] [--stage 1]
 
 ``latency``: one synthetic scene of 32 agents and the scene format's map cap (64 polylines x 20 points),
 K = 6 joint modes, T = 50 steps; median / p90 wall time of the forward pass (``model(batch)``) and of the
 full ``Predictor.predict`` call (collate + forward + world transform), after warm-up. Target: median
-<= 15 ms on 2 CPU cores for the reference config.
+<= 15 ms on 2 CPU cores for the reference config. ``--compile`` times the same weights through
+``torch.compile`` as well (``Predictor.compile``: the ``compiled_*`` figures, the compile time and the
+eager / compiled ratios), each run timing both in turn.
 
 ``train``: samples per second of full training steps (forward, loss, backward, Adam) at batch 32, on
 synthetic scenes of the same size, for stage 1 (no risk loss) or stage 2 (with the risk twin).
@@ -54,31 +56,50 @@ def latency(args: argparse.Namespace) -> dict[str, object]:
     scene = next(s for s in _scenes(64, args.agents) if s.num_agents == args.agents)
     batch = collate_scenes([scene])
     model = predictor.model
-    fwd, full = [], []
+    contenders = {"eager": predictor}
+    compile_s = None
+    if args.compile:  # the same weights through torch.compile, timed in turn with the eager ones
+        t0 = time.perf_counter()
+        contenders["compiled"] = Predictor(model, predictor.config).compile()
+        compile_s = time.perf_counter() - t0
+    fwd: dict[str, list[float]] = {k: [] for k in contenders}
+    full: dict[str, list[float]] = {k: [] for k in contenders}
     with torch.inference_mode():
         for _ in range(args.warmup):
-            model(batch)
-            predictor.predict([scene])
+            for p in contenders.values():
+                p.predict_batch(batch)
+                p.predict([scene])
         for _ in range(args.runs):
-            t0 = time.perf_counter()
-            out = model(batch)
-            t1 = time.perf_counter()
-            predictor.predict([scene])
-            t2 = time.perf_counter()
-            fwd.append((t1 - t0) * 1e3)
-            full.append((t2 - t1) * 1e3)
+            for name, p in contenders.items():
+                t0 = time.perf_counter()
+                out = p.predict_batch(batch)
+                t1 = time.perf_counter()
+                p.predict([scene])
+                t2 = time.perf_counter()
+                fwd[name].append((t1 - t0) * 1e3)
+                full[name].append((t2 - t1) * 1e3)
 
     def q(xs: list[float], p: float) -> float:
         return sorted(xs)[min(len(xs) - 1, int(p * len(xs)))]
 
-    return {"bench": "latency", "config": args.checkpoint or args.config, "threads": args.threads,
-            "agents": int(batch["agent_mask"].sum()), "polylines": int(batch["map_mask"].any(-1).sum()),
-            "modes": int(out.mode_logits.shape[-1]), "steps": int(out.loc.shape[3]),
-            "parameters": model.num_parameters(),
-            "forward_ms_median": round(statistics.median(fwd), 2), "forward_ms_p90": round(q(fwd, 0.9), 2),
-            "predict_ms_median": round(statistics.median(full), 2), "predict_ms_p90": round(q(full, 0.9), 2),
-            "runs": args.runs, "cpu": platform.processor() or platform.machine(),
-            "torch": torch.__version__}
+    report: dict[str, object] = {
+        "bench": "latency", "config": args.checkpoint or args.config, "threads": args.threads,
+        "agents": int(batch["agent_mask"].sum()), "polylines": int(batch["map_mask"].any(-1).sum()),
+        "modes": int(out.mode_logits.shape[-1]), "steps": int(out.loc.shape[3]),
+        "parameters": model.num_parameters()}
+    for name in contenders:
+        prefix = "" if name == "eager" else f"{name}_"
+        report.update({
+            f"{prefix}forward_ms_median": round(statistics.median(fwd[name]), 2),
+            f"{prefix}forward_ms_p90": round(q(fwd[name], 0.9), 2),
+            f"{prefix}predict_ms_median": round(statistics.median(full[name]), 2),
+            f"{prefix}predict_ms_p90": round(q(full[name], 0.9), 2)})
+    if compile_s is not None:
+        report["compile_s"] = round(compile_s, 1)
+        report["forward_speedup"] = round(statistics.median(fwd["eager"]) / statistics.median(fwd["compiled"]), 2)
+        report["predict_speedup"] = round(statistics.median(full["eager"]) / statistics.median(full["compiled"]), 2)
+    report.update({"runs": args.runs, "cpu": platform.processor() or platform.machine(), "torch": torch.__version__})
+    return report
 
 
 def throughput(args: argparse.Namespace) -> dict[str, object]:
@@ -118,6 +139,9 @@ def main() -> None:
     lat.add_argument("--agents", type=int, default=32)
     lat.add_argument("--runs", type=int, default=200)
     lat.add_argument("--warmup", type=int, default=20)
+    lat.add_argument("--compile", action="store_true",
+                     help="also time the same weights through torch.compile (Predictor.compile), in turn with "
+                          "the eager ones, and print the ratios")
     lat.set_defaults(func=latency)
     tr = sub.add_parser("train")
     tr.add_argument("--config", default="default")

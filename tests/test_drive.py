@@ -113,6 +113,35 @@ def test_hedge_options_reach_the_planner_and_the_results(tmp_path: Path, flag: s
     assert getattr(build_policy("irpred-risk", DriveConfig(), lattice="small").planner, field) == 0.0
 
 
+@pytest.mark.slow
+def test_compile_predictor_option_drives_and_is_recorded(tmp_path: Path) -> None:
+    out = tmp_path / "c.json"
+    assert main(["drive", "--planner", "irpred-risk", "--compile-predictor", "--episodes", "1", "--seed", "3",
+                 "--max-duration", "0.5", "--json", str(out), "--quiet", "--threads", "1"]) == 0
+    data = json.loads(out.read_text())
+    assert data["config"]["compile_predictor"] is True and len(data["episodes"]) == 1
+    policy = build_policy("irpred-risk", DriveConfig(), lattice="small", compile_predictor=True)
+    assert policy.planner.predictor.compiled
+    assert not build_policy("irpred-risk", DriveConfig(), lattice="small").planner.predictor.compiled
+
+
+@pytest.mark.slow
+def test_compile_predictor_without_a_compiler_exits_1(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    import torch._dynamo
+    import torch._inductor.config as inductor_config
+
+    torch._dynamo.reset()  # nothing compiled in memory or on disk: the missing compiler is really called
+    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(tmp_path / "cache"))
+    out = tmp_path / "c.json"
+    with inductor_config.patch({"cpp.cxx": ("/nonexistent/c++",)}):
+        assert main(["drive", "--planner", "irpred-risk", "--compile-predictor", "--episodes", "1", "--seed", "3",
+                     "--max-duration", "0.5", "--json", str(out), "--quiet", "--threads", "1"]) == 1
+    err = capsys.readouterr().err
+    assert "irpred drive: error: compile: torch.compile could not build" in err and "No working C++ compiler" in err
+    assert not out.exists()
+
+
 def test_crossings_leave_out_lines_that_meet_at_their_ends() -> None:
     horizontal = np.array([[0.0, 0.0], [10.0, 0.0]])
     assert _crossings(horizontal, np.array([[4.0, -5.0], [4.0, 5.0]]), 1.0).tolist() == [[4.0, 0.0]]
@@ -294,6 +323,9 @@ def test_drive_bad_input_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert "--cv-hedge" in capsys.readouterr().err
     assert main(["drive", "--restart-hedge", "-0.5"]) == 2
     assert "--restart-hedge" in capsys.readouterr().err
+    assert main(["drive", "--compare", "idm,cv-risk", "--compile-predictor", "--json", str(tmp_path / "c.json")]) == 2
+    assert "--compile-predictor: only the irpred-* planners" in capsys.readouterr().err
+    assert not (tmp_path / "c.json").exists()
     for bad, says in ((["--risk", "w_jerk"], "KEY=VALUE"), (["--risk", "w_warp=1"], "unknown RiskConfig field"),
                       (["--risk", "w_jerk=fast"], "expected a number"), (["--risk", "w_jerk=-1"], "w_jerk"),
                       (["--risk", "etp_maximin_as_coded=maybe"], "true or false"),

@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -147,7 +148,8 @@ def run(args: argparse.Namespace) -> int:
               "consistency_weight": args.consistency, "score_all": args.score_all,
               "followers": args.followers, "keep_clear": args.keep_clear == "on",
               "start_accelerations": list(args.start_accelerations), "cv_hedge": args.cv_hedge,
-              "restart_hedge": args.restart_hedge, "traffic": "built-in benchmark (HighwayConfig defaults)"}
+              "restart_hedge": args.restart_hedge, "compile_predictor": args.compile_predictor,
+              "traffic": "built-in benchmark (HighwayConfig defaults)"}
     if not (args.consistency >= 0.0 and math.isfinite(args.consistency)):
         raise UsageError(f"--consistency must be finite and >= 0, got {args.consistency}")
     if not 0.0 <= args.cv_hedge < 1.0:
@@ -172,7 +174,11 @@ def run(args: argparse.Namespace) -> int:
              "consistency_weight": args.consistency, "score_all": args.score_all,
              "ignore_followers": args.followers == "ignore", "keep_clear": args.keep_clear == "on",
              "start_accelerations": args.start_accelerations, "cv_hedge": args.cv_hedge,
-             "restart_hedge": args.restart_hedge, **risk}
+             "restart_hedge": args.restart_hedge, "compile_predictor": args.compile_predictor, **risk}
+    if args.compile_predictor and not any(p.startswith("irpred-") for p in planners):
+        raise UsageError("--compile-predictor: only the irpred-* planners have a network to compile")
+    if args.compile_predictor:
+        print("compiling IR-Pred's forward (torch.compile: 20-70 s, once per planner) ...", file=sys.stderr)
     records = run_episodes(planners, args.env, seeds, out=args.json, config=config, progress=not args.quiet,
                            build=build, max_duration_s=args.max_duration, gif=args.gif, trace=args.trace)
     if args.json is not None:
@@ -251,6 +257,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--score-all", action="store_true",
                    help="score every candidate each cycle (by default the risk-planners score only those "
                         "that can be chosen: the same choice, faster; --gif then draws the rest faint)")
+    p.add_argument("--compile-predictor", action="store_true",
+                   help="run IR-Pred's forward through torch.compile (about 1.5x faster on CPU after 20-70 s "
+                        "of compiling at the start; not the evaluated setting: episodes differ from the eager "
+                        "ones in the last bits)")
     p.add_argument("--max-duration", type=float, default=30.0, help="episode time limit [s]")
     p.add_argument("--threads", type=int, default=None, help="risk-core threads (default: IRPRED_NUM_THREADS or CPUs)")
     p.add_argument("--print-summary", action="store_true", help="also print the summary as JSON")

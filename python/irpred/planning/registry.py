@@ -55,18 +55,21 @@ PLANNERS: dict[str, str] = {
 }
 
 
-def _predictor(name: str, checkpoint: str) -> Any:
+def _predictor(name: str, checkpoint: str, compile_predictor: bool = False) -> Any:
     if name == "cv-risk":
-        return ConstantVelocityPredictor()
+        return ConstantVelocityPredictor()  # nothing to compile: compile_predictor does nothing here
     import torch
 
     from irpred.predictor import CheckpointError, Predictor
 
     torch.set_num_threads(1)  # one scene per cycle: intra-op threads cost more than they give
     try:
-        return Predictor.from_checkpoint(checkpoint)
+        predictor = Predictor.from_checkpoint(checkpoint)
     except (CheckpointError, FileNotFoundError, OSError) as exc:
         raise PlanningError(f"checkpoint: cannot load {checkpoint!r} for planner {name!r}: {exc}") from None
+    if compile_predictor:
+        predictor.compile()  # a RuntimeError naming compile where TorchInductor cannot build it
+    return predictor
 
 
 def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpoint: str = "reference",
@@ -75,10 +78,12 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
                   score_all: bool = False, ignore_followers: bool = DRIVE_IGNORE_FOLLOWERS,
                   keep_clear: bool = DRIVE_KEEP_CLEAR, start_accelerations: tuple[float, ...] | None = None,
                   cv_hedge: float = DRIVE_CV_HEDGE, restart_hedge: float = DRIVE_RESTART_HEDGE,
-                  **risk_overrides: Any) -> Planner:
+                  compile_predictor: bool = False, **risk_overrides: Any) -> Planner:
     """The :class:`Planner` behind planner ``name`` (not for the rule policies). ``start_accelerations``:
     the lattice's further start accelerations (None: :data:`DRIVE_START_ACCELERATIONS` for a preset
-    name, a given :class:`LatticeConfig`'s own)."""
+    name, a given :class:`LatticeConfig`'s own). ``compile_predictor``: run the IR-Pred planners'
+    forward through ``torch.compile`` (:meth:`irpred.predictor.Predictor.compile`; not the evaluated
+    setting: its sums run in another order, so episodes are not the eager ones bit for bit)."""
     if name not in PLANNERS:
         raise PlanningError(f"planner: unknown name {name!r} (known: {', '.join(PLANNERS)})")
     if name in ("idm", "yield"):
@@ -93,7 +98,8 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
                                    else start_accelerations)
     risk = planning_risk_config(desired_speed=desired, lattice=lat, **risk_overrides)
     objective = "probability" if name == "irpred-prob" else "risk"
-    return Planner(predictor if predictor is not None else _predictor(name, checkpoint), risk_config=risk,
+    return Planner(predictor if predictor is not None else _predictor(name, checkpoint, compile_predictor),
+                   risk_config=risk,
                    lattice_config=lat, objective=objective, num_threads=num_threads,
                    consistency_weight=consistency_weight, score_all=score_all,
                    ignore_followers=ignore_followers, keep_clear=keep_clear, cv_hedge=cv_hedge,
