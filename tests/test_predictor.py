@@ -148,6 +148,42 @@ def test_feasible_yaw_turns_only_as_the_agent_moves() -> None:
     assert torch.allclose(feasible_yaw(loc[1:2], gentle[None], kappa[1:2]), gentle[None])
 
 
+def _numpy_feasible_yaw(loc: torch.Tensor, yaw: torch.Tensor, max_curvature: torch.Tensor) -> torch.Tensor:
+    """The NumPy recursion that ``feasible_yaw`` ran before the Rust kernel: the oracle for its bits."""
+    step = torch.diff(loc, dim=-2, prepend=torch.zeros_like(loc[..., :1, :]))
+    dist = torch.linalg.vector_norm(step, dim=-1).double().numpy()
+    wanted = yaw.double().numpy()
+    kappa = np.broadcast_to(max_curvature.double().numpy()[..., None], wanted.shape)
+    with np.errstate(invalid="ignore"):
+        bound = np.where(np.isinf(kappa), kappa, kappa * dist)
+    out = np.empty_like(wanted)
+    prev = np.zeros_like(wanted[..., 0])
+    for t in range(wanted.shape[-1]):
+        turn = np.remainder(wanted[..., t] - prev + np.pi, 2.0 * np.pi) - np.pi
+        prev = prev + np.maximum(np.minimum(turn, bound[..., t]), -bound[..., t])
+        out[..., t] = prev
+    return torch.from_numpy(out).to(yaw.dtype)
+
+
+def test_feasible_yaw_gives_the_numpy_recursions_bits() -> None:
+    rng = np.random.default_rng(7)
+    shape = (3, 11, 6, 50)  # B, N, K, T: many turns across the seam, still and unbounded agents
+    loc = torch.from_numpy(np.cumsum(rng.normal(0, 0.6, (*shape, 2)), axis=-2))
+    loc[0, :3] = 0.0  # standing still: bound 0 at every step
+    loc[1, 2, :, 10:20] = loc[1, 2, :, 9:10]  # a stop in the middle of a track
+    yaw = torch.from_numpy(rng.uniform(-4 * np.pi, 4 * np.pi, shape))
+    yaw[2, 4, 1, 7] = float("nan")  # NaN carries on, as NumPy carries it
+    kappa = torch.from_numpy(rng.choice([0.3, 0.5, 1.0, np.inf], shape[:2]))[..., None]
+    for dtype in (torch.float64, torch.float32):
+        got = feasible_yaw(loc.to(dtype), yaw.to(dtype), kappa)
+        want = _numpy_feasible_yaw(loc.to(dtype), yaw.to(dtype), kappa)
+        assert got.dtype == dtype and got.shape == yaw.shape
+        assert np.array_equal(got.numpy(), want.numpy(), equal_nan=True)
+        assert np.isnan(got[2, 4, 1, 7:].numpy()).all() and np.isfinite(got[2, 4, 1, :7].numpy()).all()
+    empty = torch.zeros(0, 4, 50)
+    assert feasible_yaw(torch.zeros(0, 4, 50, 2), empty, torch.zeros(0, 4)).shape == (0, 4, 50)
+
+
 def _fixture_scene(name: str) -> Scene:
     """A live scene recorded in a closed-loop episode (``Scene.arrays()`` and the meta as JSON)."""
     with np.load(Path(__file__).parent / "fixtures" / name) as data:

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from irpred import _riskcore
 from irpred.baselines import build_model
 from irpred.model.config import ExperimentConfig
 from irpred.model.net import Prediction
@@ -69,14 +70,15 @@ def feasible_yaw(loc: torch.Tensor, yaw: torch.Tensor, max_curvature: torch.Tens
     kappa = np.broadcast_to(max_curvature.double().numpy()[..., None], wanted.shape)
     with np.errstate(invalid="ignore"):  # an unbounded type is unbounded even at rest (inf * 0 is nan)
         bound = np.where(np.isinf(kappa), kappa, kappa * dist)
-    # the recursion in NumPy: 50 steps of small arrays cost a third of what torch's per-op overhead does
-    out = np.empty_like(wanted)
-    prev = np.zeros_like(wanted[..., 0])
-    for t in range(wanted.shape[-1]):
-        turn = np.remainder(wanted[..., t] - prev + np.pi, 2.0 * np.pi) - np.pi
-        prev = prev + np.maximum(np.minimum(turn, bound[..., t]), -bound[..., t])
-        out[..., t] = prev
-    return torch.from_numpy(out).to(yaw.dtype)
+    # the recursion over the steps in Rust (riskcore::kinematics::feasible_yaw): the NumPy loop it
+    # replaced, kept in tests/test_predictor.py as the oracle, gives the same bits and took 0.9 ms a
+    # planning cycle in 50 steps of small-array calls
+    steps = wanted.shape[-1]
+    if wanted.size == 0:
+        return torch.from_numpy(wanted.copy()).to(yaw.dtype)
+    out = _riskcore.feasible_yaw(np.ascontiguousarray(wanted.reshape(-1, steps)),
+                                 np.ascontiguousarray(bound.reshape(-1, steps)))
+    return torch.from_numpy(out.reshape(wanted.shape)).to(yaw.dtype)
 
 
 class Predictor:

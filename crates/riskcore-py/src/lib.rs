@@ -381,6 +381,41 @@ fn frenet_project<'py>(
     ))
 }
 
+/// Headings that change only as the agent moves: `riskcore::kinematics::feasible_yaw` over the R
+/// rows of `wanted` and `bound` ((R, T) C-contiguous float64 each; what
+/// `irpred.predictor.feasible_yaw` calls). Bad input raises `ValueError` naming the argument.
+#[pyfunction]
+fn feasible_yaw<'py>(
+    py: Python<'py>,
+    wanted: PyReadonlyArray2<'py, f64>,
+    bound: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
+    let (rows, steps) = wanted.as_array().dim();
+    let shape = bound.as_array().dim();
+    if shape != (rows, steps) {
+        return Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "bound: expected the shape of wanted ({rows}, {steps}), got ({}, {})",
+            shape.0, shape.1
+        )));
+    }
+    let not_contiguous = |arg: &str| {
+        pyo3::exceptions::PyValueError::new_err(format!(
+            "{arg}: must be a C-contiguous float64 array"
+        ))
+    };
+    let w = wanted.as_slice().map_err(|_| not_contiguous("wanted"))?;
+    let b = bound.as_slice().map_err(|_| not_contiguous("bound"))?;
+    let out = run_detached_with(
+        py,
+        "riskcore",
+        || Ok::<_, std::convert::Infallible>(riskcore::kinematics::feasible_yaw(w, b, rows, steps)),
+        |_, never| match never {},
+    )?;
+    let array = Array2::from_shape_vec((rows, steps), out)
+        .map_err(|e| InternalError::new_err(format!("internal error in riskcore: {e}")))?;
+    Ok(array.into_pyarray(py))
+}
+
 /// The standardised-free bivariate normal rectangle integral (for tests and small uses).
 #[pyfunction]
 fn bvn_rectangle(lower: [f64; 2], upper: [f64; 2], mean: [f64; 2], cov: [[f64; 2]; 2]) -> f64 {
@@ -465,6 +500,7 @@ fn _riskcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(bvn_rectangle, m)?)?;
     m.add_function(wrap_pyfunction!(frenet_build, m)?)?;
     m.add_function(wrap_pyfunction!(frenet_project, m)?)?;
+    m.add_function(wrap_pyfunction!(feasible_yaw, m)?)?;
     m.add_function(wrap_pyfunction!(default_config, m)?)?;
     m.add_function(wrap_pyfunction!(validate_config, m)?)?;
     m.add_function(wrap_pyfunction!(harm_models, m)?)?;

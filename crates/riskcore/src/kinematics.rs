@@ -1,7 +1,8 @@
 //! Derived kinematics: the ego speed when `ego_states` has no speed column, and the agent yaw and
 //! speed when the prediction carries none. The Python twin must use exactly these formulas.
 //!
-//! Entry points: [`gradient`], [`derive_speed`], [`derive_yaw_speed`].
+//! Entry points: [`gradient`], [`derive_speed`], [`derive_yaw_speed`], and [`feasible_yaw`] (the
+//! predictor's headings clipped to what an agent can turn in the distance it moves).
 //!
 //! Formulas (positions p_t, t = 0..T-1, step `dt`):
 //! - the difference g_t is `np.gradient` along t: (p_{t+1} - p_{t-1}) / 2 inside,
@@ -77,9 +78,112 @@ pub fn derive_yaw_speed(xs: &[f64], ys: &[f64], dt: f64, threshold: f64) -> (Vec
     (yaw, speed)
 }
 
+/// NumPy's `np.remainder(a, b)` for floats: `fmod` moved into the sign of `b`, `+0` with the sign
+/// of `b` for an exact multiple, NaN for infinite `a` or NaN input (`npy_divmod`).
+fn np_remainder(a: f64, b: f64) -> f64 {
+    let m = a % b; // Rust's `%` on floats is C's fmod (exact)
+    if m != 0.0 {
+        if (b < 0.0) != (m < 0.0) { m + b } else { m }
+    } else {
+        0.0f64.copysign(b)
+    }
+}
+
+/// NumPy's `np.minimum` / `np.maximum`: NaN when either argument is NaN.
+fn np_minimum(a: f64, b: f64) -> f64 {
+    if a.is_nan() || b.is_nan() {
+        f64::NAN
+    } else if a <= b {
+        a
+    } else {
+        b
+    }
+}
+
+fn np_maximum(a: f64, b: f64) -> f64 {
+    if a.is_nan() || b.is_nan() {
+        f64::NAN
+    } else if a >= b {
+        a
+    } else {
+        b
+    }
+}
+
+/// Headings that change only as the agent moves, for `rows` tracks of `steps` steps each (row-major
+/// `wanted` and `bound`, the result likewise): from a start heading of 0, each step turns towards
+/// `wanted[t]` by the wrapped difference, clipped to `±bound[t]` (the agent type's largest
+/// curvature times the distance moved in the step; infinity for agents that may turn on the spot).
+///
+/// The operations and their order are those of the NumPy recursion of
+/// `irpred.predictor.feasible_yaw` (kept there as the test oracle), so the results agree bit for
+/// bit: `turn = remainder(wanted - prev + pi, 2 pi) - pi`, `prev += maximum(minimum(turn, bound),
+/// -bound)`, NaN carried on as NumPy carries it. `prev` starts at +0 and a sum of two doubles is
+/// -0 only when both are, so it is never -0 and the choice between equal zeros cannot show.
+///
+/// # Example
+/// ```
+/// use riskcore::kinematics::feasible_yaw;
+/// // one track: asked to point at 90 degrees, allowed 0.1 rad per step
+/// let out = feasible_yaw(&[std::f64::consts::FRAC_PI_2; 3], &[0.1; 3], 1, 3);
+/// assert!((out[2] - 0.3).abs() < 1e-15);
+/// ```
+///
+/// # Panics
+/// When `wanted` or `bound` does not hold `rows * steps` values.
+pub fn feasible_yaw(wanted: &[f64], bound: &[f64], rows: usize, steps: usize) -> Vec<f64> {
+    let n = rows
+        .checked_mul(steps)
+        .expect("feasible_yaw: rows * steps overflows");
+    assert!(
+        wanted.len() == n && bound.len() == n,
+        "feasible_yaw: wanted and bound must hold rows * steps values"
+    );
+    use std::f64::consts::PI;
+    let mut out = vec![0.0; n];
+    for r in 0..rows {
+        let row = r * steps..(r + 1) * steps;
+        let mut prev = 0.0f64;
+        for ((o, &w), &b) in out[row.clone()]
+            .iter_mut()
+            .zip(&wanted[row.clone()])
+            .zip(&bound[row])
+        {
+            let turn = np_remainder(w - prev + PI, 2.0 * PI) - PI;
+            prev += np_maximum(np_minimum(turn, b), -b);
+            *o = prev;
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn remainder_follows_numpy() {
+        // np.remainder(-1.0, 3.0) = 2.0, (1.0, -3.0) = -2.0, (6.0, 3.0) = 0.0, (-6.0, 3.0) = +0.0
+        assert_eq!(np_remainder(-1.0, 3.0), 2.0);
+        assert_eq!(np_remainder(1.0, -3.0), -2.0);
+        assert_eq!(np_remainder(-6.0, 3.0).to_bits(), 0.0f64.to_bits());
+        assert_eq!(np_remainder(6.0, -3.0).to_bits(), (-0.0f64).to_bits());
+        assert!(np_remainder(f64::INFINITY, 3.0).is_nan() && np_remainder(f64::NAN, 3.0).is_nan());
+    }
+
+    #[test]
+    fn feasible_yaw_turns_at_most_the_bound_and_wraps() {
+        use std::f64::consts::PI;
+        // wanted just across the +-pi seam: the short way round, not a full turn
+        let out = feasible_yaw(&[PI - 0.01, -PI + 0.01], &[f64::INFINITY; 2], 1, 2);
+        assert!((out[1] - (PI + 0.01)).abs() < 1e-12);
+        // a still agent (bound 0) keeps its heading; an unbounded one follows at once
+        let out = feasible_yaw(&[1.0, 1.0, 1.0, 1.0], &[0.0, 0.0, f64::INFINITY, 0.0], 2, 2);
+        assert_eq!(out, vec![0.0, 0.0, 1.0, 1.0]);
+        // NaN in, NaN on (the NumPy recursion carries it)
+        let out = feasible_yaw(&[f64::NAN, 0.0], &[1.0, 1.0], 1, 2);
+        assert!(out.iter().all(|v| v.is_nan()));
+    }
 
     #[test]
     fn gradient_matches_numpy() {
