@@ -190,6 +190,19 @@ def test_projection_rejects_bad_points_naming_the_argument() -> None:
         _riskcore.frenet_project(s, s, s, np.zeros((4, 4))[:, ::2])
 
 
+def test_frenet_project_refuses_fortran_ordered_points() -> None:
+    """Regression: the binding took any contiguous buffer, so a Fortran-ordered (P, 2) array was read
+    as x0, x1, ..., y0, y1, ... and projected the wrong points without an error."""
+    s = np.arange(10.0)
+    points = np.array([[1.0, 0.5], [3.0, -0.5], [5.0, 1.0]])
+    along, lateral = _riskcore.frenet_project(s, s, np.zeros(10), points)
+    assert np.array_equal(along, [1.0, 3.0, 5.0]) and np.array_equal(lateral, [0.5, -0.5, 1.0])
+    with pytest.raises(ValueError, match="points: must be a C-contiguous float64 array"):
+        _riskcore.frenet_project(s, s, np.zeros(10), np.asfortranarray(points))
+    ref = ReferencePath(np.stack([s, np.zeros(10)], axis=1))  # the Python API makes its own copy
+    assert np.allclose(ref.project(np.asfortranarray(points))[1], [0.5, -0.5, 1.0])
+
+
 def test_planning_candidates_keep_their_contract_through_rust() -> None:
     ref = ReferencePath(_routes()[1])
     ego = EgoState(-18.0, -15.0, 0.0, 8.0)

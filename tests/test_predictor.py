@@ -278,3 +278,17 @@ def test_compile_failure_names_compile_and_keeps_the_eager_forward(checkpoint: P
     assert not pred.compiled
     scene = SyntheticScenes(1, seed=5, num_agents=3, num_polylines=2, polyline_points=6)[0]
     assert pred.predict([scene])[0].means.shape[0] == 3
+
+
+def test_feasible_yaw_kernel_names_bad_arguments() -> None:
+    from irpred import _riskcore
+
+    good = np.zeros((2, 5))
+    with pytest.raises(ValueError, match=r"bound: expected the shape of wanted \(2, 5\), got \(2, 4\)"):
+        _riskcore.feasible_yaw(good, np.zeros((2, 4)))
+    with pytest.raises(ValueError, match="wanted: must be a C-contiguous float64 array"):
+        _riskcore.feasible_yaw(np.zeros((5, 2)).T, good)  # Fortran order: contiguous, but not by rows
+    with pytest.raises(ValueError, match="bound: must be a C-contiguous float64 array"):
+        _riskcore.feasible_yaw(good, np.zeros((2, 10))[:, ::2])
+    with pytest.raises(TypeError):
+        _riskcore.feasible_yaw(good.astype(np.float32), good)

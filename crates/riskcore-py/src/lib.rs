@@ -16,7 +16,9 @@ mod errors;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
 use ndarray::{Array1, Array2, Array3};
-use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArrayDyn};
+use numpy::{
+    IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArrayDyn, PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -259,6 +261,21 @@ fn contiguous<'a>(arg: &str, a: &'a PyReadonlyArray1<'_, f64>) -> PyResult<&'a [
     })
 }
 
+/// The row-major values of a 2-D float64 array, refused unless it is C-contiguous. `as_slice` alone
+/// also hands out a Fortran-ordered array's buffer, whose values would then be read in the wrong
+/// order (regression: `frenet_project` projected the wrong points for `np.asfortranarray` input).
+fn c_contiguous_2d<'a>(arg: &str, a: &'a PyReadonlyArray2<'_, f64>) -> PyResult<&'a [f64]> {
+    let refuse = || {
+        pyo3::exceptions::PyValueError::new_err(format!(
+            "{arg}: must be a C-contiguous float64 array"
+        ))
+    };
+    if !a.is_c_contiguous() {
+        return Err(refuse());
+    }
+    a.as_slice().map_err(|_| refuse())
+}
+
 /// `frenet_build`'s (states (C, T, 4), max |jerk| (C,)).
 type FrenetArrays<'py> = (
     Bound<'py, numpy::PyArray3<f64>>,
@@ -366,9 +383,7 @@ fn frenet_project<'py>(
         contiguous("x", &x)?,
         contiguous("y", &y)?,
     );
-    let flat = points.as_slice().map_err(|_| {
-        pyo3::exceptions::PyValueError::new_err("points: must be a C-contiguous float64 array")
-    })?;
+    let flat = c_contiguous_2d("points", &points)?;
     let out = run_detached_with(
         py,
         "frenet",
@@ -398,13 +413,8 @@ fn feasible_yaw<'py>(
             shape.0, shape.1
         )));
     }
-    let not_contiguous = |arg: &str| {
-        pyo3::exceptions::PyValueError::new_err(format!(
-            "{arg}: must be a C-contiguous float64 array"
-        ))
-    };
-    let w = wanted.as_slice().map_err(|_| not_contiguous("wanted"))?;
-    let b = bound.as_slice().map_err(|_| not_contiguous("bound"))?;
+    let w = c_contiguous_2d("wanted", &wanted)?;
+    let b = c_contiguous_2d("bound", &bound)?;
     let out = run_detached_with(
         py,
         "riskcore",
