@@ -20,6 +20,7 @@ KEEP_CLEAR=${KEEP_CLEAR:-}     # --keep-clear on|off when set (the registry defa
 START_ACCELS=${START_ACCELS:-} # --start-accelerations LIST when set (e.g. -3,0,2; the registry default otherwise)
 CV_HEDGE=${CV_HEDGE:-}         # --cv-hedge W when set (the registry default otherwise)
 RESTART_HEDGE=${RESTART_HEDGE:-}  # --restart-hedge W when set (the registry default otherwise)
+COMPILE_PREDICTOR=${COMPILE_PREDICTOR:-}  # --compile-predictor when set to 1 (torch.compile; not the evaluated setting)
 RISK=${RISK:-}                 # space-separated KEY=VALUE RiskConfig overrides, each passed as --risk KEY=VALUE
 PLANNERS=${PLANNERS:-idm,yield,cv-risk,irpred-prob,irpred-risk}
 OUT=${OUT:-runs/drive}
@@ -28,12 +29,14 @@ mkdir -p "$OUT"
 export IRPRED_NUM_THREADS=1
 risk_args=()
 for kv in $RISK; do risk_args+=(--risk "$kv"); done
+compile_args=()
+if [ "$COMPILE_PREDICTOR" = 1 ]; then compile_args=(--compile-predictor); fi
 files=()
 for ((i = 0; i < SHARDS; i++)); do
     f="$OUT/$ENV.shard$i.json"
     files+=("$f")
     nice -n 5 "$IRPRED" drive --compare "$PLANNERS" --env "$ENV" --episodes "$EPISODES" --seed "$SEED" \
-        --lattice "$LATTICE" ${CONSISTENCY:+--consistency "$CONSISTENCY"} ${FOLLOWERS:+--followers "$FOLLOWERS"} ${KEEP_CLEAR:+--keep-clear "$KEEP_CLEAR"} ${START_ACCELS:+--start-accelerations="$START_ACCELS"} ${CV_HEDGE:+--cv-hedge "$CV_HEDGE"} ${RESTART_HEDGE:+--restart-hedge "$RESTART_HEDGE"} ${risk_args[@]+"${risk_args[@]}"} --shard "$i/$SHARDS" --json "$f" --quiet > "$OUT/$ENV.shard$i.log" 2>&1 &
+        --lattice "$LATTICE" ${CONSISTENCY:+--consistency "$CONSISTENCY"} ${FOLLOWERS:+--followers "$FOLLOWERS"} ${KEEP_CLEAR:+--keep-clear "$KEEP_CLEAR"} ${START_ACCELS:+--start-accelerations="$START_ACCELS"} ${CV_HEDGE:+--cv-hedge "$CV_HEDGE"} ${RESTART_HEDGE:+--restart-hedge "$RESTART_HEDGE"} ${compile_args[@]+"${compile_args[@]}"} ${risk_args[@]+"${risk_args[@]}"} --shard "$i/$SHARDS" --json "$f" --quiet > "$OUT/$ENV.shard$i.log" 2>&1 &
 done
 wait
 "$IRPRED" drive --merge "${files[@]}" --json "$OUT/$ENV.json" --out-dir "$OUT/$ENV"
