@@ -350,6 +350,15 @@ def test_demo_drives_one_episode_and_writes_the_gif(tmp_path: Path, capsys: pyte
     assert (tmp_path / "demo.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
+def test_demo_can_compile_the_predictor(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["demo", "--out-dir", str(tmp_path), "--max-duration", "0.5", "--no-gif", "--threads", "1",
+                 "--compile-predictor"]) == 0
+    text = capsys.readouterr().out
+    assert "compiling its forward with torch.compile" in text and "episode:" in text
+    assert (tmp_path / "demo.png").exists()
+
+
 def test_driving_entry_points_default_to_the_evaluated_lattice() -> None:
     """``irpred drive``, ``irpred demo`` and ``build_planner`` drive with the lattice the closed-loop
     figures were measured with (``DRIVE_LATTICE``), not the larger ``default`` preset."""

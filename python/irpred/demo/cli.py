@@ -208,9 +208,10 @@ def run_closed_loop(args: argparse.Namespace) -> int:
         default = RiskConfig().to_dict()
         risk_overrides = {k: v for k, v in load_risk_config(args.config).to_dict().items() if v != default[k]}
     cfg = DriveConfig(env_id="intersection-v0", max_duration_s=args.max_duration)
-    print(f"building the planner (IR-Pred checkpoint '{args.checkpoint}', lattice '{args.lattice}') ...")
+    compiling = ", compiling its forward with torch.compile: 20-70 s" if args.compile_predictor else ""
+    print(f"building the planner (IR-Pred checkpoint '{args.checkpoint}', lattice '{args.lattice}'{compiling}) ...")
     planner = build_planner("irpred-risk", cfg, checkpoint=args.checkpoint, lattice=args.lattice,
-                            num_threads=args.threads, **risk_overrides)
+                            num_threads=args.threads, compile_predictor=args.compile_predictor, **risk_overrides)
     lines: list[str] = []
 
     def on_plan(plan: Any, scene: Any) -> None:
@@ -298,4 +299,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--config", type=Path, default=None, help="YAML or TOML file of RiskConfig fields")
     p.add_argument("--threads", type=int, default=None,
                    help="core thread-pool size (default: IRPRED_NUM_THREADS or CPUs)")
+    p.add_argument("--compile-predictor", action="store_true",
+                   help="closed loop: run IR-Pred's forward through torch.compile (20-70 s of compiling first, "
+                        "then faster cycles; not bit for bit the eager episode)")
     p.set_defaults(func=run)
