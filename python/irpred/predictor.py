@@ -111,18 +111,20 @@ class Predictor:
         """Run the network's forward through ``torch.compile`` (TorchInductor, shapes dynamic) and
         return this predictor.
 
-        On the 2-core CPU host the forward of a 16-31 agent scene took 5.3-7.5 ms against 8.3-11.8 ms
-        eager (one thread; ``benches/bench_predictor.py latency --compile`` measures it). The compiled
-        kernels sum in another order: means and covariances differ from the eager ones by up to about
-        1e-3 (metres, square metres), so closed-loop episodes are not the eager ones bit for bit.
-        Compiling takes 20-70 s (less with a warm inductor cache); ``warmup`` pays it here, on two
-        synthetic scenes, instead of in the first planning cycle. Batches that :meth:`predict` collates
-        are padded to at least :data:`COMPILED_MIN_SIZE` agents and polylines: a size of 1 would be
-        compiled again (torch specialises it); other sizes are not (scenes of 1 to 31 agents and 1 to
-        64 polylines ran on one compilation), but another number of history steps or polyline points than the
-        :class:`~irpred.data.config.SceneConfig` defaults the warm-up uses compiles once more at its first
-        scene. Needs a C++ compiler on CPU; a failure raises ``RuntimeError`` naming ``compile`` and
-        leaves the eager forward in place."""
+        On the 2-core CPU host the forward of a 32-agent scene took 7.0 ms against 10.8 ms eager, and
+        :meth:`predict` 10.8 against 14.7 ms (one thread; ``python benches/bench_predictor.py latency
+        --threads 1 --checkpoint reference --compile``, README "Cycle latency"). The compiled
+        kernels sum in another order: means and covariances differ from the eager ones by about 1e-3
+        (metres, square metres; up to 1.5e-3 seen), so closed-loop episodes are not the eager ones bit
+        for bit. Compiling takes 20-70 s (less with a warm inductor cache); ``warmup`` pays it here, on
+        two synthetic scenes, instead of in the first planning cycle. Batches that :meth:`predict`
+        collates are padded to at least :data:`COMPILED_MIN_SIZE` agents and polylines: a size of 1
+        would be compiled again (torch specialises it); other sizes are not (the slow test checks 1 to
+        9 agents; 1 to 31 agents and 1 to 64 polylines ran on one compilation in a check by hand).
+        Another number of history steps or polyline points than the warm-up's
+        :class:`~irpred.data.config.SceneConfig` defaults compiles once more, at its first scene, and
+        so does a collated batch passed in with one agent or polyline. Needs a C++ compiler on CPU; a
+        failure raises ``RuntimeError`` naming ``compile`` and leaves the eager forward in place."""
         if self.compiled:
             return self
         self._forward = torch.compile(self.model, dynamic=True)
