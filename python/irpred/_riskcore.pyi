@@ -11,6 +11,7 @@ __all__ = [
     "bvn_rectangle",
     "frenet_build",
     "frenet_project",
+    "feasible_yaw",
     "default_config",
     "validate_config",
     "harm_models",
