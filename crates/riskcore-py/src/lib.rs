@@ -17,7 +17,8 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 
 use ndarray::{Array1, Array2, Array3};
 use numpy::{
-    IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArrayDyn, PyUntypedArrayMethods,
+    IntoPyArray, PyReadonlyArray, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArrayDyn,
+    PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -252,19 +253,14 @@ fn collision_probability<'py>(
     Ok(p.into_pyarray(py))
 }
 
-/// A contiguous 1-D float64 array as a slice, or a `ValueError` naming the argument.
-fn contiguous<'a>(arg: &str, a: &'a PyReadonlyArray1<'_, f64>) -> PyResult<&'a [f64]> {
-    a.as_slice().map_err(|_| {
-        pyo3::exceptions::PyValueError::new_err(format!(
-            "{arg}: must be a C-contiguous float64 array"
-        ))
-    })
-}
-
-/// The row-major values of a 2-D float64 array, refused unless it is C-contiguous. `as_slice` alone
-/// also hands out a Fortran-ordered array's buffer, whose values would then be read in the wrong
-/// order (regression: `frenet_project` projected the wrong points for `np.asfortranarray` input).
-fn c_contiguous_2d<'a>(arg: &str, a: &'a PyReadonlyArray2<'_, f64>) -> PyResult<&'a [f64]> {
+/// The row-major values of a float64 array, or a `ValueError` naming the argument unless it is
+/// C-contiguous. `as_slice` alone also hands out a Fortran-ordered array's buffer, whose values
+/// would then be read in the wrong order (regression: `frenet_project` projected the wrong points
+/// for `np.asfortranarray` input).
+fn contiguous<'a, D: ndarray::Dimension>(
+    arg: &str,
+    a: &'a PyReadonlyArray<'_, f64, D>,
+) -> PyResult<&'a [f64]> {
     let refuse = || {
         pyo3::exceptions::PyValueError::new_err(format!(
             "{arg}: must be a C-contiguous float64 array"
@@ -383,7 +379,7 @@ fn frenet_project<'py>(
         contiguous("x", &x)?,
         contiguous("y", &y)?,
     );
-    let flat = c_contiguous_2d("points", &points)?;
+    let flat = contiguous("points", &points)?;
     let out = run_detached_with(
         py,
         "frenet",
@@ -413,8 +409,8 @@ fn feasible_yaw<'py>(
             shape.0, shape.1
         )));
     }
-    let w = c_contiguous_2d("wanted", &wanted)?;
-    let b = c_contiguous_2d("bound", &bound)?;
+    let w = contiguous("wanted", &wanted)?;
+    let b = contiguous("bound", &bound)?;
     let out = run_detached_with(
         py,
         "riskcore",
