@@ -15,6 +15,7 @@ from irpred.planning.evaluate import (
     merge_results,
     paired_comparisons,
     paired_table,
+    settings_differences,
     shard_seeds,
     summarize,
     wilson_interval,
@@ -236,7 +237,7 @@ def test_a_seed_gives_every_planner_the_same_initial_traffic() -> None:
     assert route.shape[1] == 2 and np.hypot(*np.diff(route, axis=0).T).sum() > 100
 
 
-def test_shards_split_the_seeds_and_merge_back(tmp_path: Path) -> None:
+def test_shards_split_the_seeds_and_merge_back(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     seeds = list(range(10, 20))
     parts = [shard_seeds(seeds, (i, 3)) for i in range(3)]
     assert sorted(sum(parts, [])) == seeds and all(parts)
@@ -251,6 +252,64 @@ def test_shards_split_the_seeds_and_merge_back(tmp_path: Path) -> None:
     config, episodes = merge_results([merged])
     assert sorted(e["seed"] for e in episodes) == [5, 6, 7, 8]
     assert json.loads(merged.read_text())["summary"]["idm/intersection-v0"]["episodes"] == 4
+    # a file driven with other settings does not join them
+    other = tmp_path / "other.json"
+    assert main(["drive", "--planner", "idm", "--episodes", "1", "--seed", "9", "--max-duration", "1",
+                 "--json", str(other), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["drive", "--merge", str(files[0]), str(other), "--json", str(tmp_path / "bad.json")]) == 2
+    err = capsys.readouterr().err
+    assert f"{other}: its episodes were driven with other settings than those of {files[0]}" in err
+    assert "max_duration_s: 2.0 -> 1.0" in err and not (tmp_path / "bad.json").exists()
+
+
+def test_settings_differences_compare_how_episodes_were_driven_not_which() -> None:
+    old = {"planners": ["idm"], "first_seed": 0, "episodes": 5, "shard": "0/2", "env": "intersection-v0",
+           "cv_hedge": 0.0, "lattice": "small"}
+    assert settings_differences(old, {**old, "planners": ["cv-risk"], "first_seed": 7, "episodes": 9,
+                                      "shard": None, "merged_from": ["a.json"]}) == []
+    assert settings_differences(old, {**old, "cv_hedge": 0.2, "lattice": "large"}) == [
+        "cv_hedge: 0.0 -> 0.2", 'lattice: "small" -> "large"']
+    # a key the older file lacks is an option it predates; absent risk overrides mean none
+    assert settings_differences(old, {**old, "restart_hedge": 0.0}) == []
+    assert settings_differences(old, {**old, "risk_overrides": {}}) == []
+    assert settings_differences({**old, "risk_overrides": {"w_risk": 3.0}}, old) == [
+        'risk_overrides: {"w_risk": 3.0} -> {}']
+
+
+def test_resuming_a_results_file_with_other_settings_is_refused(tmp_path: Path,
+                                                                capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "r.json"
+    argv = ["drive", "--planner", "cv-risk", "--episodes", "1", "--seed", "3", "--max-duration", "0.3",
+            "--lattice", "small", "--json", str(out), "--quiet", "--threads", "1"]
+    assert main(argv) == 0
+    written = out.read_bytes()
+    for extra, says in ((["--cv-hedge", "0.2"], "cv_hedge: 0.0 -> 0.2"),
+                        (["--risk", "w_jerk=2"], 'risk_overrides: {} -> {"w_jerk": 2.0}'),
+                        (["--max-duration", "0.5"], "max_duration_s: 0.3 -> 0.5")):
+        capsys.readouterr()
+        assert main(argv + extra) == 2
+        err = capsys.readouterr().err
+        assert f"{out}: its episodes were driven with other settings" in err and says in err, err
+        assert out.read_bytes() == written  # nothing run, nothing rewritten
+    # more seeds and other planners with the same settings go on in the same file
+    assert main([*argv[:4], "2", *argv[5:]]) == 0
+    assert main([*argv[:2], "yield", *argv[3:]]) == 0
+    seeds = sorted((e["planner"], e["seed"]) for e in json.loads(out.read_text())["episodes"])
+    assert seeds == [("cv-risk", 3), ("cv-risk", 4), ("yield", 3)]
+
+
+def test_a_resumed_run_with_nothing_left_compiles_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "r.json"
+    argv = ["drive", "--planner", "irpred-risk", "--episodes", "1", "--seed", "3", "--max-duration", "0.3",
+            "--lattice", "small", "--json", str(out), "--quiet", "--threads", "1"]
+    assert main(argv) == 0
+    data = json.loads(out.read_text())
+    data["config"]["compile_predictor"] = True  # as a compiled run would have written it
+    out.write_text(json.dumps(data))
+    capsys.readouterr()
+    assert main([*argv, "--compile-predictor"]) == 0
+    assert "compiling" not in capsys.readouterr().err  # every episode resumed: no planner was built
 
 
 def test_summary_intervals_and_crash_harm() -> None:

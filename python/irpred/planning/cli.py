@@ -177,10 +177,16 @@ def run(args: argparse.Namespace) -> int:
              "restart_hedge": args.restart_hedge, "compile_predictor": args.compile_predictor, **risk}
     if args.compile_predictor and not any(p.startswith("irpred-") for p in planners):
         raise UsageError("--compile-predictor: only the irpred-* planners have a network to compile")
-    if args.compile_predictor:
-        print("compiling IR-Pred's forward (torch.compile: 20-70 s, once per planner) ...", file=sys.stderr)
+
+    def before_build(planner: str) -> None:
+        if args.compile_predictor and planner.startswith("irpred-"):
+            from tqdm import tqdm
+
+            tqdm.write(f"compiling IR-Pred's forward for {planner} (torch.compile: 20-70 s) ...", file=sys.stderr)
+
     records = run_episodes(planners, args.env, seeds, out=args.json, config=config, progress=not args.quiet,
-                           build=build, max_duration_s=args.max_duration, gif=args.gif, trace=args.trace)
+                           build=build, max_duration_s=args.max_duration, gif=args.gif, trace=args.trace,
+                           before_build=before_build)
     if args.json is not None:
         print(f"wrote {args.json}")
     if args.gif is not None:
@@ -218,7 +224,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--episodes", type=int, default=10, help="number of seeds, from --seed on")
     p.add_argument("--seed", type=int, default=1000, help="first seed (seeds are the episode identities)")
     p.add_argument("--shard", type=_shard, default=None, metavar="I/N", help="run every N-th seed from the I-th")
-    p.add_argument("--json", type=Path, default=None, help="results file (resumed when it exists)")
+    p.add_argument("--json", type=Path, default=None,
+                   help="results file (resumed when it exists, with the settings it was written with)")
     p.add_argument("--merge", type=Path, nargs="+", default=None, metavar="FILE",
                    help="join result files (shards) into --json instead of driving")
     p.add_argument("--out-dir", type=Path, default=None, help="write table.md and comparison.png here")

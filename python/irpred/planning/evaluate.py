@@ -17,17 +17,44 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 __all__ = ["merge_results", "run_episodes", "shard_seeds", "summarize", "markdown_table", "bar_plot",
-           "wilson_interval", "write_results", "paired_comparisons", "paired_table", "mcnemar_p"]
+           "wilson_interval", "write_results", "paired_comparisons", "paired_table", "mcnemar_p",
+           "settings_differences"]
 
 # The planner every other one is compared with, seed by seed.
 PAIRED_REFERENCE = "irpred-risk"
+
+
+# Config keys that say which episodes a file covers, not how they were driven: files that differ only
+# in these can be resumed into and merged (every episode record names its planner and seed).
+_SCOPE_KEYS = frozenset({"planners", "first_seed", "episodes", "shard", "merged_from"})
+# What an absent key of a written config means: ``irpred drive`` writes "risk_overrides" only when
+# --risk is given. Any other key absent on one side is not compared: the file predates the option.
+_ABSENT_MEANS: dict[str, Any] = {"risk_overrides": {}}
+
+
+def settings_differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """``"key: old -> new"`` for every setting in which two result-file configs differ: the keys
+    outside the scope of a run (planners, seeds, episodes, shard, merge sources), where both configs
+    have them (``risk_overrides`` absent means none). Empty when the episodes of both were driven
+    alike, so that one file may hold them all."""
+    out = []
+    for key in sorted((set(old) | set(new)) - _SCOPE_KEYS):
+        if key in old and key in new:
+            a, b = old[key], new[key]
+        elif key in _ABSENT_MEANS:
+            a, b = old.get(key, _ABSENT_MEANS[key]), new.get(key, _ABSENT_MEANS[key])
+        else:
+            continue
+        if a != b:
+            out.append(f"{key}: {json.dumps(a)} -> {json.dumps(b)}")
+    return out
 
 
 def shard_seeds(seeds: Sequence[int], shard: tuple[int, int] | None) -> list[int]:
@@ -170,12 +197,21 @@ def _load(path: Path) -> dict[str, Any]:
 
 
 def merge_results(paths: Sequence[Path]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Join result files (shards); an episode (planner, env, seed) present twice is kept once."""
+    """Join result files (shards); an episode (planner, env, seed) present twice is kept once. Files
+    whose episodes were driven with other settings (:func:`settings_differences`) are refused with a
+    ``ValueError`` naming both files and the settings: their episodes cannot share one config."""
     seen: dict[tuple[str, str, int], dict[str, Any]] = {}
     config: dict[str, Any] = {}
+    first: Path | None = None
     for p in paths:
         data = _load(Path(p))
-        config = config or data.get("config", {})
+        if first is None:
+            first, config = Path(p), data.get("config", {})
+        else:
+            differ = settings_differences(config, data.get("config", {}))
+            if differ:
+                raise ValueError(f"{p}: its episodes were driven with other settings than those of {first} "
+                                 f"({'; '.join(differ)}): merge only files of one setting")
         for ep in data["episodes"]:
             seen[(ep["planner"], ep["env"], int(ep["seed"]))] = ep
     config = {**config, "merged_from": [str(p) for p in paths]}
@@ -186,11 +222,16 @@ def merge_results(paths: Sequence[Path]) -> tuple[dict[str, Any], list[dict[str,
 def run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *, out: Path | None = None,
                  config: dict[str, Any] | None = None, progress: bool = True, build: dict[str, Any] | None = None,
                  max_duration_s: float = 30.0, gif: Path | None = None,
-                 trace: Path | None = None) -> list[dict[str, Any]]:
+                 trace: Path | None = None,
+                 before_build: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
     """Run every planner on every seed (resuming from ``out`` if it exists) and return the records.
     The file is rewritten after every episode, so an interrupted run continues where it stopped.
-    ``trace``: append every episode's per-cycle decision records to this JSON Lines file when the
-    episode ends (:mod:`irpred.planning.trace`; episodes resumed from ``out`` are not traced again)."""
+    An ``out`` written with other settings than ``config`` (:func:`settings_differences`) is refused
+    with a ``ValueError`` before any episode runs: its episodes and the new ones would be summarised
+    as one setting. ``trace``: append every episode's per-cycle decision records to this JSON Lines
+    file when the episode ends (:mod:`irpred.planning.trace`; episodes resumed from ``out`` are not
+    traced again). ``before_build(planner)`` is called before a planner is built, only for planners
+    with an episode left to run."""
     from tqdm import tqdm
 
     from irpred.planning.highway import DriveConfig, make_drive_env, run_episode
@@ -199,7 +240,13 @@ def run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *, 
     cfg = DriveConfig(env_id=env_id, max_duration_s=max_duration_s)
     done: dict[tuple[str, str, int], dict[str, Any]] = {}
     if out is not None and out.exists():
-        for ep in _load(out)["episodes"]:
+        data = _load(out)
+        differ = [] if config is None else settings_differences(data.get("config", {}), config)
+        config = data.get("config", {}) if config is None else config  # rewritten with the file's own
+        if differ:
+            raise ValueError(f"{out}: its episodes were driven with other settings ({'; '.join(differ)}): "
+                             "resume it with the same settings, or write to another file")
+        for ep in data["episodes"]:
             done[(ep["planner"], ep["env"], int(ep["seed"]))] = ep
     records = list(done.values())
     todo = [(p, s) for p in planners for s in seeds if (p, env_id, int(s)) not in done]
@@ -209,6 +256,8 @@ def run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *, 
     for planner, seed in todo:
         policy = policies.get(planner)
         if policy is None:
+            if before_build is not None:
+                before_build(planner)
             policy = policies[planner] = build_policy(planner, cfg, **(build or {}))
         env = envs.get(policy.continuous)
         if env is None:
