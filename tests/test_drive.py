@@ -267,7 +267,7 @@ def test_settings_differences_compare_how_episodes_were_driven_not_which() -> No
     old = {"planners": ["idm"], "first_seed": 0, "episodes": 5, "shard": "0/2", "env": "intersection-v0",
            "cv_hedge": 0.0, "lattice": "small"}
     assert settings_differences(old, {**old, "planners": ["cv-risk"], "first_seed": 7, "episodes": 9,
-                                      "shard": None, "merged_from": ["a.json"]}) == []
+                                      "shard": None, "merged_from": ["a.json"], "env": "merge-v0"}) == []
     assert settings_differences(old, {**old, "cv_hedge": 0.2, "lattice": "large"}) == [
         "cv_hedge: 0.0 -> 0.2", 'lattice: "small" -> "large"']
     # a key the older file lacks is an option it predates; absent risk overrides mean none

@@ -32,8 +32,9 @@ PAIRED_REFERENCE = "irpred-risk"
 
 
 # Config keys that say which episodes a file covers, not how they were driven: files that differ only
-# in these can be resumed into and merged (every episode record names its planner and seed).
-_SCOPE_KEYS = frozenset({"planners", "first_seed", "episodes", "shard", "merged_from"})
+# in these can be resumed into and merged (every episode record names its planner, env and seed, and
+# the summary is per planner and env).
+_SCOPE_KEYS = frozenset({"planners", "env", "first_seed", "episodes", "shard", "merged_from"})
 # What an absent key of a written config means: ``irpred drive`` writes "risk_overrides" only when
 # --risk is given. Any other key absent on one side is not compared: the file predates the option.
 _ABSENT_MEANS: dict[str, Any] = {"risk_overrides": {}}
@@ -41,7 +42,7 @@ _ABSENT_MEANS: dict[str, Any] = {"risk_overrides": {}}
 
 def settings_differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     """``"key: old -> new"`` for every setting in which two result-file configs differ: the keys
-    outside the scope of a run (planners, seeds, episodes, shard, merge sources), where both configs
+    outside the scope of a run (planners, env, seeds, episodes, shard, merge sources), where both configs
     have them (``risk_overrides`` absent means none). Empty when the episodes of both were driven
     alike, so that one file may hold them all."""
     out = []
