@@ -299,6 +299,58 @@ def test_resuming_a_results_file_with_other_settings_is_refused(tmp_path: Path,
     assert seeds == [("cv-risk", 3), ("cv-risk", 4), ("yield", 3)]
 
 
+def test_options_file_drives_with_its_settings_and_the_command_line_wins(tmp_path: Path) -> None:
+    cfg = tmp_path / "drive.yaml"
+    cfg.write_text("planner: cv-risk\nepisodes: 1\nseed: 3\nmax-duration: 0.3\nlattice: small\n"
+                   "cv_hedge: 0.2\nkeep-clear: on\nrisk: {w_jerk: 0.001}\nstart-accelerations: none\n"
+                   "threads: 1\nquiet: true\nscore-all: false\n"
+                   f"json: {tmp_path / 'a.json'}\n")
+    assert main(["drive", "--config", str(cfg)]) == 0
+    config = json.loads((tmp_path / "a.json").read_text())["config"]
+    assert config["planners"] == ["cv-risk"] and config["first_seed"] == 3 and config["max_duration_s"] == 0.3
+    assert config["cv_hedge"] == 0.2 and config["keep_clear"] is True and config["score_all"] is False
+    assert config["risk_overrides"] == {"w_jerk": 0.001}
+    assert main(["drive", "--cv-hedge", "0.1", "--config", str(cfg), "--risk", "w_jerk=0.002",
+                 "--json", str(tmp_path / "b.json")]) == 0
+    config = json.loads((tmp_path / "b.json").read_text())["config"]
+    assert config["cv_hedge"] == 0.1 and config["risk_overrides"] == {"w_jerk": 0.002}
+    assert config["keep_clear"] is True
+
+
+def test_options_file_errors_name_the_file_and_the_key(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from irpred.cli import build_parser, options_file_argv
+
+    def fails(text: str, suffix: str = ".yaml") -> str:
+        f = tmp_path / f"c{suffix}"
+        f.write_text(text)
+        capsys.readouterr()
+        assert main(["drive", "--config", str(f)]) == 2
+        err = capsys.readouterr().err
+        assert f"irpred drive: error: --config {f}: " in err, err
+        return err
+
+    assert "unknown option 'cv_hedgee'" in fails("cv_hedgee: 0.2\n")
+    assert "argument --cv-hedge: invalid float value: 'lots'" in fails("cv-hedge: lots\n")
+    assert "invalid choice: 'warp'" in fails("planner: warp\n")
+    assert "quiet is a flag: expected true or false" in fails("quiet: 1\n")
+    assert "expected a mapping" in fails("- cv-hedge\n")
+    assert "cannot read it" in fails("cv-hedge: [1,\n")
+    assert "unknown option 'config'" in fails("config: other.yaml\n")
+    assert "cannot read it" in fails("cv_hedge = \n", ".toml")
+    missing = tmp_path / "none.yaml"
+    assert main(["drive", "--config", str(missing)]) == 2
+    assert f"--config {missing}: no such file" in capsys.readouterr().err
+    # TOML and JSON read alike; lists become comma lists, repeatable options repeat
+    drive = next(a for a in build_parser()._subparsers._actions if a.dest == "command").choices["drive"]
+    toml = tmp_path / "c.toml"
+    toml.write_text('compare = ["idm", "cv-risk"]\nrisk = ["w_jerk=1", "w_risk=2"]\nmerge = ["a.json", "b.json"]\n'
+                    "start_accelerations = [-3, 0, 2]\n")
+    assert options_file_argv(toml, drive) == ["--compare=idm,cv-risk", "--risk=w_jerk=1", "--risk=w_risk=2",
+                                              "--merge", "a.json", "b.json", "--start-accelerations=-3,0,2"]
+    (tmp_path / "c.json").write_text('{"score_all": true, "keep_clear": "off", "seed": null}')
+    assert options_file_argv(tmp_path / "c.json", drive) == ["--score-all", "--keep-clear=off"]
+
+
 def test_a_resumed_run_with_nothing_left_compiles_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "r.json"
     argv = ["drive", "--planner", "irpred-risk", "--episodes", "1", "--seed", "3", "--max-duration", "0.3",

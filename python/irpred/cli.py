@@ -11,9 +11,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 # One module per sub-command family, imported only to register its parser (cheap: heavy imports live
 # inside the command functions).
@@ -36,6 +39,102 @@ class UsageError(Exception):
 _USAGE_ERRORS: tuple[type[BaseException], ...] = (UsageError, ValueError, TypeError, FileNotFoundError)
 
 EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, what a shell reports for a tool killed by a closed pipe
+
+# The option of a sub-command that reads its other options from a file (add_options_file).
+OPTIONS_FILE = "--config"
+
+
+def add_options_file(parser: argparse.ArgumentParser) -> None:
+    """Give a sub-command ``--config FILE``: a YAML, JSON or TOML mapping of its own long options
+    (``cv-hedge: 0.2`` or ``cv_hedge: 0.2``; flags as true / false, lists as lists, repeatable
+    options as lists or, for KEY=VALUE options, a mapping), read as if they came first on the command
+    line, so that the command line overrides the file. :func:`main` applies it."""
+    parser.add_argument(OPTIONS_FILE, dest="options_file", type=Path, default=None, metavar="FILE",
+                        help="YAML, JSON or TOML file of this command's options (keys: the long option names; "
+                             "the command line overrides it)")
+    parser.set_defaults(command_parser=parser)
+
+
+def _option_token(opt: str, value: Any) -> str:
+    if isinstance(value, (list, tuple)):
+        return f"{opt}={','.join(str(v) for v in value)}"
+    return f"{opt}={value}"
+
+
+def options_file_argv(path: Path, parser: argparse.ArgumentParser) -> list[str]:
+    """The command-line tokens the options file ``path`` stands for (:func:`add_options_file`).
+    Raises :class:`UsageError` naming the file and the key for an unreadable file, an unknown option
+    or a value of the wrong kind; argparse then checks the values themselves."""
+    where = f"{OPTIONS_FILE} {path}"
+    try:
+        text = path.read_text()
+        if path.suffix == ".toml":
+            import tomllib
+
+            data: Any = tomllib.loads(text)
+        elif path.suffix == ".json":
+            data = json.loads(text)
+        else:
+            import yaml
+
+            data = yaml.safe_load(text)
+    except FileNotFoundError:
+        raise UsageError(f"{where}: no such file") from None
+    except Exception as exc:  # the parsers' own errors (YAML, TOML, JSON) and unreadable files
+        raise UsageError(f"{where}: cannot read it ({type(exc).__name__}: {exc})") from None
+    data = {} if data is None else data
+    if not isinstance(data, dict):
+        raise UsageError(f"{where}: expected a mapping of option names to values, got {type(data).__name__}")
+    actions = {s: a for s, a in parser._option_string_actions.items()  # argparse has no public map of them
+               if s.startswith("--") and s not in ("--help", OPTIONS_FILE)}
+    argv: list[str] = []
+    for key, value in data.items():
+        opt = "--" + str(key).replace("_", "-")
+        action = actions.get(opt)
+        if action is None:
+            raise UsageError(f"{where}: unknown option {key!r}; known: {', '.join(o[2:] for o in sorted(actions))}")
+        if value is None:
+            continue  # the option's default
+        if isinstance(action, argparse._StoreTrueAction):
+            if not isinstance(value, bool):
+                raise UsageError(f"{where}: {key} is a flag: expected true or false, got {value!r}")
+            argv += [opt] if value else []
+        elif isinstance(action, argparse._AppendAction):  # repeatable
+            items = [f"{k}={v}" for k, v in value.items()] if isinstance(value, dict) else \
+                value if isinstance(value, list) else [value]
+            argv += [_option_token(opt, str(v).lower() if isinstance(v, bool) else v) for v in items]
+        elif action.nargs in ("+", "*"):
+            argv += [opt, *(str(v) for v in (value if isinstance(value, list) else [value]))]
+        elif isinstance(value, bool):
+            choices = set(action.choices or ())
+            if not {"on", "off"} <= choices:
+                raise UsageError(f"{where}: {key}: expected a value, got {value!r}")
+            argv.append(_option_token(opt, "on" if value else "off"))  # YAML reads on / off as booleans
+        elif isinstance(value, dict):
+            raise UsageError(f"{where}: {key}: expected a value or a list, got a mapping")
+        else:
+            argv.append(_option_token(opt, value))
+    return argv
+
+
+def _apply_options_file(args: argparse.Namespace, argv: list[str]) -> argparse.Namespace:
+    """Parse the command again with its options file's tokens before its own (the command line wins)."""
+    parser: argparse.ArgumentParser = args.command_parser
+    path: Path = args.options_file
+    file_argv = options_file_argv(path, parser)
+
+    def fail(message: str) -> Any:  # the file's own values: say where they came from
+        raise UsageError(f"{OPTIONS_FILE} {path}: {message}")
+
+    parser.error = fail  # type: ignore[method-assign]
+    try:
+        parser.parse_args(file_argv)
+    finally:
+        del parser.error
+    command_argv = argv[argv.index(args.command) + 1:]
+    merged = parser.parse_args(file_argv + command_argv)
+    merged.command, merged.debug = args.command, args.debug
+    return merged
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -69,8 +168,11 @@ def _silence_stdout() -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    tokens = list(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(tokens)
     try:
+        if getattr(args, "options_file", None) is not None:
+            args = _apply_options_file(args, tokens)
         code = int(args.func(args) or 0)
         sys.stdout.flush()  # a closed pipe shows up here, inside the handler, not at interpreter exit
         return code

@@ -212,6 +212,8 @@ class _DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
 
 def register(subparsers: Any) -> None:
+    from irpred.cli import add_options_file
+
     p = subparsers.add_parser(
         "drive", help="drive highway-env in closed loop with a planner",
         description="Run seeded closed-loop highway-env episodes with the AV driven by a planner at 10 Hz "
@@ -272,4 +274,5 @@ def register(subparsers: Any) -> None:
     p.add_argument("--threads", type=int, default=None, help="risk-core threads (default: IRPRED_NUM_THREADS or CPUs)")
     p.add_argument("--print-summary", action="store_true", help="also print the summary as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_options_file(p)
     p.set_defaults(func=run)
