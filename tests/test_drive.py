@@ -351,6 +351,25 @@ def test_options_file_errors_name_the_file_and_the_key(tmp_path: Path, capsys: p
     assert options_file_argv(tmp_path / "c.json", drive) == ["--score-all", "--keep-clear=off"]
 
 
+def test_a_results_file_has_one_writer_at_a_time(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import fcntl
+
+    out = tmp_path / "r.json"
+    argv = ["drive", "--planner", "idm", "--episodes", "1", "--seed", "3", "--max-duration", "0.5",
+            "--json", str(out), "--quiet"]
+    source = tmp_path / "other.json"
+    assert main([*argv[:-2], str(source), "--quiet"]) == 0
+    lock = tmp_path / "r.json.lock"
+    with open(lock, "a") as held:  # another run holds the file
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        capsys.readouterr()
+        assert main(argv) == 2
+        assert f"{out}: another process is writing it" in capsys.readouterr().err and not out.exists()
+        assert main(["drive", "--merge", str(source), "--json", str(out)]) == 2  # nor does a merge write it
+        assert f"{out}: another process is writing it" in capsys.readouterr().err and not out.exists()
+    assert main(argv) == 0 and out.exists() and not lock.exists()  # the lock goes with its run
+
+
 def test_a_resumed_run_with_nothing_left_compiles_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "r.json"
     argv = ["drive", "--planner", "irpred-risk", "--episodes", "1", "--seed", "3", "--max-duration", "0.3",

@@ -116,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
     from irpred.planning.evaluate import (
         merge_results,
         paired_comparisons,
+        results_file_lock,
         run_episodes,
         shard_seeds,
         summarize,
@@ -129,7 +130,8 @@ def run(args: argparse.Namespace) -> int:
         if missing:
             raise UsageError(f"--merge: no such file(s): {', '.join(map(str, missing))}")
         config, episodes = merge_results(args.merge)
-        write_results(args.json, config, episodes)
+        with results_file_lock(args.json):
+            write_results(args.json, config, episodes)
         print(f"merged {len(episodes)} episodes into {args.json}")
         _report(summarize(episodes), args.json, args.out_dir, paired_comparisons(episodes))
         return 0

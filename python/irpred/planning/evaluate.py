@@ -14,10 +14,11 @@ discordant seeds, crash harm by a paired bootstrap interval of the per-seed diff
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +26,7 @@ import numpy as np
 
 __all__ = ["merge_results", "run_episodes", "shard_seeds", "summarize", "markdown_table", "bar_plot",
            "wilson_interval", "write_results", "paired_comparisons", "paired_table", "mcnemar_p",
-           "settings_differences"]
+           "settings_differences", "results_file_lock"]
 
 # The planner every other one is compared with, seed by seed.
 PAIRED_REFERENCE = "irpred-risk"
@@ -220,6 +221,34 @@ def merge_results(paths: Sequence[Path]) -> tuple[dict[str, Any], list[dict[str,
     return config, list(seen.values())
 
 
+@contextlib.contextmanager
+def results_file_lock(out: Path | None) -> Iterator[None]:
+    """Hold ``<out>.lock`` (an exclusive, non-blocking ``flock``) while a run reads and rewrites
+    ``out``: a second run on the same file fails at once instead of overwriting the first one's
+    episodes with its own. The lock ends with the process (a killed run leaves none behind); the file
+    is removed when the run ends. Where there is no ``fcntl`` (Windows) the file is not guarded."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - POSIX here
+        yield
+        return
+    if out is None:
+        yield
+        return
+    out.parent.mkdir(parents=True, exist_ok=True)
+    lock = out.with_name(out.name + ".lock")
+    with open(lock, "a") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ValueError(f"{out}: another process is writing it (it holds {lock}): give each process its "
+                             "own results file (--shard I/N with one file per shard, then --merge)") from None
+        try:
+            yield
+        finally:
+            lock.unlink(missing_ok=True)
+
+
 def run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *, out: Path | None = None,
                  config: dict[str, Any] | None = None, progress: bool = True, build: dict[str, Any] | None = None,
                  max_duration_s: float = 30.0, gif: Path | None = None,
@@ -232,7 +261,17 @@ def run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *, 
     as one setting. ``trace``: append every episode's per-cycle decision records to this JSON Lines
     file when the episode ends (:mod:`irpred.planning.trace`; episodes resumed from ``out`` are not
     traced again). ``before_build(planner)`` is called before a planner is built, only for planners
-    with an episode left to run."""
+    with an episode left to run.
+    Only one run at a time may write ``out`` (``<out>.lock``; a second one raises ``ValueError``)."""
+    with results_file_lock(out):
+        return _run_episodes(planners, env_id, seeds, out=out, config=config, progress=progress, build=build,
+                             max_duration_s=max_duration_s, gif=gif, trace=trace, before_build=before_build)
+
+
+def _run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *, out: Path | None,
+                  config: dict[str, Any] | None, progress: bool, build: dict[str, Any] | None,
+                  max_duration_s: float, gif: Path | None, trace: Path | None,
+                  before_build: Callable[[str], None] | None) -> list[dict[str, Any]]:
     from tqdm import tqdm
 
     from irpred.planning.highway import DriveConfig, make_drive_env, run_episode
