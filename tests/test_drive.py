@@ -334,9 +334,9 @@ def test_options_file_errors_name_the_file_and_the_key(tmp_path: Path, capsys: p
     assert "invalid choice: 'warp'" in fails("planner: warp\n")
     assert "quiet is a flag: expected true or false" in fails("quiet: 1\n")
     assert "expected a mapping" in fails("- cv-hedge\n")
-    assert "cannot read it" in fails("cv-hedge: [1,\n")
+    assert "not valid YAML: " in fails("cv-hedge: [1,\n")
     assert "unknown option 'config'" in fails("config: other.yaml\n")
-    assert "cannot read it" in fails("cv_hedge = \n", ".toml")
+    assert "not valid TOML: " in fails("cv_hedge = \n", ".toml")
     missing = tmp_path / "none.yaml"
     assert main(["drive", "--config", str(missing)]) == 2
     assert f"--config {missing}: no such file" in capsys.readouterr().err

@@ -79,6 +79,7 @@ _EXPORTS: dict[str, str] = {
     "ShardBuildError": "irpred.data.cache",
     "DeepAccidentFormatError": "irpred.data.deepaccident",
     "RestrictedPickleError": "irpred.data.restricted_pickle",
+    "ConfigFileError": "irpred.config_files",  # a YAML / JSON / TOML file that cannot be read
 }
 
 __all__ = sorted([*_EXPORTS, "__version__"])

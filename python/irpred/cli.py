@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import os
 import sys
 from collections.abc import Sequence
@@ -65,24 +64,13 @@ def options_file_argv(path: Path, parser: argparse.ArgumentParser) -> list[str]:
     """The command-line tokens the options file ``path`` stands for (:func:`add_options_file`).
     Raises :class:`UsageError` naming the file and the key for an unreadable file, an unknown option
     or a value of the wrong kind; argparse then checks the values themselves."""
+    from irpred.config_files import ConfigFileError, read_config_file
+
     where = f"{OPTIONS_FILE} {path}"
     try:
-        text = path.read_text()
-        if path.suffix == ".toml":
-            import tomllib
-
-            data: Any = tomllib.loads(text)
-        elif path.suffix == ".json":
-            data = json.loads(text)
-        else:
-            import yaml
-
-            data = yaml.safe_load(text)
-    except FileNotFoundError:
-        raise UsageError(f"{where}: no such file") from None
-    except Exception as exc:  # the parsers' own errors (YAML, TOML, JSON) and unreadable files
-        raise UsageError(f"{where}: cannot read it ({type(exc).__name__}: {exc})") from None
-    data = {} if data is None else data
+        data = read_config_file(path)
+    except ConfigFileError as exc:
+        raise UsageError(f"{OPTIONS_FILE} {exc}") from None
     if not isinstance(data, dict):
         raise UsageError(f"{where}: expected a mapping of option names to values, got {type(data).__name__}")
     actions = {s: a for s, a in parser._option_string_actions.items()  # argparse has no public map of them

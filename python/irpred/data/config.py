@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-import yaml
+from irpred.config_files import ConfigFileError, read_config_file
 
 
 class SceneConfigError(ValueError):
@@ -114,16 +113,12 @@ class SceneConfig:
     def load(cls, path: str | Path) -> SceneConfig:
         """Load from a ``.yaml``/``.yml`` or ``.toml`` file; a ``scene`` table is used if present."""
         path = Path(path)
-        text = path.read_text(encoding="utf-8")
+        if path.suffix not in (".yaml", ".yml", ".toml"):
+            raise ConfigError(f"{path}: scene config must be .yaml, .yml or .toml, got {path.suffix!r}")
         try:
-            if path.suffix in (".yaml", ".yml"):
-                data = yaml.safe_load(text) or {}
-            elif path.suffix == ".toml":
-                data = tomllib.loads(text)
-            else:
-                raise ConfigError(f"{path}: scene config must be .yaml, .yml or .toml, got {path.suffix!r}")
-        except (yaml.YAMLError, tomllib.TOMLDecodeError) as exc:
-            raise ConfigError(f"{path}: cannot parse scene config: {exc}") from None
+            data = read_config_file(path)
+        except ConfigFileError as exc:
+            raise ConfigError(f"scene config {exc}") from None
         if isinstance(data, dict) and isinstance(data.get("scene"), dict):
             data = data["scene"]
         return cls.from_dict(data, source=str(path))

@@ -28,6 +28,7 @@ VALIDITY_LABELS = {"KINEMATICALLY_INVALID": "kinematics", "OVERLAPS_AGENT": "mea
 def load_risk_config(path: Path | None) -> Any:
     """A :class:`irpred.RiskConfig` from a YAML or TOML file (keys = its fields), or the defaults."""
     from irpred.cli import UsageError
+    from irpred.config_files import ConfigFileError, read_config_file
     from irpred.risk import RiskConfig, RiskInputError
 
     if path is None:
@@ -35,23 +36,9 @@ def load_risk_config(path: Path | None) -> Any:
     if not path.is_file():
         raise UsageError(f"config file not found: {path}")
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UsageError(f"{path}: cannot read the config file: {exc}") from None
-    if path.suffix.lower() == ".toml":
-        import tomllib
-
-        try:
-            values = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise UsageError(f"{path}: not valid TOML: {exc}") from None
-    else:
-        import yaml
-
-        try:
-            values = yaml.safe_load(text) or {}
-        except yaml.YAMLError as exc:
-            raise UsageError(f"{path}: not valid YAML: {_yaml_problem(exc)}") from None
+        values = read_config_file(path)
+    except ConfigFileError as exc:
+        raise UsageError(str(exc)) from None
     if not isinstance(values, dict):
         raise UsageError(f"{path}: expected a mapping of RiskConfig fields, got {type(values).__name__}")
     values = values.get("risk", values)  # allow a `risk:` section
@@ -62,14 +49,6 @@ def load_risk_config(path: Path | None) -> Any:
         return RiskConfig.from_dict(values)
     except (RiskInputError, TypeError) as exc:
         raise UsageError(f"{path}: {exc}") from None
-
-
-def _yaml_problem(exc: Exception) -> str:
-    """A YAML error on one line: what is wrong and where (PyYAML's own text spans several lines)."""
-    problem = getattr(exc, "problem", None) or getattr(exc, "context", None) or str(exc).splitlines()[0]
-    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
-    where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
-    return f"{problem}{where}"
 
 
 def _validity_label(code: int) -> str:

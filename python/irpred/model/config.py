@@ -22,8 +22,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, TypeVar
 
-import yaml
-
+from irpred.config_files import ConfigFileError, read_config_file
 from irpred.data.config import SceneConfig
 from irpred.scene import AGENT_TYPES, MAP_TYPES
 
@@ -444,9 +443,8 @@ def load_config(path: str | Path) -> ExperimentConfig:
         p = packaged_config_path(str(path))
     if not p.is_file():
         raise FileNotFoundError(f"config file not found: {p}")
-    text = p.read_text(encoding="utf-8")
     try:
-        raw = json.loads(text) if p.suffix == ".json" else yaml.safe_load(text)
-    except (yaml.YAMLError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{p}: not valid {'JSON' if p.suffix == '.json' else 'YAML'}: {exc}") from exc
+        raw = read_config_file(p)
+    except ConfigFileError as exc:
+        raise ConfigError(str(exc)) from None
     return ExperimentConfig.from_dict(raw if raw is not None else {}, source=str(p))

@@ -1,0 +1,39 @@
+"""One reader for every configuration file: the format follows the suffix, errors are one line
+that starts with the path."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from irpred.config_files import ConfigFileError, read_config_file
+
+
+def test_each_suffix_reads_its_format(tmp_path: Path) -> None:
+    for name, text in (("a.yaml", "w: 1\nlist: [1, 2]\n"), ("a.yml", "w: 1\nlist: [1, 2]\n"),
+                       ("a.toml", "w = 1\nlist = [1, 2]\n"), ("a.json", '{"w": 1, "list": [1, 2]}'),
+                       ("a.cfg", "{w: 1, list: [1, 2]}")):
+        (tmp_path / name).write_text(text)
+        assert read_config_file(tmp_path / name) == {"w": 1, "list": [1, 2]}, name
+    (tmp_path / "empty.yaml").write_text("# nothing\n")
+    assert read_config_file(tmp_path / "empty.yaml") == {}
+
+
+@pytest.mark.parametrize(("name", "text", "says"), [
+    ("bad.yaml", "w: [1,\nv: 2\n", r"bad\.yaml: not valid YAML: .*\(line \d+, column \d+\)$"),
+    ("bad.toml", "w = \n", r"bad\.toml: not valid TOML: "),
+    ("bad.json", '{"w": 1,\n}', r"bad\.json: not valid JSON: .* \(line 2, column 1\)$"),
+    ("bin.yaml", None, r"bin\.yaml: cannot read it: "),
+])
+def test_bad_files_are_one_line_naming_the_file(tmp_path: Path, name: str, text: str | None, says: str) -> None:
+    path = tmp_path / name
+    if text is None:
+        path.write_bytes(b"\xff\xfe\x00bad")
+    else:
+        path.write_text(text)
+    with pytest.raises(ConfigFileError, match=says) as info:
+        read_config_file(path)
+    assert "\n" not in str(info.value)
+    with pytest.raises(ConfigFileError, match=r"none\.yaml: no such file"):
+        read_config_file(tmp_path / "none.yaml")
