@@ -114,6 +114,10 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path: Path, small_highway_cache:
     budget.write_text("epoch: 3\n")
     run = _report(["--data", str(small_highway_cache), "--out", str(tmp_path), "--budget", str(budget)])
     assert run.returncode == 2 and "unknown key(s) epoch" in run.stderr
+    budget.write_text("epochs: [3,\n")  # not YAML: one line naming the file, exit 2
+    run = _report(["--data", str(small_highway_cache), "--out", str(tmp_path), "--budget", str(budget)])
+    assert run.returncode == 2 and f"--budget {budget}: not valid YAML" in run.stderr, run.stderr
+    assert "Traceback" not in run.stderr
 
 
 def test_rows_share_one_budget_and_differ_only_in_their_switch() -> None:

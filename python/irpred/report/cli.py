@@ -58,9 +58,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _report(args: argparse.Namespace) -> int:
-    import yaml
-
     from irpred.cli import UsageError
+    from irpred.config_files import ConfigFileError, read_config_file
     from irpred.model.config import load_config
     from irpred.report.run import budget_from, run_report
 
@@ -68,7 +67,10 @@ def _report(args: argparse.Namespace) -> int:
     if args.budget is not None:
         if not args.budget.is_file():
             raise UsageError(f"--budget {args.budget}: no such file")
-        loaded = yaml.safe_load(args.budget.read_text()) or {}
+        try:
+            loaded = read_config_file(args.budget)
+        except ConfigFileError as exc:
+            raise UsageError(f"--budget {exc}") from None
         if not isinstance(loaded, dict):
             raise UsageError(f"--budget {args.budget}: must be a mapping of budget keys")
         values.update(loaded)
