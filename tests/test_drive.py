@@ -30,7 +30,7 @@ from irpred.planning.highway import (
     run_episode,
 )
 from irpred.planning.lattice import PlanningError
-from irpred.planning.registry import PLANNERS, build_policy
+from irpred.planning.registry import PLANNERS, build_planner, build_policy
 
 EPISODE_KEYS = {"seed", "planner", "env", "crashed", "partner", "crash_harm", "arrived", "duration_s", "mean_speed",
                 "max_abs_jerk", "min_ttc", "cycle_ms", "families", "traffic_crashes"}
@@ -123,6 +123,11 @@ def test_compile_predictor_option_drives_and_is_recorded(tmp_path: Path) -> None
     assert data["config"]["compile_predictor"] is True and len(data["episodes"]) == 1
     policy = build_policy("irpred-risk", DriveConfig(), lattice="small", compile_predictor=True)
     assert policy.planner.predictor.compiled
+    from irpred.predictor import Predictor
+
+    given = Predictor.from_checkpoint("reference")  # a predictor passed in is compiled in place
+    assert build_planner("irpred-risk", predictor=given, compile_predictor=True).predictor is given
+    assert given.compiled
     assert not build_policy("irpred-risk", DriveConfig(), lattice="small").planner.predictor.compiled
 
 
@@ -368,6 +373,15 @@ def test_a_results_file_has_one_writer_at_a_time(tmp_path: Path, capsys: pytest.
         assert main(["drive", "--merge", str(source), "--json", str(out)]) == 2  # nor does a merge write it
         assert f"{out}: another process is writing it" in capsys.readouterr().err and not out.exists()
     assert main(argv) == 0 and out.exists() and not lock.exists()  # the lock goes with its run
+
+
+def test_compile_predictor_refuses_a_given_predictor_without_compile() -> None:
+    from irpred.planning.predictors import ConstantVelocityPredictor
+
+    with pytest.raises(PlanningError, match=r"compile_predictor: the given predictor \(ConstantVelocityPredictor\)"):
+        build_planner("irpred-risk", predictor=ConstantVelocityPredictor(), compile_predictor=True)
+    # cv-risk's own constant-velocity predictor has nothing to compile: the flag leaves it as it is
+    assert isinstance(build_planner("cv-risk", compile_predictor=True).predictor, ConstantVelocityPredictor)
 
 
 def test_a_resumed_run_with_nothing_left_compiles_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -83,7 +83,9 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
     the lattice's further start accelerations (None: :data:`DRIVE_START_ACCELERATIONS` for a preset
     name, a given :class:`LatticeConfig`'s own). ``compile_predictor``: run the IR-Pred planners'
     forward through ``torch.compile`` (:meth:`irpred.predictor.Predictor.compile`; not the evaluated
-    setting: its sums run in another order, so episodes are not the eager ones bit for bit)."""
+    setting: its sums run in another order, so episodes are not the eager ones bit for bit). A given
+    ``predictor`` is compiled in place then (``PlanningError`` when it has no ``compile()``); the
+    constant-velocity predictor that ``cv-risk`` builds for itself has nothing to compile."""
     if name not in PLANNERS:
         raise PlanningError(f"planner: unknown name {name!r} (known: {', '.join(PLANNERS)})")
     if name in ("idm", "yield"):
@@ -98,6 +100,11 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
                                    else start_accelerations)
     risk = planning_risk_config(desired_speed=desired, lattice=lat, **risk_overrides)
     objective = "probability" if name == "irpred-prob" else "risk"
+    if predictor is not None and compile_predictor:
+        if not callable(getattr(predictor, "compile", None)):
+            raise PlanningError(f"compile_predictor: the given predictor ({type(predictor).__name__}) has no "
+                                "compile() method")
+        predictor.compile()  # a RuntimeError naming compile where TorchInductor cannot build it
     return Planner(predictor if predictor is not None else _predictor(name, checkpoint, compile_predictor),
                    risk_config=risk,
                    lattice_config=lat, objective=objective, num_threads=num_threads,
