@@ -300,8 +300,9 @@ def test_resuming_a_results_file_with_other_settings_is_refused(tmp_path: Path,
     # more seeds and other planners with the same settings go on in the same file
     assert main([*argv[:4], "2", *argv[5:]]) == 0
     assert main([*argv[:2], "yield", *argv[3:]]) == 0
-    seeds = sorted((e["planner"], e["seed"]) for e in json.loads(out.read_text())["episodes"])
-    assert seeds == [("cv-risk", 3), ("cv-risk", 4), ("yield", 3)]
+    data = json.loads(out.read_text())
+    assert sorted((e["planner"], e["seed"]) for e in data["episodes"]) == [("cv-risk", 3), ("cv-risk", 4), ("yield", 3)]
+    assert data["config"]["planners"] == ["cv-risk", "yield"]  # the config names every planner the file holds
 
 
 def test_options_file_drives_with_its_settings_and_the_command_line_wins(tmp_path: Path) -> None:

@@ -288,6 +288,9 @@ def _run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *,
                              "resume it with the same settings, or write to another file")
         for ep in data["episodes"]:
             done[(ep["planner"], ep["env"], int(ep["seed"]))] = ep
+        if config is not None and "planners" in config:  # the file holds them all: its config says so
+            config = {**config, "planners": list(dict.fromkeys(
+                [*(ep["planner"] for ep in done.values()), *config["planners"]]))}
     records = list(done.values())
     todo = [(p, s) for p in planners for s in seeds if (p, env_id, int(s)) not in done]
     bar = tqdm(total=len(todo), desc=f"drive {env_id}", unit="episode", disable=not progress, dynamic_ncols=True)
