@@ -309,17 +309,18 @@ def test_options_file_drives_with_its_settings_and_the_command_line_wins(tmp_pat
     cfg = tmp_path / "drive.yaml"
     cfg.write_text("planner: cv-risk\nepisodes: 1\nseed: 3\nmax-duration: 0.3\nlattice: small\n"
                    "cv_hedge: 0.2\nkeep-clear: on\nrisk: {w_jerk: 0.001}\nstart-accelerations: none\n"
-                   "threads: 1\nquiet: true\nscore-all: false\n"
+                   "threads: 1\nquiet: true\nscore-all: true\n"
                    f"json: {tmp_path / 'a.json'}\n")
     assert main(["drive", "--config", str(cfg)]) == 0
     config = json.loads((tmp_path / "a.json").read_text())["config"]
     assert config["planners"] == ["cv-risk"] and config["first_seed"] == 3 and config["max_duration_s"] == 0.3
-    assert config["cv_hedge"] == 0.2 and config["keep_clear"] is True and config["score_all"] is False
+    assert config["cv_hedge"] == 0.2 and config["keep_clear"] is True and config["score_all"] is True
     assert config["risk_overrides"] == {"w_jerk": 0.001}
     assert main(["drive", "--cv-hedge", "0.1", "--config", str(cfg), "--risk", "w_jerk=0.002",
-                 "--json", str(tmp_path / "b.json")]) == 0
+                 "--json", str(tmp_path / "b.json"), "--no-score-all"]) == 0
     config = json.loads((tmp_path / "b.json").read_text())["config"]
     assert config["cv_hedge"] == 0.1 and config["risk_overrides"] == {"w_jerk": 0.002}
+    assert config["score_all"] is False  # a flag the file sets is switched off on the command line
     assert config["keep_clear"] is True
 
 
@@ -353,8 +354,8 @@ def test_options_file_errors_name_the_file_and_the_key(tmp_path: Path, capsys: p
                     "start_accelerations = [-3, 0, 2]\n")
     assert options_file_argv(toml, drive) == ["--compare=idm,cv-risk", "--risk=w_jerk=1", "--risk=w_risk=2",
                                               "--merge", "a.json", "b.json", "--start-accelerations=-3,0,2"]
-    (tmp_path / "c.json").write_text('{"score_all": true, "keep_clear": "off", "seed": null}')
-    assert options_file_argv(tmp_path / "c.json", drive) == ["--score-all", "--keep-clear=off"]
+    (tmp_path / "c.json").write_text('{"score_all": true, "quiet": false, "keep_clear": "off", "seed": null}')
+    assert options_file_argv(tmp_path / "c.json", drive) == ["--score-all", "--no-quiet", "--keep-clear=off"]
 
 
 def test_a_results_file_has_one_writer_at_a_time(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -74,7 +74,8 @@ def options_file_argv(path: Path, parser: argparse.ArgumentParser) -> list[str]:
     if not isinstance(data, dict):
         raise UsageError(f"{where}: expected a mapping of option names to values, got {type(data).__name__}")
     actions = {s: a for s, a in parser._option_string_actions.items()  # argparse has no public map of them
-               if s.startswith("--") and s not in ("--help", OPTIONS_FILE)}
+               if s.startswith("--") and s not in ("--help", OPTIONS_FILE)
+               and not (isinstance(a, argparse.BooleanOptionalAction) and s.startswith("--no-"))}
     argv: list[str] = []
     for key, value in data.items():
         opt = "--" + str(key).replace("_", "-")
@@ -83,10 +84,13 @@ def options_file_argv(path: Path, parser: argparse.ArgumentParser) -> list[str]:
             raise UsageError(f"{where}: unknown option {key!r}; known: {', '.join(o[2:] for o in sorted(actions))}")
         if value is None:
             continue  # the option's default
-        if isinstance(action, argparse._StoreTrueAction):
+        if isinstance(action, (argparse._StoreTrueAction, argparse.BooleanOptionalAction)):
             if not isinstance(value, bool):
                 raise UsageError(f"{where}: {key} is a flag: expected true or false, got {value!r}")
-            argv += [opt] if value else []
+            if isinstance(action, argparse.BooleanOptionalAction):  # --flag / --no-flag
+                argv.append(opt if value else "--no-" + opt[2:])
+            else:
+                argv += [opt] if value else []
         elif isinstance(action, argparse._AppendAction):  # repeatable
             items = [f"{k}={v}" for k, v in value.items()] if isinstance(value, dict) else \
                 value if isinstance(value, list) else [value]

@@ -265,16 +265,17 @@ def register(subparsers: Any) -> None:
     p.add_argument("--risk", action="append", default=None, metavar="KEY=VALUE",
                    help="override a field of the lattice planners' RiskConfig (planning_risk_config), e.g. "
                         "--risk w_jerk=0.0005; repeatable; recorded in the JSON config as risk_overrides")
-    p.add_argument("--score-all", action="store_true",
+    p.add_argument("--score-all", action=argparse.BooleanOptionalAction, default=False,
                    help="score every candidate each cycle (by default the risk-planners score only those "
                         "that can be chosen: the same choice, faster; --gif then draws the rest faint)")
-    p.add_argument("--compile-predictor", action="store_true",
+    p.add_argument("--compile-predictor", action=argparse.BooleanOptionalAction, default=False,
                    help="run IR-Pred's forward through torch.compile (about 1.5x faster on CPU after 20-70 s "
                         "of compiling at the start; not the evaluated setting: episodes differ from the eager "
                         "ones in the last bits)")
     p.add_argument("--max-duration", type=float, default=30.0, help="episode time limit [s]")
     p.add_argument("--threads", type=int, default=None, help="risk-core threads (default: IRPRED_NUM_THREADS or CPUs)")
-    p.add_argument("--print-summary", action="store_true", help="also print the summary as JSON")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--print-summary", action=argparse.BooleanOptionalAction, default=False,
+                   help="also print the summary as JSON")
+    p.add_argument("--quiet", action=argparse.BooleanOptionalAction, default=False, help="no progress bar")
     add_options_file(p)
     p.set_defaults(func=run)
