@@ -2,6 +2,7 @@
 
     python benches/record_planning.py                      # 3 cycles, large lattice (about 4,000 candidates)
     python benches/record_planning.py --cycles 5 --lattice default --out benches/fixtures/planning
+    python benches/record_planning.py --pick select --cycles 1   # select_00.npz: the planner call's worst case
 
 Drives intersection-v0 episodes (seed 500 on, not evaluation seeds) with ``irpred-risk`` (the shipped
 IR-Pred checkpoint, 6 joint modes), keeps every cycle's live scene, route and ego state, then replays
@@ -32,7 +33,9 @@ FIXTURES = HERE / "fixtures" / "planning"
 
 
 def capture(planner: Any, cycle: tuple) -> dict[str, Any]:
-    """The keyword arguments of the planner's one `score_candidates` call for this cycle."""
+    """The keyword arguments of the planner's one `score_candidates` call for this cycle (and, under
+    the key ``_scored``, how many candidates that call scored: all of them, or with ``only_best``
+    those that could be chosen)."""
     import irpred.planning.planner as planner_module
 
     seen: dict[str, Any] = {}
@@ -40,7 +43,9 @@ def capture(planner: Any, cycle: tuple) -> dict[str, Any]:
 
     def spy(**kwargs: Any) -> Any:
         seen.update(kwargs)
-        return real(**kwargs)
+        out = real(**kwargs)
+        seen["_scored"] = int(np.count_nonzero(np.asarray(out.validity) >= 0))
+        return out
 
     planner_module.score_candidates = spy
     try:
@@ -99,6 +104,11 @@ def main() -> int:
     p.add_argument("--lattice", default="large")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", type=Path, default=FIXTURES)
+    p.add_argument("--pick", choices=("agents", "select"), default="agents",
+                   help="which cycle of each part of the recording: the one with the most agents in reach "
+                        "(cycle_*.npz), or the one whose planner call scored the most candidates "
+                        "(select_*.npz: the cycles where the risks leave the planner terms no candidate "
+                        "to exclude, the tail of the closed loop's score latency)")
     args = p.parse_args()
 
     from irpred.planning.highway import DriveConfig
@@ -110,18 +120,19 @@ def main() -> int:
     cycles = record_cycles("irpred-risk", args.episodes, args.seed, args.threads)
     planner = build_planner("irpred-risk", DriveConfig(), lattice=args.lattice, num_threads=args.threads)
     captured = [capture(planner, c) for c in cycles]
-    n_agents = np.array([len(kw["agent_sizes"]) for kw in captured])
+    work = np.array([len(kw["agent_sizes"]) if args.pick == "agents" else kw["_scored"] for kw in captured])
     # Spread over the recording: split it into `cycles` parts, take each part's busiest cycle.
-    picks = [int(part[np.argmax(n_agents[part])]) for part in np.array_split(np.arange(len(cycles)), args.cycles)]
+    picks = [int(part[np.argmax(work[part])]) for part in np.array_split(np.arange(len(cycles)), args.cycles)]
     args.out.mkdir(parents=True, exist_ok=True)
+    prefix = "cycle" if args.pick == "agents" else "select"
     for i, k in enumerate(picks):
         arrays = to_arrays(captured[k])
-        path = args.out / f"cycle_{i:02d}.npz"
+        path = args.out / f"{prefix}_{i:02d}.npz"
         np.savez_compressed(path, **arrays)
         c, t = arrays["ego_states"].shape[:2]
         n, m = arrays["agent_means"].shape[:2]
         print(f"{path}: cycle {k} of {len(cycles)}, C x N x M x T = {c} x {n} x {m} x {t}, "
-              f"{path.stat().st_size / 1e6:.2f} MB")
+              f"{captured[k]['_scored']} scored by the planner's call, {path.stat().st_size / 1e6:.2f} MB")
     return 0
 
 

@@ -315,7 +315,11 @@ def test_only_best_scores_the_candidates_that_can_win_and_chooses_the_same_one()
         fast = irpred.score_candidates(**kw, num_threads=1, only_best=True)
         assert fast.best == full.best and full.scored is None and full.n_scored == full.n_candidates
         s = fast.scored
-        assert s is not None and s[fast.best] and fast.n_scored < full.n_candidates // 10
+        assert s is not None and s[fast.best]
+        if path.name.startswith("select_"):  # picked for the opposite: the risks leave most to score
+            assert fast.n_scored > full.n_candidates // 2
+        else:
+            assert fast.n_scored < full.n_candidates // 10
         for name in ("cost", "risk_loss", "safety", "care", "responsiveness", "boundary_harm"):
             np.testing.assert_array_equal(getattr(fast, name)[s], getattr(full, name)[s], err_msg=name)
         for name in ("ego_risk", "agent_risk", "max_prob", "max_harm", "max_risk_step"):

@@ -4,9 +4,10 @@
 //! - `score/stress`: 4096 candidates x 16 agents x 1 mode x 50 steps (the junction crash scene).
 //! - `score/multi_modal`: the same with 6 modes.
 //! - `score/dense`: 1024 x 16 x 1 x 50, every agent within 3 m; throughput in (c, j, m, t) evaluations.
-//! - `planning/cycle_*`: the recorded planning cycles of `benches/fixtures/planning`.
-//! - `select/cycle_*`: the planner's call on the same cycles, `select` (only the candidates that can
-//!   be chosen are scored).
+//! - `planning/cycle_*`, `planning/select_*`: the recorded planning cycles of
+//!   `benches/fixtures/planning` (`select_*`: the cycles where the planner's call scores the most).
+//! - `select/cycle_*`, `select/select_*`: the planner's call on the same cycles, `select` (only the
+//!   candidates that can be chosen are scored).
 //! - `probability/dense`: `collision_probability` alone on the dense workload.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};

@@ -1,7 +1,9 @@
 //! The recorded planning cycles (`benches/fixtures/planning/*.npz`, written by
 //! `benches/record_planning.py`): the exact inputs the planner handed to the core in real
 //! closed-loop cycles (IR-Pred's multi-modal predictions on highway-env intersection scenes,
-//! lattice candidates along the ego's route).
+//! lattice candidates along the ego's route). `cycle_*` are the cycles with the most agents in reach,
+//! `select_*` those whose planner call (`select`) had to score the most candidates: the tail of the
+//! closed loop's score latency.
 //!
 //! Entry points: [`planning_fixtures`] (every file, sorted by name) and [`Fixture::load`]; a
 //! [`Fixture`] borrows as a [`Scene`] with [`Fixture::scene`] and carries its [`RiskConfig`].

@@ -109,19 +109,25 @@ fn assert_same(a: &Selection, b: &Selection, what: &str) {
     }
 }
 
-/// The recorded planning cycles (the exact calls of the planner): the best candidate is among the
-/// cheapest by planner terms, so almost nothing beyond the first batch is scored.
+/// The recorded planning cycles (the exact calls of the planner). In `cycle_*` the best candidate is
+/// among the cheapest by planner terms, so almost nothing beyond the first batch is scored; `select_*`
+/// are the cycles picked for the opposite (`record_planning.py --pick select`): the best's cost is
+/// mostly risk, the planner terms exclude few candidates, and most are scored.
 #[test]
 fn select_agrees_with_score_on_planning_cycles() {
     for fx in planning_fixtures().unwrap() {
         let scene = fx.scene();
         let scored = check(&scene, &fx.config, &fx.name);
         let c = scene.ego_states.shape()[0];
-        assert!(
-            scored <= 2 * FIRST_BATCH && scored * 10 < c,
-            "{}: {scored} of {c} scored",
-            fx.name
-        );
+        if fx.name.starts_with("select_") {
+            assert!(scored * 2 > c, "{}: {scored} of {c} scored", fx.name);
+        } else {
+            assert!(
+                scored <= 2 * FIRST_BATCH && scored * 10 < c,
+                "{}: {scored} of {c} scored",
+                fx.name
+            );
+        }
     }
 }
 
