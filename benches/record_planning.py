@@ -44,7 +44,7 @@ def capture(planner: Any, cycle: tuple) -> dict[str, Any]:
     def spy(**kwargs: Any) -> Any:
         seen.update(kwargs)
         out = real(**kwargs)
-        seen["_scored"] = int(np.count_nonzero(np.asarray(out.validity) >= 0))
+        seen["_scored"] = out.n_scored
         return out
 
     planner_module.score_candidates = spy

@@ -288,7 +288,7 @@ def _run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *,
                              "resume it with the same settings, or write to another file")
         for ep in data["episodes"]:
             done[(ep["planner"], ep["env"], int(ep["seed"]))] = ep
-        if config is not None and "planners" in config:  # the file holds them all: its config says so
+        if "planners" in config:  # the file holds them all: its config says so
             config = {**config, "planners": list(dict.fromkeys(
                 [*(ep["planner"] for ep in done.values()), *config["planners"]]))}
     records = list(done.values())

@@ -55,21 +55,18 @@ PLANNERS: dict[str, str] = {
 }
 
 
-def _predictor(name: str, checkpoint: str, compile_predictor: bool = False) -> Any:
+def _predictor(name: str, checkpoint: str) -> Any:
     if name == "cv-risk":
-        return ConstantVelocityPredictor()  # nothing to compile: compile_predictor does nothing here
+        return ConstantVelocityPredictor()
     import torch
 
     from irpred.predictor import CheckpointError, Predictor
 
     torch.set_num_threads(1)  # one scene per cycle: intra-op threads cost more than they give
     try:
-        predictor = Predictor.from_checkpoint(checkpoint)
+        return Predictor.from_checkpoint(checkpoint)
     except (CheckpointError, FileNotFoundError, OSError) as exc:
         raise PlanningError(f"checkpoint: cannot load {checkpoint!r} for planner {name!r}: {exc}") from None
-    if compile_predictor:
-        predictor.compile()  # a RuntimeError naming compile where TorchInductor cannot build it
-    return predictor
 
 
 def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpoint: str = "reference",
@@ -100,13 +97,16 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
                                    else start_accelerations)
     risk = planning_risk_config(desired_speed=desired, lattice=lat, **risk_overrides)
     objective = "probability" if name == "irpred-prob" else "risk"
-    if predictor is not None and compile_predictor:
+    given = predictor is not None
+    if predictor is None:
+        predictor = _predictor(name, checkpoint)
+    # cv-risk's own constant-velocity predictor has nothing to compile; a given one must be able to
+    if compile_predictor and (given or name != "cv-risk"):
         if not callable(getattr(predictor, "compile", None)):
             raise PlanningError(f"compile_predictor: the given predictor ({type(predictor).__name__}) has no "
                                 "compile() method")
         predictor.compile()  # a RuntimeError naming compile where TorchInductor cannot build it
-    return Planner(predictor if predictor is not None else _predictor(name, checkpoint, compile_predictor),
-                   risk_config=risk,
+    return Planner(predictor, risk_config=risk,
                    lattice_config=lat, objective=objective, num_threads=num_threads,
                    consistency_weight=consistency_weight, score_all=score_all,
                    ignore_followers=ignore_followers, keep_clear=keep_clear, cv_hedge=cv_hedge,
