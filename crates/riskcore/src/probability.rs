@@ -403,22 +403,29 @@ fn fine_gate(
     let dx = c * wx + s * wy;
     let dy = -s * wx + c * wy;
     let (hl, hw) = (fp.half_length, fp.half_width);
+    // The five separations in order of cost, leaving as soon as one gates the point: the ego's axes
+    // first (two products; of the points the coarse gate lets through on the recorded planning
+    // cycles, they alone gate 93 % of those that are gated), then the covariance's principal axes,
+    // then the centre line (a division). A kept point gets the maximum of all five, as before
+    // (max is exact, so the order does not change its bits).
+    let mut z2 =
+        separation2(dx.abs() - hl, frame.inv_ex).max(separation2(dy.abs() - hw, frame.inv_ey));
+    if z2 > gate.z2 {
+        return None;
+    }
+    // The covariance's principal axes (world frame).
+    for ((v, &inv_var), &support) in a.axes.iter().zip(&a.inv_axis_var).zip(&frame.axis_support) {
+        let along_w = (v[0] * wx + v[1] * wy).abs();
+        z2 = z2.max(separation2(along_w - support, inv_var));
+    }
+    if z2 > gate.z2 {
+        return None;
+    }
     // Centre line: margin = D (D - h(u)), q = D² σ_u².
     let margin = dx * dx + dy * dy - hl * dx.abs() - hw * dy.abs();
-    let mut z2 = if margin > 0.0 {
+    if margin > 0.0 {
         let q = ex * dx * dx + 2.0 * exy * dx * dy + ey * dy * dy;
-        separation2(margin, reciprocal(q))
-    } else {
-        0.0
-    };
-    // The ego's axes.
-    z2 = z2.max(separation2(dx.abs() - hl, frame.inv_ex));
-    z2 = z2.max(separation2(dy.abs() - hw, frame.inv_ey));
-    // The covariance's principal axes (world frame).
-    for (v, &inv_var) in a.axes.iter().zip(&a.inv_axis_var) {
-        let along_w = (v[0] * wx + v[1] * wy).abs();
-        let support = hl * (v[0] * c + v[1] * s).abs() + hw * (-v[0] * s + v[1] * c).abs();
-        z2 = z2.max(separation2(along_w - support, inv_var));
+        z2 = z2.max(separation2(margin, reciprocal(q)));
     }
     if z2 > gate.z2 {
         return None;
@@ -434,16 +441,28 @@ struct EgoFrame {
     cov: (f64, f64, f64),
     inv_ex: f64,
     inv_ey: f64,
+    /// The ego rectangle's support h(v) along each of the covariance's principal axes v (the same
+    /// for the three agent points).
+    axis_support: [f64; 2],
 }
 
 impl EgoFrame {
     #[inline(always)]
-    fn new(ego: &EgoStep, a: &AgentStep) -> Self {
+    fn new(ego: &EgoStep, fp: &Footprint, a: &AgentStep) -> Self {
         let cov = cov_in_ego_frame(ego, a.cov);
+        let (c, s) = (ego.cos, ego.sin);
+        let (hl, hw) = (fp.half_length, fp.half_width);
+        // A plain loop, not `array::map` (whose closure may be left out of line, outside the AVX2
+        // build of the loop that calls it).
+        let mut axis_support = [0.0; 2];
+        for (h, v) in axis_support.iter_mut().zip(&a.axes) {
+            *h = hl * (v[0] * c + v[1] * s).abs() + hw * (-v[0] * s + v[1] * c).abs();
+        }
         EgoFrame {
             cov,
             inv_ex: reciprocal(cov.0),
             inv_ey: reciprocal(cov.1),
+            axis_support,
         }
     }
 }
@@ -680,7 +699,7 @@ impl Prepared {
         if a.coarse_gated(ego.x, ego.y) {
             return None;
         }
-        let frame = EgoFrame::new(ego, a);
+        let frame = EgoFrame::new(ego, fp, a);
         let mut out = Prepared {
             frame,
             ..Prepared::default()
@@ -1029,6 +1048,7 @@ mod tests {
                 cov: (ex, ey, exy),
                 inv_ex: 1.0 / ex,
                 inv_ey: 1.0 / ey,
+                axis_support: [0.0; 2], // not read by the quadratic form
             };
             let Some(form) = QuadForm::new(&frame) else {
                 continue;
