@@ -404,8 +404,8 @@ fn fine_gate(
     let dy = -s * wx + c * wy;
     let (hl, hw) = (fp.half_length, fp.half_width);
     // The five separations in order of cost, leaving as soon as one gates the point: the ego's axes
-    // first (two products; of the points the coarse gate lets through on the recorded planning
-    // cycles, they alone gate 93 % of those that are gated), then the covariance's principal axes,
+    // first (two products; of the points the coarse gate lets through and the fine gate gates on the
+    // recorded planning cycles, they alone gate 81-98 %), then the covariance's principal axes,
     // then the centre line (a division). A kept point gets the maximum of all five, as before
     // (max is exact, so the order does not change its bits).
     let mut z2 =
