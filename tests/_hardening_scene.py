@@ -26,3 +26,20 @@ def scene(c: int = 3, n: int = 2, m: int = 1, t: int = 20, spread: float = 0.0) 
 def long_scene(fraction: float = 1.0) -> dict[str, Any]:
     """A call of about 2 s on one thread of the build machine (``fraction`` of its candidates)."""
     return scene(c=max(1, round(1200 * fraction)), n=40, m=6, t=50, spread=3.0)
+
+
+def long_scene_here(seconds: float = 2.5) -> tuple[dict[str, Any], float]:
+    """:func:`long_scene` grown until one call takes about ``seconds`` on one thread of *this* machine
+    (never smaller than the build machine's), and that estimate: ten times a timed tenth of the scene.
+    The interrupt tests need a call that lasts well past their signal at 0.3 s, and a faster host
+    (session 25's: 0.6 s for the build machine's 2 s) would otherwise end it first. The cost is linear in
+    the candidates, which are independent."""
+    import time
+
+    import irpred
+
+    start = time.perf_counter()
+    irpred.score_candidates(**long_scene(fraction=0.1), num_threads=1)
+    estimate = 10 * (time.perf_counter() - start)
+    grow = max(1.0, seconds / estimate)
+    return long_scene(fraction=grow), estimate * grow

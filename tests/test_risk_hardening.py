@@ -140,11 +140,11 @@ def test_ctrl_c_delivered_to_the_worker_thread_still_interrupts() -> None:
     code = textwrap.dedent("""
         import signal, threading, time
         import irpred
-        from SCENE import long_scene
+        from SCENE import long_scene_here
         # a shell starts background jobs with SIGINT ignored, and Python keeps an inherited SIG_IGN: the
         # test is about our handling of Ctrl-C, so it starts from the default handler a terminal gives
         signal.signal(signal.SIGINT, signal.default_int_handler)
-        kwargs = long_scene()
+        kwargs, _ = long_scene_here()
 
         def to_worker():
             for _ in range(200):
@@ -176,14 +176,12 @@ def test_ctrl_c_during_a_long_call_interrupts_at_once() -> None:
     code = textwrap.dedent("""
         import os, signal, threading, time
         import irpred
-        from SCENE import long_scene
+        from SCENE import long_scene_here
         # a shell starts background jobs with SIGINT ignored, and Python keeps an inherited SIG_IGN: the
         # test is about our handling of Ctrl-C, so it starts from the default handler a terminal gives
         signal.signal(signal.SIGINT, signal.default_int_handler)
-        kwargs, tenth = long_scene(), long_scene(fraction=0.1)
-        start = time.perf_counter()
-        irpred.score_candidates(**tenth, num_threads=1)
-        print("estimate", 10 * (time.perf_counter() - start))
+        kwargs, estimate = long_scene_here()
+        print("estimate", estimate)
         start = time.perf_counter()
         threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT)).start()
         try:
@@ -196,7 +194,7 @@ def test_ctrl_c_during_a_long_call_interrupts_at_once() -> None:
     assert "interrupted after" in out.stdout, out.stdout + out.stderr
     estimate = float(out.stdout.split("estimate")[1].split()[0])
     waited = float(out.stdout.split("interrupted after")[1].split()[0])
-    assert estimate > 1.0, f"the long call takes only {estimate:.2f} s here: make long_scene larger"
+    assert estimate > 1.0, f"the long call takes only {estimate:.2f} s here: long_scene_here did not grow it"
     # the signal comes at 0.3 s, long before the call would end
     assert waited < 0.3 + 0.25 * estimate, (waited, estimate)
 
