@@ -399,6 +399,41 @@ def test_a_resumed_run_with_nothing_left_compiles_nothing(tmp_path: Path, capsys
     assert "compiling" not in capsys.readouterr().err  # every episode resumed: no planner was built
 
 
+def test_a_checkpoint_changed_at_the_same_path_is_another_setting(tmp_path: Path,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """Regression (session 25): the resume check compared the checkpoint's path only, so episodes of a
+    checkpoint retrained in place could join those of the old one under one config."""
+    import hashlib
+    import shutil
+
+    from irpred.predictor import checkpoint_sha256, reference_checkpoint_path
+
+    ckpt = tmp_path / "ckpt"
+    shutil.copytree(reference_checkpoint_path(), ckpt)
+    weights = ckpt / "model.safetensors"
+    assert checkpoint_sha256("reference") == checkpoint_sha256(ckpt) == hashlib.sha256(weights.read_bytes()).hexdigest()
+    out = tmp_path / "r.json"
+    argv = ["drive", "--planner", "irpred-risk", "--checkpoint", str(ckpt), "--episodes", "1", "--seed", "3",
+            "--max-duration", "0.3", "--lattice", "small", "--json", str(out), "--quiet", "--threads", "1"]
+    assert main(argv) == 0
+    written = out.read_bytes()
+    assert json.loads(written)["config"]["checkpoint_sha256"] == checkpoint_sha256(ckpt)
+    weights.write_bytes(weights.read_bytes() + b" ")  # another file at the same path
+    capsys.readouterr()
+    assert main([*argv[:8], "2", *argv[9:]]) == 2  # one more seed: refused before it runs
+    err = capsys.readouterr().err
+    assert f"{out}: its episodes were driven with other settings" in err and "checkpoint_sha256" in err, err
+    assert out.read_bytes() == written
+    # planners without a network record no digest, and a missing checkpoint is refused before any episode
+    assert main(["drive", "--planner", "irpred-risk", "--checkpoint", str(tmp_path / "none"), "--episodes", "1",
+                 "--max-duration", "0.3", "--quiet"]) == 2
+    assert "--checkpoint:" in capsys.readouterr().err
+    idm = tmp_path / "idm.json"
+    assert main(["drive", "--planner", "idm", "--episodes", "1", "--max-duration", "0.3", "--json", str(idm),
+                 "--quiet"]) == 0
+    assert "checkpoint_sha256" not in json.loads(idm.read_text())["config"]
+
+
 def test_summary_intervals_and_crash_harm() -> None:
     lo, hi = wilson_interval(32, 100)
     assert 0.23 < lo < 0.25 and 0.41 < hi < 0.43  # the reference's idm interval (0.24-0.42)

@@ -14,6 +14,7 @@ lane (a closed-loop crash, tuning seed 88 of intersection-v0).
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -28,9 +29,9 @@ from irpred.model.config import ExperimentConfig
 from irpred.model.net import Prediction
 from irpred.prediction import ScenePrediction, symmetrize
 from irpred.scene import AGENT_TYPES, Scene, collate_scenes
-from irpred.training.checkpoint import CheckpointError, load_checkpoint, load_model_weights
+from irpred.training.checkpoint import CheckpointError, load_checkpoint, load_model_weights, resolve_checkpoint
 
-__all__ = ["COMPILED_MIN_SIZE", "MAX_CURVATURE", "Predictor", "ScenePrediction", "feasible_yaw",
+__all__ = ["COMPILED_MIN_SIZE", "MAX_CURVATURE", "Predictor", "ScenePrediction", "checkpoint_sha256", "feasible_yaw",
            "reference_checkpoint_path"]
 
 #: Largest heading change per metre travelled [1/m] per agent type. Road vehicles: highway-env's
@@ -51,6 +52,19 @@ COMPILED_MIN_SIZE = 2
 def reference_checkpoint_path() -> Path:
     """The shipped reference checkpoint folder (``irpred/checkpoints/reference``)."""
     return Path(__file__).resolve().parent / "checkpoints" / "reference"
+
+
+def _checkpoint_location(path: str | Path) -> Path:
+    """Where :meth:`Predictor.from_checkpoint` looks for ``path`` (``"reference"``: the shipped one)."""
+    return reference_checkpoint_path() if str(path) == "reference" else Path(path)
+
+
+def checkpoint_sha256(path: str | Path = "reference") -> str:
+    """SHA-256 of the checkpoint file :meth:`Predictor.from_checkpoint` loads for ``path`` (a folder
+    resolves to its best/model/last file, as there): what a results file records, so that episodes
+    driven with another checkpoint at the same path are not taken for the same setting. Raises
+    :class:`CheckpointError` when there is no such checkpoint."""
+    return hashlib.sha256(resolve_checkpoint(_checkpoint_location(path)).read_bytes()).hexdigest()
 
 
 def _wrap(a: torch.Tensor) -> torch.Tensor:
@@ -95,8 +109,7 @@ class Predictor:
                         compile: bool = False) -> Predictor:
         """Load a ``.safetensors`` checkpoint (or a run folder holding ``best``/``model``/``last``);
         ``"reference"`` loads the shipped reference model. ``compile=True`` runs :meth:`compile`."""
-        p = reference_checkpoint_path() if str(path) == "reference" else Path(path)
-        ckpt = load_checkpoint(p)
+        ckpt = load_checkpoint(_checkpoint_location(path))
         model = build_model(ckpt.config.model)
         load_model_weights(model, ckpt)
         predictor = cls(model, ckpt.config, device=device)

@@ -152,6 +152,14 @@ def run(args: argparse.Namespace) -> int:
               "start_accelerations": list(args.start_accelerations), "cv_hedge": args.cv_hedge,
               "restart_hedge": args.restart_hedge, "compile_predictor": args.compile_predictor,
               "traffic": "built-in benchmark (HighwayConfig defaults)"}
+    if any(p.startswith("irpred-") for p in planners):
+        # the weights, not only their path: a checkpoint retrained at the same path is another setting
+        from irpred.predictor import CheckpointError, checkpoint_sha256
+
+        try:
+            config["checkpoint_sha256"] = checkpoint_sha256(args.checkpoint)
+        except (CheckpointError, OSError) as err:
+            raise UsageError(f"--checkpoint: {err}") from None
     if not (args.consistency >= 0.0 and math.isfinite(args.consistency)):
         raise UsageError(f"--consistency must be finite and >= 0, got {args.consistency}")
     if not 0.0 <= args.cv_hedge < 1.0:
