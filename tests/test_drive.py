@@ -377,6 +377,34 @@ def test_a_results_file_has_one_writer_at_a_time(tmp_path: Path, capsys: pytest.
     assert main(argv) == 0 and out.exists() and not lock.exists()  # the lock goes with its run
 
 
+def test_a_lock_on_a_file_already_removed_from_the_path_is_taken_again(tmp_path: Path,
+                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """Regression (session 25): a run that opened ``<out>.lock`` just before the previous holder removed
+    it at its end locked a file no longer at the path, and a third run could then lock a new one there:
+    two writers. The lock now counts only when it is on the file the path names."""
+    import fcntl
+
+    from irpred.planning.evaluate import results_file_lock
+
+    out = tmp_path / "r.json"
+    lock = tmp_path / "r.json.lock"
+    real_flock, calls = fcntl.flock, []
+
+    def flock_after_the_holder_left(handle: object, op: int) -> None:
+        if not calls:  # the previous holder ends between this run's open and its flock
+            lock.unlink()
+        calls.append(op)
+        real_flock(handle, op)
+
+    monkeypatch.setattr(fcntl, "flock", flock_after_the_holder_left)
+    with results_file_lock(out):
+        monkeypatch.setattr(fcntl, "flock", real_flock)
+        assert len(calls) == 2 and lock.exists()  # opened again and locked the file at the path
+        with open(lock, "a") as third, pytest.raises(BlockingIOError):
+            fcntl.flock(third, fcntl.LOCK_EX | fcntl.LOCK_NB)  # a third run finds it held
+    assert not lock.exists()
+
+
 def test_compile_predictor_refuses_a_given_predictor_without_compile() -> None:
     from irpred.planning.predictors import ConstantVelocityPredictor
 

@@ -226,7 +226,8 @@ def results_file_lock(out: Path | None) -> Iterator[None]:
     """Hold ``<out>.lock`` (an exclusive, non-blocking ``flock``) while a run reads and rewrites
     ``out``: a second run on the same file fails at once instead of overwriting the first one's
     episodes with its own. The lock ends with the process (a killed run leaves none behind); the file
-    is removed when the run ends. Where there is no ``fcntl`` (Windows) the file is not guarded."""
+    is removed when the run ends, and a lock that landed on a file just removed so is taken again on
+    the one the path names. Where there is no ``fcntl`` (Windows) the file is not guarded."""
     try:
         import fcntl
     except ImportError:  # pragma: no cover - POSIX here
@@ -237,16 +238,29 @@ def results_file_lock(out: Path | None) -> Iterator[None]:
         return
     out.parent.mkdir(parents=True, exist_ok=True)
     lock = out.with_name(out.name + ".lock")
-    with open(lock, "a") as handle:
+    while True:
+        handle = open(lock, "a")  # closed below on every path
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
+            handle.close()
             raise ValueError(f"{out}: another process is writing it (it holds {lock}): give each process its "
                              "own results file (--shard I/N with one file per shard, then --merge)") from None
+        # The holder before us removes the file when it ends: if we opened it just before that, our lock
+        # is on a file no longer at the path, and a third run could lock a new one there. Only a lock on
+        # the file the path names counts; else open again.
         try:
-            yield
-        finally:
-            lock.unlink(missing_ok=True)
+            held = os.fstat(handle.fileno()).st_ino == os.stat(lock).st_ino
+        except FileNotFoundError:
+            held = False
+        if held:
+            break
+        handle.close()
+    try:
+        yield
+    finally:
+        lock.unlink(missing_ok=True)  # before the lock ends, so a waiting run's check above sees it gone
+        handle.close()
 
 
 def run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *, out: Path | None = None,
