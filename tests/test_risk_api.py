@@ -276,8 +276,10 @@ def test_instruction_sets_name_the_build_and_every_level_gives_the_same_scores()
     import sys
 
     info = irpred.risk.instruction_sets()
-    assert info["available"][0] == "baseline" and set(info["available"]) <= {"baseline", "avx2", "avx512"}
-    default = "avx2" if "avx2" in info["available"] else "baseline"
+    assert info["available"][0] == "baseline"
+    assert set(info["available"]) <= {"baseline", "avx2", "avx512-auto", "avx512"}
+    # the adaptive AVX-512 level where the CPU has AVX-512, else the best one below it
+    default = next(level for level in ("avx512-auto", "avx2", "baseline") if level in info["available"])
     if "IRPRED_ISA" not in os.environ:
         assert info["used"] == default
     script = (

@@ -117,3 +117,42 @@ fn rust_dense_quick_equals_the_pinned_scene() {
     let codes: Vec<i64> = wl.agent_types.iter().map(|t| *t as i64).collect();
     assert_eq!(codes, types.to_vec());
 }
+
+#[test]
+fn the_auto_level_batches_after_a_dense_group_and_not_after_a_sparse_one() {
+    use riskcore::Scene;
+    use riskcore::isa::Isa;
+    use riskcore::risk::{AgentRisk, AgentTable, GROUP, GroupScratch, ego_steps, group_risk_on};
+    if Isa::best() < Isa::Avx512Auto {
+        return; // no AVX-512 on this CPU: the level does not exist
+    }
+    let group = |scene: &Scene<'_>, cfg: &RiskConfig, scratch: &mut GroupScratch| {
+        let dims = scene.validate().unwrap();
+        let table = AgentTable::new(scene, &dims, cfg);
+        let egos: Vec<_> = (0..GROUP).map(|c| ego_steps(scene, &dims, c)).collect();
+        let mut outs: Vec<Vec<AgentRisk>> = vec![Vec::new(); GROUP];
+        group_risk_on(
+            Isa::Avx512Auto,
+            &egos,
+            &table,
+            cfg,
+            false,
+            scratch,
+            &mut outs,
+        );
+    };
+    let mut scratch = GroupScratch::default();
+    assert!(!scratch.side_by_side_next()); // a task starts one at a time
+    // dense: every agent within 3 m of every candidate, about 750 exact integrals per candidate
+    group(
+        &workloads::dense().scene(),
+        &RiskConfig::default(),
+        &mut scratch,
+    );
+    assert!(scratch.side_by_side_next());
+    // a recorded planning cycle: about 11 per candidate
+    let fixtures = riskcore_bench::fixtures::planning_fixtures().unwrap();
+    let cycle = fixtures.iter().find(|f| f.name == "cycle_01").unwrap();
+    group(&cycle.scene(), &cycle.config, &mut scratch);
+    assert!(!scratch.side_by_side_next());
+}

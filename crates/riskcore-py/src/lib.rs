@@ -483,8 +483,8 @@ fn default_num_threads(py: Python<'_>) -> PyResult<usize> {
     riskcore::pool::resolve_threads(None).map_err(|e| to_py_err(py, &e))
 }
 
-/// The instruction-set level the scoring calls of this process use (`used`: `baseline`, `avx2` or
-/// `avx512`, chosen once per process, `IRPRED_ISA` caps it) and every level this CPU can run
+/// The instruction-set level the scoring calls of this process use (`used`: `baseline`, `avx2`,
+/// `avx512-auto` or `avx512`, chosen once per process, `IRPRED_ISA` caps it) and every level this CPU can run
 /// (`available`). Every level gives the same bits.
 #[pyfunction]
 fn instruction_sets(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {

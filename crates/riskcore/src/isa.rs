@@ -14,12 +14,17 @@
 //! before 2013-2015) or under `IRPRED_ISA=baseline`; the AVX2 build gained 5-7 % on those cycles and
 //! 10-11 % on the stress and multi-modal workloads (session 11, benches/README.md).
 //!
-//! Which level is fastest is the CPU's business. On the 2-vCPU Xeon of our benchmarks a 512-bit
-//! build of the whole loop was 7-19 % slower than the AVX2 one, and the AVX-512 series batch is
-//! 12-13 % faster on the dense workload but 1-5 % slower on the recorded planning cycles (their
-//! integrals need few terms, so the batch saves little and the side-by-side walk costs), so the
-//! default stops at AVX2: `IRPRED_ISA=avx512` selects the batch, `baseline|avx2` cap the choice (for
-//! benchmarks and debugging).
+//! Which level is fastest is the CPU's business, and the workload's. On the 2-vCPU Xeon of our
+//! benchmarks a 512-bit build of the whole loop was 7-19 % slower than the AVX2 one, and the AVX-512
+//! series batch 12-13 % faster on the dense workload but 1-5 % slower on the recorded planning
+//! cycles (their integrals need few terms, so the batch saves little and the side-by-side walk
+//! costs); on session 25's AMD host (CPU family 26) the batch made dense 28 % faster and the cycles
+//! between 5 % slower and 3 % faster. So the default on AVX-512 CPUs, [`Isa::Avx512Auto`], decides per
+//! group of candidates: the AVX2 loop, and the side-by-side walk for the next group of the same task
+//! when a group's candidates needed at least [`WIDE_MIN_EXACT`] exact integrals each (neighbouring
+//! candidates meet the same agents). Which path a group takes never changes a bit, so the choice
+//! depends on nothing but speed. `IRPRED_ISA=avx512` batches every group, `avx512-auto` is the
+//! default, `baseline|avx2` cap the choice (for benchmarks and debugging).
 
 use std::sync::OnceLock;
 
@@ -30,10 +35,22 @@ pub enum Isa {
     Baseline,
     /// AVX2 with FMA (x86-64-v3).
     Avx2,
+    /// AVX-512 F/VL/DQ CPUs, the default there: the AVX2 loop, and for each group of candidates
+    /// after one whose candidates needed at least [`WIDE_MIN_EXACT`] exact integrals each, the
+    /// [`Isa::Avx512`] walk (see the module docs).
+    Avx512Auto,
     /// AVX-512 F/VL/DQ (x86-64-v4): the AVX2 loop with the series integrals of eight candidates
-    /// batched in 512-bit lanes.
+    /// batched in 512-bit lanes, for every group.
     Avx512,
 }
+
+/// Exact integrals per candidate, in a group of [`crate::risk::GROUP`], from which
+/// [`Isa::Avx512Auto`] scores the next group of the same task side by side with the AVX-512 series
+/// batch. The batch pays where most live steps need their integral (the dense workload: 755 per
+/// candidate, 28 % faster side by side on session 25's AMD host) and loses a few per cent where few
+/// do (the recorded planning cycles `cycle_00` / `01`: 18 / 11 per candidate, 5 % slower); 48 lies
+/// between `cycle_02`'s 33 (no difference) and `select_00`'s 63 (3 % faster).
+pub const WIDE_MIN_EXACT: u64 = 48;
 
 impl Isa {
     /// Every level this CPU can run, lowest first.
@@ -49,6 +66,7 @@ impl Isa {
                     && std::arch::is_x86_feature_detected!("avx512vl")
                     && std::arch::is_x86_feature_detected!("avx512dq")
                 {
+                    out.push(Isa::Avx512Auto);
                     out.push(Isa::Avx512);
                 }
             }
@@ -62,8 +80,8 @@ impl Isa {
         *BEST.get_or_init(|| *Isa::available().last().unwrap_or(&Isa::Baseline))
     }
 
-    /// The level the scoring calls use: [`Isa::best`] up to [`Isa::Avx2`] (see the module docs),
-    /// or up to the level `IRPRED_ISA` names when it is set (read once per process).
+    /// The level the scoring calls use: [`Isa::best`] up to [`Isa::Avx512Auto`] (see the module
+    /// docs), or up to the level `IRPRED_ISA` names when it is set (read once per process).
     pub fn detected() -> Isa {
         static CHOICE: OnceLock<Isa> = OnceLock::new();
         *CHOICE.get_or_init(|| {
@@ -71,13 +89,14 @@ impl Isa {
         })
     }
 
-    /// The cap an `IRPRED_ISA` value sets: `baseline`, `avx2` or `avx512`; [`Isa::Avx2`] when unset
-    /// or unknown.
+    /// The cap an `IRPRED_ISA` value sets: `baseline`, `avx2`, `avx512-auto` or `avx512`;
+    /// [`Isa::Avx512Auto`] when unset or unknown.
     pub fn cap_from(value: Option<&str>) -> Isa {
         match value {
             Some("baseline") => Isa::Baseline,
+            Some("avx2") => Isa::Avx2,
             Some("avx512") => Isa::Avx512,
-            _ => Isa::Avx2,
+            _ => Isa::Avx512Auto,
         }
     }
 
@@ -86,6 +105,7 @@ impl Isa {
         match self {
             Isa::Baseline => "baseline",
             Isa::Avx2 => "avx2",
+            Isa::Avx512Auto => "avx512-auto",
             Isa::Avx512 => "avx512",
         }
     }
@@ -96,11 +116,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_default_stops_at_avx2_and_the_variable_names_each_level() {
-        assert_eq!(Isa::cap_from(None), Isa::Avx2);
-        assert_eq!(Isa::cap_from(Some("nonsense")), Isa::Avx2);
-        assert_eq!(Isa::cap_from(Some("baseline")), Isa::Baseline);
-        assert_eq!(Isa::cap_from(Some("avx512")), Isa::Avx512);
+    fn the_default_stops_at_avx512_auto_and_the_variable_names_each_level() {
+        assert_eq!(Isa::cap_from(None), Isa::Avx512Auto);
+        assert_eq!(Isa::cap_from(Some("nonsense")), Isa::Avx512Auto);
+        for isa in [Isa::Baseline, Isa::Avx2, Isa::Avx512Auto, Isa::Avx512] {
+            assert_eq!(Isa::cap_from(Some(isa.name())), isa);
+        }
         assert!(Isa::detected() <= Isa::best());
+        // the two AVX-512 levels come together, the adaptive one first
+        let all = Isa::available();
+        assert_eq!(all.contains(&Isa::Avx512Auto), all.contains(&Isa::Avx512));
     }
 }

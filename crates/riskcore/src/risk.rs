@@ -25,7 +25,7 @@ use crate::config::{ModeAggregation, ProbabilityMode, RiskConfig};
 use crate::fastmath::exp4_exact;
 use crate::harm::{HarmModel, Party, crash_harm_with_headings};
 use crate::input::{Dims, Scene};
-use crate::isa::Isa;
+use crate::isa::{Isa, WIDE_MIN_EXACT};
 use crate::kinematics::{derive_speed, derive_yaw_speed};
 use crate::probability::{
     AgentStep, EgoStep, Footprint, Gate, PointBound, Prepared, combine_points, probability,
@@ -831,7 +831,7 @@ pub fn candidate_risk_on(
         // One candidate has no lanes to share: AVX-512 runs the AVX2 build (see `crate::isa`).
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `Isa::available` confirmed the CPU features these builds use.
-        Isa::Avx2 | Isa::Avx512 => unsafe {
+        Isa::Avx2 | Isa::Avx512Auto | Isa::Avx512 => unsafe {
             candidate_risk_avx2(ego, table, config, exhaustive, scratch, out)
         },
         _ => candidate_risk_body(ego, table, config, exhaustive, scratch, out),
@@ -907,9 +907,19 @@ const MIN_BATCH: usize = 5;
 #[derive(Debug, Default)]
 pub struct GroupScratch {
     lanes: Vec<Scratch>,
+    /// [`Isa::Avx512Auto`]: whether the next group runs side by side (the group before needed at
+    /// least [`WIDE_MIN_EXACT`] exact integrals per candidate).
+    wide_next: bool,
 }
 
 impl GroupScratch {
+    /// Whether [`Isa::Avx512Auto`] scores the next group given these buffers side by side with the
+    /// AVX-512 series batch (the last group needed at least [`WIDE_MIN_EXACT`] exact integrals per
+    /// candidate).
+    pub fn side_by_side_next(&self) -> bool {
+        self.wide_next
+    }
+
     /// Lane l's work counts, reset to zero.
     pub fn take_counts(&mut self, l: usize) -> WorkCounts {
         self.lanes
@@ -1006,7 +1016,9 @@ impl LaneState {
 /// [`candidate_risk_with`] for up to [`GROUP`] candidates at once (`egos[l]` into `outs[l]`), bit
 /// for bit the same per candidate (and the same for every instruction set).
 ///
-/// On [`Isa::Avx512`] each candidate runs its own branch and bound, step for step as alone, but
+/// On [`Isa::Avx512`] (and on [`Isa::Avx512Auto`] for a group after one whose candidates needed at
+/// least [`WIDE_MIN_EXACT`] exact integrals each) each candidate runs its own branch and bound, step
+/// for step as alone, but
 /// they advance in rounds, each to its next step that needs an exact P, and the round's
 /// tetrachoric-series integrals run in the eight lanes of one AVX-512
 /// [`crate::bvn::tetrachoric_batch_avx512`] (near-one and degenerate ones, and rounds with fewer
@@ -1035,6 +1047,15 @@ pub fn group_risk_on(
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `Isa::available` confirmed the CPU features these builds use.
         Isa::Avx512 => unsafe { group_risk_avx2(args, true, scratch, outs) },
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512Auto => {
+            let exact = |s: &GroupScratch| s.lanes.iter().map(|l| l.counts.exact).sum::<u64>();
+            let before = exact(scratch);
+            let wide = scratch.wide_next;
+            // SAFETY: as above.
+            unsafe { group_risk_avx2(args, wide, scratch, outs) };
+            scratch.wide_next = exact(scratch) - before >= WIDE_MIN_EXACT * egos.len() as u64;
+        }
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
         Isa::Avx2 => unsafe { group_risk_avx2(args, false, scratch, outs) },
@@ -1168,7 +1189,9 @@ pub fn candidate_probabilities(
     match Isa::detected() {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `Isa::detected` only returns levels the CPU has.
-        Isa::Avx2 | Isa::Avx512 => unsafe { candidate_probabilities_avx2(ego, table, config, out) },
+        Isa::Avx2 | Isa::Avx512Auto | Isa::Avx512 => unsafe {
+            candidate_probabilities_avx2(ego, table, config, out)
+        },
         _ => candidate_probabilities_body(ego, table, config, out),
     }
 }

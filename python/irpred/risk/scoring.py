@@ -480,10 +480,11 @@ def collision_probability(
 
 def instruction_sets() -> dict[str, Any]:
     """Which build of the core's risk loop this process runs: ``{"used": name, "available": [names]}``
-    with names ``baseline``, ``avx2`` and ``avx512`` (AVX-512 batches eight candidates' series
-    integrals; see ``crates/riskcore/src/isa.rs`` for why the default stops at AVX2). Chosen once per
-    process; the environment variable ``IRPRED_ISA`` (set before the first call) caps it. Every level
-    gives bit-identical results."""
+    with names ``baseline``, ``avx2``, ``avx512-auto`` and ``avx512`` (``avx512`` batches eight
+    candidates' series integrals in every group; ``avx512-auto``, the default on AVX-512 CPUs, only in
+    the groups after one that needed many exact integrals; see ``crates/riskcore/src/isa.rs``).
+    Chosen once per process; the environment variable ``IRPRED_ISA`` (set before the first call) caps
+    it. Every level gives bit-identical results."""
     info = _riskcore.instruction_sets()
     return {"used": str(info["used"]), "available": [str(n) for n in info["available"]]}
 
