@@ -484,8 +484,8 @@ fn default_num_threads(py: Python<'_>) -> PyResult<usize> {
 }
 
 /// The instruction-set level the scoring calls of this process use (`used`: `baseline`, `avx2`,
-/// `avx512-auto` or `avx512`, chosen once per process, `IRPRED_ISA` caps it) and every level this CPU can run
-/// (`available`). Every level gives the same bits.
+/// `avx512-auto` or `avx512`, chosen once per process, `IRPRED_ISA` caps it) and every level this
+/// CPU can run (`available`). Every level gives the same bits.
 #[pyfunction]
 fn instruction_sets(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     let out = PyDict::new(py);

@@ -1018,9 +1018,8 @@ impl LaneState {
 ///
 /// On [`Isa::Avx512`] (and on [`Isa::Avx512Auto`] for a group after one whose candidates needed at
 /// least [`WIDE_MIN_EXACT`] exact integrals each) each candidate runs its own branch and bound, step
-/// for step as alone, but
-/// they advance in rounds, each to its next step that needs an exact P, and the round's
-/// tetrachoric-series integrals run in the eight lanes of one AVX-512
+/// for step as alone, but they advance in rounds, each to its next step that needs an exact P, and
+/// the round's tetrachoric-series integrals run in the eight lanes of one AVX-512
 /// [`crate::bvn::tetrachoric_batch_avx512`] (near-one and degenerate ones, and rounds with fewer
 /// than `MIN_BATCH` (five), one at a time); the branch and bound itself is the AVX2 build (a 512-bit
 /// build of it was 7-19 % slower on the Xeon we measured). Below AVX-512 (where a batch over two
