@@ -550,6 +550,40 @@ def test_drive_bad_input_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[
         build_policy("irpred-risk", checkpoint=str(tmp_path / "none.safetensors"))
 
 
+def test_drive_records_the_episode_as_mp4_or_gif(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import imageio_ffmpeg
+    from PIL import Image
+
+    out = tmp_path / "e.json"
+    argv = ["drive", "--planner", "cv-risk", "--episodes", "1", "--seed", "3", "--max-duration", "1", "--lattice",
+            "small", "--quiet", "--threads", "1"]
+    assert main([*argv, "--video", str(tmp_path / "e.mp4"), "--json", str(out)]) == 0
+    steps = len(json.loads(out.read_text())["episodes"][0]["cycle_ms"])
+    assert f"wrote {tmp_path / 'e.mp4'}" in capsys.readouterr().out
+    reader = imageio_ffmpeg.read_frames(str(tmp_path / "e.mp4"))
+    meta = next(reader)
+    assert meta["codec"] == "h264" and meta["fps"] == 10.0 and sum(1 for _ in reader) == steps == 10
+    assert main([*argv, "--gif", str(tmp_path / "e.gif")]) == 0  # the older spelling of the same option
+    with Image.open(tmp_path / "e.gif") as im:
+        assert im.n_frames == steps
+
+
+def test_drive_refuses_a_video_it_cannot_write_before_driving(tmp_path: Path,
+                                                              capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "e.json"
+    base = ["drive", "--planner", "cv-risk", "--seed", "3", "--max-duration", "1", "--quiet", "--json", str(out)]
+    assert main([*base, "--episodes", "1", "--video", str(tmp_path / "e.avi")]) == 2
+    assert "--video" in (err := capsys.readouterr().err) and "must end in one of .gif, .mp4" in err
+    assert main([*base, "--episodes", "2", "--video", str(tmp_path / "e.mp4")]) == 2
+    assert "--video records one episode" in capsys.readouterr().err
+    assert sorted(tmp_path.iterdir()) == []  # nothing driven, nothing written
+    with pytest.raises(ValueError, match="video: .* must end in one of"):
+        from irpred.planning.evaluate import run_episodes
+
+        run_episodes(["cv-risk"], "intersection-v0", [3], out=out, progress=False, video=tmp_path / "e.webm")
+    assert sorted(tmp_path.iterdir()) == []
+
+
 def test_demo_drives_one_episode_and_writes_the_gif(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["demo", "--out-dir", str(tmp_path), "--max-duration", "2", "--lattice", "small", "--every", "5",
                  "--threads", "1"]) == 0
@@ -557,6 +591,12 @@ def test_demo_drives_one_episode_and_writes_the_gif(tmp_path: Path, capsys: pyte
     assert "cycle   0" in text and "episode:" in text and "median" in text
     assert (tmp_path / "demo.gif").read_bytes()[:6] == b"GIF89a"
     assert (tmp_path / "demo.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["demo", "--out-dir", str(tmp_path / "mp4"), "--max-duration", "0.5", "--video-format", "mp4",
+                 "--threads", "1"]) == 0
+    assert sorted(p.name for p in (tmp_path / "mp4").iterdir()) == ["demo.mp4", "demo.png"]
+    assert main(["demo", "--out-dir", str(tmp_path / "none"), "--max-duration", "0.5", "--no-video",
+                 "--threads", "1"]) == 0
+    assert sorted(p.name for p in (tmp_path / "none").iterdir()) == ["demo.png"]
 
 
 @pytest.mark.slow

@@ -3,7 +3,8 @@
 By default it drives one intersection-v0 episode of highway-env with the ``irpred-risk`` planner: every
 0.1 s the shipped IR-Pred checkpoint predicts every vehicle's multi-modal future, the Rust core scores
 the candidate lattice by ethical risk, the best candidate is tracked; it prints a per-cycle summary and
-writes ``out/demo.gif`` (every cycle) and ``out/demo.png`` (a summary page).
+writes ``out/demo.gif`` (every cycle; ``--video-format mp4`` writes ``out/demo.mp4``) and
+``out/demo.png`` (a summary page).
 
 ``irpred demo --static`` scores the built-in junction scene once (constant-velocity predictions),
 prints the ranked candidates and draws the scene: the scoring path alone.
@@ -174,12 +175,19 @@ DEMO_SEED = 7  # a tuning-set seed (the evaluation uses 1000 on): crossing traff
 def run_closed_loop(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from irpred.cli import UsageError
     from irpred.planning.allocator import keep_freed_memory
     from irpred.planning.highway import DriveConfig, HighwayPlannerPolicy, make_drive_env, run_episode
     from irpred.planning.registry import build_planner
-    from irpred.planning.render import EpisodeRecorder
+    from irpred.planning.render import EpisodeRecorder, check_video_path
     from irpred.risk import RiskConfig
 
+    video = None if args.no_video else args.out_dir / f"demo.{args.video_format}"
+    if video is not None:
+        try:  # before driving: the episode should not end in a video that cannot be written
+            check_video_path(video, "--video-format")
+        except ValueError as err:
+            raise UsageError(str(err)) from None
     keep_freed_memory()  # the loop reuses its megabytes instead of page-faulting them in every cycle
 
     risk_overrides = {}
@@ -215,9 +223,9 @@ def run_closed_loop(args: argparse.Namespace) -> int:
     title = f"irpred-risk on intersection-v0, seed {args.seed}"
     recorder.write_summary(args.out_dir / "demo.png", title=title)
     print(f"wrote {args.out_dir / 'demo.png'}")
-    if not args.no_gif:
-        recorder.write_gif(args.out_dir / "demo.gif", title=title)
-        print(f"wrote {args.out_dir / 'demo.gif'}")
+    if video is not None:
+        recorder.write_video(video, title=title)
+        print(f"wrote {video}")
     return 0
 
 
@@ -258,11 +266,12 @@ def register(subparsers: Any) -> None:
         "demo",
         help="drive one closed-loop intersection episode with the risk-aware planner (--static: score a scene)",
         description="Drive one highway-env intersection episode with the irpred-risk planner (IR-Pred "
-                    "predictions, Rust risk core, 10 Hz), print the cycles, write out/demo.gif and out/demo.png. "
+                    "predictions, Rust risk core, 10 Hz), print the cycles, write out/demo.gif (or .mp4) and "
+                    "out/demo.png. "
                     "With --static: score the built-in junction scene (225 candidates x 8 agents) once.",
     )
     p.add_argument("--static", action="store_true", help="score the built-in junction scene instead of driving")
-    p.add_argument("--out-dir", type=Path, default=Path("out"), help="closed loop: where demo.gif/demo.png go "
+    p.add_argument("--out-dir", type=Path, default=Path("out"), help="closed loop: where the video and demo.png go "
                    "(default: %(default)s)")
     p.add_argument("--seed", type=int, default=DEMO_SEED, help="closed loop: episode seed (default: %(default)s)")
     p.add_argument("--checkpoint", default="reference", help="closed loop: IR-Pred checkpoint (default: %(default)s)")
@@ -271,7 +280,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--max-duration", type=float, default=30.0,
                    help="closed loop: time limit [s] (default: %(default)s)")
     p.add_argument("--every", type=int, default=5, help="closed loop: print every N-th cycle (default: %(default)s)")
-    p.add_argument("--no-gif", action="store_true", help="closed loop: skip the GIF (the summary PNG is still written)")
+    p.add_argument("--video-format", choices=("gif", "mp4"), default="gif",
+                   help="closed loop: write out/demo.gif, or out/demo.mp4 (needs the 'video' extra: "
+                        "pip install \"irpred[video]\") (default: %(default)s)")
+    p.add_argument("--no-video", "--no-gif", dest="no_video", action="store_true",
+                   help="closed loop: skip the video (the summary PNG is still written); --no-gif is the same")
     p.add_argument("--out", type=Path, default=Path("out/demo_static.png"),
                    help="--static: picture to write (default: %(default)s)")
     p.add_argument("--top", type=int, default=10, help="--static: ranked candidates to print (default: %(default)s)")

@@ -8,7 +8,7 @@
 - :mod:`irpred.planning.highway` — closed-loop driving in highway-env, :class:`HighwayPlannerPolicy`;
 - :mod:`irpred.planning.registry` — the named planners of ``irpred drive``;
 - :mod:`irpred.planning.evaluate` — many seeded episodes, summaries, tables and plots;
-- :mod:`irpred.planning.render` — GIFs of an episode;
+- :mod:`irpred.planning.render` — GIF / MP4 videos and a summary page of an episode;
 - :mod:`irpred.planning.trace` — per-cycle decision records of an episode (JSON Lines);
 - :mod:`irpred.planning.allocator` — :func:`keep_freed_memory`: the loop reuses its memory (glibc).
 """

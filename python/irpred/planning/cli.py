@@ -142,8 +142,15 @@ def run(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
     seeds = shard_seeds(list(range(args.seed, args.seed + args.episodes)), args.shard)
-    if args.gif is not None and (len(planners) > 1 or len(seeds) > 1):
-        raise UsageError("--gif records one episode: use it with one planner and --episodes 1")
+    if args.video is not None:
+        if len(planners) > 1 or len(seeds) > 1:
+            raise UsageError("--video records one episode: use it with one planner and --episodes 1")
+        from irpred.planning.render import check_video_path
+
+        try:
+            check_video_path(args.video, "--video")
+        except ValueError as err:
+            raise UsageError(str(err)) from None
     config = {"planners": planners, "env": args.env, "first_seed": args.seed, "episodes": args.episodes,
               "shard": None if args.shard is None else f"{args.shard[0]}/{args.shard[1]}",
               "lattice": args.lattice, "checkpoint": args.checkpoint, "max_duration_s": args.max_duration,
@@ -195,12 +202,12 @@ def run(args: argparse.Namespace) -> int:
             tqdm.write(f"compiling IR-Pred's forward for {planner} (torch.compile: 20-70 s) ...", file=sys.stderr)
 
     records = run_episodes(planners, args.env, seeds, out=args.json, config=config, progress=not args.quiet,
-                           build=build, max_duration_s=args.max_duration, gif=args.gif, trace=args.trace,
+                           build=build, max_duration_s=args.max_duration, video=args.video, trace=args.trace,
                            before_build=before_build)
     if args.json is not None:
         print(f"wrote {args.json}")
-    if args.gif is not None:
-        print(f"wrote {args.gif}")
+    if args.video is not None:
+        print(f"wrote {args.video}")
     if args.trace is not None:
         print(f"appended the cycles to {args.trace}")
     ran = [r for r in records if r["planner"] in planners and r["seed"] in set(seeds)]
@@ -241,7 +248,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--merge", type=Path, nargs="+", default=None, metavar="FILE",
                    help="join result files (shards) into --json instead of driving")
     p.add_argument("--out-dir", type=Path, default=None, help="write table.md and comparison.png here")
-    p.add_argument("--gif", type=Path, default=None, help="record the episode as a GIF (one planner, one episode)")
+    p.add_argument("--video", "--gif", dest="video", type=Path, default=None, metavar="FILE",
+                   help="record the episode (one planner, one episode) as FILE: .gif, or .mp4 with the "
+                        "'video' extra (pip install \"irpred[video]\"); --gif is the same option")
     p.add_argument("--trace", type=Path, default=None, metavar="FILE",
                    help="append one JSON line per planning cycle: the chosen candidate, the best of the "
                         "lowest end speed (what stopping cost), candidates per validity level, the scored "
@@ -275,7 +284,7 @@ def register(subparsers: Any) -> None:
                         "--risk w_jerk=0.0005; repeatable; recorded in the JSON config as risk_overrides")
     p.add_argument("--score-all", action=argparse.BooleanOptionalAction, default=False,
                    help="score every candidate each cycle (by default the risk-planners score only those "
-                        "that can be chosen: the same choice, faster; --gif then draws the rest faint)")
+                        "that can be chosen: the same choice, faster; --video then draws the rest faint)")
     p.add_argument("--compile-predictor", action=argparse.BooleanOptionalAction, default=False,
                    help="run IR-Pred's forward through torch.compile (about 1.5x faster on CPU after 20-70 s "
                         "of compiling at the start; not the evaluated setting: episodes differ from the eager "

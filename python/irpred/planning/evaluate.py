@@ -265,7 +265,7 @@ def results_file_lock(out: Path | None) -> Iterator[None]:
 
 def run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *, out: Path | None = None,
                  config: dict[str, Any] | None = None, progress: bool = True, build: dict[str, Any] | None = None,
-                 max_duration_s: float = 30.0, gif: Path | None = None,
+                 max_duration_s: float = 30.0, video: Path | None = None,
                  trace: Path | None = None,
                  before_build: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
     """Run every planner on every seed (resuming from ``out`` if it exists) and return the records.
@@ -274,17 +274,23 @@ def run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *, 
     with a ``ValueError`` before any episode runs: its episodes and the new ones would be summarised
     as one setting. ``trace``: append every episode's per-cycle decision records to this JSON Lines
     file when the episode ends (:mod:`irpred.planning.trace`; episodes resumed from ``out`` are not
-    traced again). ``before_build(planner)`` is called before a planner is built, only for planners
-    with an episode left to run.
+    traced again). ``video``: record the episode and write it there (``.gif`` or ``.mp4``,
+    :func:`irpred.planning.render.check_video_path`, checked before any episode runs; meant for one
+    planner and one seed: each episode overwrites it). ``before_build(planner)`` is called before a
+    planner is built, only for planners with an episode left to run.
     Only one run at a time may write ``out`` (``<out>.lock``; a second one raises ``ValueError``)."""
+    if video is not None:  # before anything runs: a long episode should not end in an unwritable video
+        from irpred.planning.render import check_video_path
+
+        check_video_path(video, "video")
     with results_file_lock(out):
         return _run_episodes(planners, env_id, seeds, out=out, config=config, progress=progress, build=build,
-                             max_duration_s=max_duration_s, gif=gif, trace=trace, before_build=before_build)
+                             max_duration_s=max_duration_s, video=video, trace=trace, before_build=before_build)
 
 
 def _run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *, out: Path | None,
                   config: dict[str, Any] | None, progress: bool, build: dict[str, Any] | None,
-                  max_duration_s: float, gif: Path | None, trace: Path | None,
+                  max_duration_s: float, video: Path | None, trace: Path | None,
                   before_build: Callable[[str], None] | None) -> list[dict[str, Any]]:
     from tqdm import tqdm
 
@@ -320,7 +326,7 @@ def _run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *,
         if env is None:
             env = envs[policy.continuous] = make_drive_env(cfg, continuous=policy.continuous)
         recorder = None
-        if gif is not None:
+        if video is not None:
             from irpred.planning.render import EpisodeRecorder
 
             recorder = EpisodeRecorder()
@@ -337,8 +343,8 @@ def _run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *,
 
         result = run_episode(env, policy, int(seed), planner_name=planner, drive_config=cfg,
                              on_step=on_step if hooks else None)
-        if recorder is not None and gif is not None:
-            recorder.write_gif(gif, title=f"{planner} on {env_id}, seed {seed}")
+        if recorder is not None and video is not None:
+            recorder.write_video(video, title=f"{planner} on {env_id}, seed {seed}")
         if tracer is not None and trace is not None:
             tracer.write(trace)
         records.append(result.to_json())

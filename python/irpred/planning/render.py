@@ -1,4 +1,5 @@
-"""Pictures of a closed-loop episode: a GIF of every cycle and a one-page summary PNG.
+"""Pictures of a closed-loop episode: a video of every cycle (GIF, or MP4 with the ``video`` extra)
+and a one-page summary PNG.
 
 Each GIF frame shows the road (lane centrelines and edges), every vehicle at its heading, the
 predicted futures of the scored agents (the 3 most probable joint modes; 2-sigma ellipses every second
@@ -11,13 +12,73 @@ recorded snapshots, so it never slows the loop it shows.
 
 from __future__ import annotations
 
+import os
+import secrets
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["EpisodeRecorder"]
+__all__ = ["EpisodeRecorder", "VIDEO_SUFFIXES", "check_video_path"]
+
+# What a recorded episode can be written as: a GIF (Pillow, which matplotlib brings) or an H.264 MP4
+# (ffmpeg from the imageio-ffmpeg package: `pip install "irpred[video]"`). An MP4 of a 30 s
+# episode is about a tenth of the GIF's size and keeps every colour of the fan.
+VIDEO_SUFFIXES = (".gif", ".mp4")
+_VIDEO_EXTRA = 'pip install "irpred[video]"'
+# H.264 in yuv420p needs even sides; ffmpeg's encoders work in 16-pixel macro blocks, so frames are
+# padded (white) to a multiple of 16 rather than rescaled.
+_MACRO_BLOCK = 16
+
+
+def check_video_path(path: Path, what: str = "video") -> None:
+    """Raise ``ValueError`` naming ``what`` unless ``path`` can be written as a video here: its
+    suffix is one of :data:`VIDEO_SUFFIXES`, and for ``.mp4`` the ``imageio-ffmpeg`` package is
+    installed. Called before an episode runs, so that a run never drives and then fails to write."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in VIDEO_SUFFIXES:
+        raise ValueError(f"{what}: {path} must end in one of {', '.join(VIDEO_SUFFIXES)}, "
+                         f"got {suffix or 'no suffix'!r}")
+    if suffix == ".mp4":
+        _ffmpeg(what)
+
+
+def _ffmpeg(what: str) -> Any:
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        raise ValueError(f"{what}: writing .mp4 needs the imageio-ffmpeg package ({_VIDEO_EXTRA}); "
+                         "or write a .gif") from None
+    return imageio_ffmpeg
+
+
+def _padded(image: np.ndarray) -> np.ndarray:
+    """``image`` (H, W, channels) padded with opaque white at the bottom and right to multiples of
+    the macro block."""
+    h, w = image.shape[:2]
+    ph, pw = -h % _MACRO_BLOCK, -w % _MACRO_BLOCK
+    if ph == 0 and pw == 0:
+        return image
+    return np.pad(image, ((0, ph), (0, pw), (0, 0)), constant_values=255)
+
+
+def _replace_atomically(path: Path, write: Any) -> None:
+    """Call ``write(tmp)`` on a new file beside ``path`` (same suffix, for the encoders), then move
+    it over ``path``: a failed or interrupted write leaves no partial video (and keeps an older
+    one). The file is created by ``open``, so it gets the usual permissions (umask), not
+    ``mkstemp``'s 0600."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}-{secrets.token_hex(4)}.tmp{path.suffix}")
+    try:
+        with open(tmp, "xb"):
+            pass
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
 
 _MAX_FAN = 160  # candidates drawn per frame
 _MODES_DRAWN = 3
@@ -159,32 +220,85 @@ class EpisodeRecorder:
         ax.set_yticks([])
         ax.set_title(f"{title}\n{frame.text}", fontsize=8)
 
-    def write_gif(self, path: Path, *, title: str = "", fps: int = 10, dpi: int = 70) -> None:
-        """Draw every frame and write an animated GIF."""
-        import io
-
+    def _rendered(self, title: str, dpi: int) -> Iterator[np.ndarray]:
+        """Every frame drawn, as (H, W, 4) uint8 RGBA arrays of one size (opaque). RGBA, not RGB:
+        Pillow quantises RGBA frames to a GIF palette with its octree quantiser, whose GIF of the demo
+        episode is a third smaller than the one from RGB frames."""
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        fig, ax = plt.subplots(figsize=(6.4, 6.8), dpi=dpi)
+        canvas = fig.canvas
+        assert isinstance(canvas, FigureCanvasAgg)  # the Agg backend, chosen above
+        try:
+            for frame in self.frames:
+                ax.clear()
+                self._draw(ax, frame, title)
+                fig.tight_layout()
+                canvas.draw()
+                yield np.array(canvas.buffer_rgba())
+        finally:
+            plt.close(fig)
+
+    def write_video(self, path: Path, *, title: str = "", fps: int = 10, dpi: int | None = None) -> None:
+        """Draw every frame and write them as the video ``path`` names by its suffix (``.gif`` or
+        ``.mp4``, :func:`check_video_path`), one frame per simulation step at ``fps`` (the episode's
+        own pace at the default 10). ``dpi``: 70 for a GIF, 100 for an MP4 by default. The file
+        appears whole or not at all."""
+        path = Path(path)
+        check_video_path(path, "write_video")
+        if not self.frames:
+            raise ValueError("write_video: no frames recorded")
+        if fps <= 0:
+            raise ValueError(f"write_video: fps must be > 0, got {fps}")
+        if path.suffix.lower() == ".gif":
+            self.write_gif(path, title=title, fps=fps, dpi=70 if dpi is None else dpi)
+        else:
+            self.write_mp4(path, title=title, fps=fps, dpi=100 if dpi is None else dpi)
+
+    def write_gif(self, path: Path, *, title: str = "", fps: int = 10, dpi: int = 70) -> None:
+        """Draw every frame and write an animated GIF (128 colours per frame)."""
         from PIL import Image
 
         if not self.frames:
             raise ValueError("write_gif: no frames recorded")
-        images = []
-        fig, ax = plt.subplots(figsize=(6.4, 6.8), dpi=dpi)
-        for frame in self.frames:
-            ax.clear()
-            self._draw(ax, frame, title)
-            fig.tight_layout()
-            buf = io.BytesIO()
-            fig.savefig(buf, format="png")
-            buf.seek(0)
-            images.append(Image.open(buf).convert("P", palette=Image.Palette.ADAPTIVE, colors=128))
-        plt.close(fig)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0,
-                       optimize=True)
+        images = [Image.fromarray(rgba).convert("P", palette=Image.Palette.ADAPTIVE, colors=128)
+                  for rgba in self._rendered(title, dpi)]
+
+        def write(tmp: Path) -> None:
+            images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps),
+                           loop=0, optimize=True)
+
+        _replace_atomically(Path(path), write)
+
+    def write_mp4(self, path: Path, *, title: str = "", fps: int = 10, dpi: int = 100) -> None:
+        """Draw every frame and write an H.264 MP4 (yuv420p, which every player reads) through the
+        ffmpeg of the ``imageio-ffmpeg`` package (``ValueError`` naming the extra when it is missing).
+        Frames are streamed to the encoder as they are drawn."""
+        ffmpeg = _ffmpeg("write_mp4")
+        if not self.frames:
+            raise ValueError("write_mp4: no frames recorded")
+
+        def write(tmp: Path) -> None:
+            writer = None
+            try:
+                for rgba in self._rendered(title, dpi):
+                    rgba = _padded(rgba)
+                    if writer is None:
+                        writer = ffmpeg.write_frames(str(tmp), (rgba.shape[1], rgba.shape[0]), fps=fps,
+                                                     codec="libx264", pix_fmt_in="rgba", pix_fmt_out="yuv420p",
+                                                     macro_block_size=_MACRO_BLOCK,
+                                                     output_params=["-movflags", "+faststart"])
+                        writer.send(None)  # start ffmpeg
+                    writer.send(np.ascontiguousarray(rgba))
+            finally:
+                if writer is not None:
+                    writer.close()  # waits for ffmpeg to finish the file
+
+        _replace_atomically(Path(path), write)
 
     def write_summary(self, path: Path, *, title: str = "") -> None:
         """A one-page PNG: three key frames, speed and risk over time, and the cycle latency."""
