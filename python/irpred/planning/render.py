@@ -172,47 +172,67 @@ class EpisodeRecorder:
     # -- drawing
 
     def _draw(self, ax: Any, frame: _Frame, title: str) -> None:
-        from matplotlib.patches import Ellipse, Polygon
+        # One collection per kind of line or shape, not one artist per line: a frame holds about 200
+        # lines (the road, the fan of 160 candidates, the modes), and matplotlib's per-artist cost
+        # (Line2D construction, data limits, clipping) made drawing 90 ms per frame
+        from matplotlib.collections import LineCollection, PatchCollection, PolyCollection
+        from matplotlib.colors import to_rgba
+        from matplotlib.patches import Ellipse
 
         cx, cy = frame.vehicles[0, :2]
-        for line in self._lanes or []:
-            ax.plot(line[:, 0], line[:, 1], color="0.85", lw=0.8, ls="--", zorder=1)
-        for line in self._edges or []:
-            ax.plot(line[:, 0], line[:, 1], color="0.3", lw=1.4, zorder=1)
+        if self._lanes:
+            ax.add_collection(LineCollection(self._lanes, colors="0.85", linewidths=0.8, linestyles="--",
+                                             zorder=1), autolim=False)
+        if self._edges:
+            ax.add_collection(LineCollection(self._edges, colors="0.3", linewidths=1.4, zorder=1), autolim=False)
         import matplotlib.pyplot as plt
 
         cmap = plt.get_cmap("viridis")
         if frame.fan is not None and frame.fan_cost is not None:
-            if np.any(frame.fan_cost == -1.0):
+            unscored = frame.fan_cost == -1.0
+            if np.any(unscored):
                 ax.text(0.01, 0.01, "fan: viridis by cost, red lower validity, grey not scored (cannot be chosen)",
                         transform=ax.transAxes, fontsize=6, color="0.35", va="bottom", ha="left", zorder=7)
-            for path, c in zip(frame.fan, frame.fan_cost, strict=True):
-                if c == -1.0:  # not scored: drawn faint, under the scored ones
-                    ax.plot(path[:, 0], path[:, 1], color="0.75", lw=0.4, alpha=0.4, zorder=1.5)
+                # not scored: drawn faint, under the scored ones
+                ax.add_collection(LineCollection(list(frame.fan[unscored]), colors=[to_rgba("0.75", 0.4)],
+                                                 linewidths=0.4, zorder=1.5), autolim=False)
+            scored = ~unscored
+            if np.any(scored):
+                costs = frame.fan_cost[scored]
+                colors = [to_rgba("tab:red", 0.35) if np.isnan(c) else to_rgba(cmap(c), 0.6) for c in costs]
+                ax.add_collection(LineCollection(list(frame.fan[scored]), colors=colors, linewidths=0.5, zorder=2),
+                                  autolim=False)
+        if frame.modes:
+            alphas = [0.25 + 0.6 * p for _, _, p, _ in frame.modes]
+            ax.add_collection(LineCollection([mean for mean, _, _, _ in frame.modes],
+                                             colors=[to_rgba("tab:purple", a) for a in alphas], linewidths=0.9,
+                                             zorder=3), autolim=False)
+            ellipses = []
+            for (mean, cov, _, top), alpha in zip(frame.modes, alphas, strict=True):
+                if not top:  # the ellipses of the most probable mode only, or the picture drowns
                     continue
-                color = "tab:red" if np.isnan(c) else cmap(c)
-                ax.plot(path[:, 0], path[:, 1], color=color, lw=0.5, alpha=0.35 if np.isnan(c) else 0.6, zorder=2)
-        for mean, cov, p, top in frame.modes:
-            alpha = 0.25 + 0.6 * p
-            ax.plot(mean[:, 0], mean[:, 1], color="tab:purple", lw=0.9, alpha=alpha, zorder=3)
-            if not top:  # the ellipses of the most probable mode only, or the picture drowns
-                continue
-            for t in range(9, len(mean), 10):
-                vals, vecs = np.linalg.eigh(cov[t])
-                angle = np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1]))
-                ax.add_patch(Ellipse(mean[t], 4 * np.sqrt(max(vals[1], 0)), 4 * np.sqrt(max(vals[0], 0)),
-                                     angle=angle, fill=False, color="tab:purple", lw=0.6, alpha=alpha, zorder=3))
+                for t in range(9, len(mean), 10):
+                    vals, vecs = np.linalg.eigh(cov[t])
+                    angle = np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1]))
+                    ellipses.append(Ellipse(mean[t], 4 * np.sqrt(max(vals[1], 0)), 4 * np.sqrt(max(vals[0], 0)),
+                                            angle=angle, fill=False, edgecolor=to_rgba("tab:purple", alpha),
+                                            linewidth=0.6))
+            if ellipses:
+                ax.add_collection(PatchCollection(ellipses, match_original=True, zorder=3), autolim=False)
         if frame.chosen is not None:
             ax.plot(frame.chosen[:, 0], frame.chosen[:, 1], color="tab:orange", lw=2.5, zorder=5)
+        boxes, box_colors = [], []
         for i, (x, y, yaw, length, width) in enumerate(frame.vehicles):
             c, s = np.cos(yaw), np.sin(yaw)
             corners = np.array([[length / 2, width / 2], [length / 2, -width / 2], [-length / 2, -width / 2],
                                 [-length / 2, width / 2]])
-            pts = corners @ np.array([[c, s], [-s, c]]) + [x, y]
+            boxes.append(corners @ np.array([[c, s], [-s, c]]) + [x, y])
             color = "tab:orange" if i == 0 else "tab:blue"
             if frame.crashed[i]:
                 color = "tab:red"
-            ax.add_patch(Polygon(pts, closed=True, color=color, alpha=0.9, zorder=6))
+            box_colors.append(to_rgba(color, 0.9))
+        ax.add_collection(PolyCollection(boxes, closed=True, facecolors=box_colors, edgecolors=box_colors,
+                                         zorder=6), autolim=False)
         ax.set_xlim(cx - self.view_m, cx + self.view_m)
         ax.set_ylim(cy - self.view_m, cy + self.view_m)
         ax.set_aspect("equal")
