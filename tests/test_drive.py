@@ -568,6 +568,29 @@ def test_drive_records_the_episode_as_mp4_or_gif(tmp_path: Path, capsys: pytest.
         assert im.n_frames == steps
 
 
+def test_drive_records_many_episodes_one_file_each_filtered_by_outcome(tmp_path: Path,
+                                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    from PIL import Image
+
+    from irpred.planning.evaluate import episode_outcome, video_path
+
+    argv = ["drive", "--planner", "cv-risk", "--episodes", "2", "--seed", "3", "--max-duration", "0.5", "--lattice",
+            "small", "--quiet", "--threads", "1", "--video", str(tmp_path / "v" / "{planner}_{seed}_{outcome}.gif")]
+    assert main([*argv, "--video-outcomes", "crashed,arrived"]) == 0  # both time out after 0.5 s
+    assert not (tmp_path / "v").exists()
+    assert main([*argv, "--video-outcomes", "timed-out"]) == 0
+    names = ["cv-risk_3_timed-out.gif", "cv-risk_4_timed-out.gif"]
+    assert sorted(p.name for p in (tmp_path / "v").iterdir()) == names
+    printed = capsys.readouterr().out
+    assert all(f"wrote {tmp_path / 'v' / n}" in printed for n in names)
+    with Image.open(tmp_path / "v" / names[0]) as im:
+        assert im.n_frames == 5
+    assert video_path(Path("{env}/{seed:04d}.mp4"), planner="p", env="merge-v0", seed=7, outcome="arrived") \
+        == Path("merge-v0/0007.mp4")
+    assert [episode_outcome(c, a) for c, a in ((True, True), (True, False), (False, True), (False, False))] == \
+        ["crashed", "crashed", "arrived", "timed-out"]
+
+
 def test_drive_refuses_a_video_it_cannot_write_before_driving(tmp_path: Path,
                                                               capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "e.json"
@@ -575,7 +598,16 @@ def test_drive_refuses_a_video_it_cannot_write_before_driving(tmp_path: Path,
     assert main([*base, "--episodes", "1", "--video", str(tmp_path / "e.avi")]) == 2
     assert "--video" in (err := capsys.readouterr().err) and "must end in one of .gif, .mp4" in err
     assert main([*base, "--episodes", "2", "--video", str(tmp_path / "e.mp4")]) == 2
-    assert "--video records one episode" in capsys.readouterr().err
+    assert "--video: 2 seeds would write one file: name {seed}" in capsys.readouterr().err
+    assert main([*base, "--compare", "idm,cv-risk", "--episodes", "1", "--video", str(tmp_path / "{seed}.gif")]) == 2
+    assert "--video: 2 planners would write one file: name {planner}" in capsys.readouterr().err
+    assert main([*base, "--episodes", "1", "--video", str(tmp_path / "{crash}.gif")]) == 2
+    assert "unknown field(s) 'crash'; known: {planner}, {env}, {seed}, {outcome}" in capsys.readouterr().err
+    assert main([*base, "--episodes", "1", "--video", str(tmp_path / "{seed.gif")]) == 2
+    assert "not a valid path template" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([*base, "--episodes", "1", "--video", str(tmp_path / "e.gif"), "--video-outcomes", "crashed,won"])
+    assert "unknown outcome(s) ['won']" in capsys.readouterr().err
     assert sorted(tmp_path.iterdir()) == []  # nothing driven, nothing written
     with pytest.raises(ValueError, match="video: .* must end in one of"):
         from irpred.planning.evaluate import run_episodes

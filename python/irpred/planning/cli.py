@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from irpred.planning.evaluate import OUTCOMES
 from irpred.planning.highway import DRIVE_ENVS as ENV_NAMES
 from irpred.planning.highway import DriveConfig
 from irpred.planning.lattice import DRIVE_LATTICE, LATTICE_PRESETS, LatticeConfig, PlanningError
@@ -43,6 +44,16 @@ def _planners(text: str) -> list[str]:
     if bad or not names:
         raise argparse.ArgumentTypeError(f"unknown planner(s) {bad or [text]}; known: {', '.join(PLANNER_NAMES)}")
     return names
+
+
+def _outcomes(text: str) -> tuple[str, ...]:
+    """``--video-outcomes``: comma-separated episode outcomes, or ``all``."""
+    names = list(OUTCOMES) if text.strip() == "all" else [o.strip() for o in text.split(",") if o.strip()]
+    bad = [n for n in names if n not in OUTCOMES]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"--video-outcomes: unknown outcome(s) {bad or [text]}; "
+                                         f"known: {', '.join(OUTCOMES)}, all")
+    return tuple(dict.fromkeys(names))
 
 
 def _accelerations(text: str) -> tuple[float, ...]:
@@ -143,12 +154,10 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
     seeds = shard_seeds(list(range(args.seed, args.seed + args.episodes)), args.shard)
     if args.video is not None:
-        if len(planners) > 1 or len(seeds) > 1:
-            raise UsageError("--video records one episode: use it with one planner and --episodes 1")
-        from irpred.planning.render import check_video_path
+        from irpred.planning.evaluate import check_video_template
 
         try:
-            check_video_path(args.video, "--video")
+            check_video_template(args.video, planners, seeds, "--video")
         except ValueError as err:
             raise UsageError(str(err)) from None
     config = {"planners": planners, "env": args.env, "first_seed": args.seed, "episodes": args.episodes,
@@ -201,13 +210,17 @@ def run(args: argparse.Namespace) -> int:
 
             tqdm.write(f"compiling IR-Pred's forward for {planner} (torch.compile: 20-70 s) ...", file=sys.stderr)
 
+    def on_video(path: Path) -> None:
+        from tqdm import tqdm
+
+        tqdm.write(f"wrote {path}")
+
     records = run_episodes(planners, args.env, seeds, out=args.json, config=config, progress=not args.quiet,
-                           build=build, max_duration_s=args.max_duration, video=args.video, trace=args.trace,
-                           before_build=before_build)
+                           build=build, max_duration_s=args.max_duration, video=args.video,
+                           video_outcomes=args.video_outcomes, trace=args.trace,
+                           before_build=before_build, on_video=on_video)
     if args.json is not None:
         print(f"wrote {args.json}")
-    if args.video is not None:
-        print(f"wrote {args.video}")
     if args.trace is not None:
         print(f"appended the cycles to {args.trace}")
     ran = [r for r in records if r["planner"] in planners and r["seed"] in set(seeds)]
@@ -249,8 +262,13 @@ def register(subparsers: Any) -> None:
                    help="join result files (shards) into --json instead of driving")
     p.add_argument("--out-dir", type=Path, default=None, help="write table.md and comparison.png here")
     p.add_argument("--video", "--gif", dest="video", type=Path, default=None, metavar="FILE",
-                   help="record the episode (one planner, one episode) as FILE: .gif, or .mp4 with the "
-                        "'video' extra (pip install \"irpred[video]\"); --gif is the same option")
+                   help="record episodes as FILE: .gif, or .mp4 with the 'video' extra (pip install "
+                        "\"irpred[video]\"); FILE may name {planner}, {env}, {seed} and {outcome} "
+                        "(runs/{planner}_{seed}_{outcome}.mp4), and must name {planner} / {seed} when "
+                        "several run; --gif is the same option")
+    p.add_argument("--video-outcomes", type=_outcomes, default=OUTCOMES,
+                   metavar="LIST", help="with --video: record only the episodes that end so (comma-separated: "
+                                        "crashed, arrived, timed-out, or all)")
     p.add_argument("--trace", type=Path, default=None, metavar="FILE",
                    help="append one JSON line per planning cycle: the chosen candidate, the best of the "
                         "lowest end speed (what stopping cost), candidates per validity level, the scored "

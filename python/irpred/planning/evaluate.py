@@ -26,10 +26,58 @@ import numpy as np
 
 __all__ = ["merge_results", "run_episodes", "shard_seeds", "summarize", "markdown_table", "bar_plot",
            "wilson_interval", "write_results", "paired_comparisons", "paired_table", "mcnemar_p",
-           "settings_differences", "results_file_lock"]
+           "settings_differences", "results_file_lock", "OUTCOMES", "VIDEO_FIELDS", "episode_outcome",
+           "check_video_template", "video_path"]
 
 # The planner every other one is compared with, seed by seed.
 PAIRED_REFERENCE = "irpred-risk"
+
+# How an episode ends: the AV crashed, it arrived, or the time limit came first.
+OUTCOMES = ("crashed", "arrived", "timed-out")
+# The fields a video path may name ("runs/{planner}_{seed}_{outcome}.mp4"), so that one run records
+# many episodes, one file each.
+VIDEO_FIELDS = ("planner", "env", "seed", "outcome")
+
+
+def episode_outcome(crashed: bool, arrived: bool) -> str:
+    """The episode's entry of :data:`OUTCOMES` (a crash counts even if the AV also reached its exit)."""
+    return "crashed" if crashed else "arrived" if arrived else "timed-out"
+
+
+def _template_fields(video: Path, what: str) -> set[str]:
+    import string
+
+    try:
+        fields = {name for _, name, spec, conv in string.Formatter().parse(str(video)) if name is not None}
+    except ValueError as err:  # an unmatched brace
+        raise ValueError(f"{what}: {video} is not a valid path template ({err}); write {{{{ }}}} for a brace") from None
+    unknown = sorted(fields - set(VIDEO_FIELDS))
+    if unknown:
+        raise ValueError(f"{what}: {video} names unknown field(s) {', '.join(map(repr, unknown))}; "
+                         f"known: {', '.join('{' + f + '}' for f in VIDEO_FIELDS)}")
+    return fields
+
+
+def video_path(video: Path, *, planner: str, env: str, seed: int, outcome: str) -> Path:
+    """The file an episode's video goes to: ``video`` with its fields (:data:`VIDEO_FIELDS`) filled in."""
+    return Path(str(video).format(planner=planner, env=env, seed=seed, outcome=outcome))
+
+
+def check_video_template(video: Path, planners: Sequence[str], seeds: Sequence[int], what: str = "video") -> None:
+    """Raise ``ValueError`` naming ``what`` unless ``video`` can hold the videos of these episodes:
+    only known fields (:data:`VIDEO_FIELDS`); ``{planner}`` when several planners run and ``{seed}``
+    when several seeds do, so that no episode's video overwrites another's; a suffix the writers take
+    (:func:`irpred.planning.render.check_video_path`, which also checks that ``.mp4`` can be written)."""
+    from irpred.planning.render import check_video_path
+
+    fields = _template_fields(video, what)
+    if len(set(planners)) > 1 and "planner" not in fields:
+        raise ValueError(f"{what}: {len(set(planners))} planners would write one file: name {{planner}} in {video}")
+    if len(set(seeds)) > 1 and "seed" not in fields:
+        raise ValueError(f"{what}: {len(set(seeds))} seeds would write one file: name {{seed}} in {video}")
+    example = video_path(video, planner=planners[0] if planners else "planner", env="env",
+                         seed=seeds[0] if seeds else 0, outcome=OUTCOMES[0])
+    check_video_path(example, what)
 
 
 # Config keys that say which episodes a file covers, not how they were driven: files that differ only
@@ -266,32 +314,39 @@ def results_file_lock(out: Path | None) -> Iterator[None]:
 def run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *, out: Path | None = None,
                  config: dict[str, Any] | None = None, progress: bool = True, build: dict[str, Any] | None = None,
                  max_duration_s: float = 30.0, video: Path | None = None,
-                 trace: Path | None = None,
-                 before_build: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+                 video_outcomes: Sequence[str] = OUTCOMES, trace: Path | None = None,
+                 before_build: Callable[[str], None] | None = None,
+                 on_video: Callable[[Path], None] | None = None) -> list[dict[str, Any]]:
     """Run every planner on every seed (resuming from ``out`` if it exists) and return the records.
     The file is rewritten after every episode, so an interrupted run continues where it stopped.
     An ``out`` written with other settings than ``config`` (:func:`settings_differences`) is refused
     with a ``ValueError`` before any episode runs: its episodes and the new ones would be summarised
     as one setting. ``trace``: append every episode's per-cycle decision records to this JSON Lines
     file when the episode ends (:mod:`irpred.planning.trace`; episodes resumed from ``out`` are not
-    traced again). ``video``: record the episode and write it there (``.gif`` or ``.mp4``,
-    :func:`irpred.planning.render.check_video_path`, checked before any episode runs; meant for one
-    planner and one seed: each episode overwrites it). ``before_build(planner)`` is called before a
-    planner is built, only for planners with an episode left to run.
+    traced again). ``video``: record every episode that ends as one of ``video_outcomes``
+    (:data:`OUTCOMES`) to this path (``.gif`` or ``.mp4``), its fields filled in per episode
+    (:func:`video_path`: ``runs/{planner}_{seed}_{outcome}.mp4``); checked before any episode runs
+    (:func:`check_video_template`); ``on_video(path)`` is called after each video is written.
+    Episodes are recorded as they run (snapshots, cheap); only the kept ones are drawn.
+    ``before_build(planner)`` is called before a planner is built, only for planners with an
+    episode left to run.
     Only one run at a time may write ``out`` (``<out>.lock``; a second one raises ``ValueError``)."""
     if video is not None:  # before anything runs: a long episode should not end in an unwritable video
-        from irpred.planning.render import check_video_path
-
-        check_video_path(video, "video")
+        check_video_template(video, planners, seeds, "video")
+        bad = sorted(set(video_outcomes) - set(OUTCOMES))
+        if bad or not video_outcomes:
+            raise ValueError(f"video_outcomes: expected some of {', '.join(OUTCOMES)}, got {list(video_outcomes)}")
     with results_file_lock(out):
         return _run_episodes(planners, env_id, seeds, out=out, config=config, progress=progress, build=build,
-                             max_duration_s=max_duration_s, video=video, trace=trace, before_build=before_build)
+                             max_duration_s=max_duration_s, video=video, video_outcomes=tuple(video_outcomes),
+                             trace=trace, before_build=before_build, on_video=on_video)
 
 
 def _run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *, out: Path | None,
                   config: dict[str, Any] | None, progress: bool, build: dict[str, Any] | None,
-                  max_duration_s: float, video: Path | None, trace: Path | None,
-                  before_build: Callable[[str], None] | None) -> list[dict[str, Any]]:
+                  max_duration_s: float, video: Path | None, video_outcomes: tuple[str, ...],
+                  trace: Path | None, before_build: Callable[[str], None] | None,
+                  on_video: Callable[[Path], None] | None) -> list[dict[str, Any]]:
     from tqdm import tqdm
 
     from irpred.planning.highway import DriveConfig, make_drive_env, run_episode
@@ -343,8 +398,12 @@ def _run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *,
 
         result = run_episode(env, policy, int(seed), planner_name=planner, drive_config=cfg,
                              on_step=on_step if hooks else None)
-        if recorder is not None and video is not None:
-            recorder.write_video(video, title=f"{planner} on {env_id}, seed {seed}")
+        outcome = episode_outcome(result.crashed, result.arrived)
+        if recorder is not None and video is not None and outcome in video_outcomes:
+            path = video_path(video, planner=planner, env=env_id, seed=int(seed), outcome=outcome)
+            recorder.write_video(path, title=f"{planner} on {env_id}, seed {seed} ({outcome})")
+            if on_video is not None:
+                on_video(path)
         if tracer is not None and trace is not None:
             tracer.write(trace)
         records.append(result.to_json())
