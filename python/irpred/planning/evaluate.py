@@ -327,7 +327,8 @@ def run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *, 
     (:data:`OUTCOMES`) to this path (``.gif`` or ``.mp4``), its fields filled in per episode
     (:func:`video_path`: ``runs/{planner}_{seed}_{outcome}.mp4``); checked before any episode runs
     (:func:`check_video_template`); ``on_video(path)`` is called after each video is written.
-    Episodes are recorded as they run (snapshots, cheap); only the kept ones are drawn.
+    Episodes are recorded as they run (snapshots, cheap); only the kept ones are drawn; episodes
+    resumed from ``out`` are not driven again, so they get no video.
     ``before_build(planner)`` is called before a planner is built, only for planners with an
     episode left to run.
     Only one run at a time may write ``out`` (``<out>.lock``; a second one raises ``ValueError``)."""
