@@ -598,13 +598,19 @@ fn prepare_track(
             let Some(prepared) = Prepared::new(e, fp, a, &table.gate) else {
                 continue;
             };
-            let inputs = prepared.bound_inputs(fp, a);
-            for l in 0..prepared.kept() {
-                buf.points
-                    .push(PointBound::new(inputs.z2[l], inputs.density_arg[l], a));
-            }
             buf.prepared.push(prepared);
             buf.steps.push(t as u32);
+        }
+    }
+    // The bound inputs in a pass of their own over the kept steps, not inside the gate loop above:
+    // two tight loops ran 3-4.5 % faster than one (the same operations per step, in the same
+    // order of points, so the same bits).
+    for (prepared, &t) in buf.prepared.iter().zip(&buf.steps) {
+        let a = &track[t as usize];
+        let inputs = prepared.bound_inputs(fp, a);
+        for l in 0..prepared.kept() {
+            buf.points
+                .push(PointBound::new(inputs.z2[l], inputs.density_arg[l], a));
         }
     }
     point_bounds(&buf.points, &mut buf.point_values);
