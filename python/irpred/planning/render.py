@@ -1,7 +1,7 @@
 """Pictures of a closed-loop episode: a video of every cycle (GIF, or MP4 with the ``video`` extra)
 and a one-page summary PNG.
 
-Each GIF frame shows the road (lane centrelines and edges), every vehicle at its heading, the
+Each frame shows the road (lane centrelines and edges), every vehicle at its heading, the
 predicted futures of the scored agents (the 3 most probable joint modes; 2-sigma ellipses every second
 for the most probable one), the
 candidate fan coloured by cost (red: below the best validity level; light grey: not scored, because
@@ -24,8 +24,8 @@ import numpy as np
 __all__ = ["EpisodeRecorder", "VIDEO_SUFFIXES", "check_video_path"]
 
 # What a recorded episode can be written as: a GIF (Pillow, which matplotlib brings) or an H.264 MP4
-# (ffmpeg from the imageio-ffmpeg package: `pip install "irpred[video]"`). An MP4 of a 30 s
-# episode is about a tenth of the GIF's size and keeps every colour of the fan.
+# (ffmpeg from the imageio-ffmpeg package: `pip install "irpred[video]"`). The MP4 keeps every colour
+# of the fan (a GIF frame has 128) and is smaller: the demo's episode 0.48 MB against 1.13 MB.
 VIDEO_SUFFIXES = (".gif", ".mp4")
 _VIDEO_EXTRA = 'pip install "irpred[video]"'
 # H.264 in yuv420p needs even sides; ffmpeg's encoders work in 16-pixel macro blocks, so frames are
