@@ -108,6 +108,54 @@ pub fn exp4_exact(x: [f64; 4]) -> [f64; 4] {
     out
 }
 
+/// [`exp4_exact`] in 256-bit registers, for the AVX2 build of the hot loops ([`crate::isa::Lanes`]):
+/// the same operations in the same order (separate multiplies and adds, the Horner steps fused as
+/// `mul_add` is), so the same bits. Written with intrinsics because the compiler split
+/// [`exp4_exact`]'s lanes into two 128-bit halves (and kept the coefficients on the stack), which
+/// cost 5-6 % of the workloads.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+pub(crate) unsafe fn exp4_exact_avx2(x: [f64; 4]) -> [f64; 4] {
+    use std::arch::x86_64::*;
+    let min = _mm256_set1_pd(EXP_MIN_ARG);
+    let magic = _mm256_set1_pd(ROUND_MAGIC);
+    // SAFETY: `x` and `out` are four f64s; the unaligned load and store read and write only them.
+    let xv = unsafe { _mm256_loadu_pd(x.as_ptr()) };
+    // f64::max returns the other operand for a NaN, as maxpd returns its second one.
+    let xc = _mm256_max_pd(xv, min);
+    let t = _mm256_add_pd(_mm256_mul_pd(xc, _mm256_set1_pd(LOG2_E)), magic);
+    let k = _mm256_sub_pd(t, magic);
+    let r = _mm256_sub_pd(
+        _mm256_sub_pd(xc, _mm256_mul_pd(k, _mm256_set1_pd(LN2_HI))),
+        _mm256_mul_pd(k, _mm256_set1_pd(LN2_LO)),
+    );
+    let mut p = _mm256_set1_pd(EXP_TAYLOR[0]);
+    for &c in &EXP_TAYLOR[1..] {
+        p = _mm256_fmadd_pd(p, r, _mm256_set1_pd(c));
+    }
+    // 2^k from the integer in t's low bits, as in `exp` (wrapping 64-bit integer arithmetic).
+    let ki = _mm256_sub_epi64(
+        _mm256_castpd_si256(t),
+        _mm256_set1_epi64x(ROUND_MAGIC.to_bits() as i64),
+    );
+    let scale = _mm256_slli_epi64::<52>(_mm256_add_epi64(ki, _mm256_set1_epi64x(1023)));
+    let e = _mm256_mul_pd(p, _mm256_castsi256_pd(scale));
+    let below = _mm256_cmp_pd::<_CMP_LT_OQ>(xv, min);
+    let mut out = [0.0; 4];
+    // SAFETY: as above.
+    unsafe {
+        _mm256_storeu_pd(
+            out.as_mut_ptr(),
+            _mm256_blendv_pd(e, _mm256_setzero_pd(), below),
+        )
+    };
+    out
+}
+
 /// erfcx(u) = e^(u²) erfc(u) on u >= 0 as a polynomial of degree 22 in t = (u - 3) / (u + 3), which
 /// maps [0, ∞) onto [-1, 1) (after Schonfelder, 1978): the Chebyshev interpolant at 23 points,
 /// computed with mpmath at 40 digits and converted to monomials for Horner's rule. Relative error
@@ -375,19 +423,30 @@ mod tests {
 
     #[test]
     fn exp4_exact_is_exp_bit_for_bit() {
-        let mut x: f64 = -760.0;
-        while x < 710.0 {
-            let v = [x, x * 0.37 - 1e-3, -x.abs() * 1e-9, x + 0.5];
-            let got = exp4_exact(v);
-            for l in 0..4 {
-                assert_eq!(got[l].to_bits(), exp(v[l]).to_bits(), "{}", v[l]);
-            }
-            x += 0.0137;
+        // Every lane version: the portable one and, where the CPU has it, the AVX2 one.
+        type Lanes4 = fn([f64; 4]) -> [f64; 4];
+        let mut versions: Vec<(&str, Lanes4)> = vec![("portable", exp4_exact)];
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU has AVX2 and FMA.
+            versions.push(("avx2", |v| unsafe { exp4_exact_avx2(v) }));
         }
-        let got = exp4_exact([f64::NAN, -708.0, -708.0000001, f64::NEG_INFINITY]);
-        assert_eq!(got[0].to_bits(), exp(f64::NAN).to_bits());
-        assert_eq!(got[1].to_bits(), exp(-708.0).to_bits());
-        assert_eq!((got[2], got[3]), (0.0, 0.0));
+        for (name, f) in versions {
+            let mut x: f64 = -760.0;
+            while x < 710.0 {
+                let v = [x, x * 0.37 - 1e-3, -x.abs() * 1e-9, x + 0.5];
+                let got = f(v);
+                for l in 0..4 {
+                    assert_eq!(got[l].to_bits(), exp(v[l]).to_bits(), "{name}: {}", v[l]);
+                }
+                x += 0.0137;
+            }
+            let got = f([f64::NAN, -708.0, -708.0000001, f64::NEG_INFINITY]);
+            assert_eq!(got[0].to_bits(), exp(f64::NAN).to_bits(), "{name}");
+            assert_eq!(got[1].to_bits(), exp(-708.0).to_bits(), "{name}");
+            assert_eq!((got[2], got[3]), (0.0, 0.0), "{name}");
+        }
     }
 
     #[test]

@@ -28,6 +28,40 @@
 
 use std::sync::OnceLock;
 
+/// How a build of the hot loops computes the lane operations that the compiler vectorises poorly:
+/// [`Portable`] leaves them to the compiler (every build), [`Avx2Lanes`] uses AVX2 intrinsics. The
+/// bodies of [`crate::risk`] are generic over it, and each instruction-set build instantiates the
+/// one it may run. Both give the same bits.
+pub(crate) trait Lanes {
+    /// [`crate::fastmath::exp4_exact`].
+    fn exp4_exact(x: [f64; 4]) -> [f64; 4];
+}
+
+/// The portable lane code (the compiler's vectorisation).
+pub(crate) struct Portable;
+
+impl Lanes for Portable {
+    #[inline(always)]
+    fn exp4_exact(x: [f64; 4]) -> [f64; 4] {
+        crate::fastmath::exp4_exact(x)
+    }
+}
+
+/// AVX2 intrinsics. Only the `#[target_feature(enable = "avx2,fma")]` builds of [`crate::risk`]
+/// instantiate code with it, and they run only on CPUs that have both features ([`Isa::available`]);
+/// its functions are `#[inline(always)]`, so their intrinsics are compiled inside those builds.
+#[cfg(target_arch = "x86_64")]
+pub(crate) struct Avx2Lanes;
+
+#[cfg(target_arch = "x86_64")]
+impl Lanes for Avx2Lanes {
+    #[inline(always)]
+    fn exp4_exact(x: [f64; 4]) -> [f64; 4] {
+        // SAFETY: see `Avx2Lanes`: only reached from the AVX2 + FMA builds, after the CPU check.
+        unsafe { crate::fastmath::exp4_exact_avx2(x) }
+    }
+}
+
 /// An instruction-set level of the hot loops.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Isa {

@@ -22,10 +22,11 @@ use crate::agent::AgentType;
 use crate::bvn::tetrachoric_batch_avx512;
 use crate::bvn::{SERIES_LANES, SeriesElement};
 use crate::config::{ModeAggregation, ProbabilityMode, RiskConfig};
-use crate::fastmath::exp4_exact;
 use crate::harm::{HarmModel, Party, crash_harm_with_headings};
 use crate::input::{Dims, Scene};
-use crate::isa::{Isa, WIDE_MIN_EXACT};
+#[cfg(target_arch = "x86_64")]
+use crate::isa::Avx2Lanes;
+use crate::isa::{Isa, Lanes, Portable, WIDE_MIN_EXACT};
 use crate::kinematics::{derive_speed, derive_yaw_speed};
 use crate::probability::{
     AgentStep, EgoStep, Footprint, Gate, PointBound, Prepared, combine_points, probability,
@@ -538,7 +539,7 @@ enum Change {
 /// The two halves are [`prepare_track`] and [`Walk`]; [`group_risk_on`] runs the same walks for
 /// several candidates side by side so that their exact integrals share vector lanes.
 #[inline(always)]
-fn mode_risk(
+fn mode_risk<L: Lanes>(
     ego: &[EgoStep],
     table: &AgentTable,
     (j, m): (usize, usize),
@@ -547,7 +548,7 @@ fn mode_risk(
     scratch: &mut Scratch,
 ) -> ModeRisk {
     let buf = &mut scratch.track;
-    prepare_track(ego, &scratch.ego_blocks, table, (j, m), config, buf);
+    prepare_track::<L>(ego, &scratch.ego_blocks, table, (j, m), config, buf);
     let mut walk = Walk::new(need_step);
     let track = table.track(j, m);
     while let Some(i) = walk.next_exact(buf, table, track, &mut scratch.counts) {
@@ -571,7 +572,7 @@ fn mode_risk(
 /// one is read; the track's points fill the lanes and each gets only the exponentials its bound
 /// reads. Same operations per point as [`Prepared::bound`], so the same bits.
 #[inline(always)]
-fn prepare_track(
+fn prepare_track<L: Lanes>(
     ego: &[EgoStep],
     ego_blocks: &[[f64; 4]],
     table: &AgentTable,
@@ -613,7 +614,7 @@ fn prepare_track(
                 .push(PointBound::new(inputs.z2[l], inputs.density_arg[l], a));
         }
     }
-    point_bounds(&buf.points, &mut buf.point_values);
+    point_bounds::<L>(&buf.points, &mut buf.point_values);
     let mut first = 0;
     for (slot, (prepared, &t)) in buf.prepared.iter().zip(&buf.steps).enumerate() {
         let kept = prepared.kept();
@@ -644,11 +645,11 @@ fn prepare_track(
 }
 
 /// The terms [`PointBound::value`] of `points` into `out` (cleared first), four points per lane
-/// loop: each point's one exponential in the first [`exp4_exact`] (the half-plane bound's when
+/// loop: each point's one exponential in the first [`Lanes::exp4_exact`] (the half-plane bound's when
 /// that is read, else the density bound's), a second one only for the lanes of a group of four
 /// that read both (their density exponentials).
 #[inline(always)]
-fn point_bounds(points: &[PointBound], out: &mut Vec<f64>) {
+fn point_bounds<L: Lanes>(points: &[PointBound], out: &mut Vec<f64>) {
     out.clear();
     for chunk in points.chunks(4) {
         let mut z = [0.0; 4];
@@ -667,9 +668,9 @@ fn point_bounds(points: &[PointBound], out: &mut Vec<f64>) {
             };
             both |= half_plane[l] && p.needs_density();
         }
-        let first = exp4_exact(first_arg);
+        let first = L::exp4_exact(first_arg);
         let second = if both {
-            exp4_exact(density_arg)
+            L::exp4_exact(density_arg)
         } else {
             [0.0; 4]
         };
@@ -840,7 +841,7 @@ pub fn candidate_risk_on(
         Isa::Avx2 | Isa::Avx512Auto | Isa::Avx512 => unsafe {
             candidate_risk_avx2(ego, table, config, exhaustive, scratch, out)
         },
-        _ => candidate_risk_body(ego, table, config, exhaustive, scratch, out),
+        _ => candidate_risk_body::<Portable>(ego, table, config, exhaustive, scratch, out),
     }
 }
 
@@ -855,13 +856,13 @@ fn candidate_risk_avx2(
     scratch: &mut Scratch,
     out: &mut Vec<AgentRisk>,
 ) {
-    candidate_risk_body(ego, table, config, exhaustive, scratch, out)
+    candidate_risk_body::<Avx2Lanes>(ego, table, config, exhaustive, scratch, out)
 }
 
 /// The body of [`candidate_risk_with`]; everything it calls in the hot path is
 /// `#[inline(always)]`, so each instruction-set build compiles all of it.
 #[inline(always)]
-fn candidate_risk_body(
+fn candidate_risk_body<L: Lanes>(
     ego: &[EgoStep],
     table: &AgentTable,
     config: &RiskConfig,
@@ -890,7 +891,7 @@ fn candidate_risk_body(
                 let mr = if exhaustive {
                     mode_risk_exhaustive(ego, table, info, table.track(j, m), config)
                 } else {
-                    mode_risk(ego, table, (j, m), config, m == info.top_mode, scratch)
+                    mode_risk::<L>(ego, table, (j, m), config, m == info.top_mode, scratch)
                 };
                 fold_mode(&mut r, &mr, info, m, config);
             }
@@ -967,7 +968,7 @@ impl LaneState {
     /// `buf.track.live` (the track is `(self.j, self.m)`), finishing tracks and agents on the way
     /// (their risks pushed into `out`); `None` when every agent is done (and on every later call).
     #[inline(always)]
-    fn next_exact(
+    fn next_exact<L: Lanes>(
         &mut self,
         ego: &[EgoStep],
         table: &AgentTable,
@@ -1007,7 +1008,7 @@ impl LaneState {
             }
             if self.m < table.n_modes {
                 let (j, m) = (self.j, self.m);
-                prepare_track(ego, &buf.ego_blocks, table, (j, m), config, &mut buf.track);
+                prepare_track::<L>(ego, &buf.ego_blocks, table, (j, m), config, &mut buf.track);
                 self.walk = Some(Walk::new(m == table.agents[j].top_mode));
             } else {
                 out.push(self.risk);
@@ -1064,7 +1065,7 @@ pub fn group_risk_on(
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
         Isa::Avx2 => unsafe { group_risk_avx2(args, false, scratch, outs) },
-        _ => group_risk_body(args, false, scratch, outs),
+        _ => group_risk_body::<Portable>(args, false, scratch, outs),
     }
 }
 
@@ -1081,14 +1082,14 @@ fn group_risk_avx2(
     scratch: &mut GroupScratch,
     outs: &mut [Vec<AgentRisk>],
 ) {
-    group_risk_body(args, wide, scratch, outs)
+    group_risk_body::<Avx2Lanes>(args, wide, scratch, outs)
 }
 
 /// The body of [`group_risk_on`] (everything in its hot path `#[inline(always)]`, like
 /// [`candidate_risk_body`]); `wide`: the candidates side by side with the series batched on
 /// AVX-512 (the caller has checked the CPU), else one after the other.
 #[inline(always)]
-fn group_risk_body(
+fn group_risk_body<L: Lanes>(
     (egos, table, config, exhaustive): GroupArgs<'_>,
     wide: bool,
     scratch: &mut GroupScratch,
@@ -1101,7 +1102,7 @@ fn group_risk_body(
     let lanes = &mut scratch.lanes[..n];
     if !wide || exhaustive || config.probability_mode != ProbabilityMode::Paper {
         for ((ego, out), buf) in egos.iter().zip(outs.iter_mut()).zip(lanes.iter_mut()) {
-            candidate_risk_body(ego, table, config, exhaustive, buf, out);
+            candidate_risk_body::<L>(ego, table, config, exhaustive, buf, out);
         }
         return;
     }
@@ -1123,7 +1124,7 @@ fn group_risk_body(
         let mut any = false;
         for l in 0..n {
             if let Some(i) =
-                states[l].next_exact(&egos[l], table, config, &mut lanes[l], &mut outs[l])
+                states[l].next_exact::<L>(&egos[l], table, config, &mut lanes[l], &mut outs[l])
             {
                 request[l] = i;
                 any = true;
@@ -1304,7 +1305,7 @@ mod tests {
                 }
             }
             let mut values = Vec::new();
-            point_bounds(&points, &mut values);
+            point_bounds::<Portable>(&points, &mut values);
             let mut first = 0;
             for (p, a) in prepared.iter().zip(&steps) {
                 let mut total = 0.0;
