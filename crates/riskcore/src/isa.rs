@@ -26,8 +26,8 @@
 //! depends on nothing but speed. `IRPRED_ISA=avx512` batches every group, `avx512-auto` is the
 //! default, `baseline|avx2` cap the choice (for benchmarks and debugging).
 //!
-//! Where the compiler vectorises a lane loop badly, the bodies take the operation from a [`Lanes`]
-//! type parameter: [`Portable`] (the lane loops of [`crate::fastmath`]) in every build, `Avx2Lanes`
+//! Where the compiler vectorises a lane loop badly, the bodies take the operation from a `Lanes`
+//! type parameter: `Portable` (the lane loops of [`crate::fastmath`]) in every build, `Avx2Lanes`
 //! (intrinsics) in the AVX2 builds only. Today that is the bound's `exp4_exact`, whose four lanes the
 //! compiler had split into 128-bit halves (session 26, benches/README.md).
 
