@@ -10,7 +10,7 @@
 //!
 //! Phase 1 computes the speed bound of every candidate and goes through the candidates in ascending
 //! order of it (then index), in batches: each batch gets its risk-free parts (kinematics, the
-//! mean-agent overlap, the road boundary, the planner terms: [`crate::score`]'s own functions), and
+//! mean-agent overlap, the road boundary, the planner terms: [`mod@crate::score`]'s own functions), and
 //! the candidates of the batch that pass the risk-free checks and whose planner terms can still beat
 //! the best level-10 cost found get their risks. It stops when the next speed bound exceeds that cost:
 //! any later candidate costs more, or has a lower level. Without a level-10 candidate it runs to the
@@ -21,7 +21,7 @@
 //!
 //! Ties follow [`crate::validity::best_candidate`] (lowest index): the orders are (bound, index) and a
 //! search stops only when (bound, index) > (best cost, best index). So `select` chooses exactly the
-//! candidate [`crate::score`] chooses, and every candidate it scores has bit for bit the results
+//! candidate [`crate::score()`] chooses, and every candidate it scores has bit for bit the results
 //! `score` gives it (the same functions on the same inputs; tests on random scenes, the workloads and
 //! the recorded planning cycles). The batches follow a fixed schedule (the first of [`FIRST_BATCH`],
 //! then half of what was gone through so far, in whole groups of [`crate::risk::GROUP`]), so which
@@ -56,9 +56,9 @@ const TERMS_PER_TASK: usize = 8;
 /// The result of [`select`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Selection {
-    /// The scores in [`crate::score`]'s layout. A candidate that was not scored has validity
+    /// The scores in [`crate::score()`]'s layout. A candidate that was not scored has validity
     /// [`crate::validity::LEVEL_NOT_SCORED`] (-1), NaN costs, boundary harm, risks, probabilities
-    /// and harms, and `boundary_step` and `max_risk_step` -1. `best` is [`crate::score`]'s best
+    /// and harms, and `boundary_step` and `max_risk_step` -1. `best` is [`crate::score()`]'s best
     /// candidate.
     pub scores: RiskScores,
     /// (C,) whether each candidate was scored.
@@ -68,7 +68,7 @@ pub struct Selection {
 }
 
 /// The best candidate of a scene and the scores of every candidate that could have been it, without
-/// the risks of the others (module docs). Same validation and errors as [`crate::score`].
+/// the risks of the others (module docs). Same validation and errors as [`crate::score()`].
 ///
 /// # Example
 /// ```
