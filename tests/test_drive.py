@@ -608,6 +608,8 @@ def test_drive_refuses_a_video_it_cannot_write_before_driving(tmp_path: Path,
     with pytest.raises(SystemExit):
         main([*base, "--episodes", "1", "--video", str(tmp_path / "e.gif"), "--video-outcomes", "crashed,won"])
     assert "unknown outcome(s) ['won']" in capsys.readouterr().err
+    assert main([*base, "--episodes", "1", "--video-outcomes", "crashed"]) == 2
+    assert "--video-outcomes chooses which episodes --video records" in capsys.readouterr().err
     assert sorted(tmp_path.iterdir()) == []  # nothing driven, nothing written
     with pytest.raises(ValueError, match="video: .* must end in one of"):
         from irpred.planning.evaluate import run_episodes

@@ -153,6 +153,8 @@ def run(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
     seeds = shard_seeds(list(range(args.seed, args.seed + args.episodes)), args.shard)
+    if args.video_outcomes is not None and args.video is None:
+        raise UsageError("--video-outcomes chooses which episodes --video records: give --video too")
     if args.video is not None:
         from irpred.planning.evaluate import check_video_template
 
@@ -217,7 +219,7 @@ def run(args: argparse.Namespace) -> int:
 
     records = run_episodes(planners, args.env, seeds, out=args.json, config=config, progress=not args.quiet,
                            build=build, max_duration_s=args.max_duration, video=args.video,
-                           video_outcomes=args.video_outcomes, trace=args.trace,
+                           video_outcomes=args.video_outcomes or OUTCOMES, trace=args.trace,
                            before_build=before_build, on_video=on_video)
     if args.json is not None:
         print(f"wrote {args.json}")
@@ -266,9 +268,9 @@ def register(subparsers: Any) -> None:
                         "\"irpred[video]\"); FILE may name {planner}, {env}, {seed} and {outcome} "
                         "(runs/{planner}_{seed}_{outcome}.mp4), and must name {planner} / {seed} when "
                         "several run; --gif is the same option")
-    p.add_argument("--video-outcomes", type=_outcomes, default=OUTCOMES,
+    p.add_argument("--video-outcomes", type=_outcomes, default=None,
                    metavar="LIST", help="with --video: record only the episodes that end so (comma-separated: "
-                                        "crashed, arrived, timed-out, or all)")
+                                        "crashed, arrived, timed-out, or all; default: all)")
     p.add_argument("--trace", type=Path, default=None, metavar="FILE",
                    help="append one JSON line per planning cycle: the chosen candidate, the best of the "
                         "lowest end speed (what stopping cost), candidates per validity level, the scored "
