@@ -25,7 +25,7 @@ __all__ = ["EpisodeRecorder", "VIDEO_SUFFIXES", "check_video_path"]
 
 # What a recorded episode can be written as: a GIF (Pillow, which matplotlib brings) or an H.264 MP4
 # (ffmpeg from the imageio-ffmpeg package: `pip install "irpred[video]"`). The MP4 keeps every colour
-# of the fan (a GIF frame has 128) and is smaller: the demo's episode 0.48 MB against 1.13 MB.
+# of the fan (a GIF frame has 128) and is smaller: the demo's episode 0.48 MB against 1.17 MB.
 VIDEO_SUFFIXES = (".gif", ".mp4")
 _VIDEO_EXTRA = 'pip install "irpred[video]"'
 # H.264 in yuv420p needs even sides; ffmpeg's encoders work in 16-pixel macro blocks, so frames are
