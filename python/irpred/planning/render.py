@@ -25,7 +25,7 @@ __all__ = ["EpisodeRecorder", "VIDEO_SUFFIXES", "check_video_path"]
 
 # What a recorded episode can be written as: a GIF (Pillow, which matplotlib brings) or an H.264 MP4
 # (ffmpeg from the imageio-ffmpeg package: `pip install "irpred[video]"`). The MP4 keeps every colour
-# of the fan (a GIF frame has 128) and is smaller: the demo's episode 0.48 MB against 1.17 MB.
+# of the fan (a GIF frame has 128) and is smaller: the demo's episode 0.47 MB against 1.16 MB.
 VIDEO_SUFFIXES = (".gif", ".mp4")
 _VIDEO_EXTRA = 'pip install "irpred[video]"'
 # H.264 in yuv420p needs even sides; ffmpeg's encoders work in 16-pixel macro blocks, so frames are
@@ -171,7 +171,10 @@ class EpisodeRecorder:
 
     # -- drawing
 
-    def _draw(self, ax: Any, frame: _Frame, title: str) -> None:
+    def _draw(self, ax: Any, frame: _Frame, title: str, road: bool = True) -> list[Any]:
+        """Draw ``frame`` on ``ax`` (the road and the axes' set-up too when ``road``) and return the
+        artists of the frame itself, so that a video can remove them and draw the next frame on the
+        same axes (``ax.clear()`` cost a quarter of the drawing time)."""
         # One collection per kind of line or shape, not one artist per line: a frame holds about 200
         # lines (the road, the fan of 160 candidates, the modes), and matplotlib's per-artist cost
         # (Line2D construction, data limits, clipping) made drawing 90 ms per frame
@@ -180,33 +183,42 @@ class EpisodeRecorder:
         from matplotlib.patches import Ellipse
 
         cx, cy = frame.vehicles[0, :2]
-        if self._lanes:
-            ax.add_collection(LineCollection(self._lanes, colors="0.85", linewidths=0.8, linestyles="--",
-                                             zorder=1), autolim=False)
-        if self._edges:
-            ax.add_collection(LineCollection(self._edges, colors="0.3", linewidths=1.4, zorder=1), autolim=False)
+        if road:
+            if self._lanes:
+                ax.add_collection(LineCollection(self._lanes, colors="0.85", linewidths=0.8, linestyles="--",
+                                                 zorder=1), autolim=False)
+            if self._edges:
+                ax.add_collection(LineCollection(self._edges, colors="0.3", linewidths=1.4, zorder=1),
+                                  autolim=False)
+            ax.set_aspect("equal")
+            ax.set_xticks([])
+            ax.set_yticks([])
+        added: list[Any] = []
+
+        def add(collection: Any) -> None:
+            added.append(ax.add_collection(collection, autolim=False))
+
         import matplotlib.pyplot as plt
 
         cmap = plt.get_cmap("viridis")
         if frame.fan is not None and frame.fan_cost is not None:
             unscored = frame.fan_cost == -1.0
             if np.any(unscored):
-                ax.text(0.01, 0.01, "fan: viridis by cost, red lower validity, grey not scored (cannot be chosen)",
-                        transform=ax.transAxes, fontsize=6, color="0.35", va="bottom", ha="left", zorder=7)
+                added.append(ax.text(0.01, 0.01, "fan: viridis by cost, red lower validity, grey not scored "
+                                     "(cannot be chosen)", transform=ax.transAxes, fontsize=6, color="0.35",
+                                     va="bottom", ha="left", zorder=7))
                 # not scored: drawn faint, under the scored ones
-                ax.add_collection(LineCollection(list(frame.fan[unscored]), colors=[to_rgba("0.75", 0.4)],
-                                                 linewidths=0.4, zorder=1.5), autolim=False)
+                add(LineCollection(list(frame.fan[unscored]), colors=[to_rgba("0.75", 0.4)], linewidths=0.4,
+                                   zorder=1.5))
             scored = ~unscored
             if np.any(scored):
                 costs = frame.fan_cost[scored]
                 colors = [to_rgba("tab:red", 0.35) if np.isnan(c) else to_rgba(cmap(c), 0.6) for c in costs]
-                ax.add_collection(LineCollection(list(frame.fan[scored]), colors=colors, linewidths=0.5, zorder=2),
-                                  autolim=False)
+                add(LineCollection(list(frame.fan[scored]), colors=colors, linewidths=0.5, zorder=2))
         if frame.modes:
             alphas = [0.25 + 0.6 * p for _, _, p, _ in frame.modes]
-            ax.add_collection(LineCollection([mean for mean, _, _, _ in frame.modes],
-                                             colors=[to_rgba("tab:purple", a) for a in alphas], linewidths=0.9,
-                                             zorder=3), autolim=False)
+            add(LineCollection([mean for mean, _, _, _ in frame.modes],
+                               colors=[to_rgba("tab:purple", a) for a in alphas], linewidths=0.9, zorder=3))
             ellipses = []
             for (mean, cov, _, top), alpha in zip(frame.modes, alphas, strict=True):
                 if not top:  # the ellipses of the most probable mode only, or the picture drowns
@@ -218,9 +230,9 @@ class EpisodeRecorder:
                                             angle=angle, fill=False, edgecolor=to_rgba("tab:purple", alpha),
                                             linewidth=0.6))
             if ellipses:
-                ax.add_collection(PatchCollection(ellipses, match_original=True, zorder=3), autolim=False)
+                add(PatchCollection(ellipses, match_original=True, zorder=3))
         if frame.chosen is not None:
-            ax.plot(frame.chosen[:, 0], frame.chosen[:, 1], color="tab:orange", lw=2.5, zorder=5)
+            added += ax.plot(frame.chosen[:, 0], frame.chosen[:, 1], color="tab:orange", lw=2.5, zorder=5)
         boxes, box_colors = [], []
         for i, (x, y, yaw, length, width) in enumerate(frame.vehicles):
             c, s = np.cos(yaw), np.sin(yaw)
@@ -231,14 +243,11 @@ class EpisodeRecorder:
             if frame.crashed[i]:
                 color = "tab:red"
             box_colors.append(to_rgba(color, 0.9))
-        ax.add_collection(PolyCollection(boxes, closed=True, facecolors=box_colors, edgecolors=box_colors,
-                                         zorder=6), autolim=False)
+        add(PolyCollection(boxes, closed=True, facecolors=box_colors, edgecolors=box_colors, zorder=6))
         ax.set_xlim(cx - self.view_m, cx + self.view_m)
         ax.set_ylim(cy - self.view_m, cy + self.view_m)
-        ax.set_aspect("equal")
-        ax.set_xticks([])
-        ax.set_yticks([])
         ax.set_title(f"{title}\n{frame.text}", fontsize=8)
+        return added
 
     def _rendered(self, title: str, dpi: int) -> Iterator[np.ndarray]:
         """Every frame drawn, as (H, W, 4) uint8 RGBA arrays of one size (opaque). RGBA, not RGB:
@@ -254,10 +263,13 @@ class EpisodeRecorder:
         canvas = fig.canvas
         assert isinstance(canvas, FigureCanvasAgg)  # the Agg backend, chosen above
         try:
-            for frame in self.frames:
-                ax.clear()
-                self._draw(ax, frame, title)
-                fig.tight_layout()
+            added: list[Any] = []
+            for i, frame in enumerate(self.frames):
+                for artist in added:  # the previous frame's; the road stays
+                    artist.remove()
+                added = self._draw(ax, frame, title, road=i == 0)
+                if i == 0:  # every frame's title has two lines and there are no ticks: one layout
+                    fig.tight_layout()
                 canvas.draw()
                 yield np.array(canvas.buffer_rgba())
         finally:
