@@ -651,38 +651,60 @@ fn prepare_track<L: Lanes>(
 #[inline(always)]
 fn point_bounds<L: Lanes>(points: &[PointBound], out: &mut Vec<f64>) {
     out.clear();
-    for chunk in points.chunks(4) {
-        let mut z = [0.0; 4];
-        let mut first_arg = [0.0; 4];
-        let mut density_arg = [0.0; 4];
-        let mut half_plane = [false; 4];
-        let mut both = false;
-        for (l, p) in chunk.iter().enumerate() {
-            z[l] = p.z2.sqrt();
-            half_plane[l] = p.needs_half_plane();
-            density_arg[l] = p.density_arg;
-            first_arg[l] = if half_plane[l] {
-                -0.5 * z[l] * z[l]
-            } else {
-                p.density_arg
-            };
-            both |= half_plane[l] && p.needs_density();
-        }
-        let first = L::exp4_exact(first_arg);
-        let second = if both {
-            L::exp4_exact(density_arg)
-        } else {
-            [0.0; 4]
-        };
-        for (l, p) in chunk.iter().enumerate() {
-            let value = if half_plane[l] {
-                p.value(tail_bound_from(z[l], first[l]), second[l])
-            } else {
-                p.value(1.0, first[l])
-            };
-            out.push(value);
-        }
+    let mut chunks = points.chunks_exact(4);
+    for chunk in &mut chunks {
+        let chunk: &[PointBound; 4] = chunk.try_into().expect("four points");
+        out.extend_from_slice(&point_bounds4::<L>(chunk));
     }
+    let rest = chunks.remainder();
+    if let Some(last) = rest.last() {
+        // The last partial group padded with copies of its last point (computed, not kept).
+        let mut chunk = [*last; 4];
+        chunk[..rest.len()].copy_from_slice(rest);
+        out.extend_from_slice(&point_bounds4::<L>(&chunk)[..rest.len()]);
+    }
+}
+
+/// [`point_bounds`] of four points, in fixed-size lane loops (every lane's tail bound computed,
+/// read only where the point takes it).
+#[inline(always)]
+fn point_bounds4<L: Lanes>(chunk: &[PointBound; 4]) -> [f64; 4] {
+    let mut z = [0.0; 4];
+    let mut first_arg = [0.0; 4];
+    let mut density_arg = [0.0; 4];
+    let mut half_plane = [false; 4];
+    let mut both = false;
+    for l in 0..4 {
+        let p = &chunk[l];
+        z[l] = p.z2.sqrt();
+        half_plane[l] = p.needs_half_plane();
+        density_arg[l] = p.density_arg;
+        first_arg[l] = if half_plane[l] {
+            -0.5 * z[l] * z[l]
+        } else {
+            p.density_arg
+        };
+        both |= half_plane[l] && p.needs_density();
+    }
+    let first = L::exp4_exact(first_arg);
+    let second = if both {
+        L::exp4_exact(density_arg)
+    } else {
+        [0.0; 4]
+    };
+    let mut tail = [0.0; 4];
+    for l in 0..4 {
+        tail[l] = tail_bound_from(z[l], first[l]);
+    }
+    let mut out = [0.0; 4];
+    for l in 0..4 {
+        out[l] = if half_plane[l] {
+            chunk[l].value(tail[l], second[l])
+        } else {
+            chunk[l].value(1.0, first[l])
+        };
+    }
+    out
 }
 
 /// The second half of [`mode_risk`]: the walk down one track's sorted live steps, as a state that
