@@ -604,8 +604,8 @@ fn prepare_track<L: Lanes>(
         }
     }
     // The bound inputs in a pass of their own over the kept steps, not inside the gate loop above:
-    // two tight loops ran 3-4.5 % faster than one (the same operations per step, in the same
-    // order of points, so the same bits).
+    // two tight loops ran 4-8 % faster than one on the planning cycles, 5-6 % on the workloads
+    // (session 26; the same operations per step, in the same order of points, so the same bits).
     for (prepared, &t) in buf.prepared.iter().zip(&buf.steps) {
         let a = &track[t as usize];
         let inputs = prepared.bound_inputs(fp, a);
