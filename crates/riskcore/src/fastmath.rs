@@ -2,7 +2,9 @@
 //! (the 4 corners of a rectangle, the quadrature nodes). std's versions are opaque libm calls.
 //!
 //! Entry points: [`exp`], [`exp4`], [`exp4_exact`] (four lanes, bit-identical to [`exp`]),
-//! [`sin_small`], [`erfc`], [`normal_tail4`] (four normal tails and densities at once, branch-free). Accuracy (checked in the tests against std):
+//! [`sin_small`], [`erfc`], [`normal_tail4`] (four normal tails and densities at once, branch-free),
+//! [`max_num`] and [`min_num`] (max and min of operands that are never NaN). Accuracy (checked in the
+//! tests against std):
 //! `exp` within 4e-16 relative on [-708, 0] (and 0 below -708, where std gives < 3.4e-308);
 //! `sin_small` within 2e-16 absolute on [-1.2, 1.2].
 //!
@@ -48,6 +50,21 @@ fn exp_taylor(r: f64) -> f64 {
         p = p.mul_add(r, c);
     }
     p
+}
+
+/// max(a, b) of operands that are never NaN, in one `maxsd`: [`f64::max`] must return the other
+/// operand when one is NaN, which costs a compare and a blend beside the `maxsd` on x86 (209 such
+/// pairs in the AVX2 build of the branch and bound before the gates used this). For operands that are
+/// not NaN both give the same value; of two zeros this returns `a` (`f64::max` may return either).
+#[inline(always)]
+pub fn max_num(a: f64, b: f64) -> f64 {
+    if b > a { b } else { a }
+}
+
+/// min(a, b) of operands that are never NaN, in one `minsd` (see [`max_num`]).
+#[inline(always)]
+pub fn min_num(a: f64, b: f64) -> f64 {
+    if b < a { b } else { a }
 }
 
 /// e^x for x <= 709 (exact 0 for x < -708).
@@ -420,6 +437,33 @@ pub fn erfc(x: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn max_num_and_min_num_are_std_without_nans() {
+        // Every pair of these (zeros of one sign: the gates never see a negative zero), bit for
+        // bit against f64::max / f64::min; a NaN second operand is dropped as std drops it.
+        let v = [
+            f64::NEG_INFINITY,
+            -1e300,
+            -1.5,
+            -f64::MIN_POSITIVE,
+            0.0,
+            f64::MIN_POSITIVE,
+            5e-324,
+            1.0,
+            1.0 + f64::EPSILON,
+            1e300,
+            f64::INFINITY,
+        ];
+        for &a in &v {
+            for &b in &v {
+                assert_eq!(max_num(a, b).to_bits(), a.max(b).to_bits(), "max {a} {b}");
+                assert_eq!(min_num(a, b).to_bits(), a.min(b).to_bits(), "min {a} {b}");
+            }
+            assert_eq!(max_num(a, f64::NAN).to_bits(), a.to_bits());
+            assert_eq!(min_num(a, f64::NAN).to_bits(), a.to_bits());
+        }
+    }
 
     #[test]
     fn exp4_exact_is_exp_bit_for_bit() {

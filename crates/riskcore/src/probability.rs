@@ -39,6 +39,7 @@ use crate::bvn::{
     tetrachoric_rectangles,
 };
 use crate::config::{Combine, ProbabilityMode, RiskConfig};
+use crate::fastmath::{max_num, min_num};
 
 /// The ego at one step of one candidate.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -407,16 +408,22 @@ fn fine_gate(
     // first (two products; of the points the coarse gate lets through and the fine gate gates on the
     // recorded planning cycles, they alone gate 81-98 %), then the covariance's principal axes,
     // then the centre line (a division). A kept point gets the maximum of all five, as before
-    // (max is exact, so the order does not change its bits).
-    let mut z2 =
-        separation2(dx.abs() - hl, frame.inv_ex).max(separation2(dy.abs() - hw, frame.inv_ey));
+    // (max is exact, so the order does not change its bits). The maxima are `max_num` from 0, a
+    // compare and a blend fewer each than `f64::max`: a separation is >= 0 or NaN (0 · inf for a
+    // zero variance and a gap whose square underflows, or overflowing coordinates), and
+    // `max_num(z2, NaN)` keeps z2 as `f64::max` does, so the result is the same unless all five
+    // are NaN (then 0, where it was NaN).
+    let mut z2 = max_num(
+        max_num(0.0, separation2(dx.abs() - hl, frame.inv_ex)),
+        separation2(dy.abs() - hw, frame.inv_ey),
+    );
     if z2 > gate.z2 {
         return None;
     }
     // The covariance's principal axes (world frame).
     for ((v, &inv_var), &support) in a.axes.iter().zip(&a.inv_axis_var).zip(&frame.axis_support) {
         let along_w = (v[0] * wx + v[1] * wy).abs();
-        z2 = z2.max(separation2(along_w - support, inv_var));
+        z2 = max_num(z2, separation2(along_w - support, inv_var));
     }
     if z2 > gate.z2 {
         return None;
@@ -425,7 +432,7 @@ fn fine_gate(
     let margin = dx * dx + dy * dy - hl * dx.abs() - hw * dy.abs();
     if margin > 0.0 {
         let q = ex * dx * dx + 2.0 * exy * dx * dy + ey * dy * dy;
-        z2 = z2.max(separation2(margin, reciprocal(q)));
+        z2 = max_num(z2, separation2(margin, reciprocal(q)));
     }
     if z2 > gate.z2 {
         return None;
@@ -523,7 +530,20 @@ impl QuadForm {
         // minimiser is still a point of the edge, its value above the true minimum by O(ulp²)).
         let on_x = |x: f64| self.at(x, clamp(self.slope_y * x, y0, y1));
         let on_y = |y: f64| self.at(clamp(self.slope_x * y, x0, x1), y);
-        let m = on_x(x0).min(on_x(x1)).min(on_y(y0)).min(on_y(y1)).max(0.0);
+        // `min_num` from +inf and `max_num` (a compare and a blend fewer each than `f64::min` /
+        // `max`): `min_num(m, NaN)` keeps m as `f64::min` does, so the result is the same unless all
+        // four edge values are NaN (possible only for coordinates beyond 1e150: the form's
+        // coefficients are finite by `QuadForm::new`'s conditioning rule), and that +inf becomes 0,
+        // the conservative value the NaNs gave before.
+        let mut m = f64::INFINITY;
+        for v in [on_x(x0), on_x(x1), on_y(y0), on_y(y1)] {
+            m = min_num(m, v);
+        }
+        let m = if m == f64::INFINITY {
+            0.0
+        } else {
+            max_num(m, 0.0)
+        };
         let inside = x0 <= 0.0 && 0.0 <= x1 && y0 <= 0.0 && 0.0 <= y1;
         if inside { 0.0 } else { m }
     }
@@ -670,9 +690,12 @@ impl PointBound {
         let bound = match self.choice {
             BoundChoice::HalfPlane => half_plane,
             BoundChoice::Density => density(),
-            BoundChoice::Both => half_plane.min(density()),
+            // `min_num`s (see `QuadForm::min_on`). Neither operand here is NaN for finite
+            // separations (the density bound is chosen only with a finite `density_scale`), and
+            // the cap at 1 comes first, so that a NaN bound would still give 1 as before.
+            BoundChoice::Both => min_num(half_plane, density()),
         };
-        (bound + 2.0 * SERIES_TOLERANCE).min(1.0)
+        min_num(1.0, bound + 2.0 * SERIES_TOLERANCE)
     }
 }
 
@@ -820,10 +843,12 @@ impl Prepared {
                 }
                 for i in 0..k {
                     for j in 0..k {
-                        let corner_max = q[i * n + j]
-                            .max(q[i * n + j + 1])
-                            .max(q[(i + 1) * n + j])
-                            .max(q[(i + 1) * n + j + 1]);
+                        // `max_num`, not `f64::max` (see `QuadForm::min_on`): the form's values
+                        // are finite, and a NaN could only make the test fail (proving nothing).
+                        let corner_max = max_num(
+                            max_num(q[i * n + j], q[i * n + j + 1]),
+                            max_num(q[(i + 1) * n + j], q[(i + 1) * n + j + 1]),
+                        );
                         if corner_max * (1.0 + QUAD_REL) + QUAD_ABS <= threshold {
                             return true;
                         }
