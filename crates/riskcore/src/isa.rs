@@ -29,9 +29,13 @@
 //! Where the compiler vectorises a lane loop badly, the bodies take the operation from a `Lanes`
 //! type parameter: `Portable` (the lane loops of [`crate::fastmath`]) in every build, `Avx2Lanes`
 //! (intrinsics) in the AVX2 builds only. Today that is the bound's `exp4_exact`, whose four lanes the
-//! compiler had split into 128-bit halves (session 26, benches/README.md).
+//! compiler had split into 128-bit halves (session 26, benches/README.md), and the frame and fine
+//! gates of four steps at once (`past_coarse4`: the steps of a track that pass the coarse gate, one
+//! per lane; session 27).
 
 use std::sync::OnceLock;
+
+use crate::probability::{AgentStep, EgoStep, Footprint, Gate, Prepared};
 
 /// How a build of the hot loops computes the lane operations that the compiler vectorises poorly:
 /// [`Portable`] leaves them to the compiler (every build), [`Avx2Lanes`] uses AVX2 intrinsics. The
@@ -40,6 +44,14 @@ use std::sync::OnceLock;
 pub(crate) trait Lanes {
     /// [`crate::fastmath::exp4_exact`].
     fn exp4_exact(x: [f64; 4]) -> [f64; 4];
+
+    /// [`Prepared::past_coarse`] of four (ego step, agent step) pairs.
+    fn past_coarse4(
+        ego: [&EgoStep; 4],
+        agent: [&AgentStep; 4],
+        fp: &Footprint,
+        gate: &Gate,
+    ) -> [Option<Prepared>; 4];
 }
 
 /// The portable lane code (the compiler's vectorisation).
@@ -49,6 +61,20 @@ impl Lanes for Portable {
     #[inline(always)]
     fn exp4_exact(x: [f64; 4]) -> [f64; 4] {
         crate::fastmath::exp4_exact(x)
+    }
+
+    #[inline(always)]
+    fn past_coarse4(
+        ego: [&EgoStep; 4],
+        agent: [&AgentStep; 4],
+        fp: &Footprint,
+        gate: &Gate,
+    ) -> [Option<Prepared>; 4] {
+        let mut out = [None; 4];
+        for l in 0..4 {
+            out[l] = Prepared::past_coarse(ego[l], fp, agent[l], gate);
+        }
+        out
     }
 }
 
@@ -64,6 +90,17 @@ impl Lanes for Avx2Lanes {
     fn exp4_exact(x: [f64; 4]) -> [f64; 4] {
         // SAFETY: see `Avx2Lanes`: only reached from the AVX2 + FMA builds, after the CPU check.
         unsafe { crate::fastmath::exp4_exact_avx2(x) }
+    }
+
+    #[inline(always)]
+    fn past_coarse4(
+        ego: [&EgoStep; 4],
+        agent: [&AgentStep; 4],
+        fp: &Footprint,
+        gate: &Gate,
+    ) -> [Option<Prepared>; 4] {
+        // SAFETY: as above.
+        unsafe { crate::probability::past_coarse4_avx2(ego, agent, fp, gate) }
     }
 }
 

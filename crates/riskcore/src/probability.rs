@@ -722,6 +722,17 @@ impl Prepared {
         if a.coarse_gated(ego.x, ego.y) {
             return None;
         }
+        Prepared::past_coarse(ego, fp, a, gate)
+    }
+
+    /// [`Prepared::new`] of a step the coarse gate lets through: the frame and the fine gates.
+    #[inline(always)]
+    pub(crate) fn past_coarse(
+        ego: &EgoStep,
+        fp: &Footprint,
+        a: &AgentStep,
+        gate: &Gate,
+    ) -> Option<Self> {
         let frame = EgoFrame::new(ego, fp, a);
         let mut out = Prepared {
             frame,
@@ -1048,10 +1059,255 @@ fn etp(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate, etp_gate_m: f6
     total / 3.0
 }
 
+/// [`Prepared::past_coarse`] of four steps at once in 256-bit lanes (lane l: `ego[l]` against
+/// `agent[l]`), for the AVX2 build of the branch and bound ([`crate::isa::Lanes`]): every lane runs
+/// the scalar code's operations in the same order (separate multiplies and adds, `max_num` as
+/// `vmaxpd` with the operands in `max_num`'s order, the reciprocals' and separations' selects as
+/// blends), so the same bits. The fine gate's early exits become one test of the final z² (z²
+/// only grows along the five separations, so a point is gated at some exit exactly when its final
+/// z² is past the gate), and the centre line's separation is computed for every point (it is 0
+/// where the scalar code skips it, and `max_num(z2, 0)` is z2).
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+pub(crate) unsafe fn past_coarse4_avx2(
+    ego: [&EgoStep; 4],
+    agent: [&AgentStep; 4],
+    fp: &Footprint,
+    gate: &Gate,
+) -> [Option<Prepared>; 4] {
+    use std::arch::x86_64::*;
+    // Macros, not closures, so that every intrinsic is compiled inside this AVX2 function.
+    macro_rules! lanes {
+        (|$l:ident| $e:expr) => {{
+            let f = |$l: usize| -> f64 { $e };
+            _mm256_setr_pd(f(0), f(1), f(2), f(3))
+        }};
+    }
+    let zero = _mm256_setzero_pd();
+    let one = _mm256_set1_pd(1.0);
+    let two = _mm256_set1_pd(2.0);
+    let inf = _mm256_set1_pd(f64::INFINITY);
+    let sign = _mm256_set1_pd(-0.0);
+    macro_rules! abs {
+        ($x:expr) => {
+            _mm256_andnot_pd(sign, $x)
+        };
+    }
+    macro_rules! neg {
+        ($x:expr) => {
+            _mm256_xor_pd(sign, $x)
+        };
+    }
+    macro_rules! mul {
+        ($a:expr, $b:expr $(,)?) => {
+            _mm256_mul_pd($a, $b)
+        };
+    }
+    macro_rules! add {
+        ($a:expr, $b:expr $(,)?) => {
+            _mm256_add_pd($a, $b)
+        };
+    }
+    macro_rules! sub {
+        ($a:expr, $b:expr $(,)?) => {
+            _mm256_sub_pd($a, $b)
+        };
+    }
+    // max_num(a, b) = if b > a { b } else { a }: vmaxpd(b, a) returns b where b > a, else a.
+    macro_rules! max_num4 {
+        ($a:expr, $b:expr $(,)?) => {
+            _mm256_max_pd($b, $a)
+        };
+    }
+    macro_rules! reciprocal4 {
+        ($v:expr) => {{
+            let v = $v;
+            let positive = _mm256_cmp_pd::<_CMP_GT_OQ>(v, zero);
+            _mm256_blendv_pd(inf, _mm256_div_pd(one, v), positive)
+        }};
+    }
+    macro_rules! separation2_4 {
+        ($m:expr, $inv:expr $(,)?) => {{
+            let m = $m;
+            let not_positive = _mm256_cmp_pd::<_CMP_LE_OQ>(m, zero);
+            _mm256_blendv_pd(mul!(mul!(m, m), $inv), zero, not_positive)
+        }};
+    }
+    let (hl, hw) = (
+        _mm256_set1_pd(fp.half_length),
+        _mm256_set1_pd(fp.half_width),
+    );
+    let c = lanes!(|l| ego[l].cos);
+    let s = lanes!(|l| ego[l].sin);
+    let (ex0, ey0) = (lanes!(|l| ego[l].x), lanes!(|l| ego[l].y));
+    // The frame (`EgoFrame::new`, `cov_in_ego_frame`).
+    let xx = lanes!(|l| agent[l].cov[0]);
+    let xy = lanes!(|l| agent[l].cov[1]);
+    let yy = lanes!(|l| agent[l].cov[2]);
+    let (cc, ss) = (mul!(c, c), mul!(s, s));
+    let two_cs = mul!(mul!(two, c), s);
+    let ex = add!(add!(mul!(cc, xx), mul!(two_cs, xy)), mul!(ss, yy));
+    let ey = add!(sub!(mul!(ss, xx), mul!(two_cs, xy)), mul!(cc, yy));
+    let exy = add!(mul!(mul!(c, s), sub!(yy, xx)), mul!(sub!(cc, ss), xy));
+    let inv_ex = reciprocal4!(ex);
+    let inv_ey = reciprocal4!(ey);
+    let mut axis = [[zero; 2]; 2];
+    let mut inv_axis_var = [zero; 2];
+    let mut support = [zero; 2];
+    for k in 0..2 {
+        let v0 = lanes!(|l| agent[l].axes[k][0]);
+        let v1 = lanes!(|l| agent[l].axes[k][1]);
+        support[k] = add!(
+            mul!(hl, abs!(add!(mul!(v0, c), mul!(v1, s)))),
+            mul!(hw, abs!(add!(mul!(neg!(v0), s), mul!(v1, c)))),
+        );
+        axis[k] = [v0, v1];
+        inv_axis_var[k] = lanes!(|l| agent[l].inv_axis_var[k]);
+    }
+    let gate_z2 = _mm256_set1_pd(gate.z2);
+    let mut dx_out = [[0.0f64; 4]; 3];
+    let mut dy_out = [[0.0f64; 4]; 3];
+    let mut z2_out = [[0.0f64; 4]; 3];
+    let mut gated = [0i32; 3];
+    for p in 0..3 {
+        let wx = sub!(lanes!(|l| agent[l].points[p][0]), ex0);
+        let wy = sub!(lanes!(|l| agent[l].points[p][1]), ey0);
+        let dx = add!(mul!(c, wx), mul!(s, wy));
+        let dy = add!(mul!(neg!(s), wx), mul!(c, wy));
+        let mut z2 = max_num4!(
+            max_num4!(zero, separation2_4!(sub!(abs!(dx), hl), inv_ex)),
+            separation2_4!(sub!(abs!(dy), hw), inv_ey),
+        );
+        for k in 0..2 {
+            let along = abs!(add!(mul!(axis[k][0], wx), mul!(axis[k][1], wy)));
+            z2 = max_num4!(z2, separation2_4!(sub!(along, support[k]), inv_axis_var[k]));
+        }
+        let margin = sub!(
+            sub!(add!(mul!(dx, dx), mul!(dy, dy)), mul!(hl, abs!(dx))),
+            mul!(hw, abs!(dy)),
+        );
+        let q = add!(
+            add!(mul!(mul!(ex, dx), dx), mul!(mul!(mul!(two, exy), dx), dy)),
+            mul!(mul!(ey, dy), dy),
+        );
+        z2 = max_num4!(z2, separation2_4!(margin, reciprocal4!(q)));
+        gated[p] = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(z2, gate_z2));
+        // SAFETY: each destination is four f64s; the unaligned stores write only them.
+        unsafe {
+            _mm256_storeu_pd(dx_out[p].as_mut_ptr(), dx);
+            _mm256_storeu_pd(dy_out[p].as_mut_ptr(), dy);
+            _mm256_storeu_pd(z2_out[p].as_mut_ptr(), z2);
+        }
+    }
+    let mut f = [[0.0f64; 4]; 7];
+    for (o, v) in f
+        .iter_mut()
+        .zip([ex, ey, exy, inv_ex, inv_ey, support[0], support[1]])
+    {
+        // SAFETY: as above.
+        unsafe { _mm256_storeu_pd(o.as_mut_ptr(), v) };
+    }
+    let mut out = [None; 4];
+    for (l, o) in out.iter_mut().enumerate() {
+        let mut prepared = Prepared {
+            frame: EgoFrame {
+                cov: (f[0][l], f[1][l], f[2][l]),
+                inv_ex: f[3][l],
+                inv_ey: f[4][l],
+                axis_support: [f[5][l], f[6][l]],
+            },
+            ..Prepared::default()
+        };
+        for p in 0..3 {
+            if gated[p] & (1 << l) == 0 {
+                prepared.offsets[prepared.kept] = [dx_out[p][l], dy_out[p][l]];
+                prepared.z2[prepared.kept] = z2_out[p][l];
+                prepared.kept += 1;
+            }
+        }
+        if prepared.kept > 0 {
+            *o = Some(prepared);
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::test_support::Xorshift;
+
+    /// Every field of a [`Prepared`] as bits, for bit-for-bit comparisons.
+    fn prepared_bits(p: &Option<Prepared>) -> Option<Vec<u64>> {
+        p.as_ref().map(|p| {
+            let f = &p.frame;
+            let mut v = vec![f.cov.0, f.cov.1, f.cov.2, f.inv_ex, f.inv_ey];
+            v.extend(f.axis_support);
+            v.extend(p.offsets.iter().flatten());
+            v.extend(p.z2);
+            let mut bits: Vec<u64> = v.iter().map(|x| x.to_bits()).collect();
+            bits.push(p.kept as u64);
+            bits
+        })
+    }
+
+    #[test]
+    fn four_step_gates_are_the_one_step_gates_bit_for_bit() {
+        // Random agent steps near, beside and far from the ego, wide, thin, tilted, singular and
+        // zero covariances, four at a time through the lane version of the frame and the fine gates
+        // (`Lanes::past_coarse4`: the portable one and, where the CPU has it, the AVX2 one) against
+        // `Prepared::past_coarse` one at a time.
+        type Four = fn([&EgoStep; 4], [&AgentStep; 4], &Footprint, &Gate) -> [Option<Prepared>; 4];
+        let mut versions: Vec<(&str, Four)> =
+            vec![("portable", crate::isa::Portable::past_coarse4)];
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU has AVX2 and FMA.
+            versions.push(("avx2", |e, a, fp, g| unsafe {
+                past_coarse4_avx2(e, a, fp, g)
+            }));
+        }
+        use crate::isa::Lanes;
+        let mut rng = Xorshift(29);
+        let gate = Gate::new(&RiskConfig::default());
+        let fp = Footprint::new(4.5, 1.8, ProbabilityMode::Paper);
+        let mut pairs = Vec::new();
+        for i in 0..40_000 {
+            let (ego, a) = crate::test_support::random_step_pair(&mut rng, i, &fp, &gate);
+            if !a.coarse_gated(ego.x, ego.y) {
+                pairs.push((ego, a));
+            }
+        }
+        assert!(
+            pairs.len() > 8_000,
+            "{} pairs past the coarse gate",
+            pairs.len()
+        );
+        let mut kept = [0usize; 2];
+        for (name, four) in versions {
+            for chunk in pairs.chunks_exact(4) {
+                let e = [&chunk[0].0, &chunk[1].0, &chunk[2].0, &chunk[3].0];
+                let a = [&chunk[0].1, &chunk[1].1, &chunk[2].1, &chunk[3].1];
+                let got = four(e, a, &fp, &gate);
+                for l in 0..4 {
+                    let want = Prepared::past_coarse(e[l], &fp, a[l], &gate);
+                    assert_eq!(
+                        prepared_bits(&got[l]),
+                        prepared_bits(&want),
+                        "{name}, lane {l}"
+                    );
+                    kept[want.is_some() as usize] += 1;
+                }
+            }
+        }
+        // both outcomes are exercised
+        assert!(kept[0] > 1_000 && kept[1] > 1_000, "{kept:?}");
+    }
 
     #[test]
     fn lane_bounds_are_the_one_point_bounds_bit_for_bit() {

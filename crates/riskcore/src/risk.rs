@@ -566,6 +566,10 @@ fn mode_risk<L: Lanes>(
 /// The first half of [`mode_risk`]: the live steps of the (j, m) track against one candidate (its
 /// `ego` steps and their block boxes `ego_blocks`), prepared, bounded and sorted into `buf`.
 ///
+/// The steps the coarse gate lets through go through the frame and the fine gates four at a time, one
+/// per vector lane (`Lanes::past_coarse4`; the last one to three one by one): the same operations
+/// per step as [`Prepared::new`], so the same bits.
+///
 /// The cheap bound runs over the whole track's kept points at once ([`point_bounds`]): one step has
 /// 1-3 of them (2.4-2.8 on average on the benchmark workloads), so four-lane loops over one step's
 /// points leave a third of their lanes idle and computed both exponentials of every point where
@@ -589,16 +593,40 @@ fn prepare_track<L: Lanes>(
     buf.prepared.clear();
     buf.steps.clear();
     buf.points.clear();
+    // The steps past the coarse gate, four at a time through the frame and the fine gates.
+    let mut pending = [0usize; 4];
+    let mut n = 0;
     for (b, (eb, rb)) in ego_blocks.iter().zip(reach).enumerate() {
         if disjoint(eb, rb) {
             continue; // every step of the block is coarse-gated (ub = 0)
         }
         let steps = b * BLOCK_STEPS..((b + 1) * BLOCK_STEPS).min(ego.len());
         for t in steps {
-            let (e, a) = (&ego[t], &track[t]);
-            let Some(prepared) = Prepared::new(e, fp, a, &table.gate) else {
+            if track[t].coarse_gated(ego[t].x, ego[t].y) {
                 continue;
-            };
+            }
+            pending[n] = t;
+            n += 1;
+            if n == 4 {
+                let [t0, t1, t2, t3] = pending;
+                let four = L::past_coarse4(
+                    [&ego[t0], &ego[t1], &ego[t2], &ego[t3]],
+                    [&track[t0], &track[t1], &track[t2], &track[t3]],
+                    fp,
+                    &table.gate,
+                );
+                for (prepared, &t) in four.into_iter().zip(&pending) {
+                    if let Some(prepared) = prepared {
+                        buf.prepared.push(prepared);
+                        buf.steps.push(t as u32);
+                    }
+                }
+                n = 0;
+            }
+        }
+    }
+    for &t in &pending[..n] {
+        if let Some(prepared) = Prepared::past_coarse(&ego[t], fp, &track[t], &table.gate) {
             buf.prepared.push(prepared);
             buf.steps.push(t as u32);
         }
@@ -1273,7 +1301,6 @@ mod tests {
         // zero covariances: the track-wide four-lane bounds (`point_bounds`, both exponentials only
         // where read) against `Prepared::bound` one step at a time.
         let mut rng = Xorshift(7);
-        let mut next = || 2.0 * rng.uniform() - 1.0;
         for combine in [Combine::Mean, Combine::Sum] {
             let config = RiskConfig {
                 combine,
@@ -1284,35 +1311,7 @@ mod tests {
             let mut steps = Vec::new();
             let mut prepared = Vec::new();
             for i in 0..20_000 {
-                let ego = EgoStep::new(
-                    5.0 * next(),
-                    5.0 * next(),
-                    3.2 * next(),
-                    10.0 * next().abs(),
-                );
-                let (sx, sy) = (3.0 * next().abs(), 3.0 * next().abs());
-                let rho = match i % 4 {
-                    0 => 0.0,
-                    1 => 0.999_999_9 * next().signum(),
-                    _ => next(),
-                };
-                let cov = if i % 50 == 0 {
-                    [[0.0, 0.0], [0.0, 0.0]]
-                } else {
-                    [[sx * sx, rho * sx * sy], [rho * sx * sy, sy * sy]]
-                };
-                let spread = [2.0, 8.0, 30.0][i % 3];
-                let a = AgentStep::new(
-                    [spread * next(), spread * next()],
-                    3.2 * next(),
-                    10.0 * next().abs(),
-                    cov,
-                    4.0 + next().abs(),
-                    0.01,
-                    &fp,
-                    &gate,
-                    None,
-                );
+                let (ego, a) = crate::test_support::random_step_pair(&mut rng, i, &fp, &gate);
                 if let Some(p) = Prepared::new(&ego, &fp, &a, &gate) {
                     steps.push(a);
                     prepared.push(p);
