@@ -45,13 +45,16 @@ pub(crate) trait Lanes {
     /// [`crate::fastmath::exp4_exact`].
     fn exp4_exact(x: [f64; 4]) -> [f64; 4];
 
-    /// [`Prepared::past_coarse`] of four (ego step, agent step) pairs.
+    /// [`Prepared::past_coarse`] of four (ego step, agent step) pairs, the steps `t`: each one that
+    /// keeps a point pushed onto `prepared`, its step onto `steps`, in lane order.
     fn past_coarse4(
         ego: [&EgoStep; 4],
         agent: [&AgentStep; 4],
+        t: [u32; 4],
         fp: &Footprint,
         gate: &Gate,
-    ) -> [Option<Prepared>; 4];
+        out: (&mut Vec<Prepared>, &mut Vec<u32>),
+    );
 }
 
 /// The portable lane code (the compiler's vectorisation).
@@ -67,14 +70,17 @@ impl Lanes for Portable {
     fn past_coarse4(
         ego: [&EgoStep; 4],
         agent: [&AgentStep; 4],
+        t: [u32; 4],
         fp: &Footprint,
         gate: &Gate,
-    ) -> [Option<Prepared>; 4] {
-        let mut out = [None; 4];
+        (prepared, steps): (&mut Vec<Prepared>, &mut Vec<u32>),
+    ) {
         for l in 0..4 {
-            out[l] = Prepared::past_coarse(ego[l], fp, agent[l], gate);
+            if let Some(p) = Prepared::past_coarse(ego[l], fp, agent[l], gate) {
+                prepared.push(p);
+                steps.push(t[l]);
+            }
         }
-        out
     }
 }
 
@@ -96,11 +102,13 @@ impl Lanes for Avx2Lanes {
     fn past_coarse4(
         ego: [&EgoStep; 4],
         agent: [&AgentStep; 4],
+        t: [u32; 4],
         fp: &Footprint,
         gate: &Gate,
-    ) -> [Option<Prepared>; 4] {
+        out: (&mut Vec<Prepared>, &mut Vec<u32>),
+    ) {
         // SAFETY: as above.
-        unsafe { crate::probability::past_coarse4_avx2(ego, agent, fp, gate) }
+        unsafe { crate::probability::past_coarse4_avx2(ego, agent, t, fp, gate, out) }
     }
 }
 

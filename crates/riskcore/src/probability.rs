@@ -1066,7 +1066,10 @@ fn etp(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate, etp_gate_m: f6
 /// blends), so the same bits. The fine gate's early exits become one test of the final z² (z²
 /// only grows along the five separations, so a point is gated at some exit exactly when its final
 /// z² is past the gate), and the centre line's separation is computed for every point (it is 0
-/// where the scalar code skips it, and `max_num(z2, 0)` is z2).
+/// where the scalar code skips it, and `max_num(z2, 0)` is z2). Each step that keeps a point is
+/// pushed onto `prepared_out`, its index from `t` onto `steps_out`, in lane order: LLVM keeps this
+/// function out of line, and returning the four `Option<Prepared>`s (576 bytes) cost 1-4 % of a
+/// call (benches/README "Session 27"; forcing it inline was slower still).
 ///
 /// # Safety
 /// The CPU must have AVX2 and FMA.
@@ -1076,9 +1079,11 @@ fn etp(ego: &EgoStep, fp: &Footprint, a: &AgentStep, gate: &Gate, etp_gate_m: f6
 pub(crate) unsafe fn past_coarse4_avx2(
     ego: [&EgoStep; 4],
     agent: [&AgentStep; 4],
+    t: [u32; 4],
     fp: &Footprint,
     gate: &Gate,
-) -> [Option<Prepared>; 4] {
+    (prepared_out, steps_out): (&mut Vec<Prepared>, &mut Vec<u32>),
+) {
     use std::arch::x86_64::*;
     // Macros, not closures, so that every intrinsic is compiled inside this AVX2 function.
     macro_rules! lanes {
@@ -1211,8 +1216,7 @@ pub(crate) unsafe fn past_coarse4_avx2(
         // SAFETY: as above.
         unsafe { _mm256_storeu_pd(o.as_mut_ptr(), v) };
     }
-    let mut out = [None; 4];
-    for (l, o) in out.iter_mut().enumerate() {
+    for l in 0..4 {
         let mut prepared = Prepared {
             frame: EgoFrame {
                 cov: (f[0][l], f[1][l], f[2][l]),
@@ -1230,10 +1234,10 @@ pub(crate) unsafe fn past_coarse4_avx2(
             }
         }
         if prepared.kept > 0 {
-            *o = Some(prepared);
+            prepared_out.push(prepared);
+            steps_out.push(t[l]);
         }
     }
-    out
 }
 
 #[cfg(test)]
@@ -1261,15 +1265,22 @@ mod tests {
         // zero covariances, four at a time through the lane version of the frame and the fine gates
         // (`Lanes::past_coarse4`: the portable one and, where the CPU has it, the AVX2 one) against
         // `Prepared::past_coarse` one at a time.
-        type Four = fn([&EgoStep; 4], [&AgentStep; 4], &Footprint, &Gate) -> [Option<Prepared>; 4];
+        type Four = fn(
+            [&EgoStep; 4],
+            [&AgentStep; 4],
+            [u32; 4],
+            &Footprint,
+            &Gate,
+            (&mut Vec<Prepared>, &mut Vec<u32>),
+        );
         let mut versions: Vec<(&str, Four)> =
             vec![("portable", crate::isa::Portable::past_coarse4)];
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             // SAFETY: the CPU has AVX2 and FMA.
-            versions.push(("avx2", |e, a, fp, g| unsafe {
-                past_coarse4_avx2(e, a, fp, g)
+            versions.push(("avx2", |e, a, t, fp, g, out| unsafe {
+                past_coarse4_avx2(e, a, t, fp, g, out)
             }));
         }
         use crate::isa::Lanes;
@@ -1290,19 +1301,25 @@ mod tests {
         );
         let mut kept = [0usize; 2];
         for (name, four) in versions {
-            for chunk in pairs.chunks_exact(4) {
+            let (mut got, mut got_steps) = (Vec::new(), Vec::new());
+            let (mut want, mut want_steps) = (Vec::new(), Vec::new());
+            for (c, chunk) in pairs.chunks_exact(4).enumerate() {
                 let e = [&chunk[0].0, &chunk[1].0, &chunk[2].0, &chunk[3].0];
                 let a = [&chunk[0].1, &chunk[1].1, &chunk[2].1, &chunk[3].1];
-                let got = four(e, a, &fp, &gate);
+                let t = [0, 1, 2, 3].map(|l| (4 * c + l) as u32);
+                four(e, a, t, &fp, &gate, (&mut got, &mut got_steps));
                 for l in 0..4 {
-                    let want = Prepared::past_coarse(e[l], &fp, a[l], &gate);
-                    assert_eq!(
-                        prepared_bits(&got[l]),
-                        prepared_bits(&want),
-                        "{name}, lane {l}"
-                    );
-                    kept[want.is_some() as usize] += 1;
+                    let one = Prepared::past_coarse(e[l], &fp, a[l], &gate);
+                    kept[one.is_some() as usize] += 1;
+                    if let Some(p) = one {
+                        want.push(p);
+                        want_steps.push(t[l]);
+                    }
                 }
+            }
+            assert_eq!(got_steps, want_steps, "{name}: the kept steps");
+            for (g, w) in got.iter().zip(&want) {
+                assert_eq!(prepared_bits(&Some(*g)), prepared_bits(&Some(*w)), "{name}");
             }
         }
         // both outcomes are exercised

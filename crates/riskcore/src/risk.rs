@@ -609,18 +609,14 @@ fn prepare_track<L: Lanes>(
             n += 1;
             if n == 4 {
                 let [t0, t1, t2, t3] = pending;
-                let four = L::past_coarse4(
+                L::past_coarse4(
                     [&ego[t0], &ego[t1], &ego[t2], &ego[t3]],
                     [&track[t0], &track[t1], &track[t2], &track[t3]],
+                    [t0 as u32, t1 as u32, t2 as u32, t3 as u32],
                     fp,
                     &table.gate,
+                    (&mut buf.prepared, &mut buf.steps),
                 );
-                for (prepared, &t) in four.into_iter().zip(&pending) {
-                    if let Some(prepared) = prepared {
-                        buf.prepared.push(prepared);
-                        buf.steps.push(t as u32);
-                    }
-                }
                 n = 0;
             }
         }
