@@ -86,7 +86,9 @@ impl Lanes for Portable {
 
 /// AVX2 intrinsics. Only the `#[target_feature(enable = "avx2,fma")]` builds of [`crate::risk`]
 /// instantiate code with it, and they run only on CPUs that have both features ([`Isa::available`]);
-/// its functions are `#[inline(always)]`, so their intrinsics are compiled inside those builds.
+/// its methods are `#[inline(always)]` and call `#[target_feature(enable = "avx2,fma")]` kernels,
+/// which LLVM inlines into those builds (`exp4_exact_avx2`) or keeps as an AVX2 function of their
+/// own (`past_coarse4_avx2`, measured faster out of line).
 #[cfg(target_arch = "x86_64")]
 pub(crate) struct Avx2Lanes;
 
