@@ -539,13 +539,15 @@ impl QuadForm {
         for v in [on_x(x0), on_x(x1), on_y(y0), on_y(y1)] {
             m = min_num(m, v);
         }
-        let m = if m == f64::INFINITY {
+        // `&` and `|` on the comparisons, not `&&` / `||`, which may compile to a branch per
+        // comparison: whether a rectangle holds the origin depends on the data (a line profile of
+        // session 28 had 6 % of the prepare stage's samples on the short-circuit form).
+        let inside = (x0 <= 0.0) & (0.0 <= x1) & (y0 <= 0.0) & (0.0 <= y1);
+        if inside | (m == f64::INFINITY) {
             0.0
         } else {
             max_num(m, 0.0)
-        };
-        let inside = x0 <= 0.0 && 0.0 <= x1 && y0 <= 0.0 && 0.0 <= y1;
-        if inside { 0.0 } else { m }
+        }
     }
 
     /// [`QuadForm::min_on`] of four rectangles (the bound's points in vector lanes).
@@ -1174,9 +1176,10 @@ pub(crate) unsafe fn past_coarse4_avx2(
         inv_axis_var[k] = lanes!(|l| agent[l].inv_axis_var[k]);
     }
     let gate_z2 = _mm256_set1_pd(gate.z2);
-    let mut dx_out = [[0.0f64; 4]; 3];
-    let mut dy_out = [[0.0f64; 4]; 3];
-    let mut z2_out = [[0.0f64; 4]; 3];
+    // Row 3 stays zero: the value of a `Prepared`'s unused point slots (see the scatter below).
+    let mut dx_out = [[0.0f64; 4]; 4];
+    let mut dy_out = [[0.0f64; 4]; 4];
+    let mut z2_out = [[0.0f64; 4]; 4];
     let mut gated = [0i32; 3];
     for p in 0..3 {
         let wx = sub!(lanes!(|l| agent[l].points[p][0]), ex0);
@@ -1216,27 +1219,42 @@ pub(crate) unsafe fn past_coarse4_avx2(
         // SAFETY: as above.
         unsafe { _mm256_storeu_pd(o.as_mut_ptr(), v) };
     }
+    // The kept points of a lane, in order, from its 3-bit mask (bit p: point p kept); the unused
+    // slots read row 3 (zeros), as `Prepared::default()` leaves them. A table instead of writes at
+    // a running index into a `Prepared` that is then copied into the vector (a line profile of
+    // session 28 had 9 % of the prepare stage's samples at that push; likely the copy's wide loads
+    // waiting on the narrow stores just made).
+    const COMPACT: [([usize; 3], usize); 8] = [
+        ([3, 3, 3], 0),
+        ([0, 3, 3], 1),
+        ([1, 3, 3], 1),
+        ([0, 1, 3], 2),
+        ([2, 3, 3], 1),
+        ([0, 2, 3], 2),
+        ([1, 2, 3], 2),
+        ([0, 1, 2], 3),
+    ];
     for l in 0..4 {
-        let mut prepared = Prepared {
+        let mut mask = 0;
+        for (p, g) in gated.iter().enumerate() {
+            mask |= (((g >> l) & 1) ^ 1) << p;
+        }
+        let (idx, kept) = COMPACT[mask as usize];
+        if kept == 0 {
+            continue;
+        }
+        prepared_out.push(Prepared {
             frame: EgoFrame {
                 cov: (f[0][l], f[1][l], f[2][l]),
                 inv_ex: f[3][l],
                 inv_ey: f[4][l],
                 axis_support: [f[5][l], f[6][l]],
             },
-            ..Prepared::default()
-        };
-        for p in 0..3 {
-            if gated[p] & (1 << l) == 0 {
-                prepared.offsets[prepared.kept] = [dx_out[p][l], dy_out[p][l]];
-                prepared.z2[prepared.kept] = z2_out[p][l];
-                prepared.kept += 1;
-            }
-        }
-        if prepared.kept > 0 {
-            prepared_out.push(prepared);
-            steps_out.push(t[l]);
-        }
+            offsets: idx.map(|i| [dx_out[i][l], dy_out[i][l]]),
+            z2: idx.map(|i| z2_out[i][l]),
+            kept,
+        });
+        steps_out.push(t[l]);
     }
 }
 
