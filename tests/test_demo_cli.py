@@ -33,6 +33,25 @@ def test_demo_bad_config_exits_2(tmp_path: Path, content: str | None, capsys: py
     assert "irpred demo: error:" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(("argv", "named"), [
+    (["--static", "--seed", "3"], "--seed has no effect with --static"),
+    (["--static", "--compile-predictor", "--no-video"], "--no-video, --compile-predictor have no effect with --static"),
+    (["--top", "3", "--max-duration", "0.1"], "--top has no effect with the closed loop"),
+])
+def test_demo_refuses_the_other_modes_options(tmp_path: Path, argv: list[str], named: str,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    # Refused before any work: nothing is written, no episode is driven.
+    assert main(["demo", *argv]) == 2
+    assert f"irpred demo: error: {named}" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
+
+def test_demo_accepts_an_option_of_the_other_mode_at_its_default(tmp_path: Path) -> None:
+    # A value equal to the default changes nothing either way, so it is not refused (a wrapper script
+    # may pass it to both modes).
+    assert main(["demo", "--static", "--seed", "7", "--out", str(tmp_path / "d.png"), "--top", "1"]) == 0
+
+
 def test_help_and_version_exit_0(capsys: pytest.CaptureFixture[str]) -> None:
     for argv in (["--help"], ["--version"], ["demo", "--help"]):
         with pytest.raises(SystemExit) as info:

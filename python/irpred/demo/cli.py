@@ -229,7 +229,30 @@ def run_closed_loop(args: argparse.Namespace) -> int:
     return 0
 
 
+# The options that only one of the two modes reads (dest -> flag): given to the other mode they would
+# be ignored without a word, so they are refused instead (exit code 2).
+CLOSED_LOOP_ONLY = {"out_dir": "--out-dir", "seed": "--seed", "checkpoint": "--checkpoint", "lattice": "--lattice",
+                    "max_duration": "--max-duration", "every": "--every", "video_format": "--video-format",
+                    "no_video": "--no-video", "compile_predictor": "--compile-predictor"}
+STATIC_ONLY = {"out": "--out", "top": "--top"}
+# Their parser defaults, filled in by `register` (a value other than the default means the option was given).
+_DEFAULTS: dict[str, Any] = {}
+
+
+def check_mode_options(args: argparse.Namespace) -> None:
+    """Raise :class:`irpred.cli.UsageError` naming the options of the other mode that ``args`` sets
+    (to a value other than their default): ``--static`` reads none of the closed loop's, the closed
+    loop neither ``--out`` nor ``--top``."""
+    from irpred.cli import UsageError
+
+    other, mode = (CLOSED_LOOP_ONLY, "--static") if args.static else (STATIC_ONLY, "the closed loop (without --static)")
+    given = [flag for dest, flag in other.items() if dest in _DEFAULTS and getattr(args, dest) != _DEFAULTS[dest]]
+    if given:
+        raise UsageError(f"{', '.join(given)} {'has' if len(given) == 1 else 'have'} no effect with {mode}")
+
+
 def run(args: argparse.Namespace) -> int:
+    check_mode_options(args)
     if not args.static:
         return run_closed_loop(args)
     return run_static(args)
@@ -268,7 +291,8 @@ def register(subparsers: Any) -> None:
         description="Drive one highway-env intersection episode with the irpred-risk planner (IR-Pred "
                     "predictions, Rust risk core, 10 Hz), print the cycles, write out/demo.gif (or .mp4) and "
                     "out/demo.png. "
-                    "With --static: score the built-in junction scene (225 candidates x 8 agents) once.",
+                    "With --static: score the built-in junction scene (225 candidates x 8 agents) once. "
+                    "An option marked 'closed loop:' or '--static:' is refused (exit code 2) in the other mode.",
     )
     p.add_argument("--static", action="store_true", help="score the built-in junction scene instead of driving")
     p.add_argument("--out-dir", type=Path, default=Path("out"), help="closed loop: where the video and demo.png go "
@@ -295,3 +319,4 @@ def register(subparsers: Any) -> None:
                    help="closed loop: run IR-Pred's forward through torch.compile (20-70 s of compiling first, "
                         "then faster cycles; not bit for bit the eager episode)")
     p.set_defaults(func=run)
+    _DEFAULTS.update({dest: p.get_default(dest) for dest in (*CLOSED_LOOP_ONLY, *STATIC_ONLY)})
