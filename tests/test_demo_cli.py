@@ -39,8 +39,11 @@ def test_demo_bad_config_exits_2(tmp_path: Path, content: str | None, capsys: py
     (["--top", "3", "--max-duration", "0.1"], "--top has no effect with the closed loop"),
 ])
 def test_demo_refuses_the_other_modes_options(tmp_path: Path, argv: list[str], named: str,
-                                              capsys: pytest.CaptureFixture[str]) -> None:
-    # Refused before any work: nothing is written, no episode is driven.
+                                              capsys: pytest.CaptureFixture[str],
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    # Refused before any work: nothing is written (the default outputs, out/..., would land in
+    # tmp_path), no episode is driven.
+    monkeypatch.chdir(tmp_path)
     assert main(["demo", *argv]) == 2
     assert f"irpred demo: error: {named}" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
