@@ -607,9 +607,13 @@ pub fn tetrachoric_batch(elements: &[SeriesElement; SERIES_LANES]) -> [[f64; 3];
         }
         rho[l] = e.rho;
     }
+    // Rectangles no lane uses are skipped altogether: their slots' tails (40 sigma out, clamped
+    // at e^-708) could not raise any lane's `scale` (see `tetrachoric_rectangles`), and their
+    // results are zeroed below.
+    let used = elements.iter().map(|e| e.n.min(3)).max().unwrap_or(0);
     let mut q = [[0.0; L]; 12];
     let mut g = [[0.0; L]; 12];
-    for i in 0..12 {
+    for i in 0..4 * used {
         (q[i], g[i]) = crate::fastmath::normal_tail_lanes(x[i]);
     }
     let mut ar = [0.0; L];
@@ -618,7 +622,7 @@ pub fn tetrachoric_batch(elements: &[SeriesElement; SERIES_LANES]) -> [[f64; 3];
     }
     let mut base = [[0.0; L]; 3];
     let mut scale = [0.0f64; L];
-    for r in 0..3 {
+    for r in 0..used {
         let i = 4 * r;
         for l in 0..L {
             base[r][l] = interval_from_tails(x[i][l], x[i + 1][l], q[i][l], q[i + 1][l])
@@ -628,14 +632,55 @@ pub fn tetrachoric_batch(elements: &[SeriesElement; SERIES_LANES]) -> [[f64; 3];
             scale[l] = scale[l].max(CRAMER_K * CRAMER_K * e1 * e2 / (2.0 * PI * (1.0 - ar[l])));
         }
     }
-    let mut sum = [[0.0; L]; 3];
     let mut active = [false; L];
     for l in 0..L {
         active[l] = ar[l] >= RHO_ZERO && elements[l].n > 0;
     }
+    // The terms over the used rectangles only, each count its own compiled loop (fixed sizes keep
+    // the recurrences in registers).
+    let sum = match used {
+        1 => series_sums::<1>(&x, g, &rho, &ar, &scale, active),
+        2 => series_sums::<2>(&x, g, &rho, &ar, &scale, active),
+        3 => series_sums::<3>(&x, g, &rho, &ar, &scale, active),
+        _ => [[0.0; L]; 3],
+    };
+    // The results in lanes first (full-width divisions), then transposed with the unused slots
+    // zeroed by a select: finishing element by element over its `n` rectangles compiled to two
+    // gathers per element.
+    let mut p = [[0.0; L]; 3];
+    for r in 0..3 {
+        for l in 0..L {
+            p[r][l] = (base[r][l] + sum[r][l] / (2.0 * PI)).clamp(0.0, 1.0);
+        }
+    }
+    let mut out = [[0.0; 3]; L];
+    for (l, e) in elements.iter().enumerate() {
+        let n = e.n.min(3);
+        for r in 0..3 {
+            out[l][r] = if r < n { p[r][l] } else { 0.0 };
+        }
+    }
+    out
+}
+
+/// The correlation terms of [`tetrachoric_batch`] for its first `R` rectangles (slots 0..4R of `x`
+/// and `g`, the tails' e^(-x²/2)): each lane adds terms while its proven rest exceeds
+/// [`SERIES_TOLERANCE`], with the one-element code's operations in its order.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // lane-indexed loops are what the vectoriser packs
+fn series_sums<const R: usize>(
+    x: &[[f64; SERIES_LANES]; 12],
+    mut g: [[f64; SERIES_LANES]; 12],
+    rho: &[f64; SERIES_LANES],
+    ar: &[f64; SERIES_LANES],
+    scale: &[f64; SERIES_LANES],
+    mut active: [bool; SERIES_LANES],
+) -> [[f64; SERIES_LANES]; 3] {
+    const L: usize = SERIES_LANES;
+    let mut sum = [[0.0; L]; 3];
     let mut g_prev = [[0.0; L]; 12];
     let mut coef = [1.0; L];
-    let mut arn1 = ar;
+    let mut arn1 = *ar;
     let mut k = 0usize;
     loop {
         let kp1 = (k + 1) as f64;
@@ -649,7 +694,7 @@ pub fn tetrachoric_batch(elements: &[SeriesElement; SERIES_LANES]) -> [[f64; 3];
         }
         if k > 0 {
             let km1 = (k - 1) as f64;
-            for i in 0..12 {
+            for i in 0..4 * R {
                 for l in 0..L {
                     let next = x[i][l] * g[i][l] - km1 * g_prev[i][l];
                     g_prev[i][l] = g[i][l];
@@ -662,7 +707,7 @@ pub fn tetrachoric_batch(elements: &[SeriesElement; SERIES_LANES]) -> [[f64; 3];
         for l in 0..L {
             coef[l] *= rho[l] / kf;
         }
-        for r in 0..3 {
+        for r in 0..R {
             let i = 4 * r;
             for l in 0..L {
                 let term = coef[l] * (g[i][l] - g[i + 1][l]) * (g[i + 2][l] - g[i + 3][l]);
@@ -674,13 +719,7 @@ pub fn tetrachoric_batch(elements: &[SeriesElement; SERIES_LANES]) -> [[f64; 3];
             arn1[l] *= ar[l];
         }
     }
-    let mut out = [[0.0; 3]; L];
-    for (l, e) in elements.iter().enumerate() {
-        for r in 0..e.n.min(3) {
-            out[l][r] = (base[r][l] + sum[r][l] / (2.0 * PI)).clamp(0.0, 1.0);
-        }
-    }
-    out
+    sum
 }
 
 /// [`tetrachoric_batch`] compiled for AVX-512 (eight lanes per register), for callers compiled for a
@@ -1013,11 +1052,14 @@ mod tests {
     fn series_batch_is_the_one_element_series_bit_for_bit() {
         // Lanes with different rho (some below RHO_ZERO, so no terms), 1 to 3 rectangles, empty
         // lanes, and rectangles near and far, so that lanes stop after different numbers of terms.
+        // Batches whose lanes use at most 1, 2 or 3 rectangles (the kernel skips the slots no lane
+        // uses), and some with empty lanes only.
         let mut rng = Xorshift(0x51ed_2701_f00d_beef);
-        for round in 0..4_000 {
+        for round in 0..6_000 {
+            let most = round % 4; // the batch's largest rectangle count
             let mut batch = [SeriesElement::default(); SERIES_LANES];
             for (l, e) in batch.iter_mut().enumerate() {
-                let n = (round + l) % 4; // 0 = an empty lane
+                let n = (round + l) % (most + 1); // 0 = an empty lane
                 let rho = match (round + 3 * l) % 5 {
                     0 => 1e-14 * rng.uniform(),
                     1 => 0.999 * (2.0 * rng.uniform() - 1.0),
