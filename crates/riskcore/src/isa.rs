@@ -137,9 +137,9 @@ pub enum Isa {
 /// do (the recorded planning cycles `cycle_00` / `01`: 18 / 11 per candidate, 5 % slower then, 1-2 %
 /// with session 30's faster batch). Since that batch `cycle_02`'s 33 gain too (3 % in 15 of 16
 /// alternated rounds, where session 25 had found no difference), so the threshold lies between 18
-/// and 33: with 25 instead of 48, `cycle_00` / `01` / `02` ran 1.6 / 5.2 / 5.9 % faster (7 / 8 / 8 of
-/// 8 rounds; some of the first two's groups need more than their averages), the workloads within the
-/// noise (benches/README.md, "Session 30").
+/// and 33: with 25 instead of 48, `cycle_00` / `01` / `02` ran 1.3 / 1.1 / 6.2 % faster by the median
+/// of alternated rounds' changes (faster in 7 / 8 / 8 of eight; some of the first two's groups need
+/// more than their averages), the workloads within the noise (benches/README.md, "Session 30").
 pub const WIDE_MIN_EXACT: u64 = 25;
 
 impl Isa {
