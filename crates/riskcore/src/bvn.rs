@@ -516,16 +516,28 @@ pub fn tetrachoric_rectangles(rects: &[[f64; 4]; 3], n: usize, rho: f64) -> [f64
     // workload, so a fixed three would be a fifth of the lanes wasted). An unused slot of the
     // twelve-lane version (limits 40: tails clamped at e^-708) could not raise `scale`, whose
     // every rectangle has e1, e2 >= that clamp's, so the results are the same bits.
-    let n = n.min(3);
+    // One compiled loop per rectangle count (fixed sizes: the rectangle loops unrolled).
+    match n {
+        0 => [0.0; 3],
+        1 => rectangles_series::<1>(rects, rho),
+        2 => rectangles_series::<2>(rects, rho),
+        _ => rectangles_series::<3>(rects, rho),
+    }
+}
+
+/// [`tetrachoric_rectangles`] of the first `R` rectangles (the others return 0).
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // lane-indexed loops are what the vectoriser packs
+fn rectangles_series<const R: usize>(rects: &[[f64; 4]; 3], rho: f64) -> [f64; 3] {
     let mut q = [[0.0; 4]; 3];
     let mut g = [[0.0; 4]; 3];
-    for r in 0..n {
+    for r in 0..R {
         (q[r], g[r]) = normal_tail4(rects[r]);
     }
     let ar = rho.abs();
     let mut base = [0.0; 3];
     let mut scale = 0.0f64;
-    for r in 0..n {
+    for r in 0..R {
         let (x, q) = (&rects[r], &q[r]);
         base[r] = interval_from_tails(x[0], x[1], q[0], q[1])
             * interval_from_tails(x[2], x[3], q[2], q[3]);
@@ -543,7 +555,7 @@ pub fn tetrachoric_rectangles(rects: &[[f64; 4]; 3], n: usize, rho: f64) -> [f64
             if k > 0 {
                 let km1 = (k - 1) as f64;
                 // Four lanes per loop (one rectangle's limits): what the vectoriser reliably packs.
-                for r in 0..n {
+                for r in 0..R {
                     for l in 0..4 {
                         let next = rects[r][l] * g[r][l] - km1 * g_prev[r][l];
                         g_prev[r][l] = g[r][l];
@@ -553,7 +565,7 @@ pub fn tetrachoric_rectangles(rects: &[[f64; 4]; 3], n: usize, rho: f64) -> [f64
             }
             k += 1;
             coef *= rho / k as f64;
-            for r in 0..n {
+            for r in 0..R {
                 let g = &g[r];
                 sum[r] += coef * (g[0] - g[1]) * (g[2] - g[3]);
             }
@@ -561,7 +573,7 @@ pub fn tetrachoric_rectangles(rects: &[[f64; 4]; 3], n: usize, rho: f64) -> [f64
         }
     }
     let mut out = [0.0; 3];
-    for r in 0..n {
+    for r in 0..R {
         out[r] = (base[r] + sum[r] / (2.0 * PI)).clamp(0.0, 1.0);
     }
     out
