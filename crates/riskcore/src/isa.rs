@@ -134,12 +134,12 @@ pub enum Isa {
 /// [`Isa::Avx512Auto`] scores the next group of the same task side by side with the AVX-512 series
 /// batch. The batch pays where most live steps need their integral (the dense workload: 755 per
 /// candidate, 28 % faster side by side on session 25's AMD host) and loses a few per cent where few
-/// do (the recorded planning cycles `cycle_00` / `01`: 18 / 11 per candidate, 5 % slower then, 1-2 %
-/// with session 30's faster batch). Since that batch `cycle_02`'s 33 gain too (3 % in 15 of 16
-/// alternated rounds, where session 25 had found no difference), so the threshold lies between 18
-/// and 33: with 25 instead of 48, `cycle_00` / `01` / `02` ran 1.3 / 1.1 / 6.2 % faster by the median
-/// of alternated rounds' changes (faster in 7 / 8 / 8 of eight; some of the first two's groups need
-/// more than their averages), the workloads within the noise (benches/README.md, "Session 30").
+/// do (the recorded planning cycles `cycle_00` / `01`: 18 / 11 per candidate: 5 % slower in session
+/// 25, 1-2 % with session 30's faster batch). With that batch `cycle_02` (33 per candidate) gains too
+/// (3 % in 15 of 16 alternated rounds; no difference in session 25), so the threshold lies between
+/// 18 and 33. At 25 instead of 48, `cycle_00` / `01` / `02` ran 1.3 / 1.1 / 6.2 % faster by the median
+/// of eight alternated rounds' changes (some of the first two's groups need more than their
+/// averages), the workloads within the noise (benches/README.md, "Session 30").
 pub const WIDE_MIN_EXACT: u64 = 25;
 
 impl Isa {
