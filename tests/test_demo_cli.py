@@ -49,6 +49,33 @@ def test_demo_refuses_the_other_modes_options(tmp_path: Path, argv: list[str], n
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.parametrize(("argv", "named"), [
+    (["--every", "0"], "argument --every: must be >= 1, got 0"),
+    (["--threads", "0"], "argument --threads: must be >= 1, got 0"),
+    (["--static", "--top", "-1"], "argument --top: must be >= 1, got -1"),
+    (["--static", "--top", "x"], "argument --top: invalid int value: 'x'"),
+])
+def test_demo_refuses_a_bad_count_before_any_work(tmp_path: Path, argv: list[str], named: str,
+                                                  capsys: pytest.CaptureFixture[str],
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    # Regression (session 31): `--every 0` drove the episode's first cycle, then failed with
+    # "integer modulo by zero" (exit code 1); `--top -1` printed all but the last candidate.
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as info:
+        main(["demo", *argv])
+    assert info.value.code == 2
+    assert named in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
+
+def test_drive_refuses_zero_threads_before_any_episode(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["drive", "--threads", "0", "--episodes", "1"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert "argument --threads: must be >= 1, got 0" in err and "episode/s" not in err
+
+
 def test_demo_accepts_an_option_of_the_other_mode_at_its_default(tmp_path: Path) -> None:
     # A value equal to the default changes nothing either way, so it is not refused (a wrapper script
     # may pass it to both modes).

@@ -94,7 +94,11 @@ impl RiskError {
     }
 }
 
+/// `[i, j, ...]`, or nothing for a scalar argument (an empty index): `dt: ...`, not `dt[]: ...`.
 fn fmt_index(index: &[usize]) -> String {
+    if index.is_empty() {
+        return String::new();
+    }
     let parts: Vec<String> = index.iter().map(|i| i.to_string()).collect();
     format!("[{}]", parts.join(", "))
 }
@@ -118,11 +122,7 @@ impl fmt::Display for RiskError {
                 fmt_index(index)
             ),
             RiskError::OutOfRange { arg, index, rule } => {
-                if index.is_empty() {
-                    write!(f, "{arg}: {rule}")
-                } else {
-                    write!(f, "{arg}{}: {rule}", fmt_index(index))
-                }
+                write!(f, "{arg}{}: {rule}", fmt_index(index))
             }
             RiskError::UnknownName {
                 arg,
@@ -130,14 +130,10 @@ impl fmt::Display for RiskError {
                 got,
                 allowed,
             } => {
-                let idx = if index.is_empty() {
-                    String::new()
-                } else {
-                    fmt_index(index)
-                };
                 write!(
                     f,
-                    "{arg}{idx}: unknown name {got:?} (allowed: {})",
+                    "{arg}{}: unknown name {got:?} (allowed: {})",
+                    fmt_index(index),
                     allowed.join(", ")
                 )
             }

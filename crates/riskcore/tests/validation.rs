@@ -176,6 +176,11 @@ fn ranges() {
     let mut o = Owned::simple(2, 5, 2, 1);
     o.dt = f64::NAN;
     assert!(matches!(err(&o), RiskError::NonFinite { arg: "dt", .. }));
+    // Regression (session 31): a scalar's message read "dt[]: value is NaN ...".
+    assert_eq!(
+        err(&o).to_string(),
+        "dt: value is NaN or infinite (all values must be finite)"
+    );
     let mut o = Owned::simple(2, 5, 2, 1);
     o.ego_params.length = -4.0;
     assert!(matches!(

@@ -12,18 +12,12 @@ import os
 import sys
 from pathlib import Path
 
+from irpred._argtypes import positive_int
 from irpred.data.config import SceneConfig
 
 
 def _scene_config(args: argparse.Namespace) -> SceneConfig:
     return SceneConfig.load(args.config) if args.config else SceneConfig()
-
-
-def _workers(value: str) -> int:
-    count = int(value)
-    if count < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {count}")
-    return count
 
 
 def _cmd_generate_highway(args: argparse.Namespace) -> int:
@@ -126,7 +120,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--config", type=Path, help="scene config (.yaml/.toml; keys of irpred.data.config."
                         "SceneConfig, optionally under a 'scene' table)")
-    common.add_argument("--workers", type=_workers, default=max(1, min(4, os.cpu_count() or 1)),
+    common.add_argument("--workers", type=positive_int, default=max(1, min(4, os.cpu_count() or 1)),
                         help="worker processes (default: min(4, CPUs))")
     common.add_argument("--quiet", action="store_true", help="no progress bar")
 

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from irpred._argtypes import positive_int
 from irpred.planning.lattice import DRIVE_LATTICE, LATTICE_PRESETS
 
 # The ranking table's short label of each validity level (irpred.Validity, by member name: the codes live there)
@@ -303,7 +304,8 @@ def register(subparsers: Any) -> None:
                    help="closed loop: candidate-set size (default: %(default)s)")
     p.add_argument("--max-duration", type=float, default=30.0,
                    help="closed loop: time limit [s] (default: %(default)s)")
-    p.add_argument("--every", type=int, default=5, help="closed loop: print every N-th cycle (default: %(default)s)")
+    p.add_argument("--every", type=positive_int, default=5,
+                   help="closed loop: print every N-th cycle (default: %(default)s)")
     p.add_argument("--video-format", choices=("gif", "mp4"), default="gif",
                    help="closed loop: write out/demo.gif, or out/demo.mp4 (needs the 'video' extra: "
                         "pip install \"irpred[video]\") (default: %(default)s)")
@@ -311,9 +313,10 @@ def register(subparsers: Any) -> None:
                    help="closed loop: skip the video (the summary PNG is still written); --no-gif is the same")
     p.add_argument("--out", type=Path, default=Path("out/demo_static.png"),
                    help="--static: picture to write (default: %(default)s)")
-    p.add_argument("--top", type=int, default=10, help="--static: ranked candidates to print (default: %(default)s)")
+    p.add_argument("--top", type=positive_int, default=10,
+                   help="--static: ranked candidates to print (default: %(default)s)")
     p.add_argument("--config", type=Path, default=None, help="YAML or TOML file of RiskConfig fields")
-    p.add_argument("--threads", type=int, default=None,
+    p.add_argument("--threads", type=positive_int, default=None,
                    help="core thread-pool size (default: IRPRED_NUM_THREADS or CPUs)")
     p.add_argument("--compile-predictor", action="store_true",
                    help="closed loop: run IR-Pred's forward through torch.compile (20-70 s of compiling first, "

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from irpred._argtypes import positive_int
 from irpred.planning.evaluate import OUTCOMES
 from irpred.planning.highway import DRIVE_ENVS as ENV_NAMES
 from irpred.planning.highway import DriveConfig
@@ -310,7 +311,8 @@ def register(subparsers: Any) -> None:
                         "of compiling at the start; not the evaluated setting: episodes differ from the eager "
                         "ones in the last bits)")
     p.add_argument("--max-duration", type=float, default=30.0, help="episode time limit [s]")
-    p.add_argument("--threads", type=int, default=None, help="risk-core threads (default: IRPRED_NUM_THREADS or CPUs)")
+    p.add_argument("--threads", type=positive_int, default=None,
+                   help="risk-core threads (default: IRPRED_NUM_THREADS or CPUs)")
     p.add_argument("--print-summary", action=argparse.BooleanOptionalAction, default=False,
                    help="also print the summary as JSON")
     p.add_argument("--quiet", action=argparse.BooleanOptionalAction, default=False, help="no progress bar")

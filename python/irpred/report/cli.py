@@ -19,16 +19,9 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from irpred.training.cli import _positive  # one definition of the CLIs' positive-integer argument
+from irpred._argtypes import non_negative_int, positive_int
 
 __all__ = ["register"]
-
-
-def _non_negative(value: str) -> int:
-    n = int(value)
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return n
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -43,16 +36,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--config", default=None,
                    help="base experiment config of every trained row (default: the packaged 'reference')")
     p.add_argument("--budget", type=Path, default=None, metavar="FILE", help="YAML file of budget keys")
-    p.add_argument("--epochs", type=_positive, default=None)
-    p.add_argument("--train-samples", type=_positive, default=None, metavar="N", help="per environment")
-    p.add_argument("--val-samples", type=_positive, default=None, metavar="N", help="per environment")
-    p.add_argument("--test-samples", type=_non_negative, default=None, metavar="N",
+    p.add_argument("--epochs", type=positive_int, default=None)
+    p.add_argument("--train-samples", type=positive_int, default=None, metavar="N", help="per environment")
+    p.add_argument("--val-samples", type=positive_int, default=None, metavar="N", help="per environment")
+    p.add_argument("--test-samples", type=non_negative_int, default=None, metavar="N",
                    help="per environment, 0 = whole test split")
-    p.add_argument("--risk-epochs", type=_non_negative, default=None, metavar="N")
+    p.add_argument("--risk-epochs", type=non_negative_int, default=None, metavar="N")
     p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--jobs", type=_positive, default=1, help="rows trained side by side (one thread each)")
-    p.add_argument("--bootstrap", type=_positive, default=1000, help="bootstrap resamples of the CIs")
-    p.add_argument("--examples", type=_non_negative, default=6, help="example scenes drawn (0: none)")
+    p.add_argument("--jobs", type=positive_int, default=1, help="rows trained side by side (one thread each)")
+    p.add_argument("--bootstrap", type=positive_int, default=1000, help="bootstrap resamples of the CIs")
+    p.add_argument("--examples", type=non_negative_int, default=6, help="example scenes drawn (0: none)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_report)
 

@@ -20,14 +20,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from irpred._argtypes import positive_int
+
 __all__ = ["format_metrics_table", "register"]
-
-
-def _positive(value: str) -> int:
-    count = int(value)
-    if count < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {count}")
-    return count
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -38,9 +33,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="runs/irpred", help="output folder (default: runs/irpred)")
     p.add_argument("--data", type=Path, default=None, metavar="DIR",
                    help="train on this scene cache (irpred data generate/convert) instead of the config's data.path")
-    p.add_argument("--epochs", type=_positive, default=None, metavar="N",
+    p.add_argument("--epochs", type=positive_int, default=None, metavar="N",
                    help="train N epochs (overrides train.epochs)")
-    p.add_argument("--checkpoint-every", type=_positive, default=None, metavar="STEPS",
+    p.add_argument("--checkpoint-every", type=positive_int, default=None, metavar="STEPS",
                    help="also write last.safetensors every STEPS optimiser steps inside an epoch (resumable "
                    "exactly with --resume; one process only)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.safetensors")
