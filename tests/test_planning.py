@@ -346,6 +346,11 @@ def test_planner_bad_input_is_named() -> None:
         Planner(ConstantVelocityPredictor(), objective="fastest")
     with pytest.raises(PlanningError, match="scene"):
         _planner().plan("not a scene", STRAIGHT)  # type: ignore[arg-type]
+    # Regression (session 31): a NaN or infinite ego_yaw was reported as "speed: must be finite".
+    for name in ("ego_speed", "ego_acceleration", "ego_yaw"):
+        for bad in (np.nan, np.inf):
+            with pytest.raises(PlanningError, match=f"^{name}: must be finite"):
+                _planner().plan(scene, STRAIGHT, **{name: bad})
     plan = _planner().plan(scene, STRAIGHT)  # no other agent: boundary and planner terms only
     assert plan.trajectory[:, 3].mean() > 6.0
 

@@ -21,6 +21,7 @@ collision probability, as Frenetix-style planners do, plus the same planner term
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -340,6 +341,11 @@ class Planner:
         ``keep_clear`` is on; see the class)."""
         if not isinstance(scene, Scene):
             raise PlanningError(f"scene: expected an irpred.Scene, got {type(scene).__name__}")
+        # Checked here, under the caller's names: downstream a NaN yaw surfaced as "speed: must be
+        # finite" (the lattice's start speed along the route).
+        for name, value in (("ego_speed", ego_speed), ("ego_acceleration", ego_acceleration), ("ego_yaw", ego_yaw)):
+            if value is not None and not math.isfinite(value):
+                raise PlanningError(f"{name}: must be finite, got {value}")
         t0 = time.perf_counter()
         reference = self._reference(route)
         prediction = self.predictor.predict([scene])[0]
