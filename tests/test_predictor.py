@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import pickle
 from pathlib import Path
@@ -14,7 +15,7 @@ import irpred
 from irpred.data.config import SceneConfig
 from irpred.model import ExperimentConfig, IRPred, ModelConfig
 from irpred.predictor import MAX_CURVATURE, Predictor, ScenePrediction, feasible_yaw, reference_checkpoint_path
-from irpred.scene import AGENT_TYPES, Scene, SceneMeta, collate_scenes
+from irpred.scene import AGENT_TYPES, Scene, SceneError, SceneMeta, collate_scenes
 from irpred.training.checkpoint import CheckpointError, save_checkpoint
 from irpred.training.synthetic import SyntheticScenes
 
@@ -117,6 +118,34 @@ def test_predict_rejects_bad_input(checkpoint: Path) -> None:
     with pytest.raises(TypeError, match="Scene"):
         pred.predict([object()])  # type: ignore[list-item]
     assert pred.predict([]) == []
+
+
+@pytest.mark.parametrize("predictor", ["irpred", "cv"])
+def test_predict_refuses_what_would_poison_every_agent(checkpoint: Path, predictor: str) -> None:
+    # Regression (session 31): a NaN in one agent's observed history came out of IR-Pred's attention
+    # as NaN futures of all agents, every one marked valid; |x| ~ 1e30 (finite) overflowed the float32
+    # network the same way.
+    pred = Predictor.from_checkpoint(checkpoint) if predictor == "irpred" else irpred.ConstantVelocityPredictor()
+    scene = SyntheticScenes(2, seed=2, num_agents=6, num_polylines=4, polyline_points=6)[1]
+    agent = int(np.flatnonzero(scene.history_mask[1:, -1])[0]) + 1
+    poisoned = scene.history.copy()
+    poisoned[agent, -1, 0] = np.nan
+    bad = dataclasses.replace(scene, history=poisoned)
+    with pytest.raises(SceneError, match=r"^scenes\[1\]: .*history has non-finite values where its mask is True"):
+        pred.predict([scene, bad])
+    huge = scene.history.copy()
+    huge[agent, -1, 0] = 1e30
+    far = dataclasses.replace(scene, history=huge)
+    if predictor == "irpred":
+        with pytest.raises(ValueError, match=r"^predict: scenes\[0\]: the network's output is not finite"):
+            pred.predict([far])
+    else:  # float64 arithmetic: finite, and far away
+        assert np.isfinite(pred.predict([far])[0].means[agent]).all()
+    # a NaN where the mask is False is padding, not data
+    padded = scene.history.copy()
+    padded[~scene.history_mask] = np.nan
+    out = pred.predict([dataclasses.replace(scene, history=padded)])[0]
+    assert np.isfinite(out.means[out.valid]).all()
 
 
 @pytest.mark.skipif(not (reference_checkpoint_path() / "model.safetensors").is_file(),

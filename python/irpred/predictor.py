@@ -28,7 +28,7 @@ from irpred.baselines import build_model
 from irpred.model.config import ExperimentConfig
 from irpred.model.net import Prediction
 from irpred.prediction import ScenePrediction, symmetrize
-from irpred.scene import AGENT_TYPES, Scene, collate_scenes
+from irpred.scene import AGENT_TYPES, Scene, collate_scenes, validate_scenes
 from irpred.training.checkpoint import CheckpointError, load_checkpoint, load_model_weights, resolve_checkpoint
 
 __all__ = ["COMPILED_MIN_SIZE", "MAX_CURVATURE", "Predictor", "ScenePrediction", "checkpoint_sha256", "feasible_yaw",
@@ -176,6 +176,7 @@ class Predictor:
                 return []
             if not all(isinstance(s, Scene) for s in scenes):
                 raise TypeError("predict: scenes must be irpred.scene.Scene objects or a collated batch dict")
+            validate_scenes(scenes)
             size = COMPILED_MIN_SIZE if self.compiled else 1
             batch = collate_scenes(list(scenes), min_agents=size, min_polylines=size)
             counts = [s.num_agents for s in scenes]
@@ -206,6 +207,12 @@ class Predictor:
         for b, n in enumerate(counts):
             v = valid[b, :n].numpy()
             nan = ~v
+            # Finite inputs can still overflow the float32 network (|x| ~ 1e30 m); its NaN would
+            # otherwise reach the caller as a valid prediction of every agent (attention mixes them).
+            bad = ~(torch.isfinite(world[b, :n]).flatten(1).all(1) & torch.isfinite(world_cov[b, :n]).flatten(1).all(1))
+            if bool((bad.numpy() & v).any()) or not bool(torch.isfinite(probs[b]).all()):
+                raise ValueError(f"predict: scenes[{b}]: the network's output is not finite (agents "
+                                 f"{np.flatnonzero(bad.numpy() & v).tolist()}); an input beyond its float32 range?")
 
             def rows(x: torch.Tensor, b: int = b, n: int = n, nan: Any = nan) -> np.ndarray:
                 arr = x[b, :n].numpy().copy()

@@ -207,6 +207,17 @@ class Scene:
             raise SceneError(f"{where}: meta.split must be one of {SPLITS}, got {self.meta.split!r}")
 
 
+def validate_scenes(scenes: Sequence[Scene]) -> None:
+    """:meth:`Scene.validate` on each of a predictor's inputs, the :class:`SceneError` prefixed with
+    ``scenes[i]``: a NaN in one agent's observed history would otherwise come out of IR-Pred's
+    attention as NaN futures of every agent, all marked valid (about 40 us a scene)."""
+    for i, scene in enumerate(scenes):
+        try:
+            scene.validate()
+        except SceneError as err:
+            raise SceneError(f"scenes[{i}]: {err}") from None
+
+
 def _pad(array: np.ndarray, size: int, fill: int | float | bool) -> np.ndarray:
     """Pad axis 0 of ``array`` up to ``size`` with ``fill``."""
     if array.shape[0] == size:

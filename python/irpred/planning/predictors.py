@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from irpred.prediction import ScenePrediction
-from irpred.scene import HISTORY_FEATURES, Scene, rotation
+from irpred.scene import HISTORY_FEATURES, Scene, rotation, validate_scenes
 
 __all__ = ["ConstantVelocityPredictor", "CvUncertainty", "RestartModel", "restart_accelerations"]
 
@@ -98,6 +98,7 @@ class ConstantVelocityPredictor:
     def predict(self, scenes: Sequence[Scene] | Scene) -> list[ScenePrediction]:
         if isinstance(scenes, Scene):
             scenes = [scenes]
+        validate_scenes(scenes)
         return [self._one(scene) for scene in scenes]
 
     def predict_accelerating(self, scene: Scene, accelerations: np.ndarray,
@@ -105,6 +106,7 @@ class ConstantVelocityPredictor:
         """Like :meth:`predict` for one scene, but agent i keeps ``accelerations[i]`` (m/s^2, at
         most ``model.max_acceleration``) along its direction of motion until ``model.max_speed``;
         NaN or <= 0 there: constant velocity. Same covariances."""
+        validate_scenes([scene])
         model = model or RestartModel()
         a = np.asarray(accelerations, dtype=np.float64)
         if a.shape != (scene.num_agents,):
