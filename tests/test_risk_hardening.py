@@ -213,3 +213,15 @@ def test_explain_names_the_agent_and_the_time_not_an_index_and_a_step() -> None:
     assert unnamed["critical_agent_name"] == f"agent {j}"
     with pytest.raises(irpred.ShapeError, match="agent_names: expected 8 entries"):
         score_candidates(**scene.score_kwargs(), agent_names=["a"])
+
+
+def test_explain_takes_only_an_integer_index() -> None:
+    # Regression (session 31): explain(1.5) and explain(True) were read as candidate 1 (int()).
+    scores = score_candidates(**junction_scene().score_kwargs())
+    assert scores.explain(np.int64(3))["candidate"] == 3
+    for bad in (1.5, True, "2", None):
+        with pytest.raises(irpred.RiskTypeError, match="candidate: expected an integer index"):
+            scores.explain(bad)  # type: ignore[arg-type]
+    for bad in (-1, scores.n_candidates):
+        with pytest.raises(irpred.RangeError, match=rf"candidate: must be in \[0, {scores.n_candidates}\)"):
+            scores.explain(bad)

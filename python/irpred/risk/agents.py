@@ -132,7 +132,7 @@ def type_codes(agent_types: Any, n: int, name: str = "agent_types") -> list[int]
         elif isinstance(item, (int, np.integer)) and not isinstance(item, (bool, np.bool_)):
             if not 0 <= int(item) < len(AGENT_TYPES):
                 raise _riskcore.RangeError(
-                    f"{name}[{i}]: agent type code must be in 0..{len(AGENT_TYPES)} (got {int(item)})"
+                    f"{name}[{i}]: agent type code must be in [0, {len(AGENT_TYPES)}) (got {int(item)})"
                 )
             codes.append(int(item))
         else:

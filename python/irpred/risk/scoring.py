@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import inspect
+import operator
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -213,9 +214,15 @@ class RiskScores:
         """A readable summary of one candidate: its costs and the agent that drives its risk, by name
         (``critical_agent_name``: the given name, else ``"agent <index>"``) and by time
         (``critical_time_s``, None when the probability is 0 throughout)."""
-        c = int(candidate)
+        # operator.index, not int(): 1.5 and True were taken as candidate 1
+        if isinstance(candidate, (bool, np.bool_)):
+            raise RiskTypeError(f"candidate: expected an integer index, got {type(candidate).__name__}")
+        try:
+            c = operator.index(candidate)
+        except TypeError:
+            raise RiskTypeError(f"candidate: expected an integer index, got {type(candidate).__name__}") from None
         if not 0 <= c < self.n_candidates:
-            raise RangeError(f"candidate: must be in 0..{self.n_candidates} (got {candidate})")
+            raise RangeError(f"candidate: must be in [0, {self.n_candidates}) (got {candidate})")
         if self.scored is not None and not self.scored[c]:
             raise RangeError(f"candidate: {c} was not scored (only_best=True scores only the candidates "
                              f"that could be the best; the best is {self.best})")

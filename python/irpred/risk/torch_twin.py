@@ -111,7 +111,7 @@ def _type_codes(types: Any, shape: tuple[int, int], device: torch.device) -> Ten
     _check_shape(t, "agent_types", shape)
     if t.numel() and (int(t.min()) < 0 or int(t.max()) >= len(risk_tables.AGENT_TYPES)):
         names = ", ".join(risk_tables.AGENT_TYPES)
-        raise RangeError(f"agent_types: codes must be in 0..{len(risk_tables.AGENT_TYPES) - 1} ({names})")
+        raise RangeError(f"agent_types: codes must be in [0, {len(risk_tables.AGENT_TYPES)}) ({names})")
     return t.long()
 
 
