@@ -123,6 +123,17 @@ def test_lattice_presets_have_their_sizes() -> None:
         LatticeConfig.preset("huge")
     with pytest.raises(PlanningError, match="n_speeds"):
         LatticeConfig(n_speeds=0)
+    # Regression (session 31): NaN seed deltas were accepted (NaN candidate states), and a lattice
+    # of 10^9 end speeds was accepted until the allocation.
+    for name in ("seed_speed_deltas", "seed_offset_deltas"):
+        with pytest.raises(PlanningError, match=f"LatticeConfig.{name} must be finite"):
+            LatticeConfig(**{name: (0.0, float("nan"))})
+        with pytest.raises(PlanningError, match=f"LatticeConfig.{name} must be numbers"):
+            LatticeConfig(**{name: ("fast",)})
+    assert LatticeConfig(seed_speed_deltas=[1, 2]).seed_speed_deltas == (1.0, 2.0)  # a YAML list
+    with pytest.raises(PlanningError, match="states"):
+        LatticeConfig(n_speeds=10**9)
+    LatticeConfig.preset("xl", horizon_steps=80)  # 800,000 states: well inside the limit
 
 
 def test_seeded_candidates_surround_each_predicted_future() -> None:

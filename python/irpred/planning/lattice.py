@@ -136,6 +136,11 @@ class ReferencePath:
 # ------------------------------------------------------------------------------------ lattice
 
 
+#: The most candidate states (candidates x steps) a :class:`LatticeConfig` may ask for: 40x the
+#: ``xl`` preset, 0.6 GB of (x, y, yaw, speed) float64 before any scoring.
+MAX_LATTICE_STATES = 20_000_000
+
+
 @dataclass(frozen=True)
 class LatticeConfig:
     """The size and limits of the candidate set.
@@ -186,6 +191,15 @@ class LatticeConfig:
             raise PlanningError(f"LatticeConfig.durations must be positive seconds, got {self.durations}")
         if any(not np.isfinite(d) or d <= 0 for d in self.seed_durations):
             raise PlanningError(f"LatticeConfig.seed_durations must be positive seconds, got {self.seed_durations}")
+        for name in ("seed_speed_deltas", "seed_offset_deltas"):
+            # a NaN delta went through np.clip into NaN candidate states, found only by the core
+            try:
+                deltas = tuple(float(d) for d in getattr(self, name))
+            except (TypeError, ValueError):
+                raise PlanningError(f"LatticeConfig.{name} must be numbers, got {getattr(self, name)!r}") from None
+            if not all(np.isfinite(d) for d in deltas):
+                raise PlanningError(f"LatticeConfig.{name} must be finite, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, deltas)
         try:
             starts = tuple(float(a) for a in self.start_accelerations)
         except (TypeError, ValueError):
@@ -195,6 +209,10 @@ class LatticeConfig:
             raise PlanningError(f"LatticeConfig.start_accelerations must be finite with |a| <= max_acceleration "
                                 f"({self.max_acceleration}), got {self.start_accelerations!r}")
         object.__setattr__(self, "start_accelerations", starts)
+        if self.size * self.horizon_steps > MAX_LATTICE_STATES:
+            # refused here, not by an allocation that the kernel's overcommit may grant and then kill
+            raise PlanningError(f"LatticeConfig: {self.size:,} candidates x {self.horizon_steps:,} steps is more "
+                                f"than {MAX_LATTICE_STATES:,} states (the presets go up to 10,000 x 50)")
 
     @property
     def size(self) -> int:
