@@ -4,6 +4,7 @@ documented JSON, shards merge, bad input gets a clear error. Episodes are capped
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -544,6 +545,17 @@ def test_drive_bad_input_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[
         assert says in capsys.readouterr().err
     with pytest.raises(PlanningError, match="env"):
         DriveConfig(env_id="moon-v0")
+    # Regression (session 31): these were accepted (an endless episode; a simulation at round(1 / dt)
+    # Hz that disagrees with dt; a NaN or reversed control range handed to highway-env)
+    for bad, says in ((dict(max_duration_s=math.inf), "max_duration_s"), (dict(dt=0.0), "dt"),
+                      (dict(dt=0.3), "dt"), (dict(dt=math.nan), "dt"),
+                      (dict(acceleration_range=(4.0, -8.0)), "acceleration_range"),
+                      (dict(acceleration_range=(math.nan, 4.0)), "acceleration_range"),
+                      (dict(steering_range=(0.5, -0.5)), "steering_range"),
+                      (dict(arrival_margin_m=-1.0), "arrival_margin_m")):
+        with pytest.raises(PlanningError, match=f"^{says}: must"):
+            DriveConfig(**bad)  # type: ignore[arg-type]
+    assert DriveConfig(dt=0.05).dt == 0.05  # 20 Hz is on the grid
     with pytest.raises(PlanningError, match="planner"):
         build_policy("warp")
     with pytest.raises(PlanningError, match="checkpoint|No such file|not found"):

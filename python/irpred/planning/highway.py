@@ -16,6 +16,7 @@ the data generator does), and the tracker's controls are mirrored back.
 
 from __future__ import annotations
 
+import math
 import time
 import types
 import warnings
@@ -58,8 +59,17 @@ class DriveConfig:
     def __post_init__(self) -> None:
         if self.env_id not in DRIVE_ENVS:
             raise PlanningError(f"env: unknown environment {self.env_id!r} (known: {', '.join(DRIVE_ENVS)})")
-        if not self.max_duration_s > 0:
-            raise PlanningError(f"max_duration_s: must be > 0, got {self.max_duration_s}")
+        if not 0 < self.max_duration_s < math.inf:
+            raise PlanningError(f"max_duration_s: must be > 0 and finite, got {self.max_duration_s}")
+        # the simulation runs at round(1 / dt) Hz: a dt off that grid would disagree with the scenes' dt
+        if not 0 < self.dt <= 1.0 or abs(1.0 / self.dt - round(1.0 / self.dt)) > 1e-9:
+            raise PlanningError(f"dt: must be 1 / n s for a whole n >= 1 (the simulation's frequency), got {self.dt}")
+        for name in ("acceleration_range", "steering_range"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < 0 < hi):
+                raise PlanningError(f"{name}: must be finite (low, high) with low < 0 < high, got {(lo, hi)}")
+        if not 0 <= self.arrival_margin_m < math.inf:
+            raise PlanningError(f"arrival_margin_m: must be >= 0 and finite, got {self.arrival_margin_m}")
 
     @property
     def desired_speed(self) -> float:
