@@ -82,6 +82,11 @@ def test_policy_mix_validation() -> None:
         HighwayConfig(policy_mix={"reckless": 1.0})
     with pytest.raises(ConfigError, match="env_id"):
         HighwayConfig(env_id="parking-v0")
+    # Regression (session 31): an infinite duration and a negative seed were accepted
+    with pytest.raises(ConfigError, match="max_duration_s must be > 0 and finite"):
+        HighwayConfig(max_duration_s=float("inf"))
+    with pytest.raises(ConfigError, match="seed must be an integer >= 0"):
+        HighwayConfig(seed=-1)
 
 
 def test_small_benchmark_has_both_classes(small_highway_cache: Path) -> None:

@@ -17,6 +17,7 @@ from irpred.planning import (
     Planner,
     PlanningError,
     ReferencePath,
+    TrackerConfig,
     TrajectoryTracker,
     frenet_lattice,
     planning_candidates,
@@ -569,6 +570,15 @@ def test_tracker_holds_a_curved_reference() -> None:
 def test_tracker_rejects_a_malformed_trajectory() -> None:
     with pytest.raises(ValueError, match="trajectory"):
         TrajectoryTracker().action(0, 0, 0, 5, np.zeros((3, 2)))
+
+
+@pytest.mark.parametrize("bad", [dict(length=0.0), dict(dt=np.nan), dict(dt=np.inf), dict(cross_track_gain=-1.0),
+                                 dict(speed_ki=np.nan), dict(heading_gain=1.5), dict(max_steering=2.0),
+                                 dict(accel_range=(4.0, -8.0)), dict(accel_range=(np.nan, 4.0))])
+def test_tracker_config_names_a_bad_field(bad: dict[str, object]) -> None:
+    # Regression (session 31): TrackerConfig checked nothing (a NaN dt gave NaN controls)
+    with pytest.raises(ValueError, match=f"^TrackerConfig.{next(iter(bad))}: must"):
+        TrackerConfig(**bad)  # type: ignore[arg-type]
 
 
 def test_road_edges_the_route_crosses_are_no_boundary() -> None:

@@ -71,8 +71,11 @@ class HighwayConfig:
             raise ConfigError("HighwayConfig.policy_mix weights must be >= 0 with a positive sum, "
                               f"got {self.policy_mix}")
         for name in ("max_duration_s", "post_terminal_s", "yield_distance", "yield_horizon_s"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"HighwayConfig.{name} must be > 0, got {getattr(self, name)!r}")
+            if not 0 < getattr(self, name) < np.inf:  # inf: an episode that never ends
+                raise ConfigError(f"HighwayConfig.{name} must be > 0 and finite, got {getattr(self, name)!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            # SeedSequence([seed, episode]) takes only non-negative integers
+            raise ConfigError(f"HighwayConfig.seed must be an integer >= 0, got {self.seed!r}")
         if self.simulation_frequency < 1 or self.random_hold_steps < 1 or self.initial_vehicle_count < 1:
             raise ConfigError("HighwayConfig.simulation_frequency, random_hold_steps and initial_vehicle_count "
                               "must be >= 1")

@@ -34,6 +34,22 @@ class TrackerConfig:
     max_steering: float = np.pi / 4  # [rad]
     accel_range: tuple[float, float] = (-8.0, 4.0)  # [m/s^2]
 
+    def __post_init__(self) -> None:
+        for name in ("length", "dt"):
+            if not 0 < getattr(self, name) < np.inf:
+                raise ValueError(f"TrackerConfig.{name}: must be > 0 and finite, got {getattr(self, name)!r}")
+        for name in ("cross_track_gain", "speed_ki"):
+            if not 0 <= getattr(self, name) < np.inf:
+                raise ValueError(f"TrackerConfig.{name}: must be >= 0 and finite, got {getattr(self, name)!r}")
+        if not 0 <= self.heading_gain <= 1:
+            raise ValueError(f"TrackerConfig.heading_gain: must lie in [0, 1] (a share), got {self.heading_gain!r}")
+        if not 0 < self.max_steering < np.pi / 2:
+            raise ValueError(f"TrackerConfig.max_steering: must lie in (0, pi/2) rad, got {self.max_steering!r}")
+        lo, hi = self.accel_range
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo < 0 < hi):
+            raise ValueError(f"TrackerConfig.accel_range: must be finite (low, high) with low < 0 < high, "
+                             f"got {self.accel_range!r}")
+
 
 def _wrap(a: float) -> float:
     return float((a + np.pi) % (2 * np.pi) - np.pi)
