@@ -356,6 +356,12 @@ def test_planner_bad_input_is_named() -> None:
         Planner(object())  # type: ignore[arg-type]
     with pytest.raises(PlanningError, match="objective"):
         Planner(ConstantVelocityPredictor(), objective="fastest")
+    # Regression (session 31): these were accepted (max_agents=-1 dropped the farthest agent)
+    for bad, says in ((dict(max_agents=-1), "max_agents"), (dict(max_agents=0), "max_agents"),
+                      (dict(max_agents=2.5), "max_agents"), (dict(probability_weight=np.nan), "probability_weight"),
+                      (dict(probability_weight=-1.0), "probability_weight"), (dict(replan_hz=np.inf), "replan_hz")):
+        with pytest.raises(PlanningError, match=f"^{says}: must"):
+            Planner(ConstantVelocityPredictor(), **bad)  # type: ignore[arg-type]
     with pytest.raises(PlanningError, match="scene"):
         _planner().plan("not a scene", STRAIGHT)  # type: ignore[arg-type]
     # Regression (session 31): a NaN or infinite ego_yaw was reported as "speed: must be finite".

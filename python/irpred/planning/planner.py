@@ -209,8 +209,13 @@ class Planner:
             raise PlanningError(f"predictor: needs a predict(scenes) method, got {type(predictor).__name__}")
         if objective not in OBJECTIVES:
             raise PlanningError(f"objective: unknown name {objective!r} (known: {', '.join(OBJECTIVES)})")
-        if not replan_hz > 0:
-            raise PlanningError(f"replan_hz: must be > 0, got {replan_hz}")
+        if not 0 < replan_hz < np.inf:
+            raise PlanningError(f"replan_hz: must be > 0 and finite, got {replan_hz}")
+        if not (np.isfinite(probability_weight) and probability_weight >= 0.0):
+            raise PlanningError(f"probability_weight: must be finite and >= 0, got {probability_weight}")
+        # -1 sliced away the farthest agent, 0 scored none: both silently
+        if isinstance(max_agents, bool) or not isinstance(max_agents, (int, np.integer)) or max_agents < 1:
+            raise PlanningError(f"max_agents: must be an integer >= 1, got {max_agents!r}")
         self.predictor = predictor
         self.lattice_config = lattice_config or LatticeConfig()
         self.risk_config = risk_config or planning_risk_config(lattice=self.lattice_config)
