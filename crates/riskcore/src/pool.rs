@@ -7,6 +7,10 @@
 //! child, so the first parallel call there would block forever (PyTorch `DataLoader` workers fork).
 //! The cache is therefore keyed by (process id, thread count): a child sees a different pid, leaks
 //! the parent's pools (dropping them would talk to threads that do not exist) and builds its own.
+//!
+//! It holds at most [`MAX_CACHED_POOLS`] pools, the most recently used: a sweep over thread counts
+//! (a benchmark of 1 to 59 threads) kept every pool alive before, 1,770 idle threads in all. An
+//! evicted pool lives on while a call still holds it and its threads end when that call returns.
 
 use std::sync::{Arc, Mutex};
 
@@ -23,6 +27,10 @@ struct Cache {
 }
 
 static CACHE: Mutex<Option<Cache>> = Mutex::new(None);
+
+/// How many pools (distinct thread counts) the cache keeps: a default count, a one-thread count
+/// and several others in one process, without a sweep's thousands of idle threads.
+pub const MAX_CACHED_POOLS: usize = 8;
 
 /// The thread count: `requested` if given (must be >= 1), else `IRPRED_NUM_THREADS` if set to a
 /// positive integer, else `std::thread::available_parallelism()` (1 if unknown).
@@ -74,8 +82,12 @@ pub fn thread_pool(requested: Option<usize>) -> Result<Arc<ThreadPool>, RiskErro
         pid,
         pools: Vec::new(),
     });
-    if let Some((_, pool)) = cache.pools.iter().find(|(k, _)| *k == n) {
-        return Ok(Arc::clone(pool));
+    // Most recently used last.
+    if let Some(i) = cache.pools.iter().position(|(k, _)| *k == n) {
+        let entry = cache.pools.remove(i);
+        let pool = Arc::clone(&entry.1);
+        cache.pools.push(entry);
+        return Ok(pool);
     }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(n)
@@ -83,8 +95,20 @@ pub fn thread_pool(requested: Option<usize>) -> Result<Arc<ThreadPool>, RiskErro
         .build()
         .map_err(|e| RiskError::ThreadPool(e.to_string()))?;
     let pool = Arc::new(pool);
+    if cache.pools.len() >= MAX_CACHED_POOLS {
+        cache.pools.remove(0); // the least recently used; a call that still holds it keeps it alive
+    }
     cache.pools.push((n, Arc::clone(&pool)));
     Ok(pool)
+}
+
+/// The thread counts of this process's cached pools, least recently used first.
+pub fn cached_thread_counts() -> Vec<usize> {
+    let guard = CACHE.lock().unwrap_or_else(|e| e.into_inner());
+    match guard.as_ref() {
+        Some(c) if c.pid == std::process::id() => c.pools.iter().map(|(k, _)| *k).collect(),
+        _ => Vec::new(),
+    }
 }
 
 #[cfg(test)]
