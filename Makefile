@@ -36,11 +36,13 @@ test-rust:
 test-python: install
 	$(BIN)/python -m pytest -q
 
-# the Python lint gate: ruff (rules and line length in pyproject.toml) and mypy (its [tool.mypy] section)
+# the lint gate: ruff (rules and line length in pyproject.toml), mypy (its [tool.mypy] section), then
+# clippy and rustdoc (broken doc links) with warnings as errors
 lint: install
 	$(BIN)/ruff check python/irpred benches tests
 	$(BIN)/python -m mypy
 	cargo clippy --workspace --all-targets -- -D warnings
+	RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --quiet
 
 test: lint test-rust test-python
 

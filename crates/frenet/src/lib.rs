@@ -9,7 +9,7 @@
 //!
 //! Entry points:
 //! - [`build`]: the states and max |jerk| of C candidates;
-//! - [`project`]: arc length and signed lateral offset of world points on the reference (module
+//! - [`project()`]: arc length and signed lateral offset of world points on the reference (module
 //!   [`mod@project`]);
 //! - [`Reference`], [`Start`], [`Grid`]: its plain-data inputs; [`FrenetError`]: bad input, naming the
 //!   argument and the rule.
@@ -77,33 +77,33 @@ fn fail<T>(arg: &'static str, rule: impl Into<String>) -> Result<T, FrenetError>
 /// world point (`x`, `y`), `heading` (unwrapped) and `curvature`, linearly interpolated between samples.
 #[derive(Debug, Clone, Copy)]
 pub struct Reference<'a> {
-    /// Arc length [m] of each sample.
+    /// Arc length \[m\] of each sample.
     pub s: &'a [f64],
-    /// World x [m].
+    /// World x \[m\].
     pub x: &'a [f64],
-    /// World y [m].
+    /// World y \[m\].
     pub y: &'a [f64],
-    /// Heading [rad].
+    /// Heading \[rad\].
     pub heading: &'a [f64],
-    /// Curvature [1/m].
+    /// Curvature \[1/m\].
     pub curvature: &'a [f64],
 }
 
 /// The AV's current Frenet state and the lateral blend.
 #[derive(Debug, Clone, Copy)]
 pub struct Start {
-    /// Arc length of the AV's projection onto the reference [m].
+    /// Arc length of the AV's projection onto the reference \[m\].
     pub s0: f64,
-    /// Signed lateral offset, left positive [m].
+    /// Signed lateral offset, left positive \[m\].
     pub d0: f64,
-    /// Progress rate along the reference ds/dt [m/s] (the speed times cos(heading error) over the
+    /// Progress rate along the reference ds/dt \[m/s\] (the speed times cos(heading error) over the
     /// path's along-track scale): the longitudinal profile's start speed.
     pub speed: f64,
-    /// Longitudinal acceleration [m/s^2]: the profile's start acceleration.
+    /// Longitudinal acceleration \[m/s^2\]: the profile's start acceleration.
     pub acceleration: f64,
-    /// The lateral quintic's start slope in its own parameter, dd/du = dd/ds x `blend` [m].
+    /// The lateral quintic's start slope in its own parameter, dd/du = dd/ds x `blend` \[m\].
     pub slope: f64,
-    /// Arc length [m] over which the lateral quintic reaches its end offset (> 0).
+    /// Arc length \[m\] over which the lateral quintic reaches its end offset (> 0).
     pub blend: f64,
 }
 
@@ -112,7 +112,7 @@ pub struct Start {
 pub struct Grid {
     /// T (>= 1).
     pub steps: usize,
-    /// Step [s] (> 0).
+    /// Step \[s\] (> 0).
     pub dt: f64,
     /// Integration substeps per step (>= 1).
     pub substeps: usize,

@@ -28,9 +28,9 @@ pub const CHUNK: usize = 16;
 /// What [`project`] returns, one entry per point.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Projection {
-    /// Arc length [m] of the foot point.
+    /// Arc length \[m\] of the foot point.
     pub s: Vec<f64>,
-    /// Signed lateral offset [m], left of the reference positive.
+    /// Signed lateral offset \[m\], left of the reference positive.
     pub d: Vec<f64>,
 }
 

@@ -4,7 +4,7 @@
 //! The binding only converts: NumPy arrays become stride-aware `ndarray` views (no copy), the config
 //! dict becomes a `riskcore::RiskConfig`, the result becomes NumPy arrays. All maths and all input
 //! validation live in the core; its `RiskError` is mapped once to the Python exceptions declared
-//! here ([`errors`]). Heavy work runs detached from the interpreter (`py.detach`), and a panic in the
+//! here (`errors.rs`). Heavy work runs detached from the interpreter (`py.detach`), and a panic in the
 //! core is caught and reported as `InternalError` instead of crossing into Python.
 //!
 //! The public, documented API is the Python layer `irpred.risk` (shape normalisation, dtype policy,
