@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from irpred.cli import main
 from irpred.planning.evaluate import (
@@ -23,6 +24,7 @@ from irpred.planning.evaluate import (
 )
 from irpred.planning.highway import (
     DriveConfig,
+    RulePolicy,
     _crossings,
     conflict_zones,
     crash_harm,
@@ -675,3 +677,20 @@ def test_driving_entry_points_default_to_the_evaluated_lattice() -> None:
     assert build_planner("cv-risk").consistency_weight == DRIVE_CONSISTENCY
     planner = build_planner("cv-risk")
     assert planner.lattice_config.n_speeds == LATTICE_PRESETS[DRIVE_LATTICE]["n_speeds"]
+
+
+def test_a_recording_keeps_the_env_clock_at_another_policy_frequency(tmp_path: Path) -> None:
+    # Regression (session 31): the recorder stamped frames at steps x 0.1 s and wrote videos at 10
+    # fps whatever the env's frequency, so a 20 Hz episode's video ran at half speed.
+    from irpred.planning.render import EpisodeRecorder
+
+    cfg = DriveConfig(dt=0.05, max_duration_s=0.5)
+    rec = EpisodeRecorder()
+    run_episode(make_drive_env(cfg, continuous=False), RulePolicy("idm"), 3, drive_config=cfg, on_step=rec.on_step)
+    assert rec.frequency == 20
+    times = np.array([f.time for f in rec.frames])
+    np.testing.assert_allclose(np.diff(times), 0.05)
+    out = tmp_path / "e.gif"
+    rec.write_video(out)
+    with Image.open(out) as im:
+        assert im.info["duration"] == 50  # ms per frame: the episode's own pace

@@ -108,6 +108,8 @@ class EpisodeRecorder:
         self.frames: list[_Frame] = []
         self._lanes: list[np.ndarray] | None = None
         self._edges: list[np.ndarray] | None = None
+        #: The recorded env's policy frequency [Hz] (one frame per policy step): the videos' default fps.
+        self.frequency = 10
 
     def _road(self, env: Any) -> None:
         from highway_env.road.lane import LineType
@@ -134,7 +136,9 @@ class EpisodeRecorder:
         ego = env.vehicle
         vehicles = [ego] + [v for v in env.road.vehicles if v is not ego]
         state = np.array([[v.position[0], -v.position[1], -v.heading, v.LENGTH, v.WIDTH] for v in vehicles])
-        frame = _Frame(time=float(env.steps) * 0.1, vehicles=state,
+        # env.steps counts policy steps: the clock at the env's own frequency, not an assumed 10 Hz
+        self.frequency = int(env.config["policy_frequency"])
+        frame = _Frame(time=float(env.steps) / self.frequency, vehicles=state,
                        crashed=np.array([bool(v.crashed) for v in vehicles]), speed=float(ego.speed))
         plan = getattr(policy, "last_plan", None)
         if plan is not None:
@@ -275,15 +279,17 @@ class EpisodeRecorder:
         finally:
             plt.close(fig)
 
-    def write_video(self, path: Path, *, title: str = "", fps: int = 10, dpi: int | None = None) -> None:
+    def write_video(self, path: Path, *, title: str = "", fps: int | None = None, dpi: int | None = None) -> None:
         """Draw every frame and write them as the video ``path`` names by its suffix (``.gif`` or
-        ``.mp4``, :func:`check_video_path`), one frame per simulation step at ``fps`` (the episode's
-        own pace at the default 10). ``dpi``: 70 for a GIF, 100 for an MP4 by default. The file
-        appears whole or not at all."""
+        ``.mp4``, :func:`check_video_path`), one frame per simulation step at ``fps`` (default: the
+        recorded env's policy frequency, the episode's own pace). ``dpi``: 70 for a GIF, 100 for an
+        MP4 by default. The file appears whole or not at all."""
         path = Path(path)
         check_video_path(path, "write_video")
         if not self.frames:
             raise ValueError("write_video: no frames recorded")
+        if fps is None:
+            fps = self.frequency
         if fps <= 0:
             raise ValueError(f"write_video: fps must be > 0, got {fps}")
         if path.suffix.lower() == ".gif":
