@@ -694,3 +694,8 @@ def test_a_recording_keeps_the_env_clock_at_another_policy_frequency(tmp_path: P
     rec.write_video(out)
     with Image.open(out) as im:
         assert im.info["duration"] == 50  # ms per frame: the episode's own pace
+    # a planner, whose scenes are 0.1 s apart, is refused at that frequency instead of being fed
+    # histories on the wrong clock
+    planner = build_policy("cv-risk", cfg, lattice="small", num_threads=1)
+    with pytest.raises(PlanningError, match="the env steps at 20 Hz but scenes are 0.1 s apart"):
+        run_episode(make_drive_env(cfg), planner, 3, drive_config=cfg)

@@ -258,6 +258,12 @@ class LiveSceneBuilder:
     def __init__(self, env: Any, scene_config: SceneConfig | None = None) -> None:
         self.env = env
         self.config = scene_config or SceneConfig()
+        # One observed frame per env step is one scene step: at another frequency the histories (and
+        # their backward-difference velocities) would be on the wrong clock for the predictor.
+        frequency = float(env.config["policy_frequency"])
+        if abs(frequency * self.config.dt - 1.0) > 1e-9:
+            raise PlanningError(f"the env steps at {frequency:g} Hz but scenes are {self.config.dt:g} s apart "
+                                f"(SceneConfig.dt, the predictor's step): use DriveConfig(dt={self.config.dt:g})")
         chunks, mask, kinds = map_polylines(env, self.config)
         self._map = (chunks, mask, kinds)
         self._ids: dict[int, int] = {}
