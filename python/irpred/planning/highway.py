@@ -50,7 +50,9 @@ class DriveConfig:
 
     env_id: str = "intersection-v0"
     max_duration_s: float = 30.0  # an episode ends at a crash, at arrival, or after this long
-    dt: float = 0.1  # [s] 10 Hz policy and simulation
+    # [s] 10 Hz policy and simulation; the planners need 0.1 (their scenes' step, SceneConfig.dt),
+    # idm / yield run at any 1/n s
+    dt: float = 0.1
     acceleration_range: tuple[float, float] = (-8.0, 4.0)  # [m/s^2] the continuous ego's limits
     steering_range: tuple[float, float] = (-np.pi / 4, np.pi / 4)
     arrival_margin_m: float = 10.0  # roundabout/merge: arrived within this of the route's end (or when
