@@ -356,6 +356,14 @@ def test_planner_bad_input_is_named() -> None:
         Planner(object())  # type: ignore[arg-type]
     with pytest.raises(PlanningError, match="objective"):
         Planner(ConstantVelocityPredictor(), objective="fastest")
+    # Regression (session 31): a lattice on another clock than the predictor's was scored against
+    # the wrong agent positions without a word; another horizon failed in a NumPy broadcast
+    with pytest.raises(PlanningError, match=r"lattice_config.dt: must equal the predictor's step \(0.1 s\)"):
+        Planner(ConstantVelocityPredictor(), lattice_config=LatticeConfig(dt=0.2))
+    Planner(ConstantVelocityPredictor(dt=0.2), lattice_config=LatticeConfig(dt=0.2))
+    with pytest.raises(PlanningError, match=r"lattice_config.horizon_steps: must equal the predictor's horizon "
+                                            r"\(50 steps\), got 30"):
+        Planner(ConstantVelocityPredictor(), lattice_config=LatticeConfig(horizon_steps=30)).plan(scene, STRAIGHT)
     # Regression (session 31): these were accepted (max_agents=-1 dropped the farthest agent)
     for bad, says in ((dict(max_agents=-1), "max_agents"), (dict(max_agents=0), "max_agents"),
                       (dict(max_agents=2.5), "max_agents"), (dict(probability_weight=np.nan), "probability_weight"),

@@ -60,6 +60,15 @@ class PredictorLike(Protocol):
     def predict(self, scenes: Any) -> list[ScenePrediction]: ...
 
 
+def predictor_step(predictor: Any) -> float | None:
+    """The step [s] of ``predictor``'s futures where it says: ``dt`` (the constant-velocity
+    predictor) or its checkpoint's ``config.model.dt`` (IR-Pred); None for a predictor that does not."""
+    step = getattr(predictor, "dt", None)
+    if step is None:
+        step = getattr(getattr(getattr(predictor, "config", None), "model", None), "dt", None)
+    return float(step) if isinstance(step, (int, float)) and not isinstance(step, bool) else None
+
+
 def planning_risk_config(*, desired_speed: float = 9.0, lattice: LatticeConfig | None = None,
                          **overrides: Any) -> RiskConfig:
     """The risk configuration the planner uses by default: the core's risk model with the planner
@@ -135,6 +144,8 @@ class Planner:
         predictor: anything with ``predict(scenes) -> list[ScenePrediction]``.
         risk_config: the core's configuration; :func:`planning_risk_config` when omitted.
         lattice_config: the candidate set; :class:`LatticeConfig` defaults (about 1,000) when omitted.
+            Its ``dt`` and ``horizon_steps`` must be the predictor's step and horizon (checked: the
+            step where the predictor states it, the horizon on every cycle).
         replan_hz: the cycle rate the planner is run at (the tracker holds each plan 1 / replan_hz s).
         objective: ``"risk"`` or ``"probability"``.
         seed_from_prediction: add candidates around the predictor's K AV futures.
@@ -218,6 +229,12 @@ class Planner:
             raise PlanningError(f"max_agents: must be an integer >= 1, got {max_agents!r}")
         self.predictor = predictor
         self.lattice_config = lattice_config or LatticeConfig()
+        # ego step t and agent step t are the same instant in the core: a lattice on another clock
+        # than the predictor's would be scored against the wrong agent positions, silently
+        step = predictor_step(predictor)
+        if step is not None and abs(step - self.lattice_config.dt) > 1e-9:
+            raise PlanningError(f"lattice_config.dt: must equal the predictor's step ({step:g} s), got "
+                                f"{self.lattice_config.dt:g}")
         self.risk_config = risk_config or planning_risk_config(lattice=self.lattice_config)
         self.replan_hz = float(replan_hz)
         self.objective = objective
@@ -354,6 +371,9 @@ class Planner:
         t0 = time.perf_counter()
         reference = self._reference(route)
         prediction = self.predictor.predict([scene])[0]
+        if prediction.means.shape[2] != self.lattice_config.horizon_steps:
+            raise PlanningError(f"lattice_config.horizon_steps: must equal the predictor's horizon "
+                                f"({prediction.means.shape[2]} steps), got {self.lattice_config.horizon_steps}")
         t1 = time.perf_counter()
         ego = self.ego_state(scene, ego_speed, ego_acceleration, ego_yaw)
         lattice = self.lattice_config
