@@ -161,3 +161,24 @@ def test_mid_epoch_checkpoint_resumes_exactly(tmp_path: Path) -> None:
     assert len(rows_a) == len(rows_b) == epochs
     for ra, rb in zip(rows_a, rows_b, strict=True):
         assert {k: v for k, v in ra.items() if k not in timing} == {k: v for k, v in rb.items() if k not in timing}
+
+
+def test_a_cache_on_another_clock_than_the_model_is_refused_by_name(tmp_path: Path,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    # Regression (session 31): a cache of 0.2 s scenes failed inside the metrics ("TrajectoryMetrics.update:
+    # shapes disagree"); with the model's T it would have been read as 0.1 s steps without a word.
+    from irpred.data.cache import CachePlan, build_cache
+    from irpred.data.config import SceneConfig
+
+    plan = CachePlan(source="synthetic", scene_config=SceneConfig(dt=0.2, sample_stride_s=0.4).to_dict(),
+                     source_config={}, shards=[[0], [1], [2]])
+    build_cache(tmp_path / "cache", plan, _synthetic_shard, workers=1, progress=False)
+    cfg = write_config(tmp_path / "c.yaml", epochs=1, num_train=8)
+    assert cli_main(["train", "--config", str(cfg), "--out", str(tmp_path / "run"), "--no-progress", "--data",
+                     str(tmp_path / "cache")]) == 2
+    err = capsys.readouterr().err
+    assert "the cache's scenes have dt = 0.2 but model.dt is 0.1" in err
+    assert not (tmp_path / "run" / "metrics.csv").exists()
+    assert cli_main(["evaluate", "--checkpoint", "reference", "--data", str(tmp_path / "cache"), "--split", "val",
+                     "--no-progress"]) == 2
+    assert "the cache's scenes have dt = 0.2 but model.dt is 0.1" in capsys.readouterr().err

@@ -101,6 +101,7 @@ def build_datasets(config: ExperimentConfig, *, splits: tuple[str, ...] | None =
         scenes = []
         for path in data_paths(d.path):  # a mixture: the caches' scenes together, each capped alike
             ds = SceneDataset(path, split=names[split])
+            check_scene_clock(ds.config, config, path)
             if len(ds) == 0:
                 continue  # a small cache of a mixture may lack a split; all of them empty is an error
             cap = d.max_samples if split == "train" else d.max_eval_samples
@@ -113,6 +114,17 @@ def build_datasets(config: ExperimentConfig, *, splits: tuple[str, ...] | None =
             raise ValueError(f"data.path {d.path}: split {names[split]!r} holds no scenes")
         out[split] = _SceneList(scenes)
     return out
+
+
+def check_scene_clock(scene_config: Any, config: ExperimentConfig, path: Path) -> None:
+    """Refuse a cache whose scenes are on another clock than the model: its step (``dt``) and
+    horizon (``future_steps``) must be the model's. Without this a 0.2 s cache failed deep inside
+    the metrics ("shapes disagree"), or, with the same T, was read as 0.1 s steps."""
+    for field, want in (("dt", config.model.dt), ("future_steps", config.model.future_steps)):
+        got = getattr(scene_config, field)
+        if abs(float(got) - float(want)) > 1e-9:
+            raise ValueError(f"data.path {path}: the cache's scenes have {field} = {got:g} but model.{field} is "
+                             f"{want:g} (build the cache with the model's SceneConfig, or train a model for it)")
 
 
 def data_paths(path: str) -> list[Path]:
