@@ -15,6 +15,8 @@ import sys
 import tempfile
 import time
 
+from irpred._argtypes import positive_int  # (a light import: the package loads lazily)
+
 # run one command in a child and report its own max RSS (ru_maxrss of RUSAGE_CHILDREN is in KiB on Linux)
 _MEASURE = """
 import resource, subprocess, sys
@@ -30,7 +32,7 @@ def _peak_mib(argv: list[str]) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=positive_int, default=5)
     args = parser.parse_args()
     irpred = [sys.executable, "-m", "irpred"]
     help_s = []

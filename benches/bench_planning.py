@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from irpred._argtypes import positive_int
+
 
 def record_cycles(planner_name: str, episodes: int, seed: int, threads: int) -> list[tuple]:
     from irpred.planning.highway import DriveConfig, HighwayPlannerPolicy, make_drive_env, motion_direction, run_episode
@@ -53,12 +55,13 @@ def record_cycles(planner_name: str, episodes: int, seed: int, threads: int) -> 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--planner", default="irpred-risk", choices=("irpred-risk", "irpred-prob", "cv-risk"))
-    parser.add_argument("--episodes", type=int, default=4)
+    parser.add_argument("--episodes", type=positive_int, default=4)
     parser.add_argument("--seed", type=int, default=500, help="first recording seed (not an evaluation seed)")
     parser.add_argument("--sizes", default="small,default,large", help="lattice presets to time")
-    parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--repeats", type=positive_int, default=1)
     parser.add_argument("--modes", default="best", help="best (only the candidates that can be chosen) and/or all")
-    parser.add_argument("--threads", type=int, default=int(os.environ.get("IRPRED_NUM_THREADS", os.cpu_count() or 2)))
+    parser.add_argument("--threads", type=positive_int,
+                        default=int(os.environ.get("IRPRED_NUM_THREADS", os.cpu_count() or 2)))
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
     parser.add_argument("--system-malloc", action="store_true",
                         help="keep glibc's malloc defaults (irpred drive and demo keep freed memory: "

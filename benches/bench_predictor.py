@@ -25,6 +25,7 @@ import time
 
 import torch
 
+from irpred._argtypes import non_negative_int, positive_int
 from irpred.data.config import SceneConfig
 from irpred.model import IRPred, LossConfig, load_config
 from irpred.predictor import Predictor
@@ -135,20 +136,20 @@ def main() -> None:
     lat = sub.add_parser("latency")
     lat.add_argument("--config", default="reference")
     lat.add_argument("--checkpoint", default=None)
-    lat.add_argument("--threads", type=int, default=2)
-    lat.add_argument("--agents", type=int, default=32)
-    lat.add_argument("--runs", type=int, default=200)
-    lat.add_argument("--warmup", type=int, default=20)
+    lat.add_argument("--threads", type=positive_int, default=2)
+    lat.add_argument("--agents", type=positive_int, default=32)
+    lat.add_argument("--runs", type=positive_int, default=200)
+    lat.add_argument("--warmup", type=non_negative_int, default=20)
     lat.add_argument("--compile", action="store_true",
                      help="also time the same weights through torch.compile (Predictor.compile), in turn with "
                           "the eager ones, and print the ratios")
     lat.set_defaults(func=latency)
     tr = sub.add_parser("train")
     tr.add_argument("--config", default="default")
-    tr.add_argument("--threads", type=int, default=2)
-    tr.add_argument("--batch", type=int, default=32)
-    tr.add_argument("--agents", type=int, default=32)
-    tr.add_argument("--steps", type=int, default=5)
+    tr.add_argument("--threads", type=positive_int, default=2)
+    tr.add_argument("--batch", type=positive_int, default=32)
+    tr.add_argument("--agents", type=positive_int, default=32)
+    tr.add_argument("--steps", type=positive_int, default=5)
     tr.add_argument("--stage", type=int, default=1, choices=(1, 2))
     tr.set_defaults(func=throughput)
     args = p.parse_args()

@@ -42,6 +42,7 @@ import workloads  # (benches/, the script's own folder)
 from numpy.typing import NDArray
 
 import irpred
+from irpred._argtypes import positive_int
 from irpred.testing import reference_numpy, reference_scipy
 
 FloatArray = NDArray[np.float64]
@@ -431,10 +432,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--markdown", type=Path, help="write the summary table as Markdown to this path")
     ap.add_argument("--workloads", default=",".join(workloads.WORKLOADS),
                     help="comma-separated synthetic workloads ('' for none: the planning cycles only)")
-    ap.add_argument("--repeats", type=int, default=None, help="timed Rust calls per configuration (default 15)")
-    ap.add_argument("--numpy-repeats", type=int, default=None, help="timed NumPy calls (default 3)")
-    ap.add_argument("--scipy-samples", type=int, default=None, help="timed elements per class (default 200)")
-    ap.add_argument("--frenetix-repeats", type=int, default=None, help="timed Frenetix evaluations (default 7)")
+    ap.add_argument("--repeats", type=positive_int, default=None,
+                    help="timed Rust calls per configuration (default 15)")
+    ap.add_argument("--numpy-repeats", type=positive_int, default=None, help="timed NumPy calls (default 3)")
+    ap.add_argument("--scipy-samples", type=positive_int, default=None, help="timed elements per class (default 200)")
+    ap.add_argument("--frenetix-repeats", type=positive_int, default=None,
+                    help="timed Frenetix evaluations (default 7)")
     ap.add_argument("--skip-frenetix", action="store_true")
     ap.add_argument("--no-planning", dest="planning", action="store_false",
                     help="skip the recorded planning cycles (benches/fixtures/planning)")

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
+from irpred._argtypes import positive_int
 from irpred.data.dataset import SceneDataset
 from irpred.predictor import Predictor
 from irpred.scene import collate_scenes
@@ -80,7 +81,7 @@ def main() -> int:
     ap.add_argument("--checkpoint", default="reference")
     ap.add_argument("--benchmark", type=Path, default=Path("data_cache/highway"))
     ap.add_argument("--split", default="val", choices=("train", "val", "test"))
-    ap.add_argument("--fit-points", type=int, default=20000, help="points per horizon the grid fits use")
+    ap.add_argument("--fit-points", type=positive_int, default=20000, help="points per horizon the grid fits use")
     args = ap.parse_args()
     torch.set_num_threads(1)
     predictor = Predictor.from_checkpoint(args.checkpoint)

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from irpred._argtypes import positive_int
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "benches"))
@@ -23,9 +25,9 @@ sys.path.insert(0, str(ROOT / "benches"))
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--episodes", type=int, default=3)
+    parser.add_argument("--episodes", type=positive_int, default=3)
     parser.add_argument("--seed", type=int, default=500)
-    parser.add_argument("--every", type=int, default=5)
+    parser.add_argument("--every", type=positive_int, default=5)
     args = parser.parse_args()
 
     from bench_planning import record_cycles

@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from irpred._argtypes import positive_int
+
 HERE = Path(__file__).resolve().parent
 #: Where the fixtures live.
 FIXTURES = HERE / "fixtures" / "planning"
@@ -98,11 +100,11 @@ def load(path: Path) -> dict[str, Any]:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--episodes", type=int, default=3)
+    p.add_argument("--episodes", type=positive_int, default=3)
     p.add_argument("--seed", type=int, default=500)
-    p.add_argument("--cycles", type=int, default=3)
+    p.add_argument("--cycles", type=positive_int, default=3)
     p.add_argument("--lattice", default="large")
-    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--threads", type=positive_int, default=2)
     p.add_argument("--out", type=Path, default=FIXTURES)
     p.add_argument("--pick", choices=("agents", "select"), default="agents",
                    help="which cycle of each part of the recording: the one with the most agents in reach "
