@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from irpred.data.config import SceneConfig
 from irpred.scene import AGENT_TYPES, LATERAL, LONGITUDINAL, MAP_TYPES, UNLABELLED, Scene
 
 if TYPE_CHECKING:
@@ -29,16 +30,16 @@ def _label(code: np.ndarray) -> str:
 
 
 def draw_prediction(ax: Any, scene: Scene, prediction: ScenePrediction, *, color: str | None = None,
-                    sigmas: float = 2.0, label: str | None = None) -> None:
+                    sigmas: float = 2.0, label: str | None = None, dt: float = SceneConfig.dt) -> None:
     """Overlay ``prediction`` (world frame, as :meth:`irpred.Predictor.predict` returns it) on an axis
     that shows ``scene`` in its AV frame: each mode's mean path with an alpha of its probability, and
-    the most probable mode's ``sigmas``-sigma ellipses every whole second. ``color`` None: each agent
-    in its scene colour."""
+    the most probable mode's ``sigmas``-sigma ellipses every whole second (``dt``: the prediction's
+    step). ``color`` None: each agent in its scene colour."""
     from matplotlib.patches import Ellipse
 
     probs = np.asarray(prediction.mode_probs, dtype=np.float64)
     top = int(np.argmax(probs))
-    steps_per_s = max(int(round(1.0 / 0.1)), 1)
+    steps_per_s = max(int(round(1.0 / dt)), 1)
     rot = np.array([[np.cos(scene.origin[2]), -np.sin(scene.origin[2])],
                     [np.sin(scene.origin[2]), np.cos(scene.origin[2])]])
     first = True
