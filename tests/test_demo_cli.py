@@ -54,6 +54,8 @@ def test_demo_refuses_the_other_modes_options(tmp_path: Path, argv: list[str], n
     (["--threads", "0"], "argument --threads: must be >= 1, got 0"),
     (["--static", "--top", "-1"], "argument --top: must be >= 1, got -1"),
     (["--static", "--top", "x"], "argument --top: invalid int value: 'x'"),
+    (["--max-duration", "0"], "argument --max-duration: must be > 0 and finite, got 0"),
+    (["--max-duration", "inf"], "argument --max-duration: must be > 0 and finite, got inf"),
 ])
 def test_demo_refuses_a_bad_count_before_any_work(tmp_path: Path, argv: list[str], named: str,
                                                   capsys: pytest.CaptureFixture[str],

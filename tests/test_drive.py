@@ -518,6 +518,8 @@ def test_paired_comparison_counts_discordant_seeds_and_tests_them_exactly() -> N
     (["drive", "--followers", "maybe"], "invalid choice"),
     (["drive", "--start-accelerations", "fast"], "--start-accelerations"),
     (["drive", "--start-accelerations=1,nan"], "finite"),
+    (["drive", "--max-duration", "-1"], "argument --max-duration: must be > 0 and finite"),
+    (["drive", "--threads", "0"], "argument --threads: must be >= 1"),
 ])
 def test_drive_usage_errors_exit_2(argv: list[str], message: str, capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as info:

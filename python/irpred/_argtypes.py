@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["non_negative_int", "positive_int"]
+__all__ = ["non_negative_int", "positive_float", "positive_int"]
 
 
 def _int(value: str) -> int:
@@ -29,3 +29,14 @@ def non_negative_int(value: str) -> int:
     if count < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {count}")
     return count
+
+
+def positive_float(value: str) -> float:
+    """A finite number > 0 (durations, in the unit the option names)."""
+    try:
+        number = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid number: {value!r}") from None
+    if not 0 < number < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be > 0 and finite, got {value}")
+    return number

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from irpred._argtypes import positive_int
+from irpred._argtypes import positive_float, positive_int
 from irpred.planning.lattice import DRIVE_LATTICE, LATTICE_PRESETS
 
 # The ranking table's short label of each validity level (irpred.Validity, by member name: the codes live there)
@@ -302,7 +302,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--checkpoint", default="reference", help="closed loop: IR-Pred checkpoint (default: %(default)s)")
     p.add_argument("--lattice", default=DRIVE_LATTICE, choices=tuple(LATTICE_PRESETS),
                    help="closed loop: candidate-set size (default: %(default)s)")
-    p.add_argument("--max-duration", type=float, default=30.0,
+    p.add_argument("--max-duration", type=positive_float, default=30.0,
                    help="closed loop: time limit [s] (default: %(default)s)")
     p.add_argument("--every", type=positive_int, default=5,
                    help="closed loop: print every N-th cycle (default: %(default)s)")

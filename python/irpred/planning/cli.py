@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from irpred._argtypes import positive_int
+from irpred._argtypes import positive_float, positive_int
 from irpred.planning.evaluate import OUTCOMES
 from irpred.planning.highway import DRIVE_ENVS as ENV_NAMES
 from irpred.planning.highway import DriveConfig
@@ -310,7 +310,7 @@ def register(subparsers: Any) -> None:
                    help="run IR-Pred's forward through torch.compile (about 1.5x faster on CPU after 20-70 s "
                         "of compiling at the start; not the evaluated setting: episodes differ from the eager "
                         "ones in the last bits)")
-    p.add_argument("--max-duration", type=float, default=30.0, help="episode time limit [s]")
+    p.add_argument("--max-duration", type=positive_float, default=30.0, help="episode time limit [s]")
     p.add_argument("--threads", type=positive_int, default=None,
                    help="risk-core threads (default: IRPRED_NUM_THREADS or CPUs)")
     p.add_argument("--print-summary", action=argparse.BooleanOptionalAction, default=False,
