@@ -699,5 +699,17 @@ def test_a_recording_keeps_the_env_clock_at_another_policy_frequency(tmp_path: P
     # a planner, whose scenes are 0.1 s apart, is refused at that frequency instead of being fed
     # histories on the wrong clock
     planner = build_policy("cv-risk", cfg, lattice="small", num_threads=1)
-    with pytest.raises(PlanningError, match="the env steps at 20 Hz but scenes are 0.1 s apart"):
+    with pytest.raises(PlanningError, match=r"the env steps at 20 Hz \(its policy_frequency\) but scenes are 0.1 s "
+                                            r"apart .* or set its policy_frequency to 10"):
         run_episode(make_drive_env(cfg), planner, 3, drive_config=cfg)
+
+
+def test_the_planner_policy_names_an_env_without_continuous_actions() -> None:
+    # Regression (session 31): on a DiscreteMetaAction env (make_drive_env(continuous=False), or
+    # gym.make("intersection-v0") as it comes) the policy's [acceleration, steering] failed inside
+    # highway-env's step ("only 0-dimensional arrays can be converted to Python scalars").
+    cfg = DriveConfig(max_duration_s=1.0)
+    policy = build_policy("cv-risk", cfg, lattice="small", num_threads=1)
+    with pytest.raises(PlanningError, match="env: HighwayPlannerPolicy needs a ContinuousAction env, got "
+                                            "DiscreteMetaAction"):
+        run_episode(make_drive_env(cfg, continuous=False), policy, 3, drive_config=cfg)

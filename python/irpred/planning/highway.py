@@ -264,8 +264,10 @@ class LiveSceneBuilder:
         # their backward-difference velocities) would be on the wrong clock for the predictor.
         frequency = float(env.config["policy_frequency"])
         if abs(frequency * self.config.dt - 1.0) > 1e-9:
-            raise PlanningError(f"the env steps at {frequency:g} Hz but scenes are {self.config.dt:g} s apart "
-                                f"(SceneConfig.dt, the predictor's step): use DriveConfig(dt={self.config.dt:g})")
+            raise PlanningError(f"the env steps at {frequency:g} Hz (its policy_frequency) but scenes are "
+                                f"{self.config.dt:g} s apart (SceneConfig.dt, the predictor's step): make it with "
+                                f"make_drive_env(DriveConfig(dt={self.config.dt:g})), or set its policy_frequency "
+                                f"to {1.0 / self.config.dt:g}")
         chunks, mask, kinds = map_polylines(env, self.config)
         self._map = (chunks, mask, kinds)
         self._ids: dict[int, int] = {}
@@ -472,6 +474,14 @@ class HighwayPlannerPolicy:
         self.stage_ms: list[dict[str, float]] = []
 
     def reset(self, env: Any) -> None:
+        # The action is [acceleration, steering] in [-1, 1]: a DiscreteMetaAction env failed inside
+        # highway-env's step with "only 0-dimensional arrays can be converted to Python scalars".
+        from highway_env.envs.common.action import ContinuousAction
+
+        if not isinstance(getattr(env, "action_type", None), ContinuousAction):
+            raise PlanningError(f"env: HighwayPlannerPolicy needs a ContinuousAction env, got "
+                                f"{type(getattr(env, 'action_type', None)).__name__}; make it with "
+                                f"make_drive_env(DriveConfig(...)) (continuous=True)")
         self._ego = env.vehicle
         self._builder = LiveSceneBuilder(env)
         self._route = ReferencePath(route_polyline(env))
