@@ -209,10 +209,11 @@ class Predictor:
             nan = ~v
             # Finite inputs can still overflow the float32 network (|x| ~ 1e30 m); its NaN would
             # otherwise reach the caller as a valid prediction of every agent (attention mixes them).
-            bad = ~(torch.isfinite(world[b, :n]).flatten(1).all(1) & torch.isfinite(world_cov[b, :n]).flatten(1).all(1))
-            if bool((bad.numpy() & v).any()) or not bool(torch.isfinite(probs[b]).all()):
+            finite = torch.isfinite(world[b, :n]).flatten(1).all(1) & torch.isfinite(world_cov[b, :n]).flatten(1).all(1)
+            bad = v & ~finite.numpy()
+            if bad.any() or not bool(torch.isfinite(probs[b]).all()):
                 raise ValueError(f"predict: scenes[{b}]: the network's output is not finite (agents "
-                                 f"{np.flatnonzero(bad.numpy() & v).tolist()}); an input beyond its float32 range?")
+                                 f"{np.flatnonzero(bad).tolist()}); an input beyond its float32 range?")
 
             def rows(x: torch.Tensor, b: int = b, n: int = n, nan: Any = nan) -> np.ndarray:
                 arr = x[b, :n].numpy().copy()

@@ -193,18 +193,11 @@ class LatticeConfig:
             raise PlanningError(f"LatticeConfig.seed_durations must be positive seconds, got {self.seed_durations}")
         for name in ("seed_speed_deltas", "seed_offset_deltas"):
             # a NaN delta went through np.clip into NaN candidate states, found only by the core
-            try:
-                deltas = tuple(float(d) for d in getattr(self, name))
-            except (TypeError, ValueError):
-                raise PlanningError(f"LatticeConfig.{name} must be numbers, got {getattr(self, name)!r}") from None
+            deltas = self._numbers(name)
             if not all(np.isfinite(d) for d in deltas):
                 raise PlanningError(f"LatticeConfig.{name} must be finite, got {getattr(self, name)!r}")
             object.__setattr__(self, name, deltas)
-        try:
-            starts = tuple(float(a) for a in self.start_accelerations)
-        except (TypeError, ValueError):
-            raise PlanningError(f"LatticeConfig.start_accelerations must be numbers [m/s^2], got "
-                                f"{self.start_accelerations!r}") from None
+        starts = self._numbers("start_accelerations", " [m/s^2]")
         if any(not np.isfinite(a) or abs(a) > self.max_acceleration for a in starts):
             raise PlanningError(f"LatticeConfig.start_accelerations must be finite with |a| <= max_acceleration "
                                 f"({self.max_acceleration}), got {self.start_accelerations!r}")
@@ -213,6 +206,13 @@ class LatticeConfig:
             # refused here, not by an allocation that the kernel's overcommit may grant and then kill
             raise PlanningError(f"LatticeConfig: {self.size:,} candidates x {self.horizon_steps:,} steps is more "
                                 f"than {MAX_LATTICE_STATES:,} states (the presets go up to 10,000 x 50)")
+
+    def _numbers(self, name: str, unit: str = "") -> tuple[float, ...]:
+        """The field ``name`` as a tuple of floats (a YAML list is fine), or a :class:`PlanningError`."""
+        try:
+            return tuple(float(v) for v in getattr(self, name))
+        except (TypeError, ValueError):
+            raise PlanningError(f"LatticeConfig.{name} must be numbers{unit}, got {getattr(self, name)!r}") from None
 
     @property
     def size(self) -> int:

@@ -215,9 +215,9 @@ class RiskScores:
         (``critical_agent_name``: the given name, else ``"agent <index>"``) and by time
         (``critical_time_s``, None when the probability is 0 throughout)."""
         # operator.index, not int(): 1.5 and True were taken as candidate 1
-        if isinstance(candidate, (bool, np.bool_)):
-            raise RiskTypeError(f"candidate: expected an integer index, got {type(candidate).__name__}")
         try:
+            if isinstance(candidate, (bool, np.bool_)):
+                raise TypeError
             c = operator.index(candidate)
         except TypeError:
             raise RiskTypeError(f"candidate: expected an integer index, got {type(candidate).__name__}") from None

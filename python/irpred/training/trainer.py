@@ -34,6 +34,7 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler
 from tqdm import tqdm
 
 from irpred.baselines import build_model, is_trainable
+from irpred.data.config import SceneConfig
 from irpred.model.config import ExperimentConfig
 from irpred.model.net import Prediction
 from irpred.scene import collate_scenes
@@ -80,7 +81,6 @@ def build_datasets(config: ExperimentConfig, *, splits: tuple[str, ...] | None =
     wanted = splits or ("train", "val")
     out: dict[str, Dataset[Any]] = {}
     if d.source == "synthetic":
-        from irpred.data.config import SceneConfig
         from irpred.training.synthetic import SyntheticScenes
 
         scene_config = SceneConfig(future_steps=config.model.future_steps, dt=config.model.dt,
@@ -116,7 +116,7 @@ def build_datasets(config: ExperimentConfig, *, splits: tuple[str, ...] | None =
     return out
 
 
-def check_scene_clock(scene_config: Any, config: ExperimentConfig, path: Path) -> None:
+def check_scene_clock(scene_config: SceneConfig, config: ExperimentConfig, path: Path) -> None:
     """Refuse a cache whose scenes are on another clock than the model: its step (``dt``) and
     horizon (``future_steps``) must be the model's. Without this a 0.2 s cache failed deep inside
     the metrics ("shapes disagree"), or, with the same T, was read as 0.1 s steps."""
