@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -713,3 +714,32 @@ def test_the_planner_policy_names_an_env_without_continuous_actions() -> None:
     with pytest.raises(PlanningError, match="env: HighwayPlannerPolicy needs a ContinuousAction env, got "
                                             "DiscreteMetaAction"):
         run_episode(make_drive_env(cfg, continuous=False), policy, 3, drive_config=cfg)
+
+
+def test_the_planner_policy_refuses_an_env_whose_action_ranges_differ() -> None:
+    # Regression (session 32): a ContinuousAction env at highway-env's default acceleration range
+    # (-5, 5) read the policy's actions, normalised with DriveConfig's (-8, 4), scaled wrongly: a
+    # commanded 0 m/s^2 was applied as +1.7 m/s^2, silently.
+    import gymnasium as gym
+
+    cfg = DriveConfig(max_duration_s=1.0)
+    env = make_drive_env(cfg)
+    policy = build_policy("cv-risk", cfg, lattice="small", num_threads=1)
+    env.reset(seed=3)
+    env.action_type.acceleration_range = (-5.0, 5.0)
+    with pytest.raises(PlanningError, match=r"env: its ContinuousAction's acceleration_range \(-5.0, 5.0\) differs "
+                                            r"from the policy's DriveConfig.acceleration_range \(-8.0, 4.0\)"):
+        policy(env)
+    env.action_type.acceleration_range = cfg.acceleration_range
+    env.action_type.lateral = False
+    with pytest.raises(PlanningError, match="needs a ContinuousAction with both controls"):
+        policy(env)
+    # a user's own env with highway-env's ContinuousAction drives once the policy is told its ranges
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        own = gym.make("intersection-v0", config={"action": {"type": "ContinuousAction"}, "policy_frequency": 10,
+                                                  "simulation_frequency": 10}).unwrapped
+    own.reset(seed=3)
+    matched = DriveConfig(max_duration_s=1.0, acceleration_range=tuple(own.action_type.acceleration_range))
+    action = build_policy("cv-risk", matched, lattice="small", num_threads=1)(own)
+    assert action.shape == (2,) and np.all(np.abs(action) <= 1.0)

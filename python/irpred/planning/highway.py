@@ -482,6 +482,7 @@ class HighwayPlannerPolicy:
             raise PlanningError(f"env: HighwayPlannerPolicy needs a ContinuousAction env, got "
                                 f"{type(getattr(env, 'action_type', None)).__name__}; make it with "
                                 f"make_drive_env(DriveConfig(...)) (continuous=True)")
+        self._check_action_type(env.action_type)
         self._ego = env.vehicle
         self._builder = LiveSceneBuilder(env)
         self._route = ReferencePath(route_polyline(env))
@@ -492,6 +493,27 @@ class HighwayPlannerPolicy:
         self.tracker.reset()
         self.cycle_ms = []
         self.stage_ms = []
+
+    def _check_action_type(self, action_type: Any) -> None:
+        """The action is normalised with ``drive_config``'s ranges and read by the env with its own: a
+        ContinuousAction at highway-env's default (-5, 5) m/s^2 turned a commanded 0 m/s^2 into
+        +1.7 m/s^2, silently. Both controls must be on (a one-control env takes a 1-vector), and the
+        tracker models the kinematic bicycle, not highway-env's dynamical one."""
+        cfg = self.drive_config
+        if not (action_type.longitudinal and action_type.lateral):
+            raise PlanningError("env: HighwayPlannerPolicy needs a ContinuousAction with both controls "
+                                f"(longitudinal and lateral), got longitudinal={action_type.longitudinal}, "
+                                f"lateral={action_type.lateral}")
+        if getattr(action_type, "dynamical", False):
+            raise PlanningError("env: HighwayPlannerPolicy tracks a kinematic vehicle; the env's ContinuousAction "
+                                "has dynamical=True")
+        for name in ("acceleration_range", "steering_range"):
+            env_range, ours = tuple(getattr(action_type, name)), getattr(cfg, name)
+            if len(env_range) != 2 or not np.allclose(env_range, ours, rtol=0.0, atol=1e-9):
+                raise PlanningError(f"env: its ContinuousAction's {name} {env_range} differs from the "
+                                    f"policy's DriveConfig.{name} {ours}: the actions would be scaled wrongly; "
+                                    f"pass HighwayPlannerPolicy(planner, DriveConfig({name}=...)) with the env's "
+                                    f"range, or make the env with make_drive_env")
 
     @property
     def route(self) -> ReferencePath | None:
