@@ -25,6 +25,7 @@ from irpred.planning.evaluate import (
 )
 from irpred.planning.highway import (
     DriveConfig,
+    LiveSceneBuilder,
     RulePolicy,
     _crossings,
     conflict_zones,
@@ -743,3 +744,22 @@ def test_the_planner_policy_refuses_an_env_whose_action_ranges_differ() -> None:
     matched = DriveConfig(max_duration_s=1.0, acceleration_range=tuple(own.action_type.acceleration_range))
     action = build_policy("cv-risk", matched, lattice="small", num_threads=1)(own)
     assert action.shape == (2,) and np.all(np.abs(action) <= 1.0)
+
+
+def test_live_scenes_refuse_a_simulation_frequency_off_the_policy_clock() -> None:
+    # Regression (session 32): highway-env's default simulation_frequency (15 Hz) under a 10 Hz policy
+    # moves the road one 1/15 s frame per step, so the live histories were 1/15 s apart, labelled 0.1 s.
+    import gymnasium as gym
+
+    for simulation, ok in ((15, False), (25, False), (20, True), (10, True)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            env = gym.make("intersection-v0", config={"action": {"type": "ContinuousAction"}, "policy_frequency": 10,
+                                                      "simulation_frequency": simulation}).unwrapped
+        env.reset(seed=3)
+        if ok:
+            LiveSceneBuilder(env)
+            continue
+        with pytest.raises(PlanningError, match=rf"the env's simulation_frequency \({simulation} Hz\) is not a "
+                                                rf"multiple of its policy_frequency \(10 Hz\): each step moves"):
+            LiveSceneBuilder(env)

@@ -268,6 +268,17 @@ class LiveSceneBuilder:
                                 f"{self.config.dt:g} s apart (SceneConfig.dt, the predictor's step): make it with "
                                 f"make_drive_env(DriveConfig(dt={self.config.dt:g})), or set its policy_frequency "
                                 f"to {1.0 / self.config.dt:g}")
+        # highway-env moves the road by simulation_frequency // policy_frequency frames of
+        # 1 / simulation_frequency s per step: at its default 15 Hz under a 10 Hz policy that is one
+        # frame, 1/15 s, while env.time still counts 0.1 s (checked since session 32; the histories
+        # were on the wrong clock, silently)
+        simulation = float(env.config["simulation_frequency"])
+        step = (simulation // frequency) / simulation if simulation >= frequency else 0.0
+        if abs(step - self.config.dt) > 1e-9:
+            raise PlanningError(f"the env's simulation_frequency ({simulation:g} Hz) is not a multiple of its "
+                                f"policy_frequency ({frequency:g} Hz): each step moves the road {step:g} s, not "
+                                f"{self.config.dt:g} s; set simulation_frequency to a multiple of "
+                                f"{frequency:g}, or make the env with make_drive_env")
         chunks, mask, kinds = map_polylines(env, self.config)
         self._map = (chunks, mask, kinds)
         self._ids: dict[int, int] = {}
