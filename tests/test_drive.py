@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import warnings
 from pathlib import Path
 
@@ -271,6 +272,34 @@ def test_shards_split_the_seeds_and_merge_back(tmp_path: Path, capsys: pytest.Ca
     err = capsys.readouterr().err
     assert f"{other}: its episodes were driven with other settings than those of {files[0]}" in err
     assert "max_duration_s: 2.0 -> 1.0" in err and not (tmp_path / "bad.json").exists()
+
+
+def test_a_malformed_episode_record_is_named_with_its_file(tmp_path: Path,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    # Regression (session 32): `irpred drive --merge` of a record without "planner" printed
+    # "irpred drive: error: 'planner'" (exit 1), a record that is a number "'int' object is not
+    # subscriptable"; the same records in a --json being resumed failed the same way.
+    good = {"seed": 1, "planner": "idm", "env": "intersection-v0", "crashed": False, "arrived": True,
+            "crash_harm": 0.0, "duration_s": 3.0, "mean_speed": 8.0, "max_abs_jerk": 0.0}
+    cases = [({k: v for k, v in good.items() if k != "planner"}, "the episode record has no 'planner'"),
+             (5, "an episode record must be a JSON object, got int"),
+             ({**good, "seed": "1"}, "'seed' must be int, got '1'"),
+             ({**good, "seed": True}, "'seed' must be int, got True"),
+             ({**good, "crashed": 0}, "'crashed' must be bool, got 0"),
+             ({**good, "mean_speed": None}, "'mean_speed' must be int or float, got None")]
+    for record, says in cases:
+        f = tmp_path / "bad.json"
+        f.write_text(json.dumps({"config": {}, "episodes": [good, record]}))
+        with pytest.raises(ValueError, match=re.escape(f"{f}: episodes[1]: {says}")):
+            merge_results([f])
+        capsys.readouterr()
+        assert main(["drive", "--merge", str(f), "--json", str(tmp_path / "m.json")]) == 2
+        assert f"episodes[1]: {says}" in capsys.readouterr().err and not (tmp_path / "m.json").exists()
+        # resuming such a file is refused the same way, and the file is left as it was
+        before = f.read_bytes()
+        assert main(["drive", "--planner", "idm", "--episodes", "1", "--seed", "1", "--max-duration", "0.3",
+                     "--json", str(f), "--quiet"]) == 2
+        assert f"episodes[1]: {says}" in capsys.readouterr().err and f.read_bytes() == before
 
 
 def test_settings_differences_compare_how_episodes_were_driven_not_which() -> None:

@@ -243,7 +243,32 @@ def _load(path: Path) -> dict[str, Any]:
         raise ValueError(f"{path}: not an irpred drive result file ({exc})") from None
     if not isinstance(data, dict) or not isinstance(data.get("episodes"), list):
         raise ValueError(f"{path}: not an irpred drive result file (no 'episodes' list)")
+    for i, ep in enumerate(data["episodes"]):
+        _check_episode(ep, f"{path}: episodes[{i}]")
     return data
+
+
+# The fields an episode record must have (the summary, the pairing and the merge read them); the
+# others (partner, min_ttc, cycle_ms, families, traffic_crashes) may be missing or null.
+_EPISODE_FIELDS: dict[str, tuple[type, ...]] = {
+    "seed": (int,), "planner": (str,), "env": (str,), "crashed": (bool,), "arrived": (bool,),
+    "crash_harm": (int, float), "duration_s": (int, float), "mean_speed": (int, float),
+    "max_abs_jerk": (int, float)}
+
+
+def _check_episode(ep: Any, where: str) -> None:
+    """A record from a file: a malformed one failed later as a bare KeyError ("irpred drive: error:
+    'planner'") or a TypeError, naming neither the file nor the record."""
+    if not isinstance(ep, dict):
+        raise ValueError(f"{where}: an episode record must be a JSON object, got {type(ep).__name__}")
+    for name, types in _EPISODE_FIELDS.items():
+        if name not in ep:
+            raise ValueError(f"{where}: the episode record has no {name!r} (not an irpred drive result file)")
+        value = ep[name]
+        # bool is an int in Python: a seed or a number given as true/false is refused, a flag must be one
+        if (bool not in types and isinstance(value, bool)) or not isinstance(value, types):
+            raise ValueError(f"{where}: {name!r} must be {' or '.join(t.__name__ for t in types)}, "
+                             f"got {value!r}")
 
 
 def merge_results(paths: Sequence[Path]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
