@@ -302,6 +302,21 @@ def test_a_malformed_episode_record_is_named_with_its_file(tmp_path: Path,
         assert f"episodes[1]: {says}" in capsys.readouterr().err and f.read_bytes() == before
 
 
+def test_merging_the_same_episode_with_another_outcome_is_refused(tmp_path: Path) -> None:
+    # Regression (session 32): an episode present in two files was kept once, whichever came last, even
+    # when the two records disagreed (files of two code versions with the same settings)
+    ep = {"seed": 1, "planner": "idm", "env": "intersection-v0", "crashed": False, "arrived": True,
+          "crash_harm": 0.0, "duration_s": 3.0, "mean_speed": 8.0, "max_abs_jerk": 0.0, "cycle_ms": [1.0]}
+    a, b, c = (tmp_path / f"{n}.json" for n in "abc")
+    a.write_text(json.dumps({"config": {}, "episodes": [ep]}))
+    b.write_text(json.dumps({"config": {}, "episodes": [{**ep, "cycle_ms": [2.0]}]}))  # timings only
+    c.write_text(json.dumps({"config": {}, "episodes": [{**ep, "crashed": True, "arrived": False}]}))
+    assert len(merge_results([a, b])[1]) == 1
+    with pytest.raises(ValueError, match=re.escape(f"{c}: episode idm / intersection-v0 / seed 1 differs from the "
+                                                   f"same episode in {b} (arrived: True -> False)")):
+        merge_results([a, b, c])
+
+
 def test_settings_differences_compare_how_episodes_were_driven_not_which() -> None:
     old = {"planners": ["idm"], "first_seed": 0, "episodes": 5, "shard": "0/2", "env": "intersection-v0",
            "cv_hedge": 0.0, "lattice": "small"}

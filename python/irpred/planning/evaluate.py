@@ -271,11 +271,26 @@ def _check_episode(ep: Any, where: str) -> None:
                              f"got {value!r}")
 
 
+def _outcome_fields(ep: dict[str, Any]) -> dict[str, Any]:
+    """An episode record without its timings: the same episode driven twice by the same code on the
+    same settings has the same outcome, speed, jerk, TTC and families, but not the same cycle times."""
+    return {k: v for k, v in ep.items() if k != "cycle_ms"}
+
+
+def _first_difference(a: dict[str, Any], b: dict[str, Any]) -> str:
+    for k in sorted(set(_outcome_fields(a)) | set(_outcome_fields(b))):
+        if a.get(k) != b.get(k):
+            return f"{k}: {a.get(k)!r} -> {b.get(k)!r}"
+    return "none"
+
+
 def merge_results(paths: Sequence[Path]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Join result files (shards); an episode (planner, env, seed) present twice is kept once. Files
+    """Join result files (shards); an episode (planner, env, seed) present twice is kept once, and
+    refused (``ValueError``) where the two records differ in more than their cycle times. Files
     whose episodes were driven with other settings (:func:`settings_differences`) are refused with a
     ``ValueError`` naming both files and the settings: their episodes cannot share one config."""
     seen: dict[tuple[str, str, int], dict[str, Any]] = {}
+    origin: dict[tuple[str, str, int], Path] = {}
     config: dict[str, Any] = {}
     first: Path | None = None
     for p in paths:
@@ -288,7 +303,12 @@ def merge_results(paths: Sequence[Path]) -> tuple[dict[str, Any], list[dict[str,
                 raise ValueError(f"{p}: its episodes were driven with other settings than those of {first} "
                                  f"({'; '.join(differ)}): merge only files of one setting")
         for ep in data["episodes"]:
-            seen[(ep["planner"], ep["env"], int(ep["seed"]))] = ep
+            key = (ep["planner"], ep["env"], int(ep["seed"]))
+            if key in seen and _outcome_fields(seen[key]) != _outcome_fields(ep):
+                raise ValueError(f"{p}: episode {key[0]} / {key[1]} / seed {key[2]} differs from the same "
+                                 f"episode in {origin[key]} ({_first_difference(seen[key], ep)}): the files "
+                                 "were driven by different code or data; merge only files of one run")
+            seen[key], origin[key] = ep, Path(p)
     config = {**config, "merged_from": [str(p) for p in paths]}
     config.pop("shard", None)
     return config, list(seen.values())
