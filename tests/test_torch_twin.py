@@ -317,3 +317,36 @@ def test_bad_inputs_name_the_argument_with_the_cores_error_classes() -> None:
     with pytest.raises(RiskTypeError, match="agent_mask") as type_info:
         risk_loss(ego, means, covs, sizes, types, **kwargs, agent_mask=torch.ones(2, 2))
     assert isinstance(type_info.value, TypeError)
+
+
+def test_the_twin_refuses_what_the_core_refuses() -> None:
+    # Regression (session 32): a config dict was never checked (a misspelt key was ignored, a NaN
+    # gate gave a loss of 0), an asymmetric covariance passed the c01 * c10 determinant test and was
+    # averaged into an indefinite one, an infinite ego made every P NaN (loss 0), and zero modes were
+    # a bare ZeroDivisionError.
+    from irpred import ConfigError, CovarianceError, EmptyInputError, NonFiniteError
+
+    scene = random_scene(1, c=2, n=2, m=1, t=5)
+    args, kwargs = twin_inputs(scene)
+    ego, means, covs, sizes, types = args
+    for config, says in (({"w_safty": 100.0}, r"unknown field\(s\) \['w_safty'\]"),
+                         ({"gate_probability": float("nan")}, "gate_probability"),
+                         ({"responsiveness_exponent": -1.0}, "responsiveness_exponent")):
+        with pytest.raises(ConfigError, match=says):
+            risk_loss(ego, means, covs, sizes, types, **kwargs, config=config)
+        with pytest.raises(ConfigError, match=says):  # the core says the same
+            irpred.score_candidates(**scene, config=config)
+    skew = covs.clone()
+    skew[..., 0, 1] += 5.0
+    with pytest.raises(CovarianceError, match=r"agent_covs\[0, 0, 0, 0\]: .* \(not symmetric: \[0\]\[1\] = "):
+        risk_loss(ego, means, skew, sizes, types, **kwargs)
+    # a float32 network's R Sigma R^T is asymmetric by ~1e-7 relative: accepted
+    nearly = covs.clone().float()
+    nearly[..., 0, 1] *= 1 + 1e-7
+    risk_loss(ego.float(), means.float(), nearly, sizes.float(), types,
+              **{k: v.float() if torch.is_tensor(v) else v for k, v in kwargs.items()})
+    with pytest.raises(NonFiniteError, match="ego_size"):
+        risk_loss(ego, means, covs, sizes, types, **kwargs, ego_size=(float("inf"), 1.8))
+    no_modes = {**kwargs, "mode_probs": None, "agent_yaws": None, "agent_speeds": None}
+    with pytest.raises(EmptyInputError, match=r"agent_means: must not be empty \(M"):
+        risk_loss(ego, means[:, :, :0], covs[:, :, :0], sizes, types, **no_modes)

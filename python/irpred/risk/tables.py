@@ -130,13 +130,20 @@ def risk_defaults() -> dict[str, Any]:
 
 
 def resolve_config(config: Any) -> dict[str, Any]:
-    """Merge a ``RiskConfig``, a dict of its fields or None over the defaults."""
+    """Merge a ``RiskConfig``, a dict of its fields or None over the defaults. A dict is checked as
+    :class:`irpred.RiskConfig` checks its fields (``ConfigError``): the torch twin and the references
+    took a misspelt key (ignored), a NaN gate or a negative exponent silently (session 32)."""
     out = risk_defaults()
     if config is None:
         return out
     if isinstance(config, dict):
-        values = dict(config)
-    elif hasattr(config, "to_dict"):
+        unknown = sorted(set(config) - set(out))
+        if unknown:
+            raise _riskcore.ConfigError(f"config: unknown field(s) {unknown}; known fields: {sorted(out)}")
+        out.update(config)
+        _riskcore.validate_config(out)
+        return out
+    if hasattr(config, "to_dict"):
         values = dict(config.to_dict())
     else:
         raise TypeError(f"config: expected a RiskConfig, a dict or None, got {type(config).__name__}")

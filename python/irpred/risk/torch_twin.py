@@ -45,6 +45,7 @@ from irpred.risk.scoring import (
     DEFAULT_EGO_SIZE,
     ConfigError,
     CovarianceError,
+    EmptyInputError,
     InternalError,
     NonFiniteError,
     RangeError,
@@ -406,6 +407,8 @@ def _ego_parameters(dt: float, ego_type: str, ego_size: tuple[float, float]) -> 
     if ego_type not in _TYPE_INDEX:
         raise UnknownNameError(f"ego_type: unknown name {ego_type!r} (allowed: {', '.join(risk_tables.AGENT_TYPES)})")
     ego_len, ego_wid = (float(v) for v in ego_size)
+    if not (math.isfinite(ego_len) and math.isfinite(ego_wid)):  # an infinite ego made every P NaN: loss 0
+        raise NonFiniteError(f"ego_size: length and width must be finite (got {ego_size!r})")
     if not (ego_len > 0 and ego_wid > 0):
         raise RangeError(f"ego_size: length and width must be > 0 (got {ego_size!r})")
     return ego_len, ego_wid
@@ -437,6 +440,8 @@ def _agent_tensors(ego: Tensor, given: dict[str, Any], agent_mask: Any, cfg: dic
     if means.ndim != 5:
         raise ShapeError(f"agent_means: expected shape (B, N, M, T, 2), got {tuple(means.shape)}")
     n, m = int(means.shape[1]), int(means.shape[2])
+    if m == 0:  # the uniform mode probabilities divided by M (a bare ZeroDivisionError before)
+        raise EmptyInputError("agent_means: must not be empty (M (number of modes) is 0)")
     _check_shape(means, "agent_means", (b, n, m, t, 2))
     covs = _float_tensor(given["agent_covs"], "agent_covs", ego)
     _check_shape(covs, "agent_covs", (b, n, m, t, 2, 2))
@@ -445,11 +450,7 @@ def _agent_tensors(ego: Tensor, given: dict[str, Any], agent_mask: Any, cfg: dic
     if not bool((sizes > 0).all()):
         raise RangeError("agent_sizes: length and width must be > 0")
     types = _type_codes(given["agent_types"], (b, n), ego.device)
-    var_ok = (covs[..., 0, 0] >= 0) & (covs[..., 1, 1] >= 0)
-    det = covs[..., 0, 0] * covs[..., 1, 1] - covs[..., 0, 1] * covs[..., 1, 0]
-    det_ok = det >= -1e-12 * (1 + covs.abs().amax((-1, -2)) ** 2)
-    if not bool((var_ok & det_ok).all()):
-        raise CovarianceError("agent_covs: every covariance must be positive semi-definite")
+    _check_covariances(covs)
 
     agent_yaws, agent_speeds = given["agent_yaws"], given["agent_speeds"]
     if agent_yaws is None or agent_speeds is None:
@@ -473,6 +474,31 @@ def _agent_tensors(ego: Tensor, given: dict[str, Any], agent_mask: Any, cfg: dic
         if not bool((masses > 0).all()):
             raise RangeError("agent_masses: must be > 0")
     return _AgentTensors(means, covs, sizes, types, yaws, speeds, probs, mask, masses)
+
+
+# The core's rule (crates/riskcore/src/input.rs, check_covariance; COV_SYMMETRY_RTOL = COV_PSD_RTOL =
+# 1e-9) for float64; float32 covariances (a network's R Sigma R^T) are asymmetric by ~1e-7 relative.
+_COV_RTOL = {torch.float64: 1e-9, torch.float32: 1e-5}
+
+
+def _check_covariances(covs: Tensor) -> None:
+    """Symmetric to a relative tolerance, then positive semi-definite with the mean off-diagonal (what
+    the loss uses), as the core checks them: the old determinant test used c01 * c10, so
+    [[1, 5], [0, 1]] passed and was averaged into an indefinite matrix (session 32)."""
+    a, b, b2, d = covs[..., 0, 0], covs[..., 0, 1], covs[..., 1, 0], covs[..., 1, 1]
+    rtol = _COV_RTOL[covs.dtype]
+    s = torch.maximum(a.abs(), d.abs())
+    asym = (b - b2).abs() > rtol * torch.maximum(s, torch.maximum(b.abs(), b2.abs()))
+    if bool(asym.any()):
+        i = tuple(int(v) for v in asym.nonzero()[0])
+        raise CovarianceError(f"agent_covs[{', '.join(map(str, i))}]: covariance must be symmetric positive "
+                              f"semi-definite (not symmetric: [0][1] = {float(b[i])} but [1][0] = {float(b2[i])})")
+    off = 0.5 * (b + b2)
+    bad = (a < -rtol * s) | (d < -rtol * s) | (a * d - off * off < -rtol * s * s)
+    if bool(bad.any()):
+        i = tuple(int(v) for v in bad.nonzero()[0])
+        raise CovarianceError(f"agent_covs[{', '.join(map(str, i))}]: covariance must be symmetric positive "
+                              f"semi-definite (got {covs[i].tolist()})")
 
 
 def _mode_probs(mode_probs: Any, ego: Tensor, shape: tuple[int, int, int], top: bool) -> Tensor:
