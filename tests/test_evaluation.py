@@ -271,6 +271,71 @@ def test_update_rejects_bad_input() -> None:
     assert Metric(1.0, math.nan, 2.0, 3).to_dict() == {"value": 1.0, "low": None, "high": 2.0, "n": 3}
 
 
+def test_a_nan_at_a_masked_step_changes_no_figure() -> None:
+    # Regression (session 32): Scene.validate checks values only where the mask is set, so padding may
+    # be NaN; NaN * 0 is NaN, and one such step made TrajectoryMetrics' ade_5s and joint figures NaN
+    # and dropped the agent from EvaluationRecords' ade_5s (its nll NaN)
+    mask = np.ones((1, 3, T), bool)
+    mask[0, 1, 45] = False
+    figures = []
+    for fill in (0.0, math.nan):
+        pred, batch = hand_batch(np.array([[0.5, 1.5, 3.0]]), future_mask=mask)
+        batch["future"][0, 1, 45] = fill
+        rec = EvaluationRecords()
+        rec.update(pred, batch)
+        res = rec.compute(bootstrap=0)["all"]
+        tm = TrajectoryMetrics()
+        tm.update(pred.means(), pred.mode_probs(), batch["future"], batch["future_mask"], pred.valid,
+                  covariances=pred.covariances())
+        figures.append(({k: (m.value, m.n) for k, m in res.items()}, tm.compute()))
+    assert figures[0] == figures[1]
+    assert figures[1][0]["ade_5s"][1] == 3 and math.isfinite(figures[1][0]["nll"][0])
+
+
+def test_a_horizon_beyond_the_future_is_refused_not_relabelled() -> None:
+    # Regression (session 32): with a 3 s future the 1-5 s horizons were clamped to step 30, so ade_4s
+    # and ade_5s were ade_3s under other names; a horizon under half a step read its FDE at the last step
+    from irpred.evaluation.horizons import horizons_within
+
+    short = 30
+    pred, batch = hand_batch(np.ones((1, 2)))
+    cut = pred._replace(loc=pred.loc[..., :short, :], scale=pred.scale[..., :short, :], rho=pred.rho[..., :short],
+                        yaw=pred.yaw[..., :short])
+    cut_batch = {**batch, "future": batch["future"][:, :, :short], "future_mask": batch["future_mask"][:, :, :short]}
+    for update in (lambda: EvaluationRecords().update(cut, cut_batch),
+                   lambda: TrajectoryMetrics().update(cut.means(), cut.mode_probs(), cut_batch["future"],
+                                                      cut_batch["future_mask"], cut.valid)):
+        with pytest.raises(ValueError, match=r"horizons_s: 4 s is 40 steps, beyond the T = 30 future steps"):
+            update()
+    assert horizons_within(short, 0.1) == (1.0, 2.0, 3.0) and horizons_within(7, 0.1) == (0.7,)
+    rec = EvaluationRecords(horizons_s=horizons_within(short, 0.1))
+    rec.update(cut, cut_batch)
+    assert "ade_3s" in rec.compute(bootstrap=0)["all"] and "ade_5s" not in rec.compute(bootstrap=0)["all"]
+    for make in (EvaluationRecords, TrajectoryMetrics):
+        with pytest.raises(ValueError, match="every horizon must be finite and at least one step"):
+            make(horizons_s=(0.04,))
+
+
+def test_trajectory_metrics_name_a_wrong_input() -> None:
+    # Regression (session 32): only three shapes were checked; a wrong future length or current failed
+    # deep in torch, a float mask as a bitwise_and error, K = 2 covariances against 4 modes and a label
+    # 5 went through
+    pred, batch = hand_batch(np.ones((1, 2)))
+    args = (pred.means(), pred.mode_probs(), batch["future"], batch["future_mask"], pred.valid)
+    cases = [(dict(future=batch["future"][:, :, :10]), "future must be"),
+             (dict(future_mask=batch["future_mask"].float()), "future_mask must be a bool tensor"),
+             (dict(covariances=pred.covariances()[:, :, :1]), "covariances must be"),
+             (dict(current=torch.zeros(1, 2, 3)), "current must be"),
+             (dict(lateral_logits=torch.zeros(1, 2, 7)), "lateral_logits must be"),
+             (dict(intention=torch.full((1, 2, 2), 5)), r"intention: labels must lie in \[-1, 3\)")]
+    for change, says in cases:
+        positional = dict(zip(("means", "mode_probs", "future", "future_mask", "valid"), args, strict=True))
+        keywords = {k: v for k, v in change.items() if k not in positional}
+        positional.update({k: v for k, v in change.items() if k in positional})
+        with pytest.raises(ValueError, match=says):
+            TrajectoryMetrics().update(*positional.values(), **keywords)
+
+
 # -- tables and plots
 
 

@@ -182,3 +182,21 @@ def test_a_cache_on_another_clock_than_the_model_is_refused_by_name(tmp_path: Pa
     assert cli_main(["evaluate", "--checkpoint", "reference", "--data", str(tmp_path / "cache"), "--split", "val",
                      "--no-progress"]) == 2
     assert "the cache's scenes have dt = 0.2 but model.dt is 0.1" in capsys.readouterr().err
+
+
+def test_a_select_metric_beyond_the_future_is_refused_before_training() -> None:
+    # Regression (session 32): with model.future_steps 30 the validation's ade_5s was the 3 s ADE under
+    # the 5 s name; now the validation has the 1-3 s horizons and ade_5s is refused up front
+    import dataclasses
+
+    from irpred.training.trainer import _check_select_metric, validation_metrics
+
+    base = load_config("smoke")
+    short = dataclasses.replace(base, model=dataclasses.replace(base.model, future_steps=30))
+    assert validation_metrics(short).horizons_s == (1.0, 2.0, 3.0)
+    with pytest.raises(ValueError, match=r"train.select_metric 'ade_5s': the validation's horizons are 1, 2, 3 s "
+                                         r"\(model.future_steps 30 x dt 0.1 s\)"):
+        _check_select_metric(short)
+    _check_select_metric(dataclasses.replace(short, train=dataclasses.replace(short.train, select_metric="ade_3s")))
+    _check_select_metric(dataclasses.replace(short, train=dataclasses.replace(short.train, select_metric="loss")))
+    _check_select_metric(base)

@@ -5,6 +5,8 @@
 - :mod:`irpred.evaluation.tables`: Tables I-III and the extra table as Markdown, ``results.json``, the
   target lines;
 - :mod:`irpred.evaluation.plots`: ADE vs horizon, calibration, confusion matrices, example scenes.
+- :mod:`irpred.evaluation.horizons`: the horizons both accumulators use (:func:`horizons_within` gives
+  the ones a T-step future reaches).
 
 Names are imported lazily (records needs torch at update time, plots matplotlib).
 """

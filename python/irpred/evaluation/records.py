@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
+from irpred.evaluation.horizons import check_horizons, check_horizons_fit, horizon_steps
 from irpred.scene import AGENT_TYPES, LATERAL
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -98,10 +99,9 @@ class EvaluationRecords:
 
     def __init__(self, *, dt: float = 0.1, horizons_s: Sequence[float] = (1, 2, 3, 4, 5),
                  miss_threshold: float = 2.0, intention_key: str = "intention_rule") -> None:
-        if not dt > 0:
-            raise ValueError(f"EvaluationRecords: dt must be positive, got {dt}")
-        if not horizons_s or any(not h > 0 for h in horizons_s) or list(horizons_s) != sorted(horizons_s):
-            raise ValueError(f"EvaluationRecords: horizons_s must be positive and increasing, got {horizons_s}")
+        check_horizons(tuple(horizons_s), dt, "EvaluationRecords")
+        if list(horizons_s) != sorted(horizons_s):
+            raise ValueError(f"EvaluationRecords: horizons_s must be increasing, got {horizons_s}")
         if not miss_threshold > 0:
             raise ValueError(f"EvaluationRecords: miss_threshold must be positive, got {miss_threshold}")
         self.dt = float(dt)
@@ -137,20 +137,25 @@ class EvaluationRecords:
                 raise ValueError(f"EvaluationRecords.update: shapes disagree: means {tuple(means.shape)}, "
                                  f"mode_probs {tuple(probs.shape)}, valid {tuple(valid.shape)}, "
                                  f"future_mask {tuple(fmask.shape)}")
-            last = min(t, int(round(self.horizons_s[-1] / self.dt))) - 1
-            if last < 0:
-                raise ValueError(f"EvaluationRecords.update: the last horizon {self.horizons_s[-1]} s has no step "
-                                 f"at dt={self.dt}")
+            check_horizons_fit(self.horizons_s, self.dt, t, "EvaluationRecords.update")
+            last = horizon_steps(self.horizons_s[-1], self.dt) - 1
             gt = batch["future"][..., :2].double().cpu()
+            if tuple(gt.shape) != (b, n, t, 2):
+                raise ValueError(f"EvaluationRecords.update: batch['future'] must be (B, N, T, >=2) = "
+                                 f"({b}, {n}, {t}, >=2), got {tuple(batch['future'].shape)}")
             mask = fmask & valid[..., None]
             m = mask.double()
-            dist_all = torch.linalg.vector_norm(means - gt[:, :, None], dim=-1)  # (B, N, K, T)
+            # masked steps read 0 (their padding may be NaN, and NaN * 0 is NaN: the agent dropped out
+            # of ade_5s and the nll became NaN before session 32); ground truth likewise
+            gt = torch.where(mask[..., None], gt, 0.0)
+            dist_all = torch.where(mask[:, :, None], torch.linalg.vector_norm(means - gt[:, :, None], dim=-1),
+                                   0.0)  # (B, N, K, T)
             top = probs.argmax(-1)
             dist_top = dist_all.gather(2, top.view(b, 1, 1, 1).expand(b, n, 1, t)).squeeze(2)
             nan = float("nan")
             ade, min_ade = [], []
             for h in self.horizons_s:
-                steps = min(t, int(round(h / self.dt)))
+                steps = horizon_steps(h, self.dt)
                 mh = m[..., :steps]
                 cnt = mh.sum(-1)
                 has = cnt > 0
@@ -166,6 +171,7 @@ class EvaluationRecords:
             cov = pred.covariances().double().cpu()
             cov_top = cov.gather(2, top.view(b, 1, 1, 1, 1, 1).expand(b, n, 1, t, 2, 2)).squeeze(2)
             mean_top = means.gather(2, top.view(b, 1, 1, 1, 1).expand(b, n, 1, t, 2)).squeeze(2)
+            mean_top = torch.where(mask[..., None], mean_top, 0.0)
             # invalid steps may carry degenerate covariances: give them the identity before solving
             eye = torch.eye(2, dtype=torch.float64)
             cov_top = torch.where(mask[..., None, None], cov_top, eye)
@@ -174,7 +180,7 @@ class EvaluationRecords:
             nll = 0.5 * maha + 0.5 * torch.logdet(cov_top) + math.log(2 * math.pi)
             in1_h, in2_h, fde_h, min_fde_h = [], [], [], []
             for h in self.horizons_s:
-                step = min(t, int(round(h / self.dt))) - 1
+                step = horizon_steps(h, self.dt) - 1
                 at = mask[..., step]
                 fde_h.append(torch.where(at, dist_top[..., step], nan))
                 min_fde_h.append(torch.where(at, dist_all[..., step].min(-1).values, nan))
@@ -210,7 +216,7 @@ class EvaluationRecords:
                 "ade": rows(torch.stack(ade, -1)), "min_ade": rows(torch.stack(min_ade, -1)),
                 "fde": rows(fde_top), "min_fde": rows(fde_min), "miss": rows(miss), "min_miss": rows(min_miss),
                 "fde_h": rows(torch.stack(fde_h, -1)), "min_fde_h": rows(torch.stack(min_fde_h, -1)),
-                "n_steps": rows(mask.sum(-1)), "nll_sum": rows((nll * m).sum(-1)),
+                "n_steps": rows(mask.sum(-1)), "nll_sum": rows(torch.where(mask, nll, 0.0).sum(-1)),
                 "in1": rows(((maha <= 1.0) & mask).sum(-1)), "in2": rows(((maha <= 4.0) & mask).sum(-1)),
                 "in1_h": rows(torch.stack(in1_h, -1)), "in2_h": rows(torch.stack(in2_h, -1)),
                 "maha": rows(torch.where(mask, maha, nan)),

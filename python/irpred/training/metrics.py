@@ -35,7 +35,15 @@ import torch
 import torch.distributed as dist
 from torch import Tensor
 
-__all__ = ["TrajectoryMetrics", "constant_velocity"]
+from irpred.evaluation.horizons import (
+    DEFAULT_HORIZONS_S,
+    check_horizons,
+    check_horizons_fit,
+    horizon_steps,
+    horizons_within,
+)
+
+__all__ = ["DEFAULT_HORIZONS_S", "TrajectoryMetrics", "constant_velocity", "horizons_within"]
 
 _ACCEL_BIN = 0.01  # [m/s^2] histogram bin of the implied-acceleration medians
 _ACCEL_BINS = 4000  # up to 40 m/s^2; the last bin takes everything above
@@ -58,10 +66,9 @@ def constant_velocity(history: Tensor, history_mask: Tensor, future_steps: int, 
 class TrajectoryMetrics:
     """Accumulates the metrics above over batches; ``compute()`` returns a dict of floats."""
 
-    def __init__(self, *, dt: float = 0.1, horizons_s: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0, 5.0),
+    def __init__(self, *, dt: float = 0.1, horizons_s: tuple[float, ...] = DEFAULT_HORIZONS_S,
                  miss_threshold: float = 2.0) -> None:
-        if dt <= 0 or not horizons_s or any(h <= 0 for h in horizons_s):
-            raise ValueError("TrajectoryMetrics: dt and every horizon must be positive")
+        check_horizons(tuple(horizons_s), dt, "TrajectoryMetrics")
         self.dt = dt
         self.horizons_s = tuple(horizons_s)
         self.miss_threshold = miss_threshold
@@ -106,21 +113,29 @@ class TrajectoryMetrics:
         ``future_mask`` (B, N, T), ``valid`` (B, N) predicted agents; optional ``covariances``
         (B, N, K, T, 2, 2), intention logits (B, N, 3) and labels (B, N, 2), and the current positions
         ``current`` (B, N, 2) for the implied accelerations."""
+        if means.ndim != 5 or means.shape[-1] != 2:
+            raise ValueError(f"TrajectoryMetrics.update: means must be (B, N, K, T, 2), got {tuple(means.shape)}")
         b, n, k, t, _ = means.shape
         if mode_probs.shape != (b, k) or future_mask.shape != (b, n, t) or valid.shape != (b, n):
             raise ValueError(f"TrajectoryMetrics.update: shapes disagree: means {tuple(means.shape)}, "
                              f"mode_probs {tuple(mode_probs.shape)}, future_mask {tuple(future_mask.shape)}, "
                              f"valid {tuple(valid.shape)}")
+        _check_update_inputs(b, n, k, t, future, future_mask, valid, covariances, lateral_logits,
+                             longitudinal_logits, intention, current)
+        check_horizons_fit(self.horizons_s, self.dt, t, "TrajectoryMetrics.update")
         means = means.double().cpu()
         gt = future[..., :2].double().cpu()
         mask = (future_mask & valid[..., None]).cpu()
         probs = mode_probs.double().cpu()
-        dist_all = torch.linalg.vector_norm(means - gt[:, :, None], dim=-1)  # (B, N, K, T)
+        # masked steps read 0, not whatever the padding holds: NaN * 0 is NaN, and one NaN at a masked
+        # step made ade_5s and the joint figures NaN (session 32)
+        dist_all = torch.where(mask[:, :, None], torch.linalg.vector_norm(means - gt[:, :, None], dim=-1),
+                               0.0)  # (B, N, K, T)
         top = probs.argmax(-1)  # (B,)
         dist_top = dist_all.gather(2, top.view(b, 1, 1, 1).expand(b, n, 1, t)).squeeze(2)  # (B, N, T)
         m = mask.double()
         for h in self.horizons_s:
-            steps = min(t, int(round(h / self.dt)))
+            steps = horizon_steps(h, self.dt)
             mh = m[..., :steps]
             cnt = mh.sum(-1)  # (B, N)
             has = cnt > 0
@@ -129,7 +144,7 @@ class TrajectoryMetrics:
             self._add(f"ade_{h:g}s", ade_top[has].sum())
             self._add(f"min_ade_{h:g}s", ade_k.min(-1).values[has].sum())
             self._add(f"n_ade_{h:g}s", has.sum())
-        last = min(t, int(round(self.horizons_s[-1] / self.dt))) - 1
+        last = horizon_steps(self.horizons_s[-1], self.dt) - 1
         at_end = mask[..., last]
         fde_top = dist_top[..., last]
         fde_k = dist_all[..., last]  # (B, N, K)
@@ -171,7 +186,11 @@ class TrajectoryMetrics:
             cov_top = cov.gather(2, top.view(b, 1, 1, 1, 1, 1).expand(b, n, 1, t, 2, 2)).squeeze(2)
             mean_top = means.gather(2, top.view(b, 1, 1, 1, 1).expand(b, n, 1, t, 2)).squeeze(2)
             diff = (gt - mean_top)[..., None]
-            maha = (diff.transpose(-1, -2) @ torch.linalg.solve(cov_top, diff)).squeeze(-1).squeeze(-1)
+            try:
+                maha = (diff.transpose(-1, -2) @ torch.linalg.solve(cov_top, diff)).squeeze(-1).squeeze(-1)
+            except torch.linalg.LinAlgError as err:
+                raise ValueError(f"TrajectoryMetrics.update: covariances: a top-mode covariance is singular "
+                                 f"({err})") from None
             self._add("cal1", (maha[mask] <= 1.0).sum())
             self._add("cal2", (maha[mask] <= 4.0).sum())
             self._add("n_cal", mask.sum())
@@ -179,7 +198,7 @@ class TrajectoryMetrics:
             nll = 0.5 * maha + 0.5 * logdet + math.log(2 * math.pi)
             self._add("nll", nll[mask].sum())
             for h in self.horizons_s:
-                step = min(t, int(round(h / self.dt))) - 1
+                step = horizon_steps(h, self.dt) - 1
                 at = mask[..., step]
                 self._add(f"cal1_{h:g}s", (maha[..., step][at] <= 1.0).sum())
                 self._add(f"cal2_{h:g}s", (maha[..., step][at] <= 4.0).sum())
@@ -248,3 +267,32 @@ class TrajectoryMetrics:
                 out[f"accel_median_{name}"] = (median_bin + 0.5) * _ACCEL_BIN
         out["num_agents"] = s["n_ade_" + f"{self.horizons_s[0]:g}s"]
         return out
+
+
+def _check_update_inputs(b: int, n: int, k: int, t: int, future: Tensor, future_mask: Tensor, valid: Tensor,
+                         covariances: Tensor | None, lateral_logits: Tensor | None,
+                         longitudinal_logits: Tensor | None, intention: Tensor | None,
+                         current: Tensor | None) -> None:
+    """The shapes, dtypes and label codes of :meth:`TrajectoryMetrics.update` (a wrong one failed deep in
+    torch, or, as K = 2 covariances against 4 modes or a label 5, not at all)."""
+    where = "TrajectoryMetrics.update"
+    if future.ndim != 4 or tuple(future.shape[:3]) != (b, n, t) or future.shape[3] < 2:
+        raise ValueError(f"{where}: future must be (B, N, T, >=2) = ({b}, {n}, {t}, >=2), got {tuple(future.shape)}")
+    for name, mask in (("future_mask", future_mask), ("valid", valid)):
+        if mask.dtype != torch.bool:
+            raise ValueError(f"{where}: {name} must be a bool tensor, got {mask.dtype}")
+    if covariances is not None and tuple(covariances.shape) != (b, n, k, t, 2, 2):
+        raise ValueError(f"{where}: covariances must be (B, N, K, T, 2, 2) = ({b}, {n}, {k}, {t}, 2, 2), "
+                         f"got {tuple(covariances.shape)}")
+    if current is not None and tuple(current.shape) != (b, n, 2):
+        raise ValueError(f"{where}: current must be (B, N, 2) = ({b}, {n}, 2), got {tuple(current.shape)}")
+    for name, logits in (("lateral_logits", lateral_logits), ("longitudinal_logits", longitudinal_logits)):
+        if logits is not None and tuple(logits.shape) != (b, n, 3):
+            raise ValueError(f"{where}: {name} must be (B, N, 3) = ({b}, {n}, 3), got {tuple(logits.shape)}")
+    if intention is not None:
+        if tuple(intention.shape) != (b, n, 2) or intention.dtype.is_floating_point or intention.dtype == torch.bool:
+            raise ValueError(f"{where}: intention must be an integer (B, N, 2) = ({b}, {n}, 2) tensor, got "
+                             f"{intention.dtype} {tuple(intention.shape)}")
+        if intention.numel() and (int(intention.min()) < -1 or int(intention.max()) > 2):
+            raise ValueError(f"{where}: intention: labels must lie in [-1, 3) (-1 unlabelled), got "
+                             f"{int(intention.min())}..{int(intention.max())}")

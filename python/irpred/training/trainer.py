@@ -21,6 +21,7 @@ import json
 import math
 import os
 import random
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,7 +49,7 @@ from irpred.training.checkpoint import (
     save_checkpoint,
 )
 from irpred.training.losses import LOSS_KEYS, compute_loss
-from irpred.training.metrics import TrajectoryMetrics
+from irpred.training.metrics import TrajectoryMetrics, horizons_within
 
 __all__ = ["TrainResult", "build_datasets", "seed_everything", "stage_of", "train"]
 
@@ -177,12 +178,35 @@ def _check_data(sample: Any, config: ExperimentConfig, split: str) -> None:
                          f"{config.model.future_steps}")
 
 
+def validation_metrics(config: ExperimentConfig) -> TrajectoryMetrics:
+    """The validation accumulator: the evaluation's horizons that ``model.future_steps`` reaches."""
+    return TrajectoryMetrics(dt=config.model.dt,
+                             horizons_s=horizons_within(config.model.future_steps, config.model.dt))
+
+
+def _check_select_metric(config: ExperimentConfig) -> None:
+    """A horizon metric (``ade_5s``) the validation cannot compute is refused before the first epoch
+    (it failed after one, or with a future shorter than 5 s was a mislabelled ADE before session 32)."""
+    name = config.train.select_metric
+    match = re.fullmatch(r"(?:[a-z_]+_)?(?:ade|fde)_([0-9.]+)s", name)
+    if match is None:
+        return
+    horizons = validation_metrics(config).horizons_s
+    known = [f"{prefix}_{h:g}s" for h in horizons for prefix in ("ade", "min_ade")]
+    known += [f"{prefix}_{horizons[-1]:g}s" for prefix in ("fde", "min_fde", "av_ade", "other_ade",
+                                                             "joint_min_ade", "brier_min_fde")]
+    if name not in known:
+        raise ValueError(f"train.select_metric {name!r}: the validation's horizons are "
+                         f"{', '.join(f'{h:g}' for h in horizons)} s (model.future_steps "
+                         f"{config.model.future_steps} x dt {config.model.dt:g} s); choose one of {known}")
+
+
 def evaluate(model: nn.Module, loader: DataLoader[Any], config: ExperimentConfig, device: torch.device,
              *, stage: int = 1, progress: bool = False) -> dict[str, float]:
     """Validation metrics and mean loss terms over ``loader`` (all-reduced under DDP). The loss is the
     configured objective of ``stage`` with every optional term on (the top-1 term whatever the epoch)."""
     model.eval()
-    metrics = TrajectoryMetrics(dt=config.model.dt)
+    metrics = validation_metrics(config)
     sums = torch.zeros(3, dtype=torch.float64)
     with torch.no_grad():
         for batch in tqdm(loader, desc="val", leave=False, disable=not progress):
@@ -329,6 +353,7 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
     data = datasets or build_datasets(config, progress=progress)
     train_set, val_set = data["train"], data["val"]
     _check_data(train_set[0], config, "train")
+    _check_select_metric(config)
 
     seed_everything(tc.seed)
     model = build_model(config.model).to(device)
@@ -463,7 +488,8 @@ def evaluate_checkpoint(path: str | Path, *, split: str = "test", config: Experi
     ds = build_datasets(cfg, splits=(split,), progress=progress)[split]
     loader = DataLoader(ds, batch_size=cfg.train.batch_size, shuffle=False, collate_fn=collate_scenes)
     dt = ckpt.config.model.dt
-    ours, cv = TrajectoryMetrics(dt=dt), TrajectoryMetrics(dt=dt)
+    horizons = horizons_within(ckpt.config.model.future_steps, dt)
+    ours, cv = TrajectoryMetrics(dt=dt, horizons_s=horizons), TrajectoryMetrics(dt=dt, horizons_s=horizons)
     with torch.no_grad():
         for batch in tqdm(loader, desc=f"evaluate {split}", disable=not progress):
             pred: Prediction = model(batch)
