@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import pickle
 from pathlib import Path
@@ -90,6 +91,13 @@ def test_bad_checkpoints_raise_clear_errors(tmp_path: Path, checkpoint: Path) ->
         Predictor.from_checkpoint(tmp_path / "nothing.safetensors")
     with pytest.raises(CheckpointError, match="holds no"):
         Predictor.from_checkpoint(tmp_path)
+    # Regression (session 32): a header (or its __metadata__) that is valid JSON but no object was an
+    # AttributeError ("'list' object has no attribute 'get'")
+    for name, header in (("list.safetensors", [1, 2]), ("meta.safetensors", {"__metadata__": "x"})):
+        raw = json.dumps(header).encode()
+        (tmp_path / name).write_bytes(len(raw).to_bytes(8, "little") + raw)
+        with pytest.raises(CheckpointError, match="the header and its __metadata__ must be JSON objects"):
+            Predictor.from_checkpoint(tmp_path / name)
 
 
 def test_loading_never_unpickles(tmp_path: Path) -> None:

@@ -172,6 +172,44 @@ def test_validate_rejects_broken_scenes() -> None:
         Scene(**{**scene.__dict__, "intention": intention}).validate()
 
 
+def test_given_fields_are_kept_and_checked_not_replaced() -> None:
+    # Regression (session 32): a given agent_id / intention_rule / intention_source of the wrong length
+    # was replaced in __post_init__ (ids renumbered 0..N-1, the rule labels a copy of intention) and
+    # validate() passed; intention_rule's codes were never checked (confusion() failed later); a scene
+    # with H = 0 was an IndexError
+    scene = recording_to_scenes(_straight_recording(), SceneConfig())[0]
+    fields = dict(scene.__dict__)
+    with pytest.raises(SceneError, match=r"agent_id must have shape \(2,\)"):
+        Scene(**{**fields, "agent_id": np.array([7], np.int64)}).validate()
+    with pytest.raises(SceneError, match=r"intention_rule must have shape \(2, 2\)"):
+        Scene(**{**fields, "intention_rule": np.zeros((1, 2), np.int64)}).validate()
+    kept = Scene(**{**fields, "agent_id": np.array([7, 9], np.int64)})
+    assert kept.agent_id.tolist() == [7, 9]
+    defaults = Scene(**{k: v for k, v in fields.items() if k not in ("agent_id", "intention_rule", "intention_source")})
+    assert defaults.agent_id.tolist() == [0, 1] and defaults.intention_rule.tolist() == scene.intention.tolist()
+    rule = scene.intention_rule.copy()
+    rule[1, 0] = 7
+    with pytest.raises(SceneError, match=r"intention_rule\[:, 0\] codes must lie in \[-1, 3\)"):
+        Scene(**{**fields, "intention_rule": rule}).validate()
+    empty = {**fields, "history": scene.history[:, :0], "history_mask": scene.history_mask[:, :0]}
+    with pytest.raises(SceneError, match="history must have at least one step"):
+        Scene(**empty).validate()
+
+
+def test_collate_names_the_scene_and_field_that_do_not_stack() -> None:
+    # Regression (session 32): numpy's "all input arrays must have the same shape" named neither, and a
+    # float64 history went into the batch as torch.float64
+    config = SceneConfig()
+    a = recording_to_scenes(_straight_recording(), config)[0]
+    short = Scene(**{**a.__dict__, "future": a.future[:, :10], "future_mask": a.future_mask[:, :10]})
+    with pytest.raises(SceneError, match=r"collate_scenes: scenes\[1\].future has shape \(2, 10, 5\), which does "
+                                         r"not stack with scenes\[0\]'s \(2, 50, 5\)"):
+        collate_scenes([a, short])
+    wide = Scene(**{**a.__dict__, "history": a.history.astype(np.float64)})
+    with pytest.raises(SceneError, match=r"collate_scenes: scenes\[1\].history must be a float32 array, got float64"):
+        collate_scenes([a, wide])
+
+
 def test_collate_pads_with_masks() -> None:
     config = SceneConfig()
     a = recording_to_scenes(_straight_recording(), config)[0]
@@ -211,3 +249,33 @@ def test_config_yaml_toml_and_errors(tmp_path: Path) -> None:
         SceneConfig.load(tmp_path / "d.yaml")
     with pytest.raises(ConfigError, match="max_agents must be an integer >= 1"):
         SceneConfig(max_agents=0)
+
+
+def test_scene_at_checks_its_frame_index() -> None:
+    # Regression (session 32): t = -1 wrapped to the last frame, t = F was a bare IndexError, and at a
+    # frame where the AV is not valid another agent took slot 0
+    from irpred.data.sampling import scene_at
+
+    rec = _straight_recording()
+    frames = rec.valid.shape[1]
+    for t in (-1, frames, 2.0):
+        with pytest.raises(ValueError, match=rf"t must be a frame index in \[0, {frames}\)"):
+            scene_at(rec, t, SceneConfig())  # type: ignore[arg-type]
+    rec.valid[rec.av_index, 30] = False
+    with pytest.raises(ValueError, match="the AV .* is not valid at frame index 30"):
+        scene_at(rec, 30, SceneConfig())
+
+
+def test_polyline_helpers_check_their_arguments() -> None:
+    # Regression (session 32): points_per_chunk 1 or 0 looped forever; spacing 0 was an OverflowError,
+    # NaN a conversion error, a negative one accepted
+    from irpred.data.recording import chunk_polylines, resample_polyline
+
+    line = np.array([[0.0, 0.0], [10.0, 0.0]])
+    for bad in (0, 1, 2.5):
+        with pytest.raises(ValueError, match="points_per_chunk must be an integer >= 2"):
+            chunk_polylines([resample_polyline(line, 1.0)], [0], bad)  # type: ignore[arg-type]
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match="spacing must be finite and > 0"):
+            resample_polyline(line, bad)
+    assert chunk_polylines([resample_polyline(line, 1.0)], [0], 2)[0].shape == (10, 2, 3)

@@ -130,12 +130,14 @@ class Scene:
     intention_source: np.ndarray = field(default_factory=lambda: np.zeros(0, np.bool_))  # (N,) lateral from source
 
     def __post_init__(self) -> None:
+        # Only the fields left at their empty defaults are filled in: a given one of the wrong length was
+        # replaced silently before session 32 (ids renumbered, the rule labels lost); validate() names it.
         n = self.history.shape[0]
-        if self.agent_id.shape[0] != n:
+        if len(self.agent_id) == 0 and n:
             self.agent_id = np.arange(n, dtype=np.int64)
-        if self.intention_rule.shape[0] != n:
+        if len(self.intention_rule) == 0 and n:
             self.intention_rule = self.intention.copy()
-        if self.intention_source.shape[0] != n:
+        if len(self.intention_source) == 0 and n:
             self.intention_source = np.zeros(n, dtype=np.bool_)
 
     @property
@@ -184,6 +186,8 @@ class Scene:
             if getattr(self, name).shape != shape or -1 in shape:
                 raise SceneError(f"{where}: {name} must have shape {shape} (N={n}, H={h}, T={t}, P={p}, S={s}), "
                                  f"got {getattr(self, name).shape}")
+        if h < 1:
+            raise SceneError(f"{where}: history must have at least one step (the current one), got H = {h}")
         if n < 1 or not self.agent_mask[0] or not self.history_mask[0, -1]:
             raise SceneError(f"{where}: agent 0 (the AV) must be a real agent, valid at the current step")
         if np.any((self.history_mask.any(1) | self.future_mask.any(1)) & ~self.agent_mask):
@@ -193,7 +197,9 @@ class Scene:
         for name, values, hi in (("agent_type", self.agent_type[self.agent_mask], len(AGENT_TYPES)),
                                  ("map_type", self.map_type[self.map_mask.any(1)], len(MAP_TYPES)),
                                  ("intention[:, 0]", self.intention[:, 0], len(LATERAL)),
-                                 ("intention[:, 1]", self.intention[:, 1], len(LONGITUDINAL))):
+                                 ("intention[:, 1]", self.intention[:, 1], len(LONGITUDINAL)),
+                                 ("intention_rule[:, 0]", self.intention_rule[:, 0], len(LATERAL)),
+                                 ("intention_rule[:, 1]", self.intention_rule[:, 1], len(LONGITUDINAL))):
             low = 0 if name in ("agent_type", "map_type") else UNLABELLED
             if values.size and (values.min() < low or values.max() >= hi):
                 raise SceneError(f"{where}: {name} codes must lie in [{low}, {hi}), got {values.min()}..{values.max()}")
@@ -250,11 +256,21 @@ def collate_scenes(scenes: Sequence[Scene], *, min_agents: int = 1, min_polyline
     batch: dict[str, torch.Tensor] = {}
     for name in ARRAY_FIELDS:
         size = n_max if name in AGENT_FIELDS else p_max if name in MAP_FIELDS else None
-        parts = []
-        for scene in scenes:
+        parts: list[np.ndarray] = []
+        for i, scene in enumerate(scenes):
             value = getattr(scene, name)
+            # checked here because a mismatch was numpy's "all input arrays must have the same shape"
+            # (naming no field or scene) and a wrong dtype went into the batch as it was (session 32)
+            if not isinstance(value, np.ndarray) or value.dtype != ARRAY_FIELDS[name]:
+                got = value.dtype if isinstance(value, np.ndarray) else type(value).__name__
+                raise SceneError(f"collate_scenes: scenes[{i}].{name} must be a {ARRAY_FIELDS[name]} array, "
+                                 f"got {got}")
             if size is not None:
                 value = _pad(value, size, fills.get(name, False if value.dtype == np.bool_ else 0))
+            if parts and value.shape != parts[0].shape:
+                raise SceneError(f"collate_scenes: scenes[{i}].{name} has shape {getattr(scene, name).shape}, "
+                                 f"which does not stack with scenes[0]'s {getattr(scenes[0], name).shape} "
+                                 "(the scenes differ in H, T or points per polyline)")
             parts.append(value)
         batch[name] = torch.from_numpy(np.stack(parts))
     batch["accident"] = torch.tensor([s.meta.accident for s in scenes], dtype=torch.bool)

@@ -77,6 +77,9 @@ def backward_difference_velocity(xy: np.ndarray, valid: np.ndarray, dt: float,
 
 def resample_polyline(points: np.ndarray, spacing: float) -> np.ndarray:
     """Resample a (K, 2) polyline at ``spacing`` metres along its length; returns (M, 3) x, y, yaw."""
+    if not (isinstance(spacing, (int, float, np.floating)) and np.isfinite(spacing) and spacing > 0):
+        # 0 was an OverflowError, NaN "cannot convert float NaN to integer", a negative spacing accepted
+        raise ValueError(f"resample_polyline: spacing must be finite and > 0, got {spacing!r}")
     points = np.asarray(points, dtype=np.float64)
     seg = np.diff(points, axis=0)
     seg_len = np.hypot(seg[:, 0], seg[:, 1])
@@ -100,6 +103,9 @@ def chunk_polylines(polylines: list[np.ndarray], types: list[int], points_per_ch
 
     Returns chunks (C, S, 3), mask (C, S) and type (C,); the last chunk of a polyline is padded.
     """
+    if isinstance(points_per_chunk, bool) or not isinstance(points_per_chunk, (int, np.integer)) \
+            or points_per_chunk < 2:  # 1 or 0 never advanced: an endless loop (session 32)
+        raise ValueError(f"chunk_polylines: points_per_chunk must be an integer >= 2, got {points_per_chunk!r}")
     s = points_per_chunk
     chunks: list[np.ndarray] = []
     masks: list[np.ndarray] = []

@@ -63,6 +63,13 @@ def scene_at(recording: Recording, t: int, config: SceneConfig) -> Scene:
     """The sample whose current step is frame index ``t``."""
     rec, h, T = recording, config.history_steps, config.future_steps
     av = rec.av_index
+    # t = -1 wrapped to the last frame, t = F was a bare IndexError, and where the AV is not valid at t
+    # another agent took slot 0 with the scene still passing validate() (session 32)
+    frames = rec.valid.shape[1]
+    if isinstance(t, bool) or not isinstance(t, (int, np.integer)) or not 0 <= t < frames:
+        raise ValueError(f"scene_at: t must be a frame index in [0, {frames}), got {t!r}")
+    if not rec.valid[av, t]:
+        raise ValueError(f"scene_at: the AV (track {av}) is not valid at frame index {t}")
     origin = rec.states[av, t, :3].copy()
 
     present = np.flatnonzero(rec.valid[:, t])

@@ -139,6 +139,10 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         header = json.loads(data[8:8 + header_len].decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise CheckpointError(f"{p}: corrupt safetensors header: {exc}") from None
+    # valid JSON of another shape was an AttributeError ("'list' object has no attribute 'get'")
+    if not isinstance(header, dict) or not isinstance(header.get("__metadata__", {}), (dict, type(None))):
+        raise CheckpointError(f"{p}: corrupt safetensors header: the header and its __metadata__ must be "
+                              "JSON objects")
     meta = header.get("__metadata__") or {}
     if meta.get("format") != FORMAT:
         raise CheckpointError(f"{p}: not an irpred checkpoint (metadata format {meta.get('format')!r}, "
