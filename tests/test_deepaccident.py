@@ -284,3 +284,104 @@ def test_hash_split_keeps_twins_together(tmp_path: Path) -> None:
     for scene in SceneDataset(tmp_path / "cache"):
         split_of.setdefault(scene.meta.group, set()).add(scene.meta.split)
     assert len(split_of) == 4 and all(len(s) == 1 for s in split_of.values())
+
+
+# -- regressions found by probing the reader with bad files (session 32)
+
+
+def test_bad_calib_content_is_a_format_error_that_skip_bad_skips(root: Path, tmp_path: Path) -> None:
+    # ragged lists, dicts, huge ints were numpy's ValueError / TypeError / OverflowError (the TypeError
+    # stopped `--skip-bad` conversions), a folder a bare IsADirectoryError, a 1e40 translation passed
+    calib = root / "type1_subtype1_accident/ego_vehicle/calib" / SCENARIO / f"{SCENARIO}_002.pkl"
+    huge = np.eye(4)
+    huge[0, 3] = 1e40
+    for value, says in (([[1.0, 0.0], [0.0, 1.0, 2.0]], "must be a finite 4x4 matrix of numbers"),
+                        ({"a": 1.0}, "must be a finite 4x4 matrix of numbers"),
+                        ([[10**400] * 4] * 4, "must be a finite 4x4 matrix of numbers"),
+                        (huge, r"has a value out of range \(\|value\| <= 1e\+09\)")):
+        calib.write_bytes(pickle.dumps({"ego_to_world": value, "lidar_to_ego": np.eye(4)}))
+        with pytest.raises(DeepAccidentFormatError, match=rf"{calib.name}: calib\['ego_to_world'\] {says}"):
+            read_calib(calib)
+    from irpred.data.convert import convert_deepaccident
+
+    calib.write_bytes(pickle.dumps({"ego_to_world": {"a": 1.0}, "lidar_to_ego": np.eye(4)}))
+    index = convert_deepaccident(root, tmp_path / "out", SceneConfig(), skip_bad=True, progress=False)
+    assert [s["scenario"] for s in index["skipped"]] == [f"type1_subtype1_accident/{SCENARIO}"]
+    calib.unlink()
+    calib.mkdir()
+    with pytest.raises(DeepAccidentFormatError, match=rf"{calib.name}: cannot read the calib file"):
+        read_calib(calib)
+
+
+def test_stray_and_duplicate_frame_files_are_named(root: Path) -> None:
+    # a stray ..._1002.txt moved the accident's last (crash) frame and removed every accident sample; a
+    # ..._02.txt beside ..._002.txt was merged into frame 2
+    ref = ScenarioRef("type1_subtype1_accident", SCENARIO)
+    labels = root / "type1_subtype1_accident/ego_vehicle/label" / SCENARIO
+    calibs = root / "type1_subtype1_accident/ego_vehicle/calib" / SCENARIO
+    for stem, says in ((f"{SCENARIO}_1002", r"frame 1002 is 962 frames after the previous one"),
+                       (f"{SCENARIO}_02", r"frame 2 again \(also")):
+        (labels / f"{stem}.txt").write_text((labels / f"{SCENARIO}_030.txt").read_text())
+        (calibs / f"{stem}.pkl").write_bytes((calibs / f"{SCENARIO}_030.pkl").read_bytes())
+        with pytest.raises(DeepAccidentFormatError, match=says):
+            load_scenario(root, ref, SceneConfig())
+        (labels / f"{stem}.txt").unlink()
+        (calibs / f"{stem}.pkl").unlink()
+    # a few missing frames are masked steps, as before
+    for k in (11, 12, 13):
+        (labels / f"{SCENARIO}_{k:03d}.txt").unlink()
+    load_scenario(root, ref, SceneConfig())
+
+
+def test_class_names_and_box_sizes_are_checked(root: Path) -> None:
+    # "Car" (a typo) made every track, the AV's too, type unknown; a negative length reached the scene
+    path = _label_path(root)
+    original = path.read_text().splitlines()
+    for field, value, says in ((0, "Car", r"field 0 \(class\) must be one of car, van"),
+                               (4, "-4.48", r"fields 4-5 \(length, width\) must be > 0, got -4.48"),
+                               (5, "0", r"fields 4-5 \(length, width\) must be > 0")):
+        lines = list(original)
+        tokens = lines[2].split()
+        tokens[field] = value
+        lines[2] = " ".join(tokens)
+        path.write_text("\n".join(lines) + "\n")
+        with pytest.raises(DeepAccidentFormatError, match=rf"{path.name}:3: {says}"):
+            read_label(path)
+
+
+def test_split_files_that_are_not_utf8_are_named(tmp_path: Path) -> None:
+    from irpred.data.deepaccident import read_split_files
+
+    (tmp_path / "train.txt").write_bytes(b"type1_subtype1_accident Town03_caf\xe9\n")
+    with pytest.raises(DeepAccidentFormatError, match=r"train.txt: not UTF-8 text"):
+        read_split_files(tmp_path)
+
+
+def test_shared_containers_cannot_make_the_checker_walk_for_hours() -> None:
+    # x = [x, x] nested 20 levels is 162 bytes of pickle and 2^20 values to walk (2 s; an hour at 31
+    # levels); the walk now stops at MAX_VALUES
+    x: list[object] = [0.0]
+    for _ in range(30):
+        x = [x, x]
+    data = pickle.dumps({"ego_to_world": x}, protocol=4)
+    assert len(data) < 300
+    with pytest.raises(restricted_pickle.RestrictedPickleError,
+                       match=rf"calib.pkl: more than {restricted_pickle.MAX_VALUES} values"):
+        restricted_pickle.loads(data, "calib.pkl")
+
+
+def test_plot_scene_checks_its_suffix_before_writing(root: Path, tmp_path: Path) -> None:
+    # "pic" came back as a path that did not exist (matplotlib wrote pic.png); ".xyz" failed after making
+    # the folders and left the figure open
+    import matplotlib.pyplot as plt
+
+    from irpred.data.plot import plot_scene
+
+    rec, _ = load_scenario(root, ScenarioRef("type1_subtype1_accident", SCENARIO), SceneConfig())
+    scene = recording_to_scenes(rec, SceneConfig())[0]
+    open_before = len(plt.get_fignums())
+    for name in ("pic", "new/sub/pic.xyz"):
+        with pytest.raises(ValueError, match="must end in an image suffix"):
+            plot_scene(scene, tmp_path / name)
+    assert not (tmp_path / "new").exists() and not list(tmp_path.glob("pic*"))
+    assert plot_scene(scene, tmp_path / "pic.png").is_file() and len(plt.get_fignums()) == open_before

@@ -100,6 +100,10 @@ class LabelRow:
 # No label quantity (m, m/s, rad, counts) of a road scene comes near this; a larger value is a corrupt
 # file, and would overflow the float32 arrays of the cache further down the pipeline.
 LABEL_MAX_ABS = 1e9
+# The most frames one agent's label folder may skip between two files. Short drop-outs are masked steps;
+# a file far past the others is a stray one (an accident's last frame is its crash frame, so a stray
+# ..._1002.txt moved the crash and removed every accident sample, and the state arrays grew with it).
+MAX_FRAME_GAP = 10
 
 
 def _float(token: str, path: Path, line: int, what: str) -> float:
@@ -141,7 +145,13 @@ def read_label(path: Path) -> tuple[np.ndarray, list[LabelRow]]:
         if len(tokens) != LABEL_FIELDS:
             raise DeepAccidentFormatError(path, number, f"expected {LABEL_FIELDS} fields "
                                           f"(class x y z l w h yaw vx vy id points visible), got {len(tokens)}")
+        if tokens[0] not in _TYPE_CODE:  # a typo ("Car") made every track, the AV's too, type unknown
+            raise DeepAccidentFormatError(path, number, f"field 0 (class) must be one of {', '.join(AGENT_TYPES)}, "
+                                          f"got {tokens[0]!r}")
         num = [_float(t, path, number, f"field {i}") for i, t in enumerate(tokens[1:10], start=1)]
+        if not (num[3] > 0 and num[4] > 0):  # a negative length reached the scene's history as it was
+            raise DeepAccidentFormatError(path, number, f"fields 4-5 (length, width) must be > 0, "
+                                          f"got {num[3]:g}, {num[4]:g}")
         if tokens[12] not in ("True", "False"):
             raise DeepAccidentFormatError(path, number, f"field 12 (camera_visible) must be True or False, "
                                           f"got {tokens[12]!r}")
@@ -160,16 +170,27 @@ def read_calib(path: Path) -> np.ndarray:
         calib = restricted_pickle.load(path)
     except restricted_pickle.RestrictedPickleError as exc:
         raise DeepAccidentFormatError(path, None, str(exc).removeprefix(f"{path}: ")) from None
+    except OSError as exc:  # a folder or an unreadable file: a bare IsADirectoryError before session 32
+        raise DeepAccidentFormatError(path, None, f"cannot read the calib file ({exc.strerror or exc})") from None
     if not isinstance(calib, dict):
         raise DeepAccidentFormatError(path, None, f"calib must be a dict, got {type(calib).__name__}")
     matrices = []
     for key in ("ego_to_world", "lidar_to_ego"):
         if key not in calib:
             raise DeepAccidentFormatError(path, None, f"calib lacks key {key!r} (has {sorted(map(str, calib))})")
-        matrix = np.asarray(calib[key], dtype=np.float64)
+        # ragged lists, dicts and huge ints were numpy's ValueError / TypeError / OverflowError (which
+        # --skip-bad did not skip), a 1e40 translation passed (session 32): the labels' bound applies
+        try:
+            matrix = np.asarray(calib[key], dtype=np.float64)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise DeepAccidentFormatError(path, None, f"calib[{key!r}] must be a finite 4x4 matrix of numbers "
+                                          f"({exc})") from None
         if matrix.shape != (4, 4) or not np.all(np.isfinite(matrix)):
             raise DeepAccidentFormatError(path, None, f"calib[{key!r}] must be a finite 4x4 matrix, "
                                           f"got shape {matrix.shape}")
+        if np.abs(matrix).max() > LABEL_MAX_ABS:
+            raise DeepAccidentFormatError(path, None, f"calib[{key!r}] has a value out of range "
+                                          f"(|value| <= {LABEL_MAX_ABS:g})")
         matrices.append(matrix)
     return matrices[0] @ matrices[1]
 
@@ -226,7 +247,11 @@ def read_split_files(root: Path) -> dict[ScenarioRef, str]:
         path = root / f"{split}.txt"
         if not path.exists():
             continue
-        for number, text in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+        try:
+            lines = path.read_text(encoding="utf-8").splitlines()
+        except UnicodeDecodeError as exc:  # a bare UnicodeDecodeError, naming no file, before session 32
+            raise DeepAccidentFormatError(path, None, f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+        for number, text in enumerate(lines, start=1):
             tokens = text.split()
             if not tokens:
                 continue
@@ -294,8 +319,15 @@ def _read_observations(type_dir: Path, ref: ScenarioRef, meta: ScenarioMeta) -> 
         own_id = meta.agent_ids.get(agent, UNTRACKED_ID)
         if own_id == UNTRACKED_ID and agent in META_AGENT_ORDER:
             own_id = _stand_in_id(agent)
-        for label_path in sorted(label_dir.glob("*.txt")):
-            frame = _frame_number(label_path, ref.name)
+        numbered = sorted((_frame_number(p, ref.name), p) for p in label_dir.glob("*.txt"))
+        for (prev, prev_path), (frame, label_path) in zip(numbered, numbered[1:], strict=False):
+            if frame == prev:  # ..._02.txt beside ..._002.txt: merged into one frame silently before
+                raise DeepAccidentFormatError(label_path, None, f"frame {frame} again (also {prev_path.name})")
+            if frame - prev > MAX_FRAME_GAP + 1:
+                raise DeepAccidentFormatError(label_path, None, f"frame {frame} is {frame - prev} frames after the "
+                                              f"previous one ({prev_path.name}); at most {MAX_FRAME_GAP} may be "
+                                              "missing in between (a stray file?)")
+        for frame, label_path in numbered:
             _, rows = read_label(label_path)
             calib_path = type_dir / agent / "calib" / ref.name / f"{label_path.stem}.pkl"
             to_world = read_calib(calib_path)

@@ -70,9 +70,28 @@ def plot_scene(scene: Scene, out: str | Path, title: str | None = None,
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    # checked before anything is drawn or created: "pic" came back as a path that did not exist
+    # (matplotlib wrote pic.png), ".xyz" failed after making the folders and left the figure open
+    out = Path(out)
+    formats = FigureCanvasAgg.get_supported_filetypes()
+    if out.suffix.lower().lstrip(".") not in formats:
+        raise ValueError(f"out: {out} must end in an image suffix ({', '.join('.' + f for f in sorted(formats))})")
+    fig, ax = plt.subplots(figsize=(8, 8))
+    try:
+        _draw_scene(ax, scene, title, prediction, prediction_label)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(out, dpi=120, bbox_inches="tight")
+    finally:
+        plt.close(fig)
+    return out
+
+
+def _draw_scene(ax: Any, scene: Scene, title: str | None, prediction: ScenePrediction | None,
+                prediction_label: str) -> None:
     from matplotlib.patches import Polygon
 
-    fig, ax = plt.subplots(figsize=(8, 8))
     for line, kind, mask in zip(scene.map_polylines, scene.map_type, scene.map_mask, strict=True):
         if mask.any():
             ax.plot(line[mask, 0], line[mask, 1], **_MAP_STYLE[MAP_TYPES[kind]])
@@ -110,8 +129,3 @@ def plot_scene(scene: Scene, out: str | Path, title: str | None = None,
     ax.set_ylim(lo[1], hi[1])
     ax.legend(loc="upper right", fontsize=7)
     ax.grid(alpha=0.2)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    return out

@@ -71,14 +71,22 @@ class _Unpickler(pickle.Unpickler):
 # Calib files nest two or three levels; anything far deeper is an attack on the checker (a list
 # nested 200k deep once blew Python's recursion limit here).
 MAX_DEPTH = 32
+# ... and as many values in all: lists that share their children (x = [x, x], nested) unpickle from a few
+# hundred bytes into 2^depth values to walk (about an hour at the depth allowed, session 32); a calib
+# file holds a few dozen.
+MAX_VALUES = 100_000
 
 
 def _check_value(value: Any, where: str) -> None:
     """Walk the unpickled value (iteratively: depth is data, not call stack) and refuse what is not
     plain data."""
     stack: list[tuple[Any, str, int]] = [(value, where, 0)]
+    visited = 0
     while stack:
         item, path, depth = stack.pop()
+        visited += 1
+        if visited > MAX_VALUES:
+            raise RestrictedPickleError(f"{where}: more than {MAX_VALUES} values (shared or repeated containers?)")
         if isinstance(item, (dict, list, tuple)) and depth >= MAX_DEPTH:
             raise RestrictedPickleError(f"{where}: containers nested deeper than {MAX_DEPTH} levels")
         if isinstance(item, dict):
