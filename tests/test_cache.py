@@ -15,6 +15,7 @@ import pytest
 import torch
 
 import irpred
+from irpred.cli import main as cli_main
 from irpred.data.cache import CacheError, read_index, shard_path
 from irpred.data.config import SceneConfig
 from irpred.data.dataset import SceneDataset
@@ -36,6 +37,27 @@ def test_assign_splits_proportions_and_determinism() -> None:
     assert assign_splits(groups, seed=4) != splits
     with pytest.raises(ValueError, match="summing to 1"):
         assign_splits(groups, fractions={"train": 0.5, "val": 0.1, "test": 0.1})
+    # Regression (session 32): a NaN share passed the sum test (then "cannot convert float NaN to
+    # integer"); a share of 0 still got one group; names with undecodable bytes failed to hash
+    with pytest.raises(ValueError, match="summing to 1"):
+        assign_splits(groups, fractions={"train": float("nan"), "val": 0.5, "test": 0.5})
+    only_train = assign_splits(groups[:10], fractions={"train": 1.0, "val": 0.0, "test": 0.0})
+    assert set(only_train.values()) == {"train"}
+    assert len(assign_splits(["caf\udce9", "b", "c"])) == 3
+
+
+def test_dataset_scenes_are_read_only_and_indices_integers(small_highway_cache: Path) -> None:
+    # Regression (session 32): the dataset returned its cached scene, so an in-place augmentation
+    # (s.history += 100) changed every later read; ds[0:2] was a TypeError on '<='
+    ds = SceneDataset(small_highway_cache)
+    scene = ds[0]
+    before = scene.history.copy()
+    with pytest.raises(ValueError, match="read-only"):
+        scene.history[..., :2] += 100.0
+    np.testing.assert_array_equal(ds[0].history, before)
+    with pytest.raises(TypeError, match="index must be an integer, got slice"):
+        ds[0:2]  # type: ignore[call-overload]
+    assert collate_scenes([ds[0], ds[1]])["history"].shape[0] == 2
 
 
 def test_dataset_splits_and_collate(small_highway_cache: Path) -> None:
@@ -106,3 +128,31 @@ def test_corrupt_shard_is_rebuilt_and_other_plans_refused(tmp_path: Path) -> Non
     assert victim.read_bytes() == good and shard_path(out, 0).stat().st_mtime_ns == untouched
     with pytest.raises(CacheError, match="other settings"):
         generate_highway(out, 3, HighwayConfig(), SceneConfig(), workers=1, episodes_per_shard=1, progress=False)
+
+
+def test_shards_of_another_plan_are_rebuilt_when_the_index_is_gone(tmp_path: Path) -> None:
+    # Regression (session 32): with index.json deleted, a rebuild into the same folder with H=10 / T=30
+    # adopted the H=20 / T=50 shards (their records only checked the file's size and digest), and the
+    # dataset served (3, 20, 7) histories under a config that said 10 steps
+    out = tmp_path / "c"
+    generate_highway(out, 1, HighwayConfig(), SceneConfig(), workers=1, episodes_per_shard=1, progress=False)
+    (out / "index.json").unlink()
+    short = SceneConfig(history_steps=10, future_steps=30)
+    generate_highway(out, 1, HighwayConfig(), short, workers=1, episodes_per_shard=1, progress=False)
+    scene = SceneDataset(out, "train")[0] if len(SceneDataset(out, "train")) else SceneDataset(out, "val")[0]
+    assert scene.history.shape[1] == 10 and scene.future.shape[1] == 30
+    assert read_record(shard_path(out, 0))["plan_sha256"]  # type: ignore[index]
+
+
+def test_a_folder_with_another_index_json_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # Regression (session 32): another tool's index.json was KeyError 'plan' in every reader
+    # (`irpred data verify DIR` printed "irpred data: error: 'plan'"), a JSON list an AttributeError
+    for text in ('{"name": "x", "complete": true}', "[1, 2]", '{"plan": {"shards": 3}}'):
+        (tmp_path / "index.json").write_text(text)
+        with pytest.raises(CacheError, match="not a scene-cache index"):
+            SceneDataset(tmp_path, "train")
+        assert cli_main(["data", "verify", str(tmp_path)]) != 0
+        assert "not a scene-cache index" in capsys.readouterr().err
+    (tmp_path / "index.json").write_bytes(b'{"plan": "\xff"}')
+    with pytest.raises(CacheError, match="corrupt index"):
+        read_index(tmp_path)

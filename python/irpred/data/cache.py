@@ -10,6 +10,7 @@ redoes only the missing shards. Running it into a folder that holds another plan
 
 from __future__ import annotations
 
+import hashlib
 import inspect
 import json
 import multiprocessing
@@ -71,10 +72,17 @@ def read_index(root: Path) -> dict[str, Any]:
         raise FileNotFoundError(f"{root}: not a scene cache (no {INDEX_FILE}); create one with `irpred data generate` "
                                 "or `irpred data convert`")
     try:
-        index = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
+        index = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise CacheError(f"{path}: corrupt index: {exc}") from None
-    return index
+    # another tool's index.json (or a list) was a KeyError 'plan' / AttributeError in every reader
+    # (`irpred data verify` printed "error: 'plan'"; session 32)
+    plan = index.get("plan") if isinstance(index, dict) else None
+    if not (isinstance(plan, dict) and isinstance(plan.get("shards"), list) and isinstance(plan.get("source"), str)
+            and isinstance(plan.get("scene_config"), dict)):
+        raise CacheError(f"{path}: not a scene-cache index (no 'plan' mapping with source, scene_config and "
+                         "shards); was the folder written by `irpred data generate` / `convert`?")
+    return dict(index)
 
 
 def _write_index(root: Path, index: dict[str, Any]) -> None:
@@ -126,8 +134,17 @@ def _takes_on_item(build: ShardBuilder) -> bool:
         return False
 
 
+def plan_digest(plan: CachePlan) -> str:
+    """SHA-256 of the plan's identity (what determines a shard's content), stored in each shard record;
+    ``skip_bad`` left out, as :func:`_same_plan` leaves it out."""
+    identity = plan.identity()
+    identity = {**identity, "source_config": {k: v for k, v in identity["source_config"].items() if k != "skip_bad"}}
+    text = json.dumps(identity, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def _run_shard(build: ShardBuilder, root: str, index: int, items: Sequence[Any], config: dict[str, Any],
-               on_item: Callable[[], None] | None = None) -> dict[str, Any]:
+               on_item: Callable[[], None] | None = None, digest: str | None = None) -> dict[str, Any]:
     start = time.perf_counter()
     if on_item is None and _PROGRESS is not None:
         progress = _PROGRESS
@@ -147,6 +164,8 @@ def _run_shard(build: ShardBuilder, root: str, index: int, items: Sequence[Any],
         for _ in items:
             on_item()
     info = {"shard": index, "items": list(items), "seconds": round(time.perf_counter() - start, 3), **extra}
+    if digest is not None:
+        info["plan_sha256"] = digest
     return write_shard(shard_path(Path(root), index), scenes, SceneConfig.from_dict(config), info)
 
 
@@ -166,7 +185,8 @@ def build_cache(root: str | Path, plan: CachePlan, build: ShardBuilder, workers:
 
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
-    if (root / INDEX_FILE).exists():
+    indexed = (root / INDEX_FILE).exists()
+    if indexed:
         old = read_index(root)
         if not _same_plan(old.get("plan"), plan.identity()):
             raise CacheError(f"{root} holds a cache built with other settings; use a new --out folder "
@@ -179,9 +199,14 @@ def build_cache(root: str | Path, plan: CachePlan, build: ShardBuilder, workers:
     _write_index(root, index)
 
     records: dict[int, dict[str, Any]] = {}
+    digest = plan_digest(plan)
     for i in range(len(plan.shards)):
         record = read_record(shard_path(root, i))
-        if record is not None:
+        # a shard is reused only if this plan wrote it: with index.json deleted, the shards of another
+        # config (H=20 in an H=10 plan) were adopted and served (session 32). Records from before the
+        # digest existed count where the index vouched for the plan.
+        if record is not None and (record.get("plan_sha256") == digest
+                                   or (indexed and "plan_sha256" not in record)):
             records[i] = record
     pending = [i for i in range(len(plan.shards)) if i not in records]
     start = time.perf_counter()
@@ -192,7 +217,7 @@ def build_cache(root: str | Path, plan: CachePlan, build: ShardBuilder, workers:
         if workers <= 1 or len(pending) <= 1:
             for i in pending:
                 records[i] = _run_shard(build, str(root), i, plan.shards[i], plan.scene_config,
-                                        on_item=lambda: bar.update(1))
+                                        on_item=lambda: bar.update(1), digest=digest)
         else:
             ticks: Any = multiprocessing.get_context().Queue()
             with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
@@ -202,7 +227,8 @@ def build_cache(root: str | Path, plan: CachePlan, build: ShardBuilder, workers:
                 while todo or running:
                     while todo and len(running) < 2 * workers:  # bounded: a kill loses little work
                         i = todo.pop(0)
-                        running[pool.submit(_run_shard, build, str(root), i, plan.shards[i], plan.scene_config)] = i
+                        running[pool.submit(_run_shard, build, str(root), i, plan.shards[i], plan.scene_config,
+                                            digest=digest)] = i
                     done, _ = wait(running, timeout=0.2, return_when=FIRST_COMPLETED)
                     _drain(ticks, bar)
                     for fut in done:

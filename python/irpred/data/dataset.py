@@ -5,19 +5,22 @@ from __future__ import annotations
 from collections import OrderedDict
 from pathlib import Path
 
+import numpy as np
 import torch.utils.data
 
 from irpred.data.cache import load_records, read_index, shard_path
 from irpred.data.config import SceneConfig
 from irpred.data.shards import decode_scenes, load_shard
-from irpred.scene import SPLITS, Scene
+from irpred.scene import ARRAY_FIELDS, SPLITS, Scene
 
 
 class SceneDataset(torch.utils.data.Dataset[Scene]):
     """Scenes of one split (or all) of a cache; use ``DataLoader(..., collate_fn=collate_scenes)``.
 
     Shards are decoded whole and kept in a small LRU (``cached_shards``), so reading in shard order
-    (or shuffling within a few shards) touches each file once.
+    (or shuffling within a few shards) touches each file once. A scene is the cached object itself, so
+    its arrays are read-only: copy one before changing it (``np.array(scene.history)``); an in-place
+    augmentation changed every later read of that scene before session 32.
     """
 
     def __init__(self, root: str | Path, split: str | None = None, cached_shards: int = 4) -> None:
@@ -44,12 +47,17 @@ class SceneDataset(torch.utils.data.Dataset[Scene]):
             return self._cache[shard]
         path = shard_path(self.root, shard)
         scenes = decode_scenes(load_shard(path), source=str(path))
+        for scene in scenes:
+            for name in ARRAY_FIELDS:
+                getattr(scene, name).flags.writeable = False
         self._cache[shard] = scenes
         if len(self._cache) > self._cached_shards:
             self._cache.popitem(last=False)
         return scenes
 
     def __getitem__(self, index: int) -> Scene:
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)):  # ds[0:2] was a TypeError on '<='
+            raise TypeError(f"index must be an integer, got {type(index).__name__}")
         if not -len(self) <= index < len(self):
             raise IndexError(f"index {index} out of range for {len(self)} scenes ({self.split or 'all splits'})")
         shard, local = self._index[index]

@@ -18,16 +18,22 @@ SPLIT_FRACTIONS: dict[str, float] = {"train": 0.7, "val": 0.15, "test": 0.15}
 def assign_splits(groups: Iterable[str], seed: int = 0,
                   fractions: Mapping[str, float] = SPLIT_FRACTIONS) -> dict[str, str]:
     """Map each distinct group to "train", "val" or "test" in the given proportions."""
-    if set(fractions) != set(SPLITS) or any(f < 0 for f in fractions.values()) \
-            or abs(sum(fractions.values()) - 1.0) > 1e-9:
+    # written so that a NaN share fails (it passed the sum test and failed as "cannot convert float NaN
+    # to integer" below, session 32)
+    if set(fractions) != set(SPLITS) or not all(0 <= f <= 1 for f in fractions.values()) \
+            or not abs(sum(fractions.values()) - 1.0) <= 1e-9:
         raise ValueError(f"split fractions must give {SPLITS} non-negative shares summing to 1, got {dict(fractions)}")
-    unique = sorted(set(groups), key=lambda g: hashlib.sha256(f"{seed}:{g}".encode()).hexdigest())
+    # surrogateescape: a file name with undecodable bytes (held as surrogates) failed to encode
+    unique = sorted(set(groups),
+                    key=lambda g: hashlib.sha256(f"{seed}:{g}".encode("utf-8", "surrogateescape")).hexdigest())
     n = len(unique)
     n_train = round(fractions["train"] * n)
     n_val = round(fractions["val"] * n)
-    if n >= 3:  # every split gets at least one group when there are enough
-        n_train = min(max(n_train, 1), n - 2)
-        n_val = min(max(n_val, 1), n - n_train - 1)
+    wanted = {k: fractions[k] > 0 for k in SPLITS}
+    if n >= sum(wanted.values()):  # every split with a share gets at least one group when there are enough
+        # (a share of 0 stays empty: {"train": 1, "val": 0, "test": 0} gave val and test a group each)
+        n_train = min(max(n_train, int(wanted["train"])), n - wanted["val"] - wanted["test"])
+        n_val = min(max(n_val, int(wanted["val"])), n - n_train - wanted["test"])
     out: dict[str, str] = {}
     for i, group in enumerate(unique):
         out[group] = "train" if i < n_train else "val" if i < n_train + n_val else "test"
