@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -334,6 +335,27 @@ def test_trajectory_metrics_name_a_wrong_input() -> None:
         positional.update({k: v for k, v in change.items() if k in positional})
         with pytest.raises(ValueError, match=says):
             TrajectoryMetrics().update(*positional.values(), **keywords)
+
+
+def test_loading_something_else_is_a_value_error_naming_the_file(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    # Regression (session 32): a truncated file was zipfile.BadZipFile, a text file numpy's "pickled
+    # data" message, a .npy a TypeError, bad settings a KeyError / TypeError
+    pred, batch = hand_batch(np.ones((1, 2)))
+    rec = EvaluationRecords()
+    rec.update(pred, batch)
+    good = rec.save(tmp_path / "good.npz")
+    (tmp_path / "trunc.npz").write_bytes(good.read_bytes()[:200])
+    (tmp_path / "text.npz").write_text("hello")
+    np.save(tmp_path / "arr.npy", np.zeros(3))
+    with np.load(good) as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = json.loads(str(arrays["__meta__"]))
+    del meta["dt"]
+    np.savez(tmp_path / "nodt.npz", **{**arrays, "__meta__": np.array(json.dumps(meta))})
+    for name in ("trunc.npz", "text.npz", "arr.npy", "nodt.npz"):
+        with pytest.raises(ValueError, match=rf"EvaluationRecords.load: {tmp_path / name}"):
+            EvaluationRecords.load(tmp_path / name)
+    assert len(EvaluationRecords.load(good)) == 2
 
 
 # -- tables and plots

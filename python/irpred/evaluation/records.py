@@ -295,23 +295,48 @@ class EvaluationRecords:
 
     @classmethod
     def load(cls, path: str | Path) -> EvaluationRecords:
-        with np.load(Path(path), allow_pickle=False) as data:
-            if "__meta__" not in data:
-                raise ValueError(f"EvaluationRecords.load: {path} is not a saved EvaluationRecords file")
-            meta = json.loads(str(data["__meta__"]))
-            if meta.get("format") != _FORMAT:
-                raise ValueError(f"EvaluationRecords.load: {path} has format {meta.get('format')}, "
-                                 f"this version reads {_FORMAT}")
-            missing = [name for name in _COLUMNS if name not in data]
-            if missing:
-                raise ValueError(f"EvaluationRecords.load: {path} lacks columns {missing}")
-            cols = {name: data[name].astype(dtype, copy=False) for name, dtype in _COLUMNS.items()}
-        out = cls(dt=meta["dt"], horizons_s=meta["horizons_s"], miss_threshold=meta["miss_threshold"],
-                  intention_key=meta["intention_key"])
-        out.num_scenes = int(meta["num_scenes"])
-        out.envs = list(meta["envs"])
-        out.has_lat_head = bool(meta["has_lat_head"])
-        out.has_lon_head = bool(meta["has_lon_head"])
+        """Read a file written by :meth:`save`; anything else is a ``ValueError`` naming ``path`` (a
+        truncated file was zipfile's BadZipFile, a .npy a TypeError, a bad header a KeyError before
+        session 32)."""
+        import zipfile
+
+        where = f"EvaluationRecords.load: {path}"
+        try:  # read everything first; the checks below raise their own messages
+            with np.load(Path(path), allow_pickle=False) as data:
+                if not isinstance(data, np.lib.npyio.NpzFile):
+                    raise TypeError(f"a single .npy array ({type(data).__name__}), not an .npz archive")
+                arrays = {name: data[name] for name in data.files}
+        except (OSError, EOFError, ValueError, TypeError, zipfile.BadZipFile) as exc:
+            raise ValueError(f"{where} cannot be read as a saved EvaluationRecords file "
+                             f"({type(exc).__name__}: {exc})") from None
+        if "__meta__" not in arrays:
+            raise ValueError(f"{where} is not a saved EvaluationRecords file")
+        try:
+            meta = json.loads(str(arrays["__meta__"]))
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{where}: its settings are not JSON ({exc})") from None
+        if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
+            got = meta.get("format") if isinstance(meta, dict) else meta
+            raise ValueError(f"{where} has format {got}, this version reads {_FORMAT}")
+        missing = [name for name in _COLUMNS if name not in arrays]
+        if missing:
+            raise ValueError(f"{where} lacks columns {missing}")
+        try:
+            cols = {name: arrays[name].astype(dtype, copy=False) for name, dtype in _COLUMNS.items()}
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{where}: a column has the wrong type ({exc})") from None
+        try:
+            out = cls(dt=meta["dt"], horizons_s=meta["horizons_s"], miss_threshold=meta["miss_threshold"],
+                      intention_key=meta["intention_key"])
+            out.num_scenes = int(meta["num_scenes"])
+            out.envs = list(meta["envs"])
+            out.has_lat_head = bool(meta["has_lat_head"])
+            out.has_lon_head = bool(meta["has_lon_head"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"{where}: bad settings in the file ({type(exc).__name__}: {exc})") from None
+        rows = {len(c) for c in cols.values()}
+        if len(rows) > 1:
+            raise ValueError(f"{where}: its columns have different lengths {sorted(rows)}")
         if len(cols["scene"]):
             out._append(cols)
         return out
