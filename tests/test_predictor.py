@@ -6,6 +6,7 @@ import dataclasses
 import json
 import math
 import pickle
+import re
 from pathlib import Path
 
 import numpy as np
@@ -119,6 +120,16 @@ def test_weights_that_do_not_fit_the_config(tmp_path: Path) -> None:
     wrong = save_checkpoint(tmp_path / "w.safetensors", IRPred(other).state_dict(), ExperimentConfig(model=SMALL))
     with pytest.raises(CheckpointError, match="shape|match"):
         Predictor.from_checkpoint(wrong)
+
+
+def test_weights_with_nan_are_refused_on_loading(tmp_path: Path) -> None:
+    # Regression (session 32): NaN weights loaded silently and predict() then blamed its input
+    state = IRPred(SMALL).state_dict()
+    name = next(k for k, v in state.items() if v.is_floating_point())
+    state[name] = torch.full_like(state[name], float("nan"))
+    bad = save_checkpoint(tmp_path / "nan.safetensors", state, ExperimentConfig(model=SMALL))
+    with pytest.raises(CheckpointError, match=rf"weight '{re.escape(name)}' holds NaN or infinite values"):
+        Predictor.from_checkpoint(bad)
 
 
 def test_predict_rejects_bad_input(checkpoint: Path) -> None:

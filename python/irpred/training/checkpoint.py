@@ -164,6 +164,9 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     optim = {k: v for k, v in tensors.items() if k.startswith("optim.")}
     if not model_state:
         raise CheckpointError(f"{p}: holds no model weights")
+    for name, tensor in model_state.items():  # else predict() blamed its input ("beyond float32 range?")
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            raise CheckpointError(f"{p}: weight {name!r} holds NaN or infinite values (a diverged run?)")
     return Checkpoint(p, config, model_state, optim, state)
 
 
