@@ -350,3 +350,19 @@ def test_the_twin_refuses_what_the_core_refuses() -> None:
     no_modes = {**kwargs, "mode_probs": None, "agent_yaws": None, "agent_speeds": None}
     with pytest.raises(EmptyInputError, match=r"agent_means: must not be empty \(M"):
         risk_loss(ego, means[:, :, :0], covs[:, :, :0], sizes, types, **no_modes)
+
+
+def test_the_twin_takes_type_names_as_the_core_does() -> None:
+    # Regression (session 32): names failed inside torch ("too many dimensions 'str'")
+    from irpred import UnknownNameError
+
+    scene = random_scene(2, c=2, n=3, m=1, t=5)
+    args, kwargs = twin_inputs(scene)
+    ego, means, covs, sizes, types = args
+    names = [[risk_tables.AGENT_TYPES[int(c)] for c in row] for row in types]
+    by_code = risk_loss(ego, means, covs, sizes, types, **kwargs).risk_loss
+    by_name = risk_loss(ego, means, covs, sizes, names, **kwargs).risk_loss
+    assert torch.equal(by_code, by_name)
+    names[0][1] = "tram"
+    with pytest.raises(UnknownNameError, match=r"agent_types: unknown name\(s\) \['tram'\]"):
+        risk_loss(ego, means, covs, sizes, names, **kwargs)

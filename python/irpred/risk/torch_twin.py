@@ -106,13 +106,23 @@ def _float_tensor(x: Any, name: str, like: Tensor | None) -> Tensor:
 
 
 def _type_codes(types: Any, shape: tuple[int, int], device: torch.device) -> Tensor:
+    if not torch.is_tensor(types):
+        names = np.asarray(types)
+        if names.dtype.kind in "US":  # type names, as score_candidates takes them ("too many dimensions
+            # 'str'" from torch before session 32)
+            unknown = sorted(set(names.ravel().tolist()) - set(_TYPE_INDEX))
+            if unknown:
+                raise UnknownNameError(f"agent_types: unknown name(s) {unknown} (allowed: "
+                                       f"{', '.join(risk_tables.AGENT_TYPES)})")
+            types = np.vectorize(_TYPE_INDEX.__getitem__, otypes=[np.int64])(names) if names.size else \
+                np.zeros(names.shape, np.int64)
     t = torch.as_tensor(types, device=device)
     if t.dtype.is_floating_point or t.dtype == torch.bool:
         raise RiskTypeError(f"agent_types: expected integer type codes, got {t.dtype}")
     _check_shape(t, "agent_types", shape)
     if t.numel() and (int(t.min()) < 0 or int(t.max()) >= len(risk_tables.AGENT_TYPES)):
-        names = ", ".join(risk_tables.AGENT_TYPES)
-        raise RangeError(f"agent_types: codes must be in [0, {len(risk_tables.AGENT_TYPES)}) ({names})")
+        allowed = ", ".join(risk_tables.AGENT_TYPES)
+        raise RangeError(f"agent_types: codes must be in [0, {len(risk_tables.AGENT_TYPES)}) ({allowed})")
     return t.long()
 
 
