@@ -356,6 +356,8 @@ def test_loading_something_else_is_a_value_error_naming_the_file(tmp_path) -> No
         with pytest.raises(ValueError, match=rf"EvaluationRecords.load: {tmp_path / name}"):
             EvaluationRecords.load(tmp_path / name)
     assert len(EvaluationRecords.load(good)) == 2
+    with pytest.raises(ValueError, match=r"level must lie in \(0, 1\), got nan"):  # NaN passed before
+        nominal_radius2(math.nan)
 
 
 # -- tables and plots

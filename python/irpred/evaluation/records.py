@@ -73,8 +73,8 @@ def nominal_radius2(level: float | FloatArray) -> FloatArray:
     """Squared Mahalanobis radius of the 2-D Gaussian's central region of probability ``level``
     (chi-square, 2 degrees of freedom: r^2 = -2 ln(1 - p)); 1 and 4 give the 1- and 2-sigma ellipses."""
     p = np.asarray(level, dtype=np.float64)
-    if np.any((p <= 0) | (p >= 1)):
-        raise ValueError("nominal_radius2: level must lie in (0, 1)")
+    if not np.all((p > 0) & (p < 1)):  # written so that NaN fails too
+        raise ValueError(f"nominal_radius2: level must lie in (0, 1), got {level!r}")
     return -2.0 * np.log1p(-p)
 
 
