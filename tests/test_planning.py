@@ -652,3 +652,53 @@ def test_scoring_only_the_candidates_that_can_win_chooses_the_same_plan() -> Non
     # the probability objective and the consistency term need every candidate's scores
     assert not _planner().with_options(objective="probability").scores_only_best
     assert not _planner().with_options(consistency_weight=0.05).scores_only_best
+
+
+# -- regressions found by probing the lattice and the conversions (session 32)
+
+
+def test_candidates_past_the_end_of_the_route_keep_moving() -> None:
+    # the lattice clipped the arc length at the reference's end: a 25 m/s candidate stood still there for
+    # its last steps while its speed column said 30 m/s, and the core rated it valid
+    ref = ReferencePath(np.array([[0.0, 0.0], [20.0, 0.0]]), extension=0.0)
+    c = frenet_lattice(ref, EgoState(15.0, 0.0, 0.0, 25.0), LatticeConfig.preset("small"))
+    x = c.states[..., 0]
+    moved = np.diff(x, axis=1) / 0.1
+    np.testing.assert_allclose(moved, 0.5 * (c.states[:, 1:, 3] + c.states[:, :-1, 3]), atol=0.5)
+    assert x.max() > 100.0
+    p, h, k = ref.frame_at(np.array([10.0, 30.0]))  # the Python frame continues it the same way
+    np.testing.assert_allclose(p, [[10.0, 0.0], [30.0, 0.0]], atol=1e-9)
+    assert h.tolist() == [0.0, 0.0] and k[1] == 0.0
+
+
+def test_an_av_off_the_ends_of_its_route_is_refused() -> None:
+    # the projection clamps at the ends, so the candidates of an AV 20 m before the start began at the
+    # start (a 20 m jump in 0.1 s)
+    ref = ReferencePath(np.array([[0.0, 0.0], [100.0, 0.0]]))
+    cfg = LatticeConfig.preset("small")
+    with pytest.raises(PlanningError, match=r"ego: the AV lies 20.0 m before the start of the route"):
+        frenet_lattice(ref, EgoState(-20.0, 0.0, 0.0, 0.0), cfg)
+    with pytest.raises(PlanningError, match=r"ego: the AV lies 50.0 m past the end \(its extension included\)"):
+        frenet_lattice(ref, EgoState(250.0, 0.0, 0.0, 0.0), cfg)
+    frenet_lattice(ref, EgoState(-0.5, 0.3, 0.0, 0.0), cfg)  # within ROUTE_END_TOLERANCE_M
+    for field, value in (("yaw", np.nan), ("x", np.inf), ("speed", np.nan)):
+        ego = replace(EgoState(5.0, 0.0, 0.0, 1.0), **{field: value})
+        with pytest.raises(PlanningError, match=rf"ego.{field}: must be a finite number"):
+            frenet_lattice(ref, ego, cfg)
+
+
+def test_reference_path_checks_spacing_and_extension() -> None:
+    line = np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 20.0]])
+    for kwargs, says in (({"spacing": 0.0}, "spacing"), ({"spacing": -1.0}, "spacing"),
+                         ({"spacing": 1e-9}, "spacing"), ({"spacing": np.nan}, "spacing"),
+                         ({"extension": np.inf}, "extension"), ({"extension": np.nan}, "extension"),
+                         ({"extension": -1.0}, "extension")):
+        with pytest.raises(PlanningError, match=rf"{says}: must"):
+            ReferencePath(line, **kwargs)
+    assert ReferencePath(line, extension=0.0).length == pytest.approx(40.0)
+
+
+def test_constant_velocity_predictor_checks_steps_and_dt() -> None:
+    for steps, dt in ((2.5, 0.1), (0, 0.1), (True, 0.1), (10, np.inf), (10, np.nan), (10, 0.0)):
+        with pytest.raises(ValueError, match="ConstantVelocityPredictor: (steps|dt) must"):
+            ConstantVelocityPredictor(steps, dt)  # type: ignore[arg-type]

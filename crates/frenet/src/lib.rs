@@ -313,13 +313,21 @@ fn quintic_basis(d0: f64, slope: f64, u: f64) -> (f64, f64, f64, f64) {
     (base, dbase, shape, dshape)
 }
 
-/// The reference's x, y, heading and curvature at arc length `s` (clipped to the table): linear
-/// between the samples i and i + 1 around it, as `lo + w (hi - lo)`.
+/// The reference's x, y, heading and curvature at arc length `s`: linear between the samples i and
+/// i + 1 around it, as `lo + w (hi - lo)`; before the first sample the first one, and past the last
+/// one straight on along its heading (curvature 0).
+///
+/// Regression (session 32): `s` was clipped at the last sample, so a candidate that outran the
+/// reference stood still at its end while its speed column kept the profile's speed (and the risk
+/// core rated it valid); merge-v0's 25 m/s candidates ran past the 100 m extension near an episode's
+/// end. Within the table nothing changed: at the last sample the extra term is 0.
 #[inline]
 fn lerp(reference: &Reference<'_>, s: f64) -> [f64; 4] {
     let table = reference.s;
     let k = table.len();
-    let s = s.clamp(table[0], table[k - 1]);
+    let end = table[k - 1];
+    let past = s - end;
+    let s = s.clamp(table[0], end);
     // the last sample at or before s (searchsorted right, minus one), kept off the last sample
     let i = table
         .partition_point(|&v| v <= s)
@@ -327,12 +335,12 @@ fn lerp(reference: &Reference<'_>, s: f64) -> [f64; 4] {
         .min(k - 2);
     let w = (s - table[i]) / (table[i + 1] - table[i]);
     let at = |v: &[f64]| v[i] + w * (v[i + 1] - v[i]);
-    [
-        at(reference.x),
-        at(reference.y),
-        at(reference.heading),
-        at(reference.curvature),
-    ]
+    let (x, y, h) = (at(reference.x), at(reference.y), at(reference.heading));
+    if past > 0.0 {
+        let (sin_h, cos_h) = h.sin_cos();
+        return [x + past * cos_h, y + past * sin_h, h, 0.0];
+    }
+    [x, y, h, at(reference.curvature)]
 }
 
 /// The (T,) steps of one pair into `out`; returns the pair's largest |jerk|.
@@ -561,6 +569,43 @@ mod tests {
                 assert!(out.states[(c * 50 + t) * 4] >= out.states[(c * 50 + t - 1) * 4]);
             }
         }
+    }
+
+    #[test]
+    fn regression_a_candidate_past_the_reference_end_keeps_moving() {
+        // Session 32: lerp clipped s at the last sample, so this candidate stood still at x = 19.5
+        // for its last 3 s while its speed column said 10 m/s
+        let (s_short, z_short) = straight(40); // 19.5 m
+        let (s_long, z_long) = straight(400);
+        let short = Reference {
+            s: &s_short,
+            x: &s_short,
+            y: &z_short,
+            heading: &z_short,
+            curvature: &z_short,
+        };
+        let long = Reference {
+            s: &s_long,
+            x: &s_long,
+            y: &z_long,
+            heading: &z_long,
+            curvature: &z_long,
+        };
+        let args = (&[10.0][..], &[0.5][..], &[3.0][..]);
+        let a = build(&short, &start(10.0), args.0, args.1, args.2, &GRID, 1).unwrap();
+        let b = build(&long, &start(10.0), args.0, args.1, args.2, &GRID, 1).unwrap();
+        for t in 0..50 {
+            let (p, q) = (&a.states[t * 4..t * 4 + 4], &b.states[t * 4..t * 4 + 4]);
+            for i in 0..4 {
+                assert!(
+                    (p[i] - q[i]).abs() < 1e-9,
+                    "step {t} column {i}: {} vs {}",
+                    p[i],
+                    q[i]
+                );
+            }
+        }
+        assert!((a.states[49 * 4] - 50.0).abs() < 1e-9);
     }
 
     #[test]

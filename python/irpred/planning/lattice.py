@@ -62,6 +62,12 @@ class ReferencePath:
     """
 
     def __init__(self, points: npt.ArrayLike, *, spacing: float = 0.5, extension: float = 100.0) -> None:
+        # spacing 0 was an OverflowError, 1e-9 a 1 TiB allocation, -1 two samples (a corner cut
+        # diagonally); a NaN extension made the length NaN (session 32)
+        if not (isinstance(spacing, (int, float, np.floating)) and 1e-3 <= spacing < np.inf):
+            raise PlanningError(f"spacing: must be finite and >= 0.001 m, got {spacing!r}")
+        if not (isinstance(extension, (int, float, np.floating)) and 0 <= extension <= 1e5):
+            raise PlanningError(f"extension: must lie in [0, 1e5] m, got {extension!r}")
         pts = np.asarray(points, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2:
             raise PlanningError(f"route: expected a (K, 2) polyline with K >= 2, got shape {pts.shape}")
@@ -104,11 +110,21 @@ class ReferencePath:
             self._x, self._y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
 
     def frame_at(self, s: npt.ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Point (..., 2), heading (...) and curvature (...) of the reference at arc lengths ``s``."""
-        s = np.clip(np.asarray(s, dtype=np.float64), self.s[0], self.s[-1])
+        """Point (..., 2), heading (...) and curvature (...) of the reference at arc lengths ``s``;
+        before its start the first sample, past its end straight on along the last heading (curvature
+        0), as the Rust lattice build (``frenet``'s ``lerp``) continues it."""
+        raw = np.asarray(s, dtype=np.float64)
+        s = np.clip(raw, self.s[0], self.s[-1])
         x = np.interp(s, self.s, self.xy[:, 0])
         y = np.interp(s, self.s, self.xy[:, 1])
-        return np.stack([x, y], axis=-1), np.interp(s, self.s, self.heading), np.interp(s, self.s, self.curvature)
+        heading, curvature = np.interp(s, self.s, self.heading), np.interp(s, self.s, self.curvature)
+        past = raw - self.s[-1]
+        if np.any(past > 0):
+            beyond = past > 0
+            x = np.where(beyond, x + past * np.cos(heading), x)
+            y = np.where(beyond, y + past * np.sin(heading), y)
+            curvature = np.where(beyond, 0.0, curvature)
+        return np.stack([x, y], axis=-1), heading, curvature
 
     def to_cartesian(self, s: npt.ArrayLike, d: npt.ArrayLike) -> FloatArray:
         """World points (..., 2) at arc length ``s`` and signed lateral offset ``d`` (left positive)."""
@@ -313,6 +329,35 @@ _SUBSTEPS = 4
 _SAME_START = 0.05
 
 
+#: [m] How far the AV may lie before the start of its route or past its (extended) end: the
+#: projection clamps there, so the candidates started at the route's end point instead of at the AV (an
+#: AV 20 m behind the start "stood still" 20 m ahead after 0.1 s; session 32).
+ROUTE_END_TOLERANCE_M = 1.0
+
+
+def _check_ego(ego: EgoState) -> None:
+    """A NaN yaw surfaced as "speed: must be finite", a NaN x as "xy: points must be finite"."""
+    for name in ("x", "y", "yaw", "speed", "acceleration"):
+        value = getattr(ego, name)
+        if not (isinstance(value, (int, float, np.floating, np.integer)) and np.isfinite(value)):
+            raise PlanningError(f"ego.{name}: must be a finite number, got {value!r}")
+
+
+def _check_on_route(reference: ReferencePath, ego: EgoState, s0: float) -> None:
+    """The AV lies along its route: not more than :data:`ROUTE_END_TOLERANCE_M` before its first point
+    or past its last one (the extension included), measured along the route's end directions."""
+    here = np.array([ego.x, ego.y])
+    for end, inward in ((0, 1), (-1, -1)):
+        if abs(s0 - reference.s[end]) > 1e-9 * max(1.0, float(reference.s[-1])):
+            continue
+        tangent = np.array([np.cos(reference.heading[end]), np.sin(reference.heading[end])]) * inward
+        beyond = -float((here - reference.xy[end]) @ tangent)
+        if beyond > ROUTE_END_TOLERANCE_M:
+            where = "before the start" if end == 0 else "past the end (its extension included)"
+            raise PlanningError(f"ego: the AV lies {beyond:.1f} m {where} of the route; pass a route that "
+                                f"covers the AV's position")
+
+
 def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: FloatArray, duration: FloatArray,
            config: LatticeConfig, num_threads: int | None = None) -> tuple[FloatArray, FloatArray]:
     """States (C, T, 4) and the max |jerk| (C,) of candidates with these parameters.
@@ -323,7 +368,9 @@ def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: Fl
     of the NumPy code it replaced (``tests/test_lattice_build.py`` keeps that code as its oracle;
     ``benches/lattice_bits.py`` counts the differing bits): the build stage at 1,130 candidates took
     5.0-7.1 against 9.2-11.9 ms (README, "Cycle latency", session 14)."""
+    _check_ego(ego)
     s0, d0 = reference.project(np.array([ego.x, ego.y]))
+    _check_on_route(reference, ego, float(s0))
     _, h0, k0 = reference.frame_at(s0)
     heading_err = float(np.arctan2(np.sin(ego.yaw - h0), np.cos(ego.yaw - h0)))
     along0 = max(0.2, 1.0 - float(k0) * float(d0))

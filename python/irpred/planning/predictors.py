@@ -89,8 +89,11 @@ class ConstantVelocityPredictor:
     """Constant-velocity futures (one mode) with growing, heading-aligned Gaussian uncertainty."""
 
     def __init__(self, steps: int = 50, dt: float = 0.1, uncertainty: CvUncertainty | None = None) -> None:
-        if steps < 1 or not dt > 0:
-            raise ValueError(f"ConstantVelocityPredictor: steps must be >= 1 and dt > 0, got {steps}, {dt}")
+        # 2.5 steps became 2, an infinite dt NaN futures marked valid (session 32)
+        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+            raise ValueError(f"ConstantVelocityPredictor: steps must be an integer >= 1, got {steps!r}")
+        if not (isinstance(dt, (int, float, np.floating)) and np.isfinite(dt) and dt > 0):
+            raise ValueError(f"ConstantVelocityPredictor: dt must be finite and > 0, got {dt!r}")
         self.steps = int(steps)
         self.dt = float(dt)
         self.uncertainty = uncertainty or CvUncertainty()
