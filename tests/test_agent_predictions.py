@@ -140,3 +140,49 @@ def test_far_float32_means_warn_once_at_construction() -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error", PrecisionWarning)  # a built value is float64: no second warning
         score_candidates(scene["ego_states"] + np.array([5.7e6, 5.7e6, 0.0, 0.0]), agents)
+
+
+def test_select_takes_masks_and_refuses_other_rows() -> None:
+    # Regression (session 32): a boolean mask was read as the indices 0 and 1, a float 1.9 as 1
+    scene = random_scene(5)
+    _, agents = _split(scene)
+    n = len(agents.types)
+    mask = np.zeros(n, bool)
+    mask[[0, 2]] = True
+    assert agents.select(mask).types == (agents.types[0], agents.types[2])
+    with pytest.raises(TypeError, match="rows must be integer indices or a boolean mask"):
+        agents.select([1.9])
+    with pytest.raises(ValueError, match=rf"one entry per agent \({n}\)"):
+        agents.select(mask[:-1])
+    with pytest.raises(IndexError, match="rows must lie in"):
+        agents.select([n])
+    assert len(agents.select([]).types) == 0
+
+
+def test_scorer_inputs_refuse_what_they_used_to_repair() -> None:
+    # Regression (session 32): mode probabilities [3, 1] or [-1, -3] were renormalised silently, sizes
+    # <= 0 became 0.1 m boxes (the core refuses them), a short valid mask was numpy's broadcast error
+    import copy
+
+    from irpred.planning import ConstantVelocityPredictor
+    from irpred.training.synthetic import SyntheticScenes
+
+    scene = SyntheticScenes(1, seed=3, num_agents=4, num_polylines=2, polyline_points=20)[0]
+    pred = ConstantVelocityPredictor(steps=20).predict(scene)[0]
+    two = copy.deepcopy(pred)
+    two.means, two.covariances, two.yaw = (np.concatenate([a, a], axis=1) for a in
+                                           (pred.means, pred.covariances, pred.yaw))
+    for probs in ([3.0, 1.0], [-1.0, -3.0], [0.0, 0.0], [np.nan, 1.0]):
+        two.mode_probs = np.array(probs)
+        with pytest.raises(ValueError, match="ScenePrediction.mode_probs must be 2 non-negative values summing to 1"):
+            two.scorer_inputs(scene)
+    two.mode_probs = np.array([0.5, 0.5 + 1e-7])  # float rounding is renormalised, as before
+    assert two.scorer_inputs(scene).mode_probs.sum(-1) == pytest.approx(1.0, abs=1e-15)
+    short = copy.deepcopy(pred)
+    short.valid = pred.valid[:2]
+    with pytest.raises(ValueError, match=r"ScenePrediction.valid must be a \(4,\) bool array"):
+        short.scorer_inputs(scene)
+    flat = copy.deepcopy(scene)
+    flat.history[1, -1, 5] = -4.5
+    with pytest.raises(ValueError, match=r"agent 1's length and width .* must be > 0"):
+        pred.scorer_inputs(flat)

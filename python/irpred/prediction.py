@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from irpred.risk.agents import AgentPredictions
+from irpred.risk.agents import AgentPredictions, row_indices
 from irpred.scene import AGENT_TYPES, HISTORY_FEATURES, Scene
 
 __all__ = ["AgentForecast", "ScenePrediction", "symmetrize"]
@@ -55,8 +55,8 @@ class AgentForecast:
         return int(self.means.shape[0])
 
     def select(self, rows: np.ndarray) -> AgentForecast:
-        """A subset of the agents (rows into this forecast)."""
-        rows = np.asarray(rows, dtype=np.int64)
+        """A subset of the agents: rows into this forecast (integer indices, or a boolean mask)."""
+        rows = row_indices(rows, len(self), "AgentForecast.select")
         return AgentForecast(self.means[rows], self.covariances[rows], self.yaws[rows], self.mode_probs[rows],
                              self.sizes[rows], tuple(self.types[i] for i in rows), self.index[rows])
 
@@ -110,18 +110,36 @@ class ScenePrediction:
         n = scene.num_agents
         if self.means.shape[0] != n:
             raise ValueError(f"scorer_inputs: the prediction has {self.means.shape[0]} agents, the scene {n}")
-        rows = np.flatnonzero(self.valid[:n] & scene.agent_mask)
-        rows = rows[rows != 0]
         k = self.num_modes
-        sizes = scene.history[rows, -1][:, [_LENGTH, _WIDTH]].astype(np.float64)
+        valid = np.asarray(self.valid)
+        if valid.shape != (n,) or valid.dtype != np.bool_:
+            raise ValueError(f"scorer_inputs: ScenePrediction.valid must be a ({n},) bool array, got "
+                             f"{valid.dtype} {valid.shape}")
         probs = np.asarray(self.mode_probs, dtype=np.float64)
+        # The joint probabilities are renormalised against float rounding only: [3, 1] or [-1, -3] were
+        # renormalised into [0.75, 0.25] / [0.25, 0.75] silently before session 32
+        if probs.shape != (k,) or not np.all(np.isfinite(probs)) or np.any(probs < 0) \
+                or not abs(probs.sum() - 1.0) <= 1e-3:
+            raise ValueError(f"scorer_inputs: ScenePrediction.mode_probs must be {k} non-negative values "
+                             f"summing to 1 (within 1e-3), got {probs.tolist()}")
+        rows = np.flatnonzero(valid & scene.agent_mask)
+        rows = rows[rows != 0]
+        if not np.all(scene.history_mask[rows, -1]):
+            bad = int(rows[~scene.history_mask[rows, -1]][0])
+            raise ValueError(f"scorer_inputs: agent {bad} is predicted (valid) but not observed at the current "
+                             "step, so the scene has no size for it")
+        sizes = scene.history[rows, -1][:, [_LENGTH, _WIDTH]].astype(np.float64)
+        if not np.all(sizes > 0):  # they were clamped to 0.1 m boxes, where the core refuses them
+            bad = int(rows[~np.all(sizes > 0, axis=1)][0])
+            raise ValueError(f"scorer_inputs: agent {bad}'s length and width (the scene's current step) must be "
+                             f"> 0, got {scene.history[bad, -1, [_LENGTH, _WIDTH]].tolist()}")
         probs = probs / probs.sum()
         return AgentForecast(
             means=np.ascontiguousarray(self.means[rows], dtype=np.float64),
             covariances=np.ascontiguousarray(symmetrize(np.asarray(self.covariances[rows], dtype=np.float64))),
             yaws=np.ascontiguousarray(self.yaw[rows], dtype=np.float64),
             mode_probs=np.broadcast_to(probs, (len(rows), k)).copy(),
-            sizes=np.maximum(sizes, 0.1),
+            sizes=sizes,
             types=tuple(AGENT_TYPES[int(c)] for c in scene.agent_type[rows]),
             index=rows.astype(np.int64),
         )

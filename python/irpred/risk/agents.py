@@ -191,6 +191,22 @@ def _normalised(values: dict[str, Any], label: dict[str, str], coarse: CoarseFlo
     )
 
 
+
+def row_indices(rows: Sequence[int] | npt.ArrayLike, n: int, where: str) -> npt.NDArray[np.int64]:
+    """Integer rows into ``n`` agents, from indices or a boolean mask of length ``n``. A mask was read as
+    the indices 0 and 1, and 1.9 as 1, before session 32."""
+    arr = np.asarray(rows)
+    if arr.dtype == np.bool_:
+        if arr.shape != (n,):
+            raise ValueError(f"{where}: a boolean mask must have one entry per agent ({n}), got shape {arr.shape}")
+        return np.flatnonzero(arr).astype(np.int64)
+    if arr.size and arr.dtype.kind not in "iu":
+        raise TypeError(f"{where}: rows must be integer indices or a boolean mask, got dtype {arr.dtype}")
+    idx = arr.astype(np.int64).reshape(-1)
+    if idx.size and (idx.min() < -n or idx.max() >= n):
+        raise IndexError(f"{where}: rows must lie in [-{n}, {n}), got {idx.min()}..{idx.max()}")
+    return idx
+
 @dataclass(frozen=True, eq=False)
 class AgentPredictions:
     """N predicted agents, M modes, T steps, world frame: the agent side of every scorer.
@@ -277,8 +293,8 @@ class AgentPredictions:
         return [_TYPE_CODES[name] for name in self.types]
 
     def select(self, rows: Sequence[int] | npt.ArrayLike) -> AgentPredictions:
-        """A subset of the agents, in the order of ``rows``."""
-        idx = np.asarray(rows, dtype=np.int64).reshape(-1)
+        """A subset of the agents: integer indices (in their order) or a boolean mask over the agents."""
+        idx = row_indices(rows, len(self.types), "AgentPredictions.select")
 
         def take(arr: FloatArray | None) -> FloatArray | None:
             return None if arr is None else arr[idx]
