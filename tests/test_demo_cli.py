@@ -89,3 +89,14 @@ def test_help_and_version_exit_0(capsys: pytest.CaptureFixture[str]) -> None:
         with pytest.raises(SystemExit) as info:
             main(argv)
         assert info.value.code == 0
+
+
+def test_static_demo_refuses_an_out_that_is_no_image_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # Regression (session 32): "--out dir/figure" wrote figure.png and printed "wrote dir/figure", an
+    # existing folder got "folder.png" beside it, and ".xyz" failed only after the scoring
+    (tmp_path / "folder.png").mkdir()
+    for out in ("figure", "folder.png", "pic.xyz"):
+        assert main(["demo", "--static", "--out", str(tmp_path / out)]) == 2
+        err = capsys.readouterr()
+        assert "--out:" in err.err and "must be an image file name" in err.err and "scored" not in err.out
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["folder.png"]

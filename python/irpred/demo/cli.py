@@ -259,10 +259,26 @@ def run(args: argparse.Namespace) -> int:
     return run_static(args)
 
 
+def check_image_path(out: Path) -> None:
+    """``--out`` names an image file matplotlib writes: "dir/figure" was written as figure.png while
+    "wrote dir/figure" was printed, an existing folder got "folder.png" beside it, and a suffix
+    matplotlib cannot write failed after the scoring (session 32)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from irpred.cli import UsageError
+
+    formats = FigureCanvasAgg.get_supported_filetypes()
+    if out.is_dir() or out.suffix.lower().lstrip(".") not in formats:
+        raise UsageError(f"--out: {out} must be an image file name ending in one of "
+                         f"{', '.join('.' + f for f in sorted(formats))}")
+
+
 def run_static(args: argparse.Namespace) -> int:
     from irpred.demo.scenes import junction_scene
     from irpred.risk import score_candidates
 
+    if args.out is not None:
+        check_image_path(args.out)
     config = load_risk_config(args.config)
     scene = junction_scene()
     kwargs = scene.score_kwargs()
