@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import signal
 import subprocess
@@ -11,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from safetensors.torch import load_file
@@ -200,3 +202,65 @@ def test_a_select_metric_beyond_the_future_is_refused_before_training() -> None:
     _check_select_metric(dataclasses.replace(short, train=dataclasses.replace(short.train, select_metric="ade_3s")))
     _check_select_metric(dataclasses.replace(short, train=dataclasses.replace(short.train, select_metric="loss")))
     _check_select_metric(base)
+
+
+def test_training_refuses_what_it_cannot_train_on_before_writing(tmp_path: Path) -> None:
+    # Regression (session 32): an empty train split was a bare IndexError, an empty validation split
+    # trained with NaN metrics and wrote no best.safetensors, a folder holding only a kept model's
+    # best.safetensors was overwritten, use_risk with one future step failed only in stage 2
+    import dataclasses
+
+    from irpred.training import train
+    from irpred.training.synthetic import SyntheticScenes
+
+    config = load_config(write_config(tmp_path / "c.yaml", epochs=1, num_train=8))
+    scenes = SyntheticScenes(4, seed=1, num_agents=4, num_polylines=2, polyline_points=6)
+    data = {"train": [scenes[i] for i in range(4)], "val": []}
+    with pytest.raises(ValueError, match="the validation split holds no scenes"):
+        train(config, tmp_path / "a", datasets=data, progress=False)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="the train split holds no scenes"):
+        train(config, tmp_path / "a", datasets={"train": [], "val": data["train"]}, progress=False)  # type: ignore[arg-type]
+    kept = tmp_path / "kept"
+    kept.mkdir()
+    (kept / "best.safetensors").write_bytes(b"a kept model")
+    with pytest.raises(FileExistsError, match=r"already holds a run \(best.safetensors\)"):
+        train(config, kept, datasets={"train": data["train"], "val": data["train"]}, progress=False)  # type: ignore[arg-type]
+    assert (kept / "best.safetensors").read_bytes() == b"a kept model"
+    one = dataclasses.replace(config, model=dataclasses.replace(config.model, future_steps=1),
+                              loss=dataclasses.replace(config.loss, use_risk=True))
+    with pytest.raises(ValueError, match=r"loss.use_risk needs model.future_steps >= 2"):
+        train(one, tmp_path / "b", progress=False)
+
+
+def test_a_nan_yaw_at_a_masked_future_step_leaves_the_loss_finite() -> None:
+    # Regression (session 32): Scene.validate allows NaN where the mask is off; the yaw target was not
+    # masked, so the loss was NaN (the positions were)
+    from irpred.baselines import build_model
+    from irpred.scene import collate_scenes
+    from irpred.training.losses import compute_loss
+    from irpred.training.synthetic import SyntheticScenes
+
+    config = load_config("smoke")
+    scenes = [SyntheticScenes(2, seed=5, num_agents=4, num_polylines=2, polyline_points=6)[i] for i in range(2)]
+    model = build_model(config.model).eval()
+    losses = []
+    for fill in (0.0, float("nan")):
+        for s in scenes:
+            s.future_mask[1, -3:] = False
+            s.future[1, -3:] = fill
+        batch = collate_scenes(scenes)
+        with torch.no_grad():
+            losses.append(compute_loss(model(batch), batch, config.loss, stage=1, dt=config.model.dt).scalars())
+    assert losses[0] == losses[1] and math.isfinite(losses[1]["total"])
+
+
+def test_synthetic_scenes_with_one_future_step() -> None:
+    # Regression (session 32): the random cut removed the whole one-step future, then an IndexError
+    from irpred.data.config import SceneConfig
+    from irpred.training.synthetic import make_scene
+
+    cfg = SceneConfig(future_steps=1, min_future_steps=1, min_label_steps=1)
+    scene = make_scene(np.random.default_rng(0), num_agents=8, num_polylines=2, polyline_points=6,
+                       scene_config=cfg)
+    scene.validate()
+    assert scene.future.shape[1] == 1

@@ -192,7 +192,9 @@ def compute_loss(pred: Prediction, batch: dict[str, Tensor], config: LossConfig,
     anchor = pred.anchor[:, :, None, :]
     target = to_local(future[..., :2], anchor)
     target = torch.where(mask[..., None], target, torch.zeros_like(target))
-    target_yaw = wrap_angle(future[..., 2] - anchor[..., 2])
+    # masked like the positions: a NaN yaw at a masked-out step (which Scene.validate allows) made the
+    # yaw term, and so the loss, NaN (session 32); finite values give the same bits as before
+    target_yaw = torch.where(mask, wrap_angle(future[..., 2] - anchor[..., 2]), torch.zeros_like(future[..., 2]))
 
     winner = joint_winner(pred.loc.detach(), target, mask)
     loc = _gather_mode(pred.loc, winner)  # (B, N, T, 2)

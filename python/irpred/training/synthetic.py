@@ -57,10 +57,12 @@ def make_scene(rng: np.random.Generator, *, num_agents: int, num_polylines: int,
     history_mask = np.ones((n, h), bool)
     future_mask = np.ones((n, t), bool)
     # a few agents appear late or leave early
+    # (draws as before for H > 2 and T > 1; with T = 1 the cut removed the whole future and the labels
+    # below failed with an IndexError, session 32)
     for i in range(1, n):
-        if rng.random() < 0.2:
+        if h > 2 and rng.random() < 0.2:
             history_mask[i, : rng.integers(1, h - 1)] = False
-        if rng.random() < 0.2:
+        if t > 1 and rng.random() < 0.2:
             future_mask[i, rng.integers(t // 2, t):] = False
     history[~history_mask] = 0.0
     future[~future_mask] = 0.0

@@ -314,9 +314,13 @@ def _resume_position(config: ExperimentConfig, last_path: Path, model: nn.Module
         best, best_epoch = float(ckpt.state["best"]), int(ckpt.state["best_epoch"])
         history = list(ckpt.state["history"])
         partial = ckpt.state.get("partial_epoch")
-    elif rank == 0 and last_path.exists():
-        raise FileExistsError(f"{last_path.parent} already holds a run (last.safetensors); pass --resume to continue "
-                              "it or choose another --out")
+    elif rank == 0:
+        # best.safetensors alone (a kept model whose last.safetensors was removed) was overwritten by an
+        # unrelated run before session 32
+        held = [name for name in ("last.safetensors", "best.safetensors") if (last_path.parent / name).exists()]
+        if held:
+            raise FileExistsError(f"{last_path.parent} already holds a run ({', '.join(held)}); pass --resume to "
+                                  "continue it or choose another --out")
 
     return start_epoch, best, best_epoch, history, partial
 
@@ -344,6 +348,9 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
            datasets: dict[str, Dataset[Any]] | None, world: int, rank: int,
            device: torch.device, checkpoint_every: int = 0) -> TrainResult:
     tc = config.train
+    if config.loss.use_risk and config.model.future_steps < 2:  # the risk twin derives headings from steps
+        raise ValueError(f"loss.use_risk needs model.future_steps >= 2 (the risk stage derives headings and "
+                         f"speeds from consecutive steps), got {config.model.future_steps}")
     if stage_of(tc.epochs, config) == 2:
         try:
             import irpred.torch_risk  # noqa: F401
@@ -352,6 +359,12 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
                                "importable; set loss.use_risk: false or train fewer epochs") from exc
     data = datasets or build_datasets(config, progress=progress)
     train_set, val_set = data["train"], data["val"]
+    # an empty train split was a bare IndexError; an empty validation split trained every epoch with
+    # NaN metrics and silently wrote no best.safetensors (session 32)
+    for name, split in (("train", train_set), ("validation", val_set)):
+        if len(split) == 0:  # type: ignore[arg-type]
+            raise ValueError(f"the {name} split holds no scenes (the best checkpoint is chosen on the "
+                             "validation split); use a larger cache or other split shares")
     _check_data(train_set[0], config, "train")
     _check_select_metric(config)
 
