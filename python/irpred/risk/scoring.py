@@ -416,6 +416,10 @@ def score_candidates(
 
     Returns:
         :class:`RiskScores`.
+
+    The input arrays are read in place (float64 ones without a copy) while the interpreter's lock is
+    released, after they were checked: another thread must not write to them during the call (an
+    unchecked NaN written then is read as it is, session 32's probe). Pass a copy where they may change.
     """
     coarse: CoarseFloat32 = {}  # float32 positions too coarse for 1 cm
     agent_keywords = dict(agent_covs=agent_covs, agent_sizes=agent_sizes, agent_types=agent_types,
