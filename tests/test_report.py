@@ -131,3 +131,65 @@ def test_rows_share_one_budget_and_differ_only_in_their_switch() -> None:
     assert {c.data.max_samples for c in configs.values()} == {budget.train_samples}
     with pytest.raises(ValueError, match="budget.risk_epochs"):
         Budget(epochs=2, risk_epochs=3)
+
+
+# -- regressions found by probing the report (session 32)
+
+
+def _cv_report(cache: Path, out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
+    return _report(["--data", str(cache), "--out", str(out), "--config", "smoke", "--examples", "0",
+                    "--bootstrap", "20", *extra])
+
+
+def test_records_are_evaluated_again_for_another_test_budget(small_highway_cache: Path, tmp_path: Path) -> None:
+    # a rerun into the same --out with another --test-samples reported the old records' numbers (they
+    # were checked against the model's file time only, 0 for a physics row)
+    counts = []
+    for cap in ("3", "6"):
+        run = _cv_report(small_highway_cache, tmp_path / "out", "--models", "cv", "--test-samples", cap)
+        assert run.returncode == 0, run.stderr[-2000:]
+        counts.append(json.loads((tmp_path / "out" / "results.json").read_text())["results"]["benchmark"]["cv"]
+                      ["all"]["ade_5s"]["n"])
+    assert counts[0] != counts[1]
+
+
+def test_model_lists_that_name_no_row_or_one_row_twice_are_refused(small_highway_cache: Path, tmp_path: Path) -> None:
+    # "--models ," ran every row; "cv,cv" pooled cv's records twice (every n doubled, intervals narrower)
+    for models, says in ((",", "--models: names no model"), ("cv,cv", "--models: cv named more than once")):
+        run = _cv_report(small_highway_cache, tmp_path / "out", "--models", models)
+        assert run.returncode == 2 and says in run.stderr, run.stderr[-2000:]
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_empty_test_split_is_refused_and_no_tables_are_left(tmp_path: Path) -> None:
+    # a one-episode cache (every scene in train): exit 0 with empty tables, or exit 2 after tables.md and
+    # results.json were written
+    from irpred.data.config import SceneConfig
+    from irpred.data.generate import generate_highway
+    from irpred.data.highway import HighwayConfig
+
+    cache = tmp_path / "one"
+    generate_highway(cache / "intersection-v0", 1, HighwayConfig(), SceneConfig(), workers=1, progress=False)
+    run = _cv_report(cache, tmp_path / "out", "--models", "cv")
+    assert run.returncode == 2 and "the test split holds no scenes" in run.stderr, run.stderr[-2000:]
+    assert not (tmp_path / "out" / "tables.md").exists() and not (tmp_path / "out" / "results.json").exists()
+
+
+def test_a_base_config_short_of_the_tables_horizons_is_refused_up_front() -> None:
+    import dataclasses
+
+    from irpred.model import load_config
+    from irpred.report.run import _check_horizons
+
+    base = load_config("smoke")
+    _check_horizons(base)
+    with pytest.raises(ValueError, match=r"model.future_steps must be >= 50 at dt 0.1 s, got 30"):
+        _check_horizons(dataclasses.replace(base, model=dataclasses.replace(base.model, future_steps=30)))
+
+
+def test_budget_values_are_integers_not_flags() -> None:
+    # "epochs: true" was 1 epoch; a bad seed failed later as train.seed
+    for kwargs, says in (({"epochs": True}, "budget.epochs"), ({"test_samples": True}, "budget.test_samples"),
+                         ({"seed": "x"}, "budget.seed"), ({"seed": -1}, "budget.seed")):
+        with pytest.raises(ValueError, match=says):
+            Budget(**kwargs)  # type: ignore[arg-type]

@@ -38,13 +38,20 @@ class Budget:
     seed: int = 42
 
     def __post_init__(self) -> None:
+        # bool is an int in Python: "epochs: true" was 1 epoch; the seed was not checked here at all, so
+        # "seed: x" failed later as train.seed, a key the user never wrote (session 32)
+        def integer(value: Any) -> bool:
+            return isinstance(value, int) and not isinstance(value, bool)
+
         for name in ("epochs", "train_samples", "val_samples"):
-            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
+            if not integer(getattr(self, name)) or getattr(self, name) < 1:
                 raise ValueError(f"budget.{name} must be an integer >= 1, got {getattr(self, name)!r}")
-        if not isinstance(self.test_samples, int) or self.test_samples < 0:
+        if not integer(self.test_samples) or self.test_samples < 0:
             raise ValueError(f"budget.test_samples must be an integer >= 0, got {self.test_samples!r}")
-        if not isinstance(self.risk_epochs, int) or not 0 <= self.risk_epochs <= self.epochs:
+        if not integer(self.risk_epochs) or not 0 <= self.risk_epochs <= self.epochs:
             raise ValueError(f"budget.risk_epochs must be an integer in [0, epochs], got {self.risk_epochs!r}")
+        if not integer(self.seed) or self.seed < 0:
+            raise ValueError(f"budget.seed must be an integer >= 0, got {self.seed!r}")
 
     def describe(self) -> str:
         return (f"{self.epochs} epochs on {self.train_samples} train samples per environment (evenly spaced), "

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -87,14 +88,53 @@ def _model_stamp(row: Row, model_dir: Path) -> float:
     return resolve_checkpoint(_checkpoint_path(row, model_dir)).stat().st_mtime
 
 
+def _check_horizons(base: ExperimentConfig) -> None:
+    """The report's tables are the paper's, at 1-5 s: a base config whose future is shorter trained
+    every row and then failed in the evaluation (session 32); refused before any work."""
+    from irpred.evaluation.horizons import DEFAULT_HORIZONS_S, horizon_steps
+
+    need = horizon_steps(DEFAULT_HORIZONS_S[-1], base.model.dt)
+    if base.model.future_steps < need:
+        raise ValueError(f"--config: the report evaluates at {', '.join(f'{h:g}' for h in DEFAULT_HORIZONS_S)} s "
+                         f"(the paper's tables), so model.future_steps must be >= {need} at dt "
+                         f"{base.model.dt:g} s, got {base.model.future_steps}")
+
+
+def _key_path(records: Path) -> Path:
+    return records.with_name(records.name + ".json")
+
+
+def _records_key(cache: Path, split: str | None, cap: int, model_stamp: float, *, dt: float,
+                 intention_key: str) -> dict[str, Any]:
+    """What a row's saved records were computed from: a rerun into the same --out with another
+    --test-samples, another cache of the same folder name or a retrained model reused the old records,
+    checked against the model's file time only, before session 32."""
+    index = Path(cache) / "index.json"
+    return {"cache": str(Path(cache).resolve()), "cache_index_mtime_ns": index.stat().st_mtime_ns,
+            "split": split, "test_samples": cap, "model_stamp": model_stamp, "dt": dt,
+            "intention_key": intention_key}
+
+
+def _saved_records(path: Path, key: dict[str, Any]) -> Any:
+    """The records at ``path`` if they were computed from ``key``, else None (evaluated again)."""
+    from irpred.evaluation import EvaluationRecords
+
+    try:
+        if not path.is_file() or json.loads(_key_path(path).read_text()) != key:
+            return None
+        return EvaluationRecords.load(path)
+    except (OSError, ValueError):  # no key (an older report), or another version of the records
+        return None
+
+
 def _test_scenes(cache: Path, split: str | None, cap: int) -> list[Any]:
     """Up to ``cap`` (0: all) evenly spaced scenes of ``split`` of ``cache`` (None: every split)."""
     from irpred.data.dataset import SceneDataset
 
     ds = SceneDataset(cache, split=split)
     count = len(ds) if not cap else min(cap, len(ds))
-    if not count:
-        return []
+    if not count:  # a report of empty tables (exit 0) or a failure after half its files were written
+        raise ValueError(f"--data {cache}: the {split or 'whole'} split holds no scenes to evaluate on")
     picks = np.unique(np.linspace(0, len(ds) - 1, count).round().astype(np.int64))
     return [ds[int(i)] for i in picks]
 
@@ -122,13 +162,19 @@ def run_report(data: Path, out: Path, *, models: Sequence[str] | None = None, bu
     from irpred.evaluation import EvaluationRecords, plots, tables
 
     budget = budget or Budget()
+    if models is not None and not list(models):  # "--models ," was the empty list, which meant every row
+        raise ValueError("--models: names no model")
     names = list(models or ROWS)
     unknown = [n for n in names if n not in ROWS]
     if unknown:
         raise ValueError(f"--models: unknown {', '.join(unknown)}; known: {', '.join(ROWS)}")
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:  # "cv,cv" pooled the row's records twice: every n doubled, every interval narrower
+        raise ValueError(f"--models: {', '.join(twice)} named more than once")
     envs = discover_environments(data)
     data_path = ",".join(str(p) for p in envs)
     base = base_config or load_config("reference")
+    _check_horizons(base)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     configs = {n: row_config(ROWS[n], base, data_path, budget) for n in names}
@@ -149,21 +195,20 @@ def run_report(data: Path, out: Path, *, models: Sequence[str] | None = None, bu
             for name in tqdm(names, desc=f"evaluate {set_name}/{env}", disable=not progress, leave=False):
                 row = ROWS[name]
                 path = out / "records" / name / f"{set_name}__{env}.npz"
-                rec = None
-                if path.is_file() and path.stat().st_mtime >= _model_stamp(row, out / "models" / name):
-                    try:
-                        rec = EvaluationRecords.load(path)
-                    except ValueError:  # written by another version of the records: evaluated again
-                        rec = None
+                # held-out episodes were never trained on: all their splits count
+                split = base.data.test_split if set_name == "benchmark" else None
+                key = _records_key(cache, split, budget.test_samples, _model_stamp(row, out / "models" / name),
+                                   dt=dt, intention_key=intention_key)
+                rec = _saved_records(path, key)
                 if rec is None:
-                    if scenes is None:  # held-out episodes were never trained on: all their splits count
-                        split = base.data.test_split if set_name == "benchmark" else None
+                    if scenes is None:
                         scenes = _test_scenes(cache, split, budget.test_samples)
                     model = _load_model(row, out / "models" / name, configs[name])
                     rec = _evaluate(model, scenes, env, batch_size=base.train.batch_size,
                                     intention_key=intention_key, dt=dt)
                     path.parent.mkdir(parents=True, exist_ok=True)
                     rec.save(path)
+                    _key_path(path).write_text(json.dumps(key, sort_keys=True))
                 per_env[set_name].setdefault(env, {})[name] = rec
                 pooled = records[set_name].setdefault(name, EvaluationRecords(dt=dt, intention_key=intention_key))
                 pooled.merge(rec)
@@ -198,14 +243,10 @@ def run_report(data: Path, out: Path, *, models: Sequence[str] | None = None, bu
     training = _training_rows(names, out, configs)
     text.append(_training_table(training, labels))
     text.append(_per_environment(per_env, names, labels, baselines, ours, ablations, bootstrap, budget.seed))
-    tables_path = out / "tables.md"
-    tables_path.write_text("\n".join(text))
     payload = {"data": str(data), "heldout": None if heldout is None else str(heldout),
                "budget": dataclasses.asdict(budget), "models": {n: dataclasses.asdict(ROWS[n]) for n in names},
                "train_seconds": train_seconds, "training": training,
                "results": {s: tables.results_json(r) for s, r in results.items()}}
-    results_path = out / "results.json"
-    results_path.write_text(json.dumps(_rounded(payload), separators=(",", ":")) + "\n")
     plot_dir = out / "plots"
     written = [plots.plot_ade_vs_horizon(results["benchmark"], plot_dir / "ade_vs_horizon.png", labels=labels),
                plots.plot_calibration(records["benchmark"], plot_dir / "calibration.png", labels=labels)]
@@ -214,7 +255,18 @@ def run_report(data: Path, out: Path, *, models: Sequence[str] | None = None, bu
         written.append(plots.plot_confusion(with_heads, plot_dir / "confusion.png", labels=labels))
     if examples:
         written.append(_examples_page(envs, names, configs, out, base, examples, labels, plot_dir / "examples.png"))
+    # the tables and results last, each replaced whole: a report that failed on its plots left
+    # complete-looking tables.md and results.json behind (session 32)
+    tables_path, results_path = out / "tables.md", out / "results.json"
+    _write_atomically(tables_path, "\n".join(text))
+    _write_atomically(results_path, json.dumps(_rounded(payload), separators=(",", ":")) + "\n")
     return ReportResult(out, tables_path, results_path, written, train_seconds)
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
 
 
 def _rounded(value: Any, digits: int = 6) -> Any:
@@ -244,8 +296,13 @@ def _training_rows(names: list[str], out: Path, configs: dict[str, ExperimentCon
             epochs = list(csv.DictReader(log.open()))
             info["epochs"] = len(epochs)
             info["train_seconds"] = round(sum(float(e["epoch_seconds"]) for e in epochs), 1)
-            best = min(epochs, key=lambda e: float(e["val_ade_5s"]))
+            # the epoch the trainer kept: train.select_metric's minimum (val_ade_5s whatever the metric,
+            # before session 32); the trainer keeps the first of equal values, as min() does
+            metric = configs[name].train.select_metric
+            best = min(epochs, key=lambda e: float(e[f"val_{metric}"]))
             info["best_epoch"] = int(best["epoch"])
+            info["select_metric"] = metric
+            info["val_select"] = round(float(best[f"val_{metric}"]), 4)
             info["val_ade_5s"] = round(float(best["val_ade_5s"]), 4)
         rows[name] = info
     return rows
@@ -255,12 +312,15 @@ def _training_table(training: dict[str, dict[str, Any]], labels: dict[str, str])
     lines = ["\n## Training of each row\n",
              "Epoch seconds on the shared 2-core CPU, one thread per row, two rows side by side (the machine "
              "also ran other work, so times are an order, not a benchmark).\n",
-             "| Model | arch | parameters | epochs | training [s] | selected epoch (val ADE@5s [m]) |",
+             "| Model | arch | parameters | epochs | training [s] | selected epoch (its val ADE@5s [m]; the "
+             "selection metric where another) |",
              "|---|---|---:|---:|---:|---|"]
     for name, info in training.items():
         if info["kind"] == "trained":
-            cells = [str(info.get("epochs", "–")), f"{info.get('train_seconds', float('nan')):,.0f}",
-                     f"{info.get('best_epoch', '–')} ({info.get('val_ade_5s', float('nan')):.3f})"]
+            chosen = f"{info.get('best_epoch', '–')} ({info.get('val_ade_5s', float('nan')):.3f}"
+            if info.get("select_metric", "ade_5s") != "ade_5s":
+                chosen += f"; {info['select_metric']} {info['val_select']:.4g}"
+            cells = [str(info.get("epochs", "–")), f"{info.get('train_seconds', float('nan')):,.0f}", chosen + ")"]
         else:
             cells = ["–", "–", "shipped checkpoint" if info["kind"] == "reference" else "nothing to train"]
         lines.append(f"| {labels[name]} | {info['arch']} | {info['parameters']:,} | " + " | ".join(cells) + " |")
