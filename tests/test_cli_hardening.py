@@ -132,3 +132,16 @@ def test_demo_picture_axes_hold_every_agent_including_the_crossing_car() -> None
     crossing = scene.agent_names.index("crossing car")
     half_length = scene.agent_sizes[crossing, 0] / 2
     assert y0 < scene.agent_means[crossing, 0, 0, 1] - half_length  # its box, not only its centre
+
+
+def test_an_out_folder_that_is_a_file_is_a_usage_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # Regression (session 32): "[Errno 17] File exists: 'X'", naming no option (report: exit 1)
+    from irpred.cli import main
+
+    taken = tmp_path / "taken"
+    taken.write_text("x")
+    for argv in (["train", "--config", "smoke", "--out", str(taken)],
+                 ["report", "--data", str(tmp_path), "--out", str(taken)]):
+        assert main(argv) == 2
+        assert f"--out {taken}: is a file" in capsys.readouterr().err
+    assert taken.read_text() == "x"

@@ -70,6 +70,8 @@ def _report(args: argparse.Namespace) -> int:
     for key in ("epochs", "train_samples", "val_samples", "test_samples", "risk_epochs", "seed"):
         if getattr(args, key) is not None:
             values[key] = getattr(args, key)
+    if args.out.exists() and not args.out.is_dir():  # "[Errno 17] File exists" (exit 1) before
+        raise UsageError(f"--out {args.out}: is a file, not a folder for the report")
     budget = budget_from(values)
     models = None if args.models is None else [m.strip() for m in args.models.split(",") if m.strip()]
     base = load_config(args.config) if args.config else None

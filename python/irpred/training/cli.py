@@ -100,6 +100,8 @@ def _train(args: argparse.Namespace) -> int:
         except ConfigError as exc:
             raise UsageError(f"--epochs: {exc}") from None
     config = _with_data_dir(config, args.data)
+    if Path(args.out).exists() and not Path(args.out).is_dir():  # "[Errno 17] File exists: 'X'" before
+        raise UsageError(f"--out {args.out}: is a file, not a folder for the run")
     try:
         result = train(config, Path(args.out), resume=args.resume, progress=not args.no_progress,
                        checkpoint_every=args.checkpoint_every or 0)
