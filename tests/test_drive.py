@@ -15,10 +15,12 @@ from PIL import Image
 
 from irpred.cli import main
 from irpred.planning.evaluate import (
+    check_video_template,
     mcnemar_p,
     merge_results,
     paired_comparisons,
     paired_table,
+    run_episodes,
     settings_differences,
     shard_seeds,
     summarize,
@@ -807,3 +809,53 @@ def test_live_scenes_refuse_a_simulation_frequency_off_the_policy_clock() -> Non
         with pytest.raises(PlanningError, match=rf"the env's simulation_frequency \({simulation} Hz\) is not a "
                                                 rf"multiple of its policy_frequency \(10 Hz\): each step moves"):
             LiveSceneBuilder(env)
+
+
+def test_drive_destinations_are_checked_before_the_first_episode(tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    # Regression (session 32): a --trace that is a folder, a --video whose parent is a file or a
+    # colliding/invalid template failed after the episode with a bare OSError, and the episode never
+    # reached --json
+    (tmp_path / "adir").mkdir()
+    (tmp_path / "afile").write_text("x")
+    base = ["drive", "--planner", "idm", "--episodes", "1", "--seed", "3", "--max-duration", "0.3", "--quiet",
+            "--json", str(tmp_path / "r.json")]
+    for extra, says in ((["--trace", str(tmp_path / "adir")], "--trace: .*adir is a folder, not a file"),
+                        (["--video", str(tmp_path / "afile" / "v.gif")], "--video: .*afile is a file, not a folder"),
+                        (["--video", str(tmp_path / "{seed:s}.gif")], "--video: .* is not a valid path template"),
+                        (["--out-dir", str(tmp_path / "afile")], "--out-dir: .*afile is a file, not a folder")):
+        assert main(base + extra) == 2
+        assert re.search(says, capsys.readouterr().err), extra
+    assert not (tmp_path / "r.json").exists()
+    with pytest.raises(ValueError, match="gives irpred-prob seed 1 and irpred-risk seed 1 the same file"):
+        check_video_template(tmp_path / "{planner:.6}_{seed}.gif", ["irpred-prob", "irpred-risk"], [1, 2])
+
+
+def test_the_episode_is_kept_when_its_trace_cannot_be_written(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # the record is written before the trace and the video, so a failure there loses no episode
+    from irpred.planning import trace as trace_module
+
+    def broken(self: object, path: Path) -> None:
+        raise OSError("disk full")
+
+    monkeypatch.setattr(trace_module.EpisodeTracer, "write", broken)
+    out = tmp_path / "r.json"
+    with pytest.raises(OSError, match="disk full"):
+        run_episodes(["cv-risk"], "intersection-v0", [3], out=out, progress=False, max_duration_s=0.3,
+                     trace=tmp_path / "t.jsonl", build={"lattice": "small", "num_threads": 1})
+    assert [e["seed"] for e in json.loads(out.read_text())["episodes"]] == [3]
+
+
+def test_run_episode_refuses_a_drive_config_of_another_env_and_restores_observing() -> None:
+    # Regression (session 32): DriveConfig(dt=0.2) on a 10 Hz env reported a 1 s episode as 2 s (and
+    # scaled the jerk and the tracker), another env_id mislabelled the record; the env's observation
+    # stayed switched off after the episode
+    env = make_drive_env(DriveConfig(max_duration_s=0.5), continuous=False)
+    policy = RulePolicy("idm")
+    with pytest.raises(PlanningError, match=r"drive_config.dt: 0.2 s, but the env steps at 10 Hz"):
+        run_episode(env, policy, 3, drive_config=DriveConfig(dt=0.2, max_duration_s=1.0))
+    with pytest.raises(PlanningError, match=r"drive_config.env_id: 'merge-v0', but the env is 'intersection-v0'"):
+        run_episode(env, policy, 3, drive_config=DriveConfig(env_id="merge-v0", max_duration_s=1.0))
+    run_episode(env, policy, 3)
+    obs, *_ = env.step(1)
+    assert obs is not None

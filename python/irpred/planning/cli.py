@@ -156,13 +156,18 @@ def run(args: argparse.Namespace) -> int:
     seeds = shard_seeds(list(range(args.seed, args.seed + args.episodes)), args.shard)
     if args.video_outcomes is not None and args.video is None:
         raise UsageError("--video-outcomes chooses which episodes --video records: give --video too")
-    if args.video is not None:
-        from irpred.planning.evaluate import check_video_template
+    from irpred.planning.evaluate import check_output_file, check_video_template
 
-        try:
+    try:  # every destination before the first episode (a bad one failed after it, session 32)
+        if args.video is not None:
             check_video_template(args.video, planners, seeds, "--video")
-        except ValueError as err:
-            raise UsageError(str(err)) from None
+        for option, path in (("--trace", args.trace), ("--json", args.json)):
+            if path is not None:
+                check_output_file(path, option)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    if args.out_dir is not None and args.out_dir.exists() and not args.out_dir.is_dir():
+        raise UsageError(f"--out-dir: {args.out_dir} is a file, not a folder")
     config = {"planners": planners, "env": args.env, "first_seed": args.seed, "episodes": args.episodes,
               "shard": None if args.shard is None else f"{args.shard[0]}/{args.shard[1]}",
               "lattice": args.lattice, "checkpoint": args.checkpoint, "max_duration_s": args.max_duration,

@@ -27,7 +27,7 @@ import numpy as np
 __all__ = ["merge_results", "run_episodes", "shard_seeds", "summarize", "markdown_table", "bar_plot",
            "wilson_interval", "write_results", "paired_comparisons", "paired_table", "mcnemar_p",
            "settings_differences", "results_file_lock", "OUTCOMES", "VIDEO_FIELDS", "episode_outcome",
-           "check_video_template", "video_path"]
+           "check_video_template", "check_output_file", "video_path"]
 
 # The planner every other one is compared with, seed by seed.
 PAIRED_REFERENCE = "irpred-risk"
@@ -63,6 +63,20 @@ def video_path(video: Path, *, planner: str, env: str, seed: int, outcome: str) 
     return Path(str(video).format(planner=planner, env=env, seed=seed, outcome=outcome))
 
 
+def check_output_file(path: Path, what: str) -> None:
+    """``path`` can be written as a file: not an existing folder, and no parent is a file (checked
+    before any episode: a bad --trace or --video destination failed with a bare OSError after the
+    episode, which was then lost, session 32)."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{what}: {path} is a folder, not a file")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ValueError(f"{what}: {path}: {parent} is a file, not a folder")
+            break
+
+
 def check_video_template(video: Path, planners: Sequence[str], seeds: Sequence[int], what: str = "video") -> None:
     """Raise ``ValueError`` naming ``what`` unless ``video`` can hold the videos of these episodes:
     only known fields (:data:`VIDEO_FIELDS`); ``{planner}`` when several planners run and ``{seed}``
@@ -75,9 +89,23 @@ def check_video_template(video: Path, planners: Sequence[str], seeds: Sequence[i
         raise ValueError(f"{what}: {len(set(planners))} planners would write one file: name {{planner}} in {video}")
     if len(set(seeds)) > 1 and "seed" not in fields:
         raise ValueError(f"{what}: {len(set(seeds))} seeds would write one file: name {{seed}} in {video}")
-    example = video_path(video, planner=planners[0] if planners else "planner", env="env",
-                         seed=seeds[0] if seeds else 0, outcome=OUTCOMES[0])
-    check_video_path(example, what)
+    # every file the run could write: a format spec such as {seed:s} was Python's bare "Unknown format
+    # code", and {planner:.6} let irpred-prob and irpred-risk share one file (session 32)
+    written: dict[Path, tuple[str, int]] = {}
+    for planner in dict.fromkeys(planners or ["planner"]):
+        for seed in dict.fromkeys(seeds or [0]):
+            try:
+                paths = {video_path(video, planner=planner, env="env", seed=int(seed), outcome=o) for o in OUTCOMES}
+            except (ValueError, TypeError, KeyError, IndexError) as err:
+                raise ValueError(f"{what}: {video} is not a valid path template ({err})") from None
+            for path in paths:
+                other = written.setdefault(path, (planner, int(seed)))
+                if other != (planner, int(seed)):
+                    raise ValueError(f"{what}: {video} gives {other[0]} seed {other[1]} and {planner} seed {seed} "
+                                     f"the same file {path}")
+    for path in written:
+        check_output_file(path, what)
+    check_video_path(next(iter(written)), what)
 
 
 # Config keys that say which episodes a file covers, not how they were driven: files that differ only
@@ -377,6 +405,8 @@ def run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *, 
     ``before_build(planner)`` is called before a planner is built, only for planners with an
     episode left to run.
     Only one run at a time may write ``out`` (``<out>.lock``; a second one raises ``ValueError``)."""
+    if trace is not None:
+        check_output_file(trace, "trace")
     if video is not None:  # before anything runs: a long episode should not end in an unwritable video
         check_video_template(video, planners, seeds, "video")
         bad = sorted(set(video_outcomes) - set(OUTCOMES))
@@ -445,16 +475,17 @@ def _run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *,
         result = run_episode(env, policy, int(seed), planner_name=planner, drive_config=cfg,
                              on_step=on_step if hooks else None)
         outcome = episode_outcome(result.crashed, result.arrived)
+        # the record first: a trace or video that cannot be written must not lose the episode
+        records.append(result.to_json())
+        if out is not None:
+            write_results(out, config or {}, records)
+        if tracer is not None and trace is not None:
+            tracer.write(trace)
         if recorder is not None and video is not None and outcome in video_outcomes:
             path = video_path(video, planner=planner, env=env_id, seed=int(seed), outcome=outcome)
             recorder.write_video(path, title=f"{planner} on {env_id}, seed {seed} ({outcome})")
             if on_video is not None:
                 on_video(path)
-        if tracer is not None and trace is not None:
-            tracer.write(trace)
-        records.append(result.to_json())
-        if out is not None:
-            write_results(out, config or {}, records)
         n = sum(1 for r in records if r["planner"] == planner)
         crashes = sum(1 for r in records if r["planner"] == planner and r["crashed"])
         bar.set_postfix_str(f"{planner}: {crashes}/{n} crashed")

@@ -494,6 +494,7 @@ class HighwayPlannerPolicy:
                                 f"{type(getattr(env, 'action_type', None)).__name__}; make it with "
                                 f"make_drive_env(DriveConfig(...)) (continuous=True)")
         self._check_action_type(env.action_type)
+        check_drive_config(env, self.drive_config)
         self._ego = env.vehicle
         self._builder = LiveSceneBuilder(env)
         self._route = ReferencePath(route_polyline(env))
@@ -644,6 +645,23 @@ class EpisodeResult:
                 "families": self.families, "traffic_crashes": self.traffic_crashes}
 
 
+def check_drive_config(env: Any, cfg: DriveConfig) -> None:
+    """``cfg`` describes ``env``: its dt is the env's step and its env_id the env's. A DriveConfig(dt=0.2)
+    on a 10 Hz env reported 2 s for a 1 s episode (and scaled the jerk and the tracker's gain), another
+    env_id mislabelled the record or failed deep ("no attribute 'has_arrived'"; session 32)."""
+    config = getattr(env, "config", None)
+    if isinstance(config, dict) and "policy_frequency" in config:
+        frequency = float(config["policy_frequency"])
+        if abs(frequency * cfg.dt - 1.0) > 1e-9:
+            raise PlanningError(f"drive_config.dt: {cfg.dt:g} s, but the env steps at {frequency:g} Hz "
+                                f"(its policy_frequency); pass DriveConfig(dt={1.0 / frequency:g})")
+    own = getattr(env, "irpred_drive_config", None)
+    spec = getattr(env, "spec", None)
+    env_id = own.env_id if own is not None else getattr(spec, "id", None)
+    if env_id is not None and env_id != cfg.env_id:
+        raise PlanningError(f"drive_config.env_id: {cfg.env_id!r}, but the env is {env_id!r}")
+
+
 def _arrived(env: Any, route: ReferencePath | None, cfg: DriveConfig) -> bool:
     ego = env.vehicle
     if cfg.env_id == "intersection-v0":
@@ -660,8 +678,18 @@ def run_episode(env: Any, policy: Any, seed: int, *, planner_name: str = "", dri
     crash, arrival or ``max_duration_s``; returns its measurements. ``on_step(env, policy)`` is called
     after every step (recording a GIF, for example)."""
     cfg = drive_config or getattr(env, "irpred_drive_config", None) or DriveConfig()
+    check_drive_config(env, cfg)
     env.reset(seed=int(seed))
-    env.observation_type.observe = lambda: None  # nothing reads the observation; it costs ~20 % of a step
+    observation_type = env.observation_type
+    observation_type.observe = lambda: None  # nothing reads the observation; it costs ~20 % of a step
+    try:
+        return _drive_episode(env, policy, seed, planner_name, cfg, on_step)
+    finally:  # the env observes again afterwards (obs was None until the next reset, session 32)
+        observation_type.__dict__.pop("observe", None)
+
+
+def _drive_episode(env: Any, policy: Any, seed: int, planner_name: str, cfg: DriveConfig,
+                   on_step: Callable[[Any, Any], None] | None) -> EpisodeResult:
     policy.reset(env)
     ego = env.vehicle
     route = ReferencePath(route_polyline(env))
