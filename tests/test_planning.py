@@ -702,3 +702,21 @@ def test_constant_velocity_predictor_checks_steps_and_dt() -> None:
     for steps, dt in ((2.5, 0.1), (0, 0.1), (True, 0.1), (10, np.inf), (10, np.nan), (10, 0.0)):
         with pytest.raises(ValueError, match="ConstantVelocityPredictor: (steps|dt) must"):
             ConstantVelocityPredictor(steps, dt)  # type: ignore[arg-type]
+
+
+def test_planner_switches_must_be_bools_and_the_ego_size_a_size() -> None:
+    # Regression (session 32): keep_clear="false" was stored as on (and chose another candidate),
+    # ego_size=(5, 2, 99) was cut to (5, 2) and (-5, 2) failed only in plan() as the core's ego_length
+    predictor = ConstantVelocityPredictor()
+    for name in ("keep_clear", "score_all", "ignore_followers", "seed_from_prediction", "prune_agents"):
+        with pytest.raises(PlanningError, match=rf"{name}: must be a bool, got 'false'"):
+            Planner(predictor, **{name: "false"})
+    assert Planner(predictor, keep_clear=np.bool_(True)).keep_clear is True
+    for size in ((5.0, 2.0, 99.0), (-5.0, 2.0), (5.0, np.nan), ("a", "b")):
+        with pytest.raises(PlanningError, match="ego_size: must be a finite"):
+            Planner(predictor, ego_size=size)  # type: ignore[arg-type]
+    with pytest.raises(PlanningError, match="cv_hedge: must be a number, got '0.2'"):
+        Planner(predictor, cv_hedge="0.2")  # type: ignore[arg-type]
+    assert Planner(predictor, score_stride=np.int64(2)).score_stride == 2
+    with pytest.raises(PlanningError, match="score_stride"):
+        Planner(predictor, score_stride=True)

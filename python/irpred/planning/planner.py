@@ -227,6 +227,26 @@ class Planner:
         # -1 sliced away the farthest agent, 0 scored none: both silently
         if isinstance(max_agents, bool) or not isinstance(max_agents, (int, np.integer)) or max_agents < 1:
             raise PlanningError(f"max_agents: must be an integer >= 1, got {max_agents!r}")
+        # switches must be bools (np.bool_ too): "false" was stored as on, and chose another candidate;
+        # numbers must be numbers ("0.2" was a TypeError on '<='); session 32
+        switches: dict[str, Any] = {"seed_from_prediction": seed_from_prediction, "prune_agents": prune_agents,
+                                    "score_all": score_all, "ignore_followers": ignore_followers,
+                                    "keep_clear": keep_clear}
+        for name, flag in switches.items():
+            if not isinstance(flag, (bool, np.bool_)):
+                raise PlanningError(f"{name}: must be a bool, got {flag!r}")
+        numbers: dict[str, Any] = {"min_mode_prob": min_mode_prob, "consistency_weight": consistency_weight,
+                                   "cv_hedge": cv_hedge, "restart_hedge": restart_hedge}
+        for name, number in numbers.items():
+            if isinstance(number, (bool, np.bool_)) or not isinstance(number, (int, float, np.integer, np.floating)):
+                raise PlanningError(f"{name}: must be a number, got {number!r}")
+        try:
+            size = np.asarray(ego_size, dtype=np.float64) if not isinstance(ego_size, str) else np.zeros(0)
+        except (TypeError, ValueError):
+            size = np.zeros(0)
+        if size.shape != (2,) or not np.all(np.isfinite(size)) or not np.all(size > 0):
+            # (5, 2, 99) was cut to (5, 2); (-5, 2) and (5, nan) failed in plan() as the core's ego_length
+            raise PlanningError(f"ego_size: must be a finite (length, width) > 0, got {ego_size!r}")
         self.predictor = predictor
         self.lattice_config = lattice_config or LatticeConfig()
         # ego step t and agent step t are the same instant in the core: a lattice on another clock
@@ -238,16 +258,17 @@ class Planner:
         self.risk_config = risk_config or planning_risk_config(lattice=self.lattice_config)
         self.replan_hz = float(replan_hz)
         self.objective = objective
-        self.seed_from_prediction = seed_from_prediction
+        self.seed_from_prediction = bool(seed_from_prediction)
         self.probability_weight = float(probability_weight)
         self.ego_size = (float(ego_size[0]), float(ego_size[1]))
         self.max_agents = int(max_agents)
-        self.prune_agents = prune_agents
-        if not isinstance(score_stride, int) or score_stride < 1 or score_stride > self.lattice_config.horizon_steps:
+        self.prune_agents = bool(prune_agents)
+        if isinstance(score_stride, bool) or not isinstance(score_stride, (int, np.integer)) or score_stride < 1 \
+                or score_stride > self.lattice_config.horizon_steps:
             raise PlanningError(f"score_stride: must be an integer in 1..horizon_steps, got {score_stride!r}")
         if not 0.0 <= min_mode_prob < 1.0:
             raise PlanningError(f"min_mode_prob: must lie in [0, 1), got {min_mode_prob}")
-        self.score_stride = score_stride
+        self.score_stride = int(score_stride)
         self.min_mode_prob = float(min_mode_prob)
         self.num_threads = num_threads
         if not (np.isfinite(consistency_weight) and consistency_weight >= 0.0):
