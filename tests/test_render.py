@@ -105,6 +105,17 @@ def test_a_written_video_has_the_usual_permissions(tmp_path: Path) -> None:
 def test_an_empty_recording_or_a_bad_pace_is_refused(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="no frames recorded"):
         EpisodeRecorder().write_video(tmp_path / "e.mp4")
-    with pytest.raises(ValueError, match="fps must be > 0"):
+    with pytest.raises(ValueError, match=r"fps must be a number in \(0, 1000\], got 0"):
         recorder(2).write_video(tmp_path / "e.gif", fps=0)
+    # Regression (session 32): NaN was a conversion error, 5000 a GIF of 0 ms frames, a .png given to
+    # write_gif got GIF bytes, a .gif given to write_mp4 died in ffmpeg
+    for fps in (float("nan"), 5000):
+        with pytest.raises(ValueError, match="fps must be a number in"):
+            recorder(2).write_video(tmp_path / "e.gif", fps=fps)
+    with pytest.raises(ValueError, match=r"write_gif: .*x.png must end in .gif"):
+        recorder(2).write_gif(tmp_path / "x.png")
+    with pytest.raises(ValueError, match=r"write_mp4: .*y.gif must end in .mp4"):
+        recorder(2).write_mp4(tmp_path / "y.gif")
     assert list(tmp_path.iterdir()) == []
+    recorder(2).write_summary(str(tmp_path / "s.png"))  # a str, as write_video takes one
+    assert [p.name for p in tmp_path.iterdir()] == ["s.png"]

@@ -54,6 +54,20 @@ def _ffmpeg(what: str) -> Any:
     return imageio_ffmpeg
 
 
+def _check_suffix(path: Path, suffix: str, what: str) -> None:
+    """write_gif('x.png') wrote GIF bytes into a .png; write_mp4('y.gif') died in ffmpeg (broken pipe)."""
+    if path.suffix.lower() != suffix:
+        raise ValueError(f"{what}: {path} must end in {suffix}")
+
+
+def _check_fps(fps: Any, what: str) -> None:
+    """A finite frame rate up to 1,000 (a GIF stores whole milliseconds per frame: above that the
+    duration is 0 and players use their own; NaN failed as a conversion error)."""
+    if isinstance(fps, bool) or not isinstance(fps, (int, float, np.integer, np.floating)) \
+            or not 0 < fps <= 1000:
+        raise ValueError(f"{what}: fps must be a number in (0, 1000], got {fps!r}")
+
+
 def _padded(image: np.ndarray) -> np.ndarray:
     """``image`` (H, W, channels) padded with opaque white at the bottom and right to multiples of
     the macro block."""
@@ -290,8 +304,7 @@ class EpisodeRecorder:
             raise ValueError("write_video: no frames recorded")
         if fps is None:
             fps = self.frequency
-        if fps <= 0:
-            raise ValueError(f"write_video: fps must be > 0, got {fps}")
+        _check_fps(fps, "write_video")
         if path.suffix.lower() == ".gif":
             self.write_gif(path, title=title, fps=fps, dpi=70 if dpi is None else dpi)
         else:
@@ -301,6 +314,8 @@ class EpisodeRecorder:
         """Draw every frame and write an animated GIF (128 colours per frame)."""
         from PIL import Image
 
+        _check_suffix(Path(path), ".gif", "write_gif")
+        _check_fps(fps, "write_gif")
         if not self.frames:
             raise ValueError("write_gif: no frames recorded")
         images = [Image.fromarray(rgba).convert("P", palette=Image.Palette.ADAPTIVE, colors=128)
@@ -316,6 +331,8 @@ class EpisodeRecorder:
         """Draw every frame and write an H.264 MP4 (yuv420p, which every player reads) through the
         ffmpeg of the ``imageio-ffmpeg`` package (``ValueError`` naming the extra when it is missing).
         Frames are streamed to the encoder as they are drawn."""
+        _check_suffix(Path(path), ".mp4", "write_mp4")
+        _check_fps(fps, "write_mp4")
         ffmpeg = _ffmpeg("write_mp4")
         if not self.frames:
             raise ValueError("write_mp4: no frames recorded")
@@ -369,6 +386,9 @@ class EpisodeRecorder:
         ax.set_ylabel("cycle time [ms] (predict + build + score + select)")
         ax.grid(alpha=0.3)
         fig.tight_layout()
+        path = Path(path)  # a str was an AttributeError on .parent (write_video takes one)
         path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path)
-        plt.close(fig)
+        try:
+            _replace_atomically(path, lambda tmp: fig.savefig(tmp, format="png"))
+        finally:
+            plt.close(fig)
