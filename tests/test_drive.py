@@ -827,6 +827,9 @@ def test_drive_destinations_are_checked_before_the_first_episode(tmp_path: Path,
         assert main(base + extra) == 2
         assert re.search(says, capsys.readouterr().err), extra
     assert not (tmp_path / "r.json").exists()
+    assert main(["drive", "--merge", str(tmp_path / "r.json"), "--json", str(tmp_path / "m.json"),
+                 "--out-dir", str(tmp_path / "afile")]) == 2  # before the merge, too
+    assert "--out-dir:" in capsys.readouterr().err and not (tmp_path / "m.json").exists()
     with pytest.raises(ValueError, match="gives irpred-prob seed 1 and irpred-risk seed 1 the same file"):
         check_video_template(tmp_path / "{planner:.6}_{seed}.gif", ["irpred-prob", "irpred-risk"], [1, 2])
 

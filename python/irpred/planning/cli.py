@@ -135,6 +135,8 @@ def run(args: argparse.Namespace) -> int:
         write_results,
     )
 
+    if args.out_dir is not None and args.out_dir.exists() and not args.out_dir.is_dir():
+        raise UsageError(f"--out-dir: {args.out_dir} is a file, not a folder")
     if args.merge:
         if args.json is None:
             raise UsageError("--merge needs --json OUT for the joined file")
@@ -166,8 +168,6 @@ def run(args: argparse.Namespace) -> int:
                 check_output_file(path, option)
     except ValueError as err:
         raise UsageError(str(err)) from None
-    if args.out_dir is not None and args.out_dir.exists() and not args.out_dir.is_dir():
-        raise UsageError(f"--out-dir: {args.out_dir} is a file, not a folder")
     config = {"planners": planners, "env": args.env, "first_seed": args.seed, "episodes": args.episodes,
               "shard": None if args.shard is None else f"{args.shard[0]}/{args.shard[1]}",
               "lattice": args.lattice, "checkpoint": args.checkpoint, "max_duration_s": args.max_duration,
