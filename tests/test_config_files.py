@@ -37,3 +37,13 @@ def test_bad_files_are_one_line_naming_the_file(tmp_path: Path, name: str, text:
     assert "\n" not in str(info.value)
     with pytest.raises(ConfigFileError, match=r"none\.yaml: no such file"):
         read_config_file(tmp_path / "none.yaml")
+
+
+def test_a_yaml_key_given_twice_is_refused(tmp_path: Path) -> None:
+    # Regression (session 32): the last of two equal keys won silently ("epochs: 2" then "epochs: 1")
+    path = tmp_path / "dup.yaml"
+    path.write_text("train:\n  epochs: 2\n  epochs: 1\n")
+    with pytest.raises(ConfigFileError, match=r"dup.yaml: not valid YAML: duplicate key 'epochs' \(line 3"):
+        read_config_file(path)
+    path.write_text("a: &x {b: 1}\nc: *x\n")  # aliases and equal keys in different mappings stay fine
+    assert read_config_file(path) == {"a": {"b": 1}, "c": {"b": 1}}

@@ -56,7 +56,13 @@ def add_options_file(parser: argparse.ArgumentParser) -> None:
 
 def _option_token(opt: str, value: Any) -> str:
     if isinstance(value, (list, tuple)):
+        # only scalars: str() of a nested list expanded every YAML alias in it (a 1 kB file ran out of
+        # memory) and "[[idm, yield]]" named the planners "['idm'" and "'yield']" (session 32)
+        if any(isinstance(v, (list, tuple, dict)) for v in value):
+            raise UsageError(f"{opt}: expected a list of values, got a nested list or mapping")
         return f"{opt}={','.join(str(v) for v in value)}"
+    if isinstance(value, dict):
+        raise UsageError(f"{opt}: expected a value or a list of values, got a mapping")
     return f"{opt}={value}"
 
 
