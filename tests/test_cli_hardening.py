@@ -145,3 +145,46 @@ def test_an_out_folder_that_is_a_file_is_a_usage_error(tmp_path: Path, capsys: p
         assert main(argv) == 2
         assert f"--out {taken}: is a file" in capsys.readouterr().err
     assert taken.read_text() == "x"
+
+
+def test_config_values_that_would_fail_deep_are_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # Regression (session 32): a nested list in an options file was expanded by str() (a 1 kB file of
+    # YAML aliases ran out of memory); 10**29 counts failed inside torch or itertools; a --data path
+    # with a comma was split into two missing caches; `data generate --out FILE` was "[Errno 17]"
+    from irpred.cli import main
+    from irpred.data.config import SceneConfig, SceneConfigError
+    from irpred.model.config import ExperimentConfigError, TrainConfig
+
+    opts = tmp_path / "o.yaml"
+    opts.write_text("compare: [[idm, yield]]\n")
+    assert main(["drive", "--config", str(opts)]) == 2
+    assert "compare: expected a list of values, got a nested list" in capsys.readouterr().err
+    with pytest.raises(ExperimentConfigError, match="train.batch_size must be a positive integer <= 2147483647"):
+        TrainConfig(batch_size=10**29)
+    with pytest.raises(SceneConfigError, match=r"SceneConfig.history_steps must be an integer in \[1, 100000\]"):
+        SceneConfig(history_steps=10**29)
+    (tmp_path / "my,cache").mkdir()
+    assert main(["train", "--config", "smoke", "--data", str(tmp_path / "my,cache"), "--out", str(tmp_path / "r")]) == 2
+    assert "a path with a comma cannot be used" in capsys.readouterr().err
+    (tmp_path / "afile").write_text("x")
+    assert main(["data", "generate", "highway", "--episodes", "1", "--out", str(tmp_path / "afile")]) == 2
+    assert "is a file, not a folder for the cache" in capsys.readouterr().err
+
+
+def test_calibrate_does_not_overwrite_its_input_or_a_runs_checkpoint(tmp_path: Path,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    # Regression (session 32): --out equal to --checkpoint replaced a run's last.safetensors by a copy
+    # without optimiser state (the run could not be resumed); --out a folder failed after the whole fit
+    from irpred.cli import main
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "last.safetensors").write_bytes(b"weights")
+    (run / "metrics.csv").write_text("epoch\n")
+    (tmp_path / "d.safetensors").mkdir()
+    for out, says in ((run / "last.safetensors", "is the checkpoint being calibrated"),
+                      (run / "best.safetensors", "would replace a training run's best.safetensors"),
+                      (tmp_path / "d.safetensors", "is a folder, not a file")):
+        assert main(["calibrate", "--checkpoint", str(run / "last.safetensors"), "--out", str(out)]) == 2
+        assert says in capsys.readouterr().err
+    assert (run / "last.safetensors").read_bytes() == b"weights"

@@ -86,7 +86,9 @@ def read_index(root: Path) -> dict[str, Any]:
 
 
 def _write_index(root: Path, index: dict[str, Any]) -> None:
-    tmp = root / (INDEX_FILE + ".tmp")
+    # one temporary name per writer: two runs into one folder shared "index.json.tmp", and one of them
+    # failed renaming the file the other had just moved (session 32)
+    tmp = root / f"{INDEX_FILE}.{os.getpid()}.{threading.get_ident()}.tmp"
     tmp.write_text(json.dumps(index, indent=1, sort_keys=True))
     os.replace(tmp, root / INDEX_FILE)
 
@@ -184,6 +186,8 @@ def build_cache(root: str | Path, plan: CachePlan, build: ShardBuilder, workers:
     from tqdm import tqdm
 
     root = Path(root)
+    if root.exists() and not root.is_dir():  # "[Errno 17] File exists", exit 1, before session 32
+        raise ValueError(f"--out {root}: is a file, not a folder for the cache")
     root.mkdir(parents=True, exist_ok=True)
     indexed = (root / INDEX_FILE).exists()
     if indexed:

@@ -25,6 +25,10 @@ class SceneConfigError(ValueError):
 ConfigError = SceneConfigError
 
 
+#: The most steps, agents or polylines a SceneConfig may ask for.
+MAX_SCENE_COUNT = 100_000
+
+
 @dataclass(frozen=True)
 class SceneConfig:
     """Sizes and thresholds shared by every data source, the predictor and the evaluation."""
@@ -63,8 +67,10 @@ class SceneConfig:
                         "max_polylines", "points_per_polyline", "min_label_steps")
         for name in positive_int:
             value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ConfigError(f"SceneConfig.{name} must be an integer >= 1, got {value!r}")
+            # the bound: history_steps 1e29 failed as numpy's "Maximum allowed dimension exceeded" after
+            # the cache's index.json was written (session 32); 100,000 steps are hours of a recording
+            if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= MAX_SCENE_COUNT:
+                raise ConfigError(f"SceneConfig.{name} must be an integer in [1, {MAX_SCENE_COUNT}], got {value!r}")
         if self.points_per_polyline < 2:
             raise ConfigError("SceneConfig.points_per_polyline must be >= 2 (a polyline needs two points)")
         if self.min_future_steps > self.future_steps:

@@ -55,14 +55,18 @@ class ExperimentConfigError(ValueError):
 ConfigError = ExperimentConfigError
 
 
+# No count in a config comes near this; 1e29 failed inside torch or itertools, naming no field (session 32).
+MAX_CONFIG_INT = 2**31 - 1
+
+
 def _positive_int(name: str, value: Any) -> None:
-    if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
-        raise ConfigError(f"{name} must be a positive integer, got {value!r}")
+    if not isinstance(value, int) or isinstance(value, bool) or not 0 < value <= MAX_CONFIG_INT:
+        raise ConfigError(f"{name} must be a positive integer <= {MAX_CONFIG_INT}, got {value!r}")
 
 
 def _non_negative_int(name: str, value: Any) -> None:
-    if not isinstance(value, int) or isinstance(value, bool) or value < 0:
-        raise ConfigError(f"{name} must be a non-negative integer, got {value!r}")
+    if not isinstance(value, int) or isinstance(value, bool) or not 0 <= value <= MAX_CONFIG_INT:
+        raise ConfigError(f"{name} must be a non-negative integer <= {MAX_CONFIG_INT}, got {value!r}")
 
 
 def _finite(name: str, value: Any, *, low: float | None = None, high: float | None = None,

@@ -73,6 +73,9 @@ def _with_data_dir(config: Any, data: Path | None) -> Any:
     from irpred.cli import UsageError
 
     if data is not None:
+        if "," in str(data):  # it was split into two missing caches ("--data my: no scene cache there")
+            raise UsageError(f"--data {data}: a path with a comma cannot be used (data.path lists caches "
+                             "separated by commas); rename or link the folder")
         config = dataclasses.replace(config, data=dataclasses.replace(config.data, source="cache", path=str(data)))
     # data.path may list several caches separated by commas (the three-environment benchmark)
     missing = [p for p in str(config.data.path).split(",") if not (Path(p) / "index.json").is_file()]
@@ -180,6 +183,16 @@ def _calibrate(args: argparse.Namespace) -> int:
 
     if not str(args.out).endswith(".safetensors"):
         raise UsageError(f"--out must end in .safetensors, got {args.out}")
+    out = Path(args.out)
+    if out.is_dir():  # it ran the whole fit, then failed renaming its temporary file onto the folder
+        raise UsageError(f"--out {out}: is a folder, not a file")
+    source = Path(args.checkpoint)
+    if out.exists() and source.exists() and out.resolve() == source.resolve():
+        # the calibrated copy has no optimiser state: a run's last.safetensors overwritten by it could no
+        # longer be resumed (session 32)
+        raise UsageError(f"--out {out}: is the checkpoint being calibrated; write the copy to another file")
+    if out.name in ("last.safetensors", "best.safetensors") and (out.parent / "metrics.csv").is_file():
+        raise UsageError(f"--out {out}: would replace a training run's {out.name}; write the copy elsewhere")
     if args.min_points < 1:
         raise UsageError(f"--min-points must be >= 1, got {args.min_points}")
     try:
