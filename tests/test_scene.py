@@ -247,7 +247,7 @@ def test_config_yaml_toml_and_errors(tmp_path: Path) -> None:
     (tmp_path / "d.yaml").write_text("sample_stride_s: 0.25\n")
     with pytest.raises(ConfigError, match="whole multiple of dt"):
         SceneConfig.load(tmp_path / "d.yaml")
-    with pytest.raises(ConfigError, match="max_agents must be an integer >= 1"):
+    with pytest.raises(ConfigError, match=r"max_agents must be an integer in \[1, 100000\]"):
         SceneConfig(max_agents=0)
 
 
