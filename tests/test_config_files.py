@@ -47,3 +47,10 @@ def test_a_yaml_key_given_twice_is_refused(tmp_path: Path) -> None:
         read_config_file(path)
     path.write_text("a: &x {b: 1}\nc: *x\n")  # aliases and equal keys in different mappings stay fine
     assert read_config_file(path) == {"a": {"b": 1}, "c": {"b": 1}}
+
+
+def test_a_byte_order_mark_is_read_past_in_every_format(tmp_path: Path) -> None:
+    # Regression (session 32): TOML read the BOM as "Invalid statement (at line 1, column 1)"
+    for name, text in (("a.toml", "epochs = 3\n"), ("a.yaml", "epochs: 3\n"), ("a.json", '{"epochs": 3}')):
+        (tmp_path / name).write_text("\ufeff" + text, encoding="utf-8")
+        assert read_config_file(tmp_path / name) == {"epochs": 3}, name

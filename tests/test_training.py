@@ -151,6 +151,8 @@ def test_resume_after_kill_is_exact(tmp_path: Path) -> None:
     rows_a = list(csv.DictReader((tmp_path / "ref" / "metrics.csv").open()))
     rows_b = list(csv.DictReader((out / "metrics.csv").open()))
     assert len(rows_a) == len(rows_b) == epochs
+    # Regression (session 32): the resumed file had its columns sorted (the restored rows' JSON order)
+    assert list(rows_a[0]) == list(rows_b[0])
     timing = {"train_samples_per_s", "epoch_seconds"}
     for ra, rb in zip(rows_a, rows_b, strict=True):
         assert {k: v for k, v in ra.items() if k not in timing} == {k: v for k, v in rb.items() if k not in timing}

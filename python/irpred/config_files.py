@@ -37,6 +37,9 @@ def read_config_file(path: str | Path) -> Any:
         raise ConfigFileError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigFileError(f"{path}: cannot read it: {exc}") from None
+    # a byte-order mark (some editors write one): TOML read it as "Invalid statement (at line 1,
+    # column 1)"; YAML skipped it and JSON named it
+    text = text.removeprefix("\ufeff")
     suffix = path.suffix.lower()
     if suffix == ".toml":
         import tomllib

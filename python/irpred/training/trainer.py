@@ -160,7 +160,9 @@ def _to(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
     if not rows:
         return
-    fields: list[str] = []
+    # the columns in the order of the newest row, which this process built (rows restored on --resume
+    # come back from the checkpoint's JSON with sorted keys: the resumed file had its columns sorted)
+    fields: list[str] = list(rows[-1])
     for row in rows:
         fields += [k for k in row if k not in fields]
     buf = io.StringIO()
