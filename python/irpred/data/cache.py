@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from irpred.data.config import SceneConfig
-from irpred.data.shards import read_record, record_path, sha256_file, write_shard
+from irpred.data.shards import _atomic_write, read_record, record_path, sha256_file, write_shard
 from irpred.scene import Scene
 
 INDEX_FILE = "index.json"
@@ -86,11 +86,10 @@ def read_index(root: Path) -> dict[str, Any]:
 
 
 def _write_index(root: Path, index: dict[str, Any]) -> None:
-    # one temporary name per writer: two runs into one folder shared "index.json.tmp", and one of them
-    # failed renaming the file the other had just moved (session 32)
-    tmp = root / f"{INDEX_FILE}.{os.getpid()}.{threading.get_ident()}.tmp"
-    tmp.write_text(json.dumps(index, indent=1, sort_keys=True))
-    os.replace(tmp, root / INDEX_FILE)
+    # through the shards' writer, whose temporary name is per process: two runs into one folder shared
+    # "index.json.tmp", and one of them failed renaming the file the other had just moved (session 32)
+    text = json.dumps(index, indent=1, sort_keys=True).encode()
+    _atomic_write(root / INDEX_FILE, lambda handle: handle.write(text))
 
 
 class ShardBuildError(RuntimeError):

@@ -62,6 +62,13 @@ def draw_prediction(ax: Any, scene: Scene, prediction: ScenePrediction, *, color
                                  alpha=0.6))
 
 
+def image_formats() -> list[str]:
+    """The file suffixes (without the dot) matplotlib's Agg canvas writes, sorted."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    return sorted(FigureCanvasAgg.get_supported_filetypes())
+
+
 def plot_scene(scene: Scene, out: str | Path, title: str | None = None,
                prediction: ScenePrediction | None = None, prediction_label: str = "prediction") -> Path:
     """Draw ``scene`` in the AV frame and save it to ``out`` (format from the suffix); with
@@ -70,14 +77,12 @@ def plot_scene(scene: Scene, out: str | Path, title: str | None = None,
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
     # checked before anything is drawn or created: "pic" came back as a path that did not exist
     # (matplotlib wrote pic.png), ".xyz" failed after making the folders and left the figure open
     out = Path(out)
-    formats = FigureCanvasAgg.get_supported_filetypes()
+    formats = image_formats()
     if out.suffix.lower().lstrip(".") not in formats:
-        raise ValueError(f"out: {out} must end in an image suffix ({', '.join('.' + f for f in sorted(formats))})")
+        raise ValueError(f"out: {out} must end in an image suffix ({', '.join('.' + f for f in formats)})")
     fig, ax = plt.subplots(figsize=(8, 8))
     try:
         _draw_scene(ax, scene, title, prediction, prediction_label)

@@ -263,14 +263,13 @@ def check_image_path(out: Path) -> None:
     """``--out`` names an image file matplotlib writes: "dir/figure" was written as figure.png while
     "wrote dir/figure" was printed, an existing folder got "folder.png" beside it, and a suffix
     matplotlib cannot write failed after the scoring (session 32)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
     from irpred.cli import UsageError
+    from irpred.data.plot import image_formats
 
-    formats = FigureCanvasAgg.get_supported_filetypes()
+    formats = image_formats()
     if out.is_dir() or out.suffix.lower().lstrip(".") not in formats:
         raise UsageError(f"--out: {out} must be an image file name ending in one of "
-                         f"{', '.join('.' + f for f in sorted(formats))}")
+                         f"{', '.join('.' + f for f in formats)}")
 
 
 def run_static(args: argparse.Namespace) -> int:

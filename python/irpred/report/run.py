@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -29,6 +28,7 @@ from tqdm import tqdm
 from irpred.model.config import ExperimentConfig, load_config
 from irpred.report.rows import ABLATIONS, BASELINES, ROWS, Budget, Row, row_config
 from irpred.report.training import RowRun, train_rows
+from irpred.training.checkpoint import atomic_write
 
 __all__ = ["EXAMPLE_MODELS", "ReportResult", "discover_environments", "run_report"]
 
@@ -258,15 +258,11 @@ def run_report(data: Path, out: Path, *, models: Sequence[str] | None = None, bu
     # the tables and results last, each replaced whole: a report that failed on its plots left
     # complete-looking tables.md and results.json behind (session 32)
     tables_path, results_path = out / "tables.md", out / "results.json"
-    _write_atomically(tables_path, "\n".join(text))
-    _write_atomically(results_path, json.dumps(_rounded(payload), separators=(",", ":")) + "\n")
+    tables_text = "\n".join(text)
+    results_text = json.dumps(_rounded(payload), separators=(",", ":")) + "\n"
+    atomic_write(tables_path, lambda fh: fh.write(tables_text.encode()))
+    atomic_write(results_path, lambda fh: fh.write(results_text.encode()))
     return ReportResult(out, tables_path, results_path, written, train_seconds)
-
-
-def _write_atomically(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def _rounded(value: Any, digits: int = 6) -> Any:

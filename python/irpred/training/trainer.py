@@ -189,14 +189,14 @@ def validation_metrics(config: ExperimentConfig) -> TrajectoryMetrics:
 def _check_select_metric(config: ExperimentConfig) -> None:
     """A horizon metric (``ade_5s``) the validation cannot compute is refused before the first epoch
     (it failed after one, or with a future shorter than 5 s was a mislabelled ADE before session 32)."""
+    horizon_metric = re.compile(r"(?:[a-z_]+_)?(?:ade|fde)_([0-9.]+)s")
     name = config.train.select_metric
-    match = re.fullmatch(r"(?:[a-z_]+_)?(?:ade|fde)_([0-9.]+)s", name)
-    if match is None:
+    if horizon_metric.fullmatch(name) is None:
         return
-    horizons = validation_metrics(config).horizons_s
-    known = [f"{prefix}_{h:g}s" for h in horizons for prefix in ("ade", "min_ade")]
-    known += [f"{prefix}_{horizons[-1]:g}s" for prefix in ("fde", "min_fde", "av_ade", "other_ade",
-                                                             "joint_min_ade", "brier_min_fde")]
+    metrics = validation_metrics(config)
+    horizons = metrics.horizons_s
+    # the names the validation reports (an empty accumulator computes every horizon metric, as NaN)
+    known = [k for k in metrics.compute() if horizon_metric.fullmatch(k)]
     if name not in known:
         raise ValueError(f"train.select_metric {name!r}: the validation's horizons are "
                          f"{', '.join(f'{h:g}' for h in horizons)} s (model.future_steps "
