@@ -264,3 +264,39 @@ def test_default_config_has_paper_settings() -> None:
     assert (cfg.train.lr, cfg.train.weight_decay, cfg.train.batch_size) == (2e-4, 3e-4, 32)
     assert cfg.model.hidden_dim == 256 and cfg.model.num_heads == 8 and cfg.model.num_agent_layers == 2
     assert cfg.loss.risk_start_epoch == 6
+
+
+def test_nearest_polylines_break_ties_by_geometry_not_by_order() -> None:
+    """Regression (session 33): polylines at the same distance (lane chunks sharing an end point) were
+    chosen by ``torch.topk``'s internal order, so the map's order, its padding or a rigid motion of the
+    scene moved the shipped checkpoint's predicted means by up to 3 m on highway-env scenes. Ties now
+    go to the polyline whose centroid is nearer, whatever the order."""
+    from irpred.model.geometry import nearest_polylines
+
+    batch = synthetic_batch(1, seed=5, num_agents=3, num_polylines=6, polyline_points=8)
+    anchor = batch["history"][:, :, -1, :3]
+    xy = anchor[0, 1, :2]
+    # six polylines that all start at the point 5 m ahead of agent 1 and fan out: equal nearest distance
+    start = xy + torch.tensor([5.0, 0.0])
+    pts = torch.zeros_like(batch["map_polylines"])
+    for p in range(6):
+        angle = -1.0 + 0.4 * p
+        steps = torch.arange(8, dtype=torch.float32)[:, None] * (1.0 + p)  # longer chunks: farther centroids
+        pts[0, p, :, :2] = start + steps * torch.tensor([math.cos(angle), math.sin(angle)])
+        pts[0, p, :, 2] = angle
+    mask = torch.ones_like(batch["map_mask"])
+    idx, near = nearest_polylines(anchor[..., :2], pts, mask, 2)
+    assert near[0, 1].all() and idx[0, 1].tolist() == [0, 1]  # the same nearest point; 0 and 1 end nearer
+    model = tiny_model(map_neighbors=2)
+    ref = model(dict(batch, map_polylines=pts, map_mask=mask))
+    v = ref.valid
+    for perm in (torch.arange(5, -1, -1), torch.tensor([3, 1, 5, 0, 2, 4])):
+        p_idx, _ = nearest_polylines(anchor[..., :2], pts[:, perm], mask, 2)
+        assert sorted(perm[p_idx[0, 1]].tolist()) == [0, 1]
+        out = model(dict(batch, map_polylines=pts[:, perm], map_mask=mask, map_type=batch["map_type"][:, perm]))
+        torch.testing.assert_close(out.means()[v], ref.means()[v], atol=1e-4, rtol=1e-5)
+    # padding the map (as batching scenes of other sizes does) does not change the choice either
+    padded = dict(batch, map_polylines=torch.cat((pts, torch.zeros_like(pts)), 1),
+                  map_mask=torch.cat((mask, torch.zeros_like(mask)), 1),
+                  map_type=torch.cat((batch["map_type"], batch["map_type"]), 1))
+    torch.testing.assert_close(model(padded).means()[v], ref.means()[v], atol=1e-4, rtol=1e-5)

@@ -82,9 +82,21 @@ def nearest_polylines(agent_xy: Tensor, points: Tensor, point_mask: Tensor, coun
     ``agent_xy`` (B, N, 2), ``points`` (B, P, S, >=2), ``point_mask`` (B, P, S) -> indices (B, N, C)
     into P and a validity mask (B, N, C) (False where fewer than C polylines exist). Distances are
     frame-invariant, so the selection follows a rigid motion of the scene.
+
+    Polylines at exactly the same distance are common (chunks of one lane share their end point, lanes
+    leaving one node share their first), and ``torch.topk`` picked among such ties by its own internal
+    order, which changed with the map's order, its padding, the device, or a rigid motion of the scene
+    (a 3 m move of a predicted mean on highway-env scenes). Ties are broken by the distance to the
+    polylines' centroid of valid points (also frame-invariant), then by the index (stable sorts).
     """
     diff = points[:, None, :, :, :2] - agent_xy[:, :, None, None, :]  # (B, N, P, S, 2)
     d2 = (diff * diff).sum(-1).masked_fill(~point_mask[:, None], float("inf")).amin(-1)  # (B, N, P)
+    w = point_mask.to(points.dtype)
+    centre = (points[..., :2] * w[..., None]).sum(-2) / w.sum(-1).clamp_min(1.0)[..., None]  # (B, P, 2)
+    dc = centre[:, None] - agent_xy[:, :, None, :]  # (B, N, P, 2)
+    c2 = (dc * dc).sum(-1).masked_fill(~point_mask.any(-1)[:, None], float("inf"))
     c = min(count, d2.shape[-1])
-    dist, idx = torch.topk(d2, c, dim=-1, largest=False, sorted=True)
-    return idx, torch.isfinite(dist)
+    by_centre = torch.sort(c2, dim=-1, stable=True).indices
+    order = torch.sort(torch.gather(d2, -1, by_centre), dim=-1, stable=True).indices
+    idx = torch.gather(by_centre, -1, order[..., :c])
+    return idx, torch.isfinite(torch.gather(d2, -1, idx))
