@@ -94,6 +94,27 @@ def test_derived_kinematics_match() -> None:
     _assert_matches_numpy(random_scene(21, kinematics=False, ego_speed=False), "derived yaw/speed")
 
 
+@pytest.mark.parametrize(("step_m", "threshold"), [(8e-5, None), (0.45, 0.5)])
+def test_derived_speed_of_a_track_still_throughout(step_m: float, threshold: float | None) -> None:
+    """Regression (session 33): an agent whose every step is 'still' (|np.gradient| below
+    ``stationary_threshold_m``) got a derived speed of 0 in the core, |g| / dt in the NumPy reference and
+    the torch twin: a creeping agent moved the harm by 7e-5 relative, and with a threshold of 0.5 m an
+    agent at 4.5 m/s counted as standing in the core only (ego risk 48 % off). The test concerns the
+    heading only."""
+    t = 10
+    ego = np.zeros((1, t, 4))
+    ego[0, :, 0] = np.arange(t) * 1.0
+    ego[0, :, 3] = 10.0
+    means = np.zeros((1, 1, t, 2))
+    means[0, 0, :, 0] = 6.0 + step_m * np.arange(t)
+    means[0, 0, :, 1] = 1.0
+    covs = np.broadcast_to(np.eye(2) * 0.5, (1, 1, t, 2, 2)).copy()
+    scene = dict(ego_states=ego, agent_means=means, agent_covs=covs, agent_sizes=[[4.5, 1.8]], agent_types=["car"])
+    config = None if threshold is None else {"stationary_threshold_m": threshold}
+    assert irpred.score_candidates(**scene, config=config).ego_risk[0, 0] > 0.0
+    _assert_matches_numpy(scene, f"still throughout, {step_m} m per step", config)
+
+
 @pytest.mark.parametrize(
     "config",
     [{"harm_model": name} for name in ("lr4a", "lr1s", "lr12s", "lr12a", "ref_speed_ignore_angle",

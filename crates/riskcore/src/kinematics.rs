@@ -15,7 +15,9 @@
 //! |g_t,x| < threshold and |g_t,y| < threshold. A still step takes the yaw of the nearest earlier
 //! moving step, or, before the first moving step, the yaw of the first moving step; a track that is
 //! still throughout has yaw 0 (the world x axis: without a heading input there is no better choice,
-//! so pass `agent_yaws` for parked cars) and speed 0.
+//! so pass `agent_yaws` for parked cars). The stationary test concerns the heading only: the speed is
+//! |g_t| / dt at every step, still or not (until session 33 a track still throughout got speed 0,
+//! while a still step of a moving track kept |g_t| / dt, and the references always kept it).
 
 /// `np.gradient` of `x` (unit spacing) into `out` (same length).
 pub fn gradient(x: &[f64], out: &mut [f64]) {
@@ -62,9 +64,10 @@ pub fn derive_yaw_speed(xs: &[f64], ys: &[f64], dt: f64, threshold: f64) -> (Vec
     let mut gy = vec![0.0; n];
     gradient(xs, &mut gx);
     gradient(ys, &mut gy);
+    let speed = gx.iter().zip(&gy).map(|(a, b)| a.hypot(*b) / dt).collect();
     let still = |t: usize| gx[t].abs() < threshold && gy[t].abs() < threshold;
     let Some(first_moving) = (0..n).find(|&t| !still(t)) else {
-        return (vec![0.0; n], vec![0.0; n]);
+        return (vec![0.0; n], speed);
     };
     let mut yaw = vec![0.0; n];
     let mut last = gy[first_moving].atan2(gx[first_moving]);
@@ -74,7 +77,6 @@ pub fn derive_yaw_speed(xs: &[f64], ys: &[f64], dt: f64, threshold: f64) -> (Vec
         }
         yaw[t] = last;
     }
-    let speed = gx.iter().zip(&gy).map(|(a, b)| a.hypot(*b) / dt).collect();
     (yaw, speed)
 }
 
@@ -206,6 +208,20 @@ mod tests {
             yaw.iter()
                 .all(|y| (*y - std::f64::consts::FRAC_PI_2).abs() < 1e-15)
         );
+    }
+
+    #[test]
+    fn creeping_track_keeps_its_speed() {
+        // Regression (session 33): a track still at every step (|g| < threshold) got speed 0 while the
+        // NumPy reference and the torch twin keep |g| / dt (the stationary test is the heading's); with
+        // a threshold of 0.5 m an agent at 4.5 m/s was rated standing in the core only (harm 48 % off)
+        let xs: Vec<f64> = (0..6).map(|t| 6.0 + 0.45 * t as f64).collect();
+        let (yaw, speed) = derive_yaw_speed(&xs, &[1.0; 6], 0.1, 0.5);
+        assert_eq!(yaw, vec![0.0; 6]);
+        assert!(speed.iter().all(|v| (v - 4.5).abs() < 1e-12), "{speed:?}");
+        let xs: Vec<f64> = (0..6).map(|t| 6.0 + 8e-5 * t as f64).collect();
+        let (_, speed) = derive_yaw_speed(&xs, &[1.0; 6], 0.1, 1e-4);
+        assert!(speed.iter().all(|v| (v - 8e-4).abs() < 1e-12), "{speed:?}");
     }
 
     #[test]
