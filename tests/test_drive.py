@@ -862,3 +862,29 @@ def test_run_episode_refuses_a_drive_config_of_another_env_and_restores_observin
     run_episode(env, policy, 3)
     obs, *_ = env.step(1)
     assert obs is not None
+
+
+def test_collision_recorder_takes_the_partner_of_a_predicted_overlap() -> None:
+    """Regression (session 33): highway-env flags most crashes as a predicted overlap (an ``impact`` set
+    in the collision check, ``crashed`` only on the next step); the recorder missed those and took the
+    first vehicle the crashed ego was checked against next frame, often tens of metres away, as the
+    partner (18 of idm's 23 crashes on intersection-v0 seeds 1000-1059: wrong crash harm and kind)."""
+    from highway_env.road.road import Road, RoadNetwork
+    from highway_env.vehicle.kinematics import Vehicle
+
+    from irpred.planning.highway import CollisionRecorder
+
+    road = Road(RoadNetwork.straight_road_network(lanes=1, length=1000.0), np_random=np.random.default_rng(0))
+    far = Vehicle(road, [200.0, 0.0], heading=0.0, speed=5.0)  # checked against the ego first
+    partner = Vehicle(road, [106.5, 0.0], heading=0.0, speed=0.0)  # 0.5 m ahead after the ego's next move
+    ego = Vehicle(road, [100.0, 0.0], heading=0.0, speed=10.0)
+    road.vehicles = [far, ego, partner]
+    with CollisionRecorder(ego) as collisions:
+        road.step(0.1)  # no overlap yet, one predicted: the impact is set
+        assert not ego.crashed and ego.impact is not None
+        road.step(0.1)  # the impact is applied: both crashed
+    assert ego.crashed and partner.crashed and not far.crashed
+    assert collisions.partner is partner
+    assert collisions.states is not None
+    e_state, p_state = collisions.states
+    assert (e_state["speed"], p_state["speed"]) == (10.0, 0.0) and p_state["x"] == 106.5

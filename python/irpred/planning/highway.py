@@ -379,7 +379,15 @@ def _state(v: Any) -> dict[str, float]:
 
 class CollisionRecorder:
     """Catches the ego's first collision and its partner (highway-env sets ``crashed`` on both cars but
-    never records with whom), with both states at the moment of impact."""
+    never records with whom), with both states at the moment of impact.
+
+    highway-env flags a crash in one of two ways: an overlap now sets ``crashed`` at once; a predicted
+    overlap (within the step, at constant velocities) sets an ``impact`` on both cars, and their next
+    ``Vehicle.step`` applies it and sets ``crashed``. The partner is the vehicle of whichever comes
+    first. (Until session 33 only the first way was caught: after a predicted overlap the ego was
+    already crashed when the next frame's collision checks ran, and the first vehicle it was checked
+    against, often tens of metres away, was taken as the partner: 18 of idm's 23 crashes on seeds
+    1000-1059, with that vehicle's speed, angle and harm.)"""
 
     def __init__(self, ego: Any) -> None:
         self.ego = ego
@@ -396,11 +404,14 @@ class CollisionRecorder:
         def handle_collisions(obj: Any, other: Any, dt: float = 0) -> None:
             ego = recorder.ego
             involved = obj is ego or other is ego
-            before = involved and (recorder.partner is None)
+            # a crash, or a predicted one, not yet caught (one already flagged has its partner, or none
+            # that can be named: better no partner than a wrong one)
+            before = (involved and recorder.partner is None and not ego.crashed
+                      and getattr(ego, "impact", None) is None)
             if before:
                 pre = (_state(ego), _state(other if obj is ego else obj))
             original(obj, other, dt)
-            if before and ego.crashed:
+            if before and (ego.crashed or getattr(ego, "impact", None) is not None):
                 recorder.partner = other if obj is ego else obj
                 recorder.states = pre
 
