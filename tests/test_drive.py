@@ -888,3 +888,14 @@ def test_collision_recorder_takes_the_partner_of_a_predicted_overlap() -> None:
     assert collisions.states is not None
     e_state, p_state = collisions.states
     assert (e_state["speed"], p_state["speed"]) == (10.0, 0.0) and p_state["x"] == 106.5
+
+
+def test_summary_does_not_depend_on_the_order_of_the_episodes() -> None:
+    """Regression (session 33): the crash-harm bootstrap drew index positions, so the same episodes
+    in shard order (``irpred drive --merge`` printed its table from them) gave other harm intervals
+    than in seed order (the file's summary, one run of all the seeds)."""
+    base = {"planner": "x", "env": "e", "arrived": False, "mean_speed": 5.0, "duration_s": 3.0,
+            "max_abs_jerk": 1.0, "min_ttc": 1.0, "partner": None, "cycle_ms": [1.0]}
+    eps = [{**base, "seed": s, "crashed": s % 3 > 0, "crash_harm": 0.01 * s * (s % 3)} for s in range(12)]
+    shard_order = eps[0::2] + eps[1::2]  # two shards merged: one after the other
+    assert summarize(shard_order) == summarize(eps) == summarize(eps[::-1])

@@ -162,12 +162,16 @@ def _bootstrap_mean(values: np.ndarray, seed: int = 0, reps: int = 2000) -> tupl
 
 
 def summarize(episodes: Iterable[dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """Per ``planner/env`` key: the figures of the module docstring."""
+    """Per ``planner/env`` key: the figures of the module docstring. The same episodes in any order
+    give the same summary: each group is taken in seed order (the bootstrap draws index positions, so
+    the table ``irpred drive --merge`` printed, of the shards' episodes one shard after another, had
+    other harm intervals than its file's summary and than one run of all the seeds, session 33)."""
     groups: dict[str, list[dict[str, Any]]] = {}
     for ep in episodes:
         groups.setdefault(f"{ep['planner']}/{ep['env']}", []).append(ep)
     out: dict[str, dict[str, Any]] = {}
-    for key, eps in sorted(groups.items()):
+    for key, group in sorted(groups.items()):
+        eps = sorted(group, key=lambda e: int(e.get("seed", 0)))  # stable: records without one keep their order
         n = len(eps)
         crashes = sum(bool(e["crashed"]) for e in eps)
         harm = np.array([float(e["crash_harm"]) for e in eps])
