@@ -899,3 +899,22 @@ def test_summary_does_not_depend_on_the_order_of_the_episodes() -> None:
     eps = [{**base, "seed": s, "crashed": s % 3 > 0, "crash_harm": 0.01 * s * (s % 3)} for s in range(12)]
     shard_order = eps[0::2] + eps[1::2]  # two shards merged: one after the other
     assert summarize(shard_order) == summarize(eps) == summarize(eps[::-1])
+
+
+def test_min_ttc_counts_a_vehicle_closing_from_beyond_60_m() -> None:
+    """Regression (session 33): vehicles more than 60 m away were left out, so two cars closing at
+    40 m/s from 100 m (TTC 2.4 s, well inside the 10 s horizon) gave no TTC at all (inf)."""
+    from types import SimpleNamespace
+
+    from irpred.planning.highway import _min_ttc
+
+    def car(x: float, heading: float, speed: float) -> SimpleNamespace:
+        return SimpleNamespace(position=np.array([x, 0.0]), heading=heading, speed=speed, LENGTH=5.0, WIDTH=2.0)
+
+    ego = car(0.0, 0.0, 20.0)
+    env = SimpleNamespace(vehicle=ego, road=SimpleNamespace(vehicles=[ego, car(100.0, np.pi, 20.0)]))
+    assert _min_ttc(env) == pytest.approx((100.0 - 3.5) / 40.0)
+    env.road.vehicles = [ego, car(500.0, np.pi, 20.0)]  # 12.4 s away: beyond the horizon
+    assert _min_ttc(env) == math.inf
+    env.road.vehicles = [ego, car(3.0, np.pi, 0.0)]  # closer than 3.5 m: 0
+    assert _min_ttc(env) == 0.0

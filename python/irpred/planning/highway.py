@@ -426,8 +426,12 @@ class CollisionRecorder:
 
 
 def _min_ttc(env: Any, horizon: float = 10.0) -> float:
-    """Time to collision with the nearest-to-collide vehicle, at constant velocities, centre distance
-    below half the sum of the two widths plus half the sum of the lengths' excess (a disc model)."""
+    """Time to collision with the nearest-to-collide vehicle within ``horizon`` seconds, at constant
+    velocities: the first time the centres come closer than r = (w_a + w_b) / 2 + (l_a + l_b - w_a -
+    w_b) / 4 (a disc per car of radius w / 2 + (l - w) / 4: 3.5 m for two 5 x 2 m cars); 0 while they
+    are that close, inf when no vehicle comes that close within the horizon. Every vehicle counts,
+    however far (a 60 m cut-off dropped those closing from farther, a TTC of 2 s at 30 m/s, until
+    session 33)."""
     ego = env.vehicle
     best = np.inf
     p0 = np.asarray(ego.position)
@@ -436,8 +440,6 @@ def _min_ttc(env: Any, horizon: float = 10.0) -> float:
         if other is ego:
             continue
         dp = np.asarray(other.position) - p0
-        if float(np.hypot(*dp)) > 60.0:
-            continue
         dv = other.speed * np.array([np.cos(other.heading), np.sin(other.heading)]) - v0
         radius = 0.5 * (ego.WIDTH + other.WIDTH) + 0.25 * (ego.LENGTH + other.LENGTH - ego.WIDTH - other.WIDTH)
         a, b, c = float(dv @ dv), float(2 * dp @ dv), float(dp @ dp - radius**2)
