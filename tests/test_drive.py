@@ -16,6 +16,7 @@ from PIL import Image
 from irpred.cli import main
 from irpred.planning.evaluate import (
     check_video_template,
+    markdown_table,
     mcnemar_p,
     merge_results,
     paired_comparisons,
@@ -918,3 +919,16 @@ def test_min_ttc_counts_a_vehicle_closing_from_beyond_60_m() -> None:
     assert _min_ttc(env) == math.inf
     env.road.vehicles = [ego, car(3.0, np.pi, 0.0)]  # closer than 3.5 m: 0
     assert _min_ttc(env) == 0.0
+
+
+def test_min_ttc_median_counts_episodes_without_a_conflict_as_infinite() -> None:
+    """Regression (session 33): episodes whose min_ttc is null (no vehicle within the horizon: the
+    calmest) were left out of the median, which moved it down (0.5 s for [0.5, 1.0, null])."""
+    base = {"planner": "x", "env": "e", "crashed": False, "crash_harm": 0.0, "arrived": True, "mean_speed": 5.0,
+            "duration_s": 3.0, "max_abs_jerk": 1.0, "partner": None, "cycle_ms": []}
+    eps = [{**base, "seed": i, "min_ttc": t} for i, t in enumerate([0.5, 1.0, None])]
+    assert summarize(eps)["x/e"]["min_ttc_median"] == 1.0
+    assert summarize([*eps, {**base, "seed": 3, "min_ttc": None}])["x/e"]["min_ttc_median"] is None
+    assert "| — |" in markdown_table(summarize([*eps, {**base, "seed": 3, "min_ttc": None}]))
+    old = {k: v for k, v in base.items()}  # a record without the field: unknown, left out
+    assert summarize([*eps[:2], {**old, "seed": 5}])["x/e"]["min_ttc_median"] == 0.75

@@ -7,9 +7,11 @@ traffic_crashes). The summary holds, per (planner, env): episodes, crash rate wi
 interval, mean crash harm per episode with a 95 % bootstrap interval, arrival rate, time-outs (neither
 crashed nor arrived) and how many of them had a crash among the other vehicles (records written
 before ``traffic_crashes`` existed count as unknown), mean speed, mean duration, median max |jerk|,
-median min TTC, and cycle latency median / p99. ``"paired"`` (:func:`paired_comparisons`) compares
-every planner with ``irpred-risk`` on the seeds both ran: crashes by an exact McNemar test on the
-discordant seeds, crash harm by a paired bootstrap interval of the per-seed difference.
+median min TTC (an episode whose ``min_ttc`` is null, no vehicle within the TTC horizon, counts as
+infinite; null when that is the median), and cycle latency median / p99. ``"paired"``
+(:func:`paired_comparisons`) compares every planner with ``irpred-risk`` on the seeds both ran:
+crashes by an exact McNemar test on the discordant seeds, crash harm by a paired bootstrap interval
+of the per-seed difference.
 """
 
 from __future__ import annotations
@@ -176,7 +178,11 @@ def summarize(episodes: Iterable[dict[str, Any]]) -> dict[str, dict[str, Any]]:
         crashes = sum(bool(e["crashed"]) for e in eps)
         harm = np.array([float(e["crash_harm"]) for e in eps])
         cycles = np.array([c for e in eps for c in e.get("cycle_ms", [])], dtype=np.float64)
-        ttc = np.array([e["min_ttc"] for e in eps if e.get("min_ttc") is not None], dtype=np.float64)
+        # null: no vehicle came within the TTC horizon all episode, an infinite TTC (leaving those, the
+        # calmest, out pulled the median down: idm 0.47 s instead of 0.57 s on seeds 1000-1299); a
+        # record without the field (older files) is unknown and left out
+        ttc = np.array([math.inf if e["min_ttc"] is None else e["min_ttc"] for e in eps if "min_ttc" in e],
+                       dtype=np.float64)
         lo, hi = wilson_interval(crashes, n)
         hlo, hhi = _bootstrap_mean(harm)
         timeouts = [e for e in eps if not e["crashed"] and not e["arrived"]]
@@ -192,7 +198,7 @@ def summarize(episodes: Iterable[dict[str, Any]]) -> dict[str, dict[str, Any]]:
             "mean_speed": float(np.mean([e["mean_speed"] for e in eps])),
             "mean_duration_s": float(np.mean([e["duration_s"] for e in eps])),
             "max_abs_jerk_median": float(np.median([e["max_abs_jerk"] for e in eps])),
-            "min_ttc_median": float(np.median(ttc)) if len(ttc) else None,
+            "min_ttc_median": float(np.median(ttc)) if len(ttc) and np.isfinite(np.median(ttc)) else None,
             "crash_kinds": {k: sum(1 for e in eps if e["crashed"] and (e.get("partner") or {}).get("kind") == k)
                             for k in ("rear-end", "front", "crossing", "head-on")},
             "cycle_ms_median": float(np.median(cycles)) if len(cycles) else None,
