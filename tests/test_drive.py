@@ -932,3 +932,13 @@ def test_min_ttc_median_counts_episodes_without_a_conflict_as_infinite() -> None
     assert "| — |" in markdown_table(summarize([*eps, {**base, "seed": 3, "min_ttc": None}]))
     old = {k: v for k, v in base.items()}  # a record without the field: unknown, left out
     assert summarize([*eps[:2], {**old, "seed": 5}])["x/e"]["min_ttc_median"] == 0.75
+
+
+def test_an_episode_shorter_than_one_step_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    """Regression (session 33): --max-duration 0.04 ran round(0.4) = 0 steps and recorded a 0 s
+    time-out at the initial speed, with no error."""
+    with pytest.raises(PlanningError, match="max_duration_s: must be at least one step"):
+        DriveConfig(max_duration_s=0.04)
+    assert DriveConfig(max_duration_s=0.1).max_duration_s == 0.1
+    assert main(["drive", "--planner", "idm", "--episodes", "1", "--max-duration", "0.04", "--quiet"]) == 2
+    assert "max_duration_s: must be at least one step" in capsys.readouterr().err

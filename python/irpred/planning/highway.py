@@ -66,6 +66,11 @@ class DriveConfig:
         # the simulation runs at round(1 / dt) Hz: a dt off that grid would disagree with the scenes' dt
         if not 0 < self.dt <= 1.0 or abs(1.0 / self.dt - round(1.0 / self.dt)) > 1e-9:
             raise PlanningError(f"dt: must be 1 / n s for a whole n >= 1 (the simulation's frequency), got {self.dt}")
+        # an episode runs round(max_duration_s / dt) steps: below half a step none ran, and the episode
+        # was recorded as a 0 s time-out at its initial speed (session 33)
+        if self.max_duration_s < self.dt * (1 - 1e-9):
+            raise PlanningError(f"max_duration_s: must be at least one step (dt = {self.dt:g} s), "
+                                f"got {self.max_duration_s:g}")
         for name in ("acceleration_range", "steering_range"):
             lo, hi = getattr(self, name)
             if not (math.isfinite(lo) and math.isfinite(hi) and lo < 0 < hi):
