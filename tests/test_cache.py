@@ -156,3 +156,36 @@ def test_a_folder_with_another_index_json_is_named(tmp_path: Path, capsys: pytes
     (tmp_path / "index.json").write_bytes(b'{"plan": "\xff"}')
     with pytest.raises(CacheError, match="corrupt index"):
         read_index(tmp_path)
+
+
+def test_swapped_or_foreign_shards_are_found_by_verify_and_refused_by_readers(tmp_path: Path) -> None:
+    """Regression (session 33): a shard pair (.npz and .json) swapped with another, or a folder whose
+    index.json no longer describes the plan its shards were written under (edited settings, a shorter
+    shard list, shards copied from another cache), passed ``irpred data verify`` ("all shards match") and
+    every reader: the dataset served the scenes out of order, or H=20 scenes under an index saying H=10.
+    Now verify names each such shard, the readers refuse the cache, and a rerun rebuilds swapped shards."""
+    from irpred.data.cache import verify_cache
+
+    out = tmp_path / "c"
+    generate_highway(out, 2, HighwayConfig(), SceneConfig(), workers=1, episodes_per_shard=1, progress=False)
+    assert verify_cache(out) == []
+    good = [shard_path(out, i).read_bytes() for i in range(2)]
+    for suffix in (".npz", ".json"):
+        a, b = shard_path(out, 0).with_suffix(suffix), shard_path(out, 1).with_suffix(suffix)
+        tmp = out / f"swap{suffix}"
+        a.rename(tmp), b.rename(a), tmp.rename(b)
+    problems = verify_cache(out)
+    assert len(problems) == 2 and all("swapped" in p for p in problems)
+    with pytest.raises(CacheError, match="not shard 0"):
+        SceneDataset(out)
+    generate_highway(out, 2, HighwayConfig(), SceneConfig(), workers=1, episodes_per_shard=1, progress=False)
+    assert [shard_path(out, i).read_bytes() for i in range(2)] == good and verify_cache(out) == []
+
+    index = json.loads((out / "index.json").read_text())
+    index["plan"]["scene_config"]["history_steps"] = 10
+    (out / "index.json").write_text(json.dumps(index))
+    problems = verify_cache(out)
+    assert len(problems) == 2 and all("other settings" in p for p in problems)
+    with pytest.raises(CacheError, match="other settings"):
+        SceneDataset(out)
+    assert cli_main(["data", "verify", str(out)]) == 1

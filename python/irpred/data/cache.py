@@ -170,6 +170,28 @@ def _run_shard(build: ShardBuilder, root: str, index: int, items: Sequence[Any],
     return write_shard(shard_path(Path(root), index), scenes, SceneConfig.from_dict(config), info)
 
 
+def index_plan_digest(index: dict[str, Any]) -> str:
+    """:func:`plan_digest` of the plan an index (:func:`read_index`) describes."""
+    plan = index["plan"]
+    return plan_digest(CachePlan(source=plan["source"], scene_config=plan["scene_config"],
+                                 source_config=plan.get("source_config") or {}, shards=plan["shards"]))
+
+
+def record_mismatch(record: dict[str, Any], index: int, npz_name: str, digest: str) -> str | None:
+    """Why a shard record that is intact on its own does not belong at slot ``index`` of the plan with
+    ``digest``, or None. A pair of shards swapped (or copied in from another cache) passed every check,
+    since each file still matched its own record: ``data verify`` said all was well and the dataset served
+    the scenes out of order, or scenes of other settings under this index's (session 33). Records
+    written before a field existed are not judged by it."""
+    if record.get("file", npz_name) != npz_name or record.get("shard", index) != index:
+        return (f"holds shard {record.get('shard')} ({record.get('file')}), not shard {index} ({npz_name}); "
+                "were shard files renamed or swapped?")
+    if record.get("plan_sha256", digest) != digest:
+        return ("was written under other settings than this folder's index.json (its plan digest differs); "
+                "was it copied from another cache, or index.json edited?")
+    return None
+
+
 def _same_plan(old: dict[str, Any] | None, new: dict[str, Any]) -> bool:
     """Whether a folder's plan is this one. ``skip_bad`` (written into plans before it left them) does
     not count: it only decides whether a bad item fails the run, never what a finished shard holds."""
@@ -209,7 +231,8 @@ def build_cache(root: str | Path, plan: CachePlan, build: ShardBuilder, workers:
         # config (H=20 in an H=10 plan) were adopted and served (session 32). Records from before the
         # digest existed count where the index vouched for the plan.
         if record is not None and (record.get("plan_sha256") == digest
-                                   or (indexed and "plan_sha256" not in record)):
+                                   or (indexed and "plan_sha256" not in record)) \
+                and record_mismatch(record, i, shard_path(root, i).name, digest) is None:
             records[i] = record
     pending = [i for i in range(len(plan.shards)) if i not in records]
     start = time.perf_counter()
@@ -271,6 +294,7 @@ def verify_cache(root: str | Path) -> list[str]:
     root = Path(root)
     index = read_index(root)
     problems = [] if index.get("complete") else [f"{root / INDEX_FILE}: the cache is incomplete"]
+    digest = index_plan_digest(index)
     for i in range(len(index["plan"]["shards"])):
         npz = shard_path(root, i)
         rec = record_path(npz)
@@ -290,6 +314,8 @@ def verify_cache(root: str | Path) -> list[str]:
         elif sha256_file(npz) != record["sha256"]:
             problems.append(f"{npz}: SHA-256 digest does not match its record (the file changed after it "
                             "was written)")
+        elif (why := record_mismatch(record, i, npz.name, digest)) is not None:
+            problems.append(f"{npz}: {why}")
     return problems
 
 
@@ -300,11 +326,16 @@ def load_records(root: str | Path, verify: bool = False) -> list[dict[str, Any]]
     if not index.get("complete"):
         raise CacheError(f"{root}: the cache is incomplete; run the same generate/convert command again to finish it")
     records = []
+    digest = index_plan_digest(index)
     for i in range(len(index["plan"]["shards"])):
         record = read_record(shard_path(root, i), verify=verify)
         if record is None:
             what = "missing, corrupt or not matching its SHA-256 digest" if verify else "missing or corrupt"
             raise CacheError(f"{shard_path(root, i)}: shard {what}; rerun the command that built {root}")
+        why = record_mismatch(record, i, shard_path(root, i).name, digest)
+        if why is not None:
+            raise CacheError(f"{shard_path(root, i)}: shard {why} (`irpred data verify {root}` lists every such "
+                             f"shard; rerun the command that built {root})")
         records.append(record)
     return records
 
