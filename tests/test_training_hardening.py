@@ -264,3 +264,30 @@ def test_synthetic_scenes_with_one_future_step() -> None:
                        scene_config=cfg)
     scene.validate()
     assert scene.future.shape[1] == 1
+
+
+def test_evaluate_json_onto_a_checkpoint_or_a_folder_is_refused_before_evaluating(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Regression (session 33): ``evaluate --json`` onto the checkpoint being evaluated replaced it with
+    the metrics (exit 0; the next load failed "truncated or not a safetensors file"), onto its .json config
+    likewise; a folder failed after the whole evaluation ("[Errno 21] Is a directory", exit 1). Now each
+    is a usage error before anything is loaded (here --data names no cache: the --json check comes first)."""
+    import shutil
+
+    from irpred.predictor import reference_checkpoint_path
+
+    ref = tmp_path / "ref"
+    shutil.copytree(reference_checkpoint_path(), ref)
+    before = (ref / "model.safetensors").read_bytes(), (ref / "model.json").read_bytes()
+    (tmp_path / "dir").mkdir()
+    (tmp_path / "file").write_text("x")
+    cases = {str(ref / "model.safetensors"): "would overwrite a checkpoint",
+             str(ref / "model.json"): "would overwrite a checkpoint",
+             str(tmp_path / "dir"): "is a folder, not a file",
+             str(tmp_path / "file" / "m.json"): "is a file, not a folder"}
+    for out, message in cases.items():
+        assert cli_main(["evaluate", "--checkpoint", str(ref / "model.safetensors"), "--data",
+                         str(tmp_path / "nocache"), "--no-progress", "--json", out]) == 2
+        err = capsys.readouterr().err
+        assert f"--json {out}: " in err and message in err, err
+    assert ((ref / "model.safetensors").read_bytes(), (ref / "model.json").read_bytes()) == before

@@ -138,6 +138,24 @@ def format_metrics_table(result: dict[str, dict[str, float]], split: str) -> str
     return "\n".join(lines)
 
 
+def _check_json_out(out: Path) -> None:
+    """``evaluate --json FILE`` can be written, checked before the evaluation: a folder failed after it
+    ("[Errno 21] Is a directory", exit 1), and a checkpoint (its .safetensors, or the .json config beside
+    it, the one being evaluated included) was overwritten without a word (session 33)."""
+    from irpred.cli import UsageError
+
+    if out.is_dir():
+        raise UsageError(f"--json {out}: is a folder, not a file")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise UsageError(f"--json {out}: {parent} is a file, not a folder")
+            break
+    if out.suffix == ".safetensors" or (out.suffix == ".json" and out.with_suffix(".safetensors").is_file()):
+        raise UsageError(f"--json {out}: would overwrite a checkpoint ({out.with_suffix('.safetensors').name} "
+                         "and its .json config); write the metrics to another file")
+
+
 def _evaluate(args: argparse.Namespace) -> int:
     from irpred.cli import UsageError
     from irpred.model.config import ExperimentConfig, load_config
@@ -150,6 +168,8 @@ def _evaluate(args: argparse.Namespace) -> int:
         args.checkpoint = str(reference_checkpoint_path() / "model.safetensors")
     if args.max_samples is not None and args.max_samples < 0:
         raise UsageError(f"--max-samples: must be >= 0 (got {args.max_samples})")
+    if args.json and args.json != "-":
+        _check_json_out(Path(args.json))
     try:
         base = load_checkpoint(args.checkpoint).config
         config = base
@@ -169,7 +189,9 @@ def _evaluate(args: argparse.Namespace) -> int:
         sys.stdout.write(text + "\n")
         return 0
     if args.json:
-        Path(args.json).write_text(text + "\n", encoding="utf-8")
+        from irpred.training.checkpoint import atomic_write
+
+        atomic_write(Path(args.json), lambda fh: fh.write((text + "\n").encode()))
     sys.stdout.write(format_metrics_table(result, args.split) + "\n")
     if args.json:
         print(f"wrote {args.json}")
