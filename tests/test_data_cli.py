@@ -51,3 +51,21 @@ def test_bad_input_exits_2(small_highway_cache: Path, tmp_path: Path, capsys: py
     with pytest.raises(SystemExit) as exit_info:
         main(["data", "generate", "highway", "--out", str(tmp_path / "i")])  # --episodes missing
     assert exit_info.value.code == 2
+
+
+def test_unbounded_counts_and_folder_outputs_are_usage_errors(small_highway_cache: Path, tmp_path: Path,
+                                                              capsys: pytest.CaptureFixture[str]) -> None:
+    """Regression (session 33): ``generate benchmark --scale inf`` failed as "cannot convert float infinity
+    to integer" (exit 1); ``generate highway --episodes 100000000`` listed its plan for a minute until a bare
+    MemoryError; ``data show --out DIR.png`` onto a folder drew the scene, then failed "[Errno 21] Is a
+    directory" (exit 1). Each is now a usage error naming the option, before any work."""
+    for scale in ("inf", "1e9"):
+        assert main(["data", "generate", "benchmark", "--out", str(tmp_path / "b"), "--scale", scale]) == 2
+        assert "--scale must be > 0 and <= " in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()
+    assert main(["data", "generate", "highway", "--episodes", "100000000", "--out", str(tmp_path / "g")]) == 2
+    assert "--episodes (100000000) must be <= 1,000,000" in capsys.readouterr().err
+    folder = tmp_path / "pic.png"
+    folder.mkdir()
+    assert main(["data", "show", str(small_highway_cache), "--index", "0", "--out", str(folder)]) == 2
+    assert f"out: {folder} is a folder, not a file" in capsys.readouterr().err

@@ -100,10 +100,13 @@ def _cmd_show(args: argparse.Namespace) -> int:
 
 
 def _cmd_generate_benchmark(args: argparse.Namespace) -> int:
-    from irpred.data.generate import generate_benchmark
+    from irpred.data.generate import BENCHMARK_EPISODES, MAX_EPISODES, generate_benchmark
 
-    if not args.scale > 0:
-        raise ValueError(f"--scale must be > 0, got {args.scale}")
+    limit = MAX_EPISODES / max(BENCHMARK_EPISODES.values())
+    if not 0 < args.scale <= limit:  # written so that NaN fails
+        raise ValueError(f"--scale must be > 0 and <= {limit:g} (at most {MAX_EPISODES:,} episodes per "
+                         f"environment), got {args.scale}")
+
     indexes = generate_benchmark(args.out, _scene_config(args), seed=args.seed, scale=args.scale,
                                  workers=args.workers, progress=not args.quiet)
     for env, index in indexes.items():

@@ -15,6 +15,10 @@ from irpred.data.sampling import recording_to_scenes
 from irpred.data.splits import assign_splits
 from irpred.scene import Scene
 
+#: The most episodes one cache may hold (the built-in benchmark has 1,250; a billion ran out of memory
+#: listing the plan, after a minute, as a bare "MemoryError", session 33).
+MAX_EPISODES = 1_000_000
+
 # cached per worker process: building the env once per shard, not per episode
 _ENV_CACHE: dict[str, Any] = {}
 
@@ -48,6 +52,8 @@ def generate_highway(out: str | Path, episodes: int, highway: HighwayConfig, sce
     """Generate ``episodes`` episodes into the cache at ``out`` (resumes a killed run of the same command)."""
     if episodes < 1 or episodes_per_shard < 1:
         raise ValueError(f"--episodes ({episodes}) and --episodes-per-shard ({episodes_per_shard}) must be >= 1")
+    if episodes > MAX_EPISODES:
+        raise ValueError(f"--episodes ({episodes}) must be <= {MAX_EPISODES:,}")
     versions = check_versions()
     groups = [f"highway:{highway.env_id}:seed{highway.seed}:ep{e:06d}" for e in range(episodes)]
     split_of = assign_splits(groups, seed=highway.seed)
@@ -76,11 +82,15 @@ def generate_benchmark(out: str | Path, scene: SceneConfig, seed: int = 0, scale
                        workers: int = 1, progress: bool = True) -> dict[str, dict[str, Any]]:
     """Generate (or resume) the multi-environment benchmark; ``scale`` multiplies every episode count
     (a held-out check uses another ``seed`` and a small ``scale``). Returns each cache's index."""
-    if not scale > 0:
-        raise ValueError(f"scale must be > 0, got {scale}")
+    # finite and bounded up front: inf was "cannot convert float infinity to integer" (exit 1), and a
+    # count too large for the last environment failed only after the first ones were generated
+    limit = MAX_EPISODES / max(BENCHMARK_EPISODES.values())
+    if not (isinstance(scale, (int, float)) and 0 < scale <= limit):
+        raise ValueError(f"scale must be > 0 and <= {limit:g} (at most {MAX_EPISODES:,} episodes per "
+                         f"environment), got {scale}")
+    counts = {env: max(1, int(round(BENCHMARK_EPISODES[env] * scale))) for env in BENCHMARK_EPISODES}
     indexes = {}
     for env, path in benchmark_paths(out).items():
-        episodes = max(1, int(round(BENCHMARK_EPISODES[env] * scale)))
-        indexes[env] = generate_highway(path, episodes, HighwayConfig(env_id=env, seed=seed), scene,
+        indexes[env] = generate_highway(path, counts[env], HighwayConfig(env_id=env, seed=seed), scene,
                                         workers=workers, episodes_per_shard=10, progress=progress)
     return indexes

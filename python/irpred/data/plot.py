@@ -83,6 +83,8 @@ def plot_scene(scene: Scene, out: str | Path, title: str | None = None,
     formats = image_formats()
     if out.suffix.lower().lstrip(".") not in formats:
         raise ValueError(f"out: {out} must end in an image suffix ({', '.join('.' + f for f in formats)})")
+    if out.is_dir():  # "[Errno 21] Is a directory", exit 1, after drawing (session 33)
+        raise ValueError(f"out: {out} is a folder, not a file")
     fig, ax = plt.subplots(figsize=(8, 8))
     try:
         _draw_scene(ax, scene, title, prediction, prediction_label)
