@@ -286,6 +286,23 @@ def test_hash_split_keeps_twins_together(tmp_path: Path) -> None:
     assert len(split_of) == 4 and all(len(s) == 1 for s in split_of.values())
 
 
+def test_split_files_that_part_twins_are_refused(tmp_path: Path) -> None:
+    """Regression (session 33): split files listing a normal/accident twin pair in train.txt and test.txt
+    converted without a word, so the same scenario was trained on and tested on (the spec keeps twins in
+    one split, as the official files do). Now the converter names the pair and the files."""
+    from irpred.data.convert import convert_deepaccident
+
+    write_scenario(tmp_path, "type1_subtype1_accident")
+    write_scenario(tmp_path, "type1_subtype1_normal", collision=False)
+    (tmp_path / "train.txt").write_text(f"type1_subtype1_accident {SCENARIO}\n")
+    (tmp_path / "test.txt").write_text(f"type1_subtype1_normal {SCENARIO}\n")
+    with pytest.raises(DeepAccidentFormatError, match=f"twins of {SCENARIO} are in different splits "
+                       r"\(type1_subtype1_accident in train.txt, type1_subtype1_normal in test.txt\)"):
+        convert_deepaccident(tmp_path, tmp_path / "cache", SceneConfig(), progress=False)
+    assert not (tmp_path / "cache").exists()
+    convert_deepaccident(tmp_path, tmp_path / "cache", SceneConfig(), split_source="hash", progress=False)
+
+
 # -- regressions found by probing the reader with bad files (session 32)
 
 

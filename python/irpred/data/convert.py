@@ -79,6 +79,19 @@ def convert_deepaccident(root: str | Path, out: str | Path, scene: SceneConfig, 
             raise DeepAccidentFormatError(root / "train.txt", None, f"{len(missing)} scenario(s) are in no split "
                                           f"file, e.g. {missing[:3]}; use --split-source hash")
         split_of = {r: official[r] for r in refs}
+        # twins (one name, a normal and an accident folder) share their first frames: apart, the same
+        # scenario was trained on and tested on without a word (session 33; the official files keep
+        # them together, spec section 1)
+        by_name: dict[str, dict[str, str]] = {}
+        for r in refs:
+            by_name.setdefault(r.name, {})[r.scenario_type] = split_of[r]
+        for name, where in by_name.items():
+            if len(set(where.values())) > 1:
+                listed = ", ".join(f"{t} in {s}.txt" for t, s in sorted(where.items()))
+                raise DeepAccidentFormatError(root / f"{sorted(where.values())[0]}.txt", None,
+                                              f"the normal/accident twins of {name} are in different splits "
+                                              f"({listed}); twins must share a split: fix the split files or "
+                                              "use --split-source hash")
         used = "files"
     else:
         by_group = assign_splits((r.name for r in refs), seed=seed)  # twins share a name, hence a split
