@@ -69,3 +69,41 @@ def test_unbounded_counts_and_folder_outputs_are_usage_errors(small_highway_cach
     folder.mkdir()
     assert main(["data", "show", str(small_highway_cache), "--index", "0", "--out", str(folder)]) == 2
     assert f"out: {folder} is a folder, not a file" in capsys.readouterr().err
+
+
+def test_stats_counts_equal_a_count_from_the_shards_and_show_the_heading_rule(
+        small_highway_cache: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Regression (session 33): ``data stats`` printed only the source's lateral labels (highway-env routes,
+    29 / 41 / 30 %), never the heading rule's classes (the spec's labels, what ``intention_rule`` trains on,
+    about 3 / 93 / 4 %) that the README's table quotes from it. Every count is checked against the shards."""
+    import json
+
+    import numpy as np
+
+    from irpred.scene import LATERAL
+
+    assert main(["data", "stats", str(small_highway_cache), "--json"]) == 0
+    stats = json.loads(capsys.readouterr().out)["splits"]
+    want: dict[str, dict[str, int]] = {}
+    for path in sorted(small_highway_cache.glob("shard_*.npz")):
+        with np.load(path) as z:
+            off = z["agent_offsets"]
+            for i, text in enumerate(z["meta_json"]):
+                meta = json.loads(str(text))
+                real = z["agent_mask"][off[i]:off[i + 1]]
+                for split in (meta["split"], "all"):
+                    w = want.setdefault(split, {})
+                    w["samples"] = w.get("samples", 0) + 1
+                    w["accident"] = w.get("accident", 0) + int(meta["accident"])
+                    for key, field in (("lateral", "intention"), ("lateral_rule", "intention_rule")):
+                        for code in z[field][off[i]:off[i + 1]][real][:, 0]:
+                            if code >= 0:
+                                w[f"{key}:{LATERAL[code]}"] = w.get(f"{key}:{LATERAL[code]}", 0) + 1
+    for split, w in want.items():
+        got = stats[split]
+        assert (got["samples"], got["accident"]) == (w["samples"], w["accident"])
+        for key in ("lateral", "lateral_rule"):
+            assert {f"{key}:{c}": n for c, n in got[key].items() if n} == \
+                {k: n for k, n in w.items() if k.startswith(key + ":")}
+    assert main(["data", "stats", str(small_highway_cache)]) == 0
+    assert "lateral (all agents, heading rule): left" in capsys.readouterr().out

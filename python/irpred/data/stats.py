@@ -17,8 +17,8 @@ _KEYS = ("agent_type", "agent_mask", "intention", "intention_rule", "intention_s
 
 def _empty() -> dict[str, Any]:
     return {"samples": 0, "scenarios": set(), "accident": 0, "accident_folder": Counter(), "av_lateral": Counter(),
-            "lateral": Counter(), "longitudinal": Counter(), "agent_type": Counter(), "source_labels": 0,
-            "source_agree": 0, "episodes": 0, "episodes_any_crash": 0, "episodes_av_crash": 0}
+            "lateral": Counter(), "lateral_rule": Counter(), "longitudinal": Counter(), "agent_type": Counter(),
+            "source_labels": 0, "source_agree": 0, "episodes": 0, "episodes_any_crash": 0, "episodes_av_crash": 0}
 
 
 def compute_stats(root: str | Path, verify: bool = False) -> dict[str, Any]:
@@ -51,6 +51,9 @@ def compute_stats(root: str | Path, verify: bool = False) -> dict[str, Any]:
                 if intention[0, 0] != UNLABELLED:
                     s["av_lateral"][LATERAL[intention[0, 0]]] += 1
                 s["lateral"].update(LATERAL[c] for c in intention[:, 0] if c != UNLABELLED)
+                # the 5 s heading rule's classes (the spec's labels, what intention_rule trains on);
+                # "lateral" holds the source's own labels where it states them (routes, DeepAccident meta)
+                s["lateral_rule"].update(LATERAL[c] for c in rule[:, 0] if c != UNLABELLED)
                 s["longitudinal"].update(LONGITUDINAL[c] for c in intention[:, 1] if c != UNLABELLED)
                 s["agent_type"].update(AGENT_TYPES[c] for c in arrays["agent_type"][sl][real])
                 both = source & (rule[:, 0] != UNLABELLED)
@@ -93,8 +96,10 @@ def format_stats(stats: dict[str, Any]) -> str:
                          f"{_share(s['episodes_any_crash'], s['episodes'])}, AV crash "
                          f"{_share(s['episodes_av_crash'], s['episodes'])}")
         for name, classes in (("lateral (all agents)", LATERAL), ("lateral (AV)", LATERAL),
+                              ("lateral (all agents, heading rule)", LATERAL),
                               ("longitudinal (all agents)", LONGITUDINAL), ("agent types", AGENT_TYPES)):
             counts = s[{"lateral (all agents)": "lateral", "lateral (AV)": "av_lateral",
+                        "lateral (all agents, heading rule)": "lateral_rule",
                         "longitudinal (all agents)": "longitudinal", "agent types": "agent_type"}[name]]
             total = sum(counts.values())
             shown = [f"{c} {_share(counts.get(c, 0), total)}" for c in classes
