@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -31,6 +32,44 @@ def test_demo_bad_config_exits_2(tmp_path: Path, content: str | None, capsys: py
         cfg.write_text(content)
     assert main(["demo", "--static", "--config", str(cfg), "--out", str(tmp_path / "d.png")]) == 2
     assert "irpred demo: error:" in capsys.readouterr().err
+
+
+class _Built(Exception):
+    """Raised once the planner is built: the episode is not driven."""
+
+
+@pytest.mark.parametrize("suffix", [".yaml", ".json"])
+def test_demo_closed_loop_config_overrides_every_field_it_sets(tmp_path: Path, suffix: str,
+                                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """Regression (session 33): the closed loop passed on only the fields of ``--config`` whose values
+    differ from the core's RiskConfig defaults, so ``w_risk: 1.0`` and ``w_jerk: 0.0`` (the core's
+    values) left the planner at planning_risk_config's 6 and 0.002 without a word."""
+    import irpred.planning.allocator
+    import irpred.planning.registry
+
+    got: dict[str, float] = {}
+    build = irpred.planning.registry.build_planner
+
+    def spy(*args: Any, **kwargs: Any) -> Any:
+        risk = build(*args, **kwargs).risk_config
+        got.update(w_risk=risk.w_risk, w_jerk=risk.w_jerk, w_speed=risk.w_speed)
+        raise _Built
+
+    monkeypatch.setattr(irpred.planning.registry, "build_planner", spy)
+    monkeypatch.setattr(irpred.planning.allocator, "keep_freed_memory", lambda: None)
+    cfg = tmp_path / f"risk{suffix}"
+    cfg.write_text('{"w_risk": 1.0, "w_jerk": 0.0, "w_speed": 0.3}\n')  # JSON is YAML too
+    main(["demo", "--config", str(cfg), "--no-video", "--out-dir", str(tmp_path / "out")])  # stops at _Built
+    assert got == {"w_risk": 1.0, "w_jerk": 0.0, "w_speed": 0.3}
+
+
+def test_demo_closed_loop_config_refused_with_the_planner_fields(tmp_path: Path,
+                                                                capsys: pytest.CaptureFixture[str]) -> None:
+    cfg = tmp_path / "risk.yaml"
+    cfg.write_text("desired_speed: null\n")  # the planner's speed term needs a desired speed
+    assert main(["demo", "--config", str(cfg), "--no-video", "--out-dir", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert f"irpred demo: error: {cfg}:" in err and "building the planner" not in err
 
 
 @pytest.mark.parametrize(("argv", "named"), [

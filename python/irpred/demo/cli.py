@@ -27,14 +27,13 @@ VALIDITY_LABELS = {"KINEMATICALLY_INVALID": "kinematics", "OVERLAPS_AGENT": "mea
                    "RISK_TOO_HIGH": "risk>max", "VALID": "valid"}
 
 
-def load_risk_config(path: Path | None) -> Any:
-    """A :class:`irpred.RiskConfig` from a YAML or TOML file (keys = its fields), or the defaults."""
+def risk_config_fields(path: Path) -> dict[str, Any]:
+    """The :class:`irpred.RiskConfig` fields that the YAML, JSON or TOML file ``path`` sets (keys = its
+    fields, optionally under a ``risk`` section), validated and normalised as the config holds them."""
     from irpred.cli import UsageError
     from irpred.config_files import ConfigFileError, read_config_file
     from irpred.risk import RiskConfig, RiskInputError
 
-    if path is None:
-        return RiskConfig()
     if not path.is_file():
         raise UsageError(f"config file not found: {path}")
     try:
@@ -48,9 +47,17 @@ def load_risk_config(path: Path | None) -> Any:
         raise UsageError(f"{path}: the 'risk' section must be a mapping of RiskConfig fields, "
                          f"got {type(values).__name__}")
     try:
-        return RiskConfig.from_dict(values)
+        config = RiskConfig.from_dict(values).to_dict()
     except (RiskInputError, TypeError) as exc:
         raise UsageError(f"{path}: {exc}") from None
+    return {key: config[key] for key in values}
+
+
+def load_risk_config(path: Path | None) -> Any:
+    """A :class:`irpred.RiskConfig` from a YAML, JSON or TOML file (keys = its fields), or the defaults."""
+    from irpred.risk import RiskConfig
+
+    return RiskConfig() if path is None else RiskConfig.from_dict(risk_config_fields(path))
 
 
 def _validity_label(code: int) -> str:
@@ -179,9 +186,9 @@ def run_closed_loop(args: argparse.Namespace) -> int:
     from irpred.cli import UsageError
     from irpred.planning.allocator import keep_freed_memory
     from irpred.planning.highway import DriveConfig, HighwayPlannerPolicy, make_drive_env, run_episode
+    from irpred.planning.planner import planning_risk_config
     from irpred.planning.registry import build_planner
     from irpred.planning.render import EpisodeRecorder, check_video_path
-    from irpred.risk import RiskConfig
 
     video = None if args.no_video else args.out_dir / f"demo.{args.video_format}"
     if video is not None:
@@ -191,10 +198,14 @@ def run_closed_loop(args: argparse.Namespace) -> int:
             raise UsageError(str(err)) from None
     keep_freed_memory()  # the loop reuses its megabytes instead of page-faulting them in every cycle
 
-    risk_overrides = {}
-    if args.config is not None:  # the fields the file sets away from the core's defaults
-        default = RiskConfig().to_dict()
-        risk_overrides = {k: v for k, v in load_risk_config(args.config).to_dict().items() if v != default[k]}
+    # Every field the file sets overrides the planner's config (planning_risk_config). Only those that
+    # differed from the core's defaults were passed before session 33: `w_risk: 1.0` or `w_jerk: 0`
+    # (the core's values) left the planner at its 6 and 0.002 without a word.
+    risk_overrides = {} if args.config is None else risk_config_fields(args.config)
+    try:  # together with the planner's own fields, before anything is built
+        planning_risk_config(**risk_overrides)
+    except (ValueError, TypeError) as err:
+        raise UsageError(f"{args.config}: {err}") from None
     cfg = DriveConfig(env_id="intersection-v0", max_duration_s=args.max_duration)
     compiling = ", compiling its forward with torch.compile: 20-70 s" if args.compile_predictor else ""
     print(f"building the planner (IR-Pred checkpoint '{args.checkpoint}', lattice '{args.lattice}'{compiling}) ...")
@@ -330,7 +341,9 @@ def register(subparsers: Any) -> None:
                    help="--static: picture to write (default: %(default)s)")
     p.add_argument("--top", type=positive_int, default=10,
                    help="--static: ranked candidates to print (default: %(default)s)")
-    p.add_argument("--config", type=Path, default=None, help="YAML or TOML file of RiskConfig fields")
+    p.add_argument("--config", type=Path, default=None,
+                   help="YAML, JSON or TOML file of RiskConfig fields (closed loop: each one it sets "
+                        "overrides the planner's, planning_risk_config)")
     p.add_argument("--threads", type=positive_int, default=None,
                    help="core thread-pool size (default: IRPRED_NUM_THREADS or CPUs)")
     p.add_argument("--compile-predictor", action="store_true",
