@@ -229,6 +229,21 @@ def test_collate_pads_with_masks() -> None:
     assert expected <= set(batch)
 
 
+def test_config_json_is_read_as_every_other_config_file(tmp_path: Path) -> None:
+    """Regression (session 33): the README says every configuration file, `irpred data --config`
+    included, is read by read_config_file (JSON for .json), but SceneConfig.load refused a .json file
+    ("scene config must be .yaml, .yml or .toml")."""
+    (tmp_path / "a.json").write_text('{"scene": {"history_steps": 10, "max_agents": 16}}')
+    cfg = SceneConfig.load(tmp_path / "a.json")
+    assert (cfg.history_steps, cfg.max_agents) == (10, 16)
+    (tmp_path / "b.json").write_text('{"histroy_steps": 10}')
+    with pytest.raises(ConfigError, match=r"b\.json: unknown scene config key\(s\) \['histroy_steps'\]"):
+        SceneConfig.load(tmp_path / "b.json")
+    (tmp_path / "c.cfg").write_text("history_steps: 10\n")
+    with pytest.raises(ConfigError, match=r"must be \.yaml, \.yml, \.toml or \.json, got '\.cfg'"):
+        SceneConfig.load(tmp_path / "c.cfg")
+
+
 def test_meta_json_round_trip() -> None:
     meta = SceneMeta(source="x", scenario_id="a/b", frame=3, accident=True, accident_folder=False,
                      collision_ids=(1, 2), collision_time=0.5, split="val")

@@ -121,7 +121,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub = data.add_subparsers(dest="data_command", metavar="ACTION")
     sub.required = True
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--config", type=Path, help="scene config (.yaml/.toml; keys of irpred.data.config."
+    common.add_argument("--config", type=Path, help="scene config (.yaml/.toml/.json; keys of irpred.data.config."
                         "SceneConfig, optionally under a 'scene' table)")
     common.add_argument("--workers", type=positive_int, default=max(1, min(4, os.cpu_count() or 1)),
                         help="worker processes (default: min(4, CPUs))")

@@ -117,10 +117,11 @@ class SceneConfig:
 
     @classmethod
     def load(cls, path: str | Path) -> SceneConfig:
-        """Load from a ``.yaml``/``.yml`` or ``.toml`` file; a ``scene`` table is used if present."""
+        """Load from a ``.yaml``/``.yml``, ``.toml`` or ``.json`` file; a ``scene`` table is used if present."""
         path = Path(path)
-        if path.suffix not in (".yaml", ".yml", ".toml"):
-            raise ConfigError(f"{path}: scene config must be .yaml, .yml or .toml, got {path.suffix!r}")
+        # .json as every other config file of the package (README, "What is in it"); refused before session 33
+        if path.suffix not in (".yaml", ".yml", ".toml", ".json"):
+            raise ConfigError(f"{path}: scene config must be .yaml, .yml, .toml or .json, got {path.suffix!r}")
         try:
             data = read_config_file(path)
         except ConfigFileError as exc:
