@@ -438,7 +438,7 @@ def packaged_config_path(name: str) -> Path:
 
 
 def load_config(path: str | Path) -> ExperimentConfig:
-    """Read and validate a YAML (or JSON) configuration file.
+    """Read and validate a YAML, JSON (``.json``) or TOML (``.toml``) configuration file.
 
     ``path`` may also be the name of a packaged config (``default``, ``reference``, ``smoke``).
     """

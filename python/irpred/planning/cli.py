@@ -260,7 +260,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--planner", choices=PLANNER_NAMES, default="irpred-risk", help="the AV's planner")
     p.add_argument("--compare", type=_planners, default=None, metavar="LIST",
                    help="comma-separated planners (or 'all') run on the same seeds; writes a table and a plot")
-    p.add_argument("--env", choices=ENV_NAMES, default="intersection-v0")
+    p.add_argument("--env", choices=ENV_NAMES, default="intersection-v0", help="the highway-env environment")
     p.add_argument("--episodes", type=int, default=10, help="number of seeds, from --seed on")
     p.add_argument("--seed", type=int, default=1000, help="first seed (seeds are the episode identities)")
     p.add_argument("--shard", type=_shard, default=None, metavar="I/N", help="run every N-th seed from the I-th")

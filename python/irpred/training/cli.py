@@ -45,7 +45,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e = subparsers.add_parser("evaluate", help="metrics of a checkpoint and of constant velocity on a split (a table)")
     e.add_argument("--checkpoint", required=True,
                    help="a .safetensors checkpoint, a run folder, or 'reference' (the shipped one)")
-    e.add_argument("--split", default="test", choices=("train", "val", "test"))
+    e.add_argument("--split", default="test", choices=("train", "val", "test"),
+                   help="split to evaluate (default: test)")
     e.add_argument("--config", default=None,
                    help="take the data section from this config instead of the checkpoint's")
     e.add_argument("--data", type=Path, default=None, metavar="DIR",
@@ -63,7 +64,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--checkpoint", required=True, help="a .safetensors checkpoint or a run folder")
     c.add_argument("--out", required=True, help="the calibrated checkpoint (.safetensors)")
     c.add_argument("--split", default="val", choices=("train", "val"), help="split to fit on (default val)")
-    c.add_argument("--min-points", type=int, default=300, help="points a cell needs for its own fit")
+    c.add_argument("--min-points", type=int, default=300, help="points a cell needs for its own fit (default 300)")
     c.add_argument("--no-progress", action="store_true")
     c.set_defaults(func=_calibrate)
 
