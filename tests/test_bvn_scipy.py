@@ -25,3 +25,31 @@ def test_rectangles_match_scipy_to_1e_7() -> None:
         assert 0.0 <= got <= 1.0
         worst = max(worst, abs(got - float(ref)))
     assert worst <= 1e-7, worst
+
+
+@pytest.mark.parametrize(
+    ("lower", "upper", "mean", "cov", "error", "words"),
+    [
+        ((0, 0), (1, 1), (0, 0), ((1.0, 2.0), (2.0, 1.0)), "CovarianceError", "cov: covariance must be symmetric"),
+        ((0, 0), (1, 1), (0, 0), ((-1.0, 0.0), (0.0, 1.0)), "CovarianceError", "negative variance"),
+        ((0, 0), (1, 1), (0, 0), ((1.0, 0.5), (0.3, 1.0)), "CovarianceError", "not symmetric"),
+        ((0, 0), (1, 1), (0, 0), ((1.0, float("nan")), (0.0, 1.0)), "NonFiniteError", "cov[0, 1]"),
+        ((0, 0), (1, 1), (float("inf"), 0), ((1.0, 0.0), (0.0, 1.0)), "NonFiniteError", "mean[0]"),
+        ((float("nan"), 0), (1, 1), (0, 0), ((1.0, 0.0), (0.0, 1.0)), "RangeError", "lower[0]: must not be NaN"),
+        ((0, 0), (1, float("nan")), (0, 0), ((1.0, 0.0), (0.0, 1.0)), "RangeError", "upper[1]: must not be NaN"),
+    ],
+)
+def test_bvn_rectangle_refuses_what_is_no_normal(lower: tuple, upper: tuple, mean: tuple, cov: tuple, error: str,
+                                                 words: str) -> None:
+    """Regression (session 33): bvn_rectangle checked only the covariance's shape: |rho| = 2 gave 0.34, a
+    negative variance 0.34, an asymmetric matrix 0.13 and a NaN bound 0.0, where score_candidates
+    refuses the same inputs."""
+    import irpred
+
+    with pytest.raises(getattr(irpred, error), match=words.replace("[", r"\[")):
+        bvn_rectangle(lower, upper, mean, cov)
+
+
+def test_bvn_rectangle_takes_infinite_bounds_and_a_zero_matrix() -> None:
+    assert bvn_rectangle((-np.inf, -np.inf), (0.0, np.inf), (0.0, 0.0), ((1.0, 0.3), (0.3, 2.0))) == pytest.approx(0.5)
+    assert bvn_rectangle((-1.0, -1.0), (1.0, 1.0), (0.0, 0.0), ((0.0, 0.0), (0.0, 0.0))) == 1.0

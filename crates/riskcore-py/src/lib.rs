@@ -422,10 +422,56 @@ fn feasible_yaw<'py>(
     Ok(array.into_pyarray(py))
 }
 
-/// The standardised-free bivariate normal rectangle integral (for tests and small uses).
+/// The standardised-free bivariate normal rectangle integral (for tests and small uses). The inputs are
+/// checked as `score` checks its own: bounds not NaN (infinite ones are allowed), mean and covariance
+/// finite, the covariance symmetric positive semi-definite (until session 33 none was checked: a
+/// matrix with |rho| = 2 or a negative variance gave a "probability", a NaN bound gave 0).
 #[pyfunction]
-fn bvn_rectangle(lower: [f64; 2], upper: [f64; 2], mean: [f64; 2], cov: [[f64; 2]; 2]) -> f64 {
-    riskcore::bvn::bvn_rectangle(lower, upper, mean, cov)
+fn bvn_rectangle(
+    py: Python<'_>,
+    lower: [f64; 2],
+    upper: [f64; 2],
+    mean: [f64; 2],
+    cov: [[f64; 2]; 2],
+) -> PyResult<f64> {
+    check_bvn_inputs(lower, upper, mean, cov).map_err(|e| to_py_err(py, &e))?;
+    Ok(riskcore::bvn::bvn_rectangle(lower, upper, mean, cov))
+}
+
+fn check_bvn_inputs(
+    lower: [f64; 2],
+    upper: [f64; 2],
+    mean: [f64; 2],
+    cov: [[f64; 2]; 2],
+) -> Result<(), RiskError> {
+    for (arg, bound) in [("lower", lower), ("upper", upper)] {
+        if let Some(i) = bound.iter().position(|v| v.is_nan()) {
+            return Err(RiskError::OutOfRange {
+                arg,
+                index: vec![i],
+                rule: "must not be NaN (infinite bounds are allowed)".to_string(),
+            });
+        }
+    }
+    if let Some(i) = mean.iter().position(|v| !v.is_finite()) {
+        return Err(RiskError::NonFinite {
+            arg: "mean",
+            index: vec![i],
+        });
+    }
+    for (i, row) in cov.iter().enumerate() {
+        if let Some(k) = row.iter().position(|v| !v.is_finite()) {
+            return Err(RiskError::NonFinite {
+                arg: "cov",
+                index: vec![i, k],
+            });
+        }
+    }
+    riskcore::input::check_covariance(cov).map_err(|detail| RiskError::NotPsd {
+        arg: "cov",
+        index: vec![],
+        detail,
+    })
 }
 
 /// Every default of `RiskConfig`, as a dict (the Python dataclass reads its defaults from here).

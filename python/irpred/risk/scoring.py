@@ -503,7 +503,10 @@ def instruction_sets() -> dict[str, Any]:
 def bvn_rectangle(
     lower: Sequence[float], upper: Sequence[float], mean: Sequence[float], cov: npt.ArrayLike
 ) -> float:
-    """The probability that a 2-D normal N(mean, cov) falls in the rectangle [lower, upper]."""
+    """The probability that a 2-D normal N(mean, cov) falls in the rectangle [lower, upper] (infinite
+    bounds allowed). Raises :class:`CovarianceError` unless ``cov`` is symmetric positive semi-definite
+    (the tolerances of :func:`score_candidates`), :class:`NonFiniteError` for a NaN or infinite mean or
+    covariance entry and :class:`RangeError` for a NaN bound."""
     c = np.asarray(cov, dtype=np.float64)
     if c.shape != (2, 2):
         raise ShapeError(f"cov: expected shape (2, 2), got {c.shape}")
