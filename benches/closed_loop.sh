@@ -32,11 +32,22 @@ for kv in $RISK; do risk_args+=(--risk "$kv"); done
 compile_args=()
 if [ "$COMPILE_PREDICTOR" = 1 ]; then compile_args=(--compile-predictor); fi
 files=()
+pids=()
 for ((i = 0; i < SHARDS; i++)); do
     f="$OUT/$ENV.shard$i.json"
     files+=("$f")
     nice -n 5 "$IRPRED" drive --compare "$PLANNERS" --env "$ENV" --episodes "$EPISODES" --seed "$SEED" \
         --lattice "$LATTICE" ${CONSISTENCY:+--consistency "$CONSISTENCY"} ${FOLLOWERS:+--followers "$FOLLOWERS"} ${KEEP_CLEAR:+--keep-clear "$KEEP_CLEAR"} ${START_ACCELS:+--start-accelerations="$START_ACCELS"} ${CV_HEDGE:+--cv-hedge "$CV_HEDGE"} ${RESTART_HEDGE:+--restart-hedge "$RESTART_HEDGE"} ${compile_args[@]+"${compile_args[@]}"} ${risk_args[@]+"${risk_args[@]}"} --shard "$i/$SHARDS" --json "$f" --quiet > "$OUT/$ENV.shard$i.log" 2>&1 &
+    pids+=($!)
 done
-wait
+# each shard's own status: a bare `wait` returns 0 even when a shard failed, and the merge then ran on
+# partial or missing shard files (the shortfall showed only in the episodes column)
+failed=0
+for ((i = 0; i < SHARDS; i++)); do
+    if ! wait "${pids[$i]}"; then
+        echo "shard $i/$SHARDS failed: see $OUT/$ENV.shard$i.log" >&2
+        failed=1
+    fi
+done
+if [ "$failed" = 1 ]; then exit 1; fi
 "$IRPRED" drive --merge "${files[@]}" --json "$OUT/$ENV.json" --out-dir "$OUT/$ENV"

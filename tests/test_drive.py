@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import warnings
 from pathlib import Path
@@ -942,3 +943,19 @@ def test_an_episode_shorter_than_one_step_is_refused(capsys: pytest.CaptureFixtu
     assert DriveConfig(max_duration_s=0.1).max_duration_s == 0.1
     assert main(["drive", "--planner", "idm", "--episodes", "1", "--max-duration", "0.04", "--quiet"]) == 2
     assert "max_duration_s: must be at least one step" in capsys.readouterr().err
+
+
+def test_closed_loop_script_fails_when_a_shard_fails(tmp_path: Path) -> None:
+    """Regression (session 33): benches/closed_loop.sh waited for its shards with a bare `wait`, which
+    returns 0 under `set -e` even when a shard failed, and merged whatever shard files existed."""
+    import shutil
+    import subprocess
+
+    if shutil.which("bash") is None:
+        pytest.skip("needs bash")
+    script = Path(__file__).resolve().parents[1] / "benches" / "closed_loop.sh"
+    env = {**os.environ, "IRPRED": shutil.which("false") or "/bin/false", "OUT": str(tmp_path), "EPISODES": "1"}
+    done = subprocess.run(["bash", str(script)], env=env, capture_output=True, text=True, timeout=60)
+    assert done.returncode != 0
+    assert "shard 0/2 failed" in done.stderr and "shard 1/2 failed" in done.stderr
+    assert not (tmp_path / "intersection-v0.json").exists()
