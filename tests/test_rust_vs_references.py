@@ -115,6 +115,15 @@ def test_derived_speed_of_a_track_still_throughout(step_m: float, threshold: flo
     _assert_matches_numpy(scene, f"still throughout, {step_m} m per step", config)
 
 
+def test_one_step_scene_with_derived_kinematics_matches_numpy() -> None:
+    """Regression (session 33): the NumPy reference raised NumPy's bare 'Shape of array too small to
+    calculate a numerical gradient' for T = 1 with derived kinematics, where the core takes g = 0."""
+    for ego in (np.array([[[0.0, 0.0, 0.0, 5.0]]]), np.array([[[0.0, 0.0, 0.0]]])):
+        scene = dict(ego_states=ego, agent_means=np.array([[[[3.0, 0.0]]]]),
+                     agent_covs=np.eye(2)[None, None, None] * 0.5, agent_sizes=[[4.0, 1.8]], agent_types=["car"])
+        _assert_matches_numpy(scene, f"T = 1, ego {ego.shape}")
+
+
 @pytest.mark.parametrize(
     "config",
     [{"harm_model": name} for name in ("lr4a", "lr1s", "lr12s", "lr12a", "ref_speed_ignore_angle",

@@ -68,11 +68,18 @@ class Scene:
     masses: FloatArray | None = None  # (N,) overrides; None: the type rule
 
 
+def _gradient(positions: FloatArray) -> FloatArray:
+    """``np.gradient`` along axis -2 (steps), 0 for a single step as in the core (NumPy needs two)."""
+    if positions.shape[-2] < 2:
+        return np.zeros_like(positions, dtype=np.float64)
+    return np.gradient(positions, axis=-2)
+
+
 def derive_heading_speed(positions: FloatArray, dt: float, threshold: float) -> tuple[FloatArray, FloatArray]:
     """Heading and speed along axis -2 of (..., T, 2) positions: np.gradient displacements; a step with
     |dx| and |dy| below ``threshold`` is stationary (heading of the nearest earlier moving step, the
     first moving step's before it, 0 if never moving); speed |d| / dt (crates/riskcore/src/kinematics.rs)."""
-    d = np.gradient(positions, axis=-2)
+    d = _gradient(positions)
     dx, dy = d[..., 0], d[..., 1]
     moving = (np.abs(dx) >= threshold) | (np.abs(dy) >= threshold)
     raw = np.arctan2(dy, dx)
@@ -123,7 +130,7 @@ def normalise(
     if means.shape != (n, m, t, 2) or covs.shape != (n, m, t, 2, 2) or t != ego.shape[1]:
         raise ValueError(f"agent_means/agent_covs: shapes {means.shape}/{covs.shape} do not match T={ego.shape[1]}")
     if ego.shape[-1] == 3:
-        d = np.gradient(ego[..., :2], axis=-2)
+        d = _gradient(ego[..., :2])
         ego = np.concatenate([ego, (np.hypot(d[..., 0], d[..., 1]) / dt)[..., None]], axis=-1)
     if agent_yaws is None or agent_speeds is None:
         yaw_d, speed_d = derive_heading_speed(means, dt, stationary_threshold_m)
