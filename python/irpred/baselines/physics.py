@@ -11,9 +11,12 @@ Each agent is extrapolated from its own history, in its own current frame (x alo
 
 Covariances grow from each agent's own history residuals: the model's one-step velocity predictions
 over the history give residual accelerations a_k (per axis, along / across the heading); their mean
-square, floored at ``_MIN_ACCEL_SIGMA`` squared, is the spectral density q of a white-noise
-acceleration, whose position variance grows as q t^3 / 3 (the continuous Wiener-process
-acceleration model) on top of ``model.min_sigma`` squared. So an agent that changed speed or
+square E[a^2] [m^2/s^4], floored at ``_MIN_ACCEL_SIGMA`` squared, stands in for the spectral density q
+of a white-noise acceleration over a correlation time of 1 s (q = E[a^2] x 1 s), and the position
+variance grows as q t^3 / 3 (the continuous Wiener-process acceleration model) on top of
+``model.min_sigma`` squared. (The discrete relation q = E[a^2] dt would give a tenth of that variance
+at the 0.1 s history step: with the residuals' heavy tails it covered 72-85 % of the truth within
+2 sigma against 89-95 % as it is, session 33, so the 1 s scale stays.) So an agent that changed speed or
 direction in its history gets a wider future, one that cruised a narrow one. No parameters: nothing
 is trained (``trainable = False``); ``irpred report`` evaluates them directly.
 """
