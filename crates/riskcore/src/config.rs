@@ -99,7 +99,10 @@ pub struct RiskConfig {
     /// Variance (m^2) of the isotropic covariance that replaces an exactly-zero covariance (0.1).
     pub zero_cov_fallback: f64,
     /// A (c, j, m, t) whose probability is provably below this is skipped (1e-10, the spec's
-    /// certified-gating bound).
+    /// certified-gating bound). A skipped P counts as 0, so the contract that every P is within
+    /// 1e-9 of the exact integral holds for gates up to 1e-9; a larger gate trades an error of up to
+    /// the gate for speed, and a P right at the gate may fall on either side of it (its steps then
+    /// count or not in `max_harm` and `max_risk_step`).
     pub gate_probability: f64,
     /// `etp` mode: centre gate in metres (5.0).
     pub etp_gate_m: f64,

@@ -106,6 +106,8 @@ class RiskConfig:
     probability_mode: Literal["paper", "etp"] = _DEFAULTS["probability_mode"]
     combine: Literal["mean", "sum"] = _DEFAULTS["combine"]
     zero_cov_fallback: float = _DEFAULTS["zero_cov_fallback"]
+    # skipped where provably below (counted as 0): every P within 1e-9 of the exact integral holds for
+    # gates up to 1e-9 (the default 1e-10); a larger gate errs by up to the gate
     gate_probability: float = _DEFAULTS["gate_probability"]
     etp_gate_m: float = _DEFAULTS["etp_gate_m"]
     etp_length_margin_m: float = _DEFAULTS["etp_length_margin_m"]
