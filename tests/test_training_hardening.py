@@ -291,3 +291,16 @@ def test_evaluate_json_onto_a_checkpoint_or_a_folder_is_refused_before_evaluatin
         err = capsys.readouterr().err
         assert f"--json {out}: " in err and message in err, err
     assert ((ref / "model.safetensors").read_bytes(), (ref / "model.json").read_bytes()) == before
+
+
+def test_evaluate_table_prints_counts_as_integers() -> None:
+    """Regression (session 33): the evaluate table printed confusion-matrix cells as rates ('8.0000');
+    counts are integers, and a cell only one model has is '-' for the other."""
+    from irpred.training.cli import format_metrics_table
+
+    result = {"irpred": {"ade_1s": 0.5, "lat_cm_left_left": 8.0, "num_agents": 12},
+              "constant_velocity": {"ade_1s": 0.75, "num_agents": 12}, "samples": {"count": 3}}
+    rows = {line.split()[0]: line.split()[1:] for line in format_metrics_table(result, "test").splitlines()[3:]}
+    assert rows["lat_cm_left_left"] == ["8", "-"]
+    assert rows["num_agents"] == ["12", "12"]
+    assert rows["ade_1s"] == ["0.5000", "0.7500"]

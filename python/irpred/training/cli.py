@@ -122,6 +122,10 @@ def _number(value: float) -> str:
     return "-" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.4f}"
 
 
+def _count(value: float | None) -> str:
+    return "-" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{int(value):d}"
+
+
 def format_metrics_table(result: dict[str, dict[str, float]], split: str) -> str:
     """The metrics of ``evaluate_checkpoint`` as an aligned text table: one row per metric."""
     ours, base = result["irpred"], result["constant_velocity"]
@@ -131,8 +135,8 @@ def format_metrics_table(result: dict[str, dict[str, float]], split: str) -> str
     lines = [f"{split} split, {count} samples (lower is better, except cal_* (ideal 0.393 / 0.865) and *_acc)",
              f"{'metric':<{width}}  {'IR-Pred':>10}  {'const. vel.':>11}", "-" * (width + 25)]
     for name in names:
-        if name == "num_agents":
-            lines.append(f"{name:<{width}}  {int(ours.get(name, 0)):>10d}  {int(base.get(name, 0)):>11d}")
+        if name == "num_agents" or "_cm_" in name:  # counts (agents, confusion-matrix cells), not rates
+            lines.append(f"{name:<{width}}  {_count(ours.get(name)):>10}  {_count(base.get(name)):>11}")
         else:
             lines.append(f"{name:<{width}}  {_number(ours.get(name, float('nan'))):>10}  "
                          f"{_number(base.get(name, float('nan'))):>11}")
