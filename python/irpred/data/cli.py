@@ -72,7 +72,8 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         for line in problems:
             print(line, file=sys.stderr)
         print(f"{args.dir}: {len(problems)} problem(s) in {shards} shards; rerun the command that built it "
-              "(it rebuilds exactly the damaged shards)", file=sys.stderr)
+              "(it rebuilds exactly the damaged shards; where index.json itself was edited, that command "
+              "refuses the folder: build into a new one)", file=sys.stderr)
         return 1
     print(f"{args.dir}: all {shards} shards match their SHA-256 digests")
     return 0
