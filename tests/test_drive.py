@@ -959,3 +959,13 @@ def test_closed_loop_script_fails_when_a_shard_fails(tmp_path: Path) -> None:
     assert done.returncode != 0
     assert "shard 0/2 failed" in done.stderr and "shard 1/2 failed" in done.stderr
     assert not (tmp_path / "intersection-v0.json").exists()
+
+
+def test_markdown_table_shows_the_arrival_rate_to_three_places() -> None:
+    """Regression (session 33): the table rounded the arrival rate to two places, so 254 arrivals in 300
+    episodes (0.847, an 85 % target missed) read 0.85."""
+    eps = [{"planner": "p", "env": "intersection-v0", "seed": i, "crashed": False, "arrived": i < 254,
+            "crash_harm": 0.0, "duration_s": 10.0, "mean_speed": 7.0, "max_abs_jerk": 1.0, "min_ttc": None,
+            "cycle_ms": [], "partner": None, "traffic_crashes": 0} for i in range(300)]
+    row = markdown_table(summarize(eps)).splitlines()[2]
+    assert "| 0.847 |" in row

@@ -522,9 +522,10 @@ def markdown_table(summary: dict[str, dict[str, Any]]) -> str:
         lat = "—" if s["cycle_ms_median"] is None or s["planner"] in ("idm", "yield") else \
             f"{s['cycle_ms_median']:.0f} / {s['cycle_ms_p99']:.0f}"
         ttc = "—" if s["min_ttc_median"] is None else f"{s['min_ttc_median']:.2f}"
+        # rates to three places, as the crash rate: 254 of 300 arrivals showed as 0.85, an 85 % target met
         lines.append(
             f"| {s['planner']} | {s['env']} | {s['episodes']} | {s['crash_rate']:.3f} ({lo:.2f}-{hi:.2f}) | "
-            f"{s['crash_harm']:.4f} ({hlo:.4f}-{hhi:.4f}) | {s['arrival_rate']:.2f} | {s['mean_speed']:.2f} | "
+            f"{s['crash_harm']:.4f} ({hlo:.4f}-{hhi:.4f}) | {s['arrival_rate']:.3f} | {s['mean_speed']:.2f} | "
             f"{s['mean_duration_s']:.1f} | {s['max_abs_jerk_median']:.1f} | {ttc} | {lat} |")
     return "\n".join(lines) + "\n"
 
