@@ -969,3 +969,25 @@ def test_markdown_table_shows_the_arrival_rate_to_three_places() -> None:
             "cycle_ms": [], "partner": None, "traffic_crashes": 0} for i in range(300)]
     row = markdown_table(summarize(eps)).splitlines()[2]
     assert "| 0.847 |" in row
+
+
+def test_asymmetric_steering_range_bounds_the_tracker_on_both_sides() -> None:
+    # Regression (session 34): the tracker clamps steering symmetrically and took the range's upper
+    # limit, so with (-0.3, 0.6) it steered right up to 0.6 rad and highway-env clipped the action to
+    # 0.3 rad without a word; a tracker passed in was not checked against the env's ranges at all.
+    from irpred.planning.highway import HighwayPlannerPolicy
+    from irpred.planning.tracking import TrackerConfig, TrajectoryTracker
+
+    cfg = DriveConfig(steering_range=(-0.3, 0.6))
+    policy = build_policy("cv-risk", cfg)
+    assert policy.tracker.config.max_steering == pytest.approx(0.3)
+    assert build_policy("cv-risk").tracker.config.max_steering == pytest.approx(math.pi / 4)
+    planner = policy.planner
+    for tracker, says in ((TrajectoryTracker(TrackerConfig(max_steering=0.5)), "max_steering"),
+                          (TrajectoryTracker(TrackerConfig(max_steering=0.3, accel_range=(-9.0, 4.0))),
+                           "accel_range"),
+                          (TrajectoryTracker(TrackerConfig(max_steering=0.3, dt=0.05)), "dt")):
+        with pytest.raises(PlanningError, match=f"^tracker: its {says}"):
+            HighwayPlannerPolicy(planner, cfg, tracker=tracker)
+    ok = TrajectoryTracker(TrackerConfig(max_steering=0.25, accel_range=(-6.0, 3.0)))
+    assert HighwayPlannerPolicy(planner, cfg, tracker=ok).tracker is ok

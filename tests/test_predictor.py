@@ -340,3 +340,17 @@ def test_feasible_yaw_kernel_names_bad_arguments() -> None:
         _riskcore.feasible_yaw(good, np.zeros((2, 10))[:, ::2])
     with pytest.raises(TypeError):
         _riskcore.feasible_yaw(good.astype(np.float32), good)
+
+
+def test_float64_batch_is_refused_naming_the_key(checkpoint: Path) -> None:
+    # Regression (session 34): a collated batch with float64 histories failed inside torch's LSTM
+    # ("mat1 and mat2 must have the same dtype"), naming no key; float32 is what collate_scenes gives.
+    pred = Predictor.from_checkpoint(checkpoint)
+    data = SyntheticScenes(2, seed=5, num_agents=4, num_polylines=3, polyline_points=6)
+    batch = collate_scenes([data[0], data[1]])
+    assert len(pred.predict(dict(batch))) == 2  # origin float64 is the frame, not a network input
+    for key in ("history", "map_polylines"):
+        bad = dict(batch)
+        bad[key] = bad[key].double()
+        with pytest.raises(TypeError, match=rf"batch\['{key}'\] is torch.float64; the network takes torch.float32"):
+            pred.predict(bad)

@@ -160,6 +160,15 @@ class Predictor:
     @torch.inference_mode()
     def predict_batch(self, batch: dict[str, torch.Tensor]) -> Prediction:
         """Raw outputs for a collated batch (AV frame of each scene)."""
+        # The network's floats are float32 (as collate_scenes'); a float64 tensor would fail deep inside
+        # the LSTM with torch's dtype message, which names no key. ``origin`` is read in float64 by
+        # predict() and is not a network input.
+        wanted = next(self.model.parameters()).dtype
+        for key, value in batch.items():
+            if key != "origin" and isinstance(value, torch.Tensor) and value.is_floating_point() \
+                    and value.dtype != wanted:
+                raise TypeError(f"predict: batch[{key!r}] is {value.dtype}; the network takes {wanted} "
+                                f"(as collate_scenes returns): convert it with .to({wanted})")
         out: Prediction = self._forward({k: v.to(self.device) for k, v in batch.items()})
         return out
 

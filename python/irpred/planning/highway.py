@@ -478,7 +478,9 @@ class HighwayPlannerPolicy:
     ``policy(env)`` (or ``policy.act(env)``) observes the road, builds the scene, plans, and returns the
     normalised ``ContinuousAction`` [acceleration, steering] in [-1, 1]. A new episode (another ego
     vehicle) resets it. The env must come from :func:`make_drive_env` (``continuous=True``) or have a
-    ContinuousAction configured with the ranges in ``drive_config``.
+    ContinuousAction configured with the ranges in ``drive_config``. The default tracker steers within
+    the smaller side of ``drive_config.steering_range`` (it clamps symmetrically); a ``tracker`` passed
+    in must have the config's dt and stay within both of its ranges.
     """
 
     continuous = True
@@ -488,9 +490,28 @@ class HighwayPlannerPolicy:
                  on_plan: Callable[[Plan, Scene], None] | None = None) -> None:
         self.planner = planner
         self.drive_config = drive_config or DriveConfig()
-        self.tracker = tracker or TrajectoryTracker(TrackerConfig(dt=self.drive_config.dt,
-                                                                  accel_range=self.drive_config.acceleration_range,
-                                                                  max_steering=self.drive_config.steering_range[1]))
+        cfg = self.drive_config
+        # The tracker clamps steering symmetrically; the env clips an action outside [-1, 1] without a
+        # word, so a tracker reaching beyond the env's range on either side would steer less than it
+        # thinks (an asymmetric range took its upper limit on both sides before session 34).
+        steer_limit = min(-cfg.steering_range[0], cfg.steering_range[1])
+        if tracker is None:
+            tracker = TrajectoryTracker(TrackerConfig(dt=cfg.dt, accel_range=cfg.acceleration_range,
+                                                      max_steering=steer_limit))
+        else:
+            tc = tracker.config
+            if tc.max_steering > steer_limit + 1e-12:
+                raise PlanningError(f"tracker: its max_steering {tc.max_steering:g} rad exceeds the drive "
+                                    f"config's steering range {cfg.steering_range} on one side (the env "
+                                    f"would clip the action silently)")
+            if tc.accel_range[0] < cfg.acceleration_range[0] - 1e-12 \
+                    or tc.accel_range[1] > cfg.acceleration_range[1] + 1e-12:
+                raise PlanningError(f"tracker: its accel_range {tc.accel_range} reaches beyond the drive "
+                                    f"config's acceleration_range {cfg.acceleration_range} (the env would "
+                                    f"clip the action silently)")
+            if abs(tc.dt - cfg.dt) > 1e-12:
+                raise PlanningError(f"tracker: its dt {tc.dt:g} s differs from the drive config's {cfg.dt:g} s")
+        self.tracker = tracker
         self.on_plan = on_plan
         self._ego: Any = None
         self._builder: LiveSceneBuilder | None = None
