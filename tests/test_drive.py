@@ -190,6 +190,45 @@ def test_conflict_zones_are_the_junction_where_other_lanes_cross_the_route() -> 
         assert conflict_zones(other) == []
 
 
+def test_roundabout_route_is_smooth_and_on_the_lanes_highway_env_takes() -> None:
+    # Regression (session 34): route steps without a lane number took lane 0 (the ring's inner lane,
+    # 7.7 m from the entry's end; highway-env's own vehicles on that route take the outer lane) and the
+    # lanes were joined by a straight chord: two heading kinks of 20-40 degrees, a curvature spike of
+    # 0.3 1/m (six times the ring's) where the route enters and leaves the ring.
+    from irpred.planning.highway import ROUTE_GAP_M, _route_lanes
+    from irpred.planning.lattice import ReferencePath
+
+    env = make_drive_env(DriveConfig(env_id="roundabout-v0"))
+    env.reset(seed=1000)
+    lanes = _route_lanes(env)
+    assert [i for _, _, i in lanes] == [0, 0, 1, 1, 1, 0]  # the one-lane entry, the ring's outer lane, the exit
+    ring = env.road.network.get_lane(lanes[2])
+    points = route_polyline(env)
+    assert np.hypot(*np.diff(points, axis=0).T).max() < 0.6  # no jump (was 5.6 m onto the outer lane)
+    ref = ReferencePath(points)
+    assert np.abs(ref.curvature).max() < 1.2 / ring.radius  # was 0.3 1/m; the outer ring's is 1 / 24 m
+    # it starts and ends where the lanes do, and follows the ring in between
+    net = env.road.network
+    last = net.get_lane(lanes[-1])
+    start, end = net.get_lane(lanes[0]).position(0, 0), last.position(last.length, 0)
+    assert np.allclose(points[0], [start[0], -start[1]]) and np.allclose(points[-1], [end[0], -end[1]])
+    radius = np.hypot(*points.T)
+    assert (radius > ring.radius - 0.5).all()  # never inside the outer lane's centreline
+    # routes whose lanes meet (intersection-v0, merge-v0) are the lanes' centrelines end to end
+    for name, seed in (("intersection-v0", 15), ("merge-v0", 1000)):
+        other = make_drive_env(DriveConfig(env_id=name))
+        other.reset(seed=seed)
+        parts = [_centreline_of(other, index) for index in _route_lanes(other)]
+        assert all(np.hypot(*(b[0] - a[-1])) <= ROUTE_GAP_M for a, b in zip(parts, parts[1:], strict=False))
+        assert np.array_equal(route_polyline(other), np.concatenate([parts[0], *(p[1:] for p in parts[1:])]))
+
+
+def _centreline_of(env: object, index: tuple[str, str, int]) -> np.ndarray:
+    from irpred.planning.highway import _centreline
+
+    return _centreline(env.road.network.get_lane(index), 0.5)  # type: ignore[attr-defined]
+
+
 def test_risk_overrides_reach_the_planners_and_the_results(tmp_path: Path) -> None:
     out = tmp_path / "r.json"
     assert main(["drive", "--compare", "idm,cv-risk", "--risk", "w_jerk=0.0005", "--risk", "combine=sum",

@@ -171,7 +171,31 @@ def _route_lanes(env: Any) -> list[tuple[str, str, int]]:
             if nxt == route[-1] or nxt[:2] == route[-1][:2] or nxt in route:
                 break
             route.append(nxt)
-    return [(a, b, i if i is not None else 0) for a, b, i in route]
+    return _resolve_lane_numbers(network, route)
+
+
+def _resolve_lane_numbers(network: Any, route: list[Any]) -> list[tuple[str, str, int]]:
+    """Give every route step without a lane number the one highway-env's own vehicle takes there
+    (``RoadNetwork.next_lane_given_next_road``): the previous step's number where both roads have as
+    many lanes, else the lane closest to the end of the previous step's lane. (Before session 34 such a
+    step took lane 0: on roundabout-v0 the ring's inner lane, 6 m inside the one-lane entry's end,
+    while highway-env's vehicles on that route enter the outer lane.)"""
+    out: list[tuple[str, str, int]] = []
+    for a, b, i in route:
+        if i is None:
+            if not out:
+                i = 0
+            else:
+                pa, pb, pi = out[-1]
+                lanes = network.graph[a][b]
+                if len(network.graph[pa][pb]) == len(lanes):
+                    i = pi
+                else:
+                    prev = network.get_lane((pa, pb, pi))
+                    end = prev.position(prev.length, 0.0)
+                    i = min(range(len(lanes)), key=lambda k: network.get_lane((a, b, k)).distance(end))
+        out.append((a, b, int(i)))
+    return out
 
 
 def _centreline(lane: Any, spacing: float) -> np.ndarray:
@@ -182,14 +206,82 @@ def _centreline(lane: Any, spacing: float) -> np.ndarray:
     return pts
 
 
+#: [m] consecutive route lanes whose end and start lie further apart than this are joined by a smooth
+#: connector (:func:`_lane_connector`), closer ones end to end. highway-env's roundabout-v0 leaves a
+#: 7.7 m gap with a 47 degree turn where its entry and exit lanes meet the ring; intersection-v0's and
+#: merge-v0's lanes meet exactly (0 m), so their routes do not depend on this value.
+ROUTE_GAP_M = 0.05
+
+
+def _hermite(p0: np.ndarray, m0: np.ndarray, p1: np.ndarray, m1: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Points of the cubic Hermite curve at parameters ``u`` (..., U): (..., U, 2)."""
+    u = u[..., None]
+    return np.asarray((2 * u**3 - 3 * u**2 + 1) * p0[..., None, :] + (u**3 - 2 * u**2 + u) * m0[..., None, :]
+                      + (-2 * u**3 + 3 * u**2) * p1[..., None, :] + (u**3 - u**2) * m1[..., None, :])
+
+
+def _lane_connector(before: np.ndarray, after: np.ndarray, spacing: float) -> tuple[int, np.ndarray, int]:
+    """Join polyline ``before`` (a lane's centreline) to ``after`` (the next lane's) across a gap.
+
+    A cubic Hermite curve leaves ``before`` at one of its points along its direction there and joins
+    ``after`` at one of its points along its direction there (tangents scaled by the chord). The two
+    points are searched within twice the gap of the ends, for the smallest peak curvature (then the
+    shortest cut): joined at the very ends, the roundabout's entry (7.7 m apart, 43 degrees of turn,
+    the ring's start point beside rather than ahead of the entry's end) needed an S-bend. Returns
+    (how many of ``before``'s points to keep, the connector's interior points, the index of the first
+    point of ``after`` to keep)."""
+    gap = float(np.hypot(*(after[0] - before[-1])))
+    reach = 2.0 * gap
+
+    def arc(p: np.ndarray) -> np.ndarray:
+        return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(p, axis=0).T))])
+
+    back = np.flatnonzero(arc(before[::-1]) <= reach)  # candidates counted from the end of before
+    back = back[back <= len(before) - 2]
+    ahead = np.flatnonzero(arc(after) <= reach)
+    ahead = ahead[ahead <= len(after) - 2]
+    grid_b, grid_a = np.meshgrid(len(before) - 1 - back, ahead, indexing="ij")
+    ib, ia = grid_b.ravel(), grid_a.ravel()
+    p0, p1 = before[ib], after[ia]
+    t0 = before[ib] - before[ib - 1]
+    t1 = after[ia + 1] - after[ia]
+    t0 = t0 / np.hypot(*t0.T)[:, None]
+    t1 = t1 / np.hypot(*t1.T)[:, None]
+    chord = np.hypot(*(p1 - p0).T)[:, None]
+    m0, m1 = chord * t0, chord * t1
+    u = np.linspace(0.0, 1.0, 33)
+    # analytic derivatives of the Hermite basis: curvature |x'y'' - y'x''| / |v|^3
+    d1 = ((6 * u**2 - 6 * u)[None, :, None] * p0[:, None] + (3 * u**2 - 4 * u + 1)[None, :, None] * m0[:, None]
+          + (-6 * u**2 + 6 * u)[None, :, None] * p1[:, None] + (3 * u**2 - 2 * u)[None, :, None] * m1[:, None])
+    d2 = ((12 * u - 6)[None, :, None] * p0[:, None] + (6 * u - 4)[None, :, None] * m0[:, None]
+          + (-12 * u + 6)[None, :, None] * p1[:, None] + (6 * u - 2)[None, :, None] * m1[:, None])
+    speed = np.hypot(d1[..., 0], d1[..., 1])
+    kappa = np.abs(d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]) / np.maximum(speed, 1e-9) ** 3
+    peak = kappa.max(axis=1)
+    cut = (len(before) - 1 - ib) + ia  # points of the lanes left out: a shorter detour first among ties
+    best = int(np.lexsort((cut, np.round(peak, 6)))[0])
+    dense = _hermite(p0[best], m0[best], p1[best], m1[best], np.linspace(0.0, 1.0, 65))
+    n = max(2, int(np.ceil(np.hypot(*np.diff(dense, axis=0).T).sum() / spacing)))
+    inner = _hermite(p0[best], m0[best], p1[best], m1[best], np.linspace(0.0, 1.0, n + 1)[1:-1])
+    return int(ib[best]) + 1, inner, int(ia[best])
+
+
 def route_polyline(env: Any, spacing: float = 0.5) -> np.ndarray:
     """The ego's reference route (K, 2) in the right-handed world frame: the centrelines of the lanes
-    of its route (the env's planned route, else the lanes ahead of its current lane)."""
+    of its route (the env's planned route, else the lanes ahead of its current lane), with a smooth
+    connector across a gap between consecutive lanes (:data:`ROUTE_GAP_M`)."""
     network = env.road.network
     points: list[np.ndarray] = []
     for index in _route_lanes(env):
         pts = _centreline(network.get_lane(index), spacing)
-        points.append(pts if not points else pts[1:])
+        if not points:
+            points.append(pts)
+        elif np.hypot(*(pts[0] - points[-1][-1])) > ROUTE_GAP_M:
+            keep, inner, start = _lane_connector(points[-1], pts, spacing)
+            points[-1] = points[-1][:keep]
+            points.extend((inner, pts[start:]))
+        else:
+            points.append(pts[1:])
     return np.concatenate(points)
 
 
