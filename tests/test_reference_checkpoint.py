@@ -78,12 +78,12 @@ def _generate(out: Path, seed: int, scale: float) -> None:
     assert res.returncode == 0, res.stderr[-2000:]
 
 
-# Measured (README, test splits / held-out seed): ADE@5s 31.1 / 32.7 % below constant velocity on
-# intersection-v0, 30.1 / 36.0 % on roundabout-v0, 53.5 / 49.4 % on merge-v0 (target 35 %: met on
+# Measured (README, test splits / held-out seed, session 34): ADE@5s 31.2 / 32.7 % below constant velocity
+# on intersection-v0, 30.1 / 37.8 % on roundabout-v0, 53.5 / 54.8 % on merge-v0 (target 35 %: met on
 # merge-v0, and on roundabout-v0's held-out seed); the bounds below are the target where it is met and
 # a regression bound a little under the measured figure where it is missed.
 GAIN_BOUND = {"intersection-v0": 0.28, "roundabout-v0": 0.27, "merge-v0": 0.35}
-HELDOUT_GAIN_BOUND = {"intersection-v0": 0.30, "roundabout-v0": 0.33, "merge-v0": 0.35}
+HELDOUT_GAIN_BOUND = {"intersection-v0": 0.30, "roundabout-v0": 0.35, "merge-v0": 0.35}
 AV_RATIO_BOUND = 4.2  # target 2 (missed: 3.9 / 2.3 / 4.0)
 COVERAGE_1SIGMA = (0.30, 0.65)  # target 0.34-0.44 (missed: 0.38-0.56 over envs and horizons)
 COVERAGE_2SIGMA = (0.65, 0.90)  # target 0.81-0.91 (missed: 0.75-0.87)
