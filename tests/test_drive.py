@@ -223,6 +223,28 @@ def test_roundabout_route_is_smooth_and_on_the_lanes_highway_env_takes() -> None
         assert np.array_equal(route_polyline(other), np.concatenate([parts[0], *(p[1:] for p in parts[1:])]))
 
 
+def test_lane_connector_edge_cases() -> None:
+    # Regression (session 34 review): a one-point piece before a gap (a lane no longer than the
+    # spacing) was an IndexError, repeated points a NaN tangent, and the search grid grew with the
+    # square of the gap.
+    from irpred.planning.highway import _lane_connector
+    from irpred.planning.lattice import ReferencePath
+
+    env = make_drive_env(DriveConfig(env_id="roundabout-v0"))
+    env.reset(seed=1000)
+    coarse = route_polyline(env, spacing=20.0)  # lanes of 2 points each
+    assert np.isfinite(coarse).all() and len(coarse) >= 8
+    ReferencePath(coarse)
+    still = np.zeros((3, 2))  # no direction anywhere: the plain chord
+    keep, inner, start = _lane_connector(still, np.array([[5.0, 0.0], [6.0, 0.0]]), 0.5)
+    assert (keep, inner.shape, start) == (3, (0, 2), 0)
+    before = np.stack([np.linspace(-400.0, 0.0, 801), np.zeros(801)], axis=1)
+    after = np.stack([np.full(801, 300.0), np.linspace(0.0, 400.0, 801)], axis=1)
+    keep, inner, start = _lane_connector(before, after, 0.5)  # a 300 m gap: at most 64 x 64 candidates
+    joined = np.concatenate([before[:keep], inner, after[start:]])
+    assert np.isfinite(joined).all() and np.hypot(*np.diff(joined, axis=0).T).max() < 0.6
+
+
 def _centreline_of(env: object, index: tuple[str, str, int]) -> np.ndarray:
     from irpred.planning.highway import _centreline
 

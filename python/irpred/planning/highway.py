@@ -175,26 +175,24 @@ def _route_lanes(env: Any) -> list[tuple[str, str, int]]:
 
 
 def _resolve_lane_numbers(network: Any, route: list[Any]) -> list[tuple[str, str, int]]:
-    """Give every route step without a lane number the one highway-env's own vehicle takes there
-    (``RoadNetwork.next_lane_given_next_road``): the previous step's number where both roads have as
-    many lanes, else the lane closest to the end of the previous step's lane. (Before session 34 such a
-    step took lane 0: on roundabout-v0 the ring's inner lane, 6 m inside the one-lane entry's end,
-    while highway-env's vehicles on that route enter the outer lane.)"""
+    """The lane of every route step as highway-env's own vehicle takes it
+    (``RoadNetwork.next_lane_given_next_road``): where the step's road has as many lanes as the
+    previous one, the number the route names, else the previous step's; where the counts differ, the
+    lane closest to the end of the previous step's lane, whatever the route names. (Before session 34 a
+    step without a number took lane 0: on roundabout-v0 the ring's inner lane, 7.7 m from the one-lane
+    entry's end, while highway-env's vehicles on that route enter the outer lane, 5.6 m from it.)"""
     out: list[tuple[str, str, int]] = []
     for a, b, i in route:
-        if i is None:
-            if not out:
-                i = 0
+        if out:
+            pa, pb, pi = out[-1]
+            lanes = network.graph[a][b]
+            if len(network.graph[pa][pb]) == len(lanes):
+                i = pi if i is None else i
             else:
-                pa, pb, pi = out[-1]
-                lanes = network.graph[a][b]
-                if len(network.graph[pa][pb]) == len(lanes):
-                    i = pi
-                else:
-                    prev = network.get_lane((pa, pb, pi))
-                    end = prev.position(prev.length, 0.0)
-                    i = min(range(len(lanes)), key=lambda k: network.get_lane((a, b, k)).distance(end))
-        out.append((a, b, int(i)))
+                prev = network.get_lane((pa, pb, pi))
+                end = prev.position(prev.length, 0.0)
+                i = min(range(len(lanes)), key=lambda k: network.get_lane((a, b, k)).distance(end))
+        out.append((a, b, 0 if i is None else int(i)))
     return out
 
 
@@ -208,8 +206,9 @@ def _centreline(lane: Any, spacing: float) -> np.ndarray:
 
 #: [m] consecutive route lanes whose end and start lie further apart than this are joined by a smooth
 #: connector (:func:`_lane_connector`), closer ones end to end. highway-env's roundabout-v0 leaves a
-#: 7.7 m gap with a 47 degree turn where its entry and exit lanes meet the ring; intersection-v0's and
-#: merge-v0's lanes meet exactly (0 m), so their routes do not depend on this value.
+#: gap (5.6 m to the ring's outer lane, 7.7 m to the inner one) and a 47 degree turn where its entry and
+#: exit lanes meet the ring; intersection-v0's and merge-v0's lanes meet exactly (0 m), so their routes
+#: do not depend on this value.
 ROUTE_GAP_M = 0.05
 
 
@@ -220,33 +219,47 @@ def _hermite(p0: np.ndarray, m0: np.ndarray, p1: np.ndarray, m1: np.ndarray, u: 
                       + (-2 * u**3 + 3 * u**2) * p1[..., None, :] + (u**3 - u**2) * m1[..., None, :])
 
 
+#: the most join points tried on each side of a gap (the roundabout's gaps have about 20)
+_CONNECTOR_CANDIDATES = 64
+
+
 def _lane_connector(before: np.ndarray, after: np.ndarray, spacing: float) -> tuple[int, np.ndarray, int]:
-    """Join polyline ``before`` (a lane's centreline) to ``after`` (the next lane's) across a gap.
+    """Join polyline ``before`` (the route so far, >= 2 points) to ``after`` (the next lane's
+    centreline) across a gap.
 
     A cubic Hermite curve leaves ``before`` at one of its points along its direction there and joins
     ``after`` at one of its points along its direction there (tangents scaled by the chord). The two
-    points are searched within twice the gap of the ends, for the smallest peak curvature (then the
-    shortest cut): joined at the very ends, the roundabout's entry (7.7 m apart, 43 degrees of turn,
-    the ring's start point beside rather than ahead of the entry's end) needed an S-bend. Returns
-    (how many of ``before``'s points to keep, the connector's interior points, the index of the first
-    point of ``after`` to keep)."""
+    points are searched within twice the gap of the ends (at most :data:`_CONNECTOR_CANDIDATES` on each
+    side), for the smallest peak curvature, then the shortest cut: joined at the very ends, the
+    roundabout's entry (5.6 m apart, 47 degrees of turn, the ring's start point beside rather than
+    ahead of the entry's end) needed an S-bend. Returns (how many of ``before``'s points to keep, the
+    connector's interior points, the index of the first point of ``after`` to keep); where no point
+    has a direction (repeated points), the plain chord: (all of ``before``, none, 0)."""
     gap = float(np.hypot(*(after[0] - before[-1])))
     reach = 2.0 * gap
 
     def arc(p: np.ndarray) -> np.ndarray:
         return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(p, axis=0).T))])
 
+    def thin(idx: np.ndarray) -> np.ndarray:  # the grid grows with the square of the gap
+        return idx[:: max(1, -(-len(idx) // _CONNECTOR_CANDIDATES))]
+
     back = np.flatnonzero(arc(before[::-1]) <= reach)  # candidates counted from the end of before
-    back = back[back <= len(before) - 2]
+    back = thin(back[back <= len(before) - 2])
     ahead = np.flatnonzero(arc(after) <= reach)
-    ahead = ahead[ahead <= len(after) - 2]
+    ahead = thin(ahead[ahead <= len(after) - 2])
     grid_b, grid_a = np.meshgrid(len(before) - 1 - back, ahead, indexing="ij")
     ib, ia = grid_b.ravel(), grid_a.ravel()
-    p0, p1 = before[ib], after[ia]
     t0 = before[ib] - before[ib - 1]
     t1 = after[ia + 1] - after[ia]
-    t0 = t0 / np.hypot(*t0.T)[:, None]
-    t1 = t1 / np.hypot(*t1.T)[:, None]
+    n0, n1 = np.hypot(*t0.T), np.hypot(*t1.T)
+    ok = (n0 > 1e-9) & (n1 > 1e-9)
+    if not ok.any():
+        return len(before), np.zeros((0, 2)), 0
+    ib, ia = ib[ok], ia[ok]
+    p0, p1 = before[ib], after[ia]
+    t0 = t0[ok] / n0[ok, None]
+    t1 = t1[ok] / n1[ok, None]
     chord = np.hypot(*(p1 - p0).T)[:, None]
     m0, m1 = chord * t0, chord * t1
     u = np.linspace(0.0, 1.0, 33)
@@ -271,18 +284,18 @@ def route_polyline(env: Any, spacing: float = 0.5) -> np.ndarray:
     of its route (the env's planned route, else the lanes ahead of its current lane), with a smooth
     connector across a gap between consecutive lanes (:data:`ROUTE_GAP_M`)."""
     network = env.road.network
-    points: list[np.ndarray] = []
+    route: np.ndarray | None = None
     for index in _route_lanes(env):
         pts = _centreline(network.get_lane(index), spacing)
-        if not points:
-            points.append(pts)
-        elif np.hypot(*(pts[0] - points[-1][-1])) > ROUTE_GAP_M:
-            keep, inner, start = _lane_connector(points[-1], pts, spacing)
-            points[-1] = points[-1][:keep]
-            points.extend((inner, pts[start:]))
+        if route is None:
+            route = pts
+        elif np.hypot(*(pts[0] - route[-1])) > ROUTE_GAP_M:
+            keep, inner, start = _lane_connector(route, pts, spacing)
+            route = np.concatenate([route[:keep], inner, pts[start:]])
         else:
-            points.append(pts[1:])
-    return np.concatenate(points)
+            route = np.concatenate([route, pts[1:]])
+    assert route is not None  # _route_lanes returns at least the current lane
+    return route
 
 
 def _crossings(p: np.ndarray, q: np.ndarray, end_margin: float) -> np.ndarray:
