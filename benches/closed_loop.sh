@@ -22,6 +22,7 @@ CV_HEDGE=${CV_HEDGE:-}         # --cv-hedge W when set (the registry default oth
 RESTART_HEDGE=${RESTART_HEDGE:-}  # --restart-hedge W when set (the registry default otherwise)
 COMPILE_PREDICTOR=${COMPILE_PREDICTOR:-}  # --compile-predictor when set to 1 (torch.compile; not the evaluated setting)
 RISK=${RISK:-}                 # space-separated KEY=VALUE RiskConfig overrides, each passed as --risk KEY=VALUE
+CHECKPOINT=${CHECKPOINT:-}     # --checkpoint FILE for the irpred-* planners when set (the shipped reference otherwise)
 PLANNERS=${PLANNERS:-idm,yield,cv-risk,irpred-prob,irpred-risk}
 OUT=${OUT:-runs/drive}
 SHARDS=${SHARDS:-2}
@@ -37,7 +38,7 @@ for ((i = 0; i < SHARDS; i++)); do
     f="$OUT/$ENV.shard$i.json"
     files+=("$f")
     nice -n 5 "$IRPRED" drive --compare "$PLANNERS" --env "$ENV" --episodes "$EPISODES" --seed "$SEED" \
-        --lattice "$LATTICE" ${CONSISTENCY:+--consistency "$CONSISTENCY"} ${FOLLOWERS:+--followers "$FOLLOWERS"} ${KEEP_CLEAR:+--keep-clear "$KEEP_CLEAR"} ${START_ACCELS:+--start-accelerations="$START_ACCELS"} ${CV_HEDGE:+--cv-hedge "$CV_HEDGE"} ${RESTART_HEDGE:+--restart-hedge "$RESTART_HEDGE"} ${compile_args[@]+"${compile_args[@]}"} ${risk_args[@]+"${risk_args[@]}"} --shard "$i/$SHARDS" --json "$f" --quiet > "$OUT/$ENV.shard$i.log" 2>&1 &
+        --lattice "$LATTICE" ${CONSISTENCY:+--consistency "$CONSISTENCY"} ${FOLLOWERS:+--followers "$FOLLOWERS"} ${KEEP_CLEAR:+--keep-clear "$KEEP_CLEAR"} ${START_ACCELS:+--start-accelerations="$START_ACCELS"} ${CV_HEDGE:+--cv-hedge "$CV_HEDGE"} ${RESTART_HEDGE:+--restart-hedge "$RESTART_HEDGE"} ${compile_args[@]+"${compile_args[@]}"} ${risk_args[@]+"${risk_args[@]}"} ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} --shard "$i/$SHARDS" --json "$f" --quiet > "$OUT/$ENV.shard$i.log" 2>&1 &
     pids+=($!)
 done
 # each shard's own status: a bare `wait` returns 0 even when a shard failed, and the merge then ran on

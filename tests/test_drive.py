@@ -1022,6 +1022,29 @@ def test_closed_loop_script_fails_when_a_shard_fails(tmp_path: Path) -> None:
     assert not (tmp_path / "intersection-v0.json").exists()
 
 
+def test_closed_loop_script_passes_a_checkpoint(tmp_path: Path) -> None:
+    """benches/closed_loop.sh's CHECKPOINT reaches every shard's `irpred drive` (session 34: evaluating
+    a retrained checkpoint needed an edited copy of the script)."""
+    import shutil
+    import subprocess
+
+    if shutil.which("bash") is None:
+        pytest.skip("needs bash")
+    script = Path(__file__).resolve().parents[1] / "benches" / "closed_loop.sh"
+    fake = tmp_path / "fake_irpred"
+    fake.write_text(f'#!/usr/bin/env bash\necho "$@" >> {tmp_path / "calls.txt"}\nexit 1\n')
+    fake.chmod(0o755)
+    base = {**os.environ, "IRPRED": str(fake), "OUT": str(tmp_path / "out"), "EPISODES": "1"}
+    for checkpoint, says in (("", None), ("runs/mine/best.safetensors", "--checkpoint runs/mine/best.safetensors")):
+        (tmp_path / "calls.txt").unlink(missing_ok=True)
+        done = subprocess.run(["bash", str(script)], env={**base, "CHECKPOINT": checkpoint}, capture_output=True,
+                              text=True, timeout=60)
+        assert done.returncode != 0  # the fake fails every shard: no merge
+        calls = (tmp_path / "calls.txt").read_text().splitlines()
+        assert len(calls) == 2 and all(c.startswith("drive --compare") for c in calls)
+        assert all((says in c) if says else ("--checkpoint" not in c) for c in calls), calls
+
+
 def test_markdown_table_shows_the_arrival_rate_to_three_places() -> None:
     """Regression (session 33): the table rounded the arrival rate to two places, so 254 arrivals in 300
     episodes (0.847, an 85 % target missed) read 0.85."""
