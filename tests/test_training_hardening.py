@@ -304,3 +304,39 @@ def test_evaluate_table_prints_counts_as_integers() -> None:
     assert rows["lat_cm_left_left"] == ["8", "-"]
     assert rows["num_agents"] == ["12", "12"]
     assert rows["ade_1s"] == ["0.5000", "0.7500"]
+
+
+def test_calibrate_reads_another_cache_with_data(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """`irpred calibrate --data DIR` (session 34): a checkpoint trained on a relative data.path could be
+    calibrated only from the folder it was trained in; a missing cache is now a usage error naming
+    --data, as in train and evaluate."""
+    from irpred.data.cache import CachePlan, build_cache
+    from irpred.data.config import SceneConfig
+
+    plan = CachePlan(source="synthetic", scene_config=SceneConfig().to_dict(), source_config={},
+                     shards=[[0], [1], [2]])
+    build_cache(tmp_path / "cache", plan, _synthetic_shard, workers=1, progress=False)
+    monkeypatch.chdir(tmp_path)
+    cfg = write_config(tmp_path / "c.yaml", epochs=1, num_train=8)
+    assert cli_main(["train", "--config", str(cfg), "--out", "run", "--no-progress", "--data", "cache"]) == 0
+    assert load_checkpoint(tmp_path / "run" / "best.safetensors").config.data.path == "cache"
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)  # the relative "cache" is not here
+    capsys.readouterr()
+    run = tmp_path / "run" / "best.safetensors"
+    assert cli_main(["calibrate", "--checkpoint", str(run), "--out", "cal.safetensors", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "data.path cache: no scene cache there" in err and "--data DIR" in err
+    assert cli_main(["calibrate", "--checkpoint", str(run), "--out", "cal.safetensors", "--no-progress",
+                     "--data", str(tmp_path / "nocache")]) == 2
+    assert f"--data {tmp_path / 'nocache'}: no scene cache there" in capsys.readouterr().err
+    assert not (elsewhere / "cal.safetensors").exists()
+    assert cli_main(["calibrate", "--checkpoint", str(run), "--out", "cal.safetensors", "--no-progress",
+                     "--min-points", "5", "--data", str(tmp_path / "cache")]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["data"] == str(tmp_path / "cache") and summary["points"] > 0
+    calibrated = load_checkpoint(elsewhere / "cal.safetensors")
+    assert calibrated.config.data.path == "cache"  # the training data, as trained
+    assert calibrated.state["calibration"]["data"] == str(tmp_path / "cache")

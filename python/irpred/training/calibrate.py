@@ -73,9 +73,11 @@ def _top1_mahalanobis(model: IRPred, loader: DataLoader[Any], progress: bool
 
 
 def calibrate_checkpoint(path: str | Path, out: str | Path, *, split: str = "val", min_points: int = 300,
-                         progress: bool = True) -> dict[str, Any]:
-    """Fit the sigma table of the checkpoint at ``path`` on ``split`` of its data and write the
-    calibrated checkpoint to ``out`` (``.safetensors``). Returns a summary of the fit."""
+                         progress: bool = True, data: str | Path | None = None) -> dict[str, Any]:
+    """Fit the sigma table of the checkpoint at ``path`` on ``split`` of its data (or of the scene cache
+    ``data``) and write the calibrated checkpoint to ``out`` (``.safetensors``). The written config keeps
+    the checkpoint's own data section (what it was trained on); the summary, also stored in the
+    checkpoint's state, names the cache the fit read. Returns the summary of the fit."""
     from irpred.training.trainer import build_datasets
 
     if min_points < 1:
@@ -92,7 +94,11 @@ def calibrate_checkpoint(path: str | Path, out: str | Path, *, split: str = "val
         raise ValueError(f"{path}: weights do not match its config (missing {missing[:5]}, unexpected "
                          f"{unexpected[:5]})")
     model.eval()
-    ds = build_datasets(config, splits=(split,), progress=progress)[split]
+    fit_config = config
+    if data is not None:
+        fit_config = dataclasses.replace(config, data=dataclasses.replace(config.data, source="cache",
+                                                                          path=str(data)))
+    ds = build_datasets(fit_config, splits=(split,), progress=progress)[split]
     loader = DataLoader(ds, batch_size=config.train.batch_size, shuffle=False, collate_fn=collate_scenes)
     maha, group, band, step = _top1_mahalanobis(model, loader, progress)
     table = model.sigma_calibration.clone()
@@ -117,6 +123,7 @@ def calibrate_checkpoint(path: str | Path, out: str | Path, *, split: str = "val
     state = dict(ckpt.state)
     state["calibration"] = {"split": split, "points": int(maha.size), "cells_fitted": fitted,
                             "cells_pooled": fallback, "min_points": min_points,
-                            "source": str(ckpt.path)}
+                            "source": str(ckpt.path),
+                            "data": str(fit_config.data.path) if fit_config.data.source == "cache" else "synthetic"}
     save_checkpoint(out, model.state_dict(), config, state=state)
     return state["calibration"] | {"scale_min": float(table.min()), "scale_max": float(table.max())}

@@ -8,6 +8,7 @@
     irpred evaluate --checkpoint runs/ref --split test        # a table: IR-Pred vs constant velocity
     irpred evaluate --checkpoint reference --json m.json      # the table, and the metrics as JSON
     irpred calibrate --checkpoint runs/ref/best.safetensors --out runs/ref/calibrated.safetensors
+    irpred calibrate --checkpoint runs/ref --out cal.safetensors --data my_cache   # fit on another cache
 """
 
 from __future__ import annotations
@@ -64,6 +65,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--checkpoint", required=True, help="a .safetensors checkpoint or a run folder")
     c.add_argument("--out", required=True, help="the calibrated checkpoint (.safetensors)")
     c.add_argument("--split", default="val", choices=("train", "val"), help="split to fit on (default val)")
+    c.add_argument("--data", type=Path, default=None, metavar="DIR",
+                   help="fit on this scene cache instead of the checkpoint's data.path")
     c.add_argument("--min-points", type=int, default=300, help="points a cell needs for its own fit (default 300)")
     c.add_argument("--no-progress", action="store_true")
     c.set_defaults(func=_calibrate)
@@ -206,7 +209,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _calibrate(args: argparse.Namespace) -> int:
     from irpred.cli import UsageError
     from irpred.training.calibrate import calibrate_checkpoint
-    from irpred.training.checkpoint import CheckpointError
+    from irpred.training.checkpoint import CheckpointError, load_checkpoint
 
     if not str(args.out).endswith(".safetensors"):
         raise UsageError(f"--out must end in .safetensors, got {args.out}")
@@ -223,8 +226,11 @@ def _calibrate(args: argparse.Namespace) -> int:
     if args.min_points < 1:
         raise UsageError(f"--min-points must be >= 1, got {args.min_points}")
     try:
+        # a missing cache (the checkpoint's relative data.path read from another folder, or --data) is a
+        # usage error naming --data, as in train / evaluate, before the model is built
+        _with_data_dir(load_checkpoint(args.checkpoint).config, args.data)
         summary = calibrate_checkpoint(args.checkpoint, args.out, split=args.split, min_points=args.min_points,
-                                       progress=not args.no_progress)
+                                       progress=not args.no_progress, data=args.data)
     except CheckpointError as exc:
         raise UsageError(str(exc)) from None
     sys.stdout.write(json.dumps(summary, indent=2, sort_keys=True) + "\n")
