@@ -128,10 +128,23 @@ def test_one_step_scene_with_derived_kinematics_matches_numpy() -> None:
     "config",
     [{"harm_model": name} for name in ("lr4a", "lr1s", "lr12s", "lr12a", "ref_speed_ignore_angle",
                                         "ref_speed_reduced_sym", "gidas")]
-    + [{"combine": "sum"}, {"modes": "top"}, {"care": "ego_pairs"}],
+    + [{"combine": "sum"}, {"modes": "top"}, {"care": "ego_pairs"}, {"harm_floor": 0.05}, {"harm_floor": 0.3}],
 )
 def test_config_variants_match(config: dict) -> None:
     _assert_matches_numpy(random_scene(9, c=4, n=4, m=2, t=10), str(config), config)
+
+
+def test_harm_floor_raises_every_risk_to_floor_times_p() -> None:
+    scene = random_scene(9, c=4, n=4, m=2, t=10)
+    plain = irpred.score_candidates(**scene)
+    floored = irpred.score_candidates(**scene, config=irpred.RiskConfig(harm_floor=0.3))
+    assert np.array_equal(plain.max_prob, floored.max_prob)
+    assert (floored.agent_risk >= plain.agent_risk).all() and (floored.ego_risk >= plain.ego_risk).all()
+    assert (floored.agent_risk > plain.agent_risk).any(), "the scene's harms should be below 0.3 somewhere"
+    live = floored.max_harm > 0
+    assert live.any() and (floored.max_harm[live] >= 0.3).all()
+    with pytest.raises(irpred.ConfigError, match="harm_floor"):
+        irpred.RiskConfig(harm_floor=1.5)
 
 
 def test_collision_probability_matches_numpy_reference() -> None:

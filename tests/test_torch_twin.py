@@ -95,7 +95,8 @@ def test_twin_matches_numpy_reference_on_random_scenes() -> None:
     [
         {"harm_model": "lr4a"}, {"harm_model": "lr12s"}, {"harm_model": "lr12a"}, {"harm_model": "lr1s"},
         {"harm_model": "gidas"}, {"harm_model": "ref_speed_reduced_sym"}, {"combine": "sum"}, {"modes": "top"},
-        {"care": "ego_pairs"}, {"responsiveness_exponent": 2.0, "w_care": 1.0},
+        {"care": "ego_pairs"}, {"responsiveness_exponent": 2.0, "w_care": 1.0}, {"harm_floor": 0.05},
+        {"harm_floor": 0.3},
     ],
 )
 def test_twin_matches_numpy_reference_for_config_variants(config: dict) -> None:
@@ -107,10 +108,11 @@ def test_twin_matches_numpy_reference_for_config_variants(config: dict) -> None:
         assert_close(getattr(tw, key).numpy(), getattr(ref, key), f"{config} {key}")
 
 
-def test_scipy_per_call_reference_matches_numpy_reference() -> None:
+@pytest.mark.parametrize("config", [None, {"harm_floor": 0.3}])
+def test_scipy_per_call_reference_matches_numpy_reference(config: dict | None) -> None:
     scene = random_scene(3, c=2, n=3, m=2, t=6)
-    ref = reference_numpy.score(**scene)
-    per_call = reference_scipy.score(**scene)
+    ref = reference_numpy.score(**scene, config=config)
+    per_call = reference_scipy.score(**scene, config=config)
     for key in ("risk_loss", "safety", "care", "responsiveness", "ego_risk", "agent_risk", "max_harm", "probability"):
         assert_close(getattr(per_call, key), getattr(ref, key), key, atol=1e-9)
 

@@ -151,7 +151,7 @@ proptest! {
     #[test]
     fn bnb_is_bit_identical_on_random_scenes(seed in any::<u64>(), n in 1usize..5, m in 1usize..4,
             t in 1usize..30, sum in any::<bool>(), top in any::<bool>(), model in 0usize..8,
-            gate_exp in 4i32..13, care in any::<bool>()) {
+            gate_exp in 4i32..13, care in any::<bool>(), floor in 0u8..3) {
         // 11 candidates: one full group of the side-by-side walk (`Isa::Avx512`) and a partial one.
         let o = random_scene(seed, 11, n, m, t);
         let cfg = RiskConfig {
@@ -160,6 +160,8 @@ proptest! {
             harm_model: HarmModel::ALL[model],
             gate_probability: 10f64.powi(-gate_exp),
             care: if care { CareMode::AllPairs } else { CareMode::EgoPairs },
+            // no floor, the planner's, and one above most of the scenes' harms (ties between steps)
+            harm_floor: [0.0, 0.05, 0.5][floor as usize],
             ..RiskConfig::default()
         };
         let fast = score(&o.scene(), &cfg, Some(1)).unwrap();

@@ -153,6 +153,7 @@ pub fn config_to_dict<'py>(py: Python<'py>, c: &RiskConfig) -> PyResult<Bound<'p
     d.set_item("stationary_threshold_m", c.stationary_threshold_m)?;
     d.set_item("modes", c.modes.name())?;
     d.set_item("harm_model", c.harm_model.name())?;
+    d.set_item("harm_floor", c.harm_floor)?;
     d.set_item("care", c.care.name())?;
     d.set_item("responsiveness_exponent", c.responsiveness_exponent)?;
     d.set_item("responsiveness_eps", c.responsiveness_eps)?;

@@ -119,6 +119,12 @@ pub struct RiskConfig {
     pub modes: ModeAggregation,
     /// The protected-road-user harm model (default `lr4s`).
     pub harm_model: HarmModel,
+    /// The least harm a crash with an agent is rated, for each party (0.0: the harm model as it
+    /// is). Every H_ego and H_obs becomes max(H, `harm_floor`) before it weights P, so no conflict
+    /// costs less than `harm_floor` x P: the logistic models rate a 1-5 m/s bump at 0.01-0.02,
+    /// which let a planner accept a likely low-speed rear-end to keep its pace. The road
+    /// boundary's harm is not floored. In [0, 1].
+    pub harm_floor: f64,
     // --- costs (section 5)
     /// `paper` (all ordered pairs, default) or `ego_pairs`.
     pub care: CareMode,
@@ -167,6 +173,7 @@ impl Default for RiskConfig {
             stationary_threshold_m: 1e-4,
             modes: ModeAggregation::Expected,
             harm_model: HarmModel::Lr4s,
+            harm_floor: 0.0,
             care: CareMode::AllPairs,
             responsiveness_exponent: 10.0,
             responsiveness_eps: 1e-9,
@@ -267,6 +274,7 @@ impl RiskConfig {
                 }
             }
             "zero_cov_fallback" => self.zero_cov_fallback = number()?,
+            "harm_floor" => self.harm_floor = number()?,
             "gate_probability" => self.gate_probability = number()?,
             "etp_gate_m" => self.etp_gate_m = number()?,
             "etp_length_margin_m" => self.etp_length_margin_m = number()?,
@@ -303,6 +311,7 @@ impl RiskConfig {
         "stationary_threshold_m",
         "modes",
         "harm_model",
+        "harm_floor",
         "care",
         "responsiveness_exponent",
         "responsiveness_eps",
@@ -360,6 +369,12 @@ impl RiskConfig {
                     rule: format!("must be finite and >= 0 (got {v})"),
                 });
             }
+        }
+        if !(self.harm_floor.is_finite() && (0.0..=1.0).contains(&self.harm_floor)) {
+            return Err(RiskError::Config {
+                field: "harm_floor",
+                rule: format!("must be in [0, 1] (got {})", self.harm_floor),
+            });
         }
         if self.gate_probability >= 1e-3 {
             return Err(RiskError::Config {

@@ -85,6 +85,8 @@ pub struct AgentTable {
     pub ego_protected: bool,
     /// The harm model.
     pub harm_model: HarmModel,
+    /// The least harm of either party ([`RiskConfig::harm_floor`]).
+    pub harm_floor: f64,
 }
 
 impl AgentTable {
@@ -210,6 +212,7 @@ impl AgentTable {
             ego_mass,
             ego_protected: scene.ego.agent_type.is_protected(),
             harm_model: config.harm_model,
+            harm_floor: config.harm_floor,
         }
     }
 
@@ -367,7 +370,8 @@ impl Default for ModeRisk {
     }
 }
 
-/// The harms (H_ego, H_obs) of a hypothetical crash of the ego at `e` with the agent at `a`.
+/// The harms (H_ego, H_obs) of a hypothetical crash of the ego at `e` with the agent at `a`, each
+/// raised to the table's harm floor.
 #[inline(always)]
 fn step_harm(e: &EgoStep, a: &AgentStep, table: &AgentTable, info: &AgentInfo) -> (f64, f64) {
     let ego_party = Party {
@@ -384,13 +388,14 @@ fn step_harm(e: &EgoStep, a: &AgentStep, table: &AgentTable, info: &AgentInfo) -
         mass: info.mass,
         protected: info.protected,
     };
-    crash_harm_with_headings(
+    let (h_ego, h_obs) = crash_harm_with_headings(
         table.harm_model,
         &ego_party,
         [e.cos, e.sin],
         &other,
         a.heading,
-    )
+    );
+    (h_ego.max(table.harm_floor), h_obs.max(table.harm_floor))
 }
 
 /// The exhaustive reference of [`mode_risk`]: P at every step.

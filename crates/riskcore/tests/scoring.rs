@@ -78,6 +78,58 @@ fn one_agent_hand_worked() {
 }
 
 #[test]
+fn harm_floor_raises_low_speed_harms_and_nothing_else() {
+    // The hand-worked scene at 2 m/s: dv = 1 each, harms 0.013 / 0.009, both below a 0.05 floor;
+    // at 20 m/s (dv 10: 0.064 front) the ego's harm is above it and keeps its value.
+    let floor = 0.05;
+    let cfg = RiskConfig {
+        harm_floor: floor,
+        ..RiskConfig::default()
+    };
+    let slow = one_agent([0.0, 0.0], 0.0, 2.0, [1.0, 0.0], 0.0, 0.0, 0.2);
+    let plain = score(&slow.scene(), &RiskConfig::default(), Some(1)).unwrap();
+    let floored = score(&slow.scene(), &cfg, Some(1)).unwrap();
+    let p = plain.max_prob[0];
+    assert_eq!(floored.max_prob[0], p);
+    assert!(HarmModel::Lr4s.protected_harm(1.0, 0.0) < floor);
+    assert!(plain.ego_risk[0] < floor * p && plain.agent_risk[0] < floor * p);
+    assert_eq!(floored.ego_risk[0], floor * p);
+    assert_eq!(floored.agent_risk[0], floor * p);
+    assert_eq!(floored.max_harm[0], floor);
+    let fast = one_agent([0.0, 0.0], 0.0, 20.0, [1.0, 0.0], 0.0, 0.0, 0.2);
+    let plain = score(&fast.scene(), &RiskConfig::default(), Some(1)).unwrap();
+    let floored = score(&fast.scene(), &cfg, Some(1)).unwrap();
+    let h_ego = HarmModel::Lr4s.protected_harm(10.0, 0.0);
+    assert!(h_ego > floor);
+    assert_eq!(floored.ego_risk[0], plain.ego_risk[0]);
+    // the boundary's harm is not floored
+    let mut o = Owned::simple(2, 1, 0, 1);
+    o.boundary = vec![ndarray::arr2(&[[-10.0, 1.2], [100.0, 1.2]])];
+    let out = score(
+        &o.scene(),
+        &RiskConfig {
+            harm_floor: 0.5,
+            ..RiskConfig::default()
+        },
+        Some(1),
+    )
+    .unwrap();
+    assert_eq!(out.boundary_harm[1], sigmoid(-4.591 + 0.185 * 10.0));
+}
+
+#[test]
+fn harm_floor_outside_zero_one_is_a_config_error() {
+    for bad in [-0.1, 1.5, f64::NAN] {
+        let cfg = RiskConfig {
+            harm_floor: bad,
+            ..RiskConfig::default()
+        };
+        let err = cfg.validate().unwrap_err().to_string();
+        assert!(err.contains("harm_floor"), "{err}");
+    }
+}
+
+#[test]
 fn unprotected_agent_uses_the_vulnerable_road_user_models() {
     let mut o = one_agent([0.0, 0.0], 0.0, 10.0, [1.5, 0.0], 0.0, 0.0, 0.2);
     o.types = vec![AgentType::Pedestrian];

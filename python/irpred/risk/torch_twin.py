@@ -385,6 +385,9 @@ def risk_loss(
         zero_cov_fallback=float(cfg["zero_cov_fallback"]), combine=str(cfg["combine"]),
     )
     h_ego, h_obs = _harms(table, ego_xy, ego_yaw, ego_speed, ego_type, (ego_len, ego_wid), agents)
+    # the least harm of either party (RiskConfig.harm_floor; 0: the model as it is)
+    floor = float(cfg["harm_floor"])
+    h_ego, h_obs = h_ego.clamp_min(floor), h_obs.clamp_min(floor)
     r_ego, r_obs, max_h_ego, max_h_obs = _risks(p, h_ego, h_obs, agents, float(cfg["gate_probability"]))
     safety, care, resp = _costs(r_ego, r_obs, max_h_ego, max_h_obs, agents.mask, cfg)
     loss = cfg["w_safety"] * safety + cfg["w_care"] * care + cfg["w_responsiveness"] * resp

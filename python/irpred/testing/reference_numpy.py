@@ -345,6 +345,9 @@ def score(
         sl = slice(start, start + ego.shape[0])
         p = _probability_chunk(scene, ego, cfg)
         h_ego, h_obs = _harm_chunk(scene, ego, table)
+        # the least harm of either party (RiskConfig.harm_floor)
+        floor = float(cfg["harm_floor"])
+        h_ego, h_obs = np.maximum(h_ego, floor), np.maximum(h_obs, floor)
         p_all[sl] = p
         # only steps with P >= gate of counted modes contribute (the core's risk.rs convention)
         live = (p >= float(cfg["gate_probability"])) & (probs > 0.0)[None, :, :, None]

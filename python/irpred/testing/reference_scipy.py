@@ -140,6 +140,8 @@ def score(*args: Any, config: Any = None, **kwargs: Any) -> ref_np.ReferenceScor
                     if prob < float(cfg["gate_probability"]) or probs[j, m] <= 0.0:
                         continue  # the core's convention: such steps contribute nothing
                     h_ego, h_obs = harms(e, scene, j, table)
+                    floor = float(cfg["harm_floor"])  # RiskConfig.harm_floor
+                    h_ego, h_obs = max(h_ego, floor), max(h_obs, floor)
                     best_ego, best_obs = max(best_ego, h_ego * prob), max(best_obs, h_obs * prob)
                     mh_ego[c, j], mh_obs[c, j] = max(mh_ego[c, j], h_ego), max(mh_obs[c, j], h_obs)
                 r_ego[c, j] += probs[j, m] * best_ego
