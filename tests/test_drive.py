@@ -40,7 +40,7 @@ from irpred.planning.highway import (
     run_episode,
 )
 from irpred.planning.lattice import PlanningError
-from irpred.planning.registry import PLANNERS, build_planner, build_policy
+from irpred.planning.registry import DRIVE_HARM_FLOOR, PLANNERS, build_planner, build_policy
 
 EPISODE_KEYS = {"seed", "planner", "env", "crashed", "partner", "crash_harm", "arrived", "duration_s", "mean_speed",
                 "max_abs_jerk", "min_ttc", "cycle_ms", "families", "traffic_crashes"}
@@ -394,6 +394,25 @@ def test_settings_differences_compare_how_episodes_were_driven_not_which() -> No
     assert settings_differences(old, {**old, "risk_overrides": {}}) == []
     assert settings_differences({**old, "risk_overrides": {"w_risk": 3.0}}, old) == [
         'risk_overrides: {"w_risk": 3.0} -> {}']
+    # a file without a harm floor predates it: driven with none, on any env
+    assert settings_differences(old, {**old, "harm_floor": 0.0}) == []
+    assert settings_differences(old, {**old, "harm_floor": 0.05}) == ["harm_floor: 0.0 -> 0.05"]
+
+
+def test_the_lattice_planners_take_their_envs_harm_floor_unless_told(tmp_path: Path) -> None:
+    for env, floor in DRIVE_HARM_FLOOR.items():
+        cfg = DriveConfig(env_id=env)
+        assert build_planner("cv-risk", cfg).risk_config.harm_floor == floor
+        assert build_planner("cv-risk", cfg, harm_floor=0.2).risk_config.harm_floor == 0.2
+    assert DRIVE_HARM_FLOOR["merge-v0"] > 0.0  # the merge floor this table exists for
+    out = tmp_path / "r.json"
+    argv = ["drive", "--planner", "cv-risk", "--env", "merge-v0", "--episodes", "1", "--seed", "3",
+            "--max-duration", "0.2", "--lattice", "small", "--json", str(out), "--quiet", "--threads", "1"]
+    assert main(argv) == 0
+    assert json.loads(out.read_text())["config"]["harm_floor"] == DRIVE_HARM_FLOOR["merge-v0"]
+    out.unlink()
+    assert main(argv + ["--risk", "harm_floor=0.3"]) == 0
+    assert json.loads(out.read_text())["config"]["harm_floor"] == 0.3
 
 
 def test_resuming_a_results_file_with_other_settings_is_refused(tmp_path: Path,

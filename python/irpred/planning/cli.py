@@ -176,6 +176,11 @@ def run(args: argparse.Namespace) -> int:
               "start_accelerations": list(args.start_accelerations), "cv_hedge": args.cv_hedge,
               "restart_hedge": args.restart_hedge, "compile_predictor": args.compile_predictor,
               "traffic": "built-in benchmark (HighwayConfig defaults)"}
+    from irpred.planning.registry import DRIVE_HARM_FLOOR
+
+    # the lattice planners' harm floor (the environment's, or --risk harm_floor=X): files written before the
+    # floor existed drove with none (evaluate._ABSENT_MEANS)
+    config["harm_floor"] = DRIVE_HARM_FLOOR[args.env]
     if any(p.startswith("irpred-") for p in planners):
         # the weights, not only their path: a checkpoint retrained at the same path is another setting
         from irpred.predictor import CheckpointError, checkpoint_sha256
@@ -204,6 +209,7 @@ def run(args: argparse.Namespace) -> int:
         except (ValueError, TypeError) as err:
             raise UsageError(f"--risk: {err}") from None
         config["risk_overrides"] = risk
+        config["harm_floor"] = float(risk.get("harm_floor", config["harm_floor"]))
     build = {"lattice": args.lattice, "checkpoint": args.checkpoint, "num_threads": args.threads,
              "consistency_weight": args.consistency, "score_all": args.score_all,
              "ignore_followers": args.followers == "ignore", "keep_clear": args.keep_clear == "on",

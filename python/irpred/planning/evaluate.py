@@ -115,8 +115,10 @@ def check_video_template(video: Path, planners: Sequence[str], seeds: Sequence[i
 # the summary is per planner and env).
 _SCOPE_KEYS = frozenset({"planners", "env", "first_seed", "episodes", "shard", "merged_from"})
 # What an absent key of a written config means: ``irpred drive`` writes "risk_overrides" only when
-# --risk is given. Any other key absent on one side is not compared: the file predates the option.
-_ABSENT_MEANS: dict[str, Any] = {"risk_overrides": {}}
+# --risk is given; a file without "harm_floor" predates the floor (none, on every env: a merge-v0 file of
+# session 34 must not be resumed or merged into one driven with the merge floor). Any other key absent on
+# one side is not compared: the file predates the option.
+_ABSENT_MEANS: dict[str, Any] = {"risk_overrides": {}, "harm_floor": 0.0}
 
 
 def settings_differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:

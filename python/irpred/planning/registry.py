@@ -17,8 +17,8 @@ from irpred.planning.lattice import DRIVE_LATTICE, LatticeConfig, PlanningError
 from irpred.planning.planner import Planner, planning_risk_config
 from irpred.planning.predictors import ConstantVelocityPredictor
 
-__all__ = ["DRIVE_CONSISTENCY", "DRIVE_CV_HEDGE", "DRIVE_IGNORE_FOLLOWERS", "DRIVE_KEEP_CLEAR", "DRIVE_RESTART_HEDGE",
-           "DRIVE_START_ACCELERATIONS", "PLANNERS", "build_planner", "build_policy"]
+__all__ = ["DRIVE_CONSISTENCY", "DRIVE_CV_HEDGE", "DRIVE_HARM_FLOOR", "DRIVE_IGNORE_FOLLOWERS", "DRIVE_KEEP_CLEAR",
+           "DRIVE_RESTART_HEDGE", "DRIVE_START_ACCELERATIONS", "PLANNERS", "build_planner", "build_policy"]
 
 # The plan-consistency weight the named lattice planners use (Planner.consistency_weight, per metre of
 # mean distance to the previous cycle's plan).
@@ -45,6 +45,17 @@ DRIVE_CV_HEDGE = 0.0
 # Off: at 0.2 tuning seeds 0-299 were stopped after 241 with 21 crashes against the baseline's 16 on them (18
 # on all 300; the rule written down before the run asked for no more crashes; README, "The planner weights").
 DRIVE_RESTART_HEDGE = 0.0
+
+# The harm floor of the named lattice planners per environment (RiskConfig.harm_floor: no conflict with
+# an agent costs less than floor x P; `--risk harm_floor=X` overrides it; irpred-prob does not weigh harm).
+# On merge-v0 every lattice-planner crash was the AV into the back of a car merging in ahead at 1-5 m/s,
+# which the logistic harm rates at 0.01-0.02 per party: irpred-risk accepted such conflicts and crashed
+# three times as often as irpred-prob (seeds 1000-1199, session 34). 0.05, the one value tried, on tuning
+# seeds (README, "The planner weights"): merge-v0 0-99 10 -> 0 crashes, 90 -> 100 arrivals, 23.2 -> 22.0 m/s
+# (the first run: no rule written before it); then, with rules written down before the runs (no more crashes,
+# no fewer arrivals), roundabout-v0 0-99 6 -> 4 crashes, 90 -> 91 arrivals, 6.35 -> 5.96 m/s (taken), and
+# intersection-v0 0-299 27 crashes and 250 arrivals against 22 and 260 without (not taken).
+DRIVE_HARM_FLOOR: dict[str, float] = {"intersection-v0": 0.0, "roundabout-v0": 0.05, "merge-v0": 0.05}
 
 PLANNERS: dict[str, str] = {
     "idm": "highway-env's own AV (IDM lane speed, no planner)",
@@ -95,6 +106,8 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
         lat = LatticeConfig.preset(lattice, max_speed=desired + 3.0, max_acceleration=-cfg.acceleration_range[0],
                                    start_accelerations=DRIVE_START_ACCELERATIONS if start_accelerations is None
                                    else start_accelerations)
+    # the environment's harm floor unless the caller sets one
+    risk_overrides = {"harm_floor": DRIVE_HARM_FLOOR[cfg.env_id], **risk_overrides}
     risk = planning_risk_config(desired_speed=desired, lattice=lat, **risk_overrides)
     objective = "probability" if name == "irpred-prob" else "risk"
     given = predictor is not None
