@@ -17,6 +17,7 @@ from PIL import Image
 from irpred.cli import main
 from irpred.planning.evaluate import (
     check_video_template,
+    joined_config,
     markdown_table,
     mcnemar_p,
     merge_results,
@@ -397,6 +398,21 @@ def test_settings_differences_compare_how_episodes_were_driven_not_which() -> No
     # a file without a harm floor predates it: driven with none, on any env
     assert settings_differences(old, {**old, "harm_floor": 0.0}) == []
     assert settings_differences(old, {**old, "harm_floor": 0.05}) == ["harm_floor: 0.0 -> 0.05"]
+    # a run of the rule policies alone records no floor (None): it shares a file with any floor
+    assert settings_differences({**old, "harm_floor": 0.05}, {**old, "harm_floor": None}) == []
+    assert settings_differences({**old, "harm_floor": None}, {**old, "harm_floor": 0.05}) == []
+    assert settings_differences({**old, "harm_floor": 0.0}, {**old, "harm_floor": 0.05}) == [
+        "harm_floor: 0.0 -> 0.05"]
+
+
+def test_joined_config_keeps_the_floor_a_rule_policy_run_does_not_use() -> None:
+    base = {"planners": ["idm"], "env": "merge-v0"}
+    assert joined_config({**base, "harm_floor": 0.05}, {**base, "harm_floor": None})["harm_floor"] == 0.05
+    # a file written before the floor drove its lattice planners with none
+    assert joined_config(base, {**base, "harm_floor": None})["harm_floor"] == 0.0
+    assert joined_config({**base, "harm_floor": None}, {**base, "harm_floor": 0.05})["harm_floor"] == 0.05
+    assert joined_config({**base, "harm_floor": None}, {**base, "harm_floor": None})["harm_floor"] is None
+    assert "harm_floor" not in joined_config(base, base)  # two files from before the floor stay as they were
 
 
 def test_the_lattice_planners_take_their_envs_harm_floor_unless_told(tmp_path: Path) -> None:
@@ -412,7 +428,39 @@ def test_the_lattice_planners_take_their_envs_harm_floor_unless_told(tmp_path: P
     assert json.loads(out.read_text())["config"]["harm_floor"] == DRIVE_HARM_FLOOR["merge-v0"]
     out.unlink()
     assert main(argv + ["--risk", "harm_floor=0.3"]) == 0
-    assert json.loads(out.read_text())["config"]["harm_floor"] == 0.3
+    config = json.loads(out.read_text())["config"]
+    assert config["harm_floor"] == 0.3 and "risk_overrides" not in config  # recorded once, on its own
+
+
+def test_a_results_file_resumes_across_floors_only_where_the_floors_agree(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Regression (session 35 review): ``--risk harm_floor=0`` was recorded in risk_overrides as well as
+    in harm_floor, so a no-floor run could resume neither a file written before the floor nor one
+    without --risk; and a run of the rule policies recorded a floor they do not use."""
+    out = tmp_path / "r.json"
+    argv = ["drive", "--planner", "cv-risk", "--env", "merge-v0", "--episodes", "1", "--seed", "3",
+            "--max-duration", "0.2", "--lattice", "small", "--json", str(out), "--quiet", "--threads", "1"]
+    assert main(argv + ["--risk", "harm_floor=0"]) == 0
+    data = json.loads(out.read_text())
+    del data["config"]["harm_floor"]  # as a merge-v0 file of session 34 (no floor) was written
+    out.write_text(json.dumps(data))
+    assert main([*argv[:6], "2", *argv[7:], "--risk", "harm_floor=0"]) == 0  # drives as that file did
+    written = out.read_bytes()
+    capsys.readouterr()
+    assert main([*argv[:6], "3", *argv[7:]]) == 2  # merge-v0's own floor is another setting
+    assert "harm_floor: 0.0 -> 0.05" in capsys.readouterr().err
+    assert out.read_bytes() == written
+    # the rule policies use no floor: they go on in a floored file and leave its floor as it was
+    floored = tmp_path / "f.json"
+    fargv = [*argv[:-4], str(floored), *argv[-3:]]
+    assert main([*fargv[:2], "idm", *fargv[3:]]) == 0
+    assert json.loads(floored.read_text())["config"]["harm_floor"] is None
+    assert main(fargv) == 0
+    assert json.loads(floored.read_text())["config"]["harm_floor"] == DRIVE_HARM_FLOOR["merge-v0"]
+    assert main([*fargv[:2], "yield", *fargv[3:]]) == 0
+    data = json.loads(floored.read_text())
+    assert data["config"]["harm_floor"] == DRIVE_HARM_FLOOR["merge-v0"]
+    assert sorted(e["planner"] for e in data["episodes"]) == ["cv-risk", "idm", "yield"]
 
 
 def test_resuming_a_results_file_with_other_settings_is_refused(tmp_path: Path,

@@ -176,11 +176,13 @@ def run(args: argparse.Namespace) -> int:
               "start_accelerations": list(args.start_accelerations), "cv_hedge": args.cv_hedge,
               "restart_hedge": args.restart_hedge, "compile_predictor": args.compile_predictor,
               "traffic": "built-in benchmark (HighwayConfig defaults)"}
-    from irpred.planning.registry import DRIVE_HARM_FLOOR
+    from irpred.planning.registry import DRIVE_HARM_FLOOR, RULE_POLICIES
 
-    # the lattice planners' harm floor (the environment's, or --risk harm_floor=X): files written before the
-    # floor existed drove with none (evaluate._ABSENT_MEANS)
-    config["harm_floor"] = DRIVE_HARM_FLOOR[args.env]
+    # the lattice planners' harm floor (the environment's, or --risk harm_floor=X below), recorded on its own
+    # (not in risk_overrides: a run with --risk harm_floor=0 drives as one of a file written before the floor
+    # existed, which drove with none, evaluate._ABSENT_MEANS); None when only rule policies run, which use none
+    lattice_run = any(p not in RULE_POLICIES for p in planners)
+    config["harm_floor"] = DRIVE_HARM_FLOOR[args.env] if lattice_run else None
     if any(p.startswith("irpred-") for p in planners):
         # the weights, not only their path: a checkpoint retrained at the same path is another setting
         from irpred.predictor import CheckpointError, checkpoint_sha256
@@ -208,8 +210,11 @@ def run(args: argparse.Namespace) -> int:
             planning_risk_config(**risk)
         except (ValueError, TypeError) as err:
             raise UsageError(f"--risk: {err}") from None
-        config["risk_overrides"] = risk
-        config["harm_floor"] = float(risk.get("harm_floor", config["harm_floor"]))
+        if lattice_run and "harm_floor" in risk:
+            config["harm_floor"] = float(risk["harm_floor"])
+        recorded = {k: v for k, v in risk.items() if k != "harm_floor"}
+        if recorded:
+            config["risk_overrides"] = recorded
     build = {"lattice": args.lattice, "checkpoint": args.checkpoint, "num_threads": args.threads,
              "consistency_weight": args.consistency, "score_all": args.score_all,
              "ignore_followers": args.followers == "ignore", "keep_clear": args.keep_clear == "on",
@@ -313,7 +318,9 @@ def register(subparsers: Any) -> None:
                         "acceleration (Planner(restart_hedge=W)); 0 turns it off")
     p.add_argument("--risk", action="append", default=None, metavar="KEY=VALUE",
                    help="override a field of the lattice planners' RiskConfig (planning_risk_config), e.g. "
-                        "--risk w_jerk=0.0005; repeatable; recorded in the JSON config as risk_overrides")
+                        "--risk w_jerk=0.0005; repeatable; recorded in the JSON config as risk_overrides, except "
+                        "harm_floor, recorded as harm_floor (without it the environment's floor, "
+                        "irpred.planning.registry.DRIVE_HARM_FLOOR)")
     p.add_argument("--score-all", action=argparse.BooleanOptionalAction, default=False,
                    help="score every candidate each cycle (by default the risk-planners score only those "
                         "that can be chosen: the same choice, faster; --video then draws the rest faint)")

@@ -28,7 +28,7 @@ import numpy as np
 
 __all__ = ["merge_results", "run_episodes", "shard_seeds", "summarize", "markdown_table", "bar_plot",
            "wilson_interval", "write_results", "paired_comparisons", "paired_table", "mcnemar_p",
-           "settings_differences", "results_file_lock", "OUTCOMES", "VIDEO_FIELDS", "episode_outcome",
+           "settings_differences", "joined_config", "results_file_lock", "OUTCOMES", "VIDEO_FIELDS", "episode_outcome",
            "check_video_template", "check_output_file", "video_path"]
 
 # The planner every other one is compared with, seed by seed.
@@ -119,6 +119,12 @@ _SCOPE_KEYS = frozenset({"planners", "env", "first_seed", "episodes", "shard", "
 # session 34 must not be resumed or merged into one driven with the merge floor). Any other key absent on
 # one side is not compared: the file predates the option.
 _ABSENT_MEANS: dict[str, Any] = {"risk_overrides": {}, "harm_floor": 0.0}
+# Settings that only some planners use, recorded as None by a run that had none of them (``harm_floor``
+# of a run of the rule policies alone): not compared with the other file's, whose value stands for the
+# joined file (:func:`joined_config`). The harm floor is one value per file, so files of two environments
+# share one only where their floors agree (an intersection-v0 and a merge-v0 file of the default floors
+# do not: the joined config could not say which episodes drove with which).
+_UNUSED_IS_NONE = frozenset({"harm_floor"})
 
 
 def settings_differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
@@ -134,8 +140,23 @@ def settings_differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
             a, b = old.get(key, _ABSENT_MEANS[key]), new.get(key, _ABSENT_MEANS[key])
         else:
             continue
+        if key in _UNUSED_IS_NONE and (a is None or b is None):
+            continue
         if a != b:
             out.append(f"{key}: {json.dumps(a)} -> {json.dumps(b)}")
+    return out
+
+
+def joined_config(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
+    """``new`` as the config of a file that also holds ``old``'s episodes (``settings_differences``
+    empty): a setting ``new`` records as unused (None) keeps ``old``'s value, so that a run of the rule
+    policies resumed into or merged with a lattice planners' file does not erase their harm floor."""
+    out = dict(new)
+    for key in _UNUSED_IS_NONE:
+        if key in out and out[key] is None:
+            kept = old.get(key, _ABSENT_MEANS[key])  # a file without the key drove with its absent meaning
+            if kept is not None:
+                out[key] = kept
     return out
 
 
@@ -342,6 +363,7 @@ def merge_results(paths: Sequence[Path]) -> tuple[dict[str, Any], list[dict[str,
             if differ:
                 raise ValueError(f"{p}: its episodes were driven with other settings than those of {first} "
                                  f"({'; '.join(differ)}): merge only files of one setting")
+            config = joined_config(data.get("config", {}), config)
         for ep in data["episodes"]:
             key = (ep["planner"], ep["env"], int(ep["seed"]))
             if key in seen and _outcome_fields(seen[key]) != _outcome_fields(ep):
@@ -445,7 +467,8 @@ def _run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *,
     if out is not None and out.exists():
         data = _load(out)
         differ = [] if config is None else settings_differences(data.get("config", {}), config)
-        config = data.get("config", {}) if config is None else config  # rewritten with the file's own
+        # rewritten with the file's own config, or the run's joined with it
+        config = data.get("config", {}) if config is None else joined_config(data.get("config", {}), config)
         if differ:
             raise ValueError(f"{out}: its episodes were driven with other settings ({'; '.join(differ)}): "
                              "resume it with the same settings, or write to another file")

@@ -57,6 +57,9 @@ DRIVE_RESTART_HEDGE = 0.0
 # intersection-v0 0-299 27 crashes and 250 arrivals against 22 and 260 without (not taken).
 DRIVE_HARM_FLOOR: dict[str, float] = {"intersection-v0": 0.0, "roundabout-v0": 0.05, "merge-v0": 0.05}
 
+# The named planners that are rule policies, not lattice Planners (no RiskConfig, no harm floor).
+RULE_POLICIES = ("idm", "yield")
+
 PLANNERS: dict[str, str] = {
     "idm": "highway-env's own AV (IDM lane speed, no planner)",
     "yield": "rule-based constant-velocity yielding (the data generator's)",
@@ -96,7 +99,7 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
     constant-velocity predictor that ``cv-risk`` builds for itself has nothing to compile."""
     if name not in PLANNERS:
         raise PlanningError(f"planner: unknown name {name!r} (known: {', '.join(PLANNERS)})")
-    if name in ("idm", "yield"):
+    if name in RULE_POLICIES:
         raise PlanningError(f"planner: {name!r} is a rule policy, not a Planner")
     cfg = drive_config or DriveConfig()
     desired = cfg.desired_speed
@@ -130,7 +133,7 @@ def build_policy(name: str, drive_config: DriveConfig | None = None, **kwargs: A
     """A policy object (``policy(env) -> action``) for planner ``name``."""
     if name not in PLANNERS:
         raise PlanningError(f"planner: unknown name {name!r} (known: {', '.join(PLANNERS)})")
-    if name in ("idm", "yield"):
+    if name in RULE_POLICIES:
         return RulePolicy(name)
     cfg = drive_config or DriveConfig()
     return HighwayPlannerPolicy(build_planner(name, cfg, **kwargs), cfg)

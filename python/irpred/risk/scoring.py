@@ -118,7 +118,7 @@ class RiskConfig:
     modes: Literal["expected", "top"] = _DEFAULTS["modes"]
     harm_model: str = _DEFAULTS["harm_model"]
     # the least harm a crash with an agent is rated for either party, in [0, 1] (0: the model as it is;
-    # the planner's default is 0.05, planning_risk_config)
+    # the closed-loop drive planners take their environment's, irpred.planning.registry.DRIVE_HARM_FLOOR)
     harm_floor: float = _DEFAULTS["harm_floor"]
     # costs
     care: Literal["paper", "ego_pairs"] = _DEFAULTS["care"]

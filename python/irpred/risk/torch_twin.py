@@ -68,7 +68,8 @@ _DEG = math.pi / 180.0
 class RiskTerms:
     """Output of :func:`risk_loss`. Per batch element (B,): ``risk_loss``, ``safety``, ``care``,
     ``responsiveness``; per agent (B, N): ``ego_risk`` (R_ego,j), ``agent_risk`` (R_obs,j); per
-    (agent, mode, step) (B, N, M, T): ``collision_probability``, ``ego_harm``, ``agent_harm``."""
+    (agent, mode, step) (B, N, M, T): ``collision_probability``, ``ego_harm``, ``agent_harm`` (the harms
+    at least ``RiskConfig.harm_floor``, as they weight the probability)."""
 
     risk_loss: Tensor
     safety: Tensor
