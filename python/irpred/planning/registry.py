@@ -30,7 +30,7 @@ DRIVE_IGNORE_FOLLOWERS = False
 # Whether the named lattice planners keep the junction's conflict area clear (Planner.keep_clear: a plan
 # that ends inside it only when no other is as valid). Off: on tuning seeds 0-299 it gave 19 crashes and 262
 # arrivals against 18 and 261 without it (the rule written down before the run asked for no more crashes;
-# README, "The planner weights").
+# README, "The planner weights"); with session 35's code 24 crashes and 257 arrivals against 22 and 260.
 DRIVE_KEEP_CLEAR = False
 # The further start accelerations [m/s^2] of the named lattice planners' lattice presets
 # (LatticeConfig.start_accelerations: the lattice built again from each, besides the AV's current
