@@ -1,4 +1,4 @@
-"""The predictor diagnostics of benches/ (calibration_shape.py, intention_prior.py): their statistics
+"""The predictor diagnostics of benches/ (calibration_shape.py, intention_prior.py, restart_errors.py): their statistics
 on constructed data, and one pass over the small highway cache with the shipped checkpoint."""
 
 from __future__ import annotations
@@ -9,6 +9,7 @@ import calibration_shape  # (benches/, on pytest's pythonpath)
 import intention_prior
 import numpy as np
 import pytest
+import restart_errors
 
 from irpred.predictor import Predictor
 from irpred.training.calibrate import COVERAGE_TARGETS
@@ -64,3 +65,7 @@ def test_diagnostics_read_a_benchmark_cache(small_highway_cache: Path, tmp_path:
     logp, labels = intention_prior.collect(predictor.model.eval(), bench, "val")
     assert logp.shape == (len(labels), 3) and set(np.unique(labels)) <= {0, 1, 2}
     assert np.allclose(np.exp(logp).sum(1), 1.0, atol=1e-5)
+    rows = restart_errors.collect(predictor.model.eval(), bench / "intersection-v0", "val", 2.0)
+    n = len(rows["group"])
+    assert n > 50 and all(len(v) == n for v in rows.values()) and set(np.unique(rows["group"])) <= {0, 1, 2}
+    assert np.all(rows["min_fde"] <= rows["fde"] + 1e-4) and np.all(rows["ade"] >= 0)

@@ -10,8 +10,16 @@ import torch
 from scipy.stats import multivariate_normal
 
 from irpred.model import LossConfig
+from irpred.model.config import ConfigError
 from irpred.model.net import Prediction
-from irpred.training.losses import bivariate_nll, compute_loss, intention_loss, joint_winner, risk_term
+from irpred.training.losses import (
+    bivariate_nll,
+    compute_loss,
+    intention_loss,
+    joint_winner,
+    restarting_agents,
+    risk_term,
+)
 from irpred.training.metrics import TrajectoryMetrics, constant_velocity
 
 torch.set_num_threads(1)
@@ -93,6 +101,41 @@ def test_regression_terms_on_a_hand_made_case() -> None:
     loc2[0, 0, 0, 2, 1] = 2.5  # the last valid step (index 2) is 2.5 m off: smooth-L1 = 2.0
     terms = compute_loss(make_pred(loc2), batch, cfg, stage=1, dt=0.1)
     assert float(terms.final) == pytest.approx(2.0)
+
+
+def test_restart_weight_weights_the_slow_agents_labelled_accelerate() -> None:
+    t = 5
+    target = torch.zeros(1, 2, t, 2)
+    loc = torch.zeros(1, 2, 1, t, 2)
+    loc[0, 0, 0, :, 1] = 0.5  # agent 0: 0.5 m off at every step (smooth-L1 0.125); agent 1 exact
+    batch = make_batch(target)
+    batch["history"][0, 1, :, 3] = 10.0  # agent 1 drives at 10 m/s, agent 0 stands
+    batch["history_mask"] = torch.ones(1, 2, 20, dtype=torch.bool)
+    batch["intention"][0, :, 1] = 0  # both labelled accelerate
+    base = dict(reg_weight=1.0, final_weight=1.0, yaw_weight=0.0, nll_weight=0.0, score_weight=0.0, tau=0.0)
+    plain = compute_loss(make_pred(loc), batch, LossConfig(**base), stage=1, dt=0.1)
+    assert float(plain.reg) == pytest.approx(0.0625) and float(plain.final) == pytest.approx(0.0625)
+    assert restarting_agents(batch, "intention", 2.0).tolist() == [[True, False]]
+    weighted = compute_loss(make_pred(loc), batch, LossConfig(**base, restart_weight=3.0), stage=1, dt=0.1)
+    assert float(weighted.reg) == pytest.approx(3 * 0.125 / 4) and float(weighted.final) == pytest.approx(3 * 0.125 / 4)
+    # weight 1 is the unweighted loss, bit for bit
+    same = compute_loss(make_pred(loc), batch, LossConfig(**base, restart_weight=1.0), stage=1, dt=0.1)
+    assert torch.equal(same.total, plain.total)
+    # not restarting: labelled constant, faster than restart_speed, or no current state
+    for change in ("label", "speed", "mask"):
+        b = {k: v.clone() for k, v in batch.items()}
+        if change == "label":
+            b["intention"][0, 0, 1] = 1
+        elif change == "speed":
+            b["history"][0, 0, -1, 3] = 2.5
+        else:
+            b["history_mask"][0, 0, -1] = False
+        terms = compute_loss(make_pred(loc), b, LossConfig(**base, restart_weight=3.0), stage=1, dt=0.1)
+        assert float(terms.reg) == pytest.approx(0.0625), change
+    for key in ("restart_weight", "restart_speed"):
+        for bad in (0.0, -1.0, float("nan"), True):
+            with pytest.raises(ConfigError, match=f"loss.{key}"):
+                LossConfig(**{key: bad})
 
 
 def test_loss_is_computed_in_agent_frames() -> None:

@@ -233,7 +233,14 @@ class LossConfig:
     smooth-L1 position term of the *most probable* joint mode (the detached argmax of the scores) for
     every agent: winner-takes-all trains only the mode closest to the truth, so when the scorer cannot
     tell the modes apart the mode it ranks first is a poor single prediction; this term makes the top-1
-    mode a good one too (the top-1 ADE of the evaluation). 0 (the paper's losses) turns it off."""
+    mode a good one too (the top-1 ADE of the evaluation). 0 (the paper's losses) turns it off.
+
+    ``restart_weight`` weights the position, final-step, yaw and NLL terms (and the top-1 ones) of the
+    *restarting* agents: slower than ``restart_speed`` [m/s] at the current step and labelled
+    "accelerate" by the longitudinal intention target. They are under 1 % of the agents, and a model
+    trained without the weight forecasts them standing (on intersection-v0's validation split the
+    shipped reference's top-1 end point is 18 m off for them, its best of 6 modes 17 m:
+    ``benches/restart_errors.py``). 1 (the paper's losses) weights them as every other agent."""
 
     reg_weight: float = 0.5
     final_weight: float = 1.0
@@ -255,9 +262,13 @@ class LossConfig:
     intention_target: str = "intention"
     lateral_class_weights: tuple[float, ...] | None = None
     longitudinal_class_weights: tuple[float, ...] | None = None
+    restart_weight: float = 1.0
+    restart_speed: float = 2.0
 
     def __post_init__(self) -> None:
         p = "loss."
+        _finite(p + "restart_weight", self.restart_weight, low=0.0, low_open=True)
+        _finite(p + "restart_speed", self.restart_speed, low=0.0, low_open=True)
         _bool(p + "nll_detach_mean", self.nll_detach_mean)
         if self.intention_target not in INTENTION_TARGETS:
             raise ConfigError(f"loss.intention_target must be one of {INTENTION_TARGETS}, got "

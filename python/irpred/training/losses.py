@@ -35,10 +35,12 @@ from torch import Tensor
 from irpred.model.config import LossConfig
 from irpred.model.geometry import to_local, wrap_angle
 from irpred.model.net import Prediction
+from irpred.scene import LONGITUDINAL
 
-__all__ = ["LOSS_KEYS", "LossTerms", "bivariate_nll", "compute_loss", "joint_winner", "risk_term"]
+__all__ = ["LOSS_KEYS", "LossTerms", "bivariate_nll", "compute_loss", "joint_winner", "restarting_agents", "risk_term"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
+_ACCELERATE = LONGITUDINAL.index("accelerate")
 
 
 @dataclass
@@ -62,10 +64,22 @@ LOSS_KEYS = ("total", "reg", "final", "yaw", "nll", "cls", "man", "risk", "top1"
 """The scalar loss terms, in the order the metrics log writes them."""
 
 
-def _masked_mean(values: Tensor, mask: Tensor) -> Tensor:
-    """Mean of ``values`` over ``mask`` (same shape); 0 (with a graph) when the mask is empty."""
+def _masked_mean(values: Tensor, mask: Tensor, weight: Tensor | None = None) -> Tensor:
+    """Mean of ``values`` over ``mask`` (same shape); 0 (with a graph) when the mask is empty.
+    ``weight`` (per agent, (B, N)): a weighted mean over the mask instead (None: every element 1)."""
     m = mask.to(values.dtype)
+    if weight is not None:
+        m = m * (weight if weight.dim() == m.dim() else weight[..., None])
     return (values * m).sum() / m.sum().clamp_min(1.0)
+
+
+def restarting_agents(batch: dict[str, Tensor], intention_target: str, speed: float) -> Tensor:
+    """(B, N) bool: the agents slower than ``speed`` [m/s] at the current step whose longitudinal
+    intention label (``batch[intention_target]``) is "accelerate" (:class:`LossConfig`'s
+    ``restart_weight``)."""
+    now = batch["history"][:, :, -1]
+    slow = torch.linalg.vector_norm(now[..., 3:5], dim=-1) < speed
+    return slow & batch["history_mask"][:, :, -1] & (batch[intention_target][..., 1] == _ACCELERATE)
 
 
 def joint_winner(means_local: Tensor, target_local: Tensor, mask: Tensor) -> Tensor:
@@ -196,6 +210,12 @@ def compute_loss(pred: Prediction, batch: dict[str, Tensor], config: LossConfig,
     # yaw term, and so the loss, NaN (session 32); finite values give the same bits as before
     target_yaw = torch.where(mask, wrap_angle(future[..., 2] - anchor[..., 2]), torch.zeros_like(future[..., 2]))
 
+    # per-agent weights of the trajectory terms: None (every agent 1, the same bits as before the option)
+    # unless restarting agents are weighted (LossConfig.restart_weight)
+    weight = None
+    if config.restart_weight != 1.0:
+        restarting = restarting_agents(batch, config.intention_target, config.restart_speed)
+        weight = torch.where(restarting, config.restart_weight, 1.0).to(future.dtype)
     winner = joint_winner(pred.loc.detach(), target, mask)
     loc = _gather_mode(pred.loc, winner)  # (B, N, T, 2)
     scale = _gather_mode(pred.scale, winner)
@@ -204,9 +224,9 @@ def compute_loss(pred: Prediction, batch: dict[str, Tensor], config: LossConfig,
 
     beta = config.smooth_l1_beta
     pos_err = F.smooth_l1_loss(loc, target, reduction="none", beta=beta).sum(-1)
-    reg = _masked_mean(pos_err, mask)
+    reg = _masked_mean(pos_err, mask, weight)
     yaw_err = F.smooth_l1_loss(wrap_angle(yaw - target_yaw), torch.zeros_like(yaw), reduction="none", beta=beta)
-    yaw_term = _masked_mean(yaw_err, mask)
+    yaw_term = _masked_mean(yaw_err, mask, weight)
     # the final-step term: each agent's last valid future step
     has_future = mask.any(-1)
     steps = torch.arange(mask.shape[-1], device=mask.device)
@@ -214,9 +234,9 @@ def compute_loss(pred: Prediction, batch: dict[str, Tensor], config: LossConfig,
     idx = last[..., None, None].expand(*last.shape, 1, 2)
     final_err = F.smooth_l1_loss(loc.gather(2, idx).squeeze(2), target.gather(2, idx).squeeze(2),
                                  reduction="none", beta=beta).sum(-1)
-    final = _masked_mean(final_err, has_future)
+    final = _masked_mean(final_err, has_future, weight)
     nll_loc = loc.detach() if config.nll_detach_mean else loc
-    nll = _masked_mean(bivariate_nll(target - nll_loc, scale, rho), mask)
+    nll = _masked_mean(bivariate_nll(target - nll_loc, scale, rho), mask, weight)
     scene_has_target = mask.any(dim=(1, 2))
     ce = F.cross_entropy(pred.mode_logits, winner, reduction="none")
     cls = _masked_mean(ce, scene_has_target)
@@ -230,13 +250,13 @@ def compute_loss(pred: Prediction, batch: dict[str, Tensor], config: LossConfig,
     if config.top1_weight > 0 and (epoch is None or epoch >= config.top1_start_epoch):
         top = pred.mode_logits.detach().argmax(-1)
         top_err = F.smooth_l1_loss(_gather_mode(pred.loc, top), target, reduction="none", beta=beta).sum(-1)
-        top1 = _masked_mean(top_err, mask)
+        top1 = _masked_mean(top_err, mask, weight)
         total = total + config.reg_weight * config.top1_weight * top1
         if config.top1_nll_weight > 0:  # the top-1 mode's sigma should cover the top-1 mode's errors
             top_loc = _gather_mode(pred.loc, top)
             top_loc = top_loc.detach() if config.nll_detach_mean else top_loc
             top_nll = bivariate_nll(target - top_loc, _gather_mode(pred.scale, top), _gather_mode(pred.rho, top))
-            total = total + config.top1_nll_weight * _masked_mean(top_nll, mask)
+            total = total + config.top1_nll_weight * _masked_mean(top_nll, mask, weight)
     risk = pred.loc.new_zeros(())
     if stage == 2 and config.use_risk:
         risk = risk_term(pred, batch, config.risk_dt or dt, config.risk_max_agents)
