@@ -336,3 +336,28 @@ def test_only_best_scores_the_candidates_that_can_win_and_chooses_the_same_one()
             fast.explain(int(np.flatnonzero(~s)[0]))
     with pytest.raises(irpred.RiskTypeError, match="only_best"):
         irpred.score_candidates(**kw, only_best="yes")  # type: ignore[arg-type]
+
+
+def test_only_best_chooses_as_full_scoring_with_a_harm_floor() -> None:
+    """The floor raises harms (exact in the bound, which covers P only): the pruned scoring still finds
+    full scoring's best, with the same costs for what it scores (merge-v0's and roundabout-v0's floor)."""
+    import dataclasses
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benches"))
+    import record_planning
+
+    moved = 0
+    for path in sorted(record_planning.FIXTURES.glob("*.npz")):
+        kw = record_planning.load(path)
+        plain = irpred.score_candidates(**kw, num_threads=2)
+        kw["config"] = dataclasses.replace(kw["config"], harm_floor=0.05)
+        full = irpred.score_candidates(**kw, num_threads=2)
+        fast = irpred.score_candidates(**kw, num_threads=1, only_best=True)
+        assert fast.best == full.best, path.name
+        s = fast.scored
+        assert s is not None and s[fast.best]
+        np.testing.assert_array_equal(fast.cost[s], full.cost[s], err_msg=path.name)
+        moved += int(not np.array_equal(plain.cost, full.cost))
+    assert moved > 0, "the floor should move some fixture's costs"
