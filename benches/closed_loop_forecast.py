@@ -14,6 +14,7 @@ over all modes: large where no mode foresaw what the car did).
     python benches/closed_loop_forecast.py --seeds 0-9 --planner cv-risk
     python benches/closed_loop_forecast.py --seeds 0-29 --cv-hedge 0.2     # the modes with the CV hedge
     python benches/closed_loop_forecast.py --seeds 0-29 --restart-hedge 0.2  # with the restart mode
+    python benches/closed_loop_forecast.py --seeds 0-29 --checkpoint FILE   # another IR-Pred checkpoint
 
 Seeds 0-299 are the tuning seeds; the evaluation seeds (1000-1299) are for the closed-loop table only.
 """
@@ -121,9 +122,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--restart-hedge", type=float, default=None, metavar="W",
                    help="the planner's restart_hedge (one more mode, probability W for each car speeding up, "
                         "in which it keeps its acceleration)")
+    p.add_argument("--checkpoint", default=None, metavar="FILE",
+                   help="IR-Pred checkpoint for the irpred-* planners (default: the shipped reference)")
     args = p.parse_args(argv)
-    options = {name: value for name, value in (("cv_hedge", args.cv_hedge), ("restart_hedge", args.restart_hedge))
-               if value is not None}
+    options: dict[str, Any] = {name: value for name, value in (("cv_hedge", args.cv_hedge),
+                                                               ("restart_hedge", args.restart_hedge),
+                                                               ("checkpoint", args.checkpoint)) if value is not None}
     cfg = DriveConfig(env_id=args.env)
     env = make_drive_env(cfg)
     rows: list[tuple] = []
