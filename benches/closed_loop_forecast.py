@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from irpred.planning.highway import DRIVE_ENVS, DriveConfig, HighwayPlannerPolicy, make_drive_env, run_episode
-from irpred.planning.registry import PLANNERS, build_policy
+from irpred.planning.registry import PLANNERS, RULE_POLICIES, build_policy
 from irpred.scene import HISTORY_FEATURES
 
 _VX, _VY = HISTORY_FEATURES.index("vx"), HISTORY_FEATURES.index("vy")
@@ -115,7 +115,7 @@ def episode_errors(env: Any, policy: HighwayPlannerPolicy, seed: int, cfg: Drive
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=_seeds, default=_seeds("0-29"), help="A-B or A,B,... (default 0-29)")
-    p.add_argument("--planner", choices=[n for n in PLANNERS if n not in ("idm", "yield")], default="irpred-risk")
+    p.add_argument("--planner", choices=[n for n in PLANNERS if n not in RULE_POLICIES], default="irpred-risk")
     p.add_argument("--env", choices=DRIVE_ENVS, default="intersection-v0")
     p.add_argument("--cv-hedge", type=float, default=None, metavar="W",
                    help="the planner's cv_hedge (a constant-velocity mode with probability W among the modes)")

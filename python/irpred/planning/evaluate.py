@@ -540,11 +540,13 @@ def markdown_table(summary: dict[str, dict[str, Any]]) -> str:
     head = "| planner | env | episodes | crash rate (95 % CI) | crash harm / episode (95 % CI) | arrived | " \
            "mean speed [m/s] | mean time [s] | max jerk, median [m/s^3] | min TTC, median [s] | " \
            "cycle median / p99 [ms] |"
+    from irpred.planning.highway import RULE_POLICIES
+
     lines = [head, "|" + "---|" * 11]
     for s in summary.values():
         lo, hi = s["crash_rate_ci95"]
         hlo, hhi = s["crash_harm_ci95"]
-        lat = "—" if s["cycle_ms_median"] is None or s["planner"] in ("idm", "yield") else \
+        lat = "—" if s["cycle_ms_median"] is None or s["planner"] in RULE_POLICIES else \
             f"{s['cycle_ms_median']:.0f} / {s['cycle_ms_p99']:.0f}"
         ttc = "—" if s["min_ttc_median"] is None else f"{s['min_ttc_median']:.2f}"
         # rates to three places, as the crash rate: 254 of 300 arrivals showed as 0.85, an 85 % target met

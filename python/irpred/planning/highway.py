@@ -712,6 +712,10 @@ class HighwayPlannerPolicy:
                         dtype=np.float32)
 
 
+# The named planners that are rule policies (RulePolicy), not lattice Planners: no RiskConfig, no harm floor.
+RULE_POLICIES = ("idm", "yield")
+
+
 class RulePolicy:
     """highway-env's own controlled vehicle (DiscreteMetaAction): ``idm`` holds the lane speed (the
     env's default AV: IDLE), ``yield`` is the data generator's constant-velocity yielding rule."""
@@ -719,7 +723,7 @@ class RulePolicy:
     continuous = False
 
     def __init__(self, name: str) -> None:
-        if name not in ("idm", "yield"):
+        if name not in RULE_POLICIES:
             raise PlanningError(f"planner: unknown rule policy {name!r}")
         self.name = name
         self._policy: Callable[[int], int] | None = None

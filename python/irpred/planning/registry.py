@@ -12,13 +12,14 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
-from irpred.planning.highway import DriveConfig, HighwayPlannerPolicy, RulePolicy
+from irpred.planning.highway import RULE_POLICIES, DriveConfig, HighwayPlannerPolicy, RulePolicy
 from irpred.planning.lattice import DRIVE_LATTICE, LatticeConfig, PlanningError
 from irpred.planning.planner import Planner, planning_risk_config
 from irpred.planning.predictors import ConstantVelocityPredictor
 
 __all__ = ["DRIVE_CONSISTENCY", "DRIVE_CV_HEDGE", "DRIVE_HARM_FLOOR", "DRIVE_IGNORE_FOLLOWERS", "DRIVE_KEEP_CLEAR",
-           "DRIVE_RESTART_HEDGE", "DRIVE_START_ACCELERATIONS", "PLANNERS", "build_planner", "build_policy"]
+           "DRIVE_RESTART_HEDGE", "DRIVE_START_ACCELERATIONS", "PLANNERS", "RULE_POLICIES", "build_planner",
+           "build_policy"]
 
 # The plan-consistency weight the named lattice planners use (Planner.consistency_weight, per metre of
 # mean distance to the previous cycle's plan).
@@ -56,9 +57,6 @@ DRIVE_RESTART_HEDGE = 0.0
 # no fewer arrivals), roundabout-v0 0-99 6 -> 4 crashes, 90 -> 91 arrivals, 6.35 -> 5.96 m/s (taken), and
 # intersection-v0 0-299 27 crashes and 250 arrivals against 22 and 260 without (not taken).
 DRIVE_HARM_FLOOR: dict[str, float] = {"intersection-v0": 0.0, "roundabout-v0": 0.05, "merge-v0": 0.05}
-
-# The named planners that are rule policies, not lattice Planners (no RiskConfig, no harm floor).
-RULE_POLICIES = ("idm", "yield")
 
 PLANNERS: dict[str, str] = {
     "idm": "highway-env's own AV (IDM lane speed, no planner)",

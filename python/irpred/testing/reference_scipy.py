@@ -124,6 +124,7 @@ def score(*args: Any, config: Any = None, **kwargs: Any) -> ref_np.ReferenceScor
     cfg = risk_tables.resolve_config(config)
     scene = ref_np.normalise(*args, stationary_threshold_m=float(cfg["stationary_threshold_m"]), **kwargs)
     table = risk_tables.harm_tables()[cfg["harm_model"]]
+    floor = float(cfg["harm_floor"])
     c_n, t_n = scene.ego.shape[:2]
     n, m_n = scene.means.shape[:2]
     probs = scene.probs if cfg["modes"] == "expected" else np.eye(m_n)[np.argmax(scene.probs, axis=1)]
@@ -140,8 +141,7 @@ def score(*args: Any, config: Any = None, **kwargs: Any) -> ref_np.ReferenceScor
                     if prob < float(cfg["gate_probability"]) or probs[j, m] <= 0.0:
                         continue  # the core's convention: such steps contribute nothing
                     h_ego, h_obs = harms(e, scene, j, table)
-                    floor = float(cfg["harm_floor"])  # RiskConfig.harm_floor
-                    h_ego, h_obs = max(h_ego, floor), max(h_obs, floor)
+                    h_ego, h_obs = max(h_ego, floor), max(h_obs, floor)  # RiskConfig.harm_floor
                     best_ego, best_obs = max(best_ego, h_ego * prob), max(best_obs, h_obs * prob)
                     mh_ego[c, j], mh_obs[c, j] = max(mh_ego[c, j], h_ego), max(mh_obs[c, j], h_obs)
                 r_ego[c, j] += probs[j, m] * best_ego
