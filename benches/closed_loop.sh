@@ -17,6 +17,7 @@ LATTICE=${LATTICE:-small}
 CONSISTENCY=${CONSISTENCY:-}   # --consistency W when set (the registry default otherwise)
 FOLLOWERS=${FOLLOWERS:-}       # --followers score|ignore when set (the registry default otherwise)
 KEEP_CLEAR=${KEEP_CLEAR:-}     # --keep-clear on|off when set (the registry default otherwise)
+SIDE_PASS=${SIDE_PASS:-}       # --side-pass on|off when set (the environment's registry default otherwise)
 START_ACCELS=${START_ACCELS:-} # --start-accelerations LIST when set (e.g. -3,0,2; the registry default otherwise)
 CV_HEDGE=${CV_HEDGE:-}         # --cv-hedge W when set (the registry default otherwise)
 RESTART_HEDGE=${RESTART_HEDGE:-}  # --restart-hedge W when set (the registry default otherwise)
@@ -38,7 +39,7 @@ for ((i = 0; i < SHARDS; i++)); do
     f="$OUT/$ENV.shard$i.json"
     files+=("$f")
     nice -n 5 "$IRPRED" drive --compare "$PLANNERS" --env "$ENV" --episodes "$EPISODES" --seed "$SEED" \
-        --lattice "$LATTICE" ${CONSISTENCY:+--consistency "$CONSISTENCY"} ${FOLLOWERS:+--followers "$FOLLOWERS"} ${KEEP_CLEAR:+--keep-clear "$KEEP_CLEAR"} ${START_ACCELS:+--start-accelerations="$START_ACCELS"} ${CV_HEDGE:+--cv-hedge "$CV_HEDGE"} ${RESTART_HEDGE:+--restart-hedge "$RESTART_HEDGE"} ${compile_args[@]+"${compile_args[@]}"} ${risk_args[@]+"${risk_args[@]}"} ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} --shard "$i/$SHARDS" --json "$f" --quiet > "$OUT/$ENV.shard$i.log" 2>&1 &
+        --lattice "$LATTICE" ${CONSISTENCY:+--consistency "$CONSISTENCY"} ${FOLLOWERS:+--followers "$FOLLOWERS"} ${KEEP_CLEAR:+--keep-clear "$KEEP_CLEAR"} ${SIDE_PASS:+--side-pass "$SIDE_PASS"} ${START_ACCELS:+--start-accelerations="$START_ACCELS"} ${CV_HEDGE:+--cv-hedge "$CV_HEDGE"} ${RESTART_HEDGE:+--restart-hedge "$RESTART_HEDGE"} ${compile_args[@]+"${compile_args[@]}"} ${risk_args[@]+"${risk_args[@]}"} ${CHECKPOINT:+--checkpoint "$CHECKPOINT"} --shard "$i/$SHARDS" --json "$f" --quiet > "$OUT/$ENV.shard$i.log" 2>&1 &
     pids+=($!)
 done
 # each shard's own status: a bare `wait` returns 0 even when a shard failed, and the merge then ran on

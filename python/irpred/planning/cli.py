@@ -176,13 +176,16 @@ def run(args: argparse.Namespace) -> int:
               "start_accelerations": list(args.start_accelerations), "cv_hedge": args.cv_hedge,
               "restart_hedge": args.restart_hedge, "compile_predictor": args.compile_predictor,
               "traffic": "built-in benchmark (HighwayConfig defaults)"}
-    from irpred.planning.registry import DRIVE_HARM_FLOOR, RULE_POLICIES
+    from irpred.planning.registry import DRIVE_HARM_FLOOR, DRIVE_SIDE_PASS, RULE_POLICIES
 
     # the lattice planners' harm floor (the environment's, or --risk harm_floor=X below), recorded on its own
     # (not in risk_overrides: a run with --risk harm_floor=0 drives as one of a file written before the floor
     # existed, which drove with none, evaluate._ABSENT_MEANS); None when only rule policies run, which use none
     lattice_run = any(p not in RULE_POLICIES for p in planners)
     config["harm_floor"] = DRIVE_HARM_FLOOR[args.env] if lattice_run else None
+    # the same for the side-pass (the environment's unless --side-pass says otherwise)
+    side_pass = DRIVE_SIDE_PASS[args.env] if args.side_pass is None else args.side_pass == "on"
+    config["side_pass"] = side_pass if lattice_run else None
     if any(p.startswith("irpred-") for p in planners):
         # the weights, not only their path: a checkpoint retrained at the same path is another setting
         from irpred.predictor import CheckpointError, checkpoint_sha256
@@ -219,7 +222,8 @@ def run(args: argparse.Namespace) -> int:
              "consistency_weight": args.consistency, "score_all": args.score_all,
              "ignore_followers": args.followers == "ignore", "keep_clear": args.keep_clear == "on",
              "start_accelerations": args.start_accelerations, "cv_hedge": args.cv_hedge,
-             "restart_hedge": args.restart_hedge, "compile_predictor": args.compile_predictor, **risk}
+             "restart_hedge": args.restart_hedge, "compile_predictor": args.compile_predictor,
+             "side_pass": side_pass, **risk}
     if args.compile_predictor and not any(p.startswith("irpred-") for p in planners):
         raise UsageError("--compile-predictor: only the irpred-* planners have a network to compile")
 
@@ -305,6 +309,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--keep-clear", choices=("on", "off"), default="on" if DRIVE_KEEP_CLEAR else "off",
                    help="'on' keeps the junction's conflict area clear: a plan that ends inside it is chosen "
                         "only when no other is as valid (Planner(keep_clear=True); default: %(default)s)")
+    p.add_argument("--side-pass", choices=("on", "off"), default=None,
+                   help="'on' lets the lattice planners pass a standing car that has blocked the route for 5 s "
+                        "on the other side of the road (Planner(side_pass=SidePassConfig()), a wider lattice "
+                        "family 'side-pass'; default: the environment's, irpred.planning.registry.DRIVE_SIDE_PASS)")
     p.add_argument("--start-accelerations", type=_accelerations, metavar="LIST",
                    default=_format_accelerations(DRIVE_START_ACCELERATIONS),
                    help="comma-separated further start accelerations [m/s^2] of the lattice (built again "

@@ -118,13 +118,13 @@ _SCOPE_KEYS = frozenset({"planners", "env", "first_seed", "episodes", "shard", "
 # --risk is given; a file without "harm_floor" predates the floor (none, on every env: a merge-v0 file of
 # session 34 must not be resumed or merged into one driven with the merge floor). Any other key absent on
 # one side is not compared: the file predates the option.
-_ABSENT_MEANS: dict[str, Any] = {"risk_overrides": {}, "harm_floor": 0.0}
+_ABSENT_MEANS: dict[str, Any] = {"risk_overrides": {}, "harm_floor": 0.0, "side_pass": False}
 # Settings that only some planners use, recorded as None by a run that had none of them (``harm_floor``
 # of a run of the rule policies alone): not compared with the other file's, whose value stands for the
 # joined file (:func:`joined_config`). The harm floor is one value per file, so files of two environments
 # share one only where their floors agree (an intersection-v0 and a merge-v0 file of the default floors
 # do not: the joined config could not say which episodes drove with which).
-_UNUSED_IS_NONE = frozenset({"harm_floor"})
+_UNUSED_IS_NONE = frozenset({"harm_floor", "side_pass"})
 
 
 def settings_differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:

@@ -32,6 +32,7 @@ from irpred.data.recording import Recording
 from irpred.data.sampling import scene_at
 from irpred.planning.lattice import PlanningError, ReferencePath
 from irpred.planning.planner import Plan, Planner
+from irpred.planning.side_pass import BlockedRouteTimer
 from irpred.planning.tracking import TrackerConfig, TrajectoryTracker
 from irpred.scene import AGENT_TYPES, Scene
 
@@ -622,6 +623,7 @@ class HighwayPlannerPolicy:
         self._builder: LiveSceneBuilder | None = None
         self._route: ReferencePath | None = None
         self._zones: list[tuple[float, float]] = []
+        self._blocked: BlockedRouteTimer | None = None
         self._last_accel = 0.0
         self.last_plan: Plan | None = None
         self.last_scene: Scene | None = None
@@ -644,6 +646,8 @@ class HighwayPlannerPolicy:
         self._route = ReferencePath(route_polyline(env))
         # the junction's conflict zones along the route, for a planner that keeps them clear
         self._zones = conflict_zones(env, self._route) if self.planner.keep_clear else []
+        self._blocked = None if self.planner.side_pass is None else \
+            BlockedRouteTimer(self.planner.side_pass, dt=self.drive_config.dt)
         self._last_accel = 0.0
         self.last_plan, self.last_scene = None, None  # the previous episode's plan is no plan to keep to
         self.tracker.reset()
@@ -693,9 +697,11 @@ class HighwayPlannerPolicy:
         scene = self._builder.scene()
         ego = env.vehicle
         previous = self.last_plan.trajectory if self.last_plan is not None else None
+        blocked = self._blocked is not None and self._blocked.update(scene, self._route, float(ego.speed))
         plan = self.planner.plan(scene, self._route, ego_speed=float(ego.speed),
                                  ego_acceleration=float(np.clip(self._last_accel, -4.0, 4.0)),
-                                 ego_yaw=motion_direction(ego), previous=previous, keep_clear=self._zones)
+                                 ego_yaw=motion_direction(ego), previous=previous, keep_clear=self._zones,
+                                 route_blocked=blocked)
         accel, steer = self.tracker.action(float(ego.position[0]), float(-ego.position[1]), float(-ego.heading),
                                            float(ego.speed), plan.trajectory)
         self._last_accel = accel

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -36,8 +36,10 @@ from irpred.planning.lattice import (
     LatticeConfig,
     PlanningError,
     ReferencePath,
+    frenet_lattice,
     planning_candidates,
 )
+from irpred.planning.side_pass import SidePassConfig
 from irpred.prediction import AgentForecast, ScenePrediction
 from irpred.risk import RiskConfig, RiskScores, Validity, score_candidates
 from irpred.scene import HISTORY_FEATURES, MAP_TYPES, Scene, wrap_angle
@@ -207,6 +209,11 @@ class Planner:
             candidates that can be chosen (``score_candidates(only_best=True)``: the same choice, bit
             for bit; the others are marked in ``plan.scores.scored``); the ``"probability"``
             objective and the consistency term always score every candidate.
+        side_pass: when :meth:`plan` is told that the route is blocked (``route_blocked=True``, as
+            :class:`~irpred.planning.side_pass.BlockedRouteTimer` decides it), add the wider lattice of
+            this :class:`~irpred.planning.side_pass.SidePassConfig` as the family ``side-pass``, so that
+            the AV can pass a standing car on the other side of the road. None (the default) never adds
+            it.
     """
 
     def __init__(self, predictor: PredictorLike, *, risk_config: RiskConfig | None = None,
@@ -215,7 +222,8 @@ class Planner:
                  ego_size: tuple[float, float] = (5.0, 2.0), max_agents: int = 32, prune_agents: bool = True,
                  score_stride: int = 2, min_mode_prob: float = 0.05, num_threads: int | None = None,
                  consistency_weight: float = 0.0, score_all: bool = False, ignore_followers: bool = False,
-                 keep_clear: bool = False, cv_hedge: float = 0.0, restart_hedge: float = 0.0) -> None:
+                 keep_clear: bool = False, cv_hedge: float = 0.0, restart_hedge: float = 0.0,
+                 side_pass: SidePassConfig | None = None) -> None:
         if not hasattr(predictor, "predict"):
             raise PlanningError(f"predictor: needs a predict(scenes) method, got {type(predictor).__name__}")
         if objective not in OBJECTIVES:
@@ -283,6 +291,9 @@ class Planner:
         if not 0.0 <= restart_hedge < 1.0:
             raise PlanningError(f"restart_hedge: must lie in [0, 1), got {restart_hedge}")
         self.restart_hedge = float(restart_hedge)
+        if side_pass is not None and not isinstance(side_pass, SidePassConfig):
+            raise PlanningError(f"side_pass: must be a SidePassConfig or None, got {type(side_pass).__name__}")
+        self.side_pass = side_pass
         self._route_cache: tuple[Any, ReferencePath] | None = None
 
     # -- inputs
@@ -374,7 +385,7 @@ class Planner:
     def plan(self, scene: Scene, route: Any, *, ego_speed: float | None = None,
              ego_acceleration: float = 0.0, ego_yaw: float | None = None,
              previous: npt.ArrayLike | None = None,
-             keep_clear: Sequence[tuple[float, float]] | None = None) -> Plan:
+             keep_clear: Sequence[tuple[float, float]] | None = None, route_blocked: bool = False) -> Plan:
         """One cycle for ``scene`` (its AV is the ego) along ``route`` ((K, 2) world polyline or a
         :class:`ReferencePath`). ``ego_speed`` overrides the speed read from the scene's history,
         ``ego_yaw`` the direction of motion (the scene's AV heading by default). ``previous``: the
@@ -389,6 +400,11 @@ class Planner:
         for name, value in (("ego_speed", ego_speed), ("ego_acceleration", ego_acceleration), ("ego_yaw", ego_yaw)):
             if value is not None and not math.isfinite(value):
                 raise PlanningError(f"{name}: must be finite, got {value}")
+        if not isinstance(route_blocked, (bool, np.bool_)):
+            raise PlanningError(f"route_blocked: must be a bool, got {route_blocked!r}")
+        if route_blocked and self.side_pass is None:
+            raise PlanningError("route_blocked: the planner has no side_pass configuration "
+                                "(Planner(side_pass=SidePassConfig()))")
         t0 = time.perf_counter()
         reference = self._reference(route)
         prediction = self.predictor.predict([scene])[0]
@@ -401,6 +417,9 @@ class Planner:
         seeds = self.seed_from_prediction and prediction.valid[0] and self._predicts_av(prediction)
         candidates = planning_candidates(reference, ego, lattice, prediction.av_futures() if seeds else None,
                                          num_threads=self.num_threads)
+        if route_blocked:
+            assert self.side_pass is not None
+            candidates = Candidates.concatenate([candidates, self.side_pass_candidates(reference, ego)])
         forecast = self._relevant(self._restart_hedged(self._hedged(prediction.scorer_inputs(scene), scene), scene),
                                   candidates, ego, scene)
         t2 = time.perf_counter()
@@ -416,6 +435,14 @@ class Planner:
         return Plan(trajectory=candidates.states[best].copy(), candidate=best, family=candidates.family_of(best),
                     candidates=candidates, cost=cost, scores=scores, prediction=prediction, forecast=forecast,
                     timings_ms=timings)
+
+    def side_pass_candidates(self, reference: ReferencePath, ego: EgoState) -> Candidates:
+        """The ``side-pass`` family (the planner's ``side_pass`` lattice) from ``ego`` along ``reference``."""
+        if self.side_pass is None:
+            raise PlanningError("side_pass: the planner has no side_pass configuration")
+        wide = frenet_lattice(reference, ego, self.side_pass.lattice(self.lattice_config), num_threads=self.num_threads)
+        return replace(wide, family_names=tuple("side-pass" if name == "lattice" else f"side-pass:{name}"
+                                                for name in wide.family_names))
 
     def _hedged(self, forecast: AgentForecast, scene: Scene) -> AgentForecast:
         """``forecast`` with the ``cv_hedge`` constant-velocity mode appended to every agent (the
@@ -585,7 +612,7 @@ class Planner:
             score_stride=self.score_stride, min_mode_prob=self.min_mode_prob, num_threads=self.num_threads,
             consistency_weight=self.consistency_weight, score_all=self.score_all,
             ignore_followers=self.ignore_followers, keep_clear=self.keep_clear, cv_hedge=self.cv_hedge,
-            restart_hedge=self.restart_hedge)
+            restart_hedge=self.restart_hedge, side_pass=self.side_pass)
         args.update(changes)
         return Planner(**args)
 

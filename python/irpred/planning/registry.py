@@ -16,10 +16,11 @@ from irpred.planning.highway import RULE_POLICIES, DriveConfig, HighwayPlannerPo
 from irpred.planning.lattice import DRIVE_LATTICE, LatticeConfig, PlanningError
 from irpred.planning.planner import Planner, planning_risk_config
 from irpred.planning.predictors import ConstantVelocityPredictor
+from irpred.planning.side_pass import SidePassConfig
 
 __all__ = ["DRIVE_CONSISTENCY", "DRIVE_CV_HEDGE", "DRIVE_HARM_FLOOR", "DRIVE_IGNORE_FOLLOWERS", "DRIVE_KEEP_CLEAR",
-           "DRIVE_RESTART_HEDGE", "DRIVE_START_ACCELERATIONS", "PLANNERS", "RULE_POLICIES", "build_planner",
-           "build_policy"]
+           "DRIVE_RESTART_HEDGE", "DRIVE_SIDE_PASS", "DRIVE_START_ACCELERATIONS", "PLANNERS", "RULE_POLICIES",
+           "build_planner", "build_policy"]
 
 # The plan-consistency weight the named lattice planners use (Planner.consistency_weight, per metre of
 # mean distance to the previous cycle's plan).
@@ -58,6 +59,11 @@ DRIVE_RESTART_HEDGE = 0.0
 # intersection-v0 0-299 27 crashes and 250 arrivals against 22 and 260 without (not taken).
 DRIVE_HARM_FLOOR: dict[str, float] = {"intersection-v0": 0.0, "roundabout-v0": 0.05, "merge-v0": 0.05}
 
+# Whether the named lattice planners may side-pass a standing car that blocks the route, per environment
+# (Planner.side_pass with the SidePassConfig defaults, the policy's BlockedRouteTimer; `--side-pass on|off`
+# overrides it).
+DRIVE_SIDE_PASS: dict[str, bool] = {"intersection-v0": False, "roundabout-v0": False, "merge-v0": False}
+
 PLANNERS: dict[str, str] = {
     "idm": "highway-env's own AV (IDM lane speed, no planner)",
     "yield": "rule-based constant-velocity yielding (the data generator's)",
@@ -87,14 +93,16 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
                   score_all: bool = False, ignore_followers: bool = DRIVE_IGNORE_FOLLOWERS,
                   keep_clear: bool = DRIVE_KEEP_CLEAR, start_accelerations: tuple[float, ...] | None = None,
                   cv_hedge: float = DRIVE_CV_HEDGE, restart_hedge: float = DRIVE_RESTART_HEDGE,
-                  compile_predictor: bool = False, **risk_overrides: Any) -> Planner:
+                  compile_predictor: bool = False, side_pass: bool | None = None, **risk_overrides: Any) -> Planner:
     """The :class:`Planner` behind planner ``name`` (not for the rule policies). ``start_accelerations``:
     the lattice's further start accelerations (None: :data:`DRIVE_START_ACCELERATIONS` for a preset
     name, a given :class:`LatticeConfig`'s own). ``compile_predictor``: run the IR-Pred planners'
     forward through ``torch.compile`` (:meth:`irpred.predictor.Predictor.compile`; not the evaluated
     setting: its sums run in another order, so episodes are not the eager ones bit for bit). A given
     ``predictor`` is compiled in place then (``PlanningError`` when it has no ``compile()``); the
-    constant-velocity predictor that ``cv-risk`` builds for itself has nothing to compile."""
+    constant-velocity predictor that ``cv-risk`` builds for itself has nothing to compile. ``side_pass``:
+    whether the planner may side-pass a standing car that blocks its route (None: the environment's
+    :data:`DRIVE_SIDE_PASS`)."""
     if name not in PLANNERS:
         raise PlanningError(f"planner: unknown name {name!r} (known: {', '.join(PLANNERS)})")
     if name in RULE_POLICIES:
@@ -124,7 +132,9 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
                    lattice_config=lat, objective=objective, num_threads=num_threads,
                    consistency_weight=consistency_weight, score_all=score_all,
                    ignore_followers=ignore_followers, keep_clear=keep_clear, cv_hedge=cv_hedge,
-                   restart_hedge=restart_hedge)
+                   restart_hedge=restart_hedge,
+                   side_pass=SidePassConfig() if (DRIVE_SIDE_PASS[cfg.env_id] if side_pass is None else side_pass)
+                   else None)
 
 
 def build_policy(name: str, drive_config: DriveConfig | None = None, **kwargs: Any) -> Any:
