@@ -34,6 +34,8 @@ __all__ = ["BlockedRouteTimer", "SidePassConfig", "route_blocker"]
 _X, _Y = HISTORY_FEATURES.index("x"), HISTORY_FEATURES.index("y")
 _VX, _VY = HISTORY_FEATURES.index("vx"), HISTORY_FEATURES.index("vy")
 _LENGTH, _WIDTH = HISTORY_FEATURES.index("length"), HISTORY_FEATURES.index("width")
+_YAW = HISTORY_FEATURES.index("yaw")
+_CORNERS = ((1, 1), (1, -1), (-1, -1), (-1, 1))
 
 
 @dataclass(frozen=True)
@@ -48,8 +50,8 @@ class SidePassConfig:
     wait_s: float = 5.0  # [s] the AV must have stood behind the blocker this long ...
     standing_speed: float = 0.5  # [m/s] ... "standing": slower than this (the AV and the blocker)
     ahead_m: float = 20.0  # [m] the blocker's centre lies at most this far ahead of the AV's along the route ...
-    # [m] ... and its footprint (the circle around its box: a crashed car stands at any angle) comes at
-    # most this far from the route (the AV's half-width, 1 m, and a margin)
+    # [m] ... and its box (at its heading: a crashed car stands at any angle) comes at most this far from
+    # the route, measured across it (the AV's half-width, 1 m, and a margin)
     lateral_m: float = 1.5
     clear_m: float = 10.0  # [m] the side-pass ends when the AV's centre is this far past the blocker's
     max_offset: float = 3.5  # [m] the side-pass family's end offsets span +-max_offset ...
@@ -75,20 +77,28 @@ class SidePassConfig:
 
 def route_blocker(scene: Scene, reference: ReferencePath, config: SidePassConfig) -> float | None:
     """The arc length along ``reference`` of the nearest standing vehicle ahead of the AV on its route
-    at the scene's current step (centre within ``config.ahead_m`` ahead of the AV's centre, the circle
-    around its box within ``config.lateral_m`` of the route, slower than ``config.standing_speed``),
-    None when there is none.
+    at the scene's current step (centre within ``config.ahead_m`` ahead of the AV's centre, its box within
+    ``config.lateral_m`` of the route across it, slower than ``config.standing_speed``), None when there
+    is none.
     Read from the last observed states, not from predictions; row 0 (the AV) is never a blocker."""
     if scene.num_agents < 2:
         return None
     now = scene.history[:, -1].astype(np.float64)
     seen = scene.history_mask[:, -1].astype(bool)
-    xy, _ = scene.to_world(now[:, [_X, _Y]])
-    s, d = reference.project(xy)
+    # the four corners of each box (its heading, length and width in the scene), in world coordinates
+    c, si = np.cos(now[:, _YAW]), np.sin(now[:, _YAW])
+    hl, hw = 0.5 * now[:, _LENGTH], 0.5 * now[:, _WIDTH]
+    corners = np.stack([now[:, _X] + a * hl * c - b * hw * si for a, b in _CORNERS], axis=1), \
+        np.stack([now[:, _Y] + a * hl * si + b * hw * c for a, b in _CORNERS], axis=1)
+    centre, _ = scene.to_world(now[:, [_X, _Y]])
+    box, _ = scene.to_world(np.stack(corners, axis=-1))
+    s, _ = reference.project(centre)
+    _, d = reference.project(box)  # (N, 4) lateral offsets of the corners
+    # the box's distance from the route across it: 0 when its corners lie on both sides
+    gap = np.where((d.min(axis=1) <= 0.0) & (d.max(axis=1) >= 0.0), 0.0, np.abs(d).min(axis=1))
     speed = np.hypot(now[:, _VX], now[:, _VY])
     ahead = s - s[0]
-    reach = 0.5 * np.hypot(now[:, _LENGTH], now[:, _WIDTH])
-    blocking = seen & (ahead > 0.0) & (ahead <= config.ahead_m) & (np.abs(d) - reach <= config.lateral_m) \
+    blocking = seen & (ahead > 0.0) & (ahead <= config.ahead_m) & (gap <= config.lateral_m) \
         & (speed < config.standing_speed)
     blocking[0] = False
     if not blocking.any():
