@@ -61,7 +61,9 @@ DRIVE_HARM_FLOOR: dict[str, float] = {"intersection-v0": 0.0, "roundabout-v0": 0
 
 # Whether the named lattice planners may side-pass a standing car that blocks the route, per environment
 # (Planner.side_pass with the SidePassConfig defaults, the policy's BlockedRouteTimer; `--side-pass on|off`
-# overrides it).
+# overrides it). Off: on intersection-v0's tuning seeds 0-299 it switched on in 15 of the 18 time-outs and
+# changed no outcome (22 crashes, 260 arrivals, as without; the rule written down before the run asked for
+# at least 261 arrivals; README, "Can the AV drive around a lock?"). Not tried on the other environments.
 DRIVE_SIDE_PASS: dict[str, bool] = {"intersection-v0": False, "roundabout-v0": False, "merge-v0": False}
 
 PLANNERS: dict[str, str] = {
