@@ -418,7 +418,6 @@ class Planner:
         candidates = planning_candidates(reference, ego, lattice, prediction.av_futures() if seeds else None,
                                          num_threads=self.num_threads)
         if route_blocked:
-            assert self.side_pass is not None
             candidates = Candidates.concatenate([candidates, self.side_pass_candidates(reference, ego)])
         forecast = self._relevant(self._restart_hedged(self._hedged(prediction.scorer_inputs(scene), scene), scene),
                                   candidates, ego, scene)
@@ -440,9 +439,9 @@ class Planner:
         """The ``side-pass`` family (the planner's ``side_pass`` lattice) from ``ego`` along ``reference``."""
         if self.side_pass is None:
             raise PlanningError("side_pass: the planner has no side_pass configuration")
+        # the side-pass lattice has no further start accelerations, so one family: "lattice", renamed
         wide = frenet_lattice(reference, ego, self.side_pass.lattice(self.lattice_config), num_threads=self.num_threads)
-        return replace(wide, family_names=tuple("side-pass" if name == "lattice" else f"side-pass:{name}"
-                                                for name in wide.family_names))
+        return replace(wide, family_names=("side-pass",))
 
     def _hedged(self, forecast: AgentForecast, scene: Scene) -> AgentForecast:
         """``forecast`` with the ``cv_hedge`` constant-velocity mode appended to every agent (the

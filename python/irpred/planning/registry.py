@@ -121,6 +121,7 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
     risk_overrides = {"harm_floor": DRIVE_HARM_FLOOR[cfg.env_id], **risk_overrides}
     risk = planning_risk_config(desired_speed=desired, lattice=lat, **risk_overrides)
     objective = "probability" if name == "irpred-prob" else "risk"
+    passes = DRIVE_SIDE_PASS[cfg.env_id] if side_pass is None else side_pass
     given = predictor is not None
     if predictor is None:
         predictor = _predictor(name, checkpoint)
@@ -134,9 +135,7 @@ def build_planner(name: str, drive_config: DriveConfig | None = None, *, checkpo
                    lattice_config=lat, objective=objective, num_threads=num_threads,
                    consistency_weight=consistency_weight, score_all=score_all,
                    ignore_followers=ignore_followers, keep_clear=keep_clear, cv_hedge=cv_hedge,
-                   restart_hedge=restart_hedge,
-                   side_pass=SidePassConfig() if (DRIVE_SIDE_PASS[cfg.env_id] if side_pass is None else side_pass)
-                   else None)
+                   restart_hedge=restart_hedge, side_pass=SidePassConfig() if passes else None)
 
 
 def build_policy(name: str, drive_config: DriveConfig | None = None, **kwargs: Any) -> Any:

@@ -42,10 +42,10 @@ _CORNERS = ((1, 1), (1, -1), (-1, -1), (-1, 1))
 class SidePassConfig:
     """When the AV may side-pass, and the lattice it then adds.
 
-    The values were set once, before the only closed-loop run that judged them (session 36, tuning
-    seeds; README, "Can the AV drive around a lock?"), from session 23's experiment: offsets of
-    +-3.5 m (a lane width, into the oncoming lane) in 9 steps with a lateral blend of at least 10 m
-    (a 3.5 m move within the curvature limit from standstill) took the AV past two of the locks."""
+    The values were set before the 300-seed run that judged them (session 36, tuning seeds; README,
+    "Can the AV drive around a lock?"), from session 23's experiment: with offsets of +-3.5 m (a lane
+    width, into the oncoming lane) in 9 steps and a lateral blend of at least 10 m (a 3.5 m move within
+    the curvature limit from standstill) in every cycle, two of the locked tuning episodes arrived."""
 
     wait_s: float = 5.0  # [s] the AV must have stood behind the blocker this long ...
     standing_speed: float = 0.5  # [m/s] ... "standing": slower than this (the AV and the blocker)
@@ -88,12 +88,12 @@ def route_blocker(scene: Scene, reference: ReferencePath, config: SidePassConfig
     # the four corners of each box (its heading, length and width in the scene), in world coordinates
     c, si = np.cos(now[:, _YAW]), np.sin(now[:, _YAW])
     hl, hw = 0.5 * now[:, _LENGTH], 0.5 * now[:, _WIDTH]
-    corners = np.stack([now[:, _X] + a * hl * c - b * hw * si for a, b in _CORNERS], axis=1), \
-        np.stack([now[:, _Y] + a * hl * si + b * hw * c for a, b in _CORNERS], axis=1)
-    centre, _ = scene.to_world(now[:, [_X, _Y]])
-    box, _ = scene.to_world(np.stack(corners, axis=-1))
-    s, _ = reference.project(centre)
-    _, d = reference.project(box)  # (N, 4) lateral offsets of the corners
+    corners = np.stack([np.stack([now[:, _X] + a * hl * c - b * hw * si, now[:, _Y] + a * hl * si + b * hw * c],
+                                 axis=-1) for a, b in _CORNERS], axis=1)  # (N, 4, 2)
+    # the centre and the corners in one projection: (N, 5) arc lengths and lateral offsets
+    points, _ = scene.to_world(np.concatenate([now[:, None, [_X, _Y]], corners], axis=1))
+    s_all, d_all = reference.project(points)
+    s, d = s_all[:, 0], d_all[:, 1:]  # the centres' arc lengths, the corners' lateral offsets
     # the box's distance from the route across it: 0 when its corners lie on both sides
     gap = np.where((d.min(axis=1) <= 0.0) & (d.max(axis=1) >= 0.0), 0.0, np.abs(d).min(axis=1))
     speed = np.hypot(now[:, _VX], now[:, _VY])
