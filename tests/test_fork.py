@@ -48,3 +48,42 @@ def test_scoring_in_a_forked_multiprocessing_pool() -> None:
         res = pool.map_async(_score_cost_sum, range(4))
         values = res.get(timeout=120)
     assert values == [parent] * 4
+
+
+def test_fork_while_another_thread_builds_a_thread_pool_does_not_hang() -> None:
+    """Regression (session 37): a fork while another thread was inside the core's pool cache (building
+    a pool for a new thread count) copied its held lock into the child, whose first scoring call then
+    waited forever (2 of 13 children hung). The core's fork handlers take the lock around the fork."""
+    import os
+    import signal
+    import threading
+
+    scene = junction_scene(steps=5)
+    kw = scene.score_kwargs()
+    stop = threading.Event()
+
+    def churn() -> None:
+        k = 0
+        while not stop.is_set():  # more thread counts than the cache keeps: most calls build a pool
+            score_candidates(**kw, num_threads=1 + k % 12)
+            k += 1
+
+    thread = threading.Thread(target=churn, daemon=True)
+    thread.start()
+    hung = 0
+    try:
+        for _ in range(30):
+            pid = os.fork()
+            if pid == 0:  # pragma: no cover - the child
+                signal.alarm(20)
+                try:
+                    score_candidates(**kw, num_threads=2)
+                    os._exit(0)
+                except BaseException:
+                    os._exit(3)
+            _, status = os.waitpid(pid, 0)
+            hung += not (os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0)
+    finally:
+        stop.set()
+        thread.join(timeout=60)
+    assert hung == 0, f"{hung} of 30 forked children did not finish"

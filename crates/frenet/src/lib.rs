@@ -479,16 +479,22 @@ pub fn build(
 ) -> Result<Built, FrenetError> {
     validate(reference, start, end_speed, end_offset, duration, grid)?;
     let n_steps = grid.steps;
+    let too_many = |arg: &'static str| FrenetError {
+        arg,
+        rule: "too many candidate states for this machine's address space".into(),
+    };
+    let per_candidate = n_steps.checked_mul(4).ok_or_else(|| too_many("steps"))?;
     let n_values = end_speed
         .len()
-        .checked_mul(n_steps * 4)
-        .ok_or_else(|| FrenetError {
-            arg: "end_speed",
-            rule: "too many candidates".into(),
-        })?;
+        .checked_mul(per_candidate)
+        .ok_or_else(|| too_many("end_speed"))?;
     let (pairs, inverse) = unique_pairs(end_speed, duration);
     let threads = threads.clamp(1, end_speed.len().div_ceil(MIN_PER_THREAD).max(1));
-    let mut table = try_zeroed::<PairStep>("end_speed", pairs.len() * n_steps)?;
+    let table_len = pairs
+        .len()
+        .checked_mul(n_steps)
+        .ok_or_else(|| too_many("steps"))?;
+    let mut table = try_zeroed::<PairStep>("end_speed", table_len)?;
     let pair_jerk: Vec<f64> = split_runs(&mut table, n_steps, threads, |first, rows| {
         let runs = rows.chunks_exact_mut(n_steps).enumerate();
         runs.map(|(k, row)| fill_pair(reference, start, pairs[first + k], grid, row))
@@ -798,5 +804,24 @@ mod tests {
         };
         let out = build(&r, &start(1.0), &[], &[], &[], &GRID, 1).unwrap();
         assert!(out.states.is_empty() && out.max_jerk.is_empty());
+    }
+
+    /// Regression (session 37): `steps` near 2^62 wrapped `steps * 4` around, and the build
+    /// panicked inside a chunking call instead of refusing the size.
+    #[test]
+    fn regression_a_step_count_beyond_the_address_space_is_an_error() {
+        let (s, z) = straight(400);
+        let r = Reference {
+            s: &s,
+            x: &s,
+            y: &z,
+            heading: &z,
+            curvature: &z,
+        };
+        for steps in [1usize << 62, (1 << 62) + 1, usize::MAX] {
+            let grid = Grid { steps, ..GRID };
+            let err = build(&r, &start(1.0), &[2.0], &[0.0], &[2.0], &grid, 1).unwrap_err();
+            assert!(err.arg == "steps" || err.arg == "end_speed", "{err:?}");
+        }
     }
 }

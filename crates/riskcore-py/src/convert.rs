@@ -97,29 +97,55 @@ impl<'a, 'py> SceneArgs<'a, 'py> {
     }
 }
 
-fn config_err(field: &str, rule: String) -> PyErr {
-    ConfigError::new_err(format!("config.{field}: {rule}"))
+/// A `ConfigError` for `field` with the attributes every `RiskInputError` carries (`arg`, `index`,
+/// `rule`), as [`crate::errors::to_py_err`] sets them on the core's errors.
+fn config_err(py: Python<'_>, field: &str, rule: String) -> PyErr {
+    let err = ConfigError::new_err(if field == "config" {
+        format!("config: {rule}")
+    } else {
+        format!("config.{field}: {rule}")
+    });
+    let value = err.value(py);
+    let _ = value.setattr("arg", field);
+    let _ = value.setattr("index", pyo3::types::PyTuple::empty(py));
+    let _ = value.setattr("rule", rule);
+    err
+}
+
+/// A NumPy bool (`numpy.bool_`, named `bool` in NumPy 2): not a Python `bool`, and it would read
+/// as the number 0 or 1.
+fn is_numpy_bool(value: &Bound<'_, PyAny>) -> bool {
+    let ty = value.get_type();
+    let module = ty.module().map(|m| m.to_string()).unwrap_or_default();
+    let name = ty.name().map(|n| n.to_string()).unwrap_or_default();
+    module == "numpy" && (name == "bool" || name == "bool_")
 }
 
 /// Build a `RiskConfig` from a dict of field -> value. Missing keys keep their defaults; unknown
 /// keys are an error (a typo must not be ignored silently). The field names and kinds are the
 /// core's ([`RiskConfig::set_field`]); this only turns Python values into [`FieldValue`]s.
 pub fn config_from_dict(d: &Bound<'_, PyDict>) -> PyResult<RiskConfig> {
+    let py = d.py();
     let mut c = RiskConfig::default();
     for (key, value) in d.iter() {
         let key: String = key
             .extract()
-            .map_err(|_| ConfigError::new_err("config keys must be strings"))?;
+            .map_err(|_| config_err(py, "config", "keys must be strings".to_string()))?;
         if !RiskConfig::FIELDS.contains(&key.as_str()) {
-            return Err(ConfigError::new_err(format!(
-                "config: unknown field {key:?}"
-            )));
+            return Err(config_err(
+                py,
+                "config",
+                format!(
+                    "unknown field {key:?} (the fields: {})",
+                    RiskConfig::FIELDS.join(", ")
+                ),
+            ));
         }
         let name: String;
         let field_value = if value.is_none() {
             FieldValue::Null
-        } else if value.is_instance_of::<pyo3::types::PyBool>() {
-            FieldValue::Bool(value.extract::<bool>()?)
+        } else if value.is_instance_of::<pyo3::types::PyBool>() || is_numpy_bool(&value) {
+            FieldValue::Bool(value.is_truthy()?)
         } else if let Ok(n) = value.extract::<String>() {
             name = n;
             FieldValue::Name(&name)
@@ -127,13 +153,20 @@ pub fn config_from_dict(d: &Bound<'_, PyDict>) -> PyResult<RiskConfig> {
             FieldValue::Number(x)
         } else {
             return Err(config_err(
+                py,
                 &key,
                 format!("must be a number, a name, a bool or None (got {value})"),
             ));
         };
         c.set_field(&key, field_value).map_err(|e| match e {
-            RiskError::Config { field, rule } => config_err(field, rule),
-            other => config_err(other.arg(), other.to_string()),
+            RiskError::Config { field, rule } => config_err(py, field, rule),
+            other => {
+                // the core's message starts with the argument's name, which config_err prefixes
+                let msg = other.to_string();
+                let prefix = format!("{}: ", other.arg());
+                let rule = msg.strip_prefix(&prefix).unwrap_or(&msg).to_string();
+                config_err(py, other.arg(), rule)
+            }
         })?;
     }
     Ok(c)

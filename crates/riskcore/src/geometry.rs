@@ -425,7 +425,10 @@ impl ReferencePath {
                 let (ax, ay) = (points[[i - 1, 0]], points[[i - 1, 1]]);
                 let (dx, dy) = (points[[i, 0]] - ax, points[[i, 1]] - ay);
                 let len2 = dx * dx + dy * dy;
-                [ax, ay, dx, dy, if len2 > 0.0 { 1.0 / len2 } else { 0.0 }]
+                // A segment too short for 1 / len2 (below about 1e-154 m: len2 is subnormal or
+                // zero) is a point, as a zero one is; an infinite inverse would make 0 * inf = NaN.
+                let inv = 1.0 / len2;
+                [ax, ay, dx, dy, if inv.is_finite() { inv } else { 0.0 }]
             })
             .collect();
         let (boxes, groups) = chunk_boxes(segments.len(), |i| {
@@ -726,6 +729,17 @@ mod tests {
         assert!((rp.distance([5.0, 2.0]) - 2.0).abs() < 1e-12);
         assert!((rp.distance([12.0, 5.0]) - 2.0).abs() < 1e-12);
         assert!((rp.distance([-3.0, 4.0]) - 5.0).abs() < 1e-12);
+    }
+
+    /// Regression (session 37): a segment of length 1e-161 m has a subnormal squared length, whose
+    /// inverse overflowed to inf; 0 * inf made the projection NaN and the lateral cost infinite.
+    #[test]
+    fn regression_a_segment_with_a_subnormal_squared_length_is_a_point() {
+        for tiny in [1e-161, 1e-200, 5e-324, 0.0] {
+            let path = array![[0.0, 0.0], [tiny, 0.0]];
+            let rp = ReferencePath::new(&path.view());
+            assert_eq!(rp.distance([0.0, 2.0]), 2.0, "segment length {tiny}");
+        }
     }
 
     /// The distance of `p` to a polyline, segment by segment (the oracle of the path tests).

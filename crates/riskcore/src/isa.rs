@@ -33,7 +33,7 @@
 //! gates of four steps at once (`past_coarse4`: the steps of a track that pass the coarse gate, one
 //! per lane; session 27).
 
-use std::sync::OnceLock;
+use std::sync::atomic::{AtomicU8, Ordering};
 
 use crate::probability::{AgentStep, EgoStep, Footprint, Gate, Prepared};
 
@@ -130,6 +130,25 @@ pub enum Isa {
     Avx512,
 }
 
+/// [`cached`]'s "not computed yet".
+const UNSET: u8 = u8::MAX;
+
+/// `slot`'s level, computed by `compute` on first use. Not a `OnceLock`: a `fork()` while another
+/// thread runs a `OnceLock`'s initialiser leaves the child's lock "running" for good, and its first
+/// call would wait forever. Two threads may both compute the level; they store the same value.
+fn cached(slot: &AtomicU8, compute: impl FnOnce() -> Isa) -> Isa {
+    // In declaration order, so that `isa as u8` indexes it.
+    const LEVELS: [Isa; 4] = [Isa::Baseline, Isa::Avx2, Isa::Avx512Auto, Isa::Avx512];
+    match LEVELS.get(usize::from(slot.load(Ordering::Relaxed))) {
+        Some(&isa) => isa,
+        None => {
+            let isa = compute();
+            slot.store(isa as u8, Ordering::Relaxed);
+            isa
+        }
+    }
+}
+
 /// Exact integrals per candidate, in a group of [`crate::risk::GROUP`], from which
 /// [`Isa::Avx512Auto`] scores the next group of the same task side by side with the AVX-512 series
 /// batch. The batch pays where most live steps need their integral (the dense workload: 755 per
@@ -166,15 +185,15 @@ impl Isa {
 
     /// The best level this CPU can run (detected once per process).
     pub fn best() -> Isa {
-        static BEST: OnceLock<Isa> = OnceLock::new();
-        *BEST.get_or_init(|| *Isa::available().last().unwrap_or(&Isa::Baseline))
+        static BEST: AtomicU8 = AtomicU8::new(UNSET);
+        cached(&BEST, || *Isa::available().last().unwrap_or(&Isa::Baseline))
     }
 
     /// The level the scoring calls use: [`Isa::best`] up to [`Isa::Avx512Auto`] (see the module
     /// docs), or up to the level `IRPRED_ISA` names when it is set (read once per process).
     pub fn detected() -> Isa {
-        static CHOICE: OnceLock<Isa> = OnceLock::new();
-        *CHOICE.get_or_init(|| {
+        static CHOICE: AtomicU8 = AtomicU8::new(UNSET);
+        cached(&CHOICE, || {
             Isa::best().min(Isa::cap_from(std::env::var("IRPRED_ISA").ok().as_deref()))
         })
     }
@@ -216,5 +235,15 @@ mod tests {
         // the two AVX-512 levels come together, the adaptive one first
         let all = Isa::available();
         assert_eq!(all.contains(&Isa::Avx512Auto), all.contains(&Isa::Avx512));
+    }
+
+    #[test]
+    fn the_cached_level_is_the_computed_one_for_every_level() {
+        for isa in [Isa::Baseline, Isa::Avx2, Isa::Avx512Auto, Isa::Avx512] {
+            let slot = AtomicU8::new(UNSET);
+            assert_eq!(cached(&slot, || isa), isa);
+            // the second call reads the slot, not the closure
+            assert_eq!(cached(&slot, || unreachable!()), isa);
+        }
     }
 }

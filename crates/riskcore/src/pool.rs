@@ -8,11 +8,19 @@
 //! The cache is therefore keyed by (process id, thread count): a child sees a different pid, leaks
 //! the parent's pools (dropping them would talk to threads that do not exist) and builds its own.
 //!
+//! A `fork()` while another thread holds the cache's lock (building a pool takes milliseconds)
+//! would copy the lock held into a child that has no thread to release it, and the child's first
+//! call would wait forever. The first [`thread_pool`] call therefore registers fork handlers
+//! (`pthread_atfork`, as tokenizers does): the forking thread takes the lock before the fork, so
+//! no other thread is inside the cache when the process is copied, and releases it in both
+//! processes after ([`before_fork`], [`after_fork`]).
+//!
 //! It holds at most [`MAX_CACHED_POOLS`] pools, the most recently used: a sweep over thread counts
 //! (a benchmark of 1 to 59 threads) kept every pool alive before, 1,770 idle threads in all. An
 //! evicted pool lives on while a call still holds it and its threads end when that call returns.
 
-use std::sync::{Arc, Mutex};
+use std::cell::RefCell;
+use std::sync::{Arc, Mutex, MutexGuard};
 
 use rayon::ThreadPool;
 
@@ -27,6 +35,52 @@ struct Cache {
 }
 
 static CACHE: Mutex<Option<Cache>> = Mutex::new(None);
+
+thread_local! {
+    /// The cache's lock, held by the forking thread from [`before_fork`] to [`after_fork`].
+    static HELD_ACROSS_FORK: RefCell<Option<MutexGuard<'static, Option<Cache>>>> =
+        const { RefCell::new(None) };
+}
+
+/// Takes the cache's lock in the calling thread, waiting for any thread inside the cache (a pool
+/// being built) to leave it, and keeps it until [`after_fork`]: call it right before `fork()`.
+/// The first [`thread_pool`] call registers it (with [`after_fork`]) as a `pthread_atfork`
+/// handler, so callers of `fork()` need not; it is public for code that forks without running
+/// those handlers.
+pub fn before_fork() {
+    let guard = lock_cache();
+    HELD_ACROSS_FORK.with(|held| *held.borrow_mut() = Some(guard));
+}
+
+/// Releases the lock [`before_fork`] took in this thread (a no-op without one): call it right
+/// after `fork()`, in the parent and in the child. In the child the lock is the copy the fork
+/// made, and the forking thread is the one that exists there, so it can release it.
+pub fn after_fork() {
+    HELD_ACROSS_FORK.with(|held| drop(held.borrow_mut().take()));
+}
+
+fn lock_cache() -> MutexGuard<'static, Option<Cache>> {
+    // A poisoned lock only means another thread panicked while holding it; the cache stays usable.
+    CACHE.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+#[cfg(unix)]
+fn register_fork_handlers() {
+    extern "C" fn prepare() {
+        before_fork();
+    }
+    extern "C" fn release() {
+        after_fork();
+    }
+    // SAFETY: plain handler registration; the handlers only lock and unlock CACHE, and neither can
+    // unwind (locking recovers from poisoning, the RefCell is only borrowed by these two).
+    // Registration fails only without memory (ENOMEM); the cache's pid key still covers a child
+    // then, except for a fork during a pool build.
+    let _ = unsafe { libc::pthread_atfork(Some(prepare), Some(release), Some(release)) };
+}
+
+#[cfg(not(unix))]
+fn register_fork_handlers() {}
 
 /// How many pools (distinct thread counts) the cache keeps: a default count, a one-thread count
 /// and several others in one process, without a sweep's thousands of idle threads.
@@ -70,8 +124,11 @@ pub fn resolve_threads(requested: Option<usize>) -> Result<usize, RiskError> {
 pub fn thread_pool(requested: Option<usize>) -> Result<Arc<ThreadPool>, RiskError> {
     let n = resolve_threads(requested)?;
     let pid = std::process::id();
-    // A poisoned lock only means another thread panicked while holding it; the cache stays usable.
-    let mut guard = CACHE.lock().unwrap_or_else(|e| e.into_inner());
+    let mut guard = lock_cache();
+    if guard.is_none() {
+        // Once per process image: a child inherits the parent's handlers (and its `Some` cache).
+        register_fork_handlers();
+    }
     if guard.as_ref().is_some_and(|c| c.pid != pid)
         && let Some(stale) = guard.take()
     {
@@ -104,7 +161,7 @@ pub fn thread_pool(requested: Option<usize>) -> Result<Arc<ThreadPool>, RiskErro
 
 /// The thread counts of this process's cached pools, least recently used first.
 pub fn cached_thread_counts() -> Vec<usize> {
-    let guard = CACHE.lock().unwrap_or_else(|e| e.into_inner());
+    let guard = lock_cache();
     match guard.as_ref() {
         Some(c) if c.pid == std::process::id() => c.pools.iter().map(|(k, _)| *k).collect(),
         _ => Vec::new(),

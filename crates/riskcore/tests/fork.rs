@@ -1,9 +1,20 @@
 //! The pool cache is fork-safe: a child process builds its own pool instead of reusing the parent's
-//! (whose worker threads do not exist in the child, so using it would hang forever).
+//! (whose worker threads do not exist in the child, so using it would hang forever), and a fork
+//! while another thread is inside the cache does not leave the child waiting for its lock.
 
 mod common;
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use rayon::prelude::*;
+
+/// Waits for `pid`; true when it exited with status 0 (a child killed by its alarm is a hang).
+fn exited_cleanly(pid: libc::pid_t) -> bool {
+    let mut status = 0;
+    let waited = unsafe { libc::waitpid(pid, &mut status, 0) };
+    waited == pid && libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0
+}
 
 #[test]
 fn child_after_fork_scores_with_its_own_pool() {
@@ -27,12 +38,46 @@ fn child_after_fork_scores_with_its_own_pool() {
         .unwrap_or(false);
         unsafe { libc::_exit(if ok { 0 } else { 1 }) };
     }
-    let mut status = 0;
-    let waited = unsafe { libc::waitpid(pid, &mut status, 0) };
-    assert_eq!(waited, pid);
-    assert!(
-        libc::WIFEXITED(status),
-        "child did not exit normally (status {status})"
-    );
-    assert_eq!(libc::WEXITSTATUS(status), 0);
+    assert!(exited_cleanly(pid), "the child did not exit with status 0");
+}
+
+/// Regression (session 37): a fork while another thread built a pool, holding the cache's lock,
+/// copied the held lock into the child, whose first scoring call then waited for it forever (2 of
+/// 13 children of a Python reproducer hung). The fork handlers take the lock around the fork.
+#[test]
+fn fork_while_another_thread_builds_a_pool_does_not_hang() {
+    let stop = Arc::new(AtomicBool::new(false));
+    let churn = {
+        let stop = Arc::clone(&stop);
+        // more thread counts than the cache keeps, so that most calls build a pool
+        std::thread::spawn(move || {
+            let mut k = 0usize;
+            while !stop.load(Ordering::Relaxed) {
+                let pool = riskcore::pool::thread_pool(Some(1 + k % 12)).unwrap();
+                drop(pool);
+                k += 1;
+            }
+        })
+    };
+    let mut hung = 0;
+    for _ in 0..40 {
+        // SAFETY: as above; the child only takes a pool, sums on it and leaves with _exit.
+        let pid = unsafe { libc::fork() };
+        assert!(pid >= 0, "fork failed");
+        if pid == 0 {
+            unsafe { libc::alarm(10) };
+            let ok = std::panic::catch_unwind(|| {
+                let pool = riskcore::pool::thread_pool(Some(2)).unwrap();
+                pool.install(|| (0..1000u64).into_par_iter().sum::<u64>()) == 499_500
+            })
+            .unwrap_or(false);
+            unsafe { libc::_exit(if ok { 0 } else { 1 }) };
+        }
+        if !exited_cleanly(pid) {
+            hung += 1;
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    churn.join().unwrap();
+    assert_eq!(hung, 0, "{hung} of 40 children did not finish");
 }
