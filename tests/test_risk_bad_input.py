@@ -151,6 +151,49 @@ def test_error_attributes_name_argument_and_index() -> None:
     assert tuple(info.value.index) == (1, 1, 7, 0)
 
 
+@pytest.mark.parametrize(
+    ("changes", "exc", "arg", "index"),
+    [
+        ({"agent_types": ["car", "tank"]}, UnknownNameError, "agent_types", (1,)),
+        ({"agent_types": [0, 99]}, RangeError, "agent_types", (1,)),
+        ({"agent_types": ["car"]}, ShapeError, "agent_types", ()),
+        ({"agent_types": ["car", 1.5]}, RiskTypeError, "agent_types", (1,)),
+        ({"num_threads": 0}, RangeError, "num_threads", ()),
+        ({"num_threads": 2**64}, RangeError, "num_threads", ()),
+        ({"agent_names": ["a"]}, ShapeError, "agent_names", ()),
+        ({"agent_names": ["a", 3]}, RiskTypeError, "agent_names", (1,)),
+        ({"config": {"w_sefety": 1.0}}, ConfigError, "config", ()),
+        ({"config": {"w_safety": "x"}}, ConfigError, "w_safety", ()),
+        ({"config": {"harm_model": "x"}}, ConfigError, "harm_model", ()),
+        ({"dt": "abc"}, RiskTypeError, "dt", ()),
+        ({"dt": None}, RiskTypeError, "dt", ()),
+        ({"ego_mass": [1.0]}, RiskTypeError, "ego_mass", ()),
+        ({"road_boundary": 5}, RiskTypeError, "road_boundary", ()),
+    ],
+)
+def test_regression_errors_raised_in_python_carry_arg_index_and_rule(
+    changes: dict[str, Any], exc: Any, arg: str, index: tuple[int, ...]
+) -> None:
+    """Session 37: the checks made in Python (and the binding's config parsing) raised the right classes
+    without the ``arg`` / ``index`` / ``rule`` the core's errors carry, and some bad scalars (``dt="abc"``,
+    ``road_boundary=5``, ``num_threads=2**64``) raised bare builtin errors naming nothing."""
+    with pytest.raises(exc) as info:
+        call(**changes)
+    err = info.value
+    assert isinstance(err, (RiskInputError, RiskTypeError))
+    assert (err.arg, tuple(err.index)) == (arg, index)
+    assert isinstance(err.rule, str) and err.rule and arg in str(err).split(": ")[0]
+    assert f"{arg}: {arg}:" not in str(err)  # the binding doubled the name: "config.harm_model: harm_model: ..."
+
+
+def test_regression_a_numpy_bool_is_a_bool_for_config_fields() -> None:
+    """Session 37: ``np.bool_(True)`` read as the number 1 and was refused for bool fields."""
+    from irpred import RiskConfig
+
+    assert RiskConfig(etp_maximin_as_coded=np.bool_(True)).etp_maximin_as_coded
+    assert call(config={"etp_maximin_as_coded": np.bool_(False)}).cost.shape == (C,)
+
+
 def test_collision_probability_validates_too() -> None:
     kw = good()
     kw["agent_covs"] = kw["agent_covs"].copy()

@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from irpred import _riskcore
+from irpred.risk.errors import input_error
 
 __all__ = ["AGENT_TYPES", "AgentPredictions", "FLOAT32_POSITION_RESOLUTION_M", "PrecisionWarning"]
 
@@ -90,15 +91,16 @@ def float_array(value: Any, name: str, positions: Literal["all", "xy"] | None = 
         try:
             arr = np.asarray(value)
         except (ValueError, TypeError) as exc:
-            raise _riskcore.RiskTypeError(f"{name}: cannot be converted to a float array ({exc})") from None
+            raise input_error(_riskcore.RiskTypeError, name, f"cannot be converted to a float array ({exc})") from None
     else:
-        raise _riskcore.RiskTypeError(f"{name}: expected a float32/float64 array, got {type(value).__name__}")
+        raise input_error(_riskcore.RiskTypeError, name,
+            f"expected a float32/float64 array, got {type(value).__name__}")
     if arr.dtype.kind == "f" and arr.dtype.itemsize in (4, 8):
         pass
     elif arr.dtype.kind in "iu" and not isinstance(value, np.ndarray):
         pass  # a Python list of ints is a fine way to write coordinates
     else:
-        raise _riskcore.RiskTypeError(f"{name}: dtype must be float32 or float64, got {arr.dtype}")
+        raise input_error(_riskcore.RiskTypeError, name, f"dtype must be float32 or float64, got {arr.dtype}")
     if positions is not None and coarse is not None and arr.dtype == np.float32:
         found = _coarse_float32(arr, xy_columns=positions == "xy")
         if found is not None:
@@ -111,32 +113,32 @@ def float_array(value: Any, name: str, positions: Literal["all", "xy"] | None = 
 def type_codes(agent_types: Any, n: int, name: str = "agent_types") -> list[int]:
     """N type names (from :data:`AGENT_TYPES`) or integer codes -> their codes, checked."""
     if isinstance(agent_types, str):
-        raise _riskcore.RiskTypeError(f"{name}: expected a sequence of N type names or codes, got a str")
+        raise input_error(_riskcore.RiskTypeError, name, "expected a sequence of N type names or codes, got a str")
     try:
         items = list(agent_types)
     except TypeError:
-        raise _riskcore.RiskTypeError(
-            f"{name}: expected a sequence of N type names or codes, got {type(agent_types).__name__}"
+        raise input_error(_riskcore.RiskTypeError, name,
+            f"expected a sequence of N type names or codes, got {type(agent_types).__name__}"
         ) from None
     if len(items) != n:
-        raise _riskcore.ShapeError(f"{name}: expected {n} entries (one per agent), got {len(items)}")
+        raise input_error(_riskcore.ShapeError, name, f"expected {n} entries (one per agent), got {len(items)}")
     codes: list[int] = []
     for i, item in enumerate(items):
         if isinstance(item, (str, np.str_)):
             code = _TYPE_CODES.get(str(item))
             if code is None:
-                raise _riskcore.UnknownNameError(
-                    f"{name}[{i}]: unknown name {str(item)!r} (allowed: {', '.join(AGENT_TYPES)})"
+                raise input_error(_riskcore.UnknownNameError, (name, i),
+                    f"unknown name {str(item)!r} (allowed: {', '.join(AGENT_TYPES)})"
                 )
             codes.append(code)
         elif isinstance(item, (int, np.integer)) and not isinstance(item, (bool, np.bool_)):
             if not 0 <= int(item) < len(AGENT_TYPES):
-                raise _riskcore.RangeError(
-                    f"{name}[{i}]: agent type code must be in [0, {len(AGENT_TYPES)}) (got {int(item)})"
+                raise input_error(_riskcore.RangeError, (name, i),
+                    f"agent type code must be in [0, {len(AGENT_TYPES)}) (got {int(item)})"
                 )
             codes.append(int(item))
         else:
-            raise _riskcore.RiskTypeError(f"{name}[{i}]: expected a type name or int code, got {item!r}")
+            raise input_error(_riskcore.RiskTypeError, (name, i), f"expected a type name or int code, got {item!r}")
     return codes
 
 

@@ -41,6 +41,7 @@ from irpred.risk.agents import (
     warn_coarse,
 )
 from irpred.risk.agents import float_array as _float_array
+from irpred.risk.errors import input_error
 
 __all__ = [
     "AGENT_TYPES", "DEFAULT_EGO_SIZE", "FLOAT32_POSITION_RESOLUTION_M", "HARM_MODELS", "MAX_NUM_THREADS",
@@ -151,7 +152,7 @@ class RiskConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:
-            raise ConfigError(f"config: unknown field(s) {unknown}; known fields: {sorted(known)}")
+            raise input_error(ConfigError, "config", f"unknown field(s) {unknown}; known fields: {sorted(known)}")
         return cls(**values)
 
 
@@ -160,13 +161,14 @@ class RiskScores:
     """The result of :func:`score_candidates`: NumPy arrays, one row per candidate.
 
     Per candidate (C,): ``cost`` (total J), ``risk_loss`` (L_risk), ``safety``, ``care``,
-    ``responsiveness``, ``boundary_harm``, ``boundary_step`` (-1: no boundary hit), ``validity``
-    (the :class:`Validity` codes: 0 kinematically invalid, 1 overlaps a mean agent box, 2 hits the road
-    boundary, 3 risk above ``max_acceptable_risk``, 10 valid). Per (candidate, agent) (C, N): ``ego_risk`` (R_ego,j),
-    ``agent_risk`` (R_obs,j), ``max_risk_step`` (step of max H*P, -1 if P is 0 throughout),
-    ``max_prob``, ``max_harm``. ``best`` is the minimum-cost candidate among the highest validity
-    level present. ``dt`` is the step length of the scored scene (step k, 0-based, is at time
-    (k + 1) dt) and ``agent_names`` the names passed to :func:`score_candidates`, if any; both let
+    ``responsiveness``, ``boundary_harm``, ``boundary_step`` (-1: no boundary hit), ``validity`` (the
+    :class:`Validity` codes: 0 kinematically invalid, 1 overlaps a mean agent box, 2 hits the road boundary,
+    3 risk above ``max_acceptable_risk``, 10 valid). Per (candidate, agent) (C, N): ``ego_risk`` (R_ego,j),
+    ``agent_risk`` (R_obs,j), ``max_risk_step`` (the step of max H*P in the agent's most probable mode, -1
+    if P is below ``gate_probability`` throughout that mode, even where another mode's P is not),
+    ``max_prob``, ``max_harm`` (over every counted mode). ``best`` is the minimum-cost candidate among the
+    highest validity level present. ``dt`` is the step length of the scored scene (step k, 0-based, is at
+    time (k + 1) dt) and ``agent_names`` the names passed to :func:`score_candidates`, if any; both let
     :meth:`explain` speak in agents and seconds.
 
     ``scored`` (C,) bool is None when every candidate was scored. With
@@ -218,18 +220,21 @@ class RiskScores:
     def explain(self, candidate: int) -> dict[str, Any]:
         """A readable summary of one candidate: its costs and the agent that drives its risk, by name
         (``critical_agent_name``: the given name, else ``"agent <index>"``) and by time
-        (``critical_time_s``, None when the probability is 0 throughout)."""
+        (``critical_time_s``: the time of the agent's ``max_risk_step``, in its most probable mode;
+        None when that mode's probability stays below ``gate_probability``, even if ``critical_prob``,
+        the maximum over every mode, is not 0)."""
         # operator.index, not int(): 1.5 and True were taken as candidate 1
         try:
             if isinstance(candidate, (bool, np.bool_)):
                 raise TypeError
             c = operator.index(candidate)
         except TypeError:
-            raise RiskTypeError(f"candidate: expected an integer index, got {type(candidate).__name__}") from None
+            raise input_error(RiskTypeError, "candidate",
+                f"expected an integer index, got {type(candidate).__name__}") from None
         if not 0 <= c < self.n_candidates:
-            raise RangeError(f"candidate: must be in [0, {self.n_candidates}) (got {candidate})")
+            raise input_error(RangeError, "candidate", f"must be in [0, {self.n_candidates}) (got {candidate})")
         if self.scored is not None and not self.scored[c]:
-            raise RangeError(f"candidate: {c} was not scored (only_best=True scores only the candidates "
+            raise input_error(RangeError, "candidate", f"{c} was not scored (only_best=True scores only the candidates "
                              f"that could be the best; the best is {self.best})")
         out: dict[str, Any] = {
             "candidate": c,
@@ -262,16 +267,17 @@ def _agent_names(agent_names: Any, n: int) -> tuple[str, ...] | None:
     if agent_names is None:
         return None
     if isinstance(agent_names, str):
-        raise RiskTypeError("agent_names: expected a sequence of N names, got a str")
+        raise input_error(RiskTypeError, "agent_names", "expected a sequence of N names, got a str")
     try:
         names = tuple(agent_names)
     except TypeError:
-        raise RiskTypeError(f"agent_names: expected a sequence of N names, got {type(agent_names).__name__}") from None
+        raise input_error(RiskTypeError, "agent_names",
+            f"expected a sequence of N names, got {type(agent_names).__name__}") from None
     if len(names) != n:
-        raise ShapeError(f"agent_names: expected {n} entries (one per agent), got {len(names)}")
+        raise input_error(ShapeError, "agent_names", f"expected {n} entries (one per agent), got {len(names)}")
     for i, name in enumerate(names):
         if not isinstance(name, (str, np.str_)):
-            raise RiskTypeError(f"agent_names[{i}]: expected a str, got {type(name).__name__}")
+            raise input_error(RiskTypeError, ("agent_names", i), f"expected a str, got {type(name).__name__}")
     return tuple(str(name) for name in names)
 
 
@@ -282,11 +288,18 @@ def _ego_kwargs(ego_states: Any, ego_size: Any, ego_type: Any, ego_mass: float |
     try:
         length, width = (float(v) for v in ego_size)
     except (TypeError, ValueError):
-        raise RiskTypeError(f"ego_size: expected (length, width) numbers, got {ego_size!r}") from None
+        raise input_error(RiskTypeError, "ego_size", f"expected (length, width) numbers, got {ego_size!r}") from None
     if not isinstance(ego_type, str):
-        raise RiskTypeError(f"ego_type: expected a type name, got {type(ego_type).__name__}")
+        raise input_error(RiskTypeError, "ego_type", f"expected a type name, got {type(ego_type).__name__}")
     return dict(ego_states=ego, ego_length=length, ego_width=width, ego_type=ego_type,
-                ego_mass=None if ego_mass is None else float(ego_mass), dt=float(dt))
+                ego_mass=None if ego_mass is None else _number(ego_mass, "ego_mass"), dt=_number(dt, "dt"))
+
+
+def _number(value: Any, name: str) -> float:
+    """A real number (a bool is not one); the core checks its range."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise input_error(RiskTypeError, name, f"expected a number, got {type(value).__name__}")
+    return float(value)
 
 
 def _scene_kwargs(ego_states: Any, agents: Any, agent_keywords: dict[str, Any], ego_size: Any, ego_type: Any,
@@ -304,16 +317,18 @@ def _config_dict(config: RiskConfig | dict[str, Any] | None) -> dict[str, Any] |
         return config.to_dict()
     if isinstance(config, dict):
         return RiskConfig.from_dict(config).to_dict()
-    raise RiskTypeError(f"config: expected a RiskConfig or a dict, got {type(config).__name__}")
+    raise input_error(RiskTypeError, "config", f"expected a RiskConfig or a dict, got {type(config).__name__}")
 
 
 def _num_threads(num_threads: int | None) -> int | None:
     if num_threads is None:
         return None
     if isinstance(num_threads, bool) or not isinstance(num_threads, (int, np.integer)):
-        raise RiskTypeError(f"num_threads: expected an int, got {type(num_threads).__name__}")
+        raise input_error(RiskTypeError, "num_threads", f"expected an int, got {type(num_threads).__name__}")
     if num_threads < 1:
-        raise RangeError(f"num_threads: must be >= 1 (got {num_threads})")
+        raise input_error(RangeError, "num_threads", f"must be >= 1 (got {num_threads})")
+    if num_threads > MAX_NUM_THREADS:  # as the core words it; also keeps 2**64 from overflowing its usize
+        raise input_error(RangeError, "num_threads", f"must be <= {MAX_NUM_THREADS} (got {num_threads})")
     return int(num_threads)
 
 
@@ -436,6 +451,9 @@ def score_candidates(
     if road_boundary is not None:
         if isinstance(road_boundary, np.ndarray) and road_boundary.ndim == 2:
             road_boundary = [road_boundary]  # one polyline given bare
+        if isinstance(road_boundary, (str, bytes)) or not isinstance(road_boundary, (Sequence, np.ndarray)):
+            raise input_error(RiskTypeError, "road_boundary",
+                              f"expected a sequence of (K_i, 2) polylines, got {type(road_boundary).__name__}")
         boundary = [_float_array(p, f"road_boundary[{i}]", positions="all", coarse=coarse)
                     for i, p in enumerate(road_boundary)]
     ref = None if reference_path is None else _float_array(reference_path, "reference_path", positions="all",
@@ -457,7 +475,7 @@ def score_candidates(
 
 def _flag(value: Any, name: str) -> bool:
     if not isinstance(value, (bool, np.bool_)):
-        raise RiskTypeError(f"{name}: expected a bool, got {type(value).__name__}")
+        raise input_error(RiskTypeError, name, f"expected a bool, got {type(value).__name__}")
     return bool(value)
 
 
@@ -514,7 +532,7 @@ def bvn_rectangle(
     covariance entry and :class:`RangeError` for a NaN bound."""
     c = np.asarray(cov, dtype=np.float64)
     if c.shape != (2, 2):
-        raise ShapeError(f"cov: expected shape (2, 2), got {c.shape}")
+        raise input_error(ShapeError, "cov", f"expected shape (2, 2), got {c.shape}")
     return float(
         _riskcore.bvn_rectangle(
             (float(lower[0]), float(lower[1])),

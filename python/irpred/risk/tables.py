@@ -18,6 +18,7 @@ from typing import Any
 
 from irpred import _riskcore
 from irpred.risk.agents import AGENT_TYPES
+from irpred.risk.errors import input_error
 
 __all__ = [
     "AGENT_TYPES", "AREA_SCHEMES", "FIXED_MASS_KG", "MIN_VEHICLE_MASS_KG", "UNPROTECTED_TYPES",
@@ -139,7 +140,8 @@ def resolve_config(config: Any) -> dict[str, Any]:
     if isinstance(config, dict):
         unknown = sorted(set(config) - set(out))
         if unknown:
-            raise _riskcore.ConfigError(f"config: unknown field(s) {unknown}; known fields: {sorted(out)}")
+            raise input_error(_riskcore.ConfigError, "config",
+                f"unknown field(s) {unknown}; known fields: {sorted(out)}")
         out.update(config)
         _riskcore.validate_config(out)
         return out

@@ -1,0 +1,26 @@
+"""The scorer's input errors raised from Python, with the attributes the core's errors carry.
+
+The extension's errors (:class:`irpred.RiskInputError` and its subclasses) carry ``arg`` (the argument's
+name), ``index`` (a tuple, empty for the whole argument) and ``rule`` (what was broken) besides their
+message ``"arg[index]: rule"``; :func:`input_error` builds the same for the checks made in Python, so
+that a program can read any of them alike.
+"""
+
+from __future__ import annotations
+
+from typing import TypeVar
+
+E = TypeVar("E", bound=Exception)
+
+
+def input_error(cls: type[E], arg: str | tuple[str, int], rule: str) -> E:
+    """``cls("arg: rule")`` (or ``"arg[i]: rule"`` for ``arg = (name, i)``) with ``arg``, ``index`` and
+    ``rule`` set as on the core's errors."""
+    name, index = (arg, ()) if isinstance(arg, str) else (arg[0], (arg[1],))
+    where = f"{name}[{', '.join(map(str, index))}]" if index else name
+    exc = cls(f"{where}: {rule}")
+    # the extension's classes accept attributes; plain Python ones do too
+    exc.arg = name  # type: ignore[attr-defined]
+    exc.index = index  # type: ignore[attr-defined]
+    exc.rule = rule  # type: ignore[attr-defined]
+    return exc
