@@ -22,6 +22,8 @@ from typing import Any
 import numpy as np
 
 from irpred.risk.agents import AgentPredictions, row_indices
+from irpred.risk.errors import input_error
+from irpred.risk.scoring import NonFiniteError
 from irpred.scene import AGENT_TYPES, HISTORY_FEATURES, Scene
 
 __all__ = ["AgentForecast", "ScenePrediction", "symmetrize"]
@@ -106,7 +108,9 @@ class ScenePrediction:
     def scorer_inputs(self, scene: Scene) -> AgentForecast:
         """The other agents' predictions for :func:`irpred.score_candidates` (see the module doc):
         the AV and agents with ``valid`` False are dropped; sizes are the scene's current-step length
-        and width, types the scene's agent types; each agent's mode probabilities are the joint ones."""
+        and width, types the scene's agent types; each agent's mode probabilities are the joint ones.
+        A kept agent's NaN or infinite means, covariances or yaw raise :class:`irpred.NonFiniteError`
+        (a ``ValueError``) naming the array and the agent's scene slot."""
         n = scene.num_agents
         if self.means.shape[0] != n:
             raise ValueError(f"scorer_inputs: the prediction has {self.means.shape[0]} agents, the scene {n}")
@@ -134,10 +138,23 @@ class ScenePrediction:
             raise ValueError(f"scorer_inputs: agent {bad}'s length and width (the scene's current step) must be "
                              f"> 0, got {scene.history[bad, -1, [_LENGTH, _WIDTH]].tolist()}")
         probs = probs / probs.sum()
+        means = np.ascontiguousarray(self.means[rows], dtype=np.float64)
+        covariances = np.ascontiguousarray(symmetrize(np.asarray(self.covariances[rows], dtype=np.float64)))
+        yaws = np.ascontiguousarray(self.yaw[rows], dtype=np.float64)
+        # A valid agent's NaN forecast at every step was dropped without a word by the planner's agent
+        # pruning (no distance to it is <= its reach), and the plan drove as if the road were empty
+        # (session 37); at one step the core refused it under the scorer's row number, not the slot
+        for name, values in (("means", means), ("covariances", covariances), ("yaw", yaws)):
+            finite = np.isfinite(values).all(axis=tuple(range(1, values.ndim)))
+            if not finite.all():
+                bad = int(rows[~finite][0])
+                raise input_error(NonFiniteError, (f"ScenePrediction.{name}", bad),
+                                  f"the forecast of scene slot {bad} (a valid agent) holds NaN or infinite values; "
+                                  "a predicted agent's means, covariances and yaw must be finite")
         return AgentForecast(
-            means=np.ascontiguousarray(self.means[rows], dtype=np.float64),
-            covariances=np.ascontiguousarray(symmetrize(np.asarray(self.covariances[rows], dtype=np.float64))),
-            yaws=np.ascontiguousarray(self.yaw[rows], dtype=np.float64),
+            means=means,
+            covariances=covariances,
+            yaws=yaws,
             mode_probs=np.broadcast_to(probs, (len(rows), k)).copy(),
             sizes=sizes,
             types=tuple(AGENT_TYPES[int(c)] for c in scene.agent_type[rows]),

@@ -366,9 +366,15 @@ class LiveSceneBuilder:
     the same code that cuts recorded episodes into training samples (``scene_at``).
 
     Only the past is used: velocities are backward differences of recorded positions
-    (:func:`~irpred.data.highway.causal_velocity`, the recorder's own), as in a real car."""
+    (:func:`~irpred.data.highway.causal_velocity`, the recorder's own), as in a real car.
+
+    One frame per env step: an :meth:`observe` at the same ``env.time`` as the last one (nothing
+    stepped in between) replaces that frame instead of adding a second, identical one (which made
+    every backward-difference velocity 0). An env without a ``time`` attribute gets a frame per call.
+    A gymnasium-wrapped env (what ``gym.make`` returns) is read through its ``unwrapped`` env."""
 
     def __init__(self, env: Any, scene_config: SceneConfig | None = None) -> None:
+        env = getattr(env, "unwrapped", env)
         self.env = env
         self.config = scene_config or SceneConfig()
         # One observed frame per env step is one scene step: at another frequency the histories (and
@@ -395,6 +401,7 @@ class LiveSceneBuilder:
         self._ids: dict[int, int] = {}
         self._alive: list[Any] = []
         self._frames: list[dict[int, np.ndarray]] = []
+        self._time: Any = None  # env.time at the last observe (None: not observed, or no clock)
 
     @property
     def vehicles(self) -> tuple[Any, ...]:
@@ -403,7 +410,8 @@ class LiveSceneBuilder:
         return tuple(self._alive)
 
     def observe(self) -> None:
-        """Record the current frame (call once per step, before :meth:`scene`)."""
+        """Record the current frame (call once per step, before :meth:`scene`; a second call at the same
+        ``env.time`` replaces the frame recorded by the first)."""
         env = self.env
         frame: dict[int, np.ndarray] = {}
         for v in [env.vehicle] + [v for v in env.road.vehicles if v is not env.vehicle]:
@@ -412,7 +420,14 @@ class LiveSceneBuilder:
                 self._ids[key] = len(self._alive)
                 self._alive.append(v)
             frame[self._ids[key]] = simulator_state(v)
-        self._frames.append(frame)
+        now = getattr(env, "time", None)
+        if now is not None and self._frames and self._time == now:
+            # the same env step observed again (policy(env) called twice): one frame per step
+            # (session 37: a duplicate frame zeroed every velocity)
+            self._frames[-1] = frame
+        else:
+            self._frames.append(frame)
+        self._time = now
         keep = self.config.history_steps + 1
         if len(self._frames) > keep:
             self._frames = self._frames[-keep:]
@@ -587,6 +602,12 @@ class HighwayPlannerPolicy:
     ContinuousAction configured with the ranges in ``drive_config``. The default tracker steers within
     the smaller side of ``drive_config.steering_range`` (it clamps symmetrically); a ``tracker`` passed
     in must have the config's dt and stay within both of its ranges.
+
+    A gymnasium-wrapped env (what ``gym.make`` returns) works as well: the policy reads
+    ``env.unwrapped``. One plan per env step: a second call at the same ``env.time`` (nothing stepped
+    since the last call) returns the last action again, without observing, planning or tracking anew
+    (``last_plan``, ``last_scene``, ``cycle_ms`` and ``on_plan`` see one cycle per step); an env without
+    a ``time`` attribute is planned for on every call.
     """
 
     continuous = True
@@ -625,6 +646,7 @@ class HighwayPlannerPolicy:
         self._zones: list[tuple[float, float]] = []
         self._blocked: BlockedRouteTimer | None = None
         self._last_accel = 0.0
+        self._last_action: tuple[Any, np.ndarray] | None = None  # (env.time, action) of the last act
         self.last_plan: Plan | None = None
         self.last_scene: Scene | None = None
         self.cycle_ms: list[float] = []
@@ -635,6 +657,7 @@ class HighwayPlannerPolicy:
         # highway-env's step with "only 0-dimensional arrays can be converted to Python scalars".
         from highway_env.envs.common.action import ContinuousAction
 
+        env = getattr(env, "unwrapped", env)  # gym.make's wrappers forward no attributes
         if not isinstance(getattr(env, "action_type", None), ContinuousAction):
             raise PlanningError(f"env: HighwayPlannerPolicy needs a ContinuousAction env, got "
                                 f"{type(getattr(env, 'action_type', None)).__name__}; make it with "
@@ -649,6 +672,7 @@ class HighwayPlannerPolicy:
         self._blocked = None if self.planner.side_pass is None else \
             BlockedRouteTimer(self.planner.side_pass, dt=self.drive_config.dt)
         self._last_accel = 0.0
+        self._last_action = None
         self.last_plan, self.last_scene = None, None  # the previous episode's plan is no plan to keep to
         self.tracker.reset()
         self.cycle_ms = []
@@ -689,9 +713,15 @@ class HighwayPlannerPolicy:
         return self.act(env)
 
     def act(self, env: Any) -> np.ndarray:
+        env = getattr(env, "unwrapped", env)  # gym.make's wrappers forward no attributes (session 37)
         if env.vehicle is not self._ego or self._builder is None:
             self.reset(env)
         assert self._builder is not None and self._route is not None
+        # the same env step again (session 37: a second call recorded a duplicate frame, which zeroed
+        # every velocity, and planned from the first call's commanded acceleration): the same action
+        now = getattr(env, "time", None)
+        if now is not None and self._last_action is not None and self._last_action[0] == now:
+            return self._last_action[1].copy()
         t0 = time.perf_counter()
         self._builder.observe()
         scene = self._builder.scene()
@@ -714,8 +744,10 @@ class HighwayPlannerPolicy:
         lo_a, hi_a = self.drive_config.acceleration_range
         lo_s, hi_s = self.drive_config.steering_range
         steer_hw = -steer  # back to highway-env's left-handed frame
-        return np.array([2 * (accel - lo_a) / (hi_a - lo_a) - 1, 2 * (steer_hw - lo_s) / (hi_s - lo_s) - 1],
-                        dtype=np.float32)
+        action = np.array([2 * (accel - lo_a) / (hi_a - lo_a) - 1, 2 * (steer_hw - lo_s) / (hi_s - lo_s) - 1],
+                          dtype=np.float32)
+        self._last_action = None if now is None else (now, action.copy())
+        return action
 
 
 # The named planners that are rule policies (RulePolicy), not lattice Planners: no RiskConfig, no harm floor.
@@ -742,6 +774,7 @@ class RulePolicy:
     def reset(self, env: Any) -> None:
         from irpred.data.highway import _policy
 
+        env = getattr(env, "unwrapped", env)
         self._ego = env.vehicle
         self._step = 0
         self.cycle_ms = []
@@ -756,6 +789,7 @@ class RulePolicy:
         return self.act(env)
 
     def act(self, env: Any) -> int:
+        env = getattr(env, "unwrapped", env)
         if env.vehicle is not self._ego or self._policy is None:
             self.reset(env)
         assert self._policy is not None
@@ -802,7 +836,9 @@ class EpisodeResult:
 def check_drive_config(env: Any, cfg: DriveConfig) -> None:
     """``cfg`` describes ``env``: its dt is the env's step and its env_id the env's. A DriveConfig(dt=0.2)
     on a 10 Hz env reported 2 s for a 1 s episode (and scaled the jerk and the tracker's gain), another
-    env_id mislabelled the record or failed deep ("no attribute 'has_arrived'"; session 32)."""
+    env_id mislabelled the record or failed deep ("no attribute 'has_arrived'"; session 32). A wrapped
+    env is read through its ``unwrapped`` env."""
+    env = getattr(env, "unwrapped", env)
     config = getattr(env, "config", None)
     if isinstance(config, dict) and "policy_frequency" in config:
         frequency = float(config["policy_frequency"])

@@ -192,8 +192,18 @@ class LatticeConfig:
         ints = ("horizon_steps", "n_speeds", "n_offsets")
         for name in ints:
             value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            # NumPy integers too (np.int64(50) was refused; session 37), stored as int
+            if not isinstance(value, (int, np.integer)) or isinstance(value, (bool, np.bool_)) or value < 1:
                 raise PlanningError(f"LatticeConfig.{name} must be an integer >= 1, got {value!r}")
+            if not isinstance(value, int):
+                object.__setattr__(self, name, int(value))
+        # numbers must be numbers: dt="0.1" and max_offset="1" were raw TypeErrors, dt=True a 1 s step
+        # (session 37)
+        for name in ("dt", "lateral_distance_min", "lateral_time", "max_acceleration", "max_curvature", "max_jerk",
+                     "min_speed", "max_speed", "max_offset"):
+            value = getattr(self, name)
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise PlanningError(f"LatticeConfig.{name} must be a number, got {value!r}")
         for name in ("dt", "lateral_distance_min", "lateral_time", "max_acceleration", "max_curvature", "max_jerk"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
@@ -203,10 +213,16 @@ class LatticeConfig:
                                 f"{self.max_speed}")
         if self.max_offset < 0 or not np.isfinite(self.max_offset):
             raise PlanningError(f"LatticeConfig.max_offset must be >= 0, got {self.max_offset}")
-        if not self.durations or any(not np.isfinite(d) or d <= 0 for d in self.durations):
-            raise PlanningError(f"LatticeConfig.durations must be positive seconds, got {self.durations}")
-        if any(not np.isfinite(d) or d <= 0 for d in self.seed_durations):
-            raise PlanningError(f"LatticeConfig.seed_durations must be positive seconds, got {self.seed_durations}")
+        # tuples of floats like the seed deltas: a list was unhashable, an array an ambiguous truth value,
+        # strings a NumPy TypeError (session 37)
+        durations = self._numbers("durations", " [s]")
+        if not durations or any(not np.isfinite(d) or d <= 0 for d in durations):
+            raise PlanningError(f"LatticeConfig.durations must be positive seconds, got {self.durations!r}")
+        object.__setattr__(self, "durations", durations)
+        seed_durations = self._numbers("seed_durations", " [s]")
+        if any(not np.isfinite(d) or d <= 0 for d in seed_durations):
+            raise PlanningError(f"LatticeConfig.seed_durations must be positive seconds, got {self.seed_durations!r}")
+        object.__setattr__(self, "seed_durations", seed_durations)
         for name in ("seed_speed_deltas", "seed_offset_deltas"):
             # a NaN delta went through np.clip into NaN candidate states, found only by the core
             deltas = self._numbers(name)
@@ -225,8 +241,13 @@ class LatticeConfig:
 
     def _numbers(self, name: str, unit: str = "") -> tuple[float, ...]:
         """The field ``name`` as a tuple of floats (a YAML list is fine), or a :class:`PlanningError`."""
+        value = getattr(self, name)
         try:
-            return tuple(float(v) for v in getattr(self, name))
+            # "12" iterated as 1, 2 and ("1", "2") or (True,) converted; numbers must be numbers, as for the
+            # scalar fields (session 37)
+            if isinstance(value, (str, bytes)) or any(isinstance(v, (str, bytes, bool, np.bool_)) for v in value):
+                raise TypeError(name)
+            return tuple(float(v) for v in value)
         except (TypeError, ValueError):
             raise PlanningError(f"LatticeConfig.{name} must be numbers{unit}, got {getattr(self, name)!r}") from None
 

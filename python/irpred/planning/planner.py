@@ -94,12 +94,15 @@ class Plan:
     """The outcome of one planning cycle.
 
     ``trajectory`` (T, 4) world x, y, yaw, speed of the chosen candidate (step t at (t + 1) dt);
-    ``candidate`` its index in ``candidates``, ``family`` which family it came from (``lattice`` or
-    ``prediction:k``); ``cost`` (C,) the objective's cost per candidate (NaN where the candidate was not
-    scored); ``scores`` the core's :class:`~irpred.RiskScores` (``scores.scored`` marks the candidates
-    whose risks were computed, None when all were: ``Planner(score_all=...)``); ``prediction`` the
-    predictor's output; ``forecast`` the agents that were scored; ``timings_ms`` per stage (predict,
-    build, score, select, total)."""
+    ``candidate`` its index in ``candidates``, ``family`` which family it came from (``lattice``, a
+    further start acceleration's ``lattice:a0=<value>``, ``prediction:k`` around the predictor's AV
+    future k, or ``side-pass``); ``cost`` (C,) the objective's cost per candidate (NaN where the
+    candidate was not scored); ``scores`` the core's :class:`~irpred.RiskScores` (``scores.scored``
+    marks the candidates whose risks were computed, None when all were: ``Planner(score_all=...)``);
+    ``prediction`` the predictor's output; ``forecast`` the agents that were scored; ``timings_ms`` per
+    stage [ms]: ``predict`` (the predictor), ``build`` (the reference path from the route, the
+    candidates and the agents' scorer inputs), ``score`` (the core), ``select`` (the cost and the
+    choice), and ``total`` (their sum, the whole cycle)."""
 
     trajectory: np.ndarray
     candidate: int
@@ -144,7 +147,9 @@ class Planner:
 
     Args:
         predictor: anything with ``predict(scenes) -> list[ScenePrediction]``.
-        risk_config: the core's configuration; :func:`planning_risk_config` when omitted.
+        risk_config: the core's configuration (a :class:`~irpred.RiskConfig`, or a dict of its fields,
+            made into one as :func:`irpred.score_candidates` does); :func:`planning_risk_config` when
+            omitted (or empty).
         lattice_config: the candidate set; :class:`LatticeConfig` defaults (about 1,000) when omitted.
             Its ``dt`` and ``horizon_steps`` must be the predictor's step and horizon (checked: the
             step where the predictor states it, the horizon on every cycle).
@@ -228,6 +233,11 @@ class Planner:
             raise PlanningError(f"predictor: needs a predict(scenes) method, got {type(predictor).__name__}")
         if objective not in OBJECTIVES:
             raise PlanningError(f"objective: unknown name {objective!r} (known: {', '.join(OBJECTIVES)})")
+        # replan_hz="10" and probability_weight="12" were raw TypeErrors, replan_hz=True a 1 Hz cycle
+        # (session 37)
+        for name, number in (("replan_hz", replan_hz), ("probability_weight", probability_weight)):
+            if isinstance(number, (bool, np.bool_)) or not isinstance(number, (int, float, np.integer, np.floating)):
+                raise PlanningError(f"{name}: must be a number, got {number!r}")
         if not 0 < replan_hz < np.inf:
             raise PlanningError(f"replan_hz: must be > 0 and finite, got {replan_hz}")
         if not (np.isfinite(probability_weight) and probability_weight >= 0.0):
@@ -255,6 +265,22 @@ class Planner:
         if size.shape != (2,) or not np.all(np.isfinite(size)) or not np.all(size > 0):
             # (5, 2, 99) was cut to (5, 2); (-5, 2) and (5, nan) failed in plan() as the core's ego_length
             raise PlanningError(f"ego_size: must be a finite (length, width) > 0, got {ego_size!r}")
+        # a dict was an AttributeError ('dict' object has no attribute 'dt'; session 37)
+        if lattice_config is not None and not isinstance(lattice_config, LatticeConfig):
+            raise PlanningError(f"lattice_config: must be a LatticeConfig or None (LatticeConfig(**values) or "
+                                f"LatticeConfig.preset(name)), got {type(lattice_config).__name__}")
+        # A dict of RiskConfig fields is what score_candidates accepts too: it is made the RiskConfig the
+        # core would have made of it (objective="probability" reads its w_risk: a dict failed there with an
+        # AttributeError, after every candidate was scored; session 37). An empty dict, like None, is the
+        # planning default.
+        if isinstance(risk_config, dict) and risk_config:
+            try:
+                risk_config = RiskConfig.from_dict(risk_config)
+            except (TypeError, ValueError) as exc:
+                raise PlanningError(f"risk_config: {exc}") from exc
+        elif risk_config is not None and not isinstance(risk_config, (RiskConfig, dict)):
+            raise PlanningError(f"risk_config: must be a RiskConfig (or a dict of its fields) or None, got "
+                                f"{type(risk_config).__name__}")
         self.predictor = predictor
         self.lattice_config = lattice_config or LatticeConfig()
         # ego step t and agent step t are the same instant in the core: a lattice on another clock
@@ -294,7 +320,7 @@ class Planner:
         if side_pass is not None and not isinstance(side_pass, SidePassConfig):
             raise PlanningError(f"side_pass: must be a SidePassConfig or None, got {type(side_pass).__name__}")
         self.side_pass = side_pass
-        self._route_cache: tuple[Any, ReferencePath] | None = None
+        self._route_cache: tuple[np.ndarray, ReferencePath] | None = None
 
     # -- inputs
 
@@ -304,12 +330,18 @@ class Planner:
                                 "polyline or a ReferencePath")
         if isinstance(route, ReferencePath):
             return route
-        # the same route object as last cycle: reuse its resampled path (the cache holds the object
-        # itself, so an identity match can never be a different, later array at a reused address)
-        if self._route_cache is not None and self._route_cache[0] is route:
-            return self._route_cache[1]
-        ref = ReferencePath(route)
-        self._route_cache = (route, ref)
+        # the same route as last cycle: reuse its resampled path. Compared by content (a copy of the
+        # points, byte for byte): an identity match kept the old path of an array changed in place
+        # between cycles (a reused buffer; session 37)
+        try:
+            points = np.asarray(route, dtype=np.float64)
+        except (TypeError, ValueError):
+            return ReferencePath(route)  # not a polyline: its own error
+        cache = self._route_cache
+        if cache is not None and cache[0].shape == points.shape and cache[0].tobytes() == points.tobytes():
+            return cache[1]
+        ref = ReferencePath(points)
+        self._route_cache = (points.copy(), ref)
         return ref
 
     @staticmethod
@@ -407,6 +439,7 @@ class Planner:
                                 "(Planner(side_pass=SidePassConfig()))")
         t0 = time.perf_counter()
         reference = self._reference(route)
+        t_route = time.perf_counter()
         prediction = self.predictor.predict([scene])[0]
         if prediction.means.shape[2] != self.lattice_config.horizon_steps:
             raise PlanningError(f"lattice_config.horizon_steps: must equal the predictor's horizon "
@@ -429,8 +462,10 @@ class Planner:
             cost = cost + self.consistency_weight * self.deviation(candidates.states, previous)
         best = self._select(cost, scores.validity)
         t4 = time.perf_counter()
-        timings = {"predict": (t1 - t0) * 1e3, "build": (t2 - t1) * 1e3, "score": (t3 - t2) * 1e3,
-                   "select": (t4 - t3) * 1e3, "total": (t4 - t0) * 1e3}
+        # the reference path (resampling the route) is part of building the candidates, not of the
+        # prediction (it was counted as predict before session 37); the stages still add up to the total
+        timings = {"predict": (t1 - t_route) * 1e3, "build": ((t_route - t0) + (t2 - t1)) * 1e3,
+                   "score": (t3 - t2) * 1e3, "select": (t4 - t3) * 1e3, "total": (t4 - t0) * 1e3}
         return Plan(trajectory=candidates.states[best].copy(), candidate=best, family=candidates.family_of(best),
                     candidates=candidates, cost=cost, scores=scores, prediction=prediction, forecast=forecast,
                     timings_ms=timings)
@@ -499,7 +534,8 @@ class Planner:
         ``keep_clear`` and zones the box-clearing ones (:meth:`clear_of`) unless every candidate
         together reaches a higher validity level than their best, which is checked only when that
         best is not valid."""
-        if self.keep_clear and zones:
+        # zones as a NumPy array (what clear_of makes of them) failed here on its truth value (session 37)
+        if self.keep_clear and zones is not None and (zones.size > 0 if isinstance(zones, np.ndarray) else bool(zones)):
             clear = self.clear_of(candidates, reference, ego, zones)
             if 0 < len(clear) < len(candidates):
                 subset = candidates.take(clear)

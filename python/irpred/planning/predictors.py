@@ -11,6 +11,7 @@ of the truth (the tail is what a collision check needs; see :class:`CvUncertaint
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -33,6 +34,20 @@ class CvUncertainty:
     # 90 % of the truth lies inside 2 sigma (a Gaussian: 86.5 %) and 85 % inside 1 sigma (heavy tails)
     along: tuple[float, float, float] = (0.026, 0.320, 0.111)
     across: tuple[float, float, float] = (0.026, 0.356, 0.056)
+
+    def __post_init__(self) -> None:
+        # a NaN coefficient gave NaN covariances for every valid agent, which the planner's pruning then
+        # dropped without a word; a negative sigma0 squared into a wide covariance (session 37)
+        for name in ("along", "across"):
+            value = getattr(self, name)
+            try:
+                coefficients = tuple(float(v) for v in value) if not isinstance(value, (str, bytes)) else ()
+            except (TypeError, ValueError):
+                coefficients = ()
+            if len(coefficients) != 3 or not all(math.isfinite(c) and c >= 0.0 for c in coefficients):
+                raise ValueError(f"CvUncertainty.{name}: must be three finite numbers >= 0 (sigma0 [m], rate "
+                                 f"[m/s], accel [m/s^2]), got {value!r}")
+            object.__setattr__(self, name, coefficients)
 
     def sigmas(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         a = self.along[0] + self.along[1] * times + self.along[2] * times**2
@@ -60,6 +75,15 @@ class RestartModel:
     max_speed: float = 10.0
 
     def __post_init__(self) -> None:
+        # window_steps 2.5 was accepted and failed in restart_accelerations as an IndexError, "1" as a
+        # TypeError on '>' (session 37)
+        w = self.window_steps
+        if isinstance(w, (bool, np.bool_)) or not isinstance(w, (int, np.integer)):
+            raise ValueError(f"RestartModel.window_steps: must be an integer >= 1, got {w!r}")
+        for name in ("min_acceleration", "max_acceleration", "max_speed"):
+            value = getattr(self, name)
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise ValueError(f"RestartModel.{name}: must be a number, got {value!r}")
         if not (self.min_acceleration > 0 and self.max_acceleration >= self.min_acceleration
                 and self.max_speed > 0 and self.window_steps >= 1):
             raise ValueError("RestartModel: need min_acceleration > 0, max_acceleration >= min_acceleration, "
@@ -92,8 +116,12 @@ class ConstantVelocityPredictor:
         # 2.5 steps became 2, an infinite dt NaN futures marked valid (session 32)
         if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
             raise ValueError(f"ConstantVelocityPredictor: steps must be an integer >= 1, got {steps!r}")
-        if not (isinstance(dt, (int, float, np.floating)) and np.isfinite(dt) and dt > 0):
+        if isinstance(dt, (bool, np.bool_)) or not (isinstance(dt, (int, float, np.floating)) and np.isfinite(dt)
+                                                     and dt > 0):
             raise ValueError(f"ConstantVelocityPredictor: dt must be finite and > 0, got {dt!r}")
+        if uncertainty is not None and not isinstance(uncertainty, CvUncertainty):
+            raise ValueError(f"ConstantVelocityPredictor: uncertainty must be a CvUncertainty or None, got "
+                             f"{type(uncertainty).__name__}")
         self.steps = int(steps)
         self.dt = float(dt)
         self.uncertainty = uncertainty or CvUncertainty()
