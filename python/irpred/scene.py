@@ -188,6 +188,12 @@ class Scene:
                                  f"got {getattr(self, name).shape}")
         if h < 1:
             raise SceneError(f"{where}: history must have at least one step (the current one), got H = {h}")
+        # S = 0 passed and failed predict with torch's bare IndexError (the polyline encoder pools over the
+        # points; collate pads P up to 1, so P = 0 with S = 0 failed too); P = 0 with S >= 1 is a scene
+        # without a map (session 37)
+        if s < 1:
+            raise SceneError(f"{where}: map_polylines must have at least one point per polyline (S >= 1), got shape "
+                             f"{self.map_polylines.shape}")
         if n < 1 or not self.agent_mask[0] or not self.history_mask[0, -1]:
             raise SceneError(f"{where}: agent 0 (the AV) must be a real agent, valid at the current step")
         if np.any((self.history_mask.any(1) | self.future_mask.any(1)) & ~self.agent_mask):
@@ -207,6 +213,14 @@ class Scene:
                            ("map_polylines", self.map_mask)):
             if not np.all(np.isfinite(getattr(self, name)[mask])):
                 raise SceneError(f"{where}: {name} has non-finite values where its mask is True")
+        # a negative or zero length passed and went into the model's box features and the risk scorer
+        # (session 37)
+        for axis, name in ((HISTORY_FEATURES.index("length"), "length"), (HISTORY_FEATURES.index("width"), "width")):
+            bad = np.argwhere(self.history_mask & ~(self.history[..., axis] > 0))
+            if bad.size:
+                i, j = (int(x) for x in bad[0])
+                raise SceneError(f"{where}: history[{i}, {j}, {axis}] ({name} of agent {i} at history step {j}) must "
+                                 f"be > 0 where history_mask is True, got {self.history[i, j, axis]:g}")
         if not np.all(np.isfinite(self.origin)):
             raise SceneError(f"{where}: origin must be finite")
         if self.meta.split not in SPLITS:

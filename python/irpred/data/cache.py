@@ -221,7 +221,8 @@ def build_cache(root: str | Path, plan: CachePlan, build: ShardBuilder, workers:
         runs = 0
     index: dict[str, Any] = {"plan": plan.identity(), "versions": plan.versions, "complete": False,
                              "runs": runs + 1}
-    _write_index(root, index)
+    if not indexed:  # the plan goes down before any shard is read or written
+        _write_index(root, index)
 
     records: dict[int, dict[str, Any]] = {}
     digest = plan_digest(plan)
@@ -235,6 +236,11 @@ def build_cache(root: str | Path, plan: CachePlan, build: ShardBuilder, workers:
                 and record_mismatch(record, i, shard_path(root, i).name, digest) is None:
             records[i] = record
     pending = [i for i in range(len(plan.shards)) if i not in records]
+    # a rerun on a complete cache wrote complete: False before hashing the shards, so a Ctrl-C there
+    # left an intact cache that every reader refused (session 37): the old index stands until there
+    # is work to do (a cache with nothing pending goes straight to its final index below)
+    if indexed and pending:
+        _write_index(root, index)
     start = time.perf_counter()
     # one tick per item (episode, scenario), not per shard: a shard can take half a minute
     bar = tqdm(total=sum(len(items) for items in plan.shards), initial=sum(len(plan.shards[i]) for i in records),

@@ -71,6 +71,10 @@ class SceneConfig:
             # the cache's index.json was written (session 32); 100,000 steps are hours of a recording
             if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= MAX_SCENE_COUNT:
                 raise ConfigError(f"SceneConfig.{name} must be an integer in [1, {MAX_SCENE_COUNT}], got {value!r}")
+        # "false" (a truthy string), 2 or None were taken as they came and read by truth value (session 37)
+        if not isinstance(self.samples_after_av_crash, bool):
+            raise ConfigError(f"SceneConfig.samples_after_av_crash must be true or false (a bool), "
+                              f"got {self.samples_after_av_crash!r}")
         if self.points_per_polyline < 2:
             raise ConfigError("SceneConfig.points_per_polyline must be >= 2 (a polyline needs two points)")
         if self.min_future_steps > self.future_steps:

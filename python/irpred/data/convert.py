@@ -14,6 +14,7 @@ from irpred.data.deepaccident import (
     VELOCITY_MODES,
     DeepAccidentFormatError,
     ScenarioRef,
+    check_frame_dt,
     find_scenarios,
     load_scenario,
     read_split_files,
@@ -68,6 +69,7 @@ def convert_deepaccident(root: str | Path, out: str | Path, scene: SceneConfig, 
         raise ValueError(f"--split-source must be one of {SPLIT_SOURCES}, got {split_source!r}")
     if scenarios_per_shard < 1:
         raise ValueError(f"--scenarios-per-shard must be >= 1, got {scenarios_per_shard}")
+    check_frame_dt(scene)  # before anything is written: per scenario, --skip-bad would skip every one
     root = Path(root)
     refs = find_scenarios(root)
     official = read_split_files(root) if split_source in ("auto", "files") else {}

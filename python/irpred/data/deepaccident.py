@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from irpred.data import restricted_pickle
-from irpred.data.config import SceneConfig
+from irpred.data.config import SceneConfig, SceneConfigError
 from irpred.data.intention import LEFT, RIGHT, STRAIGHT
 from irpred.data.recording import Recording, backward_difference_velocity
 from irpred.scene import AGENT_TYPES, SPLITS, rotation, wrap_angle
@@ -41,6 +41,8 @@ DIRECTIONS = {"left": LEFT, "straight": STRAIGHT, "right": RIGHT}
 VELOCITY_MODES = ("undo_quirk", "backward_difference")
 _TYPE_CODE = {name: AGENT_TYPES.index(name) for name in AGENT_TYPES}
 SOURCE = "deepaccident"
+#: [s] DeepAccident's frame step: its labels are recorded at 10 Hz (data-reference 1.7)
+FRAME_DT = 0.1
 
 
 class DeepAccidentFormatError(ValueError):
@@ -79,6 +81,7 @@ class ScenarioMeta:
     intensity: float | None
     n_sim: int
     agent_ids: dict[str, int] = field(default_factory=dict)
+    agent_ids_line: int | None = None  # the 'agents id' line (1-based); None: the file has none
     road_type: str | None = None
     spawn_side: str | None = None
     ego_direction: str | None = None
@@ -104,6 +107,15 @@ LABEL_MAX_ABS = 1e9
 # a file far past the others is a stray one (an accident's last frame is its crash frame, so a stray
 # ..._1002.txt moved the crash and removed every accident sample, and the state arrays grew with it).
 MAX_FRAME_GAP = 10
+
+
+def check_frame_dt(config: SceneConfig) -> None:
+    """Refuse a scene config whose ``dt`` is not DeepAccident's 0.1 s frame step: the frames were
+    labelled at ``config.dt`` as they came, so ``dt=0.2`` halved every speed and doubled every time
+    (session 37); subsampling is not offered."""
+    if not math.isclose(config.dt, FRAME_DT, rel_tol=0.0, abs_tol=1e-9):
+        raise SceneConfigError(f"SceneConfig.dt must be {FRAME_DT} for DeepAccident (its frames are 10 Hz, one every "
+                               f"{FRAME_DT} s), got dt={config.dt!r}")
 
 
 def _float(token: str, path: Path, line: int, what: str) -> float:
@@ -227,6 +239,7 @@ def read_meta(path: Path) -> ScenarioMeta:
                 raise DeepAccidentFormatError(path, number, f"'agents id' needs {len(META_AGENT_ORDER)} ids "
                                               f"({' '.join(META_AGENT_ORDER)}), got {len(values)}")
             meta.agent_ids = {a: _int(v, path, number, f"{a} id") for a, v in zip(META_AGENT_ORDER, values)}
+            meta.agent_ids_line = number
         elif key in ("ego_vehicle_direction", "other_vehicle_direction"):
             if len(values) != 1 or values[0] not in DIRECTIONS:
                 raise DeepAccidentFormatError(path, number, f"{key} must be one of {sorted(DIRECTIONS)}, "
@@ -301,9 +314,14 @@ class _Observation:
 _Observations = dict[int, dict[int, list[_Observation]]]
 
 
-def _stand_in_id(agent: str) -> int:
-    """A stable actor id for a recording agent whose meta line lacks its id."""
-    return -(1000 + AGENTS.index(agent))
+def _untracked_agent_error(type_dir: Path, ref: ScenarioRef, meta: ScenarioMeta, agent: str) -> DeepAccidentFormatError:
+    """The error for a recording agent whose own rows (id -100) have no actor id in the meta file."""
+    given = "-1 (untracked)" if agent in meta.agent_ids else "no id (no 'agents id' line)"
+    return DeepAccidentFormatError(
+        type_dir / "meta" / f"{ref.name}.txt", meta.agent_ids_line,
+        f"'agents id' gives {agent} {given}, but its labels hold its own rows (id {SELF_ID}): without its actor id "
+        f"they cannot join the rows other agents label it with (a stand-in id made two tracks of one vehicle, for "
+        f"the ego_vehicle a phantom agent on the AV)")
 
 
 def _read_observations(type_dir: Path, ref: ScenarioRef, meta: ScenarioMeta) -> tuple[_Observations, list[str]]:
@@ -317,8 +335,6 @@ def _read_observations(type_dir: Path, ref: ScenarioRef, meta: ScenarioMeta) -> 
             continue
         agents_found.append(agent)
         own_id = meta.agent_ids.get(agent, UNTRACKED_ID)
-        if own_id == UNTRACKED_ID and agent in META_AGENT_ORDER:
-            own_id = _stand_in_id(agent)
         numbered = sorted((_frame_number(p, ref.name), p) for p in label_dir.glob("*.txt"))
         for (prev, prev_path), (frame, label_path) in zip(numbered, numbered[1:], strict=False):
             if frame == prev:  # ..._02.txt beside ..._002.txt: merged into one frame silently before
@@ -335,6 +351,12 @@ def _read_observations(type_dir: Path, ref: ScenarioRef, meta: ScenarioMeta) -> 
             for row in rows:
                 if row.actor_id == UNTRACKED_ID:
                     continue  # untracked boxes cannot join a track
+                if row.actor_id == SELF_ID and own_id == UNTRACKED_ID:
+                    if agent not in META_AGENT_ORDER:  # infrastructure (reference 1.3): was a track of id -1
+                        raise DeepAccidentFormatError(label_path, None, f"{agent} labels hold no row of their own "
+                                                      f"(id {SELF_ID}), but this file has one")
+                    # a stand-in id (session 36 and before) duplicated the vehicle's track (session 37)
+                    raise _untracked_agent_error(type_dir, ref, meta, agent)
                 actor = own_id if row.actor_id == SELF_ID else row.actor_id
                 pos = to_world @ np.array([*row.center, 1.0])
                 yaw = row.yaw + sensor_yaw
@@ -355,7 +377,7 @@ def _av_actor(type_dir: Path, ref: ScenarioRef, meta: ScenarioMeta, observations
                                       "scenario has no ego_vehicle labels (the AV)")
     av_actor = meta.agent_ids.get("ego_vehicle", UNTRACKED_ID)
     if av_actor == UNTRACKED_ID:
-        av_actor = _stand_in_id("ego_vehicle")
+        raise _untracked_agent_error(type_dir, ref, meta, "ego_vehicle")
     if av_actor not in observations:
         raise DeepAccidentFormatError(type_dir / "ego_vehicle" / "label" / ref.name, None,
                                       f"no row for the ego vehicle (id {SELF_ID} or {av_actor})")
@@ -415,6 +437,7 @@ def load_scenario(root: Path, ref: ScenarioRef, config: SceneConfig, velocity: s
     """Read one scenario of every agent into a world-frame recording; also returns merge statistics."""
     if velocity not in VELOCITY_MODES:
         raise ValueError(f"velocity must be one of {VELOCITY_MODES}, got {velocity!r}")
+    check_frame_dt(config)
     root = Path(root)
     type_dir = root / ref.scenario_type
     meta = read_meta(type_dir / "meta" / f"{ref.name}.txt")

@@ -144,6 +144,14 @@ class EvaluationRecords:
                 raise ValueError(f"EvaluationRecords.update: batch['future'] must be (B, N, T, >=2) = "
                                  f"({b}, {n}, {t}, >=2), got {tuple(batch['future'].shape)}")
             mask = fmask & valid[..., None]
+            # a NaN mean at a scored step dropped the agent from ade and counted it as a hit in mr
+            # (session 37): non-finite predictions where they are scored are refused
+            cov = pred.covariances().double().cpu()
+            if tuple(cov.shape) != (b, n, k, t, 2, 2):
+                raise ValueError(f"EvaluationRecords.update: covariances must be (B, N, K, T, 2, 2) = "
+                                 f"({b}, {n}, {k}, {t}, 2, 2), got {tuple(cov.shape)}")
+            check_scored_finite(where="EvaluationRecords.update", means=means, mask=mask, probs=probs,
+                                 covariances=cov)
             m = mask.double()
             # masked steps read 0 (their padding may be NaN, and NaN * 0 is NaN: the agent dropped out
             # of ade_5s and the nll became NaN before session 32); ground truth likewise
@@ -168,7 +176,6 @@ class EvaluationRecords:
             fde_min = torch.where(at_end, dist_all[..., last].min(-1).values, nan)
             miss = torch.where(at_end, (fde_top > self.miss_threshold).double(), nan)
             min_miss = torch.where(at_end, (fde_min > self.miss_threshold).double(), nan)
-            cov = pred.covariances().double().cpu()
             cov_top = cov.gather(2, top.view(b, 1, 1, 1, 1, 1).expand(b, n, 1, t, 2, 2)).squeeze(2)
             mean_top = means.gather(2, top.view(b, 1, 1, 1, 1).expand(b, n, 1, t, 2)).squeeze(2)
             mean_top = torch.where(mask[..., None], mean_top, 0.0)
@@ -489,6 +496,36 @@ class EvaluationRecords:
             return np.full(r2.shape, np.nan)
         values.sort()
         return np.searchsorted(values, r2, side="right") / values.size
+
+
+def check_scored_finite(*, where: str, means: Tensor, mask: Tensor, probs: Tensor,
+                        covariances: Tensor | None) -> None:
+    """Refuse a non-finite prediction where it is scored: a mode probability of a scene with a scored
+    step, a mean of any mode (``min_ade`` reads them all) or a covariance of the top mode (the only one
+    read) at a scored step, ``mask`` (B, N, T): a valid step of a predicted agent. A NaN mean made
+    :class:`irpred.training.metrics.TrajectoryMetrics`' figures NaN, and :class:`EvaluationRecords`
+    dropped the agent from ade and counted it as a hit in mr (session 37). Unscored slots may hold
+    anything. Both accumulators call it (``means`` (B, N, K, T, 2), ``probs`` (B, K), ``covariances``
+    (B, N, K, T, 2, 2), shapes checked by the caller)."""
+    import torch
+
+    bad_probs = ~torch.isfinite(probs).all(-1) & mask.flatten(1).any(-1)
+    if bool(bad_probs.any()):
+        i = int(bad_probs.nonzero()[0, 0])
+        raise ValueError(f"{where}: mode_probs are not finite for scene {i}, which has scored agents")
+    bad_mean = ~torch.isfinite(means).all(-1).all(2) & mask  # (B, N, T): some mode's mean is not finite
+    if bool(bad_mean.any()):
+        i, j, s = (int(x) for x in bad_mean.nonzero()[0])
+        raise ValueError(f"{where}: means are not finite at a scored slot (scene {i}, agent {j}, step {s}); "
+                         "NaN or infinite predictions cannot be scored")
+    if covariances is not None:
+        b, n, _, t = covariances.shape[:4]
+        top = probs.argmax(-1).view(b, 1, 1, 1, 1, 1).expand(b, n, 1, t, 2, 2)
+        bad_cov = ~torch.isfinite(covariances.gather(2, top).squeeze(2)).flatten(-2).all(-1) & mask
+        if bool(bad_cov.any()):
+            i, j, s = (int(x) for x in bad_cov.nonzero()[0])
+            raise ValueError(f"{where}: the top mode's covariances are not finite at a scored slot (scene {i}, "
+                             f"agent {j}, step {s}); NaN or infinite predictions cannot be scored")
 
 
 def _count(value: int) -> Metric:

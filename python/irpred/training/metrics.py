@@ -42,6 +42,7 @@ from irpred.evaluation.horizons import (
     horizon_steps,
     horizons_within,
 )
+from irpred.evaluation.records import check_scored_finite
 
 __all__ = ["DEFAULT_HORIZONS_S", "TrajectoryMetrics", "constant_velocity", "horizons_within"]
 
@@ -127,6 +128,8 @@ class TrajectoryMetrics:
         gt = future[..., :2].double().cpu()
         mask = (future_mask & valid[..., None]).cpu()
         probs = mode_probs.double().cpu()
+        cov = None if covariances is None else covariances.double().cpu()
+        check_scored_finite(where="TrajectoryMetrics.update", means=means, mask=mask, probs=probs, covariances=cov)
         # masked steps read 0, not whatever the padding holds: NaN * 0 is NaN, and one NaN at a masked
         # step made ade_5s and the joint figures NaN (session 32)
         dist_all = torch.where(mask[:, :, None], torch.linalg.vector_norm(means - gt[:, :, None], dim=-1),
@@ -181,9 +184,12 @@ class TrajectoryMetrics:
             cur_ok = valid.cpu()[..., None]
             self._add_accel(0, torch.cat((cur, mean_top), 2), torch.cat((cur_ok, mask), 2))
             self._add_accel(1, torch.cat((cur, gt), 2), torch.cat((cur_ok, mask), 2))
-        if covariances is not None:
-            cov = covariances.double().cpu()
+        if cov is not None:
             cov_top = cov.gather(2, top.view(b, 1, 1, 1, 1, 1).expand(b, n, 1, t, 2, 2)).squeeze(2)
+            # unscored slots (padding, agents not predicted) may hold degenerate covariances: they get
+            # the identity before solving, as EvaluationRecords does; a zero one failed the whole update
+            # (session 37). The scored slots' figures are unchanged.
+            cov_top = torch.where(mask[..., None, None], cov_top, torch.eye(2, dtype=torch.float64))
             mean_top = means.gather(2, top.view(b, 1, 1, 1, 1).expand(b, n, 1, t, 2)).squeeze(2)
             diff = (gt - mean_top)[..., None]
             try:
