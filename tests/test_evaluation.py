@@ -122,6 +122,21 @@ def test_subsets_select_the_right_agents() -> None:
         rec.compute(subsets=["bogus"])
 
 
+def test_regression_the_normal_accident_split_uses_deepaccidents_folder_family() -> None:
+    """Session 37: the split read only ``accident`` (a window ending within 2 s before a crash), so the
+    scenes of a DeepAccident ``*_accident`` folder before its collision window counted as normal; the
+    paper splits by the folder family (spec section 2.1). Scenes without one (-1: highway-env) keep the
+    window flag."""
+    offsets = np.array([[1.0], [2.0], [3.0], [4.0]])
+    pred, batch = hand_batch(offsets, accident=[False, True, False, True])
+    batch["accident_folder"] = torch.tensor([1, 0, 0, -1])
+    rec = EvaluationRecords()
+    rec.update(pred, batch)
+    res = rec.compute(bootstrap=0, subsets=["normal", "accident"])
+    assert res["accident"]["ade_5s"].value == pytest.approx(np.mean([1.0, 4.0]), abs=1e-4)  # folder 1; window, -1
+    assert res["normal"]["ade_5s"].value == pytest.approx(np.mean([2.0, 3.0]), abs=1e-4)  # folder 0 wins over the flag
+
+
 def _noisy_records(scenes: int, seed: int, scale: float = 1.0) -> EvaluationRecords:
     rng = np.random.default_rng(seed)
     rec = EvaluationRecords()

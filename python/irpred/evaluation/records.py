@@ -1,8 +1,9 @@
 """Per-agent evaluation records: the rows every table, plot and confidence interval of the report reads.
 
 :class:`EvaluationRecords` keeps one row per predicted agent (NumPy), so that any subset (normal / accident
-scenes, lateral intention, agent type, AV / others, environment) can be scored after the fact and the
-scores given bootstrap confidence intervals over scenes. The conventions are those of
+scenes (:func:`accident_group`: DeepAccident's folder family, else a crash within 2 s of the window),
+lateral intention, agent type, AV / others, environment) can be scored after the fact and the scores given
+bootstrap confidence intervals over scenes. The conventions are those of
 :class:`irpred.training.metrics.TrajectoryMetrics` (spec section 4) and the "all" subset reproduces its
 figures:
 
@@ -216,7 +217,7 @@ class EvaluationRecords:
 
             part = {
                 "scene": rows(scene_idx), "env": np.full(int(sel.sum()), self.envs.index(env)),
-                "accident": rows(np.broadcast_to(batch["accident"].cpu().numpy()[:, None], (b, n))),
+                "accident": rows(np.broadcast_to(accident_group(batch)[:, None], (b, n))),
                 "agent_type": rows(batch["agent_type"].cpu().long()), "is_av": rows(agent_idx == 0),
                 "lat": rows(labels[..., 0]), "lon": rows(labels[..., 1]),
                 "lat_pred": rows(guesses[0]), "lon_pred": rows(guesses[1]),
@@ -496,6 +497,21 @@ class EvaluationRecords:
             return np.full(r2.shape, np.nan)
         values.sort()
         return np.searchsorted(values, r2, side="right") / values.size
+
+
+def accident_group(batch: dict[str, Tensor]) -> npt.NDArray[np.bool_]:
+    """(B,) the scenes of the accident group of the normal / accident split: DeepAccident's folder
+    family (``*_accident`` scenario folders, ``batch["accident_folder"]`` 1 / 0) where the source has
+    one, as the paper's split does (spec section 2.1), else ``batch["accident"]``, a window ending
+    within 2 s before a crash (the highway-env benchmark, whose ``accident_folder`` is -1). Before
+    session 37 the split always read ``accident``, so a DeepAccident accident folder's scenes before its
+    collision window counted as normal."""
+    window = batch["accident"].cpu().numpy().astype(bool)
+    folder = batch.get("accident_folder")
+    if folder is None:
+        return window
+    family = folder.cpu().numpy()
+    return np.where(family >= 0, family == 1, window)
 
 
 def check_scored_finite(*, where: str, means: Tensor, mask: Tensor, probs: Tensor,

@@ -115,7 +115,10 @@ def tables_markdown(results: Results, *, labels: Mapping[str, str], baselines: S
     def ade_blocks(subsets: Sequence[tuple[str, str]]) -> list[tuple[str, str, str, str]]:
         return [(f"{name} {h}", subset, f"ade_{h}", "min") for name, subset in subsets for h in hs]
 
-    out += ["### Table I: ADE [m] by horizon, normal / accident / all scenes", ""]
+    out += ["### Table I: ADE [m] by horizon, normal / accident / all scenes", "",
+            "Normal / accident: DeepAccident's scenario folder family (`*_normal` / `*_accident`) where the data "
+            "has one, as the paper splits; otherwise (the highway-env benchmark) a scene is an accident scene "
+            "when its window ends within 2 s before a crash.", ""]
     out += _table(rows, ade_blocks((("Normal", "normal"), ("Accident", "accident"), ("All", "all"))), results,
                   digits=digits)
     fde_names = set(results[ours]["all"])
