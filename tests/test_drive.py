@@ -793,7 +793,8 @@ def test_drive_refuses_a_video_it_cannot_write_before_driving(tmp_path: Path,
     assert "--video" in (err := capsys.readouterr().err) and "must end in one of .gif, .mp4" in err
     assert main([*base, "--episodes", "2", "--video", str(tmp_path / "e.mp4")]) == 2
     assert "--video: 2 seeds would write one file: name {seed}" in capsys.readouterr().err
-    assert main([*base, "--compare", "idm,cv-risk", "--episodes", "1", "--video", str(tmp_path / "{seed}.gif")]) == 2
+    compare = [a for a in base if a not in ("--planner", "cv-risk")] + ["--compare", "idm,cv-risk"]  # not both
+    assert main([*compare, "--episodes", "1", "--video", str(tmp_path / "{seed}.gif")]) == 2
     assert "--video: 2 planners would write one file: name {planner}" in capsys.readouterr().err
     assert main([*base, "--episodes", "1", "--video", str(tmp_path / "{crash}.gif")]) == 2
     assert "unknown field(s) 'crash'; known: {planner}, {env}, {seed}, {outcome}" in capsys.readouterr().err

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
-__all__ = ["non_negative_int", "positive_float", "positive_int"]
+__all__ = ["check_output_file", "check_output_folder", "file_identity", "non_negative_int", "positive_float",
+           "positive_int", "thread_count"]
 
 
 def _int(value: str) -> int:
@@ -31,6 +33,17 @@ def non_negative_int(value: str) -> int:
     return count
 
 
+def thread_count(value: str) -> int:
+    """A thread-pool size: an integer in [1, MAX_NUM_THREADS] (the risk core's limit, 256), so that
+    ``--threads 1000`` is refused before any work instead of at the first scoring call."""
+    from irpred._riskcore import MAX_NUM_THREADS
+
+    count = positive_int(value)
+    if count > MAX_NUM_THREADS:
+        raise argparse.ArgumentTypeError(f"must be <= {MAX_NUM_THREADS} (the risk core's limit), got {count}")
+    return count
+
+
 def positive_float(value: str) -> float:
     """A finite number > 0 (durations, in the unit the option names)."""
     try:
@@ -40,3 +53,46 @@ def positive_float(value: str) -> float:
     if not 0 < number < float("inf"):
         raise argparse.ArgumentTypeError(f"must be > 0 and finite, got {value}")
     return number
+
+
+def _file_in_the_way(path: Path) -> Path | None:
+    """The nearest existing parent of ``path`` when it is a file, not a folder (else None)."""
+    for parent in path.parents:
+        if parent.exists():
+            return None if parent.is_dir() else parent
+    return None
+
+
+def check_output_file(path: str | Path, what: str) -> None:
+    """``path`` can be written as a file: not an existing folder, and no parent is a file. Raises
+    ``ValueError`` naming ``what`` (the option), checked before the work: a destination under a file
+    failed with a bare "[Errno 20] Not a directory" or "[Errno 17] File exists" (exit 1), often after
+    all the work (session 37)."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{what}: {path} is a folder, not a file")
+    blocker = _file_in_the_way(path)
+    if blocker is not None:
+        raise ValueError(f"{what}: {path}: {blocker} is a file, not a folder")
+
+
+def check_output_folder(path: str | Path, what: str) -> None:
+    """``path`` can be (or already is) a folder: not an existing file, and no parent is a file.
+    Raises ``ValueError`` naming ``what`` (the option), as :func:`check_output_file`."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{what}: {path} is a file, not a folder")
+    blocker = _file_in_the_way(path)
+    if blocker is not None:
+        raise ValueError(f"{what}: {path}: {blocker} is a file, not a folder")
+
+
+def file_identity(path: str | Path) -> tuple[object, ...]:
+    """Two paths with one identity name one file: an existing file by its device and inode (hard and
+    symbolic links alike), one still to be written by its resolved path (``..`` and links resolved)."""
+    path = Path(path)
+    try:
+        st = path.stat()
+    except OSError:
+        return ("path", str(path.resolve()))
+    return ("inode", st.st_dev, st.st_ino)

@@ -126,13 +126,34 @@ def _apply_options_file(args: argparse.Namespace, argv: list[str]) -> argparse.N
 
     parser.error = fail  # type: ignore[method-assign]
     try:
-        parser.parse_args(file_argv)
+        from_file = parser.parse_args(file_argv)
     finally:
         del parser.error
     command_argv = argv[argv.index(args.command) + 1:]
     merged = parser.parse_args(file_argv + command_argv)
     merged.command, merged.debug = args.command, args.debug
+    # what the file set that the command line did not (args holds the command line alone): a value the
+    # command checks after parsing is then reported as the file's (from_options_file, option_error)
+    merged.options_file_values = {dest: getattr(from_file, dest) for dest, value in vars(merged).items()
+                                  if dest not in ("command", "debug") and getattr(args, dest, None) != value}
     return merged
+
+
+def from_options_file(args: argparse.Namespace, dest: str) -> bool:
+    """Whether the value of ``dest`` in ``args`` came from the command's ``--config FILE`` (not from its
+    default or the command line)."""
+    return dest in getattr(args, "options_file_values", {})
+
+
+def option_error(args: argparse.Namespace, dests: str | Sequence[str], message: str) -> UsageError:
+    """A :class:`UsageError` for a value a command checks after parsing: ``message`` (which names the
+    option), after ``--config FILE: `` when the value of (one of) ``dests`` came from that file, as
+    argparse's own errors of the file's values read (the README: a bad key or value exits 2 naming the
+    file; "--cv-hedge must lie in [0, 1)" of a file's `cv-hedge: 1.5` named none before session 37)."""
+    names = [dests] if isinstance(dests, str) else list(dests)
+    if any(from_options_file(args, d) for d in names):
+        return UsageError(f"{OPTIONS_FILE} {args.options_file}: {message}")
+    return UsageError(message)
 
 
 def build_parser() -> argparse.ArgumentParser:

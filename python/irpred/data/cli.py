@@ -12,7 +12,7 @@ import os
 import sys
 from pathlib import Path
 
-from irpred._argtypes import positive_int
+from irpred._argtypes import check_output_file, check_output_folder, positive_int
 from irpred.data.config import SceneConfig
 
 
@@ -20,10 +20,22 @@ def _scene_config(args: argparse.Namespace) -> SceneConfig:
     return SceneConfig.load(args.config) if args.config else SceneConfig()
 
 
+def _check_out(path: Path, *, folder: bool) -> None:
+    """``--out`` can be written (a folder, or a file for ``show``), checked before any work: under a file
+    it failed with a bare "[Errno 20] Not a directory" (exit 1; session 37)."""
+    from irpred.cli import UsageError
+
+    try:
+        (check_output_folder if folder else check_output_file)(path, "--out")
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def _cmd_generate_highway(args: argparse.Namespace) -> int:
     from irpred.data.generate import generate_highway
     from irpred.data.highway import HighwayConfig, parse_policy_mix
 
+    _check_out(args.out, folder=True)
     kwargs: dict[str, object] = {"env_id": args.env, "seed": args.seed}
     if args.policy_mix:
         kwargs["policy_mix"] = parse_policy_mix(args.policy_mix)
@@ -40,6 +52,7 @@ def _cmd_generate_highway(args: argparse.Namespace) -> int:
 def _cmd_convert_deepaccident(args: argparse.Namespace) -> int:
     from irpred.data.convert import convert_deepaccident
 
+    _check_out(args.out, folder=True)
     index = convert_deepaccident(args.root, args.out, _scene_config(args), workers=args.workers,
                                  scenarios_per_shard=args.scenarios_per_shard, velocity=args.velocity,
                                  split_source=args.split_source, skip_bad=args.skip_bad, seed=args.seed,
@@ -84,6 +97,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
     from irpred.data.dataset import SceneDataset
     from irpred.data.plot import plot_scene
 
+    _check_out(args.out, folder=False)
     dataset = SceneDataset(args.dir, split=args.split)
     if not 0 <= args.index < len(dataset):
         raise UsageError(f"--index {args.index} is out of range: {args.dir} has {len(dataset)} scenes"
@@ -107,6 +121,7 @@ def _cmd_generate_benchmark(args: argparse.Namespace) -> int:
     if not 0 < args.scale <= limit:  # written so that NaN fails
         raise ValueError(f"--scale must be > 0 and <= {limit:g} (at most {MAX_EPISODES:,} episodes per "
                          f"environment), got {args.scale}")
+    _check_out(args.out, folder=True)
 
     indexes = generate_benchmark(args.out, _scene_config(args), seed=args.seed, scale=args.scale,
                                  workers=args.workers, progress=not args.quiet)

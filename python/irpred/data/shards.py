@@ -11,6 +11,7 @@ import hashlib
 import json
 import os
 import zipfile
+import zlib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -137,5 +138,7 @@ def load_shard(npz_path: Path, keys: Sequence[str] | None = None) -> dict[str, n
     try:
         with np.load(npz_path, allow_pickle=False) as data:
             return {k: data[k] for k in (keys if keys is not None else data.files)}
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+    # zlib.error: a damaged deflate stream inside an intact zip ("Error -3 while decompressing data",
+    # naming no file, before session 37)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise ShardError(f"{npz_path}: cannot read shard: {exc}") from None

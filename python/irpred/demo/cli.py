@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from irpred._argtypes import positive_float, positive_int
+from irpred._argtypes import non_negative_int, positive_float, positive_int, thread_count
 from irpred.planning.lattice import DRIVE_LATTICE, LATTICE_PRESETS
 
 # The ranking table's short label of each validity level (irpred.Validity, by member name: the codes live there)
@@ -183,6 +183,7 @@ DEMO_SEED = 7  # a tuning-set seed (the evaluation uses 1000 on): crossing traff
 def run_closed_loop(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from irpred._argtypes import check_output_folder
     from irpred.cli import UsageError
     from irpred.planning.allocator import keep_freed_memory
     from irpred.planning.highway import DriveConfig, HighwayPlannerPolicy, make_drive_env, run_episode
@@ -190,6 +191,10 @@ def run_closed_loop(args: argparse.Namespace) -> int:
     from irpred.planning.registry import build_planner
     from irpred.planning.render import EpisodeRecorder, check_video_path
 
+    try:  # before driving: "[Errno 17] File exists" after the episode before session 37
+        check_output_folder(args.out_dir, "--out-dir")
+    except ValueError as err:
+        raise UsageError(str(err)) from None
     video = None if args.no_video else args.out_dir / f"demo.{args.video_format}"
     if video is not None:
         try:  # before driving: the episode should not end in a video that cannot be written
@@ -202,6 +207,9 @@ def run_closed_loop(args: argparse.Namespace) -> int:
     # differed from the core's defaults were passed before session 33: `w_risk: 1.0` or `w_jerk: 0`
     # (the core's values) left the planner at its 6 and 0.002 without a word.
     risk_overrides = {} if args.config is None else risk_config_fields(args.config)
+    if "desired_speed" in risk_overrides:  # a bare TypeError ("got multiple values") before session 37
+        raise UsageError(f"{args.config}: desired_speed: the drive configuration sets it in the closed loop "
+                         "(the env's lane speed), as for `irpred drive --risk`; only --static reads it")
     try:  # together with the planner's own fields, before anything is built
         planning_risk_config(**risk_overrides)
     except (ValueError, TypeError) as err:
@@ -274,6 +282,7 @@ def check_image_path(out: Path) -> None:
     """``--out`` names an image file matplotlib writes: "dir/figure" was written as figure.png while
     "wrote dir/figure" was printed, an existing folder got "folder.png" beside it, and a suffix
     matplotlib cannot write failed after the scoring (session 32)."""
+    from irpred._argtypes import check_output_file
     from irpred.cli import UsageError
     from irpred.data.plot import image_formats
 
@@ -281,6 +290,10 @@ def check_image_path(out: Path) -> None:
     if out.is_dir() or out.suffix.lower().lstrip(".") not in formats:
         raise UsageError(f"--out: {out} must be an image file name ending in one of "
                          f"{', '.join('.' + f for f in formats)}")
+    try:  # a parent that is a file: "[Errno 17] File exists" after the scoring before session 37
+        check_output_file(out, "--out")
+    except ValueError as err:
+        raise UsageError(str(err)) from None
 
 
 def run_static(args: argparse.Namespace) -> int:
@@ -324,7 +337,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--static", action="store_true", help="score the built-in junction scene instead of driving")
     p.add_argument("--out-dir", type=Path, default=Path("out"), help="closed loop: where the video and demo.png go "
                    "(default: %(default)s)")
-    p.add_argument("--seed", type=int, default=DEMO_SEED, help="closed loop: episode seed (default: %(default)s)")
+    p.add_argument("--seed", type=non_negative_int, default=DEMO_SEED,
+                   help="closed loop: episode seed, >= 0 (default: %(default)s)")
     p.add_argument("--checkpoint", default="reference", help="closed loop: IR-Pred checkpoint (default: %(default)s)")
     p.add_argument("--lattice", default=DRIVE_LATTICE, choices=tuple(LATTICE_PRESETS),
                    help="closed loop: candidate-set size (default: %(default)s)")
@@ -344,8 +358,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--config", type=Path, default=None,
                    help="YAML, JSON or TOML file of RiskConfig fields (closed loop: each one it sets "
                         "overrides the planner's, planning_risk_config)")
-    p.add_argument("--threads", type=positive_int, default=None,
-                   help="core thread-pool size (default: IRPRED_NUM_THREADS or CPUs)")
+    p.add_argument("--threads", type=thread_count, default=None,
+                   help="core thread-pool size, 1-256 (default: IRPRED_NUM_THREADS or CPUs)")
     p.add_argument("--compile-predictor", action="store_true",
                    help="closed loop: run IR-Pred's forward through torch.compile (20-70 s of compiling first, "
                         "then faster cycles; not bit for bit the eager episode)")

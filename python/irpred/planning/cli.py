@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from irpred._argtypes import positive_float, positive_int
+from irpred._argtypes import file_identity, non_negative_int, positive_float, thread_count
 from irpred.planning.evaluate import OUTCOMES
 from irpred.planning.highway import DRIVE_ENVS as ENV_NAMES
 from irpred.planning.highway import DriveConfig
@@ -26,6 +26,9 @@ from irpred.planning.registry import (
 )
 
 PLANNER_NAMES = tuple(PLANNERS)
+# --planner's default: the planner that drives when neither --planner nor --compare is given (the option's
+# own default is None, so that run() can tell a --planner given with --compare from none given)
+DEFAULT_PLANNER = "irpred-risk"
 
 
 def _shard(text: str) -> tuple[int, int]:
@@ -123,8 +126,98 @@ def _report(summary: dict[str, Any], json_path: Path | None, out_dir: Path | Non
         print(f"wrote {out_dir / 'table.md'} and {out_dir / 'comparison.png'}")
 
 
-def run(args: argparse.Namespace) -> int:
+def _check_distinct_destinations(destinations: list[tuple[str, Path]]) -> None:
+    """Refuse (exit 2) two options that would write one file: ``--trace`` equal to ``--json`` appended
+    the cycles to the results file, which the next episode overwrote (session 37)."""
     from irpred.cli import UsageError
+
+    seen: dict[tuple[Any, ...], tuple[str, Path]] = {}
+    for option, path in destinations:
+        other = seen.setdefault(file_identity(path), (option, path))
+        if other[0] != option:  # one option's own files: check_video_template tells them apart
+            raise UsageError(f"{other[0]} {other[1]} and {option} {path} are the same file: give each its own")
+
+
+def _report_files(out_dir: Path | None) -> list[tuple[str, Path]]:
+    return [] if out_dir is None else [("--out-dir", out_dir / "table.md"), ("--out-dir", out_dir / "comparison.png")]
+
+
+def _check_merge_destination(out: Path, inputs: list[Path], config: dict[str, Any],
+                             episodes: list[dict[str, Any]]) -> None:
+    """``--merge ... --json OUT`` where OUT exists and is none of the inputs: written over only when it
+    is a results file of the same settings whose every episode is among the merged ones (the file an
+    earlier merge of the same, since grown, shards wrote: benches/closed_loop.sh run again); any other
+    file is refused, exit 2 (its episodes were lost without a word before session 37)."""
+    from irpred.cli import UsageError
+    from irpred.planning.evaluate import merge_results, settings_differences
+
+    if not out.exists() or any(file_identity(out) == file_identity(p) for p in inputs):
+        return
+    advice = "write the joined file elsewhere, or name it among the --merge files to join its episodes in"
+    try:
+        old_config, old_episodes = merge_results([out])
+    except ValueError as err:
+        raise UsageError(f"--json {out}: exists and is not a results file to replace ({err}); {advice}") from None
+    differ = settings_differences(old_config, config)
+    if differ:
+        raise UsageError(f"--json {out}: exists and holds episodes driven with other settings "
+                         f"({'; '.join(differ)}); {advice}")
+    merged = {(e["planner"], e["env"], int(e["seed"])) for e in episodes}
+    lost = [e for e in old_episodes if (e["planner"], e["env"], int(e["seed"])) not in merged]
+    if lost:
+        first = lost[0]
+        raise UsageError(f"--json {out}: exists and holds {len(lost)} episode(s) the merged files do not (such as "
+                         f"{first['planner']} / {first['env']} / seed {first['seed']}); {advice}")
+
+
+def _planners_to_run(args: argparse.Namespace) -> list[str]:
+    """``--compare`` or ``--planner`` (``DEFAULT_PLANNER`` when neither is given). Both on the command
+    line, or both in the options file, is refused (exit 2: --planner was ignored without a word before
+    session 37); one in the file and the other on the command line: the command line's."""
+    from irpred.cli import OPTIONS_FILE, UsageError, from_options_file
+
+    if args.compare is None or args.planner is None:
+        return list(args.compare) if args.compare is not None else [args.planner or DEFAULT_PLANNER]
+    planner_file, compare_file = from_options_file(args, "planner"), from_options_file(args, "compare")
+    if planner_file == compare_file:
+        where = f"{OPTIONS_FILE} {args.options_file}: " if planner_file else ""
+        raise UsageError(f"{where}--planner {args.planner} and --compare {','.join(args.compare)}: give one "
+                         "(--compare runs every planner it lists)")
+    return [args.planner] if compare_file else list(args.compare)
+
+
+def _check_risk(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``--risk`` overrides, validated before any episode (the planners build the same RiskConfig);
+    an error the options file's items cause names the file."""
+    from irpred.cli import OPTIONS_FILE, UsageError, from_options_file
+    from irpred.planning.planner import planning_risk_config
+
+    items = list(args.risk or [])
+    # the file's items come first (cli._apply_options_file), the command line's after them
+    n_file = len(args.options_file_values["risk"] or []) if from_options_file(args, "risk") else 0
+    in_file = f"{OPTIONS_FILE} {args.options_file}: "
+    command_line = _risk_overrides(items[n_file:])  # each item on its own: its errors are its own
+    try:
+        _risk_overrides(items[:n_file])
+    except UsageError as err:
+        raise UsageError(in_file + str(err)) from None
+    risk = _risk_overrides(items)  # a key given twice: the command line's value
+    if risk:
+        try:
+            planning_risk_config(**risk)
+        except (ValueError, TypeError) as err:
+            try:  # the command line's values alone are good: the file's made it fail
+                planning_risk_config(**command_line)
+                where = in_file if n_file else ""
+            except (ValueError, TypeError):
+                where = ""
+            raise UsageError(f"{where}--risk: {err}") from None
+    return risk
+
+
+def run(args: argparse.Namespace) -> int:
+    from irpred._argtypes import check_output_file, check_output_folder
+    from irpred.cli import option_error
     from irpred.planning.evaluate import (
         merge_results,
         paired_comparisons,
@@ -135,16 +228,26 @@ def run(args: argparse.Namespace) -> int:
         write_results,
     )
 
-    if args.out_dir is not None and args.out_dir.exists() and not args.out_dir.is_dir():
-        raise UsageError(f"--out-dir: {args.out_dir} is a file, not a folder")
+    # every destination before any work (a bad one failed after it, sessions 32 and 37)
+    checks = [("out_dir", "--out-dir", check_output_folder), ("json", "--json", check_output_file)]
+    if not args.merge:
+        checks.append(("trace", "--trace", check_output_file))
+    for dest, option, check in checks:
+        if getattr(args, dest) is not None:
+            try:
+                check(getattr(args, dest), option)
+            except ValueError as err:
+                raise option_error(args, dest, str(err)) from None
     if args.merge:
         if args.json is None:
-            raise UsageError("--merge needs --json OUT for the joined file")
+            raise option_error(args, "merge", "--merge needs --json OUT for the joined file")
         missing = [p for p in args.merge if not p.is_file()]
         if missing:
-            raise UsageError(f"--merge: no such file(s): {', '.join(map(str, missing))}")
+            raise option_error(args, "merge", f"--merge: no such file(s): {', '.join(map(str, missing))}")
+        _check_distinct_destinations([("--json", args.json), *_report_files(args.out_dir)])
         config, episodes = merge_results(args.merge)
         with results_file_lock(args.json):
+            _check_merge_destination(args.json, list(args.merge), config, episodes)
             write_results(args.json, config, episodes)
         print(f"merged {len(episodes)} episodes into {args.json}")
         _report(summarize(episodes), args.json, args.out_dir, paired_comparisons(episodes))
@@ -152,22 +255,26 @@ def run(args: argparse.Namespace) -> int:
     from irpred.planning.allocator import keep_freed_memory
 
     keep_freed_memory()  # the loop reuses its megabytes instead of page-faulting them in every cycle
-    planners = args.compare if args.compare else [args.planner]
+    planners = _planners_to_run(args)
     if args.episodes < 1:
-        raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
+        raise option_error(args, "episodes", f"--episodes must be >= 1, got {args.episodes}")
     seeds = shard_seeds(list(range(args.seed, args.seed + args.episodes)), args.shard)
     if args.video_outcomes is not None and args.video is None:
-        raise UsageError("--video-outcomes chooses which episodes --video records: give --video too")
-    from irpred.planning.evaluate import check_output_file, check_video_template
+        raise option_error(args, ("video_outcomes", "video"),
+                           "--video-outcomes chooses which episodes --video records: give --video too")
+    from irpred.planning.evaluate import check_video_template, video_path
 
-    try:  # every destination before the first episode (a bad one failed after it, session 32)
-        if args.video is not None:
+    if args.video is not None:
+        try:
             check_video_template(args.video, planners, seeds, "--video")
-        for option, path in (("--trace", args.trace), ("--json", args.json)):
-            if path is not None:
-                check_output_file(path, option)
-    except ValueError as err:
-        raise UsageError(str(err)) from None
+        except ValueError as err:
+            raise option_error(args, "video", str(err)) from None
+    destinations = [(option, path) for option, path in (("--json", args.json), ("--trace", args.trace))
+                    if path is not None]
+    if args.video is not None:
+        destinations += [("--video", video_path(args.video, planner=p, env=args.env, seed=int(s), outcome=o))
+                         for p in planners for s in seeds for o in OUTCOMES]
+    _check_distinct_destinations(destinations + _report_files(args.out_dir))
     config = {"planners": planners, "env": args.env, "first_seed": args.seed, "episodes": args.episodes,
               "shard": None if args.shard is None else f"{args.shard[0]}/{args.shard[1]}",
               "lattice": args.lattice, "checkpoint": args.checkpoint, "max_duration_s": args.max_duration,
@@ -187,32 +294,28 @@ def run(args: argparse.Namespace) -> int:
     side_pass = DRIVE_SIDE_PASS[args.env] if args.side_pass is None else args.side_pass == "on"
     config["side_pass"] = side_pass if lattice_run else None
     if any(p.startswith("irpred-") for p in planners):
-        # the weights, not only their path: a checkpoint retrained at the same path is another setting
+        # the weights, not only their path: a checkpoint retrained at the same path is another setting.
+        # Not recorded when no irpred-* planner runs, which counts as None (evaluate._ABSENT_MEANS): such a
+        # run resumed into or merged with a file that has a digest keeps it (evaluate.joined_config)
         from irpred.predictor import CheckpointError, checkpoint_sha256
 
         try:
             config["checkpoint_sha256"] = checkpoint_sha256(args.checkpoint)
         except (CheckpointError, OSError) as err:
-            raise UsageError(f"--checkpoint: {err}") from None
+            raise option_error(args, "checkpoint", f"--checkpoint: {err}") from None
     if not (args.consistency >= 0.0 and math.isfinite(args.consistency)):
-        raise UsageError(f"--consistency must be finite and >= 0, got {args.consistency}")
+        raise option_error(args, "consistency", f"--consistency must be finite and >= 0, got {args.consistency}")
     if not 0.0 <= args.cv_hedge < 1.0:
-        raise UsageError(f"--cv-hedge must lie in [0, 1), got {args.cv_hedge}")
+        raise option_error(args, "cv_hedge", f"--cv-hedge must lie in [0, 1), got {args.cv_hedge}")
     if not 0.0 <= args.restart_hedge < 1.0:
-        raise UsageError(f"--restart-hedge must lie in [0, 1), got {args.restart_hedge}")
+        raise option_error(args, "restart_hedge", f"--restart-hedge must lie in [0, 1), got {args.restart_hedge}")
     try:  # the lattice's limits, as the planners build it (|a| within the env's braking range)
         LatticeConfig.preset(args.lattice, max_acceleration=-DriveConfig().acceleration_range[0],
                              start_accelerations=args.start_accelerations)
     except PlanningError as err:
-        raise UsageError(f"--start-accelerations: {err}") from None
-    risk = _risk_overrides(args.risk or [])
+        raise option_error(args, ("start_accelerations", "lattice"), f"--start-accelerations: {err}") from None
+    risk = _check_risk(args)
     if risk:
-        from irpred.planning.planner import planning_risk_config
-
-        try:  # validated before any episode runs (the planners build the same RiskConfig)
-            planning_risk_config(**risk)
-        except (ValueError, TypeError) as err:
-            raise UsageError(f"--risk: {err}") from None
         if lattice_run and "harm_floor" in risk:
             config["harm_floor"] = float(risk["harm_floor"])
         recorded = {k: v for k, v in risk.items() if k != "harm_floor"}
@@ -225,7 +328,8 @@ def run(args: argparse.Namespace) -> int:
              "restart_hedge": args.restart_hedge, "compile_predictor": args.compile_predictor,
              "side_pass": side_pass, **risk}
     if args.compile_predictor and not any(p.startswith("irpred-") for p in planners):
-        raise UsageError("--compile-predictor: only the irpred-* planners have a network to compile")
+        raise option_error(args, "compile_predictor",
+                           "--compile-predictor: only the irpred-* planners have a network to compile")
 
     def before_build(planner: str) -> None:
         if args.compile_predictor and planner.startswith("irpred-"):
@@ -272,12 +376,16 @@ def register(subparsers: Any) -> None:
         description="Run seeded closed-loop highway-env episodes with the AV driven by a planner at 10 Hz "
                     "and the traffic by the simulator; write per-episode results as JSON.",
         formatter_class=_DefaultsFormatter)
-    p.add_argument("--planner", choices=PLANNER_NAMES, default="irpred-risk", help="the AV's planner")
+    p.add_argument("--planner", choices=PLANNER_NAMES, default=None,
+                   help=f"the AV's planner (default: {DEFAULT_PLANNER}; not with --compare)")
     p.add_argument("--compare", type=_planners, default=None, metavar="LIST",
-                   help="comma-separated planners (or 'all') run on the same seeds; writes a table and a plot")
+                   help="comma-separated planners (or 'all') run on the same seeds; writes a table and a plot "
+                        "(not with --planner; one in --config FILE and the other on the command line: the "
+                        "command line's)")
     p.add_argument("--env", choices=ENV_NAMES, default="intersection-v0", help="the highway-env environment")
     p.add_argument("--episodes", type=int, default=10, help="number of seeds, from --seed on")
-    p.add_argument("--seed", type=int, default=1000, help="first seed (seeds are the episode identities)")
+    p.add_argument("--seed", type=non_negative_int, default=1000,
+                   help="first seed, >= 0 (seeds are the episode identities)")
     p.add_argument("--shard", type=_shard, default=None, metavar="I/N", help="run every N-th seed from the I-th")
     p.add_argument("--json", type=Path, default=None,
                    help="results file (resumed when it exists, with the settings it was written with)")
@@ -337,8 +445,8 @@ def register(subparsers: Any) -> None:
                         "of compiling at the start; not the evaluated setting: episodes differ from the eager "
                         "ones in the last bits)")
     p.add_argument("--max-duration", type=positive_float, default=30.0, help="episode time limit [s]")
-    p.add_argument("--threads", type=positive_int, default=None,
-                   help="risk-core threads (default: IRPRED_NUM_THREADS or CPUs)")
+    p.add_argument("--threads", type=thread_count, default=None,
+                   help="risk-core threads, 1-256 (default: IRPRED_NUM_THREADS or CPUs)")
     p.add_argument("--print-summary", action=argparse.BooleanOptionalAction, default=False,
                    help="also print the summary as JSON")
     p.add_argument("--quiet", action=argparse.BooleanOptionalAction, default=False, help="no progress bar")

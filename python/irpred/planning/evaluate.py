@@ -68,15 +68,11 @@ def video_path(video: Path, *, planner: str, env: str, seed: int, outcome: str) 
 def check_output_file(path: Path, what: str) -> None:
     """``path`` can be written as a file: not an existing folder, and no parent is a file (checked
     before any episode: a bad --trace or --video destination failed with a bare OSError after the
-    episode, which was then lost, session 32)."""
-    path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"{what}: {path} is a folder, not a file")
-    for parent in path.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise ValueError(f"{what}: {path}: {parent} is a file, not a folder")
-            break
+    episode, which was then lost, session 32). :func:`irpred._argtypes.check_output_file`, the rule
+    every command's output options share."""
+    from irpred._argtypes import check_output_file as check
+
+    check(path, what)
 
 
 def check_video_template(video: Path, planners: Sequence[str], seeds: Sequence[int], what: str = "video") -> None:
@@ -118,13 +114,16 @@ _SCOPE_KEYS = frozenset({"planners", "env", "first_seed", "episodes", "shard", "
 # --risk is given; a file without "harm_floor" predates the floor (none, on every env: a merge-v0 file of
 # session 34 must not be resumed or merged into one driven with the merge floor). Any other key absent on
 # one side is not compared: the file predates the option.
-_ABSENT_MEANS: dict[str, Any] = {"risk_overrides": {}, "harm_floor": 0.0, "side_pass": False}
+# A file without "checkpoint_sha256" predates the digest or ran no irpred-* planner: unknown, as None.
+_ABSENT_MEANS: dict[str, Any] = {"risk_overrides": {}, "harm_floor": 0.0, "side_pass": False,
+                                 "checkpoint_sha256": None}
 # Settings that only some planners use, recorded as None by a run that had none of them (``harm_floor``
-# of a run of the rule policies alone): not compared with the other file's, whose value stands for the
-# joined file (:func:`joined_config`). The harm floor is one value per file, so files of two environments
-# share one only where their floors agree (an intersection-v0 and a merge-v0 file of the default floors
-# do not: the joined config could not say which episodes drove with which).
-_UNUSED_IS_NONE = frozenset({"harm_floor", "side_pass"})
+# of a run of the rule policies alone, ``checkpoint_sha256`` of one without an irpred-* planner): not
+# compared with the other file's, whose value stands for the joined file (:func:`joined_config`). The
+# harm floor is one value per file, so files of two environments share one only where their floors agree
+# (an intersection-v0 and a merge-v0 file of the default floors do not: the joined config could not say
+# which episodes drove with which).
+_UNUSED_IS_NONE = frozenset({"harm_floor", "side_pass", "checkpoint_sha256"})
 
 
 def settings_differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
@@ -150,10 +149,13 @@ def settings_differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
 def joined_config(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
     """``new`` as the config of a file that also holds ``old``'s episodes (``settings_differences``
     empty): a setting ``new`` records as unused (None) keeps ``old``'s value, so that a run of the rule
-    policies resumed into or merged with a lattice planners' file does not erase their harm floor."""
+    policies resumed into or merged with a lattice planners' file does not erase their harm floor, nor
+    one without an irpred-* planner the checkpoint digest of a file that has one (it did before session
+    37, and a checkpoint retrained at the same path was then taken for the same setting). A setting that
+    ``new`` lacks counts as its absent meaning (``_ABSENT_MEANS``: None only for the digest)."""
     out = dict(new)
     for key in _UNUSED_IS_NONE:
-        if key in out and out[key] is None:
+        if out.get(key, _ABSENT_MEANS[key]) is None:
             kept = old.get(key, _ABSENT_MEANS[key])  # a file without the key drove with its absent meaning
             if kept is not None:
                 out[key] = kept
@@ -293,8 +295,13 @@ def write_results(path: Path, config: dict[str, Any], episodes: list[dict[str, A
             "episodes": episodes}
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(data, indent=1))
+        os.replace(tmp, path)
+    except BaseException:  # a stray .tmp was left beside a destination that could not be written
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        raise
 
 
 def _load(path: Path) -> dict[str, Any]:
@@ -526,6 +533,11 @@ def _run_episodes(planners: Sequence[str], env_id: str, seeds: Sequence[int], *,
         bar.set_postfix_str(f"{planner}: {crashes}/{n} crashed")
         bar.update(1)
     bar.close()
+    if out is not None and not out.exists():
+        # nothing to drive and no file to resume (a shard with no seed: `--shard 1/2` of one episode):
+        # a file without episodes, so that `--merge` of every shard's file works (it printed "wrote
+        # FILE" and wrote nothing before session 37)
+        write_results(out, config or {}, records)
     return records
 
 

@@ -45,17 +45,18 @@ class ReportResult:
     train_seconds: dict[str, float]
 
 
-def discover_environments(path: Path) -> list[Path]:
+def discover_environments(path: Path, option: str = "--data") -> list[Path]:
     """The scene caches under ``path``: ``path`` itself when it is one (has ``index.json``), else its
-    sub-folders that are (a benchmark folder: one cache per environment), sorted by name."""
+    sub-folders that are (a benchmark folder: one cache per environment), sorted by name. Errors name
+    ``option``, the command-line option that gave ``path``."""
     path = Path(path)
     if (path / "index.json").is_file():
         return [path]
     if not path.is_dir():
-        raise FileNotFoundError(f"--data {path}: no such folder")
+        raise FileNotFoundError(f"{option} {path}: no such folder")
     caches = sorted(p for p in path.iterdir() if (p / "index.json").is_file())
     if not caches:
-        raise ValueError(f"--data {path}: neither a scene cache (index.json) nor a folder of caches")
+        raise ValueError(f"{option} {path}: neither a scene cache (index.json) nor a folder of caches")
     return caches
 
 
@@ -172,18 +173,21 @@ def run_report(data: Path, out: Path, *, models: Sequence[str] | None = None, bu
     if twice:  # "cv,cv" pooled the row's records twice: every n doubled, every interval narrower
         raise ValueError(f"--models: {', '.join(twice)} named more than once")
     envs = discover_environments(data)
+    sets: dict[str, list[Path]] = {"benchmark": envs}
+    if heldout is not None:  # before the training (a missing one failed after it, naming --data, session 37)
+        sets["heldout"] = discover_environments(heldout, "--heldout")
     data_path = ",".join(str(p) for p in envs)
     base = base_config or load_config("reference")
     _check_horizons(base)
     out = Path(out)
+    from irpred._argtypes import check_output_folder
+
+    check_output_folder(out, "--out")  # a parent that is a file: "[Errno 20] Not a directory" before session 37
     out.mkdir(parents=True, exist_ok=True)
     configs = {n: row_config(ROWS[n], base, data_path, budget) for n in names}
     runs = [RowRun(n, configs[n], out / "models" / n) for n in names if ROWS[n].kind == "trained"]
     train_seconds = train_rows(runs, jobs=jobs, progress=progress)
 
-    sets: dict[str, list[Path]] = {"benchmark": envs}
-    if heldout is not None:
-        sets["heldout"] = discover_environments(heldout)
     records: dict[str, dict[str, Any]] = {s: {} for s in sets}  # set -> model -> all envs pooled
     per_env: dict[str, dict[str, dict[str, Any]]] = {s: {} for s in sets}  # set -> env -> model
     intention_key = base.loss.intention_target

@@ -91,6 +91,17 @@ def _with_data_dir(config: Any, data: Path | None) -> Any:
     return config
 
 
+def _check_folder(path: Path, what: str) -> None:
+    """``path`` can be a folder (no parent of it is a file), a usage error naming ``what`` otherwise."""
+    from irpred._argtypes import check_output_folder
+    from irpred.cli import UsageError
+
+    try:
+        check_output_folder(path, what)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+
+
 def _train(args: argparse.Namespace) -> int:
     from irpred.cli import UsageError
     from irpred.model.config import ConfigError, load_config
@@ -109,6 +120,7 @@ def _train(args: argparse.Namespace) -> int:
     config = _with_data_dir(config, args.data)
     if Path(args.out).exists() and not Path(args.out).is_dir():  # "[Errno 17] File exists: 'X'" before
         raise UsageError(f"--out {args.out}: is a file, not a folder for the run")
+    _check_folder(Path(args.out), "--out")  # a parent that is a file: "[Errno 20] Not a directory" before
     try:
         result = train(config, Path(args.out), resume=args.resume, progress=not args.no_progress,
                        checkpoint_every=args.checkpoint_every or 0)
@@ -216,6 +228,12 @@ def _calibrate(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.is_dir():  # it ran the whole fit, then failed renaming its temporary file onto the folder
         raise UsageError(f"--out {out}: is a folder, not a file")
+    from irpred._argtypes import check_output_file
+
+    try:  # a parent that is a file: "[Errno 17] File exists" after loading the checkpoint before session 37
+        check_output_file(out, "--out")
+    except ValueError as err:
+        raise UsageError(str(err)) from None
     source = Path(args.checkpoint)
     if out.exists() and source.exists() and out.resolve() == source.resolve():
         # the calibrated copy has no optimiser state: a run's last.safetensors overwritten by it could no
