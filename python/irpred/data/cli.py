@@ -25,6 +25,8 @@ def _check_out(path: Path, *, folder: bool) -> None:
     it failed with a bare "[Errno 20] Not a directory" (exit 1; session 37)."""
     from irpred.cli import UsageError
 
+    if folder and path.is_file():
+        return  # the cache builders refuse it themselves, in their own words ("not a folder for the cache")
     try:
         (check_output_folder if folder else check_output_file)(path, "--out")
     except ValueError as exc:
