@@ -211,3 +211,26 @@ def test_a_failed_call_leaves_inputs_untouched() -> None:
         score_candidates(**kw)
     for k, v in snapshot.items():
         np.testing.assert_array_equal(kw[k], v)
+
+
+def test_regression_one_mode_arrays_are_named_by_the_callers_index() -> None:
+    """Session 37: with the one-mode layout ((N, T, 2) means, (N, T, 2, 2) covariances) the core's errors
+    named the index of its (N, 1, T, ...) view, ``agent_means[1, 0, 7, 0]``, not of the array passed."""
+    kw = good()
+    means = np.ascontiguousarray(kw["agent_means"][:, 0])
+    covs = np.ascontiguousarray(kw["agent_covs"][:, 0])
+    one_mode = dict(kw, agent_means=means, agent_covs=covs, mode_probs=None)
+    bad = means.copy()
+    bad[1, 7, 0] = np.nan
+    with pytest.raises(NonFiniteError, match=r"^agent_means\[1, 7, 0\]: ") as info:
+        score_candidates(**dict(one_mode, agent_means=bad))
+    assert (info.value.arg, tuple(info.value.index)) == ("agent_means", (1, 7, 0))
+    bad_cov = covs.copy()
+    bad_cov[0, 4] = [[1.0, 2.0], [2.0, 1.0]]
+    with pytest.raises(CovarianceError, match=r"^agent_covs\[0, 4\]: "):
+        collision_probability(**dict(one_mode, agent_covs=bad_cov))
+    # the multi-mode layout keeps the core's index
+    full = kw["agent_means"].copy()
+    full[1, 0, 7, 0] = np.nan
+    with pytest.raises(NonFiniteError, match=r"^agent_means\[1, 0, 7, 0\]: "):
+        score_candidates(**dict(kw, agent_means=full))

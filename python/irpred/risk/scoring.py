@@ -18,12 +18,13 @@ from the origin to hold 1 cm raise a :class:`PrecisionWarning`.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import enum
 import inspect
 import operator
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -367,6 +368,38 @@ def _call_core(fn: Callable[..., Any], work: int, **kwargs: Any) -> Any:
     return outcome["value"]
 
 
+def _one_mode_arrays(agents: Any, keywords: dict[str, Any]) -> frozenset[str]:
+    """The agent arrays given in the one-mode layout, to which the core's (N, M, T, ...) view adds the M
+    axis: the means as (N, T, 2), with them covariances as (N, T, 2, 2), yaws and speeds as (N, T)."""
+    if isinstance(agents, AgentPredictions) or np.ndim(agents) != 3:
+        return frozenset()
+    out = {"agent_means"}
+    for name, ndim in (("agent_covs", 4), ("agent_yaws", 2), ("agent_speeds", 2)):
+        if keywords.get(name) is not None and np.ndim(keywords[name]) == ndim:
+            out.add(name)
+    return frozenset(out)
+
+
+@contextlib.contextmanager
+def _named_in_the_callers_layout(one_mode: frozenset[str]) -> Iterator[None]:
+    """The core's errors name an element of the (N, M, T, ...) arrays it reads; for an array given in
+    the one-mode layout (:func:`_one_mode_arrays`) the index becomes the one of the array passed, M
+    dropped (a NaN at ``means[2, 7, 1]`` of an (N, T, 2) array was named ``agent_means[2, 0, 7, 1]``
+    before session 37). Shape messages keep the core's (N, 1, T, ...) view."""
+    try:
+        yield
+    except RiskInputError as exc:
+        arg, index = getattr(exc, "arg", None), tuple(getattr(exc, "index", None) or ())
+        old = f"{arg}[{', '.join(map(str, index))}]"
+        if arg not in one_mode or len(index) < 2 or index[1] != 0 or not str(exc).startswith(old):
+            raise
+        new_index = (index[0], *index[2:])
+        err = input_error(type(exc), arg, getattr(exc, "rule", ""))
+        err.args = (f"{arg}[{', '.join(map(str, new_index))}]" + str(exc)[len(old):],)
+        err.index = new_index
+        raise err from None
+
+
 def _work(kwargs: dict[str, Any]) -> int:
     means, ego = kwargs["agent_means"], kwargs["ego_states"]
     if means.ndim != 4 or ego.ndim != 3:
@@ -459,16 +492,17 @@ def score_candidates(
     ref = None if reference_path is None else _float_array(reference_path, "reference_path", positions="all",
                                                            coarse=coarse)
     warn_coarse(coarse)
-    raw = _call_core(
-        _riskcore.score,
-        _work(kwargs),
-        **kwargs,
-        road_boundary=boundary,
-        reference_path=ref,
-        config=_config_dict(config),
-        num_threads=_num_threads(num_threads),
-        only_best=_flag(only_best, "only_best"),
-    )
+    with _named_in_the_callers_layout(_one_mode_arrays(agent_means, agent_keywords)):
+        raw = _call_core(
+            _riskcore.score,
+            _work(kwargs),
+            **kwargs,
+            road_boundary=boundary,
+            reference_path=ref,
+            config=_config_dict(config),
+            num_threads=_num_threads(num_threads),
+            only_best=_flag(only_best, "only_best"),
+        )
     best = int(raw.pop("best"))
     return RiskScores(**raw, best=best, dt=kwargs["dt"], agent_names=names)
 
@@ -506,10 +540,11 @@ def collision_probability(
     kwargs, _ = _scene_kwargs(ego_states, agent_means, agent_keywords, ego_size, ego_type, None, dt, coarse)
     kwargs["agent_masses"] = None
     warn_coarse(coarse)
-    return _call_core(
-        _riskcore.collision_probability, _work(kwargs),
-        **kwargs, config=_config_dict(config), num_threads=_num_threads(num_threads)
-    )
+    with _named_in_the_callers_layout(_one_mode_arrays(agent_means, agent_keywords)):
+        return _call_core(
+            _riskcore.collision_probability, _work(kwargs),
+            **kwargs, config=_config_dict(config), num_threads=_num_threads(num_threads)
+        )
 
 
 def instruction_sets() -> dict[str, Any]:
