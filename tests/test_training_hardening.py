@@ -340,3 +340,22 @@ def test_calibrate_reads_another_cache_with_data(tmp_path: Path, capsys: pytest.
     calibrated = load_checkpoint(elsewhere / "cal.safetensors")
     assert calibrated.config.data.path == "cache"  # the training data, as trained
     assert calibrated.state["calibration"]["data"] == str(tmp_path / "cache")
+
+
+def test_regression_evaluate_max_samples_caps_the_train_split_too(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Session 37: ``--max-samples`` set only ``data.max_eval_samples``, while the train split is capped
+    by ``data.max_samples``, so ``--split train --max-samples N`` read the whole (capped) training split."""
+    import irpred.training.trainer as trainer
+
+    seen: dict[str, object] = {}
+
+    def record(checkpoint: str, *, split: str, config: object, progress: bool) -> dict[str, object]:
+        seen["split"], seen["data"] = split, config.data  # type: ignore[attr-defined]
+        raise SystemExit(0)  # stop before any data is read
+
+    monkeypatch.setattr(trainer, "evaluate_checkpoint", record)
+    with pytest.raises(SystemExit):
+        cli_main(["evaluate", "--checkpoint", "reference", "--split", "train", "--max-samples", "3", "--no-progress"])
+    data = seen["data"]
+    assert seen["split"] == "train"
+    assert (data.max_samples, data.max_eval_samples) == (3, 3)  # type: ignore[attr-defined]

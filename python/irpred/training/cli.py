@@ -54,7 +54,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="evaluate on this scene cache instead of the data.path of the checkpoint (or --config)")
     e.add_argument("--max-samples", type=int, default=None, metavar="N",
                    help="evaluate at most N evenly spaced samples of the split (0 = the whole split; "
-                   "default: the checkpoint's data.max_eval_samples)")
+                   "default: the checkpoint's data.max_eval_samples, on the train split data.max_samples)")
     e.add_argument("--json", default=None, metavar="FILE",
                    help="also write the metrics to this JSON file ('-': print JSON instead of the table)")
     e.add_argument("--no-progress", action="store_true")
@@ -197,8 +197,10 @@ def _evaluate(args: argparse.Namespace) -> int:
             data = load_config(args.config).data
             config = ExperimentConfig(model=base.model, loss=base.loss, train=base.train, data=data)
         if args.max_samples is not None:
-            config = dataclasses.replace(config, data=dataclasses.replace(config.data,
-                                                                          max_eval_samples=args.max_samples))
+            # the train split is capped by data.max_samples, the others by data.max_eval_samples: set both,
+            # or `--split train --max-samples N` read the whole capped training split (session 37)
+            config = dataclasses.replace(config, data=dataclasses.replace(
+                config.data, max_eval_samples=args.max_samples, max_samples=args.max_samples))
         config = _with_data_dir(config, args.data)
         result = evaluate_checkpoint(args.checkpoint, split=args.split, config=config,
                                      progress=not args.no_progress)
