@@ -160,6 +160,21 @@ def test_scene_validate_refuses_non_positive_agent_length_or_width_at_valid_step
         _with(scene, history=history, history_mask=mask).validate()  # a masked step may hold anything
 
 
+def test_scene_validate_refuses_an_av_away_from_the_frames_origin() -> None:
+    # Regression (session 37): a scene written in world coordinates (the AV at x = 40) validated, and the
+    # planner planned from (0, 0), taking the AV's pose from scene.origin
+    scene = _scene()
+    scene.validate()
+    for column, value in ((0, 40.0), (1, -0.01), (2, 0.2)):
+        history = scene.history.copy()
+        history[0, -1, column] = value
+        with pytest.raises(SceneError, match=r"history\[0, -1, :3\] \(the AV's current x, y, yaw\) must be 0, 0, 0"):
+            _with(scene, history=history).validate()
+    history = scene.history.copy()
+    history[0, -1, 2] = 2 * np.pi  # the same heading
+    _with(scene, history=history).validate()
+
+
 # ----------------------------------------------------------------------------------- metrics
 
 B, N, K, T = 2, 3, 2, 50

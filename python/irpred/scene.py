@@ -29,6 +29,10 @@ HISTORY_FEATURES: tuple[str, ...] = ("x", "y", "yaw", "vx", "vy", "length", "wid
 FUTURE_FEATURES: tuple[str, ...] = ("x", "y", "yaw", "vx", "vy")
 SPLITS: tuple[str, ...] = ("train", "val", "test")
 UNLABELLED = -1  # intention code where the future is too short to label
+# How far the AV's current pose may lie from the frame's origin (Scene.validate): every source writes
+# exact zeros there; the tolerance only absorbs float32 storage of a transformed pose.
+AV_FRAME_TOLERANCE_M = 1e-3
+AV_FRAME_TOLERANCE_RAD = 1e-3
 
 # array fields of a Scene, in order, with their dtype and the number of trailing feature axes
 ARRAY_FIELDS: dict[str, np.dtype[Any]] = {
@@ -196,6 +200,15 @@ class Scene:
                              f"{self.map_polylines.shape}")
         if n < 1 or not self.agent_mask[0] or not self.history_mask[0, -1]:
             raise SceneError(f"{where}: agent 0 (the AV) must be a real agent, valid at the current step")
+        # the scene is in the AV's frame at the current step (spec section 1): a scene written in world
+        # coordinates validated, and the planner planned from the origin while the AV stood elsewhere
+        # (session 37)
+        pose = self.history[0, -1, :3].astype(np.float64)
+        if not (np.all(np.isfinite(pose)) and np.hypot(pose[0], pose[1]) <= AV_FRAME_TOLERANCE_M
+                and abs(np.angle(np.exp(1j * pose[2]))) <= AV_FRAME_TOLERANCE_RAD):
+            raise SceneError(f"{where}: history[0, -1, :3] (the AV's current x, y, yaw) must be 0, 0, 0: a scene "
+                             f"is in the AV's frame at the current step (origin holds the world pose), got "
+                             f"{pose.tolist()}")
         if np.any((self.history_mask.any(1) | self.future_mask.any(1)) & ~self.agent_mask):
             raise SceneError(f"{where}: history_mask/future_mask set on a slot whose agent_mask is False")
         if np.any(self.map_mask.any(1) & (self.map_type < 0)):
