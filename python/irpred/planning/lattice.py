@@ -355,6 +355,14 @@ _SAME_START = 0.05
 #: AV 20 m behind the start "stood still" 20 m ahead after 0.1 s; session 32).
 ROUTE_END_TOLERANCE_M = 1.0
 
+#: [rad] The largest heading error between the AV and its route that the lattice starts from: the
+#: start slope dd/ds is tan(error), clipped here (tan diverges at 90 degrees). An AV further off its
+#: route's heading (turned round, spun after a crash, a route given the wrong way) gets candidates
+#: whose first step jumps to the clipped direction, with yaws and speeds to match (session 37's review:
+#: on a reversed route every candidate stood for about 0.8 s and then swerved); such a route is not one
+#: the lattice can follow: give the route along the AV's heading.
+MAX_START_HEADING_ERROR_RAD = 1.2
+
 
 def _check_ego(ego: EgoState) -> None:
     """A NaN yaw surfaced as "speed: must be finite", a NaN x as "xy: points must be finite"."""
@@ -398,7 +406,8 @@ def _build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: Fl
     # the current progress rate along the reference: a car off the reference or at an angle to it
     # advances slower (or faster, outside a curve) than its speed
     sdot0 = max(ego.speed, 0.0) * np.cos(heading_err) / along0
-    slope0_s = np.tan(np.clip(heading_err, -1.2, 1.2)) * along0  # dd/ds
+    clipped = np.clip(heading_err, -MAX_START_HEADING_ERROR_RAD, MAX_START_HEADING_ERROR_RAD)
+    slope0_s = np.tan(clipped) * along0  # dd/ds
     blend = max(config.lateral_distance_min, ego.speed * config.lateral_time)
     states, max_jerk = _riskcore.frenet_build(
         reference.s, reference._x, reference._y, reference.heading, reference.curvature,
