@@ -354,6 +354,10 @@ def test_regression_evaluate_max_samples_caps_the_train_split_too(monkeypatch: p
         raise SystemExit(0)  # stop before any data is read
 
     monkeypatch.setattr(trainer, "evaluate_checkpoint", record)
+    import irpred.training.cli as training_cli
+
+    # the checkpoint's data.path need not exist here (a fresh clone has no cache): only the config counts
+    monkeypatch.setattr(training_cli, "_with_data_dir", lambda config, data: config)
     with pytest.raises(SystemExit):
         cli_main(["evaluate", "--checkpoint", "reference", "--split", "train", "--max-samples", "3", "--no-progress"])
     data = seen["data"]
