@@ -113,7 +113,7 @@ def test_merge_checks_its_json_destination_and_leaves_no_temporary_file(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["adir", "afile", "s0.json"]
     with pytest.raises(OSError):
         write_results(tmp_path / "adir", {}, [])
-    assert not (tmp_path / "adir.tmp").exists()
+    assert not [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")]  # no temporary file left
 
 
 # ----------------------------------------------------------------------- 3: an empty shard
@@ -302,3 +302,18 @@ def test_a_shard_with_a_damaged_deflate_stream_is_a_shard_error_naming_it(tmp_pa
     path.write_bytes(bytes(data))
     with pytest.raises(ShardError, match=f"^{re.escape(str(path))}: cannot read shard: .*decompressing"):
         load_shard(path)
+
+
+def test_results_files_are_fsynced_before_they_replace_the_old_one(tmp_path: Path,
+                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """Session 37: write_results renamed an unflushed temporary file into place (a power cut right after
+    could leave an empty results file); it now goes through irpred._atomic.atomic_write, as checkpoints do."""
+    import irpred._atomic as atomic
+    from irpred.planning.evaluate import write_results
+
+    synced: list[int] = []
+    real_fsync = atomic.os.fsync
+    monkeypatch.setattr(atomic.os, "fsync", lambda fd: (synced.append(fd), real_fsync(fd))[1])
+    write_results(tmp_path / "r.json", {}, [])
+    assert len(synced) == 1 and json.loads((tmp_path / "r.json").read_text())["episodes"] == []
+    assert [p.name for p in tmp_path.iterdir()] == ["r.json"]

@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from irpred._atomic import atomic_write
+
 __all__ = ["merge_results", "run_episodes", "shard_seeds", "summarize", "markdown_table", "bar_plot",
            "wilson_interval", "write_results", "paired_comparisons", "paired_table", "mcnemar_p",
            "settings_differences", "joined_config", "results_file_lock", "OUTCOMES", "VIDEO_FIELDS", "episode_outcome",
@@ -293,15 +295,9 @@ def write_results(path: Path, config: dict[str, Any], episodes: list[dict[str, A
     episodes = sorted(episodes, key=lambda e: (e["planner"], e["env"], e["seed"]))
     data = {"config": config, "summary": summarize(episodes), "paired": paired_comparisons(episodes),
             "episodes": episodes}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        tmp.write_text(json.dumps(data, indent=1))
-        os.replace(tmp, path)
-    except BaseException:  # a stray .tmp was left beside a destination that could not be written
-        with contextlib.suppress(OSError):
-            tmp.unlink(missing_ok=True)
-        raise
+    # flushed and fsynced before the rename (a power cut right after could leave an empty file
+    # before session 37), its temporary file removed on failure
+    atomic_write(path, lambda fh: fh.write(json.dumps(data, indent=1).encode()))
 
 
 def _load(path: Path) -> dict[str, Any]:

@@ -13,6 +13,7 @@ Layout of the output folder (every step resumable: a finished model or evaluatio
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import time
 from collections.abc import Sequence
@@ -99,6 +100,10 @@ def _check_horizons(base: ExperimentConfig) -> None:
         raise ValueError(f"--config: the report evaluates at {', '.join(f'{h:g}' for h in DEFAULT_HORIZONS_S)} s "
                          f"(the paper's tables), so model.future_steps must be >= {need} at dt "
                          f"{base.model.dt:g} s, got {base.model.future_steps}")
+
+
+def _write_bytes(text: str, fh: Any) -> None:
+    fh.write(text.encode())
 
 
 def _key_path(records: Path) -> Path:
@@ -212,7 +217,7 @@ def run_report(data: Path, out: Path, *, models: Sequence[str] | None = None, bu
                                     intention_key=intention_key, dt=dt)
                     path.parent.mkdir(parents=True, exist_ok=True)
                     rec.save(path)
-                    _key_path(path).write_text(json.dumps(key, sort_keys=True))
+                    atomic_write(_key_path(path), functools.partial(_write_bytes, json.dumps(key, sort_keys=True)))
                 per_env[set_name].setdefault(env, {})[name] = rec
                 pooled = records[set_name].setdefault(name, EvaluationRecords(dt=dt, intention_key=intention_key))
                 pooled.merge(rec)

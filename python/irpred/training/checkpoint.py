@@ -14,9 +14,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,6 +23,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load as st_load
 from safetensors.torch import save as st_save
 
+from irpred._atomic import atomic_write
 from irpred.model.config import ConfigError, ExperimentConfig
 
 __all__ = ["FORMAT", "Checkpoint", "CheckpointError", "atomic_write", "load_checkpoint",
@@ -51,23 +49,6 @@ class Checkpoint:
     model_state: dict[str, torch.Tensor]
     optim_tensors: dict[str, torch.Tensor]
     state: dict[str, Any]
-
-
-def atomic_write(path: Path, write: Callable[[Any], None], *, binary: bool = True) -> None:
-    """Write ``path`` through a temporary file in the same folder, then rename it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb" if binary else "w") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def optimizer_state_to_tensors(state: dict[str, Any]) -> tuple[dict[str, torch.Tensor], list[Any]]:
