@@ -342,3 +342,15 @@ def test_predict_timing_holds_the_predictor_not_the_reference_path(monkeypatch: 
     t = plan.timings_ms
     assert t["predict"] < 0.5 * slow * 1e3 <= slow * 1e3 <= t["build"]
     assert sum(t[k] for k in ("predict", "build", "score", "select")) == pytest.approx(t["total"], rel=1e-9)
+
+
+def test_regression_take_of_no_rows_is_an_empty_candidate_set() -> None:
+    """Session 37: ``Candidates.take([])`` raised an IndexError (``np.asarray([])`` is float64)."""
+    from irpred.planning import EgoState, LatticeConfig, ReferencePath, planning_candidates
+
+    route = np.stack([np.linspace(0.0, 100.0, 101), np.zeros(101)], axis=1)
+    cands = planning_candidates(ReferencePath(route), EgoState(0.0, 0.0, 0.0, 5.0), LatticeConfig.preset("small"))
+    for rows in ([], np.array([], dtype=np.int64), np.zeros(len(cands), dtype=bool)):
+        empty = cands.take(rows)
+        assert len(empty) == 0 and empty.states.shape == (0, *cands.states.shape[1:])
+    assert len(cands.take([0, 2])) == 2

@@ -308,6 +308,8 @@ class Candidates:
         """The candidates at ``rows`` (indices or a (C,) bool mask), in that order, with the same
         family names."""
         rows = np.asarray(rows)
+        if rows.size == 0 and rows.dtype != bool:
+            rows = rows.astype(np.intp)  # np.asarray([]) is float64, an IndexError (session 37's review)
         return Candidates(states=self.states[rows], end_speed=self.end_speed[rows], end_offset=self.end_offset[rows],
                           duration=self.duration[rows], family=self.family[rows], family_names=self.family_names)
 
