@@ -4,6 +4,7 @@ the tracker on highway-env's own vehicle model, the predictor -> scorer bridge, 
 from __future__ import annotations
 
 import pickle
+from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -198,7 +199,7 @@ def test_start_accelerations_add_lattice_families_that_start_at_those_accelerati
 # ------------------------------------------------------------------------------------ planner
 
 
-def _scene(agents: list[tuple[str, float, float, float, float, float, float]],
+def _scene(agents: Sequence[tuple[str, float, float, float, float, float, float]] = (),
            edges: tuple[float, ...] = (-1.75, 5.25), ego_speed: float = 8.0) -> Scene:
     """A scene on a straight two-lane road (AV at the origin heading +x, lane centres y = 0 and 3.5).
 

@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import time
 import warnings
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import pytest
+from test_planning import _scene
 
 import irpred
 from irpred.planning import (
@@ -28,40 +28,9 @@ from irpred.planning import (
 from irpred.planning import planner as planner_module
 from irpred.prediction import ScenePrediction
 from irpred.risk import NonFiniteError, RiskConfig
-from irpred.scene import AGENT_TYPES, MAP_TYPES, Scene, SceneMeta
 
 ROUTE = np.array([[-10.0, 0.0], [200.0, 0.0]])
 LATTICE = LatticeConfig.preset("small")
-
-
-def _scene(agents: Sequence[tuple[str, float, float, float, float, float, float]] = (),
-           edges: tuple[float, ...] = (-1.75, 5.25)) -> Scene:
-    """A straight two-lane road, the AV at the origin heading +x at 8 m/s; ``agents`` (type, x, y, yaw,
-    speed, length, width) at the current step with constant-velocity histories."""
-    H, T = 20, 50
-    rows = [("car", 0.0, 0.0, 0.0, 8.0, 5.0, 2.0), *agents]
-    n = len(rows)
-    history = np.zeros((n, H, 7), np.float32)
-    t = (np.arange(H) - (H - 1)) * 0.1
-    for i, (_, x, y, yaw, v, length, width) in enumerate(rows):
-        vx, vy = v * np.cos(yaw), v * np.sin(yaw)
-        history[i, :, 0] = x + vx * t
-        history[i, :, 1] = y + vy * t
-        history[i, :, 2] = yaw
-        history[i, :, 3] = vx
-        history[i, :, 4] = vy
-        history[i, :, 5] = length
-        history[i, :, 6] = width
-    polylines = np.zeros((len(edges), 20, 3), np.float32)
-    for p, y in enumerate(edges):
-        polylines[p, :, 0] = np.linspace(-40, 150, 20)
-        polylines[p, :, 1] = y
-    return Scene(
-        history=history, history_mask=np.ones((n, H), bool), future=np.zeros((n, T, 5), np.float32),
-        future_mask=np.zeros((n, T), bool), agent_type=np.array([AGENT_TYPES.index(r[0]) for r in rows]),
-        agent_mask=np.ones(n, bool), intention=np.full((n, 2), -1), map_polylines=polylines,
-        map_type=np.full(len(edges), MAP_TYPES.index("road_edge")), map_mask=np.ones((len(edges), 20), bool),
-        origin=np.zeros(3), meta=SceneMeta(source="test", scenario_id="constructed", frame=0, accident=False))
 
 
 class _Glitchy:

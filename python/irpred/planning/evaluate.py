@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from irpred._argtypes import check_output_file  # the rule every command's output options share
 from irpred._atomic import atomic_write
 
 __all__ = ["merge_results", "run_episodes", "shard_seeds", "summarize", "markdown_table", "bar_plot",
@@ -65,16 +66,6 @@ def _template_fields(video: Path, what: str) -> set[str]:
 def video_path(video: Path, *, planner: str, env: str, seed: int, outcome: str) -> Path:
     """The file an episode's video goes to: ``video`` with its fields (:data:`VIDEO_FIELDS`) filled in."""
     return Path(str(video).format(planner=planner, env=env, seed=seed, outcome=outcome))
-
-
-def check_output_file(path: Path, what: str) -> None:
-    """``path`` can be written as a file: not an existing folder, and no parent is a file (checked
-    before any episode: a bad --trace or --video destination failed with a bare OSError after the
-    episode, which was then lost, session 32). :func:`irpred._argtypes.check_output_file`, the rule
-    every command's output options share."""
-    from irpred._argtypes import check_output_file as check
-
-    check(path, what)
 
 
 def check_video_template(video: Path, planners: Sequence[str], seeds: Sequence[int], what: str = "video") -> None:

@@ -164,6 +164,22 @@ def _frozen(arr: FloatArray | None, copy: bool = False) -> FloatArray | None:
     return out
 
 
+# The one-mode layout (M = 1 left out) of the agent arrays with an M axis: their ndim there. With
+# means of that ndim, each such array given in it gets the M axis (_normalised), and the core's errors
+# about it are named by the caller's index (one_mode_keywords).
+ONE_MODE_NDIM: dict[str, int] = {"means": 3, "covs": 4, "yaws": 2, "speeds": 2}
+
+
+def one_mode_keywords(means: Any, keywords: dict[str, Any]) -> frozenset[str]:
+    """The score_candidates keywords of the agent arrays given in the one-mode layout (``means`` the
+    raw means, ``keywords`` the other raw agent arrays by keyword; none for an AgentPredictions)."""
+    if isinstance(means, AgentPredictions) or np.ndim(means) != ONE_MODE_NDIM["means"]:
+        return frozenset()
+    given = {"means": means, **{field: keywords.get(_KEYWORDS[field]) for field in ("covs", "yaws", "speeds")}}
+    return frozenset(_KEYWORDS[field] for field, ndim in ONE_MODE_NDIM.items()
+                     if given[field] is not None and np.ndim(given[field]) == ndim)
+
+
 def _normalised(values: dict[str, Any], label: dict[str, str], coarse: CoarseFloat32, copy: bool) -> dict[str, Any]:
     """The fields of an :class:`AgentPredictions` from raw values: float64 arrays (copies with ``copy``,
     else read-only views that may share the caller's memory), the M axis present (a one-mode
@@ -172,11 +188,11 @@ def _normalised(values: dict[str, Any], label: dict[str, str], coarse: CoarseFlo
     covs = float_array(values["covs"], label["covs"])
     yaws = None if values["yaws"] is None else float_array(values["yaws"], label["yaws"])
     speeds = None if values["speeds"] is None else float_array(values["speeds"], label["speeds"])
-    if means.ndim == 3:  # (N, T, 2): one mode
+    if means.ndim == ONE_MODE_NDIM["means"]:  # (N, T, 2): one mode
         means = means[:, None]
-        covs = covs[:, None] if covs.ndim == 4 else covs
-        yaws = yaws[:, None] if yaws is not None and yaws.ndim == 2 else yaws
-        speeds = speeds[:, None] if speeds is not None and speeds.ndim == 2 else speeds
+        covs = covs[:, None] if covs.ndim == ONE_MODE_NDIM["covs"] else covs
+        yaws = yaws[:, None] if yaws is not None and yaws.ndim == ONE_MODE_NDIM["yaws"] else yaws
+        speeds = speeds[:, None] if speeds is not None and speeds.ndim == ONE_MODE_NDIM["speeds"] else speeds
     n = int(means.shape[0]) if means.ndim >= 1 else 0
     codes = type_codes(values["types"], n, label["types"])
     probs = None if values["mode_probs"] is None else float_array(values["mode_probs"], label["mode_probs"])

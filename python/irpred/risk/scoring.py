@@ -38,6 +38,7 @@ from irpred.risk.agents import (
     AgentPredictions,
     CoarseFloat32,
     PrecisionWarning,
+    one_mode_keywords,
     resolve_agents,
     warn_coarse,
 )
@@ -368,24 +369,12 @@ def _call_core(fn: Callable[..., Any], work: int, **kwargs: Any) -> Any:
     return outcome["value"]
 
 
-def _one_mode_arrays(agents: Any, keywords: dict[str, Any]) -> frozenset[str]:
-    """The agent arrays given in the one-mode layout, to which the core's (N, M, T, ...) view adds the M
-    axis: the means as (N, T, 2), with them covariances as (N, T, 2, 2), yaws and speeds as (N, T)."""
-    if isinstance(agents, AgentPredictions) or np.ndim(agents) != 3:
-        return frozenset()
-    out = {"agent_means"}
-    for name, ndim in (("agent_covs", 4), ("agent_yaws", 2), ("agent_speeds", 2)):
-        if keywords.get(name) is not None and np.ndim(keywords[name]) == ndim:
-            out.add(name)
-    return frozenset(out)
-
-
 @contextlib.contextmanager
 def _named_in_the_callers_layout(one_mode: frozenset[str]) -> Iterator[None]:
     """The core's errors name an element of the (N, M, T, ...) arrays it reads; for an array given in
-    the one-mode layout (:func:`_one_mode_arrays`) the index becomes the one of the array passed, M
-    dropped (a NaN at ``means[2, 7, 1]`` of an (N, T, 2) array was named ``agent_means[2, 0, 7, 1]``
-    before session 37). Shape messages keep the core's (N, 1, T, ...) view."""
+    the one-mode layout (:func:`irpred.risk.agents.one_mode_keywords`) the index becomes the one of the
+    array passed, M dropped (a NaN at ``means[2, 7, 1]`` of an (N, T, 2) array was named
+    ``agent_means[2, 0, 7, 1]`` before session 37). Shape messages keep the core's (N, 1, T, ...) view."""
     try:
         yield
     except RiskInputError as exc:
@@ -492,7 +481,7 @@ def score_candidates(
     ref = None if reference_path is None else _float_array(reference_path, "reference_path", positions="all",
                                                            coarse=coarse)
     warn_coarse(coarse)
-    with _named_in_the_callers_layout(_one_mode_arrays(agent_means, agent_keywords)):
+    with _named_in_the_callers_layout(one_mode_keywords(agent_means, agent_keywords)):
         raw = _call_core(
             _riskcore.score,
             _work(kwargs),
@@ -540,7 +529,7 @@ def collision_probability(
     kwargs, _ = _scene_kwargs(ego_states, agent_means, agent_keywords, ego_size, ego_type, None, dt, coarse)
     kwargs["agent_masses"] = None
     warn_coarse(coarse)
-    with _named_in_the_callers_layout(_one_mode_arrays(agent_means, agent_keywords)):
+    with _named_in_the_callers_layout(one_mode_keywords(agent_means, agent_keywords)):
         return _call_core(
             _riskcore.collision_probability, _work(kwargs),
             **kwargs, config=_config_dict(config), num_threads=_num_threads(num_threads)
