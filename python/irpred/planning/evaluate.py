@@ -1,9 +1,9 @@
 """Many seeded closed-loop episodes: running, resuming, sharding, merging, summarising, tables, plots.
 
-The JSON file of ``irpred drive`` is ``{"config": {...}, "summary": {...}, "episodes": [...]}``; each
-episode record is :meth:`irpred.planning.highway.EpisodeResult.to_json` (seed, planner, env, crashed,
-partner, crash_harm, arrived, duration_s, mean_speed, max_abs_jerk, min_ttc, cycle_ms, families,
-traffic_crashes). The summary holds, per (planner, env): episodes, crash rate with its 95 % Wilson
+The JSON file of ``irpred drive`` is ``{"config": {...}, "summary": {...}, "paired": [...],
+"episodes": [...]}``; each episode record is :meth:`irpred.planning.highway.EpisodeResult.to_json`
+(seed, planner, env, crashed, partner, crash_harm, arrived, duration_s, mean_speed, max_abs_jerk, min_ttc,
+cycle_ms, families, traffic_crashes). The summary holds, per (planner, env): episodes, crash rate with its 95 % Wilson
 interval, mean crash harm per episode with a 95 % bootstrap interval, arrival rate, time-outs (neither
 crashed nor arrived) and how many of them had a crash among the other vehicles (records written
 before ``traffic_crashes`` existed count as unknown), mean speed, mean duration, median max |jerk|,
