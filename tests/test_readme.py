@@ -314,3 +314,23 @@ def test_drive_json_schema_in_the_readme_is_the_code_s_session_38() -> None:
     assert fields == list(record.to_json())
     written = json.loads((DOCS / "closed_loop_intersection.json").read_text())
     assert list(written) == ["config", "summary", "paired", "episodes"]
+
+
+def test_data_table_lateral_shares_say_which_samples_session_38() -> None:
+    """Session 38: the Data section's table was said to be ``irpred data stats``'s; its lateral heading-rule
+    shares (2.8 / 93.1 / 4.1 % on intersection-v0) are over every 10th sample, and ``data stats`` prints
+    2.9 / 92.8 / 4.3 %: the README now quotes those beside the table. Needs the benchmark cache
+    (``irpred data generate benchmark --out data_cache/highway``)."""
+    cache = ROOT / "data_cache" / "highway"
+    if not (cache / "intersection-v0" / "index.json").is_file():
+        pytest.skip("no data_cache/highway (irpred data generate benchmark --out data_cache/highway)")
+    from irpred.data.stats import compute_stats
+
+    text = " ".join(README.read_text().split())
+    shares = []
+    for env in ("intersection-v0", "roundabout-v0"):
+        counts = compute_stats(cache / env)["splits"]["all"]["lateral_rule"]
+        total = sum(counts.values())
+        shares.append(" / ".join(f"{100 * counts.get(c, 0) / total:.1f}" for c in ("left", "straight", "right")))
+    assert (f"as `data stats` prints them, the lateral shares are {shares[0]} % on intersection-v0, "
+            f"{shares[1]} % on roundabout-v0") in text
