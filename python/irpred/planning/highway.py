@@ -283,7 +283,9 @@ def _lane_connector(before: np.ndarray, after: np.ndarray, spacing: float) -> tu
 def route_polyline(env: Any, spacing: float = 0.5) -> np.ndarray:
     """The ego's reference route (K, 2) in the right-handed world frame: the centrelines of the lanes
     of its route (the env's planned route, else the lanes ahead of its current lane), with a smooth
-    connector across a gap between consecutive lanes (:data:`ROUTE_GAP_M`)."""
+    connector across a gap between consecutive lanes (:data:`ROUTE_GAP_M`). A gymnasium-wrapped env
+    is read through its ``unwrapped`` env (session 38: an AttributeError "no attribute 'road'")."""
+    env = getattr(env, "unwrapped", env)
     network = env.road.network
     route: np.ndarray | None = None
     for index in _route_lanes(env):
@@ -338,7 +340,9 @@ def conflict_zones(env: Any, route: ReferencePath | None = None, *, spacing: flo
     off its centreline and the corners of a turning ego); lanes that only merge into or split from
     the route (meeting it at their ends, as at a roundabout's entries) give none. On intersection-v0
     the straight and left-turn connectors through the junction have a zone, the right turn, the
-    approach and the exit lanes none."""
+    approach and the exit lanes none. A gymnasium-wrapped env is read through its ``unwrapped`` env
+    (session 38)."""
+    env = getattr(env, "unwrapped", env)
     network = env.road.network
     lanes = _route_lanes(env)
     on_route = {(a, b) for a, b, _ in lanes}
@@ -608,6 +612,12 @@ class HighwayPlannerPolicy:
     since the last call) returns the last action again, without observing, planning or tracking anew
     (``last_plan``, ``last_scene``, ``cycle_ms`` and ``on_plan`` see one cycle per step); an env without
     a ``time`` attribute is planned for on every call.
+
+    One policy drives one env at a time: it keeps the episode's recent frames (the scene's history)
+    and its last command. Called with another env (or another episode), it starts afresh from that
+    env's current frame, so calls that alternate between two envs plan every cycle from a one-frame
+    history (simulator velocities, no acceleration): give each env its own policy. Driving envs one
+    after another, or resetting an env mid-episode, needs nothing (session 38).
     """
 
     continuous = True
@@ -866,10 +876,24 @@ def run_episode(env: Any, policy: Any, seed: int, *, planner_name: str = "", dri
                 on_step: Callable[[Any, Any], None] | None = None) -> EpisodeResult:
     """Run one episode of ``env`` seeded with ``seed`` under ``policy`` (``policy(env) -> action``) until a
     crash, arrival or ``max_duration_s``; returns its measurements. ``on_step(env, policy)`` is called
-    after every step (recording a GIF, for example)."""
-    cfg = drive_config or getattr(env, "irpred_drive_config", None) or DriveConfig()
-    check_drive_config(env, cfg)
+    after every step (recording a GIF, for example). ``policy`` may be any callable; its
+    ``reset(env)``, where it has one, is called after the env's reset, and its ``cycle_ms`` (a list of
+    cycle times), where it has one, is the record's.
+
+    A gymnasium-wrapped env (``gym.make``'s, ``RecordEpisodeStatistics``, ``TimeLimit``, an
+    ``ObservationWrapper`` of your own) is reset and stepped through its wrappers and read (vehicles,
+    road, config) through its ``unwrapped`` env; ``policy`` and ``on_step`` get the env as passed. The
+    episode also ends when a step is truncated (a ``TimeLimit`` shorter than ``max_duration_s``: a
+    time-out then). Only an unwrapped env has its observation switched off for the episode (nothing
+    reads it; ~20 % of a step): a wrapper may read it. (Before session 38 a wrapped env failed with
+    "'TimeLimit' object has no attribute 'observation_type'", and without ``drive_config`` its
+    ``irpred_drive_config`` was not found.)"""
+    base = getattr(env, "unwrapped", env)
+    cfg = drive_config or getattr(base, "irpred_drive_config", None) or DriveConfig()
+    check_drive_config(base, cfg)
     env.reset(seed=int(seed))
+    if env is not base:
+        return _drive_episode(env, policy, seed, planner_name, cfg, on_step)
     observation_type = env.observation_type
     observation_type.observe = lambda: None  # nothing reads the observation; it costs ~20 % of a step
     try:
@@ -880,7 +904,10 @@ def run_episode(env: Any, policy: Any, seed: int, *, planner_name: str = "", dri
 
 def _drive_episode(env: Any, policy: Any, seed: int, planner_name: str, cfg: DriveConfig,
                    on_step: Callable[[Any, Any], None] | None) -> EpisodeResult:
-    policy.reset(env)
+    wrapped, env = env, getattr(env, "unwrapped", env)  # stepped through the wrappers, read unwrapped
+    reset = getattr(policy, "reset", None)
+    if callable(reset):  # a plain function is a policy too (it was an AttributeError before session 38)
+        reset(wrapped)
     ego = env.vehicle
     route = ReferencePath(route_polyline(env))
     steps = int(round(cfg.max_duration_s / cfg.dt))
@@ -890,18 +917,20 @@ def _drive_episode(env: Any, policy: Any, seed: int, planner_name: str, cfg: Dri
     arrived = False
     with CollisionRecorder(ego) as collisions:
         for _ in range(steps):
-            action = policy(env)
+            action = policy(wrapped)
             plan = getattr(policy, "last_plan", None)
             if plan is not None:
                 families[plan.family.split(":")[0]] = families.get(plan.family.split(":")[0], 0) + 1
-            _, _, terminated, _, _ = env.step(action)
+            _, _, terminated, truncated, _ = wrapped.step(action)
             speeds.append(float(ego.speed))
             ttc = min(ttc, _min_ttc(env))
             if on_step is not None:
-                on_step(env, policy)
+                on_step(wrapped, policy)
             # the env ending an episode without a crash is an arrival too (merge-v0 ends past the merge)
             arrived = _arrived(env, route, cfg) or bool(terminated and not ego.crashed)
-            if ego.crashed or arrived or terminated:
+            # truncated: a TimeLimit of the caller's (make_drive_env's own duration lies past
+            # max_duration_s, so its episodes never get here truncated)
+            if ego.crashed or arrived or terminated or truncated:
                 break
     speeds_arr = np.asarray(speeds)
     accel = np.diff(speeds_arr) / cfg.dt
@@ -934,5 +963,6 @@ def _drive_episode(env: Any, policy: Any, seed: int, planner_name: str, cfg: Dri
         crash_harm=float(harm), arrived=bool(arrived and not ego.crashed), duration_s=float((len(speeds) - 1) * cfg.dt),
         mean_speed=float(speeds_arr[1:].mean()) if len(speeds_arr) > 1 else float(speeds_arr[0]),
         max_abs_jerk=float(np.abs(jerk).max()) if jerk.size else 0.0,
-        min_ttc=None if not np.isfinite(ttc) else float(ttc), cycle_ms=list(policy.cycle_ms), families=families,
+        min_ttc=None if not np.isfinite(ttc) else float(ttc), cycle_ms=list(getattr(policy, "cycle_ms", [])),
+        families=families,
         traffic_crashes=int(traffic))

@@ -145,6 +145,7 @@ class EpisodeRecorder:
         self._lanes, self._edges = lanes, edges
 
     def on_step(self, env: Any, policy: Any) -> None:
+        env = getattr(env, "unwrapped", env)  # a gymnasium-wrapped env forwards no attributes (session 38)
         if self._lanes is None:
             self._road(env)
         ego = env.vehicle

@@ -1,0 +1,93 @@
+"""Session 38: irpred as a highway-env user drives it: their own gymnasium wrappers, planner inputs, lattice
+settings."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.wrappers import OrderEnforcing, RecordEpisodeStatistics, TimeLimit
+
+from irpred.planning.highway import (
+    DriveConfig,
+    HighwayPlannerPolicy,
+    conflict_zones,
+    make_drive_env,
+    route_polyline,
+    run_episode,
+)
+from irpred.planning.registry import build_policy
+from irpred.planning.render import EpisodeRecorder
+
+
+class _CheckedObservation(gym.ObservationWrapper):  # type: ignore[type-arg]
+    """A user's observation wrapper: it reads every observation the env returns."""
+
+    def observation(self, observation: object) -> object:
+        assert observation is not None, "the wrapper got no observation"
+        return observation
+
+
+def _record(result: object) -> dict[str, object]:
+    out = result.to_json()  # type: ignore[attr-defined]
+    out.pop("cycle_ms")
+    return out
+
+
+def test_session_38_run_episode_drives_a_wrapped_env_like_the_bare_one() -> None:
+    # Regression (session 38): run_episode, route_polyline and conflict_zones read highway-env's
+    # attributes off the env as given, and gymnasium 1.x wrappers forward none: "'TimeLimit' object
+    # has no attribute 'observation_type'" / "... 'road'". A wrapped env is now stepped through its
+    # wrappers and read unwrapped; the episode is the bare env's, bit for bit.
+    cfg = DriveConfig("intersection-v0", max_duration_s=1.5)
+    policy = build_policy("cv-risk", cfg, lattice="small", num_threads=1)
+    bare_env = make_drive_env(cfg)
+    bare = _record(run_episode(bare_env, policy, 1000))
+    bare_env.reset(seed=1000)
+    route, zones = route_polyline(bare_env), conflict_zones(bare_env)
+    for wrap in (OrderEnforcing, RecordEpisodeStatistics, _CheckedObservation):
+        env = wrap(make_drive_env(cfg))
+        recorder = EpisodeRecorder()
+        # without drive_config: the unwrapped env's own config (max_duration_s 1.5), not DriveConfig()'s 30 s
+        assert _record(run_episode(env, policy, 1000, on_step=recorder.on_step)) == bare, wrap
+        assert len(recorder.frames) == round(bare["duration_s"] / cfg.dt)  # type: ignore[operator]
+        env.reset(seed=1000)
+        np.testing.assert_array_equal(route_polyline(env), route)
+        assert conflict_zones(env) == zones
+
+
+def test_session_38_a_time_limit_ends_the_episode_as_a_time_out() -> None:
+    # a TimeLimit shorter than max_duration_s truncates the episode: it ends there (it was stepped on
+    # past the truncation, which gymnasium's API forbids, and reported the full duration)
+    cfg = DriveConfig("intersection-v0", max_duration_s=2.0)
+    policy = build_policy("cv-risk", cfg, lattice="small", num_threads=1)
+    result = run_episode(TimeLimit(make_drive_env(cfg), max_episode_steps=4), policy, 1000)
+    assert result.duration_s == pytest.approx(0.4)
+    assert not result.crashed and not result.arrived
+    assert len(policy.cycle_ms) == 4
+
+
+def test_session_38_a_wrapped_env_keeps_observing_during_the_episode() -> None:
+    # only a bare env has its observation switched off for speed: a wrapper may read it
+    cfg = DriveConfig("intersection-v0", max_duration_s=0.3)
+    env = _CheckedObservation(make_drive_env(cfg))
+    policy = HighwayPlannerPolicy(build_policy("cv-risk", cfg, lattice="small", num_threads=1).planner, cfg)
+    run_episode(env, policy, 3)  # the wrapper's assert would fail on a None observation
+    obs, *_ = env.step(np.zeros(2, dtype=np.float32))
+    assert obs is not None
+
+
+def test_session_38_run_episode_takes_a_plain_function_as_its_policy() -> None:
+    # Regression (session 38): run_episode's docs say "policy (policy(env) -> action)", but it called
+    # policy.reset and read policy.cycle_ms: a function was "'function' object has no attribute 'reset'"
+    cfg = DriveConfig("intersection-v0", max_duration_s=0.5)
+    calls: list[object] = []
+
+    def idle(env: object) -> int:
+        calls.append(env)
+        return 1  # DiscreteMetaAction's IDLE
+
+    env = make_drive_env(cfg, continuous=False)
+    result = run_episode(env, idle, 3)
+    assert result.duration_s == pytest.approx(0.5) and result.cycle_ms == []
+    assert len(calls) == 5 and all(c is env for c in calls)
