@@ -77,6 +77,20 @@ def test_session_38_a_wrapped_env_keeps_observing_during_the_episode() -> None:
     assert obs is not None
 
 
+def test_session_38_a_rule_policy_names_an_env_without_discrete_meta_actions() -> None:
+    # Regression (session 38): RulePolicy("idm") on make_drive_env's default ContinuousAction env
+    # failed with "'RoutedContinuousAction' object has no attribute 'actions_indexes'"
+    from irpred.planning.highway import RulePolicy
+    from irpred.planning.lattice import PlanningError
+
+    cfg = DriveConfig(max_duration_s=0.3)
+    for name in ("idm", "yield"):
+        with pytest.raises(PlanningError, match=rf"env: RulePolicy\('{name}'\) needs highway-env's DiscreteMetaAction "
+                                                r"env .*got RoutedContinuousAction; make it with make_drive_env"):
+            run_episode(make_drive_env(cfg), RulePolicy(name), 3)
+        assert not run_episode(OrderEnforcing(make_drive_env(cfg, continuous=False)), RulePolicy(name), 3).crashed
+
+
 def test_session_38_run_episode_takes_a_plain_function_as_its_policy() -> None:
     # Regression (session 38): run_episode's docs say "policy (policy(env) -> action)", but it called
     # policy.reset and read policy.cycle_ms: a function was "'function' object has no attribute 'reset'"

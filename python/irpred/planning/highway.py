@@ -785,6 +785,13 @@ class RulePolicy:
         from irpred.data.highway import _policy
 
         env = getattr(env, "unwrapped", env)
+        # the rules pick DiscreteMetaAction indices: a ContinuousAction env (make_drive_env's default)
+        # failed with "'RoutedContinuousAction' object has no attribute 'actions_indexes'" (session 38)
+        indexes = getattr(getattr(env, "action_type", None), "actions_indexes", None)
+        if not isinstance(indexes, dict) or not {"SLOWER", "IDLE", "FASTER"} <= set(indexes):
+            raise PlanningError(f"env: RulePolicy({self.name!r}) needs highway-env's DiscreteMetaAction env "
+                                f"(SLOWER / IDLE / FASTER), got {type(getattr(env, 'action_type', None)).__name__}; "
+                                f"make it with make_drive_env(DriveConfig(...), continuous=False)")
         self._ego = env.vehicle
         self._step = 0
         self.cycle_ms = []
