@@ -91,6 +91,57 @@ def test_session_38_a_rule_policy_names_an_env_without_discrete_meta_actions() -
         assert not run_episode(OrderEnforcing(make_drive_env(cfg, continuous=False)), RulePolicy(name), 3).crashed
 
 
+def test_session_38_plan_refuses_an_ego_acceleration_beyond_the_lattice_limit() -> None:
+    # Regression (session 38): Planner.plan(ego_acceleration=100) was taken: the jerk filter kept 8 of
+    # 1,552 candidates and the plan reached 39 m/s in 0.3 s. The rule is LatticeConfig.start_accelerations':
+    # |a| <= lattice_config.max_acceleration; a string was a raw TypeError.
+    import sys
+    from pathlib import Path
+
+    from irpred.planning.lattice import LatticeConfig, PlanningError
+    from irpred.planning.planner import Planner
+    from irpred.planning.predictors import ConstantVelocityPredictor
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_planning import STRAIGHT, _scene
+
+    planner = Planner(ConstantVelocityPredictor(), lattice_config=LatticeConfig.preset("small"), num_threads=1)
+    scene = _scene()
+    for ok in (-8.0, 0.0, 8.0):
+        planner.plan(scene, STRAIGHT, ego_acceleration=ok)
+    for bad in (100.0, -8.5):
+        with pytest.raises(PlanningError, match=r"^ego_acceleration: must lie within "
+                                                r"\+-lattice_config.max_acceleration "
+                                                rf"\(8 m/s\^2\), got {bad:g}$"):
+            planner.plan(scene, STRAIGHT, ego_acceleration=bad)
+    for name in ("ego_speed", "ego_acceleration", "ego_yaw"):
+        with pytest.raises(PlanningError, match=rf"^{name}: must be a finite number, got '3'"):
+            planner.plan(scene, STRAIGHT, **{name: "3"})  # type: ignore[arg-type]
+
+
+def test_session_38_the_policy_keeps_its_acceleration_within_a_tighter_lattice_limit() -> None:
+    # the policy passes its last commanded acceleration, clipped to +-4 m/s^2 and to the lattice's
+    # limit: a lattice with max_acceleration 0.1 drives instead of being refused mid-episode
+    from irpred.planning.lattice import LatticeConfig
+    from irpred.planning.planner import Planner, planning_risk_config
+    from irpred.planning.predictors import ConstantVelocityPredictor
+
+    cfg = DriveConfig("intersection-v0", max_duration_s=2.0)
+    lat = LatticeConfig.preset("small", max_acceleration=0.1)
+    planner = Planner(ConstantVelocityPredictor(), lattice_config=lat, num_threads=1,
+                      risk_config=planning_risk_config(desired_speed=cfg.desired_speed, lattice=lat))
+    seen: list[float] = []
+    original = planner.plan
+
+    def plan(*args: object, **kwargs: object) -> object:
+        seen.append(float(kwargs["ego_acceleration"]))  # type: ignore[arg-type]
+        return original(*args, **kwargs)  # type: ignore[arg-type]
+
+    planner.plan = plan  # type: ignore[method-assign]
+    run_episode(make_drive_env(cfg), HighwayPlannerPolicy(planner, cfg), 1000)
+    assert len(seen) == 20 and max(abs(a) for a in seen) <= 0.1
+
+
 def test_session_38_run_episode_takes_a_plain_function_as_its_policy() -> None:
     # Regression (session 38): run_episode's docs say "policy (policy(env) -> action)", but it called
     # policy.reset and read policy.cycle_ms: a function was "'function' object has no attribute 'reset'"

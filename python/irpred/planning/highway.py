@@ -738,8 +738,11 @@ class HighwayPlannerPolicy:
         ego = env.vehicle
         previous = self.last_plan.trajectory if self.last_plan is not None else None
         blocked = self._blocked is not None and self._blocked.update(scene, self._route, float(ego.speed))
+        # the last commanded acceleration, within +-4 m/s^2 and the lattice's own limit (which
+        # Planner.plan enforces since session 38; the presets' 8 m/s^2 leaves the +-4 as it was)
+        bound = min(4.0, self.planner.lattice_config.max_acceleration)
         plan = self.planner.plan(scene, self._route, ego_speed=float(ego.speed),
-                                 ego_acceleration=float(np.clip(self._last_accel, -4.0, 4.0)),
+                                 ego_acceleration=float(np.clip(self._last_accel, -bound, bound)),
                                  ego_yaw=motion_direction(ego), previous=previous, keep_clear=self._zones,
                                  route_blocked=blocked)
         accel, steer = self.tracker.action(float(ego.position[0]), float(-ego.position[1]), float(-ego.heading),

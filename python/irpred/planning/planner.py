@@ -419,7 +419,9 @@ class Planner:
              previous: npt.ArrayLike | None = None,
              keep_clear: Sequence[tuple[float, float]] | None = None, route_blocked: bool = False) -> Plan:
         """One cycle for ``scene`` (its AV is the ego) along ``route`` ((K, 2) world polyline or a
-        :class:`ReferencePath`). ``ego_speed`` overrides the speed read from the scene's history,
+        :class:`ReferencePath`). ``ego_acceleration`` [m/s^2], the AV's current acceleration (every
+        lattice candidate's speed profile starts from it), must lie within +-``lattice_config.max_acceleration``.
+        ``ego_speed`` overrides the speed read from the scene's history,
         ``ego_yaw`` the direction of motion (the scene's AV heading by default). ``previous``: the
         trajectory chosen one cycle (1 / ``replan_hz``) ago, (T', >= 2) world states, for the
         consistency term (ignored when ``consistency_weight`` is 0). ``keep_clear``: the route's
@@ -430,8 +432,19 @@ class Planner:
         # Checked here, under the caller's names: downstream a NaN yaw surfaced as "speed: must be
         # finite" (the lattice's start speed along the route).
         for name, value in (("ego_speed", ego_speed), ("ego_acceleration", ego_acceleration), ("ego_yaw", ego_yaw)):
-            if value is not None and not math.isfinite(value):
+            if value is None:
+                continue
+            # "3" was a raw TypeError of math.isfinite (session 38)
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise PlanningError(f"{name}: must be a finite number, got {value!r}")
+            if not math.isfinite(value):
                 raise PlanningError(f"{name}: must be finite, got {value}")
+        # the lattice's kinematic limit, as for LatticeConfig.start_accelerations: 100 m/s^2 was taken,
+        # its jerk filter then kept 8 of 1,552 candidates, and the plan reached 39 m/s in 0.3 s (session 38)
+        limit = self.lattice_config.max_acceleration
+        if abs(ego_acceleration) > limit:
+            raise PlanningError(f"ego_acceleration: must lie within +-lattice_config.max_acceleration ({limit:g} "
+                                f"m/s^2), got {ego_acceleration:g}")
         if not isinstance(route_blocked, (bool, np.bool_)):
             raise PlanningError(f"route_blocked: must be a bool, got {route_blocked!r}")
         if route_blocked and self.side_pass is None:
