@@ -142,6 +142,24 @@ def test_session_38_the_policy_keeps_its_acceleration_within_a_tighter_lattice_l
     assert len(seen) == 20 and max(abs(a) for a in seen) <= 0.1
 
 
+def test_session_38_one_end_speed_is_min_speed_and_one_offset_the_route_as_documented() -> None:
+    # LatticeConfig's docs said "n_speeds end speeds in [min_speed, max_speed]": n_speeds=1 builds
+    # min_speed alone (the default 0: stopping candidates only), n_offsets=1 offset 0 (not -max_offset);
+    # the docstring now says so, and this holds the code to it
+    from irpred.planning.lattice import EgoState, LatticeConfig, ReferencePath, frenet_lattice
+
+    ref = ReferencePath(np.array([[-10.0, 0.0], [200.0, 0.0]]))
+    ego = EgoState(0.0, 0.0, 0.0, 8.0)
+    doc = LatticeConfig.__doc__ or ""
+    assert "``n_speeds=1`` is min_speed alone" in doc and "``n_offsets=1`` is offset 0 alone" in doc
+    one = frenet_lattice(ref, ego, LatticeConfig(n_speeds=1, n_offsets=1, durations=(2.0,)))
+    assert one.end_speed.tolist() == [0.0] and one.end_offset.tolist() == [0.0]
+    assert one.states[0, -1, 3] == 0.0  # it stops
+    cruise = frenet_lattice(ref, ego, LatticeConfig(n_speeds=1, min_speed=9.0, max_speed=9.0, n_offsets=2,
+                                                    max_offset=1.0, durations=(2.0,)))
+    assert cruise.end_speed.tolist() == [9.0, 9.0] and cruise.end_offset.tolist() == [-1.0, 1.0]
+
+
 def test_session_38_run_episode_takes_a_plain_function_as_its_policy() -> None:
     # Regression (session 38): run_episode's docs say "policy (policy(env) -> action)", but it called
     # policy.reset and read policy.cycle_ms: a function was "'function' object has no attribute 'reset'"

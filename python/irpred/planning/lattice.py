@@ -161,8 +161,11 @@ MAX_LATTICE_STATES = 20_000_000
 class LatticeConfig:
     """The size and limits of the candidate set.
 
-    The lattice is ``n_speeds`` end speeds in [min_speed, max_speed] x ``n_offsets`` end lateral
-    offsets in [-max_offset, max_offset] x ``durations`` (seconds to reach the end speed), built from
+    The lattice is ``n_speeds`` end speeds evenly spaced from min_speed to max_speed, both included
+    (``n_speeds=1`` is min_speed alone: with the default min_speed 0, candidates that only brake to a
+    stop; set min_speed = max_speed for one end speed of your choice) x ``n_offsets`` end lateral
+    offsets evenly spaced from -max_offset to max_offset (``n_offsets=1`` is offset 0 alone, the route
+    itself) x ``durations`` (seconds to reach the end speed), built from
     the AV's current acceleration and once more from each of ``start_accelerations`` [m/s^2] (families
     ``lattice:a0=<value>``; a value within 0.05 m/s^2 of the current acceleration adds nothing). The
     seeded family adds, per predicted AV future, ``seed_speed_deltas`` x ``seed_offset_deltas`` x
