@@ -340,6 +340,32 @@ def test_shards_split_the_seeds_and_merge_back(tmp_path: Path, capsys: pytest.Ca
     assert "max_duration_s: 2.0 -> 1.0" in err and not (tmp_path / "bad.json").exists()
 
 
+def test_session_38_merge_refuses_the_driving_options_it_would_ignore(tmp_path: Path,
+                                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    # Regression (session 38): `--merge a.json --json all.json --trace t.jsonl` (or --video, --env,
+    # --shard, --risk, ...) merged and exited 0, the option ignored without a word (no trace, no video,
+    # every environment's episodes); --print-summary printed nothing
+    shard = tmp_path / "s0.json"
+    assert main(["drive", "--planner", "idm", "--episodes", "1", "--seed", "5", "--max-duration", "0.3",
+                 "--json", str(shard), "--quiet"]) == 0
+    capsys.readouterr()
+    merged = tmp_path / "all.json"
+    for extra, named in ((["--trace", str(tmp_path / "t.jsonl")], "--trace has"),
+                         (["--video", str(tmp_path / "v.gif"), "--env", "merge-v0"], "--env, --video have"),
+                         (["--shard", "0/2"], "--shard has"), (["--risk", "w_jerk=0.1"], "--risk has"),
+                         (["--planner", "cv-risk"], "--planner has"), (["--threads", "1"], "--threads has")):
+        assert main(["drive", "--merge", str(shard), "--json", str(merged), *extra]) == 2, extra
+        assert f"{named} no effect with --merge" in capsys.readouterr().err
+        assert not merged.exists()
+    # at their defaults, and from an options file shared with the driving runs, they are accepted
+    options = tmp_path / "drive.yaml"
+    options.write_text("planner: cv-risk\nlattice: default\nquiet: true\n")
+    assert main(["drive", "--config", str(options), "--merge", str(shard), "--json", str(merged),
+                 "--lattice", "small", "--print-summary"]) == 0
+    out = capsys.readouterr().out
+    assert json.loads(out[out.index("\n{") + 1:])["idm/intersection-v0"]["episodes"] == 1
+
+
 def test_a_malformed_episode_record_is_named_with_its_file(tmp_path: Path,
                                                            capsys: pytest.CaptureFixture[str]) -> None:
     # Regression (session 32): `irpred drive --merge` of a record without "planner" printed

@@ -170,6 +170,29 @@ def _check_merge_destination(out: Path, inputs: list[Path], config: dict[str, An
                          f"{first['planner']} / {first['env']} / seed {first['seed']}); {advice}")
 
 
+# The options a --merge run reads (dest): every other one drives episodes, which --merge does not.
+MERGE_OPTIONS = ("merge", "json", "out_dir", "print_summary", "quiet", "options_file")
+# The parsed defaults of the drive options and their flags, filled in by `register` (a value other than
+# its default means the option was given).
+_DEFAULTS: dict[str, Any] = {}
+_FLAGS: dict[str, str] = {}
+
+
+def _check_merge_options(args: argparse.Namespace) -> None:
+    """``--merge`` joins the files' episodes as they were driven: a driving option given with it
+    (``--trace``, ``--video``, ``--env``, ``--planner``, ``--shard``, ``--risk``, ...) was ignored without
+    a word before session 38 (no trace, no video, every environment's episodes). Refused, exit 2,
+    unless it comes from ``--config FILE`` (a file of driving options shared with the shards' runs)."""
+    from irpred.cli import UsageError, from_options_file
+
+    given = [_FLAGS[dest] for dest, default in _DEFAULTS.items()
+             if dest not in MERGE_OPTIONS and getattr(args, dest, default) != default
+             and not from_options_file(args, dest)]
+    if given:
+        raise UsageError(f"{', '.join(given)} {'has' if len(given) == 1 else 'have'} no effect with --merge "
+                         "(it joins the files' episodes as they were driven)")
+
+
 def _planners_to_run(args: argparse.Namespace) -> list[str]:
     """``--compare`` or ``--planner`` (``DEFAULT_PLANNER`` when neither is given). Both on the command
     line, or both in the options file, is refused (exit 2: --planner was ignored without a word before
@@ -239,6 +262,7 @@ def run(args: argparse.Namespace) -> int:
             except ValueError as err:
                 raise option_error(args, dest, str(err)) from None
     if args.merge:
+        _check_merge_options(args)
         if args.json is None:
             raise option_error(args, "merge", "--merge needs --json OUT for the joined file")
         missing = [p for p in args.merge if not p.is_file()]
@@ -250,7 +274,10 @@ def run(args: argparse.Namespace) -> int:
             _check_merge_destination(args.json, list(args.merge), config, episodes)
             write_results(args.json, config, episodes)
         print(f"merged {len(episodes)} episodes into {args.json}")
-        _report(summarize(episodes), args.json, args.out_dir, paired_comparisons(episodes))
+        summary = summarize(episodes)
+        _report(summary, args.json, args.out_dir, paired_comparisons(episodes))
+        if args.print_summary:  # ignored with --merge before session 38
+            print(json.dumps(summary, indent=1))
         return 0
     from irpred.planning.allocator import keep_freed_memory
 
@@ -452,3 +479,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--quiet", action=argparse.BooleanOptionalAction, default=False, help="no progress bar")
     add_options_file(p)
     p.set_defaults(func=run)
+    defaults = vars(p.parse_args([]))  # each default as parsed (a string default through its type)
+    for action in p._actions:
+        if action.option_strings and action.dest in defaults and action.dest != "help":
+            _DEFAULTS[action.dest] = defaults[action.dest]
+            _FLAGS[action.dest] = action.option_strings[0]
