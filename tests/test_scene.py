@@ -294,3 +294,16 @@ def test_polyline_helpers_check_their_arguments() -> None:
         with pytest.raises(ValueError, match="spacing must be finite and > 0"):
             resample_polyline(line, bad)
     assert chunk_polylines([resample_polyline(line, 1.0)], [0], 2)[0].shape == (10, 2, 3)
+
+
+def test_fields_that_are_not_arrays_are_refused_by_name_session_38() -> None:
+    # Regression (session 38): Scene(history=<a list>) failed in __post_init__ with "'list' object has no
+    # attribute 'shape'", and meta=<a dict> in validate() with "'dict' object has no attribute 'scenario_id'"
+    scene = recording_to_scenes(_straight_recording(), SceneConfig())[0]
+    fields = dict(scene.__dict__)
+    with pytest.raises(SceneError, match=r"Scene: history must be a numpy array \(float32\), got list"):
+        Scene(**{**fields, "history": scene.history.tolist()})
+    with pytest.raises(SceneError, match=r"Scene: agent_mask must be a numpy array \(bool\), got tuple"):
+        Scene(**{**fields, "agent_mask": tuple(scene.agent_mask)})
+    with pytest.raises(SceneError, match="Scene: meta must be a SceneMeta, got dict"):
+        Scene(**{**fields, "meta": {"source": "test"}})

@@ -134,6 +134,16 @@ class Scene:
     intention_source: np.ndarray = field(default_factory=lambda: np.zeros(0, np.bool_))  # (N,) lateral from source
 
     def __post_init__(self) -> None:
+        # A field that is no NumPy array (a Python list, a torch tensor) failed here with "'list' object has
+        # no attribute 'shape'", naming no field, or later in validate() (session 38); nothing is converted,
+        # as validate() converts no dtype either
+        for name in ARRAY_FIELDS:
+            value = getattr(self, name)
+            if not isinstance(value, np.ndarray):
+                raise SceneError(f"Scene: {name} must be a numpy array ({ARRAY_FIELDS[name]}), got "
+                                 f"{type(value).__name__}")
+        if not isinstance(self.meta, SceneMeta):
+            raise SceneError(f"Scene: meta must be a SceneMeta, got {type(self.meta).__name__}")
         # Only the fields left at their empty defaults are filled in: a given one of the wrong length was
         # replaced silently before session 32 (ids renumbered, the rule labels lost); validate() names it.
         n = self.history.shape[0]
