@@ -354,3 +354,52 @@ def test_float64_batch_is_refused_naming_the_key(checkpoint: Path) -> None:
         bad[key] = bad[key].double()
         with pytest.raises(TypeError, match=rf"batch\['{key}'\] is torch.float64; the network takes torch.float32"):
             pred.predict(bad)
+
+
+def _with_history(scene: Scene, steps: int) -> Scene:
+    """``scene`` with ``steps`` history steps: the last ones cut off, or masked steps put in front."""
+    n, h, f = scene.history.shape
+    if steps <= h:
+        hist, mask = scene.history[:, h - steps:], scene.history_mask[:, h - steps:]
+    else:
+        hist = np.concatenate([np.zeros((n, steps - h, f), np.float32), scene.history], 1)
+        mask = np.concatenate([np.zeros((n, steps - h), bool), scene.history_mask], 1)
+    return dataclasses.replace(scene, history=np.ascontiguousarray(hist), history_mask=np.ascontiguousarray(mask))
+
+
+def test_a_scene_of_another_history_length_is_refused_session_38(checkpoint: Path) -> None:
+    # Regression (session 38): predict took scenes of any H, and the shipped reference's forecasts of the
+    # same observations moved by 5-25 m between a 10-step history and the 20-step one with its first 10
+    # steps masked, the H it was trained on (repro/history_length.py)
+    pred = Predictor.from_checkpoint(checkpoint)
+    assert pred.history_steps == SceneConfig().history_steps == 20
+    scene = SyntheticScenes(1, seed=2, num_agents=4, num_polylines=3, polyline_points=6)[0]
+    pred.predict(scene)
+    for steps in (10, 30):
+        with pytest.raises(SceneError, match=rf"scenes\[1\] has H = {steps} history steps, but the model was "
+                                             r"trained on H = 20 \(model.history_steps"):
+            pred.predict([scene, _with_history(scene, steps)])
+        with pytest.raises(ValueError, match=rf"predict: batch\['history'\] has H = {steps} history steps"):
+            pred.predict(collate_scenes([_with_history(scene, steps)]))
+
+
+def test_the_history_length_is_the_checkpoints_and_the_trainer_checks_the_cache_session_38(
+        tmp_path: Path) -> None:
+    from irpred.training.trainer import check_scene_clock
+
+    cfg = ExperimentConfig(model=dataclasses.replace(SMALL, history_steps=8))
+    path = save_checkpoint(tmp_path / "h8.safetensors", IRPred(cfg.model).state_dict(), cfg)
+    pred = Predictor.from_checkpoint(path)
+    assert pred.history_steps == 8
+    data = SyntheticScenes(1, seed=1, num_agents=3, num_polylines=2, polyline_points=6,
+                           scene_config=SceneConfig(history_steps=8))
+    assert pred.predict(data[0])[0].valid[0]
+    with pytest.raises(SceneError, match=r"scenes\[0\] has H = 20 history steps, but the model was trained on H = 8"):
+        pred.predict(SyntheticScenes(1, seed=1, num_agents=3, num_polylines=2, polyline_points=6)[0])
+    # a config written before the key existed (the shipped reference's) reads as the 20-step default
+    raw = cfg.to_dict()
+    del raw["model"]["history_steps"]
+    assert ExperimentConfig.from_dict(raw).model.history_steps == 20
+    with pytest.raises(ValueError, match=r"the cache's scenes have history_steps = 10 but model.history_steps is 20"):
+        check_scene_clock(SceneConfig(history_steps=10), ExperimentConfig(), tmp_path)
+    check_scene_clock(SceneConfig(history_steps=8), cfg, tmp_path)

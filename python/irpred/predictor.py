@@ -28,7 +28,7 @@ from irpred.baselines import build_model
 from irpred.model.config import ExperimentConfig
 from irpred.model.net import Prediction
 from irpred.prediction import ScenePrediction, symmetrize
-from irpred.scene import AGENT_TYPES, Scene, collate_scenes, validate_scenes
+from irpred.scene import AGENT_TYPES, Scene, SceneError, collate_scenes, validate_scenes
 from irpred.training.checkpoint import CheckpointError, load_checkpoint, load_model_weights, resolve_checkpoint
 
 __all__ = ["COMPILED_MIN_SIZE", "MAX_CURVATURE", "Predictor", "ScenePrediction", "checkpoint_sha256", "feasible_yaw",
@@ -134,9 +134,10 @@ class Predictor:
         collates are padded to at least :data:`COMPILED_MIN_SIZE` agents and polylines: a size of 1
         would be compiled again (torch specialises it); other sizes are not (the slow test checks 1 to
         9 agents; 1 to 31 agents and 1 to 64 polylines ran on one compilation in a check by hand).
-        Another number of history steps or polyline points than the warm-up's
-        :class:`~irpred.data.config.SceneConfig` defaults compiles once more, at its first scene, and
-        so does a collated batch passed in with one agent or polyline. Needs a C++ compiler on CPU; a
+        Another number of polyline points than the warm-up's
+        :class:`~irpred.data.config.SceneConfig` default compiles once more, at its first scene, and
+        so does a collated batch passed in with one agent or polyline (the warm-up's history has the
+        model's ``history_steps``, the only number :meth:`predict` takes). Needs a C++ compiler on CPU; a
         failure raises ``RuntimeError`` naming ``compile`` and leaves the eager forward in place."""
         if self.compiled:
             return self
@@ -145,7 +146,7 @@ class Predictor:
             from irpred.data.config import SceneConfig
             from irpred.training.synthetic import SyntheticScenes
 
-            scene_config = SceneConfig()
+            scene_config = SceneConfig(history_steps=self.config.model.history_steps)
             try:
                 for agents, polylines in ((12, 8), (5, 3)):
                     data = SyntheticScenes(1, seed=agents, num_agents=agents, num_polylines=polylines,
@@ -157,9 +158,28 @@ class Predictor:
                                    f"({type(exc).__name__}: {str(exc).strip()[:400]})") from exc
         return self
 
+    @property
+    def history_steps(self) -> int:
+        """H, the history steps of every scene :meth:`predict` takes: the model's
+        (``config.model.history_steps``, the H of the data it was trained on)."""
+        return self.config.model.history_steps
+
+    def _history_error(self, h: int, where: str) -> str:
+        return (f"{where} has H = {h} history steps, but the model was trained on H = {self.history_steps} "
+                f"(model.history_steps; the current step last): its forecasts depend on H, so give the "
+                f"scene {self.history_steps} steps, the earlier ones unobserved (history_mask False) where "
+                "the agents were not seen")
+
     @torch.inference_mode()
     def predict_batch(self, batch: dict[str, torch.Tensor]) -> Prediction:
-        """Raw outputs for a collated batch (AV frame of each scene)."""
+        """Raw outputs for a collated batch (AV frame of each scene), whose history has the model's
+        :attr:`history_steps`."""
+        # An LSTM runs over any H, but the forecasts of the same observations moved by 5-25 m between a
+        # 10-step history and a 20-step one with the first 10 masked (session 38): a scene of another H
+        # than the training data's came out as a confident, wrong forecast
+        hist = batch.get("history")
+        if isinstance(hist, torch.Tensor) and hist.dim() == 4 and hist.shape[2] != self.history_steps:
+            raise ValueError(self._history_error(int(hist.shape[2]), "predict: batch['history']"))
         # The network's floats are float32 (as collate_scenes'); a float64 tensor would fail deep inside
         # the LSTM with torch's dtype message, which names no key. ``origin`` is read in float64 by
         # predict() and is not a network input.
@@ -186,6 +206,9 @@ class Predictor:
             if not all(isinstance(s, Scene) for s in scenes):
                 raise TypeError("predict: scenes must be irpred.scene.Scene objects or a collated batch dict")
             validate_scenes(scenes)
+            for i, scene in enumerate(scenes):
+                if scene.history.shape[1] != self.history_steps:
+                    raise SceneError(self._history_error(scene.history.shape[1], f"scenes[{i}]"))
             size = COMPILED_MIN_SIZE if self.compiled else 1
             batch = collate_scenes(list(scenes), min_agents=size, min_polylines=size)
             counts = [s.num_agents for s in scenes]

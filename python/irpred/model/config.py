@@ -100,10 +100,15 @@ class ModelConfig:
     [m/s] divide the network's position / size and velocity inputs, and multiply its position outputs.
     """
 
-    # T and dt default to the scene format's (irpred.data.config.SceneConfig); the trainer checks the
-    # data agrees. The LSTM takes any history length.
+    # T, dt and H default to the scene format's (irpred.data.config.SceneConfig); the trainer checks the
+    # data agrees. The LSTM runs over any number of steps, but its state depends on how many masked steps
+    # lead the history: the shipped reference's forecasts of the same observations moved by 5-25 m when
+    # the 20-step history was cut to 10 steps instead of masking its first 10 (session 38), so
+    # Predictor.predict refuses scenes whose H is not history_steps (checkpoints written before the key
+    # existed were trained on 20-step caches, its default).
     future_steps: int = SceneConfig.future_steps
     dt: float = SceneConfig.dt
+    history_steps: int = SceneConfig.history_steps
     # which network: "irpred" (this model) or one of the baselines of irpred.baselines (ARCHITECTURES:
     # physics models and the paper's learned baselines); baselines read the shared sizes below
     # (num_modes, hidden_dim, dropout, min_sigma, max_rho, position/velocity scales) and ignore the rest
@@ -173,7 +178,7 @@ class ModelConfig:
         _finite(p + "max_accel", self.max_accel, low=0.0, low_open=True)
         _finite(p + "max_turn_rate", self.max_turn_rate, low=0.0, low_open=True)
         _finite(p + "control_gain", self.control_gain, low=0.0, low_open=True)
-        for key in ("future_steps", "num_modes", "hidden_dim", "num_heads", "ff_dim",
+        for key in ("future_steps", "history_steps", "num_modes", "hidden_dim", "num_heads", "ff_dim",
                     "lstm_layers", "num_map_types", "category_dim", "num_agent_layers",
                     "intention_dim", "decoder_dim"):
             _positive_int(p + key, getattr(self, key))

@@ -85,6 +85,7 @@ def build_datasets(config: ExperimentConfig, *, splits: tuple[str, ...] | None =
         from irpred.training.synthetic import SyntheticScenes
 
         scene_config = SceneConfig(future_steps=config.model.future_steps, dt=config.model.dt,
+                                   history_steps=config.model.history_steps,
                                    min_future_steps=min(10, config.model.future_steps),
                                    min_label_steps=min(10, config.model.future_steps))
         sizes = {"train": (d.num_train, d.seed), "val": (d.num_val, d.seed + 1),
@@ -118,10 +119,13 @@ def build_datasets(config: ExperimentConfig, *, splits: tuple[str, ...] | None =
 
 
 def check_scene_clock(scene_config: SceneConfig, config: ExperimentConfig, path: Path) -> None:
-    """Refuse a cache whose scenes are on another clock than the model: its step (``dt``) and
-    horizon (``future_steps``) must be the model's. Without this a 0.2 s cache failed deep inside
-    the metrics ("shapes disagree"), or, with the same T, was read as 0.1 s steps."""
-    for field, want in (("dt", config.model.dt), ("future_steps", config.model.future_steps)):
+    """Refuse a cache whose scenes are on another clock than the model: its step (``dt``), horizon
+    (``future_steps``) and history (``history_steps``) must be the model's. Without this a 0.2 s cache
+    failed deep inside the metrics ("shapes disagree"), or, with the same T, was read as 0.1 s steps; a
+    10-step cache trained a model that Predictor.predict then refused the 20-step default scenes of
+    (session 38: the checkpoint records model.history_steps)."""
+    for field, want in (("dt", config.model.dt), ("future_steps", config.model.future_steps),
+                        ("history_steps", config.model.history_steps)):
         got = getattr(scene_config, field)
         if abs(float(got) - float(want)) > 1e-9:
             raise ValueError(f"data.path {path}: the cache's scenes have {field} = {got:g} but model.{field} is "
