@@ -484,3 +484,49 @@ def test_plots_write_pngs(report, tmp_path) -> None:  # type: ignore[no-untyped-
     assert _is_png(plot_examples(scenes[:2], {"tiny": preds[:2], "again": preds[:2]}, tmp_path / "ex.png"))
     with pytest.raises(ValueError, match="entries for 2 scenes"):
         plot_examples(scenes[:2], {"tiny": preds[:1]}, tmp_path / "ex2.png")
+
+
+def _split_shard(items: list[int], shard: int) -> tuple[list, dict]:
+    from irpred.training.synthetic import SyntheticScenes
+
+    data = SyntheticScenes(5, seed=300 + shard, num_agents=5, num_polylines=3, polyline_points=6)
+    scenes = [data[i] for i in range(5)]
+    for i, s in enumerate(scenes):
+        s.meta.split = ("train", "test")[shard]  # no val split: a small held-out cache may lack one
+        s.meta.scenario_id = f"s{shard}-{i}"
+    return scenes, {}
+
+
+def test_evaluate_predictor_pools_splits_and_raises_what_is_not_an_empty_split_session_38(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    # Regression (session 38): benches/evaluate_predictor.py skipped a split on *any* ValueError (a cache
+    # on another clock than the model's, for one), and with every split skipped failed in _merge with
+    # "descriptor 'intersection' of 'set' object needs an argument"; --pool-splits scores the splits'
+    # scenes together (the per-split means weight medians and recalls by num_agents too)
+    import evaluate_predictor  # benches/, on pytest's pythonpath
+
+    from irpred.data.cache import CachePlan, build_cache
+    from irpred.data.config import SceneConfig
+    from irpred.model import DataConfig, ExperimentConfig, IRPred, ModelConfig
+    from irpred.training.checkpoint import save_checkpoint
+    from irpred.training.trainer import evaluate_checkpoint
+
+    torch.manual_seed(0)
+    model = ModelConfig(num_modes=2, hidden_dim=16, num_heads=2, ff_dim=16, dropout=0.0, lstm_layers=1,
+                        map_point_dims=(16,), category_dim=4, num_agent_layers=1, intention_dim=8, decoder_dim=16)
+    ckpt = save_checkpoint(tmp_path / "m.safetensors", IRPred(model).state_dict(), ExperimentConfig(model=model))
+    for name, scene_config in (("cache", SceneConfig()), ("slow", SceneConfig(dt=0.2, sample_stride_s=0.6,
+                                                                             future_steps=50))):
+        build_cache(tmp_path / name, CachePlan(source="synthetic", scene_config=scene_config.to_dict(),
+                                               source_config={}, shards=[[0], [1]]),
+                    _split_shard, workers=1, progress=False)
+    splits = ("train", "val", "test")
+    pooled = evaluate_predictor.evaluate_env(ckpt, tmp_path / "cache", splits, pool=True)
+    cfg = ExperimentConfig(model=model, data=DataConfig(source="cache", path=str(tmp_path / "cache")))
+    assert pooled == evaluate_checkpoint(ckpt, split=("train", "test"), config=cfg, progress=False)
+    merged = evaluate_predictor.evaluate_env(ckpt, tmp_path / "cache", splits)
+    assert merged["samples"]["count"] == pooled["samples"]["count"] == 10
+    assert merged["irpred"]["ade_1s"] == pytest.approx(pooled["irpred"]["ade_1s"], rel=1e-12)
+    with pytest.raises(ValueError, match=r"the cache's scenes have dt = 0.2 but model.dt is 0.1"):
+        evaluate_predictor.evaluate_env(ckpt, tmp_path / "slow", splits)
+    with pytest.raises(ValueError, match="none of the splits val holds scenes"):
+        evaluate_predictor.evaluate_env(ckpt, tmp_path / "cache", ("val",))

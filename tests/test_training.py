@@ -280,3 +280,32 @@ def test_resume_with_more_epochs_extends_a_finished_run_exactly(tmp_path: Path) 
     assert a.keys() == b.keys()
     for key in a:
         assert torch.equal(a[key], b[key]), f"{key} differs after extending the run"
+
+
+def test_evaluate_checkpoint_pools_several_splits_session_38(tmp_path: Path) -> None:
+    # Regression (session 38): figures of several splits could only be had per split and averaged
+    # (benches/evaluate_predictor.py weighted every metric, medians and recalls too, by the agents valid
+    # within 1 s); a sequence of splits is now evaluated as one set of scenes
+    from irpred.model import DataConfig, ExperimentConfig, IRPred, ModelConfig
+    from irpred.training.checkpoint import save_checkpoint
+    from irpred.training.trainer import evaluate_checkpoint
+
+    torch.manual_seed(0)
+    model = ModelConfig(**{**TINY_MODEL, "map_point_dims": (16,)})
+    cfg = ExperimentConfig(model=model, data=DataConfig(source="synthetic", num_val=6, num_agents=6,
+                                                        num_polylines=4, polyline_points=6))
+    path = save_checkpoint(tmp_path / "m.safetensors", IRPred(model).state_dict(), cfg)
+    val, test = (evaluate_checkpoint(path, split=s, progress=False) for s in ("val", "test"))
+    assert evaluate_checkpoint(path, split=("val",), progress=False) == val
+    both = evaluate_checkpoint(path, split=("val", "test"), progress=False)
+    assert both["samples"]["count"] == 12
+    ours, a, b = both["irpred"], val["irpred"], test["irpred"]
+    assert ours["num_agents"] == a["num_agents"] + b["num_agents"]
+    # ade_1s is a mean over exactly the num_agents agents: the pooled one is their weighted mean
+    assert ours["ade_1s"] == pytest.approx((a["ade_1s"] * a["num_agents"] + b["ade_1s"] * b["num_agents"])
+                                           / ours["num_agents"], rel=1e-12)
+    for i in range(3):
+        assert ours[f"lat_cm_{i}_{i}"] == a[f"lat_cm_{i}_{i}"] + b[f"lat_cm_{i}_{i}"]
+    for bad in ((), ("val", "val")):
+        with pytest.raises(ValueError, match="split must be a split name or a sequence of distinct ones"):
+            evaluate_checkpoint(path, split=bad, progress=False)

@@ -23,6 +23,7 @@ import os
 import random
 import re
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,7 +32,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 from torch import nn
-from torch.utils.data import DataLoader, Dataset, DistributedSampler
+from torch.utils.data import ConcatDataset, DataLoader, Dataset, DistributedSampler
 from tqdm import tqdm
 
 from irpred.baselines import build_model, is_trainable
@@ -493,24 +494,31 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
     return TrainResult(out, epochs_run, best, best_epoch, history, time.perf_counter() - t_start)
 
 
-def evaluate_checkpoint(path: str | Path, *, split: str = "test", config: ExperimentConfig | None = None,
-                        progress: bool = True) -> dict[str, dict[str, float]]:
+def evaluate_checkpoint(path: str | Path, *, split: str | Sequence[str] = "test",
+                        config: ExperimentConfig | None = None, progress: bool = True) -> dict[str, dict[str, float]]:
     """Metrics of a checkpoint and of the constant-velocity baseline on one split of the data named
-    in ``config`` (default: the checkpoint's own config)."""
+    in ``config`` (default: the checkpoint's own config), or on several pooled (``split`` a sequence of
+    split names, each holding scenes): the figures of their scenes together, not a mean of per-split
+    figures (a median or a recall is no weighted mean of the splits', session 38)."""
     from irpred.training.metrics import constant_velocity
 
+    splits = (split,) if isinstance(split, str) else tuple(split)
+    if not splits or len(set(splits)) != len(splits) or not all(isinstance(s, str) for s in splits):
+        raise ValueError(f"evaluate_checkpoint: split must be a split name or a sequence of distinct ones, "
+                         f"got {split!r}")
     ckpt = load_checkpoint(path)
     cfg = config or ckpt.config
     model = build_model(ckpt.config.model)
     load_model_weights(model, ckpt)
     model.eval()
-    ds = build_datasets(cfg, splits=(split,), progress=progress)[split]
+    parts = build_datasets(cfg, splits=splits, progress=progress)
+    ds: Dataset[Any] = parts[splits[0]] if len(splits) == 1 else ConcatDataset([parts[s] for s in splits])
     loader = DataLoader(ds, batch_size=cfg.train.batch_size, shuffle=False, collate_fn=collate_scenes)
     dt = ckpt.config.model.dt
     horizons = horizons_within(ckpt.config.model.future_steps, dt)
     ours, cv = TrajectoryMetrics(dt=dt, horizons_s=horizons), TrajectoryMetrics(dt=dt, horizons_s=horizons)
     with torch.no_grad():
-        for batch in tqdm(loader, desc=f"evaluate {split}", disable=not progress):
+        for batch in tqdm(loader, desc=f"evaluate {'+'.join(splits)}", disable=not progress):
             pred: Prediction = model(batch)
             ours.update(pred.means(), pred.mode_probs(), batch["future"], batch["future_mask"], pred.valid,
                         covariances=pred.covariances(), lateral_logits=pred.lateral_logits,
