@@ -215,3 +215,30 @@ def test_progress_ticks_once_per_scenario_not_once_per_shard(tmp_path: Path,
                              scenarios_per_shard=2, split_source="hash", progress=True)
         err = capsys.readouterr().err
         assert "4/4" in err and "item" in err, err  # 4 scenarios in 2 shards
+
+
+def test_highway_episodes_do_not_depend_on_what_the_process_simulated_before_session_38() -> None:
+    """Regression (session 38): highway-env's IntersectionEnv sets IDMVehicle's DISTANCE_WANTED and
+    COMFORT_ACC_MAX / MIN for the whole process, so a merge-v0 episode simulated after an intersection-v0
+    one (``irpred data generate benchmark --workers 1``) was another episode (95 frames instead of 98
+    for seed 1, episode 0), and the held-out benchmark had 547 / 1,097 roundabout-v0 / merge-v0 samples
+    with one worker and 554 / 1,137 with two."""
+    import numpy as np
+
+    from irpred.data.highway import IDM_CLASS_DEFAULTS, HighwayConfig, generate_episode, make_env
+
+    # the defaults restored are the pinned highway-env's own, as a fresh interpreter has them
+    code = ("from highway_env.vehicle.behavior import IDMVehicle as V; "
+            "print(repr({k: getattr(V, k) for k in ('DISTANCE_WANTED', 'COMFORT_ACC_MAX', 'COMFORT_ACC_MIN')}))")
+    fresh = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert eval(fresh.stdout) == IDM_CLASS_DEFAULTS  # noqa: S307 - our own child's repr of a dict of floats
+    scfg = SceneConfig()
+
+    def episode(env_id: str) -> np.ndarray:
+        hcfg = HighwayConfig(env_id=env_id, seed=1)
+        return generate_episode(make_env(hcfg, scfg), 0, hcfg, scfg)[0].states
+
+    before = episode("merge-v0")
+    episode("intersection-v0")
+    after = episode("merge-v0")
+    assert before.shape == after.shape and np.array_equal(before, after)

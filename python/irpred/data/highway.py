@@ -240,12 +240,32 @@ def _no_observation() -> None:
     return None
 
 
+#: The class attributes of highway-env's IDMVehicle (the other vehicles of every supported env) that
+#: ``IntersectionEnv._make_vehicles`` overwrites for the whole process (7, 6, -3), as the pinned
+#: highway-env 1.12.1 defines them: roundabout-v0 and merge-v0 episodes simulated after an
+#: intersection-v0 episode in the same process drove with the intersection's gaps and accelerations,
+#: so a benchmark generated with ``--workers 1`` (every environment in one process) had 547 / 1,097
+#: held-out roundabout-v0 / merge-v0 samples where one generated with 2 workers (a fresh process per
+#: environment) had 554 / 1,137 (session 38). :func:`generate_episode` sets them back before each reset.
+IDM_CLASS_DEFAULTS: dict[str, float] = {"DISTANCE_WANTED": 10.0, "COMFORT_ACC_MAX": 3.0, "COMFORT_ACC_MIN": -5.0}
+
+
+def restore_idm_defaults() -> None:
+    """Undo what an intersection-v0 reset did to highway-env's IDMVehicle class (see
+    :data:`IDM_CLASS_DEFAULTS`); intersection-v0 sets its own values again at its next reset."""
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    for name, value in IDM_CLASS_DEFAULTS.items():
+        setattr(IDMVehicle, name, value)
+
+
 def generate_episode(env: Any, episode: int, hcfg: HighwayConfig, scfg: SceneConfig
                      ) -> tuple[Recording, EpisodeSummary]:
     """Simulate one episode and record it."""
     seed_seq = np.random.SeedSequence([hcfg.seed, episode])
     env_seed = int(seed_seq.generate_state(1)[0])
     rng = np.random.default_rng(seed_seq)
+    restore_idm_defaults()  # the episode must not depend on what this process simulated before
     env.reset(seed=env_seed)
     # nothing reads the agent observation; computing it is ~20 % of the generation time
     env.observation_type.observe = _no_observation
