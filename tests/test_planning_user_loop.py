@@ -174,3 +174,21 @@ def test_session_38_run_episode_takes_a_plain_function_as_its_policy() -> None:
     result = run_episode(env, idle, 3)
     assert result.duration_s == pytest.approx(0.5) and result.cycle_ms == []
     assert len(calls) == 5 and all(c is env for c in calls)
+
+
+def test_session_38_an_episode_does_not_depend_on_an_intersection_episode_driven_before() -> None:
+    # Regression (session 38): intersection-v0's reset overwrites highway-env's IDMVehicle class
+    # attributes (DISTANCE_WANTED, COMFORT_ACC_MAX / MIN) for the whole process, so a merge-v0 episode
+    # driven after an intersection-v0 one in the same process met other traffic than the same seed in a
+    # fresh process. run_episode now restores highway-env's defaults before each reset.
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    from irpred.data.highway import IDM_CLASS_DEFAULTS
+
+    merge = DriveConfig("merge-v0", max_duration_s=6.0)
+    policy = build_policy("cv-risk", merge, lattice="small", num_threads=1)
+    first = _record(run_episode(make_drive_env(merge), policy, 3))
+    cross = DriveConfig("intersection-v0", max_duration_s=0.2)
+    run_episode(make_drive_env(cross), build_policy("cv-risk", cross, lattice="small", num_threads=1), 3)
+    assert IDMVehicle.DISTANCE_WANTED != IDM_CLASS_DEFAULTS["DISTANCE_WANTED"]  # what intersection-v0 left
+    assert _record(run_episode(make_drive_env(merge), policy, 3)) == first

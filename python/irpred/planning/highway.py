@@ -901,6 +901,12 @@ def run_episode(env: Any, policy: Any, seed: int, *, planner_name: str = "", dri
     base = getattr(env, "unwrapped", env)
     cfg = drive_config or getattr(base, "irpred_drive_config", None) or DriveConfig()
     check_drive_config(base, cfg)
+    # highway-env's intersection-v0 reset sets IDMVehicle's class-wide gaps and accelerations for the
+    # whole process: a roundabout-v0 or merge-v0 episode driven after one in the same process met other
+    # traffic than in a fresh process (session 38; intersection-v0 sets its values again at its reset)
+    from irpred.data.highway import restore_idm_defaults
+
+    restore_idm_defaults()
     env.reset(seed=int(seed))
     if env is not base:
         return _drive_episode(env, policy, seed, planner_name, cfg, on_step)
