@@ -53,6 +53,31 @@ def test_report_writes_every_table_row_and_plot(report: tuple[Path, Path]) -> No
     assert [line.split(",")[1] for line in c_rows[1:]] == ["1", "1"]
 
 
+def test_session_38_the_report_writes_the_tables_as_csv_too(report: tuple[Path, Path]) -> None:
+    # Regression (session 38): the spec asks for Tables I-III "as Markdown and CSV"; the report wrote
+    # Markdown only. tables.csv holds every cell of the Markdown's tables, one row each, at full precision
+    # (results.json rounds to 6 digits), with the Markdown's bold as `best`.
+    import csv
+
+    _, out = report
+    rows = list(csv.DictReader((out / "tables.csv").open()))
+    payload = json.loads((out / "results.json").read_text())["results"]
+    assert {r["table"] for r in rows} >= {"I", "II", "III", "extra"}
+    assert {r["set"] for r in rows} == set(payload)
+    assert {r["model"] for r in rows if r["table"] == "I"} == set(ROWS) - {"ablation-A", "ablation-B", "ablation-C"}
+    for r in rows:
+        cell = payload[r["set"]][r["model"]][r["subset"]].get(r["metric"])  # a model without heads: no lat_acc
+        if cell is None or cell["value"] is None:
+            assert r["value"] == "", r
+        else:
+            assert float(r["value"]) == pytest.approx(cell["value"], rel=1e-5), r
+            assert int(r["n"]) == cell["n"]
+    text = (out / "tables.md").read_text()
+    best_ade = [r for r in rows if r["set"] == "benchmark" and r["table"] == "I" and r["column"] == "All 5s"
+                and r["best"] == "True"]
+    assert best_ade and all(f"**{float(r['value']):.2f}**" in text for r in best_ade)
+
+
 def test_second_run_trains_and_evaluates_nothing(report: tuple[Path, Path]) -> None:
     cache, out = report
     stamps = {p: p.stat().st_mtime for p in (out / "records").rglob("*.npz")}

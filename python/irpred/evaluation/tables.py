@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from irpred.evaluation.records import EvaluationRecords, Metric, compare
 
-__all__ = ["PAPER_TARGETS", "margin_lines", "report_comparisons", "results_json", "tables_markdown"]
+__all__ = ["CSV_FIELDS", "PAPER_TARGETS", "TableSpec", "margin_lines", "report_comparisons", "results_json",
+           "table_specs", "tables_csv", "tables_csv_rows", "tables_markdown"]
 
 Results = Mapping[str, Mapping[str, Mapping[str, Metric]]]
 Comparisons = Mapping[tuple[str, str, str, str], Metric]  # (a, b, metric, subset) -> compare(a, b, ...)
@@ -91,14 +93,24 @@ def _check_models(results: Results, models: Sequence[str]) -> None:
         raise ValueError(f"tables: results lack the models {missing} (have {sorted(results)})")
 
 
-def tables_markdown(results: Results, *, labels: Mapping[str, str], baselines: Sequence[str], ours: str,
-                    ablations: Mapping[str, str], budget: str, others: Sequence[str] = (),
-                    digits: int = 2) -> str:
-    """Tables I (ADE@1..5 s, normal / accident / all), II (left / straight / right), III (ablations A-D:
-    normal and accident ADE and FDE at the last horizon) and an extra table (minADE, minFDE, miss rates,
-    NLL, 1-/2-sigma coverage, intention accuracy), as Markdown. ``ablations`` maps A, B, C, D to model
-    names; ``budget`` states the training budget shared by the rows; ``others`` are further rows of
-    Tables I, II and the extra table after ``ours`` (the shipped reference, other variants)."""
+@dataclass(frozen=True)
+class TableSpec:
+    """One table of the report: ``rows`` (label, model) x ``columns`` (header, subset, metric, best
+    rule), the same cells in the Markdown and the CSV."""
+
+    key: str  # "I", "I-FDE", "II", "III", "extra"
+    title: str
+    notes: tuple[str, ...]
+    rows: tuple[tuple[str, str], ...]
+    columns: tuple[tuple[str, str, str, str], ...]
+
+
+def table_specs(results: Results, *, labels: Mapping[str, str], baselines: Sequence[str], ours: str,
+                ablations: Mapping[str, str], others: Sequence[str] = ()) -> list[TableSpec]:
+    """Tables I (ADE@1..5 s, normal / accident / all; and FDE where the results have it), II (left /
+    straight / right), III (ablations A-D: normal and accident ADE and FDE at the last horizon) and the
+    extra table (minADE, minFDE, miss rates, NLL, 1-/2-sigma coverage, intention accuracy): what
+    :func:`tables_markdown` and :func:`tables_csv` write. Arguments as theirs."""
     models = [*baselines, ours, *[m for m in others if m != ours and m not in baselines]]
     _check_models(results, [*models, *ablations.values()])
 
@@ -107,48 +119,59 @@ def tables_markdown(results: Results, *, labels: Mapping[str, str], baselines: S
 
     hs = _horizons(results, ours)
     last = hs[-1]
-    rows = [(label(m), m) for m in models]
-    out = ["Cells: point estimate ±half-width of its 95 % bootstrap interval over scenes (ratio of sums over "
-           "the subset's agents); bold: the best value of the column. Errors in metres.", "",
-           f"Training budget (every row): {budget}", ""]
+    rows = tuple((label(m), m) for m in models)
 
-    def ade_blocks(subsets: Sequence[tuple[str, str]]) -> list[tuple[str, str, str, str]]:
-        return [(f"{name} {h}", subset, f"ade_{h}", "min") for name, subset in subsets for h in hs]
+    def ade_blocks(subsets: Sequence[tuple[str, str]]) -> tuple[tuple[str, str, str, str], ...]:
+        return tuple((f"{name} {h}", subset, f"ade_{h}", "min") for name, subset in subsets for h in hs)
 
-    out += ["### Table I: ADE [m] by horizon, normal / accident / all scenes", "",
-            "Normal / accident: DeepAccident's scenario folder family (`*_normal` / `*_accident`) where the data "
-            "has one, as the paper splits; otherwise (the highway-env benchmark) a scene is an accident scene "
-            "when its window ends within 2 s before a crash.", ""]
-    out += _table(rows, ade_blocks((("Normal", "normal"), ("Accident", "accident"), ("All", "all"))), results,
-                  digits=digits)
+    groups = (("Normal", "normal"), ("Accident", "accident"), ("All", "all"))
+    specs = [TableSpec("I", "Table I: ADE [m] by horizon, normal / accident / all scenes",
+                       ("Normal / accident: DeepAccident's scenario folder family (`*_normal` / `*_accident`) where "
+                        "the data has one, as the paper splits; otherwise (the highway-env benchmark) a scene is an "
+                        "accident scene when its window ends within 2 s before a crash.",),
+                       rows, ade_blocks(groups))]
     fde_names = set(results[ours]["all"])
     if all(f"fde_{h}" in fde_names for h in hs):
-        out += ["", "### Table I (FDE): FDE [m] by horizon, normal / accident / all scenes", ""]
-        out += _table(rows, [(name, subset, metric.replace("ade_", "fde_"), rule)
-                             for name, subset, metric, rule in ade_blocks((("Normal", "normal"),
-                                                                          ("Accident", "accident"),
-                                                                          ("All", "all")))], results, digits=digits)
-    out += ["", "### Table II: ADE [m] by horizon and lateral intention (left / straight / right)", ""]
-    out += _table(rows, ade_blocks((("Left", "left"), ("Straight", "straight"), ("Right", "right"))), results,
-                  digits=digits)
+        specs.append(TableSpec("I-FDE", "Table I (FDE): FDE [m] by horizon, normal / accident / all scenes", (),
+                               rows, tuple((name, subset, metric.replace("ade_", "fde_"), rule)
+                                           for name, subset, metric, rule in ade_blocks(groups))))
+    specs.append(TableSpec("II", "Table II: ADE [m] by horizon and lateral intention (left / straight / right)", (),
+                           rows, ade_blocks((("Left", "left"), ("Straight", "straight"), ("Right", "right")))))
     if ablations:
-        abl_rows = [(f"{key}: {label(model)}", model) for key, model in sorted(ablations.items())]
-        cols = [(f"{name} {kind.upper()}@{last}", subset, f"{kind}_{last}", "min")
-                for name, subset in (("Normal", "normal"), ("Accident", "accident")) for kind in ("ade", "fde")]
-        out += ["", f"### Table III: ablations (A no interaction, B no intention, C no risk, {FULL_MODEL} full)",
-                ""]
-        out += _table(abl_rows, cols, results, digits=digits)
+        abl_rows = tuple((f"{key}: {label(model)}", model) for key, model in sorted(ablations.items()))
+        cols = tuple((f"{name} {kind.upper()}@{last}", subset, f"{kind}_{last}", "min")
+                     for name, subset in (("Normal", "normal"), ("Accident", "accident")) for kind in ("ade", "fde"))
+        specs.append(TableSpec("III", f"Table III: ablations (A no interaction, B no intention, C no risk, "
+                                      f"{FULL_MODEL} full)", (), abl_rows, cols))
     extra_models = models + [m for m in ablations.values() if m not in models]
     names = results[ours]["all"]
     mr = next((n[len("mr_"):] for n in names if n.startswith("mr_")), "2m")
-    cols = [(f"minADE@{last}", "all", f"min_ade_{last}", "min"), (f"minFDE@{last}", "all", f"min_fde_{last}", "min"),
-            (f"MR@{mr}", "all", f"mr_{mr}", "min"), (f"minMR@{mr}", "all", f"min_mr_{mr}", "min"),
-            ("NLL [nats]", "all", "nll", "min"),
-            (f"1σ cov. (ideal {_NOMINAL['cal_1sigma']:.3f})", "all", "cal_1sigma", f"near:{_NOMINAL['cal_1sigma']}"),
-            (f"2σ cov. (ideal {_NOMINAL['cal_2sigma']:.3f})", "all", "cal_2sigma", f"near:{_NOMINAL['cal_2sigma']}"),
-            ("Lateral acc.", "all", "lat_acc", "max"), ("Longitudinal acc.", "all", "lon_acc", "max")]
-    out += ["", "### Extra: multimodal errors, miss rates, likelihood, calibration and intention (all scenes)", ""]
-    out += _table([(label(m), m) for m in extra_models], cols, results, digits=digits)
+    extra = ((f"minADE@{last}", "all", f"min_ade_{last}", "min"), (f"minFDE@{last}", "all", f"min_fde_{last}", "min"),
+             (f"MR@{mr}", "all", f"mr_{mr}", "min"), (f"minMR@{mr}", "all", f"min_mr_{mr}", "min"),
+             ("NLL [nats]", "all", "nll", "min"),
+             (f"1σ cov. (ideal {_NOMINAL['cal_1sigma']:.3f})", "all", "cal_1sigma", f"near:{_NOMINAL['cal_1sigma']}"),
+             (f"2σ cov. (ideal {_NOMINAL['cal_2sigma']:.3f})", "all", "cal_2sigma", f"near:{_NOMINAL['cal_2sigma']}"),
+             ("Lateral acc.", "all", "lat_acc", "max"), ("Longitudinal acc.", "all", "lon_acc", "max"))
+    specs.append(TableSpec("extra", "Extra: multimodal errors, miss rates, likelihood, calibration and intention "
+                                    "(all scenes)", (), tuple((label(m), m) for m in extra_models), extra))
+    return specs
+
+
+def tables_markdown(results: Results, *, labels: Mapping[str, str], baselines: Sequence[str], ours: str,
+                    ablations: Mapping[str, str], budget: str, others: Sequence[str] = (),
+                    digits: int = 2) -> str:
+    """The tables of :func:`table_specs` as Markdown. ``ablations`` maps A, B, C, D to model names;
+    ``budget`` states the training budget shared by the rows; ``others`` are further rows of Tables I,
+    II and the extra table after ``ours`` (the shipped reference, other variants)."""
+    out = ["Cells: point estimate ±half-width of its 95 % bootstrap interval over scenes (ratio of sums over "
+           "the subset's agents); bold: the best value of the column. Errors in metres.", "",
+           f"Training budget (every row): {budget}"]
+    for spec in table_specs(results, labels=labels, baselines=baselines, ours=ours, ablations=ablations,
+                            others=others):
+        out += ["", f"### {spec.title}", ""]
+        for note in spec.notes:
+            out += [note, ""]
+        out += _table(spec.rows, spec.columns, results, digits=digits)
     counts = []
     for subset in ("all", "normal", "accident", "left", "straight", "right"):
         m = _get(results, ours, subset, "num_agents")
@@ -158,6 +181,48 @@ def tables_markdown(results: Results, *, labels: Mapping[str, str], baselines: S
     if counts:
         out += ["", "Scored agents: " + ", ".join(counts) + "."]
     return "\n".join(out) + "\n"
+
+
+#: The columns of :func:`tables_csv`, one row per cell of every table.
+CSV_FIELDS: tuple[str, ...] = ("table", "model", "row", "column", "subset", "metric", "value", "low", "high", "n",
+                               "best")
+
+
+def tables_csv_rows(results: Results, *, labels: Mapping[str, str], baselines: Sequence[str], ours: str,
+                    ablations: Mapping[str, str], others: Sequence[str] = ()) -> list[dict[str, Any]]:
+    """Every cell of :func:`table_specs`' tables as a record with :data:`CSV_FIELDS` (full precision; a
+    missing or non-finite value is None; ``best`` is the Markdown's bold)."""
+    out: list[dict[str, Any]] = []
+    for spec in table_specs(results, labels=labels, baselines=baselines, ours=ours, ablations=ablations,
+                            others=others):
+        grid = [[_get(results, model, subset, metric) for _, subset, metric, _ in spec.columns]
+                for _, model in spec.rows]
+        best = [_best([grid[r][c] for r in range(len(spec.rows))], spec.columns[c][3])
+                for c in range(len(spec.columns))]
+        for r, (row_label, model) in enumerate(spec.rows):
+            for c, (header, subset, metric, _) in enumerate(spec.columns):
+                m = grid[r][c]
+                cell = Metric(math.nan, math.nan, math.nan, 0) if m is None else m
+                out.append({"table": spec.key, "model": model, "row": row_label, "column": header,
+                            "subset": subset, "metric": metric, **cell.to_dict(), "best": r in best[c]})
+    return out
+
+
+def tables_csv(results_by_set: Mapping[str, Results], *, labels: Mapping[str, str], baselines: Sequence[str],
+               ours: str, ablations: Mapping[str, str], others: Sequence[str] = ()) -> str:
+    """:func:`tables_csv_rows` of each evaluation set (the report's ``benchmark`` and ``heldout``) as
+    one CSV text: a header line, then a row per cell with ``set`` first and :data:`CSV_FIELDS`."""
+    import csv
+    import io
+
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=["set", *CSV_FIELDS], lineterminator="\n")
+    writer.writeheader()
+    for set_name, results in results_by_set.items():
+        for row in tables_csv_rows(results, labels=labels, baselines=baselines, ours=ours, ablations=ablations,
+                                   others=others):
+            writer.writerow({"set": set_name, **{k: "" if v is None else v for k, v in row.items()}})
+    return buffer.getvalue()
 
 
 def results_json(results: Results) -> dict[str, Any]:

@@ -6,7 +6,8 @@ Layout of the output folder (every step resumable: a finished model or evaluatio
   epoch with the best val ADE@5s; ``last.safetensors`` resumes an interrupted run);
 - ``records/NAME/SET__ENV.npz``: per-agent evaluation records of each model on each environment's
   test split (``SET`` = ``benchmark`` or ``heldout``), reused while they are newer than the model;
-- ``tables.md``, ``results.json``: Tables I-III and the extra metrics with bootstrap CIs;
+- ``tables.md``, ``results.json``: Tables I-III and the extra metrics with bootstrap CIs; ``tables.csv``:
+  the same tables' cells, one row each (set, table, model, column, metric, value, interval, n, best);
 - ``plots/``: ADE vs horizon per subset, calibration curves, intention confusion matrices, example scenes.
 """
 
@@ -227,6 +228,7 @@ def run_report(data: Path, out: Path, *, models: Sequence[str] | None = None, bu
     baselines = [n for n in BASELINES if n in names]
     ours = "irpred" if "irpred" in names else names[0]
     ablations = {k: v for k, v in ABLATIONS.items() if v in names}
+    others = [n for n in names if n not in baselines and n != ours and n not in ablations.values()]
     text = [f"# irpred report: {data}\n",
             "Every trained row has the same budget (below); the shipped reference (`reference`) was trained "
             "on its own, larger budget (configs/reference.yaml). Subsets left / straight / right follow "
@@ -238,7 +240,6 @@ def run_report(data: Path, out: Path, *, models: Sequence[str] | None = None, bu
                                                 seed=budget.seed)
         which = "test split" if set_name == "benchmark" else "every split: episodes of another seed"
         text.append(f"\n## {set_name}: {', '.join(p.name for p in sets[set_name])} ({which})\n")
-        others = [n for n in names if n not in baselines and n != ours and n not in ablations.values()]
         text.append(tables.tables_markdown(results[set_name], labels=labels, baselines=baselines, ours=ours,
                                            ablations=ablations, budget=budget.describe(), others=others))
         text.append("\nAgainst the paper's targets:\n")
@@ -269,6 +270,10 @@ def run_report(data: Path, out: Path, *, models: Sequence[str] | None = None, bu
     tables_path, results_path = out / "tables.md", out / "results.json"
     tables_text = "\n".join(text)
     results_text = json.dumps(_rounded(payload), separators=(",", ":")) + "\n"
+    # the spec's CSV of the tables (absent before session 38): every cell at full precision
+    csv_text = tables.tables_csv(results, labels=labels, baselines=baselines, ours=ours, ablations=ablations,
+                                 others=others)
+    atomic_write(out / "tables.csv", lambda fh: fh.write(csv_text.encode()))
     atomic_write(tables_path, lambda fh: fh.write(tables_text.encode()))
     atomic_write(results_path, lambda fh: fh.write(results_text.encode()))
     return ReportResult(out, tables_path, results_path, written, train_seconds)
