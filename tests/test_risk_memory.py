@@ -38,3 +38,38 @@ def test_huge_collision_probability_raises_memory_error_instead_of_aborting() ->
     proc = subprocess.run([sys.executable, "-c", CHILD], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, f"child died with {proc.returncode}: {proc.stderr[-2000:]}"
     assert "MemoryError: collision_probability: could not allocate 3.84 GB" in proc.stdout, proc.stdout
+
+
+AGENT_TABLE_CHILD = textwrap.dedent(
+    """
+    import resource, sys
+    import numpy as np
+    from irpred import collision_probability, score_candidates
+    # 6 million (agent, mode, step) entries: 96 MB of means (the covariances broadcast, no memory), 1.6 GB
+    # of the core's per-step agent table, under a 1.2 GB address-space limit
+    N, M, T = 2000, 6, 500
+    ego = np.zeros((1, T, 4)); ego[..., 3] = 10.0
+    means = np.zeros((N, M, T, 2)); means[..., 0] = 100.0
+    covs = np.broadcast_to(np.eye(2), (N, M, T, 2, 2))
+    sizes = np.full((N, 2), 2.0)
+    resource.setrlimit(resource.RLIMIT_AS, (1_200_000_000, 1_200_000_000))
+    for fn in (score_candidates, collision_probability):
+        try:
+            fn(ego, means, covs, sizes, ["car"] * N, num_threads=1)
+        except MemoryError as e:
+            print("MemoryError:", e)
+        else:
+            print("no error")
+    sys.exit(0)
+    """
+)
+
+
+def test_session_38_a_huge_agent_table_raises_memory_error_instead_of_aborting() -> None:
+    """Session 38: the core's per-(agent, mode, step) table (272 bytes an entry, 5.7 times the means and
+    covariances) was allocated infallibly before the outputs' fallible probe: under a memory limit a
+    prediction of 96 MB killed the process with SIGABRT ("memory allocation of 1632000000 bytes failed")."""
+    proc = subprocess.run([sys.executable, "-c", AGENT_TABLE_CHILD], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, f"child died with {proc.returncode}: {proc.stderr[-2000:]}"
+    assert "MemoryError: score: could not allocate 1.63 GB" in proc.stdout, proc.stdout
+    assert "MemoryError: collision_probability: could not allocate 1.63 GB" in proc.stdout, proc.stdout

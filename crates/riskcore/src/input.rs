@@ -163,27 +163,54 @@ fn positive_scalar(arg: &'static str, v: f64) -> Result<(), RiskError> {
     Ok(())
 }
 
+/// Beyond these magnitudes of the largest entry, the products of [`check_covariance`] (a d, b², the
+/// tolerance's s²) can underflow or overflow: the entries are then divided by the largest one
+/// first. Inside, the test runs on the entries as given (the verdicts there are those of before).
+const COV_UNSCALED_RANGE: std::ops::RangeInclusive<f64> = 1e-100..=1e100;
+
 /// Check one covariance (spec section 8): symmetric to a relative tolerance, diagonal and
 /// determinant >= -tolerance; the exactly-zero matrix is allowed (it gets the fallback).
+///
+/// The rule is scale-free, and so is its evaluation: until session 38 a d and b² were formed from
+/// the entries as given, so [[1e200, 1.01e200], [1.01e200, 1e200]] (indefinite) passed with a NaN
+/// determinant (a d overflowed), [[1e-200, 1e-200], [1e-200, 0]] passed with a determinant that
+/// underflowed to 0, and [[0, 1e-200], [1e-200, 0]] was refused as "negative determinant 0".
+/// The detail names the negative eigenvalue (an entry's tiny size is printed in exponent form).
 pub fn check_covariance(c: [[f64; 2]; 2]) -> Result<(), String> {
     let [[a, b], [b2, d]] = c;
     if a == 0.0 && b == 0.0 && b2 == 0.0 && d == 0.0 {
         return Ok(());
     }
+    let largest = a.abs().max(d.abs()).max(b.abs()).max(b2.abs());
+    let unit = if COV_UNSCALED_RANGE.contains(&largest) {
+        1.0
+    } else {
+        largest
+    };
+    let (a, b, b2, d) = (a / unit, b / unit, b2 / unit, d / unit);
     let s = a.abs().max(d.abs());
     if (b - b2).abs() > COV_SYMMETRY_RTOL * s.max(b.abs()).max(b2.abs()) || (s == 0.0 && b != b2) {
-        return Err(format!("not symmetric: [0][1] = {b} but [1][0] = {b2}"));
+        return Err(format!(
+            "not symmetric: [0][1] = {:?} but [1][0] = {:?}",
+            b * unit,
+            b2 * unit
+        ));
     }
     let tol = COV_PSD_RTOL * s;
     if a < -tol || d < -tol {
-        return Err(format!("negative variance on the diagonal ({a}, {d})"));
+        return Err(format!(
+            "negative variance on the diagonal ({:?}, {:?})",
+            a * unit,
+            d * unit
+        ));
     }
     let off = 0.5 * (b + b2);
     let det = a * d - off * off;
     if det < -COV_PSD_RTOL * s * s || (s == 0.0 && off != 0.0) {
-        return Err(format!(
-            "negative determinant {det} (a negative eigenvalue)"
-        ));
+        // The eigenvalues are m ± r; the smaller one as det / (m + r), free of m - r's cancellation.
+        let (m, r) = (0.5 * (a + d), (0.5 * (a - d)).hypot(off));
+        let smallest = det / (m + r) * unit;
+        return Err(format!("negative eigenvalue {smallest:?}"));
     }
     Ok(())
 }

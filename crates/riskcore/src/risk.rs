@@ -22,6 +22,7 @@ use crate::agent::AgentType;
 use crate::bvn::tetrachoric_batch_avx512;
 use crate::bvn::{SERIES_LANES, SeriesElement};
 use crate::config::{ModeAggregation, ProbabilityMode, RiskConfig};
+use crate::error::RiskError;
 use crate::harm::{HarmModel, Party, crash_harm_with_headings};
 use crate::input::{Dims, Scene};
 #[cfg(target_arch = "x86_64")]
@@ -54,6 +55,22 @@ pub struct AgentInfo {
     /// World AABB [min x, min y, max x, max y] of every agent centre over all modes and steps,
     /// inflated by the largest coarse gate radius: an ego centre outside it is gated at every step.
     pub reach: [f64; 4],
+}
+
+/// An empty vector with room for `rows * cols` elements, or [`RiskError::Memory`] naming `arg`.
+fn fallible_vec<T>(rows: usize, cols: usize, arg: &'static str) -> Result<Vec<T>, RiskError> {
+    let len = rows.checked_mul(cols);
+    let bytes = len.and_then(|l| l.checked_mul(std::mem::size_of::<T>()));
+    let (Some(len), Some(bytes)) = (len, bytes) else {
+        return Err(RiskError::Memory {
+            arg,
+            bytes: usize::MAX,
+        });
+    };
+    let mut v = Vec::new();
+    v.try_reserve_exact(len)
+        .map_err(|_| RiskError::Memory { arg, bytes })?;
+    Ok(v)
 }
 
 /// Everything about the agents that does not depend on the candidate.
@@ -90,8 +107,21 @@ pub struct AgentTable {
 }
 
 impl AgentTable {
-    /// Build the table of a validated scene.
+    /// Build the table of a validated scene (panics where [`AgentTable::try_new`] returns an error).
     pub fn new(scene: &Scene<'_>, dims: &Dims, config: &RiskConfig) -> Self {
+        Self::try_new(scene, dims, config, "agent table").unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// Build the table of a validated scene, or [`RiskError::Memory`] (naming `arg`, the call) when
+    /// its per-(agent, mode, step) entries cannot be allocated. Until session 38 they were allocated
+    /// infallibly: 6 million (agent, mode, step) entries (96 MB of means, the covariances broadcast)
+    /// need 1.6 GB here, and under a memory limit the failed allocation aborted the Python process.
+    pub fn try_new(
+        scene: &Scene<'_>,
+        dims: &Dims,
+        config: &RiskConfig,
+        arg: &'static str,
+    ) -> Result<Self, RiskError> {
         let (n, m, t) = (dims.n_agents, dims.n_modes, dims.n_steps);
         let footprint = Footprint::new(scene.ego.length, scene.ego.width, config.probability_mode);
         let gate = Gate::new(config);
@@ -102,10 +132,10 @@ impl AgentTable {
             (0.0, 0.0)
         };
         let etp_gate = etp.then_some(config.etp_gate_m);
-        let mut steps = Vec::with_capacity(n * m * t);
-        let mut agents = Vec::with_capacity(n);
         let n_blocks = t.div_ceil(BLOCK_STEPS);
-        let mut block_reach = Vec::with_capacity(n * m * n_blocks);
+        let mut steps = fallible_vec(n * m, t, arg)?;
+        let mut block_reach = fallible_vec(n * m, n_blocks, arg)?;
+        let mut agents = Vec::with_capacity(n);
         let mut xs = vec![0.0; t];
         let mut ys = vec![0.0; t];
         for j in 0..n {
@@ -199,7 +229,7 @@ impl AgentTable {
             .ego
             .mass
             .unwrap_or_else(|| scene.ego.agent_type.mass(scene.ego.length, scene.ego.width));
-        AgentTable {
+        Ok(AgentTable {
             n_agents: n,
             n_modes: m,
             n_steps: t,
@@ -213,7 +243,7 @@ impl AgentTable {
             ego_protected: scene.ego.agent_type.is_protected(),
             harm_model: config.harm_model,
             harm_floor: config.harm_floor,
-        }
+        })
     }
 
     /// The box of one block of a track: the centres' bounding box grown by the largest coarse gate

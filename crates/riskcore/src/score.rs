@@ -198,7 +198,7 @@ pub(crate) fn with_call<R>(
 ) -> Result<R, RiskError> {
     config.validate()?;
     let dims = scene.validate()?;
-    let table = AgentTable::new(scene, &dims, config);
+    let table = AgentTable::try_new(scene, &dims, config, "score")?;
     let boundary = RoadBoundary::new(&scene.road_boundary);
     let reference = scene.reference_path.as_ref().map(ReferencePath::new);
     // Fail before any work when the lateral term cannot be computed.
@@ -499,7 +499,7 @@ pub fn collision_probability(
 ) -> Result<Array4<f64>, RiskError> {
     config.validate()?;
     let dims = scene.validate()?;
-    let table = AgentTable::new(scene, &dims, config);
+    let table = AgentTable::try_new(scene, &dims, config, "collision_probability")?;
     let pool = thread_pool(num_threads)?;
     let block = dims.n_agents * dims.n_modes * dims.n_steps;
     let mut flat = alloc_zeroed::<f64>(

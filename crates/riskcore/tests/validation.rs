@@ -154,6 +154,69 @@ fn non_psd_covariance() {
     assert!(score(&o.scene(), &RiskConfig::default(), Some(1)).is_ok());
 }
 
+/// Session 38: the PSD test is scale-free in its evaluation too. a d, b² and the tolerance's s² were
+/// formed from the entries as given, so an indefinite matrix of 1e200 m² passed (a d overflowed to a
+/// NaN determinant), one of 1e-200 passed (a d underflowed to 0), and [[0, 1e-200], [1e-200, 0]]
+/// was refused as "negative determinant 0".
+#[test]
+fn session_38_covariance_check_is_scale_free() {
+    use riskcore::input::check_covariance;
+    for scale in [1e-300, 1e-200, 1e-120, 1e-3, 1.0, 1e6, 1e120, 1e200, 1e300] {
+        // PSD (one singular) at every scale
+        assert_eq!(
+            check_covariance([[scale, 0.5 * scale], [0.5 * scale, scale]]),
+            Ok(()),
+            "{scale}"
+        );
+        assert_eq!(
+            check_covariance([[scale, scale], [scale, scale]]),
+            Ok(()),
+            "{scale}"
+        );
+        assert_eq!(
+            check_covariance([[scale, 0.0], [0.0, 0.0]]),
+            Ok(()),
+            "{scale}"
+        );
+        // indefinite at every scale: det/s² = -0.0201, -1, -1
+        for m in [
+            [[scale, 1.01 * scale], [1.01 * scale, scale]],
+            [[scale, scale], [scale, 0.0]],
+            [[0.0, scale], [scale, 0.0]],
+        ] {
+            let detail = check_covariance(m).expect_err(&format!("{m:?} passed"));
+            assert!(detail.starts_with("negative eigenvalue -"), "{detail}");
+            assert!(!detail.contains(" 0 ") && detail.len() < 100, "{detail}");
+        }
+        // asymmetric and negative-variance details print tiny entries in exponent form
+        let asym = check_covariance([[scale, 0.5 * scale], [0.2 * scale, scale]]).unwrap_err();
+        assert!(
+            asym.starts_with("not symmetric") && asym.len() < 100,
+            "{asym}"
+        );
+        let neg = check_covariance([[-scale, 0.0], [0.0, scale]]).unwrap_err();
+        assert!(
+            neg.starts_with("negative variance") && neg.len() < 100,
+            "{neg}"
+        );
+    }
+    let detail = check_covariance([[0.0, 1e-200], [1e-200, 0.0]]).unwrap_err();
+    assert_eq!(detail, "negative eigenvalue -1e-200");
+    // in the scene: the 1e200 m² indefinite matrix is refused where it was accepted
+    let mut o = Owned::simple(2, 5, 2, 1);
+    for (i, k, v) in [
+        (0, 0, 1e200),
+        (0, 1, 1.01e200),
+        (1, 0, 1.01e200),
+        (1, 1, 1e200),
+    ] {
+        o.covs[[1, 0, 3, i, k]] = v;
+    }
+    assert!(
+        matches!(err(&o), RiskError::NotPsd { arg: "agent_covs", ref index, .. } if *index == vec![1, 0, 3])
+    );
+}
+
 #[test]
 fn ranges() {
     let mut o = Owned::simple(2, 5, 2, 1);
