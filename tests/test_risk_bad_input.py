@@ -234,3 +234,88 @@ def test_regression_one_mode_arrays_are_named_by_the_callers_index() -> None:
     full[1, 0, 7, 0] = np.nan
     with pytest.raises(NonFiniteError, match=r"^agent_means\[1, 0, 7, 0\]: "):
         score_candidates(**dict(kw, agent_means=full))
+
+
+@pytest.mark.parametrize("entries", [
+    [[0.0, 1e-200], [1e-200, 0.0]],          # refused as "negative determinant 0"
+    [[1e-200, 1e-200], [1e-200, 0.0]],       # accepted: a d and b² underflowed to a determinant of 0
+    [[1e200, 1.01e200], [1.01e200, 1e200]],  # accepted: a d overflowed to a NaN determinant
+])
+def test_session_38_indefinite_covariances_are_refused_at_any_scale_naming_the_eigenvalue(entries: Any) -> None:
+    """Session 38: the PSD test formed a d and b² from the entries as given, so indefinite matrices of
+    1e±200 m² passed, and the one it refused was "negative determinant 0"; the detail now names the
+    negative eigenvalue, in exponent form, and ``bvn_rectangle`` follows the same rule."""
+    from irpred.risk import bvn_rectangle
+
+    kw = good()
+    kw["agent_covs"] = kw["agent_covs"].copy()
+    kw["agent_covs"][1, 0, 3] = entries
+    eigenvalue = r"\(negative eigenvalue -\d(\.\d+)?e[-+]?\d+\)$"
+    with pytest.raises(CovarianceError, match=r"^agent_covs\[1, 0, 3\]: .*" + eigenvalue) as info:
+        call(**kw)
+    assert "determinant 0" not in str(info.value) and len(str(info.value)) < 160
+    with pytest.raises(CovarianceError, match=r"\(negative eigenvalue -"):
+        bvn_rectangle([-1, -1], [1, 1], [0, 0], entries)
+    for scale in (1e-200, 1e200):  # PSD matrices at those scales stay accepted
+        kw["agent_covs"][1, 0, 3] = [[scale, 0.5 * scale], [0.5 * scale, scale]]
+        assert np.isfinite(call(**kw).cost).all()
+
+
+@pytest.mark.parametrize("ego_size", ["45", b"45", ("4.5", "1.8"), (True, 2.0), (4.5,), (4.5, 1.8, 1.0), 4.5])
+def test_session_38_ego_size_must_be_two_numbers(ego_size: Any) -> None:
+    """Session 38: any iterable of two number-like items passed, so ``ego_size="45"`` scored a 4 m x 5 m
+    ego and ``("4.5", "1.8")`` or ``(True, 2)`` were read as numbers."""
+    with pytest.raises(RiskTypeError, match=r"^ego_size: expected \(length, width\) numbers") as info:
+        call(ego_size=ego_size)
+    assert info.value.arg == "ego_size"
+    assert call(ego_size=np.array([4.5, 1.8], np.float32)).cost.shape == (C,)
+    assert call(ego_size=[4, 2]).cost.shape == (C,)
+
+
+@pytest.mark.parametrize("field, value, words", [
+    ("yaws", np.zeros((N, T)), r"\(N, M, T\) with N = 2, M = 2, T = 10, got \[2, 10\]"),
+    ("speeds", np.zeros((N, M, T + 1)), r"\(N, M, T\) with N = 2, M = 2, T = 10, got \[2, 2, 11\]"),
+    ("covs", np.zeros((N, T, 2, 2)), r"\(N, M, T, 2, 2\) with N = 2, M = 2, T = 10, got \[2, 10, 2, 2\]"),
+    ("sizes", np.ones((N, 3)), r"\(N, 2\) with N = 2, got \[2, 3\]"),
+    ("mode_probs", np.ones((N,)), r"\(N, M\) with N = 2, M = 2, got \[2\]"),
+    ("masses", np.ones((N + 1,)), r"\(N,\) with N = 2, got \[3\]"),
+    ("means", np.zeros((N, 2)), r"\(N, M, T, 2\) \(or \(N, T, 2\) for one mode\), got \[2, 2\]"),
+])
+def test_session_38_agent_predictions_refuse_fields_that_disagree_with_the_means(
+        field: str, value: Any, words: str) -> None:
+    """Session 38: ``AgentPredictions`` took (N, T) yaws with (N, M, T, 2) means (and any other field
+    shape) and the value failed only when it was scored; it is refused at construction now."""
+    from irpred import AgentPredictions
+
+    kw = good()
+    fields = dict(means=kw["agent_means"], covs=kw["agent_covs"], sizes=kw["agent_sizes"],
+                  types=kw["agent_types"], mode_probs=kw["mode_probs"])
+    if field == "means":
+        fields["types"] = ["car", "car"]
+    with pytest.raises(ShapeError, match=rf"^{field}: expected shape {words}$") as info:
+        AgentPredictions(**{**fields, field: value})
+    assert (info.value.arg, tuple(info.value.index)) == (field, ())
+    # the one-mode layout keeps working, and consistent fields are accepted
+    one = AgentPredictions(means=kw["agent_means"][:, 0], covs=kw["agent_covs"][:, 0], sizes=kw["agent_sizes"],
+                           types=kw["agent_types"], yaws=np.zeros((N, T)), speeds=np.ones((N, T)))
+    assert one.yaws is not None and one.yaws.shape == (N, 1, T)
+    agents = AgentPredictions(**fields, yaws=np.zeros((N, M, T)), speeds=np.ones((N, M, T)), masses=[1500.0, 80.0])
+    assert score_candidates(kw["ego_states"], agents).cost.shape == (C,)
+
+
+def test_session_38_agent_keyword_type_errors_carry_arg_index_and_rule() -> None:
+    """Session 38: the two RiskTypeErrors of the agents' keyword form (an AgentPredictions given with
+    agent keywords, or missing keywords) had no ``arg`` / ``index`` / ``rule``, unlike every other."""
+    from irpred import AgentPredictions
+
+    kw = good()
+    agents = AgentPredictions(means=kw["agent_means"], covs=kw["agent_covs"], sizes=kw["agent_sizes"],
+                              types=kw["agent_types"])
+    with pytest.raises(RiskTypeError, match="^mode_probs: given together with an AgentPredictions") as info:
+        score_candidates(kw["ego_states"], agents, mode_probs=kw["mode_probs"])
+    assert (info.value.arg, info.value.index) == ("mode_probs", ())
+    assert "already holds the agents" in info.value.rule
+    with pytest.raises(RiskTypeError, match="^agent_sizes, agent_types: required") as info:
+        collision_probability(kw["ego_states"], kw["agent_means"], kw["agent_covs"])
+    assert (info.value.arg, info.value.index) == ("agent_sizes, agent_types", ())
+    assert info.value.rule.startswith("required with agent_means given as arrays")

@@ -368,3 +368,66 @@ def test_the_twin_takes_type_names_as_the_core_does() -> None:
     names[0][1] = "tram"
     with pytest.raises(UnknownNameError, match=r"agent_types: unknown name\(s\) \['tram'\]"):
         risk_loss(ego, means, covs, sizes, names, **kwargs)
+
+
+def test_session_38_the_twin_refuses_indefinite_covariances_at_any_scale_as_the_core_does() -> None:
+    """Session 38: as in the core, a d and b² were formed from the entries as given, so an indefinite
+    covariance of 1e200 m² passed with a NaN determinant (and one of 1e-200 m² with a determinant of 0)."""
+    from irpred import CovarianceError
+
+    scene = random_scene(1, c=2, n=2, m=1, t=5)
+    args, kwargs = twin_inputs(scene)
+    ego, means, covs, sizes, types = args
+    for scale in (1e-200, 1e200):
+        for entries in ([[scale, 1.01 * scale], [1.01 * scale, scale]], [[scale, scale], [scale, 0.0]]):
+            bad = covs.clone()
+            bad[0, 1, 0, 2] = torch.tensor(entries, dtype=covs.dtype)
+            with pytest.raises(CovarianceError, match=r"agent_covs\[0, 1, 0, 2\]: "):
+                risk_loss(ego, means, bad, sizes, types, **kwargs)
+            bad_core = scene["agent_covs"].copy()
+            bad_core[1, 0, 2] = entries
+            with pytest.raises(CovarianceError, match=r"agent_covs\[1, 0, 2\]: "):  # the core says the same
+                irpred.score_candidates(**{**scene, "agent_covs": bad_core})
+        ok = covs.clone()
+        ok[0, 1, 0, 2] = torch.tensor([[scale, 0.5 * scale], [0.5 * scale, scale]], dtype=covs.dtype)
+        assert torch.isfinite(risk_loss(ego, means, ok, sizes, types, **kwargs).risk_loss).all()
+    # float32, inside its range: the verdicts of before
+    f32 = {k: v.float() if torch.is_tensor(v) and v.is_floating_point() else v for k, v in kwargs.items()}
+    terms = risk_loss(ego.float(), means.float(), covs.float(), sizes.float(), types, **f32)
+    assert torch.isfinite(terms.risk_loss).all()
+
+
+@pytest.mark.parametrize("changes", [{"ego_size": "45"}, {"ego_size": ("4.5", "1.8")}, {"ego_size": (True, 2.0)},
+                                     {"dt": True}])
+def test_session_38_the_twin_takes_ego_size_and_dt_as_the_core_does(changes: dict) -> None:
+    """Session 38: ``ego_size="45"`` was a 4 m x 5 m ego and ``dt=True`` a 1 s step (the core refuses both)."""
+    scene = random_scene(1, c=2, n=2, m=1, t=5)
+    args, kwargs = twin_inputs(scene)
+    name = next(iter(changes))
+    with pytest.raises((irpred.RiskTypeError, irpred.RangeError), match=f"^{name}: "):
+        risk_loss(*args, **{**kwargs, **changes})
+    with pytest.raises((irpred.RiskTypeError, irpred.RangeError), match=f"^{name}: "):
+        irpred.score_candidates(**{**scene, **changes})
+
+
+def test_session_38_the_twins_errors_carry_arg_index_and_rule_as_the_cores_do() -> None:
+    """Session 38: the twin raised the core's classes without the ``arg`` / ``index`` / ``rule`` that
+    every error of the core and of ``score_candidates`` carries (``exc.arg`` was an AttributeError)."""
+    scene = random_scene(1, c=2, n=2, m=1, t=5)
+    args, kwargs = twin_inputs(scene)
+    ego, means, covs, sizes, types = args
+    bad = covs.clone()
+    bad[0, 1, 0, 2, 0, 0] = -1.0
+    cases = [
+        (dict(agent_covs=bad), irpred.CovarianceError, "agent_covs", (0, 1, 0, 2)),
+        (dict(agent_sizes=sizes[..., :1]), irpred.ShapeError, "agent_sizes", ()),
+        (dict(config={"care": "nobody"}), irpred.ConfigError, "care", ()),
+        (dict(ego_type="tank"), irpred.UnknownNameError, "ego_type", ()),
+        (dict(agent_mask=torch.ones(2, 2)), irpred.RiskTypeError, "agent_mask", ()),
+    ]
+    for changes, cls, arg, index in cases:
+        call = dict(zip(("ego_traj", "agent_means", "agent_covs", "agent_sizes", "agent_types"), args), **kwargs)
+        with pytest.raises(cls) as info:
+            risk_loss(**{**call, **changes})
+        assert (info.value.arg, info.value.index) == (arg, index), str(info.value)
+        assert info.value.rule and info.value.rule in str(info.value)

@@ -40,9 +40,11 @@ MAX_NUM_THREADS: int
 HARM_MODELS: list[str]
 __version__: str
 
+# The core's errors, the binding's and those raised by irpred.risk's own checks (irpred.risk.errors.input_error)
+# carry these three; ``index`` is () for a whole argument, never None.
 class RiskInputError(ValueError):
     arg: str
-    index: tuple[int, ...] | None
+    index: tuple[int, ...]
     rule: str
 
 class ShapeError(RiskInputError): ...
@@ -52,7 +54,12 @@ class RangeError(RiskInputError): ...
 class UnknownNameError(RiskInputError): ...
 class EmptyInputError(RiskInputError): ...
 class ConfigError(RiskInputError): ...
-class RiskTypeError(TypeError): ...
+class RiskTypeError(TypeError):
+    # raised by irpred.risk's checks, with the attributes of RiskInputError
+    arg: str
+    index: tuple[int, ...]
+    rule: str
+
 class InternalError(RuntimeError): ...
 
 _F64 = npt.NDArray[np.float64]

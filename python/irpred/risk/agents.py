@@ -209,6 +209,26 @@ def _normalised(values: dict[str, Any], label: dict[str, str], coarse: CoarseFlo
     )
 
 
+def _check_layout(values: dict[str, Any]) -> None:
+    """The shapes of normalised fields against the means' (N, M, T), with the core's wording (its check at
+    scoring is the same rule; T against the ego's is left to it). Until session 38 an AgentPredictions
+    with (N, M, T, 2) means took (N, T) yaws, or (N, 3) sizes, and the value failed only when scored."""
+    means = values["means"]
+    if means.ndim != 4 or means.shape[3] != 2:
+        raise input_error(_riskcore.ShapeError, "means",
+                          f"expected shape (N, M, T, 2) (or (N, T, 2) for one mode), got {list(means.shape)}")
+    n, m, t = (int(v) for v in means.shape[:3])
+    expected = {"covs": ((n, m, t, 2, 2), f"(N, M, T, 2, 2) with N = {n}, M = {m}, T = {t}"),
+                "sizes": ((n, 2), f"(N, 2) with N = {n}"),
+                "yaws": ((n, m, t), f"(N, M, T) with N = {n}, M = {m}, T = {t}"),
+                "speeds": ((n, m, t), f"(N, M, T) with N = {n}, M = {m}, T = {t}"),
+                "mode_probs": ((n, m), f"(N, M) with N = {n}, M = {m}"),
+                "masses": ((n,), f"(N,) with N = {n}")}
+    for key, (shape, words) in expected.items():
+        value = values[key]
+        if value is not None and value.shape != shape:
+            raise input_error(_riskcore.ShapeError, key, f"expected shape {words}, got {list(value.shape)}")
+
 
 def row_indices(rows: Sequence[int] | npt.ArrayLike, n: int, where: str) -> npt.NDArray[np.int64]:
     """Integer rows into ``n`` agents, from indices or a boolean mask of length ``n``. A mask was read as
@@ -241,7 +261,8 @@ class AgentPredictions:
 
     Construction normalises once (dtypes, the one-mode layout, type names, a
     :class:`PrecisionWarning` for too coarse float32 means) and refuses what cannot be normalised
-    (:class:`irpred.RiskTypeError`, unknown type names and codes); the value rules that depend on the
+    (:class:`irpred.RiskTypeError`, unknown type names and codes) and fields whose shapes disagree
+    with the means' (N, M, T) (:class:`irpred.ShapeError`); the value rules that depend on the
     ego side too (matching T, finite values, PSD covariances, probabilities, positive sizes) are the
     core's, checked before any work on every call, so they have one implementation.
     """
@@ -259,7 +280,9 @@ class AgentPredictions:
         coarse: CoarseFloat32 = {}
         names = {f.name: f.name for f in fields(self)}
         raw = {f.name: getattr(self, f.name) for f in fields(self)}
-        for key, value in _normalised(raw, names, coarse, copy=True).items():
+        normalised = _normalised(raw, names, coarse, copy=True)
+        _check_layout(normalised)
+        for key, value in normalised.items():
             object.__setattr__(self, key, value)
         warn_coarse(coarse, stacklevel=4)  # the caller's line (-> __init__ -> __post_init__ -> here)
 
@@ -349,13 +372,11 @@ def resolve_agents(agents: Any, keywords: dict[str, Any], coarse: CoarseFloat32 
     if isinstance(agents, AgentPredictions):
         extra = sorted(k for k, v in keywords.items() if v is not None)
         if extra:
-            raise _riskcore.RiskTypeError(
-                f"{', '.join(extra)}: given together with an AgentPredictions, which already holds the agents"
-            )
+            raise input_error(_riskcore.RiskTypeError, ", ".join(extra),
+                              "given together with an AgentPredictions, which already holds the agents")
         return agents
     if keywords.get("agent_covs") is None or keywords.get("agent_sizes") is None or keywords.get("agent_types") is None:
         missing = [k for k in ("agent_covs", "agent_sizes", "agent_types") if keywords.get(k) is None]
-        raise _riskcore.RiskTypeError(
-            f"{', '.join(missing)}: required with agent_means given as arrays (or pass an AgentPredictions)"
-        )
+        raise input_error(_riskcore.RiskTypeError, ", ".join(missing),
+                          "required with agent_means given as arrays (or pass an AgentPredictions)")
     return AgentPredictions._from_keywords(agents, **keywords, coarse=coarse)

@@ -8,6 +8,7 @@ that a program can read any of them alike.
 
 from __future__ import annotations
 
+import re
 from typing import TypeVar
 
 E = TypeVar("E", bound=Exception)
@@ -21,6 +22,28 @@ def input_error(cls: type[E], arg: str | tuple[str, int], rule: str) -> E:
     exc = cls(f"{where}: {rule}")
     # the extension's classes accept attributes; plain Python ones do too
     exc.arg = name  # type: ignore[attr-defined]
+    exc.index = index  # type: ignore[attr-defined]
+    exc.rule = rule  # type: ignore[attr-defined]
+    return exc
+
+
+# "arg: rule", "arg[i, j]: rule" or "config.field: rule" (the core's message forms)
+_WHERE = re.compile(r"^(?P<arg>[A-Za-z_][\w., ]*?)(?:\[(?P<index>[\d, ]+)\])?: (?P<rule>.*)$", re.S)
+
+
+def named_error(cls: type[E], message: str) -> E:
+    """``cls(message)`` with ``arg``, ``index`` and ``rule`` read from a message in the core's form
+    (``"arg[i, j]: rule"``; ``"config.field: ..."`` names the field): for checks whose messages are
+    already written that way (the torch twin's, whose errors carried none of the three before session 38)."""
+    exc = cls(message)
+    found = _WHERE.match(message)
+    index: tuple[int, ...]
+    if found is None:
+        arg, index, rule = "", (), message
+    else:
+        arg, rule = found["arg"], found["rule"]
+        index = tuple(int(v) for v in found["index"].split(",")) if found["index"] else ()
+    exc.arg = arg.removeprefix("config.")  # type: ignore[attr-defined]
     exc.index = index  # type: ignore[attr-defined]
     exc.rule = rule  # type: ignore[attr-defined]
     return exc

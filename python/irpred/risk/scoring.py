@@ -287,14 +287,30 @@ def _ego_kwargs(ego_states: Any, ego_size: Any, ego_type: Any, ego_mass: float |
                 coarse: CoarseFloat32) -> dict[str, Any]:
     """The ego-side keyword arguments of the extension (ego states float64; size, type, mass, dt)."""
     ego = _float_array(ego_states, "ego_states", positions="xy", coarse=coarse)
-    try:
-        length, width = (float(v) for v in ego_size)
-    except (TypeError, ValueError):
-        raise input_error(RiskTypeError, "ego_size", f"expected (length, width) numbers, got {ego_size!r}") from None
+    length, width = ego_length_width(ego_size)
     if not isinstance(ego_type, str):
         raise input_error(RiskTypeError, "ego_type", f"expected a type name, got {type(ego_type).__name__}")
     return dict(ego_states=ego, ego_length=length, ego_width=width, ego_type=ego_type,
                 ego_mass=None if ego_mass is None else _number(ego_mass, "ego_mass"), dt=_number(dt, "dt"))
+
+
+def ego_length_width(ego_size: Any) -> tuple[float, float]:
+    """``ego_size`` as (length, width): a sequence of exactly two real numbers, checked as ``dt`` is (the
+    core checks their range). Until session 38 any iterable of two number-like items passed, so
+    ``ego_size="45"`` was a 4 m x 5 m ego, ``("4.5", "1.8")`` and ``(True, 2)`` were taken as numbers."""
+    def refused() -> Exception:
+        return input_error(RiskTypeError, "ego_size", f"expected (length, width) numbers, got {ego_size!r}")
+
+    if isinstance(ego_size, (str, bytes)):
+        raise refused()
+    try:
+        items = tuple(ego_size)
+    except TypeError:
+        raise refused() from None
+    numbers = (int, float, np.integer, np.floating)
+    if len(items) != 2 or any(isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers) for v in items):
+        raise refused()
+    return float(items[0]), float(items[1])
 
 
 def _number(value: Any, name: str) -> float:

@@ -24,6 +24,7 @@ import torch
 from torch import Tensor
 
 from irpred import _riskcore
+from irpred.risk.errors import named_error
 
 # Genz's correlation thresholds and the Gauss-Legendre order used below each of them.
 _ORDER_BY_ABS_R: tuple[tuple[float, int], ...] = ((0.3, 6), (0.75, 12), (0.925, 20))
@@ -175,6 +176,7 @@ def bvn_rectangle(lower: Tensor, upper: Tensor, cov: Tensor) -> Tensor:
     s1 = torch.sqrt(cov[..., 0, 0])
     s2 = torch.sqrt(cov[..., 1, 1])
     if not (bool(torch.all(s1 > 0.0)) and bool(torch.all(s2 > 0.0))):
-        raise _riskcore.CovarianceError("cov: both variances must be > 0 (got a zero or negative variance)")
+        raise named_error(_riskcore.CovarianceError,
+                          "cov: both variances must be > 0 (got a zero or negative variance)")
     r = torch.clamp(cov[..., 0, 1] / (s1 * s2), -1.0, 1.0)
     return bvn_rectangle_std(lower[..., 0] / s1, upper[..., 0] / s1, lower[..., 1] / s2, upper[..., 1] / s2, r)

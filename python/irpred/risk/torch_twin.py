@@ -25,7 +25,8 @@ Kinematics derived from positions (agent yaw/speed, ego speed for (B, T, 3) inpu
 Constants (harm tables, defaults) come from the core through :mod:`irpred.risk.tables`.
 Bad input raises the classes of the core (:class:`irpred.ShapeError`, :class:`irpred.RangeError`, ...:
 every one an :class:`irpred.RiskInputError`, a ``ValueError``, or an :class:`irpred.RiskTypeError`, a
-``TypeError``), so ``except irpred.RiskInputError`` covers both implementations.
+``TypeError``), so ``except irpred.RiskInputError`` covers both implementations, with the ``arg``,
+``index`` and ``rule`` attributes of the core's errors (none before session 38).
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ from torch import Tensor
 
 from irpred.risk import tables as risk_tables
 from irpred.risk.agents import AgentPredictions
+from irpred.risk.errors import named_error
 from irpred.risk.scoring import (
     DEFAULT_EGO_SIZE,
     ConfigError,
@@ -52,6 +54,7 @@ from irpred.risk.scoring import (
     RiskTypeError,
     ShapeError,
     UnknownNameError,
+    ego_length_width,
 )
 from irpred.risk.tables import PartyHarm
 from irpred.risk.torch_bvn import bvn_rectangle
@@ -88,21 +91,21 @@ class RiskTerms:
 def _check_shape(t: Tensor, name: str, shape: Sequence[int | None]) -> None:
     if t.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, t.shape)):
         want = "(" + ", ".join("?" if s is None else str(s) for s in shape) + ")"
-        raise ShapeError(f"{name}: expected shape {want}, got {tuple(t.shape)}")
+        raise named_error(ShapeError, f"{name}: expected shape {want}, got {tuple(t.shape)}")
 
 
 def _float_tensor(x: Any, name: str, like: Tensor | None) -> Tensor:
     t = torch.as_tensor(x) if like is None else torch.as_tensor(x, device=like.device)
     if not t.is_floating_point():
         if like is None:
-            raise RiskTypeError(f"{name}: expected a float32/float64 tensor, got {t.dtype}")
+            raise named_error(RiskTypeError, f"{name}: expected a float32/float64 tensor, got {t.dtype}")
         t = t.to(like.dtype)
     if t.dtype not in (torch.float32, torch.float64):
-        raise RiskTypeError(f"{name}: dtype must be float32 or float64, got {t.dtype}")
+        raise named_error(RiskTypeError, f"{name}: dtype must be float32 or float64, got {t.dtype}")
     if like is not None and t.dtype != like.dtype:
         t = t.to(like.dtype)
     if not bool(torch.isfinite(t).all()):
-        raise NonFiniteError(f"{name}: must be finite (found NaN or inf)")
+        raise named_error(NonFiniteError, f"{name}: must be finite (found NaN or inf)")
     return t
 
 
@@ -113,17 +116,17 @@ def _type_codes(types: Any, shape: tuple[int, int], device: torch.device) -> Ten
             # 'str'" from torch before session 32)
             unknown = sorted(set(names.ravel().tolist()) - set(_TYPE_INDEX))
             if unknown:
-                raise UnknownNameError(f"agent_types: unknown name(s) {unknown} (allowed: "
+                raise named_error(UnknownNameError, f"agent_types: unknown name(s) {unknown} (allowed: "
                                        f"{', '.join(risk_tables.AGENT_TYPES)})")
             types = np.vectorize(_TYPE_INDEX.__getitem__, otypes=[np.int64])(names) if names.size else \
                 np.zeros(names.shape, np.int64)
     t = torch.as_tensor(types, device=device)
     if t.dtype.is_floating_point or t.dtype == torch.bool:
-        raise RiskTypeError(f"agent_types: expected integer type codes, got {t.dtype}")
+        raise named_error(RiskTypeError, f"agent_types: expected integer type codes, got {t.dtype}")
     _check_shape(t, "agent_types", shape)
     if t.numel() and (int(t.min()) < 0 or int(t.max()) >= len(risk_tables.AGENT_TYPES)):
         allowed = ", ".join(risk_tables.AGENT_TYPES)
-        raise RangeError(f"agent_types: codes must be in [0, {len(risk_tables.AGENT_TYPES)}) ({allowed})")
+        raise named_error(RangeError, f"agent_types: codes must be in [0, {len(risk_tables.AGENT_TYPES)}) ({allowed})")
     return t.long()
 
 
@@ -146,7 +149,8 @@ def derive_heading_speed(positions: Tensor, dt: float, stationary_threshold_m: f
     Speed is |displacement| / dt on every step. This is ``crates/riskcore/src/kinematics.rs``.
     """
     if positions.shape[-2] < 2:
-        raise ShapeError(f"positions: need at least 2 steps to derive heading and speed, got {positions.shape[-2]}")
+        raise named_error(ShapeError,
+                          f"positions: need at least 2 steps to derive heading and speed, got {positions.shape[-2]}")
     d = torch.gradient(positions, dim=-2)[0]  # metres per step
     dx, dy = d[..., 0], d[..., 1]
     moving = (dx.abs() >= stationary_threshold_m) | (dy.abs() >= stationary_threshold_m)
@@ -239,7 +243,7 @@ def collision_probability(
         return p_points.mean(dim=-1)
     if combine == "sum":
         return torch.clamp(p_points.sum(dim=-1), max=1.0)
-    raise ConfigError(f"config.combine: must be 'mean' or 'sum' (got {combine!r})")
+    raise named_error(ConfigError, f"config.combine: must be 'mean' or 'sum' (got {combine!r})")
 
 
 # -------------------------------------------------------------------------------------------- harm
@@ -309,7 +313,7 @@ def _broadcast_agents(agents: AgentPredictions, ego: Tensor, keywords: dict[str,
     same agents for each of the B ego trajectories; no agent keyword may be given as well."""
     extra = sorted(k for k, v in keywords.items() if v is not None)
     if extra:
-        raise RiskTypeError(
+        raise named_error(RiskTypeError,
             f"{', '.join(extra)}: given together with an AgentPredictions, which already holds the agents"
         )
     b = int(ego.shape[0]) if ego.ndim >= 1 else 0
@@ -371,7 +375,7 @@ def risk_loss(
     ego_len, ego_wid = _ego_parameters(dt, ego_type, ego_size)
     ego = _float_tensor(ego_traj, "ego_traj", None)
     if ego.ndim != 3 or ego.shape[-1] not in (3, 4):
-        raise ShapeError(f"ego_traj: expected shape (B, T, 4) or (B, T, 3), got {tuple(ego.shape)}")
+        raise named_error(ShapeError, f"ego_traj: expected shape (B, T, 4) or (B, T, 3), got {tuple(ego.shape)}")
     keywords = dict(agent_covs=agent_covs, agent_sizes=agent_sizes, agent_types=agent_types, agent_yaws=agent_yaws,
                     agent_speeds=agent_speeds, mode_probs=mode_probs, agent_masses=agent_masses)
     if isinstance(agent_means, AgentPredictions):
@@ -402,29 +406,32 @@ def _twin_config(config: Any) -> tuple[dict[str, Any], risk_tables.HarmTable]:
     """The merged config and its harm table; refuses what the twin does not implement."""
     cfg = risk_tables.resolve_config(config)
     if cfg["probability_mode"] != "paper":
-        raise ConfigError("config.probability_mode: the torch twin implements 'paper' only "
+        raise named_error(ConfigError, "config.probability_mode: the torch twin implements 'paper' only "
                          f"(got {cfg['probability_mode']!r})")
     tables = risk_tables.harm_tables()
     if cfg["harm_model"] not in tables:
-        raise ConfigError(f"config.harm_model: unknown {cfg['harm_model']!r} (allowed: {', '.join(tables)})")
+        raise named_error(ConfigError,
+                          f"config.harm_model: unknown {cfg['harm_model']!r} (allowed: {', '.join(tables)})")
     if cfg["modes"] not in ("expected", "top"):
-        raise ConfigError(f"config.modes: must be 'expected' or 'top' (got {cfg['modes']!r})")
+        raise named_error(ConfigError, f"config.modes: must be 'expected' or 'top' (got {cfg['modes']!r})")
     if cfg["care"] not in ("paper", "ego_pairs"):
-        raise ConfigError(f"config.care: must be 'paper' or 'ego_pairs' (got {cfg['care']!r})")
+        raise named_error(ConfigError, f"config.care: must be 'paper' or 'ego_pairs' (got {cfg['care']!r})")
     return cfg, tables[cfg["harm_model"]]
 
 
 def _ego_parameters(dt: float, ego_type: str, ego_size: tuple[float, float]) -> tuple[float, float]:
     """Checks dt and the ego's type; returns the ego's (length, width)."""
-    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-        raise RangeError(f"dt: must be finite and > 0 (got {dt!r})")
+    # a bool is no step length (dt=True was a 1 s step before session 38), as in score_candidates
+    if isinstance(dt, bool) or not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise named_error(RangeError, f"dt: must be finite and > 0 (got {dt!r})")
     if ego_type not in _TYPE_INDEX:
-        raise UnknownNameError(f"ego_type: unknown name {ego_type!r} (allowed: {', '.join(risk_tables.AGENT_TYPES)})")
-    ego_len, ego_wid = (float(v) for v in ego_size)
+        raise named_error(UnknownNameError,
+                          f"ego_type: unknown name {ego_type!r} (allowed: {', '.join(risk_tables.AGENT_TYPES)})")
+    ego_len, ego_wid = ego_length_width(ego_size)  # score_candidates' rule ("45" was a 4 m x 5 m ego)
     if not (math.isfinite(ego_len) and math.isfinite(ego_wid)):  # an infinite ego made every P NaN: loss 0
-        raise NonFiniteError(f"ego_size: length and width must be finite (got {ego_size!r})")
+        raise named_error(NonFiniteError, f"ego_size: length and width must be finite (got {ego_size!r})")
     if not (ego_len > 0 and ego_wid > 0):
-        raise RangeError(f"ego_size: length and width must be > 0 (got {ego_size!r})")
+        raise named_error(RangeError, f"ego_size: length and width must be > 0 (got {ego_size!r})")
     return ego_len, ego_wid
 
 
@@ -448,21 +455,22 @@ def _agent_tensors(ego: Tensor, given: dict[str, Any], agent_mask: Any, cfg: dic
     """The agent keyword inputs checked (shapes against the ego, PSD covariances, probabilities) and
     completed (derived yaw and speed, uniform mode probabilities, an all-true mask)."""
     if given["agent_covs"] is None or given["agent_sizes"] is None or given["agent_types"] is None:
-        raise RiskTypeError("agent_covs, agent_sizes, agent_types: required with agent_means given as a tensor")
+        raise named_error(RiskTypeError,
+                          "agent_covs, agent_sizes, agent_types: required with agent_means given as a tensor")
     b, t = int(ego.shape[0]), int(ego.shape[1])
     means = _float_tensor(given["agent_means"], "agent_means", ego)
     if means.ndim != 5:
-        raise ShapeError(f"agent_means: expected shape (B, N, M, T, 2), got {tuple(means.shape)}")
+        raise named_error(ShapeError, f"agent_means: expected shape (B, N, M, T, 2), got {tuple(means.shape)}")
     n, m = int(means.shape[1]), int(means.shape[2])
     if m == 0:  # the uniform mode probabilities divided by M (a bare ZeroDivisionError before)
-        raise EmptyInputError("agent_means: must not be empty (M (number of modes) is 0)")
+        raise named_error(EmptyInputError, "agent_means: must not be empty (M (number of modes) is 0)")
     _check_shape(means, "agent_means", (b, n, m, t, 2))
     covs = _float_tensor(given["agent_covs"], "agent_covs", ego)
     _check_shape(covs, "agent_covs", (b, n, m, t, 2, 2))
     sizes = _float_tensor(given["agent_sizes"], "agent_sizes", ego)
     _check_shape(sizes, "agent_sizes", (b, n, 2))
     if not bool((sizes > 0).all()):
-        raise RangeError("agent_sizes: length and width must be > 0")
+        raise named_error(RangeError, "agent_sizes: length and width must be > 0")
     types = _type_codes(given["agent_types"], (b, n), ego.device)
     _check_covariances(covs)
 
@@ -479,20 +487,22 @@ def _agent_tensors(ego: Tensor, given: dict[str, Any], agent_mask: Any, cfg: dic
     else:
         mask = torch.as_tensor(agent_mask, device=ego.device)
         if mask.dtype != torch.bool:
-            raise RiskTypeError(f"agent_mask: expected a bool tensor, got {mask.dtype}")
+            raise named_error(RiskTypeError, f"agent_mask: expected a bool tensor, got {mask.dtype}")
         _check_shape(mask, "agent_mask", (b, n))
     masses = None
     if given["agent_masses"] is not None:
         masses = _float_tensor(given["agent_masses"], "agent_masses", ego)
         _check_shape(masses, "agent_masses", (b, n))
         if not bool((masses > 0).all()):
-            raise RangeError("agent_masses: must be > 0")
+            raise named_error(RangeError, "agent_masses: must be > 0")
     return _AgentTensors(means, covs, sizes, types, yaws, speeds, probs, mask, masses)
 
 
 # The core's rule (crates/riskcore/src/input.rs, check_covariance; COV_SYMMETRY_RTOL = COV_PSD_RTOL =
 # 1e-9) for float64; float32 covariances (a network's R Sigma R^T) are asymmetric by ~1e-7 relative.
 _COV_RTOL = {torch.float64: 1e-9, torch.float32: 1e-5}
+# The core's COV_UNSCALED_RANGE for float64; for float32 the range where rtol s² stays a normal float32.
+_COV_UNSCALED_RANGE = {torch.float64: (1e-100, 1e100), torch.float32: (1e-15, 1e15)}
 
 
 def _check_covariances(covs: Tensor) -> None:
@@ -501,17 +511,27 @@ def _check_covariances(covs: Tensor) -> None:
     [[1, 5], [0, 1]] passed and was averaged into an indefinite matrix (session 32)."""
     a, b, b2, d = covs[..., 0, 0], covs[..., 0, 1], covs[..., 1, 0], covs[..., 1, 1]
     rtol = _COV_RTOL[covs.dtype]
+    # Scale-free as the core's (session 38): beyond _COV_UNSCALED_RANGE of the largest entry a d, b² and
+    # s² can under- or overflow (an indefinite 1e200 m² matrix passed with a NaN determinant), so those
+    # matrices are divided by their largest entry first; inside it the test runs on the entries as given.
+    largest = torch.maximum(torch.maximum(a.abs(), d.abs()), torch.maximum(b.abs(), b2.abs()))
+    low, high = _COV_UNSCALED_RANGE[covs.dtype]
+    unit = torch.where((largest == 0) | ((largest >= low) & (largest <= high)), torch.ones_like(largest), largest)
+    a, b, b2, d = a / unit, b / unit, b2 / unit, d / unit
     s = torch.maximum(a.abs(), d.abs())
     asym = (b - b2).abs() > rtol * torch.maximum(s, torch.maximum(b.abs(), b2.abs()))
     if bool(asym.any()):
         i = tuple(int(v) for v in asym.nonzero()[0])
-        raise CovarianceError(f"agent_covs[{', '.join(map(str, i))}]: covariance must be symmetric positive "
-                              f"semi-definite (not symmetric: [0][1] = {float(b[i])} but [1][0] = {float(b2[i])})")
+        raise named_error(CovarianceError,
+                          f"agent_covs[{', '.join(map(str, i))}]: covariance must be symmetric positive "
+                          f"semi-definite (not symmetric: [0][1] = {float(covs[i][0, 1])} but [1][0] = "
+                          f"{float(covs[i][1, 0])})")
     off = 0.5 * (b + b2)
     bad = (a < -rtol * s) | (d < -rtol * s) | (a * d - off * off < -rtol * s * s)
     if bool(bad.any()):
         i = tuple(int(v) for v in bad.nonzero()[0])
-        raise CovarianceError(f"agent_covs[{', '.join(map(str, i))}]: covariance must be symmetric positive "
+        raise named_error(CovarianceError,
+                          f"agent_covs[{', '.join(map(str, i))}]: covariance must be symmetric positive "
                               f"semi-definite (got {covs[i].tolist()})")
 
 
@@ -524,7 +544,7 @@ def _mode_probs(mode_probs: Any, ego: Tensor, shape: tuple[int, int, int], top: 
         _check_shape(probs, "mode_probs", shape)
         tol = 1e-6 if probs.dtype == torch.float64 else 1e-4
         if bool((probs < 0).any()) or bool(((probs.sum(-1) - 1.0).abs() > tol).any()):
-            raise RangeError(f"mode_probs: must be >= 0 with rows summing to 1 (tolerance {tol})")
+            raise named_error(RangeError, f"mode_probs: must be >= 0 with rows summing to 1 (tolerance {tol})")
     if top:
         probs = torch.nn.functional.one_hot(probs.argmax(-1), shape[2]).to(ego.dtype)
     return probs
@@ -536,7 +556,7 @@ def _ego_kinematics(ego: Tensor, dt: float) -> tuple[Tensor, Tensor, Tensor]:
     if ego.shape[-1] == 4:
         return ego_xy, ego_yaw, ego[..., 3]
     if ego.shape[1] < 2:
-        raise ShapeError("ego_traj: speed can only be derived from at least 2 steps")
+        raise named_error(ShapeError, "ego_traj: speed can only be derived from at least 2 steps")
     d = torch.gradient(ego_xy, dim=-2)[0]
     return ego_xy, ego_yaw, _safe_norm(d[..., 0], d[..., 1]) / dt
 
