@@ -1,16 +1,14 @@
 """IR-Pred against constant velocity per environment of the built-in benchmark (issue 9's targets).
 
     python benches/evaluate_predictor.py --checkpoint reference --benchmark data_cache/highway \\
-        [--heldout data_cache/highway_heldout [--pool-splits]] [--split test] [--json out.json] [--markdown out.md]
+        [--heldout data_cache/highway_heldout] [--split test] [--json out.json] [--markdown out.md]
 
 For every environment cache under ``--benchmark`` (and ``--heldout``, a benchmark generated with another
 seed, every split of it unseen), the whole split is scored (``irpred.training.trainer.evaluate_checkpoint``)
-and one row per (environment, subset) is printed as Markdown. A held-out cache's splits are each scored and
-their figures averaged, each weighted by the split's ``num_agents`` (the agents valid within 1 s), as the
-README's held-out rows were measured: exact for ADE@1s and minADE@1s, close for the other means, and not the pooled
-figure for a median or a recall (a split without a class makes its recall NaN). ``--pool-splits`` scores
-the held-out scenes of all splits together instead (exact; on the seed-1 held-out cache it moved the AV's
-ADE@5s on intersection-v0 from 3.97 to 3.98 m and the predicted |a| median from 0.11 to 0.12, session 38).
+and one row per (environment, subset) is printed as Markdown. A held-out cache's splits are scored
+together, as one set of scenes. (Until session 38 each split was scored on its own and the figures
+averaged, weighted by the split's ``num_agents``: exact for ADE@1s only, and no pooled median or recall;
+a split without a class gave a NaN recall. The README's held-out rows were measured again pooled.)
 The columns: top-1 ADE at 1/3/5 s and its gain over
 constant velocity, minADE@5s (marginal, K = 6) and the best joint mode's ADE@5s, the AV's ADE@5s against
 the other agents', 1- and 2-sigma coverage at 1/3/5 s, NLL, the implied |acceleration| medians, intention
@@ -37,40 +35,18 @@ from irpred.training.trainer import evaluate_checkpoint
 ENVS = ("intersection-v0", "roundabout-v0", "merge-v0")
 
 
-def evaluate_env(checkpoint: Path, cache: Path, splits: tuple[str, ...], *, pool: bool = False) -> dict[str, Any]:
-    """Metrics of the checkpoint and of constant velocity over ``splits`` of one cache (a held-out cache
-    passes all three; splits that hold no scenes are left out): each split evaluated and the figures
-    merged by :func:`_merge`, or with ``pool`` the scenes of the splits evaluated together."""
+def evaluate_env(checkpoint: Path, cache: Path, splits: tuple[str, ...]) -> dict[str, Any]:
+    """Metrics of the checkpoint and of constant velocity over the scenes of ``splits`` of one cache,
+    scored together (a held-out cache passes all three; splits that hold no scenes are left out)."""
     ckpt = load_checkpoint(checkpoint)
     # a small held-out cache may lack a split; every other error is raised (a `except ValueError` here
-    # dropped a split that failed for any reason, a cache of another dt for one, from the figures, and
-    # with every split dropped failed in _merge with "descriptor 'intersection' of 'set' object needs an
-    # argument", session 38)
+    # dropped a split that failed for any reason, a cache of another dt for one, from the figures,
+    # session 38)
     present = tuple(s for s in splits if len(SceneDataset(cache, split=s)))
     if not present:
         raise ValueError(f"{cache}: none of the splits {', '.join(splits)} holds scenes")
     cfg = dataclasses.replace(ckpt.config, data=DataConfig(source="cache", path=str(cache), max_eval_samples=0))
-    if pool or len(present) == 1:
-        return evaluate_checkpoint(checkpoint, split=present, config=cfg, progress=False)
-    return _merge([evaluate_checkpoint(checkpoint, split=s, config=cfg, progress=False) for s in present])
-
-
-def _merge(results: list[dict[str, Any]]) -> dict[str, Any]:
-    """Means of several splits' metrics, each weighted by the split's ``num_agents`` (confusion counts
-    summed): the README's held-out rows. Exact for ade_1s and min_ade_1s only; ``evaluate_env(pool=True)``
-    gives the exact figures of the splits' scenes together."""
-    out: dict[str, Any] = {}
-    for model in ("irpred", "constant_velocity"):
-        weights = [r[model]["num_agents"] for r in results]
-        keys = set.intersection(*(set(r[model]) for r in results))
-        merged = {}
-        for k in keys:
-            vals = [r[model][k] for r in results]
-            merged[k] = sum(vals) if "_cm_" in k or k == "num_agents" else \
-                sum(w * v for w, v in zip(weights, vals)) / max(sum(weights), 1)
-        out[model] = merged
-    out["samples"] = {"count": sum(r["samples"]["count"] for r in results)}
-    return out
+    return evaluate_checkpoint(checkpoint, split=present, config=cfg, progress=False)
 
 
 def _row(env: str, subset: str, r: dict[str, Any]) -> str:
@@ -121,8 +97,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkpoint", default="reference")
     ap.add_argument("--benchmark", type=Path, default=Path("data_cache/highway"))
     ap.add_argument("--heldout", type=Path, default=None, help="a benchmark generated with another seed")
-    ap.add_argument("--pool-splits", action="store_true",
-                    help="score the held-out splits' scenes together (exact) instead of averaging per-split figures")
     ap.add_argument("--split", default="test", choices=("val", "test"))
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--markdown", type=Path, default=None)
@@ -136,8 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         results[f"{env}/{args.split}"] = r = evaluate_env(ckpt, args.benchmark / env, (args.split,))
         lines.append(_row(env, f"{args.split} split", r))
         if args.heldout is not None:
-            results[f"{env}/heldout"] = r = evaluate_env(ckpt, args.heldout / env, ("train", "val", "test"),
-                                                             pool=args.pool_splits)
+            results[f"{env}/heldout"] = r = evaluate_env(ckpt, args.heldout / env, ("train", "val", "test"))
             lines.append(_row(env, "held-out seed", r))
     lines += ["", confusion_tables([r for k, r in results.items() if k.endswith(f"/{args.split}")],
                                    f"all three environments, {args.split} split")]

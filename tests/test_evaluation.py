@@ -500,8 +500,8 @@ def _split_shard(items: list[int], shard: int) -> tuple[list, dict]:
 def test_evaluate_predictor_pools_splits_and_raises_what_is_not_an_empty_split_session_38(tmp_path) -> None:  # type: ignore[no-untyped-def]
     # Regression (session 38): benches/evaluate_predictor.py skipped a split on *any* ValueError (a cache
     # on another clock than the model's, for one), and with every split skipped failed in _merge with
-    # "descriptor 'intersection' of 'set' object needs an argument"; --pool-splits scores the splits'
-    # scenes together (the per-split means weight medians and recalls by num_agents too)
+    # "descriptor 'intersection' of 'set' object needs an argument"; the splits' scenes are now scored
+    # together (the per-split means it took before weighted medians and recalls by num_agents too)
     import evaluate_predictor  # benches/, on pytest's pythonpath
 
     from irpred.data.cache import CachePlan, build_cache
@@ -520,12 +520,10 @@ def test_evaluate_predictor_pools_splits_and_raises_what_is_not_an_empty_split_s
                                                source_config={}, shards=[[0], [1]]),
                     _split_shard, workers=1, progress=False)
     splits = ("train", "val", "test")
-    pooled = evaluate_predictor.evaluate_env(ckpt, tmp_path / "cache", splits, pool=True)
+    pooled = evaluate_predictor.evaluate_env(ckpt, tmp_path / "cache", splits)
     cfg = ExperimentConfig(model=model, data=DataConfig(source="cache", path=str(tmp_path / "cache")))
     assert pooled == evaluate_checkpoint(ckpt, split=("train", "test"), config=cfg, progress=False)
-    merged = evaluate_predictor.evaluate_env(ckpt, tmp_path / "cache", splits)
-    assert merged["samples"]["count"] == pooled["samples"]["count"] == 10
-    assert merged["irpred"]["ade_1s"] == pytest.approx(pooled["irpred"]["ade_1s"], rel=1e-12)
+    assert pooled["samples"]["count"] == 10
     with pytest.raises(ValueError, match=r"the cache's scenes have dt = 0.2 but model.dt is 0.1"):
         evaluate_predictor.evaluate_env(ckpt, tmp_path / "slow", splits)
     with pytest.raises(ValueError, match="none of the splits val holds scenes"):

@@ -22,6 +22,7 @@ from typing import Any
 import pytest
 import torch
 
+from irpred.data.dataset import SceneDataset
 from irpred.model import DataConfig
 from irpred.predictor import reference_checkpoint_path
 from irpred.training.checkpoint import load_checkpoint
@@ -48,23 +49,14 @@ needs_benchmark = pytest.mark.skipif(not all(_complete(BENCHMARK / env) for env 
 
 
 def _evaluate(cache: Path, splits: tuple[str, ...]) -> dict[str, dict[str, float]]:
-    """Agent-weighted metrics over the given splits of one cache (splits a small cache lacks skipped)."""
+    """Metrics over the scenes of the given splits of one cache, scored together (splits a small cache
+    lacks left out; per-split means weighted by num_agents before session 38)."""
     ckpt = load_checkpoint(REFERENCE)
-    parts = []
-    for split in splits:
-        data = DataConfig(source="cache", path=str(cache), max_eval_samples=0)
-        try:
-            parts.append(evaluate_checkpoint(REFERENCE, split=split,
-                                             config=dataclasses.replace(ckpt.config, data=data), progress=False))
-        except ValueError:
-            continue
-    assert parts, f"{cache}: no split holds scenes"
-    out: dict[str, dict[str, float]] = {}
-    for model in ("irpred", "constant_velocity"):
-        w = [p[model]["num_agents"] for p in parts]
-        keys = set.intersection(*(set(p[model]) for p in parts))
-        out[model] = {k: sum(wi * p[model][k] for wi, p in zip(w, parts)) / sum(w) for k in keys}
-    return out
+    present = tuple(s for s in splits if len(SceneDataset(cache, split=s)))
+    assert present, f"{cache}: no split holds scenes"
+    data = DataConfig(source="cache", path=str(cache), max_eval_samples=0)
+    return evaluate_checkpoint(REFERENCE, split=present, config=dataclasses.replace(ckpt.config, data=data),
+                               progress=False)
 
 
 def _gain(r: dict[str, dict[str, float]], key: str = "ade_5s") -> float:
@@ -124,7 +116,8 @@ def test_held_out_seed_every_environment(tmp_path: Path) -> None:
 
 @needs_reference
 def test_reference_beats_constant_velocity_on_fresh_episodes(tmp_path: Path) -> None:
-    """About 220 fresh scenes (seed 987654: 26.3 / 12.9 / 25.2 % below constant velocity when measured;
+    """About 220 fresh scenes (seed 987654: 26.3 / 13.3 / 30.7 % below constant velocity, session 38, with
+    the splits scored together and the generator's IDM defaults restored; 26.3 / 12.9 / 25.2 % before;
     a few episodes per environment, so the bounds are loose)."""
     out = tmp_path / "fresh"
     _generate(out, seed=987654, scale=0.005)
