@@ -12,7 +12,8 @@ a split without a class gave a NaN recall. The README's held-out rows were measu
 The columns: top-1 ADE at 1/3/5 s and its gain over
 constant velocity, minADE@5s (marginal, K = 6) and the best joint mode's ADE@5s, the AV's ADE@5s against
 the other agents', 1- and 2-sigma coverage at 1/3/5 s, NLL, the implied |acceleration| medians, intention
-accuracies and recalls, and the share of scenes whose top-1 joint mode is the scene's best. The JSON holds
+accuracies and recalls, and the share of scenes whose top-1 joint mode is the scene's best; then the
+predicted collision rates (``collision_rate``, ``collision_rate_true``: TrajectoryMetrics). The JSON holds
 every metric and the confusion matrices.
 """
 
@@ -112,6 +113,16 @@ def main(argv: list[str] | None = None) -> int:
         if args.heldout is not None:
             results[f"{env}/heldout"] = r = evaluate_env(ckpt, args.heldout / env, ("train", "val", "test"))
             lines.append(_row(env, "held-out seed", r))
+    lines += ["", "Predicted collision rate: share of scenes in which two agents' boxes overlap at a scored step "
+              "up to 5 s (pairs touching now left out), under the top-1 joint mode, constant velocity and the "
+              "ground truth", "", "| env | subset | IR-Pred top-1 | constant velocity | ground truth |",
+              "|---|---|---|---|---|"]
+    for key, r in results.items():
+        env, subset = key.split("/")
+        o, c = r["irpred"], r["constant_velocity"]
+        lines.append(f"| {env} | {'held-out seed' if subset == 'heldout' else f'{subset} split'} | "
+                     f"{o.get('collision_rate', float('nan')):.3f} | {c.get('collision_rate', float('nan')):.3f} | "
+                     f"{o.get('collision_rate_true', float('nan')):.3f} |")
     lines += ["", confusion_tables([r for k, r in results.items() if k.endswith(f"/{args.split}")],
                                    f"all three environments, {args.split} split")]
     table = "\n".join(lines)

@@ -22,6 +22,11 @@ Conventions (spec section 4), stated once:
 - ``accel_median_pred`` / ``accel_median_true``: median |acceleration| [m/s^2] implied by the top-1
   mean positions and by the ground truth, second differences over steps whose neighbours are valid
   (the current position counts as step 0; needs ``current``), from a 0.01 m/s^2 histogram.
+- ``collision_rate`` / ``collision_rate_true``: share of scenes in which two scored agents' boxes
+  (current length and width; headings along the top-1 means, :func:`irpred.evaluation.collisions.path_headings`,
+  or the ground truth's yaw) overlap at a step up to the last horizon where both are scored, under the
+  top-1 joint mode / in the ground truth, over the scenes with two such agents; pairs whose boxes
+  overlap at the current step (a crash already happened) are left out (needs ``boxes`` and ``current``).
 
 Sums are kept in float64 and all-reduced across processes in :meth:`compute` when
 ``torch.distributed`` is initialised, so every rank returns the same figures.
@@ -35,6 +40,7 @@ import torch
 import torch.distributed as dist
 from torch import Tensor
 
+from irpred.evaluation.collisions import contact_pairs, path_headings, scene_collisions
 from irpred.evaluation.horizons import (
     DEFAULT_HORIZONS_S,
     check_horizons,
@@ -43,8 +49,9 @@ from irpred.evaluation.horizons import (
     horizons_within,
 )
 from irpred.evaluation.records import check_scored_finite
+from irpred.scene import HISTORY_FEATURES
 
-__all__ = ["DEFAULT_HORIZONS_S", "TrajectoryMetrics", "constant_velocity", "horizons_within"]
+__all__ = ["DEFAULT_HORIZONS_S", "TrajectoryMetrics", "constant_velocity", "current_boxes", "horizons_within"]
 
 _ACCEL_BIN = 0.01  # [m/s^2] histogram bin of the implied-acceleration medians
 _ACCEL_BINS = 4000  # up to 40 m/s^2; the last bin takes everything above
@@ -64,6 +71,12 @@ def constant_velocity(history: Tensor, history_mask: Tensor, future_steps: int, 
     return (pos[:, :, None, :] + vel[:, :, None, :] * t[:, None])[:, :, None]
 
 
+def current_boxes(history: Tensor) -> Tensor:
+    """(B, N, 3) yaw, length and width at the current step of a (B, N, H, 7) history: the ``boxes`` of
+    :meth:`TrajectoryMetrics.update`."""
+    return history[:, :, -1, [HISTORY_FEATURES.index(f) for f in ("yaw", "length", "width")]]
+
+
 class TrajectoryMetrics:
     """Accumulates the metrics above over batches; ``compute()`` returns a dict of floats."""
 
@@ -81,7 +94,7 @@ class TrajectoryMetrics:
             keys += [f"ade_{h:g}s", f"min_ade_{h:g}s", f"n_ade_{h:g}s"]
         keys += ["fde", "min_fde", "miss", "min_miss", "brier", "n_fde", "cal1", "cal2", "n_cal", "nll",
                  "lat_ok", "lat_n", "lon_ok", "lon_n", "av_ade", "n_av", "other_ade", "n_other",
-                 "joint_best", "n_scenes", "joint_min_ade", "n_joint"]
+                 "joint_best", "n_scenes", "joint_min_ade", "n_joint", "coll_pred", "coll_true", "n_coll"]
         for h in self.horizons_s:
             keys += [f"cal1_{h:g}s", f"cal2_{h:g}s", f"n_cal_{h:g}s"]
         for head in _CLASSES:
@@ -109,11 +122,12 @@ class TrajectoryMetrics:
     def update(self, means: Tensor, mode_probs: Tensor, future: Tensor, future_mask: Tensor,
                valid: Tensor, *, covariances: Tensor | None = None, lateral_logits: Tensor | None = None,
                longitudinal_logits: Tensor | None = None, intention: Tensor | None = None,
-               current: Tensor | None = None) -> None:
-        """``means`` (B, N, K, T, 2) batch frame, ``mode_probs`` (B, K), ``future`` (B, N, T, >=2),
-        ``future_mask`` (B, N, T), ``valid`` (B, N) predicted agents; optional ``covariances``
-        (B, N, K, T, 2, 2), intention logits (B, N, 3) and labels (B, N, 2), and the current positions
-        ``current`` (B, N, 2) for the implied accelerations."""
+               current: Tensor | None = None, boxes: Tensor | None = None) -> None:
+        """``means`` (B, N, K, T, 2) batch frame, ``mode_probs`` (B, K), ``future`` (B, N, T, >=2; a
+        third feature is the yaw), ``future_mask`` (B, N, T), ``valid`` (B, N) predicted agents; optional
+        ``covariances`` (B, N, K, T, 2, 2), intention logits (B, N, 3) and labels (B, N, 2), the current
+        positions ``current`` (B, N, 2) for the implied accelerations, and the current ``boxes`` (B, N, 3)
+        as (yaw, length, width) for the collision rates (with ``current``)."""
         if means.ndim != 5 or means.shape[-1] != 2:
             raise ValueError(f"TrajectoryMetrics.update: means must be (B, N, K, T, 2), got {tuple(means.shape)}")
         b, n, k, t, _ = means.shape
@@ -122,7 +136,7 @@ class TrajectoryMetrics:
                              f"mode_probs {tuple(mode_probs.shape)}, future_mask {tuple(future_mask.shape)}, "
                              f"valid {tuple(valid.shape)}")
         _check_update_inputs(b, n, k, t, future, future_mask, valid, covariances, lateral_logits,
-                             longitudinal_logits, intention, current)
+                             longitudinal_logits, intention, current, boxes)
         check_horizons_fit(self.horizons_s, self.dt, t, "TrajectoryMetrics.update")
         means = means.double().cpu()
         gt = future[..., :2].double().cpu()
@@ -184,6 +198,22 @@ class TrajectoryMetrics:
             cur_ok = valid.cpu()[..., None]
             self._add_accel(0, torch.cat((cur, mean_top), 2), torch.cat((cur_ok, mask), 2))
             self._add_accel(1, torch.cat((cur, gt), 2), torch.cat((cur_ok, mask), 2))
+        if boxes is not None:
+            assert current is not None  # _check_update_inputs
+            box = boxes.double().cpu()
+            cur = current.double().cpu()
+            mean_top = means.gather(2, top.view(b, 1, 1, 1, 1).expand(b, n, 1, t, 2)).squeeze(2)
+            scored = mask[..., :last + 1]
+            pred_yaw = path_headings(mean_top[..., :last + 1, :], cur, box[..., 0])
+            true_yaw = (future[..., :last + 1, 2].double().cpu() if future.shape[-1] > 2
+                        else path_headings(gt[..., :last + 1, :], cur, box[..., 0]))
+            touching = contact_pairs(cur, box[..., 0], box[..., 1:], valid.cpu())
+            hit, tested = scene_collisions(mean_top[..., :last + 1, :], pred_yaw, box[..., 1:], scored,
+                                           in_contact=touching)
+            hit_true, _ = scene_collisions(gt[..., :last + 1, :], true_yaw, box[..., 1:], scored, in_contact=touching)
+            self._add("coll_pred", hit[tested].sum())
+            self._add("coll_true", hit_true[tested].sum())
+            self._add("n_coll", tested.sum())
         if cov is not None:
             cov_top = cov.gather(2, top.view(b, 1, 1, 1, 1, 1).expand(b, n, 1, t, 2, 2)).squeeze(2)
             # unscored slots (padding, agents not predicted) may hold degenerate covariances: they get
@@ -264,6 +294,9 @@ class TrajectoryMetrics:
         out[f"other_ade_{hl}"] = ratio("other_ade", "n_other")
         out["joint_best_share"] = ratio("joint_best", "n_scenes")
         out[f"joint_min_ade_{hl}"] = ratio("joint_min_ade", "n_joint")
+        if s["n_coll"] > 0:
+            out["collision_rate"] = ratio("coll_pred", "n_coll")
+            out["collision_rate_true"] = ratio("coll_true", "n_coll")
         for row, name in ((0, "pred"), (1, "true")):
             counts = accel[row]
             total = float(counts.sum())
@@ -278,7 +311,7 @@ class TrajectoryMetrics:
 def _check_update_inputs(b: int, n: int, k: int, t: int, future: Tensor, future_mask: Tensor, valid: Tensor,
                          covariances: Tensor | None, lateral_logits: Tensor | None,
                          longitudinal_logits: Tensor | None, intention: Tensor | None,
-                         current: Tensor | None) -> None:
+                         current: Tensor | None, boxes: Tensor | None = None) -> None:
     """The shapes, dtypes and label codes of :meth:`TrajectoryMetrics.update` (a wrong one failed deep in
     torch, or, as K = 2 covariances against 4 modes or a label 5, not at all)."""
     where = "TrajectoryMetrics.update"
@@ -292,6 +325,12 @@ def _check_update_inputs(b: int, n: int, k: int, t: int, future: Tensor, future_
                          f"got {tuple(covariances.shape)}")
     if current is not None and tuple(current.shape) != (b, n, 2):
         raise ValueError(f"{where}: current must be (B, N, 2) = ({b}, {n}, 2), got {tuple(current.shape)}")
+    if boxes is not None:
+        if tuple(boxes.shape) != (b, n, 3):
+            raise ValueError(f"{where}: boxes must be (B, N, 3) = ({b}, {n}, 3) (yaw, length, width), got "
+                             f"{tuple(boxes.shape)}")
+        if current is None:
+            raise ValueError(f"{where}: boxes needs current (the predicted paths start there)")
     for name, logits in (("lateral_logits", lateral_logits), ("longitudinal_logits", longitudinal_logits)):
         if logits is not None and tuple(logits.shape) != (b, n, 3):
             raise ValueError(f"{where}: {name} must be (B, N, 3) = ({b}, {n}, 3), got {tuple(logits.shape)}")

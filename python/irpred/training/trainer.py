@@ -50,7 +50,7 @@ from irpred.training.checkpoint import (
     save_checkpoint,
 )
 from irpred.training.losses import LOSS_KEYS, compute_loss
-from irpred.training.metrics import TrajectoryMetrics, horizons_within
+from irpred.training.metrics import TrajectoryMetrics, current_boxes, horizons_within
 
 __all__ = ["TrainResult", "build_datasets", "seed_everything", "stage_of", "train"]
 
@@ -523,10 +523,11 @@ def evaluate_checkpoint(path: str | Path, *, split: str | Sequence[str] = "test"
             ours.update(pred.means(), pred.mode_probs(), batch["future"], batch["future_mask"], pred.valid,
                         covariances=pred.covariances(), lateral_logits=pred.lateral_logits,
                         longitudinal_logits=pred.longitudinal_logits,
-                        intention=batch[ckpt.config.loss.intention_target], current=batch["history"][:, :, -1, :2])
+                        intention=batch[ckpt.config.loss.intention_target], current=batch["history"][:, :, -1, :2],
+                        boxes=current_boxes(batch["history"]))
             base = constant_velocity(batch["history"], batch["history_mask"], ckpt.config.model.future_steps, dt)
             cv.update(base, torch.ones(base.shape[0], 1), batch["future"], batch["future_mask"], pred.valid,
-                      current=batch["history"][:, :, -1, :2])
+                      current=batch["history"][:, :, -1, :2], boxes=current_boxes(batch["history"]))
     return {"irpred": ours.compute(), "constant_velocity": cv.compute(),
             "samples": {"count": float(len(ds))}}  # type: ignore[arg-type]
 
