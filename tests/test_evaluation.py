@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -528,3 +529,26 @@ def test_evaluate_predictor_pools_splits_and_raises_what_is_not_an_empty_split_s
         evaluate_predictor.evaluate_env(ckpt, tmp_path / "slow", splits)
     with pytest.raises(ValueError, match="none of the splits val holds scenes"):
         evaluate_predictor.evaluate_env(ckpt, tmp_path / "cache", ("val",))
+
+
+def test_evaluate_checkpoint_checks_the_cache_against_the_checkpoints_model_session_38(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    # Regression (session 38): evaluate_checkpoint(config=X) checked the cache's clock against X.model,
+    # not against the model it evaluates (the checkpoint's): a config with another model section
+    # refused a cache that fits the checkpoint, and accepted one that does not
+    from irpred.data.cache import CachePlan, build_cache
+    from irpred.data.config import SceneConfig
+    from irpred.model import DataConfig, ExperimentConfig, IRPred, ModelConfig
+    from irpred.training.checkpoint import save_checkpoint
+    from irpred.training.trainer import evaluate_checkpoint
+
+    torch.manual_seed(0)
+    model = ModelConfig(num_modes=2, hidden_dim=16, num_heads=2, ff_dim=16, dropout=0.0, lstm_layers=1,
+                        map_point_dims=(16,), category_dim=4, num_agent_layers=1, intention_dim=8, decoder_dim=16)
+    ckpt = save_checkpoint(tmp_path / "m.safetensors", IRPred(model).state_dict(), ExperimentConfig(model=model))
+    plan = CachePlan(source="synthetic", scene_config=SceneConfig().to_dict(), source_config={}, shards=[[0], [1]])
+    build_cache(tmp_path / "cache", plan, _split_shard, workers=1, progress=False)
+    data = DataConfig(source="cache", path=str(tmp_path / "cache"))
+    other_model = ExperimentConfig(model=dataclasses.replace(model, future_steps=30), data=data)
+    out = evaluate_checkpoint(ckpt, split="test", config=other_model, progress=False)
+    assert out == evaluate_checkpoint(ckpt, split="test", config=ExperimentConfig(model=model, data=data),
+                                      progress=False)

@@ -24,7 +24,7 @@ import random
 import re
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -507,7 +507,10 @@ def evaluate_checkpoint(path: str | Path, *, split: str | Sequence[str] = "test"
         raise ValueError(f"evaluate_checkpoint: split must be a split name or a sequence of distinct ones, "
                          f"got {split!r}")
     ckpt = load_checkpoint(path)
-    cfg = config or ckpt.config
+    # the data, loader and batch settings from ``config``; the model (and so the clock the cache must be
+    # on) is always the checkpoint's: a config with another model section checked the cache against that
+    # one (session 38: a matching cache refused, a mismatching one accepted)
+    cfg = replace(config or ckpt.config, model=ckpt.config.model)
     model = build_model(ckpt.config.model)
     load_model_weights(model, ckpt)
     model.eval()
