@@ -402,3 +402,26 @@ def test_plot_scene_checks_its_suffix_before_writing(root: Path, tmp_path: Path)
             plot_scene(scene, tmp_path / name)
     assert not (tmp_path / "new").exists() and not list(tmp_path.glob("pic*"))
     assert plot_scene(scene, tmp_path / "pic.png").is_file() and len(plt.get_fignums()) == open_before
+
+
+def test_session_38_a_split_with_a_zero_share_gets_no_group() -> None:
+    """Regression (session 38): test took whatever the train and val roundings left, so with a test share
+    of 0 ({"train": 0.5, "val": 0.5, "test": 0}) 1 of 5 groups (the only one of 1) landed in test. The
+    groups left over now go to the split further below its share; the default shares are unchanged."""
+    from collections import Counter
+
+    from irpred.data.splits import assign_splits
+
+    half = {"train": 0.5, "val": 0.5, "test": 0.0}
+    for n, want in ((1, {"train": 1}), (5, {"train": 3, "val": 2}), (9, {"train": 5, "val": 4})):
+        assert Counter(assign_splits([f"g{i}" for i in range(n)], fractions=half).values()) == want
+    tenth = Counter(assign_splits([f"g{i}" for i in range(25)],
+                                  fractions={"train": 0.1, "val": 0.9, "test": 0.0}).values())
+    assert tenth == {"train": 3, "val": 22}
+    for n in range(1, 60):  # the default 0.7 / 0.15 / 0.15 as before: test takes the rest
+        counts = Counter(assign_splits([f"g{i}" for i in range(n)]).values())
+        n_train, n_val = round(0.7 * n), round(0.15 * n)
+        if n >= 3:
+            n_train = min(max(n_train, 1), n - 2)
+            n_val = min(max(n_val, 1), n - n_train - 1)
+        assert (counts["train"], counts["val"], counts["test"]) == (n_train, n_val, n - n_train - n_val)

@@ -34,6 +34,14 @@ def assign_splits(groups: Iterable[str], seed: int = 0,
         # (a share of 0 stays empty: {"train": 1, "val": 0, "test": 0} gave val and test a group each)
         n_train = min(max(n_train, int(wanted["train"])), n - wanted["val"] - wanted["test"])
         n_val = min(max(n_val, int(wanted["val"])), n - n_train - wanted["test"])
+    if not wanted["test"] and n_train + n_val < n:
+        # test takes what train and val leave, so a share of 0 got the groups both roundings left over
+        # ({"train": 0.5, "val": 0.5, "test": 0} put 1 of 5 groups in test, session 38): they go to the
+        # split further below its share (train on a tie)
+        if fractions["train"] * n - n_train >= fractions["val"] * n - n_val:
+            n_train = n - n_val
+        else:
+            n_val = n - n_train
     out: dict[str, str] = {}
     for i, group in enumerate(unique):
         out[group] = "train" if i < n_train else "val" if i < n_train + n_val else "test"
