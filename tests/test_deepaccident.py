@@ -425,3 +425,18 @@ def test_session_38_a_split_with_a_zero_share_gets_no_group() -> None:
             n_train = min(max(n_train, 1), n - 2)
             n_val = min(max(n_val, 1), n - n_train - 1)
         assert (counts["train"], counts["val"], counts["test"]) == (n_train, n_val, n - n_train - n_val)
+
+
+def test_session_38_meta_giving_two_agents_one_id_is_refused(root: Path) -> None:
+    """Regression (session 38): 'agents id: 500 500 ...' mapped the own rows (id -100) of ego_vehicle and
+    ego_vehicle_behind to one actor, so their boxes merged into one track (in a frame the AV's own row
+    missed, the AV took the other vehicle's position). Now the meta file and line are named; -1 (untracked)
+    may repeat."""
+    meta = root / "type1_subtype1_accident/meta" / f"{SCENARIO}.txt"
+    text = meta.read_text()
+    assert f" agents id: {EGO_ID} -1 {OTHER_ID} -1\n" in text  # two -1: still read
+    assert read_meta(meta).agent_ids["ego_vehicle_behind"] == -1
+    meta.write_text(text.replace(f" agents id: {EGO_ID} -1 ", f" agents id: {EGO_ID} {EGO_ID} "))
+    with pytest.raises(DeepAccidentFormatError, match=rf"{meta.name}:3: 'agents id' gives two agents one actor id: "
+                       rf"ego_vehicle {EGO_ID}, ego_vehicle_behind {EGO_ID}"):
+        load_scenario(root, ScenarioRef("type1_subtype1_accident", SCENARIO), SceneConfig())

@@ -240,6 +240,12 @@ def read_meta(path: Path) -> ScenarioMeta:
                                               f"({' '.join(META_AGENT_ORDER)}), got {len(values)}")
             meta.agent_ids = {a: _int(v, path, number, f"{a} id") for a, v in zip(META_AGENT_ORDER, values)}
             meta.agent_ids_line = number
+            # two agents with one actor id merged their own rows into one track without a word (session 38: in
+            # a frame the AV's own row missed, the AV took ego_vehicle_behind's position, 13.6 m off in a probe)
+            tracked = [i for i in meta.agent_ids.values() if i != UNTRACKED_ID]
+            if len(set(tracked)) < len(tracked):
+                raise DeepAccidentFormatError(path, number, "'agents id' gives two agents one actor id: "
+                                              + ", ".join(f"{a} {i}" for a, i in meta.agent_ids.items()))
         elif key in ("ego_vehicle_direction", "other_vehicle_direction"):
             if len(values) != 1 or values[0] not in DIRECTIONS:
                 raise DeepAccidentFormatError(path, number, f"{key} must be one of {sorted(DIRECTIONS)}, "
