@@ -138,21 +138,38 @@ def rust_contenders(kwargs: dict[str, Any], repeats: int) -> tuple[list[Contende
 # ---------------------------------------------------------------------------------- frenetix
 
 
+def frenetix_poses(w: workloads.Workload, factory: Callable[..., workloads.Workload]
+                   ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The means (N, M, T + 1, 2), yaws (N, M, T + 1) and covariances (N, M, T + 1, 2, 2) of
+    Frenetix's poses: Frenetix pairs trajectory step i >= 1 with pose i - 1 and stops at
+    i >= len(poses), so T + 1 poses check all T future steps. Poses 0..T-1 are w's own predictions
+    (the inputs the core scores); the last one, which Frenetix never reads, comes from the workload
+    built one step longer.
+
+    Regression (session 38): every pose came from the longer workload, whose multimodal drift modes
+    reach their lateral offset over T + 1 steps, so Frenetix was timed on predictions up to 2.6 cm and
+    0.018 rad away from the core's."""
+    longer = factory(quick=True, n_steps=w.shape[3] + 1, dt=w.dt)  # the agents do not depend on quick
+    means, yaws, covs = (np.concatenate([own, more[:, :, -1:]], axis=2)
+                         for own, more in ((w.agent_means, longer.agent_means), (w.agent_yaws, longer.agent_yaws),
+                                           (w.agent_covs, longer.agent_covs)))
+    return means, yaws, covs
+
+
 def _frenetix_predictions(frenetix: Any, w: workloads.Workload,
                           factory: Callable[..., workloads.Workload]) -> dict[int, Any]:
-    """One PredictedObject per (agent, mode), T + 1 poses: Frenetix pairs trajectory step i >= 1 with
-    pose i - 1 and stops at i >= len(poses), so T + 1 poses check all T future steps."""
-    longer = factory(quick=True, n_steps=w.shape[3] + 1, dt=w.dt)  # the agents do not depend on quick
+    """One PredictedObject per (agent, mode) with the T + 1 poses of :func:`frenetix_poses`."""
+    means, yaws, covs = frenetix_poses(w, factory)
     preds: dict[int, Any] = {}
-    n, m = longer.agent_means.shape[:2]
+    n, m = means.shape[:2]
     for j in range(n):
         for mode in range(m):
             poses = []
-            for k in range(longer.agent_means.shape[2]):
-                xy = longer.agent_means[j, mode, k]
-                h = float(longer.agent_yaws[j, mode, k])
+            for k in range(means.shape[2]):
+                xy = means[j, mode, k]
+                h = float(yaws[j, mode, k])
                 cov6 = np.zeros((6, 6), order="F")
-                cov6[:2, :2] = longer.agent_covs[j, mode, k]
+                cov6[:2, :2] = covs[j, mode, k]
                 poses.append(frenetix.PoseWithCovariance(np.array([xy[0], xy[1], 0.0]),
                                                          np.array([0.0, 0.0, math.sin(h / 2), math.cos(h / 2)]), cov6))
             oid = j * m + mode

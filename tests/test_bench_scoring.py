@@ -43,3 +43,20 @@ def test_bench_script_runs_end_to_end(tmp_path: Path) -> None:
     assert ("irpred._riskcore not built" in proc.stdout) != has_core
     if has_core:  # the planner's own call on the recorded cycles, beside full scoring
         assert "| planning/cycle_00 | " in text and "only_best (the planner's call)" in text
+
+
+def test_session_38_frenetix_is_timed_on_the_cores_predictions() -> None:
+    """Regression (session 38): Frenetix's poses came from the workload built T + 1 steps long, whose
+    multimodal drift modes spread their lateral offset over the longer horizon, so Frenetix and the
+    core were compared on predictions up to 2.6 cm apart. Poses 0..T-1 (the ones Frenetix reads) are
+    now the workload's own; one pose more closes the list."""
+    import numpy as np
+    from bench_scoring import frenetix_poses
+
+    for name, factory in workloads.WORKLOADS.items():
+        w = factory(quick=True)
+        means, yaws, covs = frenetix_poses(w, factory)
+        n, m, t = w.agent_yaws.shape
+        assert means.shape == (n, m, t + 1, 2) and yaws.shape == (n, m, t + 1) and covs.shape == (n, m, t + 1, 2, 2)
+        for got, want in ((means, w.agent_means), (yaws, w.agent_yaws), (covs, w.agent_covs)):
+            assert np.array_equal(got[:, :, :t], want), name
