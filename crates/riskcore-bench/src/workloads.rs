@@ -1,8 +1,18 @@
 //! Deterministic benchmark workloads (not part of the API; used by the criterion benches and tests).
 //!
 //! Entry points: [`intersection`], [`multi_modal`], [`dense`]; each returns an owned [`Workload`] whose
-//! [`Workload::scene`] borrows it as a [`Scene`]. The Python twin `benches/workloads.py` builds the
-//! same scenes; the description here is the contract between the two:
+//! [`Workload::scene`] borrows it as a [`Scene`]. `benches/workloads.py` builds scenes of the same
+//! names, but only **dense** is one definition on both sides (pinned by
+//! `benches/fixtures/dense_quick.npz`, `tests/workloads.rs` and `tests/test_dense_workload.py`).
+//! The Rust **intersection** and **multi_modal** below are scenes of their own (session 38's review;
+//! kept as they are because the Rust timings of the README were measured on them), so their timings
+//! are not comparable with `bench_scoring.py`'s `stress` and `multimodal` rows:
+//! - intersection: a road boundary (Python's `stress` has none); candidate yaw and speed without
+//!   the path's curvature correction (Python: along = s' (1 - kappa d)); the crossing agents placed
+//!   with the path's point and normal at the junction plus their along-path offset (Python: the
+//!   junction's point plus the offset along its tangent);
+//! - multi_modal: other modes (speed factors and one lane change below; Python: accelerations and
+//!   drifts) and other probabilities.
 //!
 //! **intersection** (after `shared/reference/frenetix-anchor`, workload (b)): a reference path along
 //! +x that is straight and bends gently left (curvature (1/300) (1 + tanh((s - 90)/20)) / 2, heading
@@ -22,11 +32,15 @@
 //! 0.85] and lateral drifts [0, 0, 0, 0, 0, +1.5 m reached linearly over the horizon (lane change to
 //! the agent's left)], probabilities [0.4, 0.2, 0.15, 0.1, 0.1, 0.05].
 //!
-//! **dense**: every agent within 3 m of every candidate at every step. Candidates drive along +x from
-//! the origin: speed in linspace(9.9, 10.1, 32) x offset y in linspace(-0.5, 0.5, 32) (C = 1024), yaw 0,
-//! T = 50. Agent j (N = 16) sits at the nominal ego position (10 t, 0) plus 2.0 m at the angle
-//! 2π j / 16, moves at 10 m/s along +x with yaw j π / 8 (so the covariance correlation in the ego frame
-//! varies), covariance R(yaw) diag(0.5 + 0.5 t, 0.5 + 0.1 t) R(yaw)ᵀ.
+//! **dense** (the same scene as `benches/workloads.py::dense`): every agent within 3 m of every
+//! candidate at every step. Candidates: the Frenet grid of [`frenet_grid_candidates`] along the
+//! intersection's path from s = 30 m at 10 m/s, t1 in {2, 3, 4, 5} x v1 in linspace(9.8, 10.2, 16) x
+//! d1 in linspace(-0.5, 0.5, 16) (C = 1024; [`dense_with`]`(true)`: t1 in {2, 5} x 4 x 4 = 32), T = 50.
+//! Agents: j = 0..16 of the eight road-user types twice ([`AgentType`] order car, van, truck, bus,
+//! motorcycle, cyclist, pedestrian, unknown), each at the nominal ego point p(30 + 10 t) plus
+//! 0.5 + (j mod 4) / 3 m at the angle 2π j / 16 in the path's frame, 10 m/s, yaw the path heading
+//! plus j π / 8 (so the covariance correlation in the ego frame varies), covariance
+//! R(yaw) diag(0.5 + 0.5 t, 0.5 + 0.1 t) R(yaw)ᵀ; no road boundary.
 
 use std::f64::consts::PI;
 
