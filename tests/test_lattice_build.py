@@ -227,3 +227,23 @@ def test_frenet_build_rejects_bad_input_naming_the_argument() -> None:
         _riskcore.frenet_build(s, s, z, z, z, one, one, one, **{**ok, "blend": 0.0})
     with pytest.raises(ValueError, match="x: must be a C-contiguous"):
         _riskcore.frenet_build(s, np.arange(20.0)[::2], z, z, z, one, one, one, **ok)
+
+
+def test_session_38_a_profile_that_is_not_finite_is_an_error_not_a_standing_candidate() -> None:
+    """Regression (session 38): a duration of 1e-110 s overflowed the Rust build's quartic to NaN,
+    which its ``max(0.0)`` made a candidate standing still with max |jerk| 0 (the NumPy build gave NaN):
+    ``LatticeConfig(durations=(1e-110, 1.0))`` planned 50 standing candidates labelled with end speeds
+    up to 12 m/s. A subnormal blend (``lateral_distance_min=1e-320``, AV standing) gave NaN states."""
+    ref = ReferencePath(_routes()[0])
+    with pytest.raises(ValueError, match=r"duration: element \d+ \(1e-110 s"):
+        planning_candidates(ref, EgoState(0.0, 0.0, 0.0, 5.0), LatticeConfig.preset("small", durations=(1e-110, 1.0)))
+    with pytest.raises(ValueError, match="blend: must be a positive finite distance of at least"):
+        planning_candidates(ref, EgoState(0.0, 0.0, 0.0, 0.0),
+                            LatticeConfig.preset("small", lateral_distance_min=1e-320))
+    s, z, one = np.arange(10.0), np.zeros(10), np.ones(1)
+    ok = dict(s0=0.0, d0=0.0, speed=1.0, acceleration=0.0, slope=0.0, blend=5.0, steps=10, dt=0.1)
+    with pytest.raises(ValueError, match=r"substeps: must lie in 1\.\.=1024"):
+        _riskcore.frenet_build(s, s, z, z, z, one, one, one, **ok, substeps=10**12)
+    # the planner's own durations and a standing AV still build
+    cand = planning_candidates(ref, EgoState(0.0, 0.0, 0.0, 0.0), LatticeConfig.preset("small"))
+    assert len(cand) > 0 and np.all(np.isfinite(cand.states))

@@ -103,7 +103,8 @@ pub struct Start {
     pub acceleration: f64,
     /// The lateral quintic's start slope in its own parameter, dd/du = dd/ds x `blend` \[m\].
     pub slope: f64,
-    /// Arc length \[m\] over which the lateral quintic reaches its end offset (> 0).
+    /// Arc length \[m\] over which the lateral quintic reaches its end offset (> 0 and not
+    /// subnormal: at least `f64::MIN_POSITIVE`).
     pub blend: f64,
 }
 
@@ -114,7 +115,7 @@ pub struct Grid {
     pub steps: usize,
     /// Step \[s\] (> 0).
     pub dt: f64,
-    /// Integration substeps per step (>= 1).
+    /// Integration substeps per step (1 ..= [`MAX_SUBSTEPS`]).
     pub substeps: usize,
 }
 
@@ -242,17 +243,26 @@ fn validate(
             return fail(arg, format!("must be finite, got {v}"));
         }
     }
-    if !(start.blend.is_finite() && start.blend > 0.0) {
+    // Regression (session 38): a subnormal blend (1e-320) passed, 1 / blend was infinite and a standing
+    // AV's lateral slope 0 x inf made its states NaN
+    if !(start.blend.is_finite() && start.blend >= f64::MIN_POSITIVE) {
         return fail(
             "blend",
-            format!("must be a positive finite distance, got {}", start.blend),
+            format!(
+                "must be a positive finite distance of at least {:e} m, got {}",
+                f64::MIN_POSITIVE,
+                start.blend
+            ),
         );
     }
     if grid.steps == 0 {
         return fail("steps", "must be >= 1");
     }
-    if grid.substeps == 0 {
-        return fail("substeps", "must be >= 1");
+    if grid.substeps == 0 || grid.substeps > MAX_SUBSTEPS {
+        return fail(
+            "substeps",
+            format!("must lie in 1..={MAX_SUBSTEPS}, got {}", grid.substeps),
+        );
     }
     if !(grid.dt.is_finite() && grid.dt > 0.0) {
         return fail(
@@ -260,7 +270,37 @@ fn validate(
             format!("must be a positive finite step, got {}", grid.dt),
         );
     }
+    // Regression (session 38): a duration of 1e-110 s or 1e160 s overflowed the quartic's coefficients
+    // to NaN, the speed's `max(0.0)` turned NaN into 0 and the jerk's `max` ignored it: a candidate
+    // keeping 5 m/s was built standing still with max |jerk| 0, without an error
+    for (i, (&v_end, &tm)) in end_speed.iter().zip(duration).enumerate() {
+        let (c3, c4) = quartic(start.speed, start.acceleration, v_end, tm);
+        if !(c3.is_finite() && c4.is_finite()) {
+            return fail(
+                "duration",
+                format!(
+                    "element {i} ({tm:?} s, end_speed {v_end:?} m/s from {:?} m/s) gives a speed \
+                     profile whose coefficients are not finite numbers",
+                    start.speed
+                ),
+            );
+        }
+    }
     Ok(())
+}
+
+/// The most integration substeps per step [`build`] takes (4 in the planner): the work grows with
+/// them, and a count of 10^12 ran for hours, detached from the interpreter.
+pub const MAX_SUBSTEPS: usize = 1_024;
+
+/// The cubic and quartic coefficients (c3, c4) of the velocity-keeping profile from (v0, a0) to
+/// (v_end, 0) over `tm`: speed(t) = v0 + t (a0 + t (3 c3 + t 4 c4)).
+#[inline]
+fn quartic(v0: f64, a0: f64, v_end: f64, tm: f64) -> (f64, f64) {
+    let delta = v_end - v0 - a0 * tm;
+    let c4 = -(delta + a0 * tm / 2.0) / (2.0 * tm.powf(3.0));
+    let c3 = (-a0 - 12.0 * c4 * (tm * tm)) / (6.0 * tm);
+    (c3, c4)
 }
 
 /// A zeroed vector of `n` values, or an error naming `arg` where the allocation fails (a huge
@@ -355,9 +395,7 @@ fn fill_pair(
     let (v0, a0) = (start.speed, start.acceleration);
     let h_sub = grid.dt / sub as f64;
     // the quartic velocity-keeping profile from (v0, a0) to (v_end, 0) over tm
-    let delta = v_end - v0 - a0 * tm;
-    let c4 = -(delta + a0 * tm / 2.0) / (2.0 * tm.powf(3.0));
-    let c3 = (-a0 - 12.0 * c4 * (tm * tm)) / (6.0 * tm);
+    let (c3, c4) = quartic(v0, a0, v_end, tm);
     let mut v_prev = v0.max(0.0);
     let mut ds = 0.0;
     let mut max_jerk: f64 = 0.0;
@@ -468,6 +506,12 @@ fn candidate_states(steps: &[PairStep], start: &Start, d_end: f64, out: &mut [f6
 /// profile's arc length, the yaw is the reference heading plus atan2(dd/ds, 1 - kappa d), the speed
 /// the progress rate times hypot(1 - kappa d, dd/ds). `threads` (>= 1) OS threads share the
 /// candidates (scoped, joined before the return); the result does not depend on it.
+///
+/// # Errors
+/// [`FrenetError`] naming the argument: tables of different lengths, non-finite values, a negative end
+/// speed, a duration that is not positive or whose speed profile has coefficients that are not finite
+/// numbers (about 1e-100 s or 1e150 s), a blend that is not a positive normal number, no steps, a
+/// substep count outside 1 ..= [`MAX_SUBSTEPS`], or more states than the address space holds.
 pub fn build(
     reference: &Reference<'_>,
     start: &Start,
@@ -804,6 +848,65 @@ mod tests {
         };
         let out = build(&r, &start(1.0), &[], &[], &[], &GRID, 1).unwrap();
         assert!(out.states.is_empty() && out.max_jerk.is_empty());
+    }
+
+    /// Regression (session 38): durations of 1e-110 s and 1e160 s overflowed the profile's
+    /// coefficients to NaN, which `max(0.0)` made a standing candidate with max |jerk| 0 (a car
+    /// keeping 5 m/s stood still); a subnormal blend made a standing AV's states NaN; a substep count
+    /// of 10^12 ran for hours. Each is now an error naming the argument, and the limits themselves
+    /// still build.
+    #[test]
+    fn regression_session_38_inputs_whose_profile_is_not_finite_are_errors() {
+        let (s, z) = straight(400);
+        let r = Reference {
+            s: &s,
+            x: &s,
+            y: &z,
+            heading: &z,
+            curvature: &z,
+        };
+        for tm in [1e-110, 1e-300, 1e160, 1e300] {
+            let err = build(
+                &r,
+                &start(5.0),
+                &[5.0, 5.0],
+                &[0.0; 2],
+                &[1.0, tm],
+                &GRID,
+                1,
+            )
+            .unwrap_err();
+            assert_eq!(err.arg, "duration", "{tm}: {err}");
+            assert!(err.rule.contains("element 1"), "{err}");
+        }
+        for tm in [1e-3, 1e3] {
+            let out = build(&r, &start(5.0), &[5.0], &[0.0], &[tm], &GRID, 1).unwrap();
+            assert!(out.states.iter().all(|v| v.is_finite()), "{tm}");
+            assert!((out.states[49 * 4 + 3] - 5.0).abs() < 1e-9, "{tm}");
+        }
+        let tiny = Start {
+            blend: 1e-320,
+            ..start(0.0)
+        };
+        let err = build(&r, &tiny, &[0.0], &[1.0], &[2.0], &GRID, 1).unwrap_err();
+        assert_eq!(err.arg, "blend", "{err}");
+        let smallest = Start {
+            blend: f64::MIN_POSITIVE,
+            ..start(0.0)
+        };
+        let out = build(&r, &smallest, &[0.0], &[1.0], &[2.0], &GRID, 1).unwrap();
+        assert!(out.states.iter().all(|v| v.is_finite()));
+        for substeps in [MAX_SUBSTEPS + 1, 1_000_000_000_000] {
+            let grid = Grid { substeps, ..GRID };
+            let err = build(&r, &start(5.0), &[5.0], &[0.0], &[2.0], &grid, 1).unwrap_err();
+            assert_eq!(err.arg, "substeps", "{err}");
+        }
+        let grid = Grid {
+            substeps: MAX_SUBSTEPS,
+            steps: 2,
+            ..GRID
+        };
+        assert!(build(&r, &start(5.0), &[5.0], &[0.0], &[2.0], &grid, 1).is_ok());
     }
 
     /// Regression (session 37): `steps` near 2^62 wrapped `steps * 4` around, and the build
