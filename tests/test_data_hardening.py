@@ -217,7 +217,8 @@ def test_progress_ticks_once_per_scenario_not_once_per_shard(tmp_path: Path,
         assert "4/4" in err and "item" in err, err  # 4 scenarios in 2 shards
 
 
-def test_highway_episodes_do_not_depend_on_what_the_process_simulated_before_session_38() -> None:
+def test_highway_episodes_do_not_depend_on_what_the_process_simulated_before_session_38(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     """Regression (session 38): highway-env's IntersectionEnv sets IDMVehicle's DISTANCE_WANTED and
     COMFORT_ACC_MAX / MIN for the whole process, so a merge-v0 episode simulated after an intersection-v0
     one (``irpred data generate benchmark --workers 1``) was another episode (95 frames instead of 98
@@ -238,6 +239,12 @@ def test_highway_episodes_do_not_depend_on_what_the_process_simulated_before_ses
         hcfg = HighwayConfig(env_id=env_id, seed=1)
         return generate_episode(make_env(hcfg, scfg), 0, hcfg, scfg)[0].states
 
+    # start from highway-env's own values, whatever earlier tests of this process left (without this
+    # the test passed with the fix removed after any intersection-v0 test: session 38's review)
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    for name, value in IDM_CLASS_DEFAULTS.items():
+        monkeypatch.setattr(IDMVehicle, name, value)
     before = episode("merge-v0")
     episode("intersection-v0")
     after = episode("merge-v0")

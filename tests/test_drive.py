@@ -364,6 +364,14 @@ def test_session_38_merge_refuses_the_driving_options_it_would_ignore(tmp_path: 
                  "--lattice", "small", "--print-summary"]) == 0
     out = capsys.readouterr().out
     assert json.loads(out[out.index("\n{") + 1:])["idm/intersection-v0"]["episodes"] == 1
+    # an append option: a file's risk items beside a command-line --risk merge into one list, which
+    # counted as the file's and was let through (session 38's review)
+    merged.unlink()
+    options.write_text("risk: [w_jerk=0.1]\n")
+    assert main(["drive", "--config", str(options), "--merge", str(shard), "--json", str(merged),
+                 "--risk", "w_jerk=0.5"]) == 2
+    assert "--risk has no effect with --merge" in capsys.readouterr().err and not merged.exists()
+    assert main(["drive", "--config", str(options), "--merge", str(shard), "--json", str(merged)]) == 0
 
 
 def test_a_malformed_episode_record_is_named_with_its_file(tmp_path: Path,

@@ -176,7 +176,8 @@ def test_session_38_run_episode_takes_a_plain_function_as_its_policy() -> None:
     assert len(calls) == 5 and all(c is env for c in calls)
 
 
-def test_session_38_an_episode_does_not_depend_on_an_intersection_episode_driven_before() -> None:
+def test_session_38_an_episode_does_not_depend_on_an_intersection_episode_driven_before(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     # Regression (session 38): intersection-v0's reset overwrites highway-env's IDMVehicle class
     # attributes (DISTANCE_WANTED, COMFORT_ACC_MAX / MIN) for the whole process, so a merge-v0 episode
     # driven after an intersection-v0 one in the same process met other traffic than the same seed in a
@@ -185,6 +186,10 @@ def test_session_38_an_episode_does_not_depend_on_an_intersection_episode_driven
 
     from irpred.data.highway import IDM_CLASS_DEFAULTS
 
+    # from highway-env's own values, whatever earlier tests of this process left (without this the
+    # test passed with the fix removed after any intersection-v0 test: session 38's review)
+    for name, value in IDM_CLASS_DEFAULTS.items():
+        monkeypatch.setattr(IDMVehicle, name, value)
     merge = DriveConfig("merge-v0", max_duration_s=6.0)
     policy = build_policy("cv-risk", merge, lattice="small", num_threads=1)
     first = _record(run_episode(make_drive_env(merge), policy, 3))

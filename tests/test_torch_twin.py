@@ -431,3 +431,23 @@ def test_session_38_the_twins_errors_carry_arg_index_and_rule_as_the_cores_do() 
             risk_loss(**{**call, **changes})
         assert (info.value.arg, info.value.index) == (arg, index), str(info.value)
         assert info.value.rule and info.value.rule in str(info.value)
+
+
+def test_the_twins_covariance_constants_are_the_cores_session_38() -> None:
+    """The twin restates the core's covariance-check constants for float64 (it must run on torch tensors
+    without the core); read from the core's source so the two cannot drift apart (session 38's review)."""
+    import re
+    from pathlib import Path
+
+    from irpred.risk import torch_twin
+
+    source = (Path(__file__).parents[1] / "crates" / "riskcore" / "src" / "input.rs").read_text()
+
+    def const(name: str) -> str:
+        match = re.search(rf"const {name}: [^=]+= ([^;]+);", source)
+        assert match, name
+        return match.group(1)
+
+    assert float(const("COV_SYMMETRY_RTOL")) == float(const("COV_PSD_RTOL")) == torch_twin._COV_RTOL[torch.float64]
+    low, high = (float(x) for x in const("COV_UNSCALED_RANGE").split("..="))
+    assert (low, high) == torch_twin._COV_UNSCALED_RANGE[torch.float64]

@@ -158,3 +158,24 @@ impl fmt::Display for RiskError {
 }
 
 impl std::error::Error for RiskError {}
+
+/// An empty vector with room for the product of `dims` elements, and that product, allocated
+/// fallibly: [`RiskError::Memory`] naming `arg` (never an abort) when the size overflows or the
+/// allocator refuses it. The one fallible allocation of the crate's large buffers.
+pub(crate) fn try_vec_with_capacity<T>(
+    arg: &'static str,
+    dims: &[usize],
+) -> Result<(Vec<T>, usize), RiskError> {
+    let len = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
+    let bytes = len.and_then(|n| n.checked_mul(std::mem::size_of::<T>()));
+    let (Some(len), Some(bytes)) = (len, bytes) else {
+        return Err(RiskError::Memory {
+            arg,
+            bytes: usize::MAX,
+        });
+    };
+    let mut v = Vec::new();
+    v.try_reserve_exact(len)
+        .map_err(|_| RiskError::Memory { arg, bytes })?;
+    Ok((v, len))
+}

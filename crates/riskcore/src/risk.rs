@@ -22,7 +22,7 @@ use crate::agent::AgentType;
 use crate::bvn::tetrachoric_batch_avx512;
 use crate::bvn::{SERIES_LANES, SeriesElement};
 use crate::config::{ModeAggregation, ProbabilityMode, RiskConfig};
-use crate::error::RiskError;
+use crate::error::{RiskError, try_vec_with_capacity};
 use crate::harm::{HarmModel, Party, crash_harm_with_headings};
 use crate::input::{Dims, Scene};
 #[cfg(target_arch = "x86_64")]
@@ -55,22 +55,6 @@ pub struct AgentInfo {
     /// World AABB [min x, min y, max x, max y] of every agent centre over all modes and steps,
     /// inflated by the largest coarse gate radius: an ego centre outside it is gated at every step.
     pub reach: [f64; 4],
-}
-
-/// An empty vector with room for `rows * cols` elements, or [`RiskError::Memory`] naming `arg`.
-fn fallible_vec<T>(rows: usize, cols: usize, arg: &'static str) -> Result<Vec<T>, RiskError> {
-    let len = rows.checked_mul(cols);
-    let bytes = len.and_then(|l| l.checked_mul(std::mem::size_of::<T>()));
-    let (Some(len), Some(bytes)) = (len, bytes) else {
-        return Err(RiskError::Memory {
-            arg,
-            bytes: usize::MAX,
-        });
-    };
-    let mut v = Vec::new();
-    v.try_reserve_exact(len)
-        .map_err(|_| RiskError::Memory { arg, bytes })?;
-    Ok(v)
 }
 
 /// Everything about the agents that does not depend on the candidate.
@@ -133,8 +117,8 @@ impl AgentTable {
         };
         let etp_gate = etp.then_some(config.etp_gate_m);
         let n_blocks = t.div_ceil(BLOCK_STEPS);
-        let mut steps = fallible_vec(n * m, t, arg)?;
-        let mut block_reach = fallible_vec(n * m, n_blocks, arg)?;
+        let (mut steps, _) = try_vec_with_capacity(arg, &[n, m, t])?;
+        let (mut block_reach, _) = try_vec_with_capacity(arg, &[n, m, n_blocks])?;
         let mut agents = Vec::with_capacity(n);
         let mut xs = vec![0.0; t];
         let mut ys = vec![0.0; t];

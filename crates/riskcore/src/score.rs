@@ -454,17 +454,7 @@ fn alloc_zeroed<T: Clone + Default>(
     arg: &'static str,
     dims: [usize; 4],
 ) -> Result<Vec<T>, RiskError> {
-    let len = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
-    let bytes = len.and_then(|n| n.checked_mul(std::mem::size_of::<T>()));
-    let (Some(len), Some(bytes)) = (len, bytes) else {
-        return Err(RiskError::Memory {
-            arg,
-            bytes: usize::MAX,
-        });
-    };
-    let mut v = Vec::new();
-    v.try_reserve_exact(len)
-        .map_err(|_| RiskError::Memory { arg, bytes })?;
+    let (mut v, len) = crate::error::try_vec_with_capacity(arg, &dims)?;
     v.resize(len, T::default());
     Ok(v)
 }

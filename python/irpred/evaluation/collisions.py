@@ -28,7 +28,9 @@ MIN_HEADING_STEP_M = 0.1
 
 def boxes_overlap(centre_a: Tensor, yaw_a: Tensor, size_a: Tensor, centre_b: Tensor, yaw_b: Tensor,
                   size_b: Tensor) -> Tensor:
-    """Whether rectangle a and rectangle b overlap (touching counts as not overlapping).
+    """Whether rectangle a and rectangle b overlap (touching counts as not overlapping: the core's
+    ``riskcore::geometry::obb_overlap`` for the mean-box validity counts touching as overlap; here a
+    collision needs the boxes to interpenetrate).
 
     ``centre_*`` (..., 2), ``yaw_*`` (...), ``size_*`` (..., 2) as (length, width); all broadcast
     together. Returns a bool tensor of the broadcast leading shape. The separating-axis test on the
@@ -76,11 +78,12 @@ def scene_collisions(positions: Tensor, headings: Tensor, sizes: Tensor, mask: T
     (B, N, T) the scored slots; ``in_contact`` (B, N, N), pairs left out (already touching at the
     current step: their overlap later is no new collision). Returns two (B,) bool tensors."""
     b, n, t = positions.shape[:3]
-    hit = torch.zeros(b, dtype=torch.bool)
-    tested = torch.zeros(b, dtype=torch.bool)
+    hit = torch.zeros(b, dtype=torch.bool, device=positions.device)
+    tested = torch.zeros(b, dtype=torch.bool, device=positions.device)
     if n < 2 or b == 0:
         return hit, tested
-    pairs = torch.triu(torch.ones(n, n, dtype=torch.bool), diagonal=1).expand(b, n, n)  # each pair once
+    each_pair_once = torch.triu(torch.ones(n, n, dtype=torch.bool, device=positions.device), diagonal=1)
+    pairs = each_pair_once.expand(b, n, n)
     if in_contact is not None:
         pairs = pairs & ~in_contact
     both = mask[:, :, None] & mask[:, None, :] & pairs[..., None]  # (B, N, N, T)

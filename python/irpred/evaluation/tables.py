@@ -67,13 +67,21 @@ def _best(values: list[Metric | None], rule: str) -> set[int]:
     return {i for (i, _), k in zip(scored, key) if k <= best + 1e-12}
 
 
+def _grid(rows: Sequence[tuple[str, str]], columns: Sequence[tuple[str, str, str, str]], results: Results
+          ) -> tuple[list[list[Metric | None]], list[set[int]]]:
+    """The cells of ``rows`` x ``columns`` and, per column, the rows of its best value (the Markdown's bold,
+    the CSV's ``best``)."""
+    grid = [[_get(results, model, subset, metric) for _, subset, metric, _ in columns] for _, model in rows]
+    best = [_best([grid[r][c] for r in range(len(rows))], columns[c][3]) for c in range(len(columns))]
+    return grid, best
+
+
 def _table(rows: Sequence[tuple[str, str]], columns: Sequence[tuple[str, str, str, str]], results: Results,
            *, digits: int = 2) -> list[str]:
     """Markdown rows: ``rows`` (label, model), ``columns`` (header, subset, metric, best rule)."""
     lines = ["| Model | " + " | ".join(c[0] for c in columns) + " |",
              "|---|" + "|".join("---:" for _ in columns) + "|"]
-    grid = [[_get(results, model, subset, metric) for _, subset, metric, _ in columns] for _, model in rows]
-    bold = [_best([grid[r][c] for r in range(len(rows))], columns[c][3]) for c in range(len(columns))]
+    grid, bold = _grid(rows, columns, results)
     for r, (label, _) in enumerate(rows):
         cells = [_cell(grid[r][c], digits=digits, bold=r in bold[c]) for c in range(len(columns))]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
@@ -195,10 +203,7 @@ def tables_csv_rows(results: Results, *, labels: Mapping[str, str], baselines: S
     out: list[dict[str, Any]] = []
     for spec in table_specs(results, labels=labels, baselines=baselines, ours=ours, ablations=ablations,
                             others=others):
-        grid = [[_get(results, model, subset, metric) for _, subset, metric, _ in spec.columns]
-                for _, model in spec.rows]
-        best = [_best([grid[r][c] for r in range(len(spec.rows))], spec.columns[c][3])
-                for c in range(len(spec.columns))]
+        grid, best = _grid(spec.rows, spec.columns, results)
         for r, (row_label, model) in enumerate(spec.rows):
             for c, (header, subset, metric, _) in enumerate(spec.columns):
                 m = grid[r][c]

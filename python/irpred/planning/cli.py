@@ -185,9 +185,14 @@ def _check_merge_options(args: argparse.Namespace) -> None:
     unless it comes from ``--config FILE`` (a file of driving options shared with the shards' runs)."""
     from irpred.cli import UsageError, from_options_file
 
+    def from_file_alone(dest: str) -> bool:
+        # an append option (--risk) merges the file's list with the command line's: the value counts as
+        # the file's only where it is the file's own (a command-line --risk beside a file's risk: was
+        # let through, session 38's review)
+        return from_options_file(args, dest) and getattr(args, dest) == args.options_file_values[dest]
+
     given = [_FLAGS[dest] for dest, default in _DEFAULTS.items()
-             if dest not in MERGE_OPTIONS and getattr(args, dest, default) != default
-             and not from_options_file(args, dest)]
+             if dest not in MERGE_OPTIONS and getattr(args, dest, default) != default and not from_file_alone(dest)]
     if given:
         raise UsageError(f"{', '.join(given)} {'has' if len(given) == 1 else 'have'} no effect with --merge "
                          "(it joins the files' episodes as they were driven)")

@@ -7,7 +7,7 @@ Layout of the output folder (every step resumable: a finished model or evaluatio
 - ``records/NAME/SET__ENV.npz``: per-agent evaluation records of each model on each environment's
   test split (``SET`` = ``benchmark`` or ``heldout``), reused while they are newer than the model;
 - ``tables.md``, ``results.json``: Tables I-III and the extra metrics with bootstrap CIs; ``tables.csv``:
-  the same tables' cells, one row each (set, table, model, column, metric, value, interval, n, best);
+  the same tables' cells, one row each (:data:`irpred.evaluation.tables.CSV_FIELDS` after ``set``);
 - ``plots/``: ADE vs horizon per subset, calibration curves, intention confusion matrices, example scenes.
 """
 
