@@ -247,3 +247,23 @@ def test_session_38_a_profile_that_is_not_finite_is_an_error_not_a_standing_cand
     # the planner's own durations and a standing AV still build
     cand = planning_candidates(ref, EgoState(0.0, 0.0, 0.0, 0.0), LatticeConfig.preset("small"))
     assert len(cand) > 0 and np.all(np.isfinite(cand.states))
+
+
+def test_session_38_a_closed_route_is_refused_not_left_along_its_extension() -> None:
+    """Regression (session 38): a closed loop was extended straight from its end, along the loop's
+    start, so an AV just past the start was projected beyond the end and every candidate drove off the
+    loop (end points 22-65 m from a 20 m loop's centre). Closed polylines are refused; the part of the
+    loop ahead of the AV (three quarters of a lap) projects the AV onto its start."""
+    import numpy as np
+    import pytest
+
+    from irpred.planning.lattice import PlanningError, ReferencePath
+
+    angles = np.linspace(0.0, 2 * np.pi, 200)
+    loop = 20.0 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    loop[-1] = loop[0]  # exactly closed, as a user appending the first point builds it
+    with pytest.raises(PlanningError, match="closed polyline"):
+        ReferencePath(loop)
+    ahead = ReferencePath(loop[:150])  # three quarters of the lap, from the start on
+    s, d = ahead.project(np.array([20.2 * np.cos(0.15), 20.2 * np.sin(0.15)]))  # 3 m on, 0.2 m outside
+    assert float(s) == pytest.approx(3.0, abs=0.05) and float(d) == pytest.approx(-0.2, abs=0.01)

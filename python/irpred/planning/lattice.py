@@ -56,9 +56,14 @@ class PlanningError(ValueError):
 class ReferencePath:
     """A reference route as a densely resampled polyline with arc length, heading and curvature.
 
-    ``points`` is a (K, 2) world polyline (K >= 2, at least 1 m long). It is resampled every
-    ``spacing`` metres and extended straight by ``extension`` metres at its end, so that candidates
-    that drive past the end of a route stay defined.
+    ``points`` is a (K, 2) world polyline (K >= 2, at least 1 m long, not closed). It is resampled
+    every ``spacing`` metres and extended straight by ``extension`` metres at its end, so that
+    candidates that drive past the end of a route stay defined. A closed polyline (its last point on
+    its first) is refused: the straight extension would lie along the loop's start, an AV just past
+    the start would be projected beyond the end, and every candidate would leave the loop (session 38);
+    pass the part of the loop ahead of the AV, shorter than a lap and re-cut as it drives (the AV is
+    projected onto the nearest vertex of the whole route, so no part of the route or its extension may
+    come back near it).
     """
 
     def __init__(self, points: npt.ArrayLike, *, spacing: float = 0.5, extension: float = 100.0) -> None:
@@ -77,6 +82,9 @@ class ReferencePath:
         pts = pts[np.concatenate([[True], seg > 1e-6])]
         if len(pts) < 2 or np.hypot(*(np.diff(pts, axis=0).T)).sum() < 1.0:
             raise PlanningError("route: the polyline must be at least 1 m long")
+        if len(pts) > 2 and np.hypot(*(pts[-1] - pts[0])) <= 1e-6:  # the dedupe tolerance above
+            raise PlanningError("route: a closed polyline (last point on the first) is not supported: pass "
+                                "the part of the loop ahead of the AV, shorter than a lap")
         tail_dir = pts[-1] - pts[-2]
         tail_dir /= np.hypot(*tail_dir)
         if extension > 0:
