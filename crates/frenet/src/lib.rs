@@ -570,6 +570,17 @@ mod tests {
         ((0..n).map(|i| i as f64 * 0.5).collect(), vec![0.0; n])
     }
 
+    /// The straight reference along the x axis of [`straight`]'s arc lengths and zeros.
+    fn along_x<'a>(s: &'a [f64], z: &'a [f64]) -> Reference<'a> {
+        Reference {
+            s,
+            x: s,
+            y: z,
+            heading: z,
+            curvature: z,
+        }
+    }
+
     fn start(speed: f64) -> Start {
         Start {
             s0: 0.0,
@@ -590,13 +601,7 @@ mod tests {
     #[test]
     fn end_speed_and_offset_are_reached_and_held() {
         let (s, z) = straight(400);
-        let r = Reference {
-            s: &s,
-            x: &s,
-            y: &z,
-            heading: &z,
-            curvature: &z,
-        };
+        let r = along_x(&s, &z);
         let out = build(
             &r,
             &start(6.0),
@@ -627,20 +632,8 @@ mod tests {
         // for its last 3 s while its speed column said 10 m/s
         let (s_short, z_short) = straight(40); // 19.5 m
         let (s_long, z_long) = straight(400);
-        let short = Reference {
-            s: &s_short,
-            x: &s_short,
-            y: &z_short,
-            heading: &z_short,
-            curvature: &z_short,
-        };
-        let long = Reference {
-            s: &s_long,
-            x: &s_long,
-            y: &z_long,
-            heading: &z_long,
-            curvature: &z_long,
-        };
+        let short = along_x(&s_short, &z_short);
+        let long = along_x(&s_long, &z_long);
         let args = (&[10.0][..], &[0.5][..], &[3.0][..]);
         let a = build(&short, &start(10.0), args.0, args.1, args.2, &GRID, 1).unwrap();
         let b = build(&long, &start(10.0), args.0, args.1, args.2, &GRID, 1).unwrap();
@@ -661,13 +654,7 @@ mod tests {
     #[test]
     fn a_braking_candidate_stops_and_stays_stopped_with_zero_jerk_after() {
         let (s, z) = straight(400);
-        let r = Reference {
-            s: &s,
-            x: &s,
-            y: &z,
-            heading: &z,
-            curvature: &z,
-        };
+        let r = along_x(&s, &z);
         let out = build(&r, &start(8.0), &[0.0], &[0.0], &[1.0], &GRID, 1).unwrap();
         let speeds: Vec<f64> = out.states.chunks_exact(4).map(|st| st[3]).collect();
         assert!(speeds.iter().all(|&v| v >= 0.0));
@@ -680,13 +667,7 @@ mod tests {
     #[test]
     fn candidates_sharing_a_pair_differ_only_laterally() {
         let (s, z) = straight(400);
-        let r = Reference {
-            s: &s,
-            x: &s,
-            y: &z,
-            heading: &z,
-            curvature: &z,
-        };
+        let r = along_x(&s, &z);
         let out = build(
             &r,
             &start(5.0),
@@ -744,13 +725,7 @@ mod tests {
     #[test]
     fn bad_input_names_the_argument() {
         let (s, z) = straight(10);
-        let r = Reference {
-            s: &s,
-            x: &s,
-            y: &z,
-            heading: &z,
-            curvature: &z,
-        };
+        let r = along_x(&s, &z);
         let err = |e: Result<Built, FrenetError>| e.unwrap_err().arg;
         assert_eq!(
             err(build(
@@ -839,13 +814,7 @@ mod tests {
     #[test]
     fn no_candidates_give_empty_outputs() {
         let (s, z) = straight(10);
-        let r = Reference {
-            s: &s,
-            x: &s,
-            y: &z,
-            heading: &z,
-            curvature: &z,
-        };
+        let r = along_x(&s, &z);
         let out = build(&r, &start(1.0), &[], &[], &[], &GRID, 1).unwrap();
         assert!(out.states.is_empty() && out.max_jerk.is_empty());
     }
@@ -858,13 +827,7 @@ mod tests {
     #[test]
     fn regression_session_38_inputs_whose_profile_is_not_finite_are_errors() {
         let (s, z) = straight(400);
-        let r = Reference {
-            s: &s,
-            x: &s,
-            y: &z,
-            heading: &z,
-            curvature: &z,
-        };
+        let r = along_x(&s, &z);
         for tm in [1e-110, 1e-300, 1e160, 1e300] {
             let err = build(
                 &r,
@@ -914,13 +877,7 @@ mod tests {
     #[test]
     fn regression_a_step_count_beyond_the_address_space_is_an_error() {
         let (s, z) = straight(400);
-        let r = Reference {
-            s: &s,
-            x: &s,
-            y: &z,
-            heading: &z,
-            curvature: &z,
-        };
+        let r = along_x(&s, &z);
         for steps in [1usize << 62, (1 << 62) + 1, usize::MAX] {
             let grid = Grid { steps, ..GRID };
             let err = build(&r, &start(1.0), &[2.0], &[0.0], &[2.0], &grid, 1).unwrap_err();

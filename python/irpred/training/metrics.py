@@ -192,9 +192,9 @@ class TrajectoryMetrics:
         ade_best = (dist_best[..., :last + 1] * mlast).sum(-1) / cnt.clamp_min(1)
         self._add("joint_min_ade", ade_best[has].sum())
         self._add("n_joint", has.sum())
+        mean_top = means.gather(2, top.view(b, 1, 1, 1, 1).expand(b, n, 1, t, 2)).squeeze(2)  # (B, N, T, 2)
         if current is not None:
             cur = current.double().cpu()[:, :, None]
-            mean_top = means.gather(2, top.view(b, 1, 1, 1, 1).expand(b, n, 1, t, 2)).squeeze(2)
             cur_ok = valid.cpu()[..., None]
             self._add_accel(0, torch.cat((cur, mean_top), 2), torch.cat((cur_ok, mask), 2))
             self._add_accel(1, torch.cat((cur, gt), 2), torch.cat((cur_ok, mask), 2))
@@ -202,7 +202,6 @@ class TrajectoryMetrics:
             assert current is not None  # _check_update_inputs
             box = boxes.double().cpu()
             cur = current.double().cpu()
-            mean_top = means.gather(2, top.view(b, 1, 1, 1, 1).expand(b, n, 1, t, 2)).squeeze(2)
             scored = mask[..., :last + 1]
             pred_yaw = path_headings(mean_top[..., :last + 1, :], cur, box[..., 0])
             true_yaw = (future[..., :last + 1, 2].double().cpu() if future.shape[-1] > 2
@@ -220,7 +219,6 @@ class TrajectoryMetrics:
             # the identity before solving, as EvaluationRecords does; a zero one failed the whole update
             # (session 37). The scored slots' figures are unchanged.
             cov_top = torch.where(mask[..., None, None], cov_top, torch.eye(2, dtype=torch.float64))
-            mean_top = means.gather(2, top.view(b, 1, 1, 1, 1).expand(b, n, 1, t, 2)).squeeze(2)
             diff = (gt - mean_top)[..., None]
             try:
                 maha = (diff.transpose(-1, -2) @ torch.linalg.solve(cov_top, diff)).squeeze(-1).squeeze(-1)
