@@ -587,9 +587,34 @@ def test_tracker_rejects_a_malformed_trajectory() -> None:
         TrajectoryTracker().action(0, 0, 0, 5, np.zeros((3, 2)))
 
 
+@pytest.mark.parametrize("bad", [dict(x=np.nan), dict(y=np.inf), dict(heading=np.nan), dict(speed=np.nan),
+                                 dict(speed="5"), dict(traj_x=np.nan), dict(traj_speed=np.nan),
+                                 dict(start=(np.nan, 0.0))])
+def test_tracker_refuses_non_finite_states_naming_them_session_39(bad: dict[str, object]) -> None:
+    # Regression (session 39): a NaN speed, heading or trajectory speed gave NaN controls, a NaN x or a
+    # NaN trajectory point a plausible (0, 0): the env was stepped with them, silently
+    t = (np.arange(20) + 1) * 0.1
+    clean = np.stack([8 * t, 0 * t, 0 * t, np.full(20, 8.0)], 1)
+    traj = clean.copy()
+    if "traj_x" in bad:
+        traj[5, 0] = np.nan
+    if "traj_speed" in bad:
+        traj[0, 3] = np.nan
+    state = {"x": 0.0, "y": 0.0, "heading": 0.0, "speed": 8.0,
+             **{k: v for k, v in bad.items() if k in ("x", "y", "heading", "speed")}}
+    name = next(iter(bad)).split("_")[0].replace("traj", "trajectory")
+    with pytest.raises(ValueError, match=f"^{name}: must"):
+        TrajectoryTracker().action(state["x"], state["y"], state["heading"], state["speed"], traj,  # type: ignore[arg-type]
+                                   start=bad.get("start"))  # type: ignore[arg-type]
+    assert TrajectoryTracker().action(0, 0, 0, 8, clean) == (0.0, 0.0)  # integers are numbers too
+
+
 @pytest.mark.parametrize("bad", [dict(length=0.0), dict(dt=np.nan), dict(dt=np.inf), dict(cross_track_gain=-1.0),
                                  dict(speed_ki=np.nan), dict(heading_gain=1.5), dict(max_steering=2.0),
-                                 dict(accel_range=(4.0, -8.0)), dict(accel_range=(np.nan, 4.0))])
+                                 dict(accel_range=(4.0, -8.0)), dict(accel_range=(np.nan, 4.0)),
+                                 # session 39: raw TypeError / "too many values to unpack" before
+                                 dict(length="5"), dict(max_steering=None), dict(accel_range=(-8.0, 4.0, 1.0)),
+                                 dict(accel_range="ab"), dict(accel_range=(-8.0, "4"))])
 def test_tracker_config_names_a_bad_field(bad: dict[str, object]) -> None:
     # Regression (session 31): TrackerConfig checked nothing (a NaN dt gave NaN controls)
     with pytest.raises(ValueError, match=f"^TrackerConfig.{next(iter(bad))}: must"):

@@ -35,6 +35,17 @@ class TrackerConfig:
     accel_range: tuple[float, float] = (-8.0, 4.0)  # [m/s^2]
 
     def __post_init__(self) -> None:
+        # numbers must be numbers and accel_range a pair: length="5" was a raw TypeError on '<', a
+        # three-element accel_range "too many values to unpack" (session 39)
+        for name in ("length", "dt", "cross_track_gain", "heading_gain", "speed_ki", "max_steering"):
+            value = getattr(self, name)
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise ValueError(f"TrackerConfig.{name}: must be a number, got {value!r}")
+        pair = self.accel_range
+        if isinstance(pair, (str, bytes)) or not isinstance(pair, (tuple, list)) or len(pair) != 2 or any(
+                isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating))
+                for v in pair):
+            raise ValueError(f"TrackerConfig.accel_range: must be two numbers (low, high) [m/s^2], got {pair!r}")
         for name in ("length", "dt"):
             if not 0 < getattr(self, name) < np.inf:
                 raise ValueError(f"TrackerConfig.{name}: must be > 0 and finite, got {getattr(self, name)!r}")
@@ -76,8 +87,18 @@ class TrajectoryTracker:
         traj = np.asarray(trajectory, dtype=np.float64)
         if traj.ndim != 2 or traj.shape[1] < 4 or len(traj) < 1:
             raise ValueError(f"trajectory: expected (T, 4) states, got shape {traj.shape}")
-        here = np.array([x, y])
+        # a NaN state or trajectory came out as NaN controls, or as a plausible (0, 0) for a NaN x
+        # (session 39): the env would have been stepped with them
+        for name, value in (("x", x), ("y", y), ("heading", heading), ("speed", speed)):
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)) \
+                    or not np.isfinite(value):
+                raise ValueError(f"{name}: must be a finite number, got {value!r}")
+        if not np.all(np.isfinite(traj[:, :4])):
+            raise ValueError("trajectory: must hold finite x, y, yaw and speed")
+        here = np.array([x, y], dtype=np.float64)
         first = here if start is None else np.asarray(start, dtype=np.float64)
+        if first.shape != (2,) or not np.all(np.isfinite(first)):
+            raise ValueError(f"start: must be a finite (x, y) point, got {start!r}")
         path = np.vstack([first[None], traj[:, :2]])
         # cross-track error: signed distance to the trajectory polyline's nearest segment (left positive)
         seg = np.diff(path, axis=0)
