@@ -252,6 +252,26 @@ def test_planner_passes_a_stopped_car_through_the_free_lane() -> None:
     assert set(plan.timings_ms) == {"predict", "build", "score", "select", "total"}
 
 
+def test_score_stride_must_divide_the_horizon_so_that_its_last_step_is_scored_session_39() -> None:
+    # Regression (session 39): steps k - 1, 2k - 1, ... were scored, so a stride that does not divide the
+    # horizon never scored its last steps: with stride 3 (4), steps 48-49 (4.9 and 5.0 s) were left out and
+    # a candidate that runs into a standing car's box at 4.9 s was rated valid
+    lat = LatticeConfig(n_speeds=1, min_speed=8.0, max_speed=8.0, n_offsets=1, durations=(1.0,))
+    scene = _scene([("car", 43.8, 0.0, 0.0, 0.0, 5.0, 2.0)], ego_speed=8.0)  # the ego's front reaches it at 4.85 s
+    risk = planning_risk_config(desired_speed=8.0, lattice=lat)
+    for stride in (3, 4, 7):
+        with pytest.raises(PlanningError, match=r"score_stride: must divide lattice_config.horizon_steps \(50\)"):
+            Planner(ConstantVelocityPredictor(), lattice_config=lat, risk_config=risk, score_stride=stride)
+    for stride in (1, 2, 5, 10):
+        plan = Planner(ConstantVelocityPredictor(), lattice_config=lat, risk_config=risk, num_threads=1,
+                       score_stride=stride).plan(scene, STRAIGHT)
+        assert plan.scores.validity[0] == 1, stride  # overlaps the mean box of an agent
+    odd = replace(lat, horizon_steps=25)
+    with pytest.raises(PlanningError, match=r"must divide lattice_config.horizon_steps \(25\)"):
+        Planner(ConstantVelocityPredictor(steps=25), lattice_config=odd)  # the default stride 2
+    assert Planner(ConstantVelocityPredictor(steps=25), lattice_config=odd, score_stride=5).score_stride == 5
+
+
 def test_planner_lets_a_crossing_pedestrian_pass() -> None:
     # the pedestrian crosses the AV's lane 20 m ahead at 1.4 m/s, reaching it in about 1.3 s
     scene = _scene([("pedestrian", 20.0, -3.5, np.pi / 2, 1.4, 0.6, 0.6)], edges=(-5.0, 5.25))

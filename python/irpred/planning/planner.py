@@ -162,7 +162,8 @@ class Planner:
         ego_size: (length, width) of the AV in metres.
         max_agents: score at most this many agents (nearest first).
         score_stride: score every ``score_stride``-th step of the horizon (the risk is a max over time;
-            2 halves the core's work and can only miss a peak between two scored steps).
+            2 halves the core's work and can only miss a peak between two scored steps). It must
+            divide ``lattice_config.horizon_steps``, so that the horizon's last step is scored.
         min_mode_prob: drop the modes less probable than this for every agent before scoring (their
             share of the expected risk is below it; each agent's most probable mode is always kept)
             and renormalise each agent's probabilities; 0 keeps every mode.
@@ -299,7 +300,15 @@ class Planner:
         self.prune_agents = bool(prune_agents)
         if isinstance(score_stride, bool) or not isinstance(score_stride, (int, np.integer)) or score_stride < 1 \
                 or score_stride > self.lattice_config.horizon_steps:
-            raise PlanningError(f"score_stride: must be an integer in 1..horizon_steps, got {score_stride!r}")
+            raise PlanningError(f"score_stride: must be an integer in 1..horizon_steps "
+                                f"({self.lattice_config.horizon_steps}), got {score_stride!r}")
+        # steps k - 1, 2k - 1, ... are scored: a stride that does not divide the horizon never scored its
+        # last steps (stride 3 on 50 steps rated a candidate that hits a standing car at 4.9 s valid;
+        # session 39)
+        if self.lattice_config.horizon_steps % int(score_stride):
+            raise PlanningError(f"score_stride: must divide lattice_config.horizon_steps "
+                                f"({self.lattice_config.horizon_steps}) so that the horizon's last step is scored, "
+                                f"got {score_stride!r}")
         if not 0.0 <= min_mode_prob < 1.0:
             raise PlanningError(f"min_mode_prob: must lie in [0, 1), got {min_mode_prob}")
         self.score_stride = int(score_stride)
