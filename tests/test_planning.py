@@ -425,6 +425,34 @@ def test_consistency_term_is_the_mean_distance_to_the_previous_plan_one_cycle_on
         _planner().with_options(consistency_weight=-1.0)
 
 
+@pytest.mark.parametrize("hz", [20.0, 4.0, 30.0, 10.0, 5.0])
+def test_consistency_term_compares_at_the_time_one_cycle_on_at_any_replan_rate_session_39(hz: float) -> None:
+    # Regression (session 39): the shift of 1 / (replan_hz dt) steps was rounded (to at least one step), so
+    # at 20 Hz (half a step) or 4 Hz (2.5 steps) a candidate that continues the previous plan exactly was
+    # 0.4 m away from it; whole steps (10 Hz, 5 Hz) are compared as before
+    planner = _planner().with_options(replan_hz=hz, consistency_weight=1.0)
+    t = (np.arange(50) + 1) * 0.1
+    previous = np.stack([8.0 * t, np.zeros(50), np.zeros(50), np.full(50, 8.0)], axis=1)  # 8 m/s, planned at x = 0
+    cycle = 1.0 / hz
+    same = previous.copy()
+    same[:, 0] = 8.0 * (t + cycle)  # the same motion, planned one cycle later
+    other = same.copy()
+    other[:, 1] = 1.0  # 1 m beside it
+    got = planner.deviation(np.stack([same, other]), previous)
+    np.testing.assert_allclose(got, [0.0, 1.0], atol=1e-9)
+
+
+def test_a_highway_policy_refuses_a_planner_told_it_runs_at_another_rate_session_39() -> None:
+    # Regression (session 39): Planner(replan_hz=5) was documented as "the tracker holds each plan 0.2 s",
+    # but the policy plans on every 0.1 s env step, and its consistency term compared two steps on
+    from irpred.planning.highway import DriveConfig, HighwayPlannerPolicy
+
+    cfg = DriveConfig()
+    with pytest.raises(PlanningError, match=r"planner.replan_hz: must be the env's step rate \(10 Hz"):
+        HighwayPlannerPolicy(_planner().with_options(replan_hz=5.0), cfg)
+    assert HighwayPlannerPolicy(_planner(), cfg).planner.replan_hz == 10.0
+
+
 def test_irpred_predictions_feed_the_scorer() -> None:
     from irpred.predictor import Predictor
     from irpred.risk import score_candidates

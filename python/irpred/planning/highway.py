@@ -608,7 +608,8 @@ class HighwayPlannerPolicy:
     in must have the config's dt and stay within both of its ranges.
 
     A gymnasium-wrapped env (what ``gym.make`` returns) works as well: the policy reads
-    ``env.unwrapped``. One plan per env step: a second call at the same ``env.time`` (nothing stepped
+    ``env.unwrapped``. One plan per env step (so the planner's ``replan_hz`` must be 1 / ``drive_config.dt``,
+    checked): a second call at the same ``env.time`` (nothing stepped
     since the last call) returns the last action again, without observing, planning or tracking anew
     (``last_plan``, ``last_scene``, ``cycle_ms`` and ``on_plan`` see one cycle per step); an env without
     a ``time`` attribute is planned for on every call.
@@ -628,6 +629,12 @@ class HighwayPlannerPolicy:
         self.planner = planner
         self.drive_config = drive_config or DriveConfig()
         cfg = self.drive_config
+        # the policy plans on every env step: a planner told it runs at another rate compared its
+        # consistency term against the previous plan at the wrong shift (session 39)
+        hz = getattr(planner, "replan_hz", None)
+        if isinstance(hz, (int, float)) and abs(hz * cfg.dt - 1.0) > 1e-9:
+            raise PlanningError(f"planner.replan_hz: must be the env's step rate ({1.0 / cfg.dt:g} Hz: the policy "
+                                f"plans on every step), got {hz:g}")
         # The tracker clamps steering symmetrically; the env clips an action outside [-1, 1] without a
         # word, so a tracker reaching beyond the env's range on either side would steer less than it
         # thinks (an asymmetric range took its upper limit on both sides before session 34).

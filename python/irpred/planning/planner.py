@@ -153,7 +153,10 @@ class Planner:
         lattice_config: the candidate set; :class:`LatticeConfig` defaults (about 1,000) when omitted.
             Its ``dt`` and ``horizon_steps`` must be the predictor's step and horizon (checked: the
             step where the predictor states it, the horizon on every cycle).
-        replan_hz: the cycle rate the planner is run at (the tracker holds each plan 1 / replan_hz s).
+        replan_hz: the rate :meth:`plan` is called at: the ``previous`` plan it is given was chosen
+            1 / replan_hz s earlier, and the consistency term compares against it at that shift
+            (:meth:`deviation`). It sets no clock of its own; :class:`~irpred.planning.highway.HighwayPlannerPolicy`
+            plans on every env step and refuses a planner whose replan_hz is not the env's step rate.
         objective: ``"risk"`` or ``"probability"``.
         seed_from_prediction: add candidates around the predictor's K AV futures.
         probability_weight: weight of the summed max collision probability (``objective="probability"``;
@@ -598,12 +601,24 @@ class Planner:
         """Mean distance (C,) [m] between each candidate's positions ``states`` (C, T, >= 2) and the
         previous plan ``previous`` (T', >= 2) at the same times: the previous plan's step t + k
         against the candidate's step t, k = the lattice steps per cycle (1 at 10 Hz and dt 0.1 s),
-        over the steps both cover."""
+        over the steps both cover; a k that is not a whole number of steps (20 Hz, or 4 Hz, at dt 0.1 s)
+        compares against the previous plan interpolated linearly between its steps."""
         prev = np.asarray(previous, dtype=np.float64)
         if prev.ndim != 2 or prev.shape[1] < 2 or not np.all(np.isfinite(prev[:, :2])):
             raise PlanningError(f"previous: expected finite (T, >= 2) world states, got shape {prev.shape}")
         xy = np.asarray(states, dtype=np.float64)[..., :2]
-        shift = max(1, int(round(1.0 / (self.replan_hz * self.lattice_config.dt))))
+        steps = 1.0 / (self.replan_hz * self.lattice_config.dt)
+        shift = int(round(steps))
+        if shift < 1 or abs(steps - shift) > 1e-9 * steps:
+            # a fraction of a step per cycle: it was rounded (to at least 1), so at 20 Hz a candidate was
+            # compared with where the previous plan was 0.05 s later than the candidate's time (session 39)
+            at = np.arange(xy.shape[1]) + steps
+            n = int(np.count_nonzero(at <= len(prev) - 1))
+            if n <= 0:
+                return np.zeros(xy.shape[0])
+            ref = np.stack([np.interp(at[:n], np.arange(len(prev)), prev[:, c]) for c in (0, 1)], axis=-1)
+            gap = xy[:, :n] - ref[None]
+            return np.hypot(gap[..., 0], gap[..., 1]).mean(axis=1)
         overlap = min(xy.shape[1], len(prev) - shift)
         if overlap <= 0:
             return np.zeros(xy.shape[0])
