@@ -21,6 +21,7 @@ from irpred.planning import (
     TrackerConfig,
     TrajectoryTracker,
     frenet_lattice,
+    grid_candidates,
     planning_candidates,
     planning_risk_config,
     seeded_candidates,
@@ -136,6 +137,24 @@ def test_lattice_presets_have_their_sizes() -> None:
     with pytest.raises(PlanningError, match="states"):
         LatticeConfig(n_speeds=10**9)
     LatticeConfig.preset("xl", horizon_steps=80)  # 800,000 states: well inside the limit
+
+
+def test_a_zero_width_range_or_a_repeated_duration_builds_each_candidate_once_session_39() -> None:
+    # Regression (session 39): max_offset=0 with 5 offsets built 5 copies of every candidate (970 for 194),
+    # min_speed = max_speed with 25 speeds 25 copies, durations (2, 2) 2 copies: n times the scoring work
+    ref, ego = ReferencePath(STRAIGHT), EgoState(0.0, 0.0, 0.0, 8.0)
+    for wide, narrow in ((dict(max_offset=0.0), dict(n_offsets=1)),
+                         (dict(min_speed=8.0, max_speed=8.0), dict(min_speed=8.0, max_speed=8.0, n_speeds=1)),
+                         (dict(durations=(2.0, 3.0, 2.0)), dict(durations=(2.0, 3.0)))):
+        got, want = frenet_lattice(ref, ego, LatticeConfig(**wide)), frenet_lattice(ref, ego, LatticeConfig(**narrow))
+        assert len(got) == len(want) and np.array_equal(got.states, want.states), wide
+        both = planning_candidates(ref, ego, LatticeConfig(**wide))
+        assert len(both) == len(want) and np.array_equal(both.states, want.states), wide
+    # distinct values are built as before, in the same order
+    cfg = LatticeConfig(n_speeds=4, n_offsets=3, durations=(3.0, 1.0))
+    got = frenet_lattice(ref, ego, cfg)
+    direct = grid_candidates(ref, ego, np.linspace(0, 12, 4), np.linspace(-1, 1, 3), [3.0, 1.0], cfg)
+    assert np.array_equal(got.states, direct.states) and np.array_equal(got.end_speed, direct.end_speed)
 
 
 def test_seeded_candidates_surround_each_predicted_future() -> None:

@@ -173,12 +173,15 @@ class LatticeConfig:
     (``n_speeds=1`` is min_speed alone: with the default min_speed 0, candidates that only brake to a
     stop; set min_speed = max_speed for one end speed of your choice) x ``n_offsets`` end lateral
     offsets evenly spaced from -max_offset to max_offset (``n_offsets=1`` is offset 0 alone, the route
-    itself) x ``durations`` (seconds to reach the end speed), built from
+    itself; so is ``max_offset=0``) x ``durations`` (seconds to reach the end speed; each value once:
+    a zero-width range or a repeated duration gives no copies of the same candidates), built from
     the AV's current acceleration and once more from each of ``start_accelerations`` [m/s^2] (families
     ``lattice:a0=<value>``; a value within 0.05 m/s^2 of the current acceleration adds nothing). The
     seeded family adds, per predicted AV future, ``seed_speed_deltas`` x ``seed_offset_deltas`` x
-    ``seed_durations`` candidates around it. Candidates that exceed ``max_jerk`` are dropped here;
-    acceleration and curvature limits are passed to the risk core, whose validity level 0 marks them.
+    ``seed_durations`` candidates around it (end speeds clipped to [min_speed, max_speed], end offsets
+    to +-max(max_offset, 0.5) m: a future beyond them is seeded at the limit). Candidates that exceed
+    ``max_jerk`` are dropped here; acceleration and curvature limits are passed to the risk core, whose
+    validity level 0 marks them.
     """
 
     horizon_steps: int = 50
@@ -470,11 +473,15 @@ def grid_candidates(reference: ReferencePath, ego: EgoState, end_speeds: npt.Arr
                      _grid_keep(jerk, config, drop_jerky))
 
 
-def _lattice_axes(config: LatticeConfig) -> tuple[FloatArray, FloatArray]:
-    speeds = np.linspace(config.min_speed, config.max_speed, config.n_speeds)
-    offsets = np.linspace(-config.max_offset, config.max_offset, config.n_offsets) if config.n_offsets > 1 \
-        else np.zeros(1)
-    return speeds, offsets
+def _lattice_axes(config: LatticeConfig) -> tuple[FloatArray, FloatArray, tuple[float, ...]]:
+    """The lattice's end speeds, end offsets and durations, each value once: a zero-width range
+    (min_speed = max_speed, max_offset 0) or a repeated duration built n copies of the same candidates
+    (session 39); the distinct values of other configs are the same, in the same order."""
+    speeds = np.linspace(config.min_speed, config.max_speed, config.n_speeds) if config.max_speed > config.min_speed \
+        else np.array([float(config.min_speed)])
+    offsets = np.linspace(-config.max_offset, config.max_offset, config.n_offsets) \
+        if config.n_offsets > 1 and config.max_offset > 0 else np.zeros(1)
+    return speeds, offsets, tuple(dict.fromkeys(config.durations))
 
 
 def _start_families(reference: ReferencePath, ego: EgoState, config: LatticeConfig, grid: tuple[FloatArray, ...],
@@ -502,9 +509,9 @@ def frenet_lattice(reference: ReferencePath, ego: EgoState, config: LatticeConfi
     """The lattice of ``config`` from the current ego state along ``reference`` (with the further
     start accelerations of ``config``, if any)."""
     config = config or LatticeConfig()
-    speeds, offsets = _lattice_axes(config)
-    base = grid_candidates(reference, ego, speeds, offsets, config.durations, config, num_threads=num_threads)
-    extra = _start_families(reference, ego, config, _grid_parameters(speeds, offsets, config.durations),
+    speeds, offsets, durations = _lattice_axes(config)
+    base = grid_candidates(reference, ego, speeds, offsets, durations, config, num_threads=num_threads)
+    extra = _start_families(reference, ego, config, _grid_parameters(speeds, offsets, durations),
                             num_threads) if config.start_accelerations else []
     return Candidates.concatenate([base, *extra]) if extra else base
 
@@ -548,7 +555,8 @@ def seeded_candidates(reference: ReferencePath, ego: EgoState, futures: npt.Arra
 
     Each future is projected onto the reference; its end speed (the last second's progress) and its
     end lateral offset are the centre of a small grid (``seed_speed_deltas`` x ``seed_offset_deltas``
-    x ``seed_durations``). Family ``prediction:k`` names the future a candidate comes from.
+    x ``seed_durations``), whose end speeds are clipped to ``[min_speed, max_speed]`` and end offsets
+    to ``+-max(max_offset, 0.5)`` m. Family ``prediction:k`` names the future a candidate comes from.
     """
     config = config or LatticeConfig()
     vv, dd, tt, fam, names = _seed_parameters(reference, futures, config)
@@ -568,8 +576,8 @@ def planning_candidates(reference: ReferencePath, ego: EgoState, config: Lattice
     copy of the kept states instead of two). ``num_threads``: threads of the build (as for scoring: the
     argument, else ``IRPRED_NUM_THREADS``, else the CPU count)."""
     config = config or LatticeConfig()
-    speeds, offsets = _lattice_axes(config)
-    lv, ld, lt = _grid_parameters(speeds, offsets, config.durations)
+    speeds, offsets, durations = _lattice_axes(config)
+    lv, ld, lt = _grid_parameters(speeds, offsets, durations)
     names: tuple[str, ...] = ()
     if futures is None:
         sv = sd = st = np.zeros(0)
