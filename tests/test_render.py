@@ -119,3 +119,44 @@ def test_an_empty_recording_or_a_bad_pace_is_refused(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == []
     recorder(2).write_summary(str(tmp_path / "s.png"))  # a str, as write_video takes one
     assert [p.name for p in tmp_path.iterdir()] == ["s.png"]
+
+
+def test_each_agent_is_drawn_with_its_own_most_probable_modes_session_39() -> None:
+    # Regression (session 39): the modes drawn for every agent were the first agent's three most probable
+    # ones; with Planner(restart_hedge=...) the probabilities differ per agent, and the steady car was
+    # drawn with its probability-0 restart mode as its most probable one (the one with the ellipses)
+    from types import SimpleNamespace
+
+    from test_planning import STRAIGHT, _restarting_scene
+
+    from irpred.planning import Planner
+    from irpred.prediction import ScenePrediction
+
+    class ThreeModes:
+        """The constant-velocity future three times, as joint modes of probability 1/3."""
+        dt = 0.1
+
+        def predict(self, scenes: list) -> list[ScenePrediction]:
+            from irpred.planning import ConstantVelocityPredictor
+
+            cv = ConstantVelocityPredictor().predict(scenes)[0]
+            return [ScenePrediction(means=np.repeat(cv.means, 3, 1), covariances=np.repeat(cv.covariances, 3, 1),
+                                    yaw=np.repeat(cv.yaw, 3, 1), mode_probs=np.full(3, 1 / 3), lateral_probs=None,
+                                    longitudinal_probs=None, valid=cv.valid, origin=cv.origin)]
+
+    scene = _restarting_scene()
+    plan = Planner(ThreeModes(), num_threads=1, restart_hedge=0.5, prune_agents=False).plan(scene, STRAIGHT)
+    probs = plan.forecast.mode_probs
+    assert not np.array_equal(probs[0], probs[1])  # the hedge gave the agents different probabilities
+    car = SimpleNamespace(position=np.zeros(2), heading=0.0, LENGTH=5.0, WIDTH=2.0, crashed=False, speed=8.0)
+    env = SimpleNamespace(vehicle=car, road=SimpleNamespace(vehicles=[car]), config={"policy_frequency": 10}, steps=1)
+    rec = EpisodeRecorder()
+    rec._lanes, rec._edges = [], []  # no road network to read
+    rec.on_step(env, SimpleNamespace(last_plan=plan))
+    modes = rec.frames[0].modes
+    assert len(modes) == 3 * len(plan.forecast)
+    for j in range(len(plan.forecast)):
+        drawn = modes[3 * j: 3 * j + 3]
+        top = [p for _, _, p, is_top in drawn if is_top]
+        assert top == [probs[j].max()], (j, drawn)
+        assert sorted(p for _, _, p, _ in drawn) == sorted(np.sort(probs[j])[-3:]), j

@@ -171,12 +171,14 @@ class EpisodeRecorder:
                 frame.fan_cost[~plan.scores.scored[pick]] = -1.0
             frame.chosen = plan.trajectory[:, :2].copy()
             fc = plan.forecast
-            if len(fc):
-                order = np.argsort(-fc.mode_probs[0])[:_MODES_DRAWN]
-                for j in range(len(fc)):
-                    for k in order:
-                        frame.modes.append((fc.means[j, k], fc.covariances[j, k], float(fc.mode_probs[j, k]),
-                                            bool(k == order[0])))
+            for j in range(len(fc)):
+                # each agent's own most probable modes: with a hedge (Planner's restart_hedge) the
+                # probabilities differ between agents, and the first agent's order drew another agent's
+                # probability-0 mode as its most probable one, with the ellipses (session 39)
+                order = np.argsort(-fc.mode_probs[j])[:_MODES_DRAWN]
+                for k in order:
+                    frame.modes.append((fc.means[j, k], fc.covariances[j, k], float(fc.mode_probs[j, k]),
+                                        bool(k == order[0])))
             info = plan.scores.explain(plan.candidate)
             frame.risk = float(info["risk_loss"])
             frame.cycle_ms = float(plan.timings_ms.get("total", 0.0))
