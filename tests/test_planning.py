@@ -168,6 +168,20 @@ def test_seeded_candidates_surround_each_predicted_future() -> None:
         assert abs(np.median(cand.end_speed[mine]) - v) < 0.3 and abs(np.median(cand.end_offset[mine]) - d) < 1e-9
 
 
+def test_seeds_take_the_last_seconds_progress_at_any_step_session_39() -> None:
+    # Regression (session 39): the seed's end speed was the progress over the last 10 steps, documented as
+    # the last second's: at dt 0.2 s a future that braked to 3 m/s a second before its end was seeded at
+    # 3.7 m/s (the last 2 s)
+    ref = ReferencePath(STRAIGHT)
+    for dt, steps in ((0.1, 50), (0.2, 25), (0.5, 10)):
+        t = (np.arange(steps) + 1) * dt
+        v = np.where(t > 4.0 + 1e-9, 3.0, 8.0 - t)  # braking, then 3 m/s over the last second
+        x = np.cumsum(v * dt)
+        cfg = LatticeConfig(dt=dt, horizon_steps=steps, seed_speed_deltas=(0.0,), seed_offset_deltas=(0.0,))
+        cand = seeded_candidates(ref, EgoState(0.0, 0.0, 0.0, 8.0), np.stack([x, np.zeros(steps)], 1)[None], cfg)
+        np.testing.assert_allclose(cand.end_speed, 3.0, atol=1e-9, err_msg=str(dt))
+
+
 def test_planning_candidates_are_the_two_families_bit_for_bit() -> None:
     # one pass over both families must give exactly what building them apart and concatenating gives
     ref = ReferencePath(_circle(30.0, turn=np.pi / 2))

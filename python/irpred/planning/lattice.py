@@ -523,7 +523,9 @@ def _seed_parameters(reference: ReferencePath, futures: npt.ArrayLike, config: L
     fut = np.asarray(futures, dtype=np.float64)
     if fut.ndim != 3 or fut.shape[-1] != 2 or fut.shape[1] < 2:
         raise PlanningError(f"futures: expected (K, T, 2) positions with T >= 2, got shape {fut.shape}")
-    tail = min(10, fut.shape[1] - 1)
+    # the last second's steps (10 at dt 0.1 s): a fixed 10 averaged the last 2 s at dt 0.2 s, and a
+    # braking future was seeded at the speed it had a second earlier (session 39)
+    tail = min(max(1, int(round(1.0 / config.dt))), fut.shape[1] - 1)
     params: list[tuple[Any, ...]] = []
     finite = np.all(np.isfinite(fut), axis=(1, 2))
     s_all = np.full(fut.shape[:2], np.nan)
