@@ -435,6 +435,18 @@ def test_planner_bad_input_is_named() -> None:
     assert plan.trajectory[:, 3].mean() > 6.0
 
 
+def test_planning_risk_config_names_a_bad_desired_speed_or_lattice_session_39() -> None:
+    # Regression (session 39): desired_speed="9" was a raw TypeError ('>' not supported), lattice="small"
+    # an AttributeError ('str' object has no attribute 'max_acceleration')
+    for bad in ("9", None, True):
+        with pytest.raises(PlanningError, match="^desired_speed: must be a number"):
+            planning_risk_config(desired_speed=bad)  # type: ignore[arg-type]
+    for lattice in ("small", {"max_speed": 10.0}):
+        with pytest.raises(PlanningError, match="^lattice: must be a LatticeConfig or None"):
+            planning_risk_config(lattice=lattice)  # type: ignore[arg-type]
+    assert planning_risk_config(desired_speed=np.float32(8.0), lattice=None).desired_speed == 8.0
+
+
 def test_consistency_term_is_the_mean_distance_to_the_previous_plan_one_cycle_on() -> None:
     scene = _scene([])
     planner = _planner().with_options(consistency_weight=0.5)

@@ -76,6 +76,13 @@ def planning_risk_config(*, desired_speed: float = 9.0, lattice: LatticeConfig |
     """The risk configuration the planner uses by default: the core's risk model with the planner
     terms switched on (speed towards ``desired_speed``, a small jerk and lateral-offset penalty) and
     the lattice's kinematic limits as validity limits."""
+    # desired_speed="9" was a raw TypeError of max(), lattice="small" an AttributeError (session 39)
+    if isinstance(desired_speed, (bool, np.bool_)) or not isinstance(desired_speed, (int, float, np.integer,
+                                                                                     np.floating)):
+        raise PlanningError(f"desired_speed: must be a number [m/s], got {desired_speed!r}")
+    if lattice is not None and not isinstance(lattice, LatticeConfig):
+        raise PlanningError(f"lattice: must be a LatticeConfig or None (LatticeConfig.preset(name) for a preset), "
+                            f"got {type(lattice).__name__}")
     lattice = lattice or LatticeConfig()
     values: dict[str, Any] = dict(
         # w_risk chosen on tuning seeds 0-99 (never the evaluation seeds 1000-1299) with the shipped
