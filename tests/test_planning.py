@@ -490,12 +490,16 @@ def test_consistency_term_compares_at_the_time_one_cycle_on_at_any_replan_rate_s
 def test_a_highway_policy_refuses_a_planner_told_it_runs_at_another_rate_session_39() -> None:
     # Regression (session 39): Planner(replan_hz=5) was documented as "the tracker holds each plan 0.2 s",
     # but the policy plans on every 0.1 s env step, and its consistency term compared two steps on
-    from irpred.planning.highway import DriveConfig, HighwayPlannerPolicy
+    from irpred.planning.highway import DriveConfig, HighwayPlannerPolicy, make_drive_env
 
     cfg = DriveConfig()
+    env = make_drive_env(cfg)
+    env.reset(seed=3)
     with pytest.raises(PlanningError, match=r"planner.replan_hz: must be the env's step rate \(10 Hz"):
-        HighwayPlannerPolicy(_planner().with_options(replan_hz=5.0), cfg)
-    assert HighwayPlannerPolicy(_planner(), cfg).planner.replan_hz == 10.0
+        HighwayPlannerPolicy(_planner().with_options(replan_hz=5.0), cfg).reset(env)
+    policy = HighwayPlannerPolicy(_planner(), cfg)
+    policy.reset(env)
+    assert policy.route is not None
 
 
 def test_irpred_predictions_feed_the_scorer() -> None:

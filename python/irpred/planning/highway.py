@@ -609,7 +609,7 @@ class HighwayPlannerPolicy:
 
     A gymnasium-wrapped env (what ``gym.make`` returns) works as well: the policy reads
     ``env.unwrapped``. One plan per env step (so the planner's ``replan_hz`` must be 1 / ``drive_config.dt``,
-    checked): a second call at the same ``env.time`` (nothing stepped
+    checked at the episode's start): a second call at the same ``env.time`` (nothing stepped
     since the last call) returns the last action again, without observing, planning or tracking anew
     (``last_plan``, ``last_scene``, ``cycle_ms`` and ``on_plan`` see one cycle per step); an env without
     a ``time`` attribute is planned for on every call.
@@ -629,12 +629,6 @@ class HighwayPlannerPolicy:
         self.planner = planner
         self.drive_config = drive_config or DriveConfig()
         cfg = self.drive_config
-        # the policy plans on every env step: a planner told it runs at another rate compared its
-        # consistency term against the previous plan at the wrong shift (session 39)
-        hz = getattr(planner, "replan_hz", None)
-        if isinstance(hz, (int, float)) and abs(hz * cfg.dt - 1.0) > 1e-9:
-            raise PlanningError(f"planner.replan_hz: must be the env's step rate ({1.0 / cfg.dt:g} Hz: the policy "
-                                f"plans on every step), got {hz:g}")
         # The tracker clamps steering symmetrically; the env clips an action outside [-1, 1] without a
         # word, so a tracker reaching beyond the env's range on either side would steer less than it
         # thinks (an asymmetric range took its upper limit on both sides before session 34).
@@ -683,6 +677,13 @@ class HighwayPlannerPolicy:
         check_drive_config(env, self.drive_config)
         self._ego = env.vehicle
         self._builder = LiveSceneBuilder(env)
+        # the policy plans on every env step (checked after the env's own clock above): a planner told it
+        # runs at another rate compared its consistency term against the previous plan at the wrong
+        # shift (session 39)
+        hz = getattr(self.planner, "replan_hz", None)
+        if isinstance(hz, (int, float)) and abs(hz * self.drive_config.dt - 1.0) > 1e-9:
+            raise PlanningError(f"planner.replan_hz: must be the env's step rate ({1.0 / self.drive_config.dt:g} Hz: "
+                                f"the policy plans on every step), got {hz:g}")
         self._route = ReferencePath(route_polyline(env))
         # the junction's conflict zones along the route, for a planner that keeps them clear
         self._zones = conflict_zones(env, self._route) if self.planner.keep_clear else []
