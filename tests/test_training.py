@@ -178,6 +178,28 @@ def test_ddp_two_gloo_processes(tmp_path: Path) -> None:
     assert any(moved)
 
 
+def test_ddp_validation_scores_every_scene_once_session_39(tmp_path: Path) -> None:
+    """Regression (session 39): under torchrun the validation split was sharded by DistributedSampler,
+    which pads it to a multiple of the process count with repeated scenes: 9 validation scenes on 2
+    processes scored 10 (47 agents against 43), and the best epoch was chosen on those figures."""
+    from irpred.training.trainer import evaluate_checkpoint
+
+    cfg_path = write_config(tmp_path / "c.yaml", epochs=1, num_train=8, batch_size=4)
+    raw = yaml.safe_load(cfg_path.read_text())
+    raw["data"]["num_val"] = 9
+    cfg_path.write_text(yaml.safe_dump(raw))
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+           "-m", "irpred", "train", "--config", str(cfg_path), "--out", str(tmp_path / "ddp"), "--no-progress"]
+    res = subprocess.run(cmd, env=subprocess_env(), capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    row = next(csv.DictReader((tmp_path / "ddp" / "metrics.csv").open()))
+    # the DDP run's validation row is the one-process evaluation of its weights on the 9 scenes
+    alone = evaluate_checkpoint(tmp_path / "ddp" / "last.safetensors", split="val", progress=False)["irpred"]
+    assert float(row["val_num_agents"]) == alone["num_agents"]
+    for key in ("ade_1s", "ade_5s", "fde_5s", "min_ade_5s"):
+        assert float(row[f"val_{key}"]) == pytest.approx(alone[key], rel=1e-5), key
+
+
 def test_ddp_trains_a_model_with_an_auxiliary_loss(tmp_path: Path) -> None:
     """Regression: the GAN's discriminator runs outside forward, which DDP's unused-parameter search failed
     on ("Expected to mark a variable ready only once"); such models train with a static graph."""

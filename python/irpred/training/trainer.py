@@ -23,7 +23,7 @@ import os
 import random
 import re
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -32,7 +32,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 from torch import nn
-from torch.utils.data import ConcatDataset, DataLoader, Dataset, DistributedSampler
+from torch.utils.data import ConcatDataset, DataLoader, Dataset, DistributedSampler, Sampler
 from tqdm import tqdm
 
 from irpred.baselines import build_model, is_trainable
@@ -332,16 +332,32 @@ def _resume_position(config: ExperimentConfig, last_path: Path, model: nn.Module
     return start_epoch, best, best_epoch, history, partial
 
 
+class _RankShard(Sampler[int]):
+    """The indices ``rank, rank + world, ...`` of a dataset of ``size`` items: the processes' shards
+    together hold every item exactly once (unequal shards where ``size`` is not a multiple of ``world``)."""
+
+    def __init__(self, size: int, *, world: int, rank: int) -> None:
+        self.indices = range(rank, size, world)
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self.indices)
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+
 def _loaders(train_set: Dataset[Any], val_set: Dataset[Any], tc: Any, *, world: int, rank: int
              ) -> tuple[DataLoader[Any], DataLoader[Any], DistributedSampler[Any] | None, torch.Generator]:
     """The train and validation loaders (distributed samplers when world > 1), the train sampler and the
     generator that reseeds the train order every epoch."""
     train_sampler: DistributedSampler[Any] | None = None
-    val_sampler: DistributedSampler[Any] | None = None
+    val_sampler: _RankShard | None = None
     if world > 1:
         train_sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=tc.seed,
                                            drop_last=False)
-        val_sampler = DistributedSampler(val_set, num_replicas=world, rank=rank, shuffle=False)
+        # every validation scene once: DistributedSampler pads the split to a multiple of the process
+        # count with repeated scenes, which the validation metrics and the best epoch counted twice
+        val_sampler = _RankShard(len(val_set), world=world, rank=rank)  # type: ignore[arg-type]
     loader_gen = torch.Generator()
     train_loader = DataLoader(train_set, batch_size=tc.batch_size, shuffle=train_sampler is None,
                               sampler=train_sampler, collate_fn=collate_scenes, num_workers=tc.num_workers,
@@ -455,7 +471,9 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
         if world > 1:
             dist.all_reduce(sums)
         train_seconds = time.perf_counter() - t0
-        val = evaluate(net, val_loader, config, device, stage=1, progress=progress)
+        # the bare module: under DDP each forward of the wrapper is a collective (its buffer broadcast),
+        # and the processes' validation shards may differ in length by a batch
+        val = evaluate(model, val_loader, config, device, stage=1, progress=progress)
         if tc.select_metric not in val:
             raise ValueError(f"train.select_metric {tc.select_metric!r} is not a validation metric; "
                              f"known: {sorted(val)}")
