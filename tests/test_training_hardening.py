@@ -363,3 +363,42 @@ def test_regression_evaluate_max_samples_caps_the_train_split_too(monkeypatch: p
     data = seen["data"]
     assert seen["split"] == "train"
     assert (data.max_samples, data.max_eval_samples) == (3, 3)  # type: ignore[attr-defined]
+
+
+# ----------------------------------------------------------------------- session 39: what --resume takes
+
+
+def test_resume_refuses_a_weights_only_checkpoint_another_config_or_process_count_by_name_session_39(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Regression (session 39): resuming from a last.safetensors without training state (a best or
+    calibrated copy put in its place) failed with "irpred train: error: 'param_groups'" (exit 1); a run of
+    2 torchrun processes resumed in one went on silently as another run (its saved world_size unread);
+    and a changed config was refused without naming what changed."""
+    from irpred.training.trainer import train
+
+    cfg_path = write_config(tmp_path / "c.yaml", epochs=1, num_train=8, batch_size=4)
+    cfg = load_config(cfg_path)
+    train(cfg, tmp_path / "run", progress=False)
+    last = tmp_path / "run" / "last.safetensors"
+    good = last.read_bytes()
+
+    (tmp_path / "run" / "best.safetensors").replace(last)  # weights only
+    capsys.readouterr()
+    assert cli_main(["train", "--config", str(cfg_path), "--out", str(tmp_path / "run"), "--resume",
+                     "--epochs", "2", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "holds no training state" in err and "param_groups" in err and "last.safetensors" in err, err
+
+    last.write_bytes(good)
+    ckpt = load_checkpoint(last)
+    save_checkpoint(last, ckpt.model_state, ckpt.config, state={**ckpt.state, "world_size": 2},
+                    optim_tensors=ckpt.optim_tensors)  # as the run of 2 processes writes it
+    more = load_config(write_config(tmp_path / "c2.yaml", epochs=2, num_train=8, batch_size=4))
+    with pytest.raises(CheckpointError, match=r"trained by 2 process\(es\) and this run has 1"):
+        train(more, tmp_path / "run", resume=True, progress=False)
+
+    last.write_bytes(good)
+    other = load_config(write_config(tmp_path / "c3.yaml", epochs=2, num_train=8, batch_size=2))
+    with pytest.raises(CheckpointError, match=r"different config \(train\.batch_size differ\)"):
+        train(other, tmp_path / "run", resume=True, progress=False)
+    assert train(more, tmp_path / "run", resume=True, progress=False).epochs_run == 1  # the same config resumes

@@ -8,7 +8,8 @@ validation, one row of ``metrics.csv`` (and TensorBoard scalars when ``tensorboa
 Resume is exact at epoch granularity: every random stream is re-seeded at the start of each epoch from
 (seed, epoch, rank), and the checkpoint holds the weights, the Adam moments, the scheduler state and the
 metrics history, so an interrupted run continued with ``resume=True`` ends bit-identical to an
-uninterrupted one (on the same machine and thread count). With ``checkpoint_every=N`` (one process),
+uninterrupted one (on the same machine and thread count; resuming with another config, train.epochs
+aside, or another number of processes is refused). With ``checkpoint_every=N`` (one process),
 ``last.safetensors`` is also written every N optimiser steps inside an epoch, with the step, the
 running loss sums and the random states, and resuming from it is exact too.
 """
@@ -291,8 +292,12 @@ def _restore_random_states(states: dict[str, Any]) -> None:
         torch.cuda.set_rng_state_all([torch.tensor(s, dtype=torch.uint8) for s in states["cuda"]])
 
 
+# what a resumable checkpoint's training state holds (written at every epoch end and mid-epoch)
+_RESUME_KEYS = ("epoch", "best", "best_epoch", "history", "scheduler", "param_groups")
+
+
 def _resume_position(config: ExperimentConfig, last_path: Path, model: nn.Module, optimizer: torch.optim.Optimizer,
-                     scheduler: Any, *, resume: bool, rank: int
+                     scheduler: Any, *, resume: bool, rank: int, world: int = 1
                      ) -> tuple[int, float, int, list[dict[str, Any]], dict[str, Any] | None]:
     """Where training starts: (first epoch, best metric, its epoch, history, mid-epoch position), with
     the model, optimizer and scheduler restored from ``last_path`` when resuming."""
@@ -302,6 +307,11 @@ def _resume_position(config: ExperimentConfig, last_path: Path, model: nn.Module
         if not last_path.is_file():
             raise CheckpointError(f"--resume: no checkpoint to resume from at {last_path}")
         ckpt = load_checkpoint(last_path)
+        # a best / calibrated copy holds weights only: resuming from one failed with "error: 'param_groups'"
+        lacking = [k for k in _RESUME_KEYS if k not in ckpt.state] + ([] if ckpt.optim_tensors else ["optim.*"])
+        if lacking:
+            raise CheckpointError(f"--resume: {last_path} holds no training state to resume ({', '.join(lacking)} "
+                                  "missing): it is not a checkpoint the trainer wrote as last.safetensors")
         # The one field that may change on resume is train.epochs, upwards: the seeds are reset every
         # epoch and the schedule does not depend on the total, so training E epochs, then resuming with
         # E' > E, ends bit-identical to training E' epochs in one go (extending a finished run).
@@ -309,8 +319,17 @@ def _resume_position(config: ExperimentConfig, last_path: Path, model: nn.Module
         saved_epochs = saved["train"].pop("epochs")
         wanted["train"].pop("epochs")
         if saved != wanted:
-            raise CheckpointError(f"--resume: {last_path} was trained with a different config; use the "
-                                  "same config, only train.epochs may grow (or a new --out folder)")
+            changed = [f"{section}.{key}" for section in sorted(set(saved) | set(wanted))
+                       for key in sorted(set(saved.get(section, {})) | set(wanted.get(section, {})))
+                       if saved.get(section, {}).get(key) != wanted.get(section, {}).get(key)]
+            raise CheckpointError(f"--resume: {last_path} was trained with a different config ({', '.join(changed)} "
+                                  "differ); use the same config, only train.epochs may grow (or a new --out folder)")
+        # the per-process batches and the shuffle depend on the process count: a torchrun run resumed in
+        # one process (or the reverse) went on silently as another run
+        saved_world = int(ckpt.state.get("world_size", 1))
+        if saved_world != world:
+            raise CheckpointError(f"--resume: {last_path} was trained by {saved_world} process(es) and this run "
+                                  f"has {world} (WORLD_SIZE); resume with the same number of processes")
         if config.train.epochs < int(ckpt.state["epoch"]):
             raise CheckpointError(f"--resume: {last_path} already ran {ckpt.state['epoch']} epochs, more than "
                                   f"train.epochs = {config.train.epochs} (it was {saved_epochs})")
@@ -402,7 +421,7 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
                                                 gamma=tc.lr_gamma if tc.lr_step_epochs else 1.0)
     last_path = out / "last.safetensors"
     start_epoch, best, best_epoch, history, partial = _resume_position(
-        config, last_path, model, optimizer, scheduler, resume=resume, rank=rank)
+        config, last_path, model, optimizer, scheduler, resume=resume, rank=rank, world=world)
 
     net: nn.Module = model
     if world > 1:
