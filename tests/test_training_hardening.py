@@ -402,3 +402,33 @@ def test_resume_refuses_a_weights_only_checkpoint_another_config_or_process_coun
     with pytest.raises(CheckpointError, match=r"different config \(train\.batch_size differ\)"):
         train(other, tmp_path / "run", resume=True, progress=False)
     assert train(more, tmp_path / "run", resume=True, progress=False).epochs_run == 1  # the same config resumes
+
+
+def test_a_select_metric_that_is_not_minimised_is_refused_before_training_session_39(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Regression (session 39): the best epoch is the one of the lowest train.select_metric, so
+    ``select_metric: lat_acc`` kept the least accurate epoch as best.safetensors (accuracies 0.44, 0.44,
+    0.21, 0.21 on a tiny cache: "best" epoch 3); such metrics are refused before anything is written."""
+    import dataclasses
+
+    import yaml
+
+    from irpred.training.trainer import _check_select_metric
+
+    base = load_config("smoke")
+    for name in ("lat_acc", "lon_acc", "lat_recall_left", "cal_1sigma", "cal_2sigma_5s", "num_agents",
+                 "joint_best_share", "lat_cm_0_1", "collision_rate", "accel_median_pred"):
+        with pytest.raises(ValueError, match=f"train.select_metric '{name}': the best epoch is the one with the "
+                                             "lowest value"):
+            _check_select_metric(dataclasses.replace(base, train=dataclasses.replace(base.train, select_metric=name)))
+    for name in ("ade_5s", "min_ade_5s", "fde_5s", "min_fde_5s", "mr_2m", "min_mr_2m", "brier_min_fde_5s",
+                 "nll", "loss", "av_ade_5s", "other_ade_5s", "joint_min_ade_5s"):
+        _check_select_metric(dataclasses.replace(base, train=dataclasses.replace(base.train, select_metric=name)))
+    cfg = write_config(tmp_path / "c.yaml", epochs=1, num_train=8)
+    raw = yaml.safe_load(cfg.read_text())
+    raw["train"]["select_metric"] = "lat_acc"
+    cfg.write_text(yaml.safe_dump(raw))
+    capsys.readouterr()
+    assert cli_main(["train", "--config", str(cfg), "--out", str(tmp_path / "run"), "--no-progress"]) == 2
+    assert "train.select_metric 'lat_acc'" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()

@@ -192,11 +192,23 @@ def validation_metrics(config: ExperimentConfig) -> TrajectoryMetrics:
                              horizons_s=horizons_within(config.model.future_steps, config.model.dt))
 
 
+# validation metrics whose lowest value is not the best one (accuracies, recalls, coverages with an ideal
+# inside (0, 1), counts, rates to be matched): the best epoch is the one of the lowest select_metric
+_NOT_MINIMISED = re.compile(r".*_acc|.*_recall_.*|cal_.*|.*_cm_[0-9]_[0-9]|num_agents|joint_best_share"
+                            r"|collision_rate(?:_true)?|accel_median_.*")
+
+
 def _check_select_metric(config: ExperimentConfig) -> None:
     """A horizon metric (``ade_5s``) the validation cannot compute is refused before the first epoch
-    (it failed after one, or with a future shorter than 5 s was a mislabelled ADE before session 32)."""
+    (it failed after one, or with a future shorter than 5 s was a mislabelled ADE before session 32), and
+    so is a metric whose lowest value is not the best (``lat_acc`` kept the least accurate epoch as
+    best.safetensors before session 39)."""
     horizon_metric = re.compile(r"(?:[a-z_]+_)?(?:ade|fde)_([0-9.]+)s")
     name = config.train.select_metric
+    if _NOT_MINIMISED.fullmatch(name):
+        raise ValueError(f"train.select_metric {name!r}: the best epoch is the one with the lowest value, and a "
+                         "lower value of this metric is not a better model; choose an error to minimise "
+                         "(ade_5s, min_ade_5s, fde_5s, mr_2m, brier_min_fde_5s, nll, loss, ...)")
     if horizon_metric.fullmatch(name) is None:
         return
     metrics = validation_metrics(config)
