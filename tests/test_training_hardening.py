@@ -306,6 +306,20 @@ def test_evaluate_table_prints_counts_as_integers() -> None:
     assert rows["ade_1s"] == ["0.5000", "0.7500"]
 
 
+def test_evaluate_table_caption_says_which_way_each_metric_is_better_session_39() -> None:
+    """Regression (session 39): the caption said "lower is better, except cal_* and *_acc", also of the
+    recalls and joint_best_share (higher is better) and of the predicted collision rate and acceleration
+    median (to be compared with the truth's)."""
+    from irpred.training.cli import format_metrics_table
+
+    result = {"irpred": {"ade_1s": 0.5}, "constant_velocity": {"ade_1s": 0.75}, "samples": {"count": 3}}
+    caption = format_metrics_table(result, "test").splitlines()[0]
+    assert caption.startswith("test split, 3 samples (errors: lower is better; ")
+    for said in ("*_acc, *_recall_*, joint_best_share: higher", "cal_*: ideal 0.393 / 0.865",
+                 "collision_rate, accel_median_pred: near *_true"):
+        assert said in caption, caption
+
+
 def test_calibrate_reads_another_cache_with_data(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                                  monkeypatch: pytest.MonkeyPatch) -> None:
     """`irpred calibrate --data DIR` (session 34): a checkpoint trained on a relative data.path could be

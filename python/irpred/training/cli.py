@@ -147,7 +147,10 @@ def format_metrics_table(result: dict[str, dict[str, float]], split: str) -> str
     names = list(ours) + [k for k in base if k not in ours]
     width = max(len(n) for n in names)
     count = int(result.get("samples", {}).get("count", 0))
-    lines = [f"{split} split, {count} samples (lower is better, except cal_* (ideal 0.393 / 0.865) and *_acc)",
+    # which way each metric is better (the caption said "lower" of the recalls and the collision rate too)
+    lines = [f"{split} split, {count} samples (errors: lower is better; *_acc, *_recall_*, joint_best_share: "
+             "higher; cal_*: ideal 0.393 / 0.865; collision_rate, accel_median_pred: near *_true; *_cm_*, "
+             "num_agents: counts)",
              f"{'metric':<{width}}  {'IR-Pred':>10}  {'const. vel.':>11}", "-" * (width + 25)]
     for name in names:
         if name == "num_agents" or "_cm_" in name:  # counts (agents, confusion-matrix cells), not rates
