@@ -446,3 +446,21 @@ def test_a_select_metric_that_is_not_minimised_is_refused_before_training_sessio
     assert cli_main(["train", "--config", str(cfg), "--out", str(tmp_path / "run"), "--no-progress"]) == 2
     assert "train.select_metric 'lat_acc'" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
+
+
+def test_a_select_metric_the_validation_does_not_report_is_refused_before_training_session_39(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Regression (session 39): a name the validation does not report (``ade5s``) trained a whole epoch
+    (10 minutes of the reference config on the CPU host) before "is not a validation metric"."""
+    import yaml
+
+    cfg = write_config(tmp_path / "c.yaml", epochs=1, num_train=8)
+    raw = yaml.safe_load(cfg.read_text())
+    raw["train"]["select_metric"] = "ade5s"
+    cfg.write_text(yaml.safe_dump(raw))
+    capsys.readouterr()
+    assert cli_main(["train", "--config", str(cfg), "--out", str(tmp_path / "run"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "train.select_metric 'ade5s' is not a validation metric to minimise; choose one of" in err, err
+    assert "'ade_5s'" in err and "'loss'" in err and "'nll'" in err and "lat_acc" not in err
+    assert not (tmp_path / "run").exists()

@@ -202,23 +202,31 @@ def _check_select_metric(config: ExperimentConfig) -> None:
     """A horizon metric (``ade_5s``) the validation cannot compute is refused before the first epoch
     (it failed after one, or with a future shorter than 5 s was a mislabelled ADE before session 32), and
     so is a metric whose lowest value is not the best (``lat_acc`` kept the least accurate epoch as
-    best.safetensors before session 39)."""
+    best.safetensors before session 39) or a name the validation does not report (a typo failed after
+    the first epoch before session 39)."""
     horizon_metric = re.compile(r"(?:[a-z_]+_)?(?:ade|fde)_([0-9.]+)s")
     name = config.train.select_metric
     if _NOT_MINIMISED.fullmatch(name):
         raise ValueError(f"train.select_metric {name!r}: the best epoch is the one with the lowest value, and a "
                          "lower value of this metric is not a better model; choose an error to minimise "
                          "(ade_5s, min_ade_5s, fde_5s, mr_2m, brier_min_fde_5s, nll, loss, ...)")
-    if horizon_metric.fullmatch(name) is None:
-        return
     metrics = validation_metrics(config)
-    horizons = metrics.horizons_s
     # the names the validation reports (an empty accumulator computes every horizon metric, as NaN)
-    known = [k for k in metrics.compute() if horizon_metric.fullmatch(k)]
-    if name not in known:
-        raise ValueError(f"train.select_metric {name!r}: the validation's horizons are "
-                         f"{', '.join(f'{h:g}' for h in horizons)} s (model.future_steps "
-                         f"{config.model.future_steps} x dt {config.model.dt:g} s); choose one of {known}")
+    reported = metrics.compute()
+    if horizon_metric.fullmatch(name) is not None:
+        known = [k for k in reported if horizon_metric.fullmatch(k)]
+        if name not in known:
+            raise ValueError(f"train.select_metric {name!r}: the validation's horizons are "
+                             f"{', '.join(f'{h:g}' for h in metrics.horizons_s)} s (model.future_steps "
+                             f"{config.model.future_steps} x dt {config.model.dt:g} s); choose one of {known}")
+        return
+    # besides those, the validation reports its loss and (it always has covariances) nll; the metrics
+    # that need scored agents to appear at all are the not-minimised ones above. Any other name, a typo,
+    # failed only after the first epoch (session 39)
+    choices = sorted(k for k in {*reported, "loss", "nll"} if not _NOT_MINIMISED.fullmatch(k))
+    if name not in choices:
+        raise ValueError(f"train.select_metric {name!r} is not a validation metric to minimise; choose one of "
+                         f"{choices}")
 
 
 def evaluate(model: nn.Module, loader: DataLoader[Any], config: ExperimentConfig, device: torch.device,
