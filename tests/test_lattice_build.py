@@ -65,6 +65,23 @@ def _longitudinal(v0: float, a0: float, v_end: FloatArray, duration: FloatArray,
     return np.maximum(speed, 0.0, out=speed), jerk
 
 
+def _floor_wrap(yaw: FloatArray) -> FloatArray:
+    """The build's yaw wrap before session 39 (one floor): outside [-pi, pi) at the double below pi."""
+    return yaw - (2.0 * np.pi) * np.floor((yaw + np.pi) * (0.5 / np.pi))
+
+
+def _wrap_yaw(yaw: FloatArray) -> FloatArray:
+    """Into [-pi, pi), as ``frenet::wrap_yaw``: the floor wrap where it lands inside, else fmod's exact
+    remainder shifted once."""
+    w = _floor_wrap(np.asarray(yaw, dtype=np.float64))
+    out = ~((w >= -np.pi) & (w < np.pi))
+    if out.any():
+        r = np.fmod(np.asarray(yaw, dtype=np.float64)[out], 2.0 * np.pi)
+        w = np.array(w, copy=True)
+        w[out] = np.where(r >= np.pi, r - 2.0 * np.pi, np.where(r < -np.pi, r + 2.0 * np.pi, r))
+    return w
+
+
 def _numpy_build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_end: FloatArray,
                  duration: FloatArray, config: LatticeConfig) -> tuple[FloatArray, FloatArray]:
     T, dt = config.horizon_steps, config.dt
@@ -100,7 +117,7 @@ def _numpy_build(reference: ReferencePath, ego: EgoState, v_end: FloatArray, d_e
     states = np.empty((len(v_end), T, 4))
     states[..., 0] = px - d * np.sin(h)
     states[..., 1] = py + d * np.cos(h)
-    states[..., 2] = yaw - (2.0 * np.pi) * np.floor((yaw + np.pi) * (0.5 / np.pi))
+    states[..., 2] = _wrap_yaw(yaw)
     states[..., 3] = sdot * np.hypot(along, dd_ds)
     return states, max_jerk
 
@@ -267,3 +284,34 @@ def test_session_38_a_closed_route_is_refused_not_left_along_its_extension() -> 
     ahead = ReferencePath(loop[:150])  # three quarters of the lap, from the start on
     s, d = ahead.project(np.array([20.2 * np.cos(0.15), 20.2 * np.sin(0.15)]))  # 3 m on, 0.2 m outside
     assert float(s) == pytest.approx(3.0, abs=0.05) and float(d) == pytest.approx(-0.2, abs=0.01)
+
+
+def test_session_39_a_yaw_just_below_pi_stays_in_the_half_open_range() -> None:
+    """Session 39: the build's arithmetic wrap (and this file's oracle) mapped the yaw just below pi to
+    -(pi + 1 ulp), outside the documented [-pi, pi); a reference heading there gave such states. The
+    new wrap equals the old one bit for bit wherever the old one landed inside the range."""
+    below_pi = np.nextafter(np.pi, 0.0)
+    rng = np.random.default_rng(39)
+    edges = (2 * np.arange(-50, 51) + 1) * np.pi
+    assert _floor_wrap(np.array([below_pi]))[0] < -np.pi  # the old defect
+    s = np.arange(40) * 0.5
+    z = np.zeros(40)
+    states, _ = _riskcore.frenet_build(s, -s, z, np.full(40, below_pi), z, np.array([5.0]), np.array([0.0]),
+                                       np.array([2.0]), s0=0.0, d0=0.0, speed=5.0, acceleration=0.0, slope=0.0,
+                                       blend=5.0, steps=10, dt=0.1, substeps=4)
+    np.testing.assert_array_equal(states[0, :, 2], np.full(10, below_pi))
+    # the core's wrap is the oracle's: along a straight reference of constant heading h the yaw is h
+    for h in np.concatenate([np.nextafter(edges, 0.0), np.nextafter(edges, np.inf), edges,
+                             rng.choice([-1.0, 1.0], 300) * 10.0 ** rng.uniform(-20.0, 308.0, 300)]):
+        states, _ = _riskcore.frenet_build(s, -s, z, np.full(40, h), z, np.array([5.0]), np.array([0.0]),
+                                           np.array([2.0]), s0=0.0, d0=0.0, speed=5.0, acceleration=0.0, slope=0.0,
+                                           blend=5.0, steps=2, dt=0.1, substeps=1)
+        assert states[0, 0, 2] == _wrap_yaw(np.array([h]))[0], h
+    yaws = np.concatenate([rng.uniform(-20.0, 20.0, 500_000),
+                           rng.choice([-1.0, 1.0], 500_000) * 10.0 ** rng.uniform(-300.0, 308.0, 500_000),
+                           edges, np.nextafter(edges, 0.0), np.nextafter(edges, np.inf), np.nextafter(edges, -np.inf)])
+    old, new = _floor_wrap(yaws), _wrap_yaw(yaws)
+    assert np.all((new >= -np.pi) & (new < np.pi))
+    kept = (old >= -np.pi) & (old < np.pi)
+    np.testing.assert_array_equal(new[kept].view(np.int64), old[kept].view(np.int64))
+    assert 0 < int((~kept).sum()) < yaws.size // 10

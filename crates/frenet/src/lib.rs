@@ -475,6 +475,26 @@ fn split_runs<T: Send, R: Send>(
 /// 4,000-candidate one splits.
 pub const MIN_PER_THREAD: usize = 2_048;
 
+/// `yaw` wrapped into [-pi, pi): by arithmetic (one floor instead of sin, cos and atan2), and where
+/// that rounds outside the range (until session 39 the double just below pi came out as
+/// -(pi + 1 ulp), 3e16 as -4 and 1.7e308 as -2e292), by fmod's exact remainder shifted once. Every
+/// result the floor puts inside the range is kept, bit for bit.
+#[inline]
+fn wrap_yaw(yaw: f64) -> f64 {
+    let w = yaw - (2.0 * PI) * ((yaw + PI) * (0.5 / PI)).floor();
+    if (-PI..PI).contains(&w) {
+        return w;
+    }
+    let r = yaw % (2.0 * PI); // exact, in (-2 pi, 2 pi); the shifts below are exact too (Sterbenz)
+    if r >= PI {
+        r - 2.0 * PI
+    } else if r < -PI {
+        r + 2.0 * PI
+    } else {
+        r
+    }
+}
+
 /// One candidate's (T, 4) states from its pair's steps and its end offset.
 #[inline]
 fn candidate_states(steps: &[PairStep], start: &Start, d_end: f64, out: &mut [f64]) {
@@ -493,8 +513,7 @@ fn candidate_states(steps: &[PairStep], start: &Start, d_end: f64, out: &mut [f6
         let yaw = row.h + dd_ds.atan2(along);
         state[0] = row.px - d * row.sin_h;
         state[1] = row.py + d * row.cos_h;
-        // wrapped into [-pi, pi) by arithmetic (one floor instead of sin, cos and atan2)
-        state[2] = yaw - (2.0 * PI) * ((yaw + PI) * (0.5 / PI)).floor();
+        state[2] = wrap_yaw(yaw);
         state[3] = row.sdot * along.hypot(dd_ds);
     }
 }
@@ -883,5 +902,68 @@ mod tests {
             let err = build(&r, &start(1.0), &[2.0], &[0.0], &[2.0], &grid, 1).unwrap_err();
             assert!(err.arg == "steps" || err.arg == "end_speed", "{err:?}");
         }
+    }
+
+    /// The old arithmetic wrap, kept to check that the new one changes only its out-of-range results.
+    fn floor_wrap(yaw: f64) -> f64 {
+        yaw - (2.0 * PI) * ((yaw + PI) * (0.5 / PI)).floor()
+    }
+
+    /// Regression (session 39): the floor wrap mapped the double just below pi to -(pi + 1 ulp) and
+    /// large yaws (3e16, 1.7e308) far outside [-pi, pi); every finite yaw now lands inside, and every
+    /// result the floor put inside is unchanged, bit for bit (a million random yaws of every scale).
+    #[test]
+    fn regression_session_39_the_yaw_wrap_stays_in_its_half_open_range() {
+        let below_pi = f64::from_bits(PI.to_bits() - 1);
+        assert_eq!(floor_wrap(below_pi), -f64::from_bits(PI.to_bits() + 1));
+        assert_eq!(wrap_yaw(below_pi), below_pi);
+        assert_eq!(wrap_yaw(PI), -PI);
+        assert_eq!(wrap_yaw(-PI), -PI);
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            state
+        };
+        let (mut changed, mut total) = (0usize, 0usize);
+        let mut check = |yaw: f64| {
+            let (old, new) = (floor_wrap(yaw), wrap_yaw(yaw));
+            assert!((-PI..PI).contains(&new), "{yaw:e} -> {new:e}");
+            if (-PI..PI).contains(&old) {
+                assert_eq!(new.to_bits(), old.to_bits(), "{yaw:e}");
+            } else {
+                changed += 1;
+            }
+            total += 1;
+        };
+        for i in 0..1_000_000u64 {
+            let u = (next() >> 11) as f64 / (1u64 << 53) as f64;
+            let sign = if next() & 1 == 0 { 1.0 } else { -1.0 };
+            // uniform in [-20, 20] (the yaws a build makes) and log-uniform up to f64::MAX
+            let yaw = if i % 2 == 0 {
+                40.0 * u - 20.0
+            } else {
+                sign * 10f64.powf(-300.0 + 608.0 * u).min(f64::MAX)
+            };
+            check(yaw);
+        }
+        for k in -50..=50 {
+            let edge = f64::from(2 * k + 1) * PI;
+            for bits in [edge.to_bits() - 1, edge.to_bits(), edge.to_bits() + 1] {
+                check(f64::from_bits(bits));
+            }
+        }
+        for v in [
+            f64::MAX,
+            -f64::MAX,
+            f64::MIN_POSITIVE,
+            -f64::MIN_POSITIVE,
+            0.0,
+            -0.0,
+        ] {
+            check(v);
+        }
+        assert!(changed > 0 && changed < total / 10, "{changed} of {total}");
     }
 }
