@@ -37,7 +37,8 @@ CHILD = textwrap.dedent(
 def test_huge_collision_probability_raises_memory_error_instead_of_aborting() -> None:
     proc = subprocess.run([sys.executable, "-c", CHILD], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, f"child died with {proc.returncode}: {proc.stderr[-2000:]}"
-    assert "MemoryError: collision_probability: could not allocate 3.84 GB" in proc.stdout, proc.stdout
+    assert "MemoryError: collision_probability: could not allocate 3.84 GB (3840000000 bytes) for the result " \
+           "(C, N, M, T)" in proc.stdout, proc.stdout
 
 
 AGENT_TABLE_CHILD = textwrap.dedent(
@@ -73,3 +74,6 @@ def test_session_38_a_huge_agent_table_raises_memory_error_instead_of_aborting()
     assert proc.returncode == 0, f"child died with {proc.returncode}: {proc.stderr[-2000:]}"
     assert "MemoryError: score: could not allocate 1.63 GB" in proc.stdout, proc.stdout
     assert "MemoryError: collision_probability: could not allocate 1.63 GB" in proc.stdout, proc.stdout
+    # session 39: the message named "the result" although the agent table's allocation had failed
+    table = "GB (1632000000 bytes) for the agent table's per-(agent, mode, step) entries ("
+    assert proc.stdout.count(table) == 2 and "for the result" not in proc.stdout, proc.stdout

@@ -68,10 +68,14 @@ pub enum RiskError {
     },
     /// The thread pool could not be built.
     ThreadPool(String),
-    /// A result too large to allocate (or whose size overflows), refused before any work starts.
+    /// A buffer too large to allocate (or whose size overflows), refused before any work starts.
     Memory {
-        /// The result that could not be allocated (e.g. `collision_probability`).
+        /// The call whose buffer could not be allocated (e.g. `collision_probability`).
         arg: &'static str,
+        /// What was being allocated, in words (e.g. `the result (C, N, M, T)`, `the agent table's
+        /// per-(agent, mode, step) entries`): until session 39 every message said "for the result",
+        /// also when the agent table's allocation had failed.
+        what: &'static str,
         /// Its size in bytes (`usize::MAX` when the size itself overflows).
         bytes: usize,
     },
@@ -142,13 +146,13 @@ impl fmt::Display for RiskError {
             RiskError::ThreadPool(msg) => {
                 write!(f, "num_threads: could not build the thread pool: {msg}")
             }
-            RiskError::Memory { arg, bytes } => {
+            RiskError::Memory { arg, what, bytes } => {
                 if *bytes == usize::MAX {
-                    write!(f, "{arg}: the result's size overflows the address space")
+                    write!(f, "{arg}: the size of {what} overflows the address space")
                 } else {
                     write!(
                         f,
-                        "{arg}: could not allocate {:.2} GB for the result (score fewer candidates, agents, modes or steps per call)",
+                        "{arg}: could not allocate {:.2} GB ({bytes} bytes) for {what} (score fewer candidates, agents, modes or steps per call)",
                         *bytes as f64 / 1e9
                     )
                 }
@@ -160,10 +164,12 @@ impl fmt::Display for RiskError {
 impl std::error::Error for RiskError {}
 
 /// An empty vector with room for the product of `dims` elements, and that product, allocated
-/// fallibly: [`RiskError::Memory`] naming `arg` (never an abort) when the size overflows or the
-/// allocator refuses it. The one fallible allocation of the crate's large buffers.
+/// fallibly: [`RiskError::Memory`] naming `arg` (the call) and `what` (the buffer) (never an abort)
+/// when the size overflows or the allocator refuses it. The one fallible allocation of the crate's
+/// large buffers.
 pub(crate) fn try_vec_with_capacity<T>(
     arg: &'static str,
+    what: &'static str,
     dims: &[usize],
 ) -> Result<(Vec<T>, usize), RiskError> {
     let len = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
@@ -171,11 +177,39 @@ pub(crate) fn try_vec_with_capacity<T>(
     let (Some(len), Some(bytes)) = (len, bytes) else {
         return Err(RiskError::Memory {
             arg,
+            what,
             bytes: usize::MAX,
         });
     };
     let mut v = Vec::new();
     v.try_reserve_exact(len)
-        .map_err(|_| RiskError::Memory { arg, bytes })?;
+        .map_err(|_| RiskError::Memory { arg, what, bytes })?;
     Ok((v, len))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Regression (session 39): the message said "for the result" whatever failed, also the agent
+    /// table's allocation; it names the buffer and its size now.
+    #[test]
+    fn regression_session_39_a_failed_allocation_names_its_buffer_and_size() {
+        let what = "the agent table's per-(agent, mode, step) entries";
+        // 2^63 bytes, more than isize::MAX: the capacity check refuses it without asking the allocator
+        let err = try_vec_with_capacity::<f64>("score", what, &[1 << 30, 1 << 30]).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "score: could not allocate 9223372036.85 GB (9223372036854775808 bytes) for the agent \
+             table's per-(agent, mode, step) entries (score fewer candidates, agents, modes or steps \
+             per call)"
+        );
+        let err = try_vec_with_capacity::<f64>("score", what, &[usize::MAX, 2]).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "score: the size of the agent table's per-(agent, mode, step) entries overflows the \
+             address space"
+        );
+        assert_eq!(err.arg(), "score");
+    }
 }

@@ -117,8 +117,16 @@ impl AgentTable {
         };
         let etp_gate = etp.then_some(config.etp_gate_m);
         let n_blocks = t.div_ceil(BLOCK_STEPS);
-        let (mut steps, _) = try_vec_with_capacity(arg, &[n, m, t])?;
-        let (mut block_reach, _) = try_vec_with_capacity(arg, &[n, m, n_blocks])?;
+        let (mut steps, _) = try_vec_with_capacity(
+            arg,
+            "the agent table's per-(agent, mode, step) entries",
+            &[n, m, t],
+        )?;
+        let (mut block_reach, _) = try_vec_with_capacity(
+            arg,
+            "the agent table's per-(agent, mode, step block) gate reaches",
+            &[n, m, n_blocks],
+        )?;
         let mut agents = Vec::with_capacity(n);
         let mut xs = vec![0.0; t];
         let mut ys = vec![0.0; t];

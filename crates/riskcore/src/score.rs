@@ -452,9 +452,10 @@ pub(crate) fn finish_candidate(
 /// (never an abort) when the size overflows or the allocator refuses it.
 fn alloc_zeroed<T: Clone + Default>(
     arg: &'static str,
+    what: &'static str,
     dims: [usize; 4],
 ) -> Result<Vec<T>, RiskError> {
-    let (mut v, len) = crate::error::try_vec_with_capacity(arg, &dims)?;
+    let (mut v, len) = crate::error::try_vec_with_capacity(arg, what, &dims)?;
     v.resize(len, T::default());
     Ok(v)
 }
@@ -464,8 +465,10 @@ fn reserve_outputs(c: usize, n: usize) -> Result<(), RiskError> {
     // The outputs (6 arrays of C N values, 10 of C) and the per-candidate results, as one probe:
     // if this much cannot be had, the call fails here instead of aborting half way.
     let per_candidate = 6 * 8 * n + 10 * 8 + std::mem::size_of::<CandidateResult>() + 64 * n;
+    let what = "the per-candidate results";
     let bytes = c.checked_mul(per_candidate).ok_or(RiskError::Memory {
         arg: "score",
+        what,
         bytes: usize::MAX,
     })?;
     // Reserved, not touched: no page is faulted in, the address space is only asked for.
@@ -473,6 +476,7 @@ fn reserve_outputs(c: usize, n: usize) -> Result<(), RiskError> {
         .try_reserve_exact(bytes)
         .map_err(|_| RiskError::Memory {
             arg: "score",
+            what,
             bytes,
         })
 }
@@ -494,6 +498,7 @@ pub fn collision_probability(
     let block = dims.n_agents * dims.n_modes * dims.n_steps;
     let mut flat = alloc_zeroed::<f64>(
         "collision_probability",
+        "the result (C, N, M, T)",
         [dims.n_candidates, dims.n_agents, dims.n_modes, dims.n_steps],
     )?;
     if block > 0 {
