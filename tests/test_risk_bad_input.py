@@ -319,3 +319,41 @@ def test_session_38_agent_keyword_type_errors_carry_arg_index_and_rule() -> None
         collision_probability(kw["ego_states"], kw["agent_means"], kw["agent_covs"])
     assert (info.value.arg, info.value.index) == ("agent_sizes, agent_types", ())
     assert info.value.rule.startswith("required with agent_means given as arrays")
+
+
+@pytest.mark.parametrize("key, value, words", [
+    ("agent_covs", np.zeros((N, T + 1, 2, 2)), r"\(N, T, 2, 2\) with N = 2, T = 10, got \[2, 11, 2, 2\]"),
+    ("agent_yaws", np.zeros((N, T + 1)), r"\(N, T\) with N = 2, T = 10, got \[2, 11\]"),
+    ("agent_speeds", np.zeros((N + 1, T)), r"\(N, T\) with N = 2, T = 10, got \[3, 10\]"),
+    ("agent_means", np.zeros((N, T + 1, 2)), r"\(N, T, 2\) with T = 10, got \[2, 11, 2\]"),
+])
+def test_session_39_one_mode_shape_errors_show_the_shape_passed(key: str, value: Any, words: str) -> None:
+    """Session 39: with the one-mode layout ((N, T, 2) means) the shape errors of the arrays given in that
+    layout showed the core's (N, 1, T, ...) view ("expected shape (N, M, T) ..., got [2, 1, 11]"), not
+    the shape the caller passed; the rule is the layout's own now, in the keyword form of both scorers
+    and in AgentPredictions."""
+    from irpred import AgentPredictions
+
+    kw = good()
+    one_mode = dict(kw, agent_means=np.ascontiguousarray(kw["agent_means"][:, 0]),
+                    agent_covs=np.ascontiguousarray(kw["agent_covs"][:, 0]), mode_probs=None)
+    bad = dict(one_mode, **{key: value})
+    if key == "agent_means":  # T + 1 steps of means and covariances against the ego's T
+        bad["agent_covs"] = np.concatenate([one_mode["agent_covs"], one_mode["agent_covs"][:, :1]], 1)
+    for fn in (score_candidates, collision_probability):
+        with pytest.raises(ShapeError, match=rf"^{key}: expected shape {words}$") as info:
+            fn(**bad)
+        assert (info.value.arg, tuple(info.value.index)) == (key, ())
+        assert info.value.rule.startswith("shape (N, T")
+    if key != "agent_means":  # T against the ego's is the scorers' check
+        fields = {k.removeprefix("agent_"): v for k, v in bad.items() if k != "ego_states"}
+        with pytest.raises(ShapeError, match=rf"^{key.removeprefix('agent_')}: expected shape {words}$"):
+            AgentPredictions(**fields)
+    # arrays given with their M axis keep the (N, M, T, ...) wording
+    with pytest.raises(ShapeError, match=r"^agent_yaws: expected shape \(N, M, T\) with N = 2, M = 1, T = 10, "
+                                         r"got \[2, 1, 11\]$"):
+        score_candidates(**dict(one_mode, agent_yaws=np.zeros((N, 1, T + 1))))
+    with pytest.raises(ShapeError, match=r"^means: expected shape \(N, M, T, 2\) \(or \(N, T, 2\) for one "
+                                         r"mode\), got \[2, 10, 3\]$"):
+        AgentPredictions(means=np.zeros((N, T, 3)), covs=one_mode["agent_covs"], sizes=kw["agent_sizes"],
+                         types=kw["agent_types"])

@@ -170,14 +170,32 @@ def _frozen(arr: FloatArray | None, copy: bool = False) -> FloatArray | None:
 ONE_MODE_NDIM: dict[str, int] = {"means": 3, "covs": 4, "yaws": 2, "speeds": 2}
 
 
+def _one_mode_fields(values: dict[str, Any]) -> frozenset[str]:
+    """The fields (``means``, ``covs``, ...) of raw ``values`` given in the one-mode layout."""
+    if np.ndim(values["means"]) != ONE_MODE_NDIM["means"]:
+        return frozenset()
+    return frozenset(field for field, ndim in ONE_MODE_NDIM.items()
+                     if values.get(field) is not None and np.ndim(values[field]) == ndim)
+
+
 def one_mode_keywords(means: Any, keywords: dict[str, Any]) -> frozenset[str]:
     """The score_candidates keywords of the agent arrays given in the one-mode layout (``means`` the
     raw means, ``keywords`` the other raw agent arrays by keyword; none for an AgentPredictions)."""
-    if isinstance(means, AgentPredictions) or np.ndim(means) != ONE_MODE_NDIM["means"]:
+    if isinstance(means, AgentPredictions):
         return frozenset()
     given = {"means": means, **{field: keywords.get(_KEYWORDS[field]) for field in ("covs", "yaws", "speeds")}}
-    return frozenset(_KEYWORDS[field] for field, ndim in ONE_MODE_NDIM.items()
-                     if given[field] is not None and np.ndim(given[field]) == ndim)
+    return frozenset(_KEYWORDS[field] for field in _one_mode_fields(given))
+
+
+def one_mode_view(words: str, shape: Sequence[int]) -> tuple[str, list[int]]:
+    """A shape rule of the (N, M, T, ...) layout (``"(N, M, T) with N = 2, M = 1, T = 50"``) and a shape
+    of that layout with M = 1, as the caller who passed the one-mode layout sees them: M dropped. Until
+    session 39 shape errors of such arrays showed the (N, 1, T, ...) view, not the shape passed. A
+    shape whose axis 1 is not the added M = 1 is returned as it is."""
+    dims = [int(v) for v in shape]
+    if len(dims) < 2 or dims[1] != 1:
+        return words, dims
+    return words.replace("(N, M, T", "(N, T").replace(", M = 1", ""), [dims[0], *dims[2:]]
 
 
 def _normalised(values: dict[str, Any], label: dict[str, str], coarse: CoarseFloat32, copy: bool) -> dict[str, Any]:
@@ -209,14 +227,16 @@ def _normalised(values: dict[str, Any], label: dict[str, str], coarse: CoarseFlo
     )
 
 
-def _check_layout(values: dict[str, Any]) -> None:
+def _check_layout(values: dict[str, Any], one_mode: frozenset[str] = frozenset()) -> None:
     """The shapes of normalised fields against the means' (N, M, T), with the core's wording (its check at
     scoring is the same rule; T against the ego's is left to it). Until session 38 an AgentPredictions
-    with (N, M, T, 2) means took (N, T) yaws, or (N, 3) sizes, and the value failed only when scored."""
+    with (N, M, T, 2) means took (N, T) yaws, or (N, 3) sizes, and the value failed only when scored.
+    The fields of ``one_mode`` were given in the one-mode layout: their errors show the shape passed."""
     means = values["means"]
     if means.ndim != 4 or means.shape[3] != 2:
+        got = one_mode_view("", means.shape)[1] if "means" in one_mode else list(means.shape)
         raise input_error(_riskcore.ShapeError, "means",
-                          f"expected shape (N, M, T, 2) (or (N, T, 2) for one mode), got {list(means.shape)}")
+                          f"expected shape (N, M, T, 2) (or (N, T, 2) for one mode), got {got}")
     n, m, t = (int(v) for v in means.shape[:3])
     expected = {"covs": ((n, m, t, 2, 2), f"(N, M, T, 2, 2) with N = {n}, M = {m}, T = {t}"),
                 "sizes": ((n, 2), f"(N, 2) with N = {n}"),
@@ -227,7 +247,10 @@ def _check_layout(values: dict[str, Any]) -> None:
     for key, (shape, words) in expected.items():
         value = values[key]
         if value is not None and value.shape != shape:
-            raise input_error(_riskcore.ShapeError, key, f"expected shape {words}, got {list(value.shape)}")
+            got = list(value.shape)
+            if key in one_mode:
+                words, got = one_mode_view(words, got)
+            raise input_error(_riskcore.ShapeError, key, f"expected shape {words}, got {got}")
 
 
 def row_indices(rows: Sequence[int] | npt.ArrayLike, n: int, where: str) -> npt.NDArray[np.int64]:
@@ -281,7 +304,7 @@ class AgentPredictions:
         names = {f.name: f.name for f in fields(self)}
         raw = {f.name: getattr(self, f.name) for f in fields(self)}
         normalised = _normalised(raw, names, coarse, copy=True)
-        _check_layout(normalised)
+        _check_layout(normalised, _one_mode_fields(raw))
         for key, value in normalised.items():
             object.__setattr__(self, key, value)
         warn_coarse(coarse, stacklevel=4)  # the caller's line (-> __init__ -> __post_init__ -> here)

@@ -23,6 +23,7 @@ import dataclasses
 import enum
 import inspect
 import operator
+import re
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -39,6 +40,7 @@ from irpred.risk.agents import (
     CoarseFloat32,
     PrecisionWarning,
     one_mode_keywords,
+    one_mode_view,
     resolve_agents,
     warn_coarse,
 )
@@ -385,14 +387,28 @@ def _call_core(fn: Callable[..., Any], work: int, **kwargs: Any) -> Any:
     return outcome["value"]
 
 
+# the core's shape message (crates/riskcore/src/error.rs, RiskError::Shape)
+_SHAPE_MESSAGE = re.compile(r"^(?P<arg>\w+): expected shape (?P<words>.*), got \[(?P<got>\d+(?:, \d+)*)\]$", re.S)
+
+
 @contextlib.contextmanager
 def _named_in_the_callers_layout(one_mode: frozenset[str]) -> Iterator[None]:
     """The core's errors name an element of the (N, M, T, ...) arrays it reads; for an array given in
     the one-mode layout (:func:`irpred.risk.agents.one_mode_keywords`) the index becomes the one of the
     array passed, M dropped (a NaN at ``means[2, 7, 1]`` of an (N, T, 2) array was named
-    ``agent_means[2, 0, 7, 1]`` before session 37). Shape messages keep the core's (N, 1, T, ...) view."""
+    ``agent_means[2, 0, 7, 1]`` before session 37), and a shape error's rule and shape those of the
+    one-mode layout (:func:`irpred.risk.agents.one_mode_view`; the core's (N, 1, T, ...) view before
+    session 39)."""
     try:
         yield
+    except ShapeError as exc:
+        arg, found = getattr(exc, "arg", None), _SHAPE_MESSAGE.match(str(exc))
+        if arg not in one_mode or found is None or found["arg"] != arg:
+            raise
+        words, got = one_mode_view(found["words"], [int(v) for v in found["got"].split(",")])
+        shaped = input_error(ShapeError, arg, f"expected shape {words}, got {got}")
+        shaped.rule = f"shape {words}"  # as the core's ShapeError's rule
+        raise shaped from None
     except RiskInputError as exc:
         arg, index = getattr(exc, "arg", None), tuple(getattr(exc, "index", None) or ())
         old = f"{arg}[{', '.join(map(str, index))}]"
