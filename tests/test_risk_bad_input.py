@@ -357,3 +357,40 @@ def test_session_39_one_mode_shape_errors_show_the_shape_passed(key: str, value:
                                          r"mode\), got \[2, 10, 3\]$"):
         AgentPredictions(means=np.zeros((N, T, 3)), covs=one_mode["agent_covs"], sizes=kw["agent_sizes"],
                          types=kw["agent_types"])
+
+
+def test_session_39_core_messages_print_extreme_floats_compactly() -> None:
+    """Session 39: the core's range checks wrote 1e300 out with 301 digits (and -1e-300 with 300
+    decimals), unlike the covariance check's exponent form; every float of a core message is written
+    in one compact form now (exponent form at |v| >= 1e16 or below 1e-4, else as before)."""
+    from irpred import _riskcore
+
+    kw = good()
+    cases = [
+        (dict(agent_sizes=np.array([[-1e300, 1.8], [0.6, 0.6]])), r"agent_sizes\[0, 0\]: agent length must be > 0 "
+                                                                   r"\(got -1e300\)"),
+        (dict(agent_masses=np.array([-1e-300, 80.0])), r"agent_masses\[0\]: mass must be > 0 \(got -1e-300\)"),
+        (dict(mode_probs=np.array([[1e300, 0.3], [0.5, 0.5]])), r"mode_probs\[0, 0\]: probability must be in \[0, "
+                                                                 r"1\] \(got 1e300\)"),
+        (dict(dt=-1e300), r"dt: must be > 0 \(got -1e300\)"),
+        (dict(mode_probs=np.array([[0.7, 0.3], [0.5, 0.6]])), r"mode_probs\[1\]: each row must sum to 1 within "
+                                                               r"1e-6 \(got 1\.1\)"),
+        (dict(config={"w_risk": -1e300}), r"config\.w_risk: must be finite and >= 0 \(got -1e300\)"),
+        (dict(config={"gate_probability": 0.5}), r"config\.gate_probability: must be < 1e-3 .*\(got 0\.5\)"),
+    ]
+    for change, message in cases:
+        with pytest.raises(RiskInputError, match=rf"^{message}$"):
+            score_candidates(**dict(kw, **change))
+    covs = kw["agent_covs"].copy()
+    covs[0, 0, 0] = [[-2e300, 0.0], [0.0, 1.0]]
+    with pytest.raises(CovarianceError, match=r"\(negative variance on the diagonal \(-2e300, 1\)\)$"):
+        score_candidates(**dict(kw, agent_covs=covs))
+    s = np.arange(40) * 0.5
+    z = np.zeros(40)
+    with pytest.raises(ValueError, match=r"^blend: must be a positive finite distance of at least "
+                                         r"2\.2250738585072014e-308 m, got 1e-320$"):
+        _riskcore.frenet_build(s, s, z, z, z, np.array([5.0]), np.array([0.0]), np.array([2.0]), s0=0.0, d0=0.0,
+                               speed=5.0, acceleration=0.0, slope=0.0, blend=1e-320, steps=10, dt=0.1, substeps=4)
+    with pytest.raises(ValueError, match=r"^end_speed: must be >= 0 \(element 0 is -1e200\)$"):
+        _riskcore.frenet_build(s, s, z, z, z, np.array([-1e200]), np.array([0.0]), np.array([2.0]), s0=0.0, d0=0.0,
+                               speed=5.0, acceleration=0.0, slope=0.0, blend=5.0, steps=10, dt=0.1, substeps=4)

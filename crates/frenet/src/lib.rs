@@ -149,11 +149,22 @@ struct PairStep {
     beyond: bool,
 }
 
+/// A float as the messages print it, by riskcore's rule (`riskcore::error::Num`): exponent form
+/// where `{:?}` uses one (|v| >= 1e16 or below 1e-4), else `{}`'s. Until session 39 a blend of
+/// 1e-320 was printed with 320 decimals.
+fn num(v: f64) -> String {
+    if v.is_finite() && v != 0.0 && !(1e-4..1e16).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
 fn check_finite(arg: &'static str, values: &[f64]) -> Result<(), FrenetError> {
     match values.iter().position(|v| !v.is_finite()) {
         Some(i) => fail(
             arg,
-            format!("must be finite (element {i} is {})", values[i]),
+            format!("must be finite (element {i} is {})", num(values[i])),
         ),
         None => Ok(()),
     }
@@ -223,13 +234,13 @@ fn validate(
     if let Some(i) = end_speed.iter().position(|&v| v < 0.0) {
         return fail(
             "end_speed",
-            format!("must be >= 0 (element {i} is {})", end_speed[i]),
+            format!("must be >= 0 (element {i} is {})", num(end_speed[i])),
         );
     }
     if let Some(i) = duration.iter().position(|&v| v <= 0.0) {
         return fail(
             "duration",
-            format!("must be > 0 (element {i} is {})", duration[i]),
+            format!("must be > 0 (element {i} is {})", num(duration[i])),
         );
     }
     for (arg, v) in [
@@ -240,7 +251,7 @@ fn validate(
         ("slope", start.slope),
     ] {
         if !v.is_finite() {
-            return fail(arg, format!("must be finite, got {v}"));
+            return fail(arg, format!("must be finite, got {}", num(v)));
         }
     }
     // Regression (session 38): a subnormal blend (1e-320) passed, 1 / blend was infinite and a standing
@@ -251,7 +262,7 @@ fn validate(
             format!(
                 "must be a positive finite distance of at least {:e} m, got {}",
                 f64::MIN_POSITIVE,
-                start.blend
+                num(start.blend)
             ),
         );
     }
@@ -267,7 +278,7 @@ fn validate(
     if !(grid.dt.is_finite() && grid.dt > 0.0) {
         return fail(
             "dt",
-            format!("must be a positive finite step, got {}", grid.dt),
+            format!("must be a positive finite step, got {}", num(grid.dt)),
         );
     }
     // Regression (session 38): a duration of 1e-110 s or 1e160 s overflowed the quartic's coefficients

@@ -1,7 +1,7 @@
 //! Every tunable of the risk model, with the defaults of the spec. This is the one source of truth:
 //! the Python `irpred.RiskConfig` reads its defaults from [`RiskConfig::default`] through the binding.
 
-use crate::error::RiskError;
+use crate::error::{Num, RiskError};
 use crate::harm::HarmModel;
 
 /// How the collision probability is computed (spec section 2).
@@ -210,7 +210,7 @@ pub enum FieldValue<'a> {
 impl std::fmt::Display for FieldValue<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            FieldValue::Number(x) => write!(f, "{x}"),
+            FieldValue::Number(x) => write!(f, "{}", Num(*x)),
             FieldValue::Name(n) => write!(f, "{n:?}"),
             FieldValue::Bool(b) => write!(f, "{b}"),
             FieldValue::Null => f.write_str("None"),
@@ -346,7 +346,7 @@ impl RiskConfig {
             if !(v.is_finite() && v > 0.0) {
                 return Err(RiskError::Config {
                     field,
-                    rule: format!("must be finite and > 0 (got {v})"),
+                    rule: format!("must be finite and > 0 (got {})", Num(v)),
                 });
             }
         }
@@ -366,14 +366,14 @@ impl RiskConfig {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(RiskError::Config {
                     field,
-                    rule: format!("must be finite and >= 0 (got {v})"),
+                    rule: format!("must be finite and >= 0 (got {})", Num(v)),
                 });
             }
         }
         if !(self.harm_floor.is_finite() && (0.0..=1.0).contains(&self.harm_floor)) {
             return Err(RiskError::Config {
                 field: "harm_floor",
-                rule: format!("must be in [0, 1] (got {})", self.harm_floor),
+                rule: format!("must be in [0, 1] (got {})", Num(self.harm_floor)),
             });
         }
         if self.gate_probability >= 1e-3 {
@@ -381,7 +381,7 @@ impl RiskConfig {
                 field: "gate_probability",
                 rule: format!(
                     "must be < 1e-3 so that gating stays negligible (got {})",
-                    self.gate_probability
+                    Num(self.gate_probability)
                 ),
             });
         }
@@ -390,7 +390,7 @@ impl RiskConfig {
         {
             return Err(RiskError::Config {
                 field: "desired_speed",
-                rule: format!("must be finite and >= 0 (got {v})"),
+                rule: format!("must be finite and >= 0 (got {})", Num(v)),
             });
         }
         Ok(())

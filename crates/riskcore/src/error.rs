@@ -163,6 +163,24 @@ impl fmt::Display for RiskError {
 
 impl std::error::Error for RiskError {}
 
+/// A float as the messages print it: the shortest decimal that reads back to it, in exponent form
+/// (`1e300`, `-2.5e-7`) where `{:?}` uses one (|v| >= 1e16 or below 1e-4, as the covariance check
+/// prints its entries), else as `{}` does (`2`, `-0.5`, unchanged). Until session 39 the range
+/// checks printed 1e300 with 301 digits and 1e-300 with 300 decimals.
+#[derive(Debug, Clone, Copy)]
+pub struct Num(pub f64);
+
+impl fmt::Display for Num {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let v = self.0;
+        if v.is_finite() && v != 0.0 && !(1e-4..1e16).contains(&v.abs()) {
+            write!(f, "{v:e}")
+        } else {
+            write!(f, "{v}")
+        }
+    }
+}
+
 /// An empty vector with room for the product of `dims` elements, and that product, allocated
 /// fallibly: [`RiskError::Memory`] naming `arg` (the call) and `what` (the buffer) (never an abort)
 /// when the size overflows or the allocator refuses it. The one fallible allocation of the crate's
@@ -211,5 +229,32 @@ mod tests {
              address space"
         );
         assert_eq!(err.arg(), "score");
+    }
+
+    /// Regression (session 39): the range checks printed extreme floats as long decimals (1e300
+    /// with 301 digits); [`Num`] writes the exponent form there and `{}`'s form elsewhere.
+    #[test]
+    fn regression_session_39_messages_print_extreme_floats_compactly() {
+        let cases = [
+            (1e300, "1e300"),
+            (-1e-300, "-1e-300"),
+            (-2.5e-7, "-2.5e-7"),
+            (1e16, "1e16"),
+            (9.5e15, "9500000000000000"),
+            (1e-4, "0.0001"),
+            (2.0, "2"),
+            (-0.5, "-0.5"),
+            (0.0, "0"),
+            (f64::INFINITY, "inf"),
+            (f64::NAN, "NaN"),
+            (5e-324, "5e-324"),
+        ];
+        for (v, text) in cases {
+            assert_eq!(Num(v).to_string(), text);
+            assert_eq!(
+                Num(v).to_string().parse::<f64>().map(f64::to_bits),
+                text.parse().map(f64::to_bits)
+            );
+        }
     }
 }

@@ -7,7 +7,7 @@ use ndarray::{ArrayView1, ArrayView2, ArrayView3, ArrayView4, ArrayView5};
 use ndarray::IntoDimension;
 
 use crate::agent::AgentType;
-use crate::error::RiskError;
+use crate::error::{Num, RiskError};
 
 /// The ego vehicle's own parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -157,7 +157,7 @@ fn positive_scalar(arg: &'static str, v: f64) -> Result<(), RiskError> {
         return Err(RiskError::OutOfRange {
             arg,
             index: vec![],
-            rule: format!("must be > 0 (got {v})"),
+            rule: format!("must be > 0 (got {})", Num(v)),
         });
     }
     Ok(())
@@ -175,7 +175,7 @@ const COV_UNSCALED_RANGE: std::ops::RangeInclusive<f64> = 1e-100..=1e100;
 /// the entries as given, so [[1e200, 1.01e200], [1.01e200, 1e200]] (indefinite) passed with a NaN
 /// determinant (a d overflowed), [[1e-200, 1e-200], [1e-200, 0]] passed with a determinant that
 /// underflowed to 0, and [[0, 1e-200], [1e-200, 0]] was refused as "negative determinant 0".
-/// The detail names the negative eigenvalue (an entry's tiny size is printed in exponent form).
+/// The detail names the negative eigenvalue (its values in [`Num`]'s compact form).
 pub fn check_covariance(c: [[f64; 2]; 2]) -> Result<(), String> {
     let [[a, b], [b2, d]] = c;
     if a == 0.0 && b == 0.0 && b2 == 0.0 && d == 0.0 {
@@ -191,17 +191,17 @@ pub fn check_covariance(c: [[f64; 2]; 2]) -> Result<(), String> {
     let s = a.abs().max(d.abs());
     if (b - b2).abs() > COV_SYMMETRY_RTOL * s.max(b.abs()).max(b2.abs()) || (s == 0.0 && b != b2) {
         return Err(format!(
-            "not symmetric: [0][1] = {:?} but [1][0] = {:?}",
-            b * unit,
-            b2 * unit
+            "not symmetric: [0][1] = {} but [1][0] = {}",
+            Num(b * unit),
+            Num(b2 * unit)
         ));
     }
     let tol = COV_PSD_RTOL * s;
     if a < -tol || d < -tol {
         return Err(format!(
-            "negative variance on the diagonal ({:?}, {:?})",
-            a * unit,
-            d * unit
+            "negative variance on the diagonal ({}, {})",
+            Num(a * unit),
+            Num(d * unit)
         ));
     }
     let off = 0.5 * (b + b2);
@@ -210,7 +210,7 @@ pub fn check_covariance(c: [[f64; 2]; 2]) -> Result<(), String> {
         // The eigenvalues are m ± r; the smaller one as det / (m + r), free of m - r's cancellation.
         let (m, r) = (0.5 * (a + d), (0.5 * (a - d)).hypot(off));
         let smallest = det / (m + r) * unit;
-        return Err(format!("negative eigenvalue {smallest:?}"));
+        return Err(format!("negative eigenvalue {}", Num(smallest)));
     }
     Ok(())
 }
@@ -365,7 +365,7 @@ impl Scene<'_> {
                 return Err(RiskError::OutOfRange {
                     arg: "agent_sizes",
                     index: vec![j, k],
-                    rule: format!("agent {what} must be > 0 (got {v})"),
+                    rule: format!("agent {what} must be > 0 (got {})", Num(*v)),
                 });
             }
         }
@@ -375,7 +375,7 @@ impl Scene<'_> {
                     return Err(RiskError::OutOfRange {
                         arg: "agent_masses",
                         index: vec![j],
-                        rule: format!("mass must be > 0 (got {v})"),
+                        rule: format!("mass must be > 0 (got {})", Num(*v)),
                     });
                 }
             }
@@ -386,7 +386,7 @@ impl Scene<'_> {
                     return Err(RiskError::OutOfRange {
                         arg: "mode_probs",
                         index: vec![j, k],
-                        rule: format!("probability must be in [0, 1] (got {v})"),
+                        rule: format!("probability must be in [0, 1] (got {})", Num(*v)),
                     });
                 }
             }
@@ -397,7 +397,9 @@ impl Scene<'_> {
                         arg: "mode_probs",
                         index: vec![j],
                         rule: format!(
-                            "each row must sum to 1 within {MODE_PROB_SUM_TOL} (got {s})"
+                            "each row must sum to 1 within {} (got {})",
+                            Num(MODE_PROB_SUM_TOL),
+                            Num(s)
                         ),
                     });
                 }
