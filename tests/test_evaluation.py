@@ -13,7 +13,7 @@ import torch
 from irpred.evaluation.records import EvaluationRecords, Metric, compare, nominal_radius2
 from irpred.model.net import Prediction
 from irpred.scene import AGENT_TYPES
-from irpred.training.metrics import TrajectoryMetrics
+from irpred.training.metrics import TrajectoryMetrics, current_boxes
 from irpred.training.synthetic import synthetic_batch
 
 torch.set_num_threads(1)
@@ -253,12 +253,14 @@ def test_all_subset_equals_trajectory_metrics_on_a_tiny_irpred() -> None:
             pred = model(batch)
         tm.update(pred.means(), pred.mode_probs(), batch["future"], batch["future_mask"], pred.valid,
                   covariances=pred.covariances(), lateral_logits=pred.lateral_logits,
-                  longitudinal_logits=pred.longitudinal_logits, intention=batch["intention_rule"])
+                  longitudinal_logits=pred.longitudinal_logits, intention=batch["intention_rule"],
+                  current=batch["history"][:, :, -1, :2], boxes=current_boxes(batch["history"]))
         rec.update(pred, batch)
     expected = tm.compute()
     got = rec.compute(bootstrap=50, subsets=["all"])["all"]
     names = [k for k in got if k != "num_scenes"]
-    assert {"lat_acc", "lon_acc", "nll", "cal_2sigma_5s", "min_mr_2m"} <= set(names)
+    assert {"lat_acc", "lon_acc", "nll", "cal_2sigma_5s", "min_mr_2m", "brier_min_fde_5s", "collision_rate",
+            "collision_rate_true"} <= set(names)
     intermediate_fde = {f"{kind}_{h}s" for kind in ("fde", "min_fde") for h in (1, 2, 3, 4)}  # not in TrajectoryMetrics
     for name in names:
         if name not in intermediate_fde:
@@ -552,3 +554,53 @@ def test_evaluate_checkpoint_checks_the_cache_against_the_checkpoints_model_sess
     out = evaluate_checkpoint(ckpt, split="test", config=other_model, progress=False)
     assert out == evaluate_checkpoint(ckpt, split="test", config=ExperimentConfig(model=model, data=data),
                                       progress=False)
+
+
+def test_session_39_records_carry_brier_min_fde_and_the_collision_rates() -> None:
+    """Session 39: brier-minFDE and the predicted / true collision rates were in ``irpred evaluate``
+    (TrajectoryMetrics) but not in the per-agent records, so ``irpred report`` had none of them. The
+    records reproduce TrajectoryMetrics' figures on the whole set (above); a scene's collision counts
+    are scored on subsets of whole scenes only, NaN on agent subsets; a batch without a history tests no
+    scene; the report's tables gain one table of them and keep every other table as it was."""
+    from irpred.evaluation.tables import table_specs, tables_csv_rows, tables_markdown
+
+    # scene 0: agent 1's top-1 mode drives into agent 0 (truth: 5 m apart); scene 1: no collision
+    pred, batch = hand_batch(np.array([[0.0, 0.0], [0.0, 0.0]]))
+    loc = pred.loc.clone()
+    loc[0, 1, :, :, 1] = loc[0, 0, :, :, 1]  # the same lane as agent 0
+    loc[0, 1, :, :, 0] = loc[0, 0, :, :, 0] + 1.0  # and 1 m ahead: the boxes overlap
+    pred = pred._replace(loc=loc)
+    history = torch.zeros(2, 2, 3, 7)
+    features = ("yaw", "length", "width")
+    from irpred.scene import HISTORY_FEATURES
+
+    history[..., -1, :2] = batch["future"][:, :, 0, :2] - torch.tensor([1.0, 0.0])
+    for name, value in zip(features, (0.0, 4.5, 1.8), strict=True):
+        history[..., HISTORY_FEATURES.index(name)] = value
+    rec = EvaluationRecords()
+    rec.update(pred, {**batch, "history": history, "accident": torch.tensor([True, False])})
+    res = rec.compute(bootstrap=0)
+    assert res["all"]["collision_rate"].value == 0.5 and res["all"]["collision_rate"].n == 2
+    assert res["all"]["collision_rate_true"].value == 0.0
+    assert res["accident"]["collision_rate"].value == 1.0 and res["normal"]["collision_rate"].value == 0.0
+    for subset in ("av", "others", "car"):  # agent subsets: a scene's count is not theirs
+        assert math.isnan(res[subset]["collision_rate"].value) and res[subset]["collision_rate"].n == 0
+    # brier: min FDE + (1 - p)^2, p the min-FDE mode's probability (mode 0 here, softmax(2, 0)); the
+    # moved agent is 5 m off in both modes, the three others on their truth
+    p0 = 1.0 / (1.0 + math.exp(-2.0))
+    assert res["all"]["brier_min_fde_5s"].value == pytest.approx((4 * (1.0 - p0) ** 2 + 5.0) / 4, rel=1e-6)
+    bare = EvaluationRecords()
+    bare.update(*hand_batch(np.ones((2, 2))))
+    assert "collision_rate" not in bare.compute(bootstrap=0)["all"]  # as TrajectoryMetrics: nothing tested
+    # the tables: one more, and the others' cells as before
+    results = {"cv": res, "irpred": res}
+    specs = table_specs(results, labels={}, baselines=["cv"], ours="irpred", ablations={})
+    assert [spec.key for spec in specs] == ["I", "I-FDE", "II", "extra", "collisions"]
+    assert [c[2] for c in specs[-1].columns] == ["brier_min_fde_5s", "collision_rate", "collision_rate_true"]
+    text = tables_markdown(results, labels={}, baselines=["cv"], ours="irpred", ablations={}, budget="b")
+    section = text.split("### Extra: brier-minFDE and predicted collision rates (all scenes)")[1]
+    assert "| irpred | " in section and " 0.50 | 0.00 |" in section and "**0.50**" not in section
+    cells = [r for r in tables_csv_rows(results, labels={}, baselines=["cv"], ours="irpred", ablations={})
+             if r["table"] == "collisions"]
+    assert len(cells) == 6 and {r["metric"] for r in cells} == {"brier_min_fde_5s", "collision_rate",
+                                                                 "collision_rate_true"}

@@ -7,7 +7,10 @@
   each step's displacement, the previous heading kept where an agent moves less than ``min_step``
   (a standing car keeps its current yaw instead of pointing wherever noise moves it);
 - :func:`scene_collisions` — per scene, whether any pair of scored agents overlaps at a step where
-  both are scored (pairs in contact now, :func:`contact_pairs`, left out: a crash already happened).
+  both are scored (pairs in contact now, :func:`contact_pairs`, left out: a crash already happened);
+- :func:`forecast_collisions` — the collision rates' per-scene counts under the top-1 joint mode and
+  in the ground truth, what :class:`irpred.training.metrics.TrajectoryMetrics` and
+  :class:`irpred.evaluation.EvaluationRecords` both sum.
 
 A joint forecast whose agents drive through each other is not a future that can happen (unless it is
 an accident); the rate of such scenes under the top-1 joint mode, beside the ground truth's own rate
@@ -19,7 +22,10 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-__all__ = ["MIN_HEADING_STEP_M", "boxes_overlap", "contact_pairs", "path_headings", "scene_collisions"]
+from irpred.scene import HISTORY_FEATURES
+
+__all__ = ["MIN_HEADING_STEP_M", "boxes_overlap", "contact_pairs", "current_boxes", "forecast_collisions",
+           "path_headings", "scene_collisions"]
 
 #: Below this displacement per step [m] (1 m/s at 0.1 s) a predicted heading is kept from the step
 #: before: the direction of a near-zero displacement is noise.
@@ -108,3 +114,32 @@ def contact_pairs(centres: Tensor, yaws: Tensor, sizes: Tensor, valid: Tensor) -
     overlap = boxes_overlap(centres[:, :, None], yaws[:, :, None], sizes[:, :, None], centres[:, None],
                             yaws[:, None], sizes[:, None])
     return overlap & valid[:, :, None] & valid[:, None, :]
+
+
+def current_boxes(history: Tensor) -> Tensor:
+    """(B, N, 3) yaw, length and width at the current step of a (B, N, H, 7) history: the ``boxes`` of
+    :func:`forecast_collisions` and :meth:`irpred.training.metrics.TrajectoryMetrics.update`."""
+    return history[:, :, -1, [HISTORY_FEATURES.index(f) for f in ("yaw", "length", "width")]]
+
+
+def forecast_collisions(mean_top: Tensor, future: Tensor, mask: Tensor, valid: Tensor, current: Tensor,
+                        boxes: Tensor, last: int) -> tuple[Tensor, Tensor, Tensor]:
+    """Per scene (B,) bool: (a collision under the top-1 joint mode, one in the ground truth, a pair to
+    test), over the steps up to ``last`` (inclusive) where both agents are scored.
+
+    ``mean_top`` (B, N, T, 2) the top-1 means and ``future`` (B, N, T, >=2) the ground truth (a third
+    feature is its yaw; else headings along its positions), float64 on the CPU; ``mask`` (B, N, T) the
+    scored slots, ``valid`` (B, N) the predicted agents, ``current`` (B, N, 2) their positions and
+    ``boxes`` (B, N, 3) their yaw, length and width now. Predicted headings run along the top-1 means
+    (:func:`path_headings`); pairs in contact now (:func:`contact_pairs`) are left out."""
+    box = boxes.double().cpu()
+    cur = current.double().cpu()
+    scored = mask[..., :last + 1]
+    gt = future[..., :2].double().cpu()
+    pred_yaw = path_headings(mean_top[..., :last + 1, :], cur, box[..., 0])
+    true_yaw = (future[..., :last + 1, 2].double().cpu() if future.shape[-1] > 2
+                else path_headings(gt[..., :last + 1, :], cur, box[..., 0]))
+    touching = contact_pairs(cur, box[..., 0], box[..., 1:], valid.cpu())
+    hit, tested = scene_collisions(mean_top[..., :last + 1, :], pred_yaw, box[..., 1:], scored, in_contact=touching)
+    hit_true, _ = scene_collisions(gt[..., :last + 1, :], true_yaw, box[..., 1:], scored, in_contact=touching)
+    return hit, hit_true, tested

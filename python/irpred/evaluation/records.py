@@ -13,6 +13,15 @@ figures:
   over the K modes per agent and horizon;
 - ``fde_{h}s`` / ``min_fde_{h}s`` the displacement at the step of horizon h (top-1 / min over K), agents
   valid at that step; ``mr_2m`` / ``min_mr_2m`` at the last horizon's step;
+- ``brier_min_fde_{h}s`` at the last horizon h: min FDE + (1 - p)^2, p the scene probability of the
+  agent's min-FDE mode;
+- ``collision_rate`` / ``collision_rate_true``: share of scenes with a collision of two scored agents'
+  boxes under the top-1 joint mode / in the ground truth, over the scenes with a pair to test
+  (:func:`irpred.evaluation.collisions.forecast_collisions`; needs ``batch["history"]`` for the current
+  boxes; absent, as from TrajectoryMetrics, where no scene had a pair to test). A scene's counts sit on
+  its first predicted agent's row, so they are scored on the subsets of whole scenes only (all,
+  normal, accident, ``env:NAME``) and are NaN on the others (lateral intention, AV / others, agent
+  types);
 - ``nll``, ``cal_1sigma``, ``cal_2sigma`` over all valid steps (step-weighted, as TrajectoryMetrics sums
   them), ``cal_{k}sigma_{h}s`` at the step of horizon h;
 - ``lat_acc`` / ``lon_acc`` over labelled agents (label from ``batch[intention_key]``), when the model has
@@ -35,6 +44,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
+from irpred.evaluation.collisions import current_boxes, forecast_collisions
 from irpred.evaluation.horizons import check_horizons, check_horizons_fit, horizon_steps
 from irpred.scene import AGENT_TYPES, LATERAL
 
@@ -49,7 +59,7 @@ FloatArray = npt.NDArray[np.float64]
 
 #: Subsets every ``compute`` reports (agent types and environments are added where present).
 FIXED_SUBSETS: tuple[str, ...] = ("all", "normal", "accident", *LATERAL, "av", "others")
-_FORMAT = 2  # version of the .npz layout written by save() (2: per-horizon FDE columns)
+_FORMAT = 3  # version of the .npz layout written by save() (2: per-horizon FDE columns; 3: brier, collisions)
 # resampled scene counts are drawn in chunks of about this many entries (memory of a chunk: 8 bytes each)
 _CHUNK_ENTRIES = 2_000_000
 
@@ -92,7 +102,11 @@ _COLUMNS: dict[str, Any] = {
     "miss": np.float64, "min_miss": np.float64,
     "n_steps": np.int64, "nll_sum": np.float64, "in1": np.int64, "in2": np.int64,
     "in1_h": np.float64, "in2_h": np.float64, "maha": np.float32,
+    "brier": np.float64, "coll_pred": np.bool_, "coll_true": np.bool_, "coll_tested": np.bool_,
 }
+#: Metrics counted per scene (on the scene's first row): scored on subsets of whole scenes only.
+SCENE_METRICS: tuple[str, ...] = ("collision_rate", "collision_rate_true")
+_SCENE_SUBSETS: tuple[str, ...] = ("all", "normal", "accident")
 
 
 class EvaluationRecords:
@@ -140,7 +154,8 @@ class EvaluationRecords:
                                  f"future_mask {tuple(fmask.shape)}")
             check_horizons_fit(self.horizons_s, self.dt, t, "EvaluationRecords.update")
             last = horizon_steps(self.horizons_s[-1], self.dt) - 1
-            gt = batch["future"][..., :2].double().cpu()
+            raw_future = batch["future"]
+            gt = raw_future[..., :2].double().cpu()
             if tuple(gt.shape) != (b, n, t, 2):
                 raise ValueError(f"EvaluationRecords.update: batch['future'] must be (B, N, T, >=2) = "
                                  f"({b}, {n}, {t}, >=2), got {tuple(batch['future'].shape)}")
@@ -174,11 +189,20 @@ class EvaluationRecords:
                 min_ade.append(torch.where(has, a_k.min(-1).values, nan))
             at_end = mask[..., last]
             fde_top = torch.where(at_end, dist_top[..., last], nan)
-            fde_min = torch.where(at_end, dist_all[..., last].min(-1).values, nan)
+            min_fde_last, arg = dist_all[..., last].min(-1)
+            fde_min = torch.where(at_end, min_fde_last, nan)
+            p_arg = probs[:, None, :].expand(b, n, k).gather(2, arg[..., None]).squeeze(-1)
+            brier = torch.where(at_end, min_fde_last + (1.0 - p_arg) ** 2, nan)
             miss = torch.where(at_end, (fde_top > self.miss_threshold).double(), nan)
             min_miss = torch.where(at_end, (fde_min > self.miss_threshold).double(), nan)
             cov_top = cov.gather(2, top.view(b, 1, 1, 1, 1, 1).expand(b, n, 1, t, 2, 2)).squeeze(2)
             mean_top = means.gather(2, top.view(b, 1, 1, 1, 1).expand(b, n, 1, t, 2)).squeeze(2)
+            if "history" in batch:  # the collision rates, as TrajectoryMetrics counts them
+                history = batch["history"]
+                hit, hit_true, tested = forecast_collisions(mean_top, raw_future, mask, valid, history[:, :, -1, :2],
+                                                            current_boxes(history), last)
+            else:
+                hit = hit_true = tested = torch.zeros(b, dtype=torch.bool)
             mean_top = torch.where(mask[..., None], mean_top, 0.0)
             # invalid steps may carry degenerate covariances: give them the identity before solving
             eye = torch.eye(2, dtype=torch.float64)
@@ -210,6 +234,9 @@ class EvaluationRecords:
             if env not in self.envs:
                 self.envs.append(env)
             agent_idx = np.broadcast_to(np.arange(n)[None], (b, n))
+            # each scene's collision counts on its first predicted agent's row
+            head = valid & (valid.long().cumsum(-1) == 1)
+            tested_rows = head & tested[:, None]
 
             def rows(x: Any) -> np.ndarray:
                 arr = x.numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
@@ -228,6 +255,8 @@ class EvaluationRecords:
                 "in1": rows(((maha <= 1.0) & mask).sum(-1)), "in2": rows(((maha <= 4.0) & mask).sum(-1)),
                 "in1_h": rows(torch.stack(in1_h, -1)), "in2_h": rows(torch.stack(in2_h, -1)),
                 "maha": rows(torch.where(mask, maha, nan)),
+                "brier": rows(brier), "coll_pred": rows(tested_rows & hit[:, None]),
+                "coll_true": rows(tested_rows & hit_true[:, None]), "coll_tested": rows(tested_rows),
             }
         self._append({name: part[name].astype(dtype, copy=False) for name, dtype in _COLUMNS.items()})
         self.num_scenes += b
@@ -389,12 +418,15 @@ class EvaluationRecords:
         names = [f"ade_{_hname(h)}" for h in self.horizons_s] + [f"min_ade_{_hname(h)}" for h in self.horizons_s]
         mr = f"{self.miss_threshold:g}m"
         names += [f"fde_{_hname(h)}" for h in self.horizons_s] + [f"min_fde_{_hname(h)}" for h in self.horizons_s]
-        names += [f"mr_{mr}", f"min_mr_{mr}", "nll", "cal_1sigma", "cal_2sigma"]
+        names += [f"mr_{mr}", f"min_mr_{mr}", f"brier_min_fde_{_hname(self.horizons_s[-1])}", "nll", "cal_1sigma",
+                  "cal_2sigma"]
         names += [f"cal_{k}sigma_{_hname(h)}" for k in (1, 2) for h in self.horizons_s]
         if self.has_lat_head:
             names.append("lat_acc")
         if self.has_lon_head:
             names.append("lon_acc")
+        if self.columns["coll_tested"].any():  # as TrajectoryMetrics: present where a scene was tested
+            names += list(SCENE_METRICS)
         return names
 
     def _fractions(self) -> dict[str, tuple[FloatArray, FloatArray]]:
@@ -421,6 +453,7 @@ class EvaluationRecords:
             out[f"min_fde_{_hname(h)}"] = per_agent(cols["min_fde_h"][:, i])
         out[f"mr_{mr}"] = per_agent(cols["miss"])
         out[f"min_mr_{mr}"] = per_agent(cols["min_miss"])
+        out[f"brier_min_fde_{_hname(self.horizons_s[-1])}"] = per_agent(cols["brier"])
         steps = cols["n_steps"].astype(np.float64)
         out["nll"] = (cols["nll_sum"], steps)
         out["cal_1sigma"] = (cols["in1"].astype(np.float64), steps)
@@ -433,14 +466,27 @@ class EvaluationRecords:
                 lab, guess = cols[head], cols[f"{head}_pred"]
                 ok = (lab >= 0) & (guess >= 0)
                 out[f"{head}_acc"] = ((ok & (lab == guess)).astype(np.float64), ok.astype(np.float64))
+        if cols["coll_tested"].any():  # as TrajectoryMetrics: present where a scene was tested
+            tested = cols["coll_tested"].astype(np.float64)
+            out["collision_rate"] = (cols["coll_pred"].astype(np.float64), tested)
+            out["collision_rate_true"] = (cols["coll_true"].astype(np.float64), tested)
         return out
+
+    def _subset_fractions(self, subset: str) -> tuple[npt.NDArray[np.bool_], dict[str, tuple[FloatArray, FloatArray]]]:
+        """(the rows of ``subset``, the fractions over them): the per-scene metrics (:data:`SCENE_METRICS`)
+        count nothing on a subset that is not made of whole scenes."""
+        mask = self.subset_mask(subset)
+        fr = self._fractions()
+        if subset in _SCENE_SUBSETS or subset.startswith("env:"):
+            return mask, fr
+        zero = np.zeros(len(mask))
+        return mask, {k: ((zero, zero) if k in SCENE_METRICS else v) for k, v in fr.items()}
 
     def scene_sums(self, subset: str = "all") -> tuple[list[str], FloatArray, FloatArray]:
         """(names, num, den): per-scene sums (num_scenes, M) of every metric's numerator and denominator
         over the rows of ``subset``."""
-        mask = self.subset_mask(subset)
+        mask, fr = self._subset_fractions(subset)
         scene = self.columns["scene"][mask]
-        fr = self._fractions()
         names = list(fr)
         size = self.num_scenes
         num = np.stack([np.bincount(scene, weights=fr[k][0][mask], minlength=size) for k in names], 1)
@@ -472,8 +518,7 @@ class EvaluationRecords:
         return out
 
     def _agent_counts(self, subset: str, names: list[str]) -> FloatArray:
-        fr = self._fractions()
-        mask = self.subset_mask(subset)
+        mask, fr = self._subset_fractions(subset)
         return np.stack([fr[k][1][mask] for k in names], 1).reshape(int(mask.sum()), len(names))
 
     def confusion(self, head: str = "lat", *, subset: str = "all") -> npt.NDArray[np.int64]:

@@ -52,7 +52,10 @@ def _get(results: Results, model: str, subset: str, metric: str) -> Metric | Non
 
 
 def _best(values: list[Metric | None], rule: str) -> set[int]:
-    """Indices of the best finite values: rule "min", "max" or a nominal level ("near:<x>")."""
+    """Indices of the best finite values: rule "min", "max", a nominal level ("near:<x>") or "none" (no best:
+    a column no direction makes better)."""
+    if rule == "none":
+        return set()
     scored = [(i, m.value) for i, m in enumerate(values) if m is not None and _finite(m.value)]
     if not scored:
         return set()
@@ -106,7 +109,7 @@ class TableSpec:
     """One table of the report: ``rows`` (label, model) x ``columns`` (header, subset, metric, best
     rule), the same cells in the Markdown and the CSV."""
 
-    key: str  # "I", "I-FDE", "II", "III", "extra"
+    key: str  # "I", "I-FDE", "II", "III", "extra", "collisions"
     title: str
     notes: tuple[str, ...]
     rows: tuple[tuple[str, str], ...]
@@ -116,8 +119,9 @@ class TableSpec:
 def table_specs(results: Results, *, labels: Mapping[str, str], baselines: Sequence[str], ours: str,
                 ablations: Mapping[str, str], others: Sequence[str] = ()) -> list[TableSpec]:
     """Tables I (ADE@1..5 s, normal / accident / all; and FDE where the results have it), II (left /
-    straight / right), III (ablations A-D: normal and accident ADE and FDE at the last horizon) and the
-    extra table (minADE, minFDE, miss rates, NLL, 1-/2-sigma coverage, intention accuracy): what
+    straight / right), III (ablations A-D: normal and accident ADE and FDE at the last horizon), the
+    extra table (minADE, minFDE, miss rates, NLL, 1-/2-sigma coverage, intention accuracy) and the
+    collisions table (brier-minFDE, the predicted and the true collision rate): what
     :func:`tables_markdown` and :func:`tables_csv` write. Arguments as theirs."""
     models = [*baselines, ours, *[m for m in others if m != ours and m not in baselines]]
     _check_models(results, [*models, *ablations.values()])
@@ -162,6 +166,17 @@ def table_specs(results: Results, *, labels: Mapping[str, str], baselines: Seque
              ("Lateral acc.", "all", "lat_acc", "max"), ("Longitudinal acc.", "all", "lon_acc", "max"))
     specs.append(TableSpec("extra", "Extra: multimodal errors, miss rates, likelihood, calibration and intention "
                                     "(all scenes)", (), tuple((label(m), m) for m in extra_models), extra))
+    # absent before session 39, though irpred evaluate printed them (spec section 4's metrics)
+    collisions = ((f"brier-minFDE@{last}", "all", f"brier_min_fde_{last}", "min"),
+                  ("Pred. collision rate", "all", "collision_rate", "none"),
+                  ("True collision rate", "all", "collision_rate_true", "none"))
+    specs.append(TableSpec("collisions", "Extra: brier-minFDE and predicted collision rates (all scenes)",
+                           ("brier-minFDE: min FDE + (1 - p)^2, p the probability of the agent's min-FDE mode. "
+                            "Collision rate: share of scenes in which two scored agents' boxes overlap at a future "
+                            "step under the top-1 joint mode (pairs already touching now left out), beside the "
+                            "ground truth's rate over the same scenes; the rates are not bold (a lower predicted "
+                            "rate is not better by itself).",),
+                           tuple((label(m), m) for m in extra_models), collisions))
     return specs
 
 

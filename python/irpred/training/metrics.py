@@ -40,7 +40,7 @@ import torch
 import torch.distributed as dist
 from torch import Tensor
 
-from irpred.evaluation.collisions import contact_pairs, path_headings, scene_collisions
+from irpred.evaluation.collisions import current_boxes, forecast_collisions
 from irpred.evaluation.horizons import (
     DEFAULT_HORIZONS_S,
     check_horizons,
@@ -49,7 +49,6 @@ from irpred.evaluation.horizons import (
     horizons_within,
 )
 from irpred.evaluation.records import check_scored_finite
-from irpred.scene import HISTORY_FEATURES
 
 __all__ = ["DEFAULT_HORIZONS_S", "TrajectoryMetrics", "constant_velocity", "current_boxes", "horizons_within"]
 
@@ -69,12 +68,6 @@ def constant_velocity(history: Tensor, history_mask: Tensor, future_steps: int, 
     vel = torch.where(ok, cur[..., 3:5], torch.zeros_like(cur[..., 3:5]))
     t = torch.arange(1, future_steps + 1, dtype=history.dtype, device=history.device) * dt
     return (pos[:, :, None, :] + vel[:, :, None, :] * t[:, None])[:, :, None]
-
-
-def current_boxes(history: Tensor) -> Tensor:
-    """(B, N, 3) yaw, length and width at the current step of a (B, N, H, 7) history: the ``boxes`` of
-    :meth:`TrajectoryMetrics.update`."""
-    return history[:, :, -1, [HISTORY_FEATURES.index(f) for f in ("yaw", "length", "width")]]
 
 
 class TrajectoryMetrics:
@@ -200,16 +193,7 @@ class TrajectoryMetrics:
             self._add_accel(1, torch.cat((cur, gt), 2), torch.cat((cur_ok, mask), 2))
         if boxes is not None:
             assert current is not None  # _check_update_inputs
-            box = boxes.double().cpu()
-            cur = current.double().cpu()
-            scored = mask[..., :last + 1]
-            pred_yaw = path_headings(mean_top[..., :last + 1, :], cur, box[..., 0])
-            true_yaw = (future[..., :last + 1, 2].double().cpu() if future.shape[-1] > 2
-                        else path_headings(gt[..., :last + 1, :], cur, box[..., 0]))
-            touching = contact_pairs(cur, box[..., 0], box[..., 1:], valid.cpu())
-            hit, tested = scene_collisions(mean_top[..., :last + 1, :], pred_yaw, box[..., 1:], scored,
-                                           in_contact=touching)
-            hit_true, _ = scene_collisions(gt[..., :last + 1, :], true_yaw, box[..., 1:], scored, in_contact=touching)
+            hit, hit_true, tested = forecast_collisions(mean_top, future, mask, valid, current, boxes, last)
             self._add("coll_pred", hit[tested].sum())
             self._add("coll_true", hit_true[tested].sum())
             self._add("n_coll", tested.sum())
