@@ -394,3 +394,22 @@ def test_session_39_core_messages_print_extreme_floats_compactly() -> None:
     with pytest.raises(ValueError, match=r"^end_speed: must be >= 0 \(element 0 is -1e200\)$"):
         _riskcore.frenet_build(s, s, z, z, z, np.array([-1e200]), np.array([0.0]), np.array([2.0]), s0=0.0, d0=0.0,
                                speed=5.0, acceleration=0.0, slope=0.0, blend=5.0, steps=10, dt=0.1, substeps=4)
+
+
+@pytest.mark.parametrize("means", [np.zeros((T, 2)), np.zeros(T * 2), np.float64(1.0), np.zeros((1, 1, 1, T, 2))])
+def test_session_39_misshapen_means_are_blamed_on_the_means_not_the_types(means: Any) -> None:
+    """Session 39: N was read from the means before their shape was checked, so the (T, 2) means of one
+    agent given without its N axis were refused as ``agent_types: expected 10 entries (one per agent),
+    got 1`` (flat or 0-d means likewise), in the keyword form and in ``AgentPredictions``."""
+    from irpred import AgentPredictions
+
+    kw = good()
+    one = dict(agent_covs=kw["agent_covs"][:1, 0], agent_sizes=kw["agent_sizes"][:1], agent_types=["car"])
+    words = r"expected shape \(N, M, T, 2\) \(or \(N, T, 2\) for one mode\), got \["
+    for fn in (score_candidates, collision_probability):
+        with pytest.raises(ShapeError, match=rf"^agent_means: {words}") as info:
+            fn(kw["ego_states"], means, **one)
+        assert (info.value.arg, tuple(info.value.index)) == ("agent_means", ())
+    with pytest.raises(ShapeError, match=rf"^means: {words}") as info:
+        AgentPredictions(means=means, covs=one["agent_covs"], sizes=one["agent_sizes"], types=["car"])
+    assert info.value.arg == "means"

@@ -206,12 +206,13 @@ def _normalised(values: dict[str, Any], label: dict[str, str], coarse: CoarseFlo
     covs = float_array(values["covs"], label["covs"])
     yaws = None if values["yaws"] is None else float_array(values["yaws"], label["yaws"])
     speeds = None if values["speeds"] is None else float_array(values["speeds"], label["speeds"])
+    _check_means_shape(means, label["means"])  # before N is read from it (session 39)
     if means.ndim == ONE_MODE_NDIM["means"]:  # (N, T, 2): one mode
         means = means[:, None]
         covs = covs[:, None] if covs.ndim == ONE_MODE_NDIM["covs"] else covs
         yaws = yaws[:, None] if yaws is not None and yaws.ndim == ONE_MODE_NDIM["yaws"] else yaws
         speeds = speeds[:, None] if speeds is not None and speeds.ndim == ONE_MODE_NDIM["speeds"] else speeds
-    n = int(means.shape[0]) if means.ndim >= 1 else 0
+    n = int(means.shape[0])
     codes = type_codes(values["types"], n, label["types"])
     probs = None if values["mode_probs"] is None else float_array(values["mode_probs"], label["mode_probs"])
     masses = None if values["masses"] is None else float_array(values["masses"], label["masses"])
@@ -225,6 +226,16 @@ def _normalised(values: dict[str, Any], label: dict[str, str], coarse: CoarseFlo
         mode_probs=_frozen(probs, copy),
         masses=_frozen(masses, copy),
     )
+
+
+def _check_means_shape(means: FloatArray, name: str) -> None:
+    """(N, M, T, 2) or one-mode (N, T, 2) means as passed (before the M axis is added), else a
+    :class:`ShapeError` naming ``name`` with the shape passed. Checked before N is read from the means:
+    until session 39 (T, 2) means of one agent given without its N axis were refused as
+    ``agent_types: expected 12 entries (one per agent), got 1``."""
+    if means.ndim not in (ONE_MODE_NDIM["means"], ONE_MODE_NDIM["means"] + 1) or means.shape[-1] != 2:
+        raise input_error(_riskcore.ShapeError, name,
+                          f"expected shape (N, M, T, 2) (or (N, T, 2) for one mode), got {list(means.shape)}")
 
 
 def _check_layout(values: dict[str, Any], one_mode: frozenset[str] = frozenset()) -> None:
