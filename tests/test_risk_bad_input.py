@@ -413,3 +413,26 @@ def test_session_39_misshapen_means_are_blamed_on_the_means_not_the_types(means:
     with pytest.raises(ShapeError, match=rf"^means: {words}") as info:
         AgentPredictions(means=means, covs=one["agent_covs"], sizes=one["agent_sizes"], types=["car"])
     assert info.value.arg == "means"
+
+
+def test_session_39_torch_tensors_and_masked_arrays() -> None:
+    """Session 39: a torch tensor that requires grad escaped as torch's own RuntimeError (naming no
+    argument), a tensor of integer type codes was refused item by item (``got tensor(0)``), and a masked
+    array's masked entries were scored as data."""
+    torch = pytest.importorskip("torch")
+    kw = good()
+    ref = call()
+    means = torch.tensor(kw["agent_means"], requires_grad=True)
+    with pytest.raises(RiskTypeError, match=r"^agent_means: cannot be converted to a float array \(.*detach") as info:
+        call(agent_means=means)
+    assert (info.value.arg, tuple(info.value.index)) == ("agent_means", ())
+    got = call(agent_types=torch.tensor([0, 6]))  # car, pedestrian: the codes of good()'s names
+    assert np.array_equal(got.cost, ref.cost) and np.array_equal(got.ego_risk, ref.ego_risk)
+    with pytest.raises(RiskTypeError, match=r"^agent_types\[0\]: expected a type name or int code"):
+        call(agent_types=torch.tensor([0.0, 6.0]))
+    sizes = np.ma.masked_array(kw["agent_sizes"], mask=[[False, False], [True, False]])
+    with pytest.raises(RiskTypeError, match=r"^agent_sizes: a masked array with masked entries") as info:
+        call(agent_sizes=sizes)
+    assert info.value.arg == "agent_sizes"
+    unmasked = call(agent_sizes=np.ma.masked_array(kw["agent_sizes"]))  # nothing masked: its values
+    assert np.array_equal(unmasked.cost, ref.cost)

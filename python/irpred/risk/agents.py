@@ -85,12 +85,16 @@ def float_array(value: Any, name: str, positions: Literal["all", "xy"] | None = 
 
     ``positions``: the array holds positions ("all" its values, "xy" its first two columns); float32
     ones too coarse for 1 cm are recorded in ``coarse`` (name -> (largest, spacing)) for one warning."""
+    if np.ma.isMaskedArray(value) and np.ma.is_masked(value):
+        # the core would read the values under the mask as data (session 39: silently, before)
+        raise input_error(_riskcore.RiskTypeError, name,
+                          "a masked array with masked entries (fill them, or leave out what they stand for)")
     if isinstance(value, np.ndarray):
         arr = value
     elif hasattr(value, "__array__") or isinstance(value, (list, tuple)):
         try:
             arr = np.asarray(value)
-        except (ValueError, TypeError) as exc:
+        except (ValueError, TypeError, RuntimeError) as exc:  # RuntimeError: a torch tensor that requires grad
             raise input_error(_riskcore.RiskTypeError, name, f"cannot be converted to a float array ({exc})") from None
     else:
         raise input_error(_riskcore.RiskTypeError, name,
@@ -114,6 +118,12 @@ def type_codes(agent_types: Any, n: int, name: str = "agent_types") -> list[int]
     """N type names (from :data:`AGENT_TYPES`) or integer codes -> their codes, checked."""
     if isinstance(agent_types, str):
         raise input_error(_riskcore.RiskTypeError, name, "expected a sequence of N type names or codes, got a str")
+    if hasattr(agent_types, "__array__") and not isinstance(agent_types, np.ndarray):
+        # a torch tensor of codes: its items are 0-d tensors, refused below before session 39
+        try:
+            agent_types = np.asarray(agent_types)
+        except (ValueError, TypeError, RuntimeError) as exc:
+            raise input_error(_riskcore.RiskTypeError, name, f"cannot be converted to an array ({exc})") from None
     try:
         items = list(agent_types)
     except TypeError:
