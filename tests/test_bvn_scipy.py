@@ -53,3 +53,33 @@ def test_bvn_rectangle_refuses_what_is_no_normal(lower: tuple, upper: tuple, mea
 def test_bvn_rectangle_takes_infinite_bounds_and_a_zero_matrix() -> None:
     assert bvn_rectangle((-np.inf, -np.inf), (0.0, np.inf), (0.0, 0.0), ((1.0, 0.3), (0.3, 2.0))) == pytest.approx(0.5)
     assert bvn_rectangle((-1.0, -1.0), (1.0, 1.0), (0.0, 0.0), ((0.0, 0.0), (0.0, 0.0))) == 1.0
+
+
+@pytest.mark.parametrize(("lower", "error", "words", "arg", "index"), [
+    ((-1.0, -1.0, 5.0), "ShapeError", r"^lower: expected two numbers \(x, y\), got 3 entries$", "lower", ()),
+    ((-1.0,), "ShapeError", r"^lower: expected two numbers \(x, y\), got 1 entries$", "lower", ()),
+    ("12", "RiskTypeError", r"^lower: expected two numbers \(x, y\), got '12'$", "lower", ()),
+    (None, "RiskTypeError", r"^lower: expected two numbers \(x, y\), got NoneType$", "lower", ()),
+    ((True, -1.0), "RiskTypeError", r"^lower\[0\]: expected a number, got bool$", "lower", (0,)),
+    ((-1.0, "a"), "RiskTypeError", r"^lower\[1\]: expected a number, got str$", "lower", (1,)),
+])
+def test_session_39_bvn_rectangle_refuses_points_that_are_not_two_numbers(
+        lower: object, error: str, words: str, arg: str, index: tuple) -> None:
+    """Session 39: ``irpred.risk.bvn_rectangle`` read ``lower[0]`` and ``lower[1]`` (so the mean's and the
+    upper bound's too): a third entry was ignored silently, one entry raised a bare IndexError, None a
+    TypeError and a string ValueError naming no argument, and True was the number 1."""
+    import irpred
+
+    with pytest.raises(getattr(irpred, error), match=words) as info:
+        bvn_rectangle(lower, (1.0, 1.0), (0.0, 0.0), np.eye(2))
+    assert (info.value.arg, tuple(info.value.index)) == (arg, index)
+    with pytest.raises(irpred.ShapeError, match=r"^mean: expected two numbers"):
+        bvn_rectangle((-1.0, -1.0), (1.0, 1.0), (0.0, 0.0, 0.0), np.eye(2))
+    with pytest.raises(irpred.RiskTypeError, match=r"^cov: expected real numbers, got dtype"):
+        bvn_rectangle((-1.0, -1.0), (1.0, 1.0), (0.0, 0.0), [[1.0, "a"], [0.0, 1.0]])
+    with pytest.raises(irpred.RiskTypeError, match=r"^cov: expected real numbers, got dtype bool"):
+        bvn_rectangle((-1.0, -1.0), (1.0, 1.0), (0.0, 0.0), np.eye(2, dtype=bool))
+    # what was accepted still is: lists, tuples, arrays (float32 too), integer entries, infinite bounds
+    want = bvn_rectangle((-1.0, -1.0), (1.0, 1.0), (0.0, 0.0), ((1.0, 0.0), (0.0, 1.0)))
+    assert bvn_rectangle([-1, -1], np.array([1.0, 1.0], np.float32), np.zeros(2), [[1, 0], [0, 1]]) == want
+    assert bvn_rectangle((-np.inf, -np.inf), (np.inf, np.inf), (0, 0), np.eye(2)) == 1.0

@@ -315,7 +315,22 @@ def ego_length_width(ego_size: Any) -> tuple[float, float]:
     return float(items[0]), float(items[1])
 
 
-def _number(value: Any, name: str) -> float:
+def _point(value: Any, name: str) -> tuple[float, float]:
+    """Two real numbers (x, y), else a :class:`RiskTypeError` (a :class:`ShapeError` for another count)
+    naming ``name``. Until session 39 ``bvn_rectangle`` read ``value[0]`` and ``value[1]``: a third entry
+    was ignored, one entry raised a bare IndexError, ``"12"`` was the point (1, 2) and True was 1."""
+    if isinstance(value, (str, bytes)):
+        raise input_error(RiskTypeError, name, f"expected two numbers (x, y), got {value!r}")
+    try:
+        items = tuple(value)
+    except TypeError:
+        raise input_error(RiskTypeError, name, f"expected two numbers (x, y), got {type(value).__name__}") from None
+    if len(items) != 2:
+        raise input_error(ShapeError, name, f"expected two numbers (x, y), got {len(items)} entries")
+    return _number(items[0], (name, 0)), _number(items[1], (name, 1))
+
+
+def _number(value: Any, name: str | tuple[str, int]) -> float:
     """A real number (a bool is not one); the core checks its range."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise input_error(RiskTypeError, name, f"expected a number, got {type(value).__name__}")
@@ -585,15 +600,21 @@ def bvn_rectangle(
     """The probability that a 2-D normal N(mean, cov) falls in the rectangle [lower, upper] (infinite
     bounds allowed). Raises :class:`CovarianceError` unless ``cov`` is symmetric positive semi-definite
     (the tolerances of :func:`score_candidates`), :class:`NonFiniteError` for a NaN or infinite mean or
-    covariance entry and :class:`RangeError` for a NaN bound."""
-    c = np.asarray(cov, dtype=np.float64)
+    covariance entry, :class:`RangeError` for a NaN bound, :class:`ShapeError` for a point that is not two
+    entries or a ``cov`` that is not 2 x 2, and :class:`RiskTypeError` for entries that are no real numbers."""
+    lo, hi, mu = _point(lower, "lower"), _point(upper, "upper"), _point(mean, "mean")
+    try:
+        raw = np.asarray(cov)
+    except (ValueError, TypeError, RuntimeError) as exc:
+        raise input_error(RiskTypeError, "cov", f"cannot be converted to a float array ({exc})") from None
+    if raw.dtype.kind not in "fiu":
+        raise input_error(RiskTypeError, "cov", f"expected real numbers, got dtype {raw.dtype}")
+    c = raw.astype(np.float64)
     if c.shape != (2, 2):
         raise input_error(ShapeError, "cov", f"expected shape (2, 2), got {c.shape}")
     return float(
         _riskcore.bvn_rectangle(
-            (float(lower[0]), float(lower[1])),
-            (float(upper[0]), float(upper[1])),
-            (float(mean[0]), float(mean[1])),
+            lo, hi, mu,
             ((c[0, 0], c[0, 1]), (c[1, 0], c[1, 1])),
         )
     )
