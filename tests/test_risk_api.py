@@ -361,3 +361,18 @@ def test_only_best_chooses_as_full_scoring_with_a_harm_floor() -> None:
         np.testing.assert_array_equal(fast.cost[s], full.cost[s], err_msg=path.name)
         moved += int(not np.array_equal(plain.cost, full.cost))
     assert moved > 0, "the floor should move some fixture's costs"
+
+
+def test_session_39_risk_config_from_dict_refuses_what_is_no_mapping() -> None:
+    """Session 39: ``RiskConfig.from_dict(None)`` (an empty YAML section) raised a bare TypeError naming
+    nothing, a list of (field, value) pairs was reported as a list of unknown fields, and a dict with keys
+    of mixed types raised a TypeError from sorting the unknown ones."""
+    from irpred.risk import RiskTypeError
+
+    for bad in (None, [("w_risk", 1.0)], "w_risk"):
+        with pytest.raises(RiskTypeError, match=r"^config: expected a dict of RiskConfig fields, got ") as info:
+            RiskConfig.from_dict(bad)  # type: ignore[arg-type]
+        assert (info.value.arg, info.value.index) == ("config", ())
+    with pytest.raises(ConfigError, match=r"unknown field\(s\) \['w_cares', 1\]"):
+        RiskConfig.from_dict({1: 2.0, "w_cares": 1.0, "w_risk": 2.0})  # type: ignore[dict-item]
+    assert RiskConfig.from_dict({}) == RiskConfig()

@@ -25,7 +25,7 @@ import inspect
 import operator
 import re
 import threading
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -152,9 +152,15 @@ class RiskConfig:
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> RiskConfig:
-        """Build from a dict (e.g. a YAML section); unknown keys raise :class:`ConfigError`."""
+        """Build from a dict (e.g. a YAML section); unknown keys raise :class:`ConfigError`, anything but a
+        mapping :class:`RiskTypeError` (until session 39 None, the value of an empty YAML section, raised a
+        bare TypeError, a list of pairs was a list of 'unknown fields', and keys of mixed types a TypeError
+        from sorting them)."""
+        if not isinstance(values, Mapping):
+            raise input_error(RiskTypeError, "config",
+                              f"expected a dict of RiskConfig fields, got {type(values).__name__}")
         known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - known)
+        unknown = sorted(set(values) - known, key=lambda k: (not isinstance(k, str), str(k)))
         if unknown:
             raise input_error(ConfigError, "config", f"unknown field(s) {unknown}; known fields: {sorted(known)}")
         return cls(**values)
