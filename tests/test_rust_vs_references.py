@@ -70,6 +70,27 @@ def test_masses_equal_the_core(size: tuple[float, float]) -> None:
         assert risk_tables.agent_mass(name, *size) == pytest.approx(_riskcore.agent_mass(name, *size), rel=1e-14)
 
 
+@pytest.mark.parametrize(("size", "error", "words"), [
+    ((float("nan"), 1.8), "NonFiniteError", r"^length: value is NaN or infinite"),
+    ((4.5, float("inf")), "NonFiniteError", r"^width: value is NaN or infinite"),
+    ((-4.5, 1.8), "RangeError", r"^length: must be > 0 \(got -4"),
+    ((4.5, 0.0), "RangeError", r"^width: must be > 0 \(got 0"),
+])
+def test_session_39_masses_refuse_a_size_the_scorer_refuses(size: tuple[float, float], error: str, words: str) -> None:
+    """Session 39: ``_riskcore.agent_mass`` gave the regression's 100 kg floor for a NaN, zero or negative
+    size (and an infinite mass for an infinite one), and ``irpred.risk.tables.agent_mass`` the same floor
+    for NaN and a TypeError about complex numbers for a negative size; both refuse them now, with the
+    classes and argument names ``score_candidates`` uses for ``agent_sizes``."""
+    for fn in (_riskcore.agent_mass, risk_tables.agent_mass):
+        for name in risk_tables.AGENT_TYPES:
+            with pytest.raises(getattr(irpred, error), match=words) as info:
+                fn(name, *size)
+            assert info.value.arg == words[1:].split(":")[0]
+            assert tuple(info.value.index) == ()
+        with pytest.raises(irpred.UnknownNameError, match=r"^agent_type: unknown name"):
+            fn("tank", 4.5, 1.8)
+
+
 def test_bvn_rectangle_equals_the_core() -> None:
     rng = np.random.default_rng(4)
     for _ in range(200):

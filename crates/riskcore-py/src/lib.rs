@@ -493,11 +493,16 @@ fn harm_models(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     convert::harm_models_to_dict(py)
 }
 
-/// The mass in kg of a road user of this type and size (the core's type rule).
+/// The mass in kg of a road user of this type and size (the core's type rule). The size is checked as
+/// `score` checks `agent_sizes` (finite, > 0): until session 39 a NaN, zero or negative size gave the
+/// 100 kg floor of the regression and an infinite one an infinite mass.
 #[pyfunction]
 fn agent_mass(py: Python<'_>, agent_type: &str, length: f64, width: f64) -> PyResult<f64> {
     let t =
         AgentType::from_name(agent_type, "agent_type", vec![]).map_err(|e| to_py_err(py, &e))?;
+    riskcore::input::positive_scalar("length", length)
+        .and_then(|()| riskcore::input::positive_scalar("width", width))
+        .map_err(|e| to_py_err(py, &e))?;
     Ok(t.mass(length, width))
 }
 

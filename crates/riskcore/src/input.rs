@@ -149,7 +149,9 @@ fn check_polyline(
     Ok(())
 }
 
-fn positive_scalar(arg: &'static str, v: f64) -> Result<(), RiskError> {
+/// `v` finite and > 0, else the error naming `arg` (a scalar argument: dt, the ego's size and mass;
+/// the binding's `agent_mass` checks its size with it).
+pub fn positive_scalar(arg: &'static str, v: f64) -> Result<(), RiskError> {
     if !v.is_finite() {
         return Err(RiskError::NonFinite { arg, index: vec![] });
     }

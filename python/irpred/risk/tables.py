@@ -13,6 +13,7 @@ an unprotected one, and to an unprotected party, following the core's ``harm.rs`
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -160,9 +161,18 @@ def vehicle_mass(length: float, width: float) -> float:
 
 
 def agent_mass(agent_type: str, length: float, width: float) -> float:
-    """Mass in kg of a road user of this type and size (the core's type rule)."""
+    """Mass in kg of a road user of this type and size (the core's type rule); the size must be finite and
+    > 0, as the core's ``agent_mass`` checks it (:class:`irpred.NonFiniteError`, :class:`irpred.RangeError`;
+    until session 39 a NaN size gave 100 kg here and in the core, and a negative one a TypeError here);
+    an unknown type raises the core's :class:`irpred.UnknownNameError` (a plain ValueError before)."""
+    if agent_type not in AGENT_TYPES:
+        raise input_error(_riskcore.UnknownNameError, "agent_type",  # the core's class (a ValueError)
+                          f"unknown name {agent_type!r} (allowed: {', '.join(AGENT_TYPES)})")
+    for name, value in (("length", length), ("width", width)):
+        if not math.isfinite(value):
+            raise input_error(_riskcore.NonFiniteError, name, "value is NaN or infinite (all values must be finite)")
+        if value <= 0.0:
+            raise input_error(_riskcore.RangeError, name, f"must be > 0 (got {value:g})")
     if agent_type in FIXED_MASS_KG:
         return FIXED_MASS_KG[agent_type]
-    if agent_type not in AGENT_TYPES:
-        raise ValueError(f"agent_type: unknown name {agent_type!r} (allowed: {', '.join(AGENT_TYPES)})")
     return vehicle_mass(length, width)
