@@ -436,3 +436,16 @@ def test_session_39_torch_tensors_and_masked_arrays() -> None:
     assert info.value.arg == "agent_sizes"
     unmasked = call(agent_sizes=np.ma.masked_array(kw["agent_sizes"]))  # nothing masked: its values
     assert np.array_equal(unmasked.cost, ref.cost)
+
+
+@pytest.mark.parametrize("polyline", [np.zeros(4), np.zeros((2, 2, 2)), np.float64(1.0)])
+def test_session_39_a_polyline_of_the_wrong_rank_is_named(polyline: Any) -> None:
+    """Session 39: a road-boundary polyline that was not 2-D was refused as ``road_boundary: expected
+    shape (K, 2) per polyline, got [4]``, naming no polyline (a 2-D one of the wrong width was named by
+    the core: ``for polyline 1``)."""
+    boundary = [np.array([[0.0, -5.0], [20.0, -5.0]]), polyline]
+    with pytest.raises(ShapeError, match=r"^road_boundary: expected shape \(K, 2\) for polyline 1, got \[") as info:
+        call(road_boundary=boundary)
+    assert (info.value.arg, tuple(info.value.index)) == ("road_boundary", ())
+    with pytest.raises(ShapeError, match=r"for polyline 0, got \[2\]$"):
+        call(road_boundary=[[0.0, -5.0], [20.0, -5.0]])  # one polyline as bare nested lists: two 1-D "polylines"

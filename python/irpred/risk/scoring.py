@@ -531,6 +531,10 @@ def score_candidates(
                               f"expected a sequence of (K_i, 2) polylines, got {type(road_boundary).__name__}")
         boundary = [_float_array(p, f"road_boundary[{i}]", positions="all", coarse=coarse)
                     for i, p in enumerate(road_boundary)]
+        for i, p in enumerate(boundary):
+            if p.ndim != 2:  # the core's words for a 2-D one; the binding's named no polyline (session 39)
+                raise input_error(ShapeError, "road_boundary",
+                                  f"expected shape (K, 2) for polyline {i}, got {list(p.shape)}")
     ref = None if reference_path is None else _float_array(reference_path, "reference_path", positions="all",
                                                            coarse=coarse)
     warn_coarse(coarse)
