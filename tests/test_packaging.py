@@ -27,3 +27,23 @@ def test_package_ships_py_typed_configs_and_the_reference_checkpoint() -> None:
         assert pkg.joinpath("configs", name).is_file(), name
     for name in ("model.safetensors", "model.json"):
         assert pkg.joinpath("checkpoints", "reference", name).is_file(), name
+
+
+def test_session_39_top_level_type_checking_imports_are_explicit_re_exports() -> None:
+    """Session 39: ``irpred/__init__.py`` imported its typed names for type checkers with plain imports, which
+    mypy's ``no_implicit_reexport`` (part of ``--strict``) does not count as exports, and its ``__all__`` is
+    built at run time, so a user's ``mypy --strict`` refused ``irpred.score_candidates(...)`` and ``from
+    irpred import RiskConfig`` ("Module "irpred" does not explicitly export attribute"). Each must be
+    ``from M import X as X`` and a public name the module resolves at run time."""
+    import ast
+    from importlib.resources import files
+
+    import irpred
+
+    tree = ast.parse(files("irpred").joinpath("__init__.py").read_text())
+    block = next(node for node in tree.body if isinstance(node, ast.If) and ast.unparse(node.test) == "TYPE_CHECKING")
+    names = [alias for node in block.body if isinstance(node, ast.ImportFrom) for alias in node.names]
+    assert names and all(isinstance(node, ast.ImportFrom) for node in block.body)
+    for alias in names:
+        assert alias.asname == alias.name, f"{alias.name}: write it 'import {alias.name} as {alias.name}'"
+        assert alias.name in irpred.__all__ and getattr(irpred, alias.name) is not None

@@ -84,20 +84,22 @@ _EXPORTS: dict[str, str] = {
 
 __all__ = sorted([*_EXPORTS, "__version__"])
 
+# For type checkers, as explicit re-exports ("X as X"): a plain import is no export under mypy's
+# no_implicit_reexport (--strict), where `irpred.score_candidates` was "not explicitly exported"
+# until session 39 (the dynamic __all__ is invisible to them).
 if TYPE_CHECKING:  # pragma: no cover
-    from irpred.data.config import SceneConfig
-    from irpred.data.dataset import SceneDataset
-    from irpred.risk import (
-        AGENT_TYPES,
-        HARM_MODELS,
-        AgentPredictions,
-        RiskConfig,
-        RiskInputError,
-        RiskScores,
-        collision_probability,
-        score_candidates,
-    )
-    from irpred.scene import Scene, collate_scenes
+    from irpred.data.config import SceneConfig as SceneConfig
+    from irpred.data.dataset import SceneDataset as SceneDataset
+    from irpred.risk import AGENT_TYPES as AGENT_TYPES
+    from irpred.risk import HARM_MODELS as HARM_MODELS
+    from irpred.risk import AgentPredictions as AgentPredictions
+    from irpred.risk import RiskConfig as RiskConfig
+    from irpred.risk import RiskInputError as RiskInputError
+    from irpred.risk import RiskScores as RiskScores
+    from irpred.risk import collision_probability as collision_probability
+    from irpred.risk import score_candidates as score_candidates
+    from irpred.scene import Scene as Scene
+    from irpred.scene import collate_scenes as collate_scenes
 
 
 def __getattr__(name: str) -> Any:
