@@ -451,3 +451,41 @@ def test_the_twins_covariance_constants_are_the_cores_session_38() -> None:
     assert float(const("COV_SYMMETRY_RTOL")) == float(const("COV_PSD_RTOL")) == torch_twin._COV_RTOL[torch.float64]
     low, high = (float(x) for x in const("COV_UNSCALED_RANGE").split("..="))
     assert (low, high) == torch_twin._COV_UNSCALED_RANGE[torch.float64]
+
+
+@pytest.mark.parametrize("rho", [0.0, 0.3, -0.6, 0.9, -0.956, 0.999])
+def test_session_39_tiny_covariances_keep_their_probability(rho: float) -> None:
+    """Session 39: a covariance of about 1e-78 m² or less puts a 1 m offset at 1e39 standard deviations,
+    where the core's near-one expansion overflowed (NaN, which score_candidates counted as P = 0 though
+    the mean boxes overlapped) and the series lost all precision from about 1e8 (1 for 0.61); the twin
+    gave NaN too. Both clamp standardised limits at riskcore::bvn::STD_LIMIT_FAR now: a rectangle around
+    the mean holds all the mass at every scale, and an overlapping agent keeps its P and risk."""
+    from irpred.risk import bvn_rectangle
+
+    shape = np.array([[2.0, rho * math.sqrt(2.0 * 1.4)], [rho * math.sqrt(2.0 * 1.4), 1.4]])
+    lower, upper = [-1.5, -0.9], [2.0, 0.9]
+    for scale in [1e-20, 1e-40, 1e-78, 1e-100, 1e-200, 1e-300]:
+        cov = shape * scale
+        assert bvn_rectangle(lower, upper, [0.0, 0.0], cov.tolist()) == pytest.approx(1.0, abs=1e-13), scale
+        twin = torch_bvn.bvn_rectangle(torch.tensor(lower, dtype=torch.float64),
+                                       torch.tensor(upper, dtype=torch.float64), torch.tensor(cov))
+        assert float(twin) == pytest.approx(1.0, abs=1e-13), scale
+        # an agent 1 m ahead of the ego: the mean boxes overlap, two of the three points inside
+        ego = np.array([[[0.0, 0.0, 0.0, 5.0]]])
+        kw = dict(agent_covs=cov[None, None, None], agent_sizes=[[4.5, 1.8]], agent_types=["car"])
+        p = irpred.collision_probability(ego, np.array([[[[1.0, 0.0]]]]), **kw)
+        scores = irpred.score_candidates(ego, np.array([[[[1.0, 0.0]]]]), **kw)
+        assert float(p.ravel()[0]) == pytest.approx(2.0 / 3.0, abs=1e-13), scale
+        assert float(scores.max_prob[0, 0]) == pytest.approx(2.0 / 3.0, abs=1e-13), scale
+        assert float(scores.ego_risk[0, 0]) > 0.0, scale
+
+
+def test_the_twins_limit_clamp_is_the_cores_session_39() -> None:
+    """The twin restates the core's clamp of standardised limits (riskcore::bvn::STD_LIMIT_FAR)."""
+    import re
+    from pathlib import Path
+
+    source = (Path(__file__).parents[1] / "crates" / "riskcore" / "src" / "bvn.rs").read_text()
+    match = re.search(r"pub const STD_LIMIT_FAR: f64 = ([^;]+);", source)
+    assert match
+    assert float(match.group(1)) == torch_bvn._STD_LIMIT_FAR

@@ -128,6 +128,25 @@ pub const SERIES_TOLERANCE: f64 = 1e-13;
 /// The |rho| at which Genz switches from Plackett's integral to the expansion around |rho| = 1.
 const RHO_NEAR_ONE: f64 = 0.925;
 
+/// Standardised limits beyond ±this are infinite for every kernel here, and the kernels clamp them to
+/// it (the identity, so the same bits, within it): Φ(-1e4) underflows, and the series' φ(x) He_n(x)
+/// (whose exponential is clamped at e^-708, not 0) stays below 1e-150 over the <= 40 terms a rectangle
+/// takes. Further out the kernels went wrong (session 39): the series from about 1e8 standard
+/// deviations (e^-708 He_n(x) no longer negligible: 1 for 0.61 at 1e16), the near-one expansion from
+/// 1e38 (its polynomial, about x^8, overflowed: NaN, which the scorer counted as P = 0). A covariance
+/// of 1e-78 m² puts a 1 m offset at 1e39 standard deviations.
+pub const STD_LIMIT_FAR: f64 = 1e4;
+
+/// Four standardised limits clamped into ±[`STD_LIMIT_FAR`] (NaN stays NaN).
+#[inline(always)]
+fn far_clamp4(x: [f64; 4]) -> [f64; 4] {
+    let mut out = [0.0; 4];
+    for l in 0..4 {
+        out[l] = x[l].clamp(-STD_LIMIT_FAR, STD_LIMIT_FAR);
+    }
+    out
+}
+
 /// Precomputed pieces of the Drezner–Wesolowsky–Genz algorithm for one correlation `rho`.
 // The variants are plain arrays kept inline on purpose: a box would cost an allocation per (c, j, m, t).
 #[allow(clippy::large_enum_variant)]
@@ -328,6 +347,10 @@ impl StdBvn {
     /// [`StdBvn::upper`] for finite h, k.
     #[inline]
     fn upper_finite(&self, h: f64, k: f64) -> f64 {
+        let (h, k) = (
+            h.clamp(-STD_LIMIT_FAR, STD_LIMIT_FAR),
+            k.clamp(-STD_LIMIT_FAR, STD_LIMIT_FAR),
+        );
         match &self.kernel {
             Kernel::Series => {
                 if self.rho.abs() < RHO_ZERO {
@@ -424,6 +447,7 @@ impl StdBvn {
     /// integrals share one quadrature loop and the product term is formed from 1-D differences.
     #[inline(always)]
     pub fn rectangle_finite(&self, a1: f64, b1: f64, a2: f64, b2: f64) -> f64 {
+        let [a1, b1, a2, b2] = far_clamp4([a1, b1, a2, b2]);
         match &self.kernel {
             Kernel::Series => tetrachoric_rectangle(a1, b1, a2, b2, self.rho),
             Kernel::Plackett { n, scale, w, u, v } => {
@@ -529,6 +553,11 @@ pub fn tetrachoric_rectangles(rects: &[[f64; 4]; 3], n: usize, rho: f64) -> [f64
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // lane-indexed loops are what the vectoriser packs
 fn rectangles_series<const R: usize>(rects: &[[f64; 4]; 3], rho: f64) -> [f64; 3] {
+    let mut clamped = [[0.0; 4]; 3];
+    for r in 0..R {
+        clamped[r] = far_clamp4(rects[r]);
+    }
+    let rects = &clamped;
     let mut q = [[0.0; 4]; 3];
     let mut g = [[0.0; 4]; 3];
     for r in 0..R {
@@ -614,7 +643,7 @@ pub fn tetrachoric_batch(elements: &[SeriesElement; SERIES_LANES]) -> [[f64; 3];
     for (l, e) in elements.iter().enumerate() {
         for r in 0..e.n.min(3) {
             for i in 0..4 {
-                x[4 * r + i][l] = e.rects[r][i];
+                x[4 * r + i][l] = e.rects[r][i].clamp(-STD_LIMIT_FAR, STD_LIMIT_FAR);
             }
         }
         rho[l] = e.rho;
@@ -999,6 +1028,63 @@ pub fn bvn_rectangle(lower: [f64; 2], upper: [f64; 2], mean: [f64; 2], cov: [[f6
 mod tests {
     use super::*;
     use crate::test_support::Xorshift;
+
+    #[test]
+    fn regression_huge_standardised_limits_gave_nan() {
+        // Session 39: a covariance of about 1e-78 m² (the repro: [[2, -1.6], [-1.6, 1.4]] * 1e-78, rho
+        // -0.956) standardises a 1 m offset to ~1e39, where the near-one expansion's polynomial
+        // (~h^8) overflowed and 0 * inf gave NaN; `score_candidates` then counted P as 0 though the
+        // mean boxes overlapped. Every kernel, every scale of limit: finite, in [0, 1], and equal
+        // (within the kernels' 1e-13) to the same rectangle with its far limits made infinite.
+        let rhos = [
+            0.0,
+            0.3,
+            -0.45,
+            0.6,
+            -0.8,
+            0.92,
+            -0.93,
+            0.956,
+            -0.999,
+            1.0 - 1e-12,
+            -1.0,
+        ];
+        let inner = [-0.7, 0.4, -1.3, 2.1];
+        let mut bad = Vec::new();
+        for &rho in &rhos {
+            let k = StdBvn::new(rho);
+            for e in [1, 2, 4, 8, 16, 38, 39, 60, 100, 154, 160, 200, 300, 307] {
+                let far = 10f64.powi(e);
+                for mask in 1u32..16 {
+                    // Each limit in `mask` is far (towards its own side), the others near.
+                    let mut lim = inner;
+                    let mut inf = inner;
+                    for (i, (l, f)) in lim.iter_mut().zip(inf.iter_mut()).enumerate() {
+                        if mask & (1 << i) != 0 {
+                            let side = if i % 2 == 0 { -1.0 } else { 1.0 };
+                            *l = side * far;
+                            *f = side * f64::INFINITY;
+                        }
+                    }
+                    let p = k.rectangle_finite(lim[0], lim[1], lim[2], lim[3]);
+                    let want = k.rectangle(inf[0], inf[1], inf[2], inf[3]);
+                    if !((0.0..=1.0).contains(&p) && (p - want).abs() <= 2e-13) {
+                        bad.push(format!("rho {rho}, limits {lim:?}: {p} against {want}"));
+                    }
+                    let cdf = bvn_cdf(lim[1], lim[3], rho);
+                    if !(0.0..=1.0).contains(&cdf) {
+                        bad.push(format!("rho {rho}, cdf at {lim:?}: {cdf}"));
+                    }
+                }
+            }
+        }
+        assert!(
+            bad.is_empty(),
+            "{} failures:\n{}",
+            bad.len(),
+            bad.join("\n")
+        );
+    }
 
     #[test]
     fn orthant_at_zero_matches_sheppard() {

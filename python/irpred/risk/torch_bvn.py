@@ -32,6 +32,11 @@ _ORDER_BY_ABS_R: tuple[tuple[float, int], ...] = ((0.3, 6), (0.75, 12), (0.925, 
 _LARGE_R = 0.925
 # exp() arguments below this contribute nothing in double precision (Genz's underflow guard).
 _EXP_FLOOR = -100.0
+# Standardised limits beyond +-this are infinite here and are clamped to it, as in the core
+# (riskcore::bvn::STD_LIMIT_FAR; the identity within it): further out the expansion around |r| = 1
+# overflowed (its polynomial is about h^8) and 0 * inf gave NaN, which the risk counted as P = 0
+# (a 1e-78 m^2 covariance puts a 1 m offset at 1e39 standard deviations; session 39).
+_STD_LIMIT_FAR = 1e4
 _TWO_PI = 2.0 * math.pi
 _SQRT_TWO_PI = math.sqrt(_TWO_PI)
 _SQRT_HALF = math.sqrt(0.5)
@@ -131,6 +136,8 @@ def _upper_perfect(h: Tensor, k: Tensor, r: Tensor) -> Tensor:
 def bvn_upper(h: Tensor, k: Tensor, r: Tensor) -> Tensor:
     """P(X > h, Y > k) for a standard bivariate normal with correlation r; any common shape."""
     h, k, r = torch.broadcast_tensors(h, k, r)
+    h = torch.clamp(h, -_STD_LIMIT_FAR, _STD_LIMIT_FAR)
+    k = torch.clamp(k, -_STD_LIMIT_FAR, _STD_LIMIT_FAR)
     shape = h.shape
     h, k, r = h.reshape(-1), k.reshape(-1), r.reshape(-1)
     out = torch.zeros_like(h)
