@@ -36,14 +36,20 @@ def test_session_39_top_level_type_checking_imports_are_explicit_re_exports() ->
     irpred import RiskConfig`` ("Module "irpred" does not explicitly export attribute"). Each must be
     ``from M import X as X`` and a public name the module resolves at run time."""
     import ast
+    import importlib
     from importlib.resources import files
 
-    import irpred
-
-    tree = ast.parse(files("irpred").joinpath("__init__.py").read_text())
-    block = next(node for node in tree.body if isinstance(node, ast.If) and ast.unparse(node.test) == "TYPE_CHECKING")
-    names = [alias for node in block.body if isinstance(node, ast.ImportFrom) for alias in node.names]
-    assert names and all(isinstance(node, ast.ImportFrom) for node in block.body)
-    for alias in names:
-        assert alias.asname == alias.name, f"{alias.name}: write it 'import {alias.name} as {alias.name}'"
-        assert alias.name in irpred.__all__ and getattr(irpred, alias.name) is not None
+    # the top level and the subpackages that export their names lazily (irpred.evaluation and
+    # irpred.training had the same plain imports: the review's follow-up)
+    for package in ("irpred", "irpred.evaluation", "irpred.training"):
+        module = importlib.import_module(package)
+        tree = ast.parse(files(package).joinpath("__init__.py").read_text())
+        block = next(node for node in tree.body
+                     if isinstance(node, ast.If) and ast.unparse(node.test) == "TYPE_CHECKING")
+        names = [alias for node in block.body if isinstance(node, ast.ImportFrom) for alias in node.names]
+        assert names and all(isinstance(node, ast.ImportFrom) for node in block.body)
+        for alias in names:
+            assert alias.asname == alias.name, f"{package}.{alias.name}: write it 'import {alias.name} as {alias.name}'"
+            assert alias.name in module.__all__ and getattr(module, alias.name) is not None
+        if package != "irpred":  # the top level imports its error classes and tables eagerly
+            assert sorted(alias.name for alias in names) == sorted(module.__all__), package

@@ -35,9 +35,18 @@ _EXPORTS: dict[str, str] = {
 __all__ = sorted(_EXPORTS)
 
 if TYPE_CHECKING:  # pragma: no cover
-    from irpred.evaluation.plots import plot_ade_vs_horizon, plot_calibration, plot_confusion, plot_examples
-    from irpred.evaluation.records import EvaluationRecords, Metric, compare, nominal_radius2
-    from irpred.evaluation.tables import margin_lines, report_comparisons, results_json, tables_markdown
+    from irpred.evaluation.plots import plot_ade_vs_horizon as plot_ade_vs_horizon
+    from irpred.evaluation.plots import plot_calibration as plot_calibration
+    from irpred.evaluation.plots import plot_confusion as plot_confusion
+    from irpred.evaluation.plots import plot_examples as plot_examples
+    from irpred.evaluation.records import EvaluationRecords as EvaluationRecords
+    from irpred.evaluation.records import Metric as Metric
+    from irpred.evaluation.records import compare as compare
+    from irpred.evaluation.records import nominal_radius2 as nominal_radius2
+    from irpred.evaluation.tables import margin_lines as margin_lines
+    from irpred.evaluation.tables import report_comparisons as report_comparisons
+    from irpred.evaluation.tables import results_json as results_json
+    from irpred.evaluation.tables import tables_markdown as tables_markdown
 
 
 def __getattr__(name: str) -> Any:

@@ -26,10 +26,16 @@ _EXPORTS: dict[str, str] = {
 __all__ = sorted(_EXPORTS)
 
 if TYPE_CHECKING:  # pragma: no cover
-    from irpred.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-    from irpred.training.losses import LossTerms, compute_loss
-    from irpred.training.metrics import TrajectoryMetrics, constant_velocity
-    from irpred.training.trainer import TrainResult, evaluate_checkpoint, train
+    from irpred.training.checkpoint import CheckpointError as CheckpointError
+    from irpred.training.checkpoint import load_checkpoint as load_checkpoint
+    from irpred.training.checkpoint import save_checkpoint as save_checkpoint
+    from irpred.training.losses import LossTerms as LossTerms
+    from irpred.training.losses import compute_loss as compute_loss
+    from irpred.training.metrics import TrajectoryMetrics as TrajectoryMetrics
+    from irpred.training.metrics import constant_velocity as constant_velocity
+    from irpred.training.trainer import TrainResult as TrainResult
+    from irpred.training.trainer import evaluate_checkpoint as evaluate_checkpoint
+    from irpred.training.trainer import train as train
 
 
 def __getattr__(name: str) -> Any:
