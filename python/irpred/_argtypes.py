@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import tempfile
 from pathlib import Path
 
 __all__ = ["check_output_file", "check_output_folder", "file_identity", "non_negative_int", "positive_float",
@@ -63,8 +64,25 @@ def _file_in_the_way(path: Path) -> Path | None:
     return None
 
 
+def _check_can_create(path: Path, what: str) -> None:
+    """A file can be created in the nearest existing folder of ``path`` (``path`` itself when it is a
+    folder), which is where ``path`` and any missing folders above it would be made: tried with a
+    nameless temporary file, so that root, read-only mounts and pseudo file systems all answer as
+    the real write will. Unwritable places (``--out-dir /proc/x``, a read-only mount, a folder without
+    write permission) failed after the work before session 39, as a bare "[Errno 2] No such file or
+    directory" (exit 2) or "[Errno 13] Permission denied" (exit 1); ``drive --compare ... --out-dir``
+    without ``--json`` lost every episode driven."""
+    folder = path if path.is_dir() else next((p for p in path.parents if p.exists()), Path("."))
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise ValueError(f"{what}: {path}: cannot write in {folder} ({exc.strerror or exc})") from None
+
+
 def check_output_file(path: str | Path, what: str) -> None:
-    """``path`` can be written as a file: not an existing folder, and no parent is a file. Raises
+    """``path`` can be written as a file: not an existing folder, no parent is a file, and a file can
+    be created where it goes (:func:`_check_can_create`). Raises
     ``ValueError`` naming ``what`` (the option), checked before the work: a destination under a file
     failed with a bare "[Errno 20] Not a directory" or "[Errno 17] File exists" (exit 1), often after
     all the work (session 37)."""
@@ -74,17 +92,20 @@ def check_output_file(path: str | Path, what: str) -> None:
     blocker = _file_in_the_way(path)
     if blocker is not None:
         raise ValueError(f"{what}: {path}: {blocker} is a file, not a folder")
+    _check_can_create(path, what)
 
 
 def check_output_folder(path: str | Path, what: str) -> None:
-    """``path`` can be (or already is) a folder: not an existing file, and no parent is a file.
-    Raises ``ValueError`` naming ``what`` (the option), as :func:`check_output_file`."""
+    """``path`` can be (or already is) a folder: not an existing file, no parent is a file, and files
+    can be created in it (or where it would be made). Raises ``ValueError`` naming ``what`` (the
+    option), as :func:`check_output_file`."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise ValueError(f"{what}: {path} is a file, not a folder")
     blocker = _file_in_the_way(path)
     if blocker is not None:
         raise ValueError(f"{what}: {path}: {blocker} is a file, not a folder")
+    _check_can_create(path, what)
 
 
 def file_identity(path: str | Path) -> tuple[object, ...]:

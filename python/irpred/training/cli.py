@@ -177,6 +177,12 @@ def _check_json_out(out: Path) -> None:
     if out.suffix == ".safetensors" or (out.suffix == ".json" and out.with_suffix(".safetensors").is_file()):
         raise UsageError(f"--json {out}: would overwrite a checkpoint ({out.with_suffix('.safetensors').name} "
                          "and its .json config); write the metrics to another file")
+    from irpred._argtypes import check_output_file
+
+    try:  # an unwritable place failed after the evaluation before session 39 (exit 1)
+        check_output_file(out, "--json")
+    except ValueError as err:
+        raise UsageError(str(err)) from None
 
 
 def _evaluate(args: argparse.Namespace) -> int:

@@ -1,0 +1,61 @@
+"""Regression tests of the session 39 review of the command line, one per defect, named after it: each
+failed before its fix. Episodes are rule-policy ones of 0.2 s, so the file stays fast."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+from irpred.cli import main
+
+# one short episode of a rule policy (no network, no lattice): about a second
+QUICK = ["--episodes", "1", "--seed", "3", "--max-duration", "0.2", "--quiet"]
+
+# a place where no file can be created, for root too (the process file system)
+UNWRITABLE = Path("/proc/irpred-session-39")
+
+
+# ----------------------------------------------------------------------- 1: unwritable destinations
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs /proc")
+def test_session_39_unwritable_destinations_are_usage_errors_before_any_work(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """An output in a place where nothing can be created was found only when it was written: after the
+    episodes (``drive --compare ... --out-dir`` without ``--json`` lost them all; ``--trace`` and
+    ``--video`` after the first), after the evaluation (``evaluate --json``), as a bare "[Errno 2]" (exit
+    2) or "[Errno 13]" (exit 1) that named no option. Now exit 2 naming the option, before any work."""
+    def no_episodes(*args: object, **kwargs: object) -> None:
+        raise AssertionError("an episode was driven")
+
+    monkeypatch.setattr("irpred.planning.highway.run_episode", no_episodes)
+    drive = ["drive", "--compare", "idm,yield", *QUICK]
+    cases = [
+        ([*drive, "--out-dir", str(UNWRITABLE / "cmp")], "--out-dir"),
+        ([*drive, "--json", str(UNWRITABLE / "r.json")], "--json"),
+        ([*drive, "--trace", str(UNWRITABLE / "t.jsonl")], "--trace"),
+        ([*drive, "--video", str(UNWRITABLE / "{planner}_{seed}.gif")], "--video"),
+        (["evaluate", "--checkpoint", "reference", "--json", str(UNWRITABLE / "m.json")], "--json"),
+        (["demo", "--static", "--out", str(UNWRITABLE / "s.png")], "--out"),
+        (["demo", "--out-dir", str(UNWRITABLE), "--max-duration", "0.2"], "--out-dir"),
+        (["data", "generate", "highway", "--episodes", "1", "--out", str(UNWRITABLE / "c"), "--quiet"], "--out"),
+    ]
+    for argv, option in cases:
+        capsys.readouterr()
+        assert main(argv) == 2, argv
+        captured = capsys.readouterr()
+        assert f"error: {option}: " in captured.err and "cannot write in /proc" in captured.err, (argv, captured.err)
+        assert "Errno" not in captured.err and "| planner |" not in captured.out, (argv, captured)
+
+
+def test_session_39_a_writable_destination_leaves_nothing_behind(tmp_path: Path) -> None:
+    """The probe of a destination's folder creates no visible file there and no missing folder."""
+    from irpred._argtypes import check_output_file, check_output_folder
+
+    check_output_file(tmp_path / "new" / "deeper" / "r.json", "--json")
+    check_output_folder(tmp_path / "out", "--out-dir")
+    check_output_folder(tmp_path, "--out-dir")
+    assert list(tmp_path.iterdir()) == []
+
