@@ -59,3 +59,25 @@ def test_session_39_a_writable_destination_leaves_nothing_behind(tmp_path: Path)
     check_output_folder(tmp_path, "--out-dir")
     assert list(tmp_path.iterdir()) == []
 
+
+# ----------------------------------------------------------------------- 2: one option twice in --config
+
+
+@pytest.mark.parametrize("content", [
+    "max-duration: 0.2\nmax_duration: 5\n",
+    '{"gif": "a.gif", "video": "b.gif"}\n',
+    "max_duration = 0.2\nmax-duration = 5\n",
+])
+def test_session_39_an_options_file_setting_one_option_twice_is_refused(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], content: str) -> None:
+    """``max-duration: 0.2`` and ``max_duration: 5`` (or ``video`` and its alias ``gif``) in one
+    ``--config`` file: the last one was driven with, without a word. Exit 2 naming the file and both keys."""
+    suffix = ".json" if content.startswith("{") else ".toml" if " = " in content else ".yaml"
+    options = tmp_path / f"options{suffix}"
+    options.write_text(content)
+    out = tmp_path / "r.json"
+    assert main(["drive", "--planner", "idm", "--episodes", "1", "--quiet", "--config", str(options),
+                 "--json", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"--config {options}: " in err and "both set --" in err and "give one" in err, err
+    assert not out.exists()

@@ -83,11 +83,17 @@ def options_file_argv(path: Path, parser: argparse.ArgumentParser) -> list[str]:
                if s.startswith("--") and s not in ("--help", OPTIONS_FILE)
                and not (isinstance(a, argparse.BooleanOptionalAction) and s.startswith("--no-"))}
     argv: list[str] = []
+    keys: dict[str, Any] = {}  # dest -> the key that set it
     for key, value in data.items():
         opt = "--" + str(key).replace("_", "-")
         action = actions.get(opt)
         if action is None:
             raise UsageError(f"{where}: unknown option {key!r}; known: {', '.join(o[2:] for o in sorted(actions))}")
+        # one option under two spellings (max-duration and max_duration, video and its alias gif): the
+        # last one was used without a word before session 39
+        other = keys.setdefault(action.dest, key)
+        if other != key:
+            raise UsageError(f"{where}: {other!r} and {key!r} both set {action.option_strings[0]}: give one")
         if value is None:
             continue  # the option's default
         if isinstance(action, (argparse._StoreTrueAction, argparse.BooleanOptionalAction)):
