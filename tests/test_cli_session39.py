@@ -81,3 +81,20 @@ def test_session_39_an_options_file_setting_one_option_twice_is_refused(
     err = capsys.readouterr().err
     assert f"--config {options}: " in err and "both set --" in err and "give one" in err, err
     assert not out.exists()
+
+
+# ----------------------------------------------------------------------- 3: Ctrl-C while starting
+
+
+def test_session_39_ctrl_c_while_the_parser_is_built_is_exit_130_without_traceback(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """``build_parser`` imports every command family (about half a second): a Ctrl-C then escaped
+    ``main`` as a KeyboardInterrupt (a traceback, exit 1), not the 130 and one line of the rest."""
+    import irpred.cli
+
+    def interrupted() -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(irpred.cli, "build_parser", interrupted)
+    assert main(["drive", "--planner", "idm"]) == 130
+    assert capsys.readouterr().err == "interrupted\n"

@@ -192,9 +192,15 @@ def _silence_stdout() -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
     tokens = list(sys.argv[1:] if argv is None else argv)
-    args = parser.parse_args(tokens)
+    try:
+        # building the parser imports every command family (about 0.5 s): a Ctrl-C in it was a
+        # traceback and exit 1 before session 39
+        parser = build_parser()
+        args = parser.parse_args(tokens)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
     try:
         if getattr(args, "options_file", None) is not None:
             args = _apply_options_file(args, tokens)
