@@ -98,3 +98,22 @@ def test_session_39_ctrl_c_while_the_parser_is_built_is_exit_130_without_traceba
     monkeypatch.setattr(irpred.cli, "build_parser", interrupted)
     assert main(["drive", "--planner", "idm"]) == 130
     assert capsys.readouterr().err == "interrupted\n"
+
+
+# ----------------------------------------------------------------------- 4: demo --config's risk section
+
+
+@pytest.mark.parametrize("static", [True, False])
+def test_session_39_demo_config_fields_beside_the_risk_section_are_refused(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], static: bool) -> None:
+    """``w_risk: 3`` beside a ``risk:`` section was dropped without a word (the section alone was
+    read): the demo scored with the default weight. Exit 2 naming the file and the field."""
+    config = tmp_path / "risk.yaml"
+    config.write_text("w_risk: 3.0\nrisk:\n  w_jerk: 0.1\n")
+    argv = ["demo", "--config", str(config)]
+    argv += ["--static", "--out", str(tmp_path / "s.png")] if static else \
+        ["--out-dir", str(tmp_path / "out"), "--max-duration", "0.2"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"{config}: w_risk beside the 'risk' section would be ignored" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["risk.yaml"]

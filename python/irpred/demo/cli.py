@@ -42,7 +42,14 @@ def risk_config_fields(path: Path) -> dict[str, Any]:
         raise UsageError(str(exc)) from None
     if not isinstance(values, dict):
         raise UsageError(f"{path}: expected a mapping of RiskConfig fields, got {type(values).__name__}")
-    values = values.get("risk", values)  # allow a `risk:` section
+    if "risk" in values:  # allow a `risk:` section
+        # a field beside it was dropped without a word before session 39 (`w_risk: 3` then `risk:
+        # {w_jerk: 0.1}` scored with the default w_risk)
+        beside = sorted(str(k) for k in values if k != "risk")
+        if beside:
+            raise UsageError(f"{path}: {', '.join(beside)} beside the 'risk' section would be ignored: "
+                             "put every RiskConfig field in the section, or none")
+        values = values["risk"]
     if not isinstance(values, dict):
         raise UsageError(f"{path}: the 'risk' section must be a mapping of RiskConfig fields, "
                          f"got {type(values).__name__}")
