@@ -65,7 +65,7 @@ def test_session_39_a_writable_destination_leaves_nothing_behind(tmp_path: Path)
 
 @pytest.mark.parametrize("content", [
     "max-duration: 0.2\nmax_duration: 5\n",
-    '{"gif": "a.gif", "video": "b.gif"}\n',
+    '{"gif": "TMP/a.gif", "video": "TMP/b.gif"}\n',
     "max_duration = 0.2\nmax-duration = 5\n",
 ])
 def test_session_39_an_options_file_setting_one_option_twice_is_refused(
@@ -74,13 +74,13 @@ def test_session_39_an_options_file_setting_one_option_twice_is_refused(
     ``--config`` file: the last one was driven with, without a word. Exit 2 naming the file and both keys."""
     suffix = ".json" if content.startswith("{") else ".toml" if " = " in content else ".yaml"
     options = tmp_path / f"options{suffix}"
-    options.write_text(content)
+    options.write_text(content.replace("TMP", tmp_path.as_posix()))
     out = tmp_path / "r.json"
     assert main(["drive", "--planner", "idm", "--episodes", "1", "--quiet", "--config", str(options),
                  "--json", str(out)]) == 2
     err = capsys.readouterr().err
     assert f"--config {options}: " in err and "both set --" in err and "give one" in err, err
-    assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [options.name]
 
 
 # ----------------------------------------------------------------------- 3: Ctrl-C while starting
@@ -117,3 +117,49 @@ def test_session_39_demo_config_fields_beside_the_risk_section_are_refused(
     err = capsys.readouterr().err
     assert f"{config}: w_risk beside the 'risk' section would be ignored" in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["risk.yaml"]
+
+
+# ----------------------------------------------------------------------- 5: pictures and tables written whole
+
+
+def _interrupt_the_image_writer(monkeypatch: pytest.MonkeyPatch) -> None:
+    """matplotlib's raster writer writes some bytes of the file, then a Ctrl-C arrives (or the disk fills)."""
+    import io
+
+    import matplotlib.image
+
+    real = matplotlib.image.imsave
+
+    def half(fname: object, *args: object, **kwargs: object) -> None:
+        if isinstance(fname, io.BytesIO):  # matplotlib's own renders, not the destination
+            return real(fname, *args, **kwargs)
+        with open(fname, "wb") as fh:  # type: ignore[call-overload]
+            fh.write(b"\x89PNG partial")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(matplotlib.image, "imsave", half)
+
+
+def test_session_39_an_interrupted_picture_or_table_leaves_the_earlier_one_whole(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+        small_highway_cache: Path) -> None:
+    """``demo --static --out``, ``drive --out-dir`` (table.md, comparison.png) and ``data show --out``
+    wrote their destination in place: a Ctrl-C or a full disk mid-write left a truncated file instead
+    of the earlier run's. Now each is written beside it and moved there whole."""
+    cmp_dir = tmp_path / "cmp"
+    runs = {
+        tmp_path / "s.png": ["demo", "--static", "--top", "1", "--out", str(tmp_path / "s.png")],
+        cmp_dir / "comparison.png": ["drive", "--compare", "idm,yield", *QUICK, "--out-dir", str(cmp_dir)],
+        tmp_path / "scene.png": ["data", "show", str(small_highway_cache), "--index", "0",
+                                 "--out", str(tmp_path / "scene.png")],
+    }
+    for argv in runs.values():
+        assert main(argv) == 0, argv
+    before = {path: path.read_bytes() for path in [*runs, cmp_dir / "table.md"]}
+    _interrupt_the_image_writer(monkeypatch)
+    for argv in runs.values():
+        assert main(argv) == 130, argv
+    for path, content in before.items():
+        assert path.read_bytes() == content, path
+    assert sorted(p.name for p in cmp_dir.iterdir()) == ["comparison.png", "table.md"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cmp", "s.png", "scene.png"]

@@ -98,8 +98,10 @@ def _cmd_show(args: argparse.Namespace) -> int:
     from irpred.cli import UsageError
     from irpred.data.dataset import SceneDataset
     from irpred.data.plot import plot_scene
+    from irpred.demo.cli import check_image_path
 
     _check_out(args.out, folder=False)
+    check_image_path(args.out)  # the suffix too, before the work (and the picture is drawn to a file beside it)
     dataset = SceneDataset(args.dir, split=args.split)
     if not 0 <= args.index < len(dataset):
         raise UsageError(f"--index {args.index} is out of range: {args.dir} has {len(dataset)} scenes"
@@ -110,9 +112,12 @@ def _cmd_show(args: argparse.Namespace) -> int:
         from irpred.predictor import Predictor
 
         prediction = Predictor.from_checkpoint(args.checkpoint).predict(scene)[0]
-    path = plot_scene(scene, args.out, prediction=prediction,
-                      prediction_label="" if args.checkpoint is None else str(args.checkpoint))
-    print(path)
+    from irpred.planning.render import _replace_atomically
+
+    # beside it, then moved over it: a Ctrl-C mid-write left a truncated picture before session 39
+    _replace_atomically(args.out, lambda tmp: plot_scene(
+        scene, tmp, prediction=prediction, prediction_label="" if args.checkpoint is None else str(args.checkpoint)))
+    print(args.out)
     return 0
 
 

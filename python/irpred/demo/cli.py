@@ -178,10 +178,13 @@ def plot_scene(scene: Any, scores: Any, out: Path) -> None:
         "red = lower validity level; ellipses = 2 sigma each second"
     )
     ax.legend(loc="lower left", fontsize=8)
-    out.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(out)
-    plt.close(fig)
+    from irpred.planning.render import _replace_atomically
+
+    try:  # beside it, then moved over it: a Ctrl-C mid-write left a truncated picture before session 39
+        _replace_atomically(out, fig.savefig)
+    finally:
+        plt.close(fig)
 
 
 DEMO_SEED = 7  # a tuning-set seed (the evaluation uses 1000 on): crossing traffic the AV must let pass
