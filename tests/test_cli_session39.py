@@ -163,3 +163,18 @@ def test_session_39_an_interrupted_picture_or_table_leaves_the_earlier_one_whole
         assert path.read_bytes() == content, path
     assert sorted(p.name for p in cmp_dir.iterdir()) == ["comparison.png", "table.md"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cmp", "s.png", "scene.png"]
+
+
+# ----------------------------------------------------------------------- 6: an option the environment ignores
+
+
+@pytest.mark.parametrize("env", ["roundabout-v0", "merge-v0"])
+def test_session_39_spawn_probability_for_an_env_without_spawning_is_refused(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], env: str) -> None:
+    """``data generate highway --env merge-v0 --spawn-probability 0.1``: only intersection-v0 spawns
+    traffic, so the value was ignored without a word (and the cache built as if it had been used)."""
+    out = tmp_path / "cache"
+    assert main(["data", "generate", "highway", "--env", env, "--spawn-probability", "0.1", "--episodes", "1",
+                 "--out", str(out), "--quiet", "--workers", "1"]) == 2
+    assert f"--spawn-probability has no effect with --env {env}" in capsys.readouterr().err
+    assert not out.exists()

@@ -34,9 +34,15 @@ def _check_out(path: Path, *, folder: bool) -> None:
 
 
 def _cmd_generate_highway(args: argparse.Namespace) -> int:
+    from irpred.cli import UsageError
     from irpred.data.generate import generate_highway
     from irpred.data.highway import HighwayConfig, parse_policy_mix
 
+    if args.spawn_probability is not None and args.env != "intersection-v0":
+        # only intersection-v0 spawns traffic: the value was ignored without a word (and recorded in the
+        # cache's index as if it had been used) before session 39
+        raise UsageError(f"--spawn-probability has no effect with --env {args.env} (only intersection-v0 "
+                         "spawns traffic)")
     _check_out(args.out, folder=True)
     kwargs: dict[str, object] = {"env_id": args.env, "seed": args.seed}
     if args.policy_mix:
