@@ -178,3 +178,52 @@ def test_session_39_spawn_probability_for_an_env_without_spawning_is_refused(
                  "--out", str(out), "--quiet", "--workers", "1"]) == 2
     assert f"--spawn-probability has no effect with --env {env}" in capsys.readouterr().err
     assert not out.exists()
+
+
+# ----------------------------------------------------------------------- 7: --help of every option
+
+
+def _every_option() -> list[tuple[str, object, object]]:
+    import argparse
+
+    from irpred.cli import build_parser
+
+    found: list[tuple[str, object, object]] = []
+
+    def walk(parser: argparse.ArgumentParser, name: str) -> None:
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for sub, child in action.choices.items():
+                    walk(child, f"{name} {sub}")
+            elif action.option_strings and action.dest not in ("help", "version"):
+                found.append((f"{name} {action.option_strings[0]}", action, parser))
+    walk(build_parser(), "irpred")
+    return found
+
+
+def test_session_39_every_option_has_help_that_shows_its_default() -> None:
+    """``data generate highway --episodes-per-shard``, ``report --epochs`` / ``--seed``, ``evaluate
+    --no-progress`` and others had no help at all, and ``--env``, ``--seed``, ``report --jobs`` /
+    ``--bootstrap`` / ``--examples`` did not show their defaults. A default other than None or False
+    must be shown (the help formatter's own "(default: ...)" counts)."""
+    import argparse
+
+    missing = []
+    for name, action, parser in _every_option():
+        assert isinstance(action, argparse.Action) and isinstance(parser, argparse.ArgumentParser)
+        text = parser._get_formatter()._expand_help(action) if action.help else ""
+        shown = "default" in text.lower() or issubclass(parser.formatter_class, argparse.ArgumentDefaultsHelpFormatter)
+        if not action.help or (action.default is not None and action.default is not False and not shown):
+            missing.append(name)
+    assert missing == []
+
+
+def test_session_39_report_budget_flags_state_the_budget_defaults() -> None:
+    """The budget flags' help states Budget's defaults ("else N"), which the parser cannot import."""
+    import dataclasses
+
+    from irpred.report.rows import Budget
+
+    helps = {name.split()[-1]: action.help for name, action, _ in _every_option() if name.startswith("irpred report")}
+    for field in dataclasses.fields(Budget):
+        assert f"else {getattr(Budget(), field.name)})" in str(helps["--" + field.name.replace("_", "-")]), field.name

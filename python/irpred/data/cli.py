@@ -164,19 +164,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                             "Running the same command again finishes an interrupted run.")
     hw.add_argument("--episodes", type=int, required=True, help="number of episodes")
     hw.add_argument("--out", type=Path, required=True, help="output cache folder")
-    hw.add_argument("--env", default="intersection-v0", choices=("intersection-v0", "roundabout-v0", "merge-v0"))
-    hw.add_argument("--seed", type=int, default=0, help="base seed (episode e uses seed (seed, e))")
+    hw.add_argument("--env", default="intersection-v0", choices=("intersection-v0", "roundabout-v0", "merge-v0"),
+                    help="highway-env environment (default: %(default)s)")
+    hw.add_argument("--seed", type=int, default=0,
+                    help="base seed (episode e uses seed (seed, e); default: %(default)s)")
     hw.add_argument("--policy-mix",
                     help="AV policy weights, default 'yield=0.35,aggressive=0.15,idle=0.15,random=0.35'")
     hw.add_argument("--spawn-probability", type=float, help="traffic density of intersection-v0 (default 0.8)")
-    hw.add_argument("--episodes-per-shard", type=int, default=10)
+    hw.add_argument("--episodes-per-shard", type=int, default=10,
+                    help="episodes per shard file of the cache (default: %(default)s)")
     hw.set_defaults(func=_cmd_generate_highway)
     bm = gen_sub.add_parser("benchmark", parents=[common],
                             help="the built-in benchmark: intersection-v0, roundabout-v0 and merge-v0",
                             description="One resumable cache per environment under --out (episode counts in "
                             "irpred.data.generate.BENCHMARK_EPISODES, times --scale).")
     bm.add_argument("--out", type=Path, required=True, help="output folder (one cache per environment)")
-    bm.add_argument("--seed", type=int, default=0, help="base seed (another seed gives held-out episodes)")
+    bm.add_argument("--seed", type=int, default=0,
+                    help="base seed (another seed gives held-out episodes; default: %(default)s)")
     bm.add_argument("--scale", type=float, default=1.0, help="multiplies every episode count (default 1)")
     bm.set_defaults(func=_cmd_generate_benchmark)
 
@@ -189,11 +193,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     da.add_argument("--out", type=Path, required=True, help="output cache folder")
     da.add_argument("--skip-bad", action="store_true", help="skip malformed scenarios and list them")
     da.add_argument("--velocity", choices=("undo_quirk", "backward_difference"), default="undo_quirk",
-                    help="undo the label velocity rotation, or recompute velocities from positions")
+                    help="undo the label velocity rotation, or recompute velocities from positions "
+                         "(default: %(default)s)")
     da.add_argument("--split-source", choices=("auto", "files", "hash"), default="auto",
-                    help="official split files, or the project's 0.7/0.15/0.15 by scenario (twins together)")
-    da.add_argument("--seed", type=int, default=0, help="seed of the hash split")
-    da.add_argument("--scenarios-per-shard", type=int, default=4)
+                    help="official split files, or the project's 0.7/0.15/0.15 by scenario (twins together; "
+                         "default: %(default)s)")
+    da.add_argument("--seed", type=int, default=0, help="seed of the hash split (default: %(default)s)")
+    da.add_argument("--scenarios-per-shard", type=int, default=4,
+                    help="scenarios per shard file of the cache (default: %(default)s)")
     da.set_defaults(func=_cmd_convert_deepaccident)
 
     st = sub.add_parser("stats", help="class balance per split", description="Counts of normal/accident samples, "
@@ -215,7 +222,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                           "agent types and intention labels.")
     show.add_argument("dir", type=Path, help="cache folder")
     show.add_argument("--index", type=int, required=True, help="scene index (within --split if given)")
-    show.add_argument("--split", choices=("train", "val", "test"))
+    show.add_argument("--split", choices=("train", "val", "test"),
+                      help="count --index within this split (default: every scene of the cache)")
     show.add_argument("--out", type=Path, required=True, help="image file (.png, .pdf, .svg)")
     show.add_argument("--checkpoint", help="also draw this model's prediction (a checkpoint, a run folder or "
                                            "'reference'): each mode and the top mode's 2-sigma ellipses")

@@ -35,18 +35,29 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="also evaluate on these caches (episodes generated with another seed)")
     p.add_argument("--config", default=None,
                    help="base experiment config of every trained row (default: the packaged 'reference')")
-    p.add_argument("--budget", type=Path, default=None, metavar="FILE", help="YAML file of budget keys")
-    p.add_argument("--epochs", type=positive_int, default=None)
-    p.add_argument("--train-samples", type=positive_int, default=None, metavar="N", help="per environment")
-    p.add_argument("--val-samples", type=positive_int, default=None, metavar="N", help="per environment")
+    p.add_argument("--budget", type=Path, default=None, metavar="FILE",
+                   help="YAML, JSON or TOML file of budget keys (the flags below override it)")
+    # the budget flags' defaults: the --budget file's, else irpred.report.rows.Budget's (stated below; a
+    # test ties them to Budget, which imports torch and so is not imported to build the parser)
+    p.add_argument("--epochs", type=positive_int, default=None, metavar="N",
+                   help="training epochs of every trained row (default: the budget file's, else 3)")
+    p.add_argument("--train-samples", type=positive_int, default=None, metavar="N",
+                   help="training samples per environment (default: the budget file's, else 1500)")
+    p.add_argument("--val-samples", type=positive_int, default=None, metavar="N",
+                   help="validation samples per environment (default: the budget file's, else 300)")
     p.add_argument("--test-samples", type=non_negative_int, default=None, metavar="N",
-                   help="per environment, 0 = whole test split")
-    p.add_argument("--risk-epochs", type=non_negative_int, default=None, metavar="N")
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--jobs", type=positive_int, default=1, help="rows trained side by side (one thread each)")
-    p.add_argument("--bootstrap", type=positive_int, default=1000, help="bootstrap resamples of the CIs")
-    p.add_argument("--examples", type=non_negative_int, default=6, help="example scenes drawn (0: none)")
-    p.add_argument("--no-progress", action="store_true")
+                   help="test samples per environment, 0 = whole test split (default: the budget file's, else 0)")
+    p.add_argument("--risk-epochs", type=non_negative_int, default=None, metavar="N",
+                   help="the full model's last epochs in the risk stage (default: the budget file's, else 1)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed of the trained rows and of the bootstrap (default: the budget file's, else 42)")
+    p.add_argument("--jobs", type=positive_int, default=1,
+                   help="rows trained side by side (one thread each; default: %(default)s)")
+    p.add_argument("--bootstrap", type=positive_int, default=1000,
+                   help="bootstrap resamples of the CIs (default: %(default)s)")
+    p.add_argument("--examples", type=non_negative_int, default=6,
+                   help="example scenes drawn (0: none; default: %(default)s)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_report)
 
 

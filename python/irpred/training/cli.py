@@ -57,7 +57,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "default: the checkpoint's data.max_eval_samples, on the train split data.max_samples)")
     e.add_argument("--json", default=None, metavar="FILE",
                    help="also write the metrics to this JSON file ('-': print JSON instead of the table)")
-    e.add_argument("--no-progress", action="store_true")
+    e.add_argument("--no-progress", action="store_true", help="no progress bars")
     e.set_defaults(func=_evaluate)
 
     c = subparsers.add_parser("calibrate", help="fit the per-type, per-speed, per-step sigma scale on the "
@@ -68,7 +68,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--data", type=Path, default=None, metavar="DIR",
                    help="fit on this scene cache instead of the checkpoint's data.path")
     c.add_argument("--min-points", type=int, default=300, help="points a cell needs for its own fit (default 300)")
-    c.add_argument("--no-progress", action="store_true")
+    c.add_argument("--no-progress", action="store_true", help="no progress bars")
     c.set_defaults(func=_calibrate)
 
 
