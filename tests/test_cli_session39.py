@@ -227,3 +227,23 @@ def test_session_39_report_budget_flags_state_the_budget_defaults() -> None:
     helps = {name.split()[-1]: action.help for name, action, _ in _every_option() if name.startswith("irpred report")}
     for field in dataclasses.fields(Budget):
         assert f"else {getattr(Budget(), field.name)})" in str(helps["--" + field.name.replace("_", "-")]), field.name
+
+
+# ----------------------------------------------------------------------- 8: evaluate --json into the cache
+
+
+def test_session_39_evaluate_json_onto_a_file_of_the_cache_it_reads_is_refused(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], small_highway_cache: Path) -> None:
+    """``evaluate --data DIR --json DIR/index.json`` replaced the cache's index with the metrics: the
+    cache could no longer be read (``data stats``: "not a scene-cache index"). Exit 2 before the work."""
+    import shutil
+
+    cache = tmp_path / "cache"
+    shutil.copytree(small_highway_cache, cache)
+    before = {p.name: p.read_bytes() for p in cache.iterdir()}
+    shard_json = next(p.name for p in cache.iterdir() if p.name.startswith("shard_") and p.suffix == ".json")
+    for name in ("index.json", shard_json):
+        assert main(["evaluate", "--checkpoint", "reference", "--data", str(cache), "--max-samples", "2",
+                     "--no-progress", "--json", str(cache / name)]) == 2
+        assert "would overwrite a file of the scene cache" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in cache.iterdir()} == before

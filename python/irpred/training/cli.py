@@ -185,6 +185,22 @@ def _check_json_out(out: Path) -> None:
         raise UsageError(str(err)) from None
 
 
+def _check_json_not_in_cache(out: Path, config: Any) -> None:
+    """``evaluate --json`` is no file of a scene cache it reads: ``--data DIR --json DIR/index.json``
+    replaced the cache's index with the metrics (the cache could no longer be read: build it again), and a
+    shard's name its shard (session 39)."""
+    from irpred._argtypes import file_identity
+    from irpred.cli import UsageError
+    from irpred.data.cache import INDEX_FILE
+
+    if config.data.source != "cache" or not (out.name == INDEX_FILE or out.name.startswith("shard_")):
+        return
+    for root in str(config.data.path).split(","):
+        if Path(root).is_dir() and file_identity(out.parent) == file_identity(root):
+            raise UsageError(f"--json {out}: would overwrite a file of the scene cache {root} being evaluated; "
+                             "write the metrics to another file")
+
+
 def _evaluate(args: argparse.Namespace) -> int:
     from irpred.cli import UsageError
     from irpred.model.config import ExperimentConfig, load_config
@@ -211,6 +227,8 @@ def _evaluate(args: argparse.Namespace) -> int:
             config = dataclasses.replace(config, data=dataclasses.replace(
                 config.data, max_eval_samples=args.max_samples, max_samples=args.max_samples))
         config = _with_data_dir(config, args.data)
+        if args.json and args.json != "-":
+            _check_json_not_in_cache(Path(args.json), config)
         result = evaluate_checkpoint(args.checkpoint, split=args.split, config=config,
                                      progress=not args.no_progress)
     except CheckpointError as exc:
