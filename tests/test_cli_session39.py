@@ -247,3 +247,34 @@ def test_session_39_evaluate_json_onto_a_file_of_the_cache_it_reads_is_refused(
                      "--no-progress", "--json", str(cache / name)]) == 2
         assert "would overwrite a file of the scene cache" in capsys.readouterr().err
     assert {p.name: p.read_bytes() for p in cache.iterdir()} == before
+
+
+# ----------------------------------------------------------------------- 9: --trace onto another kind of file
+
+
+def test_session_39_trace_onto_a_file_that_is_no_trace_is_refused(tmp_path: Path,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """``--trace FILE`` appends, and appended to any file: ``--trace r.json`` of a results file left it
+    no longer valid JSON. An existing FILE must now be a trace; a trace (or an empty file) still grows."""
+    import json
+
+    results = tmp_path / "r.json"
+    assert main(["drive", "--planner", "idm", *QUICK, "--json", str(results)]) == 0
+    before = results.read_bytes()
+    lattice = ["drive", "--planner", "cv-risk", "--episodes", "1", "--max-duration", "0.2", "--quiet"]
+    for victim in (results, tmp_path / "notes.txt"):
+        if not victim.exists():
+            victim.write_text("my notes\n")
+        content = victim.read_bytes()
+        capsys.readouterr()
+        assert main([*lattice, "--trace", str(victim)]) == 2
+        assert f"--trace: {victim} exists and is not a trace" in capsys.readouterr().err
+        assert victim.read_bytes() == content
+    assert json.loads(results.read_bytes()) == json.loads(before)
+    trace = tmp_path / "t.jsonl"
+    trace.touch()
+    assert main([*lattice, "--seed", "1", "--trace", str(trace)]) == 0
+    first = len(trace.read_text().splitlines())
+    assert main([*lattice, "--seed", "2", "--trace", str(trace)]) == 0
+    lines = trace.read_text().splitlines()
+    assert 0 < first < len(lines) and {json.loads(line)["seed"] for line in lines} == {1, 2}

@@ -142,6 +142,33 @@ def _check_distinct_destinations(destinations: list[tuple[str, Path]]) -> None:
             raise UsageError(f"{other[0]} {other[1]} and {option} {path} are the same file: give each its own")
 
 
+# the keys every line of a --trace file has (irpred.planning.trace.cycle_record and EpisodeTracer's extras)
+_TRACE_KEYS = frozenset({"seed", "planner", "t", "chosen"})
+
+
+def _check_trace_file(path: str | Path, what: str) -> None:
+    """``--trace FILE`` appends: an existing FILE must be a trace already (its first line one of its
+    records). Any other file was appended to without a word before session 39: ``--trace r.json`` of
+    a results file (or a checkpoint's .json) left it no longer valid JSON."""
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            first = fh.readline(1 << 20)
+    except FileNotFoundError:
+        return
+    except OSError as err:
+        raise ValueError(f"{what}: {path}: cannot read it ({err.strerror or err})") from None
+    if not first.strip():
+        return  # empty (a rule policy's run traces nothing)
+    try:
+        record = json.loads(first)
+    except ValueError:
+        record = None
+    if not (isinstance(record, dict) and _TRACE_KEYS <= set(record)):
+        raise ValueError(f"{what}: {path} exists and is not a trace (JSON Lines of planning cycles, as "
+                         "--trace writes): it would be appended to; give a new file or an earlier trace")
+
+
 def _report_files(out_dir: Path | None) -> list[tuple[str, Path]]:
     return [] if out_dir is None else [("--out-dir", out_dir / "table.md"), ("--out-dir", out_dir / "comparison.png")]
 
@@ -264,6 +291,8 @@ def run(args: argparse.Namespace) -> int:
     checks = [("out_dir", "--out-dir", check_output_folder), ("json", "--json", check_output_file)]
     if not args.merge:
         checks.append(("trace", "--trace", check_output_file))
+        if args.trace is not None:
+            checks.append(("trace", "--trace", _check_trace_file))
     for dest, option, check in checks:
         if getattr(args, dest) is not None:
             try:
