@@ -278,3 +278,22 @@ def test_session_39_trace_onto_a_file_that_is_no_trace_is_refused(tmp_path: Path
     assert main([*lattice, "--seed", "2", "--trace", str(trace)]) == 0
     lines = trace.read_text().splitlines()
     assert 0 < first < len(lines) and {json.loads(line)["seed"] for line in lines} == {1, 2}
+
+
+# ----------------------------------------------------------------------- 10: drive --episodes without bound
+
+
+def test_session_39_drive_refuses_more_episodes_than_data_generate_does(
+        capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """``drive --episodes 1000000000`` (a zero too many) built the list of a billion seeds before
+    anything else: tens of GB, a MemoryError (exit 1) or the machine's memory gone. Refused as
+    ``data generate`` refuses it, at the same bound, before any work."""
+    from irpred.data.generate import MAX_EPISODES
+
+    def no_episodes(*args: object, **kwargs: object) -> None:
+        raise AssertionError("an episode was driven")
+
+    monkeypatch.setattr("irpred.planning.highway.run_episode", no_episodes)
+
+    assert main(["drive", "--planner", "idm", "--episodes", str(MAX_EPISODES + 1), "--quiet"]) == 2
+    assert f"--episodes must be <= {MAX_EPISODES:,}, got {MAX_EPISODES + 1}" in capsys.readouterr().err

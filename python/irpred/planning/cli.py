@@ -323,6 +323,10 @@ def run(args: argparse.Namespace) -> int:
     planners = _planners_to_run(args)
     if args.episodes < 1:
         raise option_error(args, "episodes", f"--episodes must be >= 1, got {args.episodes}")
+    from irpred.data.generate import MAX_EPISODES
+
+    if args.episodes > MAX_EPISODES:  # --episodes 1000000000 built a list of 1e9 seeds (tens of GB) first
+        raise option_error(args, "episodes", f"--episodes must be <= {MAX_EPISODES:,}, got {args.episodes}")
     seeds = shard_seeds(list(range(args.seed, args.seed + args.episodes)), args.shard)
     if args.video_outcomes is not None and args.video is None:
         raise option_error(args, ("video_outcomes", "video"),
