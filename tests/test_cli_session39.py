@@ -297,3 +297,27 @@ def test_session_39_drive_refuses_more_episodes_than_data_generate_does(
 
     assert main(["drive", "--planner", "idm", "--episodes", str(MAX_EPISODES + 1), "--quiet"]) == 2
     assert f"--episodes must be <= {MAX_EPISODES:,}, got {MAX_EPISODES + 1}" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------- 11: --out-dir where a file goes
+
+
+def test_session_39_an_out_dir_where_another_option_writes_a_file_is_refused(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """``--json r --out-dir r`` (or ``--trace r``, or ``--out-dir r/sub``) drove every episode, wrote
+    the file r, then failed "[Errno 17] File exists" (exit 1) making the folder. Exit 2 before any work."""
+    def no_episodes(*args: object, **kwargs: object) -> None:
+        raise AssertionError("an episode was driven")
+
+    monkeypatch.setattr("irpred.planning.highway.run_episode", no_episodes)
+    r = tmp_path / "r"
+    cases = [
+        ["--json", str(r), "--out-dir", str(r)],
+        ["--trace", str(r), "--out-dir", str(r / "sub")],
+        ["--video", str(tmp_path / "v.gif"), "--out-dir", str(tmp_path / "v.gif")],
+    ]
+    for extra in cases:
+        capsys.readouterr()
+        assert main(["drive", "--planner", "idm", *QUICK, *extra]) == 2, extra
+        assert "the folder would be made where" in capsys.readouterr().err, extra
+    assert list(tmp_path.iterdir()) == []

@@ -169,6 +169,22 @@ def _check_trace_file(path: str | Path, what: str) -> None:
                          "--trace writes): it would be appended to; give a new file or an earlier trace")
 
 
+def _check_out_dir_is_no_file_destination(out_dir: Path | None, destinations: list[tuple[str, Path]]) -> None:
+    """Refuse (exit 2) an ``--out-dir`` that is, or lies under, a file another option writes: ``--json r
+    --out-dir r`` drove every episode, wrote r, then failed "[Errno 17] File exists: 'r'" (exit 1) making
+    the folder for table.md (session 39)."""
+    from irpred.cli import UsageError
+
+    if out_dir is None:
+        return
+    folder = out_dir.resolve()
+    for option, path in destinations:
+        target = path.resolve()
+        if target == folder or target in folder.parents:
+            raise UsageError(f"--out-dir {out_dir} and {option} {path}: the folder would be made where {option} "
+                             "writes its file; give each its own place")
+
+
 def _report_files(out_dir: Path | None) -> list[tuple[str, Path]]:
     return [] if out_dir is None else [("--out-dir", out_dir / "table.md"), ("--out-dir", out_dir / "comparison.png")]
 
@@ -307,6 +323,7 @@ def run(args: argparse.Namespace) -> int:
         if missing:
             raise option_error(args, "merge", f"--merge: no such file(s): {', '.join(map(str, missing))}")
         _check_distinct_destinations([("--json", args.json), *_report_files(args.out_dir)])
+        _check_out_dir_is_no_file_destination(args.out_dir, [("--json", args.json)])
         config, episodes = merge_results(args.merge)
         with results_file_lock(args.json):
             _check_merge_destination(args.json, list(args.merge), config, episodes)
@@ -344,6 +361,7 @@ def run(args: argparse.Namespace) -> int:
         destinations += [("--video", video_path(args.video, planner=p, env=args.env, seed=int(s), outcome=o))
                          for p in planners for s in seeds for o in OUTCOMES]
     _check_distinct_destinations(destinations + _report_files(args.out_dir))
+    _check_out_dir_is_no_file_destination(args.out_dir, destinations)
     config = {"planners": planners, "env": args.env, "first_seed": args.seed, "episodes": args.episodes,
               "shard": None if args.shard is None else f"{args.shard[0]}/{args.shard[1]}",
               "lattice": args.lattice, "checkpoint": args.checkpoint, "max_duration_s": args.max_duration,
