@@ -321,3 +321,27 @@ def test_session_39_an_out_dir_where_another_option_writes_a_file_is_refused(
         assert main(["drive", "--planner", "idm", *QUICK, *extra]) == 2, extra
         assert "the folder would be made where" in capsys.readouterr().err, extra
     assert list(tmp_path.iterdir()) == []
+
+
+# ----------------------------------------------------------------------- 12: data generate's errors name the option
+
+
+@pytest.mark.parametrize(("argv", "expected"), [
+    (["highway", "--episodes", "1", "--spawn-probability", "nan"], "error: --spawn-probability must lie in [0, 1]"),
+    (["highway", "--episodes", "1", "--seed", "-5"], "error: --seed must be an integer >= 0, got -5"),
+    (["highway", "--episodes", "1", "--policy-mix", "yield=1,foo=2"], "error: --policy-mix: unknown policies"),
+    (["benchmark", "--scale", "0.001", "--seed", "-1"], "argument --seed: must be >= 0, got -1"),
+])
+def test_session_39_data_generate_errors_name_the_option(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                          argv: list[str], expected: str) -> None:
+    """``--spawn-probability nan`` / ``--seed -5`` / ``--policy-mix yield=1,foo=2`` were refused as
+    "HighwayConfig.spawn_probability must ...", a name the user never wrote. Now the option's."""
+    try:
+        code = main(["data", "generate", *argv, "--out", str(tmp_path / "c"), "--quiet"])
+    except SystemExit as exc:  # argparse's own usage error
+        code = exc.code  # type: ignore[assignment]
+    assert code == 2
+    err = capsys.readouterr().err
+    assert expected in err and "HighwayConfig" not in err, err
+    assert list(tmp_path.iterdir()) == []
+

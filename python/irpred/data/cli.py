@@ -12,7 +12,7 @@ import os
 import sys
 from pathlib import Path
 
-from irpred._argtypes import check_output_file, check_output_folder, positive_int
+from irpred._argtypes import check_output_file, check_output_folder, non_negative_int, positive_int
 from irpred.data.config import SceneConfig
 
 
@@ -33,8 +33,14 @@ def _check_out(path: Path, *, folder: bool) -> None:
         raise UsageError(str(exc)) from None
 
 
+# The HighwayConfig fields `data generate highway` sets from its options, by option
+_HIGHWAY_OPTIONS = {"env_id": "--env", "seed": "--seed", "spawn_probability": "--spawn-probability",
+                    "policy_mix": "--policy-mix"}
+
+
 def _cmd_generate_highway(args: argparse.Namespace) -> int:
     from irpred.cli import UsageError
+    from irpred.data.config import ConfigError
     from irpred.data.generate import generate_highway
     from irpred.data.highway import HighwayConfig, parse_policy_mix
 
@@ -49,7 +55,14 @@ def _cmd_generate_highway(args: argparse.Namespace) -> int:
         kwargs["policy_mix"] = parse_policy_mix(args.policy_mix)
     if args.spawn_probability is not None:
         kwargs["spawn_probability"] = args.spawn_probability
-    index = generate_highway(args.out, args.episodes, HighwayConfig(**kwargs), _scene_config(args),  # type: ignore[arg-type]
+    try:
+        hcfg = HighwayConfig(**kwargs)  # type: ignore[arg-type]
+    except ConfigError as exc:  # "HighwayConfig.spawn_probability must ..." named no option before session 39
+        message = str(exc)
+        for field, option in _HIGHWAY_OPTIONS.items():
+            message = message.replace(f"HighwayConfig.{field}", option)
+        raise UsageError(message) from None
+    index = generate_highway(args.out, args.episodes, hcfg, _scene_config(args),
                              workers=args.workers, episodes_per_shard=args.episodes_per_shard,
                              progress=not args.quiet)
     print(f"{args.out}: {index['num_samples']} samples in {len(index['shards'])} shards "
@@ -179,7 +192,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                             description="One resumable cache per environment under --out (episode counts in "
                             "irpred.data.generate.BENCHMARK_EPISODES, times --scale).")
     bm.add_argument("--out", type=Path, required=True, help="output folder (one cache per environment)")
-    bm.add_argument("--seed", type=int, default=0,
+    bm.add_argument("--seed", type=non_negative_int, default=0,
                     help="base seed (another seed gives held-out episodes; default: %(default)s)")
     bm.add_argument("--scale", type=float, default=1.0, help="multiplies every episode count (default 1)")
     bm.set_defaults(func=_cmd_generate_benchmark)
