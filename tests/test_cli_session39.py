@@ -345,3 +345,33 @@ def test_session_39_data_generate_errors_name_the_option(tmp_path: Path, capsys:
     assert expected in err and "HighwayConfig" not in err, err
     assert list(tmp_path.iterdir()) == []
 
+
+
+# ----------------------------------------------------------------------- 13: an empty output path
+
+
+@pytest.mark.parametrize("argv", [
+    ["data", "generate", "highway", "--episodes", "1", "--quiet", "--out"],
+    ["data", "generate", "benchmark", "--scale", "0.001", "--quiet", "--out"],
+    ["drive", "--planner", "idm", *QUICK, "--out-dir"],
+    ["drive", "--planner", "idm", *QUICK, "--json"],
+    ["drive", "--planner", "idm", *QUICK, "--trace"],
+    ["drive", "--planner", "idm", *QUICK, "--video"],
+    ["evaluate", "--checkpoint", "reference", "--json"],
+    ["train", "--config", "smoke", "--out"],
+    ["calibrate", "--checkpoint", "reference", "--out"],
+    ["report", "--data", "nowhere", "--out"],
+    ["demo", "--static", "--out"],
+    ["demo", "--out-dir"],
+])
+def test_session_39_an_empty_output_path_is_a_usage_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                          capsys: pytest.CaptureFixture[str], argv: list[str]) -> None:
+    """``--out ""`` (``--out "$DIR"`` with DIR unset) is the current folder: ``data generate`` built its
+    cache there, ``drive --out-dir ""`` wrote table.md and comparison.png there, and ``evaluate --json ""``
+    wrote no JSON at all. Refused by argparse (exit 2) naming the option."""
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        main([*argv, ""])
+    assert exc.value.code == 2
+    assert f"argument {argv[-1]}" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []

@@ -6,8 +6,8 @@ import argparse
 import tempfile
 from pathlib import Path
 
-__all__ = ["check_output_file", "check_output_folder", "file_identity", "non_negative_int", "positive_float",
-           "positive_int", "thread_count"]
+__all__ = ["check_output_file", "check_output_folder", "file_identity", "non_negative_int", "output_path",
+           "output_text", "positive_float", "positive_int", "thread_count"]
 
 
 def _int(value: str) -> int:
@@ -54,6 +54,19 @@ def positive_float(value: str) -> float:
     if not 0 < number < float("inf"):
         raise argparse.ArgumentTypeError(f"must be > 0 and finite, got {value}")
     return number
+
+
+def output_text(value: str) -> str:
+    """A path to write, as text: not empty. "" is the current folder, so ``--out "$DIR"`` with DIR unset
+    built a cache or wrote a report there, and ``evaluate --json ""`` wrote nothing (session 39)."""
+    if not value.strip():
+        raise argparse.ArgumentTypeError("empty path (an unset shell variable?)")
+    return value
+
+
+def output_path(value: str) -> Path:
+    """A path to write (:func:`output_text`) as a :class:`~pathlib.Path`."""
+    return Path(output_text(value))
 
 
 def _file_in_the_way(path: Path) -> Path | None:

@@ -12,7 +12,7 @@ import os
 import sys
 from pathlib import Path
 
-from irpred._argtypes import check_output_file, check_output_folder, non_negative_int, positive_int
+from irpred._argtypes import check_output_file, check_output_folder, non_negative_int, output_path, positive_int
 from irpred.data.config import SceneConfig
 
 
@@ -176,7 +176,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                             description="Simulate highway-env episodes at 10 Hz into a resumable scene cache. "
                             "Running the same command again finishes an interrupted run.")
     hw.add_argument("--episodes", type=int, required=True, help="number of episodes")
-    hw.add_argument("--out", type=Path, required=True, help="output cache folder")
+    hw.add_argument("--out", type=output_path, required=True, help="output cache folder")
     hw.add_argument("--env", default="intersection-v0", choices=("intersection-v0", "roundabout-v0", "merge-v0"),
                     help="highway-env environment (default: %(default)s)")
     hw.add_argument("--seed", type=int, default=0,
@@ -191,7 +191,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                             help="the built-in benchmark: intersection-v0, roundabout-v0 and merge-v0",
                             description="One resumable cache per environment under --out (episode counts in "
                             "irpred.data.generate.BENCHMARK_EPISODES, times --scale).")
-    bm.add_argument("--out", type=Path, required=True, help="output folder (one cache per environment)")
+    bm.add_argument("--out", type=output_path, required=True, help="output folder (one cache per environment)")
     bm.add_argument("--seed", type=non_negative_int, default=0,
                     help="base seed (another seed gives held-out episodes; default: %(default)s)")
     bm.add_argument("--scale", type=float, default=1.0, help="multiplies every episode count (default 1)")
@@ -203,7 +203,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     da = conv_sub.add_parser("deepaccident", parents=[common], help="DeepAccident (labels, calib, meta, splits)",
                              description="Convert a DeepAccident root (<root>/<scenario_type>/...) into a cache.")
     da.add_argument("root", type=Path, help="DeepAccident data root")
-    da.add_argument("--out", type=Path, required=True, help="output cache folder")
+    da.add_argument("--out", type=output_path, required=True, help="output cache folder")
     da.add_argument("--skip-bad", action="store_true", help="skip malformed scenarios and list them")
     da.add_argument("--velocity", choices=("undo_quirk", "backward_difference"), default="undo_quirk",
                     help="undo the label velocity rotation, or recompute velocities from positions "
@@ -237,7 +237,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     show.add_argument("--index", type=int, required=True, help="scene index (within --split if given)")
     show.add_argument("--split", choices=("train", "val", "test"),
                       help="count --index within this split (default: every scene of the cache)")
-    show.add_argument("--out", type=Path, required=True, help="image file (.png, .pdf, .svg)")
+    show.add_argument("--out", type=output_path, required=True, help="image file (.png, .pdf, .svg)")
     show.add_argument("--checkpoint", help="also draw this model's prediction (a checkpoint, a run folder or "
                                            "'reference'): each mode and the top mode's 2-sigma ellipses")
     show.set_defaults(func=_cmd_show)

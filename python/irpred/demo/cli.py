@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from irpred._argtypes import non_negative_int, positive_float, positive_int, thread_count
+from irpred._argtypes import non_negative_int, output_path, positive_float, positive_int, thread_count
 from irpred.planning.lattice import DRIVE_LATTICE, LATTICE_PRESETS
 
 # The ranking table's short label of each validity level (irpred.Validity, by member name: the codes live there)
@@ -345,8 +345,8 @@ def register(subparsers: Any) -> None:
                     "An option marked 'closed loop:' or '--static:' is refused (exit code 2) in the other mode.",
     )
     p.add_argument("--static", action="store_true", help="score the built-in junction scene instead of driving")
-    p.add_argument("--out-dir", type=Path, default=Path("out"), help="closed loop: where the video and demo.png go "
-                   "(default: %(default)s)")
+    p.add_argument("--out-dir", type=output_path, default=Path("out"),
+                   help="closed loop: where the video and demo.png go (default: %(default)s)")
     p.add_argument("--seed", type=non_negative_int, default=DEMO_SEED,
                    help="closed loop: episode seed, >= 0 (default: %(default)s)")
     p.add_argument("--checkpoint", default="reference", help="closed loop: IR-Pred checkpoint (default: %(default)s)")
@@ -361,7 +361,7 @@ def register(subparsers: Any) -> None:
                         "pip install \"irpred[video]\") (default: %(default)s)")
     p.add_argument("--no-video", "--no-gif", dest="no_video", action="store_true",
                    help="closed loop: skip the video (the summary PNG is still written); --no-gif is the same")
-    p.add_argument("--out", type=Path, default=Path("out/demo_static.png"),
+    p.add_argument("--out", type=output_path, default=Path("out/demo_static.png"),
                    help="--static: picture to write (default: %(default)s)")
     p.add_argument("--top", type=positive_int, default=10,
                    help="--static: ranked candidates to print (default: %(default)s)")

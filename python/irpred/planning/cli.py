@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from irpred._argtypes import file_identity, non_negative_int, positive_float, thread_count
+from irpred._argtypes import file_identity, non_negative_int, output_path, positive_float, thread_count
 from irpred.planning.evaluate import OUTCOMES
 from irpred.planning.highway import DRIVE_ENVS as ENV_NAMES
 from irpred.planning.highway import DriveConfig
@@ -474,12 +474,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seed", type=non_negative_int, default=1000,
                    help="first seed, >= 0 (seeds are the episode identities)")
     p.add_argument("--shard", type=_shard, default=None, metavar="I/N", help="run every N-th seed from the I-th")
-    p.add_argument("--json", type=Path, default=None,
+    p.add_argument("--json", type=output_path, default=None,
                    help="results file (resumed when it exists, with the settings it was written with)")
     p.add_argument("--merge", type=Path, nargs="+", default=None, metavar="FILE",
                    help="join result files (shards) into --json instead of driving")
-    p.add_argument("--out-dir", type=Path, default=None, help="write table.md and comparison.png here")
-    p.add_argument("--video", "--gif", dest="video", type=Path, default=None, metavar="FILE",
+    p.add_argument("--out-dir", type=output_path, default=None, help="write table.md and comparison.png here")
+    p.add_argument("--video", "--gif", dest="video", type=output_path, default=None, metavar="FILE",
                    help="record episodes as FILE: .gif, or .mp4 with the 'video' extra (pip install "
                         "\"irpred[video]\"); FILE may name {planner}, {env}, {seed} and {outcome} "
                         "(runs/{planner}_{seed}_{outcome}.mp4), and must name {planner} / {seed} when "
@@ -487,7 +487,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--video-outcomes", type=_outcomes, default=None,
                    metavar="LIST", help="with --video: record only the episodes that end so (comma-separated: "
                                         "crashed, arrived, timed-out, or all; default: all)")
-    p.add_argument("--trace", type=Path, default=None, metavar="FILE",
+    p.add_argument("--trace", type=output_path, default=None, metavar="FILE",
                    help="append one JSON line per planning cycle: the chosen candidate, the best of the "
                         "lowest end speed (what stopping cost), candidates per validity level, the scored "
                         "agents (with --score-all every candidate has a cost)")

@@ -19,7 +19,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from irpred._argtypes import non_negative_int, positive_int
+from irpred._argtypes import non_negative_int, output_path, positive_int
 
 __all__ = ["register"]
 
@@ -29,7 +29,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", type=Path, required=True, metavar="DIR",
                    help="a benchmark folder (one scene cache per environment) or one scene cache")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="report folder (reports/NAME)")
+    p.add_argument("--out", type=output_path, required=True, metavar="DIR", help="report folder (reports/NAME)")
     p.add_argument("--models", default=None, help="comma-separated rows (default: all)")
     p.add_argument("--heldout", type=Path, default=None, metavar="DIR",
                    help="also evaluate on these caches (episodes generated with another seed)")

@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from irpred._argtypes import positive_int
+from irpred._argtypes import output_text, positive_int
 
 __all__ = ["format_metrics_table", "register"]
 
@@ -31,7 +31,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--config", required=True,
                    help="YAML config file, or a packaged config name (default, reference, smoke)")
-    p.add_argument("--out", default="runs/irpred", help="output folder (default: runs/irpred)")
+    p.add_argument("--out", type=output_text, default="runs/irpred", help="output folder (default: runs/irpred)")
     p.add_argument("--data", type=Path, default=None, metavar="DIR",
                    help="train on this scene cache (irpred data generate/convert) instead of the config's data.path")
     p.add_argument("--epochs", type=positive_int, default=None, metavar="N",
@@ -55,7 +55,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--max-samples", type=int, default=None, metavar="N",
                    help="evaluate at most N evenly spaced samples of the split (0 = the whole split; "
                    "default: the checkpoint's data.max_eval_samples, on the train split data.max_samples)")
-    e.add_argument("--json", default=None, metavar="FILE",
+    e.add_argument("--json", type=output_text, default=None, metavar="FILE",
                    help="also write the metrics to this JSON file ('-': print JSON instead of the table)")
     e.add_argument("--no-progress", action="store_true", help="no progress bars")
     e.set_defaults(func=_evaluate)
@@ -63,7 +63,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c = subparsers.add_parser("calibrate", help="fit the per-type, per-speed, per-step sigma scale on the "
                               "validation split and write a calibrated checkpoint")
     c.add_argument("--checkpoint", required=True, help="a .safetensors checkpoint or a run folder")
-    c.add_argument("--out", required=True, help="the calibrated checkpoint (.safetensors)")
+    c.add_argument("--out", type=output_text, required=True, help="the calibrated checkpoint (.safetensors)")
     c.add_argument("--split", default="val", choices=("train", "val"), help="split to fit on (default val)")
     c.add_argument("--data", type=Path, default=None, metavar="DIR",
                    help="fit on this scene cache instead of the checkpoint's data.path")
