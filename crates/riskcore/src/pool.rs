@@ -86,9 +86,26 @@ fn register_fork_handlers() {}
 /// and several others in one process, without a sweep's thousands of idle threads.
 pub const MAX_CACHED_POOLS: usize = 8;
 
-/// The thread count: `requested` if given (must be >= 1), else `IRPRED_NUM_THREADS` if set to a
-/// positive integer, else `std::thread::available_parallelism()` (1 if unknown).
+/// The largest thread count [`resolve_threads`] accepts (argument or [`NUM_THREADS_ENV`]): far above
+/// any machine this runs on, low enough that a typo (`Some(100_000)`) is refused instead of spawning
+/// rayon's maximum of 65,535 OS threads (the Python binding refuses the same counts).
+pub const MAX_NUM_THREADS: usize = 256;
+
+/// The thread count: `requested` if given (1 ..= [`MAX_NUM_THREADS`]), else `IRPRED_NUM_THREADS` if
+/// set to an integer in that range, else `std::thread::available_parallelism()` (1 if unknown).
+///
+/// # Errors
+/// `OutOfRange { arg: "num_threads" }` for 0, a count above [`MAX_NUM_THREADS`], or an environment
+/// variable that is not such an integer.
+///
+/// Regression (session 39): a count above the limit was passed to rayon, which silently capped it at
+/// 65,535 and spawned that many threads (`score(.., Some(100_000))`), cached with the pool.
 pub fn resolve_threads(requested: Option<usize>) -> Result<usize, RiskError> {
+    let too_many = |n: usize, what: &str| RiskError::OutOfRange {
+        arg: "num_threads",
+        index: vec![],
+        rule: format!("{what}must be <= {MAX_NUM_THREADS} (got {n})"),
+    };
     if let Some(n) = requested {
         if n == 0 {
             return Err(RiskError::OutOfRange {
@@ -97,10 +114,14 @@ pub fn resolve_threads(requested: Option<usize>) -> Result<usize, RiskError> {
                 rule: "must be >= 1 (got 0)".to_string(),
             });
         }
+        if n > MAX_NUM_THREADS {
+            return Err(too_many(n, ""));
+        }
         return Ok(n);
     }
     if let Ok(v) = std::env::var(NUM_THREADS_ENV) {
         return match v.trim().parse::<usize>() {
+            Ok(n) if n > MAX_NUM_THREADS => Err(too_many(n, &format!("{NUM_THREADS_ENV} "))),
             Ok(n) if n >= 1 => Ok(n),
             _ => Err(RiskError::OutOfRange {
                 arg: "num_threads",
@@ -178,6 +199,22 @@ mod tests {
         let b = thread_pool(Some(3)).unwrap();
         assert!(Arc::ptr_eq(&a, &b));
         assert_eq!(a.current_num_threads(), 3);
+    }
+
+    /// Regression (session 39): `Some(100_000)` went to rayon, which capped it silently at 65,535
+    /// threads and spawned them; a count above [`MAX_NUM_THREADS`] is now refused, naming the
+    /// argument and the limit, and the limit itself is accepted.
+    #[test]
+    fn session_39_a_thread_count_above_the_limit_is_an_error() {
+        for n in [MAX_NUM_THREADS + 1, 100_000, usize::MAX] {
+            let err = thread_pool(Some(n)).unwrap_err();
+            assert_eq!(err.arg(), "num_threads");
+            assert!(err.to_string().contains("must be <= 256"), "{err}");
+        }
+        assert_eq!(
+            resolve_threads(Some(MAX_NUM_THREADS)).unwrap(),
+            MAX_NUM_THREADS
+        );
     }
 
     #[test]
