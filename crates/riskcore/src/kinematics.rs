@@ -19,8 +19,33 @@
 //! |g_t| / dt at every step, still or not (until session 33 a track still throughout got speed 0,
 //! while a still step of a moving track kept |g_t| / dt, and the references always kept it).
 
+use crate::error::RiskError;
+
 /// `np.gradient` of `x` (unit spacing) into `out` (same length).
-pub fn gradient(x: &[f64], out: &mut [f64]) {
+///
+/// # Errors
+/// `Shape { arg: "out" }` when `out` is not as long as `x`.
+///
+/// # Example
+/// ```
+/// let mut g = [0.0; 3];
+/// riskcore::kinematics::gradient(&[0.0, 1.0, 4.0], &mut g).unwrap();
+/// assert_eq!(g, [1.0, 2.0, 3.0]);
+/// ```
+pub fn gradient(x: &[f64], out: &mut [f64]) -> Result<(), RiskError> {
+    if out.len() != x.len() {
+        return Err(RiskError::Shape {
+            arg: "out",
+            expected: format!("(T,) with T = {} (the length of x)", x.len()),
+            got: vec![out.len()],
+        });
+    }
+    gradient_into(x, out);
+    Ok(())
+}
+
+/// [`gradient`] on slices of the same length (the scoring path's, whose scene is validated).
+fn gradient_into(x: &[f64], out: &mut [f64]) {
     let n = x.len();
     match n {
         0 => {}
@@ -35,35 +60,111 @@ pub fn gradient(x: &[f64], out: &mut [f64]) {
     }
 }
 
+/// The checks of [`derive_speed`] and [`derive_yaw_speed`]: `ys` as long as `xs`, both finite, `dt`
+/// finite and > 0.
+fn check_track(xs: &[f64], ys: &[f64], dt: f64) -> Result<(), RiskError> {
+    if ys.len() != xs.len() {
+        return Err(RiskError::Shape {
+            arg: "ys",
+            expected: format!("(T,) with T = {} (the length of xs)", xs.len()),
+            got: vec![ys.len()],
+        });
+    }
+    for (arg, v) in [("xs", xs), ("ys", ys)] {
+        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+            return Err(RiskError::NonFinite {
+                arg,
+                index: vec![i],
+            });
+        }
+    }
+    if !dt.is_finite() {
+        return Err(RiskError::NonFinite {
+            arg: "dt",
+            index: vec![],
+        });
+    }
+    if dt <= 0.0 {
+        return Err(RiskError::OutOfRange {
+            arg: "dt",
+            index: vec![],
+            rule: format!("must be > 0 (got {dt})"),
+        });
+    }
+    Ok(())
+}
+
 /// Speeds |g_t| / dt from positions `xs`, `ys` (see the module docs).
+///
+/// # Errors
+/// `Shape` when `ys` is not as long as `xs`, `NonFinite` for a NaN or infinite position or `dt`,
+/// `OutOfRange` for `dt <= 0`.
+///
+/// Regression (session 39): tracks of different lengths were cut to the shorter one without a word,
+/// and `dt = 0` gave infinite speeds.
 ///
 /// # Example
 /// ```
-/// let v = riskcore::kinematics::derive_speed(&[0.0, 1.0, 2.0], &[0.0, 0.0, 0.0], 0.1);
+/// let v = riskcore::kinematics::derive_speed(&[0.0, 1.0, 2.0], &[0.0, 0.0, 0.0], 0.1).unwrap();
 /// assert!(v.iter().all(|s| (s - 10.0).abs() < 1e-12));
 /// ```
-pub fn derive_speed(xs: &[f64], ys: &[f64], dt: f64) -> Vec<f64> {
+pub fn derive_speed(xs: &[f64], ys: &[f64], dt: f64) -> Result<Vec<f64>, RiskError> {
+    check_track(xs, ys, dt)?;
+    Ok(derive_speed_unchecked(xs, ys, dt))
+}
+
+/// [`derive_speed`] of a validated track (the scoring path's).
+pub(crate) fn derive_speed_unchecked(xs: &[f64], ys: &[f64], dt: f64) -> Vec<f64> {
     let mut gx = vec![0.0; xs.len()];
     let mut gy = vec![0.0; ys.len()];
-    gradient(xs, &mut gx);
-    gradient(ys, &mut gy);
+    gradient_into(xs, &mut gx);
+    gradient_into(ys, &mut gy);
     gx.iter().zip(&gy).map(|(a, b)| a.hypot(*b) / dt).collect()
 }
 
 /// Yaw and speed of one agent track (see the module docs for the stationary rule).
 ///
+/// # Errors
+/// As [`derive_speed`], and `OutOfRange { arg: "threshold" }` unless `threshold` is finite and >= 0.
+///
+/// Regression (session 39): a `ys` longer than `xs` panicked (an index out of bounds), a shorter one
+/// left the missing steps' y difference at 0 without a word.
+///
 /// # Example
 /// ```
 /// // Moving towards -x and -y: not stationary (the reference's signed test said it was).
-/// let (yaw, _) = riskcore::kinematics::derive_yaw_speed(&[0.0, -1.0, -2.0], &[0.0, -1.0, -2.0], 0.1, 1e-4);
+/// let (yaw, _) = riskcore::kinematics::derive_yaw_speed(&[0.0, -1.0, -2.0], &[0.0, -1.0, -2.0], 0.1, 1e-4).unwrap();
 /// assert!((yaw[1] + 3.0 * std::f64::consts::FRAC_PI_4).abs() < 1e-12);
 /// ```
-pub fn derive_yaw_speed(xs: &[f64], ys: &[f64], dt: f64, threshold: f64) -> (Vec<f64>, Vec<f64>) {
+pub fn derive_yaw_speed(
+    xs: &[f64],
+    ys: &[f64],
+    dt: f64,
+    threshold: f64,
+) -> Result<(Vec<f64>, Vec<f64>), RiskError> {
+    check_track(xs, ys, dt)?;
+    if !(threshold.is_finite() && threshold >= 0.0) {
+        return Err(RiskError::OutOfRange {
+            arg: "threshold",
+            index: vec![],
+            rule: format!("must be finite and >= 0 (got {threshold})"),
+        });
+    }
+    Ok(derive_yaw_speed_unchecked(xs, ys, dt, threshold))
+}
+
+/// [`derive_yaw_speed`] of a validated track (the scoring path's).
+pub(crate) fn derive_yaw_speed_unchecked(
+    xs: &[f64],
+    ys: &[f64],
+    dt: f64,
+    threshold: f64,
+) -> (Vec<f64>, Vec<f64>) {
     let n = xs.len();
     let mut gx = vec![0.0; n];
     let mut gy = vec![0.0; n];
-    gradient(xs, &mut gx);
-    gradient(ys, &mut gy);
+    gradient_into(xs, &mut gx);
+    gradient_into(ys, &mut gy);
     let speed = gx.iter().zip(&gy).map(|(a, b)| a.hypot(*b) / dt).collect();
     let still = |t: usize| gx[t].abs() < threshold && gy[t].abs() < threshold;
     let Some(first_moving) = (0..n).find(|&t| !still(t)) else {
@@ -191,7 +292,7 @@ mod tests {
     fn gradient_matches_numpy() {
         // np.gradient([1, 2, 4, 7, 11]) = [1, 1.5, 2.5, 3.5, 4]
         let mut out = [0.0; 5];
-        gradient(&[1.0, 2.0, 4.0, 7.0, 11.0], &mut out);
+        gradient(&[1.0, 2.0, 4.0, 7.0, 11.0], &mut out).unwrap();
         assert_eq!(out, [1.0, 1.5, 2.5, 3.5, 4.0]);
     }
 
@@ -199,11 +300,11 @@ mod tests {
     fn still_steps_keep_the_previous_heading() {
         let xs = [0.0, 0.0, 0.0, 1.0, 2.0, 2.0, 2.0, 2.0];
         let ys = [0.0; 8];
-        let (yaw, speed) = derive_yaw_speed(&xs, &ys, 0.1, 1e-4);
+        let (yaw, speed) = derive_yaw_speed(&xs, &ys, 0.1, 1e-4).unwrap();
         assert!(yaw.iter().all(|y| *y == 0.0));
         assert_eq!(speed[0], 0.0);
         let ys2: Vec<f64> = xs.to_vec();
-        let (yaw, _) = derive_yaw_speed(&[0.0; 8], &ys2, 0.1, 1e-4);
+        let (yaw, _) = derive_yaw_speed(&[0.0; 8], &ys2, 0.1, 1e-4).unwrap();
         assert!(
             yaw.iter()
                 .all(|y| (*y - std::f64::consts::FRAC_PI_2).abs() < 1e-15)
@@ -216,18 +317,63 @@ mod tests {
         // NumPy reference and the torch twin keep |g| / dt (the stationary test is the heading's); with
         // a threshold of 0.5 m an agent at 4.5 m/s was rated standing in the core only (harm 48 % off)
         let xs: Vec<f64> = (0..6).map(|t| 6.0 + 0.45 * t as f64).collect();
-        let (yaw, speed) = derive_yaw_speed(&xs, &[1.0; 6], 0.1, 0.5);
+        let (yaw, speed) = derive_yaw_speed(&xs, &[1.0; 6], 0.1, 0.5).unwrap();
         assert_eq!(yaw, vec![0.0; 6]);
         assert!(speed.iter().all(|v| (v - 4.5).abs() < 1e-12), "{speed:?}");
         let xs: Vec<f64> = (0..6).map(|t| 6.0 + 8e-5 * t as f64).collect();
-        let (_, speed) = derive_yaw_speed(&xs, &[1.0; 6], 0.1, 1e-4);
+        let (_, speed) = derive_yaw_speed(&xs, &[1.0; 6], 0.1, 1e-4).unwrap();
         assert!(speed.iter().all(|v| (v - 8e-4).abs() < 1e-12), "{speed:?}");
     }
 
     #[test]
     fn fully_stationary_track_has_zero_yaw_and_speed() {
-        let (yaw, speed) = derive_yaw_speed(&[3.0; 5], &[4.0; 5], 0.1, 1e-4);
+        let (yaw, speed) = derive_yaw_speed(&[3.0; 5], &[4.0; 5], 0.1, 1e-4).unwrap();
         assert_eq!(yaw, vec![0.0; 5]);
         assert_eq!(speed, vec![0.0; 5]);
+    }
+
+    /// Regression (session 39): tracks of different lengths panicked (`ys` longer) or were cut or
+    /// padded without a word (`ys` shorter), `dt = 0` gave infinite speeds; each is now an error
+    /// naming the argument.
+    #[test]
+    fn session_39_bad_tracks_are_errors() {
+        let xs = [0.0, 1.0, 2.0];
+        let arg = |e: RiskError| e.arg().to_string();
+        assert_eq!(arg(derive_speed(&xs, &[0.0; 2], 0.1).unwrap_err()), "ys");
+        assert_eq!(
+            arg(derive_yaw_speed(&xs, &[0.0; 4], 0.1, 1e-4).unwrap_err()),
+            "ys"
+        );
+        assert_eq!(
+            arg(derive_yaw_speed(&xs, &[0.0; 2], 0.1, 1e-4).unwrap_err()),
+            "ys"
+        );
+        assert_eq!(arg(derive_speed(&xs, &[0.0; 3], 0.0).unwrap_err()), "dt");
+        assert_eq!(
+            arg(derive_speed(&xs, &[0.0; 3], f64::NAN).unwrap_err()),
+            "dt"
+        );
+        assert_eq!(
+            arg(derive_speed(&[0.0, f64::NAN, 1.0], &[0.0; 3], 0.1).unwrap_err()),
+            "xs"
+        );
+        assert_eq!(
+            arg(derive_yaw_speed(&xs, &[0.0; 3], 0.1, f64::NAN).unwrap_err()),
+            "threshold"
+        );
+        let mut out = [0.0; 2];
+        let err = gradient(&xs, &mut out).unwrap_err();
+        assert_eq!(err.arg(), "out");
+        assert!(err.to_string().contains("T = 3"), "{err}");
+        // The checked functions give the unchecked ones' bits.
+        let ys = [0.5, -0.25, 2.0];
+        assert_eq!(
+            derive_speed(&xs, &ys, 0.1).unwrap(),
+            derive_speed_unchecked(&xs, &ys, 0.1)
+        );
+        assert_eq!(
+            derive_yaw_speed(&xs, &ys, 0.1, 1e-4).unwrap(),
+            derive_yaw_speed_unchecked(&xs, &ys, 0.1, 1e-4)
+        );
     }
 }

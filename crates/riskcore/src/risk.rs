@@ -28,7 +28,7 @@ use crate::input::{Dims, Scene};
 #[cfg(target_arch = "x86_64")]
 use crate::isa::Avx2Lanes;
 use crate::isa::{Isa, Lanes, Portable, WIDE_MIN_EXACT};
-use crate::kinematics::{derive_speed, derive_yaw_speed};
+use crate::kinematics::{derive_speed_unchecked, derive_yaw_speed_unchecked};
 use crate::probability::{
     AgentStep, EgoStep, Footprint, Gate, PointBound, Prepared, combine_points, probability,
     tail_bound_from,
@@ -161,7 +161,7 @@ impl AgentTable {
                 }
                 let derived = match (&scene.agent_yaws, &scene.agent_speeds) {
                     (Some(_), Some(_)) => None,
-                    _ => Some(derive_yaw_speed(
+                    _ => Some(derive_yaw_speed_unchecked(
                         &xs,
                         &ys,
                         scene.dt,
@@ -322,7 +322,7 @@ pub fn derived_ego_speeds(scene: &Scene<'_>, dims: &Dims, c: usize) -> Vec<f64> 
     let e = &scene.ego_states;
     let xs: Vec<f64> = (0..dims.n_steps).map(|s| e[[c, s, 0]]).collect();
     let ys: Vec<f64> = (0..dims.n_steps).map(|s| e[[c, s, 1]]).collect();
-    derive_speed(&xs, &ys, scene.dt)
+    derive_speed_unchecked(&xs, &ys, scene.dt)
 }
 
 /// The bounding box [min x, min y, max x, max y] of the ego centres.
