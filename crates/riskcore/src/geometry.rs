@@ -18,6 +18,9 @@ use parry2d_f64::math::{Pose, Vector};
 use parry2d_f64::query;
 use parry2d_f64::shape::{Cuboid, Polyline, Segment};
 
+use crate::error::RiskError;
+use crate::input::check_polyline;
+
 /// An oriented box.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Obb {
@@ -184,11 +187,20 @@ enum Sat {
 }
 
 impl RoadBoundary {
-    /// Build the segments of the polylines (each (K, 2) with K >= 2, validated by
-    /// [`crate::input::Scene::validate`]).
-    pub fn new(polylines: &[ArrayView2<'_, f64>]) -> Self {
+    /// Build the segments of the polylines, each (K, 2) with K >= 2 and finite coordinates (the
+    /// rules of [`crate::input::Scene::validate`] for `road_boundary`).
+    ///
+    /// # Errors
+    /// `Shape`, `OutOfRange` or `NonFinite` naming `road_boundary` and the polyline's index.
+    /// Regression (session 39): a (K, 1) polyline panicked (an index out of bounds), a one-point
+    /// polyline was dropped and a NaN coordinate made every test against its segments false (no
+    /// hit), all without a word.
+    pub fn new(polylines: &[ArrayView2<'_, f64>]) -> Result<Self, RiskError> {
+        for (i, p) in polylines.iter().enumerate() {
+            check_polyline("road_boundary", Some(i), p)?;
+        }
         let mut segments = Vec::new();
-        for p in polylines.iter().filter(|p| p.nrows() >= 2) {
+        for p in polylines {
             for i in 1..p.nrows() {
                 let (ax, ay, bx, by) = (p[[i - 1, 0]], p[[i - 1, 1]], p[[i, 0]], p[[i, 1]]);
                 let len = (bx - ax).hypot(by - ay);
@@ -212,12 +224,12 @@ impl RoadBoundary {
             })
             .collect();
         let (boxes, groups) = chunk_boxes(segments.len(), |i| segment_boxes[i]);
-        RoadBoundary {
+        Ok(RoadBoundary {
             segments,
             segment_boxes,
             boxes,
             groups,
-        }
+        })
     }
 
     /// No polylines at all.
@@ -417,8 +429,15 @@ impl std::fmt::Debug for ReferencePath {
 }
 
 impl ReferencePath {
-    /// Build the path from a validated (K, 2) array, K >= 2.
-    pub fn new(points: &ArrayView2<'_, f64>) -> Self {
+    /// Build the path from a (K, 2) array, K >= 2, with finite coordinates (the rules of
+    /// [`crate::input::Scene::validate`] for `reference_path`).
+    ///
+    /// # Errors
+    /// `Shape`, `OutOfRange` or `NonFinite` naming `reference_path`. Regression (session 39): a
+    /// one-point path was accepted and its first [`ReferencePath::distance`] panicked (an index out
+    /// of bounds); a (K, 1) array panicked here.
+    pub fn new(points: &ArrayView2<'_, f64>) -> Result<Self, RiskError> {
+        check_polyline("reference_path", None, points)?;
         let k = points.nrows();
         let segments: Vec<[f64; 5]> = (1..k)
             .map(|i| {
@@ -460,12 +479,12 @@ impl ReferencePath {
                     .fold(f64::INFINITY, f64::min)
             })
             .collect();
-        ReferencePath {
+        Ok(ReferencePath {
             segments,
             boxes,
             groups,
             clearance,
-        }
+        })
     }
 
     /// The squared distance of `p` to the box of chunk `c` (a lower bound of its segments').
@@ -580,7 +599,7 @@ mod tests {
     #[test]
     fn box_crossing_a_line_hits_and_parallel_box_does_not() {
         let line = array![[-10.0, 2.0], [10.0, 2.0]];
-        let rb = RoadBoundary::new(&[line.view()]);
+        let rb = RoadBoundary::new(&[line.view()]).unwrap();
         assert!(!rb.hits(&Obb::new([0.0, 0.0], 0.0, 4.5, 1.8)));
         assert!(rb.hits(&Obb::new([0.0, 1.5], 0.0, 4.5, 1.8)));
         // Rotated by 90°: the 4.5 m length now reaches y = 2.25.
@@ -649,7 +668,7 @@ mod tests {
                 let (ox, oy) = if touch == 1 { (hl, hw) } else { (hl, 0.0) };
                 b.centre = [p[0] - (b.cos * ox - b.sin * oy), p[1] - (b.sin * ox + b.cos * oy)];
             }
-            let rb = RoadBoundary::new(&lines.iter().map(|l| l.view()).collect::<Vec<_>>());
+            let rb = RoadBoundary::new(&lines.iter().map(|l| l.view()).collect::<Vec<_>>()).unwrap();
             proptest::prop_assert_eq!(rb.hits(&b), parry_polyline_hits(&lines, &b));
             // A trajectory of 23 boxes through the box (4 full blocks and a short one): the first
             // hit by blocks is the first box parry says touches.
@@ -698,7 +717,7 @@ mod tests {
                     ..b0
                 };
                 let parry = parry_polyline_hits(std::slice::from_ref(&line), &b);
-                let rb = RoadBoundary::new(&[line.view()]);
+                let rb = RoadBoundary::new(&[line.view()]).unwrap();
                 assert_eq!(rb.hits(&b), parry, "gap {gap:e}, {b:?}, {line:?}");
                 if parry && sat_separation(&b, &rb.segments[0]) > 0.0 {
                     parry_touch_apart += 1;
@@ -722,10 +741,35 @@ mod tests {
         assert!(!obb_overlap(&a, &b));
     }
 
+    /// Regression (session 39): a (K, 1) boundary polyline or reference path panicked in `new`, a
+    /// one-point reference path panicked in its first `distance`, a one-point boundary polyline was
+    /// dropped and a NaN one never hit; each is now an error naming the argument (and the
+    /// polyline's index).
+    #[test]
+    fn session_39_bad_polylines_are_errors() {
+        let good = array![[-10.0, 2.0], [10.0, 2.0]];
+        let one_col = ndarray::Array2::<f64>::zeros((3, 1));
+        let one_row = array![[1.0, 2.0]];
+        let nan = array![[-10.0, 2.0], [f64::NAN, 2.0]];
+        for (bad, what) in [(&one_col, "shape"), (&one_row, "at least 2"), (&nan, "NaN")] {
+            let err = RoadBoundary::new(&[good.view(), bad.view()]).unwrap_err();
+            assert_eq!(err.arg(), "road_boundary", "{err}");
+            let msg = err.to_string();
+            assert!(
+                msg.contains("polyline 1") || msg.contains("road_boundary[1"),
+                "the index of the polyline: {err}"
+            );
+            assert!(err.to_string().contains(what), "{err}");
+            let err = ReferencePath::new(&bad.view()).unwrap_err();
+            assert_eq!(err.arg(), "reference_path", "{err}");
+            assert!(err.to_string().contains(what), "{err}");
+        }
+    }
+
     #[test]
     fn reference_path_distance() {
         let path = array![[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]];
-        let rp = ReferencePath::new(&path.view());
+        let rp = ReferencePath::new(&path.view()).unwrap();
         assert!((rp.distance([5.0, 2.0]) - 2.0).abs() < 1e-12);
         assert!((rp.distance([12.0, 5.0]) - 2.0).abs() < 1e-12);
         assert!((rp.distance([-3.0, 4.0]) - 5.0).abs() < 1e-12);
@@ -737,7 +781,7 @@ mod tests {
     fn regression_a_segment_with_a_subnormal_squared_length_is_a_point() {
         for tiny in [1e-161, 1e-200, 5e-324, 0.0] {
             let path = array![[0.0, 0.0], [tiny, 0.0]];
-            let rp = ReferencePath::new(&path.view());
+            let rp = ReferencePath::new(&path.view()).unwrap();
             assert_eq!(rp.distance([0.0, 2.0]), 2.0, "segment length {tiny}");
         }
     }
@@ -768,7 +812,7 @@ mod tests {
                 10.0 * (s / 15.0).sin()
             }
         });
-        let rp = ReferencePath::new(&path.view());
+        let rp = ReferencePath::new(&path.view()).unwrap();
         let brute = |p: [f64; 2]| brute_distance(&path, p);
         let hint = std::cell::Cell::new(7);
         for i in 0..400 {
@@ -802,7 +846,7 @@ mod tests {
             if c == 0 { x } else { y }
         });
         for path in [&path, &hairpin] {
-            let rp = ReferencePath::new(&path.view());
+            let rp = ReferencePath::new(&path.view()).unwrap();
             let k = path.nrows();
             let brute = |p: [f64; 2]| brute_distance(path, p);
             let hint = std::cell::Cell::new(0);
@@ -815,7 +859,7 @@ mod tests {
         }
         // A repeated vertex (a degenerate segment) is a point.
         let path = array![[0.0, 0.0], [0.0, 0.0], [4.0, 0.0]];
-        let rp = ReferencePath::new(&path.view());
+        let rp = ReferencePath::new(&path.view()).unwrap();
         assert!((rp.distance([-3.0, 4.0]) - 5.0).abs() < 1e-12);
     }
 }

@@ -119,7 +119,9 @@ fn first_non_finite<D: ndarray::Dimension>(
     Ok(())
 }
 
-fn check_polyline(
+/// A polyline's rules (spec section 8): (K, 2), K >= 2, every coordinate finite; `index` is its
+/// position in a list of polylines (`road_boundary`), `None` for a lone one (`reference_path`).
+pub(crate) fn check_polyline(
     arg: &'static str,
     index: Option<usize>,
     p: &ArrayView2<'_, f64>,

@@ -199,8 +199,12 @@ pub(crate) fn with_call<R>(
     config.validate()?;
     let dims = scene.validate()?;
     let table = AgentTable::try_new(scene, &dims, config, "score")?;
-    let boundary = RoadBoundary::new(&scene.road_boundary);
-    let reference = scene.reference_path.as_ref().map(ReferencePath::new);
+    let boundary = RoadBoundary::new(&scene.road_boundary)?;
+    let reference = scene
+        .reference_path
+        .as_ref()
+        .map(ReferencePath::new)
+        .transpose()?;
     // Fail before any work when the lateral term cannot be computed.
     if config.w_lateral > 0.0 && reference.is_none() {
         planner_terms(&[], scene.dt, config, None)?;
