@@ -56,7 +56,7 @@ pub struct Scene<'a> {
     pub mode_probs: Option<ArrayView2<'a, f64>>,
     /// (N,) mass overrides in kg; the type rule when `None`.
     pub agent_masses: Option<ArrayView1<'a, f64>>,
-    /// Step length in seconds (> 0).
+    /// Step length in seconds (>= [`MIN_DT`], about 1.49e-154).
     pub dt: f64,
     /// Road-boundary polylines, each (K_i, 2) with K_i >= 2; may be empty.
     pub road_boundary: Vec<ArrayView2<'a, f64>>,
@@ -85,6 +85,10 @@ pub const COV_SYMMETRY_RTOL: f64 = 1e-9;
 pub const COV_PSD_RTOL: f64 = 1e-9;
 /// Tolerance on the sum of each row of mode probabilities.
 pub const MODE_PROB_SUM_TOL: f64 = 1e-6;
+/// The shortest step length (s) a scene may have: the square root of the smallest normal number
+/// (about 1.49e-154), so that the jerk term's dt² is a normal number. Below it dt² underflowed to 0
+/// and a candidate of constant speed had a jerk of 0 / 0: every cost NaN (session 39).
+pub const MIN_DT: f64 = 1.4916681462400413e-154;
 
 fn shape_err(arg: &'static str, expected: String, got: &[usize]) -> RiskError {
     RiskError::Shape {
@@ -354,10 +358,21 @@ impl Scene<'_> {
         Ok(())
     }
 
-    /// Positive step length, sizes and masses; mode probabilities in [0, 1] summing to 1.
+    /// Positive step length (at least [`MIN_DT`]), sizes and masses; mode probabilities in [0, 1]
+    /// summing to 1.
     fn check_ranges(&self) -> Result<(), RiskError> {
         // --- ranges
         positive_scalar("dt", self.dt)?;
+        if self.dt < MIN_DT {
+            return Err(RiskError::OutOfRange {
+                arg: "dt",
+                index: vec![],
+                rule: format!(
+                    "must be at least {MIN_DT:e} s, so that dt² is a normal number (got {:e})",
+                    self.dt
+                ),
+            });
+        }
         positive_scalar("ego_length", self.ego.length)?;
         positive_scalar("ego_width", self.ego.width)?;
         if let Some(mass) = self.ego.mass {

@@ -260,6 +260,31 @@ fn ranges() {
     );
 }
 
+/// Regression (session 39): a dt whose square underflows to 0 (1e-200 s) passed `dt > 0`, and with
+/// a jerk weight every candidate of constant speed cost 0 / 0 = NaN; it is now refused, naming dt
+/// and the rule, and the smallest accepted dt gives finite costs.
+#[test]
+fn session_39_a_dt_whose_square_underflows_is_refused() {
+    let cfg = RiskConfig {
+        w_jerk: 1.0,
+        ..RiskConfig::default()
+    };
+    for dt in [1e-200, 5e-324, 1e-160, riskcore::input::MIN_DT * 0.999] {
+        let mut o = Owned::simple(2, 5, 1, 1);
+        o.dt = dt;
+        let e = score(&o.scene(), &cfg, Some(1)).expect_err("must be rejected");
+        assert!(
+            matches!(e, RiskError::OutOfRange { arg: "dt", .. }),
+            "{dt}: {e}"
+        );
+        assert!(e.to_string().contains("dt² is a normal number"), "{e}");
+    }
+    let mut o = Owned::simple(2, 5, 1, 1);
+    o.dt = riskcore::input::MIN_DT;
+    let out = score(&o.scene(), &cfg, Some(1)).unwrap();
+    assert!(out.cost.iter().all(|c| !c.is_nan()), "{:?}", out.cost);
+}
+
 #[test]
 fn mode_probabilities() {
     let mut o = Owned::simple(2, 5, 2, 2);
