@@ -131,23 +131,38 @@ pub fn ethical_costs(
 /// w_lateral * mean_t distance(p_t, reference path), w_jerk * mean_t (Δ²v / dt²)² (longitudinal jerk
 /// from the speeds, over the T - 2 interior steps; 0 when T < 3). `lateral` gives the distance of a
 /// point to the reference path (None: no path).
+///
+/// # Errors
+/// `Config { field: "w_lateral" }` when `w_lateral > 0` without `lateral`; `Empty { arg: "ego" }`
+/// for no steps (regression, session 39: the means over zero steps made the terms 0 / 0 = NaN).
 pub fn planner_terms(
     ego: &[EgoStep],
     dt: f64,
     config: &RiskConfig,
     lateral: Option<&dyn Fn([f64; 2]) -> f64>,
 ) -> Result<f64, RiskError> {
-    let t = ego.len() as f64;
-    let speed = |s: usize| ego[s].speed;
-    let mut j = 0.0;
-    j += speed_term(ego.len(), speed, config);
-    if config.w_lateral > 0.0 {
-        let Some(dist) = lateral else {
+    let dist = match lateral {
+        None if config.w_lateral > 0.0 => {
             return Err(RiskError::Config {
                 field: "w_lateral",
                 rule: "a lateral-offset weight > 0 needs a reference_path in the scene".into(),
             });
-        };
+        }
+        d => d,
+    };
+    if ego.is_empty() {
+        return Err(RiskError::Empty {
+            arg: "ego",
+            what: "T (number of steps)".into(),
+        });
+    }
+    let t = ego.len() as f64;
+    let speed = |s: usize| ego[s].speed;
+    let mut j = 0.0;
+    j += speed_term(ego.len(), speed, config);
+    if config.w_lateral > 0.0
+        && let Some(dist) = dist
+    {
         j += config.w_lateral * ego.iter().map(|e| dist([e.x, e.y])).sum::<f64>() / t;
     }
     j += jerk_term(ego.len(), speed, dt, config);
@@ -262,6 +277,34 @@ mod tests {
         let c = ethical_costs(&r, 0.5, &RiskConfig::default(), &mut Vec::new());
         assert!((c.safety - 0.25).abs() < 1e-15);
         assert!((c.responsiveness / 0.5f64.powi(10) - 1.0).abs() < 1e-12);
+    }
+
+    /// Regression (session 39): no steps gave a NaN speed term (the mean speed over zero steps), and
+    /// a NaN lateral term; now an error naming the argument. The w_lateral error still comes first.
+    #[test]
+    fn session_39_planner_terms_of_no_steps_are_an_error() {
+        let cfg = RiskConfig {
+            desired_speed: Some(5.0),
+            w_speed: 1.0,
+            ..RiskConfig::default()
+        };
+        let err = planner_terms(&[], 0.1, &cfg, None).unwrap_err();
+        assert!(matches!(err, RiskError::Empty { arg: "ego", .. }), "{err}");
+        let lateral = RiskConfig {
+            w_lateral: 1.0,
+            ..cfg
+        };
+        let err = planner_terms(&[], 0.1, &lateral, None).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                RiskError::Config {
+                    field: "w_lateral",
+                    ..
+                }
+            ),
+            "{err}"
+        );
     }
 
     #[test]

@@ -128,14 +128,20 @@ pub fn risk_level(risks: &[AgentRisk], config: &RiskConfig) -> i32 {
 }
 
 /// The minimum cost among the candidates of the highest level present (lowest index on ties).
-/// `None` only for empty input.
+/// `None` for empty input and for slices of different lengths (regression, session 39: a level
+/// past the end of `cost` could set the highest level, so `best_candidate(&[3, 10], &[1.0])` was
+/// `None` with candidate 0 there, and a cost past the end of `validity` was ignored).
 ///
 /// # Example
 /// ```
 /// use riskcore::validity::best_candidate;
 /// assert_eq!(best_candidate(&[10, 3, 10], &[5.0, 0.0, 1.0]), Some(2));
+/// assert_eq!(best_candidate(&[10, 3], &[5.0]), None);
 /// ```
 pub fn best_candidate(validity: &[i32], cost: &[f64]) -> Option<usize> {
+    if validity.len() != cost.len() {
+        return None;
+    }
     let top = *validity.iter().max()?;
     let mut best: Option<usize> = None;
     for (i, (&v, &c)) in validity.iter().zip(cost).enumerate() {
@@ -200,6 +206,14 @@ mod tests {
         assert!(!kinematic_valid(&reversing, 0.1, &cfg));
         let standing: Vec<EgoStep> = (0..5).map(|_| EgoStep::new(0.0, 0.0, 0.0, 0.0)).collect();
         assert!(kinematic_valid(&standing, 0.1, &cfg));
+    }
+
+    /// Regression (session 39): slices of different lengths gave an answer read from the shorter one.
+    #[test]
+    fn session_39_best_candidate_of_mismatched_slices_is_none() {
+        assert_eq!(best_candidate(&[3, 10], &[1.0]), None);
+        assert_eq!(best_candidate(&[10], &[1.0, 0.5]), None);
+        assert_eq!(best_candidate(&[], &[]), None);
     }
 
     #[test]
