@@ -506,11 +506,13 @@ fn wrap_yaw(yaw: f64) -> f64 {
     }
 }
 
-/// One candidate's (T, 4) states from its pair's steps and its end offset.
+/// One candidate's (T, 4) states from its pair's steps and its end offset; whether they are all
+/// finite (read as they are written, so the check costs no pass of its own).
 #[inline]
-fn candidate_states(steps: &[PairStep], start: &Start, d_end: f64, out: &mut [f64]) {
+fn candidate_states(steps: &[PairStep], start: &Start, d_end: f64, out: &mut [f64]) -> bool {
     let r0 = d_end - start.d0 - start.slope;
     let inv_blend = 1.0 / start.blend;
+    let mut finite = true;
     for (row, state) in steps.iter().zip(out.chunks_exact_mut(4)) {
         let (d, dd_ds) = if row.beyond {
             (d_end, 0.0)
@@ -526,7 +528,12 @@ fn candidate_states(steps: &[PairStep], start: &Start, d_end: f64, out: &mut [f6
         state[1] = row.py + d * row.cos_h;
         state[2] = wrap_yaw(yaw);
         state[3] = row.sdot * along.hypot(dd_ds);
+        finite &= state[0].is_finite()
+            & state[1].is_finite()
+            & state[2].is_finite()
+            & state[3].is_finite();
     }
+    finite
 }
 
 /// The states (C, T, 4) and max |jerk| (C,) of the candidates with these parameters
@@ -541,7 +548,11 @@ fn candidate_states(steps: &[PairStep], start: &Start, d_end: f64, out: &mut [f6
 /// [`FrenetError`] naming the argument: tables of different lengths, non-finite values, a negative end
 /// speed, a duration that is not positive or whose speed profile has coefficients that are not finite
 /// numbers (about 1e-100 s or 1e150 s), a blend that is not a positive normal number, no steps, a
-/// substep count outside 1 ..= [`MAX_SUBSTEPS`], or more states than the address space holds.
+/// substep count outside 1 ..= [`MAX_SUBSTEPS`], or more states than the address space holds;
+/// `candidates` where finite inputs of extreme magnitude (a `dt` or an end offset near 1e308, a
+/// curvature of 1e308, ...) overflow to a state or a max |jerk| that is not finite, naming the first
+/// such candidate and its parameters (regression, session 39: such states came back as inf and NaN
+/// without an error).
 pub fn build(
     reference: &Reference<'_>,
     start: &Start,
@@ -576,18 +587,37 @@ pub fn build(
     })
     .concat();
     let mut states = try_zeroed::<f64>("end_speed", n_values)?;
-    split_runs(&mut states, n_steps * 4, threads, |first, out| {
+    let not_finite: Option<usize> = split_runs(&mut states, n_steps * 4, threads, |first, out| {
+        let mut bad = None;
         for (k, cand) in out.chunks_exact_mut(n_steps * 4).enumerate() {
             let c = first + k;
             let p = inverse[c];
-            candidate_states(
+            let finite = candidate_states(
                 &table[p * n_steps..(p + 1) * n_steps],
                 start,
                 end_offset[c],
                 cand,
             );
+            if !(finite && pair_jerk[p].is_finite()) && bad.is_none() {
+                bad = Some(c);
+            }
         }
-    });
+        bad
+    })
+    .into_iter()
+    .flatten()
+    .next();
+    if let Some(c) = not_finite {
+        return fail(
+            "candidates",
+            format!(
+                "candidate {c} (end_speed {:?} m/s, end_offset {:?} m, duration {:?} s) overflows \
+                 to a state or max |jerk| that is not finite: the magnitudes of the start, the \
+                 reference, the grid or these parameters are too large",
+                end_speed[c], end_offset[c], duration[c]
+            ),
+        );
+    }
     let max_jerk = inverse.iter().map(|&p| pair_jerk[p]).collect();
     Ok(Built { states, max_jerk })
 }
@@ -900,6 +930,48 @@ mod tests {
             ..GRID
         };
         assert!(build(&r, &start(5.0), &[5.0], &[0.0], &[2.0], &grid, 1).is_ok());
+    }
+
+    /// Regression (session 39): finite inputs of extreme magnitude overflowed inside the build and
+    /// came back as inf and NaN states (a dt of 1e308 s: x inf and y NaN at every step; an end
+    /// offset of 1e308 m: an infinite speed) without an error. Each is now an error naming the
+    /// first such candidate; the other candidates of the same call do not hide it, and the thread
+    /// count does not change which one is named.
+    #[test]
+    fn session_39_states_that_overflow_are_an_error() {
+        let (s, z) = straight(400);
+        let r = along_x(&s, &z);
+        let huge_k = vec![1e308; s.len()];
+        let curved = Reference {
+            curvature: &huge_k,
+            ..r
+        };
+        let n = 3 * MIN_PER_THREAD;
+        let mut offsets = vec![0.5; n];
+        offsets[n - 7] = 1e308;
+        let (v, t) = (vec![5.0; n], vec![2.0; n]);
+        for threads in [1, 4] {
+            let err = build(&r, &start(5.0), &v, &offsets, &t, &GRID, threads).unwrap_err();
+            assert_eq!(err.arg, "candidates", "{err}");
+            assert!(err.rule.contains(&format!("candidate {}", n - 7)), "{err}");
+        }
+        let cases: [(&Reference<'_>, Start, Grid); 3] = [
+            (&r, start(5.0), Grid { dt: 1e308, ..GRID }),
+            (&curved, start(5.0), GRID),
+            (
+                &r,
+                Start {
+                    d0: 1e308,
+                    ..start(5.0)
+                },
+                GRID,
+            ),
+        ];
+        for (reference, st, grid) in cases {
+            let err = build(reference, &st, &[5.0], &[1.0], &[2.0], &grid, 1).unwrap_err();
+            assert_eq!(err.arg, "candidates", "{err}");
+            assert!(err.rule.contains("candidate 0"), "{err}");
+        }
     }
 
     /// Regression (session 37): `steps` near 2^62 wrapped `steps * 4` around, and the build
