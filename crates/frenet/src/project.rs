@@ -39,7 +39,9 @@ pub struct Projection {
 ///
 /// # Errors
 /// [`FrenetError`] naming the argument: tables of different lengths, fewer than 2 samples,
-/// non-finite values, `s` not increasing, `points` of odd length.
+/// non-finite values, `s` not increasing, `points` of odd length, a point so far from the reference
+/// (about 1e154 m) that its squared distance overflows (regression, session 39: such a point got an
+/// infinite offset and the arc length of the first vertex, without an error).
 pub fn project(s: &[f64], x: &[f64], y: &[f64], points: &[f64]) -> Result<Projection, FrenetError> {
     check_reference(s, &[("reference.x", x), ("reference.y", y)])?;
     if !points.len().is_multiple_of(2) {
@@ -56,10 +58,20 @@ pub fn project(s: &[f64], x: &[f64], y: &[f64], points: &[f64]) -> Result<Projec
         d: Vec::with_capacity(n),
     };
     let mut hint = 0;
-    for p in points.chunks_exact(2) {
+    for (i, p) in points.chunks_exact(2).enumerate() {
         let p = [p[0], p[1]];
         let near = nearest_vertex(x, y, &boxes, p, &mut hint);
         let (sp, dp) = on_segments(s, x, y, near, p);
+        if !(sp.is_finite() && dp.is_finite()) {
+            return fail(
+                "points",
+                format!(
+                    "point {i} ({:?}, {:?}) lies too far from the reference: its squared distance \
+                     overflows",
+                    p[0], p[1]
+                ),
+            );
+        }
         out.s.push(sp);
         out.d.push(dp);
     }
@@ -267,6 +279,23 @@ mod tests {
         assert_eq!(out.d[..3], [1.5, -1.5, 0.0]);
         assert_eq!(out.d[3], 0.0); // on the line's backward extension: the side's sign is 0
         assert!((out.d[4] - 20f64.sqrt()).abs() < 1e-12); // past the end: distance to the last vertex, left
+    }
+
+    /// Regression (session 39): a point about 1e154 m or more from every vertex overflowed the
+    /// squared distances: every vertex tied at infinity, the first won, and the point came back with
+    /// the arc length of the reference's start and an infinite offset. Now an error naming the
+    /// point; a point as far as the squares allow is still projected.
+    #[test]
+    fn session_39_a_point_whose_squared_distance_overflows_is_an_error() {
+        let s: Vec<f64> = (0..200).map(|i| i as f64).collect();
+        let z = vec![0.0; 200];
+        for far in [[1e308, -1e308], [3.0, 1e155], [-2e154, 0.0]] {
+            let err = project(&s, &s, &z, &[3.0, 1.0, far[0], far[1]]).unwrap_err();
+            assert_eq!(err.arg, "points", "{err}");
+            assert!(err.rule.contains("point 1"), "{err}");
+        }
+        let out = project(&s, &s, &z, &[1e150, -1e150]).unwrap();
+        assert!(out.s[0].is_finite() && out.d[0].is_finite() && out.d[0] < -1e150);
     }
 
     #[test]
