@@ -1,4 +1,8 @@
 //! Road-user types, their masses and their protection class (spec section 3).
+//!
+//! Entry points: [`AgentType`] (by name with [`AgentType::from_name`], by the project's integer code
+//! with [`AgentType::from_code`]), [`AgentType::mass`] and [`AgentType::is_protected`], and the
+//! mass rule as data ([`FIXED_MASS_KG`], [`VEHICLE_MASS_REGRESSION`], [`MIN_VEHICLE_MASS_KG`]).
 
 use crate::error::RiskError;
 
@@ -95,6 +99,17 @@ impl AgentType {
 
     /// Mass in kg from the type rule of the spec; car, van and unknown from the **true** size:
     /// m = -1333.5 + 526.9 (l w)^0.8.
+    ///
+    /// # Example
+    /// ```
+    /// use riskcore::AgentType;
+    /// let car = AgentType::from_name("car", "agent_types", vec![0]).unwrap();
+    /// assert!((car.mass(4.5, 1.8) - (-1333.5 + 526.9 * (4.5f64 * 1.8).powf(0.8))).abs() < 1e-9);
+    /// assert_eq!(AgentType::Pedestrian.mass(0.5, 0.5), 75.0);
+    /// assert!(!AgentType::Cyclist.is_protected());
+    /// let err = AgentType::from_name("lorry", "agent_types", vec![2]).unwrap_err();
+    /// assert!(err.to_string().starts_with("agent_types[2]: unknown name \"lorry\""));
+    /// ```
     pub fn mass(self, length: f64, width: f64) -> f64 {
         match self.fixed_mass() {
             Some(m) => m,

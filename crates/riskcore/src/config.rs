@@ -1,5 +1,11 @@
 //! Every tunable of the risk model, with the defaults of the spec. This is the one source of truth:
 //! the Python `irpred.RiskConfig` reads its defaults from [`RiskConfig::default`] through the binding.
+//!
+//! Entry points: [`RiskConfig`] (build it with `RiskConfig { field: value, ..RiskConfig::default() }`,
+//! check it with [`RiskConfig::validate`]), [`RiskConfig::set_field`] with a [`FieldValue`] (a field
+//! by name, as a config file or a Python dict gives it) and the enums of its named fields
+//! ([`ProbabilityMode`], [`Combine`], [`ModeAggregation`], [`CareMode`]; each with `NAMES`, `name`
+//! and `from_name`).
 
 use crate::error::{Num, RiskError};
 use crate::harm::HarmModel;

@@ -1,5 +1,8 @@
 //! The core's one error type. The binding maps each variant once to a Python exception
 //! (`ShapeError`/`DTypeError`-style `ValueError`/`TypeError` subclasses); no panic crosses into Python.
+//!
+//! Entry points: [`RiskError`] (every variant names the argument, the index and the rule; its
+//! `Display` is the message the Python exceptions carry) and [`RiskError::arg`].
 
 use std::fmt;
 

@@ -1,6 +1,11 @@
 //! The inputs of one scoring call (spec section 1) and their validation (spec section 8).
 //!
 //! Arrays are `ndarray` views with any strides, so the binding hands NumPy memory over without a copy.
+//!
+//! Entry points: [`Scene`] (one call's arrays; [`Scene::validate`] checks every rule and returns
+//! its [`Dims`]), [`EgoParams`], [`check_covariance`] (the PSD rule of one 2 x 2 matrix), and the
+//! rules' tolerances and limits ([`COV_SYMMETRY_RTOL`], [`COV_PSD_RTOL`], [`MODE_PROB_SUM_TOL`],
+//! [`MIN_DT`]).
 
 use ndarray::{ArrayView1, ArrayView2, ArrayView3, ArrayView4, ArrayView5};
 
@@ -184,6 +189,14 @@ const COV_UNSCALED_RANGE: std::ops::RangeInclusive<f64> = 1e-100..=1e100;
 /// determinant (a d overflowed), [[1e-200, 1e-200], [1e-200, 0]] passed with a determinant that
 /// underflowed to 0, and [[0, 1e-200], [1e-200, 0]] was refused as "negative determinant 0".
 /// The detail names the negative eigenvalue (its values in [`Num`]'s compact form).
+///
+/// # Example
+/// ```
+/// use riskcore::input::check_covariance;
+/// assert!(check_covariance([[2.0, 1.0], [1.0, 2.0]]).is_ok());
+/// assert!(check_covariance([[0.0; 2]; 2]).is_ok()); // replaced by the fallback
+/// assert!(check_covariance([[1.0, 2.0], [2.0, 1.0]]).unwrap_err().contains("negative eigenvalue -1"));
+/// ```
 pub fn check_covariance(c: [[f64; 2]; 2]) -> Result<(), String> {
     let [[a, b], [b2, d]] = c;
     if a == 0.0 && b == 0.0 && b2 == 0.0 && d == 0.0 {
@@ -227,6 +240,38 @@ impl Scene<'_> {
     /// Check the scene against spec section 8 and return its extents. Rules are checked in this
     /// order: shapes and empty extents, NaN/inf (first offending multi-index, row-major), ranges
     /// (sizes, masses, dt, mode probabilities), covariances. Inputs are never modified.
+    ///
+    /// # Example
+    /// ```
+    /// use ndarray::{Array2, Array3, Array4, Array5};
+    /// use riskcore::{AgentType, EgoParams, RiskError, Scene};
+    ///
+    /// // Two candidates of 5 steps, one agent whose covariance at step 3 is not PSD.
+    /// let ego = Array3::<f64>::zeros((2, 5, 4));
+    /// let means = Array4::<f64>::zeros((1, 1, 5, 2));
+    /// let mut covs = Array5::from_shape_fn((1, 1, 5, 2, 2), |(.., a, b)| if a == b { 1.0 } else { 0.0 });
+    /// covs[[0, 0, 3, 0, 1]] = 2.0;
+    /// covs[[0, 0, 3, 1, 0]] = 2.0;
+    /// let sizes = Array2::from_elem((1, 2), 2.0);
+    /// let scene = Scene {
+    ///     ego_states: ego.view(),
+    ///     ego: EgoParams::default(),
+    ///     agent_means: means.view(),
+    ///     agent_covs: covs.view(),
+    ///     agent_sizes: sizes.view(),
+    ///     agent_types: vec![AgentType::Car],
+    ///     agent_yaws: None,
+    ///     agent_speeds: None,
+    ///     mode_probs: None,
+    ///     agent_masses: None,
+    ///     dt: 0.1,
+    ///     road_boundary: vec![],
+    ///     reference_path: None,
+    /// };
+    /// let err = scene.validate().unwrap_err();
+    /// assert!(matches!(err, RiskError::NotPsd { arg: "agent_covs", ref index, .. } if *index == vec![0, 0, 3]));
+    /// assert!(err.to_string().starts_with("agent_covs[0, 0, 3]: covariance must be symmetric positive semi-definite"));
+    /// ```
     pub fn validate(&self) -> Result<Dims, RiskError> {
         let dims = self.check_shapes()?;
         self.check_finite()?;
