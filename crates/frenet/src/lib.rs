@@ -548,7 +548,8 @@ fn candidate_states(steps: &[PairStep], start: &Start, d_end: f64, out: &mut [f6
 /// [`FrenetError`] naming the argument: tables of different lengths, non-finite values, a negative end
 /// speed, a duration that is not positive or whose speed profile has coefficients that are not finite
 /// numbers (about 1e-100 s or 1e150 s), a blend that is not a positive normal number, no steps, a
-/// substep count outside 1 ..= [`MAX_SUBSTEPS`], or more states than the address space holds;
+/// substep count outside 1 ..= [`MAX_SUBSTEPS`], `threads` = 0, or more states than the address
+/// space holds;
 /// `candidates` where finite inputs of extreme magnitude (a `dt` or an end offset near 1e308, a
 /// curvature of 1e308, ...) overflow to a state or a max |jerk| that is not finite, naming the first
 /// such candidate and its parameters (regression, session 39: such states came back as inf and NaN
@@ -563,6 +564,11 @@ pub fn build(
     threads: usize,
 ) -> Result<Built, FrenetError> {
     validate(reference, start, end_speed, end_offset, duration, grid)?;
+    // Regression (session 39): 0 was taken as 1 without a word, although documented as >= 1 (and
+    // riskcore's pools refuse 0 threads)
+    if threads == 0 {
+        return fail("threads", "must be >= 1 (got 0)");
+    }
     let n_steps = grid.steps;
     let too_many = |arg: &'static str| FrenetError {
         arg,
@@ -842,6 +848,19 @@ mod tests {
         assert_eq!(
             err(build(&r, &start(1.0), &[1.0], &[0.0], &[1.0], &g, 1)),
             "steps"
+        );
+    }
+
+    /// Regression (session 39): `threads = 0` was taken as 1 without a word, although documented as
+    /// >= 1; now an error naming the argument.
+    #[test]
+    fn session_39_zero_threads_is_an_error() {
+        let (s, z) = straight(10);
+        let r = along_x(&s, &z);
+        let e = build(&r, &start(1.0), &[1.0], &[0.0], &[1.0], &GRID, 0).unwrap_err();
+        assert_eq!(
+            (e.arg, e.rule.as_str()),
+            ("threads", "must be >= 1 (got 0)")
         );
     }
 
