@@ -5,7 +5,7 @@
 //! Entry points: [`Scene`] (one call's arrays; [`Scene::validate`] checks every rule and returns
 //! its [`Dims`]), [`EgoParams`], [`check_covariance`] (the PSD rule of one 2 x 2 matrix), and the
 //! rules' tolerances and limits ([`COV_SYMMETRY_RTOL`], [`COV_PSD_RTOL`], [`MODE_PROB_SUM_TOL`],
-//! [`MIN_DT`]).
+//! [`MIN_DT`], [`MAX_MASS_KG`]).
 
 use ndarray::{ArrayView1, ArrayView2, ArrayView3, ArrayView4, ArrayView5};
 
@@ -90,6 +90,10 @@ pub const COV_SYMMETRY_RTOL: f64 = 1e-9;
 pub const COV_PSD_RTOL: f64 = 1e-9;
 /// Tolerance on the sum of each row of mode probabilities.
 pub const MODE_PROB_SUM_TOL: f64 = 1e-6;
+/// The largest mass (kg) a scene may give the ego or an agent: half the largest finite number, so
+/// that the two masses of a crash add up to a finite number (delta-v divides by their sum). Far
+/// above any road user; the type rule's masses stay below 1e250 for every finite footprint.
+pub const MAX_MASS_KG: f64 = f64::MAX / 2.0;
 /// The shortest step length (s) a scene may have: the square root of the smallest normal number
 /// (about 1.49e-154), so that the jerk term's dt² is a normal number. Below it dt² underflowed to 0
 /// and a candidate of constant speed had a jerk of 0 / 0: every cost NaN (session 39).
@@ -444,6 +448,7 @@ impl Scene<'_> {
                 }
             }
         }
+        self.check_masses()?;
         if let Some(p) = &self.mode_probs {
             for ((j, k), v) in p.indexed_iter() {
                 if !(0.0..=1.0).contains(v) {
@@ -466,6 +471,66 @@ impl Scene<'_> {
                             Num(s)
                         ),
                     });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Every mass the harm model uses is finite and at most [`MAX_MASS_KG`], so that the two masses of
+    /// a crash add up to a finite number: a mass override, and the type rule's mass from a footprint
+    /// (length x width) that must itself be finite.
+    ///
+    /// Regression (session 39): agent sizes of 1e200 m made the type rule's mass infinite and
+    /// delta-v inf / inf = NaN, which rated the ego's harm 1 (a risk of P instead of about P / 70 at
+    /// 2 m/s), and an ego and an agent of 1e308 kg each made their sum infinite and both delta-v 0,
+    /// all without an error.
+    fn check_masses(&self) -> Result<(), RiskError> {
+        let too_heavy = |arg: &'static str, index: Vec<usize>, v: f64| RiskError::OutOfRange {
+            arg,
+            index,
+            rule: format!(
+                "mass must be at most {MAX_MASS_KG:e} kg, so that two masses add up to a finite \
+                 number (got {v:e})"
+            ),
+        };
+        let footprint = |arg: &'static str, index: Vec<usize>, l: f64, w: f64| {
+            let area = l * w;
+            if area.is_finite() {
+                Ok(())
+            } else {
+                Err(RiskError::OutOfRange {
+                    arg,
+                    index,
+                    rule: format!(
+                        "length x width ({l:e} x {w:e}) must be a finite area: the type rule's \
+                         mass would be infinite"
+                    ),
+                })
+            }
+        };
+        match self.ego.mass {
+            Some(m) if m > MAX_MASS_KG => return Err(too_heavy("ego_mass", vec![], m)),
+            Some(_) => {}
+            None if self.ego.agent_type.fixed_mass().is_none() => {
+                footprint("ego_length", vec![], self.ego.length, self.ego.width)?;
+            }
+            None => {}
+        }
+        match &self.agent_masses {
+            Some(ma) => {
+                for (j, &v) in ma.indexed_iter() {
+                    if v > MAX_MASS_KG {
+                        return Err(too_heavy("agent_masses", vec![j], v));
+                    }
+                }
+            }
+            None => {
+                for (j, ty) in self.agent_types.iter().enumerate() {
+                    if ty.fixed_mass().is_none() {
+                        let (l, w) = (self.agent_sizes[[j, 0]], self.agent_sizes[[j, 1]]);
+                        footprint("agent_sizes", vec![j], l, w)?;
+                    }
                 }
             }
         }

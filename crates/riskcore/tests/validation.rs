@@ -285,6 +285,62 @@ fn session_39_a_dt_whose_square_underflows_is_refused() {
     assert!(out.cost.iter().all(|c| !c.is_nan()), "{:?}", out.cost);
 }
 
+/// Regression (session 39): agent sizes of 1e200 m gave the type rule an infinite mass and delta-v
+/// inf / inf = NaN, which rated the ego's harm 1; an ego and an agent of 1e308 kg added up to an
+/// infinite total and both delta-v 0. Both are refused, naming the argument, the index and the rule;
+/// the largest accepted values still give finite harms.
+#[test]
+fn session_39_masses_that_overflow_are_refused() {
+    let mut o = Owned::simple(1, 5, 2, 1);
+    o.sizes[[1, 0]] = 1e200;
+    o.sizes[[1, 1]] = 1e200;
+    let e = err(&o);
+    assert!(
+        matches!(e, RiskError::OutOfRange { arg: "agent_sizes", ref index, .. } if *index == vec![1]),
+        "{e}"
+    );
+    assert!(e.to_string().contains("finite area"), "{e}");
+    // A pedestrian's mass does not come from its size: accepted.
+    o.types[1] = riskcore::AgentType::Pedestrian;
+    assert!(score(&o.scene(), &RiskConfig::default(), Some(1)).is_ok());
+    let mut o = Owned::simple(1, 5, 1, 1);
+    o.ego_params.length = 1e200;
+    o.ego_params.width = 1e200;
+    assert!(matches!(
+        err(&o),
+        RiskError::OutOfRange {
+            arg: "ego_length",
+            ..
+        }
+    ));
+    let mut o = Owned::simple(1, 5, 2, 1);
+    o.masses = Some(ndarray::arr1(&[1500.0, 1e308]));
+    let e = err(&o);
+    assert!(
+        matches!(e, RiskError::OutOfRange { arg: "agent_masses", ref index, .. } if *index == vec![1]),
+        "{e}"
+    );
+    let mut o = Owned::simple(1, 5, 1, 1);
+    o.ego_params.mass = Some(f64::MAX);
+    assert!(matches!(
+        err(&o),
+        RiskError::OutOfRange {
+            arg: "ego_mass",
+            ..
+        }
+    ));
+    let mut o = Owned::simple(1, 5, 1, 1);
+    o.ego_params.mass = Some(riskcore::input::MAX_MASS_KG);
+    o.masses = Some(ndarray::arr1(&[riskcore::input::MAX_MASS_KG]));
+    let out = score(&o.scene(), &RiskConfig::default(), Some(1)).unwrap();
+    assert!(
+        out.max_harm
+            .iter()
+            .chain(&out.ego_risk)
+            .all(|h| h.is_finite())
+    );
+}
+
 #[test]
 fn mode_probabilities() {
     let mut o = Owned::simple(2, 5, 2, 2);
