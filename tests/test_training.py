@@ -331,3 +331,14 @@ def test_evaluate_checkpoint_pools_several_splits_session_38(tmp_path: Path) -> 
     for bad in ((), ("val", "val")):
         with pytest.raises(ValueError, match="split must be a split name or a sequence of distinct ones"):
             evaluate_checkpoint(path, split=bad, progress=False)
+
+
+def test_session_39_progress_lines_go_to_stderr(tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
+    """Session 39: with progress on, the per-epoch lines went to stdout (``tqdm.write``'s default), so
+    ``irpred train ... > summary.json`` wrote them before the summary JSON and the file was no JSON;
+    they go to stderr with the bars now."""
+    cfg_path = write_config(tmp_path / "c.yaml", epochs=1, num_train=4, batch_size=4)
+    assert cli_main(["train", "--config", str(cfg_path), "--out", str(tmp_path / "run")]) == 0
+    out, err = capfd.readouterr()
+    json.loads(out)  # stdout holds the summary alone
+    assert "epoch 1: train loss" in err

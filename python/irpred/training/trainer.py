@@ -23,6 +23,7 @@ import math
 import os
 import random
 import re
+import sys
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, replace
@@ -541,8 +542,9 @@ def _train(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool,
                         writer.add_scalar(k, v, epoch)
                 writer.flush()
             if progress:
+                # to stderr with the bars: stdout carries `irpred train`'s summary JSON (session 39)
                 tqdm.write(f"epoch {epoch}: train loss {row['train_total']:.4f}, val {tc.select_metric} "
-                           f"{score:.4f}{' (best)' if improved else ''}, {row['epoch_seconds']:.1f} s")
+                           f"{score:.4f}{' (best)' if improved else ''}, {row['epoch_seconds']:.1f} s", file=sys.stderr)
         if world > 1:
             dist.barrier()
         epochs_run += 1
