@@ -117,6 +117,20 @@ def test_sceneconfig_samples_after_av_crash_must_be_a_bool(tmp_path: Path) -> No
     assert SceneConfig().samples_after_av_crash is False
 
 
+def test_session_39_sceneconfig_refuses_scene_keys_beside_a_scene_table(tmp_path: Path) -> None:
+    """Session 39: a scene field next to a ``scene`` table (``history_steps: 10`` beside ``scene: {max_agents:
+    8}``) was dropped without a word (history_steps stayed 20); it is refused naming the key, while other
+    sections beside the table are still allowed."""
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps({"history_steps": 10, "scene": {"max_agents": 8}}))
+    with pytest.raises(SceneConfigError, match=r"scene\.json: scene config key\(s\) \['history_steps'\] beside the "
+                                               r"'scene' table would be ignored"):
+        SceneConfig.load(path)
+    path.write_text(json.dumps({"model": {"hidden_dim": 8}, "scene": {"max_agents": 8, "history_steps": 10}}))
+    loaded = SceneConfig.load(path)
+    assert (loaded.max_agents, loaded.history_steps) == (8, 10)
+
+
 # ----------------------------------------------------------------------------------- Scene.validate
 
 

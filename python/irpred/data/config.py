@@ -131,5 +131,11 @@ class SceneConfig:
         except ConfigFileError as exc:
             raise ConfigError(f"scene config {exc}") from None
         if isinstance(data, dict) and isinstance(data.get("scene"), dict):
+            # Other sections may sit beside the table, scene fields may not: until session 39 they were
+            # dropped without a word (history_steps: 10 next to scene: {...} kept 20).
+            beside = sorted(set(data) & {f.name for f in fields(cls)})
+            if beside:
+                raise ConfigError(f"{path}: scene config key(s) {beside} beside the 'scene' table would be "
+                                  f"ignored; put them inside it")
             data = data["scene"]
         return cls.from_dict(data, source=str(path))
