@@ -62,29 +62,11 @@ fn run_detached_with<T: Send, E: Send>(
     }
 }
 
-/// The largest thread-pool size a call accepts (argument or `IRPRED_NUM_THREADS`): far above any
-/// machine this runs on, low enough that a typo (`num_threads=1000`) is refused instead of spawning
-/// a thousand OS threads.
-const MAX_NUM_THREADS: usize = 256;
-
 /// The thread count of a call (the argument, else `IRPRED_NUM_THREADS`, else the CPU count), refused
-/// above [`MAX_NUM_THREADS`].
+/// above `riskcore::pool::MAX_NUM_THREADS` by the core (one limit; the binding kept a copy of it
+/// until session 39).
 fn checked_threads(py: Python<'_>, requested: Option<usize>) -> PyResult<Option<usize>> {
     let n = riskcore::pool::resolve_threads(requested).map_err(|e| to_py_err(py, &e))?;
-    if n > MAX_NUM_THREADS {
-        let rule = if requested.is_some() {
-            format!("must be <= {MAX_NUM_THREADS} (got {n})")
-        } else {
-            let env = riskcore::pool::NUM_THREADS_ENV;
-            format!("{env} must be <= {MAX_NUM_THREADS} (got {n})")
-        };
-        let err = RiskError::OutOfRange {
-            arg: "num_threads",
-            index: vec![],
-            rule,
-        };
-        return Err(to_py_err(py, &err));
-    }
     Ok(Some(n))
 }
 
@@ -565,7 +547,7 @@ fn _riskcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(agent_tables, m)?)?;
     m.add_function(wrap_pyfunction!(default_num_threads, m)?)?;
     m.add_function(wrap_pyfunction!(instruction_sets, m)?)?;
-    m.add("MAX_NUM_THREADS", MAX_NUM_THREADS)?;
+    m.add("MAX_NUM_THREADS", riskcore::pool::MAX_NUM_THREADS)?;
     m.add("AGENT_TYPES", AgentType::NAMES.to_vec())?;
     m.add("HARM_MODELS", HarmModel::NAMES.to_vec())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

@@ -92,7 +92,8 @@ pub const MAX_CACHED_POOLS: usize = 8;
 pub const MAX_NUM_THREADS: usize = 256;
 
 /// The thread count: `requested` if given (1 ..= [`MAX_NUM_THREADS`]), else `IRPRED_NUM_THREADS` if
-/// set to an integer in that range, else `std::thread::available_parallelism()` (1 if unknown).
+/// set to an integer in that range, else `std::thread::available_parallelism()` (1 if unknown) capped
+/// at [`MAX_NUM_THREADS`].
 ///
 /// # Errors
 /// `OutOfRange { arg: "num_threads" }` for 0, a count above [`MAX_NUM_THREADS`], or an environment
@@ -130,9 +131,12 @@ pub fn resolve_threads(requested: Option<usize>) -> Result<usize, RiskError> {
             }),
         };
     }
+    // Capped, so that the default works on a machine with more CPUs than the limit (the binding
+    // refused it there, naming an IRPRED_NUM_THREADS nobody had set, until session 39).
     Ok(std::thread::available_parallelism()
         .map(|n| n.get())
-        .unwrap_or(1))
+        .unwrap_or(1)
+        .min(MAX_NUM_THREADS))
 }
 
 /// The pool of this process for `resolve_threads(requested)` threads, built on first use.
