@@ -77,3 +77,25 @@ def test_session_38_a_huge_agent_table_raises_memory_error_instead_of_aborting()
     # session 39: the message named "the result" although the agent table's allocation had failed
     table = "GB (1632000000 bytes) for the agent table's per-(agent, mode, step) entries ("
     assert proc.stdout.count(table) == 2 and "for the result" not in proc.stdout, proc.stdout
+
+
+def test_session_39_the_memory_check_comes_before_the_values_are_read() -> None:
+    """Session 39: the outputs' memory was asked for after every value had been checked, so a zero-stride
+    view of 1e9 candidates read all of them (10 s) before its MemoryError, and 2^40 ran for minutes (spec
+    section 8: "before any work starts"). The probe runs on the extents now: a view whose values are NaN
+    gets the MemoryError (the NaN check would have refused it first), at once, in both entry points."""
+    import numpy as np
+
+    from irpred import collision_probability, score_candidates
+
+    ego = np.broadcast_to(np.array([np.nan, 0.0, 0.0, 5.0]), (2**40, 50, 4))
+    means = np.broadcast_to(np.array([100.0, 100.0]), (2, 1, 50, 2))
+    covs = np.broadcast_to(np.eye(2), (2, 1, 50, 2, 2))
+    for fn, what in ((score_candidates, "the per-candidate results"),
+                     (collision_probability, "the result (C, N, M, T)")):
+        try:
+            fn(ego, means, covs, [[4.5, 1.8]] * 2, ["car"] * 2, num_threads=1)
+        except MemoryError as e:
+            assert f"for {what}" in str(e), str(e)
+        else:
+            raise AssertionError(f"{fn.__name__}: no MemoryError")

@@ -285,7 +285,9 @@ impl Scene<'_> {
     }
 
     /// Every array's shape against C, T (from `ego_states`), N and M (from `agent_means`).
-    fn check_shapes(&self) -> Result<Dims, RiskError> {
+    /// The shape checks of [`Scene::validate`] alone (no value is read): the extents, so that a call
+    /// can ask for its memory before it reads every value (see `score::with_call`).
+    pub(crate) fn check_shapes(&self) -> Result<Dims, RiskError> {
         // --- shapes
         let es = self.ego_states.shape();
         if es[2] != 3 && es[2] != 4 {

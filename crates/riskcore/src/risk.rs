@@ -39,6 +39,9 @@ use crate::probability::{
 /// is skipped with one box test instead of one gate test per step.
 pub const BLOCK_STEPS: usize = 5;
 
+/// What the agent table's (N, M, T) entries are called in a `MemoryError`.
+pub(crate) const AGENT_TABLE_STEPS: &str = "the agent table's per-(agent, mode, step) entries";
+
 /// Per-agent constants.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AgentInfo {
@@ -117,11 +120,7 @@ impl AgentTable {
         };
         let etp_gate = etp.then_some(config.etp_gate_m);
         let n_blocks = t.div_ceil(BLOCK_STEPS);
-        let (mut steps, _) = try_vec_with_capacity(
-            arg,
-            "the agent table's per-(agent, mode, step) entries",
-            &[n, m, t],
-        )?;
+        let (mut steps, _) = try_vec_with_capacity(arg, AGENT_TABLE_STEPS, &[n, m, t])?;
         let (mut block_reach, _) = try_vec_with_capacity(
             arg,
             "the agent table's per-(agent, mode, step block) gate reaches",

@@ -13,7 +13,7 @@ use crate::costs::{ethical_costs, planner_terms};
 use crate::error::RiskError;
 use crate::geometry::{Obb, ReferencePath, RoadBoundary};
 use crate::harm::boundary_harm;
-use crate::input::Scene;
+use crate::input::{Dims, Scene};
 use crate::isa::Isa;
 use crate::pool::thread_pool;
 use crate::probability::EgoStep;
@@ -197,6 +197,8 @@ pub(crate) fn with_call<R>(
     f: impl FnOnce(&Call<'_, '_>, &rayon::ThreadPool) -> Result<R, RiskError>,
 ) -> Result<R, RiskError> {
     config.validate()?;
+    let shapes = scene.check_shapes()?;
+    probe_memory(&shapes, "score", None)?;
     let dims = scene.validate()?;
     let table = AgentTable::try_new(scene, &dims, config, "score")?;
     let boundary = RoadBoundary::new(&scene.road_boundary)?;
@@ -209,7 +211,6 @@ pub(crate) fn with_call<R>(
     if config.w_lateral > 0.0 && reference.is_none() {
         planner_terms(&[], scene.dt, config, None)?;
     }
-    reserve_outputs(dims.n_candidates, dims.n_agents)?;
     let pool = thread_pool(num_threads)?;
     let call = Call {
         scene,
@@ -464,6 +465,35 @@ fn alloc_zeroed<T: Clone + Default>(
     Ok(v)
 }
 
+/// What [`collision_probability`]'s (C, N, M, T) result is called in a `MemoryError`.
+const RESULT_4D: &str = "the result (C, N, M, T)";
+
+/// Ask for a call's large buffers from its extents alone, before any value is read: the agent
+/// table, and the (C, N, M, T) result of [`collision_probability`] (`result_4d`) or the outputs of
+/// [`score`] (`None`). Reserved and dropped (no page is touched); the buffers are allocated again
+/// where they are filled. Until session 39 this came after the value checks, so a zero-stride view
+/// of 1e9 candidates read every value (10 s; 2^40 ran for minutes) before the `MemoryError` (spec
+/// section 8: "before any work starts").
+fn probe_memory(
+    dims: &Dims,
+    arg: &'static str,
+    result_4d: Option<&'static str>,
+) -> Result<(), RiskError> {
+    let (n, m, t) = (dims.n_agents, dims.n_modes, dims.n_steps);
+    crate::error::try_vec_with_capacity::<crate::probability::AgentStep>(
+        arg,
+        crate::risk::AGENT_TABLE_STEPS,
+        &[n, m, t],
+    )?;
+    match result_4d {
+        Some(what) => {
+            crate::error::try_vec_with_capacity::<f64>(arg, what, &[dims.n_candidates, n, m, t])?;
+        }
+        None => reserve_outputs(dims.n_candidates, n)?,
+    }
+    Ok(())
+}
+
 /// Fallibly reserve the per-(candidate, agent) outputs of [`score`] before any work starts.
 fn reserve_outputs(c: usize, n: usize) -> Result<(), RiskError> {
     // The outputs (6 arrays of C N values, 10 of C) and the per-candidate results, as one probe:
@@ -496,13 +526,15 @@ pub fn collision_probability(
     num_threads: Option<usize>,
 ) -> Result<Array4<f64>, RiskError> {
     config.validate()?;
+    let shapes = scene.check_shapes()?;
+    probe_memory(&shapes, "collision_probability", Some(RESULT_4D))?;
     let dims = scene.validate()?;
     let table = AgentTable::try_new(scene, &dims, config, "collision_probability")?;
     let pool = thread_pool(num_threads)?;
     let block = dims.n_agents * dims.n_modes * dims.n_steps;
     let mut flat = alloc_zeroed::<f64>(
         "collision_probability",
-        "the result (C, N, M, T)",
+        RESULT_4D,
         [dims.n_candidates, dims.n_agents, dims.n_modes, dims.n_steps],
     )?;
     if block > 0 {
