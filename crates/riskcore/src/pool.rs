@@ -15,12 +15,16 @@
 //! no other thread is inside the cache when the process is copied, and releases it in both
 //! processes after ([`before_fork`], [`after_fork`]).
 //!
+//! A thread starting or exiting holds a process-wide lock of std's (its stack-overflow bookkeeping)
+//! that the fork handlers cannot take: pools are therefore built under the cache's lock until
+//! every thread has started, and an exiting pool thread holds the lock until its teardown is done.
+//!
 //! It holds at most [`MAX_CACHED_POOLS`] pools, the most recently used: a sweep over thread counts
 //! (a benchmark of 1 to 59 threads) kept every pool alive before, 1,770 idle threads in all. An
 //! evicted pool lives on while a call still holds it and its threads end when that call returns.
 
 use std::cell::RefCell;
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 
 use rayon::ThreadPool;
 
@@ -57,6 +61,22 @@ pub fn before_fork() {
 /// made, and the forking thread is the one that exists there, so it can release it.
 pub fn after_fork() {
     HELD_ACROSS_FORK.with(|held| drop(held.borrow_mut().take()));
+}
+
+thread_local! {
+    /// The cache's lock, held by an exiting pool thread from its last rayon code to the end of its
+    /// teardown (see [`hold_cache_until_exit`]).
+    static HELD_UNTIL_EXIT: RefCell<Option<MutexGuard<'static, Option<Cache>>>> =
+        const { RefCell::new(None) };
+}
+
+/// A pool thread's exit handler: takes the cache's lock and keeps it in a thread-local that is
+/// dropped last, after std's teardown of the thread (which takes std's stack-overflow lock), so
+/// that no fork (see [`before_fork`]) copies that lock held. Without it a fork while an evicted
+/// pool's thread exited left the child unable to start threads (session 39).
+fn hold_cache_until_exit() {
+    let guard = lock_cache();
+    HELD_UNTIL_EXIT.with(|held| *held.borrow_mut() = Some(guard));
 }
 
 fn lock_cache() -> MutexGuard<'static, Option<Cache>> {
@@ -171,11 +191,32 @@ pub fn thread_pool(requested: Option<usize>) -> Result<Arc<ThreadPool>, RiskErro
         cache.pools.push(entry);
         return Ok(pool);
     }
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(n)
-        .thread_name(|i| format!("riskcore-{i}"))
-        .build()
-        .map_err(|e| RiskError::ThreadPool(e.to_string()))?;
+    // Still holding the cache's lock (so no fork can happen meanwhile, see `before_fork`), wait
+    // until every new thread has passed std's start-up, whose stack-overflow bookkeeping takes a
+    // process-wide lock of std's: a fork while a thread held it left every thread the child started
+    // blocked in `set_current_info` for good (1 child in 40 of the fork test hung, session 39).
+    let started = Arc::new((Mutex::new(0usize), Condvar::new()));
+    let pool = {
+        let started = Arc::clone(&started);
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .thread_name(|i| format!("riskcore-{i}"))
+            .start_handler(move |_| {
+                let (count, cv) = &*started;
+                *count.lock().unwrap_or_else(|e| e.into_inner()) += 1;
+                cv.notify_all();
+            })
+            .exit_handler(|_| hold_cache_until_exit())
+            .build()
+            .map_err(|e| RiskError::ThreadPool(e.to_string()))?
+    };
+    {
+        let (count, cv) = &*started;
+        let mut c = count.lock().unwrap_or_else(|e| e.into_inner());
+        while *c < n {
+            c = cv.wait(c).unwrap_or_else(|e| e.into_inner());
+        }
+    }
     let pool = Arc::new(pool);
     if cache.pools.len() >= MAX_CACHED_POOLS {
         cache.pools.remove(0); // the least recently used; a call that still holds it keeps it alive

@@ -44,6 +44,10 @@ fn child_after_fork_scores_with_its_own_pool() {
 /// Regression (session 37): a fork while another thread built a pool, holding the cache's lock,
 /// copied the held lock into the child, whose first scoring call then waited for it forever (2 of
 /// 13 children of a Python reproducer hung). The fork handlers take the lock around the fork.
+/// Session 39: 1 child in 40 still hung in about one run in seven, every thread it started blocked in
+/// std's `stack_overflow::thread_info::set_current_info` (gdb), a process-wide lock of std's that a
+/// pool thread starting or exiting held at the fork; pools are now built and torn down under the
+/// cache's lock (40 runs of this test passed after, 4 of 27 had failed before).
 #[test]
 fn fork_while_another_thread_builds_a_pool_does_not_hang() {
     let stop = Arc::new(AtomicBool::new(false));
