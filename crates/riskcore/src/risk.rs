@@ -262,6 +262,9 @@ impl AgentTable {
     }
 
     /// The block boxes of the (j, m) track.
+    ///
+    /// # Panics
+    /// If `j >= n_agents` or `m >= n_modes` (plain indexing, as a slice's).
     #[inline]
     pub fn block_reach(&self, j: usize, m: usize) -> &[[f64; 4]] {
         let start = (j * self.n_modes + m) * self.n_blocks;
@@ -269,12 +272,18 @@ impl AgentTable {
     }
 
     /// The step (j, m, t).
+    ///
+    /// # Panics
+    /// If an index is out of range (`j >= n_agents`, `m >= n_modes`, `t >= n_steps`).
     #[inline]
     pub fn step(&self, j: usize, m: usize, t: usize) -> &AgentStep {
         &self.steps[(j * self.n_modes + m) * self.n_steps + t]
     }
 
     /// The (j, m) track.
+    ///
+    /// # Panics
+    /// If `j >= n_agents` or `m >= n_modes`.
     #[inline]
     pub fn track(&self, j: usize, m: usize) -> &[AgentStep] {
         let start = (j * self.n_modes + m) * self.n_steps;
@@ -300,6 +309,9 @@ impl AgentTable {
 }
 
 /// One candidate's ego states as [`EgoStep`]s.
+///
+/// # Panics
+/// If `c >= dims.n_candidates` or `dims` is not the scene's (from [`Scene::validate`]).
 pub fn ego_steps(scene: &Scene<'_>, dims: &Dims, c: usize) -> Vec<EgoStep> {
     let t = dims.n_steps;
     let e = &scene.ego_states;
@@ -317,6 +329,9 @@ pub fn ego_steps(scene: &Scene<'_>, dims: &Dims, c: usize) -> Vec<EgoStep> {
 
 /// Candidate c's speeds implied by its positions (a scene without a speed column): the speeds its
 /// [`ego_steps`] carry then.
+///
+/// # Panics
+/// As [`ego_steps`].
 pub fn derived_ego_speeds(scene: &Scene<'_>, dims: &Dims, c: usize) -> Vec<f64> {
     let e = &scene.ego_states;
     let xs: Vec<f64> = (0..dims.n_steps).map(|s| e[[c, s, 0]]).collect();
