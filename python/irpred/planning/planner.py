@@ -156,7 +156,10 @@ class Planner:
         predictor: anything with ``predict(scenes) -> list[ScenePrediction]``.
         risk_config: the core's configuration (a :class:`~irpred.RiskConfig`, or a dict of its fields,
             made into one as :func:`irpred.score_candidates` does); :func:`planning_risk_config` when
-            omitted (or empty).
+            omitted (or empty). The core's validity limits (``max_acceleration``, ``max_curvature``,
+            ``max_speed``) are this config's own: a config of your own keeps them whatever the
+            lattice's, so build it with ``planning_risk_config(lattice=..., **changes)`` to keep the
+            lattice's limits.
         lattice_config: the candidate set; :class:`LatticeConfig` defaults (about 1,000) when omitted.
             Its ``dt`` and ``horizon_steps`` must be the predictor's step and horizon (checked: the
             step where the predictor states it, the horizon on every cycle).
