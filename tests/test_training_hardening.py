@@ -418,14 +418,27 @@ def test_resume_refuses_a_weights_only_checkpoint_another_config_or_process_coun
     assert train(more, tmp_path / "run", resume=True, progress=False).epochs_run == 1  # the same config resumes
 
 
+def _train_refused_with_select_metric(tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str) -> str:
+    """``irpred train`` of a tiny config with ``train.select_metric: name``: exit 2 before any run folder
+    is made; its stderr."""
+    import yaml
+
+    cfg = write_config(tmp_path / "c.yaml", epochs=1, num_train=8)
+    raw = yaml.safe_load(cfg.read_text())
+    raw["train"]["select_metric"] = name
+    cfg.write_text(yaml.safe_dump(raw))
+    capsys.readouterr()
+    assert cli_main(["train", "--config", str(cfg), "--out", str(tmp_path / "run"), "--no-progress"]) == 2
+    assert not (tmp_path / "run").exists()
+    return capsys.readouterr().err
+
+
 def test_a_select_metric_that_is_not_minimised_is_refused_before_training_session_39(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """Regression (session 39): the best epoch is the one of the lowest train.select_metric, so
     ``select_metric: lat_acc`` kept the least accurate epoch as best.safetensors (accuracies 0.44, 0.44,
     0.21, 0.21 on a tiny cache: "best" epoch 3); such metrics are refused before anything is written."""
     import dataclasses
-
-    import yaml
 
     from irpred.training.trainer import _check_select_metric
 
@@ -438,29 +451,14 @@ def test_a_select_metric_that_is_not_minimised_is_refused_before_training_sessio
     for name in ("ade_5s", "min_ade_5s", "fde_5s", "min_fde_5s", "mr_2m", "min_mr_2m", "brier_min_fde_5s",
                  "nll", "loss", "av_ade_5s", "other_ade_5s", "joint_min_ade_5s"):
         _check_select_metric(dataclasses.replace(base, train=dataclasses.replace(base.train, select_metric=name)))
-    cfg = write_config(tmp_path / "c.yaml", epochs=1, num_train=8)
-    raw = yaml.safe_load(cfg.read_text())
-    raw["train"]["select_metric"] = "lat_acc"
-    cfg.write_text(yaml.safe_dump(raw))
-    capsys.readouterr()
-    assert cli_main(["train", "--config", str(cfg), "--out", str(tmp_path / "run"), "--no-progress"]) == 2
-    assert "train.select_metric 'lat_acc'" in capsys.readouterr().err
-    assert not (tmp_path / "run").exists()
+    assert "train.select_metric 'lat_acc'" in _train_refused_with_select_metric(tmp_path, capsys, "lat_acc")
 
 
 def test_a_select_metric_the_validation_does_not_report_is_refused_before_training_session_39(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """Regression (session 39): a name the validation does not report (``ade5s``) trained a whole epoch
     (10 minutes of the reference config on the CPU host) before "is not a validation metric"."""
-    import yaml
 
-    cfg = write_config(tmp_path / "c.yaml", epochs=1, num_train=8)
-    raw = yaml.safe_load(cfg.read_text())
-    raw["train"]["select_metric"] = "ade5s"
-    cfg.write_text(yaml.safe_dump(raw))
-    capsys.readouterr()
-    assert cli_main(["train", "--config", str(cfg), "--out", str(tmp_path / "run"), "--no-progress"]) == 2
-    err = capsys.readouterr().err
+    err = _train_refused_with_select_metric(tmp_path, capsys, "ade5s")
     assert "train.select_metric 'ade5s' is not a validation metric to minimise; choose one of" in err, err
     assert "'ade_5s'" in err and "'loss'" in err and "'nll'" in err and "lat_acc" not in err
-    assert not (tmp_path / "run").exists()

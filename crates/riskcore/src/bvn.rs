@@ -447,10 +447,12 @@ impl StdBvn {
     /// integrals share one quadrature loop and the product term is formed from 1-D differences.
     #[inline(always)]
     pub fn rectangle_finite(&self, a1: f64, b1: f64, a2: f64, b2: f64) -> f64 {
-        let [a1, b1, a2, b2] = far_clamp4([a1, b1, a2, b2]);
+        // Each kernel clamps the limits at STD_LIMIT_FAR once: the series and `upper_finite` do it
+        // themselves, the two quadratures here.
         match &self.kernel {
             Kernel::Series => tetrachoric_rectangle(a1, b1, a2, b2, self.rho),
             Kernel::Plackett { n, scale, w, u, v } => {
+                let [a1, b1, a2, b2] = far_clamp4([a1, b1, a2, b2]);
                 // The four corners side by side, so each node's four exponentials vectorise.
                 let hk = [a1 * a2, b1 * a2, a1 * b2, b1 * b2];
                 let hs = [
@@ -484,7 +486,7 @@ impl StdBvn {
                     inv_rs: &inv_rs[..*n],
                     q: &q[..*n],
                 };
-                near_one_rectangle(&nodes, *sign, *as_, *a, [a1, b1, a2, b2])
+                near_one_rectangle(&nodes, *sign, *as_, *a, far_clamp4([a1, b1, a2, b2]))
             }
             _ => {
                 let p = self.upper_finite(a1, a2)

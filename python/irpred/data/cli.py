@@ -131,10 +131,10 @@ def _cmd_show(args: argparse.Namespace) -> int:
         from irpred.predictor import Predictor
 
         prediction = Predictor.from_checkpoint(args.checkpoint).predict(scene)[0]
-    from irpred.planning.render import _replace_atomically
+    from irpred._atomic import replace_atomically
 
     # beside it, then moved over it: a Ctrl-C mid-write left a truncated picture before session 39
-    _replace_atomically(args.out, lambda tmp: plot_scene(
+    replace_atomically(args.out, lambda tmp: plot_scene(
         scene, tmp, prediction=prediction, prediction_label="" if args.checkpoint is None else str(args.checkpoint)))
     print(args.out)
     return 0

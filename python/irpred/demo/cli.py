@@ -179,10 +179,10 @@ def plot_scene(scene: Any, scores: Any, out: Path) -> None:
     )
     ax.legend(loc="lower left", fontsize=8)
     fig.tight_layout()
-    from irpred.planning.render import _replace_atomically
+    from irpred._atomic import replace_atomically
 
     try:  # beside it, then moved over it: a Ctrl-C mid-write left a truncated picture before session 39
-        _replace_atomically(out, fig.savefig)
+        replace_atomically(out, fig.savefig)
     finally:
         plt.close(fig)
 

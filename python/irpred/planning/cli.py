@@ -120,13 +120,12 @@ def _report(summary: dict[str, Any], json_path: Path | None, out_dir: Path | Non
         table += paired_table(paired)
     print(table, end="")
     if out_dir is not None:
-        from irpred._atomic import atomic_write
-        from irpred.planning.render import _replace_atomically
+        from irpred._atomic import atomic_write, replace_atomically
 
         # each beside its name, then moved there: a Ctrl-C or a full disk mid-write left a truncated
         # table or picture in place of the last run's before session 39
         atomic_write(out_dir / "table.md", lambda fh: fh.write(table.encode()))
-        _replace_atomically(out_dir / "comparison.png", lambda tmp: bar_plot(summary, tmp))
+        replace_atomically(out_dir / "comparison.png", lambda tmp: bar_plot(summary, tmp))
         print(f"wrote {out_dir / 'table.md'} and {out_dir / 'comparison.png'}")
 
 

@@ -12,14 +12,14 @@ recorded snapshots, so it never slows the loop it shows.
 
 from __future__ import annotations
 
-import os
-import secrets
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from irpred._atomic import replace_atomically
 
 __all__ = ["EpisodeRecorder", "VIDEO_SUFFIXES", "check_video_path"]
 
@@ -76,22 +76,6 @@ def _padded(image: np.ndarray) -> np.ndarray:
     if ph == 0 and pw == 0:
         return image
     return np.pad(image, ((0, ph), (0, pw), (0, 0)), constant_values=255)
-
-
-def _replace_atomically(path: Path, write: Any) -> None:
-    """Call ``write(tmp)`` on a new file beside ``path`` (same suffix, for the encoders), then move
-    it over ``path``: a failed or interrupted write leaves no partial video (and keeps an older
-    one). The file is created by ``open``, so it gets the usual permissions (umask), not
-    ``mkstemp``'s 0600."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}-{secrets.token_hex(4)}.tmp{path.suffix}")
-    try:
-        with open(tmp, "xb"):
-            pass
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 _MAX_FAN = 160  # candidates drawn per frame
@@ -328,7 +312,7 @@ class EpisodeRecorder:
             images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps),
                            loop=0, optimize=True)
 
-        _replace_atomically(Path(path), write)
+        replace_atomically(Path(path), write)
 
     def write_mp4(self, path: Path, *, title: str = "", fps: int = 10, dpi: int = 100) -> None:
         """Draw every frame and write an H.264 MP4 (yuv420p, which every player reads) through the
@@ -356,7 +340,7 @@ class EpisodeRecorder:
                 if writer is not None:
                     writer.close()  # waits for ffmpeg to finish the file
 
-        _replace_atomically(Path(path), write)
+        replace_atomically(Path(path), write)
 
     def write_summary(self, path: Path, *, title: str = "") -> None:
         """A one-page PNG: three key frames, speed and risk over time, and the cycle latency."""
@@ -392,6 +376,6 @@ class EpisodeRecorder:
         path = Path(path)  # a str was an AttributeError on .parent (write_video takes one)
         path.parent.mkdir(parents=True, exist_ok=True)
         try:
-            _replace_atomically(path, lambda tmp: fig.savefig(tmp, format="png"))
+            replace_atomically(path, lambda tmp: fig.savefig(tmp, format="png"))
         finally:
             plt.close(fig)

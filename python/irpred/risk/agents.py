@@ -252,13 +252,9 @@ def _check_layout(values: dict[str, Any], one_mode: frozenset[str] = frozenset()
     """The shapes of normalised fields against the means' (N, M, T), with the core's wording (its check at
     scoring is the same rule; T against the ego's is left to it). Until session 38 an AgentPredictions
     with (N, M, T, 2) means took (N, T) yaws, or (N, 3) sizes, and the value failed only when scored.
-    The fields of ``one_mode`` were given in the one-mode layout: their errors show the shape passed."""
-    means = values["means"]
-    if means.ndim != 4 or means.shape[3] != 2:
-        got = one_mode_view("", means.shape)[1] if "means" in one_mode else list(means.shape)
-        raise input_error(_riskcore.ShapeError, "means",
-                          f"expected shape (N, M, T, 2) (or (N, T, 2) for one mode), got {got}")
-    n, m, t = (int(v) for v in means.shape[:3])
+    The fields of ``one_mode`` were given in the one-mode layout: their errors show the shape passed.
+    The means' own shape was checked by :func:`_normalised` (``_check_means_shape``)."""
+    n, m, t = (int(v) for v in values["means"].shape[:3])
     expected = {"covs": ((n, m, t, 2, 2), f"(N, M, T, 2, 2) with N = {n}, M = {m}, T = {t}"),
                 "sizes": ((n, 2), f"(N, 2) with N = {n}"),
                 "yaws": ((n, m, t), f"(N, M, T) with N = {n}, M = {m}, T = {t}"),
